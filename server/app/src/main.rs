@@ -1,1 +1,59 @@
-fn main() {}
+//! `attune`: the study server and the command-line tools around the simulated world.
+//!
+//! Every failure ends with one line on stderr and exit code 2; `--help` and `--version` exit 0.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// attune: learning contextually-adaptive rewards with calibrated features.
+#[derive(Debug, Parser)]
+#[command(name = "attune", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Sample collision-free states of an environment and write them as CSV.
+    States(cli::states::StatesArgs),
+    /// Measure throughput of the simulated world.
+    #[command(subcommand)]
+    Bench(cli::bench::BenchCommand),
+    /// Write the environments report (feature ranges, histograms, EE positions) to a folder.
+    SceneReport(cli::report::ReportArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+                let _ = e.print();
+                return if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand { ExitCode::from(2) } else { ExitCode::SUCCESS };
+            }
+            // clap renders the problem, a blank line, then usage; keep the problem, on one line.
+            let text = e.render().to_string();
+            let problem: Vec<&str> =
+                text.lines().map(str::trim).skip_while(|l| l.is_empty()).take_while(|l| !l.is_empty()).collect();
+            eprintln!("{}", if problem.is_empty() { "error: invalid arguments".to_string() } else { problem.join(" ") });
+            return ExitCode::from(2);
+        }
+    };
+    let result = match cli.command {
+        Command::States(args) => cli::states::run(args),
+        Command::Bench(cmd) => cli::bench::run(cmd),
+        Command::SceneReport(args) => cli::report::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            // `{:#}` joins anyhow's context chain on one line.
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

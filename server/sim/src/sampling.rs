@@ -41,7 +41,7 @@ impl Workspace {
     /// The sampling workspace of every environment.
     pub const TABLETOP: Workspace = Workspace {
         x: (-0.8, 0.8),
-        y: (-0.8, 0.3),
+        y: (-0.8, 0.1),
         z: (TABLE_TOP_Z + 0.05, 0.65),
         max_reach_m: 0.8,
         min_radius_m: 0.15,
@@ -83,6 +83,8 @@ pub struct SampledState {
     pub ik_residual_m: f64,
     /// How many targets were drawn before one was solved collision-free (1 = the first).
     pub targets_drawn: u32,
+    /// IK starts used on the accepted target (1 = the first start converged collision-free).
+    pub ik_starts: u32,
 }
 
 /// Sampling gave up: the workspace or the scene leaves no collision-free states.
@@ -127,10 +129,25 @@ impl StateSampler {
         &self.world
     }
 
+    /// The random stream of state `index` in the set with `seed`: keyed by the seed and the
+    /// environment (so the three environments' sets are independent), one stream per index.
+    pub fn stream(env: Environment, seed: u64, index: u64) -> ChaCha8Rng {
+        let mut key = [0u8; 32];
+        key[..8].copy_from_slice(&seed.to_le_bytes());
+        let tag: u64 = match env {
+            Environment::Block => 1,
+            Environment::Cup => 2,
+            Environment::Utensil => 3,
+        };
+        key[8..16].copy_from_slice(&tag.to_le_bytes());
+        let mut rng = ChaCha8Rng::from_seed(key);
+        rng.set_stream(index);
+        rng
+    }
+
     /// State `index` of the set with `seed`.
     pub fn sample(&self, seed: u64, index: u64) -> Result<SampledState, SamplingError> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        rng.set_stream(index);
+        let mut rng = Self::stream(self.env, seed, index);
         for drawn in 1..=MAX_TARGETS {
             let target = self.workspace.sample(&mut rng);
             let Ok(sol) = solve_position(&self.jaco, target, &mut rng, &self.ik, |pose| self.world.is_free(pose))
@@ -147,7 +164,7 @@ impl StateSampler {
                 human: self.scene.human.to_array().map(|v| v as f32),
                 context,
             };
-            return Ok(SampledState { state, joints: sol.joints, ik_residual_m: sol.residual_m, targets_drawn: drawn });
+            return Ok(SampledState { state, joints: sol.joints, ik_residual_m: sol.residual_m, targets_drawn: drawn, ik_starts: sol.starts as u32 });
         }
         Err(SamplingError { index, targets: MAX_TARGETS })
     }

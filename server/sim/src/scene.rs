@@ -6,9 +6,9 @@
 //!
 //! | object | position (m) | shape |
 //! |---|---|---|
-//! | table top | z = -0.10, x in [-1.0, 1.0], y in [-0.85, 0.35] | 4 cm slab |
-//! | laptop | (-0.55, -0.30, -0.10) | 0.34 x 0.24 x 0.02 base, 0.23 m screen at its far edge |
-//! | stove | (0.50, -0.40, -0.10) | 0.32 x 0.32 x 0.06 box |
+//! | table top | z = -0.10, x in [-1.0, 1.0], y in [-0.85, 0.15] | 4 cm slab; the robot stands near its back edge |
+//! | laptop | (-0.45, -0.25, -0.10) | 0.34 x 0.24 x 0.02 base, 0.23 m screen at its far edge |
+//! | stove | (0.45, -0.45, -0.10) | 0.32 x 0.32 x 0.06 box |
 //! | human | (0.10, -1.00, 0.35) | standing at the table's front edge; body capsule r = 0.18 from the floor (z = -0.85) to 0.55, head ball r = 0.11 at 0.75 |
 //! | mount | (0, 0, -0.10) to (0, 0, 0.15675) | capsule r = 0.06 under joint 1 |
 //!
@@ -72,11 +72,11 @@ pub struct Scene {
 impl Scene {
     /// The scene of every environment.
     pub const TABLETOP: Scene = {
-        let laptop = Vec3::new(-0.55, -0.30, TABLE_TOP_Z);
-        let stove = Vec3::new(0.50, -0.40, TABLE_TOP_Z);
+        let laptop = Vec3::new(-0.45, -0.25, TABLE_TOP_Z);
+        let stove = Vec3::new(0.45, -0.45, TABLE_TOP_Z);
         let human = Vec3::new(0.10, -1.00, 0.35);
         Scene {
-            table: Block { center: Vec3::new(0.0, -0.25, TABLE_TOP_Z - 0.02), half_extents: Vec3::new(1.0, 0.6, 0.02) },
+            table: Block { center: Vec3::new(0.0, -0.35, TABLE_TOP_Z - 0.02), half_extents: Vec3::new(1.0, 0.5, 0.02) },
             laptop,
             laptop_base: Block {
                 center: Vec3::new(laptop.x, laptop.y, TABLE_TOP_Z + 0.01),

@@ -1,0 +1,105 @@
+//! `attune states` as a user runs it: the binary, real files, exit codes.
+
+use attune_sim::{Environment, StateSet};
+use std::path::PathBuf;
+use std::process::Command;
+
+fn attune() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_attune"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("attune-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn writes_the_documented_columns_and_the_library_states() {
+    let dir = temp_dir("columns");
+    let out = dir.join("utensil.csv");
+    let run = attune()
+        .args(["states", "--env", "utensil", "--n", "40", "--seed", "3", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let mut want: Vec<String> = "ee_x,ee_y,ee_z,r00,r01,r02,r10,r11,r12,r20,r21,r22,laptop_x,laptop_y,laptop_z,stove_x,stove_y,stove_z,human_x,human_y,human_z,ctx_heat,ctx_sharpness,q1,q2,q3,q4,q5,q6,q7,ik_residual_m"
+        .split(',')
+        .map(String::from)
+        .collect();
+    for f in ["stove", "human", "point"] {
+        want.push(format!("raw_{f}"));
+        want.push(format!("norm_{f}"));
+    }
+    for f in ["stove", "human", "point"] {
+        want.push(format!("gt_{f}"));
+    }
+    assert_eq!(header, want);
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 40);
+    // The file holds exactly the library's states, bit for bit (shortest round-trip floats).
+    let set = StateSet::sample(Environment::Utensil, 40, 3, 1, |_| {}).unwrap();
+    for (row, s) in rows.iter().zip(&set.states) {
+        assert_eq!(row.len(), want.len());
+        let state: Vec<f32> = row[..23].iter().map(|&v| v as f32).collect();
+        assert_eq!(state, s.state.to_array().to_vec());
+        assert_eq!(&row[23..30], &s.joints.0[..]);
+        assert_eq!(row[30], s.ik_residual_m);
+        assert!(row[30] <= 1e-3);
+        let gt = set.normalization.ground_truth(&s.state);
+        assert_eq!(&row[37..40], &gt[..]);
+        for k in [32, 34, 36] {
+            assert!((0.0..=1.0).contains(&row[k]), "normalised column {k} = {}", row[k]);
+        }
+    }
+    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("utensil.csv.json")).unwrap()).unwrap();
+    assert_eq!(manifest["seed"], 3);
+    assert_eq!(manifest["environment"], "utensil");
+    assert_eq!(manifest["scene"]["human"][1], -1.0);
+}
+
+#[test]
+fn same_seed_gives_the_same_file() {
+    let dir = temp_dir("determinism");
+    let run = |name: &str, threads: &str| {
+        let out = dir.join(name);
+        let st = attune()
+            .args(["states", "--env", "block", "--n", "25", "--seed", "9", "--threads", threads, "--out"])
+            .arg(&out)
+            .status()
+            .unwrap();
+        assert!(st.success());
+        std::fs::read(&out).unwrap()
+    };
+    assert_eq!(run("a.csv", "1"), run("b.csv", "2"));
+}
+
+#[test]
+fn bad_arguments_get_one_line_and_exit_code_2() {
+    let dir = temp_dir("bad");
+    let target = dir.join("x.csv");
+    let t = target.to_str().unwrap();
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (vec!["states", "--env", "kitchen", "--n", "5", "--seed", "1", "--out", t], "kitchen"),
+        (vec!["states", "--env", "cup", "--n", "0", "--seed", "1", "--out", t], "--n"),
+        (vec!["states", "--env", "cup", "--n", "five", "--seed", "1", "--out", t], "five"),
+        (vec!["states", "--env", "cup", "--n", "5", "--out", t], "--seed"),
+        (vec!["states", "--env", "cup", "--n", "5", "--seed", "1", "--out", "/nonexistent-dir/x.csv"], "nonexistent-dir"),
+        (vec!["states", "--env", "cup", "--n", "5", "--seed", "1", "--out", dir.to_str().unwrap()], "directory"),
+        (vec!["states", "--env", "cup", "--n", "5", "--seed", "1", "--out", t, "--frobnicate"], "frobnicate"),
+    ];
+    for (args, mention) in cases {
+        let out = attune().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(mention), "{args:?}: {err} should name {mention}");
+        assert!(err.starts_with("error:"), "{err}");
+    }
+    assert!(!target.exists(), "no file is written for a failed command");
+}
