@@ -31,15 +31,27 @@ fn main() -> ExitCode {
         Ok(cli) => cli,
         Err(e) => {
             use clap::error::ErrorKind;
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
                 let _ = e.print();
-                return if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand { ExitCode::from(2) } else { ExitCode::SUCCESS };
+                return if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                    ExitCode::from(2)
+                } else {
+                    ExitCode::SUCCESS
+                };
             }
             // clap renders the problem, a blank line, then usage; keep the problem, on one line.
             let text = e.render().to_string();
             let problem: Vec<&str> =
                 text.lines().map(str::trim).skip_while(|l| l.is_empty()).take_while(|l| !l.is_empty()).collect();
-            eprintln!("{}", if problem.is_empty() { "error: invalid arguments".to_string() } else { problem.join(" ") });
+            eprintln!(
+                "{}",
+                if problem.is_empty() { "error: invalid arguments".to_string() } else { problem.join(" ") }
+            );
             return ExitCode::from(2);
         }
     };

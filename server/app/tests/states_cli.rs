@@ -19,11 +19,8 @@ fn temp_dir(name: &str) -> PathBuf {
 fn writes_the_documented_columns_and_the_library_states() {
     let dir = temp_dir("columns");
     let out = dir.join("utensil.csv");
-    let run = attune()
-        .args(["states", "--env", "utensil", "--n", "40", "--seed", "3", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
+    let run =
+        attune().args(["states", "--env", "utensil", "--n", "40", "--seed", "3", "--out"]).arg(&out).output().unwrap();
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
@@ -57,7 +54,8 @@ fn writes_the_documented_columns_and_the_library_states() {
             assert!((0.0..=1.0).contains(&row[k]), "normalised column {k} = {}", row[k]);
         }
     }
-    let manifest: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("utensil.csv.json")).unwrap()).unwrap();
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("utensil.csv.json")).unwrap()).unwrap();
     assert_eq!(manifest["seed"], 3);
     assert_eq!(manifest["environment"], "utensil");
     assert_eq!(manifest["scene"]["human"][1], -1.0);
@@ -89,7 +87,10 @@ fn bad_arguments_get_one_line_and_exit_code_2() {
         (vec!["states", "--env", "cup", "--n", "0", "--seed", "1", "--out", t], "--n"),
         (vec!["states", "--env", "cup", "--n", "five", "--seed", "1", "--out", t], "five"),
         (vec!["states", "--env", "cup", "--n", "5", "--out", t], "--seed"),
-        (vec!["states", "--env", "cup", "--n", "5", "--seed", "1", "--out", "/nonexistent-dir/x.csv"], "nonexistent-dir"),
+        (
+            vec!["states", "--env", "cup", "--n", "5", "--seed", "1", "--out", "/nonexistent-dir/x.csv"],
+            "nonexistent-dir",
+        ),
         (vec!["states", "--env", "cup", "--n", "5", "--seed", "1", "--out", dir.to_str().unwrap()], "directory"),
         (vec!["states", "--env", "cup", "--n", "5", "--seed", "1", "--out", t, "--frobnicate"], "frobnicate"),
     ];

@@ -13,7 +13,8 @@ pub const HUMAN_CAP: f64 = 1.0;
 pub const STOVE_CAP: f64 = 0.8;
 
 /// A hand-crafted base feature phi(s).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum BaseFeature {
     /// Height of the end-effector above the table surface (m).
     Table,
@@ -102,7 +103,7 @@ impl FromStr for BaseFeature {
 }
 
 /// The observed range of a feature over a state set, used to normalise it to `[0, 1]`.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FeatureRange {
     /// Smallest raw value in the set.
     pub min: f64,

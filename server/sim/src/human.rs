@@ -7,7 +7,8 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// An answer to a paired comparison: which state respects the feature (or is preferred) more.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Answer {
     /// The first state (label y = 1).
     State1,
@@ -104,7 +105,7 @@ impl SimulatedHuman {
 
 /// A ground-truth reward: linear in the environment's three features, each either its
 /// ground-truth calibrated feature (when contextually affected) or its normalised base feature.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GroundTruthReward {
     /// The environment whose features it weighs.
     pub env: Environment,

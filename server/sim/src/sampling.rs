@@ -164,7 +164,13 @@ impl StateSampler {
                 human: self.scene.human.to_array().map(|v| v as f32),
                 context,
             };
-            return Ok(SampledState { state, joints: sol.joints, ik_residual_m: sol.residual_m, targets_drawn: drawn, ik_starts: sol.starts as u32 });
+            return Ok(SampledState {
+                state,
+                joints: sol.joints,
+                ik_residual_m: sol.residual_m,
+                targets_drawn: drawn,
+                ik_starts: sol.starts as u32,
+            });
         }
         Err(SamplingError { index, targets: MAX_TARGETS })
     }
@@ -176,7 +182,7 @@ impl StateSampler {
 }
 
 /// The per-environment normalisation of the three base features: min and max over a state set.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Normalization {
     /// The environment.
     pub env: Environment,

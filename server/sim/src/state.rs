@@ -37,7 +37,7 @@ pub const STATE_LAYOUT: [&str; STATE_DIM] = [
 /// row-major, columns are the EE axes in the world), laptop, stove and human positions (3 each, m),
 /// then the environment's two context values (in `[0, 1]`; the first is always stove heat).
 /// Positions are in the robot base frame.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct State {
     /// End-effector (link-7 frame) origin.
     pub ee_position: [f32; 3],

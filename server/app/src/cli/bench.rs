@@ -11,6 +11,19 @@ pub enum BenchCommand {
     /// States per second of the full pipeline (target draw, IK with restarts, collision checks,
     /// context draw, normalisation).
     States(BenchStatesArgs),
+    /// Time to train one calibrated feature (Table 1 settings) on M simulated answers, one thread.
+    Calibrated(BenchCalibratedArgs),
+}
+
+/// Arguments of `attune bench calibrated`.
+#[derive(Debug, Args)]
+pub struct BenchCalibratedArgs {
+    /// Labelled pairs.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub m: u64,
+    /// Runs; the median is reported.
+    #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub repeat: u64,
 }
 
 /// Arguments of `attune bench states`.
@@ -36,12 +49,15 @@ pub struct BenchStatesArgs {
 pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::States(a) => states(a),
+        BenchCommand::Calibrated(a) => calibrated(a),
     }
 }
 
 fn states(a: BenchStatesArgs) -> anyhow::Result<()> {
     let envs = a.env.map(|e| vec![e]).unwrap_or_else(|| Environment::ALL.to_vec());
-    println!("| environment | states | threads | median (s) | min (s) | states/s (median) | targets per state | IK starts per state |");
+    println!(
+        "| environment | states | threads | median (s) | min (s) | states/s (median) | targets per state | IK starts per state |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for env in envs {
         let mut times = Vec::new();
@@ -67,5 +83,48 @@ fn states(a: BenchStatesArgs) -> anyhow::Result<()> {
             starts
         );
     }
+    Ok(())
+}
+
+fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
+    use attune_learn::calibrated::CalibratedFeature;
+    use attune_learn::dataset::Dataset;
+    use attune_learn::preference::TrainConfig;
+    use attune_sim::SimulatedHuman;
+    use rand::SeedableRng;
+    let data = Dataset::new(Environment::Block, 10_000, 0, super::default_threads())?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let pairs = data.feature_queries(2, a.m as usize, &SimulatedHuman::default(), &mut rng);
+    // Run on a fresh thread so that the timing is one core's, with FTZ set by the trainer.
+    let m = a.m;
+    let repeat = a.repeat;
+    let times = std::thread::spawn(move || {
+        let mut times = Vec::new();
+        for k in 0..repeat {
+            let t = Instant::now();
+            let cf = CalibratedFeature::train(
+                data.inputs,
+                2,
+                &data.calibrated_rows[2],
+                pairs.clone(),
+                String::new(),
+                TrainConfig::CALIBRATED_FEATURE,
+                k,
+            );
+            times.push(t.elapsed().as_secs_f64());
+            std::hint::black_box(cf);
+        }
+        times
+    })
+    .join()
+    .map_err(|_| anyhow::anyhow!("the benchmark thread panicked"))?;
+    let mut sorted = times.clone();
+    sorted.sort_by(f64::total_cmp);
+    println!(
+        "calibrated feature, M = {m}, 500 epochs, batch 32: median {:.1} ms, min {:.1} ms over {repeat} runs (AVX2+FMA kernels: {})",
+        sorted[sorted.len() / 2] * 1e3,
+        sorted[0] * 1e3,
+        attune_learn::nn::uses_avx2()
+    );
     Ok(())
 }

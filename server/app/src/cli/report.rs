@@ -51,8 +51,15 @@ fn ranges_table(sets: &[StateSet]) -> String {
     let mut t = String::new();
     let n = sets.first().map(|s| s.len()).unwrap_or(0);
     let seed = sets.first().map(|s| s.seed).unwrap_or(0);
-    let _ = writeln!(t, "Raw base features over {n} states per environment (seed {seed}); `*` marks the environment's own three.\n");
-    let _ = writeln!(t, "| feature | {} |", sets.iter().map(|s| format!("{} min / mean / max", s.env.title())).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(
+        t,
+        "Raw base features over {n} states per environment (seed {seed}); `*` marks the environment's own three.\n"
+    );
+    let _ = writeln!(
+        t,
+        "| feature | {} |",
+        sets.iter().map(|s| format!("{} min / mean / max", s.env.title())).collect::<Vec<_>>().join(" | ")
+    );
     let _ = writeln!(t, "|---|{}", "---|".repeat(sets.len()));
     for f in BaseFeature::ALL {
         let cells: Vec<String> = sets
@@ -130,8 +137,7 @@ fn ee_positions(sets: &[StateSet], path: &Path) -> anyhow::Result<()> {
     let cells = root.split_evenly((sets.len(), 2));
     let shown = 1_200;
     for (row, set) in sets.iter().enumerate() {
-        let pts: Vec<[f64; 3]> =
-            set.states.iter().take(shown).map(|s| s.state.ee_position.map(|v| v as f64)).collect();
+        let pts: Vec<[f64; 3]> = set.states.iter().take(shown).map(|s| s.state.ee_position.map(|v| v as f64)).collect();
         let (zlo, zhi) = (TABLE_TOP_Z, 0.7);
         // top view
         let mut top = ChartBuilder::on(&cells[row * 2])
@@ -142,10 +148,8 @@ fn ee_positions(sets: &[StateSet], path: &Path) -> anyhow::Result<()> {
             .build_cartesian_2d(-1.0..1.0, -1.15..0.25)
             .map_err(plot_err)?;
         top.configure_mesh().x_desc("x (m)").y_desc("y (m)").light_line_style(WHITE).draw().map_err(plot_err)?;
-        top.draw_series(
-            pts.iter().map(|p| Circle::new((p[0], p[1]), 1, viridis((p[2] - zlo) / (zhi - zlo)).filled())),
-        )
-        .map_err(plot_err)?;
+        top.draw_series(pts.iter().map(|p| Circle::new((p[0], p[1]), 1, viridis((p[2] - zlo) / (zhi - zlo)).filled())))
+            .map_err(plot_err)?;
         let marks = [("laptop", scene.laptop, RED), ("stove", scene.stove, MAGENTA), ("human", scene.human, BLACK)];
         for (name, p, colour) in marks {
             top.draw_series([Cross::new((p.x, p.y), 7, colour.stroke_width(3))]).map_err(plot_err)?;
@@ -162,8 +166,10 @@ fn ee_positions(sets: &[StateSet], path: &Path) -> anyhow::Result<()> {
             .build_cartesian_2d(-1.0..1.0, (TABLE_TOP_Z - 0.05)..0.75)
             .map_err(plot_err)?;
         side.configure_mesh().x_desc("x (m)").y_desc("z (m)").light_line_style(WHITE).draw().map_err(plot_err)?;
-        side.draw_series(pts.iter().map(|p| Circle::new((p[0], p[2]), 1, viridis((p[2] - zlo) / (zhi - zlo)).filled())))
-            .map_err(plot_err)?;
+        side.draw_series(
+            pts.iter().map(|p| Circle::new((p[0], p[2]), 1, viridis((p[2] - zlo) / (zhi - zlo)).filled())),
+        )
+        .map_err(plot_err)?;
         side.draw_series(LineSeries::new([(-1.0, TABLE_TOP_Z), (1.0, TABLE_TOP_Z)], BLACK.stroke_width(2)))
             .map_err(plot_err)?;
     }

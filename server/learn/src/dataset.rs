@@ -1,0 +1,117 @@
+//! One environment's data for an experiment seed: states, split, model inputs and ground truth,
+//! and the seeded queries a simulated human answers over them.
+
+use crate::calibrated::{InputSpace, StateScaling};
+use crate::preference::Pair;
+use attune_sim::{
+    Answer, Environment, GroundTruthReward, SamplingError, SimulatedHuman, State, StateSet, TrainTestSplit,
+};
+use rand::{Rng, RngExt};
+
+/// States of one environment with everything models train and are scored on.
+pub struct Dataset {
+    /// The sampled states.
+    pub set: StateSet,
+    /// The 80/20 split.
+    pub split: TrainTestSplit,
+    /// State scaling and feature normalisation over the whole set.
+    pub inputs: InputSpace,
+    /// Calibrated-feature input rows, one matrix per feature (`n x 24`).
+    pub calibrated_rows: [Vec<f32>; 3],
+    /// Multi-task input rows (`n x 26`).
+    pub multitask_rows: Vec<f32>,
+    /// Ground-truth calibrated value of each feature for each state.
+    pub ground_truth: Vec<[f64; 3]>,
+    /// Normalised base features of each state.
+    pub base: Vec<[f64; 3]>,
+}
+
+impl Dataset {
+    /// Samples `n` states with `seed` (on `threads` threads) and splits them with the same seed.
+    pub fn new(env: Environment, n: usize, seed: u64, threads: usize) -> Result<Dataset, SamplingError> {
+        let set = StateSet::sample(env, n, seed, threads, |_| {})?;
+        Ok(Dataset::from_set(set))
+    }
+
+    /// Builds the inputs and ground truth of an already sampled set.
+    pub fn from_set(set: StateSet) -> Dataset {
+        let states = set.states.iter().map(|s| s.state).collect::<Vec<_>>();
+        let inputs = InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization };
+        let calibrated_rows = std::array::from_fn(|i| inputs.calibrated_rows(i, &states));
+        let multitask_rows = inputs.multitask_rows(&states);
+        let ground_truth = states.iter().map(|s| set.normalization.ground_truth(s)).collect();
+        let base = states.iter().map(|s| set.normalization.normalized(s)).collect();
+        let split = TrainTestSplit::new(set.len(), set.seed);
+        Dataset { set, split, inputs, calibrated_rows, multitask_rows, ground_truth, base }
+    }
+
+    /// The environment.
+    pub fn env(&self) -> Environment {
+        self.set.env
+    }
+
+    /// State `i`.
+    pub fn state(&self, i: usize) -> &State {
+        &self.set.states[i].state
+    }
+
+    /// A description for provenance records.
+    pub fn describe(&self) -> String {
+        format!("{} states, seed {}, n {}", self.env(), self.set.seed, self.set.len())
+    }
+
+    /// Two distinct indices drawn uniformly from `pool`.
+    pub fn draw_pair(pool: &[usize], rng: &mut impl Rng) -> (usize, usize) {
+        let a = rng.random_range(0..pool.len());
+        let mut b = rng.random_range(0..pool.len() - 1);
+        if b >= a {
+            b += 1;
+        }
+        (pool[a], pool[b])
+    }
+
+    /// `m` contextual feature queries on feature `feature`, drawn uniformly from the training
+    /// states and answered by `human` from the ground-truth calibrated feature.
+    pub fn feature_queries(&self, feature: usize, m: usize, human: &SimulatedHuman, rng: &mut impl Rng) -> Vec<Pair> {
+        (0..m)
+            .map(|_| {
+                let (a, b) = Self::draw_pair(&self.split.train, rng);
+                let answer = human.compare(self.ground_truth[a][feature], self.ground_truth[b][feature], rng);
+                Pair { first: a as u32, second: b as u32, label: answer.label() as f32, head: 0 }
+            })
+            .collect()
+    }
+
+    /// The ground-truth reward of state `i`.
+    pub fn reward_value(&self, reward: &GroundTruthReward, i: usize) -> f64 {
+        (0..3)
+            .map(|k| reward.weights[k] * if reward.calibrated[k] { self.ground_truth[i][k] } else { self.base[i][k] })
+            .sum()
+    }
+
+    /// Reward preference queries over training states for `reward`, scored by head `head`.
+    /// With `skip_equal`, equal answers are dropped and a new pair is asked until `m` informative
+    /// answers are collected (at most `20 m` pairs are asked).
+    pub fn reward_queries(
+        &self,
+        reward: &GroundTruthReward,
+        m: usize,
+        skip_equal: bool,
+        head: u16,
+        human: &SimulatedHuman,
+        rng: &mut impl Rng,
+    ) -> Vec<Pair> {
+        let mut out = Vec::with_capacity(m);
+        let mut asked = 0;
+        while out.len() < m && asked < 20 * m.max(1) {
+            asked += 1;
+            let (a, b) = Self::draw_pair(&self.split.train, rng);
+            let answer = human.compare(self.reward_value(reward, a), self.reward_value(reward, b), rng);
+            if skip_equal && answer == Answer::Equal {
+                continue;
+            }
+            out.push(Pair { first: a as u32, second: b as u32, label: answer.label() as f32, head });
+        }
+        out
+    }
+}

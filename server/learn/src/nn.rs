@@ -1,0 +1,744 @@
+//! A small dense-network core sized for calibrated features and reward heads.
+//!
+//! General frameworks lose at this size to per-operation overhead (a 3 x 32 network on a batch
+//! of 64 is a few microseconds of arithmetic), so this is a hand-written MLP: all parameters in
+//! one flat `Vec<f32>` (what Adam walks), weights stored input-major (`w[k * out + j]`) so the
+//! inner loops run over contiguous outputs and vectorise, and kernels compiled twice, for the
+//! x86-64 baseline and for AVX2 + FMA, chosen at run time.
+
+use rand::{Rng, RngExt};
+
+/// Slope of LeakyReLU for negative inputs (PyTorch's default).
+pub const LEAKY_SLOPE: f32 = 0.01;
+
+/// A layer's nonlinearity.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Activation {
+    /// `y = z`.
+    Identity,
+    /// `y = max(z, 0)`.
+    Relu,
+    /// `y = z` for `z > 0`, else `0.01 z`.
+    LeakyRelu,
+}
+
+impl Activation {
+    #[inline(always)]
+    fn apply(self, z: f32) -> f32 {
+        match self {
+            Activation::Identity => z,
+            Activation::Relu => z.max(0.0),
+            Activation::LeakyRelu => {
+                if z > 0.0 {
+                    z
+                } else {
+                    LEAKY_SLOPE * z
+                }
+            }
+        }
+    }
+
+    /// The derivative, from the layer's *output* (the sign of the output equals the sign of the
+    /// input for all three, so no pre-activation needs storing).
+    #[inline(always)]
+    fn derivative_from_output(self, y: f32) -> f32 {
+        match self {
+            Activation::Identity => 1.0,
+            Activation::Relu => {
+                if y > 0.0 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            Activation::LeakyRelu => {
+                if y > 0.0 {
+                    1.0
+                } else {
+                    LEAKY_SLOPE
+                }
+            }
+        }
+    }
+}
+
+/// How a layer's weights are drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Init {
+    /// Xavier (Glorot) uniform with the gain for LeakyReLU, `sqrt(2 / (1 + 0.01^2))`; biases as
+    /// PyTorch's default. The calibrated features' and multi-task trunks' initialisation.
+    XavierLeakyRelu,
+    /// PyTorch's default for `nn.Linear`: weights and biases uniform in `+-1/sqrt(fan_in)`.
+    TorchDefault,
+}
+
+/// One dense layer's shape and where its parameters sit in the flat vector.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Layer {
+    /// Input width.
+    pub inputs: usize,
+    /// Output width.
+    pub outputs: usize,
+    /// Its nonlinearity.
+    pub activation: Activation,
+    /// Offset of the `inputs x outputs` weights (input-major).
+    pub weight_offset: usize,
+    /// Offset of the `outputs` biases.
+    pub bias_offset: usize,
+}
+
+/// A multi-layer perceptron.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Mlp {
+    /// The layers, input to output.
+    pub layers: Vec<Layer>,
+    /// Every parameter, layer by layer: weights then biases.
+    pub params: Vec<f32>,
+}
+
+/// Per-layer outputs of a forward pass, kept for the backward pass; reuse one across steps.
+#[derive(Clone, Debug, Default)]
+pub struct Activations {
+    /// `outputs[0]` is the input batch; `outputs[l + 1]` the output of layer `l`.
+    outputs: Vec<Vec<f32>>,
+    batch: usize,
+    /// Scratch for the backward pass.
+    grad_a: Vec<f32>,
+    grad_b: Vec<f32>,
+}
+
+impl Activations {
+    /// The network's output for the last forward pass, `batch x outputs`.
+    pub fn output(&self) -> &[f32] {
+        self.outputs.last().map(|v| v.as_slice()).unwrap_or(&[])
+    }
+}
+
+impl Mlp {
+    /// A network with layer widths `sizes` (input first), `hidden` after every layer but the
+    /// last and `output` after the last, weights drawn by `init` from `rng`.
+    ///
+    /// # Panics
+    /// If `sizes` has fewer than two entries or a zero width: a programming error.
+    pub fn new(sizes: &[usize], hidden: Activation, output: Activation, init: Init, rng: &mut impl Rng) -> Mlp {
+        assert!(sizes.len() >= 2 && sizes.iter().all(|&s| s > 0), "an MLP needs an input and an output width");
+        let mut layers = Vec::new();
+        let mut offset = 0;
+        for (l, pair) in sizes.windows(2).enumerate() {
+            let (inputs, outputs) = (pair[0], pair[1]);
+            let activation = if l + 2 == sizes.len() { output } else { hidden };
+            layers.push(Layer {
+                inputs,
+                outputs,
+                activation,
+                weight_offset: offset,
+                bias_offset: offset + inputs * outputs,
+            });
+            offset += inputs * outputs + outputs;
+        }
+        let mut params = vec![0.0; offset];
+        for layer in &layers {
+            let fan_in = layer.inputs as f32;
+            let bound_bias = 1.0 / fan_in.sqrt();
+            let bound_w = match init {
+                Init::XavierLeakyRelu => {
+                    let gain = (2.0 / (1.0 + LEAKY_SLOPE * LEAKY_SLOPE)).sqrt();
+                    gain * (6.0 / (layer.inputs + layer.outputs) as f32).sqrt()
+                }
+                Init::TorchDefault => bound_bias,
+            };
+            for p in &mut params[layer.weight_offset..layer.bias_offset] {
+                *p = rng.random_range(-bound_w..=bound_w);
+            }
+            for p in &mut params[layer.bias_offset..layer.bias_offset + layer.outputs] {
+                *p = rng.random_range(-bound_bias..=bound_bias);
+            }
+        }
+        Mlp { layers, params }
+    }
+
+    /// Input width.
+    pub fn inputs(&self) -> usize {
+        self.layers[0].inputs
+    }
+
+    /// Output width.
+    pub fn outputs(&self) -> usize {
+        self.layers[self.layers.len() - 1].outputs
+    }
+
+    /// Number of parameters.
+    pub fn len(&self) -> usize {
+        self.params.len()
+    }
+
+    /// Whether the network has no parameters (never, for one built by [`Mlp::new`]).
+    pub fn is_empty(&self) -> bool {
+        self.params.is_empty()
+    }
+
+    /// Forward pass over `x` (`batch x inputs`, row-major), keeping every layer's output in
+    /// `acts`; returns the output, `batch x outputs`.
+    pub fn forward<'a>(&self, x: &[f32], acts: &'a mut Activations) -> &'a [f32] {
+        let batch = x.len() / self.inputs();
+        acts.batch = batch;
+        acts.outputs.resize_with(self.layers.len() + 1, Vec::new);
+        acts.outputs[0].clear();
+        acts.outputs[0].extend_from_slice(x);
+        for (l, layer) in self.layers.iter().enumerate() {
+            let (before, after) = acts.outputs.split_at_mut(l + 1);
+            let input = &before[l];
+            let out = &mut after[0];
+            out.resize(batch * layer.outputs, 0.0);
+            let w = &self.params[layer.weight_offset..layer.bias_offset];
+            let b = &self.params[layer.bias_offset..layer.bias_offset + layer.outputs];
+            kernels::forward(input, w, b, out, layer.inputs, layer.outputs, layer.activation);
+        }
+        acts.output()
+    }
+
+    /// The outputs for a batch, without keeping activations for a backward pass.
+    pub fn predict(&self, x: &[f32]) -> Vec<f32> {
+        let mut acts = Activations::default();
+        self.forward(x, &mut acts).to_vec()
+    }
+
+    /// Backward pass for the last [`Mlp::forward`] on `acts`: adds the gradient of the loss with
+    /// respect to every parameter to `grads` (same layout as `params`), given `d_out`, the
+    /// gradient with respect to the outputs. If `d_input` is given, it receives the gradient with
+    /// respect to the input batch (for a network stacked on another).
+    pub fn backward(&self, acts: &mut Activations, d_out: &[f32], grads: &mut [f32], d_input: Option<&mut Vec<f32>>) {
+        let batch = acts.batch;
+        let mut upstream = std::mem::take(&mut acts.grad_a);
+        let mut downstream = std::mem::take(&mut acts.grad_b);
+        upstream.clear();
+        upstream.extend_from_slice(d_out);
+        let want_input = d_input.is_some();
+        for (l, layer) in self.layers.iter().enumerate().rev() {
+            let input = &acts.outputs[l];
+            let output = &acts.outputs[l + 1];
+            let (gw, gb) = grads[layer.weight_offset..layer.bias_offset + layer.outputs]
+                .split_at_mut(layer.inputs * layer.outputs);
+            let w = &self.params[layer.weight_offset..layer.bias_offset];
+            let need_dx = l > 0 || want_input;
+            downstream.resize(if need_dx { batch * layer.inputs } else { 0 }, 0.0);
+            kernels::backward(
+                input,
+                output,
+                w,
+                &mut upstream,
+                gw,
+                gb,
+                if need_dx { Some(&mut downstream) } else { None },
+                layer.inputs,
+                layer.outputs,
+                layer.activation,
+            );
+            std::mem::swap(&mut upstream, &mut downstream);
+        }
+        if let Some(d) = d_input {
+            d.clear();
+            d.extend_from_slice(&upstream);
+        }
+        acts.grad_a = upstream;
+        acts.grad_b = downstream;
+    }
+}
+
+/// The dense kernels, compiled for the baseline target and for AVX2 + FMA.
+mod kernels {
+    use super::Activation;
+
+    /// Width specialised so the accumulators live in registers.
+    const WIDE: usize = 32;
+
+    #[inline(always)]
+    fn forward_fixed<const OUT: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+        let bias: [f32; OUT] = b.try_into().expect("bias width");
+        let rows = x.len() / n_in;
+        let mut r = 0;
+        // two rows at a time: each weight row is loaded once for both
+        while r + 2 <= rows {
+            let (x0, x1) = (&x[r * n_in..(r + 1) * n_in], &x[(r + 1) * n_in..(r + 2) * n_in]);
+            let mut a0 = bias;
+            let mut a1 = bias;
+            for k in 0..n_in {
+                let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
+                let (u, v) = (x0[k], x1[k]);
+                for j in 0..OUT {
+                    a0[j] += u * wr[j];
+                    a1[j] += v * wr[j];
+                }
+            }
+            for j in 0..OUT {
+                y[r * OUT + j] = act.apply(a0[j]);
+                y[(r + 1) * OUT + j] = act.apply(a1[j]);
+            }
+            r += 2;
+        }
+        if r < rows {
+            let x0 = &x[r * n_in..(r + 1) * n_in];
+            let mut a0 = bias;
+            for k in 0..n_in {
+                let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
+                for j in 0..OUT {
+                    a0[j] += x0[k] * wr[j];
+                }
+            }
+            for j in 0..OUT {
+                y[r * OUT + j] = act.apply(a0[j]);
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn forward_impl(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
+        if n_out == WIDE {
+            return forward_fixed::<WIDE>(x, w, b, y, n_in, act);
+        }
+        for (xr, yr) in x.chunks_exact(n_in).zip(y.chunks_exact_mut(n_out)) {
+            yr.copy_from_slice(b);
+            for (k, &xk) in xr.iter().enumerate() {
+                let wr = &w[k * n_out..(k + 1) * n_out];
+                for (yj, &wj) in yr.iter_mut().zip(wr) {
+                    *yj += xk * wj;
+                }
+            }
+            for yj in yr.iter_mut() {
+                *yj = act.apply(*yj);
+            }
+        }
+    }
+
+    /// `gw[k, :] += sum_b x[b, k] dz[b, :]` with the row of `gw` held in registers.
+    #[inline(always)]
+    fn weight_grad_fixed<const OUT: usize>(x: &[f32], dz: &[f32], gw: &mut [f32], n_in: usize) {
+        let rows = dz.len() / OUT;
+        for k in 0..n_in {
+            let g: &mut [f32; OUT] = (&mut gw[k * OUT..(k + 1) * OUT]).try_into().expect("grad row");
+            let mut acc = *g;
+            for r in 0..rows {
+                let xk = x[r * n_in + k];
+                let d: &[f32; OUT] = dz[r * OUT..(r + 1) * OUT].try_into().expect("dz row");
+                for j in 0..OUT {
+                    acc[j] += xk * d[j];
+                }
+            }
+            *g = acc;
+        }
+    }
+
+    /// `dx[b, :] = sum_j dz[b, j] wt[j, :]` over the transposed weights, `IN` wide in registers.
+    #[inline(always)]
+    fn input_grad_fixed<const IN: usize>(wt: &[f32], dz: &[f32], dx: &mut [f32], n_out: usize) {
+        for (dr, xr) in dz.chunks_exact(n_out).zip(dx.chunks_exact_mut(IN)) {
+            let mut acc = [0.0f32; IN];
+            for (j, &dj) in dr.iter().enumerate() {
+                let wr: &[f32; IN] = wt[j * IN..(j + 1) * IN].try_into().expect("weight column");
+                for i in 0..IN {
+                    acc[i] += dj * wr[i];
+                }
+            }
+            xr.copy_from_slice(&acc);
+        }
+    }
+
+    /// Dot product with eight accumulators so that it vectorises (floats do not reassociate).
+    #[inline(always)]
+    fn dot(a: &[f32], b: &[f32]) -> f32 {
+        let mut acc = [0.0f32; 8];
+        let chunks = a.len() / 8;
+        for c in 0..chunks {
+            for l in 0..8 {
+                acc[l] += a[c * 8 + l] * b[c * 8 + l];
+            }
+        }
+        let mut s = 0.0;
+        for i in chunks * 8..a.len() {
+            s += a[i] * b[i];
+        }
+        s + acc.iter().sum::<f32>()
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn backward_impl(
+        x: &[f32],
+        y: &[f32],
+        w: &[f32],
+        dy: &mut [f32],
+        gw: &mut [f32],
+        gb: &mut [f32],
+        dx: Option<&mut Vec<f32>>,
+        n_in: usize,
+        n_out: usize,
+        act: Activation,
+    ) {
+        if act != Activation::Identity {
+            for (d, &yv) in dy.iter_mut().zip(y) {
+                *d *= act.derivative_from_output(yv);
+            }
+        }
+        for dr in dy.chunks_exact(n_out) {
+            for (gbj, &dj) in gb.iter_mut().zip(dr) {
+                *gbj += dj;
+            }
+        }
+        if n_out == WIDE {
+            weight_grad_fixed::<WIDE>(x, dy, gw, n_in);
+        } else {
+            for (xr, dr) in x.chunks_exact(n_in).zip(dy.chunks_exact(n_out)) {
+                for (k, &xk) in xr.iter().enumerate() {
+                    let gr = &mut gw[k * n_out..(k + 1) * n_out];
+                    for (g, &dj) in gr.iter_mut().zip(dr) {
+                        *g += xk * dj;
+                    }
+                }
+            }
+        }
+        if let Some(dx) = dx {
+            if n_in == WIDE {
+                let mut wt = [0.0f32; 32 * 64];
+                if n_out <= 64 {
+                    let wt = &mut wt[..n_out * WIDE];
+                    for k in 0..WIDE {
+                        for j in 0..n_out {
+                            wt[j * WIDE + k] = w[k * n_out + j];
+                        }
+                    }
+                    return input_grad_fixed::<WIDE>(wt, dy, dx, n_out);
+                }
+            }
+            for (dxr, dr) in dx.chunks_exact_mut(n_in).zip(dy.chunks_exact(n_out)) {
+                for (k, v) in dxr.iter_mut().enumerate() {
+                    *v = dot(&w[k * n_out..(k + 1) * n_out], dr);
+                }
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn forward_avx2(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
+        forward_impl(x, w, b, y, n_in, n_out, act)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[allow(clippy::too_many_arguments)]
+    #[target_feature(enable = "avx2,fma")]
+    fn backward_avx2(
+        x: &[f32],
+        y: &[f32],
+        w: &[f32],
+        dy: &mut [f32],
+        gw: &mut [f32],
+        gb: &mut [f32],
+        dx: Option<&mut Vec<f32>>,
+        n_in: usize,
+        n_out: usize,
+        act: Activation,
+    ) {
+        backward_impl(x, y, w, dy, gw, gb, dx, n_in, n_out, act)
+    }
+
+    /// Scalars of one Adam step.
+    pub struct AdamStep {
+        pub step: f32,
+        pub inv_bc2_sqrt: f32,
+        pub beta1: f32,
+        pub beta2: f32,
+        pub eps: f32,
+        pub weight_decay: f32,
+    }
+
+    #[inline(always)]
+    fn adam_impl(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m.iter_mut()).zip(v.iter_mut()) {
+            let g = g + h.weight_decay * *p;
+            *m = h.beta1 * *m + (1.0 - h.beta1) * g;
+            *v = h.beta2 * *v + (1.0 - h.beta2) * g * g;
+            *p -= h.step * *m / ((*v).sqrt() * h.inv_bc2_sqrt + h.eps);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn adam_avx2(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        adam_impl(h, params, grads, m, v)
+    }
+
+    #[allow(unsafe_code)]
+    pub fn adam(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
+            return unsafe { adam_avx2(h, params, grads, m, v) };
+        }
+        adam_impl(h, params, grads, m, v)
+    }
+
+    /// Whether the AVX2 + FMA kernels run on this CPU (checked once).
+    pub fn avx2() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::sync::OnceLock;
+            static HAS: OnceLock<bool> = OnceLock::new();
+            *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        false
+    }
+
+    #[allow(unsafe_code)]
+    pub fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
+            return unsafe { forward_avx2(x, w, b, y, n_in, n_out, act) };
+        }
+        forward_impl(x, w, b, y, n_in, n_out, act)
+    }
+
+    #[allow(clippy::too_many_arguments, unsafe_code)]
+    pub fn backward(
+        x: &[f32],
+        y: &[f32],
+        w: &[f32],
+        dy: &mut [f32],
+        gw: &mut [f32],
+        gb: &mut [f32],
+        dx: Option<&mut Vec<f32>>,
+        n_in: usize,
+        n_out: usize,
+        act: Activation,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
+            return unsafe { backward_avx2(x, y, w, dy, gw, gb, dx, n_in, n_out, act) };
+        }
+        backward_impl(x, y, w, dy, gw, gb, dx, n_in, n_out, act)
+    }
+}
+
+pub use kernels::avx2 as uses_avx2;
+
+/// Adam with PyTorch-style (L2, coupled) weight decay: the decay is added to the gradient
+/// before the moment estimates, as `torch.optim.Adam(weight_decay=..)` does.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Adam {
+    /// Learning rate.
+    pub lr: f32,
+    /// First-moment decay.
+    pub beta1: f32,
+    /// Second-moment decay.
+    pub beta2: f32,
+    /// Added to the denominator.
+    pub eps: f32,
+    /// L2 coefficient added to the gradient.
+    pub weight_decay: f32,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: i32,
+}
+
+impl Adam {
+    /// An optimiser for `n` parameters with PyTorch's default betas and epsilon.
+    pub fn new(n: usize, lr: f32, weight_decay: f32) -> Adam {
+        Adam { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay, m: vec![0.0; n], v: vec![0.0; n], t: 0 }
+    }
+
+    /// One step on `params` with gradient `grads`.
+    pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
+        self.t += 1;
+        let bc1 = 1.0 - self.beta1.powi(self.t);
+        let bc2 = 1.0 - self.beta2.powi(self.t);
+        let h = kernels::AdamStep {
+            step: self.lr / bc1,
+            inv_bc2_sqrt: 1.0 / bc2.sqrt(),
+            beta1: self.beta1,
+            beta2: self.beta2,
+            eps: self.eps,
+            weight_decay: self.weight_decay,
+        };
+        kernels::adam(&h, params, grads, &mut self.m, &mut self.v);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn net(rng: &mut ChaCha8Rng) -> Mlp {
+        Mlp::new(&[5, 11, 9, 3], Activation::LeakyRelu, Activation::Identity, Init::XavierLeakyRelu, rng)
+    }
+
+    #[test]
+    fn forward_matches_a_hand_computed_network() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut m = Mlp::new(&[2, 2, 1], Activation::LeakyRelu, Activation::Identity, Init::TorchDefault, &mut rng);
+        // layer 0: w[k*2 + j], b[j]; layer 1: w[k], b
+        m.params.copy_from_slice(&[1.0, -1.0, 2.0, 0.5, 0.1, -0.2, 3.0, -2.0, 0.25]);
+        // x = (1, 2): z0 = 1*1 + 2*2 + 0.1 = 5.1; z1 = 1*-1 + 2*0.5 - 0.2 = -0.2 -> leaky -0.002
+        // out = 3*5.1 - 2*(-0.002) + 0.25 = 15.554
+        let out = m.predict(&[1.0, 2.0]);
+        assert!((out[0] - 15.554).abs() < 1e-5, "{out:?}");
+    }
+
+    #[test]
+    fn gradients_match_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let m = net(&mut rng);
+        let batch = 4;
+        let x: Vec<f32> = (0..batch * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let target: Vec<f32> = (0..batch * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+        // loss = 0.5 * sum (y - t)^2
+        let loss = |m: &Mlp, x: &[f32]| -> f64 {
+            m.predict(x).iter().zip(&target).map(|(y, t)| 0.5 * ((y - t) as f64).powi(2)).sum()
+        };
+        let mut acts = Activations::default();
+        let y = m.forward(&x, &mut acts).to_vec();
+        let d_out: Vec<f32> = y.iter().zip(&target).map(|(y, t)| y - t).collect();
+        let mut grads = vec![0.0; m.len()];
+        let mut d_input = Vec::new();
+        m.backward(&mut acts, &d_out, &mut grads, Some(&mut d_input));
+        let h = 1e-3f32;
+        for i in 0..m.len() {
+            let mut plus = m.clone();
+            plus.params[i] += h;
+            let mut minus = m.clone();
+            minus.params[i] -= h;
+            let fd = (loss(&plus, &x) - loss(&minus, &x)) / (2.0 * h as f64);
+            assert!((fd - grads[i] as f64).abs() < 2e-3 * (1.0 + fd.abs()), "param {i}: fd {fd} vs {}", grads[i]);
+        }
+        for i in 0..x.len() {
+            let mut xp = x.clone();
+            xp[i] += h;
+            let mut xm = x.clone();
+            xm[i] -= h;
+            let fd = (loss(&m, &xp) - loss(&m, &xm)) / (2.0 * h as f64);
+            assert!((fd - d_input[i] as f64).abs() < 2e-3 * (1.0 + fd.abs()), "input {i}: fd {fd} vs {}", d_input[i]);
+        }
+    }
+
+    #[test]
+    fn gradients_of_the_width_32_kernels_match_finite_differences() {
+        // The calibrated feature's shape: 24 -> 32 -> 32 -> 32 -> 1, an odd batch (the two-row
+        // forward loop's remainder), and the input gradient of 32-wide layers.
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let m =
+            Mlp::new(&[32, 32, 32, 1], Activation::LeakyRelu, Activation::Identity, Init::XavierLeakyRelu, &mut rng);
+        let batch = 5;
+        let x: Vec<f32> = (0..batch * 32).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let loss = |m: &Mlp, x: &[f32]| -> f64 { m.predict(x).iter().map(|&y| (y as f64).powi(2) * 0.5).sum() };
+        let mut acts = Activations::default();
+        let y = m.forward(&x, &mut acts).to_vec();
+        let mut grads = vec![0.0; m.len()];
+        let mut d_input = Vec::new();
+        m.backward(&mut acts, &y, &mut grads, Some(&mut d_input));
+        let h = 1e-3f32;
+        let fd_at = |i: usize, h: f32| {
+            let mut plus = m.clone();
+            plus.params[i] += h;
+            let mut minus = m.clone();
+            minus.params[i] -= h;
+            (loss(&plus, &x) - loss(&minus, &x)) / (2.0 * h as f64)
+        };
+        let (mut checked, mut kinks) = (0, 0);
+        for i in (0..m.len()).step_by(7) {
+            let (fd, fd_small) = (fd_at(i, h), fd_at(i, h / 4.0));
+            // A LeakyReLU kink within h of a unit's input makes the difference quotient depend on
+            // h; such parameters are skipped (and counted), the rest must match.
+            if (fd - fd_small).abs() > 1e-3 * (1.0 + fd.abs()) {
+                kinks += 1;
+                continue;
+            }
+            checked += 1;
+            assert!((fd - grads[i] as f64).abs() < 2e-3 * (1.0 + fd.abs()), "param {i}: fd {fd} vs {}", grads[i]);
+        }
+        assert!(kinks * 10 < checked, "{kinks} kinks among {checked}");
+        let fd_x = |i: usize, h: f32| {
+            let mut xp = x.clone();
+            xp[i] += h;
+            let mut xm = x.clone();
+            xm[i] -= h;
+            (loss(&m, &xp) - loss(&m, &xm)) / (2.0 * h as f64)
+        };
+        let (mut checked_x, mut kinks_x) = (0, 0);
+        for i in 0..x.len() {
+            let (fd, fd_small) = (fd_x(i, h), fd_x(i, h / 4.0));
+            if (fd - fd_small).abs() > 1e-3 * (1.0 + fd.abs()) {
+                kinks_x += 1;
+                continue;
+            }
+            checked_x += 1;
+            assert!((fd - d_input[i] as f64).abs() < 2e-3 * (1.0 + fd.abs()), "input {i}: fd {fd} vs {}", d_input[i]);
+        }
+        assert!(kinks_x * 10 < checked_x, "{kinks_x} kinks among {checked_x} inputs");
+        // the specialised forward agrees with a plain per-row evaluation
+        for r in 0..batch {
+            assert_eq!(m.predict(&x[r * 32..(r + 1) * 32])[0], y[r]);
+        }
+    }
+
+    #[test]
+    fn backward_accumulates_and_relu_blocks_negative_inputs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut m = Mlp::new(&[1, 1], Activation::Relu, Activation::Relu, Init::TorchDefault, &mut rng);
+        m.params.copy_from_slice(&[2.0, 0.0]);
+        let mut acts = Activations::default();
+        let mut grads = vec![0.0; 2];
+        m.forward(&[3.0], &mut acts);
+        m.backward(&mut acts, &[1.0], &mut grads, None);
+        assert_eq!(grads, vec![3.0, 1.0]);
+        m.forward(&[3.0], &mut acts);
+        m.backward(&mut acts, &[1.0], &mut grads, None);
+        assert_eq!(grads, vec![6.0, 2.0], "gradients add up across calls");
+        let mut g2 = vec![0.0; 2];
+        m.forward(&[-3.0], &mut acts);
+        m.backward(&mut acts, &[1.0], &mut g2, None);
+        assert_eq!(g2, vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn xavier_bounds_follow_fan_in_and_out() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let m = Mlp::new(&[24, 32, 1], Activation::LeakyRelu, Activation::Identity, Init::XavierLeakyRelu, &mut rng);
+        let gain = (2.0f32 / (1.0 + 1e-4)).sqrt();
+        let bound = gain * (6.0f32 / 56.0).sqrt();
+        let w = &m.params[..24 * 32];
+        assert!(w.iter().all(|v| v.abs() <= bound));
+        assert!(w.iter().any(|v| v.abs() > 0.9 * bound), "uses the whole range");
+        let b = &m.params[24 * 32..24 * 32 + 32];
+        assert!(b.iter().all(|v| v.abs() <= 1.0 / 24f32.sqrt()));
+    }
+
+    #[test]
+    fn adam_first_step_moves_each_parameter_by_lr_against_the_gradient_sign() {
+        // With bias correction, step 1 is lr * g / (|g| + eps) = lr * sign(g).
+        let mut adam = Adam::new(3, 0.1, 0.0);
+        let mut p = vec![1.0, -2.0, 0.5];
+        adam.step(&mut p, &[0.3, -4.0, 0.0]);
+        assert!((p[0] - 0.9).abs() < 1e-6);
+        assert!((p[1] + 1.9).abs() < 1e-6);
+        assert_eq!(p[2], 0.5);
+        // weight decay is added to the gradient (coupled L2): a zero gradient still decays
+        let mut adam = Adam::new(1, 0.1, 0.01);
+        let mut p = vec![2.0];
+        adam.step(&mut p, &[0.0]);
+        assert!((p[0] - 1.9).abs() < 1e-6);
+    }
+
+    #[test]
+    fn adam_minimises_a_quadratic() {
+        let mut adam = Adam::new(2, 0.05, 0.0);
+        let mut p = vec![3.0, -2.0];
+        for _ in 0..2000 {
+            let g = [2.0 * (p[0] - 1.0), 2.0 * (p[1] + 0.5)];
+            adam.step(&mut p, &g);
+        }
+        assert!((p[0] - 1.0).abs() < 1e-3 && (p[1] + 0.5).abs() < 1e-3, "{p:?}");
+    }
+}
