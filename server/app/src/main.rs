@@ -22,6 +22,8 @@ enum Command {
     /// Measure throughput of the simulated world.
     #[command(subcommand)]
     Bench(cli::bench::BenchCommand),
+    /// Run the paper's simulated experiments (Exp. 1 and 2) and write results, plots and a summary.
+    Experiment(cli::experiment::ExperimentArgs),
     /// Write the environments report (feature ranges, histograms, EE positions) to a folder.
     SceneReport(cli::report::ReportArgs),
 }
@@ -59,6 +61,7 @@ fn main() -> ExitCode {
         Command::States(args) => cli::states::run(args),
         Command::Bench(cmd) => cli::bench::run(cmd),
         Command::SceneReport(args) => cli::report::run(args),
+        Command::Experiment(args) => cli::experiment::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

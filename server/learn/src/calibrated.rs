@@ -210,14 +210,14 @@ mod tests {
             .split
             .test
             .iter()
-            .flat_map(|&i| data.calibrated_rows[cf.feature][i * 24..(i + 1) * 24].to_vec())
+            .flat_map(|&i| data.table.calibrated_rows[cf.feature][i * 24..(i + 1) * 24].to_vec())
             .collect();
         let v = cf.evaluate_rows(&rows);
         data.split
             .test
             .iter()
             .zip(&v)
-            .map(|(&i, &p)| (p as f64 - data.ground_truth[i][cf.feature]).powi(2))
+            .map(|(&i, &p)| (p as f64 - data.table.ground_truth[i][cf.feature]).powi(2))
             .sum::<f64>()
             / v.len() as f64
     }
@@ -232,7 +232,7 @@ mod tests {
         let cf = CalibratedFeature::train(
             data.inputs,
             2,
-            &data.calibrated_rows[2],
+            &data.table.calibrated_rows[2],
             pairs,
             data.describe(),
             TrainConfig::CALIBRATED_FEATURE,
@@ -267,13 +267,13 @@ mod tests {
         let cf = CalibratedFeature::train(
             data.inputs,
             0,
-            &data.calibrated_rows[0],
+            &data.table.calibrated_rows[0],
             pairs,
             data.describe(),
             TrainConfig::CALIBRATED_FEATURE,
             3,
         );
-        let v = cf.evaluate_rows(&data.calibrated_rows[0]);
+        let v = cf.evaluate_rows(&data.table.calibrated_rows[0]);
         let mean = v.iter().sum::<f32>() / v.len() as f32;
         let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / v.len() as f32;
         assert!(var > 0.01, "variance {var}: collapsed");

@@ -8,14 +8,8 @@ use attune_sim::{
 };
 use rand::{Rng, RngExt};
 
-/// States of one environment with everything models train and are scored on.
-pub struct Dataset {
-    /// The sampled states.
-    pub set: StateSet,
-    /// The 80/20 split.
-    pub split: TrainTestSplit,
-    /// State scaling and feature normalisation over the whole set.
-    pub inputs: InputSpace,
+/// Model inputs and ground truth for a list of states.
+pub struct StateTable {
     /// Calibrated-feature input rows, one matrix per feature (`n x 24`).
     pub calibrated_rows: [Vec<f32>; 3],
     /// Multi-task input rows (`n x 26`).
@@ -24,6 +18,47 @@ pub struct Dataset {
     pub ground_truth: Vec<[f64; 3]>,
     /// Normalised base features of each state.
     pub base: Vec<[f64; 3]>,
+}
+
+impl StateTable {
+    /// The table of `states` in `inputs`' space.
+    pub fn new(inputs: &InputSpace, states: &[State]) -> StateTable {
+        StateTable {
+            calibrated_rows: std::array::from_fn(|i| inputs.calibrated_rows(i, states)),
+            multitask_rows: inputs.multitask_rows(states),
+            ground_truth: states.iter().map(|s| inputs.normalization.ground_truth(s)).collect(),
+            base: states.iter().map(|s| inputs.normalization.normalized(s)).collect(),
+        }
+    }
+
+    /// Number of states.
+    pub fn len(&self) -> usize {
+        self.base.len()
+    }
+
+    /// Whether it has no states.
+    pub fn is_empty(&self) -> bool {
+        self.base.is_empty()
+    }
+
+    /// The ground-truth reward of state `i`.
+    pub fn reward_value(&self, reward: &GroundTruthReward, i: usize) -> f64 {
+        (0..3)
+            .map(|k| reward.weights[k] * if reward.calibrated[k] { self.ground_truth[i][k] } else { self.base[i][k] })
+            .sum()
+    }
+}
+
+/// States of one environment with everything models train and are scored on.
+pub struct Dataset {
+    /// The sampled states.
+    pub set: StateSet,
+    /// The 80/20 split.
+    pub split: TrainTestSplit,
+    /// State scaling and feature normalisation over the whole set.
+    pub inputs: InputSpace,
+    /// Inputs and ground truth of every state of the set.
+    pub table: StateTable,
 }
 
 impl Dataset {
@@ -37,12 +72,9 @@ impl Dataset {
     pub fn from_set(set: StateSet) -> Dataset {
         let states = set.states.iter().map(|s| s.state).collect::<Vec<_>>();
         let inputs = InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization };
-        let calibrated_rows = std::array::from_fn(|i| inputs.calibrated_rows(i, &states));
-        let multitask_rows = inputs.multitask_rows(&states);
-        let ground_truth = states.iter().map(|s| set.normalization.ground_truth(s)).collect();
-        let base = states.iter().map(|s| set.normalization.normalized(s)).collect();
+        let table = StateTable::new(&inputs, &states);
         let split = TrainTestSplit::new(set.len(), set.seed);
-        Dataset { set, split, inputs, calibrated_rows, multitask_rows, ground_truth, base }
+        Dataset { set, split, inputs, table }
     }
 
     /// The environment.
@@ -76,17 +108,11 @@ impl Dataset {
         (0..m)
             .map(|_| {
                 let (a, b) = Self::draw_pair(&self.split.train, rng);
-                let answer = human.compare(self.ground_truth[a][feature], self.ground_truth[b][feature], rng);
+                let gt = &self.table.ground_truth;
+                let answer = human.compare(gt[a][feature], gt[b][feature], rng);
                 Pair { first: a as u32, second: b as u32, label: answer.label() as f32, head: 0 }
             })
             .collect()
-    }
-
-    /// The ground-truth reward of state `i`.
-    pub fn reward_value(&self, reward: &GroundTruthReward, i: usize) -> f64 {
-        (0..3)
-            .map(|k| reward.weights[k] * if reward.calibrated[k] { self.ground_truth[i][k] } else { self.base[i][k] })
-            .sum()
     }
 
     /// Reward preference queries over training states for `reward`, scored by head `head`.
@@ -106,7 +132,7 @@ impl Dataset {
         while out.len() < m && asked < 20 * m.max(1) {
             asked += 1;
             let (a, b) = Self::draw_pair(&self.split.train, rng);
-            let answer = human.compare(self.reward_value(reward, a), self.reward_value(reward, b), rng);
+            let answer = human.compare(self.table.reward_value(reward, a), self.table.reward_value(reward, b), rng);
             if skip_equal && answer == Answer::Equal {
                 continue;
             }

@@ -35,6 +35,7 @@ mod jaco;
 mod sampling;
 mod scene;
 mod state;
+mod trajectory;
 
 pub use collision::{
     BLOCK_HALF, Body, CUP_HEIGHT, CUP_RADIUS, Collision, CollisionWorld, HeldObject, LINK_RADII, UTENSIL_BACK,
@@ -53,3 +54,4 @@ pub use sampling::{
 };
 pub use scene::{Block, Capsule, FLOOR_Z, Scene, TABLE_TOP_Z};
 pub use state::{STATE_DIM, STATE_LAYOUT, State};
+pub use trajectory::{TrajectoryOptions, TrajectorySet, trajectory_sets};

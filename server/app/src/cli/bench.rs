@@ -105,7 +105,7 @@ fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
             let cf = CalibratedFeature::train(
                 data.inputs,
                 2,
-                &data.calibrated_rows[2],
+                &data.table.calibrated_rows[2],
                 pairs.clone(),
                 String::new(),
                 TrainConfig::CALIBRATED_FEATURE,

@@ -1,6 +1,8 @@
 //! The subcommands; each module parses its arguments with clap and runs with plain values.
 
 pub mod bench;
+pub mod experiment;
+pub mod plots;
 pub mod report;
 pub mod states;
 

@@ -1,0 +1,216 @@
+//! `attune experiment`: the paper's simulated experiments, with results, plots and a summary.
+
+use anyhow::Context;
+use attune_learn::experiment::{self, ExperimentConfig, ExperimentResults};
+use attune_sim::{Rationality, SimulatedHuman};
+use clap::Args;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `attune experiment`.
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// Output folder for results.csv, curves.csv, the SVG plots and summary.md.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seeds 0..N.
+    #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub seeds: u64,
+    /// The simulated human: `perfect` or a Bradley-Terry rationality beta (> 0).
+    #[arg(long, default_value = "perfect", value_parser = parse_rationality)]
+    pub rationality: Rationality,
+    /// Worker threads (default: every core).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub threads: Option<u64>,
+    /// States per environment.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(100..=100_000))]
+    pub n_states: u64,
+}
+
+fn parse_rationality(s: &str) -> Result<Rationality, String> {
+    if s == "perfect" {
+        return Ok(Rationality::Perfect);
+    }
+    match s.parse::<f64>() {
+        Ok(beta) if beta > 0.0 && beta.is_finite() => Ok(Rationality::BradleyTerry { beta }),
+        _ => Err(format!("`{s}` is neither `perfect` nor a positive number")),
+    }
+}
+
+pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let threads = args.threads.map(|t| t as usize).unwrap_or_else(super::default_threads);
+    let human = SimulatedHuman { rationality: args.rationality, epsilon: SimulatedHuman::EPSILON };
+    let mut config = ExperimentConfig::paper(human, threads);
+    config.seeds = (0..args.seeds).collect();
+    config.n_states = args.n_states as usize;
+    let bar = super::progress_bar(experiment::progress_units(&config) as u64, "experiments (env x seed x feature set)");
+    let start = Instant::now();
+    let results = experiment::run(&config, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let elapsed = start.elapsed().as_secs_f64();
+    super::write_atomically(&args.out.join("results.csv"), results_csv(&results).as_bytes())?;
+    super::write_atomically(&args.out.join("curves.csv"), curves_csv(&results).as_bytes())?;
+    crate::cli::plots::write_all(&results, &config, &args.out)?;
+    let summary = summary(&results, &config, &args, elapsed);
+    super::write_atomically(&args.out.join("summary.md"), summary.as_bytes())?;
+    println!("{summary}");
+    eprintln!("wrote results.csv, curves.csv, plots and summary.md to {} in {:.0} s", args.out.display(), elapsed);
+    Ok(())
+}
+
+fn results_csv(r: &ExperimentResults) -> String {
+    let mut s = String::from("env,experiment,feature_set,method,variant,seed,m_rew,metric,value\n");
+    for row in &r.rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{}",
+            row.env,
+            row.experiment,
+            row.feature_set,
+            row.method,
+            row.variant,
+            row.seed,
+            row.m_rew,
+            row.metric,
+            row.value
+        );
+    }
+    s
+}
+
+fn curves_csv(r: &ExperimentResults) -> String {
+    let mut s = String::from("env,feature,seed,m,mse\n");
+    for c in &r.curves {
+        let _ = writeln!(s, "{},{},{},{},{}", c.env, c.feature, c.seed, c.m, c.mse);
+    }
+    s
+}
+
+/// Mean and standard error over seeds of one cell.
+pub fn cell(
+    r: &ExperimentResults,
+    env: &str,
+    fs: &str,
+    method: &str,
+    variant: &str,
+    m: usize,
+    metric: &str,
+) -> Option<(f64, f64)> {
+    let v: Vec<f64> = r
+        .rows
+        .iter()
+        .filter(|x| {
+            x.env == env
+                && x.feature_set == fs
+                && x.method == method
+                && x.variant == variant
+                && x.m_rew == m
+                && x.metric == metric
+        })
+        .map(|x| x.value)
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let sd = if v.len() > 1 { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
+    Some((mean, sd / n.sqrt()))
+}
+
+/// The reported variant of a method (the paper's: ours frozen, baselines fine-tuned).
+pub fn reported_variant(method: &str) -> &'static str {
+    if method == "Calibrated Features" { "frozen" } else { "fine-tuned" }
+}
+
+fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &ExperimentArgs, elapsed: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Simulated experiments: summary\n");
+    let _ = writeln!(
+        s,
+        "`attune experiment --out {} --seeds {} --rationality {}`: {} environments x {} seeds, M_REW {:?}, {} test rewards, {} test pairs; {:.0} s on {} threads.\n",
+        args.out.display(),
+        args.seeds,
+        match args.rationality {
+            Rationality::Perfect => "perfect".to_string(),
+            Rationality::BradleyTerry { beta } => beta.to_string(),
+        },
+        config.envs.len(),
+        config.seeds.len(),
+        config.m_rew,
+        config.test_rewards,
+        config.eval_pairs,
+        elapsed,
+        config.threads
+    );
+    let methods: Vec<String> = config.methods.iter().map(|m| m.label()).collect();
+    let _ = writeln!(
+        s,
+        "Reward accuracy (mean over seeds; ours frozen, baselines fine-tuned), and the gap to the best baseline:\n"
+    );
+    let _ = writeln!(s, "| env | feature set | M_REW | Calibrated Features | best baseline | gap |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    let mut wins = 0;
+    let mut cells = 0;
+    for env in &config.envs {
+        let mut sets: Vec<String> = env.features().iter().map(|f| f.name().to_string()).collect();
+        sets.push("all".into());
+        for fs in &sets {
+            for m in [5usize, 10, 50] {
+                let ours = cell(r, env.name(), fs, &methods[0], "frozen", m, "reward_accuracy");
+                let best = methods[1..]
+                    .iter()
+                    .filter_map(|b| {
+                        cell(r, env.name(), fs, b, reported_variant(b), m, "reward_accuracy").map(|c| (b.clone(), c.0))
+                    })
+                    .max_by(|a, b| a.1.total_cmp(&b.1));
+                if let (Some((o, _)), Some((name, b))) = (ours, best) {
+                    if m != 50 {
+                        cells += 1;
+                        if o > b {
+                            wins += 1;
+                        }
+                    }
+                    let _ = writeln!(
+                        s,
+                        "| {} | {} | {} | {:.3} | {:.3} ({}) | {:+.3} |",
+                        env.title(),
+                        fs,
+                        m,
+                        o,
+                        b,
+                        name,
+                        o - b
+                    );
+                }
+            }
+        }
+    }
+    let _ =
+        writeln!(s, "\nCalibrated features beat the best baseline in {wins} of {cells} cells at M_REW = 5 and 10.\n");
+    let _ = writeln!(
+        s,
+        "Induced-trajectory reward at M_REW = {} (normalised within each set, 1 = best trajectory):\n",
+        config.trajectory_m_rew
+    );
+    let _ = writeln!(s, "| env | feature set | {} |", methods.join(" | "));
+    let _ = writeln!(s, "|---|---|{}", "---|".repeat(methods.len()));
+    for env in &config.envs {
+        let mut sets: Vec<String> = env.features().iter().map(|f| f.name().to_string()).collect();
+        sets.push("all".into());
+        for fs in &sets {
+            let vals: Vec<String> = methods
+                .iter()
+                .map(|m| {
+                    cell(r, env.name(), fs, m, reported_variant(m), config.trajectory_m_rew, "trajectory_reward")
+                        .map(|c| format!("{:.3}", c.0))
+                        .unwrap_or_else(|| "-".into())
+                })
+                .collect();
+            let _ = writeln!(s, "| {} | {} | {} |", env.title(), fs, vals.join(" | "));
+        }
+    }
+    s
+}

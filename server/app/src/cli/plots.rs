@@ -1,0 +1,294 @@
+//! SVG figures of `attune experiment`, in the layout of the paper's Figures 2-4 and C.2.
+
+use crate::cli::experiment::{cell, reported_variant};
+use attune_learn::experiment::{ExperimentConfig, ExperimentResults};
+use attune_sim::{Environment, visualisation_set};
+use plotters::prelude::*;
+use std::path::Path;
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(214, 39, 40),
+    RGBColor(31, 119, 180),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(127, 127, 127),
+];
+
+fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("drawing a plot failed: {e:?}")
+}
+
+fn feature_sets(env: Environment) -> Vec<String> {
+    let mut v: Vec<String> = env.features().iter().map(|f| f.name().to_string()).collect();
+    v.push("all".into());
+    v
+}
+
+/// Writes every figure into `out`.
+pub fn write_all(r: &ExperimentResults, config: &ExperimentConfig, out: &Path) -> anyhow::Result<()> {
+    reward_accuracy(r, config, &out.join("reward_accuracy.svg"), false)?;
+    reward_accuracy(r, config, &out.join("frozen_vs_finetuned.svg"), true)?;
+    trajectories(r, config, &out.join("trajectory_reward.svg"))?;
+    curves(r, config, &out.join("calibrated_feature_curves.svg"))?;
+    slices(r, &out.join("calibrated_feature_slices.svg"))?;
+    Ok(())
+}
+
+fn reward_accuracy(
+    r: &ExperimentResults,
+    config: &ExperimentConfig,
+    path: &Path,
+    both_variants: bool,
+) -> anyhow::Result<()> {
+    let root = SVGBackend::new(path, (1600, 1150)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let cells = root.split_evenly((config.envs.len(), 4));
+    let max_m = *config.m_rew.iter().max().unwrap_or(&50) as f64;
+    for (row, env) in config.envs.iter().enumerate() {
+        for (col, fs) in feature_sets(*env).iter().enumerate() {
+            let title = if fs == "all" {
+                format!("{}: all calibrated (Exp. 2)", env.title())
+            } else {
+                format!("{}: {} (Exp. 1)", env.title(), fs)
+            };
+            let mut chart = ChartBuilder::on(&cells[row * 4 + col])
+                .caption(title, ("sans-serif", 16))
+                .margin(6)
+                .x_label_area_size(26)
+                .y_label_area_size(38)
+                .build_cartesian_2d(0.0..max_m, 0.4..1.0)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("M_REW")
+                .y_desc("reward accuracy")
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(err)?;
+            for (k, m) in config.methods.iter().enumerate() {
+                let label = m.label();
+                let variants: Vec<&str> =
+                    if both_variants { vec!["frozen", "fine-tuned"] } else { vec![reported_variant(&label)] };
+                for v in variants {
+                    let pts: Vec<(f64, f64)> = config
+                        .m_rew
+                        .iter()
+                        .filter_map(|&mr| {
+                            cell(r, env.name(), fs, &label, v, mr, "reward_accuracy").map(|c| (mr as f64, c.0))
+                        })
+                        .collect();
+                    let colour = COLOURS[k % COLOURS.len()];
+                    let style = if v == "frozen" && both_variants {
+                        colour.mix(0.45).stroke_width(2)
+                    } else {
+                        colour.stroke_width(2)
+                    };
+                    let name = if both_variants { format!("{label}, {v}") } else { label.clone() };
+                    let series = chart.draw_series(LineSeries::new(pts.clone(), style)).map_err(err)?;
+                    if row == 0 && col == 0 {
+                        series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
+                    }
+                    chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(err)?;
+                }
+            }
+            if row == 0 && col == 0 {
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::LowerRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 11))
+                    .draw()
+                    .map_err(err)?;
+            }
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyhow::Result<()> {
+    let root = SVGBackend::new(path, (1500, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let cells = root.split_evenly((1, config.envs.len()));
+    let n_methods = config.methods.len();
+    for (i, env) in config.envs.iter().enumerate() {
+        let sets = feature_sets(*env);
+        let mut chart = ChartBuilder::on(&cells[i])
+            .caption(
+                format!("{}: induced trajectory reward (M_REW = {})", env.title(), config.trajectory_m_rew),
+                ("sans-serif", 15),
+            )
+            .margin(8)
+            .x_label_area_size(26)
+            .y_label_area_size(38)
+            .build_cartesian_2d(0.0..sets.len() as f64, 0.0..1.0)
+            .map_err(err)?;
+        let labels = sets.clone();
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(sets.len() * 2 + 1)
+            .x_label_formatter(&move |x| {
+                let k = (x - 0.5).round();
+                if ((x - 0.5) - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < labels.len() {
+                    labels[k as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .y_desc("normalised GT reward of the top trajectory")
+            .draw()
+            .map_err(err)?;
+        let w = 0.8 / n_methods as f64;
+        for (k, m) in config.methods.iter().enumerate() {
+            let label = m.label();
+            let colour = COLOURS[k % COLOURS.len()];
+            let bars: Vec<Rectangle<(f64, f64)>> = sets
+                .iter()
+                .enumerate()
+                .filter_map(|(g, fs)| {
+                    cell(
+                        r,
+                        env.name(),
+                        fs,
+                        &label,
+                        reported_variant(&label),
+                        config.trajectory_m_rew,
+                        "trajectory_reward",
+                    )
+                    .map(|c| {
+                        let x0 = g as f64 + 0.1 + k as f64 * w;
+                        Rectangle::new([(x0, 0.0), (x0 + w * 0.9, c.0)], colour.filled())
+                    })
+                })
+                .collect();
+            let s = chart.draw_series(bars).map_err(err)?;
+            if i == 0 {
+                s.label(label).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
+            }
+        }
+        if i == 0 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerLeft)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 11))
+                .draw()
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyhow::Result<()> {
+    let root = SVGBackend::new(path, (1500, 420)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let cells = root.split_evenly((1, config.envs.len()));
+    let max_m = *config.curve_m.iter().max().unwrap_or(&300) as f64;
+    for (i, env) in config.envs.iter().enumerate() {
+        let mut chart = ChartBuilder::on(&cells[i])
+            .caption(format!("{}: calibrated feature MSE", env.title()), ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(26)
+            .y_label_area_size(44)
+            .build_cartesian_2d(0.0..max_m, 0.0..0.15)
+            .map_err(err)?;
+        chart.configure_mesh().x_desc("contextual feature queries").y_desc("test MSE").draw().map_err(err)?;
+        for (k, f) in env.features().iter().enumerate() {
+            let pts: Vec<(f64, f64)> = config
+                .curve_m
+                .iter()
+                .map(|&m| {
+                    let v: Vec<f64> = r
+                        .curves
+                        .iter()
+                        .filter(|c| c.env == env.name() && c.feature == f.name() && c.m == m)
+                        .map(|c| c.mse)
+                        .collect();
+                    (m as f64, v.iter().sum::<f64>() / v.len().max(1) as f64)
+                })
+                .collect();
+            let colour = COLOURS[k];
+            chart
+                .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
+                .map_err(err)?
+                .label(f.name())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(err)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// Figure 2 as slices: learned calibrated value against the base feature at the lowest and the
+/// highest discrete value of the feature's context element, with the ground truth.
+fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
+    let envs: Vec<Environment> =
+        Environment::ALL.into_iter().filter(|e| r.features.iter().any(|f| f.env == *e)).collect();
+    let root = SVGBackend::new(path, (1500, 380 * envs.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let cells = root.split_evenly((envs.len().max(1), 3));
+    for (row, env) in envs.iter().enumerate() {
+        let poses = attune_sim::StateSet::sample(*env, 1500, 999, 1, |_| {})?;
+        for cf in r.features.iter().filter(|f| f.env == *env) {
+            let gt = env.ground_truth()[cf.feature];
+            let element = gt.context();
+            let values = element.discrete_values();
+            let (lo, hi) = (values[0], values[values.len() - 1]);
+            let mut chart = ChartBuilder::on(&cells[row * 3 + cf.feature])
+                .caption(
+                    format!("{}: {} by {} (seed 0, M = 100)", env.title(), gt.name(), element.name()),
+                    ("sans-serif", 15),
+                )
+                .margin(8)
+                .x_label_area_size(26)
+                .y_label_area_size(38)
+                .build_cartesian_2d(0.0..1.0, -0.1..1.1)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc(format!("normalised {}", gt.name()))
+                .y_desc("calibrated value")
+                .draw()
+                .map_err(err)?;
+            for (c, colour, name) in [(lo, RGBColor(31, 119, 180), "lowest"), (hi, RGBColor(214, 39, 40), "highest")] {
+                let states = visualisation_set(*env, &poses.states, element, c).unwrap_or_default();
+                let learned = cf.evaluate(&states);
+                let pts: Vec<(f64, f64)> = states
+                    .iter()
+                    .zip(&learned)
+                    .map(|(s, &v)| (cf.inputs.normalization.normalized(s)[cf.feature], v as f64))
+                    .collect();
+                chart
+                    .draw_series(pts.iter().map(|&p| Circle::new(p, 1, colour.mix(0.5).filled())))
+                    .map_err(err)?
+                    .label(format!("learned, {name} {} ({c:.2})", element.name()))
+                    .legend(move |(x, y)| Circle::new((x + 6, y), 3, colour.filled()));
+                let line: Vec<(f64, f64)> = (0..=100).map(|k| k as f64 / 100.0).map(|p| (p, gt.value(p, c))).collect();
+                chart.draw_series(LineSeries::new(line, colour.stroke_width(2))).map_err(err)?;
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 11))
+                .draw()
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}

@@ -1,0 +1,621 @@
+//! The paper's simulated experiments (Section 4): representation learning with calibrated
+//! features or the multi-task baselines, then reward learning on top, scored against ground truth.
+//!
+//! One job is one (environment, seed): it samples the state set, trains the three calibrated
+//! features once (Exp. 2 composes the same three, as the paper does), and for each calibrated
+//! feature set (each single feature: Exp. 1; all three: Exp. 2) pre-trains the baselines and
+//! learns the ten test rewards at every `M_REW` with every method, frozen and fine-tuned. Jobs run
+//! on a thread pool; every random draw derives from (seed, purpose), so results do not depend
+//! on the number of threads.
+
+use crate::baselines::{self, Baseline, EMBEDDING};
+use crate::calibrated::{CalibratedFeature, InputSpace};
+use crate::dataset::{Dataset, StateTable};
+use crate::metrics::{induced_trajectory_reward, mse, reward_accuracy};
+use crate::nn::Mlp;
+use crate::preference::{Pair, TrainConfig, train};
+use crate::reward::{self, CalibratedRepresentation, FineTunedCalibrated};
+use attune_sim::{
+    Environment, GroundTruthReward, SamplingError, SimulatedHuman, TrajectoryOptions, TrajectorySet, trajectory_sets,
+};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// A representation learning method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Method {
+    /// Calibrated features (ours).
+    Calibrated,
+    /// A multi-task baseline.
+    Baseline(Baseline),
+}
+
+impl Method {
+    /// The label used in results and plots.
+    pub fn label(self) -> String {
+        match self {
+            Method::Calibrated => "Calibrated Features".into(),
+            Method::Baseline(Baseline::JointPref(n)) => format!("JointPref ({n})"),
+            Method::Baseline(Baseline::SinglePref) => "SinglePref".into(),
+            Method::Baseline(Baseline::RandomInit) => "RandomInit".into(),
+        }
+    }
+
+    /// Every method of the paper.
+    pub fn all() -> Vec<Method> {
+        vec![
+            Method::Calibrated,
+            Method::Baseline(Baseline::JointPref(10)),
+            Method::Baseline(Baseline::JointPref(25)),
+            Method::Baseline(Baseline::JointPref(50)),
+            Method::Baseline(Baseline::SinglePref),
+            Method::Baseline(Baseline::RandomInit),
+        ]
+    }
+}
+
+/// Whether the representation is frozen or fine-tuned during reward learning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Variant {
+    /// Only the reward is trained.
+    Frozen,
+    /// The representation is trained with the reward.
+    FineTuned,
+}
+
+impl Variant {
+    /// Label for results.
+    pub fn label(self) -> &'static str {
+        match self {
+            Variant::Frozen => "frozen",
+            Variant::FineTuned => "fine-tuned",
+        }
+    }
+}
+
+/// What to run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ExperimentConfig {
+    /// Environments.
+    pub envs: Vec<Environment>,
+    /// Seeds (each gives its own state set, split, queries and initialisations).
+    pub seeds: Vec<u64>,
+    /// The reward query budgets.
+    pub m_rew: Vec<usize>,
+    /// Representation queries per calibrated feature / per Exp. 1 baseline.
+    pub m_rep: usize,
+    /// States per environment.
+    pub n_states: usize,
+    /// Held-out test rewards per calibrated feature set.
+    pub test_rewards: usize,
+    /// Test pairs for reward accuracy.
+    pub eval_pairs: usize,
+    /// The simulated human.
+    pub human: SimulatedHuman,
+    /// Methods to compare.
+    pub methods: Vec<Method>,
+    /// Budget at which trajectories are scored.
+    pub trajectory_m_rew: usize,
+    /// Trajectory sets.
+    pub trajectories: TrajectoryOptions,
+    /// Query counts of the calibrated-feature learning curves (Appendix C.2).
+    pub curve_m: Vec<usize>,
+    /// Scale of the baselines' pre-training epochs (1.0 = the paper's 3000).
+    pub pretrain_epochs: usize,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+impl ExperimentConfig {
+    /// The paper's setting: 3 environments, 6 seeds, M_REW 0..50, all methods.
+    pub fn paper(human: SimulatedHuman, threads: usize) -> ExperimentConfig {
+        ExperimentConfig {
+            envs: Environment::ALL.to_vec(),
+            seeds: (0..6).collect(),
+            m_rew: vec![0, 5, 10, 20, 30, 50],
+            m_rep: 100,
+            n_states: 10_000,
+            test_rewards: 10,
+            eval_pairs: 1000,
+            human,
+            methods: Method::all(),
+            trajectory_m_rew: 10,
+            trajectories: TrajectoryOptions::default(),
+            curve_m: vec![10, 25, 50, 100, 200, 300],
+            pretrain_epochs: TrainConfig::MULTITASK_PRETRAINING.epochs,
+            threads,
+        }
+    }
+}
+
+/// A calibrated feature set: one contextually affected feature (Exp. 1) or all three (Exp. 2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum FeatureSet {
+    /// Only this feature is contextually affected.
+    Single(usize),
+    /// All three are.
+    All,
+}
+
+impl FeatureSet {
+    fn flags(self) -> [bool; 3] {
+        match self {
+            FeatureSet::Single(i) => std::array::from_fn(|k| k == i),
+            FeatureSet::All => [true; 3],
+        }
+    }
+    fn experiment(self) -> u8 {
+        match self {
+            FeatureSet::Single(_) => 1,
+            FeatureSet::All => 2,
+        }
+    }
+    fn name(self, env: Environment) -> String {
+        match self {
+            FeatureSet::Single(i) => env.features()[i].name().to_string(),
+            FeatureSet::All => "all".into(),
+        }
+    }
+    fn index(self) -> u64 {
+        match self {
+            FeatureSet::Single(i) => i as u64,
+            FeatureSet::All => 3,
+        }
+    }
+}
+
+/// One number of the results.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResultRow {
+    /// Environment name.
+    pub env: String,
+    /// 1 or 2.
+    pub experiment: u8,
+    /// The contextually affected feature, or `all`.
+    pub feature_set: String,
+    /// Method label.
+    pub method: String,
+    /// `frozen` or `fine-tuned`.
+    pub variant: String,
+    /// Seed.
+    pub seed: u64,
+    /// Reward queries.
+    pub m_rew: usize,
+    /// `reward_accuracy` or `trajectory_reward`.
+    pub metric: String,
+    /// Mean over the test rewards.
+    pub value: f64,
+}
+
+/// One point of a representation-learning curve.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Environment name.
+    pub env: String,
+    /// Feature name.
+    pub feature: String,
+    /// Seed.
+    pub seed: u64,
+    /// Contextual feature queries.
+    pub m: usize,
+    /// Test-state MSE against the ground truth.
+    pub mse: f64,
+}
+
+/// Everything a run produced.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ExperimentResults {
+    /// Reward accuracy and trajectory rows.
+    pub rows: Vec<ResultRow>,
+    /// Calibrated-feature learning curves.
+    pub curves: Vec<CurvePoint>,
+    /// The calibrated features of seed 0 (for pictures), by environment.
+    pub features: Vec<CalibratedFeature>,
+}
+
+/// A seed for one purpose within a job, so that streams never overlap.
+fn derive(seed: u64, env: Environment, purpose: u64, k: u64) -> u64 {
+    let e = env as u64;
+    // splitmix64 of the packed tuple
+    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (e << 56) ^ (purpose << 40) ^ k;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+const P_FEATURE_QUERIES: u64 = 1;
+const P_FEATURE_INIT: u64 = 2;
+const P_TEST_REWARD: u64 = 3;
+const P_REWARD_QUERIES: u64 = 4;
+const P_EVAL_PAIRS: u64 = 5;
+const P_TRAIN_REWARD: u64 = 6;
+const P_PRETRAIN_QUERIES: u64 = 7;
+const P_PRETRAIN_INIT: u64 = 8;
+const P_REWARD_INIT: u64 = 9;
+const P_TRAJECTORIES: u64 = 10;
+const P_CURVE: u64 = 11;
+
+/// Number of progress units a run reports: one per (job, feature set).
+pub fn progress_units(config: &ExperimentConfig) -> usize {
+    config.envs.len() * config.seeds.len() * 4
+}
+
+/// Runs the experiments; `progress` is called (from worker threads) after each unit.
+pub fn run(config: &ExperimentConfig, progress: &(dyn Fn() + Sync)) -> Result<ExperimentResults, SamplingError> {
+    let jobs: Vec<(Environment, u64)> =
+        config.envs.iter().flat_map(|&e| config.seeds.iter().map(move |&s| (e, s))).collect();
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<(usize, Result<ExperimentResults, SamplingError>)>> = Mutex::new(Vec::new());
+    std::thread::scope(|scope| {
+        for _ in 0..config.threads.clamp(1, jobs.len().max(1)) {
+            scope.spawn(|| {
+                crate::ftz::enable_flush_to_zero();
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(env, seed)) = jobs.get(i) else { break };
+                    let r = run_job(config, env, seed, progress);
+                    results.lock().unwrap_or_else(|e| e.into_inner()).push((i, r));
+                }
+            });
+        }
+    });
+    let mut done = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    done.sort_by_key(|(i, _)| *i);
+    let mut all = ExperimentResults::default();
+    for (_, r) in done {
+        let r = r?;
+        all.rows.extend(r.rows);
+        all.curves.extend(r.curves);
+        all.features.extend(r.features);
+    }
+    Ok(all)
+}
+
+/// Learned reward values for a set of states, for every method's model.
+enum LearnedReward {
+    Linear(Mlp),
+    FineTunedCalibrated([Option<CalibratedFeature>; 3], Mlp),
+    Head { trunk: Option<Mlp>, head: Mlp },
+}
+
+fn evaluate(model: &LearnedReward, table: &StateTable, frozen_rows: &[f32]) -> Vec<f32> {
+    match model {
+        LearnedReward::Linear(net) => net.predict(frozen_rows),
+        LearnedReward::FineTunedCalibrated(features, net) => {
+            let rep = CalibratedRepresentation { features: features.clone() };
+            net.predict(&rep.rows(&table.calibrated_rows, &table.base))
+        }
+        LearnedReward::Head { trunk: None, head } => head.predict(frozen_rows),
+        LearnedReward::Head { trunk: Some(t), head } => head.predict(&t.predict(&table.multitask_rows)),
+    }
+}
+
+fn run_job(
+    config: &ExperimentConfig,
+    env: Environment,
+    seed: u64,
+    progress: &(dyn Fn() + Sync),
+) -> Result<ExperimentResults, SamplingError> {
+    let data = Dataset::new(env, config.n_states, seed, 1)?;
+    let human = &config.human;
+    let mut out = ExperimentResults::default();
+    let test_states: Vec<usize> = data.split.test.clone();
+    let test_truth = |i: usize| -> Vec<f64> { test_states.iter().map(|&s| data.table.ground_truth[s][i]).collect() };
+    let test_rows = |m: &[f32], w: usize| -> Vec<f32> {
+        test_states.iter().flat_map(|&s| m[s * w..(s + 1) * w].iter().copied()).collect()
+    };
+
+    // Calibrated features: M_REP queries each, reused by every feature set.
+    let cfg = TrainConfig::CALIBRATED_FEATURE;
+    let features: Vec<CalibratedFeature> = (0..3)
+        .map(|i| {
+            let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_FEATURE_QUERIES, i as u64));
+            let pairs = data.feature_queries(i, config.m_rep, human, &mut rng);
+            CalibratedFeature::train(
+                data.inputs,
+                i,
+                &data.table.calibrated_rows[i],
+                pairs,
+                data.describe(),
+                cfg,
+                derive(seed, env, P_FEATURE_INIT, i as u64),
+            )
+        })
+        .collect();
+    // Learning curves (Appendix C.2).
+    for i in 0..3 {
+        let rows = test_rows(&data.table.calibrated_rows[i], InputSpace::CALIBRATED_WIDTH);
+        let truth = test_truth(i);
+        for &m in &config.curve_m {
+            let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_CURVE, i as u64));
+            let pairs = data.feature_queries(i, m, human, &mut rng);
+            let cf = CalibratedFeature::train(
+                data.inputs,
+                i,
+                &data.table.calibrated_rows[i],
+                pairs,
+                data.describe(),
+                cfg,
+                derive(seed, env, P_FEATURE_INIT, i as u64),
+            );
+            out.curves.push(CurvePoint {
+                env: env.name().into(),
+                feature: env.features()[i].name().into(),
+                seed,
+                m,
+                mse: mse(&cf.evaluate_rows(&rows), &truth),
+            });
+        }
+    }
+    if seed == config.seeds[0] {
+        out.features.extend(features.iter().cloned());
+    }
+
+    // Evaluation pairs and trajectories, shared by every method of this job.
+    let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_EVAL_PAIRS, 0));
+    let eval_pairs: Vec<(usize, usize)> = (0..config.eval_pairs)
+        .map(|_| {
+            let (a, b) = Dataset::draw_pair(&test_states, &mut rng);
+            (a, b)
+        })
+        .collect();
+    let sets: Vec<TrajectorySet> =
+        trajectory_sets(&data.set, &test_states, &config.trajectories, derive(seed, env, P_TRAJECTORIES, 0));
+    let traj_states: Vec<attune_sim::State> =
+        sets.iter().flat_map(|s| s.trajectories.iter().flatten().copied()).collect();
+    let traj_table = StateTable::new(&data.inputs, &traj_states);
+
+    for fs in [FeatureSet::Single(0), FeatureSet::Single(1), FeatureSet::Single(2), FeatureSet::All] {
+        let flags = fs.flags();
+        let m_rep = if fs == FeatureSet::All { 3 * config.m_rep } else { config.m_rep };
+        let rewards: Vec<GroundTruthReward> = (0..config.test_rewards)
+            .map(|k| {
+                GroundTruthReward::sample(env, flags, derive(seed, env, P_TEST_REWARD, fs.index() * 1000 + k as u64))
+            })
+            .collect();
+        let truth_all: Vec<Vec<f64>> =
+            rewards.iter().map(|r| (0..data.table.len()).map(|i| data.table.reward_value(r, i)).collect()).collect();
+        let truth_traj: Vec<Vec<f64>> =
+            rewards.iter().map(|r| (0..traj_table.len()).map(|i| traj_table.reward_value(r, i)).collect()).collect();
+        let max_m = config.m_rew.iter().copied().max().unwrap_or(0).max(config.trajectory_m_rew);
+        let queries = |k: usize, skip_equal: bool| -> Vec<Pair> {
+            let mut rng = ChaCha8Rng::seed_from_u64(derive(
+                seed,
+                env,
+                P_REWARD_QUERIES,
+                fs.index() * 1000 + k as u64 + if skip_equal { 500 } else { 0 },
+            ));
+            data.reward_queries(&rewards[k], max_m, skip_equal, 0, human, &mut rng)
+        };
+        let mut m_values = config.m_rew.clone();
+        if !m_values.contains(&config.trajectory_m_rew) {
+            m_values.push(config.trajectory_m_rew);
+        }
+
+        for &method in &config.methods {
+            // The representation, and its frozen rows for all states and trajectory states.
+            let (frozen_all, frozen_traj, width, trunk, rep) = match method {
+                Method::Calibrated => {
+                    let rep = CalibratedRepresentation {
+                        features: std::array::from_fn(|i| flags[i].then(|| features[i].clone())),
+                    };
+                    (
+                        rep.rows(&data.table.calibrated_rows, &data.table.base),
+                        rep.rows(&traj_table.calibrated_rows, &traj_table.base),
+                        3,
+                        None,
+                        Some(rep),
+                    )
+                }
+                Method::Baseline(b) => {
+                    let t = pretrain(&data, b, fs, flags, m_rep, config, seed, env);
+                    (
+                        t.predict(&data.table.multitask_rows),
+                        t.predict(&traj_table.multitask_rows),
+                        EMBEDDING,
+                        Some(t),
+                        None,
+                    )
+                }
+            };
+            for variant in [Variant::Frozen, Variant::FineTuned] {
+                let mut acc_sum = vec![0.0; m_values.len()];
+                let mut acc_n = vec![0usize; m_values.len()];
+                let mut traj_sum = 0.0;
+                let mut traj_n = 0usize;
+                for k in 0..config.test_rewards {
+                    let all_queries = queries(k, method == Method::Calibrated);
+                    for (mi, &m) in m_values.iter().enumerate() {
+                        let pairs = &all_queries[..m.min(all_queries.len())];
+                        let init = derive(seed, env, P_REWARD_INIT, fs.index() * 1000 + k as u64);
+                        let model = learn_reward(
+                            method,
+                            variant,
+                            pairs,
+                            init,
+                            &frozen_all,
+                            width,
+                            trunk.as_ref(),
+                            rep.as_ref(),
+                            &data,
+                        );
+                        if config.m_rew.contains(&m) {
+                            let pred = evaluate(&model, &data.table, &frozen_all);
+                            if let Some(a) = reward_accuracy(&pred, &truth_all[k], &eval_pairs) {
+                                acc_sum[mi] += a;
+                                acc_n[mi] += 1;
+                            }
+                        }
+                        if m == config.trajectory_m_rew && !sets.is_empty() {
+                            let pred = evaluate(&model, &traj_table, &frozen_traj);
+                            let mut offset = 0;
+                            for set in &sets {
+                                let mut learned = Vec::new();
+                                let mut truth = Vec::new();
+                                for t in &set.trajectories {
+                                    let n = t.len();
+                                    learned.push(pred[offset..offset + n].iter().map(|&v| v as f64).sum::<f64>());
+                                    truth.push(truth_traj[k][offset..offset + n].iter().sum::<f64>());
+                                    offset += n;
+                                }
+                                if let Some(v) = induced_trajectory_reward(&learned, &truth) {
+                                    traj_sum += v;
+                                    traj_n += 1;
+                                }
+                            }
+                        }
+                    }
+                }
+                let row = |m: usize, metric: &str, value: f64| ResultRow {
+                    env: env.name().into(),
+                    experiment: fs.experiment(),
+                    feature_set: fs.name(env),
+                    method: method.label(),
+                    variant: variant.label().into(),
+                    seed,
+                    m_rew: m,
+                    metric: metric.into(),
+                    value,
+                };
+                for (mi, &m) in m_values.iter().enumerate() {
+                    if acc_n[mi] > 0 {
+                        out.rows.push(row(m, "reward_accuracy", acc_sum[mi] / acc_n[mi] as f64));
+                    }
+                }
+                if traj_n > 0 {
+                    out.rows.push(row(config.trajectory_m_rew, "trajectory_reward", traj_sum / traj_n as f64));
+                }
+            }
+        }
+        progress();
+    }
+    Ok(out)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn pretrain(
+    data: &Dataset,
+    b: Baseline,
+    fs: FeatureSet,
+    flags: [bool; 3],
+    m_rep: usize,
+    config: &ExperimentConfig,
+    seed: u64,
+    env: Environment,
+) -> Mlp {
+    let init = derive(seed, env, P_PRETRAIN_INIT, fs.index() * 100 + b.heads() as u64);
+    let heads = b.heads();
+    if heads == 0 {
+        return baselines::trunk(init);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_PRETRAIN_QUERIES, fs.index() * 100 + heads as u64));
+    let per_head = (m_rep / heads as usize).max(1);
+    let mut pairs = Vec::new();
+    for h in 0..heads {
+        let reward = if b == Baseline::SinglePref {
+            GroundTruthReward { env, weights: [1.0; 3], calibrated: flags, seed: 0 }
+        } else {
+            GroundTruthReward::sample(
+                env,
+                flags,
+                derive(seed, env, P_TRAIN_REWARD, fs.index() * 100 + h as u64) ^ rng.random::<u64>(),
+            )
+        };
+        pairs.extend(data.reward_queries(&reward, per_head, false, h, &config.human, &mut rng));
+    }
+    let cfg = TrainConfig { epochs: config.pretrain_epochs, ..TrainConfig::MULTITASK_PRETRAINING };
+    baselines::pretrain(&data.table.multitask_rows, heads, &pairs, &cfg, init).0
+}
+
+#[allow(clippy::too_many_arguments)]
+fn learn_reward(
+    method: Method,
+    variant: Variant,
+    pairs: &[Pair],
+    init: u64,
+    frozen_all: &[f32],
+    width: usize,
+    trunk: Option<&Mlp>,
+    rep: Option<&CalibratedRepresentation>,
+    data: &Dataset,
+) -> LearnedReward {
+    match (method, variant) {
+        (Method::Calibrated, Variant::Frozen) => {
+            LearnedReward::Linear(reward::train_linear_reward(frozen_all, pairs, &TrainConfig::CALIBRATED_REWARD, init))
+        }
+        (Method::Calibrated, Variant::FineTuned) => {
+            let cfg = TrainConfig::CALIBRATED_REWARD;
+            let rep = rep.cloned().unwrap_or(CalibratedRepresentation { features: [None, None, None] });
+            let mut scorer = FineTunedCalibrated::new(&rep, &data.table.calibrated_rows, &data.table.base, &cfg, init);
+            train(&mut scorer, pairs, &cfg, init);
+            LearnedReward::FineTunedCalibrated(scorer.features, scorer.reward)
+        }
+        (Method::Baseline(b), v) => {
+            let cfg =
+                if b == Baseline::RandomInit { TrainConfig::RANDOM_INIT_REWARD } else { TrainConfig::MULTITASK_REWARD };
+            match (v, trunk) {
+                (Variant::Frozen, _) | (_, None) => LearnedReward::Head {
+                    trunk: None,
+                    head: reward::train_head_frozen(frozen_all, width, pairs, &cfg, init),
+                },
+                (Variant::FineTuned, Some(t)) => {
+                    let (t, head) = reward::train_head_finetuned(t, &data.table.multitask_rows, pairs, &cfg, init);
+                    LearnedReward::Head { trunk: Some(t), head }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> ExperimentConfig {
+        ExperimentConfig {
+            envs: vec![Environment::Block],
+            seeds: vec![0, 1],
+            m_rew: vec![0, 10],
+            m_rep: 30,
+            n_states: 600,
+            test_rewards: 2,
+            eval_pairs: 100,
+            human: SimulatedHuman::default(),
+            methods: vec![
+                Method::Calibrated,
+                Method::Baseline(Baseline::JointPref(10)),
+                Method::Baseline(Baseline::RandomInit),
+            ],
+            trajectory_m_rew: 10,
+            trajectories: TrajectoryOptions {
+                contexts: 2,
+                pairs_per_context: 2,
+                per_set: 10,
+                waypoints: 5,
+                max_detour_rad: 1.0,
+            },
+            curve_m: vec![10, 30],
+            pretrain_epochs: 50,
+            threads: 2,
+        }
+    }
+
+    #[test]
+    fn the_runner_is_deterministic_under_a_seed_and_covers_every_cell() {
+        let config = tiny();
+        let a = run(&config, &|| {}).unwrap();
+        let b = run(&ExperimentConfig { threads: 1, ..config.clone() }, &|| {}).unwrap();
+        assert_eq!(a.rows, b.rows, "same seeds, same numbers, whatever the threads");
+        assert_eq!(a.curves, b.curves);
+        // 2 seeds x 4 feature sets x 3 methods x 2 variants x (2 accuracy budgets + 1 trajectory)
+        assert_eq!(a.rows.len(), 2 * 4 * 3 * 2 * 3);
+        for r in &a.rows {
+            assert!((0.0..=1.0).contains(&r.value), "{r:?}");
+        }
+        assert_eq!(a.curves.len(), 2 * 3 * 2);
+        assert_eq!(a.features.len(), 3);
+    }
+}

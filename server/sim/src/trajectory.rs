@@ -1,0 +1,157 @@
+//! Trajectories for the induced-trajectory metric: sets of varied, collision-free arm motions
+//! between two configurations in one context.
+//!
+//! Generator: joint-space paths `q(t) = q_start + t * dq + sin(pi t) * delta`, `t` in `[0, 1]`,
+//! where `dq` takes the short way round on continuous joints and `delta` is a random detour per
+//! joint (uniform in `+-d`, with `d` itself uniform in `[0, max_detour]` per trajectory; the first
+//! trajectory of a set is the straight path). The detours sweep the hand through different
+//! heights, distances and orientations, so the trajectories of a set differ in every feature;
+//! every waypoint is checked for collisions, limited joints are clamped, and a path with any
+//! colliding waypoint is discarded.
+
+use crate::collision::CollisionWorld;
+use crate::jaco::{JOINT_LIMITS, JOINTS, Jaco, JointAngles};
+use crate::sampling::StateSet;
+use crate::scene::Scene;
+use crate::state::State;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f64::consts::{PI, TAU};
+
+/// How many sets, of what, to generate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrajectoryOptions {
+    /// Contexts (each a random pair of context values).
+    pub contexts: usize,
+    /// Start-goal pairs per context.
+    pub pairs_per_context: usize,
+    /// Trajectories per set.
+    pub per_set: usize,
+    /// Waypoints per trajectory, both ends included.
+    pub waypoints: usize,
+    /// Largest per-joint detour (rad).
+    pub max_detour_rad: f64,
+}
+
+impl Default for TrajectoryOptions {
+    fn default() -> Self {
+        TrajectoryOptions { contexts: 10, pairs_per_context: 10, per_set: 100, waypoints: 10, max_detour_rad: 1.2 }
+    }
+}
+
+/// One set: trajectories between the same start and goal in the same context.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrajectorySet {
+    /// The context values of every waypoint.
+    pub context: [f32; 2],
+    /// State indices (into the source set) of the start and goal.
+    pub start: usize,
+    /// Goal index.
+    pub goal: usize,
+    /// The trajectories, each a sequence of states.
+    pub trajectories: Vec<Vec<State>>,
+}
+
+fn path(start: &JointAngles, goal: &JointAngles, delta: &[f64; JOINTS], t: f64) -> JointAngles {
+    let mut q = [0.0; JOINTS];
+    for j in 0..JOINTS {
+        let mut dq = goal.0[j] - start.0[j];
+        if JOINT_LIMITS[j].is_none() {
+            dq = (dq + PI).rem_euclid(TAU) - PI;
+        }
+        q[j] = start.0[j] + t * dq + (PI * t).sin() * delta[j];
+        if let Some((lo, hi)) = JOINT_LIMITS[j] {
+            q[j] = q[j].clamp(lo, hi);
+        }
+    }
+    JointAngles(q)
+}
+
+/// Generates `contexts x pairs_per_context` sets between random states of `pool` (indices into
+/// `set`, e.g. its test states), seeded. A set holds fewer than `per_set` trajectories only if
+/// 50 x `per_set` attempts did not find enough collision-free ones.
+pub fn trajectory_sets(set: &StateSet, pool: &[usize], opts: &TrajectoryOptions, seed: u64) -> Vec<TrajectorySet> {
+    let jaco = Jaco::new();
+    let scene = Scene::TABLETOP;
+    let world = CollisionWorld::new(&scene, set.env.held_object());
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut out = Vec::new();
+    if pool.len() < 2 {
+        return out;
+    }
+    for _ in 0..opts.contexts {
+        let context = [rng.random::<f64>() as f32, rng.random::<f64>() as f32];
+        for _ in 0..opts.pairs_per_context {
+            let a = pool[rng.random_range(0..pool.len())];
+            let mut b = pool[rng.random_range(0..pool.len())];
+            while b == a {
+                b = pool[rng.random_range(0..pool.len())];
+            }
+            let (qs, qg) = (set.states[a].joints, set.states[b].joints);
+            let template = set.states[a].state;
+            let mut trajectories = Vec::with_capacity(opts.per_set);
+            let mut attempts = 0;
+            while trajectories.len() < opts.per_set && attempts < 50 * opts.per_set {
+                attempts += 1;
+                let d = if attempts == 1 { 0.0 } else { rng.random_range(0.0..opts.max_detour_rad) };
+                let delta: [f64; JOINTS] = std::array::from_fn(|_| if d > 0.0 { rng.random_range(-d..d) } else { 0.0 });
+                let mut states = Vec::with_capacity(opts.waypoints);
+                let ok = (0..opts.waypoints).all(|k| {
+                    let t = k as f64 / (opts.waypoints.max(2) - 1) as f64;
+                    let pose = jaco.forward(&path(&qs, &qg, &delta, t));
+                    if !world.is_free(&pose) {
+                        return false;
+                    }
+                    let ee = pose.end_effector();
+                    states.push(State {
+                        ee_position: ee.origin.to_array().map(|v| v as f32),
+                        ee_rotation: ee.rotation.to_row_major().map(|v| v as f32),
+                        context,
+                        ..template
+                    });
+                    true
+                });
+                if ok {
+                    trajectories.push(states);
+                }
+            }
+            out.push(TrajectorySet { context, start: a, goal: b, trajectories });
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::env::Environment;
+
+    #[test]
+    fn sets_are_full_collision_free_varied_and_seeded() {
+        let set = StateSet::sample(Environment::Cup, 200, 1, 2, |_| {}).unwrap();
+        let pool: Vec<usize> = (0..200).collect();
+        let opts =
+            TrajectoryOptions { contexts: 2, pairs_per_context: 2, per_set: 20, waypoints: 8, max_detour_rad: 1.2 };
+        let sets = trajectory_sets(&set, &pool, &opts, 4);
+        assert_eq!(sets.len(), 4);
+        assert_eq!(sets, trajectory_sets(&set, &pool, &opts, 4));
+        for s in &sets {
+            assert_eq!(s.trajectories.len(), 20);
+            let start = set.states[s.start].state.ee_position;
+            let goal = set.states[s.goal].state.ee_position;
+            let mut mid_heights = Vec::new();
+            for t in &s.trajectories {
+                assert_eq!(t.len(), 8);
+                // every path runs from the start pose to the goal pose, in the set's context
+                for k in 0..3 {
+                    assert!((t[0].ee_position[k] - start[k]).abs() < 1e-4);
+                    assert!((t[7].ee_position[k] - goal[k]).abs() < 1e-4);
+                }
+                assert!(t.iter().all(|w| w.context == s.context));
+                mid_heights.push(t[4].ee_position[2]);
+            }
+            let (lo, hi) = mid_heights.iter().fold((f32::MAX, f32::MIN), |(a, b), &h| (a.min(h), b.max(h)));
+            assert!(hi - lo > 0.1, "the detours vary the path: mid heights {lo}..{hi}");
+        }
+    }
+}
