@@ -4,7 +4,7 @@
 //! of 64 is a few microseconds of arithmetic), so this is a hand-written MLP: all parameters in
 //! one flat `Vec<f32>` (what Adam walks), weights stored input-major (`w[k * out + j]`) so the
 //! inner loops run over contiguous outputs and vectorise, and kernels compiled twice, for the
-//! x86-64 baseline and for AVX2 + FMA, chosen at run time.
+//! x86-64 baseline and for AVX2 + FMA, chosen at run time (the release binary stays portable).
 
 use rand::{Rng, RngExt};
 
@@ -360,7 +360,7 @@ mod kernels {
         s + acc.iter().sum::<f32>()
     }
 
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::too_many_arguments, unsafe_code)]
     #[inline(always)]
     fn backward_impl(
         x: &[f32],
@@ -397,17 +397,19 @@ mod kernels {
             }
         }
         if let Some(dx) = dx {
-            if n_in == WIDE {
-                let mut wt = [0.0f32; 32 * 64];
-                if n_out <= 64 {
-                    let wt = &mut wt[..n_out * WIDE];
-                    for k in 0..WIDE {
-                        for j in 0..n_out {
-                            wt[j * WIDE + k] = w[k * n_out + j];
-                        }
+            if n_in == WIDE && n_out <= 64 {
+                // The transposed weights, on the stack; every element is written before use.
+                let mut wt = std::mem::MaybeUninit::<[f32; 32 * 64]>::uninit();
+                let wt = wt.as_mut_ptr() as *mut f32;
+                for k in 0..WIDE {
+                    for j in 0..n_out {
+                        // SAFETY: j * WIDE + k < n_out * WIDE <= 32 * 64, inside the buffer.
+                        unsafe { wt.add(j * WIDE + k).write(w[k * n_out + j]) };
                     }
-                    return input_grad_fixed::<WIDE>(wt, dy, dx, n_out);
                 }
+                // SAFETY: the first n_out * WIDE elements were all written just above.
+                let wt = unsafe { std::slice::from_raw_parts(wt, n_out * WIDE) };
+                return input_grad_fixed::<WIDE>(wt, dy, dx, n_out);
             }
             for (dxr, dr) in dx.chunks_exact_mut(n_in).zip(dy.chunks_exact(n_out)) {
                 for (k, v) in dxr.iter_mut().enumerate() {
@@ -415,30 +417,6 @@ mod kernels {
                 }
             }
         }
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn forward_avx2(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
-        forward_impl(x, w, b, y, n_in, n_out, act)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[allow(clippy::too_many_arguments)]
-    #[target_feature(enable = "avx2,fma")]
-    fn backward_avx2(
-        x: &[f32],
-        y: &[f32],
-        w: &[f32],
-        dy: &mut [f32],
-        gw: &mut [f32],
-        gb: &mut [f32],
-        dx: Option<&mut Vec<f32>>,
-        n_in: usize,
-        n_out: usize,
-        act: Activation,
-    ) {
-        backward_impl(x, y, w, dy, gw, gb, dx, n_in, n_out, act)
     }
 
     /// Scalars of one Adam step.
@@ -461,67 +439,115 @@ mod kernels {
         }
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,fma")]
-    fn adam_avx2(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
-        adam_impl(h, params, grads, m, v)
+    /// The instruction sets the kernels are compiled for, best first.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub enum Isa {
+        /// AVX2 with FMA.
+        Avx2,
+        /// The x86-64 baseline (SSE2), or another architecture.
+        Baseline,
     }
 
-    #[allow(unsafe_code)]
-    pub fn adam(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
-        #[cfg(target_arch = "x86_64")]
-        if avx2() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
-            return unsafe { adam_avx2(h, params, grads, m, v) };
-        }
-        adam_impl(h, params, grads, m, v)
-    }
-
-    /// Whether the AVX2 + FMA kernels run on this CPU (checked once).
-    pub fn avx2() -> bool {
+    /// The best instruction set this CPU supports.
+    pub fn best_isa() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
-            use std::sync::OnceLock;
-            static HAS: OnceLock<bool> = OnceLock::new();
-            *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                return Isa::Avx2;
+            }
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        false
+        Isa::Baseline
     }
 
-    #[allow(unsafe_code)]
-    pub fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
-        #[cfg(target_arch = "x86_64")]
-        if avx2() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
-            return unsafe { forward_avx2(x, w, b, y, n_in, n_out, act) };
+    /// 0 = not chosen yet, else `Isa as u8 + 1`.
+    static CHOSEN: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+    fn encode(i: Isa) -> u8 {
+        match i {
+            Isa::Avx2 => 1,
+            Isa::Baseline => 2,
         }
-        forward_impl(x, w, b, y, n_in, n_out, act)
     }
 
-    #[allow(clippy::too_many_arguments, unsafe_code)]
-    pub fn backward(
-        x: &[f32],
-        y: &[f32],
-        w: &[f32],
-        dy: &mut [f32],
-        gw: &mut [f32],
-        gb: &mut [f32],
-        dx: Option<&mut Vec<f32>>,
-        n_in: usize,
-        n_out: usize,
-        act: Activation,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if avx2() {
-            // SAFETY: the CPU supports AVX2 and FMA (checked at run time).
-            return unsafe { backward_avx2(x, y, w, dy, gw, gb, dx, n_in, n_out, act) };
+    /// The instruction set the kernels use: the best one unless [`set_isa`] chose another.
+    pub fn isa() -> Isa {
+        use std::sync::atomic::Ordering;
+        match CHOSEN.load(Ordering::Relaxed) {
+            1 => Isa::Avx2,
+            2 => Isa::Baseline,
+            _ => {
+                let best = best_isa();
+                CHOSEN.store(encode(best), Ordering::Relaxed);
+                best
+            }
         }
-        backward_impl(x, y, w, dy, gw, gb, dx, n_in, n_out, act)
+    }
+
+    /// Makes the kernels use `wanted` (for benchmarks comparing instruction sets); refused, and
+    /// `false` returned, when the CPU lacks it.
+    pub fn set_isa(wanted: Isa) -> bool {
+        let best = best_isa();
+        let supported = match wanted {
+            Isa::Baseline => true,
+            Isa::Avx2 => best == Isa::Avx2,
+        };
+        if supported {
+            CHOSEN.store(encode(wanted), std::sync::atomic::Ordering::Relaxed);
+        }
+        supported
+    }
+
+    /// Compiles `$body` (an `#[inline(always)]` kernel) twice and picks one at run time.
+    /// (An AVX-512 build was measured too: no faster at these widths, so it is not kept.)
+    macro_rules! dispatch {
+        ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
+            $(#[$m])*
+            #[allow(clippy::too_many_arguments, unsafe_code)]
+            pub fn $name($($arg: $ty),*) {
+                #[cfg(target_arch = "x86_64")]
+                {
+                    #[allow(clippy::too_many_arguments)]
+                    #[target_feature(enable = "avx2,fma")]
+                    fn narrow($($arg: $ty),*) { $body($($arg),*) }
+                    match isa() {
+                        // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
+                        Isa::Avx2 => return unsafe { narrow($($arg),*) },
+                        Isa::Baseline => {}
+                    }
+                }
+                $body($($arg),*)
+            }
+        };
+    }
+
+    dispatch! {
+        /// One dense layer forward.
+        pub fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) => forward_impl
+    }
+
+    dispatch! {
+        /// One dense layer backward.
+        pub fn backward(
+            x: &[f32],
+            y: &[f32],
+            w: &[f32],
+            dy: &mut [f32],
+            gw: &mut [f32],
+            gb: &mut [f32],
+            dx: Option<&mut Vec<f32>>,
+            n_in: usize,
+            n_out: usize,
+            act: Activation,
+        ) => backward_impl
+    }
+
+    dispatch! {
+        /// One Adam update.
+        pub fn adam(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) => adam_impl
     }
 }
 
-pub use kernels::avx2 as uses_avx2;
+pub use kernels::{Isa, best_isa, isa, set_isa};
 
 /// Adam with PyTorch-style (L2, coupled) weight decay: the decay is added to the gradient
 /// before the moment estimates, as `torch.optim.Adam(weight_decay=..)` does.

@@ -95,36 +95,45 @@ fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
     let data = Dataset::new(Environment::Block, 10_000, 0, super::default_threads())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let pairs = data.feature_queries(2, a.m as usize, &SimulatedHuman::default(), &mut rng);
-    // Run on a fresh thread so that the timing is one core's, with FTZ set by the trainer.
+    // One thread = one core; FTZ is set by the trainer. Every instruction set the CPU has is
+    // timed in the same run, so the ratios compare like with like.
     let m = a.m;
     let repeat = a.repeat;
-    let times = std::thread::spawn(move || {
-        let mut times = Vec::new();
-        for k in 0..repeat {
-            let t = Instant::now();
-            let cf = CalibratedFeature::train(
-                data.inputs,
-                2,
-                &data.table.calibrated_rows[2],
-                pairs.clone(),
-                String::new(),
-                TrainConfig::CALIBRATED_FEATURE,
-                k,
-            );
-            times.push(t.elapsed().as_secs_f64());
-            std::hint::black_box(cf);
+    let results = std::thread::spawn(move || {
+        let mut out = Vec::new();
+        for isa in [attune_learn::nn::Isa::Baseline, attune_learn::nn::Isa::Avx2] {
+            if !attune_learn::nn::set_isa(isa) {
+                continue;
+            }
+            let mut times = Vec::new();
+            for k in 0..repeat {
+                let t = Instant::now();
+                let cf = CalibratedFeature::train(
+                    data.inputs,
+                    2,
+                    &data.table.calibrated_rows[2],
+                    pairs.clone(),
+                    String::new(),
+                    TrainConfig::CALIBRATED_FEATURE,
+                    k,
+                );
+                times.push(t.elapsed().as_secs_f64());
+                std::hint::black_box(cf);
+            }
+            times.sort_by(f64::total_cmp);
+            out.push((isa, times[times.len() / 2], times[0]));
         }
-        times
+        attune_learn::nn::set_isa(attune_learn::nn::best_isa());
+        out
     })
     .join()
     .map_err(|_| anyhow::anyhow!("the benchmark thread panicked"))?;
-    let mut sorted = times.clone();
-    sorted.sort_by(f64::total_cmp);
-    println!(
-        "calibrated feature, M = {m}, 500 epochs, batch 32: median {:.1} ms, min {:.1} ms over {repeat} runs (AVX2+FMA kernels: {})",
-        sorted[sorted.len() / 2] * 1e3,
-        sorted[0] * 1e3,
-        attune_learn::nn::uses_avx2()
-    );
+    println!("calibrated feature, M = {m}, 500 epochs, batch 32, one thread, {repeat} runs each:");
+    println!("| kernels | median (ms) | min (ms) | speed-up vs baseline |");
+    println!("|---|---|---|---|");
+    let base = results.first().map(|r| r.1).unwrap_or(1.0);
+    for (isa, median, min) in &results {
+        println!("| {isa:?} | {:.1} | {:.1} | {:.2}x |", median * 1e3, min * 1e3, base / median);
+    }
     Ok(())
 }

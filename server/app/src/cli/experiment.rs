@@ -53,6 +53,13 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     super::write_atomically(&args.out.join("results.csv"), results_csv(&results).as_bytes())?;
     super::write_atomically(&args.out.join("curves.csv"), curves_csv(&results).as_bytes())?;
     crate::cli::plots::write_all(&results, &config, &args.out)?;
+    // The seed-0 calibrated features, as loadable models with their provenance.
+    let models = args.out.join("models");
+    std::fs::create_dir_all(&models).with_context(|| format!("cannot create {}", models.display()))?;
+    for cf in &results.features {
+        let name = format!("{}_{}.json", cf.env.name(), cf.env.features()[cf.feature].name());
+        super::write_atomically(&models.join(name), cf.to_json().context("serialising a model")?.as_bytes())?;
+    }
     let summary = summary(&results, &config, &args, elapsed);
     super::write_atomically(&args.out.join("summary.md"), summary.as_bytes())?;
     println!("{summary}");

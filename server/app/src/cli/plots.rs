@@ -123,7 +123,7 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
             .margin(8)
             .x_label_area_size(26)
             .y_label_area_size(38)
-            .build_cartesian_2d(0.0..sets.len() as f64, 0.0..1.0)
+            .build_cartesian_2d(0.0..sets.len() as f64, 0.0..1.35)
             .map_err(err)?;
         let labels = sets.clone();
         chart
@@ -189,13 +189,19 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
     root.fill(&WHITE).map_err(err)?;
     let cells = root.split_evenly((1, config.envs.len()));
     let max_m = *config.curve_m.iter().max().unwrap_or(&300) as f64;
+    let mean = |env: &str, f: &str, m: usize| {
+        let v: Vec<f64> =
+            r.curves.iter().filter(|c| c.env == env && c.feature == f && c.m == m).map(|c| c.mse).collect();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let top = r.curves.iter().map(|c| mean(&c.env, &c.feature, c.m)).fold(0.05, f64::max) * 1.1;
     for (i, env) in config.envs.iter().enumerate() {
         let mut chart = ChartBuilder::on(&cells[i])
             .caption(format!("{}: calibrated feature MSE", env.title()), ("sans-serif", 15))
             .margin(8)
             .x_label_area_size(26)
             .y_label_area_size(44)
-            .build_cartesian_2d(0.0..max_m, 0.0..0.15)
+            .build_cartesian_2d(0.0..max_m, 0.0..top)
             .map_err(err)?;
         chart.configure_mesh().x_desc("contextual feature queries").y_desc("test MSE").draw().map_err(err)?;
         for (k, f) in env.features().iter().enumerate() {
@@ -246,7 +252,10 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
             let gt = env.ground_truth()[cf.feature];
             let element = gt.context();
             let values = element.discrete_values();
-            let (lo, hi) = (values[0], values[values.len() - 1]);
+            // The lowest discrete value is 0, where several ground truths switch to their c = 0
+            // special case; models trained on continuous contexts see its limit, so the
+            // second-lowest value is the informative low end.
+            let (lo, hi) = (values[1], values[values.len() - 1]);
             let mut chart = ChartBuilder::on(&cells[row * 3 + cf.feature])
                 .caption(
                     format!("{}: {} by {} (seed 0, M = 100)", env.title(), gt.name(), element.name()),
@@ -263,7 +272,7 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
                 .y_desc("calibrated value")
                 .draw()
                 .map_err(err)?;
-            for (c, colour, name) in [(lo, RGBColor(31, 119, 180), "lowest"), (hi, RGBColor(214, 39, 40), "highest")] {
+            for (c, colour, name) in [(lo, RGBColor(31, 119, 180), "low"), (hi, RGBColor(214, 39, 40), "highest")] {
                 let states = visualisation_set(*env, &poses.states, element, c).unwrap_or_default();
                 let learned = cf.evaluate(&states);
                 let pts: Vec<(f64, f64)> = states
