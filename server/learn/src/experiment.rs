@@ -277,7 +277,7 @@ pub fn run(config: &ExperimentConfig, progress: &(dyn Fn() + Sync)) -> Result<Ex
 /// Learned reward values for a set of states, for every method's model.
 enum LearnedReward {
     Linear(Mlp),
-    FineTunedCalibrated([Option<CalibratedFeature>; 3], Mlp),
+    FineTunedCalibrated(Box<[Option<CalibratedFeature>; 3]>, Mlp),
     Head { trunk: Option<Mlp>, head: Mlp },
 }
 
@@ -285,7 +285,7 @@ fn evaluate(model: &LearnedReward, table: &StateTable, frozen_rows: &[f32]) -> V
     match model {
         LearnedReward::Linear(net) => net.predict(frozen_rows),
         LearnedReward::FineTunedCalibrated(features, net) => {
-            let rep = CalibratedRepresentation { features: features.clone() };
+            let rep = CalibratedRepresentation { features: (**features).clone() };
             net.predict(&rep.rows(&table.calibrated_rows, &table.base))
         }
         LearnedReward::Head { trunk: None, head } => head.predict(frozen_rows),
@@ -551,7 +551,7 @@ fn learn_reward(
             let rep = rep.cloned().unwrap_or(CalibratedRepresentation { features: [None, None, None] });
             let mut scorer = FineTunedCalibrated::new(&rep, &data.table.calibrated_rows, &data.table.base, &cfg, init);
             train(&mut scorer, pairs, &cfg, init);
-            LearnedReward::FineTunedCalibrated(scorer.features, scorer.reward)
+            LearnedReward::FineTunedCalibrated(Box::new(scorer.features), scorer.reward)
         }
         (Method::Baseline(b), v) => {
             let cfg =

@@ -87,9 +87,9 @@ fn states(a: BenchStatesArgs) -> anyhow::Result<()> {
 }
 
 fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
-    use attune_learn::calibrated::CalibratedFeature;
-    use attune_learn::dataset::Dataset;
-    use attune_learn::preference::TrainConfig;
+    use attune_learn::CalibratedFeature;
+    use attune_learn::Dataset;
+    use attune_learn::TrainConfig;
     use attune_sim::SimulatedHuman;
     use rand::SeedableRng;
     let data = Dataset::new(Environment::Block, 10_000, 0, super::default_threads())?;
