@@ -310,37 +310,27 @@ fn run_job(
 
     // Calibrated features: M_REP queries each, reused by every feature set.
     let cfg = TrainConfig::CALIBRATED_FEATURE;
-    let features: Vec<CalibratedFeature> = (0..3)
-        .map(|i| {
-            let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_FEATURE_QUERIES, i as u64));
-            let pairs = data.feature_queries(i, config.m_rep, human, &mut rng);
-            CalibratedFeature::train(
-                data.inputs,
-                i,
-                &data.table.calibrated_rows[i],
-                pairs,
-                data.describe(),
-                cfg,
-                derive(seed, env, P_FEATURE_INIT, i as u64),
-            )
-        })
-        .collect();
+    let train_feature = |i: usize, m: usize, queries: u64| {
+        let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, queries, i as u64));
+        let pairs = data.feature_queries(i, m, human, &mut rng);
+        let rows = &data.table.calibrated_rows[i];
+        CalibratedFeature::train(
+            data.inputs,
+            i,
+            rows,
+            pairs,
+            data.describe(),
+            cfg,
+            derive(seed, env, P_FEATURE_INIT, i as u64),
+        )
+    };
+    let features: Vec<CalibratedFeature> = (0..3).map(|i| train_feature(i, config.m_rep, P_FEATURE_QUERIES)).collect();
     // Learning curves (Appendix C.2).
     for i in 0..3 {
         let rows = test_rows(&data.table.calibrated_rows[i], InputSpace::CALIBRATED_WIDTH);
         let truth = test_truth(i);
         for &m in &config.curve_m {
-            let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_CURVE, i as u64));
-            let pairs = data.feature_queries(i, m, human, &mut rng);
-            let cf = CalibratedFeature::train(
-                data.inputs,
-                i,
-                &data.table.calibrated_rows[i],
-                pairs,
-                data.describe(),
-                cfg,
-                derive(seed, env, P_FEATURE_INIT, i as u64),
-            );
+            let cf = train_feature(i, m, P_CURVE);
             out.curves.push(CurvePoint {
                 env: env.name().into(),
                 feature: env.features()[i].name().into(),

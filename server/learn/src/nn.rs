@@ -649,9 +649,36 @@ mod tests {
         }
     }
 
+    /// Checks `analytic[i]` against central differences `fd(i, h)` for each `i`. A LeakyReLU kink
+    /// within `h` of a unit's input makes the difference quotient depend on `h`; such entries are
+    /// skipped (and counted: fewer than one in ten may be), the rest must match.
+    fn assert_matches_differences(
+        indices: impl Iterator<Item = usize>,
+        fd: impl Fn(usize, f32) -> f64,
+        analytic: &[f32],
+        what: &str,
+    ) {
+        let h = 1e-3f32;
+        let (mut checked, mut kinks) = (0, 0);
+        for i in indices {
+            let (coarse, fine) = (fd(i, h), fd(i, h / 4.0));
+            if (coarse - fine).abs() > 1e-3 * (1.0 + coarse.abs()) {
+                kinks += 1;
+                continue;
+            }
+            checked += 1;
+            assert!(
+                (coarse - analytic[i] as f64).abs() < 2e-3 * (1.0 + coarse.abs()),
+                "{what} {i}: fd {coarse} vs {}",
+                analytic[i]
+            );
+        }
+        assert!(kinks * 10 < checked, "{kinks} kinks among {checked} {what}s");
+    }
+
     #[test]
     fn gradients_of_the_width_32_kernels_match_finite_differences() {
-        // The calibrated feature's shape: 24 -> 32 -> 32 -> 32 -> 1, an odd batch (the two-row
+        // 32-wide layers as in the calibrated features' hidden layers, an odd batch (the two-row
         // forward loop's remainder), and the input gradient of 32-wide layers.
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let m =
@@ -664,7 +691,6 @@ mod tests {
         let mut grads = vec![0.0; m.len()];
         let mut d_input = Vec::new();
         m.backward(&mut acts, &y, &mut grads, Some(&mut d_input));
-        let h = 1e-3f32;
         let fd_at = |i: usize, h: f32| {
             let mut plus = m.clone();
             plus.params[i] += h;
@@ -672,19 +698,7 @@ mod tests {
             minus.params[i] -= h;
             (loss(&plus, &x) - loss(&minus, &x)) / (2.0 * h as f64)
         };
-        let (mut checked, mut kinks) = (0, 0);
-        for i in (0..m.len()).step_by(7) {
-            let (fd, fd_small) = (fd_at(i, h), fd_at(i, h / 4.0));
-            // A LeakyReLU kink within h of a unit's input makes the difference quotient depend on
-            // h; such parameters are skipped (and counted), the rest must match.
-            if (fd - fd_small).abs() > 1e-3 * (1.0 + fd.abs()) {
-                kinks += 1;
-                continue;
-            }
-            checked += 1;
-            assert!((fd - grads[i] as f64).abs() < 2e-3 * (1.0 + fd.abs()), "param {i}: fd {fd} vs {}", grads[i]);
-        }
-        assert!(kinks * 10 < checked, "{kinks} kinks among {checked}");
+        assert_matches_differences((0..m.len()).step_by(7), fd_at, &grads, "param");
         let fd_x = |i: usize, h: f32| {
             let mut xp = x.clone();
             xp[i] += h;
@@ -692,17 +706,7 @@ mod tests {
             xm[i] -= h;
             (loss(&m, &xp) - loss(&m, &xm)) / (2.0 * h as f64)
         };
-        let (mut checked_x, mut kinks_x) = (0, 0);
-        for i in 0..x.len() {
-            let (fd, fd_small) = (fd_x(i, h), fd_x(i, h / 4.0));
-            if (fd - fd_small).abs() > 1e-3 * (1.0 + fd.abs()) {
-                kinks_x += 1;
-                continue;
-            }
-            checked_x += 1;
-            assert!((fd - d_input[i] as f64).abs() < 2e-3 * (1.0 + fd.abs()), "input {i}: fd {fd} vs {}", d_input[i]);
-        }
-        assert!(kinks_x * 10 < checked_x, "{kinks_x} kinks among {checked_x} inputs");
+        assert_matches_differences(0..x.len(), fd_x, &d_input, "input");
         // the specialised forward agrees with a plain per-row evaluation
         for r in 0..batch {
             assert_eq!(m.predict(&x[r * 32..(r + 1) * 32])[0], y[r]);
