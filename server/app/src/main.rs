@@ -3,6 +3,7 @@
 //! Every failure ends with one line on stderr and exit code 2; `--help` and `--version` exit 0.
 
 mod cli;
+mod study;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -24,6 +25,9 @@ enum Command {
     Bench(cli::bench::BenchCommand),
     /// Run the paper's simulated experiments (Exp. 1 and 2) and write results, plots and a summary.
     Experiment(cli::experiment::ExperimentArgs),
+    /// Study protocols: validate them and see each participant's condition.
+    #[command(subcommand)]
+    Study(cli::study::StudyCommand),
     /// Write the environments report (feature ranges, histograms, EE positions) to a folder.
     SceneReport(cli::report::ReportArgs),
 }
@@ -62,6 +66,7 @@ fn main() -> ExitCode {
         Command::Bench(cmd) => cli::bench::run(cmd),
         Command::SceneReport(args) => cli::report::run(args),
         Command::Experiment(args) => cli::experiment::run(args),
+        Command::Study(cmd) => cli::study::run(cmd),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

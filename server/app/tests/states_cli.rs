@@ -104,3 +104,24 @@ fn bad_arguments_get_one_line_and_exit_code_2() {
     }
     assert!(!target.exists(), "no file is written for a failed command");
 }
+
+#[test]
+fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
+    let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+    let ok = attune().args(["study", "check"]).arg(&studies).output().unwrap();
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let text = String::from_utf8_lossy(&ok.stdout);
+    assert!(text.contains("hri26") && text.contains("demo"));
+    assert!(text.contains("In which state is the distance to the person better respected?"));
+    assert_eq!(text.matches("participant ").count(), 24, "12 participants for each of the two studies");
+
+    let dir = temp_dir("protocol");
+    let bad = dir.join("bad.toml");
+    let text = std::fs::read_to_string(studies.join("demo.toml")).unwrap().replace("queries = 10", "queries = 0");
+    std::fs::write(&bad, text).unwrap();
+    let out = attune().args(["study", "check"]).arg(&bad).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("bad.toml") && err.contains("rounds[0].queries") && err.contains("outside"), "{err}");
+}

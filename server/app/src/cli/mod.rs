@@ -5,6 +5,7 @@ pub mod experiment;
 pub mod plots;
 pub mod report;
 pub mod states;
+pub mod study;
 
 use indicatif::{ProgressBar, ProgressStyle};
 

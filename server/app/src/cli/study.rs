@@ -1,0 +1,104 @@
+//! `attune study check`: validate protocol files and show what each participant would get.
+
+use crate::study::counterbalance::Condition;
+use crate::study::flow::{Progress, Step, current_step};
+use crate::study::protocol::{ModelVariant, Protocol};
+use clap::{Args, Subcommand};
+use std::path::PathBuf;
+
+/// Study protocol tools.
+#[derive(Debug, Subcommand)]
+pub enum StudyCommand {
+    /// Validate protocol files (or every `*.toml` in a folder) and print their plan.
+    Check(CheckArgs),
+}
+
+/// Arguments of `attune study check`.
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    /// Protocol files or folders.
+    #[arg(required = true)]
+    pub paths: Vec<PathBuf>,
+    /// Participants to show the counterbalanced conditions for.
+    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub participants: u32,
+}
+
+pub fn run(cmd: StudyCommand) -> anyhow::Result<()> {
+    match cmd {
+        StudyCommand::Check(a) => check(a),
+    }
+}
+
+fn model_label(m: &ModelVariant) -> String {
+    match m {
+        ModelVariant::BaseFeature => "base".into(),
+        ModelVariant::Trained(n) => n.to_string(),
+    }
+}
+
+/// Steps a participant passes through, completing each as asked (the models count as ready).
+fn steps_of(protocol: &Protocol, condition: &Condition) -> usize {
+    let mut progress = Progress::new(protocol);
+    let mut n = 0;
+    loop {
+        n += 1;
+        match current_step(protocol, condition, &progress) {
+            Step::Consent => progress.consent = true,
+            Step::Instructions { .. } => progress.instruction_pages += 1,
+            Step::Preference { round } => progress.rounds[round].preference = true,
+            Step::Query { round, .. } => progress.rounds[round].answered += 1,
+            Step::Questionnaire { round, .. } => progress.rounds[round].questionnaires += 1,
+            Step::Break { round } => progress.rounds[round].models_ready = true,
+            Step::Likert { round, .. } => progress.rounds[round].likert += 1,
+            Step::Ranking { round } => progress.rounds[round].ranking = true,
+            Step::Done => return n,
+        }
+    }
+}
+
+fn check(a: CheckArgs) -> anyhow::Result<()> {
+    let mut protocols = Vec::new();
+    for p in &a.paths {
+        if p.is_dir() {
+            protocols.extend(Protocol::load_dir(p)?);
+        } else {
+            protocols.push(Protocol::load(p)?);
+        }
+    }
+    for p in &protocols {
+        println!("{} ({}): {} rounds, seed {}", p.slug.as_str(), p.title, p.rounds.len(), p.seed);
+        for (k, r) in p.rounds.iter().enumerate() {
+            // Drawing the pairs proves the round's states can be sampled collision-free.
+            let pairs = p.query_pairs(k)?;
+            println!(
+                "  round {}: {} / {} by {}, {} queries ({} pairs drawn), models after {:?}, questionnaires [{}]",
+                r.id,
+                r.environment,
+                r.feature,
+                r.context,
+                r.queries,
+                pairs.len(),
+                r.models_after,
+                r.questionnaires.iter().map(|q| q.name()).collect::<Vec<_>>().join(", ")
+            );
+            println!("    asks: {}", r.prompt());
+        }
+        for i in 0..a.participants {
+            let c = Condition::assign(p, i);
+            let rounds: Vec<String> = c
+                .round_order
+                .iter()
+                .map(|&r| {
+                    format!(
+                        "{} [{}]",
+                        p.rounds[r].id,
+                        c.model_orders[r].iter().map(model_label).collect::<Vec<_>>().join(" ")
+                    )
+                })
+                .collect();
+            println!("  participant {i:>3}: {} ({} steps)", rounds.join(", "), steps_of(p, &c));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,206 @@
+//! The participant's path through a study: the server decides each step from the protocol, the
+//! participant's condition and what they have completed, so a reload resumes exactly where they
+//! were.
+
+use crate::study::counterbalance::Condition;
+use crate::study::protocol::{ModelVariant, Protocol, Questionnaire};
+
+/// What the participant sees now.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Step {
+    /// Consent.
+    Consent,
+    /// Instruction page `page` (0-based), with the worked example on the last.
+    Instructions {
+        /// Page index.
+        page: usize,
+    },
+    /// The written-preference prompt of a round.
+    Preference {
+        /// Protocol index of the round.
+        round: usize,
+    },
+    /// Contextual feature query `index` (0-based) of a round.
+    Query {
+        /// Protocol index of the round.
+        round: usize,
+        /// Query index.
+        index: usize,
+    },
+    /// A questionnaire after a round's queries.
+    Questionnaire {
+        /// Protocol index of the round.
+        round: usize,
+        /// Which questionnaire.
+        questionnaire: Questionnaire,
+    },
+    /// A break while the round's models train.
+    Break {
+        /// Protocol index of the round.
+        round: usize,
+    },
+    /// Inspect the round's models (in the condition's order) and rate model `position` on the
+    /// Likert items.
+    Likert {
+        /// Protocol index of the round.
+        round: usize,
+        /// Position (0-based) in the condition's model order.
+        position: usize,
+        /// The model at that position (never shown to the participant).
+        model: ModelVariant,
+    },
+    /// Rank the round's models.
+    Ranking {
+        /// Protocol index of the round.
+        round: usize,
+    },
+    /// The end, with the completion code.
+    Done,
+}
+
+/// What a participant has completed in one round.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RoundProgress {
+    /// The written preference was submitted.
+    pub preference: bool,
+    /// Queries answered (answers are taken in order).
+    pub answered: usize,
+    /// Questionnaires submitted (in protocol order).
+    pub questionnaires: usize,
+    /// Whether every model of the round has been trained.
+    pub models_ready: bool,
+    /// Likert pages submitted (in the condition's model order).
+    pub likert: usize,
+    /// The ranking was submitted.
+    pub ranking: bool,
+}
+
+/// What a participant has completed.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Progress {
+    /// Consent given.
+    pub consent: bool,
+    /// Instruction pages read.
+    pub instruction_pages: usize,
+    /// Per round, by protocol index.
+    pub rounds: Vec<RoundProgress>,
+}
+
+impl Progress {
+    /// Nothing done yet, for a protocol.
+    pub fn new(protocol: &Protocol) -> Progress {
+        Progress { rounds: vec![RoundProgress::default(); protocol.rounds.len()], ..Progress::default() }
+    }
+}
+
+/// The current step.
+pub fn current_step(protocol: &Protocol, condition: &Condition, progress: &Progress) -> Step {
+    if !progress.consent {
+        return Step::Consent;
+    }
+    if progress.instruction_pages < protocol.instruction_pages.len() {
+        return Step::Instructions { page: progress.instruction_pages };
+    }
+    for &round in &condition.round_order {
+        let r = &protocol.rounds[round];
+        let p = progress.rounds.get(round).cloned().unwrap_or_default();
+        if !p.preference {
+            return Step::Preference { round };
+        }
+        if p.answered < r.queries {
+            return Step::Query { round, index: p.answered };
+        }
+        if let Some(&questionnaire) = r.questionnaires.get(p.questionnaires) {
+            return Step::Questionnaire { round, questionnaire };
+        }
+        if !p.models_ready {
+            return Step::Break { round };
+        }
+        let order = &condition.model_orders[round];
+        if r.likert && p.likert < order.len() {
+            return Step::Likert { round, position: p.likert, model: order[p.likert] };
+        }
+        if r.ranking && !p.ranking {
+            return Step::Ranking { round };
+        }
+    }
+    Step::Done
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hri26() -> Protocol {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml");
+        Protocol::load(&path).unwrap()
+    }
+
+    /// Walks a participant through the study, completing whatever the step asks.
+    fn walk(protocol: &Protocol, participant: u32) -> Vec<Step> {
+        let condition = Condition::assign(protocol, participant);
+        let mut progress = Progress::new(protocol);
+        let mut steps = Vec::new();
+        loop {
+            let step = current_step(protocol, &condition, &progress);
+            steps.push(step.clone());
+            match step {
+                Step::Consent => progress.consent = true,
+                Step::Instructions { .. } => progress.instruction_pages += 1,
+                Step::Preference { round } => progress.rounds[round].preference = true,
+                Step::Query { round, .. } => progress.rounds[round].answered += 1,
+                Step::Questionnaire { round, .. } => progress.rounds[round].questionnaires += 1,
+                Step::Break { round } => progress.rounds[round].models_ready = true,
+                Step::Likert { round, .. } => progress.rounds[round].likert += 1,
+                Step::Ranking { round } => progress.rounds[round].ranking = true,
+                Step::Done => return steps,
+            }
+            assert!(steps.len() < 10_000);
+        }
+    }
+
+    #[test]
+    fn a_participant_walks_the_paper_procedure() {
+        let p = hri26();
+        let steps = walk(&p, 1); // the second participant: stove before human
+        assert_eq!(steps[0], Step::Consent);
+        assert_eq!(steps[1], Step::Instructions { page: 0 });
+        let queries = steps.iter().filter(|s| matches!(s, Step::Query { .. })).count();
+        assert_eq!(queries, 250);
+        // familiarization, then stove (round 2), then human (round 1)
+        let prefs: Vec<usize> =
+            steps.iter().filter_map(|s| if let Step::Preference { round } = s { Some(*round) } else { None }).collect();
+        assert_eq!(prefs, vec![0, 2, 1]);
+        // after the stove queries: SUS, NASA-TLX, a break, 4 Likert pages, the ranking, then human
+        let at = steps.iter().position(|s| *s == Step::Query { round: 2, index: 99 }).unwrap();
+        assert_eq!(steps[at + 1], Step::Questionnaire { round: 2, questionnaire: Questionnaire::Sus });
+        assert_eq!(steps[at + 2], Step::Questionnaire { round: 2, questionnaire: Questionnaire::NasaTlx });
+        assert_eq!(steps[at + 3], Step::Break { round: 2 });
+        assert!(matches!(steps[at + 4], Step::Likert { round: 2, position: 0, .. }));
+        assert_eq!(steps[at + 8], Step::Ranking { round: 2 });
+        assert_eq!(steps[at + 9], Step::Preference { round: 1 });
+        // familiarization has no questionnaires: its break follows its last query
+        let fam_end = steps.iter().position(|s| *s == Step::Query { round: 0, index: 49 }).unwrap();
+        assert_eq!(steps[fam_end + 1], Step::Break { round: 0 });
+        assert_eq!(steps.last(), Some(&Step::Done));
+    }
+
+    #[test]
+    fn the_step_is_decided_by_progress_alone_so_a_reload_resumes() {
+        let p = hri26();
+        let c = Condition::assign(&p, 0);
+        let mut progress = Progress::new(&p);
+        progress.consent = true;
+        progress.instruction_pages = p.instruction_pages.len();
+        progress.rounds[0] = RoundProgress { preference: true, answered: 17, ..RoundProgress::default() };
+        assert_eq!(current_step(&p, &c, &progress), Step::Query { round: 0, index: 17 });
+        assert_eq!(current_step(&p, &c, &progress.clone()), Step::Query { round: 0, index: 17 });
+        // the Likert pages follow the condition's model order
+        progress.rounds[0] =
+            RoundProgress { preference: true, answered: 50, models_ready: true, likert: 1, ..RoundProgress::default() };
+        assert_eq!(
+            current_step(&p, &c, &progress),
+            Step::Likert { round: 0, position: 1, model: c.model_orders[0][1] }
+        );
+    }
+}

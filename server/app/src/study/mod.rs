@@ -1,0 +1,7 @@
+//! Studies: protocols, counterbalanced conditions and the participant's path through them.
+//!
+//! Pure logic, no I/O beyond reading protocol files: the routes and the store call it.
+
+pub mod counterbalance;
+pub mod flow;
+pub mod protocol;

@@ -1,0 +1,563 @@
+//! Study protocols: TOML files in `studies/`, parsed and validated into a [`Protocol`].
+//!
+//! Every error names the file, the key and what is wrong, so that a researcher editing a
+//! protocol can fix it from the message alone.
+
+use attune_sim::{BaseFeature, ContextElement, Environment, State, StateSet, visualisation_set};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+use std::collections::{BTreeMap, HashSet};
+use std::fmt;
+use std::path::Path;
+
+/// A protocol that could not be loaded: which file, which key, and what is wrong.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{file}: {key}: {problem}")]
+pub struct ProtocolError {
+    /// The protocol file.
+    pub file: String,
+    /// The offending key, as a path (`rounds[1].models_after`), or `(file)` for the whole file.
+    pub key: String,
+    /// What is wrong.
+    pub problem: String,
+}
+
+/// A study's URL slug: 1-40 lowercase ASCII letters, digits and hyphens, not starting with a
+/// hyphen.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct StudySlug(String);
+
+impl StudySlug {
+    /// Validates a slug.
+    pub fn parse(s: &str) -> Result<StudySlug, String> {
+        let ok_chars = s.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-');
+        if s.is_empty() || s.len() > 40 || !ok_chars || s.starts_with('-') {
+            return Err(format!("`{s}` is not a slug (1-40 of a-z, 0-9 and -, not starting with -)"));
+        }
+        Ok(StudySlug(s.to_string()))
+    }
+    /// The slug text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for StudySlug {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// A questionnaire given after a round's queries.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Questionnaire {
+    /// System Usability Scale: 10 items, 5-point.
+    Sus,
+    /// NASA-TLX raw: 6 subscales, 21-point.
+    NasaTlx,
+}
+
+impl Questionnaire {
+    /// The protocol name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Questionnaire::Sus => "sus",
+            Questionnaire::NasaTlx => "nasa_tlx",
+        }
+    }
+    fn parse(s: &str) -> Option<Questionnaire> {
+        [Questionnaire::Sus, Questionnaire::NasaTlx].into_iter().find(|q| q.name() == s)
+    }
+}
+
+/// One of the unlabeled models a participant inspects after a round.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum ModelVariant {
+    /// The uncalibrated base feature (the "0 queries" model).
+    BaseFeature,
+    /// A calibrated feature trained on the round's first `n` answers.
+    Trained(usize),
+}
+
+/// A query round: one feature of one environment, taught through contextual feature queries.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Round {
+    /// Identifier, unique in the protocol.
+    pub id: String,
+    /// The environment.
+    pub environment: Environment,
+    /// The feature taught.
+    pub feature: BaseFeature,
+    /// Its index among the environment's three features.
+    pub feature_index: usize,
+    /// How participants read the feature ("distance to the stove").
+    pub feature_name: String,
+    /// The context element whose effect is taught (shown discretised).
+    pub context: ContextElement,
+    /// Contextual feature queries asked.
+    pub queries: usize,
+    /// Answer counts after which a model is trained (strictly increasing, at most `queries`).
+    pub models_after: Vec<usize>,
+    /// The written-preference prompt shown before the queries.
+    pub preference_prompt: String,
+    /// Questionnaires after the queries.
+    pub questionnaires: Vec<Questionnaire>,
+    /// Whether each inspected model is rated on the Likert items.
+    pub likert: bool,
+    /// Whether the inspected models are ranked.
+    pub ranking: bool,
+}
+
+impl Round {
+    /// The query's wording, constant through the round.
+    pub fn prompt(&self) -> String {
+        format!("In which state is the {} better respected?", self.feature_name)
+    }
+
+    /// The models inspected after the round, in canonical order: the base feature, then each
+    /// trained model.
+    pub fn models(&self) -> Vec<ModelVariant> {
+        std::iter::once(ModelVariant::BaseFeature)
+            .chain(self.models_after.iter().map(|&n| ModelVariant::Trained(n)))
+            .collect()
+    }
+}
+
+/// How inspected models are ordered across participants.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelOrder {
+    /// Appendix D.1's scheme (see [`crate::study::counterbalance`]).
+    Paper,
+}
+
+/// A validated study protocol.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Protocol {
+    /// URL slug.
+    pub slug: StudySlug,
+    /// Title shown to participants.
+    pub title: String,
+    /// Seed of the state pairs (the same for every participant).
+    pub seed: u64,
+    /// Consent text.
+    pub consent: String,
+    /// Shown on the finish page with the completion code.
+    pub completion_message: String,
+    /// Instruction pages.
+    pub instruction_pages: Vec<String>,
+    /// The worked example: environment, feature and text.
+    pub example: (Environment, BaseFeature, String),
+    /// The rounds, in protocol order.
+    pub rounds: Vec<Round>,
+    /// The round orders participants are assigned to in turn (indices into `rounds`).
+    pub round_orders: Vec<Vec<usize>>,
+    /// How inspected models are ordered.
+    pub model_order: ModelOrder,
+    /// The TOML text it was loaded from (exported with the data).
+    pub source: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawProtocol {
+    study: RawStudy,
+    instructions: RawInstructions,
+    features: BTreeMap<String, RawFeature>,
+    rounds: Vec<RawRound>,
+    counterbalance: RawCounterbalance,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStudy {
+    slug: String,
+    title: String,
+    seed: u64,
+    consent: String,
+    completion_message: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInstructions {
+    pages: Vec<String>,
+    example_environment: String,
+    example_feature: String,
+    example_text: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFeature {
+    name: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRound {
+    id: String,
+    environment: String,
+    feature: String,
+    context: String,
+    queries: usize,
+    models_after: Vec<usize>,
+    preference_prompt: String,
+    questionnaires: Vec<String>,
+    likert: bool,
+    ranking: bool,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCounterbalance {
+    round_orders: Vec<Vec<String>>,
+    model_order: String,
+}
+
+/// Most queries a round may ask.
+pub const MAX_QUERIES: usize = 1000;
+
+fn line_of(text: &str, offset: usize) -> usize {
+    text[..offset.min(text.len())].matches('\n').count() + 1
+}
+
+impl Protocol {
+    /// Parses and validates protocol `text`; `file` names it in errors.
+    pub fn parse(file: &str, text: &str) -> Result<Protocol, ProtocolError> {
+        let err = |key: &str, problem: String| ProtocolError { file: file.to_string(), key: key.to_string(), problem };
+        let raw: RawProtocol = toml::from_str(text).map_err(|e| {
+            let at = e.span().map(|s| format!(" (line {})", line_of(text, s.start))).unwrap_or_default();
+            let message = e.message().lines().next().unwrap_or("invalid TOML").to_string();
+            err("(file)", format!("{message}{at}"))
+        })?;
+        let slug = StudySlug::parse(&raw.study.slug).map_err(|p| err("study.slug", p))?;
+        if raw.study.title.trim().is_empty() {
+            return Err(err("study.title", "must not be empty".into()));
+        }
+        if raw.instructions.pages.is_empty() {
+            return Err(err("instructions.pages", "needs at least one page".into()));
+        }
+        let example_env: Environment = raw
+            .instructions
+            .example_environment
+            .parse()
+            .map_err(|e| err("instructions.example_environment", format!("{e}")))?;
+        let example_feature: BaseFeature = raw
+            .instructions
+            .example_feature
+            .parse()
+            .map_err(|e| err("instructions.example_feature", format!("{e}")))?;
+        if !example_env.features().contains(&example_feature) {
+            return Err(err(
+                "instructions.example_feature",
+                format!("`{example_feature}` is not a feature of the {example_env} environment"),
+            ));
+        }
+        if raw.rounds.is_empty() {
+            return Err(err("rounds", "needs at least one round".into()));
+        }
+        let mut rounds = Vec::new();
+        let mut ids = HashSet::new();
+        for (i, r) in raw.rounds.iter().enumerate() {
+            let key = |k: &str| format!("rounds[{i}].{k}");
+            if !ids.insert(r.id.clone()) {
+                return Err(err(&key("id"), format!("`{}` is used by an earlier round", r.id)));
+            }
+            if r.id.is_empty() {
+                return Err(err(&key("id"), "must not be empty".into()));
+            }
+            let environment: Environment =
+                r.environment.parse().map_err(|e| err(&key("environment"), format!("{e}")))?;
+            let feature: BaseFeature = r.feature.parse().map_err(|e| err(&key("feature"), format!("{e}")))?;
+            let feature_index = environment.features().iter().position(|&f| f == feature).ok_or_else(|| {
+                err(
+                    &key("feature"),
+                    format!(
+                        "`{feature}` is not a feature of the {environment} environment (it has {})",
+                        names(&environment.features())
+                    ),
+                )
+            })?;
+            let context =
+                environment.context_elements().into_iter().find(|c| c.name() == r.context).ok_or_else(|| {
+                    let have: Vec<&str> = environment.context_elements().iter().map(|c| c.name()).collect();
+                    err(
+                        &key("context"),
+                        format!(
+                            "`{}` is not a context of the {environment} environment (it has {})",
+                            r.context,
+                            have.join(", ")
+                        ),
+                    )
+                })?;
+            if r.queries == 0 || r.queries > MAX_QUERIES {
+                return Err(err(&key("queries"), format!("{} is outside 1..={MAX_QUERIES}", r.queries)));
+            }
+            if r.models_after.is_empty() {
+                return Err(err(&key("models_after"), "needs at least one answer count".into()));
+            }
+            for (k, &n) in r.models_after.iter().enumerate() {
+                if n == 0 || n > r.queries {
+                    return Err(err(
+                        &key("models_after"),
+                        format!("{n} is outside 1..={} (the round's queries)", r.queries),
+                    ));
+                }
+                if k > 0 && n <= r.models_after[k - 1] {
+                    return Err(err(&key("models_after"), "must be strictly increasing".into()));
+                }
+            }
+            let feature_name = raw.features.get(feature.name()).map(|f| f.name.clone()).ok_or_else(|| {
+                err(
+                    &format!("features.{}", feature.name()),
+                    "missing: every round's feature needs a display name".into(),
+                )
+            })?;
+            let questionnaires = r
+                .questionnaires
+                .iter()
+                .map(|q| {
+                    Questionnaire::parse(q).ok_or_else(|| {
+                        err(&key("questionnaires"), format!("unknown questionnaire `{q}` (expected sus or nasa_tlx)"))
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            if r.preference_prompt.trim().is_empty() {
+                return Err(err(&key("preference_prompt"), "must not be empty".into()));
+            }
+            rounds.push(Round {
+                id: r.id.clone(),
+                environment,
+                feature,
+                feature_index,
+                feature_name,
+                context,
+                queries: r.queries,
+                models_after: r.models_after.clone(),
+                preference_prompt: r.preference_prompt.clone(),
+                questionnaires,
+                likert: r.likert,
+                ranking: r.ranking,
+            });
+        }
+        if raw.counterbalance.round_orders.is_empty() {
+            return Err(err("counterbalance.round_orders", "needs at least one order".into()));
+        }
+        let mut round_orders = Vec::new();
+        for (i, order) in raw.counterbalance.round_orders.iter().enumerate() {
+            let key = format!("counterbalance.round_orders[{i}]");
+            let mut idx = Vec::new();
+            for id in order {
+                let k = rounds
+                    .iter()
+                    .position(|r| &r.id == id)
+                    .ok_or_else(|| err(&key, format!("unknown round `{id}`")))?;
+                if idx.contains(&k) {
+                    return Err(err(&key, format!("round `{id}` appears twice")));
+                }
+                idx.push(k);
+            }
+            if idx.len() != rounds.len() {
+                return Err(err(&key, format!("must list every round once ({} of {})", idx.len(), rounds.len())));
+            }
+            round_orders.push(idx);
+        }
+        let model_order = match raw.counterbalance.model_order.as_str() {
+            "paper" => ModelOrder::Paper,
+            other => {
+                return Err(err("counterbalance.model_order", format!("unknown scheme `{other}` (expected paper)")));
+            }
+        };
+        Ok(Protocol {
+            slug,
+            title: raw.study.title,
+            seed: raw.study.seed,
+            consent: raw.study.consent.trim().to_string(),
+            completion_message: raw.study.completion_message,
+            instruction_pages: raw.instructions.pages,
+            example: (example_env, example_feature, raw.instructions.example_text),
+            rounds,
+            round_orders,
+            model_order,
+            source: text.to_string(),
+        })
+    }
+
+    /// Loads a protocol file.
+    pub fn load(path: &Path) -> Result<Protocol, ProtocolError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ProtocolError {
+            file: file.clone(),
+            key: "(file)".into(),
+            problem: format!("cannot read: {e}"),
+        })?;
+        Protocol::parse(&file, &text)
+    }
+
+    /// Loads every `*.toml` in a folder, sorted by file name; slugs must be unique.
+    pub fn load_dir(dir: &Path) -> Result<Vec<Protocol>, ProtocolError> {
+        let folder = dir.display().to_string();
+        let entries = std::fs::read_dir(dir).map_err(|e| ProtocolError {
+            file: folder.clone(),
+            key: "(folder)".into(),
+            problem: format!("cannot read: {e}"),
+        })?;
+        let mut paths: Vec<_> = entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        paths.sort();
+        let mut out: Vec<Protocol> = Vec::new();
+        for p in paths {
+            let protocol = Protocol::load(&p)?;
+            if out.iter().any(|q| q.slug == protocol.slug) {
+                return Err(ProtocolError {
+                    file: p.display().to_string(),
+                    key: "study.slug".into(),
+                    problem: format!("`{}` is used by another protocol in {folder}", protocol.slug),
+                });
+            }
+            out.push(protocol);
+        }
+        Ok(out)
+    }
+
+    /// The state pairs of a round, the same for every participant: poses from a state set seeded
+    /// by the protocol seed and the round, each state's context element at a seeded discrete
+    /// value (the other context value 0, as in the paper's discretised study environment).
+    pub fn query_pairs(&self, round: usize) -> Result<Vec<(State, State)>, attune_sim::SamplingError> {
+        let r = &self.rounds[round];
+        let seed = self.seed.wrapping_mul(1_000_003).wrapping_add(round as u64);
+        let set = StateSet::sample(r.environment, 2 * r.queries, seed, 1, |_| {})?;
+        let values = r.context.discrete_values();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
+        let states: Vec<State> = set
+            .states
+            .iter()
+            .map(|s| {
+                let v = values[rng.random_range(0..values.len())];
+                visualisation_set(r.environment, std::slice::from_ref(s), r.context, v)
+                    .and_then(|mut v| v.pop())
+                    .unwrap_or(s.state)
+            })
+            .collect();
+        Ok(states.chunks_exact(2).map(|c| (c[0], c[1])).collect())
+    }
+}
+
+fn names(features: &[BaseFeature]) -> String {
+    features.iter().map(|f| f.name()).collect::<Vec<_>>().join(", ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn studies() -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies")
+    }
+
+    #[test]
+    fn the_shipped_protocols_load() {
+        let all = Protocol::load_dir(&studies()).unwrap();
+        let slugs: Vec<&str> = all.iter().map(|p| p.slug.as_str()).collect();
+        assert_eq!(slugs, vec!["demo", "hri26"]);
+        let hri = &all[1];
+        assert_eq!(hri.rounds.len(), 3);
+        let fam = &hri.rounds[0];
+        assert_eq!(
+            (fam.environment, fam.feature, fam.queries, fam.models_after.clone()),
+            (Environment::Cup, BaseFeature::Laptop, 50, vec![25, 50])
+        );
+        for r in &hri.rounds[1..] {
+            assert_eq!(
+                (r.environment, r.queries, r.models_after.clone()),
+                (Environment::Utensil, 100, vec![25, 50, 100])
+            );
+            assert_eq!(r.questionnaires, vec![Questionnaire::Sus, Questionnaire::NasaTlx]);
+            assert_eq!(r.models().len(), 4);
+        }
+        assert_eq!(hri.rounds[1].prompt(), "In which state is the distance to the person better respected?");
+        assert_eq!(hri.round_orders, vec![vec![0, 1, 2], vec![0, 2, 1]]);
+    }
+
+    #[test]
+    fn query_pairs_are_seeded_and_use_discrete_contexts() {
+        let hri = Protocol::load(&studies().join("hri26.toml")).unwrap();
+        let a = hri.query_pairs(1).unwrap();
+        assert_eq!(a.len(), 100);
+        assert_eq!(a, hri.query_pairs(1).unwrap(), "every participant gets the same pairs");
+        let values: Vec<f32> =
+            attune_sim::ContextElement::Sharpness.discrete_values().iter().map(|&v| v as f32).collect();
+        for (s1, s2) in &a {
+            for s in [s1, s2] {
+                assert_eq!(s.context[0], 0.0, "heat is not part of the human round");
+                assert!(values.contains(&s.context[1]));
+            }
+        }
+        assert_ne!(a[0], hri.query_pairs(2).unwrap()[0]);
+    }
+
+    fn with(replace: &str, by: &str) -> Result<Protocol, ProtocolError> {
+        let text = std::fs::read_to_string(studies().join("hri26.toml")).unwrap();
+        assert!(text.contains(replace), "test fixture: {replace}");
+        Protocol::parse("hri26.toml", &text.replacen(replace, by, 1))
+    }
+
+    #[test]
+    fn bad_protocols_name_the_file_the_key_and_the_problem() {
+        let cases = [
+            ("slug = \"hri26\"", "slug = \"HRI 26\"", "study.slug", "not a slug"),
+            (
+                "environment = \"cup\"\nfeature = \"laptop\"",
+                "environment = \"kitchen\"\nfeature = \"laptop\"",
+                "rounds[0].environment",
+                "kitchen",
+            ),
+            ("feature = \"human\"", "feature = \"table\"", "rounds[1].feature", "not a feature of the utensil"),
+            ("context = \"heat\"", "context = \"weight\"", "rounds[2].context", "not a context"),
+            ("queries = 50", "queries = 0", "rounds[0].queries", "outside"),
+            (
+                "models_after = [25, 50]\n",
+                "models_after = [25, 60]\n",
+                "rounds[0].models_after",
+                "60 is outside 1..=50",
+            ),
+            ("models_after = [25, 50]\n", "models_after = [50, 25]\n", "rounds[0].models_after", "strictly increasing"),
+            (
+                "questionnaires = [\"sus\", \"nasa_tlx\"]",
+                "questionnaires = [\"sus\", \"tlx\"]",
+                "rounds[1].questionnaires",
+                "tlx",
+            ),
+            (
+                "[\"familiarization\", \"human\", \"stove\"],",
+                "[\"familiarization\", \"human\"],",
+                "counterbalance.round_orders[0]",
+                "every round",
+            ),
+            ("model_order = \"paper\"", "model_order = \"random\"", "counterbalance.model_order", "random"),
+            ("[features.human]\nname = \"distance to the person\"\n", "", "features.human", "display name"),
+            ("id = \"stove\"", "id = \"human\"", "rounds[2].id", "earlier round"),
+        ];
+        for (from, to, key, problem) in cases {
+            let e = with(from, to).expect_err(to);
+            assert_eq!(e.file, "hri26.toml");
+            assert_eq!(e.key, key, "{e}");
+            assert!(e.problem.contains(problem), "{e}");
+            assert!(e.to_string().starts_with("hri26.toml: "));
+        }
+    }
+
+    #[test]
+    fn syntax_and_unknown_keys_are_reported_with_a_line() {
+        let e = with("seed = 2026", "seed = 2026\ncolour = \"blue\"").unwrap_err();
+        assert!(e.problem.contains("colour") && e.problem.contains("line"), "{e}");
+        let e = with("seed = 2026", "seed = ").unwrap_err();
+        assert_eq!(e.key, "(file)");
+        assert!(e.problem.contains("line"), "{e}");
+        let e = with("seed = 2026", "seed = -4").unwrap_err();
+        assert!(e.problem.contains("line"), "{e}");
+    }
+}
