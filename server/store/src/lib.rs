@@ -1,0 +1,557 @@
+//! Persistence for attune: studies, participants, answers, step completions, training jobs and
+//! models, with sqlx.
+//!
+//! SQLite is the default (a file created on first start, WAL journal, `synchronous = FULL` so
+//! that a committed answer survives a crash before the server acknowledges it); PostgreSQL is used
+//! when the URL says `postgres://`. Both run the same SQL through sqlx's `Any` driver (`$N`
+//! placeholders, `ON CONFLICT`, `RETURNING` mean the same on both); only the DDL differs, in one
+//! numbered migration set per backend under `migrations/`, embedded and applied by [`Store::open`].
+//!
+//! ```
+//! # tokio::runtime::Runtime::new().unwrap().block_on(async {
+//! use attune_store::{NewAnswer, Store};
+//! let store = Store::open("sqlite::memory:").await.unwrap();
+//! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
+//! let p = store.create_participant(study, "token-hash", None, "{}", "CODE").await.unwrap();
+//! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: "equal".into(),
+//!                     server_ms: 812, client_ms: Some(790), events: "[]".into() };
+//! let first = store.record_answer(&a).await.unwrap();
+//! let again = store.record_answer(&a).await.unwrap();
+//! assert_eq!(first, again); // recorded once, the same acknowledgement
+//! # });
+//! ```
+#![deny(missing_docs)]
+
+use sqlx::any::{AnyPoolOptions, AnyRow};
+use sqlx::migrate::Migrator;
+use sqlx::{AnyPool, Executor, Row};
+use std::time::{SystemTime, UNIX_EPOCH};
+
+static SQLITE_MIGRATIONS: Migrator = sqlx::migrate!("../../migrations/sqlite");
+static POSTGRES_MIGRATIONS: Migrator = sqlx::migrate!("../../migrations/postgres");
+
+/// Which database a store talks to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Backend {
+    /// An SQLite file (or memory).
+    Sqlite,
+    /// A PostgreSQL server.
+    Postgres,
+}
+
+/// A storage failure.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The URL names no supported database.
+    #[error("unsupported database URL `{0}` (expected sqlite://FILE or postgres://...)")]
+    UnsupportedUrl(String),
+    /// The database could not be reached or a statement failed.
+    #[error("database error: {0}")]
+    Database(#[from] sqlx::Error),
+    /// Applying the migrations failed.
+    #[error("migration failed: {0}")]
+    Migration(#[from] sqlx::migrate::MigrateError),
+    /// A record exists with different content (e.g. a second, different answer to one query).
+    #[error("conflict: {0}")]
+    Conflict(String),
+}
+
+/// Milliseconds since the Unix epoch.
+pub fn now_ms() -> i64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
+}
+
+/// A participant as stored.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Participant {
+    /// Row id.
+    pub id: i64,
+    /// The study's row id.
+    pub study: i64,
+    /// Join order within the study (0-based): what the counterbalancing is keyed on.
+    pub number: i64,
+    /// An id given in the join link (e.g. a Prolific id).
+    pub external_id: Option<String>,
+    /// The assigned condition, as JSON.
+    pub condition: String,
+    /// Shown when the participant finishes.
+    pub completion_code: String,
+    /// When they joined.
+    pub joined_ms: i64,
+    /// When they finished.
+    pub finished_ms: Option<i64>,
+}
+
+/// An answer to submit.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct NewAnswer {
+    /// Participant row id.
+    pub participant: i64,
+    /// Round id.
+    pub round: String,
+    /// Query index within the round.
+    pub query_index: i64,
+    /// `state1`, `state2` or `equal`.
+    pub answer: String,
+    /// Response time measured by the server, from serving the query to the answer (ms).
+    pub server_ms: i64,
+    /// Response time the browser reported (ms).
+    pub client_ms: Option<i64>,
+    /// Interaction events as JSON (state switches, camera moves).
+    pub events: String,
+}
+
+/// A stored answer: the acknowledgement returned to the participant.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct AnswerRecord {
+    /// Row id.
+    pub id: i64,
+    /// Round id.
+    pub round: String,
+    /// Query index.
+    pub query_index: i64,
+    /// The answer.
+    pub answer: String,
+    /// Server-measured response time (ms).
+    pub server_ms: i64,
+    /// Client-reported response time (ms).
+    pub client_ms: Option<i64>,
+    /// When it was stored.
+    pub answered_ms: i64,
+}
+
+/// A training job.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct TrainingJob {
+    /// Row id.
+    pub id: i64,
+    /// Participant row id.
+    pub participant: i64,
+    /// Round id.
+    pub round: String,
+    /// Train on the round's first `n_answers` answers.
+    pub n_answers: i64,
+    /// `queued`, `running`, `done` or `failed`.
+    pub status: String,
+    /// How many times it was claimed.
+    pub attempts: i64,
+}
+
+/// The database.
+#[derive(Clone, Debug)]
+pub struct Store {
+    pool: AnyPool,
+    backend: Backend,
+}
+
+fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
+    Ok(AnswerRecord {
+        id: row.try_get("id")?,
+        round: row.try_get("round")?,
+        query_index: row.try_get("query_index")?,
+        answer: row.try_get("answer")?,
+        server_ms: row.try_get("server_ms")?,
+        client_ms: row.try_get("client_ms")?,
+        answered_ms: row.try_get("answered_ms")?,
+    })
+}
+
+fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
+    Ok(Participant {
+        id: row.try_get("id")?,
+        study: row.try_get("study_id")?,
+        number: row.try_get("number")?,
+        external_id: row.try_get("external_id")?,
+        condition: row.try_get("condition_json")?,
+        completion_code: row.try_get("completion_code")?,
+        joined_ms: row.try_get("joined_ms")?,
+        finished_ms: row.try_get("finished_ms")?,
+    })
+}
+
+fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
+    Ok(TrainingJob {
+        id: row.try_get("id")?,
+        participant: row.try_get("participant_id")?,
+        round: row.try_get("round")?,
+        n_answers: row.try_get("n_answers")?,
+        status: row.try_get("status")?,
+        attempts: row.try_get("attempts")?,
+    })
+}
+
+const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, answered_ms";
+const PARTICIPANT_COLUMNS: &str =
+    "id, study_id, number, external_id, condition_json, completion_code, joined_ms, finished_ms";
+const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts";
+
+impl Store {
+    /// Connects to `url` (`sqlite://FILE` creates the file if missing, `sqlite::memory:` for a
+    /// private in-memory database, `postgres://...`) and applies the migrations.
+    pub async fn open(url: &str) -> Result<Store, StoreError> {
+        sqlx::any::install_default_drivers();
+        let backend = if url.starts_with("sqlite:") {
+            Backend::Sqlite
+        } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
+            Backend::Postgres
+        } else {
+            return Err(StoreError::UnsupportedUrl(url.to_string()));
+        };
+        let pool = match backend {
+            Backend::Sqlite => {
+                let memory = url.contains(":memory:");
+                let url = if memory || url.contains("mode=") {
+                    url.to_string()
+                } else {
+                    format!("{url}{}mode=rwc", if url.contains('?') { "&" } else { "?" })
+                };
+                AnyPoolOptions::new()
+                    // An in-memory database lives in one connection.
+                    .max_connections(if memory { 1 } else { 8 })
+                    .after_connect(|conn, _| {
+                        Box::pin(async move {
+                            conn.execute(
+                                "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; \
+                                 PRAGMA foreign_keys = ON; PRAGMA busy_timeout = 10000;",
+                            )
+                            .await?;
+                            Ok(())
+                        })
+                    })
+                    .connect(&url)
+                    .await?
+            }
+            Backend::Postgres => AnyPoolOptions::new().max_connections(16).connect(url).await?,
+        };
+        match backend {
+            Backend::Sqlite => SQLITE_MIGRATIONS.run(&pool).await?,
+            Backend::Postgres => POSTGRES_MIGRATIONS.run(&pool).await?,
+        }
+        Ok(Store { pool, backend })
+    }
+
+    /// The backend in use.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// The study's row id, inserting it if new. A study whose stored protocol differs from
+    /// `protocol` is a conflict: changing a protocol under running participants would make their
+    /// data unreadable.
+    pub async fn ensure_study(&self, slug: &str, title: &str, seed: u64, protocol: &str) -> Result<i64, StoreError> {
+        sqlx::query(
+            "INSERT INTO studies (slug, title, seed, protocol, created_ms) VALUES ($1, $2, $3, $4, $5) \
+             ON CONFLICT (slug) DO NOTHING",
+        )
+        .bind(slug)
+        .bind(title)
+        // Seeds are u64; stored as the same 64 bits in a signed column.
+        .bind(seed as i64)
+        .bind(protocol)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        let row =
+            sqlx::query("SELECT id, protocol FROM studies WHERE slug = $1").bind(slug).fetch_one(&self.pool).await?;
+        let stored: String = row.try_get("protocol")?;
+        if stored != protocol {
+            return Err(StoreError::Conflict(format!("study `{slug}` is stored with a different protocol")));
+        }
+        Ok(row.try_get("id")?)
+    }
+
+    /// Adds a participant with the next join number of the study.
+    pub async fn create_participant(
+        &self,
+        study: i64,
+        token_hash: &str,
+        external_id: Option<&str>,
+        condition: &str,
+        completion_code: &str,
+    ) -> Result<Participant, StoreError> {
+        // The number is the count of earlier participants; the UNIQUE (study_id, number)
+        // constraint makes two concurrent joins retry rather than share a number.
+        for _ in 0..50 {
+            let n: i64 = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
+                .bind(study)
+                .fetch_one(&self.pool)
+                .await?
+                .try_get("n")?;
+            let r = sqlx::query(&format!(
+                "INSERT INTO participants (study_id, number, token_hash, external_id, condition_json, completion_code, joined_ms) \
+                 VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT (study_id, number) DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
+            ))
+            .bind(study)
+            .bind(n)
+            .bind(token_hash)
+            .bind(external_id)
+            .bind(condition)
+            .bind(completion_code)
+            .bind(now_ms())
+            .fetch_optional(&self.pool)
+            .await?;
+            if let Some(row) = r {
+                return Ok(participant_from(&row)?);
+            }
+        }
+        Err(StoreError::Conflict("could not assign a participant number".into()))
+    }
+
+    /// Replaces a participant's condition (it depends on the join number, known after insert).
+    pub async fn set_condition(&self, participant: i64, condition: &str) -> Result<(), StoreError> {
+        sqlx::query("UPDATE participants SET condition_json = $1 WHERE id = $2")
+            .bind(condition)
+            .bind(participant)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// The participant holding a session token (by its hash).
+    pub async fn participant_by_token(&self, token_hash: &str) -> Result<Option<Participant>, StoreError> {
+        let row = sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE token_hash = $1"))
+            .bind(token_hash)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.as_ref().map(participant_from).transpose()?)
+    }
+
+    /// Every participant of a study, in join order.
+    pub async fn participants(&self, study: i64) -> Result<Vec<Participant>, StoreError> {
+        let rows =
+            sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 ORDER BY number"))
+                .bind(study)
+                .fetch_all(&self.pool)
+                .await?;
+        Ok(rows.iter().map(participant_from).collect::<Result<_, _>>()?)
+    }
+
+    /// Records that a query was served at `at_ms`; a query served again keeps its first time,
+    /// which is returned (the server measures response times from it).
+    pub async fn mark_served(
+        &self,
+        participant: i64,
+        round: &str,
+        query_index: i64,
+        at_ms: i64,
+    ) -> Result<i64, StoreError> {
+        sqlx::query(
+            "INSERT INTO queries_served (participant_id, round, query_index, served_ms) VALUES ($1, $2, $3, $4) \
+             ON CONFLICT (participant_id, round, query_index) DO NOTHING",
+        )
+        .bind(participant)
+        .bind(round)
+        .bind(query_index)
+        .bind(at_ms)
+        .execute(&self.pool)
+        .await?;
+        let row = sqlx::query(
+            "SELECT served_ms FROM queries_served WHERE participant_id = $1 AND round = $2 AND query_index = $3",
+        )
+        .bind(participant)
+        .bind(round)
+        .bind(query_index)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok(row.try_get("served_ms")?)
+    }
+
+    /// Stores an answer, once: the same answer again returns the first acknowledgement; a
+    /// different answer to an answered query is a [`StoreError::Conflict`]. The row is committed
+    /// (and, on SQLite, synced) before this returns.
+    pub async fn record_answer(&self, a: &NewAnswer) -> Result<AnswerRecord, StoreError> {
+        let inserted = sqlx::query(&format!(
+            "INSERT INTO answers (participant_id, round, query_index, answer, server_ms, client_ms, events, answered_ms) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (participant_id, round, query_index) DO NOTHING \
+             RETURNING {ANSWER_COLUMNS}"
+        ))
+        .bind(a.participant)
+        .bind(&a.round)
+        .bind(a.query_index)
+        .bind(&a.answer)
+        .bind(a.server_ms)
+        .bind(a.client_ms)
+        .bind(&a.events)
+        .bind(now_ms())
+        .fetch_optional(&self.pool)
+        .await?;
+        if let Some(row) = inserted {
+            return Ok(answer_from(&row)?);
+        }
+        let row = sqlx::query(&format!(
+            "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 AND round = $2 AND query_index = $3"
+        ))
+        .bind(a.participant)
+        .bind(&a.round)
+        .bind(a.query_index)
+        .fetch_one(&self.pool)
+        .await?;
+        let existing = answer_from(&row)?;
+        if existing.answer != a.answer {
+            return Err(StoreError::Conflict(format!(
+                "query {} of round `{}` was already answered `{}`",
+                a.query_index, a.round, existing.answer
+            )));
+        }
+        Ok(existing)
+    }
+
+    /// A participant's answers, by round and query index.
+    pub async fn answers(&self, participant: i64) -> Result<Vec<AnswerRecord>, StoreError> {
+        let rows = sqlx::query(&format!(
+            "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 ORDER BY round, query_index"
+        ))
+        .bind(participant)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows.iter().map(answer_from).collect::<Result<_, _>>()?)
+    }
+
+    /// Records that a participant completed a step (consent, a page, a questionnaire) with its
+    /// payload; returns `false` when it was already recorded (the first payload is kept).
+    pub async fn complete_step(&self, participant: i64, step: &str, payload: &str) -> Result<bool, StoreError> {
+        let r = sqlx::query(
+            "INSERT INTO step_completions (participant_id, step, payload, completed_ms) VALUES ($1, $2, $3, $4) \
+             ON CONFLICT (participant_id, step) DO NOTHING",
+        )
+        .bind(participant)
+        .bind(step)
+        .bind(payload)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    /// The steps a participant completed, with payloads, in completion order.
+    pub async fn completed_steps(&self, participant: i64) -> Result<Vec<(String, String)>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT step, payload FROM step_completions WHERE participant_id = $1 ORDER BY completed_ms, step",
+        )
+        .bind(participant)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(|r| Ok((r.try_get("step")?, r.try_get("payload")?))).collect()
+    }
+
+    /// Queues a training job (once per participant, round and answer count).
+    pub async fn enqueue_job(&self, participant: i64, round: &str, n_answers: i64) -> Result<(), StoreError> {
+        sqlx::query(
+            "INSERT INTO training_jobs (participant_id, round, n_answers, status, created_ms) VALUES ($1, $2, $3, 'queued', $4) \
+             ON CONFLICT (participant_id, round, n_answers) DO NOTHING",
+        )
+        .bind(participant)
+        .bind(round)
+        .bind(n_answers)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Claims the oldest queued job for `worker`, if any; each job is claimed by one worker,
+    /// also with several server processes on one PostgreSQL database.
+    pub async fn claim_job(&self, worker: &str) -> Result<Option<TrainingJob>, StoreError> {
+        let pick = match self.backend {
+            // Row locks let concurrent claimers skip each other's rows.
+            Backend::Postgres => {
+                "SELECT id FROM training_jobs WHERE status = 'queued' ORDER BY id LIMIT 1 FOR UPDATE SKIP LOCKED"
+            }
+            // SQLite serialises writers; the status check in the UPDATE makes the claim atomic.
+            Backend::Sqlite => "SELECT id FROM training_jobs WHERE status = 'queued' ORDER BY id LIMIT 1",
+        };
+        let sql = format!(
+            "UPDATE training_jobs SET status = 'running', claimed_by = $1, claimed_ms = $2, attempts = attempts + 1 \
+             WHERE id = ({pick}) AND status = 'queued' RETURNING {JOB_COLUMNS}"
+        );
+        let row = sqlx::query(&sql).bind(worker).bind(now_ms()).fetch_optional(&self.pool).await?;
+        Ok(row.as_ref().map(job_from).transpose()?)
+    }
+
+    /// Puts jobs that were running when a server stopped back in the queue (at start-up, for
+    /// jobs claimed by this server's earlier incarnation or claimed longer ago than `stale_ms`).
+    pub async fn requeue_running(&self, claimed_before_ms: i64) -> Result<u64, StoreError> {
+        let r = sqlx::query("UPDATE training_jobs SET status = 'queued', claimed_by = NULL WHERE status = 'running' AND claimed_ms < $1")
+            .bind(claimed_before_ms)
+            .execute(&self.pool)
+            .await?;
+        Ok(r.rows_affected())
+    }
+
+    /// Stores a job's model and marks the job done, in one transaction.
+    pub async fn finish_job(&self, job: &TrainingJob, model: &str) -> Result<(), StoreError> {
+        let mut tx = self.pool.begin().await?;
+        sqlx::query(
+            "INSERT INTO models (job_id, participant_id, round, n_answers, model, created_ms) VALUES ($1, $2, $3, $4, $5, $6) \
+             ON CONFLICT (job_id) DO NOTHING",
+        )
+        .bind(job.id)
+        .bind(job.participant)
+        .bind(&job.round)
+        .bind(job.n_answers)
+        .bind(model)
+        .bind(now_ms())
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query("UPDATE training_jobs SET status = 'done', finished_ms = $1, error = NULL WHERE id = $2")
+            .bind(now_ms())
+            .bind(job.id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Marks a job failed with its error.
+    pub async fn fail_job(&self, job: &TrainingJob, error: &str) -> Result<(), StoreError> {
+        sqlx::query("UPDATE training_jobs SET status = 'failed', finished_ms = $1, error = $2 WHERE id = $3")
+            .bind(now_ms())
+            .bind(error)
+            .bind(job.id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// A participant's jobs.
+    pub async fn jobs(&self, participant: i64) -> Result<Vec<TrainingJob>, StoreError> {
+        let rows =
+            sqlx::query(&format!("SELECT {JOB_COLUMNS} FROM training_jobs WHERE participant_id = $1 ORDER BY id"))
+                .bind(participant)
+                .fetch_all(&self.pool)
+                .await?;
+        Ok(rows.iter().map(job_from).collect::<Result<_, _>>()?)
+    }
+
+    /// A stored model's JSON, by participant, round and answer count.
+    pub async fn model(&self, participant: i64, round: &str, n_answers: i64) -> Result<Option<String>, StoreError> {
+        let row = sqlx::query("SELECT model FROM models WHERE participant_id = $1 AND round = $2 AND n_answers = $3")
+            .bind(participant)
+            .bind(round)
+            .bind(n_answers)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.try_get("model")).transpose()?)
+    }
+
+    /// Stores a researcher token's hash.
+    pub async fn add_researcher_token(&self, token_hash: &str, label: &str) -> Result<(), StoreError> {
+        sqlx::query("INSERT INTO researcher_tokens (token_hash, label, created_ms) VALUES ($1, $2, $3)")
+            .bind(token_hash)
+            .bind(label)
+            .bind(now_ms())
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// Whether a researcher token's hash is known.
+    pub async fn researcher_token_exists(&self, token_hash: &str) -> Result<bool, StoreError> {
+        let row = sqlx::query("SELECT COUNT(*) AS n FROM researcher_tokens WHERE token_hash = $1")
+            .bind(token_hash)
+            .fetch_one(&self.pool)
+            .await?;
+        let n: i64 = row.try_get("n")?;
+        Ok(n > 0)
+    }
+}

@@ -1,0 +1,113 @@
+//! Checks every backend must pass; each takes a freshly migrated, empty store.
+
+use attune_store::{NewAnswer, Store, StoreError};
+use std::collections::HashSet;
+
+fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
+    NewAnswer {
+        participant,
+        round: "stove".into(),
+        query_index: index,
+        answer: answer.into(),
+        server_ms: 900 + index,
+        client_ms: Some(850),
+        events: r#"[{"kind":"switch","at_ms":120}]"#.into(),
+    }
+}
+
+/// Data survives closing and reopening the store at `url`; a changed protocol is refused.
+pub async fn reopening_keeps_the_data(url: &str) {
+    let store = Store::open(url).await.unwrap();
+    let study = store.ensure_study("demo", "Demo", 7, "protocol v1").await.unwrap();
+    let p = store.create_participant(study, "h1", Some("PROLIFIC-1"), "{}", "C1").await.unwrap();
+    store.record_answer(&answer(p.id, 0, "state1")).await.unwrap();
+    drop(store);
+    // Reopening applies no migration twice and keeps the data.
+    let store = Store::open(url).await.unwrap();
+    assert_eq!(store.ensure_study("demo", "Demo", 7, "protocol v1").await.unwrap(), study);
+    let back = store.participant_by_token("h1").await.unwrap().unwrap();
+    assert_eq!(back.external_id.as_deref(), Some("PROLIFIC-1"));
+    assert_eq!(store.answers(p.id).await.unwrap().len(), 1);
+    // a changed protocol under the same slug is refused
+    assert!(matches!(store.ensure_study("demo", "Demo", 7, "protocol v2").await, Err(StoreError::Conflict(_))));
+}
+
+pub async fn idempotent_answers(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
+    let first = store.record_answer(&answer(p.id, 3, "equal")).await.unwrap();
+    let again = store.record_answer(&answer(p.id, 3, "equal")).await.unwrap();
+    assert_eq!(first, again);
+    assert_eq!(store.answers(p.id).await.unwrap(), vec![first.clone()]);
+    let other = store.record_answer(&answer(p.id, 3, "state2")).await;
+    assert!(matches!(other, Err(StoreError::Conflict(m)) if m.contains("already answered `equal`")));
+    assert_eq!(first.server_ms, 903);
+    assert_eq!(first.client_ms, Some(850));
+}
+
+pub async fn concurrent_joins(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let mut tasks = Vec::new();
+    for i in 0..24 {
+        let s = store.clone();
+        tasks.push(tokio::spawn(async move {
+            s.create_participant(study, &format!("h{i}"), None, "{}", "C").await.unwrap().number
+        }));
+    }
+    let mut numbers = Vec::new();
+    for t in tasks {
+        numbers.push(t.await.unwrap());
+    }
+    numbers.sort();
+    assert_eq!(numbers, (0..24).collect::<Vec<i64>>());
+}
+
+pub async fn jobs_claimed_once(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
+    for n in [25, 50, 100] {
+        store.enqueue_job(p.id, "human", n).await.unwrap();
+        store.enqueue_job(p.id, "human", n).await.unwrap(); // queued once
+    }
+    assert_eq!(store.jobs(p.id).await.unwrap().len(), 3);
+    let mut claims = Vec::new();
+    for w in 0..6 {
+        let s = store.clone();
+        claims.push(tokio::spawn(async move { s.claim_job(&format!("worker-{w}")).await.unwrap() }));
+    }
+    let mut got = Vec::new();
+    for c in claims {
+        if let Some(job) = c.await.unwrap() {
+            got.push(job.id);
+        }
+    }
+    let distinct: HashSet<_> = got.iter().collect();
+    assert_eq!((got.len(), distinct.len()), (3, 3), "three jobs, each claimed by exactly one worker");
+    assert!(store.claim_job("late").await.unwrap().is_none());
+    // a server restart puts running jobs back
+    assert_eq!(store.requeue_running(attune_store::now_ms() + 1).await.unwrap(), 3);
+    let job = store.claim_job("again").await.unwrap().unwrap();
+    assert_eq!(job.attempts, 2);
+    store.finish_job(&job, r#"{"model":1}"#).await.unwrap();
+    assert_eq!(store.model(p.id, "human", job.n_answers).await.unwrap().as_deref(), Some(r#"{"model":1}"#));
+    let statuses: Vec<String> = store.jobs(p.id).await.unwrap().into_iter().map(|j| j.status).collect();
+    assert_eq!(statuses.iter().filter(|s| *s == "done").count(), 1);
+}
+
+pub async fn first_records_kept(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
+    assert!(store.complete_step(p.id, "consent", "{}").await.unwrap());
+    assert!(!store.complete_step(p.id, "consent", r#"{"again":true}"#).await.unwrap());
+    assert_eq!(store.completed_steps(p.id).await.unwrap(), vec![("consent".to_string(), "{}".to_string())]);
+    assert_eq!(store.mark_served(p.id, "stove", 0, 1_000).await.unwrap(), 1_000);
+    assert_eq!(
+        store.mark_served(p.id, "stove", 0, 5_000).await.unwrap(),
+        1_000,
+        "a reload keeps the first serving time"
+    );
+    assert!(!store.researcher_token_exists("r").await.unwrap());
+    store.add_researcher_token("r", "lab laptop").await.unwrap();
+    assert!(store.researcher_token_exists("r").await.unwrap());
+    assert!(matches!(Store::open("mysql://x").await, Err(StoreError::UnsupportedUrl(_))));
+}
