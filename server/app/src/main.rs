@@ -3,6 +3,7 @@
 //! Every failure ends with one line on stderr and exit code 2; `--help` and `--version` exit 0.
 
 mod cli;
+mod server;
 mod study;
 
 use clap::{Parser, Subcommand};
@@ -18,6 +19,8 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Run the study server (SQLite by default) with the protocols in studies/.
+    Serve(cli::serve::ServeArgs),
     /// Sample collision-free states of an environment and write them as CSV.
     States(cli::states::StatesArgs),
     /// Measure throughput of the simulated world.
@@ -62,6 +65,7 @@ fn main() -> ExitCode {
         }
     };
     let result = match cli.command {
+        Command::Serve(args) => cli::serve::run(args),
         Command::States(args) => cli::states::run(args),
         Command::Bench(cmd) => cli::bench::run(cmd),
         Command::SceneReport(args) => cli::report::run(args),

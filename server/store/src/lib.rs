@@ -307,6 +307,25 @@ impl Store {
         Ok(())
     }
 
+    /// The study row id of a participant.
+    pub async fn participants_study(&self, participant: i64) -> Result<i64, StoreError> {
+        let row = sqlx::query("SELECT study_id FROM participants WHERE id = $1")
+            .bind(participant)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(row.try_get("study_id")?)
+    }
+
+    /// Marks a participant finished (the first time only).
+    pub async fn finish_participant(&self, participant: i64) -> Result<(), StoreError> {
+        sqlx::query("UPDATE participants SET finished_ms = $1 WHERE id = $2 AND finished_ms IS NULL")
+            .bind(now_ms())
+            .bind(participant)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
     /// The participant holding a session token (by its hash).
     pub async fn participant_by_token(&self, token_hash: &str) -> Result<Option<Participant>, StoreError> {
         let row = sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE token_hash = $1"))

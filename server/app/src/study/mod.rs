@@ -5,3 +5,4 @@
 pub mod counterbalance;
 pub mod flow;
 pub mod protocol;
+pub mod questionnaires;

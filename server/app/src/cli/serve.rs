@@ -1,0 +1,53 @@
+//! `attune serve`: the study server.
+
+use crate::server::{AppState, app, trainer};
+use crate::study::protocol::Protocol;
+use anyhow::Context;
+use attune_store::Store;
+use clap::Args;
+use std::path::PathBuf;
+
+/// Arguments of `attune serve`.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "ATTUNE_ADDR", default_value = "127.0.0.1:8080")]
+    pub addr: std::net::SocketAddr,
+    /// Database URL: sqlite://FILE (created if missing) or postgres://...
+    #[arg(long, env = "DATABASE_URL", default_value = "sqlite://attune.db")]
+    pub db: String,
+    /// Folder of study protocols.
+    #[arg(long, default_value = "studies")]
+    pub studies: PathBuf,
+    /// Training workers (default: every core).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub workers: Option<u64>,
+}
+
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    runtime.block_on(serve(args))
+}
+
+async fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    let protocols = Protocol::load_dir(&args.studies)?;
+    let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db))?;
+    let state = AppState::new(store, protocols).await?;
+    trainer::spawn(state.clone(), args.workers.map(|w| w as usize).unwrap_or_else(super::default_threads));
+    let listener =
+        tokio::net::TcpListener::bind(args.addr).await.with_context(|| format!("cannot listen on {}", args.addr))?;
+    let addr = listener.local_addr()?;
+    let mut slugs: Vec<&String> = state.studies.keys().collect();
+    slugs.sort();
+    eprintln!("attune serving on http://{addr} ({})", args.db);
+    for slug in slugs {
+        eprintln!("  participants of {slug}: POST http://{addr}/api/studies/{slug}/join");
+    }
+    axum::serve(listener, app(state))
+        .with_graceful_shutdown(async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
+        .await
+        .context("serving")?;
+    Ok(())
+}

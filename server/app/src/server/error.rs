@@ -1,0 +1,61 @@
+//! Every failure of a route becomes a status and a JSON body naming the problem; internals are
+//! logged, never sent.
+
+use axum::Json;
+use axum::http::StatusCode;
+use axum::response::{IntoResponse, Response};
+
+/// A route's failure.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    /// The request is malformed or its values are invalid (400).
+    #[error("{0}")]
+    BadRequest(String),
+    /// No or an unknown session / researcher token (401).
+    #[error("{0}")]
+    Unauthorized(String),
+    /// The named thing does not exist (404).
+    #[error("{0}")]
+    NotFound(String),
+    /// The request does not fit the participant's current step, or contradicts a stored record
+    /// (409).
+    #[error("{0}")]
+    Conflict(String),
+    /// The body could not be read as the route's JSON: too large (413), not JSON (400), the
+    /// wrong shape or values (422), not declared as JSON (415). The status is the extractor's.
+    #[error("{1}")]
+    Rejected(StatusCode, String),
+    /// Something failed inside (500); the message is logged, not returned.
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl From<attune_store::StoreError> for AppError {
+    fn from(e: attune_store::StoreError) -> Self {
+        match e {
+            attune_store::StoreError::Conflict(m) => AppError::Conflict(m),
+            other => AppError::Internal(other.to_string()),
+        }
+    }
+}
+
+impl IntoResponse for AppError {
+    fn into_response(self) -> Response {
+        let (status, code) = match &self {
+            AppError::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
+            AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized"),
+            AppError::NotFound(_) => (StatusCode::NOT_FOUND, "not_found"),
+            AppError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
+            AppError::Rejected(status, _) => (*status, "invalid_body"),
+            AppError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
+        };
+        let message = match &self {
+            AppError::Internal(m) => {
+                eprintln!("error: {m}");
+                "the server failed; the problem was logged".to_string()
+            }
+            other => other.to_string(),
+        };
+        (status, Json(serde_json::json!({ "error": code, "message": message }))).into_response()
+    }
+}

@@ -1,0 +1,181 @@
+//! The study server: one [`AppState`], one router built by [`app`], the background trainer.
+//!
+//! The server decides each participant's step from what the store holds (see
+//! [`crate::study::flow`]), so a reload or a reconnect resumes exactly where they were.
+
+pub mod error;
+pub mod participant;
+pub mod trainer;
+
+#[cfg(test)]
+mod tests;
+
+use crate::study::counterbalance::Condition;
+use crate::study::flow::{Progress, RoundProgress};
+use crate::study::protocol::Protocol;
+use attune_learn::{InputSpace, StateScaling};
+use attune_sim::{State, StateSet};
+use attune_store::{Participant, Store};
+use axum::Router;
+use axum::http::HeaderMap;
+use error::AppError;
+use sha2::{Digest, Sha256};
+use std::collections::HashMap;
+use std::sync::Arc;
+use tokio::sync::Notify;
+
+/// A loaded study: its protocol, row id, the state pairs of each round and the input space its
+/// models are trained in.
+pub struct StudyRuntime {
+    /// The protocol.
+    pub protocol: Protocol,
+    /// Row id in the store.
+    pub id: i64,
+    /// Per round, the query pairs (the same for every participant).
+    pub pairs: Vec<Vec<(State, State)>>,
+    /// Per round, the scaling and normalisation models use: over a reference state set of the
+    /// round's environment, seeded by the protocol.
+    pub inputs: Vec<InputSpace>,
+}
+
+/// States in each round's reference set (for input scaling and feature normalisation).
+pub const REFERENCE_STATES: usize = 2000;
+
+impl StudyRuntime {
+    /// Registers the protocol in the store and prepares its pairs.
+    pub async fn load(store: &Store, protocol: Protocol) -> anyhow::Result<StudyRuntime> {
+        let id = store.ensure_study(protocol.slug.as_str(), &protocol.title, protocol.seed, &protocol.source).await?;
+        let mut pairs = Vec::new();
+        let mut inputs = Vec::new();
+        for (k, r) in protocol.rounds.iter().enumerate() {
+            pairs.push(protocol.query_pairs(k)?);
+            let set = StateSet::sample(r.environment, REFERENCE_STATES, protocol.seed ^ 0xfeed, 2, |_| {})?;
+            let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
+            inputs.push(InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization });
+        }
+        Ok(StudyRuntime { protocol, id, pairs, inputs })
+    }
+}
+
+/// Everything a handler needs.
+#[derive(Clone)]
+pub struct AppState {
+    /// The database.
+    pub store: Store,
+    /// Loaded studies by slug.
+    pub studies: Arc<HashMap<String, Arc<StudyRuntime>>>,
+    /// Wakes the trainer when jobs are queued.
+    pub jobs_queued: Arc<Notify>,
+    /// Signalled whenever a model is stored (break screens and tests wait on it).
+    pub jobs_done: Arc<Notify>,
+}
+
+impl AppState {
+    /// Opens the store, loads every protocol and prepares the state (the trainer is started
+    /// separately with [`trainer::spawn`]).
+    pub async fn new(store: Store, protocols: Vec<Protocol>) -> anyhow::Result<AppState> {
+        let mut studies = HashMap::new();
+        for p in protocols {
+            let slug = p.slug.as_str().to_string();
+            studies.insert(slug, Arc::new(StudyRuntime::load(&store, p).await?));
+        }
+        // Jobs left running by an earlier process of this server go back to the queue.
+        store.requeue_running(attune_store::now_ms()).await?;
+        Ok(AppState {
+            store,
+            studies: Arc::new(studies),
+            jobs_queued: Arc::new(Notify::new()),
+            jobs_done: Arc::new(Notify::new()),
+        })
+    }
+}
+
+/// The whole router.
+pub fn app(state: AppState) -> Router {
+    Router::new()
+        .merge(participant::router())
+        // Bodies are small JSON documents; anything larger is refused before it is read.
+        .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
+        .with_state(state)
+}
+
+/// Largest request body accepted (bytes).
+pub const MAX_BODY: usize = 256 * 1024;
+
+/// SHA-256 of a token, hex: tokens are stored hashed, so a leaked database opens no session.
+pub fn hash_token(token: &str) -> String {
+    Sha256::digest(token.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A fresh random token (32 bytes from the OS-seeded generator, hex).
+pub fn new_token() -> String {
+    use rand::RngExt;
+    let mut rng = rand::rng();
+    (0..32).map(|_| format!("{:02x}", rng.random::<u8>())).collect()
+}
+
+/// The bearer token of a request.
+pub fn bearer(headers: &HeaderMap) -> Result<String, AppError> {
+    let value = headers
+        .get(axum::http::header::AUTHORIZATION)
+        .ok_or_else(|| AppError::Unauthorized("missing Authorization: Bearer <session token>".into()))?;
+    let text = value.to_str().map_err(|_| AppError::Unauthorized("the Authorization header is not text".into()))?;
+    text.strip_prefix("Bearer ")
+        .map(|t| t.trim().to_string())
+        .filter(|t| !t.is_empty())
+        .ok_or_else(|| AppError::Unauthorized("the Authorization header must be `Bearer <session token>`".into()))
+}
+
+/// A participant's session: who they are, in which study, with which condition.
+pub struct Session {
+    /// The stored participant.
+    pub participant: Participant,
+    /// Their study.
+    pub study: Arc<StudyRuntime>,
+    /// Their condition.
+    pub condition: Condition,
+}
+
+impl AppState {
+    /// The session of a request's bearer token.
+    pub async fn session(&self, headers: &HeaderMap) -> Result<Session, AppError> {
+        let token = bearer(headers)?;
+        let participant = self
+            .store
+            .participant_by_token(&hash_token(&token))
+            .await?
+            .ok_or_else(|| AppError::Unauthorized("unknown session token".into()))?;
+        let study = self
+            .studies
+            .values()
+            .find(|s| s.id == participant.study)
+            .cloned()
+            .ok_or_else(|| AppError::NotFound("the participant's study is not loaded on this server".into()))?;
+        let condition = Condition::assign(&study.protocol, participant.number as u32);
+        Ok(Session { participant, study, condition })
+    }
+
+    /// What the participant has completed, from the store.
+    pub async fn progress(&self, s: &Session) -> Result<Progress, AppError> {
+        let protocol = &s.study.protocol;
+        let steps = self.store.completed_steps(s.participant.id).await?;
+        let answers = self.store.answers(s.participant.id).await?;
+        let jobs = self.store.jobs(s.participant.id).await?;
+        let mut p = Progress::new(protocol);
+        p.consent = steps.iter().any(|(k, _)| k == "consent");
+        p.instruction_pages = steps.iter().filter(|(k, _)| k.starts_with("instructions:")).count();
+        for (i, r) in protocol.rounds.iter().enumerate() {
+            let has = |prefix: &str| steps.iter().filter(|(k, _)| k.starts_with(prefix)).count();
+            let done_jobs = jobs.iter().filter(|j| j.round == r.id && j.status == "done").count();
+            p.rounds[i] = RoundProgress {
+                preference: has(&format!("preference:{}", r.id)) > 0,
+                answered: answers.iter().filter(|a| a.round == r.id).count(),
+                questionnaires: has(&format!("questionnaire:{}:", r.id)),
+                models_ready: done_jobs >= r.models_after.len(),
+                likert: has(&format!("likert:{}:", r.id)),
+                ranking: has(&format!("ranking:{}", r.id)) > 0,
+            };
+        }
+        Ok(p)
+    }
+}

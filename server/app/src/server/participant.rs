@@ -1,0 +1,310 @@
+//! The participant API: join, the current step, the current query, answers, step completions.
+
+use crate::server::error::AppError;
+use crate::server::{AppState, Session, hash_token, new_token};
+use crate::study::flow::{Step, current_step};
+use crate::study::protocol::ModelVariant;
+use crate::study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
+use attune_store::{NewAnswer, now_ms};
+use axum::extract::rejection::JsonRejection;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, StatusCode};
+use axum::routing::{get, post};
+use axum::{Json, Router};
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+/// The participant routes.
+pub fn router() -> Router<AppState> {
+    Router::new()
+        .route("/api/health", get(|| async { Json(json!({ "ok": true })) }))
+        .route("/api/studies/{slug}/join", post(join))
+        .route("/api/session/step", get(step))
+        .route("/api/session/query", get(query))
+        .route("/api/session/answer", post(answer))
+        .route("/api/session/steps", post(complete))
+}
+
+fn body<T>(b: Result<Json<T>, JsonRejection>) -> Result<T, AppError> {
+    b.map(|Json(v)| v).map_err(|e| AppError::Rejected(e.status(), e.body_text()))
+}
+
+/// Body of a join.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Join {
+    /// An id from the recruiting platform (e.g. a Prolific id), recorded with the participant.
+    pub external_id: Option<String>,
+}
+
+async fn join(
+    State(app): State<AppState>,
+    Path(slug): Path<String>,
+    b: Option<Json<Join>>,
+) -> Result<(StatusCode, Json<Value>), AppError> {
+    let study = app.studies.get(&slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+    let join = b.map(|Json(j)| j).unwrap_or_default();
+    if let Some(x) = &join.external_id
+        && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
+    {
+        return Err(AppError::BadRequest("external_id: must be 1-200 printable characters".into()));
+    }
+    let token = new_token();
+    let code: String = new_token().chars().take(10).collect::<String>().to_uppercase();
+    let p =
+        app.store.create_participant(study.id, &hash_token(&token), join.external_id.as_deref(), "{}", &code).await?;
+    let condition = crate::study::counterbalance::Condition::assign(&study.protocol, p.number as u32);
+    let condition_json = json!({
+        "round_order": condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect::<Vec<_>>(),
+        "model_orders": condition.model_orders.iter().map(|o| o.iter().map(model_name).collect::<Vec<_>>()).collect::<Vec<_>>(),
+    });
+    app.store.set_condition(p.id, &condition_json.to_string()).await?;
+    Ok((StatusCode::CREATED, Json(json!({ "token": token, "participant": p.number, "study": slug }))))
+}
+
+fn model_name(m: &ModelVariant) -> String {
+    match m {
+        ModelVariant::BaseFeature => "base".into(),
+        ModelVariant::Trained(n) => format!("trained_{n}"),
+    }
+}
+
+/// The JSON a participant's browser renders for a step.
+async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
+    let progress = app.progress(s).await?;
+    let protocol = &s.study.protocol;
+    let step = current_step(protocol, &s.condition, &progress);
+    let round_info = |round: usize| {
+        let r = &protocol.rounds[round];
+        let position = s.condition.round_order.iter().position(|&x| x == round).unwrap_or(0);
+        json!({ "id": r.id, "number": position + 1, "of": protocol.rounds.len(), "environment": r.environment.name(),
+                "feature": r.feature.name(), "feature_name": r.feature_name, "context": r.context.name() })
+    };
+    Ok(match step {
+        Step::Consent => json!({ "kind": "consent", "title": protocol.title, "text": protocol.consent }),
+        Step::Instructions { page } => json!({
+            "kind": "instructions", "page": page, "pages": protocol.instruction_pages.len(),
+            "text": protocol.instruction_pages[page],
+            "example": if page + 1 == protocol.instruction_pages.len() {
+                json!({ "environment": protocol.example.0.name(), "feature": protocol.example.1.name(), "text": protocol.example.2 })
+            } else { Value::Null },
+        }),
+        Step::Preference { round } => {
+            json!({ "kind": "preference", "round": round_info(round), "prompt": protocol.rounds[round].preference_prompt })
+        }
+        Step::Query { round, index } => json!({ "kind": "query", "round": round_info(round), "index": index,
+            "total": protocol.rounds[round].queries, "prompt": protocol.rounds[round].prompt() }),
+        Step::Questionnaire { round, questionnaire } => {
+            let (list, lo, hi) = items(questionnaire);
+            json!({ "kind": "questionnaire", "round": round_info(round), "questionnaire": questionnaire.name(), "items": list, "min": lo, "max": hi })
+        }
+        Step::Break { round } => {
+            let r = &protocol.rounds[round];
+            let jobs = app.store.jobs(s.participant.id).await?;
+            let done = jobs.iter().filter(|j| j.round == r.id && j.status == "done").count();
+            json!({ "kind": "break", "round": round_info(round), "models_ready": done, "models_total": r.models_after.len() })
+        }
+        Step::Likert { round, position, .. } => {
+            json!({ "kind": "likert", "round": round_info(round), "position": position,
+            // Models are shown unlabeled: "Relationship 1..k" in the participant's order.
+            "model_label": format!("Relationship {}", position + 1), "models": s.condition.model_orders[round].len(),
+            "items": LIKERT_ITEMS, "min": 1, "max": 7 })
+        }
+        Step::Ranking { round } => {
+            let k = s.condition.model_orders[round].len();
+            json!({ "kind": "ranking", "round": round_info(round), "models": (1..=k).map(|i| format!("Relationship {i}")).collect::<Vec<_>>() })
+        }
+        Step::Done => {
+            if s.participant.finished_ms.is_none() {
+                app.store.finish_participant(s.participant.id).await?;
+            }
+            json!({ "kind": "done", "message": protocol.completion_message, "completion_code": s.participant.completion_code })
+        }
+    })
+}
+
+async fn step(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, AppError> {
+    let s = app.session(&headers).await?;
+    Ok(Json(json!({ "step": step_view(&app, &s).await? })))
+}
+
+async fn query(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, AppError> {
+    let s = app.session(&headers).await?;
+    let progress = app.progress(&s).await?;
+    let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
+        return Err(AppError::Conflict(
+            "the current step is not a query; GET /api/session/step says what it is".into(),
+        ));
+    };
+    let r = &s.study.protocol.rounds[round];
+    let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
+    let (s1, s2) = &s.study.pairs[round][index];
+    Ok(Json(json!({
+        "round": r.id, "index": index, "total": r.queries, "prompt": r.prompt(),
+        "environment": r.environment.name(), "feature": r.feature.name(), "context": r.context.name(),
+        "states": [s1.to_array(), s2.to_array()], "served_ms": served,
+    })))
+}
+
+/// Body of an answer.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnswerBody {
+    /// The round id of the query answered.
+    pub round: String,
+    /// Its index.
+    pub index: usize,
+    /// `state1`, `state2` or `equal`.
+    pub answer: AnswerChoice,
+    /// Response time measured in the browser (ms).
+    pub client_ms: Option<i64>,
+    /// Interaction events (state switches, camera moves), stored as given.
+    #[serde(default)]
+    pub events: Vec<Value>,
+}
+
+/// The three answers to a contextual feature query.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AnswerChoice {
+    /// State 1 respects the feature better.
+    State1,
+    /// State 2 does.
+    State2,
+    /// They are equal.
+    Equal,
+}
+
+impl AnswerChoice {
+    fn name(self) -> &'static str {
+        match self {
+            AnswerChoice::State1 => "state1",
+            AnswerChoice::State2 => "state2",
+            AnswerChoice::Equal => "equal",
+        }
+    }
+}
+
+/// Most interaction events stored with one answer.
+pub const MAX_EVENTS: usize = 2000;
+
+async fn answer(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    b: Result<Json<AnswerBody>, JsonRejection>,
+) -> Result<Json<Value>, AppError> {
+    let s = app.session(&headers).await?;
+    let a = body(b)?;
+    if a.events.len() > MAX_EVENTS {
+        return Err(AppError::BadRequest(format!("events: at most {MAX_EVENTS} events per answer")));
+    }
+    if a.client_ms.is_some_and(|ms| !(0..=86_400_000).contains(&ms)) {
+        return Err(AppError::BadRequest("client_ms: must be between 0 and 86400000".into()));
+    }
+    let protocol = &s.study.protocol;
+    let round = protocol
+        .rounds
+        .iter()
+        .position(|r| r.id == a.round)
+        .ok_or_else(|| AppError::NotFound(format!("round: no round `{}`", a.round)))?;
+    let r = &protocol.rounds[round];
+    if a.index >= r.queries {
+        return Err(AppError::NotFound(format!("index: round `{}` has {} queries", r.id, r.queries)));
+    }
+    let progress = app.progress(&s).await?;
+    let current = current_step(protocol, &s.condition, &progress);
+    let record = NewAnswer {
+        participant: s.participant.id,
+        round: r.id.clone(),
+        query_index: a.index as i64,
+        answer: a.answer.name().into(),
+        server_ms: 0,
+        client_ms: a.client_ms,
+        events: serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?,
+    };
+    let already = a.index < progress.rounds[round].answered;
+    if !already && current != (Step::Query { round, index: a.index }) {
+        return Err(AppError::Conflict(format!("query {} of round `{}` is not the current query", a.index, r.id)));
+    }
+    let served = app.store.mark_served(s.participant.id, &r.id, a.index as i64, now_ms()).await?;
+    let record = NewAnswer { server_ms: (now_ms() - served).max(0), ..record };
+    // Stored (and synced) before the acknowledgement; a repeat returns the first record.
+    let ack = app.store.record_answer(&record).await?;
+    if a.index + 1 == r.queries {
+        for &n in &r.models_after {
+            app.store.enqueue_job(s.participant.id, &r.id, n as i64).await?;
+        }
+        app.jobs_queued.notify_waiters();
+    }
+    Ok(Json(json!({ "acknowledged": true, "answer": ack, "step": step_view(&app, &s).await? })))
+}
+
+/// Body of a step completion.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Completion {
+    /// The step's kind, as `GET /api/session/step` gave it.
+    pub kind: String,
+    /// Free text (the written preference).
+    pub text: Option<String>,
+    /// Values (questionnaire items, Likert items, ranks in model order).
+    pub values: Option<Vec<i64>>,
+}
+
+/// Longest written preference accepted (characters).
+pub const MAX_TEXT: usize = 5000;
+
+async fn complete(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    b: Result<Json<Completion>, JsonRejection>,
+) -> Result<Json<Value>, AppError> {
+    let s = app.session(&headers).await?;
+    let c = body(b)?;
+    let protocol = &s.study.protocol;
+    let progress = app.progress(&s).await?;
+    let current = current_step(protocol, &s.condition, &progress);
+    let values = || c.values.clone().ok_or_else(|| AppError::BadRequest("values: required for this step".into()));
+    let (key, payload) = match (&current, c.kind.as_str()) {
+        (Step::Consent, "consent") => ("consent".to_string(), json!({})),
+        (Step::Instructions { page }, "instructions") => (format!("instructions:{page}"), json!({})),
+        (Step::Preference { round }, "preference") => {
+            let text = c.text.clone().unwrap_or_default();
+            if text.trim().is_empty() || text.chars().count() > MAX_TEXT {
+                return Err(AppError::BadRequest(format!(
+                    "text: the written preference must have 1-{MAX_TEXT} characters"
+                )));
+            }
+            (format!("preference:{}", protocol.rounds[*round].id), json!({ "text": text }))
+        }
+        (Step::Questionnaire { round, questionnaire }, "questionnaire") => {
+            let v = values()?;
+            let (list, lo, hi) = items(*questionnaire);
+            validate(&v, list.len(), lo, hi, questionnaire.name()).map_err(AppError::BadRequest)?;
+            (format!("questionnaire:{}:{}", protocol.rounds[*round].id, questionnaire.name()), json!({ "values": v }))
+        }
+        (Step::Likert { round, position, model }, "likert") => {
+            let v = values()?;
+            validate(&v, LIKERT_ITEMS.len(), 1, 7, "likert").map_err(AppError::BadRequest)?;
+            (
+                format!("likert:{}:{position}", protocol.rounds[*round].id),
+                json!({ "model": model_name(model), "values": v }),
+            )
+        }
+        (Step::Ranking { round }, "ranking") => {
+            let v = values()?;
+            let order = &s.condition.model_orders[*round];
+            validate_ranking(&v, order.len()).map_err(AppError::BadRequest)?;
+            let ranked: Vec<Value> =
+                order.iter().zip(&v).map(|(m, r)| json!({ "model": model_name(m), "rank": r })).collect();
+            (format!("ranking:{}", protocol.rounds[*round].id), json!({ "ranks": ranked }))
+        }
+        (_, kind) => {
+            return Err(AppError::Conflict(format!(
+                "`{kind}` is not the current step; GET /api/session/step says what it is"
+            )));
+        }
+    };
+    app.store.complete_step(s.participant.id, &key, &payload.to_string()).await?;
+    Ok(Json(json!({ "acknowledged": true, "step": step_view(&app, &s).await? })))
+}

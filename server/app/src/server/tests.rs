@@ -1,0 +1,240 @@
+//! Route tests: the real router over a real SQLite file, driven with `oneshot` requests, and a
+//! participant walking the demo study the way the browser does.
+
+use super::*;
+use axum::body::Body;
+use axum::http::{Request, StatusCode};
+use serde_json::{Value, json};
+use tower::ServiceExt;
+
+async fn state(name: &str) -> AppState {
+    let dir = std::env::temp_dir().join(format!("attune-routes-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let store = Store::open(&format!("sqlite://{}", dir.join("attune.db").display())).await.unwrap();
+    let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+    let state = AppState::new(store, Protocol::load_dir(&studies).unwrap()).await.unwrap();
+    trainer::spawn(state.clone(), 2);
+    state
+}
+
+async fn call(
+    app: &AppState,
+    method: &str,
+    uri: &str,
+    token: Option<&str>,
+    body: Option<Value>,
+) -> (StatusCode, Value) {
+    let mut req = Request::builder().method(method).uri(uri);
+    if let Some(t) = token {
+        req = req.header("authorization", format!("Bearer {t}"));
+    }
+    let req = match body {
+        Some(b) => req.header("content-type", "application/json").body(Body::from(b.to_string())).unwrap(),
+        None => req.body(Body::empty()).unwrap(),
+    };
+    let res = super::app(app.clone()).oneshot(req).await.unwrap();
+    let status = res.status();
+    let bytes = axum::body::to_bytes(res.into_body(), usize::MAX).await.unwrap();
+    (status, serde_json::from_slice(&bytes).unwrap_or(Value::Null))
+}
+
+async fn join(app: &AppState, slug: &str) -> String {
+    let (status, v) =
+        call(app, "POST", &format!("/api/studies/{slug}/join"), None, Some(json!({ "external_id": "PROLIFIC-42" })))
+            .await;
+    assert_eq!(status, StatusCode::CREATED, "{v}");
+    v["token"].as_str().unwrap().to_string()
+}
+
+/// Completes whatever the current step is, as a participant would; returns the step's kind.
+async fn do_step(app: &AppState, token: &str) -> String {
+    let (_, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
+    let step = &v["step"];
+    let kind = step["kind"].as_str().unwrap().to_string();
+    let done = match kind.as_str() {
+        "consent" | "instructions" => {
+            call(app, "POST", "/api/session/steps", Some(token), Some(json!({ "kind": kind }))).await
+        }
+        "preference" => {
+            call(
+                app,
+                "POST",
+                "/api/session/steps",
+                Some(token),
+                Some(json!({ "kind": kind, "text": "Far from a hot stove." })),
+            )
+            .await
+        }
+        "query" => {
+            let (_, q) = call(app, "GET", "/api/session/query", Some(token), None).await;
+            let answer = ["state1", "state2", "equal"][q["index"].as_u64().unwrap() as usize % 3];
+            let body = json!({ "round": q["round"], "index": q["index"], "answer": answer, "client_ms": 1200, "events": [{ "kind": "switch" }] });
+            call(app, "POST", "/api/session/answer", Some(token), Some(body)).await
+        }
+        "questionnaire" => {
+            let n = step["items"].as_array().unwrap().len();
+            call(
+                app,
+                "POST",
+                "/api/session/steps",
+                Some(token),
+                Some(json!({ "kind": kind, "values": vec![step["min"].clone(); n] })),
+            )
+            .await
+        }
+        "break" => {
+            // Wait for the trainer's signal, not a timer.
+            let notified = app.jobs_done.notified();
+            let (_, again) = call(app, "GET", "/api/session/step", Some(token), None).await;
+            if again["step"]["kind"] == "break" {
+                tokio::time::timeout(std::time::Duration::from_secs(60), notified).await.expect("models trained");
+            }
+            return kind;
+        }
+        "likert" => {
+            call(app, "POST", "/api/session/steps", Some(token), Some(json!({ "kind": kind, "values": [5, 2, 6, 5] })))
+                .await
+        }
+        "ranking" => {
+            let k = step["models"].as_array().unwrap().len() as i64;
+            call(
+                app,
+                "POST",
+                "/api/session/steps",
+                Some(token),
+                Some(json!({ "kind": kind, "values": (1..=k).rev().collect::<Vec<_>>() })),
+            )
+            .await
+        }
+        "done" => return kind,
+        other => panic!("unexpected step {other}"),
+    };
+    assert_eq!(done.0, StatusCode::OK, "{kind}: {}", done.1);
+    kind
+}
+
+#[tokio::test]
+async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
+    let app = state("demo").await;
+    let token = join(&app, "demo").await;
+    let mut kinds = Vec::new();
+    loop {
+        let kind = do_step(&app, &token).await;
+        let end = kind == "done";
+        kinds.push(kind);
+        if end {
+            break;
+        }
+        assert!(kinds.len() < 100);
+    }
+    assert_eq!(kinds.iter().filter(|k| *k == "query").count(), 10);
+    // after the last query: the break (while training, if not already done), then the models
+    let last_query = kinds.iter().rposition(|k| k == "query").unwrap();
+    let first_likert = kinds.iter().position(|k| k == "likert").unwrap();
+    assert!(kinds[last_query + 1..first_likert].iter().all(|k| k == "break"), "{kinds:?}");
+    assert_eq!(kinds.iter().filter(|k| *k == "likert").count(), 3, "base, 5 and 10 answers");
+    let (_, v) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
+    assert_eq!(v["step"]["kind"], "done");
+    assert_eq!(v["step"]["completion_code"].as_str().unwrap().len(), 10);
+    // the models are stored with their provenance
+    let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
+    assert!(p.finished_ms.is_some());
+    assert_eq!(p.external_id.as_deref(), Some("PROLIFIC-42"));
+    let model = app.store.model(p.id, "stove", 10).await.unwrap().unwrap();
+    let cf = attune_learn::CalibratedFeature::from_json(&model).unwrap();
+    assert_eq!(cf.provenance.pairs.len(), 10);
+    assert_eq!(app.store.answers(p.id).await.unwrap().len(), 10);
+}
+
+#[tokio::test]
+async fn answers_are_idempotent_in_order_and_resume_after_a_reload() {
+    let app = state("answers").await;
+    let token = join(&app, "demo").await;
+    for _ in 0..3 {
+        do_step(&app, &token).await; // consent, instructions, preference
+    }
+    let (_, q) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
+    assert_eq!((q["round"].as_str(), q["index"].as_u64()), (Some("stove"), Some(0)));
+    assert_eq!(q["states"].as_array().unwrap().len(), 2);
+    assert_eq!(q["states"][0].as_array().unwrap().len(), 23);
+    let body = json!({ "round": "stove", "index": 0, "answer": "state2", "client_ms": 900 });
+    let (s1, a1) = call(&app, "POST", "/api/session/answer", Some(&token), Some(body.clone())).await;
+    let (s2, a2) = call(&app, "POST", "/api/session/answer", Some(&token), Some(body)).await;
+    assert_eq!((s1, s2), (StatusCode::OK, StatusCode::OK));
+    assert_eq!(a1["answer"], a2["answer"], "the same acknowledgement");
+    // a different answer to an answered query, and an answer to a later query, are refused
+    let (s, e) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&token),
+        Some(json!({ "round": "stove", "index": 0, "answer": "equal" })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::CONFLICT, "{e}");
+    let (s, e) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&token),
+        Some(json!({ "round": "stove", "index": 5, "answer": "equal" })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::CONFLICT);
+    assert!(e["message"].as_str().unwrap().contains("not the current query"), "{e}");
+    // a reload (a fresh GET) resumes at the next query
+    let (_, v) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
+    assert_eq!((v["step"]["kind"].as_str(), v["step"]["index"].as_u64()), (Some("query"), Some(1)));
+}
+
+#[tokio::test]
+async fn bad_requests_get_json_errors_that_name_the_problem() {
+    let app = state("errors").await;
+    let token = join(&app, "demo").await;
+    let (s, e) = call(&app, "GET", "/api/session/step", None, None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    assert!(e["message"].as_str().unwrap().contains("Authorization"));
+    let (s, _) = call(&app, "GET", "/api/session/step", Some("not-a-token"), None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    let (s, e) = call(&app, "POST", "/api/studies/nope/join", None, None).await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    assert!(e["message"].as_str().unwrap().contains("nope"));
+    // an answer before consent: not the current step
+    let (s, _) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&token),
+        Some(json!({ "round": "stove", "index": 0, "answer": "state1" })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::CONFLICT);
+    // malformed bodies name the field
+    let (s, e) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&token),
+        Some(json!({ "round": "stove", "index": 0, "answer": "maybe" })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
+    assert!(e["message"].as_str().unwrap().contains("answer"), "{e}");
+    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(json!({ "kind": "ranking" }))).await;
+    assert_eq!(s, StatusCode::CONFLICT, "{e}");
+    let (s, e) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&token),
+        Some(json!({ "round": "oven", "index": 0, "answer": "equal" })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    assert!(e["message"].as_str().unwrap().contains("oven"));
+    // an oversized body is refused before it is read
+    let big = json!({ "kind": "preference", "text": "x".repeat(MAX_BODY + 10) });
+    let (s, _) = call(&app, "POST", "/api/session/steps", Some(&token), Some(big)).await;
+    assert_eq!(s, StatusCode::PAYLOAD_TOO_LARGE);
+}
