@@ -22,6 +22,8 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod testing;
+
 use sqlx::any::{AnyPoolOptions, AnyRow};
 use sqlx::migrate::Migrator;
 use sqlx::{AnyPool, Executor, Row};
@@ -269,27 +271,24 @@ impl Store {
         condition: &str,
         completion_code: &str,
     ) -> Result<Participant, StoreError> {
-        // The number is the count of earlier participants; the UNIQUE (study_id, number)
-        // constraint makes two concurrent joins retry rather than share a number.
-        for _ in 0..50 {
-            let n: i64 = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
+        // The number is computed and inserted in one statement: SQLite serialises writers, so it
+        // never collides there; on PostgreSQL two concurrent joins can, and the UNIQUE
+        // (study_id, number) constraint turns that into a retry.
+        let sql = format!(
+            "INSERT INTO participants (study_id, number, token_hash, external_id, condition_json, completion_code, joined_ms) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $5, $6 FROM participants WHERE study_id = $1 \
+             ON CONFLICT (study_id, number) DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
+        );
+        for _ in 0..1000 {
+            let r = sqlx::query(&sql)
                 .bind(study)
-                .fetch_one(&self.pool)
-                .await?
-                .try_get("n")?;
-            let r = sqlx::query(&format!(
-                "INSERT INTO participants (study_id, number, token_hash, external_id, condition_json, completion_code, joined_ms) \
-                 VALUES ($1, $2, $3, $4, $5, $6, $7) ON CONFLICT (study_id, number) DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
-            ))
-            .bind(study)
-            .bind(n)
-            .bind(token_hash)
-            .bind(external_id)
-            .bind(condition)
-            .bind(completion_code)
-            .bind(now_ms())
-            .fetch_optional(&self.pool)
-            .await?;
+                .bind(token_hash)
+                .bind(external_id)
+                .bind(condition)
+                .bind(completion_code)
+                .bind(now_ms())
+                .fetch_optional(&self.pool)
+                .await?;
             if let Some(row) = r {
                 return Ok(participant_from(&row)?);
             }

@@ -28,7 +28,7 @@ pub struct ExperimentArgs {
     pub n_states: u64,
 }
 
-fn parse_rationality(s: &str) -> Result<Rationality, String> {
+pub fn parse_rationality(s: &str) -> Result<Rationality, String> {
     if s == "perfect" {
         return Ok(Rationality::Perfect);
     }

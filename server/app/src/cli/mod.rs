@@ -5,6 +5,7 @@ pub mod experiment;
 pub mod plots;
 pub mod report;
 pub mod serve;
+pub mod simulate;
 pub mod states;
 pub mod study;
 

@@ -7,7 +7,7 @@ use crate::study::protocol::ModelVariant;
 use crate::study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_store::{NewAnswer, now_ms};
 use axum::extract::rejection::JsonRejection;
-use axum::extract::{Path, State};
+use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
 use axum::routing::{get, post};
 use axum::{Json, Router};
@@ -123,9 +123,32 @@ async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
     })
 }
 
-async fn step(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, AppError> {
+/// Query of `GET /api/session/step`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepQuery {
+    /// During a break, wait up to this long (ms, at most 30 s) for a model to finish before
+    /// answering, so that a client learns of progress without polling.
+    pub wait_ms: Option<u64>,
+}
+
+async fn step(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    Query(q): Query<StepQuery>,
+) -> Result<Json<Value>, AppError> {
     let s = app.session(&headers).await?;
-    Ok(Json(json!({ "step": step_view(&app, &s).await? })))
+    let wait = std::time::Duration::from_millis(q.wait_ms.unwrap_or(0).min(30_000));
+    let deadline = tokio::time::Instant::now() + wait;
+    loop {
+        // Subscribe before looking, so a model finished in between still wakes us.
+        let notified = app.jobs_done.notified();
+        let view = step_view(&app, &s).await?;
+        if view["kind"] != "break" || tokio::time::Instant::now() >= deadline {
+            return Ok(Json(json!({ "step": view })));
+        }
+        let _ = tokio::time::timeout_at(deadline, notified).await;
+    }
 }
 
 async fn query(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, AppError> {

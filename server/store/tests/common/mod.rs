@@ -48,7 +48,7 @@ pub async fn idempotent_answers(store: Store) {
 pub async fn concurrent_joins(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let mut tasks = Vec::new();
-    for i in 0..24 {
+    for i in 0..64 {
         let s = store.clone();
         tasks.push(tokio::spawn(async move {
             s.create_participant(study, &format!("h{i}"), None, "{}", "C").await.unwrap().number
@@ -59,7 +59,7 @@ pub async fn concurrent_joins(store: Store) {
         numbers.push(t.await.unwrap());
     }
     numbers.sort();
-    assert_eq!(numbers, (0..24).collect::<Vec<i64>>());
+    assert_eq!(numbers, (0..64).collect::<Vec<i64>>());
 }
 
 pub async fn jobs_claimed_once(store: Store) {

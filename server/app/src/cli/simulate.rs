@@ -1,0 +1,311 @@
+//! `attune simulate`: simulated participants walking a study over HTTP exactly as the browser
+//! does, answering with the simulated human of `server/sim`. Used by the integration tests and as
+//! the load generator.
+
+use anyhow::{Context, anyhow, bail};
+use attune_sim::{Environment, Normalization, Rationality, SimulatedHuman, State, StateSet};
+use clap::Args;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::{Value, json};
+use std::collections::HashMap;
+use std::io::Write;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// Arguments of `attune simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// The server, e.g. http://127.0.0.1:8080.
+    #[arg(long)]
+    pub url: String,
+    /// The study's slug.
+    #[arg(long)]
+    pub study: String,
+    /// Participants to simulate.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub participants: u64,
+    /// Seed of the simulated humans (participant i uses seed * 100000 + i).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Participants in flight at once (default: all).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub concurrency: Option<u64>,
+    /// `perfect` or a Bradley-Terry rationality beta.
+    #[arg(long, default_value = "perfect", value_parser = super::experiment::parse_rationality)]
+    pub rationality: Rationality,
+    /// Appends every acknowledged answer (`external_id session_token round index answer`) to
+    /// this file, flushed as it is acknowledged (the crash test compares it with the database).
+    #[arg(long)]
+    pub ack_log: Option<std::path::PathBuf>,
+    /// Stop each participant after this many answers (to leave them mid-study).
+    #[arg(long)]
+    pub max_answers: Option<u64>,
+}
+
+/// What a run measured.
+#[derive(Debug, Default)]
+struct Tally {
+    answers: usize,
+    latencies_ms: Vec<f64>,
+    finished: usize,
+}
+
+/// The ground-truth feature a simulated participant answers a round's queries with.
+struct Preference {
+    normalization: Normalization,
+}
+
+fn preference(env: Environment) -> anyhow::Result<Preference> {
+    let set = StateSet::sample(env, 2000, 0, 2, |_| {})?;
+    Ok(Preference { normalization: set.normalization })
+}
+
+async fn call(
+    client: &reqwest::Client,
+    method: reqwest::Method,
+    url: String,
+    token: Option<&str>,
+    body: Option<Value>,
+) -> anyhow::Result<Value> {
+    let mut req = client.request(method, &url);
+    if let Some(t) = token {
+        req = req.bearer_auth(t);
+    }
+    if let Some(b) = body {
+        req = req.json(&b);
+    }
+    let res = req.send().await.with_context(|| format!("requesting {url}"))?;
+    let status = res.status();
+    let value: Value = res.json().await.unwrap_or(Value::Null);
+    if !status.is_success() {
+        bail!("{url}: {status}: {}", value["message"].as_str().unwrap_or("no message"));
+    }
+    Ok(value)
+}
+
+#[allow(clippy::too_many_arguments)]
+async fn participant(
+    client: reqwest::Client,
+    base: String,
+    study: String,
+    seed: u64,
+    human: SimulatedHuman,
+    prefs: Arc<HashMap<String, Preference>>,
+    tally: Arc<Mutex<Tally>>,
+    ack_log: Option<Arc<Mutex<std::fs::File>>>,
+    max_answers: Option<u64>,
+) -> anyhow::Result<()> {
+    use reqwest::Method;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let joined = call(
+        &client,
+        Method::POST,
+        format!("{base}/api/studies/{study}/join"),
+        None,
+        Some(json!({ "external_id": format!("sim-{seed}") })),
+    )
+    .await?;
+    let token = joined["token"].as_str().ok_or_else(|| anyhow!("join gave no token"))?.to_string();
+    let steps = format!("{base}/api/session/steps");
+    let mut answered = 0u64;
+    loop {
+        let v =
+            call(&client, Method::GET, format!("{base}/api/session/step?wait_ms=10000"), Some(&token), None).await?;
+        let step = &v["step"];
+        let kind = step["kind"].as_str().unwrap_or("").to_string();
+        match kind.as_str() {
+            "consent" | "instructions" => {
+                call(&client, Method::POST, steps.clone(), Some(&token), Some(json!({ "kind": kind }))).await?;
+            }
+            "preference" => {
+                let text = "Keep your distance when it matters more; otherwise I do not mind.";
+                call(&client, Method::POST, steps.clone(), Some(&token), Some(json!({ "kind": kind, "text": text })))
+                    .await?;
+            }
+            "query" => {
+                if max_answers.is_some_and(|m| answered >= m) {
+                    return Ok(());
+                }
+                let t0 = Instant::now();
+                let q = call(&client, Method::GET, format!("{base}/api/session/query"), Some(&token), None).await?;
+                let env: Environment = q["environment"].as_str().unwrap_or("").parse().map_err(|e| anyhow!("{e}"))?;
+                let states: Vec<State> = q["states"]
+                    .as_array()
+                    .ok_or_else(|| anyhow!("query without states"))?
+                    .iter()
+                    .map(|s| {
+                        let v: Vec<f32> = s
+                            .as_array()
+                            .map(|a| a.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect())
+                            .unwrap_or_default();
+                        let a: [f32; attune_sim::STATE_DIM] =
+                            v.try_into().map_err(|_| anyhow!("a state must have 23 values"))?;
+                        Ok(State::from_array(&a))
+                    })
+                    .collect::<anyhow::Result<_>>()?;
+                let feature = q["feature"].as_str().unwrap_or("");
+                let index = env
+                    .features()
+                    .iter()
+                    .position(|f| f.name() == feature)
+                    .ok_or_else(|| anyhow!("unknown feature {feature}"))?;
+                let norm = &prefs.get(env.name()).ok_or_else(|| anyhow!("no preference for {env}"))?.normalization;
+                let answer = match human.answer_feature_query(norm, index, &states[0], &states[1], &mut rng) {
+                    attune_sim::Answer::State1 => "state1",
+                    attune_sim::Answer::State2 => "state2",
+                    attune_sim::Answer::Equal => "equal",
+                };
+                let body = json!({ "round": q["round"], "index": q["index"], "answer": answer, "client_ms": rng.random_range(800..4000), "events": [] });
+                let t1 = Instant::now();
+                let ack =
+                    call(&client, Method::POST, format!("{base}/api/session/answer"), Some(&token), Some(body)).await?;
+                let latency = t1.elapsed().as_secs_f64() * 1e3;
+                let _ = t0;
+                answered += 1;
+                if let Some(log) = &ack_log {
+                    let line = format!(
+                        "sim-{seed} {token} {} {} {}\n",
+                        ack["answer"]["round"].as_str().unwrap_or(""),
+                        ack["answer"]["query_index"],
+                        ack["answer"]["answer"].as_str().unwrap_or("")
+                    );
+                    let mut f = log.lock().map_err(|_| anyhow!("ack log lock poisoned"))?;
+                    f.write_all(line.as_bytes())?;
+                    f.flush()?;
+                }
+                let mut t = tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
+                t.answers += 1;
+                t.latencies_ms.push(latency);
+            }
+            "questionnaire" => {
+                let n = step["items"].as_array().map(|a| a.len()).unwrap_or(0);
+                let (lo, hi) = (step["min"].as_i64().unwrap_or(1), step["max"].as_i64().unwrap_or(5));
+                let values: Vec<i64> = (0..n).map(|_| rng.random_range(lo..=hi)).collect();
+                call(
+                    &client,
+                    Method::POST,
+                    steps.clone(),
+                    Some(&token),
+                    Some(json!({ "kind": kind, "values": values })),
+                )
+                .await?;
+            }
+            "break" => {} // the next step request waits on the server for the models
+            "likert" => {
+                let values: Vec<i64> = (0..4).map(|_| rng.random_range(1..=7)).collect();
+                call(
+                    &client,
+                    Method::POST,
+                    steps.clone(),
+                    Some(&token),
+                    Some(json!({ "kind": kind, "values": values })),
+                )
+                .await?;
+            }
+            "ranking" => {
+                let k = step["models"].as_array().map(|a| a.len()).unwrap_or(0) as i64;
+                let mut ranks: Vec<i64> = (1..=k).collect();
+                rand::seq::SliceRandom::shuffle(ranks.as_mut_slice(), &mut rng);
+                call(
+                    &client,
+                    Method::POST,
+                    steps.clone(),
+                    Some(&token),
+                    Some(json!({ "kind": kind, "values": ranks })),
+                )
+                .await?;
+            }
+            "done" => {
+                tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.finished += 1;
+                return Ok(());
+            }
+            other => bail!("unexpected step `{other}`"),
+        }
+    }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
+    runtime.block_on(simulate(args))
+}
+
+async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
+    let base = args.url.trim_end_matches('/').to_string();
+    let client = reqwest::Client::builder().pool_max_idle_per_host(1024).build().context("building the HTTP client")?;
+    let mut prefs = HashMap::new();
+    for env in Environment::ALL {
+        prefs.insert(env.name().to_string(), preference(env)?);
+    }
+    let prefs = Arc::new(prefs);
+    let tally = Arc::new(Mutex::new(Tally::default()));
+    let ack_log = match &args.ack_log {
+        Some(p) => Some(Arc::new(Mutex::new(
+            std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(p)
+                .with_context(|| format!("cannot open {}", p.display()))?,
+        ))),
+        None => None,
+    };
+    let human = SimulatedHuman { rationality: args.rationality, epsilon: SimulatedHuman::EPSILON };
+    let limit = Arc::new(tokio::sync::Semaphore::new(args.concurrency.unwrap_or(args.participants) as usize));
+    let bar = super::progress_bar(args.participants, &format!("simulating {} participants", args.study));
+    let start = Instant::now();
+    let mut tasks = Vec::new();
+    for i in 0..args.participants {
+        let permit = limit.clone().acquire_owned().await.context("the concurrency limit closed")?;
+        let fut = participant(
+            client.clone(),
+            base.clone(),
+            args.study.clone(),
+            args.seed * 100_000 + i,
+            human,
+            prefs.clone(),
+            tally.clone(),
+            ack_log.clone(),
+            args.max_answers,
+        );
+        let bar = bar.clone();
+        tasks.push(tokio::spawn(async move {
+            let r = fut.await;
+            drop(permit);
+            bar.inc(1);
+            r
+        }));
+    }
+    let mut failures = Vec::new();
+    for t in tasks {
+        if let Err(e) = t.await.context("a participant task panicked")? {
+            failures.push(e);
+        }
+    }
+    bar.finish_and_clear();
+    let elapsed = start.elapsed().as_secs_f64();
+    let t = tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
+    let mut lat = t.latencies_ms.clone();
+    lat.sort_by(f64::total_cmp);
+    println!(
+        "participants {} (finished {}), answers {}, {:.0} answers/s over {:.1} s, answer latency p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        args.participants,
+        t.finished,
+        t.answers,
+        t.answers as f64 / elapsed,
+        elapsed,
+        percentile(&lat, 0.5),
+        percentile(&lat, 0.99),
+        lat.last().copied().unwrap_or(0.0)
+    );
+    if let Some(e) = failures.first() {
+        bail!("{} of {} participants failed; first: {e:#}", failures.len(), args.participants);
+    }
+    Ok(())
+}

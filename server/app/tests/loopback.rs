@@ -1,0 +1,202 @@
+//! The real server on loopback, driven by `attune simulate` exactly as browsers would, on SQLite
+//! and on PostgreSQL; and a crash test: SIGKILL while participants answer, restart, nothing
+//! acknowledged is lost or doubled, and unfinished training jobs complete.
+
+use attune_store::Store;
+use attune_store::testing::TestPostgres;
+use std::collections::HashSet;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+fn attune() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_attune"))
+}
+
+fn studies() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("attune-loopback-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A server process; killed (SIGKILL) on drop.
+struct Server {
+    child: Child,
+    url: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `attune serve` on a free port and waits for its "serving on" line.
+fn serve(db: &str) -> Server {
+    let mut child = attune()
+        .args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
+        .arg(studies())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let mut lines = BufReader::new(stderr).lines();
+    let url = loop {
+        let line = lines.next().expect("the server printed its address").unwrap();
+        if let Some(rest) = line.strip_prefix("attune serving on ") {
+            break rest.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    // keep draining stderr so the server never blocks on a full pipe
+    std::thread::spawn(move || for _ in lines {});
+    Server { child, url }
+}
+
+fn simulate(url: &str, study: &str, participants: u32, extra: &[&str]) -> std::process::Output {
+    attune()
+        .args(["simulate", "--url", url, "--study", study, "--participants", &participants.to_string()])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+async fn check_hri26_end_to_end(db: &str) {
+    let server = serve(db);
+    let out = simulate(&server.url, "hri26", 2, &["--seed", "3"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(summary.contains("participants 2 (finished 2), answers 500"), "{summary}");
+    drop(server);
+    let store = Store::open(db).await.unwrap();
+    let study =
+        store.ensure_study("hri26", "", 0, &std::fs::read_to_string(studies().join("hri26.toml")).unwrap()).await;
+    let study = study.unwrap();
+    let people = store.participants(study).await.unwrap();
+    assert_eq!(people.len(), 2);
+    for p in &people {
+        assert!(p.finished_ms.is_some());
+        let answers = store.answers(p.id).await.unwrap();
+        assert_eq!(answers.len(), 250, "50 + 100 + 100 answers");
+        assert!(answers.iter().all(|a| a.client_ms.is_some() && a.server_ms >= 0));
+        let jobs = store.jobs(p.id).await.unwrap();
+        assert_eq!(jobs.len(), 8, "models after 25, 50; 25, 50, 100; 25, 50, 100");
+        assert!(jobs.iter().all(|j| j.status == "done"), "{jobs:?}");
+        for (round, n) in [("familiarization", 50), ("human", 100), ("stove", 25)] {
+            let model = store.model(p.id, round, n).await.unwrap().expect("model stored");
+            let cf = attune_learn::CalibratedFeature::from_json(&model).unwrap();
+            assert_eq!(cf.provenance.pairs.len(), n as usize);
+        }
+        let steps = store.completed_steps(p.id).await.unwrap();
+        assert!(steps.iter().any(|(k, _)| k == "questionnaire:human:sus"));
+        assert!(steps.iter().any(|(k, _)| k == "ranking:stove"));
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_simulated_participant_completes_hri26_on_sqlite() {
+    let dir = temp_dir("sqlite");
+    check_hri26_end_to_end(&format!("sqlite://{}", dir.join("attune.db").display())).await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_simulated_participant_completes_hri26_on_postgresql() {
+    let pg = TestPostgres::get();
+    check_hri26_end_to_end(&pg.fresh_database("loopback").await).await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
+    let dir = temp_dir("crash");
+    let db = format!("sqlite://{}", dir.join("attune.db").display());
+    let log = dir.join("acks.txt");
+    let server = serve(&db);
+    // 12 participants answering as fast as they can; the server dies under them.
+    let mut sim = attune()
+        .args(["simulate", "--url", &server.url, "--study", "demo", "--participants", "12", "--ack-log"])
+        .arg(&log)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait until enough answers were acknowledged, one participant's round among them, so that
+    // training jobs are queued or running at the kill (the log is appended as answers are acked).
+    let start = std::time::Instant::now();
+    let ready = |t: &str| {
+        t.lines().count() >= 40
+            && t.lines().any(|l| l.ends_with(" 9 state1") || l.ends_with(" 9 state2") || l.ends_with(" 9 equal"))
+    };
+    while !ready(&std::fs::read_to_string(&log).unwrap_or_default()) {
+        assert!(start.elapsed().as_secs() < 60, "the simulation made no progress");
+        std::thread::yield_now();
+    }
+    drop(server); // SIGKILL
+    let _ = sim.wait();
+    let acked: Vec<(String, String, String, i64, String)> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(' ').collect();
+            (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[3].parse().unwrap(), f[4].to_string())
+        })
+        .collect();
+    assert!(acked.len() >= 40);
+
+    // Restart on the same file: every acknowledged answer is there, exactly once.
+    let server = serve(&db);
+    let store = Store::open(&db).await.unwrap();
+    let study = store
+        .ensure_study("demo", "", 0, &std::fs::read_to_string(studies().join("demo.toml")).unwrap())
+        .await
+        .unwrap();
+    let mut stored = Vec::new();
+    for p in store.participants(study).await.unwrap() {
+        for a in store.answers(p.id).await.unwrap() {
+            stored.push((p.external_id.clone().unwrap_or_default(), a.round.clone(), a.query_index, a.answer.clone()));
+        }
+    }
+    let distinct: HashSet<_> = stored.iter().cloned().collect();
+    assert_eq!(distinct.len(), stored.len(), "no answer stored twice");
+    for (who, _, round, index, answer) in &acked {
+        assert!(
+            distinct.contains(&(who.clone(), round.clone(), *index, answer.clone())),
+            "acknowledged {who} {round} {index} {answer} is missing"
+        );
+    }
+
+    // Jobs queued or running at the kill complete after the restart. Each participant who had
+    // answered every query waits on the server (the step request long-polls the break).
+    let client = reqwest::Client::new();
+    let tokens: HashSet<&String> = acked.iter().filter(|(.., index, _)| *index == 9).map(|(_, t, ..)| t).collect();
+    assert!(!tokens.is_empty(), "a participant finished a round before the kill");
+    for token in &tokens {
+        let mut kind = String::from("break");
+        for _ in 0..10 {
+            let v: serde_json::Value = client
+                .get(format!("{}/api/session/step?wait_ms=20000", server.url))
+                .bearer_auth(token)
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            kind = v["step"]["kind"].as_str().unwrap().to_string();
+            if kind != "break" {
+                break;
+            }
+        }
+        assert_ne!(kind, "break", "the models were never trained after the restart");
+    }
+    for p in store.participants(study).await.unwrap() {
+        if store.answers(p.id).await.unwrap().len() == 10 {
+            let jobs = store.jobs(p.id).await.unwrap();
+            assert!(jobs.len() == 2 && jobs.iter().all(|j| j.status == "done"), "{jobs:?}");
+        }
+    }
+}

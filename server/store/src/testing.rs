@@ -1,0 +1,102 @@
+//! A throwaway PostgreSQL server for tests, shared by the store's and the server's test suites.
+//!
+//! [`TestPostgres::get`] uses the server at `ATTUNE_TEST_POSTGRES` (a maintenance URL such as
+//! `postgres://postgres@127.0.0.1:55432/postgres`, which `.ci/run` starts and exports); without it,
+//! it starts a cluster from the machine's PostgreSQL binaries (Debian's `postgresql` package) and
+//! stops it on drop. With neither it panics and says what to install: a test never passes
+//! without the database it claims to test.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+/// A PostgreSQL server for a test run.
+pub struct TestPostgres {
+    /// The maintenance URL (`.../postgres`).
+    pub url: String,
+    cluster: Option<PathBuf>,
+}
+
+impl TestPostgres {
+    /// The server of `ATTUNE_TEST_POSTGRES`, or a fresh cluster.
+    ///
+    /// # Panics
+    /// When neither is available, naming the package to install.
+    pub fn get() -> TestPostgres {
+        if let Ok(url) = std::env::var("ATTUNE_TEST_POSTGRES") {
+            return TestPostgres { url, cluster: None };
+        }
+        let (dir, url) = start_cluster();
+        TestPostgres { url, cluster: Some(dir) }
+    }
+
+    /// A URL for a new, empty database `name` on the server (dropped first if it exists).
+    pub async fn fresh_database(&self, name: &str) -> String {
+        use sqlx::Connection;
+        let db = format!("attune_{}_{name}", std::process::id());
+        let mut conn = sqlx::PgConnection::connect(&self.url).await.expect("connecting to the test PostgreSQL");
+        sqlx::query(&format!("DROP DATABASE IF EXISTS {db} WITH (FORCE)"))
+            .execute(&mut conn)
+            .await
+            .expect("dropping a test database");
+        sqlx::query(&format!("CREATE DATABASE {db}")).execute(&mut conn).await.expect("creating a test database");
+        match self.url.rsplit_once('/') {
+            Some((base, _)) => format!("{base}/{db}"),
+            None => panic!("ATTUNE_TEST_POSTGRES must end in /DATABASE"),
+        }
+    }
+}
+
+impl Drop for TestPostgres {
+    fn drop(&mut self) {
+        if let Some(dir) = &self.cluster {
+            let _ = run_as_postgres(&format!("{} -D {}/data -m immediate stop", bin("pg_ctl"), dir.display()));
+        }
+    }
+}
+
+fn bin(name: &str) -> String {
+    let mut versions: Vec<PathBuf> = std::fs::read_dir("/usr/lib/postgresql")
+        .map(|d| d.filter_map(|e| e.ok().map(|e| e.path())).collect())
+        .unwrap_or_default();
+    versions.sort();
+    versions
+        .iter()
+        .rev()
+        .map(|v| v.join("bin").join(name))
+        .find(|p| p.exists())
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|| panic!("PostgreSQL server binaries not found: install Debian's `postgresql` package, or set ATTUNE_TEST_POSTGRES to a server URL"))
+}
+
+fn is_root() -> bool {
+    Command::new("id").arg("-u").output().map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0").unwrap_or(false)
+}
+
+/// PostgreSQL refuses to run as root: run its tools as the `postgres` user then.
+fn run_as_postgres(cmd: &str) -> std::process::Output {
+    let out = if is_root() {
+        Command::new("su").args(["postgres", "-s", "/bin/sh", "-c", cmd]).output()
+    } else {
+        Command::new("sh").args(["-c", cmd]).output()
+    };
+    out.expect("running a PostgreSQL tool")
+}
+
+fn start_cluster() -> (PathBuf, String) {
+    let dir = std::env::temp_dir().join(format!("attune-pg-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    if is_root() {
+        Command::new("chown").args(["postgres"]).arg(&dir).status().unwrap();
+    }
+    let port = 56000 + (std::process::id() % 1000) as u16;
+    let init = run_as_postgres(&format!("{} -D {}/data -A trust -U postgres", bin("initdb"), dir.display()));
+    assert!(init.status.success(), "initdb failed: {}", String::from_utf8_lossy(&init.stderr));
+    let start = run_as_postgres(&format!(
+        "{} -D {d}/data -w -o '-k {d} -p {port} -c listen_addresses=127.0.0.1 -c fsync=off' -l {d}/log start",
+        bin("pg_ctl"),
+        d = dir.display()
+    ));
+    assert!(start.status.success(), "pg_ctl start failed: {}", String::from_utf8_lossy(&start.stderr));
+    (dir, format!("postgres://postgres@127.0.0.1:{port}/postgres"))
+}
