@@ -144,6 +144,10 @@ pub struct TrainingJob {
 pub struct Store {
     pool: AnyPool,
     backend: Backend,
+    /// SQLite allows one writer at a time and makes the others sleep in its busy handler (1 ms,
+    /// 2 ms, 5 ms, ... 100 ms): queueing writers here instead, in order, keeps write latency at
+    /// the cost of the writes themselves. `None` for PostgreSQL, which has row locks.
+    write_gate: Option<std::sync::Arc<tokio::sync::Mutex<()>>>,
 }
 
 fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
@@ -229,7 +233,16 @@ impl Store {
             Backend::Sqlite => SQLITE_MIGRATIONS.run(&pool).await?,
             Backend::Postgres => POSTGRES_MIGRATIONS.run(&pool).await?,
         }
-        Ok(Store { pool, backend })
+        let write_gate = (backend == Backend::Sqlite).then(|| std::sync::Arc::new(tokio::sync::Mutex::new(())));
+        Ok(Store { pool, backend, write_gate })
+    }
+
+    /// Waits for the write gate (SQLite only).
+    async fn gate(&self) -> Option<tokio::sync::MutexGuard<'_, ()>> {
+        match &self.write_gate {
+            Some(g) => Some(g.lock().await),
+            None => None,
+        }
     }
 
     /// The backend in use.
@@ -241,6 +254,7 @@ impl Store {
     /// `protocol` is a conflict: changing a protocol under running participants would make their
     /// data unreadable.
     pub async fn ensure_study(&self, slug: &str, title: &str, seed: u64, protocol: &str) -> Result<i64, StoreError> {
+        let _gate = self.gate().await;
         sqlx::query(
             "INSERT INTO studies (slug, title, seed, protocol, created_ms) VALUES ($1, $2, $3, $4, $5) \
              ON CONFLICT (slug) DO NOTHING",
@@ -271,6 +285,7 @@ impl Store {
         condition: &str,
         completion_code: &str,
     ) -> Result<Participant, StoreError> {
+        let _gate = self.gate().await;
         // The number is computed and inserted in one statement: SQLite serialises writers, so it
         // never collides there; on PostgreSQL two concurrent joins can, and the UNIQUE
         // (study_id, number) constraint turns that into a retry.
@@ -298,6 +313,7 @@ impl Store {
 
     /// Replaces a participant's condition (it depends on the join number, known after insert).
     pub async fn set_condition(&self, participant: i64, condition: &str) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
         sqlx::query("UPDATE participants SET condition_json = $1 WHERE id = $2")
             .bind(condition)
             .bind(participant)
@@ -317,6 +333,7 @@ impl Store {
 
     /// Marks a participant finished (the first time only).
     pub async fn finish_participant(&self, participant: i64) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
         sqlx::query("UPDATE participants SET finished_ms = $1 WHERE id = $2 AND finished_ms IS NULL")
             .bind(now_ms())
             .bind(participant)
@@ -378,6 +395,7 @@ impl Store {
     /// different answer to an answered query is a [`StoreError::Conflict`]. The row is committed
     /// (and, on SQLite, synced) before this returns.
     pub async fn record_answer(&self, a: &NewAnswer) -> Result<AnswerRecord, StoreError> {
+        let _gate = self.gate().await;
         let inserted = sqlx::query(&format!(
             "INSERT INTO answers (participant_id, round, query_index, answer, server_ms, client_ms, events, answered_ms) \
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (participant_id, round, query_index) DO NOTHING \
@@ -428,6 +446,7 @@ impl Store {
     /// Records that a participant completed a step (consent, a page, a questionnaire) with its
     /// payload; returns `false` when it was already recorded (the first payload is kept).
     pub async fn complete_step(&self, participant: i64, step: &str, payload: &str) -> Result<bool, StoreError> {
+        let _gate = self.gate().await;
         let r = sqlx::query(
             "INSERT INTO step_completions (participant_id, step, payload, completed_ms) VALUES ($1, $2, $3, $4) \
              ON CONFLICT (participant_id, step) DO NOTHING",
@@ -454,6 +473,7 @@ impl Store {
 
     /// Queues a training job (once per participant, round and answer count).
     pub async fn enqueue_job(&self, participant: i64, round: &str, n_answers: i64) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
         sqlx::query(
             "INSERT INTO training_jobs (participant_id, round, n_answers, status, created_ms) VALUES ($1, $2, $3, 'queued', $4) \
              ON CONFLICT (participant_id, round, n_answers) DO NOTHING",
@@ -470,6 +490,7 @@ impl Store {
     /// Claims the oldest queued job for `worker`, if any; each job is claimed by one worker,
     /// also with several server processes on one PostgreSQL database.
     pub async fn claim_job(&self, worker: &str) -> Result<Option<TrainingJob>, StoreError> {
+        let _gate = self.gate().await;
         let pick = match self.backend {
             // Row locks let concurrent claimers skip each other's rows.
             Backend::Postgres => {
@@ -489,6 +510,7 @@ impl Store {
     /// Puts jobs that were running when a server stopped back in the queue (at start-up, for
     /// jobs claimed by this server's earlier incarnation or claimed longer ago than `stale_ms`).
     pub async fn requeue_running(&self, claimed_before_ms: i64) -> Result<u64, StoreError> {
+        let _gate = self.gate().await;
         let r = sqlx::query("UPDATE training_jobs SET status = 'queued', claimed_by = NULL WHERE status = 'running' AND claimed_ms < $1")
             .bind(claimed_before_ms)
             .execute(&self.pool)
@@ -498,6 +520,7 @@ impl Store {
 
     /// Stores a job's model and marks the job done, in one transaction.
     pub async fn finish_job(&self, job: &TrainingJob, model: &str) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
         let mut tx = self.pool.begin().await?;
         sqlx::query(
             "INSERT INTO models (job_id, participant_id, round, n_answers, model, created_ms) VALUES ($1, $2, $3, $4, $5, $6) \
@@ -522,6 +545,7 @@ impl Store {
 
     /// Marks a job failed with its error.
     pub async fn fail_job(&self, job: &TrainingJob, error: &str) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
         sqlx::query("UPDATE training_jobs SET status = 'failed', finished_ms = $1, error = $2 WHERE id = $3")
             .bind(now_ms())
             .bind(error)
@@ -554,6 +578,7 @@ impl Store {
 
     /// Stores a researcher token's hash.
     pub async fn add_researcher_token(&self, token_hash: &str, label: &str) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
         sqlx::query("INSERT INTO researcher_tokens (token_hash, label, created_ms) VALUES ($1, $2, $3)")
             .bind(token_hash)
             .bind(label)

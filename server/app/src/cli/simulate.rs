@@ -41,6 +41,10 @@ pub struct SimulateArgs {
     /// Stop each participant after this many answers (to leave them mid-study).
     #[arg(long)]
     pub max_answers: Option<u64>,
+    /// Mean time a participant looks at a query before answering (ms, uniform in 0.5x..1.5x);
+    /// 0 answers as fast as the server allows (a stress test rather than a study).
+    #[arg(long, default_value_t = 0)]
+    pub think_ms: u64,
 }
 
 /// What a run measured.
@@ -95,6 +99,7 @@ async fn participant(
     tally: Arc<Mutex<Tally>>,
     ack_log: Option<Arc<Mutex<std::fs::File>>>,
     max_answers: Option<u64>,
+    think_ms: u64,
 ) -> anyhow::Result<()> {
     use reqwest::Method;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -127,7 +132,6 @@ async fn participant(
                 if max_answers.is_some_and(|m| answered >= m) {
                     return Ok(());
                 }
-                let t0 = Instant::now();
                 let q = call(&client, Method::GET, format!("{base}/api/session/query"), Some(&token), None).await?;
                 let env: Environment = q["environment"].as_str().unwrap_or("").parse().map_err(|e| anyhow!("{e}"))?;
                 let states: Vec<State> = q["states"]
@@ -157,11 +161,14 @@ async fn participant(
                     attune_sim::Answer::Equal => "equal",
                 };
                 let body = json!({ "round": q["round"], "index": q["index"], "answer": answer, "client_ms": rng.random_range(800..4000), "events": [] });
+                if think_ms > 0 {
+                    let ms = rng.random_range(think_ms / 2..=think_ms * 3 / 2);
+                    tokio::time::sleep(std::time::Duration::from_millis(ms)).await;
+                }
                 let t1 = Instant::now();
                 let ack =
                     call(&client, Method::POST, format!("{base}/api/session/answer"), Some(&token), Some(body)).await?;
                 let latency = t1.elapsed().as_secs_f64() * 1e3;
-                let _ = t0;
                 answered += 1;
                 if let Some(log) = &ack_log {
                     let line = format!(
@@ -273,6 +280,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
             tally.clone(),
             ack_log.clone(),
             args.max_answers,
+            args.think_ms,
         );
         let bar = bar.clone();
         tasks.push(tokio::spawn(async move {
