@@ -15,8 +15,8 @@
 //! let p = store.create_participant(study, "token-hash", None, "{}", "CODE").await.unwrap();
 //! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: "equal".into(),
 //!                     server_ms: 812, client_ms: Some(790), events: "[]".into() };
-//! let first = store.record_answer(&a).await.unwrap();
-//! let again = store.record_answer(&a).await.unwrap();
+//! let first = store.record_answer(&a, &[]).await.unwrap();
+//! let again = store.record_answer(&a, &[]).await.unwrap();
 //! assert_eq!(first, again); // recorded once, the same acknowledgement
 //! # });
 //! ```
@@ -392,10 +392,13 @@ impl Store {
     }
 
     /// Stores an answer, once: the same answer again returns the first acknowledgement; a
-    /// different answer to an answered query is a [`StoreError::Conflict`]. The row is committed
-    /// (and, on SQLite, synced) before this returns.
-    pub async fn record_answer(&self, a: &NewAnswer) -> Result<AnswerRecord, StoreError> {
+    /// different answer to an answered query is a [`StoreError::Conflict`]. `jobs` are the
+    /// training jobs this answer completes (answer counts of the round's models), queued in the
+    /// same transaction, so a crash never keeps the answer and loses its jobs. The transaction is
+    /// committed (and, on SQLite, synced) before this returns.
+    pub async fn record_answer(&self, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRecord, StoreError> {
         let _gate = self.gate().await;
+        let mut tx = self.pool.begin().await?;
         let inserted = sqlx::query(&format!(
             "INSERT INTO answers (participant_id, round, query_index, answer, server_ms, client_ms, events, answered_ms) \
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (participant_id, round, query_index) DO NOTHING \
@@ -409,27 +412,43 @@ impl Store {
         .bind(a.client_ms)
         .bind(&a.events)
         .bind(now_ms())
-        .fetch_optional(&self.pool)
+        .fetch_optional(&mut *tx)
         .await?;
-        if let Some(row) = inserted {
-            return Ok(answer_from(&row)?);
+        let record = match inserted {
+            Some(row) => answer_from(&row)?,
+            None => {
+                let row = sqlx::query(&format!(
+                    "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 AND round = $2 AND query_index = $3"
+                ))
+                .bind(a.participant)
+                .bind(&a.round)
+                .bind(a.query_index)
+                .fetch_one(&mut *tx)
+                .await?;
+                let existing = answer_from(&row)?;
+                if existing.answer != a.answer {
+                    return Err(StoreError::Conflict(format!(
+                        "query {} of round `{}` was already answered `{}`",
+                        a.query_index, a.round, existing.answer
+                    )));
+                }
+                existing
+            }
+        };
+        for &n in jobs {
+            sqlx::query(
+                "INSERT INTO training_jobs (participant_id, round, n_answers, status, created_ms) VALUES ($1, $2, $3, 'queued', $4) \
+                 ON CONFLICT (participant_id, round, n_answers) DO NOTHING",
+            )
+            .bind(a.participant)
+            .bind(&a.round)
+            .bind(n)
+            .bind(now_ms())
+            .execute(&mut *tx)
+            .await?;
         }
-        let row = sqlx::query(&format!(
-            "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 AND round = $2 AND query_index = $3"
-        ))
-        .bind(a.participant)
-        .bind(&a.round)
-        .bind(a.query_index)
-        .fetch_one(&self.pool)
-        .await?;
-        let existing = answer_from(&row)?;
-        if existing.answer != a.answer {
-            return Err(StoreError::Conflict(format!(
-                "query {} of round `{}` was already answered `{}`",
-                a.query_index, a.round, existing.answer
-            )));
-        }
-        Ok(existing)
+        tx.commit().await?;
+        Ok(record)
     }
 
     /// A participant's answers, by round and query index.

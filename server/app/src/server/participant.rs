@@ -251,12 +251,12 @@ async fn answer(
     }
     let served = app.store.mark_served(s.participant.id, &r.id, a.index as i64, now_ms()).await?;
     let record = NewAnswer { server_ms: (now_ms() - served).max(0), ..record };
+    // The round's last answer queues its training jobs in the same transaction.
+    let jobs: Vec<i64> =
+        if a.index + 1 == r.queries { r.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
     // Stored (and synced) before the acknowledgement; a repeat returns the first record.
-    let ack = app.store.record_answer(&record).await?;
-    if a.index + 1 == r.queries {
-        for &n in &r.models_after {
-            app.store.enqueue_job(s.participant.id, &r.id, n as i64).await?;
-        }
+    let ack = app.store.record_answer(&record, &jobs).await?;
+    if !jobs.is_empty() {
         app.jobs_queued.notify_waiters();
     }
     Ok(Json(json!({ "acknowledged": true, "answer": ack, "step": step_view(&app, &s).await? })))

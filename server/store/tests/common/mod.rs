@@ -20,7 +20,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
     let store = Store::open(url).await.unwrap();
     let study = store.ensure_study("demo", "Demo", 7, "protocol v1").await.unwrap();
     let p = store.create_participant(study, "h1", Some("PROLIFIC-1"), "{}", "C1").await.unwrap();
-    store.record_answer(&answer(p.id, 0, "state1")).await.unwrap();
+    store.record_answer(&answer(p.id, 0, "state1"), &[]).await.unwrap();
     drop(store);
     // Reopening applies no migration twice and keeps the data.
     let store = Store::open(url).await.unwrap();
@@ -35,11 +35,11 @@ pub async fn reopening_keeps_the_data(url: &str) {
 pub async fn idempotent_answers(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
-    let first = store.record_answer(&answer(p.id, 3, "equal")).await.unwrap();
-    let again = store.record_answer(&answer(p.id, 3, "equal")).await.unwrap();
+    let first = store.record_answer(&answer(p.id, 3, "equal"), &[]).await.unwrap();
+    let again = store.record_answer(&answer(p.id, 3, "equal"), &[]).await.unwrap();
     assert_eq!(first, again);
     assert_eq!(store.answers(p.id).await.unwrap(), vec![first.clone()]);
-    let other = store.record_answer(&answer(p.id, 3, "state2")).await;
+    let other = store.record_answer(&answer(p.id, 3, "state2"), &[]).await;
     assert!(matches!(other, Err(StoreError::Conflict(m)) if m.contains("already answered `equal`")));
     assert_eq!(first.server_ms, 903);
     assert_eq!(first.client_ms, Some(850));
@@ -65,10 +65,11 @@ pub async fn concurrent_joins(store: Store) {
 pub async fn jobs_claimed_once(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
-    for n in [25, 50, 100] {
-        store.enqueue_job(p.id, "human", n).await.unwrap();
-        store.enqueue_job(p.id, "human", n).await.unwrap(); // queued once
-    }
+    // the last answer of a round queues its jobs in the same transaction, once
+    let last = NewAnswer { round: "human".into(), ..answer(p.id, 99, "equal") };
+    store.record_answer(&last, &[25, 50, 100]).await.unwrap();
+    store.record_answer(&last, &[25, 50, 100]).await.unwrap();
+    store.enqueue_job(p.id, "human", 50).await.unwrap(); // and explicit queueing is idempotent too
     assert_eq!(store.jobs(p.id).await.unwrap().len(), 3);
     let mut claims = Vec::new();
     for w in 0..6 {
