@@ -145,6 +145,9 @@ async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
             (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[3].parse().unwrap(), f[4].to_string())
         })
         .collect();
+    let joined: HashSet<String> =
+        acked.iter().filter(|(_, _, r, ..)| r == "(join)").map(|(_, t, ..)| t.clone()).collect();
+    let acked: Vec<_> = acked.into_iter().filter(|(_, _, r, ..)| r != "(join)").collect();
     assert!(acked.len() >= 40);
 
     // Restart on the same file: every acknowledged answer is there, exactly once.
@@ -169,12 +172,12 @@ async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
         );
     }
 
-    // Jobs queued or running at the kill complete after the restart. Each participant who had
-    // answered every query waits on the server (the step request long-polls the break).
+    // Jobs queued or running at the kill complete after the restart: every participant waits on
+    // the server until its step is no longer the break (the step request long-polls it).
     let client = reqwest::Client::new();
-    let tokens: HashSet<&String> = acked.iter().filter(|(.., index, _)| *index == 9).map(|(_, t, ..)| t).collect();
-    assert!(!tokens.is_empty(), "a participant finished a round before the kill");
-    for token in &tokens {
+    let finished_round = acked.iter().filter(|(.., index, _)| *index == 9).count();
+    assert!(finished_round > 0, "a participant finished a round before the kill");
+    for token in &joined {
         let mut kind = String::from("break");
         for _ in 0..10 {
             let v: serde_json::Value = client

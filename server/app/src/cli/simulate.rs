@@ -34,8 +34,9 @@ pub struct SimulateArgs {
     /// `perfect` or a Bradley-Terry rationality beta.
     #[arg(long, default_value = "perfect", value_parser = super::experiment::parse_rationality)]
     pub rationality: Rationality,
-    /// Appends every acknowledged answer (`external_id session_token round index answer`) to
-    /// this file, flushed as it is acknowledged (the crash test compares it with the database).
+    /// Appends every join (`external_id session_token (join) -1 -`) and every acknowledged answer
+    /// (`external_id session_token round index answer`) to this file, flushed as they happen (the
+    /// crash test compares it with the database).
     #[arg(long)]
     pub ack_log: Option<std::path::PathBuf>,
     /// Stop each participant after this many answers (to leave them mid-study).
@@ -112,6 +113,11 @@ async fn participant(
     )
     .await?;
     let token = joined["token"].as_str().ok_or_else(|| anyhow!("join gave no token"))?.to_string();
+    if let Some(log) = &ack_log {
+        let mut f = log.lock().map_err(|_| anyhow!("ack log lock poisoned"))?;
+        f.write_all(format!("sim-{seed} {token} (join) -1 -\n").as_bytes())?;
+        f.flush()?;
+    }
     let steps = format!("{base}/api/session/steps");
     let mut answered = 0u64;
     loop {
