@@ -21,6 +21,8 @@ struct Cli {
 enum Command {
     /// Run the study server (SQLite by default) with the protocols in studies/.
     Serve(cli::serve::ServeArgs),
+    /// Create a researcher token for the researcher API (printed once).
+    ResearcherToken(cli::researcher::ResearcherTokenArgs),
     /// Walk simulated participants through a study over HTTP (tests, load).
     Simulate(cli::simulate::SimulateArgs),
     /// Sample collision-free states of an environment and write them as CSV.
@@ -69,6 +71,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Serve(args) => cli::serve::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
+        Command::ResearcherToken(args) => cli::researcher::run(args),
         Command::States(args) => cli::states::run(args),
         Command::Bench(cmd) => cli::bench::run(cmd),
         Command::SceneReport(args) => cli::report::run(args),

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod experiment;
 pub mod plots;
 pub mod report;
+pub mod researcher;
 pub mod serve;
 pub mod simulate;
 pub mod states;

@@ -43,6 +43,11 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     for slug in slugs {
         eprintln!("  participants of {slug}: POST http://{addr}/api/studies/{slug}/join");
     }
+    eprintln!(
+        "  researchers: GET http://{addr}/api/researcher/studies (token from `attune researcher-token --db {}`)",
+        args.db
+    );
+    eprintln!("  every route: GET http://{addr}/api/openapi.json");
     axum::serve(listener, app(state))
         .with_graceful_shutdown(async {
             let _ = tokio::signal::ctrl_c().await;

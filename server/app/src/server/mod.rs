@@ -4,7 +4,9 @@
 //! [`crate::study::flow`]), so a reload or a reconnect resumes exactly where they were.
 
 pub mod error;
+pub mod openapi;
 pub mod participant;
+pub mod researcher;
 pub mod trainer;
 
 #[cfg(test)]
@@ -94,6 +96,8 @@ impl AppState {
 pub fn app(state: AppState) -> Router {
     Router::new()
         .merge(participant::router())
+        .merge(researcher::router())
+        .route("/api/openapi.json", axum::routing::get(openapi::serve))
         // Bodies are small JSON documents; anything larger is refused before it is read.
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
         .with_state(state)

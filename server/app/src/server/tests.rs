@@ -238,3 +238,63 @@ async fn bad_requests_get_json_errors_that_name_the_problem() {
     let (s, _) = call(&app, "POST", "/api/session/steps", Some(&token), Some(big)).await;
     assert_eq!(s, StatusCode::PAYLOAD_TOO_LARGE);
 }
+
+#[tokio::test]
+async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
+    let app = state("researcher").await;
+    let token = join(&app, "demo").await;
+    for _ in 0..4 {
+        do_step(&app, &token).await; // consent, instructions, preference, one answer
+    }
+    let (s, _) = call(&app, "GET", "/api/researcher/studies", None, None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    // a participant's token is not a researcher's
+    let (s, e) = call(&app, "GET", "/api/researcher/studies", Some(&token), None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED, "{e}");
+    let researcher = new_token();
+    app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    let (s, v) = call(&app, "GET", "/api/researcher/studies", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK);
+    assert_eq!(v["studies"][0]["slug"], "demo");
+    assert_eq!(v["studies"][0]["participants"], 1);
+    let (_, v) =
+        call(&app, "GET", "/api/researcher/studies/demo/participants/0/answers", Some(&researcher), None).await;
+    assert_eq!(v["answers"].as_array().unwrap().len(), 1);
+    assert_eq!(v["external_id"], "PROLIFIC-42");
+    let (s, _) =
+        call(&app, "GET", "/api/researcher/studies/demo/participants/7/answers", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    let (_, v) = call(&app, "GET", "/api/researcher/studies/demo/response-times", Some(&researcher), None).await;
+    assert_eq!(v["rounds"][0]["server_ms"]["n"], 1);
+    // the CSV export holds every participant's answers
+    let second = join(&app, "demo").await;
+    for _ in 0..5 {
+        do_step(&app, &second).await;
+    }
+    let req = Request::builder()
+        .uri("/api/researcher/studies/demo/export/answers.csv")
+        .header("authorization", format!("Bearer {researcher}"))
+        .body(Body::empty())
+        .unwrap();
+    let res = super::app(app.clone()).oneshot(req).await.unwrap();
+    let csv = String::from_utf8(axum::body::to_bytes(res.into_body(), usize::MAX).await.unwrap().to_vec()).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows[0], "study,participant,external_id,round,query_index,answer,server_ms,client_ms,answered_ms");
+    assert_eq!(rows.len(), 1 + 1 + 2, "one answer of the first participant, two of the second");
+    assert!(rows.iter().any(|r| r.starts_with("demo,1,")));
+}
+
+#[tokio::test]
+async fn every_documented_route_exists_and_the_document_lists_them() {
+    let app = state("openapi").await;
+    let (s, doc) = call(&app, "GET", "/api/openapi.json", None, None).await;
+    assert_eq!(s, StatusCode::OK);
+    for &(method, path, _, _) in openapi::ROUTES {
+        assert!(doc["paths"][path][method].is_object(), "{method} {path} in the document");
+        let uri = path.replace("{slug}", "demo").replace("{number}", "0");
+        let (status, body) = call(&app, &method.to_uppercase(), &uri, None, None).await;
+        // the router's own 404 has no body; the handlers' errors always have one
+        assert!(status != StatusCode::NOT_FOUND || body.is_object(), "{method} {path}: no such route");
+        assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path}");
+    }
+}

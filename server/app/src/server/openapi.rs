@@ -1,0 +1,99 @@
+//! The OpenAPI document of every route, served at `GET /api/openapi.json`.
+//!
+//! [`ROUTES`] is the one list of routes: the document is built from it, and a test calls every
+//! entry against the router, so a route cannot be added to one and forgotten in the other.
+
+use axum::Json;
+use serde_json::{Map, Value, json};
+
+/// Who may call a route.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Auth {
+    /// Anyone.
+    None,
+    /// A participant's session token.
+    Session,
+    /// A researcher token.
+    Researcher,
+}
+
+/// Every route: method, path, who may call it, summary.
+pub const ROUTES: &[(&str, &str, Auth, &str)] = &[
+    ("get", "/api/health", Auth::None, "Liveness."),
+    ("get", "/api/openapi.json", Auth::None, "This document."),
+    ("post", "/api/studies/{slug}/join", Auth::None, "Join a study (body: {external_id?}); returns a session token."),
+    ("get", "/api/session/step", Auth::Session, "The current step (query: wait_ms long-polls a break)."),
+    (
+        "get",
+        "/api/session/query",
+        Auth::Session,
+        "The current contextual feature query: the two states, the prompt, i of N.",
+    ),
+    (
+        "post",
+        "/api/session/answer",
+        Auth::Session,
+        "Answer the current query (body: round, index, answer, client_ms?, events?).",
+    ),
+    ("post", "/api/session/steps", Auth::Session, "Complete the current step (body: kind, text?, values?)."),
+    ("get", "/api/researcher/studies", Auth::Researcher, "Studies with participant counts."),
+    ("get", "/api/researcher/studies/{slug}/participants", Auth::Researcher, "Participants, conditions and progress."),
+    (
+        "get",
+        "/api/researcher/studies/{slug}/participants/{number}/answers",
+        Auth::Researcher,
+        "A participant's answers with response times.",
+    ),
+    ("get", "/api/researcher/studies/{slug}/response-times", Auth::Researcher, "Response-time statistics per round."),
+    ("get", "/api/researcher/studies/{slug}/jobs", Auth::Researcher, "Training jobs."),
+    (
+        "get",
+        "/api/researcher/studies/{slug}/export/answers.csv",
+        Auth::Researcher,
+        "Every participant's answers as CSV.",
+    ),
+    (
+        "get",
+        "/api/researcher/studies/{slug}/export/answers.jsonl",
+        Auth::Researcher,
+        "Every participant's answers as JSON Lines.",
+    ),
+];
+
+/// The document.
+pub fn document() -> Value {
+    let mut paths = Map::new();
+    for &(method, path, auth, summary) in ROUTES {
+        let mut op = json!({ "summary": summary, "responses": {
+            "200": { "description": "OK" },
+            "4XX": { "description": "A JSON body {error, message} naming the problem" } } });
+        match auth {
+            Auth::None => {}
+            Auth::Session => op["security"] = json!([{ "session": [] }]),
+            Auth::Researcher => op["security"] = json!([{ "researcher": [] }]),
+        }
+        let params: Vec<Value> = path
+            .split('/')
+            .filter_map(|seg| seg.strip_prefix('{').and_then(|s| s.strip_suffix('}')))
+            .map(|name| json!({ "name": name, "in": "path", "required": true, "schema": { "type": "string" } }))
+            .collect();
+        if !params.is_empty() {
+            op["parameters"] = Value::Array(params);
+        }
+        let entry = paths.entry(path.to_string()).or_insert_with(|| json!({}));
+        entry[method] = op;
+    }
+    json!({
+        "openapi": "3.1.0",
+        "info": { "title": "attune", "version": env!("CARGO_PKG_VERSION") },
+        "paths": paths,
+        "components": { "securitySchemes": {
+            "session": { "type": "http", "scheme": "bearer", "description": "The token returned by join." },
+            "researcher": { "type": "http", "scheme": "bearer", "description": "Created with `attune researcher-token`." } } },
+    })
+}
+
+/// `GET /api/openapi.json`.
+pub async fn serve() -> Json<Value> {
+    Json(document())
+}
