@@ -67,11 +67,50 @@ fn simulate(url: &str, study: &str, participants: u32, extra: &[&str]) -> std::p
 }
 
 async fn check_hri26_end_to_end(db: &str) {
+    let token = attune().args(["researcher-token", "--db", db, "--label", "test"]).output().unwrap();
+    assert!(token.status.success(), "{}", String::from_utf8_lossy(&token.stderr));
+    let researcher = String::from_utf8(token.stdout).unwrap().trim().to_string();
     let server = serve(db);
     let out = simulate(&server.url, "hri26", 2, &["--seed", "3"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let summary = String::from_utf8_lossy(&out.stdout);
     assert!(summary.contains("participants 2 (finished 2), answers 500"), "{summary}");
+    // The bundle holds every answer of every participant with its response times.
+    let client = reqwest::Client::new();
+    let bundle = client
+        .get(format!("{}/api/researcher/studies/hri26/export/bundle.zip", server.url))
+        .bearer_auth(&researcher)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(bundle.status(), 200);
+    let bytes = bundle.bytes().await.unwrap();
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes.to_vec())).unwrap();
+    let mut read = |name: &str| {
+        let mut f = zip.by_name(name).unwrap();
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut f, &mut s).unwrap();
+        s
+    };
+    let answers = read("answers.csv");
+    let rows: Vec<&str> = answers.lines().skip(1).collect();
+    assert_eq!(rows.len(), 500);
+    for r in &rows {
+        let f: Vec<&str> = r.split(',').collect();
+        assert!(f[4].parse::<i64>().unwrap() >= 0 && f[5].parse::<i64>().unwrap() > 0, "response times in {r}");
+    }
+    assert!(rows.iter().any(|r| r.starts_with("0,")) && rows.iter().any(|r| r.starts_with("1,")));
+    let manifest: serde_json::Value = serde_json::from_str(&read("manifest.json")).unwrap();
+    assert_eq!(manifest["answers"], 500);
+    assert_eq!(manifest["seed"], 2026);
+    assert!(manifest["dictionary"]["answers.csv"].is_array());
+    assert!(read("protocol.toml").contains("slug = \"hri26\""));
+    assert_eq!(read("models.jsonl").lines().count(), 16);
+    assert!(read("steps.csv").contains("questionnaire:stove:nasa_tlx"));
+    // without the token: refused
+    let refused =
+        client.get(format!("{}/api/researcher/studies/hri26/export/bundle.zip", server.url)).send().await.unwrap();
+    assert_eq!(refused.status(), 401);
     drop(server);
     let store = Store::open(db).await.unwrap();
     let study =

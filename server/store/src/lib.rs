@@ -595,6 +595,17 @@ impl Store {
         Ok(row.map(|r| r.try_get("model")).transpose()?)
     }
 
+    /// A participant's models: round, answer count and the model JSON.
+    pub async fn models(&self, participant: i64) -> Result<Vec<(String, i64, String)>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT round, n_answers, model FROM models WHERE participant_id = $1 ORDER BY round, n_answers",
+        )
+        .bind(participant)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(|r| Ok((r.try_get("round")?, r.try_get("n_answers")?, r.try_get("model")?))).collect()
+    }
+
     /// Stores a researcher token's hash.
     pub async fn add_researcher_token(&self, token_hash: &str, label: &str) -> Result<(), StoreError> {
         let _gate = self.gate().await;

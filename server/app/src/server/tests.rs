@@ -298,3 +298,33 @@ async fn every_documented_route_exists_and_the_document_lists_them() {
         assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path}");
     }
 }
+
+#[tokio::test]
+async fn a_participants_token_reaches_only_its_own_data() {
+    let app = state("isolation").await;
+    let a = join(&app, "demo").await;
+    let b = join(&app, "demo").await;
+    for _ in 0..4 {
+        do_step(&app, &a).await; // A: consent, instructions, preference, first answer
+    }
+    // B is still at consent: A's progress is not B's
+    let (_, v) = call(&app, "GET", "/api/session/step", Some(&b), None).await;
+    assert_eq!(v["step"]["kind"], "consent");
+    // B cannot answer A's current query: the routes act on the token's own participant only
+    let (s, _) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&b),
+        Some(json!({ "round": "stove", "index": 1, "answer": "equal" })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::CONFLICT);
+    let pa = app.store.participant_by_token(&hash_token(&a)).await.unwrap().unwrap();
+    let pb = app.store.participant_by_token(&hash_token(&b)).await.unwrap().unwrap();
+    assert_eq!(app.store.answers(pa.id).await.unwrap().len(), 1);
+    assert_eq!(app.store.answers(pb.id).await.unwrap().len(), 0);
+    // and a participant's token opens no researcher route
+    let (s, _) = call(&app, "GET", "/api/researcher/studies/demo/participants/0/answers", Some(&b), None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+}
