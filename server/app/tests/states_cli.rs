@@ -125,3 +125,27 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("bad.toml") && err.contains("rounds[0].queries") && err.contains("outside"), "{err}");
 }
+
+#[test]
+fn serve_refuses_a_bad_protocol_folder_with_one_line_naming_file_and_key() {
+    let dir = temp_dir("serve-bad");
+    let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+    let text = std::fs::read_to_string(studies.join("demo.toml"))
+        .unwrap()
+        .replace("context = \"heat\"", "context = \"humidity\"");
+    std::fs::write(dir.join("demo.toml"), text).unwrap();
+    let db = format!("sqlite://{}", dir.join("attune.db").display());
+    let out = attune().args(["serve", "--addr", "127.0.0.1:0", "--db", &db, "--studies"]).arg(&dir).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    assert!(err.contains("demo.toml") && err.contains("rounds[0].context") && err.contains("humidity"), "{err}");
+    let out = attune()
+        .args(["serve", "--addr", "127.0.0.1:0", "--db", "mysql://nope", "--studies"])
+        .arg(&studies)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(err.contains("unsupported database URL"), "{err}");
+}
