@@ -53,6 +53,9 @@ pub enum StoreError {
     /// Applying the migrations failed.
     #[error("migration failed: {0}")]
     Migration(#[from] sqlx::migrate::MigrateError),
+    /// A write could not be committed (the batch failed, or the store is shutting down).
+    #[error("the write was not stored: {0}")]
+    Unavailable(String),
     /// A record exists with different content (e.g. a second, different answer to one query).
     #[error("conflict: {0}")]
     Conflict(String),
@@ -148,6 +151,9 @@ pub struct Store {
     /// 2 ms, 5 ms, ... 100 ms): queueing writers here instead, in order, keeps write latency at
     /// the cost of the writes themselves. `None` for PostgreSQL, which has row locks.
     write_gate: Option<std::sync::Arc<tokio::sync::Mutex<()>>>,
+    /// SQLite only: answers and serving times go through one task that commits every write
+    /// waiting in one transaction (group commit: one sync for many acknowledgements).
+    batcher: Option<tokio::sync::mpsc::UnboundedSender<WriteOp>>,
 }
 
 fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
@@ -190,6 +196,174 @@ const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_
 const PARTICIPANT_COLUMNS: &str =
     "id, study_id, number, external_id, condition_json, completion_code, joined_ms, finished_ms";
 const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts";
+
+/// A query's first serving, to record.
+struct Served {
+    participant: i64,
+    round: String,
+    query_index: i64,
+    at_ms: i64,
+}
+
+type Reply<T> = tokio::sync::oneshot::Sender<Result<T, StoreError>>;
+
+/// A write the SQLite batcher commits together with the others waiting.
+enum WriteOp {
+    Answer(NewAnswer, Vec<i64>, Reply<AnswerRecord>),
+    Served(Served, Reply<i64>),
+}
+
+type Tx = sqlx::Transaction<'static, sqlx::Any>;
+
+async fn served_in(tx: &mut Tx, op: &Served) -> Result<i64, StoreError> {
+    sqlx::query(
+        "INSERT INTO queries_served (participant_id, round, query_index, served_ms) VALUES ($1, $2, $3, $4) \
+         ON CONFLICT (participant_id, round, query_index) DO NOTHING",
+    )
+    .bind(op.participant)
+    .bind(&op.round)
+    .bind(op.query_index)
+    .bind(op.at_ms)
+    .execute(&mut **tx)
+    .await?;
+    let row = sqlx::query(
+        "SELECT served_ms FROM queries_served WHERE participant_id = $1 AND round = $2 AND query_index = $3",
+    )
+    .bind(op.participant)
+    .bind(&op.round)
+    .bind(op.query_index)
+    .fetch_one(&mut **tx)
+    .await?;
+    Ok(row.try_get("served_ms")?)
+}
+
+async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRecord, StoreError> {
+    let inserted = sqlx::query(&format!(
+        "INSERT INTO answers (participant_id, round, query_index, answer, server_ms, client_ms, events, answered_ms) \
+         VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (participant_id, round, query_index) DO NOTHING \
+         RETURNING {ANSWER_COLUMNS}"
+    ))
+    .bind(a.participant)
+    .bind(&a.round)
+    .bind(a.query_index)
+    .bind(&a.answer)
+    .bind(a.server_ms)
+    .bind(a.client_ms)
+    .bind(&a.events)
+    .bind(now_ms())
+    .fetch_optional(&mut **tx)
+    .await?;
+    let record = match inserted {
+        Some(row) => answer_from(&row)?,
+        None => {
+            let row = sqlx::query(&format!(
+                "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 AND round = $2 AND query_index = $3"
+            ))
+            .bind(a.participant)
+            .bind(&a.round)
+            .bind(a.query_index)
+            .fetch_one(&mut **tx)
+            .await?;
+            let existing = answer_from(&row)?;
+            if existing.answer != a.answer {
+                return Err(StoreError::Conflict(format!(
+                    "query {} of round `{}` was already answered `{}`",
+                    a.query_index, a.round, existing.answer
+                )));
+            }
+            existing
+        }
+    };
+    for &n in jobs {
+        sqlx::query(
+            "INSERT INTO training_jobs (participant_id, round, n_answers, status, created_ms) VALUES ($1, $2, $3, 'queued', $4) \
+             ON CONFLICT (participant_id, round, n_answers) DO NOTHING",
+        )
+        .bind(a.participant)
+        .bind(&a.round)
+        .bind(n)
+        .bind(now_ms())
+        .execute(&mut **tx)
+        .await?;
+    }
+    Ok(record)
+}
+
+/// Most writes committed in one SQLite transaction.
+const MAX_BATCH: usize = 256;
+
+/// The SQLite batcher: takes every write waiting, runs them in one transaction, syncs once, then
+/// answers each. A write's own conflict is its answer alone; a failed commit fails the batch.
+async fn run_batcher(
+    pool: AnyPool,
+    gate: std::sync::Arc<tokio::sync::Mutex<()>>,
+    mut rx: tokio::sync::mpsc::UnboundedReceiver<WriteOp>,
+) {
+    while let Some(first) = rx.recv().await {
+        let mut ops = vec![first];
+        while ops.len() < MAX_BATCH {
+            match rx.try_recv() {
+                Ok(op) => ops.push(op),
+                Err(_) => break,
+            }
+        }
+        let _gate = gate.lock().await;
+        let mut tx = match pool.begin().await {
+            Ok(tx) => tx,
+            Err(e) => {
+                fail_all(ops, &e.to_string());
+                continue;
+            }
+        };
+        let mut done: Vec<(WriteOp, Result<Option<AnswerRecord>, StoreError>, Option<i64>)> =
+            Vec::with_capacity(ops.len());
+        for op in ops {
+            match &op {
+                WriteOp::Answer(a, jobs, _) => {
+                    let r = answer_in(&mut tx, a, jobs).await.map(Some);
+                    done.push((op, r, None));
+                }
+                WriteOp::Served(s, _) => {
+                    let r = served_in(&mut tx, s).await;
+                    let (res, t) = match r {
+                        Ok(t) => (Ok(None), Some(t)),
+                        Err(e) => (Err(e), None),
+                    };
+                    done.push((op, res, t));
+                }
+            }
+        }
+        if let Err(e) = tx.commit().await {
+            fail_all(done.into_iter().map(|(op, ..)| op).collect(), &e.to_string());
+            continue;
+        }
+        for (op, result, served) in done {
+            match op {
+                WriteOp::Answer(_, _, reply) => {
+                    let _ = reply
+                        .send(result.and_then(|r| r.ok_or_else(|| StoreError::Unavailable("no answer record".into()))));
+                }
+                WriteOp::Served(_, reply) => {
+                    let _ = reply.send(result.map(|_| served.unwrap_or(0)));
+                }
+            }
+        }
+    }
+}
+
+fn fail_all(ops: Vec<WriteOp>, error: &str) {
+    for op in ops {
+        let e = StoreError::Unavailable(format!("the batch failed to commit: {error}"));
+        match op {
+            WriteOp::Answer(_, _, reply) => {
+                let _ = reply.send(Err(e));
+            }
+            WriteOp::Served(_, reply) => {
+                let _ = reply.send(Err(e));
+            }
+        }
+    }
+}
 
 impl Store {
     /// Connects to `url` (`sqlite://FILE` creates the file if missing, `sqlite::memory:` for a
@@ -234,7 +408,12 @@ impl Store {
             Backend::Postgres => POSTGRES_MIGRATIONS.run(&pool).await?,
         }
         let write_gate = (backend == Backend::Sqlite).then(|| std::sync::Arc::new(tokio::sync::Mutex::new(())));
-        Ok(Store { pool, backend, write_gate })
+        let batcher = write_gate.as_ref().map(|gate| {
+            let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+            tokio::spawn(run_batcher(pool.clone(), gate.clone(), rx));
+            tx
+        });
+        Ok(Store { pool, backend, write_gate, batcher })
     }
 
     /// Waits for the write gate (SQLite only).
@@ -370,25 +549,37 @@ impl Store {
         query_index: i64,
         at_ms: i64,
     ) -> Result<i64, StoreError> {
-        sqlx::query(
-            "INSERT INTO queries_served (participant_id, round, query_index, served_ms) VALUES ($1, $2, $3, $4) \
-             ON CONFLICT (participant_id, round, query_index) DO NOTHING",
-        )
-        .bind(participant)
-        .bind(round)
-        .bind(query_index)
-        .bind(at_ms)
-        .execute(&self.pool)
-        .await?;
+        // Served before (a reload, or the answer after its query): a read, no write.
+        if let Some(t) = self.served_at(participant, round, query_index).await? {
+            return Ok(t);
+        }
+        let op = Served { participant, round: round.to_string(), query_index, at_ms };
+        match &self.batcher {
+            Some(tx) => {
+                let (reply, rx) = tokio::sync::oneshot::channel();
+                tx.send(WriteOp::Served(op, reply))
+                    .map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?;
+                rx.await.map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?
+            }
+            None => {
+                let mut tx = self.pool.begin().await?;
+                let r = served_in(&mut tx, &op).await?;
+                tx.commit().await?;
+                Ok(r)
+            }
+        }
+    }
+
+    async fn served_at(&self, participant: i64, round: &str, query_index: i64) -> Result<Option<i64>, StoreError> {
         let row = sqlx::query(
             "SELECT served_ms FROM queries_served WHERE participant_id = $1 AND round = $2 AND query_index = $3",
         )
         .bind(participant)
         .bind(round)
         .bind(query_index)
-        .fetch_one(&self.pool)
+        .fetch_optional(&self.pool)
         .await?;
-        Ok(row.try_get("served_ms")?)
+        Ok(row.map(|r| r.try_get("served_ms")).transpose()?)
     }
 
     /// Stores an answer, once: the same answer again returns the first acknowledgement; a
@@ -397,58 +588,20 @@ impl Store {
     /// same transaction, so a crash never keeps the answer and loses its jobs. The transaction is
     /// committed (and, on SQLite, synced) before this returns.
     pub async fn record_answer(&self, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRecord, StoreError> {
-        let _gate = self.gate().await;
-        let mut tx = self.pool.begin().await?;
-        let inserted = sqlx::query(&format!(
-            "INSERT INTO answers (participant_id, round, query_index, answer, server_ms, client_ms, events, answered_ms) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (participant_id, round, query_index) DO NOTHING \
-             RETURNING {ANSWER_COLUMNS}"
-        ))
-        .bind(a.participant)
-        .bind(&a.round)
-        .bind(a.query_index)
-        .bind(&a.answer)
-        .bind(a.server_ms)
-        .bind(a.client_ms)
-        .bind(&a.events)
-        .bind(now_ms())
-        .fetch_optional(&mut *tx)
-        .await?;
-        let record = match inserted {
-            Some(row) => answer_from(&row)?,
-            None => {
-                let row = sqlx::query(&format!(
-                    "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 AND round = $2 AND query_index = $3"
-                ))
-                .bind(a.participant)
-                .bind(&a.round)
-                .bind(a.query_index)
-                .fetch_one(&mut *tx)
-                .await?;
-                let existing = answer_from(&row)?;
-                if existing.answer != a.answer {
-                    return Err(StoreError::Conflict(format!(
-                        "query {} of round `{}` was already answered `{}`",
-                        a.query_index, a.round, existing.answer
-                    )));
-                }
-                existing
+        match &self.batcher {
+            Some(tx) => {
+                let (reply, rx) = tokio::sync::oneshot::channel();
+                tx.send(WriteOp::Answer(a.clone(), jobs.to_vec(), reply))
+                    .map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?;
+                rx.await.map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?
             }
-        };
-        for &n in jobs {
-            sqlx::query(
-                "INSERT INTO training_jobs (participant_id, round, n_answers, status, created_ms) VALUES ($1, $2, $3, 'queued', $4) \
-                 ON CONFLICT (participant_id, round, n_answers) DO NOTHING",
-            )
-            .bind(a.participant)
-            .bind(&a.round)
-            .bind(n)
-            .bind(now_ms())
-            .execute(&mut *tx)
-            .await?;
+            None => {
+                let mut tx = self.pool.begin().await?;
+                let r = answer_in(&mut tx, a, jobs).await?;
+                tx.commit().await?;
+                Ok(r)
+            }
         }
-        tx.commit().await?;
-        Ok(record)
     }
 
     /// A participant's answers, by round and query index.
