@@ -66,6 +66,16 @@ fn preference(env: Environment) -> anyhow::Result<Preference> {
     Ok(Preference { normalization: set.normalization })
 }
 
+/// Appends one line to the ack log, flushed at once (a killed server must not lose it).
+fn log_line(log: &Option<Arc<Mutex<std::fs::File>>>, line: &str) -> anyhow::Result<()> {
+    if let Some(log) = log {
+        let mut f = log.lock().map_err(|_| anyhow!("ack log lock poisoned"))?;
+        f.write_all(line.as_bytes())?;
+        f.flush()?;
+    }
+    Ok(())
+}
+
 async fn call(
     client: &reqwest::Client,
     method: reqwest::Method,
@@ -113,12 +123,9 @@ async fn participant(
     )
     .await?;
     let token = joined["token"].as_str().ok_or_else(|| anyhow!("join gave no token"))?.to_string();
-    if let Some(log) = &ack_log {
-        let mut f = log.lock().map_err(|_| anyhow!("ack log lock poisoned"))?;
-        f.write_all(format!("sim-{seed} {token} (join) -1 -\n").as_bytes())?;
-        f.flush()?;
-    }
+    log_line(&ack_log, &format!("sim-{seed} {token} (join) -1 -\n"))?;
     let steps = format!("{base}/api/session/steps");
+    let complete = |body: Value| call(&client, Method::POST, steps.clone(), Some(&token), Some(body));
     let mut answered = 0u64;
     loop {
         let v =
@@ -127,12 +134,11 @@ async fn participant(
         let kind = step["kind"].as_str().unwrap_or("").to_string();
         match kind.as_str() {
             "consent" | "instructions" => {
-                call(&client, Method::POST, steps.clone(), Some(&token), Some(json!({ "kind": kind }))).await?;
+                complete(json!({ "kind": kind })).await?;
             }
             "preference" => {
                 let text = "Keep your distance when it matters more; otherwise I do not mind.";
-                call(&client, Method::POST, steps.clone(), Some(&token), Some(json!({ "kind": kind, "text": text })))
-                    .await?;
+                complete(json!({ "kind": kind, "text": text })).await?;
             }
             "query" => {
                 if max_answers.is_some_and(|m| answered >= m) {
@@ -176,17 +182,14 @@ async fn participant(
                     call(&client, Method::POST, format!("{base}/api/session/answer"), Some(&token), Some(body)).await?;
                 let latency = t1.elapsed().as_secs_f64() * 1e3;
                 answered += 1;
-                if let Some(log) = &ack_log {
-                    let line = format!(
-                        "sim-{seed} {token} {} {} {}\n",
-                        ack["answer"]["round"].as_str().unwrap_or(""),
-                        ack["answer"]["query_index"],
-                        ack["answer"]["answer"].as_str().unwrap_or("")
-                    );
-                    let mut f = log.lock().map_err(|_| anyhow!("ack log lock poisoned"))?;
-                    f.write_all(line.as_bytes())?;
-                    f.flush()?;
-                }
+                let acked = &ack["answer"];
+                let line = format!(
+                    "sim-{seed} {token} {} {} {}\n",
+                    acked["round"].as_str().unwrap_or(""),
+                    acked["query_index"],
+                    acked["answer"].as_str().unwrap_or("")
+                );
+                log_line(&ack_log, &line)?;
                 let mut t = tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
                 t.answers += 1;
                 t.latencies_ms.push(latency);
@@ -195,39 +198,18 @@ async fn participant(
                 let n = step["items"].as_array().map(|a| a.len()).unwrap_or(0);
                 let (lo, hi) = (step["min"].as_i64().unwrap_or(1), step["max"].as_i64().unwrap_or(5));
                 let values: Vec<i64> = (0..n).map(|_| rng.random_range(lo..=hi)).collect();
-                call(
-                    &client,
-                    Method::POST,
-                    steps.clone(),
-                    Some(&token),
-                    Some(json!({ "kind": kind, "values": values })),
-                )
-                .await?;
+                complete(json!({ "kind": kind, "values": values })).await?;
             }
             "break" => {} // the next step request waits on the server for the models
             "likert" => {
                 let values: Vec<i64> = (0..4).map(|_| rng.random_range(1..=7)).collect();
-                call(
-                    &client,
-                    Method::POST,
-                    steps.clone(),
-                    Some(&token),
-                    Some(json!({ "kind": kind, "values": values })),
-                )
-                .await?;
+                complete(json!({ "kind": kind, "values": values })).await?;
             }
             "ranking" => {
                 let k = step["models"].as_array().map(|a| a.len()).unwrap_or(0) as i64;
                 let mut ranks: Vec<i64> = (1..=k).collect();
                 rand::seq::SliceRandom::shuffle(ranks.as_mut_slice(), &mut rng);
-                call(
-                    &client,
-                    Method::POST,
-                    steps.clone(),
-                    Some(&token),
-                    Some(json!({ "kind": kind, "values": ranks })),
-                )
-                .await?;
+                complete(json!({ "kind": kind, "values": ranks })).await?;
             }
             "done" => {
                 tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.finished += 1;

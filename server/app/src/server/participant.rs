@@ -236,21 +236,20 @@ async fn answer(
     }
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
-    let record = NewAnswer {
-        participant: s.participant.id,
-        round: r.id.clone(),
-        query_index: a.index as i64,
-        answer: a.answer.name().into(),
-        server_ms: 0,
-        client_ms: a.client_ms,
-        events: serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?,
-    };
     let already = a.index < progress.rounds[round].answered;
     if !already && current != (Step::Query { round, index: a.index }) {
         return Err(AppError::Conflict(format!("query {} of round `{}` is not the current query", a.index, r.id)));
     }
     let served = app.store.mark_served(s.participant.id, &r.id, a.index as i64, now_ms()).await?;
-    let record = NewAnswer { server_ms: (now_ms() - served).max(0), ..record };
+    let record = NewAnswer {
+        participant: s.participant.id,
+        round: r.id.clone(),
+        query_index: a.index as i64,
+        answer: a.answer.name().into(),
+        server_ms: (now_ms() - served).max(0),
+        client_ms: a.client_ms,
+        events: serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?,
+    };
     // The round's last answer queues its training jobs in the same transaction.
     let jobs: Vec<i64> =
         if a.index + 1 == r.queries { r.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };

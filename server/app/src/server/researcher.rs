@@ -129,10 +129,7 @@ async fn response_times(
 ) -> Result<Json<Value>, AppError> {
     authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;
-    let mut all: Vec<AnswerRecord> = Vec::new();
-    for p in app.store.participants(s.id).await? {
-        all.extend(app.store.answers(p.id).await?);
-    }
+    let all: Vec<AnswerRecord> = all_answers(&app, &slug).await?.into_iter().map(|(_, a)| a).collect();
     let rounds: Vec<Value> = s
         .protocol
         .rounds
