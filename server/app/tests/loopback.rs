@@ -97,7 +97,7 @@ async fn check_hri26_end_to_end(db: &str) {
     assert_eq!(rows.len(), 500);
     for r in &rows {
         let f: Vec<&str> = r.split(',').collect();
-        assert!(f[4].parse::<i64>().unwrap() >= 0 && f[5].parse::<i64>().unwrap() > 0, "response times in {r}");
+        assert!(f[5].parse::<i64>().unwrap() >= 0 && f[6].parse::<i64>().unwrap() > 0, "response times in {r}");
     }
     assert!(rows.iter().any(|r| r.starts_with("0,")) && rows.iter().any(|r| r.starts_with("1,")));
     let manifest: serde_json::Value = serde_json::from_str(&read("manifest.json")).unwrap();
@@ -106,6 +106,8 @@ async fn check_hri26_end_to_end(db: &str) {
     assert!(manifest["dictionary"]["answers.csv"].is_array());
     assert!(read("protocol.toml").contains("slug = \"hri26\""));
     assert_eq!(read("models.jsonl").lines().count(), 16);
+    assert_eq!(read("models.csv").lines().count(), 1 + 16);
+    assert_eq!(read("jobs.csv").lines().count(), 1 + 16);
     assert!(read("steps.csv").contains("questionnaire:stove:nasa_tlx"));
     // without the token: refused
     let refused =

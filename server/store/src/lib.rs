@@ -123,6 +123,9 @@ pub struct AnswerRecord {
     pub client_ms: Option<i64>,
     /// When it was stored.
     pub answered_ms: i64,
+    /// Interaction events as JSON, as submitted: exported, not echoed in the acknowledgement.
+    #[serde(skip)]
+    pub events: String,
 }
 
 /// A training job.
@@ -165,6 +168,7 @@ fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
         server_ms: row.try_get("server_ms")?,
         client_ms: row.try_get("client_ms")?,
         answered_ms: row.try_get("answered_ms")?,
+        events: row.try_get("events")?,
     })
 }
 
@@ -192,7 +196,7 @@ fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
     })
 }
 
-const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, answered_ms";
+const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, events, answered_ms";
 const PARTICIPANT_COLUMNS: &str =
     "id, study_id, number, external_id, condition_json, completion_code, joined_ms, finished_ms";
 const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts";

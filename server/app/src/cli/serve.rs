@@ -41,12 +41,9 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     slugs.sort();
     eprintln!("attune serving on http://{addr} ({})", args.db);
     for slug in slugs {
-        eprintln!("  participants of {slug}: POST http://{addr}/api/studies/{slug}/join");
+        eprintln!("  participants of {slug}: http://{addr}/join/{slug}  (add ?external_id=ID for a Prolific id)");
     }
-    eprintln!(
-        "  researchers: GET http://{addr}/api/researcher/studies (token from `attune researcher-token --db {}`)",
-        args.db
-    );
+    eprintln!("  researchers: http://{addr}/researcher (token from `attune researcher-token --db {}`)", args.db);
     eprintln!("  every route: GET http://{addr}/api/openapi.json");
     axum::serve(listener, app(state))
         .with_graceful_shutdown(async {

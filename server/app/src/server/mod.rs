@@ -4,10 +4,12 @@
 //! [`crate::study::flow`]), so a reload or a reconnect resumes exactly where they were.
 
 pub mod error;
+pub mod export;
 pub mod openapi;
 pub mod participant;
 pub mod researcher;
 pub mod trainer;
+pub mod web;
 
 #[cfg(test)]
 mod tests;
@@ -97,6 +99,7 @@ pub fn app(state: AppState) -> Router {
     Router::new()
         .merge(participant::router())
         .merge(researcher::router())
+        .merge(web::router())
         .route("/api/openapi.json", axum::routing::get(openapi::serve))
         // Bodies are small JSON documents; anything larger is refused before it is read.
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))

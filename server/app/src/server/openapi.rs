@@ -48,15 +48,15 @@ pub const ROUTES: &[(&str, &str, Auth, &str)] = &[
     ("get", "/api/researcher/studies/{slug}/jobs", Auth::Researcher, "Training jobs."),
     (
         "get",
-        "/api/researcher/studies/{slug}/export/answers.csv",
+        "/api/researcher/studies/{slug}/participants/{number}/models",
         Auth::Researcher,
-        "Every participant's answers as CSV.",
+        "A participant's learned calibrated features (round, n_answers, the model as JSON).",
     ),
     (
         "get",
-        "/api/researcher/studies/{slug}/export/answers.jsonl",
+        "/api/researcher/studies/{slug}/export/{file}",
         Auth::Researcher,
-        "Every participant's answers as JSON Lines.",
+        "Exports of every participant: bundle.zip (all tables, protocol, manifest with data dictionary), or TABLE.csv / TABLE.jsonl for TABLE in participants, answers, steps, jobs, models.",
     ),
 ];
 

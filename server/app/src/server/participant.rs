@@ -9,6 +9,8 @@ use attune_store::{NewAnswer, now_ms};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
+use axum::response::IntoResponse;
+use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::routing::{get, post};
 use axum::{Json, Router};
 use serde::Deserialize;
@@ -20,6 +22,7 @@ pub fn router() -> Router<AppState> {
         .route("/api/health", get(|| async { Json(json!({ "ok": true })) }))
         .route("/api/studies/{slug}/join", post(join))
         .route("/api/session/step", get(step))
+        .route("/api/session/events", get(events))
         .route("/api/session/query", get(query))
         .route("/api/session/answer", post(answer))
         .route("/api/session/steps", post(complete))
@@ -78,7 +81,8 @@ async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
         let r = &protocol.rounds[round];
         let position = s.condition.round_order.iter().position(|&x| x == round).unwrap_or(0);
         json!({ "id": r.id, "number": position + 1, "of": protocol.rounds.len(), "environment": r.environment.name(),
-                "feature": r.feature.name(), "feature_name": r.feature_name, "context": r.context.name() })
+                "feature": r.feature.name(), "feature_name": r.feature_name, "context": r.context.name(),
+                "context_values": r.context.discrete_values() })
     };
     Ok(match step {
         Step::Consent => json!({ "kind": "consent", "title": protocol.title, "text": protocol.consent }),
@@ -149,6 +153,36 @@ async fn step(
         }
         let _ = tokio::time::timeout_at(deadline, notified).await;
     }
+}
+
+/// `GET /api/session/events`: Server-Sent Events, one `step` event now and another whenever the
+/// step changes while the stream is open. Training finishing is what changes it without the
+/// participant doing anything: the break screen listens here to show models becoming ready and to
+/// move on the moment the last one is stored. (Browsers read it with `fetch`, which can send the
+/// bearer token; a comment every 15 s keeps proxies from closing an idle stream.)
+async fn events(State(app): State<AppState>, headers: HeaderMap) -> Result<impl IntoResponse, AppError> {
+    let s = std::sync::Arc::new(app.session(&headers).await?);
+    let stream = futures_util::stream::unfold((app, s, None::<Value>), |(app, s, last)| async move {
+        loop {
+            let jobs_done = app.jobs_done.clone();
+            let notified = jobs_done.notified();
+            let view = match step_view(&app, &s).await {
+                Ok(v) => v,
+                Err(e) => {
+                    let event = Event::default().event("error").data(e.to_string());
+                    return Some((Ok::<_, std::convert::Infallible>(event), (app, s, last)));
+                }
+            };
+            if last.as_ref() != Some(&view) {
+                let event = Event::default().event("step").data(json!({ "step": view }).to_string());
+                return Some((Ok(event), (app, s, Some(view))));
+            }
+            // A participant's own actions change the step too; re-reading every few seconds
+            // keeps a second tab in step without a notification for every write.
+            let _ = tokio::time::timeout(std::time::Duration::from_secs(5), notified).await;
+        }
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(std::time::Duration::from_secs(15))))
 }
 
 async fn query(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, AppError> {

@@ -145,6 +145,14 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
     let cf = attune_learn::CalibratedFeature::from_json(&model).unwrap();
     assert_eq!(cf.provenance.pairs.len(), 10);
     assert_eq!(app.store.answers(p.id).await.unwrap().len(), 10);
+    // and served to the researcher
+    let researcher = new_token();
+    app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    let (s, v) = call(&app, "GET", "/api/researcher/studies/demo/participants/0/models", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let n: Vec<i64> = v["models"].as_array().unwrap().iter().map(|m| m["n_answers"].as_i64().unwrap()).collect();
+    assert_eq!(n, [5, 10]);
+    assert!(v["models"][1]["model"]["provenance"].is_object(), "{}", v["models"][1]);
 }
 
 #[tokio::test]
@@ -271,17 +279,66 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     for _ in 0..5 {
         do_step(&app, &second).await;
     }
+    let csv = get_text(&app, "/api/researcher/studies/demo/export/answers.csv", &researcher).await;
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows[0], "participant,external_id,round,query_index,answer,server_ms,client_ms,answered_ms,events");
+    assert_eq!(rows.len(), 1 + 1 + 2, "one answer of the first participant, two of the second");
+    assert!(rows.iter().any(|r| r.starts_with("1,PROLIFIC-42,")));
+    assert!(rows[1].ends_with(r#""[{""kind"":""switch""}]""#), "events exported as JSON: {}", rows[1]);
+    // every table as JSON Lines, every participant in it
+    let steps = get_text(&app, "/api/researcher/studies/demo/export/steps.jsonl", &researcher).await;
+    let lines: Vec<Value> = steps.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 3 + 3, "consent, instructions, preference of each");
+    assert_eq!(lines[2]["payload"]["text"], "Far from a hot stove.");
+    assert_eq!(lines[5]["participant"], 1);
+    let people = get_text(&app, "/api/researcher/studies/demo/export/participants.csv", &researcher).await;
+    assert_eq!(people.lines().count(), 3);
+    let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/export/secrets.csv", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    assert!(e["message"].as_str().unwrap().contains("participants, answers, steps, jobs, models"), "{e}");
+}
+
+async fn get_text(app: &AppState, uri: &str, researcher: &str) -> String {
+    let req = Request::builder().uri(uri).header("authorization", format!("Bearer {researcher}")).body(Body::empty());
+    let res = super::app(app.clone()).oneshot(req.unwrap()).await.unwrap();
+    assert_eq!(res.status(), StatusCode::OK, "{uri}");
+    String::from_utf8(axum::body::to_bytes(res.into_body(), usize::MAX).await.unwrap().to_vec()).unwrap()
+}
+
+#[tokio::test]
+async fn the_break_screen_hears_of_each_model_as_it_is_stored() {
+    let app = state("events").await;
+    let token = join(&app, "demo").await;
+    // consent, instructions, preference and the 10 queries: the round closes and training starts
+    for _ in 0..13 {
+        do_step(&app, &token).await;
+    }
     let req = Request::builder()
-        .uri("/api/researcher/studies/demo/export/answers.csv")
-        .header("authorization", format!("Bearer {researcher}"))
+        .uri("/api/session/events")
+        .header("authorization", format!("Bearer {token}"))
         .body(Body::empty())
         .unwrap();
     let res = super::app(app.clone()).oneshot(req).await.unwrap();
-    let csv = String::from_utf8(axum::body::to_bytes(res.into_body(), usize::MAX).await.unwrap().to_vec()).unwrap();
-    let rows: Vec<&str> = csv.lines().collect();
-    assert_eq!(rows[0], "study,participant,external_id,round,query_index,answer,server_ms,client_ms,answered_ms");
-    assert_eq!(rows.len(), 1 + 1 + 2, "one answer of the first participant, two of the second");
-    assert!(rows.iter().any(|r| r.starts_with("demo,1,")));
+    assert_eq!(res.headers()["content-type"], "text/event-stream");
+    let mut body = res.into_body().into_data_stream();
+    let mut seen = Vec::new();
+    use futures_util::StreamExt;
+    // events arrive as training progresses, without asking again; the stream ends the test
+    // once the step has moved on from the break
+    while let Some(chunk) = tokio::time::timeout(std::time::Duration::from_secs(60), body.next()).await.unwrap() {
+        let text = String::from_utf8(chunk.unwrap().to_vec()).unwrap();
+        for data in text.lines().filter_map(|l| l.strip_prefix("data: ")) {
+            let v: Value = serde_json::from_str(data).unwrap();
+            seen.push(v["step"].clone());
+        }
+        if seen.last().is_some_and(|s| s["kind"] != "break") {
+            break;
+        }
+    }
+    let kinds: Vec<&str> = seen.iter().map(|s| s["kind"].as_str().unwrap()).collect();
+    assert_eq!(kinds.last(), Some(&"likert"), "{kinds:?}");
+    let ready: Vec<u64> = seen.iter().filter_map(|s| s["models_ready"].as_u64()).collect();
+    assert!(ready.windows(2).all(|w| w[0] < w[1]), "each event says more models are ready: {ready:?}");
 }
 
 #[tokio::test]
@@ -291,7 +348,7 @@ async fn every_documented_route_exists_and_the_document_lists_them() {
     assert_eq!(s, StatusCode::OK);
     for &(method, path, _, _) in openapi::ROUTES {
         assert!(doc["paths"][path][method].is_object(), "{method} {path} in the document");
-        let uri = path.replace("{slug}", "demo").replace("{number}", "0");
+        let uri = path.replace("{slug}", "demo").replace("{number}", "0").replace("{file}", "answers.csv");
         let (status, body) = call(&app, &method.to_uppercase(), &uri, None, None).await;
         // the router's own 404 has no body; the handlers' errors always have one
         assert!(status != StatusCode::NOT_FOUND || body.is_object(), "{method} {path}: no such route");

@@ -1,0 +1,242 @@
+//! A study's data as tables: every participant's rows, each table exportable as CSV or JSON
+//! Lines, and all of them in one zip bundle with a manifest.
+//!
+//! Each table's columns carry their meaning, so the bundle's data dictionary is built from the
+//! same list the rows are written by and cannot drift from it.
+
+use crate::server::StudyRuntime;
+use crate::server::error::AppError;
+use attune_store::Store;
+use serde_json::{Map, Value, json};
+use std::fmt::Write as _;
+
+/// One exported table: its columns (name, meaning) and rows of cells in column order.
+pub struct Table {
+    /// The file stem (`answers` gives `answers.csv` and `answers.jsonl`).
+    pub name: &'static str,
+    /// Column names and what they mean.
+    pub columns: &'static [(&'static str, &'static str)],
+    /// Rows: `Null` is an empty cell; objects and arrays are JSON in CSV, nested in JSON Lines.
+    pub rows: Vec<Vec<Value>>,
+}
+
+/// The formats a table can be exported in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    /// Comma-separated, a header line, RFC 4180 quoting.
+    Csv,
+    /// One JSON object per line.
+    JsonLines,
+}
+
+impl Format {
+    /// From a file extension.
+    pub fn from_extension(ext: &str) -> Option<Format> {
+        match ext {
+            "csv" => Some(Format::Csv),
+            "jsonl" => Some(Format::JsonLines),
+            _ => None,
+        }
+    }
+
+    /// The HTTP content type.
+    pub fn content_type(self) -> &'static str {
+        match self {
+            Format::Csv => "text/csv; charset=utf-8",
+            Format::JsonLines => "application/x-ndjson",
+        }
+    }
+}
+
+const PARTICIPANTS: &[(&str, &str)] = &[
+    ("participant", "join order within the study, 0-based; what the counterbalancing is keyed on"),
+    ("external_id", "the id given in the join link (e.g. a Prolific id), empty if none"),
+    ("condition", "JSON: the round order and, per round, the order the unlabeled models were shown in"),
+    ("completion_code", "the code shown on the finish page"),
+    ("joined_ms", "join time, Unix milliseconds"),
+    ("finished_ms", "time the finish page was first shown, Unix milliseconds, empty if not finished"),
+];
+
+const ANSWERS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("external_id", "the id given in the join link, empty if none"),
+    ("round", "round id of the protocol"),
+    ("query_index", "0-based index of the query in the round (the same state pair for every participant)"),
+    ("answer", "state1, state2 or equal"),
+    ("server_ms", "response time measured by the server: first serving of the query to the stored answer"),
+    ("client_ms", "response time reported by the browser, empty if none"),
+    ("answered_ms", "time the answer was stored, Unix milliseconds"),
+    ("events", "JSON array of interaction events (state switches, camera moves) as the browser sent them"),
+];
+
+const STEPS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    (
+        "step",
+        "consent, instructions:PAGE, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND",
+    ),
+    (
+        "payload",
+        "JSON as submitted: {text} for preferences, {values} for questionnaires (SUS 1-5, NASA-TLX 0-20), {model, values} for Likert (1-7, S2 negatively worded, stored as given), {ranks} for rankings",
+    ),
+];
+
+const JOBS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("round", "round id"),
+    ("n_answers", "the model is trained on the round's first n answers"),
+    ("status", "queued, running, done or failed"),
+    ("attempts", "how many times a worker claimed it"),
+];
+
+const MODELS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("round", "round id"),
+    ("n_answers", "trained on the round's first n answers"),
+    ("model", "JSON: the calibrated feature's network, normalisation and provenance (pairs, seed, config)"),
+];
+
+/// The names of the exportable tables.
+pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models"];
+
+/// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
+/// exported as the text itself rather than lost).
+fn stored_json(text: &str) -> Value {
+    serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
+}
+
+/// Every table of a study, every participant's rows, in join order.
+pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, AppError> {
+    let mut participants = Vec::new();
+    let mut answers = Vec::new();
+    let mut steps = Vec::new();
+    let mut jobs = Vec::new();
+    let mut models = Vec::new();
+    for p in store.participants(study.id).await? {
+        let number = json!(p.number);
+        let external = p.external_id.clone().map(Value::String).unwrap_or(Value::Null);
+        participants.push(vec![
+            number.clone(),
+            external.clone(),
+            stored_json(&p.condition),
+            json!(p.completion_code),
+            json!(p.joined_ms),
+            p.finished_ms.map(|f| json!(f)).unwrap_or(Value::Null),
+        ]);
+        for a in store.answers(p.id).await? {
+            answers.push(vec![
+                number.clone(),
+                external.clone(),
+                json!(a.round),
+                json!(a.query_index),
+                json!(a.answer),
+                json!(a.server_ms),
+                a.client_ms.map(|c| json!(c)).unwrap_or(Value::Null),
+                json!(a.answered_ms),
+                stored_json(&a.events),
+            ]);
+        }
+        for (step, payload) in store.completed_steps(p.id).await? {
+            steps.push(vec![number.clone(), json!(step), stored_json(&payload)]);
+        }
+        for j in store.jobs(p.id).await? {
+            jobs.push(vec![number.clone(), json!(j.round), json!(j.n_answers), json!(j.status), json!(j.attempts)]);
+        }
+        for (round, n, model) in store.models(p.id).await? {
+            models.push(vec![number.clone(), json!(round), json!(n), stored_json(&model)]);
+        }
+    }
+    Ok(vec![
+        Table { name: "participants", columns: PARTICIPANTS, rows: participants },
+        Table { name: "answers", columns: ANSWERS, rows: answers },
+        Table { name: "steps", columns: STEPS, rows: steps },
+        Table { name: "jobs", columns: JOBS, rows: jobs },
+        Table { name: "models", columns: MODELS, rows: models },
+    ])
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
+fn csv_cell(v: &Value) -> String {
+    match v {
+        Value::Null => String::new(),
+        Value::String(s) => csv_field(s),
+        other => csv_field(&other.to_string()),
+    }
+}
+
+impl Table {
+    /// The table in a format, with the study's slug on every JSON line (CSV files are per study).
+    pub fn render(&self, format: Format, slug: &str) -> String {
+        let mut out = String::new();
+        match format {
+            Format::Csv => {
+                let header: Vec<&str> = self.columns.iter().map(|(c, _)| *c).collect();
+                out.push_str(&header.join(","));
+                out.push('\n');
+                for row in &self.rows {
+                    let cells: Vec<String> = row.iter().map(csv_cell).collect();
+                    let _ = writeln!(out, "{}", cells.join(","));
+                }
+            }
+            Format::JsonLines => {
+                for row in &self.rows {
+                    let mut line = Map::new();
+                    line.insert("study".into(), json!(slug));
+                    for ((c, _), v) in self.columns.iter().zip(row) {
+                        line.insert((*c).into(), v.clone());
+                    }
+                    out.push_str(&Value::Object(line).to_string());
+                    out.push('\n');
+                }
+            }
+        }
+        out
+    }
+}
+
+/// The bundle: every table as CSV (models also as JSON Lines, where they read better), the
+/// protocol as loaded, and a manifest with the seed, software version and data dictionary.
+pub fn bundle(study: &StudyRuntime, tables: &[Table]) -> Result<Vec<u8>, AppError> {
+    let slug = study.protocol.slug.as_str();
+    let mut files: Vec<(String, String)> = vec![("protocol.toml".into(), study.protocol.source.clone())];
+    for t in tables {
+        files.push((format!("{}.csv", t.name), t.render(Format::Csv, slug)));
+    }
+    if let Some(models) = tables.iter().find(|t| t.name == "models") {
+        files.push(("models.jsonl".into(), models.render(Format::JsonLines, slug)));
+    }
+    let dictionary: Map<String, Value> = tables
+        .iter()
+        .map(|t| {
+            let cols = t.columns.iter().map(|(c, d)| json!({ "column": c, "meaning": d })).collect();
+            (format!("{}.csv", t.name), Value::Array(cols))
+        })
+        .collect();
+    let rows = |name: &str| tables.iter().find(|t| t.name == name).map(|t| t.rows.len()).unwrap_or(0);
+    let mut names: Vec<String> = vec!["manifest.json".into()];
+    names.extend(files.iter().map(|(n, _)| n.clone()));
+    let manifest = json!({
+        "study": slug, "title": study.protocol.title, "seed": study.protocol.seed,
+        "software": format!("attune {}", env!("CARGO_PKG_VERSION")),
+        "exported_ms": attune_store::now_ms(),
+        "participants": rows("participants"), "answers": rows("answers"),
+        "files": names,
+        "dictionary": dictionary,
+    });
+    let manifest = serde_json::to_string_pretty(&manifest).map_err(|e| AppError::Internal(e.to_string()))?;
+    files.insert(0, ("manifest.json".into(), manifest));
+    let zip_error = |e: zip::result::ZipError| AppError::Internal(format!("writing the bundle: {e}"));
+    let mut buf = std::io::Cursor::new(Vec::new());
+    let mut zip = zip::ZipWriter::new(&mut buf);
+    let options = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+    for (name, content) in &files {
+        zip.start_file(name.as_str(), options).map_err(zip_error)?;
+        std::io::Write::write_all(&mut zip, content.as_bytes())
+            .map_err(|e| AppError::Internal(format!("writing the bundle: {e}")))?;
+    }
+    zip.finish().map_err(zip_error)?;
+    Ok(buf.into_inner())
+}
