@@ -1,0 +1,336 @@
+// The researcher console: studies and participants with live progress, a participant's answers
+// and models, training jobs, learned models as streamed point clouds beside the base feature,
+// the study's plots and one-click exports. Every call carries the researcher token (asked for
+// once, kept in localStorage) as a bearer header, which is why plots and exports are fetched
+// and shown or saved from blobs rather than linked.
+
+import { request, ApiError, h } from './api.js';
+import { RenderView } from './viewer.js';
+
+const main = document.getElementById('app');
+const live = document.getElementById('status');
+const banner = document.getElementById('connection');
+const signOut = document.getElementById('sign-out');
+const TOKEN_KEY = 'attune.researcher';
+const REFRESH_MS = 4000;
+const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models'];
+const PLOTS = [
+  ['response-times', 'Response times'],
+  ['likert', 'Likert ratings by model'],
+  ['ranking', 'Rankings by model'],
+];
+
+let token = localStorage.getItem(TOKEN_KEY);
+let selected = null; // slug
+let studies = [];
+let refreshTimer = null;
+let modelViews = [];
+
+const announce = (text) => { live.textContent = ''; setTimeout(() => { live.textContent = text; }, 30); };
+const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
+  token, retries: opts.retries ?? 3, raw: opts.raw,
+  onRetry: (_, delay) => { banner.hidden = false; banner.textContent = `The server is not answering; trying again in ${Math.ceil(delay / 1000)} s…`; },
+  onRecovered: () => { banner.hidden = true; },
+});
+const fmtTime = (ms) => (ms ? new Date(ms).toLocaleString() : '—');
+const fmtMs = (x) => (x === null || x === undefined ? '—' : `${Math.round(x)}`);
+
+function signInForm(problem) {
+  stopRefresh();
+  signOut.hidden = true;
+  const input = h('input', { id: 'token', type: 'password', autocomplete: 'off', required: true, 'aria-describedby': 'token-help' });
+  const error = h('p', { class: 'error-text', role: 'alert' }, problem ?? '');
+  main.replaceChildren(h('section', { class: 'panel', 'aria-labelledby': 'sign-in-title' },
+    h('h1', { id: 'sign-in-title', tabindex: '-1' }, 'Sign in'),
+    h('p', { id: 'token-help' }, 'Paste a researcher token. Create one on the server with ', h('code', {}, 'attune researcher-token --db …'), '. It is kept in this browser until you sign out.'),
+    h('form', { class: 'inline-form', onsubmit: async (e) => {
+      e.preventDefault();
+      token = input.value.trim();
+      try {
+        await api('/api/researcher/studies', { retries: 0 });
+        localStorage.setItem(TOKEN_KEY, token);
+        start();
+      } catch (err) {
+        token = null;
+        error.textContent = err instanceof ApiError && err.status === 401 ? 'That is not a researcher token.' : `Could not sign in: ${err.message}`;
+        input.focus();
+      }
+    } }, h('label', { for: 'token' }, 'Researcher token'), input, h('button', { class: 'primary', type: 'submit' }, 'Sign in')),
+    error));
+  input.focus();
+}
+
+signOut.addEventListener('click', () => {
+  localStorage.removeItem(TOKEN_KEY);
+  token = null;
+  selected = null;
+  closeModels();
+  signInForm();
+});
+
+function stopRefresh() { clearTimeout(refreshTimer); refreshTimer = null; }
+
+async function guarded(fn) {
+  try {
+    return await fn();
+  } catch (e) {
+    if (e instanceof ApiError && e.status === 401) { localStorage.removeItem(TOKEN_KEY); token = null; signInForm('The token was refused; sign in again.'); return undefined; }
+    throw e;
+  }
+}
+
+// ---- layout -----------------------------------------------------------------------------------
+
+const els = {};
+function layout() {
+  signOut.hidden = false;
+  els.studies = h('div', { class: 'scroll' });
+  els.updated = h('span', { class: 'hint' });
+  els.study = h('div');
+  main.replaceChildren(
+    h('h1', { tabindex: '-1' }, 'Studies'),
+    h('section', { class: 'panel', 'aria-label': 'Studies' }, els.studies, els.updated),
+    els.study);
+}
+
+function table(id, head, rows, caption) {
+  return h('table', { id },
+    caption ? h('caption', { class: 'visually-hidden' }, caption) : '',
+    h('thead', {}, h('tr', {}, ...head.map(([t, cls]) => h('th', { scope: 'col', class: cls ?? '' }, t)))),
+    h('tbody', {}, ...rows));
+}
+
+/** Replaces a container's content only when it changed, keeping the focus on the same control. */
+function update(container, key, build) {
+  if (container.dataset.key === key) return;
+  container.dataset.key = key;
+  const focusKey = document.activeElement?.closest?.('[data-focus-key]')?.dataset.focusKey;
+  container.replaceChildren(build());
+  if (focusKey) container.querySelector(`[data-focus-key="${CSS.escape(focusKey)}"]`)?.focus();
+}
+
+// ---- studies, participants, jobs: refreshed every few seconds ---------------------------------
+
+async function refresh() {
+  stopRefresh();
+  await guarded(async () => {
+    const v = await api('/api/researcher/studies');
+    studies = v.studies;
+    update(els.studies, JSON.stringify(studies), () => table('studies',
+      [['Study'], ['Title'], ['Participants', 'num'], ['Finished', 'num'], ['Rounds']],
+      studies.map((s) => h('tr', { 'aria-selected': String(s.slug === selected) },
+        h('td', {}, h('button', { class: 'link-btn', dataset: { focusKey: `study-${s.slug}` }, 'aria-pressed': String(s.slug === selected), onclick: () => selectStudy(s.slug) }, s.slug)),
+        h('td', {}, s.title), h('td', { class: 'num' }, s.participants), h('td', { class: 'num' }, s.finished),
+        h('td', {}, s.rounds.map((r) => `${r.id} (${r.queries})`).join(', ')))), 'Studies'));
+    if (selected) await refreshStudy();
+    els.updated.textContent = `Updated ${new Date().toLocaleTimeString()}; refreshes every ${REFRESH_MS / 1000} s.`;
+  }).catch((e) => { els.updated.textContent = `Could not refresh: ${e.message}`; });
+  if (token) refreshTimer = setTimeout(refresh, REFRESH_MS);
+}
+
+async function refreshStudy() {
+  const slug = selected;
+  const [p, j, rt] = await Promise.all([
+    api(`/api/researcher/studies/${slug}/participants`),
+    api(`/api/researcher/studies/${slug}/jobs`),
+    api(`/api/researcher/studies/${slug}/response-times`),
+  ]);
+  if (slug !== selected) return;
+  update(els.participants, JSON.stringify(p.participants), () => table('participants',
+    [['#', 'num'], ['External id'], ['Step'], ['Answered'], ['Joined'], ['Finished']],
+    p.participants.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
+      h('td', { class: 'num' }, h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))),
+      h('td', {}, x.external_id ?? '—'),
+      h('td', {}, x.step),
+      h('td', {}, ...x.answered.map((a) => h('div', {}, h('span', { class: 'bar', role: 'img', 'aria-label': `${a.answered} of ${a.of}` }, h('span', { style: `width:${(100 * a.answered) / a.of}%` })), `${a.round} ${a.answered}/${a.of}`))),
+      h('td', {}, fmtTime(x.joined_ms)),
+      h('td', {}, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
+  update(els.jobs, JSON.stringify(j.jobs), () => (j.jobs.length ? table('jobs',
+    [['Participant', 'num'], ['Round'], ['Answers', 'num'], ['Status'], ['Attempts', 'num']],
+    j.jobs.map((x) => h('tr', {}, h('td', { class: 'num' }, x.participant), h('td', {}, x.round), h('td', { class: 'num' }, x.n_answers),
+      h('td', {}, h('span', { class: `tag ${x.status}` }, x.status)), h('td', { class: 'num' }, x.attempts))), 'Training jobs')
+    : h('p', { class: 'hint' }, 'No training jobs yet: they are queued when a participant finishes a round.')));
+  update(els.times, JSON.stringify(rt.rounds), () => table('response-times',
+    [['Round'], ['Answers', 'num'], ['Browser mean ms', 'num'], ['median', 'num'], ['p90', 'num'], ['Server mean ms', 'num'], ['median', 'num']],
+    rt.rounds.map((r) => h('tr', {}, h('td', {}, r.round), h('td', { class: 'num' }, r.server_ms?.n ?? 0),
+      h('td', { class: 'num' }, fmtMs(r.client_ms?.mean)), h('td', { class: 'num' }, fmtMs(r.client_ms?.median)), h('td', { class: 'num' }, fmtMs(r.client_ms?.p90)),
+      h('td', { class: 'num' }, fmtMs(r.server_ms?.mean)), h('td', { class: 'num' }, fmtMs(r.server_ms?.median)))), 'Response times'));
+  if (els.detailNumber !== undefined) await refreshParticipant();
+}
+
+function selectStudy(slug) {
+  selected = slug;
+  closeModels();
+  els.detailNumber = undefined;
+  els.participants = h('div', { class: 'scroll' });
+  els.jobs = h('div', { class: 'scroll' });
+  els.times = h('div');
+  els.detail = h('section', { class: 'panel', id: 'participant-detail', 'aria-labelledby': 'detail-title', hidden: true });
+  els.models = h('section', { class: 'panel', id: 'model-view', 'aria-labelledby': 'model-title', hidden: true });
+  els.plots = h('div', { class: 'plots' });
+  const title = h('h2', { tabindex: '-1' }, `Study ${slug}`);
+  els.study.replaceChildren(
+    title,
+    h('div', { class: 'columns' },
+      h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.participants),
+      h('div', {},
+        h('section', { class: 'panel', 'aria-labelledby': 'jobs-title' }, h('h2', { id: 'jobs-title' }, 'Training jobs'), els.jobs),
+        h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times))),
+    els.detail,
+    els.models,
+    exportsPanel(slug),
+    h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots));
+  els.studies.dataset.key = '';
+  loadPlots(slug);
+  refresh();
+  title.focus();
+}
+
+// ---- a participant's answers and models -------------------------------------------------------
+
+async function showParticipant(number) {
+  els.detailNumber = number;
+  els.detail.hidden = false;
+  els.detail.dataset.key = '';
+  els.detail.replaceChildren(h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}`), h('p', { class: 'hint' }, 'Loading…'));
+  els.participants.dataset.key = '';
+  await guarded(refreshParticipant).catch((e) => els.detail.append(h('p', { class: 'error-text' }, e.message)));
+  els.detail.querySelector('h2').focus();
+  refresh();
+}
+
+async function refreshParticipant() {
+  const number = els.detailNumber;
+  const [a, m] = await Promise.all([
+    api(`/api/researcher/studies/${selected}/participants/${number}/answers`),
+    api(`/api/researcher/studies/${selected}/participants/${number}/models`),
+  ]);
+  const models = m.models.map((x) => ({ round: x.round, n_answers: x.n_answers }));
+  update(els.detail, JSON.stringify([number, a.answers, models]), () => h('div', {},
+    h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}${a.external_id ? ` (${a.external_id})` : ''}`),
+    h('div', { class: 'columns' },
+      h('div', {}, h('h3', {}, `Answers (${a.answers.length})`),
+        h('div', { class: 'scroll' }, table('answers',
+          [['Round'], ['Query', 'num'], ['Answer'], ['Browser ms', 'num'], ['Server ms', 'num'], ['Events', 'num']],
+          a.answers.map((x) => h('tr', {}, h('td', {}, x.round), h('td', { class: 'num' }, x.query_index), h('td', {}, x.answer),
+            h('td', { class: 'num' }, fmtMs(x.client_ms)), h('td', { class: 'num' }, fmtMs(x.server_ms)),
+            h('td', { class: 'num' }, eventsCount(x.events)))), 'Answers'))),
+      h('div', {}, h('h3', {}, 'Learned models'),
+        models.length ? h('ul', {}, ...models.map((x) => h('li', {},
+          h('button', { class: 'small', dataset: { focusKey: `m-${x.round}-${x.n_answers}` }, onclick: () => openModel(number, x.round, x.n_answers) }, `View model: ${x.round}, ${x.n_answers} answers`))))
+          : h('p', { class: 'hint' }, 'No models yet.')))));
+}
+
+function eventsCount(events) {
+  if (Array.isArray(events)) return events.length;
+  try { return JSON.parse(events).length; } catch { return '—'; }
+}
+
+// ---- learned model beside the base feature ----------------------------------------------------
+
+function closeModels() {
+  for (const v of modelViews) v.destroy();
+  modelViews = [];
+}
+
+function openModel(participant, round, nAnswers) {
+  closeModels();
+  const study = studies.find((s) => s.slug === selected);
+  const r = study?.rounds.find((x) => x.id === round);
+  // The studies route does not yet list a round's discrete contexts; assume 8 evenly spaced
+  // values (the stove's heat) until it does, and say so.
+  const values = r?.context_values ?? Array.from({ length: 8 }, (_, k) => k / 7);
+  let context = 0;
+  const learned = new RenderView({ token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers` });
+  const base = new RenderView({ token, label: `Base feature, ${round}` });
+  modelViews = [learned, base];
+  // Linked cameras: moving either view moves the other.
+  learned.onMove = (c) => base.setCamera(c);
+  base.onMove = (c) => learned.setCamera(c);
+  const slider = h('input', { type: 'range', id: 'model-context', min: 0, max: values.length - 1, step: 1, value: 0 });
+  const out = h('output', { for: 'model-context' });
+  const show = () => {
+    out.textContent = `${values[context].toFixed(2)} (${context + 1} of ${values.length})`;
+    slider.setAttribute('aria-valuetext', out.textContent);
+    learned.setShow({ kind: 'model', study: selected, participant, round, n_answers: nAnswers, context });
+    base.setShow({ kind: 'base', study: selected, round, context });
+  };
+  slider.addEventListener('input', () => { context = Number(slider.value); show(); });
+  const presets = h('div', { class: 'toolbar', role: 'group', 'aria-label': 'Camera of both views' },
+    h('span', { class: 'toolbar-label' }, 'Camera'),
+    ...['front', 'side', 'top'].map((p) => h('button', { class: 'small', onclick: () => { learned.setPreset(p); base.setPreset(p); } }, p[0].toUpperCase() + p.slice(1))));
+  els.models.hidden = false;
+  els.models.replaceChildren(
+    h('h2', { id: 'model-title', tabindex: '-1' }, `Participant ${participant}: ${round} after ${nAnswers} answers`),
+    h('div', { class: 'pair' },
+      h('div', {}, h('h3', {}, 'Learned calibrated feature'), h('div', { class: 'view-frame' }, learned.element)),
+      h('div', {}, h('h3', {}, 'Base feature'), h('div', { class: 'view-frame' }, base.element))),
+    h('div', { class: 'slider-row' }, h('label', { for: 'model-context' }, 'Context'), slider, out,
+      r?.context_values ? '' : h('span', { class: 'hint' }, '(8 evenly spaced values assumed: the server does not list this round\'s contexts)')),
+    presets,
+    h('button', { class: 'small', onclick: () => { closeModels(); els.models.hidden = true; } }, 'Close the model view'));
+  show();
+  els.models.querySelector('h2').focus();
+}
+
+// ---- plots and exports ------------------------------------------------------------------------
+
+async function loadPlots(slug) {
+  els.plots.replaceChildren(...PLOTS.map(([name, title]) => {
+    const fig = h('figure', { id: `plot-${name}` }, h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, 'Loading…'));
+    (async () => {
+      try {
+        const res = await api(`/api/researcher/studies/${slug}/plots/${name}.svg`, { raw: true, retries: 1 });
+        const blob = await res.blob();
+        const img = h('img', { src: URL.createObjectURL(new Blob([blob], { type: 'image/svg+xml' })), alt: `${title} of study ${slug}` });
+        fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), img);
+      } catch (e) {
+        const msg = e instanceof ApiError && e.status === 404
+          ? 'Not available: this server has no such plot yet (it answered 404).' : `Could not load the plot: ${e.message}`;
+        fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, msg));
+      }
+    })();
+    return fig;
+  }), h('p', {}, h('button', { class: 'small', onclick: () => loadPlots(slug) }, 'Reload plots')));
+}
+
+function exportsPanel(slug) {
+  const status = h('p', { class: 'hint', 'aria-live': 'polite' });
+  const button = (file) => h('button', { class: 'small', onclick: (e) => download(slug, file, e.currentTarget, status) }, file);
+  return h('section', { class: 'panel', 'aria-labelledby': 'exports-title' },
+    h('h2', { id: 'exports-title' }, 'Exports'),
+    h('p', {}, 'Every participant of the study. The bundle holds every table, the protocol and a manifest with a data dictionary.'),
+    h('div', { class: 'exports' }, button('bundle.zip'), ...TABLES.flatMap((t) => [button(`${t}.csv`), button(`${t}.jsonl`)])),
+    status);
+}
+
+async function download(slug, file, btn, status) {
+  btn.disabled = true;
+  status.textContent = `Preparing ${file}…`;
+  try {
+    const res = await guarded(() => api(`/api/researcher/studies/${slug}/export/${file}`, { raw: true }));
+    if (!res) return;
+    const blob = await res.blob();
+    const url = URL.createObjectURL(blob);
+    const a = h('a', { href: url, download: `${slug}-${file}`, hidden: true });
+    document.body.append(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(url), 60_000);
+    status.textContent = `Downloaded ${slug}-${file} (${(blob.size / 1024).toFixed(1)} KB).`;
+  } catch (e) {
+    status.textContent = `Could not export ${file}: ${e.message}`;
+  } finally {
+    btn.disabled = false;
+  }
+}
+
+function start() {
+  if (!token) return signInForm();
+  layout();
+  main.querySelector('h1').focus();
+  refresh();
+  announce('Signed in.');
+}
+
+start();

@@ -1,0 +1,343 @@
+// End-to-end test of the browser UI in headless Chromium: a participant completes the demo study
+// by clicking and typing (with a reload mid-round and some queries answered by keyboard only),
+// then the researcher console is checked against what they did. Run by
+// server/app/tests/browser.rs; by hand:
+//   ATTUNE_URL=http://127.0.0.1:8099 ATTUNE_RESEARCHER_TOKEN=... [ATTUNE_SCREENSHOTS=dir] node web/tests/e2e.mjs
+// Exits 0 on success, 1 with a message naming the failed check.
+
+import { chromium } from 'playwright-core';
+import { mkdirSync, readFileSync } from 'node:fs';
+import { join } from 'node:path';
+import { tmpdir } from 'node:os';
+
+const URL_ = process.env.ATTUNE_URL;
+const RESEARCHER = process.env.ATTUNE_RESEARCHER_TOKEN;
+const SHOTS = process.env.ATTUNE_SCREENSHOTS;
+const CHROMIUM = process.env.ATTUNE_CHROMIUM ?? '/usr/bin/chromium';
+if (!URL_ || !RESEARCHER) fail('set ATTUNE_URL and ATTUNE_RESEARCHER_TOKEN');
+if (SHOTS) mkdirSync(SHOTS, { recursive: true });
+
+const started = Date.now();
+const log = (...a) => console.log(`[${((Date.now() - started) / 1000).toFixed(1).padStart(5)} s]`, ...a);
+function fail(message) {
+  console.error(`E2E FAILED: ${message}`);
+  process.exit(1);
+}
+function check(ok, message) { if (!ok) throw new Error(message); }
+
+const externalId = `e2e-${Date.now()}`;
+const WAIT = 15_000; // the longest any single element or event is waited for
+
+async function shot(page, name) {
+  if (!SHOTS) return;
+  await page.screenshot({ path: join(SHOTS, `${name}.png`) });
+  log(`screenshot ${name}.png`);
+}
+
+async function heading(page) {
+  return (await page.locator('main h1').first().textContent({ timeout: WAIT })).trim();
+}
+
+/** Waits until the current step is `kind` (the page marks it on <body>). */
+async function stepIs(page, kind) {
+  await page.waitForFunction((k) => document.body.dataset.step === k, kind, { timeout: WAIT });
+}
+
+async function currentStep(page) {
+  await page.waitForFunction(() => document.body.dataset.step, null, { timeout: WAIT });
+  return page.evaluate(() => document.body.dataset.step);
+}
+
+async function queryNumber(page) {
+  const text = await heading(page);
+  const m = text.match(/^Query (\d+) of (\d+)$/);
+  check(m, `the query screen's heading says which query it is, got "${text}"`);
+  return [Number(m[1]), Number(m[2])];
+}
+
+/** Waits for the query screen of query `n` (1-based) to be drawn. */
+async function queryShown(page, n) {
+  await page.waitForFunction((want) => {
+    const h1 = document.querySelector('main h1');
+    return document.body.dataset.step === 'query' && h1?.textContent.startsWith(`Query ${want} of`) && document.querySelector('.answers');
+  }, n, { timeout: WAIT });
+}
+
+async function answerEnabled(page) {
+  return page.locator('.answer[data-answer="equal"]').isEnabled();
+}
+
+async function participant(browser, streamNotes) {
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  page.on('console', (m) => { if (m.type() === 'error' && !/WebSocket|404|Failed to load resource/.test(m.text())) errors.push(`console: ${m.text()}`); });
+
+  log('participant: open the join link');
+  await page.goto(`${URL_}/join/demo?PROLIFIC_PID=${externalId}`);
+  await stepIs(page, 'consent');
+  await shot(page, '01-consent');
+  const start = page.getByRole('button', { name: 'Start the study' });
+  check(await start.isDisabled(), 'consent: the start button waits for the agreement');
+  await page.getByLabel('I have read the information above and agree to take part.').check();
+  await start.click();
+
+  log('participant: instructions');
+  await stepIs(page, 'instructions');
+  for (let pages = 0; await currentStep(page) === 'instructions'; pages++) {
+    check(pages < 20, 'instructions: more than 20 pages');
+    const last = await page.getByRole('button', { name: 'I understand, begin' }).count();
+    if (last) {
+      check(await page.getByRole('heading', { name: 'Worked example' }).isVisible(), 'the last instruction page has the worked example');
+      await shot(page, '02-instructions-worked-example');
+      await page.getByRole('button', { name: 'I understand, begin' }).click();
+      await page.waitForFunction(() => document.body.dataset.step !== 'instructions', null, { timeout: WAIT });
+    } else {
+      const h = await heading(page);
+      await page.getByRole('button', { name: 'Next page' }).click();
+      await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
+    }
+  }
+
+  log('participant: written preference');
+  await stepIs(page, 'preference');
+  const text = page.locator('#preference-text');
+  await text.click();
+  await text.pressSequentially('Keep the utensil well away from the stove when it is hot; when it is off, distance does not matter.', { delay: 2 });
+  await shot(page, '03-preference');
+  await page.getByRole('button', { name: 'Continue' }).click();
+
+  log('participant: queries');
+  await stepIs(page, 'query');
+  let [n, total] = await queryNumber(page);
+  check(n === 1 && total === 10, `the round starts at query 1 of 10, got ${n} of ${total}`);
+  let shotState2 = false;
+  const keyboardOnly = new Set([3, 4, 5]);
+  for (let i = 1; i <= total; i++) {
+    await queryShown(page, i);
+    const prompt = (await page.locator('#query-prompt').textContent()).trim();
+    check(prompt.length > 10, `query ${i}: the query's wording is shown`);
+    const badge = page.locator('.state-badge');
+    check((await badge.textContent()).includes('State 1'), `query ${i}: starts by showing State 1`);
+    const stream = await page.evaluate(() => document.querySelector('.view')?.dataset.status);
+    if (i === 1) {
+      streamNotes.participant = stream;
+      if (stream === 'live' || stream === 'connecting') {
+        check(!(await answerEnabled(page)), 'query 1: answers wait until both states were shown');
+      }
+      await shot(page, '04-query-state1');
+    }
+    const answer = ['state1', 'state2', 'equal'][i % 3];
+    if (keyboardOnly.has(i)) {
+      // Keyboard only: 2 shows State 2, Space toggles back, D / A / S answer.
+      await page.keyboard.press('2');
+      check((await badge.textContent()).includes('State 2'), `query ${i}: key 2 shows State 2`);
+      await page.keyboard.press(' ');
+      check((await badge.textContent()).includes('State 1'), `query ${i}: Space toggles back to State 1`);
+      await page.waitForFunction(() => !document.querySelector('.answer[data-answer="equal"]').disabled, null, { timeout: WAIT });
+      await page.keyboard.press({ state1: 'a', state2: 'd', equal: 's' }[answer]);
+    } else {
+      await page.getByRole('button', { name: /^Show State 2/ }).click();
+      check((await badge.textContent()).includes('State 2'), `query ${i}: the button shows State 2`);
+      if (i === 1) {
+        await page.locator('.view').hover();
+        await page.mouse.down();
+        await page.mouse.move(700, 300, { steps: 5 });
+        await page.mouse.up();
+        await page.getByRole('button', { name: 'Top' }).click();
+        await page.waitForFunction(() => !document.querySelector('.answer[data-answer="equal"]').disabled, null, { timeout: WAIT });
+        await shot(page, '05-query-state2');
+        shotState2 = true;
+      }
+      await page.locator('.answer:enabled').first().waitFor({ timeout: WAIT });
+      await page.locator(`.answer[data-answer="${answer}"]`).click();
+    }
+    if (i === 6) {
+      // A reload mid-round resumes at the same query.
+      await queryShown(page, 7);
+      log('participant: reload mid-round');
+      await page.reload();
+      await queryShown(page, 7);
+      [n] = await queryNumber(page);
+      check(n === 7, `after a reload the same query (7) is shown, got ${n}`);
+      const progress = await page.locator('.side-panel progress').evaluate((p) => [p.value, p.max]);
+      check(progress[0] === 6 && progress[1] === 10, `the progress bar says 6 of 10 answered, got ${progress}`);
+    }
+  }
+  check(shotState2, 'State 2 was shown');
+
+  // questionnaires (none in the demo study; answered if a protocol has them), then the break
+  for (let guard = 0; guard < 10; guard++) {
+    await page.waitForFunction(() => !['query'].includes(document.body.dataset.step), null, { timeout: WAIT });
+    const kind = await currentStep(page);
+    if (kind === 'questionnaire') {
+      log('participant: questionnaire');
+      const items = await page.locator('fieldset.item').count();
+      for (let k = 0; k < items; k++) await page.locator(`fieldset#fs-${k} .tile`).nth(k % 3).click();
+      await shot(page, `06-questionnaire-${guard}`);
+      const h = await heading(page);
+      await page.getByRole('button', { name: 'Continue' }).click();
+      await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
+    } else if (kind === 'break') {
+      log('participant: break while the models train');
+      await shot(page, '07-break');
+      await page.waitForFunction(() => document.body.dataset.step !== 'break', null, { timeout: 120_000 });
+    } else break;
+  }
+
+  log('participant: model inspection and Likert');
+  await stepIs(page, 'likert');
+  let likertPages = 0;
+  while (await currentStep(page) === 'likert') {
+    likertPages++;
+    check(likertPages <= 6, 'more than 6 Likert pages');
+    const slider = page.locator('#context-slider');
+    await slider.focus();
+    await page.keyboard.press('Home');
+    const before = await page.locator('#context-value').textContent();
+    await page.keyboard.press('ArrowRight');
+    const after = await page.locator('#context-value').textContent();
+    check(before !== after, `the context slider moves to the next context (${before} -> ${after})`);
+    await page.keyboard.press('Home');
+    check((await page.locator('#context-value').textContent()).includes('lowest'), 'Home moves the slider to the lowest context');
+    if (likertPages === 1) {
+      // switching models keeps the context
+      await page.getByRole('button', { name: 'Relationship 2', exact: true }).click();
+      check((await page.locator('#context-value').textContent()).includes('lowest'), 'switching models keeps the context');
+      check((await page.locator('.view-column .hint').first().textContent()).includes('this page rates Relationship 1'), 'the page says which model it rates');
+      await page.getByRole('button', { name: 'Relationship 1', exact: true }).click();
+      await slider.focus();
+      await page.keyboard.press('End');
+      await shot(page, '08-likert');
+    }
+    const items = await page.locator('fieldset.item').count();
+    check(items === 4, `four Likert items, got ${items}`);
+    for (let k = 0; k < items; k++) await page.locator(`fieldset#fs-${k} .tile`).nth([4, 1, 5, 4][k]).click();
+    const h = await heading(page);
+    await page.getByRole('button', { name: 'Save rating' }).click();
+    await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
+  }
+  check(likertPages === 3, `three models rated (base, 5 and 10 answers), got ${likertPages}`);
+
+  log('participant: ranking');
+  await stepIs(page, 'ranking');
+  const names = () => page.locator('.rank-name').allTextContents();
+  check(JSON.stringify(await names()) === JSON.stringify(['Relationship 1', 'Relationship 2', 'Relationship 3']), 'ranking starts in model order');
+  // drag the last row to the top, then move Relationship 1 up by its button
+  const rows = page.locator('.rank-item');
+  const from = await rows.nth(2).boundingBox();
+  const to = await rows.nth(0).boundingBox();
+  await page.mouse.move(from.x + 20, from.y + from.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(to.x + 20, to.y + 5, { steps: 8 });
+  await page.mouse.up();
+  check(JSON.stringify(await names()) === JSON.stringify(['Relationship 3', 'Relationship 1', 'Relationship 2']), `dragging reorders: ${await names()}`);
+  await page.getByRole('button', { name: 'Move Relationship 2 up' }).click();
+  check(JSON.stringify(await names()) === JSON.stringify(['Relationship 3', 'Relationship 2', 'Relationship 1']), `the Up button reorders: ${await names()}`);
+  await shot(page, '09-ranking');
+  await page.getByRole('button', { name: 'Save ranking' }).click();
+
+  log('participant: finish');
+  await stepIs(page, 'done');
+  const code = (await page.locator('#completion-code').textContent()).trim();
+  check(/^[0-9A-F]{10}$/.test(code), `a 10-character completion code, got "${code}"`);
+  await shot(page, '10-done');
+  check(errors.length === 0, `the page had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+  return code;
+}
+
+function parseCsv(text) {
+  const rows = [];
+  let row = [], field = '', quoted = false;
+  for (let i = 0; i < text.length; i++) {
+    const c = text[i];
+    if (quoted) {
+      if (c === '"' && text[i + 1] === '"') { field += '"'; i++; } else if (c === '"') quoted = false; else field += c;
+    } else if (c === '"') quoted = true;
+    else if (c === ',') { row.push(field); field = ''; }
+    else if (c === '\n') { row.push(field); rows.push(row); row = []; field = ''; }
+    else if (c !== '\r') field += c;
+  }
+  if (field || row.length) { row.push(field); rows.push(row); }
+  return rows;
+}
+
+async function researcher(browser, streamNotes) {
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 }, acceptDownloads: true });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+
+  log('researcher: sign in');
+  await page.goto(`${URL_}/researcher`);
+  await page.getByLabel('Researcher token').fill(RESEARCHER);
+  await page.getByRole('button', { name: 'Sign in' }).click();
+  await page.getByRole('button', { name: 'demo', exact: true }).click({ timeout: WAIT });
+  const row = page.locator('#participants tr', { hasText: externalId });
+  await row.waitFor({ timeout: WAIT });
+  check((await row.textContent()).includes('Done'), `the console shows the participant finished: ${await row.textContent()}`);
+  await shot(page, '11-console');
+
+  log('researcher: export answers.csv');
+  const [download] = await Promise.all([
+    page.waitForEvent('download', { timeout: WAIT }),
+    page.getByRole('button', { name: 'answers.csv' }).click(),
+  ]);
+  const file = join(tmpdir(), `attune-e2e-answers-${process.pid}.csv`);
+  await download.saveAs(file);
+  const rows = parseCsv(readFileSync(file, 'utf8'));
+  const header = rows[0];
+  const col = (name) => header.indexOf(name);
+  check(col('external_id') >= 0 && col('query_index') >= 0 && col('client_ms') >= 0, `answers.csv has its columns: ${header}`);
+  const mine = rows.slice(1).filter((r) => r[col('external_id')] === externalId);
+  const indices = mine.map((r) => Number(r[col('query_index')])).sort((a, b) => a - b);
+  check(JSON.stringify(indices) === JSON.stringify([0, 1, 2, 3, 4, 5, 6, 7, 8, 9]), `answers.csv holds each of the participant's 10 answers once, got query indices ${indices}`);
+  for (const r of mine) {
+    check(Number(r[col('client_ms')]) > 0, `each answer has a browser response time: ${r}`);
+    const events = JSON.parse(r[col('events')] || '[]');
+    check(events.some((e) => e.kind === 'show' && e.which === 2), `each answer's events record showing State 2: ${r[col('events')]}`);
+  }
+
+  log('researcher: participant detail and a learned model');
+  await row.getByRole('button').first().click();
+  await page.locator('#answers tbody tr').nth(9).waitFor({ timeout: WAIT });
+  const model = page.getByRole('button', { name: /View model: stove, 10 answers/ });
+  await model.click({ timeout: WAIT });
+  await page.locator('#model-view').scrollIntoViewIfNeeded();
+  // The learned model's point cloud must actually arrive: without a renderer this FAILS.
+  const result = await page.waitForFunction(() => {
+    const v = document.querySelector('#model-view .view');
+    if (!v) return null;
+    if (v.dataset.status === 'unavailable') return { unavailable: v.querySelector('.view-msg')?.textContent ?? '' };
+    if (v.dataset.error) return { error: v.dataset.error };
+    const img = v.querySelector('img');
+    return img?.src && img.complete && img.naturalWidth > 0 ? { ok: img.naturalWidth } : null;
+  }, null, { timeout: 30_000 }).then((h) => h.jsonValue()).catch(() => ({ timeout: true }));
+  await shot(page, '12-console-model');
+  check(errors.length === 0, `the console had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+  if (!result.ok) {
+    const why = result.unavailable !== undefined ? `the render stream is unavailable: ${result.unavailable}`
+      : result.error ? `the render stream answered an error: ${result.error}`
+      : 'no frame of the model arrived within 30 s';
+    throw new Error(`the researcher's view of the learned model shows no point cloud: ${why} (participant view: ${streamNotes.participant})`);
+  }
+}
+
+const browser = await chromium.launch({
+  executablePath: CHROMIUM,
+  args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
+}).catch((e) => fail(`could not start ${CHROMIUM}: ${e.message}`));
+try {
+  const notes = {};
+  const code = await participant(browser, notes);
+  log(`participant finished with code ${code}`);
+  await researcher(browser, notes);
+  log('all checks passed');
+} catch (e) {
+  await browser.close();
+  fail(e.message);
+}
+await browser.close();

@@ -1,0 +1,258 @@
+// The streamed 3-D view: a WebSocket to /api/stream that sends the camera and what to show, and
+// receives JPEG frames rendered on the server; orbit controls (drag, wheel, pinch, arrow keys)
+// and camera presets. When the server has no renderer (or no stream route), the view says so and
+// the rest of the page keeps working.
+
+import { h, backoff } from './api.js';
+
+const clamp = (x, lo, hi) => Math.max(lo, Math.min(hi, x));
+const DEFAULT_CAMERA = { yaw: 0, pitch: 0.45, distance: 2.5 };
+
+/**
+ * One view. `token`: the session or researcher token sent as the first message. Callbacks:
+ * `onStatus(status, message)` with status one of connecting, live, reconnecting, unavailable;
+ * `onFrame(meta, showKey)` after a frame is shown; `onCamera(camera, how)` when the user moves
+ * the camera (how: drag, wheel, key) or picks a preset (how: preset); `onMove(camera)` on every
+ * change while dragging.
+ */
+export class RenderView {
+  constructor({ token, label = '3-D view', onStatus, onFrame, onCamera, onMove } = {}) {
+    this.token = token;
+    this.onMove = onMove; // every camera change, for keeping a second view in step
+    this.onStatus = onStatus ?? (() => {});
+    this.onFrame = onFrame ?? (() => {});
+    this.onCamera = onCamera ?? (() => {});
+    this.camera = { ...DEFAULT_CAMERA };
+    this.preset = 'front'; // sent with the first view; the frame tells us the camera it gave
+    this.show = null;
+    this.seq = 0;
+    this.sentShow = new Map(); // seq -> key of what that message asked to show
+    this.status = 'connecting';
+    this.message = '';
+    this.pendingMeta = null;
+    this.url = null;
+    this.attempt = 0;
+    this.opened = false;
+    this.destroyed = false;
+    this.pointers = new Map();
+
+    this.img = h('img', { class: 'view-img', alt: '', draggable: 'false' });
+    this.msg = h('div', { class: 'view-msg', hidden: true });
+    this.loading = h('div', { class: 'view-loading', 'aria-hidden': 'true' }, 'Loading view…');
+    this.element = h('div', {
+      class: 'view', tabindex: '0', role: 'application', 'aria-roledescription': '3-D view',
+      'aria-label': `${label}. Drag to orbit, scroll to zoom; with the view focused, arrow keys orbit and plus/minus zoom.`,
+    }, this.img, this.loading, this.msg);
+    this.#bindControls();
+    this.resize = new ResizeObserver(() => this.#schedule());
+    this.resize.observe(this.element);
+    this.#connect();
+  }
+
+  /** What to show: a SHOW object of the stream spec. */
+  setShow(show) {
+    this.show = show;
+    this.loading.hidden = false;
+    this.#schedule();
+  }
+
+  /** Asks for a camera preset (front, side, top). */
+  setPreset(name) {
+    this.preset = name;
+    this.onCamera({ preset: name }, 'preset');
+    this.#schedule();
+  }
+
+  /** Moves the camera without telling onCamera (used to keep two views in step). */
+  setCamera(camera) {
+    this.camera = { ...camera };
+    this.preset = null;
+    this.#schedule();
+  }
+
+  get available() { return this.status !== 'unavailable'; }
+
+  destroy() {
+    this.destroyed = true;
+    this.resize.disconnect();
+    clearTimeout(this.retryTimer);
+    this.ws?.close();
+    if (this.url) URL.revokeObjectURL(this.url);
+  }
+
+  #setStatus(status, message = '') {
+    this.status = status;
+    this.message = message;
+    this.msg.hidden = status === 'live' || status === 'connecting';
+    this.msg.replaceChildren(
+      h('strong', {}, status === 'unavailable' ? 'The 3-D view is not available.' : 'Reconnecting the 3-D view…'),
+      message ? h('span', {}, message) : '',
+    );
+    if (status === 'unavailable') this.loading.hidden = true;
+    this.element.dataset.status = status;
+    this.onStatus(status, message);
+  }
+
+  #connect() {
+    if (this.destroyed) return;
+    const proto = location.protocol === 'https:' ? 'wss:' : 'ws:';
+    let ws;
+    try {
+      ws = new WebSocket(`${proto}//${location.host}/api/stream`);
+    } catch (e) {
+      this.#setStatus('unavailable', String(e));
+      return;
+    }
+    ws.binaryType = 'blob';
+    this.ws = ws;
+    ws.onopen = () => {
+      this.opened = true;
+      this.attempt = 0;
+      ws.send(JSON.stringify({ type: 'auth', token: this.token }));
+      if (this.status !== 'live') this.#setStatus('live');
+      this.#send();
+    };
+    ws.onmessage = (ev) => this.#receive(ev.data);
+    ws.onclose = () => {
+      if (this.destroyed || ws !== this.ws) return;
+      if (this.status === 'unavailable' && this.serverSaidUnavailable) return;
+      // Never opened: the route is missing or refused us; say so at once (answering must not
+      // wait) and keep trying now and then in case the server gains it. Opened before: the
+      // connection dropped; reconnect with backoff.
+      if (!this.opened) {
+        this.#setStatus('unavailable', 'The server did not accept the render stream (/api/stream).');
+        this.retryTimer = setTimeout(() => this.#connect(), Math.min(30000, 5000 * 2 ** this.attempt++));
+      } else {
+        this.opened = false;
+        this.#setStatus('reconnecting', 'The connection dropped; trying again.');
+        this.retryTimer = setTimeout(() => this.#connect(), backoff(this.attempt++));
+      }
+    };
+  }
+
+  #receive(data) {
+    if (typeof data !== 'string') {
+      const meta = this.pendingMeta;
+      this.pendingMeta = null;
+      if (!meta) return;
+      const type = meta.format === 'png' ? 'image/png' : 'image/jpeg';
+      const url = URL.createObjectURL(new Blob([data], { type }));
+      const old = this.url;
+      this.url = url;
+      this.img.src = url;
+      if (old) URL.revokeObjectURL(old);
+      // Adopt the camera only from the newest message's frame, so a late frame of an earlier
+      // drag position does not pull the camera back.
+      if (meta.seq === this.seq && meta.camera && !this.dragging) {
+        this.camera = { ...meta.camera };
+        this.preset = null;
+      }
+      const key = this.sentShow.get(meta.seq);
+      for (const s of this.sentShow.keys()) if (s < meta.seq) this.sentShow.delete(s);
+      if (key === JSON.stringify(this.show)) this.loading.hidden = true;
+      this.img.dataset.seq = meta.seq;
+      this.img.dataset.show = key ?? '';
+      this.onFrame(meta, key);
+      return;
+    }
+    let m;
+    try { m = JSON.parse(data); } catch { return; }
+    if (m.type === 'frame') this.pendingMeta = m;
+    else if (m.type === 'unavailable') {
+      this.serverSaidUnavailable = true;
+      this.#setStatus('unavailable', m.message ?? '');
+      this.ws.close();
+    } else if (m.type === 'error') {
+      this.msg.hidden = false;
+      this.msg.replaceChildren(h('strong', {}, 'The view could not be drawn.'), h('span', {}, m.message ?? ''));
+      this.loading.hidden = true;
+      this.element.dataset.error = m.message ?? 'error';
+      this.onStatus('error', m.message ?? '');
+    }
+  }
+
+  #schedule() {
+    if (this.frameRequested) return;
+    this.frameRequested = true;
+    requestAnimationFrame(() => { this.frameRequested = false; this.#send(); });
+  }
+
+  #send() {
+    if (!this.show || this.ws?.readyState !== WebSocket.OPEN) return;
+    const dpr = Math.min(window.devicePixelRatio || 1, 2);
+    const width = clamp(Math.round(this.element.clientWidth * dpr), 64, 1600);
+    const height = clamp(Math.round(this.element.clientHeight * dpr), 64, 1200);
+    const seq = ++this.seq;
+    const msg = { type: 'view', seq, show: this.show, width, height, format: 'jpeg' };
+    if (this.preset) msg.preset = this.preset; else msg.camera = this.camera;
+    this.sentShow.set(seq, JSON.stringify(this.show));
+    delete this.element.dataset.error;
+    this.ws.send(JSON.stringify(msg));
+  }
+
+  #move(dyaw, dpitch, zoom, how) {
+    this.preset = null;
+    this.camera = {
+      yaw: this.camera.yaw + dyaw,
+      pitch: clamp(this.camera.pitch + dpitch, -1.5, 1.5),
+      distance: clamp(this.camera.distance * zoom, 0.3, 20),
+    };
+    if (how) this.onCamera(this.camera, how);
+    this.onMove?.(this.camera);
+    this.#schedule();
+  }
+
+  #bindControls() {
+    const el = this.element;
+    el.addEventListener('pointerdown', (e) => {
+      el.setPointerCapture(e.pointerId);
+      this.pointers.set(e.pointerId, { x: e.clientX, y: e.clientY });
+      this.dragging = true;
+      this.moved = false;
+    });
+    el.addEventListener('pointermove', (e) => {
+      const p = this.pointers.get(e.pointerId);
+      if (!p) return;
+      if (this.pointers.size === 1) {
+        const dx = e.clientX - p.x, dy = e.clientY - p.y;
+        if (dx || dy) { this.moved = true; this.#move(-dx * 0.01, dy * 0.01, 1, null); }
+      } else if (this.pointers.size === 2) {
+        const [a, b] = [...this.pointers.values()];
+        const before = Math.hypot(a.x - b.x, a.y - b.y);
+        p.x = e.clientX; p.y = e.clientY;
+        const after = Math.hypot(a.x - b.x, a.y - b.y);
+        if (before > 0 && after > 0) { this.moved = true; this.#move(0, 0, before / after, null); }
+        return;
+      }
+      p.x = e.clientX; p.y = e.clientY;
+    });
+    const up = (e) => {
+      this.pointers.delete(e.pointerId);
+      if (this.pointers.size === 0) {
+        this.dragging = false;
+        // One event per drag, not per pixel: what the researcher needs is where it ended.
+        if (this.moved) this.onCamera(this.camera, 'drag');
+      }
+    };
+    el.addEventListener('pointerup', up);
+    el.addEventListener('pointercancel', up);
+    el.addEventListener('wheel', (e) => {
+      e.preventDefault();
+      this.#move(0, 0, Math.exp(clamp(e.deltaY, -200, 200) * 0.0015), null);
+      clearTimeout(this.wheelTimer);
+      this.wheelTimer = setTimeout(() => this.onCamera(this.camera, 'wheel'), 250);
+    }, { passive: false });
+    el.addEventListener('keydown', (e) => {
+      const step = 0.15;
+      const moves = {
+        ArrowLeft: [step, 0, 1], ArrowRight: [-step, 0, 1], ArrowUp: [0, step, 1], ArrowDown: [0, -step, 1],
+        '+': [0, 0, 0.9], '=': [0, 0, 0.9], '-': [0, 0, 1 / 0.9], _: [0, 0, 1 / 0.9],
+      };
+      const m = moves[e.key];
+      if (!m || e.ctrlKey || e.metaKey || e.altKey) return;
+      e.preventDefault();
+      e.stopPropagation();
+      this.#move(...m, 'key');
+    });
+  }
+}
