@@ -1,0 +1,124 @@
+//! The browser UI end to end: the real server on loopback with a fresh SQLite database, and
+//! `node web/tests/e2e.mjs` driving headless Chromium through the demo study as a participant and
+//! then through the researcher console (see that script for every check it makes).
+//!
+//! Needs /usr/bin/chromium, node and `web/tests/node_modules/playwright-core`; without them the
+//! test fails and says what to install. Screenshots go to `target/ui-screenshots/`, or to
+//! `docs/ui/` with `ATTUNE_UPDATE_SCREENSHOTS=1` (commit those).
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+}
+
+/// A server process; killed on drop.
+struct Server {
+    child: Child,
+    url: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn serve(db: &str) -> Server {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_attune"))
+        .args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
+        .arg(root().join("studies"))
+        .env("ATTUNE_WEB_DIR", root().join("web"))
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let url = loop {
+        let line = lines.next().expect("the server printed its address").unwrap();
+        if let Some(rest) = line.strip_prefix("attune serving on ") {
+            break rest.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    // keep draining stderr so the server never blocks on a full pipe
+    std::thread::spawn(move || for _ in lines {});
+    Server { child, url }
+}
+
+/// What is missing to run the browser test, as the commands that install it.
+fn missing_tools(root: &Path) -> Vec<String> {
+    let mut missing = Vec::new();
+    if !Path::new("/usr/bin/chromium").exists() {
+        missing.push("Chromium: `apt-get install -y chromium` (gives /usr/bin/chromium)".to_string());
+    }
+    if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
+        missing.push("Node.js 18 or later: `apt-get install -y nodejs npm`".to_string());
+    }
+    if !root.join("web/tests/node_modules/playwright-core/package.json").exists() {
+        missing.push("playwright-core: `npm ci --prefix web/tests` (from the repository root)".to_string());
+    }
+    missing
+}
+
+#[test]
+fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it() {
+    let root = root();
+    let missing = missing_tools(&root);
+    assert!(missing.is_empty(), "the browser test needs:\n  {}", missing.join("\n  "));
+
+    let dir = std::env::temp_dir().join(format!("attune-browser-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let db = format!("sqlite://{}", dir.join("attune.db").display());
+    let token = Command::new(env!("CARGO_BIN_EXE_attune"))
+        .args(["researcher-token", "--db", &db, "--label", "browser-test"])
+        .output()
+        .unwrap();
+    assert!(token.status.success(), "{}", String::from_utf8_lossy(&token.stderr));
+    let researcher = String::from_utf8(token.stdout).unwrap().trim().to_string();
+    let server = serve(&db);
+
+    let shots = if std::env::var_os("ATTUNE_UPDATE_SCREENSHOTS").is_some_and(|v| v == "1") {
+        root.join("docs/ui")
+    } else {
+        root.join("target/ui-screenshots")
+    };
+    let started = Instant::now();
+    let mut node = Command::new("node")
+        .arg(root.join("web/tests/e2e.mjs"))
+        .current_dir(&root)
+        .env("ATTUNE_URL", &server.url)
+        .env("ATTUNE_RESEARCHER_TOKEN", &researcher)
+        .env("ATTUNE_SCREENSHOTS", &shots)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let drain = |r: Box<dyn std::io::Read + Send>| std::thread::spawn(move || std::io::read_to_string(r).unwrap_or_default());
+    let stdout = drain(Box::new(node.stdout.take().unwrap()));
+    let stderr = drain(Box::new(node.stderr.take().unwrap()));
+    // The script time-boxes each wait; this bounds the whole run in case Chromium hangs.
+    let limit = Duration::from_secs(300);
+    let status = loop {
+        if let Some(status) = node.try_wait().unwrap() {
+            break Some(status);
+        }
+        if started.elapsed() > limit {
+            let _ = node.kill();
+            let _ = node.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    let (stdout, stderr) = (stdout.join().unwrap(), stderr.join().unwrap());
+    println!("{stdout}");
+    eprintln!("{stderr}");
+    println!("e2e.mjs took {:.1} s; screenshots in {}", started.elapsed().as_secs_f64(), shots.display());
+    let status = status.unwrap_or_else(|| panic!("the browser test ran past {} s and was stopped", limit.as_secs()));
+    assert!(status.success(), "the browser test failed:\n{stderr}\n(its log is above)");
+    drop(server);
+    let _ = std::fs::remove_dir_all(&dir);
+}
