@@ -465,7 +465,8 @@ function inspector(step, { rating }) {
   const values = step.round.context_values;
   if (inspect.round !== step.round.id) { inspect.round = step.round.id; inspect.context = Math.floor((values.length - 1) / 2); }
   if (rating !== undefined) inspect.position = rating;
-  const k = step.models;
+  // likert steps give the number of models, the ranking step their labels
+  const k = Array.isArray(step.models) ? step.models.length : step.models;
   const badge = h('div', { class: 'state-badge model' });
   const frame = h('div', { class: 'view-frame' }, v.element, badge);
   const tabs = Array.from({ length: k }, (_, i) => h('button', { class: 'model-btn', onclick: () => pick(i) }, `Relationship ${i + 1}`));
@@ -545,8 +546,8 @@ function ranking(step) {
   const order = step.models.map((_, i) => i);
   function draw(focusIndex = -1, focusDir = 0) {
     list.replaceChildren(...order.map((m, pos) => {
-      const up = h('button', { class: 'small', 'aria-label': `Move ${step.models[m]} up`, disabled: pos === 0, onclick: () => move(pos, -1) }, '▲ Up');
-      const down = h('button', { class: 'small', 'aria-label': `Move ${step.models[m]} down`, disabled: pos === order.length - 1, onclick: () => move(pos, 1) }, '▼ Down');
+      const up = h('button', { class: 'small', 'aria-label': `Move ${step.models[m]} up`, disabled: pos === 0, title: 'Move up', onclick: () => move(pos, -1) }, '▲');
+      const down = h('button', { class: 'small', 'aria-label': `Move ${step.models[m]} down`, disabled: pos === order.length - 1, title: 'Move down', onclick: () => move(pos, 1) }, '▼');
       const handle = h('span', { class: 'handle', 'aria-hidden': 'true', title: 'Drag to reorder' }, '⠿');
       const li = h('li', { class: 'rank-item', dataset: { model: m } }, handle, h('span', { class: 'rank-pos' }, `${pos + 1}.`), h('span', { class: 'rank-name' }, step.models[m]), up, down);
       bindDrag(li);
@@ -602,7 +603,7 @@ function ranking(step) {
   section.classList.add('inspect-screen');
   section.append(h('div', { class: 'query-layout' }, column,
     h('div', { class: 'side-panel' },
-      h('p', {}, 'Order the relationships by how well each captures your preference: best at the top. Drag a row, or use its Up and Down buttons.'),
+      h('p', {}, 'Order the relationships by how well each captures your preference: best at the top. Drag a row, or use its ▲ and ▼ buttons.'),
       list, moved, h('div', { class: 'actions' }, go))));
 }
 

@@ -32,7 +32,10 @@ const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
   onRetry: (_, delay) => { banner.hidden = false; banner.textContent = `The server is not answering; trying again in ${Math.ceil(delay / 1000)} s…`; },
   onRecovered: () => { banner.hidden = true; },
 });
-const fmtTime = (ms) => (ms ? new Date(ms).toLocaleString() : '—');
+// ISO-like local time (2026-05-01 14:03:22): sortable and short enough for a table cell.
+const fmtTime = (ms) => (ms ? new Date(ms).toLocaleString('sv-SE') : '—');
+// The server names the step as Rust's Debug does (`Likert { round: 0, position: 1 }`).
+const fmtStep = (s) => s.replace(/ \{ /, ' (').replace(/ \}$/, ')').replace(/: /g, ' ');
 const fmtMs = (x) => (x === null || x === undefined ? '—' : `${Math.round(x)}`);
 
 function signInForm(problem) {
@@ -141,10 +144,10 @@ async function refreshStudy() {
     p.participants.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
       h('td', { class: 'num' }, h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))),
       h('td', {}, x.external_id ?? '—'),
-      h('td', {}, x.step),
+      h('td', {}, fmtStep(x.step)),
       h('td', {}, ...x.answered.map((a) => h('div', {}, h('span', { class: 'bar', role: 'img', 'aria-label': `${a.answered} of ${a.of}` }, h('span', { style: `width:${(100 * a.answered) / a.of}%` })), `${a.round} ${a.answered}/${a.of}`))),
-      h('td', {}, fmtTime(x.joined_ms)),
-      h('td', {}, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
+      h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),
+      h('td', { class: 'nowrap' }, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
   update(els.jobs, JSON.stringify(j.jobs), () => (j.jobs.length ? table('jobs',
     [['Participant', 'num'], ['Round'], ['Answers', 'num'], ['Status'], ['Attempts', 'num']],
     j.jobs.map((x) => h('tr', {}, h('td', { class: 'num' }, x.participant), h('td', {}, x.round), h('td', { class: 'num' }, x.n_answers),
@@ -211,19 +214,14 @@ async function refreshParticipant() {
     h('div', { class: 'columns' },
       h('div', {}, h('h3', {}, `Answers (${a.answers.length})`),
         h('div', { class: 'scroll' }, table('answers',
-          [['Round'], ['Query', 'num'], ['Answer'], ['Browser ms', 'num'], ['Server ms', 'num'], ['Events', 'num']],
+          [['Round'], ['Query', 'num'], ['Answer'], ['Browser ms', 'num'], ['Server ms', 'num'], ['Answered at']],
           a.answers.map((x) => h('tr', {}, h('td', {}, x.round), h('td', { class: 'num' }, x.query_index), h('td', {}, x.answer),
             h('td', { class: 'num' }, fmtMs(x.client_ms)), h('td', { class: 'num' }, fmtMs(x.server_ms)),
-            h('td', { class: 'num' }, eventsCount(x.events)))), 'Answers'))),
+            h('td', { class: 'nowrap' }, fmtTime(x.answered_ms)))), 'Answers'))),
       h('div', {}, h('h3', {}, 'Learned models'),
         models.length ? h('ul', {}, ...models.map((x) => h('li', {},
           h('button', { class: 'small', dataset: { focusKey: `m-${x.round}-${x.n_answers}` }, onclick: () => openModel(number, x.round, x.n_answers) }, `View model: ${x.round}, ${x.n_answers} answers`))))
           : h('p', { class: 'hint' }, 'No models yet.')))));
-}
-
-function eventsCount(events) {
-  if (Array.isArray(events)) return events.length;
-  try { return JSON.parse(events).length; } catch { return '—'; }
 }
 
 // ---- learned model beside the base feature ----------------------------------------------------

@@ -6,7 +6,8 @@
 import { h, backoff } from './api.js';
 
 const clamp = (x, lo, hi) => Math.max(lo, Math.min(hi, x));
-const DEFAULT_CAMERA = { yaw: 0, pitch: 0.45, distance: 2.5 };
+// The stream's camera: yaw and pitch in degrees, distance in metres.
+const DEFAULT_CAMERA = { yaw: 0, pitch: 25, distance: 2.5 };
 
 /**
  * One view. `token`: the session or researcher token sent as the first message. Callbacks:
@@ -194,7 +195,7 @@ export class RenderView {
     this.preset = null;
     this.camera = {
       yaw: this.camera.yaw + dyaw,
-      pitch: clamp(this.camera.pitch + dpitch, -1.5, 1.5),
+      pitch: clamp(this.camera.pitch + dpitch, -89, 89),
       distance: clamp(this.camera.distance * zoom, 0.3, 20),
     };
     if (how) this.onCamera(this.camera, how);
@@ -215,7 +216,7 @@ export class RenderView {
       if (!p) return;
       if (this.pointers.size === 1) {
         const dx = e.clientX - p.x, dy = e.clientY - p.y;
-        if (dx || dy) { this.moved = true; this.#move(-dx * 0.01, dy * 0.01, 1, null); }
+        if (dx || dy) { this.moved = true; this.#move(-dx * 0.4, dy * 0.4, 1, null); }
       } else if (this.pointers.size === 2) {
         const [a, b] = [...this.pointers.values()];
         const before = Math.hypot(a.x - b.x, a.y - b.y);
@@ -243,7 +244,7 @@ export class RenderView {
       this.wheelTimer = setTimeout(() => this.onCamera(this.camera, 'wheel'), 250);
     }, { passive: false });
     el.addEventListener('keydown', (e) => {
-      const step = 0.15;
+      const step = 8; // degrees
       const moves = {
         ArrowLeft: [step, 0, 1], ArrowRight: [-step, 0, 1], ArrowUp: [0, step, 1], ArrowDown: [0, -step, 1],
         '+': [0, 0, 0.9], '=': [0, 0, 0.9], '-': [0, 0, 1 / 0.9], _: [0, 0, 1 / 0.9],
