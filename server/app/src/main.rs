@@ -5,6 +5,7 @@
 mod cli;
 mod server;
 mod study;
+mod view;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -35,6 +36,8 @@ enum Command {
     /// Study protocols: validate them and see each participant's condition.
     #[command(subcommand)]
     Study(cli::study::StudyCommand),
+    /// Render one frame (a state, or a learned feature as a point cloud) to a PNG or JPEG file.
+    Render(cli::render::RenderArgs),
     /// Write the environments report (feature ranges, histograms, EE positions) to a folder.
     SceneReport(cli::report::ReportArgs),
 }
@@ -77,6 +80,7 @@ fn main() -> ExitCode {
         Command::SceneReport(args) => cli::report::run(args),
         Command::Experiment(args) => cli::experiment::run(args),
         Command::Study(cmd) => cli::study::run(cmd),
+        Command::Render(args) => cli::render::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -13,6 +13,39 @@ pub enum BenchCommand {
     States(BenchStatesArgs),
     /// Time to train one calibrated feature (Table 1 settings) on M simulated answers, one thread.
     Calibrated(BenchCalibratedArgs),
+    /// Frame time (render + readback, JPEG, PNG) of a query state with a point cloud.
+    Render(BenchRenderArgs),
+    /// Camera-to-frame latency of the render stream: a server on loopback, one WebSocket client
+    /// sending camera changes one at a time.
+    Stream(BenchStreamArgs),
+}
+
+/// Arguments of `attune bench render`.
+#[derive(Debug, Args)]
+pub struct BenchRenderArgs {
+    /// Points in the cloud.
+    #[arg(long, default_value_t = 8000, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+    pub points: u64,
+    /// Frames timed.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub frames: u64,
+    /// Image width (px).
+    #[arg(long, default_value_t = 960)]
+    pub width: u32,
+    /// Image height (px).
+    #[arg(long, default_value_t = 540)]
+    pub height: u32,
+}
+
+/// Arguments of `attune bench stream`.
+#[derive(Debug, Args)]
+pub struct BenchStreamArgs {
+    /// Camera changes sent (one at a time: each waits for its frame).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub frames: u64,
+    /// Folder of study protocols (the demo study is used).
+    #[arg(long, default_value = "studies")]
+    pub studies: std::path::PathBuf,
 }
 
 /// Arguments of `attune bench calibrated`.
@@ -50,6 +83,8 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::States(a) => states(a),
         BenchCommand::Calibrated(a) => calibrated(a),
+        BenchCommand::Render(a) => render(a),
+        BenchCommand::Stream(a) => super::bench_stream::run(a),
     }
 }
 
@@ -135,5 +170,23 @@ fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
     for (isa, median, min) in &results {
         println!("| {isa:?} | {:.1} | {:.1} | {:.2}x |", median * 1e3, min * 1e3, base / median);
     }
+    Ok(())
+}
+
+fn render(a: BenchRenderArgs) -> anyhow::Result<()> {
+    let env = Environment::Utensil;
+    let set = StateSet::sample(env, (a.points as usize).max(1), 0, super::default_threads(), |_| {})?;
+    let states: Vec<attune_sim::State> = set.states.iter().take(a.points as usize).map(|s| s.state).collect();
+    let values: Vec<f32> = states.iter().map(|s| set.normalization.normalized(s)[2] as f32).collect();
+    // The whole scene with the arm and its utensil, and the point cloud on top: the heaviest
+    // frame the study shows.
+    let mut frame = crate::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove");
+    frame.shapes.extend(crate::view::arm_shapes(env, &set.states[0]));
+    let renderer = attune_render::Renderer::new()?;
+    let times = attune_render::bench::frame_times(&renderer, &frame, a.width, a.height, a.frames as usize)?;
+    println!("{} shapes, {} points, {}x{}:", frame.shapes.len(), states.len(), a.width, a.height);
+    println!("{times}");
+    let total = times.render.median_ms + times.jpeg.median_ms;
+    println!("frame (render + readback + JPEG q80), median: {total:.2} ms");
     Ok(())
 }

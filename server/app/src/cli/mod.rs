@@ -1,8 +1,10 @@
 //! The subcommands; each module parses its arguments with clap and runs with plain values.
 
 pub mod bench;
+pub mod bench_stream;
 pub mod experiment;
 pub mod plots;
+pub mod render;
 pub mod report;
 pub mod researcher;
 pub mod serve;

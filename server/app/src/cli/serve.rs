@@ -1,6 +1,7 @@
 //! `attune serve`: the study server.
 
-use crate::server::{AppState, app, trainer};
+use crate::server::stream::Rendering;
+use crate::server::{AppState, serve_on, trainer};
 use crate::study::protocol::Protocol;
 use anyhow::Context;
 use attune_store::Store;
@@ -19,9 +20,31 @@ pub struct ServeArgs {
     /// Folder of study protocols.
     #[arg(long, default_value = "studies")]
     pub studies: PathBuf,
+    /// Graphics backends to render with: vulkan, gl, or none (no render stream); default: the
+    /// renderer's own preference.
+    #[arg(long, env = "ATTUNE_RENDER_BACKENDS", value_parser = parse_backends)]
+    pub render_backends: Option<Backends>,
     /// Training workers (default: every core).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub workers: Option<u64>,
+}
+
+/// wgpu's backends, as named on the command line.
+#[derive(Clone, Copy, Debug)]
+pub struct Backends(pub attune_render::wgpu::Backends);
+
+fn parse_backends(s: &str) -> Result<Backends, String> {
+    use attune_render::wgpu::Backends as B;
+    let mut out = B::empty();
+    for name in s.split(',').map(str::trim) {
+        out |= match name {
+            "vulkan" => B::VULKAN,
+            "gl" => B::GL,
+            "none" => B::empty(),
+            other => return Err(format!("`{other}` is not a backend (vulkan, gl, none)")),
+        };
+    }
+    Ok(Backends(out))
 }
 
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
@@ -32,7 +55,15 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
 async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let protocols = Protocol::load_dir(&args.studies)?;
     let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db))?;
-    let state = AppState::new(store, protocols).await?;
+    let backends = args.render_backends.map(|b| b.0);
+    let rendering = tokio::task::spawn_blocking(move || Rendering::start(backends)).await?;
+    match &rendering {
+        Rendering::Ready { adapter, .. } => eprintln!("rendering with {adapter}"),
+        Rendering::Unavailable(hint) => {
+            eprintln!("rendering unavailable, the study runs without pictures: {hint}")
+        }
+    }
+    let state = AppState::new(store, protocols).await?.with_rendering(rendering);
     trainer::spawn(state.clone(), args.workers.map(|w| w as usize).unwrap_or_else(super::default_threads));
     let listener =
         tokio::net::TcpListener::bind(args.addr).await.with_context(|| format!("cannot listen on {}", args.addr))?;
@@ -45,11 +76,10 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     }
     eprintln!("  researchers: http://{addr}/researcher (token from `attune researcher-token --db {}`)", args.db);
     eprintln!("  every route: GET http://{addr}/api/openapi.json");
-    axum::serve(listener, app(state))
-        .with_graceful_shutdown(async {
-            let _ = tokio::signal::ctrl_c().await;
-        })
-        .await
-        .context("serving")?;
+    serve_on(listener, state, async {
+        let _ = tokio::signal::ctrl_c().await;
+    })
+    .await
+    .context("serving")?;
     Ok(())
 }

@@ -8,6 +8,7 @@ pub mod export;
 pub mod openapi;
 pub mod participant;
 pub mod researcher;
+pub mod stream;
 pub mod trainer;
 pub mod web;
 
@@ -18,7 +19,7 @@ use crate::study::counterbalance::Condition;
 use crate::study::flow::{Progress, RoundProgress};
 use crate::study::protocol::Protocol;
 use attune_learn::{InputSpace, StateScaling};
-use attune_sim::{State, StateSet};
+use attune_sim::{SampledState, State, StateSet};
 use attune_store::{Participant, Store};
 use axum::Router;
 use axum::http::HeaderMap;
@@ -36,10 +37,13 @@ pub struct StudyRuntime {
     /// Row id in the store.
     pub id: i64,
     /// Per round, the query pairs (the same for every participant).
-    pub pairs: Vec<Vec<(State, State)>>,
+    pub pairs: Vec<Vec<(SampledState, SampledState)>>,
     /// Per round, the scaling and normalisation models use: over a reference state set of the
     /// round's environment, seeded by the protocol.
     pub inputs: Vec<InputSpace>,
+    /// Per round, the reference state set itself: its poses are where learned features are
+    /// shown as point clouds.
+    pub references: Vec<StateSet>,
 }
 
 /// States in each round's reference set (for input scaling and feature normalisation).
@@ -51,13 +55,15 @@ impl StudyRuntime {
         let id = store.ensure_study(protocol.slug.as_str(), &protocol.title, protocol.seed, &protocol.source).await?;
         let mut pairs = Vec::new();
         let mut inputs = Vec::new();
+        let mut references = Vec::new();
         for (k, r) in protocol.rounds.iter().enumerate() {
             pairs.push(protocol.query_pairs(k)?);
             let set = StateSet::sample(r.environment, REFERENCE_STATES, protocol.seed ^ 0xfeed, 2, |_| {})?;
             let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
             inputs.push(InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization });
+            references.push(set);
         }
-        Ok(StudyRuntime { protocol, id, pairs, inputs })
+        Ok(StudyRuntime { protocol, id, pairs, inputs, references })
     }
 }
 
@@ -72,6 +78,8 @@ pub struct AppState {
     pub jobs_queued: Arc<Notify>,
     /// Signalled whenever a model is stored (break screens and tests wait on it).
     pub jobs_done: Arc<Notify>,
+    /// The render thread, or why there is none.
+    pub rendering: stream::Rendering,
 }
 
 impl AppState {
@@ -90,7 +98,13 @@ impl AppState {
             studies: Arc::new(studies),
             jobs_queued: Arc::new(Notify::new()),
             jobs_done: Arc::new(Notify::new()),
+            rendering: stream::Rendering::Unavailable("rendering was not started on this server".into()),
         })
+    }
+
+    /// The same state, drawing with `rendering`.
+    pub fn with_rendering(self, rendering: stream::Rendering) -> AppState {
+        AppState { rendering, ..self }
     }
 }
 
@@ -101,9 +115,24 @@ pub fn app(state: AppState) -> Router {
         .merge(researcher::router())
         .merge(web::router())
         .route("/api/openapi.json", axum::routing::get(openapi::serve))
+        .route("/api/stream", axum::routing::get(stream::stream))
         // Bodies are small JSON documents; anything larger is refused before it is read.
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
         .with_state(state)
+}
+
+/// Serves the router on a listener with TCP_NODELAY on every connection: responses and stream
+/// frames are small writes that must not wait for the peer's delayed ACK.
+pub async fn serve_on(
+    listener: tokio::net::TcpListener,
+    state: AppState,
+    shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    use axum::serve::ListenerExt;
+    let listener = listener.tap_io(|tcp| {
+        let _ = tcp.set_nodelay(true);
+    });
+    axum::serve(listener, app(state)).with_graceful_shutdown(shutdown).await
 }
 
 /// Largest request body accepted (bytes).
@@ -146,10 +175,14 @@ pub struct Session {
 impl AppState {
     /// The session of a request's bearer token.
     pub async fn session(&self, headers: &HeaderMap) -> Result<Session, AppError> {
-        let token = bearer(headers)?;
+        self.session_of_token(&bearer(headers)?).await
+    }
+
+    /// The session of a token (the render stream gets it in a message, not a header).
+    pub async fn session_of_token(&self, token: &str) -> Result<Session, AppError> {
         let participant = self
             .store
-            .participant_by_token(&hash_token(&token))
+            .participant_by_token(&hash_token(token))
             .await?
             .ok_or_else(|| AppError::Unauthorized("unknown session token".into()))?;
         let study = self

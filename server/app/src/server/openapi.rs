@@ -21,6 +21,12 @@ pub enum Auth {
 pub const ROUTES: &[(&str, &str, Auth, &str)] = &[
     ("get", "/api/health", Auth::None, "Liveness."),
     ("get", "/api/openapi.json", Auth::None, "This document."),
+    (
+        "get",
+        "/api/stream",
+        Auth::None,
+        "WebSocket of rendered frames: first message {type:auth, token} (session or researcher), then {type:view, seq, camera|preset, show, width, height, format}; answers {type:frame} + a binary JPEG/PNG.",
+    ),
     ("post", "/api/studies/{slug}/join", Auth::None, "Join a study (body: {external_id?}); returns a session token."),
     ("get", "/api/session/step", Auth::Session, "The current step (query: wait_ms long-polls a break)."),
     (

@@ -199,7 +199,7 @@ async fn query(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<V
     Ok(Json(json!({
         "round": r.id, "index": index, "total": r.queries, "prompt": r.prompt(),
         "environment": r.environment.name(), "feature": r.feature.name(), "context": r.context.name(),
-        "states": [s1.to_array(), s2.to_array()], "served_ms": served,
+        "states": [s1.state.to_array(), s2.state.to_array()], "served_ms": served,
     })))
 }
 

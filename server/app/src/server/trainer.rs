@@ -36,7 +36,7 @@ pub fn train_job(
         return Err(format!("round `{}` has {} of the {n} answers the job needs", r.id, chosen.len()));
     }
     // Rows: state 1 and state 2 of each query, in query order.
-    let states: Vec<attune_sim::State> = study.pairs[round][..n].iter().flat_map(|(a, b)| [*a, *b]).collect();
+    let states: Vec<attune_sim::State> = study.pairs[round][..n].iter().flat_map(|(a, b)| [a.state, b.state]).collect();
     let inputs = study.inputs[round];
     let rows = inputs.calibrated_rows(r.feature_index, &states);
     let pairs: Vec<Pair> = chosen

@@ -3,7 +3,7 @@
 //! Every error names the file, the key and what is wrong, so that a researcher editing a
 //! protocol can fix it from the message alone.
 
-use attune_sim::{BaseFeature, ContextElement, Environment, State, StateSet, visualisation_set};
+use attune_sim::{BaseFeature, ContextElement, Environment, SampledState, StateSet, visualisation_set};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
@@ -426,20 +426,22 @@ impl Protocol {
     /// The state pairs of a round, the same for every participant: poses from a state set seeded
     /// by the protocol seed and the round, each state's context element at a seeded discrete
     /// value (the other context value 0, as in the paper's discretised study environment).
-    pub fn query_pairs(&self, round: usize) -> Result<Vec<(State, State)>, attune_sim::SamplingError> {
+    /// Each state comes with the joint configuration that realises it, so it can be drawn.
+    pub fn query_pairs(&self, round: usize) -> Result<Vec<(SampledState, SampledState)>, attune_sim::SamplingError> {
         let r = &self.rounds[round];
         let seed = self.seed.wrapping_mul(1_000_003).wrapping_add(round as u64);
         let set = StateSet::sample(r.environment, 2 * r.queries, seed, 1, |_| {})?;
         let values = r.context.discrete_values();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
-        let states: Vec<State> = set
+        let states: Vec<SampledState> = set
             .states
             .iter()
             .map(|s| {
                 let v = values[rng.random_range(0..values.len())];
-                visualisation_set(r.environment, std::slice::from_ref(s), r.context, v)
+                let state = visualisation_set(r.environment, std::slice::from_ref(s), r.context, v)
                     .and_then(|mut v| v.pop())
-                    .unwrap_or(s.state)
+                    .unwrap_or(s.state);
+                SampledState { state, ..*s }
             })
             .collect();
         Ok(states.chunks_exact(2).map(|c| (c[0], c[1])).collect())
@@ -491,7 +493,7 @@ mod tests {
         let values: Vec<f32> =
             attune_sim::ContextElement::Sharpness.discrete_values().iter().map(|&v| v as f32).collect();
         for (s1, s2) in &a {
-            for s in [s1, s2] {
+            for s in [&s1.state, &s2.state] {
                 assert_eq!(s.context[0], 0.0, "heat is not part of the human round");
                 assert!(values.contains(&s.context[1]));
             }

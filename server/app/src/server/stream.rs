@@ -1,0 +1,480 @@
+//! The render stream: `GET /api/stream`, a WebSocket on which the browser says what it wants to
+//! see (a query's state 1 or 2, a model in a context, a camera) and gets JPEG (or PNG) frames.
+//!
+//! Protocol (text messages are JSON):
+//! - client, first: `{"type":"auth","token":T}` (a session or a researcher token; browsers cannot
+//!   set headers on a WebSocket, and a token in the URL would end up in logs);
+//! - client, on every change: `{"type":"view","seq":N,"camera":{"yaw","pitch","distance"}` or
+//!   `"preset":"front"|"side"|"top"`, `"show":SHOW,"width":W,"height":H,"format":"jpeg"|"png"}`;
+//!   SHOW is `{"kind":"state","which":1|2}` or `{"kind":"model","position":k,"context":j}` for a
+//!   participant (their current query, their current round's k-th model in their order), and
+//!   `{"kind":"model","study","participant","round","n_answers","context"}` or
+//!   `{"kind":"base","study","round","context"}` for a researcher;
+//! - server, per frame: `{"type":"frame","seq":N,...}` then one binary message with the image;
+//!   `{"type":"error","message"}` for a bad view, `{"type":"unavailable","message"}` when this
+//!   server has no graphics adapter (the message says what to install).
+//!
+//! Only the latest view is rendered: views that arrive while a frame is being drawn or sent
+//! replace each other, so a drag or a slow socket never builds a backlog. Frames are drawn on a
+//! dedicated render thread fed by a bounded queue shared by all sessions; handlers only await.
+
+use crate::server::AppState;
+use crate::server::hash_token;
+use crate::study::flow::{Step, current_step};
+use crate::study::protocol::ModelVariant;
+use crate::view;
+use attune_learn::CalibratedFeature;
+use attune_render::{Camera, Frame, RenderError, Renderer};
+use attune_sim::visualisation_set;
+use axum::extract::State;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::response::Response;
+use futures_util::{FutureExt, SinkExt, StreamExt};
+use serde::Deserialize;
+use serde_json::{Value, json};
+use std::sync::Arc;
+use tokio::sync::{mpsc, oneshot};
+
+/// Frames waiting for the render thread, across all sessions; a full queue makes sessions wait
+/// (each has at most one frame queued, so this only bounds bursts of many sessions).
+pub const RENDER_QUEUE: usize = 32;
+/// Largest frame a client may ask for.
+pub const MAX_SIZE: (u32, u32) = (1920, 1080);
+
+/// Whether this server can draw.
+#[derive(Clone)]
+pub enum Rendering {
+    /// A render thread is running.
+    Ready {
+        /// Where frames are queued.
+        queue: mpsc::Sender<RenderJob>,
+        /// What it renders with, for the start-up message.
+        adapter: String,
+    },
+    /// No adapter: what to install.
+    Unavailable(String),
+}
+
+/// One frame to draw: the frame is built on the render thread too (evaluating a model on a few
+/// thousand states is CPU work that does not belong on the async executor).
+pub struct RenderJob {
+    build: Box<dyn FnOnce() -> Result<Frame, String> + Send>,
+    camera: Camera,
+    size: (u32, u32),
+    format: ImageFormat,
+    reply: oneshot::Sender<Result<RenderedFrame, String>>,
+}
+
+/// A drawn and encoded frame.
+pub struct RenderedFrame {
+    /// JPEG or PNG bytes.
+    pub bytes: Vec<u8>,
+    /// Time spent drawing, reading back and encoding (ms).
+    pub render_ms: f64,
+}
+
+/// The encodings a client may ask for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ImageFormat {
+    /// Lossy, small: the default for the live view.
+    Jpeg,
+    /// Lossless: for snapshots.
+    Png,
+}
+
+impl ImageFormat {
+    fn name(self) -> &'static str {
+        match self {
+            ImageFormat::Jpeg => "jpeg",
+            ImageFormat::Png => "png",
+        }
+    }
+}
+
+/// JPEG quality of streamed frames.
+pub const JPEG_QUALITY: u8 = 80;
+
+impl Rendering {
+    /// Starts the render thread with the renderer found for `backends` (`None`: the renderer's
+    /// own preference), or says what is missing.
+    pub fn start(backends: Option<attune_render::wgpu::Backends>) -> Rendering {
+        let renderer = match backends {
+            Some(b) => Renderer::with_backends(b),
+            None => Renderer::new(),
+        };
+        let renderer = match renderer {
+            Ok(r) => r,
+            Err(RenderError::NoAdapter { hint }) => return Rendering::Unavailable(hint),
+            Err(e) => return Rendering::Unavailable(e.to_string()),
+        };
+        let adapter = renderer.adapter_info();
+        let (queue, mut jobs) = mpsc::channel::<RenderJob>(RENDER_QUEUE);
+        let spawned = std::thread::Builder::new().name("render".into()).spawn(move || {
+            while let Some(job) = jobs.blocking_recv() {
+                let start = std::time::Instant::now();
+                let result = (job.build)().and_then(|frame| {
+                    let image =
+                        renderer.render(&frame, &job.camera, job.size.0, job.size.1).map_err(|e| e.to_string())?;
+                    let bytes = match job.format {
+                        ImageFormat::Jpeg => image.to_jpeg(JPEG_QUALITY),
+                        ImageFormat::Png => image.to_png(),
+                    };
+                    bytes.map_err(|e| e.to_string())
+                });
+                let rendered =
+                    result.map(|bytes| RenderedFrame { bytes, render_ms: start.elapsed().as_secs_f64() * 1e3 });
+                let _ = job.reply.send(rendered);
+            }
+        });
+        match spawned {
+            Ok(_) => Rendering::Ready { queue, adapter },
+            Err(e) => Rendering::Unavailable(format!("could not start the render thread: {e}")),
+        }
+    }
+
+    /// Draws one frame (waits for the render thread without blocking the executor).
+    pub async fn render(
+        &self,
+        build: Box<dyn FnOnce() -> Result<Frame, String> + Send>,
+        camera: Camera,
+        size: (u32, u32),
+        format: ImageFormat,
+    ) -> Result<RenderedFrame, String> {
+        let Rendering::Ready { queue, .. } = self else {
+            return Err("rendering is unavailable on this server".into());
+        };
+        let (reply, answer) = oneshot::channel();
+        queue
+            .send(RenderJob { build, camera, size, format, reply })
+            .await
+            .map_err(|_| "the render thread has stopped".to_string())?;
+        answer.await.map_err(|_| "the render thread has stopped".to_string())?
+    }
+}
+
+/// `GET /api/stream`.
+pub async fn stream(State(app): State<AppState>, ws: WebSocketUpgrade) -> Response {
+    ws.max_message_size(64 * 1024).on_upgrade(move |socket| session(app, socket))
+}
+
+/// Who is on the other end.
+enum Viewer {
+    Participant(Box<crate::server::Session>),
+    Researcher,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase")]
+enum ClientMessage {
+    Auth { token: String },
+    View(ViewRequest),
+}
+
+/// What the client wants to see.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewRequest {
+    /// Echoed in the frame, so the client can tell which view a frame answers.
+    #[serde(default)]
+    pub seq: u64,
+    /// Orbit angles and distance.
+    pub camera: Option<CameraRequest>,
+    /// A named camera (overrides `camera`).
+    pub preset: Option<String>,
+    /// What to draw.
+    pub show: Show,
+    /// Image width (px).
+    #[serde(default = "default_width")]
+    pub width: u32,
+    /// Image height (px).
+    #[serde(default = "default_height")]
+    pub height: u32,
+    /// Encoding.
+    #[serde(default = "default_format")]
+    pub format: ImageFormat,
+}
+
+fn default_width() -> u32 {
+    960
+}
+fn default_height() -> u32 {
+    540
+}
+fn default_format() -> ImageFormat {
+    ImageFormat::Jpeg
+}
+
+/// A camera from the client (degrees, metres).
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraRequest {
+    /// Degrees about world z.
+    pub yaw: f32,
+    /// Degrees above the horizontal.
+    pub pitch: f32,
+    /// Metres from the target.
+    pub distance: f32,
+}
+
+/// What a view shows.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
+pub enum Show {
+    /// State 1 or 2 of the participant's current query.
+    State {
+        /// 1 or 2.
+        which: u8,
+    },
+    /// A learned model (participant: by position in their order; researcher: by participant,
+    /// round and answers) in one of the round's discrete contexts.
+    Model {
+        /// Participant view: 0-based position in the current round's model order.
+        position: Option<usize>,
+        /// Researcher view: the study.
+        study: Option<String>,
+        /// Researcher view: the participant's number.
+        participant: Option<i64>,
+        /// Researcher view: the round id.
+        round: Option<String>,
+        /// Researcher view: trained on this many answers.
+        n_answers: Option<i64>,
+        /// Index into the round's discrete context values.
+        context: usize,
+    },
+    /// The base feature of a round (researcher view).
+    Base {
+        /// The study.
+        study: String,
+        /// The round id.
+        round: String,
+        /// Index into the round's discrete context values.
+        context: usize,
+    },
+}
+
+async fn send_json(tx: &mut futures_util::stream::SplitSink<WebSocket, Message>, v: Value) -> bool {
+    tx.send(Message::Text(v.to_string().into())).await.is_ok()
+}
+
+async fn session(app: AppState, socket: WebSocket) {
+    let (mut tx, mut rx) = socket.split();
+    if let Rendering::Unavailable(hint) = &app.rendering {
+        let _ = send_json(&mut tx, json!({ "type": "unavailable", "message": hint })).await;
+        let _ = tx.close().await;
+        return;
+    }
+    // The first message must authenticate.
+    let viewer = loop {
+        match rx.next().await {
+            Some(Ok(Message::Text(t))) => match serde_json::from_str::<ClientMessage>(&t) {
+                Ok(ClientMessage::Auth { token }) => match authenticate(&app, &token).await {
+                    Ok(v) => break v,
+                    Err(m) => {
+                        let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
+                        return;
+                    }
+                },
+                _ => {
+                    let m = "the first message must be {\"type\":\"auth\",\"token\":...}";
+                    let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
+                    return;
+                }
+            },
+            Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
+            _ => return,
+        }
+    };
+    let mut camera = Camera::preset("front").unwrap_or(Camera {
+        target: [0.0, -0.35, 0.0],
+        yaw: 0.0,
+        pitch: 30.0,
+        distance: 2.7,
+        fov_y: 45.0,
+    });
+    loop {
+        // Wait for a view; then take whatever else already arrived, keeping only the latest.
+        let Some(mut latest) = next_view(&mut rx, &mut tx).await else { return };
+        while let Some(Some(message)) = rx.next().now_or_never() {
+            match read(message, &mut tx).await {
+                Read::View(v) => latest = v,
+                Read::Nothing => {}
+                Read::Closed => return,
+            }
+        }
+        if let Some(p) = &latest.preset {
+            match Camera::preset(p) {
+                Some(c) => camera = c,
+                None => {
+                    let m = format!("preset: no camera `{p}` (use {})", Camera::PRESETS.join(", "));
+                    if !send_json(&mut tx, json!({ "type": "error", "seq": latest.seq, "message": m })).await {
+                        return;
+                    }
+                    continue;
+                }
+            }
+        } else if let Some(c) = latest.camera {
+            camera = Camera { yaw: c.yaw, pitch: c.pitch, distance: c.distance, ..camera }.clamped();
+        }
+        let reply = match frame_of(&app, &viewer, &latest).await {
+            Ok(build) => {
+                let size = (latest.width, latest.height);
+                if !(64..=MAX_SIZE.0).contains(&size.0) || !(64..=MAX_SIZE.1).contains(&size.1) {
+                    Err(format!("width and height: must be 64..={} by 64..={}", MAX_SIZE.0, MAX_SIZE.1))
+                } else {
+                    app.rendering.render(build, camera, size, latest.format).await
+                }
+            }
+            Err(m) => Err(m),
+        };
+        let ok = match reply {
+            Ok(frame) => {
+                let meta = json!({ "type": "frame", "seq": latest.seq, "format": latest.format.name(),
+                    "width": latest.width, "height": latest.height,
+                    "camera": { "yaw": camera.yaw, "pitch": camera.pitch, "distance": camera.distance },
+                    "render_ms": frame.render_ms });
+                // Both messages in one write: a small write followed by another would wait on
+                // the client's delayed ACK (Nagle), adding ~40 ms to every frame.
+                tx.feed(Message::Text(meta.to_string().into())).await.is_ok()
+                    && tx.send(Message::Binary(frame.bytes.into())).await.is_ok()
+            }
+            Err(m) => send_json(&mut tx, json!({ "type": "error", "seq": latest.seq, "message": m })).await,
+        };
+        if !ok {
+            return;
+        }
+    }
+}
+
+enum Read {
+    View(ViewRequest),
+    Nothing,
+    Closed,
+}
+
+async fn read(
+    message: Result<Message, axum::Error>,
+    tx: &mut futures_util::stream::SplitSink<WebSocket, Message>,
+) -> Read {
+    match message {
+        Ok(Message::Text(t)) => match serde_json::from_str::<ClientMessage>(&t) {
+            Ok(ClientMessage::View(v)) => Read::View(v),
+            Ok(ClientMessage::Auth { .. }) => Read::Nothing,
+            Err(e) => {
+                let m = format!("not a view message: {e}");
+                if send_json(tx, json!({ "type": "error", "message": m })).await { Read::Nothing } else { Read::Closed }
+            }
+        },
+        Ok(Message::Close(_)) | Err(_) => Read::Closed,
+        Ok(_) => Read::Nothing,
+    }
+}
+
+async fn next_view(
+    rx: &mut futures_util::stream::SplitStream<WebSocket>,
+    tx: &mut futures_util::stream::SplitSink<WebSocket, Message>,
+) -> Option<ViewRequest> {
+    loop {
+        match read(rx.next().await?, tx).await {
+            Read::View(v) => return Some(v),
+            Read::Nothing => continue,
+            Read::Closed => return None,
+        }
+    }
+}
+
+async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
+    if let Ok(s) = app.session_of_token(token).await {
+        return Ok(Viewer::Participant(Box::new(s)));
+    }
+    match app.store.researcher_token_exists(&hash_token(token)).await {
+        Ok(true) => Ok(Viewer::Researcher),
+        Ok(false) => Err("unknown token: neither a participant's session nor a researcher token".into()),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+type Build = Box<dyn FnOnce() -> Result<Frame, String> + Send>;
+
+/// What to draw for a view, checked against who asks: a participant sees only their own current
+/// query and their own models, in their order.
+async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Build, String> {
+    match (viewer, &v.show) {
+        (Viewer::Participant(s), Show::State { which }) => {
+            let progress = app.progress(s).await.map_err(|e| e.to_string())?;
+            let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
+                return Err("the current step is not a query".into());
+            };
+            let pair = &s.study.pairs[round][index];
+            let state = match which {
+                1 => pair.0,
+                2 => pair.1,
+                _ => return Err("which: must be 1 or 2".into()),
+            };
+            let env = s.study.protocol.rounds[round].environment;
+            Ok(Box::new(move || Ok(view::state_frame(env, &state))))
+        }
+        (Viewer::Participant(s), Show::Model { position: Some(k), context, .. }) => {
+            let progress = app.progress(s).await.map_err(|e| e.to_string())?;
+            let round = match current_step(&s.study.protocol, &s.condition, &progress) {
+                Step::Likert { round, .. } | Step::Ranking { round } => round,
+                _ => return Err("models are shown once a round's models are ready".into()),
+            };
+            let order = &s.condition.model_orders[round];
+            let variant = order.get(*k).ok_or_else(|| format!("position: this round has {} models", order.len()))?;
+            let model = match variant {
+                ModelVariant::BaseFeature => None,
+                ModelVariant::Trained(n) => {
+                    let r = &s.study.protocol.rounds[round].id;
+                    Some(app.store.model(s.participant.id, r, *n as i64).await.map_err(|e| e.to_string())?.ok_or("the model is not trained yet")?)
+                }
+            };
+            feature_build(&s.study, round, model, *context, "Relationship")
+        }
+        (Viewer::Researcher, Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
+            let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
+            let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
+            let people = app.store.participants(study.id).await.map_err(|e| e.to_string())?;
+            let p = people.iter().find(|p| p.number == *number).ok_or_else(|| format!("participant: no participant {number}"))?;
+            let model = app.store.model(p.id, round, *n).await.map_err(|e| e.to_string())?;
+            let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
+            feature_build(&study, k, Some(model), *context, &format!("participant {number}, {n} answers"))
+        }
+        (Viewer::Researcher, Show::Base { study: slug, round, context }) => {
+            let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
+            let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
+            feature_build(&study, k, None, *context, "base feature")
+        }
+        (Viewer::Participant(_), _) => Err("show: a participant may view `state` or `model` with a position".into()),
+        (Viewer::Researcher, _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context) or `base` (study, round, context)".into()),
+    }
+}
+
+/// A point cloud of a round's model (`None`: the base feature) over the round's reference poses.
+fn feature_build(
+    study: &Arc<crate::server::StudyRuntime>,
+    round: usize,
+    model: Option<String>,
+    context: usize,
+    label: &str,
+) -> Result<Build, String> {
+    let r = &study.protocol.rounds[round];
+    let values = r.context.discrete_values();
+    let value =
+        *values.get(context).ok_or_else(|| format!("context: round `{}` has {} contexts", r.id, values.len()))?;
+    let study = study.clone();
+    let title = format!("{} ({label})", r.feature_name);
+    Ok(Box::new(move || {
+        let r = &study.protocol.rounds[round];
+        let reference = &study.references[round];
+        let states = visualisation_set(r.environment, &reference.states, r.context, value)
+            .ok_or_else(|| format!("`{}` is not a context of the {} environment", r.context, r.environment))?;
+        let shown = match model {
+            Some(json) => CalibratedFeature::from_json(&json)
+                .map_err(|e| format!("stored model unreadable: {e}"))?
+                .evaluate(&states),
+            None => states.iter().map(|s| reference.normalization.normalized(s)[r.feature_index] as f32).collect(),
+        };
+        Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title))
+    }))
+}

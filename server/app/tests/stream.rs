@@ -1,0 +1,266 @@
+//! The render stream of the real server on loopback: frames for a participant's query states and
+//! camera changes, a researcher's model views in two contexts, and the server without a graphics
+//! adapter still serving the study and saying what to install. Plus golden images of the
+//! pictures `attune render` makes of the study's scenes.
+
+use attune_render::Image;
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use tokio_tungstenite::tungstenite::Message;
+
+fn attune() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_attune"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("attune-stream-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+struct Server {
+    child: Child,
+    url: String,
+    stderr: Vec<String>,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn serve(db: &str, backends: Option<&str>) -> Server {
+    let mut cmd = attune();
+    cmd.args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
+        .arg(repo().join("studies"))
+        .stderr(Stdio::piped());
+    if let Some(b) = backends {
+        cmd.env("ATTUNE_RENDER_BACKENDS", b);
+    }
+    let mut child = cmd.spawn().unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut stderr = Vec::new();
+    let url = loop {
+        let line = lines.next().expect("the server printed its address").unwrap();
+        stderr.push(line.clone());
+        if let Some(rest) = line.strip_prefix("attune serving on ") {
+            break rest.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    Server { child, url, stderr }
+}
+
+/// Joins the demo study and completes the steps before the first query.
+async fn participant_at_first_query(url: &str) -> String {
+    let http = reqwest::Client::new();
+    let joined: Value = http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
+    let token = joined["token"].as_str().unwrap().to_string();
+    loop {
+        let step: Value =
+            http.get(format!("{url}/api/session/step")).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
+        let kind = step["step"]["kind"].as_str().unwrap().to_string();
+        if kind == "query" {
+            return token;
+        }
+        let body = json!({ "kind": kind, "text": "keep it away from the hot stove" });
+        let r = http.post(format!("{url}/api/session/steps")).bearer_auth(&token).json(&body).send().await.unwrap();
+        assert_eq!(r.status(), 200);
+    }
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn connect(url: &str, token: &str) -> Ws {
+    let ws_url = url.replace("http://", "ws://") + "/api/stream";
+    let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
+    ws.send(Message::text(json!({ "type": "auth", "token": token }).to_string())).await.unwrap();
+    ws
+}
+
+/// Sends a view; returns the answer: the frame's metadata and bytes, or the error message.
+async fn view(ws: &mut Ws, mut v: Value) -> Result<(Value, Vec<u8>), Value> {
+    v["type"] = json!("view");
+    ws.send(Message::text(v.to_string())).await.unwrap();
+    let meta = loop {
+        match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap().unwrap().unwrap() {
+            Message::Text(t) => {
+                let m: Value = serde_json::from_str(&t).unwrap();
+                if m["type"] == "frame" {
+                    break m;
+                }
+                return Err(m);
+            }
+            Message::Close(_) => return Err(json!({ "type": "closed" })),
+            _ => {}
+        }
+    };
+    match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap().unwrap().unwrap() {
+        Message::Binary(b) => Ok((meta, b.to_vec())),
+        other => panic!("expected the frame's bytes after {meta}, got {other:?}"),
+    }
+}
+
+fn decode_jpeg_size(bytes: &[u8]) -> (u32, u32) {
+    // SOF0/SOF2 marker: FF C0/C2, length, precision, height, width
+    let i = bytes.windows(2).position(|w| w[0] == 0xFF && (w[1] == 0xC0 || w[1] == 0xC2)).expect("a JPEG frame header");
+    let h = u16::from_be_bytes([bytes[i + 5], bytes[i + 6]]) as u32;
+    let w = u16::from_be_bytes([bytes[i + 7], bytes[i + 8]]) as u32;
+    (w, h)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_stream_answers_each_camera_change_with_a_new_frame() {
+    let dir = temp_dir("camera");
+    let server = serve(&format!("sqlite://{}", dir.join("a.db").display()), None);
+    assert!(server.stderr.iter().any(|l| l.starts_with("rendering with ")), "{:?}", server.stderr);
+    let token = participant_at_first_query(&server.url).await;
+    let mut ws = connect(&server.url, &token).await;
+    let show1 = json!({ "kind": "state", "which": 1 });
+    let (meta, first) =
+        view(&mut ws, json!({ "seq": 1, "preset": "front", "show": show1, "width": 320, "height": 180 }))
+            .await
+            .unwrap();
+    assert_eq!(meta["seq"], 1);
+    assert_eq!(&first[..2], &[0xFF, 0xD8], "a JPEG");
+    assert_eq!(decode_jpeg_size(&first), (320, 180));
+    // a camera change: a new frame, drawn from where the camera now is
+    let camera = json!({ "yaw": 60.0, "pitch": 40.0, "distance": 2.0 });
+    let (meta, moved) =
+        view(&mut ws, json!({ "seq": 2, "camera": camera, "show": show1, "width": 320, "height": 180 })).await.unwrap();
+    assert_eq!(meta["seq"], 2);
+    assert_eq!(meta["camera"]["yaw"], 60.0);
+    assert_ne!(first, moved, "the camera moved, the picture must change");
+    // the other state of the same query, from the same camera
+    let (meta, other) = view(
+        &mut ws,
+        json!({ "seq": 3, "show": { "kind": "state", "which": 2 }, "width": 320, "height": 180, "format": "png" }),
+    )
+    .await
+    .unwrap();
+    assert_eq!(meta["format"], "png");
+    assert_eq!(meta["camera"]["yaw"], 60.0, "the camera is kept between views");
+    let png = Image::read_png(&other).unwrap();
+    assert_eq!((png.width, png.height), (320, 180));
+    // bad views are answered with errors that name the problem, and the stream goes on
+    let e = view(&mut ws, json!({ "seq": 4, "preset": "behind", "show": show1 })).await.unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("preset"), "{e}");
+    let e =
+        view(&mut ws, json!({ "seq": 5, "show": { "kind": "base", "study": "demo", "round": "stove", "context": 0 } }))
+            .await
+            .unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("participant"), "a participant cannot view the base feature: {e}");
+    let e = view(&mut ws, json!({ "seq": 6, "show": show1, "width": 10_000 })).await.unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("width"), "{e}");
+    assert!(view(&mut ws, json!({ "seq": 7, "show": show1, "width": 320, "height": 180 })).await.is_ok());
+    // a token nobody has is refused
+    let mut stranger = connect(&server.url, "not-a-token").await;
+    let e = view(&mut stranger, json!({ "seq": 1, "show": show1 })).await.unwrap_err();
+    assert!(e["message"].as_str().map(|m| m.contains("unknown token")).unwrap_or(e["type"] == "closed"), "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_researcher_sees_a_learned_model_change_with_its_context() {
+    let dir = temp_dir("model");
+    let db = format!("sqlite://{}", dir.join("m.db").display());
+    let server = serve(&db, None);
+    let out =
+        attune().args(["simulate", "--url", &server.url, "--study", "demo", "--participants", "1"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let token = attune().args(["researcher-token", "--db", &db, "--label", "test"]).output().unwrap();
+    let researcher = String::from_utf8(token.stdout).unwrap().trim().to_string();
+    let mut ws = connect(&server.url, &researcher).await;
+    let model = |context: usize| {
+        json!({ "show": { "kind": "model", "study": "demo", "participant": 0, "round": "stove", "n_answers": 10, "context": context },
+                "preset": "top", "width": 320, "height": 180, "format": "png" })
+    };
+    let (_, cold) = view(&mut ws, model(0)).await.unwrap();
+    let (_, hot) = view(&mut ws, model(7)).await.unwrap();
+    assert_ne!(cold, hot, "the stove feature's point cloud and the glow follow the heat");
+    let base = json!({ "show": { "kind": "base", "study": "demo", "round": "stove", "context": 7 }, "width": 320, "height": 180 });
+    assert!(view(&mut ws, base).await.is_ok());
+    let e = view(&mut ws, json!({ "show": { "kind": "model", "study": "demo", "participant": 5, "round": "stove", "n_answers": 10, "context": 0 } }))
+        .await
+        .unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("participant"), "{e}");
+    let e = view(&mut ws, model(8)).await.unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("context"), "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_an_adapter_the_server_runs_the_study_and_says_what_to_install() {
+    let dir = temp_dir("no-adapter");
+    let server = serve(&format!("sqlite://{}", dir.join("n.db").display()), Some("none"));
+    let said = server.stderr.iter().find(|l| l.starts_with("rendering unavailable")).expect("said at start-up");
+    assert!(said.contains("apt-get install"), "{said}");
+    // everything else is served
+    let token = participant_at_first_query(&server.url).await;
+    let http = reqwest::Client::new();
+    let q = http.get(format!("{}/api/session/query", server.url)).bearer_auth(&token).send().await.unwrap();
+    assert_eq!(q.status(), 200);
+    // and the stream says why there are no pictures
+    let ws_url = server.url.replace("http://", "ws://") + "/api/stream";
+    let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
+    let Message::Text(t) = ws.next().await.unwrap().unwrap() else { panic!("a text message first") };
+    let m: Value = serde_json::from_str(&t).unwrap();
+    assert_eq!(m["type"], "unavailable");
+    assert!(m["message"].as_str().unwrap().contains("apt-get install"), "{m}");
+}
+
+/// Per-pixel comparison with a committed reference image. `ATTUNE_BLESS=1` rewrites the
+/// references (look at them before committing).
+fn golden(name: &str, args: &[&str]) {
+    let dir = temp_dir(&format!("golden-{name}"));
+    let out = dir.join(format!("{name}.png"));
+    let run = attune()
+        .arg("render")
+        .args(args)
+        .args(["--width", "320", "--height", "180", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let reference = repo().join("server/app/tests/golden").join(format!("{name}.png"));
+    if std::env::var_os("ATTUNE_BLESS").is_some() {
+        std::fs::create_dir_all(reference.parent().unwrap()).unwrap();
+        std::fs::copy(&out, &reference).unwrap();
+        return;
+    }
+    let got = Image::read_png(&std::fs::read(&out).unwrap()).unwrap();
+    let want =
+        Image::read_png(&std::fs::read(&reference).unwrap_or_else(|e| panic!("{}: {e}", reference.display()))).unwrap();
+    assert_eq!((got.width, got.height), (want.width, want.height));
+    let diffs: Vec<u8> = got.rgba.iter().zip(&want.rgba).map(|(a, b)| a.abs_diff(*b)).collect();
+    let mean = diffs.iter().map(|&d| d as f64).sum::<f64>() / diffs.len() as f64;
+    let pixels = diffs.chunks(4).filter(|p| p.iter().any(|&d| d > 48)).count() as f64 / (diffs.len() / 4) as f64;
+    assert!(
+        mean < 2.0 && pixels < 0.01,
+        "{name}: mean abs difference {mean:.2}/255, {:.2}% of pixels off by more than 48/255 (frame: {})",
+        pixels * 100.0,
+        out.display()
+    );
+}
+
+#[test]
+fn golden_images_of_each_environment_and_a_feature_in_two_contexts() {
+    golden("block_front", &["--env", "block", "--state-index", "3", "--camera", "front"]);
+    golden("cup_side", &["--env", "cup", "--state-index", "5", "--camera", "side"]);
+    golden("utensil_top", &["--env", "utensil", "--state-index", "7", "--camera", "top"]);
+    let model = repo().join("docs/results/perfect/models/utensil_stove.json");
+    let model = model.to_str().unwrap();
+    let cloud = ["--env", "utensil", "--model", model, "--points", "3000", "--camera", "side"];
+    golden("utensil_stove_cold", &[&cloud[..], &["--context", "heat=0"]].concat());
+    golden("utensil_stove_hot", &[&cloud[..], &["--context", "heat=1"]].concat());
+}
