@@ -142,6 +142,7 @@ export class RenderView {
       this.url = url;
       this.img.src = url;
       if (old) URL.revokeObjectURL(old);
+      if (this.status === 'live') this.msg.hidden = true; // a frame replaces an earlier error
       // Adopt the camera only from the newest message's frame, so a late frame of an earlier
       // drag position does not pull the camera back.
       if (meta.seq === this.seq && meta.camera && !this.dragging) {
@@ -179,7 +180,9 @@ export class RenderView {
   }
 
   #send() {
-    if (!this.show || this.ws?.readyState !== WebSocket.OPEN) return;
+    // A view that is not on the page (between screens) asks for nothing: the step it showed
+    // may be over, and its size is zero.
+    if (!this.show || !this.element.isConnected || this.ws?.readyState !== WebSocket.OPEN) return;
     const dpr = Math.min(window.devicePixelRatio || 1, 2);
     const width = clamp(Math.round(this.element.clientWidth * dpr), 64, 1600);
     const height = clamp(Math.round(this.element.clientHeight * dpr), 64, 1200);

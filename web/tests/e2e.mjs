@@ -30,6 +30,8 @@ const WAIT = 15_000; // the longest any single element or event is waited for
 
 async function shot(page, name) {
   if (!SHOTS) return;
+  // Let a live view draw the frame it asked for, so the picture matches the controls.
+  await page.waitForFunction(() => [...document.querySelectorAll('.view')].every((v) => v.dataset.status !== 'live' || v.querySelector('.view-loading')?.hidden), null, { timeout: 5000 }).catch(() => {});
   await page.screenshot({ path: join(SHOTS, `${name}.png`) });
   log(`screenshot ${name}.png`);
 }
@@ -63,6 +65,14 @@ async function queryShown(page, n) {
   }, n, { timeout: WAIT });
 }
 
+/** Waits until the view shows a frame of state `which`, when the stream is live. */
+async function stateDrawn(page, which) {
+  await page.waitForFunction((w) => {
+    const v = document.querySelector('.view');
+    return v?.dataset.status !== 'live' || v.querySelector('img')?.dataset.show === JSON.stringify({ kind: 'state', which: w });
+  }, which, { timeout: WAIT });
+}
+
 async function answerEnabled(page) {
   return page.locator('.answer[data-answer="equal"]').isEnabled();
 }
@@ -72,6 +82,10 @@ async function participant(browser, streamNotes) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  page.on('websocket', (ws) => {
+    ws.on('framereceived', (f) => { if (typeof f.payload === 'string' && !f.payload.includes('"frame"')) log(`stream says: ${f.payload.slice(0, 300)}`); });
+    ws.on('close', () => log('stream socket closed'));
+  });
   page.on('console', (m) => { if (m.type() === 'error' && !/WebSocket|404|Failed to load resource/.test(m.text())) errors.push(`console: ${m.text()}`); });
 
   log('participant: open the join link');
@@ -109,7 +123,7 @@ async function participant(browser, streamNotes) {
   await page.getByRole('button', { name: 'Continue' }).click();
 
   log('participant: queries');
-  await stepIs(page, 'query');
+  await queryShown(page, 1);
   let [n, total] = await queryNumber(page);
   check(n === 1 && total === 10, `the round starts at query 1 of 10, got ${n} of ${total}`);
   let shotState2 = false;
@@ -129,10 +143,31 @@ async function participant(browser, streamNotes) {
       await shot(page, '04-query-state1');
     }
     const answer = ['state1', 'state2', 'equal'][i % 3];
+    if (i === 2) {
+      await page.setViewportSize({ width: 1024, height: 768 });
+      await shot(page, '04b-query-tablet-1024');
+      await page.setViewportSize({ width: 1366, height: 768 });
+    }
+    if (i === 8) {
+      // The connection drops as the answer is sent: the page says so, retries, and goes on.
+      await page.getByRole('button', { name: /^Show State 2/ }).click();
+      await page.locator('.answer:enabled').first().waitFor({ timeout: WAIT });
+      await context.setOffline(true);
+      await page.locator(`.answer[data-answer="${answer}"]`).click();
+      await page.locator('#connection').waitFor({ state: 'visible', timeout: WAIT });
+      check((await page.locator('#connection').textContent()).includes('Connection lost'), 'a dropped connection is shown');
+      check(await page.locator('.answer[data-answer="state1"]').isDisabled(), 'answers are disabled while one is in flight');
+      await shot(page, '06-query-connection-lost');
+      await context.setOffline(false);
+      await queryShown(page, 9);
+      await page.locator('#connection').waitFor({ state: 'hidden', timeout: WAIT });
+      continue;
+    }
     if (keyboardOnly.has(i)) {
       // Keyboard only: 2 shows State 2, Space toggles back, D / A / S answer.
       await page.keyboard.press('2');
       check((await badge.textContent()).includes('State 2'), `query ${i}: key 2 shows State 2`);
+      await stateDrawn(page, 2);
       await page.keyboard.press(' ');
       check((await badge.textContent()).includes('State 1'), `query ${i}: Space toggles back to State 1`);
       await page.waitForFunction(() => !document.querySelector('.answer[data-answer="equal"]').disabled, null, { timeout: WAIT });
@@ -248,6 +283,66 @@ async function participant(browser, streamNotes) {
   return code;
 }
 
+/** The demo study has no questionnaires: walk a participant of hri26 to its SUS and NASA-TLX
+ *  through the API (as `attune simulate` would), then fill both in the browser. */
+async function questionnaires(browser) {
+  const post = async (path, token, body) => {
+    const res = await fetch(`${URL_}${path}`, { method: 'POST', headers: { 'Content-Type': 'application/json', ...(token ? { Authorization: `Bearer ${token}` } : {}) }, body: JSON.stringify(body) });
+    const v = await res.json();
+    check(res.ok, `${path}: ${res.status} ${JSON.stringify(v)}`);
+    return v;
+  };
+  const get = async (path, token) => (await fetch(`${URL_}${path}`, { headers: { Authorization: `Bearer ${token}` } })).json();
+  const { token, participant: number } = await post('/api/studies/hri26/join', null, { external_id: `${externalId}-q` });
+  const deadline = Date.now() + 120_000;
+  for (;;) {
+    check(Date.now() < deadline, 'hri26: reaching the questionnaires took over 120 s');
+    const { step } = await get('/api/session/step?wait_ms=20000', token);
+    if (step.kind === 'questionnaire') break;
+    if (step.kind === 'query') {
+      const q = await get('/api/session/query', token);
+      await post('/api/session/answer', token, { round: q.round, index: q.index, answer: ['state1', 'state2', 'equal'][q.index % 3], client_ms: 500 });
+    } else if (step.kind === 'break') continue;
+    else {
+      const body = { kind: step.kind };
+      if (step.kind === 'preference') body.text = 'API walk to the questionnaires.';
+      if (step.kind === 'likert') body.values = [4, 4, 4, 4];
+      if (step.kind === 'ranking') body.values = step.models.map((_, i) => i + 1);
+      await post('/api/session/steps', token, body);
+    }
+  }
+  log('questionnaires: SUS and NASA-TLX in the browser');
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await context.addInitScript(([t]) => localStorage.setItem('attune.session.hri26', t), [token]);
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  await page.goto(`${URL_}/join/hri26`);
+  const seen = [];
+  while (seen.length < 2) {
+    await stepIs(page, 'questionnaire');
+    const title = await heading(page);
+    const items = await page.locator('fieldset.item').count();
+    seen.push([title, items]);
+    // Continue with an item unanswered names it and keeps the page.
+    await page.getByRole('button', { name: 'Continue' }).click();
+    check((await page.locator('[role="alert"]').textContent()).includes('Please answer item'), 'unanswered items are named');
+    for (let k = 0; k < items; k++) await page.locator(`fieldset#fs-${k} .tile`).nth((k * 3) % (items === 10 ? 5 : 21)).click();
+    await page.locator('main h1').evaluate((e) => e.scrollIntoView());
+    await shot(page, `06${seen.length === 1 ? 'c' : 'd'}-questionnaire-${items === 10 ? 'sus' : 'nasa-tlx'}`);
+    await page.getByRole('button', { name: 'Continue' }).click();
+    await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, title, { timeout: WAIT });
+  }
+  const counts = seen.map(([, n]) => n).sort((a, b) => a - b);
+  check(JSON.stringify(counts) === '[6,10]', `SUS (10 items) and NASA-TLX (6 items), got ${JSON.stringify(seen)}`);
+  check(errors.length === 0, `the questionnaire pages had errors:\n  ${errors.join('\n  ')}`);
+  const steps = await (await fetch(`${URL_}/api/researcher/studies/hri26/export/steps.jsonl`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).text();
+  const mine = steps.split('\n').filter(Boolean).map((l) => JSON.parse(l)).filter((r) => r.participant === number && r.step.startsWith('questionnaire:'));
+  const stored = mine.map((r) => r.payload.values.length).sort((a, b) => a - b);
+  check(JSON.stringify(stored) === '[6,10]', `steps.jsonl holds the SUS and NASA-TLX values, got ${JSON.stringify(mine)}`);
+  await context.close();
+}
+
 function parseCsv(text) {
   const rows = [];
   let row = [], field = '', quoted = false;
@@ -334,6 +429,7 @@ try {
   const notes = {};
   const code = await participant(browser, notes);
   log(`participant finished with code ${code}`);
+  await questionnaires(browser);
   await researcher(browser, notes);
   log('all checks passed');
 } catch (e) {
