@@ -7,6 +7,7 @@ pub mod error;
 pub mod export;
 pub mod openapi;
 pub mod participant;
+pub mod plots;
 pub mod researcher;
 pub mod stream;
 pub mod trainer;

@@ -60,6 +60,12 @@ pub const ROUTES: &[(&str, &str, Auth, &str)] = &[
     ),
     (
         "get",
+        "/api/researcher/studies/{slug}/plots/{file}",
+        Auth::Researcher,
+        "The study's plots as SVG: response-times.svg, likert.svg (Likert items by model), ranking.svg (mean rank by model).",
+    ),
+    (
+        "get",
         "/api/researcher/studies/{slug}/export/{file}",
         Auth::Researcher,
         "Exports of every participant: bundle.zip (all tables, protocol, manifest with data dictionary), or TABLE.csv / TABLE.jsonl for TABLE in participants, answers, steps, jobs, models.",

@@ -26,6 +26,7 @@ pub fn router() -> Router<AppState> {
         .route("/api/researcher/studies/{slug}/jobs", get(jobs))
         .route("/api/researcher/studies/{slug}/participants/{number}/models", get(models))
         .route("/api/researcher/studies/{slug}/export/{file}", get(export))
+        .route("/api/researcher/studies/{slug}/plots/{file}", get(plot))
 }
 
 async fn authorize(app: &AppState, headers: &HeaderMap) -> Result<(), AppError> {
@@ -227,4 +228,20 @@ async fn export(
         [(header::CONTENT_TYPE, format.content_type().to_string()), (header::CONTENT_DISPOSITION, disposition)],
         table.render(format, &slug).into_bytes(),
     ))
+}
+
+/// `GET .../plots/{name}.svg`.
+async fn plot(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    Path((slug, file)): Path<(String, String)>,
+) -> Result<impl IntoResponse, AppError> {
+    authorize(&app, &headers).await?;
+    let s = study(&app, &slug)?;
+    let name = file.strip_suffix(".svg").ok_or_else(|| {
+        let names: Vec<String> = crate::server::plots::PLOTS.iter().map(|p| format!("{p}.svg")).collect();
+        AppError::NotFound(format!("no plot `{file}`: plots are {}", names.join(", ")))
+    })?;
+    let svg = crate::server::plots::plot(&app.store, &s, name).await?;
+    Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }

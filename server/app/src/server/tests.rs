@@ -153,6 +153,16 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
     let n: Vec<i64> = v["models"].as_array().unwrap().iter().map(|m| m["n_answers"].as_i64().unwrap()).collect();
     assert_eq!(n, [5, 10]);
     assert!(v["models"][1]["model"]["provenance"].is_object(), "{}", v["models"][1]);
+    // the study's plots, with this participant's ratings and ranks in them
+    for plot in ["response-times", "likert", "ranking"] {
+        let svg = get_text(&app, &format!("/api/researcher/studies/demo/plots/{plot}.svg"), &researcher).await;
+        assert!(svg.starts_with("<svg") && svg.contains("1 participants"), "{plot}: {}", &svg[..200.min(svg.len())]);
+    }
+    let likert = get_text(&app, "/api/researcher/studies/demo/plots/likert.svg", &researcher).await;
+    assert!(likert.contains("trained_10") && likert.contains("base"), "a bar per model");
+    let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/plots/pie.svg", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+    assert!(e["message"].as_str().unwrap().contains("likert"), "{e}");
 }
 
 #[tokio::test]
@@ -348,7 +358,10 @@ async fn every_documented_route_exists_and_the_document_lists_them() {
     assert_eq!(s, StatusCode::OK);
     for &(method, path, _, _) in openapi::ROUTES {
         assert!(doc["paths"][path][method].is_object(), "{method} {path} in the document");
-        let uri = path.replace("{slug}", "demo").replace("{number}", "0").replace("{file}", "answers.csv");
+        let uri = path
+            .replace("{slug}", "demo")
+            .replace("{number}", "0")
+            .replace("{file}", if path.contains("plots") { "likert.svg" } else { "answers.csv" });
         let (status, body) = call(&app, &method.to_uppercase(), &uri, None, None).await;
         // the router's own 404 has no body; the handlers' errors always have one
         assert!(status != StatusCode::NOT_FOUND || body.is_object(), "{method} {path}: no such route");

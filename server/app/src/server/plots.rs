@@ -1,0 +1,232 @@
+//! The study's plots for the researcher console, drawn on the server as SVG (the paper's
+//! Figure 6 and the response times): every participant so far, recomputed on each request.
+//!
+//! - `response-times.svg`: per round, the median server-measured response time at each query
+//!   index across participants (does answering speed up as the round goes on?);
+//! - `likert.svg`: per round, the mean rating of each Likert item for each model, with one
+//!   standard deviation (S2 is negatively worded and plotted as given);
+//! - `ranking.svg`: per round, the mean rank of each model (1 = best).
+
+use crate::server::StudyRuntime;
+use crate::server::error::AppError;
+use crate::study::questionnaires::LIKERT_ITEMS;
+use attune_store::Store;
+use plotters::prelude::*;
+use serde_json::Value;
+use std::collections::BTreeMap;
+
+/// The plots a study has.
+pub const PLOTS: &[&str] = &["response-times", "likert", "ranking"];
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(68, 119, 170),
+    RGBColor(238, 102, 119),
+    RGBColor(34, 136, 51),
+    RGBColor(204, 187, 68),
+    RGBColor(102, 204, 238),
+    RGBColor(170, 51, 119),
+];
+
+fn err<E: std::fmt::Debug>(e: E) -> AppError {
+    AppError::Internal(format!("drawing the plot: {e:?}"))
+}
+
+/// A plot by name, as SVG text.
+pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<String, AppError> {
+    let people = store.participants(study.id).await?;
+    let rounds: Vec<String> = study.protocol.rounds.iter().map(|r| r.id.clone()).collect();
+    match name {
+        "response-times" => {
+            // round -> query index -> times (s)
+            let mut times: BTreeMap<String, BTreeMap<i64, Vec<f64>>> = BTreeMap::new();
+            for p in &people {
+                for a in store.answers(p.id).await? {
+                    times.entry(a.round).or_default().entry(a.query_index).or_default().push(a.server_ms as f64 / 1e3);
+                }
+            }
+            response_times(&rounds, &times, people.len())
+        }
+        "likert" | "ranking" => {
+            // round -> model -> item -> values
+            let mut ratings: BTreeMap<String, BTreeMap<String, Vec<Vec<f64>>>> = BTreeMap::new();
+            for p in &people {
+                for (step, payload) in store.completed_steps(p.id).await? {
+                    let payload: Value = serde_json::from_str(&payload).unwrap_or(Value::Null);
+                    let mut parts = step.split(':');
+                    let (kind, round) = (parts.next().unwrap_or(""), parts.next().unwrap_or("").to_string());
+                    if kind == "likert" && name == "likert" {
+                        let model = payload["model"].as_str().unwrap_or("?").to_string();
+                        let values: Vec<f64> = payload["values"]
+                            .as_array()
+                            .map(|v| v.iter().filter_map(Value::as_f64).collect())
+                            .unwrap_or_default();
+                        let items = ratings.entry(round).or_default().entry(model).or_default();
+                        items.resize(LIKERT_ITEMS.len(), Vec::new());
+                        for (k, v) in values.iter().enumerate().take(LIKERT_ITEMS.len()) {
+                            items[k].push(*v);
+                        }
+                    } else if kind == "ranking" && name == "ranking" {
+                        for r in payload["ranks"].as_array().into_iter().flatten() {
+                            let model = r["model"].as_str().unwrap_or("?").to_string();
+                            let items = ratings.entry(round.clone()).or_default().entry(model).or_default();
+                            items.resize(1, Vec::new());
+                            items[0].extend(r["rank"].as_f64());
+                        }
+                    }
+                }
+            }
+            if name == "likert" {
+                let labels: Vec<String> = (1..=LIKERT_ITEMS.len()).map(|k| format!("S{k}")).collect();
+                bars(&rounds, &ratings, &labels, (1.0, 7.0), "rating (1-7; S2 negatively worded)", people.len())
+            } else {
+                bars(&rounds, &ratings, &["mean rank".to_string()], (0.0, 4.5), "rank (1 = best)", people.len())
+            }
+        }
+        other => Err(AppError::NotFound(format!("no plot `{other}` (plots: {})", PLOTS.join(", ")))),
+    }
+}
+
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+    (m, var.sqrt())
+}
+
+fn response_times(
+    rounds: &[String],
+    times: &BTreeMap<String, BTreeMap<i64, Vec<f64>>>,
+    people: usize,
+) -> Result<String, AppError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let max_i = times.values().flat_map(|m| m.keys()).max().copied().unwrap_or(10).max(1) as f64;
+        let medians: Vec<(usize, Vec<(f64, f64)>)> = rounds
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let pts = times
+                    .get(r)
+                    .map(|m| {
+                        m.iter()
+                            .map(|(i, v)| {
+                                let mut v = v.clone();
+                                v.sort_by(f64::total_cmp);
+                                (*i as f64 + 1.0, v[v.len() / 2])
+                            })
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                (k, pts)
+            })
+            .collect();
+        let max_t = medians.iter().flat_map(|(_, p)| p.iter().map(|p| p.1)).fold(1.0f64, f64::max) * 1.1;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(format!("Response time by query (median over {people} participants)"), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.5..max_i + 1.5, 0.0..max_t)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("query")
+            .y_desc("seconds")
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(err)?;
+        for (k, pts) in medians {
+            let colour = COLOURS[k % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
+                .map_err(err)?
+                .label(rounds[k].clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// Grouped bars: one panel per round, a group per item, a bar per model with one SD.
+fn bars(
+    rounds: &[String],
+    data: &BTreeMap<String, BTreeMap<String, Vec<Vec<f64>>>>,
+    items: &[String],
+    range: (f64, f64),
+    y_desc: &str,
+    people: usize,
+) -> Result<String, AppError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (360 * rounds.len().max(1) as u32, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let panels = root.split_evenly((1, rounds.len().max(1)));
+        for (panel, round) in panels.iter().zip(rounds) {
+            let models: Vec<(&String, &Vec<Vec<f64>>)> =
+                data.get(round).map(|m| m.iter().collect()).unwrap_or_default();
+            let n_models = models.len().max(1) as f64;
+            let mut chart = ChartBuilder::on(panel)
+                .caption(format!("{round} ({people} participants)"), ("sans-serif", 16))
+                .margin(8)
+                .x_label_area_size(30)
+                .y_label_area_size(40)
+                .build_cartesian_2d(0.0..items.len() as f64, range.0..range.1)
+                .map_err(err)?;
+            let labels = items.to_vec();
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(items.len() * 2 + 1)
+                .x_label_formatter(&move |x| {
+                    let k = x.floor() as usize;
+                    if (x - x.floor() - 0.5).abs() < 0.26 {
+                        labels.get(k).cloned().unwrap_or_default()
+                    } else {
+                        String::new()
+                    }
+                })
+                .y_desc(y_desc)
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(err)?;
+            for (m, (model, values)) in models.iter().enumerate() {
+                let colour = COLOURS[m % COLOURS.len()];
+                let width = 0.8 / n_models;
+                let mut rects = Vec::new();
+                let mut whiskers = Vec::new();
+                for (k, v) in values.iter().enumerate().filter(|(_, v)| !v.is_empty()) {
+                    let (mean, sd) = mean_sd(v);
+                    let x0 = k as f64 + 0.1 + m as f64 * width;
+                    rects.push(Rectangle::new([(x0, range.0), (x0 + width * 0.9, mean)], colour.filled()));
+                    let xc = x0 + width * 0.45;
+                    whiskers.push(PathElement::new(
+                        vec![(xc, (mean - sd).max(range.0)), (xc, (mean + sd).min(range.1))],
+                        BLACK,
+                    ));
+                }
+                chart
+                    .draw_series(rects)
+                    .map_err(err)?
+                    .label(model.as_str())
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
+                chart.draw_series(whiskers).map_err(err)?;
+            }
+            if !models.is_empty() {
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 11))
+                    .draw()
+                    .map_err(err)?;
+            }
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
