@@ -97,7 +97,8 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    let drain = |r: Box<dyn std::io::Read + Send>| std::thread::spawn(move || std::io::read_to_string(r).unwrap_or_default());
+    let drain =
+        |r: Box<dyn std::io::Read + Send>| std::thread::spawn(move || std::io::read_to_string(r).unwrap_or_default());
     let stdout = drain(Box::new(node.stdout.take().unwrap()));
     let stderr = drain(Box::new(node.stderr.take().unwrap()));
     // The script time-boxes each wait; this bounds the whole run in case Chromium hangs.
