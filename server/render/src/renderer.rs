@@ -1,0 +1,856 @@
+//! The off-screen wgpu renderer: device, pipelines, unit meshes and reusable targets.
+
+use std::sync::{Arc, Mutex};
+
+use wgpu::util::DeviceExt;
+
+use crate::cloud_shadow::{self, CloudShadow};
+use crate::error::{INSTALL_HINT, RenderError};
+use crate::image::Image;
+use crate::instances::{self, GLOW_FLOATS, Instances, MESH_FLOATS, POINT_BYTES, SHADOW_FLOATS};
+use crate::legend;
+use crate::math::{look_at, mul, normalize_or, perspective};
+use crate::mesh::{self, Mesh};
+use crate::scene::{Camera, Frame};
+
+const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// Largest side accepted, whatever the adapter allows: bigger frames are never useful here and
+/// would make one request hold the renderer for seconds.
+const MAX_SIDE: u32 = 8192;
+/// Sizes whose targets are kept; a session rarely uses more than one or two.
+const CACHED_SIZES: usize = 4;
+/// Bytes in the globals uniform: view_proj (64) + five vec4 (80).
+const GLOBALS_BYTES: u64 = 144;
+
+/// Which backends [`Renderer::with_backends`] may use, in the order tried by [`Renderer::new`].
+///
+/// Vulkan (lavapipe) first: on the 2-core CI machine it rendered the benchmark frame faster than
+/// llvmpipe through GLES and needs no EGL display; GLES is the fallback when only the EGL packages
+/// are installed.
+pub const BACKEND_PREFERENCE: [wgpu::Backends; 2] = [wgpu::Backends::VULKAN, wgpu::Backends::GL];
+
+/// How edges are smoothed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Antialiasing {
+    /// 4x MSAA on a hardware GPU; on a CPU rasteriser see [`Antialiasing::Auto`]'s rule in
+    /// [`RendererOptions`].
+    #[default]
+    Auto,
+    /// 4x MSAA wherever the adapter supports it.
+    Msaa4,
+    /// One sample per pixel.
+    Off,
+}
+
+/// MSAA's cost on llvmpipe/lavapipe: it roughly triples the frame time (see BENCHMARKS in the
+/// crate's report), so `Auto` leaves it off on CPU adapters.
+const AUTO_MSAA_ON_CPU: bool = false;
+
+/// How [`Renderer::with_options`] builds a renderer.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RendererOptions {
+    /// Backends to try; None tries [`BACKEND_PREFERENCE`] in order.
+    pub backends: Option<wgpu::Backends>,
+    /// Edge smoothing. `Auto`: 4x MSAA on GPUs, off on CPU rasterisers where it triples the cost.
+    pub antialiasing: Antialiasing,
+}
+
+impl RendererOptions {
+    /// Options from the environment: `WGPU_BACKEND` (e.g. `vulkan`, `gl`) picks the backends,
+    /// `ATTUNE_RENDER_MSAA` = `4` or `1` forces MSAA on or off. Unset means the defaults.
+    pub fn from_env() -> RendererOptions {
+        let antialiasing = match std::env::var("ATTUNE_RENDER_MSAA").as_deref() {
+            Ok("4") => Antialiasing::Msaa4,
+            Ok("1") | Ok("0") => Antialiasing::Off,
+            _ => Antialiasing::Auto,
+        };
+        RendererOptions { backends: wgpu::Backends::from_env(), antialiasing }
+    }
+}
+
+struct GpuMesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    index_count: u32,
+}
+
+/// A vertex/instance buffer that grows (to the next power of two) and is then reused.
+struct GrowBuffer {
+    buffer: Option<wgpu::Buffer>,
+    label: &'static str,
+}
+
+impl GrowBuffer {
+    fn new(label: &'static str) -> Self {
+        GrowBuffer { buffer: None, label }
+    }
+    fn upload(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, bytes: &[u8]) {
+        if bytes.is_empty() {
+            return;
+        }
+        let need = bytes.len() as u64;
+        if self.buffer.as_ref().is_none_or(|b| b.size() < need) {
+            self.buffer = Some(device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(self.label),
+                size: need.next_power_of_two().max(4096),
+                usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }));
+        }
+        queue.write_buffer(self.buffer.as_ref().expect("just created"), 0, bytes);
+    }
+    fn slice(&self, bytes: usize) -> wgpu::BufferSlice<'_> {
+        self.buffer.as_ref().expect("uploaded before drawing").slice(..bytes as u64)
+    }
+}
+
+/// Render targets and the readback buffer for one image size.
+struct Targets {
+    width: u32,
+    height: u32,
+    msaa: Option<wgpu::TextureView>,
+    depth: wgpu::TextureView,
+    resolve: wgpu::Texture,
+    resolve_view: wgpu::TextureView,
+    readback: wgpu::Buffer,
+    padded_row: u32,
+}
+
+/// Everything one render writes: held under the mutex for the whole render.
+struct Scratch {
+    globals: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    meshes: GrowBuffer,
+    points: GrowBuffer,
+    shadows: GrowBuffer,
+    glows: GrowBuffer,
+    cloud_texture: wgpu::Texture,
+    cloud_bind_group: wgpu::BindGroup,
+    /// Most recently used last.
+    targets: Vec<Targets>,
+}
+
+/// One frame's CPU-side data, ready to upload.
+struct Prepared {
+    globals: [f32; 36],
+    instances: Instances,
+    cloud: Option<CloudShadow>,
+    background: [f32; 3],
+}
+
+struct Pipelines {
+    mesh: wgpu::RenderPipeline,
+    points: wgpu::RenderPipeline,
+    shadow: wgpu::RenderPipeline,
+    composite: wgpu::RenderPipeline,
+    glow: wgpu::RenderPipeline,
+    cloud_shadow: wgpu::RenderPipeline,
+}
+
+/// The off-screen renderer. Build one per process with [`Renderer::new`] and share it (it is
+/// `Send + Sync`) across sessions: adapter, device, pipelines and meshes are made once, and the
+/// targets of each image size are reused, so a frame costs only its drawing and readback.
+/// Renders are serialised on an internal lock (a software rasteriser already uses every core).
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    sample_count: u32,
+    max_side: u32,
+    pipelines: Pipelines,
+    /// Sphere, cylinder, cube: the order of [`Instances::counts`].
+    unit_meshes: [GpuMesh; 3],
+    scratch: Mutex<Scratch>,
+    device_error: Arc<Mutex<Option<String>>>,
+}
+
+impl std::fmt::Debug for Renderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Renderer").field("adapter", &self.adapter_info()).field("samples", &self.sample_count).finish()
+    }
+}
+
+fn backend_name(b: wgpu::Backend) -> &'static str {
+    match b {
+        wgpu::Backend::Vulkan => "Vulkan",
+        wgpu::Backend::Gl => "OpenGL ES",
+        wgpu::Backend::Metal => "Metal",
+        wgpu::Backend::Dx12 => "DirectX 12",
+        wgpu::Backend::BrowserWebGpu => "WebGPU",
+        wgpu::Backend::Noop => "no-op",
+    }
+}
+
+impl Renderer {
+    /// Finds an adapter (no window or surface needed) and builds the renderer, with the options of
+    /// [`RendererOptions::from_env`].
+    ///
+    /// Tries the backends of [`BACKEND_PREFERENCE`] in turn (or those named by `WGPU_BACKEND`).
+    /// Returns [`RenderError::NoAdapter`] with the Debian packages to install when none is found, so
+    /// the server can keep running without renders and say why.
+    pub fn new() -> Result<Renderer, RenderError> {
+        Renderer::with_options(RendererOptions::from_env())
+    }
+
+    /// Like [`Renderer::new`] but only on `backends`: to force one backend, for benchmarks
+    /// comparing them, and for tests of the no-adapter path (ask for a backend that is absent).
+    pub fn with_backends(backends: wgpu::Backends) -> Result<Renderer, RenderError> {
+        Renderer::with_options(RendererOptions { backends: Some(backends), ..RendererOptions::default() })
+    }
+
+    /// Builds a renderer with explicit options.
+    pub fn with_options(options: RendererOptions) -> Result<Renderer, RenderError> {
+        let order: Vec<wgpu::Backends> = match options.backends {
+            Some(b) => vec![b],
+            None => BACKEND_PREFERENCE.to_vec(),
+        };
+        let mut last = None;
+        for b in order {
+            match Renderer::on_backends(b, options.antialiasing) {
+                Ok(r) => return Ok(r),
+                Err(e) => last = Some(e),
+            }
+        }
+        Err(last.unwrap_or(RenderError::NoAdapter { hint: INSTALL_HINT.into() }))
+    }
+
+    fn on_backends(backends: wgpu::Backends, aa: Antialiasing) -> Result<Renderer, RenderError> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = backends;
+        // No validation or debug layers unless asked for through WGPU_VALIDATION/WGPU_DEBUG:
+        // they cost more than the frame itself on a software rasteriser.
+        desc.flags = wgpu::InstanceFlags::empty().with_env();
+        let instance = wgpu::Instance::new(desc);
+        let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        // A real GPU when there is one, else the CPU rasteriser.
+        adapters.sort_by_key(|a| match a.get_info().device_type {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu => 2,
+            wgpu::DeviceType::Cpu => 3,
+            wgpu::DeviceType::Other => 4,
+        });
+        let adapter =
+            adapters.into_iter().next().ok_or_else(|| RenderError::NoAdapter { hint: INSTALL_HINT.into() })?;
+        Renderer::from_adapter(adapter, aa)
+    }
+
+    fn from_adapter(adapter: wgpu::Adapter, aa: Antialiasing) -> Result<Renderer, RenderError> {
+        let info = adapter.get_info();
+        let limits = wgpu::Limits::downlevel_webgl2_defaults().using_resolution(adapter.limits());
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("attune-render"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            memory_hints: wgpu::MemoryHints::MemoryUsage,
+            ..Default::default()
+        }))
+        .map_err(|e| RenderError::Device(e.to_string()))?;
+        // Validation errors would otherwise panic inside wgpu; record them and fail the render.
+        let device_error = Arc::new(Mutex::new(None));
+        let sink = device_error.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut slot) = sink.lock() {
+                slot.get_or_insert_with(|| e.to_string());
+            }
+        }));
+
+        let features = |f| adapter.get_texture_format_features(f).flags;
+        let msaa_ok =
+            features(COLOR_FORMAT).sample_count_supported(4) && features(DEPTH_FORMAT).sample_count_supported(4);
+        let want = match aa {
+            Antialiasing::Msaa4 => true,
+            Antialiasing::Off => false,
+            Antialiasing::Auto => info.device_type != wgpu::DeviceType::Cpu || AUTO_MSAA_ON_CPU,
+        };
+        let sample_count = if want && msaa_ok { 4 } else { 1 };
+        let max_side = limits.max_texture_dimension_2d.min(MAX_SIDE);
+
+        let globals_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("globals"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: wgpu::BufferSize::new(GLOBALS_BYTES),
+                },
+                count: None,
+            }],
+        });
+        let cloud_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("cloud shadow"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                },
+            ],
+        });
+        let pipelines = build_pipelines(&device, &globals_layout, &cloud_layout, sample_count);
+        let side = cloud_shadow::SIDE as u32;
+        let cloud_texture = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("cloud shadow"),
+            size: wgpu::Extent3d { width: side, height: side, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::R8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("cloud shadow"),
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+        let cloud_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("cloud shadow"),
+            layout: &cloud_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(&cloud_texture.create_view(&Default::default())),
+                },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&sampler) },
+            ],
+        });
+        let unit_meshes = [mesh::sphere(), mesh::cylinder(), mesh::cube()].map(|m| upload_mesh(&device, &m));
+        let globals = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("globals"),
+            size: GLOBALS_BYTES,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("globals"),
+            layout: &globals_layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: globals.as_entire_binding() }],
+        });
+        let scratch = Scratch {
+            globals,
+            bind_group,
+            meshes: GrowBuffer::new("mesh instances"),
+            points: GrowBuffer::new("point instances"),
+            shadows: GrowBuffer::new("shadow instances"),
+            glows: GrowBuffer::new("glow instances"),
+            cloud_texture,
+            cloud_bind_group,
+            targets: Vec::new(),
+        };
+        let r = Renderer {
+            device,
+            queue,
+            info,
+            sample_count,
+            max_side,
+            pipelines,
+            unit_meshes,
+            scratch: Mutex::new(scratch),
+            device_error,
+        };
+        r.take_device_error()?;
+        Ok(r)
+    }
+
+    /// The adapter in words, e.g. "llvmpipe (LLVM 15.0.6, 256 bits) via Vulkan": for start-up logs
+    /// and benchmark reports.
+    pub fn adapter_info(&self) -> String {
+        format!("{} via {}", self.info.name, backend_name(self.info.backend))
+    }
+
+    /// The backend in use.
+    pub fn backend(&self) -> wgpu::Backend {
+        self.info.backend
+    }
+
+    /// Samples per pixel of the colour target: 4 (MSAA) where the adapter allows it, else 1.
+    pub fn sample_count(&self) -> u32 {
+        self.sample_count
+    }
+
+    fn take_device_error(&self) -> Result<(), RenderError> {
+        match self.device_error.lock().ok().and_then(|mut e| e.take()) {
+            Some(e) => Err(RenderError::Device(e)),
+            None => Ok(()),
+        }
+    }
+
+    /// Draws `frame` from `camera` into a `width` x `height` sRGB RGBA image.
+    ///
+    /// The camera is used as given; pass [`Camera::clamped`] for cameras that come from a client.
+    /// Errors on a size outside 1..=max, a point cloud whose values and positions differ in
+    /// length, or a device failure.
+    pub fn render(&self, frame: &Frame, camera: &Camera, width: u32, height: u32) -> Result<Image, RenderError> {
+        if width == 0 || height == 0 || width > self.max_side || height > self.max_side {
+            return Err(RenderError::InvalidSize { width, height, max: self.max_side });
+        }
+        if let Some(p) = frame.points.as_ref().filter(|p| p.positions.len() != p.values.len()) {
+            return Err(RenderError::InvalidFrame(format!(
+                "point cloud has {} positions but {} values",
+                p.positions.len(),
+                p.values.len()
+            )));
+        }
+        // CPU preparation happens before taking the lock, so concurrent sessions overlap it.
+        let cloud = frame.points.as_ref().and_then(|p| cloud_shadow::build(p, frame.ground_z));
+        let prepared = Prepared {
+            globals: globals_bytes(frame, camera, width, height, cloud.as_ref()),
+            instances: instances::build(frame),
+            cloud,
+            background: frame.background,
+        };
+        let mut image = {
+            let mut scratch = self.scratch.lock().map_err(|_| RenderError::Device("renderer lock poisoned".into()))?;
+            self.draw(&mut scratch, &prepared, width, height)?
+        };
+        if let Some(l) = &frame.legend {
+            legend::draw(&mut image, l);
+        }
+        Ok(image)
+    }
+
+    fn draw(&self, s: &mut Scratch, p: &Prepared, width: u32, height: u32) -> Result<Image, RenderError> {
+        let (device, queue) = (&self.device, &self.queue);
+        let (inst, cloud, bg) = (&p.instances, p.cloud.as_ref(), p.background);
+        let mesh_floats = inst.mesh_floats();
+        queue.write_buffer(&s.globals, 0, bytemuck::cast_slice(&p.globals));
+        s.meshes.upload(device, queue, bytemuck::cast_slice(&mesh_floats));
+        s.points.upload(device, queue, &inst.points);
+        s.shadows.upload(device, queue, bytemuck::cast_slice(&inst.shadows));
+        s.glows.upload(device, queue, bytemuck::cast_slice(&inst.glows));
+        if let Some(c) = cloud {
+            let side = cloud_shadow::SIDE as u32;
+            queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &s.cloud_texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                &c.texels,
+                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(side), rows_per_image: Some(side) },
+                wgpu::Extent3d { width: side, height: side, depth_or_array_layers: 1 },
+            );
+        }
+
+        let t = match s.targets.iter().position(|t| t.width == width && t.height == height) {
+            Some(i) => {
+                let t = s.targets.remove(i);
+                s.targets.push(t);
+                s.targets.last().expect("just pushed")
+            }
+            None => {
+                if s.targets.len() >= CACHED_SIZES {
+                    s.targets.remove(0);
+                }
+                s.targets.push(create_targets(device, width, height, self.sample_count));
+                s.targets.last().expect("just pushed")
+            }
+        };
+
+        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        {
+            let (view, resolve) = match &t.msaa {
+                Some(m) => (m, Some(&t.resolve_view)),
+                None => (&t.resolve_view, None),
+            };
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("scene"),
+                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                    view,
+                    depth_slice: None,
+                    resolve_target: resolve,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color {
+                            r: bg[0] as f64,
+                            g: bg[1] as f64,
+                            b: bg[2] as f64,
+                            a: 1.0,
+                        }),
+                        store: if resolve.is_some() { wgpu::StoreOp::Discard } else { wgpu::StoreOp::Store },
+                    },
+                })],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &t.depth,
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_bind_group(0, &s.bind_group, &[]);
+
+            // Opaque primitives, one instanced draw per unit mesh.
+            let counts = inst.counts();
+            if counts.iter().any(|&c| c > 0) {
+                pass.set_pipeline(&self.pipelines.mesh);
+                pass.set_vertex_buffer(1, s.meshes.slice(mesh_floats.len() * 4));
+                let mut first = 0;
+                for (m, &n) in self.unit_meshes.iter().zip(&counts) {
+                    if n > 0 {
+                        pass.set_vertex_buffer(0, m.vertices.slice(..));
+                        pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint16);
+                        pass.draw_indexed(0..m.index_count, 0, first..first + n);
+                    }
+                    first += n;
+                }
+            }
+            let np = inst.point_count();
+            if np > 0 {
+                pass.set_pipeline(&self.pipelines.points);
+                pass.set_vertex_buffer(0, s.points.slice(inst.points.len()));
+                pass.draw(0..3, 0..np);
+            }
+            // Shadows go after the casters so the depth test hides them under solid things.
+            let ns = (inst.shadows.len() / SHADOW_FLOATS) as u32;
+            if ns > 0 {
+                pass.set_pipeline(&self.pipelines.shadow);
+                pass.set_vertex_buffer(0, s.shadows.slice(inst.shadows.len() * 4));
+                pass.draw(0..6, 0..ns);
+            }
+            if cloud.is_some() {
+                pass.set_pipeline(&self.pipelines.cloud_shadow);
+                pass.set_bind_group(1, &s.cloud_bind_group, &[]);
+                pass.draw(0..6, 0..1);
+            }
+            if ns > 0 || cloud.is_some() {
+                pass.set_pipeline(&self.pipelines.composite);
+                pass.draw(0..3, 0..1);
+            }
+            let ng = (inst.glows.len() / GLOW_FLOATS) as u32;
+            if ng > 0 {
+                pass.set_pipeline(&self.pipelines.glow);
+                pass.set_vertex_buffer(0, s.glows.slice(inst.glows.len() * 4));
+                pass.draw(0..6, 0..ng);
+            }
+        }
+        encoder.copy_texture_to_buffer(
+            wgpu::TexelCopyTextureInfo {
+                texture: &t.resolve,
+                mip_level: 0,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &t.readback,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(t.padded_row),
+                    rows_per_image: Some(height),
+                },
+            },
+            wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+        );
+        queue.submit([encoder.finish()]);
+
+        let slice = t.readback.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::Readback(e.to_string()))?;
+        rx.recv()
+            .map_err(|_| RenderError::Readback("map callback dropped".into()))?
+            .map_err(|e| RenderError::Readback(e.to_string()))?;
+        let row = (width * 4) as usize;
+        let mut rgba = Vec::with_capacity(row * height as usize);
+        {
+            let data = slice.get_mapped_range().map_err(|e| RenderError::Readback(e.to_string()))?;
+            if t.padded_row as usize == row {
+                rgba.extend_from_slice(&data[..row * height as usize]);
+            } else {
+                for y in 0..height as usize {
+                    let start = y * t.padded_row as usize;
+                    rgba.extend_from_slice(&data[start..start + row]);
+                }
+            }
+        }
+        t.readback.unmap();
+        self.take_device_error()?;
+        Ok(Image { width, height, rgba })
+    }
+}
+
+/// The globals uniform: view-projection, eye + point radius, light + ground height, camera axes.
+fn globals_bytes(frame: &Frame, camera: &Camera, width: u32, height: u32, cloud: Option<&CloudShadow>) -> [f32; 36] {
+    let eye = camera.eye();
+    let (view, right, up) = look_at(eye, camera.target, [0.0, 0.0, 1.0]);
+    // Near/far from the camera distance: keeps depth precision where the scene is.
+    let near = (camera.distance * 0.02).clamp(0.01, 0.2);
+    let far = camera.distance * 4.0 + 10.0;
+    let proj = perspective(camera.fov_y.to_radians(), width as f32 / height as f32, near, far);
+    let vp = mul(&proj, &view);
+    // Light from above, behind the viewer's left shoulder in the front view.
+    let light = normalize_or([-0.35, -0.5, 0.8], [0.0, 0.0, 1.0]);
+    let radius = frame.points.as_ref().map_or(0.0, |p| p.radius.max(0.0));
+    let mut g = [0.0f32; 36];
+    for c in 0..4 {
+        g[c * 4..c * 4 + 4].copy_from_slice(&vp[c]);
+    }
+    g[16..20].copy_from_slice(&[eye[0], eye[1], eye[2], radius]);
+    g[20..24].copy_from_slice(&[light[0], light[1], light[2], frame.ground_z]);
+    g[24..27].copy_from_slice(&right);
+    g[28..31].copy_from_slice(&up);
+    if let Some(c) = cloud {
+        g[32..36].copy_from_slice(&[c.min[0], c.min[1], c.max[0], c.max[1]]);
+    }
+    g
+}
+
+fn upload_mesh(device: &wgpu::Device, m: &Mesh) -> GpuMesh {
+    let vertices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("unit mesh vertices"),
+        contents: bytemuck::cast_slice(&m.vertex_floats()),
+        usage: wgpu::BufferUsages::VERTEX,
+    });
+    // Index buffers are padded to 4 bytes as wgpu requires for copies.
+    let mut idx = m.indices.clone();
+    if idx.len() % 2 == 1 {
+        idx.push(0);
+    }
+    let indices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("unit mesh indices"),
+        contents: bytemuck::cast_slice(&idx),
+        usage: wgpu::BufferUsages::INDEX,
+    });
+    GpuMesh { vertices, indices, index_count: m.indices.len() as u32 }
+}
+
+fn create_targets(device: &wgpu::Device, width: u32, height: u32, samples: u32) -> Targets {
+    let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+    let tex = |label, format, samples, usage| {
+        device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size,
+            mip_level_count: 1,
+            sample_count: samples,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage,
+            view_formats: &[],
+        })
+    };
+    let msaa = (samples > 1).then(|| {
+        tex("msaa colour", COLOR_FORMAT, samples, wgpu::TextureUsages::RENDER_ATTACHMENT)
+            .create_view(&Default::default())
+    });
+    let depth =
+        tex("depth", DEPTH_FORMAT, samples, wgpu::TextureUsages::RENDER_ATTACHMENT).create_view(&Default::default());
+    let resolve =
+        tex("colour", COLOR_FORMAT, 1, wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC);
+    let resolve_view = resolve.create_view(&Default::default());
+    let align = wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+    let padded_row = (width * 4).div_ceil(align) * align;
+    let readback = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("readback"),
+        size: padded_row as u64 * height as u64,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    Targets { width, height, msaa, depth, resolve, resolve_view, readback, padded_row }
+}
+
+fn build_pipelines(
+    device: &wgpu::Device,
+    globals: &wgpu::BindGroupLayout,
+    cloud: &wgpu::BindGroupLayout,
+    samples: u32,
+) -> Pipelines {
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("globals"),
+        bind_group_layouts: &[Some(globals)],
+        immediate_size: 0,
+    });
+    let cloud_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("globals + cloud shadow"),
+        bind_group_layouts: &[Some(globals), Some(cloud)],
+        immediate_size: 0,
+    });
+    let empty_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("none"),
+        bind_group_layouts: &[],
+        immediate_size: 0,
+    });
+    let module = |label, src: &str| {
+        device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(label),
+            source: wgpu::ShaderSource::Wgsl(src.into()),
+        })
+    };
+    let mesh_sm = module("mesh.wgsl", include_str!("../../../shaders/mesh.wgsl"));
+    let points_sm = module("points.wgsl", include_str!("../../../shaders/points.wgsl"));
+    let shadow_sm = module("shadow.wgsl", include_str!("../../../shaders/shadow.wgsl"));
+    let composite_sm = module("composite.wgsl", include_str!("../../../shaders/composite.wgsl"));
+    let cloud_sm = module("cloud_shadow.wgsl", include_str!("../../../shaders/cloud_shadow.wgsl"));
+    let glow_sm = module("glow.wgsl", include_str!("../../../shaders/glow.wgsl"));
+
+    let depth = |write: bool, compare| {
+        Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(write),
+            depth_compare: Some(compare),
+            stencil: Default::default(),
+            bias: Default::default(),
+        })
+    };
+    let multisample = wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false };
+    let target = |blend, write_mask| [Some(wgpu::ColorTargetState { format: COLOR_FORMAT, blend, write_mask })];
+
+    let f32x4 = |loc: u32, offset: u64| wgpu::VertexAttribute {
+        format: wgpu::VertexFormat::Float32x4,
+        offset,
+        shader_location: loc,
+    };
+    let mesh_vertex = [
+        wgpu::VertexAttribute { format: wgpu::VertexFormat::Float32x3, offset: 0, shader_location: 0 },
+        wgpu::VertexAttribute { format: wgpu::VertexFormat::Float32x3, offset: 12, shader_location: 1 },
+    ];
+    let mesh_instance = [f32x4(2, 0), f32x4(3, 16), f32x4(4, 32), f32x4(5, 48), f32x4(6, 64)];
+    let point_instance = [
+        wgpu::VertexAttribute { format: wgpu::VertexFormat::Float32x3, offset: 0, shader_location: 0 },
+        wgpu::VertexAttribute { format: wgpu::VertexFormat::Unorm8x4, offset: 12, shader_location: 1 },
+    ];
+    let shadow_instance = [f32x4(0, 0), f32x4(1, 16), f32x4(2, 32)];
+    let glow_instance = [f32x4(0, 0), f32x4(1, 16)];
+    let instance = |stride: usize, attributes| wgpu::VertexBufferLayout {
+        array_stride: stride as u64,
+        step_mode: wgpu::VertexStepMode::Instance,
+        attributes,
+    };
+
+    let pipeline = |label,
+                    layout: &wgpu::PipelineLayout,
+                    sm: &wgpu::ShaderModule,
+                    buffers: &[Option<wgpu::VertexBufferLayout>],
+                    cull,
+                    depth_stencil,
+                    targets: &[Option<wgpu::ColorTargetState>]| {
+        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(label),
+            layout: Some(layout),
+            vertex: wgpu::VertexState {
+                module: sm,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers,
+            },
+            primitive: wgpu::PrimitiveState { cull_mode: cull, ..Default::default() },
+            depth_stencil,
+            multisample,
+            fragment: Some(wgpu::FragmentState {
+                module: sm,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets,
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    };
+
+    let mesh = pipeline(
+        "mesh",
+        &layout,
+        &mesh_sm,
+        &[
+            Some(wgpu::VertexBufferLayout {
+                array_stride: 24,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &mesh_vertex,
+            }),
+            Some(instance(MESH_FLOATS * 4, &mesh_instance)),
+        ],
+        Some(wgpu::Face::Back),
+        depth(true, wgpu::CompareFunction::Less),
+        &target(None, wgpu::ColorWrites::ALL),
+    );
+    let points = pipeline(
+        "points",
+        &layout,
+        &points_sm,
+        &[Some(instance(POINT_BYTES, &point_instance))],
+        None,
+        depth(true, wgpu::CompareFunction::Less),
+        &target(None, wgpu::ColorWrites::ALL),
+    );
+    // Shadows: alpha only, keeping the darkest (Min) so overlaps do not pile up.
+    let min_alpha = wgpu::BlendState {
+        color: wgpu::BlendComponent::REPLACE,
+        alpha: wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::One,
+            dst_factor: wgpu::BlendFactor::One,
+            operation: wgpu::BlendOperation::Min,
+        },
+    };
+    let shadow = pipeline(
+        "shadow",
+        &layout,
+        &shadow_sm,
+        &[Some(instance(SHADOW_FLOATS * 4, &shadow_instance))],
+        None,
+        depth(false, wgpu::CompareFunction::LessEqual),
+        &target(Some(min_alpha), wgpu::ColorWrites::ALPHA),
+    );
+    let cloud_shadow = pipeline(
+        "cloud shadow",
+        &cloud_layout,
+        &cloud_sm,
+        &[],
+        None,
+        depth(false, wgpu::CompareFunction::LessEqual),
+        &target(Some(min_alpha), wgpu::ColorWrites::ALPHA),
+    );
+    // colour *= destination alpha; alpha = 1.
+    let multiply = wgpu::BlendState {
+        color: wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::Zero,
+            dst_factor: wgpu::BlendFactor::DstAlpha,
+            operation: wgpu::BlendOperation::Add,
+        },
+        alpha: wgpu::BlendComponent::REPLACE,
+    };
+    let composite = pipeline(
+        "composite",
+        &empty_layout,
+        &composite_sm,
+        &[],
+        None,
+        depth(false, wgpu::CompareFunction::Always),
+        &target(Some(multiply), wgpu::ColorWrites::ALL),
+    );
+    let additive = wgpu::BlendState {
+        color: wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::One,
+            dst_factor: wgpu::BlendFactor::One,
+            operation: wgpu::BlendOperation::Add,
+        },
+        alpha: wgpu::BlendComponent::REPLACE,
+    };
+    let glow = pipeline(
+        "glow",
+        &layout,
+        &glow_sm,
+        &[Some(instance(GLOW_FLOATS * 4, &glow_instance))],
+        None,
+        depth(false, wgpu::CompareFunction::LessEqual),
+        &target(Some(additive), wgpu::ColorWrites::COLOR),
+    );
+    Pipelines { mesh, points, shadow, composite, glow, cloud_shadow }
+}
