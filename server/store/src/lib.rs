@@ -619,6 +619,18 @@ impl Store {
         Ok(rows.iter().map(answer_from).collect::<Result<_, _>>()?)
     }
 
+    /// How many answers a participant has given in each round (what deciding the step needs,
+    /// without reading the answers and their interaction events).
+    pub async fn answer_counts(&self, participant: i64) -> Result<Vec<(String, i64)>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT round, COUNT(*) AS n FROM answers WHERE participant_id = $1 GROUP BY round ORDER BY round",
+        )
+        .bind(participant)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(|r| Ok((r.try_get("round")?, r.try_get("n")?))).collect()
+    }
+
     /// Records that a participant completed a step (consent, a page, a questionnaire) with its
     /// payload; returns `false` when it was already recorded (the first payload is kept).
     pub async fn complete_step(&self, participant: i64, step: &str, payload: &str) -> Result<bool, StoreError> {

@@ -200,7 +200,7 @@ impl AppState {
     pub async fn progress(&self, s: &Session) -> Result<Progress, AppError> {
         let protocol = &s.study.protocol;
         let steps = self.store.completed_steps(s.participant.id).await?;
-        let answers = self.store.answers(s.participant.id).await?;
+        let answers = self.store.answer_counts(s.participant.id).await?;
         let jobs = self.store.jobs(s.participant.id).await?;
         let mut p = Progress::new(protocol);
         p.consent = steps.iter().any(|(k, _)| k == "consent");
@@ -210,7 +210,7 @@ impl AppState {
             let done_jobs = jobs.iter().filter(|j| j.round == r.id && j.status == "done").count();
             p.rounds[i] = RoundProgress {
                 preference: has(&format!("preference:{}", r.id)) > 0,
-                answered: answers.iter().filter(|a| a.round == r.id).count(),
+                answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
                 questionnaires: has(&format!("questionnaire:{}:", r.id)),
                 models_ready: done_jobs >= r.models_after.len(),
                 likert: has(&format!("likert:{}:", r.id)),

@@ -53,7 +53,10 @@ async fn studies(State(app): State<AppState>, headers: HeaderMap) -> Result<Json
         let finished = people.iter().filter(|p| p.finished_ms.is_some()).count();
         out.push(json!({ "slug": slug, "title": s.protocol.title, "seed": s.protocol.seed,
                          "participants": people.len(), "finished": finished,
-                         "rounds": s.protocol.rounds.iter().map(|r| json!({ "id": r.id, "queries": r.queries })).collect::<Vec<_>>() }));
+                         "rounds": s.protocol.rounds.iter().map(|r| json!({ "id": r.id, "queries": r.queries,
+                            "environment": r.environment.name(), "feature": r.feature.name(), "feature_name": r.feature_name,
+                            "context": r.context.name(), "context_values": r.context.discrete_values(),
+                            "models_after": r.models_after })).collect::<Vec<_>>() }));
     }
     Ok(Json(json!({ "studies": out })))
 }
