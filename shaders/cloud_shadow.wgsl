@@ -1,6 +1,5 @@
 // The shadow of a whole point cloud: one ground quad sampling a darkness grid that the CPU
-// splatted and blurred (see server/render/src/cloud_shadow.rs). Writes destination alpha with a
-// Min blend like shadow.wgsl, so it merges with the shapes' shadows.
+// splatted and blurred (see server/render/src/cloud_shadow.rs); blended like shadow.wgsl.
 
 struct Globals {
     view_proj: mat4x4<f32>,
@@ -37,5 +36,5 @@ fn vs_main(@builtin(vertex_index) index: u32) -> VertexOut {
 @fragment
 fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     let a = textureSampleLevel(darkness, smooth_sampler, in.uv, 0.0).r;
-    return vec4<f32>(0.0, 0.0, 0.0, 1.0 - a);
+    return vec4<f32>(0.0, 0.0, 0.0, a);
 }

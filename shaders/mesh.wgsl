@@ -1,4 +1,4 @@
-// Lit, instanced low-poly primitives (unit sphere, unit capped cylinder, unit cube).
+// Lit, instanced low-poly primitives (unit spheres, unit capped cylinder, unit cube).
 //
 // Each instance carries a rotation R (three columns), a per-axis scale s and a translation, so
 // world = R * (s * p) + t. Normals use R * (n / s): the inverse transpose of R * diag(s), which keeps
@@ -27,37 +27,33 @@ struct VertexIn {
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
-    @location(0) world: vec3<f32>,
-    @location(1) normal: vec3<f32>,
-    @location(2) color: vec3<f32>,
+    @location(0) color: vec3<f32>,
 };
 
+// Lit per vertex: on a CPU rasteriser the fragment shader runs for every covered pixel (the table
+// alone is a third of the frame) while vertices are few, so moving the lighting here roughly halves
+// the cost of the solid shapes. The meshes are fine enough that Gouraud shading reads as smooth.
 @vertex
 fn vs_main(v: VertexIn) -> VertexOut {
     let p = v.position;
-    let n = v.normal;
+    let n0 = v.normal;
     let world = v.r0.xyz * (p.x * v.r0.w) + v.r1.xyz * (p.y * v.r1.w) + v.r2.xyz * (p.z * v.r2.w) + v.t.xyz;
-    let normal = v.r0.xyz * (n.x / v.r0.w) + v.r1.xyz * (n.y / v.r1.w) + v.r2.xyz * (n.z / v.r2.w);
+    let n = normalize(v.r0.xyz * (n0.x / v.r0.w) + v.r1.xyz * (n0.y / v.r1.w) + v.r2.xyz * (n0.z / v.r2.w));
+    let l = g.light_dir.xyz;
+    let diffuse = max(dot(n, l), 0.0);
+    // Hemisphere ambient: faces turned to the sky read lighter than those turned to the table,
+    // so shape stays legible on the side away from the light.
+    let ambient = mix(0.22, 0.42, n.z * 0.5 + 0.5);
+    let view = normalize(g.eye.xyz - world);
+    let h = normalize(l + view);
+    let spec = pow(max(dot(n, h), 0.0), 24.0) * 0.10;
     var out: VertexOut;
     out.clip = g.view_proj * vec4<f32>(world, 1.0);
-    out.world = world;
-    out.normal = normal;
-    out.color = v.color.rgb;
+    out.color = v.color.rgb * (ambient + 0.70 * diffuse) + vec3<f32>(spec);
     return out;
 }
 
 @fragment
 fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
-    let n = normalize(in.normal);
-    let l = g.light_dir.xyz;
-    let v = normalize(g.eye.xyz - in.world);
-    let diffuse = max(dot(n, l), 0.0);
-    // Hemisphere ambient: faces turned to the sky read lighter than those turned to the table,
-    // so shape stays legible on the side away from the light.
-    let ambient = mix(0.22, 0.42, n.z * 0.5 + 0.5);
-    let h = normalize(l + v);
-    let spec = pow(max(dot(n, h), 0.0), 32.0) * 0.12;
-    let c = in.color * (ambient + 0.70 * diffuse) + vec3<f32>(spec);
-    // Alpha 1: the shadow pass stores its darkening in destination alpha.
-    return vec4<f32>(c, 1.0);
+    return vec4<f32>(in.color, 1.0);
 }

@@ -1,5 +1,6 @@
 // Point clouds: one camera-facing triangle per point (cheaper than a quad on a CPU rasteriser),
-// cut to a disc and shaded as a sphere.
+// cut to a disc and shaded as a sphere. Not instanced: each point's centre and colour are repeated
+// for its three vertices, because llvmpipe pays a large fixed cost per instance.
 //
 // The light follows the camera so the centre of every sprite shows its colour exactly: the
 // colour encodes a value that the participant reads against the legend, so it must not depend on
@@ -17,8 +18,8 @@ struct Globals {
 
 struct VertexIn {
     @builtin(vertex_index) index: u32,
-    @location(0) center: vec3<f32>,
-    @location(1) color: vec4<f32>,   // sRGB-encoded bytes: decoded here, exact in the dark range
+    @location(0) center: vec3<f32>,  // the same for the point's three vertices
+    @location(1) color: vec4<f32>,   // linear RGB, 16 bits a channel so dark values stay exact
 };
 
 struct VertexOut {
@@ -26,12 +27,6 @@ struct VertexOut {
     @location(0) uv: vec2<f32>,
     @location(1) color: vec3<f32>,
 };
-
-fn srgb_to_linear(c: vec3<f32>) -> vec3<f32> {
-    let lo = c / 12.92;
-    let hi = pow((c + vec3<f32>(0.055)) / 1.055, vec3<f32>(2.4));
-    return select(hi, lo, c <= vec3<f32>(0.04045));
-}
 
 @vertex
 fn vs_main(v: VertexIn) -> VertexOut {
@@ -41,13 +36,13 @@ fn vs_main(v: VertexIn) -> VertexOut {
         vec2<f32>(-1.7320508, -1.0),
         vec2<f32>(1.7320508, -1.0),
     );
-    let uv = corners[v.index];
+    let uv = corners[v.index % 3u];
     let r = g.eye.w;
     let world = v.center + (g.cam_right.xyz * uv.x + g.cam_up.xyz * uv.y) * r;
     var out: VertexOut;
     out.clip = g.view_proj * vec4<f32>(world, 1.0);
     out.uv = uv;
-    out.color = srgb_to_linear(v.color.rgb);
+    out.color = v.color.rgb;
     return out;
 }
 

@@ -2,9 +2,8 @@
 // or point, projected straight down. Darker and sharper when the caster is close to the table, so
 // height above the table can be read from the picture.
 //
-// Shadows write only destination alpha, combined with a Min blend: overlapping shadows take the
-// darker of the two instead of piling up, so a dense point cloud gives an even shade rather than a
-// black stain. composite.wgsl then multiplies the colour by that alpha.
+// The blend multiplies what is already drawn by (1 - darkness). Shapes rarely overlap in shadow;
+// the point cloud's shadow is one texture (cloud_shadow.wgsl) whose overlaps the CPU resolved.
 
 struct Globals {
     view_proj: mat4x4<f32>,
@@ -58,5 +57,5 @@ fn fs_main(in: VertexOut) -> @location(0) vec4<f32> {
     let q = abs(in.local) - (e.xy - vec2<f32>(e.z));
     let d = length(max(q, vec2<f32>(0.0))) + min(max(q.x, q.y), 0.0) - e.z;
     let a = in.strength * (1.0 - smoothstep(-e.w, e.w, d));
-    return vec4<f32>(0.0, 0.0, 0.0, 1.0 - a);
+    return vec4<f32>(0.0, 0.0, 0.0, a);
 }

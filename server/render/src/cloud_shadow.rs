@@ -25,13 +25,13 @@ pub(crate) struct CloudShadow {
     pub texels: Vec<u8>,
 }
 
-/// Three box blurs approximate a Gaussian; `r` cells each side, along rows then columns.
+/// Two box blurs give a soft tent-like falloff (three would be closer to a Gaussian, unseen here); `r` cells each side, along rows then columns.
 fn blur(grid: &mut [f32], r: usize) {
     if r == 0 {
         return;
     }
     let mut tmp = vec![0.0f32; SIDE];
-    for _ in 0..3 {
+    for _ in 0..2 {
         for pass in 0..2 {
             for line in 0..SIDE {
                 let at = |i: usize| if pass == 0 { line * SIDE + i } else { i * SIDE + line };
@@ -93,8 +93,8 @@ pub(crate) fn build(cloud: &PointCloud, ground_z: f32) -> Option<CloudShadow> {
     let mut out = vec![0.0f32; SIDE * SIDE];
     for (band, grid) in bands.iter_mut().enumerate() {
         let blur_m = shadow_look(BAND_HEIGHT[band]).1 + cloud.radius;
-        // A box of radius r has standard deviation ~ r / sqrt(3); three passes ~ r.
-        let r = (blur_m / cell[0].max(cell[1]) * 0.6).round() as usize;
+        // A box of radius r has standard deviation ~ r / sqrt(3); two passes ~ 0.8 r.
+        let r = (blur_m / cell[0].max(cell[1]) * 0.7).round() as usize;
         blur(grid, r);
         for (o, v) in out.iter_mut().zip(grid.iter()) {
             *o += v;

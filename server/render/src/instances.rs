@@ -3,7 +3,7 @@
 //! Plain CPU work, kept apart from wgpu so it can be tested on its own.
 
 use crate::math::{Vec3, add, cross, length, normalize_or, scale, sub};
-use crate::scene::{Frame, Shape, viridis_srgb};
+use crate::scene::{Frame, Shape, viridis};
 
 /// Floats per mesh instance: R columns with scales in w (12), translation (4), colour (4).
 pub(crate) const MESH_FLOATS: usize = 20;
@@ -11,9 +11,12 @@ pub(crate) const MESH_FLOATS: usize = 20;
 pub(crate) const SHADOW_FLOATS: usize = 12;
 /// Floats per glow instance: centre and radius (4), intensity (4).
 pub(crate) const GLOW_FLOATS: usize = 8;
-/// Bytes per point instance: position (12), sRGB colour (4).
-pub(crate) const POINT_BYTES: usize = 16;
+/// Bytes per point vertex: position (12), linear colour as unorm16 x 4 (8); three per point.
+pub(crate) const POINT_BYTES: usize = 20;
 
+/// Spheres below this radius (metres) use the coarse mesh: at the scene's distances they are a few
+/// dozen pixels across, where 12 x 8 facets cannot be told from 20 x 12.
+const SMALL_SPHERE: f32 = 0.06;
 /// Smallest scale along any axis: keeps `n / s` in the shader finite for degenerate shapes.
 const MIN_SCALE: f32 = 1e-5;
 
@@ -21,7 +24,11 @@ const MIN_SCALE: f32 = 1e-5;
 #[derive(Default)]
 pub(crate) struct Instances {
     pub spheres: Vec<f32>,
+    /// Small spheres (joints, capsule ends) on a coarser mesh: most of the scene's triangles.
+    pub small_spheres: Vec<f32>,
     pub cylinders: Vec<f32>,
+    /// Thin cylinders (links, fingers) on the coarse mesh matching `small_spheres`.
+    pub small_cylinders: Vec<f32>,
     pub cubes: Vec<f32>,
     pub shadows: Vec<f32>,
     pub glows: Vec<f32>,
@@ -29,18 +36,26 @@ pub(crate) struct Instances {
 }
 
 impl Instances {
-    pub(crate) fn counts(&self) -> [u32; 3] {
-        [&self.spheres, &self.cylinders, &self.cubes].map(|v| (v.len() / MESH_FLOATS) as u32)
+    /// Instances per unit mesh, in the renderer's order: sphere, small sphere, cylinder, small
+    /// cylinder, cube.
+    pub(crate) fn counts(&self) -> [u32; 5] {
+        self.groups().map(|v| (v.len() / MESH_FLOATS) as u32)
+    }
+    /// The mesh groups in draw order; `counts` and `mesh_floats` must agree on it.
+    fn groups(&self) -> [&[f32]; 5] {
+        [&self.spheres, &self.small_spheres, &self.cylinders, &self.small_cylinders, &self.cubes]
     }
     pub(crate) fn mesh_floats(&self) -> Vec<f32> {
-        let mut all = Vec::with_capacity(self.spheres.len() + self.cylinders.len() + self.cubes.len());
-        all.extend_from_slice(&self.spheres);
-        all.extend_from_slice(&self.cylinders);
-        all.extend_from_slice(&self.cubes);
-        all
+        self.groups().concat()
+    }
+    fn sphere_list(&mut self, radius: f32) -> &mut Vec<f32> {
+        if radius < SMALL_SPHERE { &mut self.small_spheres } else { &mut self.spheres }
+    }
+    fn cylinder_list(&mut self, radius: f32) -> &mut Vec<f32> {
+        if radius < SMALL_SPHERE { &mut self.small_cylinders } else { &mut self.cylinders }
     }
     pub(crate) fn point_count(&self) -> u32 {
-        (self.points.len() / POINT_BYTES) as u32
+        (self.points.len() / (3 * POINT_BYTES)) as u32
     }
 }
 
@@ -168,6 +183,26 @@ fn box_footprint(center: Vec3, half: Vec3, rot: [[f32; 3]; 3]) -> Footprint {
     }
 }
 
+/// Entries in the viridis table used for points.
+const LUT_SIZE: usize = 1024;
+
+/// Linear viridis as unorm16 RGBA, tabulated once: three `powf` per point would be a third of the
+/// CPU time of a frame. 1024 steps are closer together than one 8-bit output level.
+fn viridis_lut(t: f32) -> [u16; 4] {
+    static LUT: std::sync::OnceLock<Vec<[u16; 4]>> = std::sync::OnceLock::new();
+    let lut = LUT.get_or_init(|| {
+        (0..LUT_SIZE)
+            .map(|i| {
+                let c = viridis(i as f32 / (LUT_SIZE - 1) as f32);
+                let q = |x: f32| (x * 65535.0 + 0.5) as u16;
+                [q(c[0]), q(c[1]), q(c[2]), u16::MAX]
+            })
+            .collect()
+    });
+    let t = if t.is_nan() { 0.0 } else { t.clamp(0.0, 1.0) };
+    lut[(t * (LUT_SIZE - 1) as f32 + 0.5) as usize]
+}
+
 /// Builds every instance array for `frame`. Shapes or points with non-finite numbers are skipped
 /// rather than drawn as garbage.
 pub(crate) fn build(frame: &Frame) -> Instances {
@@ -179,7 +214,7 @@ pub(crate) fn build(frame: &Frame) -> Instances {
                 if !finite(&center) || !radius.is_finite() {
                     continue;
                 }
-                push_mesh(&mut out.spheres, IDENTITY, [radius; 3], center, color);
+                push_mesh(out.sphere_list(radius), IDENTITY, [radius; 3], center, color);
                 let f = Footprint {
                     center: [center[0], center[1]],
                     axis: [1.0, 0.0],
@@ -196,10 +231,11 @@ pub(crate) fn build(frame: &Frame) -> Instances {
                 let capsule = matches!(shape, Shape::Capsule { .. });
                 let d = sub(b, a);
                 let cols = basis_with_z(normalize_or(d, [0.0, 0.0, 1.0]));
-                push_mesh(&mut out.cylinders, cols, [radius, radius, length(d)], a, color);
+                push_mesh(out.cylinder_list(radius), cols, [radius, radius, length(d)], a, color);
                 if capsule {
-                    push_mesh(&mut out.spheres, IDENTITY, [radius; 3], a, color);
-                    push_mesh(&mut out.spheres, IDENTITY, [radius; 3], b, color);
+                    // In the cylinder's frame, so the spheres' equators meet its rims exactly.
+                    push_mesh(out.sphere_list(radius), cols, [radius; 3], a, color);
+                    push_mesh(out.sphere_list(radius), cols, [radius; 3], b, color);
                 }
                 push_shadow(&mut out.shadows, &segment_footprint(a, b, radius, capsule), gz);
             }
@@ -229,21 +265,22 @@ pub(crate) fn build(frame: &Frame) -> Instances {
         }
     }
     if let Some(cloud) = &frame.points {
-        out.points.reserve(cloud.positions.len() * POINT_BYTES);
+        out.points.reserve(cloud.positions.len() * POINT_BYTES * 3);
         for (p, v) in cloud.positions.iter().zip(&cloud.values) {
             if !finite(p) {
                 continue;
             }
-            let c = viridis_srgb(*v);
-            for x in p {
-                out.points.extend_from_slice(&x.to_ne_bytes());
+            let c = viridis_lut(*v);
+            let mut vertex = [0u8; POINT_BYTES];
+            for (k, x) in p.iter().enumerate() {
+                vertex[4 * k..4 * k + 4].copy_from_slice(&x.to_ne_bytes());
             }
-            out.points.extend_from_slice(&[
-                (c[0] * 255.0 + 0.5) as u8,
-                (c[1] * 255.0 + 0.5) as u8,
-                (c[2] * 255.0 + 0.5) as u8,
-                255,
-            ]);
+            for (k, x) in c.iter().enumerate() {
+                vertex[12 + 2 * k..14 + 2 * k].copy_from_slice(&x.to_ne_bytes());
+            }
+            for _ in 0..3 {
+                out.points.extend_from_slice(&vertex);
+            }
         }
     }
     out
@@ -266,7 +303,7 @@ mod tests {
             ..Frame::default()
         };
         let i = build(&frame);
-        assert_eq!(i.counts(), [2, 1, 0]);
+        assert_eq!(i.counts(), [0, 2, 0, 1, 0]);
         assert_eq!(i.shadows.len(), SHADOW_FLOATS);
         // Centre, axis along x, half length 0.15 + 0.04.
         assert!((i.shadows[0] - 0.15).abs() < 1e-6 && (i.shadows[2] - 1.0).abs() < 1e-6);
@@ -301,7 +338,7 @@ mod tests {
             ..Frame::default()
         };
         let i = build(&frame);
-        assert_eq!(i.counts(), [0, 0, 0]);
+        assert_eq!(i.counts(), [0, 0, 0, 0, 0]);
         assert_eq!(i.point_count(), 1);
     }
 

@@ -21,10 +21,9 @@ impl Mesh {
     }
 }
 
-/// Unit sphere at the origin. 20 x 12 is round enough at the sizes drawn (links, heads, objects)
-/// and keeps vertex work small for a CPU rasteriser.
-pub(crate) fn sphere() -> Mesh {
-    let (seg, rings) = (20u16, 12u16);
+/// Unit sphere at the origin with `seg` segments around and `rings` from pole to pole: 20 x 12 is
+/// round enough for a head; 12 x 8 for joints. Few triangles keep a CPU rasteriser's setup cheap.
+pub(crate) fn sphere(seg: u16, rings: u16) -> Mesh {
     let mut vertices = Vec::new();
     for r in 0..=rings {
         let phi = PI * r as f32 / rings as f32; // 0 at +z
@@ -46,9 +45,10 @@ pub(crate) fn sphere() -> Mesh {
     Mesh { vertices, indices }
 }
 
-/// Unit cylinder: radius 1, axis along +z from z = 0 to z = 1, with flat caps.
-pub(crate) fn cylinder() -> Mesh {
-    let seg = 24u16;
+/// Unit cylinder: radius 1, axis along +z from z = 0 to z = 1, with flat caps, `seg` segments.
+/// A capsule is this plus two spheres with the same `seg` in the same frame, so the rims coincide
+/// vertex for vertex and the joint shows no z-fighting seam.
+pub(crate) fn cylinder(seg: u16) -> Mesh {
     let mut vertices = Vec::new();
     let mut indices = Vec::new();
     for s in 0..=seg {
@@ -129,8 +129,10 @@ mod tests {
 
     #[test]
     fn meshes_wind_outwards() {
-        assert_outward(&sphere());
-        assert_outward(&cylinder());
+        assert_outward(&sphere(20, 12));
+        assert_outward(&sphere(12, 8));
+        assert_outward(&cylinder(20));
+        assert_outward(&cylinder(12));
         assert_outward(&cube());
     }
 }

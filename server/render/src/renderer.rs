@@ -23,12 +23,31 @@ const CACHED_SIZES: usize = 4;
 /// Bytes in the globals uniform: view_proj (64) + five vec4 (80).
 const GLOBALS_BYTES: u64 = 144;
 
-/// Which backends [`Renderer::with_backends`] may use, in the order tried by [`Renderer::new`].
+/// The backends [`Renderer::new`] looks at, in order of preference for the same kind of adapter.
 ///
-/// Vulkan (lavapipe) first: on the 2-core CI machine it rendered the benchmark frame faster than
-/// llvmpipe through GLES and needs no EGL display; GLES is the fallback when only the EGL packages
-/// are installed.
+/// A hardware GPU wins over a CPU rasteriser whatever its backend, and among GPUs Vulkan wins. For
+/// CPU rasterisers the order flips (see [`adapter_rank`]): Mesa's llvmpipe through OpenGL ES drew
+/// the benchmark frame ~7% faster than lavapipe through Vulkan on the 2-core machine (9.5 against
+/// 10.2 ms median at 960x540 with 8,000 points) and needs only the EGL packages that such machines
+/// already have; lavapipe is the fallback.
 pub const BACKEND_PREFERENCE: [wgpu::Backends; 2] = [wgpu::Backends::VULKAN, wgpu::Backends::GL];
+
+/// Lower is better: GPUs before CPU rasterisers; Vulkan first on GPUs, GL first on CPUs.
+fn adapter_rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
+    let kind = match info.device_type {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Cpu => 3,
+        wgpu::DeviceType::Other => 4,
+    };
+    let cpu = info.device_type == wgpu::DeviceType::Cpu;
+    let backend = match (info.backend, cpu) {
+        (wgpu::Backend::Vulkan, false) | (wgpu::Backend::Gl, true) => 0,
+        _ => 1,
+    };
+    (kind, backend)
+}
 
 /// How edges are smoothed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -143,7 +162,6 @@ struct Pipelines {
     mesh: wgpu::RenderPipeline,
     points: wgpu::RenderPipeline,
     shadow: wgpu::RenderPipeline,
-    composite: wgpu::RenderPipeline,
     glow: wgpu::RenderPipeline,
     cloud_shadow: wgpu::RenderPipeline,
 }
@@ -159,8 +177,8 @@ pub struct Renderer {
     sample_count: u32,
     max_side: u32,
     pipelines: Pipelines,
-    /// Sphere, cylinder, cube: the order of [`Instances::counts`].
-    unit_meshes: [GpuMesh; 3],
+    /// Sphere, small sphere, cylinder, small cylinder, cube: the order of [`Instances::counts`].
+    unit_meshes: [GpuMesh; 5],
     scratch: Mutex<Scratch>,
     device_error: Arc<Mutex<Option<String>>>,
 }
@@ -186,7 +204,8 @@ impl Renderer {
     /// Finds an adapter (no window or surface needed) and builds the renderer, with the options of
     /// [`RendererOptions::from_env`].
     ///
-    /// Tries the backends of [`BACKEND_PREFERENCE`] in turn (or those named by `WGPU_BACKEND`).
+    /// Picks the best adapter of [`BACKEND_PREFERENCE`]'s backends (or those named by
+    /// `WGPU_BACKEND`).
     /// Returns [`RenderError::NoAdapter`] with the Debian packages to install when none is found, so
     /// the server can keep running without renders and say why.
     pub fn new() -> Result<Renderer, RenderError> {
@@ -199,41 +218,37 @@ impl Renderer {
         Renderer::with_options(RendererOptions { backends: Some(backends), ..RendererOptions::default() })
     }
 
-    /// Builds a renderer with explicit options.
+    /// Builds a renderer with explicit options: every adapter of the allowed backends is
+    /// considered and the best by [`BACKEND_PREFERENCE`]'s rule is used; if it fails to give a
+    /// device, the next one is tried.
     pub fn with_options(options: RendererOptions) -> Result<Renderer, RenderError> {
-        let order: Vec<wgpu::Backends> = match options.backends {
-            Some(b) => vec![b],
-            None => BACKEND_PREFERENCE.to_vec(),
-        };
-        let mut last = None;
-        for b in order {
-            match Renderer::on_backends(b, options.antialiasing) {
+        let backends = options.backends.unwrap_or(BACKEND_PREFERENCE[0] | BACKEND_PREFERENCE[1]);
+        let mut adapters = Vec::new();
+        // One instance per backend: a GL instance initialises EGL, which a Vulkan-only request
+        // must not pay for (or fail on).
+        for b in [wgpu::Backends::VULKAN, wgpu::Backends::GL, backends - (wgpu::Backends::VULKAN | wgpu::Backends::GL)]
+        {
+            let b = b & backends;
+            if b.is_empty() {
+                continue;
+            }
+            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+            desc.backends = b;
+            // No validation or debug layers unless asked for through WGPU_VALIDATION/WGPU_DEBUG:
+            // they cost more than the frame itself on a software rasteriser.
+            desc.flags = wgpu::InstanceFlags::empty().with_env();
+            let instance = wgpu::Instance::new(desc);
+            adapters.extend(pollster::block_on(instance.enumerate_adapters(b)));
+        }
+        adapters.sort_by_key(|a| adapter_rank(&a.get_info()));
+        let mut last = RenderError::NoAdapter { hint: INSTALL_HINT.into() };
+        for adapter in adapters {
+            match Renderer::from_adapter(adapter, options.antialiasing) {
                 Ok(r) => return Ok(r),
-                Err(e) => last = Some(e),
+                Err(e) => last = e,
             }
         }
-        Err(last.unwrap_or(RenderError::NoAdapter { hint: INSTALL_HINT.into() }))
-    }
-
-    fn on_backends(backends: wgpu::Backends, aa: Antialiasing) -> Result<Renderer, RenderError> {
-        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-        desc.backends = backends;
-        // No validation or debug layers unless asked for through WGPU_VALIDATION/WGPU_DEBUG:
-        // they cost more than the frame itself on a software rasteriser.
-        desc.flags = wgpu::InstanceFlags::empty().with_env();
-        let instance = wgpu::Instance::new(desc);
-        let mut adapters = pollster::block_on(instance.enumerate_adapters(backends));
-        // A real GPU when there is one, else the CPU rasteriser.
-        adapters.sort_by_key(|a| match a.get_info().device_type {
-            wgpu::DeviceType::DiscreteGpu => 0,
-            wgpu::DeviceType::IntegratedGpu => 1,
-            wgpu::DeviceType::VirtualGpu => 2,
-            wgpu::DeviceType::Cpu => 3,
-            wgpu::DeviceType::Other => 4,
-        });
-        let adapter =
-            adapters.into_iter().next().ok_or_else(|| RenderError::NoAdapter { hint: INSTALL_HINT.into() })?;
-        Renderer::from_adapter(adapter, aa)
+        Err(last)
     }
 
     fn from_adapter(adapter: wgpu::Adapter, aa: Antialiasing) -> Result<Renderer, RenderError> {
@@ -330,7 +345,9 @@ impl Renderer {
                 wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&sampler) },
             ],
         });
-        let unit_meshes = [mesh::sphere(), mesh::cylinder(), mesh::cube()].map(|m| upload_mesh(&device, &m));
+        let unit_meshes =
+            [mesh::sphere(20, 12), mesh::sphere(12, 8), mesh::cylinder(20), mesh::cylinder(12), mesh::cube()]
+                .map(|m| upload_mesh(&device, &m));
         let globals = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("globals"),
             size: GLOBALS_BYTES,
@@ -516,7 +533,7 @@ impl Renderer {
             if np > 0 {
                 pass.set_pipeline(&self.pipelines.points);
                 pass.set_vertex_buffer(0, s.points.slice(inst.points.len()));
-                pass.draw(0..3, 0..np);
+                pass.draw(0..3 * np, 0..1);
             }
             // Shadows go after the casters so the depth test hides them under solid things.
             let ns = (inst.shadows.len() / SHADOW_FLOATS) as u32;
@@ -529,10 +546,6 @@ impl Renderer {
                 pass.set_pipeline(&self.pipelines.cloud_shadow);
                 pass.set_bind_group(1, &s.cloud_bind_group, &[]);
                 pass.draw(0..6, 0..1);
-            }
-            if ns > 0 || cloud.is_some() {
-                pass.set_pipeline(&self.pipelines.composite);
-                pass.draw(0..3, 0..1);
             }
             let ng = (inst.glows.len() / GLOW_FLOATS) as u32;
             if ng > 0 {
@@ -683,11 +696,6 @@ fn build_pipelines(
         bind_group_layouts: &[Some(globals), Some(cloud)],
         immediate_size: 0,
     });
-    let empty_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("none"),
-        bind_group_layouts: &[],
-        immediate_size: 0,
-    });
     let module = |label, src: &str| {
         device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(label),
@@ -697,7 +705,6 @@ fn build_pipelines(
     let mesh_sm = module("mesh.wgsl", include_str!("../../../shaders/mesh.wgsl"));
     let points_sm = module("points.wgsl", include_str!("../../../shaders/points.wgsl"));
     let shadow_sm = module("shadow.wgsl", include_str!("../../../shaders/shadow.wgsl"));
-    let composite_sm = module("composite.wgsl", include_str!("../../../shaders/composite.wgsl"));
     let cloud_sm = module("cloud_shadow.wgsl", include_str!("../../../shaders/cloud_shadow.wgsl"));
     let glow_sm = module("glow.wgsl", include_str!("../../../shaders/glow.wgsl"));
 
@@ -725,7 +732,7 @@ fn build_pipelines(
     let mesh_instance = [f32x4(2, 0), f32x4(3, 16), f32x4(4, 32), f32x4(5, 48), f32x4(6, 64)];
     let point_instance = [
         wgpu::VertexAttribute { format: wgpu::VertexFormat::Float32x3, offset: 0, shader_location: 0 },
-        wgpu::VertexAttribute { format: wgpu::VertexFormat::Unorm8x4, offset: 12, shader_location: 1 },
+        wgpu::VertexAttribute { format: wgpu::VertexFormat::Unorm16x4, offset: 12, shader_location: 1 },
     ];
     let shadow_instance = [f32x4(0, 0), f32x4(1, 16), f32x4(2, 32)];
     let glow_instance = [f32x4(0, 0), f32x4(1, 16)];
@@ -785,18 +792,26 @@ fn build_pipelines(
         "points",
         &layout,
         &points_sm,
-        &[Some(instance(POINT_BYTES, &point_instance))],
+        &[Some(wgpu::VertexBufferLayout {
+            array_stride: POINT_BYTES as u64,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &point_instance,
+        })],
         None,
         depth(true, wgpu::CompareFunction::Less),
         &target(None, wgpu::ColorWrites::ALL),
     );
-    // Shadows: alpha only, keeping the darkest (Min) so overlaps do not pile up.
-    let min_alpha = wgpu::BlendState {
-        color: wgpu::BlendComponent::REPLACE,
+    // Shadows darken what is drawn: colour *= 1 - darkness; alpha untouched.
+    let darken = wgpu::BlendState {
+        color: wgpu::BlendComponent {
+            src_factor: wgpu::BlendFactor::Zero,
+            dst_factor: wgpu::BlendFactor::OneMinusSrcAlpha,
+            operation: wgpu::BlendOperation::Add,
+        },
         alpha: wgpu::BlendComponent {
-            src_factor: wgpu::BlendFactor::One,
+            src_factor: wgpu::BlendFactor::Zero,
             dst_factor: wgpu::BlendFactor::One,
-            operation: wgpu::BlendOperation::Min,
+            operation: wgpu::BlendOperation::Add,
         },
     };
     let shadow = pipeline(
@@ -806,7 +821,7 @@ fn build_pipelines(
         &[Some(instance(SHADOW_FLOATS * 4, &shadow_instance))],
         None,
         depth(false, wgpu::CompareFunction::LessEqual),
-        &target(Some(min_alpha), wgpu::ColorWrites::ALPHA),
+        &target(Some(darken), wgpu::ColorWrites::COLOR),
     );
     let cloud_shadow = pipeline(
         "cloud shadow",
@@ -815,25 +830,7 @@ fn build_pipelines(
         &[],
         None,
         depth(false, wgpu::CompareFunction::LessEqual),
-        &target(Some(min_alpha), wgpu::ColorWrites::ALPHA),
-    );
-    // colour *= destination alpha; alpha = 1.
-    let multiply = wgpu::BlendState {
-        color: wgpu::BlendComponent {
-            src_factor: wgpu::BlendFactor::Zero,
-            dst_factor: wgpu::BlendFactor::DstAlpha,
-            operation: wgpu::BlendOperation::Add,
-        },
-        alpha: wgpu::BlendComponent::REPLACE,
-    };
-    let composite = pipeline(
-        "composite",
-        &empty_layout,
-        &composite_sm,
-        &[],
-        None,
-        depth(false, wgpu::CompareFunction::Always),
-        &target(Some(multiply), wgpu::ColorWrites::ALL),
+        &target(Some(darken), wgpu::ColorWrites::COLOR),
     );
     let additive = wgpu::BlendState {
         color: wgpu::BlendComponent {
@@ -852,5 +849,5 @@ fn build_pipelines(
         depth(false, wgpu::CompareFunction::LessEqual),
         &target(Some(additive), wgpu::ColorWrites::COLOR),
     );
-    Pipelines { mesh, points, shadow, composite, glow, cloud_shadow }
+    Pipelines { mesh, points, shadow, glow, cloud_shadow }
 }

@@ -192,7 +192,8 @@ fn shapes_are_lit_and_coloured() {
     };
     let camera = Camera { target: [0.0, 0.0, 0.3], yaw: 0.0, pitch: 10.0, distance: 1.5, fov_y: 40.0 };
     let p = renderer().render(&frame, &camera, 64, 64).unwrap().pixel(32, 32);
-    assert!(p[0] > 120 && p[1] < 80 && p[2] < 80, "{p:?}");
+    // Output is sRGB: linear 0.1 encodes to ~89, so "red" means red well above equal green and blue.
+    assert!(p[0] > p[1] + 80 && p[1].abs_diff(p[2]) < 4, "{p:?}");
 }
 
 #[test]
