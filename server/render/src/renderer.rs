@@ -26,11 +26,34 @@ const GLOBALS_BYTES: u64 = 144;
 /// The backends [`Renderer::new`] looks at, in order of preference for the same kind of adapter.
 ///
 /// A hardware GPU wins over a CPU rasteriser whatever its backend, and among GPUs Vulkan wins. For
-/// CPU rasterisers the order flips (see [`adapter_rank`]): Mesa's llvmpipe through OpenGL ES drew
+/// CPU rasterisers the order flips: Mesa's llvmpipe through OpenGL ES drew
 /// the benchmark frame ~7% faster than lavapipe through Vulkan on the 2-core machine (9.5 against
 /// 10.2 ms median at 960x540 with 8,000 points) and needs only the EGL packages that such machines
 /// already have; lavapipe is the fallback.
 pub const BACKEND_PREFERENCE: [wgpu::Backends; 2] = [wgpu::Backends::VULKAN, wgpu::Backends::GL];
+
+/// All adapters of `backends`, from a fresh instance without validation or debug layers (unless
+/// asked for through WGPU_VALIDATION/WGPU_DEBUG: they cost more than the frame itself on a software
+/// rasteriser).
+fn enumerate(backends: wgpu::Backends) -> Vec<wgpu::Adapter> {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = backends;
+    desc.flags = wgpu::InstanceFlags::empty().with_env();
+    let instance = wgpu::Instance::new(desc);
+    pollster::block_on(instance.enumerate_adapters(backends))
+}
+
+/// Whether this machine shows a GPU device node (DRM render node, NVIDIA, WSL). Elsewhere than
+/// Linux, assume it may.
+fn gpu_device_present() -> bool {
+    if !cfg!(target_os = "linux") {
+        return true;
+    }
+    let render_node = std::fs::read_dir("/dev/dri")
+        .map(|d| d.flatten().any(|e| e.file_name().to_string_lossy().starts_with("renderD")))
+        .unwrap_or(false);
+    render_node || std::path::Path::new("/dev/nvidia0").exists() || std::path::Path::new("/dev/dxg").exists()
+}
 
 /// Lower is better: GPUs before CPU rasterisers; Vulkan first on GPUs, GL first on CPUs.
 fn adapter_rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
@@ -52,8 +75,7 @@ fn adapter_rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
 /// How edges are smoothed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Antialiasing {
-    /// 4x MSAA on a hardware GPU; on a CPU rasteriser see [`Antialiasing::Auto`]'s rule in
-    /// [`RendererOptions`].
+    /// 4x MSAA on a hardware GPU, one sample on a CPU rasteriser (where MSAA triples the cost).
     #[default]
     Auto,
     /// 4x MSAA wherever the adapter supports it.
@@ -62,8 +84,8 @@ pub enum Antialiasing {
     Off,
 }
 
-/// MSAA's cost on llvmpipe/lavapipe: it roughly triples the frame time (see BENCHMARKS in the
-/// crate's report), so `Auto` leaves it off on CPU adapters.
+/// MSAA's cost on llvmpipe/lavapipe: 4x samples took the benchmark frame from ~10 to ~28 ms, over
+/// the 15 ms budget, so `Auto` leaves it off on CPU adapters.
 const AUTO_MSAA_ON_CPU: bool = false;
 
 /// How [`Renderer::with_options`] builds a renderer.
@@ -223,30 +245,39 @@ impl Renderer {
     /// device, the next one is tried.
     pub fn with_options(options: RendererOptions) -> Result<Renderer, RenderError> {
         let backends = options.backends.unwrap_or(BACKEND_PREFERENCE[0] | BACKEND_PREFERENCE[1]);
+        let vulkan = backends & wgpu::Backends::VULKAN;
         let mut adapters = Vec::new();
-        // One instance per backend: a GL instance initialises EGL, which a Vulkan-only request
-        // must not pay for (or fail on).
-        for b in [wgpu::Backends::VULKAN, wgpu::Backends::GL, backends - (wgpu::Backends::VULKAN | wgpu::Backends::GL)]
-        {
-            let b = b & backends;
-            if b.is_empty() {
-                continue;
-            }
-            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-            desc.backends = b;
-            // No validation or debug layers unless asked for through WGPU_VALIDATION/WGPU_DEBUG:
-            // they cost more than the frame itself on a software rasteriser.
-            desc.flags = wgpu::InstanceFlags::empty().with_env();
-            let instance = wgpu::Instance::new(desc);
-            adapters.extend(pollster::block_on(instance.enumerate_adapters(b)));
+        // Vulkan first only where a GPU could answer: on a CPU-only machine creating a Vulkan
+        // instance just finds lavapipe, costs start-up time and makes Mesa print a (harmless)
+        // XDG_RUNTIME_DIR complaint, and llvmpipe through GL is preferred there anyway.
+        let probe_vulkan_first = !vulkan.is_empty() && gpu_device_present();
+        if probe_vulkan_first {
+            adapters.extend(enumerate(vulkan));
         }
-        adapters.sort_by_key(|a| adapter_rank(&a.get_info()));
+        let others = backends - wgpu::Backends::VULKAN;
+        if !others.is_empty() {
+            adapters.extend(enumerate(others));
+        }
         let mut last = RenderError::NoAdapter { hint: INSTALL_HINT.into() };
-        for adapter in adapters {
-            match Renderer::from_adapter(adapter, options.antialiasing) {
-                Ok(r) => return Ok(r),
-                Err(e) => last = e,
+        let mut try_all = |mut adapters: Vec<wgpu::Adapter>| {
+            adapters.sort_by_key(|a| adapter_rank(&a.get_info()));
+            for adapter in adapters {
+                match Renderer::from_adapter(adapter, options.antialiasing) {
+                    Ok(r) => return Some(r),
+                    Err(e) => last = e,
+                }
             }
+            None
+        };
+        if let Some(r) = try_all(adapters) {
+            return Ok(r);
+        }
+        // Nothing else worked: lavapipe is the last resort.
+        if !vulkan.is_empty()
+            && !probe_vulkan_first
+            && let Some(r) = try_all(enumerate(vulkan))
+        {
+            return Ok(r);
         }
         Err(last)
     }
