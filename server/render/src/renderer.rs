@@ -56,16 +56,16 @@ fn gpu_device_present() -> bool {
 }
 
 /// Lower is better: GPUs before CPU rasterisers; Vulkan first on GPUs, GL first on CPUs.
-fn adapter_rank(info: &wgpu::AdapterInfo) -> (u8, u8) {
-    let kind = match info.device_type {
+fn adapter_rank(device_type: wgpu::DeviceType, backend: wgpu::Backend) -> (u8, u8) {
+    let kind = match device_type {
         wgpu::DeviceType::DiscreteGpu => 0,
         wgpu::DeviceType::IntegratedGpu => 1,
         wgpu::DeviceType::VirtualGpu => 2,
         wgpu::DeviceType::Cpu => 3,
         wgpu::DeviceType::Other => 4,
     };
-    let cpu = info.device_type == wgpu::DeviceType::Cpu;
-    let backend = match (info.backend, cpu) {
+    let cpu = device_type == wgpu::DeviceType::Cpu;
+    let backend = match (backend, cpu) {
         (wgpu::Backend::Vulkan, false) | (wgpu::Backend::Gl, true) => 0,
         _ => 1,
     };
@@ -260,7 +260,10 @@ impl Renderer {
         }
         let mut last = RenderError::NoAdapter { hint: INSTALL_HINT.into() };
         let mut try_all = |mut adapters: Vec<wgpu::Adapter>| {
-            adapters.sort_by_key(|a| adapter_rank(&a.get_info()));
+            adapters.sort_by_key(|a| {
+                let info = a.get_info();
+                adapter_rank(info.device_type, info.backend)
+            });
             for adapter in adapters {
                 match Renderer::from_adapter(adapter, options.antialiasing) {
                     Ok(r) => return Some(r),
@@ -881,4 +884,20 @@ fn build_pipelines(
         &target(Some(additive), wgpu::ColorWrites::COLOR),
     );
     Pipelines { mesh, points, shadow, glow, cloud_shadow }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wgpu::{Backend, DeviceType};
+
+    #[test]
+    fn gpus_beat_cpus_vulkan_leads_on_gpus_and_gl_on_cpus() {
+        let gpu_vk = adapter_rank(DeviceType::DiscreteGpu, Backend::Vulkan);
+        let gpu_gl = adapter_rank(DeviceType::DiscreteGpu, Backend::Gl);
+        let cpu_vk = adapter_rank(DeviceType::Cpu, Backend::Vulkan);
+        let cpu_gl = adapter_rank(DeviceType::Cpu, Backend::Gl);
+        assert!(gpu_vk < gpu_gl && gpu_gl < cpu_gl && cpu_gl < cpu_vk);
+        assert!(adapter_rank(DeviceType::IntegratedGpu, Backend::Gl) < cpu_gl);
+    }
 }
