@@ -416,6 +416,9 @@ impl Renderer {
             device_error,
         };
         r.take_device_error()?;
+        // One tiny frame through every pipeline: a software rasteriser compiles shaders on first
+        // use (~30 ms), which would otherwise land on the first participant's first frame.
+        r.render(&warm_up_frame(), &Camera::preset("front").expect("front preset exists"), 16, 16)?;
         Ok(r)
     }
 
@@ -632,6 +635,29 @@ impl Renderer {
         t.readback.unmap();
         self.take_device_error()?;
         Ok(Image { width, height, rgba })
+    }
+}
+
+/// A frame with one of everything the pipelines draw.
+fn warm_up_frame() -> Frame {
+    use crate::scene::{PointCloud, Shape};
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    Frame {
+        shapes: vec![
+            Shape::Box {
+                center: [0.0, 0.0, -0.05],
+                half_extents: [0.5, 0.5, 0.05],
+                rotation: identity,
+                color: [0.5; 3],
+            },
+            Shape::Capsule { a: [0.0, 0.0, 0.1], b: [0.2, 0.0, 0.2], radius: 0.1, color: [0.5; 3] },
+            Shape::Capsule { a: [0.0, 0.0, 0.1], b: [0.2, 0.0, 0.2], radius: 0.03, color: [0.5; 3] },
+            Shape::Glow { center: [0.0; 3], radius: 0.1, intensity: 0.5 },
+        ],
+        points: Some(PointCloud { positions: vec![[0.0, 0.0, 0.2]], values: vec![0.5], radius: 0.02 }),
+        legend: None,
+        ground_z: 0.0,
+        background: [0.5; 3],
     }
 }
 
