@@ -125,13 +125,15 @@ impl Camera {
     pub const PRESETS: &[&str] = &["front", "side", "top"];
 
     /// A named view of the tabletop scene (robot base at the origin, table top at z = -0.1,
-    /// human at y = -1): `"front"` from the human's side, `"side"` from +x, `"top"` from above.
+    /// human at y = -1): `"front"` over the robot's shoulder towards the human, `"side"` from +x,
+    /// `"top"` from above.
     pub fn preset(name: &str) -> Option<Camera> {
         let target = [0.0, -0.4, 0.0];
         match name {
-            // From behind the human's right shoulder and well above: lower views put the human in
-            // front of the arm; from here laptop, stove, arm and human are all in sight.
-            "front" => Some(Camera { target, yaw: 36.0, pitch: 50.0, distance: 2.6, fov_y: 45.0 }),
+            // Over the robot's shoulder, facing the human across the table: from the human's side
+            // the human's body (a 0.36 m wide column) hides the arm; from here the laptop, the
+            // stove, the arm and the human are all in sight, the human behind what is judged.
+            "front" => Some(Camera { target, yaw: 150.0, pitch: 35.0, distance: 2.4, fov_y: 45.0 }),
             "side" => Some(Camera { target, yaw: 90.0, pitch: 24.0, distance: 2.5, fov_y: 45.0 }),
             // 89 rather than 90 degrees: straight down makes "up" parallel to the view direction.
             "top" => Some(Camera { target, yaw: 0.0, pitch: 89.0, distance: 2.6, fov_y: 45.0 }),

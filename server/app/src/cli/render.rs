@@ -36,6 +36,15 @@ pub struct RenderArgs {
     /// Camera preset: front, side or top.
     #[arg(long, default_value = "front")]
     pub camera: String,
+    /// Override the preset's yaw (degrees about z; 0 looks from -y, 90 from +x).
+    #[arg(long, allow_negative_numbers = true)]
+    pub yaw: Option<f32>,
+    /// Override the preset's pitch (degrees above the horizontal, up to 89).
+    #[arg(long, allow_negative_numbers = true)]
+    pub pitch: Option<f32>,
+    /// Override the preset's distance from the target (m).
+    #[arg(long)]
+    pub distance: Option<f32>,
     /// Image width (px).
     #[arg(long, default_value_t = 960, value_parser = clap::value_parser!(u32).range(16..=4096))]
     pub width: u32,
@@ -63,6 +72,13 @@ fn parse_context(s: &str) -> Result<(ContextElement, f32), String> {
 pub fn run(a: RenderArgs) -> anyhow::Result<()> {
     let camera = Camera::preset(&a.camera)
         .with_context(|| format!("--camera: no preset `{}` (use {})", a.camera, Camera::PRESETS.join(", ")))?;
+    let camera = Camera {
+        yaw: a.yaw.unwrap_or(camera.yaw),
+        pitch: a.pitch.unwrap_or(camera.pitch),
+        distance: a.distance.unwrap_or(camera.distance),
+        ..camera
+    }
+    .clamped();
     let jpeg = match a.out.extension().and_then(|e| e.to_str()) {
         Some("png") => false,
         Some("jpg" | "jpeg") => true,

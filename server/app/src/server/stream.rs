@@ -429,7 +429,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
                     Some(app.store.model(s.participant.id, r, *n as i64).await.map_err(|e| e.to_string())?.ok_or("the model is not trained yet")?)
                 }
             };
-            feature_build(&s.study, round, model, *context, "Relationship")
+            feature_build(&s.study, round, model, *context)
         }
         (Viewer::Researcher, Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
             let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
@@ -438,12 +438,12 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
             let p = people.iter().find(|p| p.number == *number).ok_or_else(|| format!("participant: no participant {number}"))?;
             let model = app.store.model(p.id, round, *n).await.map_err(|e| e.to_string())?;
             let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
-            feature_build(&study, k, Some(model), *context, &format!("participant {number}, {n} answers"))
+            feature_build(&study, k, Some(model), *context)
         }
         (Viewer::Researcher, Show::Base { study: slug, round, context }) => {
             let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
-            feature_build(&study, k, None, *context, "base feature")
+            feature_build(&study, k, None, *context)
         }
         (Viewer::Participant(_), _) => Err("show: a participant may view `state` or `model` with a position".into()),
         (Viewer::Researcher, _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context) or `base` (study, round, context)".into()),
@@ -456,14 +456,14 @@ fn feature_build(
     round: usize,
     model: Option<String>,
     context: usize,
-    label: &str,
 ) -> Result<Build, String> {
     let r = &study.protocol.rounds[round];
     let values = r.context.discrete_values();
     let value =
         *values.get(context).ok_or_else(|| format!("context: round `{}` has {} contexts", r.id, values.len()))?;
     let study = study.clone();
-    let title = format!("{} ({label})", r.feature_name);
+    // Short: the legend panel is as wide as its title, and the page names the model beside it.
+    let title = r.feature.name().to_string();
     Ok(Box::new(move || {
         let r = &study.protocol.rounds[round];
         let reference = &study.references[round];
