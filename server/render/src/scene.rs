@@ -128,12 +128,12 @@ impl Camera {
     /// human at y = -1): `"front"` over the robot's shoulder towards the human, `"side"` from +x,
     /// `"top"` from above.
     pub fn preset(name: &str) -> Option<Camera> {
-        let target = [0.0, -0.4, 0.0];
+        let target = [0.0, -0.4, 0.12];
         match name {
             // Over the robot's shoulder, facing the human across the table: from the human's side
             // the human's body (a 0.36 m wide column) hides the arm; from here the laptop, the
             // stove, the arm and the human are all in sight, the human behind what is judged.
-            "front" => Some(Camera { target, yaw: 150.0, pitch: 35.0, distance: 2.4, fov_y: 45.0 }),
+            "front" => Some(Camera { target, yaw: 150.0, pitch: 32.0, distance: 2.6, fov_y: 45.0 }),
             "side" => Some(Camera { target, yaw: 90.0, pitch: 24.0, distance: 2.5, fov_y: 45.0 }),
             // 89 rather than 90 degrees: straight down makes "up" parallel to the view direction.
             "top" => Some(Camera { target, yaw: 0.0, pitch: 89.0, distance: 2.6, fov_y: 45.0 }),

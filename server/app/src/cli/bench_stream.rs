@@ -28,7 +28,7 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
         Rendering::Ready { adapter, .. } => adapter.clone(),
         Rendering::Unavailable(hint) => bail!("no renderer: {hint}"),
     };
-    let state = AppState::new(store, Protocol::load_dir(&a.studies)?).await?.with_rendering(rendering);
+    let state = AppState::new(store, Protocol::load_dir(&a.studies)?).await?.with_rendering(rendering.clone());
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let addr = listener.local_addr()?;
     tokio::spawn(serve_on(listener, state, std::future::pending()));
@@ -95,6 +95,7 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
     );
     println!("of which drawing + encoding on the render thread: p50 {:.2} ms", q(&render_ms, 0.5));
     println!("mean frame {} bytes", bytes / latencies.len().max(1));
+    rendering.stop().await;
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }

@@ -76,10 +76,12 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     }
     eprintln!("  researchers: http://{addr}/researcher (token from `attune researcher-token --db {}`)", args.db);
     eprintln!("  every route: GET http://{addr}/api/openapi.json");
+    let rendering = state.rendering.clone();
     serve_on(listener, state, async {
         let _ = tokio::signal::ctrl_c().await;
     })
     .await
     .context("serving")?;
+    rendering.stop().await;
     Ok(())
 }

@@ -47,12 +47,22 @@ pub enum Rendering {
     /// A render thread is running.
     Ready {
         /// Where frames are queued.
-        queue: mpsc::Sender<RenderJob>,
+        queue: mpsc::Sender<RenderMessage>,
         /// What it renders with, for the start-up message.
         adapter: String,
+        /// The render thread, joined by [`Rendering::stop`].
+        thread: Arc<std::sync::Mutex<Option<std::thread::JoinHandle<()>>>>,
     },
     /// No adapter: what to install.
     Unavailable(String),
+}
+
+/// What the render thread is sent.
+pub enum RenderMessage {
+    /// Draw a frame.
+    Job(RenderJob),
+    /// Finish: the process is about to exit.
+    Stop,
 }
 
 /// One frame to draw: the frame is built on the render thread too (evaluating a model on a few
@@ -109,9 +119,9 @@ impl Rendering {
             Err(e) => return Rendering::Unavailable(e.to_string()),
         };
         let adapter = renderer.adapter_info();
-        let (queue, mut jobs) = mpsc::channel::<RenderJob>(RENDER_QUEUE);
+        let (queue, mut jobs) = mpsc::channel::<RenderMessage>(RENDER_QUEUE);
         let spawned = std::thread::Builder::new().name("render".into()).spawn(move || {
-            while let Some(job) = jobs.blocking_recv() {
+            while let Some(RenderMessage::Job(job)) = jobs.blocking_recv() {
                 let start = std::time::Instant::now();
                 let result = (job.build)().and_then(|frame| {
                     let image =
@@ -126,10 +136,24 @@ impl Rendering {
                     result.map(|bytes| RenderedFrame { bytes, render_ms: start.elapsed().as_secs_f64() * 1e3 });
                 let _ = job.reply.send(rendered);
             }
+            // Tearing the device down at exit races Mesa's own EGL clean-up (registered with
+            // atexit) and can crash the exiting process; the OS reclaims everything anyway.
+            std::mem::forget(renderer);
         });
         match spawned {
-            Ok(_) => Rendering::Ready { queue, adapter },
+            Ok(handle) => Rendering::Ready { queue, adapter, thread: Arc::new(std::sync::Mutex::new(Some(handle))) },
             Err(e) => Rendering::Unavailable(format!("could not start the render thread: {e}")),
+        }
+    }
+
+    /// Stops the render thread and waits for it (call before the process exits): frames asked
+    /// for afterwards get an error.
+    pub async fn stop(&self) {
+        let Rendering::Ready { queue, thread, .. } = self else { return };
+        let _ = queue.send(RenderMessage::Stop).await;
+        let handle = thread.lock().ok().and_then(|mut t| t.take());
+        if let Some(h) = handle {
+            let _ = tokio::task::spawn_blocking(move || h.join()).await;
         }
     }
 
@@ -146,7 +170,7 @@ impl Rendering {
         };
         let (reply, answer) = oneshot::channel();
         queue
-            .send(RenderJob { build, camera, size, format, reply })
+            .send(RenderMessage::Job(RenderJob { build, camera, size, format, reply }))
             .await
             .map_err(|_| "the render thread has stopped".to_string())?;
         answer.await.map_err(|_| "the render thread has stopped".to_string())?
