@@ -162,9 +162,37 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
             .await
             .unwrap_err();
     assert!(e["message"].as_str().unwrap().contains("participant"), "a participant cannot view the base feature: {e}");
+    let researchers_view =
+        json!({ "kind": "model", "study": "demo", "participant": 0, "round": "stove", "n_answers": 10, "context": 0 });
+    let e = view(&mut ws, json!({ "seq": 5, "show": researchers_view })).await.unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("participant may view"), "{e}");
+    let e =
+        view(&mut ws, json!({ "seq": 5, "show": { "kind": "model", "position": 0, "context": 0 } })).await.unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("models are shown"), "not before the round's models: {e}");
     let e = view(&mut ws, json!({ "seq": 6, "show": show1, "width": 10_000 })).await.unwrap_err();
     assert!(e["message"].as_str().unwrap().contains("width"), "{e}");
     assert!(view(&mut ws, json!({ "seq": 7, "show": show1, "width": 320, "height": 180 })).await.is_ok());
+    // views sent faster than frames are drawn: only the latest is drawn, and it is drawn
+    for seq in 10..=15 {
+        let v = json!({ "type": "view", "seq": seq, "camera": { "yaw": seq as f64, "pitch": 30.0, "distance": 2.0 }, "show": show1, "width": 320, "height": 180 });
+        ws.send(Message::text(v.to_string())).await.unwrap();
+    }
+    let mut answered = Vec::new();
+    while answered.last() != Some(&15) {
+        match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap().unwrap().unwrap() {
+            Message::Text(t) => {
+                let m: Value = serde_json::from_str(&t).unwrap();
+                assert_eq!(m["type"], "frame", "{m}");
+                answered.push(m["seq"].as_u64().unwrap());
+            }
+            Message::Binary(_) => {}
+            other => panic!("{other:?}"),
+        }
+    }
+    assert!(answered.windows(2).all(|w| w[0] < w[1]), "never an older view after a newer one: {answered:?}");
+    assert!(answered.len() < 6, "stale views are dropped, not queued: {answered:?}");
+    let (meta, _) = view(&mut ws, json!({ "seq": 16, "show": show1, "width": 320, "height": 180 })).await.unwrap();
+    assert_eq!(meta["seq"], 16, "nothing was left queued behind the latest view");
     // a token nobody has is refused
     let mut stranger = connect(&server.url, "not-a-token").await;
     let e = view(&mut stranger, json!({ "seq": 1, "show": show1 })).await.unwrap_err();

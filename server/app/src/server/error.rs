@@ -39,6 +39,21 @@ impl From<attune_store::StoreError> for AppError {
     }
 }
 
+impl AppError {
+    /// What the client is told: the problem, or for internal failures a generic line (the
+    /// details are logged here). For messages that do not go through a response (the render
+    /// stream, Server-Sent Events).
+    pub fn public_message(&self) -> String {
+        match self {
+            AppError::Internal(m) => {
+                eprintln!("error: {m}");
+                "the server failed; the problem was logged".to_string()
+            }
+            other => other.to_string(),
+        }
+    }
+}
+
 impl IntoResponse for AppError {
     fn into_response(self) -> Response {
         let (status, code) = match &self {
@@ -49,13 +64,7 @@ impl IntoResponse for AppError {
             AppError::Rejected(status, _) => (*status, "invalid_body"),
             AppError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
         };
-        let message = match &self {
-            AppError::Internal(m) => {
-                eprintln!("error: {m}");
-                "the server failed; the problem was logged".to_string()
-            }
-            other => other.to_string(),
-        };
+        let message = self.public_message();
         (status, Json(serde_json::json!({ "error": code, "message": message }))).into_response()
     }
 }

@@ -159,10 +159,16 @@ fn csv_field(s: &str) -> String {
     if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
 }
 
+/// A text cell: quoted as RFC 4180 says, and defused where a spreadsheet would run it as a
+/// formula (an external id such as `=HYPERLINK(...)` typed into a join link).
+fn csv_text(s: &str) -> String {
+    if s.starts_with(['=', '+', '-', '@', '\t', '\r']) { csv_field(&format!("'{s}")) } else { csv_field(s) }
+}
+
 fn csv_cell(v: &Value) -> String {
     match v {
         Value::Null => String::new(),
-        Value::String(s) => csv_field(s),
+        Value::String(s) => csv_text(s),
         other => csv_field(&other.to_string()),
     }
 }
@@ -239,4 +245,24 @@ pub fn bundle(study: &StudyRuntime, tables: &[Table]) -> Result<Vec<u8>, AppErro
     }
     zip.finish().map_err(zip_error)?;
     Ok(buf.into_inner())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn csv_quotes_and_defuses_formulas_but_keeps_numbers_and_json_lines_as_given() {
+        let t = Table {
+            name: "answers",
+            columns: &[("a", ""), ("b", ""), ("c", ""), ("d", "")],
+            rows: vec![vec![json!("=HYPERLINK(\"x\")"), json!(-3), json!("a, \"b\""), json!({ "k": [1, 2] })]],
+        };
+        let csv = t.render(Format::Csv, "demo");
+        assert_eq!(csv.lines().nth(1), Some(r#""'=HYPERLINK(""x"")",-3,"a, ""b""","{""k"":[1,2]}""#));
+        let line: Value = serde_json::from_str(t.render(Format::JsonLines, "demo").trim()).unwrap();
+        assert_eq!(line["a"], "=HYPERLINK(\"x\")", "JSON Lines keep the value as given");
+        assert_eq!(line["d"]["k"][1], 2);
+        assert_eq!(line["study"], "demo");
+    }
 }

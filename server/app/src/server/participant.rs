@@ -84,7 +84,8 @@ async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
                 "feature": r.feature.name(), "feature_name": r.feature_name, "context": r.context.name(),
                 "context_values": r.context.discrete_values() })
     };
-    Ok(match step {
+    let at = step_key(protocol, &step);
+    let mut view = match step {
         Step::Consent => json!({ "kind": "consent", "title": protocol.title, "text": protocol.consent }),
         Step::Instructions { page } => json!({
             "kind": "instructions", "page": page, "pages": protocol.instruction_pages.len(),
@@ -124,7 +125,13 @@ async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
             }
             json!({ "kind": "done", "message": protocol.completion_message, "completion_code": s.participant.completion_code })
         }
-    })
+    };
+    // The key the step's completion is stored under: sent back with the completion so a retry is
+    // recognised as one.
+    if let Some(at) = at {
+        view["at"] = json!(at);
+    }
+    Ok(view)
 }
 
 /// Query of `GET /api/session/step`.
@@ -162,20 +169,26 @@ async fn step(
 /// bearer token; a comment every 15 s keeps proxies from closing an idle stream.)
 async fn events(State(app): State<AppState>, headers: HeaderMap) -> Result<impl IntoResponse, AppError> {
     let s = std::sync::Arc::new(app.session(&headers).await?);
-    let stream = futures_util::stream::unfold((app, s, None::<Value>), |(app, s, last)| async move {
+    // The stream ends after an error (the client reconnects, with its own backoff) and after
+    // the finish page: nothing changes once a participant is done.
+    let stream = futures_util::stream::unfold((app, s, None::<Value>, false), |(app, s, last, ended)| async move {
+        if ended {
+            return None;
+        }
         loop {
             let jobs_done = app.jobs_done.clone();
             let notified = jobs_done.notified();
             let view = match step_view(&app, &s).await {
                 Ok(v) => v,
                 Err(e) => {
-                    let event = Event::default().event("error").data(e.to_string());
-                    return Some((Ok::<_, std::convert::Infallible>(event), (app, s, last)));
+                    let event = Event::default().event("error").data(e.public_message());
+                    return Some((Ok::<_, std::convert::Infallible>(event), (app, s, last, true)));
                 }
             };
             if last.as_ref() != Some(&view) {
+                let done = view["kind"] == "done";
                 let event = Event::default().event("step").data(json!({ "step": view }).to_string());
-                return Some((Ok(event), (app, s, Some(view))));
+                return Some((Ok(event), (app, s, Some(view), done)));
             }
             // A participant's own actions change the step too; re-reading every few seconds
             // keeps a second tab in step without a notification for every write.
@@ -305,6 +318,27 @@ pub struct Completion {
     pub text: Option<String>,
     /// Values (questionnaire items, Likert items, ranks in model order).
     pub values: Option<Vec<i64>>,
+    /// The step's `at` as `GET /api/session/step` gave it. With it, a repeat of a completion that
+    /// was already stored (a retry after a lost response) is acknowledged again instead of being
+    /// taken for the next step of the same kind (the next model's Likert page, say).
+    pub at: Option<String>,
+}
+
+/// The key a completed step is stored under; `None` for steps that are not completed by a
+/// submission (queries, the break, the finish page).
+pub fn step_key(protocol: &crate::study::protocol::Protocol, step: &Step) -> Option<String> {
+    let id = |round: usize| &protocol.rounds[round].id;
+    match step {
+        Step::Consent => Some("consent".into()),
+        Step::Instructions { page } => Some(format!("instructions:{page}")),
+        Step::Preference { round } => Some(format!("preference:{}", id(*round))),
+        Step::Questionnaire { round, questionnaire } => {
+            Some(format!("questionnaire:{}:{}", id(*round), questionnaire.name()))
+        }
+        Step::Likert { round, position, .. } => Some(format!("likert:{}:{position}", id(*round))),
+        Step::Ranking { round } => Some(format!("ranking:{}", id(*round))),
+        Step::Query { .. } | Step::Break { .. } | Step::Done => None,
+    }
 }
 
 /// Longest written preference accepted (characters).
@@ -320,32 +354,40 @@ async fn complete(
     let protocol = &s.study.protocol;
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
+    let current_key = step_key(protocol, &current);
+    if let Some(at) = &c.at
+        && current_key.as_deref() != Some(at.as_str())
+    {
+        let done = app.store.completed_steps(s.participant.id).await?;
+        if done.iter().any(|(k, _)| k == at) {
+            return Ok(Json(json!({ "acknowledged": true, "repeat": true, "step": step_view(&app, &s).await? })));
+        }
+        return Err(AppError::Conflict(format!(
+            "at: `{at}` is not the current step; GET /api/session/step says what it is"
+        )));
+    }
     let values = || c.values.clone().ok_or_else(|| AppError::BadRequest("values: required for this step".into()));
-    let (key, payload) = match (&current, c.kind.as_str()) {
-        (Step::Consent, "consent") => ("consent".to_string(), json!({})),
-        (Step::Instructions { page }, "instructions") => (format!("instructions:{page}"), json!({})),
-        (Step::Preference { round }, "preference") => {
+    let payload = match (&current, c.kind.as_str()) {
+        (Step::Consent, "consent") | (Step::Instructions { .. }, "instructions") => json!({}),
+        (Step::Preference { .. }, "preference") => {
             let text = c.text.clone().unwrap_or_default();
             if text.trim().is_empty() || text.chars().count() > MAX_TEXT {
                 return Err(AppError::BadRequest(format!(
                     "text: the written preference must have 1-{MAX_TEXT} characters"
                 )));
             }
-            (format!("preference:{}", protocol.rounds[*round].id), json!({ "text": text }))
+            json!({ "text": text })
         }
-        (Step::Questionnaire { round, questionnaire }, "questionnaire") => {
+        (Step::Questionnaire { questionnaire, .. }, "questionnaire") => {
             let v = values()?;
             let (list, lo, hi) = items(*questionnaire);
             validate(&v, list.len(), lo, hi, questionnaire.name()).map_err(AppError::BadRequest)?;
-            (format!("questionnaire:{}:{}", protocol.rounds[*round].id, questionnaire.name()), json!({ "values": v }))
+            json!({ "values": v })
         }
-        (Step::Likert { round, position, model }, "likert") => {
+        (Step::Likert { model, .. }, "likert") => {
             let v = values()?;
             validate(&v, LIKERT_ITEMS.len(), 1, 7, "likert").map_err(AppError::BadRequest)?;
-            (
-                format!("likert:{}:{position}", protocol.rounds[*round].id),
-                json!({ "model": model_name(model), "values": v }),
-            )
+            json!({ "model": model_name(model), "values": v })
         }
         (Step::Ranking { round }, "ranking") => {
             let v = values()?;
@@ -353,7 +395,7 @@ async fn complete(
             validate_ranking(&v, order.len()).map_err(AppError::BadRequest)?;
             let ranked: Vec<Value> =
                 order.iter().zip(&v).map(|(m, r)| json!({ "model": model_name(m), "rank": r })).collect();
-            (format!("ranking:{}", protocol.rounds[*round].id), json!({ "ranks": ranked }))
+            json!({ "ranks": ranked })
         }
         (_, kind) => {
             return Err(AppError::Conflict(format!(
@@ -361,6 +403,7 @@ async fn complete(
             )));
         }
     };
+    let key = current_key.ok_or_else(|| AppError::Internal("a completed step without a key".into()))?;
     app.store.complete_step(s.participant.id, &key, &payload.to_string()).await?;
     Ok(Json(json!({ "acknowledged": true, "step": step_view(&app, &s).await? })))
 }

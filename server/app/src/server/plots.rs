@@ -79,17 +79,39 @@ pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<Str
                 let labels: Vec<String> = (1..=LIKERT_ITEMS.len()).map(|k| format!("S{k}")).collect();
                 bars(&rounds, &ratings, &labels, (1.0, 7.0), "rating (1-7; S2 negatively worded)", people.len())
             } else {
-                bars(&rounds, &ratings, &["mean rank".to_string()], (0.0, 4.5), "rank (1 = best)", people.len())
+                let models = study.protocol.rounds.iter().map(|r| r.models_after.len() + 1).max().unwrap_or(4);
+                bars(
+                    &rounds,
+                    &ratings,
+                    &["mean rank".to_string()],
+                    (0.0, models as f64 + 0.5),
+                    "rank (1 = best)",
+                    people.len(),
+                )
             }
         }
         other => Err(AppError::NotFound(format!("no plot `{other}` (plots: {})", PLOTS.join(", ")))),
     }
 }
 
+fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        0.0
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+/// Mean and sample standard deviation (n - 1; 0 for a single value).
 fn mean_sd(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let m = v.iter().sum::<f64>() / n;
-    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0) } else { 0.0 };
     (m, var.sqrt())
 }
 
@@ -109,15 +131,7 @@ fn response_times(
             .map(|(k, r)| {
                 let pts = times
                     .get(r)
-                    .map(|m| {
-                        m.iter()
-                            .map(|(i, v)| {
-                                let mut v = v.clone();
-                                v.sort_by(f64::total_cmp);
-                                (*i as f64 + 1.0, v[v.len() / 2])
-                            })
-                            .collect()
-                    })
+                    .map(|m| m.iter().map(|(i, v)| (*i as f64 + 1.0, median(v))).collect())
                     .unwrap_or_default();
                 (k, pts)
             })

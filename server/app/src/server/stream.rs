@@ -19,6 +19,7 @@
 //! dedicated render thread fed by a bounded queue shared by all sessions; handlers only await.
 
 use crate::server::AppState;
+use crate::server::error::AppError;
 use crate::server::hash_token;
 use crate::study::flow::{Step, current_step};
 use crate::study::protocol::ModelVariant;
@@ -79,7 +80,8 @@ pub struct RenderJob {
 pub struct RenderedFrame {
     /// JPEG or PNG bytes.
     pub bytes: Vec<u8>,
-    /// Time spent drawing, reading back and encoding (ms).
+    /// Time on the render thread: building the frame (evaluating a model), drawing, reading back
+    /// and encoding (ms).
     pub render_ms: f64,
 }
 
@@ -122,15 +124,26 @@ impl Rendering {
         let (queue, mut jobs) = mpsc::channel::<RenderMessage>(RENDER_QUEUE);
         let spawned = std::thread::Builder::new().name("render".into()).spawn(move || {
             while let Some(RenderMessage::Job(job)) = jobs.blocking_recv() {
+                if job.reply.is_closed() {
+                    continue; // the client left while the job waited
+                }
                 let start = std::time::Instant::now();
-                let result = (job.build)().and_then(|frame| {
-                    let image =
-                        renderer.render(&frame, &job.camera, job.size.0, job.size.1).map_err(|e| e.to_string())?;
-                    let bytes = match job.format {
-                        ImageFormat::Jpeg => image.to_jpeg(JPEG_QUALITY),
-                        ImageFormat::Png => image.to_png(),
-                    };
-                    bytes.map_err(|e| e.to_string())
+                // A panic in one frame (say, a stored model whose weights do not fit its layers)
+                // must not take rendering away from every other session.
+                let drawn = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    (job.build)().and_then(|frame| {
+                        let image =
+                            renderer.render(&frame, &job.camera, job.size.0, job.size.1).map_err(|e| e.to_string())?;
+                        let bytes = match job.format {
+                            ImageFormat::Jpeg => image.to_jpeg(JPEG_QUALITY),
+                            ImageFormat::Png => image.to_png(),
+                        };
+                        bytes.map_err(|e| e.to_string())
+                    })
+                }));
+                let result = drawn.unwrap_or_else(|_| {
+                    eprintln!("error: a frame panicked while being built or drawn");
+                    Err("this view could not be drawn; the problem was logged".into())
                 });
                 let rendered =
                     result.map(|bytes| RenderedFrame { bytes, render_ms: start.elapsed().as_secs_f64() * 1e3 });
@@ -288,25 +301,19 @@ async fn session(app: AppState, socket: WebSocket) {
         let _ = tx.close().await;
         return;
     }
-    // The first message must authenticate.
-    let viewer = loop {
-        match rx.next().await {
-            Some(Ok(Message::Text(t))) => match serde_json::from_str::<ClientMessage>(&t) {
-                Ok(ClientMessage::Auth { token }) => match authenticate(&app, &token).await {
-                    Ok(v) => break v,
-                    Err(m) => {
-                        let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
-                        return;
-                    }
-                },
-                _ => {
-                    let m = "the first message must be {\"type\":\"auth\",\"token\":...}";
-                    let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
-                    return;
-                }
-            },
-            Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
-            _ => return,
+    // The first message must authenticate, and soon: a socket that never does would hold its
+    // task forever.
+    let viewer = match tokio::time::timeout(AUTH_WITHIN, first_auth(&app, &mut rx)).await {
+        Ok(Ok(v)) => v,
+        Ok(Err(Some(m))) => {
+            let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
+            return;
+        }
+        Ok(Err(None)) => return,
+        Err(_) => {
+            let m = format!("no auth message within {} s", AUTH_WITHIN.as_secs());
+            let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
+            return;
         }
     };
     let mut camera = Camera::preset("front").unwrap_or(Camera {
@@ -326,29 +333,18 @@ async fn session(app: AppState, socket: WebSocket) {
                 Read::Closed => return,
             }
         }
-        if let Some(p) = &latest.preset {
-            match Camera::preset(p) {
-                Some(c) => camera = c,
-                None => {
-                    let m = format!("preset: no camera `{p}` (use {})", Camera::PRESETS.join(", "));
-                    if !send_json(&mut tx, json!({ "type": "error", "seq": latest.seq, "message": m })).await {
-                        return;
+        // Checked before any work, and the camera is kept only once a frame was drawn with it.
+        let reply = match view_camera(&latest, camera) {
+            Ok(next) => match frame_of(&app, &viewer, &latest).await {
+                Ok(build) => {
+                    let drawn = app.rendering.render(build, next, (latest.width, latest.height), latest.format).await;
+                    if drawn.is_ok() {
+                        camera = next;
                     }
-                    continue;
+                    drawn
                 }
-            }
-        } else if let Some(c) = latest.camera {
-            camera = Camera { yaw: c.yaw, pitch: c.pitch, distance: c.distance, ..camera }.clamped();
-        }
-        let reply = match frame_of(&app, &viewer, &latest).await {
-            Ok(build) => {
-                let size = (latest.width, latest.height);
-                if !(64..=MAX_SIZE.0).contains(&size.0) || !(64..=MAX_SIZE.1).contains(&size.1) {
-                    Err(format!("width and height: must be 64..={} by 64..={}", MAX_SIZE.0, MAX_SIZE.1))
-                } else {
-                    app.rendering.render(build, camera, size, latest.format).await
-                }
-            }
+                Err(m) => Err(m),
+            },
             Err(m) => Err(m),
         };
         let ok = match reply {
@@ -367,6 +363,20 @@ async fn session(app: AppState, socket: WebSocket) {
         if !ok {
             return;
         }
+    }
+}
+
+/// The camera a view asks for (a preset, or orbit values kept in range) after checking its size.
+fn view_camera(v: &ViewRequest, current: Camera) -> Result<Camera, String> {
+    if !(64..=MAX_SIZE.0).contains(&v.width) || !(64..=MAX_SIZE.1).contains(&v.height) {
+        return Err(format!("width and height: must be 64..={} by 64..={}", MAX_SIZE.0, MAX_SIZE.1));
+    }
+    match (&v.preset, v.camera) {
+        (Some(p), _) => {
+            Camera::preset(p).ok_or_else(|| format!("preset: no camera `{p}` (use {})", Camera::PRESETS.join(", ")))
+        }
+        (None, Some(c)) => Ok(Camera { yaw: c.yaw, pitch: c.pitch, distance: c.distance, ..current }.clamped()),
+        (None, None) => Ok(current),
     }
 }
 
@@ -407,6 +417,28 @@ async fn next_view(
     }
 }
 
+/// How long a new socket has to send its auth message.
+pub const AUTH_WITHIN: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// Reads the auth message: the viewer, or what to tell the client (`None`: it left).
+async fn first_auth(
+    app: &AppState,
+    rx: &mut futures_util::stream::SplitStream<WebSocket>,
+) -> Result<Viewer, Option<String>> {
+    loop {
+        match rx.next().await {
+            Some(Ok(Message::Text(t))) => {
+                return match serde_json::from_str::<ClientMessage>(&t) {
+                    Ok(ClientMessage::Auth { token }) => authenticate(app, &token).await.map_err(Some),
+                    _ => Err(Some("the first message must be {\"type\":\"auth\",\"token\":...}".into())),
+                };
+            }
+            Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
+            _ => return Err(None),
+        }
+    }
+}
+
 async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
     if let Ok(s) = app.session_of_token(token).await {
         return Ok(Viewer::Participant(Box::new(s)));
@@ -414,7 +446,7 @@ async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
     match app.store.researcher_token_exists(&hash_token(token)).await {
         Ok(true) => Ok(Viewer::Researcher),
         Ok(false) => Err("unknown token: neither a participant's session nor a researcher token".into()),
-        Err(e) => Err(e.to_string()),
+        Err(e) => Err(AppError::from(e).public_message()),
     }
 }
 
@@ -425,7 +457,7 @@ type Build = Box<dyn FnOnce() -> Result<Frame, String> + Send>;
 async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Build, String> {
     match (viewer, &v.show) {
         (Viewer::Participant(s), Show::State { which }) => {
-            let progress = app.progress(s).await.map_err(|e| e.to_string())?;
+            let progress = app.progress(s).await.map_err(|e| e.public_message())?;
             let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
                 return Err("the current step is not a query".into());
             };
@@ -439,7 +471,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
             Ok(Box::new(move || Ok(view::state_frame(env, &state))))
         }
         (Viewer::Participant(s), Show::Model { position: Some(k), context, .. }) => {
-            let progress = app.progress(s).await.map_err(|e| e.to_string())?;
+            let progress = app.progress(s).await.map_err(|e| e.public_message())?;
             let round = match current_step(&s.study.protocol, &s.condition, &progress) {
                 Step::Likert { round, .. } | Step::Ranking { round } => round,
                 _ => return Err("models are shown once a round's models are ready".into()),
@@ -450,7 +482,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
                 ModelVariant::BaseFeature => None,
                 ModelVariant::Trained(n) => {
                     let r = &s.study.protocol.rounds[round].id;
-                    Some(app.store.model(s.participant.id, r, *n as i64).await.map_err(|e| e.to_string())?.ok_or("the model is not trained yet")?)
+                    Some(app.store.model(s.participant.id, r, *n as i64).await.map_err(|e| AppError::from(e).public_message())?.ok_or("the model is not trained yet")?)
                 }
             };
             feature_build(&s.study, round, model, *context)
@@ -458,9 +490,9 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
         (Viewer::Researcher, Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
             let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
-            let people = app.store.participants(study.id).await.map_err(|e| e.to_string())?;
+            let people = app.store.participants(study.id).await.map_err(|e| AppError::from(e).public_message())?;
             let p = people.iter().find(|p| p.number == *number).ok_or_else(|| format!("participant: no participant {number}"))?;
-            let model = app.store.model(p.id, round, *n).await.map_err(|e| e.to_string())?;
+            let model = app.store.model(p.id, round, *n).await.map_err(|e| AppError::from(e).public_message())?;
             let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
             feature_build(&study, k, Some(model), *context)
         }
@@ -501,4 +533,41 @@ fn feature_build(
         };
         Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title))
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::study::protocol::Protocol;
+
+    async fn demo() -> Arc<crate::server::StudyRuntime> {
+        let dir = std::env::temp_dir().join(format!("attune-stream-unit-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let store = attune_store::Store::open(&format!("sqlite://{}", dir.join("s.db").display())).await.unwrap();
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let protocol = Protocol::load(&root.join("studies/demo.toml")).unwrap();
+        Arc::new(crate::server::StudyRuntime::load(&store, protocol).await.unwrap())
+    }
+
+    fn values(build: Build) -> Vec<f32> {
+        build().unwrap().points.unwrap().values
+    }
+
+    #[tokio::test]
+    async fn a_learned_models_points_follow_the_context_and_the_base_features_do_not() {
+        let study = demo().await;
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let model = std::fs::read_to_string(root.join("docs/results/perfect/models/utensil_stove.json")).unwrap();
+        let cold = values(feature_build(&study, 0, Some(model.clone()), 0).unwrap());
+        let hot = values(feature_build(&study, 0, Some(model), 7).unwrap());
+        assert_eq!(cold.len(), crate::server::REFERENCE_STATES);
+        let changed = cold.iter().zip(&hot).filter(|(a, b)| (*a - *b).abs() > 0.05).count();
+        assert!(changed > cold.len() / 10, "the stove feature depends on the heat: {changed} points changed");
+        // the base feature is the plain stove distance: the same in every context
+        let base_cold = values(feature_build(&study, 0, None, 0).unwrap());
+        let base_hot = values(feature_build(&study, 0, None, 7).unwrap());
+        assert_eq!(base_cold, base_hot);
+        assert!(feature_build(&study, 0, None, 8).is_err(), "heat has 8 discrete values");
+    }
 }

@@ -398,3 +398,31 @@ async fn a_participants_token_reaches_only_its_own_data() {
     let (s, _) = call(&app, "GET", "/api/researcher/studies/demo/participants/0/answers", Some(&b), None).await;
     assert_eq!(s, StatusCode::UNAUTHORIZED);
 }
+
+#[tokio::test]
+async fn a_retried_completion_is_acknowledged_again_not_taken_for_the_next_step() {
+    let app = state("retry").await;
+    let token = join(&app, "demo").await;
+    let (_, v) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
+    assert_eq!(v["step"]["at"], "consent");
+    let consent = json!({ "kind": "consent", "at": "consent" });
+    let (s, first) = call(&app, "POST", "/api/session/steps", Some(&token), Some(consent.clone())).await;
+    assert_eq!(s, StatusCode::OK, "{first}");
+    assert_eq!(first["step"]["at"], "instructions:0");
+    // the response was lost; the browser sends the same completion again
+    let (s, again) = call(&app, "POST", "/api/session/steps", Some(&token), Some(consent)).await;
+    assert_eq!(s, StatusCode::OK, "{again}");
+    assert_eq!(again["repeat"], true);
+    assert_eq!(again["step"]["at"], "instructions:0", "the instructions page was not skipped");
+    // the (demo's only) instructions page sent twice completes it once; the preference is next
+    let page = json!({ "kind": "instructions", "at": "instructions:0" });
+    call(&app, "POST", "/api/session/steps", Some(&token), Some(page.clone())).await;
+    let (_, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(page)).await;
+    assert_eq!(v["repeat"], true);
+    assert_eq!(v["step"]["at"], "preference:stove", "{v}");
+    // a completion of a step that is neither current nor done is refused
+    let ahead = json!({ "kind": "instructions", "at": "instructions:7" });
+    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(ahead)).await;
+    assert_eq!(s, StatusCode::CONFLICT);
+    assert!(e["message"].as_str().unwrap().contains("instructions:7"), "{e}");
+}

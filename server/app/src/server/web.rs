@@ -4,9 +4,10 @@
 //! looked up under the folder. Files are read at request time so a researcher can edit a page and
 //! reload; paths are resolved component by component so nothing outside the folder is reachable.
 
+use crate::server::error::AppError;
 use axum::Router;
 use axum::extract::{Path, State};
-use axum::http::{StatusCode, header};
+use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use std::path::PathBuf;
@@ -56,13 +57,13 @@ fn content_type(path: &str) -> &'static str {
 async fn serve(path: &str) -> Response {
     let safe = path.split('/').all(|c| !c.is_empty() && c != "." && c != ".." && !c.contains('\\'));
     if !safe {
-        return (StatusCode::BAD_REQUEST, format!("bad path `{path}`")).into_response();
+        return AppError::BadRequest(format!("path: `{path}` is not a page name")).into_response();
     }
     let full = web_dir().join(path);
     match tokio::fs::read(&full).await {
         Ok(bytes) => {
             ([(header::CONTENT_TYPE, content_type(path)), (header::CACHE_CONTROL, "no-cache")], bytes).into_response()
         }
-        Err(_) => (StatusCode::NOT_FOUND, format!("no page `{path}` in {}", web_dir().display())).into_response(),
+        Err(_) => AppError::NotFound(format!("no page `{path}`")).into_response(),
     }
 }
