@@ -27,6 +27,7 @@ export class RenderView {
     this.preset = 'front'; // sent with the first view; the frame tells us the camera it gave
     this.show = null;
     this.seq = 0;
+    this.minSeq = 0; // frames and errors answering an earlier message than this are dropped
     this.sentShow = new Map(); // seq -> key of what that message asked to show
     this.status = 'connecting';
     this.message = '';
@@ -71,6 +72,22 @@ export class RenderView {
     this.#schedule();
   }
 
+  /** Forgets what was shown: frames and errors answering messages sent before now are ignored
+   *  and the picture is cleared. For a new query, whose states have the same view keys as the
+   *  last one's. */
+  reset() {
+    this.minSeq = this.seq + 1;
+    this.sentShow.clear();
+    this.img.removeAttribute('src');
+    delete this.img.dataset.seq;
+    delete this.img.dataset.show;
+    if (this.url) URL.revokeObjectURL(this.url);
+    this.url = null;
+    this.loading.hidden = !this.available;
+    if (this.status === 'live') this.msg.hidden = true;
+    delete this.element.dataset.error;
+  }
+
   get available() { return this.status !== 'unavailable'; }
 
   destroy() {
@@ -107,8 +124,9 @@ export class RenderView {
     ws.binaryType = 'blob';
     this.ws = ws;
     ws.onopen = () => {
+      // The backoff is reset by the first frame, not here: a server that accepts the socket
+      // and then drops it must not be hammered.
       this.opened = true;
-      this.attempt = 0;
       ws.send(JSON.stringify({ type: 'auth', token: this.token }));
       if (this.status !== 'live') this.#setStatus('live');
       this.#send();
@@ -116,7 +134,7 @@ export class RenderView {
     ws.onmessage = (ev) => this.#receive(ev.data);
     ws.onclose = () => {
       if (this.destroyed || ws !== this.ws) return;
-      if (this.status === 'unavailable' && this.serverSaidUnavailable) return;
+      if (this.status === 'unavailable' && (this.serverSaidUnavailable || this.refused)) return;
       // Never opened: the route is missing or refused us; say so at once (answering must not
       // wait) and keep trying now and then in case the server gains it. Opened before: the
       // connection dropped; reconnect with backoff.
@@ -136,6 +154,8 @@ export class RenderView {
       const meta = this.pendingMeta;
       this.pendingMeta = null;
       if (!meta) return;
+      this.attempt = 0; // the stream works
+      if (meta.seq < this.minSeq) return; // a frame for what was shown before reset()
       const type = meta.format === 'png' ? 'image/png' : 'image/jpeg';
       const url = URL.createObjectURL(new Blob([data], { type }));
       const old = this.url;
@@ -165,6 +185,14 @@ export class RenderView {
       this.#setStatus('unavailable', m.message ?? '');
       this.ws.close();
     } else if (m.type === 'error') {
+      if (typeof m.seq === 'number' && m.seq < this.minSeq) return;
+      if (/unknown token/.test(m.message ?? '')) {
+        // The session (or researcher token) is gone: reconnecting cannot help.
+        this.refused = true;
+        this.#setStatus('unavailable', m.message);
+        this.ws.close();
+        return;
+      }
       this.msg.hidden = false;
       this.msg.replaceChildren(h('strong', {}, 'The view could not be drawn.'), h('span', {}, m.message ?? ''));
       this.loading.hidden = true;
