@@ -1,8 +1,9 @@
 // The researcher console: studies and participants with live progress, a participant's answers
 // and models, training jobs, learned models as streamed point clouds beside the base feature,
-// the study's plots and one-click exports. Every call carries the researcher token (asked for
-// once, kept in localStorage) as a bearer header, which is why plots and exports are fetched
-// and shown or saved from blobs rather than linked.
+// the study's plots and one-click exports. Every call carries the researcher token as a bearer
+// header, which is why plots and exports are fetched and shown or saved from blobs rather than
+// linked. The token is kept for this tab only (sessionStorage) unless the researcher asks to be
+// remembered on this computer (localStorage): a participant may use the same lab laptop.
 
 import { request, ApiError, h } from './api.js';
 import { RenderView } from './viewer.js';
@@ -20,11 +21,30 @@ const PLOTS = [
   ['ranking', 'Rankings by model'],
 ];
 
-let token = localStorage.getItem(TOKEN_KEY);
+/** Web storage that may be blocked (it throws then): nothing is kept. */
+const store = (kind) => ({
+  get: (k) => { try { return window[kind].getItem(k); } catch { return null; } },
+  set: (k, v) => { try { window[kind].setItem(k, v); } catch { /* blocked */ } },
+  remove: (k) => { try { window[kind].removeItem(k); } catch { /* blocked */ } },
+});
+const tabStore = store('sessionStorage');
+const computerStore = store('localStorage');
+function forgetToken() {
+  tabStore.remove(TOKEN_KEY);
+  computerStore.remove(TOKEN_KEY);
+  token = null;
+}
+
+let token = tabStore.get(TOKEN_KEY) ?? computerStore.get(TOKEN_KEY);
 let selected = null; // slug
 let studies = [];
 let refreshTimer = null;
 let modelViews = [];
+let plotUrls = [];
+const CONTEXT_LABELS = { heat: 'Stove heat', weight: 'Block weight', fullness: 'Cup fullness', sharpness: 'Utensil sharpness' };
+const contextLabel = (r) => CONTEXT_LABELS[r?.context] ?? (r?.context ? String(r.context).replace(/_/g, ' ') : 'Context');
+/** A study's path prefix, its slug escaped. */
+const studyPath = (slug) => `/api/researcher/studies/${encodeURIComponent(slug)}`;
 
 const announce = (text) => { live.textContent = ''; setTimeout(() => { live.textContent = text; }, 30); };
 const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
@@ -43,29 +63,32 @@ function signInForm(problem) {
   signOut.hidden = true;
   const input = h('input', { id: 'token', type: 'password', autocomplete: 'off', required: true, 'aria-describedby': 'token-help' });
   const error = h('p', { class: 'error-text', role: 'alert' }, problem ?? '');
+  const remember = h('input', { type: 'checkbox', id: 'remember' });
   main.replaceChildren(h('section', { class: 'panel', 'aria-labelledby': 'sign-in-title' },
     h('h1', { id: 'sign-in-title', tabindex: '-1' }, 'Sign in'),
-    h('p', { id: 'token-help' }, 'Paste a researcher token. Create one on the server with ', h('code', {}, 'attune researcher-token --db …'), '. It is kept in this browser until you sign out.'),
+    h('p', { id: 'token-help' }, 'Paste a researcher token. Create one on the server with ', h('code', {}, 'attune researcher-token --db …'), '. It is kept in this tab until you sign out or close it.'),
     h('form', { class: 'inline-form', onsubmit: async (e) => {
       e.preventDefault();
       token = input.value.trim();
       try {
         await api('/api/researcher/studies', { retries: 0 });
-        localStorage.setItem(TOKEN_KEY, token);
+        forgetToken();
+        token = input.value.trim();
+        (remember.checked ? computerStore : tabStore).set(TOKEN_KEY, token);
         start();
       } catch (err) {
         token = null;
         error.textContent = err instanceof ApiError && err.status === 401 ? 'That is not a researcher token.' : `Could not sign in: ${err.message}`;
         input.focus();
       }
-    } }, h('label', { for: 'token' }, 'Researcher token'), input, h('button', { class: 'primary', type: 'submit' }, 'Sign in')),
+    } }, h('label', { for: 'token' }, 'Researcher token'), input, h('button', { class: 'primary', type: 'submit' }, 'Sign in'),
+      h('p', { class: 'check' }, remember, h('label', { for: 'remember' }, 'Remember me on this computer (only on a computer no participant uses)'))),
     error));
   input.focus();
 }
 
 signOut.addEventListener('click', () => {
-  localStorage.removeItem(TOKEN_KEY);
-  token = null;
+  forgetToken();
   selected = null;
   closeModels();
   signInForm();
@@ -77,7 +100,7 @@ async function guarded(fn) {
   try {
     return await fn();
   } catch (e) {
-    if (e instanceof ApiError && e.status === 401) { localStorage.removeItem(TOKEN_KEY); token = null; signInForm('The token was refused; sign in again.'); return undefined; }
+    if (e instanceof ApiError && e.status === 401) { forgetToken(); signInForm('The token was refused; sign in again.'); return undefined; }
     throw e;
   }
 }
@@ -134,9 +157,9 @@ async function refresh() {
 async function refreshStudy() {
   const slug = selected;
   const [p, j, rt] = await Promise.all([
-    api(`/api/researcher/studies/${slug}/participants`),
-    api(`/api/researcher/studies/${slug}/jobs`),
-    api(`/api/researcher/studies/${slug}/response-times`),
+    api(`${studyPath(slug)}/participants`),
+    api(`${studyPath(slug)}/jobs`),
+    api(`${studyPath(slug)}/response-times`),
   ]);
   if (slug !== selected) return;
   update(els.participants, JSON.stringify(p.participants), () => table('participants',
@@ -158,12 +181,18 @@ async function refreshStudy() {
     rt.rounds.map((r) => h('tr', {}, h('td', {}, r.round), h('td', { class: 'num' }, r.server_ms?.n ?? 0),
       h('td', { class: 'num' }, fmtMs(r.client_ms?.mean)), h('td', { class: 'num' }, fmtMs(r.client_ms?.median)), h('td', { class: 'num' }, fmtMs(r.client_ms?.p90)),
       h('td', { class: 'num' }, fmtMs(r.server_ms?.mean)), h('td', { class: 'num' }, fmtMs(r.server_ms?.median)))), 'Response times'));
-  if (els.detailNumber !== undefined) await refreshParticipant();
+  if (els.detailNumber !== undefined) {
+    // The models (with their weights) are fetched when a participant is opened and again only
+    // when one of their training jobs finished since.
+    const finished = JSON.stringify(j.jobs.filter((x) => x.participant === els.detailNumber && x.status === 'done').map((x) => [x.round, x.n_answers]));
+    await refreshParticipant(finished !== els.modelsKey ? finished : undefined);
+  }
 }
 
 function selectStudy(slug) {
   selected = slug;
   closeModels();
+  revokePlots();
   els.detailNumber = undefined;
   els.participants = h('div', { class: 'scroll' });
   els.jobs = h('div', { class: 'scroll' });
@@ -193,22 +222,32 @@ function selectStudy(slug) {
 
 async function showParticipant(number) {
   els.detailNumber = number;
+  els.models_ = null;
+  els.modelsKey = undefined;
   els.detail.hidden = false;
   els.detail.dataset.key = '';
   els.detail.replaceChildren(h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}`), h('p', { class: 'hint' }, 'Loading…'));
   els.participants.dataset.key = '';
-  await guarded(refreshParticipant).catch((e) => els.detail.append(h('p', { class: 'error-text' }, e.message)));
+  await guarded(() => refreshParticipant(null)).catch((e) => els.detail.append(h('p', { class: 'error-text' }, e.message)));
   els.detail.querySelector('h2').focus();
   refresh();
 }
 
-async function refreshParticipant() {
+/** Redraws the open participant's answers; `modelsKey` (not undefined) re-reads their models
+ *  too. A reply for a participant (or study) no longer shown is dropped. */
+async function refreshParticipant(modelsKey) {
   const number = els.detailNumber;
+  const slug = selected;
   const [a, m] = await Promise.all([
-    api(`/api/researcher/studies/${selected}/participants/${number}/answers`),
-    api(`/api/researcher/studies/${selected}/participants/${number}/models`),
+    api(`${studyPath(slug)}/participants/${number}/answers`),
+    modelsKey !== undefined || !els.models_ ? api(`${studyPath(slug)}/participants/${number}/models`) : null,
   ]);
-  const models = m.models.map((x) => ({ round: x.round, n_answers: x.n_answers }));
+  if (number !== els.detailNumber || slug !== selected) return;
+  if (m) {
+    els.models_ = m.models.map((x) => ({ round: x.round, n_answers: x.n_answers }));
+    if (modelsKey) els.modelsKey = modelsKey;
+  }
+  const models = els.models_;
   update(els.detail, JSON.stringify([number, a.answers, models]), () => h('div', {},
     h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}${a.external_id ? ` (${a.external_id})` : ''}`),
     h('div', { class: 'columns' },
@@ -235,9 +274,8 @@ function openModel(participant, round, nAnswers) {
   closeModels();
   const study = studies.find((s) => s.slug === selected);
   const r = study?.rounds.find((x) => x.id === round);
-  // The studies route does not yet list a round's discrete contexts; assume 8 evenly spaced
-  // values (the stove's heat) until it does, and say so.
-  const values = r?.context_values ?? Array.from({ length: 8 }, (_, k) => k / 7);
+  const values = r?.context_values?.length ? r.context_values : [0];
+  const contextName = contextLabel(r);
   let context = 0;
   const learned = new RenderView({ token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers` });
   const base = new RenderView({ token, label: `Base feature, ${round}` });
@@ -248,8 +286,8 @@ function openModel(participant, round, nAnswers) {
   const slider = h('input', { type: 'range', id: 'model-context', min: 0, max: values.length - 1, step: 1, value: 0 });
   const out = h('output', { for: 'model-context' });
   const show = () => {
-    out.textContent = `${values[context].toFixed(2)} (${context + 1} of ${values.length})`;
-    slider.setAttribute('aria-valuetext', out.textContent);
+    out.textContent = `${values[context].toFixed(2)} (${context === 0 ? 'lowest, ' : context === values.length - 1 ? 'highest, ' : ''}${context + 1} of ${values.length})`;
+    slider.setAttribute('aria-valuetext', `${contextName} ${out.textContent}`);
     learned.setShow({ kind: 'model', study: selected, participant, round, n_answers: nAnswers, context });
     base.setShow({ kind: 'base', study: selected, round, context });
   };
@@ -263,8 +301,8 @@ function openModel(participant, round, nAnswers) {
     h('div', { class: 'pair' },
       h('div', {}, h('h3', {}, 'Learned calibrated feature'), h('div', { class: 'view-frame' }, learned.element)),
       h('div', {}, h('h3', {}, 'Base feature'), h('div', { class: 'view-frame' }, base.element))),
-    h('div', { class: 'slider-row' }, h('label', { for: 'model-context' }, 'Context'), slider, out,
-      r?.context_values ? '' : h('span', { class: 'hint' }, '(8 evenly spaced values assumed: the server does not list this round\'s contexts)')),
+    h('div', { class: 'slider-row' }, h('label', { for: 'model-context' }, contextName), slider, out),
+    h('p', { class: 'hint' }, `${r?.feature_name ? `Feature: ${r.feature_name}` : ''}${r?.environment ? ` (${r.environment} environment)` : ''}. Colours: yellow (1, high) where the relationship is respected well, purple (0, low) where poorly.`),
     presets,
     h('button', { class: 'small', onclick: () => { closeModels(); els.models.hidden = true; } }, 'Close the model view'));
   show();
@@ -273,19 +311,28 @@ function openModel(participant, round, nAnswers) {
 
 // ---- plots and exports ------------------------------------------------------------------------
 
+function revokePlots() {
+  for (const u of plotUrls) URL.revokeObjectURL(u);
+  plotUrls = [];
+}
+
 async function loadPlots(slug) {
+  revokePlots();
   els.plots.replaceChildren(...PLOTS.map(([name, title]) => {
     const fig = h('figure', { id: `plot-${name}` }, h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, 'Loading…'));
     (async () => {
       try {
-        const res = await api(`/api/researcher/studies/${slug}/plots/${name}.svg`, { raw: true, retries: 1 });
+        const res = await api(`${studyPath(slug)}/plots/${name}.svg`, { raw: true, retries: 1 });
         const blob = await res.blob();
-        const img = h('img', { src: URL.createObjectURL(new Blob([blob], { type: 'image/svg+xml' })), alt: `${title} of study ${slug}` });
+        if (slug !== selected || !fig.isConnected) return; // reloaded or another study meanwhile
+        const url = URL.createObjectURL(new Blob([blob], { type: 'image/svg+xml' }));
+        plotUrls.push(url);
+        const img = h('img', { src: url, alt: `${title} of study ${slug}` });
         fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), img);
       } catch (e) {
         const msg = e instanceof ApiError && e.status === 404
           ? 'Not available: this server has no such plot yet (it answered 404).' : `Could not load the plot: ${e.message}`;
-        fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, msg));
+        if (fig.isConnected) fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, msg));
       }
     })();
     return fig;
@@ -306,7 +353,7 @@ async function download(slug, file, btn, status) {
   btn.disabled = true;
   status.textContent = `Preparing ${file}…`;
   try {
-    const res = await guarded(() => api(`/api/researcher/studies/${slug}/export/${file}`, { raw: true }));
+    const res = await guarded(() => api(`${studyPath(slug)}/export/${file}`, { raw: true }));
     if (!res) return;
     const blob = await res.blob();
     const url = URL.createObjectURL(blob);
