@@ -2,7 +2,7 @@
 // the step it is given and posts what the participant did. The session token is kept in
 // localStorage per study, so a reload (or a lost connection) resumes where the participant was.
 
-import { request, readEvents, ApiError, h } from './api.js';
+import { request, readEvents, ApiError, h, backoff } from './api.js';
 import { RenderView } from './viewer.js';
 
 const main = document.getElementById('app');
@@ -13,9 +13,43 @@ const studyTitle = document.getElementById('study-title');
 
 const params = new URLSearchParams(location.search);
 const slug = decodeURIComponent(location.pathname.match(/^\/join\/([^/]+)/)?.[1] ?? params.get('study') ?? '');
-const externalId = params.get('external_id') ?? params.get('PROLIFIC_PID');
+// An empty ?PROLIFIC_PID= (a template not filled in) counts as no id, not as an invalid one.
+const externalId = params.get('external_id')?.trim() || params.get('PROLIFIC_PID')?.trim() || null;
 const tokenKey = `attune.session.${slug}`;
-let token = slug ? localStorage.getItem(tokenKey) : null;
+
+/** Web storage that may be blocked (private modes, strict cookie settings throw on access):
+ *  falls back to memory for this page's lifetime, so the study still runs, only without resuming
+ *  after a reload. */
+function storage(kind) {
+  const memory = new Map();
+  const area = () => { try { return window[kind]; } catch { return null; } };
+  return {
+    get(key) { try { const v = area()?.getItem(key); if (v !== null && v !== undefined) return v; } catch { /* blocked */ } return memory.get(key) ?? null; },
+    set(key, value) { memory.set(key, value); try { area()?.setItem(key, value); } catch { /* blocked or full */ } },
+    remove(key) { memory.delete(key); try { area()?.removeItem(key); } catch { /* blocked */ } },
+  };
+}
+const local = storage('localStorage');
+const drafts = storage('sessionStorage');
+
+/** The stored session: `{token, external_id}` (older pages stored the bare token). */
+function storedSession() {
+  const raw = slug ? local.get(tokenKey) : null;
+  if (!raw) return null;
+  try {
+    const v = JSON.parse(raw);
+    if (v && typeof v.token === 'string') return v;
+  } catch { /* a bare token */ }
+  return { token: raw, external_id: undefined };
+}
+// On a shared computer the next participant opens their own link: a different external id in the
+// URL than the stored session's means a new participant, who joins anew.
+let token = (() => {
+  const s = storedSession();
+  if (!s) return null;
+  if (externalId && s.external_id !== undefined && s.external_id !== externalId) return null;
+  return s.token;
+})();
 
 /** Whatever the current screen must undo when the next one replaces it. */
 let leave = () => {};
@@ -24,7 +58,7 @@ let lastKind = null;
 const CONTEXT_LABELS = { heat: 'Stove heat', weight: 'Block weight', fullness: 'Cup fullness', sharpness: 'Utensil sharpness' };
 const QUESTIONNAIRES = {
   sus: { title: 'System Usability Scale', intro: 'How much do you agree with each statement about the query screen you just used?' },
-  nasa_tlx: { title: 'Workload (NASA-TLX)', intro: 'Rate the task you just did on each scale, from 0 (very low) to 20 (very high).' },
+  nasa_tlx: { title: 'Workload (NASA-TLX)', intro: 'Rate the task you just did on each scale, from 0 (very low) to 20 (very high). One scale runs the other way: for Performance, 0 means perfect and 20 means failure.' },
 };
 const AGREE_5 = ['Strongly disagree', 'Disagree', 'Neutral', 'Agree', 'Strongly agree'];
 
@@ -70,13 +104,15 @@ function showError(e) {
   const { heading } = screen('Something went wrong',
     h('p', {}, 'The study could not continue: ', h('span', { class: 'error-text' }, e.message ?? String(e))),
     h('p', {}, 'Your answers so far are saved. Try again, or contact the researcher if this keeps happening.'),
-    h('button', { class: 'primary', onclick: () => guard(loadStep) }, 'Try again'));
+    h('button', { class: 'primary', onclick: () => guard(start) }, 'Try again'));
   heading.focus();
 }
 
 function sessionLost() {
-  localStorage.removeItem(tokenKey);
+  local.remove(tokenKey);
   token = null;
+  view?.destroy();
+  view = null;
   const { heading } = screen('Your session was not found',
     h('p', {}, 'The server does not know this browser\'s session any more (it may have been reset).'),
     h('button', { class: 'primary', onclick: () => guard(start) }, 'Start a new session'));
@@ -94,7 +130,7 @@ async function start() {
       throw e;
     }
     token = joined.token;
-    localStorage.setItem(tokenKey, token);
+    local.set(tokenKey, JSON.stringify({ token, external_id: externalId }));
   }
   await loadStep();
 }
@@ -130,19 +166,36 @@ function render(step) {
   if (!(drawn instanceof Promise)) main.querySelector('h1')?.focus();
 }
 
-/** Posts a step completion and renders the step the server answers with. */
-function complete(button, body) {
-  return guard(async () => {
-    button.disabled = true;
-    button.setAttribute('aria-busy', 'true');
-    try {
-      const r = await api('POST', '/api/session/steps', body);
-      render(r.step);
-    } finally {
-      button.disabled = false;
-      button.removeAttribute('aria-busy');
-    }
-  });
+/** Posts a step completion and renders the step the server answers with. `at` (the step's key
+ *  as the server gave it) makes a re-sent completion (api.js retries after a lost response)
+ *  recognisable: the server acknowledges it again instead of applying it to the next step of the
+ *  same kind. A 409 means the step moved on (re-read it), a 401 that the session is gone; any
+ *  other refusal is shown beside the button and what was entered stays. `onDone` runs once the
+ *  completion is stored. */
+async function complete(button, step, body, onDone) {
+  const actions = button.closest('.actions') ?? button.parentElement;
+  let error = actions.previousElementSibling?.matches('.error-text[role="alert"]') ? actions.previousElementSibling : null;
+  if (!error) {
+    error = h('p', { class: 'error-text', role: 'alert' });
+    actions.before(error);
+  }
+  error.textContent = '';
+  button.disabled = true;
+  button.setAttribute('aria-busy', 'true');
+  let r;
+  try {
+    r = await api('POST', '/api/session/steps', step.at ? { ...body, at: step.at } : body);
+  } catch (e) {
+    button.disabled = false;
+    button.removeAttribute('aria-busy');
+    if (e instanceof ApiError && e.status === 409) return guard(loadStep);
+    if (e instanceof ApiError && e.status === 401) return sessionLost();
+    error.textContent = `This could not be saved: ${e.message ?? e}. What you entered is still here; try again, or contact the researcher if this keeps happening.`;
+    return undefined;
+  }
+  onDone?.();
+  render(r.step);
+  return undefined;
 }
 
 // ---- consent and instructions -----------------------------------------------------------------
@@ -152,7 +205,7 @@ function consent(step) {
   const box = h('input', { type: 'checkbox', id: 'agree' });
   const go = h('button', { class: 'primary', disabled: true }, 'Start the study');
   box.addEventListener('change', () => { go.disabled = !box.checked; });
-  go.addEventListener('click', () => complete(go, { kind: 'consent' }));
+  go.addEventListener('click', () => complete(go, step, { kind: 'consent' }));
   screen(step.title,
     h('p', { class: 'lead' }, 'Welcome, and thank you for taking part. You will teach a robot arm what you prefer by comparing pairs of robot positions.'),
     h('div', { class: 'card', 'aria-label': 'Consent information', role: 'region' }, h('h2', {}, 'Before you start'), h('p', {}, step.text)),
@@ -163,7 +216,7 @@ function consent(step) {
 function instructions(step) {
   const last = step.page + 1 === step.pages;
   const go = h('button', { class: 'primary' }, last ? 'I understand, begin' : 'Next page');
-  go.addEventListener('click', () => complete(go, { kind: 'instructions' }));
+  go.addEventListener('click', () => complete(go, step, { kind: 'instructions' }));
   screen(`Instructions${step.pages > 1 ? ` (page ${step.page + 1} of ${step.pages})` : ''}`,
     h('p', { class: 'lead' }, step.text),
     h('div', { class: 'instructions-grid' }, step.example ? workedExample(step.example) : '', last ? controlsHelp() : ''),
@@ -171,28 +224,53 @@ function instructions(step) {
 }
 
 function workedExample(ex) {
+  const sketch = exampleSketch(ex);
   return h('section', { class: 'card example', 'aria-labelledby': 'example-title' },
     h('h2', { id: 'example-title' }, 'Worked example'),
-    h('div', { class: 'example-pair' }, exampleState(1, 0.52), exampleState(2, 0.86)),
-    h('p', { class: 'hint' }, 'A sketch from above. In the study you see the robot in 3-D, one state at a time.'),
+    sketch ? [h('div', { class: 'example-pair' }, sketch(1), sketch(2)),
+      h('p', { class: 'hint' }, 'A sketch from above. In the study you see the robot in 3-D, one state at a time.')] : '',
     h('p', {}, ex.text));
 }
 
-/** A schematic (not a render): the table seen from above, the hot stove, and the utensil. */
-function exampleState(which, utensilX) {
-  const svg = `<svg viewBox="0 0 200 120" role="img" aria-label="State ${which}: the utensil is ${which === 1 ? 'just above the hot stove' : 'far from the hot stove'}">
+// Sketches of what the worked example can be about, seen from above: what the robot carries (the
+// environment) at (x, y), and the thing the feature measures the distance to, centred at (70, 62).
+const EXAMPLE_OBJECTS = {
+  utensil: (x, y) => `<g transform="translate(${x - 22},${y - 4})"><rect width="34" height="8" rx="4" fill="#37474f"/><ellipse cx="40" cy="4" rx="9" ry="6" fill="#37474f"/></g>`,
+  cup: (x, y) => `<rect x="${x + 7}" y="${y - 3}" width="9" height="6" rx="2" fill="#5d4037"/><circle cx="${x}" cy="${y}" r="10" fill="#fafafa" stroke="#5d4037" stroke-width="3"/><circle cx="${x}" cy="${y}" r="6" fill="#8d6e63"/>`,
+  block: (x, y) => `<rect x="${x - 10}" y="${y - 10}" width="20" height="20" rx="2" fill="#6d4c41"/>`,
+};
+const EXAMPLE_TARGETS = {
+  stove: (hot) => `<circle cx="70" cy="62" r="24" fill="${hot ? '#c62828' : '#757575'}"/><circle cx="70" cy="62" r="14" fill="${hot ? '#ef6c00' : '#9e9e9e'}"/>`,
+  laptop: () => '<rect x="42" y="44" width="56" height="36" rx="3" fill="#90a4ae" stroke="#455a64"/><rect x="42" y="40" width="56" height="6" rx="2" fill="#263238"/>',
+  human: () => '<ellipse cx="70" cy="64" rx="28" ry="12" fill="#8e6c8a"/><circle cx="70" cy="62" r="11" fill="#d7b19d" stroke="#5d4037"/>',
+};
+const TARGET_NAMES = { stove: 'stove', laptop: 'laptop', human: 'person' };
+
+/** The sketch of the protocol's example, or null when there is none that would match its text:
+ *  only the environments and features above, and only where the text has State 1 close to the
+ *  thing and State 2 far from it (a sketch that contradicted the text would mislead). */
+function exampleSketch(ex) {
+  const object = EXAMPLE_OBJECTS[ex.environment];
+  const target = EXAMPLE_TARGETS[ex.feature];
+  const text = ex.text ?? '';
+  if (!object || !target) return null;
+  if (!/State 1[^.;]*\b(above|over|near|close|next to|beside)\b/i.test(text) || !/State 2[^.;]*\b(far|away)\b/i.test(text)) return null;
+  const hot = ex.feature === 'stove' && /\bhot\b/i.test(text);
+  const targetName = ex.feature === 'stove' && hot ? 'hot stove' : TARGET_NAMES[ex.feature];
+  return (which) => {
+    const [x, y] = which === 1 ? [76, 58] : [160, 30];
+    const svg = `<svg viewBox="0 0 200 120" role="img" aria-label="State ${which}: the ${ex.environment} is ${which === 1 ? `right above the ${targetName}` : `far from the ${targetName}`}">
     <rect x="4" y="4" width="192" height="112" rx="8" fill="#f1ede4" stroke="#8a7f6a"/>
-    <circle cx="70" cy="62" r="24" fill="#c62828"/><circle cx="70" cy="62" r="14" fill="#ef6c00"/>
-    <text x="70" y="104" text-anchor="middle" font-size="11" fill="#1d1d1d">hot stove</text>
-    <g transform="translate(${utensilX * 200 - 30},${which === 1 ? 52 : 28})">
-      <rect width="34" height="8" rx="4" fill="#37474f"/><ellipse cx="40" cy="4" rx="9" ry="6" fill="#37474f"/>
-    </g>
-    <text x="${utensilX * 200 - 13}" y="${which === 1 ? 46 : 22}" text-anchor="middle" font-size="11" fill="#1d1d1d">utensil</text>
+    ${target(hot)}
+    <text x="70" y="104" text-anchor="middle" font-size="11" fill="#1d1d1d">${targetName}</text>
+    ${object(x, y)}
+    <text x="${x}" y="${y - 14}" text-anchor="middle" font-size="11" fill="#1d1d1d">${ex.environment}</text>
   </svg>`;
-  const fig = h('figure', { class: `example-state state-${which}` });
-  fig.innerHTML = svg;
-  fig.append(h('figcaption', {}, `State ${which}`));
-  return fig;
+    const fig = h('figure', { class: `example-state state-${which}` });
+    fig.innerHTML = svg;
+    fig.append(h('figcaption', {}, `State ${which}`));
+    return fig;
+  };
 }
 
 function controlsHelp() {
@@ -207,14 +285,19 @@ function controlsHelp() {
 // ---- the written preference -------------------------------------------------------------------
 
 function preference(step) {
+  // The draft survives a reload or an error in this tab (sessionStorage: not left on the computer).
+  const draftKey = `attune.draft.${slug}.${step.at ?? step.round.id}`;
   const area = h('textarea', { id: 'preference-text', rows: 6, maxlength: 5000, 'aria-describedby': 'preference-help preference-count' });
-  const count = h('span', { id: 'preference-count', class: 'hint' }, '0 / 5000 characters');
-  const go = h('button', { class: 'primary', disabled: true }, 'Continue');
-  area.addEventListener('input', () => {
+  area.value = drafts.get(draftKey) ?? '';
+  const count = h('span', { id: 'preference-count', class: 'hint' });
+  const go = h('button', { class: 'primary' }, 'Continue');
+  const changed = () => {
     go.disabled = !area.value.trim();
     count.textContent = `${area.value.length} / 5000 characters`;
-  });
-  go.addEventListener('click', () => complete(go, { kind: 'preference', text: area.value }));
+  };
+  area.addEventListener('input', () => { drafts.set(draftKey, area.value); changed(); });
+  changed();
+  go.addEventListener('click', () => complete(go, step, { kind: 'preference', text: area.value }, () => drafts.remove(draftKey)));
   screen(`Round ${step.round.number} of ${step.round.of}: your preference`,
     h('p', { class: 'lead', id: 'preference-help' }, `In this round you teach the robot about the ${step.round.feature_name}. Before the queries, describe in a few sentences what you prefer. There are no wrong answers.`),
     h('label', { for: 'preference-text', class: 'big-label' }, step.prompt),
@@ -249,6 +332,8 @@ function keyDown(handler) {
   const wrapped = (e) => {
     if (e.ctrlKey || e.metaKey || e.altKey) return;
     if (e.target.closest?.('input, textarea, select, [contenteditable]')) return;
+    // Space on a focused button, link or summary presses it: leave it to the browser.
+    if (e.key === ' ' && e.target.closest?.('button, summary, a')) return;
     handler(e);
   };
   document.addEventListener('keydown', wrapped);
@@ -363,10 +448,17 @@ async function queryScreen(step, same) {
     const k = e.key.toLowerCase();
     if (e.key === '1' || e.key === '2') { e.preventDefault(); select(Number(e.key), 'key'); }
     else if (e.key === ' ') { e.preventDefault(); if (!e.repeat) select(which === 1 ? 2 : 1, 'key'); }
-    else if (k === 'a' || k === 's' || k === 'd') { e.preventDefault(); submit({ a: 'state1', s: 'equal', d: 'state2' }[k], 'key'); }
+    else if (k === 'a' || k === 's' || k === 'd') {
+      e.preventDefault();
+      // A held key repeats: it must not answer the next query as well.
+      if (!e.repeat) submit({ a: 'state1', s: 'equal', d: 'state2' }[k], 'key');
+    }
   });
   leave = () => { unbind(); clearTimeout(patience); viewListeners.frame = viewListeners.status = viewListeners.camera = null; };
   t0 = performance.now();
+  // Frames (and errors) of the previous query carry the same view key as this one's states:
+  // only what is asked for from now on counts as seen.
+  v.reset();
   select(1, 'start');
   heading.focus();
   return heading;
@@ -380,7 +472,7 @@ function questionnaire(step) {
   const items = step.items.map((text, i) => {
     const name = `item-${i}`;
     const ends = step.questionnaire === 'nasa_tlx'
-      ? (text.startsWith('Performance') ? ['Perfect', 'Failure'] : ['Very low', 'Very high'])
+      ? (text.startsWith('Performance') ? ['perfect', 'failure'] : ['very low', 'very high'])
       : [AGREE_5[0], AGREE_5[4]];
     const tiles = [];
     for (let v = step.min; v <= step.max; v++) {
@@ -390,9 +482,10 @@ function questionnaire(step) {
         h('span', {}, n === 5 ? h('span', {}, h('b', {}, v), h('small', {}, label)) : String(v))));
     }
     return h('fieldset', { class: 'item', id: `fs-${i}` },
-      h('legend', {}, h('span', { class: 'item-number' }, `${i + 1}.`), ' ', text),
+      h('legend', {}, h('span', { class: 'item-number' }, `${i + 1}.`), ' ', text,
+        step.questionnaire === 'nasa_tlx' && text.startsWith('Performance') ? h('span', { class: 'hint' }, ' (0 = perfect, 20 = failure)') : ''),
       h('div', { class: 'scale' }, h('div', { class: 'tiles' }, ...tiles)),
-      n > 7 ? h('div', { class: 'ends', 'aria-hidden': 'true' }, h('span', {}, ends[0]), h('span', {}, ends[1])) : '');
+      n > 7 ? h('div', { class: 'ends', 'aria-hidden': 'true' }, h('span', {}, `${step.min} = ${ends[0]}`), h('span', {}, `${step.max} = ${ends[1]}`)) : '');
   });
   const error = h('p', { class: 'error-text', role: 'alert' });
   const go = h('button', { class: 'primary' }, 'Continue');
@@ -404,16 +497,24 @@ function questionnaire(step) {
       main.querySelector(`#fs-${missing[0]} input`)?.focus();
       return;
     }
-    complete(go, { kind: 'questionnaire', values });
+    complete(go, step, { kind: 'questionnaire', values });
   });
   screen(meta.title, h('p', { class: 'lead' }, meta.intro), h('form', { class: 'questionnaire', onsubmit: (e) => e.preventDefault() }, ...items), error, h('div', { class: 'actions' }, go));
 }
 
 // ---- the break while models train -------------------------------------------------------------
 
+/** After this long on the break, the participant is told that something is holding it up. */
+const BREAK_PATIENCE_MS = 5 * 60_000;
+const sleep = (ms, signal) => new Promise((resolve) => {
+  const t = setTimeout(resolve, ms);
+  signal.addEventListener('abort', () => { clearTimeout(t); resolve(); }, { once: true });
+});
+
 function breakScreen(step) {
   const count = h('p', { class: 'big-count', 'aria-live': 'polite' });
   const bar = h('progress', { max: step.models_total, value: step.models_ready, 'aria-label': 'Models ready' });
+  const slow = h('p', { class: 'notice', role: 'alert', hidden: true });
   const update = (s) => {
     count.textContent = `${s.models_ready} of ${s.models_total} models ready`;
     bar.max = s.models_total;
@@ -422,35 +523,57 @@ function breakScreen(step) {
   update(step);
   screen('Take a short break',
     h('p', { class: 'lead' }, 'The robot is now learning from your answers. This usually takes a minute or two. Stretch, have a sip of water: the study continues by itself as soon as it is ready.'),
-    h('div', { class: 'card break-card' }, h('div', { class: 'spinner', 'aria-hidden': 'true' }), count, bar));
+    h('div', { class: 'card break-card' }, h('div', { class: 'spinner', 'aria-hidden': 'true' }), count, bar),
+    slow);
   const stop = new AbortController();
-  leave = () => stop.abort();
+  // A training job that failed never finishes the break: say so rather than leave the
+  // participant waiting, and keep listening in case it is retried.
+  const patience = setTimeout(() => {
+    slow.hidden = false;
+    slow.textContent = 'Preparing the robot\'s models is taking much longer than expected. Please contact the researcher and tell them this page has been waiting; you can keep this page open, it will continue by itself if the models become ready.';
+  }, BREAK_PATIENCE_MS);
+  leave = () => { stop.abort(); clearTimeout(patience); };
   const onStep = (s) => {
     if (stop.signal.aborted) return;
     if (s.kind === 'break') update(s);
     else render(s);
   };
+  const reread = async () => {
+    const v = await request('GET', '/api/session/step', { token, signal: stop.signal, onRetry: showBanner, onRecovered: hideBanner });
+    onStep(v.step);
+  };
   (async () => {
-    // The event stream first; if it fails (a proxy that buffers, a dropped connection), long-poll.
-    for (let failures = 0; !stop.signal.aborted;) {
-      try {
-        await readEvents('/api/session/events', token, (name, data) => {
-          if (name === 'step') onStep(JSON.parse(data).step);
-        }, stop.signal);
-      } catch (e) {
+    // The event stream first. The server ends it after an error event and after the finish
+    // page, so a clean end means: re-read the step, and only while still on the break listen
+    // again, after a pause that grows. If the stream cannot be had at all (a proxy that
+    // buffers), long-poll.
+    try {
+      for (let attempt = 0, failures = 0; !stop.signal.aborted;) {
+        const opened = performance.now();
+        let events = 0;
+        try {
+          await readEvents('/api/session/events', token, (name, data) => {
+            events++;
+            if (name === 'step') onStep(JSON.parse(data).step);
+          }, stop.signal);
+          if (stop.signal.aborted) return;
+          await reread();
+        } catch (e) {
+          if (stop.signal.aborted) return;
+          if (e instanceof ApiError && e.status === 401) return sessionLost();
+          if (!events && ++failures >= 2) break;
+        }
         if (stop.signal.aborted) return;
-        if (e instanceof ApiError && e.status === 401) return sessionLost();
-        if (++failures >= 2) break;
+        if (events && performance.now() - opened > 30_000) attempt = 0; // it worked for a while
+        await sleep(backoff(attempt++), stop.signal);
       }
-    }
-    while (!stop.signal.aborted) {
-      try {
+      while (!stop.signal.aborted) {
         const v = await request('GET', '/api/session/step?wait_ms=20000', { token, signal: stop.signal, onRetry: showBanner, onRecovered: hideBanner });
         onStep(v.step);
-      } catch (e) {
-        if (stop.signal.aborted) return;
-        return guard(() => { throw e; });
       }
+    } catch (e) {
+      if (stop.signal.aborted) return;
+      guard(() => { throw e; });
     }
   })();
 }
@@ -463,14 +586,19 @@ const inspect = { position: 0, context: 0, round: null };
 function inspector(step, { rating }) {
   const v = sharedView();
   const values = step.round.context_values;
-  if (inspect.round !== step.round.id) { inspect.round = step.round.id; inspect.context = Math.floor((values.length - 1) / 2); }
+  if (inspect.round !== step.round.id) {
+    inspect.round = step.round.id;
+    inspect.context = Math.floor((values.length - 1) / 2);
+    // A new round's models share their view keys with the last round's: drop its frames.
+    v.reset();
+  }
   if (rating !== undefined) inspect.position = rating;
   // likert steps give the number of models, the ranking step their labels
   const k = Array.isArray(step.models) ? step.models.length : step.models;
   const badge = h('div', { class: 'state-badge model' });
   const frame = h('div', { class: 'view-frame' }, v.element, badge);
   const tabs = Array.from({ length: k }, (_, i) => h('button', { class: 'model-btn', onclick: () => pick(i) }, `Relationship ${i + 1}`));
-  const contextName = CONTEXT_LABELS[step.round.context] ?? step.round.context;
+  const contextName = contextLabel(step.round);
   const slider = h('input', { type: 'range', id: 'context-slider', min: 0, max: values.length - 1, step: 1, value: inspect.context });
   const shown = h('output', { for: 'context-slider', id: 'context-value' });
   const note = h('p', { class: 'hint', 'aria-live': 'polite' });
@@ -499,7 +627,18 @@ function inspector(step, { rating }) {
     h('div', { class: 'slider-row' }, h('label', { for: 'context-slider' }, contextName), slider, shown),
     presetButtons((p) => v.setPreset(p)),
     note,
-    h('p', { class: 'hint' }, 'Each dot is a place the utensil could be, coloured by the relationship\'s value there. Tip: move the slider to see one relationship across contexts, then switch relationships (keys ', h('kbd', {}, '1'), '–', h('kbd', {}, String(k)), ') to compare them in one context.'));
+    colourKey(step.round),
+    h('p', { class: 'hint' }, 'Tip: move the slider to see one relationship across contexts, then switch relationships (keys ', h('kbd', {}, '1'), '–', h('kbd', {}, String(k)), ') to compare them in one context.'));
+}
+
+/** The human name of a round's context ("Stove heat"), never the protocol's key. */
+const contextLabel = (round) => CONTEXT_LABELS[round.context] ?? String(round.context).replace(/_/g, ' ');
+
+/** What the point cloud's colours mean. */
+function colourKey(round) {
+  return h('div', { class: 'colour-key', id: 'colour-key' },
+    h('span', {}, `Each dot is a place the ${round.environment ?? 'object'} could be, coloured by how well the relationship is respected there according to what the robot learned:`),
+    h('span', {}, h('b', {}, 'purple'), ' 0, low: respected poorly'), h('span', { class: 'colour-ramp', 'aria-hidden': 'true' }), h('span', {}, h('b', {}, 'yellow'), ' 1, high: respected well'));
 }
 
 function emphasiseNot(text) {
@@ -529,13 +668,13 @@ function likert(step) {
       main.querySelector(`#fs-${missing[0]} input`)?.focus();
       return;
     }
-    complete(go, { kind: 'likert', values });
+    complete(go, step, { kind: 'likert', values });
   });
   const { section } = screen(`Rate ${step.model_label} (${step.position + 1} of ${step.models})`);
   section.classList.add('inspect-screen');
   section.append(h('div', { class: 'query-layout' }, column,
     h('div', { class: 'side-panel' },
-      h('p', {}, `The robot learned a relationship between the ${step.round.context} and the ${step.round.feature_name}. How much do you agree with each statement about `, h('strong', {}, step.model_label), '?'),
+      h('p', {}, `The robot learned a relationship between the ${contextLabel(step.round).toLowerCase()} and the ${step.round.feature_name}. How much do you agree with each statement about `, h('strong', {}, step.model_label), '?'),
       h('form', { class: 'questionnaire compact', onsubmit: (e) => e.preventDefault() }, ...items), error, h('div', { class: 'actions' }, go))));
 }
 
@@ -560,6 +699,7 @@ function ranking(step) {
     const to = pos + dir;
     if (to < 0 || to >= order.length) return;
     [order[pos], order[to]] = [order[to], order[pos]];
+    touched();
     moved.textContent = `${step.models[order[to]]} is now ranked ${to + 1}.`;
     draw(to, dir);
   }
@@ -585,7 +725,9 @@ function ranking(step) {
         order.splice(0, order.length, ...now);
         const at = now.indexOf(Number(li.dataset.model));
         moved.textContent = `${step.models[order[at]]} is now ranked ${at + 1}.`;
-        draw();
+        touched();
+        // keep the focus on the row that moved (its ▲, or ▼ at the top)
+        draw(at, -1);
       };
       document.addEventListener('pointermove', onMove);
       document.addEventListener('pointerup', onUp);
@@ -594,17 +736,34 @@ function ranking(step) {
   }
   draw();
   const go = h('button', { class: 'primary' }, 'Save ranking');
+  // Saving the order as it was shown (Relationship 1 best) is a choice only if it was made:
+  // ask once.
+  let changed = false;
+  let asked = false;
+  const confirmNote = h('p', { class: 'notice', id: 'ranking-confirm', role: 'alert', hidden: true });
+  function touched() {
+    changed = true;
+    confirmNote.hidden = true;
+    go.textContent = 'Save ranking';
+  }
   go.addEventListener('click', () => {
+    if (!changed && !asked) {
+      asked = true;
+      confirmNote.hidden = false;
+      confirmNote.textContent = 'You have not changed the order. Keep this order? Press the button again to save it as it is, or move the rows first.';
+      go.textContent = 'Keep this order';
+      return;
+    }
     // values are ranks in model order: values[m] = the rank given to Relationship m+1
     const values = step.models.map((_, m) => order.indexOf(m) + 1);
-    complete(go, { kind: 'ranking', values });
+    complete(go, step, { kind: 'ranking', values });
   });
   const { section } = screen('Rank the relationships');
   section.classList.add('inspect-screen');
   section.append(h('div', { class: 'query-layout' }, column,
     h('div', { class: 'side-panel' },
       h('p', {}, 'Order the relationships by how well each captures your preference: best at the top. Drag a row, or use its ▲ and ▼ buttons.'),
-      list, moved, h('div', { class: 'actions' }, go))));
+      list, moved, confirmNote, h('div', { class: 'actions' }, go))));
 }
 
 // ---- done -------------------------------------------------------------------------------------
