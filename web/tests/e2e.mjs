@@ -1,6 +1,7 @@
 // End-to-end test of the browser UI in headless Chromium: a participant completes the demo study
-// by clicking and typing (with a reload mid-round and some queries answered by keyboard only),
-// then the researcher console is checked against what they did. Run by
+// by clicking and typing (with a reload mid-round, some queries answered by keyboard only, a
+// held key's repeat ignored, and a Likert rating whose response is lost and re-sent), then the
+// researcher console is checked against what they did. Run by
 // server/app/tests/browser.rs; by hand:
 //   ATTUNE_URL=http://127.0.0.1:8099 ATTUNE_RESEARCHER_TOKEN=... [ATTUNE_SCREENSHOTS=dir] node web/tests/e2e.mjs
 // Exits 0 on success, 1 with a message naming the failed check.
@@ -168,10 +169,26 @@ async function participant(browser, streamNotes) {
       await page.keyboard.press('2');
       check((await badge.textContent()).includes('State 2'), `query ${i}: key 2 shows State 2`);
       await stateDrawn(page, 2);
+      if (i === 5) {
+        // Space on a focused button presses that button; it does not also switch the state.
+        await page.getByRole('button', { name: /^Show State 2/ }).focus();
+        await page.keyboard.press(' ');
+        check((await badge.textContent()).includes('State 2'), `query ${i}: Space on the focused Show State 2 button keeps State 2`);
+        await page.locator('main h1').focus();
+      }
       await page.keyboard.press(' ');
       check((await badge.textContent()).includes('State 1'), `query ${i}: Space toggles back to State 1`);
       await page.waitForFunction(() => !document.querySelector('.answer[data-answer="equal"]').disabled, null, { timeout: WAIT });
-      await page.keyboard.press({ state1: 'a', state2: 'd', equal: 's' }[answer]);
+      const key = { state1: 'a', state2: 'd', equal: 's' }[answer];
+      if (i === 4) {
+        // A held key repeats: the repeats (the first press answered the query before) must not
+        // answer this one.
+        await page.evaluate((k) => document.body.dispatchEvent(new KeyboardEvent('keydown', { key: k, repeat: true, bubbles: true, cancelable: true })), key);
+        await page.waitForTimeout(400);
+        [n] = await queryNumber(page);
+        check(n === 4 && await answerEnabled(page), `query ${i}: an auto-repeated ${key} does not answer (now at query ${n})`);
+      }
+      await page.keyboard.press(key);
     } else {
       await page.getByRole('button', { name: /^Show State 2/ }).click();
       check((await badge.textContent()).includes('State 2'), `query ${i}: the button shows State 2`);
@@ -250,6 +267,20 @@ async function participant(browser, streamNotes) {
     check(items === 4, `four Likert items, got ${items}`);
     for (let k = 0; k < items; k++) await page.locator(`fieldset#fs-${k} .tile`).nth([4, 1, 5, 4][k]).click();
     const h = await heading(page);
+    if (likertPages === 1) {
+      // The first rating reaches the server but its response is lost: api.js sends it again,
+      // and the repeat (same `at`) must not be stored as the next model's rating.
+      let cut = 0;
+      await page.route('**/api/session/steps', async (route) => {
+        if (cut++ === 0) { await route.fetch(); await route.abort('failed'); } else await route.continue();
+      });
+      await page.getByRole('button', { name: 'Save rating' }).click();
+      await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
+      await page.unroute('**/api/session/steps');
+      const next = await heading(page);
+      check(cut === 2 && next === 'Rate Relationship 2 (2 of 3)', `a rating re-sent after its response was lost is stored once: after ${cut} posts the page is "${next}"`);
+      continue;
+    }
     await page.getByRole('button', { name: 'Save rating' }).click();
     await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
   }
@@ -259,6 +290,10 @@ async function participant(browser, streamNotes) {
   await stepIs(page, 'ranking');
   const names = () => page.locator('.rank-name').allTextContents();
   check(JSON.stringify(await names()) === JSON.stringify(['Relationship 1', 'Relationship 2', 'Relationship 3']), 'ranking starts in model order');
+  // saving the order untouched asks first
+  await page.getByRole('button', { name: 'Save ranking' }).click();
+  check(await page.locator('#ranking-confirm').isVisible() && await currentStep(page) === 'ranking', 'an untouched ranking asks "Keep this order?" before saving');
+  check(await page.getByRole('button', { name: 'Keep this order' }).count() === 1, 'the save button then says "Keep this order"');
   // drag the last row to the top, then move Relationship 1 up by its button
   const rows = page.locator('.rank-item');
   const from = await rows.nth(2).boundingBox();
@@ -268,6 +303,7 @@ async function participant(browser, streamNotes) {
   await page.mouse.move(to.x + 20, to.y + 5, { steps: 8 });
   await page.mouse.up();
   check(JSON.stringify(await names()) === JSON.stringify(['Relationship 3', 'Relationship 1', 'Relationship 2']), `dragging reorders: ${await names()}`);
+  check(await page.evaluate(() => document.activeElement?.closest('.rank-item')?.querySelector('.rank-name')?.textContent) === 'Relationship 3', 'the dragged row keeps the focus');
   await page.getByRole('button', { name: 'Move Relationship 2 up' }).click();
   check(JSON.stringify(await names()) === JSON.stringify(['Relationship 3', 'Relationship 2', 'Relationship 1']), `the Up button reorders: ${await names()}`);
   await shot(page, '09-ranking');
@@ -281,6 +317,38 @@ async function participant(browser, streamNotes) {
   check(errors.length === 0, `the page had errors:\n  ${errors.join('\n  ')}`);
   await context.close();
   return code;
+}
+
+/** Ways the start could get stuck: storage that throws, an empty PROLIFIC_PID, and a second
+ *  participant on the same browser with another external id. */
+async function startDeadEnds(browser) {
+  log('start: blocked storage and an empty PROLIFIC_PID');
+  let context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await context.addInitScript(() => {
+    for (const k of ['localStorage', 'sessionStorage']) Object.defineProperty(window, k, { get() { throw new DOMException('blocked', 'SecurityError'); } });
+  });
+  let page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  await page.goto(`${URL_}/join/demo?PROLIFIC_PID=`);
+  await stepIs(page, 'consent');
+  await context.close();
+
+  log('start: a new participant with another external id on the same browser');
+  context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  page = await context.newPage();
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  await page.goto(`${URL_}/join/demo?PROLIFIC_PID=shared-a-${started}`);
+  await stepIs(page, 'consent');
+  await page.getByLabel('I have read the information above and agree to take part.').check();
+  await page.getByRole('button', { name: 'Start the study' }).click();
+  await stepIs(page, 'instructions');
+  await page.reload();
+  await stepIs(page, 'instructions'); // the same participant resumes
+  await page.goto(`${URL_}/join/demo?PROLIFIC_PID=shared-b-${started}`);
+  await stepIs(page, 'consent'); // the next one starts their own session
+  check(errors.length === 0, `the start pages had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
 }
 
 /** The demo study has no questionnaires: walk a participant of hri26 to its SUS and NASA-TLX
@@ -313,6 +381,7 @@ async function questionnaires(browser) {
   }
   log('questionnaires: SUS and NASA-TLX in the browser');
   const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  // the bare token, as pages before the {token, external_id} record stored it
   await context.addInitScript(([t]) => localStorage.setItem('attune.session.hri26', t), [token]);
   const page = await context.newPage();
   const errors = [];
@@ -430,6 +499,7 @@ try {
   const code = await participant(browser, notes);
   log(`participant finished with code ${code}`);
   await questionnaires(browser);
+  await startDeadEnds(browser);
   await researcher(browser, notes);
   log('all checks passed');
 } catch (e) {
