@@ -109,6 +109,28 @@ async fn check_hri26_end_to_end(db: &str) {
     assert_eq!(read("models.csv").lines().count(), 1 + 16);
     assert_eq!(read("jobs.csv").lines().count(), 1 + 16);
     assert!(read("steps.csv").contains("questionnaire:stove:nasa_tlx"));
+    // the analysis: both participants' SUS, NASA-TLX, Likert ratings of every model and ranks
+    let analysis: serde_json::Value = client
+        .get(format!("{}/api/researcher/studies/hri26/analysis", server.url))
+        .bearer_auth(&researcher)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let stove = analysis["rounds"].as_array().unwrap().iter().find(|r| r["round"] == "stove").unwrap();
+    assert_eq!(stove["sus"]["summary"]["n"], 2, "{stove}");
+    let sus = stove["sus"]["summary"]["mean"].as_f64().unwrap();
+    assert!((0.0..=100.0).contains(&sus));
+    assert_eq!(stove["nasa_tlx_raw"]["summary"]["n"], 2);
+    assert_eq!(stove["models"], serde_json::json!(["base", "trained_25", "trained_50", "trained_100"]));
+    for item in stove["likert"].as_array().unwrap() {
+        assert_eq!(item["by_model"]["trained_100"]["n"], 2, "{item}");
+        let anova = &item["anova"];
+        assert!(anova.is_null() || anova["df_conditions"] == 3.0, "{anova}");
+    }
+    assert_eq!(stove["ranking"]["base"]["n"], 2);
     // without the token: refused
     let refused =
         client.get(format!("{}/api/researcher/studies/hri26/export/bundle.zip", server.url)).send().await.unwrap();

@@ -60,6 +60,12 @@ pub const ROUTES: &[(&str, &str, Auth, &str)] = &[
     ),
     (
         "get",
+        "/api/researcher/studies/{slug}/analysis",
+        Auth::Researcher,
+        "Per round: SUS and raw NASA-TLX scores, Likert items by model with a repeated-measures ANOVA across models, mean ranks.",
+    ),
+    (
+        "get",
         "/api/researcher/studies/{slug}/plots/{file}",
         Auth::Researcher,
         "The study's plots as SVG: response-times.svg, likert.svg (Likert items by model), ranking.svg (mean rank by model).",

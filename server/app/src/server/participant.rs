@@ -66,10 +66,7 @@ async fn join(
 }
 
 fn model_name(m: &ModelVariant) -> String {
-    match m {
-        ModelVariant::BaseFeature => "base".into(),
-        ModelVariant::Trained(n) => format!("trained_{n}"),
-    }
+    m.name()
 }
 
 /// The JSON a participant's browser renders for a step.

@@ -27,6 +27,7 @@ pub fn router() -> Router<AppState> {
         .route("/api/researcher/studies/{slug}/participants/{number}/models", get(models))
         .route("/api/researcher/studies/{slug}/export/{file}", get(export))
         .route("/api/researcher/studies/{slug}/plots/{file}", get(plot))
+        .route("/api/researcher/studies/{slug}/analysis", get(analysis))
 }
 
 async fn authorize(app: &AppState, headers: &HeaderMap) -> Result<(), AppError> {
@@ -247,4 +248,97 @@ async fn plot(
     })?;
     let svg = crate::server::plots::plot(&app.store, &s, name).await?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
+}
+
+/// `GET .../analysis`: SUS, raw NASA-TLX, Likert items by model with a repeated-measures ANOVA
+/// across models, and mean ranks, per round, over every participant so far.
+async fn analysis(
+    State(app): State<AppState>,
+    headers: HeaderMap,
+    Path(slug): Path<String>,
+) -> Result<Json<Value>, AppError> {
+    use crate::study::analysis::{mean_sd, rm_anova, sus_score, tlx_raw};
+    use crate::study::questionnaires::LIKERT_ITEMS;
+    use std::collections::HashMap;
+    authorize(&app, &headers).await?;
+    let s = study(&app, &slug)?;
+    let people = app.store.participants(s.id).await?;
+    let summary = |v: &[f64]| match mean_sd(v) {
+        Some((mean, sd)) => json!({ "n": v.len(), "mean": mean, "sd": sd }),
+        None => json!({ "n": 0 }),
+    };
+    // per participant: their completed steps' payloads by key
+    let mut steps: Vec<(i64, HashMap<String, Value>)> = Vec::new();
+    for p in &people {
+        let done = app.store.completed_steps(p.id).await?;
+        let map = done.into_iter().map(|(k, v)| (k, serde_json::from_str(&v).unwrap_or(Value::Null))).collect();
+        steps.push((p.number, map));
+    }
+    let values =
+        |v: &Value| -> Vec<i64> { v["values"].as_array().into_iter().flatten().filter_map(Value::as_i64).collect() };
+    let mut rounds = Vec::new();
+    for r in &s.protocol.rounds {
+        let mut sus = Vec::new();
+        let mut tlx = Vec::new();
+        for (number, map) in &steps {
+            if let Some(score) = map.get(&format!("questionnaire:{}:sus", r.id)).and_then(|v| sus_score(&values(v))) {
+                sus.push((*number, score));
+            }
+            if let Some(score) = map.get(&format!("questionnaire:{}:nasa_tlx", r.id)).and_then(|v| tlx_raw(&values(v)))
+            {
+                tlx.push((*number, score));
+            }
+        }
+        let models: Vec<String> = r.models().iter().map(|m| m.name()).collect();
+        // participant -> model -> Likert values, from the pages of this round
+        let ratings: Vec<HashMap<String, Vec<i64>>> = steps
+            .iter()
+            .map(|(_, map)| {
+                map.iter()
+                    .filter(|(k, _)| k.starts_with(&format!("likert:{}:", r.id)))
+                    .filter_map(|(_, v)| Some((v["model"].as_str()?.to_string(), values(v))))
+                    .collect()
+            })
+            .collect();
+        let items: Vec<Value> = LIKERT_ITEMS
+            .iter()
+            .enumerate()
+            .map(|(i, text)| {
+                let by_model: serde_json::Map<String, Value> = models
+                    .iter()
+                    .map(|m| {
+                        let v: Vec<f64> = ratings.iter().filter_map(|p| p.get(m)?.get(i).map(|&x| x as f64)).collect();
+                        (m.clone(), summary(&v))
+                    })
+                    .collect();
+                // subjects who rated every model on this item
+                let rows: Vec<Vec<f64>> = ratings
+                    .iter()
+                    .filter_map(|p| models.iter().map(|m| p.get(m)?.get(i).map(|&x| x as f64)).collect())
+                    .collect();
+                json!({ "item": format!("S{}", i + 1), "text": text, "by_model": by_model, "anova": rm_anova(&rows) })
+            })
+            .collect();
+        let mut ranks: HashMap<String, Vec<f64>> = HashMap::new();
+        for (_, map) in &steps {
+            if let Some(v) = map.get(&format!("ranking:{}", r.id)) {
+                for e in v["ranks"].as_array().into_iter().flatten() {
+                    if let (Some(m), Some(rank)) = (e["model"].as_str(), e["rank"].as_f64()) {
+                        ranks.entry(m.to_string()).or_default().push(rank);
+                    }
+                }
+            }
+        }
+        let ranking: serde_json::Map<String, Value> =
+            models.iter().map(|m| (m.clone(), summary(ranks.get(m).map(Vec::as_slice).unwrap_or(&[])))).collect();
+        let scores = |v: &[(i64, f64)]| {
+            let only: Vec<f64> = v.iter().map(|x| x.1).collect();
+            json!({ "summary": summary(&only), "by_participant": v.iter().map(|(p, s)| json!({ "participant": p, "score": s })).collect::<Vec<_>>() })
+        };
+        rounds.push(json!({ "round": r.id, "models": models, "sus": scores(&sus), "nasa_tlx_raw": scores(&tlx),
+                            "likert": items, "ranking": ranking }));
+    }
+    Ok(Json(json!({ "study": slug, "participants": people.len(),
+        "notes": "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best",
+        "rounds": rounds })))
 }

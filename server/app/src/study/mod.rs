@@ -2,6 +2,7 @@
 //!
 //! Pure logic, no I/O beyond reading protocol files: the routes and the store call it.
 
+pub mod analysis;
 pub mod counterbalance;
 pub mod flow;
 pub mod protocol;

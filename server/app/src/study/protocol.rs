@@ -80,6 +80,16 @@ pub enum ModelVariant {
     Trained(usize),
 }
 
+impl ModelVariant {
+    /// As stored with Likert ratings and ranks: `base`, `trained_25`, ...
+    pub fn name(&self) -> String {
+        match self {
+            ModelVariant::BaseFeature => "base".into(),
+            ModelVariant::Trained(n) => format!("trained_{n}"),
+        }
+    }
+}
+
 /// A query round: one feature of one environment, taught through contextual feature queries.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Round {
