@@ -426,3 +426,26 @@ async fn a_retried_completion_is_acknowledged_again_not_taken_for_the_next_step(
     assert_eq!(s, StatusCode::CONFLICT);
     assert!(e["message"].as_str().unwrap().contains("instructions:7"), "{e}");
 }
+
+#[tokio::test]
+async fn the_pages_are_served_and_nothing_outside_their_folder() {
+    let app = state("pages").await;
+    for (uri, kind) in [
+        ("/", "text/html"),
+        ("/join/demo?external_id=X", "text/html"),
+        ("/researcher", "text/html"),
+        ("/web/app.js", "text/javascript"),
+        ("/web/style.css", "text/css"),
+    ] {
+        let req = Request::builder().uri(uri).body(Body::empty()).unwrap();
+        let res = super::app(app.clone()).oneshot(req).await.unwrap();
+        assert_eq!(res.status(), StatusCode::OK, "{uri}");
+        let ct = res.headers()["content-type"].to_str().unwrap().to_string();
+        assert!(ct.starts_with(kind), "{uri}: {ct}");
+    }
+    for uri in ["/web/../Cargo.toml", "/web/%2e%2e/Cargo.toml", "/web/nothing.js"] {
+        let req = Request::builder().uri(uri).body(Body::empty()).unwrap();
+        let res = super::app(app.clone()).oneshot(req).await.unwrap();
+        assert!(res.status().is_client_error(), "{uri}: {}", res.status());
+    }
+}

@@ -1,18 +1,13 @@
 //! The browser pages: plain HTML, CSS and ES modules from `web/`, served as files (no build step).
 //!
-//! `/` and `/join/{slug}` give the participant app, `/researcher` the console; any other path is
-//! looked up under the folder. Files are read at request time so a researcher can edit a page and
-//! reload; paths are resolved component by component so nothing outside the folder is reachable.
-
-use crate::server::error::AppError;
-use axum::Router;
-use axum::extract::{Path, State};
-use axum::http::header;
-use axum::response::{IntoResponse, Response};
-use axum::routing::get;
-use std::path::PathBuf;
+//! `/` and `/join/{slug}` give the participant app, `/researcher` the console; `/web/...` is the
+//! folder itself, served by tower-http (content types, caching headers, and paths that cannot
+//! leave the folder). Files are read at request time, so a researcher can edit a page and reload.
 
 use crate::server::AppState;
+use axum::Router;
+use std::path::PathBuf;
+use tower_http::services::{ServeDir, ServeFile};
 
 /// The folder of pages: `ATTUNE_WEB_DIR`, else `web/` of the source tree the binary was built
 /// from (what `cargo run` wants), else `web/` under the working directory.
@@ -26,44 +21,11 @@ pub fn web_dir() -> PathBuf {
 
 /// The page routes.
 pub fn router() -> Router<AppState> {
+    let dir = web_dir();
+    let index = ServeFile::new(dir.join("index.html"));
     Router::new()
-        .route("/", get(|| page("index.html")))
-        .route("/join/{slug}", get(|| page("index.html")))
-        .route("/researcher", get(|| page("researcher.html")))
-        .route("/web/{*path}", get(file))
-}
-
-async fn page(name: &'static str) -> Response {
-    serve(name).await
-}
-
-async fn file(State(_): State<AppState>, Path(path): Path<String>) -> Response {
-    serve(&path).await
-}
-
-fn content_type(path: &str) -> &'static str {
-    match path.rsplit_once('.').map(|(_, e)| e) {
-        Some("html") => "text/html; charset=utf-8",
-        Some("css") => "text/css; charset=utf-8",
-        Some("js" | "mjs") => "text/javascript; charset=utf-8",
-        Some("svg") => "image/svg+xml",
-        Some("png") => "image/png",
-        Some("json") => "application/json",
-        Some("ico") => "image/x-icon",
-        _ => "application/octet-stream",
-    }
-}
-
-async fn serve(path: &str) -> Response {
-    let safe = path.split('/').all(|c| !c.is_empty() && c != "." && c != ".." && !c.contains('\\'));
-    if !safe {
-        return AppError::BadRequest(format!("path: `{path}` is not a page name")).into_response();
-    }
-    let full = web_dir().join(path);
-    match tokio::fs::read(&full).await {
-        Ok(bytes) => {
-            ([(header::CONTENT_TYPE, content_type(path)), (header::CACHE_CONTROL, "no-cache")], bytes).into_response()
-        }
-        Err(_) => AppError::NotFound(format!("no page `{path}`")).into_response(),
-    }
+        .route_service("/", index.clone())
+        .route_service("/join/{slug}", index)
+        .route_service("/researcher", ServeFile::new(dir.join("researcher.html")))
+        .nest_service("/web", ServeDir::new(dir))
 }
