@@ -622,22 +622,24 @@ function inspector(step, { rating }) {
   leave = () => unbind();
   refresh();
   return h('div', { class: 'view-column' },
+    colourKey(),
     frame,
     h('div', { class: 'toolbar', role: 'group', 'aria-label': 'Which relationship to show' }, ...tabs),
     h('div', { class: 'slider-row' }, h('label', { for: 'context-slider' }, contextName), slider, shown),
     presetButtons((p) => v.setPreset(p)),
     note,
-    colourKey(step.round),
-    h('p', { class: 'hint' }, 'Tip: move the slider to see one relationship across contexts, then switch relationships (keys ', h('kbd', {}, '1'), '–', h('kbd', {}, String(k)), ') to compare them in one context.'));
+    h('p', { class: 'hint' }, `Each dot is a place the ${step.round.environment ?? 'object'} could be, coloured by how well the relationship is respected there according to what the robot learned. `,
+      'Tip: move the slider to see one relationship across contexts, then switch relationships (keys ', h('kbd', {}, '1'), '–', h('kbd', {}, String(k)), ') to compare them in one context.'));
 }
 
 /** The human name of a round's context ("Stove heat"), never the protocol's key. */
 const contextLabel = (round) => CONTEXT_LABELS[round.context] ?? String(round.context).replace(/_/g, ' ');
 
-/** What the point cloud's colours mean. */
-function colourKey(round) {
-  return h('div', { class: 'colour-key', id: 'colour-key' },
-    h('span', {}, `Each dot is a place the ${round.environment ?? 'object'} could be, coloured by how well the relationship is respected there according to what the robot learned:`),
+/** What the point cloud's colours mean: one line above the view, so it is in sight with the
+ *  picture (the sentence under the view says what a dot is). */
+function colourKey() {
+  return h('p', { class: 'colour-key', id: 'colour-key' },
+    h('span', { class: 'colour-key-title' }, 'Dot colours:'),
     h('span', {}, h('b', {}, 'purple'), ' 0, low: respected poorly'), h('span', { class: 'colour-ramp', 'aria-hidden': 'true' }), h('span', {}, h('b', {}, 'yellow'), ' 1, high: respected well'));
 }
 
