@@ -1,6 +1,6 @@
 // The researcher console: studies and participants with live progress, a participant's answers
 // and models, training jobs, learned models as streamed point clouds beside the base feature,
-// the study's plots and one-click exports. Every call carries the researcher token as a bearer
+// the study's plots and analysis (SUS, NASA-TLX, Likert with ANOVA, mean ranks) and one-click exports. Every call carries the researcher token as a bearer
 // header, which is why plots and exports are fetched and shown or saved from blobs rather than
 // linked. The token is kept for this tab only (sessionStorage) unless the researcher asks to be
 // remembered on this computer (localStorage): a participant may use the same lab laptop.
@@ -41,6 +41,12 @@ let studies = [];
 let refreshTimer = null;
 let modelViews = [];
 let plotUrls = [];
+/** A model's name as the analysis gives it (`base`, `trained_5`), in the console's words. */
+const modelLabel = (m) => {
+  if (m === 'base') return 'Base feature';
+  const n = /^trained_(\d+)$/.exec(m);
+  return n ? `Learned, ${n[1]} answers` : m;
+};
 const CONTEXT_LABELS = { heat: 'Stove heat', weight: 'Block weight', fullness: 'Cup fullness', sharpness: 'Utensil sharpness' };
 const contextLabel = (r) => CONTEXT_LABELS[r?.context] ?? (r?.context ? String(r.context).replace(/_/g, ' ') : 'Context');
 /** A study's path prefix, its slug escaped. */
@@ -200,6 +206,7 @@ function selectStudy(slug) {
   els.detail = h('section', { class: 'panel', id: 'participant-detail', 'aria-labelledby': 'detail-title', hidden: true });
   els.models = h('section', { class: 'panel', id: 'model-view', 'aria-labelledby': 'model-title', hidden: true });
   els.plots = h('div', { class: 'plots' });
+  els.analysis = h('div', { class: 'analysis', 'aria-busy': 'false' });
   const title = h('h2', { tabindex: '-1' }, `Study ${slug}`);
   els.study.replaceChildren(
     title,
@@ -211,7 +218,8 @@ function selectStudy(slug) {
     els.detail,
     els.models,
     exportsPanel(slug),
-    h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots));
+    h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots),
+    h('section', { class: 'panel', id: 'analysis', 'aria-labelledby': 'analysis-title' }, h('h2', { id: 'analysis-title' }, 'Analysis'), els.analysis));
   els.studies.dataset.key = '';
   loadPlots(slug);
   refresh();
@@ -318,6 +326,7 @@ function revokePlots() {
 
 async function loadPlots(slug) {
   revokePlots();
+  loadAnalysis(slug);
   els.plots.replaceChildren(...PLOTS.map(([name, title]) => {
     const fig = h('figure', { id: `plot-${name}` }, h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, 'Loading…'));
     (async () => {
@@ -336,7 +345,79 @@ async function loadPlots(slug) {
       }
     })();
     return fig;
-  }), h('p', {}, h('button', { class: 'small', onclick: () => loadPlots(slug) }, 'Reload plots')));
+  }), h('p', {}, h('button', { class: 'small', onclick: () => loadPlots(slug) }, 'Reload plots and analysis')));
+}
+
+// ---- analysis: SUS, raw NASA-TLX, Likert items by model with ANOVA, mean ranks ------------------
+
+const fmtNum = (x, digits) => (typeof x === 'number' && Number.isFinite(x) ? x.toFixed(digits) : '—');
+/** `{n, mean, sd}` as "mean ± sd"; "—" without values. */
+const fmtMeanSd = (s, digits = 2) => (s?.n ? `${fmtNum(s.mean, digits)} ± ${fmtNum(s.sd, digits)}` : '—');
+const fmtP = (p) => (p < 0.001 ? 'p < .001' : `p = ${p.toFixed(3)}`);
+const fmtDf = (x) => (Number.isInteger(x) ? String(x) : x.toFixed(1));
+
+/** A table with a visible caption, column headers and row headers (the first cell of a row). */
+function statTable(id, caption, head, rows) {
+  return h('table', { id, class: 'stat-table' },
+    h('caption', {}, caption),
+    h('thead', {}, h('tr', {}, ...head.map(([t, cls]) => h('th', { scope: 'col', class: cls ?? '' }, t)))),
+    h('tbody', {}, ...rows.map(([header, ...cells]) => h('tr', {}, h('th', { scope: 'row' }, header),
+      ...cells.map((c) => (Array.isArray(c) ? h('td', { class: c[1] }, c[0]) : h('td', {}, c)))))));
+}
+
+function anovaCell(a) {
+  // null: fewer than 2 participants rated every model, or no residual variance
+  if (!a || typeof a.p !== 'number') return h('td', { class: 'hint nowrap' }, 'not enough data');
+  const text = `F(${fmtDf(a.df_conditions)}, ${fmtDf(a.df_error)}) = ${fmtNum(a.f, 2)}, ${fmtP(a.p)}, partial η² = ${fmtNum(a.partial_eta_squared, 2)}`;
+  return h('td', { class: 'nowrap', title: `${a.subjects} participants who rated all ${a.conditions} models` }, text);
+}
+
+function analysisRound(r, i) {
+  const key = `r${i}`;
+  const scores = statTable(`analysis-${key}-questionnaires`, `Round ${r.round}: questionnaires`,
+    [['Scale'], ['n', 'num'], ['Mean ± SD', 'num']],
+    [['SUS (0–100)', [r.sus.summary.n, 'num'], [fmtMeanSd(r.sus.summary, 1), 'num']],
+      ['NASA-TLX raw (0–100)', [r.nasa_tlx_raw.summary.n, 'num'], [fmtMeanSd(r.nasa_tlx_raw.summary, 1), 'num']]]);
+  const likert = h('table', { id: `analysis-${key}-likert`, class: 'stat-table' },
+    h('caption', {}, `Round ${r.round}: Likert items (1–7) by model, mean ± SD (n), and a repeated-measures ANOVA across the models`),
+    h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Item'),
+      ...r.models.map((m) => h('th', { scope: 'col', class: 'num', dataset: { model: m } }, modelLabel(m))),
+      h('th', { scope: 'col' }, 'ANOVA'))),
+    h('tbody', {}, ...r.likert.map((it) => h('tr', { dataset: { item: it.item } },
+      h('th', { scope: 'row' }, h('span', { class: 'item-id' }, it.item), ' ', h('span', { class: 'item-text' }, String(it.text).replace(/^S\d+:\s*/, ''))),
+      ...r.models.map((m) => {
+        const s = it.by_model?.[m];
+        return h('td', { class: 'num nowrap', dataset: { model: m, n: String(s?.n ?? 0) } }, s?.n ? `${fmtMeanSd(s)} (${s.n})` : '— (0)');
+      }),
+      anovaCell(it.anova)))));
+  const ranking = statTable(`analysis-${key}-ranking`, `Round ${r.round}: mean rank by model (1 = best)`,
+    [['Model'], ['n', 'num'], ['Mean rank ± SD', 'num']],
+    r.models.map((m) => [modelLabel(m), [r.ranking?.[m]?.n ?? 0, 'num'], [fmtMeanSd(r.ranking?.[m]), 'num']]));
+  ranking.querySelectorAll('tbody tr').forEach((tr, j) => { tr.dataset.model = r.models[j]; });
+  return h('div', { class: 'analysis-round', dataset: { round: r.round } },
+    h('h3', {}, `Round ${r.round}`),
+    h('div', { class: 'analysis-pair' }, scores, ranking),
+    h('div', { class: 'scroll-x' }, likert));
+}
+
+async function loadAnalysis(slug) {
+  els.analysis.setAttribute('aria-busy', 'true');
+  if (!els.analysis.childElementCount) els.analysis.replaceChildren(h('p', { class: 'hint' }, 'Loading…'));
+  try {
+    const a = await guarded(() => api(`${studyPath(slug)}/analysis`, { retries: 1 }));
+    if (!a || slug !== selected || !els.analysis.isConnected) return;
+    els.analysis.replaceChildren(
+      h('p', { class: 'hint' }, `${a.participants} participant${a.participants === 1 ? '' : 's'}; only completed questionnaires, ratings and rankings count.`),
+      ...a.rounds.map(analysisRound),
+      h('p', { class: 'hint', id: 'analysis-notes' }, h('b', {}, 'Notes: '), a.notes ?? ''));
+  } catch (e) {
+    if (slug !== selected || !els.analysis.isConnected) return;
+    const msg = e instanceof ApiError && e.status === 404
+      ? 'Not available: this server has no analysis yet (it answered 404).' : `Could not load the analysis: ${e.message}`;
+    els.analysis.replaceChildren(h('p', { class: 'hint' }, msg));
+  } finally {
+    els.analysis.setAttribute('aria-busy', 'false');
+  }
 }
 
 function exportsPanel(slug) {
