@@ -261,6 +261,8 @@ async function participant(browser, streamNotes) {
       await page.getByRole('button', { name: 'Relationship 1', exact: true }).click();
       await slider.focus();
       await page.keyboard.press('End');
+      const key = await page.locator('#colour-key').boundingBox();
+      check(key && key.y >= 0 && key.y + key.height <= 768, `the colour key is in sight at 1366x768 without scrolling: ${JSON.stringify(key)}`);
       await shot(page, '08-likert');
     }
     const items = await page.locator('fieldset.item').count();
@@ -480,6 +482,27 @@ async function researcher(browser, streamNotes) {
     return img?.src && img.complete && img.naturalWidth > 0 ? { ok: img.naturalWidth } : null;
   }, null, { timeout: 30_000 }).then((h) => h.jsonValue()).catch(() => ({ timeout: true }));
   await shot(page, '12-console-model');
+
+  log('researcher: analysis');
+  // Only this participant of the demo study rated and ranked: n = 1 for every model, the ANOVA
+  // has too few participants, and the mean ranks are their ranks 1..k.
+  const analysis = page.locator('#analysis');
+  const s1 = analysis.locator('table[id$="-likert"] tbody tr[data-item="S1"]').first();
+  await s1.waitFor({ timeout: WAIT });
+  const models = await analysis.locator('table[id$="-likert"]').first().locator('thead th[data-model]').evaluateAll((ths) => ths.map((t) => [t.dataset.model, t.textContent]));
+  check(models.length === 3 && models.some(([m, t]) => m === 'base' && t === 'Base feature') && models.some(([m, t]) => /^trained_\d+$/.test(m) && /^Learned, \d+ answers$/.test(t)),
+    `the Likert table has a column per model, labelled as in the console: ${JSON.stringify(models)}`);
+  const cells = await s1.locator('td[data-model]').evaluateAll((tds) => tds.map((t) => [t.dataset.n, t.textContent]));
+  check(cells.length === 3 && cells.every(([n, t]) => n === '1' && t === '5.00 ± 0.00 (1)'), `S1 shows the participant's rating 5 once for each model: ${JSON.stringify(cells)}`);
+  check((await s1.textContent()).includes('perceives accurately') && (await s1.locator('td').last().textContent()) === 'not enough data', `S1 has its text and no ANOVA with one participant: ${await s1.textContent()}`);
+  const ranks = await analysis.locator('table[id$="-ranking"]').first().locator('tbody tr').evaluateAll((trs) => trs.map((tr) => [tr.children[1].textContent, tr.children[2].textContent]));
+  const means = ranks.map(([, t]) => Number(t.split(' ± ')[0]));
+  check(ranks.length === 3 && ranks.every(([n]) => n === '1') && JSON.stringify([...means].sort()) === JSON.stringify([1, 2, 3]),
+    `the mean rank per model is the participant's ranking (n = 1, ranks 1..3): ${JSON.stringify(ranks)}`);
+  check((await page.locator('#analysis-notes').textContent()).includes('ranks 1 = best'), 'the analysis shows its notes');
+  await page.getByRole('button', { name: 'Close the model view' }).click(); // the screenshot shows the analysis
+  await page.locator('#analysis').evaluate((el) => el.scrollIntoView({ block: 'start' }));
+  await shot(page, '13-console-analysis');
   check(errors.length === 0, `the console had errors:\n  ${errors.join('\n  ')}`);
   await context.close();
   if (!result.ok) {
