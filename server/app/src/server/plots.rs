@@ -108,6 +108,16 @@ fn median(v: &[f64]) -> f64 {
 }
 
 /// Mean and sample standard deviation (n - 1; 0 for a single value).
+/// The protocol's order of models: the base feature, then by answers trained on (`trained_5`
+/// before `trained_10`, which a string sort would reverse).
+fn model_order(name: &str) -> (u8, u64) {
+    match name.strip_prefix("trained_").and_then(|n| n.parse().ok()) {
+        Some(n) => (1, n),
+        None if name == "base" => (0, 0),
+        None => (2, 0),
+    }
+}
+
 fn mean_sd(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let m = v.iter().sum::<f64>() / n;
@@ -180,8 +190,9 @@ fn bars(
         root.fill(&WHITE).map_err(err)?;
         let panels = root.split_evenly((1, rounds.len().max(1)));
         for (panel, round) in panels.iter().zip(rounds) {
-            let models: Vec<(&String, &Vec<Vec<f64>>)> =
+            let mut models: Vec<(&String, &Vec<Vec<f64>>)> =
                 data.get(round).map(|m| m.iter().collect()).unwrap_or_default();
+            models.sort_by_key(|(m, _)| model_order(m));
             let n_models = models.len().max(1) as f64;
             let mut chart = ChartBuilder::on(panel)
                 .caption(format!("{round} ({people} participants)"), ("sans-serif", 16))

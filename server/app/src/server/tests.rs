@@ -159,7 +159,8 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
         assert!(svg.starts_with("<svg") && svg.contains("1 participants"), "{plot}: {}", &svg[..200.min(svg.len())]);
     }
     let likert = get_text(&app, "/api/researcher/studies/demo/plots/likert.svg", &researcher).await;
-    assert!(likert.contains("trained_10") && likert.contains("base"), "a bar per model");
+    let at = |m: &str| likert.find(&format!(">\n{m}\n<")).unwrap_or_else(|| panic!("a legend entry for {m}"));
+    assert!(at("base") < at("trained_5") && at("trained_5") < at("trained_10"), "models in the protocol's order");
     let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/plots/pie.svg", Some(&researcher), None).await;
     assert_eq!(s, StatusCode::NOT_FOUND);
     assert!(e["message"].as_str().unwrap().contains("likert"), "{e}");
