@@ -6,47 +6,13 @@
 //! test fails and says what to install. Screenshots go to `target/ui-screenshots/`, or to
 //! `docs/ui/` with `ATTUNE_UPDATE_SCREENSHOTS=1` (commit those).
 
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
+mod common;
 
-/// A server process; killed on drop.
-struct Server {
-    child: Child,
-    url: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn serve(db: &str) -> Server {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_attune"))
-        .args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
-        .arg(root().join("studies"))
-        .env("ATTUNE_WEB_DIR", root().join("web"))
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let url = loop {
-        let line = lines.next().expect("the server printed its address").unwrap();
-        if let Some(rest) = line.strip_prefix("attune serving on ") {
-            break rest.split_whitespace().next().unwrap().to_string();
-        }
-    };
-    // keep draining stderr so the server never blocks on a full pipe
-    std::thread::spawn(move || for _ in lines {});
-    Server { child, url }
-}
+use common::serve;
 
 /// What is missing to run the browser test, as the commands that install it.
 fn missing_tools(root: &Path) -> Vec<String> {
@@ -65,7 +31,7 @@ fn missing_tools(root: &Path) -> Vec<String> {
 
 #[test]
 fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it() {
-    let root = root();
+    let root = common::repo();
     let missing = missing_tools(&root);
     assert!(missing.is_empty(), "the browser test needs:\n  {}", missing.join("\n  "));
 
@@ -73,13 +39,8 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let db = format!("sqlite://{}", dir.join("attune.db").display());
-    let token = Command::new(env!("CARGO_BIN_EXE_attune"))
-        .args(["researcher-token", "--db", &db, "--label", "browser-test"])
-        .output()
-        .unwrap();
-    assert!(token.status.success(), "{}", String::from_utf8_lossy(&token.stderr));
-    let researcher = String::from_utf8(token.stdout).unwrap().trim().to_string();
-    let server = serve(&db);
+    let researcher = common::researcher_token(&db);
+    let server = serve(&db, &[]);
 
     let shots = if std::env::var_os("ATTUNE_UPDATE_SCREENSHOTS").is_some_and(|v| v == "1") {
         root.join("docs/ui")

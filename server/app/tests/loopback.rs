@@ -5,57 +5,23 @@
 use attune_store::Store;
 use attune_store::testing::TestPostgres;
 use std::collections::HashSet;
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::PathBuf;
+use std::process::Stdio;
 
-fn attune() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_attune"))
-}
+mod common;
+
+use common::{Server, attune};
 
 fn studies() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies")
+    common::repo().join("studies")
 }
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("attune-loopback-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::temp_dir("loopback", name)
 }
 
-/// A server process; killed (SIGKILL) on drop.
-struct Server {
-    child: Child,
-    url: String,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// Starts `attune serve` on a free port and waits for its "serving on" line.
 fn serve(db: &str) -> Server {
-    let mut child = attune()
-        .args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
-        .arg(studies())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let stderr = child.stderr.take().unwrap();
-    let mut lines = BufReader::new(stderr).lines();
-    let url = loop {
-        let line = lines.next().expect("the server printed its address").unwrap();
-        if let Some(rest) = line.strip_prefix("attune serving on ") {
-            break rest.split_whitespace().next().unwrap().to_string();
-        }
-    };
-    // keep draining stderr so the server never blocks on a full pipe
-    std::thread::spawn(move || for _ in lines {});
-    Server { child, url }
+    common::serve(db, &[])
 }
 
 fn simulate(url: &str, study: &str, participants: u32, extra: &[&str]) -> std::process::Output {
@@ -67,9 +33,7 @@ fn simulate(url: &str, study: &str, participants: u32, extra: &[&str]) -> std::p
 }
 
 async fn check_hri26_end_to_end(db: &str) {
-    let token = attune().args(["researcher-token", "--db", db, "--label", "test"]).output().unwrap();
-    assert!(token.status.success(), "{}", String::from_utf8_lossy(&token.stderr));
-    let researcher = String::from_utf8(token.stdout).unwrap().trim().to_string();
+    let researcher = common::researcher_token(db);
     let server = serve(db);
     let out = simulate(&server.url, "hri26", 2, &["--seed", "3"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -6,61 +6,22 @@
 use attune_render::Image;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::PathBuf;
 use tokio_tungstenite::tungstenite::Message;
 
-fn attune() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_attune"));
-    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
-    c
-}
+mod common;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use common::{Server, attune, repo};
 
 fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("attune-stream-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-struct Server {
-    child: Child,
-    url: String,
-    stderr: Vec<String>,
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
+    common::temp_dir("stream", name)
 }
 
 fn serve(db: &str, backends: Option<&str>) -> Server {
-    let mut cmd = attune();
-    cmd.args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
-        .arg(repo().join("studies"))
-        .stderr(Stdio::piped());
-    if let Some(b) = backends {
-        cmd.env("ATTUNE_RENDER_BACKENDS", b);
+    match backends {
+        Some(b) => common::serve(db, &[("ATTUNE_RENDER_BACKENDS", b)]),
+        None => common::serve(db, &[]),
     }
-    let mut child = cmd.spawn().unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    let mut stderr = Vec::new();
-    let url = loop {
-        let line = lines.next().expect("the server printed its address").unwrap();
-        stderr.push(line.clone());
-        if let Some(rest) = line.strip_prefix("attune serving on ") {
-            break rest.split_whitespace().next().unwrap().to_string();
-        }
-    };
-    std::thread::spawn(move || for _ in lines {});
-    Server { child, url, stderr }
 }
 
 /// Joins the demo study and completes the steps before the first query.
@@ -207,8 +168,7 @@ async fn a_researcher_sees_a_learned_model_change_with_its_context() {
     let out =
         attune().args(["simulate", "--url", &server.url, "--study", "demo", "--participants", "1"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let token = attune().args(["researcher-token", "--db", &db, "--label", "test"]).output().unwrap();
-    let researcher = String::from_utf8(token.stdout).unwrap().trim().to_string();
+    let researcher = common::researcher_token(&db);
     let mut ws = connect(&server.url, &researcher).await;
     let model = |context: usize| {
         json!({ "show": { "kind": "model", "study": "demo", "participant": 0, "round": "stove", "n_answers": 10, "context": context },

@@ -1,0 +1,76 @@
+//! What the integration tests share: the real `attune` binary started on loopback with a fresh
+//! database, and a few paths. Each test file uses what it needs.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+/// The binary under test (Mesa kept quiet about a missing runtime directory).
+pub fn attune() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_attune"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().expect("the repository root exists")
+}
+
+/// A fresh, empty folder for one test.
+pub fn temp_dir(suite: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("attune-{suite}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A server process; killed (SIGKILL) on drop.
+pub struct Server {
+    /// The process.
+    pub child: Child,
+    /// `http://127.0.0.1:PORT`.
+    pub url: String,
+    /// What it printed before it said where it serves.
+    pub stderr: Vec<String>,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `attune serve` on a free port with the repository's studies and pages and `envs`
+/// set, and waits for its "serving on" line.
+pub fn serve(db: &str, envs: &[(&str, &str)]) -> Server {
+    let root = repo();
+    let mut cmd = attune();
+    cmd.args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
+        .arg(root.join("studies"))
+        .env("ATTUNE_WEB_DIR", root.join("web"))
+        .envs(envs.iter().copied())
+        .stderr(Stdio::piped());
+    let mut child = cmd.spawn().unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut stderr = Vec::new();
+    let url = loop {
+        let line = lines.next().expect("the server printed its address").unwrap();
+        stderr.push(line.clone());
+        if let Some(rest) = line.strip_prefix("attune serving on ") {
+            break rest.split_whitespace().next().unwrap().to_string();
+        }
+    };
+    // keep draining stderr so the server never blocks on a full pipe
+    std::thread::spawn(move || for _ in lines {});
+    Server { child, url, stderr }
+}
+
+/// A researcher token for the database at `db`.
+pub fn researcher_token(db: &str) -> String {
+    let out = attune().args(["researcher-token", "--db", db, "--label", "test"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8(out.stdout).unwrap().trim().to_string()
+}
