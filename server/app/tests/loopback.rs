@@ -5,6 +5,7 @@
 use attune_store::Store;
 use attune_store::testing::TestPostgres;
 use std::collections::HashSet;
+use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::Stdio;
 
@@ -141,32 +142,30 @@ async fn a_simulated_participant_completes_hri26_on_postgresql() {
 async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
     let dir = temp_dir("crash");
     let db = format!("sqlite://{}", dir.join("attune.db").display());
-    let log = dir.join("acks.txt");
     let server = serve(&db);
-    // 12 participants answering as fast as they can; the server dies under them.
+    // 12 participants answering as fast as they can; the server dies under them. The simulator
+    // writes a line for each acknowledgement as it gets it; the test reads them as they come.
     let mut sim = attune()
-        .args(["simulate", "--url", &server.url, "--study", "demo", "--participants", "12", "--ack-log"])
-        .arg(&log)
-        .stdout(Stdio::null())
+        .args(["simulate", "--url", &server.url, "--study", "demo", "--participants", "12", "--ack-log", "/dev/stdout"])
+        .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // Wait until enough answers were acknowledged, one participant's round among them, so that
-    // training jobs are queued or running at the kill (the log is appended as answers are acked).
-    let start = std::time::Instant::now();
-    let ready = |t: &str| {
-        t.lines().count() >= 40
-            && t.lines().any(|l| l.ends_with(" 9 state1") || l.ends_with(" 9 state2") || l.ends_with(" 9 equal"))
-    };
-    while !ready(&std::fs::read_to_string(&log).unwrap_or_default()) {
-        assert!(start.elapsed().as_secs() < 60, "the simulation made no progress");
-        std::thread::yield_now();
+    let mut lines = BufReader::new(sim.stdout.take().unwrap()).lines();
+    let mut log: Vec<String> = Vec::new();
+    // Enough answers acknowledged, one participant's whole round among them, so that training
+    // jobs are queued or running at the kill.
+    let round_closed = |l: &str| l.ends_with(" 9 state1") || l.ends_with(" 9 state2") || l.ends_with(" 9 equal");
+    while !(log.len() >= 40 && log.iter().any(|l| round_closed(l))) {
+        let line = lines.next().expect("the simulation stopped before the kill").unwrap();
+        log.push(line);
     }
     drop(server); // SIGKILL
+    log.extend(lines.map_while(Result::ok)); // what was acknowledged before the simulator noticed
     let _ = sim.wait();
-    let acked: Vec<(String, String, String, i64, String)> = std::fs::read_to_string(&log)
-        .unwrap()
-        .lines()
+    let acked: Vec<(String, String, String, i64, String)> = log
+        .iter()
+        .filter(|l| l.starts_with("sim-")) // acknowledgements, not the closing summary
         .map(|l| {
             let f: Vec<&str> = l.split(' ').collect();
             (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[3].parse().unwrap(), f[4].to_string())
