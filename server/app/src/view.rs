@@ -145,11 +145,10 @@ pub fn arm_shapes(env: Environment, s: &SampledState) -> Vec<Shape> {
             let blade_len = UTENSIL_TIP - 0.05;
             let centre = handle_end + x * (blade_len * 0.5);
             let width = 0.022 * (1.0 - 0.75 * sharpness as f64);
-            let m = ee;
             out.push(Shape::Box {
                 center: f(centre),
                 half_extents: [(blade_len * 0.5) as f32, width as f32, 0.003],
-                rotation: rotation_rows(&m),
+                rotation: rotation_rows(&ee),
                 color: lerp([0.55, 0.55, 0.55], [0.85, 0.88, 0.92], sharpness),
             });
             let tip = grasp + x * UTENSIL_TIP;

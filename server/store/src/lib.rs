@@ -544,6 +544,17 @@ impl Store {
         Ok(rows.iter().map(participant_from).collect::<Result<_, _>>()?)
     }
 
+    /// One participant of a study by join order (`number`), if there is one.
+    pub async fn participant_by_number(&self, study: i64, number: i64) -> Result<Option<Participant>, StoreError> {
+        let row =
+            sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND number = $2"))
+                .bind(study)
+                .bind(number)
+                .fetch_optional(&self.pool)
+                .await?;
+        Ok(row.as_ref().map(participant_from).transpose()?)
+    }
+
     /// Records that a query was served at `at_ms`; a query served again keeps its first time,
     /// which is returned (the server measures response times from it).
     pub async fn mark_served(

@@ -96,10 +96,8 @@ async fn participant_answers(
     let s = study(app, slug)?;
     let p = app
         .store
-        .participants(s.id)
+        .participant_by_number(s.id, number)
         .await?
-        .into_iter()
-        .find(|p| p.number == number)
         .ok_or_else(|| AppError::NotFound(format!("study `{slug}` has no participant {number}")))?;
     let answers = app.store.answers(p.id).await?;
     Ok((p, answers))

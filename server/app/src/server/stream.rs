@@ -490,8 +490,12 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
         (Viewer::Researcher, Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
             let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
-            let people = app.store.participants(study.id).await.map_err(|e| AppError::from(e).public_message())?;
-            let p = people.iter().find(|p| p.number == *number).ok_or_else(|| format!("participant: no participant {number}"))?;
+            let p = app
+                .store
+                .participant_by_number(study.id, *number)
+                .await
+                .map_err(|e| AppError::from(e).public_message())?
+                .ok_or_else(|| format!("participant: no participant {number}"))?;
             let model = app.store.model(p.id, round, *n).await.map_err(|e| AppError::from(e).public_message())?;
             let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
             feature_build(&study, k, Some(model), *context)

@@ -28,6 +28,9 @@ pub async fn reopening_keeps_the_data(url: &str) {
     let back = store.participant_by_token("h1").await.unwrap().unwrap();
     assert_eq!(back.external_id.as_deref(), Some("PROLIFIC-1"));
     assert_eq!(store.answers(p.id).await.unwrap().len(), 1);
+    assert_eq!(store.answer_counts(p.id).await.unwrap(), vec![("stove".to_string(), 1)]);
+    assert_eq!(store.participant_by_number(study, p.number).await.unwrap(), Some(back.clone()));
+    assert_eq!(store.participant_by_number(study, p.number + 1).await.unwrap(), None);
     // a changed protocol under the same slug is refused
     assert!(matches!(store.ensure_study("demo", "Demo", 7, "protocol v2").await, Err(StoreError::Conflict(_))));
 }
