@@ -308,12 +308,13 @@ function preference(step) {
 // ---- the streamed view, shared by the query and inspection screens --------------------------
 
 let view = null;
-const viewListeners = { frame: null, status: null, camera: null };
+const viewListeners = { frame: null, status: null, camera: null, describe: null };
 function sharedView() {
   if (!view) {
     view = new RenderView({
       token,
       label: 'Robot scene',
+      describe: (show) => viewListeners.describe?.(show) ?? 'The robot scene',
       onFrame: (m, key) => viewListeners.frame?.(m, key),
       onStatus: (s, msg) => viewListeners.status?.(s, msg),
       onCamera: (c, how) => viewListeners.camera?.(c, how),
@@ -341,6 +342,18 @@ function keyDown(handler) {
 }
 
 // ---- the query screen -------------------------------------------------------------------------
+
+/** The text alternative of a frame of one of a query's states: which state of which query, the
+ *  scene, and the state's context value (a state's two context values come last; the first is
+ *  always stove heat, so a round about heat reads the first, any other round the second). */
+function describeState(q, round, which) {
+  const name = contextLabel({ context: q.context ?? round?.context });
+  const state = q.states?.[which - 1];
+  const value = Array.isArray(state) && state.length >= 2 ? state[state.length - (q.context === 'heat' ? 2 : 1)] : undefined;
+  const scene = q.environment ?? round?.environment;
+  return `State ${which} of query ${q.index + 1} of ${q.total}: the robot${scene ? ` in the ${scene} scene` : ''}`
+    + `${typeof value === 'number' ? `, ${name.toLowerCase()} ${value.toFixed(2)}` : ''}.`;
+}
 
 async function queryScreen(step, same) {
   // The step already says i of N; the query route gives the states and marks the query served.
@@ -443,6 +456,7 @@ async function queryScreen(step, same) {
   };
   viewListeners.status = (s) => { log({ kind: 'stream', status: s }); refresh(); };
   viewListeners.camera = (c, how) => log(how === 'preset' ? { kind: 'preset', preset: c.preset } : { kind: 'camera', how, ...c });
+  viewListeners.describe = (show) => show.kind === 'state' ? describeState(q, step.round, show.which) : null;
   const patience = setTimeout(() => { waitedTooLong = true; refresh(); }, 10000);
   const unbind = keyDown((e) => {
     const k = e.key.toLowerCase();
@@ -454,7 +468,7 @@ async function queryScreen(step, same) {
       if (!e.repeat) submit({ a: 'state1', s: 'equal', d: 'state2' }[k], 'key');
     }
   });
-  leave = () => { unbind(); clearTimeout(patience); viewListeners.frame = viewListeners.status = viewListeners.camera = null; };
+  leave = () => { unbind(); clearTimeout(patience); viewListeners.frame = viewListeners.status = viewListeners.camera = viewListeners.describe = null; };
   t0 = performance.now();
   // Frames (and errors) of the previous query carry the same view key as this one's states:
   // only what is asked for from now on counts as seen.
@@ -620,6 +634,10 @@ function inspector(step, { rating }) {
     if (i >= 1 && i <= k) { e.preventDefault(); pick(i - 1); }
   });
   leave = () => unbind();
+  viewListeners.describe = (show) => show.kind !== 'model' ? null
+    : `Relationship ${show.position + 1}${rating !== undefined && show.position !== rating ? ` (this page rates Relationship ${rating + 1})` : ''}: `
+      + `how well the ${step.round.feature_name ?? 'relationship'} is respected across the ${step.round.environment ? `${step.round.environment} ` : ''}scene at ${contextName.toLowerCase()} ${describe(show.context)}; `
+      + 'each dot is a place the object could be, yellow where the relationship is respected well, purple where poorly.';
   refresh();
   return h('div', { class: 'view-column' },
     colourKey(),

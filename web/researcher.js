@@ -141,6 +141,11 @@ function update(container, key, build) {
   if (focusKey) container.querySelector(`[data-focus-key="${CSS.escape(focusKey)}"]`)?.focus();
 }
 
+/** A box that scrolls when its table is long and that holds no button: focusable (tab stop), so
+ *  that a keyboard user can scroll it with the arrow keys, and named by `label`, so that the focus
+ *  says what it is. (The studies and participants boxes need neither: each row has a button.) */
+const scrollBox = (cls, label, ...children) => h('div', { class: cls, tabindex: '0', role: 'region', 'aria-label': label }, ...children);
+
 // ---- studies, participants, jobs: refreshed every few seconds ---------------------------------
 
 async function refresh() {
@@ -201,7 +206,7 @@ function selectStudy(slug) {
   revokePlots();
   els.detailNumber = undefined;
   els.participants = h('div', { class: 'scroll' });
-  els.jobs = h('div', { class: 'scroll' });
+  els.jobs = scrollBox('scroll', 'Training jobs, scrollable');
   els.times = h('div');
   els.detail = h('section', { class: 'panel', id: 'participant-detail', 'aria-labelledby': 'detail-title', hidden: true });
   els.models = h('section', { class: 'panel', id: 'model-view', 'aria-labelledby': 'model-title', hidden: true });
@@ -260,7 +265,7 @@ async function refreshParticipant(modelsKey) {
     h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}${a.external_id ? ` (${a.external_id})` : ''}`),
     h('div', { class: 'columns' },
       h('div', {}, h('h3', {}, `Answers (${a.answers.length})`),
-        h('div', { class: 'scroll' }, table('answers',
+        scrollBox('scroll', `Answers of participant ${number}, scrollable`, table('answers',
           [['Round'], ['Query', 'num'], ['Answer'], ['Browser ms', 'num'], ['Server ms', 'num'], ['Answered at']],
           a.answers.map((x) => h('tr', {}, h('td', {}, x.round), h('td', { class: 'num' }, x.query_index), h('td', {}, x.answer),
             h('td', { class: 'num' }, fmtMs(x.client_ms)), h('td', { class: 'num' }, fmtMs(x.server_ms)),
@@ -285,8 +290,16 @@ function openModel(participant, round, nAnswers) {
   const values = r?.context_values?.length ? r.context_values : [0];
   const contextName = contextLabel(r);
   let context = 0;
-  const learned = new RenderView({ token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers` });
-  const base = new RenderView({ token, label: `Base feature, ${round}` });
+  const at = (show) => `${contextName.toLowerCase()} ${values[show.context]?.toFixed(2) ?? show.context}`;
+  const colours = 'yellow (1) where the relationship is respected well, purple (0) where poorly';
+  const learned = new RenderView({
+    token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers`,
+    describe: (show) => `Learned calibrated feature of participant ${participant}, ${round} after ${show.n_answers} answers, at ${at(show)}: point cloud coloured ${colours}.`,
+  });
+  const base = new RenderView({
+    token, label: `Base feature, ${round}`,
+    describe: (show) => `Base feature of ${round}, at ${at(show)}: point cloud coloured ${colours}.`,
+  });
   modelViews = [learned, base];
   // Linked cameras: moving either view moves the other.
   learned.onMove = (c) => base.setCamera(c);
@@ -397,7 +410,7 @@ function analysisRound(r, i) {
   return h('div', { class: 'analysis-round', dataset: { round: r.round } },
     h('h3', {}, `Round ${r.round}`),
     h('div', { class: 'analysis-pair' }, scores, ranking),
-    h('div', { class: 'scroll-x' }, likert));
+    scrollBox('scroll-x', `Round ${r.round}: Likert ratings by model, scrollable sideways`, likert));
 }
 
 async function loadAnalysis(slug) {

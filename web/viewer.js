@@ -14,15 +14,18 @@ const DEFAULT_CAMERA = { yaw: 0, pitch: 25, distance: 2.5 };
  * `onStatus(status, message)` with status one of connecting, live, reconnecting, unavailable;
  * `onFrame(meta, showKey)` after a frame is shown; `onCamera(camera, how)` when the user moves
  * the camera (how: drag, wheel, key) or picks a preset (how: preset); `onMove(camera)` on every
- * change while dragging.
+ * change while dragging. `describe(show)`: the text alternative of a frame of `show` (which state
+ * or model, in which context), set as the picture's alt when that frame is on screen; the
+ * view's `label` when not given.
  */
 export class RenderView {
-  constructor({ token, label = '3-D view', onStatus, onFrame, onCamera, onMove } = {}) {
+  constructor({ token, label = '3-D view', describe, onStatus, onFrame, onCamera, onMove } = {}) {
     this.token = token;
     this.onMove = onMove; // every camera change, for keeping a second view in step
     this.onStatus = onStatus ?? (() => {});
     this.onFrame = onFrame ?? (() => {});
     this.onCamera = onCamera ?? (() => {});
+    this.describe = describe ?? (() => label);
     this.camera = { ...DEFAULT_CAMERA };
     this.preset = 'front'; // sent with the first view; the frame tells us the camera it gave
     this.show = null;
@@ -81,6 +84,7 @@ export class RenderView {
     this.img.removeAttribute('src');
     delete this.img.dataset.seq;
     delete this.img.dataset.show;
+    this.img.alt = ''; // no picture, nothing to describe
     if (this.url) URL.revokeObjectURL(this.url);
     this.url = null;
     this.loading.hidden = !this.available;
@@ -174,6 +178,10 @@ export class RenderView {
       if (key === JSON.stringify(this.show)) this.loading.hidden = true;
       this.img.dataset.seq = meta.seq;
       this.img.dataset.show = key ?? '';
+      // Say what this frame shows (not what was asked for last: a frame may still be on its way).
+      let alt = '';
+      try { alt = key ? this.describe(JSON.parse(key)) ?? '' : ''; } catch { alt = ''; }
+      this.img.alt = alt;
       this.onFrame(meta, key);
       return;
     }

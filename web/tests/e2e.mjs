@@ -10,6 +10,9 @@ import { chromium } from 'playwright-core';
 import { mkdirSync, readFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { tmpdir } from 'node:os';
+import { createRequire } from 'node:module';
+
+const AXE = createRequire(import.meta.url).resolve('axe-core/axe.min.js');
 
 const URL_ = process.env.ATTUNE_URL;
 const RESEARCHER = process.env.ATTUNE_RESEARCHER_TOKEN;
@@ -35,6 +38,31 @@ async function shot(page, name) {
   await page.waitForFunction(() => [...document.querySelectorAll('.view')].every((v) => v.dataset.status !== 'live' || v.querySelector('.view-loading')?.hidden), null, { timeout: 5000 }).catch(() => {});
   await page.screenshot({ path: join(SHOTS, `${name}.png`) });
   log(`screenshot ${name}.png`);
+}
+
+/** Every screen audited, and the serious or critical violations found (they fail the run at the
+ *  end, so that one run lists all of them). */
+const audited = [];
+const violations = [];
+
+/** Runs axe-core's WCAG 2 A and AA rules on the page as it is now. Serious and critical
+ *  violations fail the test (printed with rule, impact, help and selectors); moderate and minor
+ *  ones are printed as warnings. */
+async function audit(page, screen) {
+  if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.addScriptTag({ path: AXE });
+  const result = await page.evaluate(async () => {
+    const r = await window.axe.run(document, { runOnly: ['wcag2a', 'wcag2aa'], resultTypes: ['violations'] });
+    return r.violations.map((v) => ({ id: v.id, impact: v.impact, help: v.help, targets: v.nodes.map((n) => n.target.join(' ')) }));
+  });
+  audited.push(screen);
+  for (const v of result) {
+    const line = `${screen}: ${v.id} (${v.impact}) ${v.help}\n      ${v.targets.join('\n      ')}`;
+    if (v.impact === 'serious' || v.impact === 'critical') {
+      violations.push(line);
+      console.error(`ACCESSIBILITY ${line}`);
+    } else log(`accessibility warning: ${line}`);
+  }
+  log(`audited ${screen}: ${result.length ? result.map((v) => `${v.id} (${v.impact})`).join(', ') : 'no violations'}`);
 }
 
 async function heading(page) {
@@ -93,6 +121,7 @@ async function participant(browser, streamNotes) {
   await page.goto(`${URL_}/join/demo?PROLIFIC_PID=${externalId}`);
   await stepIs(page, 'consent');
   await shot(page, '01-consent');
+  await audit(page, 'consent');
   const start = page.getByRole('button', { name: 'Start the study' });
   check(await start.isDisabled(), 'consent: the start button waits for the agreement');
   await page.getByLabel('I have read the information above and agree to take part.').check();
@@ -106,10 +135,12 @@ async function participant(browser, streamNotes) {
     if (last) {
       check(await page.getByRole('heading', { name: 'Worked example' }).isVisible(), 'the last instruction page has the worked example');
       await shot(page, '02-instructions-worked-example');
+      await audit(page, `instructions page ${pages + 1} (worked example)`);
       await page.getByRole('button', { name: 'I understand, begin' }).click();
       await page.waitForFunction(() => document.body.dataset.step !== 'instructions', null, { timeout: WAIT });
     } else {
       const h = await heading(page);
+      await audit(page, `instructions page ${pages + 1}`);
       await page.getByRole('button', { name: 'Next page' }).click();
       await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
     }
@@ -121,6 +152,7 @@ async function participant(browser, streamNotes) {
   await text.click();
   await text.pressSequentially('Keep the utensil well away from the stove when it is hot; when it is off, distance does not matter.', { delay: 2 });
   await shot(page, '03-preference');
+  await audit(page, 'preference');
   await page.getByRole('button', { name: 'Continue' }).click();
 
   log('participant: queries');
@@ -142,6 +174,7 @@ async function participant(browser, streamNotes) {
         check(!(await answerEnabled(page)), 'query 1: answers wait until both states were shown');
       }
       await shot(page, '04-query-state1');
+      await audit(page, 'query (State 1)');
     }
     const answer = ['state1', 'state2', 'equal'][i % 3];
     if (i === 2) {
@@ -159,6 +192,7 @@ async function participant(browser, streamNotes) {
       check((await page.locator('#connection').textContent()).includes('Connection lost'), 'a dropped connection is shown');
       check(await page.locator('.answer[data-answer="state1"]').isDisabled(), 'answers are disabled while one is in flight');
       await shot(page, '06-query-connection-lost');
+      await audit(page, 'query (connection lost)');
       await context.setOffline(false);
       await queryShown(page, 9);
       await page.locator('#connection').waitFor({ state: 'hidden', timeout: WAIT });
@@ -199,7 +233,11 @@ async function participant(browser, streamNotes) {
         await page.mouse.up();
         await page.getByRole('button', { name: 'Top' }).click();
         await page.waitForFunction(() => !document.querySelector('.answer[data-answer="equal"]').disabled, null, { timeout: WAIT });
+        await stateDrawn(page, 2);
+        const alt = await page.evaluate(() => { const v = document.querySelector('.view'); return v.dataset.status === 'live' ? v.querySelector('img').alt : null; });
+        check(alt === null || /^State 2 of query 1 of 10: the robot in the \w+ scene, [a-z ]+ \d\.\d\d\.$/.test(alt), `the picture's alt text says which state of which query and its context: "${alt}"`);
         await shot(page, '05-query-state2');
+        await audit(page, 'query (State 2)');
         shotState2 = true;
       }
       await page.locator('.answer:enabled').first().waitFor({ timeout: WAIT });
@@ -228,12 +266,14 @@ async function participant(browser, streamNotes) {
       const items = await page.locator('fieldset.item').count();
       for (let k = 0; k < items; k++) await page.locator(`fieldset#fs-${k} .tile`).nth(k % 3).click();
       await shot(page, `06-questionnaire-${guard}`);
+      await audit(page, `questionnaire "${await heading(page)}"`);
       const h = await heading(page);
       await page.getByRole('button', { name: 'Continue' }).click();
       await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
     } else if (kind === 'break') {
       log('participant: break while the models train');
       await shot(page, '07-break');
+      await audit(page, 'break');
       await page.waitForFunction(() => document.body.dataset.step !== 'break', null, { timeout: 120_000 });
     } else break;
   }
@@ -264,6 +304,13 @@ async function participant(browser, streamNotes) {
       const key = await page.locator('#colour-key').boundingBox();
       check(key && key.y >= 0 && key.y + key.height <= 768, `the colour key is in sight at 1366x768 without scrolling: ${JSON.stringify(key)}`);
       await shot(page, '08-likert');
+      // the picture's alt text says which relationship, in which context, once its frame is shown
+      await page.waitForFunction(() => {
+        const v = document.querySelector('.view');
+        const alt = v.querySelector('img').alt;
+        return v.dataset.status !== 'live' || (alt.startsWith('Relationship 1: ') && alt.includes('highest'));
+      }, null, { timeout: WAIT }).catch(async () => check(false, `the Likert picture's alt text names Relationship 1 at the highest context: "${await page.locator('.view img').getAttribute('alt')}"`));
+      await audit(page, 'Likert');
     }
     const items = await page.locator('fieldset.item').count();
     check(items === 4, `four Likert items, got ${items}`);
@@ -296,6 +343,7 @@ async function participant(browser, streamNotes) {
   await page.getByRole('button', { name: 'Save ranking' }).click();
   check(await page.locator('#ranking-confirm').isVisible() && await currentStep(page) === 'ranking', 'an untouched ranking asks "Keep this order?" before saving');
   check(await page.getByRole('button', { name: 'Keep this order' }).count() === 1, 'the save button then says "Keep this order"');
+  await audit(page, 'ranking ("Keep this order?")');
   // drag the last row to the top, then move Relationship 1 up by its button
   const rows = page.locator('.rank-item');
   const from = await rows.nth(2).boundingBox();
@@ -309,6 +357,7 @@ async function participant(browser, streamNotes) {
   await page.getByRole('button', { name: 'Move Relationship 2 up' }).click();
   check(JSON.stringify(await names()) === JSON.stringify(['Relationship 3', 'Relationship 2', 'Relationship 1']), `the Up button reorders: ${await names()}`);
   await shot(page, '09-ranking');
+  await audit(page, 'ranking');
   await page.getByRole('button', { name: 'Save ranking' }).click();
 
   log('participant: finish');
@@ -316,6 +365,7 @@ async function participant(browser, streamNotes) {
   const code = (await page.locator('#completion-code').textContent()).trim();
   check(/^[0-9A-F]{10}$/.test(code), `a 10-character completion code, got "${code}"`);
   await shot(page, '10-done');
+  await audit(page, 'done');
   check(errors.length === 0, `the page had errors:\n  ${errors.join('\n  ')}`);
   await context.close();
   return code;
@@ -401,6 +451,7 @@ async function questionnaires(browser) {
     for (let k = 0; k < items; k++) await page.locator(`fieldset#fs-${k} .tile`).nth((k * 3) % (items === 10 ? 5 : 21)).click();
     await page.locator('main h1').evaluate((e) => e.scrollIntoView());
     await shot(page, `06${seen.length === 1 ? 'c' : 'd'}-questionnaire-${items === 10 ? 'sus' : 'nasa-tlx'}`);
+    await audit(page, `questionnaire ${items === 10 ? 'SUS' : 'NASA-TLX'}`);
     await page.getByRole('button', { name: 'Continue' }).click();
     await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, title, { timeout: WAIT });
   }
@@ -438,6 +489,8 @@ async function researcher(browser, streamNotes) {
 
   log('researcher: sign in');
   await page.goto(`${URL_}/researcher`);
+  await page.getByLabel('Researcher token').waitFor({ timeout: WAIT });
+  await audit(page, 'console sign-in');
   await page.getByLabel('Researcher token').fill(RESEARCHER);
   await page.getByRole('button', { name: 'Sign in' }).click();
   await page.getByRole('button', { name: 'demo', exact: true }).click({ timeout: WAIT });
@@ -445,6 +498,7 @@ async function researcher(browser, streamNotes) {
   await row.waitFor({ timeout: WAIT });
   check((await row.textContent()).includes('Done'), `the console shows the participant finished: ${await row.textContent()}`);
   await shot(page, '11-console');
+  await audit(page, 'console (study list and participants)');
 
   log('researcher: export answers.csv');
   const [download] = await Promise.all([
@@ -482,6 +536,11 @@ async function researcher(browser, streamNotes) {
     return img?.src && img.complete && img.naturalWidth > 0 ? { ok: img.naturalWidth } : null;
   }, null, { timeout: 30_000 }).then((h) => h.jsonValue()).catch(() => ({ timeout: true }));
   await shot(page, '12-console-model');
+  if (result.ok) {
+    const alts = await page.locator('#model-view .view img').evaluateAll((imgs) => imgs.map((i) => i.alt));
+    check(/^Learned calibrated feature of participant \d+, stove after 10 answers, at .+ \d\.\d\d: point cloud/.test(alts[0] ?? ''), `the learned model's picture says what it shows: "${alts[0]}"`);
+  }
+  await audit(page, 'console (a participant and a model view open)');
 
   log('researcher: analysis');
   // Only this participant of the demo study rated and ranked: n = 1 for every model, the ANOVA
@@ -503,6 +562,7 @@ async function researcher(browser, streamNotes) {
   await page.getByRole('button', { name: 'Close the model view' }).click(); // the screenshot shows the analysis
   await page.locator('#analysis').evaluate((el) => el.scrollIntoView({ block: 'start' }));
   await shot(page, '13-console-analysis');
+  await audit(page, 'console (analysis)');
   check(errors.length === 0, `the console had errors:\n  ${errors.join('\n  ')}`);
   await context.close();
   if (!result.ok) {
@@ -524,6 +584,8 @@ try {
   await questionnaires(browser);
   await startDeadEnds(browser);
   await researcher(browser, notes);
+  check(violations.length === 0, `${violations.length} serious or critical accessibility violation(s) (axe-core, WCAG 2 A and AA) on the ${audited.length} screens audited:\n  ${violations.join('\n  ')}`);
+  log(`accessibility: ${audited.length} screens audited, no serious or critical violations`);
   log('all checks passed');
 } catch (e) {
   await browser.close();
