@@ -51,18 +51,24 @@ const violations = [];
 async function audit(page, screen) {
   if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.addScriptTag({ path: AXE });
   const result = await page.evaluate(async () => {
-    const r = await window.axe.run(document, { runOnly: ['wcag2a', 'wcag2aa'], resultTypes: ['violations'] });
-    return r.violations.map((v) => ({ id: v.id, impact: v.impact, help: v.help, targets: v.nodes.map((n) => n.target.join(' ')) }));
+    const r = await window.axe.run(document, { runOnly: ['wcag2a', 'wcag2aa'], resultTypes: ['violations', 'incomplete'] });
+    const why = (n) => [...n.any, ...n.all, ...n.none].map((c) => c.message).filter(Boolean).join('; ');
+    const brief = (v) => ({ id: v.id, impact: v.impact, help: v.help, targets: v.nodes.map((n) => `${n.target.join(' ')}${why(n) ? ` (${why(n)})` : ''}`) });
+    return { violations: r.violations.map(brief), incomplete: r.incomplete.map(brief) };
   });
+  if (process.env.ATTUNE_AXE_REVIEW) {
+    // what axe could not decide by itself (e.g. contrast of text over the picture): for a person to look at
+    for (const v of result.incomplete) log(`accessibility to review: ${screen}: ${v.id} ${v.help}\n      ${v.targets.join('\n      ')}`);
+  }
   audited.push(screen);
-  for (const v of result) {
+  for (const v of result.violations) {
     const line = `${screen}: ${v.id} (${v.impact}) ${v.help}\n      ${v.targets.join('\n      ')}`;
     if (v.impact === 'serious' || v.impact === 'critical') {
       violations.push(line);
       console.error(`ACCESSIBILITY ${line}`);
     } else log(`accessibility warning: ${line}`);
   }
-  log(`audited ${screen}: ${result.length ? result.map((v) => `${v.id} (${v.impact})`).join(', ') : 'no violations'}`);
+  log(`audited ${screen}: ${result.violations.length ? result.violations.map((v) => `${v.id} (${v.impact})`).join(', ') : 'no violations'}`);
 }
 
 async function heading(page) {
