@@ -12,7 +12,12 @@ import { join } from 'node:path';
 import { tmpdir } from 'node:os';
 import { createRequire } from 'node:module';
 
-const AXE = createRequire(import.meta.url).resolve('axe-core/axe.min.js');
+let AXE;
+try {
+  AXE = createRequire(import.meta.url).resolve('axe-core/axe.min.js');
+} catch {
+  fail('axe-core is not installed: run `npm ci --prefix web/tests` (from the repository root)');
+}
 
 const URL_ = process.env.ATTUNE_URL;
 const RESEARCHER = process.env.ATTUNE_RESEARCHER_TOKEN;
