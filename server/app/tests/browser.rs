@@ -23,8 +23,10 @@ fn missing_tools(root: &Path) -> Vec<String> {
     if Command::new("node").arg("--version").output().map(|o| !o.status.success()).unwrap_or(true) {
         missing.push("Node.js 18 or later: `apt-get install -y nodejs npm`".to_string());
     }
-    if !root.join("web/tests/node_modules/playwright-core/package.json").exists() {
-        missing.push("playwright-core: `npm ci --prefix web/tests` (from the repository root)".to_string());
+    for package in ["playwright-core", "axe-core"] {
+        if !root.join(format!("web/tests/node_modules/{package}/package.json")).exists() {
+            missing.push(format!("{package}: `npm ci --prefix web/tests` (from the repository root)"));
+        }
     }
     missing
 }

@@ -81,7 +81,14 @@ pub struct AppState {
     pub jobs_done: Arc<Notify>,
     /// The render thread, or why there is none.
     pub rendering: stream::Rendering,
+    /// Sessions by token hash. A token's participant, study and condition never change, so this
+    /// stays right with several server processes on one database; only `finished_ms` can be
+    /// stale, and the one write that reads it is idempotent.
+    sessions: Arc<std::sync::Mutex<HashMap<String, Session>>>,
 }
+
+/// Sessions kept in memory before the cache starts over (about 1 KB each).
+const SESSION_CACHE: usize = 50_000;
 
 impl AppState {
     /// Opens the store, loads every protocol and prepares the state (the trainer is started
@@ -100,6 +107,7 @@ impl AppState {
             jobs_queued: Arc::new(Notify::new()),
             jobs_done: Arc::new(Notify::new()),
             rendering: stream::Rendering::Unavailable("rendering was not started on this server".into()),
+            sessions: Arc::new(std::sync::Mutex::new(HashMap::new())),
         })
     }
 
@@ -164,6 +172,7 @@ pub fn bearer(headers: &HeaderMap) -> Result<String, AppError> {
 }
 
 /// A participant's session: who they are, in which study, with which condition.
+#[derive(Clone)]
 pub struct Session {
     /// The stored participant.
     pub participant: Participant,
@@ -181,9 +190,13 @@ impl AppState {
 
     /// The session of a token (the render stream gets it in a message, not a header).
     pub async fn session_of_token(&self, token: &str) -> Result<Session, AppError> {
+        let hash = hash_token(token);
+        if let Some(s) = self.sessions.lock().ok().and_then(|c| c.get(&hash).cloned()) {
+            return Ok(s);
+        }
         let participant = self
             .store
-            .participant_by_token(&hash_token(token))
+            .participant_by_token(&hash)
             .await?
             .ok_or_else(|| AppError::Unauthorized("unknown session token".into()))?;
         let study = self
@@ -193,7 +206,14 @@ impl AppState {
             .cloned()
             .ok_or_else(|| AppError::NotFound("the participant's study is not loaded on this server".into()))?;
         let condition = Condition::assign(&study.protocol, participant.number as u32);
-        Ok(Session { participant, study, condition })
+        let session = Session { participant, study, condition };
+        if let Ok(mut cache) = self.sessions.lock() {
+            if cache.len() >= SESSION_CACHE {
+                cache.clear();
+            }
+            cache.insert(hash, session.clone());
+        }
+        Ok(session)
     }
 
     /// What the participant has completed, from the store.
