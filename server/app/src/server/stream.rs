@@ -111,10 +111,11 @@ impl Rendering {
     /// Starts the render thread with the renderer found for `backends` (`None`: the renderer's
     /// own preference), or says what is missing.
     pub fn start(backends: Option<attune_render::wgpu::Backends>) -> Rendering {
-        let renderer = match backends {
-            Some(b) => Renderer::with_backends(b),
-            None => Renderer::new(),
-        };
+        // The environment's options (ATTUNE_RENDER_MSAA, WGPU_BACKEND) hold either way; the
+        // command line's backends, when given, win over WGPU_BACKEND.
+        let env = attune_render::RendererOptions::from_env();
+        let renderer =
+            Renderer::with_options(attune_render::RendererOptions { backends: backends.or(env.backends), ..env });
         let renderer = match renderer {
             Ok(r) => r,
             Err(RenderError::NoAdapter { hint }) => return Rendering::Unavailable(hint),
