@@ -1,7 +1,7 @@
 //! `attune study check`: validate protocol files and show what each participant would get.
 
 use crate::study::counterbalance::Condition;
-use crate::study::flow::{Progress, Step, current_step};
+use crate::study::flow::{Progress, current_step};
 use crate::study::protocol::{ModelVariant, Protocol};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
@@ -43,16 +43,8 @@ fn steps_of(protocol: &Protocol, condition: &Condition) -> usize {
     let mut n = 0;
     loop {
         n += 1;
-        match current_step(protocol, condition, &progress) {
-            Step::Consent => progress.consent = true,
-            Step::Instructions { .. } => progress.instruction_pages += 1,
-            Step::Preference { round } => progress.rounds[round].preference = true,
-            Step::Query { round, .. } => progress.rounds[round].answered += 1,
-            Step::Questionnaire { round, .. } => progress.rounds[round].questionnaires += 1,
-            Step::Break { round } => progress.rounds[round].models_ready = true,
-            Step::Likert { round, .. } => progress.rounds[round].likert += 1,
-            Step::Ranking { round } => progress.rounds[round].ranking = true,
-            Step::Done => return n,
+        if !progress.complete(&current_step(protocol, condition, &progress)) {
+            return n;
         }
     }
 }

@@ -91,6 +91,24 @@ impl Progress {
     pub fn new(protocol: &Protocol) -> Progress {
         Progress { rounds: vec![RoundProgress::default(); protocol.rounds.len()], ..Progress::default() }
     }
+
+    /// Records `step` as done, as a participant completing it would (a break counts as the
+    /// round's models becoming ready); `false` for `Done`, after which nothing is left. For
+    /// walking a protocol without a server: `attune study check` and the tests.
+    pub fn complete(&mut self, step: &Step) -> bool {
+        match *step {
+            Step::Consent => self.consent = true,
+            Step::Instructions { .. } => self.instruction_pages += 1,
+            Step::Preference { round } => self.rounds[round].preference = true,
+            Step::Query { round, .. } => self.rounds[round].answered += 1,
+            Step::Questionnaire { round, .. } => self.rounds[round].questionnaires += 1,
+            Step::Break { round } => self.rounds[round].models_ready = true,
+            Step::Likert { round, .. } => self.rounds[round].likert += 1,
+            Step::Ranking { round } => self.rounds[round].ranking = true,
+            Step::Done => return false,
+        }
+        true
+    }
 }
 
 /// The current step.
@@ -144,16 +162,8 @@ mod tests {
         loop {
             let step = current_step(protocol, &condition, &progress);
             steps.push(step.clone());
-            match step {
-                Step::Consent => progress.consent = true,
-                Step::Instructions { .. } => progress.instruction_pages += 1,
-                Step::Preference { round } => progress.rounds[round].preference = true,
-                Step::Query { round, .. } => progress.rounds[round].answered += 1,
-                Step::Questionnaire { round, .. } => progress.rounds[round].questionnaires += 1,
-                Step::Break { round } => progress.rounds[round].models_ready = true,
-                Step::Likert { round, .. } => progress.rounds[round].likert += 1,
-                Step::Ranking { round } => progress.rounds[round].ranking = true,
-                Step::Done => return steps,
+            if !progress.complete(&step) {
+                return steps;
             }
             assert!(steps.len() < 10_000);
         }
