@@ -119,14 +119,51 @@ function sessionLost() {
   heading.focus();
 }
 
+/**
+ * The kind of device this is, in the protocol's words: a mouse or trackpad makes a desktop (a
+ * laptop with a touch screen too); a touch screen alone is a phone when its shorter side is under
+ * 600 CSS pixels, else a tablet.
+ * @returns {'desktop' | 'tablet' | 'phone'}
+ */
+function deviceClass() {
+  const media = (q) => window.matchMedia?.(q).matches ?? false;
+  if (!media('(pointer: coarse)')) return 'desktop';
+  return Math.min(screen.width, screen.height) < 600 ? 'phone' : 'tablet';
+}
+const DEVICE_NAMES = { desktop: 'a desktop or laptop computer', tablet: 'a tablet', phone: 'a phone' };
+
+/** The page for a device the study does not accept: before consent, and nothing is stored. */
+function wrongDevice(device, instead) {
+  const link = h('input', { id: 'study-link', readonly: true, value: location.href, 'aria-describedby': 'study-link-help' });
+  const copied = h('span', { class: 'hint', 'aria-live': 'polite' });
+  const copy = h('button', { onclick: async () => {
+    try { await navigator.clipboard.writeText(location.href); copied.textContent = 'Copied.'; } catch { link.select(); copied.textContent = 'Selected: copy it with your device\'s copy command.'; }
+  } }, 'Copy the link');
+  document.body.dataset.step = 'wrong-device';
+  const { heading } = screen('Please use another device for this study',
+    h('p', { class: 'lead' }, `You opened this study on ${DEVICE_NAMES[device] ?? 'this device'}. The researchers set it up for ${instead}.`),
+    h('p', {}, `Please open the same link on ${instead}. You have not started the study, and nothing about you has been recorded.`),
+    h('div', { class: 'inline-form' }, h('label', { for: 'study-link' }, 'The study link'), link, copy, copied),
+    h('p', { class: 'hint', id: 'study-link-help' }, 'If you came from a recruiting platform, you can also open the study again from there on the other device.'));
+  heading.focus();
+}
+
 async function start() {
   if (!slug) return noStudy();
   if (!token) {
+    const device = deviceClass();
     let joined;
     try {
-      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, externalId ? { external_id: externalId } : {});
+      // Which devices may join is checked before joining: a participant on another one is told
+      // so here, before consent, and the server never hears of them.
+      const info = await api('GET', `/api/studies/${encodeURIComponent(slug)}`);
+      studyTitle.textContent = info.title;
+      if (!info.devices.includes(device)) return wrongDevice(device, info.devices_in_words);
+      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, { ...(externalId ? { external_id: externalId } : {}), device });
     } catch (e) {
       if (e instanceof ApiError && e.status === 404) return noStudy(`There is no study called “${slug}”.`);
+      // The protocol changed between the two requests (a restart): ask again what it accepts.
+      if (e instanceof ApiError && e.body?.error === 'device_not_accepted') return wrongDevice(device, (await api('GET', `/api/studies/${encodeURIComponent(slug)}`)).devices_in_words);
       throw e;
     }
     token = joined.token;
@@ -278,7 +315,7 @@ function controlsHelp() {
     h('h2', { id: 'controls-title' }, 'How the query screen works'),
     h('ul', {},
       h('li', {}, 'You see one state at a time. Switch with the buttons, or press ', h('kbd', {}, '1'), ' / ', h('kbd', {}, '2'), ' to show State 1 or State 2 and ', h('kbd', {}, 'Space'), ' to toggle.'),
-      h('li', {}, 'Drag the picture to turn the scene, scroll to zoom, or use the Front / Side / Top buttons.'),
+      h('li', {}, 'Drag the picture to turn the scene (with a finger on a touch screen), scroll or pinch to zoom, or use the Front / Side / Top buttons.'),
       h('li', {}, 'Look at both states, then answer with the buttons or the keys ', h('kbd', {}, 'A'), ' State 1, ', h('kbd', {}, 'S'), ' equal, ', h('kbd', {}, 'D'), ' State 2.')));
 }
 
@@ -324,10 +361,13 @@ function sharedView() {
 }
 
 function presetButtons(onPreset) {
-  return h('div', { class: 'toolbar', role: 'group', 'aria-label': 'Camera' },
+  return h('div', { class: 'toolbar presets', role: 'group', 'aria-label': 'Camera' },
     h('span', { class: 'toolbar-label' }, 'Camera'),
     ...['front', 'side', 'top'].map((p) => h('button', { class: 'small', onclick: () => onPreset(p) }, p[0].toUpperCase() + p.slice(1))));
 }
+
+/** Whether the main pointer is a finger (a phone or tablet): hints say "tap", not which key. */
+const touchScreen = () => window.matchMedia?.('(pointer: coarse)').matches ?? false;
 
 function keyDown(handler) {
   const wrapped = (e) => {
@@ -387,22 +427,23 @@ async function queryScreen(step, same) {
   heading.id = 'query-count';
   heading.classList.add('query-count');
   main.querySelector('.screen').classList.add('query-screen');
-  main.querySelector('.screen').append(h('div', { class: 'query-layout' },
-    h('div', { class: 'view-column' },
-      viewBox,
-      h('div', { class: 'toolbar', role: 'group', 'aria-label': 'Which state to show' }, show1, show2, toggle),
-      presetButtons((p) => { v.setPreset(p); })),
-    h('div', { class: 'side-panel' },
+  // One grid, its parts in reading order (the question, the picture, which state, the answers);
+  // style.css places them: the picture left and the question and answers right on a landscape
+  // screen, one column on a phone or a portrait tablet, with the answers right under the picture.
+  main.querySelector('.screen').append(h('div', { class: 'query-grid' },
       h('div', { class: 'progress-row' }, progressLabel, progress),
       h('div', { class: 'card prompt' }, h('h2', {}, 'The question'), h('p', { id: 'query-prompt' }, q.prompt)),
+      viewBox,
+      h('div', { class: 'toolbar states', role: 'group', 'aria-label': 'Which state to show' }, show1, show2, toggle),
       h('div', { class: 'answers', role: 'group', 'aria-label': 'Your answer', 'aria-describedby': 'answer-hint' }, ...answers),
       hint,
+      presetButtons((p) => { v.setPreset(p); }),
       h('details', { class: 'keys', open: true }, h('summary', {}, 'Keyboard'),
         h('dl', {},
           h('dt', {}, h('kbd', {}, '1'), ' ', h('kbd', {}, '2')), h('dd', {}, 'show State 1 / State 2'),
           h('dt', {}, h('kbd', {}, 'Space')), h('dd', {}, 'switch state'),
           h('dt', {}, h('kbd', {}, 'A'), ' ', h('kbd', {}, 'S'), ' ', h('kbd', {}, 'D')), h('dd', {}, 'answer State 1 / equal / State 2'),
-          h('dt', {}, h('kbd', {}, '←'), h('kbd', {}, '→'), ' ', h('kbd', {}, '+'), h('kbd', {}, '−')), h('dd', {}, 'orbit / zoom (picture focused)'))))));
+          h('dt', {}, h('kbd', {}, '←'), h('kbd', {}, '→'), ' ', h('kbd', {}, '+'), h('kbd', {}, '−')), h('dd', {}, 'orbit / zoom (picture focused)')))));
 
   // While the stream works, a state counts as seen once its frame was on screen; without it
   // there is nothing to look at, so answering is not held back.
@@ -416,10 +457,11 @@ async function queryScreen(step, same) {
     show2.setAttribute('aria-pressed', String(which === 2));
     const ok = canAnswer();
     for (const b of answers) b.disabled = busy || !ok;
+    const next = seen[1] ? 2 : 1;
     if (busy) hint.textContent = 'Saving your answer…';
-    else if (!ok) hint.textContent = `Look at both states first: press ${seen[1] ? 2 : 1} (or the Show State ${seen[1] ? 2 : 1} button).`;
+    else if (!ok) hint.textContent = touchScreen() ? `Look at both states first: tap Show State ${next}.` : `Look at both states first: press ${next} (or the Show State ${next} button).`;
     else if (!v.available) hint.textContent = 'The picture is not available, but you can still answer.';
-    else hint.textContent = 'Which state respects the feature better? Answer with A, S or D.';
+    else hint.textContent = touchScreen() ? 'Which state respects the feature better? Tap your answer.' : 'Which state respects the feature better? Answer with A, S or D.';
   }
   function select(n, via) {
     if (n !== which) log({ kind: 'show', which: n, via });

@@ -6,6 +6,25 @@
 import { h, backoff } from './api.js';
 
 const clamp = (x, lo, hi) => Math.max(lo, Math.min(hi, x));
+
+/**
+ * The frame size to ask for: the view's size in device pixels (sharp on a 2x or 3x screen), scaled
+ * down, keeping its aspect, to the largest size within the server's limits and its live-view
+ * pixel budget (sent when the stream authenticates). The browser scales the picture to the view.
+ * @param {number} cssWidth the view's width in CSS pixels
+ * @param {number} cssHeight the view's height in CSS pixels
+ * @param {number} dpr window.devicePixelRatio
+ * @param {{max_width: number, max_height: number, max_pixels: number, pixel_budget: number}} limits
+ * @returns {[number, number]} width and height in pixels
+ */
+export function frameSize(cssWidth, cssHeight, dpr, limits) {
+  const w = Math.max(1, cssWidth * (dpr > 0 ? dpr : 1));
+  const h = Math.max(1, cssHeight * (dpr > 0 ? dpr : 1));
+  const budget = Math.min(limits.pixel_budget, limits.max_pixels);
+  const scale = Math.min(1, limits.max_width / w, limits.max_height / h, Math.sqrt(budget / (w * h)));
+  // Floor: never a pixel beyond the limits; 16 px is the server's smallest side.
+  return [Math.max(16, Math.floor(w * scale)), Math.max(16, Math.floor(h * scale))];
+}
 // The stream's camera: yaw and pitch in degrees, distance in metres.
 const DEFAULT_CAMERA = { yaw: 0, pitch: 25, distance: 2.5 };
 
@@ -131,9 +150,9 @@ export class RenderView {
       // The backoff is reset by the first frame, not here: a server that accepts the socket
       // and then drops it must not be hammered.
       this.opened = true;
+      this.limits = null; // views wait for the server's limits (its `ready` answer to the auth)
       ws.send(JSON.stringify({ type: 'auth', token: this.token }));
       if (this.status !== 'live') this.#setStatus('live');
-      this.#send();
     };
     ws.onmessage = (ev) => this.#receive(ev.data);
     ws.onclose = () => {
@@ -188,7 +207,10 @@ export class RenderView {
     let m;
     try { m = JSON.parse(data); } catch { return; }
     if (m.type === 'frame') this.pendingMeta = m;
-    else if (m.type === 'unavailable') {
+    else if (m.type === 'ready') {
+      this.limits = m.limits;
+      this.#send();
+    } else if (m.type === 'unavailable') {
       this.serverSaidUnavailable = true;
       this.#setStatus('unavailable', m.message ?? '');
       this.ws.close();
@@ -218,10 +240,9 @@ export class RenderView {
   #send() {
     // A view that is not on the page (between screens) asks for nothing: the step it showed
     // may be over, and its size is zero.
-    if (!this.show || !this.element.isConnected || this.ws?.readyState !== WebSocket.OPEN) return;
-    const dpr = Math.min(window.devicePixelRatio || 1, 2);
-    const width = clamp(Math.round(this.element.clientWidth * dpr), 64, 1600);
-    const height = clamp(Math.round(this.element.clientHeight * dpr), 64, 1200);
+    if (!this.show || !this.limits || !this.element.isConnected || this.ws?.readyState !== WebSocket.OPEN) return;
+    const [width, height] = frameSize(this.element.clientWidth, this.element.clientHeight, window.devicePixelRatio || 1, this.limits);
+    this.element.dataset.frame = `${width}x${height}`;
     const seq = ++this.seq;
     const msg = { type: 'view', seq, show: this.show, width, height, format: 'jpeg' };
     if (this.preset) msg.preset = this.preset; else msg.camera = this.camera;

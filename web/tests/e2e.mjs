@@ -262,7 +262,7 @@ async function participant(browser, streamNotes) {
       await queryShown(page, 7);
       [n] = await queryNumber(page);
       check(n === 7, `after a reload the same query (7) is shown, got ${n}`);
-      const progress = await page.locator('.side-panel progress').evaluate((p) => [p.value, p.max]);
+      const progress = await page.locator('.progress-row progress').evaluate((p) => [p.value, p.max]);
       check(progress[0] === 6 && progress[1] === 10, `the progress bar says 6 of 10 answered, got ${progress}`);
     }
   }

@@ -44,11 +44,17 @@ async fn participant_at_first_query(url: &str) -> String {
 
 type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
-async fn connect(url: &str, token: &str) -> Ws {
+/// Opens the stream and authenticates; returns the socket and the server's first answer (`ready`
+/// with the frame limits, or an error).
+async fn connect(url: &str, token: &str) -> (Ws, Value) {
     let ws_url = url.replace("http://", "ws://") + "/api/stream";
     let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
     ws.send(Message::text(json!({ "type": "auth", "token": token }).to_string())).await.unwrap();
-    ws
+    let first = match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap() {
+        Some(Ok(Message::Text(t))) => serde_json::from_str(&t).unwrap(),
+        other => json!({ "type": "closed", "got": format!("{other:?}") }),
+    };
+    (ws, first)
 }
 
 /// Sends a view; returns the answer: the frame's metadata and bytes, or the error message.
@@ -88,7 +94,17 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     let server = serve(&format!("sqlite://{}", dir.join("a.db").display()), None);
     assert!(server.stderr.iter().any(|l| l.starts_with("rendering with ")), "{:?}", server.stderr);
     let token = participant_at_first_query(&server.url).await;
-    let mut ws = connect(&server.url, &token).await;
+    let (mut ws, ready) = connect(&server.url, &token).await;
+    // the stream says what it draws before the first view, for the adapter in use
+    assert_eq!(ready["type"], "ready", "{ready}");
+    let limit = |k: &str| ready["limits"][k].as_u64().unwrap_or_else(|| panic!("limits.{k}: {ready}"));
+    assert!(limit("max_width") >= 1920 && limit("max_height") >= 1920, "{ready}");
+    assert!(limit("pixel_budget") <= limit("max_pixels") && limit("max_pixels") >= 1920 * 1080, "{ready}");
+    let adapter = server.stderr.iter().find(|l| l.starts_with("rendering with ")).unwrap();
+    if ["llvmpipe", "lavapipe", "softpipe"].iter().any(|n| adapter.contains(n)) {
+        // a CPU rasteriser draws full HD at most and budgets live views below it
+        assert!(limit("max_pixels") == 1920 * 1080 && limit("pixel_budget") < 1920 * 1080, "{adapter}: {ready}");
+    }
     let show1 = json!({ "kind": "state", "which": 1 });
     let (meta, first) =
         view(&mut ws, json!({ "seq": 1, "preset": "front", "show": show1, "width": 320, "height": 180 }))
@@ -130,8 +146,26 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     let e =
         view(&mut ws, json!({ "seq": 5, "show": { "kind": "model", "position": 0, "context": 0 } })).await.unwrap_err();
     assert!(e["message"].as_str().unwrap().contains("models are shown"), "not before the round's models: {e}");
-    let e = view(&mut ws, json!({ "seq": 6, "show": show1, "width": 10_000 })).await.unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("width"), "{e}");
+    // a view beyond the limits (a MacBook's 2x view asked for in device pixels) is scaled down
+    // to them, keeping its aspect, and the frame says so
+    let (meta, big) = view(&mut ws, json!({ "seq": 6, "show": show1, "width": 2200, "height": 1300 })).await.unwrap();
+    let (w, h) = decode_jpeg_size(&big);
+    assert_eq!((meta["width"].as_u64(), meta["height"].as_u64()), (Some(w as u64), Some(h as u64)));
+    assert!(u64::from(w * h) <= 1920 * 1080 && w > 1700, "{meta}");
+    assert!((f64::from(w) / f64::from(h) - 2200.0 / 1300.0).abs() < 0.01, "{meta}");
+    assert_eq!(meta["clamped"], true, "{meta}");
+    assert_eq!(meta["requested"], json!({ "width": 2200, "height": 1300 }), "{meta}");
+    // only nonsense is refused: a zero side, a negative one, an aspect no screen has
+    for (width, height, says) in [
+        (json!(0), json!(180), "positive"),
+        (json!(-320), json!(180), "positive"),
+        (json!(4000), json!(100), "elongated"),
+    ] {
+        let e = view(&mut ws, json!({ "seq": 6, "show": show1, "width": width, "height": height })).await.unwrap_err();
+        assert!(e["message"].as_str().unwrap().contains(says), "{width} x {height}: {e}");
+    }
+    let (meta, _) = view(&mut ws, json!({ "seq": 6, "show": show1, "width": 320, "height": 180 })).await.unwrap();
+    assert!(meta.get("clamped").is_none(), "a view within the limits is drawn as asked: {meta}");
     assert!(view(&mut ws, json!({ "seq": 7, "show": show1, "width": 320, "height": 180 })).await.is_ok());
     // views sent faster than frames are drawn: only the latest is drawn, and it is drawn
     for seq in 10..=15 {
@@ -155,8 +189,7 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     let (meta, _) = view(&mut ws, json!({ "seq": 16, "show": show1, "width": 320, "height": 180 })).await.unwrap();
     assert_eq!(meta["seq"], 16, "nothing was left queued behind the latest view");
     // a token nobody has is refused
-    let mut stranger = connect(&server.url, "not-a-token").await;
-    let e = view(&mut stranger, json!({ "seq": 1, "show": show1 })).await.unwrap_err();
+    let (_, e) = connect(&server.url, "not-a-token").await;
     assert!(e["message"].as_str().map(|m| m.contains("unknown token")).unwrap_or(e["type"] == "closed"), "{e}");
 }
 
@@ -169,7 +202,8 @@ async fn a_researcher_sees_a_learned_model_change_with_its_context() {
         attune().args(["simulate", "--url", &server.url, "--study", "demo", "--participants", "1"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let researcher = common::researcher_token(&db);
-    let mut ws = connect(&server.url, &researcher).await;
+    let (mut ws, ready) = connect(&server.url, &researcher).await;
+    assert_eq!(ready["type"], "ready", "{ready}");
     let model = |context: usize| {
         json!({ "show": { "kind": "model", "study": "demo", "participant": 0, "round": "stove", "n_answers": 10, "context": context },
                 "preset": "top", "width": 320, "height": 180, "format": "png" })

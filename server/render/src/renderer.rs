@@ -433,6 +433,17 @@ impl Renderer {
         self.info.backend
     }
 
+    /// Whether the adapter is a CPU rasteriser (llvmpipe, lavapipe), whose frame time grows with
+    /// the pixel count several times faster than a GPU's: the server sizes live frames by it.
+    pub fn is_software(&self) -> bool {
+        self.info.device_type == wgpu::DeviceType::Cpu
+    }
+
+    /// The largest image side this renderer draws (the adapter's texture limit, at most 8192).
+    pub fn max_side(&self) -> u32 {
+        self.max_side
+    }
+
     /// Samples per pixel of the colour target: 4 (MSAA) where the adapter allows it, else 1.
     pub fn sample_count(&self) -> u32 {
         self.sample_count
@@ -668,7 +679,8 @@ fn globals_bytes(frame: &Frame, camera: &Camera, width: u32, height: u32, cloud:
     // Near/far from the camera distance: keeps depth precision where the scene is.
     let near = (camera.distance * 0.02).clamp(0.01, 0.2);
     let far = camera.distance * 4.0 + 10.0;
-    let proj = perspective(camera.fov_y.to_radians(), width as f32 / height as f32, near, far);
+    let aspect = width as f32 / height as f32;
+    let proj = perspective(camera.vertical_fov(aspect).to_radians(), aspect, near, far);
     let vp = mul(&proj, &view);
     // Light from above, behind the viewer's left shoulder in the front view.
     let light = normalize_or([-0.35, -0.5, 0.8], [0.0, 0.0, 1.0]);

@@ -112,7 +112,8 @@ pub struct Camera {
     pub pitch: f32,
     /// Metres from the target.
     pub distance: f32,
-    /// Vertical field of view in degrees.
+    /// Vertical field of view in degrees of an image at least [`Camera::REFERENCE_ASPECT`] wide;
+    /// narrower images widen it (see [`Camera::vertical_fov`]).
     pub fov_y: f32,
 }
 
@@ -160,6 +161,24 @@ impl Camera {
             distance: fix(self.distance, front.distance).clamp(DISTANCE_RANGE.0, DISTANCE_RANGE.1),
             fov_y: fix(self.fov_y, front.fov_y).clamp(FOV_RANGE.0, FOV_RANGE.1),
         }
+    }
+
+    /// The widest aspect (width / height) at which `fov_y` is the vertical field of view as
+    /// given: 16:9, the shape the presets were framed for.
+    pub const REFERENCE_ASPECT: f32 = 16.0 / 9.0;
+
+    /// The vertical field of view (degrees) of an image of `aspect` (width / height).
+    ///
+    /// At [`Camera::REFERENCE_ASPECT`] and wider it is `fov_y`. A narrower image (a portrait
+    /// tablet, a phone) keeps the horizontal field of a 16:9 image instead, so it shows the whole
+    /// table, robot and person with room above and below, rather than a crop of the middle that
+    /// would hide the stove or the person.
+    pub fn vertical_fov(&self, aspect: f32) -> f32 {
+        if !(aspect.is_finite() && aspect > 0.0) || aspect >= Self::REFERENCE_ASPECT {
+            return self.fov_y;
+        }
+        let half = (self.fov_y.to_radians() / 2.0).tan() * Self::REFERENCE_ASPECT / aspect;
+        (2.0 * half.atan()).to_degrees()
     }
 
     /// The camera position in world coordinates.
@@ -233,6 +252,19 @@ mod tests {
             assert_eq!(c, c.clamped(), "{name}");
         }
         assert!(Camera::preset("nope").is_none());
+    }
+
+    #[test]
+    fn narrow_images_keep_the_horizontal_field_of_a_16_9_image() {
+        let c = Camera::preset("front").unwrap();
+        assert_eq!(c.vertical_fov(16.0 / 9.0), c.fov_y);
+        assert_eq!(c.vertical_fov(21.0 / 9.0), c.fov_y, "wider images keep fov_y");
+        assert_eq!(c.vertical_fov(0.0), c.fov_y, "a degenerate aspect changes nothing");
+        let horizontal = |aspect: f32| 2.0 * ((c.vertical_fov(aspect).to_radians() / 2.0).tan() * aspect).atan();
+        for aspect in [1.5, 1.0, 0.75, 390.0 / 600.0] {
+            assert!((horizontal(aspect) - horizontal(16.0 / 9.0)).abs() < 1e-4, "aspect {aspect}");
+            assert!(c.vertical_fov(aspect) > c.fov_y);
+        }
     }
 
     #[test]

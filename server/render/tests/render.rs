@@ -213,7 +213,8 @@ fn shadow_darkens_the_ground_under_a_shape() {
         renderer().render(&Frame { shapes: vec![ground], ground_z: 0.0, ..Frame::default() }, &top, 128, 128).unwrap();
     // Perspective shows the raised ball a little outwards of its shadow: at x = 0.26 m the ground
     // is in the shadow's soft edge, not behind the ball; far away it is untouched.
-    let px = |x: f32| (64.0 + x / (2.0 * 2.0 * 20f32.to_radians().tan()) * 128.0) as u32;
+    let half = (top.vertical_fov(1.0).to_radians() / 2.0).tan(); // a square image widens fov_y
+    let px = |x: f32| (64.0 + x / (2.0 * 2.0 * half) * 128.0) as u32;
     let (a, b) = (with.pixel(px(0.26), 64), without.pixel(px(0.26), 64));
     assert!(a[0] + 8 < b[0], "with ball {a:?}, without {b:?}");
     assert_eq!(with.pixel(px(-0.3), 64), without.pixel(px(-0.3), 64));

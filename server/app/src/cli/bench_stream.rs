@@ -51,6 +51,10 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
         tcp.set_nodelay(true)?;
     }
     ws.send(Message::text(json!({ "type": "auth", "token": token }).to_string())).await?;
+    match ws.next().await.context("the stream closed")?? {
+        Message::Text(t) if serde_json::from_str::<Value>(&t)?["type"] == "ready" => {}
+        other => bail!("the stream answered the auth with {other:?}"),
+    }
     let bar = super::progress_bar(a.frames, "camera changes");
     let mut latencies = Vec::new();
     let mut render_ms = Vec::new();

@@ -119,7 +119,8 @@ async fn participant(
         Method::POST,
         format!("{base}/api/studies/{study}/join"),
         None,
-        Some(json!({ "external_id": format!("sim-{seed}") })),
+        // A simulated participant sits at a desktop, which every shipped protocol accepts.
+        Some(json!({ "external_id": format!("sim-{seed}"), "device": "desktop" })),
     )
     .await?;
     let token = joined["token"].as_str().ok_or_else(|| anyhow!("join gave no token"))?.to_string();

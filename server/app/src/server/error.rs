@@ -14,6 +14,10 @@ pub enum AppError {
     /// No or an unknown session / researcher token (401).
     #[error("{0}")]
     Unauthorized(String),
+    /// The study does not accept the participant's kind of device (403); the message says which
+    /// devices it accepts.
+    #[error("{0}")]
+    DeviceNotAccepted(String),
     /// The named thing does not exist (404).
     #[error("{0}")]
     NotFound(String),
@@ -59,6 +63,7 @@ impl IntoResponse for AppError {
         let (status, code) = match &self {
             AppError::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
             AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized"),
+            AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, "device_not_accepted"),
             AppError::NotFound(_) => (StatusCode::NOT_FOUND, "not_found"),
             AppError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
             AppError::Rejected(status, _) => (*status, "invalid_body"),

@@ -25,9 +25,20 @@ pub const ROUTES: &[(&str, &str, Auth, &str)] = &[
         "get",
         "/api/stream",
         Auth::None,
-        "WebSocket of rendered frames: first message {type:auth, token} (session or researcher), then {type:view, seq, camera|preset, show, width, height, format}; answers {type:frame} + a binary JPEG/PNG.",
+        "WebSocket of rendered frames: first message {type:auth, token} (session or researcher), answered by {type:ready, limits:{max_width, max_height, max_pixels, pixel_budget}}; then {type:view, seq, camera|preset, show, width, height, format}; answers {type:frame, width, height, clamped?, requested?} + a binary JPEG/PNG.",
     ),
-    ("post", "/api/studies/{slug}/join", Auth::None, "Join a study (body: {external_id?}); returns a session token."),
+    (
+        "get",
+        "/api/studies/{slug}",
+        Auth::None,
+        "A study's title and the devices it accepts (devices: desktop, tablet, phone), for the join page.",
+    ),
+    (
+        "post",
+        "/api/studies/{slug}/join",
+        Auth::None,
+        "Join a study (body: {external_id?, device?}); returns a session token; 403 device_not_accepted for a device the study does not accept.",
+    ),
     ("get", "/api/session/step", Auth::Session, "The current step (query: wait_ms long-polls a break)."),
     (
         "get",

@@ -2,6 +2,7 @@
 
 use crate::server::error::AppError;
 use crate::server::{AppState, Session, hash_token, new_token};
+use crate::study::devices::Device;
 use crate::study::flow::{Step, current_step};
 use crate::study::protocol::ModelVariant;
 use crate::study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
@@ -13,13 +14,14 @@ use axum::response::IntoResponse;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::routing::{get, post};
 use axum::{Json, Router};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 /// The participant routes.
 pub fn router() -> Router<AppState> {
     Router::new()
         .route("/api/health", get(|| async { Json(json!({ "ok": true })) }))
+        .route("/api/studies/{slug}", get(study_info))
         .route("/api/studies/{slug}/join", post(join))
         .route("/api/session/step", get(step))
         .route("/api/session/events", get(events))
@@ -38,19 +40,70 @@ fn body<T>(b: Result<Json<T>, JsonRejection>) -> Result<T, AppError> {
 pub struct Join {
     /// An id from the recruiting platform (e.g. a Prolific id), recorded with the participant.
     pub external_id: Option<String>,
+    /// The kind of device joining, as the page decided it; needed where the study does not
+    /// accept every kind.
+    pub device: Option<Device>,
+}
+
+/// What the join page needs before anyone joins: the title, and which devices may join (so a
+/// participant on another one is told before consent, and nothing is stored for them).
+#[derive(Debug, Serialize)]
+pub struct StudyInfo {
+    /// The study's slug.
+    pub slug: String,
+    /// Its title.
+    pub title: String,
+    /// The kinds of device that may join.
+    pub devices: Vec<Device>,
+    /// What to use instead, in words ("a desktop or laptop computer, or a tablet").
+    pub devices_in_words: String,
+}
+
+async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Result<Json<StudyInfo>, AppError> {
+    let study = app.studies.get(&slug).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+    let devices = &study.protocol.devices;
+    Ok(Json(StudyInfo {
+        slug: slug.clone(),
+        title: study.protocol.title.clone(),
+        devices: devices.devices().to_vec(),
+        devices_in_words: devices.in_words(),
+    }))
 }
 
 async fn join(
     State(app): State<AppState>,
     Path(slug): Path<String>,
-    b: Option<Json<Join>>,
+    b: axum::body::Bytes,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
     let study = app.studies.get(&slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
-    let join = b.map(|Json(j)| j).unwrap_or_default();
+    // An empty body is a join with nothing to say; anything else must be the JSON of a join.
+    let join: Join = if b.iter().all(u8::is_ascii_whitespace) {
+        Join::default()
+    } else {
+        serde_json::from_slice(&b)
+            .map_err(|e| AppError::Rejected(StatusCode::UNPROCESSABLE_ENTITY, format!("the join's body: {e}")))?
+    };
     if let Some(x) = &join.external_id
         && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
     {
         return Err(AppError::BadRequest("external_id: must be 1-200 printable characters".into()));
+    }
+    // Checked before anything is stored: a refused device leaves no participant behind.
+    let devices = &study.protocol.devices;
+    match join.device {
+        Some(d) if !devices.accepts(d) => {
+            return Err(AppError::DeviceNotAccepted(format!(
+                "this study cannot be done on a {d}; please open the link on {}",
+                devices.in_words()
+            )));
+        }
+        None if !devices.accepts_all() => {
+            return Err(AppError::BadRequest(format!(
+                "device: this study accepts only {}; say which device joins (desktop, tablet or phone)",
+                devices.devices().iter().map(|d| d.name()).collect::<Vec<_>>().join(", ")
+            )));
+        }
+        _ => {}
     }
     let token = new_token();
     let code: String = new_token().chars().take(10).collect::<String>().to_uppercase();

@@ -10,7 +10,12 @@
 //!   participant (their current query, their current round's k-th model in their order), and
 //!   `{"kind":"model","study","participant","round","n_answers","context"}` or
 //!   `{"kind":"base","study","round","context"}` for a researcher;
-//! - server, per frame: `{"type":"frame","seq":N,...}` then one binary message with the image;
+//! - server, once the token is accepted: `{"type":"ready","limits":LIMITS,"frame_budget_ms"}`, the largest frame it
+//!   draws and the pixel budget of a live view on its adapter ([`FrameLimits`]); the client sizes
+//!   its views within them and lets the browser scale the picture;
+//! - server, per frame: `{"type":"frame","seq":N,"width","height",...}` (the size drawn; with
+//!   `"clamped":true` and `"requested":{"width","height"}` when a request beyond the limits was
+//!   scaled down to them) then one binary message with the image;
 //!   `{"type":"error","message"}` for a bad view, `{"type":"unavailable","message"}` when this
 //!   server has no graphics adapter (the message says what to install).
 //!
@@ -31,7 +36,7 @@ use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::Response;
 use futures_util::{FutureExt, SinkExt, StreamExt};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::sync::Arc;
 use tokio::sync::{mpsc, oneshot};
@@ -39,8 +44,70 @@ use tokio::sync::{mpsc, oneshot};
 /// Frames waiting for the render thread, across all sessions; a full queue makes sessions wait
 /// (each has at most one frame queued, so this only bounds bursts of many sessions).
 pub const RENDER_QUEUE: usize = 32;
-/// Largest frame a client may ask for.
-pub const MAX_SIZE: (u32, u32) = (1920, 1080);
+/// What the render stream draws: the largest frame, and the pixel budget of a live view, which
+/// keeps a frame within [`FRAME_BUDGET_MS`] on the adapter in use. Sent to every client when it
+/// authenticates; a view beyond the largest frame is scaled down to it, keeping its aspect.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub struct FrameLimits {
+    /// Widest frame drawn (px).
+    pub max_width: u32,
+    /// Tallest frame drawn (px).
+    pub max_height: u32,
+    /// Most pixels in one frame drawn (a snapshot may ask for this much).
+    pub max_pixels: u64,
+    /// Most pixels of a live view (what a browser should ask for at most while the participant
+    /// orbits): smaller on a CPU rasteriser than on a GPU.
+    pub pixel_budget: u64,
+}
+
+/// The frame time a live view's pixel budget is chosen for (ms): 30 frames a second. Sent with
+/// the limits, so a client can tell what the budget means.
+pub const FRAME_BUDGET_MS: f64 = 33.0;
+/// Smallest side drawn (px); smaller requests are scaled up to it.
+pub const MIN_SIDE: u32 = 16;
+/// Most elongated frame drawn (width / height or height / width): anything beyond is a bug in
+/// the client, not a screen.
+pub const MAX_ASPECT: f64 = 8.0;
+
+impl FrameLimits {
+    /// The limits on a CPU rasteriser (llvmpipe, lavapipe) on 2 cores: the budget is the largest
+    /// view that draws, reads back and encodes to JPEG in under [`FRAME_BUDGET_MS`]
+    /// (BENCHMARKS.md, "Frames for every screen"); full HD is drawn at most, as before.
+    pub const SOFTWARE: FrameLimits =
+        FrameLimits { max_width: 3840, max_height: 3840, max_pixels: 1920 * 1080, pixel_budget: 1_300_000 };
+    /// The limits on a GPU: a 4K frame is cheap there.
+    pub const GPU: FrameLimits =
+        FrameLimits { max_width: 3840, max_height: 3840, max_pixels: 3840 * 2160, pixel_budget: 3840 * 2160 };
+
+    /// The limits for an adapter that is a CPU rasteriser or not, within its largest texture side.
+    pub fn for_adapter(software: bool, max_side: u32) -> FrameLimits {
+        let l = if software { FrameLimits::SOFTWARE } else { FrameLimits::GPU };
+        FrameLimits { max_width: l.max_width.min(max_side), max_height: l.max_height.min(max_side), ..l }
+    }
+
+    /// The size drawn for a request of `width` x `height`: the request itself when it is within
+    /// the limits, else the largest size of the same aspect within them (and at least
+    /// [`MIN_SIDE`]). Refuses only what no screen asks for: a zero side or an aspect beyond
+    /// [`MAX_ASPECT`].
+    pub fn fit(&self, width: i64, height: i64) -> Result<(u32, u32), String> {
+        if width <= 0 || height <= 0 {
+            return Err(format!("width and height: must be positive, got {width} x {height}"));
+        }
+        let (w, h) = (width as f64, height as f64);
+        if w / h > MAX_ASPECT || h / w > MAX_ASPECT {
+            return Err(format!(
+                "width and height: {width} x {height} is more elongated than {MAX_ASPECT}:1; ask for the view's size"
+            ));
+        }
+        let scale = 1f64
+            .min(f64::from(self.max_width) / w)
+            .min(f64::from(self.max_height) / h)
+            .min((self.max_pixels as f64 / (w * h)).sqrt());
+        let small = f64::from(MIN_SIDE) / w.min(h);
+        let scale = if small > 1.0 { small } else { scale };
+        Ok(((w * scale).floor().max(1.0) as u32, (h * scale).floor().max(1.0) as u32))
+    }
+}
 
 /// Whether this server can draw.
 #[derive(Clone)]
@@ -51,6 +118,8 @@ pub enum Rendering {
         queue: mpsc::Sender<RenderMessage>,
         /// What it renders with, for the start-up message.
         adapter: String,
+        /// What it draws, told to every client.
+        limits: FrameLimits,
         /// The render thread, joined by [`Rendering::stop`].
         thread: Arc<std::sync::Mutex<Option<std::thread::JoinHandle<()>>>>,
     },
@@ -122,6 +191,7 @@ impl Rendering {
             Err(e) => return Rendering::Unavailable(e.to_string()),
         };
         let adapter = renderer.adapter_info();
+        let limits = FrameLimits::for_adapter(renderer.is_software(), renderer.max_side());
         let (queue, mut jobs) = mpsc::channel::<RenderMessage>(RENDER_QUEUE);
         let spawned = std::thread::Builder::new().name("render".into()).spawn(move || {
             while let Some(RenderMessage::Job(job)) = jobs.blocking_recv() {
@@ -155,7 +225,9 @@ impl Rendering {
             std::mem::forget(renderer);
         });
         match spawned {
-            Ok(handle) => Rendering::Ready { queue, adapter, thread: Arc::new(std::sync::Mutex::new(Some(handle))) },
+            Ok(handle) => {
+                Rendering::Ready { queue, adapter, limits, thread: Arc::new(std::sync::Mutex::new(Some(handle))) }
+            }
             Err(e) => Rendering::Unavailable(format!("could not start the render thread: {e}")),
         }
     }
@@ -222,21 +294,21 @@ pub struct ViewRequest {
     pub preset: Option<String>,
     /// What to draw.
     pub show: Show,
-    /// Image width (px).
+    /// Image width (px); signed so that a negative one is refused by name, not as a type error.
     #[serde(default = "default_width")]
-    pub width: u32,
+    pub width: i64,
     /// Image height (px).
     #[serde(default = "default_height")]
-    pub height: u32,
+    pub height: i64,
     /// Encoding.
     #[serde(default = "default_format")]
     pub format: ImageFormat,
 }
 
-fn default_width() -> u32 {
+fn default_width() -> i64 {
     960
 }
-fn default_height() -> u32 {
+fn default_height() -> i64 {
     540
 }
 fn default_format() -> ImageFormat {
@@ -317,6 +389,11 @@ async fn session(app: AppState, socket: WebSocket) {
             return;
         }
     };
+    let Rendering::Ready { limits, .. } = &app.rendering else { return };
+    let limits = *limits;
+    if !send_json(&mut tx, json!({ "type": "ready", "limits": limits, "frame_budget_ms": FRAME_BUDGET_MS })).await {
+        return;
+    }
     let mut camera = Camera::preset("front").unwrap_or(Camera {
         target: [0.0, -0.35, 0.0],
         yaw: 0.0,
@@ -335,25 +412,25 @@ async fn session(app: AppState, socket: WebSocket) {
             }
         }
         // Checked before any work, and the camera is kept only once a frame was drawn with it.
-        let reply = match view_camera(&latest, camera) {
-            Ok(next) => match frame_of(&app, &viewer, &latest).await {
-                Ok(build) => {
-                    let drawn = app.rendering.render(build, next, (latest.width, latest.height), latest.format).await;
-                    if drawn.is_ok() {
-                        camera = next;
-                    }
-                    drawn
-                }
-                Err(m) => Err(m),
-            },
-            Err(m) => Err(m),
-        };
+        let reply = async {
+            let size = limits.fit(latest.width, latest.height)?;
+            let next = view_camera(&latest, camera)?;
+            let build = frame_of(&app, &viewer, &latest).await?;
+            let frame = app.rendering.render(build, next, size, latest.format).await?;
+            camera = next;
+            Ok::<_, String>((frame, size))
+        }
+        .await;
         let ok = match reply {
-            Ok(frame) => {
-                let meta = json!({ "type": "frame", "seq": latest.seq, "format": latest.format.name(),
-                    "width": latest.width, "height": latest.height,
+            Ok((frame, (width, height))) => {
+                let mut meta = json!({ "type": "frame", "seq": latest.seq, "format": latest.format.name(),
+                    "width": width, "height": height,
                     "camera": { "yaw": camera.yaw, "pitch": camera.pitch, "distance": camera.distance },
                     "render_ms": frame.render_ms });
+                if (i64::from(width), i64::from(height)) != (latest.width, latest.height) {
+                    meta["clamped"] = json!(true);
+                    meta["requested"] = json!({ "width": latest.width, "height": latest.height });
+                }
                 // Both messages in one write: a small write followed by another would wait on
                 // the client's delayed ACK (Nagle), adding ~40 ms to every frame.
                 tx.feed(Message::Text(meta.to_string().into())).await.is_ok()
@@ -367,11 +444,8 @@ async fn session(app: AppState, socket: WebSocket) {
     }
 }
 
-/// The camera a view asks for (a preset, or orbit values kept in range) after checking its size.
+/// The camera a view asks for (a preset, or orbit values kept in range).
 fn view_camera(v: &ViewRequest, current: Camera) -> Result<Camera, String> {
-    if !(64..=MAX_SIZE.0).contains(&v.width) || !(64..=MAX_SIZE.1).contains(&v.height) {
-        return Err(format!("width and height: must be 64..={} by 64..={}", MAX_SIZE.0, MAX_SIZE.1));
-    }
     match (&v.preset, v.camera) {
         (Some(p), _) => {
             Camera::preset(p).ok_or_else(|| format!("preset: no camera `{p}` (use {})", Camera::PRESETS.join(", ")))
@@ -557,6 +631,33 @@ mod tests {
 
     fn values(build: Build) -> Vec<f32> {
         build().unwrap().points.unwrap().values
+    }
+
+    #[test]
+    fn views_beyond_the_limits_are_scaled_down_keeping_their_aspect_and_only_nonsense_is_refused() {
+        let cpu = FrameLimits::SOFTWARE;
+        assert_eq!(cpu.fit(960, 540), Ok((960, 540)), "within the limits: as asked");
+        assert_eq!(cpu.fit(1920, 1080), Ok((1920, 1080)), "full HD is drawn on a CPU too");
+        // a MacBook's view at 2x: 2.3 Mpx, scaled to full HD's pixel count
+        let (w, h) = cpu.fit(2048, 1136).unwrap();
+        assert!(u64::from(w * h) <= cpu.max_pixels && u64::from(w * h) > cpu.max_pixels * 99 / 100, "{w}x{h}");
+        assert!((f64::from(w) / f64::from(h) - 2048.0 / 1136.0).abs() < 0.005, "{w}x{h}");
+        // a side beyond the largest: scaled to it
+        let gpu = FrameLimits::for_adapter(false, 2048);
+        assert_eq!((gpu.max_width, gpu.max_height), (2048, 2048), "within the adapter's textures");
+        assert_eq!(gpu.fit(4096, 1024), Ok((2048, 512)));
+        assert_eq!(FrameLimits::GPU.fit(3840, 2160), Ok((3840, 2160)));
+        // tiny: scaled up to the smallest side
+        assert_eq!(cpu.fit(8, 4), Ok((32, 16)));
+        assert!(cpu.fit(0, 100).unwrap_err().contains("positive"));
+        assert!(cpu.fit(-640, 360).unwrap_err().contains("positive"));
+        let (w, h) = cpu.fit(i64::from(u32::MAX), i64::from(u32::MAX)).unwrap();
+        assert!(u64::from(w) * u64::from(h) <= cpu.max_pixels && w == h, "absurdly large but square: {w}x{h}");
+        assert!(cpu.fit(100, 0).unwrap_err().contains("positive"));
+        assert!(cpu.fit(900, 100).unwrap_err().contains("elongated"));
+        assert!(cpu.fit(100, 900).unwrap_err().contains("elongated"));
+        assert!(cpu.fit(800, 100).is_ok(), "8:1 is still a picture");
+        assert!(FrameLimits::SOFTWARE.pixel_budget < FrameLimits::GPU.pixel_budget);
     }
 
     #[tokio::test]

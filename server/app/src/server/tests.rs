@@ -450,3 +450,57 @@ async fn the_pages_are_served_and_nothing_outside_their_folder() {
         assert!(res.status().is_client_error(), "{uri}: {}", res.status());
     }
 }
+
+#[tokio::test]
+async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
+    let dir = std::env::temp_dir().join(format!("attune-routes-{}-devices", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let store = Store::open(&format!("sqlite://{}", dir.join("attune.db").display())).await.unwrap();
+    let demo =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
+            .unwrap()
+            .replacen("slug = \"demo\"", "slug = \"desk\"", 1)
+            .replacen("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = [\"desktop\", \"tablet\"]", 1);
+    let protocol = Protocol::parse("desk.toml", &demo).unwrap();
+    let app = AppState::new(store.clone(), vec![protocol]).await.unwrap();
+
+    // the join page learns what the study accepts before anyone joins
+    let (s, info) = call(&app, "GET", "/api/studies/desk", None, None).await;
+    assert_eq!(s, StatusCode::OK, "{info}");
+    assert_eq!(info["devices"], json!(["desktop", "tablet"]));
+    assert_eq!(info["devices_in_words"], "a desktop or laptop computer, or a tablet");
+    assert!(info["title"].as_str().unwrap().contains("demo"), "{info}");
+    let (s, e) = call(&app, "GET", "/api/studies/nope", None, None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::NOT_FOUND, Some("not_found")));
+
+    // a phone is refused with what to use instead; a join that does not say is refused too
+    let (s, e) =
+        call(&app, "POST", "/api/studies/desk/join", None, Some(json!({ "external_id": "P1", "device": "phone" })))
+            .await;
+    assert_eq!(s, StatusCode::FORBIDDEN, "{e}");
+    assert_eq!(e["error"], "device_not_accepted");
+    assert!(e["message"].as_str().unwrap().contains("a desktop or laptop computer, or a tablet"), "{e}");
+    let (s, e) = call(&app, "POST", "/api/studies/desk/join", None, Some(json!({ "external_id": "P2" }))).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
+    assert!(e["message"].as_str().unwrap().starts_with("device:"), "{e}");
+    let (s, e) = call(&app, "POST", "/api/studies/desk/join", None, Some(json!({ "device": "watch" }))).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+    assert!(e["message"].as_str().unwrap().contains("watch"), "{e}");
+    let (s, e) = call(&app, "POST", "/api/studies/desk/join", None, Some(json!("not a join"))).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::UNPROCESSABLE_ENTITY, Some("invalid_body")), "{e}");
+    let study = app.studies["desk"].id;
+    assert!(store.participants(study).await.unwrap().is_empty(), "nothing stored for refused devices");
+
+    // a tablet joins and takes participant number 0: no number went to the refused ones
+    let (s, v) =
+        call(&app, "POST", "/api/studies/desk/join", None, Some(json!({ "external_id": "P3", "device": "tablet" })))
+            .await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    assert_eq!(v["participant"], 0);
+    // a study that accepts every device does not ask
+    let all = state("devices-all").await;
+    let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;
+    assert_eq!((s, info["devices"].clone()), (StatusCode::OK, json!(["desktop", "tablet", "phone"])));
+    assert_eq!(call(&all, "POST", "/api/studies/demo/join", None, Some(json!({}))).await.0, StatusCode::CREATED);
+}

@@ -4,6 +4,7 @@
 
 pub mod analysis;
 pub mod counterbalance;
+pub mod devices;
 pub mod flow;
 pub mod protocol;
 pub mod questionnaires;

@@ -154,6 +154,8 @@ pub struct Protocol {
     pub consent: String,
     /// Shown on the finish page with the completion code.
     pub completion_message: String,
+    /// The kinds of device participants may join from (`[study] devices`; default: every kind).
+    pub devices: crate::study::devices::AcceptedDevices,
     /// Instruction pages.
     pub instruction_pages: Vec<String>,
     /// The worked example: environment, feature and text.
@@ -186,6 +188,7 @@ struct RawStudy {
     seed: u64,
     consent: String,
     completion_message: String,
+    devices: Option<Vec<String>>,
 }
 
 #[derive(Deserialize)]
@@ -379,9 +382,14 @@ impl Protocol {
                 return Err(err("counterbalance.model_order", format!("unknown scheme `{other}` (expected paper)")));
             }
         };
+        let devices = match &raw.study.devices {
+            None => crate::study::devices::AcceptedDevices::all(),
+            Some(names) => crate::study::devices::AcceptedDevices::parse(names).map_err(|p| err("study.devices", p))?,
+        };
         Ok(Protocol {
             slug,
             title: raw.study.title,
+            devices,
             seed: raw.study.seed,
             consent: raw.study.consent.trim().to_string(),
             completion_message: raw.study.completion_message,
@@ -492,6 +500,13 @@ mod tests {
         }
         assert_eq!(hri.rounds[1].prompt(), "In which state is the distance to the person better respected?");
         assert_eq!(hri.round_orders, vec![vec![0, 1, 2], vec![0, 2, 1]]);
+        for p in &all {
+            assert!(p.devices.accepts_all(), "{} accepts desktops, tablets and phones", p.slug);
+        }
+        let desktops_only = with("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = [\"desktop\"]").unwrap();
+        assert_eq!(desktops_only.devices.devices(), &[crate::study::devices::Device::Desktop]);
+        let unsaid = with("devices = [\"desktop\", \"tablet\", \"phone\"]\n", "").unwrap();
+        assert!(unsaid.devices.accepts_all(), "a protocol that does not say accepts every device");
     }
 
     #[test]
@@ -552,6 +567,13 @@ mod tests {
             ("model_order = \"paper\"", "model_order = \"random\"", "counterbalance.model_order", "random"),
             ("[features.human]\nname = \"distance to the person\"\n", "", "features.human", "display name"),
             ("id = \"stove\"", "id = \"human\"", "rounds[2].id", "earlier round"),
+            (
+                "devices = [\"desktop\", \"tablet\", \"phone\"]",
+                "devices = [\"desktop\", \"watch\"]",
+                "study.devices",
+                "`watch`",
+            ),
+            ("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = []", "study.devices", "at least one"),
         ];
         for (from, to, key, problem) in cases {
             let e = with(from, to).expect_err(to);
