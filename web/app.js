@@ -128,7 +128,7 @@ function sessionLost() {
 function deviceClass() {
   const media = (q) => window.matchMedia?.(q).matches ?? false;
   if (!media('(pointer: coarse)')) return 'desktop';
-  return Math.min(screen.width, screen.height) < 600 ? 'phone' : 'tablet';
+  return Math.min(window.screen.width, window.screen.height) < 600 ? 'phone' : 'tablet';
 }
 const DEVICE_NAMES = { desktop: 'a desktop or laptop computer', tablet: 'a tablet', phone: 'a phone' };
 
@@ -684,7 +684,7 @@ function inspector(step, { rating }) {
   return h('div', { class: 'view-column' },
     colourKey(),
     frame,
-    h('div', { class: 'toolbar', role: 'group', 'aria-label': 'Which relationship to show' }, ...tabs),
+    h('div', { class: 'toolbar models', role: 'group', 'aria-label': 'Which relationship to show' }, ...tabs),
     h('div', { class: 'slider-row' }, h('label', { for: 'context-slider' }, contextName), slider, shown),
     presetButtons((p) => v.setPreset(p)),
     note,

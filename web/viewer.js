@@ -246,6 +246,7 @@ export class RenderView {
     const seq = ++this.seq;
     const msg = { type: 'view', seq, show: this.show, width, height, format: 'jpeg' };
     if (this.preset) msg.preset = this.preset; else msg.camera = this.camera;
+    this.element.dataset.camera = JSON.stringify(this.preset ? { preset: this.preset } : this.camera);
     this.sentShow.set(seq, JSON.stringify(this.show));
     delete this.element.dataset.error;
     this.ws.send(JSON.stringify(msg));

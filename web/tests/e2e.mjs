@@ -7,7 +7,7 @@
 // Exits 0 on success, 1 with a message naming the failed check.
 
 import { chromium } from 'playwright-core';
-import { mkdirSync, readFileSync } from 'node:fs';
+import { mkdirSync, readFileSync, writeFileSync } from 'node:fs';
 import { join } from 'node:path';
 import { tmpdir } from 'node:os';
 import { createRequire } from 'node:module';
@@ -41,7 +41,7 @@ async function shot(page, name) {
   if (!SHOTS) return;
   // Let a live view draw the frame it asked for, so the picture matches the controls.
   await page.waitForFunction(() => [...document.querySelectorAll('.view')].every((v) => v.dataset.status !== 'live' || v.querySelector('.view-loading')?.hidden), null, { timeout: 5000 }).catch(() => {});
-  await page.screenshot({ path: join(SHOTS, `${name}.png`) });
+  await page.screenshot({ path: join(SHOTS, `${name}.png`), scale: 'css' });
   log(`screenshot ${name}.png`);
 }
 
@@ -584,6 +584,213 @@ async function researcher(browser, streamNotes) {
   }
 }
 
+/** The screens participants come on: each is walked from the join link to the first answered
+ *  query and one model inspection. `touch`: a touch screen without a mouse (tablet, phone). */
+const SCREENS = [
+  { name: 'laptop-1366x768', width: 1366, height: 768, dpr: 1 },
+  { name: 'desktop-1920x1080', width: 1920, height: 1080, dpr: 1 },
+  { name: 'qhd-2560x1440', width: 2560, height: 1440, dpr: 1 },
+  { name: 'windows-125pc-1536x864', width: 1536, height: 864, dpr: 1.25 },
+  { name: '4k-150pc-2560x1440', width: 2560, height: 1440, dpr: 1.5 },
+  { name: 'macbook-air-1440x900-2x', width: 1440, height: 900, dpr: 2 },
+  { name: 'macbook-pro-1512x982-2x', width: 1512, height: 982, dpr: 2 },
+  { name: 'ipad-portrait-820x1180-2x', width: 820, height: 1180, dpr: 2, touch: true },
+  { name: 'ipad-landscape-1180x820-2x', width: 1180, height: 820, dpr: 2, touch: true },
+  { name: 'phone-portrait-390x844-3x', width: 390, height: 844, dpr: 3, touch: true },
+  { name: 'phone-landscape-844x390-3x', width: 844, height: 390, dpr: 3, touch: true },
+];
+
+/** What each screen got: the view's size, the frame it asked for and was sent (for the
+ *  benchmark of the frames each screen gets, `attune bench frames`). */
+const screenFrames = [];
+
+/** Checks the view on screen: no error overlay, a frame of `show` drawn at the size the page
+ *  asked for, within the server's budget; returns the view's size and the frame's. */
+async function viewDrawn(page, screen, show, where) {
+  const got = await page.waitForFunction((want) => {
+    const v = document.querySelector('.view');
+    if (!v) return null;
+    if (v.dataset.error) return { error: v.dataset.error };
+    if (v.dataset.status === 'unavailable') return { error: v.querySelector('.view-msg')?.textContent };
+    const img = v.querySelector('img');
+    if (img.dataset.show !== want || !img.complete || !img.naturalWidth) return null;
+    return { frame: v.dataset.frame, natural: `${img.naturalWidth}x${img.naturalHeight}`, css: `${v.clientWidth}x${v.clientHeight}`, dpr: devicePixelRatio };
+  }, JSON.stringify(show), { timeout: WAIT }).then((h) => h.jsonValue()).catch(() => ({ error: 'no frame arrived' }));
+  check(!got.error, `${screen.name}, ${where}: the view shows an error or nothing: ${got.error}`);
+  check(got.frame === got.natural, `${screen.name}, ${where}: the frame drawn (${got.natural}) is the size asked for (${got.frame})`);
+  const overlay = await page.locator('.view-msg').isVisible();
+  check(!overlay, `${screen.name}, ${where}: an error overlay is shown: ${await page.locator('.view-msg').textContent()}`);
+  return got;
+}
+
+/** Fails unless each locator is wholly inside the viewport (nothing to scroll to reach it) and
+ *  the page does not scroll sideways. */
+async function inReach(page, screen, where, locators) {
+  const vp = page.viewportSize();
+  for (const [name, loc] of locators) {
+    const b = await loc.boundingBox();
+    const inside = b && b.y >= 0 && b.x >= 0 && b.y + b.height <= vp.height + 0.5 && b.x + b.width <= vp.width + 0.5;
+    if (!inside && SHOTS) await page.screenshot({ path: join(SHOTS, `FAILED-${screen.name}.png`), scale: 'css' });
+    check(b && b.y >= 0 && b.x >= 0 && b.y + b.height <= vp.height + 0.5 && b.x + b.width <= vp.width + 0.5,
+      `${screen.name}, ${where}: ${name} is out of reach without scrolling (${JSON.stringify(b)} in ${vp.width}x${vp.height})`);
+  }
+  const sideways = await page.evaluate(() => document.scrollingElement.scrollWidth - innerWidth);
+  check(sideways <= 0, `${screen.name}, ${where}: the page scrolls sideways by ${sideways} px`);
+}
+
+/** A one-finger drag and a two-finger pinch on the view, as touch events (Chromium makes the
+ *  pointer events the view listens to): the camera turns, then zooms. */
+async function touchOrbitAndPinch(page, cdp, screen) {
+  const b = await page.locator('.view').boundingBox();
+  const [cx, cy] = [b.x + b.width / 2, b.y + b.height / 2];
+  const camera = async () => JSON.parse(await page.locator('.view').getAttribute('data-camera') ?? '{}');
+  const touch = (type, points) => cdp.send('Input.dispatchTouchEvent', { type, touchPoints: points.map(([x, y], id) => ({ x, y, id })) });
+  const before = await camera();
+  await touch('touchStart', [[cx, cy]]);
+  for (let i = 1; i <= 6; i++) await touch('touchMove', [[cx - i * 12, cy]]);
+  await touch('touchEnd', []);
+  await page.waitForFunction((b4) => document.querySelector('.view').dataset.camera !== b4, JSON.stringify(before), { timeout: WAIT })
+    .catch(() => check(false, `${screen.name}: a one-finger drag turns the camera (still ${JSON.stringify(before)})`));
+  const turned = await camera();
+  check(typeof turned.yaw === 'number' && (before.preset || turned.yaw !== before.yaw), `${screen.name}: a one-finger drag turns the camera: ${JSON.stringify(before)} -> ${JSON.stringify(turned)}`);
+  await touch('touchStart', [[cx - 30, cy], [cx + 30, cy]]);
+  for (let i = 1; i <= 6; i++) await touch('touchMove', [[cx - 30 - i * 10, cy], [cx + 30 + i * 10, cy]]);
+  await touch('touchEnd', []);
+  await page.waitForFunction((d) => JSON.parse(document.querySelector('.view').dataset.camera).distance < d, turned.distance, { timeout: WAIT })
+    .catch(() => check(false, `${screen.name}: spreading two fingers zooms in (distance ${turned.distance})`));
+}
+
+async function screenWalk(browser, screen) {
+  const context = await browser.newContext({
+    viewport: { width: screen.width, height: screen.height }, deviceScaleFactor: screen.dpr,
+    isMobile: !!screen.touch, hasTouch: !!screen.touch,
+  });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  page.on('console', (m) => { if (m.type() === 'error' && !/WebSocket|404|Failed to load resource/.test(m.text())) errors.push(`console: ${m.text()}`); });
+  const press = (loc) => (screen.touch ? loc.tap() : loc.click());
+  const id = `e2e-screen-${screen.name}-${started}`;
+  log(`screen ${screen.name}: join`);
+  await page.goto(`${URL_}/join/demo?PROLIFIC_PID=${id}`);
+  await stepIs(page, 'consent');
+  await press(page.getByLabel('I have read the information above and agree to take part.'));
+  await press(page.getByRole('button', { name: 'Start the study' }));
+  await stepIs(page, 'instructions');
+  while (await currentStep(page) === 'instructions') {
+    const h = await heading(page);
+    await press(page.getByRole('button', { name: /^(Next page|I understand, begin)$/ }));
+    await page.waitForFunction((old) => document.body.dataset.step !== 'instructions' || document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
+  }
+  await stepIs(page, 'preference');
+  await page.locator('#preference-text').fill('Far from the stove when it is hot.');
+  await press(page.getByRole('button', { name: 'Continue' }));
+
+  await queryShown(page, 1);
+  const s1 = await viewDrawn(page, screen, { kind: 'state', which: 1 }, 'query 1, State 1');
+  const show2 = page.getByRole('button', { name: /^Show State 2/ });
+  await inReach(page, screen, 'query 1', [['the picture', page.locator('.view-frame')], ['Show State 1', page.getByRole('button', { name: /^Show State 1/ })],
+    ['Show State 2', show2], ...['state1', 'equal', 'state2'].map((a) => [`the answer ${a}`, page.locator(`.answer[data-answer="${a}"]`)]),
+    ['the question', page.locator('#query-prompt')]]);
+  const fontPx = await page.locator('#query-prompt').evaluate((e) => parseFloat(getComputedStyle(e).fontSize));
+  check(fontPx >= 14, `${screen.name}: the question is readable (${fontPx} px)`);
+  await press(show2);
+  await viewDrawn(page, screen, { kind: 'state', which: 2 }, 'query 1, State 2');
+  if (screen.touch) {
+    const cdp = await context.newCDPSession(page);
+    await touchOrbitAndPinch(page, cdp, screen);
+    await viewDrawn(page, screen, { kind: 'state', which: 2 }, 'query 1 after touch orbit and pinch');
+    const hint = await page.locator('#answer-hint').textContent();
+    check(/Tap/.test(hint), `${screen.name}: on a touch screen the hint says to tap: "${hint}"`);
+  }
+  await page.locator('.answer:enabled').first().waitFor({ timeout: WAIT });
+  await shotAlways(page, `screens/${screen.name}-query`);
+  await press(page.locator('.answer[data-answer="state2"]'));
+  await queryShown(page, 2);
+  screenFrames.push({ screen: screen.name, viewport: `${screen.width}x${screen.height}`, dpr: screen.dpr, view_css: s1.css, frame: s1.frame });
+
+  // The other queries through the API, as `attune simulate` would; then the break and the first
+  // model inspection in the browser.
+  const token = await page.evaluate(() => JSON.parse(localStorage.getItem('attune.session.demo')).token);
+  await answerRestByApi(token);
+  await page.reload();
+  for (let guard = 0; guard < 3 && await currentStep(page) === 'break'; guard++) {
+    await page.waitForFunction(() => document.body.dataset.step !== 'break', null, { timeout: 120_000 });
+  }
+  await stepIs(page, 'likert');
+  const ctx = await page.locator('#context-value').textContent();
+  const model = { kind: 'model', position: 0, context: await page.locator('#context-slider').evaluate((e) => Number(e.value)) };
+  const m = await viewDrawn(page, screen, model, `model inspection (${ctx})`);
+  await inReach(page, screen, 'model inspection', [['the picture', page.locator('.view-frame')],
+    ['Relationship 1', page.getByRole('button', { name: 'Relationship 1', exact: true })],
+    ['Relationship 3', page.getByRole('button', { name: 'Relationship 3', exact: true })]]);
+  await page.locator('#context-slider').scrollIntoViewIfNeeded();
+  await page.locator('#context-slider').focus();
+  await page.keyboard.press('End');
+  await viewDrawn(page, screen, { ...model, context: await page.locator('#context-slider').evaluate((e) => Number(e.max)) }, 'model inspection, highest context');
+  await page.evaluate(() => window.scrollTo(0, 0));
+  await shotAlways(page, `screens/${screen.name}-inspect`);
+  for (let k = 0; k < 4; k++) await press(page.locator(`fieldset#fs-${k} .tile`).nth(3));
+  const h = await heading(page);
+  await press(page.getByRole('button', { name: 'Save rating' }));
+  await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
+  screenFrames.at(-1).inspect_frame = m.frame;
+  check(errors.length === 0, `${screen.name}: the page had errors:\n  ${errors.join('\n  ')}`);
+  log(`screen ${screen.name}: view ${s1.css} CSS px at ${screen.dpr}x, frame ${s1.frame}; inspection frame ${m.frame}`);
+  await context.close();
+}
+
+/** A screenshot whether or not ATTUNE_SCREENSHOTS is set elsewhere: into its folder. */
+async function shotAlways(page, name) {
+  if (!SHOTS) return;
+  mkdirSync(join(SHOTS, 'screens'), { recursive: true });
+  // at CSS size: a 3x phone's picture would be 9 times larger and show nothing more
+  await page.screenshot({ path: join(SHOTS, `${name}.png`), scale: 'css' });
+}
+
+/** Answers the current round's remaining queries through the API. */
+async function answerRestByApi(token) {
+  const auth = { Authorization: `Bearer ${token}` };
+  for (let guard = 0; guard < 100; guard++) {
+    const { step } = await (await fetch(`${URL_}/api/session/step`, { headers: auth })).json();
+    if (step.kind !== 'query') return;
+    const q = await (await fetch(`${URL_}/api/session/query`, { headers: auth })).json();
+    const res = await fetch(`${URL_}/api/session/answer`, { method: 'POST', headers: { ...auth, 'Content-Type': 'application/json' },
+      body: JSON.stringify({ round: q.round, index: q.index, answer: ['state1', 'state2', 'equal'][q.index % 3], client_ms: 900 }) });
+    check(res.ok, `answering query ${q.index} by the API: ${res.status} ${await res.text()}`);
+  }
+}
+
+/** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
+async function wrongDevice(browser) {
+  log('wrong device: a phone on the desktop-and-tablet study');
+  const context = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  const joins = [];
+  page.on('request', (r) => { if (r.url().includes('/join')) joins.push(r.url()); });
+  const id = `e2e-phone-${started}`;
+  await page.goto(`${URL_}/join/desk?PROLIFIC_PID=${id}`);
+  await stepIs(page, 'wrong-device');
+  const text = await page.locator('main').textContent();
+  check(/another device/.test(await heading(page)) && text.includes('on a phone') && text.includes('a desktop or laptop computer, or a tablet'),
+    `the wrong-device page says why and what to use: ${text}`);
+  check(joins.length === 1 && !joins[0].includes('/api/'), `the page never joined: ${joins}`);
+  await shot(page, '00-wrong-device-phone');
+  await audit(page, 'wrong device');
+  const list = await (await fetch(`${URL_}/api/researcher/studies/desk/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
+  check(JSON.stringify(list).indexOf(id) < 0, `nothing is stored for the phone: ${JSON.stringify(list).slice(0, 300)}`);
+  check(errors.length === 0, `the wrong-device page had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+  // the same study on a tablet goes on to consent
+  const tablet = await browser.newContext({ viewport: { width: 820, height: 1180 }, deviceScaleFactor: 2, isMobile: true, hasTouch: true });
+  const p2 = await tablet.newPage();
+  await p2.goto(`${URL_}/join/desk?PROLIFIC_PID=${id}-tablet`);
+  await stepIs(p2, 'consent');
+  await tablet.close();
+}
+
 const browser = await chromium.launch({
   executablePath: CHROMIUM,
   args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
@@ -594,7 +801,11 @@ try {
   log(`participant finished with code ${code}`);
   await questionnaires(browser);
   await startDeadEnds(browser);
+  await wrongDevice(browser);
   await researcher(browser, notes);
+  for (const screen of SCREENS) await screenWalk(browser, screen);
+  if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);
+  log(`screens: ${SCREENS.length} walked to the first answer and a model inspection`);
   check(violations.length === 0, `${violations.length} serious or critical accessibility violation(s) (axe-core, WCAG 2 A and AA) on the ${audited.length} screens audited:\n  ${violations.join('\n  ')}`);
   log(`accessibility: ${audited.length} screens audited, no serious or critical violations`);
   log('all checks passed');

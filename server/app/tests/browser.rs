@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 mod common;
 
-use common::serve;
+use common::serve_studies;
 
 /// What is missing to run the browser test, as the commands that install it.
 fn missing_tools(root: &Path) -> Vec<String> {
@@ -42,7 +42,20 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     std::fs::create_dir_all(&dir).unwrap();
     let db = format!("sqlite://{}", dir.join("attune.db").display());
     let researcher = common::researcher_token(&db);
-    let server = serve(&db, &[]);
+    // The shipped protocols, and the demo for desktops and tablets only (`desk`), on which a
+    // phone must be turned away before consent.
+    let studies = dir.join("studies");
+    std::fs::create_dir_all(&studies).unwrap();
+    for name in ["demo.toml", "hri26.toml"] {
+        std::fs::copy(root.join("studies").join(name), studies.join(name)).unwrap();
+    }
+    let demo = std::fs::read_to_string(root.join("studies/demo.toml")).unwrap();
+    let desk = demo
+        .replacen("slug = \"demo\"", "slug = \"desk\"", 1)
+        .replacen("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = [\"desktop\", \"tablet\"]", 1);
+    assert_ne!(desk, demo);
+    std::fs::write(studies.join("desk.toml"), desk).unwrap();
+    let server = serve_studies(&db, &studies, &[]);
 
     let shots = if std::env::var_os("ATTUNE_UPDATE_SCREENSHOTS").is_some_and(|v| v == "1") {
         root.join("docs/ui")
@@ -65,7 +78,7 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     let stdout = drain(Box::new(node.stdout.take().unwrap()));
     let stderr = drain(Box::new(node.stderr.take().unwrap()));
     // The script time-boxes each wait; this bounds the whole run in case Chromium hangs.
-    let limit = Duration::from_secs(300);
+    let limit = Duration::from_secs(600);
     let status = loop {
         if let Some(status) = node.try_wait().unwrap() {
             break Some(status);

@@ -18,6 +18,40 @@ pub enum BenchCommand {
     /// Camera-to-frame latency of the render stream: a server on loopback, one WebSocket client
     /// sending camera changes one at a time.
     Stream(BenchStreamArgs),
+    /// Frame time of the largest frame each screen of the browser test's matrix gets (the sizes
+    /// the browser asked for, as the end-to-end test recorded them), and of the largest frame the
+    /// server draws at all.
+    Screens(BenchScreensArgs),
+}
+
+/// Arguments of `attune bench screens`.
+#[derive(Debug, Args)]
+pub struct BenchScreensArgs {
+    /// The screens and the frames they got: `screens.json` as the end-to-end test writes it
+    /// (`ATTUNE_UPDATE_SCREENSHOTS=1 cargo test -p attune --test browser` updates the committed one).
+    #[arg(long, default_value = "docs/ui/screens.json")]
+    pub from: std::path::PathBuf,
+    /// Frames timed per screen.
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub frames: u64,
+}
+
+/// One screen of the browser test, as `web/tests/e2e.mjs` records it.
+#[derive(Debug, serde::Deserialize)]
+struct ScreenFrames {
+    screen: String,
+    viewport: String,
+    dpr: f64,
+    view_css: String,
+    /// The query view's frame, `WxH`.
+    frame: String,
+    /// The inspection view's frame, `WxH`.
+    inspect_frame: Option<String>,
+}
+
+fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
+    let (w, h) = s.split_once('x').ok_or_else(|| anyhow::anyhow!("`{s}` is not a size WxH"))?;
+    Ok((w.parse()?, h.parse()?))
 }
 
 /// Arguments of `attune bench render`.
@@ -85,7 +119,74 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Calibrated(a) => calibrated(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
+        BenchCommand::Screens(a) => screens(a),
     }
+}
+
+fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&a.from)
+        .map_err(|e| anyhow::anyhow!("--from {}: {e}", a.from.display()))?;
+    let screens: Vec<ScreenFrames> = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("--from {}: not the browser test's screens.json: {e}", a.from.display()))?;
+    let frame = heaviest_frame(8000)?;
+    let renderer = attune_render::Renderer::new()?;
+    let limits = crate::server::stream::FrameLimits::for_adapter(renderer.is_software(), renderer.max_side());
+    println!(
+        "{} ({}), {} shapes and {} points, {} frames each; target: under {} ms",
+        renderer.adapter_info(),
+        if renderer.is_software() { "a CPU rasteriser" } else { "a GPU" },
+        frame.shapes.len(),
+        frame.points.as_ref().map_or(0, |p| p.positions.len()),
+        a.frames,
+        crate::server::stream::FRAME_BUDGET_MS
+    );
+    println!("| screen | viewport | density | view (CSS px) | largest frame | Mpx | render + readback (ms) | JPEG q80 (ms) | frame median (ms) | frame p95 (ms) |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let mut rows: Vec<(String, String, String, String, (u32, u32))> = Vec::new();
+    for s in &screens {
+        let mut size = parse_size(&s.frame)?;
+        if let Some(i) = &s.inspect_frame {
+            let other = parse_size(i)?;
+            if u64::from(other.0) * u64::from(other.1) > u64::from(size.0) * u64::from(size.1) {
+                size = other;
+            }
+        }
+        rows.push((s.screen.clone(), s.viewport.clone(), format!("{}x", s.dpr), s.view_css.clone(), size));
+    }
+    let full = limits.fit(1920, 1080).map_err(anyhow::Error::msg)?;
+    rows.push(("largest frame drawn (a snapshot)".into(), "-".into(), "-".into(), "-".into(), full));
+    let bar = super::progress_bar(rows.len() as u64, "screens");
+    let mut lines = Vec::new();
+    for (name, viewport, dpr, css, (w, h)) in rows {
+        let t = attune_render::bench::frame_times(&renderer, &frame, w, h, a.frames as usize)?;
+        let total = |p: fn(&attune_render::bench::StageTimes) -> f64| p(&t.render) + p(&t.jpeg);
+        lines.push(format!(
+            "| {name} | {viewport} | {dpr} | {css} | {w}x{h} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            f64::from(w * h) / 1e6,
+            t.render.median_ms,
+            t.jpeg.median_ms,
+            total(|s| s.median_ms),
+            total(|s| s.p95_ms)
+        ));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    for l in lines {
+        println!("{l}");
+    }
+    Ok(())
+}
+
+/// The heaviest frame the study shows: the Utensil scene with the arm and `points` workspace
+/// points of the stove feature on top.
+fn heaviest_frame(points: usize) -> anyhow::Result<attune_render::Frame> {
+    let env = Environment::Utensil;
+    let set = StateSet::sample(env, points.max(1), 0, super::default_threads(), |_| {})?;
+    let states: Vec<attune_sim::State> = set.states.iter().take(points).map(|s| s.state).collect();
+    let values: Vec<f32> = states.iter().map(|s| set.normalization.normalized(s)[2] as f32).collect();
+    let mut frame = crate::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove");
+    frame.shapes.extend(crate::view::arm_shapes(env, &set.states[0]));
+    Ok(frame)
 }
 
 fn states(a: BenchStatesArgs) -> anyhow::Result<()> {
@@ -174,17 +275,11 @@ fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
 }
 
 fn render(a: BenchRenderArgs) -> anyhow::Result<()> {
-    let env = Environment::Utensil;
-    let set = StateSet::sample(env, (a.points as usize).max(1), 0, super::default_threads(), |_| {})?;
-    let states: Vec<attune_sim::State> = set.states.iter().take(a.points as usize).map(|s| s.state).collect();
-    let values: Vec<f32> = states.iter().map(|s| set.normalization.normalized(s)[2] as f32).collect();
-    // The whole scene with the arm and its utensil, and the point cloud on top: the heaviest
-    // frame the study shows.
-    let mut frame = crate::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove");
-    frame.shapes.extend(crate::view::arm_shapes(env, &set.states[0]));
+    let frame = heaviest_frame(a.points as usize)?;
+    let points = frame.points.as_ref().map_or(0, |p| p.positions.len());
     let renderer = attune_render::Renderer::new()?;
     let times = attune_render::bench::frame_times(&renderer, &frame, a.width, a.height, a.frames as usize)?;
-    println!("{} shapes, {} points, {}x{}:", frame.shapes.len(), states.len(), a.width, a.height);
+    println!("{} shapes, {points} points, {}x{}:", frame.shapes.len(), a.width, a.height);
     println!("{times}");
     let total = times.render.median_ms + times.jpeg.median_ms;
     println!("frame (render + readback + JPEG q80), median: {total:.2} ms");

@@ -46,10 +46,15 @@ impl Drop for Server {
 /// Starts `attune serve` on a free port with the repository's studies and pages and `envs`
 /// set, and waits for its "serving on" line.
 pub fn serve(db: &str, envs: &[(&str, &str)]) -> Server {
+    serve_studies(db, &repo().join("studies"), envs)
+}
+
+/// Like [`serve`], with the protocols in `studies`.
+pub fn serve_studies(db: &str, studies: &Path, envs: &[(&str, &str)]) -> Server {
     let root = repo();
     let mut cmd = attune();
     cmd.args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
-        .arg(root.join("studies"))
+        .arg(studies)
         .env("ATTUNE_WEB_DIR", root.join("web"))
         .envs(envs.iter().copied())
         .stderr(Stdio::piped());
