@@ -159,7 +159,8 @@ async function start() {
       const info = await api('GET', `/api/studies/${encodeURIComponent(slug)}`);
       studyTitle.textContent = info.title;
       if (!info.devices.includes(device)) return wrongDevice(device, info.devices_in_words);
-      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, { ...(externalId ? { external_id: externalId } : {}), device });
+      const screenSize = { width: Math.round(window.screen.width), height: Math.round(window.screen.height), dpr: window.devicePixelRatio || 1 };
+      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, { ...(externalId ? { external_id: externalId } : {}), device, screen: screenSize });
     } catch (e) {
       if (e instanceof ApiError && e.status === 404) return noStudy(`There is no study called “${slug}”.`);
       // The protocol changed between the two requests (a restart): ask again what it accepts.

@@ -174,10 +174,11 @@ async function refreshStudy() {
   ]);
   if (slug !== selected) return;
   update(els.participants, JSON.stringify(p.participants), () => table('participants',
-    [['#', 'num'], ['External id'], ['Step'], ['Answered'], ['Joined'], ['Finished']],
+    [['#', 'num'], ['External id'], ['Device'], ['Step'], ['Answered'], ['Joined'], ['Finished']],
     p.participants.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
       h('td', { class: 'num' }, h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))),
       h('td', {}, x.external_id ?? '—'),
+      h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
       h('td', {}, fmtStep(x.step)),
       h('td', {}, ...x.answered.map((a) => h('div', {}, h('span', { class: 'bar', role: 'img', 'aria-label': `${a.answered} of ${a.of}` }, h('span', { style: `width:${(100 * a.answered) / a.of}%` })), `${a.round} ${a.answered}/${a.of}`))),
       h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),

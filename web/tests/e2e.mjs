@@ -735,6 +735,11 @@ async function screenWalk(browser, screen) {
   await press(page.getByRole('button', { name: 'Save rating' }));
   await page.waitForFunction((old) => document.querySelector('main h1')?.textContent !== old, h, { timeout: WAIT });
   screenFrames.at(-1).inspect_frame = m.frame;
+  const { participants } = await (await fetch(`${URL_}/api/researcher/studies/demo/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
+  const me = participants.find((p) => p.external_id === id);
+  const kind = !screen.touch ? 'desktop' : Math.min(screen.width, screen.height) < 600 ? 'phone' : 'tablet';
+  check(me?.device === kind && me?.screen === `${screen.width}x${screen.height}@${screen.dpr}`,
+    `${screen.name}: the participant is recorded as a ${kind} with its screen, got ${me?.device} ${me?.screen}`);
   check(errors.length === 0, `${screen.name}: the page had errors:\n  ${errors.join('\n  ')}`);
   log(`screen ${screen.name}: view ${s1.css} CSS px at ${screen.dpr}x, frame ${s1.frame}; inspection frame ${m.frame}`);
   await context.close();

@@ -50,9 +50,11 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
         std::fs::copy(root.join("studies").join(name), studies.join(name)).unwrap();
     }
     let demo = std::fs::read_to_string(root.join("studies/demo.toml")).unwrap();
-    let desk = demo
-        .replacen("slug = \"demo\"", "slug = \"desk\"", 1)
-        .replacen("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = [\"desktop\", \"tablet\"]", 1);
+    let desk = demo.replacen("slug = \"demo\"", "slug = \"desk\"", 1).replacen(
+        "devices = [\"desktop\", \"tablet\", \"phone\"]",
+        "devices = [\"desktop\", \"tablet\"]",
+        1,
+    );
     assert_ne!(desk, demo);
     std::fs::write(studies.join("desk.toml"), desk).unwrap();
     let server = serve_studies(&db, &studies, &[]);

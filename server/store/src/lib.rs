@@ -9,10 +9,12 @@
 //!
 //! ```
 //! # tokio::runtime::Runtime::new().unwrap().block_on(async {
-//! use attune_store::{NewAnswer, Store};
+//! use attune_store::{NewAnswer, NewParticipant, Store};
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
-//! let p = store.create_participant(study, "token-hash", None, "{}", "CODE").await.unwrap();
+//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, device: Some("desktop"),
+//!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE" };
+//! let p = store.create_participant(&new).await.unwrap();
 //! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: "equal".into(),
 //!                     server_ms: 812, client_ms: Some(790), events: "[]".into() };
 //! let first = store.record_answer(&a, &[]).await.unwrap();
@@ -66,6 +68,25 @@ pub fn now_ms() -> i64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
 }
 
+/// A participant to add: everything [`Store::create_participant`] stores but the join number.
+#[derive(Clone, Copy, Debug)]
+pub struct NewParticipant<'a> {
+    /// The study's row id.
+    pub study: i64,
+    /// The session token's hash (the token itself is never stored).
+    pub token_hash: &'a str,
+    /// An id given in the join link (e.g. a Prolific id).
+    pub external_id: Option<&'a str>,
+    /// The kind of device (desktop, tablet, phone), as the page reported it.
+    pub device: Option<&'a str>,
+    /// The screen, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
+    pub screen: Option<&'a str>,
+    /// The assigned condition, as JSON.
+    pub condition: &'a str,
+    /// Shown when the participant finishes.
+    pub completion_code: &'a str,
+}
+
 /// A participant as stored.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Participant {
@@ -85,6 +106,10 @@ pub struct Participant {
     pub joined_ms: i64,
     /// When they finished.
     pub finished_ms: Option<i64>,
+    /// The kind of device joined from (desktop, tablet, phone), as the page reported it.
+    pub device: Option<String>,
+    /// The screen joined from, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
+    pub screen: Option<String>,
 }
 
 /// An answer to submit.
@@ -182,6 +207,8 @@ fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
         completion_code: row.try_get("completion_code")?,
         joined_ms: row.try_get("joined_ms")?,
         finished_ms: row.try_get("finished_ms")?,
+        device: row.try_get("device")?,
+        screen: row.try_get("screen")?,
     })
 }
 
@@ -198,7 +225,7 @@ fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
 
 const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, events, answered_ms";
 const PARTICIPANT_COLUMNS: &str =
-    "id, study_id, number, external_id, condition_json, completion_code, joined_ms, finished_ms";
+    "id, study_id, number, external_id, condition_json, completion_code, joined_ms, finished_ms, device, screen";
 const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts";
 
 /// A query's first serving, to record.
@@ -460,21 +487,15 @@ impl Store {
     }
 
     /// Adds a participant with the next join number of the study.
-    pub async fn create_participant(
-        &self,
-        study: i64,
-        token_hash: &str,
-        external_id: Option<&str>,
-        condition: &str,
-        completion_code: &str,
-    ) -> Result<Participant, StoreError> {
+    pub async fn create_participant(&self, new: &NewParticipant<'_>) -> Result<Participant, StoreError> {
+        let NewParticipant { study, token_hash, external_id, device, screen, condition, completion_code } = *new;
         let _gate = self.gate().await;
         // The number is computed and inserted in one statement: SQLite serialises writers, so it
         // never collides there; on PostgreSQL two concurrent joins can, and the UNIQUE
         // (study_id, number) constraint turns that into a retry.
         let sql = format!(
-            "INSERT INTO participants (study_id, number, token_hash, external_id, condition_json, completion_code, joined_ms) \
-             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $5, $6 FROM participants WHERE study_id = $1 \
+            "INSERT INTO participants (study_id, number, token_hash, external_id, condition_json, completion_code, joined_ms, device, screen) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $5, $6, $7, $8 FROM participants WHERE study_id = $1 \
              ON CONFLICT (study_id, number) DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
         );
         for _ in 0..1000 {
@@ -485,6 +506,8 @@ impl Store {
                 .bind(condition)
                 .bind(completion_code)
                 .bind(now_ms())
+                .bind(device)
+                .bind(screen)
                 .fetch_optional(&self.pool)
                 .await?;
             if let Some(row) = r {

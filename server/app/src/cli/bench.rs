@@ -124,8 +124,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
 }
 
 fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&a.from)
-        .map_err(|e| anyhow::anyhow!("--from {}: {e}", a.from.display()))?;
+    let text = std::fs::read_to_string(&a.from).map_err(|e| anyhow::anyhow!("--from {}: {e}", a.from.display()))?;
     let screens: Vec<ScreenFrames> = serde_json::from_str(&text)
         .map_err(|e| anyhow::anyhow!("--from {}: not the browser test's screens.json: {e}", a.from.display()))?;
     let frame = heaviest_frame(8000)?;
@@ -140,7 +139,9 @@ fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
         a.frames,
         crate::server::stream::FRAME_BUDGET_MS
     );
-    println!("| screen | viewport | density | view (CSS px) | largest frame | Mpx | render + readback (ms) | JPEG q80 (ms) | frame median (ms) | frame p95 (ms) |");
+    println!(
+        "| screen | viewport | density | view (CSS px) | largest frame | Mpx | render + readback (ms) | JPEG q80 (ms) | frame median (ms) | frame p95 (ms) |"
+    );
     println!("|---|---|---|---|---|---|---|---|---|---|");
     let mut rows: Vec<(String, String, String, String, (u32, u32))> = Vec::new();
     for s in &screens {

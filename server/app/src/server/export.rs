@@ -55,6 +55,11 @@ const PARTICIPANTS: &[(&str, &str)] = &[
     ("completion_code", "the code shown on the finish page"),
     ("joined_ms", "join time, Unix milliseconds"),
     ("finished_ms", "time the finish page was first shown, Unix milliseconds, empty if not finished"),
+    ("device", "the kind of device joined from (desktop, tablet, phone) as the page decided it, empty if not said"),
+    (
+        "screen",
+        "the device's screen as WIDTHxHEIGHT@DENSITY (CSS pixels, device pixels per CSS pixel), empty if not said",
+    ),
 ];
 
 const ANSWERS: &[(&str, &str)] = &[
@@ -122,6 +127,8 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
             json!(p.completion_code),
             json!(p.joined_ms),
             p.finished_ms.map(|f| json!(f)).unwrap_or(Value::Null),
+            p.device.clone().map(Value::String).unwrap_or(Value::Null),
+            p.screen.clone().map(Value::String).unwrap_or(Value::Null),
         ]);
         for a in store.answers(p.id).await? {
             answers.push(vec![

@@ -6,7 +6,7 @@ use crate::study::devices::Device;
 use crate::study::flow::{Step, current_step};
 use crate::study::protocol::ModelVariant;
 use crate::study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
-use attune_store::{NewAnswer, now_ms};
+use attune_store::{NewAnswer, NewParticipant, now_ms};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
@@ -43,6 +43,35 @@ pub struct Join {
     /// The kind of device joining, as the page decided it; needed where the study does not
     /// accept every kind.
     pub device: Option<Device>,
+    /// The device's screen, recorded with the participant for the researcher.
+    pub screen: Option<Screen>,
+}
+
+/// A screen as the page reports it: `screen.width` and `screen.height` (CSS pixels) and
+/// `devicePixelRatio`.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Screen {
+    /// CSS pixels.
+    pub width: u32,
+    /// CSS pixels.
+    pub height: u32,
+    /// Device pixels per CSS pixel.
+    pub dpr: f64,
+}
+
+impl Screen {
+    /// `WIDTHxHEIGHT@DENSITY`, as stored; refuses what no screen is.
+    fn stored(&self) -> Result<String, AppError> {
+        let side = 1..=100_000;
+        if !side.contains(&self.width) || !side.contains(&self.height) || !(self.dpr > 0.0 && self.dpr <= 16.0) {
+            return Err(AppError::BadRequest(format!(
+                "screen: {}x{} at {}x is not a screen (sides 1..=100000 CSS px, density up to 16)",
+                self.width, self.height, self.dpr
+            )));
+        }
+        Ok(format!("{}x{}@{}", self.width, self.height, (self.dpr * 1000.0).round() / 1000.0))
+    }
 }
 
 /// What the join page needs before anyone joins: the title, and which devices may join (so a
@@ -107,8 +136,19 @@ async fn join(
     }
     let token = new_token();
     let code: String = new_token().chars().take(10).collect::<String>().to_uppercase();
-    let p =
-        app.store.create_participant(study.id, &hash_token(&token), join.external_id.as_deref(), "{}", &code).await?;
+    let screen = join.screen.map(|s| s.stored()).transpose()?;
+    let p = app
+        .store
+        .create_participant(&NewParticipant {
+            study: study.id,
+            token_hash: &hash_token(&token),
+            external_id: join.external_id.as_deref(),
+            device: join.device.map(Device::name),
+            screen: screen.as_deref(),
+            condition: "{}",
+            completion_code: &code,
+        })
+        .await?;
     let condition = crate::study::counterbalance::Condition::assign(&study.protocol, p.number as u32);
     let condition_json = json!({
         "round_order": condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect::<Vec<_>>(),

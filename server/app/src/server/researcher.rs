@@ -83,7 +83,8 @@ async fn participants(
             .map(|(r, rp)| json!({ "round": r.id, "answered": rp.answered, "of": r.queries }))
             .collect();
         out.push(json!({ "number": p.number, "external_id": p.external_id, "condition": serde_json::from_str::<Value>(&p.condition).unwrap_or(Value::Null),
-                         "joined_ms": p.joined_ms, "finished_ms": p.finished_ms, "step": format!("{step:?}"), "answered": answered }));
+                         "joined_ms": p.joined_ms, "finished_ms": p.finished_ms, "device": p.device, "screen": p.screen,
+                         "step": format!("{step:?}"), "answered": answered }));
     }
     Ok(Json(json!({ "study": slug, "participants": out })))
 }

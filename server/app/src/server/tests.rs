@@ -493,11 +493,24 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     assert!(store.participants(study).await.unwrap().is_empty(), "nothing stored for refused devices");
 
     // a tablet joins and takes participant number 0: no number went to the refused ones
-    let (s, v) =
-        call(&app, "POST", "/api/studies/desk/join", None, Some(json!({ "external_id": "P3", "device": "tablet" })))
-            .await;
+    let bad_screen = json!({ "device": "tablet", "screen": { "width": 0, "height": 1180, "dpr": 2.0 } });
+    let (s, e) = call(&app, "POST", "/api/studies/desk/join", None, Some(bad_screen)).await;
+    assert!(s == StatusCode::BAD_REQUEST && e["message"].as_str().unwrap().starts_with("screen:"), "{s} {e}");
+    let tablet =
+        json!({ "external_id": "P3", "device": "tablet", "screen": { "width": 820, "height": 1180, "dpr": 2.0 } });
+    let (s, v) = call(&app, "POST", "/api/studies/desk/join", None, Some(tablet)).await;
     assert_eq!(s, StatusCode::CREATED, "{v}");
     assert_eq!(v["participant"], 0);
+    // the researcher sees the device and the screen with the participant, and in the export
+    let researcher = new_token();
+    store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    let (_, list) = call(&app, "GET", "/api/researcher/studies/desk/participants", Some(&researcher), None).await;
+    let p = &list["participants"][0];
+    assert_eq!((p["device"].as_str(), p["screen"].as_str()), (Some("tablet"), Some("820x1180@2")), "{list}");
+    let csv = get_text(&app, "/api/researcher/studies/desk/export/participants.csv", &researcher).await;
+    // the last two columns (the condition before them is quoted JSON with commas)
+    assert!(csv.lines().next().unwrap().ends_with(",device,screen"), "{csv}");
+    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2"), "{csv}");
     // a study that accepts every device does not ask
     let all = state("devices-all").await;
     let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;

@@ -1,6 +1,6 @@
 //! Checks every backend must pass; each takes a freshly migrated, empty store.
 
-use attune_store::{NewAnswer, Store, StoreError};
+use attune_store::{NewAnswer, NewParticipant, Store, StoreError};
 use std::collections::HashSet;
 
 fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
@@ -19,7 +19,18 @@ fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
 pub async fn reopening_keeps_the_data(url: &str) {
     let store = Store::open(url).await.unwrap();
     let study = store.ensure_study("demo", "Demo", 7, "protocol v1").await.unwrap();
-    let p = store.create_participant(study, "h1", Some("PROLIFIC-1"), "{}", "C1").await.unwrap();
+    let p = store
+        .create_participant(&NewParticipant {
+            study,
+            token_hash: "h1",
+            external_id: Some("PROLIFIC-1"),
+            device: Some("phone"),
+            screen: Some("390x844@3"),
+            condition: "{}",
+            completion_code: "C1",
+        })
+        .await
+        .unwrap();
     store.record_answer(&answer(p.id, 0, "state1"), &[]).await.unwrap();
     drop(store);
     // Reopening applies no migration twice and keeps the data.
@@ -27,6 +38,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
     assert_eq!(store.ensure_study("demo", "Demo", 7, "protocol v1").await.unwrap(), study);
     let back = store.participant_by_token("h1").await.unwrap().unwrap();
     assert_eq!(back.external_id.as_deref(), Some("PROLIFIC-1"));
+    assert_eq!((back.device.as_deref(), back.screen.as_deref()), (Some("phone"), Some("390x844@3")));
     assert_eq!(store.answers(p.id).await.unwrap().len(), 1);
     assert_eq!(store.answer_counts(p.id).await.unwrap(), vec![("stove".to_string(), 1)]);
     assert_eq!(store.participant_by_number(study, p.number).await.unwrap(), Some(back.clone()));
@@ -37,7 +49,18 @@ pub async fn reopening_keeps_the_data(url: &str) {
 
 pub async fn idempotent_answers(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-    let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
+    let p = store
+        .create_participant(&NewParticipant {
+            study,
+            token_hash: "h",
+            external_id: None,
+            device: None,
+            screen: None,
+            condition: "{}",
+            completion_code: "C",
+        })
+        .await
+        .unwrap();
     let first = store.record_answer(&answer(p.id, 3, "equal"), &[]).await.unwrap();
     let again = store.record_answer(&answer(p.id, 3, "equal"), &[]).await.unwrap();
     assert_eq!(first, again);
@@ -54,7 +77,18 @@ pub async fn concurrent_joins(store: Store) {
     for i in 0..64 {
         let s = store.clone();
         tasks.push(tokio::spawn(async move {
-            s.create_participant(study, &format!("h{i}"), None, "{}", "C").await.unwrap().number
+            s.create_participant(&NewParticipant {
+                study,
+                token_hash: &format!("h{i}"),
+                external_id: None,
+                device: None,
+                screen: None,
+                condition: "{}",
+                completion_code: "C",
+            })
+            .await
+            .unwrap()
+            .number
         }));
     }
     let mut numbers = Vec::new();
@@ -67,7 +101,18 @@ pub async fn concurrent_joins(store: Store) {
 
 pub async fn jobs_claimed_once(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-    let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
+    let p = store
+        .create_participant(&NewParticipant {
+            study,
+            token_hash: "h",
+            external_id: None,
+            device: None,
+            screen: None,
+            condition: "{}",
+            completion_code: "C",
+        })
+        .await
+        .unwrap();
     // the last answer of a round queues its jobs in the same transaction, once
     let last = NewAnswer { round: "human".into(), ..answer(p.id, 99, "equal") };
     store.record_answer(&last, &[25, 50, 100]).await.unwrap();
@@ -100,7 +145,18 @@ pub async fn jobs_claimed_once(store: Store) {
 
 pub async fn first_records_kept(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-    let p = store.create_participant(study, "h", None, "{}", "C").await.unwrap();
+    let p = store
+        .create_participant(&NewParticipant {
+            study,
+            token_hash: "h",
+            external_id: None,
+            device: None,
+            screen: None,
+            condition: "{}",
+            completion_code: "C",
+        })
+        .await
+        .unwrap();
     assert!(store.complete_step(p.id, "consent", "{}").await.unwrap());
     assert!(!store.complete_step(p.id, "consent", r#"{"again":true}"#).await.unwrap());
     assert_eq!(store.completed_steps(p.id).await.unwrap(), vec![("consent".to_string(), "{}".to_string())]);
