@@ -3,9 +3,6 @@
 //! Every failure ends with one line on stderr and exit code 2; `--help` and `--version` exit 0.
 
 mod cli;
-mod server;
-mod study;
-mod view;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -129,7 +129,7 @@ fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--from {}: not the browser test's screens.json: {e}", a.from.display()))?;
     let frame = heaviest_frame(8000)?;
     let renderer = attune_render::Renderer::new()?;
-    let limits = crate::server::stream::FrameLimits::for_adapter(renderer.is_software(), renderer.max_side());
+    let limits = attune_http::stream::FrameLimits::for_adapter(renderer.is_software(), renderer.max_side());
     println!(
         "{} ({}), {} shapes and {} points, {} frames each; target: under {} ms",
         renderer.adapter_info(),
@@ -137,7 +137,7 @@ fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
         frame.shapes.len(),
         frame.points.as_ref().map_or(0, |p| p.positions.len()),
         a.frames,
-        crate::server::stream::FRAME_BUDGET_MS
+        attune_http::stream::FRAME_BUDGET_MS
     );
     println!(
         "| screen | viewport | density | view (CSS px) | largest frame | Mpx | render + readback (ms) | JPEG q80 (ms) | frame median (ms) | frame p95 (ms) |"
@@ -185,8 +185,8 @@ fn heaviest_frame(points: usize) -> anyhow::Result<attune_render::Frame> {
     let set = StateSet::sample(env, points.max(1), 0, super::default_threads(), |_| {})?;
     let states: Vec<attune_sim::State> = set.states.iter().take(points).map(|s| s.state).collect();
     let values: Vec<f32> = states.iter().map(|s| set.normalization.normalized(s)[2] as f32).collect();
-    let mut frame = crate::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove");
-    frame.shapes.extend(crate::view::arm_shapes(env, &set.states[0]));
+    let mut frame = attune_http::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove");
+    frame.shapes.extend(attune_http::view::arm_shapes(env, &set.states[0]));
     Ok(frame)
 }
 

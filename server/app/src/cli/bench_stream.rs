@@ -4,9 +4,9 @@
 //! one change at a time.
 
 use crate::cli::bench::BenchStreamArgs;
-use crate::server::stream::Rendering;
-use crate::server::{AppState, serve_on};
-use crate::study::protocol::Protocol;
+use attune_http::stream::Rendering;
+use attune_http::{AppState, serve_on};
+use attune_study::protocol::Protocol;
 use anyhow::{Context, bail};
 use attune_store::Store;
 use futures_util::{SinkExt, StreamExt};

@@ -3,7 +3,7 @@
 
 use crate::cli::states::parse_env;
 use crate::cli::write_atomically;
-use crate::view;
+use attune_http::view;
 use anyhow::{Context, bail};
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, Renderer};

@@ -1,6 +1,6 @@
 //! `attune researcher-token`: create a researcher token (printed once, stored hashed).
 
-use crate::server::{hash_token, new_token};
+use attune_http::{hash_token, new_token};
 use anyhow::Context;
 use attune_store::Store;
 use clap::Args;

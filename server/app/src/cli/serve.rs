@@ -1,8 +1,8 @@
 //! `attune serve`: the study server.
 
-use crate::server::stream::Rendering;
-use crate::server::{AppState, serve_on, trainer};
-use crate::study::protocol::Protocol;
+use attune_http::stream::Rendering;
+use attune_http::{AppState, serve_on, trainer};
+use attune_study::protocol::Protocol;
 use anyhow::Context;
 use attune_store::Store;
 use clap::Args;

@@ -1,8 +1,8 @@
 //! `attune study check`: validate protocol files and show what each participant would get.
 
-use crate::study::counterbalance::Condition;
-use crate::study::flow::{Progress, current_step};
-use crate::study::protocol::{ModelVariant, Protocol};
+use attune_study::counterbalance::Condition;
+use attune_study::flow::{Progress, current_step};
+use attune_study::protocol::{ModelVariant, Protocol};
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 

@@ -137,7 +137,7 @@ impl Round {
 /// How inspected models are ordered across participants.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ModelOrder {
-    /// Appendix D.1's scheme (see [`crate::study::counterbalance`]).
+    /// Appendix D.1's scheme (see [`crate::counterbalance`]).
     Paper,
 }
 
@@ -155,7 +155,7 @@ pub struct Protocol {
     /// Shown on the finish page with the completion code.
     pub completion_message: String,
     /// The kinds of device participants may join from (`[study] devices`; default: every kind).
-    pub devices: crate::study::devices::AcceptedDevices,
+    pub devices: crate::devices::AcceptedDevices,
     /// Instruction pages.
     pub instruction_pages: Vec<String>,
     /// The worked example: environment, feature and text.
@@ -383,8 +383,8 @@ impl Protocol {
             }
         };
         let devices = match &raw.study.devices {
-            None => crate::study::devices::AcceptedDevices::all(),
-            Some(names) => crate::study::devices::AcceptedDevices::parse(names).map_err(|p| err("study.devices", p))?,
+            None => crate::devices::AcceptedDevices::all(),
+            Some(names) => crate::devices::AcceptedDevices::parse(names).map_err(|p| err("study.devices", p))?,
         };
         Ok(Protocol {
             slug,
@@ -504,7 +504,7 @@ mod tests {
             assert!(p.devices.accepts_all(), "{} accepts desktops, tablets and phones", p.slug);
         }
         let desktops_only = with("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = [\"desktop\"]").unwrap();
-        assert_eq!(desktops_only.devices.devices(), &[crate::study::devices::Device::Desktop]);
+        assert_eq!(desktops_only.devices.devices(), &[crate::devices::Device::Desktop]);
         let unsaid = with("devices = [\"desktop\", \"tablet\", \"phone\"]\n", "").unwrap();
         assert!(unsaid.devices.accepts_all(), "a protocol that does not say accepts every device");
     }

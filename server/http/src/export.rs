@@ -4,8 +4,8 @@
 //! Each table's columns carry their meaning, so the bundle's data dictionary is built from the
 //! same list the rows are written by and cannot drift from it.
 
-use crate::server::StudyRuntime;
-use crate::server::error::AppError;
+use crate::StudyRuntime;
+use crate::error::AppError;
 use attune_store::Store;
 use serde_json::{Map, Value, json};
 use std::fmt::Write as _;

@@ -3,11 +3,11 @@
 //! times, response-time statistics, training jobs, and exports (CSV and JSON Lines of every
 //! participant's answers).
 
-use crate::server::error::AppError;
-use crate::server::export::{self, Format};
-use crate::server::{AppState, Session, bearer, hash_token};
-use crate::study::counterbalance::Condition;
-use crate::study::flow::current_step;
+use crate::error::AppError;
+use crate::export::{self, Format};
+use crate::{AppState, Session, bearer, hash_token};
+use attune_study::counterbalance::Condition;
+use attune_study::flow::current_step;
 use attune_store::AnswerRecord;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, header};
@@ -39,7 +39,7 @@ async fn authorize(app: &AppState, headers: &HeaderMap) -> Result<(), AppError> 
     }
 }
 
-fn study(app: &AppState, slug: &str) -> Result<std::sync::Arc<crate::server::StudyRuntime>, AppError> {
+fn study(app: &AppState, slug: &str) -> Result<std::sync::Arc<crate::StudyRuntime>, AppError> {
     app.studies.get(slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))
 }
 
@@ -242,10 +242,10 @@ async fn plot(
     authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;
     let name = file.strip_suffix(".svg").ok_or_else(|| {
-        let names: Vec<String> = crate::server::plots::PLOTS.iter().map(|p| format!("{p}.svg")).collect();
+        let names: Vec<String> = crate::plots::PLOTS.iter().map(|p| format!("{p}.svg")).collect();
         AppError::NotFound(format!("no plot `{file}`: plots are {}", names.join(", ")))
     })?;
-    let svg = crate::server::plots::plot(&app.store, &s, name).await?;
+    let svg = crate::plots::plot(&app.store, &s, name).await?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
 
@@ -256,8 +256,8 @@ async fn analysis(
     headers: HeaderMap,
     Path(slug): Path<String>,
 ) -> Result<Json<Value>, AppError> {
-    use crate::study::analysis::{mean_sd, rm_anova, sus_score, tlx_raw};
-    use crate::study::questionnaires::LIKERT_ITEMS;
+    use attune_study::analysis::{mean_sd, rm_anova, sus_score, tlx_raw};
+    use attune_study::questionnaires::LIKERT_ITEMS;
     use std::collections::HashMap;
     authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;

@@ -1,11 +1,11 @@
 //! The participant API: join, the current step, the current query, answers, step completions.
 
-use crate::server::error::AppError;
-use crate::server::{AppState, Session, hash_token, new_token};
-use crate::study::devices::Device;
-use crate::study::flow::{Step, current_step};
-use crate::study::protocol::ModelVariant;
-use crate::study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
+use crate::error::AppError;
+use crate::{AppState, Session, hash_token, new_token};
+use attune_study::devices::Device;
+use attune_study::flow::{Step, current_step};
+use attune_study::protocol::ModelVariant;
+use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_store::{NewAnswer, NewParticipant, now_ms};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, Query, State};
@@ -149,7 +149,7 @@ async fn join(
             completion_code: &code,
         })
         .await?;
-    let condition = crate::study::counterbalance::Condition::assign(&study.protocol, p.number as u32);
+    let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.number as u32);
     let condition_json = json!({
         "round_order": condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect::<Vec<_>>(),
         "model_orders": condition.model_orders.iter().map(|o| o.iter().map(model_name).collect::<Vec<_>>()).collect::<Vec<_>>(),
@@ -416,7 +416,7 @@ pub struct Completion {
 
 /// The key a completed step is stored under; `None` for steps that are not completed by a
 /// submission (queries, the break, the finish page).
-pub fn step_key(protocol: &crate::study::protocol::Protocol, step: &Step) -> Option<String> {
+pub fn step_key(protocol: &attune_study::protocol::Protocol, step: &Step) -> Option<String> {
     let id = |round: usize| &protocol.rounds[round].id;
     match step {
         Step::Consent => Some("consent".into()),

@@ -2,8 +2,8 @@
 //! participant's condition and what they have completed, so a reload resumes exactly where they
 //! were.
 
-use crate::study::counterbalance::Condition;
-use crate::study::protocol::{ModelVariant, Protocol, Questionnaire};
+use crate::counterbalance::Condition;
+use crate::protocol::{ModelVariant, Protocol, Questionnaire};
 
 /// What the participant sees now.
 #[derive(Clone, Debug, PartialEq, Eq)]

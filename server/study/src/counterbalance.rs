@@ -11,7 +11,7 @@
 //! `(2 s + k) mod 12`: unique within a round-order condition for up to six participants, reused
 //! across the two conditions. Other model counts rotate a cyclic Latin square.
 
-use crate::study::protocol::{ModelVariant, Protocol};
+use crate::protocol::{ModelVariant, Protocol};
 
 /// A participant's assigned condition.
 #[derive(Clone, Debug, PartialEq, Eq)]

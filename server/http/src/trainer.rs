@@ -6,7 +6,7 @@
 //! once). Workers sleep on a notification when the queue is empty, with a slow poll for jobs that
 //! other processes queue.
 
-use crate::server::{AppState, StudyRuntime};
+use crate::{AppState, StudyRuntime};
 use attune_learn::{CalibratedFeature, Pair, TrainConfig};
 use attune_store::{Store, TrainingJob};
 use std::time::Duration;

@@ -7,9 +7,9 @@
 //!   standard deviation (S2 is negatively worded and plotted as given);
 //! - `ranking.svg`: per round, the mean rank of each model (1 = best).
 
-use crate::server::StudyRuntime;
-use crate::server::error::AppError;
-use crate::study::questionnaires::LIKERT_ITEMS;
+use crate::StudyRuntime;
+use crate::error::AppError;
+use attune_study::questionnaires::LIKERT_ITEMS;
 use attune_store::Store;
 use plotters::prelude::*;
 use serde_json::Value;

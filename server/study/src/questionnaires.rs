@@ -2,7 +2,7 @@
 //! the four 7-point Likert items rated for each model, and the ranking; with validation of the
 //! values a participant submits.
 
-use crate::study::protocol::Questionnaire;
+use crate::protocol::Questionnaire;
 
 /// SUS: ten statements rated 1 (strongly disagree) to 5 (strongly agree).
 pub const SUS_ITEMS: [&str; 10] = [

@@ -1,7 +1,24 @@
 //! The study server: one [`AppState`], one router built by [`app`], the background trainer.
 //!
 //! The server decides each participant's step from what the store holds (see
-//! [`crate::study::flow`]), so a reload or a reconnect resumes exactly where they were.
+//! [`attune_study::flow`]), so a reload or a reconnect resumes exactly where they were.
+//!
+//! ```
+//! # tokio::runtime::Runtime::new().unwrap().block_on(async {
+//! use attune_http::{AppState, app};
+//! use attune_study::protocol::Protocol;
+//! use tower::ServiceExt;
+//!
+//! let store = attune_store::Store::open("sqlite::memory:").await.unwrap();
+//! let demo = Protocol::load(std::path::Path::new("../../studies/demo.toml")).unwrap();
+//! let state = AppState::new(store, vec![demo]).await.unwrap();
+//! let request = axum::http::Request::get("/api/studies/demo").body(axum::body::Body::empty()).unwrap();
+//! let response = app(state).oneshot(request).await.unwrap();
+//! assert_eq!(response.status(), 200);
+//! # });
+//! ```
+
+#![deny(missing_docs)]
 
 pub mod error;
 pub mod export;
@@ -11,14 +28,15 @@ pub mod plots;
 pub mod researcher;
 pub mod stream;
 pub mod trainer;
+pub mod view;
 pub mod web;
 
 #[cfg(test)]
 mod tests;
 
-use crate::study::counterbalance::Condition;
-use crate::study::flow::{Progress, RoundProgress};
-use crate::study::protocol::Protocol;
+use attune_study::counterbalance::Condition;
+use attune_study::flow::{Progress, RoundProgress};
+use attune_study::protocol::Protocol;
 use attune_learn::{InputSpace, StateScaling};
 use attune_sim::{SampledState, State, StateSet};
 use attune_store::{Participant, Store};
@@ -47,19 +65,37 @@ pub struct StudyRuntime {
     pub references: Vec<StateSet>,
 }
 
+/// Why a study (or the server's state) could not be prepared at start-up.
+#[derive(Debug, thiserror::Error)]
+pub enum StartError {
+    /// The store failed, or holds the study with another protocol.
+    #[error("{0}")]
+    Store(#[from] attune_store::StoreError),
+    /// A round's query pairs or reference states could not be sampled.
+    #[error("study `{study}`: {source}")]
+    Sampling {
+        /// The study's slug.
+        study: String,
+        /// What failed.
+        source: attune_sim::SamplingError,
+    },
+}
+
 /// States in each round's reference set (for input scaling and feature normalisation).
 pub const REFERENCE_STATES: usize = 2000;
 
 impl StudyRuntime {
     /// Registers the protocol in the store and prepares its pairs.
-    pub async fn load(store: &Store, protocol: Protocol) -> anyhow::Result<StudyRuntime> {
+    pub async fn load(store: &Store, protocol: Protocol) -> Result<StudyRuntime, StartError> {
         let id = store.ensure_study(protocol.slug.as_str(), &protocol.title, protocol.seed, &protocol.source).await?;
         let mut pairs = Vec::new();
         let mut inputs = Vec::new();
         let mut references = Vec::new();
+        let sampling = |source| StartError::Sampling { study: protocol.slug.to_string(), source };
         for (k, r) in protocol.rounds.iter().enumerate() {
-            pairs.push(protocol.query_pairs(k)?);
-            let set = StateSet::sample(r.environment, REFERENCE_STATES, protocol.seed ^ 0xfeed, 2, |_| {})?;
+            pairs.push(protocol.query_pairs(k).map_err(sampling)?);
+            let set =
+                StateSet::sample(r.environment, REFERENCE_STATES, protocol.seed ^ 0xfeed, 2, |_| {}).map_err(sampling)?;
             let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
             inputs.push(InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization });
             references.push(set);
@@ -93,7 +129,7 @@ const SESSION_CACHE: usize = 50_000;
 impl AppState {
     /// Opens the store, loads every protocol and prepares the state (the trainer is started
     /// separately with [`trainer::spawn`]).
-    pub async fn new(store: Store, protocols: Vec<Protocol>) -> anyhow::Result<AppState> {
+    pub async fn new(store: Store, protocols: Vec<Protocol>) -> Result<AppState, StartError> {
         let mut studies = HashMap::new();
         for p in protocols {
             let slug = p.slug.as_str().to_string();

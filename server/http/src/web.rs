@@ -4,7 +4,7 @@
 //! folder itself, served by tower-http (content types, caching headers, and paths that cannot
 //! leave the folder). Files are read at request time, so a researcher can edit a page and reload.
 
-use crate::server::AppState;
+use crate::AppState;
 use axum::Router;
 use std::path::PathBuf;
 use tower_http::services::{ServeDir, ServeFile};

@@ -23,11 +23,11 @@
 //! replace each other, so a drag or a slow socket never builds a backlog. Frames are drawn on a
 //! dedicated render thread fed by a bounded queue shared by all sessions; handlers only await.
 
-use crate::server::AppState;
-use crate::server::error::AppError;
-use crate::server::hash_token;
-use crate::study::flow::{Step, current_step};
-use crate::study::protocol::ModelVariant;
+use crate::AppState;
+use crate::error::AppError;
+use crate::hash_token;
+use attune_study::flow::{Step, current_step};
+use attune_study::protocol::ModelVariant;
 use crate::view;
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, Frame, RenderError, Renderer};
@@ -270,7 +270,7 @@ pub async fn stream(State(app): State<AppState>, ws: WebSocketUpgrade) -> Respon
 
 /// Who is on the other end.
 enum Viewer {
-    Participant(Box<crate::server::Session>),
+    Participant(Box<crate::Session>),
     Researcher,
 }
 
@@ -587,7 +587,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
 
 /// A point cloud of a round's model (`None`: the base feature) over the round's reference poses.
 fn feature_build(
-    study: &Arc<crate::server::StudyRuntime>,
+    study: &Arc<crate::StudyRuntime>,
     round: usize,
     model: Option<String>,
     context: usize,
@@ -617,16 +617,16 @@ fn feature_build(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::study::protocol::Protocol;
+    use attune_study::protocol::Protocol;
 
-    async fn demo() -> Arc<crate::server::StudyRuntime> {
+    async fn demo() -> Arc<crate::StudyRuntime> {
         let dir = std::env::temp_dir().join(format!("attune-stream-unit-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let store = attune_store::Store::open(&format!("sqlite://{}", dir.join("s.db").display())).await.unwrap();
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let protocol = Protocol::load(&root.join("studies/demo.toml")).unwrap();
-        Arc::new(crate::server::StudyRuntime::load(&store, protocol).await.unwrap())
+        Arc::new(crate::StudyRuntime::load(&store, protocol).await.unwrap())
     }
 
     fn values(build: Build) -> Vec<f32> {
@@ -667,7 +667,7 @@ mod tests {
         let model = std::fs::read_to_string(root.join("docs/results/perfect/models/utensil_stove.json")).unwrap();
         let cold = values(feature_build(&study, 0, Some(model.clone()), 0).unwrap());
         let hot = values(feature_build(&study, 0, Some(model), 7).unwrap());
-        assert_eq!(cold.len(), crate::server::REFERENCE_STATES);
+        assert_eq!(cold.len(), crate::REFERENCE_STATES);
         let changed = cold.iter().zip(&hot).filter(|(a, b)| (*a - *b).abs() > 0.05).count();
         assert!(changed > cold.len() / 10, "the stove feature depends on the heat: {changed} points changed");
         // the base feature is the plain stove distance: the same in every context
