@@ -34,12 +34,12 @@ pub mod web;
 #[cfg(test)]
 mod tests;
 
-use attune_study::counterbalance::Condition;
-use attune_study::flow::{Progress, RoundProgress};
-use attune_study::protocol::Protocol;
 use attune_learn::{InputSpace, StateScaling};
 use attune_sim::{SampledState, State, StateSet};
 use attune_store::{Participant, Store};
+use attune_study::counterbalance::Condition;
+use attune_study::flow::{Progress, RoundProgress};
+use attune_study::protocol::Protocol;
 use axum::Router;
 use axum::http::HeaderMap;
 use error::AppError;
@@ -94,8 +94,8 @@ impl StudyRuntime {
         let sampling = |source| StartError::Sampling { study: protocol.slug.to_string(), source };
         for (k, r) in protocol.rounds.iter().enumerate() {
             pairs.push(protocol.query_pairs(k).map_err(sampling)?);
-            let set =
-                StateSet::sample(r.environment, REFERENCE_STATES, protocol.seed ^ 0xfeed, 2, |_| {}).map_err(sampling)?;
+            let set = StateSet::sample(r.environment, REFERENCE_STATES, protocol.seed ^ 0xfeed, 2, |_| {})
+                .map_err(sampling)?;
             let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
             inputs.push(InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization });
             references.push(set);

@@ -2,11 +2,11 @@
 
 use crate::error::AppError;
 use crate::{AppState, Session, hash_token, new_token};
+use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
 use attune_study::flow::{Step, current_step};
 use attune_study::protocol::ModelVariant;
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
-use attune_store::{NewAnswer, NewParticipant, now_ms};
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, Query, State};
 use axum::http::{HeaderMap, StatusCode};
@@ -64,7 +64,8 @@ impl Screen {
     /// `WIDTHxHEIGHT@DENSITY`, as stored; refuses what no screen is.
     fn stored(&self) -> Result<String, AppError> {
         let side = 1..=100_000;
-        if !side.contains(&self.width) || !side.contains(&self.height) || !(self.dpr > 0.0 && self.dpr <= 16.0) {
+        let plausible = side.contains(&self.width) && side.contains(&self.height) && self.dpr > 0.0 && self.dpr <= 16.0;
+        if !plausible {
             return Err(AppError::BadRequest(format!(
                 "screen: {}x{} at {}x is not a screen (sides 1..=100000 CSS px, density up to 16)",
                 self.width, self.height, self.dpr

@@ -9,8 +9,8 @@
 
 use crate::StudyRuntime;
 use crate::error::AppError;
-use attune_study::questionnaires::LIKERT_ITEMS;
 use attune_store::Store;
+use attune_study::questionnaires::LIKERT_ITEMS;
 use plotters::prelude::*;
 use serde_json::Value;
 use std::collections::BTreeMap;

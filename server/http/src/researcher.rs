@@ -6,9 +6,9 @@
 use crate::error::AppError;
 use crate::export::{self, Format};
 use crate::{AppState, Session, bearer, hash_token};
+use attune_store::AnswerRecord;
 use attune_study::counterbalance::Condition;
 use attune_study::flow::current_step;
-use attune_store::AnswerRecord;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, header};
 use axum::response::IntoResponse;

@@ -26,12 +26,12 @@
 use crate::AppState;
 use crate::error::AppError;
 use crate::hash_token;
-use attune_study::flow::{Step, current_step};
-use attune_study::protocol::ModelVariant;
 use crate::view;
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, Frame, RenderError, Renderer};
 use attune_sim::visualisation_set;
+use attune_study::flow::{Step, current_step};
+use attune_study::protocol::ModelVariant;
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::Response;
@@ -657,7 +657,7 @@ mod tests {
         assert!(cpu.fit(900, 100).unwrap_err().contains("elongated"));
         assert!(cpu.fit(100, 900).unwrap_err().contains("elongated"));
         assert!(cpu.fit(800, 100).is_ok(), "8:1 is still a picture");
-        assert!(FrameLimits::SOFTWARE.pixel_budget < FrameLimits::GPU.pixel_budget);
+        const { assert!(FrameLimits::SOFTWARE.pixel_budget < FrameLimits::GPU.pixel_budget) };
     }
 
     #[tokio::test]

@@ -631,13 +631,13 @@ mod tests {
         let mut d_input = Vec::new();
         m.backward(&mut acts, &d_out, &mut grads, Some(&mut d_input));
         let h = 1e-3f32;
-        for i in 0..m.len() {
+        for (i, &g) in grads.iter().enumerate() {
             let mut plus = m.clone();
             plus.params[i] += h;
             let mut minus = m.clone();
             minus.params[i] -= h;
             let fd = (loss(&plus, &x) - loss(&minus, &x)) / (2.0 * h as f64);
-            assert!((fd - grads[i] as f64).abs() < 2e-3 * (1.0 + fd.abs()), "param {i}: fd {fd} vs {}", grads[i]);
+            assert!((fd - g as f64).abs() < 2e-3 * (1.0 + fd.abs()), "param {i}: fd {fd} vs {g}");
         }
         for i in 0..x.len() {
             let mut xp = x.clone();

@@ -194,13 +194,13 @@ mod tests {
         let q = reference();
         let cols = Jaco::position_jacobian(&jaco.forward(&q));
         let h = 1e-6;
-        for i in 0..JOINTS {
+        for (i, col) in cols.iter().enumerate().take(JOINTS) {
             let mut plus = q;
             plus.0[i] += h;
             let mut minus = q;
             minus.0[i] -= h;
             let fd = (jaco.end_effector_position(&plus) - jaco.end_effector_position(&minus)) * (0.5 / h);
-            assert!((fd - cols[i]).norm() < 1e-6, "column {i}: {:?} vs {:?}", fd, cols[i]);
+            assert!((fd - *col).norm() < 1e-6, "column {i}: {fd:?} vs {col:?}");
         }
     }
 

@@ -346,8 +346,9 @@ async fn run_batcher(
                 continue;
             }
         };
-        let mut done: Vec<(WriteOp, Result<Option<AnswerRecord>, StoreError>, Option<i64>)> =
-            Vec::with_capacity(ops.len());
+        // Each write, its outcome, and the answer's row id for the events written after it.
+        type Done = (WriteOp, Result<Option<AnswerRecord>, StoreError>, Option<i64>);
+        let mut done: Vec<Done> = Vec::with_capacity(ops.len());
         for op in ops {
             match &op {
                 WriteOp::Answer(a, jobs, _) => {

@@ -143,7 +143,15 @@ fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
         "| screen | viewport | density | view (CSS px) | largest frame | Mpx | render + readback (ms) | JPEG q80 (ms) | frame median (ms) | frame p95 (ms) |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    let mut rows: Vec<(String, String, String, String, (u32, u32))> = Vec::new();
+    /// A table row: what the screen is, and the frame to time.
+    struct Row {
+        name: String,
+        viewport: String,
+        dpr: String,
+        css: String,
+        size: (u32, u32),
+    }
+    let mut rows = Vec::new();
     for s in &screens {
         let mut size = parse_size(&s.frame)?;
         if let Some(i) = &s.inspect_frame {
@@ -152,13 +160,26 @@ fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
                 size = other;
             }
         }
-        rows.push((s.screen.clone(), s.viewport.clone(), format!("{}x", s.dpr), s.view_css.clone(), size));
+        rows.push(Row {
+            name: s.screen.clone(),
+            viewport: s.viewport.clone(),
+            dpr: format!("{}x", s.dpr),
+            css: s.view_css.clone(),
+            size,
+        });
     }
     let full = limits.fit(1920, 1080).map_err(anyhow::Error::msg)?;
-    rows.push(("largest frame drawn (a snapshot)".into(), "-".into(), "-".into(), "-".into(), full));
+    let dash = || "-".to_string();
+    rows.push(Row {
+        name: "largest frame drawn (a snapshot)".into(),
+        viewport: dash(),
+        dpr: dash(),
+        css: dash(),
+        size: full,
+    });
     let bar = super::progress_bar(rows.len() as u64, "screens");
     let mut lines = Vec::new();
-    for (name, viewport, dpr, css, (w, h)) in rows {
+    for Row { name, viewport, dpr, css, size: (w, h) } in rows {
         let t = attune_render::bench::frame_times(&renderer, &frame, w, h, a.frames as usize)?;
         let total = |p: fn(&attune_render::bench::StageTimes) -> f64| p(&t.render) + p(&t.jpeg);
         lines.push(format!(
@@ -185,7 +206,8 @@ fn heaviest_frame(points: usize) -> anyhow::Result<attune_render::Frame> {
     let set = StateSet::sample(env, points.max(1), 0, super::default_threads(), |_| {})?;
     let states: Vec<attune_sim::State> = set.states.iter().take(points).map(|s| s.state).collect();
     let values: Vec<f32> = states.iter().map(|s| set.normalization.normalized(s)[2] as f32).collect();
-    let mut frame = attune_http::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove");
+    let mut frame =
+        attune_http::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove");
     frame.shapes.extend(attune_http::view::arm_shapes(env, &set.states[0]));
     Ok(frame)
 }

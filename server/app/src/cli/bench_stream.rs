@@ -4,11 +4,11 @@
 //! one change at a time.
 
 use crate::cli::bench::BenchStreamArgs;
+use anyhow::{Context, bail};
 use attune_http::stream::Rendering;
 use attune_http::{AppState, serve_on};
-use attune_study::protocol::Protocol;
-use anyhow::{Context, bail};
 use attune_store::Store;
+use attune_study::protocol::Protocol;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
 use std::time::Instant;

@@ -3,8 +3,8 @@
 
 use crate::cli::states::parse_env;
 use crate::cli::write_atomically;
-use attune_http::view;
 use anyhow::{Context, bail};
+use attune_http::view;
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, Renderer};
 use attune_sim::{ContextElement, Environment, StateSampler, StateSet, visualisation_set};

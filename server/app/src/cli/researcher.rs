@@ -1,7 +1,7 @@
 //! `attune researcher-token`: create a researcher token (printed once, stored hashed).
 
-use attune_http::{hash_token, new_token};
 use anyhow::Context;
+use attune_http::{hash_token, new_token};
 use attune_store::Store;
 use clap::Args;
 

@@ -1,10 +1,10 @@
 //! `attune serve`: the study server.
 
+use anyhow::Context;
 use attune_http::stream::Rendering;
 use attune_http::{AppState, serve_on, trainer};
-use attune_study::protocol::Protocol;
-use anyhow::Context;
 use attune_store::Store;
+use attune_study::protocol::Protocol;
 use clap::Args;
 use std::path::PathBuf;
 
