@@ -60,8 +60,17 @@ const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
 });
 // ISO-like local time (2026-05-01 14:03:22): sortable and short enough for a table cell.
 const fmtTime = (ms) => (ms ? new Date(ms).toLocaleString('sv-SE') : '—');
-// The server names the step as Rust's Debug does (`Likert { round: 0, position: 1 }`).
-const fmtStep = (s) => s.replace(/ \{ /, ' (').replace(/ \}$/, ')').replace(/: /g, ' ');
+/** The console's words for a participant's current step, as the API gives it:
+ *  `{kind, round?, index?, questionnaire?}` (index: the page, query or model position, 0-based). */
+const fmtStep = (s) => {
+  const n = typeof s.index === 'number' ? s.index + 1 : '';
+  const what = {
+    consent: 'Consent', instructions: `Instructions, page ${n}`, preference: 'Written preference', query: `Query ${n}`,
+    questionnaire: `Questionnaire ${s.questionnaire ?? ''}`, break: 'Break (models training)', likert: `Likert, model ${n}`,
+    ranking: 'Ranking', done: 'Done',
+  }[s.kind] ?? s.kind;
+  return s.round ? `${what} (${s.round})` : what;
+};
 const fmtMs = (x) => (x === null || x === undefined ? '—' : `${Math.round(x)}`);
 
 function signInForm(problem) {

@@ -114,7 +114,7 @@ async fn check_hri26_end_to_end(db: &str) {
         assert!(answers.iter().all(|a| a.client_ms.is_some() && a.server_ms >= 0));
         let jobs = store.jobs(p.id).await.unwrap();
         assert_eq!(jobs.len(), 8, "models after 25, 50; 25, 50, 100; 25, 50, 100");
-        assert!(jobs.iter().all(|j| j.status == "done"), "{jobs:?}");
+        assert!(jobs.iter().all(|j| j.status == attune_store::JobStatus::Done), "{jobs:?}");
         for (round, n) in [("familiarization", 50), ("human", 100), ("stove", 25)] {
             let model = store.model(p.id, round, n).await.unwrap().expect("model stored");
             let cf = attune_learn::CalibratedFeature::from_json(&model).unwrap();
@@ -225,7 +225,7 @@ async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
     for p in store.participants(study).await.unwrap() {
         if store.answers(p.id).await.unwrap().len() == 10 {
             let jobs = store.jobs(p.id).await.unwrap();
-            assert!(jobs.len() == 2 && jobs.iter().all(|j| j.status == "done"), "{jobs:?}");
+            assert!(jobs.len() == 2 && jobs.iter().all(|j| j.status == attune_store::JobStatus::Done), "{jobs:?}");
         }
     }
 }

@@ -147,7 +147,13 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
             steps.push(vec![number.clone(), json!(step), stored_json(&payload)]);
         }
         for j in store.jobs(p.id).await? {
-            jobs.push(vec![number.clone(), json!(j.round), json!(j.n_answers), json!(j.status), json!(j.attempts)]);
+            jobs.push(vec![
+                number.clone(),
+                json!(j.round),
+                json!(j.n_answers),
+                json!(j.status.name()),
+                json!(j.attempts),
+            ]);
         }
         for (round, n, model) in store.models(p.id).await? {
             models.push(vec![number.clone(), json!(round), json!(n), stored_json(&model)]);

@@ -20,6 +20,7 @@
 
 #![deny(missing_docs)]
 
+pub mod auth;
 pub mod error;
 pub mod export;
 pub mod openapi;
@@ -40,6 +41,7 @@ use attune_store::{Participant, Store};
 use attune_study::counterbalance::Condition;
 use attune_study::flow::{Progress, RoundProgress};
 use attune_study::protocol::Protocol;
+use attune_study::step_key::StepKey;
 use axum::Router;
 use axum::http::HeaderMap;
 use error::AppError;
@@ -258,19 +260,27 @@ impl AppState {
         let steps = self.store.completed_steps(s.participant.id).await?;
         let answers = self.store.answer_counts(s.participant.id).await?;
         let jobs = self.store.jobs(s.participant.id).await?;
+        // Only this server writes step keys; one it cannot read is a corrupted record.
+        let keys = steps
+            .iter()
+            .map(|(k, _)| k.parse::<StepKey>())
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| AppError::Internal(format!("participant {}: stored {e}", s.participant.number)))?;
         let mut p = Progress::new(protocol);
-        p.consent = steps.iter().any(|(k, _)| k == "consent");
-        p.instruction_pages = steps.iter().filter(|(k, _)| k.starts_with("instructions:")).count();
+        p.consent = keys.contains(&StepKey::Consent);
+        p.instruction_pages = keys.iter().filter(|k| matches!(k, StepKey::Instructions { .. })).count();
         for (i, r) in protocol.rounds.iter().enumerate() {
-            let has = |prefix: &str| steps.iter().filter(|(k, _)| k.starts_with(prefix)).count();
-            let done_jobs = jobs.iter().filter(|j| j.round == r.id && j.status == "done").count();
+            let of_round = || keys.iter().filter(|k| k.round() == Some(r.id.as_str()));
+            let count = |f: fn(&StepKey) -> bool| of_round().filter(|k| f(k)).count();
+            let done_jobs =
+                jobs.iter().filter(|j| j.round == r.id && j.status == attune_store::JobStatus::Done).count();
             p.rounds[i] = RoundProgress {
-                preference: has(&format!("preference:{}", r.id)) > 0,
+                preference: count(|k| matches!(k, StepKey::Preference { .. })) > 0,
                 answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
-                questionnaires: has(&format!("questionnaire:{}:", r.id)),
+                questionnaires: count(|k| matches!(k, StepKey::Questionnaire { .. })),
                 models_ready: done_jobs >= r.models_after.len(),
-                likert: has(&format!("likert:{}:", r.id)),
-                ranking: has(&format!("ranking:{}", r.id)) > 0,
+                likert: count(|k| matches!(k, StepKey::Likert { .. })),
+                ranking: count(|k| matches!(k, StepKey::Ranking { .. })) > 0,
             };
         }
         Ok(p)

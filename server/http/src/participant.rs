@@ -1,15 +1,18 @@
 //! The participant API: join, the current step, the current query, answers, step completions.
 
+use crate::auth::ParticipantSession;
 use crate::error::AppError;
 use crate::{AppState, Session, hash_token, new_token};
+use attune_sim::Answer;
 use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
 use attune_study::flow::{Step, current_step};
 use attune_study::protocol::ModelVariant;
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
+use attune_study::step_key::StepKey;
 use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, Query, State};
-use axum::http::{HeaderMap, StatusCode};
+use axum::http::StatusCode;
 use axum::response::IntoResponse;
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::routing::{get, post};
@@ -175,7 +178,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
                 "feature": r.feature.name(), "feature_name": r.feature_name, "context": r.context.name(),
                 "context_values": r.context.discrete_values() })
     };
-    let at = step_key(protocol, &step);
+    let at = StepKey::of(protocol, &step).map(|k| k.to_string());
     let mut view = match step {
         Step::Consent => json!({ "kind": "consent", "title": protocol.title, "text": protocol.consent }),
         Step::Instructions { page } => json!({
@@ -197,7 +200,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
         Step::Break { round } => {
             let r = &protocol.rounds[round];
             let jobs = app.store.jobs(s.participant.id).await?;
-            let done = jobs.iter().filter(|j| j.round == r.id && j.status == "done").count();
+            let done = jobs.iter().filter(|j| j.round == r.id && j.status == attune_store::JobStatus::Done).count();
             json!({ "kind": "break", "round": round_info(round), "models_ready": done, "models_total": r.models_after.len() })
         }
         Step::Likert { round, position, .. } => {
@@ -236,10 +239,9 @@ pub struct StepQuery {
 
 async fn step(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    ParticipantSession(s): ParticipantSession,
     Query(q): Query<StepQuery>,
 ) -> Result<Json<Value>, AppError> {
-    let s = app.session(&headers).await?;
     let wait = std::time::Duration::from_millis(q.wait_ms.unwrap_or(0).min(30_000));
     let deadline = tokio::time::Instant::now() + wait;
     loop {
@@ -258,8 +260,11 @@ async fn step(
 /// participant doing anything: the break screen listens here to show models becoming ready and to
 /// move on the moment the last one is stored. (Browsers read it with `fetch`, which can send the
 /// bearer token; a comment every 15 s keeps proxies from closing an idle stream.)
-async fn events(State(app): State<AppState>, headers: HeaderMap) -> Result<impl IntoResponse, AppError> {
-    let s = std::sync::Arc::new(app.session(&headers).await?);
+async fn events(
+    State(app): State<AppState>,
+    ParticipantSession(s): ParticipantSession,
+) -> Result<impl IntoResponse, AppError> {
+    let s = std::sync::Arc::new(s);
     // The stream ends after an error (the client reconnects, with its own backoff) and after
     // the finish page: nothing changes once a participant is done.
     let stream = futures_util::stream::unfold((app, s, None::<Value>, false), |(app, s, last, ended)| async move {
@@ -289,8 +294,10 @@ async fn events(State(app): State<AppState>, headers: HeaderMap) -> Result<impl 
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(std::time::Duration::from_secs(15))))
 }
 
-async fn query(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, AppError> {
-    let s = app.session(&headers).await?;
+async fn query(
+    State(app): State<AppState>,
+    ParticipantSession(s): ParticipantSession,
+) -> Result<Json<Value>, AppError> {
     let progress = app.progress(&s).await?;
     let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
         return Err(AppError::Conflict(
@@ -316,7 +323,7 @@ pub struct AnswerBody {
     /// Its index.
     pub index: usize,
     /// `state1`, `state2` or `equal`.
-    pub answer: AnswerChoice,
+    pub answer: Answer,
     /// Response time measured in the browser (ms).
     pub client_ms: Option<i64>,
     /// Interaction events (state switches, camera moves), stored as given.
@@ -324,37 +331,14 @@ pub struct AnswerBody {
     pub events: Vec<Value>,
 }
 
-/// The three answers to a contextual feature query.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AnswerChoice {
-    /// State 1 respects the feature better.
-    State1,
-    /// State 2 does.
-    State2,
-    /// They are equal.
-    Equal,
-}
-
-impl AnswerChoice {
-    fn name(self) -> &'static str {
-        match self {
-            AnswerChoice::State1 => "state1",
-            AnswerChoice::State2 => "state2",
-            AnswerChoice::Equal => "equal",
-        }
-    }
-}
-
 /// Most interaction events stored with one answer.
 pub const MAX_EVENTS: usize = 2000;
 
 async fn answer(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    ParticipantSession(s): ParticipantSession,
     b: Result<Json<AnswerBody>, JsonRejection>,
 ) -> Result<Json<Value>, AppError> {
-    let s = app.session(&headers).await?;
     let a = body(b)?;
     if a.events.len() > MAX_EVENTS {
         return Err(AppError::BadRequest(format!("events: at most {MAX_EVENTS} events per answer")));
@@ -415,42 +399,29 @@ pub struct Completion {
     pub at: Option<String>,
 }
 
-/// The key a completed step is stored under; `None` for steps that are not completed by a
-/// submission (queries, the break, the finish page).
-pub fn step_key(protocol: &attune_study::protocol::Protocol, step: &Step) -> Option<String> {
-    let id = |round: usize| &protocol.rounds[round].id;
-    match step {
-        Step::Consent => Some("consent".into()),
-        Step::Instructions { page } => Some(format!("instructions:{page}")),
-        Step::Preference { round } => Some(format!("preference:{}", id(*round))),
-        Step::Questionnaire { round, questionnaire } => {
-            Some(format!("questionnaire:{}:{}", id(*round), questionnaire.name()))
-        }
-        Step::Likert { round, position, .. } => Some(format!("likert:{}:{position}", id(*round))),
-        Step::Ranking { round } => Some(format!("ranking:{}", id(*round))),
-        Step::Query { .. } | Step::Break { .. } | Step::Done => None,
-    }
-}
-
 /// Longest written preference accepted (characters).
 pub const MAX_TEXT: usize = 5000;
 
 async fn complete(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    ParticipantSession(s): ParticipantSession,
     b: Result<Json<Completion>, JsonRejection>,
 ) -> Result<Json<Value>, AppError> {
-    let s = app.session(&headers).await?;
     let c = body(b)?;
     let protocol = &s.study.protocol;
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
-    let current_key = step_key(protocol, &current);
-    if let Some(at) = &c.at
-        && current_key.as_deref() != Some(at.as_str())
+    let current_key = StepKey::of(protocol, &current);
+    let at = match &c.at {
+        Some(at) => Some(at.parse::<StepKey>().map_err(|e| AppError::BadRequest(format!("at: {e}")))?),
+        None => None,
+    };
+    if let Some(at) = &at
+        && current_key.as_ref() != Some(at)
     {
         let done = app.store.completed_steps(s.participant.id).await?;
-        if done.iter().any(|(k, _)| k == at) {
+        let at_text = at.to_string();
+        if done.iter().any(|(k, _)| *k == at_text) {
             return Ok(Json(json!({ "acknowledged": true, "repeat": true, "step": step_view(&app, &s).await? })));
         }
         return Err(AppError::Conflict(format!(
@@ -495,6 +466,6 @@ async fn complete(
         }
     };
     let key = current_key.ok_or_else(|| AppError::Internal("a completed step without a key".into()))?;
-    app.store.complete_step(s.participant.id, &key, &payload.to_string()).await?;
+    app.store.complete_step(s.participant.id, &key.to_string(), &payload.to_string()).await?;
     Ok(Json(json!({ "acknowledged": true, "step": step_view(&app, &s).await? })))
 }

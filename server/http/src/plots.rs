@@ -107,17 +107,14 @@ fn median(v: &[f64]) -> f64 {
     }
 }
 
-/// Mean and sample standard deviation (n - 1; 0 for a single value).
 /// The protocol's order of models: the base feature, then by answers trained on (`trained_5`
-/// before `trained_10`, which a string sort would reverse).
-fn model_order(name: &str) -> (u8, u64) {
-    match name.strip_prefix("trained_").and_then(|n| n.parse().ok()) {
-        Some(n) => (1, n),
-        None if name == "base" => (0, 0),
-        None => (2, 0),
-    }
+/// before `trained_10`, which a string sort would reverse); names that are no model last.
+fn model_order(name: &str) -> (bool, Option<attune_study::protocol::ModelVariant>) {
+    let model = name.parse().ok();
+    (model.is_none(), model)
 }
 
+/// Mean and sample standard deviation (n - 1; 0 for a single value).
 fn mean_sd(v: &[f64]) -> (f64, f64) {
     let n = v.len().max(1) as f64;
     let m = v.iter().sum::<f64>() / n;

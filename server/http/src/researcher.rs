@@ -3,14 +3,17 @@
 //! times, response-time statistics, training jobs, and exports (CSV and JSON Lines of every
 //! participant's answers).
 
+use crate::auth::Researcher;
 use crate::error::AppError;
 use crate::export::{self, Format};
-use crate::{AppState, Session, bearer, hash_token};
+use crate::{AppState, Session};
 use attune_store::AnswerRecord;
 use attune_study::counterbalance::Condition;
 use attune_study::flow::current_step;
+use attune_study::protocol::Questionnaire;
+use attune_study::step_key::StepKey;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, header};
+use axum::http::header;
 use axum::response::IntoResponse;
 use axum::routing::get;
 use axum::{Json, Router};
@@ -30,21 +33,11 @@ pub fn router() -> Router<AppState> {
         .route("/api/researcher/studies/{slug}/analysis", get(analysis))
 }
 
-async fn authorize(app: &AppState, headers: &HeaderMap) -> Result<(), AppError> {
-    let token = bearer(headers)?;
-    if app.store.researcher_token_exists(&hash_token(&token)).await? {
-        Ok(())
-    } else {
-        Err(AppError::Unauthorized("not a researcher token (create one with `attune researcher-token`)".into()))
-    }
-}
-
 fn study(app: &AppState, slug: &str) -> Result<std::sync::Arc<crate::StudyRuntime>, AppError> {
     app.studies.get(slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))
 }
 
-async fn studies(State(app): State<AppState>, headers: HeaderMap) -> Result<Json<Value>, AppError> {
-    authorize(&app, &headers).await?;
+async fn studies(State(app): State<AppState>, _: Researcher) -> Result<Json<Value>, AppError> {
     let mut out = Vec::new();
     let mut slugs: Vec<&String> = app.studies.keys().collect();
     slugs.sort();
@@ -64,10 +57,9 @@ async fn studies(State(app): State<AppState>, headers: HeaderMap) -> Result<Json
 
 async fn participants(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    _: Researcher,
     Path(slug): Path<String>,
 ) -> Result<Json<Value>, AppError> {
-    authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
@@ -84,7 +76,7 @@ async fn participants(
             .collect();
         out.push(json!({ "number": p.number, "external_id": p.external_id, "condition": serde_json::from_str::<Value>(&p.condition).unwrap_or(Value::Null),
                          "joined_ms": p.joined_ms, "finished_ms": p.finished_ms, "device": p.device, "screen": p.screen,
-                         "step": format!("{step:?}"), "answered": answered }));
+                         "step": step.summary(&s.protocol), "answered": answered }));
     }
     Ok(Json(json!({ "study": slug, "participants": out })))
 }
@@ -106,10 +98,9 @@ async fn participant_answers(
 
 async fn answers(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    _: Researcher,
     Path((slug, number)): Path<(String, i64)>,
 ) -> Result<Json<Value>, AppError> {
-    authorize(&app, &headers).await?;
     let (p, answers) = participant_answers(&app, &slug, number).await?;
     Ok(Json(json!({ "study": slug, "participant": p.number, "external_id": p.external_id, "answers": answers })))
 }
@@ -127,10 +118,9 @@ fn stats(mut v: Vec<f64>) -> Value {
 
 async fn response_times(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    _: Researcher,
     Path(slug): Path<String>,
 ) -> Result<Json<Value>, AppError> {
-    authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;
     let all: Vec<AnswerRecord> = all_answers(&app, &slug).await?.into_iter().map(|(_, a)| a).collect();
     let rounds: Vec<Value> = s
@@ -147,17 +137,12 @@ async fn response_times(
     Ok(Json(json!({ "study": slug, "rounds": rounds })))
 }
 
-async fn jobs(
-    State(app): State<AppState>,
-    headers: HeaderMap,
-    Path(slug): Path<String>,
-) -> Result<Json<Value>, AppError> {
-    authorize(&app, &headers).await?;
+async fn jobs(State(app): State<AppState>, _: Researcher, Path(slug): Path<String>) -> Result<Json<Value>, AppError> {
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
         for j in app.store.jobs(p.id).await? {
-            out.push(json!({ "participant": p.number, "round": j.round, "n_answers": j.n_answers, "status": j.status, "attempts": j.attempts }));
+            out.push(json!({ "participant": p.number, "round": j.round, "n_answers": j.n_answers, "status": j.status.name(), "attempts": j.attempts }));
         }
     }
     Ok(Json(json!({ "study": slug, "jobs": out })))
@@ -178,10 +163,9 @@ async fn all_answers(app: &AppState, slug: &str) -> Result<Vec<(attune_store::Pa
 /// Where a participant's models are listed: one study, one participant.
 async fn models(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    _: Researcher,
     Path((slug, number)): Path<(String, i64)>,
 ) -> Result<Json<Value>, AppError> {
-    authorize(&app, &headers).await?;
     let (p, _) = participant_answers(&app, &slug, number).await?;
     let models: Vec<Value> = app
         .store
@@ -199,10 +183,9 @@ async fn models(
 /// `GET .../export/{file}`: `bundle.zip`, or `TABLE.csv` / `TABLE.jsonl` for each table.
 async fn export(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    _: Researcher,
     Path((slug, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
-    authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;
     let unknown = || {
         AppError::NotFound(format!(
@@ -236,10 +219,9 @@ async fn export(
 /// `GET .../plots/{name}.svg`.
 async fn plot(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    _: Researcher,
     Path((slug, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
-    authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;
     let name = file.strip_suffix(".svg").ok_or_else(|| {
         let names: Vec<String> = crate::plots::PLOTS.iter().map(|p| format!("{p}.svg")).collect();
@@ -253,13 +235,12 @@ async fn plot(
 /// across models, and mean ranks, per round, over every participant so far.
 async fn analysis(
     State(app): State<AppState>,
-    headers: HeaderMap,
+    _: Researcher,
     Path(slug): Path<String>,
 ) -> Result<Json<Value>, AppError> {
     use attune_study::analysis::{mean_sd, rm_anova, sus_score, tlx_raw};
     use attune_study::questionnaires::LIKERT_ITEMS;
     use std::collections::HashMap;
-    authorize(&app, &headers).await?;
     let s = study(&app, &slug)?;
     let people = app.store.participants(s.id).await?;
     let summary = |v: &[f64]| match mean_sd(v) {
@@ -267,10 +248,16 @@ async fn analysis(
         None => json!({ "n": 0 }),
     };
     // per participant: their completed steps' payloads by key
-    let mut steps: Vec<(i64, HashMap<String, Value>)> = Vec::new();
+    let mut steps: Vec<(i64, HashMap<StepKey, Value>)> = Vec::new();
     for p in &people {
         let done = app.store.completed_steps(p.id).await?;
-        let map = done.into_iter().map(|(k, v)| (k, serde_json::from_str(&v).unwrap_or(Value::Null))).collect();
+        let mut map = HashMap::new();
+        for (k, v) in done {
+            let key = k
+                .parse::<StepKey>()
+                .map_err(|e| AppError::Internal(format!("participant {}: stored {e}", p.number)))?;
+            map.insert(key, serde_json::from_str(&v).unwrap_or(Value::Null));
+        }
         steps.push((p.number, map));
     }
     let values =
@@ -280,11 +267,11 @@ async fn analysis(
         let mut sus = Vec::new();
         let mut tlx = Vec::new();
         for (number, map) in &steps {
-            if let Some(score) = map.get(&format!("questionnaire:{}:sus", r.id)).and_then(|v| sus_score(&values(v))) {
+            let questionnaire = |q| map.get(&StepKey::Questionnaire { round: r.id.clone(), questionnaire: q });
+            if let Some(score) = questionnaire(Questionnaire::Sus).and_then(|v| sus_score(&values(v))) {
                 sus.push((*number, score));
             }
-            if let Some(score) = map.get(&format!("questionnaire:{}:nasa_tlx", r.id)).and_then(|v| tlx_raw(&values(v)))
-            {
+            if let Some(score) = questionnaire(Questionnaire::NasaTlx).and_then(|v| tlx_raw(&values(v))) {
                 tlx.push((*number, score));
             }
         }
@@ -294,7 +281,7 @@ async fn analysis(
             .iter()
             .map(|(_, map)| {
                 map.iter()
-                    .filter(|(k, _)| k.starts_with(&format!("likert:{}:", r.id)))
+                    .filter(|(k, _)| matches!(k, StepKey::Likert { round, .. } if *round == r.id))
                     .filter_map(|(_, v)| Some((v["model"].as_str()?.to_string(), values(v))))
                     .collect()
             })
@@ -320,7 +307,7 @@ async fn analysis(
             .collect();
         let mut ranks: HashMap<String, Vec<f64>> = HashMap::new();
         for (_, map) in &steps {
-            if let Some(v) = map.get(&format!("ranking:{}", r.id)) {
+            if let Some(v) = map.get(&StepKey::Ranking { round: r.id.clone() }) {
                 for e in v["ranks"].as_array().into_iter().flatten() {
                     if let (Some(m), Some(rank)) = (e["model"].as_str(), e["rank"].as_f64()) {
                         ranks.entry(m.to_string()).or_default().push(rank);

@@ -507,6 +507,7 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     let (_, list) = call(&app, "GET", "/api/researcher/studies/desk/participants", Some(&researcher), None).await;
     let p = &list["participants"][0];
     assert_eq!((p["device"].as_str(), p["screen"].as_str()), (Some("tablet"), Some("820x1180@2")), "{list}");
+    assert_eq!(p["step"], json!({ "kind": "consent" }), "the current step as plain data: {list}");
     let csv = get_text(&app, "/api/researcher/studies/desk/export/participants.csv", &researcher).await;
     // the last two columns (the condition before them is quoted JSON with commas)
     assert!(csv.lines().next().unwrap().ends_with(",device,screen"), "{csv}");

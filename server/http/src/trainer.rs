@@ -8,6 +8,7 @@
 
 use crate::{AppState, StudyRuntime};
 use attune_learn::{CalibratedFeature, Pair, TrainConfig};
+use attune_sim::Answer;
 use attune_store::{Store, TrainingJob};
 use std::time::Duration;
 
@@ -39,18 +40,16 @@ pub fn train_job(
     let states: Vec<attune_sim::State> = study.pairs[round][..n].iter().flat_map(|(a, b)| [a.state, b.state]).collect();
     let inputs = study.inputs[round];
     let rows = inputs.calibrated_rows(r.feature_index, &states);
-    let pairs: Vec<Pair> = chosen
+    let pairs = chosen
         .iter()
         .map(|a| {
             let k = a.query_index as u32;
-            let label = match a.answer.as_str() {
-                "state1" => 1.0,
-                "state2" => 0.0,
-                _ => 0.5,
-            };
-            Pair { first: 2 * k, second: 2 * k + 1, label, head: 0 }
+            // Only the answer route writes answers; one that does not read back is a corrupted
+            // record, and training on a guess would hide it.
+            let answer: Answer = a.answer.parse().map_err(|e| format!("query {k}: stored {e}"))?;
+            Ok(Pair { first: 2 * k, second: 2 * k + 1, label: answer.label() as f32, head: 0 })
         })
-        .collect();
+        .collect::<Result<Vec<Pair>, String>>()?;
     let seed = study.protocol.seed ^ (job.participant as u64).wrapping_mul(0x9E37_79B9) ^ job.n_answers as u64;
     let dataset =
         format!("study {} round {} participant {} first {n} answers", study.protocol.slug, r.id, job.participant);

@@ -19,6 +19,19 @@ pub enum Answer {
 }
 
 impl Answer {
+    /// Every answer, in the order the query screen offers them.
+    pub const ALL: [Answer; 3] = [Answer::State1, Answer::Equal, Answer::State2];
+
+    /// The name the API, the store and the exports use: `state1`, `state2`, `equal` (the same as
+    /// its serde name).
+    pub fn name(self) -> &'static str {
+        match self {
+            Answer::State1 => "state1",
+            Answer::State2 => "state2",
+            Answer::Equal => "equal",
+        }
+    }
+
     /// The paper's label y: 1 for state 1, 0 for state 2, 0.5 for equal.
     pub fn label(self) -> f64 {
         match self {
@@ -26,6 +39,16 @@ impl Answer {
             Answer::State2 => 0.0,
             Answer::Equal => 0.5,
         }
+    }
+}
+
+impl std::str::FromStr for Answer {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Answer, String> {
+        Answer::ALL
+            .into_iter()
+            .find(|a| a.name() == s)
+            .ok_or_else(|| format!("`{s}` is not an answer (state1, state2, equal)"))
     }
 }
 

@@ -164,10 +164,46 @@ pub struct TrainingJob {
     pub round: String,
     /// Train on the round's first `n_answers` answers.
     pub n_answers: i64,
-    /// `queued`, `running`, `done` or `failed`.
-    pub status: String,
+    /// Where it stands.
+    pub status: JobStatus,
     /// How many times it was claimed.
     pub attempts: i64,
+}
+
+/// Where a training job stands; stored as its [`JobStatus::name`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JobStatus {
+    /// Waiting for a trainer.
+    Queued,
+    /// Claimed by a trainer.
+    Running,
+    /// The model is stored.
+    Done,
+    /// Training failed; the error is stored with the job.
+    Failed,
+}
+
+impl JobStatus {
+    /// Every status.
+    pub const ALL: [JobStatus; 4] = [JobStatus::Queued, JobStatus::Running, JobStatus::Done, JobStatus::Failed];
+
+    /// The stored and exported name (the same as its serde name).
+    pub fn name(self) -> &'static str {
+        match self {
+            JobStatus::Queued => "queued",
+            JobStatus::Running => "running",
+            JobStatus::Done => "done",
+            JobStatus::Failed => "failed",
+        }
+    }
+}
+
+impl std::str::FromStr for JobStatus {
+    type Err = String;
+    fn from_str(s: &str) -> Result<JobStatus, String> {
+        JobStatus::ALL.into_iter().find(|j| j.name() == s).ok_or_else(|| format!("`{s}` is not a job status"))
+    }
 }
 
 /// The database.
@@ -213,12 +249,13 @@ fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
 }
 
 fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
+    let status: String = row.try_get("status")?;
     Ok(TrainingJob {
         id: row.try_get("id")?,
         participant: row.try_get("participant_id")?,
         round: row.try_get("round")?,
         n_answers: row.try_get("n_answers")?,
-        status: row.try_get("status")?,
+        status: status.parse().map_err(|e: String| sqlx::Error::Decode(e.into()))?,
         attempts: row.try_get("attempts")?,
     })
 }

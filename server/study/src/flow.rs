@@ -58,6 +58,57 @@ pub enum Step {
     Done,
 }
 
+impl Step {
+    /// The step's kind as the API names it (`consent`, `query`, `likert`, ...).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Step::Consent => "consent",
+            Step::Instructions { .. } => "instructions",
+            Step::Preference { .. } => "preference",
+            Step::Query { .. } => "query",
+            Step::Questionnaire { .. } => "questionnaire",
+            Step::Break { .. } => "break",
+            Step::Likert { .. } => "likert",
+            Step::Ranking { .. } => "ranking",
+            Step::Done => "done",
+        }
+    }
+
+    /// The step as plain data for the researcher console: its kind, the round's id and, where the
+    /// step has one, which page, query or model position (never the model itself, which stays
+    /// hidden behind its position).
+    pub fn summary(&self, protocol: &Protocol) -> StepSummary {
+        let round = |r: usize| Some(protocol.rounds[r].id.clone());
+        let (round, index, questionnaire) = match self {
+            Step::Consent | Step::Done => (None, None, None),
+            Step::Instructions { page } => (None, Some(*page), None),
+            Step::Preference { round: r } | Step::Break { round: r } | Step::Ranking { round: r } => {
+                (round(*r), None, None)
+            }
+            Step::Query { round: r, index } => (round(*r), Some(*index), None),
+            Step::Questionnaire { round: r, questionnaire } => (round(*r), None, Some(questionnaire.name())),
+            Step::Likert { round: r, position, .. } => (round(*r), Some(*position), None),
+        };
+        StepSummary { kind: self.kind(), round, index, questionnaire }
+    }
+}
+
+/// A step as plain data: what `GET .../participants` sends for each participant's current step.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct StepSummary {
+    /// [`Step::kind`].
+    pub kind: &'static str,
+    /// The round's id, for steps of a round.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub round: Option<String>,
+    /// The instruction page, the query or the model position (0-based), for steps that have one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub index: Option<usize>,
+    /// The questionnaire's name, for a questionnaire.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub questionnaire: Option<&'static str>,
+}
+
 /// What a participant has completed in one round.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RoundProgress {

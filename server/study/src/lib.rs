@@ -24,3 +24,4 @@ pub mod devices;
 pub mod flow;
 pub mod protocol;
 pub mod questionnaires;
+pub mod step_key;

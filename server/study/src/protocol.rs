@@ -71,6 +71,13 @@ impl Questionnaire {
     }
 }
 
+impl std::str::FromStr for Questionnaire {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Questionnaire, String> {
+        Questionnaire::parse(s).ok_or_else(|| format!("`{s}` is not a questionnaire (sus, nasa_tlx)"))
+    }
+}
+
 /// One of the unlabeled models a participant inspects after a round.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum ModelVariant {
@@ -86,6 +93,18 @@ impl ModelVariant {
         match self {
             ModelVariant::BaseFeature => "base".into(),
             ModelVariant::Trained(n) => format!("trained_{n}"),
+        }
+    }
+}
+
+impl std::str::FromStr for ModelVariant {
+    type Err = String;
+    /// Reads back [`ModelVariant::name`].
+    fn from_str(s: &str) -> Result<ModelVariant, String> {
+        let bad = || format!("`{s}` is not a model (base, trained_N)");
+        match s {
+            "base" => Ok(ModelVariant::BaseFeature),
+            _ => s.strip_prefix("trained_").and_then(|n| n.parse().ok()).map(ModelVariant::Trained).ok_or_else(bad),
         }
     }
 }
@@ -277,8 +296,10 @@ impl Protocol {
             if !ids.insert(r.id.clone()) {
                 return Err(err(&key("id"), format!("`{}` is used by an earlier round", r.id)));
             }
-            if r.id.is_empty() {
-                return Err(err(&key("id"), "must not be empty".into()));
+            // Round ids are parts of step keys (`likert:ROUND:POSITION`) and file names.
+            let id_chars = r.id.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_');
+            if r.id.is_empty() || r.id.len() > 40 || !id_chars {
+                return Err(err(&key("id"), format!("`{}` is not a round id (1-40 of a-z, 0-9, - and _)", r.id)));
             }
             let environment: Environment =
                 r.environment.parse().map_err(|e| err(&key("environment"), format!("{e}")))?;
@@ -567,6 +588,7 @@ mod tests {
             ("model_order = \"paper\"", "model_order = \"random\"", "counterbalance.model_order", "random"),
             ("[features.human]\nname = \"distance to the person\"\n", "", "features.human", "display name"),
             ("id = \"stove\"", "id = \"human\"", "rounds[2].id", "earlier round"),
+            ("id = \"stove\"", "id = \"stove:hot\"", "rounds[2].id", "not a round id"),
             (
                 "devices = [\"desktop\", \"tablet\", \"phone\"]",
                 "devices = [\"desktop\", \"watch\"]",
@@ -581,6 +603,26 @@ mod tests {
             assert_eq!(e.key, key, "{e}");
             assert!(e.problem.contains(problem), "{e}");
             assert!(e.to_string().starts_with("hri26.toml: "));
+        }
+    }
+
+    #[test]
+    fn model_names_read_back_and_sort_in_the_protocols_order() {
+        let models = [
+            ModelVariant::BaseFeature,
+            ModelVariant::Trained(5),
+            ModelVariant::Trained(10),
+            ModelVariant::Trained(100),
+        ];
+        for m in models {
+            assert_eq!(m.name().parse::<ModelVariant>(), Ok(m));
+        }
+        let mut by_name: Vec<ModelVariant> =
+            ["trained_100", "trained_10", "base", "trained_5"].iter().map(|n| n.parse().unwrap()).collect();
+        by_name.sort();
+        assert_eq!(by_name, models, "base first, then by answers (not as strings sort)");
+        for bad in ["", "trained_", "trained_x", "Base", "trained_-1"] {
+            assert!(bad.parse::<ModelVariant>().unwrap_err().contains("is not a model"), "{bad}");
         }
     }
 

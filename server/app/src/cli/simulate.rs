@@ -168,11 +168,7 @@ async fn participant(
                     .position(|f| f.name() == feature)
                     .ok_or_else(|| anyhow!("unknown feature {feature}"))?;
                 let norm = &prefs.get(env.name()).ok_or_else(|| anyhow!("no preference for {env}"))?.normalization;
-                let answer = match human.answer_feature_query(norm, index, &states[0], &states[1], &mut rng) {
-                    attune_sim::Answer::State1 => "state1",
-                    attune_sim::Answer::State2 => "state2",
-                    attune_sim::Answer::Equal => "equal",
-                };
+                let answer = human.answer_feature_query(norm, index, &states[0], &states[1], &mut rng).name();
                 let body = json!({ "round": q["round"], "index": q["index"], "answer": answer, "client_ms": rng.random_range(800..4000), "events": [] });
                 if think_ms > 0 {
                     let ms = rng.random_range(think_ms / 2..=think_ms * 3 / 2);

@@ -1,6 +1,6 @@
 //! Checks every backend must pass; each takes a freshly migrated, empty store.
 
-use attune_store::{NewAnswer, NewParticipant, Store, StoreError};
+use attune_store::{JobStatus, NewAnswer, NewParticipant, Store, StoreError};
 use std::collections::HashSet;
 
 fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
@@ -139,8 +139,8 @@ pub async fn jobs_claimed_once(store: Store) {
     assert_eq!(job.attempts, 2);
     store.finish_job(&job, r#"{"model":1}"#).await.unwrap();
     assert_eq!(store.model(p.id, "human", job.n_answers).await.unwrap().as_deref(), Some(r#"{"model":1}"#));
-    let statuses: Vec<String> = store.jobs(p.id).await.unwrap().into_iter().map(|j| j.status).collect();
-    assert_eq!(statuses.iter().filter(|s| *s == "done").count(), 1);
+    let statuses: Vec<JobStatus> = store.jobs(p.id).await.unwrap().into_iter().map(|j| j.status).collect();
+    assert_eq!(statuses.iter().filter(|s| **s == JobStatus::Done).count(), 1);
 }
 
 pub async fn first_records_kept(store: Store) {

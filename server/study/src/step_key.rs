@@ -1,0 +1,199 @@
+//! The key a completed step is stored under (`likert:stove:1`), as one type: written by
+//! [`StepKey::of`] and `Display`, read back by `FromStr`, so the store's text, the routes' `at`
+//! and the analysis can never disagree on the format.
+
+use crate::flow::Step;
+use crate::protocol::{Protocol, Questionnaire};
+use std::fmt;
+use std::str::FromStr;
+
+/// A completed step's key: which step, and in which round (by the round's id, which the protocol
+/// keeps free of `:`).
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub enum StepKey {
+    /// `consent`.
+    Consent,
+    /// `instructions:PAGE`.
+    Instructions {
+        /// Page index (0-based).
+        page: usize,
+    },
+    /// `preference:ROUND`.
+    Preference {
+        /// The round's id.
+        round: String,
+    },
+    /// `questionnaire:ROUND:NAME`.
+    Questionnaire {
+        /// The round's id.
+        round: String,
+        /// Which questionnaire.
+        questionnaire: Questionnaire,
+    },
+    /// `likert:ROUND:POSITION`.
+    Likert {
+        /// The round's id.
+        round: String,
+        /// Position (0-based) in the participant's model order.
+        position: usize,
+    },
+    /// `ranking:ROUND`.
+    Ranking {
+        /// The round's id.
+        round: String,
+    },
+}
+
+/// A text that is not a step key.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "`{0}` is not a step key (consent, instructions:PAGE, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND)"
+)]
+pub struct StepKeyError(pub String);
+
+impl StepKey {
+    /// The key `step` is stored under once completed; `None` for steps that are not completed by
+    /// a submission (queries, the break, the finish page).
+    pub fn of(protocol: &Protocol, step: &Step) -> Option<StepKey> {
+        let id = |round: usize| protocol.rounds[round].id.clone();
+        Some(match step {
+            Step::Consent => StepKey::Consent,
+            Step::Instructions { page } => StepKey::Instructions { page: *page },
+            Step::Preference { round } => StepKey::Preference { round: id(*round) },
+            Step::Questionnaire { round, questionnaire } => {
+                StepKey::Questionnaire { round: id(*round), questionnaire: *questionnaire }
+            }
+            Step::Likert { round, position, .. } => StepKey::Likert { round: id(*round), position: *position },
+            Step::Ranking { round } => StepKey::Ranking { round: id(*round) },
+            Step::Query { .. } | Step::Break { .. } | Step::Done => return None,
+        })
+    }
+
+    /// The round the step belongs to (`None` for consent and instructions).
+    pub fn round(&self) -> Option<&str> {
+        match self {
+            StepKey::Consent | StepKey::Instructions { .. } => None,
+            StepKey::Preference { round }
+            | StepKey::Questionnaire { round, .. }
+            | StepKey::Likert { round, .. }
+            | StepKey::Ranking { round } => Some(round),
+        }
+    }
+}
+
+impl fmt::Display for StepKey {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StepKey::Consent => f.write_str("consent"),
+            StepKey::Instructions { page } => write!(f, "instructions:{page}"),
+            StepKey::Preference { round } => write!(f, "preference:{round}"),
+            StepKey::Questionnaire { round, questionnaire } => {
+                write!(f, "questionnaire:{round}:{}", questionnaire.name())
+            }
+            StepKey::Likert { round, position } => write!(f, "likert:{round}:{position}"),
+            StepKey::Ranking { round } => write!(f, "ranking:{round}"),
+        }
+    }
+}
+
+impl FromStr for StepKey {
+    type Err = StepKeyError;
+    fn from_str(s: &str) -> Result<StepKey, StepKeyError> {
+        let bad = || StepKeyError(s.to_string());
+        let round = |r: &str| if r.is_empty() { Err(bad()) } else { Ok(r.to_string()) };
+        let parts: Vec<&str> = s.split(':').collect();
+        match parts.as_slice() {
+            ["consent"] => Ok(StepKey::Consent),
+            ["instructions", page] => Ok(StepKey::Instructions { page: page.parse().map_err(|_| bad())? }),
+            ["preference", r] => Ok(StepKey::Preference { round: round(r)? }),
+            ["questionnaire", r, name] => {
+                Ok(StepKey::Questionnaire { round: round(r)?, questionnaire: name.parse().map_err(|_| bad())? })
+            }
+            ["likert", r, position] => {
+                Ok(StepKey::Likert { round: round(r)?, position: position.parse().map_err(|_| bad())? })
+            }
+            ["ranking", r] => Ok(StepKey::Ranking { round: round(r)? }),
+            _ => Err(bad()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::counterbalance::Condition;
+    use crate::flow::{Progress, current_step};
+
+    #[test]
+    fn every_key_reads_back_as_itself_and_other_text_is_refused() {
+        let keys = [
+            StepKey::Consent,
+            StepKey::Instructions { page: 2 },
+            StepKey::Preference { round: "stove".into() },
+            StepKey::Questionnaire { round: "human".into(), questionnaire: Questionnaire::NasaTlx },
+            StepKey::Likert { round: "stove".into(), position: 3 },
+            StepKey::Ranking { round: "stove-hot".into() },
+        ];
+        let texts: Vec<String> = keys.iter().map(ToString::to_string).collect();
+        assert_eq!(
+            texts,
+            [
+                "consent",
+                "instructions:2",
+                "preference:stove",
+                "questionnaire:human:nasa_tlx",
+                "likert:stove:3",
+                "ranking:stove-hot"
+            ]
+        );
+        for (k, t) in keys.iter().zip(&texts) {
+            assert_eq!(&t.parse::<StepKey>().unwrap(), k);
+        }
+        for bad in [
+            "",
+            "consent:1",
+            "instructions:x",
+            "likert:stove",
+            "likert::1",
+            "ranking:",
+            "questionnaire:stove:tlx",
+            "break:stove",
+            "likert:stove:1:2",
+        ] {
+            assert!(bad.parse::<StepKey>().unwrap_err().to_string().contains("is not a step key"), "{bad}");
+        }
+        // a round whose id starts like another's is its own round (a prefix match would mix them)
+        assert_ne!("ranking:stove-hot".parse::<StepKey>().unwrap().round(), Some("stove"));
+    }
+
+    #[test]
+    fn each_submitted_step_of_a_walk_has_a_key_and_the_others_none() {
+        let demo =
+            Protocol::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml").as_path())
+                .unwrap();
+        let condition = Condition::assign(&demo, 0);
+        assert_eq!(StepKey::of(&demo, &current_step(&demo, &condition, &Progress::default())), Some(StepKey::Consent));
+        assert_eq!(StepKey::of(&demo, &Step::Query { round: 0, index: 3 }), None);
+        assert_eq!(StepKey::of(&demo, &Step::Done), None);
+        assert_eq!(
+            StepKey::of(&demo, &Step::Ranking { round: 0 }).map(|k| k.to_string()),
+            Some("ranking:stove".into())
+        );
+    }
+
+    #[test]
+    fn a_steps_summary_names_its_round_and_position_but_never_the_model() {
+        let demo =
+            Protocol::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml").as_path())
+                .unwrap();
+        let likert = Step::Likert { round: 0, position: 2, model: crate::protocol::ModelVariant::Trained(10) };
+        let s = likert.summary(&demo);
+        assert_eq!((s.kind, s.round.as_deref(), s.index, s.questionnaire), ("likert", Some("stove"), Some(2), None));
+        let q = Step::Query { round: 0, index: 4 }.summary(&demo);
+        assert_eq!((q.kind, q.round.as_deref(), q.index), ("query", Some("stove"), Some(4)));
+        assert_eq!(
+            Step::Done.summary(&demo),
+            crate::flow::StepSummary { kind: "done", round: None, index: None, questionnaire: None }
+        );
+    }
+}
