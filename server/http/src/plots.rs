@@ -11,6 +11,7 @@ use crate::StudyRuntime;
 use crate::error::AppError;
 use attune_store::Store;
 use attune_study::questionnaires::LIKERT_ITEMS;
+use attune_study::stats::{mean_sd, median};
 use plotters::prelude::*;
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -94,32 +95,11 @@ pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<Str
     }
 }
 
-fn median(v: &[f64]) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n == 0 {
-        0.0
-    } else if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
-}
-
 /// The protocol's order of models: the base feature, then by answers trained on (`trained_5`
 /// before `trained_10`, which a string sort would reverse); names that are no model last.
 fn model_order(name: &str) -> (bool, Option<attune_study::protocol::ModelVariant>) {
     let model = name.parse().ok();
     (model.is_none(), model)
-}
-
-/// Mean and sample standard deviation (n - 1; 0 for a single value).
-fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    (m, var.sqrt())
 }
 
 fn response_times(
@@ -138,7 +118,7 @@ fn response_times(
             .map(|(k, r)| {
                 let pts = times
                     .get(r)
-                    .map(|m| m.iter().map(|(i, v)| (*i as f64 + 1.0, median(v))).collect())
+                    .map(|m| m.iter().map(|(i, v)| (*i as f64 + 1.0, median(v).unwrap_or(0.0))).collect())
                     .unwrap_or_default();
                 (k, pts)
             })
@@ -221,7 +201,7 @@ fn bars(
                 let mut rects = Vec::new();
                 let mut whiskers = Vec::new();
                 for (k, v) in values.iter().enumerate().filter(|(_, v)| !v.is_empty()) {
-                    let (mean, sd) = mean_sd(v);
+                    let (mean, sd) = mean_sd(v).unwrap_or((0.0, 0.0));
                     let x0 = k as f64 + 0.1 + m as f64 * width;
                     rects.push(Rectangle::new([(x0, range.0), (x0 + width * 0.9, mean)], colour.filled()));
                     let xc = x0 + width * 0.45;

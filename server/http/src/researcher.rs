@@ -105,15 +105,9 @@ async fn answers(
     Ok(Json(json!({ "study": slug, "participant": p.number, "external_id": p.external_id, "answers": answers })))
 }
 
-fn stats(mut v: Vec<f64>) -> Value {
-    if v.is_empty() {
-        return Value::Null;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    let mean = v.iter().sum::<f64>() / n as f64;
-    let q = |p: f64| v[((n - 1) as f64 * p).round() as usize];
-    json!({ "n": n, "mean": mean, "median": q(0.5), "p90": q(0.9), "min": v[0], "max": v[n - 1] })
+/// Response-time statistics (null when there are no times), defined as in the plots.
+fn stats(v: Vec<f64>) -> Value {
+    attune_study::stats::Summary::of(&v).map_or(Value::Null, |s| json!(s))
 }
 
 async fn response_times(
@@ -238,8 +232,9 @@ async fn analysis(
     _: Researcher,
     Path(slug): Path<String>,
 ) -> Result<Json<Value>, AppError> {
-    use attune_study::analysis::{mean_sd, rm_anova, sus_score, tlx_raw};
+    use attune_study::analysis::{rm_anova, sus_score, tlx_raw};
     use attune_study::questionnaires::LIKERT_ITEMS;
+    use attune_study::stats::mean_sd;
     use std::collections::HashMap;
     let s = study(&app, &slug)?;
     let people = app.store.participants(s.id).await?;

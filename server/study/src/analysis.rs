@@ -76,17 +76,6 @@ pub fn rm_anova(rows: &[Vec<f64>]) -> Option<RmAnova> {
     })
 }
 
-/// Mean and sample standard deviation (n - 1; 0 for one value). `None` when empty.
-pub fn mean_sd(v: &[f64]) -> Option<(f64, f64)> {
-    if v.is_empty() {
-        return None;
-    }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    Some((m, var.sqrt()))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -24,4 +24,5 @@ pub mod devices;
 pub mod flow;
 pub mod protocol;
 pub mod questionnaires;
+pub mod stats;
 pub mod step_key;

@@ -229,7 +229,7 @@ fn states(a: BenchStatesArgs) -> anyhow::Result<()> {
             starts = set.states.iter().map(|s| s.ik_starts as f64).sum::<f64>() / set.len() as f64;
         }
         times.sort_by(f64::total_cmp);
-        let median = times[times.len() / 2];
+        let median = attune_study::stats::quantile_sorted(&times, 0.5).unwrap_or(0.0);
         println!(
             "| {} | {} | {} | {:.3} | {:.3} | {:.0} | {:.2} | {:.2} |",
             env.title(),
@@ -280,7 +280,7 @@ fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
                 std::hint::black_box(cf);
             }
             times.sort_by(f64::total_cmp);
-            out.push((isa, times[times.len() / 2], times[0]));
+            out.push((isa, attune_study::stats::quantile_sorted(&times, 0.5).unwrap_or(0.0), times[0]));
         }
         attune_learn::nn::set_isa(attune_learn::nn::best_isa());
         out

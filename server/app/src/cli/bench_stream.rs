@@ -89,7 +89,7 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     latencies.sort_by(f64::total_cmp);
     render_ms.sort_by(f64::total_cmp);
-    let q = |v: &[f64], p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    let q = |v: &[f64], p: f64| attune_study::stats::quantile_sorted(v, p).unwrap_or(0.0);
     println!("stream on loopback, {adapter}, 960x540 JPEG q80, {} camera changes:", latencies.len());
     println!(
         "camera message to frame received: p50 {:.2} ms, p95 {:.2} ms, max {:.2} ms",

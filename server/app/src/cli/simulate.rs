@@ -218,10 +218,7 @@ async fn participant(
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+    attune_study::stats::quantile_sorted(sorted, p).unwrap_or(0.0)
 }
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
