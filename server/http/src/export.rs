@@ -8,7 +8,6 @@ use crate::StudyRuntime;
 use crate::error::AppError;
 use attune_store::Store;
 use serde_json::{Map, Value, json};
-use std::fmt::Write as _;
 
 /// One exported table: its columns (name, meaning) and rows of cells in column order.
 pub struct Table {
@@ -168,22 +167,32 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
     ])
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
-}
-
-/// A text cell: quoted as RFC 4180 says, and defused where a spreadsheet would run it as a
-/// formula (an external id such as `=HYPERLINK(...)` typed into a join link).
+/// A text cell, defused where a spreadsheet would run it as a formula (an external id such as
+/// `=HYPERLINK(...)` typed into a join link); the csv writer quotes it as RFC 4180 says.
 fn csv_text(s: &str) -> String {
-    if s.starts_with(['=', '+', '-', '@', '\t', '\r']) { csv_field(&format!("'{s}")) } else { csv_field(s) }
+    if s.starts_with(['=', '+', '-', '@', '\t', '\r']) { format!("'{s}") } else { s.to_string() }
 }
 
 fn csv_cell(v: &Value) -> String {
     match v {
         Value::Null => String::new(),
         Value::String(s) => csv_text(s),
-        other => csv_field(&other.to_string()),
+        other => other.to_string(),
     }
+}
+
+/// Rows as a CSV document (header first).
+fn csv_document(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
+    // Flexible: records are checked against the columns by the tests, so the only failure left
+    // would be writing to memory, which cannot fail.
+    let mut w =
+        csv::WriterBuilder::new().flexible(true).terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    w.write_record(header).expect("writing CSV to memory");
+    for r in rows {
+        w.write_record(&r).expect("writing CSV to memory");
+    }
+    let bytes = w.into_inner().expect("writing CSV to memory");
+    String::from_utf8(bytes).expect("CSV of UTF-8 cells is UTF-8")
 }
 
 impl Table {
@@ -193,12 +202,7 @@ impl Table {
         match format {
             Format::Csv => {
                 let header: Vec<&str> = self.columns.iter().map(|(c, _)| *c).collect();
-                out.push_str(&header.join(","));
-                out.push('\n');
-                for row in &self.rows {
-                    let cells: Vec<String> = row.iter().map(csv_cell).collect();
-                    let _ = writeln!(out, "{}", cells.join(","));
-                }
+                out = csv_document(&header, self.rows.iter().map(|row| row.iter().map(csv_cell).collect()));
             }
             Format::JsonLines => {
                 for row in &self.rows {

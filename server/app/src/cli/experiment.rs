@@ -67,32 +67,44 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn results_csv(r: &ExperimentResults) -> String {
-    let mut s = String::from("env,experiment,feature_set,method,variant,seed,m_rew,metric,value\n");
-    for row in &r.rows {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{}",
-            row.env,
-            row.experiment,
-            row.feature_set,
-            row.method,
-            row.variant,
-            row.seed,
-            row.m_rew,
-            row.metric,
-            row.value
-        );
+/// A CSV document of a header and rows of cells.
+fn csv_document(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
+    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    // Rows are built beside their header below and the writer is in memory: nothing can fail.
+    w.write_record(header).expect("writing CSV to memory");
+    for r in rows {
+        w.write_record(r).expect("writing CSV to memory");
     }
-    s
+    String::from_utf8(w.into_inner().expect("writing CSV to memory")).expect("CSV of UTF-8 cells is UTF-8")
+}
+
+fn results_csv(r: &ExperimentResults) -> String {
+    let header = ["env", "experiment", "feature_set", "method", "variant", "seed", "m_rew", "metric", "value"];
+    csv_document(
+        &header,
+        r.rows.iter().map(|row| {
+            vec![
+                row.env.to_string(),
+                row.experiment.to_string(),
+                row.feature_set.to_string(),
+                row.method.to_string(),
+                row.variant.to_string(),
+                row.seed.to_string(),
+                row.m_rew.to_string(),
+                row.metric.to_string(),
+                row.value.to_string(),
+            ]
+        }),
+    )
 }
 
 fn curves_csv(r: &ExperimentResults) -> String {
-    let mut s = String::from("env,feature,seed,m,mse\n");
-    for c in &r.curves {
-        let _ = writeln!(s, "{},{},{},{},{}", c.env, c.feature, c.seed, c.m, c.mse);
-    }
-    s
+    csv_document(
+        &["env", "feature", "seed", "m", "mse"],
+        r.curves.iter().map(|c| {
+            vec![c.env.to_string(), c.feature.to_string(), c.seed.to_string(), c.m.to_string(), c.mse.to_string()]
+        }),
+    )
 }
 
 /// Mean and standard error over seeds of one cell.

@@ -31,7 +31,7 @@ pub fn parse_env(s: &str) -> Result<Environment, String> {
 }
 
 /// The CSV header for an environment, in the documented column order.
-pub fn header(env: Environment) -> String {
+pub fn header(env: Environment) -> Vec<String> {
     let mut cols: Vec<String> = ["ee_x", "ee_y", "ee_z", "r00", "r01", "r02", "r10", "r11", "r12", "r20", "r21", "r22"]
         .iter()
         .map(|s| s.to_string())
@@ -49,19 +49,14 @@ pub fn header(env: Environment) -> String {
         cols.push(format!("norm_{}", f.name()));
     }
     cols.extend(env.ground_truth().map(|g| format!("gt_{}", g.name())));
-    cols.join(",")
+    cols
 }
 
 /// One CSV row. Floats are written in their shortest round-trip form, so reading a value back
 /// gives the same bits.
-pub fn row(set: &StateSet, s: &SampledState) -> String {
-    let mut out = String::new();
-    let mut push = |v: String| {
-        if !out.is_empty() {
-            out.push(',');
-        }
-        out.push_str(&v);
-    };
+pub fn row(set: &StateSet, s: &SampledState) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut push = |v: String| out.push(v);
     for v in s.state.to_array() {
         push(v.to_string());
     }
@@ -84,13 +79,13 @@ pub fn row(set: &StateSet, s: &SampledState) -> String {
 
 /// The whole CSV document.
 pub fn csv(set: &StateSet) -> String {
-    let mut doc = header(set.env);
-    doc.push('\n');
+    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    // Every row has the header's columns and the writer is in memory: nothing here can fail.
+    w.write_record(header(set.env)).expect("writing CSV to memory");
     for s in &set.states {
-        doc.push_str(&row(set, s));
-        doc.push('\n');
+        w.write_record(row(set, s)).expect("writing CSV to memory");
     }
-    doc
+    String::from_utf8(w.into_inner().expect("writing CSV to memory")).expect("numbers are UTF-8")
 }
 
 /// The manifest: what produced the file, so that it can be reproduced and read.
@@ -109,7 +104,7 @@ pub fn manifest(set: &StateSet) -> serde_json::Value {
         "n": set.len(),
         "seed": set.seed,
         "rng": "ChaCha8, stream = state index",
-        "columns": header(set.env).split(',').collect::<Vec<_>>(),
+        "columns": header(set.env),
         "normalization": ranges,
         "scene": {
             "table_top_z": attune_sim::TABLE_TOP_Z,
