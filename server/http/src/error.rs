@@ -50,7 +50,7 @@ impl AppError {
     pub fn public_message(&self) -> String {
         match self {
             AppError::Internal(m) => {
-                eprintln!("error: {m}");
+                tracing::error!(error = %m, "internal error");
                 "the server failed; the problem was logged".to_string()
             }
             other => other.to_string(),

@@ -155,8 +155,46 @@ impl AppState {
     }
 }
 
+/// Request ids: a random prefix per process and a counter, so ids from several server processes
+/// on one database do not collide in a merged log.
+#[derive(Clone)]
+struct RequestIds {
+    prefix: u32,
+    next: Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl tower_http::request_id::MakeRequestId for RequestIds {
+    fn make_request_id<B>(&mut self, _: &axum::http::Request<B>) -> Option<tower_http::request_id::RequestId> {
+        let n = self.next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        axum::http::HeaderValue::from_str(&format!("{:08x}-{n}", self.prefix))
+            .ok()
+            .map(tower_http::request_id::RequestId::new)
+    }
+}
+
+/// The span every request's log lines are in: its id (also sent back as `x-request-id`), method
+/// and path (never the query, never a header: tokens stay out of logs).
+fn request_span<B>(req: &axum::http::Request<B>) -> tracing::Span {
+    let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
+    tracing::info_span!("request", id = %id, method = %req.method(), path = %req.uri().path())
+}
+
 /// The whole router.
 pub fn app(state: AppState) -> Router {
+    use rand::RngExt;
+    use tower_http::request_id::{PropagateRequestIdLayer, SetRequestIdLayer};
+    use tower_http::trace::{DefaultOnResponse, TraceLayer};
+    let ids = RequestIds { prefix: rand::rng().random(), next: Arc::new(std::sync::atomic::AtomicU64::new(0)) };
+    // Outermost first: the id is set, the request traced in a span carrying it (each response
+    // at debug level, server errors at error), and the id sent back.
+    let logged = tower::ServiceBuilder::new()
+        .layer(SetRequestIdLayer::x_request_id(ids))
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(request_span)
+                .on_response(DefaultOnResponse::new().level(tracing::Level::DEBUG)),
+        )
+        .layer(PropagateRequestIdLayer::x_request_id());
     Router::new()
         .merge(participant::router())
         .merge(researcher::router())
@@ -165,6 +203,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/stream", axum::routing::get(stream::stream))
         // Bodies are small JSON documents; anything larger is refused before it is read.
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
+        .layer(logged)
         .with_state(state)
 }
 

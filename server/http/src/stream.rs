@@ -213,7 +213,7 @@ impl Rendering {
                     })
                 }));
                 let result = drawn.unwrap_or_else(|_| {
-                    eprintln!("error: a frame panicked while being built or drawn");
+                    tracing::error!("a frame panicked while being built or drawn");
                     Err("this view could not be drawn; the problem was logged".into())
                 });
                 let rendered =

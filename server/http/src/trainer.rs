@@ -80,15 +80,20 @@ async fn run_one(app: &AppState, store: &Store, job: TrainingJob) {
     .await;
     match trained {
         Ok(Ok(model)) => {
-            if let Err(e) = store.finish_job(&job, &model).await {
-                eprintln!("error: storing the model of job {}: {e}", job.id);
+            match store.finish_job(&job, &model).await {
+                Ok(_) => {
+                    tracing::debug!(job = job.id, participant, round = %job.round, n_answers = job.n_answers, "model stored")
+                }
+                Err(e) => tracing::error!(job = job.id, error = %e, "storing the model failed"),
             }
             app.jobs_done.notify_waiters();
         }
         Ok(Err(e)) => {
+            tracing::error!(job = job.id, participant, round = %job.round, error = %e, "training failed");
             let _ = store.fail_job(&job, &e).await;
         }
         Err(e) => {
+            tracing::error!(job = job.id, participant, round = %job.round, error = %e, "training panicked");
             let _ = store.fail_job(&job, &format!("training panicked: {e}")).await;
         }
     }
@@ -110,7 +115,7 @@ pub fn spawn(app: AppState, workers: usize) {
                         let _ = tokio::time::timeout(IDLE_POLL, notified).await;
                     }
                     Err(e) => {
-                        eprintln!("error: claiming a training job: {e}");
+                        tracing::error!(error = %e, "claiming a training job failed");
                         let _ = tokio::time::timeout(IDLE_POLL, notified).await;
                     }
                 }

@@ -27,6 +27,36 @@ pub struct ServeArgs {
     /// Training workers (default: every core).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub workers: Option<u64>,
+    /// Log lines as text or as JSON objects (one a line, for a log collector); which lines is
+    /// RUST_LOG's to say (default `info`; `tower_http=debug` adds one line per response).
+    #[arg(long, env = "ATTUNE_LOG_FORMAT", value_enum, default_value = "text")]
+    pub log_format: LogFormat,
+}
+
+/// How `serve` writes its log.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object a line.
+    Json,
+}
+
+/// Logs go to stderr, filtered by RUST_LOG (a bad filter falls back to `info` and says so).
+fn init_logs(format: LogFormat) {
+    use tracing_subscriber::EnvFilter;
+    let (filter, bad) = match EnvFilter::try_from_default_env() {
+        Ok(f) => (f, None),
+        Err(e) => (EnvFilter::new("info"), std::env::var("RUST_LOG").ok().map(|v| format!("RUST_LOG `{v}`: {e}"))),
+    };
+    let logs = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let _ = match format {
+        LogFormat::Text => logs.try_init(),
+        LogFormat::Json => logs.json().try_init(),
+    };
+    if let Some(bad) = bad.filter(|_| std::env::var_os("RUST_LOG").is_some_and(|v| !v.is_empty())) {
+        eprintln!("warning: {bad}; logging at info");
+    }
 }
 
 /// wgpu's backends, as named on the command line.
@@ -53,6 +83,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
 }
 
 async fn serve(args: ServeArgs) -> anyhow::Result<()> {
+    init_logs(args.log_format);
     let protocols = Protocol::load_dir(&args.studies)?;
     let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db))?;
     let backends = args.render_backends.map(|b| b.0);
