@@ -28,7 +28,7 @@ use crate::error::AppError;
 use crate::hash_token;
 use crate::view;
 use attune_learn::CalibratedFeature;
-use attune_render::{Camera, Frame, RenderError, Renderer};
+use attune_render::{Camera, CameraPreset, Frame, RenderError, Renderer};
 use attune_sim::visualisation_set;
 use attune_study::flow::{Step, current_step};
 use attune_study::protocol::ModelVariant;
@@ -394,13 +394,7 @@ async fn session(app: AppState, socket: WebSocket) {
     if !send_json(&mut tx, json!({ "type": "ready", "limits": limits, "frame_budget_ms": FRAME_BUDGET_MS })).await {
         return;
     }
-    let mut camera = Camera::preset("front").unwrap_or(Camera {
-        target: [0.0, -0.35, 0.0],
-        yaw: 0.0,
-        pitch: 30.0,
-        distance: 2.7,
-        fov_y: 45.0,
-    });
+    let mut camera = CameraPreset::Front.camera();
     loop {
         // Wait for a view; then take whatever else already arrived, keeping only the latest.
         let Some(mut latest) = next_view(&mut rx, &mut tx).await else { return };
@@ -447,9 +441,7 @@ async fn session(app: AppState, socket: WebSocket) {
 /// The camera a view asks for (a preset, or orbit values kept in range).
 fn view_camera(v: &ViewRequest, current: Camera) -> Result<Camera, String> {
     match (&v.preset, v.camera) {
-        (Some(p), _) => {
-            Camera::preset(p).ok_or_else(|| format!("preset: no camera `{p}` (use {})", Camera::PRESETS.join(", ")))
-        }
+        (Some(p), _) => p.parse::<CameraPreset>().map(Camera::from).map_err(|e| format!("preset: {e}")),
         (None, Some(c)) => Ok(Camera { yaw: c.yaw, pitch: c.pitch, distance: c.distance, ..current }.clamped()),
         (None, None) => Ok(current),
     }

@@ -4,7 +4,7 @@
 //! (defaults 8000 points, 100 frames, 960x540). `WGPU_BACKEND=gl` or `=vulkan` forces a backend.
 //! `ATTUNE_BENCH_OUT=dir` also writes one frame from each preset as PNG there.
 
-use attune_render::{Camera, Renderer, bench};
+use attune_render::{CameraPreset, Renderer, bench};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<u32> = std::env::args().skip(1).map(|a| a.parse()).collect::<Result<_, _>>()?;
@@ -16,8 +16,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let frame = bench::tabletop_frame(points as usize);
     println!("{} shapes, {points} points, {width}x{height}, {} samples", frame.shapes.len(), renderer.sample_count());
     if let Ok(dir) = std::env::var("ATTUNE_BENCH_OUT") {
-        for name in Camera::PRESETS {
-            let img = renderer.render(&frame, &Camera::preset(name).unwrap(), width, height)?;
+        for name in CameraPreset::ALL {
+            let img = renderer.render(&frame, &name.camera(), width, height)?;
             std::fs::write(format!("{dir}/{name}.png"), img.to_png()?)?;
         }
     }

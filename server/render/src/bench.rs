@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use crate::error::RenderError;
 use crate::renderer::Renderer;
-use crate::scene::{Camera, Frame, Legend, PointCloud, Shape};
+use crate::scene::{Camera, CameraPreset, Frame, Legend, PointCloud, Shape};
 
 const I3: [[f32; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
@@ -173,7 +173,7 @@ pub fn frame_times(
     n: usize,
 ) -> Result<FrameTimes, RenderError> {
     assert!(n > 0, "frame_times needs at least one frame");
-    let base = Camera::preset("front").expect("front preset exists");
+    let base = CameraPreset::Front.camera();
     renderer.render(frame, &base, width, height)?;
     let (mut render, mut jpeg, mut png, mut bytes) = (Vec::new(), Vec::new(), Vec::new(), 0);
     for i in 0..n {

@@ -10,7 +10,7 @@
 //! so the server can keep serving the study without pictures.
 //!
 //! ```no_run
-//! use attune_render::{Camera, Frame, Renderer, Shape};
+//! use attune_render::{CameraPreset, Frame, Renderer, Shape};
 //!
 //! let renderer = Renderer::new()?;
 //! let frame = Frame {
@@ -18,7 +18,7 @@
 //!     ground_z: 0.0,
 //!     ..Frame::default()
 //! };
-//! let image = renderer.render(&frame, &Camera::preset("front").unwrap(), 320, 180)?;
+//! let image = renderer.render(&frame, &CameraPreset::Front.camera(), 320, 180)?;
 //! let jpeg = image.to_jpeg(80)?;
 //! assert_eq!(&jpeg[..2], &[0xFF, 0xD8]);
 //! # Ok::<(), attune_render::RenderError>(())
@@ -27,9 +27,9 @@
 //! The data types and encoders need no adapter:
 //!
 //! ```
-//! use attune_render::{viridis, Camera, Image};
+//! use attune_render::{viridis, Camera, CameraPreset, Image};
 //!
-//! let top = Camera::preset("top").unwrap();
+//! let top = CameraPreset::Top.camera();
 //! assert!(top.pitch < 90.0);
 //! assert_eq!(Camera { pitch: 120.0, ..top }.clamped().pitch, 89.0);
 //! let img = Image { width: 2, height: 1, rgba: vec![255; 8] };
@@ -54,7 +54,7 @@ pub use crate::error::RenderError;
 pub use crate::image::Image;
 pub use crate::renderer::{Antialiasing, BACKEND_PREFERENCE, Renderer, RendererOptions};
 pub use crate::scene::{
-    Camera, Frame, Legend, PointCloud, Shape, linear_to_srgb, srgb_to_linear, viridis, viridis_srgb,
+    Camera, CameraPreset, Frame, Legend, PointCloud, Shape, linear_to_srgb, srgb_to_linear, viridis, viridis_srgb,
 };
 /// wgpu, re-exported so callers can name [`wgpu::Backends`] for [`Renderer::with_backends`].
 pub use wgpu;

@@ -11,7 +11,7 @@ use crate::instances::{self, GLOW_FLOATS, Instances, MESH_FLOATS, POINT_BYTES, S
 use crate::legend;
 use crate::math::{look_at, mul, normalize_or, perspective};
 use crate::mesh::{self, Mesh};
-use crate::scene::{Camera, Frame};
+use crate::scene::{Camera, CameraPreset, Frame};
 
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -418,7 +418,7 @@ impl Renderer {
         r.take_device_error()?;
         // One tiny frame through every pipeline: a software rasteriser compiles shaders on first
         // use (~30 ms), which would otherwise land on the first participant's first frame.
-        r.render(&warm_up_frame(), &Camera::preset("front").expect("front preset exists"), 16, 16)?;
+        r.render(&warm_up_frame(), &CameraPreset::Front.camera(), 16, 16)?;
         Ok(r)
     }
 

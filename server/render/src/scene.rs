@@ -121,32 +121,75 @@ const PITCH_RANGE: (f32, f32) = (-30.0, 89.0);
 const DISTANCE_RANGE: (f32, f32) = (0.3, 10.0);
 const FOV_RANGE: (f32, f32) = (10.0, 100.0);
 
-impl Camera {
-    /// Names accepted by [`Camera::preset`].
-    pub const PRESETS: &[&str] = &["front", "side", "top"];
+/// A named view of the tabletop scene (robot base at the origin, table top at z = -0.1, human
+/// at y = -1), as the browser's Front / Side / Top buttons, `attune render --camera` and the
+/// stream's `preset` name them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum CameraPreset {
+    /// Over the robot's shoulder towards the human.
+    Front,
+    /// From +x.
+    Side,
+    /// From above.
+    Top,
+}
 
-    /// A named view of the tabletop scene (robot base at the origin, table top at z = -0.1,
-    /// human at y = -1): `"front"` over the robot's shoulder towards the human, `"side"` from +x,
-    /// `"top"` from above.
-    pub fn preset(name: &str) -> Option<Camera> {
-        let target = [0.0, -0.4, 0.12];
-        match name {
-            // Over the robot's shoulder, facing the human across the table: from the human's side
-            // the human's body (a 0.36 m wide column) hides the arm; from here the laptop, the
-            // stove, the arm and the human are all in sight, the human behind what is judged.
-            "front" => Some(Camera { target, yaw: 150.0, pitch: 32.0, distance: 2.6, fov_y: 45.0 }),
-            "side" => Some(Camera { target, yaw: 90.0, pitch: 24.0, distance: 2.5, fov_y: 45.0 }),
-            // 89 rather than 90 degrees: straight down makes "up" parallel to the view direction.
-            "top" => Some(Camera { target, yaw: 0.0, pitch: 89.0, distance: 2.6, fov_y: 45.0 }),
-            _ => None,
+impl CameraPreset {
+    /// Every preset, in the order the browser offers them.
+    pub const ALL: [CameraPreset; 3] = [CameraPreset::Front, CameraPreset::Side, CameraPreset::Top];
+
+    /// The name in the API, the CLI and the browser.
+    pub fn name(self) -> &'static str {
+        match self {
+            CameraPreset::Front => "front",
+            CameraPreset::Side => "side",
+            CameraPreset::Top => "top",
         }
     }
 
+    /// The camera of this view.
+    pub fn camera(self) -> Camera {
+        let target = [0.0, -0.4, 0.12];
+        match self {
+            // Over the robot's shoulder, facing the human across the table: from the human's side
+            // the human's body (a 0.36 m wide column) hides the arm; from here the laptop, the
+            // stove, the arm and the human are all in sight, the human behind what is judged.
+            CameraPreset::Front => Camera { target, yaw: 150.0, pitch: 32.0, distance: 2.6, fov_y: 45.0 },
+            CameraPreset::Side => Camera { target, yaw: 90.0, pitch: 24.0, distance: 2.5, fov_y: 45.0 },
+            // 89 rather than 90 degrees: straight down makes "up" parallel to the view direction.
+            CameraPreset::Top => Camera { target, yaw: 0.0, pitch: 89.0, distance: 2.6, fov_y: 45.0 },
+        }
+    }
+}
+
+impl std::fmt::Display for CameraPreset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for CameraPreset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<CameraPreset, String> {
+        CameraPreset::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("no camera `{s}` (use {})", CameraPreset::ALL.map(CameraPreset::name).join(", ")))
+    }
+}
+
+impl From<CameraPreset> for Camera {
+    fn from(p: CameraPreset) -> Camera {
+        p.camera()
+    }
+}
+
+impl Camera {
     /// Keeps pitch in -30..89 degrees (never straight down, where the view is undefined), distance
     /// in 0.3..10 m, the field of view in 10..100 degrees, yaw in -180..180; non-finite values take
     /// the front preset's. Use on every camera that comes from a client.
     pub fn clamped(self) -> Camera {
-        let front = Camera::preset("front").expect("front preset exists");
+        let front = CameraPreset::Front.camera();
         let fix = |v: f32, d: f32| if v.is_finite() { v } else { d };
         let yaw = fix(self.yaw, front.yaw);
         let yaw = (yaw + 180.0).rem_euclid(360.0) - 180.0;
@@ -247,16 +290,17 @@ mod tests {
 
     #[test]
     fn presets_exist_and_are_clamped_already() {
-        for name in Camera::PRESETS {
-            let c = Camera::preset(name).unwrap();
-            assert_eq!(c, c.clamped(), "{name}");
+        for p in CameraPreset::ALL {
+            let c = p.camera();
+            assert_eq!(c, c.clamped(), "{p}");
+            assert_eq!(p.name().parse::<CameraPreset>(), Ok(p));
         }
-        assert!(Camera::preset("nope").is_none());
+        assert!("below".parse::<CameraPreset>().unwrap_err().contains("use front, side, top"));
     }
 
     #[test]
     fn narrow_images_keep_the_horizontal_field_of_a_16_9_image() {
-        let c = Camera::preset("front").unwrap();
+        let c = CameraPreset::Front.camera();
         assert_eq!(c.vertical_fov(16.0 / 9.0), c.fov_y);
         assert_eq!(c.vertical_fov(21.0 / 9.0), c.fov_y, "wider images keep fov_y");
         assert_eq!(c.vertical_fov(0.0), c.fov_y, "a degenerate aspect changes nothing");
@@ -280,11 +324,11 @@ mod tests {
 
     #[test]
     fn front_looks_from_minus_y_and_side_from_plus_x() {
-        let f = Camera { yaw: 0.0, ..Camera::preset("front").unwrap() };
+        let f = Camera { yaw: 0.0, ..CameraPreset::Front.camera() };
         assert!(f.eye()[1] < f.target[1] - 1.0);
-        let s = Camera::preset("side").unwrap();
+        let s = CameraPreset::Side.camera();
         assert!(s.eye()[0] > 1.0);
-        let t = Camera::preset("top").unwrap();
+        let t = CameraPreset::Top.camera();
         assert!(t.eye()[2] > 2.0);
     }
 

@@ -8,7 +8,8 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use attune_render::{
-    Camera, Frame, Image, Legend, PointCloud, RenderError, Renderer, Shape, bench, linear_to_srgb, viridis_srgb, wgpu,
+    Camera, CameraPreset, Frame, Image, Legend, PointCloud, RenderError, Renderer, Shape, bench, linear_to_srgb,
+    viridis_srgb, wgpu,
 };
 
 /// One renderer for the whole test binary, as in the server.
@@ -24,7 +25,7 @@ fn renderer() -> &'static Renderer {
 }
 
 fn front() -> Camera {
-    Camera::preset("front").unwrap()
+    CameraPreset::Front.camera()
 }
 
 const W: u32 = 320;
@@ -119,12 +120,12 @@ fn golden_scene_front() {
 
 #[test]
 fn golden_scene_top() {
-    check_golden("scene_top", &renderer().render(&scene(), &Camera::preset("top").unwrap(), W, H).unwrap());
+    check_golden("scene_top", &renderer().render(&scene(), &CameraPreset::Top.camera(), W, H).unwrap());
 }
 
 #[test]
 fn golden_cloud_with_legend() {
-    check_golden("cloud_legend", &renderer().render(&cloud(), &Camera::preset("side").unwrap(), W, H).unwrap());
+    check_golden("cloud_legend", &renderer().render(&cloud(), &CameraPreset::Side.camera(), W, H).unwrap());
 }
 
 #[test]

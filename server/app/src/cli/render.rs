@@ -6,7 +6,7 @@ use crate::cli::write_atomically;
 use anyhow::{Context, bail};
 use attune_http::view;
 use attune_learn::CalibratedFeature;
-use attune_render::{Camera, Renderer};
+use attune_render::{Camera, CameraPreset, Renderer};
 use attune_sim::{ContextElement, Environment, StateSampler, StateSet, visualisation_set};
 use clap::Args;
 use std::path::PathBuf;
@@ -35,7 +35,7 @@ pub struct RenderArgs {
     pub points: u64,
     /// Camera preset: front, side or top.
     #[arg(long, default_value = "front")]
-    pub camera: String,
+    pub camera: CameraPreset,
     /// Override the preset's yaw (degrees about z; 0 looks from -y, 90 from +x).
     #[arg(long, allow_negative_numbers = true)]
     pub yaw: Option<f32>,
@@ -70,8 +70,7 @@ fn parse_context(s: &str) -> Result<(ContextElement, f32), String> {
 }
 
 pub fn run(a: RenderArgs) -> anyhow::Result<()> {
-    let camera = Camera::preset(&a.camera)
-        .with_context(|| format!("--camera: no preset `{}` (use {})", a.camera, Camera::PRESETS.join(", ")))?;
+    let camera = a.camera.camera();
     let camera = Camera {
         yaw: a.yaw.unwrap_or(camera.yaw),
         pitch: a.pitch.unwrap_or(camera.pitch),
