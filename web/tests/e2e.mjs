@@ -696,6 +696,9 @@ async function screenWalk(browser, screen) {
   check(fontPx >= 14, `${screen.name}: the question is readable (${fontPx} px)`);
   await press(show2);
   await viewDrawn(page, screen, { kind: 'state', which: 2 }, 'query 1, State 2');
+  await page.locator('.answer:enabled').first().waitFor({ timeout: WAIT });
+  // the screenshot from the preset camera, before the touch gestures move it
+  await shotAlways(page, `screens/${screen.name}-query`);
   if (screen.touch) {
     const cdp = await context.newCDPSession(page);
     await touchOrbitAndPinch(page, cdp, screen);
@@ -703,8 +706,6 @@ async function screenWalk(browser, screen) {
     const hint = await page.locator('#answer-hint').textContent();
     check(/Tap/.test(hint), `${screen.name}: on a touch screen the hint says to tap: "${hint}"`);
   }
-  await page.locator('.answer:enabled').first().waitFor({ timeout: WAIT });
-  await shotAlways(page, `screens/${screen.name}-query`);
   await press(page.locator('.answer[data-answer="state2"]'));
   await queryShown(page, 2);
   screenFrames.push({ screen: screen.name, viewport: `${screen.width}x${screen.height}`, dpr: screen.dpr, view_css: s1.css, frame: s1.frame });
