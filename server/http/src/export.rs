@@ -181,13 +181,14 @@ fn csv_cell(v: &Value) -> String {
     }
 }
 
-/// Rows as a CSV document (header first).
-fn csv_document(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
+/// Rows of cells as a CSV document, header first, quoted as RFC 4180 says, `\n` line ends: every
+/// CSV file attune writes (exports, `attune states`, `attune experiment`) goes through here.
+pub fn csv_document<S: AsRef<str>>(header: &[S], rows: impl Iterator<Item = Vec<String>>) -> String {
     // Flexible: records are checked against the columns by the tests, so the only failure left
     // would be writing to memory, which cannot fail.
     let mut w =
         csv::WriterBuilder::new().flexible(true).terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
-    w.write_record(header).expect("writing CSV to memory");
+    w.write_record(header.iter().map(AsRef::as_ref)).expect("writing CSV to memory");
     for r in rows {
         w.write_record(&r).expect("writing CSV to memory");
     }

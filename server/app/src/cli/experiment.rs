@@ -1,6 +1,7 @@
 //! `attune experiment`: the paper's simulated experiments, with results, plots and a summary.
 
 use anyhow::Context;
+use attune_http::export::csv_document;
 use attune_learn::experiment::{self, ExperimentConfig, ExperimentResults};
 use attune_sim::{Rationality, SimulatedHuman};
 use clap::Args;
@@ -65,17 +66,6 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     println!("{summary}");
     eprintln!("wrote results.csv, curves.csv, plots and summary.md to {} in {:.0} s", args.out.display(), elapsed);
     Ok(())
-}
-
-/// A CSV document of a header and rows of cells.
-fn csv_document(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
-    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
-    // Rows are built beside their header below and the writer is in memory: nothing can fail.
-    w.write_record(header).expect("writing CSV to memory");
-    for r in rows {
-        w.write_record(r).expect("writing CSV to memory");
-    }
-    String::from_utf8(w.into_inner().expect("writing CSV to memory")).expect("CSV of UTF-8 cells is UTF-8")
 }
 
 fn results_csv(r: &ExperimentResults) -> String {

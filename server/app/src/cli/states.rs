@@ -79,13 +79,7 @@ pub fn row(set: &StateSet, s: &SampledState) -> Vec<String> {
 
 /// The whole CSV document.
 pub fn csv(set: &StateSet) -> String {
-    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
-    // Every row has the header's columns and the writer is in memory: nothing here can fail.
-    w.write_record(header(set.env)).expect("writing CSV to memory");
-    for s in &set.states {
-        w.write_record(row(set, s)).expect("writing CSV to memory");
-    }
-    String::from_utf8(w.into_inner().expect("writing CSV to memory")).expect("numbers are UTF-8")
+    attune_http::export::csv_document(&header(set.env), set.states.iter().map(|s| row(set, s)))
 }
 
 /// The manifest: what produced the file, so that it can be reproduced and read.
