@@ -1,9 +1,17 @@
+// @ts-check
 // HTTP helpers shared by the participant app and the researcher console: JSON requests with a
 // bearer token, retried with backoff while the connection is down, and a Server-Sent Events reader
 // built on fetch() (EventSource cannot send an Authorization header).
 
+/** @import { ErrorBody } from './types.js' */
+
 /** A refusal from the server (4xx/5xx with its JSON message). */
 export class ApiError extends Error {
+  /**
+   * @param {number} status
+   * @param {string} message
+   * @param {ErrorBody | null} [body] the refusal's JSON, when it was JSON
+   */
   constructor(status, message, body) {
     super(message);
     this.status = status;
@@ -11,13 +19,22 @@ export class ApiError extends Error {
   }
 }
 
-const sleep = (ms, signal) =>
+/**
+ * Waits `ms`, or less when `signal` aborts (it resolves then too, so a loop can check why).
+ * @param {number} ms
+ * @param {AbortSignal} [signal]
+ * @returns {Promise<void>}
+ */
+export const sleep = (ms, signal) =>
   new Promise((resolve) => {
     const t = setTimeout(resolve, ms);
     signal?.addEventListener('abort', () => { clearTimeout(t); resolve(); }, { once: true });
   });
 
-/** Delay before retry `attempt` (0-based): 0.5 s doubling to at most 8 s. */
+/**
+ * Delay before retry `attempt` (0-based): 0.5 s doubling to at most 8 s.
+ * @param {number} attempt
+ */
 export const backoff = (attempt) => Math.min(8000, 500 * 2 ** attempt);
 
 /**
@@ -26,8 +43,14 @@ export const backoff = (attempt) => Math.min(8000, 500 * 2 ** attempt);
  * can say so); anything else the server refuses throws an ApiError carrying its message.
  * Retrying a POST is safe here: the server stores each answer once and refuses a step completion
  * that is no longer current with a 409, after which callers re-read the step.
+ * @param {string} method
+ * @param {string} path
+ * @param {{ token?: string | null, body?: unknown, raw?: boolean, retries?: number, signal?: AbortSignal,
+ *   onRetry?: (attempt: number, delayMs: number, error: unknown) => void, onRecovered?: () => void }} [options]
+ * @returns {Promise<any>} the reply's JSON (its type is the caller's to name), null for a 204, or the Response when `raw`
  */
 export async function request(method, path, { token, body, raw = false, retries = Infinity, onRetry, onRecovered, signal } = {}) {
+  /** @type {Record<string, string>} */
   const headers = {};
   if (token) headers.Authorization = `Bearer ${token}`;
   if (body !== undefined) headers['Content-Type'] = 'application/json';
@@ -50,6 +73,7 @@ export async function request(method, path, { token, body, raw = false, retries 
     }
     if (attempt > 0) onRecovered?.();
     if (!res.ok) {
+      /** @type {ErrorBody | null} */
       let payload = null;
       const text = await res.text();
       try { payload = JSON.parse(text); } catch { /* not JSON: use the text */ }
@@ -63,6 +87,11 @@ export async function request(method, path, { token, body, raw = false, retries 
 /**
  * Reads a Server-Sent Events stream with fetch() so the bearer token can be sent; calls
  * `onEvent(name, data)` for each event until the stream ends (resolves) or fails (rejects).
+ * @param {string} path
+ * @param {string | null} token
+ * @param {(name: string, data: string) => void} onEvent
+ * @param {AbortSignal} [signal]
+ * @returns {Promise<void>}
  */
 export async function readEvents(path, token, onEvent, signal) {
   const res = await fetch(path, { headers: { Authorization: `Bearer ${token}`, Accept: 'text/event-stream' }, signal });
@@ -90,22 +119,4 @@ export async function readEvents(path, token, onEvent, signal) {
       if (data.length) onEvent(name, data.join('\n'));
     }
   }
-}
-
-/** Creates an element: `h('button', {class: 'x', onclick}, 'text', child)`. */
-export function h(tag, attrs = {}, ...children) {
-  const el = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs ?? {})) {
-    if (v === undefined || v === null || v === false) continue;
-    if (k.startsWith('on') && typeof v === 'function') el.addEventListener(k.slice(2), v);
-    else if (k === 'class') el.className = v;
-    else if (k === 'dataset') Object.assign(el.dataset, v);
-    else if (k in el && typeof v !== 'string') el[k] = v;
-    else el.setAttribute(k, v === true ? '' : v);
-  }
-  for (const c of children.flat()) {
-    if (c === null || c === undefined || c === false) continue;
-    el.append(c instanceof Node ? c : document.createTextNode(String(c)));
-  }
-  return el;
 }

@@ -1,3 +1,4 @@
+// @ts-check
 // The researcher console: studies and participants with live progress, a participant's answers
 // and models, training jobs, learned models as streamed point clouds beside the base feature,
 // the study's plots and analysis (SUS, NASA-TLX, Likert with ANOVA, mean ranks) and one-click exports. Every call carries the researcher token as a bearer
@@ -5,74 +6,67 @@
 // linked. The token is kept for this tab only (sessionStorage) unless the researcher asks to be
 // remembered on this computer (localStorage): a participant may use the same lab laptop.
 
-import { request, ApiError, h } from './api.js';
+import { request, ApiError } from './api.js';
+import { h, byId, storage, announcer, cameraPresets, messageOf } from './page.js';
+import { anovaText, contextLabel, contextPosition, fmtMeanSd, fmtMs, fmtStep, fmtTime, modelLabel } from './format.js';
 import { RenderView } from './viewer.js';
+/**
+ * @import { Analysis, RoundAnalysis, JobView, LearnedShow, BaseShow, ParticipantAnswers, ParticipantOverview, RmAnova,
+ *   RoundTimes, StudyOverview } from './types.js'
+ * @import { Child } from './page.js'
+ */
 
-const main = document.getElementById('app');
-const live = document.getElementById('status');
-const banner = document.getElementById('connection');
-const signOut = document.getElementById('sign-out');
+const main = byId('app');
+const live = byId('status');
+const banner = byId('connection');
+const signOut = byId('sign-out');
 const TOKEN_KEY = 'attune.researcher';
 const REFRESH_MS = 4000;
 const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models'];
+/** @type {[string, string][]} */
 const PLOTS = [
   ['response-times', 'Response times'],
   ['likert', 'Likert ratings by model'],
   ['ranking', 'Rankings by model'],
 ];
 
-/** Web storage that may be blocked (it throws then): nothing is kept. */
-const store = (kind) => ({
-  get: (k) => { try { return window[kind].getItem(k); } catch { return null; } },
-  set: (k, v) => { try { window[kind].setItem(k, v); } catch { /* blocked */ } },
-  remove: (k) => { try { window[kind].removeItem(k); } catch { /* blocked */ } },
-});
-const tabStore = store('sessionStorage');
-const computerStore = store('localStorage');
+const tabStore = storage('sessionStorage');
+const computerStore = storage('localStorage');
 function forgetToken() {
   tabStore.remove(TOKEN_KEY);
   computerStore.remove(TOKEN_KEY);
   token = null;
 }
 
+/** @type {string | null} */
 let token = tabStore.get(TOKEN_KEY) ?? computerStore.get(TOKEN_KEY);
+/** @type {string | null} */
 let selected = null; // slug
+/** @type {StudyOverview[]} */
 let studies = [];
+/** @type {ReturnType<typeof setTimeout> | null} */
 let refreshTimer = null;
+/** @type {(RenderView<LearnedShow> | RenderView<BaseShow>)[]} */
 let modelViews = [];
+/** @type {string[]} */
 let plotUrls = [];
-/** A model's name as the analysis gives it (`base`, `trained_5`), in the console's words. */
-const modelLabel = (m) => {
-  if (m === 'base') return 'Base feature';
-  const n = /^trained_(\d+)$/.exec(m);
-  return n ? `Learned, ${n[1]} answers` : m;
-};
-const CONTEXT_LABELS = { heat: 'Stove heat', weight: 'Block weight', fullness: 'Cup fullness', sharpness: 'Utensil sharpness' };
-const contextLabel = (r) => CONTEXT_LABELS[r?.context] ?? (r?.context ? String(r.context).replace(/_/g, ' ') : 'Context');
-/** A study's path prefix, its slug escaped. */
+/** A study's path prefix, its slug escaped. @param {string} slug */
 const studyPath = (slug) => `/api/researcher/studies/${encodeURIComponent(slug)}`;
 
-const announce = (text) => { live.textContent = ''; setTimeout(() => { live.textContent = text; }, 30); };
+const announce = announcer(live);
+/**
+ * A request with the researcher's token; retried a few times while the server does not answer
+ * (the banner says so).
+ * @param {string} path
+ * @param {{ method?: string, retries?: number, raw?: boolean }} [opts]
+ * @returns {Promise<any>} the reply's JSON (the caller names its type), or the Response when `raw`
+ */
 const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
   token, retries: opts.retries ?? 3, raw: opts.raw,
   onRetry: (_, delay) => { banner.hidden = false; banner.textContent = `The server is not answering; trying again in ${Math.ceil(delay / 1000)} s…`; },
   onRecovered: () => { banner.hidden = true; },
 });
-// ISO-like local time (2026-05-01 14:03:22): sortable and short enough for a table cell.
-const fmtTime = (ms) => (ms ? new Date(ms).toLocaleString('sv-SE') : '—');
-/** The console's words for a participant's current step, as the API gives it:
- *  `{kind, round?, index?, questionnaire?}` (index: the page, query or model position, 0-based). */
-const fmtStep = (s) => {
-  const n = typeof s.index === 'number' ? s.index + 1 : '';
-  const what = {
-    consent: 'Consent', instructions: `Instructions, page ${n}`, preference: 'Written preference', query: `Query ${n}`,
-    questionnaire: `Questionnaire ${s.questionnaire ?? ''}`, break: 'Break (models training)', likert: `Likert, model ${n}`,
-    ranking: 'Ranking', done: 'Done',
-  }[s.kind] ?? s.kind;
-  return s.round ? `${what} (${s.round})` : what;
-};
-const fmtMs = (x) => (x === null || x === undefined ? '—' : `${Math.round(x)}`);
-
+/** @param {string} [problem] */
 function signInForm(problem) {
   stopRefresh();
   signOut.hidden = true;
@@ -93,7 +87,7 @@ function signInForm(problem) {
         start();
       } catch (err) {
         token = null;
-        error.textContent = err instanceof ApiError && err.status === 401 ? 'That is not a researcher token.' : `Could not sign in: ${err.message}`;
+        error.textContent = err instanceof ApiError && err.status === 401 ? 'That is not a researcher token.' : `Could not sign in: ${messageOf(err)}`;
         input.focus();
       }
     } }, h('label', { for: 'token' }, 'Researcher token'), input, h('button', { class: 'primary', type: 'submit' }, 'Sign in'),
@@ -109,8 +103,14 @@ signOut.addEventListener('click', () => {
   signInForm();
 });
 
-function stopRefresh() { clearTimeout(refreshTimer); refreshTimer = null; }
+function stopRefresh() { clearTimeout(refreshTimer ?? undefined); refreshTimer = null; }
 
+/**
+ * Runs `fn`; a refused token (401) signs out, and then the result is undefined.
+ * @template T
+ * @param {() => Promise<T>} fn
+ * @returns {Promise<T | undefined>}
+ */
 async function guarded(fn) {
   try {
     return await fn();
@@ -122,7 +122,27 @@ async function guarded(fn) {
 
 // ---- layout -----------------------------------------------------------------------------------
 
-const els = {};
+/**
+ * The console's parts that refresh redraws: `layout` makes the first three, `selectStudy` the
+ * rest of them; `detailNumber` is the participant open, `models_` their models as last read
+ * and `modelsKey` the finished training jobs they were read after.
+ * @typedef {object} ConsoleParts
+ * @property {HTMLElement} studies
+ * @property {HTMLElement} updated
+ * @property {HTMLElement} study
+ * @property {HTMLElement} participants
+ * @property {HTMLElement} jobs
+ * @property {HTMLElement} times
+ * @property {HTMLElement} detail
+ * @property {HTMLElement} models
+ * @property {HTMLElement} plots
+ * @property {HTMLElement} analysis
+ * @property {number | undefined} detailNumber
+ * @property {{ round: string, n_answers: number }[] | null} models_
+ * @property {string | undefined} modelsKey
+ */
+// Empty until layout() and selectStudy() fill it, before anything reads it.
+const els = /** @type {ConsoleParts} */ ({});
 function layout() {
   signOut.hidden = false;
   els.studies = h('div', { class: 'scroll' });
@@ -134,6 +154,12 @@ function layout() {
     els.study);
 }
 
+/**
+ * @param {string} id
+ * @param {[string, string?][]} head the columns' titles, and classes
+ * @param {HTMLTableRowElement[]} rows
+ * @param {string} [caption]
+ */
 function table(id, head, rows, caption) {
   return h('table', { id },
     caption ? h('caption', { class: 'visually-hidden' }, caption) : '',
@@ -141,18 +167,24 @@ function table(id, head, rows, caption) {
     h('tbody', {}, ...rows));
 }
 
-/** Replaces a container's content only when it changed, keeping the focus on the same control. */
+/**
+ * Replaces a container's content only when it changed, keeping the focus on the same control.
+ * @param {HTMLElement} container
+ * @param {string} key what the content is drawn from
+ * @param {() => Node} build
+ */
 function update(container, key, build) {
   if (container.dataset.key === key) return;
   container.dataset.key = key;
-  const focusKey = document.activeElement?.closest?.('[data-focus-key]')?.dataset.focusKey;
+  const focusKey = /** @type {HTMLElement | null | undefined} */ (document.activeElement?.closest?.('[data-focus-key]'))?.dataset.focusKey;
   container.replaceChildren(build());
-  if (focusKey) container.querySelector(`[data-focus-key="${CSS.escape(focusKey)}"]`)?.focus();
+  if (focusKey) /** @type {HTMLElement | null} */ (container.querySelector(`[data-focus-key="${CSS.escape(focusKey)}"]`))?.focus();
 }
 
 /** A box that scrolls when its table is long and that holds no button: focusable (tab stop), so
  *  that a keyboard user can scroll it with the arrow keys, and named by `label`, so that the focus
- *  says what it is. (The studies and participants boxes need neither: each row has a button.) */
+ *  says what it is. (The studies and participants boxes need neither: each row has a button.)
+ * @param {string} cls @param {string} label @param {...Child} children */
 const scrollBox = (cls, label, ...children) => h('div', { class: cls, tabindex: '0', role: 'region', 'aria-label': label }, ...children);
 
 // ---- studies, participants, jobs: refreshed every few seconds ---------------------------------
@@ -160,6 +192,7 @@ const scrollBox = (cls, label, ...children) => h('div', { class: cls, tabindex: 
 async function refresh() {
   stopRefresh();
   await guarded(async () => {
+    /** @type {{ studies: StudyOverview[] }} */
     const v = await api('/api/researcher/studies');
     studies = v.studies;
     update(els.studies, JSON.stringify(studies), () => table('studies',
@@ -176,6 +209,8 @@ async function refresh() {
 
 async function refreshStudy() {
   const slug = selected;
+  if (slug === null) return;
+  /** @type {[{ participants: ParticipantOverview[] }, { jobs: JobView[] }, { rounds: RoundTimes[] }]} */
   const [p, j, rt] = await Promise.all([
     api(`${studyPath(slug)}/participants`),
     api(`${studyPath(slug)}/jobs`),
@@ -210,6 +245,7 @@ async function refreshStudy() {
   }
 }
 
+/** @param {string} slug */
 function selectStudy(slug) {
   selected = slug;
   closeModels();
@@ -243,6 +279,7 @@ function selectStudy(slug) {
 
 // ---- a participant's answers and models -------------------------------------------------------
 
+/** @param {number} number */
 async function showParticipant(number) {
   els.detailNumber = number;
   els.models_ = null;
@@ -252,15 +289,18 @@ async function showParticipant(number) {
   els.detail.replaceChildren(h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}`), h('p', { class: 'hint' }, 'Loading…'));
   els.participants.dataset.key = '';
   await guarded(() => refreshParticipant(null)).catch((e) => els.detail.append(h('p', { class: 'error-text' }, e.message)));
-  els.detail.querySelector('h2').focus();
+  els.detail.querySelector('h2')?.focus();
   refresh();
 }
 
 /** Redraws the open participant's answers; `modelsKey` (not undefined) re-reads their models
- *  too. A reply for a participant (or study) no longer shown is dropped. */
+ *  too. A reply for a participant (or study) no longer shown is dropped.
+ * @param {string | null | undefined} modelsKey */
 async function refreshParticipant(modelsKey) {
   const number = els.detailNumber;
   const slug = selected;
+  if (number === undefined || slug === null) return;
+  /** @type {[ParticipantAnswers, { models: { round: string, n_answers: number }[] } | null]} */
   const [a, m] = await Promise.all([
     api(`${studyPath(slug)}/participants/${number}/answers`),
     modelsKey !== undefined || !els.models_ ? api(`${studyPath(slug)}/participants/${number}/models`) : null,
@@ -270,7 +310,7 @@ async function refreshParticipant(modelsKey) {
     els.models_ = m.models.map((x) => ({ round: x.round, n_answers: x.n_answers }));
     if (modelsKey) els.modelsKey = modelsKey;
   }
-  const models = els.models_;
+  const models = els.models_ ?? [];
   update(els.detail, JSON.stringify([number, a.answers, models]), () => h('div', {},
     h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}${a.external_id ? ` (${a.external_id})` : ''}`),
     h('div', { class: 'columns' },
@@ -293,19 +333,31 @@ function closeModels() {
   modelViews = [];
 }
 
+/**
+ * The model view: a participant's learned model beside the round's base feature, in one context
+ * and from one camera.
+ * @param {number} participant
+ * @param {string} round
+ * @param {number} nAnswers
+ */
 function openModel(participant, round, nAnswers) {
   closeModels();
-  const study = studies.find((s) => s.slug === selected);
+  const slug = selected;
+  if (slug === null) return;
+  const study = studies.find((s) => s.slug === slug);
   const r = study?.rounds.find((x) => x.id === round);
   const values = r?.context_values?.length ? r.context_values : [0];
   const contextName = contextLabel(r);
   let context = 0;
+  /** @param {{ context: number }} show */
   const at = (show) => `${contextName.toLowerCase()} ${values[show.context]?.toFixed(2) ?? show.context}`;
   const colours = 'yellow (1) where the relationship is respected well, purple (0) where poorly';
+  /** @type {RenderView<LearnedShow>} */
   const learned = new RenderView({
     token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers`,
     describe: (show) => `Learned calibrated feature of participant ${participant}, ${round} after ${show.n_answers} answers, at ${at(show)}: point cloud coloured ${colours}.`,
   });
+  /** @type {RenderView<BaseShow>} */
   const base = new RenderView({
     token, label: `Base feature, ${round}`,
     describe: (show) => `Base feature of ${round}, at ${at(show)}: point cloud coloured ${colours}.`,
@@ -317,15 +369,13 @@ function openModel(participant, round, nAnswers) {
   const slider = h('input', { type: 'range', id: 'model-context', min: 0, max: values.length - 1, step: 1, value: 0 });
   const out = h('output', { for: 'model-context' });
   const show = () => {
-    out.textContent = `${values[context].toFixed(2)} (${context === 0 ? 'lowest, ' : context === values.length - 1 ? 'highest, ' : ''}${context + 1} of ${values.length})`;
+    out.textContent = contextPosition(values, context);
     slider.setAttribute('aria-valuetext', `${contextName} ${out.textContent}`);
-    learned.setShow({ kind: 'model', study: selected, participant, round, n_answers: nAnswers, context });
-    base.setShow({ kind: 'base', study: selected, round, context });
+    learned.setShow({ kind: 'model', study: slug, participant, round, n_answers: nAnswers, context });
+    base.setShow({ kind: 'base', study: slug, round, context });
   };
   slider.addEventListener('input', () => { context = Number(slider.value); show(); });
-  const presets = h('div', { class: 'toolbar', role: 'group', 'aria-label': 'Camera of both views' },
-    h('span', { class: 'toolbar-label' }, 'Camera'),
-    ...['front', 'side', 'top'].map((p) => h('button', { class: 'small', onclick: () => { learned.setPreset(p); base.setPreset(p); } }, p[0].toUpperCase() + p.slice(1))));
+  const presets = cameraPresets((p) => { learned.setPreset(p); base.setPreset(p); }, { label: 'Camera of both views', className: 'toolbar' });
   els.models.hidden = false;
   els.models.replaceChildren(
     h('h2', { id: 'model-title', tabindex: '-1' }, `Participant ${participant}: ${round} after ${nAnswers} answers`),
@@ -337,7 +387,7 @@ function openModel(participant, round, nAnswers) {
     presets,
     h('button', { class: 'small', onclick: () => { closeModels(); els.models.hidden = true; } }, 'Close the model view'));
   show();
-  els.models.querySelector('h2').focus();
+  els.models.querySelector('h2')?.focus();
 }
 
 // ---- plots and exports ------------------------------------------------------------------------
@@ -347,6 +397,7 @@ function revokePlots() {
   plotUrls = [];
 }
 
+/** @param {string} slug */
 async function loadPlots(slug) {
   revokePlots();
   loadAnalysis(slug);
@@ -363,7 +414,7 @@ async function loadPlots(slug) {
         fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), img);
       } catch (e) {
         const msg = e instanceof ApiError && e.status === 404
-          ? 'Not available: this server has no such plot yet (it answered 404).' : `Could not load the plot: ${e.message}`;
+          ? 'Not available: this server has no such plot yet (it answered 404).' : `Could not load the plot: ${messageOf(e)}`;
         if (fig.isConnected) fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, msg));
       }
     })();
@@ -373,13 +424,14 @@ async function loadPlots(slug) {
 
 // ---- analysis: SUS, raw NASA-TLX, Likert items by model with ANOVA, mean ranks ------------------
 
-const fmtNum = (x, digits) => (typeof x === 'number' && Number.isFinite(x) ? x.toFixed(digits) : '—');
-/** `{n, mean, sd}` as "mean ± sd"; "—" without values. */
-const fmtMeanSd = (s, digits = 2) => (s?.n ? `${fmtNum(s.mean, digits)} ± ${fmtNum(s.sd, digits)}` : '—');
-const fmtP = (p) => (p < 0.001 ? 'p < .001' : `p = ${p.toFixed(3)}`);
-const fmtDf = (x) => (Number.isInteger(x) ? String(x) : x.toFixed(1));
-
-/** A table with a visible caption, column headers and row headers (the first cell of a row). */
+/**
+ * A table with a visible caption, column headers and row headers (the first cell of a row); a
+ * cell given as `[content, class]` has that class.
+ * @param {string} id
+ * @param {string} caption
+ * @param {[string, string?][]} head
+ * @param {[Child, ...(Child | [Child, string])[]][]} rows
+ */
 function statTable(id, caption, head, rows) {
   return h('table', { id, class: 'stat-table' },
     h('caption', {}, caption),
@@ -388,13 +440,14 @@ function statTable(id, caption, head, rows) {
       ...cells.map((c) => (Array.isArray(c) ? h('td', { class: c[1] }, c[0]) : h('td', {}, c)))))));
 }
 
+/** @param {RmAnova | null} a */
 function anovaCell(a) {
-  // null: fewer than 2 participants rated every model, or no residual variance
-  if (!a || typeof a.p !== 'number') return h('td', { class: 'hint nowrap' }, 'not enough data');
-  const text = `F(${fmtDf(a.df_conditions)}, ${fmtDf(a.df_error)}) = ${fmtNum(a.f, 2)}, ${fmtP(a.p)}, partial η² = ${fmtNum(a.partial_eta_squared, 2)}`;
+  const text = anovaText(a);
+  if (!a || text === null) return h('td', { class: 'hint nowrap' }, 'not enough data');
   return h('td', { class: 'nowrap', title: `${a.subjects} participants who rated all ${a.conditions} models` }, text);
 }
 
+/** @param {RoundAnalysis} r @param {number} i */
 function analysisRound(r, i) {
   const key = `r${i}`;
   const scores = statTable(`analysis-${key}-questionnaires`, `Round ${r.round}: questionnaires`,
@@ -416,17 +469,19 @@ function analysisRound(r, i) {
   const ranking = statTable(`analysis-${key}-ranking`, `Round ${r.round}: mean rank by model (1 = best)`,
     [['Model'], ['n', 'num'], ['Mean rank ± SD', 'num']],
     r.models.map((m) => [modelLabel(m), [r.ranking?.[m]?.n ?? 0, 'num'], [fmtMeanSd(r.ranking?.[m]), 'num']]));
-  ranking.querySelectorAll('tbody tr').forEach((tr, j) => { tr.dataset.model = r.models[j]; });
+  /** @type {NodeListOf<HTMLElement>} */ (ranking.querySelectorAll('tbody tr')).forEach((tr, j) => { tr.dataset.model = r.models[j]; });
   return h('div', { class: 'analysis-round', dataset: { round: r.round } },
     h('h3', {}, `Round ${r.round}`),
     h('div', { class: 'analysis-pair' }, scores, ranking),
     scrollBox('scroll-x', `Round ${r.round}: Likert ratings by model, scrollable sideways`, likert));
 }
 
+/** @param {string} slug */
 async function loadAnalysis(slug) {
   els.analysis.setAttribute('aria-busy', 'true');
   if (!els.analysis.childElementCount) els.analysis.replaceChildren(h('p', { class: 'hint' }, 'Loading…'));
   try {
+    /** @type {Analysis | undefined} */
     const a = await guarded(() => api(`${studyPath(slug)}/analysis`, { retries: 1 }));
     if (!a || slug !== selected || !els.analysis.isConnected) return;
     els.analysis.replaceChildren(
@@ -436,16 +491,18 @@ async function loadAnalysis(slug) {
   } catch (e) {
     if (slug !== selected || !els.analysis.isConnected) return;
     const msg = e instanceof ApiError && e.status === 404
-      ? 'Not available: this server has no analysis yet (it answered 404).' : `Could not load the analysis: ${e.message}`;
+      ? 'Not available: this server has no analysis yet (it answered 404).' : `Could not load the analysis: ${messageOf(e)}`;
     els.analysis.replaceChildren(h('p', { class: 'hint' }, msg));
   } finally {
     els.analysis.setAttribute('aria-busy', 'false');
   }
 }
 
+/** @param {string} slug */
 function exportsPanel(slug) {
   const status = h('p', { class: 'hint', 'aria-live': 'polite' });
-  const button = (file) => h('button', { class: 'small', onclick: (e) => download(slug, file, e.currentTarget, status) }, file);
+  /** @param {string} file */
+  const button = (file) => h('button', { class: 'small', onclick: (e) => download(slug, file, /** @type {HTMLButtonElement} */ (e.currentTarget), status) }, file);
   return h('section', { class: 'panel', 'aria-labelledby': 'exports-title' },
     h('h2', { id: 'exports-title' }, 'Exports'),
     h('p', {}, 'Every participant of the study. The bundle holds every table, the protocol and a manifest with a data dictionary.'),
@@ -453,10 +510,18 @@ function exportsPanel(slug) {
     status);
 }
 
+/**
+ * Fetches an export with the token and saves it as a download.
+ * @param {string} slug
+ * @param {string} file
+ * @param {HTMLButtonElement} btn
+ * @param {HTMLElement} status
+ */
 async function download(slug, file, btn, status) {
   btn.disabled = true;
   status.textContent = `Preparing ${file}…`;
   try {
+    /** @type {Response | undefined} */
     const res = await guarded(() => api(`${studyPath(slug)}/export/${file}`, { raw: true }));
     if (!res) return;
     const blob = await res.blob();
@@ -468,7 +533,7 @@ async function download(slug, file, btn, status) {
     setTimeout(() => URL.revokeObjectURL(url), 60_000);
     status.textContent = `Downloaded ${slug}-${file} (${(blob.size / 1024).toFixed(1)} KB).`;
   } catch (e) {
-    status.textContent = `Could not export ${file}: ${e.message}`;
+    status.textContent = `Could not export ${file}: ${messageOf(e)}`;
   } finally {
     btn.disabled = false;
   }
@@ -477,7 +542,7 @@ async function download(slug, file, btn, status) {
 function start() {
   if (!token) return signInForm();
   layout();
-  main.querySelector('h1').focus();
+  main.querySelector('h1')?.focus();
   refresh();
   announce('Signed in.');
 }

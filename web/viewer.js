@@ -1,10 +1,14 @@
+// @ts-check
 // The streamed 3-D view: a WebSocket to /api/stream that sends the camera and what to show, and
 // receives JPEG frames rendered on the server; orbit controls (drag, wheel, pinch, arrow keys)
 // and camera presets. When the server has no renderer (or no stream route), the view says so and
 // the rest of the page keeps working.
 
-import { h, backoff } from './api.js';
+import { backoff } from './api.js';
+import { h } from './page.js';
+/** @import { Camera, CameraPreset, FrameLimits, FrameMessage, Show, StreamMessage } from './types.js' */
 
+/** @param {number} x @param {number} lo @param {number} hi */
 const clamp = (x, lo, hi) => Math.max(lo, Math.min(hi, x));
 
 /**
@@ -14,7 +18,7 @@ const clamp = (x, lo, hi) => Math.max(lo, Math.min(hi, x));
  * @param {number} cssWidth the view's width in CSS pixels
  * @param {number} cssHeight the view's height in CSS pixels
  * @param {number} dpr window.devicePixelRatio
- * @param {{max_width: number, max_height: number, max_pixels: number, pixel_budget: number}} limits
+ * @param {FrameLimits} limits
  * @returns {[number, number]} width and height in pixels
  */
 export function frameSize(cssWidth, cssHeight, dpr, limits) {
@@ -26,6 +30,7 @@ export function frameSize(cssWidth, cssHeight, dpr, limits) {
   return [Math.max(16, Math.floor(w * scale)), Math.max(16, Math.floor(h * scale))];
 }
 // The stream's camera: yaw and pitch in degrees, distance in metres.
+/** @type {Camera} */
 const DEFAULT_CAMERA = { yaw: 0, pitch: 25, distance: 2.5 };
 
 /**
@@ -36,29 +41,60 @@ const DEFAULT_CAMERA = { yaw: 0, pitch: 25, distance: 2.5 };
  * change while dragging. `describe(show)`: the text alternative of a frame of `show` (which state
  * or model, in which context), set as the picture's alt when that frame is on screen; the
  * view's `label` when not given.
+ * @template {Show} [S=Show] what this view shows
  */
 export class RenderView {
+  /**
+   * @param {{ token?: string | null, label?: string, describe?: (show: S) => string | null,
+   *   onStatus?: (status: ViewStatus | 'error', message: string) => void,
+   *   onFrame?: (meta: FrameMessage, showKey: string | undefined) => void,
+   *   onCamera?: (camera: Camera | { preset: CameraPreset }, how: CameraMove) => void,
+   *   onMove?: (camera: Camera) => void }} [options]
+   */
   constructor({ token, label = '3-D view', describe, onStatus, onFrame, onCamera, onMove } = {}) {
     this.token = token;
     this.onMove = onMove; // every camera change, for keeping a second view in step
     this.onStatus = onStatus ?? (() => {});
     this.onFrame = onFrame ?? (() => {});
     this.onCamera = onCamera ?? (() => {});
+    /** @type {(show: S) => string | null} */
     this.describe = describe ?? (() => label);
     this.camera = { ...DEFAULT_CAMERA };
+    /** @type {CameraPreset | null} */
     this.preset = 'front'; // sent with the first view; the frame tells us the camera it gave
+    /** @type {S | null} */
     this.show = null;
     this.seq = 0;
     this.minSeq = 0; // frames and errors answering an earlier message than this are dropped
+    /** @type {Map<number, string>} */
     this.sentShow = new Map(); // seq -> key of what that message asked to show
+    /** @type {ViewStatus} */
     this.status = 'connecting';
     this.message = '';
+    /** @type {FrameMessage | null} */
     this.pendingMeta = null;
+    /** @type {string | null} */
     this.url = null;
     this.attempt = 0;
     this.opened = false;
     this.destroyed = false;
+    /** @type {Map<number, { x: number, y: number }>} */
     this.pointers = new Map();
+    // Set as the stream and the controls go: the server's limits once it is ready, the socket,
+    // what it said when it closed, and the drag and the timers in flight.
+    /** @type {FrameLimits | null | undefined} */
+    this.limits = undefined;
+    /** @type {WebSocket | undefined} */
+    this.ws = undefined;
+    /** @type {ReturnType<typeof setTimeout> | undefined} */
+    this.retryTimer = undefined;
+    /** @type {ReturnType<typeof setTimeout> | undefined} */
+    this.wheelTimer = undefined;
+    this.serverSaidUnavailable = false;
+    this.refused = false;
+    this.frameRequested = false;
+    this.dragging = false;
+    this.moved = false;
 
     this.img = h('img', { class: 'view-img', alt: '', draggable: 'false' });
     this.msg = h('div', { class: 'view-msg', hidden: true });
@@ -73,21 +109,21 @@ export class RenderView {
     this.#connect();
   }
 
-  /** What to show: a SHOW object of the stream spec. */
+  /** What to show: a SHOW object of the stream spec. @param {S} show */
   setShow(show) {
     this.show = show;
     this.loading.hidden = false;
     this.#schedule();
   }
 
-  /** Asks for a camera preset (front, side, top). */
+  /** Asks for a camera preset (front, side, top). @param {CameraPreset} name */
   setPreset(name) {
     this.preset = name;
     this.onCamera({ preset: name }, 'preset');
     this.#schedule();
   }
 
-  /** Moves the camera without telling onCamera (used to keep two views in step). */
+  /** Moves the camera without telling onCamera (used to keep two views in step). @param {Camera} camera */
   setCamera(camera) {
     this.camera = { ...camera };
     this.preset = null;
@@ -121,6 +157,7 @@ export class RenderView {
     if (this.url) URL.revokeObjectURL(this.url);
   }
 
+  /** @param {ViewStatus} status */
   #setStatus(status, message = '') {
     this.status = status;
     this.message = message;
@@ -172,6 +209,7 @@ export class RenderView {
     };
   }
 
+  /** @param {unknown} data a frame's picture (a Blob), or a message's JSON */
   #receive(data) {
     if (typeof data !== 'string') {
       const meta = this.pendingMeta;
@@ -180,7 +218,7 @@ export class RenderView {
       this.attempt = 0; // the stream works
       if (meta.seq < this.minSeq) return; // a frame for what was shown before reset()
       const type = meta.format === 'png' ? 'image/png' : 'image/jpeg';
-      const url = URL.createObjectURL(new Blob([data], { type }));
+      const url = URL.createObjectURL(new Blob([/** @type {Blob} */ (data)], { type }));
       const old = this.url;
       this.url = url;
       this.img.src = url;
@@ -195,7 +233,7 @@ export class RenderView {
       const key = this.sentShow.get(meta.seq);
       for (const s of this.sentShow.keys()) if (s < meta.seq) this.sentShow.delete(s);
       if (key === JSON.stringify(this.show)) this.loading.hidden = true;
-      this.img.dataset.seq = meta.seq;
+      this.img.dataset.seq = String(meta.seq);
       this.img.dataset.show = key ?? '';
       // Say what this frame shows (not what was asked for last: a frame may still be on its way).
       let alt = '';
@@ -204,6 +242,7 @@ export class RenderView {
       this.onFrame(meta, key);
       return;
     }
+    /** @type {StreamMessage} */
     let m;
     try { m = JSON.parse(data); } catch { return; }
     if (m.type === 'frame') this.pendingMeta = m;
@@ -213,14 +252,14 @@ export class RenderView {
     } else if (m.type === 'unavailable') {
       this.serverSaidUnavailable = true;
       this.#setStatus('unavailable', m.message ?? '');
-      this.ws.close();
+      this.ws?.close();
     } else if (m.type === 'error') {
       if (typeof m.seq === 'number' && m.seq < this.minSeq) return;
       if (/unknown token/.test(m.message ?? '')) {
         // The session (or researcher token) is gone: reconnecting cannot help.
         this.refused = true;
         this.#setStatus('unavailable', m.message);
-        this.ws.close();
+        this.ws?.close();
         return;
       }
       this.msg.hidden = false;
@@ -244,14 +283,21 @@ export class RenderView {
     const [width, height] = frameSize(this.element.clientWidth, this.element.clientHeight, window.devicePixelRatio || 1, this.limits);
     this.element.dataset.frame = `${width}x${height}`;
     const seq = ++this.seq;
+    /** @type {{ type: 'view', seq: number, show: S, width: number, height: number, format: 'jpeg', preset?: CameraPreset, camera?: Camera }} */
     const msg = { type: 'view', seq, show: this.show, width, height, format: 'jpeg' };
     if (this.preset) msg.preset = this.preset; else msg.camera = this.camera;
     this.element.dataset.camera = JSON.stringify(this.preset ? { preset: this.preset } : this.camera);
     this.sentShow.set(seq, JSON.stringify(this.show));
     delete this.element.dataset.error;
-    this.ws.send(JSON.stringify(msg));
+    this.ws?.send(JSON.stringify(msg));
   }
 
+  /**
+   * @param {number} dyaw degrees
+   * @param {number} dpitch degrees
+   * @param {number} zoom the factor on the distance
+   * @param {CameraMove | null} how what to tell onCamera; null: nothing (a drag tells it once, at its end)
+   */
   #move(dyaw, dpitch, zoom, how) {
     this.preset = null;
     this.camera = {
@@ -288,6 +334,7 @@ export class RenderView {
       }
       p.x = e.clientX; p.y = e.clientY;
     });
+    /** @param {PointerEvent} e */
     const up = (e) => {
       this.pointers.delete(e.pointerId);
       if (this.pointers.size === 0) {
@@ -306,6 +353,7 @@ export class RenderView {
     }, { passive: false });
     el.addEventListener('keydown', (e) => {
       const step = 8; // degrees
+      /** @type {Record<string, [number, number, number]>} */
       const moves = {
         ArrowLeft: [step, 0, 1], ArrowRight: [-step, 0, 1], ArrowUp: [0, step, 1], ArrowDown: [0, -step, 1],
         '+': [0, 0, 0.9], '=': [0, 0, 0.9], '-': [0, 0, 1 / 0.9], _: [0, 0, 1 / 0.9],
@@ -318,3 +366,6 @@ export class RenderView {
     });
   }
 }
+
+/** @typedef {'connecting' | 'live' | 'reconnecting' | 'unavailable'} ViewStatus */
+/** @typedef {'drag' | 'wheel' | 'key' | 'preset'} CameraMove how the camera was moved */

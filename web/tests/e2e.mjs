@@ -774,15 +774,16 @@ async function wrongDevice(browser) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  // joins through the API only (the page's own URL and the join screen's module say "join" too)
   const joins = [];
-  page.on('request', (r) => { if (r.url().includes('/join')) joins.push(r.url()); });
+  page.on('request', (r) => { if (/^\/api\/studies\/[^/]+\/join$/.test(new URL(r.url()).pathname)) joins.push(r.url()); });
   const id = `e2e-phone-${started}`;
   await page.goto(`${URL_}/join/desk?PROLIFIC_PID=${id}`);
   await stepIs(page, 'wrong-device');
   const text = await page.locator('main').textContent();
   check(/another device/.test(await heading(page)) && text.includes('on a phone') && text.includes('a desktop or laptop computer, or a tablet'),
     `the wrong-device page says why and what to use: ${text}`);
-  check(joins.length === 1 && !joins[0].includes('/api/'), `the page never joined: ${joins}`);
+  check(joins.length === 0, `the page never joined: ${joins}`);
   await shot(page, '00-wrong-device-phone');
   await audit(page, 'wrong device');
   const list = await (await fetch(`${URL_}/api/researcher/studies/desk/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();

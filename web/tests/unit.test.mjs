@@ -3,7 +3,11 @@
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
 import { frameSize } from '../viewer.js';
-import { backoff } from '../api.js';
+import { ApiError, backoff, sleep } from '../api.js';
+import { announcer, messageOf, storage } from '../page.js';
+import { deviceClass } from '../device.js';
+import { ranksOf, unanswered } from '../answers.js';
+import { exampleSketch } from '../example.js';
 
 const CPU = { max_width: 3840, max_height: 3840, max_pixels: 1920 * 1080, pixel_budget: 1_300_000 };
 const GPU = { max_width: 3840, max_height: 3840, max_pixels: 3840 * 2160, pixel_budget: 3840 * 2160 };
@@ -33,4 +37,104 @@ test('the largest side and the smallest frame hold', () => {
 
 test('retries back off from half a second, doubling to eight', () => {
   assert.deepEqual([0, 1, 2, 3, 4, 5, 9].map(backoff), [500, 1000, 2000, 4000, 8000, 8000, 8000]);
+});
+
+test('a wait ends early when it is aborted', async () => {
+  const started = Date.now();
+  await sleep(20);
+  assert.ok(Date.now() - started >= 15, 'sleep waits');
+  const stop = new AbortController();
+  setTimeout(() => stop.abort(), 10);
+  const aborted = Date.now();
+  await sleep(60_000, stop.signal);
+  assert.ok(Date.now() - aborted < 5000, 'an abort ends the wait');
+});
+
+test('a pointer that is not a finger makes a desktop; a touch screen is a phone under 600 CSS px', () => {
+  assert.equal(deviceClass({ coarsePointer: false, width: 1366, height: 768 }), 'desktop');
+  assert.equal(deviceClass({ coarsePointer: false, width: 390, height: 844 }), 'desktop', 'a mouse makes a desktop, whatever the size');
+  assert.equal(deviceClass({ coarsePointer: true, width: 390, height: 844 }), 'phone');
+  assert.equal(deviceClass({ coarsePointer: true, width: 844, height: 390 }), 'phone', 'the shorter side decides, in landscape too');
+  assert.equal(deviceClass({ coarsePointer: true, width: 820, height: 1180 }), 'tablet');
+  assert.equal(deviceClass({ coarsePointer: true, width: 599, height: 900 }), 'phone');
+  assert.equal(deviceClass({ coarsePointer: true, width: 600, height: 900 }), 'tablet');
+});
+
+test('the unanswered items of a page are the ones without a value', () => {
+  assert.deepEqual(unanswered([4, NaN, 2, NaN]), [1, 3]);
+  assert.deepEqual(unanswered([1, 7, 0]), []);
+  assert.deepEqual(unanswered([]), []);
+});
+
+test('a ranking is stored as the rank of each model, in model order', () => {
+  assert.deepEqual(ranksOf([0, 1, 2]), [1, 2, 3]);
+  // the rows show Relationship 3, 1, 2: Relationship 1 is ranked 2nd, 2 is 3rd, 3 is 1st
+  assert.deepEqual(ranksOf([2, 0, 1]), [2, 3, 1]);
+  assert.deepEqual(ranksOf([1, 0]), [2, 1]);
+});
+
+const DEMO_EXAMPLE = { environment: 'utensil', feature: 'stove', text: 'The stove is very hot. In State 1 the utensil is just above it; in State 2 it is far away. State 2 respects the stove distance better.' };
+
+test("the worked example's sketch says what its text says", () => {
+  const sketch = exampleSketch(DEMO_EXAMPLE);
+  assert.ok(sketch, 'the demo study has a sketch');
+  assert.match(sketch(1), /aria-label="State 1: the utensil is right above the hot stove"/);
+  assert.match(sketch(2), /aria-label="State 2: the utensil is far from the hot stove"/);
+  assert.match(sketch(1), /fill="#c62828"/, 'a hot stove is drawn red');
+  const off = exampleSketch({ ...DEMO_EXAMPLE, text: 'The stove is off. In State 1 the utensil is near it; in State 2 it is far away.' });
+  assert.ok(off);
+  assert.match(off(1), /right above the stove"/);
+  assert.doesNotMatch(off(1), /#c62828/);
+  const person = exampleSketch({ environment: 'cup', feature: 'human', text: 'In State 1 the cup is close to the person; in State 2 it is away from them.' });
+  assert.match(person?.(2) ?? '', /far from the person/);
+});
+
+test('no sketch is drawn that could contradict the example', () => {
+  assert.equal(exampleSketch({ ...DEMO_EXAMPLE, text: 'In State 1 the utensil is far away; in State 2 it is just above the stove.' }), null);
+  assert.equal(exampleSketch({ ...DEMO_EXAMPLE, text: 'State 2 respects the stove distance better.' }), null);
+  assert.equal(exampleSketch({ ...DEMO_EXAMPLE, environment: 'broom' }), null, 'an environment without a drawing');
+  assert.equal(exampleSketch({ ...DEMO_EXAMPLE, feature: 'window' }), null, 'a feature without a drawing');
+});
+
+test('blocked web storage keeps what is set in memory for the page', () => {
+  // node has no window: every access fails, as when a browser blocks storage
+  const blocked = storage('localStorage');
+  assert.equal(blocked.get('k'), null);
+  blocked.set('k', 'v');
+  assert.equal(blocked.get('k'), 'v');
+  blocked.remove('k');
+  assert.equal(blocked.get('k'), null);
+});
+
+test('web storage that works is written through and read back from the browser', () => {
+  const area = new Map([['kept', 'from an earlier visit']]);
+  globalThis.window = { sessionStorage: { getItem: (k) => area.get(k) ?? null, setItem: (k, v) => area.set(k, v), removeItem: (k) => area.delete(k) } };
+  try {
+    const tab = storage('sessionStorage');
+    assert.equal(tab.get('kept'), 'from an earlier visit', 'what the browser kept is read');
+    tab.set('draft', 'text');
+    assert.equal(area.get('draft'), 'text', 'what is set reaches the browser');
+    tab.remove('kept');
+    assert.equal(area.has('kept'), false);
+    assert.equal(tab.get('kept'), null);
+  } finally {
+    delete globalThis.window;
+  }
+});
+
+test('an error is said by its message, or as itself', () => {
+  assert.equal(messageOf(new Error('the server is down')), 'the server is down');
+  assert.equal(messageOf(new ApiError(409, 'not the current step', null)), 'not the current step');
+  assert.equal(messageOf('plain words'), 'plain words');
+  assert.equal(messageOf({ message: 'an object' }), 'an object');
+  assert.equal(messageOf(null), 'null');
+});
+
+test('an announcement clears the live region first, so a repeated message is heard again', async () => {
+  const region = { textContent: 'Answer saved.' };
+  const say = announcer(region);
+  say('Answer saved.');
+  assert.equal(region.textContent, '');
+  await sleep(60);
+  assert.equal(region.textContent, 'Answer saved.');
 });

@@ -186,7 +186,12 @@ async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
     let mut stored = Vec::new();
     for p in store.participants(study).await.unwrap() {
         for a in store.answers(p.id).await.unwrap() {
-            stored.push((p.external_id.clone().unwrap_or_default(), a.round.clone(), a.query_index, a.answer.clone()));
+            stored.push((
+                p.external_id.clone().unwrap_or_default(),
+                a.round.clone(),
+                a.query_index,
+                a.answer.name().to_string(),
+            ));
         }
     }
     let distinct: HashSet<_> = stored.iter().cloned().collect();

@@ -58,18 +58,46 @@ impl AppError {
     }
 }
 
+/// What kind of failure a response reports, by name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ErrorCode {
+    /// 400: malformed or invalid values.
+    BadRequest,
+    /// 401: no or an unknown token.
+    Unauthorized,
+    /// 403: the study does not accept this kind of device.
+    DeviceNotAccepted,
+    /// 404: no such thing.
+    NotFound,
+    /// 409: not the current step, or contradicts a stored record.
+    Conflict,
+    /// 4xx: the path, query or body could not be read as the route's.
+    InvalidBody,
+    /// 500: the server failed (the details are in its log).
+    Internal,
+}
+
+/// The body of every error response.
+#[derive(Debug, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct ErrorBody {
+    /// The kind of failure.
+    pub error: ErrorCode,
+    /// The problem in words, naming the field or value at fault.
+    pub message: String,
+}
+
 impl IntoResponse for AppError {
     fn into_response(self) -> Response {
-        let (status, code) = match &self {
-            AppError::BadRequest(_) => (StatusCode::BAD_REQUEST, "bad_request"),
-            AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, "unauthorized"),
-            AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, "device_not_accepted"),
-            AppError::NotFound(_) => (StatusCode::NOT_FOUND, "not_found"),
-            AppError::Conflict(_) => (StatusCode::CONFLICT, "conflict"),
-            AppError::Rejected(status, _) => (*status, "invalid_body"),
-            AppError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, "internal"),
+        let (status, error) = match &self {
+            AppError::BadRequest(_) => (StatusCode::BAD_REQUEST, ErrorCode::BadRequest),
+            AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, ErrorCode::Unauthorized),
+            AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, ErrorCode::DeviceNotAccepted),
+            AppError::NotFound(_) => (StatusCode::NOT_FOUND, ErrorCode::NotFound),
+            AppError::Conflict(_) => (StatusCode::CONFLICT, ErrorCode::Conflict),
+            AppError::Rejected(status, _) => (*status, ErrorCode::InvalidBody),
+            AppError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, ErrorCode::Internal),
         };
-        let message = self.public_message();
-        (status, Json(serde_json::json!({ "error": code, "message": message }))).into_response()
+        (status, Json(ErrorBody { error, message: self.public_message() })).into_response()
     }
 }

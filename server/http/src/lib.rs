@@ -23,6 +23,7 @@
 pub mod auth;
 pub mod error;
 pub mod export;
+pub mod extract;
 pub mod openapi;
 pub mod participant;
 pub mod plots;
@@ -195,16 +196,26 @@ pub fn app(state: AppState) -> Router {
                 .on_response(DefaultOnResponse::new().level(tracing::Level::DEBUG)),
         )
         .layer(PropagateRequestIdLayer::x_request_id());
-    Router::new()
-        .merge(participant::router())
-        .merge(researcher::router())
+    routes()
+        .0
         .merge(web::router())
-        .route("/api/openapi.json", axum::routing::get(openapi::serve))
-        .route("/api/stream", axum::routing::get(stream::stream))
         // Bodies are small JSON documents; anything larger is refused before it is read.
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
         .layer(logged)
         .with_state(state)
+}
+
+/// Every API route with its OpenAPI document: both come from the same `routes!` registrations,
+/// so what is served is what is documented.
+pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
+    use utoipa_axum::routes;
+    let (router, api) = utoipa_axum::router::OpenApiRouter::with_openapi(openapi::base())
+        .merge(participant::router())
+        .merge(researcher::router())
+        .routes(routes!(stream::stream))
+        .routes(routes!(openapi::serve))
+        .split_for_parts();
+    (router, openapi::with_errors(api))
 }
 
 /// Serves the router on a listener with TCP_NODELAY on every connection: responses and stream

@@ -1,128 +1,91 @@
-//! The OpenAPI document of every route, served at `GET /api/openapi.json`.
+//! The OpenAPI 3.1 document, served at `GET /api/openapi.json`.
 //!
-//! [`ROUTES`] is the one list of routes: the document is built from it, and a test calls every
-//! entry against the router, so a route cannot be added to one and forgotten in the other.
+//! Nothing here lists routes: each handler carries its operation (`#[utoipa::path]`, with its
+//! parameters and its request and response types), and [`crate::routes`] registers every handler
+//! with the router and the document in one call. A route therefore cannot be served undocumented
+//! or documented unserved, and a response type changed in Rust changes the document with it.
+//! This module adds what is common to all operations: the two bearer schemes and the JSON error
+//! body that every 4xx and 5xx response carries.
 
-use axum::Json;
-use serde_json::{Map, Value, json};
+use crate::error::{ErrorBody, ErrorCode};
+use crate::extract::Json;
+use serde_json::Value;
+use std::sync::OnceLock;
+use utoipa::PartialSchema;
+use utoipa::openapi::content::ContentBuilder;
+use utoipa::openapi::response::ResponseBuilder;
+use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
+use utoipa::openapi::{ComponentsBuilder, InfoBuilder, OpenApi, OpenApiBuilder, Ref, RefOr};
 
-/// Who may call a route.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Auth {
-    /// Anyone.
-    None,
-    /// A participant's session token.
-    Session,
-    /// A researcher token.
-    Researcher,
+/// The document before the routes are added to it: title, version, security schemes and the
+/// error body's schema.
+pub fn base() -> OpenApi {
+    let bearer = |description: &str| {
+        SecurityScheme::Http(HttpBuilder::new().scheme(HttpAuthScheme::Bearer).description(Some(description)).build())
+    };
+    let components = ComponentsBuilder::new()
+        .security_scheme("session", bearer("The token returned by a join (`POST /api/studies/{slug}/join`)."))
+        .security_scheme("researcher", bearer("Created with `attune researcher-token`; never shown to participants."))
+        .schema("ErrorBody", ErrorBody::schema())
+        .schema("ErrorCode", ErrorCode::schema())
+        .build();
+    OpenApiBuilder::new()
+        .info(
+            InfoBuilder::new()
+                .title("attune")
+                .version(env!("CARGO_PKG_VERSION"))
+                .description(Some("The study server's API: participants join and answer contextual feature queries; researchers watch, inspect and export."))
+                .build(),
+        )
+        .components(Some(components))
+        .build()
 }
 
-/// Every route: method, path, who may call it, summary.
-pub const ROUTES: &[(&str, &str, Auth, &str)] = &[
-    ("get", "/api/health", Auth::None, "Liveness."),
-    ("get", "/api/openapi.json", Auth::None, "This document."),
-    (
-        "get",
-        "/api/stream",
-        Auth::None,
-        "WebSocket of rendered frames: first message {type:auth, token} (session or researcher), answered by {type:ready, limits:{max_width, max_height, max_pixels, pixel_budget}}; then {type:view, seq, camera|preset, show, width, height, format}; answers {type:frame, width, height, clamped?, requested?} + a binary JPEG/PNG.",
-    ),
-    (
-        "get",
-        "/api/studies/{slug}",
-        Auth::None,
-        "A study's title and the devices it accepts (devices: desktop, tablet, phone), for the join page.",
-    ),
-    (
-        "post",
-        "/api/studies/{slug}/join",
-        Auth::None,
-        "Join a study (body: {external_id?, device?}); returns a session token; 403 device_not_accepted for a device the study does not accept.",
-    ),
-    ("get", "/api/session/step", Auth::Session, "The current step (query: wait_ms long-polls a break)."),
-    (
-        "get",
-        "/api/session/query",
-        Auth::Session,
-        "The current contextual feature query: the two states, the prompt, i of N.",
-    ),
-    (
-        "post",
-        "/api/session/answer",
-        Auth::Session,
-        "Answer the current query (body: round, index, answer, client_ms?, events?).",
-    ),
-    ("post", "/api/session/steps", Auth::Session, "Complete the current step (body: kind, text?, values?)."),
-    ("get", "/api/researcher/studies", Auth::Researcher, "Studies with participant counts."),
-    ("get", "/api/researcher/studies/{slug}/participants", Auth::Researcher, "Participants, conditions and progress."),
-    (
-        "get",
-        "/api/researcher/studies/{slug}/participants/{number}/answers",
-        Auth::Researcher,
-        "A participant's answers with response times.",
-    ),
-    ("get", "/api/researcher/studies/{slug}/response-times", Auth::Researcher, "Response-time statistics per round."),
-    ("get", "/api/researcher/studies/{slug}/jobs", Auth::Researcher, "Training jobs."),
-    (
-        "get",
-        "/api/researcher/studies/{slug}/participants/{number}/models",
-        Auth::Researcher,
-        "A participant's learned calibrated features (round, n_answers, the model as JSON).",
-    ),
-    (
-        "get",
-        "/api/researcher/studies/{slug}/analysis",
-        Auth::Researcher,
-        "Per round: SUS and raw NASA-TLX scores, Likert items by model with a repeated-measures ANOVA across models, mean ranks.",
-    ),
-    (
-        "get",
-        "/api/researcher/studies/{slug}/plots/{file}",
-        Auth::Researcher,
-        "The study's plots as SVG: response-times.svg, likert.svg (Likert items by model), ranking.svg (mean rank by model).",
-    ),
-    (
-        "get",
-        "/api/researcher/studies/{slug}/export/{file}",
-        Auth::Researcher,
-        "Exports of every participant: bundle.zip (all tables, protocol, manifest with data dictionary), or TABLE.csv / TABLE.jsonl for TABLE in participants, answers, steps, jobs, models.",
-    ),
-];
-
-/// The document.
-pub fn document() -> Value {
-    let mut paths = Map::new();
-    for &(method, path, auth, summary) in ROUTES {
-        let mut op = json!({ "summary": summary, "responses": {
-            "200": { "description": "OK" },
-            "4XX": { "description": "A JSON body {error, message} naming the problem" } } });
-        match auth {
-            Auth::None => {}
-            Auth::Session => op["security"] = json!([{ "session": [] }]),
-            Auth::Researcher => op["security"] = json!([{ "researcher": [] }]),
+/// Adds the failure responses every operation has: a 4XX and a 5XX with the JSON error body.
+pub fn with_errors(mut api: OpenApi) -> OpenApi {
+    let error = |description: &str| {
+        RefOr::T(
+            ResponseBuilder::new()
+                .description(description)
+                .content(
+                    "application/json",
+                    ContentBuilder::new().schema(Some(Ref::from_schema_name("ErrorBody"))).build(),
+                )
+                .build(),
+        )
+    };
+    for item in api.paths.paths.values_mut() {
+        let operations = [
+            &mut item.get,
+            &mut item.put,
+            &mut item.post,
+            &mut item.delete,
+            &mut item.options,
+            &mut item.head,
+            &mut item.patch,
+            &mut item.trace,
+        ];
+        for op in operations.into_iter().flatten() {
+            let responses = &mut op.responses.responses;
+            responses
+                .entry("4XX".into())
+                .or_insert_with(|| error("The request cannot be served; the body names the problem"));
+            responses.entry("5XX".into()).or_insert_with(|| error("The server failed; the details are in its log"));
         }
-        let params: Vec<Value> = path
-            .split('/')
-            .filter_map(|seg| seg.strip_prefix('{').and_then(|s| s.strip_suffix('}')))
-            .map(|name| json!({ "name": name, "in": "path", "required": true, "schema": { "type": "string" } }))
-            .collect();
-        if !params.is_empty() {
-            op["parameters"] = Value::Array(params);
-        }
-        let entry = paths.entry(path.to_string()).or_insert_with(|| json!({}));
-        entry[method] = op;
     }
-    json!({
-        "openapi": "3.1.0",
-        "info": { "title": "attune", "version": env!("CARGO_PKG_VERSION") },
-        "paths": paths,
-        "components": { "securitySchemes": {
-            "session": { "type": "http", "scheme": "bearer", "description": "The token returned by join." },
-            "researcher": { "type": "http", "scheme": "bearer", "description": "Created with `attune researcher-token`." } } },
-    })
+    api
 }
 
-/// `GET /api/openapi.json`.
-pub async fn serve() -> Json<Value> {
+/// The document, as served.
+pub fn document() -> &'static Value {
+    static DOCUMENT: OnceLock<Value> = OnceLock::new();
+    // The document is plain data built from the handlers; it always serialises.
+    DOCUMENT.get_or_init(|| serde_json::to_value(crate::routes().1).expect("the OpenAPI document serialises"))
+}
+
+/// This document.
+#[utoipa::path(get, path = "/api/openapi.json", tag = "meta",
+    responses((status = OK, description = "The OpenAPI 3.1 document of every route", body = Object)))]
+pub async fn serve() -> Json<&'static Value> {
     Json(document())
 }

@@ -2,46 +2,59 @@
 
 use crate::auth::ParticipantSession;
 use crate::error::AppError;
+use crate::extract::{Json, Path, Query};
 use crate::{AppState, Session, hash_token, new_token};
 use attune_sim::Answer;
+use attune_store::AnswerRecord;
 use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
 use attune_study::flow::{Step, current_step};
 use attune_study::protocol::ModelVariant;
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
-use axum::extract::rejection::JsonRejection;
-use axum::extract::{Path, Query, State};
+use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::IntoResponse;
 use axum::response::sse::{Event, KeepAlive, Sse};
-use axum::routing::{get, post};
-use axum::{Json, Router};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use serde_json::Value;
+use utoipa::{IntoParams, ToSchema};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
-/// The participant routes.
-pub fn router() -> Router<AppState> {
-    Router::new()
-        .route("/api/health", get(|| async { Json(json!({ "ok": true })) }))
-        .route("/api/studies/{slug}", get(study_info))
-        .route("/api/studies/{slug}/join", post(join))
-        .route("/api/session/step", get(step))
-        .route("/api/session/events", get(events))
-        .route("/api/session/query", get(query))
-        .route("/api/session/answer", post(answer))
-        .route("/api/session/steps", post(complete))
+/// The participant routes, each registered with its OpenAPI operation.
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(health))
+        .routes(routes!(study_info))
+        .routes(routes!(join))
+        .routes(routes!(step))
+        .routes(routes!(events))
+        .routes(routes!(query))
+        .routes(routes!(answer))
+        .routes(routes!(complete))
 }
 
-fn body<T>(b: Result<Json<T>, JsonRejection>) -> Result<T, AppError> {
-    b.map(|Json(v)| v).map_err(|e| AppError::Rejected(e.status(), e.body_text()))
+/// The answer of `GET /api/health`.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Health {
+    /// Always true: the server answers.
+    pub ok: bool,
+}
+
+/// Liveness.
+#[utoipa::path(get, path = "/api/health", tag = "participant", responses((status = OK, description = "The server answers", body = Health)))]
+async fn health() -> Json<Health> {
+    Json(Health { ok: true })
 }
 
 /// Body of a join.
-#[derive(Debug, Default, Deserialize)]
+#[derive(Debug, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Join {
-    /// An id from the recruiting platform (e.g. a Prolific id), recorded with the participant.
+    /// An id from the recruiting platform (e.g. a Prolific id), recorded with the participant:
+    /// 1-200 characters, none of them a control character.
+    #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
     pub external_id: Option<String>,
     /// The kind of device joining, as the page decided it; needed where the study does not
     /// accept every kind.
@@ -52,14 +65,17 @@ pub struct Join {
 
 /// A screen as the page reports it: `screen.width` and `screen.height` (CSS pixels) and
 /// `devicePixelRatio`.
-#[derive(Clone, Copy, Debug, Deserialize)]
+#[derive(Clone, Copy, Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Screen {
     /// CSS pixels.
+    #[schema(minimum = 1, maximum = 100_000)]
     pub width: u32,
     /// CSS pixels.
+    #[schema(minimum = 1, maximum = 100_000)]
     pub height: u32,
     /// Device pixels per CSS pixel.
+    #[schema(exclusive_minimum = 0, maximum = 16)]
     pub dpr: f64,
 }
 
@@ -80,7 +96,7 @@ impl Screen {
 
 /// What the join page needs before anyone joins: the title, and which devices may join (so a
 /// participant on another one is told before consent, and nothing is stored for them).
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, ToSchema)]
 pub struct StudyInfo {
     /// The study's slug.
     pub slug: String,
@@ -92,6 +108,10 @@ pub struct StudyInfo {
     pub devices_in_words: String,
 }
 
+/// A study's title and the devices it accepts, for the join page.
+#[utoipa::path(get, path = "/api/studies/{slug}", tag = "participant",
+    params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "The study", body = StudyInfo)))]
 async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Result<Json<StudyInfo>, AppError> {
     let study = app.studies.get(&slug).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     let devices = &study.protocol.devices;
@@ -103,18 +123,46 @@ async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Re
     }))
 }
 
+/// The answer of a join.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Joined {
+    /// The session token: `Authorization: Bearer <token>` on every participant route.
+    pub token: String,
+    /// The participant's number in the study (it decides their counterbalanced condition).
+    pub participant: i64,
+    /// The study's slug.
+    pub study: String,
+}
+
+/// A participant's condition as stored with them and shown to researchers: round ids and model
+/// names in the participant's order.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ConditionNames {
+    /// Round ids in the order the participant does them.
+    pub round_order: Vec<String>,
+    /// Per round (in protocol order), model names in the order they are shown.
+    pub model_orders: Vec<Vec<String>>,
+}
+
+/// Join a study; 403 `device_not_accepted` for a device the study does not accept.
+#[utoipa::path(post, path = "/api/studies/{slug}/join", tag = "participant",
+    params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    request_body(content = Option<Join>, description = "What the page knows of the participant and their device; may be empty"),
+    responses((status = CREATED, description = "Joined: the session token", body = Joined)))]
 async fn join(
     State(app): State<AppState>,
     Path(slug): Path<String>,
     b: axum::body::Bytes,
-) -> Result<(StatusCode, Json<Value>), AppError> {
+) -> Result<(StatusCode, Json<Joined>), AppError> {
     let study = app.studies.get(&slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     // An empty body is a join with nothing to say; anything else must be the JSON of a join.
     let join: Join = if b.iter().all(u8::is_ascii_whitespace) {
         Join::default()
     } else {
-        serde_json::from_slice(&b)
+        // `null` says nothing too, as the document's optional body allows.
+        serde_json::from_slice::<Option<Join>>(&b)
             .map_err(|e| AppError::Rejected(StatusCode::UNPROCESSABLE_ENTITY, format!("the join's body: {e}")))?
+            .unwrap_or_default()
     };
     if let Some(x) = &join.external_id
         && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
@@ -154,112 +202,314 @@ async fn join(
         })
         .await?;
     let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.number as u32);
-    let condition_json = json!({
-        "round_order": condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect::<Vec<_>>(),
-        "model_orders": condition.model_orders.iter().map(|o| o.iter().map(model_name).collect::<Vec<_>>()).collect::<Vec<_>>(),
-    });
-    app.store.set_condition(p.id, &condition_json.to_string()).await?;
-    Ok((StatusCode::CREATED, Json(json!({ "token": token, "participant": p.number, "study": slug }))))
+    let names = ConditionNames {
+        round_order: condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect(),
+        model_orders: condition.model_orders.iter().map(|o| o.iter().map(ModelVariant::name).collect()).collect(),
+    };
+    let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
+    app.store.set_condition(p.id, &names).await?;
+    Ok((StatusCode::CREATED, Json(Joined { token, participant: p.number, study: slug })))
 }
 
-fn model_name(m: &ModelVariant) -> String {
-    m.name()
+/// How a round is described to the participant on each of its steps.
+#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+pub struct RoundInfo {
+    /// The round's id.
+    pub id: String,
+    /// Its position in the participant's order (1-based).
+    pub number: usize,
+    /// How many rounds the study has.
+    pub of: usize,
+    /// The environment, e.g. `utensil`.
+    pub environment: String,
+    /// The feature taught, e.g. `stove`.
+    pub feature: String,
+    /// The feature in the participant's words, e.g. "stove distance".
+    pub feature_name: String,
+    /// The context element the feature adapts to.
+    pub context: String,
+    /// The context element's discrete values, in [0, 1].
+    pub context_values: Vec<f64>,
 }
 
-/// The JSON a participant's browser renders for a step.
-async fn step_view(app: &AppState, s: &Session) -> Result<Value, AppError> {
+/// The worked example on the last instruction page.
+#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+pub struct WorkedExample {
+    /// Its environment.
+    pub environment: String,
+    /// Its feature.
+    pub feature: String,
+    /// What it teaches, in words.
+    pub text: String,
+}
+
+/// What the participant's browser shows for the current step: one variant per kind of step.
+#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum StepScreen {
+    /// Consent to take part.
+    Consent {
+        /// The study's title.
+        title: String,
+        /// The consent text.
+        text: String,
+    },
+    /// A page of the instructions.
+    Instructions {
+        /// The page (0-based).
+        page: usize,
+        /// How many pages there are.
+        pages: usize,
+        /// The page's text.
+        text: String,
+        /// The worked example, on the last page only.
+        example: Option<WorkedExample>,
+    },
+    /// The written preference before a round's queries.
+    Preference {
+        /// The round.
+        round: RoundInfo,
+        /// What to write about.
+        prompt: String,
+    },
+    /// A contextual feature query (its states come from `GET /api/session/query`).
+    Query {
+        /// The round.
+        round: RoundInfo,
+        /// The query (0-based).
+        index: usize,
+        /// Queries in the round.
+        total: usize,
+        /// The question.
+        prompt: String,
+    },
+    /// A questionnaire after a round's queries.
+    Questionnaire {
+        /// The round.
+        round: RoundInfo,
+        /// `sus` or `nasa_tlx`.
+        questionnaire: String,
+        /// The items, in order.
+        items: Vec<String>,
+        /// The lowest value of an item.
+        min: i64,
+        /// The highest.
+        max: i64,
+    },
+    /// Waiting while the round's models train.
+    Break {
+        /// The round.
+        round: RoundInfo,
+        /// Models trained so far.
+        models_ready: usize,
+        /// Models to train.
+        models_total: usize,
+    },
+    /// Rating one learned model, shown unlabelled.
+    Likert {
+        /// The round.
+        round: RoundInfo,
+        /// The model's position in the participant's order (0-based).
+        position: usize,
+        /// "Relationship N", the only name the participant sees.
+        model_label: String,
+        /// How many models the round shows.
+        models: usize,
+        /// The Likert items.
+        items: Vec<String>,
+        /// The lowest value of an item (1).
+        min: i64,
+        /// The highest (7).
+        max: i64,
+    },
+    /// Ranking the round's models.
+    Ranking {
+        /// The round.
+        round: RoundInfo,
+        /// The models as the participant saw them: "Relationship 1", ...
+        models: Vec<String>,
+    },
+    /// The end: the completion code for the recruiting platform.
+    Done {
+        /// The protocol's closing message.
+        message: String,
+        /// The code to enter on the recruiting platform.
+        completion_code: String,
+    },
+}
+
+impl StepScreen {
+    /// The step's kind, as its `kind` field says it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            StepScreen::Consent { .. } => "consent",
+            StepScreen::Instructions { .. } => "instructions",
+            StepScreen::Preference { .. } => "preference",
+            StepScreen::Query { .. } => "query",
+            StepScreen::Questionnaire { .. } => "questionnaire",
+            StepScreen::Break { .. } => "break",
+            StepScreen::Likert { .. } => "likert",
+            StepScreen::Ranking { .. } => "ranking",
+            StepScreen::Done { .. } => "done",
+        }
+    }
+}
+
+/// The current step.
+#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+pub struct StepView {
+    /// What to show.
+    #[serde(flatten)]
+    pub screen: StepScreen,
+    /// The key the step's completion is stored under, for steps that are completed: sent back
+    /// with the completion, so a retry is recognised as one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub at: Option<String>,
+}
+
+/// `{ "step": ... }`: the answer of `GET /api/session/step` and the data of each `step` event.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct CurrentStep {
+    /// The current step.
+    pub step: StepView,
+}
+
+/// The view a participant's browser renders for their current step.
+async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
     let progress = app.progress(s).await?;
     let protocol = &s.study.protocol;
     let step = current_step(protocol, &s.condition, &progress);
     let round_info = |round: usize| {
         let r = &protocol.rounds[round];
         let position = s.condition.round_order.iter().position(|&x| x == round).unwrap_or(0);
-        json!({ "id": r.id, "number": position + 1, "of": protocol.rounds.len(), "environment": r.environment.name(),
-                "feature": r.feature.name(), "feature_name": r.feature_name, "context": r.context.name(),
-                "context_values": r.context.discrete_values() })
-    };
-    let at = StepKey::of(protocol, &step).map(|k| k.to_string());
-    let mut view = match step {
-        Step::Consent => json!({ "kind": "consent", "title": protocol.title, "text": protocol.consent }),
-        Step::Instructions { page } => json!({
-            "kind": "instructions", "page": page, "pages": protocol.instruction_pages.len(),
-            "text": protocol.instruction_pages[page],
-            "example": if page + 1 == protocol.instruction_pages.len() {
-                json!({ "environment": protocol.example.0.name(), "feature": protocol.example.1.name(), "text": protocol.example.2 })
-            } else { Value::Null },
-        }),
-        Step::Preference { round } => {
-            json!({ "kind": "preference", "round": round_info(round), "prompt": protocol.rounds[round].preference_prompt })
+        RoundInfo {
+            id: r.id.clone(),
+            number: position + 1,
+            of: protocol.rounds.len(),
+            environment: r.environment.name().into(),
+            feature: r.feature.name().into(),
+            feature_name: r.feature_name.clone(),
+            context: r.context.name().into(),
+            context_values: r.context.discrete_values(),
         }
-        Step::Query { round, index } => json!({ "kind": "query", "round": round_info(round), "index": index,
-            "total": protocol.rounds[round].queries, "prompt": protocol.rounds[round].prompt() }),
+    };
+    let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let at = StepKey::of(protocol, &step).map(|k| k.to_string());
+    let screen = match step {
+        Step::Consent => StepScreen::Consent { title: protocol.title.clone(), text: protocol.consent.clone() },
+        Step::Instructions { page } => StepScreen::Instructions {
+            page,
+            pages: protocol.instruction_pages.len(),
+            text: protocol.instruction_pages[page].clone(),
+            example: (page + 1 == protocol.instruction_pages.len()).then(|| WorkedExample {
+                environment: protocol.example.0.name().into(),
+                feature: protocol.example.1.name().into(),
+                text: protocol.example.2.clone(),
+            }),
+        },
+        Step::Preference { round } => StepScreen::Preference {
+            round: round_info(round),
+            prompt: protocol.rounds[round].preference_prompt.clone(),
+        },
+        Step::Query { round, index } => StepScreen::Query {
+            round: round_info(round),
+            index,
+            total: protocol.rounds[round].queries,
+            prompt: protocol.rounds[round].prompt(),
+        },
         Step::Questionnaire { round, questionnaire } => {
-            let (list, lo, hi) = items(questionnaire);
-            json!({ "kind": "questionnaire", "round": round_info(round), "questionnaire": questionnaire.name(), "items": list, "min": lo, "max": hi })
+            let (list, min, max) = items(questionnaire);
+            StepScreen::Questionnaire {
+                round: round_info(round),
+                questionnaire: questionnaire.name().into(),
+                items: strings(list),
+                min,
+                max,
+            }
         }
         Step::Break { round } => {
             let r = &protocol.rounds[round];
             let jobs = app.store.jobs(s.participant.id).await?;
             let done = jobs.iter().filter(|j| j.round == r.id && j.status == attune_store::JobStatus::Done).count();
-            json!({ "kind": "break", "round": round_info(round), "models_ready": done, "models_total": r.models_after.len() })
+            StepScreen::Break { round: round_info(round), models_ready: done, models_total: r.models_after.len() }
         }
-        Step::Likert { round, position, .. } => {
-            json!({ "kind": "likert", "round": round_info(round), "position": position,
+        Step::Likert { round, position, .. } => StepScreen::Likert {
+            round: round_info(round),
+            position,
             // Models are shown unlabeled: "Relationship 1..k" in the participant's order.
-            "model_label": format!("Relationship {}", position + 1), "models": s.condition.model_orders[round].len(),
-            "items": LIKERT_ITEMS, "min": 1, "max": 7 })
-        }
+            model_label: format!("Relationship {}", position + 1),
+            models: s.condition.model_orders[round].len(),
+            items: strings(&LIKERT_ITEMS),
+            min: 1,
+            max: 7,
+        },
         Step::Ranking { round } => {
             let k = s.condition.model_orders[round].len();
-            json!({ "kind": "ranking", "round": round_info(round), "models": (1..=k).map(|i| format!("Relationship {i}")).collect::<Vec<_>>() })
+            StepScreen::Ranking {
+                round: round_info(round),
+                models: (1..=k).map(|i| format!("Relationship {i}")).collect(),
+            }
         }
         Step::Done => {
             if s.participant.finished_ms.is_none() {
                 app.store.finish_participant(s.participant.id).await?;
             }
-            json!({ "kind": "done", "message": protocol.completion_message, "completion_code": s.participant.completion_code })
+            StepScreen::Done {
+                message: protocol.completion_message.clone(),
+                completion_code: s.participant.completion_code.clone(),
+            }
         }
     };
-    // The key the step's completion is stored under: sent back with the completion so a retry is
-    // recognised as one.
-    if let Some(at) = at {
-        view["at"] = json!(at);
-    }
-    Ok(view)
+    Ok(StepView { screen, at })
 }
 
 /// Query of `GET /api/session/step`.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct StepQuery {
     /// During a break, wait up to this long (ms, at most 30 s) for a model to finish before
     /// answering, so that a client learns of progress without polling.
+    #[param(minimum = 0, maximum = 30_000)]
     pub wait_ms: Option<u64>,
 }
 
+/// Longest a step request waits for a model during a break (ms).
+pub const MAX_WAIT_MS: u64 = 30_000;
+
+/// The current step; during a break, `wait_ms` long-polls for a model to finish.
+#[utoipa::path(get, path = "/api/session/step", tag = "participant", params(StepQuery),
+    security(("session" = [])), responses((status = OK, description = "The current step", body = CurrentStep)))]
 async fn step(
     State(app): State<AppState>,
     ParticipantSession(s): ParticipantSession,
     Query(q): Query<StepQuery>,
-) -> Result<Json<Value>, AppError> {
-    let wait = std::time::Duration::from_millis(q.wait_ms.unwrap_or(0).min(30_000));
+) -> Result<Json<CurrentStep>, AppError> {
+    let wait_ms = q.wait_ms.unwrap_or(0);
+    if wait_ms > MAX_WAIT_MS {
+        return Err(AppError::BadRequest(format!("wait_ms: at most {MAX_WAIT_MS}")));
+    }
+    let wait = std::time::Duration::from_millis(wait_ms);
     let deadline = tokio::time::Instant::now() + wait;
     loop {
         // Subscribe before looking, so a model finished in between still wakes us.
         let notified = app.jobs_done.notified();
-        let view = step_view(&app, &s).await?;
-        if view["kind"] != "break" || tokio::time::Instant::now() >= deadline {
-            return Ok(Json(json!({ "step": view })));
+        let step = step_view(&app, &s).await?;
+        if !matches!(step.screen, StepScreen::Break { .. }) || tokio::time::Instant::now() >= deadline {
+            return Ok(Json(CurrentStep { step }));
         }
         let _ = tokio::time::timeout_at(deadline, notified).await;
     }
 }
 
-/// `GET /api/session/events`: Server-Sent Events, one `step` event now and another whenever the
-/// step changes while the stream is open. Training finishing is what changes it without the
-/// participant doing anything: the break screen listens here to show models becoming ready and to
-/// move on the moment the last one is stored. (Browsers read it with `fetch`, which can send the
-/// bearer token; a comment every 15 s keeps proxies from closing an idle stream.)
+/// Server-Sent Events: one `step` event now and another whenever the step changes while the
+/// stream is open. Training finishing is what changes it without the participant doing
+/// anything: the break screen listens here to show models becoming ready and to move on the
+/// moment the last one is stored. (Browsers read it with `fetch`, which can send the bearer
+/// token; a comment every 15 s keeps proxies from closing an idle stream.)
+#[utoipa::path(get, path = "/api/session/events", tag = "participant", security(("session" = [])),
+    responses((status = OK, content_type = "text/event-stream",
+        description = "`step` events, each `{step}` as `GET /api/session/step` gives it; an `error` event ends the stream")))]
 async fn events(
     State(app): State<AppState>,
     ParticipantSession(s): ParticipantSession,
@@ -267,24 +517,31 @@ async fn events(
     let s = std::sync::Arc::new(s);
     // The stream ends after an error (the client reconnects, with its own backoff) and after
     // the finish page: nothing changes once a participant is done.
-    let stream = futures_util::stream::unfold((app, s, None::<Value>, false), |(app, s, last, ended)| async move {
+    let stream = futures_util::stream::unfold((app, s, None::<StepView>, false), |(app, s, last, ended)| async move {
         if ended {
             return None;
         }
         loop {
             let jobs_done = app.jobs_done.clone();
             let notified = jobs_done.notified();
-            let view = match step_view(&app, &s).await {
+            let step = match step_view(&app, &s).await {
                 Ok(v) => v,
                 Err(e) => {
                     let event = Event::default().event("error").data(e.public_message());
                     return Some((Ok::<_, std::convert::Infallible>(event), (app, s, last, true)));
                 }
             };
-            if last.as_ref() != Some(&view) {
-                let done = view["kind"] == "done";
-                let event = Event::default().event("step").data(json!({ "step": view }).to_string());
-                return Some((Ok(event), (app, s, Some(view), done)));
+            if last.as_ref() != Some(&step) {
+                let done = matches!(step.screen, StepScreen::Done { .. });
+                let current = CurrentStep { step };
+                let event = match Event::default().event("step").json_data(&current) {
+                    Ok(event) => event,
+                    Err(e) => {
+                        let message = AppError::Internal(e.to_string()).public_message();
+                        return Some((Ok(Event::default().event("error").data(message)), (app, s, last, true)));
+                    }
+                };
+                return Some((Ok(event), (app, s, Some(current.step), done)));
             }
             // A participant's own actions change the step too; re-reading every few seconds
             // keeps a second tab in step without a notification for every write.
@@ -294,10 +551,37 @@ async fn events(
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(std::time::Duration::from_secs(15))))
 }
 
+/// The current contextual feature query.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct QueryView {
+    /// The round's id.
+    pub round: String,
+    /// The query (0-based).
+    pub index: usize,
+    /// Queries in the round.
+    pub total: usize,
+    /// The question.
+    pub prompt: String,
+    /// The environment.
+    pub environment: String,
+    /// The feature asked about.
+    pub feature: String,
+    /// The context element.
+    pub context: String,
+    /// State 1 and state 2, each in `attune_sim::STATE_LAYOUT` order.
+    pub states: Vec<Vec<f32>>,
+    /// When the query was first served (ms since the epoch): the server's response time counts
+    /// from here.
+    pub served_ms: i64,
+}
+
+/// The current contextual feature query: the two states, the prompt, i of N.
+#[utoipa::path(get, path = "/api/session/query", tag = "participant", security(("session" = [])),
+    responses((status = OK, description = "The current query", body = QueryView)))]
 async fn query(
     State(app): State<AppState>,
     ParticipantSession(s): ParticipantSession,
-) -> Result<Json<Value>, AppError> {
+) -> Result<Json<QueryView>, AppError> {
     let progress = app.progress(&s).await?;
     let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
         return Err(AppError::Conflict(
@@ -307,39 +591,61 @@ async fn query(
     let r = &s.study.protocol.rounds[round];
     let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
     let (s1, s2) = &s.study.pairs[round][index];
-    Ok(Json(json!({
-        "round": r.id, "index": index, "total": r.queries, "prompt": r.prompt(),
-        "environment": r.environment.name(), "feature": r.feature.name(), "context": r.context.name(),
-        "states": [s1.state.to_array(), s2.state.to_array()], "served_ms": served,
-    })))
+    Ok(Json(QueryView {
+        round: r.id.clone(),
+        index,
+        total: r.queries,
+        prompt: r.prompt(),
+        environment: r.environment.name().into(),
+        feature: r.feature.name().into(),
+        context: r.context.name().into(),
+        states: vec![s1.state.to_array().to_vec(), s2.state.to_array().to_vec()],
+        served_ms: served,
+    }))
 }
 
 /// Body of an answer.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AnswerBody {
     /// The round id of the query answered.
     pub round: String,
     /// Its index.
     pub index: usize,
-    /// `state1`, `state2` or `equal`.
+    /// Which state the participant chose.
     pub answer: Answer,
-    /// Response time measured in the browser (ms).
+    /// Response time measured in the browser (ms, at most a day).
+    #[schema(minimum = 0, maximum = 86_400_000)]
     pub client_ms: Option<i64>,
-    /// Interaction events (state switches, camera moves), stored as given.
+    /// Interaction events (state switches, camera moves), stored as given; at most
+    /// [`MAX_EVENTS`].
     #[serde(default)]
+    #[schema(value_type = Vec<Object>, max_items = 2000)]
     pub events: Vec<Value>,
 }
 
 /// Most interaction events stored with one answer.
 pub const MAX_EVENTS: usize = 2000;
 
+/// The acknowledgement of an answer: it is stored, and what comes next.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct AnswerAck {
+    /// Always true: the answer is stored (and synced) before this is sent.
+    pub acknowledged: bool,
+    /// The stored answer; for a repeat, the record first stored.
+    pub answer: AnswerRecord,
+    /// The step after it.
+    pub step: StepView,
+}
+
+/// Answer the current query (a repeat of a stored answer is acknowledged again).
+#[utoipa::path(post, path = "/api/session/answer", tag = "participant", security(("session" = [])),
+    request_body = AnswerBody, responses((status = OK, description = "The answer is stored", body = AnswerAck)))]
 async fn answer(
     State(app): State<AppState>,
     ParticipantSession(s): ParticipantSession,
-    b: Result<Json<AnswerBody>, JsonRejection>,
-) -> Result<Json<Value>, AppError> {
-    let a = body(b)?;
+    Json(a): Json<AnswerBody>,
+) -> Result<Json<AnswerAck>, AppError> {
     if a.events.len() > MAX_EVENTS {
         return Err(AppError::BadRequest(format!("events: at most {MAX_EVENTS} events per answer")));
     }
@@ -367,7 +673,7 @@ async fn answer(
         participant: s.participant.id,
         round: r.id.clone(),
         query_index: a.index as i64,
-        answer: a.answer.name().into(),
+        answer: a.answer,
         server_ms: (now_ms() - served).max(0),
         client_ms: a.client_ms,
         events: serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?,
@@ -380,11 +686,11 @@ async fn answer(
     if !jobs.is_empty() {
         app.jobs_queued.notify_waiters();
     }
-    Ok(Json(json!({ "acknowledged": true, "answer": ack, "step": step_view(&app, &s).await? })))
+    Ok(Json(AnswerAck { acknowledged: true, answer: ack, step: step_view(&app, &s).await? }))
 }
 
 /// Body of a step completion.
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Completion {
     /// The step's kind, as `GET /api/session/step` gave it.
@@ -402,12 +708,27 @@ pub struct Completion {
 /// Longest written preference accepted (characters).
 pub const MAX_TEXT: usize = 5000;
 
+/// The acknowledgement of a step completion.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct CompletionAck {
+    /// Always true: the completion is stored.
+    pub acknowledged: bool,
+    /// True when the completion had been stored before (a retry).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub repeat: bool,
+    /// The step after it.
+    pub step: StepView,
+}
+
+/// Complete the current step (consent, an instruction page, the written preference, a
+/// questionnaire, a Likert page, the ranking).
+#[utoipa::path(post, path = "/api/session/steps", tag = "participant", security(("session" = [])),
+    request_body = Completion, responses((status = OK, description = "The completion is stored", body = CompletionAck)))]
 async fn complete(
     State(app): State<AppState>,
     ParticipantSession(s): ParticipantSession,
-    b: Result<Json<Completion>, JsonRejection>,
-) -> Result<Json<Value>, AppError> {
-    let c = body(b)?;
+    Json(c): Json<Completion>,
+) -> Result<Json<CompletionAck>, AppError> {
     let protocol = &s.study.protocol;
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
@@ -422,7 +743,7 @@ async fn complete(
         let done = app.store.completed_steps(s.participant.id).await?;
         let at_text = at.to_string();
         if done.iter().any(|(k, _)| *k == at_text) {
-            return Ok(Json(json!({ "acknowledged": true, "repeat": true, "step": step_view(&app, &s).await? })));
+            return Ok(Json(CompletionAck { acknowledged: true, repeat: true, step: step_view(&app, &s).await? }));
         }
         return Err(AppError::Conflict(format!(
             "at: `{at}` is not the current step; GET /api/session/step says what it is"
@@ -430,7 +751,7 @@ async fn complete(
     }
     let values = || c.values.clone().ok_or_else(|| AppError::BadRequest("values: required for this step".into()));
     let payload = match (&current, c.kind.as_str()) {
-        (Step::Consent, "consent") | (Step::Instructions { .. }, "instructions") => json!({}),
+        (Step::Consent, "consent") | (Step::Instructions { .. }, "instructions") => StepPayload::Seen {},
         (Step::Preference { .. }, "preference") => {
             let text = c.text.clone().unwrap_or_default();
             if text.trim().is_empty() || text.chars().count() > MAX_TEXT {
@@ -438,26 +759,25 @@ async fn complete(
                     "text: the written preference must have 1-{MAX_TEXT} characters"
                 )));
             }
-            json!({ "text": text })
+            StepPayload::Text { text }
         }
         (Step::Questionnaire { questionnaire, .. }, "questionnaire") => {
             let v = values()?;
             let (list, lo, hi) = items(*questionnaire);
             validate(&v, list.len(), lo, hi, questionnaire.name()).map_err(AppError::BadRequest)?;
-            json!({ "values": v })
+            StepPayload::Values { values: v }
         }
         (Step::Likert { model, .. }, "likert") => {
             let v = values()?;
             validate(&v, LIKERT_ITEMS.len(), 1, 7, "likert").map_err(AppError::BadRequest)?;
-            json!({ "model": model_name(model), "values": v })
+            StepPayload::Rating { model: model.name(), values: v }
         }
         (Step::Ranking { round }, "ranking") => {
             let v = values()?;
             let order = &s.condition.model_orders[*round];
             validate_ranking(&v, order.len()).map_err(AppError::BadRequest)?;
-            let ranked: Vec<Value> =
-                order.iter().zip(&v).map(|(m, r)| json!({ "model": model_name(m), "rank": r })).collect();
-            json!({ "ranks": ranked })
+            let ranks = order.iter().zip(&v).map(|(m, &rank)| ModelRank { model: m.name(), rank }).collect();
+            StepPayload::Ranks { ranks }
         }
         (_, kind) => {
             return Err(AppError::Conflict(format!(
@@ -466,6 +786,47 @@ async fn complete(
         }
     };
     let key = current_key.ok_or_else(|| AppError::Internal("a completed step without a key".into()))?;
-    app.store.complete_step(s.participant.id, &key.to_string(), &payload.to_string()).await?;
-    Ok(Json(json!({ "acknowledged": true, "step": step_view(&app, &s).await? })))
+    let payload = serde_json::to_string(&payload).map_err(|e| AppError::Internal(e.to_string()))?;
+    app.store.complete_step(s.participant.id, &key.to_string(), &payload).await?;
+    Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: step_view(&app, &s).await? }))
+}
+
+/// What a completed step stores, as JSON in the steps table (and its export): one shape per
+/// kind of step, told apart by their fields as the data dictionary describes them.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum StepPayload {
+    /// A Likert page: the model rated (by name) and its item values.
+    Rating {
+        /// The model's name, e.g. `trained_25`.
+        model: String,
+        /// The item values.
+        values: Vec<i64>,
+    },
+    /// A questionnaire's item values.
+    Values {
+        /// The item values.
+        values: Vec<i64>,
+    },
+    /// The written preference.
+    Text {
+        /// What the participant wrote.
+        text: String,
+    },
+    /// The ranking of the round's models.
+    Ranks {
+        /// Each model's rank (1 = best), in the participant's model order.
+        ranks: Vec<ModelRank>,
+    },
+    /// A page read (consent, an instruction page): nothing but that it was completed.
+    Seen {},
+}
+
+/// One model's rank.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ModelRank {
+    /// The model's name.
+    pub model: String,
+    /// Its rank (1 = best).
+    pub rank: i64,
 }

@@ -6,38 +6,95 @@
 use crate::auth::Researcher;
 use crate::error::AppError;
 use crate::export::{self, Format};
+use crate::extract::{Json, Path};
+use crate::participant::{ConditionNames, StepPayload};
 use crate::{AppState, Session};
 use attune_store::AnswerRecord;
+use attune_store::JobStatus;
+use attune_study::analysis::RmAnova;
 use attune_study::counterbalance::Condition;
+use attune_study::flow::StepSummary;
 use attune_study::flow::current_step;
 use attune_study::protocol::Questionnaire;
+use attune_study::stats::Summary;
 use attune_study::step_key::StepKey;
-use axum::extract::{Path, State};
+use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
-use axum::routing::get;
-use axum::{Json, Router};
-use serde_json::{Value, json};
+use serde::Serialize;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use utoipa::ToSchema;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
-/// The researcher routes.
-pub fn router() -> Router<AppState> {
-    Router::new()
-        .route("/api/researcher/studies", get(studies))
-        .route("/api/researcher/studies/{slug}/participants", get(participants))
-        .route("/api/researcher/studies/{slug}/participants/{number}/answers", get(answers))
-        .route("/api/researcher/studies/{slug}/response-times", get(response_times))
-        .route("/api/researcher/studies/{slug}/jobs", get(jobs))
-        .route("/api/researcher/studies/{slug}/participants/{number}/models", get(models))
-        .route("/api/researcher/studies/{slug}/export/{file}", get(export))
-        .route("/api/researcher/studies/{slug}/plots/{file}", get(plot))
-        .route("/api/researcher/studies/{slug}/analysis", get(analysis))
+/// The researcher routes, each registered with its OpenAPI operation.
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(studies))
+        .routes(routes!(participants))
+        .routes(routes!(answers))
+        .routes(routes!(response_times))
+        .routes(routes!(jobs))
+        .routes(routes!(models))
+        .routes(routes!(export))
+        .routes(routes!(plot))
+        .routes(routes!(analysis))
 }
 
 fn study(app: &AppState, slug: &str) -> Result<std::sync::Arc<crate::StudyRuntime>, AppError> {
     app.studies.get(slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))
 }
 
-async fn studies(State(app): State<AppState>, _: Researcher) -> Result<Json<Value>, AppError> {
+/// The studies this server runs.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Studies {
+    /// By slug.
+    pub studies: Vec<StudyOverview>,
+}
+
+/// A study with its participant counts.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct StudyOverview {
+    /// The slug.
+    pub slug: String,
+    /// The title.
+    pub title: String,
+    /// The protocol's seed (query pairs, reference states, counterbalancing).
+    pub seed: u64,
+    /// Participants who joined.
+    pub participants: usize,
+    /// Participants who finished.
+    pub finished: usize,
+    /// The rounds, in protocol order.
+    pub rounds: Vec<RoundOverview>,
+}
+
+/// A round of a protocol.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RoundOverview {
+    /// Its id.
+    pub id: String,
+    /// Queries asked.
+    pub queries: usize,
+    /// The environment.
+    pub environment: String,
+    /// The feature taught.
+    pub feature: String,
+    /// The feature in the participant's words.
+    pub feature_name: String,
+    /// The context element.
+    pub context: String,
+    /// The context element's discrete values.
+    pub context_values: Vec<f64>,
+    /// Models are trained after this many answers.
+    pub models_after: Vec<usize>,
+}
+
+/// Studies with participant counts.
+#[utoipa::path(get, path = "/api/researcher/studies", tag = "researcher", security(("researcher" = [])),
+    responses((status = OK, description = "The studies", body = Studies)))]
+async fn studies(State(app): State<AppState>, _: Researcher) -> Result<Json<Studies>, AppError> {
     let mut out = Vec::new();
     let mut slugs: Vec<&String> = app.studies.keys().collect();
     slugs.sort();
@@ -45,21 +102,85 @@ async fn studies(State(app): State<AppState>, _: Researcher) -> Result<Json<Valu
         let s = &app.studies[slug];
         let people = app.store.participants(s.id).await?;
         let finished = people.iter().filter(|p| p.finished_ms.is_some()).count();
-        out.push(json!({ "slug": slug, "title": s.protocol.title, "seed": s.protocol.seed,
-                         "participants": people.len(), "finished": finished,
-                         "rounds": s.protocol.rounds.iter().map(|r| json!({ "id": r.id, "queries": r.queries,
-                            "environment": r.environment.name(), "feature": r.feature.name(), "feature_name": r.feature_name,
-                            "context": r.context.name(), "context_values": r.context.discrete_values(),
-                            "models_after": r.models_after })).collect::<Vec<_>>() }));
+        let rounds = s
+            .protocol
+            .rounds
+            .iter()
+            .map(|r| RoundOverview {
+                id: r.id.clone(),
+                queries: r.queries,
+                environment: r.environment.name().into(),
+                feature: r.feature.name().into(),
+                feature_name: r.feature_name.clone(),
+                context: r.context.name().into(),
+                context_values: r.context.discrete_values(),
+                models_after: r.models_after.clone(),
+            })
+            .collect();
+        out.push(StudyOverview {
+            slug: slug.clone(),
+            title: s.protocol.title.clone(),
+            seed: s.protocol.seed,
+            participants: people.len(),
+            finished,
+            rounds,
+        });
     }
-    Ok(Json(json!({ "studies": out })))
+    Ok(Json(Studies { studies: out }))
 }
 
+/// A study's participants.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Participants {
+    /// The study's slug.
+    pub study: String,
+    /// In the order they joined.
+    pub participants: Vec<ParticipantOverview>,
+}
+
+/// A participant, their condition and progress.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ParticipantOverview {
+    /// Their number in the study.
+    pub number: i64,
+    /// The recruiting platform's id, if the join link carried one.
+    pub external_id: Option<String>,
+    /// Their counterbalanced condition (null if it could not be read).
+    pub condition: Option<ConditionNames>,
+    /// When they joined (ms since the epoch).
+    pub joined_ms: i64,
+    /// When they finished.
+    pub finished_ms: Option<i64>,
+    /// The kind of device they joined from.
+    pub device: Option<String>,
+    /// Their screen, `WIDTHxHEIGHT@DENSITY`.
+    pub screen: Option<String>,
+    /// Their current step.
+    pub step: StepSummary,
+    /// Answers given per round.
+    pub answered: Vec<RoundAnswered>,
+}
+
+/// Answers given in one round.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RoundAnswered {
+    /// The round's id.
+    pub round: String,
+    /// Answers given.
+    pub answered: usize,
+    /// Queries in the round.
+    pub of: usize,
+}
+
+/// Participants, conditions and progress.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/participants", tag = "researcher",
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "The participants", body = Participants)))]
 async fn participants(
     State(app): State<AppState>,
     _: Researcher,
     Path(slug): Path<String>,
-) -> Result<Json<Value>, AppError> {
+) -> Result<Json<Participants>, AppError> {
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
@@ -67,18 +188,26 @@ async fn participants(
         let session = Session { participant: p.clone(), study: s.clone(), condition };
         let progress = app.progress(&session).await?;
         let step = current_step(&s.protocol, &session.condition, &progress);
-        let answered: Vec<Value> = s
+        let answered = s
             .protocol
             .rounds
             .iter()
             .zip(&progress.rounds)
-            .map(|(r, rp)| json!({ "round": r.id, "answered": rp.answered, "of": r.queries }))
+            .map(|(r, rp)| RoundAnswered { round: r.id.clone(), answered: rp.answered, of: r.queries })
             .collect();
-        out.push(json!({ "number": p.number, "external_id": p.external_id, "condition": serde_json::from_str::<Value>(&p.condition).unwrap_or(Value::Null),
-                         "joined_ms": p.joined_ms, "finished_ms": p.finished_ms, "device": p.device, "screen": p.screen,
-                         "step": step.summary(&s.protocol), "answered": answered }));
+        out.push(ParticipantOverview {
+            number: p.number,
+            external_id: p.external_id,
+            condition: serde_json::from_str(&p.condition).ok(),
+            joined_ms: p.joined_ms,
+            finished_ms: p.finished_ms,
+            device: p.device,
+            screen: p.screen,
+            step: step.summary(&s.protocol),
+            answered,
+        });
     }
-    Ok(Json(json!({ "study": slug, "participants": out })))
+    Ok(Json(Participants { study: slug, participants: out }))
 }
 
 async fn participant_answers(
@@ -96,50 +225,122 @@ async fn participant_answers(
     Ok((p, answers))
 }
 
+/// A participant's answers.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ParticipantAnswers {
+    /// The study's slug.
+    pub study: String,
+    /// The participant's number.
+    pub participant: i64,
+    /// Their recruiting platform id.
+    pub external_id: Option<String>,
+    /// Their answers, in the order given.
+    pub answers: Vec<AnswerRecord>,
+}
+
+/// A participant's answers with response times.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/participants/{number}/answers", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"),
+           ("number" = i64, Path, description = "The participant's number", example = 0)),
+    responses((status = OK, description = "The participant's answers", body = ParticipantAnswers)))]
 async fn answers(
     State(app): State<AppState>,
     _: Researcher,
     Path((slug, number)): Path<(String, i64)>,
-) -> Result<Json<Value>, AppError> {
+) -> Result<Json<ParticipantAnswers>, AppError> {
     let (p, answers) = participant_answers(&app, &slug, number).await?;
-    Ok(Json(json!({ "study": slug, "participant": p.number, "external_id": p.external_id, "answers": answers })))
+    Ok(Json(ParticipantAnswers { study: slug, participant: p.number, external_id: p.external_id, answers }))
 }
 
-/// Response-time statistics (null when there are no times), defined as in the plots.
-fn stats(v: Vec<f64>) -> Value {
-    attune_study::stats::Summary::of(&v).map_or(Value::Null, |s| json!(s))
+/// Response times of a study, per round.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ResponseTimes {
+    /// The study's slug.
+    pub study: String,
+    /// In protocol order.
+    pub rounds: Vec<RoundTimes>,
 }
 
+/// Response times of one round (null where there are none), defined as in the plots.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RoundTimes {
+    /// The round's id.
+    pub round: String,
+    /// Measured by the server, from serving a query to storing its answer (ms).
+    pub server_ms: Option<Summary>,
+    /// Measured by the browser (ms).
+    pub client_ms: Option<Summary>,
+}
+
+/// Response-time statistics per round.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/response-times", tag = "researcher",
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "Response times per round", body = ResponseTimes)))]
 async fn response_times(
     State(app): State<AppState>,
     _: Researcher,
     Path(slug): Path<String>,
-) -> Result<Json<Value>, AppError> {
+) -> Result<Json<ResponseTimes>, AppError> {
     let s = study(&app, &slug)?;
     let all: Vec<AnswerRecord> = all_answers(&app, &slug).await?.into_iter().map(|(_, a)| a).collect();
-    let rounds: Vec<Value> = s
+    let rounds = s
         .protocol
         .rounds
         .iter()
         .map(|r| {
             let of_round: Vec<&AnswerRecord> = all.iter().filter(|a| a.round == r.id).collect();
-            json!({ "round": r.id,
-                    "server_ms": stats(of_round.iter().map(|a| a.server_ms as f64).collect()),
-                    "client_ms": stats(of_round.iter().filter_map(|a| a.client_ms.map(|c| c as f64)).collect()) })
+            let server: Vec<f64> = of_round.iter().map(|a| a.server_ms as f64).collect();
+            let client: Vec<f64> = of_round.iter().filter_map(|a| a.client_ms.map(|c| c as f64)).collect();
+            RoundTimes { round: r.id.clone(), server_ms: Summary::of(&server), client_ms: Summary::of(&client) }
         })
         .collect();
-    Ok(Json(json!({ "study": slug, "rounds": rounds })))
+    Ok(Json(ResponseTimes { study: slug, rounds }))
 }
 
-async fn jobs(State(app): State<AppState>, _: Researcher, Path(slug): Path<String>) -> Result<Json<Value>, AppError> {
+/// A study's training jobs.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Jobs {
+    /// The study's slug.
+    pub study: String,
+    /// By participant, in the order queued.
+    pub jobs: Vec<JobView>,
+}
+
+/// One training job.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct JobView {
+    /// The participant's number.
+    pub participant: i64,
+    /// The round's id.
+    pub round: String,
+    /// Trains on the round's first this many answers.
+    pub n_answers: i64,
+    /// Where it stands.
+    pub status: JobStatus,
+    /// Times a trainer has started it.
+    pub attempts: i64,
+}
+
+/// Training jobs.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/jobs", tag = "researcher",
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "The training jobs", body = Jobs)))]
+async fn jobs(State(app): State<AppState>, _: Researcher, Path(slug): Path<String>) -> Result<Json<Jobs>, AppError> {
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
         for j in app.store.jobs(p.id).await? {
-            out.push(json!({ "participant": p.number, "round": j.round, "n_answers": j.n_answers, "status": j.status.name(), "attempts": j.attempts }));
+            out.push(JobView {
+                participant: p.number,
+                round: j.round,
+                n_answers: j.n_answers,
+                status: j.status,
+                attempts: j.attempts,
+            });
         }
     }
-    Ok(Json(json!({ "study": slug, "jobs": out })))
+    Ok(Json(Jobs { study: slug, jobs: out }))
 }
 
 /// Every answer of every participant of a study, with who gave it.
@@ -154,27 +355,65 @@ async fn all_answers(app: &AppState, slug: &str) -> Result<Vec<(attune_store::Pa
     Ok(out)
 }
 
-/// Where a participant's models are listed: one study, one participant.
+/// A participant's learned calibrated features.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Models {
+    /// The study's slug.
+    pub study: String,
+    /// The participant's number.
+    pub participant: i64,
+    /// By round and number of answers trained on.
+    pub models: Vec<ModelView>,
+}
+
+/// One learned calibrated feature.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ModelView {
+    /// The round's id.
+    pub round: String,
+    /// Trained on the round's first this many answers.
+    pub n_answers: i64,
+    /// The model as attune-learn serialises it (network weights, scaling, normalisation).
+    #[schema(value_type = Object)]
+    pub model: Value,
+}
+
+/// A participant's learned calibrated features (round, n_answers, the model as JSON).
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/participants/{number}/models", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"),
+           ("number" = i64, Path, description = "The participant's number", example = 0)),
+    responses((status = OK, description = "The participant's models", body = Models)))]
 async fn models(
     State(app): State<AppState>,
     _: Researcher,
     Path((slug, number)): Path<(String, i64)>,
-) -> Result<Json<Value>, AppError> {
+) -> Result<Json<Models>, AppError> {
     let (p, _) = participant_answers(&app, &slug, number).await?;
-    let models: Vec<Value> = app
+    let models = app
         .store
         .models(p.id)
         .await?
         .into_iter()
-        .map(|(round, n, model)| {
-            let model: Value = serde_json::from_str(&model).unwrap_or(Value::Null);
-            json!({ "round": round, "n_answers": n, "model": model })
+        .map(|(round, n_answers, model)| {
+            // Only the trainer writes models; one that does not read back is a corrupted record.
+            let model = serde_json::from_str(&model)
+                .map_err(|e| AppError::Internal(format!("participant {}: stored model: {e}", p.number)))?;
+            Ok(ModelView { round, n_answers, model })
         })
-        .collect();
-    Ok(Json(json!({ "study": slug, "participant": p.number, "models": models })))
+        .collect::<Result<Vec<_>, AppError>>()?;
+    Ok(Json(Models { study: slug, participant: p.number, models }))
 }
 
-/// `GET .../export/{file}`: `bundle.zip`, or `TABLE.csv` / `TABLE.jsonl` for each table.
+/// Exports of every participant: `bundle.zip` (all tables, the protocol, a manifest with the
+/// data dictionary), or `TABLE.csv` / `TABLE.jsonl` for TABLE in participants, answers, steps,
+/// jobs, models.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/export/{file}", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"),
+           ("file" = String, Path, description = "bundle.zip, or TABLE.csv / TABLE.jsonl", example = "answers.csv")),
+    responses((status = OK, description = "The file, as an attachment",
+        content((Vec<u8> = "application/zip"), (String = "text/csv"), (String = "application/x-ndjson")))))]
 async fn export(
     State(app): State<AppState>,
     _: Researcher,
@@ -210,7 +449,13 @@ async fn export(
     ))
 }
 
-/// `GET .../plots/{name}.svg`.
+/// The study's plots as SVG: response-times.svg, likert.svg (Likert items by model),
+/// ranking.svg (mean rank by model).
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/plots/{file}", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"),
+           ("file" = String, Path, description = "response-times.svg, likert.svg or ranking.svg", example = "likert.svg")),
+    responses((status = OK, description = "The plot", content_type = "image/svg+xml", body = String)))]
 async fn plot(
     State(app): State<AppState>,
     _: Researcher,
@@ -225,38 +470,123 @@ async fn plot(
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
 
-/// `GET .../analysis`: SUS, raw NASA-TLX, Likert items by model with a repeated-measures ANOVA
-/// across models, and mean ranks, per round, over every participant so far.
+/// A sample's size, mean and SD (mean and SD absent when it is empty).
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Sample {
+    /// How many values.
+    pub n: usize,
+    /// Their mean.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean: Option<f64>,
+    /// Their sample SD.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sd: Option<f64>,
+}
+
+impl Sample {
+    fn of(v: &[f64]) -> Sample {
+        let stats = attune_study::stats::mean_sd(v);
+        Sample { n: v.len(), mean: stats.map(|s| s.0), sd: stats.map(|s| s.1) }
+    }
+}
+
+/// A questionnaire's scores in one round.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Scores {
+    /// Over participants.
+    pub summary: Sample,
+    /// Each participant's score.
+    pub by_participant: Vec<ParticipantScore>,
+}
+
+/// One participant's score.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ParticipantScore {
+    /// The participant's number.
+    pub participant: i64,
+    /// Their score.
+    pub score: f64,
+}
+
+/// One Likert item across a round's models.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct LikertItem {
+    /// `S1` .. `S4`.
+    pub item: String,
+    /// The statement rated.
+    pub text: String,
+    /// Ratings by model name.
+    pub by_model: BTreeMap<String, Sample>,
+    /// Across models, over the participants who rated every model; null below two such
+    /// participants or two models.
+    pub anova: Option<RmAnova>,
+}
+
+/// The analysis of one round.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RoundAnalysis {
+    /// The round's id.
+    pub round: String,
+    /// The models shown, by name.
+    pub models: Vec<String>,
+    /// System Usability Scale, 0-100.
+    pub sus: Scores,
+    /// Raw NASA-TLX, 0-100.
+    pub nasa_tlx_raw: Scores,
+    /// The Likert items.
+    pub likert: Vec<LikertItem>,
+    /// Ranks by model name (1 = best).
+    pub ranking: BTreeMap<String, Sample>,
+}
+
+/// A study's analysis over every participant so far.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Analysis {
+    /// The study's slug.
+    pub study: String,
+    /// Participants who joined.
+    pub participants: usize,
+    /// How to read the numbers.
+    pub notes: String,
+    /// In protocol order.
+    pub rounds: Vec<RoundAnalysis>,
+}
+
+/// Per round: SUS and raw NASA-TLX scores, Likert items by model with a repeated-measures ANOVA
+/// across models, mean ranks.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/analysis", tag = "researcher",
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "The analysis", body = Analysis)))]
 async fn analysis(
     State(app): State<AppState>,
     _: Researcher,
     Path(slug): Path<String>,
-) -> Result<Json<Value>, AppError> {
+) -> Result<Json<Analysis>, AppError> {
     use attune_study::analysis::{rm_anova, sus_score, tlx_raw};
     use attune_study::questionnaires::LIKERT_ITEMS;
-    use attune_study::stats::mean_sd;
     use std::collections::HashMap;
     let s = study(&app, &slug)?;
     let people = app.store.participants(s.id).await?;
-    let summary = |v: &[f64]| match mean_sd(v) {
-        Some((mean, sd)) => json!({ "n": v.len(), "mean": mean, "sd": sd }),
-        None => json!({ "n": 0 }),
-    };
     // per participant: their completed steps' payloads by key
-    let mut steps: Vec<(i64, HashMap<StepKey, Value>)> = Vec::new();
+    let mut steps: Vec<(i64, HashMap<StepKey, StepPayload>)> = Vec::new();
     for p in &people {
         let done = app.store.completed_steps(p.id).await?;
         let mut map = HashMap::new();
         for (k, v) in done {
-            let key = k
-                .parse::<StepKey>()
-                .map_err(|e| AppError::Internal(format!("participant {}: stored {e}", p.number)))?;
-            map.insert(key, serde_json::from_str(&v).unwrap_or(Value::Null));
+            // Only this server writes steps; one that does not read back is a corrupted record.
+            let corrupted = |e: String| AppError::Internal(format!("participant {}: stored {e}", p.number));
+            let key = k.parse::<StepKey>().map_err(|e| corrupted(e.to_string()))?;
+            let payload = serde_json::from_str(&v).map_err(|e| corrupted(format!("step `{k}`: {e}")))?;
+            map.insert(key, payload);
         }
         steps.push((p.number, map));
     }
-    let values =
-        |v: &Value| -> Vec<i64> { v["values"].as_array().into_iter().flatten().filter_map(Value::as_i64).collect() };
+    let values = |v: &StepPayload| -> Vec<i64> {
+        match v {
+            StepPayload::Values { values } | StepPayload::Rating { values, .. } => values.clone(),
+            _ => Vec::new(),
+        }
+    };
     let mut rounds = Vec::new();
     for r in &s.protocol.rounds {
         let mut sus = Vec::new();
@@ -272,54 +602,70 @@ async fn analysis(
         }
         let models: Vec<String> = r.models().iter().map(|m| m.name()).collect();
         // participant -> model -> Likert values, from the pages of this round
-        let ratings: Vec<HashMap<String, Vec<i64>>> = steps
+        let ratings: Vec<HashMap<&str, &[i64]>> = steps
             .iter()
             .map(|(_, map)| {
                 map.iter()
                     .filter(|(k, _)| matches!(k, StepKey::Likert { round, .. } if *round == r.id))
-                    .filter_map(|(_, v)| Some((v["model"].as_str()?.to_string(), values(v))))
+                    .filter_map(|(_, v)| match v {
+                        StepPayload::Rating { model, values } => Some((model.as_str(), values.as_slice())),
+                        _ => None,
+                    })
                     .collect()
             })
             .collect();
-        let items: Vec<Value> = LIKERT_ITEMS
+        let likert = LIKERT_ITEMS
             .iter()
             .enumerate()
             .map(|(i, text)| {
-                let by_model: serde_json::Map<String, Value> = models
+                let by_model = models
                     .iter()
                     .map(|m| {
-                        let v: Vec<f64> = ratings.iter().filter_map(|p| p.get(m)?.get(i).map(|&x| x as f64)).collect();
-                        (m.clone(), summary(&v))
+                        let v: Vec<f64> =
+                            ratings.iter().filter_map(|p| p.get(m.as_str())?.get(i).map(|&x| x as f64)).collect();
+                        (m.clone(), Sample::of(&v))
                     })
                     .collect();
                 // subjects who rated every model on this item
                 let rows: Vec<Vec<f64>> = ratings
                     .iter()
-                    .filter_map(|p| models.iter().map(|m| p.get(m)?.get(i).map(|&x| x as f64)).collect())
+                    .filter_map(|p| models.iter().map(|m| p.get(m.as_str())?.get(i).map(|&x| x as f64)).collect())
                     .collect();
-                json!({ "item": format!("S{}", i + 1), "text": text, "by_model": by_model, "anova": rm_anova(&rows) })
+                LikertItem { item: format!("S{}", i + 1), text: text.to_string(), by_model, anova: rm_anova(&rows) }
             })
             .collect();
-        let mut ranks: HashMap<String, Vec<f64>> = HashMap::new();
+        let mut ranks: HashMap<&str, Vec<f64>> = HashMap::new();
         for (_, map) in &steps {
-            if let Some(v) = map.get(&StepKey::Ranking { round: r.id.clone() }) {
-                for e in v["ranks"].as_array().into_iter().flatten() {
-                    if let (Some(m), Some(rank)) = (e["model"].as_str(), e["rank"].as_f64()) {
-                        ranks.entry(m.to_string()).or_default().push(rank);
-                    }
+            if let Some(StepPayload::Ranks { ranks: given }) = map.get(&StepKey::Ranking { round: r.id.clone() }) {
+                for e in given {
+                    ranks.entry(e.model.as_str()).or_default().push(e.rank as f64);
                 }
             }
         }
-        let ranking: serde_json::Map<String, Value> =
-            models.iter().map(|m| (m.clone(), summary(ranks.get(m).map(Vec::as_slice).unwrap_or(&[])))).collect();
+        let ranking = models
+            .iter()
+            .map(|m| (m.clone(), Sample::of(ranks.get(m.as_str()).map(Vec::as_slice).unwrap_or(&[]))))
+            .collect();
         let scores = |v: &[(i64, f64)]| {
             let only: Vec<f64> = v.iter().map(|x| x.1).collect();
-            json!({ "summary": summary(&only), "by_participant": v.iter().map(|(p, s)| json!({ "participant": p, "score": s })).collect::<Vec<_>>() })
+            Scores {
+                summary: Sample::of(&only),
+                by_participant: v.iter().map(|&(participant, score)| ParticipantScore { participant, score }).collect(),
+            }
         };
-        rounds.push(json!({ "round": r.id, "models": models, "sus": scores(&sus), "nasa_tlx_raw": scores(&tlx),
-                            "likert": items, "ranking": ranking }));
+        rounds.push(RoundAnalysis {
+            round: r.id.clone(),
+            models,
+            sus: scores(&sus),
+            nasa_tlx_raw: scores(&tlx),
+            likert,
+            ranking,
+        });
     }
-    Ok(Json(json!({ "study": slug, "participants": people.len(),
-        "notes": "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best",
-        "rounds": rounds })))
+    Ok(Json(Analysis {
+        study: slug,
+        participants: people.len(),
+        notes: "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best".into(),
+        rounds,
+    }))
 }

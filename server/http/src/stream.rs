@@ -34,7 +34,7 @@ use attune_study::flow::{Step, current_step};
 use attune_study::protocol::ModelVariant;
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
-use axum::response::Response;
+use axum::response::{IntoResponse, Response};
 use futures_util::{FutureExt, SinkExt, StreamExt};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -263,9 +263,24 @@ impl Rendering {
     }
 }
 
-/// `GET /api/stream`.
-pub async fn stream(State(app): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.max_message_size(64 * 1024).on_upgrade(move |socket| session(app, socket))
+/// The render stream, a WebSocket. The first message is `{type: auth, token}` (a session or
+/// researcher token), answered by `{type: ready, limits: {max_width, max_height, max_pixels,
+/// pixel_budget}, frame_budget_ms}`; then each `{type: view, seq, camera | preset, show, width,
+/// height, format}` is answered by `{type: frame, seq, width, height, clamped?, requested?}` and
+/// the picture as a binary JPEG or PNG message.
+#[utoipa::path(get, path = "/api/stream", tag = "participant",
+    responses((status = SWITCHING_PROTOCOLS, description = "The WebSocket is open")))]
+pub async fn stream(
+    State(app): State<AppState>,
+    ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
+) -> Response {
+    match ws {
+        Ok(ws) => ws.max_message_size(64 * 1024).on_upgrade(move |socket| session(app, socket)),
+        // A plain request, or one a proxy stripped the upgrade from: said in JSON like every
+        // other failure, with the status axum chose (400, 405 or 426).
+        Err(e) => AppError::Rejected(e.status(), format!("the render stream is a WebSocket: {}", e.body_text()))
+            .into_response(),
+    }
 }
 
 /// Who is on the other end.

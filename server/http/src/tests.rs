@@ -353,21 +353,53 @@ async fn the_break_screen_hears_of_each_model_as_it_is_stored() {
 }
 
 #[tokio::test]
-async fn every_documented_route_exists_and_the_document_lists_them() {
+async fn every_documented_route_exists_and_the_document_describes_it() {
     let app = state("openapi").await;
     let (s, doc) = call(&app, "GET", "/api/openapi.json", None, None).await;
     assert_eq!(s, StatusCode::OK);
-    for &(method, path, _, _) in openapi::ROUTES {
-        assert!(doc["paths"][path][method].is_object(), "{method} {path} in the document");
-        let uri = path
-            .replace("{slug}", "demo")
-            .replace("{number}", "0")
-            .replace("{file}", if path.contains("plots") { "likert.svg" } else { "answers.csv" });
-        let (status, body) = call(&app, &method.to_uppercase(), &uri, None, None).await;
-        // the router's own 404 has no body; the handlers' errors always have one
-        assert!(status != StatusCode::NOT_FOUND || body.is_object(), "{method} {path}: no such route");
-        assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path}");
+    assert_eq!(doc["openapi"], "3.1.0");
+    let paths = doc["paths"].as_object().unwrap();
+    assert!(paths.len() >= 18, "every route is documented: {:?}", paths.keys().collect::<Vec<_>>());
+    for (path, item) in paths {
+        for (method, op) in item.as_object().unwrap() {
+            // every parameter in the path is declared, with a type
+            let declared: Vec<&str> = op["parameters"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter(|p| p["in"] == "path")
+                .map(|p| p["name"].as_str().unwrap())
+                .collect();
+            for name in path.split('/').filter_map(|seg| seg.strip_prefix('{').and_then(|s| s.strip_suffix('}'))) {
+                assert!(declared.contains(&name), "{method} {path}: path parameter `{name}` declared");
+            }
+            // a JSON success response says its schema; failures say theirs
+            for (code, response) in op["responses"].as_object().unwrap() {
+                if let Some(json) = response["content"].get("application/json") {
+                    assert!(json["schema"].is_object(), "{method} {path} {code}: a schema");
+                }
+            }
+            assert_eq!(
+                op["responses"]["4XX"]["content"]["application/json"]["schema"]["$ref"],
+                "#/components/schemas/ErrorBody"
+            );
+            // and the router serves it
+            let uri = path
+                .replace("{slug}", "demo")
+                .replace("{number}", "0")
+                .replace("{file}", if path.contains("plots") { "likert.svg" } else { "answers.csv" });
+            let (status, body) = call(&app, &method.to_uppercase(), &uri, None, None).await;
+            // the router's own 404 has no body; the handlers' errors always have one
+            assert!(status != StatusCode::NOT_FOUND || body.is_object(), "{method} {path}: no such route");
+            assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path}");
+            if !status.is_success() {
+                assert!(body["error"].is_string() && body["message"].is_string(), "{method} {path}: JSON error {body}");
+            }
+        }
     }
+    // the response types are in the document: a step is one of its kinds
+    let step = &doc["components"]["schemas"]["StepScreen"];
+    assert_eq!(step["oneOf"].as_array().map(Vec::len), Some(9), "{step}");
 }
 
 #[tokio::test]

@@ -8,7 +8,6 @@
 
 use crate::{AppState, StudyRuntime};
 use attune_learn::{CalibratedFeature, Pair, TrainConfig};
-use attune_sim::Answer;
 use attune_store::{Store, TrainingJob};
 use std::time::Duration;
 
@@ -44,12 +43,9 @@ pub fn train_job(
         .iter()
         .map(|a| {
             let k = a.query_index as u32;
-            // Only the answer route writes answers; one that does not read back is a corrupted
-            // record, and training on a guess would hide it.
-            let answer: Answer = a.answer.parse().map_err(|e| format!("query {k}: stored {e}"))?;
-            Ok(Pair { first: 2 * k, second: 2 * k + 1, label: answer.label() as f32, head: 0 })
+            Pair { first: 2 * k, second: 2 * k + 1, label: a.answer.label() as f32, head: 0 }
         })
-        .collect::<Result<Vec<Pair>, String>>()?;
+        .collect::<Vec<Pair>>();
     let seed = study.protocol.seed ^ (job.participant as u64).wrapping_mul(0x9E37_79B9) ^ job.n_answers as u64;
     let dataset =
         format!("study {} round {} participant {} first {n} answers", study.protocol.slug, r.id, job.participant);

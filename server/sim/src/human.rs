@@ -7,6 +7,7 @@ use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 /// An answer to a paired comparison: which state respects the feature (or is preferred) more.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Answer {
@@ -42,13 +43,15 @@ impl Answer {
     }
 }
 
+/// A name that is none of [`Answer::ALL`]'s.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not an answer (state1, state2, equal)")]
+pub struct UnknownAnswer(pub String);
+
 impl std::str::FromStr for Answer {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Answer, String> {
-        Answer::ALL
-            .into_iter()
-            .find(|a| a.name() == s)
-            .ok_or_else(|| format!("`{s}` is not an answer (state1, state2, equal)"))
+    type Err = UnknownAnswer;
+    fn from_str(s: &str) -> Result<Answer, UnknownAnswer> {
+        Answer::ALL.into_iter().find(|a| a.name() == s).ok_or_else(|| UnknownAnswer(s.to_string()))
     }
 }
 

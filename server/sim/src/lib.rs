@@ -45,7 +45,7 @@ pub use env::{ContextElement, Environment, UnknownEnvironment};
 pub use features::{BaseFeature, FeatureRange, HUMAN_CAP, LAPTOP_CAP, STOVE_CAP, UnknownFeature};
 pub use geometry::{Frame, Mat3, Vec3};
 pub use ground_truth::{GroundTruthFeature, bowl, gaussian, logistic, modified_logistic};
-pub use human::{Answer, GroundTruthReward, Rationality, SimulatedHuman};
+pub use human::{Answer, GroundTruthReward, Rationality, SimulatedHuman, UnknownAnswer};
 pub use ik::{IkFailure, IkOptions, IkSolution, descend, random_configuration, solve_position};
 pub use jaco::{ArmPose, HAND_LENGTH, JOINT_LIMITS, JOINTS, Jaco, JointAngles};
 pub use sampling::{

@@ -15,7 +15,7 @@
 //! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, device: Some("desktop"),
 //!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE" };
 //! let p = store.create_participant(&new).await.unwrap();
-//! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: "equal".into(),
+//! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: attune_sim::Answer::Equal,
 //!                     server_ms: 812, client_ms: Some(790), events: "[]".into() };
 //! let first = store.record_answer(&a, &[]).await.unwrap();
 //! let again = store.record_answer(&a, &[]).await.unwrap();
@@ -26,6 +26,7 @@
 
 pub mod testing;
 
+use attune_sim::Answer;
 use sqlx::any::{AnyPoolOptions, AnyRow};
 use sqlx::migrate::Migrator;
 use sqlx::{AnyPool, Executor, Row};
@@ -121,8 +122,8 @@ pub struct NewAnswer {
     pub round: String,
     /// Query index within the round.
     pub query_index: i64,
-    /// `state1`, `state2` or `equal`.
-    pub answer: String,
+    /// Which state the participant chose.
+    pub answer: Answer,
     /// Response time measured by the server, from serving the query to the answer (ms).
     pub server_ms: i64,
     /// Response time the browser reported (ms).
@@ -132,6 +133,7 @@ pub struct NewAnswer {
 }
 
 /// A stored answer: the acknowledgement returned to the participant.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct AnswerRecord {
     /// Row id.
@@ -141,7 +143,7 @@ pub struct AnswerRecord {
     /// Query index.
     pub query_index: i64,
     /// The answer.
-    pub answer: String,
+    pub answer: Answer,
     /// Server-measured response time (ms).
     pub server_ms: i64,
     /// Client-reported response time (ms).
@@ -171,6 +173,7 @@ pub struct TrainingJob {
 }
 
 /// Where a training job stands; stored as its [`JobStatus::name`].
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum JobStatus {
@@ -225,7 +228,10 @@ fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
         id: row.try_get("id")?,
         round: row.try_get("round")?,
         query_index: row.try_get("query_index")?,
-        answer: row.try_get("answer")?,
+        answer: {
+            let text: String = row.try_get("answer")?;
+            text.parse().map_err(|e| sqlx::Error::ColumnDecode { index: "answer".into(), source: Box::new(e) })?
+        },
         server_ms: row.try_get("server_ms")?,
         client_ms: row.try_get("client_ms")?,
         answered_ms: row.try_get("answered_ms")?,
@@ -314,7 +320,7 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
     .bind(a.participant)
     .bind(&a.round)
     .bind(a.query_index)
-    .bind(&a.answer)
+    .bind(a.answer.name())
     .bind(a.server_ms)
     .bind(a.client_ms)
     .bind(&a.events)
@@ -336,7 +342,9 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
             if existing.answer != a.answer {
                 return Err(StoreError::Conflict(format!(
                     "query {} of round `{}` was already answered `{}`",
-                    a.query_index, a.round, existing.answer
+                    a.query_index,
+                    a.round,
+                    existing.answer.name()
                 )));
             }
             existing

@@ -25,6 +25,7 @@ pub fn tlx_raw(values: &[i64]) -> Option<f64> {
 }
 
 /// A one-way repeated-measures ANOVA.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct RmAnova {
     /// Subjects with a value in every condition (the others are left out).

@@ -7,7 +7,8 @@ use std::fmt;
 use std::str::FromStr;
 
 /// A participant's kind of device, as their browser reports it (the page decides from the
-/// screen and the main pointer; see `web/app.js`, `deviceClass`).
+/// screen and the main pointer; see `web/device.js`, `deviceClass`).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Device {

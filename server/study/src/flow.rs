@@ -94,6 +94,7 @@ impl Step {
 }
 
 /// A step as plain data: what `GET .../participants` sends for each participant's current step.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct StepSummary {
     /// [`Step::kind`].

@@ -39,6 +39,7 @@ pub fn mean_sd(values: &[f64]) -> Option<(f64, f64)> {
 }
 
 /// A summary of a sample, as the console shows response times.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Summary {
     /// How many values.

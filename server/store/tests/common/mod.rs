@@ -8,7 +8,7 @@ fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
         participant,
         round: "stove".into(),
         query_index: index,
-        answer: answer.into(),
+        answer: answer.parse().expect("an answer name"),
         server_ms: 900 + index,
         client_ms: Some(850),
         events: r#"[{"kind":"switch","at_ms":120}]"#.into(),

@@ -1,0 +1,16 @@
+// @ts-check
+// What a participant's choices on a rating or ranking page come to, as the server stores them.
+// Pure, so node's unit tests check them.
+
+/**
+ * The items left unanswered on a page of rating scales (their values NaN), from 0.
+ * @param {number[]} values
+ */
+export const unanswered = (values) => values.map((v, i) => (Number.isNaN(v) ? i : -1)).filter((i) => i >= 0);
+
+/**
+ * A ranking as the server stores it: the rank (1 = best) given to each model, in model order,
+ * from the order the rows are in (a model's index per row, best first).
+ * @param {number[]} order
+ */
+export const ranksOf = (order) => order.map((_, m) => order.indexOf(m) + 1);

@@ -1,0 +1,376 @@
+// @ts-check
+// The JSON the pages read from the server and send to it, as JSDoc types for TypeScript's checker
+// (web/jsconfig.json, run by web/tests/typecheck.test.mjs). Nothing imports this file at run
+// time: modules name these types in `@import` comments. The fields are the server's, as
+// server/http/src/participant.rs, researcher.rs and stream.rs write them, and a type is named
+// after the server's struct where it has one; a field the server may leave out is optional here,
+// one it sends as null is `| null`.
+
+export {};
+
+// ---- the participant API --------------------------------------------------------------------
+
+/**
+ * A kind of device, in the protocol's words.
+ * @typedef {'desktop' | 'tablet' | 'phone'} Device
+ */
+
+/**
+ * `GET /api/studies/{slug}`: what the join page needs before anyone joins.
+ * @typedef {object} StudyInfo
+ * @property {string} slug
+ * @property {string} title
+ * @property {Device[]} devices the kinds of device that may join
+ * @property {string} devices_in_words what to use instead ("a desktop or laptop computer, or a tablet")
+ */
+
+/**
+ * `POST /api/studies/{slug}/join`, answered 201.
+ * @typedef {object} Joined
+ * @property {string} token the session's bearer token
+ * @property {number} participant the participant's number in the study
+ * @property {string} study the study's slug
+ */
+
+/**
+ * A round as a step gives it.
+ * @typedef {object} RoundInfo
+ * @property {string} id the protocol's id of the round ("stove")
+ * @property {number} number its place in this participant's order of rounds, from 1
+ * @property {number} of how many rounds the study has
+ * @property {string} environment what the robot carries ("utensil")
+ * @property {string} feature the base feature's key ("stove")
+ * @property {string} feature_name the feature in words ("distance to the stove")
+ * @property {string} context the context's key ("heat")
+ * @property {number[]} context_values the context's discrete values, lowest first
+ */
+
+/**
+ * The worked example of the last instruction page.
+ * @typedef {object} WorkedExample
+ * @property {string} environment
+ * @property {string} feature
+ * @property {string} text
+ */
+
+/**
+ * What every step may have besides its kind: the key its completion is stored under, for the
+ * steps that are completed (sent back with the completion, so that a re-sent one is recognised).
+ * @typedef {object} StepBase
+ * @property {string} [at]
+ */
+
+/** @typedef {StepBase & { kind: 'consent', title: string, text: string }} ConsentStep */
+/**
+ * @typedef {StepBase & { kind: 'instructions', page: number, pages: number, text: string,
+ *   example: WorkedExample | null }} InstructionsStep `page` from 0; the example only on the last page
+ */
+/** @typedef {StepBase & { kind: 'preference', round: RoundInfo, prompt: string }} PreferenceStep */
+/** @typedef {StepBase & { kind: 'query', round: RoundInfo, index: number, total: number, prompt: string }} QueryStep */
+/**
+ * @typedef {StepBase & { kind: 'questionnaire', round: RoundInfo, questionnaire: string,
+ *   items: string[], min: number, max: number }} QuestionnaireStep `questionnaire`: `sus` or `nasa_tlx`
+ */
+/** @typedef {StepBase & { kind: 'break', round: RoundInfo, models_ready: number, models_total: number }} BreakStep */
+/**
+ * @typedef {StepBase & { kind: 'likert', round: RoundInfo, position: number, model_label: string,
+ *   models: number, items: string[], min: number, max: number }} LikertStep
+ *   `position`: the model rated, from 0, in this participant's order; `models`: how many there are
+ */
+/** @typedef {StepBase & { kind: 'ranking', round: RoundInfo, models: string[] }} RankingStep `models`: their labels, in order */
+/** @typedef {StepBase & { kind: 'done', message: string, completion_code: string }} DoneStep */
+
+/**
+ * The step a participant is on (`GET /api/session/step`, and each answer's or completion's reply).
+ * @typedef {ConsentStep | InstructionsStep | PreferenceStep | QueryStep | QuestionnaireStep
+ *   | BreakStep | LikertStep | RankingStep | DoneStep} StepView
+ */
+/** @typedef {StepView['kind']} StepKind */
+
+/**
+ * `GET /api/session/step`, and each `step` event of `GET /api/session/events`.
+ * @typedef {object} CurrentStep
+ * @property {StepView} step
+ */
+
+/**
+ * `GET /api/session/query`: the current query, marked served.
+ * @typedef {object} QueryView
+ * @property {string} round the round's id
+ * @property {number} index the query, from 0
+ * @property {number} total how many queries the round has
+ * @property {string} prompt
+ * @property {string} environment
+ * @property {string} feature
+ * @property {string} context the context's key
+ * @property {[number[], number[]]} states state 1 and state 2; each ends with its two context values (stove heat first)
+ * @property {number} served_ms when the query was first served
+ */
+
+/**
+ * An answer as stored (the acknowledgement of `POST /api/session/answer`, and a row of a
+ * participant's answers in the console).
+ * @typedef {object} AnswerRecord
+ * @property {number} id
+ * @property {string} round
+ * @property {number} query_index
+ * @property {string} answer `state1`, `equal` or `state2`
+ * @property {number} server_ms response time measured by the server
+ * @property {number | null} client_ms response time the browser measured
+ * @property {number} answered_ms
+ */
+
+/** @typedef {'state1' | 'equal' | 'state2'} Answer */
+
+/**
+ * What the participant did on the query screen before answering, sent with the answer (at
+ * most 1000); `t_ms` counts from the query screen being drawn.
+ * @typedef {({ kind: 'show', which: 1 | 2, via: string }
+ *   | { kind: 'seen', which: 1 | 2 }
+ *   | { kind: 'answer', answer: Answer, via: string }
+ *   | { kind: 'stream', status: string }
+ *   | { kind: 'preset', preset: CameraPreset }
+ *   | ({ kind: 'camera', how: string } & Camera)) & { t_ms?: number }} InteractionEvent
+ */
+
+/**
+ * `POST /api/session/answer`'s body.
+ * @typedef {object} AnswerBody
+ * @property {string} round
+ * @property {number} index
+ * @property {Answer} answer
+ * @property {number} client_ms
+ * @property {InteractionEvent[]} events
+ */
+
+/**
+ * `POST /api/session/answer`'s reply.
+ * @typedef {object} AnswerAck
+ * @property {true} acknowledged
+ * @property {AnswerRecord} answer the answer as stored (the first one, when it was sent again)
+ * @property {StepView} step the step now
+ */
+
+/**
+ * `POST /api/session/steps`'s body: a step completed. `text` for the preference, `values` for a
+ * questionnaire, a Likert page and the ranking (the rank of each model, in model order).
+ * @typedef {object} Completion
+ * @property {'consent' | 'instructions' | 'preference' | 'questionnaire' | 'likert' | 'ranking'} kind
+ * @property {string} [text]
+ * @property {number[]} [values]
+ * @property {string} [at]
+ */
+
+/**
+ * `POST /api/session/steps`'s reply.
+ * @typedef {object} CompletionAck
+ * @property {true} acknowledged
+ * @property {true} [repeat] the completion had been stored already
+ * @property {StepView} step
+ */
+
+/**
+ * A refusal's JSON body (with a 4xx or 5xx).
+ * @typedef {object} ErrorBody
+ * @property {string} [error] a code (`device_not_accepted`)
+ * @property {string} [message]
+ */
+
+// ---- the render stream (/api/stream) --------------------------------------------------------
+
+/** @typedef {{ yaw: number, pitch: number, distance: number }} Camera degrees, degrees, metres */
+/** @typedef {'front' | 'side' | 'top'} CameraPreset */
+
+/** @typedef {{ kind: 'state', which: 1 | 2 }} StateShow a state of the participant's current query */
+/** @typedef {{ kind: 'model', position: number, context: number }} ModelShow the participant's k-th model of the round, in a context (its index) */
+/**
+ * @typedef {{ kind: 'model', study: string, participant: number, round: string, n_answers: number,
+ *   context: number }} LearnedShow a participant's learned model, for a researcher
+ */
+/** @typedef {{ kind: 'base', study: string, round: string, context: number }} BaseShow a round's base feature, for a researcher */
+/** @typedef {StateShow | ModelShow} ParticipantShow */
+/** @typedef {LearnedShow | BaseShow} ResearcherShow */
+/** @typedef {ParticipantShow | ResearcherShow} Show what a view asks the stream to draw */
+
+/**
+ * The largest frame the stream draws and the pixel budget of a live view.
+ * @typedef {object} FrameLimits
+ * @property {number} max_width
+ * @property {number} max_height
+ * @property {number} max_pixels
+ * @property {number} pixel_budget
+ */
+
+/**
+ * `ready`: the token was accepted.
+ * @typedef {object} ReadyMessage
+ * @property {'ready'} type
+ * @property {FrameLimits} limits
+ * @property {number} frame_budget_ms
+ */
+
+/**
+ * `frame`: the next binary message is the picture answering view message `seq`.
+ * @typedef {object} FrameMessage
+ * @property {'frame'} type
+ * @property {number} seq
+ * @property {'jpeg' | 'png'} format
+ * @property {number} width the size drawn
+ * @property {number} height
+ * @property {Camera} camera the camera it was drawn from
+ * @property {number} render_ms
+ * @property {true} [clamped] the size asked for was beyond the limits
+ * @property {{ width: number, height: number }} [requested]
+ */
+
+/** @typedef {{ type: 'error', seq?: number, message: string }} StreamError a view that could not be drawn */
+/** @typedef {{ type: 'unavailable', message: string }} StreamUnavailable this server has no renderer */
+/** @typedef {ReadyMessage | FrameMessage | StreamError | StreamUnavailable} StreamMessage */
+
+// ---- the researcher API ---------------------------------------------------------------------
+
+/**
+ * A round of a study's protocol, as the console lists it.
+ * @typedef {object} RoundOverview
+ * @property {string} id
+ * @property {number} queries
+ * @property {string} environment
+ * @property {string} feature
+ * @property {string} feature_name
+ * @property {string} context
+ * @property {number[]} context_values
+ * @property {number[]} models_after the answer counts a model is trained after
+ */
+
+/**
+ * A row of `GET /api/researcher/studies` (`{studies}`).
+ * @typedef {object} StudyOverview
+ * @property {string} slug
+ * @property {string} title
+ * @property {number} seed
+ * @property {number} participants
+ * @property {number} finished
+ * @property {RoundOverview[]} rounds
+ */
+
+/**
+ * A participant's current step, as plain data: `index` is the instruction page, the query or
+ * the model position, from 0.
+ * @typedef {object} StepSummary
+ * @property {StepKind} kind
+ * @property {string} [round]
+ * @property {number} [index]
+ * @property {string} [questionnaire]
+ */
+
+/**
+ * A participant's counterbalanced condition: round ids and model names in their order.
+ * @typedef {object} ConditionNames
+ * @property {string[]} round_order
+ * @property {string[][]} model_orders per round, in protocol order
+ */
+
+/**
+ * A row of `GET .../participants` (`{study, participants}`).
+ * @typedef {object} ParticipantOverview
+ * @property {number} number
+ * @property {string | null} external_id
+ * @property {ConditionNames | null} condition null if it could not be read
+ * @property {number} joined_ms
+ * @property {number | null} finished_ms
+ * @property {string | null} device
+ * @property {string | null} screen `WIDTHxHEIGHT@DENSITY`
+ * @property {StepSummary} step
+ * @property {{ round: string, answered: number, of: number }[]} answered
+ */
+
+/**
+ * A row of `GET .../jobs` (`{study, jobs}`).
+ * @typedef {object} JobView
+ * @property {number} participant
+ * @property {string} round
+ * @property {number} n_answers
+ * @property {string} status `queued`, `running`, `done`, `failed`
+ * @property {number} attempts
+ */
+
+/**
+ * Response-time statistics, in ms.
+ * @typedef {object} Summary
+ * @property {number} n
+ * @property {number} mean
+ * @property {number} median
+ * @property {number} p90
+ * @property {number} min
+ * @property {number} max
+ */
+
+/**
+ * A row of `GET .../response-times` (`{study, rounds}`); null where there are no times.
+ * @typedef {object} RoundTimes
+ * @property {string} round
+ * @property {Summary | null} server_ms
+ * @property {Summary | null} client_ms
+ */
+
+/**
+ * `GET .../participants/{number}/answers`.
+ * @typedef {object} ParticipantAnswers
+ * @property {string} study
+ * @property {number} participant
+ * @property {string | null} external_id
+ * @property {AnswerRecord[]} answers
+ */
+
+/**
+ * `GET .../participants/{number}/models` (`{study, participant, models}`): a learned model.
+ * @typedef {object} ModelView
+ * @property {string} round
+ * @property {number} n_answers
+ * @property {unknown} model its weights
+ */
+
+/** @typedef {{ n: number, mean?: number, sd?: number }} Sample a sample's size, and its mean and SD when it has values */
+
+/**
+ * A repeated-measures ANOVA across models (null: too few participants rated every model, or no
+ * residual variance).
+ * @typedef {object} RmAnova
+ * @property {number} subjects
+ * @property {number} conditions
+ * @property {number} f
+ * @property {number} df_conditions
+ * @property {number} df_error
+ * @property {number} p
+ * @property {number} partial_eta_squared
+ */
+
+/**
+ * @typedef {object} LikertItem
+ * @property {string} item `S1`…
+ * @property {string} text
+ * @property {Record<string, Sample>} by_model
+ * @property {RmAnova | null} anova
+ */
+
+/** @typedef {{ summary: Sample, by_participant: { participant: number, score: number }[] }} Scores */
+
+/**
+ * A round of `GET .../analysis`; models are named `base` and `trained_N`.
+ * @typedef {object} RoundAnalysis
+ * @property {string} round
+ * @property {string[]} models
+ * @property {Scores} sus
+ * @property {Scores} nasa_tlx_raw
+ * @property {LikertItem[]} likert
+ * @property {Record<string, Sample>} ranking mean rank by model
+ */
+
+/**
+ * `GET .../analysis`.
+ * @typedef {object} Analysis
+ * @property {string} study
+ * @property {number} participants
+ * @property {string} notes
+ * @property {RoundAnalysis[]} rounds
+ */
