@@ -37,9 +37,8 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     let missing = missing_tools(&root);
     assert!(missing.is_empty(), "the browser test needs:\n  {}", missing.join("\n  "));
 
-    let dir = std::env::temp_dir().join(format!("attune-browser-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = common::temp_dir("browser", "e2e");
+    let dir = scratch.path();
     let db = format!("sqlite://{}", dir.join("attune.db").display());
     let researcher = common::researcher_token(&db);
     // The shipped protocols, and the demo for desktops and tablets only (`desk`), on which a

@@ -17,7 +17,7 @@ fn studies() -> PathBuf {
     common::repo().join("studies")
 }
 
-fn temp_dir(name: &str) -> PathBuf {
+fn temp_dir(name: &str) -> tempfile::TempDir {
     common::temp_dir("loopback", name)
 }
 
@@ -128,7 +128,8 @@ async fn check_hri26_end_to_end(db: &str) {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_simulated_participant_completes_hri26_on_sqlite() {
-    let dir = temp_dir("sqlite");
+    let scratch = temp_dir("sqlite");
+    let dir = scratch.path();
     check_hri26_end_to_end(&format!("sqlite://{}", dir.join("attune.db").display())).await;
 }
 
@@ -140,7 +141,8 @@ async fn a_simulated_participant_completes_hri26_on_postgresql() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
-    let dir = temp_dir("crash");
+    let scratch = temp_dir("crash");
+    let dir = scratch.path();
     let db = format!("sqlite://{}", dir.join("attune.db").display());
     let server = serve(&db);
     // 12 participants answering as fast as they can; the server dies under them. The simulator

@@ -1,23 +1,20 @@
 //! `attune states` as a user runs it: the binary, real files, exit codes.
 
 use attune_sim::{Environment, StateSet};
-use std::path::PathBuf;
 use std::process::Command;
 
 fn attune() -> Command {
     Command::new(env!("CARGO_BIN_EXE_attune"))
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("attune-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("attune-test-{name}-")).tempdir().expect("a scratch folder")
 }
 
 #[test]
 fn writes_the_documented_columns_and_the_library_states() {
-    let dir = temp_dir("columns");
+    let scratch = temp_dir("columns");
+    let dir = scratch.path();
     let out = dir.join("utensil.csv");
     let run =
         attune().args(["states", "--env", "utensil", "--n", "40", "--seed", "3", "--out"]).arg(&out).output().unwrap();
@@ -63,7 +60,8 @@ fn writes_the_documented_columns_and_the_library_states() {
 
 #[test]
 fn same_seed_gives_the_same_file() {
-    let dir = temp_dir("determinism");
+    let scratch = temp_dir("determinism");
+    let dir = scratch.path();
     let run = |name: &str, threads: &str| {
         let out = dir.join(name);
         let st = attune()
@@ -79,7 +77,8 @@ fn same_seed_gives_the_same_file() {
 
 #[test]
 fn bad_arguments_get_one_line_and_exit_code_2() {
-    let dir = temp_dir("bad");
+    let scratch = temp_dir("bad");
+    let dir = scratch.path();
     let target = dir.join("x.csv");
     let t = target.to_str().unwrap();
     let cases: Vec<(Vec<&str>, &str)> = vec![
@@ -115,7 +114,8 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
     assert!(text.contains("In which state is the distance to the person better respected?"));
     assert_eq!(text.matches("participant ").count(), 24, "12 participants for each of the two studies");
 
-    let dir = temp_dir("protocol");
+    let scratch = temp_dir("protocol");
+    let dir = scratch.path();
     let bad = dir.join("bad.toml");
     let text = std::fs::read_to_string(studies.join("demo.toml")).unwrap().replace("queries = 10", "queries = 0");
     std::fs::write(&bad, text).unwrap();
@@ -128,7 +128,8 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
 
 #[test]
 fn serve_refuses_a_bad_protocol_folder_with_one_line_naming_file_and_key() {
-    let dir = temp_dir("serve-bad");
+    let scratch = temp_dir("serve-bad");
+    let dir = scratch.path();
     let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
     let text = std::fs::read_to_string(studies.join("demo.toml"))
         .unwrap()

@@ -6,14 +6,13 @@
 use attune_render::Image;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
-use std::path::PathBuf;
 use tokio_tungstenite::tungstenite::Message;
 
 mod common;
 
 use common::{Server, attune, repo};
 
-fn temp_dir(name: &str) -> PathBuf {
+fn temp_dir(name: &str) -> tempfile::TempDir {
     common::temp_dir("stream", name)
 }
 
@@ -90,7 +89,8 @@ fn decode_jpeg_size(bytes: &[u8]) -> (u32, u32) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_stream_answers_each_camera_change_with_a_new_frame() {
-    let dir = temp_dir("camera");
+    let scratch = temp_dir("camera");
+    let dir = scratch.path();
     let server = serve(&format!("sqlite://{}", dir.join("a.db").display()), None);
     assert!(server.stderr.iter().any(|l| l.starts_with("rendering with ")), "{:?}", server.stderr);
     let token = participant_at_first_query(&server.url).await;
@@ -195,7 +195,8 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_researcher_sees_a_learned_model_change_with_its_context() {
-    let dir = temp_dir("model");
+    let scratch = temp_dir("model");
+    let dir = scratch.path();
     let db = format!("sqlite://{}", dir.join("m.db").display());
     let server = serve(&db, None);
     let out =
@@ -223,7 +224,8 @@ async fn a_researcher_sees_a_learned_model_change_with_its_context() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_an_adapter_the_server_runs_the_study_and_says_what_to_install() {
-    let dir = temp_dir("no-adapter");
+    let scratch = temp_dir("no-adapter");
+    let dir = scratch.path();
     let server = serve(&format!("sqlite://{}", dir.join("n.db").display()), Some("none"));
     let said = server.stderr.iter().find(|l| l.starts_with("rendering unavailable")).expect("said at start-up");
     assert!(said.contains("apt-get install"), "{said}");
@@ -244,7 +246,8 @@ async fn without_an_adapter_the_server_runs_the_study_and_says_what_to_install()
 /// Per-pixel comparison with a committed reference image. `ATTUNE_BLESS=1` rewrites the
 /// references (look at them before committing).
 fn golden(name: &str, args: &[&str]) {
-    let dir = temp_dir(&format!("golden-{name}"));
+    let scratch = temp_dir(&format!("golden-{name}"));
+    let dir = scratch.path();
     let out = dir.join(format!("{name}.png"));
     let run = attune()
         .arg("render")

@@ -627,10 +627,10 @@ mod tests {
     use attune_study::protocol::Protocol;
 
     async fn demo() -> Arc<crate::StudyRuntime> {
-        let dir = std::env::temp_dir().join(format!("attune-stream-unit-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        let store = attune_store::Store::open(&format!("sqlite://{}", dir.join("s.db").display())).await.unwrap();
+        // The runtime keeps what it needs in memory; the store is not used after loading.
+        let dir = tempfile::tempdir().expect("a scratch folder");
+        let store =
+            attune_store::Store::open(&format!("sqlite://{}", dir.path().join("s.db").display())).await.unwrap();
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let protocol = Protocol::load(&root.join("studies/demo.toml")).unwrap();
         Arc::new(crate::StudyRuntime::load(&store, protocol).await.unwrap())

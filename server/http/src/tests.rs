@@ -7,15 +7,15 @@ use axum::http::{Request, StatusCode};
 use serde_json::{Value, json};
 use tower::ServiceExt;
 
-async fn state(name: &str) -> AppState {
-    let dir = std::env::temp_dir().join(format!("attune-routes-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let store = Store::open(&format!("sqlite://{}", dir.join("attune.db").display())).await.unwrap();
+/// The server's state over a fresh SQLite file, and the folder that holds it (which must outlive
+/// the state).
+async fn state(name: &str) -> (AppState, tempfile::TempDir) {
+    let dir = tempfile::Builder::new().prefix(&format!("attune-routes-{name}-")).tempdir().expect("a scratch folder");
+    let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
     let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
     let state = AppState::new(store, Protocol::load_dir(&studies).unwrap()).await.unwrap();
     trainer::spawn(state.clone(), 2);
-    state
+    (state, dir)
 }
 
 async fn call(
@@ -116,7 +116,7 @@ async fn do_step(app: &AppState, token: &str) -> String {
 
 #[tokio::test]
 async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
-    let app = state("demo").await;
+    let (app, _dir) = state("demo").await;
     let token = join(&app, "demo").await;
     let mut kinds = Vec::new();
     loop {
@@ -168,7 +168,7 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
 
 #[tokio::test]
 async fn answers_are_idempotent_in_order_and_resume_after_a_reload() {
-    let app = state("answers").await;
+    let (app, _dir) = state("answers").await;
     let token = join(&app, "demo").await;
     for _ in 0..3 {
         do_step(&app, &token).await; // consent, instructions, preference
@@ -209,7 +209,7 @@ async fn answers_are_idempotent_in_order_and_resume_after_a_reload() {
 
 #[tokio::test]
 async fn bad_requests_get_json_errors_that_name_the_problem() {
-    let app = state("errors").await;
+    let (app, _dir) = state("errors").await;
     let token = join(&app, "demo").await;
     let (s, e) = call(&app, "GET", "/api/session/step", None, None).await;
     assert_eq!(s, StatusCode::UNAUTHORIZED);
@@ -260,7 +260,7 @@ async fn bad_requests_get_json_errors_that_name_the_problem() {
 
 #[tokio::test]
 async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
-    let app = state("researcher").await;
+    let (app, _dir) = state("researcher").await;
     let token = join(&app, "demo").await;
     for _ in 0..4 {
         do_step(&app, &token).await; // consent, instructions, preference, one answer
@@ -318,7 +318,7 @@ async fn get_text(app: &AppState, uri: &str, researcher: &str) -> String {
 
 #[tokio::test]
 async fn the_break_screen_hears_of_each_model_as_it_is_stored() {
-    let app = state("events").await;
+    let (app, _dir) = state("events").await;
     let token = join(&app, "demo").await;
     // consent, instructions, preference and the 10 queries: the round closes and training starts
     for _ in 0..13 {
@@ -354,7 +354,7 @@ async fn the_break_screen_hears_of_each_model_as_it_is_stored() {
 
 #[tokio::test]
 async fn every_documented_route_exists_and_the_document_describes_it() {
-    let app = state("openapi").await;
+    let (app, _dir) = state("openapi").await;
     let (s, doc) = call(&app, "GET", "/api/openapi.json", None, None).await;
     assert_eq!(s, StatusCode::OK);
     assert_eq!(doc["openapi"], "3.1.0");
@@ -404,7 +404,7 @@ async fn every_documented_route_exists_and_the_document_describes_it() {
 
 #[tokio::test]
 async fn a_participants_token_reaches_only_its_own_data() {
-    let app = state("isolation").await;
+    let (app, _dir) = state("isolation").await;
     let a = join(&app, "demo").await;
     let b = join(&app, "demo").await;
     for _ in 0..4 {
@@ -434,7 +434,7 @@ async fn a_participants_token_reaches_only_its_own_data() {
 
 #[tokio::test]
 async fn a_retried_completion_is_acknowledged_again_not_taken_for_the_next_step() {
-    let app = state("retry").await;
+    let (app, _dir) = state("retry").await;
     let token = join(&app, "demo").await;
     let (_, v) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
     assert_eq!(v["step"]["at"], "consent");
@@ -462,7 +462,7 @@ async fn a_retried_completion_is_acknowledged_again_not_taken_for_the_next_step(
 
 #[tokio::test]
 async fn the_pages_are_served_and_nothing_outside_their_folder() {
-    let app = state("pages").await;
+    let (app, _dir) = state("pages").await;
     for (uri, kind) in [
         ("/", "text/html"),
         ("/join/demo?external_id=X", "text/html"),
@@ -485,9 +485,8 @@ async fn the_pages_are_served_and_nothing_outside_their_folder() {
 
 #[tokio::test]
 async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
-    let dir = std::env::temp_dir().join(format!("attune-routes-{}-devices", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let scratch = tempfile::tempdir().expect("a scratch folder");
+    let dir = scratch.path();
     let store = Store::open(&format!("sqlite://{}", dir.join("attune.db").display())).await.unwrap();
     let demo =
         std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
@@ -545,7 +544,7 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     assert!(csv.lines().next().unwrap().ends_with(",device,screen"), "{csv}");
     assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2"), "{csv}");
     // a study that accepts every device does not ask
-    let all = state("devices-all").await;
+    let (all, _all_dir) = state("devices-all").await;
     let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;
     assert_eq!((s, info["devices"].clone()), (StatusCode::OK, json!(["desktop", "tablet", "phone"])));
     assert_eq!(call(&all, "POST", "/api/studies/demo/join", None, Some(json!({}))).await.0, StatusCode::CREATED);

@@ -16,16 +16,16 @@ use crate::nn::Mlp;
 use crate::preference::{Pair, TrainConfig, train};
 use crate::reward::{self, CalibratedRepresentation, FineTunedCalibrated};
 use attune_sim::{
-    Environment, GroundTruthReward, SamplingError, SimulatedHuman, TrajectoryOptions, TrajectorySet, trajectory_sets,
+    BaseFeature, Environment, GroundTruthReward, SamplingError, SimulatedHuman, TrajectoryOptions, TrajectorySet,
+    trajectory_sets,
 };
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// A representation learning method.
+/// A representation learning method; written (in results and by serde) as its [`Method::label`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(into = "String", try_from = "String")]
 pub enum Method {
     /// Calibrated features (ours).
     Calibrated,
@@ -44,6 +44,14 @@ impl Method {
         }
     }
 
+    /// The variant the paper reports: calibrated features frozen, the baselines fine-tuned.
+    pub fn reported_variant(self) -> Variant {
+        match self {
+            Method::Calibrated => Variant::Frozen,
+            Method::Baseline(_) => Variant::FineTuned,
+        }
+    }
+
     /// Every method of the paper.
     pub fn all() -> Vec<Method> {
         vec![
@@ -57,8 +65,49 @@ impl Method {
     }
 }
 
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.label())
+    }
+}
+
+impl From<Method> for String {
+    fn from(m: Method) -> String {
+        m.label()
+    }
+}
+
+/// A label that is no [`Method::label`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a method (Calibrated Features, JointPref (N), SinglePref, RandomInit)")]
+pub struct UnknownMethod(pub String);
+
+impl std::str::FromStr for Method {
+    type Err = UnknownMethod;
+    fn from_str(s: &str) -> Result<Method, UnknownMethod> {
+        let unknown = || UnknownMethod(s.to_string());
+        match s {
+            "Calibrated Features" => Ok(Method::Calibrated),
+            "SinglePref" => Ok(Method::Baseline(Baseline::SinglePref)),
+            "RandomInit" => Ok(Method::Baseline(Baseline::RandomInit)),
+            _ => {
+                let n = s.strip_prefix("JointPref (").and_then(|r| r.strip_suffix(')')).ok_or_else(unknown)?;
+                Ok(Method::Baseline(Baseline::JointPref(n.parse().map_err(|_| unknown())?)))
+            }
+        }
+    }
+}
+
+impl TryFrom<String> for Method {
+    type Error = UnknownMethod;
+    fn try_from(s: String) -> Result<Method, UnknownMethod> {
+        s.parse()
+    }
+}
+
 /// Whether the representation is frozen or fine-tuned during reward learning.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Variant {
     /// Only the reward is trained.
     Frozen,
@@ -73,6 +122,39 @@ impl Variant {
             Variant::Frozen => "frozen",
             Variant::FineTuned => "fine-tuned",
         }
+    }
+}
+
+impl std::fmt::Display for Variant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.label())
+    }
+}
+
+/// What a result row measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Metric {
+    /// The share of test pairs the learned reward orders as the true one (Exp. 1 and 2).
+    RewardAccuracy,
+    /// The true reward of the trajectory the learned reward ranks best, normalised within the
+    /// trajectory set (1 = the best trajectory).
+    TrajectoryReward,
+}
+
+impl Metric {
+    /// The name in results.
+    pub fn name(self) -> &'static str {
+        match self {
+            Metric::RewardAccuracy => "reward_accuracy",
+            Metric::TrajectoryReward => "trajectory_reward",
+        }
+    }
+}
+
+impl std::fmt::Display for Metric {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -132,7 +214,8 @@ impl ExperimentConfig {
 }
 
 /// A calibrated feature set: one contextually affected feature (Exp. 1) or all three (Exp. 2).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum FeatureSet {
     /// Only this feature is contextually affected.
     Single(usize),
@@ -153,7 +236,12 @@ impl FeatureSet {
             FeatureSet::All => 2,
         }
     }
-    fn name(self, env: Environment) -> String {
+    /// Every set of an environment: each feature alone (Exp. 1), then all three (Exp. 2).
+    pub const EVERY: [FeatureSet; 4] =
+        [FeatureSet::Single(0), FeatureSet::Single(1), FeatureSet::Single(2), FeatureSet::All];
+
+    /// The name in results: the feature's, or `all`.
+    pub fn name(self, env: Environment) -> String {
         match self {
             FeatureSet::Single(i) => env.features()[i].name().to_string(),
             FeatureSet::All => "all".into(),
@@ -170,22 +258,22 @@ impl FeatureSet {
 /// One number of the results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ResultRow {
-    /// Environment name.
-    pub env: String,
+    /// The environment.
+    pub env: Environment,
     /// 1 or 2.
     pub experiment: u8,
-    /// The contextually affected feature, or `all`.
-    pub feature_set: String,
-    /// Method label.
-    pub method: String,
-    /// `frozen` or `fine-tuned`.
-    pub variant: String,
+    /// The contextually affected feature, or all three.
+    pub feature_set: FeatureSet,
+    /// How the representation was learned.
+    pub method: Method,
+    /// Frozen or fine-tuned during reward learning.
+    pub variant: Variant,
     /// Seed.
     pub seed: u64,
     /// Reward queries.
     pub m_rew: usize,
-    /// `reward_accuracy` or `trajectory_reward`.
-    pub metric: String,
+    /// What `value` measures.
+    pub metric: Metric,
     /// Mean over the test rewards.
     pub value: f64,
 }
@@ -193,10 +281,10 @@ pub struct ResultRow {
 /// One point of a representation-learning curve.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CurvePoint {
-    /// Environment name.
-    pub env: String,
-    /// Feature name.
-    pub feature: String,
+    /// The environment.
+    pub env: Environment,
+    /// The feature learned.
+    pub feature: BaseFeature,
     /// Seed.
     pub seed: u64,
     /// Contextual feature queries.
@@ -243,29 +331,34 @@ pub fn progress_units(config: &ExperimentConfig) -> usize {
     config.envs.len() * config.seeds.len() * 4
 }
 
-/// Runs the experiments; `progress` is called (from worker threads) after each unit.
-pub fn run(config: &ExperimentConfig, progress: &(dyn Fn() + Sync)) -> Result<ExperimentResults, SamplingError> {
+/// Why a run could not finish.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// An environment's states could not be sampled.
+    #[error(transparent)]
+    Sampling(#[from] SamplingError),
+    /// The worker threads could not be started.
+    #[error("could not start the experiment's worker threads: {0}")]
+    Threads(#[from] rayon::ThreadPoolBuildError),
+}
+
+/// Runs the experiments on `config.threads` workers; `progress` is called (from the workers)
+/// after each unit. Jobs (environment x seed) are independent and seeded, and their results are
+/// put together in job order, so the numbers are the same on any number of threads.
+pub fn run(config: &ExperimentConfig, progress: &(dyn Fn() + Sync)) -> Result<ExperimentResults, ExperimentError> {
+    use rayon::prelude::*;
     let jobs: Vec<(Environment, u64)> =
         config.envs.iter().flat_map(|&e| config.seeds.iter().map(move |&s| (e, s))).collect();
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<(usize, Result<ExperimentResults, SamplingError>)>> = Mutex::new(Vec::new());
-    std::thread::scope(|scope| {
-        for _ in 0..config.threads.clamp(1, jobs.len().max(1)) {
-            scope.spawn(|| {
-                crate::ftz::enable_flush_to_zero();
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(env, seed)) = jobs.get(i) else { break };
-                    let r = run_job(config, env, seed, progress);
-                    results.lock().unwrap_or_else(|e| e.into_inner()).push((i, r));
-                }
-            });
-        }
-    });
-    let mut done = results.into_inner().unwrap_or_else(|e| e.into_inner());
-    done.sort_by_key(|(i, _)| *i);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(config.threads.clamp(1, jobs.len().max(1)))
+        .thread_name(|i| format!("attune-experiment-{i}"))
+        // Subnormal floats slow the training kernels down many times over; no result needs them.
+        .start_handler(|_| crate::ftz::enable_flush_to_zero())
+        .build()?;
+    let done: Vec<Result<ExperimentResults, SamplingError>> =
+        pool.install(|| jobs.par_iter().map(|&(env, seed)| run_job(config, env, seed, progress)).collect());
     let mut all = ExperimentResults::default();
-    for (_, r) in done {
+    for r in done {
         let r = r?;
         all.rows.extend(r.rows);
         all.curves.extend(r.curves);
@@ -332,8 +425,8 @@ fn run_job(
         for &m in &config.curve_m {
             let cf = train_feature(i, m, P_CURVE);
             out.curves.push(CurvePoint {
-                env: env.name().into(),
-                feature: env.features()[i].name().into(),
+                env,
+                feature: env.features()[i],
                 seed,
                 m,
                 mse: mse(&cf.evaluate_rows(&rows), &truth),
@@ -459,24 +552,24 @@ fn run_job(
                         }
                     }
                 }
-                let row = |m: usize, metric: &str, value: f64| ResultRow {
-                    env: env.name().into(),
+                let row = |m: usize, metric: Metric, value: f64| ResultRow {
+                    env,
                     experiment: fs.experiment(),
-                    feature_set: fs.name(env),
-                    method: method.label(),
-                    variant: variant.label().into(),
+                    feature_set: fs,
+                    method,
+                    variant,
                     seed,
                     m_rew: m,
-                    metric: metric.into(),
+                    metric,
                     value,
                 };
                 for (mi, &m) in m_values.iter().enumerate() {
                     if acc_n[mi] > 0 {
-                        out.rows.push(row(m, "reward_accuracy", acc_sum[mi] / acc_n[mi] as f64));
+                        out.rows.push(row(m, Metric::RewardAccuracy, acc_sum[mi] / acc_n[mi] as f64));
                     }
                 }
                 if traj_n > 0 {
-                    out.rows.push(row(config.trajectory_m_rew, "trajectory_reward", traj_sum / traj_n as f64));
+                    out.rows.push(row(config.trajectory_m_rew, Metric::TrajectoryReward, traj_sum / traj_n as f64));
                 }
             }
         }
@@ -607,5 +700,20 @@ mod tests {
         }
         assert_eq!(a.curves.len(), 2 * 3 * 2);
         assert_eq!(a.features.len(), 3);
+    }
+
+    #[test]
+    fn every_method_reads_back_from_its_label() {
+        for m in Method::all() {
+            assert_eq!(m.label().parse::<Method>(), Ok(m));
+            assert_eq!(serde_json::to_string(&m).unwrap(), format!("\"{}\"", m.label()));
+        }
+        assert!("JointPref (x)".parse::<Method>().is_err());
+        assert!("Calibrated".parse::<Method>().is_err());
+        assert_eq!(serde_json::to_string(&Variant::FineTuned).unwrap(), "\"fine-tuned\"");
+        assert_eq!(
+            serde_json::to_string(&Metric::TrajectoryReward).unwrap(),
+            format!("\"{}\"", Metric::TrajectoryReward)
+        );
     }
 }

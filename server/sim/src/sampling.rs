@@ -238,50 +238,38 @@ pub struct StateSet {
 
 impl StateSet {
     /// Samples `n` states (n >= 1) with `threads` worker threads, calling `progress` with the
-    /// number of states finished so far (from the calling thread).
+    /// number of states finished so far (from the workers, one call at a time). State `i` is
+    /// drawn from `(seed, i)` alone, so the set is the same on any number of threads.
     pub fn sample(
         env: Environment,
         n: usize,
         seed: u64,
         threads: usize,
-        mut progress: impl FnMut(usize),
+        progress: impl FnMut(usize) + Send,
     ) -> Result<StateSet, SamplingError> {
-        let threads = threads.clamp(1, n.max(1));
+        use rayon::prelude::*;
         let sampler = StateSampler::new(env);
-        let (tx, rx) = std::sync::mpsc::channel::<(usize, Result<SampledState, SamplingError>)>();
-        let mut slots: Vec<Option<SampledState>> = vec![None; n];
-        let mut first_error = None;
-        std::thread::scope(|scope| {
-            for t in 0..threads {
-                let tx = tx.clone();
-                let sampler = &sampler;
-                scope.spawn(move || {
-                    for i in (t..n).step_by(threads) {
-                        let r = sampler.sample(seed, i as u64);
-                        let failed = r.is_err();
-                        if tx.send((i, r)).is_err() || failed {
-                            return;
-                        }
+        let progress = std::sync::Mutex::new((0usize, progress));
+        let work = || {
+            (0..n)
+                .into_par_iter()
+                .map(|i| {
+                    let r = sampler.sample(seed, i as u64);
+                    if let Ok(mut p) = progress.lock() {
+                        p.0 += 1;
+                        let done = p.0;
+                        (p.1)(done);
                     }
-                });
-            }
-            drop(tx);
-            let mut done = 0;
-            for (i, r) in rx {
-                match r {
-                    Ok(s) => slots[i] = Some(s),
-                    Err(e) => {
-                        first_error.get_or_insert(e);
-                    }
-                }
-                done += 1;
-                progress(done);
-            }
-        });
-        if let Some(e) = first_error {
-            return Err(e);
-        }
-        let states: Vec<SampledState> = slots.into_iter().flatten().collect();
+                    r
+                })
+                .collect::<Result<Vec<SampledState>, SamplingError>>()
+        };
+        // Without threads of its own (the system refused them), the work still gets done on
+        // rayon's shared pool.
+        let states = match rayon::ThreadPoolBuilder::new().num_threads(threads.clamp(1, n.max(1))).build() {
+            Ok(pool) => pool.install(work),
+            Err(_) => work(),
+        }?;
         StateSet::from_states(env, seed, states).ok_or(SamplingError { index: 0, targets: 0 })
     }
 

@@ -4,23 +4,24 @@ mod common;
 
 use attune_store::{Backend, Store};
 
-fn url(name: &str) -> (String, std::path::PathBuf) {
-    let dir = std::env::temp_dir().join(format!("attune-store-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let path = dir.join("attune.db");
-    (format!("sqlite://{}", path.display()), path)
+/// A database file in a scratch folder (removed when the folder is dropped).
+fn url(name: &str) -> (String, std::path::PathBuf, tempfile::TempDir) {
+    let dir = tempfile::Builder::new().prefix(&format!("attune-store-{name}-")).tempdir().expect("a scratch folder");
+    let path = dir.path().join("attune.db");
+    (format!("sqlite://{}", path.display()), path, dir)
 }
 
-async fn fresh(name: &str) -> Store {
-    let store = Store::open(&url(name).0).await.unwrap();
+/// A fresh store and the folder that holds it, which must outlive it.
+async fn fresh(name: &str) -> (Store, tempfile::TempDir) {
+    let (url, _, dir) = url(name);
+    let store = Store::open(&url).await.unwrap();
     assert_eq!(store.backend(), Backend::Sqlite);
-    store
+    (store, dir)
 }
 
 #[tokio::test]
 async fn a_fresh_file_is_created_in_wal_mode_and_reopens_with_its_data() {
-    let (url, path) = url("reopen");
+    let (url, path, _dir) = url("reopen");
     common::reopening_keeps_the_data(&url).await;
     assert!(path.exists());
     assert!(path.with_file_name("attune.db-wal").exists(), "WAL journal");
@@ -28,20 +29,24 @@ async fn a_fresh_file_is_created_in_wal_mode_and_reopens_with_its_data() {
 
 #[tokio::test]
 async fn the_same_answer_twice_is_recorded_once_and_a_different_one_refused() {
-    common::idempotent_answers(fresh("idempotent").await).await;
+    let (store, _dir) = fresh("idempotent").await;
+    common::idempotent_answers(store).await;
 }
 
 #[tokio::test]
 async fn concurrent_joins_get_distinct_numbers() {
-    common::concurrent_joins(fresh("joins").await).await;
+    let (store, _dir) = fresh("joins").await;
+    common::concurrent_joins(store).await;
 }
 
 #[tokio::test]
 async fn each_job_is_claimed_once_and_running_jobs_return_to_the_queue() {
-    common::jobs_claimed_once(fresh("jobs").await).await;
+    let (store, _dir) = fresh("jobs").await;
+    common::jobs_claimed_once(store).await;
 }
 
 #[tokio::test]
 async fn steps_tokens_and_serving_times_keep_their_first_record() {
-    common::first_records_kept(fresh("steps").await).await;
+    let (store, _dir) = fresh("steps").await;
+    common::first_records_kept(store).await;
 }

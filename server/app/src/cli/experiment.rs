@@ -2,8 +2,8 @@
 
 use anyhow::Context;
 use attune_http::export::csv_document;
-use attune_learn::experiment::{self, ExperimentConfig, ExperimentResults};
-use attune_sim::{Rationality, SimulatedHuman};
+use attune_learn::experiment::{self, ExperimentConfig, ExperimentResults, FeatureSet, Method, Metric, Variant};
+use attune_sim::{Environment, Rationality, SimulatedHuman};
 use clap::Args;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -76,7 +76,7 @@ fn results_csv(r: &ExperimentResults) -> String {
             vec![
                 row.env.to_string(),
                 row.experiment.to_string(),
-                row.feature_set.to_string(),
+                row.feature_set.name(row.env),
                 row.method.to_string(),
                 row.variant.to_string(),
                 row.seed.to_string(),
@@ -100,12 +100,12 @@ fn curves_csv(r: &ExperimentResults) -> String {
 /// Mean and standard error over seeds of one cell.
 pub fn cell(
     r: &ExperimentResults,
-    env: &str,
-    fs: &str,
-    method: &str,
-    variant: &str,
+    env: Environment,
+    fs: FeatureSet,
+    method: Method,
+    variant: Variant,
     m: usize,
-    metric: &str,
+    metric: Metric,
 ) -> Option<(f64, f64)> {
     let v: Vec<f64> = r
         .rows
@@ -120,18 +120,8 @@ pub fn cell(
         })
         .map(|x| x.value)
         .collect();
-    if v.is_empty() {
-        return None;
-    }
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
-    Some((mean, sd / n.sqrt()))
-}
-
-/// The reported variant of a method (the paper's: ours frozen, baselines fine-tuned).
-pub fn reported_variant(method: &str) -> &'static str {
-    if method == "Calibrated Features" { "frozen" } else { "fine-tuned" }
+    let (mean, sd) = attune_study::stats::mean_sd(&v)?;
+    Some((mean, sd / (v.len() as f64).sqrt()))
 }
 
 fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &ExperimentArgs, elapsed: f64) -> String {
@@ -154,7 +144,8 @@ fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &ExperimentAr
         elapsed,
         config.threads
     );
-    let methods: Vec<String> = config.methods.iter().map(|m| m.label()).collect();
+    let methods = &config.methods;
+    let labels: Vec<String> = methods.iter().map(|m| m.label()).collect();
     let _ = writeln!(
         s,
         "Reward accuracy (mean over seeds; ours frozen, baselines fine-tuned), and the gap to the best baseline:\n"
@@ -163,16 +154,14 @@ fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &ExperimentAr
     let _ = writeln!(s, "|---|---|---|---|---|---|");
     let mut wins = 0;
     let mut cells = 0;
-    for env in &config.envs {
-        let mut sets: Vec<String> = env.features().iter().map(|f| f.name().to_string()).collect();
-        sets.push("all".into());
-        for fs in &sets {
+    for &env in &config.envs {
+        for fs in FeatureSet::EVERY {
             for m in [5usize, 10, 50] {
-                let ours = cell(r, env.name(), fs, &methods[0], "frozen", m, "reward_accuracy");
+                let ours = cell(r, env, fs, methods[0], Variant::Frozen, m, Metric::RewardAccuracy);
                 let best = methods[1..]
                     .iter()
-                    .filter_map(|b| {
-                        cell(r, env.name(), fs, b, reported_variant(b), m, "reward_accuracy").map(|c| (b.clone(), c.0))
+                    .filter_map(|&b| {
+                        cell(r, env, fs, b, b.reported_variant(), m, Metric::RewardAccuracy).map(|c| (b, c.0))
                     })
                     .max_by(|a, b| a.1.total_cmp(&b.1));
                 if let (Some((o, _)), Some((name, b))) = (ours, best) {
@@ -186,7 +175,7 @@ fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &ExperimentAr
                         s,
                         "| {} | {} | {} | {:.3} | {:.3} ({}) | {:+.3} |",
                         env.title(),
-                        fs,
+                        fs.name(env),
                         m,
                         o,
                         b,
@@ -204,21 +193,19 @@ fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &ExperimentAr
         "Induced-trajectory reward at M_REW = {} (normalised within each set, 1 = best trajectory):\n",
         config.trajectory_m_rew
     );
-    let _ = writeln!(s, "| env | feature set | {} |", methods.join(" | "));
+    let _ = writeln!(s, "| env | feature set | {} |", labels.join(" | "));
     let _ = writeln!(s, "|---|---|{}", "---|".repeat(methods.len()));
-    for env in &config.envs {
-        let mut sets: Vec<String> = env.features().iter().map(|f| f.name().to_string()).collect();
-        sets.push("all".into());
-        for fs in &sets {
+    for &env in &config.envs {
+        for fs in FeatureSet::EVERY {
             let vals: Vec<String> = methods
                 .iter()
-                .map(|m| {
-                    cell(r, env.name(), fs, m, reported_variant(m), config.trajectory_m_rew, "trajectory_reward")
+                .map(|&m| {
+                    cell(r, env, fs, m, m.reported_variant(), config.trajectory_m_rew, Metric::TrajectoryReward)
                         .map(|c| format!("{:.3}", c.0))
                         .unwrap_or_else(|| "-".into())
                 })
                 .collect();
-            let _ = writeln!(s, "| {} | {} | {} |", env.title(), fs, vals.join(" | "));
+            let _ = writeln!(s, "| {} | {} | {} |", env.title(), fs.name(env), vals.join(" | "));
         }
     }
     s

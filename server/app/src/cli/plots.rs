@@ -1,7 +1,7 @@
 //! SVG figures of `attune experiment`, in the layout of the paper's Figures 2-4 and C.2.
 
-use crate::cli::experiment::{cell, reported_variant};
-use attune_learn::experiment::{ExperimentConfig, ExperimentResults};
+use crate::cli::experiment::cell;
+use attune_learn::experiment::{ExperimentConfig, ExperimentResults, FeatureSet, Metric, Variant};
 use attune_sim::{Environment, visualisation_set};
 use plotters::prelude::*;
 use std::path::Path;
@@ -17,12 +17,6 @@ const COLOURS: [RGBColor; 6] = [
 
 fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow::anyhow!("drawing a plot failed: {e:?}")
-}
-
-fn feature_sets(env: Environment) -> Vec<String> {
-    let mut v: Vec<String> = env.features().iter().map(|f| f.name().to_string()).collect();
-    v.push("all".into());
-    v
 }
 
 /// Writes every figure into `out`.
@@ -46,11 +40,10 @@ fn reward_accuracy(
     let cells = root.split_evenly((config.envs.len(), 4));
     let max_m = *config.m_rew.iter().max().unwrap_or(&50) as f64;
     for (row, env) in config.envs.iter().enumerate() {
-        for (col, fs) in feature_sets(*env).iter().enumerate() {
-            let title = if fs == "all" {
-                format!("{}: all calibrated (Exp. 2)", env.title())
-            } else {
-                format!("{}: {} (Exp. 1)", env.title(), fs)
+        for (col, fs) in FeatureSet::EVERY.into_iter().enumerate() {
+            let title = match fs {
+                FeatureSet::All => format!("{}: all calibrated (Exp. 2)", env.title()),
+                FeatureSet::Single(_) => format!("{}: {} (Exp. 1)", env.title(), fs.name(*env)),
             };
             let mut chart = ChartBuilder::on(&cells[row * 4 + col])
                 .caption(title, ("sans-serif", 16))
@@ -66,20 +59,18 @@ fn reward_accuracy(
                 .light_line_style(RGBColor(235, 235, 235))
                 .draw()
                 .map_err(err)?;
-            for (k, m) in config.methods.iter().enumerate() {
+            for (k, &m) in config.methods.iter().enumerate() {
                 let label = m.label();
-                let variants: Vec<&str> =
-                    if both_variants { vec!["frozen", "fine-tuned"] } else { vec![reported_variant(&label)] };
+                let variants =
+                    if both_variants { vec![Variant::Frozen, Variant::FineTuned] } else { vec![m.reported_variant()] };
                 for v in variants {
                     let pts: Vec<(f64, f64)> = config
                         .m_rew
                         .iter()
-                        .filter_map(|&mr| {
-                            cell(r, env.name(), fs, &label, v, mr, "reward_accuracy").map(|c| (mr as f64, c.0))
-                        })
+                        .filter_map(|&mr| cell(r, *env, fs, m, v, mr, Metric::RewardAccuracy).map(|c| (mr as f64, c.0)))
                         .collect();
                     let colour = COLOURS[k % COLOURS.len()];
-                    let style = if v == "frozen" && both_variants {
+                    let style = if v == Variant::Frozen && both_variants {
                         colour.mix(0.45).stroke_width(2)
                     } else {
                         colour.stroke_width(2)
@@ -114,7 +105,7 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
     let cells = root.split_evenly((1, config.envs.len()));
     let n_methods = config.methods.len();
     for (i, env) in config.envs.iter().enumerate() {
-        let sets = feature_sets(*env);
+        let sets = FeatureSet::EVERY;
         let mut chart = ChartBuilder::on(&cells[i])
             .caption(
                 format!("{}: induced trajectory reward (M_REW = {})", env.title(), config.trajectory_m_rew),
@@ -125,7 +116,7 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
             .y_label_area_size(38)
             .build_cartesian_2d(0.0..sets.len() as f64, 0.0..1.35)
             .map_err(err)?;
-        let labels = sets.clone();
+        let labels: Vec<String> = sets.iter().map(|fs| fs.name(*env)).collect();
         chart
             .configure_mesh()
             .disable_x_mesh()
@@ -142,28 +133,20 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
             .draw()
             .map_err(err)?;
         let w = 0.8 / n_methods as f64;
-        for (k, m) in config.methods.iter().enumerate() {
+        for (k, &m) in config.methods.iter().enumerate() {
             let label = m.label();
             let colour = COLOURS[k % COLOURS.len()];
-            let bars: Vec<Rectangle<(f64, f64)>> = sets
-                .iter()
-                .enumerate()
-                .filter_map(|(g, fs)| {
-                    cell(
-                        r,
-                        env.name(),
-                        fs,
-                        &label,
-                        reported_variant(&label),
-                        config.trajectory_m_rew,
-                        "trajectory_reward",
-                    )
-                    .map(|c| {
-                        let x0 = g as f64 + 0.1 + k as f64 * w;
-                        Rectangle::new([(x0, 0.0), (x0 + w * 0.9, c.0)], colour.filled())
+            let bars: Vec<Rectangle<(f64, f64)>> =
+                sets.iter()
+                    .enumerate()
+                    .filter_map(|(g, &fs)| {
+                        cell(r, *env, fs, m, m.reported_variant(), config.trajectory_m_rew, Metric::TrajectoryReward)
+                            .map(|c| {
+                                let x0 = g as f64 + 0.1 + k as f64 * w;
+                                Rectangle::new([(x0, 0.0), (x0 + w * 0.9, c.0)], colour.filled())
+                            })
                     })
-                })
-                .collect();
+                    .collect();
             let s = chart.draw_series(bars).map_err(err)?;
             if i == 0 {
                 s.label(label).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
@@ -189,12 +172,13 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
     root.fill(&WHITE).map_err(err)?;
     let cells = root.split_evenly((1, config.envs.len()));
     let max_m = *config.curve_m.iter().max().unwrap_or(&300) as f64;
-    let mean = |env: &str, f: &str, m: usize| {
+    // Mean over seeds (0 where there is none).
+    let mean = |env: Environment, f: attune_sim::BaseFeature, m: usize| {
         let v: Vec<f64> =
             r.curves.iter().filter(|c| c.env == env && c.feature == f && c.m == m).map(|c| c.mse).collect();
-        v.iter().sum::<f64>() / v.len().max(1) as f64
+        attune_study::stats::mean_sd(&v).map_or(0.0, |s| s.0)
     };
-    let top = r.curves.iter().map(|c| mean(&c.env, &c.feature, c.m)).fold(0.05, f64::max) * 1.1;
+    let top = r.curves.iter().map(|c| mean(c.env, c.feature, c.m)).fold(0.05, f64::max) * 1.1;
     for (i, env) in config.envs.iter().enumerate() {
         let mut chart = ChartBuilder::on(&cells[i])
             .caption(format!("{}: calibrated feature MSE", env.title()), ("sans-serif", 15))
@@ -204,20 +188,8 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
             .build_cartesian_2d(0.0..max_m, 0.0..top)
             .map_err(err)?;
         chart.configure_mesh().x_desc("contextual feature queries").y_desc("test MSE").draw().map_err(err)?;
-        for (k, f) in env.features().iter().enumerate() {
-            let pts: Vec<(f64, f64)> = config
-                .curve_m
-                .iter()
-                .map(|&m| {
-                    let v: Vec<f64> = r
-                        .curves
-                        .iter()
-                        .filter(|c| c.env == env.name() && c.feature == f.name() && c.m == m)
-                        .map(|c| c.mse)
-                        .collect();
-                    (m as f64, v.iter().sum::<f64>() / v.len().max(1) as f64)
-                })
-                .collect();
+        for (k, &f) in env.features().iter().enumerate() {
+            let pts: Vec<(f64, f64)> = config.curve_m.iter().map(|&m| (m as f64, mean(*env, f, m))).collect();
             let colour = COLOURS[k];
             chart
                 .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))

@@ -18,12 +18,9 @@ pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().expect("the repository root exists")
 }
 
-/// A fresh, empty folder for one test.
-pub fn temp_dir(suite: &str, name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("attune-{suite}-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh, empty folder for one test, removed when the returned value is dropped.
+pub fn temp_dir(suite: &str, name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new().prefix(&format!("attune-{suite}-{name}-")).tempdir().expect("a scratch folder")
 }
 
 /// A server process; killed (SIGKILL) on drop.
