@@ -97,6 +97,7 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     println!("e2e.mjs took {:.1} s; screenshots in {}", started.elapsed().as_secs_f64(), shots.display());
     let status = status.unwrap_or_else(|| panic!("the browser test ran past {} s and was stopped", limit.as_secs()));
     assert!(status.success(), "the browser test failed:\n{stderr}\n(its log is above)");
+    // The server goes before its scratch folder does.
     drop(server);
-    let _ = std::fs::remove_dir_all(&dir);
+    drop(scratch);
 }

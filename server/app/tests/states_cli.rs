@@ -136,7 +136,7 @@ fn serve_refuses_a_bad_protocol_folder_with_one_line_naming_file_and_key() {
         .replace("context = \"heat\"", "context = \"humidity\"");
     std::fs::write(dir.join("demo.toml"), text).unwrap();
     let db = format!("sqlite://{}", dir.join("attune.db").display());
-    let out = attune().args(["serve", "--addr", "127.0.0.1:0", "--db", &db, "--studies"]).arg(&dir).output().unwrap();
+    let out = attune().args(["serve", "--addr", "127.0.0.1:0", "--db", &db, "--studies"]).arg(dir).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");

@@ -80,7 +80,7 @@ pub fn scene_shapes(heat: f32) -> Vec<Shape> {
 }
 
 fn rotation_rows(m: &Mat3) -> [[f32; 3]; 3] {
-    std::array::from_fn(|r| std::array::from_fn(|c| m.m[r][c] as f32))
+    std::array::from_fn(|r| std::array::from_fn(|c| m.col(c)[r] as f32))
 }
 
 /// The arm and its held object for one sampled state.

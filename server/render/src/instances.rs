@@ -2,17 +2,54 @@
 //!
 //! Plain CPU work, kept apart from wgpu so it can be tested on its own.
 
-use crate::math::{Vec3, add, cross, length, normalize_or, scale, sub};
 use crate::scene::{Frame, Shape, viridis};
+use bytemuck::{Pod, Zeroable};
+use glam::{Vec2, Vec3};
 
-/// Floats per mesh instance: R columns with scales in w (12), translation (4), colour (4).
-pub(crate) const MESH_FLOATS: usize = 20;
-/// Floats per shadow instance: centre and axis (4), extents (4), strength (4).
-pub(crate) const SHADOW_FLOATS: usize = 12;
-/// Floats per glow instance: centre and radius (4), intensity (4).
-pub(crate) const GLOW_FLOATS: usize = 8;
-/// Bytes per point vertex: position (12), linear colour as unorm16 x 4 (8); three per point.
-pub(crate) const POINT_BYTES: usize = 20;
+/// One mesh instance as the mesh pipeline reads it: the rotation's columns with the scale along
+/// each in w, the translation, the colour.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub(crate) struct MeshInstance {
+    /// Rotation columns, scale in w.
+    pub axes: [[f32; 4]; 3],
+    /// Translation (w = 1).
+    pub translation: [f32; 4],
+    /// Linear RGB (a = 1).
+    pub color: [f32; 4],
+}
+
+/// One soft shadow footprint on the ground.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub(crate) struct ShadowInstance {
+    /// Centre (xy) and long axis (zw) on the ground.
+    pub center_axis: [f32; 4],
+    /// Half extents along and across the axis, corner radius, blur.
+    pub extents: [f32; 4],
+    /// Strength in x.
+    pub strength: [f32; 4],
+}
+
+/// One glow (the stove's heat).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub(crate) struct GlowInstance {
+    /// Centre and radius.
+    pub center_radius: [f32; 4],
+    /// Intensity in x.
+    pub intensity: [f32; 4],
+}
+
+/// One vertex of a point sprite (three per point): position and linear colour as unorm16.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, Pod, Zeroable)]
+pub(crate) struct PointVertex {
+    /// World position.
+    pub position: [f32; 3],
+    /// Linear RGBA, unorm16.
+    pub color: [u16; 4],
+}
 
 /// Spheres below this radius (metres) use the coarse mesh: at the scene's distances they are a few
 /// dozen pixels across, where 12 x 8 facets cannot be told from 20 x 12.
@@ -23,39 +60,40 @@ const MIN_SCALE: f32 = 1e-5;
 /// Instance data for one frame. Mesh instances are grouped by mesh so each group is one draw.
 #[derive(Default)]
 pub(crate) struct Instances {
-    pub spheres: Vec<f32>,
+    pub spheres: Vec<MeshInstance>,
     /// Small spheres (joints, capsule ends) on a coarser mesh: most of the scene's triangles.
-    pub small_spheres: Vec<f32>,
-    pub cylinders: Vec<f32>,
+    pub small_spheres: Vec<MeshInstance>,
+    pub cylinders: Vec<MeshInstance>,
     /// Thin cylinders (links, fingers) on the coarse mesh matching `small_spheres`.
-    pub small_cylinders: Vec<f32>,
-    pub cubes: Vec<f32>,
-    pub shadows: Vec<f32>,
-    pub glows: Vec<f32>,
-    pub points: Vec<u8>,
+    pub small_cylinders: Vec<MeshInstance>,
+    pub cubes: Vec<MeshInstance>,
+    pub shadows: Vec<ShadowInstance>,
+    pub glows: Vec<GlowInstance>,
+    pub points: Vec<PointVertex>,
 }
 
 impl Instances {
     /// Instances per unit mesh, in the renderer's order: sphere, small sphere, cylinder, small
     /// cylinder, cube.
     pub(crate) fn counts(&self) -> [u32; 5] {
-        self.groups().map(|v| (v.len() / MESH_FLOATS) as u32)
+        self.groups().map(|v| v.len() as u32)
     }
-    /// The mesh groups in draw order; `counts` and `mesh_floats` must agree on it.
-    fn groups(&self) -> [&[f32]; 5] {
+    /// The mesh groups in draw order; `counts` and `meshes` must agree on it.
+    fn groups(&self) -> [&[MeshInstance]; 5] {
         [&self.spheres, &self.small_spheres, &self.cylinders, &self.small_cylinders, &self.cubes]
     }
-    pub(crate) fn mesh_floats(&self) -> Vec<f32> {
+    /// Every mesh instance, group after group.
+    pub(crate) fn meshes(&self) -> Vec<MeshInstance> {
         self.groups().concat()
     }
-    fn sphere_list(&mut self, radius: f32) -> &mut Vec<f32> {
+    fn sphere_list(&mut self, radius: f32) -> &mut Vec<MeshInstance> {
         if radius < SMALL_SPHERE { &mut self.small_spheres } else { &mut self.spheres }
     }
-    fn cylinder_list(&mut self, radius: f32) -> &mut Vec<f32> {
+    fn cylinder_list(&mut self, radius: f32) -> &mut Vec<MeshInstance> {
         if radius < SMALL_SPHERE { &mut self.small_cylinders } else { &mut self.cylinders }
     }
     pub(crate) fn point_count(&self) -> u32 {
-        (self.points.len() / (3 * POINT_BYTES)) as u32
+        (self.points.len() / 3) as u32
     }
 }
 
@@ -63,24 +101,30 @@ fn finite(v: &[f32]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
-fn push_mesh(out: &mut Vec<f32>, cols: [Vec3; 3], scales: Vec3, t: Vec3, color: [f32; 3]) {
-    for (c, s) in cols.iter().zip(scales) {
-        out.extend_from_slice(&[c[0], c[1], c[2], s.max(MIN_SCALE)]);
-    }
-    out.extend_from_slice(&[t[0], t[1], t[2], 1.0]);
+fn push_mesh(out: &mut Vec<MeshInstance>, cols: [Vec3; 3], scales: Vec3, t: Vec3, color: [f32; 3]) {
+    let s = scales.max(Vec3::splat(MIN_SCALE));
     let c = color.map(|v| if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 });
-    out.extend_from_slice(&[c[0], c[1], c[2], 1.0]);
+    out.push(MeshInstance {
+        axes: [0, 1, 2].map(|k| cols[k].extend(s[k]).to_array()),
+        translation: t.extend(1.0).to_array(),
+        color: [c[0], c[1], c[2], 1.0],
+    });
 }
 
 /// An orthonormal basis whose third column is `w`.
 fn basis_with_z(w: Vec3) -> [Vec3; 3] {
-    let helper = if w[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
-    let u = normalize_or(cross(helper, w), [1.0, 0.0, 0.0]);
-    let v = cross(w, u);
+    let helper = if w.z.abs() < 0.9 { Vec3::Z } else { Vec3::X };
+    let u = helper.cross(w).try_normalize().unwrap_or(Vec3::X);
+    let v = w.cross(u);
     [u, v, w]
 }
 
-const IDENTITY: [Vec3; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+const IDENTITY: [Vec3; 3] = [Vec3::X, Vec3::Y, Vec3::Z];
+
+/// The unit vector along `d`, or up for a zero-length segment.
+fn direction(d: Vec3) -> Vec3 {
+    d.try_normalize().unwrap_or(Vec3::Z)
+}
 
 /// A soft shadow footprint on the ground: an oriented rounded rectangle.
 struct Footprint {
@@ -98,7 +142,7 @@ pub(crate) fn shadow_look(height: f32) -> (f32, f32) {
     (0.65 * (-h / 0.6).exp(), 0.006 + 0.1 * h)
 }
 
-fn push_shadow(out: &mut Vec<f32>, f: &Footprint, ground_z: f32) {
+fn push_shadow(out: &mut Vec<ShadowInstance>, f: &Footprint, ground_z: f32) {
     // A shape that reaches through the table (the table itself, a standing human) casts nothing:
     // a shadow on the plane would float in front of it.
     if f.lowest_z < ground_z - 0.01 {
@@ -106,36 +150,26 @@ fn push_shadow(out: &mut Vec<f32>, f: &Footprint, ground_z: f32) {
     }
     let (strength, blur) = shadow_look(f.lowest_z - ground_z);
     let corner = f.corner.min(f.half[0]).min(f.half[1]).max(0.0);
-    out.extend_from_slice(&[
-        f.center[0],
-        f.center[1],
-        f.axis[0],
-        f.axis[1],
-        f.half[0],
-        f.half[1],
-        corner,
-        blur,
-        strength,
-        0.0,
-        0.0,
-        0.0,
-    ]);
+    out.push(ShadowInstance {
+        center_axis: [f.center[0], f.center[1], f.axis[0], f.axis[1]],
+        extents: [f.half[0], f.half[1], corner, blur],
+        strength: [strength, 0.0, 0.0, 0.0],
+    });
 }
 
 fn segment_footprint(a: Vec3, b: Vec3, radius: f32, rounded: bool) -> Footprint {
-    let d = sub(b, a);
-    let w = normalize_or(d, [0.0, 0.0, 1.0]);
-    let dxy = [d[0], d[1]];
-    let lxy = (dxy[0] * dxy[0] + dxy[1] * dxy[1]).sqrt();
-    let axis = if lxy > 1e-6 { [dxy[0] / lxy, dxy[1] / lxy] } else { [1.0, 0.0] };
-    let mid = scale(add(a, b), 0.5);
+    let d = b - a;
+    let w = direction(d);
+    let lxy = d.truncate().length();
+    let axis = if lxy > 1e-6 { (d.truncate() / lxy).to_array() } else { [1.0, 0.0] };
+    let mid = (a + b) * 0.5;
     // A capsule's ends are discs of the radius; a cylinder's caps project to ellipses that are
     // `radius * |w.z|` deep along the axis.
-    let end = if rounded { radius } else { radius * w[2].abs() };
+    let end = if rounded { radius } else { radius * w.z.abs() };
     let lowest =
-        if rounded { a[2].min(b[2]) - radius } else { a[2].min(b[2]) - radius * (1.0 - w[2] * w[2]).max(0.0).sqrt() };
+        if rounded { a.z.min(b.z) - radius } else { a.z.min(b.z) - radius * (1.0 - w.z * w.z).max(0.0).sqrt() };
     Footprint {
-        center: [mid[0], mid[1]],
+        center: [mid.x, mid.y],
         axis,
         half: [lxy * 0.5 + end, radius],
         corner: end.min(radius),
@@ -144,30 +178,27 @@ fn segment_footprint(a: Vec3, b: Vec3, radius: f32, rounded: bool) -> Footprint 
 }
 
 fn box_footprint(center: Vec3, half: Vec3, rot: [[f32; 3]; 3]) -> Footprint {
-    let cols: [Vec3; 3] = [0, 1, 2].map(|j| [rot[0][j], rot[1][j], rot[2][j]]);
+    let cols: [Vec3; 3] = [0, 1, 2].map(|j| Vec3::new(rot[0][j], rot[1][j], rot[2][j]));
     let corners: Vec<Vec3> = (0..8)
         .map(|k| {
-            let s = [
+            let s = Vec3::new(
                 if k & 1 == 0 { -1.0 } else { 1.0 },
                 if k & 2 == 0 { -1.0 } else { 1.0 },
                 if k & 4 == 0 { -1.0 } else { 1.0 },
-            ];
-            (0..3).fold(center, |p, j| add(p, scale(cols[j], s[j] * half[j])))
+            );
+            (0..3).fold(center, |p, j| p + cols[j] * (s[j] * half[j]))
         })
         .collect();
     // Long axis: the box axis with the largest horizontal extent, flattened onto the ground.
     let axis = (0..3)
-        .map(|j| [cols[j][0] * half[j], cols[j][1] * half[j]])
-        .max_by(|p, q| (p[0].hypot(p[1])).total_cmp(&q[0].hypot(q[1])))
-        .map(|p| {
-            let l = p[0].hypot(p[1]);
-            if l > 1e-6 { [p[0] / l, p[1] / l] } else { [1.0, 0.0] }
-        })
+        .map(|j| cols[j].truncate() * half[j])
+        .max_by(|p, q| p.length().total_cmp(&q.length()))
+        .map(|p| if p.length() > 1e-6 { p.normalize().to_array() } else { [1.0, 0.0] })
         .unwrap_or([1.0, 0.0]);
     let perp = [-axis[1], axis[0]];
     let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
     for c in &corners {
-        let p = [c[0] * axis[0] + c[1] * axis[1], c[0] * perp[0] + c[1] * perp[1]];
+        let p = [c.truncate().dot(Vec2::from(axis)), c.truncate().dot(Vec2::from(perp))];
         for i in 0..2 {
             lo[i] = lo[i].min(p[i]);
             hi[i] = hi[i].max(p[i]);
@@ -179,7 +210,7 @@ fn box_footprint(center: Vec3, half: Vec3, rot: [[f32; 3]; 3]) -> Footprint {
         axis,
         half: [(hi[0] - lo[0]) * 0.5, (hi[1] - lo[1]) * 0.5],
         corner: 0.01,
-        lowest_z: corners.iter().map(|c| c[2]).fold(f32::MAX, f32::min),
+        lowest_z: corners.iter().map(|c| c.z).fold(f32::MAX, f32::min),
     }
 }
 
@@ -214,7 +245,7 @@ pub(crate) fn build(frame: &Frame) -> Instances {
                 if !finite(&center) || !radius.is_finite() {
                     continue;
                 }
-                push_mesh(out.sphere_list(radius), IDENTITY, [radius; 3], center, color);
+                push_mesh(out.sphere_list(radius), IDENTITY, Vec3::splat(radius), center.into(), color);
                 let f = Footprint {
                     center: [center[0], center[1]],
                     axis: [1.0, 0.0],
@@ -229,13 +260,14 @@ pub(crate) fn build(frame: &Frame) -> Instances {
                     continue;
                 }
                 let capsule = matches!(shape, Shape::Capsule { .. });
-                let d = sub(b, a);
-                let cols = basis_with_z(normalize_or(d, [0.0, 0.0, 1.0]));
-                push_mesh(out.cylinder_list(radius), cols, [radius, radius, length(d)], a, color);
+                let (a, b) = (Vec3::from(a), Vec3::from(b));
+                let d = b - a;
+                let cols = basis_with_z(direction(d));
+                push_mesh(out.cylinder_list(radius), cols, Vec3::new(radius, radius, d.length()), a, color);
                 if capsule {
                     // In the cylinder's frame, so the spheres' equators meet its rims exactly.
-                    push_mesh(out.sphere_list(radius), cols, [radius; 3], a, color);
-                    push_mesh(out.sphere_list(radius), cols, [radius; 3], b, color);
+                    push_mesh(out.sphere_list(radius), cols, Vec3::splat(radius), a, color);
+                    push_mesh(out.sphere_list(radius), cols, Vec3::splat(radius), b, color);
                 }
                 push_shadow(&mut out.shadows, &segment_footprint(a, b, radius, capsule), gz);
             }
@@ -243,7 +275,8 @@ pub(crate) fn build(frame: &Frame) -> Instances {
                 if !finite(&center) || !finite(&half_extents) || !rotation.iter().all(|r| finite(r)) {
                     continue;
                 }
-                let cols: [Vec3; 3] = [0, 1, 2].map(|j| [rotation[0][j], rotation[1][j], rotation[2][j]]);
+                let cols: [Vec3; 3] = [0, 1, 2].map(|j| Vec3::new(rotation[0][j], rotation[1][j], rotation[2][j]));
+                let (center, half_extents) = (Vec3::from(center), Vec3::from(half_extents));
                 push_mesh(&mut out.cubes, cols, half_extents, center, color);
                 push_shadow(&mut out.shadows, &box_footprint(center, half_extents, rotation), gz);
             }
@@ -251,36 +284,21 @@ pub(crate) fn build(frame: &Frame) -> Instances {
                 if !finite(&center) || !radius.is_finite() || !intensity.is_finite() || intensity <= 0.0 {
                     continue;
                 }
-                out.glows.extend_from_slice(&[
-                    center[0],
-                    center[1],
-                    center[2],
-                    radius,
-                    intensity.min(1.0),
-                    0.0,
-                    0.0,
-                    0.0,
-                ]);
+                out.glows.push(GlowInstance {
+                    center_radius: [center[0], center[1], center[2], radius],
+                    intensity: [intensity.min(1.0), 0.0, 0.0, 0.0],
+                });
             }
         }
     }
     if let Some(cloud) = &frame.points {
-        out.points.reserve(cloud.positions.len() * POINT_BYTES * 3);
+        out.points.reserve(cloud.positions.len() * 3);
         for (p, v) in cloud.positions.iter().zip(&cloud.values) {
             if !finite(p) {
                 continue;
             }
-            let c = viridis_lut(*v);
-            let mut vertex = [0u8; POINT_BYTES];
-            for (k, x) in p.iter().enumerate() {
-                vertex[4 * k..4 * k + 4].copy_from_slice(&x.to_ne_bytes());
-            }
-            for (k, x) in c.iter().enumerate() {
-                vertex[12 + 2 * k..14 + 2 * k].copy_from_slice(&x.to_ne_bytes());
-            }
-            for _ in 0..3 {
-                out.points.extend_from_slice(&vertex);
-            }
+            let vertex = PointVertex { position: *p, color: viridis_lut(*v) };
+            out.points.extend_from_slice(&[vertex; 3]);
         }
     }
     out
@@ -304,10 +322,11 @@ mod tests {
         };
         let i = build(&frame);
         assert_eq!(i.counts(), [0, 2, 0, 1, 0]);
-        assert_eq!(i.shadows.len(), SHADOW_FLOATS);
+        assert_eq!(i.shadows.len(), 1);
         // Centre, axis along x, half length 0.15 + 0.04.
-        assert!((i.shadows[0] - 0.15).abs() < 1e-6 && (i.shadows[2] - 1.0).abs() < 1e-6);
-        assert!((i.shadows[4] - 0.19).abs() < 1e-6);
+        let s = i.shadows[0];
+        assert!((s.center_axis[0] - 0.15).abs() < 1e-6 && (s.center_axis[2] - 1.0).abs() < 1e-6);
+        assert!((s.extents[0] - 0.19).abs() < 1e-6);
     }
 
     #[test]
@@ -321,9 +340,9 @@ mod tests {
         let low = Shape::Sphere { center: [0.0, 0.0, 0.05], radius: 0.05, color: [1.0; 3] };
         let high = Shape::Sphere { center: [0.0, 0.0, 0.55], radius: 0.05, color: [1.0; 3] };
         let i = build(&Frame { shapes: vec![table, low, high], ..Frame::default() });
-        assert_eq!(i.shadows.len(), 2 * SHADOW_FLOATS);
-        assert!(i.shadows[8] > i.shadows[SHADOW_FLOATS + 8]);
-        assert!(i.shadows[7] < i.shadows[SHADOW_FLOATS + 7]);
+        assert_eq!(i.shadows.len(), 2);
+        assert!(i.shadows[0].strength[0] > i.shadows[1].strength[0], "higher is fainter");
+        assert!(i.shadows[0].extents[3] < i.shadows[1].extents[3], "and blurred more");
     }
 
     #[test]
@@ -345,7 +364,7 @@ mod tests {
     #[test]
     fn rotated_box_footprint_follows_its_long_axis() {
         let (c, s) = (0.5f32.cos(), 0.5f32.sin());
-        let f = box_footprint([0.0; 3], [0.3, 0.1, 0.05], [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]);
+        let f = box_footprint(Vec3::ZERO, Vec3::new(0.3, 0.1, 0.05), [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]);
         assert!((f.axis[0].abs() - c).abs() < 1e-5 && (f.axis[1].abs() - s).abs() < 1e-5, "{:?}", f.axis);
         assert!((f.half[0] - 0.3).abs() < 1e-5 && (f.half[1] - 0.1).abs() < 1e-5, "{:?}", f.half);
         assert!((f.lowest_z + 0.05).abs() < 1e-6);

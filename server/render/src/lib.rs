@@ -45,7 +45,6 @@ mod error;
 mod image;
 mod instances;
 mod legend;
-mod math;
 mod mesh;
 mod renderer;
 mod scene;

@@ -111,19 +111,20 @@ pub(crate) fn cube() -> Mesh {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::math::{cross, dot, sub};
+    use glam::Vec3;
 
     /// Every triangle's winding normal points the same way as its vertex normals (outwards), so
     /// back-face culling keeps the visible side.
     fn assert_outward(m: &Mesh) {
         for t in m.indices.chunks(3) {
             let [a, b, c] = [t[0], t[1], t[2]].map(|i| m.vertices[i as usize]);
-            let n = cross(sub(b.position, a.position), sub(c.position, a.position));
-            if dot(n, n) < 1e-12 {
+            let [pa, pb, pc] = [a, b, c].map(|v| Vec3::from(v.position));
+            let n = (pb - pa).cross(pc - pa);
+            if n.length_squared() < 1e-12 {
                 continue; // degenerate at the sphere's poles
             }
-            let vn = [0, 1, 2].map(|k| a.normal[k] + b.normal[k] + c.normal[k]);
-            assert!(dot(n, vn) > 0.0, "inward triangle {t:?}");
+            let vn = Vec3::from(a.normal) + Vec3::from(b.normal) + Vec3::from(c.normal);
+            assert!(n.dot(vn) > 0.0, "inward triangle {t:?}");
         }
     }
 

@@ -7,11 +7,11 @@ use wgpu::util::DeviceExt;
 use crate::cloud_shadow::{self, CloudShadow};
 use crate::error::{INSTALL_HINT, RenderError};
 use crate::image::Image;
-use crate::instances::{self, GLOW_FLOATS, Instances, MESH_FLOATS, POINT_BYTES, SHADOW_FLOATS};
+use crate::instances::{self, GlowInstance, Instances, MeshInstance, PointVertex, ShadowInstance};
 use crate::legend;
-use crate::math::{look_at, mul, normalize_or, perspective};
 use crate::mesh::{self, Mesh};
 use crate::scene::{Camera, CameraPreset, Frame};
+use glam::{Mat4, Vec3, Vec4};
 
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
@@ -21,7 +21,7 @@ const MAX_SIDE: u32 = 8192;
 /// Sizes whose targets are kept; a session rarely uses more than one or two.
 const CACHED_SIZES: usize = 4;
 /// Bytes in the globals uniform: view_proj (64) + five vec4 (80).
-const GLOBALS_BYTES: u64 = 144;
+const GLOBALS_BYTES: u64 = std::mem::size_of::<Globals>() as u64;
 
 /// The backends [`Renderer::new`] looks at, in order of preference for the same kind of adapter.
 ///
@@ -174,7 +174,7 @@ struct Scratch {
 
 /// One frame's CPU-side data, ready to upload.
 struct Prepared {
-    globals: [f32; 36],
+    globals: Globals,
     instances: Instances,
     cloud: Option<CloudShadow>,
     background: [f32; 3],
@@ -475,7 +475,7 @@ impl Renderer {
         // CPU preparation happens before taking the lock, so concurrent sessions overlap it.
         let cloud = frame.points.as_ref().and_then(|p| cloud_shadow::build(p, frame.ground_z));
         let prepared = Prepared {
-            globals: globals_bytes(frame, camera, width, height, cloud.as_ref()),
+            globals: globals(frame, camera, width, height, cloud.as_ref()),
             instances: instances::build(frame),
             cloud,
             background: frame.background,
@@ -493,10 +493,10 @@ impl Renderer {
     fn draw(&self, s: &mut Scratch, p: &Prepared, width: u32, height: u32) -> Result<Image, RenderError> {
         let (device, queue) = (&self.device, &self.queue);
         let (inst, cloud, bg) = (&p.instances, p.cloud.as_ref(), p.background);
-        let mesh_floats = inst.mesh_floats();
-        queue.write_buffer(&s.globals, 0, bytemuck::cast_slice(&p.globals));
-        s.meshes.upload(device, queue, bytemuck::cast_slice(&mesh_floats));
-        s.points.upload(device, queue, &inst.points);
+        let meshes = inst.meshes();
+        queue.write_buffer(&s.globals, 0, bytemuck::bytes_of(&p.globals));
+        s.meshes.upload(device, queue, bytemuck::cast_slice(&meshes));
+        s.points.upload(device, queue, bytemuck::cast_slice(&inst.points));
         s.shadows.upload(device, queue, bytemuck::cast_slice(&inst.shadows));
         s.glows.upload(device, queue, bytemuck::cast_slice(&inst.glows));
         if let Some(c) = cloud {
@@ -566,7 +566,7 @@ impl Renderer {
             let counts = inst.counts();
             if counts.iter().any(|&c| c > 0) {
                 pass.set_pipeline(&self.pipelines.mesh);
-                pass.set_vertex_buffer(1, s.meshes.slice(mesh_floats.len() * 4));
+                pass.set_vertex_buffer(1, s.meshes.slice(std::mem::size_of_val(meshes.as_slice())));
                 let mut first = 0;
                 for (m, &n) in self.unit_meshes.iter().zip(&counts) {
                     if n > 0 {
@@ -580,14 +580,14 @@ impl Renderer {
             let np = inst.point_count();
             if np > 0 {
                 pass.set_pipeline(&self.pipelines.points);
-                pass.set_vertex_buffer(0, s.points.slice(inst.points.len()));
+                pass.set_vertex_buffer(0, s.points.slice(std::mem::size_of_val(inst.points.as_slice())));
                 pass.draw(0..3 * np, 0..1);
             }
             // Shadows go after the casters so the depth test hides them under solid things.
-            let ns = (inst.shadows.len() / SHADOW_FLOATS) as u32;
+            let ns = inst.shadows.len() as u32;
             if ns > 0 {
                 pass.set_pipeline(&self.pipelines.shadow);
-                pass.set_vertex_buffer(0, s.shadows.slice(inst.shadows.len() * 4));
+                pass.set_vertex_buffer(0, s.shadows.slice(std::mem::size_of_val(inst.shadows.as_slice())));
                 pass.draw(0..6, 0..ns);
             }
             if cloud.is_some() {
@@ -595,10 +595,10 @@ impl Renderer {
                 pass.set_bind_group(1, &s.cloud_bind_group, &[]);
                 pass.draw(0..6, 0..1);
             }
-            let ng = (inst.glows.len() / GLOW_FLOATS) as u32;
+            let ng = inst.glows.len() as u32;
             if ng > 0 {
                 pass.set_pipeline(&self.pipelines.glow);
-                pass.set_vertex_buffer(0, s.glows.slice(inst.glows.len() * 4));
+                pass.set_vertex_buffer(0, s.glows.slice(std::mem::size_of_val(inst.glows.as_slice())));
                 pass.draw(0..6, 0..ng);
             }
         }
@@ -672,31 +672,58 @@ fn warm_up_frame() -> Frame {
     }
 }
 
-/// The globals uniform: view-projection, eye + point radius, light + ground height, camera axes.
-fn globals_bytes(frame: &Frame, camera: &Camera, width: u32, height: u32, cloud: Option<&CloudShadow>) -> [f32; 36] {
-    let eye = camera.eye();
-    let (view, right, up) = look_at(eye, camera.target, [0.0, 0.0, 1.0]);
+/// The globals uniform, as `shaders/` declare it.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+pub(crate) struct Globals {
+    /// View-projection, column-major as WGSL's `mat4x4<f32>`.
+    pub view_proj: [[f32; 4]; 4],
+    /// Eye position and the point sprites' radius.
+    pub eye_radius: [f32; 4],
+    /// Direction to the light and the ground's height.
+    pub light_ground: [f32; 4],
+    /// The camera's right vector (world).
+    pub right: [f32; 4],
+    /// The camera's up vector (world).
+    pub up: [f32; 4],
+    /// The point cloud's shadow rectangle on the ground: min xy, max xy.
+    pub cloud: [f32; 4],
+}
+
+/// The globals of a frame: view-projection, eye + point radius, light + ground height, camera
+/// axes, the cloud shadow's extent.
+fn globals(frame: &Frame, camera: &Camera, width: u32, height: u32, cloud: Option<&CloudShadow>) -> Globals {
+    let eye = Vec3::from(camera.eye());
+    let target = Vec3::from(camera.target);
+    // A right-handed view, as glam's `look_at_rh` builds it, but with a fallback for each axis:
+    // the top preset looks straight down, where "forward x up" has no direction.
+    let forward = (target - eye).try_normalize().unwrap_or(Vec3::Y);
+    let right = forward.cross(Vec3::Z).try_normalize().unwrap_or(Vec3::X);
+    let up = right.cross(forward);
+    let view = Mat4::from_cols(
+        Vec4::new(right.x, up.x, -forward.x, 0.0),
+        Vec4::new(right.y, up.y, -forward.y, 0.0),
+        Vec4::new(right.z, up.z, -forward.z, 0.0),
+        Vec4::new(-right.dot(eye), -up.dot(eye), forward.dot(eye), 1.0),
+    );
     // Near/far from the camera distance: keeps depth precision where the scene is.
     let near = (camera.distance * 0.02).clamp(0.01, 0.2);
     let far = camera.distance * 4.0 + 10.0;
     let aspect = width as f32 / height as f32;
-    let proj = perspective(camera.vertical_fov(aspect).to_radians(), aspect, near, far);
-    let vp = mul(&proj, &view);
+    // Right-handed, y up, WebGPU's 0..1 clip depth: DirectX's convention.
+    let proj =
+        glam::camera::rh::proj::directx::perspective(camera.vertical_fov(aspect).to_radians(), aspect, near, far);
     // Light from above, behind the viewer's left shoulder in the front view.
-    let light = normalize_or([-0.35, -0.5, 0.8], [0.0, 0.0, 1.0]);
+    let light = Vec3::new(-0.35, -0.5, 0.8).normalize();
     let radius = frame.points.as_ref().map_or(0.0, |p| p.radius.max(0.0));
-    let mut g = [0.0f32; 36];
-    for c in 0..4 {
-        g[c * 4..c * 4 + 4].copy_from_slice(&vp[c]);
+    Globals {
+        view_proj: (proj * view).to_cols_array_2d(),
+        eye_radius: eye.extend(radius).to_array(),
+        light_ground: light.extend(frame.ground_z).to_array(),
+        right: right.extend(0.0).to_array(),
+        up: up.extend(0.0).to_array(),
+        cloud: cloud.map_or([0.0; 4], |c| [c.min[0], c.min[1], c.max[0], c.max[1]]),
     }
-    g[16..20].copy_from_slice(&[eye[0], eye[1], eye[2], radius]);
-    g[20..24].copy_from_slice(&[light[0], light[1], light[2], frame.ground_z]);
-    g[24..27].copy_from_slice(&right);
-    g[28..31].copy_from_slice(&up);
-    if let Some(c) = cloud {
-        g[32..36].copy_from_slice(&[c.min[0], c.min[1], c.max[0], c.max[1]]);
-    }
-    g
 }
 
 fn upload_mesh(device: &wgpu::Device, m: &Mesh) -> GpuMesh {
@@ -854,7 +881,7 @@ fn build_pipelines(
                 step_mode: wgpu::VertexStepMode::Vertex,
                 attributes: &mesh_vertex,
             }),
-            Some(instance(MESH_FLOATS * 4, &mesh_instance)),
+            Some(instance(std::mem::size_of::<MeshInstance>(), &mesh_instance)),
         ],
         Some(wgpu::Face::Back),
         depth(true, wgpu::CompareFunction::Less),
@@ -865,7 +892,7 @@ fn build_pipelines(
         &layout,
         &points_sm,
         &[Some(wgpu::VertexBufferLayout {
-            array_stride: POINT_BYTES as u64,
+            array_stride: std::mem::size_of::<PointVertex>() as u64,
             step_mode: wgpu::VertexStepMode::Vertex,
             attributes: &point_instance,
         })],
@@ -890,7 +917,7 @@ fn build_pipelines(
         "shadow",
         &layout,
         &shadow_sm,
-        &[Some(instance(SHADOW_FLOATS * 4, &shadow_instance))],
+        &[Some(instance(std::mem::size_of::<ShadowInstance>(), &shadow_instance))],
         None,
         depth(false, wgpu::CompareFunction::LessEqual),
         &target(Some(darken), wgpu::ColorWrites::COLOR),
@@ -916,7 +943,7 @@ fn build_pipelines(
         "glow",
         &layout,
         &glow_sm,
-        &[Some(instance(GLOW_FLOATS * 4, &glow_instance))],
+        &[Some(instance(std::mem::size_of::<GlowInstance>(), &glow_instance))],
         None,
         depth(false, wgpu::CompareFunction::LessEqual),
         &target(Some(additive), wgpu::ColorWrites::COLOR),
@@ -937,5 +964,29 @@ mod tests {
         let cpu_gl = adapter_rank(DeviceType::Cpu, Backend::Gl);
         assert!(gpu_vk < gpu_gl && gpu_gl < cpu_gl && cpu_gl < cpu_vk);
         assert!(adapter_rank(DeviceType::IntegratedGpu, Backend::Gl) < cpu_gl);
+    }
+
+    /// Where the globals' view-projection puts a world point, in normalised device coordinates.
+    fn project(g: &Globals, p: Vec3) -> Vec3 {
+        Mat4::from_cols_array_2d(&g.view_proj).project_point3(p)
+    }
+
+    #[test]
+    fn the_target_projects_to_the_centre_up_is_up_and_depth_is_in_range() {
+        let camera = Camera { target: [0.0; 3], yaw: 0.0, pitch: 30.0, distance: 2.0, fov_y: 45.0 };
+        let g = globals(&Frame::default(), &camera, 1600, 900, None);
+        let centre = project(&g, Vec3::ZERO);
+        assert!(centre.x.abs() < 1e-5 && centre.y.abs() < 1e-5, "{centre}");
+        assert!(centre.z > 0.0 && centre.z < 1.0, "WebGPU's 0..1 depth: {centre}");
+        assert!(project(&g, Vec3::new(0.0, 0.0, 0.3)).y > 0.0, "+z in the world is up on the screen");
+        assert!(project(&g, Vec3::new(0.3, 0.0, 0.0)).x > 0.0, "+x is right, looking from -y");
+    }
+
+    #[test]
+    fn looking_straight_down_still_has_a_view() {
+        let camera = Camera { target: [0.0; 3], yaw: 0.0, pitch: 90.0, distance: 2.0, fov_y: 45.0 };
+        let g = globals(&Frame::default(), &camera, 800, 800, None);
+        assert!(g.view_proj.iter().flatten().all(|x| x.is_finite()), "{:?}", g.view_proj);
+        assert!(project(&g, Vec3::new(0.0, 0.0, 0.0)).x.abs() < 1e-5);
     }
 }

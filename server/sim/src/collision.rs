@@ -106,7 +106,7 @@ struct Placed {
 
 impl Placed {
     fn capsule(body: Body, c: &Capsule) -> Placed {
-        let half = (c.b - c.a).norm() * 0.5;
+        let half = (c.b - c.a).length() * 0.5;
         Placed {
             body,
             pose: Pose::IDENTITY,
@@ -119,7 +119,7 @@ impl Placed {
             body,
             pose: Pose::from_translation(v(b.center)),
             shape: Box::new(Cuboid::new(v(b.half_extents))),
-            bound: (b.center, b.half_extents.norm()),
+            bound: (b.center, b.half_extents.length()),
         }
     }
     fn ball(body: Body, center: Vec3, radius: f64) -> Placed {
@@ -133,7 +133,7 @@ impl Placed {
     fn intersects(&self, other: &Placed) -> bool {
         let (c1, r1) = self.bound;
         let (c2, r2) = other.bound;
-        if (c1 - c2).norm() > r1 + r2 {
+        if (c1 - c2).length() > r1 + r2 {
             return false;
         }
         // Every pair used here (capsule, cuboid, ball, cylinder) is supported by parry's
@@ -189,14 +189,7 @@ impl CollisionWorld {
             },
             HeldObject::Cup => {
                 // parry's cylinder axis is its local y; map it onto the EE x axis.
-                let axes = Mat3 { m: [[0.0; 3]; 3] };
-                let cols = [ee.col(1), x, -ee.col(2)];
-                let mut m = axes;
-                for (c, col) in cols.iter().enumerate() {
-                    m.m[0][c] = col.x;
-                    m.m[1][c] = col.y;
-                    m.m[2][c] = col.z;
-                }
+                let m = Mat3::from_cols(ee.col(1), x, -ee.col(2));
                 Placed {
                     body,
                     pose: Pose::from_parts(v(grasp), rot(&m)),

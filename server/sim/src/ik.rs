@@ -76,7 +76,7 @@ pub fn descend(jaco: &Jaco, target: Vec3, start: JointAngles, opts: &IkOptions) 
     let mut err = target - pose.end_effector().origin;
     let lambda2 = opts.damping * opts.damping;
     for _ in 0..opts.max_iterations {
-        let e_norm = err.norm();
+        let e_norm = err.length();
         if e_norm <= opts.tolerance_m {
             break;
         }
@@ -106,7 +106,7 @@ pub fn descend(jaco: &Jaco, target: Vec3, start: JointAngles, opts: &IkOptions) 
         pose = jaco.forward(&q);
         err = target - pose.end_effector().origin;
     }
-    (q, pose, err.norm())
+    (q, pose, err.length())
 }
 
 /// Solves a 3x3 symmetric positive-definite system by Cholesky.
@@ -183,8 +183,8 @@ mod tests {
             let target = jaco.end_effector_position(&random_configuration(&mut rng));
             let sol = solve_position(&jaco, target, &mut rng, &opts, |_| true).expect("reachable target");
             let reached = jaco.end_effector_position(&sol.joints);
-            assert!((reached - target).norm() < 1e-3, "residual {}", (reached - target).norm());
-            assert!((sol.residual_m - (reached - target).norm()).abs() < 1e-9);
+            assert!((reached - target).length() < 1e-3, "residual {}", (reached - target).length());
+            assert!((sol.residual_m - (reached - target).length()).abs() < 1e-9);
             assert!(sol.joints.within_limits());
         }
     }

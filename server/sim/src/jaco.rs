@@ -7,7 +7,7 @@
 //! utensil's pointing direction. The fixed 0.16 m hand offset locates the grasp point of the held
 //! object.
 
-use crate::geometry::{Frame, Mat3, Vec3};
+use crate::geometry::{Frame, Vec3};
 use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
 /// Number of actuated joints.
@@ -48,7 +48,10 @@ pub const JOINT_LIMITS: [Option<(f64, f64)>; JOINTS] = [
 ];
 
 fn origin_frame(o: &JointOrigin) -> Frame {
-    Frame { rotation: Mat3::from_rpy(o.rpy[0], o.rpy[1], o.rpy[2]), origin: Vec3::new(o.xyz[0], o.xyz[1], o.xyz[2]) }
+    Frame {
+        rotation: crate::geometry::from_rpy(o.rpy[0], o.rpy[1], o.rpy[2]),
+        origin: Vec3::new(o.xyz[0], o.xyz[1], o.xyz[2]),
+    }
 }
 
 /// Joint angles in radians, `q1..q7`.
@@ -124,7 +127,7 @@ impl Jaco {
         let mut parent = Frame::IDENTITY;
         for (i, link) in links.iter_mut().enumerate() {
             let fixed = parent.then(&self.origins[i]);
-            *link = Frame { rotation: fixed.rotation * Mat3::rot_z(q.0[i]), origin: fixed.origin };
+            *link = Frame { rotation: fixed.rotation * crate::geometry::rot_z(q.0[i]), origin: fixed.origin };
             parent = *link;
         }
         ArmPose { links, grasp: parent.then(&self.hand) }
@@ -161,16 +164,16 @@ mod tests {
         let pose = Jaco::new().forward(&reference());
         let ee = pose.end_effector();
         let expected = Vec3::new(-0.114, -0.578, 0.565);
-        assert!((ee.origin - expected).norm() < 0.005, "link-7 origin {:?}", ee.origin);
+        assert!((ee.origin - expected).length() < 0.005, "link-7 origin {:?}", ee.origin);
         let x = ee.rotation.col(0);
         let expected_x = Vec3::new(-0.105, 0.158, 0.982);
-        assert!((x - expected_x).norm() < 0.01, "link-7 x axis {:?}", x);
+        assert!((x - expected_x).length() < 0.01, "link-7 x axis {:?}", x);
     }
 
     #[test]
     fn grasp_point_is_one_hand_length_from_link7() {
         let pose = Jaco::new().forward(&reference());
-        let d = (pose.grasp.origin - pose.end_effector().origin).norm();
+        let d = (pose.grasp.origin - pose.end_effector().origin).length();
         assert!((d - HAND_LENGTH).abs() < 1e-12);
     }
 
@@ -182,7 +185,7 @@ mod tests {
             for i in 0..3 {
                 for j in 0..3 {
                     let want = if i == j { 1.0 } else { 0.0 };
-                    assert!((rtr.m[i][j] - want).abs() < 1e-12);
+                    assert!((rtr.col(j)[i] - want).abs() < 1e-12);
                 }
             }
         }
@@ -200,7 +203,7 @@ mod tests {
             let mut minus = q;
             minus.0[i] -= h;
             let fd = (jaco.end_effector_position(&plus) - jaco.end_effector_position(&minus)) * (0.5 / h);
-            assert!((fd - *col).norm() < 1e-6, "column {i}: {fd:?} vs {col:?}");
+            assert!((fd - *col).length() < 1e-6, "column {i}: {fd:?} vs {col:?}");
         }
     }
 

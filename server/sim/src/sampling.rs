@@ -53,8 +53,8 @@ impl Workspace {
         inside(p.x, self.x)
             && inside(p.y, self.y)
             && inside(p.z, self.z)
-            && (p - SHOULDER).norm() <= self.max_reach_m
-            && p.norm_xy() >= self.min_radius_m
+            && (p - SHOULDER).length() <= self.max_reach_m
+            && crate::geometry::norm_xy(p) >= self.min_radius_m
     }
 
     /// A uniformly random target inside the workspace (rejection sampling in the box).
@@ -158,7 +158,7 @@ impl StateSampler {
             let ee = sol.pose.end_effector();
             let state = State {
                 ee_position: ee.origin.to_array().map(|v| v as f32),
-                ee_rotation: ee.rotation.to_row_major().map(|v| v as f32),
+                ee_rotation: crate::geometry::to_row_major(&ee.rotation).map(|v| v as f32),
                 laptop: self.scene.laptop.to_array().map(|v| v as f32),
                 stove: self.scene.stove.to_array().map(|v| v as f32),
                 human: self.scene.human.to_array().map(|v| v as f32),
@@ -376,7 +376,7 @@ mod tests {
                     s.state.ee_position[1] as f64,
                     s.state.ee_position[2] as f64,
                 );
-                assert!((ee - st).norm() < 1e-6);
+                assert!((ee - st).length() < 1e-6);
                 assert!(s.ik_residual_m <= 1e-3);
                 assert!(s.joints.within_limits());
                 assert!(ee.z > TABLE_TOP_Z + 0.04, "EE above the table");

@@ -105,7 +105,7 @@ pub fn trajectory_sets(set: &StateSet, pool: &[usize], opts: &TrajectoryOptions,
                     let ee = pose.end_effector();
                     states.push(State {
                         ee_position: ee.origin.to_array().map(|v| v as f32),
-                        ee_rotation: ee.rotation.to_row_major().map(|v| v as f32),
+                        ee_rotation: crate::geometry::to_row_major(&ee.rotation).map(|v| v as f32),
                         context,
                         ..template
                     });
