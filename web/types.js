@@ -30,6 +30,7 @@ export {};
  * @property {string} token the session's bearer token
  * @property {number} participant the participant's number in the study
  * @property {string} study the study's slug
+ * @property {boolean} resumed whether the join's key or external id named a participant who had joined before
  */
 
 /**

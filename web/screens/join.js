@@ -4,7 +4,7 @@
 // accept.
 
 import { ApiError } from '../api.js';
-import { h } from '../page.js';
+import { h, storage } from '../page.js';
 import { deviceClass, DEVICE_NAMES } from '../device.js';
 import { api, externalId, keepSession, loadStep, screen, sessionToken, slug, studyTitle, touchScreen } from '../participant.js';
 /** @import { Device, Joined, StudyInfo } from '../types.js' */
@@ -24,7 +24,9 @@ export async function start() {
       studyTitle.textContent = info.title;
       if (!info.devices.includes(device)) return wrongDevice(device, info.devices_in_words);
       const screenSize = { width: Math.round(window.screen.width), height: Math.round(window.screen.height), dpr: window.devicePixelRatio || 1 };
-      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, { ...(externalId ? { external_id: externalId } : {}), device, screen: screenSize });
+      const key = joinKey(slug);
+      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, { ...(externalId ? { external_id: externalId } : {}), join_key: key, device, screen: screenSize });
+      joinKeys.remove(`attune.join.${slug}`);
     } catch (e) {
       if (e instanceof ApiError && e.status === 404) return noStudy(`There is no study called “${slug}”.`);
       // The protocol changed between the two requests (a restart): ask again what it accepts.
@@ -39,6 +41,25 @@ export async function start() {
   }
   await loadStep();
   return undefined;
+}
+
+const joinKeys = storage('sessionStorage');
+
+/**
+ * This tab's key for joining `study`, kept until the join has answered: the request's own retries
+ * and a reload mid-join send the same key, and the server returns the participant it enrolled
+ * instead of enrolling another.
+ * @param {string} study
+ * @returns {string}
+ */
+export function joinKey(study) {
+  const name = `attune.join.${study}`;
+  let key = joinKeys.get(name);
+  if (!key) {
+    key = globalThis.crypto.randomUUID();
+    joinKeys.set(name, key);
+  }
+  return key;
 }
 
 /** @param {string} [problem] */

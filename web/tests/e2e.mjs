@@ -18,6 +18,13 @@ try {
 } catch {
   fail('axe-core is not installed: run `npm ci --prefix web/tests` (from the repository root)');
 }
+/** @type {string | undefined} */
+let axeText;
+/** axe-core's script, read once. */
+function axeSource() {
+  axeText ??= readFileSync(AXE, 'utf8');
+  return axeText;
+}
 
 const URL_ = process.env.ATTUNE_URL;
 const RESEARCHER = process.env.ATTUNE_RESEARCHER_TOKEN;
@@ -54,7 +61,9 @@ const violations = [];
  *  violations fail the test (printed with rule, impact, help and selectors); moderate and minor
  *  ones are printed as warnings. */
 async function audit(page, screen) {
-  if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.addScriptTag({ path: AXE });
+  // Evaluated through the DevTools protocol, which the pages' Content-Security-Policy does not
+  // govern (a <script> tag with axe inline would be refused, as it should be).
+  if (!(await page.evaluate(() => typeof window.axe === 'object'))) await page.evaluate(axeSource());
   const result = await page.evaluate(async () => {
     const r = await window.axe.run(document, { runOnly: ['wcag2a', 'wcag2aa'], resultTypes: ['violations', 'incomplete'] });
     const why = (n) => [...n.any, ...n.all, ...n.none].map((c) => c.message).filter(Boolean).join('; ');
@@ -127,6 +136,8 @@ async function participant(browser, streamNotes) {
     ws.on('close', () => log('stream socket closed'));
   });
   page.on('console', (m) => { if (m.type() === 'error' && !/WebSocket|404|Failed to load resource/.test(m.text())) errors.push(`console: ${m.text()}`); });
+  // the pages work under the server's Content-Security-Policy: anything it blocks fails the test
+  page.on('console', (m) => { if (/Content Security Policy/.test(m.text())) errors.push(`blocked by the CSP: ${m.text()}`); });
 
   log('participant: open the join link');
   await page.goto(`${URL_}/join/demo?PROLIFIC_PID=${externalId}`);
@@ -669,6 +680,8 @@ async function screenWalk(browser, screen) {
   const errors = [];
   page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
   page.on('console', (m) => { if (m.type() === 'error' && !/WebSocket|404|Failed to load resource/.test(m.text())) errors.push(`console: ${m.text()}`); });
+  // the pages work under the server's Content-Security-Policy: anything it blocks fails the test
+  page.on('console', (m) => { if (/Content Security Policy/.test(m.text())) errors.push(`blocked by the CSP: ${m.text()}`); });
   const press = (loc) => (screen.touch ? loc.tap() : loc.click());
   const id = `e2e-screen-${screen.name}-${started}`;
   log(`screen ${screen.name}: join`);

@@ -21,6 +21,9 @@ pub enum AppError {
     /// The named thing does not exist (404).
     #[error("{0}")]
     NotFound(String),
+    /// The route does not take the request's method (405).
+    #[error("{0}")]
+    MethodNotAllowed(String),
     /// The request does not fit the participant's current step, or contradicts a stored record
     /// (409).
     #[error("{0}")]
@@ -70,6 +73,8 @@ pub enum ErrorCode {
     DeviceNotAccepted,
     /// 404: no such thing.
     NotFound,
+    /// 405: the route does not take this method.
+    MethodNotAllowed,
     /// 409: not the current step, or contradicts a stored record.
     Conflict,
     /// 4xx: the path, query or body could not be read as the route's.
@@ -94,6 +99,7 @@ impl IntoResponse for AppError {
             AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, ErrorCode::Unauthorized),
             AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, ErrorCode::DeviceNotAccepted),
             AppError::NotFound(_) => (StatusCode::NOT_FOUND, ErrorCode::NotFound),
+            AppError::MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, ErrorCode::MethodNotAllowed),
             AppError::Conflict(_) => (StatusCode::CONFLICT, ErrorCode::Conflict),
             AppError::Rejected(status, _) => (*status, ErrorCode::InvalidBody),
             AppError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, ErrorCode::Internal),

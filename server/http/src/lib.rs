@@ -120,11 +120,18 @@ pub struct AppState {
     pub jobs_done: Arc<Notify>,
     /// The render thread, or why there is none.
     pub rendering: stream::Rendering,
-    /// Sessions by token hash. A token's participant, study and condition never change, so this
-    /// stays right with several server processes on one database; only `finished_ms` can be
-    /// stale, and the one write that reads it is idempotent.
-    sessions: Arc<std::sync::Mutex<HashMap<String, Session>>>,
+    /// Sessions by token hash, each with when it was read. A participant's study and condition
+    /// never change, but a resumed join replaces their token: this process forgets the old one at
+    /// once, and another process sharing the database within [`SESSION_TTL`]. `finished_ms` can
+    /// be stale too; the one write that reads it is idempotent.
+    sessions: Arc<std::sync::Mutex<HashMap<String, (Session, std::time::Instant)>>>,
+    /// True once the server has begun to stop: streams end with a reconnect hint, long polls
+    /// answer at once.
+    stopping: Arc<tokio::sync::watch::Sender<bool>>,
 }
+
+/// How long a session read from the store is trusted before it is read again.
+pub const SESSION_TTL: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// Sessions kept in memory before the cache starts over (about 1 KB each).
 const SESSION_CACHE: usize = 50_000;
@@ -147,6 +154,7 @@ impl AppState {
             jobs_done: Arc::new(Notify::new()),
             rendering: stream::Rendering::Unavailable("rendering was not started on this server".into()),
             sessions: Arc::new(std::sync::Mutex::new(HashMap::new())),
+            stopping: Arc::new(tokio::sync::watch::Sender::new(false)),
         })
     }
 
@@ -182,6 +190,12 @@ fn request_span<B>(req: &axum::http::Request<B>) -> tracing::Span {
 
 /// The whole router.
 pub fn app(state: AppState) -> Router {
+    served(routes().0.merge(web::router()), state)
+}
+
+/// `router` as the server serves it: JSON for unknown API routes and methods, the body limit,
+/// panics caught, every request logged with its id.
+fn served(router: Router<AppState>, state: AppState) -> Router {
     use rand::RngExt;
     use tower_http::request_id::{PropagateRequestIdLayer, SetRequestIdLayer};
     use tower_http::trace::{DefaultOnResponse, TraceLayer};
@@ -196,13 +210,74 @@ pub fn app(state: AppState) -> Router {
                 .on_response(DefaultOnResponse::new().level(tracing::Level::DEBUG)),
         )
         .layer(PropagateRequestIdLayer::x_request_id());
-    routes()
-        .0
-        .merge(web::router())
+    router
+        .fallback(no_route)
+        .method_not_allowed_fallback(no_method)
         // Bodies are small JSON documents; anything larger is refused before it is read.
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
+        // A handler that panics answers 500 in JSON (and is logged); the server keeps serving.
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(panicked))
+        .layer(axum::middleware::from_fn(security_headers))
+        // Text above a few dozen bytes goes gzipped where the client takes it; pictures and
+        // event streams never are.
+        .layer(tower_http::compression::CompressionLayer::new())
         .layer(logged)
         .with_state(state)
+}
+
+/// What the pages may load: attune's own scripts, styles and images (frames arrive as `blob:`
+/// URLs), requests and the render WebSocket to the same origin; nothing may frame them.
+pub const CONTENT_SECURITY_POLICY: &str = "default-src 'self'; script-src 'self'; style-src 'self'; \
+     img-src 'self' blob: data:; connect-src 'self'; font-src 'self'; object-src 'none'; base-uri 'none'; \
+     form-action 'self'; frame-ancestors 'none'";
+
+/// Headers on every response: the content security policy, no MIME sniffing, no referrer (a
+/// join link carries the participant's recruiting id), no framing; and caching: API answers
+/// are personal and never stored, the pages' files are revalidated on every load (they are not
+/// fingerprinted, so a new version shows at once).
+async fn security_headers(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
+    use axum::http::{HeaderValue, header};
+    let api = req.uri().path().starts_with("/api/");
+    let mut res = next.run(req).await;
+    let h = res.headers_mut();
+    let set = |h: &mut axum::http::HeaderMap, name, value: &'static str| {
+        h.entry(name).or_insert(HeaderValue::from_static(value));
+    };
+    set(h, header::CONTENT_SECURITY_POLICY, CONTENT_SECURITY_POLICY);
+    set(h, header::X_CONTENT_TYPE_OPTIONS, "nosniff");
+    set(h, header::REFERRER_POLICY, "no-referrer");
+    set(h, header::X_FRAME_OPTIONS, "DENY");
+    set(h, header::CACHE_CONTROL, if api { "no-store" } else { "no-cache" });
+    res
+}
+
+/// A path no route serves: under `/api/` the JSON error every API failure has.
+async fn no_route(uri: axum::http::Uri) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    if uri.path().starts_with("/api/") {
+        AppError::NotFound(format!("no API route `{}` (GET /api/openapi.json lists them)", uri.path())).into_response()
+    } else {
+        (axum::http::StatusCode::NOT_FOUND, "no such page").into_response()
+    }
+}
+
+/// A route called with a method it does not take.
+async fn no_method(method: axum::http::Method, uri: axum::http::Uri) -> AppError {
+    AppError::MethodNotAllowed(format!(
+        "`{}` does not take {method} (GET /api/openapi.json says what it takes)",
+        uri.path()
+    ))
+}
+
+/// The response to a handler's panic: logged with its message, answered as an internal error.
+fn panicked(payload: Box<dyn std::any::Any + Send + 'static>) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let what = payload
+        .downcast_ref::<String>()
+        .map(String::as_str)
+        .or_else(|| payload.downcast_ref::<&str>().copied())
+        .unwrap_or("a panic without a message");
+    AppError::Internal(format!("a handler panicked: {what}")).into_response()
 }
 
 /// Every API route with its OpenAPI document: both come from the same `routes!` registrations,
@@ -279,7 +354,10 @@ impl AppState {
     /// The session of a token (the render stream gets it in a message, not a header).
     pub async fn session_of_token(&self, token: &str) -> Result<Session, AppError> {
         let hash = hash_token(token);
-        if let Some(s) = self.sessions.lock().ok().and_then(|c| c.get(&hash).cloned()) {
+        let cached = self.sessions.lock().ok().and_then(|c| c.get(&hash).cloned());
+        if let Some((s, read)) = cached
+            && read.elapsed() < SESSION_TTL
+        {
             return Ok(s);
         }
         let participant = self
@@ -299,9 +377,28 @@ impl AppState {
             if cache.len() >= SESSION_CACHE {
                 cache.clear();
             }
-            cache.insert(hash, session.clone());
+            cache.insert(hash, (session.clone(), std::time::Instant::now()));
         }
         Ok(session)
+    }
+
+    /// Begins to stop: every open stream ends (with a hint to reconnect), waiting requests
+    /// answer now.
+    pub fn begin_stopping(&self) {
+        self.stopping.send_replace(true);
+    }
+
+    /// Resolves once [`AppState::begin_stopping`] was called (at once if it was already).
+    pub async fn stopping(&self) {
+        let mut rx = self.stopping.subscribe();
+        let _ = rx.wait_for(|&s| s).await;
+    }
+
+    /// Drops every cached session of a participant (their token was replaced).
+    pub fn forget_sessions_of(&self, participant: i64) {
+        if let Ok(mut cache) = self.sessions.lock() {
+            cache.retain(|_, (s, _)| s.participant.id != participant);
+        }
     }
 
     /// What the participant has completed, from the store.

@@ -56,6 +56,11 @@ pub struct Join {
     /// 1-200 characters, none of them a control character.
     #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
     pub external_id: Option<String>,
+    /// A key the page made for this join (1-100 letters, digits, `-` or `_`): a join repeated
+    /// with it (a retry after a lost response, a reload mid-join) returns the participant it
+    /// enrolled instead of enrolling another.
+    #[schema(min_length = 1, max_length = 100, pattern = r"^[A-Za-z0-9_-]+$")]
+    pub join_key: Option<String>,
     /// The kind of device joining, as the page decided it; needed where the study does not
     /// accept every kind.
     pub device: Option<Device>,
@@ -132,6 +137,9 @@ pub struct Joined {
     pub participant: i64,
     /// The study's slug.
     pub study: String,
+    /// True when the join's key or external id named a participant who had joined before: they
+    /// go on where they were, with this new token (the old one no longer works).
+    pub resumed: bool,
 }
 
 /// A participant's condition as stored with them and shown to researchers: round ids and model
@@ -144,11 +152,14 @@ pub struct ConditionNames {
     pub model_orders: Vec<Vec<String>>,
 }
 
-/// Join a study; 403 `device_not_accepted` for a device the study does not accept.
+/// Join a study, or resume: joining again with the same `external_id` or `join_key` returns the
+/// participant it enrolled (200, a new token) instead of enrolling another; 403
+/// `device_not_accepted` for a device the study does not accept.
 #[utoipa::path(post, path = "/api/studies/{slug}/join", tag = "participant",
     params(("slug" = String, Path, description = "The study's slug", example = "demo")),
     request_body(content = Option<Join>, description = "What the page knows of the participant and their device; may be empty"),
-    responses((status = CREATED, description = "Joined: the session token", body = Joined)))]
+    responses((status = CREATED, description = "Enrolled: the session token", body = Joined),
+              (status = OK, description = "Resumed: a new session token for the participant who joined before", body = Joined)))]
 async fn join(
     State(app): State<AppState>,
     Path(slug): Path<String>,
@@ -168,6 +179,11 @@ async fn join(
         && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
     {
         return Err(AppError::BadRequest("external_id: must be 1-200 printable characters".into()));
+    }
+    if let Some(k) = &join.join_key
+        && (k.is_empty() || k.len() > 100 || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+    {
+        return Err(AppError::BadRequest("join_key: must be 1-100 letters, digits, `-` or `_`".into()));
     }
     // Checked before anything is stored: a refused device leaves no participant behind.
     let devices = &study.protocol.devices;
@@ -189,18 +205,25 @@ async fn join(
     let token = new_token();
     let code: String = new_token().chars().take(10).collect::<String>().to_uppercase();
     let screen = join.screen.map(|s| s.stored()).transpose()?;
-    let p = app
+    let enrolment = app
         .store
-        .create_participant(&NewParticipant {
+        .enrol(&NewParticipant {
             study: study.id,
             token_hash: &hash_token(&token),
             external_id: join.external_id.as_deref(),
+            join_key: join.join_key.as_deref(),
             device: join.device.map(Device::name),
             screen: screen.as_deref(),
             condition: "{}",
             completion_code: &code,
         })
         .await?;
+    let p = enrolment.participant;
+    if enrolment.resumed {
+        // The old token must stop working here at once, not when its cache entry ages out.
+        app.forget_sessions_of(p.id);
+        return Ok((StatusCode::OK, Json(Joined { token, participant: p.number, study: slug, resumed: true })));
+    }
     let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.number as u32);
     let names = ConditionNames {
         round_order: condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect(),
@@ -208,7 +231,7 @@ async fn join(
     };
     let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
     app.store.set_condition(p.id, &names).await?;
-    Ok((StatusCode::CREATED, Json(Joined { token, participant: p.number, study: slug })))
+    Ok((StatusCode::CREATED, Json(Joined { token, participant: p.number, study: slug, resumed: false })))
 }
 
 /// How a round is described to the participant on each of its steps.
@@ -498,7 +521,11 @@ async fn step(
         if !matches!(step.screen, StepScreen::Break { .. }) || tokio::time::Instant::now() >= deadline {
             return Ok(Json(CurrentStep { step }));
         }
-        let _ = tokio::time::timeout_at(deadline, notified).await;
+        tokio::select! {
+            _ = tokio::time::timeout_at(deadline, notified) => {}
+            // A stopping server answers now; the client asks the next server.
+            _ = app.stopping() => return Ok(Json(CurrentStep { step: step_view(&app, &s).await? })),
+        }
     }
 }
 
@@ -545,11 +572,22 @@ async fn events(
             }
             // A participant's own actions change the step too; re-reading every few seconds
             // keeps a second tab in step without a notification for every write.
-            let _ = tokio::time::timeout(std::time::Duration::from_secs(5), notified).await;
+            tokio::select! {
+                _ = tokio::time::timeout(std::time::Duration::from_secs(5), notified) => {}
+                // The stream ends with a hint to reconnect (to this server once it is back, or
+                // to another behind the same address).
+                _ = app.stopping() => {
+                    let event = Event::default().event("closing").retry(RECONNECT_AFTER).data("the server is restarting; reconnect");
+                    return Some((Ok(event), (app, s, last, true)));
+                }
+            }
         }
     });
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(std::time::Duration::from_secs(15))))
 }
+
+/// How long a client waits before reconnecting to a stream the server ended while stopping.
+pub const RECONNECT_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// The current contextual feature query.
 #[derive(Debug, Serialize, ToSchema)]

@@ -412,7 +412,19 @@ async fn session(app: AppState, socket: WebSocket) {
     let mut camera = CameraPreset::Front.camera();
     loop {
         // Wait for a view; then take whatever else already arrived, keeping only the latest.
-        let Some(mut latest) = next_view(&mut rx, &mut tx).await else { return };
+        // A stopping server says so and closes: the viewer reconnects after a moment.
+        let next = tokio::select! {
+            v = next_view(&mut rx, &mut tx) => v,
+            _ = app.stopping() => {
+                let message = "the server is restarting; reconnect";
+                let retry_ms = crate::participant::RECONNECT_AFTER.as_millis() as u64;
+                let _ = send_json(&mut tx, json!({ "type": "closing", "message": message, "retry_ms": retry_ms })).await;
+                let close = axum::extract::ws::CloseFrame { code: 1012, reason: message.into() };
+                let _ = tx.send(Message::Close(Some(close))).await;
+                return;
+            }
+        };
+        let Some(mut latest) = next else { return };
         while let Some(Some(message)) = rx.next().now_or_never() {
             match read(message, &mut tx).await {
                 Read::View(v) => latest = v,

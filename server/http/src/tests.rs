@@ -39,10 +39,12 @@ async fn call(
     (status, serde_json::from_slice(&bytes).unwrap_or(Value::Null))
 }
 
+/// Joins as a new participant with an external id of their own; returns the session token.
 async fn join(app: &AppState, slug: &str) -> String {
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(42);
+    let id = format!("PROLIFIC-{}", NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
     let (status, v) =
-        call(app, "POST", &format!("/api/studies/{slug}/join"), None, Some(json!({ "external_id": "PROLIFIC-42" })))
-            .await;
+        call(app, "POST", &format!("/api/studies/{slug}/join"), None, Some(json!({ "external_id": id }))).await;
     assert_eq!(status, StatusCode::CREATED, "{v}");
     v["token"].as_str().unwrap().to_string()
 }
@@ -140,7 +142,7 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
     // the models are stored with their provenance
     let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
     assert!(p.finished_ms.is_some());
-    assert_eq!(p.external_id.as_deref(), Some("PROLIFIC-42"));
+    assert!(p.external_id.as_deref().is_some_and(|x| x.starts_with("PROLIFIC-")), "{:?}", p.external_id);
     let model = app.store.model(p.id, "stove", 10).await.unwrap().unwrap();
     let cf = attune_learn::CalibratedFeature::from_json(&model).unwrap();
     assert_eq!(cf.provenance.pairs.len(), 10);
@@ -279,7 +281,7 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     let (_, v) =
         call(&app, "GET", "/api/researcher/studies/demo/participants/0/answers", Some(&researcher), None).await;
     assert_eq!(v["answers"].as_array().unwrap().len(), 1);
-    assert_eq!(v["external_id"], "PROLIFIC-42");
+    assert!(v["external_id"].as_str().is_some_and(|x| x.starts_with("PROLIFIC-")), "{v}");
     let (s, _) =
         call(&app, "GET", "/api/researcher/studies/demo/participants/7/answers", Some(&researcher), None).await;
     assert_eq!(s, StatusCode::NOT_FOUND);
@@ -294,7 +296,7 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     let rows: Vec<&str> = csv.lines().collect();
     assert_eq!(rows[0], "participant,external_id,round,query_index,answer,server_ms,client_ms,answered_ms,events");
     assert_eq!(rows.len(), 1 + 1 + 2, "one answer of the first participant, two of the second");
-    assert!(rows.iter().any(|r| r.starts_with("1,PROLIFIC-42,")));
+    assert!(rows.iter().any(|r| r.starts_with("1,PROLIFIC-")), "{rows:?}");
     assert!(rows[1].ends_with(r#""[{""kind"":""switch""}]""#), "events exported as JSON: {}", rows[1]);
     // every table as JSON Lines, every participant in it
     let steps = get_text(&app, "/api/researcher/studies/demo/export/steps.jsonl", &researcher).await;
@@ -389,8 +391,8 @@ async fn every_documented_route_exists_and_the_document_describes_it() {
                 .replace("{number}", "0")
                 .replace("{file}", if path.contains("plots") { "likert.svg" } else { "answers.csv" });
             let (status, body) = call(&app, &method.to_uppercase(), &uri, None, None).await;
-            // the router's own 404 has no body; the handlers' errors always have one
-            assert!(status != StatusCode::NOT_FOUND || body.is_object(), "{method} {path}: no such route");
+            let unrouted = body["message"].as_str().is_some_and(|m| m.starts_with("no API route"));
+            assert!(!unrouted, "{method} {path}: no such route");
             assert_ne!(status, StatusCode::METHOD_NOT_ALLOWED, "{method} {path}");
             if !status.is_success() {
                 assert!(body["error"].is_string() && body["message"].is_string(), "{method} {path}: JSON error {body}");
@@ -548,4 +550,84 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;
     assert_eq!((s, info["devices"].clone()), (StatusCode::OK, json!(["desktop", "tablet", "phone"])));
     assert_eq!(call(&all, "POST", "/api/studies/demo/join", None, Some(json!({}))).await.0, StatusCode::CREATED);
+}
+
+#[tokio::test]
+async fn joining_again_resumes_the_participant_and_a_retried_join_returns_it() {
+    let (app, _dir) = state("enrolment").await;
+    let body = |id: &str, key: &str| Some(json!({ "external_id": id, "join_key": key }));
+    let (s, first) = call(&app, "POST", "/api/studies/demo/join", None, body("PROLIFIC-AGAIN", "key-1")).await;
+    assert_eq!(s, StatusCode::CREATED, "{first}");
+    assert_eq!(first["resumed"], false);
+    let old = first["token"].as_str().unwrap().to_string();
+    do_step(&app, &old).await; // consent
+    // the same id from another browser (another key): the same participant, where they were
+    let (s, again) = call(&app, "POST", "/api/studies/demo/join", None, body("PROLIFIC-AGAIN", "key-2")).await;
+    assert_eq!(s, StatusCode::OK, "{again}");
+    assert_eq!((again["resumed"].as_bool(), &again["participant"]), (Some(true), &first["participant"]));
+    let new = again["token"].as_str().unwrap();
+    let (s, v) = call(&app, "GET", "/api/session/step", Some(new), None).await;
+    assert_eq!((s, v["step"]["kind"].as_str()), (StatusCode::OK, Some("instructions")), "{v}");
+    let (s, _) = call(&app, "GET", "/api/session/step", Some(&old), None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED, "the old token stops working");
+    // a join without an id, repeated with its key after a lost response: one participant
+    let anon = Some(json!({ "join_key": "tab-7f3a" }));
+    let (s1, a) = call(&app, "POST", "/api/studies/demo/join", None, anon.clone()).await;
+    let (s2, b) = call(&app, "POST", "/api/studies/demo/join", None, anon).await;
+    assert_eq!((s1, s2), (StatusCode::CREATED, StatusCode::OK));
+    assert_eq!(a["participant"], b["participant"]);
+    let people = app.store.participants(app.studies["demo"].id).await.unwrap();
+    assert_eq!(people.len(), 2, "two participants: PROLIFIC-AGAIN and the keyed join");
+    // a key that is not one
+    let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(json!({ "join_key": "a b" }))).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::BAD_REQUEST, Some("bad_request")), "{e}");
+}
+
+#[tokio::test]
+async fn unknown_api_routes_wrong_methods_and_panics_answer_in_json() {
+    let (app, _dir) = state("fallbacks").await;
+    let (s, e) = call(&app, "GET", "/api/no-such-thing", None, None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::NOT_FOUND, Some("not_found")), "{e}");
+    let (s, e) = call(&app, "DELETE", "/api/session/step", None, None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::METHOD_NOT_ALLOWED, Some("method_not_allowed")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("DELETE"), "{e}");
+    let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/participants/x/answers", None, None).await;
+    assert!(s.is_client_error() && e["error"].is_string(), "a bad path value: {s} {e}");
+    // a handler that panics: a JSON 500, and the next request is served
+    async fn boom() -> &'static str {
+        panic!("boom")
+    }
+    let boom = Router::new().route("/api/boom", axum::routing::get(boom));
+    let router = served(boom.merge(routes().0), app.clone());
+    let get = |uri: &'static str| Request::get(uri).body(Body::empty()).unwrap();
+    let res = router.clone().oneshot(get("/api/boom")).await.unwrap();
+    assert_eq!(res.status(), StatusCode::INTERNAL_SERVER_ERROR);
+    let body: Value = serde_json::from_slice(&axum::body::to_bytes(res.into_body(), 4096).await.unwrap()).unwrap();
+    assert_eq!(body["error"], "internal");
+    assert!(!body["message"].as_str().unwrap().contains("boom"), "internals stay in the log: {body}");
+    let res = router.oneshot(get("/api/health")).await.unwrap();
+    assert_eq!(res.status(), StatusCode::OK);
+}
+
+#[tokio::test]
+async fn every_response_carries_the_security_and_cache_headers_and_text_is_compressed() {
+    let (app, _dir) = state("headers").await;
+    for (uri, cache) in [
+        ("/api/health", "no-store"),
+        ("/join/demo", "no-cache"),
+        ("/web/app.js", "no-cache"),
+        ("/api/nope", "no-store"),
+    ] {
+        let req = Request::get(uri).header("accept-encoding", "gzip").body(Body::empty()).unwrap();
+        let res = super::app(app.clone()).oneshot(req).await.unwrap();
+        let h = res.headers();
+        let csp = h.get("content-security-policy").and_then(|v| v.to_str().ok()).unwrap_or_default();
+        assert!(csp.contains("script-src 'self'") && csp.contains("frame-ancestors 'none'"), "{uri}: {csp}");
+        assert_eq!(h.get("x-content-type-options").map(|v| v.as_bytes()), Some(&b"nosniff"[..]), "{uri}");
+        assert_eq!(h.get("referrer-policy").map(|v| v.as_bytes()), Some(&b"no-referrer"[..]), "{uri}");
+        assert_eq!(h.get("cache-control").and_then(|v| v.to_str().ok()), Some(cache), "{uri}");
+        if uri == "/web/app.js" {
+            assert_eq!(h.get("content-encoding").map(|v| v.as_bytes()), Some(&b"gzip"[..]), "scripts go gzipped");
+        }
+    }
 }

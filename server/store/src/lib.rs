@@ -12,7 +12,7 @@
 //! use attune_store::{NewAnswer, NewParticipant, Store};
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
-//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, device: Some("desktop"),
+//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, join_key: None, device: Some("desktop"),
 //!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE" };
 //! let p = store.create_participant(&new).await.unwrap();
 //! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: attune_sim::Answer::Equal,
@@ -76,8 +76,12 @@ pub struct NewParticipant<'a> {
     pub study: i64,
     /// The session token's hash (the token itself is never stored).
     pub token_hash: &'a str,
-    /// An id given in the join link (e.g. a Prolific id).
+    /// An id given in the join link (e.g. a Prolific id); unique within the study: joining
+    /// again with it resumes the participant it enrolled.
     pub external_id: Option<&'a str>,
+    /// A key the joining client made for this join: repeating the join with it (a retry after a
+    /// lost response) returns the participant it enrolled.
+    pub join_key: Option<&'a str>,
     /// The kind of device (desktop, tablet, phone), as the page reported it.
     pub device: Option<&'a str>,
     /// The screen, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
@@ -86,6 +90,15 @@ pub struct NewParticipant<'a> {
     pub condition: &'a str,
     /// Shown when the participant finishes.
     pub completion_code: &'a str,
+}
+
+/// What a join did: enrolled a new participant or resumed one.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Enrolment {
+    /// The participant.
+    pub participant: Participant,
+    /// True when the join's key or external id named a participant already enrolled.
+    pub resumed: bool,
 }
 
 /// A participant as stored.
@@ -534,21 +547,53 @@ impl Store {
 
     /// Adds a participant with the next join number of the study.
     pub async fn create_participant(&self, new: &NewParticipant<'_>) -> Result<Participant, StoreError> {
-        let NewParticipant { study, token_hash, external_id, device, screen, condition, completion_code } = *new;
+        Ok(self.enrol(new).await?.participant)
+    }
+
+    /// Enrols a participant, or resumes the one this join's key or external id enrolled before:
+    /// then its session token becomes `new.token_hash` (the old token stops working) and
+    /// nothing else about it changes, its number and condition least of all.
+    pub async fn enrol(&self, new: &NewParticipant<'_>) -> Result<Enrolment, StoreError> {
+        let NewParticipant { study, token_hash, external_id, join_key, device, screen, condition, completion_code } =
+            *new;
         let _gate = self.gate().await;
         // The number is computed and inserted in one statement: SQLite serialises writers, so it
         // never collides there; on PostgreSQL two concurrent joins can, and the UNIQUE
-        // (study_id, number) constraint turns that into a retry.
-        let sql = format!(
-            "INSERT INTO participants (study_id, number, token_hash, external_id, condition_json, completion_code, joined_ms, device, screen) \
-             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $5, $6, $7, $8 FROM participants WHERE study_id = $1 \
-             ON CONFLICT (study_id, number) DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
+        // (study_id, number) constraint turns that into a retry, as the unique keys turn a
+        // concurrent join with the same key or id into a resume.
+        let insert = format!(
+            "INSERT INTO participants (study_id, number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $3, $4, $5, $6, $7, $8, $9 FROM participants WHERE study_id = $1 \
+             ON CONFLICT DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
+        );
+        // A join's own key names the participant it made, so it wins over the external id.
+        let existing = format!(
+            "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND (join_key = $2 OR external_key = $3) \
+             ORDER BY CASE WHEN join_key = $2 THEN 0 ELSE 1 END LIMIT 1"
         );
         for _ in 0..1000 {
-            let r = sqlx::query(&sql)
+            if join_key.is_some() || external_id.is_some() {
+                let found = sqlx::query(&existing)
+                    .bind(study)
+                    .bind(join_key)
+                    .bind(external_id)
+                    .fetch_optional(&self.pool)
+                    .await?;
+                if let Some(row) = found {
+                    let participant = participant_from(&row)?;
+                    sqlx::query("UPDATE participants SET token_hash = $1 WHERE id = $2")
+                        .bind(token_hash)
+                        .bind(participant.id)
+                        .execute(&self.pool)
+                        .await?;
+                    return Ok(Enrolment { participant, resumed: true });
+                }
+            }
+            let r = sqlx::query(&insert)
                 .bind(study)
                 .bind(token_hash)
                 .bind(external_id)
+                .bind(join_key)
                 .bind(condition)
                 .bind(completion_code)
                 .bind(now_ms())
@@ -557,7 +602,7 @@ impl Store {
                 .fetch_optional(&self.pool)
                 .await?;
             if let Some(row) = r {
-                return Ok(participant_from(&row)?);
+                return Ok(Enrolment { participant: participant_from(&row)?, resumed: false });
             }
         }
         Err(StoreError::Conflict("could not assign a participant number".into()))

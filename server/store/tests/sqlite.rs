@@ -20,6 +20,12 @@ async fn fresh(name: &str) -> (Store, tempfile::TempDir) {
 }
 
 #[tokio::test]
+async fn enrolment_resumes() {
+    let (store, _dir) = fresh("enrolment").await;
+    common::enrolment_resumes(store).await;
+}
+
+#[tokio::test]
 async fn a_fresh_file_is_created_in_wal_mode_and_reopens_with_its_data() {
     let (url, path, _dir) = url("reopen");
     common::reopening_keeps_the_data(&url).await;

@@ -85,7 +85,13 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
 async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     init_logs(args.log_format);
     let protocols = Protocol::load_dir(&args.studies)?;
-    let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db))?;
+    // The port first: a process that cannot serve must not touch the database (opening it
+    // returns running jobs to the queue, which another live process may be training).
+    let listener =
+        tokio::net::TcpListener::bind(args.addr).await.with_context(|| format!("cannot listen on {}", args.addr))?;
+    let addr = listener.local_addr()?;
+    let db = redacted(&args.db);
+    let store = Store::open(&args.db).await.with_context(|| format!("opening {db}"))?;
     let backends = args.render_backends.map(|b| b.0);
     let rendering = tokio::task::spawn_blocking(move || Rendering::start(backends)).await?;
     match &rendering {
@@ -96,23 +102,85 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     }
     let state = AppState::new(store, protocols).await?.with_rendering(rendering);
     trainer::spawn(state.clone(), args.workers.map(|w| w as usize).unwrap_or_else(super::default_threads));
-    let listener =
-        tokio::net::TcpListener::bind(args.addr).await.with_context(|| format!("cannot listen on {}", args.addr))?;
-    let addr = listener.local_addr()?;
     let mut slugs: Vec<&String> = state.studies.keys().collect();
     slugs.sort();
-    eprintln!("attune serving on http://{addr} ({})", args.db);
+    eprintln!("attune serving on http://{addr} ({db})");
     for slug in slugs {
         eprintln!("  participants of {slug}: http://{addr}/join/{slug}  (add ?external_id=ID for a Prolific id)");
     }
-    eprintln!("  researchers: http://{addr}/researcher (token from `attune researcher-token --db {}`)", args.db);
+    eprintln!("  researchers: http://{addr}/researcher (token from `attune researcher-token --db {db}`)");
     eprintln!("  every route: GET http://{addr}/api/openapi.json");
     let rendering = state.rendering.clone();
-    serve_on(listener, state, async {
-        let _ = tokio::signal::ctrl_c().await;
-    })
-    .await
-    .context("serving")?;
+    let stopping = state.clone();
+    let signalled = async move {
+        let which = stop_signal().await;
+        eprintln!("{which}: stopping (streams end with a reconnect hint; at most {} s)", DRAIN.as_secs());
+        stopping.begin_stopping();
+    };
+    let deadline = state.clone();
+    tokio::select! {
+        served = serve_on(listener, state, signalled) => served.context("serving")?,
+        // Connections that outlive the drain (a client that ignores the hint) are cut.
+        _ = async { deadline.stopping().await; tokio::time::sleep(DRAIN).await } => {
+            eprintln!("connections still open after {} s; stopping anyway", DRAIN.as_secs());
+        }
+    }
     rendering.stop().await;
+    eprintln!("stopped");
     Ok(())
+}
+
+/// Longest a stop waits for open connections.
+const DRAIN: std::time::Duration = std::time::Duration::from_secs(8);
+
+/// SIGTERM (what process managers send) or SIGINT (Ctrl-C), whichever comes first.
+async fn stop_signal() -> &'static str {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => tokio::select! {
+                _ = term.recv() => "SIGTERM",
+                _ = tokio::signal::ctrl_c() => "SIGINT",
+            },
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+                "SIGINT"
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+        "Ctrl-C"
+    }
+}
+
+/// A database URL fit to print: any password replaced by `***`.
+pub fn redacted(url: &str) -> String {
+    let Some((scheme, rest)) = url.split_once("://") else { return url.to_string() };
+    // The credentials end at the last `@` before the host's path.
+    let authority_end = rest.find('/').unwrap_or(rest.len());
+    let Some(at) = rest[..authority_end].rfind('@') else { return url.to_string() };
+    match rest[..at].split_once(':') {
+        Some((user, _password)) => format!("{scheme}://{user}:***@{}", &rest[at + 1..]),
+        None => url.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::redacted;
+
+    #[test]
+    fn passwords_never_print() {
+        assert_eq!(
+            redacted("postgres://lab:s3cret@db.example:5432/attune"),
+            "postgres://lab:***@db.example:5432/attune"
+        );
+        assert_eq!(redacted("postgres://lab:p@ss@db/attune"), "postgres://lab:***@db/attune");
+        assert_eq!(redacted("postgres://lab@db/attune"), "postgres://lab@db/attune");
+        assert_eq!(redacted("sqlite://attune.db"), "sqlite://attune.db");
+        assert_eq!(redacted("sqlite:///tmp/x@y/attune.db"), "sqlite:///tmp/x@y/attune.db");
+    }
 }

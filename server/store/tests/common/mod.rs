@@ -24,6 +24,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
             study,
             token_hash: "h1",
             external_id: Some("PROLIFIC-1"),
+            join_key: None,
             device: Some("phone"),
             screen: Some("390x844@3"),
             condition: "{}",
@@ -54,6 +55,7 @@ pub async fn idempotent_answers(store: Store) {
             study,
             token_hash: "h",
             external_id: None,
+            join_key: None,
             device: None,
             screen: None,
             condition: "{}",
@@ -81,6 +83,7 @@ pub async fn concurrent_joins(store: Store) {
                 study,
                 token_hash: &format!("h{i}"),
                 external_id: None,
+                join_key: None,
                 device: None,
                 screen: None,
                 condition: "{}",
@@ -99,6 +102,76 @@ pub async fn concurrent_joins(store: Store) {
     assert_eq!(numbers, (0..64).collect::<Vec<i64>>());
 }
 
+/// An external id enrols once per study: joining again with it, or repeating a join with its
+/// key, resumes the participant with the new token (the old one stops working); concurrent joins
+/// with one id make one participant.
+pub async fn enrolment_resumes(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let other = store.ensure_study("other", "Other", 7, "q").await.unwrap();
+    let join = |study: i64, token: &'static str, external_id: Option<&'static str>, join_key: Option<&'static str>| {
+        let s = store.clone();
+        async move {
+            s.enrol(&NewParticipant {
+                study,
+                token_hash: token,
+                external_id,
+                join_key,
+                device: None,
+                screen: None,
+                condition: "{}",
+                completion_code: "C",
+            })
+            .await
+            .unwrap()
+        }
+    };
+    let first = join(study, "t1", Some("PROLIFIC-7"), Some("k1")).await;
+    assert!(!first.resumed);
+    let again = join(study, "t2", Some("PROLIFIC-7"), Some("k2")).await;
+    assert!(again.resumed, "the same external id resumes");
+    assert_eq!(again.participant.number, first.participant.number);
+    assert_eq!(store.participant_by_token("t1").await.unwrap(), None, "the old token stops working");
+    assert_eq!(store.participant_by_token("t2").await.unwrap().map(|p| p.id), Some(first.participant.id));
+    // a retried join without an id: its key finds what it made
+    let anon = join(study, "t3", None, Some("k3")).await;
+    let retry = join(study, "t4", None, Some("k3")).await;
+    assert!(!anon.resumed && retry.resumed);
+    assert_eq!(retry.participant.id, anon.participant.id);
+    // ids and keys are per study
+    let elsewhere = join(other, "t5", Some("PROLIFIC-7"), Some("k1")).await;
+    assert!(!elsewhere.resumed);
+    // concurrent joins with one new id: one participant, one number taken
+    let tasks: Vec<_> = (0..16)
+        .map(|i| {
+            let s = store.clone();
+            tokio::spawn(async move {
+                let token = format!("c{i}");
+                let key = format!("ck{i}");
+                s.enrol(&NewParticipant {
+                    study,
+                    token_hash: &token,
+                    external_id: Some("PROLIFIC-RACE"),
+                    join_key: Some(&key),
+                    device: None,
+                    screen: None,
+                    condition: "{}",
+                    completion_code: "C",
+                })
+                .await
+                .unwrap()
+                .participant
+                .id
+            })
+        })
+        .collect();
+    let mut ids = HashSet::new();
+    for t in tasks {
+        ids.insert(t.await.unwrap());
+    }
+    assert_eq!(ids.len(), 1, "one participant for one id");
+    assert_eq!(store.participants(study).await.unwrap().len(), 3, "PROLIFIC-7, the keyed join, PROLIFIC-RACE");
+}
+
 pub async fn jobs_claimed_once(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let p = store
@@ -106,6 +179,7 @@ pub async fn jobs_claimed_once(store: Store) {
             study,
             token_hash: "h",
             external_id: None,
+            join_key: None,
             device: None,
             screen: None,
             condition: "{}",
@@ -150,6 +224,7 @@ pub async fn first_records_kept(store: Store) {
             study,
             token_hash: "h",
             external_id: None,
+            join_key: None,
             device: None,
             screen: None,
             condition: "{}",

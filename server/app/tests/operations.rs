@@ -1,0 +1,81 @@
+//! Running the server as a lab does: stopping it with SIGTERM while participants have streams
+//! open, a second process that cannot bind its port, and researcher tokens for a mistyped
+//! database.
+
+use serde_json::Value;
+use std::time::{Duration, Instant};
+
+mod common;
+
+use common::attune;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_ends_open_streams_with_a_reconnect_hint_and_exits_0() {
+    let scratch = common::temp_dir("operations", "sigterm");
+    let db = format!("sqlite://{}", scratch.path().join("a.db").display());
+    let mut server = common::serve(&db, &[("ATTUNE_RENDER_BACKENDS", "none")]);
+    let client = reqwest::Client::new();
+    let joined: Value =
+        client.post(format!("{}/api/studies/demo/join", server.url)).send().await.unwrap().json().await.unwrap();
+    let token = joined["token"].as_str().unwrap();
+    // a participant's event stream, open, with its first step already sent
+    let mut events = client.get(format!("{}/api/session/events", server.url)).bearer_auth(token).send().await.unwrap();
+    let first = events.chunk().await.unwrap().expect("a first event");
+    assert!(String::from_utf8_lossy(&first).contains("event: step"), "{first:?}");
+    let pid = server.child.id().to_string();
+    let sent = Instant::now();
+    assert!(std::process::Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+    let rest = tokio::time::timeout(Duration::from_secs(5), async {
+        let mut all = String::new();
+        while let Ok(Some(chunk)) = events.chunk().await {
+            all.push_str(&String::from_utf8_lossy(&chunk));
+        }
+        all
+    })
+    .await
+    .expect("the event stream ends once the server stops");
+    assert!(rest.contains("event: closing") && rest.contains("retry: 1000"), "a reconnect hint: {rest:?}");
+    let status = loop {
+        if let Some(status) = server.child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(sent.elapsed() < Duration::from_secs(10), "the server stops within 10 s of SIGTERM");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert!(status.success(), "a clean stop exits 0: {status:?}");
+}
+
+#[test]
+fn a_server_that_cannot_bind_its_port_leaves_the_database_alone() {
+    let scratch = common::temp_dir("operations", "bind");
+    let first = format!("sqlite://{}", scratch.path().join("first.db").display());
+    let server = common::serve(&first, &[("ATTUNE_RENDER_BACKENDS", "none")]);
+    let addr = server.url.trim_start_matches("http://");
+    let second = scratch.path().join("second.db");
+    let out = attune()
+        .args(["serve", "--addr", addr, "--render-backends", "none", "--studies"])
+        .arg(common::repo().join("studies"))
+        .arg("--db")
+        .arg(format!("sqlite://{}", second.display()))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("cannot listen on"), "{stderr}");
+    assert!(!second.exists(), "the database was not opened: {}", second.display());
+}
+
+#[test]
+fn a_researcher_token_for_a_database_that_does_not_exist_is_refused_unless_created() {
+    let scratch = common::temp_dir("operations", "token");
+    let missing = format!("sqlite://{}", scratch.path().join("typo.db").display());
+    let out = attune().args(["researcher-token", "--db", &missing]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("does not exist") && stderr.contains("--create"), "{stderr}");
+    assert!(out.stdout.is_empty(), "no token printed");
+    assert!(!scratch.path().join("typo.db").exists());
+    let out = attune().args(["researcher-token", "--db", &missing, "--create"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim().len(), 64, "one token, printed once");
+}
