@@ -79,3 +79,33 @@ fn a_researcher_token_for_a_database_that_does_not_exist_is_refused_unless_creat
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(String::from_utf8_lossy(&out.stdout).trim().len(), 64, "one token, printed once");
 }
+
+#[test]
+fn researcher_tokens_are_created_for_one_study_listed_and_revoked() {
+    let scratch = common::temp_dir("operations", "token-cli");
+    let db = format!("sqlite://{}", scratch.path().join("a.db").display());
+    // a server registers the shipped studies in the database
+    drop(common::serve(&db, &[("ATTUNE_RENDER_BACKENDS", "none")]));
+    let run = |args: &[&str]| attune().arg("researcher-token").args(args).args(["--db", &db]).output().unwrap();
+    let out = run(&["create", "--study", "demo", "--expires", "30d", "--label", "assistant"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let token = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    assert_eq!(token.len(), 64);
+    let out = run(&["create", "--study", "nope"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no study `nope`"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = run(&["create", "--expires", "soon"]);
+    assert_eq!(out.status.code(), Some(2), "a bad duration is a usage error");
+    let listed = String::from_utf8_lossy(&run(&["list"]).stdout).to_string();
+    let line = listed.lines().find(|l| l.contains("assistant")).unwrap_or_else(|| panic!("{listed}"));
+    assert!(line.contains("demo") && line.ends_with("active") && !listed.contains(&token), "{listed}");
+    let id = line.split_whitespace().next().unwrap().to_string();
+    assert!(run(&["revoke", &id]).status.success());
+    let listed = String::from_utf8_lossy(&run(&["list"]).stdout).to_string();
+    assert!(listed.lines().any(|l| l.contains("assistant") && l.ends_with("revoked")), "{listed}");
+    assert_eq!(run(&["revoke", &id]).status.code(), Some(2), "revoking twice says so");
+}

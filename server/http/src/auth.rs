@@ -17,18 +17,43 @@ impl FromRequestParts<AppState> for ParticipantSession {
     }
 }
 
-/// A researcher, from the request's `Authorization: Bearer <researcher token>`.
-pub struct Researcher;
+/// A researcher, from the request's `Authorization: Bearer <researcher token>`: a token that is
+/// known, not revoked and not expired. It may reach one study only ([`Researcher::may_open`]).
+pub struct Researcher {
+    /// The one study the token reaches; `None`: every study.
+    pub study: Option<String>,
+}
+
+impl Researcher {
+    /// Refuses a study the token does not reach (403, naming the one it does).
+    pub fn may_open(&self, slug: &str) -> Result<(), AppError> {
+        match &self.study {
+            Some(only) if only != slug => {
+                Err(AppError::Forbidden(format!("this researcher token reaches study `{only}` only, not `{slug}`")))
+            }
+            _ => Ok(()),
+        }
+    }
+}
 
 impl FromRequestParts<AppState> for Researcher {
     type Rejection = AppError;
 
     async fn from_request_parts(parts: &mut Parts, app: &AppState) -> Result<Self, AppError> {
         let token = bearer(&parts.headers)?;
-        if app.store.researcher_token_exists(&hash_token(&token)).await? {
-            Ok(Researcher)
-        } else {
-            Err(AppError::Unauthorized("not a researcher token (create one with `attune researcher-token`)".into()))
-        }
+        researcher_of(app, &token).await
     }
+}
+
+/// The researcher a token is, or why it is not one (401).
+pub async fn researcher_of(app: &AppState, token: &str) -> Result<Researcher, AppError> {
+    let Some(t) = app.store.researcher_token(&hash_token(token)).await? else {
+        return Err(AppError::Unauthorized(
+            "not a researcher token (create one with `attune researcher-token`)".into(),
+        ));
+    };
+    if let Some(why) = t.refusal_at(attune_store::now_ms()) {
+        return Err(AppError::Unauthorized(format!("{why} (`attune researcher-token list` shows the tokens)")));
+    }
+    Ok(Researcher { study: t.study })
 }

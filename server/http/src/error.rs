@@ -14,6 +14,9 @@ pub enum AppError {
     /// No or an unknown session / researcher token (401).
     #[error("{0}")]
     Unauthorized(String),
+    /// The researcher token does not reach this study (403).
+    #[error("{0}")]
+    Forbidden(String),
     /// The study does not accept the participant's kind of device (403); the message says which
     /// devices it accepts.
     #[error("{0}")]
@@ -69,6 +72,8 @@ pub enum ErrorCode {
     BadRequest,
     /// 401: no or an unknown token.
     Unauthorized,
+    /// 403: the researcher token does not reach this study.
+    Forbidden,
     /// 403: the study does not accept this kind of device.
     DeviceNotAccepted,
     /// 404: no such thing.
@@ -97,6 +102,7 @@ impl IntoResponse for AppError {
         let (status, error) = match &self {
             AppError::BadRequest(_) => (StatusCode::BAD_REQUEST, ErrorCode::BadRequest),
             AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, ErrorCode::Unauthorized),
+            AppError::Forbidden(_) => (StatusCode::FORBIDDEN, ErrorCode::Forbidden),
             AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, ErrorCode::DeviceNotAccepted),
             AppError::NotFound(_) => (StatusCode::NOT_FOUND, ErrorCode::NotFound),
             AppError::MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, ErrorCode::MethodNotAllowed),

@@ -94,9 +94,10 @@ pub struct RoundOverview {
 /// Studies with participant counts.
 #[utoipa::path(get, path = "/api/researcher/studies", tag = "researcher", security(("researcher" = [])),
     responses((status = OK, description = "The studies", body = Studies)))]
-async fn studies(State(app): State<AppState>, _: Researcher) -> Result<Json<Studies>, AppError> {
+async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<Json<Studies>, AppError> {
     let mut out = Vec::new();
-    let mut slugs: Vec<&String> = app.studies.keys().collect();
+    // A token for one study lists that study only.
+    let mut slugs: Vec<&String> = app.studies.keys().filter(|s| researcher.may_open(s).is_ok()).collect();
     slugs.sort();
     for slug in slugs {
         let s = &app.studies[slug];
@@ -178,9 +179,10 @@ pub struct RoundAnswered {
     responses((status = OK, description = "The participants", body = Participants)))]
 async fn participants(
     State(app): State<AppState>,
-    _: Researcher,
+    researcher: Researcher,
     Path(slug): Path<String>,
 ) -> Result<Json<Participants>, AppError> {
+    researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
@@ -246,9 +248,10 @@ pub struct ParticipantAnswers {
     responses((status = OK, description = "The participant's answers", body = ParticipantAnswers)))]
 async fn answers(
     State(app): State<AppState>,
-    _: Researcher,
+    researcher: Researcher,
     Path((slug, number)): Path<(String, i64)>,
 ) -> Result<Json<ParticipantAnswers>, AppError> {
+    researcher.may_open(&slug)?;
     let (p, answers) = participant_answers(&app, &slug, number).await?;
     Ok(Json(ParticipantAnswers { study: slug, participant: p.number, external_id: p.external_id, answers }))
 }
@@ -279,9 +282,10 @@ pub struct RoundTimes {
     responses((status = OK, description = "Response times per round", body = ResponseTimes)))]
 async fn response_times(
     State(app): State<AppState>,
-    _: Researcher,
+    researcher: Researcher,
     Path(slug): Path<String>,
 ) -> Result<Json<ResponseTimes>, AppError> {
+    researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let all: Vec<AnswerRecord> = all_answers(&app, &slug).await?.into_iter().map(|(_, a)| a).collect();
     let rounds = s
@@ -326,7 +330,12 @@ pub struct JobView {
 #[utoipa::path(get, path = "/api/researcher/studies/{slug}/jobs", tag = "researcher",
     security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
     responses((status = OK, description = "The training jobs", body = Jobs)))]
-async fn jobs(State(app): State<AppState>, _: Researcher, Path(slug): Path<String>) -> Result<Json<Jobs>, AppError> {
+async fn jobs(
+    State(app): State<AppState>,
+    researcher: Researcher,
+    Path(slug): Path<String>,
+) -> Result<Json<Jobs>, AppError> {
+    researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
@@ -386,9 +395,10 @@ pub struct ModelView {
     responses((status = OK, description = "The participant's models", body = Models)))]
 async fn models(
     State(app): State<AppState>,
-    _: Researcher,
+    researcher: Researcher,
     Path((slug, number)): Path<(String, i64)>,
 ) -> Result<Json<Models>, AppError> {
+    researcher.may_open(&slug)?;
     let (p, _) = participant_answers(&app, &slug, number).await?;
     let models = app
         .store
@@ -416,9 +426,10 @@ async fn models(
         content((Vec<u8> = "application/zip"), (String = "text/csv"), (String = "application/x-ndjson")))))]
 async fn export(
     State(app): State<AppState>,
-    _: Researcher,
+    researcher: Researcher,
     Path((slug, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
+    researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let unknown = || {
         AppError::NotFound(format!(
@@ -458,9 +469,10 @@ async fn export(
     responses((status = OK, description = "The plot", content_type = "image/svg+xml", body = String)))]
 async fn plot(
     State(app): State<AppState>,
-    _: Researcher,
+    researcher: Researcher,
     Path((slug, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
+    researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let name = file.strip_suffix(".svg").ok_or_else(|| {
         let names: Vec<String> = crate::plots::PLOTS.iter().map(|p| format!("{p}.svg")).collect();
@@ -559,9 +571,10 @@ pub struct Analysis {
     responses((status = OK, description = "The analysis", body = Analysis)))]
 async fn analysis(
     State(app): State<AppState>,
-    _: Researcher,
+    researcher: Researcher,
     Path(slug): Path<String>,
 ) -> Result<Json<Analysis>, AppError> {
+    researcher.may_open(&slug)?;
     use attune_study::analysis::{rm_anova, sus_score, tlx_raw};
     use attune_study::questionnaires::LIKERT_ITEMS;
     use std::collections::HashMap;

@@ -25,7 +25,6 @@
 
 use crate::AppState;
 use crate::error::AppError;
-use crate::hash_token;
 use crate::view;
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, CameraPreset, Frame, RenderError, Renderer};
@@ -286,7 +285,7 @@ pub async fn stream(
 /// Who is on the other end.
 enum Viewer {
     Participant(Box<crate::Session>),
-    Researcher,
+    Researcher(crate::auth::Researcher),
 }
 
 #[derive(Deserialize)]
@@ -537,10 +536,12 @@ async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
     if let Ok(s) = app.session_of_token(token).await {
         return Ok(Viewer::Participant(Box::new(s)));
     }
-    match app.store.researcher_token_exists(&hash_token(token)).await {
-        Ok(true) => Ok(Viewer::Researcher),
-        Ok(false) => Err("unknown token: neither a participant's session nor a researcher token".into()),
-        Err(e) => Err(AppError::from(e).public_message()),
+    match crate::auth::researcher_of(app, token).await {
+        Ok(r) => Ok(Viewer::Researcher(r)),
+        Err(AppError::Unauthorized(why)) if why.starts_with("not a researcher token") => {
+            Err("unknown token: neither a participant's session nor a researcher token".into())
+        }
+        Err(e) => Err(e.public_message()),
     }
 }
 
@@ -581,7 +582,8 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
             };
             feature_build(&s.study, round, model, *context)
         }
-        (Viewer::Researcher, Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
+        (Viewer::Researcher(r), Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
+            r.may_open(slug).map_err(|e| e.public_message())?;
             let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
             let p = app
@@ -594,13 +596,14 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
             let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
             feature_build(&study, k, Some(model), *context)
         }
-        (Viewer::Researcher, Show::Base { study: slug, round, context }) => {
+        (Viewer::Researcher(r), Show::Base { study: slug, round, context }) => {
+            r.may_open(slug).map_err(|e| e.public_message())?;
             let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
             feature_build(&study, k, None, *context)
         }
         (Viewer::Participant(_), _) => Err("show: a participant may view `state` or `model` with a position".into()),
-        (Viewer::Researcher, _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context) or `base` (study, round, context)".into()),
+        (Viewer::Researcher(_), _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context) or `base` (study, round, context)".into()),
     }
 }
 

@@ -631,3 +631,42 @@ async fn every_response_carries_the_security_and_cache_headers_and_text_is_compr
         }
     }
 }
+
+#[tokio::test]
+async fn a_scoped_token_reaches_its_study_only_and_expired_or_revoked_tokens_none() {
+    use attune_store::NewResearcherToken;
+    let (app, _dir) = state("tokens").await;
+    let token = |label: &'static str| (new_token(), label);
+    let (scoped, _) = token("scoped");
+    let new = |hash: &str, study, expires_ms| {
+        let (app, hash) = (app.clone(), hash.to_string());
+        async move {
+            let t = NewResearcherToken { token_hash: &hash, label: "t", study, expires_ms };
+            app.store.create_researcher_token(&t).await.unwrap()
+        }
+    };
+    new(&hash_token(&scoped), Some("demo"), None).await;
+    let (s, v) = call(&app, "GET", "/api/researcher/studies", Some(&scoped), None).await;
+    assert_eq!(s, StatusCode::OK);
+    let slugs: Vec<&str> = v["studies"].as_array().unwrap().iter().map(|x| x["slug"].as_str().unwrap()).collect();
+    assert_eq!(slugs, vec!["demo"], "a scoped token lists its study only");
+    let (s, _) = call(&app, "GET", "/api/researcher/studies/demo/participants", Some(&scoped), None).await;
+    assert_eq!(s, StatusCode::OK);
+    for uri in ["/api/researcher/studies/hri26/participants", "/api/researcher/studies/hri26/export/answers.csv"] {
+        let (s, e) = call(&app, "GET", uri, Some(&scoped), None).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("forbidden")), "{uri}: {e}");
+        assert!(e["message"].as_str().unwrap().contains("`demo` only"), "{e}");
+    }
+    let (expired, _) = token("expired");
+    new(&hash_token(&expired), None, Some(attune_store::now_ms() - 1)).await;
+    let (s, e) = call(&app, "GET", "/api/researcher/studies", Some(&expired), None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    assert!(e["message"].as_str().unwrap().contains("expired"), "{e}");
+    let (revoked, _) = token("revoked");
+    let t = new(&hash_token(&revoked), None, None).await;
+    assert_eq!(call(&app, "GET", "/api/researcher/studies", Some(&revoked), None).await.0, StatusCode::OK);
+    app.store.revoke_researcher_token(t.id).await.unwrap();
+    let (s, e) = call(&app, "GET", "/api/researcher/studies", Some(&revoked), None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
+    assert!(e["message"].as_str().unwrap().contains("revoked"), "{e}");
+}

@@ -19,6 +19,7 @@ async fn every_store_check_passes_on_postgresql() {
     common::idempotent_answers(fresh(&pg, "idempotent").await).await;
     common::concurrent_joins(fresh(&pg, "joins").await).await;
     common::enrolment_resumes(fresh(&pg, "enrolment").await).await;
+    common::researcher_tokens(fresh(&pg, "tokens").await).await;
     common::jobs_claimed_once(fresh(&pg, "jobs").await).await;
     common::first_records_kept(fresh(&pg, "steps").await).await;
 }

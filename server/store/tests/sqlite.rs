@@ -20,6 +20,12 @@ async fn fresh(name: &str) -> (Store, tempfile::TempDir) {
 }
 
 #[tokio::test]
+async fn researcher_tokens() {
+    let (store, _dir) = fresh("tokens").await;
+    common::researcher_tokens(store).await;
+}
+
+#[tokio::test]
 async fn enrolment_resumes() {
     let (store, _dir) = fresh("enrolment").await;
     common::enrolment_resumes(store).await;

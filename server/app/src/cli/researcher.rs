@@ -1,23 +1,90 @@
-//! `attune researcher-token`: create a researcher token (printed once, stored hashed).
+//! `attune researcher-token`: create researcher tokens (printed once, stored hashed), list them,
+//! revoke them. A token may be scoped to one study and may expire.
 
 use anyhow::Context;
 use attune_http::{hash_token, new_token};
-use attune_store::Store;
-use clap::Args;
+use attune_store::{NewResearcherToken, ResearcherToken, Store, now_ms};
+use clap::{Args, Subcommand};
 
-/// Arguments of `attune researcher-token`.
+/// Arguments of `attune researcher-token`: a subcommand, or (for `create`, the default) its
+/// options directly.
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct ResearcherTokenArgs {
+    /// What to do (default: create).
+    #[command(subcommand)]
+    pub command: Option<TokenCommand>,
+    /// `create`'s options, when no subcommand is named.
+    #[command(flatten)]
+    pub create: CreateArgs,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum TokenCommand {
+    /// Create a token and print it (once).
+    Create(CreateArgs),
+    /// List the tokens: id, label, study, created, expires, state. Never the tokens themselves.
+    List(DbArgs),
+    /// Revoke a token by the id `list` shows: it stops working at once.
+    Revoke(RevokeArgs),
+}
+
+/// Where the tokens are.
+#[derive(Debug, Args)]
+pub struct DbArgs {
     /// Database URL (as for `serve`).
     #[arg(long, env = "DATABASE_URL", default_value = "sqlite://attune.db")]
     pub db: String,
+}
+
+/// Options of `create`.
+#[derive(Debug, Args)]
+pub struct CreateArgs {
+    #[command(flatten)]
+    pub db: DbArgs,
     /// A label to recognise the token by (who or where it is used).
     #[arg(long, default_value = "researcher")]
     pub label: String,
+    /// The one study (slug) the token reaches; without it, every study.
+    #[arg(long)]
+    pub study: Option<String>,
+    /// How long the token works: a number and a unit, e.g. `30d`, `12h`, `90m`; without it, until
+    /// revoked.
+    #[arg(long, value_parser = parse_duration_ms)]
+    pub expires: Option<i64>,
     /// Create the SQLite database if it does not exist (without it, a mistyped path is an error
     /// rather than a new, empty database the server never reads).
     #[arg(long)]
     pub create: bool,
+}
+
+/// Options of `revoke`.
+#[derive(Debug, Args)]
+pub struct RevokeArgs {
+    #[command(flatten)]
+    pub db: DbArgs,
+    /// The token's id, as `list` shows it.
+    pub id: i64,
+}
+
+/// `30d`, `12h`, `90m`, `45s` in milliseconds.
+fn parse_duration_ms(s: &str) -> Result<i64, String> {
+    let bad = || format!("`{s}` is not a duration (a number and d, h, m or s, e.g. 30d)");
+    let split = s.find(|c: char| !c.is_ascii_digit()).ok_or_else(bad)?;
+    let (n, unit) = s.split_at(split);
+    let n: i64 = n.parse().map_err(|_| bad())?;
+    let unit_ms = match unit {
+        "d" => 86_400_000,
+        "h" => 3_600_000,
+        "m" => 60_000,
+        "s" => 1_000,
+        _ => return Err(bad()),
+    };
+    match n.checked_mul(unit_ms) {
+        Some(ms) if ms > 0 => Ok(ms),
+        _ => Err(bad()),
+    }
 }
 
 /// The file of a `sqlite://` URL, unless it is in memory.
@@ -27,24 +94,126 @@ fn sqlite_file(url: &str) -> Option<std::path::PathBuf> {
     (!path.is_empty() && !path.contains(":memory:")).then(|| std::path::PathBuf::from(path))
 }
 
-pub fn run(args: ResearcherTokenArgs) -> anyhow::Result<()> {
-    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
-    let db = super::serve::redacted(&args.db);
-    if let Some(file) = sqlite_file(&args.db)
-        && !args.create
+/// Opens the store, refusing a SQLite file that does not exist unless `create`.
+async fn open(url: &str, create: bool) -> anyhow::Result<Store> {
+    let db = super::serve::redacted(url);
+    if let Some(file) = sqlite_file(url)
+        && !create
         && !file.exists()
     {
         anyhow::bail!("{} does not exist (start `attune serve --db {db}` first, or add --create)", file.display());
     }
+    Store::open(url).await.with_context(|| format!("opening {db}"))
+}
+
+pub fn run(args: ResearcherTokenArgs) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(async {
-        let store = Store::open(&args.db).await.with_context(|| format!("opening {db}"))?;
-        let token = new_token();
-        store.add_researcher_token(&hash_token(&token), &args.label).await?;
-        println!("{token}");
-        eprintln!(
-            "researcher token `{}` created in {}; it is shown only now: use it as `Authorization: Bearer <token>`",
-            args.label, db
-        );
-        Ok(())
+        match args.command {
+            None => create(args.create).await,
+            Some(TokenCommand::Create(a)) => create(a).await,
+            Some(TokenCommand::List(a)) => list(a).await,
+            Some(TokenCommand::Revoke(a)) => revoke(a).await,
+        }
     })
+}
+
+async fn create(args: CreateArgs) -> anyhow::Result<()> {
+    let store = open(&args.db.db, args.create).await?;
+    if let Some(slug) = &args.study {
+        let known = store.study_slugs().await?;
+        if !known.contains(slug) {
+            anyhow::bail!(
+                "no study `{slug}` in this database (it has: {}; `attune serve` registers a study when it loads its protocol)",
+                if known.is_empty() { "none yet".to_string() } else { known.join(", ") }
+            );
+        }
+    }
+    let token = new_token();
+    let expires_ms = args.expires.map(|ms| now_ms() + ms);
+    let new = NewResearcherToken {
+        token_hash: &hash_token(&token),
+        label: &args.label,
+        study: args.study.as_deref(),
+        expires_ms,
+    };
+    let stored = store.create_researcher_token(&new).await?;
+    println!("{token}");
+    eprintln!(
+        "researcher token {} `{}` created in {} for {}, {}; it is shown only now: use it as `Authorization: Bearer <token>`",
+        stored.id,
+        stored.label,
+        super::serve::redacted(&args.db.db),
+        stored.study.as_deref().map_or("every study".to_string(), |s| format!("study `{s}` only")),
+        stored.expires_ms.map_or("until revoked".to_string(), |e| format!("until {}", utc(e))),
+    );
+    Ok(())
+}
+
+async fn list(args: DbArgs) -> anyhow::Result<()> {
+    let store = open(&args.db, false).await?;
+    let now = now_ms();
+    println!("{:>4}  {:<20}  {:<12}  {:<16}  {:<16}  state", "id", "label", "study", "created (UTC)", "expires (UTC)");
+    for t in store.researcher_tokens().await? {
+        println!(
+            "{:>4}  {:<20}  {:<12}  {:<16}  {:<16}  {}",
+            t.id,
+            t.label,
+            t.study.as_deref().unwrap_or("(every)"),
+            utc(t.created_ms),
+            t.expires_ms.map_or("never".to_string(), utc),
+            state(&t, now)
+        );
+    }
+    Ok(())
+}
+
+fn state(t: &ResearcherToken, now: i64) -> &'static str {
+    match t.refusal_at(now) {
+        None => "active",
+        Some(_) if t.revoked_ms.is_some() => "revoked",
+        Some(_) => "expired",
+    }
+}
+
+async fn revoke(args: RevokeArgs) -> anyhow::Result<()> {
+    let store = open(&args.db.db, false).await?;
+    if !store.revoke_researcher_token(args.id).await? {
+        anyhow::bail!("no active researcher token {} (`attune researcher-token list` shows them)", args.id);
+    }
+    eprintln!("researcher token {} revoked", args.id);
+    Ok(())
+}
+
+/// `YYYY-MM-DD HH:MM` in UTC (days to a civil date: Howard Hinnant's algorithm).
+fn utc(ms: i64) -> String {
+    let secs = ms.div_euclid(1000);
+    let (days, rest) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02} {:02}:{:02}", rest / 3600, rest % 3600 / 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn durations_and_dates_read_as_written() {
+        assert_eq!(parse_duration_ms("30d"), Ok(30 * 86_400_000));
+        assert_eq!(parse_duration_ms("90m"), Ok(90 * 60_000));
+        for bad in ["", "30", "d", "3x", "-1d", "0h", "99999999999999999d"] {
+            assert!(parse_duration_ms(bad).is_err(), "{bad}");
+        }
+        assert_eq!(utc(0), "1970-01-01 00:00");
+        assert_eq!(utc(1_797_432_137_751), "2026-12-16 14:42");
+        assert_eq!(utc(951_782_400_000), "2000-02-29 00:00");
+    }
 }

@@ -1,6 +1,6 @@
 //! Checks every backend must pass; each takes a freshly migrated, empty store.
 
-use attune_store::{JobStatus, NewAnswer, NewParticipant, Store, StoreError};
+use attune_store::{JobStatus, NewAnswer, NewParticipant, NewResearcherToken, Store, StoreError, now_ms};
 use std::collections::HashSet;
 
 fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
@@ -172,6 +172,31 @@ pub async fn enrolment_resumes(store: Store) {
     assert_eq!(store.participants(study).await.unwrap().len(), 3, "PROLIFIC-7, the keyed join, PROLIFIC-RACE");
 }
 
+/// Researcher tokens keep their scope and expiry; revoking one is final.
+pub async fn researcher_tokens(store: Store) {
+    store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    assert_eq!(store.study_slugs().await.unwrap(), vec!["demo".to_string()]);
+    let new = |hash, study, expires_ms| NewResearcherToken { token_hash: hash, label: "lab", study, expires_ms };
+    let all = store.create_researcher_token(&new("h-all", None, None)).await.unwrap();
+    let one = store.create_researcher_token(&new("h-one", Some("demo"), Some(now_ms() + 60_000))).await.unwrap();
+    let old = store.create_researcher_token(&new("h-old", None, Some(now_ms() - 1))).await.unwrap();
+    let now = now_ms();
+    assert_eq!(store.researcher_token("h-all").await.unwrap().unwrap().refusal_at(now), None);
+    let scoped = store.researcher_token("h-one").await.unwrap().unwrap();
+    assert!(scoped.reaches("demo") && !scoped.reaches("hri26") && all.reaches("hri26"));
+    assert!(
+        store.researcher_token("h-old").await.unwrap().unwrap().refusal_at(now).is_some_and(|w| w.contains("expired"))
+    );
+    assert!(store.revoke_researcher_token(one.id).await.unwrap());
+    assert!(!store.revoke_researcher_token(one.id).await.unwrap(), "a second revoke does nothing");
+    assert!(!store.revoke_researcher_token(9999).await.unwrap());
+    let revoked = store.researcher_token("h-one").await.unwrap().unwrap();
+    assert!(revoked.refusal_at(now).is_some_and(|w| w.contains("revoked")));
+    assert_eq!(store.researcher_token("h-none").await.unwrap(), None);
+    let ids: Vec<i64> = store.researcher_tokens().await.unwrap().iter().map(|t| t.id).collect();
+    assert_eq!(ids, vec![all.id, one.id, old.id]);
+}
+
 pub async fn jobs_claimed_once(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let p = store
@@ -241,8 +266,8 @@ pub async fn first_records_kept(store: Store) {
         1_000,
         "a reload keeps the first serving time"
     );
-    assert!(!store.researcher_token_exists("r").await.unwrap());
+    assert_eq!(store.researcher_token("r").await.unwrap(), None);
     store.add_researcher_token("r", "lab laptop").await.unwrap();
-    assert!(store.researcher_token_exists("r").await.unwrap());
+    assert!(store.researcher_token("r").await.unwrap().is_some());
     assert!(matches!(Store::open("mysql://x").await, Err(StoreError::UnsupportedUrl(_))));
 }
