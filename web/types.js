@@ -22,6 +22,7 @@ export {};
  * @property {string} title
  * @property {Device[]} devices the kinds of device that may join
  * @property {string} devices_in_words what to use instead ("a desktop or laptop computer, or a tablet")
+ * @property {'open' | 'full' | 'closed'} enrolment whether it takes new participants
  */
 
 /**

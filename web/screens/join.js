@@ -29,6 +29,9 @@ export async function start() {
       joinKeys.remove(`attune.join.${slug}`);
     } catch (e) {
       if (e instanceof ApiError && e.status === 404) return noStudy(`There is no study called “${slug}”.`);
+      // A new participant of a study that enrols no one else (those enrolled still come back).
+      const code = e instanceof ApiError ? e.body?.error : undefined;
+      if (code === 'study_full' || code === 'study_closed') return enrolmentOver(code);
       // The protocol changed between the two requests (a restart): ask again what it accepts.
       if (e instanceof ApiError && e.body?.error === 'device_not_accepted') {
         /** @type {StudyInfo} */
@@ -70,6 +73,20 @@ function noStudy(problem) {
     h('p', {}, 'Please open the link the researcher gave you. It looks like …/join/STUDY.'),
     h('form', { class: 'inline-form', onsubmit: (e) => { e.preventDefault(); location.href = `/join/${encodeURIComponent(input.value.trim())}${location.search}`; } },
       h('label', { for: 'study-slug' }, 'Study code'), input, h('button', { class: 'primary', type: 'submit' }, 'Open')));
+  heading.focus();
+}
+
+/**
+ * The page for a new participant of a study that takes no one else: nothing is stored.
+ * @param {'study_full' | 'study_closed'} why
+ */
+function enrolmentOver(why) {
+  document.body.dataset.step = why === 'study_full' ? 'study-full' : 'study-closed';
+  const { heading } = screen(why === 'study_full' ? 'This study is full' : 'This study is closed',
+    h('p', { class: 'lead' }, why === 'study_full'
+      ? 'Thank you for your interest: the study already has all the participants it needs.'
+      : 'Thank you for your interest: the study is not taking new participants.'),
+    h('p', {}, 'You have not started the study, and nothing about you has been recorded. If you came from a recruiting platform, please return the study there.'));
   heading.focus();
 }
 

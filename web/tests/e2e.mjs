@@ -781,6 +781,26 @@ async function answerRestByApi(token) {
 }
 
 /** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
+/** A new participant on a study closed to new participants: told so, and nothing is stored. */
+async function closedStudy(browser) {
+  log('a closed study: a new participant is told, nothing is stored');
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  page.on('console', (m) => { if (/Content Security Policy/.test(m.text())) errors.push(`blocked by the CSP: ${m.text()}`); });
+  const id = `e2e-closed-${started}`;
+  await page.goto(`${URL_}/join/shut?PROLIFIC_PID=${id}`);
+  await stepIs(page, 'study-closed');
+  const text = await page.locator('main').textContent();
+  check(/closed/.test(await heading(page)) && text.includes('nothing about you has been recorded'), `the closed page says so: ${text}`);
+  await audit(page, 'closed study');
+  const list = await (await fetch(`${URL_}/api/researcher/studies/shut/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
+  check(Array.isArray(list.participants) && list.participants.length === 0, `nothing is stored for them: ${JSON.stringify(list).slice(0, 300)}`);
+  check(errors.length === 0, `the closed page had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+}
+
 async function wrongDevice(browser) {
   log('wrong device: a phone on the desktop-and-tablet study');
   const context = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true });
@@ -822,6 +842,7 @@ try {
   await questionnaires(browser);
   await startDeadEnds(browser);
   await wrongDevice(browser);
+  await closedStudy(browser);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);

@@ -41,8 +41,8 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     let dir = scratch.path();
     let db = format!("sqlite://{}", dir.join("attune.db").display());
     let researcher = common::researcher_token(&db);
-    // The shipped protocols, and the demo for desktops and tablets only (`desk`), on which a
-    // phone must be turned away before consent.
+    // The shipped protocols, the demo for desktops and tablets only (`desk`), on which a phone
+    // must be turned away before consent, and a closed one.
     let studies = dir.join("studies");
     std::fs::create_dir_all(&studies).unwrap();
     for name in ["demo.toml", "hri26.toml"] {
@@ -56,6 +56,9 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     );
     assert_ne!(desk, demo);
     std::fs::write(studies.join("desk.toml"), desk).unwrap();
+    // and one closed to new participants (`shut`), whose join page must say so
+    let shut = demo.replacen("slug = \"demo\"", "slug = \"shut\"\nopen = false", 1);
+    std::fs::write(studies.join("shut.toml"), shut).unwrap();
     let server = serve_studies(&db, &studies, &[]);
 
     let shots = if std::env::var_os("ATTUNE_UPDATE_SCREENSHOTS").is_some_and(|v| v == "1") {

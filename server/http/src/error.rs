@@ -17,6 +17,12 @@ pub enum AppError {
     /// The researcher token does not reach this study (403).
     #[error("{0}")]
     Forbidden(String),
+    /// The study enrols no one new: it has its participants (403).
+    #[error("{0}")]
+    StudyFull(String),
+    /// The study enrols no one new: the researcher closed it (403).
+    #[error("{0}")]
+    StudyClosed(String),
     /// The study does not accept the participant's kind of device (403); the message says which
     /// devices it accepts.
     #[error("{0}")]
@@ -74,6 +80,10 @@ pub enum ErrorCode {
     Unauthorized,
     /// 403: the researcher token does not reach this study.
     Forbidden,
+    /// 403: the study has all the participants it enrols.
+    StudyFull,
+    /// 403: the study is closed to new participants.
+    StudyClosed,
     /// 403: the study does not accept this kind of device.
     DeviceNotAccepted,
     /// 404: no such thing.
@@ -103,6 +113,8 @@ impl IntoResponse for AppError {
             AppError::BadRequest(_) => (StatusCode::BAD_REQUEST, ErrorCode::BadRequest),
             AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, ErrorCode::Unauthorized),
             AppError::Forbidden(_) => (StatusCode::FORBIDDEN, ErrorCode::Forbidden),
+            AppError::StudyFull(_) => (StatusCode::FORBIDDEN, ErrorCode::StudyFull),
+            AppError::StudyClosed(_) => (StatusCode::FORBIDDEN, ErrorCode::StudyClosed),
             AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, ErrorCode::DeviceNotAccepted),
             AppError::NotFound(_) => (StatusCode::NOT_FOUND, ErrorCode::NotFound),
             AppError::MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, ErrorCode::MethodNotAllowed),

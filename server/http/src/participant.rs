@@ -6,10 +6,11 @@ use crate::extract::{Json, Path, Query};
 use crate::{AppState, Session, hash_token, new_token};
 use attune_sim::Answer;
 use attune_store::AnswerRecord;
+use attune_store::StoreError;
 use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
 use attune_study::flow::{Step, current_step};
-use attune_study::protocol::ModelVariant;
+use attune_study::protocol::{Enrolment, ModelVariant};
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
 use axum::extract::State;
@@ -111,6 +112,20 @@ pub struct StudyInfo {
     pub devices: Vec<Device>,
     /// What to use instead, in words ("a desktop or laptop computer, or a tablet").
     pub devices_in_words: String,
+    /// Whether it takes new participants.
+    pub enrolment: EnrolmentState,
+}
+
+/// Whether a study takes new participants (those enrolled always come back).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum EnrolmentState {
+    /// New participants may join.
+    Open,
+    /// The study has all the participants its protocol enrols.
+    Full,
+    /// The researcher closed the study to new participants.
+    Closed,
 }
 
 /// A study's title and the devices it accepts, for the join page.
@@ -120,11 +135,20 @@ pub struct StudyInfo {
 async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Result<Json<StudyInfo>, AppError> {
     let study = app.studies.get(&slug).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     let devices = &study.protocol.devices;
+    let enrolment = match study.protocol.enrolment {
+        Enrolment::Closed => EnrolmentState::Closed,
+        Enrolment::Open { max_participants: None } => EnrolmentState::Open,
+        Enrolment::Open { max_participants: Some(cap) } => {
+            let enrolled = app.store.participants(study.id).await?.len();
+            if enrolled >= cap as usize { EnrolmentState::Full } else { EnrolmentState::Open }
+        }
+    };
     Ok(Json(StudyInfo {
         slug: slug.clone(),
         title: study.protocol.title.clone(),
         devices: devices.devices().to_vec(),
         devices_in_words: devices.in_words(),
+        enrolment,
     }))
 }
 
@@ -154,7 +178,8 @@ pub struct ConditionNames {
 
 /// Join a study, or resume: joining again with the same `external_id` or `join_key` returns the
 /// participant it enrolled (200, a new token) instead of enrolling another; 403
-/// `device_not_accepted` for a device the study does not accept.
+/// `device_not_accepted` for a device the study does not accept, 403 `study_full` / `study_closed`
+/// for a new participant of a study that enrols no one else.
 #[utoipa::path(post, path = "/api/studies/{slug}/join", tag = "participant",
     params(("slug" = String, Path, description = "The study's slug", example = "demo")),
     request_body(content = Option<Join>, description = "What the page knows of the participant and their device; may be empty"),
@@ -212,12 +237,23 @@ async fn join(
             token_hash: &hash_token(&token),
             external_id: join.external_id.as_deref(),
             join_key: join.join_key.as_deref(),
+            max_participants: match study.protocol.enrolment {
+                Enrolment::Open { max_participants } => max_participants.map(i64::from),
+                Enrolment::Closed => Some(0),
+            },
             device: join.device.map(Device::name),
             screen: screen.as_deref(),
             condition: "{}",
             completion_code: &code,
         })
-        .await?;
+        .await
+        .map_err(|e| match (e, study.protocol.enrolment) {
+            (StoreError::Full(_), Enrolment::Closed) => {
+                AppError::StudyClosed("this study is closed to new participants".into())
+            }
+            (StoreError::Full(_), _) => AppError::StudyFull("this study has all the participants it needs".into()),
+            (other, _) => other.into(),
+        })?;
     let p = enrolment.participant;
     if enrolment.resumed {
         // The old token must stop working here at once, not when its cache entry ages out.

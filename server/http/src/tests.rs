@@ -670,3 +670,45 @@ async fn a_scoped_token_reaches_its_study_only_and_expired_or_revoked_tokens_non
     assert_eq!(s, StatusCode::UNAUTHORIZED);
     assert!(e["message"].as_str().unwrap().contains("revoked"), "{e}");
 }
+
+#[tokio::test]
+async fn a_full_or_closed_study_enrols_no_one_new_but_its_participants_come_back() {
+    let scratch = tempfile::tempdir().expect("a scratch folder");
+    let store = Store::open(&format!("sqlite://{}", scratch.path().join("attune.db").display())).await.unwrap();
+    let demo =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
+            .unwrap();
+    let variant = |slug: &str, line: &str| {
+        let text = demo.replacen("slug = \"demo\"", &format!("slug = \"{slug}\"\n{line}"), 1);
+        Protocol::parse(&format!("{slug}.toml"), &text).unwrap()
+    };
+    let app = AppState::new(store, vec![variant("pair", "max_participants = 2"), variant("shut", "open = false")])
+        .await
+        .unwrap();
+    let join = |slug: &'static str, id: &'static str| {
+        let app = app.clone();
+        async move {
+            call(&app, "POST", &format!("/api/studies/{slug}/join"), None, Some(json!({ "external_id": id }))).await
+        }
+    };
+    let info = |slug: &'static str| {
+        let app = app.clone();
+        async move { call(&app, "GET", &format!("/api/studies/{slug}"), None, None).await.1["enrolment"].clone() }
+    };
+    assert_eq!(info("pair").await, "open");
+    assert_eq!(join("pair", "A").await.0, StatusCode::CREATED);
+    assert_eq!(join("pair", "B").await.0, StatusCode::CREATED);
+    assert_eq!(info("pair").await, "full");
+    let (s, e) = join("pair", "C").await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("study_full")), "{e}");
+    let (s, back) = join("pair", "A").await;
+    assert_eq!(
+        (s, back["resumed"].as_bool()),
+        (StatusCode::OK, Some(true)),
+        "an enrolled participant comes back: {back}"
+    );
+    assert_eq!(info("shut").await, "closed");
+    let (s, e) = join("shut", "D").await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("study_closed")), "{e}");
+    assert_eq!(app.store.participants(app.studies["shut"].id).await.unwrap().len(), 0, "nothing stored");
+}

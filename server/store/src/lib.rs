@@ -12,7 +12,7 @@
 //! use attune_store::{NewAnswer, NewParticipant, Store};
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
-//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, join_key: None, device: Some("desktop"),
+//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, join_key: None, max_participants: None, device: Some("desktop"),
 //!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE" };
 //! let p = store.create_participant(&new).await.unwrap();
 //! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: attune_sim::Answer::Equal,
@@ -62,6 +62,9 @@ pub enum StoreError {
     /// A record exists with different content (e.g. a second, different answer to one query).
     #[error("conflict: {0}")]
     Conflict(String),
+    /// The study enrols no one else (its cap is reached, or it is closed).
+    #[error("the study enrols no one else: {0}")]
+    Full(String),
 }
 
 /// Milliseconds since the Unix epoch.
@@ -82,6 +85,9 @@ pub struct NewParticipant<'a> {
     /// A key the joining client made for this join: repeating the join with it (a retry after a
     /// lost response) returns the participant it enrolled.
     pub join_key: Option<&'a str>,
+    /// The most participants the study enrols (`Some(0)`: no one new); a join that would enrol
+    /// beyond it fails with [`StoreError::Full`], one that resumes still succeeds.
+    pub max_participants: Option<i64>,
     /// The kind of device (desktop, tablet, phone), as the page reported it.
     pub device: Option<&'a str>,
     /// The screen, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
@@ -615,8 +621,17 @@ impl Store {
     /// then its session token becomes `new.token_hash` (the old token stops working) and
     /// nothing else about it changes, its number and condition least of all.
     pub async fn enrol(&self, new: &NewParticipant<'_>) -> Result<Enrolment, StoreError> {
-        let NewParticipant { study, token_hash, external_id, join_key, device, screen, condition, completion_code } =
-            *new;
+        let NewParticipant {
+            study,
+            token_hash,
+            external_id,
+            join_key,
+            max_participants,
+            device,
+            screen,
+            condition,
+            completion_code,
+        } = *new;
         let _gate = self.gate().await;
         // The number is computed and inserted in one statement: SQLite serialises writers, so it
         // never collides there; on PostgreSQL two concurrent joins can, and the UNIQUE
@@ -625,7 +640,7 @@ impl Store {
         let insert = format!(
             "INSERT INTO participants (study_id, number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen) \
              SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $3, $4, $5, $6, $7, $8, $9 FROM participants WHERE study_id = $1 \
-             ON CONFLICT DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
+             HAVING COUNT(*) < $10 ON CONFLICT DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
         );
         // A join's own key names the participant it made, so it wins over the external id.
         let existing = format!(
@@ -660,10 +675,22 @@ impl Store {
                 .bind(now_ms())
                 .bind(device)
                 .bind(screen)
+                .bind(max_participants.unwrap_or(i64::MAX))
                 .fetch_optional(&self.pool)
                 .await?;
             if let Some(row) = r {
                 return Ok(Enrolment { participant: participant_from(&row)?, resumed: false });
+            }
+            // Nothing inserted: the cap, or a concurrent join took the number (then try again).
+            if let Some(cap) = max_participants {
+                let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
+                    .bind(study)
+                    .fetch_one(&self.pool)
+                    .await?;
+                let n: i64 = row.try_get("n")?;
+                if n >= cap {
+                    return Err(StoreError::Full(format!("{n} participants enrolled, at most {cap}")));
+                }
             }
         }
         Err(StoreError::Conflict("could not assign a participant number".into()))

@@ -160,6 +160,18 @@ pub enum ModelOrder {
     Paper,
 }
 
+/// Who may still enrol in a study.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Enrolment {
+    /// New participants may join, up to `max_participants` in all if it is set.
+    Open {
+        /// The most participants the study enrols.
+        max_participants: Option<u32>,
+    },
+    /// No one new may join (`[study] open = false`): a study that has its participants.
+    Closed,
+}
+
 /// A validated study protocol.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Protocol {
@@ -175,6 +187,9 @@ pub struct Protocol {
     pub completion_message: String,
     /// The kinds of device participants may join from (`[study] devices`; default: every kind).
     pub devices: crate::devices::AcceptedDevices,
+    /// Who may still enrol (`[study] open`, `max_participants`); participants already enrolled
+    /// always come back.
+    pub enrolment: Enrolment,
     /// Instruction pages.
     pub instruction_pages: Vec<String>,
     /// The worked example: environment, feature and text.
@@ -208,6 +223,8 @@ struct RawStudy {
     consent: String,
     completion_message: String,
     devices: Option<Vec<String>>,
+    max_participants: Option<u32>,
+    open: Option<bool>,
 }
 
 #[derive(Deserialize)]
@@ -403,6 +420,14 @@ impl Protocol {
                 return Err(err("counterbalance.model_order", format!("unknown scheme `{other}` (expected paper)")));
             }
         };
+        let enrolment = match (raw.study.open.unwrap_or(true), raw.study.max_participants) {
+            (false, _) => Enrolment::Closed,
+            (true, None) => Enrolment::Open { max_participants: None },
+            (true, Some(0)) => {
+                return Err(err("study.max_participants", "must be at least 1 (or `open = false`)".into()));
+            }
+            (true, Some(n)) => Enrolment::Open { max_participants: Some(n) },
+        };
         let devices = match &raw.study.devices {
             None => crate::devices::AcceptedDevices::all(),
             Some(names) => crate::devices::AcceptedDevices::parse(names).map_err(|p| err("study.devices", p))?,
@@ -411,6 +436,7 @@ impl Protocol {
             slug,
             title: raw.study.title,
             devices,
+            enrolment,
             seed: raw.study.seed,
             consent: raw.study.consent.trim().to_string(),
             completion_message: raw.study.completion_message,
@@ -528,6 +554,13 @@ mod tests {
         assert_eq!(desktops_only.devices.devices(), &[crate::devices::Device::Desktop]);
         let unsaid = with("devices = [\"desktop\", \"tablet\", \"phone\"]\n", "").unwrap();
         assert!(unsaid.devices.accepts_all(), "a protocol that does not say accepts every device");
+        assert_eq!(unsaid.enrolment, Enrolment::Open { max_participants: None }, "open, no cap, unless it says");
+        let capped = with("devices = [", "max_participants = 40\ndevices = [").unwrap();
+        assert_eq!(capped.enrolment, Enrolment::Open { max_participants: Some(40) });
+        let closed = with("devices = [", "open = false\ndevices = [").unwrap();
+        assert_eq!(closed.enrolment, Enrolment::Closed);
+        let zero = with("devices = [", "max_participants = 0\ndevices = [").unwrap_err();
+        assert_eq!(zero.key, "study.max_participants");
     }
 
     #[test]

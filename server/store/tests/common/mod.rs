@@ -25,6 +25,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
             token_hash: "h1",
             external_id: Some("PROLIFIC-1"),
             join_key: None,
+            max_participants: None,
             device: Some("phone"),
             screen: Some("390x844@3"),
             condition: "{}",
@@ -56,6 +57,7 @@ pub async fn idempotent_answers(store: Store) {
             token_hash: "h",
             external_id: None,
             join_key: None,
+            max_participants: None,
             device: None,
             screen: None,
             condition: "{}",
@@ -84,6 +86,7 @@ pub async fn concurrent_joins(store: Store) {
                 token_hash: &format!("h{i}"),
                 external_id: None,
                 join_key: None,
+                max_participants: None,
                 device: None,
                 screen: None,
                 condition: "{}",
@@ -116,6 +119,7 @@ pub async fn enrolment_resumes(store: Store) {
                 token_hash: token,
                 external_id,
                 join_key,
+                max_participants: None,
                 device: None,
                 screen: None,
                 condition: "{}",
@@ -152,6 +156,7 @@ pub async fn enrolment_resumes(store: Store) {
                     token_hash: &token,
                     external_id: Some("PROLIFIC-RACE"),
                     join_key: Some(&key),
+                    max_participants: None,
                     device: None,
                     screen: None,
                     condition: "{}",
@@ -170,6 +175,21 @@ pub async fn enrolment_resumes(store: Store) {
     }
     assert_eq!(ids.len(), 1, "one participant for one id");
     assert_eq!(store.participants(study).await.unwrap().len(), 3, "PROLIFIC-7, the keyed join, PROLIFIC-RACE");
+    // at its cap a study enrols no one new, and everyone enrolled still comes back
+    let capped = |token: &'static str, id: &'static str| NewParticipant {
+        study,
+        token_hash: token,
+        external_id: Some(id),
+        join_key: None,
+        max_participants: Some(3),
+        device: None,
+        screen: None,
+        condition: "{}",
+        completion_code: "C",
+    };
+    assert!(matches!(store.enrol(&capped("t9", "PROLIFIC-NEW")).await, Err(StoreError::Full(_))));
+    assert!(store.enrol(&capped("t10", "PROLIFIC-7")).await.unwrap().resumed);
+    assert_eq!(store.participants(study).await.unwrap().len(), 3);
 }
 
 /// Researcher tokens keep their scope and expiry; revoking one is final.
@@ -205,6 +225,7 @@ pub async fn jobs_claimed_once(store: Store) {
             token_hash: "h",
             external_id: None,
             join_key: None,
+            max_participants: None,
             device: None,
             screen: None,
             condition: "{}",
@@ -250,6 +271,7 @@ pub async fn first_records_kept(store: Store) {
             token_hash: "h",
             external_id: None,
             join_key: None,
+            max_participants: None,
             device: None,
             screen: None,
             condition: "{}",
