@@ -397,23 +397,6 @@ pub enum StepScreen {
     },
 }
 
-impl StepScreen {
-    /// The step's kind, as its `kind` field says it.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            StepScreen::Consent { .. } => "consent",
-            StepScreen::Instructions { .. } => "instructions",
-            StepScreen::Preference { .. } => "preference",
-            StepScreen::Query { .. } => "query",
-            StepScreen::Questionnaire { .. } => "questionnaire",
-            StepScreen::Break { .. } => "break",
-            StepScreen::Likert { .. } => "likert",
-            StepScreen::Ranking { .. } => "ranking",
-            StepScreen::Done { .. } => "done",
-        }
-    }
-}
-
 /// The current step.
 #[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
 pub struct StepView {
