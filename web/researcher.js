@@ -11,7 +11,7 @@ import { h, byId, storage, announcer, cameraPresets, messageOf } from './page.js
 import { anovaText, contextLabel, contextPosition, fmtMeanSd, fmtMs, fmtStep, fmtTime, modelLabel } from './format.js';
 import { RenderView } from './viewer.js';
 /**
- * @import { Analysis, RoundAnalysis, JobView, LearnedShow, BaseShow, ParticipantAnswers, ParticipantOverview, RmAnova,
+ * @import { Analysis, Balance, RoundAnalysis, JobView, LearnedShow, BaseShow, ParticipantAnswers, ParticipantOverview, RmAnova,
  *   RoundTimes, StudyOverview } from './types.js'
  * @import { Child } from './page.js'
  */
@@ -132,6 +132,7 @@ async function guarded(fn) {
  * @property {HTMLElement} study
  * @property {HTMLElement} participants
  * @property {HTMLElement} jobs
+ * @property {HTMLElement} balance
  * @property {HTMLElement} times
  * @property {HTMLElement} detail
  * @property {HTMLElement} models
@@ -210,11 +211,12 @@ async function refresh() {
 async function refreshStudy() {
   const slug = selected;
   if (slug === null) return;
-  /** @type {[{ participants: ParticipantOverview[] }, { jobs: JobView[] }, { rounds: RoundTimes[] }]} */
-  const [p, j, rt] = await Promise.all([
+  /** @type {[{ participants: ParticipantOverview[] }, { jobs: JobView[] }, { rounds: RoundTimes[] }, Balance]} */
+  const [p, j, rt, b] = await Promise.all([
     api(`${studyPath(slug)}/participants`),
     api(`${studyPath(slug)}/jobs`),
     api(`${studyPath(slug)}/response-times`),
+    api(`${studyPath(slug)}/balance`),
   ]);
   if (slug !== selected) return;
   update(els.participants, JSON.stringify(p.participants), () => table('participants',
@@ -223,20 +225,26 @@ async function refreshStudy() {
       h('td', { class: 'num' }, h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))),
       h('td', {}, x.external_id ?? '—'),
       h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
-      h('td', {}, fmtStep(x.step)),
+      h('td', {}, fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
+        ...x.skipped_models.map((m) => h('div', { class: 'hint', title: m.error }, `skips ${m.round} ${m.model}: training failed`))),
       h('td', {}, ...x.answered.map((a) => h('div', {}, h('span', { class: 'bar', role: 'img', 'aria-label': `${a.answered} of ${a.of}` }, h('span', { style: `width:${(100 * a.answered) / a.of}%` })), `${a.round} ${a.answered}/${a.of}`))),
       h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),
       h('td', { class: 'nowrap' }, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
   update(els.jobs, JSON.stringify(j.jobs), () => (j.jobs.length ? table('jobs',
-    [['Participant', 'num'], ['Round'], ['Answers', 'num'], ['Status'], ['Attempts', 'num']],
+    [['Participant', 'num'], ['Round'], ['Answers', 'num'], ['Status'], ['Attempts', 'num'], ['Last error']],
     j.jobs.map((x) => h('tr', {}, h('td', { class: 'num' }, x.participant), h('td', {}, x.round), h('td', { class: 'num' }, x.n_answers),
-      h('td', {}, h('span', { class: `tag ${x.status}` }, x.status)), h('td', { class: 'num' }, x.attempts))), 'Training jobs')
+      h('td', {}, h('span', { class: `tag ${x.status}` }, x.status)), h('td', { class: 'num' }, x.attempts), h('td', {}, x.error ?? '—'))), 'Training jobs')
     : h('p', { class: 'hint' }, 'No training jobs yet: they are queued when a participant finishes a round.')));
   update(els.times, JSON.stringify(rt.rounds), () => table('response-times',
     [['Round'], ['Answers', 'num'], ['Browser mean ms', 'num'], ['median', 'num'], ['p90', 'num'], ['Server mean ms', 'num'], ['median', 'num']],
     rt.rounds.map((r) => h('tr', {}, h('td', {}, r.round), h('td', { class: 'num' }, r.server_ms?.n ?? 0),
       h('td', { class: 'num' }, fmtMs(r.client_ms?.mean)), h('td', { class: 'num' }, fmtMs(r.client_ms?.median)), h('td', { class: 'num' }, fmtMs(r.client_ms?.p90)),
       h('td', { class: 'num' }, fmtMs(r.server_ms?.mean)), h('td', { class: 'num' }, fmtMs(r.server_ms?.median)))), 'Response times'));
+  update(els.balance, JSON.stringify(b), () => h('div', {},
+    h('p', { class: 'hint' }, `A participant idle for ${b.idle_minutes} minutes gives their condition to the next one to join, so those who finish stay balanced.`),
+    table('balance', [['Condition', 'num'], ['Round order'], ['Finished', 'num'], ['Active', 'num'], ['Idle', 'num']],
+      [...b.round_orders, ...b.conditions].map((c) => h('tr', {}, h('td', { class: 'num' }, c.condition_number ?? 'all'), h('td', {}, c.round_order.join(' → ')),
+        h('td', { class: 'num' }, c.finished), h('td', { class: 'num' }, c.active), h('td', { class: 'num' }, c.idle))), 'Participants per condition')));
   if (els.detailNumber !== undefined) {
     // The models (with their weights) are fetched when a participant is opened and again only
     // when one of their training jobs finished since.
@@ -254,6 +262,7 @@ function selectStudy(slug) {
   els.participants = h('div', { class: 'scroll' });
   els.jobs = scrollBox('scroll', 'Training jobs, scrollable');
   els.times = h('div');
+  els.balance = scrollBox('scroll', 'Participants per condition, scrollable');
   els.detail = h('section', { class: 'panel', id: 'participant-detail', 'aria-labelledby': 'detail-title', hidden: true });
   els.models = h('section', { class: 'panel', id: 'model-view', 'aria-labelledby': 'model-title', hidden: true });
   els.plots = h('div', { class: 'plots' });
@@ -265,7 +274,8 @@ function selectStudy(slug) {
       h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.participants),
       h('div', {},
         h('section', { class: 'panel', 'aria-labelledby': 'jobs-title' }, h('h2', { id: 'jobs-title' }, 'Training jobs'), els.jobs),
-        h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times))),
+        h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times),
+        h('section', { class: 'panel', 'aria-labelledby': 'balance-title' }, h('h2', { id: 'balance-title' }, 'Balance of conditions'), els.balance))),
     els.detail,
     els.models,
     exportsPanel(slug),

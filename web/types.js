@@ -282,8 +282,31 @@ export {};
  * @property {number | null} finished_ms
  * @property {string | null} device
  * @property {string | null} screen `WIDTHxHEIGHT@DENSITY`
+ * @property {number} condition_number what the counterbalanced condition was assigned from
+ * @property {number} last_active_ms
+ * @property {boolean} idle unfinished and idle past the protocol's time: their condition was given back
  * @property {StepSummary} step
  * @property {{ round: string, answered: number, of: number }[]} answered
+ * @property {{ round: string, model: string, error: string }[]} skipped_models training failed for good
+ */
+
+/**
+ * A row of `GET .../balance`: participants of one condition number or round order.
+ * @typedef {object} ConditionCount
+ * @property {number | null} condition_number null for a round order
+ * @property {string[]} round_order
+ * @property {number} finished
+ * @property {number} active
+ * @property {number} idle
+ */
+
+/**
+ * `GET .../balance`.
+ * @typedef {object} Balance
+ * @property {string} study
+ * @property {number} idle_minutes
+ * @property {ConditionCount[]} round_orders
+ * @property {ConditionCount[]} conditions
  */
 
 /**
@@ -294,6 +317,7 @@ export {};
  * @property {number} n_answers
  * @property {string} status `queued`, `running`, `done`, `failed`
  * @property {number} attempts
+ * @property {string | null} error the last failed try's error
  */
 
 /**

@@ -48,7 +48,11 @@ impl Format {
 }
 
 const PARTICIPANTS: &[(&str, &str)] = &[
-    ("participant", "join order within the study, 0-based; what the counterbalancing is keyed on"),
+    ("participant", "join order within the study, 0-based"),
+    (
+        "condition_number",
+        "what the counterbalanced condition was assigned from: the smallest number not held by a participant who finished or was active when they joined",
+    ),
     ("external_id", "the id given in the join link (e.g. a Prolific id), empty if none"),
     ("condition", "JSON: the round order and, per round, the order the unlabeled models were shown in"),
     ("completion_code", "the code shown on the finish page"),
@@ -91,6 +95,10 @@ const JOBS: &[(&str, &str)] = &[
     ("n_answers", "the model is trained on the round's first n answers"),
     ("status", "queued, running, done or failed"),
     ("attempts", "how many times a worker claimed it"),
+    (
+        "error",
+        "the last failed try's error, empty if none; with status failed the participant skipped this model's inspection",
+    ),
 ];
 
 const MODELS: &[(&str, &str)] = &[
@@ -121,6 +129,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
         let external = p.external_id.clone().map(Value::String).unwrap_or(Value::Null);
         participants.push(vec![
             number.clone(),
+            json!(p.condition_number),
             external.clone(),
             stored_json(&p.condition),
             json!(p.completion_code),
@@ -152,6 +161,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
                 json!(j.n_answers),
                 json!(j.status.name()),
                 json!(j.attempts),
+                j.error.map(Value::String).unwrap_or(Value::Null),
             ]);
         }
         for (round, n, model) in store.models(p.id).await? {

@@ -145,8 +145,6 @@ impl AppState {
             let slug = p.slug.as_str().to_string();
             studies.insert(slug, Arc::new(StudyRuntime::load(&store, p).await?));
         }
-        // Jobs left running by an earlier process of this server go back to the queue.
-        store.requeue_running(attune_store::now_ms()).await?;
         Ok(AppState {
             store,
             studies: Arc::new(studies),
@@ -371,7 +369,7 @@ impl AppState {
             .find(|s| s.id == participant.study)
             .cloned()
             .ok_or_else(|| AppError::NotFound("the participant's study is not loaded on this server".into()))?;
-        let condition = Condition::assign(&study.protocol, participant.number as u32);
+        let condition = Condition::assign(&study.protocol, participant.condition_number as u32);
         let session = Session { participant, study, condition };
         if let Ok(mut cache) = self.sessions.lock() {
             if cache.len() >= SESSION_CACHE {
@@ -419,13 +417,21 @@ impl AppState {
         for (i, r) in protocol.rounds.iter().enumerate() {
             let of_round = || keys.iter().filter(|k| k.round() == Some(r.id.as_str()));
             let count = |f: fn(&StepKey) -> bool| of_round().filter(|k| f(k)).count();
-            let done_jobs =
-                jobs.iter().filter(|j| j.round == r.id && j.status == attune_store::JobStatus::Done).count();
+            let of_round: Vec<&attune_store::TrainingJob> = jobs.iter().filter(|j| j.round == r.id).collect();
+            let ended = |j: &&&attune_store::TrainingJob| {
+                matches!(j.status, attune_store::JobStatus::Done | attune_store::JobStatus::Failed)
+            };
+            let skipped = of_round
+                .iter()
+                .filter(|j| j.status == attune_store::JobStatus::Failed)
+                .map(|j| attune_study::protocol::ModelVariant::Trained(j.n_answers as usize))
+                .collect();
             p.rounds[i] = RoundProgress {
                 preference: count(|k| matches!(k, StepKey::Preference { .. })) > 0,
                 answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
                 questionnaires: count(|k| matches!(k, StepKey::Questionnaire { .. })),
-                models_ready: done_jobs >= r.models_after.len(),
+                models_ready: of_round.iter().filter(ended).count() >= r.models_after.len(),
+                skipped,
                 likert: count(|k| matches!(k, StepKey::Likert { .. })),
                 ranking: count(|k| matches!(k, StepKey::Ranking { .. })) > 0,
             };

@@ -9,7 +9,7 @@ use attune_store::AnswerRecord;
 use attune_store::StoreError;
 use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
-use attune_study::flow::{Step, current_step};
+use attune_study::flow::{Step, current_step, shown_models};
 use attune_study::protocol::{Enrolment, ModelVariant};
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
@@ -245,6 +245,7 @@ async fn join(
             screen: screen.as_deref(),
             condition: "{}",
             completion_code: &code,
+            idle_after_ms: study.protocol.idle_after.as_millis() as i64,
         })
         .await
         .map_err(|e| match (e, study.protocol.enrolment) {
@@ -260,7 +261,7 @@ async fn join(
         app.forget_sessions_of(p.id);
         return Ok((StatusCode::OK, Json(Joined { token, participant: p.number, study: slug, resumed: true })));
     }
-    let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.number as u32);
+    let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.condition_number as u32);
     let names = ConditionNames {
         round_order: condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect(),
         model_orders: condition.model_orders.iter().map(|o| o.iter().map(ModelVariant::name).collect()).collect(),
@@ -480,13 +481,13 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
             position,
             // Models are shown unlabeled: "Relationship 1..k" in the participant's order.
             model_label: format!("Relationship {}", position + 1),
-            models: s.condition.model_orders[round].len(),
+            models: shown_models(&s.condition, round, &progress.rounds[round]).len(),
             items: strings(&LIKERT_ITEMS),
             min: 1,
             max: 7,
         },
         Step::Ranking { round } => {
-            let k = s.condition.model_orders[round].len();
+            let k = shown_models(&s.condition, round, &progress.rounds[round]).len();
             StepScreen::Ranking {
                 round: round_info(round),
                 models: (1..=k).map(|i| format!("Relationship {i}")).collect(),
@@ -831,7 +832,7 @@ async fn complete(
         }
         (Step::Ranking { round }, "ranking") => {
             let v = values()?;
-            let order = &s.condition.model_orders[*round];
+            let order = shown_models(&s.condition, *round, &progress.rounds[*round]);
             validate_ranking(&v, order.len()).map_err(AppError::BadRequest)?;
             let ranks = order.iter().zip(&v).map(|(m, &rank)| ModelRank { model: m.name(), rank }).collect();
             StepPayload::Ranks { ranks }

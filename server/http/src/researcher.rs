@@ -40,6 +40,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(export))
         .routes(routes!(plot))
         .routes(routes!(analysis))
+        .routes(routes!(balance))
 }
 
 fn study(app: &AppState, slug: &str) -> Result<std::sync::Arc<crate::StudyRuntime>, AppError> {
@@ -156,10 +157,30 @@ pub struct ParticipantOverview {
     pub device: Option<String>,
     /// Their screen, `WIDTHxHEIGHT@DENSITY`.
     pub screen: Option<String>,
+    /// The number their counterbalanced condition comes from (see `GET .../balance`).
+    pub condition_number: i64,
+    /// When they last did anything the server saw (ms since the epoch).
+    pub last_active_ms: i64,
+    /// Unfinished and idle past the protocol's `idle_minutes`: their condition number has been
+    /// given back for the next participant to join.
+    pub idle: bool,
     /// Their current step.
     pub step: StepSummary,
     /// Answers given per round.
     pub answered: Vec<RoundAnswered>,
+    /// Models they skip because training failed after its last try, with the error.
+    pub skipped_models: Vec<SkippedModel>,
+}
+
+/// A model a participant does not inspect: its training failed for good.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct SkippedModel {
+    /// The round's id.
+    pub round: String,
+    /// The model, e.g. `trained_50`.
+    pub model: String,
+    /// Why training failed, as the last try said.
+    pub error: String,
 }
 
 /// Answers given in one round.
@@ -185,10 +206,25 @@ async fn participants(
     researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
+    let last_active = app.store.last_active(s.id).await?;
+    let idle_since = attune_store::now_ms() - s.protocol.idle_after.as_millis() as i64;
     for p in app.store.participants(s.id).await? {
-        let condition = Condition::assign(&s.protocol, p.number as u32);
+        let condition = Condition::assign(&s.protocol, p.condition_number as u32);
         let session = Session { participant: p.clone(), study: s.clone(), condition };
         let progress = app.progress(&session).await?;
+        let last_active_ms = last_active.get(&p.id).copied().unwrap_or(p.joined_ms);
+        let skipped_models = app
+            .store
+            .jobs(p.id)
+            .await?
+            .into_iter()
+            .filter(|j| j.status == JobStatus::Failed)
+            .map(|j| SkippedModel {
+                model: attune_study::protocol::ModelVariant::Trained(j.n_answers as usize).name(),
+                round: j.round,
+                error: j.error.unwrap_or_default(),
+            })
+            .collect();
         let step = current_step(&s.protocol, &session.condition, &progress);
         let answered = s
             .protocol
@@ -205,8 +241,12 @@ async fn participants(
             finished_ms: p.finished_ms,
             device: p.device,
             screen: p.screen,
+            condition_number: p.condition_number,
+            last_active_ms,
+            idle: p.finished_ms.is_none() && last_active_ms <= idle_since,
             step: step.summary(&s.protocol),
             answered,
+            skipped_models,
         });
     }
     Ok(Json(Participants { study: slug, participants: out }))
@@ -324,6 +364,9 @@ pub struct JobView {
     pub status: JobStatus,
     /// Times a trainer has started it.
     pub attempts: i64,
+    /// The last failed try's error: with `queued`, a retry is waiting; with `failed`, the
+    /// participant skips this model.
+    pub error: Option<String>,
 }
 
 /// Training jobs.
@@ -346,6 +389,7 @@ async fn jobs(
                 n_answers: j.n_answers,
                 status: j.status,
                 attempts: j.attempts,
+                error: j.error,
             });
         }
     }
@@ -680,5 +724,88 @@ async fn analysis(
         participants: people.len(),
         notes: "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best".into(),
         rounds,
+    }))
+}
+
+/// How a study's participants spread over its counterbalanced conditions.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Balance {
+    /// The study's slug.
+    pub study: String,
+    /// Minutes without a request after which a participant's condition is given back.
+    pub idle_minutes: u64,
+    /// Participants per round order (the paper's between-subjects factor).
+    pub round_orders: Vec<ConditionCount>,
+    /// Participants per condition number, in order: a balanced study has every number below
+    /// the count of finishers finished once.
+    pub conditions: Vec<ConditionCount>,
+}
+
+/// Participants of one condition (or round order), by where they stand.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ConditionCount {
+    /// The condition number (absent for a round order).
+    pub condition_number: Option<i64>,
+    /// The round order, by round id.
+    pub round_order: Vec<String>,
+    /// Finished.
+    pub finished: usize,
+    /// Not finished and active within the idle time: their condition is held for them.
+    pub active: usize,
+    /// Not finished and idle past it: their condition was given back.
+    pub idle: usize,
+}
+
+/// The balance of conditions: per round order and per condition number, how many participants
+/// finished, are active, or went idle (and gave their condition back).
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/balance", tag = "researcher",
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "Participants per condition", body = Balance)))]
+async fn balance(
+    State(app): State<AppState>,
+    researcher: Researcher,
+    Path(slug): Path<String>,
+) -> Result<Json<Balance>, AppError> {
+    researcher.may_open(&slug)?;
+    let s = study(&app, &slug)?;
+    let protocol = &s.protocol;
+    let last_active = app.store.last_active(s.id).await?;
+    let idle_since = attune_store::now_ms() - protocol.idle_after.as_millis() as i64;
+    let order_names =
+        |index: usize| protocol.round_orders[index].iter().map(|&r| protocol.rounds[r].id.clone()).collect();
+    let mut round_orders: Vec<ConditionCount> = (0..protocol.round_orders.len())
+        .map(|i| ConditionCount {
+            condition_number: None,
+            round_order: order_names(i),
+            finished: 0,
+            active: 0,
+            idle: 0,
+        })
+        .collect();
+    let mut conditions: std::collections::BTreeMap<i64, ConditionCount> = Default::default();
+    for p in app.store.participants(s.id).await? {
+        let c = Condition::assign(protocol, p.condition_number as u32);
+        let idle = last_active.get(&p.id).copied().unwrap_or(p.joined_ms) <= idle_since;
+        let tally = |count: &mut ConditionCount| match (p.finished_ms.is_some(), idle) {
+            (true, _) => count.finished += 1,
+            (false, false) => count.active += 1,
+            (false, true) => count.idle += 1,
+        };
+        if let Some(count) = round_orders.get_mut(c.round_order_index) {
+            tally(count);
+        }
+        tally(conditions.entry(p.condition_number).or_insert_with(|| ConditionCount {
+            condition_number: Some(p.condition_number),
+            round_order: order_names(c.round_order_index),
+            finished: 0,
+            active: 0,
+            idle: 0,
+        }));
+    }
+    Ok(Json(Balance {
+        study: slug,
+        idle_minutes: protocol.idle_after.as_secs() / 60,
+        round_orders,
+        conditions: conditions.into_values().collect(),
     }))
 }

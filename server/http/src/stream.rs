@@ -571,7 +571,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
                 Step::Likert { round, .. } | Step::Ranking { round } => round,
                 _ => return Err("models are shown once a round's models are ready".into()),
             };
-            let order = &s.condition.model_orders[round];
+            let order = attune_study::flow::shown_models(&s.condition, round, &progress.rounds[round]);
             let variant = order.get(*k).ok_or_else(|| format!("position: this round has {} models", order.len()))?;
             let model = match variant {
                 ModelVariant::BaseFeature => None,

@@ -10,11 +10,17 @@ use tower::ServiceExt;
 /// The server's state over a fresh SQLite file, and the folder that holds it (which must outlive
 /// the state).
 async fn state(name: &str) -> (AppState, tempfile::TempDir) {
+    state_training(name, trainer::Training::with_workers(2)).await
+}
+
+/// The same, with a trainer of its own settings.
+async fn state_training(name: &str, training: trainer::Training) -> (AppState, tempfile::TempDir) {
     let dir = tempfile::Builder::new().prefix(&format!("attune-routes-{name}-")).tempdir().expect("a scratch folder");
     let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
     let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
     let state = AppState::new(store, Protocol::load_dir(&studies).unwrap()).await.unwrap();
-    trainer::spawn(state.clone(), 2);
+    // The trainer runs until the runtime ends with the test.
+    let _ = trainer::spawn(state.clone(), training);
     (state, dir)
 }
 
@@ -166,6 +172,81 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
     let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/plots/pie.svg", Some(&researcher), None).await;
     assert_eq!(s, StatusCode::NOT_FOUND);
     assert!(e["message"].as_str().unwrap().contains("likert"), "{e}");
+}
+
+/// Walks a participant to the end; returns the kinds of the steps they saw.
+async fn walk(app: &AppState, token: &str) -> Vec<String> {
+    let mut kinds = Vec::new();
+    while kinds.last().is_none_or(|k| k != "done") {
+        kinds.push(do_step(app, token).await);
+        assert!(kinds.len() < 200, "{kinds:?}");
+    }
+    kinds
+}
+
+#[tokio::test]
+async fn a_failed_training_try_is_retried_and_after_the_last_the_participant_skips_that_model() {
+    let quick = |injected_failures| trainer::Training {
+        tries: 2,
+        backoff: std::time::Duration::from_millis(5),
+        injected_failures,
+        ..trainer::Training::with_workers(2)
+    };
+    // the first try of every job fails, the second trains: nothing is skipped
+    let (app, _dir) = state_training("retried", quick(1)).await;
+    let token = join(&app, "demo").await;
+    let kinds = walk(&app, &token).await;
+    assert_eq!(kinds.iter().filter(|k| *k == "likert").count(), 3, "{kinds:?}");
+    let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
+    let jobs = app.store.jobs(p.id).await.unwrap();
+    assert!(jobs.iter().all(|j| j.status == attune_store::JobStatus::Done && j.attempts == 2), "{jobs:?}");
+
+    // every try fails: after the second the participant moves on with the base feature alone
+    let (app, _dir) = state_training("failed", quick(9)).await;
+    let token = join(&app, "demo").await;
+    let kinds = walk(&app, &token).await;
+    assert_eq!(kinds.iter().filter(|k| *k == "likert").count(), 1, "only the base feature is left: {kinds:?}");
+    assert!(!kinds.iter().any(|k| k == "ranking"), "one model is not ranked: {kinds:?}");
+    let researcher = new_token();
+    app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    let (_, v) = call(&app, "GET", "/api/researcher/studies/demo/participants", Some(&researcher), None).await;
+    let skipped = v["participants"][0]["skipped_models"].as_array().unwrap();
+    let names: Vec<&str> = skipped.iter().map(|m| m["model"].as_str().unwrap()).collect();
+    assert_eq!(names, ["trained_5", "trained_10"], "{v}");
+    assert!(skipped[0]["error"].as_str().unwrap().contains("injected"), "{v}");
+    let (_, v) = call(&app, "GET", "/api/researcher/studies/demo/jobs", Some(&researcher), None).await;
+    assert!(v["jobs"].as_array().unwrap().iter().all(|j| j["status"] == "failed" && j["attempts"] == 2), "{v}");
+    let csv = get_text(&app, "/api/researcher/studies/demo/export/jobs.csv", &researcher).await;
+    assert_eq!(csv.lines().next(), Some("participant,round,n_answers,status,attempts,error"));
+    assert!(csv.lines().skip(1).all(|l| l.contains(",failed,2,") && l.contains("injected")), "{csv}");
+}
+
+#[tokio::test]
+async fn the_condition_of_a_participant_who_went_idle_goes_to_the_next_one_and_the_balance_shows_it() {
+    let (app, _dir) = state("balance").await;
+    let researcher = new_token();
+    app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    let first = join(&app, "demo").await;
+    let second = join(&app, "demo").await;
+    walk(&app, &first).await;
+    // the second went quiet an hour ago (the demo gives a condition back after 30 minutes)
+    let p = app.store.participant_by_token(&hash_token(&second)).await.unwrap().unwrap();
+    assert_eq!(p.condition_number, 1);
+    attune_store::testing::shift_activity(&app.store, p.id, 3_600_000).await.unwrap();
+    let third = join(&app, "demo").await;
+    let t = app.store.participant_by_token(&hash_token(&third)).await.unwrap().unwrap();
+    assert_eq!((t.number, t.condition_number), (2, 1), "the third takes the condition the second gave back");
+    let (s, v) = call(&app, "GET", "/api/researcher/studies/demo/balance", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["idle_minutes"], 30);
+    let c = &v["conditions"];
+    assert_eq!((c[0]["condition_number"].as_i64(), c[0]["finished"].as_u64()), (Some(0), Some(1)), "{v}");
+    assert_eq!((c[1]["active"].as_u64(), c[1]["idle"].as_u64()), (Some(1), Some(1)), "{v}");
+    let orders: u64 = v["round_orders"].as_array().unwrap().iter().map(|o| o["finished"].as_u64().unwrap()).sum();
+    assert_eq!(orders, 1);
+    let (_, v) = call(&app, "GET", "/api/researcher/studies/demo/participants", Some(&researcher), None).await;
+    let idle: Vec<bool> = v["participants"].as_array().unwrap().iter().map(|p| p["idle"].as_bool().unwrap()).collect();
+    assert_eq!(idle, [false, true, false]);
 }
 
 #[tokio::test]

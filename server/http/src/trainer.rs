@@ -1,14 +1,18 @@
 //! The background trainer: a bounded pool of workers that claim training jobs from the store and
 //! train calibrated features on the participant's first N answers, off the request path.
 //!
-//! Jobs live in the database, so a restart resumes them ([`Store::requeue_running`] at start-up)
-//! and several server processes on one PostgreSQL database share the queue (each job is claimed
-//! once). Workers sleep on a notification when the queue is empty, with a slow poll for jobs that
-//! other processes queue.
+//! Jobs live in the database, so a restart resumes them and several server processes on one
+//! PostgreSQL database share the queue. A worker leases the job it claims and renews the lease
+//! while it trains: a job is taken back only when its lease expired (its process died), never
+//! from a live process. A failed try is queued again after a backoff that doubles, up to
+//! [`Training::tries`]; after the last the job is `failed` and the participant's flow skips that
+//! model. Workers sleep on a notification when the queue is empty, with a slow poll for jobs
+//! that other processes queue.
 
 use crate::{AppState, StudyRuntime};
 use attune_learn::{CalibratedFeature, Pair, TrainConfig};
 use attune_store::{Store, TrainingJob};
+use std::sync::Arc;
 use std::time::Duration;
 
 /// How often an idle worker looks for jobs queued by another process.
@@ -52,70 +56,176 @@ pub fn train_job(
     Ok(CalibratedFeature::train(inputs, r.feature_index, &rows, pairs, dataset, TrainConfig::CALIBRATED_FEATURE, seed))
 }
 
-async fn run_one(app: &AppState, store: &Store, job: TrainingJob) {
-    let participant = job.participant;
-    let study = match store.participants_study(participant).await {
-        Ok(id) => app.studies.values().find(|s| s.id == id).cloned(),
-        Err(_) => None,
-    };
-    let Some(study) = study else {
-        let _ = store.fail_job(&job, "the participant's study is not loaded").await;
-        return;
-    };
-    let answers = match store.answers(participant).await {
-        Ok(a) => a,
-        Err(e) => {
-            let _ = store.fail_job(&job, &e.to_string()).await;
-            return;
+/// How the trainer runs.
+#[derive(Clone, Debug)]
+pub struct Training {
+    /// Worker tasks (each trains one job at a time on the blocking pool).
+    pub workers: usize,
+    /// Tries per job before it is `failed` for good.
+    pub tries: u32,
+    /// Wait before the first retry; each later retry waits twice as long as the one before.
+    pub backoff: Duration,
+    /// How long a claimed job stays this worker's without a renewal; renewed every third of it.
+    pub lease: Duration,
+    /// Fails the first this many tries of every job on purpose (`ATTUNE_INJECT_TRAINING_FAULT`):
+    /// for tests and drills of what participants and researchers see when training fails.
+    pub injected_failures: u32,
+}
+
+impl Training {
+    /// The defaults: 4 tries, retries after 1 s, 2 s and 4 s, a 30 s lease.
+    pub fn with_workers(workers: usize) -> Training {
+        Training {
+            workers: workers.max(1),
+            tries: 4,
+            backoff: Duration::from_secs(1),
+            lease: Duration::from_secs(30),
+            injected_failures: 0,
+        }
+    }
+
+    /// When the try after `attempts` failed tries is due, or `None` after the last try.
+    pub fn retry_at_ms(&self, attempts: i64, now_ms: i64) -> Option<i64> {
+        if attempts >= i64::from(self.tries) {
+            return None;
+        }
+        let doublings = attempts.saturating_sub(1).clamp(0, 20) as u32;
+        Some(now_ms + (self.backoff.as_millis() as i64).saturating_mul(1 << doublings))
+    }
+}
+
+/// The running trainer: [`Trainer::stop`] lets its workers finish the job in hand and stop.
+pub struct Trainer {
+    workers: Vec<tokio::task::JoinHandle<()>>,
+    stop: Arc<tokio::sync::watch::Sender<bool>>,
+}
+
+impl Trainer {
+    /// Stops claiming jobs and waits up to `within` for the jobs being trained; a job still in
+    /// hand after that is given back to the queue by its lease.
+    pub async fn stop(self, within: Duration) {
+        self.stop.send_replace(true);
+        let all = futures_util::future::join_all(self.workers);
+        let _ = tokio::time::timeout(within, all).await;
+    }
+}
+
+/// Why one try of a job did not store a model.
+async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Training) -> Result<String, String> {
+    if job.attempts <= i64::from(training.injected_failures) {
+        return Err(format!(
+            "an injected fault (ATTUNE_INJECT_TRAINING_FAULT={}): try {} fails on purpose",
+            training.injected_failures, job.attempts
+        ));
+    }
+    let id = store.participants_study(job.participant).await.map_err(|e| e.to_string())?;
+    let study = app.studies.values().find(|s| s.id == id).cloned().ok_or("the participant's study is not loaded")?;
+    let answers = store.answers(job.participant).await.map_err(|e| e.to_string())?;
+    let job = job.clone();
+    tokio::task::spawn_blocking(move || {
+        train_job(&study, &job, &answers).and_then(|m| m.to_json().map_err(|e| e.to_string()))
+    })
+    .await
+    .map_err(|e| format!("training panicked: {e}"))?
+}
+
+/// Trains one claimed job, renewing its lease meanwhile, and stores the outcome.
+async fn run_one(app: &AppState, store: &Store, job: TrainingJob, worker: &str, training: &Training) {
+    let lease_ms = training.lease.as_millis() as i64;
+    let trained = try_job(app, store, &job, training);
+    tokio::pin!(trained);
+    let mut heartbeat = tokio::time::interval(training.lease / 3);
+    heartbeat.tick().await;
+    let outcome = loop {
+        tokio::select! {
+            outcome = &mut trained => break outcome,
+            _ = heartbeat.tick() => {
+                match store.renew_lease(&job, worker, lease_ms).await {
+                    Ok(true) => {}
+                    // Too slow: another worker took the job; its outcome is the one that counts.
+                    Ok(false) => {
+                        tracing::warn!(job = job.id, "the lease expired while training; leaving the job to its new holder");
+                        return;
+                    }
+                    Err(e) => tracing::warn!(job = job.id, error = %e, "renewing a lease failed"),
+                }
+            }
         }
     };
-    let job2 = job.clone();
-    let trained = tokio::task::spawn_blocking(move || {
-        train_job(&study, &job2, &answers).and_then(|m| m.to_json().map_err(|e| e.to_string()))
-    })
-    .await;
-    match trained {
-        Ok(Ok(model)) => {
+    let (participant, round, n_answers) = (job.participant, &job.round, job.n_answers);
+    match outcome {
+        Ok(model) => {
             match store.finish_job(&job, &model).await {
-                Ok(_) => {
-                    tracing::debug!(job = job.id, participant, round = %job.round, n_answers = job.n_answers, "model stored")
-                }
+                Ok(()) => tracing::debug!(job = job.id, participant, %round, n_answers, "model stored"),
                 Err(e) => tracing::error!(job = job.id, error = %e, "storing the model failed"),
             }
             app.jobs_done.notify_waiters();
         }
-        Ok(Err(e)) => {
-            tracing::error!(job = job.id, participant, round = %job.round, error = %e, "training failed");
-            let _ = store.fail_job(&job, &e).await;
-        }
-        Err(e) => {
-            tracing::error!(job = job.id, participant, round = %job.round, error = %e, "training panicked");
-            let _ = store.fail_job(&job, &format!("training panicked: {e}")).await;
+        Err(error) => {
+            let retry = training.retry_at_ms(job.attempts, attune_store::now_ms());
+            match retry {
+                Some(_) => {
+                    tracing::warn!(job = job.id, participant, %round, n_answers, attempts = job.attempts, %error, "training failed; retrying")
+                }
+                None => {
+                    tracing::error!(job = job.id, participant, %round, n_answers, attempts = job.attempts, %error, "training failed for good; the participant skips this model")
+                }
+            }
+            if let Err(e) = store.fail_job(&job, &error, retry).await {
+                tracing::error!(job = job.id, error = %e, "recording a failed try failed");
+            }
+            // A job failed for good ends the participant's wait as a stored model does.
+            if retry.is_none() {
+                app.jobs_done.notify_waiters();
+            } else {
+                app.jobs_queued.notify_one();
+            }
         }
     }
 }
 
-/// Starts `workers` trainer tasks.
-pub fn spawn(app: AppState, workers: usize) {
-    for w in 0..workers.max(1) {
-        let app = app.clone();
-        let name = format!("{}-{w}", std::process::id());
-        tokio::spawn(async move {
-            let store = app.store.clone();
-            loop {
-                // Register interest before looking, so a job queued in between still wakes us.
-                let notified = app.jobs_queued.notified();
-                match store.claim_job(&name).await {
-                    Ok(Some(job)) => run_one(&app, &store, job).await,
-                    Ok(None) => {
-                        let _ = tokio::time::timeout(IDLE_POLL, notified).await;
+/// Starts the trainer's workers.
+pub fn spawn(app: AppState, training: Training) -> Trainer {
+    let stop = Arc::new(tokio::sync::watch::Sender::new(false));
+    let workers = (0..training.workers.max(1))
+        .map(|w| {
+            let app = app.clone();
+            let training = training.clone();
+            // Each worker holds the sender too: dropping the `Trainer` handle (as tests do) must
+            // not read as a stop.
+            let stop = stop.clone();
+            let mut stopped = stop.subscribe();
+            // Unique across processes and restarts: a lease names its holder.
+            let name = format!("{}-{:08x}-{w}", std::process::id(), rand::random::<u32>());
+            tokio::spawn(async move {
+                let _keep = stop;
+                let store = app.store.clone();
+                let lease_ms = training.lease.as_millis() as i64;
+                loop {
+                    if *stopped.borrow() {
+                        return;
                     }
-                    Err(e) => {
-                        tracing::error!(error = %e, "claiming a training job failed");
-                        let _ = tokio::time::timeout(IDLE_POLL, notified).await;
+                    // Register interest before looking, so a job queued in between still wakes us.
+                    let notified = app.jobs_queued.notified();
+                    let idle = match store.claim_job(&name, lease_ms).await {
+                        Ok(Some(job)) => {
+                            run_one(&app, &store, job, &name, &training).await;
+                            continue;
+                        }
+                        // A retry this process queued is due after a backoff: look again by then.
+                        Ok(None) => IDLE_POLL.min(training.backoff),
+                        Err(e) => {
+                            tracing::error!(error = %e, "claiming a training job failed");
+                            IDLE_POLL
+                        }
+                    };
+                    tokio::select! {
+                        _ = tokio::time::timeout(idle, notified) => {}
+                        _ = stopped.changed() => return,
                     }
                 }
-            }
-        });
-    }
+            })
+        })
+        .collect();
+    Trainer { workers, stop }
 }

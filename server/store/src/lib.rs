@@ -13,7 +13,8 @@
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
 //! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, join_key: None, max_participants: None, device: Some("desktop"),
-//!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE" };
+//!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE",
+//!                            idle_after_ms: 30 * 60 * 1000 };
 //! let p = store.create_participant(&new).await.unwrap();
 //! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: attune_sim::Answer::Equal,
 //!                     server_ms: 812, client_ms: Some(790), events: "[]".into() };
@@ -96,6 +97,9 @@ pub struct NewParticipant<'a> {
     pub condition: &'a str,
     /// Shown when the participant finishes.
     pub completion_code: &'a str,
+    /// How long a participant may go without a request before their condition number is given
+    /// to the next one to join (ms): those who finish stay balanced when others drop out.
+    pub idle_after_ms: i64,
 }
 
 /// A researcher token to store.
@@ -162,8 +166,11 @@ pub struct Participant {
     pub id: i64,
     /// The study's row id.
     pub study: i64,
-    /// Join order within the study (0-based): what the counterbalancing is keyed on.
+    /// Join order within the study (0-based).
     pub number: i64,
+    /// What the counterbalancing is keyed on: the smallest number no participant who finished
+    /// or is still active holds, when they joined (see [`Store::enrol`]).
+    pub condition_number: i64,
     /// An id given in the join link (e.g. a Prolific id).
     pub external_id: Option<String>,
     /// The assigned condition, as JSON.
@@ -237,6 +244,10 @@ pub struct TrainingJob {
     pub status: JobStatus,
     /// How many times it was claimed.
     pub attempts: i64,
+    /// The last try's error (kept when a retry is queued, cleared when the job is done).
+    pub error: Option<String>,
+    /// Who holds it while it runs: the worker that claimed it.
+    pub claimed_by: Option<String>,
 }
 
 /// Where a training job stands; stored as its [`JobStatus::name`].
@@ -311,6 +322,7 @@ fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
         id: row.try_get("id")?,
         study: row.try_get("study_id")?,
         number: row.try_get("number")?,
+        condition_number: row.try_get("condition_number")?,
         external_id: row.try_get("external_id")?,
         condition: row.try_get("condition_json")?,
         completion_code: row.try_get("completion_code")?,
@@ -330,12 +342,13 @@ fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
         n_answers: row.try_get("n_answers")?,
         status: status.parse().map_err(|e: String| sqlx::Error::Decode(e.into()))?,
         attempts: row.try_get("attempts")?,
+        error: row.try_get("error")?,
+        claimed_by: row.try_get("claimed_by")?,
     })
 }
 
 const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, events, answered_ms";
-const PARTICIPANT_COLUMNS: &str =
-    "id, study_id, number, external_id, condition_json, completion_code, joined_ms, finished_ms, device, screen";
+const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, condition_json, completion_code, joined_ms, finished_ms, device, screen";
 const RESEARCHER_TOKEN_COLUMNS: &str = "id, label, study_slug, created_ms, expires_ms, revoked_ms";
 
 fn researcher_token_from(row: &AnyRow) -> Result<ResearcherToken, sqlx::Error> {
@@ -349,7 +362,7 @@ fn researcher_token_from(row: &AnyRow) -> Result<ResearcherToken, sqlx::Error> {
     })
 }
 
-const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts";
+const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts, error, claimed_by";
 
 /// A query's first serving, to record.
 struct Served {
@@ -620,6 +633,11 @@ impl Store {
     /// Enrols a participant, or resumes the one this join's key or external id enrolled before:
     /// then its session token becomes `new.token_hash` (the old token stops working) and
     /// nothing else about it changes, its number and condition least of all.
+    ///
+    /// A new participant's condition number is the smallest that no participant of the study
+    /// holds who finished or made a request in the last `idle_after_ms`: a participant who drops
+    /// out gives their condition to the next one to join, so the participants who finish fill
+    /// the counterbalancing scheme in order, as if no one had dropped out.
     pub async fn enrol(&self, new: &NewParticipant<'_>) -> Result<Enrolment, StoreError> {
         let NewParticipant {
             study,
@@ -631,69 +649,82 @@ impl Store {
             screen,
             condition,
             completion_code,
+            idle_after_ms,
         } = *new;
         let _gate = self.gate().await;
-        // The number is computed and inserted in one statement: SQLite serialises writers, so it
-        // never collides there; on PostgreSQL two concurrent joins can, and the UNIQUE
-        // (study_id, number) constraint turns that into a retry, as the unique keys turn a
-        // concurrent join with the same key or id into a resume.
-        let insert = format!(
-            "INSERT INTO participants (study_id, number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen) \
-             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $3, $4, $5, $6, $7, $8, $9 FROM participants WHERE study_id = $1 \
-             HAVING COUNT(*) < $10 ON CONFLICT DO NOTHING RETURNING {PARTICIPANT_COLUMNS}"
-        );
+        // A join reads who holds which condition number and then inserts: the two must not
+        // interleave with another join of the study. SQLite serialises writers (and the gate
+        // above serialises this process); PostgreSQL takes a transaction-scoped lock on the study.
+        let mut tx = self.pool.begin().await?;
+        if self.backend == Backend::Postgres {
+            sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(study).execute(&mut *tx).await?;
+        }
         // A join's own key names the participant it made, so it wins over the external id.
-        let existing = format!(
-            "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND (join_key = $2 OR external_key = $3) \
-             ORDER BY CASE WHEN join_key = $2 THEN 0 ELSE 1 END LIMIT 1"
-        );
-        for _ in 0..1000 {
-            if join_key.is_some() || external_id.is_some() {
-                let found = sqlx::query(&existing)
-                    .bind(study)
-                    .bind(join_key)
-                    .bind(external_id)
-                    .fetch_optional(&self.pool)
+        if join_key.is_some() || external_id.is_some() {
+            let found = sqlx::query(&format!(
+                "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND (join_key = $2 OR external_key = $3) \
+                 ORDER BY CASE WHEN join_key = $2 THEN 0 ELSE 1 END LIMIT 1"
+            ))
+            .bind(study)
+            .bind(join_key)
+            .bind(external_id)
+            .fetch_optional(&mut *tx)
+            .await?;
+            if let Some(row) = found {
+                let participant = participant_from(&row)?;
+                sqlx::query("UPDATE participants SET token_hash = $1 WHERE id = $2")
+                    .bind(token_hash)
+                    .bind(participant.id)
+                    .execute(&mut *tx)
                     .await?;
-                if let Some(row) = found {
-                    let participant = participant_from(&row)?;
-                    sqlx::query("UPDATE participants SET token_hash = $1 WHERE id = $2")
-                        .bind(token_hash)
-                        .bind(participant.id)
-                        .execute(&self.pool)
-                        .await?;
-                    return Ok(Enrolment { participant, resumed: true });
-                }
-            }
-            let r = sqlx::query(&insert)
-                .bind(study)
-                .bind(token_hash)
-                .bind(external_id)
-                .bind(join_key)
-                .bind(condition)
-                .bind(completion_code)
-                .bind(now_ms())
-                .bind(device)
-                .bind(screen)
-                .bind(max_participants.unwrap_or(i64::MAX))
-                .fetch_optional(&self.pool)
-                .await?;
-            if let Some(row) = r {
-                return Ok(Enrolment { participant: participant_from(&row)?, resumed: false });
-            }
-            // Nothing inserted: the cap, or a concurrent join took the number (then try again).
-            if let Some(cap) = max_participants {
-                let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
-                    .bind(study)
-                    .fetch_one(&self.pool)
-                    .await?;
-                let n: i64 = row.try_get("n")?;
-                if n >= cap {
-                    return Err(StoreError::Full(format!("{n} participants enrolled, at most {cap}")));
-                }
+                tx.commit().await?;
+                return Ok(Enrolment { participant, resumed: true });
             }
         }
-        Err(StoreError::Conflict("could not assign a participant number".into()))
+        let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
+            .bind(study)
+            .fetch_one(&mut *tx)
+            .await?;
+        let enrolled: i64 = row.try_get("n")?;
+        if let Some(cap) = max_participants
+            && enrolled >= cap
+        {
+            return Err(StoreError::Full(format!("{enrolled} participants enrolled, at most {cap}")));
+        }
+        let since = now_ms() - idle_after_ms;
+        let held = sqlx::query(
+            "SELECT condition_number FROM participants p WHERE study_id = $1 AND (finished_ms IS NOT NULL OR joined_ms > $2 \
+             OR EXISTS (SELECT 1 FROM answers a WHERE a.participant_id = p.id AND a.answered_ms > $2) \
+             OR EXISTS (SELECT 1 FROM step_completions c WHERE c.participant_id = p.id AND c.completed_ms > $2) \
+             OR EXISTS (SELECT 1 FROM queries_served q WHERE q.participant_id = p.id AND q.served_ms > $2))",
+        )
+        .bind(study)
+        .bind(since)
+        .fetch_all(&mut *tx)
+        .await?;
+        let held: std::collections::HashSet<i64> =
+            held.iter().map(|r| r.try_get("condition_number")).collect::<Result<_, _>>()?;
+        let condition_number = (0..).find(|n| !held.contains(n)).unwrap_or(0);
+        let row = sqlx::query(&format!(
+            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10 FROM participants WHERE study_id = $1 \
+             RETURNING {PARTICIPANT_COLUMNS}"
+        ))
+        .bind(study)
+        .bind(condition_number)
+        .bind(token_hash)
+        .bind(external_id)
+        .bind(join_key)
+        .bind(condition)
+        .bind(completion_code)
+        .bind(now_ms())
+        .bind(device)
+        .bind(screen)
+        .fetch_one(&mut *tx)
+        .await?;
+        let participant = participant_from(&row)?;
+        tx.commit().await?;
+        Ok(Enrolment { participant, resumed: false })
     }
 
     /// Replaces a participant's condition (it depends on the join number, known after insert).
@@ -744,6 +775,32 @@ impl Store {
                 .fetch_all(&self.pool)
                 .await?;
         Ok(rows.iter().map(participant_from).collect::<Result<_, _>>()?)
+    }
+
+    /// When each participant of a study last did anything the server saw (joined, was served a
+    /// query, answered, completed a step), by participant row id, ms since the epoch.
+    pub async fn last_active(&self, study: i64) -> Result<std::collections::HashMap<i64, i64>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT p.id, p.joined_ms, \
+             (SELECT MAX(a.answered_ms) FROM answers a WHERE a.participant_id = p.id) AS answered, \
+             (SELECT MAX(c.completed_ms) FROM step_completions c WHERE c.participant_id = p.id) AS completed, \
+             (SELECT MAX(q.served_ms) FROM queries_served q WHERE q.participant_id = p.id) AS served \
+             FROM participants p WHERE p.study_id = $1",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let mut last: i64 = r.try_get("joined_ms")?;
+                for column in ["answered", "completed", "served"] {
+                    if let Some(t) = r.try_get::<Option<i64>, _>(column)? {
+                        last = last.max(t);
+                    }
+                }
+                Ok((r.try_get("id")?, last))
+            })
+            .collect()
     }
 
     /// One participant of a study by join order (`number`), if there is one.
@@ -888,35 +945,59 @@ impl Store {
         Ok(())
     }
 
-    /// Claims the oldest queued job for `worker`, if any; each job is claimed by one worker,
-    /// also with several server processes on one PostgreSQL database.
-    pub async fn claim_job(&self, worker: &str) -> Result<Option<TrainingJob>, StoreError> {
+    /// Claims the oldest job that is due for `worker` and leases it for `lease_ms`: a queued job
+    /// whose retry time has come, or a running one whose lease expired (its process died). Each
+    /// job is claimed by one worker, also with several server processes on one PostgreSQL
+    /// database; a job whose holder renews its lease ([`Store::renew_lease`]) is never taken.
+    pub async fn claim_job(&self, worker: &str, lease_ms: i64) -> Result<Option<TrainingJob>, StoreError> {
         let _gate = self.gate().await;
+        let due = "(status = 'queued' AND (retry_at_ms IS NULL OR retry_at_ms <= $2)) \
+                   OR (status = 'running' AND (lease_until_ms IS NULL OR lease_until_ms < $2))";
         let pick = match self.backend {
             // Row locks let concurrent claimers skip each other's rows.
             Backend::Postgres => {
-                "SELECT id FROM training_jobs WHERE status = 'queued' ORDER BY id LIMIT 1 FOR UPDATE SKIP LOCKED"
+                format!("SELECT id FROM training_jobs WHERE {due} ORDER BY id LIMIT 1 FOR UPDATE SKIP LOCKED")
             }
-            // SQLite serialises writers; the status check in the UPDATE makes the claim atomic.
-            Backend::Sqlite => "SELECT id FROM training_jobs WHERE status = 'queued' ORDER BY id LIMIT 1",
+            // SQLite serialises writers; the check in the UPDATE makes the claim atomic.
+            Backend::Sqlite => format!("SELECT id FROM training_jobs WHERE {due} ORDER BY id LIMIT 1"),
         };
         let sql = format!(
-            "UPDATE training_jobs SET status = 'running', claimed_by = $1, claimed_ms = $2, attempts = attempts + 1 \
-             WHERE id = ({pick}) AND status = 'queued' RETURNING {JOB_COLUMNS}"
+            "UPDATE training_jobs SET status = 'running', claimed_by = $1, claimed_ms = $2, lease_until_ms = $3, \
+             attempts = attempts + 1 WHERE id = ({pick}) AND ({due}) RETURNING {JOB_COLUMNS}"
         );
-        let row = sqlx::query(&sql).bind(worker).bind(now_ms()).fetch_optional(&self.pool).await?;
+        let now = now_ms();
+        let row = sqlx::query(&sql).bind(worker).bind(now).bind(now + lease_ms).fetch_optional(&self.pool).await?;
         Ok(row.as_ref().map(job_from).transpose()?)
     }
 
-    /// Puts jobs that were running when a server stopped back in the queue (at start-up, for
-    /// jobs claimed by this server's earlier incarnation or claimed longer ago than `stale_ms`).
-    pub async fn requeue_running(&self, claimed_before_ms: i64) -> Result<u64, StoreError> {
+    /// Extends the lease of a running job its worker still holds; `false` when the job is no
+    /// longer the worker's (its lease expired and another worker took it, or it ended).
+    pub async fn renew_lease(&self, job: &TrainingJob, worker: &str, lease_ms: i64) -> Result<bool, StoreError> {
         let _gate = self.gate().await;
-        let r = sqlx::query("UPDATE training_jobs SET status = 'queued', claimed_by = NULL WHERE status = 'running' AND claimed_ms < $1")
-            .bind(claimed_before_ms)
-            .execute(&self.pool)
-            .await?;
-        Ok(r.rows_affected())
+        let r = sqlx::query(
+            "UPDATE training_jobs SET lease_until_ms = $1 WHERE id = $2 AND claimed_by = $3 AND status = 'running'",
+        )
+        .bind(now_ms() + lease_ms)
+        .bind(job.id)
+        .bind(worker)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    /// Gives a running job back to the queue at once (its worker is stopping before it could
+    /// train it); the try does not count.
+    pub async fn release_job(&self, job: &TrainingJob, worker: &str) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
+        sqlx::query(
+            "UPDATE training_jobs SET status = 'queued', claimed_by = NULL, lease_until_ms = NULL, \
+             attempts = attempts - 1 WHERE id = $1 AND claimed_by = $2 AND status = 'running'",
+        )
+        .bind(job.id)
+        .bind(worker)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
     }
 
     /// Stores a job's model and marks the job done, in one transaction.
@@ -935,7 +1016,9 @@ impl Store {
         .bind(now_ms())
         .execute(&mut *tx)
         .await?;
-        sqlx::query("UPDATE training_jobs SET status = 'done', finished_ms = $1, error = NULL WHERE id = $2")
+        sqlx::query(
+            "UPDATE training_jobs SET status = 'done', finished_ms = $1, error = NULL, lease_until_ms = NULL WHERE id = $2",
+        )
             .bind(now_ms())
             .bind(job.id)
             .execute(&mut *tx)
@@ -944,15 +1027,23 @@ impl Store {
         Ok(())
     }
 
-    /// Marks a job failed with its error.
-    pub async fn fail_job(&self, job: &TrainingJob, error: &str) -> Result<(), StoreError> {
+    /// Records a failed try: the job is queued again for `retry_at_ms` (`Some`), or, after its
+    /// last try (`None`), `failed` for good. The error is kept with the job either way.
+    pub async fn fail_job(&self, job: &TrainingJob, error: &str, retry_at_ms: Option<i64>) -> Result<(), StoreError> {
         let _gate = self.gate().await;
-        sqlx::query("UPDATE training_jobs SET status = 'failed', finished_ms = $1, error = $2 WHERE id = $3")
-            .bind(now_ms())
-            .bind(error)
-            .bind(job.id)
-            .execute(&self.pool)
-            .await?;
+        let q = match retry_at_ms {
+            Some(at) => sqlx::query(
+                "UPDATE training_jobs SET status = 'queued', claimed_by = NULL, lease_until_ms = NULL, retry_at_ms = $1, \
+                 error = $2 WHERE id = $3 AND status = 'running'",
+            )
+            .bind(at),
+            None => sqlx::query(
+                "UPDATE training_jobs SET status = 'failed', finished_ms = $1, lease_until_ms = NULL, error = $2 \
+                 WHERE id = $3 AND status = 'running'",
+            )
+            .bind(now_ms()),
+        };
+        q.bind(error).bind(job.id).execute(&self.pool).await?;
         Ok(())
     }
 

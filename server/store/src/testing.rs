@@ -100,3 +100,22 @@ fn start_cluster() -> (PathBuf, String) {
     assert!(start.status.success(), "pg_ctl start failed: {}", String::from_utf8_lossy(&start.stderr));
     (dir, format!("postgres://postgres@127.0.0.1:{port}/postgres"))
 }
+
+/// Moves everything a participant did `by_ms` into the past (their join, the queries they were
+/// served, their answers and steps), as if they had gone quiet that long ago: for tests of what
+/// idleness does, which cannot wait half an hour.
+pub async fn shift_activity(store: &crate::Store, participant: i64, by_ms: i64) -> Result<(), crate::StoreError> {
+    for (table, column, key) in [
+        ("participants", "joined_ms", "id"),
+        ("queries_served", "served_ms", "participant_id"),
+        ("answers", "answered_ms", "participant_id"),
+        ("step_completions", "completed_ms", "participant_id"),
+    ] {
+        sqlx::query(&format!("UPDATE {table} SET {column} = {column} - $1 WHERE {key} = $2"))
+            .bind(by_ms)
+            .bind(participant)
+            .execute(&store.pool)
+            .await?;
+    }
+    Ok(())
+}

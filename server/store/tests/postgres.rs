@@ -21,5 +21,6 @@ async fn every_store_check_passes_on_postgresql() {
     common::enrolment_resumes(fresh(&pg, "enrolment").await).await;
     common::researcher_tokens(fresh(&pg, "tokens").await).await;
     common::jobs_claimed_once(fresh(&pg, "jobs").await).await;
+    common::condition_numbers_given_back(fresh(&pg, "slots").await).await;
     common::first_records_kept(fresh(&pg, "steps").await).await;
 }

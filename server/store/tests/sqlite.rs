@@ -62,3 +62,9 @@ async fn steps_tokens_and_serving_times_keep_their_first_record() {
     let (store, _dir) = fresh("steps").await;
     common::first_records_kept(store).await;
 }
+
+#[tokio::test]
+async fn condition_numbers_given_back() {
+    let (store, _dir) = fresh("slots").await;
+    common::condition_numbers_given_back(store).await;
+}

@@ -119,8 +119,11 @@ pub struct RoundProgress {
     pub answered: usize,
     /// Questionnaires submitted (in protocol order).
     pub questionnaires: usize,
-    /// Whether every model of the round has been trained.
+    /// Whether every model of the round has been trained or has failed for good.
     pub models_ready: bool,
+    /// Models whose training failed after its last try: the participant skips their inspection
+    /// (they are left out of the Likert pages and the ranking; the jobs export says why).
+    pub skipped: Vec<ModelVariant>,
     /// Likert pages submitted (in the condition's model order).
     pub likert: usize,
     /// The ranking was submitted.
@@ -163,6 +166,12 @@ impl Progress {
     }
 }
 
+/// The models a participant inspects in a round, in their condition's order: every model of the
+/// round but those skipped because their training failed.
+pub fn shown_models(condition: &Condition, round: usize, progress: &RoundProgress) -> Vec<ModelVariant> {
+    condition.model_orders[round].iter().copied().filter(|m| !progress.skipped.contains(m)).collect()
+}
+
 /// The current step.
 pub fn current_step(protocol: &Protocol, condition: &Condition, progress: &Progress) -> Step {
     if !progress.consent {
@@ -186,11 +195,12 @@ pub fn current_step(protocol: &Protocol, condition: &Condition, progress: &Progr
         if !p.models_ready {
             return Step::Break { round };
         }
-        let order = &condition.model_orders[round];
+        let order = shown_models(condition, round, &p);
         if r.likert && p.likert < order.len() {
             return Step::Likert { round, position: p.likert, model: order[p.likert] };
         }
-        if r.ranking && !p.ranking {
+        // A ranking needs two models to rank.
+        if r.ranking && !p.ranking && order.len() > 1 {
             return Step::Ranking { round };
         }
     }
@@ -264,5 +274,32 @@ mod tests {
             current_step(&p, &c, &progress),
             Step::Likert { round: 0, position: 1, model: c.model_orders[0][1] }
         );
+    }
+
+    #[test]
+    fn a_model_whose_training_failed_is_skipped_and_the_rest_keep_their_order() {
+        let p = hri26();
+        let c = Condition::assign(&p, 0);
+        let mut progress = Progress::new(&p);
+        progress.consent = true;
+        progress.instruction_pages = p.instruction_pages.len();
+        let failed = c.model_orders[0][0];
+        progress.rounds[0] = RoundProgress {
+            preference: true,
+            answered: 50,
+            models_ready: true,
+            skipped: vec![failed],
+            ..RoundProgress::default()
+        };
+        let shown = shown_models(&c, 0, &progress.rounds[0]);
+        assert_eq!(shown, c.model_orders[0][1..].to_vec(), "the others, in the condition's order");
+        assert_eq!(current_step(&p, &c, &progress), Step::Likert { round: 0, position: 0, model: shown[0] });
+        progress.rounds[0].likert = shown.len();
+        assert_eq!(current_step(&p, &c, &progress), Step::Ranking { round: 0 }, "then the ranking of those shown");
+        // every model failed: nothing to inspect, on to the next round
+        progress.rounds[0].skipped = c.model_orders[0].clone();
+        progress.rounds[0].likert = 0;
+        progress.rounds[0].ranking = false;
+        assert_eq!(current_step(&p, &c, &progress), Step::Preference { round: c.round_order[1] });
     }
 }

@@ -190,6 +190,10 @@ pub struct Protocol {
     /// Who may still enrol (`[study] open`, `max_participants`); participants already enrolled
     /// always come back.
     pub enrolment: Enrolment,
+    /// How long a participant may make no request before their condition is given to the next
+    /// one to join (`[study] idle_minutes`, default 30): the participants who finish then stay
+    /// balanced across conditions when others drop out. One who comes back later keeps theirs.
+    pub idle_after: std::time::Duration,
     /// Instruction pages.
     pub instruction_pages: Vec<String>,
     /// The worked example: environment, feature and text.
@@ -203,6 +207,10 @@ pub struct Protocol {
     /// The TOML text it was loaded from (exported with the data).
     pub source: String,
 }
+
+/// How long a participant may be idle before their condition is given back, unless the protocol
+/// says: longer than anyone reads a page or thinks over a query, shorter than a study session.
+pub const DEFAULT_IDLE_AFTER: std::time::Duration = std::time::Duration::from_secs(30 * 60);
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -225,6 +233,7 @@ struct RawStudy {
     devices: Option<Vec<String>>,
     max_participants: Option<u32>,
     open: Option<bool>,
+    idle_minutes: Option<u32>,
 }
 
 #[derive(Deserialize)]
@@ -428,6 +437,11 @@ impl Protocol {
             }
             (true, Some(n)) => Enrolment::Open { max_participants: Some(n) },
         };
+        let idle_after = match raw.study.idle_minutes {
+            None => DEFAULT_IDLE_AFTER,
+            Some(0) => return Err(err("study.idle_minutes", "must be at least 1".into())),
+            Some(m) => std::time::Duration::from_secs(u64::from(m) * 60),
+        };
         let devices = match &raw.study.devices {
             None => crate::devices::AcceptedDevices::all(),
             Some(names) => crate::devices::AcceptedDevices::parse(names).map_err(|p| err("study.devices", p))?,
@@ -437,6 +451,7 @@ impl Protocol {
             title: raw.study.title,
             devices,
             enrolment,
+            idle_after,
             seed: raw.study.seed,
             consent: raw.study.consent.trim().to_string(),
             completion_message: raw.study.completion_message,
@@ -561,6 +576,10 @@ mod tests {
         assert_eq!(closed.enrolment, Enrolment::Closed);
         let zero = with("devices = [", "max_participants = 0\ndevices = [").unwrap_err();
         assert_eq!(zero.key, "study.max_participants");
+        assert_eq!(unsaid.idle_after, DEFAULT_IDLE_AFTER);
+        let idle = with("devices = [", "idle_minutes = 45\ndevices = [").unwrap();
+        assert_eq!(idle.idle_after, std::time::Duration::from_secs(45 * 60));
+        assert_eq!(with("devices = [", "idle_minutes = 0\ndevices = [").unwrap_err().key, "study.idle_minutes");
     }
 
     #[test]

@@ -27,6 +27,12 @@ pub struct ServeArgs {
     /// Training workers (default: every core).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub workers: Option<u64>,
+    /// Tries of a training job before it fails for good and the participant skips that model.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=10))]
+    pub training_tries: u32,
+    /// Wait before retrying a failed training job (ms); it doubles with each later try.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    pub training_backoff_ms: u64,
     /// Log lines as text or as JSON objects (one a line, for a log collector); which lines is
     /// RUST_LOG's to say (default `info`; `tower_http=debug` adds one line per response).
     #[arg(long, env = "ATTUNE_LOG_FORMAT", value_enum, default_value = "text")]
@@ -101,7 +107,19 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         }
     }
     let state = AppState::new(store, protocols).await?.with_rendering(rendering);
-    trainer::spawn(state.clone(), args.workers.map(|w| w as usize).unwrap_or_else(super::default_threads));
+    let training = trainer::Training {
+        tries: args.training_tries,
+        backoff: std::time::Duration::from_millis(args.training_backoff_ms),
+        injected_failures: injected_training_failures()?,
+        ..trainer::Training::with_workers(args.workers.map(|w| w as usize).unwrap_or_else(super::default_threads))
+    };
+    if training.injected_failures > 0 {
+        eprintln!(
+            "ATTUNE_INJECT_TRAINING_FAULT={}: the first {} tries of every training job fail on purpose",
+            training.injected_failures, training.injected_failures
+        );
+    }
+    let trainer = trainer::spawn(state.clone(), training);
     let mut slugs: Vec<&String> = state.studies.keys().collect();
     slugs.sort();
     eprintln!("attune serving on http://{addr} ({db})");
@@ -125,9 +143,21 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
             eprintln!("connections still open after {} s; stopping anyway", DRAIN.as_secs());
         }
     }
+    // Jobs in hand finish (they take milliseconds); one that does not is taken back by its lease.
+    trainer.stop(std::time::Duration::from_secs(1)).await;
     rendering.stop().await;
     eprintln!("stopped");
     Ok(())
+}
+
+/// `ATTUNE_INJECT_TRAINING_FAULT`: how many tries of each training job fail on purpose (a drill,
+/// and the tests of what participants see when training fails).
+fn injected_training_failures() -> anyhow::Result<u32> {
+    match std::env::var("ATTUNE_INJECT_TRAINING_FAULT") {
+        Err(_) => Ok(0),
+        Ok(v) if v.is_empty() => Ok(0),
+        Ok(v) => v.parse().map_err(|_| anyhow::anyhow!("ATTUNE_INJECT_TRAINING_FAULT: `{v}` is not a number of tries")),
+    }
 }
 
 /// Longest a stop waits for open connections.

@@ -30,6 +30,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
             screen: Some("390x844@3"),
             condition: "{}",
             completion_code: "C1",
+            idle_after_ms: 1_800_000,
         })
         .await
         .unwrap();
@@ -62,6 +63,7 @@ pub async fn idempotent_answers(store: Store) {
             screen: None,
             condition: "{}",
             completion_code: "C",
+            idle_after_ms: 1_800_000,
         })
         .await
         .unwrap();
@@ -91,6 +93,7 @@ pub async fn concurrent_joins(store: Store) {
                 screen: None,
                 condition: "{}",
                 completion_code: "C",
+                idle_after_ms: 1_800_000,
             })
             .await
             .unwrap()
@@ -124,6 +127,7 @@ pub async fn enrolment_resumes(store: Store) {
                 screen: None,
                 condition: "{}",
                 completion_code: "C",
+                idle_after_ms: 1_800_000,
             })
             .await
             .unwrap()
@@ -161,6 +165,7 @@ pub async fn enrolment_resumes(store: Store) {
                     screen: None,
                     condition: "{}",
                     completion_code: "C",
+                    idle_after_ms: 1_800_000,
                 })
                 .await
                 .unwrap()
@@ -186,6 +191,7 @@ pub async fn enrolment_resumes(store: Store) {
         screen: None,
         condition: "{}",
         completion_code: "C",
+        idle_after_ms: 1_800_000,
     };
     assert!(matches!(store.enrol(&capped("t9", "PROLIFIC-NEW")).await, Err(StoreError::Full(_))));
     assert!(store.enrol(&capped("t10", "PROLIFIC-7")).await.unwrap().resumed);
@@ -230,6 +236,7 @@ pub async fn jobs_claimed_once(store: Store) {
             screen: None,
             condition: "{}",
             completion_code: "C",
+            idle_after_ms: 1_800_000,
         })
         .await
         .unwrap();
@@ -242,7 +249,7 @@ pub async fn jobs_claimed_once(store: Store) {
     let mut claims = Vec::new();
     for w in 0..6 {
         let s = store.clone();
-        claims.push(tokio::spawn(async move { s.claim_job(&format!("worker-{w}")).await.unwrap() }));
+        claims.push(tokio::spawn(async move { s.claim_job(&format!("worker-{w}"), 60_000).await.unwrap() }));
     }
     let mut got = Vec::new();
     for c in claims {
@@ -252,15 +259,78 @@ pub async fn jobs_claimed_once(store: Store) {
     }
     let distinct: HashSet<_> = got.iter().collect();
     assert_eq!((got.len(), distinct.len()), (3, 3), "three jobs, each claimed by exactly one worker");
-    assert!(store.claim_job("late").await.unwrap().is_none());
-    // a server restart puts running jobs back
-    assert_eq!(store.requeue_running(attune_store::now_ms() + 1).await.unwrap(), 3);
-    let job = store.claim_job("again").await.unwrap().unwrap();
-    assert_eq!(job.attempts, 2);
+    assert!(store.claim_job("late", 60_000).await.unwrap().is_none(), "a live lease is never taken");
+    let held = store.jobs(p.id).await.unwrap();
+    let holder = |j: &attune_store::TrainingJob| j.claimed_by.clone().unwrap();
+    let (a, b, c) = (&held[0], &held[1], &held[2]);
+    assert!(store.renew_lease(a, &holder(a), 60_000).await.unwrap(), "its holder renews a lease");
+    assert!(!store.renew_lease(a, "someone-else", 60_000).await.unwrap(), "no one else can");
+    // b's process died: its lease runs out (renewed into the past here), and the next claim takes it
+    assert!(store.renew_lease(b, &holder(b), -1).await.unwrap());
+    let again = store.claim_job("again", 60_000).await.unwrap().unwrap();
+    assert_eq!((again.id, again.attempts), (b.id, 2));
+    assert!(!store.renew_lease(b, &holder(b), 60_000).await.unwrap(), "the old holder lost it");
+    // a failed try waits for its retry time, then runs again with its error kept; the last try ends it
+    store.fail_job(&again, "first try", Some(attune_store::now_ms() + 60_000)).await.unwrap();
+    assert!(store.claim_job("x", 60_000).await.unwrap().is_none(), "not before its retry time");
+    store.fail_job(c, "boom", Some(attune_store::now_ms() - 1)).await.unwrap();
+    let retried = store.claim_job("x", 60_000).await.unwrap().unwrap();
+    assert_eq!((retried.id, retried.attempts, retried.error.as_deref()), (c.id, 2, Some("boom")));
+    store.fail_job(&retried, "boom again", None).await.unwrap();
+    assert!(store.claim_job("x", 60_000).await.unwrap().is_none(), "a failed job is never claimed");
+    // a stopping worker gives its job back at once, and the try does not count
+    store.release_job(a, &holder(a)).await.unwrap();
+    let job = store.claim_job("next", 60_000).await.unwrap().unwrap();
+    assert_eq!((job.id, job.attempts), (a.id, 1));
     store.finish_job(&job, r#"{"model":1}"#).await.unwrap();
     assert_eq!(store.model(p.id, "human", job.n_answers).await.unwrap().as_deref(), Some(r#"{"model":1}"#));
-    let statuses: Vec<JobStatus> = store.jobs(p.id).await.unwrap().into_iter().map(|j| j.status).collect();
-    assert_eq!(statuses.iter().filter(|s| **s == JobStatus::Done).count(), 1);
+    let jobs = store.jobs(p.id).await.unwrap();
+    let status = |id| jobs.iter().find(|j| j.id == id).map(|j| (j.status, j.error.clone())).unwrap();
+    assert_eq!(status(a.id), (JobStatus::Done, None));
+    assert_eq!(status(b.id), (JobStatus::Queued, Some("first try".to_string())));
+    assert_eq!(status(c.id), (JobStatus::Failed, Some("boom again".to_string())));
+}
+
+/// A participant who goes idle gives their condition number to the next one to join; those
+/// who finished or are active keep theirs, and numbers are otherwise handed out in order.
+pub async fn condition_numbers_given_back(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let join = |token: &'static str, idle_after_ms: i64| {
+        let store = store.clone();
+        async move {
+            store
+                .enrol(&NewParticipant {
+                    study,
+                    token_hash: token,
+                    external_id: None,
+                    join_key: None,
+                    max_participants: None,
+                    device: None,
+                    screen: None,
+                    condition: "{}",
+                    completion_code: "C",
+                    idle_after_ms,
+                })
+                .await
+                .unwrap()
+                .participant
+        }
+    };
+    let hour = 3_600_000;
+    let first = join("a", hour).await;
+    let second = join("b", hour).await;
+    assert_eq!((first.condition_number, second.condition_number), (0, 1));
+    store.finish_participant(first.id).await.unwrap();
+    // nobody was idle for an hour: the next number
+    assert_eq!(join("c", hour).await.condition_number, 2);
+    // with a threshold in the future every unfinished participant counts as idle: the first
+    // finished and keeps 0, so 1 (given back by the second) is the smallest free number
+    let fourth = join("d", -hour).await;
+    assert_eq!((fourth.number, fourth.condition_number), (3, 1));
+    // activity counts: an answer from the second keeps them active within the hour
+    store.record_answer(&answer(second.id, 0, "state1"), &[]).await.unwrap();
+    let fifth = join("e", hour).await;
+    assert_eq!(fifth.condition_number, 3, "0..=2 are held (finished, answered, joined within the hour)");
 }
 
 pub async fn first_records_kept(store: Store) {
@@ -276,6 +346,7 @@ pub async fn first_records_kept(store: Store) {
             screen: None,
             condition: "{}",
             completion_code: "C",
+            idle_after_ms: 1_800_000,
         })
         .await
         .unwrap();
