@@ -20,6 +20,8 @@ impl FromRequestParts<AppState> for ParticipantSession {
 /// A researcher, from the request's `Authorization: Bearer <researcher token>`: a token that is
 /// known, not revoked and not expired. It may reach one study only ([`Researcher::may_open`]).
 pub struct Researcher {
+    /// The token's row id (streams are counted per token).
+    pub token_id: i64,
     /// The one study the token reaches; `None`: every study.
     pub study: Option<String>,
 }
@@ -55,5 +57,5 @@ pub async fn researcher_of(app: &AppState, token: &str) -> Result<Researcher, Ap
     if let Some(why) = t.refusal_at(attune_store::now_ms()) {
         return Err(AppError::Unauthorized(format!("{why} (`attune researcher-token list` shows the tokens)")));
     }
-    Ok(Researcher { study: t.study })
+    Ok(Researcher { token_id: t.id, study: t.study })
 }

@@ -41,6 +41,25 @@ pub enum AppError {
     /// wrong shape or values (422), not declared as JSON (415). The status is the extractor's.
     #[error("{1}")]
     Rejected(StatusCode, String),
+    /// The client is over a limit (429); waiting `retry_after_s` helps.
+    #[error("{message}")]
+    TooManyRequests {
+        /// Which limit, in words.
+        message: String,
+        /// Seconds to wait (sent as `Retry-After`).
+        retry_after_s: u64,
+    },
+    /// The request took longer than the server gives one (408).
+    #[error("{0}")]
+    TimedOut(String),
+    /// The server is at capacity for now (503): its write queue or its streams are full.
+    #[error("{message}")]
+    Busy {
+        /// What is full, in words.
+        message: String,
+        /// Seconds to wait (sent as `Retry-After`).
+        retry_after_s: u64,
+    },
     /// Something failed inside (500); the message is logged, not returned.
     #[error("internal error: {0}")]
     Internal(String),
@@ -50,6 +69,7 @@ impl From<attune_store::StoreError> for AppError {
     fn from(e: attune_store::StoreError) -> Self {
         match e {
             attune_store::StoreError::Conflict(m) => AppError::Conflict(m),
+            attune_store::StoreError::Busy(m) => AppError::Busy { message: m, retry_after_s: 1 },
             other => AppError::Internal(other.to_string()),
         }
     }
@@ -94,6 +114,12 @@ pub enum ErrorCode {
     Conflict,
     /// 4xx: the path, query or body could not be read as the route's.
     InvalidBody,
+    /// 408: the request took too long to arrive or to be answered.
+    TimedOut,
+    /// 429: over a limit (joins per minute, streams per session); see `Retry-After`.
+    TooManyRequests,
+    /// 503: the server is at capacity for now; see `Retry-After`.
+    Busy,
     /// 500: the server failed (the details are in its log).
     Internal,
 }
@@ -120,8 +146,21 @@ impl IntoResponse for AppError {
             AppError::MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, ErrorCode::MethodNotAllowed),
             AppError::Conflict(_) => (StatusCode::CONFLICT, ErrorCode::Conflict),
             AppError::Rejected(status, _) => (*status, ErrorCode::InvalidBody),
+            AppError::TooManyRequests { .. } => (StatusCode::TOO_MANY_REQUESTS, ErrorCode::TooManyRequests),
+            AppError::TimedOut(_) => (StatusCode::REQUEST_TIMEOUT, ErrorCode::TimedOut),
+            AppError::Busy { .. } => (StatusCode::SERVICE_UNAVAILABLE, ErrorCode::Busy),
             AppError::Internal(_) => (StatusCode::INTERNAL_SERVER_ERROR, ErrorCode::Internal),
         };
-        (status, Json(ErrorBody { error, message: self.public_message() })).into_response()
+        let retry_after = match &self {
+            AppError::TooManyRequests { retry_after_s, .. } | AppError::Busy { retry_after_s, .. } => {
+                Some(*retry_after_s)
+            }
+            _ => None,
+        };
+        let mut res = (status, Json(ErrorBody { error, message: self.public_message() })).into_response();
+        if let Some(s) = retry_after {
+            res.headers_mut().insert(axum::http::header::RETRY_AFTER, axum::http::HeaderValue::from(s));
+        }
+        res
     }
 }

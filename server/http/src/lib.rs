@@ -24,6 +24,7 @@ pub mod auth;
 pub mod error;
 pub mod export;
 pub mod extract;
+pub mod limits;
 pub mod openapi;
 pub mod participant;
 pub mod plots;
@@ -118,6 +119,9 @@ pub struct AppState {
     pub jobs_queued: Arc<Notify>,
     /// Signalled whenever a model is stored (break screens and tests wait on it).
     pub jobs_done: Arc<Notify>,
+    /// The participant (row id) of each job that ended (a model stored, or failed for good):
+    /// their event streams wake, no one else's.
+    pub jobs_ended: tokio::sync::broadcast::Sender<i64>,
     /// The render thread, or why there is none.
     pub rendering: stream::Rendering,
     /// Sessions by token hash, each with when it was read. A participant's study and condition
@@ -128,6 +132,12 @@ pub struct AppState {
     /// True once the server has begun to stop: streams end with a reconnect hint, long polls
     /// answer at once.
     stopping: Arc<tokio::sync::watch::Sender<bool>>,
+    /// What one client may take (see [`limits`]).
+    pub limits: Arc<limits::Limits>,
+    /// Joins per client address in the current minute.
+    pub joins: Arc<limits::JoinCounter>,
+    /// Open streams per token.
+    pub streams: Arc<limits::StreamSlots>,
 }
 
 /// How long a session read from the store is trusted before it is read again.
@@ -150,10 +160,19 @@ impl AppState {
             studies: Arc::new(studies),
             jobs_queued: Arc::new(Notify::new()),
             jobs_done: Arc::new(Notify::new()),
+            jobs_ended: tokio::sync::broadcast::Sender::new(1024),
             rendering: stream::Rendering::Unavailable("rendering was not started on this server".into()),
             sessions: Arc::new(std::sync::Mutex::new(HashMap::new())),
             stopping: Arc::new(tokio::sync::watch::Sender::new(false)),
+            limits: Arc::new(limits::Limits::default()),
+            joins: Arc::new(limits::JoinCounter::default()),
+            streams: Arc::new(limits::StreamSlots::default()),
         })
+    }
+
+    /// The same state, with these limits.
+    pub fn with_limits(self, limits: limits::Limits) -> AppState {
+        AppState { limits: Arc::new(limits), ..self }
     }
 
     /// The same state, drawing with `rendering`.
@@ -208,6 +227,7 @@ fn served(router: Router<AppState>, state: AppState) -> Router {
                 .on_response(DefaultOnResponse::new().level(tracing::Level::DEBUG)),
         )
         .layer(PropagateRequestIdLayer::x_request_id());
+    let deadline = axum::middleware::from_fn_with_state(state.clone(), request_deadline);
     router
         .fallback(no_route)
         .method_not_allowed_fallback(no_method)
@@ -215,6 +235,7 @@ fn served(router: Router<AppState>, state: AppState) -> Router {
         .layer(axum::extract::DefaultBodyLimit::max(MAX_BODY))
         // A handler that panics answers 500 in JSON (and is logged); the server keeps serving.
         .layer(tower_http::catch_panic::CatchPanicLayer::custom(panicked))
+        .layer(deadline)
         .layer(axum::middleware::from_fn(security_headers))
         // Text above a few dozen bytes goes gzipped where the client takes it; pictures and
         // event streams never are.
@@ -247,6 +268,23 @@ async fn security_headers(req: axum::extract::Request, next: axum::middleware::N
     set(h, header::X_FRAME_OPTIONS, "DENY");
     set(h, header::CACHE_CONTROL, if api { "no-store" } else { "no-cache" });
     res
+}
+
+/// A request that is not answered within [`limits::Limits::request_timeout`] (its body trickling
+/// in, or a handler stuck on the database) gets 408 in JSON; a stream is open, and no longer
+/// timed, once its response has begun.
+async fn request_deadline(
+    axum::extract::State(app): axum::extract::State<AppState>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let within = app.limits.request_timeout;
+    match tokio::time::timeout(within, next.run(req)).await {
+        Ok(res) => res,
+        Err(_) => AppError::TimedOut(format!("the request was not read and answered within {} s", within.as_secs()))
+            .into_response(),
+    }
 }
 
 /// A path no route serves: under `/api/` the JSON error every API failure has.
@@ -291,18 +329,70 @@ pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
     (router, openapi::with_errors(api))
 }
 
-/// Serves the router on a listener with TCP_NODELAY on every connection: responses and stream
-/// frames are small writes that must not wait for the peer's delayed ACK.
+/// Serves the router on a listener until `shutdown` resolves, then lets the open connections
+/// finish (each is told to close after its current response; streams end through
+/// [`AppState::stopping`]) and returns once all have.
+///
+/// The connection loop is written out rather than `axum::serve`'s because it needs what that
+/// does not expose: a header-read timeout (a client that trickles its headers is cut, not kept
+/// for ever), a cap on open connections (those beyond it are closed on arrival), and each
+/// connection's peer for per-address limits. TCP_NODELAY on every connection: responses and
+/// stream frames are small writes that must not wait for the peer's delayed ACK.
 pub async fn serve_on(
     listener: tokio::net::TcpListener,
     state: AppState,
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    use axum::serve::ListenerExt;
-    let listener = listener.tap_io(|tcp| {
+    use hyper_util::rt::{TokioIo, TokioTimer};
+    let limits = state.limits.clone();
+    let router = app(state);
+    let connections = Arc::new(tokio::sync::Semaphore::new(limits.max_connections));
+    let (closing, _) = tokio::sync::watch::channel(false);
+    let mut builder = hyper::server::conn::http1::Builder::new();
+    builder.timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout).keep_alive(true);
+    tokio::pin!(shutdown);
+    loop {
+        let (tcp, peer) = tokio::select! {
+            accepted = listener.accept() => match accepted {
+                Ok(a) => a,
+                // Out of file descriptors and the like: wait a moment rather than spin.
+                Err(e) => {
+                    tracing::warn!(error = %e, "accepting a connection failed");
+                    tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+                    continue;
+                }
+            },
+            _ = &mut shutdown => break,
+        };
+        let Ok(permit) = connections.clone().try_acquire_owned() else {
+            tracing::warn!(%peer, max = limits.max_connections, "too many open connections; closing a new one");
+            continue;
+        };
         let _ = tcp.set_nodelay(true);
-    });
-    axum::serve(listener, app(state)).with_graceful_shutdown(shutdown).await
+        let router = router.clone();
+        let service = hyper::service::service_fn(move |mut req: hyper::Request<hyper::body::Incoming>| {
+            req.extensions_mut().insert(axum::extract::ConnectInfo(peer));
+            tower::ServiceExt::oneshot(router.clone(), req.map(axum::body::Body::new))
+        });
+        let connection = builder.serve_connection(TokioIo::new(tcp), service).with_upgrades();
+        let mut closing = closing.subscribe();
+        tokio::spawn(async move {
+            tokio::pin!(connection);
+            tokio::select! {
+                _ = connection.as_mut() => {}
+                _ = async { let _ = closing.wait_for(|&c| c).await; } => {
+                    connection.as_mut().graceful_shutdown();
+                    let _ = connection.await;
+                }
+            }
+            drop(permit);
+        });
+    }
+    drop(listener);
+    closing.send_replace(true);
+    // Every connection has ended once all permits are back.
+    let _ = connections.acquire_many(limits.max_connections as u32).await;
+    Ok(())
 }
 
 /// Largest request body accepted (bytes).

@@ -187,10 +187,13 @@ pub struct ConditionNames {
               (status = OK, description = "Resumed: a new session token for the participant who joined before", body = Joined)))]
 async fn join(
     State(app): State<AppState>,
+    crate::limits::ClientAddress(address): crate::limits::ClientAddress,
     Path(slug): Path<String>,
     b: axum::body::Bytes,
 ) -> Result<(StatusCode, Json<Joined>), AppError> {
     let study = app.studies.get(&slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+    // Counted before anything is read or stored: a flood of joins costs a map lookup each.
+    app.joins.admit(address, app.limits.joins_per_minute)?;
     // An empty body is a join with nothing to say; anything else must be the JSON of a join.
     let join: Join = if b.iter().all(u8::is_ascii_whitespace) {
         Join::default()
@@ -561,21 +564,26 @@ async fn events(
     State(app): State<AppState>,
     ParticipantSession(s): ParticipantSession,
 ) -> Result<impl IntoResponse, AppError> {
+    let slot = app.streams.take(
+        crate::limits::StreamKind::Events,
+        &format!("participant-{}", s.participant.id),
+        &app.limits,
+    )?;
     let s = std::sync::Arc::new(s);
     // The stream ends after an error (the client reconnects, with its own backoff) and after
     // the finish page: nothing changes once a participant is done.
-    let stream = futures_util::stream::unfold((app, s, None::<StepView>, false), |(app, s, last, ended)| async move {
+    let ended_jobs = app.jobs_ended.subscribe();
+    let state = (app, s, None::<StepView>, false, (slot, ended_jobs));
+    let stream = futures_util::stream::unfold(state, |(app, s, last, ended, mut held)| async move {
         if ended {
             return None;
         }
         loop {
-            let jobs_done = app.jobs_done.clone();
-            let notified = jobs_done.notified();
             let step = match step_view(&app, &s).await {
                 Ok(v) => v,
                 Err(e) => {
                     let event = Event::default().event("error").data(e.public_message());
-                    return Some((Ok::<_, std::convert::Infallible>(event), (app, s, last, true)));
+                    return Some((Ok::<_, std::convert::Infallible>(event), (app, s, last, true, held)));
                 }
             };
             if last.as_ref() != Some(&step) {
@@ -585,20 +593,34 @@ async fn events(
                     Ok(event) => event,
                     Err(e) => {
                         let message = AppError::Internal(e.to_string()).public_message();
-                        return Some((Ok(Event::default().event("error").data(message)), (app, s, last, true)));
+                        return Some((Ok(Event::default().event("error").data(message)), (app, s, last, true, held)));
                     }
                 };
-                return Some((Ok(event), (app, s, Some(current.step), done)));
+                return Some((Ok(event), (app, s, Some(current.step), done, held)));
             }
             // A participant's own actions change the step too; re-reading every few seconds
             // keeps a second tab in step without a notification for every write.
+            // Only this participant's jobs wake the stream: a finished job costs the others a
+            // comparison, not a read of the store.
+            let participant = s.participant.id;
+            let mine = async {
+                loop {
+                    match held.1.recv().await {
+                        Ok(p) if p == participant => return,
+                        Ok(_) => continue,
+                        // Missed some (a burst): read the step to be safe.
+                        Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => return,
+                        Err(tokio::sync::broadcast::error::RecvError::Closed) => std::future::pending().await,
+                    }
+                }
+            };
             tokio::select! {
-                _ = tokio::time::timeout(std::time::Duration::from_secs(5), notified) => {}
+                _ = tokio::time::timeout(std::time::Duration::from_secs(5), mine) => {}
                 // The stream ends with a hint to reconnect (to this server once it is back, or
                 // to another behind the same address).
                 _ = app.stopping() => {
                     let event = Event::default().event("closing").retry(RECONNECT_AFTER).data("the server is restarting; reconnect");
-                    return Some((Ok(event), (app, s, last, true)));
+                    return Some((Ok(event), (app, s, last, true, held)));
                 }
             }
         }

@@ -21,7 +21,11 @@
 //!
 //! Only the latest view is rendered: views that arrive while a frame is being drawn or sent
 //! replace each other, so a drag or a slow socket never builds a backlog. Frames are drawn on a
-//! dedicated render thread fed by a bounded queue shared by all sessions; handlers only await.
+//! dedicated render thread that takes them in turns by viewer (a participant or a researcher
+//! token), not by socket ([`FairQueue`]): one viewer with many sockets waits its turn like any
+//! other, and its large frames (snapshots: PNG, or beyond the live pixel budget) are drawn at
+//! most one per [`SNAPSHOT_EVERY`], so a flood of full-HD pictures cannot take the render thread
+//! from the participants orbiting their views. Handlers only await.
 
 use crate::AppState;
 use crate::error::AppError;
@@ -38,11 +42,108 @@ use futures_util::{FutureExt, SinkExt, StreamExt};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::sync::Arc;
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::oneshot;
 
-/// Frames waiting for the render thread, across all sessions; a full queue makes sessions wait
-/// (each has at most one frame queued, so this only bounds bursts of many sessions).
-pub const RENDER_QUEUE: usize = 32;
+/// How often one viewer's large frames (PNG, or more pixels than the live budget) are drawn at
+/// most: a snapshot now and then is what the pages ask for; more is a flood.
+pub const SNAPSHOT_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// The frames waiting for the render thread, by viewer, taken in turns. Each socket has at most
+/// one frame waiting (it awaits the reply before it asks again) and sockets are counted per
+/// viewer and in all ([`crate::limits`]), so the queue is bounded by the stream limits.
+pub struct FairQueue {
+    state: std::sync::Mutex<Turns>,
+    ready: std::sync::Condvar,
+    /// Frames above this many pixels count as snapshots.
+    pixel_budget: u64,
+}
+
+#[derive(Default)]
+struct Turns {
+    waiting: std::collections::HashMap<String, std::collections::VecDeque<RenderJob>>,
+    /// Viewers with frames waiting, in the order their turns come.
+    order: std::collections::VecDeque<String>,
+    /// When each viewer may next have a snapshot drawn.
+    next_snapshot: std::collections::HashMap<String, std::time::Instant>,
+    stopped: bool,
+}
+
+impl FairQueue {
+    fn new(pixel_budget: u64) -> FairQueue {
+        FairQueue { state: Default::default(), ready: std::sync::Condvar::new(), pixel_budget }
+    }
+
+    fn is_snapshot(&self, job: &RenderJob) -> bool {
+        job.format == ImageFormat::Png || u64::from(job.size.0) * u64::from(job.size.1) > self.pixel_budget
+    }
+
+    /// Queues a frame behind the viewer's others; `Err` once the render thread has stopped.
+    fn push(&self, viewer: &str, job: RenderJob) -> Result<(), RenderJob> {
+        let Ok(mut t) = self.state.lock() else { return Err(job) };
+        if t.stopped {
+            return Err(job);
+        }
+        let queue = t.waiting.entry(viewer.to_string()).or_default();
+        queue.push_back(job);
+        if queue.len() == 1 {
+            t.order.push_back(viewer.to_string());
+        }
+        self.ready.notify_one();
+        Ok(())
+    }
+
+    /// The next frame to draw (blocking the render thread), `None` once stopped: the first
+    /// viewer in turn whose frame may be drawn now goes, then to the back of the line.
+    fn pop(&self) -> Option<RenderJob> {
+        let mut t = self.state.lock().ok()?;
+        loop {
+            if t.stopped {
+                return None;
+            }
+            let now = std::time::Instant::now();
+            let mut soonest: Option<std::time::Instant> = None;
+            for _ in 0..t.order.len() {
+                let Some(viewer) = t.order.pop_front() else { break };
+                let Some(front) = t.waiting.get(&viewer).and_then(|q| q.front()) else { continue };
+                let snapshot = self.is_snapshot(front);
+                let allowed = t.next_snapshot.get(&viewer).copied().filter(|_| snapshot);
+                if let Some(at) = allowed.filter(|&at| at > now) {
+                    soonest = Some(soonest.map_or(at, |s| s.min(at)));
+                    t.order.push_back(viewer);
+                    continue;
+                }
+                let queue = t.waiting.get_mut(&viewer)?;
+                let job = queue.pop_front()?;
+                if queue.is_empty() {
+                    t.waiting.remove(&viewer);
+                } else {
+                    t.order.push_back(viewer.clone());
+                }
+                if snapshot {
+                    if t.next_snapshot.len() > 10_000 {
+                        t.next_snapshot.retain(|_, at| *at > now);
+                    }
+                    t.next_snapshot.insert(viewer, now + SNAPSHOT_EVERY);
+                }
+                return Some(job);
+            }
+            t = match soonest {
+                Some(at) => self.ready.wait_timeout(t, at.saturating_duration_since(now)).ok()?.0,
+                None => self.ready.wait(t).ok()?,
+            };
+        }
+    }
+
+    fn stop(&self) {
+        if let Ok(mut t) = self.state.lock() {
+            t.stopped = true;
+            // Their senders hear that the thread has stopped.
+            t.waiting.clear();
+            t.order.clear();
+        }
+        self.ready.notify_all();
+    }
+}
 /// What the render stream draws: the largest frame, and the pixel budget of a live view, which
 /// keeps a frame within [`FRAME_BUDGET_MS`] on the adapter in use. Sent to every client when it
 /// authenticates; a view beyond the largest frame is scaled down to it, keeping its aspect.
@@ -114,7 +215,7 @@ pub enum Rendering {
     /// A render thread is running.
     Ready {
         /// Where frames are queued.
-        queue: mpsc::Sender<RenderMessage>,
+        queue: Arc<FairQueue>,
         /// What it renders with, for the start-up message.
         adapter: String,
         /// What it draws, told to every client.
@@ -124,14 +225,6 @@ pub enum Rendering {
     },
     /// No adapter: what to install.
     Unavailable(String),
-}
-
-/// What the render thread is sent.
-pub enum RenderMessage {
-    /// Draw a frame.
-    Job(RenderJob),
-    /// Finish: the process is about to exit.
-    Stop,
 }
 
 /// One frame to draw: the frame is built on the render thread too (evaluating a model on a few
@@ -191,9 +284,10 @@ impl Rendering {
         };
         let adapter = renderer.adapter_info();
         let limits = FrameLimits::for_adapter(renderer.is_software(), renderer.max_side());
-        let (queue, mut jobs) = mpsc::channel::<RenderMessage>(RENDER_QUEUE);
+        let queue = Arc::new(FairQueue::new(limits.pixel_budget));
+        let jobs = queue.clone();
         let spawned = std::thread::Builder::new().name("render".into()).spawn(move || {
-            while let Some(RenderMessage::Job(job)) = jobs.blocking_recv() {
+            while let Some(job) = jobs.pop() {
                 if job.reply.is_closed() {
                     continue; // the client left while the job waited
                 }
@@ -235,16 +329,18 @@ impl Rendering {
     /// for afterwards get an error.
     pub async fn stop(&self) {
         let Rendering::Ready { queue, thread, .. } = self else { return };
-        let _ = queue.send(RenderMessage::Stop).await;
+        queue.stop();
         let handle = thread.lock().ok().and_then(|mut t| t.take());
         if let Some(h) = handle {
             let _ = tokio::task::spawn_blocking(move || h.join()).await;
         }
     }
 
-    /// Draws one frame (waits for the render thread without blocking the executor).
+    /// Draws one frame for `viewer` (waits for its turn on the render thread without blocking
+    /// the executor).
     pub async fn render(
         &self,
+        viewer: &str,
         build: Box<dyn FnOnce() -> Result<Frame, String> + Send>,
         camera: Camera,
         size: (u32, u32),
@@ -255,8 +351,7 @@ impl Rendering {
         };
         let (reply, answer) = oneshot::channel();
         queue
-            .send(RenderMessage::Job(RenderJob { build, camera, size, format, reply }))
-            .await
+            .push(viewer, RenderJob { build, camera, size, format, reply })
             .map_err(|_| "the render thread has stopped".to_string())?;
         answer.await.map_err(|_| "the render thread has stopped".to_string())?
     }
@@ -274,7 +369,11 @@ pub async fn stream(
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Response {
     match ws {
-        Ok(ws) => ws.max_message_size(64 * 1024).on_upgrade(move |socket| session(app, socket)),
+        // A view message is a few hundred bytes: nothing larger is read, before authentication
+        // or after it.
+        Ok(ws) => {
+            ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).on_upgrade(move |socket| session(app, socket))
+        }
         // A plain request, or one a proxy stripped the upgrade from: said in JSON like every
         // other failure, with the status axum chose (400, 405 or 426).
         Err(e) => AppError::Rejected(e.status(), format!("the render stream is a WebSocket: {}", e.body_text()))
@@ -403,8 +502,24 @@ async fn session(app: AppState, socket: WebSocket) {
             return;
         }
     };
+    // Counted per participant (or researcher token): one who opens many tabs or sockets gets a
+    // few, and the render thread's turns are shared by viewer, not by socket.
+    let who = match &viewer {
+        Viewer::Participant(s) => format!("participant-{}", s.participant.id),
+        Viewer::Researcher(r) => format!("researcher-{}", r.token_id),
+    };
+    let _slot = match app.streams.take(crate::limits::StreamKind::Render, &who, &app.limits) {
+        Ok(slot) => slot,
+        Err(e) => {
+            let _ = send_json(&mut tx, json!({ "type": "error", "message": e.public_message() })).await;
+            let close = axum::extract::ws::CloseFrame { code: 1013, reason: "too many render streams".into() };
+            let _ = tx.send(Message::Close(Some(close))).await;
+            return;
+        }
+    };
     let Rendering::Ready { limits, .. } = &app.rendering else { return };
     let limits = *limits;
+    let idle = app.limits.stream_idle_timeout;
     if !send_json(&mut tx, json!({ "type": "ready", "limits": limits, "frame_budget_ms": FRAME_BUDGET_MS })).await {
         return;
     }
@@ -413,7 +528,16 @@ async fn session(app: AppState, socket: WebSocket) {
         // Wait for a view; then take whatever else already arrived, keeping only the latest.
         // A stopping server says so and closes: the viewer reconnects after a moment.
         let next = tokio::select! {
-            v = next_view(&mut rx, &mut tx) => v,
+            v = tokio::time::timeout(idle, next_view(&mut rx, &mut tx)) => match v {
+                Ok(v) => v,
+                Err(_) => {
+                    let message = format!("no view asked for in {} minutes; reopen to go on", idle.as_secs() / 60);
+                    let _ = send_json(&mut tx, json!({ "type": "closing", "message": message, "retry_ms": null })).await;
+                    let close = axum::extract::ws::CloseFrame { code: 1000, reason: "idle".into() };
+                    let _ = tx.send(Message::Close(Some(close))).await;
+                    return;
+                }
+            },
             _ = app.stopping() => {
                 let message = "the server is restarting; reconnect";
                 let retry_ms = crate::participant::RECONNECT_AFTER.as_millis() as u64;
@@ -436,7 +560,7 @@ async fn session(app: AppState, socket: WebSocket) {
             let size = limits.fit(latest.width, latest.height)?;
             let next = view_camera(&latest, camera)?;
             let build = frame_of(&app, &viewer, &latest).await?;
-            let frame = app.rendering.render(build, next, size, latest.format).await?;
+            let frame = app.rendering.render(&who, build, next, size, latest.format).await?;
             camera = next;
             Ok::<_, String>((frame, size))
         }
@@ -509,6 +633,9 @@ async fn next_view(
         }
     }
 }
+
+/// Largest message (and frame) a client may send on the render stream (bytes).
+pub const MAX_MESSAGE: usize = 8 * 1024;
 
 /// How long a new socket has to send its auth message.
 pub const AUTH_WITHIN: std::time::Duration = std::time::Duration::from_secs(10);
@@ -649,6 +776,51 @@ mod tests {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let protocol = Protocol::load(&root.join("studies/demo.toml")).unwrap();
         Arc::new(crate::StudyRuntime::load(&store, protocol).await.unwrap())
+    }
+
+    fn job(width: u32, format: ImageFormat) -> (RenderJob, oneshot::Receiver<Result<RenderedFrame, String>>) {
+        let (reply, rx) = oneshot::channel();
+        let build: Build = Box::new(|| Err("not drawn in this test".into()));
+        (RenderJob { build, camera: CameraPreset::Front.camera(), size: (width, width / 2), format, reply }, rx)
+    }
+
+    #[test]
+    fn the_render_thread_takes_viewers_in_turns_and_paces_one_viewers_snapshots() {
+        let q = FairQueue::new(FrameLimits::SOFTWARE.pixel_budget);
+        let mut replies = Vec::new();
+        // a flood: twenty live views from one viewer, then one from another
+        for _ in 0..20 {
+            let (j, rx) = job(960, ImageFormat::Jpeg);
+            q.push("flood", j).map_err(|_| ()).unwrap();
+            replies.push(rx);
+        }
+        let (j, _rx) = job(640, ImageFormat::Jpeg);
+        q.push("other", j).map_err(|_| ()).unwrap();
+        assert_eq!(q.pop().unwrap().size.0, 960, "the flood's first");
+        assert_eq!(q.pop().unwrap().size.0, 640, "then the other viewer, not the flood's nineteen others");
+        for _ in 0..19 {
+            assert_eq!(q.pop().unwrap().size.0, 960);
+        }
+        // snapshots (PNG, or beyond the live budget) of one viewer: one a second; others go meanwhile
+        let (a, _) = job(1920, ImageFormat::Png);
+        let (b, _) = job(1920, ImageFormat::Jpeg);
+        q.push("flood", a).map_err(|_| ()).unwrap();
+        q.push("flood", b).map_err(|_| ()).unwrap();
+        let (c, _) = job(640, ImageFormat::Jpeg);
+        q.push("other", c).map_err(|_| ()).unwrap();
+        let start = std::time::Instant::now();
+        assert_eq!(q.pop().unwrap().format, ImageFormat::Png);
+        assert_eq!(q.pop().unwrap().size.0, 640, "the other viewer does not wait for the flood's second snapshot");
+        let second = q.pop().unwrap();
+        assert_eq!((second.size.0, second.format), (1920, ImageFormat::Jpeg));
+        assert!(start.elapsed() >= SNAPSHOT_EVERY - std::time::Duration::from_millis(5), "{:?}", start.elapsed());
+        // stopping wakes the thread and tells every waiting sender
+        let (d, mut rx) = job(640, ImageFormat::Jpeg);
+        q.push("late", d).map_err(|_| ()).unwrap();
+        q.stop();
+        assert!(q.pop().is_none());
+        assert!(rx.try_recv().is_err(), "the waiting frame's sender hears the thread has stopped");
+        assert!(q.push("later", job(640, ImageFormat::Jpeg).0).is_err());
     }
 
     fn values(build: Build) -> Vec<f32> {

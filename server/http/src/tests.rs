@@ -793,3 +793,65 @@ async fn a_full_or_closed_study_enrols_no_one_new_but_its_participants_come_back
     assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("study_closed")), "{e}");
     assert_eq!(app.store.participants(app.studies["shut"].id).await.unwrap().len(), 0, "nothing stored");
 }
+
+#[tokio::test]
+async fn joins_beyond_the_limit_get_429_with_retry_after_and_a_stalled_body_408() {
+    let (app, _dir) = state("limits").await;
+    let app = app.with_limits(limits::Limits {
+        joins_per_minute: 2,
+        request_timeout: std::time::Duration::from_millis(300),
+        ..limits::Limits::default()
+    });
+    for _ in 0..2 {
+        let (s, v) = call(&app, "POST", "/api/studies/demo/join", None, Some(json!({}))).await;
+        assert_eq!(s, StatusCode::CREATED, "{v}");
+    }
+    let req = Request::post("/api/studies/demo/join").body(Body::empty()).unwrap();
+    let res = super::app(app.clone()).oneshot(req).await.unwrap();
+    assert_eq!(res.status(), StatusCode::TOO_MANY_REQUESTS);
+    let wait: u64 = res.headers()["retry-after"].to_str().unwrap().parse().unwrap();
+    assert!((1..=60).contains(&wait), "{wait}");
+    let body: Value = serde_json::from_slice(&axum::body::to_bytes(res.into_body(), 10_000).await.unwrap()).unwrap();
+    assert_eq!(body["error"], "too_many_requests", "{body}");
+    assert_eq!(
+        app.store.participants(app.studies["demo"].id).await.unwrap().len(),
+        2,
+        "the refused join stored nothing"
+    );
+    // a body that never finishes arriving: 408 in JSON once the request's time is up
+    let stalled = Body::from_stream(futures_util::stream::pending::<Result<axum::body::Bytes, std::io::Error>>());
+    let req = Request::post("/api/studies/demo/join").header("content-type", "application/json").body(stalled).unwrap();
+    let app = app.with_limits(limits::Limits {
+        request_timeout: std::time::Duration::from_millis(300),
+        ..limits::Limits::default()
+    });
+    let res = super::app(app).oneshot(req).await.unwrap();
+    assert_eq!(res.status(), StatusCode::REQUEST_TIMEOUT);
+    let body: Value = serde_json::from_slice(&axum::body::to_bytes(res.into_body(), 10_000).await.unwrap()).unwrap();
+    assert_eq!(body["error"], "timed_out", "{body}");
+}
+
+#[tokio::test]
+async fn a_session_may_keep_only_so_many_event_streams_open() {
+    let (app, _dir) = state("streams").await;
+    let app = app.with_limits(limits::Limits { streams_per_token: 2, ..limits::Limits::default() });
+    let token = join(&app, "demo").await;
+    let open = || {
+        let req = Request::get("/api/session/events").header("authorization", format!("Bearer {token}"));
+        super::app(app.clone()).oneshot(req.body(Body::empty()).unwrap())
+    };
+    let first = open().await.unwrap();
+    let second = open().await.unwrap();
+    assert_eq!((first.status(), second.status()), (StatusCode::OK, StatusCode::OK));
+    let third = open().await.unwrap();
+    assert_eq!(third.status(), StatusCode::TOO_MANY_REQUESTS);
+    let body: Value = serde_json::from_slice(&axum::body::to_bytes(third.into_body(), 10_000).await.unwrap()).unwrap();
+    assert!(body["message"].as_str().unwrap().contains("event streams"), "{body}");
+    // a stream that ends (the tab closed) frees its slot
+    drop(first);
+    let fourth = open().await.unwrap();
+    assert_eq!(fourth.status(), StatusCode::OK);
+    assert_eq!(app.streams.open(limits::StreamKind::Events), 2);
+    drop((second, fourth));
+    assert_eq!(app.streams.open(limits::StreamKind::Events), 0);
+}

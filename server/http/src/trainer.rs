@@ -160,6 +160,7 @@ async fn run_one(app: &AppState, store: &Store, job: TrainingJob, worker: &str, 
                 Err(e) => tracing::error!(job = job.id, error = %e, "storing the model failed"),
             }
             app.jobs_done.notify_waiters();
+            let _ = app.jobs_ended.send(participant);
         }
         Err(error) => {
             let retry = training.retry_at_ms(job.attempts, attune_store::now_ms());
@@ -177,6 +178,7 @@ async fn run_one(app: &AppState, store: &Store, job: TrainingJob, worker: &str, 
             // A job failed for good ends the participant's wait as a stored model does.
             if retry.is_none() {
                 app.jobs_done.notify_waiters();
+                let _ = app.jobs_ended.send(participant);
             } else {
                 app.jobs_queued.notify_one();
             }

@@ -63,6 +63,10 @@ pub enum StoreError {
     /// A record exists with different content (e.g. a second, different answer to one query).
     #[error("conflict: {0}")]
     Conflict(String),
+    /// The write queue is full: the server takes no more writes for a moment (the client
+    /// retries; nothing of the refused write was stored).
+    #[error("{0}")]
+    Busy(String),
     /// The study enrols no one else (its cap is reached, or it is closed).
     #[error("the study enrols no one else: {0}")]
     Full(String),
@@ -298,7 +302,7 @@ pub struct Store {
     write_gate: Option<std::sync::Arc<tokio::sync::Mutex<()>>>,
     /// SQLite only: answers and serving times go through one task that commits every write
     /// waiting in one transaction (group commit: one sync for many acknowledgements).
-    batcher: Option<tokio::sync::mpsc::UnboundedSender<WriteOp>>,
+    batcher: Option<tokio::sync::mpsc::Sender<WriteOp>>,
 }
 
 fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
@@ -458,6 +462,11 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
     Ok(record)
 }
 
+/// Writes waiting for the SQLite batcher before new ones are refused with [`StoreError::Busy`]:
+/// memory stays bounded under any load, and a refused client retries instead of waiting on a
+/// queue that grows (at the ~5,000 commits a second a batch of 256 sustains, about 2 s of work).
+pub const WRITE_QUEUE: usize = 8192;
+
 /// Most writes committed in one SQLite transaction.
 const MAX_BATCH: usize = 256;
 
@@ -466,7 +475,7 @@ const MAX_BATCH: usize = 256;
 async fn run_batcher(
     pool: AnyPool,
     gate: std::sync::Arc<tokio::sync::Mutex<()>>,
-    mut rx: tokio::sync::mpsc::UnboundedReceiver<WriteOp>,
+    mut rx: tokio::sync::mpsc::Receiver<WriteOp>,
 ) {
     while let Some(first) = rx.recv().await {
         let mut ops = vec![first];
@@ -519,6 +528,18 @@ async fn run_batcher(
             }
         }
     }
+}
+
+/// Hands a write to the batcher, or refuses it at once when the queue is full.
+fn queue(tx: &tokio::sync::mpsc::Sender<WriteOp>, op: WriteOp) -> Result<(), StoreError> {
+    tx.try_send(op).map_err(|e| match e {
+        tokio::sync::mpsc::error::TrySendError::Full(_) => {
+            StoreError::Busy(format!("{WRITE_QUEUE} writes are waiting to be stored; try again in a moment"))
+        }
+        tokio::sync::mpsc::error::TrySendError::Closed(_) => {
+            StoreError::Unavailable("the store is shutting down".into())
+        }
+    })
 }
 
 fn fail_all(ops: Vec<WriteOp>, error: &str) {
@@ -579,7 +600,7 @@ impl Store {
         }
         let write_gate = (backend == Backend::Sqlite).then(|| std::sync::Arc::new(tokio::sync::Mutex::new(())));
         let batcher = write_gate.as_ref().map(|gate| {
-            let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+            let (tx, rx) = tokio::sync::mpsc::channel(WRITE_QUEUE);
             tokio::spawn(run_batcher(pool.clone(), gate.clone(), rx));
             tx
         });
@@ -831,8 +852,7 @@ impl Store {
         match &self.batcher {
             Some(tx) => {
                 let (reply, rx) = tokio::sync::oneshot::channel();
-                tx.send(WriteOp::Served(op, reply))
-                    .map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?;
+                queue(tx, WriteOp::Served(op, reply))?;
                 rx.await.map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?
             }
             None => {
@@ -865,8 +885,7 @@ impl Store {
         match &self.batcher {
             Some(tx) => {
                 let (reply, rx) = tokio::sync::oneshot::channel();
-                tx.send(WriteOp::Answer(a.clone(), jobs.to_vec(), reply))
-                    .map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?;
+                queue(tx, WriteOp::Answer(a.clone(), jobs.to_vec(), reply))?;
                 rx.await.map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?
             }
             None => {

@@ -119,3 +119,12 @@ pub async fn shift_activity(store: &crate::Store, participant: i64, by_ms: i64) 
     }
     Ok(())
 }
+
+/// Holds SQLite's write gate until the guard is dropped, so writes pile up in the write queue as
+/// they would behind a slow disk: for tests of the queue's backpressure. `None` on PostgreSQL.
+pub async fn hold_writes(store: &crate::Store) -> Option<tokio::sync::OwnedMutexGuard<()>> {
+    match &store.write_gate {
+        Some(gate) => Some(gate.clone().lock_owned().await),
+        None => None,
+    }
+}

@@ -68,3 +68,73 @@ async fn condition_numbers_given_back() {
     let (store, _dir) = fresh("slots").await;
     common::condition_numbers_given_back(store).await;
 }
+
+#[tokio::test]
+async fn a_full_write_queue_refuses_writes_at_once_and_stores_nothing_of_them() {
+    let (store, _dir) = fresh("backpressure").await;
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let p = store
+        .create_participant(&attune_store::NewParticipant {
+            study,
+            token_hash: "h",
+            external_id: None,
+            join_key: None,
+            max_participants: None,
+            device: None,
+            screen: None,
+            condition: "{}",
+            completion_code: "C",
+            idle_after_ms: 1_800_000,
+        })
+        .await
+        .unwrap();
+    // a disk that stalls: the batcher cannot commit, writes pile up in the queue
+    let held = attune_store::testing::hold_writes(&store).await;
+    let n = attune_store::WRITE_QUEUE + 100;
+    let writes: Vec<_> = (0..n as i64)
+        .map(|i| {
+            let store = store.clone();
+            let a = attune_store::NewAnswer {
+                participant: p.id,
+                round: "stove".into(),
+                query_index: i,
+                answer: attune_sim::Answer::Equal,
+                server_ms: 1,
+                client_ms: None,
+                events: "[]".into(),
+            };
+            tokio::spawn(async move { store.record_answer(&a, &[]).await })
+        })
+        .collect();
+    // the refusals come at once, while the gate is still held: wait for them, not for a timer
+    while writes.iter().filter(|w| w.is_finished()).count() < 100 {
+        tokio::task::yield_now().await;
+    }
+    let mut pending = Vec::new();
+    let mut busy = 0;
+    for w in writes {
+        if w.is_finished() {
+            match w.await.unwrap() {
+                Err(attune_store::StoreError::Busy(m)) => {
+                    assert!(m.contains("waiting"), "{m}");
+                    busy += 1;
+                }
+                other => panic!("nothing is stored while the disk stalls: {other:?}"),
+            }
+        } else {
+            pending.push(w);
+        }
+    }
+    drop(held);
+    let mut stored = 0;
+    for w in pending {
+        match w.await.unwrap() {
+            Ok(_) => stored += 1,
+            Err(attune_store::StoreError::Busy(_)) => busy += 1,
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert!(busy >= 100, "beyond the queue's {} places the writes were refused: {busy}", attune_store::WRITE_QUEUE);
+    assert_eq!(stored + busy, n);
+    assert_eq!(store.answers(p.id).await.unwrap().len(), stored, "exactly the acknowledged answers are stored");
+}

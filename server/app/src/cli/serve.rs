@@ -33,6 +33,31 @@ pub struct ServeArgs {
     /// Wait before retrying a failed training job (ms); it doubles with each later try.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
     pub training_backoff_ms: u64,
+    /// Joins per client address per minute (0: no limit, for load tests).
+    #[arg(long, default_value_t = 10)]
+    pub join_limit: u32,
+    /// Take the client address from the last X-Forwarded-For entry: set it behind a reverse
+    /// proxy (else every participant shares the proxy's address), never without one.
+    #[arg(long)]
+    pub trust_forwarded_for: bool,
+    /// Render streams, and event streams, each a session (or researcher token) may keep open.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub streams_per_token: u64,
+    /// Render streams, and event streams, open in all.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub max_streams: u64,
+    /// Open connections in all; more are closed as they arrive.
+    #[arg(long, default_value_t = 4096, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub max_connections: u64,
+    /// Seconds a client may take to send a request's headers.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=600))]
+    pub header_timeout_s: u64,
+    /// Seconds a request may take to be read and answered (streams excepted).
+    #[arg(long, default_value_t = 45, value_parser = clap::value_parser!(u64).range(35..=3600))]
+    pub request_timeout_s: u64,
+    /// Minutes a render stream may go without a message before it is closed.
+    #[arg(long, default_value_t = 15, value_parser = clap::value_parser!(u64).range(1..=1440))]
+    pub stream_idle_minutes: u64,
     /// Log lines as text or as JSON objects (one a line, for a log collector); which lines is
     /// RUST_LOG's to say (default `info`; `tower_http=debug` adds one line per response).
     #[arg(long, env = "ATTUNE_LOG_FORMAT", value_enum, default_value = "text")]
@@ -106,7 +131,17 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
             eprintln!("rendering unavailable, the study runs without pictures: {hint}")
         }
     }
-    let state = AppState::new(store, protocols).await?.with_rendering(rendering);
+    let limits = attune_http::limits::Limits {
+        joins_per_minute: args.join_limit,
+        trust_forwarded_for: args.trust_forwarded_for,
+        streams_per_token: args.streams_per_token as usize,
+        max_streams: args.max_streams as usize,
+        max_connections: args.max_connections as usize,
+        header_read_timeout: std::time::Duration::from_secs(args.header_timeout_s),
+        request_timeout: std::time::Duration::from_secs(args.request_timeout_s),
+        stream_idle_timeout: std::time::Duration::from_secs(args.stream_idle_minutes * 60),
+    };
+    let state = AppState::new(store, protocols).await?.with_rendering(rendering).with_limits(limits);
     let training = trainer::Training {
         tries: args.training_tries,
         backoff: std::time::Duration::from_millis(args.training_backoff_ms),

@@ -46,11 +46,19 @@ pub fn serve(db: &str, envs: &[(&str, &str)]) -> Server {
     serve_studies(db, &repo().join("studies"), envs)
 }
 
-/// Like [`serve`], with the protocols in `studies`.
+/// Like [`serve`], with the protocols in `studies`. Joins are not limited (every test client
+/// joins from 127.0.0.1); [`serve_with`] sets the limits a test is about.
 pub fn serve_studies(db: &str, studies: &Path, envs: &[(&str, &str)]) -> Server {
+    serve_with(db, studies, envs, &["--join-limit", "0"])
+}
+
+/// Like [`serve_studies`], with `args` added to the command line.
+pub fn serve_with(db: &str, studies: &Path, envs: &[(&str, &str)], args: &[&str]) -> Server {
     let root = repo();
     let mut cmd = attune();
-    cmd.args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2", "--studies"])
+    cmd.args(["serve", "--addr", "127.0.0.1:0", "--db", db, "--workers", "2"])
+        .args(args)
+        .arg("--studies")
         .arg(studies)
         .env("ATTUNE_WEB_DIR", root.join("web"))
         .envs(envs.iter().copied())

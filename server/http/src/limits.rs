@@ -1,0 +1,253 @@
+//! What one client may take from the server: joins per address, streams per token and in all,
+//! how long a request may take to arrive and to be answered. Defaults a paid online study lives
+//! with (`attune serve --help` names the flags); each refusal is the JSON error every API failure
+//! has, with `Retry-After` where waiting helps.
+
+use crate::error::AppError;
+use std::collections::HashMap;
+use std::net::IpAddr;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The configurable limits.
+#[derive(Clone, Debug)]
+pub struct Limits {
+    /// Joins per client address per minute (`0`: no limit, for load tests).
+    pub joins_per_minute: u32,
+    /// Read the client address from the last `X-Forwarded-For` entry (behind a reverse proxy,
+    /// where every connection comes from the proxy).
+    pub trust_forwarded_for: bool,
+    /// Open streams (render WebSockets and event streams, each counted apart) per token.
+    pub streams_per_token: usize,
+    /// Open streams of each kind in all.
+    pub max_streams: usize,
+    /// Open connections in all; more are closed as they arrive.
+    pub max_connections: usize,
+    /// Longest a client may take to send a request's headers (slow-header clients are cut).
+    pub header_read_timeout: Duration,
+    /// Longest a request may take to be read and answered (streams once they are open, and the
+    /// step's long poll up to its own 30 s, are not cut by it).
+    pub request_timeout: Duration,
+    /// A render WebSocket with no message for this long is closed (the page reopens it).
+    pub stream_idle_timeout: Duration,
+}
+
+impl Default for Limits {
+    fn default() -> Limits {
+        Limits {
+            joins_per_minute: 10,
+            trust_forwarded_for: false,
+            streams_per_token: 4,
+            max_streams: 1000,
+            max_connections: 4096,
+            header_read_timeout: Duration::from_secs(10),
+            request_timeout: Duration::from_secs(45),
+            stream_idle_timeout: Duration::from_secs(15 * 60),
+        }
+    }
+}
+
+/// Joins counted per client address in one-minute windows.
+#[derive(Debug, Default)]
+pub struct JoinCounter {
+    windows: Mutex<HashMap<IpAddr, (Instant, u32)>>,
+}
+
+/// Addresses remembered before the oldest windows are dropped.
+const JOIN_ADDRESSES: usize = 100_000;
+
+impl JoinCounter {
+    /// Counts a join from `address`; a join beyond `per_minute` in the address's current minute
+    /// is refused with how long to wait.
+    pub fn admit(&self, address: IpAddr, per_minute: u32) -> Result<(), AppError> {
+        if per_minute == 0 {
+            return Ok(());
+        }
+        let now = Instant::now();
+        let minute = Duration::from_secs(60);
+        let Ok(mut windows) = self.windows.lock() else { return Ok(()) };
+        if windows.len() >= JOIN_ADDRESSES {
+            windows.retain(|_, (start, _)| now.duration_since(*start) < minute);
+        }
+        let (start, count) = windows.entry(address).or_insert((now, 0));
+        if now.duration_since(*start) >= minute {
+            *start = now;
+            *count = 0;
+        }
+        if *count >= per_minute {
+            let wait = minute.saturating_sub(now.duration_since(*start));
+            return Err(AppError::TooManyRequests {
+                message: format!("more than {per_minute} joins a minute from this address; try again shortly"),
+                retry_after_s: wait.as_secs().max(1),
+            });
+        }
+        *count += 1;
+        Ok(())
+    }
+}
+
+/// Which stream a slot is for: each kind is counted apart.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum StreamKind {
+    /// `GET /api/stream`.
+    Render,
+    /// `GET /api/session/events`.
+    Events,
+}
+
+impl StreamKind {
+    fn name(self) -> &'static str {
+        match self {
+            StreamKind::Render => "render streams",
+            StreamKind::Events => "event streams",
+        }
+    }
+}
+
+/// Open streams by (kind, token), and by kind in all.
+type OpenStreams = (HashMap<(StreamKind, String), usize>, HashMap<StreamKind, usize>);
+
+/// Open streams by token and kind.
+#[derive(Debug, Default)]
+pub struct StreamSlots {
+    open: Mutex<OpenStreams>,
+}
+
+/// A held stream slot; dropping it frees the slot.
+#[derive(Debug)]
+pub struct StreamSlot {
+    slots: Arc<StreamSlots>,
+    key: (StreamKind, String),
+}
+
+impl StreamSlots {
+    /// Takes a slot for a stream of `token` (by its hash), or says which limit it is over.
+    pub fn take(self: &Arc<Self>, kind: StreamKind, token_hash: &str, limits: &Limits) -> Result<StreamSlot, AppError> {
+        let mut open = self.open.lock().map_err(|_| AppError::Internal("stream slots poisoned".into()))?;
+        let (per_token, total) = &mut *open;
+        let all = total.entry(kind).or_insert(0);
+        if *all >= limits.max_streams {
+            return Err(AppError::Busy {
+                message: format!("the server has {} {} open, its most; try again shortly", *all, kind.name()),
+                retry_after_s: 5,
+            });
+        }
+        let key = (kind, token_hash.to_string());
+        let mine = per_token.entry(key.clone()).or_insert(0);
+        if *mine >= limits.streams_per_token {
+            return Err(AppError::TooManyRequests {
+                message: format!(
+                    "this session has {} {} open, its most; close one (another tab?) first",
+                    *mine,
+                    kind.name()
+                ),
+                retry_after_s: 5,
+            });
+        }
+        *mine += 1;
+        *all += 1;
+        Ok(StreamSlot { slots: self.clone(), key })
+    }
+
+    /// Streams of `kind` open now.
+    pub fn open(&self, kind: StreamKind) -> usize {
+        self.open.lock().map(|o| o.1.get(&kind).copied().unwrap_or(0)).unwrap_or(0)
+    }
+}
+
+impl Drop for StreamSlot {
+    fn drop(&mut self) {
+        if let Ok(mut open) = self.slots.open.lock() {
+            let (per_token, total) = &mut *open;
+            if let Some(n) = per_token.get_mut(&self.key) {
+                *n -= 1;
+                if *n == 0 {
+                    per_token.remove(&self.key);
+                }
+            }
+            if let Some(n) = total.get_mut(&self.key.0) {
+                *n = n.saturating_sub(1);
+            }
+        }
+    }
+}
+
+/// The address a request came from: the connection's peer, or behind a trusted proxy the last
+/// `X-Forwarded-For` entry (the one the proxy added; earlier ones are the client's to forge).
+pub fn client_address(headers: &axum::http::HeaderMap, peer: Option<IpAddr>, limits: &Limits) -> IpAddr {
+    let forwarded = || {
+        headers
+            .get_all("x-forwarded-for")
+            .iter()
+            .filter_map(|v| v.to_str().ok())
+            .flat_map(|v| v.split(','))
+            .last()
+            .and_then(|a| a.trim().parse::<IpAddr>().ok())
+    };
+    let from_proxy = if limits.trust_forwarded_for { forwarded() } else { None };
+    from_proxy.or(peer).unwrap_or(IpAddr::V4(std::net::Ipv4Addr::UNSPECIFIED))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn joins_beyond_the_limit_wait_for_the_next_minute_and_each_address_counts_apart() {
+        let joins = JoinCounter::default();
+        let a: IpAddr = "203.0.113.7".parse().unwrap();
+        let b: IpAddr = "203.0.113.8".parse().unwrap();
+        for _ in 0..3 {
+            joins.admit(a, 3).unwrap();
+        }
+        match joins.admit(a, 3) {
+            Err(AppError::TooManyRequests { retry_after_s, .. }) => assert!((1..=60).contains(&retry_after_s)),
+            other => panic!("{other:?}"),
+        }
+        joins.admit(b, 3).unwrap();
+        for _ in 0..100 {
+            joins.admit(a, 0).unwrap(); // 0: no limit
+        }
+    }
+
+    #[test]
+    fn stream_slots_are_counted_per_token_and_in_all_and_freed_when_dropped() {
+        let slots = Arc::new(StreamSlots::default());
+        let limits = Limits { streams_per_token: 2, max_streams: 3, ..Limits::default() };
+        let one = slots.take(StreamKind::Render, "t", &limits).unwrap();
+        let _two = slots.take(StreamKind::Render, "t", &limits).unwrap();
+        assert!(matches!(slots.take(StreamKind::Render, "t", &limits), Err(AppError::TooManyRequests { .. })));
+        let _events = slots.take(StreamKind::Events, "t", &limits).unwrap(); // counted apart
+        let _other = slots.take(StreamKind::Render, "u", &limits).unwrap();
+        assert!(matches!(slots.take(StreamKind::Render, "v", &limits), Err(AppError::Busy { .. })), "3 in all");
+        drop(one);
+        assert_eq!(slots.open(StreamKind::Render), 2);
+        slots.take(StreamKind::Render, "t", &limits).unwrap();
+    }
+
+    #[test]
+    fn the_client_address_is_the_proxys_last_entry_only_when_the_proxy_is_trusted() {
+        let mut headers = axum::http::HeaderMap::new();
+        headers.append("x-forwarded-for", "1.1.1.1, 198.51.100.4".parse().unwrap());
+        let peer: IpAddr = "127.0.0.1".parse().unwrap();
+        let trusted = Limits { trust_forwarded_for: true, ..Limits::default() };
+        assert_eq!(client_address(&headers, Some(peer), &trusted), "198.51.100.4".parse::<IpAddr>().unwrap());
+        assert_eq!(client_address(&headers, Some(peer), &Limits::default()), peer);
+    }
+}
+
+/// The address a request came from (see [`client_address`]); the server puts each connection's
+/// peer into the request's extensions.
+#[derive(Clone, Copy, Debug)]
+pub struct ClientAddress(pub IpAddr);
+
+impl axum::extract::FromRequestParts<crate::AppState> for ClientAddress {
+    type Rejection = std::convert::Infallible;
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        app: &crate::AppState,
+    ) -> Result<ClientAddress, Self::Rejection> {
+        let peer = parts.extensions.get::<axum::extract::ConnectInfo<std::net::SocketAddr>>().map(|c| c.0.ip());
+        Ok(ClientAddress(client_address(&parts.headers, peer, &app.limits)))
+    }
+}
