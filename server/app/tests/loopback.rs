@@ -236,3 +236,73 @@ async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
         }
     }
 }
+
+/// Three `attune serve` processes on one PostgreSQL database, participants spread over two of
+/// them, the third restarted (SIGTERM, start again) while they train: every job is trained
+/// exactly once (no process takes a live one's job), every answer is stored once, everyone
+/// finishes. A fourth process that cannot bind its port leaves the jobs alone.
+#[tokio::test(flavor = "multi_thread")]
+async fn three_servers_on_one_postgresql_share_the_work_and_train_each_job_once() {
+    let pg = TestPostgres::get();
+    let db = pg.fresh_database("three").await;
+    let a = serve(&db);
+    let b = serve(&db);
+    let mut c = serve(&db);
+    let run = |url: &str, seed: &str| {
+        attune()
+            .args(["simulate", "--url", url, "--study", "demo", "--participants", "6", "--seed", seed])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let on_a = run(&a.url, "11");
+    let on_b = run(&b.url, "12");
+    // While they answer, the third process (training its share of the jobs) is restarted, and
+    // a fourth that cannot bind its port comes and goes.
+    let mut restarts = 0;
+    let store = Store::open(&db).await.unwrap();
+    let started = std::time::Instant::now();
+    while restarts < 3 && started.elapsed() < std::time::Duration::from_secs(120) {
+        let pid = c.child.id().to_string();
+        assert!(std::process::Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());
+        let status = c.child.wait().unwrap();
+        assert!(status.success(), "a drained stop exits 0: {status:?}");
+        let taken = attune()
+            .args(["serve", "--addr", a.url.trim_start_matches("http://"), "--render-backends", "none", "--db", &db])
+            .output()
+            .unwrap();
+        assert!(!taken.status.success(), "the fourth cannot bind");
+        c = serve(&db);
+        restarts += 1;
+    }
+    for (name, sim) in [("a", on_a), ("b", on_b)] {
+        let out = sim.wait_with_output().unwrap();
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        let summary = String::from_utf8_lossy(&out.stdout);
+        assert!(summary.contains("participants 6 (finished 6), answers 60"), "{name}: {summary}");
+    }
+    let study = store
+        .ensure_study("demo", "", 0, &std::fs::read_to_string(studies().join("demo.toml")).unwrap())
+        .await
+        .unwrap();
+    let participants = store.participants(study).await.unwrap();
+    assert_eq!(participants.len(), 12);
+    let mut jobs = Vec::new();
+    for p in &participants {
+        assert!(p.finished_ms.is_some(), "participant {} finished", p.number);
+        let answers = store.answers(p.id).await.unwrap();
+        let distinct: HashSet<_> = answers.iter().map(|x| (x.round.clone(), x.query_index)).collect();
+        assert_eq!((answers.len(), distinct.len()), (10, 10), "participant {}: each answer once", p.number);
+        jobs.extend(store.jobs(p.id).await.unwrap());
+        assert_eq!(store.models(p.id).await.unwrap().len(), 2, "participant {}: a model per job", p.number);
+    }
+    assert_eq!(jobs.len(), 24);
+    assert!(
+        jobs.iter().all(|j| j.status == attune_store::JobStatus::Done && j.attempts == 1),
+        "every job trained once, none by two processes: {jobs:?}"
+    );
+    let trainers: HashSet<String> = jobs.iter().filter_map(|j| j.claimed_by.clone()).collect();
+    let processes: HashSet<&str> = trainers.iter().filter_map(|t| t.split('-').next()).collect();
+    assert!(processes.len() >= 2, "the jobs were shared among the processes: {processes:?}");
+}

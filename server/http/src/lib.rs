@@ -155,6 +155,7 @@ impl AppState {
             let slug = p.slug.as_str().to_string();
             studies.insert(slug, Arc::new(StudyRuntime::load(&store, p).await?));
         }
+        store.reclaim_abandoned_jobs().await?;
         Ok(AppState {
             store,
             studies: Arc::new(studies),

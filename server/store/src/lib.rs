@@ -989,6 +989,22 @@ impl Store {
         Ok(row.as_ref().map(job_from).transpose()?)
     }
 
+    /// SQLite only: ends the leases of running jobs, so that a server restarted after a crash
+    /// trains them at once instead of after their lease. A SQLite database is served by one
+    /// process (it is a file on one machine), so a job running there at start-up belongs to a
+    /// process that is gone. On PostgreSQL, where several live processes share the queue, this
+    /// does nothing: only an expired lease gives a job back. Returns the jobs taken back.
+    pub async fn reclaim_abandoned_jobs(&self) -> Result<u64, StoreError> {
+        if self.backend != Backend::Sqlite {
+            return Ok(0);
+        }
+        let _gate = self.gate().await;
+        let r = sqlx::query("UPDATE training_jobs SET lease_until_ms = 0 WHERE status = 'running'")
+            .execute(&self.pool)
+            .await?;
+        Ok(r.rows_affected())
+    }
+
     /// Extends the lease of a running job its worker still holds; `false` when the job is no
     /// longer the worker's (its lease expired and another worker took it, or it ended).
     pub async fn renew_lease(&self, job: &TrainingJob, worker: &str, lease_ms: i64) -> Result<bool, StoreError> {

@@ -157,6 +157,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let trainer = trainer::spawn(state.clone(), training);
     let mut slugs: Vec<&String> = state.studies.keys().collect();
     slugs.sort();
+    let signal = stop_signal()?;
     eprintln!("attune serving on http://{addr} ({db})");
     for slug in slugs {
         eprintln!("  participants of {slug}: http://{addr}/join/{slug}  (add ?external_id=ID for a Prolific id)");
@@ -166,7 +167,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     let rendering = state.rendering.clone();
     let stopping = state.clone();
     let signalled = async move {
-        let which = stop_signal().await;
+        let which = signal.await;
         eprintln!("{which}: stopping (streams end with a reconnect hint; at most {} s)", DRAIN.as_secs());
         stopping.begin_stopping();
     };
@@ -198,26 +199,28 @@ fn injected_training_failures() -> anyhow::Result<u32> {
 /// Longest a stop waits for open connections.
 const DRAIN: std::time::Duration = std::time::Duration::from_secs(8);
 
-/// SIGTERM (what process managers send) or SIGINT (Ctrl-C), whichever comes first.
-async fn stop_signal() -> &'static str {
+/// SIGTERM (what process managers send) or SIGINT (Ctrl-C), whichever comes first. The
+/// handlers are installed when this is called, not when the future is first polled: a signal
+/// that arrives right after the server says it is serving must already be caught.
+fn stop_signal() -> anyhow::Result<impl std::future::Future<Output = &'static str>> {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => tokio::select! {
+        let mut term = signal(SignalKind::terminate()).context("listening for SIGTERM")?;
+        let mut int = signal(SignalKind::interrupt()).context("listening for SIGINT")?;
+        Ok(async move {
+            tokio::select! {
                 _ = term.recv() => "SIGTERM",
-                _ = tokio::signal::ctrl_c() => "SIGINT",
-            },
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
-                "SIGINT"
+                _ = int.recv() => "SIGINT",
             }
-        }
+        })
     }
     #[cfg(not(unix))]
     {
-        let _ = tokio::signal::ctrl_c().await;
-        "Ctrl-C"
+        Ok(async {
+            let _ = tokio::signal::ctrl_c().await;
+            "Ctrl-C"
+        })
     }
 }
 

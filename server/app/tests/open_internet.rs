@@ -1,0 +1,241 @@
+//! The real server facing what the open internet sends: a client that trickles its headers,
+//! more connections than the cap, one participant flooding the render stream from many sockets,
+//! SIGTERM with a render stream open, and training that fails on every try.
+
+use futures_util::{SinkExt, StreamExt};
+use serde_json::{Value, json};
+use std::io::{Read, Write};
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::Message;
+
+mod common;
+
+fn db(scratch: &tempfile::TempDir) -> String {
+    format!("sqlite://{}", scratch.path().join("attune.db").display())
+}
+
+/// Reads from a raw connection until the server closes it; how long that took, or `None` if it
+/// was still open after `within`.
+fn closed_within(tcp: &mut std::net::TcpStream, within: Duration) -> Option<Duration> {
+    let start = Instant::now();
+    tcp.set_read_timeout(Some(within)).unwrap();
+    let mut buf = [0u8; 1024];
+    loop {
+        match tcp.read(&mut buf) {
+            Ok(0) => return Some(start.elapsed()),
+            Ok(_) => continue, // a response (the 408 hyper may send) before the close
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => return Some(start.elapsed()),
+            Err(_) => return None,
+        }
+    }
+}
+
+fn health(url: &str) -> u16 {
+    let addr = url.trim_start_matches("http://");
+    let Ok(mut tcp) = std::net::TcpStream::connect(addr) else { return 0 };
+    tcp.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    if tcp.write_all(b"GET /api/health HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n").is_err() {
+        return 0;
+    }
+    let mut answer = String::new();
+    let _ = tcp.read_to_string(&mut answer);
+    answer.split_whitespace().nth(1).and_then(|s| s.parse().ok()).unwrap_or(0)
+}
+
+#[test]
+fn a_client_that_trickles_its_headers_is_cut_and_connections_beyond_the_cap_are_closed() {
+    let scratch = common::temp_dir("open", "slow");
+    let studies = common::repo().join("studies");
+    let server = common::serve_with(
+        &db(&scratch),
+        &studies,
+        &[("ATTUNE_RENDER_BACKENDS", "none")],
+        &["--join-limit", "0", "--header-timeout-s", "1", "--max-connections", "6"],
+    );
+    let addr = server.url.trim_start_matches("http://").to_string();
+    // half a request, and then nothing: cut after the header timeout, not kept for ever
+    let mut slow = std::net::TcpStream::connect(&addr).unwrap();
+    slow.write_all(b"GET /api/health HTTP/1.1\r\nHost: x\r\n").unwrap();
+    let cut = closed_within(&mut slow, Duration::from_secs(10)).expect("the half-sent request is cut");
+    assert!(cut >= Duration::from_millis(900), "not before its time: {cut:?}");
+    assert_eq!(health(&server.url), 200, "the server answers meanwhile");
+    // the cap: six idle connections hold every place; a seventh is closed as it arrives
+    let mut idle: Vec<std::net::TcpStream> = (0..6).map(|_| std::net::TcpStream::connect(&addr).unwrap()).collect();
+    // a request on one of them shows all six were accepted before the seventh comes
+    idle[0].write_all(b"GET /api/health HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
+    let mut first = [0u8; 12];
+    idle[0].read_exact(&mut first).unwrap();
+    assert_eq!(&first, b"HTTP/1.1 200");
+    let mut extra = std::net::TcpStream::connect(&addr).unwrap();
+    let refused = closed_within(&mut extra, Duration::from_secs(5)).expect("the connection beyond the cap is closed");
+    assert!(refused < Duration::from_millis(900), "at once, not by the header timeout: {refused:?}");
+    // once the idle ones are cut by the header timeout, new clients get in again
+    for c in &mut idle {
+        closed_within(c, Duration::from_secs(10)).expect("an idle connection is cut");
+    }
+    assert_eq!(health(&server.url), 200);
+}
+
+/// Joins the demo study and completes the steps before the first query.
+async fn participant_at_first_query(url: &str) -> String {
+    let http = reqwest::Client::new();
+    let joined: Value = http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
+    let token = joined["token"].as_str().unwrap().to_string();
+    loop {
+        let step: Value =
+            http.get(format!("{url}/api/session/step")).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
+        let kind = step["step"]["kind"].as_str().unwrap().to_string();
+        if kind == "query" {
+            return token;
+        }
+        let body = json!({ "kind": kind, "text": "keep it away from the hot stove" });
+        let r = http.post(format!("{url}/api/session/steps")).bearer_auth(&token).json(&body).send().await.unwrap();
+        assert_eq!(r.status(), 200);
+    }
+}
+
+type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn connect(url: &str, token: &str) -> (Ws, Value) {
+    let ws_url = url.replace("http://", "ws://") + "/api/stream";
+    let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
+    ws.send(Message::text(json!({ "type": "auth", "token": token }).to_string())).await.unwrap();
+    let first = match tokio::time::timeout(Duration::from_secs(60), ws.next()).await.unwrap() {
+        Some(Ok(Message::Text(t))) => serde_json::from_str(&t).unwrap(),
+        other => json!({ "type": "closed", "got": format!("{other:?}") }),
+    };
+    (ws, first)
+}
+
+/// Sends a view and waits for its picture (skipping other messages); the frame's metadata.
+async fn frame(ws: &mut Ws, seq: u64, width: u32, format: &str) -> Value {
+    let view = json!({ "type": "view", "seq": seq, "show": { "kind": "state", "which": 1 },
+        "camera": { "yaw": seq as f64, "pitch": 30.0, "distance": 2.4 }, "width": width, "height": width * 9 / 16, "format": format });
+    ws.send(Message::text(view.to_string())).await.unwrap();
+    let mut meta = Value::Null;
+    loop {
+        match tokio::time::timeout(Duration::from_secs(60), ws.next()).await.expect("a frame within a minute") {
+            Some(Ok(Message::Text(t))) => meta = serde_json::from_str(&t).unwrap(),
+            Some(Ok(Message::Binary(_))) => return meta,
+            other => panic!("the stream ended: {other:?}"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_participant_flooding_the_render_stream_gets_a_few_sockets_and_the_others_still_get_frames() {
+    let scratch = common::temp_dir("open", "flood");
+    let studies = common::repo().join("studies");
+    let server = common::serve_with(&db(&scratch), &studies, &[], &["--join-limit", "0", "--streams-per-token", "3"]);
+    let flooder = participant_at_first_query(&server.url).await;
+    let other = participant_at_first_query(&server.url).await;
+    let mut sockets = Vec::new();
+    for _ in 0..3 {
+        let (ws, ready) = connect(&server.url, &flooder).await;
+        assert_eq!(ready["type"], "ready", "{ready}");
+        sockets.push(ws);
+    }
+    let (mut fourth, refused) = connect(&server.url, &flooder).await;
+    assert_eq!(refused["type"], "error", "{refused}");
+    assert!(refused["message"].as_str().unwrap().contains("render streams"), "{refused}");
+    match tokio::time::timeout(Duration::from_secs(10), fourth.next()).await.unwrap() {
+        Some(Ok(Message::Close(Some(f)))) => assert_eq!(u16::from(f.code), 1013, "try again later"),
+        other => panic!("the refused socket is closed: {other:?}"),
+    }
+    // the flood: every socket asks for full-HD PNGs without pause
+    let flood = tokio::spawn(async move {
+        let mut drawn = 0;
+        for seq in 0..4u64 {
+            for ws in sockets.iter_mut() {
+                frame(ws, seq, 1920, "png").await;
+                drawn += 1;
+            }
+        }
+        drawn
+    });
+    let (mut ws, ready) = connect(&server.url, &other).await;
+    assert_eq!(ready["type"], "ready", "{ready}");
+    for seq in 0..5 {
+        let meta = frame(&mut ws, seq, 640, "jpeg").await;
+        assert_eq!((meta["seq"].as_u64(), meta["width"].as_u64()), (Some(seq), Some(640)), "{meta}");
+    }
+    assert_eq!(flood.await.unwrap(), 12, "the flood's own frames are drawn too, in their turns");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_closes_an_open_render_stream_with_a_reconnect_hint() {
+    let scratch = common::temp_dir("open", "sigterm-ws");
+    let mut server = common::serve(&db(&scratch), &[]);
+    let token = participant_at_first_query(&server.url).await;
+    let (mut ws, ready) = connect(&server.url, &token).await;
+    assert_eq!(ready["type"], "ready", "{ready}");
+    frame(&mut ws, 0, 640, "jpeg").await;
+    let sent = Instant::now();
+    assert!(
+        std::process::Command::new("kill").args(["-TERM", &server.child.id().to_string()]).status().unwrap().success()
+    );
+    let mut closing = Value::Null;
+    let code = loop {
+        match tokio::time::timeout(Duration::from_secs(10), ws.next()).await.expect("the stream ends") {
+            Some(Ok(Message::Text(t))) => closing = serde_json::from_str(&t).unwrap(),
+            Some(Ok(Message::Close(f))) => break f.map(|f| u16::from(f.code)),
+            other => panic!("{other:?}"),
+        }
+    };
+    assert_eq!(closing["type"], "closing", "{closing}");
+    assert_eq!(closing["retry_ms"], 1000, "{closing}");
+    assert_eq!(code, Some(1012), "1012: the service is restarting");
+    let status = loop {
+        if let Some(status) = server.child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(sent.elapsed() < Duration::from_secs(10), "the server stops within 10 s of SIGTERM");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    assert!(status.success(), "{status:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn when_training_fails_on_every_try_the_participant_finishes_without_those_models_and_the_export_says_why() {
+    let scratch = common::temp_dir("open", "fault");
+    let db = db(&scratch);
+    let researcher = common::researcher_token(&db);
+    let studies = common::repo().join("studies");
+    let server = common::serve_with(
+        &db,
+        &studies,
+        &[("ATTUNE_RENDER_BACKENDS", "none"), ("ATTUNE_INJECT_TRAINING_FAULT", "9")],
+        &["--join-limit", "0", "--training-tries", "3", "--training-backoff-ms", "20"],
+    );
+    let out = common::attune()
+        .args(["simulate", "--url", &server.url, "--study", "demo", "--participants", "2", "--seed", "4"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(summary.contains("participants 2 (finished 2)"), "{summary}");
+    let http = reqwest::Client::new();
+    let jobs = http
+        .get(format!("{}/api/researcher/studies/demo/export/jobs.csv", server.url))
+        .bearer_auth(&researcher)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let rows: Vec<&str> = jobs.lines().skip(1).collect();
+    assert_eq!(rows.len(), 4, "two models for each of two participants: {jobs}");
+    assert!(rows.iter().all(|r| r.contains(",failed,3,") && r.contains("injected fault")), "{jobs}");
+    let steps = http
+        .get(format!("{}/api/researcher/studies/demo/export/steps.csv", server.url))
+        .bearer_auth(&researcher)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let likert = steps.lines().filter(|l| l.contains(",likert:")).count();
+    assert_eq!(likert, 2, "each rated the base feature alone: {steps}");
+}
