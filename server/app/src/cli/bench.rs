@@ -18,6 +18,9 @@ pub enum BenchCommand {
     /// Camera-to-frame latency of the render stream: a server on loopback, one WebSocket client
     /// sending camera changes one at a time.
     Stream(BenchStreamArgs),
+    /// `/api/health` latency on fresh connections, with none and then with N half-open
+    /// connections (each sent half a request's headers) held against the server.
+    Connections(BenchConnectionsArgs),
     /// Frame time of the largest frame each screen of the browser test's matrix gets (the sizes
     /// the browser asked for, as the end-to-end test recorded them), and of the largest frame the
     /// server draws at all.
@@ -80,6 +83,30 @@ pub struct BenchStreamArgs {
     /// Folder of study protocols (the demo study is used).
     #[arg(long, default_value = "studies")]
     pub studies: std::path::PathBuf,
+    /// Then again while another participant floods the stream from this many sockets (0: no
+    /// flood); the server's own limits (4 sockets a session) apply.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=1000))]
+    pub flood_sockets: u64,
+    /// Width of the flood's frames (16:9).
+    #[arg(long, default_value_t = 1920)]
+    pub flood_width: u32,
+    /// Encoding of the flood's frames.
+    #[arg(long, default_value = "png", value_parser = ["png", "jpeg"])]
+    pub flood_format: String,
+}
+
+/// Arguments of `attune bench connections`.
+#[derive(Debug, Args)]
+pub struct BenchConnectionsArgs {
+    /// Half-open connections held during the second measurement.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(0..=100_000))]
+    pub half_open: u64,
+    /// Requests timed in each measurement (one at a time, each on a new connection).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    pub requests: u64,
+    /// Folder of study protocols.
+    #[arg(long, default_value = "studies")]
+    pub studies: std::path::PathBuf,
 }
 
 /// Arguments of `attune bench calibrated`.
@@ -119,6 +146,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Calibrated(a) => calibrated(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
+        BenchCommand::Connections(a) => super::bench_stream::connections(a),
         BenchCommand::Screens(a) => screens(a),
     }
 }
