@@ -65,6 +65,10 @@ struct Turns {
     order: std::collections::VecDeque<String>,
     /// When each viewer may next have a snapshot drawn.
     next_snapshot: std::collections::HashMap<String, std::time::Instant>,
+    /// The viewer whose frame is being drawn, if it has more waiting: it goes to the back of the
+    /// line once that frame is done, behind any viewer that arrived meanwhile (re-queued at
+    /// once, it would go again before them).
+    in_hand: Option<String>,
     stopped: bool,
 }
 
@@ -100,6 +104,11 @@ impl FairQueue {
             if t.stopped {
                 return None;
             }
+            if let Some(viewer) = t.in_hand.take()
+                && t.waiting.contains_key(&viewer)
+            {
+                t.order.push_back(viewer);
+            }
             let now = std::time::Instant::now();
             let mut soonest: Option<std::time::Instant> = None;
             for _ in 0..t.order.len() {
@@ -117,7 +126,7 @@ impl FairQueue {
                 if queue.is_empty() {
                     t.waiting.remove(&viewer);
                 } else {
-                    t.order.push_back(viewer.clone());
+                    t.in_hand = Some(viewer.clone());
                 }
                 if snapshot {
                     if t.next_snapshot.len() > 10_000 {
