@@ -188,6 +188,8 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
         let started = Instant::now();
         let (flooded, render_flooded, _) = camera_to_frame(&mut ws, a.frames, &bar).await?;
         let seconds = started.elapsed().as_secs_f64();
+        // Counted now: each flood socket still finishes the frame it waits for.
+        let drawn = drawn.load(std::sync::atomic::Ordering::Relaxed);
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         for f in floods {
             let _ = f.await;
@@ -208,9 +210,8 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
             &render_flooded,
         );
         println!(
-            "the flood's frames drawn meanwhile: {} ({:.1} a second); p95 ratio flooded / alone: {:.2}x",
-            drawn.load(std::sync::atomic::Ordering::Relaxed),
-            drawn.load(std::sync::atomic::Ordering::Relaxed) as f64 / seconds,
+            "the flood's frames drawn meanwhile: {drawn} ({:.1} a second); p95 ratio flooded / alone: {:.2}x",
+            drawn as f64 / seconds,
             q(&flooded, 0.95) / q(&alone, 0.95)
         );
     }
