@@ -10,6 +10,8 @@ use tokio_tungstenite::tungstenite::Message;
 
 mod common;
 
+use common::{Ws, connect, participant_at_first_query};
+
 fn db(scratch: &tempfile::TempDir) -> String {
     format!("sqlite://{}", scratch.path().join("attune.db").display())
 }
@@ -74,37 +76,6 @@ fn a_client_that_trickles_its_headers_is_cut_and_connections_beyond_the_cap_are_
         closed_within(c, Duration::from_secs(10)).expect("an idle connection is cut");
     }
     assert_eq!(health(&server.url), 200);
-}
-
-/// Joins the demo study and completes the steps before the first query.
-async fn participant_at_first_query(url: &str) -> String {
-    let http = reqwest::Client::new();
-    let joined: Value = http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
-    let token = joined["token"].as_str().unwrap().to_string();
-    loop {
-        let step: Value =
-            http.get(format!("{url}/api/session/step")).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
-        let kind = step["step"]["kind"].as_str().unwrap().to_string();
-        if kind == "query" {
-            return token;
-        }
-        let body = json!({ "kind": kind, "text": "keep it away from the hot stove" });
-        let r = http.post(format!("{url}/api/session/steps")).bearer_auth(&token).json(&body).send().await.unwrap();
-        assert_eq!(r.status(), 200);
-    }
-}
-
-type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-async fn connect(url: &str, token: &str) -> (Ws, Value) {
-    let ws_url = url.replace("http://", "ws://") + "/api/stream";
-    let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
-    ws.send(Message::text(json!({ "type": "auth", "token": token }).to_string())).await.unwrap();
-    let first = match tokio::time::timeout(Duration::from_secs(60), ws.next()).await.unwrap() {
-        Some(Ok(Message::Text(t))) => serde_json::from_str(&t).unwrap(),
-        other => json!({ "type": "closed", "got": format!("{other:?}") }),
-    };
-    (ws, first)
 }
 
 /// Sends a view and waits for its picture (skipping other messages); the frame's metadata.

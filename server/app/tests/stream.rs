@@ -10,7 +10,7 @@ use tokio_tungstenite::tungstenite::Message;
 
 mod common;
 
-use common::{Server, attune, repo};
+use common::{Server, Ws, attune, connect, participant_at_first_query, repo};
 
 fn temp_dir(name: &str) -> tempfile::TempDir {
     common::temp_dir("stream", name)
@@ -21,39 +21,6 @@ fn serve(db: &str, backends: Option<&str>) -> Server {
         Some(b) => common::serve(db, &[("ATTUNE_RENDER_BACKENDS", b)]),
         None => common::serve(db, &[]),
     }
-}
-
-/// Joins the demo study and completes the steps before the first query.
-async fn participant_at_first_query(url: &str) -> String {
-    let http = reqwest::Client::new();
-    let joined: Value = http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
-    let token = joined["token"].as_str().unwrap().to_string();
-    loop {
-        let step: Value =
-            http.get(format!("{url}/api/session/step")).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
-        let kind = step["step"]["kind"].as_str().unwrap().to_string();
-        if kind == "query" {
-            return token;
-        }
-        let body = json!({ "kind": kind, "text": "keep it away from the hot stove" });
-        let r = http.post(format!("{url}/api/session/steps")).bearer_auth(&token).json(&body).send().await.unwrap();
-        assert_eq!(r.status(), 200);
-    }
-}
-
-type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
-
-/// Opens the stream and authenticates; returns the socket and the server's first answer (`ready`
-/// with the frame limits, or an error).
-async fn connect(url: &str, token: &str) -> (Ws, Value) {
-    let ws_url = url.replace("http://", "ws://") + "/api/stream";
-    let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
-    ws.send(Message::text(json!({ "type": "auth", "token": token }).to_string())).await.unwrap();
-    let first = match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap() {
-        Some(Ok(Message::Text(t))) => serde_json::from_str(&t).unwrap(),
-        other => json!({ "type": "closed", "got": format!("{other:?}") }),
-    };
-    (ws, first)
 }
 
 /// Sends a view; returns the answer: the frame's metadata and bytes, or the error message.

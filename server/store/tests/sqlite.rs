@@ -73,21 +73,7 @@ async fn condition_numbers_given_back() {
 async fn a_full_write_queue_refuses_writes_at_once_and_stores_nothing_of_them() {
     let (store, _dir) = fresh("backpressure").await;
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-    let p = store
-        .create_participant(&attune_store::NewParticipant {
-            study,
-            token_hash: "h",
-            external_id: None,
-            join_key: None,
-            max_participants: None,
-            device: None,
-            screen: None,
-            condition: "{}",
-            completion_code: "C",
-            idle_after_ms: 1_800_000,
-        })
-        .await
-        .unwrap();
+    let p = store.create_participant(&common::newcomer(study, "h")).await.unwrap();
     // a disk that stalls: the batcher cannot commit, writes pile up in the queue
     let held = attune_store::testing::hold_writes(&store).await;
     let n = attune_store::WRITE_QUEUE + 100;

@@ -84,3 +84,40 @@ pub fn researcher_token(db: &str) -> String {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8(out.stdout).unwrap().trim().to_string()
 }
+
+/// Joins the demo study and completes the steps before the first query; the session token.
+pub async fn participant_at_first_query(url: &str) -> String {
+    let http = reqwest::Client::new();
+    let joined: serde_json::Value =
+        http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
+    let token = joined["token"].as_str().unwrap().to_string();
+    loop {
+        let step: serde_json::Value =
+            http.get(format!("{url}/api/session/step")).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
+        let kind = step["step"]["kind"].as_str().unwrap().to_string();
+        if kind == "query" {
+            return token;
+        }
+        let body = serde_json::json!({ "kind": kind, "text": "keep it away from the hot stove" });
+        let r = http.post(format!("{url}/api/session/steps")).bearer_auth(&token).json(&body).send().await.unwrap();
+        assert_eq!(r.status(), 200);
+    }
+}
+
+/// A render stream client.
+pub type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// Opens the stream and authenticates; returns the socket and the server's first answer (`ready`
+/// with the frame limits, or an error).
+pub async fn connect(url: &str, token: &str) -> (Ws, serde_json::Value) {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let ws_url = url.replace("http://", "ws://") + "/api/stream";
+    let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
+    ws.send(Message::text(serde_json::json!({ "type": "auth", "token": token }).to_string())).await.unwrap();
+    let first = match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap() {
+        Some(Ok(Message::Text(t))) => serde_json::from_str(&t).unwrap(),
+        other => serde_json::json!({ "type": "closed", "got": format!("{other:?}") }),
+    };
+    (ws, first)
+}

@@ -3,6 +3,22 @@
 use attune_store::{JobStatus, NewAnswer, NewParticipant, NewResearcherToken, Store, StoreError, now_ms};
 use std::collections::HashSet;
 
+/// A participant to enrol with nothing but a token: no ids, no cap, the default idle time.
+pub fn newcomer(study: i64, token_hash: &str) -> NewParticipant<'_> {
+    NewParticipant {
+        study,
+        token_hash,
+        external_id: None,
+        join_key: None,
+        max_participants: None,
+        device: None,
+        screen: None,
+        condition: "{}",
+        completion_code: "C",
+        idle_after_ms: 1_800_000,
+    }
+}
+
 fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
     NewAnswer {
         participant,
@@ -52,21 +68,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
 
 pub async fn idempotent_answers(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-    let p = store
-        .create_participant(&NewParticipant {
-            study,
-            token_hash: "h",
-            external_id: None,
-            join_key: None,
-            max_participants: None,
-            device: None,
-            screen: None,
-            condition: "{}",
-            completion_code: "C",
-            idle_after_ms: 1_800_000,
-        })
-        .await
-        .unwrap();
+    let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
     let first = store.record_answer(&answer(p.id, 3, "equal"), &[]).await.unwrap();
     let again = store.record_answer(&answer(p.id, 3, "equal"), &[]).await.unwrap();
     assert_eq!(first, again);
@@ -83,21 +85,7 @@ pub async fn concurrent_joins(store: Store) {
     for i in 0..64 {
         let s = store.clone();
         tasks.push(tokio::spawn(async move {
-            s.create_participant(&NewParticipant {
-                study,
-                token_hash: &format!("h{i}"),
-                external_id: None,
-                join_key: None,
-                max_participants: None,
-                device: None,
-                screen: None,
-                condition: "{}",
-                completion_code: "C",
-                idle_after_ms: 1_800_000,
-            })
-            .await
-            .unwrap()
-            .number
+            s.create_participant(&newcomer(study, &format!("h{i}"))).await.unwrap().number
         }));
     }
     let mut numbers = Vec::new();
@@ -116,22 +104,7 @@ pub async fn enrolment_resumes(store: Store) {
     let other = store.ensure_study("other", "Other", 7, "q").await.unwrap();
     let join = |study: i64, token: &'static str, external_id: Option<&'static str>, join_key: Option<&'static str>| {
         let s = store.clone();
-        async move {
-            s.enrol(&NewParticipant {
-                study,
-                token_hash: token,
-                external_id,
-                join_key,
-                max_participants: None,
-                device: None,
-                screen: None,
-                condition: "{}",
-                completion_code: "C",
-                idle_after_ms: 1_800_000,
-            })
-            .await
-            .unwrap()
-        }
+        async move { s.enrol(&NewParticipant { external_id, join_key, ..newcomer(study, token) }).await.unwrap() }
     };
     let first = join(study, "t1", Some("PROLIFIC-7"), Some("k1")).await;
     assert!(!first.resumed);
@@ -156,16 +129,9 @@ pub async fn enrolment_resumes(store: Store) {
                 let token = format!("c{i}");
                 let key = format!("ck{i}");
                 s.enrol(&NewParticipant {
-                    study,
-                    token_hash: &token,
                     external_id: Some("PROLIFIC-RACE"),
                     join_key: Some(&key),
-                    max_participants: None,
-                    device: None,
-                    screen: None,
-                    condition: "{}",
-                    completion_code: "C",
-                    idle_after_ms: 1_800_000,
+                    ..newcomer(study, &token)
                 })
                 .await
                 .unwrap()
@@ -182,16 +148,9 @@ pub async fn enrolment_resumes(store: Store) {
     assert_eq!(store.participants(study).await.unwrap().len(), 3, "PROLIFIC-7, the keyed join, PROLIFIC-RACE");
     // at its cap a study enrols no one new, and everyone enrolled still comes back
     let capped = |token: &'static str, id: &'static str| NewParticipant {
-        study,
-        token_hash: token,
         external_id: Some(id),
-        join_key: None,
         max_participants: Some(3),
-        device: None,
-        screen: None,
-        condition: "{}",
-        completion_code: "C",
-        idle_after_ms: 1_800_000,
+        ..newcomer(study, token)
     };
     assert!(matches!(store.enrol(&capped("t9", "PROLIFIC-NEW")).await, Err(StoreError::Full(_))));
     assert!(store.enrol(&capped("t10", "PROLIFIC-7")).await.unwrap().resumed);
@@ -225,21 +184,7 @@ pub async fn researcher_tokens(store: Store) {
 
 pub async fn jobs_claimed_once(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-    let p = store
-        .create_participant(&NewParticipant {
-            study,
-            token_hash: "h",
-            external_id: None,
-            join_key: None,
-            max_participants: None,
-            device: None,
-            screen: None,
-            condition: "{}",
-            completion_code: "C",
-            idle_after_ms: 1_800_000,
-        })
-        .await
-        .unwrap();
+    let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
     // the last answer of a round queues its jobs in the same transaction, once
     let last = NewAnswer { round: "human".into(), ..answer(p.id, 99, "equal") };
     store.record_answer(&last, &[25, 50, 100]).await.unwrap();
@@ -297,24 +242,7 @@ pub async fn condition_numbers_given_back(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let join = |token: &'static str, idle_after_ms: i64| {
         let store = store.clone();
-        async move {
-            store
-                .enrol(&NewParticipant {
-                    study,
-                    token_hash: token,
-                    external_id: None,
-                    join_key: None,
-                    max_participants: None,
-                    device: None,
-                    screen: None,
-                    condition: "{}",
-                    completion_code: "C",
-                    idle_after_ms,
-                })
-                .await
-                .unwrap()
-                .participant
-        }
+        async move { store.enrol(&NewParticipant { idle_after_ms, ..newcomer(study, token) }).await.unwrap().participant }
     };
     let hour = 3_600_000;
     let first = join("a", hour).await;
@@ -335,21 +263,7 @@ pub async fn condition_numbers_given_back(store: Store) {
 
 pub async fn first_records_kept(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-    let p = store
-        .create_participant(&NewParticipant {
-            study,
-            token_hash: "h",
-            external_id: None,
-            join_key: None,
-            max_participants: None,
-            device: None,
-            screen: None,
-            condition: "{}",
-            completion_code: "C",
-            idle_after_ms: 1_800_000,
-        })
-        .await
-        .unwrap();
+    let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
     assert!(store.complete_step(p.id, "consent", "{}").await.unwrap());
     assert!(!store.complete_step(p.id, "consent", r#"{"again":true}"#).await.unwrap());
     assert_eq!(store.completed_steps(p.id).await.unwrap(), vec![("consent".to_string(), "{}".to_string())]);
