@@ -22,7 +22,7 @@ const banner = byId('connection');
 const signOut = byId('sign-out');
 const TOKEN_KEY = 'attune.researcher';
 const REFRESH_MS = 4000;
-const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models'];
+const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models', 'pairs'];
 /** @type {[string, string][]} */
 const PLOTS = [
   ['response-times', 'Response times'],

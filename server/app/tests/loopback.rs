@@ -74,6 +74,17 @@ async fn check_hri26_end_to_end(db: &str) {
     assert_eq!(read("models.csv").lines().count(), 1 + 16);
     assert_eq!(read("jobs.csv").lines().count(), 1 + 16);
     assert!(read("steps.csv").contains("questionnaire:stove:nasa_tlx"));
+    // every query's two states, so that the study stands without attune: 250 queries, 2 states
+    let pairs = read("pairs.csv");
+    let mut lines = pairs.lines();
+    assert!(lines.next().unwrap().starts_with("round,query_index,state,environment,ee_x,ee_y,ee_z,r00"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2 * 250);
+    assert!(rows.iter().all(|r| r.len() == 4 + 23 + 7), "round, index, state, environment, 23 values, 7 joints");
+    let stove0: Vec<&Vec<&str>> = rows.iter().filter(|r| r[0] == "stove" && r[1] == "0").collect();
+    assert_eq!((stove0.len(), stove0[0][2], stove0[1][2], stove0[0][3]), (2, "1", "2", "utensil"));
+    assert_ne!(stove0[0][4..], stove0[1][4..], "the two states of a query differ");
+    assert!(manifest["dictionary"]["pairs.csv"].as_array().unwrap().len() == 34);
     // the analysis: both participants' SUS, NASA-TLX, Likert ratings of every model and ranks
     let analysis: serde_json::Value = client
         .get(format!("{}/api/researcher/studies/hri26/analysis", server.url))

@@ -108,8 +108,47 @@ const MODELS: &[(&str, &str)] = &[
     ("model", "JSON: the calibrated feature's network, normalisation and provenance (pairs, seed, config)"),
 ];
 
+/// Every query's two states, so that a study can be re-analysed or re-trained without attune:
+/// the 23 state values in the order `attune states` documents, and the joint angles drawn.
+const PAIRS: &[(&str, &str)] = &[
+    ("round", "round id of the protocol"),
+    ("query_index", "0-based index of the query in the round: the same state pair for every participant"),
+    ("state", "1 or 2: which of the query's two states (as shown: state 1 on the left or first)"),
+    ("environment", "block, cup or utensil"),
+    ("ee_x", "end-effector (link-7 frame) origin x, m, world frame"),
+    ("ee_y", "end-effector (link-7 frame) origin y, m, world frame"),
+    ("ee_z", "end-effector (link-7 frame) origin z, m, world frame"),
+    ("r00", "end-effector rotation, row 0 column 0"),
+    ("r01", "end-effector rotation, row 0 column 1"),
+    ("r02", "end-effector rotation, row 0 column 2"),
+    ("r10", "end-effector rotation, row 1 column 0"),
+    ("r11", "end-effector rotation, row 1 column 1"),
+    ("r12", "end-effector rotation, row 1 column 2"),
+    ("r20", "end-effector rotation, row 2 column 0"),
+    ("r21", "end-effector rotation, row 2 column 1"),
+    ("r22", "end-effector rotation, row 2 column 2"),
+    ("laptop_x", "laptop position x, m"),
+    ("laptop_y", "laptop position y, m"),
+    ("laptop_z", "laptop position z, m"),
+    ("stove_x", "stove position x, m"),
+    ("stove_y", "stove position y, m"),
+    ("stove_z", "stove position z, m"),
+    ("human_x", "human position x, m"),
+    ("human_y", "human position y, m"),
+    ("human_z", "human position z, m"),
+    ("context_1", "the environment's first context element in [0, 1]: heat in every environment"),
+    ("context_2", "the second: weight (block), fullness (cup) or sharpness (utensil), in [0, 1]"),
+    ("q1", "Jaco joint 1 angle of the collision-free configuration shown, rad"),
+    ("q2", "Jaco joint 2 angle of the collision-free configuration shown, rad"),
+    ("q3", "Jaco joint 3 angle of the collision-free configuration shown, rad"),
+    ("q4", "Jaco joint 4 angle of the collision-free configuration shown, rad"),
+    ("q5", "Jaco joint 5 angle of the collision-free configuration shown, rad"),
+    ("q6", "Jaco joint 6 angle of the collision-free configuration shown, rad"),
+    ("q7", "Jaco joint 7 angle of the collision-free configuration shown, rad"),
+];
+
 /// The names of the exportable tables.
-pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models"];
+pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models", "pairs"];
 
 /// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
 /// exported as the text itself rather than lost).
@@ -174,7 +213,24 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
         Table { name: "steps", columns: STEPS, rows: steps },
         Table { name: "jobs", columns: JOBS, rows: jobs },
         Table { name: "models", columns: MODELS, rows: models },
+        Table { name: "pairs", columns: PAIRS, rows: pairs(study) },
     ])
+}
+
+/// The rows of [`PAIRS`]: per round and query, state 1 then state 2.
+fn pairs(study: &StudyRuntime) -> Vec<Vec<Value>> {
+    let mut rows = Vec::new();
+    for (round, pairs) in study.protocol.rounds.iter().zip(&study.pairs) {
+        for (index, (first, second)) in pairs.iter().enumerate() {
+            for (which, s) in [(1, first), (2, second)] {
+                let mut row = vec![json!(round.id), json!(index), json!(which), json!(round.environment.name())];
+                row.extend(s.state.to_array().iter().map(|v| json!(v)));
+                row.extend(s.joints.0.iter().map(|q| json!(q)));
+                rows.push(row);
+            }
+        }
+    }
+    rows
 }
 
 /// A text cell, defused where a spreadsheet would run it as a formula (an external id such as

@@ -213,6 +213,39 @@ impl ExperimentConfig {
     }
 }
 
+impl ExperimentConfig {
+    /// A sweep small enough to run in seconds (one environment, tiny budgets and epochs): a
+    /// smoke test of the whole pipeline, and what the tests run. Its numbers mean nothing.
+    pub fn smoke(human: SimulatedHuman, threads: usize) -> ExperimentConfig {
+        ExperimentConfig {
+            envs: vec![Environment::Block],
+            seeds: vec![0, 1],
+            m_rew: vec![0, 10],
+            m_rep: 30,
+            n_states: 600,
+            test_rewards: 2,
+            eval_pairs: 100,
+            human,
+            methods: vec![
+                Method::Calibrated,
+                Method::Baseline(Baseline::JointPref(10)),
+                Method::Baseline(Baseline::RandomInit),
+            ],
+            trajectory_m_rew: 10,
+            trajectories: TrajectoryOptions {
+                contexts: 2,
+                pairs_per_context: 2,
+                per_set: 10,
+                waypoints: 5,
+                max_detour_rad: 1.0,
+            },
+            curve_m: vec![10, 30],
+            pretrain_epochs: 50,
+            threads,
+        }
+    }
+}
+
 /// A calibrated feature set: one contextually affected feature (Exp. 1) or all three (Exp. 2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -294,7 +327,7 @@ pub struct CurvePoint {
 }
 
 /// Everything a run produced.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ExperimentResults {
     /// Reward accuracy and trajectory rows.
     pub rows: Vec<ResultRow>,
@@ -342,13 +375,33 @@ pub enum ExperimentError {
     Threads(#[from] rayon::ThreadPoolBuildError),
 }
 
+/// The jobs of a run, in the order their results are put together: every environment, and within
+/// it every seed. Each is independent and seeded by its own (environment, seed).
+pub fn jobs(config: &ExperimentConfig) -> Vec<(Environment, u64)> {
+    config.envs.iter().flat_map(|&e| config.seeds.iter().map(move |&s| (e, s))).collect()
+}
+
+/// The jobs of shard `index` (0-based) of `count`: every `count`-th job from the `index`-th, so
+/// shards of a sweep are about equal in size and their union is the whole run.
+pub fn shard(config: &ExperimentConfig, index: usize, count: usize) -> Vec<(Environment, u64)> {
+    jobs(config).into_iter().enumerate().filter(|(k, _)| count > 0 && k % count == index).map(|(_, j)| j).collect()
+}
+
 /// Runs the experiments on `config.threads` workers; `progress` is called (from the workers)
 /// after each unit. Jobs (environment x seed) are independent and seeded, and their results are
 /// put together in job order, so the numbers are the same on any number of threads.
 pub fn run(config: &ExperimentConfig, progress: &(dyn Fn() + Sync)) -> Result<ExperimentResults, ExperimentError> {
+    Ok(ExperimentResults::concat(run_jobs(config, &jobs(config), progress)?))
+}
+
+/// Runs the given jobs (all of [`jobs`], or a [`shard`] of them): one result per job, in the
+/// order given, each the same on any number of threads and in any shard.
+pub fn run_jobs(
+    config: &ExperimentConfig,
+    jobs: &[(Environment, u64)],
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<ExperimentResults>, ExperimentError> {
     use rayon::prelude::*;
-    let jobs: Vec<(Environment, u64)> =
-        config.envs.iter().flat_map(|&e| config.seeds.iter().map(move |&s| (e, s))).collect();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(config.threads.clamp(1, jobs.len().max(1)))
         .thread_name(|i| format!("attune-experiment-{i}"))
@@ -357,14 +410,20 @@ pub fn run(config: &ExperimentConfig, progress: &(dyn Fn() + Sync)) -> Result<Ex
         .build()?;
     let done: Vec<Result<ExperimentResults, SamplingError>> =
         pool.install(|| jobs.par_iter().map(|&(env, seed)| run_job(config, env, seed, progress)).collect());
-    let mut all = ExperimentResults::default();
-    for r in done {
-        let r = r?;
-        all.rows.extend(r.rows);
-        all.curves.extend(r.curves);
-        all.features.extend(r.features);
+    Ok(done.into_iter().collect::<Result<_, _>>()?)
+}
+
+impl ExperimentResults {
+    /// The results of jobs one after the other, as one run puts them together.
+    pub fn concat(parts: impl IntoIterator<Item = ExperimentResults>) -> ExperimentResults {
+        let mut all = ExperimentResults::default();
+        for r in parts {
+            all.rows.extend(r.rows);
+            all.curves.extend(r.curves);
+            all.features.extend(r.features);
+        }
+        all
     }
-    Ok(all)
 }
 
 /// Learned reward values for a set of states, for every method's model.
@@ -658,32 +717,7 @@ mod tests {
     use super::*;
 
     fn tiny() -> ExperimentConfig {
-        ExperimentConfig {
-            envs: vec![Environment::Block],
-            seeds: vec![0, 1],
-            m_rew: vec![0, 10],
-            m_rep: 30,
-            n_states: 600,
-            test_rewards: 2,
-            eval_pairs: 100,
-            human: SimulatedHuman::default(),
-            methods: vec![
-                Method::Calibrated,
-                Method::Baseline(Baseline::JointPref(10)),
-                Method::Baseline(Baseline::RandomInit),
-            ],
-            trajectory_m_rew: 10,
-            trajectories: TrajectoryOptions {
-                contexts: 2,
-                pairs_per_context: 2,
-                per_set: 10,
-                waypoints: 5,
-                max_detour_rad: 1.0,
-            },
-            curve_m: vec![10, 30],
-            pretrain_epochs: 50,
-            threads: 2,
-        }
+        ExperimentConfig::smoke(SimulatedHuman::default(), 2)
     }
 
     #[test]
@@ -700,6 +734,23 @@ mod tests {
         }
         assert_eq!(a.curves.len(), 2 * 3 * 2);
         assert_eq!(a.features.len(), 3);
+    }
+
+    #[test]
+    fn shards_cover_every_job_once_and_put_together_give_the_whole_run() {
+        let config = tiny();
+        let whole = run(&config, &|| {}).unwrap();
+        let count = 2;
+        let mut parts: Vec<((Environment, u64), ExperimentResults)> = Vec::new();
+        for index in 0..count {
+            let jobs = shard(&config, index, count);
+            let results = run_jobs(&config, &jobs, &|| {}).unwrap();
+            parts.extend(jobs.into_iter().zip(results));
+        }
+        assert_eq!(parts.len(), jobs(&config).len(), "every job in exactly one shard");
+        let order = jobs(&config);
+        parts.sort_by_key(|(job, _)| order.iter().position(|j| j == job));
+        assert_eq!(ExperimentResults::concat(parts.into_iter().map(|(_, r)| r)), whole);
     }
 
     #[test]

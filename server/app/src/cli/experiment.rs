@@ -11,10 +11,24 @@ use std::time::Instant;
 
 /// Arguments of `attune experiment`.
 #[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct ExperimentArgs {
-    /// Output folder for results.csv, curves.csv, the SVG plots and summary.md.
+    /// `merge`: put shards together.
+    #[command(subcommand)]
+    pub command: Option<ExperimentCommand>,
+    /// Output folder for results.csv, curves.csv, the SVG plots and summary.md (with `--shard`:
+    /// for the shard's `shard.json`).
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
+    /// Run one share of the jobs (environment x seed), `I/N` with I in 1..=N (a job array's task
+    /// id): every N-th job from the I-th. Writes `shard.json`; `attune experiment merge` puts the
+    /// shards together into the outputs one run would have written.
+    #[arg(long, value_parser = parse_shard)]
+    pub shard: Option<(usize, usize)>,
+    /// A sweep that runs in seconds (the Weighted Block alone, tiny budgets and epochs, 600
+    /// states): a smoke test of the pipeline; its numbers mean nothing.
     #[arg(long)]
-    pub out: PathBuf,
+    pub smoke: bool,
     /// Seeds 0..N.
     #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub seeds: u64,
@@ -29,6 +43,61 @@ pub struct ExperimentArgs {
     pub n_states: u64,
 }
 
+/// `attune experiment` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum ExperimentCommand {
+    /// Put the shards of one sweep together: the same results.csv, curves.csv, plots and models
+    /// as one run of the whole sweep.
+    Merge(MergeArgs),
+}
+
+/// Arguments of `attune experiment merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The shards' folders (each with its shard.json), in any order.
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+}
+
+fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("`{s}` is not I/N with 1 <= I <= N (e.g. 2/8)");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (i.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+    if i == 0 || i > n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// What a shard writes: the sweep it belongs to (to check that merged shards match), and its
+/// jobs' results in job order.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+struct Shard {
+    /// I of `I/N`.
+    index: usize,
+    /// N of `I/N`.
+    count: usize,
+    /// The sweep's settings: seeds, rationality, states.
+    seeds: u64,
+    rationality: String,
+    n_states: u64,
+    smoke: bool,
+    threads: usize,
+    elapsed_s: f64,
+    /// Each job's (environment, seed) and results.
+    jobs: Vec<(Environment, u64, ExperimentResults)>,
+}
+
+fn rationality_name(r: Rationality) -> String {
+    match r {
+        Rationality::Perfect => "perfect".to_string(),
+        Rationality::BradleyTerry { beta } => beta.to_string(),
+    }
+}
+
 pub fn parse_rationality(s: &str) -> Result<Rationality, String> {
     if s == "perfect" {
         return Ok(Rationality::Perfect);
@@ -39,32 +108,143 @@ pub fn parse_rationality(s: &str) -> Result<Rationality, String> {
     }
 }
 
+/// The sweep's configuration from its arguments.
+fn config_of(smoke: bool, seeds: u64, rationality: Rationality, n_states: u64, threads: usize) -> ExperimentConfig {
+    let human = SimulatedHuman { rationality, epsilon: SimulatedHuman::EPSILON };
+    let mut config = if smoke {
+        ExperimentConfig::smoke(human, threads)
+    } else {
+        let mut c = ExperimentConfig::paper(human, threads);
+        c.n_states = n_states as usize;
+        c
+    };
+    config.seeds = (0..seeds).collect();
+    config
+}
+
 pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    if let Some(ExperimentCommand::Merge(m)) = args.command {
+        return merge(m);
+    }
+    let out = args.out.clone().context("--out is required")?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let threads = args.threads.map(|t| t as usize).unwrap_or_else(super::default_threads);
-    let human = SimulatedHuman { rationality: args.rationality, epsilon: SimulatedHuman::EPSILON };
-    let mut config = ExperimentConfig::paper(human, threads);
-    config.seeds = (0..args.seeds).collect();
-    config.n_states = args.n_states as usize;
-    let bar = super::progress_bar(experiment::progress_units(&config) as u64, "experiments (env x seed x feature set)");
+    let config = config_of(args.smoke, args.seeds, args.rationality, args.n_states, threads);
     let start = Instant::now();
+    if let Some((index, count)) = args.shard {
+        let jobs = experiment::shard(&config, index - 1, count);
+        let bar =
+            super::progress_bar(jobs.len() as u64 * 4, &format!("shard {index}/{count} (env x seed x feature set)"));
+        let results = experiment::run_jobs(&config, &jobs, &|| bar.inc(1))?;
+        bar.finish_and_clear();
+        let shard = Shard {
+            index,
+            count,
+            seeds: args.seeds,
+            rationality: rationality_name(args.rationality),
+            n_states: args.n_states,
+            smoke: args.smoke,
+            threads,
+            elapsed_s: start.elapsed().as_secs_f64(),
+            jobs: jobs.into_iter().zip(results).map(|((e, s), r)| (e, s, r)).collect(),
+        };
+        let text = serde_json::to_string(&shard).context("serialising the shard")?;
+        super::write_atomically(&out.join("shard.json"), text.as_bytes())?;
+        eprintln!(
+            "wrote shard {index}/{count} ({} jobs) to {} in {:.0} s",
+            shard.jobs.len(),
+            out.join("shard.json").display(),
+            shard.elapsed_s
+        );
+        return Ok(());
+    }
+    let bar = super::progress_bar(experiment::progress_units(&config) as u64, "experiments (env x seed x feature set)");
     let results = experiment::run(&config, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
-    super::write_atomically(&args.out.join("results.csv"), results_csv(&results).as_bytes())?;
-    super::write_atomically(&args.out.join("curves.csv"), curves_csv(&results).as_bytes())?;
-    crate::cli::plots::write_all(&results, &config, &args.out)?;
+    let summary_args = SummaryArgs { out: &out, seeds: args.seeds, rationality: args.rationality };
+    write_outputs(&results, &config, &summary_args, &format!("{elapsed:.0} s on {threads} threads"))
+}
+
+/// Puts shards together: each shard of one sweep once, every job covered, in job order.
+fn merge(m: MergeArgs) -> anyhow::Result<()> {
+    let mut shards = Vec::new();
+    for dir in &m.shards {
+        let path = dir.join("shard.json");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let shard: Shard = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a shard.json of attune experiment", path.display()))?;
+        shards.push(shard);
+    }
+    let first = shards.first().context("no shards given")?;
+    let sweep = |s: &Shard| (s.count, s.seeds, s.rationality.clone(), s.n_states, s.smoke);
+    if let Some(other) = shards.iter().find(|s| sweep(s) != sweep(first)) {
+        anyhow::bail!(
+            "shard {}/{} is of another sweep (seeds {}, rationality {}, {} states) than shard {}/{}",
+            other.index,
+            other.count,
+            other.seeds,
+            other.rationality,
+            other.n_states,
+            first.index,
+            first.count
+        );
+    }
+    let mut seen: Vec<usize> = shards.iter().map(|s| s.index).collect();
+    seen.sort_unstable();
+    let want: Vec<usize> = (1..=first.count).collect();
+    if seen != want {
+        anyhow::bail!("the shards given are {seen:?} of {}: each of 1..={} is needed once", first.count, first.count);
+    }
+    let rationality = parse_rationality(&first.rationality).map_err(|e| anyhow::anyhow!(e))?;
+    let config = config_of(first.smoke, first.seeds, rationality, first.n_states, first.threads);
+    let order = experiment::jobs(&config);
+    let elapsed: f64 = shards.iter().map(|s| s.elapsed_s).sum();
+    let count = first.count;
+    let mut jobs: Vec<(Environment, u64, ExperimentResults)> = shards.into_iter().flat_map(|s| s.jobs).collect();
+    let position = |j: &(Environment, u64, ExperimentResults)| order.iter().position(|o| *o == (j.0, j.1));
+    if let Some(stray) = jobs.iter().find(|j| position(j).is_none()) {
+        anyhow::bail!("a shard holds job ({}, seed {}), which the sweep does not have", stray.0, stray.1);
+    }
+    jobs.sort_by_key(|j| position(j));
+    if jobs.len() != order.len() {
+        anyhow::bail!("the shards hold {} jobs; the sweep has {}", jobs.len(), order.len());
+    }
+    let results = ExperimentResults::concat(jobs.into_iter().map(|(_, _, r)| r));
+    std::fs::create_dir_all(&m.out).with_context(|| format!("cannot create {}", m.out.display()))?;
+    let summary_args = SummaryArgs { out: &m.out, seeds: config.seeds.len() as u64, rationality };
+    write_outputs(&results, &config, &summary_args, &format!("{elapsed:.0} s over {count} shards"))
+}
+
+/// What the summary says of the command that made it.
+struct SummaryArgs<'a> {
+    out: &'a std::path::Path,
+    seeds: u64,
+    rationality: Rationality,
+}
+
+/// results.csv, curves.csv, the plots, the seed-0 models and summary.md.
+fn write_outputs(
+    results: &ExperimentResults,
+    config: &ExperimentConfig,
+    args: &SummaryArgs,
+    took: &str,
+) -> anyhow::Result<()> {
+    let out = args.out;
+    super::write_atomically(&out.join("results.csv"), results_csv(results).as_bytes())?;
+    super::write_atomically(&out.join("curves.csv"), curves_csv(results).as_bytes())?;
+    crate::cli::plots::write_all(results, config, out)?;
     // The seed-0 calibrated features, as loadable models with their provenance.
-    let models = args.out.join("models");
+    let models = out.join("models");
     std::fs::create_dir_all(&models).with_context(|| format!("cannot create {}", models.display()))?;
     for cf in &results.features {
         let name = format!("{}_{}.json", cf.env.name(), cf.env.features()[cf.feature].name());
         super::write_atomically(&models.join(name), cf.to_json().context("serialising a model")?.as_bytes())?;
     }
-    let summary = summary(&results, &config, &args, elapsed);
-    super::write_atomically(&args.out.join("summary.md"), summary.as_bytes())?;
+    let summary = summary(results, config, args, took);
+    super::write_atomically(&out.join("summary.md"), summary.as_bytes())?;
     println!("{summary}");
-    eprintln!("wrote results.csv, curves.csv, plots and summary.md to {} in {:.0} s", args.out.display(), elapsed);
+    eprintln!("wrote results.csv, curves.csv, plots and summary.md to {} ({took})", out.display());
     Ok(())
 }
 
@@ -124,25 +304,20 @@ pub fn cell(
     Some((mean, sd / (v.len() as f64).sqrt()))
 }
 
-fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &ExperimentArgs, elapsed: f64) -> String {
+fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &SummaryArgs, took: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Simulated experiments: summary\n");
     let _ = writeln!(
         s,
-        "`attune experiment --out {} --seeds {} --rationality {}`: {} environments x {} seeds, M_REW {:?}, {} test rewards, {} test pairs; {:.0} s on {} threads.\n",
+        "`attune experiment --out {} --seeds {} --rationality {}`: {} environments x {} seeds, M_REW {:?}, {} test rewards, {} test pairs; {took}.\n",
         args.out.display(),
         args.seeds,
-        match args.rationality {
-            Rationality::Perfect => "perfect".to_string(),
-            Rationality::BradleyTerry { beta } => beta.to_string(),
-        },
+        rationality_name(args.rationality),
         config.envs.len(),
         config.seeds.len(),
         config.m_rew,
         config.test_rewards,
         config.eval_pairs,
-        elapsed,
-        config.threads
     );
     let methods = &config.methods;
     let labels: Vec<String> = methods.iter().map(|m| m.label()).collect();
