@@ -1,8 +1,12 @@
 //! The study's analysis, as in the paper's Section 5: SUS scores, raw NASA-TLX, the Likert items
 //! by model with a one-way repeated-measures ANOVA across models (participants as subjects), and
-//! mean ranks. Plain functions over plain numbers; the route gathers the stored answers.
+//! mean ranks; and the paper's own analysis of the composite Likert score: a two-way
+//! repeated-measures ANOVA (feature x query count) with partial eta squared, Mauchly's test and
+//! the Greenhouse-Geisser correction, and Bonferroni-corrected paired post-hoc tests (checked
+//! against pingouin in `tests/rm_anova.rs`). Plain functions over plain numbers; the route gathers
+//! the stored answers.
 
-use statrs::distribution::{ContinuousCDF, FisherSnedecor};
+use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor, StudentsT};
 
 /// The System Usability Scale score (0-100) of ten ratings 1-5: odd items contribute `v - 1`,
 /// even (negatively worded) items `5 - v`, the sum times 2.5. `None` unless there are ten values
@@ -77,6 +81,279 @@ pub fn rm_anova(rows: &[Vec<f64>]) -> Option<RmAnova> {
     })
 }
 
+/// The paper's composite Likert score: the mean of the four items (1-7), S2 (negatively worded)
+/// reversed as `8 - v`. `None` unless there are four values in range.
+pub fn likert_composite(values: &[i64]) -> Option<f64> {
+    if values.len() != 4 || values.iter().any(|v| !(1..=7).contains(v)) {
+        return None;
+    }
+    let sum: i64 = values.iter().enumerate().map(|(i, &v)| if i == 1 { 8 - v } else { v }).sum();
+    Some(sum as f64 / 4.0)
+}
+
+/// One effect of a two-way repeated-measures ANOVA.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Effect {
+    /// `feature`, `query_count` or `feature:query_count` (the names the caller gives).
+    pub effect: String,
+    /// Degrees of freedom of the effect.
+    pub df1: f64,
+    /// Degrees of freedom of its error term (the effect by subject interaction).
+    pub df2: f64,
+    /// F statistic.
+    pub f: f64,
+    /// P(F' >= F), uncorrected.
+    pub p: f64,
+    /// The p value with both degrees of freedom scaled by the Greenhouse-Geisser epsilon.
+    pub p_gg: f64,
+    /// SS_effect / (SS_effect + SS_error).
+    pub partial_eta_squared: f64,
+    /// Greenhouse-Geisser epsilon (1 for an effect with one degree of freedom).
+    pub gg_epsilon: f64,
+    /// Mauchly's test of sphericity of the effect (`None` with one degree of freedom, where
+    /// sphericity holds by construction, or too few subjects).
+    pub mauchly: Option<Mauchly>,
+}
+
+/// Mauchly's test of sphericity.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Mauchly {
+    /// W statistic (1: spherical).
+    pub w: f64,
+    /// Its chi-squared approximation.
+    pub chi2: f64,
+    /// Degrees of freedom of the approximation.
+    pub dof: f64,
+    /// P value: small says sphericity does not hold (read `p_gg` then).
+    pub p: f64,
+}
+
+/// A two-way repeated-measures ANOVA: main effects of A and B and their interaction.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct TwoWayRmAnova {
+    /// Subjects with a value in every cell (the others are left out).
+    pub subjects: usize,
+    /// A, B, A:B.
+    pub effects: Vec<Effect>,
+}
+
+/// Orthonormal contrasts of `k` levels (Helmert): `k - 1` rows, each orthogonal to the constant.
+fn contrasts(k: usize) -> Vec<Vec<f64>> {
+    (1..k)
+        .map(|i| {
+            let norm = ((i * (i + 1)) as f64).sqrt();
+            (0..k)
+                .map(|j| {
+                    if j < i {
+                        1.0 / norm
+                    } else if j == i {
+                        -(i as f64) / norm
+                    } else {
+                        0.0
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The covariance matrix (over subjects, n - 1 denominator) of each subject's scores under the
+/// contrasts `c` of their cell values `y`.
+fn contrast_covariance(y: &[Vec<f64>], c: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let scores: Vec<Vec<f64>> =
+        y.iter().map(|row| c.iter().map(|ci| ci.iter().zip(row).map(|(a, b)| a * b).sum()).collect()).collect();
+    let (n, p) = (scores.len() as f64, c.len());
+    let means: Vec<f64> = (0..p).map(|i| scores.iter().map(|s| s[i]).sum::<f64>() / n).collect();
+    (0..p)
+        .map(|i| {
+            (0..p)
+                .map(|j| scores.iter().map(|s| (s[i] - means[i]) * (s[j] - means[j])).sum::<f64>() / (n - 1.0))
+                .collect()
+        })
+        .collect()
+}
+
+/// The determinant of a small square matrix (Gaussian elimination with partial pivoting).
+fn determinant(mut m: Vec<Vec<f64>>) -> f64 {
+    let n = m.len();
+    let mut det = 1.0;
+    for col in 0..n {
+        let Some(pivot) = (col..n).max_by(|&a, &b| m[a][col].abs().total_cmp(&m[b][col].abs())) else { return 0.0 };
+        if m[pivot][col] == 0.0 {
+            return 0.0;
+        }
+        if pivot != col {
+            m.swap(pivot, col);
+            det = -det;
+        }
+        det *= m[col][col];
+        let (top, rest) = m.split_at_mut(col + 1);
+        let pivot_row = &top[col];
+        for row in rest {
+            let factor = row[col] / pivot_row[col];
+            for (x, p) in row[col..].iter_mut().zip(&pivot_row[col..]) {
+                *x -= factor * p;
+            }
+        }
+    }
+    det
+}
+
+/// Greenhouse-Geisser epsilon and Mauchly's test of a covariance matrix of `p` contrasts over
+/// `n` subjects.
+fn sphericity(s: &[Vec<f64>], n: usize) -> (f64, Option<Mauchly>) {
+    let p = s.len();
+    if p < 2 {
+        return (1.0, None);
+    }
+    let trace: f64 = (0..p).map(|i| s[i][i]).sum();
+    let trace_sq: f64 = (0..p).flat_map(|i| (0..p).map(move |j| (i, j))).map(|(i, j)| s[i][j] * s[j][i]).sum();
+    let epsilon = (trace * trace / (p as f64 * trace_sq)).clamp(1.0 / p as f64, 1.0);
+    let mauchly = (n > p).then(|| {
+        let pf = p as f64;
+        let w = determinant(s.to_vec()) / (trace / pf).powi(p as i32);
+        // The chi-squared approximation with its second-order term, as R's ezANOVA (and
+        // pingouin) compute it: d = p contrasts, k = p + 1 levels.
+        let m = (n - 1) as f64;
+        let f = 1.0 - (2.0 * pf * pf + pf + 2.0) / (6.0 * pf * m);
+        let chi2 = -m * f * w.ln();
+        let dof = pf * (pf + 1.0) / 2.0 - 1.0;
+        let w2 = (pf + 2.0) * (pf - 1.0) * (pf - 2.0) * (2.0 * pf.powi(3) + 6.0 * pf * pf + 3.0 * (pf + 1.0) + 2.0)
+            / (288.0 * (m * pf * f).powi(2));
+        let tail = |dof: f64| ChiSquared::new(dof).map(|d| d.sf(chi2)).unwrap_or(f64::NAN);
+        let (p1, p2) = (tail(dof), tail(dof + 4.0));
+        Mauchly { w, chi2, dof, p: p1 + w2 * (p2 - p1) }
+    });
+    (epsilon, mauchly)
+}
+
+/// Two-way repeated-measures ANOVA. `y[s][i][j]`: subject `s`'s value at level `i` of A and `j`
+/// of B (every subject every cell); `names`: A's, B's and the interaction's names. `None` with
+/// fewer than 2 subjects or levels, ragged data, or an error term without variance.
+// The sums of squares index cells, levels and subjects as the textbook formulas do.
+#[allow(clippy::needless_range_loop)]
+pub fn two_way_rm_anova(y: &[Vec<Vec<f64>>], names: [&str; 3]) -> Option<TwoWayRmAnova> {
+    let n = y.len();
+    let a = y.first()?.len();
+    let b = y.first()?.first()?.len();
+    if n < 2 || a < 2 || b < 2 || y.iter().any(|s| s.len() != a || s.iter().any(|r| r.len() != b)) {
+        return None;
+    }
+    let (nf, af, bf) = (n as f64, a as f64, b as f64);
+    let g = y.iter().flatten().flatten().sum::<f64>() / (nf * af * bf);
+    let m_a: Vec<f64> = (0..a).map(|i| y.iter().map(|s| s[i].iter().sum::<f64>()).sum::<f64>() / (nf * bf)).collect();
+    let m_b: Vec<f64> =
+        (0..b).map(|j| y.iter().map(|s| (0..a).map(|i| s[i][j]).sum::<f64>()).sum::<f64>() / (nf * af)).collect();
+    let m_s: Vec<f64> = y.iter().map(|s| s.iter().flatten().sum::<f64>() / (af * bf)).collect();
+    let m_ab = |i: usize, j: usize| y.iter().map(|s| s[i][j]).sum::<f64>() / nf;
+    let m_as = |s: usize, i: usize| y[s][i].iter().sum::<f64>() / bf;
+    let m_bs = |s: usize, j: usize| (0..a).map(|i| y[s][i][j]).sum::<f64>() / af;
+    let mut ss = [0.0f64; 6]; // A, B, AB, AS, BS, ABS
+    ss[0] = nf * bf * m_a.iter().map(|m| (m - g).powi(2)).sum::<f64>();
+    ss[1] = nf * af * m_b.iter().map(|m| (m - g).powi(2)).sum::<f64>();
+    for i in 0..a {
+        for j in 0..b {
+            ss[2] += nf * (m_ab(i, j) - m_a[i] - m_b[j] + g).powi(2);
+        }
+    }
+    for s in 0..n {
+        for i in 0..a {
+            ss[3] += bf * (m_as(s, i) - m_a[i] - m_s[s] + g).powi(2);
+        }
+        for j in 0..b {
+            ss[4] += af * (m_bs(s, j) - m_b[j] - m_s[s] + g).powi(2);
+        }
+        for i in 0..a {
+            for j in 0..b {
+                let r = y[s][i][j] - m_ab(i, j) - m_as(s, i) - m_bs(s, j) + m_a[i] + m_b[j] + m_s[s] - g;
+                ss[5] += r * r;
+            }
+        }
+    }
+    let (ca, cb) = (contrasts(a), contrasts(b));
+    // Each subject's cell values averaged over B (for A), over A (for B), and all cells (A:B).
+    let over_b: Vec<Vec<f64>> = (0..n).map(|s| (0..a).map(|i| m_as(s, i)).collect()).collect();
+    let over_a: Vec<Vec<f64>> = (0..n).map(|s| (0..b).map(|j| m_bs(s, j)).collect()).collect();
+    let cells: Vec<Vec<f64>> = y.iter().map(|s| s.iter().flatten().copied().collect()).collect();
+    let cab: Vec<Vec<f64>> = ca
+        .iter()
+        .flat_map(|x| cb.iter().map(move |z| x.iter().flat_map(|p| z.iter().map(move |q| p * q)).collect()))
+        .collect();
+    let terms = [
+        (names[0], ss[0], ss[3], af - 1.0, contrast_covariance(&over_b, &ca)),
+        (names[1], ss[1], ss[4], bf - 1.0, contrast_covariance(&over_a, &cb)),
+        (names[2], ss[2], ss[5], (af - 1.0) * (bf - 1.0), contrast_covariance(&cells, &cab)),
+    ];
+    let mut effects = Vec::new();
+    for (name, ss_effect, ss_error, df1, cov) in terms {
+        let df2 = df1 * (nf - 1.0);
+        if ss_error <= 1e-12 * (ss_effect + ss_error).max(1.0) {
+            return None;
+        }
+        let f = (ss_effect / df1) / (ss_error / df2);
+        let sf = |d1: f64, d2: f64| FisherSnedecor::new(d1, d2).ok().map(|d| d.sf(f));
+        let (gg_epsilon, mauchly) = sphericity(&cov, n);
+        effects.push(Effect {
+            effect: name.to_string(),
+            df1,
+            df2,
+            f,
+            p: sf(df1, df2)?,
+            p_gg: sf(df1 * gg_epsilon, df2 * gg_epsilon)?,
+            partial_eta_squared: ss_effect / (ss_effect + ss_error),
+            gg_epsilon,
+            mauchly,
+        });
+    }
+    Some(TwoWayRmAnova { subjects: n, effects })
+}
+
+/// A paired t-test between two conditions, with its Bonferroni-corrected p value.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PostHoc {
+    /// The first condition's name.
+    pub a: String,
+    /// The second's.
+    pub b: String,
+    /// t statistic of `a - b` (n - 1 degrees of freedom).
+    pub t: f64,
+    /// Two-sided p value, uncorrected.
+    pub p: f64,
+    /// `p` times the number of comparisons, at most 1.
+    pub p_bonferroni: f64,
+}
+
+/// Paired t-tests between every two conditions (`rows`: one per subject, a value per condition,
+/// in the order of `names`), Bonferroni-corrected for their number. Pairs without variance in
+/// their differences are left out.
+pub fn paired_posthoc(rows: &[Vec<f64>], names: &[&str]) -> Vec<PostHoc> {
+    let n = rows.len();
+    let k = names.len();
+    if n < 2 || rows.iter().any(|r| r.len() != k) {
+        return Vec::new();
+    }
+    let m = (k * (k - 1) / 2) as f64;
+    let Ok(t_dist) = StudentsT::new(0.0, 1.0, (n - 1) as f64) else { return Vec::new() };
+    let mut out = Vec::new();
+    for i in 0..k {
+        for j in i + 1..k {
+            let d: Vec<f64> = rows.iter().map(|r| r[i] - r[j]).collect();
+            let Some((mean, sd)) = crate::stats::mean_sd(&d) else { continue };
+            if sd <= 0.0 {
+                continue;
+            }
+            let t = mean / (sd / (n as f64).sqrt());
+            let p = 2.0 * t_dist.sf(t.abs());
+            out.push(PostHoc { a: names[i].into(), b: names[j].into(), t, p, p_bonferroni: (p * m).min(1.0) });
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -113,5 +390,37 @@ mod tests {
         assert!(rm_anova(&[vec![1.0, 2.0]]).is_none(), "one subject");
         assert!(rm_anova(&[vec![1.0, 2.0], vec![2.0, 3.0]]).is_none(), "no residual variance");
         assert!(rm_anova(&[vec![1.0, 2.0], vec![2.0]]).is_none(), "ragged");
+    }
+
+    #[test]
+    fn the_composite_likert_score_reverses_s2() {
+        assert_eq!(likert_composite(&[7, 1, 7, 7]), Some(7.0), "S2 = 1 (disagree with a negative) is the best");
+        assert_eq!(likert_composite(&[1, 7, 1, 1]), Some(1.0));
+        assert_eq!(likert_composite(&[5, 2, 6, 5]), Some((5.0 + 6.0 + 6.0 + 5.0) / 4.0));
+        assert_eq!(likert_composite(&[5, 2, 6]), None);
+        assert_eq!(likert_composite(&[0, 2, 6, 5]), None);
+    }
+
+    #[test]
+    fn a_two_level_factor_gives_f_equal_to_the_paired_t_squared_and_no_sphericity_question() {
+        // 4 subjects x A (2 levels) x B (3 levels)
+        let y = vec![
+            vec![vec![1.0, 2.0, 4.0], vec![2.0, 3.0, 3.0]],
+            vec![vec![2.0, 2.5, 5.0], vec![3.0, 5.0, 4.0]],
+            vec![vec![3.0, 4.0, 4.5], vec![3.5, 4.0, 6.0]],
+            vec![vec![1.5, 3.0, 3.0], vec![2.0, 2.0, 5.5]],
+        ];
+        let aov = two_way_rm_anova(&y, ["a", "b", "a:b"]).unwrap();
+        let means: Vec<Vec<f64>> = y.iter().map(|s| s.iter().map(|r| r.iter().sum::<f64>() / 3.0).collect()).collect();
+        let post = paired_posthoc(&means, &["a1", "a2"]);
+        let a = &aov.effects[0];
+        assert!((a.f - post[0].t.powi(2)).abs() < 1e-9, "F {} against t^2 {}", a.f, post[0].t.powi(2));
+        assert!((a.p - post[0].p).abs() < 1e-9, "the same test, the same p");
+        assert_eq!((a.df1, a.df2, a.gg_epsilon, a.mauchly), (1.0, 3.0, 1.0, None));
+        assert_eq!((aov.effects[1].df1, aov.effects[1].df2), (2.0, 6.0));
+        for e in &aov.effects[1..] {
+            assert!((1.0 / e.df1..=1.0).contains(&e.gg_epsilon), "epsilon within its bounds: {e:?}");
+        }
+        assert!(two_way_rm_anova(&y[..1], ["a", "b", "a:b"]).is_none(), "one subject");
     }
 }
