@@ -486,6 +486,25 @@ function analysisRound(r, i) {
     scrollBox('scroll-x', `Round ${r.round}: Likert ratings by model, scrollable sideways`, likert));
 }
 
+/**
+ * The paper's test: feature x query count on the composite score, and the post-hoc tests.
+ * @param {Analysis} a
+ */
+function twoWay(a) {
+  const p = (/** @type {number} */ x) => (x < 0.001 ? '< 0.001' : x.toFixed(3));
+  if (!a.two_way_anova) {
+    return h('p', { class: 'hint', id: 'analysis-two-way' }, 'Feature × query count (composite score): not enough data yet (every model of every experimental round rated by two or more participants).');
+  }
+  const effects = statTable('analysis-two-way', `Feature × query count on the composite score (${a.two_way_anova.subjects} participants)`,
+    [['Effect'], ['F', 'num'], ['p', 'num'], ['p (Greenhouse-Geisser)', 'num'], ['partial η²', 'num'], ['Mauchly p', 'num']],
+    a.two_way_anova.effects.map((e) => [e.effect, [`F(${e.df1}, ${e.df2}) = ${e.f.toFixed(2)}`, 'num'], [p(e.p), 'num'], [p(e.p_gg), 'num'],
+      [e.partial_eta_squared.toFixed(3), 'num'], [e.mauchly ? p(e.mauchly.p) : '—', 'num']]));
+  const post = statTable('analysis-posthoc', 'Query counts compared (paired t-tests, Bonferroni-corrected)',
+    [['Pair'], ['t', 'num'], ['p (Bonferroni)', 'num']],
+    a.posthoc.map((x) => [`${modelLabel(x.a)} – ${modelLabel(x.b)}`, [x.t.toFixed(2), 'num'], [p(x.p_bonferroni), 'num']]));
+  return h('div', { class: 'analysis-pair' }, effects, post);
+}
+
 /** @param {string} slug */
 async function loadAnalysis(slug) {
   els.analysis.setAttribute('aria-busy', 'true');
@@ -497,6 +516,7 @@ async function loadAnalysis(slug) {
     els.analysis.replaceChildren(
       h('p', { class: 'hint' }, `${a.participants} participant${a.participants === 1 ? '' : 's'}; only completed questionnaires, ratings and rankings count.`),
       ...a.rounds.map(analysisRound),
+      twoWay(a),
       h('p', { class: 'hint', id: 'analysis-notes' }, h('b', {}, 'Notes: '), a.notes ?? ''));
   } catch (e) {
     if (slug !== selected || !els.analysis.isConnected) return;

@@ -390,6 +390,31 @@ export {};
  * @property {Scores} nasa_tlx_raw
  * @property {LikertItem[]} likert
  * @property {Record<string, Sample>} ranking mean rank by model
+ * @property {Record<string, Sample>} composite composite Likert score (S2 reversed) by model
+ */
+
+/**
+ * One effect of the two-way repeated-measures ANOVA.
+ * @typedef {object} Effect
+ * @property {string} effect `feature`, `query_count` or `feature:query_count`
+ * @property {number} df1
+ * @property {number} df2
+ * @property {number} f
+ * @property {number} p
+ * @property {number} p_gg Greenhouse-Geisser corrected
+ * @property {number} partial_eta_squared
+ * @property {number} gg_epsilon
+ * @property {{ w: number, chi2: number, dof: number, p: number } | null} mauchly
+ */
+
+/**
+ * A Bonferroni-corrected paired t-test between two query counts.
+ * @typedef {object} PostHoc
+ * @property {string} a
+ * @property {string} b
+ * @property {number} t
+ * @property {number} p
+ * @property {number} p_bonferroni
  */
 
 /**
@@ -399,4 +424,6 @@ export {};
  * @property {number} participants
  * @property {string} notes
  * @property {RoundAnalysis[]} rounds
+ * @property {{ subjects: number, effects: Effect[] } | null} two_way_anova
+ * @property {PostHoc[]} posthoc
  */

@@ -593,6 +593,8 @@ pub struct RoundAnalysis {
     pub likert: Vec<LikertItem>,
     /// Ranks by model name (1 = best).
     pub ranking: BTreeMap<String, Sample>,
+    /// The composite Likert score (the four items' mean, S2 reversed; 1-7) by model name.
+    pub composite: BTreeMap<String, Sample>,
 }
 
 /// A study's analysis over every participant so far.
@@ -606,6 +608,13 @@ pub struct Analysis {
     pub notes: String,
     /// In protocol order.
     pub rounds: Vec<RoundAnalysis>,
+    /// The paper's test: the composite score over the experimental rounds (those that show the
+    /// study's largest set of models, when there are two or more), feature (round) x query count
+    /// (model), over the participants who rated every model of every such round; null otherwise.
+    pub two_way_anova: Option<attune_study::analysis::TwoWayRmAnova>,
+    /// Paired t-tests between the query counts (each participant's composite averaged over the
+    /// experimental rounds), Bonferroni-corrected.
+    pub posthoc: Vec<attune_study::analysis::PostHoc>,
 }
 
 /// Per round: SUS and raw NASA-TLX scores, Likert items by model with a repeated-measures ANOVA
@@ -645,6 +654,8 @@ async fn analysis(
         }
     };
     let mut rounds = Vec::new();
+    // per round: participant number -> model -> composite score
+    let mut composites: Vec<HashMap<i64, HashMap<String, f64>>> = Vec::new();
     for r in &s.protocol.rounds {
         let mut sus = Vec::new();
         let mut tlx = Vec::new();
@@ -659,6 +670,25 @@ async fn analysis(
         }
         let models: Vec<String> = r.models().iter().map(|m| m.name()).collect();
         // participant -> model -> Likert values, from the pages of this round
+        let mut composite_of: HashMap<i64, HashMap<String, f64>> = HashMap::new();
+        for (number, map) in &steps {
+            for (k, v) in map {
+                if let (StepKey::Likert { round, .. }, StepPayload::Rating { model, values }) = (k, v)
+                    && *round == r.id
+                    && let Some(score) = attune_study::analysis::likert_composite(values)
+                {
+                    composite_of.entry(*number).or_default().insert(model.clone(), score);
+                }
+            }
+        }
+        let composite = models
+            .iter()
+            .map(|m| {
+                let v: Vec<f64> = composite_of.values().filter_map(|p| p.get(m).copied()).collect();
+                (m.clone(), Sample::of(&v))
+            })
+            .collect();
+        composites.push(composite_of);
         let ratings: Vec<HashMap<&str, &[i64]>> = steps
             .iter()
             .map(|(_, map)| {
@@ -717,13 +747,49 @@ async fn analysis(
             nasa_tlx_raw: scores(&tlx),
             likert,
             ranking,
+            composite,
         });
+    }
+    // The experimental rounds: those showing the largest set of models (the paper's two test
+    // features; its familiarization round shows one model fewer).
+    let most = s.protocol.rounds.iter().map(|r| r.models().len()).max().unwrap_or(0);
+    let experimental: Vec<usize> = (0..s.protocol.rounds.len())
+        .filter(|&k| s.protocol.rounds[k].likert && s.protocol.rounds[k].models().len() == most)
+        .collect();
+    let (mut two_way_anova, mut posthoc) = (None, Vec::new());
+    if experimental.len() >= 2 && most >= 2 {
+        let models: Vec<String> = s.protocol.rounds[experimental[0]].models().iter().map(|m| m.name()).collect();
+        if experimental
+            .iter()
+            .all(|&k| s.protocol.rounds[k].models().iter().map(|m| m.name()).eq(models.iter().cloned()))
+        {
+            let mut y = Vec::new();
+            for (number, _) in &steps {
+                let cells: Option<Vec<Vec<f64>>> = experimental
+                    .iter()
+                    .map(|&k| models.iter().map(|m| composites[k].get(number)?.get(m).copied()).collect())
+                    .collect();
+                if let Some(cells) = cells {
+                    y.push(cells);
+                }
+            }
+            two_way_anova =
+                attune_study::analysis::two_way_rm_anova(&y, ["feature", "query_count", "feature:query_count"]);
+            let by_count: Vec<Vec<f64>> = y
+                .iter()
+                .map(|s| (0..models.len()).map(|c| s.iter().map(|r| r[c]).sum::<f64>() / s.len() as f64).collect())
+                .collect();
+            let names: Vec<&str> = models.iter().map(String::as_str).collect();
+            posthoc = attune_study::analysis::paired_posthoc(&by_count, &names);
+        }
     }
     Ok(Json(Analysis {
         study: slug,
         participants: people.len(),
-        notes: "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best".into(),
+        notes: "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); posthoc: paired t-tests between query counts, Bonferroni-corrected".into(),
         rounds,
+        two_way_anova,
+        posthoc,
     }))
 }
 

@@ -855,3 +855,53 @@ async fn a_session_may_keep_only_so_many_event_streams_open() {
     drop((second, fourth));
     assert_eq!(app.streams.open(limits::StreamKind::Events), 0);
 }
+
+#[tokio::test]
+async fn the_analysis_runs_the_papers_two_way_anova_on_the_composite_score_of_the_experimental_rounds() {
+    let (app, _dir) = state("two-way").await;
+    let researcher = new_token();
+    app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    let models = ["base", "trained_25", "trained_50", "trained_100"];
+    // four participants' Likert pages of both test rounds, written as the server stores them
+    let mut y = Vec::new();
+    for p in 0..4i64 {
+        let token = join(&app, "hri26").await;
+        let id = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap().id;
+        let mut cells = Vec::new();
+        for (f, round) in ["human", "stove"].iter().enumerate() {
+            let mut row = Vec::new();
+            for (m, model) in models.iter().enumerate() {
+                let v =
+                    |k: i64| 1 + (p + k + 2 * m as i64 + f as i64 * (m as i64 % 2) + (p * m as i64) % 3).clamp(0, 6);
+                let values = [v(0), 8 - v(1), v(2), v(1)];
+                let payload = json!({ "model": model, "values": values }).to_string();
+                app.store.complete_step(id, &format!("likert:{round}:{m}"), &payload).await.unwrap();
+                row.push(attune_study::analysis::likert_composite(&values).unwrap());
+            }
+            cells.push(row);
+        }
+        y.push(cells);
+    }
+    let (s, v) = call(&app, "GET", "/api/researcher/studies/hri26/analysis", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let effects = v["two_way_anova"]["effects"].as_array().unwrap_or_else(|| panic!("{v}"));
+    let names: Vec<&str> = effects.iter().map(|e| e["effect"].as_str().unwrap()).collect();
+    assert_eq!(names, ["feature", "query_count", "feature:query_count"]);
+    let df: Vec<(f64, f64)> =
+        effects.iter().map(|e| (e["df1"].as_f64().unwrap(), e["df2"].as_f64().unwrap())).collect();
+    assert_eq!(df, [(1.0, 3.0), (3.0, 9.0), (3.0, 9.0)], "4 participants, 2 features, 4 query counts");
+    let want = attune_study::analysis::two_way_rm_anova(&y, ["feature", "query_count", "feature:query_count"]).unwrap();
+    for (e, w) in effects.iter().zip(&want.effects) {
+        for (key, value) in [("f", w.f), ("p", w.p), ("p_gg", w.p_gg), ("partial_eta_squared", w.partial_eta_squared)] {
+            assert!((e[key].as_f64().unwrap() - value).abs() < 1e-12, "{key} of {}: {e}", w.effect);
+        }
+    }
+    let posthoc = v["posthoc"].as_array().unwrap();
+    assert_eq!(posthoc.len(), 6, "every two of four query counts");
+    assert!(posthoc.iter().all(|p| p["p_bonferroni"].as_f64().unwrap() >= p["p"].as_f64().unwrap()), "{v}");
+    let human = v["rounds"].as_array().unwrap().iter().find(|r| r["round"] == "human").unwrap();
+    assert_eq!(human["composite"]["trained_100"]["n"], 4, "{human}");
+    // the familiarization round shows one model fewer: not an experimental round
+    let demo = call(&app, "GET", "/api/researcher/studies/demo/analysis", Some(&researcher), None).await.1;
+    assert!(demo["two_way_anova"].is_null() && demo["posthoc"].as_array().unwrap().is_empty(), "{demo}");
+}
