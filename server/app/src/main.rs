@@ -35,6 +35,8 @@ enum Command {
     Study(cli::study::StudyCommand),
     /// Render one frame (a state, or a learned feature as a point cloud) to a PNG or JPEG file.
     Render(cli::render::RenderArgs),
+    /// A study's analysis from its exported bundle alone, as JSON (what GET .../analysis answers).
+    Analyze(cli::analyze::AnalyzeArgs),
     /// Write the environments report (feature ranges, histograms, EE positions) to a folder.
     SceneReport(cli::report::ReportArgs),
 }
@@ -75,6 +77,7 @@ fn main() -> ExitCode {
         Command::States(args) => cli::states::run(args),
         Command::Bench(cmd) => cli::bench::run(cmd),
         Command::SceneReport(args) => cli::report::run(args),
+        Command::Analyze(args) => cli::analyze::run(args),
         Command::Experiment(args) => cli::experiment::run(args),
         Command::Study(cmd) => cli::study::run(cmd),
         Command::Render(args) => cli::render::run(args),

@@ -50,6 +50,9 @@ async fn check_hri26_end_to_end(db: &str) {
         .unwrap();
     assert_eq!(bundle.status(), 200);
     let bytes = bundle.bytes().await.unwrap();
+    let scratch = temp_dir("bundle");
+    let bundle_path = scratch.path().join("bundle.zip");
+    std::fs::write(&bundle_path, &bytes).unwrap();
     let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes.to_vec())).unwrap();
     let mut read = |name: &str| {
         let mut f = zip.by_name(name).unwrap();
@@ -107,6 +110,14 @@ async fn check_hri26_end_to_end(db: &str) {
         assert!(anova.is_null() || anova["df_conditions"] == 3.0, "{anova}");
     }
     assert_eq!(stove["ranking"]["base"]["n"], 2);
+    // the bundle alone gives the same analysis, where no server runs
+    let offline = attune().arg("analyze").arg(&bundle_path).output().unwrap();
+    assert!(offline.status.success(), "{}", String::from_utf8_lossy(&offline.stderr));
+    let offline: serde_json::Value = serde_json::from_slice(&offline.stdout).unwrap();
+    assert_eq!(offline, analysis, "attune analyze BUNDLE.zip = GET .../analysis");
+    let not_a_bundle = attune().arg("analyze").arg(studies().join("demo.toml")).output().unwrap();
+    assert_eq!(not_a_bundle.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&not_a_bundle.stderr).contains("not a zip bundle"));
     // without the token: refused
     let refused =
         client.get(format!("{}/api/researcher/studies/hri26/export/bundle.zip", server.url)).send().await.unwrap();

@@ -628,8 +628,6 @@ async fn analysis(
     Path(slug): Path<String>,
 ) -> Result<Json<Analysis>, AppError> {
     researcher.may_open(&slug)?;
-    use attune_study::analysis::{rm_anova, sus_score, tlx_raw};
-    use attune_study::questionnaires::LIKERT_ITEMS;
     use std::collections::HashMap;
     let s = study(&app, &slug)?;
     let people = app.store.participants(s.id).await?;
@@ -647,6 +645,20 @@ async fn analysis(
         }
         steps.push((p.number, map));
     }
+    Ok(Json(analyze(&s.protocol, people.len(), &steps)))
+}
+
+/// The analysis of a study from its participants' completed steps (participant number, payload
+/// by step key): what `GET .../analysis` answers and `attune analyze BUNDLE.zip` prints, from the
+/// database or from an exported bundle alone.
+pub fn analyze(
+    protocol: &attune_study::protocol::Protocol,
+    participants: usize,
+    steps: &[(i64, std::collections::HashMap<StepKey, StepPayload>)],
+) -> Analysis {
+    use attune_study::analysis::{rm_anova, sus_score, tlx_raw};
+    use attune_study::questionnaires::LIKERT_ITEMS;
+    use std::collections::HashMap;
     let values = |v: &StepPayload| -> Vec<i64> {
         match v {
             StepPayload::Values { values } | StepPayload::Rating { values, .. } => values.clone(),
@@ -656,10 +668,10 @@ async fn analysis(
     let mut rounds = Vec::new();
     // per round: participant number -> model -> composite score
     let mut composites: Vec<HashMap<i64, HashMap<String, f64>>> = Vec::new();
-    for r in &s.protocol.rounds {
+    for r in &protocol.rounds {
         let mut sus = Vec::new();
         let mut tlx = Vec::new();
-        for (number, map) in &steps {
+        for (number, map) in steps {
             let questionnaire = |q| map.get(&StepKey::Questionnaire { round: r.id.clone(), questionnaire: q });
             if let Some(score) = questionnaire(Questionnaire::Sus).and_then(|v| sus_score(&values(v))) {
                 sus.push((*number, score));
@@ -671,7 +683,7 @@ async fn analysis(
         let models: Vec<String> = r.models().iter().map(|m| m.name()).collect();
         // participant -> model -> Likert values, from the pages of this round
         let mut composite_of: HashMap<i64, HashMap<String, f64>> = HashMap::new();
-        for (number, map) in &steps {
+        for (number, map) in steps {
             for (k, v) in map {
                 if let (StepKey::Likert { round, .. }, StepPayload::Rating { model, values }) = (k, v)
                     && *round == r.id
@@ -722,7 +734,7 @@ async fn analysis(
             })
             .collect();
         let mut ranks: HashMap<&str, Vec<f64>> = HashMap::new();
-        for (_, map) in &steps {
+        for (_, map) in steps {
             if let Some(StepPayload::Ranks { ranks: given }) = map.get(&StepKey::Ranking { round: r.id.clone() }) {
                 for e in given {
                     ranks.entry(e.model.as_str()).or_default().push(e.rank as f64);
@@ -752,19 +764,17 @@ async fn analysis(
     }
     // The experimental rounds: those showing the largest set of models (the paper's two test
     // features; its familiarization round shows one model fewer).
-    let most = s.protocol.rounds.iter().map(|r| r.models().len()).max().unwrap_or(0);
-    let experimental: Vec<usize> = (0..s.protocol.rounds.len())
-        .filter(|&k| s.protocol.rounds[k].likert && s.protocol.rounds[k].models().len() == most)
+    let most = protocol.rounds.iter().map(|r| r.models().len()).max().unwrap_or(0);
+    let experimental: Vec<usize> = (0..protocol.rounds.len())
+        .filter(|&k| protocol.rounds[k].likert && protocol.rounds[k].models().len() == most)
         .collect();
     let (mut two_way_anova, mut posthoc) = (None, Vec::new());
     if experimental.len() >= 2 && most >= 2 {
-        let models: Vec<String> = s.protocol.rounds[experimental[0]].models().iter().map(|m| m.name()).collect();
-        if experimental
-            .iter()
-            .all(|&k| s.protocol.rounds[k].models().iter().map(|m| m.name()).eq(models.iter().cloned()))
+        let models: Vec<String> = protocol.rounds[experimental[0]].models().iter().map(|m| m.name()).collect();
+        if experimental.iter().all(|&k| protocol.rounds[k].models().iter().map(|m| m.name()).eq(models.iter().cloned()))
         {
             let mut y = Vec::new();
-            for (number, _) in &steps {
+            for (number, _) in steps {
                 let cells: Option<Vec<Vec<f64>>> = experimental
                     .iter()
                     .map(|&k| models.iter().map(|m| composites[k].get(number)?.get(m).copied()).collect())
@@ -783,14 +793,14 @@ async fn analysis(
             posthoc = attune_study::analysis::paired_posthoc(&by_count, &names);
         }
     }
-    Ok(Json(Analysis {
-        study: slug,
-        participants: people.len(),
+    Analysis {
+        study: protocol.slug.as_str().to_string(),
+        participants,
         notes: "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); posthoc: paired t-tests between query counts, Bonferroni-corrected".into(),
         rounds,
         two_way_anova,
         posthoc,
-    }))
+    }
 }
 
 /// How a study's participants spread over its counterbalanced conditions.

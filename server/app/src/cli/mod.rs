@@ -1,5 +1,6 @@
 //! The subcommands; each module parses its arguments with clap and runs with plain values.
 
+pub mod analyze;
 pub mod bench;
 pub mod bench_stream;
 pub mod experiment;
