@@ -391,6 +391,7 @@ export {};
  * @property {LikertItem[]} likert
  * @property {Record<string, Sample>} ranking mean rank by model
  * @property {Record<string, Sample>} composite composite Likert score (S2 reversed) by model
+ * @property {Record<string, Sample>} nasa_tlx_subscales NASA-TLX per subscale (0-20)
  */
 
 /**
@@ -424,6 +425,7 @@ export {};
  * @property {number} participants
  * @property {string} notes
  * @property {RoundAnalysis[]} rounds
+ * @property {Sample} sus_averaged each participant's SUS averaged over the rounds
  * @property {{ subjects: number, effects: Effect[] } | null} two_way_anova
  * @property {PostHoc[]} posthoc
  */

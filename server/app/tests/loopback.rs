@@ -103,6 +103,9 @@ async fn check_hri26_end_to_end(db: &str) {
     let sus = stove["sus"]["summary"]["mean"].as_f64().unwrap();
     assert!((0.0..=100.0).contains(&sus));
     assert_eq!(stove["nasa_tlx_raw"]["summary"]["n"], 2);
+    assert_eq!(stove["nasa_tlx_subscales"]["Mental demand"]["n"], 2, "{stove}");
+    assert_eq!(stove["nasa_tlx_subscales"].as_object().unwrap().len(), 6);
+    assert_eq!(analysis["sus_averaged"]["n"], 2, "each participant's SUS over the two test rounds");
     assert_eq!(stove["models"], serde_json::json!(["base", "trained_25", "trained_50", "trained_100"]));
     for item in stove["likert"].as_array().unwrap() {
         assert_eq!(item["by_model"]["trained_100"]["n"], 2, "{item}");

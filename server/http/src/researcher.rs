@@ -595,6 +595,19 @@ pub struct RoundAnalysis {
     pub ranking: BTreeMap<String, Sample>,
     /// The composite Likert score (the four items' mean, S2 reversed; 1-7) by model name.
     pub composite: BTreeMap<String, Sample>,
+    /// NASA-TLX per subscale (0-20), by its name (`Mental demand`, ...).
+    pub nasa_tlx_subscales: BTreeMap<String, Sample>,
+}
+
+/// A running sum of SUS scores and their count.
+#[derive(Clone, Copy, Default)]
+struct SusSum(f64, u32);
+
+impl std::ops::AddAssign<(f64, u32)> for SusSum {
+    fn add_assign(&mut self, (score, n): (f64, u32)) {
+        self.0 += score;
+        self.1 += n;
+    }
 }
 
 /// A study's analysis over every participant so far.
@@ -608,6 +621,8 @@ pub struct Analysis {
     pub notes: String,
     /// In protocol order.
     pub rounds: Vec<RoundAnalysis>,
+    /// Each participant's SUS averaged over the rounds they scored (0-100).
+    pub sus_averaged: Sample,
     /// The paper's test: the composite score over the experimental rounds (those that show the
     /// study's largest set of models, when there are two or more), feature (round) x query count
     /// (model), over the participants who rated every model of every such round; null otherwise.
@@ -668,18 +683,35 @@ pub fn analyze(
     let mut rounds = Vec::new();
     // per round: participant number -> model -> composite score
     let mut composites: Vec<HashMap<i64, HashMap<String, f64>>> = Vec::new();
+    // per participant: the sum and count of their SUS scores over the rounds
+    let mut sus_of: std::collections::BTreeMap<i64, SusSum> = Default::default();
     for r in &protocol.rounds {
         let mut sus = Vec::new();
         let mut tlx = Vec::new();
+        let mut subscales: Vec<Vec<f64>> = vec![Vec::new(); attune_study::questionnaires::NASA_TLX_ITEMS.len()];
         for (number, map) in steps {
             let questionnaire = |q| map.get(&StepKey::Questionnaire { round: r.id.clone(), questionnaire: q });
             if let Some(score) = questionnaire(Questionnaire::Sus).and_then(|v| sus_score(&values(v))) {
                 sus.push((*number, score));
+                *sus_of.entry(*number).or_default() += (score, 1);
             }
-            if let Some(score) = questionnaire(Questionnaire::NasaTlx).and_then(|v| tlx_raw(&values(v))) {
+            if let Some(given) = questionnaire(Questionnaire::NasaTlx).map(values)
+                && let Some(score) = tlx_raw(&given)
+            {
                 tlx.push((*number, score));
+                for (sub, v) in subscales.iter_mut().zip(&given) {
+                    sub.push(*v as f64);
+                }
             }
         }
+        let nasa_tlx_subscales = attune_study::questionnaires::NASA_TLX_ITEMS
+            .iter()
+            .zip(&subscales)
+            .map(|(item, v)| {
+                let name = item.split(':').next().unwrap_or(item).to_string();
+                (name, Sample::of(v))
+            })
+            .collect();
         let models: Vec<String> = r.models().iter().map(|m| m.name()).collect();
         // participant -> model -> Likert values, from the pages of this round
         let mut composite_of: HashMap<i64, HashMap<String, f64>> = HashMap::new();
@@ -760,6 +792,7 @@ pub fn analyze(
             likert,
             ranking,
             composite,
+            nasa_tlx_subscales,
         });
     }
     // The experimental rounds: those showing the largest set of models (the paper's two test
@@ -793,9 +826,11 @@ pub fn analyze(
             posthoc = attune_study::analysis::paired_posthoc(&by_count, &names);
         }
     }
+    let sus_averaged: Vec<f64> = sus_of.values().map(|s| s.0 / f64::from(s.1)).collect();
     Analysis {
         study: protocol.slug.as_str().to_string(),
         participants,
+        sus_averaged: Sample::of(&sus_averaged),
         notes: "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); posthoc: paired t-tests between query counts, Bonferroni-corrected".into(),
         rounds,
         two_way_anova,
