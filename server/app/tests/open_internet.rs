@@ -186,27 +186,16 @@ async fn when_training_fails_on_every_try_the_participant_finishes_without_those
     let summary = String::from_utf8_lossy(&out.stdout);
     assert!(summary.contains("participants 2 (finished 2)"), "{summary}");
     let http = reqwest::Client::new();
-    let jobs = http
-        .get(format!("{}/api/researcher/studies/demo/export/jobs.csv", server.url))
-        .bearer_auth(&researcher)
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let export = |file: &str| {
+        let req =
+            http.get(format!("{}/api/researcher/studies/demo/export/{file}", server.url)).bearer_auth(&researcher);
+        async move { req.send().await.unwrap().text().await.unwrap() }
+    };
+    let jobs = export("jobs.csv").await;
     let rows: Vec<&str> = jobs.lines().skip(1).collect();
     assert_eq!(rows.len(), 4, "two models for each of two participants: {jobs}");
     assert!(rows.iter().all(|r| r.contains(",failed,3,") && r.contains("injected fault")), "{jobs}");
-    let steps = http
-        .get(format!("{}/api/researcher/studies/demo/export/steps.csv", server.url))
-        .bearer_auth(&researcher)
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let steps = export("steps.csv").await;
     let likert = steps.lines().filter(|l| l.contains(",likert:")).count();
     assert_eq!(likert, 2, "each rated the base feature alone: {steps}");
 }

@@ -183,6 +183,29 @@ pub struct SkippedModel {
     pub error: String,
 }
 
+/// When each participant of a study last did anything, and whether that makes them idle: the
+/// rule the store's enrolment gives conditions back by, for the console's views of it.
+struct Activity {
+    last: std::collections::HashMap<i64, i64>,
+    idle_since_ms: i64,
+}
+
+impl Activity {
+    async fn of(app: &AppState, s: &crate::StudyRuntime) -> Result<Activity, AppError> {
+        let idle_since_ms = attune_store::now_ms() - s.protocol.idle_after.as_millis() as i64;
+        Ok(Activity { last: app.store.last_active(s.id).await?, idle_since_ms })
+    }
+
+    fn last(&self, p: &attune_store::Participant) -> i64 {
+        self.last.get(&p.id).copied().unwrap_or(p.joined_ms)
+    }
+
+    /// Unfinished and quiet for longer than the protocol's idle time.
+    fn idle(&self, p: &attune_store::Participant) -> bool {
+        p.finished_ms.is_none() && self.last(p) <= self.idle_since_ms
+    }
+}
+
 /// Answers given in one round.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct RoundAnswered {
@@ -206,13 +229,12 @@ async fn participants(
     researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let mut out = Vec::new();
-    let last_active = app.store.last_active(s.id).await?;
-    let idle_since = attune_store::now_ms() - s.protocol.idle_after.as_millis() as i64;
+    let activity = Activity::of(&app, &s).await?;
     for p in app.store.participants(s.id).await? {
         let condition = Condition::assign(&s.protocol, p.condition_number as u32);
         let session = Session { participant: p.clone(), study: s.clone(), condition };
         let progress = app.progress(&session).await?;
-        let last_active_ms = last_active.get(&p.id).copied().unwrap_or(p.joined_ms);
+        let (last_active_ms, idle) = (activity.last(&p), activity.idle(&p));
         let skipped_models = app
             .store
             .jobs(p.id)
@@ -243,7 +265,7 @@ async fn participants(
             screen: p.screen,
             condition_number: p.condition_number,
             last_active_ms,
-            idle: p.finished_ms.is_none() && last_active_ms <= idle_since,
+            idle,
             step: step.summary(&s.protocol),
             answered,
             skipped_models,
@@ -880,8 +902,7 @@ async fn balance(
     researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
     let protocol = &s.protocol;
-    let last_active = app.store.last_active(s.id).await?;
-    let idle_since = attune_store::now_ms() - protocol.idle_after.as_millis() as i64;
+    let activity = Activity::of(&app, &s).await?;
     let order_names =
         |index: usize| protocol.round_orders[index].iter().map(|&r| protocol.rounds[r].id.clone()).collect();
     let mut round_orders: Vec<ConditionCount> = (0..protocol.round_orders.len())
@@ -896,7 +917,7 @@ async fn balance(
     let mut conditions: std::collections::BTreeMap<i64, ConditionCount> = Default::default();
     for p in app.store.participants(s.id).await? {
         let c = Condition::assign(protocol, p.condition_number as u32);
-        let idle = last_active.get(&p.id).copied().unwrap_or(p.joined_ms) <= idle_since;
+        let idle = activity.idle(&p);
         let tally = |count: &mut ConditionCount| match (p.finished_ms.is_some(), idle) {
             (true, _) => count.finished += 1,
             (false, false) => count.active += 1,
