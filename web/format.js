@@ -24,19 +24,24 @@ export const contextPosition = (values, j) => `${values[j].toFixed(2)} (${j === 
 
 /**
  * The text alternative of a frame of one of a query's states: which state of which query, the
- * scene, and the state's context value. A state's two context values come last and the first
- * is always stove heat, so a round about heat reads the first, any other round the second.
+ * scene, and the state's value of each context that varies in the round. A state's two context
+ * values come last and the first is always stove heat.
  * @param {Pick<QueryView, 'index' | 'total'> & Partial<QueryView>} q
  * @param {Partial<RoundInfo> | undefined} round
  * @param {1 | 2} which
  */
 export function describeState(q, round, which) {
-  const name = contextLabel({ context: q.context ?? round?.context });
   const state = q.states?.[which - 1];
-  const value = Array.isArray(state) && state.length >= 2 ? state[state.length - (q.context === 'heat' ? 2 : 1)] : undefined;
+  const varying = round?.varying?.length ? round.varying : [q.context ?? round?.context ?? ''];
+  const values = Array.isArray(state) && state.length >= 2
+    ? varying.map((c) => {
+      const value = state[state.length - (c === 'heat' ? 2 : 1)];
+      return typeof value === 'number' ? `${contextLabel({ context: c }).toLowerCase()} ${value.toFixed(2)}` : '';
+    }).filter(Boolean)
+    : [];
   const scene = q.environment ?? round?.environment;
   return `State ${which} of query ${q.index + 1} of ${q.total}: the robot${scene ? ` in the ${scene} scene` : ''}`
-    + `${typeof value === 'number' ? `, ${name.toLowerCase()} ${value.toFixed(2)}` : ''}.`;
+    + `${values.length ? `, ${values.join(', ')}` : ''}.`;
 }
 
 /**

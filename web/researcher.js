@@ -28,6 +28,7 @@ const PLOTS = [
   ['response-times', 'Response times'],
   ['likert', 'Likert ratings by model'],
   ['ranking', 'Rankings by model'],
+  ['figure-6', 'Figure 6: composite score and rank by query count'],
 ];
 
 const tabStore = storage('sessionStorage');

@@ -44,7 +44,8 @@ export {};
  * @property {string} feature the base feature's key ("stove")
  * @property {string} feature_name the feature in words ("distance to the stove")
  * @property {string} context the context's key ("heat")
- * @property {number[]} context_values the context's discrete values, lowest first
+ * @property {number[]} context_values the values of the context its models can be shown in, lowest first
+ * @property {string[]} [varying] the contexts that vary in its queries ("heat", "sharpness")
  */
 
 /**
@@ -240,7 +241,11 @@ export {};
  * @property {string} feature
  * @property {string} feature_name
  * @property {string} context
- * @property {number[]} context_values
+ * @property {number[]} context_values the values of the context its models are shown in
+ * @property {string[]} varying the contexts that vary in its queries
+ * @property {string | null} shared_pairs the state pair set it shares with other rounds, if any
+ * @property {string[]} hidden scene objects not drawn in its views
+ * @property {number} reference_states how many states its models are shown over
  * @property {number[]} models_after the answer counts a model is trained after
  */
 

@@ -29,6 +29,10 @@ test("a state's text alternative reads the round's context value", () => {
   assert.equal(describeState(heat, undefined, 2), 'State 2 of query 3 of 10: the robot in the utensil scene, stove heat 0.05.');
   const weight = { ...heat, context: 'weight', environment: 'block' };
   assert.equal(describeState(weight, undefined, 2), 'State 2 of query 3 of 10: the robot in the block scene, block weight 0.90.');
+  // a round whose pairs vary both contexts says both, in the state's order
+  const both = { context: 'sharpness', environment: 'utensil', varying: ['heat', 'sharpness'] };
+  assert.equal(describeState({ ...heat, context: 'sharpness' }, both, 2),
+    'State 2 of query 3 of 10: the robot in the utensil scene, stove heat 0.05, utensil sharpness 0.90.');
 });
 
 test("a state's text alternative falls back to the round and leaves out what it does not know", () => {

@@ -87,6 +87,14 @@ async fn check_hri26_end_to_end(db: &str) {
     let stove0: Vec<&Vec<&str>> = rows.iter().filter(|r| r[0] == "stove" && r[1] == "0").collect();
     assert_eq!((stove0.len(), stove0[0][2], stove0[1][2], stove0[0][3]), (2, "1", "2", "utensil"));
     assert_ne!(stove0[0][4..], stove0[1][4..], "the two states of a query differ");
+    // Appendix D: the two Utensil rounds ask about the same pairs, heat and sharpness both varying
+    let of =
+        |round: &str| -> Vec<Vec<&str>> { rows.iter().filter(|r| r[0] == round).map(|r| r[1..].to_vec()).collect() };
+    assert_eq!(of("human"), of("stove"), "the human and stove rounds share their state pairs");
+    let contexts =
+        |column: usize| -> std::collections::BTreeSet<&str> { of("stove").iter().map(|r| r[column - 1]).collect() };
+    let (heat, sharpness) = (contexts(4 + 21), contexts(4 + 22));
+    assert_eq!((heat.len(), sharpness.len()), (8, 4), "{heat:?} {sharpness:?}");
     assert!(manifest["dictionary"]["pairs.csv"].as_array().unwrap().len() == 34);
     // the analysis: both participants' SUS, NASA-TLX, Likert ratings of every model and ranks
     let analysis: serde_json::Value = client
@@ -118,6 +126,25 @@ async fn check_hri26_end_to_end(db: &str) {
     assert!(offline.status.success(), "{}", String::from_utf8_lossy(&offline.stderr));
     let offline: serde_json::Value = serde_json::from_slice(&offline.stdout).unwrap();
     assert_eq!(offline, analysis, "attune analyze BUNDLE.zip = GET .../analysis");
+    // Figure 6: the experimental rounds only, drawn the same from the bundle as by the server
+    let figure = scratch.path().join("figure-6.svg");
+    let drawn = attune().arg("analyze").arg(&bundle_path).arg("--figure").arg(&figure).output().unwrap();
+    assert!(drawn.status.success(), "{}", String::from_utf8_lossy(&drawn.stderr));
+    let offline_svg = std::fs::read_to_string(&figure).unwrap();
+    let served = client
+        .get(format!("{}/api/researcher/studies/hri26/plots/figure-6.svg", server.url))
+        .bearer_auth(&researcher)
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert_eq!(offline_svg, served);
+    for label in [">\nhuman\n<", ">\nstove\n<", "0 (base)", ">\n100\n<", "2 participants"] {
+        assert!(served.contains(label), "figure 6 shows {label}");
+    }
+    assert!(!served.contains("familiarization"), "the familiarization round is not an experimental round");
     let not_a_bundle = attune().arg("analyze").arg(studies().join("demo.toml")).output().unwrap();
     assert_eq!(not_a_bundle.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&not_a_bundle.stderr).contains("not a zip bundle"));

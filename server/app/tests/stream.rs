@@ -177,16 +177,17 @@ async fn a_researcher_sees_a_learned_model_change_with_its_context() {
                 "preset": "top", "width": 320, "height": 180, "format": "png" })
     };
     let (_, cold) = view(&mut ws, model(0)).await.unwrap();
-    let (_, hot) = view(&mut ws, model(7)).await.unwrap();
+    // the demo's models are shown, as the paper's were, in four spread-out heats: 0, 2/7, 5/7, 1
+    let (_, hot) = view(&mut ws, model(3)).await.unwrap();
     assert_ne!(cold, hot, "the stove feature's point cloud and the glow follow the heat");
-    let base = json!({ "show": { "kind": "base", "study": "demo", "round": "stove", "context": 7 }, "width": 320, "height": 180 });
+    let base = json!({ "show": { "kind": "base", "study": "demo", "round": "stove", "context": 3 }, "width": 320, "height": 180 });
     assert!(view(&mut ws, base).await.is_ok());
     let e = view(&mut ws, json!({ "show": { "kind": "model", "study": "demo", "participant": 5, "round": "stove", "n_answers": 10, "context": 0 } }))
         .await
         .unwrap_err();
     assert!(e["message"].as_str().unwrap().contains("participant"), "{e}");
-    let e = view(&mut ws, model(8)).await.unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("context"), "{e}");
+    let e = view(&mut ws, model(4)).await.unwrap_err();
+    assert!(e["message"].as_str().unwrap().contains("has 4 contexts"), "{e}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

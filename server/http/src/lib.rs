@@ -85,21 +85,30 @@ pub enum StartError {
     },
 }
 
-/// States in each round's reference set (for input scaling and feature normalisation).
-pub const REFERENCE_STATES: usize = 2000;
-
 impl StudyRuntime {
-    /// Registers the protocol in the store and prepares its pairs.
+    /// Registers the protocol in the store and prepares its pairs and reference sets (each
+    /// sampled once however many rounds share it).
     pub async fn load(store: &Store, protocol: Protocol) -> Result<StudyRuntime, StartError> {
         let id = store.ensure_study(protocol.slug.as_str(), &protocol.title, protocol.seed, &protocol.source).await?;
-        let mut pairs = Vec::new();
+        let mut pairs: Vec<Vec<(SampledState, SampledState)>> = Vec::new();
         let mut inputs = Vec::new();
-        let mut references = Vec::new();
+        let mut references: Vec<StateSet> = Vec::new();
         let sampling = |source| StartError::Sampling { study: protocol.slug.to_string(), source };
         for (k, r) in protocol.rounds.iter().enumerate() {
-            pairs.push(protocol.query_pairs(k).map_err(sampling)?);
-            let set = StateSet::sample(r.environment, REFERENCE_STATES, protocol.seed ^ 0xfeed, 2, |_| {})
-                .map_err(sampling)?;
+            let shared =
+                protocol.rounds[..k].iter().position(|e| r.pairs.shared.is_some() && e.pairs.shared == r.pairs.shared);
+            pairs.push(match shared {
+                Some(e) => pairs[e].clone(),
+                None => protocol.query_pairs(k).map_err(sampling)?,
+            });
+            let same = protocol.rounds[..k]
+                .iter()
+                .position(|e| (e.environment, e.reference_states) == (r.environment, r.reference_states));
+            let set = match same {
+                Some(e) => references[e].clone(),
+                None => StateSet::sample(r.environment, r.reference_states, protocol.seed ^ 0xfeed, 2, |_| {})
+                    .map_err(sampling)?,
+            };
             let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
             inputs.push(InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization });
             references.push(set);

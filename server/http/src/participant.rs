@@ -291,8 +291,12 @@ pub struct RoundInfo {
     pub feature_name: String,
     /// The context element the feature adapts to.
     pub context: String,
-    /// The context element's discrete values, in [0, 1].
+    /// The values of the context element the round's models can be shown in (the protocol's
+    /// inspection contexts; by default four of its discrete values, spread out), in [0, 1].
     pub context_values: Vec<f64>,
+    /// The context elements that vary in the round's queries, in state order (each state's
+    /// context values are the last two of its 23).
+    pub varying: Vec<String>,
 }
 
 /// The worked example on the last instruction page.
@@ -436,7 +440,8 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
             feature: r.feature.name().into(),
             feature_name: r.feature_name.clone(),
             context: r.context.name().into(),
-            context_values: r.context.discrete_values(),
+            context_values: r.inspection_contexts.clone(),
+            varying: r.pairs.vary.iter().map(|e| e.name().to_string()).collect(),
         }
     };
     let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();

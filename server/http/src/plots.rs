@@ -5,7 +5,10 @@
 //!   index across participants (does answering speed up as the round goes on?);
 //! - `likert.svg`: per round, the mean rating of each Likert item for each model, with one
 //!   standard deviation (S2 is negatively worded and plotted as given);
-//! - `ranking.svg`: per round, the mean rank of each model (1 = best).
+//! - `ranking.svg`: per round, the mean rank of each model (1 = best);
+//! - `figure-6.svg`: the paper's Figure 6, the composite Likert score and the rank by query
+//!   count, one colour per experimental round (feature), mean with one SD (the paper draws
+//!   boxes; the analysis keeps means and SDs, which is what its tests report).
 
 use crate::StudyRuntime;
 use crate::error::AppError;
@@ -17,7 +20,7 @@ use serde_json::Value;
 use std::collections::BTreeMap;
 
 /// The plots a study has.
-pub const PLOTS: &[&str] = &["response-times", "likert", "ranking"];
+pub const PLOTS: &[&str] = &["response-times", "likert", "ranking", "figure-6"];
 
 const COLOURS: [RGBColor; 6] = [
     RGBColor(68, 119, 170),
@@ -91,6 +94,7 @@ pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<Str
                 )
             }
         }
+        "figure-6" => figure_6(&crate::researcher::study_analysis(store, study).await?),
         other => Err(AppError::NotFound(format!("no plot `{other}` (plots: {})", PLOTS.join(", ")))),
     }
 }
@@ -221,6 +225,108 @@ fn bars(
                 chart
                     .configure_series_labels()
                     .position(SeriesLabelPosition::UpperRight)
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 11))
+                    .draw()
+                    .map_err(err)?;
+            }
+        }
+        root.present().map_err(err)?;
+    }
+    Ok(svg)
+}
+
+/// The paper's Figure 6 from an analysis: for the experimental rounds (those showing the
+/// study's largest set of models), the composite Likert score (left, 1-7, S2 reversed) and the
+/// rank (right, 1 = best) of each model by the answers it was trained on (0: the base feature),
+/// a colour per round, mean with one SD. `attune analyze --figure` draws the same from a bundle.
+pub fn figure_6(analysis: &crate::researcher::Analysis) -> Result<String, AppError> {
+    let most = analysis.rounds.iter().map(|r| r.models.len()).max().unwrap_or(0);
+    let rounds: Vec<&crate::researcher::RoundAnalysis> =
+        analysis.rounds.iter().filter(|r| r.models.len() == most && most > 0).collect();
+    // the query counts across the rounds, in the protocol's order
+    let mut models: Vec<String> = rounds.iter().flat_map(|r| r.models.iter().cloned()).collect();
+    models.sort_by_key(|m| model_order(m));
+    models.dedup();
+    let count = |m: &str| match m.parse::<attune_study::protocol::ModelVariant>() {
+        Ok(attune_study::protocol::ModelVariant::Trained(n)) => n.to_string(),
+        _ => "0 (base)".to_string(),
+    };
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (960, 420)).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let (left, right) = root.split_horizontally(480);
+        let panels: [(&DrawingArea<SVGBackend, plotters::coord::Shift>, &str, (f64, f64)); 2] = [
+            (&left, "composite Likert score (1-7)", (1.0, 7.0)),
+            (&right, "rank (1 = best)", (0.5, most as f64 + 0.5)),
+        ];
+        for (k, (panel, y_desc, range)) in panels.into_iter().enumerate() {
+            let n = models.len().max(1);
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    format!("{} ({} participants)", if k == 0 { "Likert" } else { "Ranking" }, analysis.participants),
+                    ("sans-serif", 16),
+                )
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(44)
+                .build_cartesian_2d(0.0..n as f64, range.0..range.1)
+                .map_err(err)?;
+            let labels: Vec<String> = models.iter().map(|m| count(m)).collect();
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(n * 2 + 1)
+                .x_label_formatter(&move |x| {
+                    let i = x.floor() as usize;
+                    if (x - x.floor() - 0.5).abs() < 0.26 {
+                        labels.get(i).cloned().unwrap_or_default()
+                    } else {
+                        String::new()
+                    }
+                })
+                .x_desc("queries the model was trained on")
+                .y_desc(y_desc)
+                .light_line_style(RGBColor(235, 235, 235))
+                .draw()
+                .map_err(err)?;
+            let width = 0.7 / rounds.len().max(1) as f64;
+            for (j, round) in rounds.iter().enumerate() {
+                let colour = COLOURS[j % COLOURS.len()];
+                let samples = if k == 0 { &round.composite } else { &round.ranking };
+                let points: Vec<(f64, f64, f64)> = models
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, m)| {
+                        let s = samples.get(m)?;
+                        let x = i as f64 + 0.15 + width * (j as f64 + 0.5);
+                        Some((x, s.mean?, s.sd.unwrap_or(0.0)))
+                    })
+                    .collect();
+                chart
+                    .draw_series(points.iter().map(|&(x, mean, sd)| {
+                        ErrorBar::new_vertical(
+                            x,
+                            (mean - sd).max(range.0),
+                            mean,
+                            (mean + sd).min(range.1),
+                            colour.stroke_width(2),
+                            8,
+                        )
+                    }))
+                    .map_err(err)?
+                    .label(round.round.clone())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+                chart
+                    .draw_series(points.iter().map(|&(x, mean, _)| Circle::new((x, mean), 4, colour.filled())))
+                    .map_err(err)?;
+            }
+            if !rounds.is_empty() {
+                chart
+                    .configure_series_labels()
+                    .position(if k == 0 { SeriesLabelPosition::LowerRight } else { SeriesLabelPosition::UpperRight })
                     .background_style(WHITE.mix(0.85))
                     .border_style(BLACK)
                     .label_font(("sans-serif", 11))

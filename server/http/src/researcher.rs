@@ -86,8 +86,17 @@ pub struct RoundOverview {
     pub feature_name: String,
     /// The context element.
     pub context: String,
-    /// The context element's discrete values.
+    /// The values of the context element its models are shown in (the protocol's inspection
+    /// contexts).
     pub context_values: Vec<f64>,
+    /// The context elements that vary in its queries.
+    pub varying: Vec<String>,
+    /// The rounds sharing its state pairs name this set; `null`: pairs of its own.
+    pub shared_pairs: Option<String>,
+    /// Scene objects not drawn in its views.
+    pub hidden: Vec<String>,
+    /// The reference states its models are shown over.
+    pub reference_states: usize,
     /// Models are trained after this many answers.
     pub models_after: Vec<usize>,
 }
@@ -115,7 +124,11 @@ async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<
                 feature: r.feature.name().into(),
                 feature_name: r.feature_name.clone(),
                 context: r.context.name().into(),
-                context_values: r.context.discrete_values(),
+                context_values: r.inspection_contexts.clone(),
+                varying: r.pairs.vary.iter().map(|e| e.name().to_string()).collect(),
+                shared_pairs: r.pairs.shared.clone(),
+                hidden: r.hidden.iter().map(|o| o.name().to_string()).collect(),
+                reference_states: r.reference_states,
                 models_after: r.models_after.clone(),
             })
             .collect();
@@ -665,13 +678,18 @@ async fn analysis(
     Path(slug): Path<String>,
 ) -> Result<Json<Analysis>, AppError> {
     researcher.may_open(&slug)?;
-    use std::collections::HashMap;
     let s = study(&app, &slug)?;
-    let people = app.store.participants(s.id).await?;
+    Ok(Json(study_analysis(&app.store, &s).await?))
+}
+
+/// The analysis of a study over every participant in the store so far.
+pub(crate) async fn study_analysis(store: &attune_store::Store, s: &crate::StudyRuntime) -> Result<Analysis, AppError> {
+    use std::collections::HashMap;
+    let people = store.participants(s.id).await?;
     // per participant: their completed steps' payloads by key
     let mut steps: Vec<(i64, HashMap<StepKey, StepPayload>)> = Vec::new();
     for p in &people {
-        let done = app.store.completed_steps(p.id).await?;
+        let done = store.completed_steps(p.id).await?;
         let mut map = HashMap::new();
         for (k, v) in done {
             // Only this server writes steps; one that does not read back is a corrupted record.
@@ -682,7 +700,7 @@ async fn analysis(
         }
         steps.push((p.number, map));
     }
-    Ok(Json(analyze(&s.protocol, people.len(), &steps)))
+    Ok(analyze(&s.protocol, people.len(), &steps))
 }
 
 /// The analysis of a study from its participants' completed steps (participant number, payload

@@ -698,8 +698,9 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
                 2 => pair.1,
                 _ => return Err("which: must be 1 or 2".into()),
             };
-            let env = s.study.protocol.rounds[round].environment;
-            Ok(Box::new(move || Ok(view::state_frame(env, &state))))
+            let r = &s.study.protocol.rounds[round];
+            let (env, hidden) = (r.environment, r.hidden.clone());
+            Ok(Box::new(move || Ok(view::state_frame(env, &state, &hidden))))
         }
         (Viewer::Participant(s), Show::Model { position: Some(k), context, .. }) => {
             let progress = app.progress(s).await.map_err(|e| e.public_message())?;
@@ -751,7 +752,8 @@ fn feature_build(
     context: usize,
 ) -> Result<Build, String> {
     let r = &study.protocol.rounds[round];
-    let values = r.context.discrete_values();
+    // The protocol's inspection contexts (the paper's slider snapped to four of them).
+    let values = &r.inspection_contexts;
     let value =
         *values.get(context).ok_or_else(|| format!("context: round `{}` has {} contexts", r.id, values.len()))?;
     let study = study.clone();
@@ -768,7 +770,7 @@ fn feature_build(
                 .evaluate(&states),
             None => states.iter().map(|s| reference.normalization.normalized(s)[r.feature_index] as f32).collect(),
         };
-        Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title))
+        Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title, &r.hidden))
     }))
 }
 
@@ -869,14 +871,14 @@ mod tests {
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let model = std::fs::read_to_string(root.join("docs/results/perfect/models/utensil_stove.json")).unwrap();
         let cold = values(feature_build(&study, 0, Some(model.clone()), 0).unwrap());
-        let hot = values(feature_build(&study, 0, Some(model), 7).unwrap());
-        assert_eq!(cold.len(), crate::REFERENCE_STATES);
+        let hot = values(feature_build(&study, 0, Some(model), 3).unwrap());
+        assert_eq!(cold.len(), attune_study::protocol::DEFAULT_REFERENCE_STATES);
         let changed = cold.iter().zip(&hot).filter(|(a, b)| (*a - *b).abs() > 0.05).count();
         assert!(changed > cold.len() / 10, "the stove feature depends on the heat: {changed} points changed");
         // the base feature is the plain stove distance: the same in every context
         let base_cold = values(feature_build(&study, 0, None, 0).unwrap());
-        let base_hot = values(feature_build(&study, 0, None, 7).unwrap());
+        let base_hot = values(feature_build(&study, 0, None, 3).unwrap());
         assert_eq!(base_cold, base_hot);
-        assert!(feature_build(&study, 0, None, 8).is_err(), "heat has 8 discrete values");
+        assert!(feature_build(&study, 0, None, 4).is_err(), "models are shown in four of heat's 8 values");
     }
 }

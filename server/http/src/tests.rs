@@ -162,7 +162,7 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
     assert_eq!(n, [5, 10]);
     assert!(v["models"][1]["model"]["provenance"].is_object(), "{}", v["models"][1]);
     // the study's plots, with this participant's ratings and ranks in them
-    for plot in ["response-times", "likert", "ranking"] {
+    for plot in ["response-times", "likert", "ranking", "figure-6"] {
         let svg = get_text(&app, &format!("/api/researcher/studies/demo/plots/{plot}.svg"), &researcher).await;
         assert!(svg.starts_with("<svg") && svg.contains("1 participants"), "{plot}: {}", &svg[..200.min(svg.len())]);
     }

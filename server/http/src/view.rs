@@ -11,7 +11,7 @@
 use attune_render::{Frame, Legend, PointCloud, Shape};
 use attune_sim::{
     BLOCK_HALF, Block, CUP_HEIGHT, CUP_RADIUS, CollisionWorld, ContextElement, Environment, HeldObject, Jaco,
-    LINK_RADII, Mat3, SampledState, Scene, TABLE_TOP_Z, UTENSIL_BACK, UTENSIL_RADIUS, UTENSIL_TIP, Vec3,
+    LINK_RADII, Mat3, SampledState, Scene, SceneObject, TABLE_TOP_Z, UTENSIL_BACK, UTENSIL_RADIUS, UTENSIL_TIP, Vec3,
 };
 
 const TABLE: [f32; 3] = [0.55, 0.42, 0.28];
@@ -47,34 +47,42 @@ fn context_value(env: Environment, context: [f32; 2], element: ContextElement) -
     env.context_index(element).map(|k| context[k]).unwrap_or(0.0)
 }
 
-/// The fixed scene (table, laptop, stove glowing with `heat`, human, the robot's mount).
-pub fn scene_shapes(heat: f32) -> Vec<Shape> {
+/// The fixed scene (table, laptop, stove glowing with `heat`, human, the robot's mount), less the
+/// objects a round hides.
+pub fn scene_shapes(heat: f32, hidden: &[SceneObject]) -> Vec<Shape> {
     let s = Scene::TABLETOP;
-    let mut out = vec![
-        block(&s.table, TABLE),
-        block(&s.laptop_base, LAPTOP),
-        block(&s.laptop_screen, SCREEN),
-        block(&s.stove_body, STOVE),
-    ];
-    // The hob: dull when cold, red-orange when hot, with a glow whose reach follows the heat.
-    let top = s.stove_body.center.z + s.stove_body.half_extents.z;
-    let hob = [s.stove.x as f32, s.stove.y as f32, top as f32];
-    out.push(Shape::Cylinder {
-        a: hob,
-        b: [hob[0], hob[1], hob[2] + 0.006],
-        radius: 0.10,
-        color: lerp([0.05, 0.05, 0.05], [0.95, 0.25, 0.03], heat),
-    });
-    if heat > 0.0 {
-        out.push(Shape::Glow { center: [hob[0], hob[1], hob[2] + 0.04], radius: 0.12 + 0.18 * heat, intensity: heat });
+    let mut out = vec![block(&s.table, TABLE)];
+    if !hidden.contains(&SceneObject::Laptop) {
+        out.extend([block(&s.laptop_base, LAPTOP), block(&s.laptop_screen, SCREEN)]);
     }
-    out.push(Shape::Capsule {
-        a: f(s.human_body.a),
-        b: f(s.human_body.b),
-        radius: s.human_body.radius as f32,
-        color: SHIRT,
-    });
-    out.push(Shape::Sphere { center: f(s.human_head.0), radius: s.human_head.1 as f32, color: SKIN });
+    if !hidden.contains(&SceneObject::Stove) {
+        out.push(block(&s.stove_body, STOVE));
+        // The hob: dull when cold, red-orange when hot, with a glow whose reach follows the heat.
+        let top = s.stove_body.center.z + s.stove_body.half_extents.z;
+        let hob = [s.stove.x as f32, s.stove.y as f32, top as f32];
+        out.push(Shape::Cylinder {
+            a: hob,
+            b: [hob[0], hob[1], hob[2] + 0.006],
+            radius: 0.10,
+            color: lerp([0.05, 0.05, 0.05], [0.95, 0.25, 0.03], heat),
+        });
+        if heat > 0.0 {
+            out.push(Shape::Glow {
+                center: [hob[0], hob[1], hob[2] + 0.04],
+                radius: 0.12 + 0.18 * heat,
+                intensity: heat,
+            });
+        }
+    }
+    if !hidden.contains(&SceneObject::Human) {
+        out.push(Shape::Capsule {
+            a: f(s.human_body.a),
+            b: f(s.human_body.b),
+            radius: s.human_body.radius as f32,
+            color: SHIRT,
+        });
+        out.push(Shape::Sphere { center: f(s.human_head.0), radius: s.human_head.1 as f32, color: SKIN });
+    }
     out.push(Shape::Capsule { a: f(s.mount.a), b: f(s.mount.b), radius: s.mount.radius as f32, color: MOUNT });
     out
 }
@@ -162,10 +170,11 @@ pub fn arm_shapes(env: Environment, s: &SampledState) -> Vec<Shape> {
     out
 }
 
-/// One state of a query: the scene in the state's heat, the arm and what it holds.
-pub fn state_frame(env: Environment, s: &SampledState) -> Frame {
+/// One state of a query: the scene in the state's heat (less the `hidden` objects), the arm and
+/// what it holds.
+pub fn state_frame(env: Environment, s: &SampledState, hidden: &[SceneObject]) -> Frame {
     let heat = context_value(env, s.state.context, ContextElement::Heat);
-    let mut shapes = scene_shapes(heat);
+    let mut shapes = scene_shapes(heat, hidden);
     shapes.extend(arm_shapes(env, s));
     Frame { shapes, ground_z: TABLE_TOP_Z as f32, ..Frame::default() }
 }
@@ -179,6 +188,7 @@ pub fn feature_frame(
     values: &[f32],
     context: (ContextElement, f32),
     title: &str,
+    hidden: &[SceneObject],
 ) -> Frame {
     let heat = if context.0 == ContextElement::Heat {
         context.1
@@ -187,7 +197,7 @@ pub fn feature_frame(
     };
     let positions = states.iter().map(|s| s.ee_position).collect();
     Frame {
-        shapes: scene_shapes(heat),
+        shapes: scene_shapes(heat, hidden),
         points: Some(PointCloud { positions, values: values.to_vec(), radius: 0.012 }),
         legend: Some(Legend {
             title: format!("{title}, {} {:.2}", context.0.name(), context.1),

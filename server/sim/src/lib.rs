@@ -52,6 +52,6 @@ pub use sampling::{
     Normalization, SHOULDER, SampledState, SamplingError, StateSampler, StateSet, TrainTestSplit, Workspace,
     visualisation_set,
 };
-pub use scene::{Block, Capsule, FLOOR_Z, Scene, TABLE_TOP_Z};
+pub use scene::{Block, Capsule, FLOOR_Z, Scene, SceneObject, TABLE_TOP_Z};
 pub use state::{STATE_DIM, STATE_LAYOUT, State};
 pub use trajectory::{TrajectoryOptions, TrajectorySet, trajectory_sets};

@@ -114,3 +114,40 @@ impl Scene {
         )
     }
 }
+
+/// An object of the scene a study round can leave undrawn (Appendix D: "the irrelevant laptop
+/// was not visualized" while the Utensil features were taught). Hiding is a matter of display
+/// only: the collision model and every feature still see the object where it is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum SceneObject {
+    /// The laptop (base and screen).
+    Laptop,
+    /// The stove (body and hob, with its glow).
+    Stove,
+    /// The standing human (body and head).
+    Human,
+}
+
+impl SceneObject {
+    /// Every object that can be hidden.
+    pub const ALL: [SceneObject; 3] = [SceneObject::Laptop, SceneObject::Stove, SceneObject::Human];
+
+    /// As protocols write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SceneObject::Laptop => "laptop",
+            SceneObject::Stove => "stove",
+            SceneObject::Human => "human",
+        }
+    }
+}
+
+impl std::str::FromStr for SceneObject {
+    type Err = String;
+    fn from_str(s: &str) -> Result<SceneObject, String> {
+        SceneObject::ALL
+            .into_iter()
+            .find(|o| o.name() == s)
+            .ok_or_else(|| format!("`{s}` is not an object of the scene (laptop, stove, human)"))
+    }
+}

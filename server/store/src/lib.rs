@@ -620,9 +620,10 @@ impl Store {
         self.backend
     }
 
-    /// The study's row id, inserting it if new. A study whose stored protocol differs from
-    /// `protocol` is a conflict: changing a protocol under running participants would make their
-    /// data unreadable.
+    /// The study's row id, inserting it if new. A study stored with another protocol takes the
+    /// new one while no one has joined it (a protocol edited before the study starts, or
+    /// updated with attune); once someone has, it is a conflict: changing a protocol under
+    /// participants would make their data mean something else.
     pub async fn ensure_study(&self, slug: &str, title: &str, seed: u64, protocol: &str) -> Result<i64, StoreError> {
         let _gate = self.gate().await;
         sqlx::query(
@@ -640,10 +641,28 @@ impl Store {
         let row =
             sqlx::query("SELECT id, protocol FROM studies WHERE slug = $1").bind(slug).fetch_one(&self.pool).await?;
         let stored: String = row.try_get("protocol")?;
+        let id: i64 = row.try_get("id")?;
         if stored != protocol {
-            return Err(StoreError::Conflict(format!("study `{slug}` is stored with a different protocol")));
+            let joined: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM participants WHERE study_id = $1")
+                .bind(id)
+                .fetch_one(&self.pool)
+                .await?;
+            if joined > 0 {
+                return Err(StoreError::Conflict(format!(
+                    "study `{slug}` has {joined} participants under another version of its protocol: give the \
+                     changed protocol a new slug, or serve the version they joined (protocol.toml in the study's \
+                     bundle)"
+                )));
+            }
+            sqlx::query("UPDATE studies SET title = $1, seed = $2, protocol = $3 WHERE id = $4")
+                .bind(title)
+                .bind(seed as i64)
+                .bind(protocol)
+                .bind(id)
+                .execute(&self.pool)
+                .await?;
         }
-        Ok(row.try_get("id")?)
+        Ok(id)
     }
 
     /// Adds a participant with the next join number of the study.

@@ -3,7 +3,7 @@
 //! Every error names the file, the key and what is wrong, so that a researcher editing a
 //! protocol can fix it from the message alone.
 
-use attune_sim::{BaseFeature, ContextElement, Environment, SampledState, StateSet, visualisation_set};
+use attune_sim::{BaseFeature, ContextElement, Environment, SampledState, SceneObject, StateSet};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
@@ -136,6 +136,50 @@ pub struct Round {
     pub likert: bool,
     /// Whether the inspected models are ranked.
     pub ranking: bool,
+    /// Where the round's state pairs come from and which context elements vary in them.
+    pub pairs: PairSet,
+    /// Scene objects left undrawn in the round's views, its queries and its models alike.
+    pub hidden: Vec<SceneObject>,
+    /// The values of `context` a participant can show the round's models in (the inspection
+    /// slider snaps to these), lowest first; each is one of the context's discrete values.
+    pub inspection_contexts: Vec<f64>,
+    /// How many reference states the round's models are shown over (and its inputs scaled by).
+    pub reference_states: usize,
+}
+
+/// A round's state pairs: its own, or a set shared with other rounds of its environment, with
+/// one or more context elements varying over their discrete values.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PairSet {
+    /// The shared set's name (`pairs = "..."`): rounds that name the same set ask about the same
+    /// pairs, as the paper's two Utensil rounds did. `None`: pairs of the round's own.
+    pub shared: Option<String>,
+    /// The context elements that vary, each over its discrete values, in the environment's
+    /// state order; any other context element is 0 in every state.
+    pub vary: Vec<ContextElement>,
+}
+
+/// Reference states per round unless the protocol says: the paper's model inspection showed
+/// 5,000 states.
+pub const DEFAULT_REFERENCE_STATES: usize = 5000;
+/// The range of `reference_states`: below a few hundred points a model's shape does not show;
+/// the maximum is the heaviest frame measured within the 33 ms frame budget on a CPU rasteriser
+/// at every screen size (BENCHMARKS.md, "Frames for every screen": 8,000 points).
+pub const REFERENCE_STATES_RANGE: std::ops::RangeInclusive<usize> = 200..=8_000;
+/// Contexts a model is shown in unless the protocol says, as in the paper's inspection.
+pub const DEFAULT_INSPECTION_CONTEXTS: usize = 4;
+
+/// `count` of `values` spread out from the lowest to the highest (all of them if there are
+/// fewer): for stove heat's eight values and four contexts, 0, 2/7, 5/7 and 1.
+pub fn spread_out(values: &[f64], count: usize) -> Vec<f64> {
+    if values.len() <= count {
+        return values.to_vec();
+    }
+    if count < 2 {
+        return values.get(values.len() / 2).copied().into_iter().take(count).collect();
+    }
+    let last = (values.len() - 1) as f64;
+    (0..count).map(|k| values[(last * k as f64 / (count - 1) as f64).round() as usize]).collect()
 }
 
 impl Round {
@@ -264,6 +308,11 @@ struct RawRound {
     questionnaires: Vec<String>,
     likert: bool,
     ranking: bool,
+    pairs: Option<String>,
+    vary: Option<Vec<String>>,
+    hidden: Option<Vec<String>>,
+    inspection_contexts: Option<Vec<f64>>,
+    reference_states: Option<usize>,
 }
 
 #[derive(Deserialize)]
@@ -386,6 +435,84 @@ impl Protocol {
             if r.preference_prompt.trim().is_empty() {
                 return Err(err(&key("preference_prompt"), "must not be empty".into()));
             }
+            let pairs = pair_set(environment, context, r).map_err(|(k, p)| err(&key(k), p))?;
+            if let Some(name) = &pairs.shared {
+                let earlier = rounds.iter().find(|e: &&Round| e.pairs.shared.as_ref() == Some(name));
+                if let Some(e) = earlier {
+                    let problem = if e.environment != environment {
+                        Some(format!("round `{}` shares `{name}` in the {} environment", e.id, e.environment))
+                    } else if e.queries != r.queries {
+                        Some(format!(
+                            "round `{}` shares `{name}` with {} queries, this one asks {}",
+                            e.id, e.queries, r.queries
+                        ))
+                    } else if e.pairs.vary != pairs.vary {
+                        Some(format!("round `{}` shares `{name}` varying {}", e.id, context_names(&e.pairs.vary)))
+                    } else {
+                        None
+                    };
+                    if let Some(p) = problem {
+                        return Err(err(&key("pairs"), format!("{p}: rounds sharing pairs must agree")));
+                    }
+                }
+            }
+            let mut hidden = Vec::new();
+            for name in r.hidden.iter().flatten() {
+                let object: SceneObject = name.parse().map_err(|p| err(&key("hidden"), p))?;
+                let about = match object {
+                    SceneObject::Laptop => feature == BaseFeature::Laptop,
+                    SceneObject::Stove => feature == BaseFeature::Stove,
+                    SceneObject::Human => matches!(feature, BaseFeature::Human | BaseFeature::Point),
+                };
+                if about {
+                    return Err(err(
+                        &key("hidden"),
+                        format!("`{name}` is what the round's feature `{feature}` is about"),
+                    ));
+                }
+                if object == SceneObject::Stove && pairs.vary.contains(&ContextElement::Heat) {
+                    return Err(err(&key("hidden"), "`stove` shows the heat, which varies in this round".into()));
+                }
+                if !hidden.contains(&object) {
+                    hidden.push(object);
+                }
+            }
+            let discrete = context.discrete_values();
+            let inspection_contexts = match &r.inspection_contexts {
+                None => spread_out(&discrete, DEFAULT_INSPECTION_CONTEXTS),
+                Some(chosen) => {
+                    let mut out: Vec<f64> = Vec::new();
+                    for &v in chosen {
+                        // Protocols write 2/7 as 0.286: a value within 0.01 of a discrete value is that value.
+                        let snapped = discrete.iter().copied().find(|d| (d - v).abs() < 0.01).ok_or_else(|| {
+                            let have: Vec<String> = discrete.iter().map(|d| format!("{d:.3}")).collect();
+                            err(
+                                &key("inspection_contexts"),
+                                format!("{v} is not one of {context}'s discrete values ({})", have.join(", ")),
+                            )
+                        })?;
+                        if out.last().is_some_and(|&l| l >= snapped) {
+                            return Err(err(&key("inspection_contexts"), "must be strictly increasing".into()));
+                        }
+                        out.push(snapped);
+                    }
+                    if out.is_empty() {
+                        return Err(err(&key("inspection_contexts"), "needs at least one context".into()));
+                    }
+                    out
+                }
+            };
+            let reference_states = r.reference_states.unwrap_or(DEFAULT_REFERENCE_STATES);
+            if !REFERENCE_STATES_RANGE.contains(&reference_states) {
+                return Err(err(
+                    &key("reference_states"),
+                    format!(
+                        "{reference_states} is outside {}..={}",
+                        REFERENCE_STATES_RANGE.start(),
+                        REFERENCE_STATES_RANGE.end()
+                    ),
+                ));
+            }
             rounds.push(Round {
                 id: r.id.clone(),
                 environment,
@@ -399,6 +526,10 @@ impl Protocol {
                 questionnaires,
                 likert: r.likert,
                 ranking: r.ranking,
+                pairs,
+                hidden,
+                inspection_contexts,
+                reference_states,
             });
         }
         if raw.counterbalance.round_orders.is_empty() {
@@ -504,28 +635,75 @@ impl Protocol {
     }
 
     /// The state pairs of a round, the same for every participant: poses from a state set seeded
-    /// by the protocol seed and the round, each state's context element at a seeded discrete
-    /// value (the other context value 0, as in the paper's discretised study environment).
-    /// Each state comes with the joint configuration that realises it, so it can be drawn.
+    /// by the protocol seed and the round (or, for a shared set, its name), each varying context
+    /// element at a seeded discrete value and the others 0, as in the paper's discretised study
+    /// environment. Rounds sharing a set get the same pairs. Each state comes with the joint
+    /// configuration that realises it, so it can be drawn.
     pub fn query_pairs(&self, round: usize) -> Result<Vec<(SampledState, SampledState)>, attune_sim::SamplingError> {
         let r = &self.rounds[round];
-        let seed = self.seed.wrapping_mul(1_000_003).wrapping_add(round as u64);
+        let seed = match &r.pairs.shared {
+            None => self.seed.wrapping_mul(1_000_003).wrapping_add(round as u64),
+            Some(name) => self.seed.wrapping_mul(1_000_003) ^ fnv1a(name.as_bytes()),
+        };
         let set = StateSet::sample(r.environment, 2 * r.queries, seed, 1, |_| {})?;
-        let values = r.context.discrete_values();
+        let varying: Vec<(usize, Vec<f64>)> =
+            r.pairs.vary.iter().filter_map(|&e| Some((r.environment.context_index(e)?, e.discrete_values()))).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
         let states: Vec<SampledState> = set
             .states
             .iter()
             .map(|s| {
-                let v = values[rng.random_range(0..values.len())];
-                let state = visualisation_set(r.environment, std::slice::from_ref(s), r.context, v)
-                    .and_then(|mut v| v.pop())
-                    .unwrap_or(s.state);
+                let mut state = s.state;
+                state.context = [0.0, 0.0];
+                for (k, values) in &varying {
+                    state.context[*k] = values[rng.random_range(0..values.len())] as f32;
+                }
                 SampledState { state, ..*s }
             })
             .collect();
         Ok(states.chunks_exact(2).map(|c| (c[0], c[1])).collect())
     }
+}
+
+/// A stable 64-bit hash of a shared pair set's name (FNV-1a): the set's seed must not change
+/// between builds, which `std`'s hasher does not promise.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// A round's pair set from its `pairs` and `vary` keys, or the key and the problem.
+fn pair_set(env: Environment, context: ContextElement, r: &RawRound) -> Result<PairSet, (&'static str, String)> {
+    if let Some(name) = &r.pairs {
+        let ok = name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_');
+        if name.is_empty() || name.len() > 40 || !ok {
+            return Err(("pairs", format!("`{name}` is not a pair set name (1-40 of a-z, 0-9, - and _)")));
+        }
+    }
+    let mut vary = Vec::new();
+    match &r.vary {
+        None => vary.push(context),
+        Some(names) => {
+            for name in names {
+                let element = env.context_elements().into_iter().find(|c| c.name() == name).ok_or_else(|| {
+                    let have: Vec<&str> = env.context_elements().iter().map(|c| c.name()).collect();
+                    ("vary", format!("`{name}` is not a context of the {env} environment (it has {})", have.join(", ")))
+                })?;
+                if vary.contains(&element) {
+                    return Err(("vary", format!("`{name}` is listed twice")));
+                }
+                vary.push(element);
+            }
+            if !vary.contains(&context) {
+                return Err(("vary", format!("must include the round's context `{context}`")));
+            }
+        }
+    }
+    vary.sort_by_key(|&e| env.context_index(e));
+    Ok(PairSet { shared: r.pairs.clone(), vary })
+}
+
+fn context_names(elements: &[ContextElement]) -> String {
+    elements.iter().map(|e| e.name()).collect::<Vec<_>>().join(" and ")
 }
 
 fn names(features: &[BaseFeature]) -> String {
@@ -588,15 +766,49 @@ mod tests {
         let a = hri.query_pairs(1).unwrap();
         assert_eq!(a.len(), 100);
         assert_eq!(a, hri.query_pairs(1).unwrap(), "every participant gets the same pairs");
-        let values: Vec<f32> =
-            attune_sim::ContextElement::Sharpness.discrete_values().iter().map(|&v| v as f32).collect();
+        assert_eq!(a, hri.query_pairs(2).unwrap(), "the two Utensil rounds share their pairs (Appendix D)");
+        let discrete = |e: ContextElement| -> Vec<f32> { e.discrete_values().iter().map(|&v| v as f32).collect() };
+        let (heat, sharpness) = (discrete(ContextElement::Heat), discrete(ContextElement::Sharpness));
+        let mut seen = (HashSet::new(), HashSet::new());
         for (s1, s2) in &a {
             for s in [&s1.state, &s2.state] {
-                assert_eq!(s.context[0], 0.0, "heat is not part of the human round");
-                assert!(values.contains(&s.context[1]));
+                assert!(heat.contains(&s.context[0]) && sharpness.contains(&s.context[1]), "{:?}", s.context);
+                seen.0.insert(s.context[0].to_bits());
+                seen.1.insert(s.context[1].to_bits());
             }
         }
-        assert_ne!(a[0], hri.query_pairs(2).unwrap()[0]);
+        assert_eq!((seen.0.len(), seen.1.len()), (8, 4), "both contexts vary over all their values");
+        // the familiarization round varies fullness only: heat is 0 in every state
+        let fam = hri.query_pairs(0).unwrap();
+        assert!(fam.iter().all(|(x, y)| x.state.context[0] == 0.0 && y.state.context[0] == 0.0));
+        assert_ne!(fam[0].0.state, a[0].0.state);
+        // the paper's display: the laptop is not drawn in the Utensil rounds; models are shown
+        // in four spread-out contexts over 5,000 states
+        let human = &hri.rounds[1];
+        assert_eq!(human.hidden, vec![SceneObject::Laptop]);
+        assert_eq!(human.inspection_contexts, ContextElement::Sharpness.discrete_values());
+        let stove = &hri.rounds[2];
+        assert_eq!(stove.inspection_contexts, vec![0.0, 2.0 / 7.0, 5.0 / 7.0, 1.0]);
+        assert_eq!((stove.reference_states, fam.len()), (DEFAULT_REFERENCE_STATES, 50));
+        assert!(hri.rounds[0].hidden.is_empty());
+    }
+
+    #[test]
+    fn a_round_without_the_new_keys_keeps_its_own_pairs() {
+        // Protocols written before pairs could be shared ask about the same pairs as before:
+        // the seed and the draws of a round's own pairs did not change.
+        let own = with("pairs = \"utensil\"\nvary = [\"heat\", \"sharpness\"]\nhidden = [\"laptop\"]\n", "").unwrap();
+        assert_eq!(own.rounds[1].pairs, PairSet { shared: None, vary: vec![ContextElement::Sharpness] });
+        let pairs = own.query_pairs(1).unwrap();
+        assert!(pairs.iter().all(|(x, _)| x.state.context[0] == 0.0), "heat is 0 when only sharpness varies");
+        assert_ne!(pairs, own.query_pairs(2).unwrap(), "without `pairs` each round has its own");
+        let (first, second) = (pairs[0].0.state, pairs[0].1.state);
+        // pairs.csv of hri26 exported by the build before shared pairs existed (feff034)
+        assert_eq!(first.ee_position, [-0.24144940078258514, -0.6928395628929138, 0.24072037637233734]);
+        assert_eq!((first.context, second.context), ([0.0, 1.0], [0.0, 1.0 / 3.0]));
+        assert_eq!(second.ee_position, [0.1976146697998047, 0.04649781808257103, 0.3785691261291504]);
+        assert_eq!(spread_out(&[0.0, 0.5, 1.0], 4), vec![0.0, 0.5, 1.0]);
+        assert_eq!(spread_out(&ContextElement::Weight.discrete_values(), 2), vec![0.0, 1.0]);
     }
 
     fn with(replace: &str, by: &str) -> Result<Protocol, ProtocolError> {
@@ -648,6 +860,33 @@ mod tests {
                 "`watch`",
             ),
             ("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = []", "study.devices", "at least one"),
+            ("vary = [\"heat\", \"sharpness\"]", "vary = [\"heat\", \"fullness\"]", "rounds[1].vary", "not a context"),
+            ("vary = [\"heat\", \"sharpness\"]", "vary = [\"heat\"]", "rounds[1].vary", "round's context `sharpness`"),
+            ("vary = [\"heat\", \"sharpness\"]", "vary = [\"sharpness\", \"sharpness\"]", "rounds[1].vary", "twice"),
+            ("pairs = \"utensil\"", "pairs = \"Utensil pairs\"", "rounds[1].pairs", "not a pair set name"),
+            (
+                "queries = 100\nmodels_after = [25, 50, 100]\npreference_prompt = \"Think about how hot",
+                "queries = 90\nmodels_after = [25, 50, 90]\npreference_prompt = \"Think about how hot",
+                "rounds[2].pairs",
+                "with 100 queries, this one asks 90",
+            ),
+            ("hidden = [\"laptop\"]", "hidden = [\"human\"]", "rounds[1].hidden", "what the round's feature `human`"),
+            ("hidden = [\"laptop\"]", "hidden = [\"stove\"]", "rounds[1].hidden", "heat"),
+            ("hidden = [\"laptop\"]", "hidden = [\"cat\"]", "rounds[1].hidden", "not an object of the scene"),
+            (
+                "hidden = [\"laptop\"]",
+                "inspection_contexts = [0.0, 0.5]",
+                "rounds[1].inspection_contexts",
+                "0.5 is not one",
+            ),
+            (
+                "hidden = [\"laptop\"]",
+                "inspection_contexts = [0.667, 0.333]",
+                "rounds[1].inspection_contexts",
+                "increasing",
+            ),
+            ("hidden = [\"laptop\"]", "inspection_contexts = []", "rounds[1].inspection_contexts", "at least one"),
+            ("hidden = [\"laptop\"]", "reference_states = 50000", "rounds[1].reference_states", "outside 200..=8000"),
         ];
         for (from, to, key, problem) in cases {
             let e = with(from, to).expect_err(to);

@@ -19,6 +19,10 @@ pub struct AnalyzeArgs {
     /// Write the JSON here instead of standard output.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also draw the paper's Figure 6 (composite score and rank by query count and feature,
+    /// mean with one SD) as SVG here: what the console's `figure-6.svg` shows.
+    #[arg(long)]
+    pub figure: Option<PathBuf>,
 }
 
 fn read(zip: &mut zip::ZipArchive<std::fs::File>, name: &str, bundle: &std::path::Path) -> anyhow::Result<String> {
@@ -58,6 +62,10 @@ pub fn run(a: AnalyzeArgs) -> anyhow::Result<()> {
         }
     }
     let analysis = attune_http::researcher::analyze(&protocol, participants, &by_participant);
+    if let Some(path) = &a.figure {
+        let svg = attune_http::plots::figure_6(&analysis).map_err(|e| anyhow::anyhow!("{}", e.public_message()))?;
+        super::write_atomically(path, svg.as_bytes())?;
+    }
     let json = serde_json::to_string_pretty(&analysis).context("serialising the analysis")?;
     match &a.out {
         Some(path) => super::write_atomically(path, json.as_bytes())?,

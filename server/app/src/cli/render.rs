@@ -86,7 +86,7 @@ pub fn run(a: RenderArgs) -> anyhow::Result<()> {
     let frame = match &a.model {
         None => {
             let s = StateSampler::new(a.env).sample(a.seed, a.state_index)?;
-            view::state_frame(a.env, &s)
+            view::state_frame(a.env, &s, &[])
         }
         Some(path) => {
             let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
@@ -99,7 +99,7 @@ pub fn run(a: RenderArgs) -> anyhow::Result<()> {
             })?;
             let values = model.evaluate(&states);
             let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            view::feature_frame(a.env, &states, &values, (element, value), &name)
+            view::feature_frame(a.env, &states, &values, (element, value), &name, &[])
         }
     };
     let renderer = Renderer::new()?;

@@ -46,6 +46,43 @@ pub struct SimulateArgs {
     /// 0 answers as fast as the server allows (a stress test rather than a study).
     #[arg(long, default_value_t = 0)]
     pub think_ms: u64,
+    /// How the Likert ratings and rankings are made: `random` (uniform, the default), or `fit`:
+    /// each inspected model is rated by how well it orders states as the participant's own
+    /// ground truth does (needs `--researcher-token`, to look up which model is shown where).
+    #[arg(long, default_value = "random", value_parser = ["random", "fit"])]
+    pub ratings: String,
+    /// A researcher token (for `--ratings fit`).
+    #[arg(long, env = "ATTUNE_RESEARCHER_TOKEN")]
+    pub researcher_token: Option<String>,
+}
+
+/// How a simulated participant rates the models it inspects.
+#[derive(Clone)]
+enum Ratings {
+    /// Uniformly at random: a load generator's ratings, and a null for the analysis.
+    Random,
+    /// By fit: a model that orders random state pairs of the round as the participant's ground
+    /// truth does in a fraction `a` of them is rated `1 + 6 (2a - 1)` on average, with noise (SD
+    /// 0.75) per item, S2 reversed (it is negatively worded), and ranked by `a`.
+    Fit { token: String },
+}
+
+/// A standard normal draw (Box-Muller): the rating noise.
+fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+    let v: f64 = rng.random();
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
+/// Pairs a simulated participant compares a model's values on.
+const FIT_PAIRS: usize = 1000;
+
+/// The fraction of `FIT_PAIRS` random pairs of `states` that `values` orders as `truth` does
+/// (pairs `truth` cannot order are left out).
+fn fit(values: &[f32], truth: &[f64], rng: &mut ChaCha8Rng) -> f64 {
+    let n = values.len().min(truth.len());
+    let pairs: Vec<(usize, usize)> = (0..FIT_PAIRS).map(|_| (rng.random_range(0..n), rng.random_range(0..n))).collect();
+    attune_learn::reward_accuracy(values, truth, &pairs).unwrap_or(0.5)
 }
 
 /// What a run measured.
@@ -59,11 +96,81 @@ struct Tally {
 /// The ground-truth feature a simulated participant answers a round's queries with.
 struct Preference {
     normalization: Normalization,
+    /// States of the environment (a rater compares models on them).
+    states: Vec<State>,
 }
 
 fn preference(env: Environment) -> anyhow::Result<Preference> {
     let set = StateSet::sample(env, 2000, 0, 2, |_| {})?;
-    Ok(Preference { normalization: set.normalization })
+    Ok(Preference { normalization: set.normalization, states: set.states.iter().map(|s| s.state).collect() })
+}
+
+/// Each shown model's fit for a round (in the order the participant sees them), looked up with
+/// the researcher API: which models are shown, and the trained ones themselves.
+#[allow(clippy::too_many_arguments)]
+async fn round_fits(
+    client: &reqwest::Client,
+    base: &str,
+    study: &str,
+    number: i64,
+    round: &Value,
+    token: &str,
+    prefs: &HashMap<String, Preference>,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<Vec<f64>> {
+    use reqwest::Method;
+    let api = format!("{base}/api/researcher/studies/{study}");
+    let round_id = round["id"].as_str().unwrap_or("");
+    let studies = call(client, Method::GET, format!("{base}/api/researcher/studies"), Some(token), None).await?;
+    let rounds = studies["studies"]
+        .as_array()
+        .and_then(|a| a.iter().find(|s| s["slug"] == study))
+        .and_then(|s| s["rounds"].as_array())
+        .ok_or_else(|| anyhow!("the researcher API does not list study {study}"))?;
+    let k = rounds.iter().position(|r| r["id"] == round_id).ok_or_else(|| anyhow!("no round {round_id}"))?;
+    let people = call(client, Method::GET, format!("{api}/participants"), Some(token), None).await?;
+    let me = people["participants"]
+        .as_array()
+        .and_then(|a| a.iter().find(|p| p["number"] == number))
+        .ok_or_else(|| anyhow!("participant {number} is not listed"))?;
+    let skipped: Vec<&str> = me["skipped_models"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|m| m["round"] == round_id)
+        .filter_map(|m| m["model"].as_str())
+        .collect();
+    let shown: Vec<String> = me["condition"]["model_orders"][k]
+        .as_array()
+        .ok_or_else(|| anyhow!("participant {number} has no model order"))?
+        .iter()
+        .filter_map(|m| m.as_str())
+        .filter(|m| !skipped.contains(m))
+        .map(str::to_string)
+        .collect();
+    let models = call(client, Method::GET, format!("{api}/participants/{number}/models"), Some(token), None).await?;
+    let env: Environment = round["environment"].as_str().unwrap_or("").parse().map_err(|e| anyhow!("{e}"))?;
+    let feature = round["feature"].as_str().unwrap_or("");
+    let index =
+        env.features().iter().position(|f| f.name() == feature).ok_or_else(|| anyhow!("unknown feature {feature}"))?;
+    let pref = prefs.get(env.name()).ok_or_else(|| anyhow!("no preference for {env}"))?;
+    let truth: Vec<f64> = pref.states.iter().map(|s| pref.normalization.ground_truth(s)[index]).collect();
+    let mut fits = Vec::new();
+    for name in &shown {
+        let values: Vec<f32> = match name.strip_prefix("trained_").and_then(|n| n.parse::<i64>().ok()) {
+            None => pref.states.iter().map(|s| pref.normalization.normalized(s)[index] as f32).collect(),
+            Some(n) => {
+                let model = models["models"]
+                    .as_array()
+                    .and_then(|a| a.iter().find(|m| m["round"] == round_id && m["n_answers"] == n))
+                    .ok_or_else(|| anyhow!("no model {name} of round {round_id}"))?;
+                let json = serde_json::to_string(&model["model"]).context("a model")?;
+                attune_learn::CalibratedFeature::from_json(&json).map_err(|e| anyhow!("{e}"))?.evaluate(&pref.states)
+            }
+        };
+        fits.push(fit(&values, &truth, rng));
+    }
+    Ok(fits)
 }
 
 /// Appends one line to the ack log, flushed at once (a killed server must not lose it).
@@ -111,9 +218,12 @@ async fn participant(
     ack_log: Option<Arc<Mutex<std::fs::File>>>,
     max_answers: Option<u64>,
     think_ms: u64,
+    ratings: Ratings,
 ) -> anyhow::Result<()> {
     use reqwest::Method;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // per round: the shown models' fits, looked up once
+    let mut fits: HashMap<String, Vec<f64>> = HashMap::new();
     let joined = call(
         &client,
         Method::POST,
@@ -124,6 +234,7 @@ async fn participant(
     )
     .await?;
     let token = joined["token"].as_str().ok_or_else(|| anyhow!("join gave no token"))?.to_string();
+    let number = joined["participant"].as_i64().ok_or_else(|| anyhow!("join gave no participant number"))?;
     log_line(&ack_log, &format!("sim-{seed} {token} (join) -1 -\n"))?;
     let steps = format!("{base}/api/session/steps");
     let complete = |body: Value| call(&client, Method::POST, steps.clone(), Some(&token), Some(body));
@@ -198,15 +309,62 @@ async fn participant(
                 complete(json!({ "kind": kind, "values": values })).await?;
             }
             "break" => {} // the next step request waits on the server for the models
-            "likert" => {
-                let values: Vec<i64> = (0..4).map(|_| rng.random_range(1..=7)).collect();
+            "likert" | "ranking" => {
+                let shown = match &ratings {
+                    Ratings::Random => None,
+                    Ratings::Fit { token: researcher } => {
+                        let id = step["round"]["id"].as_str().unwrap_or("").to_string();
+                        if !fits.contains_key(&id) {
+                            let f = round_fits(
+                                &client,
+                                &base,
+                                &study,
+                                number,
+                                &step["round"],
+                                researcher,
+                                &prefs,
+                                &mut rng,
+                            )
+                            .await?;
+                            fits.insert(id.clone(), f);
+                        }
+                        fits.get(&id).cloned()
+                    }
+                };
+                let values: Vec<i64> = if kind == "likert" {
+                    let position = step["position"].as_u64().unwrap_or(0) as usize;
+                    match shown.as_ref().and_then(|f| f.get(position)) {
+                        None => (0..4).map(|_| rng.random_range(1..=7)).collect(),
+                        Some(&a) => (0..4)
+                            .map(|item| {
+                                let noise = standard_normal(&mut rng) * 0.75;
+                                let v = (1.0 + 6.0 * (2.0 * a - 1.0).clamp(0.0, 1.0) + noise).round().clamp(1.0, 7.0)
+                                    as i64;
+                                if item == 1 { 8 - v } else { v }
+                            })
+                            .collect(),
+                    }
+                } else {
+                    let k = step["models"].as_array().map(|a| a.len()).unwrap_or(0);
+                    match shown.filter(|f| f.len() == k) {
+                        None => {
+                            let mut ranks: Vec<i64> = (1..=k as i64).collect();
+                            rand::seq::SliceRandom::shuffle(ranks.as_mut_slice(), &mut rng);
+                            ranks
+                        }
+                        Some(f) => {
+                            // rank 1 = the best fit; ties broken by position
+                            let mut order: Vec<usize> = (0..k).collect();
+                            order.sort_by(|&a, &b| f[b].total_cmp(&f[a]).then(a.cmp(&b)));
+                            let mut ranks = vec![0i64; k];
+                            for (r, &i) in order.iter().enumerate() {
+                                ranks[i] = r as i64 + 1;
+                            }
+                            ranks
+                        }
+                    }
+                };
                 complete(json!({ "kind": kind, "values": values })).await?;
-            }
-            "ranking" => {
-                let k = step["models"].as_array().map(|a| a.len()).unwrap_or(0) as i64;
-                let mut ranks: Vec<i64> = (1..=k).collect();
-                rand::seq::SliceRandom::shuffle(ranks.as_mut_slice(), &mut rng);
-                complete(json!({ "kind": kind, "values": ranks })).await?;
             }
             "done" => {
                 tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.finished += 1;
@@ -246,6 +404,11 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         None => None,
     };
     let human = SimulatedHuman { rationality: args.rationality, epsilon: SimulatedHuman::EPSILON };
+    let ratings = match (args.ratings.as_str(), &args.researcher_token) {
+        ("fit", Some(token)) => Ratings::Fit { token: token.clone() },
+        ("fit", None) => bail!("--ratings fit needs --researcher-token (to look up which model is shown where)"),
+        _ => Ratings::Random,
+    };
     let limit = Arc::new(tokio::sync::Semaphore::new(args.concurrency.unwrap_or(args.participants) as usize));
     let bar = super::progress_bar(args.participants, &format!("simulating {} participants", args.study));
     let start = Instant::now();
@@ -263,6 +426,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
             ack_log.clone(),
             args.max_answers,
             args.think_ms,
+            ratings.clone(),
         );
         let bar = bar.clone();
         tasks.push(tokio::spawn(async move {

@@ -75,6 +75,17 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
                 r.questionnaires.iter().map(|q| q.name()).collect::<Vec<_>>().join(", ")
             );
             println!("    asks: {}", r.prompt());
+            let vary: Vec<&str> = r.pairs.vary.iter().map(|e| e.name()).collect();
+            let hidden: Vec<&str> = r.hidden.iter().map(|o| o.name()).collect();
+            println!(
+                "    pairs: {}, varying {}; hidden: {}; models shown at {} {:?} over {} states",
+                r.pairs.shared.as_deref().map_or("its own".to_string(), |n| format!("shared set `{n}`")),
+                vary.join(" and "),
+                if hidden.is_empty() { "nothing".to_string() } else { hidden.join(", ") },
+                r.context,
+                r.inspection_contexts.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
+                r.reference_states
+            );
         }
         for i in 0..a.participants {
             let c = Condition::assign(p, i);

@@ -62,7 +62,16 @@ pub async fn reopening_keeps_the_data(url: &str) {
     assert_eq!(store.answer_counts(p.id).await.unwrap(), vec![("stove".to_string(), 1)]);
     assert_eq!(store.participant_by_number(study, p.number).await.unwrap(), Some(back.clone()));
     assert_eq!(store.participant_by_number(study, p.number + 1).await.unwrap(), None);
-    // a changed protocol under the same slug is refused
+    // a changed protocol under the same slug is refused once someone has joined...
+    let refused = store.ensure_study("demo", "Demo", 7, "protocol v2").await;
+    assert!(
+        matches!(&refused, Err(StoreError::Conflict(m)) if m.contains("participants under another version")),
+        "{refused:?}"
+    );
+    // ...and taken while no one has: a protocol edited before its study starts
+    let fresh = store.ensure_study("empty", "Empty", 7, "protocol v1").await.unwrap();
+    assert_eq!(store.ensure_study("empty", "Empty again", 8, "protocol v2").await.unwrap(), fresh);
+    assert_eq!(store.ensure_study("empty", "Empty again", 8, "protocol v2").await.unwrap(), fresh);
     assert!(matches!(store.ensure_study("demo", "Demo", 7, "protocol v2").await, Err(StoreError::Conflict(_))));
 }
 
