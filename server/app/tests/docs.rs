@@ -47,3 +47,162 @@ fn the_m_rew_50_gaps_quoted_are_the_headline_tables() {
     let quoted = format!("by {lo:+.3} to {hi:+.3} at M_REW = 50");
     assert!(page.contains(&quoted), "docs/results.md should say `{quoted}`");
 }
+
+/// Mean over seeds of reward accuracy per (env, feature set, method, variant, M_REW), from a
+/// results.csv.
+fn accuracy_means(csv: &str) -> std::collections::BTreeMap<(String, String, String, String, usize), f64> {
+    let mut cells: std::collections::BTreeMap<(String, String, String, String, usize), Vec<f64>> = Default::default();
+    let mut reader = csv::Reader::from_reader(csv.as_bytes());
+    for record in reader.records() {
+        let f = record.unwrap();
+        if &f[7] != "reward_accuracy" {
+            continue;
+        }
+        let key = (f[0].to_string(), f[2].to_string(), f[3].to_string(), f[4].to_string(), f[6].parse().unwrap());
+        cells.entry(key).or_default().push(f[8].parse().unwrap());
+    }
+    cells.into_iter().map(|(k, v)| (k, v.iter().sum::<f64>() / v.len() as f64)).collect()
+}
+
+#[test]
+fn the_query_savings_table_is_computed_from_results_csv() {
+    let root = common::repo();
+    let page = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
+    let start = page.find("<!-- savings: docs/results/perfect/results.csv -->").expect("the table's start marker");
+    let end = page[start..].find("<!-- /savings -->").expect("the table's end marker") + start;
+    let table: Vec<Vec<String>> = page[start..end]
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| env"))
+        .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
+        .collect();
+    let means = accuracy_means(&std::fs::read_to_string(root.join("docs/results/perfect/results.csv")).unwrap());
+    let budgets = [0usize, 5, 10, 20, 30, 50];
+    let mut expected = Vec::new();
+    let mut factors: Vec<f64> = Vec::new();
+    let cells: std::collections::BTreeSet<(String, String)> =
+        means.keys().map(|(e, fs, ..)| (e.clone(), fs.clone())).collect();
+    for (env, fs) in &cells {
+        let best = means
+            .iter()
+            .filter(|((e, f, method, variant, m), _)| {
+                e == env && f == fs && method != "Calibrated Features" && variant == "fine-tuned" && *m == 50
+            })
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|((.., method, _, _), &v)| (method.clone(), v))
+            .unwrap();
+        let curve: Vec<(usize, f64)> = budgets
+            .iter()
+            .filter_map(|&m| {
+                Some((m, *means.get(&(env.clone(), fs.clone(), "Calibrated Features".into(), "frozen".into(), m))?))
+            })
+            .collect();
+        let reach = attune_learn::queries_to_reach(&curve, best.1);
+        factors.extend(reach.filter(|&m| m > 0.0).map(|m| 50.0 / m));
+        let (at, factor) = match reach {
+            Some(m) if m > 0.0 => (format!("{m:.1}"), format!("{:.1}x", 50.0 / m)),
+            Some(_) => ("0".to_string(), "-".to_string()),
+            None => ("not within 50".to_string(), "< 1x".to_string()),
+        };
+        expected.push(vec![env.clone(), fs.clone(), format!("{:.3} ({})", best.1, best.0), at, factor]);
+    }
+    let shown: Vec<Vec<String>> =
+        table.iter().map(|r| vec![r[0].clone(), r[1].clone(), r[2].clone(), r[3].clone(), r[4].clone()]).collect();
+    let as_rows = |t: &[Vec<String>]| t.iter().map(|r| format!("| {} |", r.join(" | "))).collect::<Vec<_>>().join("\n");
+    assert_eq!(shown, expected, "docs/results.md's savings table should read:\n{}", as_rows(&expected));
+    factors.sort_by(f64::total_cmp);
+    assert_eq!(factors.len(), 12, "calibrated features reach the best baseline's M_REW 50 accuracy in every cell");
+    let median = (factors[5] + factors[6]) / 2.0;
+    let quoted = format!("from {:.1}x to {:.1}x, with a median of {median:.1}x", factors[0], factors[11]);
+    assert!(page.contains(&quoted), "docs/results.md should say `{quoted}`");
+}
+
+/// Mean over seeds per (env, epsilon, representation, m), from a representation.csv.
+fn representation_means(path: &str) -> std::collections::BTreeMap<(String, String, String, usize), f64> {
+    let text = std::fs::read_to_string(common::repo().join(path)).unwrap();
+    let mut cells: std::collections::BTreeMap<(String, String, String, usize), Vec<f64>> = Default::default();
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    for record in reader.records() {
+        let f = record.unwrap();
+        let key = (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[5].parse().unwrap());
+        cells.entry(key).or_default().push(f[6].parse().unwrap());
+    }
+    cells.into_iter().map(|(k, v)| (k, v.iter().sum::<f64>() / v.len() as f64)).collect()
+}
+
+/// The text between `<!-- NAME: ... -->` and `<!-- /NAME -->` in docs/results.md.
+fn marked(name: &str) -> String {
+    let page = std::fs::read_to_string(common::repo().join("docs/results.md")).unwrap();
+    let start = page.find(&format!("<!-- {name}: ")).unwrap_or_else(|| panic!("the {name} start marker"));
+    let end =
+        page[start..].find(&format!("<!-- /{name} -->")).unwrap_or_else(|| panic!("the {name} end marker")) + start;
+    page[start..end].split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+#[test]
+fn the_epsilon_sweeps_spreads_are_the_csvs() {
+    let means = representation_means("docs/results/epsilon/representation.csv");
+    let spread = |calibrated: bool, ms: &[usize]| -> f64 {
+        let mut worst = 0.0f64;
+        let reps: std::collections::BTreeSet<&String> = means.keys().map(|k| &k.2).collect();
+        for rep in reps.into_iter().filter(|r| r.starts_with("calibrated") == calibrated) {
+            for &m in ms {
+                let v: Vec<f64> = means.iter().filter(|(k, _)| &k.2 == rep && k.3 == m).map(|(_, &v)| v).collect();
+                assert_eq!(v.len(), 3, "{rep} at {m}: three thresholds");
+                let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+                worst = worst.max(hi - lo);
+            }
+        }
+        worst
+    };
+    let quoted = format!(
+        "MSE by at most {:.4} and a baseline's training-reward accuracy by at most {:.3}.",
+        spread(true, &[100]),
+        spread(false, &[100, 300])
+    );
+    assert!(marked("epsilon").contains(&quoted), "docs/results.md should say `{quoted}`");
+}
+
+#[test]
+fn the_representation_curves_agree_with_the_headline_curves() {
+    // at the experiment's epsilon the sweep draws the experiment's queries: the same points
+    let curves = std::fs::read_to_string(common::repo().join("docs/results/perfect/curves.csv")).unwrap();
+    let mut headline: std::collections::BTreeMap<(String, String, String, String), String> = Default::default();
+    for line in curves.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        headline.insert((f[0].into(), f[1].into(), f[2].into(), f[3].into()), f[4].into());
+    }
+    for path in ["docs/results/epsilon/representation.csv", "docs/results/representation/representation.csv"] {
+        let text = std::fs::read_to_string(common::repo().join(path)).unwrap();
+        let mut checked = 0;
+        for line in text.lines().skip(1) {
+            let f: Vec<&str> = line.split(',').collect();
+            let Some(feature) = f[2].strip_prefix("calibrated ") else { continue };
+            if f[1] != "0.01" {
+                continue;
+            }
+            let at = (f[0].to_string(), feature.to_string(), f[4].to_string(), f[5].to_string());
+            assert_eq!(headline.get(&at), Some(&f[6].to_string()), "{path}: {feature}, seed {}, M = {}", f[4], f[5]);
+            checked += 1;
+        }
+        let envs = if path.contains("epsilon") { 1 } else { 3 };
+        assert_eq!(checked, envs * 3 * 6 * 6, "{path}: 3 features x 6 seeds x 6 query counts per environment");
+    }
+}
+
+#[test]
+fn the_baselines_curve_ranges_quoted_are_the_csvs() {
+    let means = representation_means("docs/results/representation/representation.csv");
+    let range = |m: usize| -> (f64, f64) {
+        means
+            .iter()
+            .filter(|(k, _)| !k.2.starts_with("calibrated") && k.3 == m)
+            .fold((f64::MAX, f64::MIN), |(a, b), (_, &v)| (a.min(v), b.max(v)))
+    };
+    let ((a, b), (c, d)) = (range(100), range(300));
+    let quoted = format!(
+        "After 100 pre-training queries the baselines' training heads order {a:.2}-{b:.2} of the test pairs as their training rewards do; after 300, {c:.2}-{d:.2}."
+    );
+    assert!(marked("baselines").contains(&quoted), "docs/results.md should say `{quoted}`");
+    let page = std::fs::read_to_string(common::repo().join("docs/results.md")).unwrap();
+    assert!(page.contains(&format!("only {a:.2}-{b:.2} training-reward accuracy")), "the reasons quote the same range");
+}

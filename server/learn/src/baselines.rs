@@ -48,9 +48,21 @@ pub fn trunk(seed: u64) -> Mlp {
     )
 }
 
+/// A pre-trained baseline: the trunk that becomes the representation, and the training heads
+/// (one output per training reward) that the representation-learning curves score.
+#[derive(Clone, Debug)]
+pub struct Pretrained {
+    /// The shared trunk.
+    pub trunk: Mlp,
+    /// The linear training heads, `EMBEDDING` in, one output per head.
+    pub heads: Mlp,
+    /// The epoch loss curve.
+    pub curve: Vec<f32>,
+}
+
 /// Pre-trains a trunk with `heads` linear training heads on `pairs` (each tagged with its head)
-/// over multi-task input `rows`; returns the trunk and the epoch loss curve.
-pub fn pretrain(rows: &[f32], heads: u16, pairs: &[Pair], config: &TrainConfig, seed: u64) -> (Mlp, Vec<f32>) {
+/// over multi-task input `rows`.
+pub fn pretrain(rows: &[f32], heads: u16, pairs: &[Pair], config: &TrainConfig, seed: u64) -> Pretrained {
     let lower = trunk(seed);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
     let upper = Mlp::new(
@@ -62,5 +74,5 @@ pub fn pretrain(rows: &[f32], heads: u16, pairs: &[Pair], config: &TrainConfig, 
     );
     let mut scorer = StackedScorer::new(lower, upper, true, rows, config);
     let curve = train(&mut scorer, pairs, config, seed);
-    (scorer.lower, curve)
+    Pretrained { trunk: scorer.lower, heads: scorer.upper, curve }
 }

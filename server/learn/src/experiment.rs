@@ -257,7 +257,7 @@ pub enum FeatureSet {
 }
 
 impl FeatureSet {
-    fn flags(self) -> [bool; 3] {
+    pub(crate) fn flags(self) -> [bool; 3] {
         match self {
             FeatureSet::Single(i) => std::array::from_fn(|k| k == i),
             FeatureSet::All => [true; 3],
@@ -338,7 +338,7 @@ pub struct ExperimentResults {
 }
 
 /// A seed for one purpose within a job, so that streams never overlap.
-fn derive(seed: u64, env: Environment, purpose: u64, k: u64) -> u64 {
+pub(crate) fn derive(seed: u64, env: Environment, purpose: u64, k: u64) -> u64 {
     let e = env as u64;
     // splitmix64 of the packed tuple
     let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (e << 56) ^ (purpose << 40) ^ k;
@@ -347,17 +347,17 @@ fn derive(seed: u64, env: Environment, purpose: u64, k: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-const P_FEATURE_QUERIES: u64 = 1;
-const P_FEATURE_INIT: u64 = 2;
-const P_TEST_REWARD: u64 = 3;
-const P_REWARD_QUERIES: u64 = 4;
-const P_EVAL_PAIRS: u64 = 5;
-const P_TRAIN_REWARD: u64 = 6;
-const P_PRETRAIN_QUERIES: u64 = 7;
-const P_PRETRAIN_INIT: u64 = 8;
-const P_REWARD_INIT: u64 = 9;
-const P_TRAJECTORIES: u64 = 10;
-const P_CURVE: u64 = 11;
+pub(crate) const P_FEATURE_QUERIES: u64 = 1;
+pub(crate) const P_FEATURE_INIT: u64 = 2;
+pub(crate) const P_TEST_REWARD: u64 = 3;
+pub(crate) const P_REWARD_QUERIES: u64 = 4;
+pub(crate) const P_EVAL_PAIRS: u64 = 5;
+pub(crate) const P_TRAIN_REWARD: u64 = 6;
+pub(crate) const P_PRETRAIN_QUERIES: u64 = 7;
+pub(crate) const P_PRETRAIN_INIT: u64 = 8;
+pub(crate) const P_REWARD_INIT: u64 = 9;
+pub(crate) const P_TRAJECTORIES: u64 = 10;
+pub(crate) const P_CURVE: u64 = 11;
 
 /// Number of progress units a run reports: one per (job, feature set).
 pub fn progress_units(config: &ExperimentConfig) -> usize {
@@ -553,7 +553,7 @@ fn run_job(
                     )
                 }
                 Method::Baseline(b) => {
-                    let t = pretrain(&data, b, fs, flags, m_rep, config, seed, env);
+                    let t = pretrain(&data, b, fs, flags, m_rep, config, seed, env).0;
                     (
                         t.predict(&data.table.multitask_rows),
                         t.predict(&traj_table.multitask_rows),
@@ -637,8 +637,10 @@ fn run_job(
     Ok(out)
 }
 
+/// Pre-trains baseline `b` for feature set `fs` on `m_rep` queries: the trunk, and (unless
+/// RandomInit, which has none) the training heads with the training rewards they learned from.
 #[allow(clippy::too_many_arguments)]
-fn pretrain(
+pub(crate) fn pretrain(
     data: &Dataset,
     b: Baseline,
     fs: FeatureSet,
@@ -647,15 +649,16 @@ fn pretrain(
     config: &ExperimentConfig,
     seed: u64,
     env: Environment,
-) -> Mlp {
+) -> (Mlp, Option<(Mlp, Vec<GroundTruthReward>)>) {
     let init = derive(seed, env, P_PRETRAIN_INIT, fs.index() * 100 + b.heads() as u64);
     let heads = b.heads();
     if heads == 0 {
-        return baselines::trunk(init);
+        return (baselines::trunk(init), None);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_PRETRAIN_QUERIES, fs.index() * 100 + heads as u64));
     let per_head = (m_rep / heads as usize).max(1);
     let mut pairs = Vec::new();
+    let mut rewards = Vec::new();
     for h in 0..heads {
         let reward = if b == Baseline::SinglePref {
             GroundTruthReward { env, weights: [1.0; 3], calibrated: flags, seed: 0 }
@@ -667,9 +670,11 @@ fn pretrain(
             )
         };
         pairs.extend(data.reward_queries(&reward, per_head, false, h, &config.human, &mut rng));
+        rewards.push(reward);
     }
     let cfg = TrainConfig { epochs: config.pretrain_epochs, ..TrainConfig::MULTITASK_PRETRAINING };
-    baselines::pretrain(&data.table.multitask_rows, heads, &pairs, &cfg, init).0
+    let p = baselines::pretrain(&data.table.multitask_rows, heads, &pairs, &cfg, init);
+    (p.trunk, Some((p.heads, rewards)))
 }
 
 #[allow(clippy::too_many_arguments)]

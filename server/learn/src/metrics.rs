@@ -36,9 +36,38 @@ pub fn induced_trajectory_reward(learned: &[f64], truth: &[f64]) -> Option<f64> 
     Some(if hi > lo { (truth[best] - lo) / (hi - lo) } else { 1.0 })
 }
 
+/// How many queries a learning curve needs to reach `target`, interpolated linearly between
+/// the budgets it was measured at (`curve`: (queries, value), queries increasing): the first
+/// crossing. `None` if it never reaches it within the curve. The query-savings factor of a
+/// method over another is the other's budget over this.
+pub fn queries_to_reach(curve: &[(usize, f64)], target: f64) -> Option<f64> {
+    let first = curve.first()?;
+    if first.1 >= target {
+        return Some(first.0 as f64);
+    }
+    curve.windows(2).find_map(|w| {
+        let ((m0, v0), (m1, v1)) = (w[0], w[1]);
+        (v1 >= target && v0 < target).then(|| m0 as f64 + (target - v0) / (v1 - v0) * (m1 - m0) as f64)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn queries_to_reach_interpolates_the_first_crossing() {
+        let curve = [(0, 0.5), (5, 0.70), (10, 0.80), (20, 0.85), (50, 0.90)];
+        assert_eq!(queries_to_reach(&curve, 0.75), Some(7.5), "halfway from 0.70 at 5 to 0.80 at 10");
+        assert_eq!(queries_to_reach(&curve, 0.80), Some(10.0));
+        assert!((queries_to_reach(&curve, 0.87).unwrap() - 32.0).abs() < 1e-9, "20 + 0.02 / 0.05 x 30");
+        assert_eq!(queries_to_reach(&curve, 0.95), None, "never reached within 50");
+        assert_eq!(queries_to_reach(&curve, 0.4), Some(0.0));
+        // a dip does not count as reaching: the first crossing from below
+        let dip = [(0, 0.5), (5, 0.8), (10, 0.7), (20, 0.9)];
+        assert!((queries_to_reach(&dip, 0.75).unwrap() - 0.25 / 0.3 * 5.0).abs() < 1e-9);
+        assert_eq!(queries_to_reach(&[], 0.5), None);
+    }
 
     #[test]
     fn metrics_by_hand() {

@@ -49,6 +49,10 @@ pub enum ExperimentCommand {
     /// Put the shards of one sweep together: the same results.csv, curves.csv, plots and models
     /// as one run of the whole sweep.
     Merge(MergeArgs),
+    /// Representation-learning curves (Appendix C.1.1, C.2): each calibrated feature's test MSE
+    /// and each baseline's training-reward accuracy against its queries, per equivalence
+    /// threshold epsilon.
+    Representation(super::representation::RepresentationArgs),
 }
 
 /// Arguments of `attune experiment merge`.
@@ -123,8 +127,10 @@ fn config_of(smoke: bool, seeds: u64, rationality: Rationality, n_states: u64, t
 }
 
 pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
-    if let Some(ExperimentCommand::Merge(m)) = args.command {
-        return merge(m);
+    match args.command {
+        Some(ExperimentCommand::Merge(m)) => return merge(m),
+        Some(ExperimentCommand::Representation(r)) => return super::representation::run(r),
+        None => {}
     }
     let out = args.out.clone().context("--out is required")?;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -304,6 +310,46 @@ pub fn cell(
     Some((mean, sd / (v.len() as f64).sqrt()))
 }
 
+/// The query-savings table: per cell, the reward queries calibrated features (frozen) need to
+/// reach the accuracy the best baseline (fine-tuned) has at the largest budget, interpolated
+/// linearly over the budgets measured, and the largest budget over that.
+fn savings(s: &mut String, r: &ExperimentResults, config: &ExperimentConfig) {
+    let Some(&top) = config.m_rew.iter().max() else { return };
+    let methods = &config.methods;
+    let _ = writeln!(
+        s,
+        "Query savings: the reward queries Calibrated Features need to reach the best baseline's accuracy at \
+         M_REW = {top} (interpolated between the budgets measured), and {top} over that:\n"
+    );
+    let _ = writeln!(s, "| env | feature set | best baseline at {top} | Calibrated Features reach it at | savings |");
+    let _ = writeln!(s, "|---|---|---|---|---|");
+    for &env in &config.envs {
+        for fs in FeatureSet::EVERY {
+            let best = methods[1..]
+                .iter()
+                .filter_map(|&b| {
+                    cell(r, env, fs, b, b.reported_variant(), top, Metric::RewardAccuracy).map(|c| (b, c.0))
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let curve: Vec<(usize, f64)> = config
+                .m_rew
+                .iter()
+                .filter_map(|&m| {
+                    cell(r, env, fs, methods[0], Variant::Frozen, m, Metric::RewardAccuracy).map(|c| (m, c.0))
+                })
+                .collect();
+            let Some((baseline, target)) = best else { continue };
+            let (at, factor) = match attune_learn::queries_to_reach(&curve, target) {
+                Some(m) if m > 0.0 => (format!("{m:.1}"), format!("{:.1}x", top as f64 / m)),
+                Some(_) => ("0".into(), "-".into()),
+                None => (format!("not within {top}"), format!("< 1x")),
+            };
+            let _ = writeln!(s, "| {} | {} | {target:.3} ({baseline}) | {at} | {factor} |", env.title(), fs.name(env));
+        }
+    }
+    let _ = writeln!(s);
+}
+
 fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &SummaryArgs, took: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Simulated experiments: summary\n");
@@ -363,6 +409,7 @@ fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &SummaryArgs,
     }
     let _ =
         writeln!(s, "\nCalibrated features beat the best baseline in {wins} of {cells} cells at M_REW = 5 and 10.\n");
+    savings(&mut s, r, config);
     let _ = writeln!(
         s,
         "Induced-trajectory reward at M_REW = {} (normalised within each set, 1 = best trajectory):\n",

@@ -7,6 +7,7 @@ pub mod experiment;
 pub mod plots;
 pub mod render;
 pub mod report;
+pub mod representation;
 pub mod researcher;
 pub mod serve;
 pub mod simulate;

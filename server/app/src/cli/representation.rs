@@ -1,0 +1,236 @@
+//! `attune experiment representation`: representation-learning curves (Appendix C.1.1, C.2):
+//! `representation.csv`, `representation.svg` and `summary.md`.
+
+use anyhow::Context;
+use attune_http::export::csv_document;
+use attune_learn::representation::{self, Representation, RepresentationConfig, RepresentationPoint};
+use attune_sim::{Environment, Rationality};
+use clap::Args;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `attune experiment representation`.
+#[derive(Debug, Args)]
+pub struct RepresentationArgs {
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Environments, comma-separated (`block`, `cup`, `utensil`).
+    #[arg(long, value_delimiter = ',', default_value = "block")]
+    pub envs: Vec<Environment>,
+    /// The simulated human's equivalence thresholds, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0.01,0.001,0.0001", value_parser = parse_epsilon)]
+    pub epsilons: Vec<f64>,
+    /// Seeds 0..N.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..=100))]
+    pub seeds: u64,
+    /// The simulated human: `perfect` or a Bradley-Terry rationality beta (> 0).
+    #[arg(long, default_value = "perfect", value_parser = super::experiment::parse_rationality)]
+    pub rationality: Rationality,
+    /// A sweep that runs in seconds: a smoke test whose numbers mean nothing.
+    #[arg(long)]
+    pub smoke: bool,
+    /// Worker threads (default: every core).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub threads: Option<u64>,
+}
+
+fn parse_epsilon(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(e) if (0.0..1.0).contains(&e) => Ok(e),
+        _ => Err(format!("`{s}` is not an equivalence threshold in [0, 1)")),
+    }
+}
+
+pub fn run(args: RepresentationArgs) -> anyhow::Result<()> {
+    let threads = args.threads.map(|t| t as usize).unwrap_or_else(super::default_threads);
+    let mut config = if args.smoke {
+        RepresentationConfig::smoke(args.rationality, threads)
+    } else {
+        RepresentationConfig::paper(args.rationality, threads)
+    };
+    config.envs = args.envs.clone();
+    config.epsilons = args.epsilons.clone();
+    if !args.smoke {
+        config.seeds = (0..args.seeds).collect();
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let jobs = representation::jobs(&config);
+    let bar = super::progress_bar(jobs.len() as u64, "representation curves (env x seed x epsilon)");
+    let start = std::time::Instant::now();
+    let points = representation::run(&config, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let took = format!("{:.0} s on {threads} threads", start.elapsed().as_secs_f64());
+    let csv = csv_document(
+        &["env", "epsilon", "representation", "metric", "seed", "m", "value"],
+        points.iter().map(|p| {
+            vec![
+                p.env.name().to_string(),
+                p.epsilon.to_string(),
+                p.representation.label(),
+                p.representation.metric().to_string(),
+                p.seed.to_string(),
+                p.m.to_string(),
+                p.value.to_string(),
+            ]
+        }),
+    );
+    super::write_atomically(&args.out.join("representation.csv"), csv.as_bytes())?;
+    plot(&points, &config, &args.out.join("representation.svg"))?;
+    let command = format!(
+        "attune experiment representation --out {} --envs {} --epsilons {} --seeds {} --rationality {}{}",
+        args.out.display(),
+        args.envs.iter().map(|e| e.name()).collect::<Vec<_>>().join(","),
+        args.epsilons.iter().map(|e| e.to_string()).collect::<Vec<_>>().join(","),
+        config.seeds.len(),
+        match args.rationality {
+            Rationality::Perfect => "perfect".to_string(),
+            Rationality::BradleyTerry { beta } => beta.to_string(),
+        },
+        if args.smoke { " --smoke" } else { "" }
+    );
+    super::write_atomically(&args.out.join("summary.md"), summary(&points, &config, &command, &took).as_bytes())?;
+    eprintln!("wrote representation.csv, representation.svg and summary.md to {} ({took})", args.out.display());
+    Ok(())
+}
+
+/// The representations of a sweep, in plot order: each environment's three calibrated
+/// features, then the baselines.
+fn representations(config: &RepresentationConfig, env: Environment) -> Vec<Representation> {
+    env.features()
+        .iter()
+        .map(|&f| Representation::CalibratedFeature(f))
+        .chain(config.baselines.iter().map(|&b| Representation::Baseline(b)))
+        .collect()
+}
+
+/// Mean and standard deviation over seeds of one curve point.
+fn mean_sd(
+    points: &[RepresentationPoint],
+    env: Environment,
+    r: Representation,
+    epsilon: f64,
+    m: usize,
+) -> Option<(f64, f64)> {
+    let v: Vec<f64> = points
+        .iter()
+        .filter(|p| p.env == env && p.representation == r && p.epsilon == epsilon && p.m == m)
+        .map(|p| p.value)
+        .collect();
+    attune_study::stats::mean_sd(&v)
+}
+
+fn summary(points: &[RepresentationPoint], config: &RepresentationConfig, command: &str, took: &str) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Representation-learning curves\n\n`{command}`: {took}.\n");
+    let _ = writeln!(
+        s,
+        "Mean over {} seeds. Calibrated features: test MSE against the ground truth (lower is better); \
+         baselines: reward accuracy of the pre-training heads on their own training rewards, all three features \
+         contextually affected (higher is better). M is queries per calibrated feature, and in all for a baseline.\n",
+        config.seeds.len()
+    );
+    let header: Vec<String> = config.m.iter().map(|m| format!("M = {m}")).collect();
+    let _ = writeln!(s, "| env | representation | epsilon | {} |", header.join(" | "));
+    let _ = writeln!(s, "|---|---|---|{}", "---|".repeat(config.m.len()));
+    for &env in &config.envs {
+        for r in representations(config, env) {
+            for &e in &config.epsilons {
+                let cells: Vec<String> = config
+                    .m
+                    .iter()
+                    .map(|&m| mean_sd(points, env, r, e, m).map_or("".into(), |(v, _)| format!("{v:.3}")))
+                    .collect();
+                let _ = writeln!(s, "| {} | {} | {e} | {} |", env.name(), r.label(), cells.join(" | "));
+            }
+        }
+    }
+    s
+}
+
+const COLOURS: [RGBColor; 4] =
+    [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44), RGBColor(127, 127, 127)];
+
+fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("drawing a plot failed: {e:?}")
+}
+
+/// One row per environment, one panel per representation, one line per epsilon with the
+/// seeds' standard deviation as error bars.
+fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Path) -> anyhow::Result<()> {
+    let columns = 3 + config.baselines.len();
+    let rows = config.envs.len();
+    let root = SVGBackend::new(path, (260 * columns as u32, 250 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let cells = root.split_evenly((rows, columns));
+    let max_m = config.m.iter().copied().max().unwrap_or(300) as f64;
+    for (row, &env) in config.envs.iter().enumerate() {
+        for (col, r) in representations(config, env).into_iter().enumerate() {
+            let (y_range, y_desc) = match r {
+                Representation::CalibratedFeature(_) => {
+                    let top = points
+                        .iter()
+                        .filter(|p| p.env == env && p.representation == r)
+                        .map(|p| p.value)
+                        .fold(0.02, f64::max);
+                    (0.0..top * 1.1, "test MSE")
+                }
+                Representation::Baseline(_) => (0.4..1.0, "training-reward accuracy"),
+            };
+            let mut chart = ChartBuilder::on(&cells[row * columns + col])
+                .caption(format!("{}: {}", env.title(), r.label()), ("sans-serif", 13))
+                .margin(6)
+                .x_label_area_size(24)
+                .y_label_area_size(40)
+                .build_cartesian_2d(0.0..max_m * 1.03, y_range)
+                .map_err(err)?;
+            chart
+                .configure_mesh()
+                .x_desc("queries")
+                .y_desc(y_desc)
+                .x_label_formatter(&|x| format!("{x:.0}"))
+                .label_style(("sans-serif", 10))
+                .draw()
+                .map_err(err)?;
+            for (k, &epsilon) in config.epsilons.iter().enumerate() {
+                let colour = COLOURS[k % COLOURS.len()];
+                let stats: Vec<(f64, f64, f64)> = config
+                    .m
+                    .iter()
+                    .filter_map(|&m| mean_sd(points, env, r, epsilon, m).map(|(v, sd)| (m as f64, v, sd)))
+                    .collect();
+                let line: Vec<(f64, f64)> = stats.iter().map(|&(m, v, _)| (m, v)).collect();
+                chart
+                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+                    .map_err(err)?
+                    .label(format!("epsilon {epsilon}"))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+                chart
+                    .draw_series(
+                        stats
+                            .iter()
+                            .map(|&(m, v, sd)| ErrorBar::new_vertical(m, v - sd, v, v + sd, colour.stroke_width(1), 5)),
+                    )
+                    .map_err(err)?;
+            }
+            if col == 0 || config.epsilons.len() > 1 {
+                // out of the curves' way: MSE falls from the upper left, accuracy rises to the upper right
+                let corner = match r {
+                    Representation::CalibratedFeature(_) => SeriesLabelPosition::UpperRight,
+                    Representation::Baseline(_) => SeriesLabelPosition::LowerRight,
+                };
+                chart
+                    .configure_series_labels()
+                    .position(corner)
+                    .label_font(("sans-serif", 10))
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .draw()
+                    .map_err(err)?;
+            }
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
