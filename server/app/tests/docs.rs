@@ -206,3 +206,148 @@ fn the_baselines_curve_ranges_quoted_are_the_csvs() {
     let page = std::fs::read_to_string(common::repo().join("docs/results.md")).unwrap();
     assert!(page.contains(&format!("only {a:.2}-{b:.2} training-reward accuracy")), "the reasons quote the same range");
 }
+
+/// The tables docs/analysis.md shows, from an analysis (the JSON `attune analyze` writes).
+fn analysis_tables(a: &serde_json::Value) -> std::collections::BTreeMap<&'static str, String> {
+    let f = |v: &serde_json::Value, d: usize| v.as_f64().map_or("-".to_string(), |x| format!("{x:.d$}"));
+    let mut out = std::collections::BTreeMap::new();
+    let mut anova = String::from(
+        "| effect | df | F | p | p (Greenhouse-Geisser) | partial eta squared | Mauchly's W (p) |\n|---|---|---|---|---|---|---|\n",
+    );
+    for e in a["two_way_anova"]["effects"].as_array().unwrap() {
+        let mauchly = if e["mauchly"].is_null() {
+            "-".to_string()
+        } else {
+            format!("{} ({})", f(&e["mauchly"]["w"], 3), f(&e["mauchly"]["p"], 3))
+        };
+        anova += &format!(
+            "| {} | {}, {} | {} | {} | {} | {} | {mauchly} |\n",
+            e["effect"].as_str().unwrap(),
+            f(&e["df1"], 0),
+            f(&e["df2"], 0),
+            f(&e["f"], 2),
+            f(&e["p"], 4),
+            f(&e["p_gg"], 4),
+            f(&e["partial_eta_squared"], 3)
+        );
+    }
+    out.insert("anova", anova);
+    let mut posthoc = String::from("| a | b | t | p | p (Bonferroni) |\n|---|---|---|---|---|\n");
+    for t in a["posthoc"].as_array().unwrap() {
+        posthoc += &format!(
+            "| {} | {} | {} | {} | {} |\n",
+            t["a"].as_str().unwrap(),
+            t["b"].as_str().unwrap(),
+            f(&t["t"], 2),
+            f(&t["p"], 4),
+            f(&t["p_bonferroni"], 4)
+        );
+    }
+    out.insert("posthoc", posthoc);
+    let mut models =
+        String::from("| round | model | composite score, mean (SD) | rank, mean (SD) |\n|---|---|---|---|\n");
+    let mut tlx = String::from(
+        "| round | SUS, mean (SD) | raw NASA-TLX | mental | physical | temporal | performance | effort | frustration |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in a["rounds"].as_array().unwrap() {
+        let round = r["round"].as_str().unwrap();
+        for m in r["models"].as_array().unwrap() {
+            let m = m.as_str().unwrap();
+            let (c, k) = (&r["composite"][m], &r["ranking"][m]);
+            models += &format!(
+                "| {round} | {m} | {} ({}) | {} ({}) |\n",
+                f(&c["mean"], 2),
+                f(&c["sd"], 2),
+                f(&k["mean"], 2),
+                f(&k["sd"], 2)
+            );
+        }
+        if r["sus"]["summary"]["n"].as_u64().unwrap_or(0) > 0 {
+            let s = &r["nasa_tlx_subscales"];
+            let sub = |name: &str| format!("{} ({})", f(&s[name]["mean"], 1), f(&s[name]["sd"], 1));
+            tlx += &format!(
+                "| {round} | {} ({}) | {} ({}) | {} | {} | {} | {} | {} | {} |\n",
+                f(&r["sus"]["summary"]["mean"], 1),
+                f(&r["sus"]["summary"]["sd"], 1),
+                f(&r["nasa_tlx_raw"]["summary"]["mean"], 1),
+                f(&r["nasa_tlx_raw"]["summary"]["sd"], 1),
+                sub("Mental demand"),
+                sub("Physical demand"),
+                sub("Temporal demand"),
+                sub("Performance"),
+                sub("Effort"),
+                sub("Frustration")
+            );
+        }
+    }
+    out.insert("models", models);
+    out.insert("questionnaires", tlx);
+    out
+}
+
+#[test]
+fn the_simulated_study_analysis_is_its_bundles() {
+    let root = common::repo();
+    let dir = root.join("docs/analysis");
+    // the committed analysis and Figure 6 are what `attune analyze` makes of the committed bundle
+    let scratch = tempfile::tempdir().unwrap();
+    let (json, svg) = (scratch.path().join("analysis.json"), scratch.path().join("figure-6.svg"));
+    let run = common::attune()
+        .arg("analyze")
+        .arg(dir.join("bundle.zip"))
+        .arg("--out")
+        .arg(&json)
+        .arg("--figure")
+        .arg(&svg)
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let committed = std::fs::read_to_string(dir.join("analysis.json")).unwrap();
+    assert_eq!(std::fs::read_to_string(&json).unwrap(), committed, "docs/analysis/analysis.json is the bundle's");
+    assert_eq!(std::fs::read(&svg).unwrap(), std::fs::read(dir.join("figure-6.svg")).unwrap());
+    // and the page's tables are the analysis's
+    let analysis: serde_json::Value = serde_json::from_str(&committed).unwrap();
+    assert_eq!(analysis["participants"], 12);
+    let page = std::fs::read_to_string(root.join("docs/analysis.md")).unwrap();
+    for (name, table) in analysis_tables(&analysis) {
+        let start = page
+            .find(&format!("<!-- {name}: docs/analysis/analysis.json -->\n"))
+            .unwrap_or_else(|| panic!("{name} start marker"));
+        let body = &page[start..];
+        let body = &body[body.find('\n').unwrap() + 1..];
+        let end = body.find(&format!("<!-- /{name} -->")).unwrap_or_else(|| panic!("{name} end marker"));
+        assert_eq!(&body[..end], table, "docs/analysis.md's {name} table should read:\n{table}");
+    }
+    // and so are the numbers its words quote
+    let q = &analysis["two_way_anova"]["effects"][1];
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let effect = format!(
+        "F(3, 33) = {:.2}, Greenhouse-Geisser p = {:.4},\npartial eta squared {:.3}",
+        f(&q["f"]),
+        f(&q["p_gg"]),
+        f(&q["partial_eta_squared"])
+    );
+    assert!(page.contains(&effect), "docs/analysis.md should say `{effect}`");
+    let range = |base: bool| -> String {
+        let v: Vec<f64> = ["human", "stove"]
+            .iter()
+            .flat_map(|round| {
+                let r = analysis["rounds"].as_array().unwrap().iter().find(|r| r["round"] == *round).unwrap();
+                r["composite"]
+                    .as_object()
+                    .unwrap()
+                    .iter()
+                    .filter(|(m, _)| (*m == "base") == base)
+                    .map(|(_, s)| f(&s["mean"]))
+                    .collect::<Vec<_>>()
+            })
+            .collect();
+        let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        format!("{lo:.2}-{hi:.2}")
+    };
+    let quoted = format!("(composite {} against {} below)", range(true), range(false));
+    assert!(
+        page.split_whitespace().collect::<Vec<_>>().join(" ").contains(&quoted),
+        "docs/analysis.md should say `{quoted}`"
+    );
+}

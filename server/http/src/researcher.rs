@@ -722,7 +722,13 @@ pub fn analyze(
     };
     let mut rounds = Vec::new();
     // per round: participant number -> model -> composite score
-    let mut composites: Vec<HashMap<i64, HashMap<String, f64>>> = Vec::new();
+    // In participant order, whatever order the caller gathered them in: every sum below then
+    // adds the same numbers in the same order, so the analysis is the same to the last digit
+    // from the database and from a bundle, run after run.
+    let mut sorted: Vec<&(i64, HashMap<StepKey, StepPayload>)> = steps.iter().collect();
+    sorted.sort_by_key(|(number, _)| *number);
+    let steps = &sorted[..];
+    let mut composites: Vec<std::collections::BTreeMap<i64, HashMap<String, f64>>> = Vec::new();
     // per participant: the sum and count of their SUS scores over the rounds
     let mut sus_of: std::collections::BTreeMap<i64, SusSum> = Default::default();
     for r in &protocol.rounds {
@@ -754,7 +760,7 @@ pub fn analyze(
             .collect();
         let models: Vec<String> = r.models().iter().map(|m| m.name()).collect();
         // participant -> model -> Likert values, from the pages of this round
-        let mut composite_of: HashMap<i64, HashMap<String, f64>> = HashMap::new();
+        let mut composite_of: std::collections::BTreeMap<i64, HashMap<String, f64>> = Default::default();
         for (number, map) in steps {
             for (k, v) in map {
                 if let (StepKey::Likert { round, .. }, StepPayload::Rating { model, values }) = (k, v)

@@ -856,6 +856,21 @@ async fn a_session_may_keep_only_so_many_event_streams_open() {
     assert_eq!(app.streams.open(limits::StreamKind::Events), 0);
 }
 
+/// A study's analysis as JSON, its participants' steps gathered in number order or reversed.
+async fn analysis_in_order(app: &AppState, study: &StudyRuntime, reverse: bool) -> String {
+    let mut steps = Vec::new();
+    for p in app.store.participants(study.id).await.unwrap() {
+        let done = app.store.completed_steps(p.id).await.unwrap();
+        let map: std::collections::HashMap<attune_study::step_key::StepKey, crate::participant::StepPayload> =
+            done.into_iter().map(|(k, v)| (k.parse().unwrap(), serde_json::from_str(&v).unwrap())).collect();
+        steps.push((p.number, map));
+    }
+    if reverse {
+        steps.reverse();
+    }
+    serde_json::to_string(&crate::researcher::analyze(&study.protocol, steps.len(), &steps)).unwrap()
+}
+
 #[tokio::test]
 async fn the_analysis_runs_the_papers_two_way_anova_on_the_composite_score_of_the_experimental_rounds() {
     let (app, _dir) = state("two-way").await;
@@ -901,6 +916,14 @@ async fn the_analysis_runs_the_papers_two_way_anova_on_the_composite_score_of_th
     assert!(posthoc.iter().all(|p| p["p_bonferroni"].as_f64().unwrap() >= p["p"].as_f64().unwrap()), "{v}");
     let human = v["rounds"].as_array().unwrap().iter().find(|r| r["round"] == "human").unwrap();
     assert_eq!(human["composite"]["trained_100"]["n"], 4, "{human}");
+    // the same steps in another order give the same analysis to the last digit (sums over a
+    // hash map's order once made the SDs differ in their last bits from run to run)
+    let study = app.studies.get("hri26").unwrap().clone();
+    let once = analysis_in_order(&app, &study, false).await;
+    assert_eq!(once, analysis_in_order(&app, &study, true).await);
+    for _ in 0..8 {
+        assert_eq!(once, analysis_in_order(&app, &study, false).await, "every hash map's own order");
+    }
     // the familiarization round shows one model fewer: not an experimental round
     let demo = call(&app, "GET", "/api/researcher/studies/demo/analysis", Some(&researcher), None).await.1;
     assert!(demo["two_way_anova"].is_null() && demo["posthoc"].as_array().unwrap().is_empty(), "{demo}");
