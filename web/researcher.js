@@ -464,7 +464,10 @@ function analysisRound(r, i) {
   const scores = statTable(`analysis-${key}-questionnaires`, `Round ${r.round}: questionnaires`,
     [['Scale'], ['n', 'num'], ['Mean ± SD', 'num']],
     [['SUS (0–100)', [r.sus.summary.n, 'num'], [fmtMeanSd(r.sus.summary, 1), 'num']],
-      ['NASA-TLX raw (0–100)', [r.nasa_tlx_raw.summary.n, 'num'], [fmtMeanSd(r.nasa_tlx_raw.summary, 1), 'num']]]);
+      ['NASA-TLX raw (0–100)', [r.nasa_tlx_raw.summary.n, 'num'], [fmtMeanSd(r.nasa_tlx_raw.summary, 1), 'num']],
+      // the paper reports NASA-TLX per subscale (0-20)
+      ...Object.entries(r.nasa_tlx_subscales ?? {}).map(([name, s]) => /** @type {[string, [number, string], [string, string]]} */ (
+        [`NASA-TLX ${name.toLowerCase()} (0–20)`, [s.n, 'num'], [fmtMeanSd(s, 1), 'num']]))]);
   const likert = h('table', { id: `analysis-${key}-likert`, class: 'stat-table' },
     h('caption', {}, `Round ${r.round}: Likert items (1–7) by model, mean ± SD (n), and a repeated-measures ANOVA across the models`),
     h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Item'),
@@ -477,9 +480,9 @@ function analysisRound(r, i) {
         return h('td', { class: 'num nowrap', dataset: { model: m, n: String(s?.n ?? 0) } }, s?.n ? `${fmtMeanSd(s)} (${s.n})` : '— (0)');
       }),
       anovaCell(it.anova)))));
-  const ranking = statTable(`analysis-${key}-ranking`, `Round ${r.round}: mean rank by model (1 = best)`,
-    [['Model'], ['n', 'num'], ['Mean rank ± SD', 'num']],
-    r.models.map((m) => [modelLabel(m), [r.ranking?.[m]?.n ?? 0, 'num'], [fmtMeanSd(r.ranking?.[m]), 'num']]));
+  const ranking = statTable(`analysis-${key}-ranking`, `Round ${r.round}: mean rank (1 = best) and composite Likert score (1–7, S2 reversed) by model`,
+    [['Model'], ['n', 'num'], ['Mean rank ± SD', 'num'], ['Composite ± SD', 'num']],
+    r.models.map((m) => [modelLabel(m), [r.ranking?.[m]?.n ?? 0, 'num'], [fmtMeanSd(r.ranking?.[m]), 'num'], [fmtMeanSd(r.composite?.[m]), 'num']]));
   /** @type {NodeListOf<HTMLElement>} */ (ranking.querySelectorAll('tbody tr')).forEach((tr, j) => { tr.dataset.model = r.models[j]; });
   return h('div', { class: 'analysis-round', dataset: { round: r.round } },
     h('h3', {}, `Round ${r.round}`),

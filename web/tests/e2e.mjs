@@ -257,7 +257,7 @@ async function participant(browser, streamNotes) {
         await page.waitForFunction(() => !document.querySelector('.answer[data-answer="equal"]').disabled, null, { timeout: WAIT });
         await stateDrawn(page, 2);
         const alt = await page.evaluate(() => { const v = document.querySelector('.view'); return v.dataset.status === 'live' ? v.querySelector('img').alt : null; });
-        check(alt === null || /^State 2 of query 1 of 10: the robot in the \w+ scene, [a-z ]+ \d\.\d\d\.$/.test(alt), `the picture's alt text says which state of which query and its context: "${alt}"`);
+        check(alt === null || /^State 2 of query 1 of 10: the robot in the \w+ scene, stove heat \d\.\d\d, utensil sharpness \d\.\d\d\.$/.test(alt), `the picture's alt text says which state of which query and both contexts that vary: "${alt}"`);
         await shot(page, '05-query-state2');
         await audit(page, 'query (State 2)');
         shotState2 = true;
@@ -323,6 +323,9 @@ async function participant(browser, streamNotes) {
       await page.getByRole('button', { name: 'Relationship 1', exact: true }).click();
       await slider.focus();
       await page.keyboard.press('End');
+      // the protocol's inspection contexts: four spread-out heats, as the paper's slider had
+      const highest = await page.locator('#context-value').textContent();
+      check(highest === '1.00 (highest, 4 of 4)', `the slider snaps to four contexts: "${highest}"`);
       const key = await page.locator('#colour-key').boundingBox();
       check(key && key.y >= 0 && key.y + key.height <= 768, `the colour key is in sight at 1366x768 without scrolling: ${JSON.stringify(key)}`);
       await shot(page, '08-likert');
