@@ -237,6 +237,9 @@ fn bars(
     Ok(svg)
 }
 
+/// A panel of a figure.
+type Panel<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+
 /// The paper's Figure 6 from an analysis: for the experimental rounds (those showing the
 /// study's largest set of models), the composite Likert score (left, 1-7, S2 reversed) and the
 /// rank (right, 1 = best) of each model by the answers it was trained on (0: the base feature),
@@ -258,7 +261,7 @@ pub fn figure_6(analysis: &crate::researcher::Analysis) -> Result<String, AppErr
         let root = SVGBackend::with_string(&mut svg, (960, 420)).into_drawing_area();
         root.fill(&WHITE).map_err(err)?;
         let (left, right) = root.split_horizontally(480);
-        let panels: [(&DrawingArea<SVGBackend, plotters::coord::Shift>, &str, (f64, f64)); 2] = [
+        let panels: [(&Panel, &str, (f64, f64)); 2] = [
             (&left, "composite Likert score (1-7)", (1.0, 7.0)),
             (&right, "rank (1 = best)", (0.5, most as f64 + 0.5)),
         ];

@@ -804,9 +804,10 @@ mod tests {
         assert_ne!(pairs, own.query_pairs(2).unwrap(), "without `pairs` each round has its own");
         let (first, second) = (pairs[0].0.state, pairs[0].1.state);
         // pairs.csv of hri26 exported by the build before shared pairs existed (feff034)
-        assert_eq!(first.ee_position, [-0.24144940078258514, -0.6928395628929138, 0.24072037637233734]);
+        // (the CSV writes each f32 widened to f64, exactly)
+        assert_eq!(first.ee_position.map(f64::from), [-0.24144940078258514, -0.6928395628929138, 0.24072037637233734]);
         assert_eq!((first.context, second.context), ([0.0, 1.0], [0.0, 1.0 / 3.0]));
-        assert_eq!(second.ee_position, [0.1976146697998047, 0.04649781808257103, 0.3785691261291504]);
+        assert_eq!(second.ee_position.map(f64::from), [0.1976146697998047, 0.04649781808257103, 0.3785691261291504]);
         assert_eq!(spread_out(&[0.0, 0.5, 1.0], 4), vec![0.0, 0.5, 1.0]);
         assert_eq!(spread_out(&ContextElement::Weight.discrete_values(), 2), vec![0.0, 1.0]);
     }

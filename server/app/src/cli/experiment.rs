@@ -342,7 +342,7 @@ fn savings(s: &mut String, r: &ExperimentResults, config: &ExperimentConfig) {
             let (at, factor) = match attune_learn::queries_to_reach(&curve, target) {
                 Some(m) if m > 0.0 => (format!("{m:.1}"), format!("{:.1}x", top as f64 / m)),
                 Some(_) => ("0".into(), "-".into()),
-                None => (format!("not within {top}"), format!("< 1x")),
+                None => (format!("not within {top}"), "< 1x".to_string()),
             };
             let _ = writeln!(s, "| {} | {} | {target:.3} ({baseline}) | {at} | {factor} |", env.title(), fs.name(env));
         }
