@@ -402,6 +402,34 @@ mod tests {
     }
 
     #[test]
+    fn the_two_way_anova_of_a_small_table_by_hand() {
+        // 3 subjects x A (2 levels) x B (2 levels), y[s][a][b]. Grand mean 17/4. Sums of squares:
+        // A 75/4 (level means 3, 11/2), B 147/4 (5/2, 6), subjects 31/2, A:B 27/4, and each
+        // error term (A x S, B x S, A x B x S) 3/2, with 2 degrees of freedom: F_A = (75/4) /
+        // (3/4) = 25, F_B = 49, F_AB = 9; partial eta squared SS / (SS + SS_error): 25/27, 49/51,
+        // 9/11. With one numerator degree of freedom F(1, 2) is t(2) squared, whose tail is
+        // closed: p = 1 - t / sqrt(2 + t^2), so p_A = 1 - 5/sqrt(27), p_B = 1 - 7/sqrt(51),
+        // p_AB = 1 - 3/sqrt(11). Two-level factors are spherical: epsilon 1, no Mauchly test.
+        let y = vec![
+            vec![vec![1.0, 3.0], vec![2.0, 6.0]],
+            vec![vec![2.0, 4.0], vec![3.0, 7.0]],
+            vec![vec![3.0, 5.0], vec![4.0, 11.0]],
+        ];
+        let aov = two_way_rm_anova(&y, ["a", "b", "a:b"]).unwrap();
+        let want = [
+            (25.0, 25.0 / 27.0, 1.0 - 5.0 / 27f64.sqrt()),
+            (49.0, 49.0 / 51.0, 1.0 - 7.0 / 51f64.sqrt()),
+            (9.0, 9.0 / 11.0, 1.0 - 3.0 / 11f64.sqrt()),
+        ];
+        for (e, (f, eta, p)) in aov.effects.iter().zip(want) {
+            assert_eq!((e.df1, e.df2, e.gg_epsilon, e.mauchly), (1.0, 2.0, 1.0, None), "{}", e.effect);
+            assert!((e.f - f).abs() < 1e-9, "{}: F {} by hand {f}", e.effect, e.f);
+            assert!((e.partial_eta_squared - eta).abs() < 1e-12, "{}: eta {}", e.effect, e.partial_eta_squared);
+            assert!((e.p - p).abs() < 1e-9 && (e.p_gg - p).abs() < 1e-9, "{}: p {} by hand {p}", e.effect, e.p);
+        }
+    }
+
+    #[test]
     fn a_two_level_factor_gives_f_equal_to_the_paired_t_squared_and_no_sphericity_question() {
         // 4 subjects x A (2 levels) x B (3 levels)
         let y = vec![
