@@ -42,6 +42,7 @@
 pub mod bench;
 mod cloud_shadow;
 mod error;
+pub mod fxaa;
 mod image;
 mod instances;
 mod legend;

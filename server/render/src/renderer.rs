@@ -75,18 +75,32 @@ fn adapter_rank(device_type: wgpu::DeviceType, backend: wgpu::Backend) -> (u8, u
 /// How edges are smoothed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Antialiasing {
-    /// 4x MSAA on a hardware GPU, one sample on a CPU rasteriser (where MSAA triples the cost).
+    /// 4x MSAA on a hardware GPU. On a CPU rasteriser, where 4x MSAA doubles the frame time,
+    /// FXAA on frames without a point cloud (a query's states: the arm's and the table's edges,
+    /// within the frame budget) and nothing on point-cloud frames, where FXAA costs as much as
+    /// the drawing (BENCHMARKS.md, "Smooth edges on a CPU").
     #[default]
     Auto,
-    /// 4x MSAA wherever the adapter supports it.
+    /// 4x MSAA wherever the adapter supports it (FXAA where it does not).
     Msaa4,
-    /// One sample per pixel.
+    /// One sample per pixel, then FXAA on the read-back frame ([`crate::fxaa`]): for a CPU
+    /// rasteriser with cores to spare.
+    Fxaa,
+    /// One sample per pixel and nothing after: jagged edges.
     Off,
 }
 
-/// MSAA's cost on llvmpipe/lavapipe: 4x samples took the benchmark frame from ~10 to ~28 ms, over
+/// MSAA's cost on llvmpipe/lavapipe: 4x samples take the benchmark frame from ~12 to ~29 ms, over
 /// the 15 ms budget, so `Auto` leaves it off on CPU adapters.
 const AUTO_MSAA_ON_CPU: bool = false;
+
+/// Which frames a renderer smooths with FXAA.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum FxaaUse {
+    Never,
+    Always,
+    WithoutPointCloud,
+}
 
 /// How [`Renderer::with_options`] builds a renderer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -99,11 +113,16 @@ pub struct RendererOptions {
 
 impl RendererOptions {
     /// Options from the environment: `WGPU_BACKEND` (e.g. `vulkan`, `gl`) picks the backends,
-    /// `ATTUNE_RENDER_MSAA` = `4` or `1` forces MSAA on or off. Unset means the defaults.
+    /// `ATTUNE_RENDER_AA` = `msaa`, `fxaa` or `off` picks the edge smoothing
+    /// (`ATTUNE_RENDER_MSAA` = `4` or `1`, the older switch, still means MSAA or none). Unset
+    /// means the defaults.
     pub fn from_env() -> RendererOptions {
-        let antialiasing = match std::env::var("ATTUNE_RENDER_MSAA").as_deref() {
-            Ok("4") => Antialiasing::Msaa4,
-            Ok("1") | Ok("0") => Antialiasing::Off,
+        let aa = std::env::var("ATTUNE_RENDER_AA");
+        let msaa = std::env::var("ATTUNE_RENDER_MSAA");
+        let antialiasing = match (aa.as_deref(), msaa.as_deref()) {
+            (Ok("msaa"), _) | (Err(_), Ok("4")) => Antialiasing::Msaa4,
+            (Ok("fxaa"), _) => Antialiasing::Fxaa,
+            (Ok("off"), _) | (Err(_), Ok("1") | Ok("0")) => Antialiasing::Off,
             _ => Antialiasing::Auto,
         };
         RendererOptions { backends: wgpu::Backends::from_env(), antialiasing }
@@ -168,6 +187,8 @@ struct Scratch {
     glows: GrowBuffer,
     cloud_texture: wgpu::Texture,
     cloud_bind_group: wgpu::BindGroup,
+    /// FXAA's working memory, kept between frames.
+    fxaa: crate::fxaa::Buffers,
     /// Most recently used last.
     targets: Vec<Targets>,
 }
@@ -197,6 +218,8 @@ pub struct Renderer {
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     sample_count: u32,
+    /// Which read-back frames get FXAA.
+    fxaa: FxaaUse,
     max_side: u32,
     pipelines: Pipelines,
     /// Sphere, small sphere, cylinder, small cylinder, cube: the order of [`Instances::counts`].
@@ -207,7 +230,11 @@ pub struct Renderer {
 
 impl std::fmt::Debug for Renderer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Renderer").field("adapter", &self.adapter_info()).field("samples", &self.sample_count).finish()
+        f.debug_struct("Renderer")
+            .field("adapter", &self.adapter_info())
+            .field("samples", &self.sample_count)
+            .field("fxaa", &self.fxaa)
+            .finish()
     }
 }
 
@@ -310,10 +337,18 @@ impl Renderer {
             features(COLOR_FORMAT).sample_count_supported(4) && features(DEPTH_FORMAT).sample_count_supported(4);
         let want = match aa {
             Antialiasing::Msaa4 => true,
-            Antialiasing::Off => false,
+            Antialiasing::Off | Antialiasing::Fxaa => false,
             Antialiasing::Auto => info.device_type != wgpu::DeviceType::Cpu || AUTO_MSAA_ON_CPU,
         };
         let sample_count = if want && msaa_ok { 4 } else { 1 };
+        // FXAA where asked for, or where MSAA was and the adapter cannot; by default on a CPU
+        // rasteriser for the frames it fits the budget of.
+        let fxaa = match aa {
+            _ if sample_count > 1 => FxaaUse::Never,
+            Antialiasing::Fxaa | Antialiasing::Msaa4 => FxaaUse::Always,
+            Antialiasing::Auto => FxaaUse::WithoutPointCloud,
+            Antialiasing::Off => FxaaUse::Never,
+        };
         let max_side = limits.max_texture_dimension_2d.min(MAX_SIDE);
 
         let globals_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -402,6 +437,7 @@ impl Renderer {
             glows: GrowBuffer::new("glow instances"),
             cloud_texture,
             cloud_bind_group,
+            fxaa: Default::default(),
             targets: Vec::new(),
         };
         let r = Renderer {
@@ -409,6 +445,7 @@ impl Renderer {
             queue,
             info,
             sample_count,
+            fxaa,
             max_side,
             pipelines,
             unit_meshes,
@@ -449,6 +486,18 @@ impl Renderer {
         self.sample_count
     }
 
+    /// How this renderer smooths edges: [`Antialiasing::Msaa4`], [`Antialiasing::Fxaa`] (every
+    /// frame), [`Antialiasing::Off`], or [`Antialiasing::Auto`] for a CPU rasteriser's default
+    /// (FXAA on frames without a point cloud).
+    pub fn antialiasing(&self) -> Antialiasing {
+        match (self.sample_count, self.fxaa) {
+            (4, _) => Antialiasing::Msaa4,
+            (_, FxaaUse::Always) => Antialiasing::Fxaa,
+            (_, FxaaUse::WithoutPointCloud) => Antialiasing::Auto,
+            _ => Antialiasing::Off,
+        }
+    }
+
     fn take_device_error(&self) -> Result<(), RenderError> {
         match self.device_error.lock().ok().and_then(|mut e| e.take()) {
             Some(e) => Err(RenderError::Device(e)),
@@ -482,7 +531,12 @@ impl Renderer {
         };
         let mut image = {
             let mut scratch = self.scratch.lock().map_err(|_| RenderError::Device("renderer lock poisoned".into()))?;
-            self.draw(&mut scratch, &prepared, width, height)?
+            let smooth = match self.fxaa {
+                FxaaUse::Always => true,
+                FxaaUse::WithoutPointCloud => frame.points.as_ref().is_none_or(|p| p.positions.is_empty()),
+                FxaaUse::Never => false,
+            };
+            self.draw(&mut scratch, &prepared, width, height, smooth)?
         };
         if let Some(l) = &frame.legend {
             legend::draw(&mut image, l);
@@ -490,7 +544,7 @@ impl Renderer {
         Ok(image)
     }
 
-    fn draw(&self, s: &mut Scratch, p: &Prepared, width: u32, height: u32) -> Result<Image, RenderError> {
+    fn draw(&self, s: &mut Scratch, p: &Prepared, width: u32, height: u32, smooth: bool) -> Result<Image, RenderError> {
         let (device, queue) = (&self.device, &self.queue);
         let (inst, cloud, bg) = (&p.instances, p.cloud.as_ref(), p.background);
         let meshes = inst.meshes();
@@ -645,6 +699,9 @@ impl Renderer {
         }
         t.readback.unmap();
         self.take_device_error()?;
+        if smooth {
+            crate::fxaa::apply_with(&mut rgba, width as usize, height as usize, &mut s.fxaa);
+        }
         Ok(Image { width, height, rgba })
     }
 }

@@ -298,3 +298,44 @@ fn absent_backend_gives_no_adapter_with_the_install_hint() {
         }
     }
 }
+
+#[test]
+fn fxaa_softens_the_scenes_edges_and_nothing_else() {
+    use attune_render::{Antialiasing, RendererOptions};
+    let with = |antialiasing| {
+        let backends = RendererOptions::from_env().backends;
+        Renderer::with_options(RendererOptions { backends, antialiasing }).unwrap()
+    };
+    let (plain, smoothed) = (with(Antialiasing::Off), with(Antialiasing::Fxaa));
+    assert_eq!(plain.antialiasing(), Antialiasing::Off);
+    assert_eq!((smoothed.antialiasing(), smoothed.sample_count()), (Antialiasing::Fxaa, 1));
+    let (a, b) = (plain.render(&scene(), &front(), W, H).unwrap(), smoothed.render(&scene(), &front(), W, H).unwrap());
+    let changed: Vec<usize> =
+        (0..a.rgba.len() / 4).filter(|&i| a.rgba[i * 4..i * 4 + 3] != b.rgba[i * 4..i * 4 + 3]).collect();
+    let share = changed.len() as f64 / (W * H) as f64;
+    assert!(share > 0.005 && share < 0.25, "edges only: {:.1}% of pixels changed", share * 100.0);
+    // what changed lies on an edge of the unsmoothed frame: a neighbour differs from it clearly
+    let px = |img: &Image, x: i64, y: i64| img.pixel(x.clamp(0, W as i64 - 1) as u32, y.clamp(0, H as i64 - 1) as u32);
+    let on_edge = changed
+        .iter()
+        .filter(|&&i| {
+            let (x, y) = ((i % W as usize) as i64, (i / W as usize) as i64);
+            let p = px(&a, x, y);
+            [(-1, -1), (1, -1), (-1, 1), (1, 1), (0, 1), (1, 0), (0, -1), (-1, 0)]
+                .iter()
+                .any(|&(dx, dy)| (0..3).any(|k| px(&a, x + dx, y + dy)[k].abs_diff(p[k]) > 8))
+        })
+        .count();
+    assert_eq!(on_edge, changed.len(), "FXAA changed pixels away from any edge");
+    let d = diff(&a, &b);
+    assert!(d.mean_abs < 2.0, "a soft touch overall: mean difference {:.2}/255", d.mean_abs);
+    // a CPU rasteriser's default: FXAA on a query's states, not on point clouds (too dear there)
+    if renderer().is_software() {
+        assert_eq!(renderer().antialiasing(), Antialiasing::Auto);
+        assert_eq!(renderer().render(&scene(), &front(), W, H).unwrap().rgba, b.rgba, "states are smoothed");
+        let side = CameraPreset::Side.camera();
+        let (cloud_default, cloud_plain) =
+            (renderer().render(&cloud(), &side, W, H).unwrap(), plain.render(&cloud(), &side, W, H).unwrap());
+        assert_eq!(cloud_default.rgba, cloud_plain.rgba, "point clouds are not");
+    }
+}

@@ -72,6 +72,10 @@ pub struct BenchRenderArgs {
     /// Image height (px).
     #[arg(long, default_value_t = 540)]
     pub height: u32,
+    /// Time every way of smoothing edges in the same run (none, FXAA, 4x MSAA), twice each in
+    /// turn, instead of the renderer's default alone.
+    #[arg(long)]
+    pub compare_antialiasing: bool,
 }
 
 /// Arguments of `attune bench stream`.
@@ -328,11 +332,49 @@ fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
 fn render(a: BenchRenderArgs) -> anyhow::Result<()> {
     let frame = heaviest_frame(a.points as usize)?;
     let points = frame.points.as_ref().map_or(0, |p| p.positions.len());
-    let renderer = attune_render::Renderer::new()?;
-    let times = attune_render::bench::frame_times(&renderer, &frame, a.width, a.height, a.frames as usize)?;
     println!("{} shapes, {points} points, {}x{}:", frame.shapes.len(), a.width, a.height);
-    println!("{times}");
-    let total = times.render.median_ms + times.jpeg.median_ms;
-    println!("frame (render + readback + JPEG q80), median: {total:.2} ms");
+    if !a.compare_antialiasing {
+        let renderer = attune_render::Renderer::new()?;
+        let times = attune_render::bench::frame_times(&renderer, &frame, a.width, a.height, a.frames as usize)?;
+        println!("{} ({:?})", renderer.adapter_info(), renderer.antialiasing());
+        println!("{times}");
+        let total = times.render.median_ms + times.jpeg.median_ms;
+        println!("frame (render + readback + JPEG q80), median: {total:.2} ms");
+        return Ok(());
+    }
+    use attune_render::{Antialiasing, Renderer, RendererOptions};
+    let backends = RendererOptions::from_env().backends;
+    let modes = [Antialiasing::Off, Antialiasing::Fxaa, Antialiasing::Msaa4];
+    let renderers: Vec<Renderer> = modes
+        .iter()
+        .map(|&antialiasing| Renderer::with_options(RendererOptions { backends, antialiasing }))
+        .collect::<Result<_, _>>()?;
+    println!("{}; each mode twice, in turn", renderers[0].adapter_info());
+    println!("| edges | run | render + readback median (p95) | JPEG q80 median | frame median |");
+    println!("|---|---|---|---|---|");
+    let mut medians = vec![Vec::new(); modes.len()];
+    for run in 1..=2 {
+        for (k, r) in renderers.iter().enumerate() {
+            let t = attune_render::bench::frame_times(r, &frame, a.width, a.height, a.frames as usize)?;
+            let total = t.render.median_ms + t.jpeg.median_ms;
+            medians[k].push(total);
+            println!(
+                "| {:?} | {run} | {:.2} ms ({:.2}) | {:.2} ms | {total:.2} ms |",
+                r.antialiasing(),
+                t.render.median_ms,
+                t.render.p95_ms,
+                t.jpeg.median_ms
+            );
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    for (k, r) in renderers.iter().enumerate().skip(1) {
+        println!(
+            "{:?} / {:?}: {:.2}x the frame time",
+            r.antialiasing(),
+            renderers[0].antialiasing(),
+            mean(&medians[k]) / mean(&medians[0])
+        );
+    }
     Ok(())
 }
