@@ -17,7 +17,7 @@ export const contextLabel = (round) => CONTEXT_LABELS[round?.context ?? ''] ?? (
 
 /**
  * Where a context slider is, in words: "0.50 (lowest, 1 of 5)".
- * @param {number[]} values the context's discrete values
+ * @param {number[]} values the contexts the slider offers (a round's `context_values`)
  * @param {number} j the one shown (an index)
  */
 export const contextPosition = (values, j) => `${values[j].toFixed(2)} (${j === 0 ? 'lowest, ' : j === values.length - 1 ? 'highest, ' : ''}${j + 1} of ${values.length})`;

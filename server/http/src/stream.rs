@@ -459,7 +459,7 @@ pub enum Show {
         which: u8,
     },
     /// A learned model (participant: by position in their order; researcher: by participant,
-    /// round and answers) in one of the round's discrete contexts.
+    /// round and answers) in one of the round's inspection contexts.
     Model {
         /// Participant view: 0-based position in the current round's model order.
         position: Option<usize>,
@@ -471,7 +471,7 @@ pub enum Show {
         round: Option<String>,
         /// Researcher view: trained on this many answers.
         n_answers: Option<i64>,
-        /// Index into the round's discrete context values.
+        /// Index into the round's inspection contexts (`context_values` of its step or overview).
         context: usize,
     },
     /// The base feature of a round (researcher view).
@@ -480,7 +480,7 @@ pub enum Show {
         study: String,
         /// The round id.
         round: String,
-        /// Index into the round's discrete context values.
+        /// Index into the round's inspection contexts (`context_values` of its step or overview).
         context: usize,
     },
 }
