@@ -3,17 +3,23 @@
 
 mod common;
 
-#[test]
-fn the_learning_curve_table_agrees_with_curves_csv() {
-    let root = common::repo();
-    let page = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
-    let start = page.find("<!-- curves: docs/results/perfect/curves.csv -->").expect("the table's start marker");
-    let end = page[start..].find("<!-- /curves -->").expect("the table's end marker") + start;
-    let table: Vec<Vec<String>> = page[start..end]
+/// The rows (cells trimmed, header and rule left out) of the table docs/results.md holds between
+/// `<!-- NAME: SOURCE -->` and `<!-- /NAME -->`.
+fn results_table(name: &str) -> Vec<Vec<String>> {
+    let page = std::fs::read_to_string(common::repo().join("docs/results.md")).unwrap();
+    let start = page.find(&format!("<!-- {name}: ")).unwrap_or_else(|| panic!("the {name} table's start marker"));
+    let end = page[start..].find(&format!("<!-- /{name} -->")).unwrap_or_else(|| panic!("its end marker")) + start;
+    page[start..end]
         .lines()
         .filter(|l| l.starts_with("| ") && !l.starts_with("| env"))
         .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
-        .collect();
+        .collect()
+}
+
+#[test]
+fn the_learning_curve_table_agrees_with_curves_csv() {
+    let root = common::repo();
+    let table = results_table("curves");
     let csv = std::fs::read_to_string(root.join("docs/results/perfect/curves.csv")).unwrap();
     let mut mse: std::collections::BTreeMap<(String, String, u32), Vec<f64>> = Default::default();
     for line in csv.lines().skip(1) {
@@ -68,13 +74,7 @@ fn accuracy_means(csv: &str) -> std::collections::BTreeMap<(String, String, Stri
 fn the_query_savings_table_is_computed_from_results_csv() {
     let root = common::repo();
     let page = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
-    let start = page.find("<!-- savings: docs/results/perfect/results.csv -->").expect("the table's start marker");
-    let end = page[start..].find("<!-- /savings -->").expect("the table's end marker") + start;
-    let table: Vec<Vec<String>> = page[start..end]
-        .lines()
-        .filter(|l| l.starts_with("| ") && !l.starts_with("| env"))
-        .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
-        .collect();
+    let table = results_table("savings");
     let means = accuracy_means(&std::fs::read_to_string(root.join("docs/results/perfect/results.csv")).unwrap());
     let budgets = [0usize, 5, 10, 20, 30, 50];
     let mut expected = Vec::new();
