@@ -12,7 +12,7 @@ import { anovaText, contextLabel, contextPosition, fmtMeanSd, fmtMs, fmtStep, fm
 import { RenderView } from './viewer.js';
 /**
  * @import { Analysis, Balance, RoundAnalysis, JobView, LearnedShow, BaseShow, ParticipantAnswers, ParticipantOverview, RmAnova,
- *   RoundTimes, StudyOverview } from './types.js'
+ *   RoundTimes, StudyOverview, ParticipantQuality, Tally } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -221,7 +221,7 @@ async function refreshStudy() {
   ]);
   if (slug !== selected) return;
   update(els.participants, JSON.stringify(p.participants), () => table('participants',
-    [['#', 'num'], ['External id'], ['Device'], ['Step'], ['Answered'], ['Joined'], ['Finished']],
+    [['#', 'num'], ['External id'], ['Device'], ['Step'], ['Answered'], ['Answers'], ['Joined'], ['Finished']],
     p.participants.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
       h('td', { class: 'num' }, h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))),
       h('td', {}, x.external_id ?? '—'),
@@ -229,6 +229,7 @@ async function refreshStudy() {
       h('td', {}, fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
         ...x.skipped_models.map((m) => h('div', { class: 'hint', title: m.error }, `skips ${m.round} ${m.model}: training failed`))),
       h('td', {}, ...x.answered.map((a) => h('div', {}, h('span', { class: 'bar', role: 'img', 'aria-label': `${a.answered} of ${a.of}` }, h('span', { style: `width:${(100 * a.answered) / a.of}%` })), `${a.round} ${a.answered}/${a.of}`))),
+      h('td', { class: 'quality' }, qualityCell(x.quality)),
       h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),
       h('td', { class: 'nowrap' }, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
   update(els.jobs, JSON.stringify(j.jobs), () => (j.jobs.length ? table('jobs',
@@ -509,16 +510,41 @@ function twoWay(a) {
   return h('div', { class: 'analysis-pair' }, effects, post);
 }
 
+/**
+ * A participant's answer quality: flagged with its reasons, or the signs in brief.
+ * @param {ParticipantQuality} q
+ */
+function qualityCell(q) {
+  const share = (/** @type {Tally} */ t) => `${t.hits}/${t.of}`;
+  const sum = (/** @type {(r: ParticipantQuality['rounds'][number]) => Tally} */ f) =>
+    q.rounds.map(f).reduce((a, t) => ({ hits: a.hits + t.hits, of: a.of + t.of }), { hits: 0, of: 0 });
+  const [rep, fit, fast] = [sum((r) => r.repeats), sum((r) => r.held_out), sum((r) => r.fast)];
+  const brief = `repeats ${share(rep)} · fit ${share(fit)} · fast ${share(fast)}`;
+  if (!q.flagged) return h('span', { class: 'hint', title: 'repeats agreeing · held-out answers their own model predicts · answers faster than the protocol allows' }, brief);
+  return h('div', {}, h('span', { class: 'tag failed' }, 'flagged'), ...q.reasons.map((r) => h('div', { class: 'hint' }, r)));
+}
+
+/** @type {boolean} */
+let withoutFlagged = false;
+
 /** @param {string} slug */
 async function loadAnalysis(slug) {
   els.analysis.setAttribute('aria-busy', 'true');
   if (!els.analysis.childElementCount) els.analysis.replaceChildren(h('p', { class: 'hint' }, 'Loading…'));
   try {
     /** @type {Analysis | undefined} */
-    const a = await guarded(() => api(`${studyPath(slug)}/analysis`, { retries: 1 }));
+    const query = withoutFlagged ? '?without_flagged=true' : '';
+    const a = await guarded(() => api(`${studyPath(slug)}/analysis${query}`, { retries: 1 }));
     if (!a || slug !== selected || !els.analysis.isConnected) return;
+    const toggle = h('label', { class: 'hint' },
+      h('input', { type: 'checkbox', id: 'analysis-without-flagged', checked: withoutFlagged, onchange: (/** @type {Event} */ e) => {
+        withoutFlagged = /** @type {HTMLInputElement} */ (e.target).checked;
+        loadAnalysis(slug);
+      } }),
+      ` leave out the ${a.flagged.length} participant${a.flagged.length === 1 ? '' : 's'} whose answers are flagged`);
     els.analysis.replaceChildren(
-      h('p', { class: 'hint' }, `${a.participants} participant${a.participants === 1 ? '' : 's'}; only completed questionnaires, ratings and rankings count.`),
+      h('p', { class: 'hint' }, `${a.participants} participant${a.participants === 1 ? '' : 's'}${a.left_out.length ? ` (${a.left_out.length} flagged left out)` : ''}; only completed questionnaires, ratings and rankings count.`),
+      toggle,
       ...a.rounds.map(analysisRound),
       twoWay(a),
       h('p', { class: 'hint', id: 'analysis-notes' }, h('b', {}, 'Notes: '), a.notes ?? ''));

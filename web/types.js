@@ -293,6 +293,22 @@ export {};
  * @property {StepSummary} step
  * @property {{ round: string, answered: number, of: number }[]} answered
  * @property {{ round: string, model: string, error: string }[]} skipped_models training failed for good
+ * @property {ParticipantQuality} quality whether to trust their answers
+ */
+
+/**
+ * Hits of how many: agreeing repeats, held-out answers their model predicts, fast answers.
+ * @typedef {object} Tally
+ * @property {number} hits
+ * @property {number} of
+ */
+
+/**
+ * A participant's answer quality (`attune_study::quality`).
+ * @typedef {object} ParticipantQuality
+ * @property {boolean} flagged
+ * @property {string[]} reasons in words, empty when not flagged
+ * @property {{ round: string, repeats: Tally, held_out: Tally, fast: Tally }[]} rounds
  */
 
 /**
@@ -433,4 +449,6 @@ export {};
  * @property {Sample} sus_averaged each participant's SUS averaged over the rounds
  * @property {{ subjects: number, effects: Effect[] } | null} two_way_anova
  * @property {PostHoc[]} posthoc
+ * @property {number[]} flagged participants whose answers are flagged
+ * @property {number[]} left_out participants left out of these numbers (`?without_flagged=true`)
  */

@@ -351,3 +351,69 @@ fn the_simulated_study_analysis_is_its_bundles() {
         "docs/analysis.md should say `{quoted}`"
     );
 }
+
+/// The rows of the table `page` (under docs/) holds between `<!-- NAME: ... -->` and
+/// `<!-- /NAME -->`, header and rule left out.
+fn table_in(page: &str, name: &str) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(common::repo().join("docs").join(page)).unwrap();
+    let start = text.find(&format!("<!-- {name}: ")).unwrap_or_else(|| panic!("{page}: the {name} table"));
+    let end = text[start..].find(&format!("<!-- /{name} -->")).unwrap_or_else(|| panic!("its end")) + start;
+    text[start..end]
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| env") && !l.starts_with("| rationality"))
+        .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
+        .collect()
+}
+
+/// Mean test MSE per (rationality, env, feature, selection, M) of docs/results/active/curves.csv.
+fn active_means() -> std::collections::BTreeMap<(String, String, String, String, usize), f64> {
+    let csv = std::fs::read_to_string(common::repo().join("docs/results/active/curves.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("rationality,env,feature,selection,seed,m,mse"));
+    let mut cells: std::collections::BTreeMap<_, Vec<f64>> = Default::default();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let key = (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[3].to_string(), f[5].parse().unwrap());
+        cells.entry(key).or_default().push(f[6].parse().unwrap());
+    }
+    assert!(cells.values().all(|v| v.len() == 6), "6 seeds in every cell");
+    cells.into_iter().map(|(k, v)| (k, v.iter().sum::<f64>() / v.len() as f64)).collect()
+}
+
+#[test]
+fn the_active_selection_tables_are_curves_csv() {
+    let means = active_means();
+    let mean = |r: &str, e: &str, f: &str, s: &str, m: usize| means[&(r.into(), e.into(), f.into(), s.into(), m)];
+    for rationality in ["perfect", "20"] {
+        let table = table_in("active.md", &format!("reach-{rationality}"));
+        assert_eq!(table.len(), 9, "every environment and feature");
+        for row in &table {
+            let target = mean(rationality, &row[0], &row[1], "uniform", 100);
+            assert_eq!(row[2], format!("{target:.4}"), "{row:?}");
+            for (k, strategy) in ["disagreement", "information"].into_iter().enumerate() {
+                let curve: Vec<(usize, f64)> = [10, 25, 50, 100, 200, 300]
+                    .into_iter()
+                    .map(|m| (m, -mean(rationality, &row[0], &row[1], strategy, m)))
+                    .collect();
+                let reach = match attune_learn::queries_to_reach(&curve, -target) {
+                    Some(q) => format!("{q:.0}"),
+                    None => ">300".to_string(),
+                };
+                assert_eq!(row[3 + k], reach, "{rationality} {strategy} {row:?}");
+            }
+        }
+    }
+    let better = table_in("active.md", "better");
+    assert_eq!(better.len(), 4);
+    let features: std::collections::BTreeSet<(String, String)> =
+        means.keys().map(|k| (k.1.clone(), k.2.clone())).collect();
+    for row in &better {
+        for (k, m) in [10, 25, 50, 100, 200, 300].into_iter().enumerate() {
+            let n = features
+                .iter()
+                .filter(|(e, f)| mean(&row[0], e, f, &row[1], m) < mean(&row[0], e, f, "uniform", m))
+                .count();
+            assert_eq!(row[2 + k], n.to_string(), "{row:?} at M = {m}");
+        }
+    }
+}

@@ -65,7 +65,8 @@ async fn check_hri26_end_to_end(db: &str) {
     assert_eq!(rows.len(), 500);
     for r in &rows {
         let f: Vec<&str> = r.split(',').collect();
-        assert!(f[5].parse::<i64>().unwrap() >= 0 && f[6].parse::<i64>().unwrap() > 0, "response times in {r}");
+        assert!(f[7].parse::<i64>().unwrap() >= 0 && f[8].parse::<i64>().unwrap() > 0, "response times in {r}");
+        assert_eq!((f[3], f[5]), (f[4], "false"), "hri26 asks no repeats: each position asks its own pair");
     }
     assert!(rows.iter().any(|r| r.starts_with("0,")) && rows.iter().any(|r| r.starts_with("1,")));
     let manifest: serde_json::Value = serde_json::from_str(&read("manifest.json")).unwrap();
@@ -175,6 +176,85 @@ async fn check_hri26_end_to_end(db: &str) {
         let steps = store.completed_steps(p.id).await.unwrap();
         assert!(steps.iter().any(|(k, _)| k == "questionnaire:human:sus"));
         assert!(steps.iter().any(|(k, _)| k == "ranking:stove"));
+    }
+}
+
+/// Random answerers among attentive ones: the flag finds them, the exports and the analysis
+/// carry it, and the analysis without them leaves them out (online and from the bundle alike).
+#[tokio::test(flavor = "multi_thread")]
+async fn random_answerers_are_flagged_and_can_be_left_out_of_the_analysis() {
+    let dir = temp_dir("quality");
+    let db = format!("sqlite://{}", dir.path().join("q.db").display());
+    let researcher = common::researcher_token(&db);
+    let server = serve(&db);
+    let extra = ["--inattentive", "0.5", "--rationality", "20", "--researcher-token", &researcher, "--seed", "4"];
+    let out = simulate(&server.url, "hri26", 4, &extra);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        summary.contains("answer quality: flagged 2 of 2 random answerers (100%), 0 of 2 others (0%)"),
+        "{summary}"
+    );
+    let client = reqwest::Client::new();
+    let get = |path: String| {
+        let (client, researcher, url) = (client.clone(), researcher.clone(), server.url.clone());
+        async move {
+            let r = client.get(format!("{url}{path}")).bearer_auth(&researcher).send().await.unwrap();
+            assert_eq!(r.status(), 200, "{path}");
+            r.bytes().await.unwrap()
+        }
+    };
+    let people: serde_json::Value =
+        serde_json::from_slice(&get("/api/researcher/studies/hri26/participants".into()).await).unwrap();
+    let mut flagged = Vec::new();
+    for p in people["participants"].as_array().unwrap() {
+        let random = p["external_id"].as_str().unwrap().ends_with("-inattentive");
+        let q = &p["quality"];
+        assert_eq!(q["flagged"], random, "{p}");
+        assert_eq!(q["rounds"].as_array().unwrap().len(), 3);
+        if random {
+            flagged.push(p["number"].as_i64().unwrap());
+            assert!(q["reasons"][0].as_str().unwrap().starts_with("later answers follow their own model"), "{q}");
+        }
+    }
+    flagged.sort_unstable();
+    let all: serde_json::Value =
+        serde_json::from_slice(&get("/api/researcher/studies/hri26/analysis".into()).await).unwrap();
+    let without: serde_json::Value =
+        serde_json::from_slice(&get("/api/researcher/studies/hri26/analysis?without_flagged=true".into()).await)
+            .unwrap();
+    assert_eq!(all["flagged"], serde_json::json!(flagged));
+    assert_eq!((all["participants"].as_i64(), all["left_out"].as_array().map(Vec::len)), (Some(4), Some(0)));
+    assert_eq!(without["left_out"], serde_json::json!(flagged));
+    assert_eq!(without["participants"], 2);
+    assert_eq!(without["sus_averaged"]["n"], 2, "only the two attentive participants' SUS");
+    // the bundle: the flag and its reasons per participant, the signs per round
+    let bytes = get("/api/researcher/studies/hri26/export/bundle.zip".into()).await;
+    let bundle_path = dir.path().join("bundle.zip");
+    std::fs::write(&bundle_path, &bytes).unwrap();
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes.to_vec())).unwrap();
+    let mut read = |name: &str| {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut zip.by_name(name).unwrap(), &mut s).unwrap();
+        s
+    };
+    let participants = read("participants.csv");
+    let header: Vec<&str> = participants.lines().next().unwrap().split(',').collect();
+    assert_eq!(header[header.len() - 2..], ["flagged", "flag_reasons"]);
+    assert_eq!(participants.lines().filter(|l| l.contains(",true,")).count(), 2, "{participants}");
+    let quality = read("quality.csv");
+    assert!(quality.starts_with("participant,round,repeats,repeats_agreed,held_out,held_out_agreed,answers,fast\n"));
+    assert_eq!(quality.lines().count(), 1 + 4 * 3);
+    for line in quality.lines().skip(1) {
+        let f: Vec<usize> = line.split(',').skip(2).map(|v| v.parse().unwrap()).collect();
+        assert_eq!(f[0], 0, "no repeats in hri26");
+        assert!(f[3] <= f[2] && f[5] <= f[4] && f[2] > 0, "{line}");
+    }
+    for (args, expected) in [(vec![], &all), (vec!["--without-flagged"], &without)] {
+        let offline = attune().arg("analyze").arg(&bundle_path).args(&args).output().unwrap();
+        assert!(offline.status.success(), "{}", String::from_utf8_lossy(&offline.stderr));
+        let offline: serde_json::Value = serde_json::from_slice(&offline.stdout).unwrap();
+        assert_eq!(&offline, expected, "attune analyze {args:?} = GET .../analysis");
     }
 }
 

@@ -7,6 +7,7 @@
 use crate::StudyRuntime;
 use crate::error::AppError;
 use attune_store::Store;
+use attune_study::protocol::QuerySlot;
 use serde_json::{Map, Value, json};
 
 /// One exported table: its columns (name, meaning) and rows of cells in column order.
@@ -63,13 +64,38 @@ const PARTICIPANTS: &[(&str, &str)] = &[
         "screen",
         "the device's screen as WIDTHxHEIGHT@DENSITY (CSS pixels, device pixels per CSS pixel), empty if not said",
     ),
+    (
+        "flagged",
+        "true if their answers are flagged as untrustworthy (repeats, held-out fit or fast answers over the protocol's [quality] rules; see quality.csv); nothing is left out of this bundle",
+    ),
+    ("flag_reasons", "why they are flagged, in words, separated by `; `; empty if not flagged"),
+];
+
+/// Per participant and round: the three signs of answer quality the flag comes from.
+const QUALITY: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("round", "round id"),
+    ("repeats", "repeats answered (earlier queries asked again, sides swapped)"),
+    ("repeats_agreed", "of them, answered as the original was (sides swapped back)"),
+    ("held_out", "answers other than equal after the round's second-to-last model's answer count (empty model: 0)"),
+    (
+        "held_out_agreed",
+        "of them, ordered as that model (trained on the participant's earlier answers) orders the pair",
+    ),
+    ("answers", "answers given in the round"),
+    ("fast", "of them, faster than the protocol's min_answer_ms (the browser's time, else the server's)"),
 ];
 
 const ANSWERS: &[(&str, &str)] = &[
     ("participant", "join order within the study"),
     ("external_id", "the id given in the join link, empty if none"),
     ("round", "round id of the protocol"),
-    ("query_index", "0-based index of the query in the round (the same state pair for every participant)"),
+    ("query_index", "0-based position of the query in the round's sequence (new queries and repeats)"),
+    ("pair_index", "which of the round's state pairs it asked (query_index in pairs.csv)"),
+    (
+        "repeat",
+        "true if it asked that pair again, state 1 and state 2 swapped (an answer-quality check, not trained on)",
+    ),
     ("answer", "state1, state2 or equal"),
     ("server_ms", "response time measured by the server: first serving of the query to the stored answer"),
     ("client_ms", "response time reported by the browser, empty if none"),
@@ -148,7 +174,7 @@ const PAIRS: &[(&str, &str)] = &[
 ];
 
 /// The names of the exportable tables.
-pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models", "pairs"];
+pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models", "pairs", "quality"];
 
 /// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
 /// exported as the text itself rather than lost).
@@ -163,7 +189,10 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
     let mut steps = Vec::new();
     let mut jobs = Vec::new();
     let mut models = Vec::new();
+    let mut quality = Vec::new();
     for p in store.participants(study.id).await? {
+        let q = crate::quality::participant_quality(store, study, &p).await?;
+        quality.extend(q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)));
         let number = json!(p.number);
         let external = p.external_id.clone().map(Value::String).unwrap_or(Value::Null);
         participants.push(vec![
@@ -176,13 +205,24 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
             p.finished_ms.map(|f| json!(f)).unwrap_or(Value::Null),
             p.device.clone().map(Value::String).unwrap_or(Value::Null),
             p.screen.clone().map(Value::String).unwrap_or(Value::Null),
+            json!(q.flagged),
+            if q.reasons.is_empty() { Value::Null } else { json!(q.reasons.join("; ")) },
         ]);
         for a in store.answers(p.id).await? {
+            let slot =
+                study.protocol.rounds.iter().find(|r| r.id == a.round).and_then(|r| r.slot(a.query_index as usize));
+            let (pair, repeat) = match slot {
+                Some(QuerySlot::New(j)) => (json!(j), json!(false)),
+                Some(QuerySlot::Repeat(j)) => (json!(j), json!(true)),
+                None => (Value::Null, Value::Null),
+            };
             answers.push(vec![
                 number.clone(),
                 external.clone(),
                 json!(a.round),
                 json!(a.query_index),
+                pair,
+                repeat,
                 json!(a.answer),
                 json!(a.server_ms),
                 a.client_ms.map(|c| json!(c)).unwrap_or(Value::Null),
@@ -214,6 +254,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
         Table { name: "jobs", columns: JOBS, rows: jobs },
         Table { name: "models", columns: MODELS, rows: models },
         Table { name: "pairs", columns: PAIRS, rows: pairs(study) },
+        Table { name: "quality", columns: QUALITY, rows: quality },
     ])
 }
 

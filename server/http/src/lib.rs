@@ -6,7 +6,7 @@
 //! ```
 //! # tokio::runtime::Runtime::new().unwrap().block_on(async {
 //! use attune_http::{AppState, app};
-//! use attune_study::protocol::Protocol;
+//! use attune_study::protocol::{Protocol, QuerySlot};
 //! use tower::ServiceExt;
 //!
 //! let store = attune_store::Store::open("sqlite::memory:").await.unwrap();
@@ -28,6 +28,7 @@ pub mod limits;
 pub mod openapi;
 pub mod participant;
 pub mod plots;
+pub mod quality;
 pub mod researcher;
 pub mod stream;
 pub mod trainer;
@@ -42,7 +43,7 @@ use attune_sim::{SampledState, State, StateSet};
 use attune_store::{Participant, Store};
 use attune_study::counterbalance::Condition;
 use attune_study::flow::{Progress, RoundProgress};
-use attune_study::protocol::Protocol;
+use attune_study::protocol::{Protocol, QuerySlot};
 use attune_study::step_key::StepKey;
 use axum::Router;
 use axum::http::HeaderMap;
@@ -86,6 +87,15 @@ pub enum StartError {
 }
 
 impl StudyRuntime {
+    /// The two states asked at `position` of round `round`: its query pair, sides swapped for a
+    /// repeat; `None` past the round's end.
+    pub fn pair_at(&self, round: usize, position: usize) -> Option<(SampledState, SampledState)> {
+        match self.protocol.rounds.get(round)?.slot(position)? {
+            QuerySlot::New(j) => self.pairs[round].get(j).copied(),
+            QuerySlot::Repeat(j) => self.pairs[round].get(j).map(|&(a, b)| (b, a)),
+        }
+    }
+
     /// Registers the protocol in the store and prepares its pairs and reference sets (each
     /// sampled once however many rounds share it).
     pub async fn load(store: &Store, protocol: Protocol) -> Result<StudyRuntime, StartError> {

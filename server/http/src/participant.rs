@@ -465,7 +465,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
         Step::Query { round, index } => StepScreen::Query {
             round: round_info(round),
             index,
-            total: protocol.rounds[round].queries,
+            total: protocol.rounds[round].asked(),
             prompt: protocol.rounds[round].prompt(),
         },
         Step::Questionnaire { round, questionnaire } => {
@@ -675,11 +675,14 @@ async fn query(
     };
     let r = &s.study.protocol.rounds[round];
     let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
-    let (s1, s2) = &s.study.pairs[round][index];
+    let (s1, s2) = s
+        .study
+        .pair_at(round, index)
+        .ok_or_else(|| AppError::Internal(format!("round `{}` has no query {index}", r.id)))?;
     Ok(Json(QueryView {
         round: r.id.clone(),
         index,
-        total: r.queries,
+        total: r.asked(),
         prompt: r.prompt(),
         environment: r.environment.name().into(),
         feature: r.feature.name().into(),
@@ -744,8 +747,8 @@ async fn answer(
         .position(|r| r.id == a.round)
         .ok_or_else(|| AppError::NotFound(format!("round: no round `{}`", a.round)))?;
     let r = &protocol.rounds[round];
-    if a.index >= r.queries {
-        return Err(AppError::NotFound(format!("index: round `{}` has {} queries", r.id, r.queries)));
+    if a.index >= r.asked() {
+        return Err(AppError::NotFound(format!("index: round `{}` has {} queries", r.id, r.asked())));
     }
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
@@ -765,7 +768,7 @@ async fn answer(
     };
     // The round's last answer queues its training jobs in the same transaction.
     let jobs: Vec<i64> =
-        if a.index + 1 == r.queries { r.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
+        if a.index + 1 == r.asked() { r.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
     // Stored (and synced) before the acknowledgement; a repeat returns the first record.
     let ack = app.store.record_answer(&record, &jobs).await?;
     if !jobs.is_empty() {

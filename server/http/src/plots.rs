@@ -94,7 +94,7 @@ pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<Str
                 )
             }
         }
-        "figure-6" => figure_6(&crate::researcher::study_analysis(store, study).await?),
+        "figure-6" => figure_6(&crate::researcher::study_analysis(store, study, false).await?),
         other => Err(AppError::NotFound(format!("no plot `{other}` (plots: {})", PLOTS.join(", ")))),
     }
 }

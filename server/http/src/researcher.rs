@@ -18,10 +18,10 @@ use attune_study::flow::current_step;
 use attune_study::protocol::Questionnaire;
 use attune_study::stats::Summary;
 use attune_study::step_key::StepKey;
-use axum::extract::State;
+use axum::extract::{Query, State};
 use axum::http::header;
 use axum::response::IntoResponse;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 use std::collections::BTreeMap;
 use utoipa::ToSchema;
@@ -183,6 +183,9 @@ pub struct ParticipantOverview {
     pub answered: Vec<RoundAnswered>,
     /// Models they skip because training failed after its last try, with the error.
     pub skipped_models: Vec<SkippedModel>,
+    /// Whether to trust their answers: repeats, held-out fit and fast answers per round, and
+    /// the flag with its reasons.
+    pub quality: attune_study::quality::ParticipantQuality,
 }
 
 /// A model a participant does not inspect: its training failed for good.
@@ -261,12 +264,13 @@ async fn participants(
             })
             .collect();
         let step = current_step(&s.protocol, &session.condition, &progress);
+        let quality = crate::quality::participant_quality(&app.store, &s, &p).await?;
         let answered = s
             .protocol
             .rounds
             .iter()
             .zip(&progress.rounds)
-            .map(|(r, rp)| RoundAnswered { round: r.id.clone(), answered: rp.answered, of: r.queries })
+            .map(|(r, rp)| RoundAnswered { round: r.id.clone(), answered: rp.answered, of: r.asked() })
             .collect();
         out.push(ParticipantOverview {
             number: p.number,
@@ -282,6 +286,7 @@ async fn participants(
             step: step.summary(&s.protocol),
             answered,
             skipped_models,
+            quality,
         });
     }
     Ok(Json(Participants { study: slug, participants: out }))
@@ -665,30 +670,55 @@ pub struct Analysis {
     /// Paired t-tests between the query counts (each participant's composite averaged over the
     /// experimental rounds), Bonferroni-corrected.
     pub posthoc: Vec<attune_study::analysis::PostHoc>,
+    /// Participants whose answers are flagged (see `GET .../participants`, `quality`), by number.
+    pub flagged: Vec<i64>,
+    /// Participants left out of these numbers (`?without_flagged=true`: the flagged ones).
+    pub left_out: Vec<i64>,
+}
+
+/// Which participants an analysis covers.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct AnalysisScope {
+    /// Leave out the participants whose answers are flagged (default: everyone is analysed).
+    pub without_flagged: Option<bool>,
 }
 
 /// Per round: SUS and raw NASA-TLX scores, Likert items by model with a repeated-measures ANOVA
 /// across models, mean ranks.
 #[utoipa::path(get, path = "/api/researcher/studies/{slug}/analysis", tag = "researcher",
-    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo"), AnalysisScope),
     responses((status = OK, description = "The analysis", body = Analysis)))]
 async fn analysis(
     State(app): State<AppState>,
     researcher: Researcher,
     Path(slug): Path<String>,
+    Query(scope): Query<AnalysisScope>,
 ) -> Result<Json<Analysis>, AppError> {
     researcher.may_open(&slug)?;
     let s = study(&app, &slug)?;
-    Ok(Json(study_analysis(&app.store, &s).await?))
+    Ok(Json(study_analysis(&app.store, &s, scope.without_flagged.unwrap_or(false)).await?))
 }
 
-/// The analysis of a study over every participant in the store so far.
-pub(crate) async fn study_analysis(store: &attune_store::Store, s: &crate::StudyRuntime) -> Result<Analysis, AppError> {
+/// The analysis of a study over every participant in the store so far, or over those whose
+/// answers are not flagged.
+pub(crate) async fn study_analysis(
+    store: &attune_store::Store,
+    s: &crate::StudyRuntime,
+    without_flagged: bool,
+) -> Result<Analysis, AppError> {
     use std::collections::HashMap;
     let people = store.participants(s.id).await?;
+    let mut flagged = Vec::new();
+    for p in &people {
+        if crate::quality::participant_quality(store, s, p).await?.flagged {
+            flagged.push(p.number);
+        }
+    }
+    let left_out = if without_flagged { flagged.clone() } else { Vec::new() };
     // per participant: their completed steps' payloads by key
     let mut steps: Vec<(i64, HashMap<StepKey, StepPayload>)> = Vec::new();
-    for p in &people {
+    for p in people.iter().filter(|p| !left_out.contains(&p.number)) {
         let done = store.completed_steps(p.id).await?;
         let mut map = HashMap::new();
         for (k, v) in done {
@@ -700,7 +730,8 @@ pub(crate) async fn study_analysis(store: &attune_store::Store, s: &crate::Study
         }
         steps.push((p.number, map));
     }
-    Ok(analyze(&s.protocol, people.len(), &steps))
+    let analysis = analyze(&s.protocol, people.len() - left_out.len(), &steps);
+    Ok(Analysis { flagged, left_out, ..analysis })
 }
 
 /// The analysis of a study from its participants' completed steps (participant number, payload
@@ -881,6 +912,8 @@ pub fn analyze(
         rounds,
         two_way_anova,
         posthoc,
+        flagged: Vec::new(),
+        left_out: Vec::new(),
     }
 }
 

@@ -692,7 +692,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
             let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
                 return Err("the current step is not a query".into());
             };
-            let pair = &s.study.pairs[round][index];
+            let pair = s.study.pair_at(round, index).ok_or("the round has no such query")?;
             let state = match which {
                 1 => pair.0,
                 2 => pair.1,

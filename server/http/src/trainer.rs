@@ -12,6 +12,7 @@
 use crate::{AppState, StudyRuntime};
 use attune_learn::{CalibratedFeature, Pair, TrainConfig};
 use attune_store::{Store, TrainingJob};
+use attune_study::protocol::QuerySlot;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -33,9 +34,15 @@ pub fn train_job(
         .ok_or_else(|| format!("unknown round `{}`", job.round))?;
     let r = &study.protocol.rounds[round];
     let n = job.n_answers as usize;
-    let mut chosen: Vec<&attune_store::AnswerRecord> =
-        answers.iter().filter(|a| a.round == r.id && (a.query_index as usize) < n).collect();
-    chosen.sort_by_key(|a| a.query_index);
+    // The first n new queries' answers; repeats are quality checks, not training data.
+    let slots = r.slots();
+    let new_query = |a: &attune_store::AnswerRecord| match slots.get(a.query_index as usize) {
+        Some(&QuerySlot::New(j)) if j < n => Some(j),
+        _ => None,
+    };
+    let mut chosen: Vec<(usize, &attune_store::AnswerRecord)> =
+        answers.iter().filter(|a| a.round == r.id).filter_map(|a| Some((new_query(a)?, a))).collect();
+    chosen.sort_by_key(|&(j, _)| j);
     if chosen.len() < n {
         return Err(format!("round `{}` has {} of the {n} answers the job needs", r.id, chosen.len()));
     }
@@ -45,8 +52,8 @@ pub fn train_job(
     let rows = inputs.calibrated_rows(r.feature_index, &states);
     let pairs = chosen
         .iter()
-        .map(|a| {
-            let k = a.query_index as u32;
+        .map(|&(j, a)| {
+            let k = j as u32;
             Pair { first: 2 * k, second: 2 * k + 1, label: a.answer.label() as f32, head: 0 }
         })
         .collect::<Vec<Pair>>();

@@ -152,10 +152,7 @@ impl CalibratedFeature {
         for &r in &seen {
             x.extend_from_slice(&rows[r as usize * w..(r as usize + 1) * w]);
         }
-        let logits = net.predict(&x);
-        let lo = logits.iter().copied().fold(f32::INFINITY, f32::min);
-        let hi = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-        let logit_range = if lo <= hi { (lo, hi) } else { (0.0, 1.0) };
+        let logit_range = logit_range(&net, &x);
         CalibratedFeature {
             env: inputs.normalization.env,
             feature,
@@ -164,6 +161,14 @@ impl CalibratedFeature {
             logit_range,
             provenance: Provenance { pairs, dataset, seed, config, loss_curve },
         }
+    }
+
+    /// Normalises the output over these input rows instead of the training states: for queries
+    /// chosen actively, which crowd where the model is unsure, the states asked about span less
+    /// of the feature than the states it will be used on.
+    pub fn normalize_over(&mut self, rows: &[f32]) {
+        crate::ftz::enable_flush_to_zero();
+        self.logit_range = logit_range(&self.net, rows);
     }
 
     /// Maps logits to calibrated values in place.
@@ -197,6 +202,14 @@ impl CalibratedFeature {
     pub fn from_json(text: &str) -> Result<CalibratedFeature, serde_json::Error> {
         serde_json::from_str(text)
     }
+}
+
+/// The smallest and largest logit over `rows` ((0, 1) for none).
+pub(crate) fn logit_range(net: &Mlp, rows: &[f32]) -> (f32, f32) {
+    let logits = net.predict(rows);
+    let lo = logits.iter().copied().fold(f32::INFINITY, f32::min);
+    let hi = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    if lo <= hi { (lo, hi) } else { (0.0, 1.0) }
 }
 
 #[cfg(test)]

@@ -34,6 +34,7 @@ mod preference;
 pub mod representation;
 mod reward;
 mod scorers;
+pub mod selection;
 
 pub use baselines::{Baseline, EMBEDDING, pretrain, trunk};
 pub use calibrated::{CalibratedFeature, HIDDEN, InputSpace, Provenance, StateScaling};

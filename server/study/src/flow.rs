@@ -186,7 +186,7 @@ pub fn current_step(protocol: &Protocol, condition: &Condition, progress: &Progr
         if !p.preference {
             return Step::Preference { round };
         }
-        if p.answered < r.queries {
+        if p.answered < r.asked() {
             return Step::Query { round, index: p.answered };
         }
         if let Some(&questionnaire) = r.questionnaires.get(p.questionnaires) {

@@ -23,6 +23,7 @@ pub mod counterbalance;
 pub mod devices;
 pub mod flow;
 pub mod protocol;
+pub mod quality;
 pub mod questionnaires;
 pub mod stats;
 pub mod step_key;

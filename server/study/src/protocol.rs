@@ -145,6 +145,19 @@ pub struct Round {
     pub inspection_contexts: Vec<f64>,
     /// How many reference states the round's models are shown over (and its inputs scaled by).
     pub reference_states: usize,
+    /// Earlier queries asked again later in the round with the sides swapped, to see whether a
+    /// participant answers the same way twice (`repeats`, default 0). Repeats are asked on top of
+    /// `queries` and never trained on.
+    pub repeats: usize,
+}
+
+/// What one position of a round's query sequence asks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum QuerySlot {
+    /// The round's query pair `j` (0-based), the `j`-th new question.
+    New(usize),
+    /// Query pair `j` again, state 1 and state 2 swapped.
+    Repeat(usize),
 }
 
 /// A round's state pairs: its own, or a set shared with other rounds of its environment, with
@@ -183,6 +196,42 @@ pub fn spread_out(values: &[f64], count: usize) -> Vec<f64> {
 }
 
 impl Round {
+    /// Queries asked in all: the new ones and the repeats.
+    pub fn asked(&self) -> usize {
+        self.queries + self.repeats
+    }
+
+    /// The round's query sequence, one slot per position: the new queries in order, with the
+    /// repeats of spread-out queries from the first half placed, spread out too, in the second
+    /// half, so a repeat comes long after its original and never next to it.
+    pub fn slots(&self) -> Vec<QuerySlot> {
+        let (q, k) = (self.queries, self.repeats);
+        let half = q / 2;
+        // Repeat t asks query t * half / k again after new query half + (t + 1) (q - half) / (k + 1),
+        // and never right after its original.
+        let after = |t: usize| (half + (t + 1) * (q - half) / (k + 1)).max(t * half / k + 2).min(q);
+        let mut out = Vec::with_capacity(q + k);
+        let mut t = 0;
+        for j in 0..q {
+            out.push(QuerySlot::New(j));
+            while t < k && after(t) == j + 1 {
+                out.push(QuerySlot::Repeat(t * half / k));
+                t += 1;
+            }
+        }
+        out
+    }
+
+    /// The slot at `position`, if the round has it.
+    pub fn slot(&self, position: usize) -> Option<QuerySlot> {
+        self.slots().get(position).copied()
+    }
+
+    /// The position at which new query `j` is asked.
+    pub fn position_of(&self, j: usize) -> Option<usize> {
+        self.slots().iter().position(|&s| s == QuerySlot::New(j))
+    }
+
     /// The query's wording, constant through the round.
     pub fn prompt(&self) -> String {
         format!("In which state is the {} better respected?", self.feature_name)
@@ -248,6 +297,8 @@ pub struct Protocol {
     pub round_orders: Vec<Vec<usize>>,
     /// How inspected models are ordered.
     pub model_order: ModelOrder,
+    /// When a participant's answers are flagged as untrustworthy (`[quality]`).
+    pub quality: crate::quality::QualityRules,
     /// The TOML text it was loaded from (exported with the data).
     pub source: String,
 }
@@ -264,6 +315,16 @@ struct RawProtocol {
     features: BTreeMap<String, RawFeature>,
     rounds: Vec<RawRound>,
     counterbalance: RawCounterbalance,
+    quality: Option<RawQuality>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawQuality {
+    min_answer_ms: Option<u32>,
+    max_fast_share: Option<f64>,
+    min_repeat_agreement: Option<f64>,
+    min_held_out_fit: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -313,6 +374,7 @@ struct RawRound {
     hidden: Option<Vec<String>>,
     inspection_contexts: Option<Vec<f64>>,
     reference_states: Option<usize>,
+    repeats: Option<usize>,
 }
 
 #[derive(Deserialize)]
@@ -513,6 +575,16 @@ impl Protocol {
                     ),
                 ));
             }
+            let repeats = r.repeats.unwrap_or(0);
+            if repeats > r.queries / 2 {
+                return Err(err(
+                    &key("repeats"),
+                    format!(
+                        "{repeats} is more than half the round's {} queries (repeats come from the first half)",
+                        r.queries
+                    ),
+                ));
+            }
             rounds.push(Round {
                 id: r.id.clone(),
                 environment,
@@ -530,6 +602,7 @@ impl Protocol {
                 hidden,
                 inspection_contexts,
                 reference_states,
+                repeats,
             });
         }
         if raw.counterbalance.round_orders.is_empty() {
@@ -577,7 +650,9 @@ impl Protocol {
             None => crate::devices::AcceptedDevices::all(),
             Some(names) => crate::devices::AcceptedDevices::parse(names).map_err(|p| err("study.devices", p))?,
         };
+        let quality = quality_rules(raw.quality.as_ref()).map_err(|(k, p)| err(&format!("quality.{k}"), p))?;
         Ok(Protocol {
+            quality,
             slug,
             title: raw.study.title,
             devices,
@@ -663,6 +738,31 @@ impl Protocol {
             .collect();
         Ok(states.chunks_exact(2).map(|c| (c[0], c[1])).collect())
     }
+}
+
+/// The `[quality]` rules, defaults where unsaid, or the key and the problem.
+fn quality_rules(raw: Option<&RawQuality>) -> Result<crate::quality::QualityRules, (&'static str, String)> {
+    let mut rules = crate::quality::QualityRules::default();
+    let Some(raw) = raw else { return Ok(rules) };
+    if let Some(ms) = raw.min_answer_ms {
+        if ms > 60_000 {
+            return Err(("min_answer_ms", format!("{ms} is more than a minute (60000)")));
+        }
+        rules.min_answer_ms = i64::from(ms);
+    }
+    let share = |key: &'static str, v: Option<f64>, into: &mut f64| -> Result<(), (&'static str, String)> {
+        if let Some(v) = v {
+            if !(0.0..=1.0).contains(&v) {
+                return Err((key, format!("{v} is not a share in 0..=1")));
+            }
+            *into = v;
+        }
+        Ok(())
+    };
+    share("max_fast_share", raw.max_fast_share, &mut rules.max_fast_share)?;
+    share("min_repeat_agreement", raw.min_repeat_agreement, &mut rules.min_repeat_agreement)?;
+    share("min_held_out_fit", raw.min_held_out_fit, &mut rules.min_held_out_fit)?;
+    Ok(rules)
 }
 
 /// A stable 64-bit hash of a shared pair set's name (FNV-1a): the set's seed must not change
@@ -831,6 +931,19 @@ mod tests {
             ("feature = \"human\"", "feature = \"table\"", "rounds[1].feature", "not a feature of the utensil"),
             ("context = \"heat\"", "context = \"weight\"", "rounds[2].context", "not a context"),
             ("queries = 50", "queries = 0", "rounds[0].queries", "outside"),
+            ("queries = 50", "queries = 50\nrepeats = 26", "rounds[0].repeats", "more than half the round's 50"),
+            (
+                "[counterbalance]",
+                "[quality]\nmin_held_out_fit = 1.5\n[counterbalance]",
+                "quality.min_held_out_fit",
+                "not a share",
+            ),
+            (
+                "[counterbalance]",
+                "[quality]\nmin_answer_ms = 90000\n[counterbalance]",
+                "quality.min_answer_ms",
+                "more than a minute",
+            ),
             (
                 "models_after = [25, 50]\n",
                 "models_after = [25, 60]\n",

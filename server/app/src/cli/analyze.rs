@@ -23,6 +23,30 @@ pub struct AnalyzeArgs {
     /// mean with one SD) as SVG here: what the console's `figure-6.svg` shows.
     #[arg(long)]
     pub figure: Option<PathBuf>,
+    /// Leave out the participants whose answers are flagged (participants.csv's `flagged`), as
+    /// `GET .../analysis?without_flagged=true` does.
+    #[arg(long)]
+    pub without_flagged: bool,
+}
+
+/// The numbers of the participants participants.csv flags.
+fn flagged(text: &str) -> anyhow::Result<Vec<i64>> {
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    let header = reader.headers().context("participants.csv: no header")?.clone();
+    let column = |name: &str| {
+        header.iter().position(|h| h == name).with_context(|| format!("participants.csv: no `{name}` column"))
+    };
+    let (number, flag) = (column("participant")?, column("flagged")?);
+    let mut out = Vec::new();
+    for (line, record) in reader.records().enumerate() {
+        let record = record.with_context(|| format!("participants.csv line {}", line + 2))?;
+        if &record[flag] == "true" {
+            out.push(
+                record[number].parse().with_context(|| format!("participants.csv line {}: participant", line + 2))?,
+            );
+        }
+    }
+    Ok(out)
 }
 
 fn read(zip: &mut zip::ZipArchive<std::fs::File>, name: &str, bundle: &std::path::Path) -> anyhow::Result<String> {
@@ -61,7 +85,11 @@ pub fn run(a: AnalyzeArgs) -> anyhow::Result<()> {
             None => by_participant.push((number, HashMap::from([(key, payload)]))),
         }
     }
-    let analysis = attune_http::researcher::analyze(&protocol, participants, &by_participant);
+    let flagged = flagged(&read(&mut zip, "participants.csv", &a.bundle)?)?;
+    let left_out = if a.without_flagged { flagged.clone() } else { Vec::new() };
+    by_participant.retain(|(n, _)| !left_out.contains(n));
+    let analysis = attune_http::researcher::analyze(&protocol, participants - left_out.len(), &by_participant);
+    let analysis = attune_http::researcher::Analysis { flagged, left_out, ..analysis };
     if let Some(path) = &a.figure {
         let svg = attune_http::plots::figure_6(&analysis).map_err(|e| anyhow::anyhow!("{}", e.public_message()))?;
         super::write_atomically(path, svg.as_bytes())?;

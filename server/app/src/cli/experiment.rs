@@ -32,9 +32,16 @@ pub struct ExperimentArgs {
     /// Seeds 0..N.
     #[arg(long, default_value_t = 6, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub seeds: u64,
-    /// The simulated human: `perfect` or a Bradley-Terry rationality beta (> 0).
-    #[arg(long, default_value = "perfect", value_parser = parse_rationality)]
-    pub rationality: Rationality,
+    /// The simulated human: `perfect` or a Bradley-Terry rationality beta (> 0). A selection
+    /// sweep takes several, comma-separated (`perfect,20`); the paper's sweep one.
+    #[arg(long, default_value = "perfect", value_delimiter = ',', value_parser = parse_rationality)]
+    pub rationality: Vec<Rationality>,
+    /// Instead of the paper's sweep, calibrated-feature learning curves under these query
+    /// selection strategies (comma-separated; `uniform` is the baseline and must be among them):
+    /// `uniform`, `disagreement`, `information`. Writes curves.csv, rewards.csv, a plot per
+    /// rationality and summary.md.
+    #[arg(long, value_delimiter = ',')]
+    pub selection: Option<Vec<attune_learn::selection::Strategy>>,
     /// Worker threads (default: every core).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
     pub threads: Option<u64>,
@@ -133,9 +140,23 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         None => {}
     }
     let out = args.out.clone().context("--out is required")?;
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let threads = args.threads.map(|t| t as usize).unwrap_or_else(super::default_threads);
-    let config = config_of(args.smoke, args.seeds, args.rationality, args.n_states, threads);
+    if let Some(strategies) = args.selection {
+        return super::selection::run(super::selection::SelectionArgs {
+            out: &out,
+            strategies,
+            rationalities: args.rationality,
+            seeds: args.seeds,
+            smoke: args.smoke,
+            threads,
+        });
+    }
+    let rationality = match args.rationality[..] {
+        [one] => one,
+        _ => anyhow::bail!("--rationality: the paper's sweep takes one (several only with --selection)"),
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let config = config_of(args.smoke, args.seeds, rationality, args.n_states, threads);
     let start = Instant::now();
     if let Some((index, count)) = args.shard {
         let jobs = experiment::shard(&config, index - 1, count);
@@ -147,7 +168,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             index,
             count,
             seeds: args.seeds,
-            rationality: rationality_name(args.rationality),
+            rationality: rationality_name(rationality),
             n_states: args.n_states,
             smoke: args.smoke,
             threads,
@@ -168,7 +189,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let results = experiment::run(&config, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
-    let summary_args = SummaryArgs { out: &out, seeds: args.seeds, rationality: args.rationality };
+    let summary_args = SummaryArgs { out: &out, seeds: args.seeds, rationality };
     write_outputs(&results, &config, &summary_args, &format!("{elapsed:.0} s on {threads} threads"))
 }
 

@@ -9,6 +9,7 @@ pub mod render;
 pub mod report;
 pub mod representation;
 pub mod researcher;
+pub mod selection;
 pub mod serve;
 pub mod simulate;
 pub mod states;

@@ -3,7 +3,7 @@
 //! the load generator.
 
 use anyhow::{Context, anyhow, bail};
-use attune_sim::{Environment, Normalization, Rationality, SimulatedHuman, State, StateSet};
+use attune_sim::{Answer, Environment, Normalization, Rationality, SimulatedHuman, State, StateSet};
 use clap::Args;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -54,6 +54,11 @@ pub struct SimulateArgs {
     /// A researcher token (for `--ratings fit`).
     #[arg(long, env = "ATTUNE_RESEARCHER_TOKEN")]
     pub researcher_token: Option<String>,
+    /// This share of the participants (spread evenly through them) answers every query at
+    /// random, with `-inattentive` at the end of their external id: how well the answer-quality
+    /// flag finds them is printed at the end (with `--researcher-token`).
+    #[arg(long, default_value_t = 0.0, value_parser = parse_share)]
+    pub inattentive: f64,
 }
 
 /// How a simulated participant rates the models it inspects.
@@ -206,6 +211,23 @@ async fn call(
     Ok(value)
 }
 
+fn parse_share(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}` is not a share in 0..=1")),
+    }
+}
+
+/// Whether participant `i` of a run answers at random: spread evenly, `share` of them.
+fn is_inattentive(i: u64, share: f64) -> bool {
+    ((i + 1) as f64 * share).floor() > (i as f64 * share).floor()
+}
+
+/// The external id of a simulated participant.
+fn external_id(seed: u64, inattentive: bool) -> String {
+    if inattentive { format!("sim-{seed}-inattentive") } else { format!("sim-{seed}") }
+}
+
 #[allow(clippy::too_many_arguments)]
 async fn participant(
     client: reqwest::Client,
@@ -219,8 +241,10 @@ async fn participant(
     max_answers: Option<u64>,
     think_ms: u64,
     ratings: Ratings,
+    inattentive: bool,
 ) -> anyhow::Result<()> {
     use reqwest::Method;
+    let id = external_id(seed, inattentive);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     // per round: the shown models' fits, looked up once
     let mut fits: HashMap<String, Vec<f64>> = HashMap::new();
@@ -230,12 +254,12 @@ async fn participant(
         format!("{base}/api/studies/{study}/join"),
         None,
         // A simulated participant sits at a desktop, which every shipped protocol accepts.
-        Some(json!({ "external_id": format!("sim-{seed}"), "device": "desktop" })),
+        Some(json!({ "external_id": id, "device": "desktop" })),
     )
     .await?;
     let token = joined["token"].as_str().ok_or_else(|| anyhow!("join gave no token"))?.to_string();
     let number = joined["participant"].as_i64().ok_or_else(|| anyhow!("join gave no participant number"))?;
-    log_line(&ack_log, &format!("sim-{seed} {token} (join) -1 -\n"))?;
+    log_line(&ack_log, &format!("{id} {token} (join) -1 -\n"))?;
     let steps = format!("{base}/api/session/steps");
     let complete = |body: Value| call(&client, Method::POST, steps.clone(), Some(&token), Some(body));
     let mut answered = 0u64;
@@ -279,7 +303,11 @@ async fn participant(
                     .position(|f| f.name() == feature)
                     .ok_or_else(|| anyhow!("unknown feature {feature}"))?;
                 let norm = &prefs.get(env.name()).ok_or_else(|| anyhow!("no preference for {env}"))?.normalization;
-                let answer = human.answer_feature_query(norm, index, &states[0], &states[1], &mut rng).name();
+                let answer = if inattentive {
+                    Answer::ALL[rng.random_range(0..3)].name()
+                } else {
+                    human.answer_feature_query(norm, index, &states[0], &states[1], &mut rng).name()
+                };
                 let body = json!({ "round": q["round"], "index": q["index"], "answer": answer, "client_ms": rng.random_range(800..4000), "events": [] });
                 if think_ms > 0 {
                     let ms = rng.random_range(think_ms / 2..=think_ms * 3 / 2);
@@ -292,7 +320,7 @@ async fn participant(
                 answered += 1;
                 let acked = &ack["answer"];
                 let line = format!(
-                    "sim-{seed} {token} {} {} {}\n",
+                    "{id} {token} {} {} {}\n",
                     acked["round"].as_str().unwrap_or(""),
                     acked["query_index"],
                     acked["answer"].as_str().unwrap_or("")
@@ -427,6 +455,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
             args.max_answers,
             args.think_ms,
             ratings.clone(),
+            is_inattentive(i, args.inattentive),
         );
         let bar = bar.clone();
         tasks.push(tokio::spawn(async move {
@@ -461,5 +490,41 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     if let Some(e) = failures.first() {
         bail!("{} of {} participants failed; first: {e:#}", failures.len(), args.participants);
     }
+    if let Some(token) = &args.researcher_token {
+        detection(&client, &base, &args, token).await?;
+    }
+    Ok(())
+}
+
+/// Prints how the answer-quality flag sorted this run's participants: the share of random
+/// answerers flagged, and the share of the others flagged wrongly.
+async fn detection(client: &reqwest::Client, base: &str, args: &SimulateArgs, token: &str) -> anyhow::Result<()> {
+    let url = format!("{base}/api/researcher/studies/{}/participants", args.study);
+    let all = call(client, reqwest::Method::GET, url, Some(token), None).await?;
+    let ours: HashMap<String, bool> = (0..args.participants)
+        .map(|i| {
+            let inattentive = is_inattentive(i, args.inattentive);
+            (external_id(args.seed * 100_000 + i, inattentive), inattentive)
+        })
+        .collect();
+    let (mut random, mut random_flagged, mut attentive, mut attentive_flagged) = (0, 0, 0, 0);
+    for p in all["participants"].as_array().into_iter().flatten() {
+        let Some(&inattentive) = p["external_id"].as_str().and_then(|id| ours.get(id)) else { continue };
+        let flagged = p["quality"]["flagged"].as_bool().unwrap_or(false);
+        if inattentive {
+            random += 1;
+            random_flagged += usize::from(flagged);
+        } else {
+            attentive += 1;
+            attentive_flagged += usize::from(flagged);
+        }
+    }
+    let pct =
+        |a: usize, b: usize| if b == 0 { "-".to_string() } else { format!("{:.0}%", 100.0 * a as f64 / b as f64) };
+    println!(
+        "answer quality: flagged {random_flagged} of {random} random answerers ({}), {attentive_flagged} of {attentive} others ({})",
+        pct(random_flagged, random),
+        pct(attentive_flagged, attentive)
+    );
     Ok(())
 }

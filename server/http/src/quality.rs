@@ -1,0 +1,78 @@
+//! A participant's answer quality from the store: their answers, and the held-out fit under
+//! the model trained on their own earlier answers (see [`attune_study::quality`]).
+
+use crate::StudyRuntime;
+use crate::error::AppError;
+use attune_learn::CalibratedFeature;
+use attune_store::{AnswerRecord, Participant, Store};
+use attune_study::protocol::QuerySlot;
+use attune_study::quality::{HeldOut, ParticipantQuality, RoundQuality, TimedAnswer, held_out_model, round_quality};
+
+/// The quality of one participant's answers so far (rounds they have not started are left out).
+pub async fn participant_quality(
+    store: &Store,
+    study: &StudyRuntime,
+    p: &Participant,
+) -> Result<ParticipantQuality, AppError> {
+    let answers = store.answers(p.id).await?;
+    let models = store.models(p.id).await?;
+    let mut rounds = Vec::new();
+    for (k, r) in study.protocol.rounds.iter().enumerate() {
+        let mine: Vec<&AnswerRecord> = answers.iter().filter(|a| a.round == r.id).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let timed: Vec<TimedAnswer> = mine
+            .iter()
+            .map(|a| TimedAnswer {
+                position: a.query_index as usize,
+                answer: a.answer,
+                ms: a.client_ms.unwrap_or(a.server_ms),
+            })
+            .collect();
+        let model = held_out_model(r).and_then(|n| {
+            let (_, _, json) = models.iter().find(|(round, m, _)| round == &r.id && *m == n as i64)?;
+            Some((n, json))
+        });
+        let mut held_out = Vec::new();
+        if let Some((n, json)) = model {
+            // Only this server stores models; one that does not read back is a corrupted record.
+            let cf = CalibratedFeature::from_json(json)
+                .map_err(|e| AppError::Internal(format!("participant {}: stored model {} {n}: {e}", p.number, r.id)))?;
+            let later: Vec<(attune_sim::Answer, attune_sim::State, attune_sim::State)> = mine
+                .iter()
+                .filter_map(|a| match r.slot(a.query_index as usize) {
+                    Some(QuerySlot::New(j)) if j >= n => {
+                        let (s1, s2) = study.pair_at(k, a.query_index as usize)?;
+                        Some((a.answer, s1.state, s2.state))
+                    }
+                    _ => None,
+                })
+                .collect();
+            let states: Vec<attune_sim::State> = later.iter().flat_map(|&(_, a, b)| [a, b]).collect();
+            let values = cf.evaluate(&states);
+            held_out = later
+                .iter()
+                .zip(values.chunks_exact(2))
+                .map(|(&(answer, _, _), v)| HeldOut { answer, gap: v[0] - v[1] })
+                .collect();
+        }
+        rounds.push(round_quality(r, &timed, &held_out, &study.protocol.quality));
+    }
+    Ok(attune_study::quality::participant_quality(rounds, &study.protocol.quality))
+}
+
+/// One round's quality as the export's `quality` table writes it.
+pub fn round_row(number: i64, q: &RoundQuality) -> Vec<serde_json::Value> {
+    use serde_json::json;
+    vec![
+        json!(number),
+        json!(q.round),
+        json!(q.repeats.of),
+        json!(q.repeats.hits),
+        json!(q.held_out.of),
+        json!(q.held_out.hits),
+        json!(q.fast.of),
+        json!(q.fast.hits),
+    ]
+}
