@@ -378,26 +378,6 @@ mod tests {
         answered
     }
 
-    fn test_mse(data: &Dataset, feature: usize, pairs: Vec<Pair>, pool_normalised: bool, seed: u64) -> f64 {
-        let rows = &data.table.calibrated_rows[feature];
-        let mut cf = CalibratedFeature::train(
-            data.inputs,
-            feature,
-            rows,
-            pairs,
-            data.describe(),
-            TrainConfig::CALIBRATED_FEATURE,
-            seed,
-        );
-        if pool_normalised {
-            let train: Vec<f32> = data.split.train.iter().flat_map(|&i| rows[i * W..(i + 1) * W].to_vec()).collect();
-            cf.normalize_over(&train);
-        }
-        let test: Vec<f32> = data.split.test.iter().flat_map(|&i| rows[i * W..(i + 1) * W].to_vec()).collect();
-        let truth: Vec<f64> = data.split.test.iter().map(|&i| data.table.ground_truth[i][feature]).collect();
-        mse(&cf.evaluate_rows(&test), &truth)
-    }
-
     /// A feature that is a smooth ramp in one of the 24 input values (a sigmoid of slope 5 around
     /// 0.35) over 600 random input rows: the other 23 values are noise the ensemble's members
     /// disagree about, and the pairs they disagree on teach which value matters. (On the paper's

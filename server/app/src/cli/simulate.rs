@@ -473,20 +473,22 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     }
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
-    let t = tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
-    let mut lat = t.latencies_ms.clone();
-    lat.sort_by(f64::total_cmp);
-    println!(
-        "participants {} (finished {}), answers {}, {:.0} answers/s over {:.1} s, answer latency p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-        args.participants,
-        t.finished,
-        t.answers,
-        t.answers as f64 / elapsed,
-        elapsed,
-        percentile(&lat, 0.5),
-        percentile(&lat, 0.99),
-        lat.last().copied().unwrap_or(0.0)
-    );
+    {
+        let t = tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
+        let mut lat = t.latencies_ms.clone();
+        lat.sort_by(f64::total_cmp);
+        println!(
+            "participants {} (finished {}), answers {}, {:.0} answers/s over {:.1} s, answer latency p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+            args.participants,
+            t.finished,
+            t.answers,
+            t.answers as f64 / elapsed,
+            elapsed,
+            percentile(&lat, 0.5),
+            percentile(&lat, 0.99),
+            lat.last().copied().unwrap_or(0.0)
+        );
+    }
     if let Some(e) = failures.first() {
         bail!("{} of {} participants failed; first: {e:#}", failures.len(), args.participants);
     }
