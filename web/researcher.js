@@ -532,8 +532,8 @@ async function loadAnalysis(slug) {
   els.analysis.setAttribute('aria-busy', 'true');
   if (!els.analysis.childElementCount) els.analysis.replaceChildren(h('p', { class: 'hint' }, 'Loading…'));
   try {
-    /** @type {Analysis | undefined} */
     const query = withoutFlagged ? '?without_flagged=true' : '';
+    /** @type {Analysis | undefined} */
     const a = await guarded(() => api(`${studyPath(slug)}/analysis${query}`, { retries: 1 }));
     if (!a || slug !== selected || !els.analysis.isConnected) return;
     const toggle = h('label', { class: 'hint' },
