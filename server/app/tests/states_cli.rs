@@ -112,7 +112,7 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
     let text = String::from_utf8_lossy(&ok.stdout);
     assert!(text.contains("hri26") && text.contains("demo"));
     assert!(text.contains("In which state is the distance to the person better respected?"));
-    assert_eq!(text.matches("participant ").count(), 24, "12 participants for each of the two studies");
+    assert_eq!(text.matches("participant ").count(), 36, "12 participants for each of the three studies");
 
     let scratch = temp_dir("protocol");
     let dir = scratch.path();

@@ -71,6 +71,22 @@ const PARTICIPANTS: &[(&str, &str)] = &[
     ("flag_reasons", "why they are flagged, in words, separated by `; `; empty if not flagged"),
 ];
 
+/// Active selection: the pair chosen for each of a participant's queries after the warm-up.
+const CHOICES: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("round", "round id (a round with selection = \"active\")"),
+    ("query", "the new query (0-based among the round's new queries; answers.csv `pair_index` is empty for it)"),
+    (
+        "first_state",
+        "state 1 as an index into the round's candidate states: pairs.csv query_index = first_state / 2, state = 1 + first_state % 2",
+    ),
+    ("second_state", "state 2, the same way"),
+    ("strategy", "what chose it: disagreement, information, or uniform for a fallback"),
+    ("score", "its score under the strategy (empty for a uniform draw)"),
+    ("fallback", "true if the strategy had not chosen when the query was served and a uniform draw stood in"),
+    ("chosen_ms", "when it was stored, Unix milliseconds"),
+];
+
 /// Per participant and round: the three signs of answer quality the flag comes from.
 const QUALITY: &[(&str, &str)] = &[
     ("participant", "join order within the study"),
@@ -91,7 +107,10 @@ const ANSWERS: &[(&str, &str)] = &[
     ("external_id", "the id given in the join link, empty if none"),
     ("round", "round id of the protocol"),
     ("query_index", "0-based position of the query in the round's sequence (new queries and repeats)"),
-    ("pair_index", "which of the round's state pairs it asked (query_index in pairs.csv)"),
+    (
+        "pair_index",
+        "which of the round's state pairs it asked (query_index in pairs.csv); for an active round's query after the warm-up empty: the participant's pair is in choices.csv",
+    ),
     (
         "repeat",
         "true if it asked that pair again, state 1 and state 2 swapped (an answer-quality check, not trained on)",
@@ -174,7 +193,7 @@ const PAIRS: &[(&str, &str)] = &[
 ];
 
 /// The names of the exportable tables.
-pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models", "pairs", "quality"];
+pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models", "pairs", "quality", "choices"];
 
 /// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
 /// exported as the text itself rather than lost).
@@ -190,6 +209,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
     let mut jobs = Vec::new();
     let mut models = Vec::new();
     let mut quality = Vec::new();
+    let mut chosen = Vec::new();
     for p in store.participants(study.id).await? {
         let q = crate::quality::participant_quality(store, study, &p).await?;
         quality.extend(q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)));
@@ -208,12 +228,26 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
             json!(q.flagged),
             if q.reasons.is_empty() { Value::Null } else { json!(q.reasons.join("; ")) },
         ]);
+        for c in store.choices(p.id).await? {
+            chosen.push(vec![
+                number.clone(),
+                json!(c.round),
+                json!(c.query),
+                json!(c.states.0),
+                json!(c.states.1),
+                json!(c.strategy),
+                c.score.map(|v| json!(v)).unwrap_or(Value::Null),
+                json!(c.fallback),
+                json!(c.chosen_ms),
+            ]);
+        }
         for a in store.answers(p.id).await? {
-            let slot =
-                study.protocol.rounds.iter().find(|r| r.id == a.round).and_then(|r| r.slot(a.query_index as usize));
+            let round = study.protocol.rounds.iter().find(|r| r.id == a.round);
+            let slot = round.and_then(|r| r.slot(a.query_index as usize));
+            let shared = |j: usize| round.and_then(|r| r.selection).is_none_or(|sel| j < sel.warmup);
             let (pair, repeat) = match slot {
-                Some(QuerySlot::New(j)) => (json!(j), json!(false)),
-                Some(QuerySlot::Repeat(j)) => (json!(j), json!(true)),
+                Some(QuerySlot::New(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(false)),
+                Some(QuerySlot::Repeat(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(true)),
                 None => (Value::Null, Value::Null),
             };
             answers.push(vec![
@@ -255,6 +289,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
         Table { name: "models", columns: MODELS, rows: models },
         Table { name: "pairs", columns: PAIRS, rows: pairs(study) },
         Table { name: "quality", columns: QUALITY, rows: quality },
+        Table { name: "choices", columns: CHOICES, rows: chosen },
     ])
 }
 

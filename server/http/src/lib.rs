@@ -20,6 +20,7 @@
 
 #![deny(missing_docs)]
 
+pub mod active;
 pub mod auth;
 pub mod error;
 pub mod export;
@@ -87,12 +88,18 @@ pub enum StartError {
 }
 
 impl StudyRuntime {
-    /// The two states asked at `position` of round `round`: its query pair, sides swapped for a
-    /// repeat; `None` past the round's end.
-    pub fn pair_at(&self, round: usize, position: usize) -> Option<(SampledState, SampledState)> {
+    /// The two states asked at `position` of round `round`, for a participant with these
+    /// active-selection `choices`: the query's pair, sides swapped for a repeat; `None` past the
+    /// round's end or for a query not chosen yet.
+    pub fn pair_at(
+        &self,
+        round: usize,
+        position: usize,
+        choices: &[attune_store::QueryChoice],
+    ) -> Option<(SampledState, SampledState)> {
         match self.protocol.rounds.get(round)?.slot(position)? {
-            QuerySlot::New(j) => self.pairs[round].get(j).copied(),
-            QuerySlot::Repeat(j) => self.pairs[round].get(j).map(|&(a, b)| (b, a)),
+            QuerySlot::New(j) => active::new_query_pair(self, round, j, choices),
+            QuerySlot::Repeat(j) => active::new_query_pair(self, round, j, choices).map(|(a, b)| (b, a)),
         }
     }
 
@@ -157,6 +164,8 @@ pub struct AppState {
     pub joins: Arc<limits::JoinCounter>,
     /// Open streams per token.
     pub streams: Arc<limits::StreamSlots>,
+    /// Next queries of active rounds being chosen in the background.
+    pub choosing: active::Choosing,
 }
 
 /// How long a session read from the store is trusted before it is read again.
@@ -187,6 +196,7 @@ impl AppState {
             limits: Arc::new(limits::Limits::default()),
             joins: Arc::new(limits::JoinCounter::default()),
             streams: Arc::new(limits::StreamSlots::default()),
+            choosing: active::Choosing::new(std::thread::available_parallelism().map_or(1, |n| n.get())),
         })
     }
 

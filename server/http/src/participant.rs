@@ -675,10 +675,24 @@ async fn query(
     };
     let r = &s.study.protocol.rounds[round];
     let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
+    // An active round's new query is chosen per participant: its pair, then the next one's
+    // choice started while they look at this one.
+    let new = match r.slot(index) {
+        Some(attune_study::protocol::QuerySlot::New(j)) => Some(j),
+        _ => None,
+    };
+    let choices = match (r.selection, new) {
+        (Some(_), Some(j)) => crate::active::ensure_chosen(&app, &s, round, j).await?,
+        (Some(_), None) => app.store.choices(s.participant.id).await?,
+        (None, _) => Vec::new(),
+    };
     let (s1, s2) = s
         .study
-        .pair_at(round, index)
+        .pair_at(round, index, &choices)
         .ok_or_else(|| AppError::Internal(format!("round `{}` has no query {index}", r.id)))?;
+    if let Some(j) = new {
+        crate::active::choose_in_background(&app, &s, round, j + 1);
+    }
     Ok(Json(QueryView {
         round: r.id.clone(),
         index,

@@ -16,6 +16,7 @@ pub async fn participant_quality(
 ) -> Result<ParticipantQuality, AppError> {
     let answers = store.answers(p.id).await?;
     let models = store.models(p.id).await?;
+    let choices = store.choices(p.id).await?;
     let mut rounds = Vec::new();
     for (k, r) in study.protocol.rounds.iter().enumerate() {
         let mine: Vec<&AnswerRecord> = answers.iter().filter(|a| a.round == r.id).collect();
@@ -43,7 +44,7 @@ pub async fn participant_quality(
                 .iter()
                 .filter_map(|a| match r.slot(a.query_index as usize) {
                     Some(QuerySlot::New(j)) if j >= n => {
-                        let (s1, s2) = study.pair_at(k, a.query_index as usize)?;
+                        let (s1, s2) = study.pair_at(k, a.query_index as usize, &choices)?;
                         Some((a.answer, s1.state, s2.state))
                     }
                     _ => None,

@@ -692,7 +692,11 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
             let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
                 return Err("the current step is not a query".into());
             };
-            let pair = s.study.pair_at(round, index).ok_or("the round has no such query")?;
+            let choices = match s.study.protocol.rounds[round].selection {
+                Some(_) => app.store.choices(s.participant.id).await.map_err(|e| AppError::from(e).public_message())?,
+                None => Vec::new(),
+            };
+            let pair = s.study.pair_at(round, index, &choices).ok_or("the query is not served yet")?;
             let state = match which {
                 1 => pair.0,
                 2 => pair.1,

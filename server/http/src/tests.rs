@@ -375,7 +375,10 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     }
     let csv = get_text(&app, "/api/researcher/studies/demo/export/answers.csv", &researcher).await;
     let rows: Vec<&str> = csv.lines().collect();
-    assert_eq!(rows[0], "participant,external_id,round,query_index,answer,server_ms,client_ms,answered_ms,events");
+    assert_eq!(
+        rows[0],
+        "participant,external_id,round,query_index,pair_index,repeat,answer,server_ms,client_ms,answered_ms,events"
+    );
     assert_eq!(rows.len(), 1 + 1 + 2, "one answer of the first participant, two of the second");
     assert!(rows.iter().any(|r| r.starts_with("1,PROLIFIC-")), "{rows:?}");
     assert!(rows[1].ends_with(r#""[{""kind"":""switch""}]""#), "events exported as JSON: {}", rows[1]);
@@ -389,7 +392,10 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     assert_eq!(people.lines().count(), 3);
     let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/export/secrets.csv", Some(&researcher), None).await;
     assert_eq!(s, StatusCode::NOT_FOUND);
-    assert!(e["message"].as_str().unwrap().contains("participants, answers, steps, jobs, models"), "{e}");
+    assert!(
+        e["message"].as_str().unwrap().contains("participants, answers, steps, jobs, models, pairs, quality, choices"),
+        "{e}"
+    );
 }
 
 async fn get_text(app: &AppState, uri: &str, researcher: &str) -> String {
@@ -623,9 +629,9 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     assert_eq!((p["device"].as_str(), p["screen"].as_str()), (Some("tablet"), Some("820x1180@2")), "{list}");
     assert_eq!(p["step"], json!({ "kind": "consent" }), "the current step as plain data: {list}");
     let csv = get_text(&app, "/api/researcher/studies/desk/export/participants.csv", &researcher).await;
-    // the last two columns (the condition before them is quoted JSON with commas)
-    assert!(csv.lines().next().unwrap().ends_with(",device,screen"), "{csv}");
-    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2"), "{csv}");
+    // the device columns, then the quality flag (the condition before them is quoted JSON with commas)
+    assert!(csv.lines().next().unwrap().ends_with(",device,screen,flagged,flag_reasons"), "{csv}");
+    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2,false,"), "{csv}");
     // a study that accepts every device does not ask
     let (all, _all_dir) = state("devices-all").await;
     let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;
@@ -927,4 +933,88 @@ async fn the_analysis_runs_the_papers_two_way_anova_on_the_composite_score_of_th
     // the familiarization round shows one model fewer: not an experimental round
     let demo = call(&app, "GET", "/api/researcher/studies/demo/analysis", Some(&researcher), None).await.1;
     assert!(demo["two_way_anova"].is_null() && demo["posthoc"].as_array().unwrap().is_empty(), "{demo}");
+}
+
+/// Walks a participant of `slug` until the current step is query `index` of round `round`.
+async fn walk_to_query(app: &AppState, token: &str, round: &str, index: u64) {
+    for _ in 0..1000 {
+        let (_, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
+        let step = &v["step"];
+        if step["kind"] == "query" && step["round"]["id"] == round && step["index"] == index {
+            return;
+        }
+        do_step(app, token).await;
+    }
+    panic!("never reached query {index} of {round}");
+}
+
+#[tokio::test]
+async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for_it() {
+    let (app, _dir) = state("active").await;
+    let token = join(&app, "hri26-active").await;
+    // The human or the stove round comes second; find which and walk past its warm-up.
+    walk_to_query(&app, &token, "familiarization", 49).await;
+    do_step(&app, &token).await;
+    let mut round = String::new();
+    for _ in 0..100 {
+        let (_, v) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
+        if v["step"]["kind"] == "query" {
+            round = v["step"]["round"]["id"].as_str().unwrap().to_string();
+            break;
+        }
+        do_step(&app, &token).await;
+    }
+    walk_to_query(&app, &token, &round, 12).await;
+    let session = app.session_of_token(&token).await.unwrap();
+    let k = session.study.protocol.rounds.iter().position(|r| r.id == round).unwrap();
+    let choices = app.store.choices(session.participant.id).await.unwrap();
+    // queries 10 and 11 were chosen (10 from 9 answers, 11 from 10), none during the warm-up
+    let mine: Vec<&attune_store::QueryChoice> = choices.iter().filter(|c| c.round == round).collect();
+    assert!(mine.iter().all(|c| c.query >= 10), "{mine:?}");
+    assert!(mine.iter().any(|c| c.query == 11 && (c.fallback || c.strategy == "information")), "{mine:?}");
+    // Freeze the background choices: the one for query 13 starts when 12 is served and waits.
+    let frozen = app.choosing.slots.clone().acquire_many_owned(app.choosing.parallel()).await;
+    let (status, q) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
+    assert_eq!((status, q["index"].as_u64()), (StatusCode::OK, Some(12)));
+    let (status, ack) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&token),
+        Some(json!({ "round": round, "index": 12, "answer": "state1", "client_ms": 1500 })),
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK, "the answer is acknowledged while the next choice waits: {ack}");
+    // Serving query 13 waits a moment for its choice, then a uniform draw stands in.
+    let (status, q13) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
+    assert_eq!((status, q13["index"].as_u64()), (StatusCode::OK, Some(13)));
+    let stored = |choices: Vec<attune_store::QueryChoice>| {
+        choices.into_iter().find(|c| c.round == round && c.query == 13).expect("query 13's pair is stored")
+    };
+    let fallback = stored(app.store.choices(session.participant.id).await.unwrap());
+    assert!(fallback.fallback && fallback.strategy == "uniform" && fallback.score.is_none(), "{fallback:?}");
+    let shown = session.study.pair_at(k, 13, &app.store.choices(session.participant.id).await.unwrap()).unwrap();
+    let served: Vec<f32> = q13["states"][0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
+    assert_eq!(served, shown.0.state.to_array().to_vec(), "the stored pair is the pair shown");
+    // Let the frozen choice finish: the pair shown stays the pair stored.
+    drop(frozen);
+    let (status, _) = call(
+        &app,
+        "POST",
+        "/api/session/answer",
+        Some(&token),
+        Some(json!({ "round": round, "index": 13, "answer": "equal", "client_ms": 1500 })),
+    )
+    .await;
+    assert_eq!(status, StatusCode::OK);
+    let (_, q14) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
+    assert_eq!(q14["index"], 14);
+    assert_eq!(stored(app.store.choices(session.participant.id).await.unwrap()), fallback);
+    // A choice is a function of the answers: made again from the same answers, the same pair.
+    let answers = app.store.answers(session.participant.id).await.unwrap();
+    let choices = app.store.choices(session.participant.id).await.unwrap();
+    let a = active::choose_for(&session.study, k, session.participant.id, 15, &answers, &choices, false).unwrap();
+    let b = active::choose_for(&session.study, k, session.participant.id, 15, &answers, &choices, false).unwrap();
+    assert_eq!((a.states, a.score, &a.strategy), (b.states, b.score, &b.strategy));
+    assert_eq!(a.strategy, "information");
 }

@@ -19,12 +19,14 @@ use std::time::Duration;
 /// How often an idle worker looks for jobs queued by another process.
 pub const IDLE_POLL: Duration = Duration::from_secs(2);
 
-/// Trains the model of one job: the round's first `n_answers` answers become labelled pairs over
-/// the round's query states.
+/// Trains the model of one job: the answers to the round's first `n_answers` new queries become
+/// labelled pairs over the states those queries asked (in an active round, the participant's
+/// `choices`).
 pub fn train_job(
     study: &StudyRuntime,
     job: &TrainingJob,
     answers: &[attune_store::AnswerRecord],
+    choices: &[attune_store::QueryChoice],
 ) -> Result<CalibratedFeature, String> {
     let round = study
         .protocol
@@ -47,7 +49,12 @@ pub fn train_job(
         return Err(format!("round `{}` has {} of the {n} answers the job needs", r.id, chosen.len()));
     }
     // Rows: state 1 and state 2 of each query, in query order.
-    let states: Vec<attune_sim::State> = study.pairs[round][..n].iter().flat_map(|(a, b)| [a.state, b.state]).collect();
+    let mut states: Vec<attune_sim::State> = Vec::with_capacity(2 * n);
+    for j in 0..n {
+        let (a, b) = crate::active::new_query_pair(study, round, j, choices)
+            .ok_or_else(|| format!("round `{}`: no pair stored for query {j}", r.id))?;
+        states.extend([a.state, b.state]);
+    }
     let inputs = study.inputs[round];
     let rows = inputs.calibrated_rows(r.feature_index, &states);
     let pairs = chosen
@@ -128,9 +135,10 @@ async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Tr
     let id = store.participants_study(job.participant).await.map_err(|e| e.to_string())?;
     let study = app.studies.values().find(|s| s.id == id).cloned().ok_or("the participant's study is not loaded")?;
     let answers = store.answers(job.participant).await.map_err(|e| e.to_string())?;
+    let choices = store.choices(job.participant).await.map_err(|e| e.to_string())?;
     let job = job.clone();
     tokio::task::spawn_blocking(move || {
-        train_job(&study, &job, &answers).and_then(|m| m.to_json().map_err(|e| e.to_string()))
+        train_job(&study, &job, &answers, &choices).and_then(|m| m.to_json().map_err(|e| e.to_string()))
     })
     .await
     .map_err(|e| format!("training panicked: {e}"))?

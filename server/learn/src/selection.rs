@@ -173,13 +173,27 @@ pub fn choose(
     count: usize,
     seed: u64,
 ) -> Result<Vec<Choice>, SelectionError> {
+    choose_after(pool, answered, &[], config, count, seed)
+}
+
+/// Like [`choose`], with `pending` pairs asked but not yet answered (a study chooses the next
+/// query while the participant looks at the current one): they are not asked again, and not
+/// learned from.
+pub fn choose_after(
+    pool: &QueryPool,
+    answered: &[Pair],
+    pending: &[(u32, u32)],
+    config: &SelectionConfig,
+    count: usize,
+    seed: u64,
+) -> Result<Vec<Choice>, SelectionError> {
     if pool.eligible.len() < 2 {
         return Err(SelectionError::PoolTooSmall(pool.eligible.len()));
     }
     crate::ftz::enable_flush_to_zero();
     // Each choice has its own stream: the same answers, the same draws.
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (answered.len() as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    let asked: Vec<(u32, u32)> = answered.iter().map(|p| (p.first, p.second)).collect();
+    let asked: Vec<(u32, u32)> = answered.iter().map(|p| (p.first, p.second)).chain(pending.iter().copied()).collect();
     let fresh = |pair: (u32, u32), taken: &[(u32, u32)], chosen: &[Choice]| {
         !pool.near(pair.0, pair.1, config.min_distance)
             && !taken.iter().any(|&t| pool.repeats(pair, t, config.min_distance))

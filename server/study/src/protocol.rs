@@ -149,7 +149,25 @@ pub struct Round {
     /// participant answers the same way twice (`repeats`, default 0). Repeats are asked on top of
     /// `queries` and never trained on.
     pub repeats: usize,
+    /// How the round's queries are chosen: `None` uniformly, the same pairs for everyone (the
+    /// paper's design, `selection = "uniform"`); otherwise actively, per participant, from the
+    /// round's candidate states after a warm-up of its first pairs.
+    pub selection: Option<ActiveSelection>,
 }
+
+/// A round's active query selection (`selection = "active"`, `strategy`, `warmup`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ActiveSelection {
+    /// The strategy after the warm-up (not uniform).
+    pub strategy: attune_learn::selection::Strategy,
+    /// The first new queries asked as in a uniform round, the same for everyone.
+    pub warmup: usize,
+}
+
+/// Pairs of candidate states an active round samples: its pool, whatever its query count.
+pub const ACTIVE_POOL_PAIRS: usize = 200;
+/// The warm-up unless the protocol says.
+pub const DEFAULT_WARMUP: usize = 10;
 
 /// What one position of a round's query sequence asks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -375,6 +393,9 @@ struct RawRound {
     inspection_contexts: Option<Vec<f64>>,
     reference_states: Option<usize>,
     repeats: Option<usize>,
+    selection: Option<String>,
+    strategy: Option<String>,
+    warmup: Option<usize>,
 }
 
 #[derive(Deserialize)]
@@ -585,6 +606,42 @@ impl Protocol {
                     ),
                 ));
             }
+            let selection = match (r.selection.as_deref().unwrap_or("uniform"), &r.strategy, r.warmup) {
+                ("uniform", None, None) => None,
+                ("uniform", _, _) => {
+                    return Err(err(&key("selection"), "`strategy` and `warmup` need `selection = \"active\"`".into()));
+                }
+                ("active", strategy, warmup) => {
+                    let strategy: attune_learn::selection::Strategy = strategy
+                        .as_deref()
+                        .unwrap_or("information")
+                        .parse()
+                        .map_err(|p: String| err(&key("strategy"), p))?;
+                    if strategy == attune_learn::selection::Strategy::Uniform {
+                        return Err(err(
+                            &key("strategy"),
+                            "an active round needs `disagreement` or `information`".into(),
+                        ));
+                    }
+                    let warmup = warmup.unwrap_or(DEFAULT_WARMUP.min(r.queries));
+                    if warmup < 2 || warmup > r.queries {
+                        return Err(err(
+                            &key("warmup"),
+                            format!("{warmup} is outside 2..={} (the round's queries)", r.queries),
+                        ));
+                    }
+                    if pairs.shared.is_some() {
+                        return Err(err(
+                            &key("pairs"),
+                            "an active round chooses each participant's pairs: it cannot share a pair set".into(),
+                        ));
+                    }
+                    Some(ActiveSelection { strategy, warmup })
+                }
+                (other, _, _) => {
+                    return Err(err(&key("selection"), format!("`{other}` is neither `uniform` nor `active`")));
+                }
+            };
             rounds.push(Round {
                 id: r.id.clone(),
                 environment,
@@ -603,6 +660,7 @@ impl Protocol {
                 inspection_contexts,
                 reference_states,
                 repeats,
+                selection,
             });
         }
         if raw.counterbalance.round_orders.is_empty() {
@@ -720,7 +778,9 @@ impl Protocol {
             None => self.seed.wrapping_mul(1_000_003).wrapping_add(round as u64),
             Some(name) => self.seed.wrapping_mul(1_000_003) ^ fnv1a(name.as_bytes()),
         };
-        let set = StateSet::sample(r.environment, 2 * r.queries, seed, 1, |_| {})?;
+        // An active round's pairs are its candidate states, two by two: the warm-up asks the first.
+        let n = if r.selection.is_some() { r.queries.max(ACTIVE_POOL_PAIRS) } else { r.queries };
+        let set = StateSet::sample(r.environment, 2 * n, seed, 1, |_| {})?;
         let varying: Vec<(usize, Vec<f64>)> =
             r.pairs.vary.iter().filter_map(|&e| Some((r.environment.context_index(e)?, e.discrete_values()))).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed);
@@ -822,8 +882,8 @@ mod tests {
     fn the_shipped_protocols_load() {
         let all = Protocol::load_dir(&studies()).unwrap();
         let slugs: Vec<&str> = all.iter().map(|p| p.slug.as_str()).collect();
-        assert_eq!(slugs, vec!["demo", "hri26"]);
-        let hri = &all[1];
+        assert_eq!(slugs, vec!["demo", "hri26-active", "hri26"]);
+        let hri = &all[2];
         assert_eq!(hri.rounds.len(), 3);
         let fam = &hri.rounds[0];
         assert_eq!(
@@ -919,6 +979,20 @@ mod tests {
     }
 
     #[test]
+    fn an_active_round_samples_its_candidate_pool_and_a_uniform_one_its_queries() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26-active.toml");
+        let active = Protocol::load(&path).unwrap();
+        let information = attune_learn::selection::Strategy::Information;
+        assert_eq!(active.rounds[0].selection, None, "familiarization stays uniform");
+        for k in [1, 2] {
+            assert_eq!(active.rounds[k].selection, Some(ActiveSelection { strategy: information, warmup: 10 }));
+            assert_eq!(active.rounds[k].pairs.shared, None);
+            assert_eq!(active.query_pairs(k).unwrap().len(), ACTIVE_POOL_PAIRS);
+        }
+        assert_eq!(active.query_pairs(0).unwrap().len(), 50);
+    }
+
+    #[test]
     fn bad_protocols_name_the_file_the_key_and_the_problem() {
         let cases = [
             ("slug = \"hri26\"", "slug = \"HRI 26\"", "study.slug", "not a slug"),
@@ -932,6 +1006,26 @@ mod tests {
             ("context = \"heat\"", "context = \"weight\"", "rounds[2].context", "not a context"),
             ("queries = 50", "queries = 0", "rounds[0].queries", "outside"),
             ("queries = 50", "queries = 50\nrepeats = 26", "rounds[0].repeats", "more than half the round's 50"),
+            (
+                "hidden = [\"laptop\"]",
+                "hidden = [\"laptop\"]\nselection = \"active\"",
+                "rounds[1].pairs",
+                "cannot share",
+            ),
+            ("likert = true", "likert = true\nstrategy = \"information\"", "rounds[0].selection", "need `selection"),
+            ("likert = true", "likert = true\nselection = \"sometimes\"", "rounds[0].selection", "neither"),
+            (
+                "likert = true",
+                "likert = true\nselection = \"active\"\nstrategy = \"uniform\"",
+                "rounds[0].strategy",
+                "needs `disagreement`",
+            ),
+            (
+                "likert = true",
+                "likert = true\nselection = \"active\"\nwarmup = 1",
+                "rounds[0].warmup",
+                "outside 2..=50",
+            ),
             (
                 "[counterbalance]",
                 "[quality]\nmin_held_out_fit = 1.5\n[counterbalance]",

@@ -29,14 +29,14 @@ pub struct AnalyzeArgs {
     pub without_flagged: bool,
 }
 
-/// The numbers of the participants participants.csv flags.
-fn flagged(text: &str) -> anyhow::Result<Vec<i64>> {
+/// The numbers of the participants participants.csv flags; `None` for a bundle exported before
+/// attune flagged answers (no `flagged` column).
+fn flagged(text: &str) -> anyhow::Result<Option<Vec<i64>>> {
     let mut reader = csv::Reader::from_reader(text.as_bytes());
     let header = reader.headers().context("participants.csv: no header")?.clone();
-    let column = |name: &str| {
-        header.iter().position(|h| h == name).with_context(|| format!("participants.csv: no `{name}` column"))
-    };
-    let (number, flag) = (column("participant")?, column("flagged")?);
+    let column = |name: &str| header.iter().position(|h| h == name);
+    let number = column("participant").context("participants.csv: no `participant` column")?;
+    let Some(flag) = column("flagged") else { return Ok(None) };
     let mut out = Vec::new();
     for (line, record) in reader.records().enumerate() {
         let record = record.with_context(|| format!("participants.csv line {}", line + 2))?;
@@ -46,7 +46,7 @@ fn flagged(text: &str) -> anyhow::Result<Vec<i64>> {
             );
         }
     }
-    Ok(out)
+    Ok(Some(out))
 }
 
 fn read(zip: &mut zip::ZipArchive<std::fs::File>, name: &str, bundle: &std::path::Path) -> anyhow::Result<String> {
@@ -85,7 +85,16 @@ pub fn run(a: AnalyzeArgs) -> anyhow::Result<()> {
             None => by_participant.push((number, HashMap::from([(key, payload)]))),
         }
     }
-    let flagged = flagged(&read(&mut zip, "participants.csv", &a.bundle)?)?;
+    let flagged = match flagged(&read(&mut zip, "participants.csv", &a.bundle)?)? {
+        Some(f) => f,
+        None if a.without_flagged => {
+            bail!(
+                "{}: participants.csv has no `flagged` column (exported before attune flagged answers)",
+                a.bundle.display()
+            )
+        }
+        None => Vec::new(),
+    };
     let left_out = if a.without_flagged { flagged.clone() } else { Vec::new() };
     by_participant.retain(|(n, _)| !left_out.contains(n));
     let analysis = attune_http::researcher::analyze(&protocol, participants - left_out.len(), &by_participant);

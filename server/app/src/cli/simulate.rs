@@ -95,6 +95,9 @@ fn fit(values: &[f32], truth: &[f64], rng: &mut ChaCha8Rng) -> f64 {
 struct Tally {
     answers: usize,
     latencies_ms: Vec<f64>,
+    /// From sending an answer to having the next query (the step, then the query itself), when
+    /// the answer led to another query.
+    next_query_ms: Vec<f64>,
     finished: usize,
 }
 
@@ -263,11 +266,15 @@ async fn participant(
     let steps = format!("{base}/api/session/steps");
     let complete = |body: Value| call(&client, Method::POST, steps.clone(), Some(&token), Some(body));
     let mut answered = 0u64;
+    let mut answer_sent: Option<Instant> = None;
     loop {
         let v =
             call(&client, Method::GET, format!("{base}/api/session/step?wait_ms=10000"), Some(&token), None).await?;
         let step = &v["step"];
         let kind = step["kind"].as_str().unwrap_or("").to_string();
+        if kind != "query" {
+            answer_sent = None;
+        }
         match kind.as_str() {
             "consent" | "instructions" => {
                 complete(json!({ "kind": kind })).await?;
@@ -281,6 +288,10 @@ async fn participant(
                     return Ok(());
                 }
                 let q = call(&client, Method::GET, format!("{base}/api/session/query"), Some(&token), None).await?;
+                if let Some(sent) = answer_sent.take() {
+                    let ms = sent.elapsed().as_secs_f64() * 1e3;
+                    tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.next_query_ms.push(ms);
+                }
                 let env: Environment = q["environment"].as_str().unwrap_or("").parse().map_err(|e| anyhow!("{e}"))?;
                 let states: Vec<State> = q["states"]
                     .as_array()
@@ -314,6 +325,7 @@ async fn participant(
                     tokio::time::sleep(std::time::Duration::from_millis(ms)).await;
                 }
                 let t1 = Instant::now();
+                answer_sent = Some(t1);
                 let ack =
                     call(&client, Method::POST, format!("{base}/api/session/answer"), Some(&token), Some(body)).await?;
                 let latency = t1.elapsed().as_secs_f64() * 1e3;
@@ -487,6 +499,15 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
             percentile(&lat, 0.5),
             percentile(&lat, 0.99),
             lat.last().copied().unwrap_or(0.0)
+        );
+        let mut next = t.next_query_ms.clone();
+        next.sort_by(f64::total_cmp);
+        println!(
+            "answer to next query served: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({} queries)",
+            percentile(&next, 0.5),
+            percentile(&next, 0.99),
+            next.last().copied().unwrap_or(0.0),
+            next.len()
         );
     }
     if let Some(e) = failures.first() {
