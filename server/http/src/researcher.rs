@@ -6,7 +6,7 @@
 use crate::auth::Researcher;
 use crate::error::AppError;
 use crate::export::{self, Format};
-use crate::extract::{Json, Path};
+use crate::extract::{Json, Path, Query};
 use crate::participant::{ConditionNames, StepPayload};
 use crate::{AppState, Session};
 use attune_store::AnswerRecord;
@@ -18,7 +18,7 @@ use attune_study::flow::current_step;
 use attune_study::protocol::Questionnaire;
 use attune_study::stats::Summary;
 use attune_study::step_key::StepKey;
-use axum::extract::{Query, State};
+use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
