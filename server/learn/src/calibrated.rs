@@ -2,8 +2,7 @@
 //! the whole state to a reshaped feature in `[0, 1]`, learned from contextual feature queries.
 
 use crate::nn::{Activation, Init, Mlp};
-use crate::preference::{Pair, TrainConfig, train};
-use crate::scorers::NetScorer;
+use crate::preference::{Pair, TrainConfig};
 use attune_sim::{Environment, Normalization, STATE_DIM, State};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -141,9 +140,7 @@ impl CalibratedFeature {
         config: TrainConfig,
         seed: u64,
     ) -> CalibratedFeature {
-        let mut scorer = NetScorer::new(Self::init_net(seed), rows, &config);
-        let loss_curve = train(&mut scorer, &pairs, &config, seed);
-        let net = scorer.net;
+        let (net, loss_curve) = crate::fused::train_net(Self::init_net(seed), rows, &pairs, &config, seed);
         let w = InputSpace::CALIBRATED_WIDTH;
         let mut seen: Vec<u32> = pairs.iter().flat_map(|p| [p.first, p.second]).collect();
         seen.sort_unstable();

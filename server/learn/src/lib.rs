@@ -28,6 +28,7 @@ mod calibrated;
 mod dataset;
 pub mod experiment;
 mod ftz;
+pub mod fused;
 mod metrics;
 pub mod nn;
 mod preference;

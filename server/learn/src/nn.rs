@@ -24,7 +24,7 @@ pub enum Activation {
 
 impl Activation {
     #[inline(always)]
-    fn apply(self, z: f32) -> f32 {
+    pub(crate) fn apply(self, z: f32) -> f32 {
         match self {
             Activation::Identity => z,
             Activation::Relu => z.max(0.0),
@@ -41,7 +41,7 @@ impl Activation {
     /// The derivative, from the layer's *output* (the sign of the output equals the sign of the
     /// input for all three, so no pre-activation needs storing).
     #[inline(always)]
-    fn derivative_from_output(self, y: f32) -> f32 {
+    pub(crate) fn derivative_from_output(self, y: f32) -> f32 {
         match self {
             Activation::Identity => 1.0,
             Activation::Relu => {
@@ -246,7 +246,7 @@ impl Mlp {
 }
 
 /// The dense kernels, compiled for the baseline target and for AVX2 + FMA.
-mod kernels {
+pub(crate) mod kernels {
     use super::Activation;
 
     /// Width specialised so the accumulators live in registers.
@@ -500,10 +500,10 @@ mod kernels {
     /// Compiles `$body` (an `#[inline(always)]` kernel) twice and picks one at run time.
     /// (An AVX-512 build was measured too: no faster at these widths, so it is not kept.)
     macro_rules! dispatch {
-        ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
+        ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
             $(#[$m])*
             #[allow(clippy::too_many_arguments, unsafe_code)]
-            pub fn $name($($arg: $ty),*) {
+            $vis fn $name($($arg: $ty),*) {
                 #[cfg(target_arch = "x86_64")]
                 {
                     #[allow(clippy::too_many_arguments)]
@@ -519,6 +519,8 @@ mod kernels {
             }
         };
     }
+
+    pub(crate) use dispatch;
 
     dispatch! {
         /// One dense layer forward.

@@ -32,10 +32,13 @@ pub struct PreferenceLoss {
     pub logit_reg: f32,
 }
 
+/// The reference definitions the loss's shared-exponential form is tested against.
+#[cfg(test)]
 fn softplus(x: f32) -> f32 {
     if x > 0.0 { x + (-x).exp().ln_1p() } else { x.exp().ln_1p() }
 }
 
+#[cfg(test)]
 fn sigmoid(x: f32) -> f32 {
     if x >= 0.0 {
         1.0 / (1.0 + (-x).exp())
@@ -56,9 +59,21 @@ impl PreferenceLoss {
             let (z1, z2) = (z[i], z[b + i]);
             let d = z1 - z2;
             let w = if y == 0.5 { self.equal_weight } else { 1.0 };
+            // softplus(d), softplus(-d) and sigmoid(d) all need e^-|d|: one exp and one log per
+            // pair instead of three calls, with the very values `softplus` and `sigmoid` give.
+            let e = (-d.abs()).exp();
+            let log = e.ln_1p();
+            let (softplus_d, softplus_minus_d) = if d > 0.0 {
+                (d + log, log)
+            } else if d < 0.0 {
+                (log, -d + log)
+            } else {
+                (log, log)
+            };
+            let sigmoid_d = if d >= 0.0 { 1.0 / (1.0 + e) } else { e / (1.0 + e) };
             // -y log sigmoid(d) - (1 - y) log sigmoid(-d)
-            total += w * (y * softplus(-d) + (1.0 - y) * softplus(d)) + self.logit_reg * (z1 * z1 + z2 * z2);
-            let g = w * (sigmoid(d) - y);
+            total += w * (y * softplus_minus_d + (1.0 - y) * softplus_d) + self.logit_reg * (z1 * z1 + z2 * z2);
+            let g = w * (sigmoid_d - y);
             dz[i] = inv * (g + 2.0 * self.logit_reg * z1);
             dz[b + i] = inv * (-g + 2.0 * self.logit_reg * z2);
         }
@@ -213,6 +228,22 @@ mod tests {
             let fd = (loss.evaluate(&zp, &[1.0, 0.0], &mut scratch) - loss.evaluate(&zm, &[1.0, 0.0], &mut scratch))
                 / (2.0 * h);
             assert!((fd - dz[i]).abs() < 1e-3, "{i}: {fd} vs {}", dz[i]);
+        }
+    }
+
+    #[test]
+    fn the_loss_gives_the_values_of_softplus_and_sigmoid_bit_for_bit() {
+        // The loss computes e^-|d| once; its terms must be exactly the reference functions'.
+        let loss = PreferenceLoss { equal_weight: 1.0, logit_reg: 0.0 };
+        let mut dz = [0.0f32; 2];
+        for i in -4000..=4000 {
+            let d = i as f32 * 0.0137;
+            for y in [0.0f32, 1.0] {
+                let l = loss.evaluate(&[d, 0.0], &[y], &mut dz);
+                let want = y * softplus(-d) + (1.0 - y) * softplus(d);
+                assert_eq!(l.to_bits(), want.to_bits(), "loss at d = {d}, y = {y}");
+                assert_eq!(dz[0].to_bits(), (sigmoid(d) - y).to_bits(), "gradient at d = {d}, y = {y}");
+            }
         }
     }
 

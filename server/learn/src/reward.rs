@@ -4,7 +4,7 @@
 use crate::calibrated::{CalibratedFeature, InputSpace};
 use crate::nn::{Activation, Activations, Adam, Init, Mlp};
 use crate::preference::{Pair, PairScorer, TrainConfig, train};
-use crate::scorers::{NetScorer, StackedScorer};
+use crate::scorers::StackedScorer;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -43,9 +43,7 @@ pub fn linear_reward(seed: u64) -> Mlp {
 
 /// Learns a linear reward over a frozen representation (`rows`: `n x 3`).
 pub fn train_linear_reward(rows: &[f32], pairs: &[Pair], config: &TrainConfig, seed: u64) -> Mlp {
-    let mut scorer = NetScorer::new(linear_reward(seed), rows, config);
-    train(&mut scorer, pairs, config, seed);
-    scorer.net
+    crate::fused::train_net(linear_reward(seed), rows, pairs, config, seed).0
 }
 
 /// The linear reward and the calibrated features trained together (the "fine-tuned" variant).
@@ -172,9 +170,7 @@ pub fn reward_head(embedding: usize, seed: u64) -> Mlp {
 
 /// Learns a reward head over frozen embeddings (`n x embedding`).
 pub fn train_head_frozen(embeddings: &[f32], width: usize, pairs: &[Pair], config: &TrainConfig, seed: u64) -> Mlp {
-    let mut scorer = NetScorer::new(reward_head(width, seed), embeddings, config);
-    train(&mut scorer, pairs, config, seed);
-    scorer.net
+    crate::fused::train_net(reward_head(width, seed), embeddings, pairs, config, seed).0
 }
 
 /// Learns a reward head and fine-tunes the trunk under it; returns `(trunk, head)`.

@@ -15,8 +15,7 @@
 //! answers give the same next pair on any machine and thread count.
 
 use crate::calibrated::{CalibratedFeature, InputSpace};
-use crate::preference::{Pair, TrainConfig, train};
-use crate::scorers::NetScorer;
+use crate::preference::{Pair, TrainConfig};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -255,9 +254,14 @@ impl Ensemble {
                 let mut rng = ChaCha8Rng::seed_from_u64(member_seed);
                 let bootstrap: Vec<Pair> =
                     (0..answered.len()).map(|_| answered[rng.random_range(0..answered.len())]).collect();
-                let mut scorer = NetScorer::new(CalibratedFeature::init_net(member_seed), rows, &training);
-                train(&mut scorer, &bootstrap, &training, member_seed);
-                scorer.net
+                crate::fused::train_net(
+                    CalibratedFeature::init_net(member_seed),
+                    rows,
+                    &bootstrap,
+                    &training,
+                    member_seed,
+                )
+                .0
             })
             .collect();
         let diffs = differences(&members, rows, &answered.iter().map(|p| (p.first, p.second)).collect::<Vec<_>>());

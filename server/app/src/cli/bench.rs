@@ -12,7 +12,7 @@ pub enum BenchCommand {
     /// context draw, normalisation).
     States(BenchStatesArgs),
     /// Time to train one calibrated feature (Table 1 settings) on M simulated answers, one thread.
-    Calibrated(BenchCalibratedArgs),
+    Calibrated(super::bench_calibrated::BenchCalibratedArgs),
     /// Frame time (render + readback, JPEG, PNG) of a query state with a point cloud.
     Render(BenchRenderArgs),
     /// Camera-to-frame latency of the render stream: a server on loopback, one WebSocket client
@@ -113,17 +113,6 @@ pub struct BenchConnectionsArgs {
     pub studies: std::path::PathBuf,
 }
 
-/// Arguments of `attune bench calibrated`.
-#[derive(Debug, Args)]
-pub struct BenchCalibratedArgs {
-    /// Labelled pairs.
-    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000))]
-    pub m: u64,
-    /// Runs; the median is reported.
-    #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u64).range(1..=100))]
-    pub repeat: u64,
-}
-
 /// Arguments of `attune bench states`.
 #[derive(Debug, Args)]
 pub struct BenchStatesArgs {
@@ -147,7 +136,7 @@ pub struct BenchStatesArgs {
 pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::States(a) => states(a),
-        BenchCommand::Calibrated(a) => calibrated(a),
+        BenchCommand::Calibrated(a) => super::bench_calibrated::run(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
         BenchCommand::Connections(a) => super::bench_stream::connections(a),
@@ -273,58 +262,6 @@ fn states(a: BenchStatesArgs) -> anyhow::Result<()> {
             drawn,
             starts
         );
-    }
-    Ok(())
-}
-
-fn calibrated(a: BenchCalibratedArgs) -> anyhow::Result<()> {
-    use attune_learn::CalibratedFeature;
-    use attune_learn::Dataset;
-    use attune_learn::TrainConfig;
-    use attune_sim::SimulatedHuman;
-    use rand::SeedableRng;
-    let data = Dataset::new(Environment::Block, 10_000, 0, super::default_threads())?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let pairs = data.feature_queries(2, a.m as usize, &SimulatedHuman::default(), &mut rng);
-    // One thread = one core; FTZ is set by the trainer. Every instruction set the CPU has is
-    // timed in the same run, so the ratios compare like with like.
-    let m = a.m;
-    let repeat = a.repeat;
-    let results = std::thread::spawn(move || {
-        let mut out = Vec::new();
-        for isa in [attune_learn::nn::Isa::Baseline, attune_learn::nn::Isa::Avx2] {
-            if !attune_learn::nn::set_isa(isa) {
-                continue;
-            }
-            let mut times = Vec::new();
-            for k in 0..repeat {
-                let t = Instant::now();
-                let cf = CalibratedFeature::train(
-                    data.inputs,
-                    2,
-                    &data.table.calibrated_rows[2],
-                    pairs.clone(),
-                    String::new(),
-                    TrainConfig::CALIBRATED_FEATURE,
-                    k,
-                );
-                times.push(t.elapsed().as_secs_f64());
-                std::hint::black_box(cf);
-            }
-            times.sort_by(f64::total_cmp);
-            out.push((isa, attune_study::stats::quantile_sorted(&times, 0.5).unwrap_or(0.0), times[0]));
-        }
-        attune_learn::nn::set_isa(attune_learn::nn::best_isa());
-        out
-    })
-    .join()
-    .map_err(|_| anyhow::anyhow!("the benchmark thread panicked"))?;
-    println!("calibrated feature, M = {m}, 500 epochs, batch 32, one thread, {repeat} runs each:");
-    println!("| kernels | median (ms) | min (ms) | speed-up vs baseline |");
-    println!("|---|---|---|---|");
-    let base = results.first().map(|r| r.1).unwrap_or(1.0);
-    for (isa, median, min) in &results {
-        println!("| {isa:?} | {:.1} | {:.1} | {:.2}x |", median * 1e3, min * 1e3, base / median);
     }
     Ok(())
 }
