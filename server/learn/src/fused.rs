@@ -16,9 +16,6 @@
 // Index loops over fixed widths are the form the vectoriser turns into whole-register operations.
 #![allow(clippy::needless_range_loop)]
 
-pub mod ensemble;
-
-use crate::nn::kernels::dispatch;
 use crate::nn::{Activation, Adam, Isa, Layer, Mlp, isa};
 use crate::preference::{Pair, PreferenceLoss, TrainConfig};
 use crate::scorers::NetScorer;
@@ -86,18 +83,18 @@ pub fn train_net(net: Mlp, rows: &[f32], pairs: &[Pair], config: &TrainConfig, s
 }
 
 /// The minibatch order of every epoch, drawn from `seed` as [`crate::train`] draws it.
-pub(crate) struct BatchOrder {
+struct BatchOrder {
     rng: ChaCha8Rng,
     order: Vec<usize>,
 }
 
 impl BatchOrder {
-    pub(crate) fn new(pairs: usize, seed: u64) -> BatchOrder {
+    fn new(pairs: usize, seed: u64) -> BatchOrder {
         BatchOrder { rng: ChaCha8Rng::seed_from_u64(seed), order: (0..pairs).collect() }
     }
 
     /// The next epoch's order.
-    pub(crate) fn shuffle(&mut self) -> &[usize] {
+    fn shuffle(&mut self) -> &[usize] {
         self.order.shuffle(&mut self.rng);
         &self.order
     }
@@ -217,13 +214,105 @@ impl FusedTraining {
     }
 }
 
-dispatch! {
-    /// Forward, loss and backward of one minibatch.
-    fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) => gradient_impl
+/// Forward, loss and backward of one minibatch, on the best instruction set the CPU has.
+#[allow(unsafe_code)]
+fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2,fma")]
+        fn narrow(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
+            gradient_impl::<Avx2Shuffles>(layers, params, grads, s, loss)
+        }
+        if isa() == Isa::Avx2 {
+            // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
+            return unsafe { narrow(layers, params, grads, s, loss) };
+        }
+    }
+    gradient_impl::<ScalarMoves>(layers, params, grads, s, loss)
+}
+
+/// How 8 x 8 blocks of floats are transposed: the only step whose best form differs by
+/// instruction set (the arithmetic is the same code for all).
+trait Transpose8 {
+    /// `dst[c * dst_stride + r] = src[r * src_stride + c]` for `r, c < 8`.
+    fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize);
+}
+
+/// Element by element, for any CPU.
+struct ScalarMoves;
+
+impl Transpose8 for ScalarMoves {
+    #[inline(always)]
+    fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize) {
+        for r in 0..8 {
+            for c in 0..8 {
+                dst[c * dst_stride + r] = src[r * src_stride + c];
+            }
+        }
+    }
+}
+
+/// Eight loads, 24 shuffles and eight stores; only instantiated inside `narrow` (AVX2).
+struct Avx2Shuffles;
+
+impl Transpose8 for Avx2Shuffles {
+    #[allow(unsafe_code)]
+    #[inline(always)]
+    fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::*;
+            assert!(src.len() >= 7 * src_stride + 8 && dst.len() >= 7 * dst_stride + 8, "8 x 8 blocks");
+            // SAFETY: `Avx2Shuffles` is used only by the AVX2 build of the step, which runs only
+            // on CPUs with AVX2; every load and store is inside the slices (asserted above).
+            unsafe {
+                let p = src.as_ptr();
+                let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(p.add(i * src_stride)));
+                let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+                let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+                let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+                let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+                let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+                let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+                let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+                let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+                let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+                let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+                let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+                let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+                let u4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+                let u5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+                let u6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+                let u7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+                let out = [
+                    _mm256_permute2f128_ps::<0x20>(u0, u4),
+                    _mm256_permute2f128_ps::<0x20>(u1, u5),
+                    _mm256_permute2f128_ps::<0x20>(u2, u6),
+                    _mm256_permute2f128_ps::<0x20>(u3, u7),
+                    _mm256_permute2f128_ps::<0x31>(u0, u4),
+                    _mm256_permute2f128_ps::<0x31>(u1, u5),
+                    _mm256_permute2f128_ps::<0x31>(u2, u6),
+                    _mm256_permute2f128_ps::<0x31>(u3, u7),
+                ];
+                let q = dst.as_mut_ptr();
+                for (i, v) in out.into_iter().enumerate() {
+                    _mm256_storeu_ps(q.add(i * dst_stride), v);
+                }
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        ScalarMoves::transpose8(src, src_stride, dst, dst_stride)
+    }
 }
 
 #[inline(always)]
-fn gradient_impl(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
+fn gradient_impl<T: Transpose8>(
+    layers: &[Layer],
+    params: &[f32],
+    grads: &mut [f32],
+    s: &mut Scratch,
+    loss: &PreferenceLoss,
+) {
     let Some((last, hidden)) = layers.split_last() else { return };
     let act = hidden.first().map_or(Activation::Identity, |l| l.activation);
     let weights = |l: &Layer| &params[l.weight_offset..l.bias_offset];
@@ -235,7 +324,7 @@ fn gradient_impl(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Sc
         forward_wide(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
     }
     let top: &[f32] = hidden.len().checked_sub(1).map_or(&s.x, |l| &s.hidden[l]);
-    output_forward(top, weights(last), biases(last)[0], &mut s.z, last.inputs);
+    output_forward::<T>(top, weights(last), biases(last)[0], &mut s.z, last.inputs, &mut s.wt);
 
     s.loss = loss.evaluate(&s.z, &s.labels, &mut s.dz);
 
@@ -252,7 +341,7 @@ fn gradient_impl(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Sc
         bias_grad(&s.up, gb);
         weight_grad_wide(input, &s.up, gw, layer.inputs);
         if l > 0 {
-            transpose_wide(weights(layer), &mut s.wt);
+            transpose_wide::<T>(weights(layer), &mut s.wt);
             input_grad_wide(&s.wt, &s.up, input, &mut s.down, act);
             std::mem::swap(&mut s.up, &mut s.down);
         }
@@ -264,6 +353,12 @@ type Row = [f32; WIDE];
 #[inline(always)]
 fn row(v: &[f32], r: usize) -> &Row {
     v[r * WIDE..(r + 1) * WIDE].try_into().expect("a WIDE row")
+}
+
+/// A row to write, as a fixed-size array so the stores vectorise without bounds checks.
+#[inline(always)]
+fn row_mut(v: &mut [f32], r: usize) -> &mut Row {
+    (&mut v[r * WIDE..(r + 1) * WIDE]).try_into().expect("a WIDE row")
 }
 
 /// `y = act(x w + b)` into a `WIDE`-wide output, two rows per pass over the weights.
@@ -283,9 +378,13 @@ fn forward_wide(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act
                 a1[j] += v * wr[j];
             }
         }
+        let y0 = row_mut(y, r);
         for j in 0..WIDE {
-            y[r * WIDE + j] = act.apply(a0[j]);
-            y[(r + 1) * WIDE + j] = act.apply(a1[j]);
+            y0[j] = act.apply(a0[j]);
+        }
+        let y1 = row_mut(y, r + 1);
+        for j in 0..WIDE {
+            y1[j] = act.apply(a1[j]);
         }
         r += 2;
     }
@@ -298,34 +397,42 @@ fn forward_wide(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act
                 a0[j] += x0[k] * wr[j];
             }
         }
+        let y0 = row_mut(y, r);
         for j in 0..WIDE {
-            y[r * WIDE + j] = act.apply(a0[j]);
+            y0[j] = act.apply(a0[j]);
         }
     }
 }
 
-/// The single logit of each row, four rows at a time (each a sum in input order).
+/// The single logit of each row. Over a `WIDE`-wide top layer, eight rows at a time: their
+/// block is transposed (into `columns`) so the eight sums, each still in input order, are one
+/// vector; otherwise (a linear model) row by row.
 #[inline(always)]
-fn output_forward(x: &[f32], w: &[f32], b: f32, z: &mut [f32], n_in: usize) {
-    let mut blocks = z.chunks_exact_mut(4);
+fn output_forward<T: Transpose8>(x: &[f32], w: &[f32], b: f32, z: &mut [f32], n_in: usize, columns: &mut [f32]) {
     let mut r = 0;
-    for zb in &mut blocks {
-        let mut acc = [b; 4];
-        for k in 0..n_in {
-            for i in 0..4 {
-                acc[i] += x[(r + i) * n_in + k] * w[k];
+    if n_in == WIDE {
+        let w: &Row = w.try_into().expect("output weights");
+        while r + 8 <= z.len() {
+            for k0 in (0..WIDE).step_by(8) {
+                T::transpose8(&x[r * WIDE + k0..], WIDE, &mut columns[k0 * 8..], 8);
             }
+            let mut acc = [b; 8];
+            for k in 0..WIDE {
+                let column: &[f32; 8] = columns[k * 8..(k + 1) * 8].try_into().expect("a column of 8");
+                for i in 0..8 {
+                    acc[i] += column[i] * w[k];
+                }
+            }
+            z[r..r + 8].copy_from_slice(&acc);
+            r += 8;
         }
-        zb.copy_from_slice(&acc);
-        r += 4;
     }
-    for zr in blocks.into_remainder() {
+    for (zr, xr) in z[r..].iter_mut().zip(x[r * n_in..].chunks_exact(n_in)) {
         let mut acc = b;
-        for k in 0..n_in {
-            acc += x[r * n_in + k] * w[k];
+        for (&xk, &wk) in xr.iter().zip(w) {
+            acc += xk * wk;
         }
         *zr = acc;
-        r += 1;
     }
 }
 
@@ -357,9 +464,9 @@ fn output_weight_grad(x: &[f32], dz: &[f32], gw: &mut [f32], n_in: usize) {
 fn output_input_grad(w: &[f32], dz: &[f32], top: &[f32], up: &mut [f32], act: Activation) {
     let w: &Row = w.try_into().expect("output weights");
     for (r, &d) in dz.iter().enumerate() {
-        let y = row(top, r);
+        let (y, u) = (row(top, r), row_mut(up, r));
         for k in 0..WIDE {
-            up[r * WIDE + k] = (0.0 + d * w[k]) * act.derivative_from_output(y[k]);
+            u[k] = (0.0 + d * w[k]) * act.derivative_from_output(y[k]);
         }
     }
 }
@@ -409,11 +516,10 @@ fn weight_grad_wide(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
 }
 
 #[inline(always)]
-fn transpose_wide(w: &[f32], wt: &mut [f32]) {
-    for k in 0..WIDE {
-        let wr = row(w, k);
-        for j in 0..WIDE {
-            wt[j * WIDE + k] = wr[j];
+fn transpose_wide<T: Transpose8>(w: &[f32], wt: &mut [f32]) {
+    for k0 in (0..WIDE).step_by(8) {
+        for j0 in (0..WIDE).step_by(8) {
+            T::transpose8(&w[k0 * WIDE + j0..], WIDE, &mut wt[j0 * WIDE + k0..], WIDE);
         }
     }
 }
@@ -435,10 +541,13 @@ fn input_grad_wide(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Act
                 a1[i] += q * wr[i];
             }
         }
-        let (y0, y1) = (row(y, r), row(y, r + 1));
+        let (y0, d0) = (row(y, r), row_mut(down, r));
         for i in 0..WIDE {
-            down[r * WIDE + i] = a0[i] * act.derivative_from_output(y0[i]);
-            down[(r + 1) * WIDE + i] = a1[i] * act.derivative_from_output(y1[i]);
+            d0[i] = a0[i] * act.derivative_from_output(y0[i]);
+        }
+        let (y1, d1) = (row(y, r + 1), row_mut(down, r + 1));
+        for i in 0..WIDE {
+            d1[i] = a1[i] * act.derivative_from_output(y1[i]);
         }
         r += 2;
     }
@@ -451,9 +560,9 @@ fn input_grad_wide(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Act
                 a0[i] += u0[j] * wr[i];
             }
         }
-        let y0 = row(y, r);
+        let (y0, d0) = (row(y, r), row_mut(down, r));
         for i in 0..WIDE {
-            down[r * WIDE + i] = a0[i] * act.derivative_from_output(y0[i]);
+            d0[i] = a0[i] * act.derivative_from_output(y0[i]);
         }
     }
 }

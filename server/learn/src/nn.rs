@@ -246,7 +246,7 @@ impl Mlp {
 }
 
 /// The dense kernels, compiled for the baseline target and for AVX2 + FMA.
-pub(crate) mod kernels {
+mod kernels {
     use super::Activation;
 
     /// Width specialised so the accumulators live in registers.
@@ -500,10 +500,10 @@ pub(crate) mod kernels {
     /// Compiles `$body` (an `#[inline(always)]` kernel) twice and picks one at run time.
     /// (An AVX-512 build was measured too: no faster at these widths, so it is not kept.)
     macro_rules! dispatch {
-        ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
+        ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
             $(#[$m])*
             #[allow(clippy::too_many_arguments, unsafe_code)]
-            $vis fn $name($($arg: $ty),*) {
+            pub fn $name($($arg: $ty),*) {
                 #[cfg(target_arch = "x86_64")]
                 {
                     #[allow(clippy::too_many_arguments)]
@@ -519,8 +519,6 @@ pub(crate) mod kernels {
             }
         };
     }
-
-    pub(crate) use dispatch;
 
     dispatch! {
         /// One dense layer forward.

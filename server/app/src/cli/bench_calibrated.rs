@@ -1,7 +1,6 @@
 //! `attune bench calibrated`: training one calibrated feature (Table 1 settings), the reference
-//! kernels against the fused step on every instruction set the CPU has, ensembles trained
-//! together against one at a time, and the same training in PyTorch, all in one run so the
-//! ratios compare like with like.
+//! kernels against the fused step on every instruction set the CPU has, and the same training in
+//! PyTorch, all in one run so the ratios compare like with like.
 
 use anyhow::{anyhow, bail};
 use attune_learn::fused::{FusedShape, train_net};
@@ -21,10 +20,6 @@ pub struct BenchCalibratedArgs {
     /// Runs of each variant, taken in turn; the median is reported.
     #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub repeat: u64,
-    /// Also train K networks together (each with its own seed and bootstrap of the answers)
-    /// against the same K one at a time, and report networks per second.
-    #[arg(long, value_parser = clap::value_parser!(u64).range(2..=64))]
-    pub ensemble: Option<u64>,
 }
 
 /// The Weighted Block `table` feature (reshaped by the block's weight): states, answers, config.
@@ -83,11 +78,33 @@ fn summary(times: &mut [f64]) -> (f64, f64) {
     (attune_study::stats::quantile_sorted(times, 0.5).unwrap_or(0.0), times.first().copied().unwrap_or(0.0))
 }
 
-/// The core's clock (GHz) as the kernel reports it.
+/// The core's clock (GHz) while it works, measured: a chain of dependent integer adds retires one
+/// per cycle. (The clock /proc/cpuinfo names is the nominal one; under load the core boosts.)
+#[allow(unsafe_code)]
 fn clock_ghz() -> Option<f64> {
-    let text = std::fs::read_to_string("/proc/cpuinfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("cpu MHz"))?;
-    line.split(':').nth(1)?.trim().parse::<f64>().ok().map(|mhz| mhz / 1e3)
+    #[cfg(target_arch = "x86_64")]
+    {
+        let iterations: u64 = 200_000_000;
+        let t = Instant::now();
+        // SAFETY: only registers are touched (rax, rcx), both declared as clobbered.
+        unsafe {
+            std::arch::asm!(
+                "2:",
+                "add rax, 1",
+                "add rax, 1",
+                "add rax, 1",
+                "add rax, 1",
+                "dec rcx",
+                "jnz 2b",
+                inout("rcx") iterations => _,
+                out("rax") _,
+                options(nostack, nomem),
+            );
+        }
+        Some(4.0 * iterations as f64 / t.elapsed().as_secs_f64() / 1e9)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    None
 }
 
 /// Single-precision FLOP per cycle of one core at an instruction set's peak: two 8-wide (AVX2)
@@ -136,7 +153,7 @@ pub fn run(a: BenchCalibratedArgs) -> anyhow::Result<()> {
         bail!("the variants trained different networks from the same seed: a kernel is wrong");
     }
     let flops = work.flops();
-    let ghz = clock_ghz();
+    let ghz = std::thread::spawn(clock_ghz).join().ok().flatten();
     println!(
         "calibrated feature (24-32-32-32-1), M = {}, {} epochs, batch {}, one thread, {repeat} runs each, {:.2} GFLOP per training:",
         a.m,
@@ -146,11 +163,11 @@ pub fn run(a: BenchCalibratedArgs) -> anyhow::Result<()> {
     );
     match ghz {
         Some(g) => println!(
-            "core clock {g:.2} GHz: peak {:.1} GFLOP/s with AVX2, {:.1} with SSE",
+            "core clock {g:.2} GHz (measured): peak {:.1} GFLOP/s with AVX2, {:.1} with SSE",
             g * flop_per_cycle(Isa::Avx2),
             g * flop_per_cycle(Isa::Baseline)
         ),
-        None => println!("core clock unknown (no /proc/cpuinfo): no peak to compare with"),
+        None => println!("core clock not measured on this architecture: no peak to compare with"),
     }
     println!(
         "| training | kernels | median (ms) | min (ms) | GFLOP/s (median) | share of peak | against reference baseline |"
@@ -169,64 +186,5 @@ pub fn run(a: BenchCalibratedArgs) -> anyhow::Result<()> {
         );
     }
     println!("every variant trained the same network from the same seed, bit for bit");
-    if let Some(k) = a.ensemble {
-        ensemble(&work, k as usize, repeat)?;
-    }
-    Ok(())
-}
-
-/// K members (seeds 0..K, each a bootstrap of the answers) trained together and one at a time.
-fn ensemble(work: &Workload, k: usize, repeat: usize) -> anyhow::Result<()> {
-    use attune_learn::fused::ensemble::train_members;
-    use rand::RngExt;
-    let m = work.pairs.len();
-    let bootstraps: Vec<Vec<Pair>> = (0..k as u64)
-        .map(|seed| {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-            (0..m).map(|_| work.pairs[rng.random_range(0..m)]).collect()
-        })
-        .collect();
-    let answers: Vec<&[Pair]> = bootstraps.iter().map(|b| b.as_slice()).collect();
-    let seeds: Vec<u64> = (0..k as u64).collect();
-    let nets: Vec<Mlp> = seeds.iter().map(|&s| CalibratedFeature::init_net(s)).collect();
-    let run = std::thread::scope(|scope| {
-        scope
-            .spawn(|| -> anyhow::Result<_> {
-                let (mut together, mut alone) = (Vec::new(), Vec::new());
-                let mut same = true;
-                for _ in 0..repeat {
-                    let t = Instant::now();
-                    let joint = train_members(nets.clone(), &answers, &seeds, work.rows(), &work.config)?;
-                    together.push(t.elapsed().as_secs_f64());
-                    let t = Instant::now();
-                    let single: Vec<Mlp> = (0..k)
-                        .map(|i| train_net(nets[i].clone(), work.rows(), answers[i], &work.config, seeds[i]).0)
-                        .collect();
-                    alone.push(t.elapsed().as_secs_f64());
-                    same &= joint.iter().zip(&single).all(|((a, _), b)| a.params == b.params);
-                }
-                Ok((together, alone, same))
-            })
-            .join()
-    })
-    .map_err(|_| anyhow!("the benchmark thread panicked"))??;
-    let (mut together, mut alone, same) = run;
-    if !same {
-        bail!("an ensemble member differs from the network trained alone with its seed");
-    }
-    let ((t_med, t_min), (a_med, a_min)) = (summary(&mut together), summary(&mut alone));
-    println!("\nensemble of {k} (each member its own seed and bootstrap), one thread, {repeat} runs each:");
-    println!("| training | median (ms) | min (ms) | networks/s (median) | per network (ms) |");
-    println!("|---|---|---|---|---|");
-    for (name, med, min) in [("one at a time (fused)", a_med, a_min), ("together", t_med, t_min)] {
-        println!(
-            "| {name} | {:.1} | {:.1} | {:.1} | {:.1} |",
-            med * 1e3,
-            min * 1e3,
-            k as f64 / med,
-            med * 1e3 / k as f64
-        );
-    }
-    println!("together: {:.2}x the networks per second; every member identical to training it alone", a_med / t_med);
     Ok(())
 }
