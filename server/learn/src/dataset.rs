@@ -36,6 +36,19 @@ impl StateTable {
         self.base.len()
     }
 
+    /// The rows of the states `indices`, in that order: a model evaluated on them gives, state
+    /// for state, the values it gives on the whole table (each row is computed on its own).
+    pub fn subset(&self, indices: &[usize]) -> StateTable {
+        let w = crate::InputSpace::CALIBRATED_WIDTH;
+        let mw = crate::InputSpace::MULTITASK_WIDTH;
+        StateTable {
+            calibrated_rows: std::array::from_fn(|f| rows_of(&self.calibrated_rows[f], w, indices)),
+            multitask_rows: rows_of(&self.multitask_rows, mw, indices),
+            ground_truth: indices.iter().map(|&i| self.ground_truth[i]).collect(),
+            base: indices.iter().map(|&i| self.base[i]).collect(),
+        }
+    }
+
     /// Whether it has no states.
     pub fn is_empty(&self) -> bool {
         self.base.is_empty()
@@ -139,5 +152,32 @@ impl Dataset {
             out.push(Pair { first: a as u32, second: b as u32, label: answer.label() as f32, head });
         }
         out
+    }
+}
+
+/// Rows `indices` (in that order) of a row-major matrix `width` wide.
+pub(crate) fn rows_of(matrix: &[f32], width: usize, indices: &[usize]) -> Vec<f32> {
+    indices.iter().flat_map(|&i| matrix[i * width..(i + 1) * width].iter().copied()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_subset_gives_each_state_the_values_of_the_whole_table() {
+        let data = Dataset::new(attune_sim::Environment::Cup, 300, 4, 1).expect("states");
+        let picked = [17usize, 3, 250, 3, 99];
+        let sub = data.table.subset(&picked);
+        assert_eq!(sub.len(), picked.len());
+        let net = crate::CalibratedFeature::init_net(2);
+        let (all, some) = (net.predict(&data.table.calibrated_rows[1]), net.predict(&sub.calibrated_rows[1]));
+        for (k, &i) in picked.iter().enumerate() {
+            assert_eq!(some[k].to_bits(), all[i].to_bits(), "state {i}");
+            assert_eq!(sub.ground_truth[k], data.table.ground_truth[i]);
+            assert_eq!(sub.base[k], data.table.base[i]);
+        }
+        let mw = crate::InputSpace::MULTITASK_WIDTH;
+        assert_eq!(&sub.multitask_rows[2 * mw..3 * mw], &data.table.multitask_rows[250 * mw..251 * mw]);
     }
 }

@@ -451,6 +451,7 @@ fn run_job(
     seed: u64,
     progress: &(dyn Fn() + Sync),
 ) -> Result<ExperimentResults, SamplingError> {
+    use rayon::prelude::*;
     let data = Dataset::new(env, config.n_states, seed, 1)?;
     let human = &config.human;
     let mut out = ExperimentResults::default();
@@ -476,22 +477,21 @@ fn run_job(
             derive(seed, env, P_FEATURE_INIT, i as u64),
         )
     };
-    let features: Vec<CalibratedFeature> = (0..3).map(|i| train_feature(i, config.m_rep, P_FEATURE_QUERIES)).collect();
+    // Every unit below is independent and seeded, and collected in order: the workers of the
+    // pool steal them, so no core idles while another finishes a job, and the results are
+    // the same on any number of threads.
+    let features: Vec<CalibratedFeature> =
+        (0..3).into_par_iter().map(|i| train_feature(i, config.m_rep, P_FEATURE_QUERIES)).collect();
     // Learning curves (Appendix C.2).
-    for i in 0..3 {
-        let rows = test_rows(&data.table.calibrated_rows[i], InputSpace::CALIBRATED_WIDTH);
-        let truth = test_truth(i);
-        for &m in &config.curve_m {
+    let curve_units: Vec<(usize, usize)> = (0..3).flat_map(|i| config.curve_m.iter().map(move |&m| (i, m))).collect();
+    out.curves = curve_units
+        .par_iter()
+        .map(|&(i, m)| {
+            let rows = test_rows(&data.table.calibrated_rows[i], InputSpace::CALIBRATED_WIDTH);
             let cf = train_feature(i, m, P_CURVE);
-            out.curves.push(CurvePoint {
-                env,
-                feature: env.features()[i],
-                seed,
-                m,
-                mse: mse(&cf.evaluate_rows(&rows), &truth),
-            });
-        }
-    }
+            CurvePoint { env, feature: env.features()[i], seed, m, mse: mse(&cf.evaluate_rows(&rows), &test_truth(i)) }
+        })
+        .collect();
     if seed == config.seeds[0] {
         out.features.extend(features.iter().cloned());
     }
@@ -509,131 +509,159 @@ fn run_job(
     let traj_states: Vec<attune_sim::State> =
         sets.iter().flat_map(|s| s.trajectories.iter().flatten().copied()).collect();
     let traj_table = StateTable::new(&data.inputs, &traj_states);
+    // Reward accuracy reads a model's values only at the evaluation pairs' states: the models
+    // are evaluated on those (a fifth of the table), the pairs renumbered into them.
+    let mut eval_states: Vec<usize> = eval_pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
+    eval_states.sort_unstable();
+    eval_states.dedup();
+    let local = |s: usize| eval_states.binary_search(&s).unwrap_or_default();
+    let eval_pairs_local: Vec<(usize, usize)> = eval_pairs.iter().map(|&(a, b)| (local(a), local(b))).collect();
+    let eval_table = data.table.subset(&eval_states);
 
-    for fs in [FeatureSet::Single(0), FeatureSet::Single(1), FeatureSet::Single(2), FeatureSet::All] {
-        let flags = fs.flags();
-        let m_rep = if fs == FeatureSet::All { 3 * config.m_rep } else { config.m_rep };
-        let rewards: Vec<GroundTruthReward> = (0..config.test_rewards)
-            .map(|k| {
-                GroundTruthReward::sample(env, flags, derive(seed, env, P_TEST_REWARD, fs.index() * 1000 + k as u64))
-            })
-            .collect();
-        let truth_all: Vec<Vec<f64>> =
-            rewards.iter().map(|r| (0..data.table.len()).map(|i| data.table.reward_value(r, i)).collect()).collect();
-        let truth_traj: Vec<Vec<f64>> =
-            rewards.iter().map(|r| (0..traj_table.len()).map(|i| traj_table.reward_value(r, i)).collect()).collect();
-        let max_m = config.m_rew.iter().copied().max().unwrap_or(0).max(config.trajectory_m_rew);
-        let queries = |k: usize, skip_equal: bool| -> Vec<Pair> {
-            let mut rng = ChaCha8Rng::seed_from_u64(derive(
-                seed,
-                env,
-                P_REWARD_QUERIES,
-                fs.index() * 1000 + k as u64 + if skip_equal { 500 } else { 0 },
-            ));
-            data.reward_queries(&rewards[k], max_m, skip_equal, 0, human, &mut rng)
-        };
-        let mut m_values = config.m_rew.clone();
-        if !m_values.contains(&config.trajectory_m_rew) {
-            m_values.push(config.trajectory_m_rew);
-        }
-
-        for &method in &config.methods {
-            // The representation, and its frozen rows for all states and trajectory states.
-            let (frozen_all, frozen_traj, width, trunk, rep) = match method {
-                Method::Calibrated => {
-                    let rep = CalibratedRepresentation {
-                        features: std::array::from_fn(|i| flags[i].then(|| features[i].clone())),
-                    };
-                    (
-                        rep.rows(&data.table.calibrated_rows, &data.table.base),
-                        rep.rows(&traj_table.calibrated_rows, &traj_table.base),
-                        3,
-                        None,
-                        Some(rep),
+    let feature_sets = [FeatureSet::Single(0), FeatureSet::Single(1), FeatureSet::Single(2), FeatureSet::All];
+    let per_set: Vec<Vec<ResultRow>> = feature_sets
+        .par_iter()
+        .map(|&fs| {
+            let flags = fs.flags();
+            let m_rep = if fs == FeatureSet::All { 3 * config.m_rep } else { config.m_rep };
+            let rewards: Vec<GroundTruthReward> = (0..config.test_rewards)
+                .map(|k| {
+                    GroundTruthReward::sample(
+                        env,
+                        flags,
+                        derive(seed, env, P_TEST_REWARD, fs.index() * 1000 + k as u64),
                     )
-                }
-                Method::Baseline(b) => {
-                    let t = pretrain(&data, b, fs, flags, m_rep, config, seed, env).0;
-                    (
-                        t.predict(&data.table.multitask_rows),
-                        t.predict(&traj_table.multitask_rows),
-                        EMBEDDING,
-                        Some(t),
-                        None,
-                    )
-                }
+                })
+                .collect();
+            let truth_eval: Vec<Vec<f64>> =
+                rewards.iter().map(|r| eval_states.iter().map(|&i| data.table.reward_value(r, i)).collect()).collect();
+            let truth_traj: Vec<Vec<f64>> = rewards
+                .iter()
+                .map(|r| (0..traj_table.len()).map(|i| traj_table.reward_value(r, i)).collect())
+                .collect();
+            let max_m = config.m_rew.iter().copied().max().unwrap_or(0).max(config.trajectory_m_rew);
+            let queries = |k: usize, skip_equal: bool| -> Vec<Pair> {
+                let mut rng = ChaCha8Rng::seed_from_u64(derive(
+                    seed,
+                    env,
+                    P_REWARD_QUERIES,
+                    fs.index() * 1000 + k as u64 + if skip_equal { 500 } else { 0 },
+                ));
+                data.reward_queries(&rewards[k], max_m, skip_equal, 0, human, &mut rng)
             };
-            for variant in [Variant::Frozen, Variant::FineTuned] {
-                let mut acc_sum = vec![0.0; m_values.len()];
-                let mut acc_n = vec![0usize; m_values.len()];
-                let mut traj_sum = 0.0;
-                let mut traj_n = 0usize;
-                for k in 0..config.test_rewards {
-                    let all_queries = queries(k, method == Method::Calibrated);
-                    for (mi, &m) in m_values.iter().enumerate() {
-                        let pairs = &all_queries[..m.min(all_queries.len())];
-                        let init = derive(seed, env, P_REWARD_INIT, fs.index() * 1000 + k as u64);
-                        let model = learn_reward(
+            let mut m_values = config.m_rew.clone();
+            if !m_values.contains(&config.trajectory_m_rew) {
+                m_values.push(config.trajectory_m_rew);
+            }
+
+            let per_method: Vec<Vec<ResultRow>> = config
+                .methods
+                .par_iter()
+                .map(|&method| {
+                    let mut rows = Vec::new();
+                    // The representation, and its frozen rows for all states and trajectory states.
+                    let (frozen_all, frozen_traj, width, trunk, rep) = match method {
+                        Method::Calibrated => {
+                            let rep = CalibratedRepresentation {
+                                features: std::array::from_fn(|i| flags[i].then(|| features[i].clone())),
+                            };
+                            (
+                                rep.rows(&data.table.calibrated_rows, &data.table.base),
+                                rep.rows(&traj_table.calibrated_rows, &traj_table.base),
+                                3,
+                                None,
+                                Some(rep),
+                            )
+                        }
+                        Method::Baseline(b) => {
+                            let t = pretrain(&data, b, fs, flags, m_rep, config, seed, env).0;
+                            (
+                                t.predict(&data.table.multitask_rows),
+                                t.predict(&traj_table.multitask_rows),
+                                EMBEDDING,
+                                Some(t),
+                                None,
+                            )
+                        }
+                    };
+                    let frozen_eval = crate::dataset::rows_of(&frozen_all, width, &eval_states);
+                    for variant in [Variant::Frozen, Variant::FineTuned] {
+                        let mut acc_sum = vec![0.0; m_values.len()];
+                        let mut acc_n = vec![0usize; m_values.len()];
+                        let mut traj_sum = 0.0;
+                        let mut traj_n = 0usize;
+                        for k in 0..config.test_rewards {
+                            let all_queries = queries(k, method == Method::Calibrated);
+                            for (mi, &m) in m_values.iter().enumerate() {
+                                let pairs = &all_queries[..m.min(all_queries.len())];
+                                let init = derive(seed, env, P_REWARD_INIT, fs.index() * 1000 + k as u64);
+                                let model = learn_reward(
+                                    method,
+                                    variant,
+                                    pairs,
+                                    init,
+                                    &frozen_all,
+                                    width,
+                                    trunk.as_ref(),
+                                    rep.as_ref(),
+                                    &data,
+                                );
+                                if config.m_rew.contains(&m) {
+                                    let pred = evaluate(&model, &eval_table, &frozen_eval);
+                                    if let Some(a) = reward_accuracy(&pred, &truth_eval[k], &eval_pairs_local) {
+                                        acc_sum[mi] += a;
+                                        acc_n[mi] += 1;
+                                    }
+                                }
+                                if m == config.trajectory_m_rew && !sets.is_empty() {
+                                    let pred = evaluate(&model, &traj_table, &frozen_traj);
+                                    let mut offset = 0;
+                                    for set in &sets {
+                                        let mut learned = Vec::new();
+                                        let mut truth = Vec::new();
+                                        for t in &set.trajectories {
+                                            let n = t.len();
+                                            learned
+                                                .push(pred[offset..offset + n].iter().map(|&v| v as f64).sum::<f64>());
+                                            truth.push(truth_traj[k][offset..offset + n].iter().sum::<f64>());
+                                            offset += n;
+                                        }
+                                        if let Some(v) = induced_trajectory_reward(&learned, &truth) {
+                                            traj_sum += v;
+                                            traj_n += 1;
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                        let row = |m: usize, metric: Metric, value: f64| ResultRow {
+                            env,
+                            experiment: fs.experiment(),
+                            feature_set: fs,
                             method,
                             variant,
-                            pairs,
-                            init,
-                            &frozen_all,
-                            width,
-                            trunk.as_ref(),
-                            rep.as_ref(),
-                            &data,
-                        );
-                        if config.m_rew.contains(&m) {
-                            let pred = evaluate(&model, &data.table, &frozen_all);
-                            if let Some(a) = reward_accuracy(&pred, &truth_all[k], &eval_pairs) {
-                                acc_sum[mi] += a;
-                                acc_n[mi] += 1;
+                            seed,
+                            m_rew: m,
+                            metric,
+                            value,
+                        };
+                        for (mi, &m) in m_values.iter().enumerate() {
+                            if acc_n[mi] > 0 {
+                                rows.push(row(m, Metric::RewardAccuracy, acc_sum[mi] / acc_n[mi] as f64));
                             }
                         }
-                        if m == config.trajectory_m_rew && !sets.is_empty() {
-                            let pred = evaluate(&model, &traj_table, &frozen_traj);
-                            let mut offset = 0;
-                            for set in &sets {
-                                let mut learned = Vec::new();
-                                let mut truth = Vec::new();
-                                for t in &set.trajectories {
-                                    let n = t.len();
-                                    learned.push(pred[offset..offset + n].iter().map(|&v| v as f64).sum::<f64>());
-                                    truth.push(truth_traj[k][offset..offset + n].iter().sum::<f64>());
-                                    offset += n;
-                                }
-                                if let Some(v) = induced_trajectory_reward(&learned, &truth) {
-                                    traj_sum += v;
-                                    traj_n += 1;
-                                }
-                            }
+                        if traj_n > 0 {
+                            rows.push(row(config.trajectory_m_rew, Metric::TrajectoryReward, traj_sum / traj_n as f64));
                         }
                     }
-                }
-                let row = |m: usize, metric: Metric, value: f64| ResultRow {
-                    env,
-                    experiment: fs.experiment(),
-                    feature_set: fs,
-                    method,
-                    variant,
-                    seed,
-                    m_rew: m,
-                    metric,
-                    value,
-                };
-                for (mi, &m) in m_values.iter().enumerate() {
-                    if acc_n[mi] > 0 {
-                        out.rows.push(row(m, Metric::RewardAccuracy, acc_sum[mi] / acc_n[mi] as f64));
-                    }
-                }
-                if traj_n > 0 {
-                    out.rows.push(row(config.trajectory_m_rew, Metric::TrajectoryReward, traj_sum / traj_n as f64));
-                }
-            }
-        }
-        progress();
-    }
+                    rows
+                })
+                .collect();
+            progress();
+            per_method.into_iter().flatten().collect()
+        })
+        .collect();
+    out.rows.extend(per_set.into_iter().flatten());
     Ok(out)
 }
 

@@ -82,19 +82,21 @@ pub fn train_net(net: Mlp, rows: &[f32], pairs: &[Pair], config: &TrainConfig, s
     }
 }
 
-/// The minibatch order of every epoch, drawn from `seed` as [`crate::train`] draws it.
-struct BatchOrder {
+/// The minibatch order of every epoch, drawn from `seed` as [`crate::train`] draws it (what an
+/// outside implementation needs to train on the very same batches).
+pub struct BatchOrder {
     rng: ChaCha8Rng,
     order: Vec<usize>,
 }
 
 impl BatchOrder {
-    fn new(pairs: usize, seed: u64) -> BatchOrder {
+    /// The orders of `pairs` answers from `seed`.
+    pub fn new(pairs: usize, seed: u64) -> BatchOrder {
         BatchOrder { rng: ChaCha8Rng::seed_from_u64(seed), order: (0..pairs).collect() }
     }
 
-    /// The next epoch's order.
-    fn shuffle(&mut self) -> &[usize] {
+    /// The next epoch's order: answer indices, cut into batches in turn.
+    pub fn shuffle(&mut self) -> &[usize] {
         self.order.shuffle(&mut self.rng);
         &self.order
     }

@@ -2,7 +2,7 @@
 //! kernels against the fused step on every instruction set the CPU has, and the same training in
 //! PyTorch, all in one run so the ratios compare like with like.
 
-use anyhow::{anyhow, bail};
+use anyhow::{Context, anyhow, bail};
 use attune_learn::fused::{FusedShape, train_net};
 use attune_learn::nn::{Isa, Mlp, best_isa, set_isa};
 use attune_learn::{CalibratedFeature, Dataset, NetScorer, Pair, TrainConfig};
@@ -20,6 +20,17 @@ pub struct BenchCalibratedArgs {
     /// Runs of each variant, taken in turn; the median is reported.
     #[arg(long, default_value_t = 7, value_parser = clap::value_parser!(u64).range(1..=100))]
     pub repeat: u64,
+    /// Also train the same network on the same batches in PyTorch
+    /// (`server/learn/bench/pytorch_calibrated.py`; `pip install -r
+    /// server/learn/bench/requirements.txt`) and compare times and test MSE.
+    #[arg(long)]
+    pub against_pytorch: bool,
+    /// The Python that has PyTorch.
+    #[arg(long, default_value = "python3")]
+    pub python: std::path::PathBuf,
+    /// The PyTorch script.
+    #[arg(long, default_value = "server/learn/bench/pytorch_calibrated.py")]
+    pub pytorch_script: std::path::PathBuf,
 }
 
 /// The Weighted Block `table` feature (reshaped by the block's weight): states, answers, config.
@@ -186,5 +197,165 @@ pub fn run(a: BenchCalibratedArgs) -> anyhow::Result<()> {
         );
     }
     println!("every variant trained the same network from the same seed, bit for bit");
+    if a.against_pytorch {
+        against_pytorch(&work, &a)?;
+    }
+    Ok(())
+}
+
+/// One run of the PyTorch script (one training) on the exported data.
+fn run_pytorch(a: &BenchCalibratedArgs, data: &std::path::Path) -> anyhow::Result<PytorchRun> {
+    let output = std::process::Command::new(&a.python)
+        .arg(&a.pytorch_script)
+        .arg("--data")
+        .arg(data)
+        .arg("--repeat")
+        .arg("1")
+        .env("OMP_NUM_THREADS", "1")
+        .output()
+        .with_context(|| format!("running {} {}", a.python.display(), a.pytorch_script.display()))?;
+    if !output.status.success() {
+        let err = String::from_utf8_lossy(&output.stderr);
+        let tail: Vec<&str> = err.lines().rev().take(3).collect();
+        bail!(
+            "the PyTorch script failed ({}): {}",
+            output.status,
+            tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
+        );
+    }
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let line = stdout.lines().last().ok_or_else(|| anyhow!("the PyTorch script printed nothing"))?;
+    serde_json::from_str(line).context("reading the PyTorch script's result")
+}
+
+/// What the PyTorch script prints.
+#[derive(serde::Deserialize)]
+struct PytorchRun {
+    torch: String,
+    threads: u64,
+    times_s: Vec<f64>,
+    first_epoch_loss: f64,
+    last_epoch_loss: f64,
+    params: Vec<f32>,
+}
+
+/// Trains seed 0's network on the same batches in PyTorch; compares times, losses and test MSE.
+fn against_pytorch(work: &Workload, a: &BenchCalibratedArgs) -> anyhow::Result<()> {
+    use attune_learn::fused::BatchOrder;
+    let seed = 0;
+    let init = CalibratedFeature::init_net(seed);
+    let m = work.pairs.len();
+    let mut order = BatchOrder::new(m, seed);
+    let orders: Vec<Vec<usize>> = (0..work.config.epochs).map(|_| order.shuffle().to_vec()).collect();
+    let input = serde_json::json!({
+        "config": {
+            "lr": work.config.lr,
+            "weight_decay": work.config.weight_decay,
+            "batch": work.config.batch,
+            "equal_weight": work.config.loss.equal_weight,
+            "logit_reg": work.config.loss.logit_reg,
+        },
+        "layers": init.layers.iter().map(|l| [l.inputs, l.outputs]).collect::<Vec<_>>(),
+        "init": init.params,
+        "width": attune_learn::InputSpace::CALIBRATED_WIDTH,
+        "rows": work.rows(),
+        "pairs": work.pairs.iter().map(|p| (p.first, p.second, p.label)).collect::<Vec<_>>(),
+        "orders": orders,
+    });
+    let path = std::env::temp_dir().join(format!("attune-pytorch-{}.json", std::process::id()));
+    std::fs::write(&path, serde_json::to_vec(&input)?).with_context(|| format!("writing {}", path.display()))?;
+    // attune and PyTorch take turns, one training each, so a slow moment of the machine falls
+    // on both (PyTorch's import and loading are outside its timing).
+    let (mut attune_times, mut torch_times) = (Vec::new(), Vec::new());
+    let mut run = None;
+    let mut after_pytorch = Vec::new();
+    for _ in 0..a.repeat {
+        // Two trainings a turn: the first right after PyTorch's process ran, the second not.
+        for times in [&mut after_pytorch, &mut attune_times] {
+            let t = Instant::now();
+            let trained = std::thread::scope(|s| {
+                s.spawn(|| train_net(init.clone(), work.rows(), &work.pairs, &work.config, seed)).join()
+            });
+            times.push(t.elapsed().as_secs_f64());
+            std::hint::black_box(trained.map_err(|_| anyhow!("the training thread panicked"))?);
+        }
+        let result = run_pytorch(a, &path);
+        let result = match result {
+            Ok(r) => r,
+            Err(e) => {
+                let _ = std::fs::remove_file(&path);
+                return Err(e);
+            }
+        };
+        torch_times.extend_from_slice(&result.times_s);
+        run = Some(result);
+    }
+    let _ = std::fs::remove_file(&path);
+    let mut run = run.ok_or_else(|| anyhow!("no PyTorch run"))?;
+    if run.params.len() != init.len() {
+        bail!("the PyTorch script returned {} parameters, the network has {}", run.params.len(), init.len());
+    }
+
+    // Both networks evaluated by attune, normalised over the training states as a study does.
+    let (net, curve) = train_net(init.clone(), work.rows(), &work.pairs, &work.config, seed);
+    let model = CalibratedFeature::train(
+        work.data.inputs,
+        2,
+        work.rows(),
+        work.pairs.clone(),
+        String::new(),
+        work.config,
+        seed,
+    );
+    let torch_model =
+        CalibratedFeature { net: Mlp { params: std::mem::take(&mut run.params), ..net.clone() }, ..model.clone() };
+    let w = attune_learn::InputSpace::CALIBRATED_WIDTH;
+    let mut seen: Vec<u32> = work.pairs.iter().flat_map(|p| [p.first, p.second]).collect();
+    seen.sort_unstable();
+    seen.dedup();
+    let seen_rows: Vec<f32> =
+        seen.iter().flat_map(|&r| work.rows()[r as usize * w..(r as usize + 1) * w].to_vec()).collect();
+    let test = &work.data.split.test;
+    let test_rows: Vec<f32> = test.iter().flat_map(|&i| work.rows()[i * w..(i + 1) * w].to_vec()).collect();
+    let mse = |mut cf: CalibratedFeature| {
+        cf.normalize_over(&seen_rows);
+        let v = cf.evaluate_rows(&test_rows);
+        test.iter().zip(&v).map(|(&i, &p)| (p as f64 - work.data.table.ground_truth[i][2]).powi(2)).sum::<f64>()
+            / v.len().max(1) as f64
+    };
+    let (attune_mse, torch_mse) = (mse(model), mse(torch_model));
+    let (t_med, t_min) = summary(&mut torch_times);
+    let fused = summary(&mut attune_times);
+    println!(
+        "\nthe same network (seed 0's weights) on the same batches, one thread each; PyTorch {} ({} thread), {} runs:",
+        run.torch, run.threads, a.repeat
+    );
+    println!(
+        "| implementation | median (ms) | min (ms) | epoch 1 loss | epoch {} loss | test MSE ({} states) |",
+        curve.len(),
+        test.len()
+    );
+    println!("|---|---|---|---|---|---|");
+    let (first, last) = (curve.first().copied().unwrap_or(0.0), curve.last().copied().unwrap_or(0.0));
+    println!(
+        "| attune (fused, {:?}) | {:.1} | {:.1} | {first:.7} | {last:.5} | {attune_mse:.4} |",
+        best_isa(),
+        fused.0 * 1e3,
+        fused.1 * 1e3
+    );
+    println!(
+        "| PyTorch | {:.1} | {:.1} | {:.7} | {:.5} | {torch_mse:.4} |",
+        t_med * 1e3,
+        t_min * 1e3,
+        run.first_epoch_loss,
+        run.last_epoch_loss
+    );
+    let first = summary(&mut after_pytorch);
+    println!("attune is {:.1}x faster (medians; {:.1}x by the minimum)", t_med / fused.0, t_min / fused.1);
+    println!(
+        "(attune's first training after each PyTorch run, not counted above: median {:.1} ms, min {:.1} ms)",
+        first.0 * 1e3,
+        first.1 * 1e3
+    );
     Ok(())
 }
