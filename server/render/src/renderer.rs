@@ -75,10 +75,9 @@ fn adapter_rank(device_type: wgpu::DeviceType, backend: wgpu::Backend) -> (u8, u
 /// How edges are smoothed.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Antialiasing {
-    /// 4x MSAA on a hardware GPU. On a CPU rasteriser, where 4x MSAA doubles the frame time,
-    /// FXAA on frames without a point cloud (a query's states: the arm's and the table's edges,
-    /// within the frame budget) and nothing on point-cloud frames, where FXAA costs as much as
-    /// the drawing (BENCHMARKS.md, "Smooth edges on a CPU").
+    /// 4x MSAA on a hardware GPU. On a CPU rasteriser, where 4x MSAA more than doubles the frame
+    /// time, FXAA on every frame: under a fifth more than an unsmoothed frame, point clouds included
+    /// (BENCHMARKS.md, "Smooth edges on a CPU").
     #[default]
     Auto,
     /// 4x MSAA wherever the adapter supports it (FXAA where it does not).
@@ -94,20 +93,12 @@ pub enum Antialiasing {
 /// the 15 ms budget, so `Auto` leaves it off on CPU adapters.
 const AUTO_MSAA_ON_CPU: bool = false;
 
-/// Which frames a renderer smooths with FXAA.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum FxaaUse {
-    Never,
-    Always,
-    WithoutPointCloud,
-}
-
 /// How [`Renderer::with_options`] builds a renderer.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct RendererOptions {
     /// Backends to try; None tries [`BACKEND_PREFERENCE`] in order.
     pub backends: Option<wgpu::Backends>,
-    /// Edge smoothing. `Auto`: 4x MSAA on GPUs, off on CPU rasterisers where it triples the cost.
+    /// Edge smoothing. `Auto`: 4x MSAA on GPUs, FXAA on CPU rasterisers where MSAA costs too much.
     pub antialiasing: Antialiasing,
 }
 
@@ -187,8 +178,6 @@ struct Scratch {
     glows: GrowBuffer,
     cloud_texture: wgpu::Texture,
     cloud_bind_group: wgpu::BindGroup,
-    /// FXAA's working memory, kept between frames.
-    fxaa: crate::fxaa::Buffers,
     /// Most recently used last.
     targets: Vec<Targets>,
 }
@@ -218,8 +207,8 @@ pub struct Renderer {
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     sample_count: u32,
-    /// Which read-back frames get FXAA.
-    fxaa: FxaaUse,
+    /// Whether read-back frames get FXAA.
+    fxaa: bool,
     max_side: u32,
     pipelines: Pipelines,
     /// Sphere, small sphere, cylinder, small cylinder, cube: the order of [`Instances::counts`].
@@ -341,14 +330,8 @@ impl Renderer {
             Antialiasing::Auto => info.device_type != wgpu::DeviceType::Cpu || AUTO_MSAA_ON_CPU,
         };
         let sample_count = if want && msaa_ok { 4 } else { 1 };
-        // FXAA where asked for, or where MSAA was and the adapter cannot; by default on a CPU
-        // rasteriser for the frames it fits the budget of.
-        let fxaa = match aa {
-            _ if sample_count > 1 => FxaaUse::Never,
-            Antialiasing::Fxaa | Antialiasing::Msaa4 => FxaaUse::Always,
-            Antialiasing::Auto => FxaaUse::WithoutPointCloud,
-            Antialiasing::Off => FxaaUse::Never,
-        };
+        // FXAA wherever MSAA is not on, unless edges were asked to stay as drawn.
+        let fxaa = sample_count == 1 && aa != Antialiasing::Off;
         let max_side = limits.max_texture_dimension_2d.min(MAX_SIDE);
 
         let globals_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -437,7 +420,6 @@ impl Renderer {
             glows: GrowBuffer::new("glow instances"),
             cloud_texture,
             cloud_bind_group,
-            fxaa: Default::default(),
             targets: Vec::new(),
         };
         let r = Renderer {
@@ -486,14 +468,12 @@ impl Renderer {
         self.sample_count
     }
 
-    /// How this renderer smooths edges: [`Antialiasing::Msaa4`], [`Antialiasing::Fxaa`] (every
-    /// frame), [`Antialiasing::Off`], or [`Antialiasing::Auto`] for a CPU rasteriser's default
-    /// (FXAA on frames without a point cloud).
+    /// How this renderer smooths edges, as [`Antialiasing::Auto`] resolved on its adapter:
+    /// [`Antialiasing::Msaa4`], [`Antialiasing::Fxaa`] or [`Antialiasing::Off`].
     pub fn antialiasing(&self) -> Antialiasing {
         match (self.sample_count, self.fxaa) {
             (4, _) => Antialiasing::Msaa4,
-            (_, FxaaUse::Always) => Antialiasing::Fxaa,
-            (_, FxaaUse::WithoutPointCloud) => Antialiasing::Auto,
+            (_, true) => Antialiasing::Fxaa,
             _ => Antialiasing::Off,
         }
     }
@@ -531,12 +511,7 @@ impl Renderer {
         };
         let mut image = {
             let mut scratch = self.scratch.lock().map_err(|_| RenderError::Device("renderer lock poisoned".into()))?;
-            let smooth = match self.fxaa {
-                FxaaUse::Always => true,
-                FxaaUse::WithoutPointCloud => frame.points.as_ref().is_none_or(|p| p.positions.is_empty()),
-                FxaaUse::Never => false,
-            };
-            self.draw(&mut scratch, &prepared, width, height, smooth)?
+            self.draw(&mut scratch, &prepared, width, height, self.fxaa)?
         };
         if let Some(l) = &frame.legend {
             legend::draw(&mut image, l);
@@ -688,7 +663,12 @@ impl Renderer {
         let mut rgba = Vec::with_capacity(row * height as usize);
         {
             let data = slice.get_mapped_range().map_err(|e| RenderError::Readback(e.to_string()))?;
-            if t.padded_row as usize == row {
+            let source = crate::fxaa::Pixels::new(&data, width as usize, height as usize, t.padded_row as usize);
+            if let Some(source) = source.filter(|_| smooth) {
+                // FXAA reads the mapped rows where they are and writes every pixel once.
+                rgba.resize(row * height as usize, 0);
+                crate::fxaa::smooth_into(source, &mut rgba);
+            } else if t.padded_row as usize == row {
                 rgba.extend_from_slice(&data[..row * height as usize]);
             } else {
                 for y in 0..height as usize {
@@ -699,9 +679,6 @@ impl Renderer {
         }
         t.readback.unmap();
         self.take_device_error()?;
-        if smooth {
-            crate::fxaa::apply_with(&mut rgba, width as usize, height as usize, &mut s.fxaa);
-        }
         Ok(Image { width, height, rgba })
     }
 }

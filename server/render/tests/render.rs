@@ -329,13 +329,17 @@ fn fxaa_softens_the_scenes_edges_and_nothing_else() {
     assert_eq!(on_edge, changed.len(), "FXAA changed pixels away from any edge");
     let d = diff(&a, &b);
     assert!(d.mean_abs < 2.0, "a soft touch overall: mean difference {:.2}/255", d.mean_abs);
-    // a CPU rasteriser's default: FXAA on a query's states, not on point clouds (too dear there)
+    // a CPU rasteriser's default: FXAA on every frame, a query's states and point clouds alike
     if renderer().is_software() {
-        assert_eq!(renderer().antialiasing(), Antialiasing::Auto);
+        assert_eq!(renderer().antialiasing(), Antialiasing::Fxaa);
         assert_eq!(renderer().render(&scene(), &front(), W, H).unwrap().rgba, b.rgba, "states are smoothed");
         let side = CameraPreset::Side.camera();
-        let (cloud_default, cloud_plain) =
-            (renderer().render(&cloud(), &side, W, H).unwrap(), plain.render(&cloud(), &side, W, H).unwrap());
-        assert_eq!(cloud_default.rgba, cloud_plain.rgba, "point clouds are not");
+        let (cloud_default, cloud_plain, cloud_smoothed) = (
+            renderer().render(&cloud(), &side, W, H).unwrap(),
+            plain.render(&cloud(), &side, W, H).unwrap(),
+            smoothed.render(&cloud(), &side, W, H).unwrap(),
+        );
+        assert_ne!(cloud_default.rgba, cloud_plain.rgba, "point clouds are smoothed too");
+        assert_eq!(cloud_default.rgba, cloud_smoothed.rgba);
     }
 }
