@@ -291,10 +291,68 @@ mod kernels {
         }
     }
 
+    /// A narrow layer (a reward's one output, the baselines' 7-wide embedding, a few training
+    /// heads): one row's outputs are too few independent sums to hide the adds' latency, so
+    /// `ROWS` rows go at once. Each output is still summed over the inputs in order.
+    #[inline(always)]
+    fn forward_narrow<const OUT: usize, const ROWS: usize>(
+        x: &[f32],
+        w: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n_in: usize,
+        act: Activation,
+    ) {
+        let bias: [f32; OUT] = b.try_into().expect("bias width");
+        let rows = x.len() / n_in;
+        let mut r = 0;
+        while r + ROWS <= rows {
+            let xs = &x[r * n_in..(r + ROWS) * n_in];
+            let mut acc = [bias; ROWS];
+            for k in 0..n_in {
+                let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
+                for (i, a) in acc.iter_mut().enumerate() {
+                    let u = xs[i * n_in + k];
+                    for j in 0..OUT {
+                        a[j] += u * wr[j];
+                    }
+                }
+            }
+            for (i, a) in acc.iter().enumerate() {
+                for j in 0..OUT {
+                    y[(r + i) * OUT + j] = act.apply(a[j]);
+                }
+            }
+            r += ROWS;
+        }
+        for r in r..rows {
+            let x0 = &x[r * n_in..(r + 1) * n_in];
+            let mut a0 = bias;
+            for k in 0..n_in {
+                let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
+                for j in 0..OUT {
+                    a0[j] += x0[k] * wr[j];
+                }
+            }
+            for j in 0..OUT {
+                y[r * OUT + j] = act.apply(a0[j]);
+            }
+        }
+    }
+
     #[inline(always)]
     fn forward_impl(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
-        if n_out == WIDE {
-            return forward_fixed::<WIDE>(x, w, b, y, n_in, act);
+        match n_out {
+            WIDE => return forward_fixed::<WIDE>(x, w, b, y, n_in, act),
+            1 => return forward_narrow::<1, 8>(x, w, b, y, n_in, act),
+            2 => return forward_narrow::<2, 4>(x, w, b, y, n_in, act),
+            3 => return forward_narrow::<3, 4>(x, w, b, y, n_in, act),
+            4 => return forward_narrow::<4, 4>(x, w, b, y, n_in, act),
+            5 => return forward_narrow::<5, 2>(x, w, b, y, n_in, act),
+            6 => return forward_narrow::<6, 2>(x, w, b, y, n_in, act),
+            7 => return forward_narrow::<7, 2>(x, w, b, y, n_in, act),
+            8 => return forward_narrow::<8, 2>(x, w, b, y, n_in, act),
+            _ => {}
         }
         for (xr, yr) in x.chunks_exact(n_in).zip(y.chunks_exact_mut(n_out)) {
             yr.copy_from_slice(b);
@@ -611,6 +669,37 @@ mod tests {
         // out = 3*5.1 - 2*(-0.002) + 0.25 = 15.554
         let out = m.predict(&[1.0, 2.0]);
         assert!((out[0] - 15.554).abs() < 1e-5, "{out:?}");
+    }
+
+    #[test]
+    fn every_layer_width_sums_each_output_in_input_order() {
+        // The narrow and wide kernels block rows differently; each output must still be the
+        // plain in-order sum, bit for bit, whatever the batch's remainder after the blocks.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for n_out in [1, 2, 3, 4, 5, 6, 7, 8, 9, 32] {
+            for (n_in, batch) in [(32, 19), (7, 9), (26, 1), (3, 8)] {
+                let layer = Mlp::new(&[n_in, n_out], Activation::LeakyRelu, Activation::LeakyRelu, Init::XavierLeakyRelu, &mut rng);
+                let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let (w, b) = layer.params.split_at(n_in * n_out);
+                let expected: Vec<f32> = (0..batch * n_out)
+                    .map(|i| {
+                        let (r, j) = (i / n_out, i % n_out);
+                        let mut z = b[j];
+                        for k in 0..n_in {
+                            z += x[r * n_in + k] * w[k * n_out + j];
+                        }
+                        Activation::LeakyRelu.apply(z)
+                    })
+                    .collect();
+                for isa in [Isa::Baseline, Isa::Avx2] {
+                    set_isa(isa);
+                    let got = layer.predict(&x);
+                    let same = got.iter().zip(&expected).all(|(a, e)| a.to_bits() == e.to_bits());
+                    assert!(same, "{n_in} -> {n_out}, batch {batch}, {isa:?}: {got:?} against {expected:?}");
+                }
+                set_isa(best_isa());
+            }
+        }
     }
 
     #[test]
