@@ -198,9 +198,31 @@ impl Mlp {
     }
 
     /// The outputs for a batch, without keeping activations for a backward pass.
+    ///
+    /// Evaluations run over tens of thousands of rows (every state of a trajectory set), so the
+    /// rows go through the whole network a block at a time, in two cache-sized buffers, rather
+    /// than layer by layer over the whole batch (which kept every layer's output, tens of
+    /// megabytes, for nothing). Each row's arithmetic is the same either way.
     pub fn predict(&self, x: &[f32]) -> Vec<f32> {
-        let mut acts = Activations::default();
-        self.forward(x, &mut acts).to_vec()
+        /// 256 rows of 32 floats: 32 KB a buffer.
+        const BLOCK: usize = 256;
+        let n_in = self.inputs();
+        let rows = x.len().checked_div(n_in).unwrap_or(0);
+        let mut out = Vec::with_capacity(rows * self.outputs());
+        let (mut here, mut there) = (Vec::new(), Vec::new());
+        for block in x[..rows * n_in].chunks(BLOCK * n_in.max(1)) {
+            let r = block.len() / n_in;
+            for (l, layer) in self.layers.iter().enumerate() {
+                let w = &self.params[layer.weight_offset..layer.bias_offset];
+                let b = &self.params[layer.bias_offset..layer.bias_offset + layer.outputs];
+                there.resize(r * layer.outputs, 0.0);
+                let input: &[f32] = if l == 0 { block } else { &here };
+                kernels::forward(input, w, b, &mut there, layer.inputs, layer.outputs, layer.activation);
+                std::mem::swap(&mut here, &mut there);
+            }
+            out.extend_from_slice(&here);
+        }
+        out
     }
 
     /// Backward pass for the last [`Mlp::forward`] on `acts`: adds the gradient of the loss with
@@ -368,28 +390,77 @@ mod kernels {
         }
     }
 
-    /// `gw[k, :] += sum_b x[b, k] dz[b, :]` with the row of `gw` held in registers.
+    /// `gw[k, :] += sum_b x[b, k] dz[b, :]`, `KB` rows of `gw` held in registers at once (two for a
+    /// wide layer, four or eight for a narrow one), so that there are enough independent sums to
+    /// hide the adds' latency; each element still adds the batch's rows in order.
     #[inline(always)]
-    fn weight_grad_fixed<const OUT: usize>(x: &[f32], dz: &[f32], gw: &mut [f32], n_in: usize) {
+    fn weight_grad_blocked<const OUT: usize, const KB: usize>(x: &[f32], dz: &[f32], gw: &mut [f32], n_in: usize) {
         let rows = dz.len() / OUT;
-        for k in 0..n_in {
-            let g: &mut [f32; OUT] = (&mut gw[k * OUT..(k + 1) * OUT]).try_into().expect("grad row");
-            let mut acc = *g;
+        let mut k0 = 0;
+        while k0 + KB <= n_in {
+            let block = &mut gw[k0 * OUT..(k0 + KB) * OUT];
+            let mut acc = [[0.0f32; OUT]; KB];
+            for (a, g) in acc.iter_mut().zip(block.chunks_exact(OUT)) {
+                a.copy_from_slice(g);
+            }
             for r in 0..rows {
-                let xk = x[r * n_in + k];
                 let d: &[f32; OUT] = dz[r * OUT..(r + 1) * OUT].try_into().expect("dz row");
-                for j in 0..OUT {
-                    acc[j] += xk * d[j];
+                let xs: &[f32; KB] = x[r * n_in + k0..r * n_in + k0 + KB].try_into().expect("x block");
+                for (a, &u) in acc.iter_mut().zip(xs) {
+                    for j in 0..OUT {
+                        a[j] += u * d[j];
+                    }
                 }
             }
-            *g = acc;
+            for (a, g) in acc.iter().zip(block.chunks_exact_mut(OUT)) {
+                g.copy_from_slice(a);
+            }
+            k0 += KB;
+        }
+        if k0 < n_in {
+            weight_grad_any(&x[k0..], dz, &mut gw[k0 * OUT..], n_in, OUT);
+        }
+    }
+
+    /// `gw[k, :] += sum_b x[b, k] dz[b, :]` for any width, rows of the batch in order; `x` may
+    /// start part-way into its first row (the columns `gw` covers), rows `n_in` apart.
+    #[inline(always)]
+    fn weight_grad_any(x: &[f32], dz: &[f32], gw: &mut [f32], n_in: usize, n_out: usize) {
+        let cols = gw.len() / n_out;
+        for (r, dr) in dz.chunks_exact(n_out).enumerate() {
+            let xr = &x[r * n_in..r * n_in + cols];
+            for (k, &xk) in xr.iter().enumerate() {
+                let gr = &mut gw[k * n_out..(k + 1) * n_out];
+                for (g, &dj) in gr.iter_mut().zip(dr) {
+                    *g += xk * dj;
+                }
+            }
         }
     }
 
     /// `dx[b, :] = sum_j dz[b, j] wt[j, :]` over the transposed weights, `IN` wide in registers.
     #[inline(always)]
+    /// Two rows at a time, each weight column loaded once for both (and twice the independent
+    /// sums); each element still sums over `j` in order.
     fn input_grad_fixed<const IN: usize>(wt: &[f32], dz: &[f32], dx: &mut [f32], n_out: usize) {
-        for (dr, xr) in dz.chunks_exact(n_out).zip(dx.chunks_exact_mut(IN)) {
+        let pairs = dz.len() / n_out / 2;
+        let (dz_pairs, dz_rest) = dz.split_at(pairs * 2 * n_out);
+        let (dx_pairs, dx_rest) = dx.split_at_mut(pairs * 2 * IN);
+        for (dr, xr) in dz_pairs.chunks_exact(2 * n_out).zip(dx_pairs.chunks_exact_mut(2 * IN)) {
+            let (d0, d1) = dr.split_at(n_out);
+            let (mut a0, mut a1) = ([0.0f32; IN], [0.0f32; IN]);
+            for j in 0..n_out {
+                let wr: &[f32; IN] = wt[j * IN..(j + 1) * IN].try_into().expect("weight column");
+                let (u, v) = (d0[j], d1[j]);
+                for i in 0..IN {
+                    a0[i] += u * wr[i];
+                    a1[i] += v * wr[i];
+                }
+            }
+            xr[..IN].copy_from_slice(&a0);
+            xr[IN..].copy_from_slice(&a1);
+        }
+        for (dr, xr) in dz_rest.chunks_exact(n_out).zip(dx_rest.chunks_exact_mut(IN)) {
             let mut acc = [0.0f32; IN];
             for (j, &dj) in dr.iter().enumerate() {
                 let wr: &[f32; IN] = wt[j * IN..(j + 1) * IN].try_into().expect("weight column");
@@ -442,17 +513,17 @@ mod kernels {
                 *gbj += dj;
             }
         }
-        if n_out == WIDE {
-            weight_grad_fixed::<WIDE>(x, dy, gw, n_in);
-        } else {
-            for (xr, dr) in x.chunks_exact(n_in).zip(dy.chunks_exact(n_out)) {
-                for (k, &xk) in xr.iter().enumerate() {
-                    let gr = &mut gw[k * n_out..(k + 1) * n_out];
-                    for (g, &dj) in gr.iter_mut().zip(dr) {
-                        *g += xk * dj;
-                    }
-                }
-            }
+        match n_out {
+            WIDE => weight_grad_blocked::<WIDE, 2>(x, dy, gw, n_in),
+            1 => weight_grad_blocked::<1, 8>(x, dy, gw, n_in),
+            2 => weight_grad_blocked::<2, 4>(x, dy, gw, n_in),
+            3 => weight_grad_blocked::<3, 4>(x, dy, gw, n_in),
+            4 => weight_grad_blocked::<4, 4>(x, dy, gw, n_in),
+            5 => weight_grad_blocked::<5, 4>(x, dy, gw, n_in),
+            6 => weight_grad_blocked::<6, 4>(x, dy, gw, n_in),
+            7 => weight_grad_blocked::<7, 4>(x, dy, gw, n_in),
+            8 => weight_grad_blocked::<8, 4>(x, dy, gw, n_in),
+            _ => weight_grad_any(x, dy, gw, n_in, n_out),
         }
         if let Some(dx) = dx {
             if n_in == WIDE && n_out <= 64 {
@@ -678,7 +749,13 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         for n_out in [1, 2, 3, 4, 5, 6, 7, 8, 9, 32] {
             for (n_in, batch) in [(32, 19), (7, 9), (26, 1), (3, 8)] {
-                let layer = Mlp::new(&[n_in, n_out], Activation::LeakyRelu, Activation::LeakyRelu, Init::XavierLeakyRelu, &mut rng);
+                let layer = Mlp::new(
+                    &[n_in, n_out],
+                    Activation::LeakyRelu,
+                    Activation::LeakyRelu,
+                    Init::XavierLeakyRelu,
+                    &mut rng,
+                );
                 let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-1.0..1.0)).collect();
                 let (w, b) = layer.params.split_at(n_in * n_out);
                 let expected: Vec<f32> = (0..batch * n_out)
@@ -700,6 +777,22 @@ mod tests {
                 set_isa(best_isa());
             }
         }
+    }
+
+    #[test]
+    fn predict_in_blocks_is_the_forward_pass_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let m =
+            Mlp::new(&[26, 32, 32, 7, 1], Activation::LeakyRelu, Activation::Identity, Init::XavierLeakyRelu, &mut rng);
+        for rows in [1, 255, 256, 257, 600] {
+            let x: Vec<f32> = (0..rows * 26).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut acts = Activations::default();
+            let whole = m.forward(&x, &mut acts).to_vec();
+            let blocked = m.predict(&x);
+            assert_eq!(blocked.len(), rows);
+            assert!(whole.iter().zip(&blocked).all(|(a, b)| a.to_bits() == b.to_bits()), "{rows} rows");
+        }
+        assert!(m.predict(&[]).is_empty());
     }
 
     #[test]
