@@ -274,6 +274,21 @@ mod kernels {
     /// Width specialised so the accumulators live in registers.
     const WIDE: usize = 32;
 
+    /// One row of `y = act(x w + b)`: the blocked kernels' leftover rows.
+    #[inline(always)]
+    fn forward_row<const OUT: usize>(x0: &[f32], w: &[f32], bias: [f32; OUT], y: &mut [f32], act: Activation) {
+        let mut a0 = bias;
+        for (k, &u) in x0.iter().enumerate() {
+            let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
+            for j in 0..OUT {
+                a0[j] += u * wr[j];
+            }
+        }
+        for (yj, &a) in y.iter_mut().zip(&a0) {
+            *yj = act.apply(a);
+        }
+    }
+
     #[inline(always)]
     fn forward_fixed<const OUT: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
         let bias: [f32; OUT] = b.try_into().expect("bias width");
@@ -299,17 +314,7 @@ mod kernels {
             r += 2;
         }
         if r < rows {
-            let x0 = &x[r * n_in..(r + 1) * n_in];
-            let mut a0 = bias;
-            for k in 0..n_in {
-                let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
-                for j in 0..OUT {
-                    a0[j] += x0[k] * wr[j];
-                }
-            }
-            for j in 0..OUT {
-                y[r * OUT + j] = act.apply(a0[j]);
-            }
+            forward_row(&x[r * n_in..(r + 1) * n_in], w, bias, &mut y[r * OUT..(r + 1) * OUT], act);
         }
     }
 
@@ -348,17 +353,7 @@ mod kernels {
             r += ROWS;
         }
         for r in r..rows {
-            let x0 = &x[r * n_in..(r + 1) * n_in];
-            let mut a0 = bias;
-            for k in 0..n_in {
-                let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
-                for j in 0..OUT {
-                    a0[j] += x0[k] * wr[j];
-                }
-            }
-            for j in 0..OUT {
-                y[r * OUT + j] = act.apply(a0[j]);
-            }
+            forward_row(&x[r * n_in..(r + 1) * n_in], w, bias, &mut y[r * OUT..(r + 1) * OUT], act);
         }
     }
 
