@@ -357,14 +357,69 @@ mod kernels {
         }
     }
 
+    /// Most inputs a padded narrow layer copies onto the stack (the trunks' 32, with room).
+    const PADDED_INPUTS: usize = 64;
+
+    /// A layer of five to eight outputs (the baselines' 7-wide embedding): its weight rows are
+    /// copied once into rows of eight, the lanes past `OUT` zero, so that every row of the batch
+    /// is one whole-register multiply and add per input, eight rows at a time. Each output is
+    /// still the bias plus the inputs' products in input order; the padding lanes are dropped.
+    #[inline(always)]
+    fn forward_padded<const OUT: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+        let mut wp = [[0.0f32; 8]; PADDED_INPUTS];
+        for (row, wk) in wp.iter_mut().zip(w.chunks_exact(OUT)) {
+            row[..OUT].copy_from_slice(wk);
+        }
+        let wp = &wp[..n_in];
+        let mut bias = [0.0f32; 8];
+        bias[..OUT].copy_from_slice(&b[..OUT]);
+        let rows = x.len() / n_in;
+        let mut r = 0;
+        while r + 8 <= rows {
+            let xs = &x[r * n_in..(r + 8) * n_in];
+            let mut acc = [bias; 8];
+            for (k, wr) in wp.iter().enumerate() {
+                for (i, a) in acc.iter_mut().enumerate() {
+                    let u = xs[i * n_in + k];
+                    for j in 0..8 {
+                        a[j] += u * wr[j];
+                    }
+                }
+            }
+            for (i, a) in acc.iter().enumerate() {
+                for j in 0..OUT {
+                    y[(r + i) * OUT + j] = act.apply(a[j]);
+                }
+            }
+            r += 8;
+        }
+        for r in r..rows {
+            let x0 = &x[r * n_in..(r + 1) * n_in];
+            let mut a = bias;
+            for (&u, wr) in x0.iter().zip(wp) {
+                for j in 0..8 {
+                    a[j] += u * wr[j];
+                }
+            }
+            for j in 0..OUT {
+                y[r * OUT + j] = act.apply(a[j]);
+            }
+        }
+    }
+
     #[inline(always)]
     fn forward_impl(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
+        let padded = n_in <= PADDED_INPUTS;
         match n_out {
             WIDE => return forward_fixed::<WIDE>(x, w, b, y, n_in, act),
             1 => return forward_narrow::<1, 8>(x, w, b, y, n_in, act),
             2 => return forward_narrow::<2, 4>(x, w, b, y, n_in, act),
             3 => return forward_narrow::<3, 4>(x, w, b, y, n_in, act),
             4 => return forward_narrow::<4, 4>(x, w, b, y, n_in, act),
+            5 if padded => return forward_padded::<5>(x, w, b, y, n_in, act),
+            6 if padded => return forward_padded::<6>(x, w, b, y, n_in, act),
+            7 if padded => return forward_padded::<7>(x, w, b, y, n_in, act),
+            8 if padded => return forward_padded::<8>(x, w, b, y, n_in, act),
             5 => return forward_narrow::<5, 2>(x, w, b, y, n_in, act),
             6 => return forward_narrow::<6, 2>(x, w, b, y, n_in, act),
             7 => return forward_narrow::<7, 2>(x, w, b, y, n_in, act),
@@ -414,6 +469,45 @@ mod kernels {
         }
         if k0 < n_in {
             weight_grad_any(&x[k0..], dz, &mut gw[k0 * OUT..], n_in, OUT);
+        }
+    }
+
+    /// `gw[k, :] += sum_b x[b, k] dz[b, :]` for five to eight outputs: the batch's gradient rows
+    /// are copied (64 at a time) into rows of eight, padding lanes zero, and eight rows of `gw`
+    /// are held in registers, one whole register each. Each element still adds the batch's rows
+    /// in order (a block's sums are stored and picked up again, which changes no bit).
+    #[inline(always)]
+    fn weight_grad_padded<const OUT: usize>(x: &[f32], dz: &[f32], gw: &mut [f32], n_in: usize) {
+        const BLOCK: usize = 64;
+        let rows = dz.len() / OUT;
+        let mut dp = [[0.0f32; 8]; BLOCK];
+        let whole = n_in / 8 * 8;
+        for r0 in (0..rows).step_by(BLOCK) {
+            let n = BLOCK.min(rows - r0);
+            for (row, d) in dp.iter_mut().zip(dz[r0 * OUT..(r0 + n) * OUT].chunks_exact(OUT)) {
+                row[..OUT].copy_from_slice(d);
+            }
+            for k0 in (0..whole).step_by(8) {
+                let mut acc = [[0.0f32; 8]; 8];
+                for (a, g) in acc.iter_mut().zip(gw[k0 * OUT..(k0 + 8) * OUT].chunks_exact(OUT)) {
+                    a[..OUT].copy_from_slice(g);
+                }
+                for (i, d) in dp[..n].iter().enumerate() {
+                    let r = r0 + i;
+                    let xs: &[f32; 8] = x[r * n_in + k0..r * n_in + k0 + 8].try_into().expect("x block");
+                    for (a, &u) in acc.iter_mut().zip(xs) {
+                        for j in 0..8 {
+                            a[j] += u * d[j];
+                        }
+                    }
+                }
+                for (a, g) in acc.iter().zip(gw[k0 * OUT..(k0 + 8) * OUT].chunks_exact_mut(OUT)) {
+                    g.copy_from_slice(&a[..OUT]);
+                }
+            }
+        }
+        if whole < n_in {
+            weight_grad_any(&x[whole..], dz, &mut gw[whole * OUT..], n_in, OUT);
         }
     }
 
@@ -484,6 +578,53 @@ mod kernels {
         s + acc.iter().sum::<f32>()
     }
 
+    /// `dx[b, k] = dot(w[k, :], dz[b, :])` for a layer of at most eight inputs (the heads over
+    /// the 7-wide embedding), `k` in the lanes of one register: [`dot`]'s very sums (eight
+    /// partial sums over the outputs by `j % 8`, added in lane order, then the leftover
+    /// outputs'), computed for all inputs at once instead of reduced across lanes input by input.
+    #[inline(always)]
+    fn input_grad_dot_lanes(w: &[f32], dz: &[f32], dx: &mut [f32], n_in: usize, n_out: usize) {
+        // the weights transposed, output-major, padding lanes zero
+        let mut wt = [[0.0f32; 8]; PADDED_INPUTS];
+        for (k, wk) in w.chunks_exact(n_out).enumerate() {
+            for (row, &v) in wt.iter_mut().zip(wk) {
+                row[k] = v;
+            }
+        }
+        let wt = &wt[..n_out];
+        let chunks = n_out / 8;
+        // what `Iterator::sum` starts from, so that the sum of the partial sums is `dot`'s
+        let neutral: f32 = std::iter::empty::<f32>().sum();
+        for (dr, xr) in dz.chunks_exact(n_out).zip(dx.chunks_exact_mut(n_in)) {
+            let mut partial = [[0.0f32; 8]; 8];
+            for c in 0..chunks {
+                for (l, p) in partial.iter_mut().enumerate() {
+                    let j = c * 8 + l;
+                    let (d, wj) = (dr[j], &wt[j]);
+                    for k in 0..8 {
+                        p[k] += wj[k] * d;
+                    }
+                }
+            }
+            let mut rest = [0.0f32; 8];
+            for j in chunks * 8..n_out {
+                let (d, wj) = (dr[j], &wt[j]);
+                for k in 0..8 {
+                    rest[k] += wj[k] * d;
+                }
+            }
+            let mut sum = [neutral; 8];
+            for p in &partial {
+                for k in 0..8 {
+                    sum[k] += p[k];
+                }
+            }
+            for (k, v) in xr.iter_mut().enumerate() {
+                *v = rest[k] + sum[k];
+            }
+        }
+    }
+
     #[allow(clippy::too_many_arguments, unsafe_code)]
     #[inline(always)]
     fn backward_impl(
@@ -514,10 +655,10 @@ mod kernels {
             2 => weight_grad_blocked::<2, 4>(x, dy, gw, n_in),
             3 => weight_grad_blocked::<3, 4>(x, dy, gw, n_in),
             4 => weight_grad_blocked::<4, 4>(x, dy, gw, n_in),
-            5 => weight_grad_blocked::<5, 4>(x, dy, gw, n_in),
-            6 => weight_grad_blocked::<6, 4>(x, dy, gw, n_in),
-            7 => weight_grad_blocked::<7, 4>(x, dy, gw, n_in),
-            8 => weight_grad_blocked::<8, 4>(x, dy, gw, n_in),
+            5 => weight_grad_padded::<5>(x, dy, gw, n_in),
+            6 => weight_grad_padded::<6>(x, dy, gw, n_in),
+            7 => weight_grad_padded::<7>(x, dy, gw, n_in),
+            8 => weight_grad_padded::<8>(x, dy, gw, n_in),
             _ => weight_grad_any(x, dy, gw, n_in, n_out),
         }
         if let Some(dx) = dx {
@@ -534,6 +675,9 @@ mod kernels {
                 // SAFETY: the first n_out * WIDE elements were all written just above.
                 let wt = unsafe { std::slice::from_raw_parts(wt, n_out * WIDE) };
                 return input_grad_fixed::<WIDE>(wt, dy, dx, n_out);
+            }
+            if n_in <= 8 && n_out <= PADDED_INPUTS {
+                return input_grad_dot_lanes(w, dy, dx, n_in, n_out);
             }
             for (dxr, dr) in dx.chunks_exact_mut(n_in).zip(dy.chunks_exact(n_out)) {
                 for (k, v) in dxr.iter_mut().enumerate() {
@@ -768,6 +912,69 @@ mod tests {
                     let got = layer.predict(&x);
                     let same = got.iter().zip(&expected).all(|(a, e)| a.to_bits() == e.to_bits());
                     assert!(same, "{n_in} -> {n_out}, batch {batch}, {isa:?}: {got:?} against {expected:?}");
+                }
+                set_isa(best_isa());
+            }
+        }
+    }
+
+    #[test]
+    fn every_layer_width_accumulates_gradients_in_a_fixed_order() {
+        // Weight gradients add the batch's rows in order onto what the gradient held; input
+        // gradients of a 32-input layer sum the outputs in order, of any other layer in the
+        // eight-lane order of `dot`. Every blocking of rows, inputs and lanes must keep these.
+        fn dot_order(a: &[f32], b: &[f32]) -> f32 {
+            let mut acc = [0.0f32; 8];
+            let chunks = a.len() / 8;
+            for c in 0..chunks {
+                for l in 0..8 {
+                    acc[l] += a[c * 8 + l] * b[c * 8 + l];
+                }
+            }
+            let mut s = 0.0;
+            for i in chunks * 8..a.len() {
+                s += a[i] * b[i];
+            }
+            s + acc.iter().sum::<f32>()
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        for n_out in [1, 2, 3, 4, 5, 6, 7, 8, 9, 13, 32] {
+            for (n_in, batch) in [(32, 19), (7, 70), (26, 70), (3, 8), (1, 65)] {
+                let layer =
+                    Mlp::new(&[n_in, n_out], Activation::Identity, Activation::Identity, Init::TorchDefault, &mut rng);
+                let x: Vec<f32> = (0..batch * n_in).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let dy: Vec<f32> = (0..batch * n_out).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let before: Vec<f32> = (0..layer.len()).map(|_| rng.random_range(-1.0..1.0)).collect();
+                let w = &layer.params[..n_in * n_out];
+                let mut expected_gw = before[..n_in * n_out].to_vec();
+                for r in 0..batch {
+                    for k in 0..n_in {
+                        for j in 0..n_out {
+                            expected_gw[k * n_out + j] += x[r * n_in + k] * dy[r * n_out + j];
+                        }
+                    }
+                }
+                let expected_dx: Vec<f32> = (0..batch * n_in)
+                    .map(|i| {
+                        let (r, k) = (i / n_in, i % n_in);
+                        let (wk, dr) = (&w[k * n_out..(k + 1) * n_out], &dy[r * n_out..(r + 1) * n_out]);
+                        if n_in == 32 {
+                            wk.iter().zip(dr).fold(0.0, |acc, (&a, &b)| acc + b * a)
+                        } else {
+                            dot_order(wk, dr)
+                        }
+                    })
+                    .collect();
+                for isa in [Isa::Baseline, Isa::Avx2] {
+                    set_isa(isa);
+                    let mut acts = Activations::default();
+                    layer.forward(&x, &mut acts);
+                    let mut grads = before.clone();
+                    let mut dx = Vec::new();
+                    layer.backward(&mut acts, &dy, &mut grads, Some(&mut dx));
+                    let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&grads[..n_in * n_out]), bits(&expected_gw), "{n_in} -> {n_out}, {isa:?}: weights");
+                    assert_eq!(bits(&dx), bits(&expected_dx), "{n_in} -> {n_out}, batch {batch}, {isa:?}: inputs");
                 }
                 set_isa(best_isa());
             }
