@@ -26,6 +26,7 @@
 mod baselines;
 mod calibrated;
 mod dataset;
+pub mod ensemble;
 pub mod experiment;
 mod ftz;
 pub mod fused;

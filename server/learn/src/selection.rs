@@ -15,6 +15,7 @@
 //! answers give the same next pair on any machine and thread count.
 
 use crate::calibrated::{CalibratedFeature, InputSpace};
+use crate::ensemble::{Member, train_ensemble};
 use crate::preference::{Pair, TrainConfig};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -248,22 +249,17 @@ struct Ensemble {
 impl Ensemble {
     fn train(rows: &[f32], answered: &[Pair], config: &SelectionConfig, seed: u64) -> Ensemble {
         let training = config.member_training(answered.len());
-        let members: Vec<crate::nn::Mlp> = (0..config.ensemble as u64)
+        let members: Vec<Member> = (0..config.ensemble as u64)
             .map(|k| {
                 let member_seed = seed.wrapping_add(k.wrapping_mul(0xA24B_AED4_963E_E407));
                 let mut rng = ChaCha8Rng::seed_from_u64(member_seed);
                 let bootstrap: Vec<Pair> =
                     (0..answered.len()).map(|_| answered[rng.random_range(0..answered.len())]).collect();
-                crate::fused::train_net(
-                    CalibratedFeature::init_net(member_seed),
-                    rows,
-                    &bootstrap,
-                    &training,
-                    member_seed,
-                )
-                .0
+                Member { net: CalibratedFeature::init_net(member_seed), pairs: bootstrap, seed: member_seed }
             })
             .collect();
+        let members: Vec<crate::nn::Mlp> =
+            train_ensemble(members, rows, &training).into_iter().map(|t| t.net).collect();
         let diffs = differences(&members, rows, &answered.iter().map(|p| (p.first, p.second)).collect::<Vec<_>>());
         let equal_share = answered.iter().filter(|p| p.label == 0.5).count() as f64 / answered.len().max(1) as f64;
         Ensemble { members, delta: fit_equal_band(&diffs, equal_share) }

@@ -31,6 +31,10 @@ pub struct BenchCalibratedArgs {
     /// The PyTorch script.
     #[arg(long, default_value = "server/learn/bench/pytorch_calibrated.py")]
     pub pytorch_script: std::path::PathBuf,
+    /// Instead of the kernels' table: networks per second of an ensemble of K members (seeds
+    /// 0..K on the same answers) against one network, on one core and on all of them.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(2..=256))]
+    pub ensemble: Option<u64>,
 }
 
 /// The Weighted Block `table` feature (reshaped by the block's weight): states, answers, config.
@@ -130,6 +134,9 @@ fn flop_per_cycle(isa: Isa) -> f64 {
 pub fn run(a: BenchCalibratedArgs) -> anyhow::Result<()> {
     let work = Workload::new(a.m as usize)?;
     let repeat = a.repeat as usize;
+    if let Some(k) = a.ensemble {
+        return ensemble(&work, k as usize, repeat);
+    }
     let isas: Vec<Isa> = [Isa::Baseline, Isa::Avx2].into_iter().filter(|&i| set_isa(i)).collect();
     set_isa(best_isa());
     let variants: Vec<(Path, Isa)> =
@@ -357,5 +364,57 @@ fn against_pytorch(work: &Workload, a: &BenchCalibratedArgs) -> anyhow::Result<(
         first.0 * 1e3,
         first.1 * 1e3
     );
+    Ok(())
+}
+
+/// Networks per second: one network alone (one thread), then K members through
+/// `train_ensemble` in a pool of one thread and in a pool of every core, taking turns.
+fn ensemble(work: &Workload, k: usize, repeat: usize) -> anyhow::Result<()> {
+    use attune_learn::ensemble::{Member, train_ensemble};
+    let members: Vec<Member> = (0..k as u64)
+        .map(|seed| Member { net: CalibratedFeature::init_net(seed), pairs: work.pairs.clone(), seed })
+        .collect();
+    let cores = super::default_threads();
+    let pools = [1, cores]
+        .into_iter()
+        .map(|n| rayon::ThreadPoolBuilder::new().num_threads(n).build().map(|p| (n, p)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let (mut alone, mut together) = (Vec::new(), vec![Vec::new(); pools.len()]);
+    let mut first = None;
+    for _ in 0..repeat {
+        let (one, pool) = &pools[0];
+        debug_assert_eq!(*one, 1);
+        let t = Instant::now();
+        std::hint::black_box(pool.install(|| train_once(work, Path::Fused, 0)));
+        alone.push(t.elapsed().as_secs_f64());
+        for (times, (_, pool)) in together.iter_mut().zip(&pools) {
+            let t = Instant::now();
+            let trained = pool.install(|| train_ensemble(members.clone(), work.rows(), &work.config));
+            times.push(t.elapsed().as_secs_f64());
+            first.get_or_insert(trained);
+        }
+    }
+    let trained = first.ok_or_else(|| anyhow!("no ensemble was trained"))?;
+    for (seed, member) in trained.iter().enumerate() {
+        if member.net != train_once(work, Path::Fused, seed as u64) {
+            bail!("ensemble member {seed} differs from the network trained alone from seed {seed}");
+        }
+    }
+    let (one, _) = summary(&mut alone);
+    println!(
+        "calibrated feature (24-32-32-32-1), M = {}, {} epochs, batch {}: an ensemble of {k} (seeds 0..{k}, the same answers), {repeat} runs each",
+        work.pairs.len(),
+        work.config.epochs,
+        work.config.batch
+    );
+    println!("| training | threads | median (ms) | networks per second | against one network |");
+    println!("|---|---|---|---|---|");
+    println!("| one network | 1 | {:.1} | {:.1} | 1.00x |", one * 1e3, 1.0 / one);
+    for (times, (n, _)) in together.iter_mut().zip(&pools) {
+        let (median, _) = summary(times);
+        let rate = k as f64 / median;
+        println!("| ensemble of {k} | {n} | {:.1} | {rate:.1} | {:.2}x |", median * 1e3, rate * one);
+    }
+    println!("every member is bit for bit the network trained alone from its seed");
     Ok(())
 }
