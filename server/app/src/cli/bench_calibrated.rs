@@ -380,24 +380,29 @@ fn ensemble(work: &Workload, k: usize, repeat: usize) -> anyhow::Result<()> {
         .map(|n| rayon::ThreadPoolBuilder::new().num_threads(n).build().map(|p| (n, p)))
         .collect::<Result<Vec<_>, _>>()?;
     let (mut alone, mut together) = (Vec::new(), vec![Vec::new(); pools.len()]);
-    let mut first = None;
+    // each pool's first ensemble, every one checked against the members trained alone
+    let mut first: Vec<Option<Vec<attune_learn::ensemble::Trained>>> = vec![None; pools.len()];
     for _ in 0..repeat {
         let (one, pool) = &pools[0];
         debug_assert_eq!(*one, 1);
         let t = Instant::now();
         std::hint::black_box(pool.install(|| train_once(work, Path::Fused, 0)));
         alone.push(t.elapsed().as_secs_f64());
-        for (times, (_, pool)) in together.iter_mut().zip(&pools) {
+        for ((times, kept), (_, pool)) in together.iter_mut().zip(&mut first).zip(&pools) {
             let t = Instant::now();
             let trained = pool.install(|| train_ensemble(members.clone(), work.rows(), &work.config));
             times.push(t.elapsed().as_secs_f64());
-            first.get_or_insert(trained);
+            kept.get_or_insert(trained);
         }
     }
-    let trained = first.ok_or_else(|| anyhow!("no ensemble was trained"))?;
-    for (seed, member) in trained.iter().enumerate() {
-        if member.net != train_once(work, Path::Fused, seed as u64) {
-            bail!("ensemble member {seed} differs from the network trained alone from seed {seed}");
+    for ((threads, _), trained) in pools.iter().zip(first) {
+        let trained = trained.ok_or_else(|| anyhow!("no ensemble was trained"))?;
+        for (seed, member) in trained.iter().enumerate() {
+            if member.net != train_once(work, Path::Fused, seed as u64) {
+                bail!(
+                    "ensemble member {seed} ({threads} threads) differs from the network trained alone from seed {seed}"
+                );
+            }
         }
     }
     let (one, _) = summary(&mut alone);
