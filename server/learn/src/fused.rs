@@ -222,12 +222,12 @@ fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut S
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
-        fn narrow(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
+        fn avx2(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
             gradient_impl::<Avx2Shuffles>(layers, params, grads, s, loss)
         }
         if isa() == Isa::Avx2 {
             // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
-            return unsafe { narrow(layers, params, grads, s, loss) };
+            return unsafe { avx2(layers, params, grads, s, loss) };
         }
     }
     gradient_impl::<ScalarMoves>(layers, params, grads, s, loss)

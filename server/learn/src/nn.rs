@@ -766,7 +766,8 @@ mod kernels {
     }
 
     /// Compiles `$body` (an `#[inline(always)]` kernel) twice and picks one at run time.
-    /// (An AVX-512 build was measured too: no faster at these widths, so it is not kept.)
+    /// (No AVX-512 build: the development machine has none, so one could not be measured, and an
+    /// unmeasured kernel is not kept.)
     macro_rules! dispatch {
         ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
             $(#[$m])*
@@ -776,10 +777,10 @@ mod kernels {
                 {
                     #[allow(clippy::too_many_arguments)]
                     #[target_feature(enable = "avx2,fma")]
-                    fn narrow($($arg: $ty),*) { $body($($arg),*) }
+                    fn avx2($($arg: $ty),*) { $body($($arg),*) }
                     match isa() {
                         // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
-                        Isa::Avx2 => return unsafe { narrow($($arg),*) },
+                        Isa::Avx2 => return unsafe { avx2($($arg),*) },
                         Isa::Baseline => {}
                     }
                 }
