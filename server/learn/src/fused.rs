@@ -233,9 +233,16 @@ fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut S
     gradient_impl::<ScalarMoves>(layers, params, grads, s, loss)
 }
 
-/// How 8 x 8 blocks of floats are transposed: the only step whose best form differs by
-/// instruction set (the arithmetic is the same code for all).
-trait Transpose8 {
+/// The steps whose best form differs by instruction set (the arithmetic, and so every result, is
+/// the same for all): how 8 x 8 blocks of floats are transposed, and how the wide forward pass
+/// walks its rows.
+trait StepForms {
+    /// Whether the wide forward pass walks whole rows in step ([`forward_wide_walked`]) or
+    /// indexes them ([`forward_wide_indexed`]). Measured, M = 100 (BENCHMARKS.md): walking is
+    /// 1.11x faster with AVX2 and 1.22x slower on the baseline, where the two rows' 16
+    /// accumulators fill every register of four lanes and the compiler spills differently.
+    const WALK_WHOLE_ROWS: bool;
+
     /// `dst[c * dst_stride + r] = src[r * src_stride + c]` for `r, c < 8`.
     fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize);
 }
@@ -243,7 +250,9 @@ trait Transpose8 {
 /// Element by element, for any CPU.
 struct ScalarMoves;
 
-impl Transpose8 for ScalarMoves {
+impl StepForms for ScalarMoves {
+    const WALK_WHOLE_ROWS: bool = false;
+
     #[inline(always)]
     fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize) {
         for r in 0..8 {
@@ -254,10 +263,12 @@ impl Transpose8 for ScalarMoves {
     }
 }
 
-/// Eight loads, 24 shuffles and eight stores; only instantiated inside `narrow` (AVX2).
+/// Eight loads, 24 shuffles and eight stores; only instantiated inside `avx2`.
 struct Avx2Shuffles;
 
-impl Transpose8 for Avx2Shuffles {
+impl StepForms for Avx2Shuffles {
+    const WALK_WHOLE_ROWS: bool = true;
+
     #[allow(unsafe_code)]
     #[inline(always)]
     fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize) {
@@ -308,7 +319,7 @@ impl Transpose8 for Avx2Shuffles {
 }
 
 #[inline(always)]
-fn gradient_impl<T: Transpose8>(
+fn gradient_impl<T: StepForms>(
     layers: &[Layer],
     params: &[f32],
     grads: &mut [f32],
@@ -323,7 +334,11 @@ fn gradient_impl<T: Transpose8>(
     for (l, layer) in hidden.iter().enumerate() {
         let (below, here) = s.hidden.split_at_mut(l);
         let input: &[f32] = if l == 0 { &s.x } else { &below[l - 1] };
-        forward_wide(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
+        if T::WALK_WHOLE_ROWS {
+            forward_wide_walked(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
+        } else {
+            forward_wide_indexed(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
+        }
     }
     let top: &[f32] = hidden.len().checked_sub(1).map_or(&s.x, |l| &s.hidden[l]);
     output_forward::<T>(top, weights(last), biases(last)[0], &mut s.z, last.inputs, &mut s.wt);
@@ -363,9 +378,48 @@ fn row_mut(v: &mut [f32], r: usize) -> &mut Row {
     (&mut v[r * WIDE..(r + 1) * WIDE]).try_into().expect("a WIDE row")
 }
 
-/// `y = act(x w + b)` into a `WIDE`-wide output, two rows per pass over the weights.
+/// `y = act(x w + b)` into a `WIDE`-wide output, two rows per pass over the weights; rows and
+/// weights walked as whole fixed-size rows in step, so the inner loop has no index to check.
+/// The AVX2 form (see [`StepForms::WALK_WHOLE_ROWS`]).
 #[inline(always)]
-fn forward_wide(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+fn forward_wide_walked(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+    let bias: Row = b.try_into().expect("bias width");
+    let (w, _) = w[..n_in * WIDE].as_chunks::<WIDE>();
+    let (y, _) = y[..x.len() / n_in * WIDE].as_chunks_mut::<WIDE>();
+    let pairs = x.chunks_exact(2 * n_in);
+    let last = pairs.remainder();
+    let mut y_pairs = y.chunks_exact_mut(2);
+    for (xp, yp) in pairs.zip(&mut y_pairs) {
+        let (x0, x1) = xp.split_at(n_in);
+        let (mut a0, mut a1) = (bias, bias);
+        for ((wr, &u), &v) in w.iter().zip(x0).zip(x1) {
+            for j in 0..WIDE {
+                a0[j] += u * wr[j];
+                a1[j] += v * wr[j];
+            }
+        }
+        for (yr, a) in yp.iter_mut().zip([a0, a1]) {
+            for j in 0..WIDE {
+                yr[j] = act.apply(a[j]);
+            }
+        }
+    }
+    if let Some(y0) = y_pairs.into_remainder().first_mut() {
+        let mut a0 = bias;
+        for (wr, &u) in w.iter().zip(last) {
+            for j in 0..WIDE {
+                a0[j] += u * wr[j];
+            }
+        }
+        for j in 0..WIDE {
+            y0[j] = act.apply(a0[j]);
+        }
+    }
+}
+
+/// [`forward_wide_walked`] with its rows and weights indexed: the baseline form.
+#[inline(always)]
+fn forward_wide_indexed(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
     let bias: Row = b.try_into().expect("bias width");
     let rows = x.len() / n_in;
     let mut r = 0;
@@ -410,7 +464,7 @@ fn forward_wide(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act
 /// block is transposed (into `columns`) so the eight sums, each still in input order, are one
 /// vector; otherwise (a linear model) row by row.
 #[inline(always)]
-fn output_forward<T: Transpose8>(x: &[f32], w: &[f32], b: f32, z: &mut [f32], n_in: usize, columns: &mut [f32]) {
+fn output_forward<T: StepForms>(x: &[f32], w: &[f32], b: f32, z: &mut [f32], n_in: usize, columns: &mut [f32]) {
     let mut r = 0;
     if n_in == WIDE {
         let w: &Row = w.try_into().expect("output weights");
@@ -518,7 +572,7 @@ fn weight_grad_wide(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
 }
 
 #[inline(always)]
-fn transpose_wide<T: Transpose8>(w: &[f32], wt: &mut [f32]) {
+fn transpose_wide<T: StepForms>(w: &[f32], wt: &mut [f32]) {
     for k0 in (0..WIDE).step_by(8) {
         for j0 in (0..WIDE).step_by(8) {
             T::transpose8(&w[k0 * WIDE + j0..], WIDE, &mut wt[j0 * WIDE + k0..], WIDE);

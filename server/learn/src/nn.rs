@@ -278,8 +278,7 @@ mod kernels {
     #[inline(always)]
     fn forward_row<const OUT: usize>(x0: &[f32], w: &[f32], bias: [f32; OUT], y: &mut [f32], act: Activation) {
         let mut a0 = bias;
-        for (k, &u) in x0.iter().enumerate() {
-            let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
+        for (wr, &u) in w.as_chunks::<OUT>().0.iter().zip(x0) {
             for j in 0..OUT {
                 a0[j] += u * wr[j];
             }
@@ -292,29 +291,31 @@ mod kernels {
     #[inline(always)]
     fn forward_fixed<const OUT: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
         let bias: [f32; OUT] = b.try_into().expect("bias width");
+        // rows and weights walked as whole rows in step: no index to check in the inner loop
+        let wr_all = w[..n_in * OUT].as_chunks::<OUT>().0;
+        let pairs = x.chunks_exact(2 * n_in);
+        let last = pairs.remainder();
         let rows = x.len() / n_in;
-        let mut r = 0;
+        let mut y_pairs = y[..rows * OUT].as_chunks_mut::<OUT>().0.chunks_exact_mut(2);
         // two rows at a time: each weight row is loaded once for both
-        while r + 2 <= rows {
-            let (x0, x1) = (&x[r * n_in..(r + 1) * n_in], &x[(r + 1) * n_in..(r + 2) * n_in]);
+        for (xp, yp) in pairs.zip(&mut y_pairs) {
+            let (x0, x1) = xp.split_at(n_in);
             let mut a0 = bias;
             let mut a1 = bias;
-            for k in 0..n_in {
-                let wr: &[f32; OUT] = w[k * OUT..(k + 1) * OUT].try_into().expect("weight row");
-                let (u, v) = (x0[k], x1[k]);
+            for ((wr, &u), &v) in wr_all.iter().zip(x0).zip(x1) {
                 for j in 0..OUT {
                     a0[j] += u * wr[j];
                     a1[j] += v * wr[j];
                 }
             }
-            for j in 0..OUT {
-                y[r * OUT + j] = act.apply(a0[j]);
-                y[(r + 1) * OUT + j] = act.apply(a1[j]);
+            for (yr, a) in yp.iter_mut().zip([a0, a1]) {
+                for j in 0..OUT {
+                    yr[j] = act.apply(a[j]);
+                }
             }
-            r += 2;
         }
-        if r < rows {
-            forward_row(&x[r * n_in..(r + 1) * n_in], w, bias, &mut y[r * OUT..(r + 1) * OUT], act);
+        if let Some(y0) = y_pairs.into_remainder().first_mut() {
+            forward_row(last, w, bias, y0, act);
         }
     }
 
@@ -562,8 +563,9 @@ mod kernels {
     }
 
     /// Dot product with eight accumulators so that it vectorises (floats do not reassociate).
+    /// The tests take its order as the definition of a narrow layer's input gradients.
     #[inline(always)]
-    fn dot(a: &[f32], b: &[f32]) -> f32 {
+    pub(super) fn dot(a: &[f32], b: &[f32]) -> f32 {
         let mut acc = [0.0f32; 8];
         let chunks = a.len() / 8;
         for c in 0..chunks {
@@ -924,20 +926,6 @@ mod tests {
         // Weight gradients add the batch's rows in order onto what the gradient held; input
         // gradients of a 32-input layer sum the outputs in order, of any other layer in the
         // eight-lane order of `dot`. Every blocking of rows, inputs and lanes must keep these.
-        fn dot_order(a: &[f32], b: &[f32]) -> f32 {
-            let mut acc = [0.0f32; 8];
-            let chunks = a.len() / 8;
-            for c in 0..chunks {
-                for l in 0..8 {
-                    acc[l] += a[c * 8 + l] * b[c * 8 + l];
-                }
-            }
-            let mut s = 0.0;
-            for i in chunks * 8..a.len() {
-                s += a[i] * b[i];
-            }
-            s + acc.iter().sum::<f32>()
-        }
         let mut rng = ChaCha8Rng::seed_from_u64(8);
         for n_out in [1, 2, 3, 4, 5, 6, 7, 8, 9, 13, 32] {
             for (n_in, batch) in [(32, 19), (7, 70), (26, 70), (3, 8), (1, 65)] {
@@ -962,7 +950,7 @@ mod tests {
                         if n_in == 32 {
                             wk.iter().zip(dr).fold(0.0, |acc, (&a, &b)| acc + b * a)
                         } else {
-                            dot_order(wk, dr)
+                            super::kernels::dot(wk, dr)
                         }
                     })
                     .collect();
