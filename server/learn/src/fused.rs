@@ -237,7 +237,7 @@ fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut S
 /// the same for all): how 8 x 8 blocks of floats are transposed, and how the wide forward pass
 /// walks its rows.
 trait StepForms {
-    /// Whether the wide forward pass walks whole rows in step ([`forward_wide_walked`]) or
+    /// Whether the wide forward pass walks whole rows in step ([`crate::nn::forward_fixed`]) or
     /// indexes them ([`forward_wide_indexed`]). Measured, M = 100 (BENCHMARKS.md): walking is
     /// 1.11x faster with AVX2 and 1.22x slower on the baseline, where the two rows' 16
     /// accumulators fill every register of four lanes and the compiler spills differently.
@@ -335,7 +335,7 @@ fn gradient_impl<T: StepForms>(
         let (below, here) = s.hidden.split_at_mut(l);
         let input: &[f32] = if l == 0 { &s.x } else { &below[l - 1] };
         if T::WALK_WHOLE_ROWS {
-            forward_wide_walked(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
+            crate::nn::forward_fixed::<WIDE>(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
         } else {
             forward_wide_indexed(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
         }
@@ -378,46 +378,9 @@ fn row_mut(v: &mut [f32], r: usize) -> &mut Row {
     (&mut v[r * WIDE..(r + 1) * WIDE]).try_into().expect("a WIDE row")
 }
 
-/// `y = act(x w + b)` into a `WIDE`-wide output, two rows per pass over the weights; rows and
-/// weights walked as whole fixed-size rows in step, so the inner loop has no index to check.
-/// The AVX2 form (see [`StepForms::WALK_WHOLE_ROWS`]).
-#[inline(always)]
-fn forward_wide_walked(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
-    let bias: Row = b.try_into().expect("bias width");
-    let (w, _) = w[..n_in * WIDE].as_chunks::<WIDE>();
-    let (y, _) = y[..x.len() / n_in * WIDE].as_chunks_mut::<WIDE>();
-    let pairs = x.chunks_exact(2 * n_in);
-    let last = pairs.remainder();
-    let mut y_pairs = y.chunks_exact_mut(2);
-    for (xp, yp) in pairs.zip(&mut y_pairs) {
-        let (x0, x1) = xp.split_at(n_in);
-        let (mut a0, mut a1) = (bias, bias);
-        for ((wr, &u), &v) in w.iter().zip(x0).zip(x1) {
-            for j in 0..WIDE {
-                a0[j] += u * wr[j];
-                a1[j] += v * wr[j];
-            }
-        }
-        for (yr, a) in yp.iter_mut().zip([a0, a1]) {
-            for j in 0..WIDE {
-                yr[j] = act.apply(a[j]);
-            }
-        }
-    }
-    if let Some(y0) = y_pairs.into_remainder().first_mut() {
-        let mut a0 = bias;
-        for (wr, &u) in w.iter().zip(last) {
-            for j in 0..WIDE {
-                a0[j] += u * wr[j];
-            }
-        }
-        for j in 0..WIDE {
-            y0[j] = act.apply(a0[j]);
-        }
-    }
-}
-
-/// [`forward_wide_walked`] with its rows and weights indexed: the baseline form.
+/// `y = act(x w + b)` into a `WIDE`-wide output, two rows per pass over the weights, rows and
+/// weights indexed: the baseline form. The AVX2 form walks them ([`crate::nn::forward_fixed`],
+/// the reference path's kernel; see [`StepForms::WALK_WHOLE_ROWS`]).
 #[inline(always)]
 fn forward_wide_indexed(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
     let bias: Row = b.try_into().expect("bias width");

@@ -289,7 +289,14 @@ mod kernels {
     }
 
     #[inline(always)]
-    fn forward_fixed<const OUT: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+    pub(crate) fn forward_fixed<const OUT: usize>(
+        x: &[f32],
+        w: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n_in: usize,
+        act: Activation,
+    ) {
         let bias: [f32; OUT] = b.try_into().expect("bias width");
         // rows and weights walked as whole rows in step: no index to check in the inner loop
         let wr_all = w[..n_in * OUT].as_chunks::<OUT>().0;
@@ -818,6 +825,8 @@ mod kernels {
     }
 }
 
+/// The wide forward kernel, for the fused step to inline into its own AVX2 build.
+pub(crate) use kernels::forward_fixed;
 pub use kernels::{Isa, best_isa, isa, set_isa};
 
 /// Adam with PyTorch-style (L2, coupled) weight decay: the decay is added to the gradient
