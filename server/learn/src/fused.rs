@@ -234,24 +234,44 @@ fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut S
 }
 
 /// The steps whose best form differs by instruction set (the arithmetic, and so every result, is
-/// the same for all): how 8 x 8 blocks of floats are transposed, and how the wide forward pass
-/// walks its rows.
+/// the same for all): how 8 x 8 blocks of floats are transposed, and how the three products of
+/// a wide layer (forward, weight gradient, input gradient) are cut into blocks of registers.
+/// Each form was measured against the others, M = 100 (BENCHMARKS.md).
 trait StepForms {
-    /// Whether the wide forward pass walks whole rows in step ([`crate::nn::forward_fixed`]) or
-    /// indexes them ([`forward_wide_indexed`]). Measured, M = 100 (BENCHMARKS.md): walking is
-    /// 1.11x faster with AVX2 and 1.22x slower on the baseline, where the two rows' 16
-    /// accumulators fill every register of four lanes and the compiler spills differently.
-    const WALK_WHOLE_ROWS: bool;
-
     /// `dst[c * dst_stride + r] = src[r * src_stride + c]` for `r, c < 8`.
     fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize);
+
+    /// `y = act(x w + b)` into a `WIDE`-wide output.
+    fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation);
+
+    /// `gw[k, :] = sum_r x[r, k] up[r, :]`, each sum in row order from zero.
+    fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize);
+
+    /// `down[r, :] = (sum_j up[r, j] wt[j, :])` times the activation's derivative at `y`.
+    fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation);
 }
 
 /// Element by element, for any CPU.
 struct ScalarMoves;
 
+/// On the baseline's sixteen registers of four lanes: two rows (or inputs) of 32 sums at a time,
+/// sixteen accumulators the compiler keeps in registers (the blocks of 4 x 16 were slower here:
+/// 71-75 against 66-69 ms, M = 100).
 impl StepForms for ScalarMoves {
-    const WALK_WHOLE_ROWS: bool = false;
+    #[inline(always)]
+    fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+        forward_wide_indexed(x, w, b, y, n_in, act)
+    }
+
+    #[inline(always)]
+    fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
+        weight_grad_wide(x, up, gw, n_in)
+    }
+
+    #[inline(always)]
+    fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation) {
+        input_grad_wide(wt, up, y, down, act)
+    }
 
     #[inline(always)]
     fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize) {
@@ -266,8 +286,25 @@ impl StepForms for ScalarMoves {
 /// Eight loads, 24 shuffles and eight stores; only instantiated inside `avx2`.
 struct Avx2Shuffles;
 
+/// On AVX2's sixteen registers of eight lanes: every product in blocks of 4 x 16 outputs, eight
+/// accumulators fed by two loads and four broadcasts per step of the sum (the reference path's
+/// kernels, [`crate::nn::forward_blocks`]); the step is 1.11x faster than with two rows of 32
+/// sums at a time (M = 100, BENCHMARKS.md).
 impl StepForms for Avx2Shuffles {
-    const WALK_WHOLE_ROWS: bool = true;
+    #[inline(always)]
+    fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+        crate::nn::forward_blocks::<4>(x, w, b, y, n_in, act)
+    }
+
+    #[inline(always)]
+    fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
+        crate::nn::weight_grad_blocks::<4, false>(x, up, gw, n_in)
+    }
+
+    #[inline(always)]
+    fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation) {
+        crate::nn::input_grad_blocks::<4>(wt, up, down, Some((y, act)))
+    }
 
     #[allow(unsafe_code)]
     #[inline(always)]
@@ -334,11 +371,7 @@ fn gradient_impl<T: StepForms>(
     for (l, layer) in hidden.iter().enumerate() {
         let (below, here) = s.hidden.split_at_mut(l);
         let input: &[f32] = if l == 0 { &s.x } else { &below[l - 1] };
-        if T::WALK_WHOLE_ROWS {
-            crate::nn::forward_fixed::<WIDE>(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
-        } else {
-            forward_wide_indexed(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
-        }
+        T::forward(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
     }
     let top: &[f32] = hidden.len().checked_sub(1).map_or(&s.x, |l| &s.hidden[l]);
     output_forward::<T>(top, weights(last), biases(last)[0], &mut s.z, last.inputs, &mut s.wt);
@@ -356,10 +389,10 @@ fn gradient_impl<T: StepForms>(
         let input: &[f32] = if l == 0 { &s.x } else { &s.hidden[l - 1] };
         let (gw, gb) = grads[layer.weight_offset..layer.bias_offset + WIDE].split_at_mut(layer.inputs * WIDE);
         bias_grad(&s.up, gb);
-        weight_grad_wide(input, &s.up, gw, layer.inputs);
+        T::weight_grad(input, &s.up, gw, layer.inputs);
         if l > 0 {
             transpose_wide::<T>(weights(layer), &mut s.wt);
-            input_grad_wide(&s.wt, &s.up, input, &mut s.down, act);
+            T::input_grad(&s.wt, &s.up, input, &mut s.down, act);
             std::mem::swap(&mut s.up, &mut s.down);
         }
     }
@@ -378,9 +411,8 @@ fn row_mut(v: &mut [f32], r: usize) -> &mut Row {
     (&mut v[r * WIDE..(r + 1) * WIDE]).try_into().expect("a WIDE row")
 }
 
-/// `y = act(x w + b)` into a `WIDE`-wide output, two rows per pass over the weights, rows and
-/// weights indexed: the baseline form. The AVX2 form walks them ([`crate::nn::forward_fixed`],
-/// the reference path's kernel; see [`StepForms::WALK_WHOLE_ROWS`]).
+/// `y = act(x w + b)` into a `WIDE`-wide output, two rows per pass over the weights: the
+/// baseline's form.
 #[inline(always)]
 fn forward_wide_indexed(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
     let bias: Row = b.try_into().expect("bias width");

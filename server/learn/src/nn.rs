@@ -415,10 +415,227 @@ mod kernels {
         }
     }
 
+    /// Half a wide row: the outputs one block of accumulators covers.
+    const HALF: usize = WIDE / 2;
+
+    type Row = [f32; WIDE];
+
+    /// `R x HALF` sums `init[i][c] + sum_t l[(a0 + i) * a_stride + t * t_stride] m[t][c0 + c]`,
+    /// each in `t` order, for `i < R`, `c < HALF`: the one product a wide layer's forward and
+    /// backward passes are all made of, cut so that its accumulators stay in registers (eight of
+    /// AVX2's sixteen) while `m`'s rows stream by, two loads and `R` broadcasts a step.
+    #[allow(unsafe_code)]
     #[inline(always)]
-    fn forward_impl(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, n_out: usize, act: Activation) {
+    fn block_sums<const R: usize>(
+        l: &[f32],
+        a_stride: usize,
+        t_stride: usize,
+        m: &[Row],
+        a0: usize,
+        c0: usize,
+        init: [[f32; HALF]; R],
+    ) -> [[f32; HALF]; R] {
+        let mut acc = init;
+        let Some(last_t) = m.len().checked_sub(1) else { return acc };
+        let base = a0 * a_stride;
+        assert!(base + (R - 1) * a_stride + last_t * t_stride < l.len(), "the block's left-hand values");
+        for (t, mt) in m.iter().enumerate() {
+            let mh: &[f32; HALF] = mt[c0..c0 + HALF].try_into().expect("half a row");
+            for i in 0..R {
+                // SAFETY: i < R and t <= last_t, so the index is at most the one asserted above.
+                let u = unsafe { *l.get_unchecked(base + i * a_stride + t * t_stride) };
+                for c in 0..HALF {
+                    acc[i][c] += u * mh[c];
+                }
+            }
+        }
+        acc
+    }
+
+    /// `y = act(a)` for half a row. Callers match `act` and call this with a constant: a loop
+    /// that matches it per element falls apart into single lanes and branches (measured), and a
+    /// closure the compiler leaves out of line loses the caller's AVX2.
+    #[inline(always)]
+    fn activate(act: Activation, a: &[f32; HALF], y: &mut [f32; HALF]) {
+        for c in 0..HALF {
+            y[c] = act.apply(a[c]);
+        }
+    }
+
+    /// `d = a act'(y)` for half a row; matched by its callers as [`activate`] is.
+    #[inline(always)]
+    fn through_derivative(act: Activation, a: &[f32; HALF], y: &[f32; HALF], d: &mut [f32; HALF]) {
+        for c in 0..HALF {
+            d[c] = a[c] * act.derivative_from_output(y[c]);
+        }
+    }
+
+    #[inline(always)]
+    fn half(v: &[f32], r: usize, c0: usize) -> &[f32; HALF] {
+        v[r * WIDE + c0..r * WIDE + c0 + HALF].try_into().expect("half a row")
+    }
+
+    #[inline(always)]
+    fn half_mut(v: &mut [f32], r: usize, c0: usize) -> &mut [f32; HALF] {
+        (&mut v[r * WIDE + c0..r * WIDE + c0 + HALF]).try_into().expect("half a row")
+    }
+
+    /// `y = act(x w + b)` for a [`WIDE`] output in blocks of `R` rows (then one at a time), each
+    /// sum over the inputs in order from the bias, as [`forward_fixed`] adds them: AVX2's form.
+    /// On the kernel alone (64 rows, a throwaway bench) 71-72 GFLOP/s against 43-47 for
+    /// [`forward_fixed`] with AVX2; on the baseline's four-lane registers it is the slower.
+    #[inline(always)]
+    pub(crate) fn forward_blocks<const R: usize>(
+        x: &[f32],
+        w: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n_in: usize,
+        act: Activation,
+    ) {
+        let rows = x.len() / n_in;
+        let w = w[..n_in * WIDE].as_chunks::<WIDE>().0;
+        let bias: &Row = b.try_into().expect("bias width");
+        let mut r = 0;
+        while r + R <= rows {
+            forward_block::<R>(x, w, bias, y, n_in, act, r);
+            r += R;
+        }
+        for r in r..rows {
+            forward_block::<1>(x, w, bias, y, n_in, act, r);
+        }
+    }
+
+    /// Rows `r0..r0 + R` of [`forward_blocks`].
+    #[inline(always)]
+    fn forward_block<const R: usize>(
+        x: &[f32],
+        w: &[Row],
+        bias: &Row,
+        y: &mut [f32],
+        n_in: usize,
+        act: Activation,
+        r0: usize,
+    ) {
+        for c0 in [0, HALF] {
+            let init = [*half(bias, 0, c0); R];
+            let acc = block_sums::<R>(x, n_in, 1, w, r0, c0, init);
+            for (i, a) in acc.iter().enumerate() {
+                let yr = half_mut(y, r0 + i, c0);
+                match act {
+                    Activation::Identity => activate(Activation::Identity, a, yr),
+                    Activation::Relu => activate(Activation::Relu, a, yr),
+                    Activation::LeakyRelu => activate(Activation::LeakyRelu, a, yr),
+                }
+            }
+        }
+    }
+
+    /// `gw[k, :] = sum_r x[r, k] dz[r, :]` for a [`WIDE`] output (added to `gw` when
+    /// `ACCUMULATE`, as the reference path adds every head's gradient), in blocks of `K` inputs
+    /// (then one at a time); each sum over the rows in order.
+    #[inline(always)]
+    pub(crate) fn weight_grad_blocks<const K: usize, const ACCUMULATE: bool>(
+        x: &[f32],
+        dz: &[f32],
+        gw: &mut [f32],
+        n_in: usize,
+    ) {
+        let dz = dz.as_chunks::<WIDE>().0;
+        let mut k = 0;
+        while k + K <= n_in {
+            weight_grad_block::<K, ACCUMULATE>(x, dz, gw, n_in, k);
+            k += K;
+        }
+        for k in k..n_in {
+            weight_grad_block::<1, ACCUMULATE>(x, dz, gw, n_in, k);
+        }
+    }
+
+    /// Inputs `k0..k0 + K` of [`weight_grad_blocks`].
+    #[inline(always)]
+    fn weight_grad_block<const K: usize, const ACCUMULATE: bool>(
+        x: &[f32],
+        dz: &[Row],
+        gw: &mut [f32],
+        n_in: usize,
+        k0: usize,
+    ) {
+        for c0 in [0, HALF] {
+            let init = std::array::from_fn(|i| if ACCUMULATE { *half(gw, k0 + i, c0) } else { [0.0; HALF] });
+            let acc = block_sums::<K>(x, 1, n_in, dz, k0, c0, init);
+            for (i, a) in acc.iter().enumerate() {
+                half_mut(gw, k0 + i, c0).copy_from_slice(a);
+            }
+        }
+    }
+
+    /// `dx[r, :] = sum_j dz[r, j] wt[j, :]` into a [`WIDE`] input over the transposed weights
+    /// (`n_out` rows of `wt`), each sum over `j` in order from zero, in blocks of `R` rows (then
+    /// one at a time); times the activation's derivative at the layer below's output `y` when
+    /// one is given (the fused step folds it in here).
+    #[inline(always)]
+    pub(crate) fn input_grad_blocks<const R: usize>(
+        wt: &[f32],
+        dz: &[f32],
+        dx: &mut [f32],
+        below: Option<(&[f32], Activation)>,
+    ) {
+        let wt = wt.as_chunks::<WIDE>().0;
+        let n_out = wt.len();
+        let rows = dx.len() / WIDE;
+        let mut r = 0;
+        while r + R <= rows {
+            input_grad_block::<R>(wt, dz, dx, below, n_out, r);
+            r += R;
+        }
+        for r in r..rows {
+            input_grad_block::<1>(wt, dz, dx, below, n_out, r);
+        }
+    }
+
+    /// Rows `r0..r0 + R` of [`input_grad_blocks`].
+    #[inline(always)]
+    fn input_grad_block<const R: usize>(
+        wt: &[Row],
+        dz: &[f32],
+        dx: &mut [f32],
+        below: Option<(&[f32], Activation)>,
+        n_out: usize,
+        r0: usize,
+    ) {
+        for c0 in [0, HALF] {
+            let acc = block_sums::<R>(dz, n_out, 1, wt, r0, c0, [[0.0; HALF]; R]);
+            for (i, a) in acc.iter().enumerate() {
+                let d = half_mut(dx, r0 + i, c0);
+                match below {
+                    None => d.copy_from_slice(a),
+                    Some((y, act)) => {
+                        let y = half(y, r0 + i, c0);
+                        match act {
+                            Activation::Identity => through_derivative(Activation::Identity, a, y, d),
+                            Activation::Relu => through_derivative(Activation::Relu, a, y, d),
+                            Activation::LeakyRelu => through_derivative(Activation::LeakyRelu, a, y, d),
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn forward_impl<const BLOCKS: bool>(
+        x: &[f32],
+        w: &[f32],
+        b: &[f32],
+        y: &mut [f32],
+        n_in: usize,
+        n_out: usize,
+        act: Activation,
+    ) {
         let padded = n_in <= PADDED_INPUTS;
         match n_out {
+            WIDE if BLOCKS => return forward_blocks::<4>(x, w, b, y, n_in, act),
             WIDE => return forward_fixed::<WIDE>(x, w, b, y, n_in, act),
             1 => return forward_narrow::<1, 8>(x, w, b, y, n_in, act),
             2 => return forward_narrow::<2, 4>(x, w, b, y, n_in, act),
@@ -636,7 +853,7 @@ mod kernels {
 
     #[allow(clippy::too_many_arguments, unsafe_code)]
     #[inline(always)]
-    fn backward_impl(
+    fn backward_impl<const BLOCKS: bool>(
         x: &[f32],
         y: &[f32],
         w: &[f32],
@@ -659,6 +876,7 @@ mod kernels {
             }
         }
         match n_out {
+            WIDE if BLOCKS => weight_grad_blocks::<4, true>(x, dy, gw, n_in),
             WIDE => weight_grad_blocked::<WIDE, 2>(x, dy, gw, n_in),
             1 => weight_grad_blocked::<1, 8>(x, dy, gw, n_in),
             2 => weight_grad_blocked::<2, 4>(x, dy, gw, n_in),
@@ -683,6 +901,9 @@ mod kernels {
                 }
                 // SAFETY: the first n_out * WIDE elements were all written just above.
                 let wt = unsafe { std::slice::from_raw_parts(wt, n_out * WIDE) };
+                if BLOCKS {
+                    return input_grad_blocks::<4>(wt, dy, dx, None);
+                }
                 return input_grad_fixed::<WIDE>(wt, dy, dx, n_out);
             }
             if n_in <= 8 && n_out <= PADDED_INPUTS {
@@ -707,7 +928,7 @@ mod kernels {
     }
 
     #[inline(always)]
-    fn adam_impl(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+    fn adam_impl<const BLOCKS: bool>(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
         for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m.iter_mut()).zip(v.iter_mut()) {
             let g = g + h.weight_decay * *p;
             *m = h.beta1 * *m + (1.0 - h.beta1) * g;
@@ -774,7 +995,9 @@ mod kernels {
         supported
     }
 
-    /// Compiles `$body` (an `#[inline(always)]` kernel) twice and picks one at run time.
+    /// Compiles `$body` (an `#[inline(always)]` kernel) twice and picks one at run time; its
+    /// `BLOCKS` parameter says whether the wide products take [`forward_blocks`]' form (AVX2)
+    /// or the two-row form (the baseline, where blocks measured slower).
     /// (No AVX-512 build: the development machine has none, so one could not be measured, and an
     /// unmeasured kernel is not kept.)
     macro_rules! dispatch {
@@ -786,14 +1009,14 @@ mod kernels {
                 {
                     #[allow(clippy::too_many_arguments)]
                     #[target_feature(enable = "avx2,fma")]
-                    fn avx2($($arg: $ty),*) { $body($($arg),*) }
+                    fn avx2($($arg: $ty),*) { $body::<true>($($arg),*) }
                     match isa() {
                         // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
                         Isa::Avx2 => return unsafe { avx2($($arg),*) },
                         Isa::Baseline => {}
                     }
                 }
-                $body($($arg),*)
+                $body::<false>($($arg),*)
             }
         };
     }
@@ -825,9 +1048,9 @@ mod kernels {
     }
 }
 
-/// The wide forward kernel, for the fused step to inline into its own AVX2 build.
-pub(crate) use kernels::forward_fixed;
 pub use kernels::{Isa, best_isa, isa, set_isa};
+/// The wide layers' block kernels, for the fused step to inline into its own AVX2 build.
+pub(crate) use kernels::{forward_blocks, input_grad_blocks, weight_grad_blocks};
 
 /// Adam with PyTorch-style (L2, coupled) weight decay: the decay is added to the gradient
 /// before the moment estimates, as `torch.optim.Adam(weight_decay=..)` does.
