@@ -298,7 +298,7 @@ impl StepForms for Avx2Shuffles {
 
     #[inline(always)]
     fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
-        crate::nn::weight_grad_blocks::<4, false>(x, up, gw, n_in)
+        crate::nn::weight_grad_blocks::<6, false>(x, up, gw, n_in)
     }
 
     #[inline(always)]

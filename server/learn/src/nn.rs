@@ -532,8 +532,10 @@ mod kernels {
     }
 
     /// `gw[k, :] = sum_r x[r, k] dz[r, :]` for a [`WIDE`] output (added to `gw` when
-    /// `ACCUMULATE`, as the reference path adds every head's gradient), in blocks of `K` inputs
-    /// (then one at a time); each sum over the rows in order.
+    /// `ACCUMULATE`, as the reference path adds every head's gradient), in blocks of `K` inputs,
+    /// then two, then one; each sum over the rows in order. Six at a time (twelve accumulators)
+    /// measured 1-4% faster than four; a leftover input alone is latency-bound (two chains of
+    /// dependent adds), so two go together where they can.
     #[inline(always)]
     pub(crate) fn weight_grad_blocks<const K: usize, const ACCUMULATE: bool>(
         x: &[f32],
@@ -546,6 +548,10 @@ mod kernels {
         while k + K <= n_in {
             weight_grad_block::<K, ACCUMULATE>(x, dz, gw, n_in, k);
             k += K;
+        }
+        while k + 2 <= n_in {
+            weight_grad_block::<2, ACCUMULATE>(x, dz, gw, n_in, k);
+            k += 2;
         }
         for k in k..n_in {
             weight_grad_block::<1, ACCUMULATE>(x, dz, gw, n_in, k);
@@ -876,7 +882,7 @@ mod kernels {
             }
         }
         match n_out {
-            WIDE if BLOCKS => weight_grad_blocks::<4, true>(x, dy, gw, n_in),
+            WIDE if BLOCKS => weight_grad_blocks::<6, true>(x, dy, gw, n_in),
             WIDE => weight_grad_blocked::<WIDE, 2>(x, dy, gw, n_in),
             1 => weight_grad_blocked::<1, 8>(x, dy, gw, n_in),
             2 => weight_grad_blocked::<2, 4>(x, dy, gw, n_in),
