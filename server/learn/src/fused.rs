@@ -10,8 +10,10 @@
 //! trunks among them, goes through the reference path ([`train_net`] picks).
 //!
 //! Multiplies and adds stay separate instructions (no FMA contraction): that is what keeps every
-//! model identical across kernels and instruction sets, and on the cores measured (Zen 3) the
-//! add pipes are separate from the multiply pipes, so the peak rate is the same.
+//! model identical across kernels and instruction sets. On the cores measured (Zen 3) the add
+//! pipes are separate from the multiply pipes, so the peak rate is the same; FMA measured 1.1x
+//! faster all the same (half the instructions to issue), a gain that would cost every result
+//! (BENCHMARKS.md).
 
 // Index loops over fixed widths are the form the vectoriser turns into whole-register operations.
 #![allow(clippy::needless_range_loop)]
@@ -255,8 +257,8 @@ trait StepForms {
 struct ScalarMoves;
 
 /// On the baseline's sixteen registers of four lanes: two rows (or inputs) of 32 sums at a time,
-/// sixteen accumulators the compiler keeps in registers (the blocks of 4 x 16 were slower here:
-/// 71-75 against 66-69 ms, M = 100).
+/// sixteen accumulators the compiler keeps in registers (AVX2's blocks measured slower here: the
+/// step with weight gradients in blocks took 71-75 against 66-69 ms, M = 100).
 impl StepForms for ScalarMoves {
     #[inline(always)]
     fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
@@ -286,10 +288,10 @@ impl StepForms for ScalarMoves {
 /// Eight loads, 24 shuffles and eight stores; only instantiated inside `avx2`.
 struct Avx2Shuffles;
 
-/// On AVX2's sixteen registers of eight lanes: every product in blocks of 4 x 16 outputs, eight
-/// accumulators fed by two loads and four broadcasts per step of the sum (the reference path's
-/// kernels, [`crate::nn::forward_blocks`]); the step is 1.11x faster than with two rows of 32
-/// sums at a time (M = 100, BENCHMARKS.md).
+/// On AVX2's sixteen registers of eight lanes: every product in blocks of four rows (weight
+/// gradients: six inputs) by 16 outputs, fed by two loads and a broadcast per row and step of
+/// the sum (the reference path's kernels, [`crate::nn::forward_blocks`]); the step is 1.11x
+/// faster than with two rows of 32 sums at a time (M = 100, BENCHMARKS.md).
 impl StepForms for Avx2Shuffles {
     #[inline(always)]
     fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
