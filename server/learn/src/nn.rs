@@ -424,7 +424,8 @@ mod kernels {
     /// each in `t` order, for `i < R`, `c < HALF`: the one product a wide layer's forward and
     /// backward passes are all made of, cut so that its accumulators stay in registers (eight of
     /// AVX2's sixteen) while `m`'s rows stream by, two loads and `R` broadcasts a step.
-    #[allow(unsafe_code)]
+    // The index loop is the form measured (the kernel of the tables in BENCHMARKS.md).
+    #[allow(unsafe_code, clippy::needless_range_loop)]
     #[inline(always)]
     fn block_sums<const R: usize>(
         l: &[f32],
