@@ -289,14 +289,7 @@ mod kernels {
     }
 
     #[inline(always)]
-    pub(crate) fn forward_fixed<const OUT: usize>(
-        x: &[f32],
-        w: &[f32],
-        b: &[f32],
-        y: &mut [f32],
-        n_in: usize,
-        act: Activation,
-    ) {
+    fn forward_fixed<const OUT: usize>(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
         let bias: [f32; OUT] = b.try_into().expect("bias width");
         // rows and weights walked as whole rows in step: no index to check in the inner loop
         let wr_all = w[..n_in * OUT].as_chunks::<OUT>().0;
