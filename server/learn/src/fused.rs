@@ -10,15 +10,16 @@
 //! trunks among them, goes through the reference path ([`train_net`] picks).
 //!
 //! Multiplies and adds stay separate instructions (no FMA contraction): that is what keeps every
-//! model identical across kernels and instruction sets. On the cores measured (Zen 3) the add
-//! pipes are separate from the multiply pipes, so the peak rate is the same; FMA measured 1.1x
-//! faster all the same (half the instructions to issue), a gain that would cost every result
-//! (BENCHMARKS.md).
+//! model identical across kernels and instruction sets. On Zen 3 the add pipes are separate from
+//! the multiply pipes, so the peak rate is the same; FMA measured 1.1x faster all the same (half
+//! the instructions to issue), a gain that would cost every result (BENCHMARKS.md). On a Sapphire
+//! Rapids core multiplies and adds share AVX-512's two pipes, so separate instructions cap the
+//! products at half its FMA peak; the AVX-512 build runs them at about that cap.
 
 // Index loops over fixed widths are the form the vectoriser turns into whole-register operations.
 #![allow(clippy::needless_range_loop)]
 
-use crate::nn::{Activation, Adam, Isa, Layer, Mlp, isa};
+use crate::nn::{Activation, Adam, HALF_ROWS, Isa, Layer, Mlp, WHOLE_ROWS, isa};
 use crate::preference::{Pair, PreferenceLoss, TrainConfig};
 use crate::scorers::NetScorer;
 use rand::SeedableRng;
@@ -227,9 +228,16 @@ fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut S
         fn avx2(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
             gradient_impl::<Avx2Shuffles>(layers, params, grads, s, loss)
         }
-        if isa() == Isa::Avx2 {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        fn avx512(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
+            gradient_impl::<Avx512Blocks>(layers, params, grads, s, loss)
+        }
+        match isa() {
+            // SAFETY: the CPU supports AVX-512 F, AVX2 and FMA (`isa` checks at run time).
+            Isa::Avx512 => return unsafe { avx512(layers, params, grads, s, loss) },
             // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
-            return unsafe { avx2(layers, params, grads, s, loss) };
+            Isa::Avx2 => return unsafe { avx2(layers, params, grads, s, loss) },
+            Isa::Baseline => {}
         }
     }
     gradient_impl::<ScalarMoves>(layers, params, grads, s, loss)
@@ -285,7 +293,7 @@ impl StepForms for ScalarMoves {
     }
 }
 
-/// Eight loads, 24 shuffles and eight stores; only instantiated inside `avx2`.
+/// Eight loads, 24 shuffles and eight stores; only instantiated inside `avx2` and `avx512`.
 struct Avx2Shuffles;
 
 /// On AVX2's sixteen registers of eight lanes: every product in blocks of four rows (weight
@@ -295,17 +303,17 @@ struct Avx2Shuffles;
 impl StepForms for Avx2Shuffles {
     #[inline(always)]
     fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
-        crate::nn::forward_blocks::<4>(x, w, b, y, n_in, act)
+        crate::nn::forward_blocks::<4, HALF_ROWS>(x, w, b, y, n_in, act)
     }
 
     #[inline(always)]
     fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
-        crate::nn::weight_grad_blocks::<6, false>(x, up, gw, n_in)
+        crate::nn::weight_grad_blocks::<6, false, HALF_ROWS>(x, up, gw, n_in)
     }
 
     #[inline(always)]
     fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation) {
-        crate::nn::input_grad_blocks::<4>(wt, up, down, Some((y, act)))
+        crate::nn::input_grad_blocks::<4, HALF_ROWS>(wt, up, down, Some((y, act)))
     }
 
     #[allow(unsafe_code)]
@@ -315,8 +323,8 @@ impl StepForms for Avx2Shuffles {
         {
             use std::arch::x86_64::*;
             assert!(src.len() >= 7 * src_stride + 8 && dst.len() >= 7 * dst_stride + 8, "8 x 8 blocks");
-            // SAFETY: `Avx2Shuffles` is used only by the AVX2 build of the step, which runs only
-            // on CPUs with AVX2; every load and store is inside the slices (asserted above).
+            // SAFETY: `Avx2Shuffles` is used only by the AVX2 and AVX-512 builds of the step,
+            // which run only on CPUs with AVX2; every load and store is inside the slices (asserted above).
             unsafe {
                 let p = src.as_ptr();
                 let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(p.add(i * src_stride)));
@@ -354,6 +362,36 @@ impl StepForms for Avx2Shuffles {
         }
         #[cfg(not(target_arch = "x86_64"))]
         ScalarMoves::transpose8(src, src_stride, dst, dst_stride)
+    }
+}
+
+/// Only instantiated inside `avx512`.
+struct Avx512Blocks;
+
+/// On AVX-512's 32 registers of sixteen lanes: AVX2's blocks a whole row (two registers) wide,
+/// so one pass over a layer's weights serves all 32 outputs; four rows (or inputs) at a time,
+/// eight accumulators. (Blocks of eight rows or inputs hold sixteen, which fit, but the compiler
+/// then vectorised across the block's rows with gathers and scatters: 4x slower, measured.) The
+/// transposes stay AVX2's.
+impl StepForms for Avx512Blocks {
+    #[inline(always)]
+    fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
+        crate::nn::forward_blocks::<4, WHOLE_ROWS>(x, w, b, y, n_in, act)
+    }
+
+    #[inline(always)]
+    fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
+        crate::nn::weight_grad_blocks::<4, false, WHOLE_ROWS>(x, up, gw, n_in)
+    }
+
+    #[inline(always)]
+    fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation) {
+        crate::nn::input_grad_blocks::<4, WHOLE_ROWS>(wt, up, down, Some((y, act)))
+    }
+
+    #[inline(always)]
+    fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize) {
+        Avx2Shuffles::transpose8(src, src_stride, dst, dst_stride)
     }
 }
 
@@ -666,7 +704,7 @@ mod tests {
             (Mlp::new(&[7, 32, 1], Activation::Relu, Activation::Identity, Init::TorchDefault, &mut rng), 45),
             (Mlp::new(&[3, 1], Activation::Identity, Activation::Identity, Init::TorchDefault, &mut rng), 29),
         ];
-        for isa in [Isa::Baseline, Isa::Avx2] {
+        for isa in Isa::ALL {
             if !set_isa(isa) {
                 continue;
             }

@@ -408,37 +408,46 @@ mod kernels {
         }
     }
 
-    /// Half a wide row: the outputs one block of accumulators covers.
-    const HALF: usize = WIDE / 2;
+    /// The two-row forms of the wide products: the baseline's (blocks measured slower on its
+    /// four-lane registers).
+    pub(crate) const TWO_ROWS: usize = 0;
+
+    /// Blocks half a row (16 outputs) wide: two of AVX2's eight-lane registers per row.
+    pub(crate) const HALF_ROWS: usize = WIDE / 2;
+
+    /// Blocks a whole row (32 outputs) wide: two of AVX-512's sixteen-lane registers per row.
+    pub(crate) const WHOLE_ROWS: usize = WIDE;
 
     type Row = [f32; WIDE];
 
-    /// `R x HALF` sums `init[i][c] + sum_t l[(a0 + i) * a_stride + t * t_stride] m[t][c0 + c]`,
-    /// each in `t` order, for `i < R`, `c < HALF`: the one product a wide layer's forward and
+    /// `R x C` sums `init[i][c] + sum_t l[(a0 + i) * a_stride + t * t_stride] m[t][c0 + c]`,
+    /// each in `t` order, for `i < R`, `c < C`: the one product a wide layer's forward and
     /// backward passes are all made of, cut so that its accumulators stay in registers (eight of
-    /// AVX2's sixteen) while `m`'s rows stream by, two loads and `R` broadcasts a step.
+    /// AVX2's sixteen for `4 x 16`, eight of AVX-512's 32 for `4 x 32`) while `m`'s rows stream
+    /// by, two loads and `R` broadcasts a step. The sums' order does not depend on `R` or `C`,
+    /// so every block shape gives the same bits.
     // The index loop is the form measured (the kernel of the tables in BENCHMARKS.md).
     #[allow(unsafe_code, clippy::needless_range_loop)]
     #[inline(always)]
-    fn block_sums<const R: usize>(
+    fn block_sums<const R: usize, const C: usize>(
         l: &[f32],
         a_stride: usize,
         t_stride: usize,
         m: &[Row],
         a0: usize,
         c0: usize,
-        init: [[f32; HALF]; R],
-    ) -> [[f32; HALF]; R] {
+        init: [[f32; C]; R],
+    ) -> [[f32; C]; R] {
         let mut acc = init;
         let Some(last_t) = m.len().checked_sub(1) else { return acc };
         let base = a0 * a_stride;
         assert!(base + (R - 1) * a_stride + last_t * t_stride < l.len(), "the block's left-hand values");
         for (t, mt) in m.iter().enumerate() {
-            let mh: &[f32; HALF] = mt[c0..c0 + HALF].try_into().expect("half a row");
+            let mh: &[f32; C] = mt[c0..c0 + C].try_into().expect("a block's columns");
             for i in 0..R {
                 // SAFETY: i < R and t <= last_t, so the index is at most the one asserted above.
                 let u = unsafe { *l.get_unchecked(base + i * a_stride + t * t_stride) };
-                for c in 0..HALF {
+                for c in 0..C {
                     acc[i][c] += u * mh[c];
                 }
             }
@@ -446,40 +455,43 @@ mod kernels {
         acc
     }
 
-    /// `y = act(a)` for half a row. Callers match `act` and call this with a constant: a loop
+    /// `y = act(a)` for a block's row. Callers match `act` and call this with a constant: a loop
     /// that matches it per element falls apart into single lanes and branches (measured), and a
-    /// closure the compiler leaves out of line loses the caller's AVX2.
+    /// closure the compiler leaves out of line loses the caller's instruction set.
     #[inline(always)]
-    fn activate(act: Activation, a: &[f32; HALF], y: &mut [f32; HALF]) {
-        for c in 0..HALF {
+    fn activate<const C: usize>(act: Activation, a: &[f32; C], y: &mut [f32; C]) {
+        for c in 0..C {
             y[c] = act.apply(a[c]);
         }
     }
 
-    /// `d = a act'(y)` for half a row; matched by its callers as [`activate`] is.
+    /// `d = a act'(y)` for a block's row; matched by its callers as [`activate`] is.
     #[inline(always)]
-    fn through_derivative(act: Activation, a: &[f32; HALF], y: &[f32; HALF], d: &mut [f32; HALF]) {
-        for c in 0..HALF {
+    fn through_derivative<const C: usize>(act: Activation, a: &[f32; C], y: &[f32; C], d: &mut [f32; C]) {
+        for c in 0..C {
             d[c] = a[c] * act.derivative_from_output(y[c]);
         }
     }
 
+    /// Columns `c0..c0 + C` of row `r` of a `WIDE`-wide matrix.
     #[inline(always)]
-    fn half(v: &[f32], r: usize, c0: usize) -> &[f32; HALF] {
-        v[r * WIDE + c0..r * WIDE + c0 + HALF].try_into().expect("half a row")
+    fn part<const C: usize>(v: &[f32], r: usize, c0: usize) -> &[f32; C] {
+        v[r * WIDE + c0..r * WIDE + c0 + C].try_into().expect("a block's columns")
     }
 
     #[inline(always)]
-    fn half_mut(v: &mut [f32], r: usize, c0: usize) -> &mut [f32; HALF] {
-        (&mut v[r * WIDE + c0..r * WIDE + c0 + HALF]).try_into().expect("half a row")
+    fn part_mut<const C: usize>(v: &mut [f32], r: usize, c0: usize) -> &mut [f32; C] {
+        (&mut v[r * WIDE + c0..r * WIDE + c0 + C]).try_into().expect("a block's columns")
     }
 
-    /// `y = act(x w + b)` for a [`WIDE`] output in blocks of `R` rows (then one at a time), each
-    /// sum over the inputs in order from the bias, as [`forward_fixed`] adds them: AVX2's form.
-    /// On the kernel alone (64 rows, a throwaway bench) 71-72 GFLOP/s against 43-47 for
-    /// [`forward_fixed`] with AVX2; on the baseline's four-lane registers it is the slower.
+    /// `y = act(x w + b)` for a [`WIDE`] output in blocks of `R` rows by `C` outputs (then one
+    /// row at a time), each sum over the inputs in order from the bias, as [`forward_fixed`]
+    /// adds them. On the kernel alone (a throwaway bench, 64-96 rows): 71-72 GFLOP/s with AVX2
+    /// (`4 x 16`) on Zen 3 against 43-47 for [`forward_fixed`]; on a Sapphire Rapids core 64-65
+    /// with AVX2 and 90-91 with AVX-512 (`4 x 32`). On the baseline's four-lane registers it is
+    /// the slower.
     #[inline(always)]
-    pub(crate) fn forward_blocks<const R: usize>(
+    pub(crate) fn forward_blocks<const R: usize, const C: usize>(
         x: &[f32],
         w: &[f32],
         b: &[f32],
@@ -492,17 +504,17 @@ mod kernels {
         let bias: &Row = b.try_into().expect("bias width");
         let mut r = 0;
         while r + R <= rows {
-            forward_block::<R>(x, w, bias, y, n_in, act, r);
+            forward_block::<R, C>(x, w, bias, y, n_in, act, r);
             r += R;
         }
         for r in r..rows {
-            forward_block::<1>(x, w, bias, y, n_in, act, r);
+            forward_block::<1, C>(x, w, bias, y, n_in, act, r);
         }
     }
 
     /// Rows `r0..r0 + R` of [`forward_blocks`].
     #[inline(always)]
-    fn forward_block<const R: usize>(
+    fn forward_block<const R: usize, const C: usize>(
         x: &[f32],
         w: &[Row],
         bias: &Row,
@@ -511,11 +523,11 @@ mod kernels {
         act: Activation,
         r0: usize,
     ) {
-        for c0 in [0, HALF] {
-            let init = [*half(bias, 0, c0); R];
-            let acc = block_sums::<R>(x, n_in, 1, w, r0, c0, init);
+        for c0 in (0..WIDE).step_by(C) {
+            let init = [*part::<C>(bias, 0, c0); R];
+            let acc = block_sums::<R, C>(x, n_in, 1, w, r0, c0, init);
             for (i, a) in acc.iter().enumerate() {
-                let yr = half_mut(y, r0 + i, c0);
+                let yr = part_mut::<C>(y, r0 + i, c0);
                 match act {
                     Activation::Identity => activate(Activation::Identity, a, yr),
                     Activation::Relu => activate(Activation::Relu, a, yr),
@@ -526,12 +538,12 @@ mod kernels {
     }
 
     /// `gw[k, :] = sum_r x[r, k] dz[r, :]` for a [`WIDE`] output (added to `gw` when
-    /// `ACCUMULATE`, as the reference path adds every head's gradient), in blocks of `K` inputs,
-    /// then two, then one; each sum over the rows in order. Six at a time (twelve accumulators)
-    /// measured 1-4% faster than four; a leftover input alone is latency-bound (two chains of
-    /// dependent adds), so two go together where they can.
+    /// `ACCUMULATE`, as the reference path adds every head's gradient), in blocks of `K` inputs
+    /// by `C` outputs, then two inputs, then one; each sum over the rows in order. With AVX2,
+    /// six at a time (twelve accumulators) measured 1-4% faster than four; a leftover input
+    /// alone is latency-bound (two chains of dependent adds), so two go together where they can.
     #[inline(always)]
-    pub(crate) fn weight_grad_blocks<const K: usize, const ACCUMULATE: bool>(
+    pub(crate) fn weight_grad_blocks<const K: usize, const ACCUMULATE: bool, const C: usize>(
         x: &[f32],
         dz: &[f32],
         gw: &mut [f32],
@@ -540,42 +552,42 @@ mod kernels {
         let dz = dz.as_chunks::<WIDE>().0;
         let mut k = 0;
         while k + K <= n_in {
-            weight_grad_block::<K, ACCUMULATE>(x, dz, gw, n_in, k);
+            weight_grad_block::<K, ACCUMULATE, C>(x, dz, gw, n_in, k);
             k += K;
         }
         while k + 2 <= n_in {
-            weight_grad_block::<2, ACCUMULATE>(x, dz, gw, n_in, k);
+            weight_grad_block::<2, ACCUMULATE, C>(x, dz, gw, n_in, k);
             k += 2;
         }
         for k in k..n_in {
-            weight_grad_block::<1, ACCUMULATE>(x, dz, gw, n_in, k);
+            weight_grad_block::<1, ACCUMULATE, C>(x, dz, gw, n_in, k);
         }
     }
 
     /// Inputs `k0..k0 + K` of [`weight_grad_blocks`].
     #[inline(always)]
-    fn weight_grad_block<const K: usize, const ACCUMULATE: bool>(
+    fn weight_grad_block<const K: usize, const ACCUMULATE: bool, const C: usize>(
         x: &[f32],
         dz: &[Row],
         gw: &mut [f32],
         n_in: usize,
         k0: usize,
     ) {
-        for c0 in [0, HALF] {
-            let init = std::array::from_fn(|i| if ACCUMULATE { *half(gw, k0 + i, c0) } else { [0.0; HALF] });
-            let acc = block_sums::<K>(x, 1, n_in, dz, k0, c0, init);
+        for c0 in (0..WIDE).step_by(C) {
+            let init = std::array::from_fn(|i| if ACCUMULATE { *part::<C>(gw, k0 + i, c0) } else { [0.0; C] });
+            let acc = block_sums::<K, C>(x, 1, n_in, dz, k0, c0, init);
             for (i, a) in acc.iter().enumerate() {
-                half_mut(gw, k0 + i, c0).copy_from_slice(a);
+                part_mut::<C>(gw, k0 + i, c0).copy_from_slice(a);
             }
         }
     }
 
     /// `dx[r, :] = sum_j dz[r, j] wt[j, :]` into a [`WIDE`] input over the transposed weights
-    /// (`n_out` rows of `wt`), each sum over `j` in order from zero, in blocks of `R` rows (then
-    /// one at a time); times the activation's derivative at the layer below's output `y` when
-    /// one is given (the fused step folds it in here).
+    /// (`n_out` rows of `wt`), each sum over `j` in order from zero, in blocks of `R` rows by `C`
+    /// columns (then one row at a time); times the activation's derivative at the layer below's
+    /// output `y` when one is given (the fused step folds it in here).
     #[inline(always)]
-    pub(crate) fn input_grad_blocks<const R: usize>(
+    pub(crate) fn input_grad_blocks<const R: usize, const C: usize>(
         wt: &[f32],
         dz: &[f32],
         dx: &mut [f32],
@@ -586,17 +598,17 @@ mod kernels {
         let rows = dx.len() / WIDE;
         let mut r = 0;
         while r + R <= rows {
-            input_grad_block::<R>(wt, dz, dx, below, n_out, r);
+            input_grad_block::<R, C>(wt, dz, dx, below, n_out, r);
             r += R;
         }
         for r in r..rows {
-            input_grad_block::<1>(wt, dz, dx, below, n_out, r);
+            input_grad_block::<1, C>(wt, dz, dx, below, n_out, r);
         }
     }
 
     /// Rows `r0..r0 + R` of [`input_grad_blocks`].
     #[inline(always)]
-    fn input_grad_block<const R: usize>(
+    fn input_grad_block<const R: usize, const C: usize>(
         wt: &[Row],
         dz: &[f32],
         dx: &mut [f32],
@@ -604,14 +616,14 @@ mod kernels {
         n_out: usize,
         r0: usize,
     ) {
-        for c0 in [0, HALF] {
-            let acc = block_sums::<R>(dz, n_out, 1, wt, r0, c0, [[0.0; HALF]; R]);
+        for c0 in (0..WIDE).step_by(C) {
+            let acc = block_sums::<R, C>(dz, n_out, 1, wt, r0, c0, [[0.0; C]; R]);
             for (i, a) in acc.iter().enumerate() {
-                let d = half_mut(dx, r0 + i, c0);
+                let d = part_mut::<C>(dx, r0 + i, c0);
                 match below {
                     None => d.copy_from_slice(a),
                     Some((y, act)) => {
-                        let y = half(y, r0 + i, c0);
+                        let y = part::<C>(y, r0 + i, c0);
                         match act {
                             Activation::Identity => through_derivative(Activation::Identity, a, y, d),
                             Activation::Relu => through_derivative(Activation::Relu, a, y, d),
@@ -624,7 +636,7 @@ mod kernels {
     }
 
     #[inline(always)]
-    fn forward_impl<const BLOCKS: bool>(
+    fn forward_impl<const COLS: usize>(
         x: &[f32],
         w: &[f32],
         b: &[f32],
@@ -635,8 +647,13 @@ mod kernels {
     ) {
         let padded = n_in <= PADDED_INPUTS;
         match n_out {
-            WIDE if BLOCKS => return forward_blocks::<4>(x, w, b, y, n_in, act),
-            WIDE => return forward_fixed::<WIDE>(x, w, b, y, n_in, act),
+            WIDE => {
+                return match COLS {
+                    HALF_ROWS => forward_blocks::<4, HALF_ROWS>(x, w, b, y, n_in, act),
+                    WHOLE_ROWS => forward_blocks::<4, WHOLE_ROWS>(x, w, b, y, n_in, act),
+                    _ => forward_fixed::<WIDE>(x, w, b, y, n_in, act),
+                };
+            }
             1 => return forward_narrow::<1, 8>(x, w, b, y, n_in, act),
             2 => return forward_narrow::<2, 4>(x, w, b, y, n_in, act),
             3 => return forward_narrow::<3, 4>(x, w, b, y, n_in, act),
@@ -853,7 +870,7 @@ mod kernels {
 
     #[allow(clippy::too_many_arguments, unsafe_code)]
     #[inline(always)]
-    fn backward_impl<const BLOCKS: bool>(
+    fn backward_impl<const COLS: usize>(
         x: &[f32],
         y: &[f32],
         w: &[f32],
@@ -876,8 +893,11 @@ mod kernels {
             }
         }
         match n_out {
-            WIDE if BLOCKS => weight_grad_blocks::<6, true>(x, dy, gw, n_in),
-            WIDE => weight_grad_blocked::<WIDE, 2>(x, dy, gw, n_in),
+            WIDE => match COLS {
+                HALF_ROWS => weight_grad_blocks::<6, true, HALF_ROWS>(x, dy, gw, n_in),
+                WHOLE_ROWS => weight_grad_blocks::<4, true, WHOLE_ROWS>(x, dy, gw, n_in),
+                _ => weight_grad_blocked::<WIDE, 2>(x, dy, gw, n_in),
+            },
             1 => weight_grad_blocked::<1, 8>(x, dy, gw, n_in),
             2 => weight_grad_blocked::<2, 4>(x, dy, gw, n_in),
             3 => weight_grad_blocked::<3, 4>(x, dy, gw, n_in),
@@ -901,10 +921,11 @@ mod kernels {
                 }
                 // SAFETY: the first n_out * WIDE elements were all written just above.
                 let wt = unsafe { std::slice::from_raw_parts(wt, n_out * WIDE) };
-                if BLOCKS {
-                    return input_grad_blocks::<4>(wt, dy, dx, None);
-                }
-                return input_grad_fixed::<WIDE>(wt, dy, dx, n_out);
+                return match COLS {
+                    HALF_ROWS => input_grad_blocks::<4, HALF_ROWS>(wt, dy, dx, None),
+                    WHOLE_ROWS => input_grad_blocks::<4, WHOLE_ROWS>(wt, dy, dx, None),
+                    _ => input_grad_fixed::<WIDE>(wt, dy, dx, n_out),
+                };
             }
             if n_in <= 8 && n_out <= PADDED_INPUTS {
                 return input_grad_dot_lanes(w, dy, dx, n_in, n_out);
@@ -928,7 +949,7 @@ mod kernels {
     }
 
     #[inline(always)]
-    fn adam_impl<const BLOCKS: bool>(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+    fn adam_impl<const COLS: usize>(h: &AdamStep, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
         for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m.iter_mut()).zip(v.iter_mut()) {
             let g = g + h.weight_decay * *p;
             *m = h.beta1 * *m + (1.0 - h.beta1) * g;
@@ -937,33 +958,49 @@ mod kernels {
         }
     }
 
-    /// The instruction sets the kernels are compiled for, best first.
+    /// The instruction sets the kernels are compiled for, best first. Every one computes the
+    /// same sums in the same order, so a network comes out bit for bit the same on each (tested).
     #[derive(Clone, Copy, Debug, PartialEq, Eq)]
     pub enum Isa {
+        /// AVX-512 (F), with AVX2 and FMA: sixteen-lane registers, 32 of them.
+        Avx512,
         /// AVX2 with FMA.
         Avx2,
         /// The x86-64 baseline (SSE2), or another architecture.
         Baseline,
     }
 
-    /// The best instruction set this CPU supports.
-    pub fn best_isa() -> Isa {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-                return Isa::Avx2;
+    impl Isa {
+        /// Every instruction set, best first.
+        pub const ALL: [Isa; 3] = [Isa::Avx512, Isa::Avx2, Isa::Baseline];
+
+        /// Whether this CPU runs it.
+        pub fn supported(self) -> bool {
+            match self {
+                Isa::Baseline => true,
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => Isa::Avx2.supported() && is_x86_feature_detected!("avx512f"),
+                #[cfg(not(target_arch = "x86_64"))]
+                Isa::Avx2 | Isa::Avx512 => false,
             }
         }
-        Isa::Baseline
     }
 
-    /// 0 = not chosen yet, else `Isa as u8 + 1`.
+    /// The best instruction set this CPU supports.
+    pub fn best_isa() -> Isa {
+        Isa::ALL.into_iter().find(|i| i.supported()).unwrap_or(Isa::Baseline)
+    }
+
+    /// 0 = not chosen yet, else [`encode`]'s number.
     static CHOSEN: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
 
     fn encode(i: Isa) -> u8 {
         match i {
             Isa::Avx2 => 1,
             Isa::Baseline => 2,
+            Isa::Avx512 => 3,
         }
     }
 
@@ -973,6 +1010,7 @@ mod kernels {
         match CHOSEN.load(Ordering::Relaxed) {
             1 => Isa::Avx2,
             2 => Isa::Baseline,
+            3 => Isa::Avx512,
             _ => {
                 let best = best_isa();
                 CHOSEN.store(encode(best), Ordering::Relaxed);
@@ -981,25 +1019,20 @@ mod kernels {
         }
     }
 
-    /// Makes the kernels use `wanted` (for benchmarks comparing instruction sets); refused, and
-    /// `false` returned, when the CPU lacks it.
+    /// Makes the kernels use `wanted` (for benchmarks and tests comparing instruction sets);
+    /// refused, and `false` returned, when the CPU lacks it.
     pub fn set_isa(wanted: Isa) -> bool {
-        let best = best_isa();
-        let supported = match wanted {
-            Isa::Baseline => true,
-            Isa::Avx2 => best == Isa::Avx2,
-        };
+        let supported = wanted.supported();
         if supported {
             CHOSEN.store(encode(wanted), std::sync::atomic::Ordering::Relaxed);
         }
         supported
     }
 
-    /// Compiles `$body` (an `#[inline(always)]` kernel) twice and picks one at run time; its
-    /// `BLOCKS` parameter says whether the wide products take [`forward_blocks`]' form (AVX2)
-    /// or the two-row form (the baseline, where blocks measured slower).
-    /// (No AVX-512 build: the development machine has none, so one could not be measured, and an
-    /// unmeasured kernel is not kept.)
+    /// Compiles `$body` (an `#[inline(always)]` kernel) once per instruction set and picks one
+    /// at run time; its `COLS` parameter says how the wide products are cut: [`TWO_ROWS`] on the
+    /// baseline (where blocks measured slower), blocks of [`HALF_ROWS`] with AVX2 and of
+    /// [`WHOLE_ROWS`] with AVX-512, a block's row filling two registers either way.
     macro_rules! dispatch {
         ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
             $(#[$m])*
@@ -1009,14 +1042,19 @@ mod kernels {
                 {
                     #[allow(clippy::too_many_arguments)]
                     #[target_feature(enable = "avx2,fma")]
-                    fn avx2($($arg: $ty),*) { $body::<true>($($arg),*) }
+                    fn avx2($($arg: $ty),*) { $body::<HALF_ROWS>($($arg),*) }
+                    #[allow(clippy::too_many_arguments)]
+                    #[target_feature(enable = "avx512f,avx2,fma")]
+                    fn avx512($($arg: $ty),*) { $body::<WHOLE_ROWS>($($arg),*) }
                     match isa() {
+                        // SAFETY: the CPU supports AVX-512 F, AVX2 and FMA (`isa` checks at run time).
+                        Isa::Avx512 => return unsafe { avx512($($arg),*) },
                         // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
                         Isa::Avx2 => return unsafe { avx2($($arg),*) },
                         Isa::Baseline => {}
                     }
                 }
-                $body::<false>($($arg),*)
+                $body::<TWO_ROWS>($($arg),*)
             }
         };
     }
@@ -1050,7 +1088,7 @@ mod kernels {
 
 pub use kernels::{Isa, best_isa, isa, set_isa};
 /// The wide layers' block kernels, for the fused step to inline into its own AVX2 build.
-pub(crate) use kernels::{forward_blocks, input_grad_blocks, weight_grad_blocks};
+pub(crate) use kernels::{HALF_ROWS, WHOLE_ROWS, forward_blocks, input_grad_blocks, weight_grad_blocks};
 
 /// Adam with PyTorch-style (L2, coupled) weight decay: the decay is added to the gradient
 /// before the moment estimates, as `torch.optim.Adam(weight_decay=..)` does.
@@ -1142,8 +1180,10 @@ mod tests {
                         Activation::LeakyRelu.apply(z)
                     })
                     .collect();
-                for isa in [Isa::Baseline, Isa::Avx2] {
-                    set_isa(isa);
+                for isa in Isa::ALL {
+                    if !set_isa(isa) {
+                        continue;
+                    }
                     let got = layer.predict(&x);
                     let same = got.iter().zip(&expected).all(|(a, e)| a.to_bits() == e.to_bits());
                     assert!(same, "{n_in} -> {n_out}, batch {batch}, {isa:?}: {got:?} against {expected:?}");
@@ -1186,8 +1226,10 @@ mod tests {
                         }
                     })
                     .collect();
-                for isa in [Isa::Baseline, Isa::Avx2] {
-                    set_isa(isa);
+                for isa in Isa::ALL {
+                    if !set_isa(isa) {
+                        continue;
+                    }
                     let mut acts = Activations::default();
                     layer.forward(&x, &mut acts);
                     let mut grads = before.clone();

@@ -93,39 +93,45 @@ fn summary(times: &mut [f64]) -> (f64, f64) {
     (attune_study::stats::quantile_sorted(times, 0.5).unwrap_or(0.0), times.first().copied().unwrap_or(0.0))
 }
 
-/// The core's clock (GHz) while it works, measured: a chain of dependent integer adds retires one
-/// per cycle. (The clock /proc/cpuinfo names is the nominal one; under load the core boosts.)
+/// The core's clock (GHz) while it works, measured: a chain of dependent integer multiplies
+/// retires one every three cycles (their latency on every x86-64 core since Nehalem and Zen).
+/// (The clock /proc/cpuinfo names is the nominal one; under load the core boosts. A chain of
+/// `add rax, 1` is no clock: Golden Cove's renamer folds such adds and ran it at "13 GHz".)
 #[allow(unsafe_code)]
 fn clock_ghz() -> Option<f64> {
     #[cfg(target_arch = "x86_64")]
     {
-        let iterations: u64 = 200_000_000;
+        let iterations: u64 = 100_000_000;
         let t = Instant::now();
-        // SAFETY: only registers are touched (rax, rcx), both declared as clobbered.
+        // SAFETY: only registers are touched (rax, rcx, rdx), all declared as clobbered.
         unsafe {
             std::arch::asm!(
                 "2:",
-                "add rax, 1",
-                "add rax, 1",
-                "add rax, 1",
-                "add rax, 1",
+                "imul rax, rdx",
+                "imul rax, rdx",
+                "imul rax, rdx",
+                "imul rax, rdx",
                 "dec rcx",
                 "jnz 2b",
                 inout("rcx") iterations => _,
-                out("rax") _,
+                inout("rdx") 3u64 => _,
+                inout("rax") 1u64 => _,
                 options(nostack, nomem),
             );
         }
-        Some(4.0 * iterations as f64 / t.elapsed().as_secs_f64() / 1e9)
+        Some(3.0 * 4.0 * iterations as f64 / t.elapsed().as_secs_f64() / 1e9)
     }
     #[cfg(not(target_arch = "x86_64"))]
     None
 }
 
-/// Single-precision FLOP per cycle of one core at an instruction set's peak: two 8-wide (AVX2)
-/// or 4-wide (SSE) multiply-add pipes, or as many separate multiply and add pipes.
+/// Single-precision FLOP per cycle of one core at an instruction set's peak: two 16-wide
+/// (AVX-512), 8-wide (AVX2) or 4-wide (SSE) multiply-add pipes. (Zen 3 reaches AVX2's with
+/// separate multiply and add pipes too; a Sapphire Rapids core has three 8-wide pipes but two
+/// 16-wide ones, so without FMA it reaches three quarters of AVX2's and half of AVX-512's.)
 fn flop_per_cycle(isa: Isa) -> f64 {
     match isa {
+        Isa::Avx512 => 64.0,
         Isa::Avx2 => 32.0,
         Isa::Baseline => 16.0,
     }
@@ -137,7 +143,7 @@ pub fn run(a: BenchCalibratedArgs) -> anyhow::Result<()> {
     if let Some(k) = a.ensemble {
         return ensemble(&work, k as usize, repeat);
     }
-    let isas: Vec<Isa> = [Isa::Baseline, Isa::Avx2].into_iter().filter(|&i| set_isa(i)).collect();
+    let isas: Vec<Isa> = Isa::ALL.into_iter().rev().filter(|&i| set_isa(i)).collect();
     set_isa(best_isa());
     let variants: Vec<(Path, Isa)> =
         [Path::Reference, Path::Fused].into_iter().flat_map(|p| isas.iter().map(move |&i| (p, i))).collect();
@@ -180,11 +186,11 @@ pub fn run(a: BenchCalibratedArgs) -> anyhow::Result<()> {
         flops / 1e9
     );
     match ghz {
-        Some(g) => println!(
-            "core clock {g:.2} GHz (measured): peak {:.1} GFLOP/s with AVX2, {:.1} with SSE",
-            g * flop_per_cycle(Isa::Avx2),
-            g * flop_per_cycle(Isa::Baseline)
-        ),
+        Some(g) => {
+            let peaks: Vec<String> =
+                isas.iter().rev().map(|&i| format!("{:.1} with {i:?}", g * flop_per_cycle(i))).collect();
+            println!("core clock {g:.2} GHz (measured): peak GFLOP/s {}", peaks.join(", "))
+        }
         None => println!("core clock not measured on this architecture: no peak to compare with"),
     }
     println!(
