@@ -120,7 +120,7 @@ pub struct FusedTraining {
 struct Scratch {
     /// The batch's input rows: first states, then second states.
     x: Vec<f32>,
-    /// Each hidden layer's output, `rows x WIDE`.
+    /// Each hidden layer's output, `rows x WIDE` (at least: the buffers only grow).
     hidden: Vec<Vec<f32>>,
     /// The logits.
     z: Vec<f32>,
@@ -143,9 +143,9 @@ impl FusedTraining {
         let rows = 2 * config.batch.max(1);
         let scratch = Scratch {
             x: Vec::with_capacity(rows * shape.inputs),
-            hidden: vec![Vec::with_capacity(rows * WIDE); shape.hidden_layers],
-            up: Vec::with_capacity(rows * WIDE),
-            down: Vec::with_capacity(rows * WIDE),
+            hidden: vec![vec![0.0; rows * WIDE]; shape.hidden_layers],
+            up: vec![0.0; rows * WIDE],
+            down: vec![0.0; rows * WIDE],
             wt: vec![0.0; WIDE * WIDE],
             ..Scratch::default()
         };
@@ -210,11 +210,15 @@ impl FusedTraining {
         let r = 2 * batch.len();
         s.z.resize(r, 0.0);
         s.dz.resize(r, 0.0);
-        for h in &mut s.hidden {
-            h.resize(r * WIDE, 0.0);
+        // The wide buffers only grow: an epoch's short last batch would otherwise have them
+        // cleared again for the next full one (1% of a training, by the profile).
+        if s.up.len() < r * WIDE {
+            for h in &mut s.hidden {
+                h.resize(r * WIDE, 0.0);
+            }
+            s.up.resize(r * WIDE, 0.0);
+            s.down.resize(r * WIDE, 0.0);
         }
-        s.up.resize(r * WIDE, 0.0);
-        s.down.resize(r * WIDE, 0.0);
         fused_gradient(&self.net.layers, &self.net.params, &mut self.grads, s, &self.config.loss);
     }
 }
@@ -376,17 +380,17 @@ struct Avx512Blocks;
 impl StepForms for Avx512Blocks {
     #[inline(always)]
     fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
-        crate::nn::forward_blocks::<4, WHOLE_ROWS>(x, w, b, y, n_in, act)
+        crate::nn::forward_blocks::<8, WHOLE_ROWS>(x, w, b, y, n_in, act)
     }
 
     #[inline(always)]
     fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
-        crate::nn::weight_grad_blocks::<4, false, WHOLE_ROWS>(x, up, gw, n_in)
+        crate::nn::weight_grad_blocks::<8, false, WHOLE_ROWS>(x, up, gw, n_in)
     }
 
     #[inline(always)]
     fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation) {
-        crate::nn::input_grad_blocks::<4, WHOLE_ROWS>(wt, up, down, Some((y, act)))
+        crate::nn::input_grad_blocks::<8, WHOLE_ROWS>(wt, up, down, Some((y, act)))
     }
 
     #[inline(always)]
@@ -408,12 +412,14 @@ fn gradient_impl<T: StepForms>(
     let weights = |l: &Layer| &params[l.weight_offset..l.bias_offset];
     let biases = |l: &Layer| &params[l.bias_offset..l.bias_offset + l.outputs];
 
+    // the batch's part of the wide buffers, which may be longer
+    let n = s.z.len() * WIDE;
     for (l, layer) in hidden.iter().enumerate() {
         let (below, here) = s.hidden.split_at_mut(l);
-        let input: &[f32] = if l == 0 { &s.x } else { &below[l - 1] };
-        T::forward(input, weights(layer), biases(layer), &mut here[0], layer.inputs, act);
+        let input: &[f32] = if l == 0 { &s.x } else { &below[l - 1][..n] };
+        T::forward(input, weights(layer), biases(layer), &mut here[0][..n], layer.inputs, act);
     }
-    let top: &[f32] = hidden.len().checked_sub(1).map_or(&s.x, |l| &s.hidden[l]);
+    let top: &[f32] = hidden.len().checked_sub(1).map_or(&s.x, |l| &s.hidden[l][..n]);
     output_forward::<T>(top, weights(last), biases(last)[0], &mut s.z, last.inputs, &mut s.wt);
 
     s.loss = loss.evaluate(&s.z, &s.labels, &mut s.dz);
@@ -424,15 +430,15 @@ fn gradient_impl<T: StepForms>(
     if hidden.is_empty() {
         return;
     }
-    output_input_grad(weights(last), &s.dz, top, &mut s.up, act);
+    output_input_grad(weights(last), &s.dz, top, &mut s.up[..n], act);
     for (l, layer) in hidden.iter().enumerate().rev() {
-        let input: &[f32] = if l == 0 { &s.x } else { &s.hidden[l - 1] };
+        let input: &[f32] = if l == 0 { &s.x } else { &s.hidden[l - 1][..n] };
         let (gw, gb) = grads[layer.weight_offset..layer.bias_offset + WIDE].split_at_mut(layer.inputs * WIDE);
-        bias_grad(&s.up, gb);
-        T::weight_grad(input, &s.up, gw, layer.inputs);
+        bias_grad(&s.up[..n], gb);
+        T::weight_grad(input, &s.up[..n], gw, layer.inputs);
         if l > 0 {
             transpose_wide::<T>(weights(layer), &mut s.wt);
-            T::input_grad(&s.wt, &s.up, input, &mut s.down, act);
+            T::input_grad(&s.wt, &s.up[..n], input, &mut s.down[..n], act);
             std::mem::swap(&mut s.up, &mut s.down);
         }
     }

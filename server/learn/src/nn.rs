@@ -416,6 +416,7 @@ mod kernels {
     pub(crate) const HALF_ROWS: usize = WIDE / 2;
 
     /// Blocks a whole row (32 outputs) wide: two of AVX-512's sixteen-lane registers per row.
+    /// Only for the AVX-512 builds: [`block_sums`] makes these blocks with AVX-512 instructions.
     pub(crate) const WHOLE_ROWS: usize = WIDE;
 
     type Row = [f32; WIDE];
@@ -438,6 +439,17 @@ mod kernels {
         c0: usize,
         init: [[f32; C]; R],
     ) -> [[f32; C]; R] {
+        #[cfg(target_arch = "x86_64")]
+        if C == WHOLE_ROWS {
+            // SAFETY: C == WIDE, so `[[f32; C]; R]` and `[Row; R]` are one type; and blocks a whole
+            // row wide are made only by the AVX-512 builds (the dispatch's and
+            // `fused::Avx512Blocks`), which run only on CPUs with AVX-512 F.
+            unsafe {
+                let init = std::mem::transmute_copy::<[[f32; C]; R], [Row; R]>(&init);
+                let acc = block_sums_avx512::<R>(l, a_stride, t_stride, m, a0, init);
+                return std::mem::transmute_copy::<[Row; R], [[f32; C]; R]>(&acc);
+            }
+        }
         let mut acc = init;
         let Some(last_t) = m.len().checked_sub(1) else { return acc };
         let base = a0 * a_stride;
@@ -450,6 +462,57 @@ mod kernels {
                 for c in 0..C {
                     acc[i][c] += u * mh[c];
                 }
+            }
+        }
+        acc
+    }
+
+    /// [`block_sums`] a whole row wide, in AVX-512's registers: two per row of the block, the
+    /// same multiplies and adds in the same order. Written with intrinsics because the compiler,
+    /// left to vectorise the index loop itself with AVX-512, went across the block's rows with
+    /// gathers and scatters for blocks of more than four inputs (4x slower, measured); with
+    /// intrinsics eight rows a block hold sixteen accumulators of AVX-512's 32 registers.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    #[allow(unsafe_code)]
+    #[inline]
+    fn block_sums_avx512<const R: usize>(
+        l: &[f32],
+        a_stride: usize,
+        t_stride: usize,
+        m: &[Row],
+        a0: usize,
+        init: [Row; R],
+    ) -> [Row; R] {
+        use std::arch::x86_64::*;
+        let Some(last_t) = m.len().checked_sub(1) else { return init };
+        let base = a0 * a_stride;
+        assert!(base + (R - 1) * a_stride + last_t * t_stride < l.len(), "the block's left-hand values");
+        // SAFETY (every load): a row holds 32 floats, two registers' worth.
+        let mut lo = [_mm512_setzero_ps(); R];
+        let mut hi = [_mm512_setzero_ps(); R];
+        for (i, r) in init.iter().enumerate() {
+            unsafe {
+                lo[i] = _mm512_loadu_ps(r.as_ptr());
+                hi[i] = _mm512_loadu_ps(r.as_ptr().add(16));
+            }
+        }
+        for (t, mt) in m.iter().enumerate() {
+            let (m0, m1) = unsafe { (_mm512_loadu_ps(mt.as_ptr()), _mm512_loadu_ps(mt.as_ptr().add(16))) };
+            for i in 0..R {
+                // SAFETY: i < R and t <= last_t, so the index is at most the one asserted above.
+                let u = _mm512_set1_ps(unsafe { *l.get_unchecked(base + i * a_stride + t * t_stride) });
+                lo[i] = _mm512_add_ps(lo[i], _mm512_mul_ps(u, m0));
+                hi[i] = _mm512_add_ps(hi[i], _mm512_mul_ps(u, m1));
+            }
+        }
+        let mut acc = [[0.0; WIDE]; R];
+        for (a, (l, h)) in acc.iter_mut().zip(lo.iter().zip(&hi)) {
+            let (a0, a1) = a.split_at_mut(16);
+            // SAFETY: each half of a row holds sixteen floats, one register's worth.
+            unsafe {
+                _mm512_storeu_ps(a0.as_mut_ptr(), *l);
+                _mm512_storeu_ps(a1.as_mut_ptr(), *h);
             }
         }
         acc
@@ -650,7 +713,7 @@ mod kernels {
             WIDE => {
                 return match COLS {
                     HALF_ROWS => forward_blocks::<4, HALF_ROWS>(x, w, b, y, n_in, act),
-                    WHOLE_ROWS => forward_blocks::<4, WHOLE_ROWS>(x, w, b, y, n_in, act),
+                    WHOLE_ROWS => forward_blocks::<8, WHOLE_ROWS>(x, w, b, y, n_in, act),
                     _ => forward_fixed::<WIDE>(x, w, b, y, n_in, act),
                 };
             }
@@ -895,7 +958,7 @@ mod kernels {
         match n_out {
             WIDE => match COLS {
                 HALF_ROWS => weight_grad_blocks::<6, true, HALF_ROWS>(x, dy, gw, n_in),
-                WHOLE_ROWS => weight_grad_blocks::<4, true, WHOLE_ROWS>(x, dy, gw, n_in),
+                WHOLE_ROWS => weight_grad_blocks::<8, true, WHOLE_ROWS>(x, dy, gw, n_in),
                 _ => weight_grad_blocked::<WIDE, 2>(x, dy, gw, n_in),
             },
             1 => weight_grad_blocked::<1, 8>(x, dy, gw, n_in),
@@ -923,7 +986,7 @@ mod kernels {
                 let wt = unsafe { std::slice::from_raw_parts(wt, n_out * WIDE) };
                 return match COLS {
                     HALF_ROWS => input_grad_blocks::<4, HALF_ROWS>(wt, dy, dx, None),
-                    WHOLE_ROWS => input_grad_blocks::<4, WHOLE_ROWS>(wt, dy, dx, None),
+                    WHOLE_ROWS => input_grad_blocks::<8, WHOLE_ROWS>(wt, dy, dx, None),
                     _ => input_grad_fixed::<WIDE>(wt, dy, dx, n_out),
                 };
             }
