@@ -1149,9 +1149,9 @@ mod kernels {
     }
 }
 
-pub use kernels::{Isa, best_isa, isa, set_isa};
-/// The wide layers' block kernels, for the fused step to inline into its own AVX2 build.
+/// The wide layers' block kernels, for the fused step to inline into its own AVX2 and AVX-512 builds.
 pub(crate) use kernels::{HALF_ROWS, WHOLE_ROWS, forward_blocks, input_grad_blocks, weight_grad_blocks};
+pub use kernels::{Isa, best_isa, isa, set_isa};
 
 /// Adam with PyTorch-style (L2, coupled) weight decay: the decay is added to the gradient
 /// before the moment estimates, as `torch.optim.Adam(weight_decay=..)` does.
