@@ -424,7 +424,7 @@ mod kernels {
     /// `R x C` sums `init[i][c] + sum_t l[(a0 + i) * a_stride + t * t_stride] m[t][c0 + c]`,
     /// each in `t` order, for `i < R`, `c < C`: the one product a wide layer's forward and
     /// backward passes are all made of, cut so that its accumulators stay in registers (eight of
-    /// AVX2's sixteen for `4 x 16`, eight of AVX-512's 32 for `4 x 32`) while `m`'s rows stream
+    /// AVX2's sixteen for `4 x 16`, sixteen of AVX-512's 32 for `8 x 32`) while `m`'s rows stream
     /// by, two loads and `R` broadcasts a step. The sums' order does not depend on `R` or `C`,
     /// so every block shape gives the same bits.
     // The index loop is the form measured (the kernel of the tables in BENCHMARKS.md).
@@ -441,6 +441,7 @@ mod kernels {
     ) -> [[f32; C]; R] {
         #[cfg(target_arch = "x86_64")]
         if C == WHOLE_ROWS {
+            debug_assert_eq!(c0, 0, "a block a whole row wide starts at the row's start");
             // SAFETY: C == WIDE, so `[[f32; C]; R]` and `[Row; R]` are one type; and blocks a whole
             // row wide are made only by the AVX-512 builds (the dispatch's and
             // `fused::Avx512Blocks`), which run only on CPUs with AVX-512 F.
@@ -507,12 +508,12 @@ mod kernels {
             }
         }
         let mut acc = [[0.0; WIDE]; R];
-        for (a, (l, h)) in acc.iter_mut().zip(lo.iter().zip(&hi)) {
-            let (a0, a1) = a.split_at_mut(16);
+        for (row, (first, second)) in acc.iter_mut().zip(lo.iter().zip(&hi)) {
+            let (left, right) = row.split_at_mut(16);
             // SAFETY: each half of a row holds sixteen floats, one register's worth.
             unsafe {
-                _mm512_storeu_ps(a0.as_mut_ptr(), *l);
-                _mm512_storeu_ps(a1.as_mut_ptr(), *h);
+                _mm512_storeu_ps(left.as_mut_ptr(), *first);
+                _mm512_storeu_ps(right.as_mut_ptr(), *second);
             }
         }
         acc
@@ -550,8 +551,8 @@ mod kernels {
     /// `y = act(x w + b)` for a [`WIDE`] output in blocks of `R` rows by `C` outputs (then one
     /// row at a time), each sum over the inputs in order from the bias, as [`forward_fixed`]
     /// adds them. On the kernel alone (a throwaway bench, 64-96 rows): 71-72 GFLOP/s with AVX2
-    /// (`4 x 16`) on Zen 3 against 43-47 for [`forward_fixed`]; on a Sapphire Rapids core 64-65
-    /// with AVX2 and 90-91 with AVX-512 (`4 x 32`). On the baseline's four-lane registers it is
+    /// (`4 x 16`) on Zen 3 against 43-47 for [`forward_fixed`]; on a Sapphire Rapids core 64-66
+    /// with AVX2 and 92.6 with AVX-512 (`8 x 32`). On the baseline's four-lane registers it is
     /// the slower.
     #[inline(always)]
     pub(crate) fn forward_blocks<const R: usize, const C: usize>(
