@@ -230,7 +230,7 @@ fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut S
     {
         #[target_feature(enable = "avx2,fma")]
         fn avx2(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
-            gradient_impl::<Avx2Shuffles>(layers, params, grads, s, loss)
+            gradient_impl::<Avx2Blocks>(layers, params, grads, s, loss)
         }
         #[target_feature(enable = "avx512f,avx2,fma")]
         fn avx512(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
@@ -297,27 +297,36 @@ impl StepForms for ScalarMoves {
     }
 }
 
-/// Eight loads, 24 shuffles and eight stores; only instantiated inside `avx2` and `avx512`.
-struct Avx2Shuffles;
+/// Every product in blocks of `R` rows (weight gradients: `K` inputs) by `C` outputs, fed by two
+/// loads and a broadcast per row and step of the sum (the reference path's kernels,
+/// [`crate::nn::forward_blocks`]); 8 x 8 transposes in eight loads, 24 AVX2 shuffles and eight
+/// stores. Only instantiated inside `avx2` and `avx512`.
+struct Blocks<const R: usize, const K: usize, const C: usize>;
 
-/// On AVX2's sixteen registers of eight lanes: every product in blocks of four rows (weight
-/// gradients: six inputs) by 16 outputs, fed by two loads and a broadcast per row and step of
-/// the sum (the reference path's kernels, [`crate::nn::forward_blocks`]); the step is 1.11x
-/// faster than with two rows of 32 sums at a time (M = 100, BENCHMARKS.md).
-impl StepForms for Avx2Shuffles {
+/// On AVX2's sixteen registers of eight lanes: four rows (six inputs) by 16 outputs; the step is
+/// 1.11x faster than with two rows of 32 sums at a time (M = 100, BENCHMARKS.md).
+type Avx2Blocks = Blocks<4, 6, HALF_ROWS>;
+
+/// On AVX-512's 32 registers of sixteen lanes: eight rows (or inputs) a whole row wide, sixteen
+/// accumulators, one pass over a layer's weights for all 32 outputs (the block kernel is written
+/// in intrinsics: the compiler's own vectorisation went through gathers and scatters for blocks
+/// of more than four). 23.6 ms against 30.3 for AVX2's blocks (M = 100, BENCHMARKS.md).
+type Avx512Blocks = Blocks<8, 8, WHOLE_ROWS>;
+
+impl<const R: usize, const K: usize, const C: usize> StepForms for Blocks<R, K, C> {
     #[inline(always)]
     fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
-        crate::nn::forward_blocks::<4, HALF_ROWS>(x, w, b, y, n_in, act)
+        crate::nn::forward_blocks::<R, C>(x, w, b, y, n_in, act)
     }
 
     #[inline(always)]
     fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
-        crate::nn::weight_grad_blocks::<6, false, HALF_ROWS>(x, up, gw, n_in)
+        crate::nn::weight_grad_blocks::<K, false, C>(x, up, gw, n_in)
     }
 
     #[inline(always)]
     fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation) {
-        crate::nn::input_grad_blocks::<4, HALF_ROWS>(wt, up, down, Some((y, act)))
+        crate::nn::input_grad_blocks::<R, C>(wt, up, down, Some((y, act)))
     }
 
     #[allow(unsafe_code)]
@@ -327,7 +336,7 @@ impl StepForms for Avx2Shuffles {
         {
             use std::arch::x86_64::*;
             assert!(src.len() >= 7 * src_stride + 8 && dst.len() >= 7 * dst_stride + 8, "8 x 8 blocks");
-            // SAFETY: `Avx2Shuffles` is used only by the AVX2 and AVX-512 builds of the step,
+            // SAFETY: `Blocks` is instantiated only by the AVX2 and AVX-512 builds of the step,
             // which run only on CPUs with AVX2; every load and store is inside the slices (asserted above).
             unsafe {
                 let p = src.as_ptr();
@@ -366,36 +375,6 @@ impl StepForms for Avx2Shuffles {
         }
         #[cfg(not(target_arch = "x86_64"))]
         ScalarMoves::transpose8(src, src_stride, dst, dst_stride)
-    }
-}
-
-/// Only instantiated inside `avx512`.
-struct Avx512Blocks;
-
-/// On AVX-512's 32 registers of sixteen lanes: AVX2's blocks a whole row (two registers) wide,
-/// so one pass over a layer's weights serves all 32 outputs; four rows (or inputs) at a time,
-/// eight accumulators. (Blocks of eight rows or inputs hold sixteen, which fit, but the compiler
-/// then vectorised across the block's rows with gathers and scatters: 4x slower, measured.) The
-/// transposes stay AVX2's.
-impl StepForms for Avx512Blocks {
-    #[inline(always)]
-    fn forward(x: &[f32], w: &[f32], b: &[f32], y: &mut [f32], n_in: usize, act: Activation) {
-        crate::nn::forward_blocks::<8, WHOLE_ROWS>(x, w, b, y, n_in, act)
-    }
-
-    #[inline(always)]
-    fn weight_grad(x: &[f32], up: &[f32], gw: &mut [f32], n_in: usize) {
-        crate::nn::weight_grad_blocks::<8, false, WHOLE_ROWS>(x, up, gw, n_in)
-    }
-
-    #[inline(always)]
-    fn input_grad(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Activation) {
-        crate::nn::input_grad_blocks::<8, WHOLE_ROWS>(wt, up, down, Some((y, act)))
-    }
-
-    #[inline(always)]
-    fn transpose8(src: &[f32], src_stride: usize, dst: &mut [f32], dst_stride: usize) {
-        Avx2Shuffles::transpose8(src, src_stride, dst, dst_stride)
     }
 }
 
