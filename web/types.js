@@ -4,7 +4,9 @@
 // time: modules name these types in `@import` comments. The fields are the server's, as
 // server/http/src/participant.rs, researcher.rs and stream.rs write them, and a type is named
 // after the server's struct where it has one; a field the server may leave out is optional here,
-// one it sends as null is `| null`.
+// one it sends as null is `| null`. A route test (`web_types_name_the_fields_of_the_openapi_document`
+// in server/http/src/tests.rs) holds every object type named after a schema of /api/openapi.json
+// to that schema's fields, and the stream's messages to the server's `ServerMessage`.
 
 export {};
 
@@ -45,7 +47,7 @@ export {};
  * @property {string} feature_name the feature in words ("distance to the stove")
  * @property {string} context the context's key ("heat")
  * @property {number[]} context_values the values of the context its models can be shown in, lowest first
- * @property {string[]} [varying] the contexts that vary in its queries ("heat", "sharpness")
+ * @property {string[]} varying the contexts that vary in its queries ("heat", "sharpness")
  */
 
 /**
@@ -228,7 +230,8 @@ export {};
 
 /** @typedef {{ type: 'error', seq?: number, message: string }} StreamError a view that could not be drawn */
 /** @typedef {{ type: 'unavailable', message: string }} StreamUnavailable this server has no renderer */
-/** @typedef {ReadyMessage | FrameMessage | StreamError | StreamUnavailable} StreamMessage */
+/** @typedef {{ type: 'closing', message: string, retry_ms: number | null }} StreamClosing the server closes the stream: idle too long, or restarting (reconnect after `retry_ms`) */
+/** @typedef {ReadyMessage | FrameMessage | StreamError | StreamUnavailable | StreamClosing} StreamMessage */
 
 // ---- the researcher API ---------------------------------------------------------------------
 

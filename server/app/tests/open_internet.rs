@@ -2,8 +2,9 @@
 //! more connections than the cap, one participant flooding the render stream from many sockets,
 //! SIGTERM with a render stream open, and training that fails on every try.
 
+use attune_http::stream::{FrameMeta, ServerMessage};
 use futures_util::{SinkExt, StreamExt};
-use serde_json::{Value, json};
+use serde_json::json;
 use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 use tokio_tungstenite::tungstenite::Message;
@@ -79,15 +80,18 @@ fn a_client_that_trickles_its_headers_is_cut_and_connections_beyond_the_cap_are_
 }
 
 /// Sends a view and waits for its picture (skipping other messages); the frame's metadata.
-async fn frame(ws: &mut Ws, seq: u64, width: u32, format: &str) -> Value {
+async fn frame(ws: &mut Ws, seq: u64, width: u32, format: &str) -> FrameMeta {
     let view = json!({ "type": "view", "seq": seq, "show": { "kind": "state", "which": 1 },
         "camera": { "yaw": seq as f64, "pitch": 30.0, "distance": 2.4 }, "width": width, "height": width * 9 / 16, "format": format });
     ws.send(Message::text(view.to_string())).await.unwrap();
-    let mut meta = Value::Null;
+    let mut meta = None;
     loop {
         match tokio::time::timeout(Duration::from_secs(60), ws.next()).await.expect("a frame within a minute") {
-            Some(Ok(Message::Text(t))) => meta = serde_json::from_str(&t).unwrap(),
-            Some(Ok(Message::Binary(_))) => return meta,
+            Some(Ok(Message::Text(t))) => match serde_json::from_str(&t).unwrap() {
+                ServerMessage::Frame(m) => meta = Some(m),
+                other => panic!("a frame, not {other:?}"),
+            },
+            Some(Ok(Message::Binary(_))) => return meta.expect("the frame's description before its bytes"),
             other => panic!("the stream ended: {other:?}"),
         }
     }
@@ -103,12 +107,12 @@ async fn one_participant_flooding_the_render_stream_gets_a_few_sockets_and_the_o
     let mut sockets = Vec::new();
     for _ in 0..3 {
         let (ws, ready) = connect(&server.url, &flooder).await;
-        assert_eq!(ready["type"], "ready", "{ready}");
+        assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
         sockets.push(ws);
     }
     let (mut fourth, refused) = connect(&server.url, &flooder).await;
-    assert_eq!(refused["type"], "error", "{refused}");
-    assert!(refused["message"].as_str().unwrap().contains("render streams"), "{refused}");
+    let Some(ServerMessage::Error { message, .. }) = &refused else { panic!("refused: {refused:?}") };
+    assert!(message.contains("render streams"), "{message}");
     match tokio::time::timeout(Duration::from_secs(10), fourth.next()).await.unwrap() {
         Some(Ok(Message::Close(Some(f)))) => assert_eq!(u16::from(f.code), 1013, "try again later"),
         other => panic!("the refused socket is closed: {other:?}"),
@@ -125,10 +129,10 @@ async fn one_participant_flooding_the_render_stream_gets_a_few_sockets_and_the_o
         drawn
     });
     let (mut ws, ready) = connect(&server.url, &other).await;
-    assert_eq!(ready["type"], "ready", "{ready}");
+    assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
     for seq in 0..5 {
         let meta = frame(&mut ws, seq, 640, "jpeg").await;
-        assert_eq!((meta["seq"].as_u64(), meta["width"].as_u64()), (Some(seq), Some(640)), "{meta}");
+        assert_eq!((meta.seq, meta.width), (seq, 640), "{meta:?}");
     }
     assert_eq!(flood.await.unwrap(), 12, "the flood's own frames are drawn too, in their turns");
 }
@@ -139,22 +143,22 @@ async fn sigterm_closes_an_open_render_stream_with_a_reconnect_hint() {
     let mut server = common::serve(&db(&scratch), &[]);
     let token = participant_at_first_query(&server.url).await;
     let (mut ws, ready) = connect(&server.url, &token).await;
-    assert_eq!(ready["type"], "ready", "{ready}");
+    assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
     frame(&mut ws, 0, 640, "jpeg").await;
     let sent = Instant::now();
     assert!(
         std::process::Command::new("kill").args(["-TERM", &server.child.id().to_string()]).status().unwrap().success()
     );
-    let mut closing = Value::Null;
+    let mut closing = None;
     let code = loop {
         match tokio::time::timeout(Duration::from_secs(10), ws.next()).await.expect("the stream ends") {
-            Some(Ok(Message::Text(t))) => closing = serde_json::from_str(&t).unwrap(),
+            Some(Ok(Message::Text(t))) => closing = Some(serde_json::from_str::<ServerMessage>(&t).unwrap()),
             Some(Ok(Message::Close(f))) => break f.map(|f| u16::from(f.code)),
             other => panic!("{other:?}"),
         }
     };
-    assert_eq!(closing["type"], "closing", "{closing}");
-    assert_eq!(closing["retry_ms"], 1000, "{closing}");
+    let Some(ServerMessage::Closing { retry_ms, .. }) = &closing else { panic!("a closing message: {closing:?}") };
+    assert_eq!(*retry_ms, Some(1000));
     assert_eq!(code, Some(1012), "1012: the service is restarting");
     let status = loop {
         if let Some(status) = server.child.try_wait().unwrap() {

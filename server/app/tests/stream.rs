@@ -3,6 +3,7 @@
 //! adapter still serving the study and saying what to install. Plus golden images of the
 //! pictures `attune render` makes of the study's scenes.
 
+use attune_http::stream::{FrameMeta, ServerMessage};
 use attune_render::Image;
 use futures_util::{SinkExt, StreamExt};
 use serde_json::{Value, json};
@@ -23,26 +24,32 @@ fn serve(db: &str, backends: Option<&str>) -> Server {
     }
 }
 
-/// Sends a view; returns the answer: the frame's metadata and bytes, or the error message.
-async fn view(ws: &mut Ws, mut v: Value) -> Result<(Value, Vec<u8>), Value> {
+/// Sends a view; returns the answer: the frame's metadata and bytes, or the error's message.
+async fn view(ws: &mut Ws, mut v: Value) -> Result<(FrameMeta, Vec<u8>), String> {
     v["type"] = json!("view");
     ws.send(Message::text(v.to_string())).await.unwrap();
     let meta = loop {
         match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap().unwrap().unwrap() {
-            Message::Text(t) => {
-                let m: Value = serde_json::from_str(&t).unwrap();
-                if m["type"] == "frame" {
-                    break m;
-                }
-                return Err(m);
-            }
-            Message::Close(_) => return Err(json!({ "type": "closed" })),
+            Message::Text(t) => match serde_json::from_str(&t).unwrap() {
+                ServerMessage::Frame(m) => break m,
+                ServerMessage::Error { message, .. } => return Err(message),
+                other => panic!("a frame or an error, not {other:?}"),
+            },
+            Message::Close(_) => panic!("the stream closed"),
             _ => {}
         }
     };
     match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap().unwrap().unwrap() {
         Message::Binary(b) => Ok((meta, b.to_vec())),
-        other => panic!("expected the frame's bytes after {meta}, got {other:?}"),
+        other => panic!("expected the frame's bytes after {meta:?}, got {other:?}"),
+    }
+}
+
+/// The limits of a `ready` message.
+fn limits_of(ready: &Option<ServerMessage>) -> attune_http::stream::FrameLimits {
+    match ready {
+        Some(ServerMessage::Ready { limits, .. }) => *limits,
+        other => panic!("ready, not {other:?}"),
     }
 }
 
@@ -63,29 +70,28 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     let token = participant_at_first_query(&server.url).await;
     let (mut ws, ready) = connect(&server.url, &token).await;
     // the stream says what it draws before the first view, for the adapter in use
-    assert_eq!(ready["type"], "ready", "{ready}");
-    let limit = |k: &str| ready["limits"][k].as_u64().unwrap_or_else(|| panic!("limits.{k}: {ready}"));
-    assert!(limit("max_width") >= 1920 && limit("max_height") >= 1920, "{ready}");
-    assert!(limit("pixel_budget") <= limit("max_pixels") && limit("max_pixels") >= 1920 * 1080, "{ready}");
+    let limits = limits_of(&ready);
+    assert!(limits.max_width >= 1920 && limits.max_height >= 1920, "{limits:?}");
+    assert!(limits.pixel_budget <= limits.max_pixels && limits.max_pixels >= 1920 * 1080, "{limits:?}");
     let adapter = server.stderr.iter().find(|l| l.starts_with("rendering with ")).unwrap();
     if ["llvmpipe", "lavapipe", "softpipe"].iter().any(|n| adapter.contains(n)) {
         // a CPU rasteriser draws full HD at most and budgets live views below it
-        assert!(limit("max_pixels") == 1920 * 1080 && limit("pixel_budget") < 1920 * 1080, "{adapter}: {ready}");
+        assert!(limits.max_pixels == 1920 * 1080 && limits.pixel_budget < 1920 * 1080, "{adapter}: {limits:?}");
     }
     let show1 = json!({ "kind": "state", "which": 1 });
     let (meta, first) =
         view(&mut ws, json!({ "seq": 1, "preset": "front", "show": show1, "width": 320, "height": 180 }))
             .await
             .unwrap();
-    assert_eq!(meta["seq"], 1);
+    assert_eq!(meta.seq, 1);
     assert_eq!(&first[..2], &[0xFF, 0xD8], "a JPEG");
     assert_eq!(decode_jpeg_size(&first), (320, 180));
     // a camera change: a new frame, drawn from where the camera now is
     let camera = json!({ "yaw": 60.0, "pitch": 40.0, "distance": 2.0 });
     let (meta, moved) =
         view(&mut ws, json!({ "seq": 2, "camera": camera, "show": show1, "width": 320, "height": 180 })).await.unwrap();
-    assert_eq!(meta["seq"], 2);
-    assert_eq!(meta["camera"]["yaw"], 60.0);
+    assert_eq!(meta.seq, 2);
+    assert_eq!(meta.camera.yaw, 60.0);
     assert_ne!(first, moved, "the camera moved, the picture must change");
     // the other state of the same query, from the same camera
     let (meta, other) = view(
@@ -94,34 +100,34 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     )
     .await
     .unwrap();
-    assert_eq!(meta["format"], "png");
-    assert_eq!(meta["camera"]["yaw"], 60.0, "the camera is kept between views");
+    assert_eq!(meta.format, attune_http::stream::ImageFormat::Png);
+    assert_eq!(meta.camera.yaw, 60.0, "the camera is kept between views");
     let png = Image::read_png(&other).unwrap();
     assert_eq!((png.width, png.height), (320, 180));
     // bad views are answered with errors that name the problem, and the stream goes on
     let e = view(&mut ws, json!({ "seq": 4, "preset": "behind", "show": show1 })).await.unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("preset"), "{e}");
+    assert!(e.contains("preset"), "{e}");
     let e =
         view(&mut ws, json!({ "seq": 5, "show": { "kind": "base", "study": "demo", "round": "stove", "context": 0 } }))
             .await
             .unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("participant"), "a participant cannot view the base feature: {e}");
+    assert!(e.contains("participant"), "a participant cannot view the base feature: {e}");
     let researchers_view =
         json!({ "kind": "model", "study": "demo", "participant": 0, "round": "stove", "n_answers": 10, "context": 0 });
     let e = view(&mut ws, json!({ "seq": 5, "show": researchers_view })).await.unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("participant may view"), "{e}");
+    assert!(e.contains("participant may view"), "{e}");
     let e =
         view(&mut ws, json!({ "seq": 5, "show": { "kind": "model", "position": 0, "context": 0 } })).await.unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("models are shown"), "not before the round's models: {e}");
+    assert!(e.contains("models are shown"), "not before the round's models: {e}");
     // a view beyond the limits (a MacBook's 2x view asked for in device pixels) is scaled down
     // to them, keeping its aspect, and the frame says so
     let (meta, big) = view(&mut ws, json!({ "seq": 6, "show": show1, "width": 2200, "height": 1300 })).await.unwrap();
     let (w, h) = decode_jpeg_size(&big);
-    assert_eq!((meta["width"].as_u64(), meta["height"].as_u64()), (Some(w as u64), Some(h as u64)));
-    assert!(u64::from(w * h) <= 1920 * 1080 && w > 1700, "{meta}");
-    assert!((f64::from(w) / f64::from(h) - 2200.0 / 1300.0).abs() < 0.01, "{meta}");
-    assert_eq!(meta["clamped"], true, "{meta}");
-    assert_eq!(meta["requested"], json!({ "width": 2200, "height": 1300 }), "{meta}");
+    assert_eq!((meta.width, meta.height), (w, h));
+    assert!(u64::from(w * h) <= 1920 * 1080 && w > 1700, "{meta:?}");
+    assert!((f64::from(w) / f64::from(h) - 2200.0 / 1300.0).abs() < 0.01, "{meta:?}");
+    assert!(meta.clamped, "{meta:?}");
+    assert_eq!(meta.requested, Some(attune_http::stream::RequestedSize { width: 2200, height: 1300 }), "{meta:?}");
     // only nonsense is refused: a zero side, a negative one, an aspect no screen has
     for (width, height, says) in [
         (json!(0), json!(180), "positive"),
@@ -129,10 +135,10 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
         (json!(4000), json!(100), "elongated"),
     ] {
         let e = view(&mut ws, json!({ "seq": 6, "show": show1, "width": width, "height": height })).await.unwrap_err();
-        assert!(e["message"].as_str().unwrap().contains(says), "{width} x {height}: {e}");
+        assert!(e.contains(says), "{width} x {height}: {e}");
     }
     let (meta, _) = view(&mut ws, json!({ "seq": 6, "show": show1, "width": 320, "height": 180 })).await.unwrap();
-    assert!(meta.get("clamped").is_none(), "a view within the limits is drawn as asked: {meta}");
+    assert!(!meta.clamped && meta.requested.is_none(), "a view within the limits is drawn as asked: {meta:?}");
     assert!(view(&mut ws, json!({ "seq": 7, "show": show1, "width": 320, "height": 180 })).await.is_ok());
     // views sent faster than frames are drawn: only the latest is drawn, and it is drawn
     for seq in 10..=15 {
@@ -142,11 +148,10 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     let mut answered = Vec::new();
     while answered.last() != Some(&15) {
         match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap().unwrap().unwrap() {
-            Message::Text(t) => {
-                let m: Value = serde_json::from_str(&t).unwrap();
-                assert_eq!(m["type"], "frame", "{m}");
-                answered.push(m["seq"].as_u64().unwrap());
-            }
+            Message::Text(t) => match serde_json::from_str(&t).unwrap() {
+                ServerMessage::Frame(m) => answered.push(m.seq),
+                other => panic!("a frame, not {other:?}"),
+            },
             Message::Binary(_) => {}
             other => panic!("{other:?}"),
         }
@@ -154,10 +159,13 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     assert!(answered.windows(2).all(|w| w[0] < w[1]), "never an older view after a newer one: {answered:?}");
     assert!(answered.len() < 6, "stale views are dropped, not queued: {answered:?}");
     let (meta, _) = view(&mut ws, json!({ "seq": 16, "show": show1, "width": 320, "height": 180 })).await.unwrap();
-    assert_eq!(meta["seq"], 16, "nothing was left queued behind the latest view");
+    assert_eq!(meta.seq, 16, "nothing was left queued behind the latest view");
     // a token nobody has is refused
-    let (_, e) = connect(&server.url, "not-a-token").await;
-    assert!(e["message"].as_str().map(|m| m.contains("unknown token")).unwrap_or(e["type"] == "closed"), "{e}");
+    match connect(&server.url, "not-a-token").await.1 {
+        Some(ServerMessage::Error { message, .. }) => assert!(message.contains("unknown token"), "{message}"),
+        None => {}
+        other => panic!("refused, not {other:?}"),
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -171,7 +179,7 @@ async fn a_researcher_sees_a_learned_model_change_with_its_context() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let researcher = common::researcher_token(&db);
     let (mut ws, ready) = connect(&server.url, &researcher).await;
-    assert_eq!(ready["type"], "ready", "{ready}");
+    limits_of(&ready);
     let model = |context: usize| {
         json!({ "show": { "kind": "model", "study": "demo", "participant": 0, "round": "stove", "n_answers": 10, "context": context },
                 "preset": "top", "width": 320, "height": 180, "format": "png" })
@@ -185,9 +193,9 @@ async fn a_researcher_sees_a_learned_model_change_with_its_context() {
     let e = view(&mut ws, json!({ "show": { "kind": "model", "study": "demo", "participant": 5, "round": "stove", "n_answers": 10, "context": 0 } }))
         .await
         .unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("participant"), "{e}");
+    assert!(e.contains("participant"), "{e}");
     let e = view(&mut ws, model(4)).await.unwrap_err();
-    assert!(e["message"].as_str().unwrap().contains("has 4 contexts"), "{e}");
+    assert!(e.contains("has 4 contexts"), "{e}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -206,9 +214,8 @@ async fn without_an_adapter_the_server_runs_the_study_and_says_what_to_install()
     let ws_url = server.url.replace("http://", "ws://") + "/api/stream";
     let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
     let Message::Text(t) = ws.next().await.unwrap().unwrap() else { panic!("a text message first") };
-    let m: Value = serde_json::from_str(&t).unwrap();
-    assert_eq!(m["type"], "unavailable");
-    assert!(m["message"].as_str().unwrap().contains("apt-get install"), "{m}");
+    let ServerMessage::Unavailable { message } = serde_json::from_str(&t).unwrap() else { panic!("unavailable: {t}") };
+    assert!(message.contains("apt-get install"), "{message}");
 }
 
 /// Per-pixel comparison with a committed reference image. `ATTUNE_BLESS=1` rewrites the

@@ -47,6 +47,36 @@ impl FromRequestParts<AppState> for Researcher {
     }
 }
 
+/// A study a researcher may open: the request's researcher token (checked first, so a stranger
+/// learns nothing of which studies exist) and the study the path's `{slug}` names, refused when
+/// the token does not reach it. Every researcher route about one study takes this, so none can
+/// forget the check.
+pub struct ResearcherStudy {
+    /// Who is asking.
+    pub researcher: Researcher,
+    /// The study's slug, as in the path.
+    pub slug: String,
+    /// The study.
+    pub study: std::sync::Arc<crate::StudyRuntime>,
+}
+
+impl FromRequestParts<AppState> for ResearcherStudy {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, app: &AppState) -> Result<Self, AppError> {
+        /// The one path parameter this extractor reads; a route's others are its handler's.
+        #[derive(serde::Deserialize)]
+        struct Slug {
+            slug: String,
+        }
+        let researcher = Researcher::from_request_parts(parts, app).await?;
+        let crate::extract::Path(Slug { slug }) = crate::extract::Path::from_request_parts(parts, app).await?;
+        researcher.may_open(&slug)?;
+        let study = app.studies.get(&slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+        Ok(ResearcherStudy { researcher, slug, study })
+    }
+}
+
 /// The researcher a token is, or why it is not one (401).
 pub async fn researcher_of(app: &AppState, token: &str) -> Result<Researcher, AppError> {
     let Some(t) = app.store.researcher_token(&hash_token(token)).await? else {

@@ -34,6 +34,7 @@ pub mod researcher;
 pub mod stream;
 pub mod trainer;
 pub mod view;
+pub mod walk;
 pub mod web;
 
 #[cfg(test)]
@@ -347,15 +348,17 @@ fn panicked(payload: Box<dyn std::any::Any + Send + 'static>) -> axum::response:
 }
 
 /// Every API route with its OpenAPI document: both come from the same `routes!` registrations,
-/// so what is served is what is documented.
+/// so what is served is what is documented (the render stream's WebSocket apart, which OpenAPI
+/// cannot describe as an operation; the document names it in its introduction).
 pub fn routes() -> (Router<AppState>, utoipa::openapi::OpenApi) {
     use utoipa_axum::routes;
     let (router, api) = utoipa_axum::router::OpenApiRouter::with_openapi(openapi::base())
         .merge(participant::router())
         .merge(researcher::router())
-        .routes(routes!(stream::stream))
         .routes(routes!(openapi::serve))
         .split_for_parts();
+    // The WebSocket is served beside the documented routes: see `stream::stream`.
+    let router = router.route("/api/stream", axum::routing::get(stream::stream));
     (router, openapi::with_errors(api))
 }
 

@@ -9,6 +9,7 @@
 
 use crate::error::{ErrorBody, ErrorCode};
 use crate::extract::Json;
+use crate::stream::ServerMessage;
 use serde_json::Value;
 use std::sync::OnceLock;
 use utoipa::PartialSchema;
@@ -28,17 +29,32 @@ pub fn base() -> OpenApi {
         .security_scheme("researcher", bearer("Created with `attune researcher-token`; never shown to participants."))
         .schema("ErrorBody", ErrorBody::schema())
         .schema("ErrorCode", ErrorCode::schema())
+        .schemas_from_iter(stream_messages())
         .build();
     OpenApiBuilder::new()
         .info(
             InfoBuilder::new()
                 .title("attune")
                 .version(env!("CARGO_PKG_VERSION"))
-                .description(Some("The study server's API: participants join and answer contextual feature queries; researchers watch, inspect and export."))
+                .description(Some(concat!(
+                    "The study server's API: participants join and answer contextual feature queries; researchers watch, inspect and export.\n\n",
+                    "The render stream, `GET /api/stream`, is a WebSocket and so not an operation here: the client sends ",
+                    "`{\"type\": \"auth\", \"token\": ...}` with a session or researcher token, then views ",
+                    "(`{\"type\": \"view\", \"seq\", \"camera\" or \"preset\", \"show\", \"width\", \"height\", \"format\"}`); ",
+                    "the server answers with the `ServerMessage` schema below, each `frame` followed by its image as a binary message."
+                )))
                 .build(),
         )
         .components(Some(components))
         .build()
+}
+
+/// The render stream's server messages and the schemas they refer to, for the components.
+fn stream_messages() -> Vec<(String, RefOr<utoipa::openapi::schema::Schema>)> {
+    use utoipa::ToSchema;
+    let mut schemas = vec![(ServerMessage::name().into_owned(), ServerMessage::schema())];
+    ServerMessage::schemas(&mut schemas);
+    schemas
 }
 
 /// Adds the failure responses every operation has: a 4XX and a 5XX with the JSON error body.

@@ -4,13 +4,14 @@ use crate::auth::ParticipantSession;
 use crate::error::AppError;
 use crate::extract::{Json, Path, Query};
 use crate::{AppState, Session, hash_token, new_token};
-use attune_sim::Answer;
+use attune_sim::{Answer, BaseFeature, ContextElement, Environment};
 use attune_store::AnswerRecord;
 use attune_store::StoreError;
 use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
+use attune_study::flow::StepKind;
 use attune_study::flow::{Step, current_step, shown_models};
-use attune_study::protocol::{Enrolment, ModelVariant};
+use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire};
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
 use axum::extract::State;
@@ -76,13 +77,26 @@ pub struct Join {
 pub struct Screen {
     /// CSS pixels.
     #[schema(minimum = 1, maximum = 100_000)]
+    #[serde(deserialize_with = "whole_pixels")]
     pub width: u32,
     /// CSS pixels.
     #[schema(minimum = 1, maximum = 100_000)]
+    #[serde(deserialize_with = "whole_pixels")]
     pub height: u32,
     /// Device pixels per CSS pixel.
     #[schema(exclusive_minimum = 0, maximum = 16)]
     pub dpr: f64,
+}
+
+/// A side in CSS pixels as JSON Schema's `integer` has it, which the document promises: `1852`
+/// and `1852.0` alike (some clients write every number as a float), never `1852.5`. A side out of
+/// range is kept, saturated, for [`Screen::stored`] to refuse by name.
+fn whole_pixels<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    let side = f64::deserialize(d)?;
+    if !side.is_finite() || side.fract() != 0.0 {
+        return Err(serde::de::Error::custom(format!("a side must be a whole number of CSS pixels, got {side}")));
+    }
+    Ok(side.clamp(0.0, f64::from(u32::MAX)) as u32)
 }
 
 impl Screen {
@@ -153,7 +167,7 @@ async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Re
 }
 
 /// The answer of a join.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Joined {
     /// The session token: `Authorization: Bearer <token>` on every participant route.
     pub token: String,
@@ -172,8 +186,8 @@ pub struct Joined {
 pub struct ConditionNames {
     /// Round ids in the order the participant does them.
     pub round_order: Vec<String>,
-    /// Per round (in protocol order), model names in the order they are shown.
-    pub model_orders: Vec<Vec<String>>,
+    /// Per round (in protocol order), the models in the order they are shown.
+    pub model_orders: Vec<Vec<ModelVariant>>,
 }
 
 /// Join a study, or resume: joining again with the same `external_id` or `join_key` returns the
@@ -267,51 +281,76 @@ async fn join(
     let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.condition_number as u32);
     let names = ConditionNames {
         round_order: condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect(),
-        model_orders: condition.model_orders.iter().map(|o| o.iter().map(ModelVariant::name).collect()).collect(),
+        model_orders: condition.model_orders.clone(),
     };
     let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
     app.store.set_condition(p.id, &names).await?;
     Ok((StatusCode::CREATED, Json(Joined { token, participant: p.number, study: slug, resumed: false })))
 }
 
-/// How a round is described to the participant on each of its steps.
-#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
-pub struct RoundInfo {
+/// What a round is, as participants and researchers alike see it described: which feature of
+/// which environment it teaches, the context that feature adapts to, and where its models are
+/// shown. Built in one place ([`RoundDescription::of`]) for the step screens and the console.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RoundDescription {
     /// The round's id.
     pub id: String,
-    /// Its position in the participant's order (1-based).
-    pub number: usize,
-    /// How many rounds the study has.
-    pub of: usize,
     /// The environment, e.g. `utensil`.
-    pub environment: String,
+    pub environment: Environment,
     /// The feature taught, e.g. `stove`.
-    pub feature: String,
+    pub feature: BaseFeature,
     /// The feature in the participant's words, e.g. "stove distance".
     pub feature_name: String,
     /// The context element the feature adapts to.
-    pub context: String,
+    pub context: ContextElement,
     /// The values of the context element the round's models can be shown in (the protocol's
     /// inspection contexts; by default four of its discrete values, spread out), in [0, 1].
     pub context_values: Vec<f64>,
     /// The context elements that vary in the round's queries, in state order (each state's
     /// context values are the last two of its 23).
-    pub varying: Vec<String>,
+    pub varying: Vec<ContextElement>,
+}
+
+impl RoundDescription {
+    /// The description of a protocol's round.
+    pub fn of(r: &attune_study::protocol::Round) -> RoundDescription {
+        RoundDescription {
+            id: r.id.clone(),
+            environment: r.environment,
+            feature: r.feature,
+            feature_name: r.feature_name.clone(),
+            context: r.context,
+            context_values: r.inspection_contexts.clone(),
+            varying: r.pairs.vary.clone(),
+        }
+    }
+}
+
+/// How a round is described to the participant on each of its steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RoundInfo {
+    /// What the round is.
+    #[serde(flatten)]
+    pub round: RoundDescription,
+    /// Its position in the participant's order (1-based).
+    pub number: usize,
+    /// How many rounds the study has.
+    pub of: usize,
 }
 
 /// The worked example on the last instruction page.
-#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct WorkedExample {
     /// Its environment.
-    pub environment: String,
+    pub environment: Environment,
     /// Its feature.
-    pub feature: String,
+    pub feature: BaseFeature,
     /// What it teaches, in words.
     pub text: String,
 }
 
 /// What the participant's browser shows for the current step: one variant per kind of step.
-#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum StepScreen {
     /// Consent to take part.
@@ -354,8 +393,8 @@ pub enum StepScreen {
     Questionnaire {
         /// The round.
         round: RoundInfo,
-        /// `sus` or `nasa_tlx`.
-        questionnaire: String,
+        /// Which questionnaire.
+        questionnaire: Questionnaire,
         /// The items, in order.
         items: Vec<String>,
         /// The lowest value of an item.
@@ -406,7 +445,7 @@ pub enum StepScreen {
 }
 
 /// The current step.
-#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct StepView {
     /// What to show.
     #[serde(flatten)]
@@ -414,11 +453,11 @@ pub struct StepView {
     /// The key the step's completion is stored under, for steps that are completed: sent back
     /// with the completion, so a retry is recognised as one.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub at: Option<String>,
+    pub at: Option<StepKey>,
 }
 
 /// `{ "step": ... }`: the answer of `GET /api/session/step` and the data of each `step` event.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct CurrentStep {
     /// The current step.
     pub step: StepView,
@@ -432,20 +471,10 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
     let round_info = |round: usize| {
         let r = &protocol.rounds[round];
         let position = s.condition.round_order.iter().position(|&x| x == round).unwrap_or(0);
-        RoundInfo {
-            id: r.id.clone(),
-            number: position + 1,
-            of: protocol.rounds.len(),
-            environment: r.environment.name().into(),
-            feature: r.feature.name().into(),
-            feature_name: r.feature_name.clone(),
-            context: r.context.name().into(),
-            context_values: r.inspection_contexts.clone(),
-            varying: r.pairs.vary.iter().map(|e| e.name().to_string()).collect(),
-        }
+        RoundInfo { round: RoundDescription::of(r), number: position + 1, of: protocol.rounds.len() }
     };
     let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
-    let at = StepKey::of(protocol, &step).map(|k| k.to_string());
+    let at = StepKey::of(protocol, &step);
     let screen = match step {
         Step::Consent => StepScreen::Consent { title: protocol.title.clone(), text: protocol.consent.clone() },
         Step::Instructions { page } => StepScreen::Instructions {
@@ -453,8 +482,8 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
             pages: protocol.instruction_pages.len(),
             text: protocol.instruction_pages[page].clone(),
             example: (page + 1 == protocol.instruction_pages.len()).then(|| WorkedExample {
-                environment: protocol.example.0.name().into(),
-                feature: protocol.example.1.name().into(),
+                environment: protocol.example.0,
+                feature: protocol.example.1,
                 text: protocol.example.2.clone(),
             }),
         },
@@ -470,13 +499,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
         },
         Step::Questionnaire { round, questionnaire } => {
             let (list, min, max) = items(questionnaire);
-            StepScreen::Questionnaire {
-                round: round_info(round),
-                questionnaire: questionnaire.name().into(),
-                items: strings(list),
-                min,
-                max,
-            }
+            StepScreen::Questionnaire { round: round_info(round), questionnaire, items: strings(list), min, max }
         }
         Step::Break { round } => {
             let r = &protocol.rounds[round];
@@ -637,7 +660,7 @@ async fn events(
 pub const RECONNECT_AFTER: std::time::Duration = std::time::Duration::from_secs(1);
 
 /// The current contextual feature query.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct QueryView {
     /// The round's id.
     pub round: String,
@@ -648,11 +671,11 @@ pub struct QueryView {
     /// The question.
     pub prompt: String,
     /// The environment.
-    pub environment: String,
+    pub environment: Environment,
     /// The feature asked about.
-    pub feature: String,
+    pub feature: BaseFeature,
     /// The context element.
-    pub context: String,
+    pub context: ContextElement,
     /// State 1 and state 2, each in `attune_sim::STATE_LAYOUT` order.
     pub states: Vec<Vec<f32>>,
     /// When the query was first served (ms since the epoch): the server's response time counts
@@ -698,16 +721,16 @@ async fn query(
         index,
         total: r.asked(),
         prompt: r.prompt(),
-        environment: r.environment.name().into(),
-        feature: r.feature.name().into(),
-        context: r.context.name().into(),
+        environment: r.environment,
+        feature: r.feature,
+        context: r.context,
         states: vec![s1.state.to_array().to_vec(), s2.state.to_array().to_vec()],
         served_ms: served,
     }))
 }
 
 /// Body of an answer.
-#[derive(Debug, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct AnswerBody {
     /// The round id of the query answered.
@@ -730,7 +753,7 @@ pub struct AnswerBody {
 pub const MAX_EVENTS: usize = 2000;
 
 /// The acknowledgement of an answer: it is stored, and what comes next.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct AnswerAck {
     /// Always true: the answer is stored (and synced) before this is sent.
     pub acknowledged: bool,
@@ -792,31 +815,34 @@ async fn answer(
 }
 
 /// Body of a step completion.
-#[derive(Debug, Deserialize, ToSchema)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Completion {
     /// The step's kind, as `GET /api/session/step` gave it.
-    pub kind: String,
+    pub kind: StepKind,
     /// Free text (the written preference).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub text: Option<String>,
     /// Values (questionnaire items, Likert items, ranks in model order).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub values: Option<Vec<i64>>,
     /// The step's `at` as `GET /api/session/step` gave it. With it, a repeat of a completion that
     /// was already stored (a retry after a lost response) is acknowledged again instead of being
     /// taken for the next step of the same kind (the next model's Likert page, say).
-    pub at: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub at: Option<StepKey>,
 }
 
 /// Longest written preference accepted (characters).
 pub const MAX_TEXT: usize = 5000;
 
 /// The acknowledgement of a step completion.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct CompletionAck {
     /// Always true: the completion is stored.
     pub acknowledged: bool,
     /// True when the completion had been stored before (a retry).
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub repeat: bool,
     /// The step after it.
     pub step: StepView,
@@ -835,11 +861,7 @@ async fn complete(
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
     let current_key = StepKey::of(protocol, &current);
-    let at = match &c.at {
-        Some(at) => Some(at.parse::<StepKey>().map_err(|e| AppError::BadRequest(format!("at: {e}")))?),
-        None => None,
-    };
-    if let Some(at) = &at
+    if let Some(at) = &c.at
         && current_key.as_ref() != Some(at)
     {
         let done = app.store.completed_steps(s.participant.id).await?;
@@ -852,9 +874,11 @@ async fn complete(
         )));
     }
     let values = || c.values.clone().ok_or_else(|| AppError::BadRequest("values: required for this step".into()));
-    let payload = match (&current, c.kind.as_str()) {
-        (Step::Consent, "consent") | (Step::Instructions { .. }, "instructions") => StepPayload::Seen {},
-        (Step::Preference { .. }, "preference") => {
+    let payload = match (&current, c.kind) {
+        (Step::Consent, StepKind::Consent) | (Step::Instructions { .. }, StepKind::Instructions) => {
+            StepPayload::Seen {}
+        }
+        (Step::Preference { .. }, StepKind::Preference) => {
             let text = c.text.clone().unwrap_or_default();
             if text.trim().is_empty() || text.chars().count() > MAX_TEXT {
                 return Err(AppError::BadRequest(format!(
@@ -863,22 +887,22 @@ async fn complete(
             }
             StepPayload::Text { text }
         }
-        (Step::Questionnaire { questionnaire, .. }, "questionnaire") => {
+        (Step::Questionnaire { questionnaire, .. }, StepKind::Questionnaire) => {
             let v = values()?;
             let (list, lo, hi) = items(*questionnaire);
             validate(&v, list.len(), lo, hi, questionnaire.name()).map_err(AppError::BadRequest)?;
             StepPayload::Values { values: v }
         }
-        (Step::Likert { model, .. }, "likert") => {
+        (Step::Likert { model, .. }, StepKind::Likert) => {
             let v = values()?;
             validate(&v, LIKERT_ITEMS.len(), 1, 7, "likert").map_err(AppError::BadRequest)?;
-            StepPayload::Rating { model: model.name(), values: v }
+            StepPayload::Rating { model: *model, values: v }
         }
-        (Step::Ranking { round }, "ranking") => {
+        (Step::Ranking { round }, StepKind::Ranking) => {
             let v = values()?;
             let order = shown_models(&s.condition, *round, &progress.rounds[*round]);
             validate_ranking(&v, order.len()).map_err(AppError::BadRequest)?;
-            let ranks = order.iter().zip(&v).map(|(m, &rank)| ModelRank { model: m.name(), rank }).collect();
+            let ranks = order.iter().zip(&v).map(|(m, &rank)| ModelRank { model: *m, rank }).collect();
             StepPayload::Ranks { ranks }
         }
         (_, kind) => {
@@ -900,8 +924,8 @@ async fn complete(
 pub enum StepPayload {
     /// A Likert page: the model rated (by name) and its item values.
     Rating {
-        /// The model's name, e.g. `trained_25`.
-        model: String,
+        /// The model, e.g. `trained_25`.
+        model: ModelVariant,
         /// The item values.
         values: Vec<i64>,
     },
@@ -927,8 +951,8 @@ pub enum StepPayload {
 /// One model's rank.
 #[derive(Debug, Serialize, Deserialize)]
 pub struct ModelRank {
-    /// The model's name.
-    pub model: String,
+    /// The model.
+    pub model: ModelVariant,
     /// Its rank (1 = best).
     pub rank: i64,
 }

@@ -13,6 +13,7 @@
 use crate::StudyRuntime;
 use crate::error::AppError;
 use attune_store::Store;
+use attune_study::protocol::ModelVariant;
 use attune_study::questionnaires::LIKERT_ITEMS;
 use attune_study::stats::{mean_sd, median};
 use plotters::prelude::*;
@@ -101,7 +102,7 @@ pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<Str
 
 /// The protocol's order of models: the base feature, then by answers trained on (`trained_5`
 /// before `trained_10`, which a string sort would reverse); names that are no model last.
-fn model_order(name: &str) -> (bool, Option<attune_study::protocol::ModelVariant>) {
+fn model_order(name: &str) -> (bool, Option<ModelVariant>) {
     let model = name.parse().ok();
     (model.is_none(), model)
 }
@@ -249,12 +250,12 @@ pub fn figure_6(analysis: &crate::researcher::Analysis) -> Result<String, AppErr
     let rounds: Vec<&crate::researcher::RoundAnalysis> =
         analysis.rounds.iter().filter(|r| r.models.len() == most && most > 0).collect();
     // the query counts across the rounds, in the protocol's order
-    let mut models: Vec<String> = rounds.iter().flat_map(|r| r.models.iter().cloned()).collect();
-    models.sort_by_key(|m| model_order(m));
+    let mut models: Vec<ModelVariant> = rounds.iter().flat_map(|r| r.models.iter().copied()).collect();
+    models.sort();
     models.dedup();
-    let count = |m: &str| match m.parse::<attune_study::protocol::ModelVariant>() {
-        Ok(attune_study::protocol::ModelVariant::Trained(n)) => n.to_string(),
-        _ => "0 (base)".to_string(),
+    let count = |m: &ModelVariant| match m {
+        ModelVariant::Trained(n) => n.to_string(),
+        ModelVariant::BaseFeature => "0 (base)".to_string(),
     };
     let mut svg = String::new();
     {
@@ -277,7 +278,7 @@ pub fn figure_6(analysis: &crate::researcher::Analysis) -> Result<String, AppErr
                 .y_label_area_size(44)
                 .build_cartesian_2d(0.0..n as f64, range.0..range.1)
                 .map_err(err)?;
-            let labels: Vec<String> = models.iter().map(|m| count(m)).collect();
+            let labels: Vec<String> = models.iter().map(&count).collect();
             chart
                 .configure_mesh()
                 .disable_x_mesh()

@@ -3,19 +3,20 @@
 //! times, response-time statistics, training jobs, and exports (CSV and JSON Lines of every
 //! participant's answers).
 
-use crate::auth::Researcher;
+use crate::auth::{Researcher, ResearcherStudy};
 use crate::error::AppError;
 use crate::export::{self, Format};
 use crate::extract::{Json, Path, Query};
-use crate::participant::{ConditionNames, StepPayload};
+use crate::participant::{ConditionNames, RoundDescription, StepPayload};
 use crate::{AppState, Session};
+use attune_sim::SceneObject;
 use attune_store::AnswerRecord;
 use attune_store::JobStatus;
 use attune_study::analysis::RmAnova;
 use attune_study::counterbalance::Condition;
 use attune_study::flow::StepSummary;
 use attune_study::flow::current_step;
-use attune_study::protocol::Questionnaire;
+use attune_study::protocol::{ModelVariant, Questionnaire};
 use attune_study::stats::Summary;
 use attune_study::step_key::StepKey;
 use axum::extract::State;
@@ -43,19 +44,15 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(balance))
 }
 
-fn study(app: &AppState, slug: &str) -> Result<std::sync::Arc<crate::StudyRuntime>, AppError> {
-    app.studies.get(slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))
-}
-
 /// The studies this server runs.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Studies {
     /// By slug.
     pub studies: Vec<StudyOverview>,
 }
 
 /// A study with its participant counts.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct StudyOverview {
     /// The slug.
     pub slug: String,
@@ -72,29 +69,17 @@ pub struct StudyOverview {
 }
 
 /// A round of a protocol.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct RoundOverview {
-    /// Its id.
-    pub id: String,
+    /// What the round is.
+    #[serde(flatten)]
+    pub round: RoundDescription,
     /// Queries asked.
     pub queries: usize,
-    /// The environment.
-    pub environment: String,
-    /// The feature taught.
-    pub feature: String,
-    /// The feature in the participant's words.
-    pub feature_name: String,
-    /// The context element.
-    pub context: String,
-    /// The values of the context element its models are shown in (the protocol's inspection
-    /// contexts).
-    pub context_values: Vec<f64>,
-    /// The context elements that vary in its queries.
-    pub varying: Vec<String>,
     /// The rounds sharing its state pairs name this set; `null`: pairs of its own.
     pub shared_pairs: Option<String>,
     /// Scene objects not drawn in its views.
-    pub hidden: Vec<String>,
+    pub hidden: Vec<SceneObject>,
     /// The reference states its models are shown over.
     pub reference_states: usize,
     /// Models are trained after this many answers.
@@ -118,16 +103,10 @@ async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<
             .rounds
             .iter()
             .map(|r| RoundOverview {
-                id: r.id.clone(),
+                round: RoundDescription::of(r),
                 queries: r.queries,
-                environment: r.environment.name().into(),
-                feature: r.feature.name().into(),
-                feature_name: r.feature_name.clone(),
-                context: r.context.name().into(),
-                context_values: r.inspection_contexts.clone(),
-                varying: r.pairs.vary.iter().map(|e| e.name().to_string()).collect(),
                 shared_pairs: r.pairs.shared.clone(),
-                hidden: r.hidden.iter().map(|o| o.name().to_string()).collect(),
+                hidden: r.hidden.clone(),
                 reference_states: r.reference_states,
                 models_after: r.models_after.clone(),
             })
@@ -145,7 +124,7 @@ async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<
 }
 
 /// A study's participants.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Participants {
     /// The study's slug.
     pub study: String,
@@ -154,7 +133,7 @@ pub struct Participants {
 }
 
 /// A participant, their condition and progress.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ParticipantOverview {
     /// Their number in the study.
     pub number: i64,
@@ -189,12 +168,12 @@ pub struct ParticipantOverview {
 }
 
 /// A model a participant does not inspect: its training failed for good.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct SkippedModel {
     /// The round's id.
     pub round: String,
     /// The model, e.g. `trained_50`.
-    pub model: String,
+    pub model: attune_study::protocol::ModelVariant,
     /// Why training failed, as the last try said.
     pub error: String,
 }
@@ -223,7 +202,7 @@ impl Activity {
 }
 
 /// Answers given in one round.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct RoundAnswered {
     /// The round's id.
     pub round: String,
@@ -239,11 +218,8 @@ pub struct RoundAnswered {
     responses((status = OK, description = "The participants", body = Participants)))]
 async fn participants(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path(slug): Path<String>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<Participants>, AppError> {
-    researcher.may_open(&slug)?;
-    let s = study(&app, &slug)?;
     let mut out = Vec::new();
     let activity = Activity::of(&app, &s).await?;
     for p in app.store.participants(s.id).await? {
@@ -258,7 +234,7 @@ async fn participants(
             .into_iter()
             .filter(|j| j.status == JobStatus::Failed)
             .map(|j| SkippedModel {
-                model: attune_study::protocol::ModelVariant::Trained(j.n_answers as usize).name(),
+                model: attune_study::protocol::ModelVariant::Trained(j.n_answers as usize),
                 round: j.round,
                 error: j.error.unwrap_or_default(),
             })
@@ -294,21 +270,20 @@ async fn participants(
 
 async fn participant_answers(
     app: &AppState,
-    slug: &str,
+    s: &crate::StudyRuntime,
     number: i64,
 ) -> Result<(attune_store::Participant, Vec<AnswerRecord>), AppError> {
-    let s = study(app, slug)?;
     let p = app
         .store
         .participant_by_number(s.id, number)
         .await?
-        .ok_or_else(|| AppError::NotFound(format!("study `{slug}` has no participant {number}")))?;
+        .ok_or_else(|| AppError::NotFound(format!("study `{}` has no participant {number}", s.protocol.slug)))?;
     let answers = app.store.answers(p.id).await?;
     Ok((p, answers))
 }
 
 /// A participant's answers.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ParticipantAnswers {
     /// The study's slug.
     pub study: String,
@@ -328,16 +303,15 @@ pub struct ParticipantAnswers {
     responses((status = OK, description = "The participant's answers", body = ParticipantAnswers)))]
 async fn answers(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path((slug, number)): Path<(String, i64)>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<ParticipantAnswers>, AppError> {
-    researcher.may_open(&slug)?;
-    let (p, answers) = participant_answers(&app, &slug, number).await?;
+    let (p, answers) = participant_answers(&app, &s, number).await?;
     Ok(Json(ParticipantAnswers { study: slug, participant: p.number, external_id: p.external_id, answers }))
 }
 
 /// Response times of a study, per round.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ResponseTimes {
     /// The study's slug.
     pub study: String,
@@ -346,7 +320,7 @@ pub struct ResponseTimes {
 }
 
 /// Response times of one round (null where there are none), defined as in the plots.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct RoundTimes {
     /// The round's id.
     pub round: String,
@@ -362,12 +336,9 @@ pub struct RoundTimes {
     responses((status = OK, description = "Response times per round", body = ResponseTimes)))]
 async fn response_times(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path(slug): Path<String>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<ResponseTimes>, AppError> {
-    researcher.may_open(&slug)?;
-    let s = study(&app, &slug)?;
-    let all: Vec<AnswerRecord> = all_answers(&app, &slug).await?.into_iter().map(|(_, a)| a).collect();
+    let all: Vec<AnswerRecord> = all_answers(&app, &s).await?.into_iter().map(|(_, a)| a).collect();
     let rounds = s
         .protocol
         .rounds
@@ -383,7 +354,7 @@ async fn response_times(
 }
 
 /// A study's training jobs.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Jobs {
     /// The study's slug.
     pub study: String,
@@ -392,7 +363,7 @@ pub struct Jobs {
 }
 
 /// One training job.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct JobView {
     /// The participant's number.
     pub participant: i64,
@@ -415,11 +386,8 @@ pub struct JobView {
     responses((status = OK, description = "The training jobs", body = Jobs)))]
 async fn jobs(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path(slug): Path<String>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<Jobs>, AppError> {
-    researcher.may_open(&slug)?;
-    let s = study(&app, &slug)?;
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
         for j in app.store.jobs(p.id).await? {
@@ -437,8 +405,10 @@ async fn jobs(
 }
 
 /// Every answer of every participant of a study, with who gave it.
-async fn all_answers(app: &AppState, slug: &str) -> Result<Vec<(attune_store::Participant, AnswerRecord)>, AppError> {
-    let s = study(app, slug)?;
+async fn all_answers(
+    app: &AppState,
+    s: &crate::StudyRuntime,
+) -> Result<Vec<(attune_store::Participant, AnswerRecord)>, AppError> {
     let mut out = Vec::new();
     for p in app.store.participants(s.id).await? {
         for a in app.store.answers(p.id).await? {
@@ -449,7 +419,7 @@ async fn all_answers(app: &AppState, slug: &str) -> Result<Vec<(attune_store::Pa
 }
 
 /// A participant's learned calibrated features.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Models {
     /// The study's slug.
     pub study: String,
@@ -460,7 +430,7 @@ pub struct Models {
 }
 
 /// One learned calibrated feature.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ModelView {
     /// The round's id.
     pub round: String,
@@ -479,11 +449,10 @@ pub struct ModelView {
     responses((status = OK, description = "The participant's models", body = Models)))]
 async fn models(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path((slug, number)): Path<(String, i64)>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<Models>, AppError> {
-    researcher.may_open(&slug)?;
-    let (p, _) = participant_answers(&app, &slug, number).await?;
+    let (p, _) = participant_answers(&app, &s, number).await?;
     let models = app
         .store
         .models(p.id)
@@ -510,11 +479,9 @@ async fn models(
         content((Vec<u8> = "application/zip"), (String = "text/csv"), (String = "application/x-ndjson")))))]
 async fn export(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path((slug, file)): Path<(String, String)>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    Path((_, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
-    researcher.may_open(&slug)?;
-    let s = study(&app, &slug)?;
     let unknown = || {
         AppError::NotFound(format!(
             "no export `{file}`: ask for bundle.zip or TABLE.csv / TABLE.jsonl with TABLE one of {}",
@@ -553,11 +520,9 @@ async fn export(
     responses((status = OK, description = "The plot", content_type = "image/svg+xml", body = String)))]
 async fn plot(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path((slug, file)): Path<(String, String)>,
+    ResearcherStudy { study: s, .. }: ResearcherStudy,
+    Path((_, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
-    researcher.may_open(&slug)?;
-    let s = study(&app, &slug)?;
     let name = file.strip_suffix(".svg").ok_or_else(|| {
         let names: Vec<String> = crate::plots::PLOTS.iter().map(|p| format!("{p}.svg")).collect();
         AppError::NotFound(format!("no plot `{file}`: plots are {}", names.join(", ")))
@@ -567,7 +532,7 @@ async fn plot(
 }
 
 /// A sample's size, mean and SD (mean and SD absent when it is empty).
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Sample {
     /// How many values.
     pub n: usize,
@@ -587,7 +552,7 @@ impl Sample {
 }
 
 /// A questionnaire's scores in one round.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Scores {
     /// Over participants.
     pub summary: Sample,
@@ -596,7 +561,7 @@ pub struct Scores {
 }
 
 /// One participant's score.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ParticipantScore {
     /// The participant's number.
     pub participant: i64,
@@ -605,26 +570,26 @@ pub struct ParticipantScore {
 }
 
 /// One Likert item across a round's models.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct LikertItem {
     /// `S1` .. `S4`.
     pub item: String,
     /// The statement rated.
     pub text: String,
     /// Ratings by model name.
-    pub by_model: BTreeMap<String, Sample>,
+    pub by_model: BTreeMap<ModelVariant, Sample>,
     /// Across models, over the participants who rated every model; null below two such
     /// participants or two models.
     pub anova: Option<RmAnova>,
 }
 
 /// The analysis of one round.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct RoundAnalysis {
     /// The round's id.
     pub round: String,
     /// The models shown, by name.
-    pub models: Vec<String>,
+    pub models: Vec<ModelVariant>,
     /// System Usability Scale, 0-100.
     pub sus: Scores,
     /// Raw NASA-TLX, 0-100.
@@ -632,9 +597,9 @@ pub struct RoundAnalysis {
     /// The Likert items.
     pub likert: Vec<LikertItem>,
     /// Ranks by model name (1 = best).
-    pub ranking: BTreeMap<String, Sample>,
+    pub ranking: BTreeMap<ModelVariant, Sample>,
     /// The composite Likert score (the four items' mean, S2 reversed; 1-7) by model name.
-    pub composite: BTreeMap<String, Sample>,
+    pub composite: BTreeMap<ModelVariant, Sample>,
     /// NASA-TLX per subscale (0-20), by its name (`Mental demand`, ...).
     pub nasa_tlx_subscales: BTreeMap<String, Sample>,
 }
@@ -651,7 +616,7 @@ impl std::ops::AddAssign<(f64, u32)> for SusSum {
 }
 
 /// A study's analysis over every participant so far.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Analysis {
     /// The study's slug.
     pub study: String,
@@ -691,12 +656,9 @@ pub struct AnalysisScope {
     responses((status = OK, description = "The analysis", body = Analysis)))]
 async fn analysis(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path(slug): Path<String>,
+    ResearcherStudy { study: s, .. }: ResearcherStudy,
     Query(scope): Query<AnalysisScope>,
 ) -> Result<Json<Analysis>, AppError> {
-    researcher.may_open(&slug)?;
-    let s = study(&app, &slug)?;
     Ok(Json(study_analysis(&app.store, &s, scope.without_flagged.unwrap_or(false)).await?))
 }
 
@@ -759,7 +721,7 @@ pub fn analyze(
     let mut sorted: Vec<&(i64, HashMap<StepKey, StepPayload>)> = steps.iter().collect();
     sorted.sort_by_key(|(number, _)| *number);
     let steps = &sorted[..];
-    let mut composites: Vec<std::collections::BTreeMap<i64, HashMap<String, f64>>> = Vec::new();
+    let mut composites: Vec<std::collections::BTreeMap<i64, HashMap<ModelVariant, f64>>> = Vec::new();
     // per participant: the sum and count of their SUS scores over the rounds
     let mut sus_of: std::collections::BTreeMap<i64, SusSum> = Default::default();
     for r in &protocol.rounds {
@@ -789,16 +751,16 @@ pub fn analyze(
                 (name, Sample::of(v))
             })
             .collect();
-        let models: Vec<String> = r.models().iter().map(|m| m.name()).collect();
+        let models: Vec<ModelVariant> = r.models();
         // participant -> model -> Likert values, from the pages of this round
-        let mut composite_of: std::collections::BTreeMap<i64, HashMap<String, f64>> = Default::default();
+        let mut composite_of: std::collections::BTreeMap<i64, HashMap<ModelVariant, f64>> = Default::default();
         for (number, map) in steps {
             for (k, v) in map {
                 if let (StepKey::Likert { round, .. }, StepPayload::Rating { model, values }) = (k, v)
                     && *round == r.id
                     && let Some(score) = attune_study::analysis::likert_composite(values)
                 {
-                    composite_of.entry(*number).or_default().insert(model.clone(), score);
+                    composite_of.entry(*number).or_default().insert(*model, score);
                 }
             }
         }
@@ -806,17 +768,17 @@ pub fn analyze(
             .iter()
             .map(|m| {
                 let v: Vec<f64> = composite_of.values().filter_map(|p| p.get(m).copied()).collect();
-                (m.clone(), Sample::of(&v))
+                (*m, Sample::of(&v))
             })
             .collect();
         composites.push(composite_of);
-        let ratings: Vec<HashMap<&str, &[i64]>> = steps
+        let ratings: Vec<HashMap<ModelVariant, &[i64]>> = steps
             .iter()
             .map(|(_, map)| {
                 map.iter()
                     .filter(|(k, _)| matches!(k, StepKey::Likert { round, .. } if *round == r.id))
                     .filter_map(|(_, v)| match v {
-                        StepPayload::Rating { model, values } => Some((model.as_str(), values.as_slice())),
+                        StepPayload::Rating { model, values } => Some((*model, values.as_slice())),
                         _ => None,
                     })
                     .collect()
@@ -829,31 +791,27 @@ pub fn analyze(
                 let by_model = models
                     .iter()
                     .map(|m| {
-                        let v: Vec<f64> =
-                            ratings.iter().filter_map(|p| p.get(m.as_str())?.get(i).map(|&x| x as f64)).collect();
-                        (m.clone(), Sample::of(&v))
+                        let v: Vec<f64> = ratings.iter().filter_map(|p| p.get(m)?.get(i).map(|&x| x as f64)).collect();
+                        (*m, Sample::of(&v))
                     })
                     .collect();
                 // subjects who rated every model on this item
                 let rows: Vec<Vec<f64>> = ratings
                     .iter()
-                    .filter_map(|p| models.iter().map(|m| p.get(m.as_str())?.get(i).map(|&x| x as f64)).collect())
+                    .filter_map(|p| models.iter().map(|m| p.get(m)?.get(i).map(|&x| x as f64)).collect())
                     .collect();
                 LikertItem { item: format!("S{}", i + 1), text: text.to_string(), by_model, anova: rm_anova(&rows) }
             })
             .collect();
-        let mut ranks: HashMap<&str, Vec<f64>> = HashMap::new();
+        let mut ranks: HashMap<ModelVariant, Vec<f64>> = HashMap::new();
         for (_, map) in steps {
             if let Some(StepPayload::Ranks { ranks: given }) = map.get(&StepKey::Ranking { round: r.id.clone() }) {
                 for e in given {
-                    ranks.entry(e.model.as_str()).or_default().push(e.rank as f64);
+                    ranks.entry(e.model).or_default().push(e.rank as f64);
                 }
             }
         }
-        let ranking = models
-            .iter()
-            .map(|m| (m.clone(), Sample::of(ranks.get(m.as_str()).map(Vec::as_slice).unwrap_or(&[]))))
-            .collect();
+        let ranking = models.iter().map(|m| (*m, Sample::of(ranks.get(m).map(Vec::as_slice).unwrap_or(&[])))).collect();
         let scores = |v: &[(i64, f64)]| {
             let only: Vec<f64> = v.iter().map(|x| x.1).collect();
             Scores {
@@ -880,9 +838,8 @@ pub fn analyze(
         .collect();
     let (mut two_way_anova, mut posthoc) = (None, Vec::new());
     if experimental.len() >= 2 && most >= 2 {
-        let models: Vec<String> = protocol.rounds[experimental[0]].models().iter().map(|m| m.name()).collect();
-        if experimental.iter().all(|&k| protocol.rounds[k].models().iter().map(|m| m.name()).eq(models.iter().cloned()))
-        {
+        let models = protocol.rounds[experimental[0]].models();
+        if experimental.iter().all(|&k| protocol.rounds[k].models() == models) {
             let mut y = Vec::new();
             for (number, _) in steps {
                 let cells: Option<Vec<Vec<f64>>> = experimental
@@ -899,7 +856,8 @@ pub fn analyze(
                 .iter()
                 .map(|s| (0..models.len()).map(|c| s.iter().map(|r| r[c]).sum::<f64>() / s.len() as f64).collect())
                 .collect();
-            let names: Vec<&str> = models.iter().map(String::as_str).collect();
+            let names: Vec<String> = models.iter().map(ModelVariant::name).collect();
+            let names: Vec<&str> = names.iter().map(String::as_str).collect();
             posthoc = attune_study::analysis::paired_posthoc(&by_count, &names);
         }
     }
@@ -918,7 +876,7 @@ pub fn analyze(
 }
 
 /// How a study's participants spread over its counterbalanced conditions.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Balance {
     /// The study's slug.
     pub study: String,
@@ -932,7 +890,7 @@ pub struct Balance {
 }
 
 /// Participants of one condition (or round order), by where they stand.
-#[derive(Debug, Serialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ConditionCount {
     /// The condition number (absent for a round order).
     pub condition_number: Option<i64>,
@@ -953,11 +911,8 @@ pub struct ConditionCount {
     responses((status = OK, description = "Participants per condition", body = Balance)))]
 async fn balance(
     State(app): State<AppState>,
-    researcher: Researcher,
-    Path(slug): Path<String>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<Balance>, AppError> {
-    researcher.may_open(&slug)?;
-    let s = study(&app, &slug)?;
     let protocol = &s.protocol;
     let activity = Activity::of(&app, &s).await?;
     let order_names =

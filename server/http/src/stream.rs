@@ -40,9 +40,9 @@ use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::{IntoResponse, Response};
 use futures_util::{FutureExt, SinkExt, StreamExt};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
 use std::sync::Arc;
 use tokio::sync::oneshot;
+use utoipa::ToSchema;
 
 /// How often one viewer's large frames (PNG, or more pixels than the live budget) are drawn at
 /// most: a snapshot now and then is what the pages ask for; more is a flood.
@@ -156,7 +156,7 @@ impl FairQueue {
 /// What the render stream draws: the largest frame, and the pixel budget of a live view, which
 /// keeps a frame within [`FRAME_BUDGET_MS`] on the adapter in use. Sent to every client when it
 /// authenticates; a view beyond the largest frame is scaled down to it, keeping its aspect.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 pub struct FrameLimits {
     /// Widest frame drawn (px).
     pub max_width: u32,
@@ -256,22 +256,13 @@ pub struct RenderedFrame {
 }
 
 /// The encodings a client may ask for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum ImageFormat {
     /// Lossy, small: the default for the live view.
     Jpeg,
     /// Lossless: for snapshots.
     Png,
-}
-
-impl ImageFormat {
-    fn name(self) -> &'static str {
-        match self {
-            ImageFormat::Jpeg => "jpeg",
-            ImageFormat::Png => "png",
-        }
-    }
 }
 
 /// JPEG quality of streamed frames.
@@ -367,12 +358,13 @@ impl Rendering {
 }
 
 /// The render stream, a WebSocket. The first message is `{type: auth, token}` (a session or
-/// researcher token), answered by `{type: ready, limits: {max_width, max_height, max_pixels,
-/// pixel_budget}, frame_budget_ms}`; then each `{type: view, seq, camera | preset, show, width,
-/// height, format}` is answered by `{type: frame, seq, width, height, clamped?, requested?}` and
-/// the picture as a binary JPEG or PNG message.
-#[utoipa::path(get, path = "/api/stream", tag = "participant",
-    responses((status = SWITCHING_PROTOCOLS, description = "The WebSocket is open")))]
+/// researcher token), answered by a [`ServerMessage`]: `ready` with the frame limits (or an
+/// `error`); then each `{type: view, seq, camera | preset, show, width, height, format}` is
+/// answered by a `frame` and the picture as a binary JPEG or PNG message, or by an `error`.
+///
+/// Not an operation of the OpenAPI document, which has no words for a WebSocket: offered there as
+/// a plain GET, every schema-valid request would be refused for want of an upgrade. The document
+/// describes it in its introduction and carries [`ServerMessage`] among its schemas.
 pub async fn stream(
     State(app): State<AppState>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
@@ -438,7 +430,7 @@ fn default_format() -> ImageFormat {
 }
 
 /// A camera from the client (degrees, metres).
-#[derive(Clone, Copy, Debug, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct CameraRequest {
     /// Degrees about world z.
@@ -485,14 +477,95 @@ pub enum Show {
     },
 }
 
-async fn send_json(tx: &mut futures_util::stream::SplitSink<WebSocket, Message>, v: Value) -> bool {
-    tx.send(Message::Text(v.to_string().into())).await.is_ok()
+/// What the server sends on the render stream: JSON text messages told apart by `type`. A
+/// `frame` is followed at once by the image itself, as one binary message.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(tag = "type", rename_all = "lowercase")]
+pub enum ServerMessage {
+    /// This server cannot draw; the hint says what to install. The stream closes.
+    Unavailable {
+        /// What is missing.
+        message: String,
+    },
+    /// Authenticated: views may be asked for, within these limits.
+    Ready {
+        /// What the server draws.
+        limits: FrameLimits,
+        /// The frame time the live view's pixel budget is chosen for (ms).
+        frame_budget_ms: f64,
+    },
+    /// A frame's description; its image is the next (binary) message.
+    Frame(FrameMeta),
+    /// A view or a message that could not be served; the stream stays open unless it was the
+    /// authentication that failed.
+    Error {
+        /// The view's `seq`, when the error answers a view.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        seq: Option<u64>,
+        /// What went wrong, for the viewer.
+        message: String,
+    },
+    /// The server closes the stream: idle too long, or restarting.
+    Closing {
+        /// Why.
+        message: String,
+        /// Reconnect after this long (ms); `null`: only when the viewer comes back.
+        retry_ms: Option<u64>,
+    },
+}
+
+/// The description of a drawn frame.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct FrameMeta {
+    /// The view's `seq`, so the client can tell which view the frame answers.
+    pub seq: u64,
+    /// The image's encoding.
+    pub format: ImageFormat,
+    /// Width drawn (px).
+    pub width: u32,
+    /// Height drawn (px).
+    pub height: u32,
+    /// The camera the frame was drawn from (degrees, metres).
+    pub camera: CameraRequest,
+    /// Time on the render thread (ms).
+    pub render_ms: f64,
+    /// True when the frame was not drawn at the size asked for (scaled to the limits, or up to
+    /// the smallest side).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub clamped: bool,
+    /// The size asked for, when it was not the size drawn.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub requested: Option<RequestedSize>,
+}
+
+/// A view's size as the client asked for it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+pub struct RequestedSize {
+    /// Width asked for (px).
+    pub width: i64,
+    /// Height asked for (px).
+    pub height: i64,
+}
+
+impl ServerMessage {
+    fn error(message: impl Into<String>) -> ServerMessage {
+        ServerMessage::Error { seq: None, message: message.into() }
+    }
+}
+
+async fn send(tx: &mut futures_util::stream::SplitSink<WebSocket, Message>, m: &ServerMessage) -> bool {
+    // Serialising plain strings and numbers cannot fail; a message that somehow did is dropped
+    // like a closed socket rather than sent half-made.
+    match serde_json::to_string(m) {
+        Ok(text) => tx.send(Message::Text(text.into())).await.is_ok(),
+        Err(_) => false,
+    }
 }
 
 async fn session(app: AppState, socket: WebSocket) {
     let (mut tx, mut rx) = socket.split();
     if let Rendering::Unavailable(hint) = &app.rendering {
-        let _ = send_json(&mut tx, json!({ "type": "unavailable", "message": hint })).await;
+        let _ = send(&mut tx, &ServerMessage::Unavailable { message: hint.clone() }).await;
         let _ = tx.close().await;
         return;
     }
@@ -501,13 +574,13 @@ async fn session(app: AppState, socket: WebSocket) {
     let viewer = match tokio::time::timeout(AUTH_WITHIN, first_auth(&app, &mut rx)).await {
         Ok(Ok(v)) => v,
         Ok(Err(Some(m))) => {
-            let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
+            let _ = send(&mut tx, &ServerMessage::error(m)).await;
             return;
         }
         Ok(Err(None)) => return,
         Err(_) => {
             let m = format!("no auth message within {} s", AUTH_WITHIN.as_secs());
-            let _ = send_json(&mut tx, json!({ "type": "error", "message": m })).await;
+            let _ = send(&mut tx, &ServerMessage::error(m)).await;
             return;
         }
     };
@@ -520,7 +593,7 @@ async fn session(app: AppState, socket: WebSocket) {
     let _slot = match app.streams.take(crate::limits::StreamKind::Render, &who, &app.limits) {
         Ok(slot) => slot,
         Err(e) => {
-            let _ = send_json(&mut tx, json!({ "type": "error", "message": e.public_message() })).await;
+            let _ = send(&mut tx, &ServerMessage::error(e.public_message())).await;
             let close = axum::extract::ws::CloseFrame { code: 1013, reason: "too many render streams".into() };
             let _ = tx.send(Message::Close(Some(close))).await;
             return;
@@ -529,7 +602,7 @@ async fn session(app: AppState, socket: WebSocket) {
     let Rendering::Ready { limits, .. } = &app.rendering else { return };
     let limits = *limits;
     let idle = app.limits.stream_idle_timeout;
-    if !send_json(&mut tx, json!({ "type": "ready", "limits": limits, "frame_budget_ms": FRAME_BUDGET_MS })).await {
+    if !send(&mut tx, &ServerMessage::Ready { limits, frame_budget_ms: FRAME_BUDGET_MS }).await {
         return;
     }
     let mut camera = CameraPreset::Front.camera();
@@ -541,7 +614,7 @@ async fn session(app: AppState, socket: WebSocket) {
                 Ok(v) => v,
                 Err(_) => {
                     let message = format!("no view asked for in {} minutes; reopen to go on", idle.as_secs() / 60);
-                    let _ = send_json(&mut tx, json!({ "type": "closing", "message": message, "retry_ms": null })).await;
+                    let _ = send(&mut tx, &ServerMessage::Closing { message, retry_ms: None }).await;
                     let close = axum::extract::ws::CloseFrame { code: 1000, reason: "idle".into() };
                     let _ = tx.send(Message::Close(Some(close))).await;
                     return;
@@ -550,7 +623,7 @@ async fn session(app: AppState, socket: WebSocket) {
             _ = app.stopping() => {
                 let message = "the server is restarting; reconnect";
                 let retry_ms = crate::participant::RECONNECT_AFTER.as_millis() as u64;
-                let _ = send_json(&mut tx, json!({ "type": "closing", "message": message, "retry_ms": retry_ms })).await;
+                let _ = send(&mut tx, &ServerMessage::Closing { message: message.into(), retry_ms: Some(retry_ms) }).await;
                 let close = axum::extract::ws::CloseFrame { code: 1012, reason: message.into() };
                 let _ = tx.send(Message::Close(Some(close))).await;
                 return;
@@ -576,20 +649,28 @@ async fn session(app: AppState, socket: WebSocket) {
         .await;
         let ok = match reply {
             Ok((frame, (width, height))) => {
-                let mut meta = json!({ "type": "frame", "seq": latest.seq, "format": latest.format.name(),
-                    "width": width, "height": height,
-                    "camera": { "yaw": camera.yaw, "pitch": camera.pitch, "distance": camera.distance },
-                    "render_ms": frame.render_ms });
-                if (i64::from(width), i64::from(height)) != (latest.width, latest.height) {
-                    meta["clamped"] = json!(true);
-                    meta["requested"] = json!({ "width": latest.width, "height": latest.height });
-                }
+                let clamped = (i64::from(width), i64::from(height)) != (latest.width, latest.height);
+                let meta = ServerMessage::Frame(FrameMeta {
+                    seq: latest.seq,
+                    format: latest.format,
+                    width,
+                    height,
+                    camera: CameraRequest { yaw: camera.yaw, pitch: camera.pitch, distance: camera.distance },
+                    render_ms: frame.render_ms,
+                    clamped,
+                    requested: clamped.then_some(RequestedSize { width: latest.width, height: latest.height }),
+                });
                 // Both messages in one write: a small write followed by another would wait on
                 // the client's delayed ACK (Nagle), adding ~40 ms to every frame.
-                tx.feed(Message::Text(meta.to_string().into())).await.is_ok()
-                    && tx.send(Message::Binary(frame.bytes.into())).await.is_ok()
+                match serde_json::to_string(&meta) {
+                    Ok(text) => {
+                        tx.feed(Message::Text(text.into())).await.is_ok()
+                            && tx.send(Message::Binary(frame.bytes.into())).await.is_ok()
+                    }
+                    Err(_) => false,
+                }
             }
-            Err(m) => send_json(&mut tx, json!({ "type": "error", "seq": latest.seq, "message": m })).await,
+            Err(m) => send(&mut tx, &ServerMessage::Error { seq: Some(latest.seq), message: m }).await,
         };
         if !ok {
             return;
@@ -622,7 +703,7 @@ async fn read(
             Ok(ClientMessage::Auth { .. }) => Read::Nothing,
             Err(e) => {
                 let m = format!("not a view message: {e}");
-                if send_json(tx, json!({ "type": "error", "message": m })).await { Read::Nothing } else { Read::Closed }
+                if send(tx, &ServerMessage::error(m)).await { Read::Nothing } else { Read::Closed }
             }
         },
         Ok(Message::Close(_)) | Err(_) => Read::Closed,

@@ -55,43 +55,28 @@ async fn join(app: &AppState, slug: &str) -> String {
     v["token"].as_str().unwrap().to_string()
 }
 
-/// Completes whatever the current step is, as a participant would; returns the step's kind.
+/// Completes whatever the current step is, as a participant would (the shared walk, with its
+/// steady answers); returns the step's kind.
 async fn do_step(app: &AppState, token: &str) -> String {
+    use crate::participant::{CurrentStep, QueryView};
+    use crate::walk::{Move, Steady, answer_body, next_move};
+    use attune_sim::Answer;
     let (_, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
-    let step = &v["step"];
-    let kind = step["kind"].as_str().unwrap().to_string();
-    let done = match kind.as_str() {
-        "consent" | "instructions" => {
-            call(app, "POST", "/api/session/steps", Some(token), Some(json!({ "kind": kind }))).await
+    let kind = v["step"]["kind"].as_str().unwrap().to_string();
+    let step: CurrentStep = serde_json::from_value(v).unwrap();
+    let done = match next_move(&step.step, &mut Steady) {
+        Move::Complete(c) => {
+            call(app, "POST", "/api/session/steps", Some(token), Some(serde_json::to_value(c).unwrap())).await
         }
-        "preference" => {
-            call(
-                app,
-                "POST",
-                "/api/session/steps",
-                Some(token),
-                Some(json!({ "kind": kind, "text": "Far from a hot stove." })),
-            )
-            .await
-        }
-        "query" => {
+        Move::Answer => {
             let (_, q) = call(app, "GET", "/api/session/query", Some(token), None).await;
-            let answer = ["state1", "state2", "equal"][q["index"].as_u64().unwrap() as usize % 3];
-            let body = json!({ "round": q["round"], "index": q["index"], "answer": answer, "client_ms": 1200, "events": [{ "kind": "switch" }] });
-            call(app, "POST", "/api/session/answer", Some(token), Some(body)).await
+            let q: QueryView = serde_json::from_value(q).unwrap();
+            let answer = [Answer::State1, Answer::State2, Answer::Equal][q.index % 3];
+            let mut body = answer_body(&q, answer, 1200);
+            body.events = vec![json!({ "kind": "switch" })];
+            call(app, "POST", "/api/session/answer", Some(token), Some(serde_json::to_value(body).unwrap())).await
         }
-        "questionnaire" => {
-            let n = step["items"].as_array().unwrap().len();
-            call(
-                app,
-                "POST",
-                "/api/session/steps",
-                Some(token),
-                Some(json!({ "kind": kind, "values": vec![step["min"].clone(); n] })),
-            )
-            .await
-        }
-        "break" => {
+        Move::Wait => {
             // Wait for the trainer's signal, not a timer.
             let notified = app.jobs_done.notified();
             let (_, again) = call(app, "GET", "/api/session/step", Some(token), None).await;
@@ -100,23 +85,7 @@ async fn do_step(app: &AppState, token: &str) -> String {
             }
             return kind;
         }
-        "likert" => {
-            call(app, "POST", "/api/session/steps", Some(token), Some(json!({ "kind": kind, "values": [5, 2, 6, 5] })))
-                .await
-        }
-        "ranking" => {
-            let k = step["models"].as_array().unwrap().len() as i64;
-            call(
-                app,
-                "POST",
-                "/api/session/steps",
-                Some(token),
-                Some(json!({ "kind": kind, "values": (1..=k).rev().collect::<Vec<_>>() })),
-            )
-            .await
-        }
-        "done" => return kind,
-        other => panic!("unexpected step {other}"),
+        Move::Done { .. } => return kind,
     };
     assert_eq!(done.0, StatusCode::OK, "{kind}: {}", done.1);
     kind
@@ -489,6 +458,15 @@ async fn every_documented_route_exists_and_the_document_describes_it() {
     // the response types are in the document: a step is one of its kinds
     let step = &doc["components"]["schemas"]["StepScreen"];
     assert_eq!(step["oneOf"].as_array().map(Vec::len), Some(9), "{step}");
+    // the render stream is a WebSocket: not offered as a plain GET, but its messages are described
+    // and the route is served (a request without the upgrade is refused in JSON)
+    assert!(!paths.contains_key("/api/stream"), "the WebSocket is not an operation");
+    let messages = &doc["components"]["schemas"]["ServerMessage"];
+    assert_eq!(messages["oneOf"].as_array().map(Vec::len), Some(5), "{messages}");
+    assert!(doc["components"]["schemas"]["FrameLimits"].is_object(), "the schemas it refers to are there too");
+    assert!(doc["info"]["description"].as_str().unwrap().contains("/api/stream"));
+    let (status, body) = call(&app, "GET", "/api/stream", None, None).await;
+    assert!(status.is_client_error() && body["message"].as_str().unwrap().contains("WebSocket"), "{status} {body}");
 }
 
 #[tokio::test]
@@ -547,6 +525,15 @@ async fn a_retried_completion_is_acknowledged_again_not_taken_for_the_next_step(
     let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(ahead)).await;
     assert_eq!(s, StatusCode::CONFLICT);
     assert!(e["message"].as_str().unwrap().contains("instructions:7"), "{e}");
+    // what is no step key, and no kind of step a participant completes, is refused by name
+    for (body, says) in [
+        (json!({ "kind": "preference", "at": "preference" }), "not a step key"),
+        (json!({ "kind": "nap" }), "unknown variant `nap`"),
+    ] {
+        let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body.clone())).await;
+        assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {e}");
+        assert!(e["message"].as_str().unwrap().contains(says), "{body}: {e}");
+    }
 }
 
 #[tokio::test]
@@ -616,8 +603,15 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     let bad_screen = json!({ "device": "tablet", "screen": { "width": 0, "height": 1180, "dpr": 2.0 } });
     let (s, e) = call(&app, "POST", "/api/studies/desk/join", None, Some(bad_screen)).await;
     assert!(s == StatusCode::BAD_REQUEST && e["message"].as_str().unwrap().starts_with("screen:"), "{s} {e}");
+    // a side is a whole number of pixels, written as an integer or not (JSON Schema's `integer`)
+    let half_pixel = json!({ "device": "tablet", "screen": { "width": 820.5, "height": 1180, "dpr": 2.0 } });
+    let (s, e) = call(&app, "POST", "/api/studies/desk/join", None, Some(half_pixel)).await;
+    assert!(
+        s == StatusCode::UNPROCESSABLE_ENTITY && e["message"].as_str().unwrap().contains("whole number"),
+        "{s} {e}"
+    );
     let tablet =
-        json!({ "external_id": "P3", "device": "tablet", "screen": { "width": 820, "height": 1180, "dpr": 2.0 } });
+        json!({ "external_id": "P3", "device": "tablet", "screen": { "width": 820.0, "height": 1180, "dpr": 2.0 } });
     let (s, v) = call(&app, "POST", "/api/studies/desk/join", None, Some(tablet)).await;
     assert_eq!(s, StatusCode::CREATED, "{v}");
     assert_eq!(v["participant"], 0);
@@ -1017,4 +1011,114 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     let b = active::choose_for(&session.study, k, session.participant.id, 15, &answers, &choices, false).unwrap();
     assert_eq!((a.states, a.score, &a.strategy), (b.states, b.score, &b.strategy));
     assert_eq!(a.strategy, "information");
+}
+
+/// The `@typedef {object}` types of `web/types.js` with their properties (name, optional).
+fn js_object_types(text: &str) -> Vec<(String, Vec<(String, bool)>)> {
+    let mut types: Vec<(String, Vec<(String, bool)>)> = Vec::new();
+    for line in text.lines() {
+        let line = line.trim_start().trim_start_matches('*').trim();
+        if let Some(name) = line.strip_prefix("@typedef {object} ") {
+            types.push((name.trim().to_string(), Vec::new()));
+        } else if let Some(rest) = line.strip_prefix("@property ") {
+            // the type is one balanced `{...}`; the name follows it, `[name]` when optional
+            let mut depth = 0;
+            let end = rest
+                .char_indices()
+                .find(|&(_, c)| {
+                    depth += match c {
+                        '{' => 1,
+                        '}' => -1,
+                        _ => 0,
+                    };
+                    depth == 0
+                })
+                .map(|(i, _)| i + 1)
+                .unwrap_or_else(|| panic!("web/types.js: an unbalanced type in `{line}`"));
+            let name = rest[end..].split_whitespace().next().unwrap_or_else(|| panic!("no name in `{line}`"));
+            let (name, optional) = match name.strip_prefix('[').and_then(|n| n.strip_suffix(']')) {
+                Some(n) => (n, true),
+                None => (name, false),
+            };
+            if let Some((_, props)) = types.last_mut() {
+                props.push((name.to_string(), optional));
+            }
+        } else if line.starts_with("@typedef") {
+            types.push((String::new(), Vec::new())); // not an object type: its properties are not ours
+        }
+    }
+    types.retain(|(name, _)| !name.is_empty());
+    types
+}
+
+/// An object schema's fields and the required ones, with those of the structs it flattens
+/// (`allOf`, by reference or inline).
+fn object_fields(schema: &Value, schemas: &serde_json::Map<String, Value>) -> (Vec<String>, Vec<String>) {
+    let (mut fields, mut required) = (Vec::new(), Vec::new());
+    if let Some(reference) = schema["$ref"].as_str() {
+        let name = reference.trim_start_matches("#/components/schemas/");
+        return schemas.get(name).map(|s| object_fields(s, schemas)).unwrap_or_default();
+    }
+    if let Some(props) = schema["properties"].as_object() {
+        fields.extend(props.keys().cloned());
+    }
+    required.extend(schema["required"].as_array().into_iter().flatten().filter_map(Value::as_str).map(String::from));
+    for part in schema["allOf"].as_array().into_iter().flatten() {
+        let (f, r) = object_fields(part, schemas);
+        fields.extend(f);
+        required.extend(r);
+    }
+    (fields, required)
+}
+
+/// The tag of one of a tagged enum's variants: `properties.type.enum[0]`, at any depth (a
+/// newtype variant is an `allOf` of its struct and the tag).
+fn message_type(schema: &Value) -> Option<&str> {
+    if let Some(tag) = schema["properties"]["type"]["enum"][0].as_str() {
+        return Some(tag);
+    }
+    match schema {
+        Value::Object(o) => o.values().find_map(message_type),
+        Value::Array(a) => a.iter().find_map(message_type),
+        _ => None,
+    }
+}
+
+#[test]
+fn web_types_name_the_fields_of_the_openapi_document() {
+    // web/types.js is the browser's copy of the wire types: every object type named after a
+    // schema of the document has exactly that schema's fields, a field the server may leave out
+    // is optional there, and every render-stream message the server sends is one the page knows.
+    let (_, api) = super::routes();
+    let doc = serde_json::to_value(&api).unwrap();
+    let schemas = doc["components"]["schemas"].as_object().unwrap();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web/types.js");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut compared = Vec::new();
+    for (name, props) in js_object_types(&text) {
+        let Some(schema) = schemas.get(&name) else { continue };
+        let (fields, required) = object_fields(schema, schemas);
+        if fields.is_empty() {
+            continue;
+        }
+        let mut js: Vec<&str> = props.iter().map(|(n, _)| n.as_str()).collect();
+        let mut rust: Vec<&str> = fields.iter().map(String::as_str).collect();
+        js.sort_unstable();
+        rust.sort_unstable();
+        assert_eq!(js, rust, "web/types.js `{name}` against the document's schema");
+        for (field, optional) in &props {
+            assert!(
+                !optional || !required.contains(field),
+                "web/types.js `{name}.{field}` is optional, but the server always sends it"
+            );
+        }
+        compared.push(name);
+    }
+    assert!(compared.len() >= 15, "the check compares the page's types, not none: {compared:?}");
+    let messages = doc["components"]["schemas"]["ServerMessage"]["oneOf"].as_array().unwrap();
+    for m in messages {
+        let kind = message_type(m).unwrap_or_else(|| panic!("a tagged message: {m}"));
+        let known = text.contains(&format!("@property {{'{kind}'}} type")) || text.contains(&format!("type: '{kind}'"));
+        assert!(known, "web/types.js has no render-stream message of type `{kind}`");
+    }
 }

@@ -11,7 +11,10 @@ pub const FTZ_DAZ: u32 = 0x8040;
 #[allow(unsafe_code)]
 pub fn enable_flush_to_zero() {
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: reading and writing MXCSR only changes how this thread rounds subnormal floats.
+    // SAFETY: `stmxcsr` stores four bytes into `csr`, a live, aligned `u32` on this stack
+    // frame, and `ldmxcsr` loads them back with only FTZ and DAZ (bits 15 and 6) added, which
+    // make this thread's floats flush subnormals and unmask no exception; no other memory is
+    // touched (the load only reads it: `readonly`) and neither pushes to the stack (`nostack`).
     unsafe {
         let mut csr: u32 = 0;
         std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack));
@@ -26,7 +29,8 @@ pub fn flush_to_zero_enabled() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         let mut csr: u32 = 0;
-        // SAFETY: reading MXCSR has no side effect.
+        // SAFETY: `stmxcsr` stores four bytes into `csr`, a live, aligned `u32` on this stack
+        // frame, and changes nothing else.
         unsafe { std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack)) };
         csr & FTZ_DAZ == FTZ_DAZ
     }

@@ -19,7 +19,7 @@
 // Index loops over fixed widths are the form the vectoriser turns into whole-register operations.
 #![allow(clippy::needless_range_loop)]
 
-use crate::nn::{Activation, Adam, HALF_ROWS, Isa, Layer, Mlp, WHOLE_ROWS, isa};
+use crate::nn::{Activation, Adam, HALF_ROWS, Isa, Layer, Mlp, SupportedIsa, WHOLE_ROWS};
 use crate::preference::{Pair, PreferenceLoss, TrainConfig};
 use crate::scorers::NetScorer;
 use rand::SeedableRng;
@@ -161,6 +161,12 @@ impl FusedTraining {
 
     /// All epochs on `pairs`, the batches drawn from `seed`; the mean minibatch loss per epoch.
     pub fn train(&mut self, rows: &[f32], pairs: &[Pair], seed: u64) -> Vec<f32> {
+        self.train_on(SupportedIsa::chosen(), rows, pairs, seed)
+    }
+
+    /// [`FusedTraining::train`] on the instruction set `on`, whatever [`crate::nn::set_isa`]
+    /// chose (the same network on every one).
+    pub fn train_on(&mut self, on: SupportedIsa, rows: &[f32], pairs: &[Pair], seed: u64) -> Vec<f32> {
         crate::ftz::enable_flush_to_zero();
         let mut curve = Vec::with_capacity(self.config.epochs);
         if pairs.is_empty() {
@@ -174,7 +180,7 @@ impl FusedTraining {
             for chunk in order.shuffle().chunks(self.config.batch) {
                 batch.clear();
                 batch.extend(chunk.iter().map(|&i| pairs[i]));
-                sum += self.step(rows, &batch);
+                sum += self.step_on(on, rows, &batch);
                 batches += 1;
             }
             curve.push(sum / batches as f32);
@@ -184,18 +190,22 @@ impl FusedTraining {
 
     /// One step on `batch`; returns its loss.
     pub fn step(&mut self, rows: &[f32], batch: &[Pair]) -> f32 {
-        self.gradient(rows, batch);
-        self.adam.step(&mut self.net.params, &self.grads);
+        self.step_on(SupportedIsa::chosen(), rows, batch)
+    }
+
+    fn step_on(&mut self, on: SupportedIsa, rows: &[f32], batch: &[Pair]) -> f32 {
+        self.gradient(on, rows, batch);
+        self.adam.step_on(on, &mut self.net.params, &self.grads);
         self.scratch.loss
     }
 
     /// The loss of `batch` and its gradient with respect to every parameter (no update).
     pub fn loss_and_gradient(&mut self, rows: &[f32], batch: &[Pair]) -> (f32, &[f32]) {
-        self.gradient(rows, batch);
+        self.gradient(SupportedIsa::chosen(), rows, batch);
         (self.scratch.loss, &self.grads)
     }
 
-    fn gradient(&mut self, rows: &[f32], batch: &[Pair]) {
+    fn gradient(&mut self, on: SupportedIsa, rows: &[f32], batch: &[Pair]) {
         let s = &mut self.scratch;
         let width = self.net.inputs();
         s.x.clear();
@@ -219,13 +229,20 @@ impl FusedTraining {
             s.up.resize(r * WIDE, 0.0);
             s.down.resize(r * WIDE, 0.0);
         }
-        fused_gradient(&self.net.layers, &self.net.params, &mut self.grads, s, &self.config.loss);
+        fused_gradient(on, &self.net.layers, &self.net.params, &mut self.grads, s, &self.config.loss);
     }
 }
 
-/// Forward, loss and backward of one minibatch, on the best instruction set the CPU has.
+/// Forward, loss and backward of one minibatch, on the instruction set `on`.
 #[allow(unsafe_code)]
-fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
+fn fused_gradient(
+    on: SupportedIsa,
+    layers: &[Layer],
+    params: &[f32],
+    grads: &mut [f32],
+    s: &mut Scratch,
+    loss: &PreferenceLoss,
+) {
     #[cfg(target_arch = "x86_64")]
     {
         #[target_feature(enable = "avx2,fma")]
@@ -236,10 +253,11 @@ fn fused_gradient(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut S
         fn avx512(layers: &[Layer], params: &[f32], grads: &mut [f32], s: &mut Scratch, loss: &PreferenceLoss) {
             gradient_impl::<Avx512Blocks>(layers, params, grads, s, loss)
         }
-        match isa() {
-            // SAFETY: the CPU supports AVX-512 F, AVX2 and FMA (`isa` checks at run time).
+        match on.isa() {
+            // SAFETY: a `SupportedIsa` is made only for an instruction set the CPU was checked at
+            // run time to have (`Isa::supported`): here AVX-512 F, AVX2 and FMA.
             Isa::Avx512 => return unsafe { avx512(layers, params, grads, s, loss) },
-            // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
+            // SAFETY: as above, here AVX2 and FMA.
             Isa::Avx2 => return unsafe { avx2(layers, params, grads, s, loss) },
             Isa::Baseline => {}
         }
@@ -337,7 +355,9 @@ impl<const R: usize, const K: usize, const C: usize> StepForms for Blocks<R, K, 
             use std::arch::x86_64::*;
             assert!(src.len() >= 7 * src_stride + 8 && dst.len() >= 7 * dst_stride + 8, "8 x 8 blocks");
             // SAFETY: `Blocks` is instantiated only by the AVX2 and AVX-512 builds of the step,
-            // which run only on CPUs with AVX2; every load and store is inside the slices (asserted above).
+            // which run only for a `SupportedIsa` of AVX2 or AVX-512, both checked to include
+            // AVX2; the eight loads of eight floats, `src_stride` apart, and the eight stores,
+            // `dst_stride` apart, lie inside the slices (asserted above).
             unsafe {
                 let p = src.as_ptr();
                 let r: [__m256; 8] = std::array::from_fn(|i| _mm256_loadu_ps(p.add(i * src_stride)));
@@ -646,8 +666,8 @@ fn input_grad_wide(wt: &[f32], up: &[f32], y: &[f32], down: &mut [f32], act: Act
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nn::{Init, set_isa};
-    use crate::preference::train;
+    use crate::nn::{Activations, Init, IsaCoverage};
+    use crate::preference::{PairScorer, train};
     use rand::RngExt;
 
     fn problem(inputs: usize, n_rows: usize, m: usize, seed: u64) -> (Vec<f32>, Vec<Pair>) {
@@ -666,6 +686,55 @@ mod tests {
 
     fn reference(net: Mlp, rows: &[f32], pairs: &[Pair], config: &TrainConfig, seed: u64) -> (Mlp, Vec<f32>) {
         let mut scorer = NetScorer::new(net, rows, config);
+        let curve = train(&mut scorer, pairs, config, seed);
+        (scorer.net, curve)
+    }
+
+    /// [`NetScorer`] on a named instruction set, for networks of one output (the logits are the
+    /// outputs and their gradient is `dz`, where `NetScorer` picks and spreads heads).
+    struct ReferenceOn<'a> {
+        on: SupportedIsa,
+        net: Mlp,
+        rows: &'a [f32],
+        adam: Adam,
+        grads: Vec<f32>,
+        acts: Activations,
+        x: Vec<f32>,
+    }
+
+    impl PairScorer for ReferenceOn<'_> {
+        fn logits(&mut self, batch: &[Pair], z: &mut Vec<f32>) {
+            let width = self.net.inputs();
+            self.x.clear();
+            for r in batch.iter().map(|p| p.first).chain(batch.iter().map(|p| p.second)) {
+                self.x.extend_from_slice(&self.rows[r as usize * width..(r as usize + 1) * width]);
+            }
+            z.clear();
+            z.extend_from_slice(self.net.forward_on(self.on, &self.x, &mut self.acts));
+        }
+        fn backward(&mut self, _: &[Pair], dz: &[f32]) {
+            self.net.backward_on(self.on, &mut self.acts, dz, &mut self.grads, None);
+        }
+        fn step(&mut self) {
+            self.adam.step_on(self.on, &mut self.net.params, &self.grads);
+            self.grads.fill(0.0);
+        }
+    }
+
+    /// [`reference`] on the instruction set `on`.
+    fn reference_on(
+        on: SupportedIsa,
+        net: Mlp,
+        rows: &[f32],
+        pairs: &[Pair],
+        config: &TrainConfig,
+        seed: u64,
+    ) -> (Mlp, Vec<f32>) {
+        assert_eq!(net.outputs(), 1, "one output");
+        let n = net.len();
+        let adam = Adam::new(n, config.lr, config.weight_decay);
+        let (acts, x) = (Activations::default(), Vec::new());
+        let mut scorer = ReferenceOn { on, net, rows, adam, grads: vec![0.0; n], acts, x };
         let curve = train(&mut scorer, pairs, config, seed);
         (scorer.net, curve)
     }
@@ -689,22 +758,30 @@ mod tests {
             (Mlp::new(&[7, 32, 1], Activation::Relu, Activation::Identity, Init::TorchDefault, &mut rng), 45),
             (Mlp::new(&[3, 1], Activation::Identity, Activation::Identity, Init::TorchDefault, &mut rng), 29),
         ];
-        for isa in Isa::ALL {
-            if !set_isa(isa) {
-                continue;
-            }
-            for (net, m) in &cases {
-                let (rows, pairs) = problem(net.inputs(), 300, *m, 9);
-                let config = TrainConfig { epochs: 40, ..TrainConfig::CALIBRATED_FEATURE };
-                let (want, want_curve) = reference(net.clone(), &rows, &pairs, &config, 5);
-                let (got, got_curve) = train_net(net.clone(), &rows, &pairs, &config, 5);
-                assert!(FusedShape::of(net).is_some());
-                assert_eq!(got_curve, want_curve, "{isa:?}, {:?}: loss curves", net.layers.len());
-                assert!(got.params == want.params, "{isa:?}, {} layers: parameters differ", net.layers.len());
-                assert_ne!(got.params, net.params, "it trained");
+        let mut coverage = IsaCoverage::new("trains_the_very_networks_the_reference_path_trains");
+        for (net, m) in &cases {
+            let (rows, pairs) = problem(net.inputs(), 300, *m, 9);
+            let config = TrainConfig { epochs: 40, ..TrainConfig::CALIBRATED_FEATURE };
+            assert!(FusedShape::of(net).is_some());
+            // the reference path itself, on the process-wide choice; then each instruction set
+            // by name, the reference path's kernels and the fused step
+            let (want, want_curve) = reference(net.clone(), &rows, &pairs, &config, 5);
+            let (got, got_curve) = train_net(net.clone(), &rows, &pairs, &config, 5);
+            assert_eq!(got_curve, want_curve, "{} layers: loss curves", net.layers.len());
+            assert!(got.params == want.params, "{} layers: parameters differ", net.layers.len());
+            assert_ne!(got.params, net.params, "it trained");
+            for on in IsaCoverage::on_this_cpu() {
+                let (layered, layered_curve) = reference_on(on, net.clone(), &rows, &pairs, &config, 5);
+                assert_eq!(layered_curve, want_curve, "{on:?}, {} layers: the reference's curves", net.layers.len());
+                assert!(layered.params == want.params, "{on:?}, {} layers: the reference differs", net.layers.len());
+                let mut fused = FusedTraining::new(net.clone(), &config).unwrap_or_else(|_| panic!("a fused shape"));
+                let fused_curve = fused.train_on(on, &rows, &pairs, 5);
+                assert_eq!(fused_curve, want_curve, "{on:?}, {} layers: loss curves", net.layers.len());
+                assert!(fused.net.params == want.params, "{on:?}, {} layers: parameters differ", net.layers.len());
+                coverage.compared(on);
             }
         }
-        set_isa(crate::nn::best_isa());
+        coverage.report();
     }
 
     #[test]

@@ -180,6 +180,12 @@ impl Mlp {
     /// Forward pass over `x` (`batch x inputs`, row-major), keeping every layer's output in
     /// `acts`; returns the output, `batch x outputs`.
     pub fn forward<'a>(&self, x: &[f32], acts: &'a mut Activations) -> &'a [f32] {
+        self.forward_on(SupportedIsa::chosen(), x, acts)
+    }
+
+    /// [`Mlp::forward`] on the instruction set `on`, whatever [`set_isa`] chose (the same bits
+    /// on every one).
+    pub fn forward_on<'a>(&self, on: SupportedIsa, x: &[f32], acts: &'a mut Activations) -> &'a [f32] {
         let batch = x.len() / self.inputs();
         acts.batch = batch;
         acts.outputs.resize_with(self.layers.len() + 1, Vec::new);
@@ -192,7 +198,7 @@ impl Mlp {
             out.resize(batch * layer.outputs, 0.0);
             let w = &self.params[layer.weight_offset..layer.bias_offset];
             let b = &self.params[layer.bias_offset..layer.bias_offset + layer.outputs];
-            kernels::forward(input, w, b, out, layer.inputs, layer.outputs, layer.activation);
+            kernels::forward(on, input, w, b, out, layer.inputs, layer.outputs, layer.activation);
         }
         acts.output()
     }
@@ -204,6 +210,12 @@ impl Mlp {
     /// than layer by layer over the whole batch (which kept every layer's output, tens of
     /// megabytes, for nothing). Each row's arithmetic is the same either way.
     pub fn predict(&self, x: &[f32]) -> Vec<f32> {
+        self.predict_on(SupportedIsa::chosen(), x)
+    }
+
+    /// [`Mlp::predict`] on the instruction set `on`, whatever [`set_isa`] chose (the same bits
+    /// on every one).
+    pub fn predict_on(&self, on: SupportedIsa, x: &[f32]) -> Vec<f32> {
         /// 256 rows of 32 floats: 32 KB a buffer.
         const BLOCK: usize = 256;
         let n_in = self.inputs();
@@ -217,7 +229,7 @@ impl Mlp {
                 let b = &self.params[layer.bias_offset..layer.bias_offset + layer.outputs];
                 there.resize(r * layer.outputs, 0.0);
                 let input: &[f32] = if l == 0 { block } else { &here };
-                kernels::forward(input, w, b, &mut there, layer.inputs, layer.outputs, layer.activation);
+                kernels::forward(on, input, w, b, &mut there, layer.inputs, layer.outputs, layer.activation);
                 std::mem::swap(&mut here, &mut there);
             }
             out.extend_from_slice(&here);
@@ -230,6 +242,19 @@ impl Mlp {
     /// gradient with respect to the outputs. If `d_input` is given, it receives the gradient with
     /// respect to the input batch (for a network stacked on another).
     pub fn backward(&self, acts: &mut Activations, d_out: &[f32], grads: &mut [f32], d_input: Option<&mut Vec<f32>>) {
+        self.backward_on(SupportedIsa::chosen(), acts, d_out, grads, d_input)
+    }
+
+    /// [`Mlp::backward`] on the instruction set `on`, whatever [`set_isa`] chose (the same bits
+    /// on every one).
+    pub fn backward_on(
+        &self,
+        on: SupportedIsa,
+        acts: &mut Activations,
+        d_out: &[f32],
+        grads: &mut [f32],
+        d_input: Option<&mut Vec<f32>>,
+    ) {
         let batch = acts.batch;
         let mut upstream = std::mem::take(&mut acts.grad_a);
         let mut downstream = std::mem::take(&mut acts.grad_b);
@@ -245,6 +270,7 @@ impl Mlp {
             let need_dx = l > 0 || want_input;
             downstream.resize(if need_dx { batch * layer.inputs } else { 0 }, 0.0);
             kernels::backward(
+                on,
                 input,
                 output,
                 w,
@@ -442,9 +468,10 @@ mod kernels {
         #[cfg(target_arch = "x86_64")]
         if C == WHOLE_ROWS {
             debug_assert_eq!(c0, 0, "a block a whole row wide starts at the row's start");
-            // SAFETY: C == WIDE, so `[[f32; C]; R]` and `[Row; R]` are one type; and blocks a whole
-            // row wide are made only by the AVX-512 builds (the dispatch's and
-            // `fused::Avx512Blocks`), which run only on CPUs with AVX-512 F.
+            // SAFETY: C == WIDE, so `[[f32; C]; R]` and `[Row; R]` are one type (the copies read
+            // and write exactly its size); and blocks a whole row wide are made only by the
+            // AVX-512 builds (the dispatch's and `fused::Avx512Blocks`), which run only for a
+            // `SupportedIsa` of `Isa::Avx512`, that is on CPUs checked to have AVX-512 F.
             unsafe {
                 let init = std::mem::transmute_copy::<[[f32; C]; R], [Row; R]>(&init);
                 let acc = block_sums_avx512::<R>(l, a_stride, t_stride, m, a0, init);
@@ -489,16 +516,18 @@ mod kernels {
         let Some(last_t) = m.len().checked_sub(1) else { return init };
         let base = a0 * a_stride;
         assert!(base + (R - 1) * a_stride + last_t * t_stride < l.len(), "the block's left-hand values");
-        // SAFETY (every load): a row holds 32 floats, two registers' worth.
         let mut lo = [_mm512_setzero_ps(); R];
         let mut hi = [_mm512_setzero_ps(); R];
         for (i, r) in init.iter().enumerate() {
+            // SAFETY: `r` is a `Row` of 32 floats: floats 0..16 and 16..32, one register each
+            // (unaligned loads).
             unsafe {
                 lo[i] = _mm512_loadu_ps(r.as_ptr());
                 hi[i] = _mm512_loadu_ps(r.as_ptr().add(16));
             }
         }
         for (t, mt) in m.iter().enumerate() {
+            // SAFETY: `mt` is a `Row` of 32 floats, two registers' worth, as above.
             let (m0, m1) = unsafe { (_mm512_loadu_ps(mt.as_ptr()), _mm512_loadu_ps(mt.as_ptr().add(16))) };
             for i in 0..R {
                 // SAFETY: i < R and t <= last_t, so the index is at most the one asserted above.
@@ -510,7 +539,8 @@ mod kernels {
         let mut acc = [[0.0; WIDE]; R];
         for (row, (first, second)) in acc.iter_mut().zip(lo.iter().zip(&hi)) {
             let (left, right) = row.split_at_mut(16);
-            // SAFETY: each half of a row holds sixteen floats, one register's worth.
+            // SAFETY: each half of a row holds sixteen floats, one register's worth (unaligned
+            // stores).
             unsafe {
                 _mm512_storeu_ps(left.as_mut_ptr(), *first);
                 _mm512_storeu_ps(right.as_mut_ptr(), *second);
@@ -1052,12 +1082,49 @@ mod kernels {
         }
     }
 
+    /// An instruction set this CPU was checked to run: what the dispatched kernels and the
+    /// `_on` entry points ([`super::Mlp::forward_on`], [`super::Adam::step_on`],
+    /// [`crate::fused::FusedTraining::train_on`]) take, so that a caller names the one it wants
+    /// (a test comparing them, each on its own) without touching the process-wide choice. Only
+    /// [`SupportedIsa::new`], [`SupportedIsa::best`] and the process-wide choice (checked when it
+    /// is made) make one, so holding one is the proof that the kernels' `unsafe` calls into
+    /// their AVX2 and AVX-512 builds rely on.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub struct SupportedIsa(Isa);
+
+    impl SupportedIsa {
+        /// `isa`, if this CPU runs it.
+        pub fn new(isa: Isa) -> Option<SupportedIsa> {
+            isa.supported().then_some(SupportedIsa(isa))
+        }
+
+        /// The best instruction set this CPU runs.
+        pub fn best() -> SupportedIsa {
+            SupportedIsa(best_isa())
+        }
+
+        /// The process-wide choice, [`isa`]: the best unless [`set_isa`] chose another. One
+        /// atomic load, what the kernels' dispatch read on every call before the choice was
+        /// passed down (the normal entry points read it once and hand it to every layer).
+        #[inline]
+        pub(crate) fn chosen() -> SupportedIsa {
+            // `CHOSEN` only ever holds an instruction set that was checked (`set_isa`,
+            // `best_isa`).
+            SupportedIsa(isa())
+        }
+
+        /// Which one it is.
+        pub fn isa(self) -> Isa {
+            self.0
+        }
+    }
+
     /// The best instruction set this CPU supports.
     pub fn best_isa() -> Isa {
         Isa::ALL.into_iter().find(|i| i.supported()).unwrap_or(Isa::Baseline)
     }
 
-    /// 0 = not chosen yet, else [`encode`]'s number.
+    /// 0 = not chosen yet, else [`encode`]'s number of an instruction set this CPU supports.
     static CHOSEN: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
 
     fn encode(i: Isa) -> u8 {
@@ -1068,7 +1135,8 @@ mod kernels {
         }
     }
 
-    /// The instruction set the kernels use: the best one unless [`set_isa`] chose another.
+    /// The instruction set the kernels use wherever no [`SupportedIsa`] is passed: the best one
+    /// unless [`set_isa`] chose another.
     pub fn isa() -> Isa {
         use std::sync::atomic::Ordering;
         match CHOSEN.load(Ordering::Relaxed) {
@@ -1083,8 +1151,9 @@ mod kernels {
         }
     }
 
-    /// Makes the kernels use `wanted` (for benchmarks and tests comparing instruction sets);
-    /// refused, and `false` returned, when the CPU lacks it.
+    /// Makes the kernels use `wanted` wherever no [`SupportedIsa`] is passed (for the benchmark,
+    /// which times whole trainings on each; tests pass theirs instead, since this choice is the
+    /// whole process's); refused, and `false` returned, when the CPU lacks it.
     pub fn set_isa(wanted: Isa) -> bool {
         let supported = wanted.supported();
         if supported {
@@ -1093,15 +1162,16 @@ mod kernels {
         supported
     }
 
-    /// Compiles `$body` (an `#[inline(always)]` kernel) once per instruction set and picks one
-    /// at run time; its `COLS` parameter says how the wide products are cut: [`TWO_ROWS`] on the
-    /// baseline (where blocks measured slower), blocks of [`HALF_ROWS`] with AVX2 and of
-    /// [`WHOLE_ROWS`] with AVX-512, a block's row filling two registers either way.
+    /// Compiles `$body` (an `#[inline(always)]` kernel) once per instruction set and runs the
+    /// build for the [`SupportedIsa`] passed first (a match on it, no other check); its `COLS`
+    /// parameter says how the wide products are cut: [`TWO_ROWS`] on the baseline (where blocks
+    /// measured slower), blocks of [`HALF_ROWS`] with AVX2 and of [`WHOLE_ROWS`] with AVX-512, a
+    /// block's row filling two registers either way.
     macro_rules! dispatch {
         ($(#[$m:meta])* pub fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
             $(#[$m])*
             #[allow(clippy::too_many_arguments, unsafe_code)]
-            pub fn $name($($arg: $ty),*) {
+            pub fn $name(on: SupportedIsa, $($arg: $ty),*) {
                 #[cfg(target_arch = "x86_64")]
                 {
                     #[allow(clippy::too_many_arguments)]
@@ -1110,10 +1180,11 @@ mod kernels {
                     #[allow(clippy::too_many_arguments)]
                     #[target_feature(enable = "avx512f,avx2,fma")]
                     fn avx512($($arg: $ty),*) { $body::<WHOLE_ROWS>($($arg),*) }
-                    match isa() {
-                        // SAFETY: the CPU supports AVX-512 F, AVX2 and FMA (`isa` checks at run time).
+                    match on.isa() {
+                        // SAFETY: a `SupportedIsa` is made only for an instruction set the CPU was
+                        // checked at run time to have (`Isa::supported`): here AVX-512 F, AVX2 and FMA.
                         Isa::Avx512 => return unsafe { avx512($($arg),*) },
-                        // SAFETY: the CPU supports AVX2 and FMA (`isa` checks at run time).
+                        // SAFETY: as above, here AVX2 and FMA.
                         Isa::Avx2 => return unsafe { avx2($($arg),*) },
                         Isa::Baseline => {}
                     }
@@ -1152,7 +1223,52 @@ mod kernels {
 
 /// The wide layers' block kernels, for the fused step to inline into its own AVX2 and AVX-512 builds.
 pub(crate) use kernels::{HALF_ROWS, WHOLE_ROWS, forward_blocks, input_grad_blocks, weight_grad_blocks};
-pub use kernels::{Isa, best_isa, isa, set_isa};
+pub use kernels::{Isa, SupportedIsa, best_isa, isa, set_isa};
+
+/// Which instruction sets a test that compares them has run its comparison on. Tests name each
+/// one with a [`SupportedIsa`] (never through [`set_isa`], which the tests running beside them
+/// would see), and report what this CPU lacks rather than skip it in silence.
+#[cfg(test)]
+pub(crate) struct IsaCoverage {
+    test: &'static str,
+    compared: Vec<Isa>,
+}
+
+#[cfg(test)]
+impl IsaCoverage {
+    pub(crate) fn new(test: &'static str) -> IsaCoverage {
+        IsaCoverage { test, compared: Vec::new() }
+    }
+
+    /// Every instruction set this CPU runs, best first.
+    pub(crate) fn on_this_cpu() -> Vec<SupportedIsa> {
+        Isa::ALL.into_iter().filter_map(SupportedIsa::new).collect()
+    }
+
+    /// Records that the comparison ran (and held) on `on`.
+    pub(crate) fn compared(&mut self, on: SupportedIsa) {
+        if !self.compared.contains(&on.isa()) {
+            self.compared.push(on.isa());
+        }
+    }
+
+    /// Prints one line naming the instruction sets this CPU lacks, if any, and asserts that at
+    /// least the baseline and the best this CPU has were compared.
+    pub(crate) fn report(self) {
+        let name = |i: Isa| match i {
+            Isa::Avx512 => "AVX-512",
+            Isa::Avx2 => "AVX2 + FMA",
+            Isa::Baseline => "the baseline",
+        };
+        let missing: Vec<&str> = Isa::ALL.into_iter().filter(|i| !i.supported()).map(name).collect();
+        if !missing.is_empty() {
+            eprintln!("{}: {} not on this CPU: not compared", self.test, missing.join(", "));
+        }
+        for needed in [Isa::Baseline, best_isa()] {
+            assert!(self.compared.contains(&needed), "{}: {} was not compared", self.test, name(needed));
+        }
+    }
+}
 
 /// Adam with PyTorch-style (L2, coupled) weight decay: the decay is added to the gradient
 /// before the moment estimates, as `torch.optim.Adam(weight_decay=..)` does.
@@ -1181,6 +1297,12 @@ impl Adam {
 
     /// One step on `params` with gradient `grads`.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32]) {
+        self.step_on(SupportedIsa::chosen(), params, grads)
+    }
+
+    /// [`Adam::step`] on the instruction set `on`, whatever [`set_isa`] chose (the same bits on
+    /// every one).
+    pub fn step_on(&mut self, on: SupportedIsa, params: &mut [f32], grads: &[f32]) {
         self.t += 1;
         let bc1 = 1.0 - self.beta1.powi(self.t);
         let bc2 = 1.0 - self.beta2.powi(self.t);
@@ -1192,7 +1314,7 @@ impl Adam {
             eps: self.eps,
             weight_decay: self.weight_decay,
         };
-        kernels::adam(&h, params, grads, &mut self.m, &mut self.v);
+        kernels::adam(on, &h, params, grads, &mut self.m, &mut self.v);
     }
 }
 
@@ -1223,6 +1345,7 @@ mod tests {
         // The narrow and wide kernels block rows differently; each output must still be the
         // plain in-order sum, bit for bit, whatever the batch's remainder after the blocks.
         let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut coverage = IsaCoverage::new("every_layer_width_sums_each_output_in_input_order");
         for n_out in [1, 2, 3, 4, 5, 6, 7, 8, 9, 32] {
             for (n_in, batch) in [(32, 19), (7, 9), (26, 1), (3, 8)] {
                 let layer = Mlp::new(
@@ -1244,17 +1367,15 @@ mod tests {
                         Activation::LeakyRelu.apply(z)
                     })
                     .collect();
-                for isa in Isa::ALL {
-                    if !set_isa(isa) {
-                        continue;
-                    }
-                    let got = layer.predict(&x);
+                for on in IsaCoverage::on_this_cpu() {
+                    let got = layer.predict_on(on, &x);
                     let same = got.iter().zip(&expected).all(|(a, e)| a.to_bits() == e.to_bits());
-                    assert!(same, "{n_in} -> {n_out}, batch {batch}, {isa:?}: {got:?} against {expected:?}");
+                    assert!(same, "{n_in} -> {n_out}, batch {batch}, {on:?}: {got:?} against {expected:?}");
+                    coverage.compared(on);
                 }
-                set_isa(best_isa());
             }
         }
+        coverage.report();
     }
 
     #[test]
@@ -1263,6 +1384,7 @@ mod tests {
         // gradients of a 32-input layer sum the outputs in order, of any other layer in the
         // eight-lane order of `dot`. Every blocking of rows, inputs and lanes must keep these.
         let mut rng = ChaCha8Rng::seed_from_u64(8);
+        let mut coverage = IsaCoverage::new("every_layer_width_accumulates_gradients_in_a_fixed_order");
         for n_out in [1, 2, 3, 4, 5, 6, 7, 8, 9, 13, 32] {
             for (n_in, batch) in [(32, 19), (7, 70), (26, 70), (3, 8), (1, 65)] {
                 let layer =
@@ -1290,22 +1412,20 @@ mod tests {
                         }
                     })
                     .collect();
-                for isa in Isa::ALL {
-                    if !set_isa(isa) {
-                        continue;
-                    }
+                for on in IsaCoverage::on_this_cpu() {
                     let mut acts = Activations::default();
-                    layer.forward(&x, &mut acts);
+                    layer.forward_on(on, &x, &mut acts);
                     let mut grads = before.clone();
                     let mut dx = Vec::new();
-                    layer.backward(&mut acts, &dy, &mut grads, Some(&mut dx));
+                    layer.backward_on(on, &mut acts, &dy, &mut grads, Some(&mut dx));
                     let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-                    assert_eq!(bits(&grads[..n_in * n_out]), bits(&expected_gw), "{n_in} -> {n_out}, {isa:?}: weights");
-                    assert_eq!(bits(&dx), bits(&expected_dx), "{n_in} -> {n_out}, batch {batch}, {isa:?}: inputs");
+                    assert_eq!(bits(&grads[..n_in * n_out]), bits(&expected_gw), "{n_in} -> {n_out}, {on:?}: weights");
+                    assert_eq!(bits(&dx), bits(&expected_dx), "{n_in} -> {n_out}, batch {batch}, {on:?}: inputs");
+                    coverage.compared(on);
                 }
-                set_isa(best_isa());
             }
         }
+        coverage.report();
     }
 
     #[test]

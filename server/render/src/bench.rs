@@ -1,11 +1,17 @@
-//! A representative scene and a frame-time benchmark, for `examples/bench.rs`, the app's bench
-//! command and the golden tests.
+//! A representative scene, for the golden tests, `examples/bench.rs` and the app's bench
+//! command; and, with the `bench` feature (for that command and the example only), a frame-time
+//! benchmark, `frame_times`.
 
+#[cfg(feature = "bench")]
 use std::time::Instant;
 
+#[cfg(feature = "bench")]
 use crate::error::RenderError;
+#[cfg(feature = "bench")]
 use crate::renderer::Renderer;
-use crate::scene::{Camera, CameraPreset, Frame, Legend, PointCloud, Shape};
+#[cfg(feature = "bench")]
+use crate::scene::{Camera, CameraPreset};
+use crate::scene::{Frame, Legend, PointCloud, Shape};
 
 const I3: [[f32; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
@@ -118,6 +124,7 @@ pub fn tabletop_frame(points: usize) -> Frame {
 }
 
 /// Median and 95th percentile of one stage, in milliseconds.
+#[cfg(feature = "bench")]
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StageTimes {
     /// Median.
@@ -126,6 +133,7 @@ pub struct StageTimes {
     pub p95_ms: f64,
 }
 
+#[cfg(feature = "bench")]
 impl StageTimes {
     fn of(mut ms: Vec<f64>) -> StageTimes {
         ms.sort_by(f64::total_cmp);
@@ -135,6 +143,7 @@ impl StageTimes {
 }
 
 /// What [`frame_times`] measured.
+#[cfg(feature = "bench")]
 #[derive(Clone, Debug, PartialEq)]
 pub struct FrameTimes {
     /// [`Renderer::adapter_info`].
@@ -151,6 +160,7 @@ pub struct FrameTimes {
     pub jpeg_bytes: usize,
 }
 
+#[cfg(feature = "bench")]
 impl std::fmt::Display for FrameTimes {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "adapter: {} ({} frames)", self.adapter, self.frames)?;
@@ -165,6 +175,7 @@ impl std::fmt::Display for FrameTimes {
 ///
 /// # Panics
 /// If `n` is 0.
+#[cfg(feature = "bench")]
 pub fn frame_times(
     renderer: &Renderer,
     frame: &Frame,

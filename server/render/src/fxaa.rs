@@ -179,6 +179,7 @@ impl Pixels<'_> {
 /// of three rows (above, at and below the one it writes), which stay in the L1 cache. The
 /// contrast test, which most pixels fail, runs over a whole row's inside at once; the row's edge
 /// pixels then blend, eight at a time with AVX2.
+#[allow(unsafe_code)]
 fn smooth_rows(src: Pixels, out: &mut [u8], first: usize, kernel: Kernel) {
     let (w, h) = (src.width, src.height);
     let inside = w - 2;
@@ -228,7 +229,8 @@ fn smooth_rows(src: Pixels, out: &mut [u8], first: usize, kernel: Kernel) {
                 }
                 xs.extend(edges.iter().enumerate().filter(|(_, e)| **e).map(|(i, _)| (i + 1) as u32));
             }
-            // SAFETY: `Kernel::Avx2` is only chosen where the CPU has AVX2; the rows are `w` long.
+            // SAFETY: `Kernel::Avx2` is only chosen where the CPU has AVX2 (`Kernel::best` checks at
+            // run time); the three luma rows are all `w` long (`luma_row` sizes each).
             #[cfg(target_arch = "x86_64")]
             Kernel::Avx2 => unsafe { avx2::inside_edges([l_up, l_row, l_down], &mut xs) },
         }
@@ -237,8 +239,9 @@ fn smooth_rows(src: Pixels, out: &mut [u8], first: usize, kernel: Kernel) {
         if kernel == Kernel::Avx2 {
             let (groups, tail) = xs.as_chunks::<8>();
             for group in groups {
-                // SAFETY: `Kernel::Avx2` is only chosen where the CPU has AVX2; every x is an
-                // inside column (1..w-1) of row y, as `blend8` needs.
+                // SAFETY: `Kernel::Avx2` is only chosen where the CPU has AVX2 (`Kernel::best` checks
+                // at run time); every x is an inside column (1..w-1) of row y, as `blend8` needs:
+                // `inside_edges` pushes only such columns.
                 let c = unsafe { avx2::blend8(src, y, [l_up, l_row, l_down], group) };
                 for (lane, &x) in group.iter().enumerate() {
                     write(x as usize, [c[0][lane], c[1][lane], c[2][lane]]);
@@ -282,7 +285,8 @@ mod avx2 {
             lumas[3][lane] = l_down[x - 1];
             lumas[4][lane] = l_down[x + 1];
         }
-        // SAFETY: each array holds eight floats; unaligned loads.
+        // SAFETY: each of the five arrays holds eight floats, one register's worth (unaligned
+        // loads).
         let [m, nw, ne, sw, se] = lumas.map(|l| unsafe { _mm256_loadu_ps(l.as_ptr()) });
         let l_min = _mm256_min_ps(m, _mm256_min_ps(_mm256_min_ps(nw, ne), _mm256_min_ps(sw, se)));
         let l_max = _mm256_max_ps(m, _mm256_max_ps(_mm256_max_ps(nw, ne), _mm256_max_ps(sw, se)));
@@ -300,13 +304,14 @@ mod avx2 {
             _mm256_max_ps(_mm256_min_ps(_mm256_mul_ps(d, scale), _mm256_set1_ps(SPAN_MAX)), _mm256_set1_ps(-SPAN_MAX))
         };
         let (d0, d1) = (span(d0), span(d1));
-        // SAFETY: eight u32s.
+        // SAFETY: `xs` is eight `u32`s, 32 bytes, one register's worth (an unaligned load).
         let x = unsafe { _mm256_loadu_si256(xs.as_ptr().cast()) };
         let cx = _mm256_add_ps(_mm256_cvtepi32_ps(x), _mm256_set1_ps(0.5));
         let cy = _mm256_set1_ps(y as f32 + 0.5);
         let tap = |k: f32| {
             let k = _mm256_set1_ps(k);
-            // SAFETY: AVX2 is enabled in this function; the caller's bounds hold.
+            // SAFETY: `sample` needs AVX2, which this function's caller guarantees (its `# Safety`);
+            // its fetches are clamped to the image.
             unsafe { sample(source, _mm256_add_ps(cx, _mm256_mul_ps(d0, k)), _mm256_add_ps(cy, _mm256_mul_ps(d1, k))) }
         };
         let (a, b) = (tap(NEAR_TAPS[0]), tap(NEAR_TAPS[1]));
@@ -330,7 +335,7 @@ mod avx2 {
             _mm256_or_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(l_wide, l_min), _mm256_cmp_ps::<_CMP_GT_OQ>(l_wide, l_max));
         let mut out = [[0f32; 8]; 3];
         for (o, (n, w)) in out.iter_mut().zip(near.into_iter().zip(wide)) {
-            // SAFETY: eight floats.
+            // SAFETY: `o` holds eight floats, one register's worth (an unaligned store).
             unsafe { _mm256_storeu_ps(o.as_mut_ptr(), _mm256_blendv_ps(w, n, outside)) };
         }
         out
@@ -373,7 +378,8 @@ mod avx2 {
     /// [`Pixels::sample`] at eight points.
     ///
     /// # Safety
-    /// AVX2 (`Pixels::new` has checked that every pixel of the image can be fetched).
+    /// The CPU must have AVX2. Any points will do: they are clamped to the image, and
+    /// `Pixels::new` checked that every pixel of it can be fetched.
     #[target_feature(enable = "avx2")]
     unsafe fn sample(source: Pixels, px: __m256, py: __m256) -> Rgb {
         let (w, h) = (source.width as i32, source.height as i32);
@@ -506,6 +512,11 @@ mod tests {
 
     #[test]
     fn both_kernels_write_the_same_bytes() {
+        // the kernel is passed in, so nothing is switched for the tests beside this one; what
+        // the CPU lacks is said, not skipped in silence
+        if Kernel::best() == Kernel::Scalar {
+            eprintln!("both_kernels_write_the_same_bytes: AVX2 not on this CPU: not compared");
+        }
         for (w, h, seed) in [(203, 77, 1), (64, 40, 2), (17, 3, 3), (3, 19, 4)] {
             let img = busy(w, h, seed);
             let src = Pixels::new(&img, w, h, w * 4).expect("a valid image");

@@ -8,6 +8,7 @@ use std::str::FromStr;
 
 /// A contextual element of the state: a value in `[0, 1]` that reshapes some features.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum ContextElement {
     /// Stove heat (every environment's first context value).
@@ -57,6 +58,7 @@ impl fmt::Display for ContextElement {
 
 /// One of the paper's three manipulation environments.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Environment {
     /// The robot carries a block of variable weight.

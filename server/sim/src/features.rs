@@ -14,6 +14,7 @@ pub const STOVE_CAP: f64 = 0.8;
 
 /// A hand-crafted base feature phi(s).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum BaseFeature {
     /// Height of the end-effector above the table surface (m).

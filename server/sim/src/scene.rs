@@ -118,7 +118,9 @@ impl Scene {
 /// An object of the scene a study round can leave undrawn (Appendix D: "the irrelevant laptop
 /// was not visualized" while the Utensil features were taught). Hiding is a matter of display
 /// only: the collision model and every feature still see the object where it is.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
 pub enum SceneObject {
     /// The laptop (base and screen).
     Laptop,

@@ -30,7 +30,7 @@ pub fn tlx_raw(values: &[i64]) -> Option<f64> {
 
 /// A one-way repeated-measures ANOVA.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RmAnova {
     /// Subjects with a value in every condition (the others are left out).
     pub subjects: usize,
@@ -93,7 +93,7 @@ pub fn likert_composite(values: &[i64]) -> Option<f64> {
 
 /// One effect of a two-way repeated-measures ANOVA.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Effect {
     /// `feature`, `query_count` or `feature:query_count` (the names the caller gives).
     pub effect: String,
@@ -118,7 +118,7 @@ pub struct Effect {
 
 /// Mauchly's test of sphericity.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Mauchly {
     /// W statistic (1: spherical).
     pub w: f64,
@@ -132,7 +132,7 @@ pub struct Mauchly {
 
 /// A two-way repeated-measures ANOVA: main effects of A and B and their interaction.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TwoWayRmAnova {
     /// Subjects with a value in every cell (the others are left out).
     pub subjects: usize,
@@ -313,7 +313,7 @@ pub fn two_way_rm_anova(y: &[Vec<Vec<f64>>], names: [&str; 3]) -> Option<TwoWayR
 
 /// A paired t-test between two conditions, with its Bonferroni-corrected p value.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PostHoc {
     /// The first condition's name.
     pub a: String,

@@ -58,19 +58,68 @@ pub enum Step {
     Done,
 }
 
-impl Step {
-    /// The step's kind as the API names it (`consent`, `query`, `likert`, ...).
-    pub fn kind(&self) -> &'static str {
+/// The kinds of step, as the API names them: the tag of every step screen, the `kind` of every
+/// completion, the console's summary of where a participant is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum StepKind {
+    /// Consent to take part.
+    Consent,
+    /// A page of the instructions.
+    Instructions,
+    /// The written preference.
+    Preference,
+    /// A contextual feature query (answered, not completed).
+    Query,
+    /// A questionnaire.
+    Questionnaire,
+    /// The break while models train (waited through).
+    Break,
+    /// A Likert page for one model.
+    Likert,
+    /// The ranking of a round's models.
+    Ranking,
+    /// The end.
+    Done,
+}
+
+impl StepKind {
+    /// Its name on the wire (`consent`, `likert`, ...).
+    pub fn name(self) -> &'static str {
         match self {
-            Step::Consent => "consent",
-            Step::Instructions { .. } => "instructions",
-            Step::Preference { .. } => "preference",
-            Step::Query { .. } => "query",
-            Step::Questionnaire { .. } => "questionnaire",
-            Step::Break { .. } => "break",
-            Step::Likert { .. } => "likert",
-            Step::Ranking { .. } => "ranking",
-            Step::Done => "done",
+            StepKind::Consent => "consent",
+            StepKind::Instructions => "instructions",
+            StepKind::Preference => "preference",
+            StepKind::Query => "query",
+            StepKind::Questionnaire => "questionnaire",
+            StepKind::Break => "break",
+            StepKind::Likert => "likert",
+            StepKind::Ranking => "ranking",
+            StepKind::Done => "done",
+        }
+    }
+}
+
+impl std::fmt::Display for StepKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl Step {
+    /// The step's kind.
+    pub fn kind(&self) -> StepKind {
+        match self {
+            Step::Consent => StepKind::Consent,
+            Step::Instructions { .. } => StepKind::Instructions,
+            Step::Preference { .. } => StepKind::Preference,
+            Step::Query { .. } => StepKind::Query,
+            Step::Questionnaire { .. } => StepKind::Questionnaire,
+            Step::Break { .. } => StepKind::Break,
+            Step::Likert { .. } => StepKind::Likert,
+            Step::Ranking { .. } => StepKind::Ranking,
+            Step::Done => StepKind::Done,
         }
     }
 
@@ -86,7 +135,7 @@ impl Step {
                 (round(*r), None, None)
             }
             Step::Query { round: r, index } => (round(*r), Some(*index), None),
-            Step::Questionnaire { round: r, questionnaire } => (round(*r), None, Some(questionnaire.name())),
+            Step::Questionnaire { round: r, questionnaire } => (round(*r), None, Some(*questionnaire)),
             Step::Likert { round: r, position, .. } => (round(*r), Some(*position), None),
         };
         StepSummary { kind: self.kind(), round, index, questionnaire }
@@ -95,19 +144,19 @@ impl Step {
 
 /// A step as plain data: what `GET .../participants` sends for each participant's current step.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct StepSummary {
     /// [`Step::kind`].
-    pub kind: &'static str,
+    pub kind: StepKind,
     /// The round's id, for steps of a round.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub round: Option<String>,
     /// The instruction page, the query or the model position (0-based), for steps that have one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub index: Option<usize>,
-    /// The questionnaire's name, for a questionnaire.
+    /// The questionnaire, for a questionnaire.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub questionnaire: Option<&'static str>,
+    pub questionnaire: Option<Questionnaire>,
 }
 
 /// What a participant has completed in one round.

@@ -50,7 +50,9 @@ impl fmt::Display for StudySlug {
 }
 
 /// A questionnaire given after a round's queries.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
 pub enum Questionnaire {
     /// System Usability Scale: 10 items, 5-point.
     Sus,
@@ -90,10 +92,7 @@ pub enum ModelVariant {
 impl ModelVariant {
     /// As stored with Likert ratings and ranks: `base`, `trained_25`, ...
     pub fn name(&self) -> String {
-        match self {
-            ModelVariant::BaseFeature => "base".into(),
-            ModelVariant::Trained(n) => format!("trained_{n}"),
-        }
+        self.to_string()
     }
 }
 
@@ -108,6 +107,47 @@ impl std::str::FromStr for ModelVariant {
         }
     }
 }
+
+impl fmt::Display for ModelVariant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ModelVariant::BaseFeature => f.write_str("base"),
+            ModelVariant::Trained(n) => write!(f, "trained_{n}"),
+        }
+    }
+}
+
+/// On the wire and in the store a model is its name (`base`, `trained_25`).
+impl serde::Serialize for ModelVariant {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for ModelVariant {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<ModelVariant, D::Error> {
+        let text = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::PartialSchema for ModelVariant {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, Type};
+        ObjectBuilder::new()
+            .schema_type(Type::String)
+            .description(Some(
+                "A model shown for inspection: `base` (the base feature) or `trained_N` (trained on N answers)",
+            ))
+            .pattern(Some(r"^(base|trained_[0-9]{1,9})$"))
+            .examples(["trained_25"])
+            .into()
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::ToSchema for ModelVariant {}
 
 /// A query round: one feature of one environment, taught through contextual feature queries.
 #[derive(Clone, Debug, PartialEq)]

@@ -17,10 +17,10 @@
 
 use crate::protocol::{QuerySlot, Round};
 use attune_sim::Answer;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// When answers are flagged (a protocol's `[quality]`).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct QualityRules {
     /// Answers faster than this (ms, the browser's response time, else the server's) count as
@@ -71,7 +71,7 @@ pub struct HeldOut {
 }
 
 /// Counts of one sign: how many agreed (or were fast) of how many.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Tally {
     /// Agreeing (for fast answers: fast) ones.
@@ -92,7 +92,7 @@ impl Tally {
 }
 
 /// The three signs in one round.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RoundQuality {
     /// The round's id.
@@ -106,7 +106,7 @@ pub struct RoundQuality {
 }
 
 /// A participant's quality: the rounds, and the one flag.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ParticipantQuality {
     /// Whether a researcher should look before trusting the answers.

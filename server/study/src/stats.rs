@@ -1,7 +1,7 @@
 //! The descriptive statistics every view of a study uses (the console, the plots, the analysis,
 //! the benchmarks), defined once, so that two views of the same numbers cannot disagree.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The `p` quantile (`0..=1`) of values already sorted ascending, interpolating linearly between
 /// the closest ranks (R's type 7, numpy's default): the median of an even count is the mean of the
@@ -40,7 +40,7 @@ pub fn mean_sd(values: &[f64]) -> Option<(f64, f64)> {
 
 /// A summary of a sample, as the console shows response times.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// How many values.
     pub n: usize,

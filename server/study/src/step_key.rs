@@ -2,7 +2,7 @@
 //! [`StepKey::of`] and `Display`, read back by `FromStr`, so the store's text, the routes' `at`
 //! and the analysis can never disagree on the format.
 
-use crate::flow::Step;
+use crate::flow::{Step, StepKind};
 use crate::protocol::{Protocol, Questionnaire};
 use std::fmt;
 use std::str::FromStr;
@@ -69,6 +69,18 @@ impl StepKey {
         })
     }
 
+    /// The kind of step it is the key of.
+    pub fn kind(&self) -> StepKind {
+        match self {
+            StepKey::Consent => StepKind::Consent,
+            StepKey::Instructions { .. } => StepKind::Instructions,
+            StepKey::Preference { .. } => StepKind::Preference,
+            StepKey::Questionnaire { .. } => StepKind::Questionnaire,
+            StepKey::Likert { .. } => StepKind::Likert,
+            StepKey::Ranking { .. } => StepKind::Ranking,
+        }
+    }
+
     /// The round the step belongs to (`None` for consent and instructions).
     pub fn round(&self) -> Option<&str> {
         match self {
@@ -95,6 +107,40 @@ impl fmt::Display for StepKey {
         }
     }
 }
+
+/// On the wire a key is its text (`likert:stove:1`), as stored.
+impl serde::Serialize for StepKey {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for StepKey {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<StepKey, D::Error> {
+        let text = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::PartialSchema for StepKey {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, Type};
+        ObjectBuilder::new()
+            .schema_type(Type::String)
+            .description(Some(
+                "A completed step's key: consent, instructions:PAGE, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION or ranking:ROUND",
+            ))
+            .pattern(Some(
+                r"^(consent|instructions:[0-9]{1,9}|preference:[^:]+|questionnaire:[^:]+:(sus|nasa_tlx)|likert:[^:]+:[0-9]{1,9}|ranking:[^:]+)$",
+            ))
+            .examples(["likert:stove:1"])
+            .into()
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::ToSchema for StepKey {}
 
 impl FromStr for StepKey {
     type Err = StepKeyError;
@@ -188,12 +234,20 @@ mod tests {
                 .unwrap();
         let likert = Step::Likert { round: 0, position: 2, model: crate::protocol::ModelVariant::Trained(10) };
         let s = likert.summary(&demo);
-        assert_eq!((s.kind, s.round.as_deref(), s.index, s.questionnaire), ("likert", Some("stove"), Some(2), None));
+        assert_eq!(
+            (s.kind, s.round.as_deref(), s.index, s.questionnaire),
+            (crate::flow::StepKind::Likert, Some("stove"), Some(2), None)
+        );
         let q = Step::Query { round: 0, index: 4 }.summary(&demo);
-        assert_eq!((q.kind, q.round.as_deref(), q.index), ("query", Some("stove"), Some(4)));
+        assert_eq!((q.kind, q.round.as_deref(), q.index), (crate::flow::StepKind::Query, Some("stove"), Some(4)));
         assert_eq!(
             Step::Done.summary(&demo),
-            crate::flow::StepSummary { kind: "done", round: None, index: None, questionnaire: None }
+            crate::flow::StepSummary {
+                kind: crate::flow::StepKind::Done,
+                round: None,
+                index: None,
+                questionnaire: None
+            }
         );
     }
 }

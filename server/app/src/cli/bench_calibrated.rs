@@ -103,7 +103,9 @@ fn clock_ghz() -> Option<f64> {
     {
         let iterations: u64 = 100_000_000;
         let t = Instant::now();
-        // SAFETY: only registers are touched (rax, rcx, rdx), all declared as clobbered.
+        // SAFETY: no memory is touched (`nomem`, `nostack`), only rax, rcx and rdx, all declared
+        // as operands whose outputs are discarded, and the flags, which `asm!` takes as clobbered;
+        // the loop ends when rcx, counted down from `iterations` > 0, reaches zero.
         unsafe {
             std::arch::asm!(
                 "2:",

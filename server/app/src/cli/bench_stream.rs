@@ -10,6 +10,7 @@
 use crate::cli::bench::{BenchConnectionsArgs, BenchStreamArgs};
 use anyhow::{Context, bail};
 use attune_http::stream::Rendering;
+use attune_http::stream::{FrameMeta, ServerMessage};
 use attune_http::{AppState, serve_on};
 use attune_store::Store;
 use attune_study::protocol::Protocol;
@@ -48,23 +49,28 @@ async fn server(
     Ok((addr, dir))
 }
 
-/// Joins the demo study and completes the steps before its first query; the session token.
+/// Joins the demo study and completes the steps before its first query (the shared walk); the
+/// session token.
 async fn participant_at_query(http: &reqwest::Client, base: &str) -> anyhow::Result<String> {
-    let joined: Value = http.post(format!("{base}/api/studies/demo/join")).send().await?.json().await?;
-    let token = joined["token"].as_str().context("join gave no token")?.to_string();
+    use attune_http::participant::{CurrentStep, Joined};
+    use attune_http::walk::{Move, Steady, next_move};
+    let joined: Joined = http.post(format!("{base}/api/studies/demo/join")).send().await?.json().await?;
     loop {
-        let step: Value = http.get(format!("{base}/api/session/step")).bearer_auth(&token).send().await?.json().await?;
-        let kind = step["step"]["kind"].as_str().unwrap_or("").to_string();
-        if kind == "query" {
-            return Ok(token);
+        let step: CurrentStep =
+            http.get(format!("{base}/api/session/step")).bearer_auth(&joined.token).send().await?.json().await?;
+        match next_move(&step.step, &mut Steady) {
+            Move::Answer => return Ok(joined.token),
+            Move::Complete(c) => {
+                let url = format!("{base}/api/session/steps");
+                http.post(url).bearer_auth(&joined.token).json(&c).send().await?.error_for_status()?;
+            }
+            other => bail!("the demo study reached {other:?} before its first query"),
         }
-        let body = json!({ "kind": kind, "text": "far from the stove" });
-        http.post(format!("{base}/api/session/steps")).bearer_auth(&token).json(&body).send().await?;
     }
 }
 
 /// Opens the render stream and authenticates: the socket, or the server's refusal.
-async fn open(addr: std::net::SocketAddr, token: &str) -> anyhow::Result<Result<Ws, Value>> {
+async fn open(addr: std::net::SocketAddr, token: &str) -> anyhow::Result<Result<Ws, ServerMessage>> {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/stream")).await?;
     if let tokio_tungstenite::MaybeTlsStream::Plain(tcp) = ws.get_ref() {
         tcp.set_nodelay(true)?;
@@ -72,26 +78,24 @@ async fn open(addr: std::net::SocketAddr, token: &str) -> anyhow::Result<Result<
     ws.send(Message::text(json!({ "type": "auth", "token": token }).to_string())).await?;
     match ws.next().await.context("the stream closed")?? {
         Message::Text(t) => {
-            let v: Value = serde_json::from_str(&t)?;
-            Ok(if v["type"] == "ready" { Ok(ws) } else { Err(v) })
+            let m: ServerMessage = serde_json::from_str(&t)?;
+            Ok(if matches!(m, ServerMessage::Ready { .. }) { Ok(ws) } else { Err(m) })
         }
         other => bail!("the stream answered the auth with {other:?}"),
     }
 }
 
 /// Sends a view and waits for its picture: the frame's metadata and its size in bytes.
-async fn frame(ws: &mut Ws, view: Value) -> anyhow::Result<(Value, usize)> {
+async fn frame(ws: &mut Ws, view: Value) -> anyhow::Result<(FrameMeta, usize)> {
     ws.send(Message::text(view.to_string())).await?;
-    let mut meta = Value::Null;
+    let mut meta = None;
     loop {
         match ws.next().await.context("the stream closed")?? {
-            Message::Text(t) => {
-                meta = serde_json::from_str(&t)?;
-                if meta["type"] != "frame" {
-                    bail!("the stream answered {meta}");
-                }
-            }
-            Message::Binary(b) => return Ok((meta, b.len())),
+            Message::Text(t) => match serde_json::from_str(&t)? {
+                ServerMessage::Frame(m) => meta = Some(m),
+                other => bail!("the stream answered {other:?}"),
+            },
+            Message::Binary(b) => return Ok((meta.context("a frame's bytes before its description")?, b.len())),
             _ => {}
         }
     }
@@ -114,7 +118,7 @@ async fn camera_to_frame(
         let (meta, size) = frame(ws, view).await?;
         if i > 0 {
             latencies.push(sent.elapsed().as_secs_f64() * 1e3);
-            render_ms.push(meta["render_ms"].as_f64().unwrap_or(0.0));
+            render_ms.push(meta.render_ms);
             bytes += size;
             bar.inc(1);
         }
@@ -138,7 +142,7 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
     let base = format!("http://{addr}");
     let http = reqwest::Client::new();
     let token = participant_at_query(&http, &base).await?;
-    let mut ws = open(addr, &token).await?.map_err(|v| anyhow::anyhow!("the stream refused: {v}"))?;
+    let mut ws = open(addr, &token).await?.map_err(|m| anyhow::anyhow!("the stream refused: {m:?}"))?;
     let runs = if a.flood_sockets > 0 { 2 } else { 1 };
     let bar = super::progress_bar(a.frames * runs, "camera changes");
     let (alone, render_alone, bytes) = camera_to_frame(&mut ws, a.frames, &bar).await?;

@@ -3,10 +3,15 @@
 //! the load generator.
 
 use anyhow::{Context, anyhow, bail};
-use attune_sim::{Answer, Environment, Normalization, Rationality, SimulatedHuman, State, StateSet};
+use attune_http::participant::{AnswerAck, CompletionAck, CurrentStep, Joined, QueryView, RoundInfo, StepScreen};
+use attune_http::researcher::{Models, Participants, Studies};
+use attune_http::walk::{Move, Respondent, answer_body, next_move};
+use attune_sim::{Answer, BaseFeature, Environment, Normalization, Rationality, SimulatedHuman, State, StateSet};
+use attune_study::protocol::{ModelVariant, Questionnaire};
 use clap::Args;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use reqwest::Method;
 use serde_json::{Value, json};
 use std::collections::HashMap;
 use std::io::Write;
@@ -113,66 +118,65 @@ fn preference(env: Environment) -> anyhow::Result<Preference> {
     Ok(Preference { normalization: set.normalization, states: set.states.iter().map(|s| s.state).collect() })
 }
 
+/// The index of `feature` among `env`'s features, as the ground truth orders them.
+fn feature_index(env: Environment, feature: BaseFeature) -> anyhow::Result<usize> {
+    env.features().iter().position(|&f| f == feature).ok_or_else(|| anyhow!("{env} has no feature {}", feature.name()))
+}
+
 /// Each shown model's fit for a round (in the order the participant sees them), looked up with
 /// the researcher API: which models are shown, and the trained ones themselves.
-#[allow(clippy::too_many_arguments)]
 async fn round_fits(
-    client: &reqwest::Client,
-    base: &str,
-    study: &str,
+    w: &Walker,
     number: i64,
-    round: &Value,
+    round: &RoundInfo,
     token: &str,
-    prefs: &HashMap<String, Preference>,
     rng: &mut ChaCha8Rng,
 ) -> anyhow::Result<Vec<f64>> {
-    use reqwest::Method;
+    let (base, study) = (&w.base, &w.study);
     let api = format!("{base}/api/researcher/studies/{study}");
-    let round_id = round["id"].as_str().unwrap_or("");
-    let studies = call(client, Method::GET, format!("{base}/api/researcher/studies"), Some(token), None).await?;
-    let rounds = studies["studies"]
-        .as_array()
-        .and_then(|a| a.iter().find(|s| s["slug"] == study))
-        .and_then(|s| s["rounds"].as_array())
-        .ok_or_else(|| anyhow!("the researcher API does not list study {study}"))?;
-    let k = rounds.iter().position(|r| r["id"] == round_id).ok_or_else(|| anyhow!("no round {round_id}"))?;
-    let people = call(client, Method::GET, format!("{api}/participants"), Some(token), None).await?;
-    let me = people["participants"]
-        .as_array()
-        .and_then(|a| a.iter().find(|p| p["number"] == number))
-        .ok_or_else(|| anyhow!("participant {number} is not listed"))?;
-    let skipped: Vec<&str> = me["skipped_models"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter(|m| m["round"] == round_id)
-        .filter_map(|m| m["model"].as_str())
-        .collect();
-    let shown: Vec<String> = me["condition"]["model_orders"][k]
-        .as_array()
-        .ok_or_else(|| anyhow!("participant {number} has no model order"))?
+    let round_id = &round.round.id;
+    let studies: Studies =
+        call(&w.client, Method::GET, format!("{base}/api/researcher/studies"), Some(token), None).await?;
+    let rounds = &studies
+        .studies
         .iter()
-        .filter_map(|m| m.as_str())
-        .filter(|m| !skipped.contains(m))
-        .map(str::to_string)
-        .collect();
-    let models = call(client, Method::GET, format!("{api}/participants/{number}/models"), Some(token), None).await?;
-    let env: Environment = round["environment"].as_str().unwrap_or("").parse().map_err(|e| anyhow!("{e}"))?;
-    let feature = round["feature"].as_str().unwrap_or("");
-    let index =
-        env.features().iter().position(|f| f.name() == feature).ok_or_else(|| anyhow!("unknown feature {feature}"))?;
-    let pref = prefs.get(env.name()).ok_or_else(|| anyhow!("no preference for {env}"))?;
+        .find(|s| s.slug == *study)
+        .ok_or_else(|| anyhow!("the researcher API does not list study {study}"))?
+        .rounds;
+    let k = rounds.iter().position(|r| r.round.id == *round_id).ok_or_else(|| anyhow!("no round {round_id}"))?;
+    let people: Participants = call(&w.client, Method::GET, format!("{api}/participants"), Some(token), None).await?;
+    let me = people
+        .participants
+        .iter()
+        .find(|p| p.number == number)
+        .ok_or_else(|| anyhow!("participant {number} is not listed"))?;
+    let skipped: Vec<ModelVariant> =
+        me.skipped_models.iter().filter(|m| m.round == *round_id).map(|m| m.model).collect();
+    let order = me
+        .condition
+        .as_ref()
+        .and_then(|c| c.model_orders.get(k))
+        .ok_or_else(|| anyhow!("participant {number} has no model order"))?;
+    let shown: Vec<ModelVariant> = order.iter().copied().filter(|m| !skipped.contains(m)).collect();
+    let models: Models =
+        call(&w.client, Method::GET, format!("{api}/participants/{number}/models"), Some(token), None).await?;
+    let env = round.round.environment;
+    let index = feature_index(env, round.round.feature)?;
+    let pref = w.prefs.get(&env).ok_or_else(|| anyhow!("no preference for {env}"))?;
     let truth: Vec<f64> = pref.states.iter().map(|s| pref.normalization.ground_truth(s)[index]).collect();
     let mut fits = Vec::new();
-    for name in &shown {
-        let values: Vec<f32> = match name.strip_prefix("trained_").and_then(|n| n.parse::<i64>().ok()) {
-            None => pref.states.iter().map(|s| pref.normalization.normalized(s)[index] as f32).collect(),
-            Some(n) => {
-                let model = models["models"]
-                    .as_array()
-                    .and_then(|a| a.iter().find(|m| m["round"] == round_id && m["n_answers"] == n))
-                    .ok_or_else(|| anyhow!("no model {name} of round {round_id}"))?;
-                let json = serde_json::to_string(&model["model"]).context("a model")?;
+    for model in &shown {
+        let values: Vec<f32> = match model {
+            ModelVariant::BaseFeature => {
+                pref.states.iter().map(|s| pref.normalization.normalized(s)[index] as f32).collect()
+            }
+            ModelVariant::Trained(n) => {
+                let stored = models
+                    .models
+                    .iter()
+                    .find(|m| m.round == *round_id && m.n_answers == *n as i64)
+                    .ok_or_else(|| anyhow!("no model {model} of round {round_id}"))?;
+                let json = serde_json::to_string(&stored.model).context("a model")?;
                 attune_learn::CalibratedFeature::from_json(&json).map_err(|e| anyhow!("{e}"))?.evaluate(&pref.states)
             }
         };
@@ -182,7 +186,7 @@ async fn round_fits(
 }
 
 /// Appends one line to the ack log, flushed at once (a killed server must not lose it).
-fn log_line(log: &Option<Arc<Mutex<std::fs::File>>>, line: &str) -> anyhow::Result<()> {
+fn log_line(log: &Option<Mutex<std::fs::File>>, line: &str) -> anyhow::Result<()> {
     if let Some(log) = log {
         let mut f = log.lock().map_err(|_| anyhow!("ack log lock poisoned"))?;
         f.write_all(line.as_bytes())?;
@@ -191,13 +195,14 @@ fn log_line(log: &Option<Arc<Mutex<std::fs::File>>>, line: &str) -> anyhow::Resu
     Ok(())
 }
 
-async fn call(
+/// One request of the walk; a refusal is an error naming the server's message.
+async fn call<T: serde::de::DeserializeOwned>(
     client: &reqwest::Client,
-    method: reqwest::Method,
+    method: Method,
     url: String,
     token: Option<&str>,
     body: Option<Value>,
-) -> anyhow::Result<Value> {
+) -> anyhow::Result<T> {
     let mut req = client.request(method, &url);
     if let Some(t) = token {
         req = req.bearer_auth(t);
@@ -207,11 +212,13 @@ async fn call(
     }
     let res = req.send().await.with_context(|| format!("requesting {url}"))?;
     let status = res.status();
-    let value: Value = res.json().await.unwrap_or(Value::Null);
+    let bytes = res.bytes().await.with_context(|| format!("{url}: reading the answer"))?;
     if !status.is_success() {
-        bail!("{url}: {status}: {}", value["message"].as_str().unwrap_or("no message"));
+        let message = serde_json::from_slice::<Value>(&bytes).ok();
+        let message = message.as_ref().and_then(|v| v["message"].as_str()).unwrap_or("no message");
+        bail!("{url}: {status}: {message}");
     }
-    Ok(value)
+    serde_json::from_slice(&bytes).with_context(|| format!("{url}: an answer not as documented"))
 }
 
 fn parse_share(s: &str) -> Result<f64, String> {
@@ -231,188 +238,167 @@ fn external_id(seed: u64, inattentive: bool) -> String {
     if inattentive { format!("sim-{seed}-inattentive") } else { format!("sim-{seed}") }
 }
 
-#[allow(clippy::too_many_arguments)]
-async fn participant(
+/// What every simulated participant of a run shares.
+struct Walker {
     client: reqwest::Client,
     base: String,
     study: String,
-    seed: u64,
     human: SimulatedHuman,
-    prefs: Arc<HashMap<String, Preference>>,
-    tally: Arc<Mutex<Tally>>,
-    ack_log: Option<Arc<Mutex<std::fs::File>>>,
+    prefs: HashMap<Environment, Preference>,
+    tally: Mutex<Tally>,
+    ack_log: Option<Mutex<std::fs::File>>,
     max_answers: Option<u64>,
     think_ms: u64,
     ratings: Ratings,
-    inattentive: bool,
-) -> anyhow::Result<()> {
-    use reqwest::Method;
+}
+
+/// How a simulated participant fills in the study's pages: at random, or rating the models by
+/// their fit (looked up before each Likert page and ranking, see [`round_fits`]).
+struct SimulatedRespondent {
+    rng: ChaCha8Rng,
+    /// The fits of the models of the round being inspected, in the order shown.
+    fits: Option<Vec<f64>>,
+}
+
+impl Respondent for SimulatedRespondent {
+    fn preference(&mut self, _: &RoundInfo) -> String {
+        "Keep your distance when it matters more; otherwise I do not mind.".into()
+    }
+    fn questionnaire(&mut self, _: Questionnaire, items: usize, min: i64, max: i64) -> Vec<i64> {
+        (0..items).map(|_| self.rng.random_range(min..=max)).collect()
+    }
+    fn likert(&mut self, _: &RoundInfo, position: usize, items: usize, min: i64, max: i64) -> Vec<i64> {
+        match self.fits.as_ref().and_then(|f| f.get(position)).copied() {
+            None => (0..items).map(|_| self.rng.random_range(min..=max)).collect(),
+            Some(a) => (0..items)
+                .map(|item| {
+                    let noise = standard_normal(&mut self.rng) * 0.75;
+                    let v = (1.0 + 6.0 * (2.0 * a - 1.0).clamp(0.0, 1.0) + noise).round().clamp(1.0, 7.0) as i64;
+                    if item == 1 { 8 - v } else { v }
+                })
+                .collect(),
+        }
+    }
+    fn ranking(&mut self, _: &RoundInfo, models: usize) -> Vec<i64> {
+        match self.fits.as_ref().filter(|f| f.len() == models) {
+            None => {
+                let mut ranks: Vec<i64> = (1..=models as i64).collect();
+                rand::seq::SliceRandom::shuffle(ranks.as_mut_slice(), &mut self.rng);
+                ranks
+            }
+            Some(f) => {
+                // rank 1 = the best fit; ties broken by position
+                let mut order: Vec<usize> = (0..models).collect();
+                order.sort_by(|&a, &b| f[b].total_cmp(&f[a]).then(a.cmp(&b)));
+                let mut ranks = vec![0i64; models];
+                for (r, &i) in order.iter().enumerate() {
+                    ranks[i] = r as i64 + 1;
+                }
+                ranks
+            }
+        }
+    }
+}
+
+/// One simulated participant, from the join to the completion code (or to `--max-answers`).
+async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Result<()> {
     let id = external_id(seed, inattentive);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut respondent = SimulatedRespondent { rng: ChaCha8Rng::seed_from_u64(seed), fits: None };
     // per round: the shown models' fits, looked up once
     let mut fits: HashMap<String, Vec<f64>> = HashMap::new();
-    let joined = call(
-        &client,
-        Method::POST,
-        format!("{base}/api/studies/{study}/join"),
-        None,
-        // A simulated participant sits at a desktop, which every shipped protocol accepts.
-        Some(json!({ "external_id": id, "device": "desktop" })),
-    )
-    .await?;
-    let token = joined["token"].as_str().ok_or_else(|| anyhow!("join gave no token"))?.to_string();
-    let number = joined["participant"].as_i64().ok_or_else(|| anyhow!("join gave no participant number"))?;
-    log_line(&ack_log, &format!("{id} {token} (join) -1 -\n"))?;
-    let steps = format!("{base}/api/session/steps");
-    let complete = |body: Value| call(&client, Method::POST, steps.clone(), Some(&token), Some(body));
+    // A simulated participant sits at a desktop, which every shipped protocol accepts.
+    let join = json!({ "external_id": id, "device": "desktop" });
+    let joined: Joined =
+        call(&w.client, Method::POST, format!("{}/api/studies/{}/join", w.base, w.study), None, Some(join)).await?;
+    let token = joined.token;
+    log_line(&w.ack_log, &format!("{id} {token} (join) -1 -\n"))?;
     let mut answered = 0u64;
     let mut answer_sent: Option<Instant> = None;
     loop {
-        let v =
-            call(&client, Method::GET, format!("{base}/api/session/step?wait_ms=10000"), Some(&token), None).await?;
-        let step = &v["step"];
-        let kind = step["kind"].as_str().unwrap_or("").to_string();
-        if kind != "query" {
+        let url = format!("{}/api/session/step?wait_ms=10000", w.base);
+        let step: CurrentStep = call(&w.client, Method::GET, url, Some(&token), None).await?;
+        let step = step.step;
+        if !matches!(step.screen, StepScreen::Query { .. }) {
             answer_sent = None;
         }
-        match kind.as_str() {
-            "consent" | "instructions" => {
-                complete(json!({ "kind": kind })).await?;
+        if let (
+            Ratings::Fit { token: researcher },
+            StepScreen::Likert { round, .. } | StepScreen::Ranking { round, .. },
+        ) = (&w.ratings, &step.screen)
+        {
+            let id = round.round.id.clone();
+            if !fits.contains_key(&id) {
+                let f = round_fits(&w, joined.participant, round, researcher, &mut respondent.rng).await?;
+                fits.insert(id.clone(), f);
             }
-            "preference" => {
-                let text = "Keep your distance when it matters more; otherwise I do not mind.";
-                complete(json!({ "kind": kind, "text": text })).await?;
+            respondent.fits = fits.get(&id).cloned();
+        }
+        match next_move(&step, &mut respondent) {
+            Move::Complete(c) => {
+                let body = serde_json::to_value(&c).context("a completion")?;
+                let url = format!("{}/api/session/steps", w.base);
+                let _: CompletionAck = call(&w.client, Method::POST, url, Some(&token), Some(body)).await?;
             }
-            "query" => {
-                if max_answers.is_some_and(|m| answered >= m) {
+            Move::Answer => {
+                if w.max_answers.is_some_and(|m| answered >= m) {
                     return Ok(());
                 }
-                let q = call(&client, Method::GET, format!("{base}/api/session/query"), Some(&token), None).await?;
+                let url = format!("{}/api/session/query", w.base);
+                let q: QueryView = call(&w.client, Method::GET, url, Some(&token), None).await?;
                 if let Some(sent) = answer_sent.take() {
                     let ms = sent.elapsed().as_secs_f64() * 1e3;
-                    tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.next_query_ms.push(ms);
+                    w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.next_query_ms.push(ms);
                 }
-                let env: Environment = q["environment"].as_str().unwrap_or("").parse().map_err(|e| anyhow!("{e}"))?;
-                let states: Vec<State> = q["states"]
-                    .as_array()
-                    .ok_or_else(|| anyhow!("query without states"))?
-                    .iter()
-                    .map(|s| {
-                        let v: Vec<f32> = s
-                            .as_array()
-                            .map(|a| a.iter().filter_map(|x| x.as_f64()).map(|x| x as f32).collect())
-                            .unwrap_or_default();
-                        let a: [f32; attune_sim::STATE_DIM] =
-                            v.try_into().map_err(|_| anyhow!("a state must have 23 values"))?;
-                        Ok(State::from_array(&a))
-                    })
-                    .collect::<anyhow::Result<_>>()?;
-                let feature = q["feature"].as_str().unwrap_or("");
-                let index = env
-                    .features()
-                    .iter()
-                    .position(|f| f.name() == feature)
-                    .ok_or_else(|| anyhow!("unknown feature {feature}"))?;
-                let norm = &prefs.get(env.name()).ok_or_else(|| anyhow!("no preference for {env}"))?.normalization;
-                let answer = if inattentive {
-                    Answer::ALL[rng.random_range(0..3)].name()
-                } else {
-                    human.answer_feature_query(norm, index, &states[0], &states[1], &mut rng).name()
-                };
-                let body = json!({ "round": q["round"], "index": q["index"], "answer": answer, "client_ms": rng.random_range(800..4000), "events": [] });
-                if think_ms > 0 {
-                    let ms = rng.random_range(think_ms / 2..=think_ms * 3 / 2);
+                let answer = answer_query(&w, &q, inattentive, &mut respondent.rng)?;
+                let body = answer_body(&q, answer, respondent.rng.random_range(800..4000));
+                if w.think_ms > 0 {
+                    let ms = respondent.rng.random_range(w.think_ms / 2..=w.think_ms * 3 / 2);
                     tokio::time::sleep(std::time::Duration::from_millis(ms)).await;
                 }
                 let t1 = Instant::now();
                 answer_sent = Some(t1);
-                let ack =
-                    call(&client, Method::POST, format!("{base}/api/session/answer"), Some(&token), Some(body)).await?;
+                let url = format!("{}/api/session/answer", w.base);
+                let body = serde_json::to_value(&body).context("an answer")?;
+                let ack: AnswerAck = call(&w.client, Method::POST, url, Some(&token), Some(body)).await?;
                 let latency = t1.elapsed().as_secs_f64() * 1e3;
                 answered += 1;
-                let acked = &ack["answer"];
-                let line = format!(
-                    "{id} {token} {} {} {}\n",
-                    acked["round"].as_str().unwrap_or(""),
-                    acked["query_index"],
-                    acked["answer"].as_str().unwrap_or("")
-                );
-                log_line(&ack_log, &line)?;
-                let mut t = tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
+                let acked = &ack.answer;
+                log_line(
+                    &w.ack_log,
+                    &format!("{id} {token} {} {} {}\n", acked.round, acked.query_index, acked.answer.name()),
+                )?;
+                let mut t = w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
                 t.answers += 1;
                 t.latencies_ms.push(latency);
             }
-            "questionnaire" => {
-                let n = step["items"].as_array().map(|a| a.len()).unwrap_or(0);
-                let (lo, hi) = (step["min"].as_i64().unwrap_or(1), step["max"].as_i64().unwrap_or(5));
-                let values: Vec<i64> = (0..n).map(|_| rng.random_range(lo..=hi)).collect();
-                complete(json!({ "kind": kind, "values": values })).await?;
-            }
-            "break" => {} // the next step request waits on the server for the models
-            "likert" | "ranking" => {
-                let shown = match &ratings {
-                    Ratings::Random => None,
-                    Ratings::Fit { token: researcher } => {
-                        let id = step["round"]["id"].as_str().unwrap_or("").to_string();
-                        if !fits.contains_key(&id) {
-                            let f = round_fits(
-                                &client,
-                                &base,
-                                &study,
-                                number,
-                                &step["round"],
-                                researcher,
-                                &prefs,
-                                &mut rng,
-                            )
-                            .await?;
-                            fits.insert(id.clone(), f);
-                        }
-                        fits.get(&id).cloned()
-                    }
-                };
-                let values: Vec<i64> = if kind == "likert" {
-                    let position = step["position"].as_u64().unwrap_or(0) as usize;
-                    match shown.as_ref().and_then(|f| f.get(position)) {
-                        None => (0..4).map(|_| rng.random_range(1..=7)).collect(),
-                        Some(&a) => (0..4)
-                            .map(|item| {
-                                let noise = standard_normal(&mut rng) * 0.75;
-                                let v = (1.0 + 6.0 * (2.0 * a - 1.0).clamp(0.0, 1.0) + noise).round().clamp(1.0, 7.0)
-                                    as i64;
-                                if item == 1 { 8 - v } else { v }
-                            })
-                            .collect(),
-                    }
-                } else {
-                    let k = step["models"].as_array().map(|a| a.len()).unwrap_or(0);
-                    match shown.filter(|f| f.len() == k) {
-                        None => {
-                            let mut ranks: Vec<i64> = (1..=k as i64).collect();
-                            rand::seq::SliceRandom::shuffle(ranks.as_mut_slice(), &mut rng);
-                            ranks
-                        }
-                        Some(f) => {
-                            // rank 1 = the best fit; ties broken by position
-                            let mut order: Vec<usize> = (0..k).collect();
-                            order.sort_by(|&a, &b| f[b].total_cmp(&f[a]).then(a.cmp(&b)));
-                            let mut ranks = vec![0i64; k];
-                            for (r, &i) in order.iter().enumerate() {
-                                ranks[i] = r as i64 + 1;
-                            }
-                            ranks
-                        }
-                    }
-                };
-                complete(json!({ "kind": kind, "values": values })).await?;
-            }
-            "done" => {
-                tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.finished += 1;
+            Move::Wait => {} // the next step request waits on the server for the models
+            Move::Done { .. } => {
+                w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.finished += 1;
                 return Ok(());
             }
-            other => bail!("unexpected step `{other}`"),
         }
     }
+}
+
+/// A simulated participant's answer to a query: the simulated human's, or (inattentive) any.
+fn answer_query(w: &Walker, q: &QueryView, inattentive: bool, rng: &mut ChaCha8Rng) -> anyhow::Result<Answer> {
+    if inattentive {
+        return Ok(Answer::ALL[rng.random_range(0..3)]);
+    }
+    let states: Vec<State> = q
+        .states
+        .iter()
+        .map(|v| {
+            let a: &[f32; attune_sim::STATE_DIM] =
+                v.as_slice().try_into().map_err(|_| anyhow!("a state must have {} values", attune_sim::STATE_DIM))?;
+            Ok(State::from_array(a))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let [s1, s2] = states.as_slice() else { bail!("a query has two states, not {}", states.len()) };
+    let index = feature_index(q.environment, q.feature)?;
+    let norm =
+        &w.prefs.get(&q.environment).ok_or_else(|| anyhow!("no preference for {}", q.environment))?.normalization;
+    Ok(w.human.answer_feature_query(norm, index, s1, s2, rng))
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -429,18 +415,16 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     let client = reqwest::Client::builder().pool_max_idle_per_host(1024).build().context("building the HTTP client")?;
     let mut prefs = HashMap::new();
     for env in Environment::ALL {
-        prefs.insert(env.name().to_string(), preference(env)?);
+        prefs.insert(env, preference(env)?);
     }
-    let prefs = Arc::new(prefs);
-    let tally = Arc::new(Mutex::new(Tally::default()));
     let ack_log = match &args.ack_log {
-        Some(p) => Some(Arc::new(Mutex::new(
+        Some(p) => Some(Mutex::new(
             std::fs::OpenOptions::new()
                 .create(true)
                 .append(true)
                 .open(p)
                 .with_context(|| format!("cannot open {}", p.display()))?,
-        ))),
+        )),
         None => None,
     };
     let human = SimulatedHuman { rationality: args.rationality, epsilon: SimulatedHuman::EPSILON };
@@ -449,26 +433,25 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         ("fit", None) => bail!("--ratings fit needs --researcher-token (to look up which model is shown where)"),
         _ => Ratings::Random,
     };
+    let walker = Arc::new(Walker {
+        client: client.clone(),
+        base: base.clone(),
+        study: args.study.clone(),
+        human,
+        prefs,
+        tally: Mutex::new(Tally::default()),
+        ack_log,
+        max_answers: args.max_answers,
+        think_ms: args.think_ms,
+        ratings,
+    });
     let limit = Arc::new(tokio::sync::Semaphore::new(args.concurrency.unwrap_or(args.participants) as usize));
     let bar = super::progress_bar(args.participants, &format!("simulating {} participants", args.study));
     let start = Instant::now();
     let mut tasks = Vec::new();
     for i in 0..args.participants {
         let permit = limit.clone().acquire_owned().await.context("the concurrency limit closed")?;
-        let fut = participant(
-            client.clone(),
-            base.clone(),
-            args.study.clone(),
-            args.seed * 100_000 + i,
-            human,
-            prefs.clone(),
-            tally.clone(),
-            ack_log.clone(),
-            args.max_answers,
-            args.think_ms,
-            ratings.clone(),
-            is_inattentive(i, args.inattentive),
-        );
+        let fut = participant(walker.clone(), args.seed * 100_000 + i, is_inattentive(i, args.inattentive));
         let bar = bar.clone();
         tasks.push(tokio::spawn(async move {
             let r = fut.await;
@@ -486,7 +469,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let elapsed = start.elapsed().as_secs_f64();
     {
-        let t = tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
+        let t = walker.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
         let mut lat = t.latencies_ms.clone();
         lat.sort_by(f64::total_cmp);
         println!(
@@ -523,7 +506,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
 /// answerers flagged, and the share of the others flagged wrongly.
 async fn detection(client: &reqwest::Client, base: &str, args: &SimulateArgs, token: &str) -> anyhow::Result<()> {
     let url = format!("{base}/api/researcher/studies/{}/participants", args.study);
-    let all = call(client, reqwest::Method::GET, url, Some(token), None).await?;
+    let all: Participants = call(client, Method::GET, url, Some(token), None).await?;
     let ours: HashMap<String, bool> = (0..args.participants)
         .map(|i| {
             let inattentive = is_inattentive(i, args.inattentive);
@@ -531,9 +514,9 @@ async fn detection(client: &reqwest::Client, base: &str, args: &SimulateArgs, to
         })
         .collect();
     let (mut random, mut random_flagged, mut attentive, mut attentive_flagged) = (0, 0, 0, 0);
-    for p in all["participants"].as_array().into_iter().flatten() {
-        let Some(&inattentive) = p["external_id"].as_str().and_then(|id| ours.get(id)) else { continue };
-        let flagged = p["quality"]["flagged"].as_bool().unwrap_or(false);
+    for p in &all.participants {
+        let Some(&inattentive) = p.external_id.as_deref().and_then(|id| ours.get(id)) else { continue };
+        let flagged = p.quality.flagged;
         if inattentive {
             random += 1;
             random_flagged += usize::from(flagged);

@@ -2,6 +2,7 @@
 //! database, and a few paths. Each test file uses what it needs.
 #![allow(dead_code)]
 
+use attune_http::stream::ServerMessage;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -87,20 +88,34 @@ pub fn researcher_token(db: &str) -> String {
 
 /// Joins the demo study and completes the steps before the first query; the session token.
 pub async fn participant_at_first_query(url: &str) -> String {
+    use attune_http::participant::{CurrentStep, Joined};
+    use attune_http::walk::{Move, Steady, next_move};
     let http = reqwest::Client::new();
-    let joined: serde_json::Value =
-        http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
-    let token = joined["token"].as_str().unwrap().to_string();
+    let joined: Joined = http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
     loop {
-        let step: serde_json::Value =
-            http.get(format!("{url}/api/session/step")).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
-        let kind = step["step"]["kind"].as_str().unwrap().to_string();
-        if kind == "query" {
-            return token;
+        let step: CurrentStep = http
+            .get(format!("{url}/api/session/step"))
+            .bearer_auth(&joined.token)
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        match next_move(&step.step, &mut Steady) {
+            Move::Answer => return joined.token,
+            Move::Complete(c) => {
+                let r = http
+                    .post(format!("{url}/api/session/steps"))
+                    .bearer_auth(&joined.token)
+                    .json(&c)
+                    .send()
+                    .await
+                    .unwrap();
+                assert_eq!(r.status(), 200);
+            }
+            other => panic!("the demo reaches its first query before {other:?}"),
         }
-        let body = serde_json::json!({ "kind": kind, "text": "keep it away from the hot stove" });
-        let r = http.post(format!("{url}/api/session/steps")).bearer_auth(&token).json(&body).send().await.unwrap();
-        assert_eq!(r.status(), 200);
     }
 }
 
@@ -109,15 +124,15 @@ pub type Ws = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStre
 
 /// Opens the stream and authenticates; returns the socket and the server's first answer (`ready`
 /// with the frame limits, or an error).
-pub async fn connect(url: &str, token: &str) -> (Ws, serde_json::Value) {
+pub async fn connect(url: &str, token: &str) -> (Ws, Option<ServerMessage>) {
     use futures_util::{SinkExt, StreamExt};
     use tokio_tungstenite::tungstenite::Message;
     let ws_url = url.replace("http://", "ws://") + "/api/stream";
     let (mut ws, _) = tokio_tungstenite::connect_async(ws_url).await.unwrap();
     ws.send(Message::text(serde_json::json!({ "type": "auth", "token": token }).to_string())).await.unwrap();
     let first = match tokio::time::timeout(std::time::Duration::from_secs(60), ws.next()).await.unwrap() {
-        Some(Ok(Message::Text(t))) => serde_json::from_str(&t).unwrap(),
-        other => serde_json::json!({ "type": "closed", "got": format!("{other:?}") }),
+        Some(Ok(Message::Text(t))) => Some(serde_json::from_str(&t).unwrap_or_else(|e| panic!("{e}: {t}"))),
+        _ => None,
     };
     (ws, first)
 }

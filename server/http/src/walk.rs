@@ -1,0 +1,103 @@
+//! A participant's walk through a study, as the browser makes it: for each step the server shows,
+//! what to send back. One walk for `attune simulate`, the route tests and the integration tests,
+//! so a change to what a step takes changes all of them, and all of them read the server's typed
+//! answers rather than picking at JSON.
+//!
+//! The walk decides; the caller moves: it sends the completion, or fetches the query and answers
+//! it (with its own simulated human), over whatever carries its requests.
+
+use crate::participant::{AnswerBody, Completion, QueryView, RoundInfo, StepScreen, StepView};
+use attune_sim::Answer;
+use attune_study::flow::StepKind;
+use attune_study::protocol::Questionnaire;
+
+/// How a walking participant fills in what a step asks for. Queries are not here: answering one
+/// needs its states, which the caller fetches ([`Move::Answer`]).
+pub trait Respondent {
+    /// The written preference before a round's queries.
+    fn preference(&mut self, round: &RoundInfo) -> String;
+    /// A questionnaire's item values, each in `min..=max`.
+    fn questionnaire(&mut self, questionnaire: Questionnaire, items: usize, min: i64, max: i64) -> Vec<i64>;
+    /// The Likert item values (each in `min..=max`) for the model shown at `position`.
+    fn likert(&mut self, round: &RoundInfo, position: usize, items: usize, min: i64, max: i64) -> Vec<i64>;
+    /// Ranks (1 = best) of the round's `models`, in the order shown.
+    fn ranking(&mut self, round: &RoundInfo, models: usize) -> Vec<i64>;
+}
+
+/// What to do at a step.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Move {
+    /// Send this completion (`POST /api/session/steps`).
+    Complete(Completion),
+    /// Answer the current query: `GET /api/session/query`, then `POST /api/session/answer`
+    /// (with [`answer_body`]).
+    Answer,
+    /// The models are training: ask for the step again (`wait_ms` makes the server hold the
+    /// request until it changes).
+    Wait,
+    /// The study is over; this is the code for the recruiting platform.
+    Done {
+        /// The completion code.
+        completion_code: String,
+    },
+}
+
+/// What a participant does at `step`.
+pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
+    let complete = |kind: StepKind, text: Option<String>, values: Option<Vec<i64>>| {
+        Move::Complete(Completion { kind, text, values, at: step.at.clone() })
+    };
+    match &step.screen {
+        StepScreen::Consent { .. } => complete(StepKind::Consent, None, None),
+        StepScreen::Instructions { .. } => complete(StepKind::Instructions, None, None),
+        StepScreen::Preference { round, .. } => {
+            complete(StepKind::Preference, Some(respondent.preference(round)), None)
+        }
+        StepScreen::Query { .. } => Move::Answer,
+        StepScreen::Questionnaire { questionnaire, items, min, max, .. } => {
+            let values = respondent.questionnaire(*questionnaire, items.len(), *min, *max);
+            complete(StepKind::Questionnaire, None, Some(values))
+        }
+        StepScreen::Break { .. } => Move::Wait,
+        StepScreen::Likert { round, position, items, min, max, .. } => {
+            let values = respondent.likert(round, *position, items.len(), *min, *max);
+            complete(StepKind::Likert, None, Some(values))
+        }
+        StepScreen::Ranking { round, models } => {
+            complete(StepKind::Ranking, None, Some(respondent.ranking(round, models.len())))
+        }
+        StepScreen::Done { completion_code, .. } => Move::Done { completion_code: completion_code.clone() },
+    }
+}
+
+/// The answer to `query`, as the browser sends it.
+pub fn answer_body(query: &QueryView, answer: Answer, client_ms: i64) -> AnswerBody {
+    AnswerBody {
+        round: query.round.clone(),
+        index: query.index,
+        answer,
+        client_ms: Some(client_ms),
+        events: Vec::new(),
+    }
+}
+
+/// A respondent whose answers are always the same: the lowest value of every questionnaire item,
+/// Likert ratings 5, 2, 6, 5, the models ranked last shown first. For tests, where a walk must
+/// be repeatable and its numbers known.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Steady;
+
+impl Respondent for Steady {
+    fn preference(&mut self, _: &RoundInfo) -> String {
+        "Far from a hot stove.".into()
+    }
+    fn questionnaire(&mut self, _: Questionnaire, items: usize, min: i64, _: i64) -> Vec<i64> {
+        vec![min; items]
+    }
+    fn likert(&mut self, _: &RoundInfo, _: usize, items: usize, min: i64, max: i64) -> Vec<i64> {
+        [5, 2, 6, 5].into_iter().cycle().take(items).map(|v| v.clamp(min, max)).collect()
+    }
+    fn ranking(&mut self, _: &RoundInfo, models: usize) -> Vec<i64> {
+        (1..=models as i64).rev().collect()
+    }
+}

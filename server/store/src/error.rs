@@ -1,0 +1,28 @@
+//! The one error type of the store.
+
+/// A storage failure.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    /// The URL names no supported database.
+    #[error("unsupported database URL `{0}` (expected sqlite://FILE or postgres://...)")]
+    UnsupportedUrl(String),
+    /// The database could not be reached or a statement failed.
+    #[error("database error: {0}")]
+    Database(#[from] sqlx::Error),
+    /// Applying the migrations failed.
+    #[error("migration failed: {0}")]
+    Migration(#[from] sqlx::migrate::MigrateError),
+    /// A write could not be committed (the batch failed, or the store is shutting down).
+    #[error("the write was not stored: {0}")]
+    Unavailable(String),
+    /// A record exists with different content (e.g. a second, different answer to one query).
+    #[error("conflict: {0}")]
+    Conflict(String),
+    /// The write queue is full: the server takes no more writes for a moment (the client
+    /// retries; nothing of the refused write was stored).
+    #[error("{0}")]
+    Busy(String),
+    /// The study enrols no one else (its cap is reached, or it is closed).
+    #[error("the study enrols no one else: {0}")]
+    Full(String),
+}

@@ -1,0 +1,281 @@
+//! Participants: enrolment (new or resumed, with their condition number), the participant
+//! records, and when each was last active.
+
+use crate::{Backend, Store, StoreError, now_ms};
+use sqlx::Row;
+use sqlx::any::AnyRow;
+
+/// A participant to add: everything [`Store::create_participant`] stores but the join number.
+#[derive(Clone, Copy, Debug)]
+pub struct NewParticipant<'a> {
+    /// The study's row id.
+    pub study: i64,
+    /// The session token's hash (the token itself is never stored).
+    pub token_hash: &'a str,
+    /// An id given in the join link (e.g. a Prolific id); unique within the study: joining
+    /// again with it resumes the participant it enrolled.
+    pub external_id: Option<&'a str>,
+    /// A key the joining client made for this join: repeating the join with it (a retry after a
+    /// lost response) returns the participant it enrolled.
+    pub join_key: Option<&'a str>,
+    /// The most participants the study enrols (`Some(0)`: no one new); a join that would enrol
+    /// beyond it fails with [`StoreError::Full`], one that resumes still succeeds.
+    pub max_participants: Option<i64>,
+    /// The kind of device (desktop, tablet, phone), as the page reported it.
+    pub device: Option<&'a str>,
+    /// The screen, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
+    pub screen: Option<&'a str>,
+    /// The assigned condition, as JSON.
+    pub condition: &'a str,
+    /// Shown when the participant finishes.
+    pub completion_code: &'a str,
+    /// How long a participant may go without a request before their condition number is given
+    /// to the next one to join (ms): those who finish stay balanced when others drop out.
+    pub idle_after_ms: i64,
+}
+
+/// What a join did: enrolled a new participant or resumed one.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Enrolment {
+    /// The participant.
+    pub participant: Participant,
+    /// True when the join's key or external id named a participant already enrolled.
+    pub resumed: bool,
+}
+
+/// A participant as stored.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Participant {
+    /// Row id.
+    pub id: i64,
+    /// The study's row id.
+    pub study: i64,
+    /// Join order within the study (0-based).
+    pub number: i64,
+    /// What the counterbalancing is keyed on: the smallest number no participant who finished
+    /// or is still active holds, when they joined (see [`Store::enrol`]).
+    pub condition_number: i64,
+    /// An id given in the join link (e.g. a Prolific id).
+    pub external_id: Option<String>,
+    /// The assigned condition, as JSON.
+    pub condition: String,
+    /// Shown when the participant finishes.
+    pub completion_code: String,
+    /// When they joined.
+    pub joined_ms: i64,
+    /// When they finished.
+    pub finished_ms: Option<i64>,
+    /// The kind of device joined from (desktop, tablet, phone), as the page reported it.
+    pub device: Option<String>,
+    /// The screen joined from, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
+    pub screen: Option<String>,
+}
+
+fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
+    Ok(Participant {
+        id: row.try_get("id")?,
+        study: row.try_get("study_id")?,
+        number: row.try_get("number")?,
+        condition_number: row.try_get("condition_number")?,
+        external_id: row.try_get("external_id")?,
+        condition: row.try_get("condition_json")?,
+        completion_code: row.try_get("completion_code")?,
+        joined_ms: row.try_get("joined_ms")?,
+        finished_ms: row.try_get("finished_ms")?,
+        device: row.try_get("device")?,
+        screen: row.try_get("screen")?,
+    })
+}
+
+const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, condition_json, completion_code, joined_ms, finished_ms, device, screen";
+
+impl Store {
+    /// Adds a participant with the next join number of the study.
+    pub async fn create_participant(&self, new: &NewParticipant<'_>) -> Result<Participant, StoreError> {
+        Ok(self.enrol(new).await?.participant)
+    }
+
+    /// Enrols a participant, or resumes the one this join's key or external id enrolled before:
+    /// then its session token becomes `new.token_hash` (the old token stops working) and
+    /// nothing else about it changes, its number and condition least of all.
+    ///
+    /// A new participant's condition number is the smallest that no participant of the study
+    /// holds who finished or made a request in the last `idle_after_ms`: a participant who drops
+    /// out gives their condition to the next one to join, so the participants who finish fill
+    /// the counterbalancing scheme in order, as if no one had dropped out.
+    pub async fn enrol(&self, new: &NewParticipant<'_>) -> Result<Enrolment, StoreError> {
+        let NewParticipant {
+            study,
+            token_hash,
+            external_id,
+            join_key,
+            max_participants,
+            device,
+            screen,
+            condition,
+            completion_code,
+            idle_after_ms,
+        } = *new;
+        let _gate = self.gate().await;
+        // A join reads who holds which condition number and then inserts: the two must not
+        // interleave with another join of the study. SQLite serialises writers (and the gate
+        // above serialises this process); PostgreSQL takes a transaction-scoped lock on the study.
+        let mut tx = self.pool.begin().await?;
+        if self.backend == Backend::Postgres {
+            sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(study).execute(&mut *tx).await?;
+        }
+        // A join's own key names the participant it made, so it wins over the external id.
+        if join_key.is_some() || external_id.is_some() {
+            let found = sqlx::query(&format!(
+                "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND (join_key = $2 OR external_key = $3) \
+                 ORDER BY CASE WHEN join_key = $2 THEN 0 ELSE 1 END LIMIT 1"
+            ))
+            .bind(study)
+            .bind(join_key)
+            .bind(external_id)
+            .fetch_optional(&mut *tx)
+            .await?;
+            if let Some(row) = found {
+                let participant = participant_from(&row)?;
+                sqlx::query("UPDATE participants SET token_hash = $1 WHERE id = $2")
+                    .bind(token_hash)
+                    .bind(participant.id)
+                    .execute(&mut *tx)
+                    .await?;
+                tx.commit().await?;
+                return Ok(Enrolment { participant, resumed: true });
+            }
+        }
+        let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
+            .bind(study)
+            .fetch_one(&mut *tx)
+            .await?;
+        let enrolled: i64 = row.try_get("n")?;
+        if let Some(cap) = max_participants
+            && enrolled >= cap
+        {
+            return Err(StoreError::Full(format!("{enrolled} participants enrolled, at most {cap}")));
+        }
+        let since = now_ms() - idle_after_ms;
+        let held = sqlx::query(
+            "SELECT condition_number FROM participants p WHERE study_id = $1 AND (finished_ms IS NOT NULL OR joined_ms > $2 \
+             OR EXISTS (SELECT 1 FROM answers a WHERE a.participant_id = p.id AND a.answered_ms > $2) \
+             OR EXISTS (SELECT 1 FROM step_completions c WHERE c.participant_id = p.id AND c.completed_ms > $2) \
+             OR EXISTS (SELECT 1 FROM queries_served q WHERE q.participant_id = p.id AND q.served_ms > $2))",
+        )
+        .bind(study)
+        .bind(since)
+        .fetch_all(&mut *tx)
+        .await?;
+        let held: std::collections::HashSet<i64> =
+            held.iter().map(|r| r.try_get("condition_number")).collect::<Result<_, _>>()?;
+        let condition_number = (0..).find(|n| !held.contains(n)).unwrap_or(0);
+        let row = sqlx::query(&format!(
+            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10 FROM participants WHERE study_id = $1 \
+             RETURNING {PARTICIPANT_COLUMNS}"
+        ))
+        .bind(study)
+        .bind(condition_number)
+        .bind(token_hash)
+        .bind(external_id)
+        .bind(join_key)
+        .bind(condition)
+        .bind(completion_code)
+        .bind(now_ms())
+        .bind(device)
+        .bind(screen)
+        .fetch_one(&mut *tx)
+        .await?;
+        let participant = participant_from(&row)?;
+        tx.commit().await?;
+        Ok(Enrolment { participant, resumed: false })
+    }
+
+    /// Replaces a participant's condition (it depends on the join number, known after insert).
+    pub async fn set_condition(&self, participant: i64, condition: &str) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
+        sqlx::query("UPDATE participants SET condition_json = $1 WHERE id = $2")
+            .bind(condition)
+            .bind(participant)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// The study row id of a participant.
+    pub async fn participants_study(&self, participant: i64) -> Result<i64, StoreError> {
+        let row = sqlx::query("SELECT study_id FROM participants WHERE id = $1")
+            .bind(participant)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(row.try_get("study_id")?)
+    }
+
+    /// Marks a participant finished (the first time only).
+    pub async fn finish_participant(&self, participant: i64) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
+        sqlx::query("UPDATE participants SET finished_ms = $1 WHERE id = $2 AND finished_ms IS NULL")
+            .bind(now_ms())
+            .bind(participant)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// The participant holding a session token (by its hash).
+    pub async fn participant_by_token(&self, token_hash: &str) -> Result<Option<Participant>, StoreError> {
+        let row = sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE token_hash = $1"))
+            .bind(token_hash)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.as_ref().map(participant_from).transpose()?)
+    }
+
+    /// Every participant of a study, in join order.
+    pub async fn participants(&self, study: i64) -> Result<Vec<Participant>, StoreError> {
+        let rows =
+            sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 ORDER BY number"))
+                .bind(study)
+                .fetch_all(&self.pool)
+                .await?;
+        Ok(rows.iter().map(participant_from).collect::<Result<_, _>>()?)
+    }
+
+    /// When each participant of a study last did anything the server saw (joined, was served a
+    /// query, answered, completed a step), by participant row id, ms since the epoch.
+    pub async fn last_active(&self, study: i64) -> Result<std::collections::HashMap<i64, i64>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT p.id, p.joined_ms, \
+             (SELECT MAX(a.answered_ms) FROM answers a WHERE a.participant_id = p.id) AS answered, \
+             (SELECT MAX(c.completed_ms) FROM step_completions c WHERE c.participant_id = p.id) AS completed, \
+             (SELECT MAX(q.served_ms) FROM queries_served q WHERE q.participant_id = p.id) AS served \
+             FROM participants p WHERE p.study_id = $1",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let mut last: i64 = r.try_get("joined_ms")?;
+                for column in ["answered", "completed", "served"] {
+                    if let Some(t) = r.try_get::<Option<i64>, _>(column)? {
+                        last = last.max(t);
+                    }
+                }
+                Ok((r.try_get("id")?, last))
+            })
+            .collect()
+    }
+
+    /// One participant of a study by join order (`number`), if there is one.
+    pub async fn participant_by_number(&self, study: i64, number: i64) -> Result<Option<Participant>, StoreError> {
+        let row =
+            sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND number = $2"))
+                .bind(study)
+                .bind(number)
+                .fetch_optional(&self.pool)
+                .await?;
+        Ok(row.as_ref().map(participant_from).transpose()?)
+    }
+}
