@@ -1,18 +1,22 @@
 // @ts-check
 // The researcher console: studies and participants with live progress, a participant's answers
 // and models, training jobs, learned models as streamed point clouds beside the base feature,
-// the study's plots and analysis (SUS, NASA-TLX, Likert with ANOVA, mean ranks) and one-click exports. Every call carries the researcher token as a bearer
+// the study's plots and analysis (SUS, NASA-TLX, Likert with ANOVA, mean ranks) and one-click
+// exports, each panel in its module under console/, as the participant's screens are under
+// screens/. Every call carries the researcher token as a bearer
 // header, which is why plots and exports are fetched and shown or saved from blobs rather than
 // linked. The token is kept for this tab only (sessionStorage) unless the researcher asks to be
 // remembered on this computer (localStorage): a participant may use the same lab laptop.
 
 import { request, ApiError } from './api.js';
-import { h, byId, storage, announcer, cameraPresets, messageOf } from './page.js';
-import { anovaText, contextLabel, contextPosition, fmtMeanSd, fmtMs, fmtStep, fmtTime, modelLabel } from './format.js';
-import { RenderView } from './viewer.js';
+import { h, byId, storage, announcer, messageOf } from './page.js';
+import { fmtMs, fmtStep, fmtTime } from './format.js';
+import { exportsPanel } from './console/exports.js';
+import { closeModels } from './console/models.js';
+import { qualityCell, refreshParticipant, showParticipant } from './console/participant.js';
+import { loadPlots, revokePlots } from './console/plots.js';
 /**
- * @import { Analysis, Balance, RoundAnalysis, JobView, LearnedShow, BaseShow, ParticipantAnswers, ParticipantOverview, RmAnova,
- *   RoundTimes, StudyOverview, ParticipantQuality, Tally } from './types.js'
+ * @import { Balance, JobView, ParticipantOverview, RoundTimes, StudyOverview } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -22,14 +26,6 @@ const banner = byId('connection');
 const signOut = byId('sign-out');
 const TOKEN_KEY = 'attune.researcher';
 const REFRESH_MS = 4000;
-const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models', 'pairs'];
-/** @type {[string, string][]} */
-const PLOTS = [
-  ['response-times', 'Response times'],
-  ['likert', 'Likert ratings by model'],
-  ['ranking', 'Rankings by model'],
-  ['figure-6', 'Figure 6: composite score and rank by query count'],
-];
 
 const tabStore = storage('sessionStorage');
 const computerStore = storage('localStorage');
@@ -40,19 +36,15 @@ function forgetToken() {
 }
 
 /** @type {string | null} */
-let token = tabStore.get(TOKEN_KEY) ?? computerStore.get(TOKEN_KEY);
+export let token = tabStore.get(TOKEN_KEY) ?? computerStore.get(TOKEN_KEY);
 /** @type {string | null} */
-let selected = null; // slug
+export let selected = null; // slug
 /** @type {StudyOverview[]} */
-let studies = [];
+export let studies = [];
 /** @type {ReturnType<typeof setTimeout> | null} */
 let refreshTimer = null;
-/** @type {(RenderView<LearnedShow> | RenderView<BaseShow>)[]} */
-let modelViews = [];
-/** @type {string[]} */
-let plotUrls = [];
 /** A study's path prefix, its slug escaped. @param {string} slug */
-const studyPath = (slug) => `/api/researcher/studies/${encodeURIComponent(slug)}`;
+export const studyPath = (slug) => `/api/researcher/studies/${encodeURIComponent(slug)}`;
 
 const announce = announcer(live);
 /**
@@ -62,7 +54,7 @@ const announce = announcer(live);
  * @param {{ method?: string, retries?: number, raw?: boolean }} [opts]
  * @returns {Promise<any>} the reply's JSON (the caller names its type), or the Response when `raw`
  */
-const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
+export const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
   token, retries: opts.retries ?? 3, raw: opts.raw,
   onRetry: (_, delay) => { banner.hidden = false; banner.textContent = `The server is not answering; trying again in ${Math.ceil(delay / 1000)} s…`; },
   onRecovered: () => { banner.hidden = true; },
@@ -112,7 +104,7 @@ function stopRefresh() { clearTimeout(refreshTimer ?? undefined); refreshTimer =
  * @param {() => Promise<T>} fn
  * @returns {Promise<T | undefined>}
  */
-async function guarded(fn) {
+export async function guarded(fn) {
   try {
     return await fn();
   } catch (e) {
@@ -144,7 +136,7 @@ async function guarded(fn) {
  * @property {string | undefined} modelsKey
  */
 // Empty until layout() and selectStudy() fill it, before anything reads it.
-const els = /** @type {ConsoleParts} */ ({});
+export const els = /** @type {ConsoleParts} */ ({});
 function layout() {
   signOut.hidden = false;
   els.studies = h('div', { class: 'scroll' });
@@ -162,7 +154,7 @@ function layout() {
  * @param {HTMLTableRowElement[]} rows
  * @param {string} [caption]
  */
-function table(id, head, rows, caption) {
+export function table(id, head, rows, caption) {
   return h('table', { id },
     caption ? h('caption', { class: 'visually-hidden' }, caption) : '',
     h('thead', {}, h('tr', {}, ...head.map(([t, cls]) => h('th', { scope: 'col', class: cls ?? '' }, t)))),
@@ -175,7 +167,7 @@ function table(id, head, rows, caption) {
  * @param {string} key what the content is drawn from
  * @param {() => Node} build
  */
-function update(container, key, build) {
+export function update(container, key, build) {
   if (container.dataset.key === key) return;
   container.dataset.key = key;
   const focusKey = /** @type {HTMLElement | null | undefined} */ (document.activeElement?.closest?.('[data-focus-key]'))?.dataset.focusKey;
@@ -187,11 +179,11 @@ function update(container, key, build) {
  *  that a keyboard user can scroll it with the arrow keys, and named by `label`, so that the focus
  *  says what it is. (The studies and participants boxes need neither: each row has a button.)
  * @param {string} cls @param {string} label @param {...Child} children */
-const scrollBox = (cls, label, ...children) => h('div', { class: cls, tabindex: '0', role: 'region', 'aria-label': label }, ...children);
+export const scrollBox = (cls, label, ...children) => h('div', { class: cls, tabindex: '0', role: 'region', 'aria-label': label }, ...children);
 
 // ---- studies, participants, jobs: refreshed every few seconds ---------------------------------
 
-async function refresh() {
+export async function refresh() {
   stopRefresh();
   await guarded(async () => {
     /** @type {{ studies: StudyOverview[] }} */
@@ -287,316 +279,6 @@ function selectStudy(slug) {
   loadPlots(slug);
   refresh();
   title.focus();
-}
-
-// ---- a participant's answers and models -------------------------------------------------------
-
-/** @param {number} number */
-async function showParticipant(number) {
-  els.detailNumber = number;
-  els.models_ = null;
-  els.modelsKey = undefined;
-  els.detail.hidden = false;
-  els.detail.dataset.key = '';
-  els.detail.replaceChildren(h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}`), h('p', { class: 'hint' }, 'Loading…'));
-  els.participants.dataset.key = '';
-  await guarded(() => refreshParticipant(null)).catch((e) => els.detail.append(h('p', { class: 'error-text' }, e.message)));
-  els.detail.querySelector('h2')?.focus();
-  refresh();
-}
-
-/** Redraws the open participant's answers; `modelsKey` (not undefined) re-reads their models
- *  too. A reply for a participant (or study) no longer shown is dropped.
- * @param {string | null | undefined} modelsKey */
-async function refreshParticipant(modelsKey) {
-  const number = els.detailNumber;
-  const slug = selected;
-  if (number === undefined || slug === null) return;
-  /** @type {[ParticipantAnswers, { models: { round: string, n_answers: number }[] } | null]} */
-  const [a, m] = await Promise.all([
-    api(`${studyPath(slug)}/participants/${number}/answers`),
-    modelsKey !== undefined || !els.models_ ? api(`${studyPath(slug)}/participants/${number}/models`) : null,
-  ]);
-  if (number !== els.detailNumber || slug !== selected) return;
-  if (m) {
-    els.models_ = m.models.map((x) => ({ round: x.round, n_answers: x.n_answers }));
-    if (modelsKey) els.modelsKey = modelsKey;
-  }
-  const models = els.models_ ?? [];
-  update(els.detail, JSON.stringify([number, a.answers, models]), () => h('div', {},
-    h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}${a.external_id ? ` (${a.external_id})` : ''}`),
-    h('div', { class: 'columns' },
-      h('div', {}, h('h3', {}, `Answers (${a.answers.length})`),
-        scrollBox('scroll', `Answers of participant ${number}, scrollable`, table('answers',
-          [['Round'], ['Query', 'num'], ['Answer'], ['Browser ms', 'num'], ['Server ms', 'num'], ['Answered at']],
-          a.answers.map((x) => h('tr', {}, h('td', {}, x.round), h('td', { class: 'num' }, x.query_index), h('td', {}, x.answer),
-            h('td', { class: 'num' }, fmtMs(x.client_ms)), h('td', { class: 'num' }, fmtMs(x.server_ms)),
-            h('td', { class: 'nowrap' }, fmtTime(x.answered_ms)))), 'Answers'))),
-      h('div', {}, h('h3', {}, 'Learned models'),
-        models.length ? h('ul', {}, ...models.map((x) => h('li', {},
-          h('button', { class: 'small', dataset: { focusKey: `m-${x.round}-${x.n_answers}` }, onclick: () => openModel(number, x.round, x.n_answers) }, `View model: ${x.round}, ${x.n_answers} answers`))))
-          : h('p', { class: 'hint' }, 'No models yet.')))));
-}
-
-// ---- learned model beside the base feature ----------------------------------------------------
-
-function closeModels() {
-  for (const v of modelViews) v.destroy();
-  modelViews = [];
-}
-
-/**
- * The model view: a participant's learned model beside the round's base feature, in one context
- * and from one camera.
- * @param {number} participant
- * @param {string} round
- * @param {number} nAnswers
- */
-function openModel(participant, round, nAnswers) {
-  closeModels();
-  const slug = selected;
-  if (slug === null) return;
-  const study = studies.find((s) => s.slug === slug);
-  const r = study?.rounds.find((x) => x.id === round);
-  const values = r?.context_values?.length ? r.context_values : [0];
-  const contextName = contextLabel(r);
-  let context = 0;
-  /** @param {{ context: number }} show */
-  const at = (show) => `${contextName.toLowerCase()} ${values[show.context]?.toFixed(2) ?? show.context}`;
-  const colours = 'yellow (1) where the relationship is respected well, purple (0) where poorly';
-  /** @type {RenderView<LearnedShow>} */
-  const learned = new RenderView({
-    token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers`,
-    describe: (show) => `Learned calibrated feature of participant ${participant}, ${round} after ${show.n_answers} answers, at ${at(show)}: point cloud coloured ${colours}.`,
-  });
-  /** @type {RenderView<BaseShow>} */
-  const base = new RenderView({
-    token, label: `Base feature, ${round}`,
-    describe: (show) => `Base feature of ${round}, at ${at(show)}: point cloud coloured ${colours}.`,
-  });
-  modelViews = [learned, base];
-  // Linked cameras: moving either view moves the other.
-  learned.onMove = (c) => base.setCamera(c);
-  base.onMove = (c) => learned.setCamera(c);
-  const slider = h('input', { type: 'range', id: 'model-context', min: 0, max: values.length - 1, step: 1, value: 0 });
-  const out = h('output', { for: 'model-context' });
-  const show = () => {
-    out.textContent = contextPosition(values, context);
-    slider.setAttribute('aria-valuetext', `${contextName} ${out.textContent}`);
-    learned.setShow({ kind: 'model', study: slug, participant, round, n_answers: nAnswers, context });
-    base.setShow({ kind: 'base', study: slug, round, context });
-  };
-  slider.addEventListener('input', () => { context = Number(slider.value); show(); });
-  const presets = cameraPresets((p) => { learned.setPreset(p); base.setPreset(p); }, { label: 'Camera of both views', className: 'toolbar' });
-  els.models.hidden = false;
-  els.models.replaceChildren(
-    h('h2', { id: 'model-title', tabindex: '-1' }, `Participant ${participant}: ${round} after ${nAnswers} answers`),
-    h('div', { class: 'pair' },
-      h('div', {}, h('h3', {}, 'Learned calibrated feature'), h('div', { class: 'view-frame' }, learned.element)),
-      h('div', {}, h('h3', {}, 'Base feature'), h('div', { class: 'view-frame' }, base.element))),
-    h('div', { class: 'slider-row' }, h('label', { for: 'model-context' }, contextName), slider, out),
-    h('p', { class: 'hint' }, `${r?.feature_name ? `Feature: ${r.feature_name}` : ''}${r?.environment ? ` (${r.environment} environment)` : ''}. Colours: yellow (1, high) where the relationship is respected well, purple (0, low) where poorly.`),
-    presets,
-    h('button', { class: 'small', onclick: () => { closeModels(); els.models.hidden = true; } }, 'Close the model view'));
-  show();
-  els.models.querySelector('h2')?.focus();
-}
-
-// ---- plots and exports ------------------------------------------------------------------------
-
-function revokePlots() {
-  for (const u of plotUrls) URL.revokeObjectURL(u);
-  plotUrls = [];
-}
-
-/** @param {string} slug */
-async function loadPlots(slug) {
-  revokePlots();
-  loadAnalysis(slug);
-  els.plots.replaceChildren(...PLOTS.map(([name, title]) => {
-    const fig = h('figure', { id: `plot-${name}` }, h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, 'Loading…'));
-    (async () => {
-      try {
-        const res = await api(`${studyPath(slug)}/plots/${name}.svg`, { raw: true, retries: 1 });
-        const blob = await res.blob();
-        if (slug !== selected || !fig.isConnected) return; // reloaded or another study meanwhile
-        const url = URL.createObjectURL(new Blob([blob], { type: 'image/svg+xml' }));
-        plotUrls.push(url);
-        const img = h('img', { src: url, alt: `${title} of study ${slug}` });
-        fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), img);
-      } catch (e) {
-        const msg = e instanceof ApiError && e.status === 404
-          ? 'Not available: this server has no such plot yet (it answered 404).' : `Could not load the plot: ${messageOf(e)}`;
-        if (fig.isConnected) fig.replaceChildren(h('figcaption', {}, h('h3', {}, title)), h('p', { class: 'hint' }, msg));
-      }
-    })();
-    return fig;
-  }), h('p', {}, h('button', { class: 'small', onclick: () => loadPlots(slug) }, 'Reload plots and analysis')));
-}
-
-// ---- analysis: SUS, raw NASA-TLX, Likert items by model with ANOVA, mean ranks ------------------
-
-/**
- * A table with a visible caption, column headers and row headers (the first cell of a row); a
- * cell given as `[content, class]` has that class.
- * @param {string} id
- * @param {string} caption
- * @param {[string, string?][]} head
- * @param {[Child, ...(Child | [Child, string])[]][]} rows
- */
-function statTable(id, caption, head, rows) {
-  return h('table', { id, class: 'stat-table' },
-    h('caption', {}, caption),
-    h('thead', {}, h('tr', {}, ...head.map(([t, cls]) => h('th', { scope: 'col', class: cls ?? '' }, t)))),
-    h('tbody', {}, ...rows.map(([header, ...cells]) => h('tr', {}, h('th', { scope: 'row' }, header),
-      ...cells.map((c) => (Array.isArray(c) ? h('td', { class: c[1] }, c[0]) : h('td', {}, c)))))));
-}
-
-/** @param {RmAnova | null} a */
-function anovaCell(a) {
-  const text = anovaText(a);
-  if (!a || text === null) return h('td', { class: 'hint nowrap' }, 'not enough data');
-  return h('td', { class: 'nowrap', title: `${a.subjects} participants who rated all ${a.conditions} models` }, text);
-}
-
-/** @param {RoundAnalysis} r @param {number} i */
-function analysisRound(r, i) {
-  const key = `r${i}`;
-  const scores = statTable(`analysis-${key}-questionnaires`, `Round ${r.round}: questionnaires`,
-    [['Scale'], ['n', 'num'], ['Mean ± SD', 'num']],
-    [['SUS (0–100)', [r.sus.summary.n, 'num'], [fmtMeanSd(r.sus.summary, 1), 'num']],
-      ['NASA-TLX raw (0–100)', [r.nasa_tlx_raw.summary.n, 'num'], [fmtMeanSd(r.nasa_tlx_raw.summary, 1), 'num']],
-      // the paper reports NASA-TLX per subscale (0-20)
-      ...Object.entries(r.nasa_tlx_subscales ?? {}).map(([name, s]) => /** @type {[string, [number, string], [string, string]]} */ (
-        [`NASA-TLX ${name.toLowerCase()} (0–20)`, [s.n, 'num'], [fmtMeanSd(s, 1), 'num']]))]);
-  const likert = h('table', { id: `analysis-${key}-likert`, class: 'stat-table' },
-    h('caption', {}, `Round ${r.round}: Likert items (1–7) by model, mean ± SD (n), and a repeated-measures ANOVA across the models`),
-    h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'Item'),
-      ...r.models.map((m) => h('th', { scope: 'col', class: 'num', dataset: { model: m } }, modelLabel(m))),
-      h('th', { scope: 'col' }, 'ANOVA'))),
-    h('tbody', {}, ...r.likert.map((it) => h('tr', { dataset: { item: it.item } },
-      h('th', { scope: 'row' }, h('span', { class: 'item-id' }, it.item), ' ', h('span', { class: 'item-text' }, String(it.text).replace(/^S\d+:\s*/, ''))),
-      ...r.models.map((m) => {
-        const s = it.by_model?.[m];
-        return h('td', { class: 'num nowrap', dataset: { model: m, n: String(s?.n ?? 0) } }, s?.n ? `${fmtMeanSd(s)} (${s.n})` : '— (0)');
-      }),
-      anovaCell(it.anova)))));
-  const ranking = statTable(`analysis-${key}-ranking`, `Round ${r.round}: mean rank (1 = best) and composite Likert score (1–7, S2 reversed) by model`,
-    [['Model'], ['n', 'num'], ['Mean rank ± SD', 'num'], ['Composite ± SD', 'num']],
-    r.models.map((m) => [modelLabel(m), [r.ranking?.[m]?.n ?? 0, 'num'], [fmtMeanSd(r.ranking?.[m]), 'num'], [fmtMeanSd(r.composite?.[m]), 'num']]));
-  /** @type {NodeListOf<HTMLElement>} */ (ranking.querySelectorAll('tbody tr')).forEach((tr, j) => { tr.dataset.model = r.models[j]; });
-  return h('div', { class: 'analysis-round', dataset: { round: r.round } },
-    h('h3', {}, `Round ${r.round}`),
-    h('div', { class: 'analysis-pair' }, scores, ranking),
-    scrollBox('scroll-x', `Round ${r.round}: Likert ratings by model, scrollable sideways`, likert));
-}
-
-/**
- * The paper's test: feature x query count on the composite score, and the post-hoc tests.
- * @param {Analysis} a
- */
-function twoWay(a) {
-  const p = (/** @type {number} */ x) => (x < 0.001 ? '< 0.001' : x.toFixed(3));
-  if (!a.two_way_anova) {
-    return h('p', { class: 'hint', id: 'analysis-two-way' }, 'Feature × query count (composite score): not enough data yet (every model of every experimental round rated by two or more participants).');
-  }
-  const effects = statTable('analysis-two-way', `Feature × query count on the composite score (${a.two_way_anova.subjects} participants)`,
-    [['Effect'], ['F', 'num'], ['p', 'num'], ['p (Greenhouse-Geisser)', 'num'], ['partial η²', 'num'], ['Mauchly p', 'num']],
-    a.two_way_anova.effects.map((e) => [e.effect, [`F(${e.df1}, ${e.df2}) = ${e.f.toFixed(2)}`, 'num'], [p(e.p), 'num'], [p(e.p_gg), 'num'],
-      [e.partial_eta_squared.toFixed(3), 'num'], [e.mauchly ? p(e.mauchly.p) : '—', 'num']]));
-  const post = statTable('analysis-posthoc', 'Query counts compared (paired t-tests, Bonferroni-corrected)',
-    [['Pair'], ['t', 'num'], ['p (Bonferroni)', 'num']],
-    a.posthoc.map((x) => [`${modelLabel(x.a)} – ${modelLabel(x.b)}`, [x.t.toFixed(2), 'num'], [p(x.p_bonferroni), 'num']]));
-  return h('div', { class: 'analysis-pair' }, effects, post);
-}
-
-/**
- * A participant's answer quality: flagged with its reasons, or the signs in brief.
- * @param {ParticipantQuality} q
- */
-function qualityCell(q) {
-  const share = (/** @type {Tally} */ t) => `${t.hits}/${t.of}`;
-  const sum = (/** @type {(r: ParticipantQuality['rounds'][number]) => Tally} */ f) =>
-    q.rounds.map(f).reduce((a, t) => ({ hits: a.hits + t.hits, of: a.of + t.of }), { hits: 0, of: 0 });
-  const [rep, fit, fast] = [sum((r) => r.repeats), sum((r) => r.held_out), sum((r) => r.fast)];
-  const brief = `repeats ${share(rep)} · fit ${share(fit)} · fast ${share(fast)}`;
-  if (!q.flagged) return h('span', { class: 'hint', title: 'repeats agreeing · held-out answers their own model predicts · answers faster than the protocol allows' }, brief);
-  return h('div', {}, h('span', { class: 'tag failed' }, 'flagged'), ...q.reasons.map((r) => h('div', { class: 'hint' }, r)));
-}
-
-/** @type {boolean} */
-let withoutFlagged = false;
-
-/** @param {string} slug */
-async function loadAnalysis(slug) {
-  els.analysis.setAttribute('aria-busy', 'true');
-  if (!els.analysis.childElementCount) els.analysis.replaceChildren(h('p', { class: 'hint' }, 'Loading…'));
-  try {
-    const query = withoutFlagged ? '?without_flagged=true' : '';
-    /** @type {Analysis | undefined} */
-    const a = await guarded(() => api(`${studyPath(slug)}/analysis${query}`, { retries: 1 }));
-    if (!a || slug !== selected || !els.analysis.isConnected) return;
-    const toggle = h('label', { class: 'hint' },
-      h('input', { type: 'checkbox', id: 'analysis-without-flagged', checked: withoutFlagged, onchange: (/** @type {Event} */ e) => {
-        withoutFlagged = /** @type {HTMLInputElement} */ (e.target).checked;
-        loadAnalysis(slug);
-      } }),
-      ` leave out the ${a.flagged.length} participant${a.flagged.length === 1 ? '' : 's'} whose answers are flagged`);
-    els.analysis.replaceChildren(
-      h('p', { class: 'hint' }, `${a.participants} participant${a.participants === 1 ? '' : 's'}${a.left_out.length ? ` (${a.left_out.length} flagged left out)` : ''}; only completed questionnaires, ratings and rankings count.`),
-      toggle,
-      ...a.rounds.map(analysisRound),
-      twoWay(a),
-      h('p', { class: 'hint', id: 'analysis-notes' }, h('b', {}, 'Notes: '), a.notes ?? ''));
-  } catch (e) {
-    if (slug !== selected || !els.analysis.isConnected) return;
-    const msg = e instanceof ApiError && e.status === 404
-      ? 'Not available: this server has no analysis yet (it answered 404).' : `Could not load the analysis: ${messageOf(e)}`;
-    els.analysis.replaceChildren(h('p', { class: 'hint' }, msg));
-  } finally {
-    els.analysis.setAttribute('aria-busy', 'false');
-  }
-}
-
-/** @param {string} slug */
-function exportsPanel(slug) {
-  const status = h('p', { class: 'hint', 'aria-live': 'polite' });
-  /** @param {string} file */
-  const button = (file) => h('button', { class: 'small', onclick: (e) => download(slug, file, /** @type {HTMLButtonElement} */ (e.currentTarget), status) }, file);
-  return h('section', { class: 'panel', 'aria-labelledby': 'exports-title' },
-    h('h2', { id: 'exports-title' }, 'Exports'),
-    h('p', {}, 'Every participant of the study. The bundle holds every table, the protocol and a manifest with a data dictionary.'),
-    h('div', { class: 'exports' }, button('bundle.zip'), ...TABLES.flatMap((t) => [button(`${t}.csv`), button(`${t}.jsonl`)])),
-    status);
-}
-
-/**
- * Fetches an export with the token and saves it as a download.
- * @param {string} slug
- * @param {string} file
- * @param {HTMLButtonElement} btn
- * @param {HTMLElement} status
- */
-async function download(slug, file, btn, status) {
-  btn.disabled = true;
-  status.textContent = `Preparing ${file}…`;
-  try {
-    /** @type {Response | undefined} */
-    const res = await guarded(() => api(`${studyPath(slug)}/export/${file}`, { raw: true }));
-    if (!res) return;
-    const blob = await res.blob();
-    const url = URL.createObjectURL(blob);
-    const a = h('a', { href: url, download: `${slug}-${file}`, hidden: true });
-    document.body.append(a);
-    a.click();
-    a.remove();
-    setTimeout(() => URL.revokeObjectURL(url), 60_000);
-    status.textContent = `Downloaded ${slug}-${file} (${(blob.size / 1024).toFixed(1)} KB).`;
-  } catch (e) {
-    status.textContent = `Could not export ${file}: ${messageOf(e)}`;
-  } finally {
-    btn.disabled = false;
-  }
 }
 
 function start() {

@@ -177,8 +177,8 @@ export {};
 /**
  * A refusal's JSON body (with a 4xx or 5xx).
  * @typedef {object} ErrorBody
- * @property {string} [error] a code (`device_not_accepted`)
- * @property {string} [message]
+ * @property {string} error a code (`device_not_accepted`)
+ * @property {string} message the problem in words
  */
 
 // ---- the render stream (/api/stream) --------------------------------------------------------

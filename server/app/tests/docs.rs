@@ -417,3 +417,41 @@ fn the_active_selection_tables_are_curves_csv() {
         }
     }
 }
+
+#[test]
+fn the_crate_graph_is_the_one_documented() {
+    use std::collections::{BTreeMap, BTreeSet};
+    let root = common::repo();
+    let page = std::fs::read_to_string(root.join("docs/architecture.md")).unwrap();
+    let start =
+        page.find("<!-- crates: server/*/Cargo.toml [dependencies] -->").expect("the crates table's start marker");
+    let end = page.find("<!-- /crates -->").expect("its end marker");
+    let mut documented = BTreeMap::new();
+    for line in page[start..end].lines().filter(|l| l.starts_with("| `")) {
+        let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
+        let name = cells[0].split('`').nth(1).expect("a crate name in backticks").to_string();
+        let uses: BTreeSet<String> =
+            cells[2].split(", ").filter(|c| *c != "none").map(|c| c.trim_matches('`').to_string()).collect();
+        documented.insert(name, uses);
+    }
+    let mut actual = BTreeMap::new();
+    for dir in std::fs::read_dir(root.join("server")).unwrap() {
+        let manifest = dir.unwrap().path().join("Cargo.toml");
+        let Ok(text) = std::fs::read_to_string(&manifest) else { continue };
+        let name = text
+            .lines()
+            .find_map(|l| l.strip_prefix("name = \""))
+            .map(|n| n.trim_end_matches('"').to_string())
+            .unwrap_or_else(|| panic!("{} names its package", manifest.display()));
+        // the [dependencies] section only: what dev-dependencies pull in is not the crate's
+        let deps = text.split("\n[dependencies]\n").nth(1).unwrap_or("").split("\n[").next().unwrap_or("");
+        let uses: BTreeSet<String> = deps
+            .lines()
+            .filter_map(|l| l.split(['.', ' ', '=']).next())
+            .filter(|d| d.starts_with("attune-"))
+            .map(str::to_string)
+            .collect();
+        actual.insert(name, uses);
+    }
+    assert_eq!(documented, actual, "docs/architecture.md's crates table against server/*/Cargo.toml");
+}

@@ -174,8 +174,8 @@ async fn check_hri26_end_to_end(db: &str) {
             assert_eq!(cf.provenance.pairs.len(), n as usize);
         }
         let steps = store.completed_steps(p.id).await.unwrap();
-        assert!(steps.iter().any(|(k, _)| k == "questionnaire:human:sus"));
-        assert!(steps.iter().any(|(k, _)| k == "ranking:stove"));
+        assert!(steps.iter().any(|(k, _)| k.to_string() == "questionnaire:human:sus"));
+        assert!(steps.iter().any(|(k, _)| k.to_string() == "ranking:stove"));
     }
 }
 

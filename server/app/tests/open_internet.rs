@@ -62,13 +62,26 @@ fn a_client_that_trickles_its_headers_is_cut_and_connections_beyond_the_cap_are_
     let cut = closed_within(&mut slow, Duration::from_secs(10)).expect("the half-sent request is cut");
     assert!(cut >= Duration::from_millis(900), "not before its time: {cut:?}");
     assert_eq!(health(&server.url), 200, "the server answers meanwhile");
-    // the cap: six idle connections hold every place; a seventh is closed as it arrives
-    let mut idle: Vec<std::net::TcpStream> = (0..6).map(|_| std::net::TcpStream::connect(&addr).unwrap()).collect();
-    // a request on one of them shows all six were accepted before the seventh comes
-    idle[0].write_all(b"GET /api/health HTTP/1.1\r\nHost: x\r\n\r\n").unwrap();
-    let mut first = [0u8; 12];
-    idle[0].read_exact(&mut first).unwrap();
-    assert_eq!(&first, b"HTTP/1.1 200");
+    // the cap: six idle connections hold every place; a seventh is closed as it arrives. A request
+    // on each shows all six were accepted before the seventh comes. The server frees the place of
+    // a connection a moment after its client sees it close (the health check's, the cut one's), and
+    // nothing tells the client when: while one of the six was turned away, they start over.
+    let answered = |c: &mut std::net::TcpStream| {
+        let mut status = [0u8; 12];
+        c.write_all(b"GET /api/health HTTP/1.1\r\nHost: x\r\n\r\n").is_ok()
+            && c.read_exact(&mut status).is_ok()
+            && &status == b"HTTP/1.1 200"
+    };
+    let mut idle: Vec<std::net::TcpStream> = Vec::new();
+    for attempt in 0.. {
+        assert!(attempt < 50, "six connections were never all accepted under a cap of six");
+        idle = (0..6).map(|_| std::net::TcpStream::connect(&addr).unwrap()).collect();
+        if idle.iter_mut().all(&answered) {
+            break;
+        }
+        idle.clear();
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let mut extra = std::net::TcpStream::connect(&addr).unwrap();
     let refused = closed_within(&mut extra, Duration::from_secs(5)).expect("the connection beyond the cap is closed");
     assert!(refused < Duration::from_millis(900), "at once, not by the header timeout: {refused:?}");

@@ -14,8 +14,8 @@ use crate::{AppState, Session, StudyRuntime};
 use attune_learn::Pair;
 use attune_learn::selection::{QueryPool, SelectionConfig, Strategy, choose_after};
 use attune_sim::SampledState;
-use attune_store::{AnswerRecord, QueryChoice};
-use attune_study::protocol::QuerySlot;
+use attune_store::{AnswerRecord, ParticipantId, QueryChoice};
+use attune_study::protocol::{ActiveStrategy, QuerySlot};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -30,8 +30,16 @@ pub fn study_config(strategy: Strategy, warmup: usize) -> SelectionConfig {
     SelectionConfig { strategy, warmup, steps: 600, candidates: 200, ..SelectionConfig::new(strategy) }
 }
 
+/// The learning crate's strategy for a protocol's choice.
+fn strategy(s: ActiveStrategy) -> Strategy {
+    match s {
+        ActiveStrategy::Disagreement => Strategy::Disagreement,
+        ActiveStrategy::Information => Strategy::Information,
+    }
+}
+
 /// (participant row id, round index, new query): one choice.
-type ChoiceKey = (i64, usize, usize);
+type ChoiceKey = (ParticipantId, usize, usize);
 
 /// Choices being made, each with a flag set when it is stored.
 #[derive(Clone)]
@@ -94,7 +102,7 @@ pub fn new_query_pair(
 pub fn choose_for(
     study: &StudyRuntime,
     round: usize,
-    participant: i64,
+    participant: ParticipantId,
     j: usize,
     answers: &[AnswerRecord],
     choices: &[QueryChoice],
@@ -124,12 +132,13 @@ pub fn choose_for(
         .collect();
     // The warm-up is the round's own pairs; from then on the ensemble learns from whatever
     // answers there are (one fewer than the query's index: the last one is pending).
-    let config = study_config(if fallback { Strategy::Uniform } else { sel.strategy }, 2);
-    let seed = study.protocol.seed ^ (participant as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((round as u64) << 48);
+    let config = study_config(if fallback { Strategy::Uniform } else { strategy(sel.strategy) }, 2);
+    let seed =
+        study.protocol.seed ^ (participant.get() as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ ((round as u64) << 48);
     let chosen = choose_after(&pool, &answered, &pending, &config, 1, seed).map_err(|e| e.to_string())?;
     let c = chosen.first().ok_or_else(|| format!("round `{}`: no candidate pair left to ask", r.id))?;
     Ok(QueryChoice {
-        round: r.id.clone(),
+        round: r.id.to_string(),
         query: j as i64,
         states: (i64::from(c.first), i64::from(c.second)),
         strategy: c.strategy.name().to_string(),
@@ -176,7 +185,7 @@ pub fn choose_in_background(app: &AppState, s: &Session, round: usize, j: usize)
         }
         .await;
         if let Err(e) = result {
-            tracing::warn!(participant, round, query = j, "choosing the next query failed: {e}");
+            tracing::warn!(participant = participant.get(), round, query = j, "choosing the next query failed: {e}");
         }
         if let Ok(mut running) = app.choosing.running.lock() {
             running.remove(&key);

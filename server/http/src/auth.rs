@@ -72,7 +72,8 @@ impl FromRequestParts<AppState> for ResearcherStudy {
         let researcher = Researcher::from_request_parts(parts, app).await?;
         let crate::extract::Path(Slug { slug }) = crate::extract::Path::from_request_parts(parts, app).await?;
         researcher.may_open(&slug)?;
-        let study = app.studies.get(&slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+        let study =
+            app.studies.get(slug.as_str()).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
         Ok(ResearcherStudy { researcher, slug, study })
     }
 }

@@ -25,6 +25,7 @@ pub mod auth;
 pub mod error;
 pub mod export;
 pub mod extract;
+mod json_integer;
 pub mod limits;
 pub mod openapi;
 pub mod participant;
@@ -33,7 +34,6 @@ pub mod quality;
 pub mod researcher;
 pub mod stream;
 pub mod trainer;
-pub mod view;
 pub mod walk;
 pub mod web;
 
@@ -42,10 +42,10 @@ mod tests;
 
 use attune_learn::{InputSpace, StateScaling};
 use attune_sim::{SampledState, State, StateSet};
-use attune_store::{Participant, Store};
+use attune_store::{Participant, ParticipantId, Store};
 use attune_study::counterbalance::Condition;
 use attune_study::flow::{Progress, RoundProgress};
-use attune_study::protocol::{Protocol, QuerySlot};
+use attune_study::protocol::{Protocol, QuerySlot, StudySlug};
 use attune_study::step_key::StepKey;
 use axum::Router;
 use axum::http::HeaderMap;
@@ -141,14 +141,14 @@ pub struct AppState {
     /// The database.
     pub store: Store,
     /// Loaded studies by slug.
-    pub studies: Arc<HashMap<String, Arc<StudyRuntime>>>,
+    pub studies: Arc<HashMap<StudySlug, Arc<StudyRuntime>>>,
     /// Wakes the trainer when jobs are queued.
     pub jobs_queued: Arc<Notify>,
     /// Signalled whenever a model is stored (break screens and tests wait on it).
     pub jobs_done: Arc<Notify>,
     /// The participant (row id) of each job that ended (a model stored, or failed for good):
     /// their event streams wake, no one else's.
-    pub jobs_ended: tokio::sync::broadcast::Sender<i64>,
+    pub jobs_ended: tokio::sync::broadcast::Sender<ParticipantId>,
     /// The render thread, or why there is none.
     pub rendering: stream::Rendering,
     /// Sessions by token hash, each with when it was read. A participant's study and condition
@@ -181,8 +181,7 @@ impl AppState {
     pub async fn new(store: Store, protocols: Vec<Protocol>) -> Result<AppState, StartError> {
         let mut studies = HashMap::new();
         for p in protocols {
-            let slug = p.slug.as_str().to_string();
-            studies.insert(slug, Arc::new(StudyRuntime::load(&store, p).await?));
+            studies.insert(p.slug.clone(), Arc::new(StudyRuntime::load(&store, p).await?));
         }
         store.reclaim_abandoned_jobs().await?;
         Ok(AppState {
@@ -516,7 +515,7 @@ impl AppState {
     }
 
     /// Drops every cached session of a participant (their token was replaced).
-    pub fn forget_sessions_of(&self, participant: i64) {
+    pub fn forget_sessions_of(&self, participant: ParticipantId) {
         if let Ok(mut cache) = self.sessions.lock() {
             cache.retain(|_, (s, _)| s.participant.id != participant);
         }
@@ -528,17 +527,12 @@ impl AppState {
         let steps = self.store.completed_steps(s.participant.id).await?;
         let answers = self.store.answer_counts(s.participant.id).await?;
         let jobs = self.store.jobs(s.participant.id).await?;
-        // Only this server writes step keys; one it cannot read is a corrupted record.
-        let keys = steps
-            .iter()
-            .map(|(k, _)| k.parse::<StepKey>())
-            .collect::<Result<Vec<_>, _>>()
-            .map_err(|e| AppError::Internal(format!("participant {}: stored {e}", s.participant.number)))?;
+        let keys: Vec<StepKey> = steps.into_iter().map(|(k, _)| k).collect();
         let mut p = Progress::new(protocol);
         p.consent = keys.contains(&StepKey::Consent);
         p.instruction_pages = keys.iter().filter(|k| matches!(k, StepKey::Instructions { .. })).count();
         for (i, r) in protocol.rounds.iter().enumerate() {
-            let of_round = || keys.iter().filter(|k| k.round() == Some(r.id.as_str()));
+            let of_round = || keys.iter().filter(|k| k.round() == Some(&r.id));
             let count = |f: fn(&StepKey) -> bool| of_round().filter(|k| f(k)).count();
             let of_round: Vec<&attune_store::TrainingJob> = jobs.iter().filter(|j| j.round == r.id).collect();
             let ended = |j: &&&attune_store::TrainingJob| {

@@ -11,9 +11,10 @@ use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
 use attune_study::flow::StepKind;
 use attune_study::flow::{Step, current_step, shown_models};
-use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire};
+use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire, RoundId};
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
+use attune_study::step_payload::{ModelRank, StepPayload};
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::IntoResponse;
@@ -77,26 +78,15 @@ pub struct Join {
 pub struct Screen {
     /// CSS pixels.
     #[schema(minimum = 1, maximum = 100_000)]
-    #[serde(deserialize_with = "whole_pixels")]
+    #[serde(deserialize_with = "crate::json_integer::pixels")]
     pub width: u32,
     /// CSS pixels.
     #[schema(minimum = 1, maximum = 100_000)]
-    #[serde(deserialize_with = "whole_pixels")]
+    #[serde(deserialize_with = "crate::json_integer::pixels")]
     pub height: u32,
     /// Device pixels per CSS pixel.
     #[schema(exclusive_minimum = 0, maximum = 16)]
     pub dpr: f64,
-}
-
-/// A side in CSS pixels as JSON Schema's `integer` has it, which the document promises: `1852`
-/// and `1852.0` alike (some clients write every number as a float), never `1852.5`. A side out of
-/// range is kept, saturated, for [`Screen::stored`] to refuse by name.
-fn whole_pixels<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
-    let side = f64::deserialize(d)?;
-    if !side.is_finite() || side.fract() != 0.0 {
-        return Err(serde::de::Error::custom(format!("a side must be a whole number of CSS pixels, got {side}")));
-    }
-    Ok(side.clamp(0.0, f64::from(u32::MAX)) as u32)
 }
 
 impl Screen {
@@ -147,7 +137,7 @@ pub enum EnrolmentState {
     params(("slug" = String, Path, description = "The study's slug", example = "demo")),
     responses((status = OK, description = "The study", body = StudyInfo)))]
 async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Result<Json<StudyInfo>, AppError> {
-    let study = app.studies.get(&slug).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+    let study = app.studies.get(slug.as_str()).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     let devices = &study.protocol.devices;
     let enrolment = match study.protocol.enrolment {
         Enrolment::Closed => EnrolmentState::Closed,
@@ -185,7 +175,7 @@ pub struct Joined {
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct ConditionNames {
     /// Round ids in the order the participant does them.
-    pub round_order: Vec<String>,
+    pub round_order: Vec<RoundId>,
     /// Per round (in protocol order), the models in the order they are shown.
     pub model_orders: Vec<Vec<ModelVariant>>,
 }
@@ -205,7 +195,8 @@ async fn join(
     Path(slug): Path<String>,
     b: axum::body::Bytes,
 ) -> Result<(StatusCode, Json<Joined>), AppError> {
-    let study = app.studies.get(&slug).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+    let study =
+        app.studies.get(slug.as_str()).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     // Counted before anything is read or stored: a flood of joins costs a map lookup each.
     app.joins.admit(address, app.limits.joins_per_minute)?;
     // An empty body is a join with nothing to say; anything else must be the JSON of a join.
@@ -294,7 +285,7 @@ async fn join(
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct RoundDescription {
     /// The round's id.
-    pub id: String,
+    pub id: RoundId,
     /// The environment, e.g. `utensil`.
     pub environment: Environment,
     /// The feature taught, e.g. `stove`.
@@ -663,7 +654,7 @@ pub const RECONNECT_AFTER: std::time::Duration = std::time::Duration::from_secs(
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct QueryView {
     /// The round's id.
-    pub round: String,
+    pub round: RoundId,
     /// The query (0-based).
     pub index: usize,
     /// Queries in the round.
@@ -734,13 +725,15 @@ async fn query(
 #[serde(deny_unknown_fields)]
 pub struct AnswerBody {
     /// The round id of the query answered.
-    pub round: String,
+    pub round: RoundId,
     /// Its index.
+    #[serde(deserialize_with = "crate::json_integer::index")]
     pub index: usize,
     /// Which state the participant chose.
     pub answer: Answer,
     /// Response time measured in the browser (ms, at most a day).
     #[schema(minimum = 0, maximum = 86_400_000)]
+    #[serde(default, deserialize_with = "crate::json_integer::optional")]
     pub client_ms: Option<i64>,
     /// Interaction events (state switches, camera moves), stored as given; at most
     /// [`MAX_EVENTS`].
@@ -796,7 +789,7 @@ async fn answer(
     let served = app.store.mark_served(s.participant.id, &r.id, a.index as i64, now_ms()).await?;
     let record = NewAnswer {
         participant: s.participant.id,
-        round: r.id.clone(),
+        round: r.id.to_string(),
         query_index: a.index as i64,
         answer: a.answer,
         server_ms: (now_ms() - served).max(0),
@@ -824,7 +817,7 @@ pub struct Completion {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub text: Option<String>,
     /// Values (questionnaire items, Likert items, ranks in model order).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_integer::optional_list")]
     pub values: Option<Vec<i64>>,
     /// The step's `at` as `GET /api/session/step` gave it. With it, a repeat of a completion that
     /// was already stored (a retry after a lost response) is acknowledged again instead of being
@@ -865,8 +858,7 @@ async fn complete(
         && current_key.as_ref() != Some(at)
     {
         let done = app.store.completed_steps(s.participant.id).await?;
-        let at_text = at.to_string();
-        if done.iter().any(|(k, _)| *k == at_text) {
+        if done.iter().any(|(k, _)| k == at) {
             return Ok(Json(CompletionAck { acknowledged: true, repeat: true, step: step_view(&app, &s).await? }));
         }
         return Err(AppError::Conflict(format!(
@@ -912,47 +904,6 @@ async fn complete(
         }
     };
     let key = current_key.ok_or_else(|| AppError::Internal("a completed step without a key".into()))?;
-    let payload = serde_json::to_string(&payload).map_err(|e| AppError::Internal(e.to_string()))?;
-    app.store.complete_step(s.participant.id, &key.to_string(), &payload).await?;
+    app.store.complete_step(s.participant.id, &key, &payload).await?;
     Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: step_view(&app, &s).await? }))
-}
-
-/// What a completed step stores, as JSON in the steps table (and its export): one shape per
-/// kind of step, told apart by their fields as the data dictionary describes them.
-#[derive(Debug, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum StepPayload {
-    /// A Likert page: the model rated (by name) and its item values.
-    Rating {
-        /// The model, e.g. `trained_25`.
-        model: ModelVariant,
-        /// The item values.
-        values: Vec<i64>,
-    },
-    /// A questionnaire's item values.
-    Values {
-        /// The item values.
-        values: Vec<i64>,
-    },
-    /// The written preference.
-    Text {
-        /// What the participant wrote.
-        text: String,
-    },
-    /// The ranking of the round's models.
-    Ranks {
-        /// Each model's rank (1 = best), in the participant's model order.
-        ranks: Vec<ModelRank>,
-    },
-    /// A page read (consent, an instruction page): nothing but that it was completed.
-    Seen {},
-}
-
-/// One model's rank.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct ModelRank {
-    /// The model.
-    pub model: ModelVariant,
-    /// Its rank (1 = best).
-    pub rank: i64,
 }

@@ -1,45 +1,30 @@
-//! The study's plots for the researcher console, drawn on the server as SVG (the paper's
-//! Figure 6 and the response times): every participant so far, recomputed on each request.
-//!
-//! - `response-times.svg`: per round, the median server-measured response time at each query
-//!   index across participants (does answering speed up as the round goes on?);
-//! - `likert.svg`: per round, the mean rating of each Likert item for each model, with one
-//!   standard deviation (S2 is negatively worded and plotted as given);
-//! - `ranking.svg`: per round, the mean rank of each model (1 = best);
-//! - `figure-6.svg`: the paper's Figure 6, the composite Likert score and the rank by query
-//!   count, one colour per experimental round (feature), mean with one SD (the paper draws
-//!   boxes; the analysis keeps means and SDs, which is what its tests report).
+//! The study's plots for the researcher console: every participant so far, gathered from the
+//! store on each request and drawn by `attune-report` (see [`attune_report::figures`]).
 
 use crate::StudyRuntime;
 use crate::error::AppError;
+use attune_report::figures;
 use attune_store::Store;
 use attune_study::protocol::ModelVariant;
 use attune_study::questionnaires::LIKERT_ITEMS;
-use attune_study::stats::{mean_sd, median};
-use plotters::prelude::*;
-use serde_json::Value;
+use attune_study::step_key::StepKey;
+use attune_study::step_payload::StepPayload;
 use std::collections::BTreeMap;
 
 /// The plots a study has.
 pub const PLOTS: &[&str] = &["response-times", "likert", "ranking", "figure-6"];
 
-const COLOURS: [RGBColor; 6] = [
-    RGBColor(68, 119, 170),
-    RGBColor(238, 102, 119),
-    RGBColor(34, 136, 51),
-    RGBColor(204, 187, 68),
-    RGBColor(102, 204, 238),
-    RGBColor(170, 51, 119),
-];
+/// Per round, per model: each item's values.
+type ByModel = BTreeMap<String, BTreeMap<ModelVariant, Vec<Vec<f64>>>>;
 
-fn err<E: std::fmt::Debug>(e: E) -> AppError {
-    AppError::Internal(format!("drawing the plot: {e:?}"))
+fn drawn(svg: Result<String, attune_report::PlotError>) -> Result<String, AppError> {
+    svg.map_err(|e| AppError::Internal(e.to_string()))
 }
 
 /// A plot by name, as SVG text.
 pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<String, AppError> {
     let people = store.participants(study.id).await?;
-    let rounds: Vec<String> = study.protocol.rounds.iter().map(|r| r.id.clone()).collect();
+    let rounds: Vec<String> = study.protocol.rounds.iter().map(|r| r.id.to_string()).collect();
     match name {
         "response-times" => {
             // round -> query index -> times (s)
@@ -49,296 +34,49 @@ pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<Str
                     times.entry(a.round).or_default().entry(a.query_index).or_default().push(a.server_ms as f64 / 1e3);
                 }
             }
-            response_times(&rounds, &times, people.len())
+            drawn(figures::response_times(&rounds, &times, people.len()))
         }
-        "likert" | "ranking" => {
-            // round -> model -> item -> values
-            let mut ratings: BTreeMap<String, BTreeMap<String, Vec<Vec<f64>>>> = BTreeMap::new();
+        "likert" => {
+            let mut ratings = ByModel::new();
             for p in &people {
                 for (step, payload) in store.completed_steps(p.id).await? {
-                    let payload: Value = serde_json::from_str(&payload).unwrap_or(Value::Null);
-                    let mut parts = step.split(':');
-                    let (kind, round) = (parts.next().unwrap_or(""), parts.next().unwrap_or("").to_string());
-                    if kind == "likert" && name == "likert" {
-                        let model = payload["model"].as_str().unwrap_or("?").to_string();
-                        let values: Vec<f64> = payload["values"]
-                            .as_array()
-                            .map(|v| v.iter().filter_map(Value::as_f64).collect())
-                            .unwrap_or_default();
-                        let items = ratings.entry(round).or_default().entry(model).or_default();
+                    if let (StepKey::Likert { round, .. }, StepPayload::Rating { model, values }) = (step, payload) {
+                        let items = ratings.entry(round.to_string()).or_default().entry(model).or_default();
                         items.resize(LIKERT_ITEMS.len(), Vec::new());
-                        for (k, v) in values.iter().enumerate().take(LIKERT_ITEMS.len()) {
-                            items[k].push(*v);
-                        }
-                    } else if kind == "ranking" && name == "ranking" {
-                        for r in payload["ranks"].as_array().into_iter().flatten() {
-                            let model = r["model"].as_str().unwrap_or("?").to_string();
-                            let items = ratings.entry(round.clone()).or_default().entry(model).or_default();
-                            items.resize(1, Vec::new());
-                            items[0].extend(r["rank"].as_f64());
+                        for (item, v) in items.iter_mut().zip(&values) {
+                            item.push(*v as f64);
                         }
                     }
                 }
             }
-            if name == "likert" {
-                let labels: Vec<String> = (1..=LIKERT_ITEMS.len()).map(|k| format!("S{k}")).collect();
-                bars(&rounds, &ratings, &labels, (1.0, 7.0), "rating (1-7; S2 negatively worded)", people.len())
-            } else {
-                let models = study.protocol.rounds.iter().map(|r| r.models_after.len() + 1).max().unwrap_or(4);
-                bars(
-                    &rounds,
-                    &ratings,
-                    &["mean rank".to_string()],
-                    (0.0, models as f64 + 0.5),
-                    "rank (1 = best)",
-                    people.len(),
-                )
-            }
+            let labels: Vec<String> = (1..=LIKERT_ITEMS.len()).map(|k| format!("S{k}")).collect();
+            drawn(figures::bars(
+                &rounds,
+                &ratings,
+                &labels,
+                (1.0, 7.0),
+                "rating (1-7; S2 negatively worded)",
+                people.len(),
+            ))
         }
-        "figure-6" => figure_6(&crate::researcher::study_analysis(store, study, false).await?),
+        "ranking" => {
+            let mut ranks = ByModel::new();
+            for p in &people {
+                for (step, payload) in store.completed_steps(p.id).await? {
+                    if let (StepKey::Ranking { round }, StepPayload::Ranks { ranks: given }) = (step, payload) {
+                        for r in given {
+                            let items = ranks.entry(round.to_string()).or_default().entry(r.model).or_default();
+                            items.resize(1, Vec::new());
+                            items[0].push(r.rank as f64);
+                        }
+                    }
+                }
+            }
+            let models = study.protocol.rounds.iter().map(|r| r.models_after.len() + 1).max().unwrap_or(4);
+            let range = (0.0, models as f64 + 0.5);
+            drawn(figures::bars(&rounds, &ranks, &["mean rank".to_string()], range, "rank (1 = best)", people.len()))
+        }
+        "figure-6" => drawn(figures::figure_6(&crate::researcher::study_analysis(store, study, false).await?)),
         other => Err(AppError::NotFound(format!("no plot `{other}` (plots: {})", PLOTS.join(", ")))),
     }
-}
-
-/// The protocol's order of models: the base feature, then by answers trained on (`trained_5`
-/// before `trained_10`, which a string sort would reverse); names that are no model last.
-fn model_order(name: &str) -> (bool, Option<ModelVariant>) {
-    let model = name.parse().ok();
-    (model.is_none(), model)
-}
-
-fn response_times(
-    rounds: &[String],
-    times: &BTreeMap<String, BTreeMap<i64, Vec<f64>>>,
-    people: usize,
-) -> Result<String, AppError> {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let max_i = times.values().flat_map(|m| m.keys()).max().copied().unwrap_or(10).max(1) as f64;
-        let medians: Vec<(usize, Vec<(f64, f64)>)> = rounds
-            .iter()
-            .enumerate()
-            .map(|(k, r)| {
-                let pts = times
-                    .get(r)
-                    .map(|m| m.iter().map(|(i, v)| (*i as f64 + 1.0, median(v).unwrap_or(0.0))).collect())
-                    .unwrap_or_default();
-                (k, pts)
-            })
-            .collect();
-        let max_t = medians.iter().flat_map(|(_, p)| p.iter().map(|p| p.1)).fold(1.0f64, f64::max) * 1.1;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(format!("Response time by query (median over {people} participants)"), ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(36)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.5..max_i + 1.5, 0.0..max_t)
-            .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("query")
-            .y_desc("seconds")
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(err)?;
-        for (k, pts) in medians {
-            let colour = COLOURS[k % COLOURS.len()];
-            chart
-                .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
-                .map_err(err)?
-                .label(rounds[k].clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
-        }
-        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(err)?;
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
-}
-
-/// Grouped bars: one panel per round, a group per item, a bar per model with one SD.
-fn bars(
-    rounds: &[String],
-    data: &BTreeMap<String, BTreeMap<String, Vec<Vec<f64>>>>,
-    items: &[String],
-    range: (f64, f64),
-    y_desc: &str,
-    people: usize,
-) -> Result<String, AppError> {
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (360 * rounds.len().max(1) as u32, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let panels = root.split_evenly((1, rounds.len().max(1)));
-        for (panel, round) in panels.iter().zip(rounds) {
-            let mut models: Vec<(&String, &Vec<Vec<f64>>)> =
-                data.get(round).map(|m| m.iter().collect()).unwrap_or_default();
-            models.sort_by_key(|(m, _)| model_order(m));
-            let n_models = models.len().max(1) as f64;
-            let mut chart = ChartBuilder::on(panel)
-                .caption(format!("{round} ({people} participants)"), ("sans-serif", 16))
-                .margin(8)
-                .x_label_area_size(30)
-                .y_label_area_size(40)
-                .build_cartesian_2d(0.0..items.len() as f64, range.0..range.1)
-                .map_err(err)?;
-            let labels = items.to_vec();
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(items.len() * 2 + 1)
-                .x_label_formatter(&move |x| {
-                    let k = x.floor() as usize;
-                    if (x - x.floor() - 0.5).abs() < 0.26 {
-                        labels.get(k).cloned().unwrap_or_default()
-                    } else {
-                        String::new()
-                    }
-                })
-                .y_desc(y_desc)
-                .light_line_style(RGBColor(235, 235, 235))
-                .draw()
-                .map_err(err)?;
-            for (m, (model, values)) in models.iter().enumerate() {
-                let colour = COLOURS[m % COLOURS.len()];
-                let width = 0.8 / n_models;
-                let mut rects = Vec::new();
-                let mut whiskers = Vec::new();
-                for (k, v) in values.iter().enumerate().filter(|(_, v)| !v.is_empty()) {
-                    let (mean, sd) = mean_sd(v).unwrap_or((0.0, 0.0));
-                    let x0 = k as f64 + 0.1 + m as f64 * width;
-                    rects.push(Rectangle::new([(x0, range.0), (x0 + width * 0.9, mean)], colour.filled()));
-                    let xc = x0 + width * 0.45;
-                    whiskers.push(PathElement::new(
-                        vec![(xc, (mean - sd).max(range.0)), (xc, (mean + sd).min(range.1))],
-                        BLACK,
-                    ));
-                }
-                chart
-                    .draw_series(rects)
-                    .map_err(err)?
-                    .label(model.as_str())
-                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
-                chart.draw_series(whiskers).map_err(err)?;
-            }
-            if !models.is_empty() {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 11))
-                    .draw()
-                    .map_err(err)?;
-            }
-        }
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
-}
-
-/// A panel of a figure.
-type Panel<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
-
-/// The paper's Figure 6 from an analysis: for the experimental rounds (those showing the
-/// study's largest set of models), the composite Likert score (left, 1-7, S2 reversed) and the
-/// rank (right, 1 = best) of each model by the answers it was trained on (0: the base feature),
-/// a colour per round, mean with one SD. `attune analyze --figure` draws the same from a bundle.
-pub fn figure_6(analysis: &crate::researcher::Analysis) -> Result<String, AppError> {
-    let most = analysis.rounds.iter().map(|r| r.models.len()).max().unwrap_or(0);
-    let rounds: Vec<&crate::researcher::RoundAnalysis> =
-        analysis.rounds.iter().filter(|r| r.models.len() == most && most > 0).collect();
-    // the query counts across the rounds, in the protocol's order
-    let mut models: Vec<ModelVariant> = rounds.iter().flat_map(|r| r.models.iter().copied()).collect();
-    models.sort();
-    models.dedup();
-    let count = |m: &ModelVariant| match m {
-        ModelVariant::Trained(n) => n.to_string(),
-        ModelVariant::BaseFeature => "0 (base)".to_string(),
-    };
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (960, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(err)?;
-        let (left, right) = root.split_horizontally(480);
-        let panels: [(&Panel, &str, (f64, f64)); 2] = [
-            (&left, "composite Likert score (1-7)", (1.0, 7.0)),
-            (&right, "rank (1 = best)", (0.5, most as f64 + 0.5)),
-        ];
-        for (k, (panel, y_desc, range)) in panels.into_iter().enumerate() {
-            let n = models.len().max(1);
-            let mut chart = ChartBuilder::on(panel)
-                .caption(
-                    format!("{} ({} participants)", if k == 0 { "Likert" } else { "Ranking" }, analysis.participants),
-                    ("sans-serif", 16),
-                )
-                .margin(10)
-                .x_label_area_size(36)
-                .y_label_area_size(44)
-                .build_cartesian_2d(0.0..n as f64, range.0..range.1)
-                .map_err(err)?;
-            let labels: Vec<String> = models.iter().map(&count).collect();
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(n * 2 + 1)
-                .x_label_formatter(&move |x| {
-                    let i = x.floor() as usize;
-                    if (x - x.floor() - 0.5).abs() < 0.26 {
-                        labels.get(i).cloned().unwrap_or_default()
-                    } else {
-                        String::new()
-                    }
-                })
-                .x_desc("queries the model was trained on")
-                .y_desc(y_desc)
-                .light_line_style(RGBColor(235, 235, 235))
-                .draw()
-                .map_err(err)?;
-            let width = 0.7 / rounds.len().max(1) as f64;
-            for (j, round) in rounds.iter().enumerate() {
-                let colour = COLOURS[j % COLOURS.len()];
-                let samples = if k == 0 { &round.composite } else { &round.ranking };
-                let points: Vec<(f64, f64, f64)> = models
-                    .iter()
-                    .enumerate()
-                    .filter_map(|(i, m)| {
-                        let s = samples.get(m)?;
-                        let x = i as f64 + 0.15 + width * (j as f64 + 0.5);
-                        Some((x, s.mean?, s.sd.unwrap_or(0.0)))
-                    })
-                    .collect();
-                chart
-                    .draw_series(points.iter().map(|&(x, mean, sd)| {
-                        ErrorBar::new_vertical(
-                            x,
-                            (mean - sd).max(range.0),
-                            mean,
-                            (mean + sd).min(range.1),
-                            colour.stroke_width(2),
-                            8,
-                        )
-                    }))
-                    .map_err(err)?
-                    .label(round.round.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
-                chart
-                    .draw_series(points.iter().map(|&(x, mean, _)| Circle::new((x, mean), 4, colour.filled())))
-                    .map_err(err)?;
-            }
-            if !rounds.is_empty() {
-                chart
-                    .configure_series_labels()
-                    .position(if k == 0 { SeriesLabelPosition::LowerRight } else { SeriesLabelPosition::UpperRight })
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 11))
-                    .draw()
-                    .map_err(err)?;
-            }
-        }
-        root.present().map_err(err)?;
-    }
-    Ok(svg)
 }

@@ -7,24 +7,23 @@ use crate::auth::{Researcher, ResearcherStudy};
 use crate::error::AppError;
 use crate::export::{self, Format};
 use crate::extract::{Json, Path, Query};
-use crate::participant::{ConditionNames, RoundDescription, StepPayload};
+use crate::participant::{ConditionNames, RoundDescription};
 use crate::{AppState, Session};
 use attune_sim::SceneObject;
 use attune_store::AnswerRecord;
 use attune_store::JobStatus;
-use attune_study::analysis::RmAnova;
 use attune_study::counterbalance::Condition;
 use attune_study::flow::StepSummary;
 use attune_study::flow::current_step;
-use attune_study::protocol::{ModelVariant, Questionnaire};
+use attune_study::protocol::ModelVariant;
+use attune_study::protocol::{RoundId, StudySlug};
+use attune_study::results::{Analysis, ParticipantSteps, analyze};
 use attune_study::stats::Summary;
-use attune_study::step_key::StepKey;
 use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use std::collections::BTreeMap;
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
@@ -92,7 +91,7 @@ pub struct RoundOverview {
 async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<Json<Studies>, AppError> {
     let mut out = Vec::new();
     // A token for one study lists that study only.
-    let mut slugs: Vec<&String> = app.studies.keys().filter(|s| researcher.may_open(s).is_ok()).collect();
+    let mut slugs: Vec<&StudySlug> = app.studies.keys().filter(|s| researcher.may_open(s.as_str()).is_ok()).collect();
     slugs.sort();
     for slug in slugs {
         let s = &app.studies[slug];
@@ -112,7 +111,7 @@ async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<
             })
             .collect();
         out.push(StudyOverview {
-            slug: slug.clone(),
+            slug: slug.to_string(),
             title: s.protocol.title.clone(),
             seed: s.protocol.seed,
             participants: people.len(),
@@ -173,7 +172,7 @@ pub struct SkippedModel {
     /// The round's id.
     pub round: String,
     /// The model, e.g. `trained_50`.
-    pub model: attune_study::protocol::ModelVariant,
+    pub model: ModelVariant,
     /// Why training failed, as the last try said.
     pub error: String,
 }
@@ -181,7 +180,7 @@ pub struct SkippedModel {
 /// When each participant of a study last did anything, and whether that makes them idle: the
 /// rule the store's enrolment gives conditions back by, for the console's views of it.
 struct Activity {
-    last: std::collections::HashMap<i64, i64>,
+    last: std::collections::HashMap<attune_store::ParticipantId, i64>,
     idle_since_ms: i64,
 }
 
@@ -205,7 +204,7 @@ impl Activity {
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct RoundAnswered {
     /// The round's id.
-    pub round: String,
+    pub round: RoundId,
     /// Answers given.
     pub answered: usize,
     /// Queries in the round.
@@ -234,7 +233,7 @@ async fn participants(
             .into_iter()
             .filter(|j| j.status == JobStatus::Failed)
             .map(|j| SkippedModel {
-                model: attune_study::protocol::ModelVariant::Trained(j.n_answers as usize),
+                model: ModelVariant::Trained(j.n_answers as usize),
                 round: j.round,
                 error: j.error.unwrap_or_default(),
             })
@@ -323,7 +322,7 @@ pub struct ResponseTimes {
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct RoundTimes {
     /// The round's id.
-    pub round: String,
+    pub round: RoundId,
     /// Measured by the server, from serving a query to storing its answer (ms).
     pub server_ms: Option<Summary>,
     /// Measured by the browser (ms).
@@ -531,116 +530,6 @@ async fn plot(
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
 
-/// A sample's size, mean and SD (mean and SD absent when it is empty).
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct Sample {
-    /// How many values.
-    pub n: usize,
-    /// Their mean.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub mean: Option<f64>,
-    /// Their sample SD.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub sd: Option<f64>,
-}
-
-impl Sample {
-    fn of(v: &[f64]) -> Sample {
-        let stats = attune_study::stats::mean_sd(v);
-        Sample { n: v.len(), mean: stats.map(|s| s.0), sd: stats.map(|s| s.1) }
-    }
-}
-
-/// A questionnaire's scores in one round.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct Scores {
-    /// Over participants.
-    pub summary: Sample,
-    /// Each participant's score.
-    pub by_participant: Vec<ParticipantScore>,
-}
-
-/// One participant's score.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct ParticipantScore {
-    /// The participant's number.
-    pub participant: i64,
-    /// Their score.
-    pub score: f64,
-}
-
-/// One Likert item across a round's models.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct LikertItem {
-    /// `S1` .. `S4`.
-    pub item: String,
-    /// The statement rated.
-    pub text: String,
-    /// Ratings by model name.
-    pub by_model: BTreeMap<ModelVariant, Sample>,
-    /// Across models, over the participants who rated every model; null below two such
-    /// participants or two models.
-    pub anova: Option<RmAnova>,
-}
-
-/// The analysis of one round.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct RoundAnalysis {
-    /// The round's id.
-    pub round: String,
-    /// The models shown, by name.
-    pub models: Vec<ModelVariant>,
-    /// System Usability Scale, 0-100.
-    pub sus: Scores,
-    /// Raw NASA-TLX, 0-100.
-    pub nasa_tlx_raw: Scores,
-    /// The Likert items.
-    pub likert: Vec<LikertItem>,
-    /// Ranks by model name (1 = best).
-    pub ranking: BTreeMap<ModelVariant, Sample>,
-    /// The composite Likert score (the four items' mean, S2 reversed; 1-7) by model name.
-    pub composite: BTreeMap<ModelVariant, Sample>,
-    /// NASA-TLX per subscale (0-20), by its name (`Mental demand`, ...).
-    pub nasa_tlx_subscales: BTreeMap<String, Sample>,
-}
-
-/// A running sum of SUS scores and their count.
-#[derive(Clone, Copy, Default)]
-struct SusSum(f64, u32);
-
-impl std::ops::AddAssign<(f64, u32)> for SusSum {
-    fn add_assign(&mut self, (score, n): (f64, u32)) {
-        self.0 += score;
-        self.1 += n;
-    }
-}
-
-/// A study's analysis over every participant so far.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-pub struct Analysis {
-    /// The study's slug.
-    pub study: String,
-    /// Participants who joined.
-    pub participants: usize,
-    /// How to read the numbers.
-    pub notes: String,
-    /// In protocol order.
-    pub rounds: Vec<RoundAnalysis>,
-    /// Each participant's SUS averaged over the rounds they scored (0-100).
-    pub sus_averaged: Sample,
-    /// The paper's test: the composite score over the experimental rounds (those that show the
-    /// study's largest set of models, when there are two or more), feature (round) x query count
-    /// (model), over the participants who rated every model of every such round; null otherwise.
-    pub two_way_anova: Option<attune_study::analysis::TwoWayRmAnova>,
-    /// Paired t-tests between the query counts (each participant's composite averaged over the
-    /// experimental rounds), Bonferroni-corrected.
-    pub posthoc: Vec<attune_study::analysis::PostHoc>,
-    /// Participants whose answers are flagged (see `GET .../participants`, `quality`), by number.
-    pub flagged: Vec<i64>,
-    /// Participants left out of these numbers (`?without_flagged=true`: the flagged ones).
-    pub left_out: Vec<i64>,
-}
-
 /// Which participants an analysis covers.
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -669,7 +558,6 @@ pub(crate) async fn study_analysis(
     s: &crate::StudyRuntime,
     without_flagged: bool,
 ) -> Result<Analysis, AppError> {
-    use std::collections::HashMap;
     let people = store.participants(s.id).await?;
     let mut flagged = Vec::new();
     for p in &people {
@@ -678,201 +566,12 @@ pub(crate) async fn study_analysis(
         }
     }
     let left_out = if without_flagged { flagged.clone() } else { Vec::new() };
-    // per participant: their completed steps' payloads by key
-    let mut steps: Vec<(i64, HashMap<StepKey, StepPayload>)> = Vec::new();
+    let mut steps: Vec<ParticipantSteps> = Vec::new();
     for p in people.iter().filter(|p| !left_out.contains(&p.number)) {
-        let done = store.completed_steps(p.id).await?;
-        let mut map = HashMap::new();
-        for (k, v) in done {
-            // Only this server writes steps; one that does not read back is a corrupted record.
-            let corrupted = |e: String| AppError::Internal(format!("participant {}: stored {e}", p.number));
-            let key = k.parse::<StepKey>().map_err(|e| corrupted(e.to_string()))?;
-            let payload = serde_json::from_str(&v).map_err(|e| corrupted(format!("step `{k}`: {e}")))?;
-            map.insert(key, payload);
-        }
-        steps.push((p.number, map));
+        steps.push((p.number, store.completed_steps(p.id).await?.into_iter().collect()));
     }
     let analysis = analyze(&s.protocol, people.len() - left_out.len(), &steps);
     Ok(Analysis { flagged, left_out, ..analysis })
-}
-
-/// The analysis of a study from its participants' completed steps (participant number, payload
-/// by step key): what `GET .../analysis` answers and `attune analyze BUNDLE.zip` prints, from the
-/// database or from an exported bundle alone.
-pub fn analyze(
-    protocol: &attune_study::protocol::Protocol,
-    participants: usize,
-    steps: &[(i64, std::collections::HashMap<StepKey, StepPayload>)],
-) -> Analysis {
-    use attune_study::analysis::{rm_anova, sus_score, tlx_raw};
-    use attune_study::questionnaires::LIKERT_ITEMS;
-    use std::collections::HashMap;
-    let values = |v: &StepPayload| -> Vec<i64> {
-        match v {
-            StepPayload::Values { values } | StepPayload::Rating { values, .. } => values.clone(),
-            _ => Vec::new(),
-        }
-    };
-    let mut rounds = Vec::new();
-    // per round: participant number -> model -> composite score
-    // In participant order, whatever order the caller gathered them in: every sum below then
-    // adds the same numbers in the same order, so the analysis is the same to the last digit
-    // from the database and from a bundle, run after run.
-    let mut sorted: Vec<&(i64, HashMap<StepKey, StepPayload>)> = steps.iter().collect();
-    sorted.sort_by_key(|(number, _)| *number);
-    let steps = &sorted[..];
-    let mut composites: Vec<std::collections::BTreeMap<i64, HashMap<ModelVariant, f64>>> = Vec::new();
-    // per participant: the sum and count of their SUS scores over the rounds
-    let mut sus_of: std::collections::BTreeMap<i64, SusSum> = Default::default();
-    for r in &protocol.rounds {
-        let mut sus = Vec::new();
-        let mut tlx = Vec::new();
-        let mut subscales: Vec<Vec<f64>> = vec![Vec::new(); attune_study::questionnaires::NASA_TLX_ITEMS.len()];
-        for (number, map) in steps {
-            let questionnaire = |q| map.get(&StepKey::Questionnaire { round: r.id.clone(), questionnaire: q });
-            if let Some(score) = questionnaire(Questionnaire::Sus).and_then(|v| sus_score(&values(v))) {
-                sus.push((*number, score));
-                *sus_of.entry(*number).or_default() += (score, 1);
-            }
-            if let Some(given) = questionnaire(Questionnaire::NasaTlx).map(values)
-                && let Some(score) = tlx_raw(&given)
-            {
-                tlx.push((*number, score));
-                for (sub, v) in subscales.iter_mut().zip(&given) {
-                    sub.push(*v as f64);
-                }
-            }
-        }
-        let nasa_tlx_subscales = attune_study::questionnaires::NASA_TLX_ITEMS
-            .iter()
-            .zip(&subscales)
-            .map(|(item, v)| {
-                let name = item.split(':').next().unwrap_or(item).to_string();
-                (name, Sample::of(v))
-            })
-            .collect();
-        let models: Vec<ModelVariant> = r.models();
-        // participant -> model -> Likert values, from the pages of this round
-        let mut composite_of: std::collections::BTreeMap<i64, HashMap<ModelVariant, f64>> = Default::default();
-        for (number, map) in steps {
-            for (k, v) in map {
-                if let (StepKey::Likert { round, .. }, StepPayload::Rating { model, values }) = (k, v)
-                    && *round == r.id
-                    && let Some(score) = attune_study::analysis::likert_composite(values)
-                {
-                    composite_of.entry(*number).or_default().insert(*model, score);
-                }
-            }
-        }
-        let composite = models
-            .iter()
-            .map(|m| {
-                let v: Vec<f64> = composite_of.values().filter_map(|p| p.get(m).copied()).collect();
-                (*m, Sample::of(&v))
-            })
-            .collect();
-        composites.push(composite_of);
-        let ratings: Vec<HashMap<ModelVariant, &[i64]>> = steps
-            .iter()
-            .map(|(_, map)| {
-                map.iter()
-                    .filter(|(k, _)| matches!(k, StepKey::Likert { round, .. } if *round == r.id))
-                    .filter_map(|(_, v)| match v {
-                        StepPayload::Rating { model, values } => Some((*model, values.as_slice())),
-                        _ => None,
-                    })
-                    .collect()
-            })
-            .collect();
-        let likert = LIKERT_ITEMS
-            .iter()
-            .enumerate()
-            .map(|(i, text)| {
-                let by_model = models
-                    .iter()
-                    .map(|m| {
-                        let v: Vec<f64> = ratings.iter().filter_map(|p| p.get(m)?.get(i).map(|&x| x as f64)).collect();
-                        (*m, Sample::of(&v))
-                    })
-                    .collect();
-                // subjects who rated every model on this item
-                let rows: Vec<Vec<f64>> = ratings
-                    .iter()
-                    .filter_map(|p| models.iter().map(|m| p.get(m)?.get(i).map(|&x| x as f64)).collect())
-                    .collect();
-                LikertItem { item: format!("S{}", i + 1), text: text.to_string(), by_model, anova: rm_anova(&rows) }
-            })
-            .collect();
-        let mut ranks: HashMap<ModelVariant, Vec<f64>> = HashMap::new();
-        for (_, map) in steps {
-            if let Some(StepPayload::Ranks { ranks: given }) = map.get(&StepKey::Ranking { round: r.id.clone() }) {
-                for e in given {
-                    ranks.entry(e.model).or_default().push(e.rank as f64);
-                }
-            }
-        }
-        let ranking = models.iter().map(|m| (*m, Sample::of(ranks.get(m).map(Vec::as_slice).unwrap_or(&[])))).collect();
-        let scores = |v: &[(i64, f64)]| {
-            let only: Vec<f64> = v.iter().map(|x| x.1).collect();
-            Scores {
-                summary: Sample::of(&only),
-                by_participant: v.iter().map(|&(participant, score)| ParticipantScore { participant, score }).collect(),
-            }
-        };
-        rounds.push(RoundAnalysis {
-            round: r.id.clone(),
-            models,
-            sus: scores(&sus),
-            nasa_tlx_raw: scores(&tlx),
-            likert,
-            ranking,
-            composite,
-            nasa_tlx_subscales,
-        });
-    }
-    // The experimental rounds: those showing the largest set of models (the paper's two test
-    // features; its familiarization round shows one model fewer).
-    let most = protocol.rounds.iter().map(|r| r.models().len()).max().unwrap_or(0);
-    let experimental: Vec<usize> = (0..protocol.rounds.len())
-        .filter(|&k| protocol.rounds[k].likert && protocol.rounds[k].models().len() == most)
-        .collect();
-    let (mut two_way_anova, mut posthoc) = (None, Vec::new());
-    if experimental.len() >= 2 && most >= 2 {
-        let models = protocol.rounds[experimental[0]].models();
-        if experimental.iter().all(|&k| protocol.rounds[k].models() == models) {
-            let mut y = Vec::new();
-            for (number, _) in steps {
-                let cells: Option<Vec<Vec<f64>>> = experimental
-                    .iter()
-                    .map(|&k| models.iter().map(|m| composites[k].get(number)?.get(m).copied()).collect())
-                    .collect();
-                if let Some(cells) = cells {
-                    y.push(cells);
-                }
-            }
-            two_way_anova =
-                attune_study::analysis::two_way_rm_anova(&y, ["feature", "query_count", "feature:query_count"]);
-            let by_count: Vec<Vec<f64>> = y
-                .iter()
-                .map(|s| (0..models.len()).map(|c| s.iter().map(|r| r[c]).sum::<f64>() / s.len() as f64).collect())
-                .collect();
-            let names: Vec<String> = models.iter().map(ModelVariant::name).collect();
-            let names: Vec<&str> = names.iter().map(String::as_str).collect();
-            posthoc = attune_study::analysis::paired_posthoc(&by_count, &names);
-        }
-    }
-    let sus_averaged: Vec<f64> = sus_of.values().map(|s| s.0 / f64::from(s.1)).collect();
-    Analysis {
-        study: protocol.slug.as_str().to_string(),
-        participants,
-        sus_averaged: Sample::of(&sus_averaged),
-        notes: "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); posthoc: paired t-tests between query counts, Bonferroni-corrected".into(),
-        rounds,
-        two_way_anova,
-        posthoc,
-        flagged: Vec::new(),
-        left_out: Vec::new(),
-    }
 }
 
 /// How a study's participants spread over its counterbalanced conditions.
@@ -895,7 +594,7 @@ pub struct ConditionCount {
     /// The condition number (absent for a round order).
     pub condition_number: Option<i64>,
     /// The round order, by round id.
-    pub round_order: Vec<String>,
+    pub round_order: Vec<RoundId>,
     /// Finished.
     pub finished: usize,
     /// Not finished and active within the idle time: their condition is held for them.

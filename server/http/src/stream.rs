@@ -29,12 +29,12 @@
 
 use crate::AppState;
 use crate::error::AppError;
-use crate::view;
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, CameraPreset, Frame, RenderError, Renderer};
 use attune_sim::visualisation_set;
 use attune_study::flow::{Step, current_step};
-use attune_study::protocol::ModelVariant;
+use attune_study::protocol::{ModelVariant, RoundId};
+use attune_view as view;
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::{IntoResponse, Response};
@@ -460,7 +460,7 @@ pub enum Show {
         /// Researcher view: the participant's number.
         participant: Option<i64>,
         /// Researcher view: the round id.
-        round: Option<String>,
+        round: Option<RoundId>,
         /// Researcher view: trained on this many answers.
         n_answers: Option<i64>,
         /// Index into the round's inspection contexts (`context_values` of its step or overview).
@@ -471,7 +471,7 @@ pub enum Show {
         /// The study.
         study: String,
         /// The round id.
-        round: String,
+        round: RoundId,
         /// Index into the round's inspection contexts (`context_values` of its step or overview).
         context: usize,
     },
@@ -806,7 +806,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
         }
         (Viewer::Researcher(r), Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
-            let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
+            let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
             let p = app
                 .store
@@ -820,7 +820,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
         }
         (Viewer::Researcher(r), Show::Base { study: slug, round, context }) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
-            let study = app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
+            let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
             feature_build(&study, k, None, *context)
         }

@@ -2,6 +2,8 @@
 //! participant walking the demo study the way the browser does.
 
 use super::*;
+use attune_study::step_key::StepKey;
+use attune_study::step_payload::StepPayload;
 use axum::body::Body;
 use axum::http::{Request, StatusCode};
 use serde_json::{Value, json};
@@ -861,14 +863,12 @@ async fn analysis_in_order(app: &AppState, study: &StudyRuntime, reverse: bool) 
     let mut steps = Vec::new();
     for p in app.store.participants(study.id).await.unwrap() {
         let done = app.store.completed_steps(p.id).await.unwrap();
-        let map: std::collections::HashMap<attune_study::step_key::StepKey, crate::participant::StepPayload> =
-            done.into_iter().map(|(k, v)| (k.parse().unwrap(), serde_json::from_str(&v).unwrap())).collect();
-        steps.push((p.number, map));
+        steps.push((p.number, done.into_iter().collect()));
     }
     if reverse {
         steps.reverse();
     }
-    serde_json::to_string(&crate::researcher::analyze(&study.protocol, steps.len(), &steps)).unwrap()
+    serde_json::to_string(&attune_study::results::analyze(&study.protocol, steps.len(), &steps)).unwrap()
 }
 
 #[tokio::test]
@@ -889,8 +889,10 @@ async fn the_analysis_runs_the_papers_two_way_anova_on_the_composite_score_of_th
                 let v =
                     |k: i64| 1 + (p + k + 2 * m as i64 + f as i64 * (m as i64 % 2) + (p * m as i64) % 3).clamp(0, 6);
                 let values = [v(0), 8 - v(1), v(2), v(1)];
-                let payload = json!({ "model": model, "values": values }).to_string();
-                app.store.complete_step(id, &format!("likert:{round}:{m}"), &payload).await.unwrap();
+                let payload = StepPayload::Rating { model: model.parse().unwrap(), values: values.to_vec() };
+                let key =
+                    StepKey::Likert { round: attune_study::protocol::RoundId::parse(round).unwrap(), position: m };
+                app.store.complete_step(id, &key, &payload).await.unwrap();
                 row.push(attune_study::analysis::likert_composite(&values).unwrap());
             }
             cells.push(row);

@@ -64,7 +64,7 @@ pub fn train_job(
             Pair { first: 2 * k, second: 2 * k + 1, label: a.answer.label() as f32, head: 0 }
         })
         .collect::<Vec<Pair>>();
-    let seed = study.protocol.seed ^ (job.participant as u64).wrapping_mul(0x9E37_79B9) ^ job.n_answers as u64;
+    let seed = study.protocol.seed ^ (job.participant.get() as u64).wrapping_mul(0x9E37_79B9) ^ job.n_answers as u64;
     let dataset =
         format!("study {} round {} participant {} first {n} answers", study.protocol.slug, r.id, job.participant);
     Ok(CalibratedFeature::train(inputs, r.feature_index, &rows, pairs, dataset, TrainConfig::CALIBRATED_FEATURE, seed))
@@ -171,7 +171,9 @@ async fn run_one(app: &AppState, store: &Store, job: TrainingJob, worker: &str, 
     match outcome {
         Ok(model) => {
             match store.finish_job(&job, &model).await {
-                Ok(()) => tracing::debug!(job = job.id, participant, %round, n_answers, "model stored"),
+                Ok(()) => {
+                    tracing::debug!(job = job.id, participant = participant.get(), %round, n_answers, "model stored")
+                }
                 Err(e) => tracing::error!(job = job.id, error = %e, "storing the model failed"),
             }
             app.jobs_done.notify_waiters();
@@ -181,10 +183,10 @@ async fn run_one(app: &AppState, store: &Store, job: TrainingJob, worker: &str, 
             let retry = training.retry_at_ms(job.attempts, attune_store::now_ms());
             match retry {
                 Some(_) => {
-                    tracing::warn!(job = job.id, participant, %round, n_answers, attempts = job.attempts, %error, "training failed; retrying")
+                    tracing::warn!(job = job.id, participant = participant.get(), %round, n_answers, attempts = job.attempts, %error, "training failed; retrying")
                 }
                 None => {
-                    tracing::error!(job = job.id, participant, %round, n_answers, attempts = job.attempts, %error, "training failed for good; the participant skips this model")
+                    tracing::error!(job = job.id, participant = participant.get(), %round, n_answers, attempts = job.attempts, %error, "training failed for good; the participant skips this model")
                 }
             }
             if let Err(e) = store.fail_job(&job, &error, retry).await {

@@ -453,216 +453,292 @@ fn run_job(
 ) -> Result<ExperimentResults, SamplingError> {
     use rayon::prelude::*;
     let data = Dataset::new(env, config.n_states, seed, 1)?;
-    let human = &config.human;
-    let mut out = ExperimentResults::default();
-    let test_states: Vec<usize> = data.split.test.clone();
-    let test_truth = |i: usize| -> Vec<f64> { test_states.iter().map(|&s| data.table.ground_truth[s][i]).collect() };
-    let test_rows = |m: &[f32], w: usize| -> Vec<f32> {
-        test_states.iter().flat_map(|&s| m[s * w..(s + 1) * w].iter().copied()).collect()
-    };
-
-    // Calibrated features: M_REP queries each, reused by every feature set.
-    let cfg = TrainConfig::CALIBRATED_FEATURE;
-    let train_feature = |i: usize, m: usize, queries: u64| {
-        let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, queries, i as u64));
-        let pairs = data.feature_queries(i, m, human, &mut rng);
-        let rows = &data.table.calibrated_rows[i];
-        CalibratedFeature::train(
-            data.inputs,
-            i,
-            rows,
-            pairs,
-            data.describe(),
-            cfg,
-            derive(seed, env, P_FEATURE_INIT, i as u64),
-        )
-    };
+    let eval = Evaluation::new(config, &data, env, seed);
+    let job = Job { config, env, seed, data, eval };
     // Every unit below is independent and seeded, and collected in order: the workers of the
     // pool steal them, so no core idles while another finishes a job, and the results are
     // the same on any number of threads.
     let features: Vec<CalibratedFeature> =
-        (0..3).into_par_iter().map(|i| train_feature(i, config.m_rep, P_FEATURE_QUERIES)).collect();
-    // Learning curves (Appendix C.2).
-    let curve_units: Vec<(usize, usize)> = (0..3).flat_map(|i| config.curve_m.iter().map(move |&m| (i, m))).collect();
-    out.curves = curve_units
-        .par_iter()
-        .map(|&(i, m)| {
-            let rows = test_rows(&data.table.calibrated_rows[i], InputSpace::CALIBRATED_WIDTH);
-            let cf = train_feature(i, m, P_CURVE);
-            CurvePoint { env, feature: env.features()[i], seed, m, mse: mse(&cf.evaluate_rows(&rows), &test_truth(i)) }
-        })
-        .collect();
+        (0..3).into_par_iter().map(|i| job.train_feature(i, config.m_rep, P_FEATURE_QUERIES)).collect();
+    let mut out = ExperimentResults { curves: job.learning_curves(), ..ExperimentResults::default() };
     if seed == config.seeds[0] {
         out.features.extend(features.iter().cloned());
     }
-
-    // Evaluation pairs and trajectories, shared by every method of this job.
-    let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_EVAL_PAIRS, 0));
-    let eval_pairs: Vec<(usize, usize)> = (0..config.eval_pairs)
-        .map(|_| {
-            let (a, b) = Dataset::draw_pair(&test_states, &mut rng);
-            (a, b)
-        })
-        .collect();
-    let sets: Vec<TrajectorySet> =
-        trajectory_sets(&data.set, &test_states, &config.trajectories, derive(seed, env, P_TRAJECTORIES, 0));
-    let traj_states: Vec<attune_sim::State> =
-        sets.iter().flat_map(|s| s.trajectories.iter().flatten().copied()).collect();
-    let traj_table = StateTable::new(&data.inputs, &traj_states);
-    // Reward accuracy reads a model's values only at the evaluation pairs' states: the models
-    // are evaluated on those (a fifth of the table), the pairs renumbered into them.
-    let mut eval_states: Vec<usize> = eval_pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
-    eval_states.sort_unstable();
-    eval_states.dedup();
-    let local = |s: usize| eval_states.binary_search(&s).unwrap_or_default();
-    let eval_pairs_local: Vec<(usize, usize)> = eval_pairs.iter().map(|&(a, b)| (local(a), local(b))).collect();
-    let eval_table = data.table.subset(&eval_states);
-
     let feature_sets = [FeatureSet::Single(0), FeatureSet::Single(1), FeatureSet::Single(2), FeatureSet::All];
     let per_set: Vec<Vec<ResultRow>> = feature_sets
         .par_iter()
         .map(|&fs| {
-            let flags = fs.flags();
-            let m_rep = if fs == FeatureSet::All { 3 * config.m_rep } else { config.m_rep };
-            let rewards: Vec<GroundTruthReward> = (0..config.test_rewards)
-                .map(|k| {
-                    GroundTruthReward::sample(
-                        env,
-                        flags,
-                        derive(seed, env, P_TEST_REWARD, fs.index() * 1000 + k as u64),
-                    )
-                })
-                .collect();
-            let truth_eval: Vec<Vec<f64>> =
-                rewards.iter().map(|r| eval_states.iter().map(|&i| data.table.reward_value(r, i)).collect()).collect();
-            let truth_traj: Vec<Vec<f64>> = rewards
-                .iter()
-                .map(|r| (0..traj_table.len()).map(|i| traj_table.reward_value(r, i)).collect())
-                .collect();
-            let max_m = config.m_rew.iter().copied().max().unwrap_or(0).max(config.trajectory_m_rew);
-            let queries = |k: usize, skip_equal: bool| -> Vec<Pair> {
-                let mut rng = ChaCha8Rng::seed_from_u64(derive(
-                    seed,
-                    env,
-                    P_REWARD_QUERIES,
-                    fs.index() * 1000 + k as u64 + if skip_equal { 500 } else { 0 },
-                ));
-                data.reward_queries(&rewards[k], max_m, skip_equal, 0, human, &mut rng)
-            };
-            let mut m_values = config.m_rew.clone();
-            if !m_values.contains(&config.trajectory_m_rew) {
-                m_values.push(config.trajectory_m_rew);
-            }
-
-            let per_method: Vec<Vec<ResultRow>> = config
-                .methods
-                .par_iter()
-                .map(|&method| {
-                    let mut rows = Vec::new();
-                    // The representation, and its frozen rows for all states and trajectory states.
-                    let (frozen_all, frozen_traj, width, trunk, rep) = match method {
-                        Method::Calibrated => {
-                            let rep = CalibratedRepresentation {
-                                features: std::array::from_fn(|i| flags[i].then(|| features[i].clone())),
-                            };
-                            (
-                                rep.rows(&data.table.calibrated_rows, &data.table.base),
-                                rep.rows(&traj_table.calibrated_rows, &traj_table.base),
-                                3,
-                                None,
-                                Some(rep),
-                            )
-                        }
-                        Method::Baseline(b) => {
-                            let t = pretrain(&data, b, fs, flags, m_rep, config, seed, env).0;
-                            (
-                                t.predict(&data.table.multitask_rows),
-                                t.predict(&traj_table.multitask_rows),
-                                EMBEDDING,
-                                Some(t),
-                                None,
-                            )
-                        }
-                    };
-                    let frozen_eval = crate::dataset::rows_of(&frozen_all, width, &eval_states);
-                    for variant in [Variant::Frozen, Variant::FineTuned] {
-                        let mut acc_sum = vec![0.0; m_values.len()];
-                        let mut acc_n = vec![0usize; m_values.len()];
-                        let mut traj_sum = 0.0;
-                        let mut traj_n = 0usize;
-                        for k in 0..config.test_rewards {
-                            let all_queries = queries(k, method == Method::Calibrated);
-                            for (mi, &m) in m_values.iter().enumerate() {
-                                let pairs = &all_queries[..m.min(all_queries.len())];
-                                let init = derive(seed, env, P_REWARD_INIT, fs.index() * 1000 + k as u64);
-                                let model = learn_reward(
-                                    method,
-                                    variant,
-                                    pairs,
-                                    init,
-                                    &frozen_all,
-                                    width,
-                                    trunk.as_ref(),
-                                    rep.as_ref(),
-                                    &data,
-                                );
-                                if config.m_rew.contains(&m) {
-                                    let pred = evaluate(&model, &eval_table, &frozen_eval);
-                                    if let Some(a) = reward_accuracy(&pred, &truth_eval[k], &eval_pairs_local) {
-                                        acc_sum[mi] += a;
-                                        acc_n[mi] += 1;
-                                    }
-                                }
-                                if m == config.trajectory_m_rew && !sets.is_empty() {
-                                    let pred = evaluate(&model, &traj_table, &frozen_traj);
-                                    let mut offset = 0;
-                                    for set in &sets {
-                                        let mut learned = Vec::new();
-                                        let mut truth = Vec::new();
-                                        for t in &set.trajectories {
-                                            let n = t.len();
-                                            learned
-                                                .push(pred[offset..offset + n].iter().map(|&v| v as f64).sum::<f64>());
-                                            truth.push(truth_traj[k][offset..offset + n].iter().sum::<f64>());
-                                            offset += n;
-                                        }
-                                        if let Some(v) = induced_trajectory_reward(&learned, &truth) {
-                                            traj_sum += v;
-                                            traj_n += 1;
-                                        }
-                                    }
-                                }
-                            }
-                        }
-                        let row = |m: usize, metric: Metric, value: f64| ResultRow {
-                            env,
-                            experiment: fs.experiment(),
-                            feature_set: fs,
-                            method,
-                            variant,
-                            seed,
-                            m_rew: m,
-                            metric,
-                            value,
-                        };
-                        for (mi, &m) in m_values.iter().enumerate() {
-                            if acc_n[mi] > 0 {
-                                rows.push(row(m, Metric::RewardAccuracy, acc_sum[mi] / acc_n[mi] as f64));
-                            }
-                        }
-                        if traj_n > 0 {
-                            rows.push(row(config.trajectory_m_rew, Metric::TrajectoryReward, traj_sum / traj_n as f64));
-                        }
-                    }
-                    rows
-                })
-                .collect();
+            let rows = job.feature_set_rows(fs, &features);
             progress();
-            per_method.into_iter().flatten().collect()
+            rows
         })
         .collect();
     out.rows.extend(per_set.into_iter().flatten());
     Ok(out)
+}
+
+/// One job (environment x seed): its data set and the states every method is scored on.
+struct Job<'a> {
+    config: &'a ExperimentConfig,
+    env: Environment,
+    seed: u64,
+    data: Dataset,
+    eval: Evaluation,
+}
+
+/// Where a job's learned rewards are scored, shared by every method so that they are compared on
+/// the same pairs and trajectories.
+struct Evaluation {
+    /// The states of the evaluation pairs, sorted: reward accuracy reads a model's values only
+    /// there, so the models are evaluated on those (a fifth of the table).
+    states: Vec<usize>,
+    /// The evaluation pairs, numbered into `states`.
+    pairs: Vec<(usize, usize)>,
+    /// The data set's table at `states`.
+    table: StateTable,
+    /// Trajectory sets for the induced-trajectory reward.
+    trajectory_sets: Vec<TrajectorySet>,
+    /// Every state of every trajectory, in the sets' order.
+    trajectory_table: StateTable,
+}
+
+impl Evaluation {
+    fn new(config: &ExperimentConfig, data: &Dataset, env: Environment, seed: u64) -> Evaluation {
+        let test_states = &data.split.test;
+        let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_EVAL_PAIRS, 0));
+        let pairs: Vec<(usize, usize)> =
+            (0..config.eval_pairs).map(|_| Dataset::draw_pair(test_states, &mut rng)).collect();
+        let trajectory_sets =
+            trajectory_sets(&data.set, test_states, &config.trajectories, derive(seed, env, P_TRAJECTORIES, 0));
+        let traj_states: Vec<attune_sim::State> =
+            trajectory_sets.iter().flat_map(|s| s.trajectories.iter().flatten().copied()).collect();
+        let trajectory_table = StateTable::new(&data.inputs, &traj_states);
+        let mut states: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
+        states.sort_unstable();
+        states.dedup();
+        let local = |s: usize| states.binary_search(&s).unwrap_or_default();
+        let pairs = pairs.iter().map(|&(a, b)| (local(a), local(b))).collect();
+        let table = data.table.subset(&states);
+        Evaluation { states, pairs, table, trajectory_sets, trajectory_table }
+    }
+}
+
+/// The test rewards of one feature set and what they are worth at the evaluation states.
+struct TestRewards {
+    fs: FeatureSet,
+    flags: [bool; 3],
+    rewards: Vec<GroundTruthReward>,
+    /// Per reward, its value at each of [`Evaluation::states`].
+    truth_eval: Vec<Vec<f64>>,
+    /// Per reward, its value at each trajectory state.
+    truth_traj: Vec<Vec<f64>>,
+    /// The reward query counts learned from: `m_rew` and the trajectory experiment's.
+    m_values: Vec<usize>,
+}
+
+/// A method's representation: its features for every state and every trajectory state.
+struct Representation {
+    all: Vec<f32>,
+    trajectories: Vec<f32>,
+    width: usize,
+    trunk: Option<Mlp>,
+    calibrated: Option<CalibratedRepresentation>,
+}
+
+impl Job<'_> {
+    /// Calibrated feature `i` from `m` queries; `purpose` keeps the draws of the features used
+    /// by every feature set apart from those of the learning curves.
+    fn train_feature(&self, i: usize, m: usize, purpose: u64) -> CalibratedFeature {
+        let (data, env, seed) = (&self.data, self.env, self.seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, purpose, i as u64));
+        let pairs = data.feature_queries(i, m, &self.config.human, &mut rng);
+        CalibratedFeature::train(
+            data.inputs,
+            i,
+            &data.table.calibrated_rows[i],
+            pairs,
+            data.describe(),
+            TrainConfig::CALIBRATED_FEATURE,
+            derive(seed, env, P_FEATURE_INIT, i as u64),
+        )
+    }
+
+    /// The learning curves of Appendix C.2: each feature's test error after `curve_m` queries.
+    fn learning_curves(&self) -> Vec<CurvePoint> {
+        use rayon::prelude::*;
+        let test = &self.data.split.test;
+        let units: Vec<(usize, usize)> =
+            (0..3).flat_map(|i| self.config.curve_m.iter().map(move |&m| (i, m))).collect();
+        units
+            .par_iter()
+            .map(|&(i, m)| {
+                let w = InputSpace::CALIBRATED_WIDTH;
+                let all = &self.data.table.calibrated_rows[i];
+                let rows: Vec<f32> = test.iter().flat_map(|&s| all[s * w..(s + 1) * w].iter().copied()).collect();
+                let truth: Vec<f64> = test.iter().map(|&s| self.data.table.ground_truth[s][i]).collect();
+                let cf = self.train_feature(i, m, P_CURVE);
+                CurvePoint {
+                    env: self.env,
+                    feature: self.env.features()[i],
+                    seed: self.seed,
+                    m,
+                    mse: mse(&cf.evaluate_rows(&rows), &truth),
+                }
+            })
+            .collect()
+    }
+
+    /// Every method's rows for feature set `fs`.
+    fn feature_set_rows(&self, fs: FeatureSet, features: &[CalibratedFeature]) -> Vec<ResultRow> {
+        use rayon::prelude::*;
+        let (config, env, seed) = (self.config, self.env, self.seed);
+        let flags = fs.flags();
+        let rewards: Vec<GroundTruthReward> = (0..config.test_rewards)
+            .map(|k| {
+                GroundTruthReward::sample(env, flags, derive(seed, env, P_TEST_REWARD, fs.index() * 1000 + k as u64))
+            })
+            .collect();
+        let truth_eval = rewards
+            .iter()
+            .map(|r| self.eval.states.iter().map(|&i| self.data.table.reward_value(r, i)).collect())
+            .collect();
+        let traj = &self.eval.trajectory_table;
+        let truth_traj = rewards.iter().map(|r| (0..traj.len()).map(|i| traj.reward_value(r, i)).collect()).collect();
+        let mut m_values = config.m_rew.clone();
+        if !m_values.contains(&config.trajectory_m_rew) {
+            m_values.push(config.trajectory_m_rew);
+        }
+        let test = TestRewards { fs, flags, rewards, truth_eval, truth_traj, m_values };
+        let per_method: Vec<Vec<ResultRow>> =
+            config.methods.par_iter().map(|&method| self.method_rows(&test, method, features)).collect();
+        per_method.into_iter().flatten().collect()
+    }
+
+    /// The reward queries answered for test reward `k`: as many as the largest count learned from.
+    fn reward_queries(&self, test: &TestRewards, k: usize, skip_equal: bool) -> Vec<Pair> {
+        let config = self.config;
+        let max_m = config.m_rew.iter().copied().max().unwrap_or(0).max(config.trajectory_m_rew);
+        let unit = test.fs.index() * 1000 + k as u64 + if skip_equal { 500 } else { 0 };
+        let mut rng = ChaCha8Rng::seed_from_u64(derive(self.seed, self.env, P_REWARD_QUERIES, unit));
+        self.data.reward_queries(&test.rewards[k], max_m, skip_equal, 0, &config.human, &mut rng)
+    }
+
+    /// Method `method`'s representation for a feature set: the calibrated features it names, or
+    /// a baseline's pre-trained trunk.
+    fn representation(&self, test: &TestRewards, method: Method, features: &[CalibratedFeature]) -> Representation {
+        let (data, traj) = (&self.data, &self.eval.trajectory_table);
+        match method {
+            Method::Calibrated => {
+                let rep = CalibratedRepresentation {
+                    features: std::array::from_fn(|i| test.flags[i].then(|| features[i].clone())),
+                };
+                Representation {
+                    all: rep.rows(&data.table.calibrated_rows, &data.table.base),
+                    trajectories: rep.rows(&traj.calibrated_rows, &traj.base),
+                    width: 3,
+                    trunk: None,
+                    calibrated: Some(rep),
+                }
+            }
+            Method::Baseline(b) => {
+                let fs = test.fs;
+                let m_rep = if fs == FeatureSet::All { 3 * self.config.m_rep } else { self.config.m_rep };
+                let t = pretrain(data, b, fs, test.flags, m_rep, self.config, self.seed, self.env).0;
+                Representation {
+                    all: t.predict(&data.table.multitask_rows),
+                    trajectories: t.predict(&traj.multitask_rows),
+                    width: EMBEDDING,
+                    trunk: Some(t),
+                    calibrated: None,
+                }
+            }
+        }
+    }
+
+    /// One method's rows for a feature set: reward accuracy at each `m_rew` and the induced
+    /// trajectory reward, frozen and fine-tuned, each averaged over the test rewards.
+    fn method_rows(&self, test: &TestRewards, method: Method, features: &[CalibratedFeature]) -> Vec<ResultRow> {
+        let config = self.config;
+        let rep = self.representation(test, method, features);
+        let frozen_eval = crate::dataset::rows_of(&rep.all, rep.width, &self.eval.states);
+        let mut rows = Vec::new();
+        for variant in [Variant::Frozen, Variant::FineTuned] {
+            let mut acc_sum = vec![0.0; test.m_values.len()];
+            let mut acc_n = vec![0usize; test.m_values.len()];
+            let (mut traj_sum, mut traj_n) = (0.0, 0usize);
+            for k in 0..config.test_rewards {
+                let all_queries = self.reward_queries(test, k, method == Method::Calibrated);
+                for (mi, &m) in test.m_values.iter().enumerate() {
+                    let pairs = &all_queries[..m.min(all_queries.len())];
+                    let init = derive(self.seed, self.env, P_REWARD_INIT, test.fs.index() * 1000 + k as u64);
+                    let model = learn_reward(
+                        method,
+                        variant,
+                        pairs,
+                        init,
+                        &rep.all,
+                        rep.width,
+                        rep.trunk.as_ref(),
+                        rep.calibrated.as_ref(),
+                        &self.data,
+                    );
+                    if config.m_rew.contains(&m) {
+                        let pred = evaluate(&model, &self.eval.table, &frozen_eval);
+                        if let Some(a) = reward_accuracy(&pred, &test.truth_eval[k], &self.eval.pairs) {
+                            acc_sum[mi] += a;
+                            acc_n[mi] += 1;
+                        }
+                    }
+                    if m == config.trajectory_m_rew && !self.eval.trajectory_sets.is_empty() {
+                        let pred = evaluate(&model, &self.eval.trajectory_table, &rep.trajectories);
+                        for v in self.induced_trajectory_rewards(&pred, &test.truth_traj[k]) {
+                            traj_sum += v;
+                            traj_n += 1;
+                        }
+                    }
+                }
+            }
+            let row = |m: usize, metric: Metric, value: f64| ResultRow {
+                env: self.env,
+                experiment: test.fs.experiment(),
+                feature_set: test.fs,
+                method,
+                variant,
+                seed: self.seed,
+                m_rew: m,
+                metric,
+                value,
+            };
+            for (mi, &m) in test.m_values.iter().enumerate() {
+                if acc_n[mi] > 0 {
+                    rows.push(row(m, Metric::RewardAccuracy, acc_sum[mi] / acc_n[mi] as f64));
+                }
+            }
+            if traj_n > 0 {
+                rows.push(row(config.trajectory_m_rew, Metric::TrajectoryReward, traj_sum / traj_n as f64));
+            }
+        }
+        rows
+    }
+
+    /// Per trajectory set, the induced trajectory reward of learned values `pred` against the
+    /// true `truth` (both per trajectory state); sets where it is undefined are left out.
+    fn induced_trajectory_rewards(&self, pred: &[f32], truth: &[f64]) -> Vec<f64> {
+        let mut offset = 0;
+        let mut out = Vec::new();
+        for set in &self.eval.trajectory_sets {
+            let mut learned = Vec::new();
+            let mut true_sums = Vec::new();
+            for t in &set.trajectories {
+                let n = t.len();
+                learned.push(pred[offset..offset + n].iter().map(|&v| v as f64).sum::<f64>());
+                true_sums.push(truth[offset..offset + n].iter().sum::<f64>());
+                offset += n;
+            }
+            out.extend(induced_trajectory_reward(&learned, &true_sums));
+        }
+        out
+    }
 }
 
 /// Pre-trains baseline `b` for feature set `fs` on `m_rep` queries: the trunk, and (unless

@@ -57,13 +57,15 @@ impl std::fmt::Display for Strategy {
     }
 }
 
+/// A name that is not one of [`Strategy::ALL`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a selection strategy (uniform, disagreement, information)")]
+pub struct UnknownStrategy(pub String);
+
 impl std::str::FromStr for Strategy {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Strategy, String> {
-        Strategy::ALL
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("`{s}` is not a selection strategy (uniform, disagreement, information)"))
+    type Err = UnknownStrategy;
+    fn from_str(s: &str) -> Result<Strategy, UnknownStrategy> {
+        Strategy::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| UnknownStrategy(s.to_string()))
     }
 }
 

@@ -47,6 +47,7 @@ mod image;
 mod instances;
 mod legend;
 mod mesh;
+mod pipelines;
 mod renderer;
 mod scene;
 

@@ -7,14 +7,15 @@ use wgpu::util::DeviceExt;
 use crate::cloud_shadow::{self, CloudShadow};
 use crate::error::{INSTALL_HINT, RenderError};
 use crate::image::Image;
-use crate::instances::{self, GlowInstance, Instances, MeshInstance, PointVertex, ShadowInstance};
+use crate::instances::{self, Instances};
 use crate::legend;
 use crate::mesh::{self, Mesh};
+use crate::pipelines::Pipelines;
 use crate::scene::{Camera, CameraPreset, Frame};
 use glam::{Mat4, Vec3, Vec4};
 
-const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
-const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+pub(crate) const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8UnormSrgb;
+pub(crate) const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
 /// Largest side accepted, whatever the adapter allows: bigger frames are never useful here and
 /// would make one request hold the renderer for seconds.
 const MAX_SIDE: u32 = 8192;
@@ -190,14 +191,6 @@ struct Prepared {
     background: [f32; 3],
 }
 
-struct Pipelines {
-    mesh: wgpu::RenderPipeline,
-    points: wgpu::RenderPipeline,
-    shadow: wgpu::RenderPipeline,
-    glow: wgpu::RenderPipeline,
-    cloud_shadow: wgpu::RenderPipeline,
-}
-
 /// The off-screen renderer. Build one per process with [`Renderer::new`] and share it (it is
 /// `Send + Sync`) across sessions: adapter, device, pipelines and meshes are made once, and the
 /// targets of each image size are reused, so a frame costs only its drawing and readback.
@@ -320,115 +313,22 @@ impl Renderer {
                 slot.get_or_insert_with(|| e.to_string());
             }
         }));
-
-        let features = |f| adapter.get_texture_format_features(f).flags;
-        let msaa_ok =
-            features(COLOR_FORMAT).sample_count_supported(4) && features(DEPTH_FORMAT).sample_count_supported(4);
-        let want = match aa {
-            Antialiasing::Msaa4 => true,
-            Antialiasing::Off | Antialiasing::Fxaa => false,
-            Antialiasing::Auto => info.device_type != wgpu::DeviceType::Cpu || AUTO_MSAA_ON_CPU,
-        };
-        let sample_count = if want && msaa_ok { 4 } else { 1 };
+        let sample_count = sample_count(&adapter, &info, aa);
         // FXAA wherever MSAA is not on, unless edges were asked to stay as drawn.
         let fxaa = sample_count == 1 && aa != Antialiasing::Off;
-        let max_side = limits.max_texture_dimension_2d.min(MAX_SIDE);
-
-        let globals_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("globals"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: wgpu::BufferSize::new(GLOBALS_BYTES),
-                },
-                count: None,
-            }],
-        });
-        let cloud_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("cloud shadow"),
-            entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Texture {
-                        sample_type: wgpu::TextureSampleType::Float { filterable: true },
-                        view_dimension: wgpu::TextureViewDimension::D2,
-                        multisampled: false,
-                    },
-                    count: None,
-                },
-                wgpu::BindGroupLayoutEntry {
-                    binding: 1,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
-                    count: None,
-                },
-            ],
-        });
-        let pipelines = build_pipelines(&device, &globals_layout, &cloud_layout, sample_count);
-        let side = cloud_shadow::SIDE as u32;
-        let cloud_texture = device.create_texture(&wgpu::TextureDescriptor {
-            label: Some("cloud shadow"),
-            size: wgpu::Extent3d { width: side, height: side, depth_or_array_layers: 1 },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::R8Unorm,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
-            label: Some("cloud shadow"),
-            mag_filter: wgpu::FilterMode::Linear,
-            min_filter: wgpu::FilterMode::Linear,
-            ..Default::default()
-        });
-        let cloud_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("cloud shadow"),
-            layout: &cloud_layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::TextureView(&cloud_texture.create_view(&Default::default())),
-                },
-                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&sampler) },
-            ],
-        });
+        let (globals_layout, cloud_layout) = bind_group_layouts(&device);
+        let pipelines = Pipelines::new(&device, &globals_layout, &cloud_layout, sample_count);
         let unit_meshes =
             [mesh::sphere(20, 12), mesh::sphere(12, 8), mesh::cylinder(20), mesh::cylinder(12), mesh::cube()]
                 .map(|m| upload_mesh(&device, &m));
-        let globals = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("globals"),
-            size: GLOBALS_BYTES,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("globals"),
-            layout: &globals_layout,
-            entries: &[wgpu::BindGroupEntry { binding: 0, resource: globals.as_entire_binding() }],
-        });
-        let scratch = Scratch {
-            globals,
-            bind_group,
-            meshes: GrowBuffer::new("mesh instances"),
-            points: GrowBuffer::new("point instances"),
-            shadows: GrowBuffer::new("shadow instances"),
-            glows: GrowBuffer::new("glow instances"),
-            cloud_texture,
-            cloud_bind_group,
-            targets: Vec::new(),
-        };
+        let scratch = Scratch::new(&device, &globals_layout, &cloud_layout);
         let r = Renderer {
             device,
             queue,
             info,
             sample_count,
             fxaa,
-            max_side,
+            max_side: limits.max_texture_dimension_2d.min(MAX_SIDE),
             pipelines,
             unit_meshes,
             scratch: Mutex::new(scratch),
@@ -520,117 +420,11 @@ impl Renderer {
     }
 
     fn draw(&self, s: &mut Scratch, p: &Prepared, width: u32, height: u32, smooth: bool) -> Result<Image, RenderError> {
-        let (device, queue) = (&self.device, &self.queue);
-        let (inst, cloud, bg) = (&p.instances, p.cloud.as_ref(), p.background);
-        let meshes = inst.meshes();
-        queue.write_buffer(&s.globals, 0, bytemuck::bytes_of(&p.globals));
-        s.meshes.upload(device, queue, bytemuck::cast_slice(&meshes));
-        s.points.upload(device, queue, bytemuck::cast_slice(&inst.points));
-        s.shadows.upload(device, queue, bytemuck::cast_slice(&inst.shadows));
-        s.glows.upload(device, queue, bytemuck::cast_slice(&inst.glows));
-        if let Some(c) = cloud {
-            let side = cloud_shadow::SIDE as u32;
-            queue.write_texture(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &s.cloud_texture,
-                    mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                &c.texels,
-                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(side), rows_per_image: Some(side) },
-                wgpu::Extent3d { width: side, height: side, depth_or_array_layers: 1 },
-            );
-        }
-
-        let t = match s.targets.iter().position(|t| t.width == width && t.height == height) {
-            Some(i) => {
-                let t = s.targets.remove(i);
-                s.targets.push(t);
-                s.targets.last().expect("just pushed")
-            }
-            None => {
-                if s.targets.len() >= CACHED_SIZES {
-                    s.targets.remove(0);
-                }
-                s.targets.push(create_targets(device, width, height, self.sample_count));
-                s.targets.last().expect("just pushed")
-            }
-        };
-
-        let mut encoder = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
-        {
-            let (view, resolve) = match &t.msaa {
-                Some(m) => (m, Some(&t.resolve_view)),
-                None => (&t.resolve_view, None),
-            };
-            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("scene"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view,
-                    depth_slice: None,
-                    resolve_target: resolve,
-                    ops: wgpu::Operations {
-                        load: wgpu::LoadOp::Clear(wgpu::Color {
-                            r: bg[0] as f64,
-                            g: bg[1] as f64,
-                            b: bg[2] as f64,
-                            a: 1.0,
-                        }),
-                        store: if resolve.is_some() { wgpu::StoreOp::Discard } else { wgpu::StoreOp::Store },
-                    },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &t.depth,
-                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            pass.set_bind_group(0, &s.bind_group, &[]);
-
-            // Opaque primitives, one instanced draw per unit mesh.
-            let counts = inst.counts();
-            if counts.iter().any(|&c| c > 0) {
-                pass.set_pipeline(&self.pipelines.mesh);
-                pass.set_vertex_buffer(1, s.meshes.slice(std::mem::size_of_val(meshes.as_slice())));
-                let mut first = 0;
-                for (m, &n) in self.unit_meshes.iter().zip(&counts) {
-                    if n > 0 {
-                        pass.set_vertex_buffer(0, m.vertices.slice(..));
-                        pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint16);
-                        pass.draw_indexed(0..m.index_count, 0, first..first + n);
-                    }
-                    first += n;
-                }
-            }
-            let np = inst.point_count();
-            if np > 0 {
-                pass.set_pipeline(&self.pipelines.points);
-                pass.set_vertex_buffer(0, s.points.slice(std::mem::size_of_val(inst.points.as_slice())));
-                pass.draw(0..3 * np, 0..1);
-            }
-            // Shadows go after the casters so the depth test hides them under solid things.
-            let ns = inst.shadows.len() as u32;
-            if ns > 0 {
-                pass.set_pipeline(&self.pipelines.shadow);
-                pass.set_vertex_buffer(0, s.shadows.slice(std::mem::size_of_val(inst.shadows.as_slice())));
-                pass.draw(0..6, 0..ns);
-            }
-            if cloud.is_some() {
-                pass.set_pipeline(&self.pipelines.cloud_shadow);
-                pass.set_bind_group(1, &s.cloud_bind_group, &[]);
-                pass.draw(0..6, 0..1);
-            }
-            let ng = inst.glows.len() as u32;
-            if ng > 0 {
-                pass.set_pipeline(&self.pipelines.glow);
-                pass.set_vertex_buffer(0, s.glows.slice(std::mem::size_of_val(inst.glows.as_slice())));
-                pass.draw(0..6, 0..ng);
-            }
-        }
+        let mesh_bytes = s.upload(&self.device, &self.queue, p);
+        s.use_targets(&self.device, width, height, self.sample_count);
+        let t = s.targets.last().expect("use_targets leaves the size's targets last");
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
+        self.encode_scene(&mut encoder, s, t, p, mesh_bytes);
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
                 texture: &t.resolve,
@@ -648,14 +442,104 @@ impl Renderer {
             },
             wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
         );
-        queue.submit([encoder.finish()]);
+        self.queue.submit([encoder.finish()]);
+        let rgba = self.read_back(t, smooth)?;
+        self.take_device_error()?;
+        Ok(Image { width, height, rgba })
+    }
 
+    /// The scene's one render pass: opaque things first, then what is blended over them.
+    fn encode_scene(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        s: &Scratch,
+        t: &Targets,
+        p: &Prepared,
+        mesh_bytes: usize,
+    ) {
+        let (inst, bg) = (&p.instances, p.background);
+        let (view, resolve) = match &t.msaa {
+            Some(m) => (m, Some(&t.resolve_view)),
+            None => (&t.resolve_view, None),
+        };
+        let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("scene"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view,
+                depth_slice: None,
+                resolve_target: resolve,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color {
+                        r: bg[0] as f64,
+                        g: bg[1] as f64,
+                        b: bg[2] as f64,
+                        a: 1.0,
+                    }),
+                    store: if resolve.is_some() { wgpu::StoreOp::Discard } else { wgpu::StoreOp::Store },
+                },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &t.depth,
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        pass.set_bind_group(0, &s.bind_group, &[]);
+
+        // Opaque primitives, one instanced draw per unit mesh.
+        let counts = inst.counts();
+        if counts.iter().any(|&c| c > 0) {
+            pass.set_pipeline(&self.pipelines.mesh);
+            pass.set_vertex_buffer(1, s.meshes.slice(mesh_bytes));
+            let mut first = 0;
+            for (m, &n) in self.unit_meshes.iter().zip(&counts) {
+                if n > 0 {
+                    pass.set_vertex_buffer(0, m.vertices.slice(..));
+                    pass.set_index_buffer(m.indices.slice(..), wgpu::IndexFormat::Uint16);
+                    pass.draw_indexed(0..m.index_count, 0, first..first + n);
+                }
+                first += n;
+            }
+        }
+        let np = inst.point_count();
+        if np > 0 {
+            pass.set_pipeline(&self.pipelines.points);
+            pass.set_vertex_buffer(0, s.points.slice(std::mem::size_of_val(inst.points.as_slice())));
+            pass.draw(0..3 * np, 0..1);
+        }
+        // Shadows go after the casters so the depth test hides them under solid things.
+        let ns = inst.shadows.len() as u32;
+        if ns > 0 {
+            pass.set_pipeline(&self.pipelines.shadow);
+            pass.set_vertex_buffer(0, s.shadows.slice(std::mem::size_of_val(inst.shadows.as_slice())));
+            pass.draw(0..6, 0..ns);
+        }
+        if p.cloud.is_some() {
+            pass.set_pipeline(&self.pipelines.cloud_shadow);
+            pass.set_bind_group(1, &s.cloud_bind_group, &[]);
+            pass.draw(0..6, 0..1);
+        }
+        let ng = inst.glows.len() as u32;
+        if ng > 0 {
+            pass.set_pipeline(&self.pipelines.glow);
+            pass.set_vertex_buffer(0, s.glows.slice(std::mem::size_of_val(inst.glows.as_slice())));
+            pass.draw(0..6, 0..ng);
+        }
+    }
+
+    /// Waits for the frame and copies it out of the readback buffer as tight RGBA rows,
+    /// smoothing it with FXAA on the way when `smooth`.
+    fn read_back(&self, t: &Targets, smooth: bool) -> Result<Vec<u8>, RenderError> {
+        let (width, height) = (t.width, t.height);
         let slice = t.readback.slice(..);
         let (tx, rx) = std::sync::mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::Readback(e.to_string()))?;
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| RenderError::Readback(e.to_string()))?;
         rx.recv()
             .map_err(|_| RenderError::Readback("map callback dropped".into()))?
             .map_err(|e| RenderError::Readback(e.to_string()))?;
@@ -678,9 +562,163 @@ impl Renderer {
             }
         }
         t.readback.unmap();
-        self.take_device_error()?;
-        Ok(Image { width, height, rgba })
+        Ok(rgba)
     }
+}
+
+impl Scratch {
+    fn new(
+        device: &wgpu::Device,
+        globals_layout: &wgpu::BindGroupLayout,
+        cloud_layout: &wgpu::BindGroupLayout,
+    ) -> Scratch {
+        let side = cloud_shadow::SIDE as u32;
+        let cloud_texture = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("cloud shadow"),
+            size: wgpu::Extent3d { width: side, height: side, depth_or_array_layers: 1 },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::R8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("cloud shadow"),
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            ..Default::default()
+        });
+        let cloud_bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("cloud shadow"),
+            layout: cloud_layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::TextureView(&cloud_texture.create_view(&Default::default())),
+                },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&sampler) },
+            ],
+        });
+        let globals = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("globals"),
+            size: GLOBALS_BYTES,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("globals"),
+            layout: globals_layout,
+            entries: &[wgpu::BindGroupEntry { binding: 0, resource: globals.as_entire_binding() }],
+        });
+        Scratch {
+            globals,
+            bind_group,
+            meshes: GrowBuffer::new("mesh instances"),
+            points: GrowBuffer::new("point instances"),
+            shadows: GrowBuffer::new("shadow instances"),
+            glows: GrowBuffer::new("glow instances"),
+            cloud_texture,
+            cloud_bind_group,
+            targets: Vec::new(),
+        }
+    }
+
+    /// Writes a frame's globals, instances and cloud shadow to the GPU; the bytes of mesh
+    /// instances written, which the mesh draw reads.
+    fn upload(&mut self, device: &wgpu::Device, queue: &wgpu::Queue, p: &Prepared) -> usize {
+        let inst = &p.instances;
+        let meshes = inst.meshes();
+        queue.write_buffer(&self.globals, 0, bytemuck::bytes_of(&p.globals));
+        self.meshes.upload(device, queue, bytemuck::cast_slice(&meshes));
+        self.points.upload(device, queue, bytemuck::cast_slice(&inst.points));
+        self.shadows.upload(device, queue, bytemuck::cast_slice(&inst.shadows));
+        self.glows.upload(device, queue, bytemuck::cast_slice(&inst.glows));
+        if let Some(c) = &p.cloud {
+            let side = cloud_shadow::SIDE as u32;
+            queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &self.cloud_texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                &c.texels,
+                wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(side), rows_per_image: Some(side) },
+                wgpu::Extent3d { width: side, height: side, depth_or_array_layers: 1 },
+            );
+        }
+        std::mem::size_of_val(meshes.as_slice())
+    }
+
+    /// Puts the targets of `width` x `height` last in `targets`, made if none are kept (the
+    /// least recently used size gives way).
+    fn use_targets(&mut self, device: &wgpu::Device, width: u32, height: u32, samples: u32) {
+        match self.targets.iter().position(|t| t.width == width && t.height == height) {
+            Some(i) => {
+                let t = self.targets.remove(i);
+                self.targets.push(t);
+            }
+            None => {
+                if self.targets.len() >= CACHED_SIZES {
+                    self.targets.remove(0);
+                }
+                self.targets.push(create_targets(device, width, height, samples));
+            }
+        }
+    }
+}
+
+/// 4x MSAA where the adapter supports it and it is wanted: asked for, or left to attune on a
+/// GPU (on a CPU rasteriser it costs more than FXAA gives back, unless [`AUTO_MSAA_ON_CPU`]).
+fn sample_count(adapter: &wgpu::Adapter, info: &wgpu::AdapterInfo, aa: Antialiasing) -> u32 {
+    let features = |f| adapter.get_texture_format_features(f).flags;
+    let msaa_ok = features(COLOR_FORMAT).sample_count_supported(4) && features(DEPTH_FORMAT).sample_count_supported(4);
+    let want = match aa {
+        Antialiasing::Msaa4 => true,
+        Antialiasing::Off | Antialiasing::Fxaa => false,
+        Antialiasing::Auto => info.device_type != wgpu::DeviceType::Cpu || AUTO_MSAA_ON_CPU,
+    };
+    if want && msaa_ok { 4 } else { 1 }
+}
+
+/// The globals uniform (group 0) and the cloud shadow's texture and sampler (group 1).
+fn bind_group_layouts(device: &wgpu::Device) -> (wgpu::BindGroupLayout, wgpu::BindGroupLayout) {
+    let globals = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("globals"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: wgpu::BufferSize::new(GLOBALS_BYTES),
+            },
+            count: None,
+        }],
+    });
+    let cloud = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("cloud shadow"),
+        entries: &[
+            wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                },
+                count: None,
+            },
+            wgpu::BindGroupLayoutEntry {
+                binding: 1,
+                visibility: wgpu::ShaderStages::FRAGMENT,
+                ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                count: None,
+            },
+        ],
+    });
+    (globals, cloud)
 }
 
 /// A frame with one of everything the pipelines draw.
@@ -811,178 +849,6 @@ fn create_targets(device: &wgpu::Device, width: u32, height: u32, samples: u32) 
         mapped_at_creation: false,
     });
     Targets { width, height, msaa, depth, resolve, resolve_view, readback, padded_row }
-}
-
-fn build_pipelines(
-    device: &wgpu::Device,
-    globals: &wgpu::BindGroupLayout,
-    cloud: &wgpu::BindGroupLayout,
-    samples: u32,
-) -> Pipelines {
-    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("globals"),
-        bind_group_layouts: &[Some(globals)],
-        immediate_size: 0,
-    });
-    let cloud_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-        label: Some("globals + cloud shadow"),
-        bind_group_layouts: &[Some(globals), Some(cloud)],
-        immediate_size: 0,
-    });
-    let module = |label, src: &str| {
-        device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some(label),
-            source: wgpu::ShaderSource::Wgsl(src.into()),
-        })
-    };
-    let mesh_sm = module("mesh.wgsl", include_str!("../../../shaders/mesh.wgsl"));
-    let points_sm = module("points.wgsl", include_str!("../../../shaders/points.wgsl"));
-    let shadow_sm = module("shadow.wgsl", include_str!("../../../shaders/shadow.wgsl"));
-    let cloud_sm = module("cloud_shadow.wgsl", include_str!("../../../shaders/cloud_shadow.wgsl"));
-    let glow_sm = module("glow.wgsl", include_str!("../../../shaders/glow.wgsl"));
-
-    let depth = |write: bool, compare| {
-        Some(wgpu::DepthStencilState {
-            format: DEPTH_FORMAT,
-            depth_write_enabled: Some(write),
-            depth_compare: Some(compare),
-            stencil: Default::default(),
-            bias: Default::default(),
-        })
-    };
-    let multisample = wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false };
-    let target = |blend, write_mask| [Some(wgpu::ColorTargetState { format: COLOR_FORMAT, blend, write_mask })];
-
-    let f32x4 = |loc: u32, offset: u64| wgpu::VertexAttribute {
-        format: wgpu::VertexFormat::Float32x4,
-        offset,
-        shader_location: loc,
-    };
-    let mesh_vertex = [
-        wgpu::VertexAttribute { format: wgpu::VertexFormat::Float32x3, offset: 0, shader_location: 0 },
-        wgpu::VertexAttribute { format: wgpu::VertexFormat::Float32x3, offset: 12, shader_location: 1 },
-    ];
-    let mesh_instance = [f32x4(2, 0), f32x4(3, 16), f32x4(4, 32), f32x4(5, 48), f32x4(6, 64)];
-    let point_instance = [
-        wgpu::VertexAttribute { format: wgpu::VertexFormat::Float32x3, offset: 0, shader_location: 0 },
-        wgpu::VertexAttribute { format: wgpu::VertexFormat::Unorm16x4, offset: 12, shader_location: 1 },
-    ];
-    let shadow_instance = [f32x4(0, 0), f32x4(1, 16), f32x4(2, 32)];
-    let glow_instance = [f32x4(0, 0), f32x4(1, 16)];
-    let instance = |stride: usize, attributes| wgpu::VertexBufferLayout {
-        array_stride: stride as u64,
-        step_mode: wgpu::VertexStepMode::Instance,
-        attributes,
-    };
-
-    let pipeline = |label,
-                    layout: &wgpu::PipelineLayout,
-                    sm: &wgpu::ShaderModule,
-                    buffers: &[Option<wgpu::VertexBufferLayout>],
-                    cull,
-                    depth_stencil,
-                    targets: &[Option<wgpu::ColorTargetState>]| {
-        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some(label),
-            layout: Some(layout),
-            vertex: wgpu::VertexState {
-                module: sm,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers,
-            },
-            primitive: wgpu::PrimitiveState { cull_mode: cull, ..Default::default() },
-            depth_stencil,
-            multisample,
-            fragment: Some(wgpu::FragmentState {
-                module: sm,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets,
-            }),
-            multiview_mask: None,
-            cache: None,
-        })
-    };
-
-    let mesh = pipeline(
-        "mesh",
-        &layout,
-        &mesh_sm,
-        &[
-            Some(wgpu::VertexBufferLayout {
-                array_stride: 24,
-                step_mode: wgpu::VertexStepMode::Vertex,
-                attributes: &mesh_vertex,
-            }),
-            Some(instance(std::mem::size_of::<MeshInstance>(), &mesh_instance)),
-        ],
-        Some(wgpu::Face::Back),
-        depth(true, wgpu::CompareFunction::Less),
-        &target(None, wgpu::ColorWrites::ALL),
-    );
-    let points = pipeline(
-        "points",
-        &layout,
-        &points_sm,
-        &[Some(wgpu::VertexBufferLayout {
-            array_stride: std::mem::size_of::<PointVertex>() as u64,
-            step_mode: wgpu::VertexStepMode::Vertex,
-            attributes: &point_instance,
-        })],
-        None,
-        depth(true, wgpu::CompareFunction::Less),
-        &target(None, wgpu::ColorWrites::ALL),
-    );
-    // Shadows darken what is drawn: colour *= 1 - darkness; alpha untouched.
-    let darken = wgpu::BlendState {
-        color: wgpu::BlendComponent {
-            src_factor: wgpu::BlendFactor::Zero,
-            dst_factor: wgpu::BlendFactor::OneMinusSrcAlpha,
-            operation: wgpu::BlendOperation::Add,
-        },
-        alpha: wgpu::BlendComponent {
-            src_factor: wgpu::BlendFactor::Zero,
-            dst_factor: wgpu::BlendFactor::One,
-            operation: wgpu::BlendOperation::Add,
-        },
-    };
-    let shadow = pipeline(
-        "shadow",
-        &layout,
-        &shadow_sm,
-        &[Some(instance(std::mem::size_of::<ShadowInstance>(), &shadow_instance))],
-        None,
-        depth(false, wgpu::CompareFunction::LessEqual),
-        &target(Some(darken), wgpu::ColorWrites::COLOR),
-    );
-    let cloud_shadow = pipeline(
-        "cloud shadow",
-        &cloud_layout,
-        &cloud_sm,
-        &[],
-        None,
-        depth(false, wgpu::CompareFunction::LessEqual),
-        &target(Some(darken), wgpu::ColorWrites::COLOR),
-    );
-    let additive = wgpu::BlendState {
-        color: wgpu::BlendComponent {
-            src_factor: wgpu::BlendFactor::One,
-            dst_factor: wgpu::BlendFactor::One,
-            operation: wgpu::BlendOperation::Add,
-        },
-        alpha: wgpu::BlendComponent::REPLACE,
-    };
-    let glow = pipeline(
-        "glow",
-        &layout,
-        &glow_sm,
-        &[Some(instance(std::mem::size_of::<GlowInstance>(), &glow_instance))],
-        None,
-        depth(false, wgpu::CompareFunction::LessEqual),
-        &target(Some(additive), wgpu::ColorWrites::COLOR),
-    );
-    Pipelines { mesh, points, shadow, glow, cloud_shadow }
 }
 
 #[cfg(test)]

@@ -168,13 +168,15 @@ impl std::fmt::Display for CameraPreset {
     }
 }
 
+/// A name that is not one of the camera presets.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("no camera `{0}` (use {names})", names = CameraPreset::ALL.map(CameraPreset::name).join(", "))]
+pub struct UnknownCamera(pub String);
+
 impl std::str::FromStr for CameraPreset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<CameraPreset, String> {
-        CameraPreset::ALL
-            .into_iter()
-            .find(|p| p.name() == s)
-            .ok_or_else(|| format!("no camera `{s}` (use {})", CameraPreset::ALL.map(CameraPreset::name).join(", ")))
+    type Err = UnknownCamera;
+    fn from_str(s: &str) -> Result<CameraPreset, UnknownCamera> {
+        CameraPreset::ALL.into_iter().find(|p| p.name() == s).ok_or_else(|| UnknownCamera(s.to_string()))
     }
 }
 
@@ -295,7 +297,13 @@ mod tests {
             assert_eq!(c, c.clamped(), "{p}");
             assert_eq!(p.name().parse::<CameraPreset>(), Ok(p));
         }
-        assert!("below".parse::<CameraPreset>().unwrap_err().contains("use front, side, top"));
+        assert!(
+            "below"
+                .parse::<CameraPreset>()
+                .unwrap_err()
+                .to_string()
+                .contains("no camera `below` (use front, side, top)")
+        );
     }
 
     #[test]

@@ -144,12 +144,14 @@ impl SceneObject {
     }
 }
 
+/// A name that is not one of the scene's objects.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not an object of the scene (laptop, stove, human)")]
+pub struct UnknownObject(pub String);
+
 impl std::str::FromStr for SceneObject {
-    type Err = String;
-    fn from_str(s: &str) -> Result<SceneObject, String> {
-        SceneObject::ALL
-            .into_iter()
-            .find(|o| o.name() == s)
-            .ok_or_else(|| format!("`{s}` is not an object of the scene (laptop, stove, human)"))
+    type Err = UnknownObject;
+    fn from_str(s: &str) -> Result<SceneObject, UnknownObject> {
+        SceneObject::ALL.into_iter().find(|o| o.name() == s).ok_or_else(|| UnknownObject(s.to_string()))
     }
 }

@@ -1,8 +1,11 @@
 //! Answers, the queries served to participants and the steps they completed; on SQLite, answers
 //! and serving times go through the write batcher (group commit).
 
+use crate::participants::ParticipantId;
 use crate::{Store, StoreError, now_ms};
 use attune_sim::Answer;
+use attune_study::step_key::StepKey;
+use attune_study::step_payload::StepPayload;
 use sqlx::any::AnyRow;
 use sqlx::{AnyPool, Row};
 
@@ -10,7 +13,7 @@ use sqlx::{AnyPool, Row};
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct NewAnswer {
     /// Participant row id.
-    pub participant: i64,
+    pub participant: ParticipantId,
     /// Round id.
     pub round: String,
     /// Query index within the round.
@@ -68,7 +71,7 @@ const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_
 
 /// A query's first serving, to record.
 pub(crate) struct Served {
-    participant: i64,
+    participant: ParticipantId,
     round: String,
     query_index: i64,
     at_ms: i64,
@@ -259,7 +262,7 @@ impl Store {
     /// which is returned (the server measures response times from it).
     pub async fn mark_served(
         &self,
-        participant: i64,
+        participant: ParticipantId,
         round: &str,
         query_index: i64,
         at_ms: i64,
@@ -284,7 +287,12 @@ impl Store {
         }
     }
 
-    async fn served_at(&self, participant: i64, round: &str, query_index: i64) -> Result<Option<i64>, StoreError> {
+    async fn served_at(
+        &self,
+        participant: ParticipantId,
+        round: &str,
+        query_index: i64,
+    ) -> Result<Option<i64>, StoreError> {
         let row = sqlx::query(
             "SELECT served_ms FROM queries_served WHERE participant_id = $1 AND round = $2 AND query_index = $3",
         )
@@ -318,7 +326,7 @@ impl Store {
     }
 
     /// A participant's answers, by round and query index.
-    pub async fn answers(&self, participant: i64) -> Result<Vec<AnswerRecord>, StoreError> {
+    pub async fn answers(&self, participant: ParticipantId) -> Result<Vec<AnswerRecord>, StoreError> {
         let rows = sqlx::query(&format!(
             "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 ORDER BY round, query_index"
         ))
@@ -330,7 +338,7 @@ impl Store {
 
     /// How many answers a participant has given in each round (what deciding the step needs,
     /// without reading the answers and their interaction events).
-    pub async fn answer_counts(&self, participant: i64) -> Result<Vec<(String, i64)>, StoreError> {
+    pub async fn answer_counts(&self, participant: ParticipantId) -> Result<Vec<(String, i64)>, StoreError> {
         let rows = sqlx::query(
             "SELECT round, COUNT(*) AS n FROM answers WHERE participant_id = $1 GROUP BY round ORDER BY round",
         )
@@ -342,14 +350,20 @@ impl Store {
 
     /// Records that a participant completed a step (consent, a page, a questionnaire) with its
     /// payload; returns `false` when it was already recorded (the first payload is kept).
-    pub async fn complete_step(&self, participant: i64, step: &str, payload: &str) -> Result<bool, StoreError> {
+    pub async fn complete_step(
+        &self,
+        participant: ParticipantId,
+        step: &StepKey,
+        payload: &StepPayload,
+    ) -> Result<bool, StoreError> {
+        let payload = serde_json::to_string(payload).map_err(|e| StoreError::Unavailable(e.to_string()))?;
         let _gate = self.gate().await;
         let r = sqlx::query(
             "INSERT INTO step_completions (participant_id, step, payload, completed_ms) VALUES ($1, $2, $3, $4) \
              ON CONFLICT (participant_id, step) DO NOTHING",
         )
         .bind(participant)
-        .bind(step)
+        .bind(step.to_string())
         .bind(payload)
         .bind(now_ms())
         .execute(&self.pool)
@@ -358,13 +372,22 @@ impl Store {
     }
 
     /// The steps a participant completed, with payloads, in completion order.
-    pub async fn completed_steps(&self, participant: i64) -> Result<Vec<(String, String)>, StoreError> {
+    pub async fn completed_steps(&self, participant: ParticipantId) -> Result<Vec<(StepKey, StepPayload)>, StoreError> {
         let rows = sqlx::query(
             "SELECT step, payload FROM step_completions WHERE participant_id = $1 ORDER BY completed_ms, step",
         )
         .bind(participant)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(|r| Ok((r.try_get("step")?, r.try_get("payload")?))).collect()
+        rows.iter()
+            .map(|r| {
+                let step: String = r.try_get("step")?;
+                let payload: String = r.try_get("payload")?;
+                let corrupt =
+                    |e: String| StoreError::Corrupt(format!("participant row {participant}, step `{step}`: {e}"));
+                let key = step.parse::<StepKey>().map_err(|e| corrupt(e.to_string()))?;
+                Ok((key, serde_json::from_str(&payload).map_err(|e| corrupt(e.to_string()))?))
+            })
+            .collect()
     }
 }

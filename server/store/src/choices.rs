@@ -1,5 +1,6 @@
 //! Query choices: the pair active selection chose for each of a participant's queries.
 
+use crate::participants::ParticipantId;
 use crate::{Store, StoreError};
 use sqlx::Row;
 
@@ -26,7 +27,11 @@ impl Store {
     /// Stores the pair chosen for a participant's query unless one is stored already; returns
     /// the stored one (the first choice wins, so a late background choice never replaces the
     /// pair a participant was shown).
-    pub async fn record_choice(&self, participant: i64, choice: &QueryChoice) -> Result<QueryChoice, StoreError> {
+    pub async fn record_choice(
+        &self,
+        participant: ParticipantId,
+        choice: &QueryChoice,
+    ) -> Result<QueryChoice, StoreError> {
         {
             let _gate = self.gate().await;
             sqlx::query(
@@ -53,7 +58,7 @@ impl Store {
     }
 
     /// The pairs chosen for a participant's queries, by round and query.
-    pub async fn choices(&self, participant: i64) -> Result<Vec<QueryChoice>, StoreError> {
+    pub async fn choices(&self, participant: ParticipantId) -> Result<Vec<QueryChoice>, StoreError> {
         let rows = sqlx::query(
             "SELECT round, query, first_state, second_state, strategy, score, fallback, chosen_ms FROM query_choices \
              WHERE participant_id = $1 ORDER BY round, query",

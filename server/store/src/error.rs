@@ -22,6 +22,10 @@ pub enum StoreError {
     /// retries; nothing of the refused write was stored).
     #[error("{0}")]
     Busy(String),
+    /// A stored record does not read back as what this server writes (a damaged database, or
+    /// one written by something else).
+    #[error("a stored record does not read back: {0}")]
+    Corrupt(String),
     /// The study enrols no one else (its cap is reached, or it is closed).
     #[error("the study enrols no one else: {0}")]
     Full(String),

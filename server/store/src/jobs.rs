@@ -1,5 +1,6 @@
 //! Training jobs (queued, claimed under a lease, retried, done or failed) and the models they store.
 
+use crate::participants::ParticipantId;
 use crate::{Backend, Store, StoreError, now_ms};
 use sqlx::Row;
 use sqlx::any::AnyRow;
@@ -10,7 +11,7 @@ pub struct TrainingJob {
     /// Row id.
     pub id: i64,
     /// Participant row id.
-    pub participant: i64,
+    pub participant: ParticipantId,
     /// Round id.
     pub round: String,
     /// Train on the round's first `n_answers` answers.
@@ -55,10 +56,15 @@ impl JobStatus {
     }
 }
 
+/// A stored status that is not one of [`JobStatus::ALL`]: the table was written by something else.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a job status")]
+pub struct UnknownJobStatus(pub String);
+
 impl std::str::FromStr for JobStatus {
-    type Err = String;
-    fn from_str(s: &str) -> Result<JobStatus, String> {
-        JobStatus::ALL.into_iter().find(|j| j.name() == s).ok_or_else(|| format!("`{s}` is not a job status"))
+    type Err = UnknownJobStatus;
+    fn from_str(s: &str) -> Result<JobStatus, UnknownJobStatus> {
+        JobStatus::ALL.into_iter().find(|j| j.name() == s).ok_or_else(|| UnknownJobStatus(s.to_string()))
     }
 }
 
@@ -69,7 +75,7 @@ fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
         participant: row.try_get("participant_id")?,
         round: row.try_get("round")?,
         n_answers: row.try_get("n_answers")?,
-        status: status.parse().map_err(|e: String| sqlx::Error::Decode(e.into()))?,
+        status: status.parse().map_err(|e: UnknownJobStatus| sqlx::Error::Decode(Box::new(e)))?,
         attempts: row.try_get("attempts")?,
         error: row.try_get("error")?,
         claimed_by: row.try_get("claimed_by")?,
@@ -80,7 +86,7 @@ const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempt
 
 impl Store {
     /// Queues a training job (once per participant, round and answer count).
-    pub async fn enqueue_job(&self, participant: i64, round: &str, n_answers: i64) -> Result<(), StoreError> {
+    pub async fn enqueue_job(&self, participant: ParticipantId, round: &str, n_answers: i64) -> Result<(), StoreError> {
         let _gate = self.gate().await;
         sqlx::query(
             "INSERT INTO training_jobs (participant_id, round, n_answers, status, created_ms) VALUES ($1, $2, $3, 'queued', $4) \
@@ -214,7 +220,7 @@ impl Store {
     }
 
     /// A participant's jobs.
-    pub async fn jobs(&self, participant: i64) -> Result<Vec<TrainingJob>, StoreError> {
+    pub async fn jobs(&self, participant: ParticipantId) -> Result<Vec<TrainingJob>, StoreError> {
         let rows =
             sqlx::query(&format!("SELECT {JOB_COLUMNS} FROM training_jobs WHERE participant_id = $1 ORDER BY id"))
                 .bind(participant)
@@ -224,7 +230,12 @@ impl Store {
     }
 
     /// A stored model's JSON, by participant, round and answer count.
-    pub async fn model(&self, participant: i64, round: &str, n_answers: i64) -> Result<Option<String>, StoreError> {
+    pub async fn model(
+        &self,
+        participant: ParticipantId,
+        round: &str,
+        n_answers: i64,
+    ) -> Result<Option<String>, StoreError> {
         let row = sqlx::query("SELECT model FROM models WHERE participant_id = $1 AND round = $2 AND n_answers = $3")
             .bind(participant)
             .bind(round)
@@ -235,7 +246,7 @@ impl Store {
     }
 
     /// A participant's models: round, answer count and the model JSON.
-    pub async fn models(&self, participant: i64) -> Result<Vec<(String, i64, String)>, StoreError> {
+    pub async fn models(&self, participant: ParticipantId) -> Result<Vec<(String, i64, String)>, StoreError> {
         let rows = sqlx::query(
             "SELECT round, n_answers, model FROM models WHERE participant_id = $1 ORDER BY round, n_answers",
         )

@@ -42,7 +42,7 @@ pub use crate::answers::{AnswerRecord, NewAnswer, WRITE_QUEUE};
 pub use crate::choices::QueryChoice;
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
-pub use crate::participants::{Enrolment, NewParticipant, Participant};
+pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId};
 pub use crate::tokens::{NewResearcherToken, ResearcherToken};
 
 use crate::answers::{WriteOp, run_batcher};

@@ -43,11 +43,32 @@ pub struct Enrolment {
     pub resumed: bool,
 }
 
+/// A participant's row id: the store's key for them, which every table that belongs to a
+/// participant refers to. It is not their number (their place in the study's join order, which
+/// researchers see) and never leaves the server; the type keeps the two from being swapped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, sqlx::Type)]
+#[sqlx(transparent)]
+pub struct ParticipantId(i64);
+
+/// The bare row id, for messages that say it is one ("participant row 5").
+impl std::fmt::Display for ParticipantId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+impl ParticipantId {
+    /// The row id as a number: for seeds drawn per participant (which must not change) and logs.
+    pub fn get(self) -> i64 {
+        self.0
+    }
+}
+
 /// A participant as stored.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Participant {
     /// Row id.
-    pub id: i64,
+    pub id: ParticipantId,
     /// The study's row id.
     pub study: i64,
     /// Join order within the study (0-based).
@@ -193,7 +214,7 @@ impl Store {
     }
 
     /// Replaces a participant's condition (it depends on the join number, known after insert).
-    pub async fn set_condition(&self, participant: i64, condition: &str) -> Result<(), StoreError> {
+    pub async fn set_condition(&self, participant: ParticipantId, condition: &str) -> Result<(), StoreError> {
         let _gate = self.gate().await;
         sqlx::query("UPDATE participants SET condition_json = $1 WHERE id = $2")
             .bind(condition)
@@ -204,7 +225,7 @@ impl Store {
     }
 
     /// The study row id of a participant.
-    pub async fn participants_study(&self, participant: i64) -> Result<i64, StoreError> {
+    pub async fn participants_study(&self, participant: ParticipantId) -> Result<i64, StoreError> {
         let row = sqlx::query("SELECT study_id FROM participants WHERE id = $1")
             .bind(participant)
             .fetch_one(&self.pool)
@@ -213,7 +234,7 @@ impl Store {
     }
 
     /// Marks a participant finished (the first time only).
-    pub async fn finish_participant(&self, participant: i64) -> Result<(), StoreError> {
+    pub async fn finish_participant(&self, participant: ParticipantId) -> Result<(), StoreError> {
         let _gate = self.gate().await;
         sqlx::query("UPDATE participants SET finished_ms = $1 WHERE id = $2 AND finished_ms IS NULL")
             .bind(now_ms())
@@ -244,7 +265,7 @@ impl Store {
 
     /// When each participant of a study last did anything the server saw (joined, was served a
     /// query, answered, completed a step), by participant row id, ms since the epoch.
-    pub async fn last_active(&self, study: i64) -> Result<std::collections::HashMap<i64, i64>, StoreError> {
+    pub async fn last_active(&self, study: i64) -> Result<std::collections::HashMap<ParticipantId, i64>, StoreError> {
         let rows = sqlx::query(
             "SELECT p.id, p.joined_ms, \
              (SELECT MAX(a.answered_ms) FROM answers a WHERE a.participant_id = p.id) AS answered, \

@@ -6,6 +6,7 @@
 //! stops it on drop. With neither it panics and says what to install: a test never passes
 //! without the database it claims to test.
 
+use crate::participants::ParticipantId;
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -104,7 +105,11 @@ fn start_cluster() -> (PathBuf, String) {
 /// Moves everything a participant did `by_ms` into the past (their join, the queries they were
 /// served, their answers and steps), as if they had gone quiet that long ago: for tests of what
 /// idleness does, which cannot wait half an hour.
-pub async fn shift_activity(store: &crate::Store, participant: i64, by_ms: i64) -> Result<(), crate::StoreError> {
+pub async fn shift_activity(
+    store: &crate::Store,
+    participant: ParticipantId,
+    by_ms: i64,
+) -> Result<(), crate::StoreError> {
     for (table, column, key) in [
         ("participants", "joined_ms", "id"),
         ("queries_served", "served_ms", "participant_id"),

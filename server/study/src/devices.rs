@@ -40,13 +40,26 @@ impl fmt::Display for Device {
     }
 }
 
+/// A name that is not one of [`Device::ALL`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a kind of device (use {names})", names = Device::ALL.map(Device::name).join(", "))]
+pub struct UnknownDevice(pub String);
+
+/// Why a protocol's list of devices was refused.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum DevicesError {
+    /// A name that is not a device.
+    #[error(transparent)]
+    Unknown(#[from] UnknownDevice),
+    /// An empty list: nobody could join.
+    #[error("needs at least one of desktop, tablet, phone")]
+    Empty,
+}
+
 impl FromStr for Device {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Device, String> {
-        Device::ALL
-            .into_iter()
-            .find(|d| d.name() == s)
-            .ok_or_else(|| format!("`{s}` is not a kind of device (use {})", Device::ALL.map(Device::name).join(", ")))
+    type Err = UnknownDevice;
+    fn from_str(s: &str) -> Result<Device, UnknownDevice> {
+        Device::ALL.into_iter().find(|d| d.name() == s).ok_or_else(|| UnknownDevice(s.to_string()))
     }
 }
 
@@ -61,12 +74,12 @@ impl AcceptedDevices {
     }
 
     /// From a protocol's list of names.
-    pub fn parse(names: &[String]) -> Result<AcceptedDevices, String> {
+    pub fn parse(names: &[String]) -> Result<AcceptedDevices, DevicesError> {
         let mut devices = names.iter().map(|n| n.parse()).collect::<Result<Vec<Device>, _>>()?;
         devices.sort();
         devices.dedup();
         if devices.is_empty() {
-            return Err("needs at least one of desktop, tablet, phone".into());
+            return Err(DevicesError::Empty);
         }
         Ok(AcceptedDevices(devices))
     }
@@ -119,7 +132,9 @@ mod tests {
         assert_eq!(AcceptedDevices::parse(&names(&["desktop"])).unwrap().in_words(), "a desktop or laptop computer");
         assert!(AcceptedDevices::parse(&names(&["phone", "tablet", "desktop"])).unwrap().accepts_all());
         assert_eq!(AcceptedDevices::parse(&names(&["phone", "tablet", "desktop"])).unwrap(), AcceptedDevices::all());
-        assert!(AcceptedDevices::parse(&names(&[])).unwrap_err().contains("at least one"));
-        assert!(AcceptedDevices::parse(&names(&["watch"])).unwrap_err().contains("`watch` is not a kind of device"));
+        assert_eq!(AcceptedDevices::parse(&names(&[])).unwrap_err(), DevicesError::Empty);
+        let watch = AcceptedDevices::parse(&names(&["watch"])).unwrap_err();
+        assert_eq!(watch, DevicesError::Unknown(UnknownDevice("watch".into())));
+        assert!(watch.to_string().contains("`watch` is not a kind of device (use desktop, tablet, phone)"));
     }
 }

@@ -150,7 +150,7 @@ pub struct StepSummary {
     pub kind: StepKind,
     /// The round's id, for steps of a round.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub round: Option<String>,
+    pub round: Option<crate::protocol::RoundId>,
     /// The instruction page, the query or the model position (0-based), for steps that have one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub index: Option<usize>,

@@ -25,5 +25,7 @@ pub mod flow;
 pub mod protocol;
 pub mod quality;
 pub mod questionnaires;
+pub mod results;
 pub mod stats;
 pub mod step_key;
+pub mod step_payload;

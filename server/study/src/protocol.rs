@@ -6,10 +6,11 @@
 use attune_sim::{BaseFeature, ContextElement, Environment, SampledState, SceneObject, StateSet};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Deserialize;
-use std::collections::{BTreeMap, HashSet};
+
 use std::fmt;
 use std::path::Path;
+
+mod parse;
 
 /// A protocol that could not be loaded: which file, which key, and what is wrong.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -23,6 +24,11 @@ pub struct ProtocolError {
     pub problem: String,
 }
 
+/// Text that is not a [`StudySlug`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a slug (1-40 of a-z, 0-9 and -, not starting with -)")]
+pub struct BadSlug(pub String);
+
 /// A study's URL slug: 1-40 lowercase ASCII letters, digits and hyphens, not starting with a
 /// hyphen.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -30,10 +36,10 @@ pub struct StudySlug(String);
 
 impl StudySlug {
     /// Validates a slug.
-    pub fn parse(s: &str) -> Result<StudySlug, String> {
+    pub fn parse(s: &str) -> Result<StudySlug, BadSlug> {
         let ok_chars = s.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-');
         if s.is_empty() || s.len() > 40 || !ok_chars || s.starts_with('-') {
-            return Err(format!("`{s}` is not a slug (1-40 of a-z, 0-9 and -, not starting with -)"));
+            return Err(BadSlug(s.to_string()));
         }
         Ok(StudySlug(s.to_string()))
     }
@@ -43,11 +49,121 @@ impl StudySlug {
     }
 }
 
+/// A slug is looked up by the text of a URL (`studies.get("hri26")`): it hashes and compares as
+/// its text, so this is sound.
+impl std::borrow::Borrow<str> for StudySlug {
+    fn borrow(&self) -> &str {
+        &self.0
+    }
+}
+
 impl fmt::Display for StudySlug {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(&self.0)
     }
 }
+
+/// Text that is not a [`RoundId`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a round id (1-40 of a-z, 0-9, - and _)")]
+pub struct BadRoundId(pub String);
+
+/// A round's id, unique in its protocol: 1-40 lowercase ASCII letters, digits, `-` and `_`. Never
+/// a `:`, so it can be a part of a [`crate::step_key::StepKey`] (`likert:ROUND:POSITION`), and
+/// safe in a file name.
+#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct RoundId(String);
+
+impl RoundId {
+    /// Validates an id.
+    pub fn parse(s: &str) -> Result<RoundId, BadRoundId> {
+        let ok_chars = s.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_');
+        if s.is_empty() || s.len() > 40 || !ok_chars {
+            return Err(BadRoundId(s.to_string()));
+        }
+        Ok(RoundId(s.to_string()))
+    }
+    /// The id's text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+/// Reads as its text wherever text is wanted (a store column, a file name, a message); text
+/// never becomes a `RoundId` without [`RoundId::parse`].
+impl std::ops::Deref for RoundId {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for RoundId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::str::FromStr for RoundId {
+    type Err = BadRoundId;
+    fn from_str(s: &str) -> Result<RoundId, BadRoundId> {
+        RoundId::parse(s)
+    }
+}
+
+impl PartialEq<str> for RoundId {
+    fn eq(&self, other: &str) -> bool {
+        self.0 == other
+    }
+}
+
+impl PartialEq<String> for RoundId {
+    fn eq(&self, other: &String) -> bool {
+        self.0 == *other
+    }
+}
+
+/// A stored row's round (text) against a protocol's.
+impl PartialEq<RoundId> for String {
+    fn eq(&self, other: &RoundId) -> bool {
+        *self == other.0
+    }
+}
+
+impl PartialEq<&str> for RoundId {
+    fn eq(&self, other: &&str) -> bool {
+        self.0 == *other
+    }
+}
+
+impl serde::Serialize for RoundId {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(&self.0)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for RoundId {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<RoundId, D::Error> {
+        let text = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+        RoundId::parse(&text).map_err(serde::de::Error::custom)
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::PartialSchema for RoundId {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, Type};
+        ObjectBuilder::new()
+            .schema_type(Type::String)
+            .description(Some("A round's id, as its protocol names it"))
+            .pattern(Some(r"^[a-z0-9_-]{1,40}$"))
+            .examples(["stove"])
+            .into()
+    }
+}
+
+#[cfg(feature = "openapi")]
+impl utoipa::ToSchema for RoundId {}
 
 /// A questionnaire given after a round's queries.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -73,10 +189,15 @@ impl Questionnaire {
     }
 }
 
+/// A name that is not a questionnaire.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a questionnaire (sus, nasa_tlx)")]
+pub struct UnknownQuestionnaire(pub String);
+
 impl std::str::FromStr for Questionnaire {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Questionnaire, String> {
-        Questionnaire::parse(s).ok_or_else(|| format!("`{s}` is not a questionnaire (sus, nasa_tlx)"))
+    type Err = UnknownQuestionnaire;
+    fn from_str(s: &str) -> Result<Questionnaire, UnknownQuestionnaire> {
+        Questionnaire::parse(s).ok_or_else(|| UnknownQuestionnaire(s.to_string()))
     }
 }
 
@@ -96,11 +217,16 @@ impl ModelVariant {
     }
 }
 
+/// A name that is not a [`ModelVariant`]'s.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("`{0}` is not a model (base, trained_N)")]
+pub struct UnknownModel(pub String);
+
 impl std::str::FromStr for ModelVariant {
-    type Err = String;
+    type Err = UnknownModel;
     /// Reads back [`ModelVariant::name`].
-    fn from_str(s: &str) -> Result<ModelVariant, String> {
-        let bad = || format!("`{s}` is not a model (base, trained_N)");
+    fn from_str(s: &str) -> Result<ModelVariant, UnknownModel> {
+        let bad = || UnknownModel(s.to_string());
         match s {
             "base" => Ok(ModelVariant::BaseFeature),
             _ => s.strip_prefix("trained_").and_then(|n| n.parse().ok()).map(ModelVariant::Trained).ok_or_else(bad),
@@ -153,7 +279,7 @@ impl utoipa::ToSchema for ModelVariant {}
 #[derive(Clone, Debug, PartialEq)]
 pub struct Round {
     /// Identifier, unique in the protocol.
-    pub id: String,
+    pub id: RoundId,
     /// The environment.
     pub environment: Environment,
     /// The feature taught.
@@ -198,10 +324,35 @@ pub struct Round {
 /// A round's active query selection (`selection = "active"`, `strategy`, `warmup`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ActiveSelection {
-    /// The strategy after the warm-up (not uniform).
-    pub strategy: attune_learn::selection::Strategy,
+    /// The strategy after the warm-up.
+    pub strategy: ActiveStrategy,
     /// The first new queries asked as in a uniform round, the same for everyone.
     pub warmup: usize,
+}
+
+/// How an active round picks its queries after the warm-up. Uniform is not one of them: a
+/// uniform round has no [`ActiveSelection`] at all, so an "active uniform" round cannot be
+/// written down. The learning crate's selection code runs it (`attune-http` maps the names);
+/// the study domain only needs the choice, not the ensemble that makes it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum ActiveStrategy {
+    /// The pair the ensemble's members disagree on most.
+    Disagreement,
+    /// The pair whose answer tells the most about which member is right.
+    Information,
+}
+
+impl ActiveStrategy {
+    /// Both, in the order protocols list them.
+    pub const ALL: [ActiveStrategy; 2] = [ActiveStrategy::Disagreement, ActiveStrategy::Information];
+
+    /// The name protocols and the exports use (the learning crate's strategy names).
+    pub fn name(self) -> &'static str {
+        match self {
+            ActiveStrategy::Disagreement => "disagreement",
+            ActiveStrategy::Information => "information",
+        }
+    }
 }
 
 /// Pairs of candidate states an active round samples: its pool, whatever its query count.
@@ -365,407 +516,13 @@ pub struct Protocol {
 /// says: longer than anyone reads a page or thinks over a query, shorter than a study session.
 pub const DEFAULT_IDLE_AFTER: std::time::Duration = std::time::Duration::from_secs(30 * 60);
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawProtocol {
-    study: RawStudy,
-    instructions: RawInstructions,
-    features: BTreeMap<String, RawFeature>,
-    rounds: Vec<RawRound>,
-    counterbalance: RawCounterbalance,
-    quality: Option<RawQuality>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawQuality {
-    min_answer_ms: Option<u32>,
-    max_fast_share: Option<f64>,
-    min_repeat_agreement: Option<f64>,
-    min_held_out_fit: Option<f64>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawStudy {
-    slug: String,
-    title: String,
-    seed: u64,
-    consent: String,
-    completion_message: String,
-    devices: Option<Vec<String>>,
-    max_participants: Option<u32>,
-    open: Option<bool>,
-    idle_minutes: Option<u32>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawInstructions {
-    pages: Vec<String>,
-    example_environment: String,
-    example_feature: String,
-    example_text: String,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawFeature {
-    name: String,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawRound {
-    id: String,
-    environment: String,
-    feature: String,
-    context: String,
-    queries: usize,
-    models_after: Vec<usize>,
-    preference_prompt: String,
-    questionnaires: Vec<String>,
-    likert: bool,
-    ranking: bool,
-    pairs: Option<String>,
-    vary: Option<Vec<String>>,
-    hidden: Option<Vec<String>>,
-    inspection_contexts: Option<Vec<f64>>,
-    reference_states: Option<usize>,
-    repeats: Option<usize>,
-    selection: Option<String>,
-    strategy: Option<String>,
-    warmup: Option<usize>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawCounterbalance {
-    round_orders: Vec<Vec<String>>,
-    model_order: String,
-}
-
 /// Most queries a round may ask.
 pub const MAX_QUERIES: usize = 1000;
-
-fn line_of(text: &str, offset: usize) -> usize {
-    text[..offset.min(text.len())].matches('\n').count() + 1
-}
 
 impl Protocol {
     /// Parses and validates protocol `text`; `file` names it in errors.
     pub fn parse(file: &str, text: &str) -> Result<Protocol, ProtocolError> {
-        let err = |key: &str, problem: String| ProtocolError { file: file.to_string(), key: key.to_string(), problem };
-        let raw: RawProtocol = toml::from_str(text).map_err(|e| {
-            let at = e.span().map(|s| format!(" (line {})", line_of(text, s.start))).unwrap_or_default();
-            let message = e.message().lines().next().unwrap_or("invalid TOML").to_string();
-            err("(file)", format!("{message}{at}"))
-        })?;
-        let slug = StudySlug::parse(&raw.study.slug).map_err(|p| err("study.slug", p))?;
-        if raw.study.title.trim().is_empty() {
-            return Err(err("study.title", "must not be empty".into()));
-        }
-        if raw.instructions.pages.is_empty() {
-            return Err(err("instructions.pages", "needs at least one page".into()));
-        }
-        let example_env: Environment = raw
-            .instructions
-            .example_environment
-            .parse()
-            .map_err(|e| err("instructions.example_environment", format!("{e}")))?;
-        let example_feature: BaseFeature = raw
-            .instructions
-            .example_feature
-            .parse()
-            .map_err(|e| err("instructions.example_feature", format!("{e}")))?;
-        if !example_env.features().contains(&example_feature) {
-            return Err(err(
-                "instructions.example_feature",
-                format!("`{example_feature}` is not a feature of the {example_env} environment"),
-            ));
-        }
-        if raw.rounds.is_empty() {
-            return Err(err("rounds", "needs at least one round".into()));
-        }
-        let mut rounds = Vec::new();
-        let mut ids = HashSet::new();
-        for (i, r) in raw.rounds.iter().enumerate() {
-            let key = |k: &str| format!("rounds[{i}].{k}");
-            if !ids.insert(r.id.clone()) {
-                return Err(err(&key("id"), format!("`{}` is used by an earlier round", r.id)));
-            }
-            // Round ids are parts of step keys (`likert:ROUND:POSITION`) and file names.
-            let id_chars = r.id.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_');
-            if r.id.is_empty() || r.id.len() > 40 || !id_chars {
-                return Err(err(&key("id"), format!("`{}` is not a round id (1-40 of a-z, 0-9, - and _)", r.id)));
-            }
-            let environment: Environment =
-                r.environment.parse().map_err(|e| err(&key("environment"), format!("{e}")))?;
-            let feature: BaseFeature = r.feature.parse().map_err(|e| err(&key("feature"), format!("{e}")))?;
-            let feature_index = environment.features().iter().position(|&f| f == feature).ok_or_else(|| {
-                err(
-                    &key("feature"),
-                    format!(
-                        "`{feature}` is not a feature of the {environment} environment (it has {})",
-                        names(&environment.features())
-                    ),
-                )
-            })?;
-            let context =
-                environment.context_elements().into_iter().find(|c| c.name() == r.context).ok_or_else(|| {
-                    let have: Vec<&str> = environment.context_elements().iter().map(|c| c.name()).collect();
-                    err(
-                        &key("context"),
-                        format!(
-                            "`{}` is not a context of the {environment} environment (it has {})",
-                            r.context,
-                            have.join(", ")
-                        ),
-                    )
-                })?;
-            if r.queries == 0 || r.queries > MAX_QUERIES {
-                return Err(err(&key("queries"), format!("{} is outside 1..={MAX_QUERIES}", r.queries)));
-            }
-            if r.models_after.is_empty() {
-                return Err(err(&key("models_after"), "needs at least one answer count".into()));
-            }
-            for (k, &n) in r.models_after.iter().enumerate() {
-                if n == 0 || n > r.queries {
-                    return Err(err(
-                        &key("models_after"),
-                        format!("{n} is outside 1..={} (the round's queries)", r.queries),
-                    ));
-                }
-                if k > 0 && n <= r.models_after[k - 1] {
-                    return Err(err(&key("models_after"), "must be strictly increasing".into()));
-                }
-            }
-            let feature_name = raw.features.get(feature.name()).map(|f| f.name.clone()).ok_or_else(|| {
-                err(
-                    &format!("features.{}", feature.name()),
-                    "missing: every round's feature needs a display name".into(),
-                )
-            })?;
-            let questionnaires = r
-                .questionnaires
-                .iter()
-                .map(|q| {
-                    Questionnaire::parse(q).ok_or_else(|| {
-                        err(&key("questionnaires"), format!("unknown questionnaire `{q}` (expected sus or nasa_tlx)"))
-                    })
-                })
-                .collect::<Result<Vec<_>, _>>()?;
-            if r.preference_prompt.trim().is_empty() {
-                return Err(err(&key("preference_prompt"), "must not be empty".into()));
-            }
-            let pairs = pair_set(environment, context, r).map_err(|(k, p)| err(&key(k), p))?;
-            if let Some(name) = &pairs.shared {
-                let earlier = rounds.iter().find(|e: &&Round| e.pairs.shared.as_ref() == Some(name));
-                if let Some(e) = earlier {
-                    let problem = if e.environment != environment {
-                        Some(format!("round `{}` shares `{name}` in the {} environment", e.id, e.environment))
-                    } else if e.queries != r.queries {
-                        Some(format!(
-                            "round `{}` shares `{name}` with {} queries, this one asks {}",
-                            e.id, e.queries, r.queries
-                        ))
-                    } else if e.pairs.vary != pairs.vary {
-                        Some(format!("round `{}` shares `{name}` varying {}", e.id, context_names(&e.pairs.vary)))
-                    } else {
-                        None
-                    };
-                    if let Some(p) = problem {
-                        return Err(err(&key("pairs"), format!("{p}: rounds sharing pairs must agree")));
-                    }
-                }
-            }
-            let mut hidden = Vec::new();
-            for name in r.hidden.iter().flatten() {
-                let object: SceneObject = name.parse().map_err(|p| err(&key("hidden"), p))?;
-                let about = match object {
-                    SceneObject::Laptop => feature == BaseFeature::Laptop,
-                    SceneObject::Stove => feature == BaseFeature::Stove,
-                    SceneObject::Human => matches!(feature, BaseFeature::Human | BaseFeature::Point),
-                };
-                if about {
-                    return Err(err(
-                        &key("hidden"),
-                        format!("`{name}` is what the round's feature `{feature}` is about"),
-                    ));
-                }
-                if object == SceneObject::Stove && pairs.vary.contains(&ContextElement::Heat) {
-                    return Err(err(&key("hidden"), "`stove` shows the heat, which varies in this round".into()));
-                }
-                if !hidden.contains(&object) {
-                    hidden.push(object);
-                }
-            }
-            let discrete = context.discrete_values();
-            let inspection_contexts = match &r.inspection_contexts {
-                None => spread_out(&discrete, DEFAULT_INSPECTION_CONTEXTS),
-                Some(chosen) => {
-                    let mut out: Vec<f64> = Vec::new();
-                    for &v in chosen {
-                        // Protocols write 2/7 as 0.286: a value within 0.01 of a discrete value is that value.
-                        let snapped = discrete.iter().copied().find(|d| (d - v).abs() < 0.01).ok_or_else(|| {
-                            let have: Vec<String> = discrete.iter().map(|d| format!("{d:.3}")).collect();
-                            err(
-                                &key("inspection_contexts"),
-                                format!("{v} is not one of {context}'s discrete values ({})", have.join(", ")),
-                            )
-                        })?;
-                        if out.last().is_some_and(|&l| l >= snapped) {
-                            return Err(err(&key("inspection_contexts"), "must be strictly increasing".into()));
-                        }
-                        out.push(snapped);
-                    }
-                    if out.is_empty() {
-                        return Err(err(&key("inspection_contexts"), "needs at least one context".into()));
-                    }
-                    out
-                }
-            };
-            let reference_states = r.reference_states.unwrap_or(DEFAULT_REFERENCE_STATES);
-            if !REFERENCE_STATES_RANGE.contains(&reference_states) {
-                return Err(err(
-                    &key("reference_states"),
-                    format!(
-                        "{reference_states} is outside {}..={}",
-                        REFERENCE_STATES_RANGE.start(),
-                        REFERENCE_STATES_RANGE.end()
-                    ),
-                ));
-            }
-            let repeats = r.repeats.unwrap_or(0);
-            if repeats > r.queries / 2 {
-                return Err(err(
-                    &key("repeats"),
-                    format!(
-                        "{repeats} is more than half the round's {} queries (repeats come from the first half)",
-                        r.queries
-                    ),
-                ));
-            }
-            let selection = match (r.selection.as_deref().unwrap_or("uniform"), &r.strategy, r.warmup) {
-                ("uniform", None, None) => None,
-                ("uniform", _, _) => {
-                    return Err(err(&key("selection"), "`strategy` and `warmup` need `selection = \"active\"`".into()));
-                }
-                ("active", strategy, warmup) => {
-                    let strategy: attune_learn::selection::Strategy = strategy
-                        .as_deref()
-                        .unwrap_or("information")
-                        .parse()
-                        .map_err(|p: String| err(&key("strategy"), p))?;
-                    if strategy == attune_learn::selection::Strategy::Uniform {
-                        return Err(err(
-                            &key("strategy"),
-                            "an active round needs `disagreement` or `information`".into(),
-                        ));
-                    }
-                    let warmup = warmup.unwrap_or(DEFAULT_WARMUP.min(r.queries));
-                    if warmup < 2 || warmup > r.queries {
-                        return Err(err(
-                            &key("warmup"),
-                            format!("{warmup} is outside 2..={} (the round's queries)", r.queries),
-                        ));
-                    }
-                    if pairs.shared.is_some() {
-                        return Err(err(
-                            &key("pairs"),
-                            "an active round chooses each participant's pairs: it cannot share a pair set".into(),
-                        ));
-                    }
-                    Some(ActiveSelection { strategy, warmup })
-                }
-                (other, _, _) => {
-                    return Err(err(&key("selection"), format!("`{other}` is neither `uniform` nor `active`")));
-                }
-            };
-            rounds.push(Round {
-                id: r.id.clone(),
-                environment,
-                feature,
-                feature_index,
-                feature_name,
-                context,
-                queries: r.queries,
-                models_after: r.models_after.clone(),
-                preference_prompt: r.preference_prompt.clone(),
-                questionnaires,
-                likert: r.likert,
-                ranking: r.ranking,
-                pairs,
-                hidden,
-                inspection_contexts,
-                reference_states,
-                repeats,
-                selection,
-            });
-        }
-        if raw.counterbalance.round_orders.is_empty() {
-            return Err(err("counterbalance.round_orders", "needs at least one order".into()));
-        }
-        let mut round_orders = Vec::new();
-        for (i, order) in raw.counterbalance.round_orders.iter().enumerate() {
-            let key = format!("counterbalance.round_orders[{i}]");
-            let mut idx = Vec::new();
-            for id in order {
-                let k = rounds
-                    .iter()
-                    .position(|r| &r.id == id)
-                    .ok_or_else(|| err(&key, format!("unknown round `{id}`")))?;
-                if idx.contains(&k) {
-                    return Err(err(&key, format!("round `{id}` appears twice")));
-                }
-                idx.push(k);
-            }
-            if idx.len() != rounds.len() {
-                return Err(err(&key, format!("must list every round once ({} of {})", idx.len(), rounds.len())));
-            }
-            round_orders.push(idx);
-        }
-        let model_order = match raw.counterbalance.model_order.as_str() {
-            "paper" => ModelOrder::Paper,
-            other => {
-                return Err(err("counterbalance.model_order", format!("unknown scheme `{other}` (expected paper)")));
-            }
-        };
-        let enrolment = match (raw.study.open.unwrap_or(true), raw.study.max_participants) {
-            (false, _) => Enrolment::Closed,
-            (true, None) => Enrolment::Open { max_participants: None },
-            (true, Some(0)) => {
-                return Err(err("study.max_participants", "must be at least 1 (or `open = false`)".into()));
-            }
-            (true, Some(n)) => Enrolment::Open { max_participants: Some(n) },
-        };
-        let idle_after = match raw.study.idle_minutes {
-            None => DEFAULT_IDLE_AFTER,
-            Some(0) => return Err(err("study.idle_minutes", "must be at least 1".into())),
-            Some(m) => std::time::Duration::from_secs(u64::from(m) * 60),
-        };
-        let devices = match &raw.study.devices {
-            None => crate::devices::AcceptedDevices::all(),
-            Some(names) => crate::devices::AcceptedDevices::parse(names).map_err(|p| err("study.devices", p))?,
-        };
-        let quality = quality_rules(raw.quality.as_ref()).map_err(|(k, p)| err(&format!("quality.{k}"), p))?;
-        Ok(Protocol {
-            quality,
-            slug,
-            title: raw.study.title,
-            devices,
-            enrolment,
-            idle_after,
-            seed: raw.study.seed,
-            consent: raw.study.consent.trim().to_string(),
-            completion_message: raw.study.completion_message,
-            instruction_pages: raw.instructions.pages,
-            example: (example_env, example_feature, raw.instructions.example_text),
-            rounds,
-            round_orders,
-            model_order,
-            source: text.to_string(),
-        })
+        parse::protocol(text).map_err(|p| ProtocolError { file: file.to_string(), key: p.key, problem: p.problem })
     }
 
     /// Loads a protocol file.
@@ -840,79 +597,16 @@ impl Protocol {
     }
 }
 
-/// The `[quality]` rules, defaults where unsaid, or the key and the problem.
-fn quality_rules(raw: Option<&RawQuality>) -> Result<crate::quality::QualityRules, (&'static str, String)> {
-    let mut rules = crate::quality::QualityRules::default();
-    let Some(raw) = raw else { return Ok(rules) };
-    if let Some(ms) = raw.min_answer_ms {
-        if ms > 60_000 {
-            return Err(("min_answer_ms", format!("{ms} is more than a minute (60000)")));
-        }
-        rules.min_answer_ms = i64::from(ms);
-    }
-    let share = |key: &'static str, v: Option<f64>, into: &mut f64| -> Result<(), (&'static str, String)> {
-        if let Some(v) = v {
-            if !(0.0..=1.0).contains(&v) {
-                return Err((key, format!("{v} is not a share in 0..=1")));
-            }
-            *into = v;
-        }
-        Ok(())
-    };
-    share("max_fast_share", raw.max_fast_share, &mut rules.max_fast_share)?;
-    share("min_repeat_agreement", raw.min_repeat_agreement, &mut rules.min_repeat_agreement)?;
-    share("min_held_out_fit", raw.min_held_out_fit, &mut rules.min_held_out_fit)?;
-    Ok(rules)
-}
-
 /// A stable 64-bit hash of a shared pair set's name (FNV-1a): the set's seed must not change
 /// between builds, which `std`'s hasher does not promise.
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3))
 }
 
-/// A round's pair set from its `pairs` and `vary` keys, or the key and the problem.
-fn pair_set(env: Environment, context: ContextElement, r: &RawRound) -> Result<PairSet, (&'static str, String)> {
-    if let Some(name) = &r.pairs {
-        let ok = name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-' || c == '_');
-        if name.is_empty() || name.len() > 40 || !ok {
-            return Err(("pairs", format!("`{name}` is not a pair set name (1-40 of a-z, 0-9, - and _)")));
-        }
-    }
-    let mut vary = Vec::new();
-    match &r.vary {
-        None => vary.push(context),
-        Some(names) => {
-            for name in names {
-                let element = env.context_elements().into_iter().find(|c| c.name() == name).ok_or_else(|| {
-                    let have: Vec<&str> = env.context_elements().iter().map(|c| c.name()).collect();
-                    ("vary", format!("`{name}` is not a context of the {env} environment (it has {})", have.join(", ")))
-                })?;
-                if vary.contains(&element) {
-                    return Err(("vary", format!("`{name}` is listed twice")));
-                }
-                vary.push(element);
-            }
-            if !vary.contains(&context) {
-                return Err(("vary", format!("must include the round's context `{context}`")));
-            }
-        }
-    }
-    vary.sort_by_key(|&e| env.context_index(e));
-    Ok(PairSet { shared: r.pairs.clone(), vary })
-}
-
-fn context_names(elements: &[ContextElement]) -> String {
-    elements.iter().map(|e| e.name()).collect::<Vec<_>>().join(" and ")
-}
-
-fn names(features: &[BaseFeature]) -> String {
-    features.iter().map(|f| f.name()).collect::<Vec<_>>().join(", ")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::HashSet;
 
     fn studies() -> std::path::PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies")
@@ -1022,7 +716,7 @@ mod tests {
     fn an_active_round_samples_its_candidate_pool_and_a_uniform_one_its_queries() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26-active.toml");
         let active = Protocol::load(&path).unwrap();
-        let information = attune_learn::selection::Strategy::Information;
+        let information = ActiveStrategy::Information;
         assert_eq!(active.rounds[0].selection, None, "familiarization stays uniform");
         for k in [1, 2] {
             assert_eq!(active.rounds[k].selection, Some(ActiveSelection { strategy: information, warmup: 10 }));
@@ -1161,7 +855,8 @@ mod tests {
         by_name.sort();
         assert_eq!(by_name, models, "base first, then by answers (not as strings sort)");
         for bad in ["", "trained_", "trained_x", "Base", "trained_-1"] {
-            assert!(bad.parse::<ModelVariant>().unwrap_err().contains("is not a model"), "{bad}");
+            assert_eq!(bad.parse::<ModelVariant>().unwrap_err(), UnknownModel(bad.to_string()));
+            assert!(UnknownModel(bad.to_string()).to_string().ends_with("is not a model (base, trained_N)"));
         }
     }
 

@@ -96,7 +96,7 @@ impl Tally {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RoundQuality {
     /// The round's id.
-    pub round: String,
+    pub round: crate::protocol::RoundId,
     /// Repeats answered as their originals were (sides swapped back).
     pub repeats: Tally,
     /// Held-out answers (not `equal`) whose order the participant's own model predicts.

@@ -3,7 +3,7 @@
 //! and the analysis can never disagree on the format.
 
 use crate::flow::{Step, StepKind};
-use crate::protocol::{Protocol, Questionnaire};
+use crate::protocol::{Protocol, Questionnaire, RoundId};
 use std::fmt;
 use std::str::FromStr;
 
@@ -21,26 +21,26 @@ pub enum StepKey {
     /// `preference:ROUND`.
     Preference {
         /// The round's id.
-        round: String,
+        round: RoundId,
     },
     /// `questionnaire:ROUND:NAME`.
     Questionnaire {
         /// The round's id.
-        round: String,
+        round: RoundId,
         /// Which questionnaire.
         questionnaire: Questionnaire,
     },
     /// `likert:ROUND:POSITION`.
     Likert {
         /// The round's id.
-        round: String,
+        round: RoundId,
         /// Position (0-based) in the participant's model order.
         position: usize,
     },
     /// `ranking:ROUND`.
     Ranking {
         /// The round's id.
-        round: String,
+        round: RoundId,
     },
 }
 
@@ -82,7 +82,7 @@ impl StepKey {
     }
 
     /// The round the step belongs to (`None` for consent and instructions).
-    pub fn round(&self) -> Option<&str> {
+    pub fn round(&self) -> Option<&RoundId> {
         match self {
             StepKey::Consent | StepKey::Instructions { .. } => None,
             StepKey::Preference { round }
@@ -132,7 +132,7 @@ impl utoipa::PartialSchema for StepKey {
                 "A completed step's key: consent, instructions:PAGE, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION or ranking:ROUND",
             ))
             .pattern(Some(
-                r"^(consent|instructions:[0-9]{1,9}|preference:[^:]+|questionnaire:[^:]+:(sus|nasa_tlx)|likert:[^:]+:[0-9]{1,9}|ranking:[^:]+)$",
+                r"^(consent|instructions:[0-9]{1,9}|preference:[a-z0-9_-]{1,40}|questionnaire:[a-z0-9_-]{1,40}:(sus|nasa_tlx)|likert:[a-z0-9_-]{1,40}:[0-9]{1,9}|ranking:[a-z0-9_-]{1,40})$",
             ))
             .examples(["likert:stove:1"])
             .into()
@@ -146,7 +146,7 @@ impl FromStr for StepKey {
     type Err = StepKeyError;
     fn from_str(s: &str) -> Result<StepKey, StepKeyError> {
         let bad = || StepKeyError(s.to_string());
-        let round = |r: &str| if r.is_empty() { Err(bad()) } else { Ok(r.to_string()) };
+        let round = |r: &str| RoundId::parse(r).map_err(|_| bad());
         let parts: Vec<&str> = s.split(':').collect();
         match parts.as_slice() {
             ["consent"] => Ok(StepKey::Consent),
@@ -170,15 +170,19 @@ mod tests {
     use crate::counterbalance::Condition;
     use crate::flow::{Progress, current_step};
 
+    fn id(s: &str) -> RoundId {
+        RoundId::parse(s).unwrap()
+    }
+
     #[test]
     fn every_key_reads_back_as_itself_and_other_text_is_refused() {
         let keys = [
             StepKey::Consent,
             StepKey::Instructions { page: 2 },
-            StepKey::Preference { round: "stove".into() },
-            StepKey::Questionnaire { round: "human".into(), questionnaire: Questionnaire::NasaTlx },
-            StepKey::Likert { round: "stove".into(), position: 3 },
-            StepKey::Ranking { round: "stove-hot".into() },
+            StepKey::Preference { round: id("stove") },
+            StepKey::Questionnaire { round: id("human"), questionnaire: Questionnaire::NasaTlx },
+            StepKey::Likert { round: id("stove"), position: 3 },
+            StepKey::Ranking { round: id("stove-hot") },
         ];
         let texts: Vec<String> = keys.iter().map(ToString::to_string).collect();
         assert_eq!(
@@ -205,11 +209,12 @@ mod tests {
             "questionnaire:stove:tlx",
             "break:stove",
             "likert:stove:1:2",
+            "preference:Stove",
         ] {
             assert!(bad.parse::<StepKey>().unwrap_err().to_string().contains("is not a step key"), "{bad}");
         }
         // a round whose id starts like another's is its own round (a prefix match would mix them)
-        assert_ne!("ranking:stove-hot".parse::<StepKey>().unwrap().round(), Some("stove"));
+        assert_ne!("ranking:stove-hot".parse::<StepKey>().unwrap().round(), Some(&id("stove")));
     }
 
     #[test]

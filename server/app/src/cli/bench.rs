@@ -228,8 +228,8 @@ fn heaviest_frame(points: usize) -> anyhow::Result<attune_render::Frame> {
     let states: Vec<attune_sim::State> = set.states.iter().take(points).map(|s| s.state).collect();
     let values: Vec<f32> = states.iter().map(|s| set.normalization.normalized(s)[2] as f32).collect();
     let mut frame =
-        attune_http::view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove", &[]);
-    frame.shapes.extend(attune_http::view::arm_shapes(env, &set.states[0]));
+        attune_view::feature_frame(env, &states, &values, (attune_sim::ContextElement::Heat, 1.0), "stove", &[]);
+    frame.shapes.extend(attune_view::arm_shapes(env, &set.states[0]));
     Ok(frame)
 }
 

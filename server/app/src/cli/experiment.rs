@@ -1,8 +1,8 @@
 //! `attune experiment`: the paper's simulated experiments, with results, plots and a summary.
 
 use anyhow::Context;
-use attune_http::export::csv_document;
 use attune_learn::experiment::{self, ExperimentConfig, ExperimentResults, FeatureSet, Method, Metric, Variant};
+use attune_report::csv_document;
 use attune_sim::{Environment, Rationality, SimulatedHuman};
 use clap::Args;
 use std::fmt::Write as _;

@@ -2,22 +2,13 @@
 
 use crate::cli::experiment::cell;
 use attune_learn::experiment::{ExperimentConfig, ExperimentResults, FeatureSet, Metric, Variant};
+use attune_report::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
+use attune_report::figures::drawing;
 use attune_sim::{Environment, visualisation_set};
 use plotters::prelude::*;
 use std::path::Path;
 
-const COLOURS: [RGBColor; 6] = [
-    RGBColor(214, 39, 40),
-    RGBColor(31, 119, 180),
-    RGBColor(44, 160, 44),
-    RGBColor(148, 103, 189),
-    RGBColor(255, 127, 14),
-    RGBColor(127, 127, 127),
-];
-
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow::anyhow!("drawing a plot failed: {e:?}")
-}
+const COLOURS: [RGBColor; 6] = [RED, BLUE, GREEN, PURPLE, ORANGE, GREY];
 
 /// Writes every figure into `out`.
 pub fn write_all(r: &ExperimentResults, config: &ExperimentConfig, out: &Path) -> anyhow::Result<()> {
@@ -36,7 +27,7 @@ fn reward_accuracy(
     both_variants: bool,
 ) -> anyhow::Result<()> {
     let root = SVGBackend::new(path, (1600, 1150)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing)?;
     let cells = root.split_evenly((config.envs.len(), 4));
     let max_m = *config.m_rew.iter().max().unwrap_or(&50) as f64;
     for (row, env) in config.envs.iter().enumerate() {
@@ -51,14 +42,14 @@ fn reward_accuracy(
                 .x_label_area_size(26)
                 .y_label_area_size(38)
                 .build_cartesian_2d(0.0..max_m, 0.4..1.0)
-                .map_err(err)?;
+                .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .x_desc("M_REW")
                 .y_desc("reward accuracy")
                 .light_line_style(RGBColor(235, 235, 235))
                 .draw()
-                .map_err(err)?;
+                .map_err(drawing)?;
             for (k, &m) in config.methods.iter().enumerate() {
                 let label = m.label();
                 let variants =
@@ -76,11 +67,11 @@ fn reward_accuracy(
                         colour.stroke_width(2)
                     };
                     let name = if both_variants { format!("{label}, {v}") } else { label.clone() };
-                    let series = chart.draw_series(LineSeries::new(pts.clone(), style)).map_err(err)?;
+                    let series = chart.draw_series(LineSeries::new(pts.clone(), style)).map_err(drawing)?;
                     if row == 0 && col == 0 {
                         series.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
                     }
-                    chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(err)?;
+                    chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(drawing)?;
                 }
             }
             if row == 0 && col == 0 {
@@ -91,17 +82,17 @@ fn reward_accuracy(
                     .border_style(BLACK)
                     .label_font(("sans-serif", 11))
                     .draw()
-                    .map_err(err)?;
+                    .map_err(drawing)?;
             }
         }
     }
-    root.present().map_err(err)?;
+    root.present().map_err(drawing)?;
     Ok(())
 }
 
 fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyhow::Result<()> {
     let root = SVGBackend::new(path, (1500, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing)?;
     let cells = root.split_evenly((1, config.envs.len()));
     let n_methods = config.methods.len();
     for (i, env) in config.envs.iter().enumerate() {
@@ -115,7 +106,7 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
             .x_label_area_size(26)
             .y_label_area_size(38)
             .build_cartesian_2d(0.0..sets.len() as f64, 0.0..1.35)
-            .map_err(err)?;
+            .map_err(drawing)?;
         let labels: Vec<String> = sets.iter().map(|fs| fs.name(*env)).collect();
         chart
             .configure_mesh()
@@ -131,7 +122,7 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
             })
             .y_desc("normalised GT reward of the top trajectory")
             .draw()
-            .map_err(err)?;
+            .map_err(drawing)?;
         let w = 0.8 / n_methods as f64;
         for (k, &m) in config.methods.iter().enumerate() {
             let label = m.label();
@@ -147,7 +138,7 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
                             })
                     })
                     .collect();
-            let s = chart.draw_series(bars).map_err(err)?;
+            let s = chart.draw_series(bars).map_err(drawing)?;
             if i == 0 {
                 s.label(label).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
             }
@@ -160,16 +151,16 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
                 .border_style(BLACK)
                 .label_font(("sans-serif", 11))
                 .draw()
-                .map_err(err)?;
+                .map_err(drawing)?;
         }
     }
-    root.present().map_err(err)?;
+    root.present().map_err(drawing)?;
     Ok(())
 }
 
 fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyhow::Result<()> {
     let root = SVGBackend::new(path, (1500, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing)?;
     let cells = root.split_evenly((1, config.envs.len()));
     let max_m = *config.curve_m.iter().max().unwrap_or(&300) as f64;
     // Mean over seeds (0 where there is none).
@@ -186,17 +177,17 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
             .x_label_area_size(26)
             .y_label_area_size(44)
             .build_cartesian_2d(0.0..max_m, 0.0..top)
-            .map_err(err)?;
-        chart.configure_mesh().x_desc("contextual feature queries").y_desc("test MSE").draw().map_err(err)?;
+            .map_err(drawing)?;
+        chart.configure_mesh().x_desc("contextual feature queries").y_desc("test MSE").draw().map_err(drawing)?;
         for (k, &f) in env.features().iter().enumerate() {
             let pts: Vec<(f64, f64)> = config.curve_m.iter().map(|&m| (m as f64, mean(*env, f, m))).collect();
             let colour = COLOURS[k];
             chart
                 .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
-                .map_err(err)?
+                .map_err(drawing)?
                 .label(f.name())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
-            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(err)?;
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(drawing)?;
         }
         chart
             .configure_series_labels()
@@ -204,9 +195,9 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
-            .map_err(err)?;
+            .map_err(drawing)?;
     }
-    root.present().map_err(err)?;
+    root.present().map_err(drawing)?;
     Ok(())
 }
 
@@ -216,7 +207,7 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
     let envs: Vec<Environment> =
         Environment::ALL.into_iter().filter(|e| r.features.iter().any(|f| f.env == *e)).collect();
     let root = SVGBackend::new(path, (1500, 380 * envs.len().max(1) as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing)?;
     let cells = root.split_evenly((envs.len().max(1), 3));
     for (row, env) in envs.iter().enumerate() {
         let poses = attune_sim::StateSet::sample(*env, 1500, 999, 1, |_| {})?;
@@ -237,14 +228,14 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
                 .x_label_area_size(26)
                 .y_label_area_size(38)
                 .build_cartesian_2d(0.0..1.0, -0.1..1.1)
-                .map_err(err)?;
+                .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .x_desc(format!("normalised {}", gt.name()))
                 .y_desc("calibrated value")
                 .draw()
-                .map_err(err)?;
-            for (c, colour, name) in [(lo, RGBColor(31, 119, 180), "low"), (hi, RGBColor(214, 39, 40), "highest")] {
+                .map_err(drawing)?;
+            for (c, colour, name) in [(lo, BLUE, "low"), (hi, RED, "highest")] {
                 let states = visualisation_set(*env, &poses.states, element, c).unwrap_or_default();
                 let learned = cf.evaluate(&states);
                 let pts: Vec<(f64, f64)> = states
@@ -254,11 +245,11 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
                     .collect();
                 chart
                     .draw_series(pts.iter().map(|&p| Circle::new(p, 1, colour.mix(0.5).filled())))
-                    .map_err(err)?
+                    .map_err(drawing)?
                     .label(format!("learned, {name} {} ({c:.2})", element.name()))
                     .legend(move |(x, y)| Circle::new((x + 6, y), 3, colour.filled()));
                 let line: Vec<(f64, f64)> = (0..=100).map(|k| k as f64 / 100.0).map(|p| (p, gt.value(p, c))).collect();
-                chart.draw_series(LineSeries::new(line, colour.stroke_width(2))).map_err(err)?;
+                chart.draw_series(LineSeries::new(line, colour.stroke_width(2))).map_err(drawing)?;
             }
             chart
                 .configure_series_labels()
@@ -267,9 +258,9 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
                 .border_style(BLACK)
                 .label_font(("sans-serif", 11))
                 .draw()
-                .map_err(err)?;
+                .map_err(drawing)?;
         }
     }
-    root.present().map_err(err)?;
+    root.present().map_err(drawing)?;
     Ok(())
 }

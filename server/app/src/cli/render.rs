@@ -4,10 +4,10 @@
 use crate::cli::states::parse_env;
 use crate::cli::write_atomically;
 use anyhow::{Context, bail};
-use attune_http::view;
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, CameraPreset, Renderer};
 use attune_sim::{ContextElement, Environment, StateSampler, StateSet, visualisation_set};
+use attune_view as view;
 use clap::Args;
 use std::path::PathBuf;
 

@@ -2,8 +2,10 @@
 //! `representation.csv`, `representation.svg` and `summary.md`.
 
 use anyhow::Context;
-use attune_http::export::csv_document;
 use attune_learn::representation::{self, Representation, RepresentationConfig, RepresentationPoint};
+use attune_report::csv_document;
+use attune_report::figures::colour::{BLUE, GREEN, GREY, RED};
+use attune_report::figures::drawing;
 use attune_sim::{Environment, Rationality};
 use clap::Args;
 use plotters::prelude::*;
@@ -149,12 +151,7 @@ fn summary(points: &[RepresentationPoint], config: &RepresentationConfig, comman
     s
 }
 
-const COLOURS: [RGBColor; 4] =
-    [RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44), RGBColor(127, 127, 127)];
-
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow::anyhow!("drawing a plot failed: {e:?}")
-}
+const COLOURS: [RGBColor; 4] = [RED, BLUE, GREEN, GREY];
 
 /// One row per environment, one panel per representation, one line per epsilon with the
 /// seeds' standard deviation as error bars.
@@ -162,7 +159,7 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
     let columns = 3 + config.baselines.len();
     let rows = config.envs.len();
     let root = SVGBackend::new(path, (260 * columns as u32, 250 * rows as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing)?;
     let cells = root.split_evenly((rows, columns));
     let max_m = config.m.iter().copied().max().unwrap_or(300) as f64;
     for (row, &env) in config.envs.iter().enumerate() {
@@ -184,7 +181,7 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                 .x_label_area_size(24)
                 .y_label_area_size(40)
                 .build_cartesian_2d(0.0..max_m * 1.03, y_range)
-                .map_err(err)?;
+                .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .x_desc("queries")
@@ -192,7 +189,7 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                 .x_label_formatter(&|x| format!("{x:.0}"))
                 .label_style(("sans-serif", 10))
                 .draw()
-                .map_err(err)?;
+                .map_err(drawing)?;
             for (k, &epsilon) in config.epsilons.iter().enumerate() {
                 let colour = COLOURS[k % COLOURS.len()];
                 let stats: Vec<(f64, f64, f64)> = config
@@ -203,7 +200,7 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                 let line: Vec<(f64, f64)> = stats.iter().map(|&(m, v, _)| (m, v)).collect();
                 chart
                     .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-                    .map_err(err)?
+                    .map_err(drawing)?
                     .label(format!("epsilon {epsilon}"))
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
                 chart
@@ -212,7 +209,7 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                             .iter()
                             .map(|&(m, v, sd)| ErrorBar::new_vertical(m, v - sd, v, v + sd, colour.stroke_width(1), 5)),
                     )
-                    .map_err(err)?;
+                    .map_err(drawing)?;
             }
             if col == 0 || config.epsilons.len() > 1 {
                 // out of the curves' way: MSE falls from the upper left, accuracy rises to the upper right
@@ -227,10 +224,10 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                     .background_style(WHITE.mix(0.85))
                     .border_style(BLACK)
                     .draw()
-                    .map_err(err)?;
+                    .map_err(drawing)?;
             }
         }
     }
-    root.present().map_err(err)?;
+    root.present().map_err(drawing)?;
     Ok(())
 }

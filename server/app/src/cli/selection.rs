@@ -4,10 +4,12 @@
 //! queries each strategy needs to reach uniform's 100-query MSE.
 
 use anyhow::Context;
-use attune_http::export::csv_document;
 use attune_learn::queries_to_reach;
 use attune_learn::selection::Strategy;
 use attune_learn::selection::experiment::{self, SelectionCurvePoint, SelectionResults, SelectionSweep};
+use attune_report::csv_document;
+use attune_report::figures::colour::{BLUE, GREEN, GREY, RED};
+use attune_report::figures::drawing;
 use attune_sim::{BaseFeature, Environment, Rationality};
 use plotters::prelude::*;
 use std::fmt::Write as _;
@@ -213,19 +215,15 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
     s
 }
 
-const COLOURS: [RGBColor; 4] =
-    [RGBColor(127, 127, 127), RGBColor(214, 39, 40), RGBColor(31, 119, 180), RGBColor(44, 160, 44)];
-
-fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
-    anyhow::anyhow!("drawing a plot failed: {e:?}")
-}
+/// Uniform in grey, then the active strategies.
+const COLOURS: [RGBColor; 4] = [GREY, RED, BLUE, GREEN];
 
 /// One row per environment, one panel per feature, one line per strategy with the seeds'
 /// standard deviation as error bars.
 fn plot(results: &SelectionResults, sweep: &SelectionSweep, rationality: &str, path: &Path) -> anyhow::Result<()> {
     let rows = sweep.envs.len();
     let root = SVGBackend::new(path, (3 * 280, 250 * rows as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing)?;
     let cells = root.split_evenly((rows, 3));
     let max_m = sweep.m.iter().copied().max().unwrap_or(300) as f64;
     for (row, &env) in sweep.envs.iter().enumerate() {
@@ -242,7 +240,7 @@ fn plot(results: &SelectionResults, sweep: &SelectionSweep, rationality: &str, p
                 .x_label_area_size(24)
                 .y_label_area_size(44)
                 .build_cartesian_2d(0.0..max_m * 1.03, 0.0..top * 1.05)
-                .map_err(err)?;
+                .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .x_desc("queries")
@@ -250,7 +248,7 @@ fn plot(results: &SelectionResults, sweep: &SelectionSweep, rationality: &str, p
                 .x_label_formatter(&|x| format!("{x:.0}"))
                 .label_style(("sans-serif", 10))
                 .draw()
-                .map_err(err)?;
+                .map_err(drawing)?;
             for (k, &strategy) in sweep.strategies.iter().enumerate() {
                 let colour = COLOURS[k % COLOURS.len()];
                 let stats: Vec<(f64, f64, f64)> = sweep
@@ -264,7 +262,7 @@ fn plot(results: &SelectionResults, sweep: &SelectionSweep, rationality: &str, p
                 let line: Vec<(f64, f64)> = stats.iter().map(|&(m, v, _)| (m, v)).collect();
                 chart
                     .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-                    .map_err(err)?
+                    .map_err(drawing)?
                     .label(strategy.name())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
                 chart
@@ -273,7 +271,7 @@ fn plot(results: &SelectionResults, sweep: &SelectionSweep, rationality: &str, p
                             .iter()
                             .map(|&(m, v, sd)| ErrorBar::new_vertical(m, v - sd, v, v + sd, colour.stroke_width(1), 5)),
                     )
-                    .map_err(err)?;
+                    .map_err(drawing)?;
             }
             if col == 0 {
                 chart
@@ -283,10 +281,10 @@ fn plot(results: &SelectionResults, sweep: &SelectionSweep, rationality: &str, p
                     .border_style(BLACK)
                     .label_font(("sans-serif", 10))
                     .draw()
-                    .map_err(err)?;
+                    .map_err(drawing)?;
             }
         }
     }
-    root.present().map_err(err)?;
+    root.present().map_err(drawing)?;
     Ok(())
 }

@@ -155,7 +155,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         );
     }
     let trainer = trainer::spawn(state.clone(), training);
-    let mut slugs: Vec<&String> = state.studies.keys().collect();
+    let mut slugs: Vec<&attune_study::protocol::StudySlug> = state.studies.keys().collect();
     slugs.sort();
     let signal = stop_signal()?;
     eprintln!("attune serving on http://{addr} ({db})");

@@ -305,7 +305,7 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
     let id = external_id(seed, inattentive);
     let mut respondent = SimulatedRespondent { rng: ChaCha8Rng::seed_from_u64(seed), fits: None };
     // per round: the shown models' fits, looked up once
-    let mut fits: HashMap<String, Vec<f64>> = HashMap::new();
+    let mut fits: HashMap<attune_study::protocol::RoundId, Vec<f64>> = HashMap::new();
     // A simulated participant sits at a desktop, which every shipped protocol accepts.
     let join = json!({ "external_id": id, "device": "desktop" });
     let joined: Joined =

@@ -79,7 +79,7 @@ pub fn row(set: &StateSet, s: &SampledState) -> Vec<String> {
 
 /// The whole CSV document.
 pub fn csv(set: &StateSet) -> String {
-    attune_http::export::csv_document(&header(set.env), set.states.iter().map(|s| row(set, s)))
+    attune_report::csv_document(&header(set.env), set.states.iter().map(|s| row(set, s)))
 }
 
 /// The manifest: what produced the file, so that it can be reproduced and read.

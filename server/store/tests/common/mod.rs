@@ -19,7 +19,7 @@ pub fn newcomer(study: i64, token_hash: &str) -> NewParticipant<'_> {
     }
 }
 
-fn answer(participant: i64, index: i64, answer: &str) -> NewAnswer {
+fn answer(participant: attune_store::ParticipantId, index: i64, answer: &str) -> NewAnswer {
     NewAnswer {
         participant,
         round: "stove".into(),
@@ -273,9 +273,12 @@ pub async fn condition_numbers_given_back(store: Store) {
 pub async fn first_records_kept(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
-    assert!(store.complete_step(p.id, "consent", "{}").await.unwrap());
-    assert!(!store.complete_step(p.id, "consent", r#"{"again":true}"#).await.unwrap());
-    assert_eq!(store.completed_steps(p.id).await.unwrap(), vec![("consent".to_string(), "{}".to_string())]);
+    use attune_study::step_key::StepKey;
+    use attune_study::step_payload::StepPayload;
+    assert!(store.complete_step(p.id, &StepKey::Consent, &StepPayload::Seen {}).await.unwrap());
+    let again = StepPayload::Text { text: "again".into() };
+    assert!(!store.complete_step(p.id, &StepKey::Consent, &again).await.unwrap());
+    assert_eq!(store.completed_steps(p.id).await.unwrap(), vec![(StepKey::Consent, StepPayload::Seen {})]);
     assert_eq!(store.mark_served(p.id, "stove", 0, 1_000).await.unwrap(), 1_000);
     assert_eq!(
         store.mark_served(p.id, "stove", 0, 5_000).await.unwrap(),
