@@ -21,6 +21,7 @@ export const main = byId('app');
 const live = byId('status');
 const banner = byId('connection');
 const roundInfo = byId('round-info');
+const resumeLine = byId('resume-code');
 export const studyTitle = byId('study-title');
 
 const params = new URLSearchParams(location.search);
@@ -200,6 +201,10 @@ export function render(step) {
     roundInfo.textContent = `Round ${step.round.number} of ${step.round.of}: ${step.round.feature_name}`;
   } else roundInfo.textContent = '';
   document.body.dataset.step = step.kind;
+  resumeLine.hidden = !step.resume_code;
+  resumeLine.textContent = step.resume_code
+    ? `Your resume code is ${step.resume_code}. To continue on another device, open your study link there and enter it.`
+    : '';
   // A step this page does not know (the server is newer) has no screen.
   const draw = /** @type {Record<string, ((step: StepView, same: boolean) => unknown) | undefined>} */ (screens)[step.kind];
   if (!draw) return showError(new Error(`this page does not know the step “${step.kind}”; reload to update it`));

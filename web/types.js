@@ -33,7 +33,8 @@ export {};
  * @property {string} token the session's bearer token
  * @property {number} participant the participant's number in the study
  * @property {string} study the study's slug
- * @property {boolean} resumed whether the join's key or external id named a participant who had joined before
+ * @property {boolean} resumed whether the join's key, or its external id with the resume code, named a participant who had joined before
+ * @property {string} resume_code what the participant enters on another device to continue there
  */
 
 /**
@@ -63,6 +64,7 @@ export {};
  * steps that are completed (sent back with the completion, so that a re-sent one is recognised).
  * @typedef {object} StepBase
  * @property {string} [at]
+ * @property {string} [resume_code] what the participant enters on another device to continue there (not once finished)
  */
 
 /** @typedef {StepBase & { kind: 'consent', title: string, text: string }} ConsentStep */

@@ -4,13 +4,16 @@
 // accept.
 
 import { ApiError } from '../api.js';
-import { h, storage } from '../page.js';
+import { h, messageOf, storage } from '../page.js';
 import { deviceClass, DEVICE_NAMES } from '../device.js';
 import { api, externalId, keepSession, loadStep, screen, sessionToken, slug, studyTitle, touchScreen } from '../participant.js';
 /** @import { Device, Joined, StudyInfo } from '../types.js' */
 
-/** Joins the study unless this browser has a session of it already, then shows the step. */
-export async function start() {
+/**
+ * Joins the study unless this browser has a session of it already, then shows the step.
+ * @param {string} [resumeCode] the participant's resume code, to continue here a study their id joined elsewhere
+ */
+export async function start(resumeCode) {
   if (!slug) return noStudy();
   if (!sessionToken()) {
     const device = deviceClass({ coarsePointer: touchScreen(), width: window.screen.width, height: window.screen.height });
@@ -25,13 +28,18 @@ export async function start() {
       if (!info.devices.includes(device)) return wrongDevice(device, info.devices_in_words);
       const screenSize = { width: Math.round(window.screen.width), height: Math.round(window.screen.height), dpr: window.devicePixelRatio || 1 };
       const key = joinKey(slug);
-      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, { ...(externalId ? { external_id: externalId } : {}), join_key: key, device, screen: screenSize });
+      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, {
+        ...(externalId ? { external_id: externalId } : {}), ...(resumeCode ? { resume_code: resumeCode } : {}), join_key: key, device, screen: screenSize,
+      });
       joinKeys.remove(`attune.join.${slug}`);
     } catch (e) {
       if (e instanceof ApiError && e.status === 404) return noStudy(`There is no study called “${slug}”.`);
       // A new participant of a study that enrols no one else (those enrolled still come back).
       const code = e instanceof ApiError ? e.body?.error : undefined;
       if (code === 'study_full' || code === 'study_closed') return enrolmentOver(code);
+      // The id joined on another device: it takes that participant's resume code to go on here.
+      if (code === 'resume_code_needed' || code === 'wrong_resume_code') return askResumeCode(code === 'wrong_resume_code' ? messageOf(e) : undefined);
+      if (code === 'resume_locked' || code === 'already_finished') return cannotResume(code);
       // The protocol changed between the two requests (a restart): ask again what it accepts.
       if (e instanceof ApiError && e.body?.error === 'device_not_accepted') {
         /** @type {StudyInfo} */
@@ -108,4 +116,32 @@ function wrongDevice(device, instead) {
     h('div', { class: 'inline-form' }, h('label', { for: 'study-link' }, 'The study link'), link, copy, copied),
     h('p', { class: 'hint', id: 'study-link-help' }, 'If you came from a recruiting platform, you can also open the study again from there on the other device.'));
   heading.focus();
+}
+
+/**
+ * This id joined the study on another device (or this browser forgot its session): continuing
+ * here takes the resume code the study shows there. Nothing about the participant changes until
+ * the right code is entered.
+ * @param {string} [problem] why the last code was refused
+ */
+function askResumeCode(problem) {
+  const input = h('input', { id: 'resume-code-input', name: 'resume_code', autocomplete: 'off', autocapitalize: 'characters', spellcheck: 'false', required: true, maxlength: 40 });
+  const go = h('button', { class: 'primary', type: 'submit' }, 'Continue here');
+  screen('Continue on this device',
+    h('p', { class: 'lead' }, 'You have started this study before, on another device or in another browser.'),
+    h('p', {}, 'To go on here, enter the resume code that the study shows at the bottom of its page on the device you started on. You can also simply go on there.'),
+    problem ? h('p', { class: 'error-text', role: 'alert' }, problem) : '',
+    h('form', { class: 'inline-form', onsubmit: (/** @type {Event} */ e) => { e.preventDefault(); go.disabled = true; start(input.value.trim()); } },
+      h('label', { for: 'resume-code-input' }, 'Resume code'), input, go));
+}
+
+/**
+ * This id cannot be continued here: it has finished, or too many wrong resume codes were given.
+ * @param {'resume_locked' | 'already_finished'} code
+ */
+function cannotResume(code) {
+  const text = code === 'already_finished'
+    ? 'You have already finished this study. Your completion code was shown on the device you did it on; if you lost it, please write to the researcher.'
+    : 'Too many wrong resume codes were entered for your id. Please go on on the device you started on, or write to the researcher.';
+  screen(code === 'already_finished' ? 'Study finished' : 'Cannot continue here', h('p', { class: 'lead' }, text));
 }

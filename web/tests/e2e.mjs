@@ -422,6 +422,24 @@ async function startDeadEnds(browser) {
   await stepIs(page, 'instructions');
   await page.reload();
   await stepIs(page, 'instructions'); // the same participant resumes
+  const resumeLine = (await page.locator('#resume-code').textContent({ timeout: WAIT })) ?? '';
+  const resumeCode = resumeLine.match(/[A-Z0-9]{5}-[A-Z0-9]{5}/)?.[0];
+  check(resumeCode !== undefined, `every step shows the resume code: “${resumeLine}”`);
+
+  log('start: the same id on another device takes the resume code, and goes on where it was');
+  const other = await browser.newContext({ viewport: { width: 390, height: 844 }, hasTouch: true, isMobile: true });
+  const elsewhere = await other.newPage();
+  elsewhere.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  await elsewhere.goto(`${URL_}/join/demo?PROLIFIC_PID=shared-a-${started}`);
+  // the id alone is asked for the code (waited for: the page draws it once the join is refused)
+  await elsewhere.getByRole('heading', { name: 'Continue on this device' }).waitFor({ timeout: WAIT });
+  await elsewhere.getByLabel('Resume code').fill('WRONG-CODE1');
+  await elsewhere.getByRole('button', { name: 'Continue here' }).click();
+  await elsewhere.getByRole('alert').filter({ hasText: 'not the resume code' }).waitFor({ timeout: WAIT });
+  await elsewhere.getByLabel('Resume code').fill(resumeCode.toLowerCase());
+  await elsewhere.getByRole('button', { name: 'Continue here' }).click();
+  await stepIs(elsewhere, 'instructions');
+  await other.close();
   await page.goto(`${URL_}/join/demo?PROLIFIC_PID=shared-b-${started}`);
   await stepIs(page, 'consent'); // the next one starts their own session
   check(errors.length === 0, `the start pages had errors:\n  ${errors.join('\n  ')}`);

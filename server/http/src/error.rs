@@ -27,6 +27,18 @@ pub enum AppError {
     /// devices it accepts.
     #[error("{0}")]
     DeviceNotAccepted(String),
+    /// A join whose external id names a participant, without their resume code (409).
+    #[error("{0}")]
+    ResumeCodeNeeded(String),
+    /// A join with a resume code that is not the participant's (409).
+    #[error("{0}")]
+    WrongResumeCode(String),
+    /// Too many wrong resume codes for the participant (403).
+    #[error("{0}")]
+    ResumeLocked(String),
+    /// A join for a participant who has finished, from a browser that is not theirs (409).
+    #[error("{0}")]
+    AlreadyFinished(String),
     /// The named thing does not exist (404).
     #[error("{0}")]
     NotFound(String),
@@ -106,6 +118,14 @@ pub enum ErrorCode {
     StudyClosed,
     /// 403: the study does not accept this kind of device.
     DeviceNotAccepted,
+    /// The join's external id has joined before: it needs that participant's resume code.
+    ResumeCodeNeeded,
+    /// The resume code given is not the participant's.
+    WrongResumeCode,
+    /// Resuming by code is locked for the participant (too many wrong codes).
+    ResumeLocked,
+    /// The participant has finished the study.
+    AlreadyFinished,
     /// 404: no such thing.
     NotFound,
     /// 405: the route does not take this method.
@@ -142,6 +162,10 @@ impl IntoResponse for AppError {
             AppError::StudyFull(_) => (StatusCode::FORBIDDEN, ErrorCode::StudyFull),
             AppError::StudyClosed(_) => (StatusCode::FORBIDDEN, ErrorCode::StudyClosed),
             AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, ErrorCode::DeviceNotAccepted),
+            AppError::ResumeCodeNeeded(_) => (StatusCode::CONFLICT, ErrorCode::ResumeCodeNeeded),
+            AppError::WrongResumeCode(_) => (StatusCode::CONFLICT, ErrorCode::WrongResumeCode),
+            AppError::ResumeLocked(_) => (StatusCode::FORBIDDEN, ErrorCode::ResumeLocked),
+            AppError::AlreadyFinished(_) => (StatusCode::CONFLICT, ErrorCode::AlreadyFinished),
             AppError::NotFound(_) => (StatusCode::NOT_FOUND, ErrorCode::NotFound),
             AppError::MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, ErrorCode::MethodNotAllowed),
             AppError::Conflict(_) => (StatusCode::CONFLICT, ErrorCode::Conflict),

@@ -64,6 +64,10 @@ pub struct Join {
     /// enrolled instead of enrolling another.
     #[schema(min_length = 1, max_length = 100, pattern = r"^[A-Za-z0-9_-]+$")]
     pub join_key: Option<String>,
+    /// The participant's resume code, to continue on this device a study that `external_id`
+    /// joined on another (1-40 letters, digits, spaces or `-`; case and separators do not matter).
+    #[schema(min_length = 1, max_length = 40, pattern = r"^[A-Za-z0-9 -]+$")]
+    pub resume_code: Option<String>,
     /// The kind of device joining, as the page decided it; needed where the study does not
     /// accept every kind.
     pub device: Option<Device>,
@@ -165,9 +169,12 @@ pub struct Joined {
     pub participant: i64,
     /// The study's slug.
     pub study: String,
-    /// True when the join's key or external id named a participant who had joined before: they
-    /// go on where they were, with this new token (the old one no longer works).
+    /// True when the join's key, or its external id with the resume code, named a participant
+    /// who had joined before: they go on where they were, with this new token (the old one no
+    /// longer works).
     pub resumed: bool,
+    /// What the participant enters on another device to continue there (also on every step).
+    pub resume_code: String,
 }
 
 /// A participant's condition as stored with them and shown to researchers: round ids and model
@@ -180,10 +187,14 @@ pub struct ConditionNames {
     pub model_orders: Vec<Vec<ModelVariant>>,
 }
 
-/// Join a study, or resume: joining again with the same `external_id` or `join_key` returns the
-/// participant it enrolled (200, a new token) instead of enrolling another; 403
-/// `device_not_accepted` for a device the study does not accept, 403 `study_full` / `study_closed`
-/// for a new participant of a study that enrols no one else.
+/// Join a study, or resume: a join repeated with its `join_key` returns the participant it
+/// enrolled (200, a new token), and so does one whose `external_id` joined before when it brings
+/// that participant's `resume_code` (another device). An `external_id` alone never takes over a
+/// session: 409 `resume_code_needed` without the code, 409 `wrong_resume_code` with another
+/// (403 `resume_locked` after five), 409 `already_finished` for a participant who has finished
+/// (their completion code is never shown to another browser). 403 `device_not_accepted` for a
+/// device the study does not accept, 403 `study_full` / `study_closed` for a new participant of
+/// a study that enrols no one else.
 #[utoipa::path(post, path = "/api/studies/{slug}/join", tag = "participant",
     params(("slug" = String, Path, description = "The study's slug", example = "demo")),
     request_body(content = Option<Join>, description = "What the page knows of the participant and their device; may be empty"),
@@ -218,6 +229,11 @@ async fn join(
     {
         return Err(AppError::BadRequest("join_key: must be 1-100 letters, digits, `-` or `_`".into()));
     }
+    if let Some(c) = &join.resume_code
+        && (c.is_empty() || c.len() > 40 || !c.chars().all(|c| c.is_ascii_alphanumeric() || c == ' ' || c == '-'))
+    {
+        return Err(AppError::BadRequest("resume_code: must be 1-40 letters, digits, spaces or `-`".into()));
+    }
     // Checked before anything is stored: a refused device leaves no participant behind.
     let devices = &study.protocol.devices;
     match join.device {
@@ -237,6 +253,7 @@ async fn join(
     }
     let token = new_token();
     let code: String = new_token().chars().take(10).collect::<String>().to_uppercase();
+    let resume_code = new_resume_code();
     let screen = join.screen.map(|s| s.stored()).transpose()?;
     let enrolment = app
         .store
@@ -245,6 +262,8 @@ async fn join(
             token_hash: &hash_token(&token),
             external_id: join.external_id.as_deref(),
             join_key: join.join_key.as_deref(),
+            resume_code: join.resume_code.as_deref(),
+            new_resume_code: &resume_code,
             max_participants: match study.protocol.enrolment {
                 Enrolment::Open { max_participants } => max_participants.map(i64::from),
                 Enrolment::Closed => Some(0),
@@ -263,12 +282,40 @@ async fn join(
             (StoreError::Full(_), _) => AppError::StudyFull("this study has all the participants it needs".into()),
             (other, _) => other.into(),
         })?;
-    let p = enrolment.participant;
-    if enrolment.resumed {
-        // The old token must stop working here at once, not when its cache entry ages out.
-        app.forget_sessions_of(p.id);
-        return Ok((StatusCode::OK, Json(Joined { token, participant: p.number, study: slug, resumed: true })));
-    }
+    let p = match enrolment {
+        attune_store::Enrolment::New(p) => p,
+        attune_store::Enrolment::Resumed(p) => {
+            // The old token must stop working here at once, not when its cache entry ages out.
+            app.forget_sessions_of(p.id);
+            let joined =
+                Joined { token, participant: p.number, study: slug, resumed: true, resume_code: p.resume_code };
+            return Ok((StatusCode::OK, Json(joined)));
+        }
+        attune_store::Enrolment::ResumeCodeNeeded => {
+            return Err(AppError::ResumeCodeNeeded(
+                "this id has joined the study before: to continue on this device, enter the resume code the study \
+                 shows on the device you joined from (or go on there)"
+                    .into(),
+            ));
+        }
+        attune_store::Enrolment::WrongResumeCode { tries_left } => {
+            return Err(AppError::WrongResumeCode(format!(
+                "that is not the resume code of this id: {tries_left} more {} before resuming on another device is locked",
+                if tries_left == 1 { "try" } else { "tries" }
+            )));
+        }
+        attune_store::Enrolment::ResumeLocked => {
+            return Err(AppError::ResumeLocked(
+                "too many wrong resume codes for this id: continue on the device you joined from, or write to the researcher"
+                    .into(),
+            ));
+        }
+        attune_store::Enrolment::Finished => {
+            return Err(AppError::AlreadyFinished(
+                "this id has finished the study; its completion code was shown on the device it was done on".into(),
+            ));
+        }
+    };
     let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.condition_number as u32);
     let names = ConditionNames {
         round_order: condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect(),
@@ -276,7 +323,21 @@ async fn join(
     };
     let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
     app.store.set_condition(p.id, &names).await?;
-    Ok((StatusCode::CREATED, Json(Joined { token, participant: p.number, study: slug, resumed: false })))
+    let joined = Joined { token, participant: p.number, study: slug, resumed: false, resume_code: p.resume_code };
+    Ok((StatusCode::CREATED, Json(joined)))
+}
+
+/// Letters and digits no one misreads (no 0/O, 1/I/L, U/V).
+const RESUME_ALPHABET: &[u8] = b"ABCDEFGHJKMNPQRSTWXYZ23456789";
+
+/// A new resume code, `XXXXX-XXXXX`: ten symbols of [`RESUME_ALPHABET`] (48 bits), against five
+/// tries and the join limit per address.
+fn new_resume_code() -> String {
+    use rand::RngExt;
+    let mut rng = rand::rng();
+    let symbols: String =
+        (0..10).map(|_| char::from(RESUME_ALPHABET[rng.random_range(0..RESUME_ALPHABET.len())])).collect();
+    format!("{}-{}", &symbols[..5], &symbols[5..])
 }
 
 /// What a round is, as participants and researchers alike see it described: which feature of
@@ -445,6 +506,10 @@ pub struct StepView {
     /// with the completion, so a retry is recognised as one.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub at: Option<StepKey>,
+    /// What the participant enters on another device to continue there; absent once they have
+    /// finished (no other device may resume them then).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resume_code: Option<String>,
 }
 
 /// `{ "step": ... }`: the answer of `GET /api/session/step` and the data of each `step` event.
@@ -466,6 +531,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
     };
     let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let at = StepKey::of(protocol, &step);
+    let resume_code = (step != Step::Done).then(|| s.participant.resume_code.clone());
     let screen = match step {
         Step::Consent => StepScreen::Consent { title: protocol.title.clone(), text: protocol.consent.clone() },
         Step::Instructions { page } => StepScreen::Instructions {
@@ -525,7 +591,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
             }
         }
     };
-    Ok(StepView { screen, at })
+    Ok(StepView { screen, at, resume_code })
 }
 
 /// Query of `GET /api/session/step`.

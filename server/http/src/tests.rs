@@ -636,16 +636,37 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
 }
 
 #[tokio::test]
-async fn joining_again_resumes_the_participant_and_a_retried_join_returns_it() {
+async fn an_external_id_alone_takes_over_no_one_and_the_resume_code_moves_a_participant_to_another_device() {
     let (app, _dir) = state("enrolment").await;
-    let body = |id: &str, key: &str| Some(json!({ "external_id": id, "join_key": key }));
-    let (s, first) = call(&app, "POST", "/api/studies/demo/join", None, body("PROLIFIC-AGAIN", "key-1")).await;
-    assert_eq!(s, StatusCode::CREATED, "{first}");
-    assert_eq!(first["resumed"], false);
+    let join = |body: Value| {
+        let app = app.clone();
+        async move { call(&app, "POST", "/api/studies/demo/join", None, Some(body)).await }
+    };
+    let (s, first) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": "key-1" })).await;
+    assert_eq!((s, &first["resumed"]), (StatusCode::CREATED, &json!(false)), "{first}");
     let old = first["token"].as_str().unwrap().to_string();
+    let code = first["resume_code"].as_str().unwrap().to_string();
+    assert!(code.len() == 11 && code.as_bytes()[5] == b'-', "XXXXX-XXXXX: {code}");
     do_step(&app, &old).await; // consent
-    // the same id from another browser (another key): the same participant, where they were
-    let (s, again) = call(&app, "POST", "/api/studies/demo/join", None, body("PROLIFIC-AGAIN", "key-2")).await;
+    let (_, v) = call(&app, "GET", "/api/session/step", Some(&old), None).await;
+    assert_eq!(v["step"]["resume_code"].as_str(), Some(code.as_str()), "every step shows it: {v}");
+    let unchanged = |app: AppState, old: String| async move {
+        let (s, v) = call(&app, "GET", "/api/session/step", Some(&old), None).await;
+        assert_eq!((s, v["step"]["kind"].as_str()), (StatusCode::OK, Some("instructions")), "the session goes on: {v}");
+        assert_eq!(app.store.participants(app.studies["demo"].id).await.unwrap().len(), 1, "no one else enrolled");
+    };
+    // someone who knows the id, from another browser: refused, and nothing changed
+    let (s, e) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": "key-2" })).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("resume_code_needed")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("resume code"), "{e}");
+    unchanged(app.clone(), old.clone()).await;
+    let (s, e) = join(json!({ "external_id": "PROLIFIC-AGAIN", "resume_code": "AAAAA-AAAAA" })).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("wrong_resume_code")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("4 more tries"), "{e}");
+    unchanged(app.clone(), old.clone()).await;
+    // the participant on their new device, typing the code as people do: where they were
+    let typed = code.to_lowercase().replace('-', " ");
+    let (s, again) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": "key-2", "resume_code": typed })).await;
     assert_eq!(s, StatusCode::OK, "{again}");
     assert_eq!((again["resumed"].as_bool(), &again["participant"]), (Some(true), &first["participant"]));
     let new = again["token"].as_str().unwrap();
@@ -654,16 +675,68 @@ async fn joining_again_resumes_the_participant_and_a_retried_join_returns_it() {
     let (s, _) = call(&app, "GET", "/api/session/step", Some(&old), None).await;
     assert_eq!(s, StatusCode::UNAUTHORIZED, "the old token stops working");
     // a join without an id, repeated with its key after a lost response: one participant
-    let anon = Some(json!({ "join_key": "tab-7f3a" }));
-    let (s1, a) = call(&app, "POST", "/api/studies/demo/join", None, anon.clone()).await;
-    let (s2, b) = call(&app, "POST", "/api/studies/demo/join", None, anon).await;
+    let (s1, a) = join(json!({ "join_key": "tab-7f3a" })).await;
+    let (s2, b) = join(json!({ "join_key": "tab-7f3a" })).await;
     assert_eq!((s1, s2), (StatusCode::CREATED, StatusCode::OK));
     assert_eq!(a["participant"], b["participant"]);
     let people = app.store.participants(app.studies["demo"].id).await.unwrap();
     assert_eq!(people.len(), 2, "two participants: PROLIFIC-AGAIN and the keyed join");
-    // a key that is not one
-    let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(json!({ "join_key": "a b" }))).await;
+    // a code that is not one
+    let (s, e) = join(json!({ "external_id": "P01", "resume_code": "a_b" })).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::BAD_REQUEST, Some("bad_request")), "{e}");
+    // a key that is not one
+    let (s, e) = join(json!({ "join_key": "a b" })).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::BAD_REQUEST, Some("bad_request")), "{e}");
+}
+
+#[tokio::test]
+async fn wrong_resume_codes_lock_resuming_by_code_but_never_the_participants_own_browser() {
+    let (app, _dir) = state("locked").await;
+    let join = |body: Value| {
+        let app = app.clone();
+        async move { call(&app, "POST", "/api/studies/demo/join", None, Some(body)).await }
+    };
+    // five wrong codes lock resuming by code (the right one too); the session itself goes on
+    let (_, p01) = join(json!({ "external_id": "P01" })).await;
+    for left in ["4 more tries", "3 more tries", "2 more tries", "1 more try"] {
+        let (s, e) = join(json!({ "external_id": "P01", "resume_code": "WRONG" })).await;
+        assert_eq!(s, StatusCode::CONFLICT, "{e}");
+        assert!(e["message"].as_str().unwrap().contains(left), "{left}: {e}");
+    }
+    for code in ["WRONG", p01["resume_code"].as_str().unwrap()] {
+        let (s, e) = join(json!({ "external_id": "P01", "resume_code": code })).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("resume_locked")), "{e}");
+    }
+    let (s, _) = call(&app, "GET", "/api/session/step", p01["token"].as_str(), None).await;
+    assert_eq!(s, StatusCode::OK);
+}
+
+#[tokio::test]
+async fn a_finished_participants_completion_code_is_never_shown_to_another_browser() {
+    let (app, _dir) = state("finished").await;
+    let (s, joined) =
+        call(&app, "POST", "/api/studies/demo/join", None, Some(json!({ "external_id": "PROLIFIC-DONE" }))).await;
+    assert_eq!(s, StatusCode::CREATED);
+    let token = joined["token"].as_str().unwrap();
+    let steps = walk(&app, token).await;
+    assert_eq!(steps.last().map(String::as_str), Some("done"), "{steps:?}");
+    let (_, v) = call(&app, "GET", "/api/session/step", Some(token), None).await;
+    let completion = v["step"]["completion_code"].as_str().unwrap().to_string();
+    assert!(v["step"].get("resume_code").is_none(), "no resume code once finished: {v}");
+    for body in [
+        json!({ "external_id": "PROLIFIC-DONE" }),
+        json!({ "external_id": "PROLIFIC-DONE", "resume_code": joined["resume_code"] }),
+    ] {
+        let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(body)).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("already_finished")), "{e}");
+        assert!(!e.to_string().contains(&completion), "the completion code stays where it was shown: {e}");
+    }
+    let (s, v) = call(&app, "GET", "/api/session/step", Some(token), None).await;
+    assert_eq!(
+        (s, v["step"]["completion_code"].as_str()),
+        (StatusCode::OK, Some(completion.as_str())),
+        "their own browser still shows it"
+    );
 }
 
 #[tokio::test]
@@ -779,12 +852,22 @@ async fn a_full_or_closed_study_enrols_no_one_new_but_its_participants_come_back
         async move { call(&app, "GET", &format!("/api/studies/{slug}"), None, None).await.1["enrolment"].clone() }
     };
     assert_eq!(info("pair").await, "open");
-    assert_eq!(join("pair", "A").await.0, StatusCode::CREATED);
+    let (s, a) = join("pair", "A").await;
+    assert_eq!(s, StatusCode::CREATED);
     assert_eq!(join("pair", "B").await.0, StatusCode::CREATED);
     assert_eq!(info("pair").await, "full");
     let (s, e) = join("pair", "C").await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("study_full")), "{e}");
-    let (s, back) = join("pair", "A").await;
+    let (s, e) = join("pair", "A").await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("resume_code_needed")), "{e}");
+    let back = call(
+        &app,
+        "POST",
+        "/api/studies/pair/join",
+        None,
+        Some(json!({ "external_id": "A", "resume_code": a["resume_code"] })),
+    );
+    let (s, back) = back.await;
     assert_eq!(
         (s, back["resumed"].as_bool()),
         (StatusCode::OK, Some(true)),

@@ -12,7 +12,8 @@
 //! use attune_store::{NewAnswer, NewParticipant, Store};
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
-//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, join_key: None, max_participants: None, device: Some("desktop"),
+//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, join_key: None, resume_code: None,
+//!                            new_resume_code: "ABCDE-FGHJK", max_participants: None, device: Some("desktop"),
 //!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE",
 //!                            idle_after_ms: 30 * 60 * 1000 };
 //! let p = store.create_participant(&new).await.unwrap();
@@ -42,7 +43,7 @@ pub use crate::answers::{AnswerRecord, NewAnswer, WRITE_QUEUE};
 pub use crate::choices::QueryChoice;
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
-pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId};
+pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES};
 pub use crate::tokens::{NewResearcherToken, ResearcherToken};
 
 use crate::answers::{WriteOp, run_batcher};

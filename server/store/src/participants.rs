@@ -12,12 +12,17 @@ pub struct NewParticipant<'a> {
     pub study: i64,
     /// The session token's hash (the token itself is never stored).
     pub token_hash: &'a str,
-    /// An id given in the join link (e.g. a Prolific id); unique within the study: joining
-    /// again with it resumes the participant it enrolled.
+    /// An id given in the join link (e.g. a Prolific id); unique within the study. Joining again
+    /// with it alone resumes no one: ids are seen by others (messages, spreadsheets, `P01`), so
+    /// the join must also carry the participant's resume code (see [`Enrolment`]).
     pub external_id: Option<&'a str>,
     /// A key the joining client made for this join: repeating the join with it (a retry after a
     /// lost response) returns the participant it enrolled.
     pub join_key: Option<&'a str>,
+    /// The resume code the join gives, for continuing on another device.
+    pub resume_code: Option<&'a str>,
+    /// The resume code a new participant gets (shown to them in the study).
+    pub new_resume_code: &'a str,
     /// The most participants the study enrols (`Some(0)`: no one new); a join that would enrol
     /// beyond it fails with [`StoreError::Full`], one that resumes still succeeds.
     pub max_participants: Option<i64>,
@@ -34,13 +39,44 @@ pub struct NewParticipant<'a> {
     pub idle_after_ms: i64,
 }
 
-/// What a join did: enrolled a new participant or resumed one.
+/// Wrong resume codes a participant's external id may be given before resuming by code is
+/// locked for them. Their own browser goes on regardless (its token and join key need no code).
+pub const RESUME_TRIES: i64 = 5;
+
+/// What a join did. A join resumes a participant only by what their own browser holds (the
+/// join's key) or what only they can see (their resume code): an external id alone names them
+/// but never hands over their session.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Enrolment {
-    /// The participant.
-    pub participant: Participant,
-    /// True when the join's key or external id named a participant already enrolled.
-    pub resumed: bool,
+pub enum Enrolment {
+    /// A new participant.
+    New(Participant),
+    /// The participant this join's key enrolled (a retried join), or the one its external id
+    /// names with their resume code (another device): their session token is now the join's,
+    /// and the old one no longer works.
+    Resumed(Participant),
+    /// The external id names a participant and the join brought no resume code: nothing changed.
+    ResumeCodeNeeded,
+    /// The resume code is not the participant's; `tries_left` more before it is locked.
+    WrongResumeCode {
+        /// Wrong codes still allowed.
+        tries_left: i64,
+    },
+    /// [`RESUME_TRIES`] wrong codes were given for this participant: they go on only in the
+    /// browser they joined from.
+    ResumeLocked,
+    /// The participant has finished. Their completion code was shown in the browser they used
+    /// and is never shown to another, code or not.
+    Finished,
+}
+
+impl Enrolment {
+    /// The participant the join is now the session of, if any.
+    pub fn participant(&self) -> Option<&Participant> {
+        match self {
+            Enrolment::New(p) | Enrolment::Resumed(p) => Some(p),
+            _ => None,
+        }
+    }
 }
 
 /// A participant's row id: the store's key for them, which every table that belongs to a
@@ -78,6 +114,8 @@ pub struct Participant {
     pub condition_number: i64,
     /// An id given in the join link (e.g. a Prolific id).
     pub external_id: Option<String>,
+    /// What the participant enters on another device to continue there.
+    pub resume_code: String,
     /// The assigned condition, as JSON.
     pub condition: String,
     /// Shown when the participant finishes.
@@ -99,6 +137,7 @@ fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
         number: row.try_get("number")?,
         condition_number: row.try_get("condition_number")?,
         external_id: row.try_get("external_id")?,
+        resume_code: row.try_get::<Option<String>, _>("resume_code")?.unwrap_or_default(),
         condition: row.try_get("condition_json")?,
         completion_code: row.try_get("completion_code")?,
         joined_ms: row.try_get("joined_ms")?,
@@ -108,17 +147,21 @@ fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
     })
 }
 
-const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, condition_json, completion_code, joined_ms, finished_ms, device, screen";
+const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen";
 
 impl Store {
     /// Adds a participant with the next join number of the study.
     pub async fn create_participant(&self, new: &NewParticipant<'_>) -> Result<Participant, StoreError> {
-        Ok(self.enrol(new).await?.participant)
+        match self.enrol(new).await? {
+            Enrolment::New(p) | Enrolment::Resumed(p) => Ok(p),
+            other => Err(StoreError::Conflict(format!("the join enrolled no one: {other:?}"))),
+        }
     }
 
-    /// Enrols a participant, or resumes the one this join's key or external id enrolled before:
-    /// then its session token becomes `new.token_hash` (the old token stops working) and
-    /// nothing else about it changes, its number and condition least of all.
+    /// Enrols a participant, or resumes the one this join's key enrolled before, or the one its
+    /// external id names when it brings their resume code: then their session token becomes
+    /// `new.token_hash` (the old token stops working) and nothing else about them changes, their
+    /// number and condition least of all. See [`Enrolment`] for the joins that change nothing.
     ///
     /// A new participant's condition number is the smallest that no participant of the study
     /// holds who finished or made a request in the last `idle_after_ms`: a participant who drops
@@ -130,6 +173,8 @@ impl Store {
             token_hash,
             external_id,
             join_key,
+            resume_code,
+            new_resume_code,
             max_participants,
             device,
             screen,
@@ -146,14 +191,12 @@ impl Store {
             sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(study).execute(&mut *tx).await?;
         }
         // A join's own key names the participant it made, so it wins over the external id.
-        if join_key.is_some() || external_id.is_some() {
+        if let Some(key) = join_key {
             let found = sqlx::query(&format!(
-                "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND (join_key = $2 OR external_key = $3) \
-                 ORDER BY CASE WHEN join_key = $2 THEN 0 ELSE 1 END LIMIT 1"
+                "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND join_key = $2"
             ))
             .bind(study)
-            .bind(join_key)
-            .bind(external_id)
+            .bind(key)
             .fetch_optional(&mut *tx)
             .await?;
             if let Some(row) = found {
@@ -164,7 +207,47 @@ impl Store {
                     .execute(&mut *tx)
                     .await?;
                 tx.commit().await?;
-                return Ok(Enrolment { participant, resumed: true });
+                return Ok(Enrolment::Resumed(participant));
+            }
+        }
+        if let Some(id) = external_id {
+            let found = sqlx::query(&format!(
+                "SELECT {PARTICIPANT_COLUMNS}, resume_failures FROM participants WHERE study_id = $1 AND external_key = $2"
+            ))
+            .bind(study)
+            .bind(id)
+            .fetch_optional(&mut *tx)
+            .await?;
+            if let Some(row) = found {
+                let participant = participant_from(&row)?;
+                let failures: i64 = row.try_get("resume_failures")?;
+                let outcome = match resume_code {
+                    _ if participant.finished_ms.is_some() => Enrolment::Finished,
+                    _ if failures >= RESUME_TRIES => Enrolment::ResumeLocked,
+                    None => Enrolment::ResumeCodeNeeded,
+                    Some(code) if same_code(code, &participant.resume_code) => {
+                        // The new device's key now names them too, so its retried join finds them.
+                        sqlx::query("UPDATE participants SET token_hash = $1, join_key = $2 WHERE id = $3")
+                            .bind(token_hash)
+                            .bind(join_key)
+                            .bind(participant.id)
+                            .execute(&mut *tx)
+                            .await?;
+                        Enrolment::Resumed(participant)
+                    }
+                    Some(_) => {
+                        sqlx::query("UPDATE participants SET resume_failures = resume_failures + 1 WHERE id = $1")
+                            .bind(participant.id)
+                            .execute(&mut *tx)
+                            .await?;
+                        match RESUME_TRIES - failures - 1 {
+                            0 => Enrolment::ResumeLocked,
+                            tries_left => Enrolment::WrongResumeCode { tries_left },
+                        }
+                    }
+                };
+                tx.commit().await?;
+                return Ok(outcome);
             }
         }
         let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
@@ -192,8 +275,8 @@ impl Store {
             held.iter().map(|r| r.try_get("condition_number")).collect::<Result<_, _>>()?;
         let condition_number = (0..).find(|n| !held.contains(n)).unwrap_or(0);
         let row = sqlx::query(&format!(
-            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen) \
-             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10 FROM participants WHERE study_id = $1 \
+            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11 FROM participants WHERE study_id = $1 \
              RETURNING {PARTICIPANT_COLUMNS}"
         ))
         .bind(study)
@@ -206,11 +289,12 @@ impl Store {
         .bind(now_ms())
         .bind(device)
         .bind(screen)
+        .bind(new_resume_code)
         .fetch_one(&mut *tx)
         .await?;
         let participant = participant_from(&row)?;
         tx.commit().await?;
-        Ok(Enrolment { participant, resumed: false })
+        Ok(Enrolment::New(participant))
     }
 
     /// Replaces a participant's condition (it depends on the join number, known after insert).
@@ -299,4 +383,18 @@ impl Store {
                 .await?;
         Ok(row.as_ref().map(participant_from).transpose()?)
     }
+}
+
+/// Whether a resume code given matches the participant's: case and the separators people type
+/// (spaces, dashes) aside, compared in time that does not depend on where they differ. An empty
+/// stored code (none was ever made) matches nothing.
+fn same_code(given: &str, stored: &str) -> bool {
+    let norm = |s: &str| -> Vec<u8> {
+        s.bytes().filter(|b| b.is_ascii_alphanumeric()).map(|b| b.to_ascii_uppercase()).collect()
+    };
+    let (a, b) = (norm(given), norm(stored));
+    if b.is_empty() || a.len() != b.len() {
+        return false;
+    }
+    a.iter().zip(&b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }

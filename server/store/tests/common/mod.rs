@@ -1,6 +1,8 @@
 //! Checks every backend must pass; each takes a freshly migrated, empty store.
 
-use attune_store::{JobStatus, NewAnswer, NewParticipant, NewResearcherToken, Store, StoreError, now_ms};
+use attune_store::{
+    Enrolment, JobStatus, NewAnswer, NewParticipant, NewResearcherToken, RESUME_TRIES, Store, StoreError, now_ms,
+};
 use std::collections::HashSet;
 
 /// A participant to enrol with nothing but a token: no ids, no cap, the default idle time.
@@ -10,6 +12,8 @@ pub fn newcomer(study: i64, token_hash: &str) -> NewParticipant<'_> {
         token_hash,
         external_id: None,
         join_key: None,
+        resume_code: None,
+        new_resume_code: "ABCDE-FGHJK",
         max_participants: None,
         device: None,
         screen: None,
@@ -41,6 +45,8 @@ pub async fn reopening_keeps_the_data(url: &str) {
             token_hash: "h1",
             external_id: Some("PROLIFIC-1"),
             join_key: None,
+            resume_code: None,
+            new_resume_code: "ABCDE-FGHJK",
             max_participants: None,
             device: Some("phone"),
             screen: Some("390x844@3"),
@@ -105,32 +111,79 @@ pub async fn concurrent_joins(store: Store) {
     assert_eq!(numbers, (0..64).collect::<Vec<i64>>());
 }
 
-/// An external id enrols once per study: joining again with it, or repeating a join with its
-/// key, resumes the participant with the new token (the old one stops working); concurrent joins
-/// with one id make one participant.
+/// An external id enrols once per study, and never takes over on its own: a join repeated with
+/// its key resumes the participant with the new token (the old one stops working); a join from
+/// elsewhere with their id resumes them only with their resume code (wrong codes are counted and,
+/// at [`RESUME_TRIES`], locked), and never once they have finished. Concurrent joins with one id
+/// make one participant.
 pub async fn enrolment_resumes(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let other = store.ensure_study("other", "Other", 7, "q").await.unwrap();
-    let join = |study: i64, token: &'static str, external_id: Option<&'static str>, join_key: Option<&'static str>| {
+    let join = |study: i64,
+                token: &'static str,
+                external_id: Option<&'static str>,
+                join_key: Option<&'static str>,
+                resume_code: Option<&'static str>| {
         let s = store.clone();
-        async move { s.enrol(&NewParticipant { external_id, join_key, ..newcomer(study, token) }).await.unwrap() }
+        async move {
+            s.enrol(&NewParticipant {
+                external_id,
+                join_key,
+                resume_code,
+                new_resume_code: "QRSTW-XYZ23",
+                ..newcomer(study, token)
+            })
+            .await
+            .unwrap()
+        }
     };
-    let first = join(study, "t1", Some("PROLIFIC-7"), Some("k1")).await;
-    assert!(!first.resumed);
-    let again = join(study, "t2", Some("PROLIFIC-7"), Some("k2")).await;
-    assert!(again.resumed, "the same external id resumes");
-    assert_eq!(again.participant.number, first.participant.number);
+    let Enrolment::New(first) = join(study, "t1", Some("PROLIFIC-7"), Some("k1"), None).await else {
+        panic!("a new id enrols")
+    };
+    assert_eq!(first.resume_code, "QRSTW-XYZ23", "stored with them");
+    // the id alone: nothing changes, the session stays theirs
+    assert_eq!(join(study, "t2", Some("PROLIFIC-7"), Some("k2"), None).await, Enrolment::ResumeCodeNeeded);
+    assert_eq!(join(study, "t2", Some("PROLIFIC-7"), None, None).await, Enrolment::ResumeCodeNeeded);
+    assert_eq!(store.participant_by_token("t1").await.unwrap().map(|p| p.id), Some(first.id));
+    assert_eq!(store.participant_by_token("t2").await.unwrap(), None);
+    // a wrong code is counted; the right one (as people type it) resumes on the new device
+    assert_eq!(
+        join(study, "t2", Some("PROLIFIC-7"), Some("k2"), Some("AAAAA-AAAAA")).await,
+        Enrolment::WrongResumeCode { tries_left: RESUME_TRIES - 1 }
+    );
+    let Enrolment::Resumed(again) = join(study, "t2", Some("PROLIFIC-7"), Some("k2"), Some("qrstw xyz23")).await else {
+        panic!("the id with its code resumes")
+    };
+    assert_eq!((again.id, again.number), (first.id, first.number));
     assert_eq!(store.participant_by_token("t1").await.unwrap(), None, "the old token stops working");
-    assert_eq!(store.participant_by_token("t2").await.unwrap().map(|p| p.id), Some(first.participant.id));
+    assert_eq!(store.participant_by_token("t2").await.unwrap().map(|p| p.id), Some(first.id));
+    // the new device's key now finds them: its retried join needs no code
+    assert!(
+        matches!(join(study, "t2b", Some("PROLIFIC-7"), Some("k2"), None).await, Enrolment::Resumed(p) if p.id == first.id)
+    );
     // a retried join without an id: its key finds what it made
-    let anon = join(study, "t3", None, Some("k3")).await;
-    let retry = join(study, "t4", None, Some("k3")).await;
-    assert!(!anon.resumed && retry.resumed);
-    assert_eq!(retry.participant.id, anon.participant.id);
+    let Enrolment::New(anon) = join(study, "t3", None, Some("k3"), None).await else { panic!("a keyed join enrols") };
+    assert!(matches!(join(study, "t4", None, Some("k3"), None).await, Enrolment::Resumed(p) if p.id == anon.id));
     // ids and keys are per study
-    let elsewhere = join(other, "t5", Some("PROLIFIC-7"), Some("k1")).await;
-    assert!(!elsewhere.resumed);
-    // concurrent joins with one new id: one participant, one number taken
+    assert!(matches!(join(other, "t5", Some("PROLIFIC-7"), Some("k1"), None).await, Enrolment::New(_)));
+    // wrong codes up to the limit lock resuming by code, even with the right one; the browser
+    // that holds the session goes on
+    let Enrolment::New(target) = join(study, "t6", Some("P01"), Some("k6"), None).await else { panic!() };
+    for tries_left in (1..RESUME_TRIES).rev() {
+        assert_eq!(join(study, "x", Some("P01"), None, Some("WRONG")).await, Enrolment::WrongResumeCode { tries_left });
+    }
+    assert_eq!(join(study, "x", Some("P01"), None, Some("WRONG")).await, Enrolment::ResumeLocked);
+    assert_eq!(join(study, "x", Some("P01"), None, Some("QRSTW-XYZ23")).await, Enrolment::ResumeLocked);
+    assert_eq!(store.participant_by_token("t6").await.unwrap().map(|p| p.id), Some(target.id));
+    assert_eq!(store.participant_by_token("x").await.unwrap(), None);
+    // a participant who finished is resumed by no other browser, code or not
+    let Enrolment::New(done) = join(study, "t7", Some("P02"), Some("k7"), None).await else { panic!() };
+    store.finish_participant(done.id).await.unwrap();
+    assert_eq!(join(study, "y", Some("P02"), None, Some("QRSTW-XYZ23")).await, Enrolment::Finished);
+    assert_eq!(join(study, "y", Some("P02"), None, None).await, Enrolment::Finished);
+    assert_eq!(store.participant_by_token("t7").await.unwrap().map(|p| p.id), Some(done.id), "their token is kept");
+    // concurrent joins with one new id: one participant, one number taken, the others told to
+    // bring a code
     let tasks: Vec<_> = (0..16)
         .map(|i| {
             let s = store.clone();
@@ -144,26 +197,30 @@ pub async fn enrolment_resumes(store: Store) {
                 })
                 .await
                 .unwrap()
-                .participant
-                .id
             })
         })
         .collect();
-    let mut ids = HashSet::new();
+    let mut outcomes = Vec::new();
     for t in tasks {
-        ids.insert(t.await.unwrap());
+        outcomes.push(t.await.unwrap());
     }
-    assert_eq!(ids.len(), 1, "one participant for one id");
-    assert_eq!(store.participants(study).await.unwrap().len(), 3, "PROLIFIC-7, the keyed join, PROLIFIC-RACE");
+    assert_eq!(outcomes.iter().filter(|e| matches!(e, Enrolment::New(_))).count(), 1, "one participant for one id");
+    assert!(outcomes.iter().all(|e| matches!(e, Enrolment::New(_) | Enrolment::ResumeCodeNeeded)), "{outcomes:?}");
+    let enrolled = store.participants(study).await.unwrap().len();
+    assert_eq!(enrolled, 5, "PROLIFIC-7, the keyed join, P01, P02, PROLIFIC-RACE");
     // at its cap a study enrols no one new, and everyone enrolled still comes back
-    let capped = |token: &'static str, id: &'static str| NewParticipant {
+    let capped = |token: &'static str, id: &'static str, resume_code: Option<&'static str>| NewParticipant {
         external_id: Some(id),
-        max_participants: Some(3),
+        resume_code,
+        max_participants: Some(5),
         ..newcomer(study, token)
     };
-    assert!(matches!(store.enrol(&capped("t9", "PROLIFIC-NEW")).await, Err(StoreError::Full(_))));
-    assert!(store.enrol(&capped("t10", "PROLIFIC-7")).await.unwrap().resumed);
-    assert_eq!(store.participants(study).await.unwrap().len(), 3);
+    assert!(matches!(store.enrol(&capped("t9", "PROLIFIC-NEW", None)).await, Err(StoreError::Full(_))));
+    assert!(matches!(
+        store.enrol(&capped("t10", "PROLIFIC-7", Some("QRSTW-XYZ23"))).await.unwrap(),
+        Enrolment::Resumed(_)
+    ));
+    assert_eq!(store.participants(study).await.unwrap().len(), 5);
 }
 
 /// Researcher tokens keep their scope and expiry; revoking one is final.
@@ -251,7 +308,12 @@ pub async fn condition_numbers_given_back(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let join = |token: &'static str, idle_after_ms: i64| {
         let store = store.clone();
-        async move { store.enrol(&NewParticipant { idle_after_ms, ..newcomer(study, token) }).await.unwrap().participant }
+        async move {
+            match store.enrol(&NewParticipant { idle_after_ms, ..newcomer(study, token) }).await.unwrap() {
+                Enrolment::New(p) => p,
+                other => panic!("a join with a new token enrols: {other:?}"),
+            }
+        }
     };
     let hour = 3_600_000;
     let first = join("a", hour).await;
