@@ -220,7 +220,9 @@ async function refreshStudy() {
       h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
       h('td', {}, fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
         ...x.skipped_models.map((m) => h('div', { class: 'hint', title: m.error }, `skips ${m.round} ${m.model}: training failed`))),
-      h('td', {}, ...x.answered.map((a) => h('div', {}, h('span', { class: 'bar', role: 'img', 'aria-label': `${a.answered} of ${a.of}` }, h('span', { style: `width:${(100 * a.answered) / a.of}%` })), `${a.round} ${a.answered}/${a.of}`))),
+      // <progress> draws its own fill: the page's policy allows no style attributes (a bar drawn
+      // with `style` would show full whatever it says)
+      h('td', {}, ...x.answered.map((a) => h('div', {}, h('progress', { class: 'bar', value: String(a.answered), max: String(a.of), 'aria-label': `${a.round}: ${a.answered} of ${a.of} answered` }), `${a.round} ${a.answered}/${a.of}`))),
       h('td', { class: 'quality' }, qualityCell(x.quality)),
       h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),
       h('td', { class: 'nowrap' }, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));

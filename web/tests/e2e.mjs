@@ -530,6 +530,9 @@ async function researcher(browser, streamNotes) {
   const errors = [];
   page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
 
+  // the console works under the server's Content-Security-Policy too: anything it blocks fails the test
+  page.on('console', (m) => { if (/Content Security Policy/.test(m.text())) errors.push(`blocked by the CSP: ${m.text()}`); });
+
   log('researcher: sign in');
   await page.goto(`${URL_}/researcher`);
   await page.getByLabel('Researcher token').waitFor({ timeout: WAIT });
@@ -540,6 +543,11 @@ async function researcher(browser, streamNotes) {
   const row = page.locator('#participants tr', { hasText: externalId });
   await row.waitFor({ timeout: WAIT });
   check((await row.textContent()).includes('Done'), `the console shows the participant finished: ${await row.textContent()}`);
+  // a round all answered and one not begun must not look alike (a participant of the start checks is at consent)
+  const fullBar = row.locator('progress').first();
+  const emptyBar = page.locator('#participants progress[value="0"]').first();
+  check(await fullBar.getAttribute('value') === await fullBar.getAttribute('max'), 'the finished participant answered every query of the round');
+  check(!(await fullBar.screenshot()).equals(await emptyBar.screenshot({ timeout: WAIT })), 'a 0-answered bar is drawn like a full one');
   await shot(page, '11-console');
   await audit(page, 'console (study list and participants)');
 
