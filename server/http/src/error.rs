@@ -39,6 +39,9 @@ pub enum AppError {
     /// A join for a participant who has finished, from a browser that is not theirs (409).
     #[error("{0}")]
     AlreadyFinished(String),
+    /// A body that is not of the one content type the route takes (415).
+    #[error("{0}")]
+    UnsupportedMediaType(String),
     /// The named thing does not exist (404).
     #[error("{0}")]
     NotFound(String),
@@ -126,6 +129,8 @@ pub enum ErrorCode {
     ResumeLocked,
     /// The participant has finished the study.
     AlreadyFinished,
+    /// The request's body is not `application/json`.
+    UnsupportedMediaType,
     /// 404: no such thing.
     NotFound,
     /// 405: the route does not take this method.
@@ -166,6 +171,7 @@ impl IntoResponse for AppError {
             AppError::WrongResumeCode(_) => (StatusCode::CONFLICT, ErrorCode::WrongResumeCode),
             AppError::ResumeLocked(_) => (StatusCode::FORBIDDEN, ErrorCode::ResumeLocked),
             AppError::AlreadyFinished(_) => (StatusCode::CONFLICT, ErrorCode::AlreadyFinished),
+            AppError::UnsupportedMediaType(_) => (StatusCode::UNSUPPORTED_MEDIA_TYPE, ErrorCode::UnsupportedMediaType),
             AppError::NotFound(_) => (StatusCode::NOT_FOUND, ErrorCode::NotFound),
             AppError::MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, ErrorCode::MethodNotAllowed),
             AppError::Conflict(_) => (StatusCode::CONFLICT, ErrorCode::Conflict),

@@ -197,28 +197,37 @@ pub struct ConditionNames {
 /// a study that enrols no one else.
 #[utoipa::path(post, path = "/api/studies/{slug}/join", tag = "participant",
     params(("slug" = String, Path, description = "The study's slug", example = "demo")),
-    request_body(content = Option<Join>, description = "What the page knows of the participant and their device; may be empty"),
+    request_body(content = Join, content_type = "application/json", description = "What the page knows of the participant and their device (`{}` when nothing); only as `application/json`, which a page of another site cannot send without the server's leave"),
     responses((status = CREATED, description = "Enrolled: the session token", body = Joined),
               (status = OK, description = "Resumed: a new session token for the participant who joined before", body = Joined)))]
 async fn join(
     State(app): State<AppState>,
     crate::limits::ClientAddress(address): crate::limits::ClientAddress,
     Path(slug): Path<String>,
+    headers: axum::http::HeaderMap,
     b: axum::body::Bytes,
 ) -> Result<(StatusCode, Json<Joined>), AppError> {
     let study =
         app.studies.get(slug.as_str()).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     // Counted before anything is read or stored: a flood of joins costs a map lookup each.
     app.joins.admit(address, app.limits.joins_per_minute)?;
-    // An empty body is a join with nothing to say; anything else must be the JSON of a join.
-    let join: Join = if b.iter().all(u8::is_ascii_whitespace) {
-        Join::default()
-    } else {
-        // `null` says nothing too, as the document's optional body allows.
-        serde_json::from_slice::<Option<Join>>(&b)
-            .map_err(|e| AppError::Rejected(StatusCode::UNPROCESSABLE_ENTITY, format!("the join's body: {e}")))?
-            .unwrap_or_default()
-    };
+    // A form or a `text/plain` post from another site's page needs no leave from this server; a
+    // JSON one does (a CORS preflight, which it never grants). So only JSON joins: no page of
+    // another site enrols its visitors.
+    let json = headers
+        .get(axum::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.split(';').next())
+        .is_some_and(|t| t.trim().eq_ignore_ascii_case("application/json"));
+    if !json {
+        return Err(AppError::UnsupportedMediaType(
+            "a join's body must be JSON, sent as `Content-Type: application/json` (`{}` when there is nothing to say)"
+                .into(),
+        ));
+    }
+    // `{}` when there is nothing to say: the document asks for an object, and so does the server.
+    let join: Join = serde_json::from_slice(&b)
+        .map_err(|e| AppError::Rejected(StatusCode::UNPROCESSABLE_ENTITY, format!("the join's body: {e}")))?;
     if let Some(x) = &join.external_id
         && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
     {

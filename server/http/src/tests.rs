@@ -712,6 +712,43 @@ async fn wrong_resume_codes_lock_resuming_by_code_but_never_the_participants_own
 }
 
 #[tokio::test]
+async fn only_json_joins_so_no_page_of_another_site_enrols_its_visitors() {
+    let (app, _dir) = state("json-joins").await;
+    // what a form or a script of another site can send without a preflight, and no type at all
+    for (content_type, body) in [
+        (Some("application/x-www-form-urlencoded"), "external_id=VISITOR"),
+        (Some("text/plain"), r#"{"external_id":"VISITOR"}"#),
+        (Some("multipart/form-data; boundary=x"), "--x--"),
+        (None, ""),
+    ] {
+        let mut req = Request::post("/api/studies/demo/join");
+        if let Some(t) = content_type {
+            req = req.header("content-type", t);
+        }
+        let res = super::app(app.clone()).oneshot(req.body(Body::from(body)).unwrap()).await.unwrap();
+        let status = res.status();
+        let bytes = axum::body::to_bytes(res.into_body(), usize::MAX).await.unwrap();
+        let e: Value = serde_json::from_slice(&bytes).unwrap();
+        assert_eq!(
+            (status, e["error"].as_str()),
+            (StatusCode::UNSUPPORTED_MEDIA_TYPE, Some("unsupported_media_type")),
+            "{content_type:?}: {e}"
+        );
+    }
+    // JSON that is not a join's object: refused as the document says (`{}` is the empty join)
+    for body in ["", "null", "[]"] {
+        let req = Request::post("/api/studies/demo/join").header("content-type", "application/json");
+        let res = super::app(app.clone()).oneshot(req.body(Body::from(body)).unwrap()).await.unwrap();
+        assert_eq!(res.status(), StatusCode::UNPROCESSABLE_ENTITY, "{body:?}");
+    }
+    assert_eq!(app.store.participants(app.studies["demo"].id).await.unwrap().len(), 0, "nothing stored");
+    // JSON, with its parameters, joins
+    let req = Request::post("/api/studies/demo/join").header("content-type", "application/json; charset=utf-8");
+    let res = super::app(app.clone()).oneshot(req.body(Body::from("{}")).unwrap()).await.unwrap();
+    assert_eq!(res.status(), StatusCode::CREATED);
+}
+
+#[tokio::test]
 async fn a_finished_participants_completion_code_is_never_shown_to_another_browser() {
     let (app, _dir) = state("finished").await;
     let (s, joined) =

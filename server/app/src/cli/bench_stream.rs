@@ -54,7 +54,8 @@ async fn server(
 async fn participant_at_query(http: &reqwest::Client, base: &str) -> anyhow::Result<String> {
     use attune_http::participant::{CurrentStep, Joined};
     use attune_http::walk::{Move, Steady, next_move};
-    let joined: Joined = http.post(format!("{base}/api/studies/demo/join")).send().await?.json().await?;
+    let joined: Joined =
+        http.post(format!("{base}/api/studies/demo/join")).json(&serde_json::json!({})).send().await?.json().await?;
     loop {
         let step: CurrentStep =
             http.get(format!("{base}/api/session/step")).bearer_auth(&joined.token).send().await?.json().await?;

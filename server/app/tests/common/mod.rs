@@ -91,7 +91,15 @@ pub async fn participant_at_first_query(url: &str) -> String {
     use attune_http::participant::{CurrentStep, Joined};
     use attune_http::walk::{Move, Steady, next_move};
     let http = reqwest::Client::new();
-    let joined: Joined = http.post(format!("{url}/api/studies/demo/join")).send().await.unwrap().json().await.unwrap();
+    let joined: Joined = http
+        .post(format!("{url}/api/studies/demo/join"))
+        .json(&serde_json::json!({}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
     loop {
         let step: CurrentStep = http
             .get(format!("{url}/api/session/step"))
