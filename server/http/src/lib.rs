@@ -228,11 +228,35 @@ impl tower_http::request_id::MakeRequestId for RequestIds {
     }
 }
 
-/// The span every request's log lines are in: its id (also sent back as `x-request-id`), method
-/// and path (never the query, never a header: tokens stay out of logs).
+/// The header a client's own request id is moved to: the server makes every `x-request-id`
+/// itself, so a client can neither pose as another request in the log nor write into it.
+const CLIENT_REQUEST_ID: &str = "x-client-request-id";
+
+/// Moves a client's `x-request-id` aside (to [`CLIENT_REQUEST_ID`]) before the server sets its own.
+async fn client_request_id(mut req: axum::extract::Request) -> axum::extract::Request {
+    if let Some(v) = req.headers_mut().remove("x-request-id") {
+        req.headers_mut().insert(CLIENT_REQUEST_ID, v);
+    }
+    req
+}
+
+/// The span every request's log lines are in: the server's id (also sent back as
+/// `x-request-id`), the client's own id if it sent one (its first 64 characters that can be part
+/// of an id, in a field of its own), method and path (never the query, never another header:
+/// tokens stay out of logs).
 fn request_span<B>(req: &axum::http::Request<B>) -> tracing::Span {
     let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
-    tracing::info_span!("request", id = %id, method = %req.method(), path = %req.uri().path())
+    let client: String = req
+        .headers()
+        .get(CLIENT_REQUEST_ID)
+        .and_then(|v| v.to_str().ok())
+        .map(|v| v.chars().filter(|c| c.is_ascii_alphanumeric() || "-_.:".contains(*c)).take(64).collect())
+        .unwrap_or_default();
+    if client.is_empty() {
+        tracing::info_span!("request", id = %id, method = %req.method(), path = %req.uri().path())
+    } else {
+        tracing::info_span!("request", id = %id, client_id = %client, method = %req.method(), path = %req.uri().path())
+    }
 }
 
 /// The whole router.
@@ -250,6 +274,7 @@ fn served(router: Router<AppState>, state: AppState) -> Router {
     // Outermost first: the id is set, the request traced in a span carrying it (each response
     // at debug level, server errors at error), and the id sent back.
     let logged = tower::ServiceBuilder::new()
+        .layer(axum::middleware::map_request(client_request_id))
         .layer(SetRequestIdLayer::x_request_id(ids))
         .layer(
             TraceLayer::new_for_http()

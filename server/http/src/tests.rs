@@ -749,6 +749,21 @@ async fn only_json_joins_so_no_page_of_another_site_enrols_its_visitors() {
 }
 
 #[tokio::test]
+async fn the_server_makes_every_request_id_and_a_clients_own_is_not_taken_for_one() {
+    let (app, _dir) = state("request-ids").await;
+    let id_of = |res: &axum::response::Response| res.headers()["x-request-id"].to_str().unwrap().to_string();
+    let plain =
+        super::app(app.clone()).oneshot(Request::get("/api/health").body(Body::empty()).unwrap()).await.unwrap();
+    let forged = Request::get("/api/health").header("x-request-id", id_of(&plain)).body(Body::empty()).unwrap();
+    let forged = super::app(app.clone()).oneshot(forged).await.unwrap();
+    assert_eq!(forged.status(), StatusCode::OK);
+    assert_ne!(id_of(&forged), id_of(&plain), "a client's id is not the request's");
+    let made = id_of(&forged);
+    let (prefix, n) = made.split_once('-').unwrap();
+    assert!(prefix.len() == 8 && prefix.chars().all(|c| c.is_ascii_hexdigit()) && n.parse::<u64>().is_ok(), "{made}");
+}
+
+#[tokio::test]
 async fn a_finished_participants_completion_code_is_never_shown_to_another_browser() {
     let (app, _dir) = state("finished").await;
     let (s, joined) =
