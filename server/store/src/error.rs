@@ -3,9 +3,17 @@
 /// A storage failure.
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    /// The URL names no supported database.
+    /// The URL names no supported database (the URL as given, its password redacted).
     #[error("unsupported database URL `{0}` (expected sqlite://FILE or postgres://...)")]
     UnsupportedUrl(String),
+    /// The database server did not answer, or refused the connection.
+    #[error("cannot connect to the database at {at}: {why}")]
+    Connect {
+        /// `host:port`.
+        at: String,
+        /// What the driver said.
+        why: String,
+    },
     /// The database could not be reached or a statement failed.
     #[error("database error: {0}")]
     Database(#[from] sqlx::Error),

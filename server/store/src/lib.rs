@@ -83,17 +83,68 @@ pub struct Store {
     batcher: Option<tokio::sync::mpsc::Sender<WriteOp>>,
 }
 
+/// How long [`Store::open`] waits for a PostgreSQL server to answer: sqlx's own default (30 s,
+/// and longer while TCP retries) left a mistyped host silent for up to a minute.
+pub const CONNECT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// A database URL fit to print or log: a password in the credentials (`user:PASSWORD@`) or in a
+/// query parameter (`?password=`, `sslpassword=`, any key that names one) replaced by `***`.
+pub fn redacted(url: &str) -> String {
+    let (head, query) = match url.split_once('?') {
+        Some((h, q)) => (h, Some(q)),
+        None => (url, None),
+    };
+    let mut out = match head.split_once("://") {
+        Some((scheme, rest)) => {
+            // The credentials end at the last `@` before the host's path.
+            let authority_end = rest.find('/').unwrap_or(rest.len());
+            match rest[..authority_end].rfind('@').and_then(|at| rest[..at].split_once(':').map(|(u, _)| (u, at))) {
+                Some((user, at)) => format!("{scheme}://{user}:***@{}", &rest[at + 1..]),
+                None => head.to_string(),
+            }
+        }
+        None => head.to_string(),
+    };
+    if let Some(q) = query {
+        let params: Vec<String> = q
+            .split('&')
+            .map(|p| match p.split_once('=') {
+                Some((k, _)) if k.to_ascii_lowercase().contains("pass") => format!("{k}=***"),
+                _ => p.to_string(),
+            })
+            .collect();
+        out.push('?');
+        out.push_str(&params.join("&"));
+    }
+    out
+}
+
+/// Where a database URL points, `host:port` (the port as written, or PostgreSQL's 5432), with
+/// nothing of the credentials.
+fn host_and_port(url: &str) -> String {
+    let rest = url.split_once("://").map_or(url, |(_, r)| r);
+    let authority = &rest[..rest.find(['/', '?']).unwrap_or(rest.len())];
+    let host = authority.rsplit_once('@').map_or(authority, |(_, h)| h);
+    if host.contains(':') && !host.ends_with(']') { host.to_string() } else { format!("{host}:5432") }
+}
+
 impl Store {
     /// Connects to `url` (`sqlite://FILE` creates the file if missing, `sqlite::memory:` for a
     /// private in-memory database, `postgres://...`) and applies the migrations.
     pub async fn open(url: &str) -> Result<Store, StoreError> {
+        Store::open_within(url, CONNECT_TIMEOUT).await
+    }
+
+    /// [`Store::open`], giving up on a PostgreSQL server that has not answered within `timeout`
+    /// (a wrong host, a firewall that drops packets) with [`StoreError::Connect`].
+    pub async fn open_within(url: &str, timeout: std::time::Duration) -> Result<Store, StoreError> {
         sqlx::any::install_default_drivers();
         let backend = if url.starts_with("sqlite:") {
             Backend::Sqlite
         } else if url.starts_with("postgres://") || url.starts_with("postgresql://") {
             Backend::Postgres
         } else {
-            return Err(StoreError::UnsupportedUrl(url.to_string()));
+            return Err(StoreError::UnsupportedUrl(redacted(url)));
         };
         let pool = match backend {
             Backend::Sqlite => {
@@ -119,7 +170,12 @@ impl Store {
                     .connect(&url)
                     .await?
             }
-            Backend::Postgres => AnyPoolOptions::new().max_connections(16).connect(url).await?,
+            Backend::Postgres => AnyPoolOptions::new()
+                .max_connections(16)
+                .acquire_timeout(timeout)
+                .connect(url)
+                .await
+                .map_err(|e| StoreError::Connect { at: host_and_port(url), why: e.to_string() })?,
         };
         match backend {
             Backend::Sqlite => SQLITE_MIGRATIONS.run(&pool).await?,

@@ -124,3 +124,25 @@ async fn a_full_write_queue_refuses_writes_at_once_and_stores_nothing_of_them() 
     assert_eq!(stored + busy, n);
     assert_eq!(store.answers(p.id).await.unwrap().len(), stored, "exactly the acknowledged answers are stored");
 }
+
+/// A PostgreSQL URL whose server never answers (a socket that takes connections into its backlog
+/// and says nothing, as behind a firewall that drops packets) is reported once the timeout has
+/// passed, naming the host and port; no error ever shows a password, a mistyped scheme's included.
+#[tokio::test]
+async fn a_database_that_does_not_answer_is_reported_in_time_naming_where_and_no_password() {
+    use std::time::{Duration, Instant};
+    let silent = std::net::TcpListener::bind("127.0.0.1:0").expect("a loopback port");
+    let port = silent.local_addr().unwrap().port();
+    let url = format!("postgres://lab:s3cret@127.0.0.1:{port}/attune?sslpassword=s3cret");
+    let started = Instant::now();
+    let e = Store::open_within(&url, Duration::from_millis(500)).await.expect_err("nobody answers");
+    let waited = started.elapsed();
+    let text = e.to_string();
+    assert!(matches!(e, attune_store::StoreError::Connect { .. }), "{text}");
+    assert!(text.contains(&format!("at 127.0.0.1:{port}")), "{text}");
+    assert!(!text.contains("s3cret"), "{text}");
+    assert!(waited >= Duration::from_millis(500) && waited < Duration::from_secs(5), "gave up after {waited:?}");
+    let typo = Store::open("postgress://lab:s3cret@db/attune").await.expect_err("no such scheme").to_string();
+    assert!(typo.contains("`postgress://lab:***@db/attune`") && !typo.contains("s3cret"), "{typo}");
+    drop(silent);
+}

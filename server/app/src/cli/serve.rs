@@ -224,17 +224,8 @@ fn stop_signal() -> anyhow::Result<impl std::future::Future<Output = &'static st
     }
 }
 
-/// A database URL fit to print: any password replaced by `***`.
-pub fn redacted(url: &str) -> String {
-    let Some((scheme, rest)) = url.split_once("://") else { return url.to_string() };
-    // The credentials end at the last `@` before the host's path.
-    let authority_end = rest.find('/').unwrap_or(rest.len());
-    let Some(at) = rest[..authority_end].rfind('@') else { return url.to_string() };
-    match rest[..at].split_once(':') {
-        Some((user, _password)) => format!("{scheme}://{user}:***@{}", &rest[at + 1..]),
-        None => url.to_string(),
-    }
-}
+/// A database URL fit to print (the store's redaction: credentials and password parameters).
+pub use attune_store::redacted;
 
 #[cfg(test)]
 mod tests {
@@ -250,5 +241,14 @@ mod tests {
         assert_eq!(redacted("postgres://lab@db/attune"), "postgres://lab@db/attune");
         assert_eq!(redacted("sqlite://attune.db"), "sqlite://attune.db");
         assert_eq!(redacted("sqlite:///tmp/x@y/attune.db"), "sqlite:///tmp/x@y/attune.db");
+        assert_eq!(
+            redacted("postgres://db.example/attune?user=lab&password=s3cret&sslmode=require"),
+            "postgres://db.example/attune?user=lab&password=***&sslmode=require"
+        );
+        assert_eq!(
+            redacted("postgress://lab:s3cret@db/attune"),
+            "postgress://lab:***@db/attune",
+            "a mistyped scheme too"
+        );
     }
 }
