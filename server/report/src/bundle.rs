@@ -79,7 +79,18 @@ pub enum BundleError {
     /// `protocol.toml` is not a valid protocol.
     #[error(transparent)]
     Protocol(#[from] ProtocolError),
+    /// A file inflates to more than [`MAX_ENTRY_BYTES`]: no study's export is that large, and
+    /// reading it whole would take as much memory again.
+    #[error("{file} inflates to more than {} MiB, more than any study's export; not read", MAX_ENTRY_BYTES >> 20)]
+    TooLarge {
+        /// The file within the bundle.
+        file: &'static str,
+    },
 }
+
+/// The most a file of a bundle may inflate to when read back: a study of 5,000 participants'
+/// steps is about a fifth of it, and a zip bomb stops here instead of at the machine's memory.
+pub const MAX_ENTRY_BYTES: u64 = 128 << 20;
 
 fn invalid(file: impl Into<String>, message: impl std::fmt::Display) -> BundleError {
     BundleError::Invalid { file: file.into(), message: message.to_string() }
@@ -162,9 +173,27 @@ impl Bundle {
 }
 
 fn text<R: Read + Seek>(zip: &mut zip::ZipArchive<R>, name: &'static str) -> Result<String, BundleError> {
-    let mut file = zip.by_name(name).map_err(|_| BundleError::Missing(name))?;
+    text_within(zip, name, MAX_ENTRY_BYTES)
+}
+
+/// A file of the archive as text, refused once it inflates past `limit` (what its header says
+/// is not trusted: the bytes are counted as they come).
+fn text_within<R: Read + Seek>(
+    zip: &mut zip::ZipArchive<R>,
+    name: &'static str,
+    limit: u64,
+) -> Result<String, BundleError> {
+    let file = zip.by_name(name).map_err(|_| BundleError::Missing(name))?;
+    if file.size() > limit {
+        return Err(BundleError::TooLarge { file: name });
+    }
     let mut out = String::new();
-    file.read_to_string(&mut out).map_err(|e| BundleError::Io { file: name.into(), message: e.to_string() })?;
+    file.take(limit + 1)
+        .read_to_string(&mut out)
+        .map_err(|e| BundleError::Io { file: name.into(), message: e.to_string() })?;
+    if out.len() as u64 > limit {
+        return Err(BundleError::TooLarge { file: name });
+    }
     Ok(out)
 }
 
@@ -269,6 +298,21 @@ mod tests {
         zip.finish().unwrap();
         let err = Bundle::read(std::io::Cursor::new(buf.into_inner())).unwrap_err();
         assert_eq!(err.to_string(), "no manifest.json in the bundle");
+    }
+
+    #[test]
+    fn a_file_that_inflates_past_the_limit_is_refused_as_it_is_read() {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        let mut zip = zip::ZipWriter::new(&mut buf);
+        let deflated = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
+        zip.start_file("steps.csv", deflated).unwrap();
+        zip.write_all(&vec![b'a'; 4096]).unwrap();
+        zip.finish().unwrap();
+        let mut archive = zip::ZipArchive::new(std::io::Cursor::new(buf.into_inner())).unwrap();
+        assert_eq!(text_within(&mut archive, "steps.csv", 4096).unwrap().len(), 4096, "up to the limit is read");
+        let err = text_within(&mut archive, "steps.csv", 4095).unwrap_err();
+        assert!(matches!(err, BundleError::TooLarge { file: "steps.csv" }), "{err}");
+        assert!(err.to_string().contains("steps.csv inflates to more than"), "{err}");
     }
 
     #[test]
