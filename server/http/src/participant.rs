@@ -147,8 +147,8 @@ async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Re
         Enrolment::Closed => EnrolmentState::Closed,
         Enrolment::Open { max_participants: None } => EnrolmentState::Open,
         Enrolment::Open { max_participants: Some(cap) } => {
-            let enrolled = app.store.participants(study.id).await?.len();
-            if enrolled >= cap as usize { EnrolmentState::Full } else { EnrolmentState::Open }
+            let enrolled = app.store.participant_count(study.id).await?;
+            if enrolled >= i64::from(cap) { EnrolmentState::Full } else { EnrolmentState::Open }
         }
     };
     Ok(Json(StudyInfo {

@@ -337,6 +337,16 @@ impl Store {
         Ok(row.as_ref().map(participant_from).transpose()?)
     }
 
+    /// How many participants a study has enrolled: one count, not a row each (the public study
+    /// page asks on every visit).
+    pub async fn participant_count(&self, study: i64) -> Result<i64, StoreError> {
+        let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
+            .bind(study)
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(row.try_get("n")?)
+    }
+
     /// Every participant of a study, in join order.
     pub async fn participants(&self, study: i64) -> Result<Vec<Participant>, StoreError> {
         let rows =

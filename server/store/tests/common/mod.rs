@@ -208,6 +208,8 @@ pub async fn enrolment_resumes(store: Store) {
     assert!(outcomes.iter().all(|e| matches!(e, Enrolment::New(_) | Enrolment::ResumeCodeNeeded)), "{outcomes:?}");
     let enrolled = store.participants(study).await.unwrap().len();
     assert_eq!(enrolled, 5, "PROLIFIC-7, the keyed join, P01, P02, PROLIFIC-RACE");
+    assert_eq!(store.participant_count(study).await.unwrap(), 5);
+    assert_eq!(store.participant_count(other).await.unwrap(), 1, "counted per study");
     // at its cap a study enrols no one new, and everyone enrolled still comes back
     let capped = |token: &'static str, id: &'static str, resume_code: Option<&'static str>| NewParticipant {
         external_id: Some(id),
