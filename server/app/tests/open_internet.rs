@@ -11,7 +11,7 @@ use tokio_tungstenite::tungstenite::Message;
 
 mod common;
 
-use common::{Ws, connect, participant_at_first_query};
+use common::{Ws, connect, joined_at_first_query, participant_at_first_query};
 
 fn db(scratch: &tempfile::TempDir) -> String {
     format!("sqlite://{}", scratch.path().join("attune.db").display())
@@ -215,4 +215,51 @@ async fn when_training_fails_on_every_try_the_participant_finishes_without_those
     let steps = export("steps.csv").await;
     let likert = steps.lines().filter(|l| l.contains(",likert:")).count();
     assert_eq!(likert, 2, "each rated the base feature alone: {steps}");
+}
+
+/// Waits (at most 15 s: one credential recheck and then some) for the server to end the stream;
+/// the closing message and the close code.
+async fn ended(ws: &mut Ws) -> (Option<ServerMessage>, Option<u16>) {
+    let mut closing = None;
+    loop {
+        match tokio::time::timeout(Duration::from_secs(15), ws.next()).await.expect("the stream ends") {
+            Some(Ok(Message::Text(t))) => closing = Some(serde_json::from_str::<ServerMessage>(&t).unwrap()),
+            Some(Ok(Message::Close(f))) => return (closing, f.map(|f| u16::from(f.code))),
+            Some(Ok(Message::Binary(_) | Message::Ping(_) | Message::Pong(_))) => continue,
+            other => panic!("{other:?}"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_revoked_researcher_token_and_a_replaced_session_lose_their_open_render_streams() {
+    let scratch = common::temp_dir("open", "credentials");
+    let db = db(&scratch);
+    let server = common::serve(&db, &[]);
+    // a participant's stream, and the participant going on on another device with their code
+    let joined = joined_at_first_query(&server.url, json!({ "external_id": "PROLIFIC-MOVES" })).await;
+    let (mut ws, ready) = connect(&server.url, &joined.token).await;
+    assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
+    frame(&mut ws, 0, 640, "jpeg").await;
+    let resumed = reqwest::Client::new()
+        .post(format!("{}/api/studies/demo/join", server.url))
+        .json(&json!({ "external_id": "PROLIFIC-MOVES", "resume_code": joined.resume_code }))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resumed.status(), 200);
+    let (closing, code) = ended(&mut ws).await;
+    let Some(ServerMessage::Closing { message, retry_ms: None }) = &closing else { panic!("{closing:?}") };
+    assert!(message.contains("goes on elsewhere"), "{message}");
+    assert_eq!(code, Some(1008), "1008: the credentials no longer hold");
+    // a researcher's stream, and the token revoked from the command line
+    let researcher = common::researcher_token(&db);
+    let (mut ws, ready) = connect(&server.url, &researcher).await;
+    assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
+    let out = common::attune().args(["researcher-token", "revoke", "--db", &db, "1"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (closing, code) = ended(&mut ws).await;
+    let Some(ServerMessage::Closing { message, .. }) = &closing else { panic!("{closing:?}") };
+    assert!(message.contains("revoked"), "{message}");
+    assert_eq!(code, Some(1008));
 }

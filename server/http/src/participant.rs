@@ -656,8 +656,10 @@ async fn step(
         description = "`step` events, each `{step}` as `GET /api/session/step` gives it; an `error` event ends the stream")))]
 async fn events(
     State(app): State<AppState>,
+    headers: axum::http::HeaderMap,
     ParticipantSession(s): ParticipantSession,
 ) -> Result<impl IntoResponse, AppError> {
+    let token = std::sync::Arc::new(crate::bearer(&headers)?);
     let slot = app.streams.take(
         crate::limits::StreamKind::Events,
         &format!("participant-{}", s.participant.id),
@@ -667,12 +669,18 @@ async fn events(
     // The stream ends after an error (the client reconnects, with its own backoff) and after
     // the finish page: nothing changes once a participant is done.
     let ended_jobs = app.jobs_ended.subscribe();
-    let state = (app, s, None::<StepView>, false, (slot, ended_jobs));
+    let state = (app, s, None::<StepView>, false, (slot, ended_jobs, token));
     let stream = futures_util::stream::unfold(state, |(app, s, last, ended, mut held)| async move {
         if ended {
             return None;
         }
         loop {
+            // A token replaced by a resumed join (another device) ends the stream within one
+            // wait below: steps, the completion code among them, go to the session's holder only.
+            if !app.session_of_token(&held.2).await.is_ok_and(|now| now.participant.id == s.participant.id) {
+                let event = Event::default().event("closing").data("this session goes on elsewhere; it ended here");
+                return Some((Ok(event), (app, s, last, true, held)));
+            }
             let step = match step_view(&app, &s).await {
                 Ok(v) => v,
                 Err(e) => {
@@ -709,7 +717,7 @@ async fn events(
                 }
             };
             tokio::select! {
-                _ = tokio::time::timeout(std::time::Duration::from_secs(5), mine) => {}
+                _ = tokio::time::timeout(CREDENTIAL_RECHECK, mine) => {}
                 // The stream ends with a hint to reconnect (to this server once it is back, or
                 // to another behind the same address).
                 _ = app.stopping() => {
@@ -721,6 +729,11 @@ async fn events(
     });
     Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(std::time::Duration::from_secs(15))))
 }
+
+/// How often an open stream (events, renders) checks that its token still holds: a token replaced
+/// or revoked loses its streams within this (and the cache's [`crate::SESSION_TTL`] in another
+/// process sharing the database).
+pub const CREDENTIAL_RECHECK: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// How long a client waits before reconnecting to a stream the server ended while stopping.
 pub const RECONNECT_AFTER: std::time::Duration = std::time::Duration::from_secs(1);

@@ -571,7 +571,7 @@ async fn session(app: AppState, socket: WebSocket) {
     }
     // The first message must authenticate, and soon: a socket that never does would hold its
     // task forever.
-    let viewer = match tokio::time::timeout(AUTH_WITHIN, first_auth(&app, &mut rx)).await {
+    let (viewer, token) = match tokio::time::timeout(AUTH_WITHIN, first_auth(&app, &mut rx)).await {
         Ok(Ok(v)) => v,
         Ok(Err(Some(m))) => {
             let _ = send(&mut tx, &ServerMessage::error(m)).await;
@@ -606,19 +606,36 @@ async fn session(app: AppState, socket: WebSocket) {
         return;
     }
     let mut camera = CameraPreset::Front.camera();
+    // Only a drawn frame keeps the stream open: views that are refused (nothing to show at this
+    // step, a model that is not theirs) do not hold a place for ever.
+    let mut idle_until = tokio::time::Instant::now() + idle;
+    let mut recheck = tokio::time::interval(crate::participant::CREDENTIAL_RECHECK);
+    recheck.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    recheck.tick().await;
     loop {
         // Wait for a view; then take whatever else already arrived, keeping only the latest.
         // A stopping server says so and closes: the viewer reconnects after a moment.
         let next = tokio::select! {
-            v = tokio::time::timeout(idle, next_view(&mut rx, &mut tx)) => match v {
+            v = tokio::time::timeout_at(idle_until, next_view(&mut rx, &mut tx)) => match v {
                 Ok(v) => v,
                 Err(_) => {
-                    let message = format!("no view asked for in {} minutes; reopen to go on", idle.as_secs() / 60);
+                    let message = format!("no frame drawn in {} minutes; reopen to go on", idle.as_secs() / 60);
                     let _ = send(&mut tx, &ServerMessage::Closing { message, retry_ms: None }).await;
                     let close = axum::extract::ws::CloseFrame { code: 1000, reason: "idle".into() };
                     let _ = tx.send(Message::Close(Some(close))).await;
                     return;
                 }
+            },
+            // A revoked or expired researcher token, or a participant's token replaced by a
+            // resumed join, loses its stream within one recheck.
+            _ = recheck.tick() => {
+                if let Err(why) = still_holds(&app, &token, &viewer).await {
+                    let _ = send(&mut tx, &ServerMessage::Closing { message: why, retry_ms: None }).await;
+                    let close = axum::extract::ws::CloseFrame { code: 1008, reason: "credentials ended".into() };
+                    let _ = tx.send(Message::Close(Some(close))).await;
+                    return;
+                }
+                continue;
             },
             _ = app.stopping() => {
                 let message = "the server is restarting; reconnect";
@@ -649,6 +666,7 @@ async fn session(app: AppState, socket: WebSocket) {
         .await;
         let ok = match reply {
             Ok((frame, (width, height))) => {
+                idle_until = tokio::time::Instant::now() + idle;
                 let clamped = (i64::from(width), i64::from(height)) != (latest.width, latest.height);
                 let meta = ServerMessage::Frame(FrameMeta {
                     seq: latest.seq,
@@ -730,16 +748,30 @@ pub const MAX_MESSAGE: usize = 8 * 1024;
 /// How long a new socket has to send its auth message.
 pub const AUTH_WITHIN: std::time::Duration = std::time::Duration::from_secs(10);
 
-/// Reads the auth message: the viewer, or what to tell the client (`None`: it left).
+/// Whether the token a stream authenticated with still names its viewer: `Err` says why not.
+async fn still_holds(app: &AppState, token: &str, viewer: &Viewer) -> Result<(), String> {
+    match (authenticate(app, token).await, viewer) {
+        (Ok(Viewer::Participant(now)), Viewer::Participant(then)) if now.participant.id == then.participant.id => {
+            Ok(())
+        }
+        (Ok(Viewer::Researcher(now)), Viewer::Researcher(then)) if now.token_id == then.token_id => Ok(()),
+        (_, Viewer::Participant(_)) => Err("this session goes on elsewhere; it ended here".into()),
+        (_, Viewer::Researcher(_)) => Err("this researcher token was revoked or has expired".into()),
+    }
+}
+
+/// Reads the auth message: the viewer and its token, or what to tell the client (`None`: it left).
 async fn first_auth(
     app: &AppState,
     rx: &mut futures_util::stream::SplitStream<WebSocket>,
-) -> Result<Viewer, Option<String>> {
+) -> Result<(Viewer, String), Option<String>> {
     loop {
         match rx.next().await {
             Some(Ok(Message::Text(t))) => {
                 return match serde_json::from_str::<ClientMessage>(&t) {
-                    Ok(ClientMessage::Auth { token }) => authenticate(app, &token).await.map_err(Some),
+                    Ok(ClientMessage::Auth { token }) => {
+                        authenticate(app, &token).await.map(|v| (v, token)).map_err(Some)
+                    }
                     _ => Err(Some("the first message must be {\"type\":\"auth\",\"token\":...}".into())),
                 };
             }

@@ -764,6 +764,32 @@ async fn the_server_makes_every_request_id_and_a_clients_own_is_not_taken_for_on
 }
 
 #[tokio::test]
+async fn a_replaced_sessions_event_stream_ends_and_sends_no_more_steps() {
+    let (app, _dir) = state("replaced-events").await;
+    let (_, joined) =
+        call(&app, "POST", "/api/studies/demo/join", None, Some(json!({ "external_id": "PROLIFIC-TAB" }))).await;
+    let old = joined["token"].as_str().unwrap().to_string();
+    let req = Request::get("/api/session/events").header("authorization", format!("Bearer {old}"));
+    let res = super::app(app.clone()).oneshot(req.body(Body::empty()).unwrap()).await.unwrap();
+    assert_eq!(res.status(), StatusCode::OK);
+    let mut body = res.into_body().into_data_stream();
+    use futures_util::StreamExt;
+    let wait = std::time::Duration::from_secs(15);
+    let first = tokio::time::timeout(wait, body.next()).await.expect("the first event").unwrap().unwrap();
+    assert!(String::from_utf8_lossy(&first).contains("event: step"), "the current step first");
+    // the participant goes on on another device: this stream says so, and ends
+    let resume = json!({ "external_id": "PROLIFIC-TAB", "resume_code": joined["resume_code"] });
+    let (s, _) = call(&app, "POST", "/api/studies/demo/join", None, Some(resume)).await;
+    assert_eq!(s, StatusCode::OK);
+    let mut rest = String::new();
+    while let Some(chunk) = tokio::time::timeout(wait, body.next()).await.expect("an event or the end") {
+        rest.push_str(&String::from_utf8_lossy(&chunk.unwrap()));
+    }
+    assert!(rest.contains("event: closing") && rest.contains("goes on elsewhere"), "{rest}");
+    assert!(!rest.contains("event: step"), "no step after the session moved: {rest}");
+}
+
+#[tokio::test]
 async fn a_finished_participants_completion_code_is_never_shown_to_another_browser() {
     let (app, _dir) = state("finished").await;
     let (s, joined) =

@@ -88,18 +88,17 @@ pub fn researcher_token(db: &str) -> String {
 
 /// Joins the demo study and completes the steps before the first query; the session token.
 pub async fn participant_at_first_query(url: &str) -> String {
+    joined_at_first_query(url, serde_json::json!({})).await.token
+}
+
+/// Joins the demo study with `join` (the join's body) and completes the steps before the first
+/// query; what the join answered.
+pub async fn joined_at_first_query(url: &str, join: serde_json::Value) -> attune_http::participant::Joined {
     use attune_http::participant::{CurrentStep, Joined};
     use attune_http::walk::{Move, Steady, next_move};
     let http = reqwest::Client::new();
-    let joined: Joined = http
-        .post(format!("{url}/api/studies/demo/join"))
-        .json(&serde_json::json!({}))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let joined: Joined =
+        http.post(format!("{url}/api/studies/demo/join")).json(&join).send().await.unwrap().json().await.unwrap();
     loop {
         let step: CurrentStep = http
             .get(format!("{url}/api/session/step"))
@@ -111,7 +110,7 @@ pub async fn participant_at_first_query(url: &str) -> String {
             .await
             .unwrap();
         match next_move(&step.step, &mut Steady) {
-            Move::Answer => return joined.token,
+            Move::Answer => return joined,
             Move::Complete(c) => {
                 let r = http
                     .post(format!("{url}/api/session/steps"))
