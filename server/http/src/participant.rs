@@ -824,7 +824,7 @@ pub struct AnswerBody {
     #[serde(default, deserialize_with = "crate::json_integer::optional")]
     pub client_ms: Option<i64>,
     /// Interaction events (state switches, camera moves), stored as given; at most
-    /// [`MAX_EVENTS`].
+    /// [`MAX_EVENTS`] of them and [`MAX_EVENT_BYTES`] as JSON (413 beyond).
     #[serde(default)]
     #[schema(value_type = Vec<Object>, max_items = 2000)]
     pub events: Vec<Value>,
@@ -832,6 +832,11 @@ pub struct AnswerBody {
 
 /// Most interaction events stored with one answer.
 pub const MAX_EVENTS: usize = 2000;
+
+/// Most bytes of events (as stored JSON) with one answer: the page logs at most 1,000 events of
+/// about 100 bytes; 2,000 events of any size would let one participant store a quarter of a
+/// megabyte per answer, which every export and quality check reads again.
+pub const MAX_EVENT_BYTES: usize = 128 * 1024;
 
 /// The acknowledgement of an answer: it is stored, and what comes next.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
@@ -846,7 +851,8 @@ pub struct AnswerAck {
 
 /// Answer the current query (a repeat of a stored answer is acknowledged again).
 #[utoipa::path(post, path = "/api/session/answer", tag = "participant", security(("session" = [])),
-    request_body = AnswerBody, responses((status = OK, description = "The answer is stored", body = AnswerAck)))]
+    request_body = AnswerBody, responses((status = OK, description = "The answer is stored", body = AnswerAck),
+        (status = PAYLOAD_TOO_LARGE, description = "The events are more than 128 KiB as JSON (`invalid_body`)", body = crate::error::ErrorBody)))]
 async fn answer(
     State(app): State<AppState>,
     ParticipantSession(s): ParticipantSession,
@@ -857,6 +863,13 @@ async fn answer(
     }
     if a.client_ms.is_some_and(|ms| !(0..=86_400_000).contains(&ms)) {
         return Err(AppError::BadRequest("client_ms: must be between 0 and 86400000".into()));
+    }
+    let events = serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?;
+    if events.len() > MAX_EVENT_BYTES {
+        return Err(AppError::Rejected(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            format!("events: {} bytes as JSON, at most {MAX_EVENT_BYTES} per answer", events.len()),
+        ));
     }
     let protocol = &s.study.protocol;
     let round = protocol
@@ -882,7 +895,7 @@ async fn answer(
         answer: a.answer,
         server_ms: (now_ms() - served).max(0),
         client_ms: a.client_ms,
-        events: serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?,
+        events,
     };
     // The round's last answer queues its training jobs in the same transaction.
     let jobs: Vec<i64> =

@@ -790,6 +790,35 @@ async fn a_replaced_sessions_event_stream_ends_and_sends_no_more_steps() {
 }
 
 #[tokio::test]
+async fn an_answers_events_are_capped_in_bytes_and_a_refused_answer_stores_nothing() {
+    let (app, _dir) = state("event-bytes").await;
+    let token = join(&app, "demo").await;
+    walk_to_query(&app, &token, "stove", 0).await;
+    let (_, q) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
+    let round = q["round"].clone();
+    // within the count (2,000) but 1,000 events of 200 bytes each: over 128 KiB
+    let note = "x".repeat(200);
+    let heavy: Vec<Value> = (0..1000).map(|i| json!({ "kind": "camera", "note": note, "t_ms": i })).collect();
+    let body = json!({ "round": round, "index": 0, "answer": "state1", "client_ms": 900, "events": heavy });
+    let (s, e) = call(&app, "POST", "/api/session/answer", Some(&token), Some(body)).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::PAYLOAD_TOO_LARGE, Some("invalid_body")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("at most 131072"), "{e}");
+    let (_, v) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
+    assert_eq!(
+        (v["step"]["kind"].as_str(), &v["step"]["index"]),
+        (Some("query"), &json!(0)),
+        "still the same query: {v}"
+    );
+    // what the page sends (a few hundred small events) is taken
+    let light: Vec<Value> = (0..300)
+        .map(|i| json!({ "kind": "camera", "how": "drag", "yaw": 12.5, "pitch": 30.25, "distance": 2.4, "t_ms": i }))
+        .collect();
+    let body = json!({ "round": round, "index": 0, "answer": "state1", "client_ms": 900, "events": light });
+    let (s, v) = call(&app, "POST", "/api/session/answer", Some(&token), Some(body)).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+}
+
+#[tokio::test]
 async fn a_finished_participants_completion_code_is_never_shown_to_another_browser() {
     let (app, _dir) = state("finished").await;
     let (s, joined) =
