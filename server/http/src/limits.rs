@@ -56,13 +56,27 @@ pub struct JoinCounter {
 /// Addresses remembered before the oldest windows are dropped.
 const JOIN_ADDRESSES: usize = 100_000;
 
+/// What joins are counted by: an IPv4 address, or an IPv6 address's /64. One IPv6 subscriber
+/// (a home, a phone, a cloud machine) is given a whole /64, so counting single IPv6 addresses
+/// would give one person 2^64 join limits.
+fn join_network(address: IpAddr) -> IpAddr {
+    match address {
+        IpAddr::V4(_) => address,
+        IpAddr::V6(v6) => match v6.to_ipv4_mapped() {
+            Some(v4) => IpAddr::V4(v4),
+            None => IpAddr::V6(std::net::Ipv6Addr::from(u128::from(v6) & !((1u128 << 64) - 1))),
+        },
+    }
+}
+
 impl JoinCounter {
-    /// Counts a join from `address`; a join beyond `per_minute` in the address's current minute
-    /// is refused with how long to wait.
+    /// Counts a join from `address` (IPv6: from its /64); a join beyond `per_minute` in that
+    /// network's current minute is refused with how long to wait.
     pub fn admit(&self, address: IpAddr, per_minute: u32) -> Result<(), AppError> {
         if per_minute == 0 {
             return Ok(());
         }
+        let address = join_network(address);
         let now = Instant::now();
         let minute = Duration::from_secs(60);
         let Ok(mut windows) = self.windows.lock() else { return Ok(()) };
@@ -77,7 +91,10 @@ impl JoinCounter {
         if *count >= per_minute {
             let wait = minute.saturating_sub(now.duration_since(*start));
             return Err(AppError::TooManyRequests {
-                message: format!("more than {per_minute} joins a minute from this address; try again shortly"),
+                message: format!(
+                    "more than {per_minute} joins a minute from this {}; try again shortly",
+                    if address.is_ipv6() { "network (/64)" } else { "address" }
+                ),
                 retry_after_s: wait.as_secs().max(1),
             });
         }
@@ -208,6 +225,27 @@ mod tests {
         for _ in 0..100 {
             joins.admit(a, 0).unwrap(); // 0: no limit
         }
+    }
+
+    #[test]
+    fn an_ipv6_64_counts_as_one_address_and_mapped_ipv4_as_its_ipv4() {
+        let joins = JoinCounter::default();
+        // the same /64, other interface ids: one budget
+        for host in ["2001:db8:1:2::1", "2001:db8:1:2::2", "2001:db8:1:2:ffff:ffff:ffff:ffff"] {
+            joins.admit(host.parse().unwrap(), 3).unwrap();
+        }
+        match joins.admit("2001:db8:1:2:abcd::9".parse().unwrap(), 3) {
+            Err(AppError::TooManyRequests { message, .. }) => assert!(message.contains("network (/64)"), "{message}"),
+            other => panic!("{other:?}"),
+        }
+        // the next /64 is another subscriber
+        joins.admit("2001:db8:1:3::1".parse().unwrap(), 3).unwrap();
+        // an IPv4 client seen through an IPv6 socket is its IPv4 address
+        for _ in 0..3 {
+            joins.admit("::ffff:203.0.113.9".parse().unwrap(), 3).unwrap();
+        }
+        assert!(joins.admit("203.0.113.9".parse().unwrap(), 3).is_err());
+        assert!(joins.admit("203.0.113.10".parse().unwrap(), 3).is_ok());
     }
 
     #[test]
