@@ -263,3 +263,51 @@ async fn a_revoked_researcher_token_and_a_replaced_session_lose_their_open_rende
     assert!(message.contains("revoked"), "{message}");
     assert_eq!(code, Some(1008));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn connections_beyond_the_cap_per_address_are_closed_and_other_addresses_still_get_in() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let scratch = common::temp_dir("open", "per-address");
+    let studies = common::repo().join("studies");
+    let server = common::serve_with(
+        &db(&scratch),
+        &studies,
+        &[("ATTUNE_RENDER_BACKENDS", "none")],
+        &["--join-limit", "0", "--max-connections-per-address", "3"],
+    );
+    let addr: std::net::SocketAddr = server.url.trim_start_matches("http://").parse().unwrap();
+    let from = |source: &'static str| async move {
+        let socket = tokio::net::TcpSocket::new_v4().unwrap();
+        socket.bind(format!("{source}:0").parse().unwrap()).unwrap();
+        socket.connect(addr).await.unwrap()
+    };
+    // a request on a connection shows it was accepted; a closed one answers nothing
+    let answered = |mut c: tokio::net::TcpStream| async move {
+        let mut status = [0u8; 12];
+        let ok = c.write_all(b"GET /api/health HTTP/1.1\r\nHost: x\r\n\r\n").await.is_ok()
+            && c.read_exact(&mut status).await.is_ok()
+            && &status == b"HTTP/1.1 200";
+        (ok, c)
+    };
+    let mut held = Vec::new();
+    for _ in 0..3 {
+        let (ok, c) = answered(from("127.0.0.1").await).await;
+        assert!(ok, "within the cap");
+        held.push(c);
+    }
+    let (ok, _) = answered(from("127.0.0.1").await).await;
+    assert!(!ok, "a fourth connection from the address is closed");
+    let (ok, _) = answered(from("127.0.0.2").await).await;
+    assert!(ok, "another address is not held back by the first one's connections");
+    held.clear();
+    // the places come back once those connections end (the server notices their close a moment later)
+    let mut back = false;
+    for _ in 0..50 {
+        if answered(from("127.0.0.1").await).await.0 {
+            back = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(back, "the address gets in again once its connections closed");
+}

@@ -404,6 +404,9 @@ pub async fn serve_on(
     let limits = state.limits.clone();
     let router = app(state);
     let connections = Arc::new(tokio::sync::Semaphore::new(limits.max_connections));
+    let per_address = Arc::new(limits::ConnectionsPerAddress::default());
+    // Behind a trusted proxy every connection is the proxy's: the proxy caps its clients.
+    let per_address_max = if limits.trust_forwarded_for { 0 } else { limits.max_connections_per_address };
     let (closing, _) = tokio::sync::watch::channel(false);
     let mut builder = hyper::server::conn::http1::Builder::new();
     builder.timer(TokioTimer::new()).header_read_timeout(limits.header_read_timeout).keep_alive(true);
@@ -425,6 +428,10 @@ pub async fn serve_on(
             tracing::warn!(%peer, max = limits.max_connections, "too many open connections; closing a new one");
             continue;
         };
+        let Some(address_slot) = per_address.take(peer.ip(), per_address_max) else {
+            tracing::warn!(%peer, max = per_address_max, "too many open connections from this address; closing a new one");
+            continue;
+        };
         let _ = tcp.set_nodelay(true);
         let router = router.clone();
         let service = hyper::service::service_fn(move |mut req: hyper::Request<hyper::body::Incoming>| {
@@ -442,6 +449,7 @@ pub async fn serve_on(
                     let _ = connection.await;
                 }
             }
+            drop(address_slot);
             drop(permit);
         });
     }

@@ -23,6 +23,10 @@ pub struct Limits {
     pub max_streams: usize,
     /// Open connections in all; more are closed as they arrive.
     pub max_connections: usize,
+    /// Open connections per client address (IPv6: per /64); more are closed as they arrive
+    /// (`0`: no cap, for load tests, and off behind a trusted proxy, whose connections all come
+    /// from one address).
+    pub max_connections_per_address: usize,
     /// Longest a client may take to send a request's headers (slow-header clients are cut).
     pub header_read_timeout: Duration,
     /// Longest a request may take to be read and answered (streams once they are open, and the
@@ -40,6 +44,7 @@ impl Default for Limits {
             streams_per_token: 4,
             max_streams: 1000,
             max_connections: 4096,
+            max_connections_per_address: 64,
             header_read_timeout: Duration::from_secs(10),
             request_timeout: Duration::from_secs(45),
             stream_idle_timeout: Duration::from_secs(15 * 60),
@@ -59,7 +64,7 @@ const JOIN_ADDRESSES: usize = 100_000;
 /// What joins are counted by: an IPv4 address, or an IPv6 address's /64. One IPv6 subscriber
 /// (a home, a phone, a cloud machine) is given a whole /64, so counting single IPv6 addresses
 /// would give one person 2^64 join limits.
-fn join_network(address: IpAddr) -> IpAddr {
+pub(crate) fn client_network(address: IpAddr) -> IpAddr {
     match address {
         IpAddr::V4(_) => address,
         IpAddr::V6(v6) => match v6.to_ipv4_mapped() {
@@ -76,7 +81,7 @@ impl JoinCounter {
         if per_minute == 0 {
             return Ok(());
         }
-        let address = join_network(address);
+        let address = client_network(address);
         let now = Instant::now();
         let minute = Duration::from_secs(60);
         let Ok(mut windows) = self.windows.lock() else { return Ok(()) };
@@ -100,6 +105,46 @@ impl JoinCounter {
         }
         *count += 1;
         Ok(())
+    }
+}
+
+/// Open connections per client network ([`client_network`]), for the per-address cap.
+#[derive(Default)]
+pub struct ConnectionsPerAddress {
+    open: Mutex<HashMap<IpAddr, usize>>,
+}
+
+/// A connection's place under [`ConnectionsPerAddress`]; given back when dropped.
+pub struct AddressSlot {
+    counts: Arc<ConnectionsPerAddress>,
+    network: IpAddr,
+}
+
+impl ConnectionsPerAddress {
+    /// A place for a new connection from `address`, or `None` when its network has `max` open
+    /// (`max` 0: no cap).
+    pub fn take(self: &Arc<Self>, address: IpAddr, max: usize) -> Option<AddressSlot> {
+        let network = client_network(address);
+        let mut open = self.open.lock().ok()?;
+        let n = open.entry(network).or_insert(0);
+        if max > 0 && *n >= max {
+            return None;
+        }
+        *n += 1;
+        Some(AddressSlot { counts: self.clone(), network })
+    }
+}
+
+impl Drop for AddressSlot {
+    fn drop(&mut self) {
+        if let Ok(mut open) = self.counts.open.lock()
+            && let Some(n) = open.get_mut(&self.network)
+        {
+            *n -= 1;
+            if *n == 0 {
+                open.remove(&self.network);
+            }
+        }
     }
 }
 
@@ -246,6 +291,21 @@ mod tests {
         }
         assert!(joins.admit("203.0.113.9".parse().unwrap(), 3).is_err());
         assert!(joins.admit("203.0.113.10".parse().unwrap(), 3).is_ok());
+    }
+
+    #[test]
+    fn connections_are_capped_per_network_and_their_places_given_back() {
+        let counts = Arc::new(ConnectionsPerAddress::default());
+        let a: IpAddr = "203.0.113.7".parse().unwrap();
+        let held: Vec<AddressSlot> = (0..2).map(|_| counts.take(a, 2).unwrap()).collect();
+        assert!(counts.take(a, 2).is_none(), "a third from the address");
+        assert!(counts.take("203.0.113.8".parse().unwrap(), 2).is_some(), "another address");
+        let v6 = |s: &str| -> IpAddr { s.parse().unwrap() };
+        let _x = counts.take(v6("2001:db8::1"), 1).unwrap();
+        assert!(counts.take(v6("2001:db8::2"), 1).is_none(), "the same /64");
+        drop(held);
+        assert!(counts.take(a, 2).is_some(), "places come back when connections end");
+        assert!((0..100).all(|_| counts.take(a, 0).map(std::mem::forget).is_some()), "0: no cap");
     }
 
     #[test]

@@ -41,7 +41,8 @@ async fn server(
     std::fs::create_dir_all(&dir)?;
     let store = Store::open(&format!("sqlite://{}", dir.join("bench.db").display())).await?;
     // The default limits, but joins unlimited: every bench client joins from 127.0.0.1.
-    let limits = attune_http::limits::Limits { joins_per_minute: 0, ..Default::default() };
+    let limits =
+        attune_http::limits::Limits { joins_per_minute: 0, max_connections_per_address: 0, ..Default::default() };
     let state = AppState::new(store, Protocol::load_dir(studies)?).await?.with_rendering(rendering).with_limits(limits);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let addr = listener.local_addr()?;

@@ -49,6 +49,11 @@ pub struct ServeArgs {
     /// Open connections in all; more are closed as they arrive.
     #[arg(long, default_value_t = 4096, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_connections: u64,
+    /// Open connections per client address (IPv6: per /64); more are closed as they arrive.
+    /// 0: no cap (load tests from one machine). Off behind `--trust-forwarded-for`, where every
+    /// connection is the proxy's (cap clients there: nginx's `limit_conn`).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
+    pub max_connections_per_address: u64,
     /// Seconds a client may take to send a request's headers.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=600))]
     pub header_timeout_s: u64,
@@ -137,6 +142,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         streams_per_token: args.streams_per_token as usize,
         max_streams: args.max_streams as usize,
         max_connections: args.max_connections as usize,
+        max_connections_per_address: args.max_connections_per_address as usize,
         header_read_timeout: std::time::Duration::from_secs(args.header_timeout_s),
         request_timeout: std::time::Duration::from_secs(args.request_timeout_s),
         stream_idle_timeout: std::time::Duration::from_secs(args.stream_idle_minutes * 60),
