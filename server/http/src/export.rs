@@ -205,7 +205,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
                 json!(c.chosen_ms),
             ]);
         }
-        for a in store.answers(p.id).await? {
+        for (a, events) in store.answers_with_events(p.id).await? {
             let round = study.protocol.rounds.iter().find(|r| r.id == a.round);
             let slot = round.and_then(|r| r.slot(a.query_index as usize));
             let shared = |j: usize| round.and_then(|r| r.selection).is_none_or(|sel| j < sel.warmup);
@@ -225,7 +225,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
                 json!(a.server_ms),
                 a.client_ms.map(|c| json!(c)).unwrap_or(Value::Null),
                 json!(a.answered_ms),
-                stored_json(&a.events),
+                stored_json(&events),
             ]);
         }
         for (step, payload) in store.completed_steps(p.id).await? {

@@ -46,9 +46,6 @@ pub struct AnswerRecord {
     pub client_ms: Option<i64>,
     /// When it was stored.
     pub answered_ms: i64,
-    /// Interaction events as JSON, as submitted: exported, not echoed in the acknowledgement.
-    #[serde(skip)]
-    pub events: String,
 }
 
 fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
@@ -63,11 +60,12 @@ fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
         server_ms: row.try_get("server_ms")?,
         client_ms: row.try_get("client_ms")?,
         answered_ms: row.try_get("answered_ms")?,
-        events: row.try_get("events")?,
     })
 }
 
-const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, events, answered_ms";
+/// An answer's columns but its interaction events: the events (up to 128 KiB an answer) are read
+/// by the export alone ([`Store::answers_with_events`]), never by the views that poll.
+const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, answered_ms";
 
 /// A query's first serving, to record.
 pub(crate) struct Served {
@@ -334,6 +332,24 @@ impl Store {
         .fetch_all(&self.pool)
         .await?;
         Ok(rows.iter().map(answer_from).collect::<Result<_, _>>()?)
+    }
+
+    /// A participant's answers with their interaction events (JSON, as submitted), for the
+    /// export: the one reader of the events.
+    pub async fn answers_with_events(
+        &self,
+        participant: ParticipantId,
+    ) -> Result<Vec<(AnswerRecord, String)>, StoreError> {
+        let rows = sqlx::query(&format!(
+            "SELECT {ANSWER_COLUMNS}, events FROM answers WHERE participant_id = $1 ORDER BY round, query_index"
+        ))
+        .bind(participant)
+        .fetch_all(&self.pool)
+        .await?;
+        Ok(rows
+            .iter()
+            .map(|r| Ok((answer_from(r)?, r.try_get::<String, _>("events")?)))
+            .collect::<Result<_, sqlx::Error>>()?)
     }
 
     /// How many answers a participant has given in each round (what deciding the step needs,

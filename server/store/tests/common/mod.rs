@@ -88,6 +88,9 @@ pub async fn idempotent_answers(store: Store) {
     let again = store.record_answer(&answer(p.id, 3, "equal"), &[]).await.unwrap();
     assert_eq!(first, again);
     assert_eq!(store.answers(p.id).await.unwrap(), vec![first.clone()]);
+    // the events are the export's to read, as submitted
+    let with_events = store.answers_with_events(p.id).await.unwrap();
+    assert_eq!(with_events, vec![(first.clone(), r#"[{"kind":"switch","at_ms":120}]"#.to_string())]);
     let other = store.record_answer(&answer(p.id, 3, "state2"), &[]).await;
     assert!(matches!(other, Err(StoreError::Conflict(m)) if m.contains("already answered `equal`")));
     assert_eq!(first.server_ms, 903);
