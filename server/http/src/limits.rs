@@ -108,7 +108,7 @@ impl JoinCounter {
     }
 }
 
-/// Open connections per client network ([`client_network`]), for the per-address cap.
+/// Open connections per client network (an IPv4 address, an IPv6 /64), for the per-address cap.
 #[derive(Default)]
 pub struct ConnectionsPerAddress {
     open: Mutex<HashMap<IpAddr, usize>>,
