@@ -123,8 +123,19 @@ async fn one_participant_flooding_the_render_stream_gets_a_few_sockets_and_the_o
         assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
         sockets.push(ws);
     }
-    let (mut fourth, refused) = connect(&server.url, &flooder).await;
-    let Some(ServerMessage::Error { message, .. }) = &refused else { panic!("refused: {refused:?}") };
+    // a place is taken by drawing: the fourth socket opens, and its first view is refused
+    let (mut fourth, ready) = connect(&server.url, &flooder).await;
+    assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
+    for ws in sockets.iter_mut() {
+        frame(ws, 100, 320, "jpeg").await;
+    }
+    let view = json!({ "type": "view", "seq": 7, "show": { "kind": "state", "which": 1 }, "width": 320, "height": 180, "format": "jpeg" });
+    fourth.send(Message::text(view.to_string())).await.unwrap();
+    let refused = match tokio::time::timeout(Duration::from_secs(10), fourth.next()).await.unwrap() {
+        Some(Ok(Message::Text(t))) => serde_json::from_str::<ServerMessage>(&t).unwrap(),
+        other => panic!("an error for the view: {other:?}"),
+    };
+    let ServerMessage::Error { message, seq: Some(7) } = &refused else { panic!("refused: {refused:?}") };
     assert!(message.contains("render streams"), "{message}");
     match tokio::time::timeout(Duration::from_secs(10), fourth.next()).await.unwrap() {
         Some(Ok(Message::Close(Some(f)))) => assert_eq!(u16::from(f.code), 1013, "try again later"),
@@ -310,4 +321,52 @@ async fn connections_beyond_the_cap_per_address_are_closed_and_other_addresses_s
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     assert!(back, "the address gets in again once its connections closed");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sockets_of_participants_with_nothing_to_show_hold_no_place_and_the_one_at_a_query_gets_frames() {
+    let scratch = common::temp_dir("open", "crowd");
+    let studies = common::repo().join("studies");
+    let server = common::serve_with(
+        &db(&scratch),
+        &studies,
+        &[],
+        &["--join-limit", "0", "--max-connections-per-address", "0", "--max-streams", "8"],
+    );
+    let http = reqwest::Client::new();
+    // a crowd at consent, four authenticated sockets each, every one asking for a view: twice
+    // the server's places
+    let mut crowd = Vec::new();
+    for _ in 0..4 {
+        let joined: attune_http::participant::Joined = http
+            .post(format!("{}/api/studies/demo/join", server.url))
+            .json(&json!({}))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        for seq in 0..4u64 {
+            let (mut ws, ready) = connect(&server.url, &joined.token).await;
+            assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
+            let view = json!({ "type": "view", "seq": seq, "show": { "kind": "state", "which": 1 }, "width": 320, "height": 180, "format": "jpeg" });
+            ws.send(Message::text(view.to_string())).await.unwrap();
+            match tokio::time::timeout(Duration::from_secs(10), ws.next()).await.unwrap() {
+                Some(Ok(Message::Text(t))) => {
+                    let m = serde_json::from_str::<ServerMessage>(&t).unwrap();
+                    assert!(matches!(m, ServerMessage::Error { .. }), "nothing to show at consent: {m:?}");
+                }
+                other => panic!("{other:?}"),
+            }
+            crowd.push(ws);
+        }
+    }
+    // the participant at a query still gets a place, and frames
+    let real = participant_at_first_query(&server.url).await;
+    let (mut ws, ready) = connect(&server.url, &real).await;
+    assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
+    let meta = frame(&mut ws, 0, 640, "jpeg").await;
+    assert_eq!(meta.width, 640);
+    drop(crowd);
 }

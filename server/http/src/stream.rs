@@ -590,15 +590,11 @@ async fn session(app: AppState, socket: WebSocket) {
         Viewer::Participant(s) => format!("participant-{}", s.participant.id),
         Viewer::Researcher(r) => format!("researcher-{}", r.token_id),
     };
-    let _slot = match app.streams.take(crate::limits::StreamKind::Render, &who, &app.limits) {
-        Ok(slot) => slot,
-        Err(e) => {
-            let _ = send(&mut tx, &ServerMessage::error(e.public_message())).await;
-            let close = axum::extract::ws::CloseFrame { code: 1013, reason: "too many render streams".into() };
-            let _ = tx.send(Message::Close(Some(close))).await;
-            return;
-        }
-    };
+    // A stream holds one of the limited places only while it has something to draw: one whose
+    // viewer has nothing to show (a participant at consent, a view that is refused) holds none,
+    // so sockets opened early, or by a crowd of fake participants, cannot crowd out the
+    // participants at a query.
+    let mut slot: Option<crate::limits::StreamSlot> = None;
     let Rendering::Ready { limits, .. } = &app.rendering else { return };
     let limits = *limits;
     let idle = app.limits.stream_idle_timeout;
@@ -656,12 +652,22 @@ async fn session(app: AppState, socket: WebSocket) {
         }
         // Checked before any work, and the camera is kept only once a frame was drawn with it.
         let reply = async {
-            let size = limits.fit(latest.width, latest.height)?;
-            let next = view_camera(&latest, camera)?;
-            let build = frame_of(&app, &viewer, &latest).await?;
-            let frame = app.rendering.render(&who, build, next, size, latest.format).await?;
+            let size = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
+            let next = view_camera(&latest, camera).map_err(Refusal::View)?;
+            let build = match frame_of(&app, &viewer, &latest).await {
+                Ok(build) => build,
+                Err(m) => {
+                    slot = None;
+                    return Err(Refusal::View(m));
+                }
+            };
+            if slot.is_none() {
+                let taken = app.streams.take(crate::limits::StreamKind::Render, &who, &app.limits);
+                slot = Some(taken.map_err(|e| Refusal::Full(e.public_message()))?);
+            }
+            let frame = app.rendering.render(&who, build, next, size, latest.format).await.map_err(Refusal::View)?;
             camera = next;
-            Ok::<_, String>((frame, size))
+            Ok::<_, Refusal>((frame, size))
         }
         .await;
         let ok = match reply {
@@ -688,12 +694,26 @@ async fn session(app: AppState, socket: WebSocket) {
                     Err(_) => false,
                 }
             }
-            Err(m) => send(&mut tx, &ServerMessage::Error { seq: Some(latest.seq), message: m }).await,
+            Err(Refusal::View(m)) => send(&mut tx, &ServerMessage::Error { seq: Some(latest.seq), message: m }).await,
+            Err(Refusal::Full(m)) => {
+                let _ = send(&mut tx, &ServerMessage::Error { seq: Some(latest.seq), message: m }).await;
+                let close = axum::extract::ws::CloseFrame { code: 1013, reason: "too many render streams".into() };
+                let _ = tx.send(Message::Close(Some(close))).await;
+                return;
+            }
         };
         if !ok {
             return;
         }
     }
+}
+
+/// Why a view drew nothing.
+enum Refusal {
+    /// This view cannot be drawn (its size, its camera, what it shows); the stream goes on.
+    View(String),
+    /// No place for another stream (this viewer's, or the server's): the stream closes.
+    Full(String),
 }
 
 /// The camera a view asks for (a preset, or orbit values kept in range).
