@@ -34,6 +34,9 @@ pub struct Limits {
     pub request_timeout: Duration,
     /// A render WebSocket with no message for this long is closed (the page reopens it).
     pub stream_idle_timeout: Duration,
+    /// When every render place is taken, one whose stream has drawn nothing for this long gives
+    /// way to a new stream (the longest idle first).
+    pub stream_give_way_after: Duration,
 }
 
 impl Default for Limits {
@@ -48,6 +51,7 @@ impl Default for Limits {
             header_read_timeout: Duration::from_secs(10),
             request_timeout: Duration::from_secs(45),
             stream_idle_timeout: Duration::from_secs(15 * 60),
+            stream_give_way_after: Duration::from_secs(60),
         }
     }
 }
@@ -166,70 +170,112 @@ impl StreamKind {
     }
 }
 
-/// Open streams by (kind, token), and by kind in all.
-type OpenStreams = (HashMap<(StreamKind, String), usize>, HashMap<StreamKind, usize>);
+/// One open stream's place.
+#[derive(Debug)]
+struct Place {
+    kind: StreamKind,
+    token: String,
+    /// When it last drew (or when it was taken).
+    last_used: Instant,
+}
+
+/// The open streams' places, by id.
+#[derive(Debug, Default)]
+struct Places {
+    next: u64,
+    by_id: HashMap<u64, Place>,
+}
 
 /// Open streams by token and kind.
 #[derive(Debug, Default)]
 pub struct StreamSlots {
-    open: Mutex<OpenStreams>,
+    open: Mutex<Places>,
 }
 
-/// A held stream slot; dropping it frees the slot.
+/// A held stream slot; dropping it frees the slot. A render stream's slot can be given to
+/// another stream while it is idle ([`StreamSlots::take`]); [`StreamSlot::held`] says so.
 #[derive(Debug)]
 pub struct StreamSlot {
     slots: Arc<StreamSlots>,
-    key: (StreamKind, String),
+    id: u64,
 }
 
 impl StreamSlots {
-    /// Takes a slot for a stream of `token` (by its hash), or says which limit it is over.
+    /// Takes a slot for a stream of `token` (by its hash), or says which limit it is over. When
+    /// every render place is taken, the render stream idle longest (at least
+    /// `limits.stream_give_way_after`) gives its place to this one instead of this one being
+    /// refused; it takes a place again when it next draws, if there is one.
     pub fn take(self: &Arc<Self>, kind: StreamKind, token_hash: &str, limits: &Limits) -> Result<StreamSlot, AppError> {
         let mut open = self.open.lock().map_err(|_| AppError::Internal("stream slots poisoned".into()))?;
-        let (per_token, total) = &mut *open;
-        let all = total.entry(kind).or_insert(0);
-        if *all >= limits.max_streams {
-            return Err(AppError::Busy {
-                message: format!("the server has {} {} open, its most; try again shortly", *all, kind.name()),
-                retry_after_s: 5,
-            });
-        }
-        let key = (kind, token_hash.to_string());
-        let mine = per_token.entry(key.clone()).or_insert(0);
-        if *mine >= limits.streams_per_token {
+        let mine = open.by_id.values().filter(|p| p.kind == kind && p.token == token_hash).count();
+        if mine >= limits.streams_per_token {
             return Err(AppError::TooManyRequests {
                 message: format!(
-                    "this session has {} {} open, its most; close one (another tab?) first",
-                    *mine,
+                    "this session has {mine} {} open, its most; close one (another tab?) first",
                     kind.name()
                 ),
                 retry_after_s: 5,
             });
         }
-        *mine += 1;
-        *all += 1;
-        Ok(StreamSlot { slots: self.clone(), key })
+        let all = open.by_id.values().filter(|p| p.kind == kind).count();
+        if all >= limits.max_streams {
+            let now = Instant::now();
+            let idlest = (kind == StreamKind::Render)
+                .then(|| {
+                    open.by_id
+                        .iter()
+                        .filter(|(_, p)| {
+                            p.kind == kind && now.duration_since(p.last_used) >= limits.stream_give_way_after
+                        })
+                        .min_by_key(|(_, p)| p.last_used)
+                        .map(|(&id, _)| id)
+                })
+                .flatten();
+            match idlest {
+                Some(id) => {
+                    open.by_id.remove(&id);
+                }
+                None => {
+                    return Err(AppError::Busy {
+                        message: format!("the server has {all} {} open, its most; try again shortly", kind.name()),
+                        retry_after_s: 5,
+                    });
+                }
+            }
+        }
+        let id = open.next;
+        open.next += 1;
+        open.by_id.insert(id, Place { kind, token: token_hash.to_string(), last_used: Instant::now() });
+        Ok(StreamSlot { slots: self.clone(), id })
     }
 
     /// Streams of `kind` open now.
     pub fn open(&self, kind: StreamKind) -> usize {
-        self.open.lock().map(|o| o.1.get(&kind).copied().unwrap_or(0)).unwrap_or(0)
+        self.open.lock().map(|o| o.by_id.values().filter(|p| p.kind == kind).count()).unwrap_or(0)
+    }
+}
+
+impl StreamSlot {
+    /// Whether the place is still this stream's (not given to another while it was idle).
+    pub fn held(&self) -> bool {
+        self.slots.open.lock().is_ok_and(|o| o.by_id.contains_key(&self.id))
+    }
+
+    /// Marks the place used now (a frame was drawn): the longer a place goes unused, the sooner
+    /// it gives way.
+    pub fn used(&self) {
+        if let Ok(mut o) = self.slots.open.lock()
+            && let Some(p) = o.by_id.get_mut(&self.id)
+        {
+            p.last_used = Instant::now();
+        }
     }
 }
 
 impl Drop for StreamSlot {
     fn drop(&mut self) {
         if let Ok(mut open) = self.slots.open.lock() {
-            let (per_token, total) = &mut *open;
-            if let Some(n) = per_token.get_mut(&self.key) {
-                *n -= 1;
-                if *n == 0 {
-                    per_token.remove(&self.key);
-                }
-            }
-            if let Some(n) = total.get_mut(&self.key.0) {
-                *n = n.saturating_sub(1);
-            }
+            open.by_id.remove(&self.id);
         }
     }
 }
@@ -321,6 +367,28 @@ mod tests {
         drop(one);
         assert_eq!(slots.open(StreamKind::Render), 2);
         slots.take(StreamKind::Render, "t", &limits).unwrap();
+    }
+
+    #[test]
+    fn when_every_render_place_is_taken_the_longest_idle_gives_way_and_event_streams_never_do() {
+        let slots = Arc::new(StreamSlots::default());
+        let limits = Limits { max_streams: 2, stream_give_way_after: Duration::ZERO, ..Limits::default() };
+        let idle = slots.take(StreamKind::Render, "a", &limits).unwrap();
+        let busy = slots.take(StreamKind::Render, "b", &limits).unwrap();
+        idle.used();
+        busy.used(); // used after `idle`: `idle` has been idle longest
+        let newcomer = slots.take(StreamKind::Render, "c", &limits).unwrap();
+        assert!(!idle.held() && busy.held() && newcomer.held(), "the longest idle gave way");
+        assert_eq!(slots.open(StreamKind::Render), 2);
+        drop(idle); // its place was given away already: nothing more is freed
+        assert_eq!(slots.open(StreamKind::Render), 2);
+        // a place is given only by a stream idle long enough
+        let patient = Limits { stream_give_way_after: Duration::from_secs(3600), ..limits.clone() };
+        assert!(matches!(slots.take(StreamKind::Render, "d", &patient), Err(AppError::Busy { .. })));
+        // event streams do not look at their place again, so they are never asked to give it up
+        let _e1 = slots.take(StreamKind::Events, "a", &limits).unwrap();
+        let _e2 = slots.take(StreamKind::Events, "b", &limits).unwrap();
+        assert!(matches!(slots.take(StreamKind::Events, "c", &limits), Err(AppError::Busy { .. })));
     }
 
     #[test]

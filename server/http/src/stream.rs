@@ -661,11 +661,16 @@ async fn session(app: AppState, socket: WebSocket) {
                     return Err(Refusal::View(m));
                 }
             };
-            if slot.is_none() {
+            // None yet, or given to another stream while this one was idle: take one again.
+            if !slot.as_ref().is_some_and(crate::limits::StreamSlot::held) {
+                slot = None;
                 let taken = app.streams.take(crate::limits::StreamKind::Render, &who, &app.limits);
                 slot = Some(taken.map_err(|e| Refusal::Full(e.public_message()))?);
             }
             let frame = app.rendering.render(&who, build, next, size, latest.format).await.map_err(Refusal::View)?;
+            if let Some(s) = &slot {
+                s.used();
+            }
             camera = next;
             Ok::<_, Refusal>((frame, size))
         }

@@ -146,6 +146,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         header_read_timeout: std::time::Duration::from_secs(args.header_timeout_s),
         request_timeout: std::time::Duration::from_secs(args.request_timeout_s),
         stream_idle_timeout: std::time::Duration::from_secs(args.stream_idle_minutes * 60),
+        ..attune_http::limits::Limits::default()
     };
     let state = AppState::new(store, protocols).await?.with_rendering(rendering).with_limits(limits);
     let training = trainer::Training {
