@@ -252,13 +252,8 @@ async fn a_revoked_researcher_token_and_a_replaced_session_lose_their_open_rende
     let (mut ws, ready) = connect(&server.url, &joined.token).await;
     assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
     frame(&mut ws, 0, 640, "jpeg").await;
-    let resumed = reqwest::Client::new()
-        .post(format!("{}/api/studies/demo/join", server.url))
-        .json(&json!({ "external_id": "PROLIFIC-MOVES", "resume_code": joined.resume_code }))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(resumed.status(), 200);
+    let resume = json!({ "external_id": "PROLIFIC-MOVES", "resume_code": joined.resume_code });
+    assert!(common::join_demo(&server.url, resume).await.resumed, "the same participant, on another device");
     let (closing, code) = ended(&mut ws).await;
     let Some(ServerMessage::Closing { message, retry_ms: None }) = &closing else { panic!("{closing:?}") };
     assert!(message.contains("goes on elsewhere"), "{message}");
@@ -333,20 +328,11 @@ async fn sockets_of_participants_with_nothing_to_show_hold_no_place_and_the_one_
         &[],
         &["--join-limit", "0", "--max-connections-per-address", "0", "--max-streams", "8"],
     );
-    let http = reqwest::Client::new();
     // a crowd at consent, four authenticated sockets each, every one asking for a view: twice
     // the server's places
     let mut crowd = Vec::new();
     for _ in 0..4 {
-        let joined: attune_http::participant::Joined = http
-            .post(format!("{}/api/studies/demo/join", server.url))
-            .json(&json!({}))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let joined = common::join_demo(&server.url, json!({})).await;
         for seq in 0..4u64 {
             let (mut ws, ready) = connect(&server.url, &joined.token).await;
             assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");

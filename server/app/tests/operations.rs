@@ -2,7 +2,6 @@
 //! open, a second process that cannot bind its port, and researcher tokens for a mistyped
 //! database.
 
-use serde_json::Value;
 use std::time::{Duration, Instant};
 
 mod common;
@@ -15,16 +14,8 @@ async fn sigterm_ends_open_streams_with_a_reconnect_hint_and_exits_0() {
     let db = format!("sqlite://{}", scratch.path().join("a.db").display());
     let mut server = common::serve(&db, &[("ATTUNE_RENDER_BACKENDS", "none")]);
     let client = reqwest::Client::new();
-    let joined: Value = client
-        .post(format!("{}/api/studies/demo/join", server.url))
-        .json(&serde_json::json!({}))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let token = joined["token"].as_str().unwrap();
+    let joined = common::join_demo(&server.url, serde_json::json!({})).await;
+    let token = joined.token.as_str();
     // a participant's event stream, open, with its first step already sent
     let mut events = client.get(format!("{}/api/session/events", server.url)).bearer_auth(token).send().await.unwrap();
     let first = events.chunk().await.unwrap().expect("a first event");

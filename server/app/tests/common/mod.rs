@@ -91,14 +91,20 @@ pub async fn participant_at_first_query(url: &str) -> String {
     joined_at_first_query(url, serde_json::json!({})).await.token
 }
 
+/// Joins the demo study with `join` (the join's body, `{}` for nothing to say); what it answered.
+pub async fn join_demo(url: &str, join: serde_json::Value) -> attune_http::participant::Joined {
+    let res = reqwest::Client::new().post(format!("{url}/api/studies/demo/join")).json(&join).send().await.unwrap();
+    assert!(res.status().is_success(), "the join: {}", res.status());
+    res.json().await.unwrap()
+}
+
 /// Joins the demo study with `join` (the join's body) and completes the steps before the first
 /// query; what the join answered.
 pub async fn joined_at_first_query(url: &str, join: serde_json::Value) -> attune_http::participant::Joined {
-    use attune_http::participant::{CurrentStep, Joined};
+    use attune_http::participant::CurrentStep;
     use attune_http::walk::{Move, Steady, next_move};
     let http = reqwest::Client::new();
-    let joined: Joined =
-        http.post(format!("{url}/api/studies/demo/join")).json(&join).send().await.unwrap().json().await.unwrap();
+    let joined = join_demo(url, join).await;
     loop {
         let step: CurrentStep = http
             .get(format!("{url}/api/session/step"))
