@@ -88,8 +88,10 @@ pub enum BundleError {
     },
 }
 
-/// The most a file of a bundle may inflate to when read back: a study of 5,000 participants'
-/// steps is about a fifth of it, and a zip bomb stops here instead of at the machine's memory.
+/// The most a file of a bundle may inflate to when read back. The simulated hri26 study's
+/// `steps.csv` (docs/analysis/bundle.zip) holds 22,884 bytes for 12 participants, so 5,000 such
+/// participants are about 9 MiB, a fourteenth of it; a zip bomb stops here instead of at the
+/// machine's memory.
 pub const MAX_ENTRY_BYTES: u64 = 128 << 20;
 
 fn invalid(file: impl Into<String>, message: impl std::fmt::Display) -> BundleError {
