@@ -5,7 +5,9 @@
 // exports, each panel in its module under console/, as the participant's screens are under
 // screens/. Every call carries the researcher token as a bearer
 // header, which is why plots and exports are fetched and shown or saved from blobs rather than
-// linked. The token is kept for this tab only (sessionStorage) unless the researcher asks to be
+// linked. What the console shows follows the token's role: a viewer sees progress, jobs and
+// balance; an analyst also answers, models, plots, analysis and exports; an owner also the audit
+// log and a way to give a participant a new resume code. The token is kept for this tab only (sessionStorage) unless the researcher asks to be
 // remembered on this computer (localStorage): a participant may use the same lab laptop.
 
 import { request, ApiError } from './api.js';
@@ -15,8 +17,9 @@ import { exportsPanel } from './console/exports.js';
 import { closeModels } from './console/models.js';
 import { qualityCell, refreshParticipant, showParticipant } from './console/participant.js';
 import { loadPlots, revokePlots } from './console/plots.js';
+import { auditTable } from './console/audit.js';
 /**
- * @import { Balance, JobView, ParticipantOverview, RoundTimes, StudyOverview } from './types.js'
+ * @import { AuditEntry, Balance, JobView, ParticipantOverview, Role, RoundTimes, StudyOverview, TokenView } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -41,6 +44,11 @@ export let token = tabStore.get(TOKEN_KEY) ?? computerStore.get(TOKEN_KEY);
 export let selected = null; // slug
 /** @type {StudyOverview[]} */
 export let studies = [];
+/** The token signed in with, as the server describes it. @type {TokenView | null} */
+export let me = null;
+const RANK = { viewer: 0, analyst: 1, owner: 2 };
+/** Whether the token's role is `role` or above. @param {Role} role */
+export const may = (role) => me !== null && RANK[me.role] >= RANK[role];
 /** @type {ReturnType<typeof setTimeout> | null} */
 let refreshTimer = null;
 /** A study's path prefix, its slug escaped. @param {string} slug */
@@ -122,6 +130,8 @@ export async function guarded(fn) {
  * @typedef {object} ConsoleParts
  * @property {HTMLElement} studies
  * @property {HTMLElement} updated
+ * @property {HTMLElement} who
+ * @property {HTMLElement} audit
  * @property {HTMLElement} study
  * @property {HTMLElement} participants
  * @property {HTMLElement} jobs
@@ -137,14 +147,22 @@ export async function guarded(fn) {
  */
 // Empty until layout() and selectStudy() fill it, before anything reads it.
 export const els = /** @type {ConsoleParts} */ ({});
+/** What each role may do, in the console's words. */
+const ROLE_WORDS = {
+  viewer: 'a viewer, who sees progress, training jobs and the balance of conditions.',
+  analyst: 'an analyst, who also reads answers, models, plots and the analysis, and exports.',
+  owner: 'an owner, who may do everything, the audit log included.',
+};
+
 function layout() {
   signOut.hidden = false;
   els.studies = h('div', { class: 'scroll' });
   els.updated = h('span', { class: 'hint' });
+  els.who = h('p', { class: 'hint', id: 'signed-in-as' });
   els.study = h('div');
   main.replaceChildren(
     h('h1', { tabindex: '-1' }, 'Studies'),
-    h('section', { class: 'panel', 'aria-label': 'Studies' }, els.studies, els.updated),
+    h('section', { class: 'panel', 'aria-label': 'Studies' }, els.who, els.studies, els.updated),
     els.study);
 }
 
@@ -186,9 +204,11 @@ export const scrollBox = (cls, label, ...children) => h('div', { class: cls, tab
 export async function refresh() {
   stopRefresh();
   await guarded(async () => {
-    /** @type {{ studies: StudyOverview[] }} */
+    /** @type {{ token: TokenView, studies: StudyOverview[] }} */
     const v = await api('/api/researcher/studies');
+    me = v.token;
     studies = v.studies;
+    els.who.textContent = `Signed in with token ${me.id} “${me.label}”: ${ROLE_WORDS[me.role]}${me.external_ids === 'pseudonymised' ? ' External ids are shown as pseudonyms.' : ''}`;
     update(els.studies, JSON.stringify(studies), () => table('studies',
       [['Study'], ['Title'], ['Participants', 'num'], ['Finished', 'num'], ['Rounds']],
       studies.map((s) => h('tr', { 'aria-selected': String(s.slug === selected) },
@@ -204,18 +224,23 @@ export async function refresh() {
 async function refreshStudy() {
   const slug = selected;
   if (slug === null) return;
-  /** @type {[{ participants: ParticipantOverview[] }, { jobs: JobView[] }, { rounds: RoundTimes[] }, Balance]} */
-  const [p, j, rt, b] = await Promise.all([
+  // Each view is asked for only by a token that may read it.
+  /** @type {[{ participants: ParticipantOverview[] }, { jobs: JobView[] }, { rounds: RoundTimes[] } | null, Balance, { entries: AuditEntry[] } | null]} */
+  const [p, j, rt, b, audit] = await Promise.all([
     api(`${studyPath(slug)}/participants`),
     api(`${studyPath(slug)}/jobs`),
-    api(`${studyPath(slug)}/response-times`),
+    may('analyst') ? api(`${studyPath(slug)}/response-times`) : null,
     api(`${studyPath(slug)}/balance`),
+    may('owner') ? api(`${studyPath(slug)}/audit`) : null,
   ]);
   if (slug !== selected) return;
+  if (audit) update(els.audit, JSON.stringify(audit.entries), () => auditTable(audit.entries));
   update(els.participants, JSON.stringify(p.participants), () => table('participants',
     [['#', 'num'], ['External id'], ['Device'], ['Step'], ['Answered'], ['Answers'], ['Joined'], ['Finished']],
     p.participants.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
-      h('td', { class: 'num' }, h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))),
+      h('td', { class: 'num' }, may('analyst')
+        ? h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))
+        : String(x.number)),
       h('td', {}, x.external_id ?? '—'),
       h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
       h('td', {}, fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
@@ -231,7 +256,7 @@ async function refreshStudy() {
     j.jobs.map((x) => h('tr', {}, h('td', { class: 'num' }, x.participant), h('td', {}, x.round), h('td', { class: 'num' }, x.n_answers),
       h('td', {}, h('span', { class: `tag ${x.status}` }, x.status)), h('td', { class: 'num' }, x.attempts), h('td', {}, x.error ?? '—'))), 'Training jobs')
     : h('p', { class: 'hint' }, 'No training jobs yet: they are queued when a participant finishes a round.')));
-  update(els.times, JSON.stringify(rt.rounds), () => table('response-times',
+  if (rt) update(els.times, JSON.stringify(rt.rounds), () => table('response-times',
     [['Round'], ['Answers', 'num'], ['Browser mean ms', 'num'], ['median', 'num'], ['p90', 'num'], ['Server mean ms', 'num'], ['median', 'num']],
     rt.rounds.map((r) => h('tr', {}, h('td', {}, r.round), h('td', { class: 'num' }, r.server_ms?.n ?? 0),
       h('td', { class: 'num' }, fmtMs(r.client_ms?.mean)), h('td', { class: 'num' }, fmtMs(r.client_ms?.median)), h('td', { class: 'num' }, fmtMs(r.client_ms?.p90)),
@@ -263,22 +288,26 @@ function selectStudy(slug) {
   els.models = h('section', { class: 'panel', id: 'model-view', 'aria-labelledby': 'model-title', hidden: true });
   els.plots = h('div', { class: 'plots' });
   els.analysis = h('div', { class: 'analysis', 'aria-busy': 'false' });
+  els.audit = scrollBox('scroll', 'Audit log, scrollable');
   const title = h('h2', { tabindex: '-1' }, `Study ${slug}`);
+  const reads = may('analyst');
   els.study.replaceChildren(
     title,
     h('div', { class: 'columns' },
       h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.participants),
       h('div', {},
         h('section', { class: 'panel', 'aria-labelledby': 'jobs-title' }, h('h2', { id: 'jobs-title' }, 'Training jobs'), els.jobs),
-        h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times),
+        reads ? h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times) : '',
         h('section', { class: 'panel', 'aria-labelledby': 'balance-title' }, h('h2', { id: 'balance-title' }, 'Balance of conditions'), els.balance))),
     els.detail,
     els.models,
-    exportsPanel(slug),
-    h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots),
-    h('section', { class: 'panel', id: 'analysis', 'aria-labelledby': 'analysis-title' }, h('h2', { id: 'analysis-title' }, 'Analysis'), els.analysis));
+    reads ? exportsPanel(slug, may('owner')) : '',
+    reads ? h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots) : '',
+    reads ? h('section', { class: 'panel', id: 'analysis', 'aria-labelledby': 'analysis-title' }, h('h2', { id: 'analysis-title' }, 'Analysis'), els.analysis) : '',
+    may('owner') ? h('section', { class: 'panel', id: 'audit', 'aria-labelledby': 'audit-title' }, h('h2', { id: 'audit-title' }, 'Audit log'),
+      h('p', { class: 'hint' }, 'Every export, token change, study change and resume-code reset, with who, when and from where. attune never changes or deletes a line.'), els.audit) : '');
   els.studies.dataset.key = '';
-  loadPlots(slug);
+  if (reads) loadPlots(slug);
   refresh();
   title.focus();
 }

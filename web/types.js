@@ -255,7 +255,44 @@ export {};
  */
 
 /**
- * A row of `GET /api/researcher/studies` (`{studies}`).
+ * What a researcher token may do: `viewer` (progress, jobs, balance, quality), `analyst` (and
+ * answers, models, analyses, exports), `owner` (and the audit log, resume codes).
+ * @typedef {'viewer' | 'analyst' | 'owner'} Role
+ */
+
+/**
+ * The token asking, as `GET /api/researcher/studies` describes it (`{token, studies}`).
+ * @typedef {object} TokenView
+ * @property {number} id
+ * @property {string} label
+ * @property {Role} role
+ * @property {'real' | 'pseudonymised' | 'hidden'} external_ids which external ids it sees
+ * @property {string | null} study the one study it reaches, null for every study
+ */
+
+/**
+ * A line of `GET .../audit` (`{study, entries}`).
+ * @typedef {object} AuditEntry
+ * @property {number} id
+ * @property {number} at_ms
+ * @property {string | null} study null: a line of a token that reaches every study
+ * @property {number | null} token_id
+ * @property {string} who the token's label, `command line (USER)` or `server`
+ * @property {string} action
+ * @property {string} detail
+ * @property {string | null} address
+ */
+
+/**
+ * `POST .../participants/{number}/resume-code`.
+ * @typedef {object} NewResumeCode
+ * @property {string} study
+ * @property {number} participant
+ * @property {string} resume_code
+ */
+
+/**
+ * A row of `GET /api/researcher/studies` (`{token, studies}`).
  * @typedef {object} StudyOverview
  * @property {string} slug
  * @property {string} title
@@ -286,7 +323,7 @@ export {};
  * A row of `GET .../participants` (`{study, participants}`).
  * @typedef {object} ParticipantOverview
  * @property {number} number
- * @property {string | null} external_id
+ * @property {string | null} external_id an analyst's token gets its pseudonym, a viewer's null
  * @property {ConditionNames | null} condition null if it could not be read
  * @property {number} joined_ms
  * @property {number | null} finished_ms

@@ -1,21 +1,22 @@
 // @ts-check
 // The exports panel: every table as CSV or JSON lines and the whole bundle, fetched with the
-// token and saved as downloads.
+// token and saved as downloads. Each export is written to the study's audit log.
 
 import { h, messageOf } from '../page.js';
-import { api, guarded, studyPath } from '../researcher.js';
+import { api, guarded, me, studyPath } from '../researcher.js';
 
-const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models', 'pairs'];
+const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models', 'pairs', 'quality', 'choices'];
 
-/** @param {string} slug */
-export function exportsPanel(slug) {
+/** @param {string} slug @param {boolean} owner the audit log is an owner's to export */
+export function exportsPanel(slug, owner) {
   const status = h('p', { class: 'hint', 'aria-live': 'polite' });
   /** @param {string} file */
   const button = (file) => h('button', { class: 'small', onclick: (e) => download(slug, file, /** @type {HTMLButtonElement} */ (e.currentTarget), status) }, file);
   return h('section', { class: 'panel', 'aria-labelledby': 'exports-title' },
     h('h2', { id: 'exports-title' }, 'Exports'),
-    h('p', {}, 'Every participant of the study. The bundle holds every table, the protocol and a manifest with a data dictionary.'),
-    h('div', { class: 'exports' }, button('bundle.zip'), ...TABLES.flatMap((t) => [button(`${t}.csv`), button(`${t}.jsonl`)])),
+    h('p', {}, 'Every participant of the study. The bundle holds every table, the protocol and a manifest with a data dictionary. Each export is written to the audit log.'),
+    me?.external_ids === 'pseudonymised' ? h('p', { class: 'hint' }, 'Your token exports external ids as pseudonyms: the same in every table and every export of this study.') : '',
+    h('div', { class: 'exports' }, button('bundle.zip'), ...[...TABLES, ...(owner ? ['audit'] : [])].flatMap((t) => [button(`${t}.csv`), button(`${t}.jsonl`)])),
     status);
 }
 

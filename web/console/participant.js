@@ -1,12 +1,12 @@
 // @ts-check
-// The open participant's panel: their answers, their learned models (each opens the model view)
-// and, for the participants table, the brief of their answer quality.
+// The open participant's panel: their answers, their learned models (each opens the model view),
+// for owners a new resume code, and, for the participants table, the brief of their answer quality.
 
-import { h } from '../page.js';
+import { h, messageOf } from '../page.js';
 import { fmtMs, fmtTime } from '../format.js';
-import { api, els, guarded, refresh, scrollBox, selected, studyPath, table, update } from '../researcher.js';
+import { api, els, guarded, may, refresh, scrollBox, selected, studyPath, table, update } from '../researcher.js';
 import { openModel } from './models.js';
-/** @import { ParticipantAnswers, ParticipantQuality, Tally } from '../types.js' */
+/** @import { NewResumeCode, ParticipantAnswers, ParticipantQuality, Tally } from '../types.js' */
 
 /** @param {number} number */
 export async function showParticipant(number) {
@@ -52,7 +52,42 @@ export async function refreshParticipant(modelsKey) {
       h('div', {}, h('h3', {}, 'Learned models'),
         models.length ? h('ul', {}, ...models.map((x) => h('li', {},
           h('button', { class: 'small', dataset: { focusKey: `m-${x.round}-${x.n_answers}` }, onclick: () => openModel(number, x.round, x.n_answers) }, `View model: ${x.round}, ${x.n_answers} answers`))))
-          : h('p', { class: 'hint' }, 'No models yet.')))));
+          : h('p', { class: 'hint' }, 'No models yet.'))),
+    may('owner') ? resumeCodeHelp(slug, number) : ''));
+}
+
+/** The last resume code given in this tab, and to whom. @type {{ number: number, code: string } | null} */
+let lastCode = null;
+
+/** For an owner: a new resume code for a participant who lost theirs or locked it with wrong
+ *  tries (their old code stops working; the reset is on the audit log).
+ * @param {string} slug @param {number} number */
+function resumeCodeHelp(slug, number) {
+  const out = h('p', { role: 'status' });
+  /** @param {string} code */
+  const show = (code) => out.replaceChildren('New resume code for participant ', String(number), ': ', h('code', {}, code));
+  // The panel is redrawn as answers come in: the code given stays shown for its participant.
+  if (lastCode?.number === number) show(lastCode.code);
+  return h('div', { class: 'resume-help' },
+    h('h3', {}, 'Resume code'),
+    h('p', { class: 'hint' }, 'A participant who moved to another device and lost their resume code, or locked it with wrong tries, can be given a new one. Send it to them through the recruiter; their old code stops working.'),
+    h('button', { class: 'small', onclick: async (e) => {
+      const btn = /** @type {HTMLButtonElement} */ (e.currentTarget);
+      btn.disabled = true;
+      try {
+        /** @type {NewResumeCode | undefined} */
+        const v = await guarded(() => api(`${studyPath(slug)}/participants/${number}/resume-code`, { method: 'POST', retries: 0 }));
+        if (v) {
+          lastCode = { number: v.participant, code: v.resume_code };
+          show(v.resume_code);
+        }
+      } catch (err) {
+        out.textContent = `Could not make a new code: ${messageOf(err)}`;
+      } finally {
+        btn.disabled = false;
+      }
+    } }, 'Give a new resume code'),
+    out);
 }
 
 /**

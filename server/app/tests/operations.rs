@@ -107,3 +107,41 @@ fn researcher_tokens_are_created_for_one_study_listed_and_revoked() {
     assert!(listed.lines().any(|l| l.contains("assistant") && l.ends_with("revoked")), "{listed}");
     assert_eq!(run(&["revoke", &id]).status.code(), Some(2), "revoking twice says so");
 }
+
+#[test]
+fn a_researcher_token_has_the_role_it_was_made_with() {
+    let scratch = common::temp_dir("operations", "token-roles");
+    let db = format!("sqlite://{}", scratch.path().join("a.db").display());
+    drop(common::serve(&db, &[("ATTUNE_RENDER_BACKENDS", "none")]));
+    let run = |args: &[&str]| attune().arg("researcher-token").args(args).args(["--db", &db]).output().unwrap();
+    for (label, extra) in [
+        ("watcher", &["--role", "viewer"][..]),
+        ("statistician", &["--role", "analyst"][..]),
+        ("payer", &["--role", "analyst", "--external-ids"][..]),
+        ("principal", &[][..]),
+    ] {
+        let out = run(&[&["create", "--label", label][..], extra].concat());
+        assert!(out.status.success(), "{label}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let listed = String::from_utf8_lossy(&run(&["list"]).stdout).to_string();
+    let role_of = |label: &str| {
+        let line = listed.lines().find(|l| l.contains(label)).unwrap_or_else(|| panic!("{label}: {listed}"));
+        line.split_whitespace().nth(2).unwrap_or_default().to_string()
+    };
+    assert_eq!(role_of("watcher"), "viewer");
+    assert_eq!(role_of("statistician"), "analyst");
+    assert_eq!(role_of("payer"), "analyst+", "an analyst allowed the real ids is marked");
+    assert_eq!(role_of("principal"), "owner", "without --role a token is an owner's, as before roles");
+    for bad in [
+        &["--role", "boss"][..],
+        &["--role", "owner", "--external-ids"][..],
+        &["--role", "viewer", "--external-ids"][..],
+    ] {
+        let out = run(&[&["create", "--label", "bad"][..], bad].concat());
+        assert_eq!(out.status.code(), Some(2), "{bad:?}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("role") || stderr.contains("external-ids"), "{bad:?}: {stderr}");
+    }
+    let listed = String::from_utf8_lossy(&run(&["list"]).stdout).to_string();
+    assert!(!listed.contains("bad"), "a refused token is not made: {listed}");
+}

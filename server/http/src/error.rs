@@ -17,6 +17,9 @@ pub enum AppError {
     /// The researcher token does not reach this study (403).
     #[error("{0}")]
     Forbidden(String),
+    /// The researcher token's role may not do this (403); the message names the role it takes.
+    #[error("{0}")]
+    InsufficientRole(String),
     /// The study enrols no one new: it has its participants (403).
     #[error("{0}")]
     StudyFull(String),
@@ -115,6 +118,9 @@ pub enum ErrorCode {
     Unauthorized,
     /// 403: the researcher token does not reach this study.
     Forbidden,
+    /// 403: the researcher token's role may not do this (a viewer reading answers, an analyst
+    /// reading the audit log).
+    InsufficientRole,
     /// 403: the study has all the participants it enrols.
     StudyFull,
     /// 403: the study is closed to new participants.
@@ -164,6 +170,7 @@ impl IntoResponse for AppError {
             AppError::BadRequest(_) => (StatusCode::BAD_REQUEST, ErrorCode::BadRequest),
             AppError::Unauthorized(_) => (StatusCode::UNAUTHORIZED, ErrorCode::Unauthorized),
             AppError::Forbidden(_) => (StatusCode::FORBIDDEN, ErrorCode::Forbidden),
+            AppError::InsufficientRole(_) => (StatusCode::FORBIDDEN, ErrorCode::InsufficientRole),
             AppError::StudyFull(_) => (StatusCode::FORBIDDEN, ErrorCode::StudyFull),
             AppError::StudyClosed(_) => (StatusCode::FORBIDDEN, ErrorCode::StudyClosed),
             AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, ErrorCode::DeviceNotAccepted),

@@ -6,9 +6,10 @@
 //! same list the rows are written by and cannot drift from it.
 
 use crate::StudyRuntime;
+use crate::auth::Researcher;
 use crate::error::AppError;
 pub use attune_report::{Format, Table};
-use attune_store::Store;
+use attune_store::{Role, Store};
 use attune_study::protocol::QuerySlot;
 use serde_json::{Value, json};
 
@@ -18,7 +19,10 @@ const PARTICIPANTS: &[(&str, &str)] = &[
         "condition_number",
         "what the counterbalanced condition was assigned from: the smallest number not held by a participant who finished or was active when they joined",
     ),
-    ("external_id", "the id given in the join link (e.g. a Prolific id), empty if none"),
+    (
+        "external_id",
+        "the id given in the join link (e.g. a Prolific id), empty if none; in an analyst's export `ps-` and 16 hex digits, the study's keyed pseudonym of it (the same in every table and every export of the study)",
+    ),
     ("condition", "JSON: the round order and, per round, the order the unlabeled models were shown in"),
     ("completion_code", "the code shown on the finish page"),
     ("joined_ms", "join time, Unix milliseconds"),
@@ -68,7 +72,7 @@ const QUALITY: &[(&str, &str)] = &[
 
 const ANSWERS: &[(&str, &str)] = &[
     ("participant", "join order within the study"),
-    ("external_id", "the id given in the join link, empty if none"),
+    ("external_id", "as in participants.csv: the id given in the join link or its pseudonym, empty if none"),
     ("round", "round id of the protocol"),
     ("query_index", "0-based position of the query in the round's sequence (new queries and repeats)"),
     (
@@ -156,8 +160,23 @@ const PAIRS: &[(&str, &str)] = &[
     ("q7", "Jaco joint 7 angle of the collision-free configuration shown, rad"),
 ];
 
-/// The names of the exportable tables.
-pub const TABLES: &[&str] = &["participants", "answers", "steps", "jobs", "models", "pairs", "quality", "choices"];
+/// The audit log, in an owner's exports only.
+const AUDIT: &[(&str, &str)] = &[
+    ("id", "the line's number, in the order written"),
+    ("at_ms", "when, Unix milliseconds"),
+    (
+        "token_id",
+        "the researcher token used (`attune researcher-token list`), empty for the command line or the server",
+    ),
+    ("who", "the token's label, `command line (USER)`, or `server`"),
+    ("action", "export, token_created, token_revoked, study_registered, study_changed or resume_code_reset"),
+    ("detail", "what it was done to: the file and the external ids in it, the token, the participant's number"),
+    ("address", "the address the request came from, empty on the server's own machine"),
+];
+
+/// The names of the exportable tables (`audit` for owners only).
+pub const TABLES: &[&str] =
+    &["participants", "answers", "steps", "jobs", "models", "pairs", "quality", "choices", "audit"];
 
 /// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
 /// exported as the text itself rather than lost).
@@ -165,8 +184,9 @@ fn stored_json(text: &str) -> Value {
     serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
 }
 
-/// Every table of a study, every participant's rows, in join order.
-pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, AppError> {
+/// Every table of a study, every participant's rows, in join order, as `reader` may see them:
+/// external ids as its role shows them, and the audit log for owners only.
+pub async fn tables(store: &Store, study: &StudyRuntime, reader: &Researcher) -> Result<Vec<Table>, AppError> {
     let mut participants = Vec::new();
     let mut answers = Vec::new();
     let mut steps = Vec::new();
@@ -178,7 +198,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
         let q = crate::quality::participant_quality(store, study, &p).await?;
         quality.extend(q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)));
         let number = json!(p.number);
-        let external = p.external_id.clone().map(Value::String).unwrap_or(Value::Null);
+        let external = reader.external_id(study, p.external_id.as_deref()).map(Value::String).unwrap_or(Value::Null);
         participants.push(vec![
             number.clone(),
             json!(p.condition_number),
@@ -245,7 +265,7 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
             models.push(vec![number.clone(), json!(round), json!(n), stored_json(&model)]);
         }
     }
-    Ok(vec![
+    let mut tables = vec![
         Table { name: "participants", columns: PARTICIPANTS, rows: participants },
         Table { name: "answers", columns: ANSWERS, rows: answers },
         Table { name: "steps", columns: STEPS, rows: steps },
@@ -254,7 +274,27 @@ pub async fn tables(store: &Store, study: &StudyRuntime) -> Result<Vec<Table>, A
         Table { name: "pairs", columns: PAIRS, rows: pairs(study) },
         Table { name: "quality", columns: QUALITY, rows: quality },
         Table { name: "choices", columns: CHOICES, rows: chosen },
-    ])
+    ];
+    if reader.role == Role::Owner {
+        let rows = store
+            .audit_log(study.protocol.slug.as_str())
+            .await?
+            .into_iter()
+            .map(|e| {
+                vec![
+                    json!(e.id),
+                    json!(e.at_ms),
+                    e.token_id.map(|t| json!(t)).unwrap_or(Value::Null),
+                    json!(e.who),
+                    json!(e.action.name()),
+                    json!(e.detail),
+                    e.address.map(Value::String).unwrap_or(Value::Null),
+                ]
+            })
+            .collect();
+        tables.push(Table { name: "audit", columns: AUDIT, rows });
+    }
+    Ok(tables)
 }
 
 /// The rows of [`PAIRS`]: per round and query, state 1 then state 2.

@@ -30,6 +30,7 @@ pub mod limits;
 pub mod openapi;
 pub mod participant;
 pub mod plots;
+pub mod pseudonym;
 pub mod quality;
 pub mod researcher;
 pub mod stream;
@@ -50,6 +51,7 @@ use attune_study::step_key::StepKey;
 use axum::Router;
 use axum::http::HeaderMap;
 use error::AppError;
+use pseudonym::PseudonymKey;
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -70,6 +72,8 @@ pub struct StudyRuntime {
     /// Per round, the reference state set itself: its poses are where learned features are
     /// shown as point clouds.
     pub references: Vec<StateSet>,
+    /// The key of the study's pseudonyms of external ids (for analysts' views and exports).
+    pub pseudonyms: PseudonymKey,
 }
 
 /// Why a study (or the server's state) could not be prepared at start-up.
@@ -131,7 +135,8 @@ impl StudyRuntime {
             inputs.push(InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization });
             references.push(set);
         }
-        Ok(StudyRuntime { protocol, id, pairs, inputs, references })
+        let pseudonyms = PseudonymKey::new(&store.pseudonym_key(id, &new_token()).await?);
+        Ok(StudyRuntime { protocol, id, pairs, inputs, references, pseudonyms })
     }
 }
 

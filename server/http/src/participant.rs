@@ -341,7 +341,7 @@ const RESUME_ALPHABET: &[u8] = b"ABCDEFGHJKMNPQRSTWXYZ23456789";
 
 /// A new resume code, `XXXXX-XXXXX`: ten symbols of [`RESUME_ALPHABET`] (48 bits), against five
 /// tries and the join limit per address.
-fn new_resume_code() -> String {
+pub(crate) fn new_resume_code() -> String {
     use rand::RngExt;
     let mut rng = rand::rng();
     let symbols: String =

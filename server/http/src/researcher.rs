@@ -3,15 +3,16 @@
 //! times, response-time statistics, training jobs, and exports (CSV and JSON Lines of every
 //! participant's answers).
 
-use crate::auth::{Researcher, ResearcherStudy};
+use crate::auth::{Own, Read, Researcher, ResearcherStudy};
 use crate::error::AppError;
 use crate::export::{self, Format};
 use crate::extract::{Json, Path, Query};
+use crate::limits::ClientAddress;
 use crate::participant::{ConditionNames, RoundDescription};
 use crate::{AppState, Session};
 use attune_sim::SceneObject;
-use attune_store::AnswerRecord;
 use attune_store::JobStatus;
+use attune_store::{AnswerRecord, AuditAction, AuditEntry};
 use attune_study::counterbalance::Condition;
 use attune_study::flow::StepSummary;
 use attune_study::flow::current_step;
@@ -41,13 +42,32 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(plot))
         .routes(routes!(analysis))
         .routes(routes!(balance))
+        .routes(routes!(audit))
+        .routes(routes!(new_resume_code))
 }
 
-/// The studies this server runs.
+/// The studies this server runs, and what the asking token may do in them.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 pub struct Studies {
+    /// The researcher token asking (the console shows only what it may use).
+    pub token: TokenView,
     /// By slug.
     pub studies: Vec<StudyOverview>,
+}
+
+/// A researcher token as its holder sees it: never the token itself.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct TokenView {
+    /// Its id (`attune researcher-token list`).
+    pub id: i64,
+    /// Its label.
+    pub label: String,
+    /// What it may do.
+    pub role: attune_store::Role,
+    /// Which external ids it sees.
+    pub external_ids: attune_store::ExternalIds,
+    /// The one study it reaches; `null`: every study.
+    pub study: Option<String>,
 }
 
 /// A study with its participant counts.
@@ -119,7 +139,14 @@ async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<
             rounds,
         });
     }
-    Ok(Json(Studies { studies: out }))
+    let token = TokenView {
+        id: researcher.token_id,
+        label: researcher.label,
+        role: researcher.role,
+        external_ids: researcher.external_ids,
+        study: researcher.study,
+    };
+    Ok(Json(Studies { token, studies: out }))
 }
 
 /// A study's participants.
@@ -136,7 +163,8 @@ pub struct Participants {
 pub struct ParticipantOverview {
     /// Their number in the study.
     pub number: i64,
-    /// The recruiting platform's id, if the join link carried one.
+    /// The recruiting platform's id, if the join link carried one: for an analyst its keyed
+    /// pseudonym (unless their token shows ids), for a viewer null.
     pub external_id: Option<String>,
     /// Their counterbalanced condition (null if it could not be read).
     pub condition: Option<ConditionNames>,
@@ -217,7 +245,7 @@ pub struct RoundAnswered {
     responses((status = OK, description = "The participants", body = Participants)))]
 async fn participants(
     State(app): State<AppState>,
-    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy,
 ) -> Result<Json<Participants>, AppError> {
     let mut out = Vec::new();
     let activity = Activity::of(&app, &s).await?;
@@ -249,7 +277,7 @@ async fn participants(
             .collect();
         out.push(ParticipantOverview {
             number: p.number,
-            external_id: p.external_id,
+            external_id: researcher.external_id(&s, p.external_id.as_deref()),
             condition: serde_json::from_str(&p.condition).ok(),
             joined_ms: p.joined_ms,
             finished_ms: p.finished_ms,
@@ -288,7 +316,7 @@ pub struct ParticipantAnswers {
     pub study: String,
     /// The participant's number.
     pub participant: i64,
-    /// Their recruiting platform id.
+    /// Their recruiting platform id (an analyst's token: its pseudonym, unless it shows ids).
     pub external_id: Option<String>,
     /// Their answers, in the order given.
     pub answers: Vec<AnswerRecord>,
@@ -302,11 +330,12 @@ pub struct ParticipantAnswers {
     responses((status = OK, description = "The participant's answers", body = ParticipantAnswers)))]
 async fn answers(
     State(app): State<AppState>,
-    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Read>,
     Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<ParticipantAnswers>, AppError> {
     let (p, answers) = participant_answers(&app, &s, number).await?;
-    Ok(Json(ParticipantAnswers { study: slug, participant: p.number, external_id: p.external_id, answers }))
+    let external_id = researcher.external_id(&s, p.external_id.as_deref());
+    Ok(Json(ParticipantAnswers { study: slug, participant: p.number, external_id, answers }))
 }
 
 /// Response times of a study, per round.
@@ -335,7 +364,7 @@ pub struct RoundTimes {
     responses((status = OK, description = "Response times per round", body = ResponseTimes)))]
 async fn response_times(
     State(app): State<AppState>,
-    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Read>,
 ) -> Result<Json<ResponseTimes>, AppError> {
     let all: Vec<AnswerRecord> = all_answers(&app, &s).await?.into_iter().map(|(_, a)| a).collect();
     let rounds = s
@@ -448,7 +477,7 @@ pub struct ModelView {
     responses((status = OK, description = "The participant's models", body = Models)))]
 async fn models(
     State(app): State<AppState>,
-    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Read>,
     Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<Models>, AppError> {
     let (p, _) = participant_answers(&app, &s, number).await?;
@@ -478,7 +507,8 @@ async fn models(
         content((Vec<u8> = "application/zip"), (String = "text/csv"), (String = "application/x-ndjson")))))]
 async fn export(
     State(app): State<AppState>,
-    ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
+    from: ClientAddress,
+    ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Read>,
     Path((_, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
     let unknown = || {
@@ -488,26 +518,104 @@ async fn export(
         ))
     };
     let (stem, ext) = file.rsplit_once('.').ok_or_else(unknown)?;
-    if file == "bundle.zip" {
-        let tables = export::tables(&app.store, &s).await?;
+    let format = match file.as_str() {
+        "bundle.zip" => None,
+        _ if export::TABLES.contains(&stem) => Some(Format::from_extension(ext).ok_or_else(unknown)?),
+        _ => return Err(unknown()),
+    };
+    if stem == "audit" {
+        researcher.may::<Own>()?;
+    }
+    // Written before anything is read: no data leave without their line.
+    let ids = match researcher.external_ids {
+        attune_store::ExternalIds::Real => "real external ids",
+        attune_store::ExternalIds::Pseudonymised => "pseudonymised external ids",
+        attune_store::ExternalIds::Hidden => "no external ids",
+    };
+    let detail = format!("{file} ({ids})");
+    app.store.audit(&researcher.actor(&from), Some(&slug), AuditAction::Export, &detail).await?;
+    let tables = export::tables(&app.store, &s, &researcher).await?;
+    let Some(format) = format else {
         let zip = export::bundle(&s, &tables)?;
         let disposition = format!("attachment; filename=\"{slug}-bundle.zip\"");
         return Ok((
             [(header::CONTENT_TYPE, "application/zip".to_string()), (header::CONTENT_DISPOSITION, disposition)],
             zip,
         ));
-    }
-    let format = Format::from_extension(ext).ok_or_else(unknown)?;
-    if !export::TABLES.contains(&stem) {
-        return Err(unknown());
-    }
-    let tables = export::tables(&app.store, &s).await?;
+    };
     let table = tables.iter().find(|t| t.name == stem).ok_or_else(unknown)?;
     let disposition = format!("attachment; filename=\"{slug}-{file}\"");
     Ok((
         [(header::CONTENT_TYPE, format.content_type().to_string()), (header::CONTENT_DISPOSITION, disposition)],
         table.render(format, &slug).into_bytes(),
     ))
+}
+
+/// A study's audit log.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct AuditLog {
+    /// The study's slug.
+    pub study: String,
+    /// Oldest first: the study's own lines and those of tokens that reach every study.
+    pub entries: Vec<AuditEntry>,
+}
+
+/// The audit log (owners): every export, token change, study registration or change and
+/// resume-code reset, with who (token id and label), when and from which address. attune never
+/// changes or deletes a line.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/audit", tag = "researcher",
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "The audit log", body = AuditLog),
+        (status = FORBIDDEN, description = "The token is not an owner's", body = crate::error::ErrorBody)))]
+async fn audit(
+    State(app): State<AppState>,
+    ResearcherStudy { slug, .. }: ResearcherStudy<Own>,
+) -> Result<Json<AuditLog>, AppError> {
+    let entries = app.store.audit_log(&slug).await?;
+    Ok(Json(AuditLog { study: slug, entries }))
+}
+
+/// A participant's new resume code.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct NewResumeCode {
+    /// The study's slug.
+    pub study: String,
+    /// The participant's number.
+    pub participant: i64,
+    /// The code to give them (by the recruiter's messages, say): their old one no longer works,
+    /// and they have all their tries again.
+    pub resume_code: String,
+}
+
+/// Gives a participant who lost their resume code, or locked it with wrong tries, a new one
+/// (owners; on the audit log). Their own browser goes on as before.
+#[utoipa::path(post, path = "/api/researcher/studies/{slug}/participants/{number}/resume-code", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"),
+           ("number" = i64, Path, description = "The participant's number", example = 0)),
+    responses((status = OK, description = "The new code", body = NewResumeCode),
+        (status = CONFLICT, description = "The participant has finished: there is nothing to resume",
+         body = crate::error::ErrorBody)))]
+async fn new_resume_code(
+    State(app): State<AppState>,
+    from: ClientAddress,
+    ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Own>,
+    Path((_, number)): Path<(String, i64)>,
+) -> Result<Json<NewResumeCode>, AppError> {
+    let p = app
+        .store
+        .participant_by_number(s.id, number)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("study `{slug}` has no participant {number}")))?;
+    if p.finished_ms.is_some() {
+        return Err(AppError::Conflict(format!(
+            "participant {number} has finished: there is nothing to resume, and their completion code is shown \
+             only in the browser they used"
+        )));
+    }
+    let code = crate::participant::new_resume_code();
+    app.store.reset_resume_code(&slug, &p, &code, &researcher.actor(&from)).await?;
+    Ok(Json(NewResumeCode { study: slug, participant: number, resume_code: code }))
 }
 
 /// The study's plots as SVG: response-times.svg, likert.svg (Likert items by model),
@@ -519,7 +627,7 @@ async fn export(
     responses((status = OK, description = "The plot", content_type = "image/svg+xml", body = String)))]
 async fn plot(
     State(app): State<AppState>,
-    ResearcherStudy { study: s, .. }: ResearcherStudy,
+    ResearcherStudy { study: s, .. }: ResearcherStudy<Read>,
     Path((_, file)): Path<(String, String)>,
 ) -> Result<impl IntoResponse, AppError> {
     let name = file.strip_suffix(".svg").ok_or_else(|| {
@@ -545,7 +653,7 @@ pub struct AnalysisScope {
     responses((status = OK, description = "The analysis", body = Analysis)))]
 async fn analysis(
     State(app): State<AppState>,
-    ResearcherStudy { study: s, .. }: ResearcherStudy,
+    ResearcherStudy { study: s, .. }: ResearcherStudy<Read>,
     Query(scope): Query<AnalysisScope>,
 ) -> Result<Json<Analysis>, AppError> {
     Ok(Json(study_analysis(&app.store, &s, scope.without_flagged.unwrap_or(false)).await?))

@@ -863,6 +863,8 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
         }
         (Viewer::Researcher(r), Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
+            // A participant's model is what their answers taught: an analyst's or owner's to see.
+            r.may::<crate::auth::Read>().map_err(|e| e.public_message())?;
             let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
             let p = app

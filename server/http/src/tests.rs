@@ -904,8 +904,15 @@ async fn a_scoped_token_reaches_its_study_only_and_expired_or_revoked_tokens_non
     let new = |hash: &str, study, expires_ms| {
         let (app, hash) = (app.clone(), hash.to_string());
         async move {
-            let t = NewResearcherToken { token_hash: &hash, label: "t", study, expires_ms };
-            app.store.create_researcher_token(&t).await.unwrap()
+            let t = NewResearcherToken {
+                token_hash: &hash,
+                label: "t",
+                study,
+                expires_ms,
+                role: attune_store::Role::Owner,
+                external_ids: false,
+            };
+            app.store.create_researcher_token(&t, &attune_store::Actor::command_line("test")).await.unwrap()
         }
     };
     new(&hash_token(&scoped), Some("demo"), None).await;
@@ -928,10 +935,175 @@ async fn a_scoped_token_reaches_its_study_only_and_expired_or_revoked_tokens_non
     let (revoked, _) = token("revoked");
     let t = new(&hash_token(&revoked), None, None).await;
     assert_eq!(call(&app, "GET", "/api/researcher/studies", Some(&revoked), None).await.0, StatusCode::OK);
-    app.store.revoke_researcher_token(t.id).await.unwrap();
+    app.store.revoke_researcher_token(t.id, &attune_store::Actor::command_line("test")).await.unwrap();
     let (s, e) = call(&app, "GET", "/api/researcher/studies", Some(&revoked), None).await;
     assert_eq!(s, StatusCode::UNAUTHORIZED);
     assert!(e["message"].as_str().unwrap().contains("revoked"), "{e}");
+}
+
+/// A GET's status and body bytes.
+async fn get_bytes(app: &AppState, uri: &str, token: &str) -> (StatusCode, Vec<u8>) {
+    let req = Request::builder().uri(uri).header("authorization", format!("Bearer {token}")).body(Body::empty());
+    let res = super::app(app.clone()).oneshot(req.unwrap()).await.unwrap();
+    let status = res.status();
+    (status, axum::body::to_bytes(res.into_body(), usize::MAX).await.unwrap().to_vec())
+}
+
+/// The files of a zip archive, by name.
+fn unzip(bytes: &[u8]) -> std::collections::BTreeMap<String, String> {
+    let mut zip = zip::ZipArchive::new(std::io::Cursor::new(bytes)).unwrap();
+    (0..zip.len())
+        .map(|i| {
+            let mut f = zip.by_index(i).unwrap();
+            let mut text = String::new();
+            std::io::Read::read_to_string(&mut f, &mut text).unwrap();
+            (f.name().unwrap().to_string(), text)
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn roles_bound_what_a_token_may_do_and_every_export_is_on_the_audit_log() {
+    use attune_store::{Actor, NewResearcherToken, Role};
+    let (app, _dir) = state("roles").await;
+    let make = |label: &'static str, role: Role, external_ids: bool| {
+        let app = app.clone();
+        async move {
+            let token = new_token();
+            let hash = hash_token(&token);
+            let new =
+                NewResearcherToken { token_hash: &hash, label, study: None, expires_ms: None, role, external_ids };
+            app.store.create_researcher_token(&new, &Actor::command_line("pi")).await.unwrap();
+            token
+        }
+    };
+    let owner = make("pi", Role::Owner, false).await;
+    let analyst = make("statistician", Role::Analyst, false).await;
+    let payer = make("payments", Role::Analyst, true).await;
+    let viewer = make("assistant", Role::Viewer, false).await;
+    let (s, first) =
+        call(&app, "POST", "/api/studies/demo/join", None, Some(json!({ "external_id": "PROLIFIC-A1" }))).await;
+    assert_eq!(s, StatusCode::CREATED);
+    join(&app, "demo").await;
+    let audit = |app: AppState| {
+        let owner = owner.clone();
+        async move {
+            let (s, v) = call(&app, "GET", "/api/researcher/studies/demo/audit", Some(&owner), None).await;
+            assert_eq!(s, StatusCode::OK, "{v}");
+            v["entries"].as_array().unwrap().clone()
+        }
+    };
+    let before = audit(app.clone()).await;
+
+    // The viewer watches progress without ids, and reads nothing participants gave.
+    let (s, v) = call(&app, "GET", "/api/researcher/studies", Some(&viewer), None).await;
+    assert_eq!(
+        (s, v["token"]["role"].as_str(), v["token"]["external_ids"].as_str()),
+        (StatusCode::OK, Some("viewer"), Some("hidden"))
+    );
+    let (s, v) = call(&app, "GET", "/api/researcher/studies/demo/participants", Some(&viewer), None).await;
+    assert_eq!(s, StatusCode::OK);
+    assert!(v["participants"].as_array().unwrap().iter().all(|p| p["external_id"].is_null()), "{v}");
+    for uri in ["jobs", "balance"] {
+        let (s, v) = call(&app, "GET", &format!("/api/researcher/studies/demo/{uri}"), Some(&viewer), None).await;
+        assert_eq!(s, StatusCode::OK, "{uri}: {v}");
+    }
+    for uri in [
+        "participants/0/answers",
+        "participants/0/models",
+        "response-times",
+        "analysis",
+        "plots/likert.svg",
+        "export/answers.csv",
+        "export/bundle.zip",
+    ] {
+        let (s, e) = call(&app, "GET", &format!("/api/researcher/studies/demo/{uri}"), Some(&viewer), None).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("insufficient_role")), "{uri}: {e}");
+        assert!(e["message"].as_str().unwrap().contains("`viewer`"), "{e}");
+    }
+    // Owners only: the audit log and resume codes, for the viewer and the analyst alike.
+    for token in [&viewer, &analyst] {
+        let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/audit", Some(token), None).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("insufficient_role")), "{e}");
+        assert!(e["message"].as_str().unwrap().contains("`owner` token"), "{e}");
+        let uri = "/api/researcher/studies/demo/participants/0/resume-code";
+        let (s, e) = call(&app, "POST", uri, Some(token), None).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("insufficient_role")), "{e}");
+    }
+    let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/export/audit.csv", Some(&analyst), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("insufficient_role")), "{e}");
+    assert_eq!(audit(app.clone()).await, before, "a refused request leaves no line and changes nothing");
+
+    // The analyst reads and exports with pseudonyms, the same in every table and every export.
+    let (_, v) = call(&app, "GET", "/api/researcher/studies/demo/participants", Some(&analyst), None).await;
+    let pseudonym = v["participants"][0]["external_id"].as_str().unwrap().to_string();
+    assert!(pseudonym.starts_with("ps-") && pseudonym.len() == 19, "{pseudonym}");
+    let (_, v) = call(&app, "GET", "/api/researcher/studies/demo/participants/0/answers", Some(&analyst), None).await;
+    assert_eq!(v["external_id"], pseudonym.as_str());
+    let people = get_text(&app, "/api/researcher/studies/demo/export/participants.csv", &analyst).await;
+    assert!(people.contains(&pseudonym) && !people.contains("PROLIFIC-"), "{people}");
+    let (s, zip) = get_bytes(&app, "/api/researcher/studies/demo/export/bundle.zip", &analyst).await;
+    assert_eq!(s, StatusCode::OK);
+    let files = unzip(&zip);
+    assert!(!files.contains_key("audit.csv"), "an analyst's bundle holds no audit log");
+    assert!(files["participants.csv"].contains(&pseudonym), "the same pseudonym in a re-export");
+    assert!(files.values().all(|f| !f.contains("PROLIFIC-")), "no external id anywhere in the bundle");
+    // An analyst the owner allowed sees the ids (to pay or reject); the owner does.
+    for token in [&payer, &owner] {
+        let (_, v) = call(&app, "GET", "/api/researcher/studies/demo/participants", Some(token), None).await;
+        assert_eq!(v["participants"][0]["external_id"], "PROLIFIC-A1");
+    }
+
+    // Every export is on the log with who, what and from where; the owner's bundle holds it.
+    let (s, zip) = get_bytes(&app, "/api/researcher/studies/demo/export/bundle.zip", &owner).await;
+    assert_eq!(s, StatusCode::OK);
+    let files = unzip(&zip);
+    let log = audit(app.clone()).await;
+    let exports: Vec<(&str, &str)> = log
+        .iter()
+        .filter(|e| e["action"] == "export")
+        .map(|e| (e["who"].as_str().unwrap(), e["detail"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        exports,
+        vec![
+            ("statistician", "participants.csv (pseudonymised external ids)"),
+            ("statistician", "bundle.zip (pseudonymised external ids)"),
+            ("pi", "bundle.zip (real external ids)"),
+        ]
+    );
+    let last = log.last().unwrap();
+    assert!(
+        last["token_id"].as_i64().is_some() && last["address"].as_str().is_some() && last["at_ms"].as_i64().is_some(),
+        "{last}"
+    );
+    let audit_csv = &files["audit.csv"];
+    assert!(audit_csv.starts_with("id,at_ms,token_id,who,action,detail,address\n"), "{audit_csv}");
+    assert!(audit_csv.contains("statistician,export,bundle.zip (pseudonymised external ids)"), "{audit_csv}");
+    assert!(audit_csv.contains("token_created"), "the tokens' making is on it: {audit_csv}");
+
+    // An owner helps a participant who lost their resume code: the old code stops, the new works.
+    let uri = "/api/researcher/studies/demo/participants/0/resume-code";
+    let (s, v) = call(&app, "POST", uri, Some(&owner), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let code = v["resume_code"].as_str().unwrap().to_string();
+    assert_ne!(Some(code.as_str()), first["resume_code"].as_str());
+    let rejoin = |code: Value| {
+        let app = app.clone();
+        async move {
+            let body = json!({ "external_id": "PROLIFIC-A1", "resume_code": code });
+            call(&app, "POST", "/api/studies/demo/join", None, Some(body)).await
+        }
+    };
+    let (s, e) = rejoin(first["resume_code"].clone()).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("wrong_resume_code")), "{e}");
+    let (s, v) = rejoin(json!(code)).await;
+    assert_eq!((s, v["resumed"].as_bool()), (StatusCode::OK, Some(true)), "{v}");
+    let last = audit(app.clone()).await.pop().unwrap();
+    assert_eq!((last["action"].as_str(), last["who"].as_str()), (Some("resume_code_reset"), Some("pi")));
+    let (s, e) =
+        call(&app, "POST", "/api/researcher/studies/demo/participants/9/resume-code", Some(&owner), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::NOT_FOUND, Some("not_found")), "{e}");
 }
 
 #[tokio::test]

@@ -27,6 +27,7 @@
 #![deny(missing_docs)]
 
 mod answers;
+mod audit;
 mod choices;
 mod error;
 mod jobs;
@@ -40,11 +41,12 @@ mod tokens;
 pub mod testing;
 
 pub use crate::answers::{AnswerRecord, NewAnswer, WRITE_QUEUE};
+pub use crate::audit::{Actor, AuditAction, AuditEntry, UnknownAuditAction};
 pub use crate::choices::QueryChoice;
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
 pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES};
-pub use crate::tokens::{NewResearcherToken, ResearcherToken};
+pub use crate::tokens::{ExternalIds, NewResearcherToken, ResearcherToken, Role, UnknownRole};
 
 use crate::answers::{WriteOp, run_batcher};
 use sqlx::any::AnyPoolOptions;

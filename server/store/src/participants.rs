@@ -393,6 +393,29 @@ impl Store {
                 .await?;
         Ok(row.as_ref().map(participant_from).transpose()?)
     }
+
+    /// Gives a participant who lost their resume code, or locked it with wrong tries, the code
+    /// `code` and all their tries back, with the audit log's line (one transaction). The old code
+    /// stops working; the participant's own browser is not affected.
+    pub async fn reset_resume_code(
+        &self,
+        study_slug: &str,
+        participant: &Participant,
+        code: &str,
+        by: &crate::Actor,
+    ) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
+        let mut tx = self.pool.begin().await?;
+        sqlx::query("UPDATE participants SET resume_code = $1, resume_failures = 0 WHERE id = $2")
+            .bind(code)
+            .bind(participant.id.0)
+            .execute(&mut *tx)
+            .await?;
+        let detail = format!("participant {}: a new resume code", participant.number);
+        crate::audit::append(&mut *tx, by, Some(study_slug), crate::AuditAction::ResumeCodeReset, &detail).await?;
+        tx.commit().await?;
+        Ok(())
+    }
 }
 
 /// Whether a resume code given matches the participant's: case and the separators people type

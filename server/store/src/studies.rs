@@ -1,5 +1,6 @@
 //! Studies: the rows every participant belongs to, keyed by slug, with their protocol.
 
+use crate::audit::{Actor, AuditAction, append};
 use crate::{Store, StoreError, now_ms};
 use sqlx::Row;
 
@@ -7,10 +8,12 @@ impl Store {
     /// The study's row id, inserting it if new. A study stored with another protocol takes the
     /// new one while no one has joined it (a protocol edited before the study starts, or
     /// updated with attune); once someone has, it is a conflict: changing a protocol under
-    /// participants would make their data mean something else.
+    /// participants would make their data mean something else. Registering and replacing are
+    /// written to the audit log.
     pub async fn ensure_study(&self, slug: &str, title: &str, seed: u64, protocol: &str) -> Result<i64, StoreError> {
         let _gate = self.gate().await;
-        sqlx::query(
+        let mut tx = self.pool.begin().await?;
+        let inserted = sqlx::query(
             "INSERT INTO studies (slug, title, seed, protocol, created_ms) VALUES ($1, $2, $3, $4, $5) \
              ON CONFLICT (slug) DO NOTHING",
         )
@@ -20,16 +23,18 @@ impl Store {
         .bind(seed as i64)
         .bind(protocol)
         .bind(now_ms())
-        .execute(&self.pool)
-        .await?;
+        .execute(&mut *tx)
+        .await?
+        .rows_affected()
+            == 1;
         let row =
-            sqlx::query("SELECT id, protocol FROM studies WHERE slug = $1").bind(slug).fetch_one(&self.pool).await?;
+            sqlx::query("SELECT id, protocol FROM studies WHERE slug = $1").bind(slug).fetch_one(&mut *tx).await?;
         let stored: String = row.try_get("protocol")?;
         let id: i64 = row.try_get("id")?;
         if stored != protocol {
             let joined: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM participants WHERE study_id = $1")
                 .bind(id)
-                .fetch_one(&self.pool)
+                .fetch_one(&mut *tx)
                 .await?;
             if joined > 0 {
                 return Err(StoreError::Conflict(format!(
@@ -43,10 +48,32 @@ impl Store {
                 .bind(seed as i64)
                 .bind(protocol)
                 .bind(id)
-                .execute(&self.pool)
+                .execute(&mut *tx)
                 .await?;
+            let detail = format!("protocol replaced ({} bytes, was {} bytes)", protocol.len(), stored.len());
+            append(&mut *tx, &Actor::server(), Some(slug), AuditAction::StudyChanged, &detail).await?;
+        } else if inserted {
+            let detail = format!("protocol registered ({} bytes, seed {seed})", protocol.len());
+            append(&mut *tx, &Actor::server(), Some(slug), AuditAction::StudyRegistered, &detail).await?;
         }
+        tx.commit().await?;
         Ok(id)
+    }
+
+    /// The key of the study's pseudonyms: the one stored, or `fresh` (stored now) when it has
+    /// none yet. Made once per study, so an external id has one pseudonym in every export.
+    pub async fn pseudonym_key(&self, study: i64, fresh: &str) -> Result<String, StoreError> {
+        let _gate = self.gate().await;
+        sqlx::query("UPDATE studies SET pseudonym_key = $1 WHERE id = $2 AND pseudonym_key IS NULL")
+            .bind(fresh)
+            .bind(study)
+            .execute(&self.pool)
+            .await?;
+        let key: Option<String> = sqlx::query_scalar("SELECT pseudonym_key FROM studies WHERE id = $1")
+            .bind(study)
+            .fetch_one(&self.pool)
+            .await?;
+        key.ok_or_else(|| StoreError::Corrupt(format!("study {study} has no pseudonym key")))
     }
 
     /// The slugs of the studies this database holds.

@@ -133,3 +133,9 @@ pub async fn hold_writes(store: &crate::Store) -> Option<tokio::sync::OwnedMutex
         None => None,
     }
 }
+
+/// Runs one statement as it stands on the store's own connections, as someone with the database
+/// file or a database login (not attune) could: for tests of what the schema itself refuses.
+pub async fn execute_raw(store: &crate::Store, sql: &str) -> Result<u64, sqlx::Error> {
+    sqlx::query(sql).execute(&store.pool).await.map(|r| r.rows_affected())
+}

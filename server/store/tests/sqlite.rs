@@ -26,6 +26,18 @@ async fn researcher_tokens() {
 }
 
 #[tokio::test]
+async fn audit_log_is_append_only() {
+    let (store, _dir) = fresh("audit").await;
+    common::audit_log_is_append_only(store).await;
+}
+
+#[tokio::test]
+async fn resume_code_reset() {
+    let (store, _dir) = fresh("resume-reset").await;
+    common::resume_code_reset(store).await;
+}
+
+#[tokio::test]
 async fn enrolment_resumes() {
     let (store, _dir) = fresh("enrolment").await;
     common::enrolment_resumes(store).await;

@@ -1,9 +1,10 @@
 //! `attune researcher-token`: create researcher tokens (printed once, stored hashed), list them,
-//! revoke them. A token may be scoped to one study and may expire.
+//! revoke them. A token has a role (owner, analyst, viewer), may be scoped to one study and may
+//! expire. Making and revoking are written to the audit log as this machine's user.
 
 use anyhow::Context;
 use attune_http::{hash_token, new_token};
-use attune_store::{NewResearcherToken, ResearcherToken, Store, now_ms};
+use attune_store::{Actor, NewResearcherToken, ResearcherToken, Role, Store, now_ms};
 use clap::{Args, Subcommand};
 
 /// Arguments of `attune researcher-token`: a subcommand, or (for `create`, the default) its
@@ -49,6 +50,14 @@ pub struct CreateArgs {
     /// The one study (slug) the token reaches; without it, every study.
     #[arg(long)]
     pub study: Option<String>,
+    /// What the token may do: `owner` (everything), `analyst` (read and export, external ids
+    /// pseudonymised), `viewer` (progress, jobs, balance, quality; no answers, no exports).
+    #[arg(long, default_value = "owner", value_parser = parse_role)]
+    pub role: Role,
+    /// An analyst's token sees the real external ids (e.g. to pay or reject on the recruiting
+    /// platform) rather than their pseudonyms.
+    #[arg(long)]
+    pub external_ids: bool,
     /// How long the token works: a number and a unit, e.g. `30d`, `12h`, `90m`; without it, until
     /// revoked.
     #[arg(long, value_parser = parse_duration_ms)]
@@ -66,6 +75,16 @@ pub struct RevokeArgs {
     pub db: DbArgs,
     /// The token's id, as `list` shows it.
     pub id: i64,
+}
+
+fn parse_role(s: &str) -> Result<Role, String> {
+    s.parse().map_err(|e: attune_store::UnknownRole| e.to_string())
+}
+
+/// Who runs this command line, for the audit log: the operating system's user.
+fn command_line() -> Actor {
+    let user = std::env::var("USER").or_else(|_| std::env::var("LOGNAME")).unwrap_or_else(|_| "unknown user".into());
+    Actor::command_line(&user)
 }
 
 /// `30d`, `12h`, `90m`, `45s` in milliseconds.
@@ -119,6 +138,11 @@ pub fn run(args: ResearcherTokenArgs) -> anyhow::Result<()> {
 }
 
 async fn create(args: CreateArgs) -> anyhow::Result<()> {
+    if args.external_ids && args.role != Role::Analyst {
+        anyhow::bail!(
+            "--external-ids is for an analyst's token: an owner's always shows external ids, a viewer's never does"
+        );
+    }
     let store = open(&args.db.db, args.create).await?;
     if let Some(slug) = &args.study {
         let known = store.study_slugs().await?;
@@ -136,13 +160,16 @@ async fn create(args: CreateArgs) -> anyhow::Result<()> {
         label: &args.label,
         study: args.study.as_deref(),
         expires_ms,
+        role: args.role,
+        external_ids: args.external_ids,
     };
-    let stored = store.create_researcher_token(&new).await?;
+    let stored = store.create_researcher_token(&new, &command_line()).await?;
     println!("{token}");
     eprintln!(
-        "researcher token {} `{}` created in {} for {}, {}; it is shown only now: use it as `Authorization: Bearer <token>`",
+        "researcher token {} `{}` ({}) created in {} for {}, {}; it is shown only now: use it as `Authorization: Bearer <token>`",
         stored.id,
         stored.label,
+        stored.role,
         super::serve::redacted(&args.db.db),
         stored.study.as_deref().map_or("every study".to_string(), |s| format!("study `{s}` only")),
         stored.expires_ms.map_or("until revoked".to_string(), |e| format!("until {}", utc(e))),
@@ -153,12 +180,20 @@ async fn create(args: CreateArgs) -> anyhow::Result<()> {
 async fn list(args: DbArgs) -> anyhow::Result<()> {
     let store = open(&args.db, false).await?;
     let now = now_ms();
-    println!("{:>4}  {:<20}  {:<12}  {:<16}  {:<16}  state", "id", "label", "study", "created (UTC)", "expires (UTC)");
+    println!(
+        "{:>4}  {:<20}  {:<8}  {:<12}  {:<16}  {:<16}  state",
+        "id", "label", "role", "study", "created (UTC)", "expires (UTC)"
+    );
     for t in store.researcher_tokens().await? {
+        let role = match (t.role, t.external_ids) {
+            (Role::Analyst, true) => "analyst+".to_string(),
+            (r, _) => r.to_string(),
+        };
         println!(
-            "{:>4}  {:<20}  {:<12}  {:<16}  {:<16}  {}",
+            "{:>4}  {:<20}  {:<8}  {:<12}  {:<16}  {:<16}  {}",
             t.id,
             t.label,
+            role,
             t.study.as_deref().unwrap_or("(every)"),
             utc(t.created_ms),
             t.expires_ms.map_or("never".to_string(), utc),
@@ -178,7 +213,7 @@ fn state(t: &ResearcherToken, now: i64) -> &'static str {
 
 async fn revoke(args: RevokeArgs) -> anyhow::Result<()> {
     let store = open(&args.db.db, false).await?;
-    if !store.revoke_researcher_token(args.id).await? {
+    if !store.revoke_researcher_token(args.id, &command_line()).await? {
         anyhow::bail!("no active researcher token {} (`attune researcher-token list` shows them)", args.id);
     }
     eprintln!("researcher token {} revoked", args.id);

@@ -1,7 +1,8 @@
 //! Checks every backend must pass; each takes a freshly migrated, empty store.
 
 use attune_store::{
-    Enrolment, JobStatus, NewAnswer, NewParticipant, NewResearcherToken, RESUME_TRIES, Store, StoreError, now_ms,
+    Actor, AuditAction, Enrolment, ExternalIds, JobStatus, NewAnswer, NewParticipant, NewResearcherToken, RESUME_TRIES,
+    Role, Store, StoreError, now_ms,
 };
 use std::collections::HashSet;
 
@@ -228,29 +229,119 @@ pub async fn enrolment_resumes(store: Store) {
     assert_eq!(store.participants(study).await.unwrap().len(), 5);
 }
 
-/// Researcher tokens keep their scope and expiry; revoking one is final.
+/// Researcher tokens keep their role, scope and expiry; revoking one is final; each change is on
+/// the audit log with who made it.
 pub async fn researcher_tokens(store: Store) {
     store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     assert_eq!(store.study_slugs().await.unwrap(), vec!["demo".to_string()]);
-    let new = |hash, study, expires_ms| NewResearcherToken { token_hash: hash, label: "lab", study, expires_ms };
-    let all = store.create_researcher_token(&new("h-all", None, None)).await.unwrap();
-    let one = store.create_researcher_token(&new("h-one", Some("demo"), Some(now_ms() + 60_000))).await.unwrap();
-    let old = store.create_researcher_token(&new("h-old", None, Some(now_ms() - 1))).await.unwrap();
+    let new = |hash, study, expires_ms, role| NewResearcherToken {
+        token_hash: hash,
+        label: "lab",
+        study,
+        expires_ms,
+        role,
+        external_ids: false,
+    };
+    let cli = Actor::command_line("ada");
+    let all = store.create_researcher_token(&new("h-all", None, None, Role::Owner), &cli).await.unwrap();
+    let one = store
+        .create_researcher_token(&new("h-one", Some("demo"), Some(now_ms() + 60_000), Role::Viewer), &cli)
+        .await
+        .unwrap();
+    let old =
+        store.create_researcher_token(&new("h-old", None, Some(now_ms() - 1), Role::Analyst), &cli).await.unwrap();
     let now = now_ms();
     assert_eq!(store.researcher_token("h-all").await.unwrap().unwrap().refusal_at(now), None);
     let scoped = store.researcher_token("h-one").await.unwrap().unwrap();
     assert!(scoped.reaches("demo") && !scoped.reaches("hri26") && all.reaches("hri26"));
+    assert_eq!((scoped.role, scoped.sees_external_ids()), (Role::Viewer, ExternalIds::Hidden));
+    assert_eq!(old.sees_external_ids(), ExternalIds::Pseudonymised);
+    assert_eq!(all.sees_external_ids(), ExternalIds::Real);
     assert!(
         store.researcher_token("h-old").await.unwrap().unwrap().refusal_at(now).is_some_and(|w| w.contains("expired"))
     );
-    assert!(store.revoke_researcher_token(one.id).await.unwrap());
-    assert!(!store.revoke_researcher_token(one.id).await.unwrap(), "a second revoke does nothing");
-    assert!(!store.revoke_researcher_token(9999).await.unwrap());
+    assert!(store.revoke_researcher_token(one.id, &cli).await.unwrap());
+    assert!(!store.revoke_researcher_token(one.id, &cli).await.unwrap(), "a second revoke does nothing");
+    assert!(!store.revoke_researcher_token(9999, &cli).await.unwrap());
     let revoked = store.researcher_token("h-one").await.unwrap().unwrap();
     assert!(revoked.refusal_at(now).is_some_and(|w| w.contains("revoked")));
     assert_eq!(store.researcher_token("h-none").await.unwrap(), None);
     let ids: Vec<i64> = store.researcher_tokens().await.unwrap().iter().map(|t| t.id).collect();
     assert_eq!(ids, vec![all.id, one.id, old.id]);
+
+    // The audit log of `demo`: its registration, the every-study tokens, the demo token's making
+    // and revoking (once: the second revoke changed nothing and wrote nothing).
+    let log = store.audit_log("demo").await.unwrap();
+    let acts: Vec<(AuditAction, Option<&str>)> = log.iter().map(|e| (e.action, e.study.as_deref())).collect();
+    assert_eq!(
+        acts,
+        vec![
+            (AuditAction::StudyRegistered, Some("demo")),
+            (AuditAction::TokenCreated, None),
+            (AuditAction::TokenCreated, Some("demo")),
+            (AuditAction::TokenCreated, None),
+            (AuditAction::TokenRevoked, Some("demo")),
+        ]
+    );
+    assert!(log[1..].iter().all(|e| e.who == "command line (ada)" && e.token_id.is_none() && e.address.is_none()));
+    assert!(log[2].detail.contains(&format!("token {} `lab` (viewer, study demo", one.id)), "{}", log[2].detail);
+    // Another study's log holds the every-study tokens, never demo's own lines.
+    store.ensure_study("hri26", "HRI", 1, "q").await.unwrap();
+    let other: Vec<AuditAction> = store.audit_log("hri26").await.unwrap().iter().map(|e| e.action).collect();
+    assert_eq!(other, vec![AuditAction::TokenCreated, AuditAction::TokenCreated, AuditAction::StudyRegistered]);
+}
+
+/// The audit log takes lines and gives them back; the database itself refuses to change or delete
+/// one, whoever asks. Replacing a protocol before anyone joined is a line of its own; a study's
+/// pseudonym key is made once.
+pub async fn audit_log_is_append_only(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    store.ensure_study("demo", "Demo", 8, "p2").await.unwrap();
+    let by = Actor::token(4, "ra laptop", "203.0.113.9");
+    store.audit(&by, Some("demo"), AuditAction::Export, "answers.csv (pseudonymised external ids)").await.unwrap();
+    let log = store.audit_log("demo").await.unwrap();
+    let acts: Vec<AuditAction> = log.iter().map(|e| e.action).collect();
+    assert_eq!(acts, vec![AuditAction::StudyRegistered, AuditAction::StudyChanged, AuditAction::Export]);
+    let export = &log[2];
+    assert_eq!(
+        (export.token_id, export.who.as_str(), export.address.as_deref()),
+        (Some(4), "ra laptop", Some("203.0.113.9"))
+    );
+    assert!(log.windows(2).all(|w| w[0].id < w[1].id && w[0].at_ms <= w[1].at_ms));
+    for sql in ["UPDATE audit_log SET who = 'nobody'", "DELETE FROM audit_log", "DELETE FROM audit_log WHERE id = 1"] {
+        let refused = attune_store::testing::execute_raw(&store, sql).await.expect_err(sql);
+        assert!(refused.to_string().contains("append-only"), "{sql}: {refused}");
+    }
+    assert_eq!(store.audit_log("demo").await.unwrap(), log, "nothing changed");
+
+    let key = store.pseudonym_key(study, "k1").await.unwrap();
+    assert_eq!(key, "k1");
+    assert_eq!(store.pseudonym_key(study, "k2").await.unwrap(), "k1", "made once");
+}
+
+/// A participant who lost their resume code gets a new one and their tries back; the old one no
+/// longer resumes them, and the audit log says who helped.
+pub async fn resume_code_reset(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let join = |token, code| NewParticipant {
+        external_id: Some("PROLIFIC-9"),
+        resume_code: code,
+        new_resume_code: "AAAAA-BBBBB",
+        ..newcomer(study, token)
+    };
+    let Enrolment::New(p) = store.enrol(&join("t1", None)).await.unwrap() else { panic!("a new participant") };
+    for _ in 0..attune_store::RESUME_TRIES {
+        store.enrol(&join("t2", Some("WRONG-CODE1"))).await.unwrap();
+    }
+    assert!(matches!(store.enrol(&join("t2", Some("AAAAA-BBBBB"))).await.unwrap(), Enrolment::ResumeLocked));
+    let owner = Actor::token(1, "pi", "198.51.100.7");
+    store.reset_resume_code("demo", &p, "CCCCC-DDDDD", &owner).await.unwrap();
+    assert!(matches!(store.enrol(&join("t3", Some("AAAAA-BBBBB"))).await.unwrap(), Enrolment::WrongResumeCode { .. }));
+    assert!(matches!(store.enrol(&join("t4", Some("CCCCC-DDDDD"))).await.unwrap(), Enrolment::Resumed(_)));
+    let last = store.audit_log("demo").await.unwrap().pop().unwrap();
+    assert_eq!((last.action, last.detail.as_str()), (AuditAction::ResumeCodeReset, "participant 0: a new resume code"));
+    assert_eq!(last.address.as_deref(), Some("198.51.100.7"));
 }
 
 pub async fn jobs_claimed_once(store: Store) {
