@@ -322,16 +322,13 @@ async fn connections_beyond_the_cap_per_address_are_closed_and_other_addresses_s
 async fn sockets_of_participants_with_nothing_to_show_hold_no_place_and_the_one_at_a_query_gets_frames() {
     let scratch = common::temp_dir("open", "crowd");
     let studies = common::repo().join("studies");
-    let server = common::serve_with(
-        &db(&scratch),
-        &studies,
-        &[],
-        &["--join-limit", "0", "--max-connections-per-address", "0", "--max-streams", "8"],
-    );
-    // a crowd at consent, four authenticated sockets each, every one asking for a view: twice
-    // the server's places
+    // the server's own limit of render places (1000), joins unlimited
+    let server =
+        common::serve_with(&db(&scratch), &studies, &[], &["--join-limit", "0", "--max-connections-per-address", "0"]);
+    // 300 fake participants at consent, four authenticated sockets each, every one asking for a
+    // view: 1,200 sockets, more than the server's places
     let mut crowd = Vec::new();
-    for _ in 0..4 {
+    for _ in 0..300 {
         let joined = common::join_demo(&server.url, json!({})).await;
         for seq in 0..4u64 {
             let (mut ws, ready) = connect(&server.url, &joined.token).await;
@@ -348,6 +345,7 @@ async fn sockets_of_participants_with_nothing_to_show_hold_no_place_and_the_one_
             crowd.push(ws);
         }
     }
+    assert_eq!(crowd.len(), 1200);
     // the participant at a query still gets a place, and frames
     let real = participant_at_first_query(&server.url).await;
     let (mut ws, ready) = connect(&server.url, &real).await;
@@ -355,4 +353,33 @@ async fn sockets_of_participants_with_nothing_to_show_hold_no_place_and_the_one_
     let meta = frame(&mut ws, 0, 640, "jpeg").await;
     assert_eq!(meta.width, 640);
     drop(crowd);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn when_every_render_place_is_taken_the_longest_idle_stream_gives_way() {
+    let scratch = common::temp_dir("open", "give-way");
+    let studies = common::repo().join("studies");
+    // two places; a stream gives way as soon as it is the idlest (0 s), so no test waits
+    let server = common::serve_with(
+        &db(&scratch),
+        &studies,
+        &[],
+        &["--join-limit", "0", "--max-streams", "2", "--stream-give-way-s", "0"],
+    );
+    let mut streams = Vec::new();
+    for _ in 0..3 {
+        let token = participant_at_first_query(&server.url).await;
+        let (ws, ready) = connect(&server.url, &token).await;
+        assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
+        streams.push(ws);
+    }
+    // the first two take both places; the third's view makes the first (idle longest) give way
+    for (seq, ws) in streams.iter_mut().enumerate() {
+        assert_eq!(frame(ws, seq as u64, 320, "jpeg").await.width, 320);
+    }
+    // the one that gave way is still open, and its next view takes a place again (from the
+    // second, now the idlest); the third draws on in the place it has
+    assert_eq!(frame(&mut streams[0], 10, 320, "jpeg").await.width, 320);
+    assert_eq!(frame(&mut streams[2], 11, 320, "jpeg").await.width, 320);
+    assert_eq!(frame(&mut streams[1], 12, 320, "jpeg").await.width, 320);
 }

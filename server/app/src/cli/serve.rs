@@ -46,6 +46,10 @@ pub struct ServeArgs {
     /// Render streams, and event streams, open in all.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub max_streams: u64,
+    /// Seconds a render stream must have drawn nothing before, with every render place taken,
+    /// it gives its place to a new stream (it takes one again at its next view).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(0..=86_400))]
+    pub stream_give_way_s: u64,
     /// Open connections in all; more are closed as they arrive.
     #[arg(long, default_value_t = 4096, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_connections: u64,
@@ -141,12 +145,12 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         trust_forwarded_for: args.trust_forwarded_for,
         streams_per_token: args.streams_per_token as usize,
         max_streams: args.max_streams as usize,
+        stream_give_way_after: std::time::Duration::from_secs(args.stream_give_way_s),
         max_connections: args.max_connections as usize,
         max_connections_per_address: args.max_connections_per_address as usize,
         header_read_timeout: std::time::Duration::from_secs(args.header_timeout_s),
         request_timeout: std::time::Duration::from_secs(args.request_timeout_s),
         stream_idle_timeout: std::time::Duration::from_secs(args.stream_idle_minutes * 60),
-        ..attune_http::limits::Limits::default()
     };
     let state = AppState::new(store, protocols).await?.with_rendering(rendering).with_limits(limits);
     let training = trainer::Training {
