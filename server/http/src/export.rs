@@ -1,17 +1,23 @@
 //! A study's data as tables: every participant's rows from the store, each table exportable as
 //! CSV or JSON Lines, and all of them in one zip bundle with a manifest (the documents
-//! themselves are `attune-report`'s).
+//! themselves are `attune-report`'s), streamed to the client as they are read.
 //!
 //! Each table's columns carry their meaning, so the bundle's data dictionary is built from the
 //! same list the rows are written by and cannot drift from it.
 
-use crate::StudyRuntime;
 use crate::auth::Researcher;
+use crate::console::Seen;
 use crate::error::AppError;
-pub use attune_report::{Format, Table};
+use crate::{AppState, StudyRuntime};
+pub use attune_report::Format;
+use attune_report::{BundleWriter, RowEncoder};
 use attune_store::{Role, Store};
 use attune_study::protocol::QuerySlot;
+use axum::body::Bytes;
 use serde_json::{Value, json};
+use std::io::Write;
+use std::sync::{Arc, Mutex, PoisonError};
+use tokio::sync::mpsc;
 
 const PARTICIPANTS: &[(&str, &str)] = &[
     ("participant", "join order within the study, 0-based"),
@@ -184,25 +190,253 @@ fn stored_json(text: &str) -> Value {
     serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
 }
 
-/// Every table of a study, every participant's rows, in join order, as `reader` may see them:
-/// external ids as its role shows them, and the audit log for owners only.
-pub async fn tables(store: &Store, study: &StudyRuntime, reader: &Researcher) -> Result<Vec<Table>, AppError> {
-    let mut participants = Vec::new();
-    let mut answers = Vec::new();
-    let mut steps = Vec::new();
-    let mut jobs = Vec::new();
-    let mut models = Vec::new();
-    let mut quality = Vec::new();
-    let mut chosen = Vec::new();
-    for p in store.participants(study.id).await? {
-        let q = crate::quality::participant_quality(store, study, &p).await?;
-        quality.extend(q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)));
-        let number = json!(p.number);
-        let external = reader.external_id(study, p.external_id.as_deref()).map(Value::String).unwrap_or(Value::Null);
-        participants.push(vec![
-            number.clone(),
+/// The columns of a table by name.
+fn columns(table: &str) -> Option<&'static [(&'static str, &'static str)]> {
+    Some(match table {
+        "participants" => PARTICIPANTS,
+        "answers" => ANSWERS,
+        "steps" => STEPS,
+        "jobs" => JOBS,
+        "models" => MODELS,
+        "pairs" => PAIRS,
+        "quality" => QUALITY,
+        "choices" => CHOICES,
+        "audit" => AUDIT,
+        _ => return None,
+    })
+}
+
+/// What to export: the bundle, or one table in one format.
+#[derive(Clone, Copy, Debug)]
+pub enum Export {
+    /// `bundle.zip`: every table `reader` may see, the protocol and the manifest.
+    Bundle,
+    /// One table (a name of [`TABLES`]) as CSV or JSON Lines.
+    Table(&'static str, Format),
+}
+
+/// How many bytes an export gathers before sending them on: big enough for few, large writes,
+/// small enough that a study's size never shows in the server's memory.
+const CHUNK_BYTES: usize = 256 * 1024;
+
+/// Chunks in flight to a slow client before the export waits for it.
+const CHUNKS_IN_FLIGHT: usize = 4;
+
+/// How long a client may take no bytes at all before its export is given up.
+const STALLED_AFTER: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// The bytes an export has made and not yet sent (the zip writer writes here).
+#[derive(Clone, Default)]
+struct Spool(Arc<Mutex<Vec<u8>>>);
+
+impl Spool {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<u8>> {
+        self.0.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+impl Write for Spool {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.lock().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Why an export stopped before its end.
+enum Stopped {
+    /// The client went away: nothing more to do.
+    ClientGone,
+    /// Reading or writing failed: the response is cut short, so the client sees an incomplete
+    /// download rather than a file that looks whole.
+    Failed(String),
+}
+
+impl From<AppError> for Stopped {
+    fn from(e: AppError) -> Stopped {
+        Stopped::Failed(e.to_string())
+    }
+}
+
+impl From<attune_report::BundleError> for Stopped {
+    fn from(e: attune_report::BundleError) -> Stopped {
+        Stopped::Failed(e.to_string())
+    }
+}
+
+/// Where rows go: into the bundle's archive, or straight into one table's document.
+enum Sink {
+    // Boxed: the zip writer's state is some kilobytes, the encoder's some hundred bytes.
+    Bundle(Box<BundleWriter<Spool>>),
+    Table(Box<RowEncoder>),
+}
+
+/// An export on its way to the client: rows are encoded into the spool and sent on in chunks
+/// through a bounded channel, so the export waits for a slow client instead of piling up.
+struct Outgoing {
+    sink: Sink,
+    spool: Spool,
+    tx: mpsc::Sender<Result<Bytes, std::io::Error>>,
+}
+
+impl Outgoing {
+    fn row(&mut self, row: &[Value]) -> Result<(), Stopped> {
+        match &mut self.sink {
+            Sink::Bundle(bundle) => bundle.row(row)?,
+            Sink::Table(encoder) => encoder.row(row, &mut self.spool.lock()),
+        }
+        Ok(())
+    }
+
+    /// Sends what has gathered, once there is a chunk's worth (or anything, with `all`).
+    async fn send(&self, all: bool) -> Result<(), Stopped> {
+        let chunk = {
+            let mut spool = self.spool.lock();
+            if spool.is_empty() || (!all && spool.len() < CHUNK_BYTES) {
+                return Ok(());
+            }
+            std::mem::take(&mut *spool)
+        };
+        match tokio::time::timeout(STALLED_AFTER, self.tx.send(Ok(Bytes::from(chunk)))).await {
+            Ok(Ok(())) => Ok(()),
+            // Gone, or taking nothing for so long that the export would be held open for it alone.
+            Ok(Err(_)) | Err(_) => Err(Stopped::ClientGone),
+        }
+    }
+}
+
+/// An export as a streamed response body: rows are read participant by participant and
+/// written as they are read, so the server's memory holds one participant's rows and a few
+/// chunks, whatever the study's size. A failure part-way cuts the body short (logged).
+pub fn stream(app: AppState, study: Arc<StudyRuntime>, reader: Researcher, export: Export) -> axum::body::Body {
+    let (tx, mut rx) = mpsc::channel(CHUNKS_IN_FLIGHT);
+    let spool = Spool::default();
+    let slug = study.protocol.slug.to_string();
+    let sink = match export {
+        Export::Bundle => Sink::Bundle(Box::new(BundleWriter::new(spool.clone(), &slug))),
+        Export::Table(name, format) => {
+            let mut encoder = RowEncoder::new(format, columns(name).unwrap_or_default(), &slug);
+            encoder.header(&mut spool.lock());
+            Sink::Table(Box::new(encoder))
+        }
+    };
+    let mut out = Outgoing { sink, spool, tx };
+    tokio::spawn(async move {
+        match produce(&app, &study, &reader, export, &mut out).await {
+            Ok(()) | Err(Stopped::ClientGone) => {}
+            Err(Stopped::Failed(e)) => {
+                tracing::error!(study = %slug, ?export, error = %e, "export failed part-way; the download is cut short");
+                let _ = out.tx.send(Err(std::io::Error::other(e))).await;
+            }
+        }
+    });
+    // poll_fn, not unfold: a body may be polled again after its end (the compression layer
+    // does), and the receiver answers that with its end again.
+    let chunks = futures_util::stream::poll_fn(move |cx| rx.poll_recv(cx));
+    axum::body::Body::from_stream(chunks)
+}
+
+async fn produce(
+    app: &AppState,
+    study: &Arc<StudyRuntime>,
+    reader: &Researcher,
+    export: Export,
+    out: &mut Outgoing,
+) -> Result<(), Stopped> {
+    let people = study.console.participants(app, study).await?;
+    match export {
+        Export::Table(name, _) => write_table(app, study, reader, name, &people, out).await?,
+        Export::Bundle => {
+            let mut names: Vec<(&str, Format)> = TABLES
+                .iter()
+                .filter(|&&t| t != "audit" || reader.role == Role::Owner)
+                .map(|&t| (t, Format::Csv))
+                .collect();
+            names.push(("models", Format::JsonLines));
+            for (name, format) in names {
+                if let Sink::Bundle(bundle) = &mut out.sink {
+                    bundle.table(name, columns(name).unwrap_or_default(), format)?;
+                }
+                write_table(app, study, reader, name, &people, out).await?;
+            }
+            let Sink::Bundle(bundle) =
+                std::mem::replace(&mut out.sink, Sink::Table(Box::new(RowEncoder::new(Format::Csv, &[], ""))))
+            else {
+                return Err(Stopped::Failed("the bundle's writer went missing".into()));
+            };
+            bundle.finish(&study.protocol, attune_store::now_ms())?;
+        }
+    }
+    out.send(true).await
+}
+
+/// Every row of one table, in join order, as `reader` may see them: external ids as its role
+/// shows them, the audit log for owners only.
+async fn write_table(
+    app: &AppState,
+    study: &StudyRuntime,
+    reader: &Researcher,
+    name: &str,
+    people: &[Seen],
+    out: &mut Outgoing,
+) -> Result<(), Stopped> {
+    let store = &app.store;
+    match name {
+        "pairs" => {
+            for row in pairs(study) {
+                out.row(&row)?;
+                out.send(false).await?;
+            }
+        }
+        "audit" => {
+            if reader.role != Role::Owner {
+                return Err(Stopped::Failed("the audit log is for owners".into()));
+            }
+            for e in store.audit_log(study.protocol.slug.as_str()).await.map_err(AppError::from)? {
+                out.row(&[
+                    json!(e.id),
+                    json!(e.at_ms),
+                    e.token_id.map(|t| json!(t)).unwrap_or(Value::Null),
+                    json!(e.who),
+                    json!(e.action.name()),
+                    json!(e.detail),
+                    e.address.map(Value::String).unwrap_or(Value::Null),
+                ])?;
+                out.send(false).await?;
+            }
+        }
+        _ => {
+            for seen in people {
+                for row in participant_rows(store, study, reader, name, seen).await? {
+                    out.row(&row)?;
+                }
+                out.send(false).await?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// One participant's rows of a table (one of the per-participant ones).
+async fn participant_rows(
+    store: &Store,
+    study: &StudyRuntime,
+    reader: &Researcher,
+    name: &str,
+    seen: &Seen,
+) -> Result<Vec<Vec<Value>>, AppError> {
+    let p = &seen.participant;
+    let q = &seen.digest.quality;
+    let number = json!(p.number);
+    let external = reader.external_id(study, p.external_id.as_deref()).map(Value::String).unwrap_or(Value::Null);
+    Ok(match name {
+        "participants" => vec![vec![
+            number,
             json!(p.condition_number),
-            external.clone(),
+            external,
             stored_json(&p.condition),
             json!(p.completion_code),
             json!(p.joined_ms),
@@ -211,90 +445,83 @@ pub async fn tables(store: &Store, study: &StudyRuntime, reader: &Researcher) ->
             p.screen.clone().map(Value::String).unwrap_or(Value::Null),
             json!(q.flagged),
             if q.reasons.is_empty() { Value::Null } else { json!(q.reasons.join("; ")) },
-        ]);
-        for c in store.choices(p.id).await? {
-            chosen.push(vec![
-                number.clone(),
-                json!(c.round),
-                json!(c.query),
-                json!(c.states.0),
-                json!(c.states.1),
-                json!(c.strategy),
-                c.score.map(|v| json!(v)).unwrap_or(Value::Null),
-                json!(c.fallback),
-                json!(c.chosen_ms),
-            ]);
-        }
-        for (a, events) in store.answers_with_events(p.id).await? {
-            let round = study.protocol.rounds.iter().find(|r| r.id == a.round);
-            let slot = round.and_then(|r| r.slot(a.query_index as usize));
-            let shared = |j: usize| round.and_then(|r| r.selection).is_none_or(|sel| j < sel.warmup);
-            let (pair, repeat) = match slot {
-                Some(QuerySlot::New(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(false)),
-                Some(QuerySlot::Repeat(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(true)),
-                None => (Value::Null, Value::Null),
-            };
-            answers.push(vec![
-                number.clone(),
-                external.clone(),
-                json!(a.round),
-                json!(a.query_index),
-                pair,
-                repeat,
-                json!(a.answer),
-                json!(a.server_ms),
-                a.client_ms.map(|c| json!(c)).unwrap_or(Value::Null),
-                json!(a.answered_ms),
-                stored_json(&events),
-            ]);
-        }
-        for (step, payload) in store.completed_steps(p.id).await? {
-            steps.push(vec![number.clone(), json!(step), json!(payload)]);
-        }
-        for j in store.jobs(p.id).await? {
-            jobs.push(vec![
-                number.clone(),
-                json!(j.round),
-                json!(j.n_answers),
-                json!(j.status.name()),
-                json!(j.attempts),
-                j.error.map(Value::String).unwrap_or(Value::Null),
-            ]);
-        }
-        for (round, n, model) in store.models(p.id).await? {
-            models.push(vec![number.clone(), json!(round), json!(n), stored_json(&model)]);
-        }
-    }
-    let mut tables = vec![
-        Table { name: "participants", columns: PARTICIPANTS, rows: participants },
-        Table { name: "answers", columns: ANSWERS, rows: answers },
-        Table { name: "steps", columns: STEPS, rows: steps },
-        Table { name: "jobs", columns: JOBS, rows: jobs },
-        Table { name: "models", columns: MODELS, rows: models },
-        Table { name: "pairs", columns: PAIRS, rows: pairs(study) },
-        Table { name: "quality", columns: QUALITY, rows: quality },
-        Table { name: "choices", columns: CHOICES, rows: chosen },
-    ];
-    if reader.role == Role::Owner {
-        let rows = store
-            .audit_log(study.protocol.slug.as_str())
+        ]],
+        "quality" => q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)).collect(),
+        "choices" => store
+            .choices(p.id)
             .await?
             .into_iter()
-            .map(|e| {
+            .map(|c| {
                 vec![
-                    json!(e.id),
-                    json!(e.at_ms),
-                    e.token_id.map(|t| json!(t)).unwrap_or(Value::Null),
-                    json!(e.who),
-                    json!(e.action.name()),
-                    json!(e.detail),
-                    e.address.map(Value::String).unwrap_or(Value::Null),
+                    number.clone(),
+                    json!(c.round),
+                    json!(c.query),
+                    json!(c.states.0),
+                    json!(c.states.1),
+                    json!(c.strategy),
+                    c.score.map(|v| json!(v)).unwrap_or(Value::Null),
+                    json!(c.fallback),
+                    json!(c.chosen_ms),
                 ]
             })
-            .collect();
-        tables.push(Table { name: "audit", columns: AUDIT, rows });
-    }
-    Ok(tables)
+            .collect(),
+        "answers" => store
+            .answers_with_events(p.id)
+            .await?
+            .into_iter()
+            .map(|(a, events)| {
+                let round = study.protocol.rounds.iter().find(|r| r.id == a.round);
+                let slot = round.and_then(|r| r.slot(a.query_index as usize));
+                let shared = |j: usize| round.and_then(|r| r.selection).is_none_or(|sel| j < sel.warmup);
+                let (pair, repeat) = match slot {
+                    Some(QuerySlot::New(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(false)),
+                    Some(QuerySlot::Repeat(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(true)),
+                    None => (Value::Null, Value::Null),
+                };
+                vec![
+                    number.clone(),
+                    external.clone(),
+                    json!(a.round),
+                    json!(a.query_index),
+                    pair,
+                    repeat,
+                    json!(a.answer),
+                    json!(a.server_ms),
+                    a.client_ms.map(|c| json!(c)).unwrap_or(Value::Null),
+                    json!(a.answered_ms),
+                    stored_json(&events),
+                ]
+            })
+            .collect(),
+        "steps" => store
+            .completed_steps(p.id)
+            .await?
+            .into_iter()
+            .map(|(step, payload)| vec![number.clone(), json!(step), json!(payload)])
+            .collect(),
+        "jobs" => store
+            .jobs(p.id)
+            .await?
+            .into_iter()
+            .map(|j| {
+                vec![
+                    number.clone(),
+                    json!(j.round),
+                    json!(j.n_answers),
+                    json!(j.status.name()),
+                    json!(j.attempts),
+                    j.error.map(Value::String).unwrap_or(Value::Null),
+                ]
+            })
+            .collect(),
+        "models" => store
+            .models(p.id)
+            .await?
+            .into_iter()
+            .map(|(round, n, model)| vec![number.clone(), json!(round), json!(n), stored_json(&model)])
+            .collect(),
+        other => return Err(AppError::Internal(format!("no table `{other}` per participant"))),
+    })
 }
 
 /// The rows of [`PAIRS`]: per round and query, state 1 then state 2.
@@ -311,10 +538,4 @@ fn pairs(study: &StudyRuntime) -> Vec<Vec<Value>> {
         }
     }
     rows
-}
-
-/// The bundle of a study's tables (see [`attune_report::bundle`]).
-pub fn bundle(study: &StudyRuntime, tables: &[Table]) -> Result<Vec<u8>, AppError> {
-    attune_report::bundle::write(&study.protocol, tables, attune_store::now_ms())
-        .map_err(|e| AppError::Internal(format!("writing the bundle: {e}")))
 }

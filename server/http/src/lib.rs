@@ -22,6 +22,7 @@
 
 pub mod active;
 pub mod auth;
+pub mod console;
 pub mod error;
 pub mod export;
 pub mod extract;
@@ -74,6 +75,8 @@ pub struct StudyRuntime {
     pub references: Vec<StateSet>,
     /// The key of the study's pseudonyms of external ids (for analysts' views and exports).
     pub pseudonyms: PseudonymKey,
+    /// What the console's views computed, kept until the rows they came from change.
+    pub console: console::ConsoleCache,
 }
 
 /// Why a study (or the server's state) could not be prepared at start-up.
@@ -136,7 +139,7 @@ impl StudyRuntime {
             references.push(set);
         }
         let pseudonyms = PseudonymKey::new(&store.pseudonym_key(id, &new_token()).await?);
-        Ok(StudyRuntime { protocol, id, pairs, inputs, references, pseudonyms })
+        Ok(StudyRuntime { protocol, id, pairs, inputs, references, pseudonyms, console: Default::default() })
     }
 }
 
@@ -297,9 +300,12 @@ fn served(router: Router<AppState>, state: AppState) -> Router {
         .layer(tower_http::catch_panic::CatchPanicLayer::custom(panicked))
         .layer(deadline)
         .layer(axum::middleware::from_fn(security_headers))
-        // Text above a few dozen bytes goes gzipped where the client takes it; pictures and
-        // event streams never are.
-        .layer(tower_http::compression::CompressionLayer::new())
+        // Text above a few dozen bytes goes gzipped where the client takes it; pictures, event
+        // streams and the (already deflated) bundle never are.
+        .layer(tower_http::compression::CompressionLayer::new().compress_when({
+            use tower_http::compression::predicate::{DefaultPredicate, NotForContentType, Predicate};
+            DefaultPredicate::new().and(NotForContentType::const_new("application/zip"))
+        }))
         .layer(logged)
         .with_state(state)
 }

@@ -1,15 +1,15 @@
 //! The study's plots for the researcher console: every participant so far, gathered from the
 //! store on each request and drawn by `attune-report` (see [`attune_report::figures`]).
 
-use crate::StudyRuntime;
 use crate::error::AppError;
+use crate::{AppState, StudyRuntime};
 use attune_report::figures;
-use attune_store::Store;
 use attune_study::protocol::ModelVariant;
 use attune_study::questionnaires::LIKERT_ITEMS;
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 /// The plots a study has.
 pub const PLOTS: &[&str] = &["response-times", "likert", "ranking", "figure-6"];
@@ -22,7 +22,8 @@ fn drawn(svg: Result<String, attune_report::PlotError>) -> Result<String, AppErr
 }
 
 /// A plot by name, as SVG text.
-pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<String, AppError> {
+pub async fn plot(app: &AppState, study: &Arc<StudyRuntime>, name: &str) -> Result<String, AppError> {
+    let store = &app.store;
     let people = store.participants(study.id).await?;
     let rounds: Vec<String> = study.protocol.rounds.iter().map(|r| r.id.to_string()).collect();
     match name {
@@ -76,7 +77,7 @@ pub async fn plot(store: &Store, study: &StudyRuntime, name: &str) -> Result<Str
             let range = (0.0, models as f64 + 0.5);
             drawn(figures::bars(&rounds, &ranks, &["mean rank".to_string()], range, "rank (1 = best)", people.len()))
         }
-        "figure-6" => drawn(figures::figure_6(&crate::researcher::study_analysis(store, study, false).await?)),
+        "figure-6" => drawn(figures::figure_6(&crate::researcher::study_analysis(app, study, false).await?)),
         other => Err(AppError::NotFound(format!("no plot `{other}` (plots: {})", PLOTS.join(", ")))),
     }
 }

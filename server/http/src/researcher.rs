@@ -3,16 +3,17 @@
 //! times, response-time statistics, training jobs, and exports (CSV and JSON Lines of every
 //! participant's answers).
 
+use crate::AppState;
 use crate::auth::{Own, Read, Researcher, ResearcherStudy};
+use crate::console::Seen;
 use crate::error::AppError;
 use crate::export::{self, Format};
 use crate::extract::{Json, Path, Query};
 use crate::limits::ClientAddress;
 use crate::participant::{ConditionNames, RoundDescription};
-use crate::{AppState, Session};
 use attune_sim::SceneObject;
 use attune_store::JobStatus;
-use attune_store::{AnswerRecord, AuditAction, AuditEntry};
+use attune_store::{AnswerRecord, AuditAction, AuditEntry, ParticipantTally};
 use attune_study::counterbalance::Condition;
 use attune_study::flow::StepSummary;
 use attune_study::flow::current_step;
@@ -25,6 +26,7 @@ use axum::http::header;
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
+use std::sync::Arc;
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
@@ -115,8 +117,7 @@ async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<
     slugs.sort();
     for slug in slugs {
         let s = &app.studies[slug];
-        let people = app.store.participants(s.id).await?;
-        let finished = people.iter().filter(|p| p.finished_ms.is_some()).count();
+        let (participants, finished) = app.store.participant_counts(s.id).await?;
         let rounds = s
             .protocol
             .rounds
@@ -134,8 +135,8 @@ async fn studies(State(app): State<AppState>, researcher: Researcher) -> Result<
             slug: slug.to_string(),
             title: s.protocol.title.clone(),
             seed: s.protocol.seed,
-            participants: people.len(),
-            finished,
+            participants: participants as usize,
+            finished: finished as usize,
             rounds,
         });
     }
@@ -205,27 +206,14 @@ pub struct SkippedModel {
     pub error: String,
 }
 
-/// When each participant of a study last did anything, and whether that makes them idle: the
-/// rule the store's enrolment gives conditions back by, for the console's views of it.
-struct Activity {
-    last: std::collections::HashMap<attune_store::ParticipantId, i64>,
-    idle_since_ms: i64,
+/// Whether a participant is idle by the rule the store's enrolment gives conditions back by:
+/// unfinished and quiet for longer than the protocol's idle time.
+fn idle_since_ms(s: &crate::StudyRuntime) -> i64 {
+    attune_store::now_ms() - s.protocol.idle_after.as_millis() as i64
 }
 
-impl Activity {
-    async fn of(app: &AppState, s: &crate::StudyRuntime) -> Result<Activity, AppError> {
-        let idle_since_ms = attune_store::now_ms() - s.protocol.idle_after.as_millis() as i64;
-        Ok(Activity { last: app.store.last_active(s.id).await?, idle_since_ms })
-    }
-
-    fn last(&self, p: &attune_store::Participant) -> i64 {
-        self.last.get(&p.id).copied().unwrap_or(p.joined_ms)
-    }
-
-    /// Unfinished and quiet for longer than the protocol's idle time.
-    fn idle(&self, p: &attune_store::Participant) -> bool {
-        p.finished_ms.is_none() && self.last(p) <= self.idle_since_ms
-    }
+fn is_idle(p: &attune_store::Participant, tally: &ParticipantTally, idle_since_ms: i64) -> bool {
+    p.finished_ms.is_none() && tally.last_active_ms <= idle_since_ms
 }
 
 /// Answers given in one round.
@@ -247,32 +235,21 @@ async fn participants(
     State(app): State<AppState>,
     ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy,
 ) -> Result<Json<Participants>, AppError> {
+    let idle_since = idle_since_ms(&s);
     let mut out = Vec::new();
-    let activity = Activity::of(&app, &s).await?;
-    for p in app.store.participants(s.id).await? {
+    for Seen { participant: p, tally, digest } in s.console.participants(&app, &s).await? {
         let condition = Condition::assign(&s.protocol, p.condition_number as u32);
-        let session = Session { participant: p.clone(), study: s.clone(), condition };
-        let progress = app.progress(&session).await?;
-        let (last_active_ms, idle) = (activity.last(&p), activity.idle(&p));
-        let skipped_models = app
-            .store
-            .jobs(p.id)
-            .await?
-            .into_iter()
-            .filter(|j| j.status == JobStatus::Failed)
-            .map(|j| SkippedModel {
-                model: ModelVariant::Trained(j.n_answers as usize),
-                round: j.round,
-                error: j.error.unwrap_or_default(),
-            })
+        let step = current_step(&s.protocol, &condition, &digest.progress);
+        let skipped_models = digest
+            .skipped
+            .iter()
+            .map(|(round, model, error)| SkippedModel { round: round.clone(), model: *model, error: error.clone() })
             .collect();
-        let step = current_step(&s.protocol, &session.condition, &progress);
-        let quality = crate::quality::participant_quality(&app.store, &s, &p).await?;
         let answered = s
             .protocol
             .rounds
             .iter()
-            .zip(&progress.rounds)
+            .zip(&digest.progress.rounds)
             .map(|(r, rp)| RoundAnswered { round: r.id.clone(), answered: rp.answered, of: r.asked() })
             .collect();
         out.push(ParticipantOverview {
@@ -281,15 +258,15 @@ async fn participants(
             condition: serde_json::from_str(&p.condition).ok(),
             joined_ms: p.joined_ms,
             finished_ms: p.finished_ms,
+            idle: is_idle(&p, &tally, idle_since),
+            last_active_ms: tally.last_active_ms,
             device: p.device,
             screen: p.screen,
             condition_number: p.condition_number,
-            last_active_ms,
-            idle,
             step: step.summary(&s.protocol),
             answered,
             skipped_models,
-            quality,
+            quality: digest.quality.clone(),
         });
     }
     Ok(Json(Participants { study: slug, participants: out }))
@@ -366,16 +343,14 @@ async fn response_times(
     State(app): State<AppState>,
     ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Read>,
 ) -> Result<Json<ResponseTimes>, AppError> {
-    let all: Vec<AnswerRecord> = all_answers(&app, &s).await?.into_iter().map(|(_, a)| a).collect();
+    let summaries = s.console.response_times(&app, &s).await?;
     let rounds = s
         .protocol
         .rounds
         .iter()
         .map(|r| {
-            let of_round: Vec<&AnswerRecord> = all.iter().filter(|a| a.round == r.id).collect();
-            let server: Vec<f64> = of_round.iter().map(|a| a.server_ms as f64).collect();
-            let client: Vec<f64> = of_round.iter().filter_map(|a| a.client_ms.map(|c| c as f64)).collect();
-            RoundTimes { round: r.id.clone(), server_ms: Summary::of(&server), client_ms: Summary::of(&client) }
+            let (server_ms, client_ms) = summaries.get(r.id.as_str()).copied().unwrap_or((None, None));
+            RoundTimes { round: r.id.clone(), server_ms, client_ms }
         })
         .collect();
     Ok(Json(ResponseTimes { study: slug, rounds }))
@@ -416,34 +391,21 @@ async fn jobs(
     State(app): State<AppState>,
     ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<Jobs>, AppError> {
-    let mut out = Vec::new();
-    for p in app.store.participants(s.id).await? {
-        for j in app.store.jobs(p.id).await? {
-            out.push(JobView {
-                participant: p.number,
-                round: j.round,
-                n_answers: j.n_answers,
-                status: j.status,
-                attempts: j.attempts,
-                error: j.error,
-            });
-        }
-    }
+    let out = app
+        .store
+        .study_jobs(s.id)
+        .await?
+        .into_iter()
+        .map(|(participant, j)| JobView {
+            participant,
+            round: j.round,
+            n_answers: j.n_answers,
+            status: j.status,
+            attempts: j.attempts,
+            error: j.error,
+        })
+        .collect();
     Ok(Json(Jobs { study: slug, jobs: out }))
-}
-
-/// Every answer of every participant of a study, with who gave it.
-async fn all_answers(
-    app: &AppState,
-    s: &crate::StudyRuntime,
-) -> Result<Vec<(attune_store::Participant, AnswerRecord)>, AppError> {
-    let mut out = Vec::new();
-    for p in app.store.participants(s.id).await? {
-        for a in app.store.answers(p.id).await? {
-            out.push((p.clone(), a));
-        }
-    }
-    Ok(out)
 }
 
 /// A participant's learned calibrated features.
@@ -534,21 +496,19 @@ async fn export(
     };
     let detail = format!("{file} ({ids})");
     app.store.audit(&researcher.actor(&from), Some(&slug), AuditAction::Export, &detail).await?;
-    let tables = export::tables(&app.store, &s, &researcher).await?;
-    let Some(format) = format else {
-        let zip = export::bundle(&s, &tables)?;
-        let disposition = format!("attachment; filename=\"{slug}-bundle.zip\"");
-        return Ok((
-            [(header::CONTENT_TYPE, "application/zip".to_string()), (header::CONTENT_DISPOSITION, disposition)],
-            zip,
-        ));
+    let (export, content_type, disposition) = match format {
+        None => (export::Export::Bundle, "application/zip", format!("attachment; filename=\"{slug}-bundle.zip\"")),
+        Some(format) => {
+            let name = export::TABLES.iter().copied().find(|t| *t == stem).ok_or_else(unknown)?;
+            (
+                export::Export::Table(name, format),
+                format.content_type(),
+                format!("attachment; filename=\"{slug}-{file}\""),
+            )
+        }
     };
-    let table = tables.iter().find(|t| t.name == stem).ok_or_else(unknown)?;
-    let disposition = format!("attachment; filename=\"{slug}-{file}\"");
-    Ok((
-        [(header::CONTENT_TYPE, format.content_type().to_string()), (header::CONTENT_DISPOSITION, disposition)],
-        table.render(format, &slug).into_bytes(),
-    ))
+    let body = export::stream(app.clone(), Arc::clone(&s), researcher, export);
+    Ok(([(header::CONTENT_TYPE, content_type.to_string()), (header::CONTENT_DISPOSITION, disposition)], body))
 }
 
 /// A study's audit log.
@@ -634,7 +594,7 @@ async fn plot(
         let names: Vec<String> = crate::plots::PLOTS.iter().map(|p| format!("{p}.svg")).collect();
         AppError::NotFound(format!("no plot `{file}`: plots are {}", names.join(", ")))
     })?;
-    let svg = crate::plots::plot(&app.store, &s, name).await?;
+    let svg = crate::plots::plot(&app, &s, name).await?;
     Ok(([(header::CONTENT_TYPE, "image/svg+xml")], svg))
 }
 
@@ -656,27 +616,24 @@ async fn analysis(
     ResearcherStudy { study: s, .. }: ResearcherStudy<Read>,
     Query(scope): Query<AnalysisScope>,
 ) -> Result<Json<Analysis>, AppError> {
-    Ok(Json(study_analysis(&app.store, &s, scope.without_flagged.unwrap_or(false)).await?))
+    Ok(Json(study_analysis(&app, &s, scope.without_flagged.unwrap_or(false)).await?))
 }
 
 /// The analysis of a study over every participant in the store so far, or over those whose
 /// answers are not flagged.
 pub(crate) async fn study_analysis(
-    store: &attune_store::Store,
-    s: &crate::StudyRuntime,
+    app: &AppState,
+    s: &Arc<crate::StudyRuntime>,
     without_flagged: bool,
 ) -> Result<Analysis, AppError> {
-    let people = store.participants(s.id).await?;
-    let mut flagged = Vec::new();
-    for p in &people {
-        if crate::quality::participant_quality(store, s, p).await?.flagged {
-            flagged.push(p.number);
-        }
-    }
+    let people = s.console.participants(app, s).await?;
+    let flagged: Vec<i64> =
+        people.iter().filter(|seen| seen.digest.quality.flagged).map(|seen| seen.participant.number).collect();
     let left_out = if without_flagged { flagged.clone() } else { Vec::new() };
     let mut steps: Vec<ParticipantSteps> = Vec::new();
-    for p in people.iter().filter(|p| !left_out.contains(&p.number)) {
-        steps.push((p.number, store.completed_steps(p.id).await?.into_iter().collect()));
+    for seen in people.iter().filter(|seen| !left_out.contains(&seen.participant.number)) {
+        let p = &seen.participant;
+        steps.push((p.number, app.store.completed_steps(p.id).await?.into_iter().collect()));
     }
     let analysis = analyze(&s.protocol, people.len() - left_out.len(), &steps);
     Ok(Analysis { flagged, left_out, ..analysis })
@@ -721,7 +678,9 @@ async fn balance(
     ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<Balance>, AppError> {
     let protocol = &s.protocol;
-    let activity = Activity::of(&app, &s).await?;
+    let idle_since = idle_since_ms(&s);
+    let tallies: std::collections::HashMap<attune_store::ParticipantId, ParticipantTally> =
+        app.store.tallies(s.id).await?.into_iter().map(|t| (t.participant, t)).collect();
     let order_names =
         |index: usize| protocol.round_orders[index].iter().map(|&r| protocol.rounds[r].id.clone()).collect();
     let mut round_orders: Vec<ConditionCount> = (0..protocol.round_orders.len())
@@ -736,7 +695,8 @@ async fn balance(
     let mut conditions: std::collections::BTreeMap<i64, ConditionCount> = Default::default();
     for p in app.store.participants(s.id).await? {
         let c = Condition::assign(protocol, p.condition_number as u32);
-        let idle = activity.idle(&p);
+        // One who joined between the two queries has done nothing yet: active.
+        let idle = tallies.get(&p.id).is_some_and(|t| is_idle(&p, t, idle_since));
         let tally = |count: &mut ConditionCount| match (p.finished_ms.is_some(), idle) {
             (true, _) => count.finished += 1,
             (false, false) => count.active += 1,

@@ -220,6 +220,55 @@ async fn the_condition_of_a_participant_who_went_idle_goes_to_the_next_one_and_t
     assert_eq!(idle, [false, true, false]);
 }
 
+/// The console keeps what it computed per participant until their rows change: every poll
+/// after a change shows it, whoever changed, and a poll with no change shows the same.
+#[tokio::test]
+async fn the_consoles_views_follow_every_change_and_only_then_recompute() {
+    let (app, _dir) = state("console").await;
+    let researcher = new_token();
+    app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    let poll = |view: &'static str| {
+        let (app, researcher) = (app.clone(), researcher.clone());
+        async move {
+            let (s, v) =
+                call(&app, "GET", &format!("/api/researcher/studies/demo/{view}"), Some(&researcher), None).await;
+            assert_eq!(s, StatusCode::OK, "{view}: {v}");
+            v
+        }
+    };
+    let answered = |v: &Value, who: usize| {
+        v["participants"][who]["answered"]
+            .as_array()
+            .map(|rounds| rounds.iter().filter_map(|r| r["answered"].as_u64()).sum::<u64>())
+    };
+    let stove_n =
+        |v: &Value| v["rounds"].as_array().unwrap().iter().filter_map(|r| r["server_ms"]["n"].as_u64()).sum::<u64>();
+    let (first, second) = (join(&app, "demo").await, join(&app, "demo").await);
+    for _ in 0..3 {
+        do_step(&app, &first).await; // consent, instructions, preference: at the first query
+    }
+    let before = poll("participants").await;
+    assert_eq!((answered(&before, 0), answered(&before, 1)), (Some(0), Some(0)));
+    assert_eq!(stove_n(&poll("response-times").await), 0);
+    assert_eq!(poll("participants").await, before, "nothing changed: the same view");
+    for k in 1..=3u64 {
+        assert_eq!(do_step(&app, &first).await, "query");
+        let now = poll("participants").await;
+        assert_eq!((answered(&now, 0), answered(&now, 1)), (Some(k), Some(0)), "{now}");
+        assert_eq!(stove_n(&poll("response-times").await), k, "each answer counted once");
+    }
+    let steps = |v: &Value| v["participants"][1]["step"]["kind"].as_str().map(str::to_string);
+    assert_eq!(steps(&poll("participants").await).as_deref(), Some("consent"));
+    do_step(&app, &second).await;
+    assert_ne!(steps(&poll("participants").await).as_deref(), Some("consent"), "the second's step shows too");
+    // a participant who joins between polls is there at the next one, and the studies list counts them
+    join(&app, "demo").await;
+    assert_eq!(poll("participants").await["participants"].as_array().unwrap().len(), 3);
+    let (_, studies) = call(&app, "GET", "/api/researcher/studies", Some(&researcher), None).await;
+    let demo = studies["studies"].as_array().unwrap().iter().find(|s| s["slug"] == "demo").unwrap().clone();
+    assert_eq!((demo["participants"].as_u64(), demo["finished"].as_u64()), (Some(3), Some(0)));
+}
+
 #[tokio::test]
 async fn answers_are_idempotent_in_order_and_resume_after_a_reload() {
     let (app, _dir) = state("answers").await;
@@ -892,6 +941,29 @@ async fn every_response_carries_the_security_and_cache_headers_and_text_is_compr
         if uri == "/web/app.js" {
             assert_eq!(h.get("content-encoding").map(|v| v.as_bytes()), Some(&b"gzip"[..]), "scripts go gzipped");
         }
+    }
+    // a streamed export goes gzipped to its end (the compression layer polls a body once more
+    // after it ended); the bundle, deflated already, is sent as it is
+    let researcher = new_token();
+    app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
+    join(&app, "demo").await;
+    for (file, gzipped) in [("participants.csv", true), ("bundle.zip", false)] {
+        let req = Request::get(format!("/api/researcher/studies/demo/export/{file}"))
+            .header("accept-encoding", "gzip")
+            .header("authorization", format!("Bearer {researcher}"))
+            .body(Body::empty())
+            .unwrap();
+        let res = super::app(app.clone()).oneshot(req).await.unwrap();
+        assert_eq!(res.status(), StatusCode::OK, "{file}");
+        let encoding = res.headers().get("content-encoding").map(|v| v.as_bytes().to_vec());
+        assert_eq!(encoding.is_some(), gzipped, "{file}: {encoding:?}");
+        let mut body = res.into_body().into_data_stream();
+        let mut bytes = 0;
+        while let Some(chunk) = futures_util::StreamExt::next(&mut body).await {
+            bytes += chunk.expect("the export runs to its end").len();
+        }
+        assert!(bytes > 0, "{file}");
+        assert!(futures_util::StreamExt::next(&mut body).await.is_none(), "{file}: polled again after its end");
     }
 }
 

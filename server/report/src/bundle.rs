@@ -5,14 +5,17 @@
 //! The server writes it and the CLI reads it through these two functions and one manifest type,
 //! so a column or a field cannot be renamed on one side only.
 
-use crate::tables::{Format, Table};
+use crate::tables::{Format, RowEncoder, Table};
 use attune_study::protocol::{Protocol, ProtocolError};
 use attune_study::results::ParticipantSteps;
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 use std::collections::{BTreeMap, HashMap};
 use std::io::{Read, Seek, Write};
+use zip::ZipWriter;
+use zip::write::{SimpleFileOptions, StreamWriter};
 
 /// `manifest.json`: what the bundle holds and how to read it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -98,53 +101,135 @@ fn invalid(file: impl Into<String>, message: impl std::fmt::Display) -> BundleEr
     BundleError::Invalid { file: file.into(), message: message.to_string() }
 }
 
-/// The bundle of a study's tables, as zip bytes: `manifest.json`, `protocol.toml`, each table as
-/// `NAME.csv`, and `models.jsonl`.
+/// A bundle written as it is made: each table's rows go into the archive one at a time and out
+/// through `W` as they are compressed, so a study of any size is exported in the memory of one
+/// participant's rows. `protocol.toml` and `manifest.json` come last (the manifest counts the
+/// rows), then the archive's directory.
+///
+/// The archive is written for a stream (sizes after each file's data, zip64 where a file needs
+/// it), which every zip reader reads.
+pub struct BundleWriter<W: Write> {
+    zip: ZipWriter<StreamWriter<W>>,
+    slug: String,
+    /// What the archive holds so far, and the dictionary of its CSV files.
+    files: Vec<String>,
+    dictionary: BTreeMap<String, Vec<ColumnMeaning>>,
+    /// The file being written: its name, encoder and rows so far.
+    current: Option<(String, RowEncoder, usize)>,
+    /// Rows written per finished file.
+    rows: HashMap<String, usize>,
+    buffer: Vec<u8>,
+}
+
+impl<W: Write> BundleWriter<W> {
+    /// A bundle of the study `slug`, written to `out`.
+    pub fn new(out: W, slug: &str) -> BundleWriter<W> {
+        BundleWriter {
+            zip: ZipWriter::new_stream(out),
+            slug: slug.to_string(),
+            files: Vec::new(),
+            dictionary: BTreeMap::new(),
+            current: None,
+            rows: HashMap::new(),
+            buffer: Vec::new(),
+        }
+    }
+
+    fn options() -> SimpleFileOptions {
+        // zip64 where a file outgrows 4 GiB: a file's size is not known before its rows are.
+        SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated).large_file(true)
+    }
+
+    fn io(file: &str, e: impl std::fmt::Display) -> BundleError {
+        BundleError::Io { file: file.to_string(), message: e.to_string() }
+    }
+
+    fn end_file(&mut self) {
+        if let Some((name, _, rows)) = self.current.take() {
+            self.rows.insert(name, rows);
+        }
+    }
+
+    /// Starts the file `NAME.csv` (or `.jsonl`) of a table with these columns; the rows that
+    /// follow are its rows. A CSV file's columns go into the data dictionary.
+    pub fn table(
+        &mut self,
+        name: &str,
+        columns: &'static [(&'static str, &'static str)],
+        format: Format,
+    ) -> Result<(), BundleError> {
+        self.end_file();
+        let file = format!("{name}.{}", format.extension());
+        self.zip.start_file(file.as_str(), Self::options()).map_err(|e| Self::io(&file, e))?;
+        let mut encoder = RowEncoder::new(format, columns, &self.slug);
+        encoder.header(&mut self.buffer);
+        self.zip.write_all(&self.buffer).map_err(|e| Self::io(&file, e))?;
+        self.buffer.clear();
+        if format == Format::Csv {
+            let meanings =
+                columns.iter().map(|(c, d)| ColumnMeaning { column: (*c).into(), meaning: (*d).into() }).collect();
+            self.dictionary.insert(file.clone(), meanings);
+        }
+        self.files.push(file.clone());
+        self.current = Some((file, encoder, 0));
+        Ok(())
+    }
+
+    /// One row of the table started last.
+    pub fn row(&mut self, row: &[Value]) -> Result<(), BundleError> {
+        let Some((file, encoder, rows)) = self.current.as_mut() else {
+            return Err(Self::io("the archive", "a row before any table"));
+        };
+        encoder.row(row, &mut self.buffer);
+        *rows += 1;
+        let written = self.zip.write_all(&self.buffer);
+        self.buffer.clear();
+        written.map_err(|e| Self::io(file, e))
+    }
+
+    /// Writes `protocol.toml`, then `manifest.json` (with the rows counted in `participants.csv`
+    /// and `answers.csv`), then the archive's directory; gives back the output.
+    pub fn finish(mut self, protocol: &Protocol, exported_ms: i64) -> Result<W, BundleError> {
+        self.end_file();
+        let count = |name: &str| self.rows.get(name).copied().unwrap_or(0);
+        let mut files = vec!["manifest.json".to_string(), "protocol.toml".to_string()];
+        files.extend(self.files.iter().cloned());
+        let manifest = Manifest {
+            study: self.slug.clone(),
+            title: protocol.title.clone(),
+            seed: protocol.seed,
+            software: format!("attune {}", env!("CARGO_PKG_VERSION")),
+            exported_ms,
+            participants: count("participants.csv"),
+            answers: count("answers.csv"),
+            files,
+            dictionary: std::mem::take(&mut self.dictionary),
+        };
+        let manifest = serde_json::to_string_pretty(&manifest).map_err(|e| invalid("manifest.json", e))?;
+        for (name, content) in [("protocol.toml", protocol.source.as_str()), ("manifest.json", manifest.as_str())] {
+            self.zip.start_file(name, Self::options()).map_err(|e| Self::io(name, e))?;
+            self.zip.write_all(content.as_bytes()).map_err(|e| Self::io(name, e))?;
+        }
+        let out = self.zip.finish().map_err(|e| Self::io("the archive", e))?;
+        Ok(out.into_inner())
+    }
+}
+
+/// The bundle of a study's tables, as zip bytes: each table as `NAME.csv`, `models.jsonl`,
+/// `protocol.toml` and `manifest.json` (what [`BundleWriter`] writes, for tables in memory).
 pub fn write(protocol: &Protocol, tables: &[Table], exported_ms: i64) -> Result<Vec<u8>, BundleError> {
-    let slug = protocol.slug.as_str();
-    let mut files: Vec<(String, String)> = vec![("protocol.toml".into(), protocol.source.clone())];
+    let mut bundle = BundleWriter::new(Vec::new(), protocol.slug.as_str());
+    let mut write = |t: &Table, format: Format| {
+        bundle.table(t.name, t.columns, format)?;
+        t.rows.iter().try_for_each(|row| bundle.row(row))
+    };
     for t in tables {
-        files.push((format!("{}.csv", t.name), t.render(Format::Csv, slug)));
+        write(t, Format::Csv)?;
     }
     if let Some(models) = tables.iter().find(|t| t.name == "models") {
-        files.push(("models.jsonl".into(), models.render(Format::JsonLines, slug)));
+        write(models, Format::JsonLines)?;
     }
-    let rows = |name: &str| tables.iter().find(|t| t.name == name).map_or(0, |t| t.rows.len());
-    let mut names: Vec<String> = vec!["manifest.json".into()];
-    names.extend(files.iter().map(|(n, _)| n.clone()));
-    let manifest = Manifest {
-        study: slug.to_string(),
-        title: protocol.title.clone(),
-        seed: protocol.seed,
-        software: format!("attune {}", env!("CARGO_PKG_VERSION")),
-        exported_ms,
-        participants: rows("participants"),
-        answers: rows("answers"),
-        files: names,
-        dictionary: tables
-            .iter()
-            .map(|t| {
-                let columns = t
-                    .columns
-                    .iter()
-                    .map(|(c, d)| ColumnMeaning { column: (*c).into(), meaning: (*d).into() })
-                    .collect();
-                (format!("{}.csv", t.name), columns)
-            })
-            .collect(),
-    };
-    let manifest = serde_json::to_string_pretty(&manifest).map_err(|e| invalid("manifest.json", e))?;
-    files.insert(0, ("manifest.json".into(), manifest));
-    let mut buf = std::io::Cursor::new(Vec::new());
-    let mut zip = zip::ZipWriter::new(&mut buf);
-    let options = zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated);
-    for (name, content) in &files {
-        let io = |e: &dyn std::fmt::Display| BundleError::Io { file: name.clone(), message: e.to_string() };
-        zip.start_file(name.as_str(), options).map_err(|e| io(&e))?;
-        zip.write_all(content.as_bytes()).map_err(|e| io(&e))?;
-    }
-    zip.finish().map_err(|e| BundleError::Io { file: "the archive".into(), message: e.to_string() })?;
-    Ok(buf.into_inner())
+    bundle.finish(protocol, exported_ms)
 }
 
 /// What the analysis reads back from a bundle.
@@ -315,6 +400,71 @@ mod tests {
         let err = text_within(&mut archive, "steps.csv", 4095).unwrap_err();
         assert!(matches!(err, BundleError::TooLarge { file: "steps.csv" }), "{err}");
         assert!(err.to_string().contains("steps.csv inflates to more than"), "{err}");
+    }
+
+    /// Counts what reaches it, as a client's connection would.
+    #[derive(Default)]
+    struct Counted {
+        bytes: usize,
+    }
+
+    impl Write for Counted {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.bytes += buf.len();
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_bundle_leaves_as_its_rows_are_written_and_reads_back() {
+        // rows that do not deflate to nothing (letters from a xorshift, seed 7): what reaches
+        // the output before the end is what the writer did not keep
+        let mut state: u64 = 7;
+        let mut letter = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            char::from(b'a' + (state % 26) as u8)
+        };
+        let columns: &'static [(&str, &str)] = &[("participant", ""), ("events", "")];
+        let mut bundle = BundleWriter::new(Counted::default(), "demo");
+        bundle.table("answers", columns, Format::Csv).unwrap();
+        let mut written = 0;
+        for i in 0..20_000 {
+            let noise: String = (0..64).map(|_| letter()).collect();
+            written += noise.len();
+            bundle.row(&[json!(i), json!(noise)]).unwrap();
+        }
+        let before_end = bundle.zip.get_ref().map_or(0, |w| w.get_ref().bytes);
+        assert!(before_end > written / 2, "{before_end} of {written} bytes of rows had left before the end");
+        let out = bundle.finish(&demo(), 1).unwrap();
+        assert!(out.bytes > before_end);
+        // and the same rows read back from a bundle in memory
+        let mut bundle = BundleWriter::new(Vec::new(), "demo");
+        bundle.table("participants", &[("participant", ""), ("flagged", "")], Format::Csv).unwrap();
+        for i in 0..3 {
+            bundle.row(&[json!(i), json!(i == 1)]).unwrap();
+        }
+        bundle.table("steps", &[("participant", ""), ("step", ""), ("payload", "")], Format::Csv).unwrap();
+        bundle.row(&[json!(0), json!("consent"), json!({})]).unwrap();
+        bundle.table("models", &[("participant", "")], Format::JsonLines).unwrap();
+        bundle.row(&[json!(0)]).unwrap();
+        let bytes = bundle.finish(&demo(), 5).unwrap();
+        let back = Bundle::read(std::io::Cursor::new(bytes.clone())).unwrap();
+        assert_eq!((back.manifest.participants, back.manifest.exported_ms), (3, 5));
+        assert_eq!(back.flagged, Some(vec![1]));
+        assert_eq!(
+            back.manifest.files,
+            ["manifest.json", "protocol.toml", "participants.csv", "steps.csv", "models.jsonl"]
+        );
+        assert!(!back.manifest.dictionary.contains_key("models.jsonl"), "the dictionary is of the CSV files");
+        let mut archive = zip::ZipArchive::new(std::io::Cursor::new(bytes)).unwrap();
+        let mut models = String::new();
+        archive.by_name("models.jsonl").unwrap().read_to_string(&mut models).unwrap();
+        assert_eq!(models, "{\"participant\":0,\"study\":\"demo\"}\n");
     }
 
     #[test]

@@ -34,6 +34,14 @@ impl Format {
         }
     }
 
+    /// The file extension.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Format::Csv => "csv",
+            Format::JsonLines => "jsonl",
+        }
+    }
+
     /// The HTTP content type.
     pub fn content_type(self) -> &'static str {
         match self {
@@ -72,28 +80,72 @@ pub fn csv_document<S: AsRef<str>>(header: &[S], rows: impl Iterator<Item = Vec<
     String::from_utf8(bytes).expect("CSV of UTF-8 cells is UTF-8")
 }
 
+/// A table's document written a row at a time: the header, then each row's bytes, appended to
+/// whatever buffer the caller sends on (an export streams its rows rather than holding them).
+pub struct RowEncoder {
+    format: Format,
+    columns: &'static [(&'static str, &'static str)],
+    slug: String,
+    csv: csv::WriterBuilder,
+}
+
+impl RowEncoder {
+    /// An encoder for a table of these columns in `format`, with the study's slug on every JSON
+    /// line (CSV files are per study).
+    pub fn new(format: Format, columns: &'static [(&'static str, &'static str)], slug: &str) -> RowEncoder {
+        // Flexible: records are checked against the columns by the tests. A row's writer lives
+        // for that row (the csv writer gives its output up only when dropped), with a small
+        // buffer of its own.
+        let mut csv = csv::WriterBuilder::new();
+        csv.flexible(true).terminator(csv::Terminator::Any(b'\n')).buffer_capacity(1024);
+        RowEncoder { format, columns, slug: slug.to_string(), csv }
+    }
+
+    /// The document's start (the CSV header line; nothing for JSON Lines), appended to `out`.
+    pub fn header(&mut self, out: &mut Vec<u8>) {
+        if self.format == Format::Csv {
+            let header = self.columns.iter().map(|(c, _)| *c);
+            self.csv_record(header, out);
+        }
+    }
+
+    /// One row, appended to `out`: `Null` is an empty cell; objects and arrays are JSON in CSV,
+    /// nested in JSON Lines.
+    pub fn row(&mut self, row: &[Value], out: &mut Vec<u8>) {
+        match self.format {
+            Format::Csv => {
+                self.csv_record(row.iter().map(csv_cell), out);
+            }
+            Format::JsonLines => {
+                let mut line = Map::new();
+                line.insert("study".into(), json!(self.slug));
+                for ((c, _), v) in self.columns.iter().zip(row) {
+                    line.insert((*c).into(), v.clone());
+                }
+                out.extend_from_slice(Value::Object(line).to_string().as_bytes());
+                out.push(b'\n');
+            }
+        }
+    }
+
+    fn csv_record<I: IntoIterator<Item = T>, T: AsRef<[u8]>>(&self, record: I, out: &mut Vec<u8>) {
+        let mut w = self.csv.from_writer(out);
+        // Into memory, which cannot fail.
+        w.write_record(record).expect("writing CSV to memory");
+        w.flush().expect("writing CSV to memory");
+    }
+}
+
 impl Table {
     /// The table in a format, with the study's slug on every JSON line (CSV files are per study).
     pub fn render(&self, format: Format, slug: &str) -> String {
-        let mut out = String::new();
-        match format {
-            Format::Csv => {
-                let header: Vec<&str> = self.columns.iter().map(|(c, _)| *c).collect();
-                out = csv_document(&header, self.rows.iter().map(|row| row.iter().map(csv_cell).collect()));
-            }
-            Format::JsonLines => {
-                for row in &self.rows {
-                    let mut line = Map::new();
-                    line.insert("study".into(), json!(slug));
-                    for ((c, _), v) in self.columns.iter().zip(row) {
-                        line.insert((*c).into(), v.clone());
-                    }
-                    out.push_str(&Value::Object(line).to_string());
-                    out.push('\n');
-                }
-            }
+        let mut out = Vec::new();
+        let mut encoder = RowEncoder::new(format, self.columns, slug);
+        encoder.header(&mut out);
+        for row in &self.rows {
+            encoder.row(row, &mut out);
         }
-        out
+        String::from_utf8(out).expect("a document of UTF-8 cells is UTF-8")
     }
 }
 

@@ -33,6 +33,7 @@ mod error;
 mod jobs;
 mod participants;
 mod studies;
+mod tallies;
 mod tokens;
 
 // Test support (a throwaway PostgreSQL, helpers that move a store's clock or hold its writes):
@@ -46,6 +47,7 @@ pub use crate::choices::QueryChoice;
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
 pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES};
+pub use crate::tallies::{AnswerTime, ParticipantTally};
 pub use crate::tokens::{ExternalIds, NewResearcherToken, ResearcherToken, Role, UnknownRole};
 
 use crate::answers::{WriteOp, run_batcher};

@@ -357,32 +357,6 @@ impl Store {
         Ok(rows.iter().map(participant_from).collect::<Result<_, _>>()?)
     }
 
-    /// When each participant of a study last did anything the server saw (joined, was served a
-    /// query, answered, completed a step), by participant row id, ms since the epoch.
-    pub async fn last_active(&self, study: i64) -> Result<std::collections::HashMap<ParticipantId, i64>, StoreError> {
-        let rows = sqlx::query(
-            "SELECT p.id, p.joined_ms, \
-             (SELECT MAX(a.answered_ms) FROM answers a WHERE a.participant_id = p.id) AS answered, \
-             (SELECT MAX(c.completed_ms) FROM step_completions c WHERE c.participant_id = p.id) AS completed, \
-             (SELECT MAX(q.served_ms) FROM queries_served q WHERE q.participant_id = p.id) AS served \
-             FROM participants p WHERE p.study_id = $1",
-        )
-        .bind(study)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                let mut last: i64 = r.try_get("joined_ms")?;
-                for column in ["answered", "completed", "served"] {
-                    if let Some(t) = r.try_get::<Option<i64>, _>(column)? {
-                        last = last.max(t);
-                    }
-                }
-                Ok((r.try_get("id")?, last))
-            })
-            .collect()
-    }
-
     /// One participant of a study by join order (`number`), if there is one.
     pub async fn participant_by_number(&self, study: i64, number: i64) -> Result<Option<Participant>, StoreError> {
         let row =

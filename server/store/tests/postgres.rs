@@ -22,6 +22,7 @@ async fn every_store_check_passes_on_postgresql() {
     common::researcher_tokens(fresh(&pg, "tokens").await).await;
     common::audit_log_is_append_only(fresh(&pg, "audit").await).await;
     common::resume_code_reset(fresh(&pg, "resume_reset").await).await;
+    common::console_tallies(fresh(&pg, "tallies").await).await;
     common::jobs_claimed_once(fresh(&pg, "jobs").await).await;
     common::condition_numbers_given_back(fresh(&pg, "slots").await).await;
     common::first_records_kept(fresh(&pg, "steps").await).await;

@@ -32,6 +32,12 @@ async fn audit_log_is_append_only() {
 }
 
 #[tokio::test]
+async fn console_tallies() {
+    let (store, _dir) = fresh("tallies").await;
+    common::console_tallies(store).await;
+}
+
+#[tokio::test]
 async fn resume_code_reset() {
     let (store, _dir) = fresh("resume-reset").await;
     common::resume_code_reset(store).await;

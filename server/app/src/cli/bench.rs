@@ -25,6 +25,9 @@ pub enum BenchCommand {
     /// the browser asked for, as the end-to-end test recorded them), and of the largest frame the
     /// server draws at all.
     Screens(BenchScreensArgs),
+    /// Latency of every view the researcher's console polls, and the server's memory while it
+    /// exports the bundle, for a study of N participants copied from one simulated walk.
+    Console(super::bench_console::BenchConsoleArgs),
 }
 
 /// Arguments of `attune bench screens`.
@@ -137,6 +140,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::States(a) => states(a),
         BenchCommand::Calibrated(a) => super::bench_calibrated::run(a),
+        BenchCommand::Console(a) => super::bench_console::run(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
         BenchCommand::Connections(a) => super::bench_stream::connections(a),

@@ -448,3 +448,58 @@ pub async fn first_records_kept(store: Store) {
     assert!(store.researcher_token("r").await.unwrap().is_some());
     assert!(matches!(Store::open("mysql://x").await, Err(StoreError::UnsupportedUrl(_))));
 }
+
+/// The console's tallies count each participant's rows (from one query), change with every
+/// row added and with nothing else; a study's answer times and jobs come in one query each.
+pub async fn console_tallies(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let other = store.ensure_study("other", "Other", 7, "p").await.unwrap();
+    let a = store.create_participant(&newcomer(study, "a")).await.unwrap();
+    let b = store.create_participant(&newcomer(study, "b")).await.unwrap();
+    let elsewhere = store.create_participant(&newcomer(other, "c")).await.unwrap();
+    store.record_answer(&answer(elsewhere.id, 0, "state1"), &[]).await.unwrap();
+    let tallies = store.tallies(study).await.unwrap();
+    assert_eq!(
+        tallies.iter().map(|t| t.participant).collect::<Vec<_>>(),
+        vec![a.id, b.id],
+        "join order, this study only"
+    );
+    assert_eq!((tallies[0].answers, tallies[0].last_answer, tallies[0].steps, tallies[0].jobs), (0, None, 0, 0));
+    assert_eq!(tallies[0].last_active_ms, a.joined_ms, "joining is the first activity");
+    let before = tallies[0];
+    let first = store.record_answer(&answer(a.id, 0, "state1"), &[]).await.unwrap();
+    let second = store.record_answer(&answer(a.id, 1, "equal"), &[25]).await.unwrap();
+    let (consent, seen) = (attune_study::step_key::StepKey::Consent, attune_study::step_payload::StepPayload::Seen {});
+    store.complete_step(a.id, &consent, &seen).await.unwrap();
+    let after = store.tallies(study).await.unwrap()[0];
+    assert!(!after.same_rows(&before));
+    assert_eq!(
+        (after.answers, after.last_answer, after.steps, after.jobs, after.jobs_ended),
+        (2, Some(second.id), 1, 1, 0)
+    );
+    assert!(after.last_active_ms >= second.answered_ms);
+    assert!(after.same_rows(&store.tallies(study).await.unwrap()[0]), "nothing added: the same rows");
+    // a job that ends, with its model, and one that fails for good
+    let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
+    store.finish_job(&job, "{}").await.unwrap();
+    store.enqueue_job(a.id, "stove", 50).await.unwrap();
+    let failing = store.claim_job("w", 60_000).await.unwrap().unwrap();
+    store.fail_job(&failing, "boom", None).await.unwrap();
+    let ended = store.tallies(study).await.unwrap()[0];
+    assert_eq!((ended.jobs, ended.jobs_ended, ended.jobs_failed, ended.models), (2, 2, 1, 1));
+    assert!(!ended.same_rows(&after));
+    // the study's answer times after a row id, in the order stored, and its jobs by participant
+    let times = store.answer_times(study, 0).await.unwrap();
+    assert_eq!(times.iter().map(|t| t.id).collect::<Vec<_>>(), vec![first.id, second.id], "not the other study's");
+    assert_eq!((times[1].server_ms, times[1].client_ms, times[1].round.as_str()), (901, Some(850), "stove"));
+    assert_eq!(store.answer_times(study, first.id).await.unwrap().len(), 1);
+    assert!(store.answer_times(study, second.id).await.unwrap().is_empty());
+    let jobs = store.study_jobs(study).await.unwrap();
+    assert_eq!(
+        jobs.iter().map(|(n, j)| (*n, j.n_answers, j.status)).collect::<Vec<_>>(),
+        vec![(0, 25, JobStatus::Done), (0, 50, JobStatus::Failed)]
+    );
+    store.finish_participant(b.id).await.unwrap();
+    assert_eq!(store.participant_counts(study).await.unwrap(), (2, 1));
+    assert_eq!(store.participant_counts(other).await.unwrap(), (1, 0));
+}
