@@ -3,29 +3,42 @@
 //! they were computed from, and recomputed only when a new tally differs; the study's response
 //! times are extended by the answers stored since, not read again.
 //!
-//! A poll of a study with 500 participants then costs one tally query, one participant query
-//! and the work for whoever answered since the last poll, rather than every participant's
-//! answers, models and quality (see BENCHMARKS.md, `attune bench console`).
+//! A poll of a study with 500 participants then costs two reads of the participants' rows and
+//! the work for whoever changed since the last poll, rather than every participant's answers,
+//! models and quality (see BENCHMARKS.md, `attune bench console`).
 
 use crate::error::AppError;
 use crate::{AppState, Session, StudyRuntime};
-use attune_store::{JobStatus, Participant, ParticipantId, ParticipantTally};
+use attune_store::{JobStatus, Participant, ParticipantId, ParticipantTally, TrainingJob};
 use attune_study::flow::Progress;
 use attune_study::protocol::ModelVariant;
 use attune_study::quality::ParticipantQuality;
 use attune_study::stats::Summary;
+use attune_study::step_key::StepKey;
+use attune_study::step_payload::StepPayload;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, PoisonError};
 
-/// What the console shows of one participant, as of one tally of their rows.
+/// What the console shows of one participant, as of one revision of their rows.
 #[derive(Debug)]
 pub struct Digest {
     /// What they have completed.
     pub progress: Progress,
-    /// Per round, the models they skip because training failed for good, with the error.
-    pub skipped: Vec<(String, ModelVariant, String)>,
+    /// Their training jobs, in the order queued.
+    pub jobs: Vec<TrainingJob>,
+    /// The steps they completed, with what they entered (the analysis reads them).
+    pub steps: Vec<(StepKey, StepPayload)>,
     /// Their answers' quality.
     pub quality: ParticipantQuality,
+}
+
+impl Digest {
+    /// Per round, the models they skip because training failed for good, with the error.
+    pub fn skipped(&self) -> impl Iterator<Item = (&str, ModelVariant, &str)> {
+        self.jobs.iter().filter(|j| j.status == JobStatus::Failed).map(|j| {
+            (j.round.as_str(), ModelVariant::Trained(j.n_answers as usize), j.error.as_deref().unwrap_or_default())
+        })
+    }
 }
 
 /// One participant as the console sees them now.
@@ -150,14 +163,8 @@ async fn digest(app: &AppState, s: &Arc<StudyRuntime>, p: &Participant) -> Resul
     let condition = attune_study::counterbalance::Condition::assign(&s.protocol, p.condition_number as u32);
     let session = Session { participant: p.clone(), study: Arc::clone(s), condition };
     let progress = app.progress(&session).await?;
-    let skipped = app
-        .store
-        .jobs(p.id)
-        .await?
-        .into_iter()
-        .filter(|j| j.status == JobStatus::Failed)
-        .map(|j| (j.round, ModelVariant::Trained(j.n_answers as usize), j.error.unwrap_or_default()))
-        .collect();
+    let jobs = app.store.jobs(p.id).await?;
+    let steps = app.store.completed_steps(p.id).await?;
     let quality = crate::quality::participant_quality(&app.store, s, p).await?;
-    Ok(Digest { progress, skipped, quality })
+    Ok(Digest { progress, jobs, steps, quality })
 }

@@ -493,16 +493,13 @@ async fn participant_rows(
                 ]
             })
             .collect(),
-        "steps" => store
-            .completed_steps(p.id)
-            .await?
-            .into_iter()
-            .map(|(step, payload)| vec![number.clone(), json!(step), json!(payload)])
-            .collect(),
-        "jobs" => store
-            .jobs(p.id)
-            .await?
-            .into_iter()
+        "steps" => {
+            seen.digest.steps.iter().map(|(step, payload)| vec![number.clone(), json!(step), json!(payload)]).collect()
+        }
+        "jobs" => seen
+            .digest
+            .jobs
+            .iter()
             .map(|j| {
                 vec![
                     number.clone(),
@@ -510,7 +507,7 @@ async fn participant_rows(
                     json!(j.n_answers),
                     json!(j.status.name()),
                     json!(j.attempts),
-                    j.error.map(Value::String).unwrap_or(Value::Null),
+                    j.error.clone().map(Value::String).unwrap_or(Value::Null),
                 ]
             })
             .collect(),

@@ -241,9 +241,8 @@ async fn participants(
         let condition = Condition::assign(&s.protocol, p.condition_number as u32);
         let step = current_step(&s.protocol, &condition, &digest.progress);
         let skipped_models = digest
-            .skipped
-            .iter()
-            .map(|(round, model, error)| SkippedModel { round: round.clone(), model: *model, error: error.clone() })
+            .skipped()
+            .map(|(round, model, error)| SkippedModel { round: round.to_string(), model, error: error.to_string() })
             .collect();
         let answered = s
             .protocol
@@ -391,20 +390,17 @@ async fn jobs(
     State(app): State<AppState>,
     ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<Jobs>, AppError> {
-    let out = app
-        .store
-        .study_jobs(s.id)
-        .await?
-        .into_iter()
-        .map(|(participant, j)| JobView {
-            participant,
-            round: j.round,
+    let mut out = Vec::new();
+    for Seen { participant, digest, .. } in s.console.participants(&app, &s).await? {
+        out.extend(digest.jobs.iter().map(|j| JobView {
+            participant: participant.number,
+            round: j.round.clone(),
             n_answers: j.n_answers,
             status: j.status,
             attempts: j.attempts,
-            error: j.error,
-        })
-        .collect();
+            error: j.error.clone(),
+        }));
+    }
     Ok(Json(Jobs { study: slug, jobs: out }))
 }
 
@@ -632,8 +628,7 @@ pub(crate) async fn study_analysis(
     let left_out = if without_flagged { flagged.clone() } else { Vec::new() };
     let mut steps: Vec<ParticipantSteps> = Vec::new();
     for seen in people.iter().filter(|seen| !left_out.contains(&seen.participant.number)) {
-        let p = &seen.participant;
-        steps.push((p.number, app.store.completed_steps(p.id).await?.into_iter().collect()));
+        steps.push((seen.participant.number, seen.digest.steps.iter().cloned().collect()));
     }
     let analysis = analyze(&s.protocol, people.len() - left_out.len(), &steps);
     Ok(Analysis { flagged, left_out, ..analysis })

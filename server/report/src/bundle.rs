@@ -137,7 +137,10 @@ impl<W: Write> BundleWriter<W> {
 
     fn options() -> SimpleFileOptions {
         // zip64 where a file outgrows 4 GiB: a file's size is not known before its rows are.
-        SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated).large_file(true)
+        SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated)
+            .compression_level(Some(1))
+            .large_file(true)
     }
 
     fn io(file: &str, e: impl std::fmt::Display) -> BundleError {

@@ -68,7 +68,7 @@ impl std::str::FromStr for JobStatus {
     }
 }
 
-pub(crate) fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
+fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
     let status: String = row.try_get("status")?;
     Ok(TrainingJob {
         id: row.try_get("id")?,
@@ -82,7 +82,7 @@ pub(crate) fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
     })
 }
 
-pub(crate) const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts, error, claimed_by";
+const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempts, error, claimed_by";
 
 impl Store {
     /// Queues a training job (once per participant, round and answer count).

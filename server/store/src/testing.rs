@@ -112,6 +112,7 @@ pub async fn shift_activity(
 ) -> Result<(), crate::StoreError> {
     for (table, column, key) in [
         ("participants", "joined_ms", "id"),
+        ("participants", "last_active_ms", "id"),
         ("queries_served", "served_ms", "participant_id"),
         ("answers", "answered_ms", "participant_id"),
         ("step_completions", "completed_ms", "participant_id"),

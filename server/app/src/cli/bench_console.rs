@@ -38,6 +38,9 @@ pub struct BenchConsoleArgs {
     /// Seed of the simulated participant whose rows are copied.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Leave the scratch folder (the database, the bundle) in place, to look into.
+    #[arg(long)]
+    pub keep: bool,
 }
 
 /// What the console polls (paths under `/api/researcher`, `{s}` the study's slug).
@@ -106,7 +109,11 @@ pub fn run(a: BenchConsoleArgs) -> anyhow::Result<()> {
     let dir = std::env::temp_dir().join(format!("attune-bench-console-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let result = runtime.block_on(bench(&a, &dir));
-    let _ = std::fs::remove_dir_all(&dir);
+    if a.keep {
+        eprintln!("the database and the bundle are in {}", dir.display());
+    } else {
+        let _ = std::fs::remove_dir_all(&dir);
+    }
     result
 }
 
@@ -239,7 +246,9 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
     }
     bar.finish_and_clear();
 
-    let answers_stored: usize = (n - active) * answers.len() + answers.len() + active * (answers.len() - held_back);
+    // The walk's participant and the finished copies, the unfinished ones, and what they added.
+    let answers_stored =
+        (n - active) * answers.len() + active * (answers.len() - held_back) + active * held_back.min(a.polls as usize);
     println!(
         "study {} with {n} participants, {} answers each ({active} still answering: {} new answers between polls), {} polls",
         a.study,
@@ -276,9 +285,9 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
     let seconds = started.elapsed().as_secs_f64();
     let peak = memory(pid, "VmHWM")?;
     let bundle = attune_report::Bundle::read(std::fs::File::open(&path)?)?;
-    if bundle.manifest.participants != n || bundle.manifest.answers < answers_stored {
+    if bundle.manifest.participants != n || bundle.manifest.answers != answers_stored {
         bail!(
-            "the bundle holds {} participants and {} answers, not {n} and at least {answers_stored}",
+            "the bundle holds {} participants and {} answers, not {n} and {answers_stored}",
             bundle.manifest.participants,
             bundle.manifest.answers
         );

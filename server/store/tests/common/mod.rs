@@ -449,8 +449,9 @@ pub async fn first_records_kept(store: Store) {
     assert!(matches!(Store::open("mysql://x").await, Err(StoreError::UnsupportedUrl(_))));
 }
 
-/// The console's tallies count each participant's rows (from one query), change with every
-/// row added and with nothing else; a study's answer times and jobs come in one query each.
+/// The console's tallies (one read of the participants' rows) move with every change to a
+/// participant's rows, whichever write made it, and with nothing else; serving a query is
+/// activity only. A study's answer times come after a row id, in the order stored.
 pub async fn console_tallies(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let other = store.ensure_study("other", "Other", 7, "p").await.unwrap();
@@ -458,47 +459,69 @@ pub async fn console_tallies(store: Store) {
     let b = store.create_participant(&newcomer(study, "b")).await.unwrap();
     let elsewhere = store.create_participant(&newcomer(other, "c")).await.unwrap();
     store.record_answer(&answer(elsewhere.id, 0, "state1"), &[]).await.unwrap();
+    let tally = |store: Store| async move { store.tallies(study).await.unwrap()[0] };
     let tallies = store.tallies(study).await.unwrap();
     assert_eq!(
         tallies.iter().map(|t| t.participant).collect::<Vec<_>>(),
         vec![a.id, b.id],
         "join order, this study only"
     );
-    assert_eq!((tallies[0].answers, tallies[0].last_answer, tallies[0].steps, tallies[0].jobs), (0, None, 0, 0));
+    assert_eq!(tallies[0].answers, 0);
     assert_eq!(tallies[0].last_active_ms, a.joined_ms, "joining is the first activity");
-    let before = tallies[0];
+    // every kind of change moves the revision
+    let mut last = tallies[0];
+    let mut moved = |now: attune_store::ParticipantTally, what: &str| {
+        assert!(!now.same_rows(&last), "{what} moves the revision");
+        last = now;
+    };
     let first = store.record_answer(&answer(a.id, 0, "state1"), &[]).await.unwrap();
+    moved(tally(store.clone()).await, "an answer");
     let second = store.record_answer(&answer(a.id, 1, "equal"), &[25]).await.unwrap();
+    let now = tally(store.clone()).await;
+    assert_eq!(now.answers, 2);
+    assert!(now.last_active_ms >= second.answered_ms);
+    moved(now, "an answer with its job");
     let (consent, seen) = (attune_study::step_key::StepKey::Consent, attune_study::step_payload::StepPayload::Seen {});
     store.complete_step(a.id, &consent, &seen).await.unwrap();
-    let after = store.tallies(study).await.unwrap()[0];
-    assert!(!after.same_rows(&before));
-    assert_eq!(
-        (after.answers, after.last_answer, after.steps, after.jobs, after.jobs_ended),
-        (2, Some(second.id), 1, 1, 0)
-    );
-    assert!(after.last_active_ms >= second.answered_ms);
-    assert!(after.same_rows(&store.tallies(study).await.unwrap()[0]), "nothing added: the same rows");
-    // a job that ends, with its model, and one that fails for good
+    moved(tally(store.clone()).await, "a step");
     let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
+    moved(tally(store.clone()).await, "a job claimed");
     store.finish_job(&job, "{}").await.unwrap();
+    moved(tally(store.clone()).await, "a job done with its model");
     store.enqueue_job(a.id, "stove", 50).await.unwrap();
+    moved(tally(store.clone()).await, "a job queued");
     let failing = store.claim_job("w", 60_000).await.unwrap().unwrap();
     store.fail_job(&failing, "boom", None).await.unwrap();
-    let ended = store.tallies(study).await.unwrap()[0];
-    assert_eq!((ended.jobs, ended.jobs_ended, ended.jobs_failed, ended.models), (2, 2, 1, 1));
-    assert!(!ended.same_rows(&after));
-    // the study's answer times after a row id, in the order stored, and its jobs by participant
+    moved(tally(store.clone()).await, "a job failed");
+    let choice = attune_store::QueryChoice {
+        round: "stove".into(),
+        query: 20,
+        states: (4, 9),
+        strategy: "uniform".into(),
+        score: None,
+        fallback: false,
+        chosen_ms: now_ms(),
+    };
+    store.record_choice(a.id, &choice).await.unwrap();
+    moved(tally(store.clone()).await, "a query choice");
+    // nothing written: the same rows; a lease renewed or a query served: the same rows too
+    assert!(tally(store.clone()).await.same_rows(&last));
+    store.enqueue_job(a.id, "stove", 100).await.unwrap();
+    let held = store.claim_job("w", 60_000).await.unwrap().unwrap();
+    let now = tally(store.clone()).await;
+    store.renew_lease(&held, "w", 60_000).await.unwrap();
+    assert!(tally(store.clone()).await.same_rows(&now), "a renewed lease changes nothing shown");
+    store.mark_served(a.id, "stove", 2, now_ms() + 5).await.unwrap();
+    let served = tally(store.clone()).await;
+    assert!(served.same_rows(&now), "serving is activity, not data");
+    assert!(served.last_active_ms > now.last_active_ms, "served after everything else");
+    assert_eq!(store.tallies(study).await.unwrap()[1].revision, 0, "the other participant's rows did not change");
+    // the study's answer times after a row id, in the order stored
     let times = store.answer_times(study, 0).await.unwrap();
     assert_eq!(times.iter().map(|t| t.id).collect::<Vec<_>>(), vec![first.id, second.id], "not the other study's");
     assert_eq!((times[1].server_ms, times[1].client_ms, times[1].round.as_str()), (901, Some(850), "stove"));
     assert_eq!(store.answer_times(study, first.id).await.unwrap().len(), 1);
     assert!(store.answer_times(study, second.id).await.unwrap().is_empty());
-    let jobs = store.study_jobs(study).await.unwrap();
-    assert_eq!(
-        jobs.iter().map(|(n, j)| (*n, j.n_answers, j.status)).collect::<Vec<_>>(),
-        vec![(0, 25, JobStatus::Done), (0, 50, JobStatus::Failed)]
-    );
     store.finish_participant(b.id).await.unwrap();
     assert_eq!(store.participant_counts(study).await.unwrap(), (2, 1));
     assert_eq!(store.participant_counts(other).await.unwrap(), (1, 0));
