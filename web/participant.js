@@ -29,6 +29,12 @@ const params = new URLSearchParams(location.search);
 export const slug = decodeURIComponent(location.pathname.match(/^\/join\/([^/]+)/)?.[1] ?? params.get('study') ?? '');
 // An empty ?PROLIFIC_PID= (a template not filled in) counts as no id, not as an invalid one.
 export const externalId = params.get('external_id')?.trim() || params.get('PROLIFIC_PID')?.trim() || null;
+/** The recruiter's ids of this submission (Prolific's STUDY_ID and SESSION_ID, or generic names),
+ * sent with the join so that the submission can be matched to its record. */
+export const recruiterIds = {
+  study_id: params.get('study_id')?.trim() || params.get('STUDY_ID')?.trim() || undefined,
+  session_id: params.get('session_id')?.trim() || params.get('SESSION_ID')?.trim() || undefined,
+};
 const tokenKey = `attune.session.${slug}`;
 
 const local = storage('localStorage');

@@ -6,7 +6,7 @@
 import { ApiError } from '../api.js';
 import { h, messageOf, storage } from '../page.js';
 import { deviceClass, DEVICE_NAMES } from '../device.js';
-import { api, externalId, keepSession, loadStep, screen, sessionToken, slug, studyTitle, touchScreen } from '../participant.js';
+import { api, externalId, keepSession, recruiterIds, loadStep, screen, sessionToken, slug, studyTitle, touchScreen } from '../participant.js';
 /** @import { Device, Joined, StudyInfo } from '../types.js' */
 
 /**
@@ -30,6 +30,7 @@ export async function start(resumeCode) {
       const key = joinKey(slug);
       joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, {
         ...(externalId ? { external_id: externalId } : {}), ...(resumeCode ? { resume_code: resumeCode } : {}), join_key: key, device, screen: screenSize,
+        ...(recruiterIds.study_id ? { study_id: recruiterIds.study_id } : {}), ...(recruiterIds.session_id ? { session_id: recruiterIds.session_id } : {}),
       });
       joinKeys.remove(`attune.join.${slug}`);
     } catch (e) {

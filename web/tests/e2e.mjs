@@ -140,7 +140,8 @@ async function participant(browser, streamNotes) {
   page.on('console', (m) => { if (/Content Security Policy/.test(m.text())) errors.push(`blocked by the CSP: ${m.text()}`); });
 
   log('participant: open the join link');
-  await page.goto(`${URL_}/join/demo?PROLIFIC_PID=${externalId}`);
+  // The study URL as Prolific fills it in: the participant's, the study's and the submission's ids.
+  await page.goto(`${URL_}/join/demo?PROLIFIC_PID=${externalId}&STUDY_ID=e2e-study&SESSION_ID=session-${externalId}`);
   await stepIs(page, 'consent');
   await shot(page, '01-consent');
   await audit(page, 'consent');
@@ -570,6 +571,11 @@ async function researcher(browser, streamNotes) {
     const events = JSON.parse(r[col('events')] || '[]');
     check(events.some((e) => e.kind === 'show' && e.which === 2), `each answer's events record showing State 2: ${r[col('events')]}`);
   }
+
+  const people = (await (await fetch(`${URL_}/api/researcher/studies/demo/export/participants.jsonl`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).text())
+    .trim().split('\n').map((l) => JSON.parse(l));
+  const me = people.find((p) => p.external_id === externalId);
+  check(me?.study_id === 'e2e-study' && me?.session_id === `session-${externalId}`, `participants.jsonl keeps the recruiter's study and session ids: ${JSON.stringify(me)}`);
 
   log('researcher: participant detail and a learned model');
   await row.getByRole('button').first().click();

@@ -240,7 +240,7 @@ async fn random_answerers_are_flagged_and_can_be_left_out_of_the_analysis() {
     };
     let participants = read("participants.csv");
     let header: Vec<&str> = participants.lines().next().unwrap().split(',').collect();
-    assert_eq!(header[header.len() - 2..], ["flagged", "flag_reasons"]);
+    assert!(header.windows(2).any(|w| w == ["flagged", "flag_reasons"]), "{header:?}");
     assert_eq!(participants.lines().filter(|l| l.contains(",true,")).count(), 2, "{participants}");
     let quality = read("quality.csv");
     assert!(quality.starts_with("participant,round,repeats,repeats_agreed,held_out,held_out_agreed,answers,fast\n"));

@@ -43,6 +43,14 @@ const PARTICIPANTS: &[(&str, &str)] = &[
         "true if their answers are flagged as untrustworthy (repeats, held-out fit or fast answers over the protocol's [quality] rules; see quality.csv); nothing is left out of this bundle",
     ),
     ("flag_reasons", "why they are flagged, in words, separated by `; `; empty if not flagged"),
+    (
+        "study_id",
+        "the recruiting platform's id of the study as the join link gave it (Prolific's STUDY_ID), empty if none",
+    ),
+    (
+        "session_id",
+        "the recruiting platform's id of the submission (Prolific's SESSION_ID), empty if none; in an analyst's export its keyed pseudonym, as for external_id",
+    ),
 ];
 
 /// Active selection: the pair chosen for each of a participant's queries after the warm-up.
@@ -445,6 +453,8 @@ async fn participant_rows(
             p.screen.clone().map(Value::String).unwrap_or(Value::Null),
             json!(q.flagged),
             if q.reasons.is_empty() { Value::Null } else { json!(q.reasons.join("; ")) },
+            p.recruiter_study.clone().map(Value::String).unwrap_or(Value::Null),
+            reader.external_id(study, p.recruiter_session.as_deref()).map(Value::String).unwrap_or(Value::Null),
         ]],
         "quality" => q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)).collect(),
         "choices" => store

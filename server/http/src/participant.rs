@@ -59,6 +59,15 @@ pub struct Join {
     /// 1-200 characters, none of them a control character.
     #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
     pub external_id: Option<String>,
+    /// The recruiting platform's id of the study (Prolific's `STUDY_ID`), recorded with the
+    /// participant so that their submission can be matched to its record: 1-200 printable
+    /// characters.
+    #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    pub study_id: Option<String>,
+    /// The recruiting platform's id of this submission (Prolific's `SESSION_ID`): 1-200
+    /// printable characters.
+    #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    pub session_id: Option<String>,
     /// A key the page made for this join (1-100 letters, digits, `-` or `_`): a join repeated
     /// with it (a retry after a lost response, a reload mid-join) returns the participant it
     /// enrolled instead of enrolling another.
@@ -228,10 +237,14 @@ async fn join(
     // `{}` when there is nothing to say: the document asks for an object, and so does the server.
     let join: Join = serde_json::from_slice(&b)
         .map_err(|e| AppError::Rejected(StatusCode::UNPROCESSABLE_ENTITY, format!("the join's body: {e}")))?;
-    if let Some(x) = &join.external_id
-        && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
+    for (field, id) in
+        [("external_id", &join.external_id), ("study_id", &join.study_id), ("session_id", &join.session_id)]
     {
-        return Err(AppError::BadRequest("external_id: must be 1-200 printable characters".into()));
+        if let Some(x) = id
+            && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
+        {
+            return Err(AppError::BadRequest(format!("{field}: must be 1-200 printable characters")));
+        }
     }
     if let Some(k) = &join.join_key
         && (k.is_empty() || k.len() > 100 || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
@@ -270,6 +283,10 @@ async fn join(
             study: study.id,
             token_hash: &hash_token(&token),
             external_id: join.external_id.as_deref(),
+            recruiter: attune_store::RecruiterIds {
+                study: join.study_id.as_deref(),
+                session: join.session_id.as_deref(),
+            },
             join_key: join.join_key.as_deref(),
             resume_code: join.resume_code.as_deref(),
             new_resume_code: &resume_code,

@@ -674,9 +674,10 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     assert_eq!((p["device"].as_str(), p["screen"].as_str()), (Some("tablet"), Some("820x1180@2")), "{list}");
     assert_eq!(p["step"], json!({ "kind": "consent" }), "the current step as plain data: {list}");
     let csv = get_text(&app, "/api/researcher/studies/desk/export/participants.csv", &researcher).await;
-    // the device columns, then the quality flag (the condition before them is quoted JSON with commas)
-    assert!(csv.lines().next().unwrap().ends_with(",device,screen,flagged,flag_reasons"), "{csv}");
-    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2,false,"), "{csv}");
+    // the device columns, then the quality flag and the recruiter's ids (none here; the
+    // condition before them is quoted JSON with commas)
+    assert!(csv.lines().next().unwrap().ends_with(",device,screen,flagged,flag_reasons,study_id,session_id"), "{csv}");
+    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2,false,,,"), "{csv}");
     // a study that accepts every device does not ask
     let (all, _all_dir) = state("devices-all").await;
     let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;
@@ -1032,6 +1033,48 @@ fn unzip(bytes: &[u8]) -> std::collections::BTreeMap<String, String> {
             (f.name().unwrap().to_string(), text)
         })
         .collect()
+}
+
+/// Prolific's STUDY_ID and SESSION_ID come with the join and leave in the participants export
+/// (the session id, like the participant's, as its pseudonym for an analyst); a malformed one is
+/// refused by name and enrols no one.
+#[tokio::test]
+async fn the_recruiters_study_and_session_ids_are_kept_with_the_participant_and_exported() {
+    use attune_store::{Actor, NewResearcherToken, Role};
+    let (app, _dir) = state("recruiter").await;
+    let make = |role: Role| {
+        let app = app.clone();
+        async move {
+            let token = new_token();
+            let hash = hash_token(&token);
+            let new = NewResearcherToken {
+                token_hash: &hash,
+                label: "t",
+                study: None,
+                expires_ms: None,
+                role,
+                external_ids: false,
+            };
+            app.store.create_researcher_token(&new, &Actor::command_line("pi")).await.unwrap();
+            token
+        }
+    };
+    let (owner, analyst) = (make(Role::Owner).await, make(Role::Analyst).await);
+    let bad = json!({ "external_id": "PROLIFIC-R1", "study_id": "S1", "session_id": "bad\u{7}id" });
+    let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(bad)).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
+    assert!(e["message"].as_str().unwrap().starts_with("session_id:"), "{e}");
+    assert_eq!(app.store.participant_count(app.studies["demo"].id).await.unwrap(), 0, "no one enrolled");
+    let good = json!({ "external_id": "PROLIFIC-R1", "study_id": "65ab12STUDY", "session_id": "77cdSESSION" });
+    let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(good)).await;
+    assert_eq!(s, StatusCode::CREATED, "{e}");
+    let row = |text: String| serde_json::from_str::<Value>(text.lines().next().unwrap()).unwrap();
+    let mine = row(get_text(&app, "/api/researcher/studies/demo/export/participants.jsonl", &owner).await);
+    assert_eq!((mine["study_id"].as_str(), mine["session_id"].as_str()), (Some("65ab12STUDY"), Some("77cdSESSION")));
+    let theirs = row(get_text(&app, "/api/researcher/studies/demo/export/participants.jsonl", &analyst).await);
+    assert_eq!(theirs["study_id"], "65ab12STUDY", "the study's id is no one's");
+    let session = theirs["session_id"].as_str().unwrap().to_string();
+    assert!(session.starts_with("ps-") && session.len() == 19, "an analyst sees the session's pseudonym: {session}");
 }
 
 #[tokio::test]

@@ -12,7 +12,7 @@
 //! use attune_store::{NewAnswer, NewParticipant, Store};
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
-//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, join_key: None, resume_code: None,
+//! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, recruiter: Default::default(), join_key: None, resume_code: None,
 //!                            new_resume_code: "ABCDE-FGHJK", max_participants: None, device: Some("desktop"),
 //!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE",
 //!                            idle_after_ms: 30 * 60 * 1000 };
@@ -46,7 +46,7 @@ pub use crate::audit::{Actor, AuditAction, AuditEntry, UnknownAuditAction};
 pub use crate::choices::QueryChoice;
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
-pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES};
+pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds};
 pub use crate::tallies::{AnswerTime, ParticipantTally};
 pub use crate::tokens::{ExternalIds, NewResearcherToken, ResearcherToken, Role, UnknownRole};
 

@@ -16,6 +16,8 @@ pub struct NewParticipant<'a> {
     /// with it alone resumes no one: ids are seen by others (messages, spreadsheets, `P01`), so
     /// the join must also carry the participant's resume code (see [`Enrolment`]).
     pub external_id: Option<&'a str>,
+    /// The recruiting platform's ids of this submission (Prolific's STUDY_ID and SESSION_ID).
+    pub recruiter: RecruiterIds<'a>,
     /// A key the joining client made for this join: repeating the join with it (a retry after a
     /// lost response) returns the participant it enrolled.
     pub join_key: Option<&'a str>,
@@ -37,6 +39,16 @@ pub struct NewParticipant<'a> {
     /// How long a participant may go without a request before their condition number is given
     /// to the next one to join (ms): those who finish stay balanced when others drop out.
     pub idle_after_ms: i64,
+}
+
+/// The recruiting platform's ids of a submission, besides the participant's own (`external_id`):
+/// with them a submission on the platform is matched to its record.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RecruiterIds<'a> {
+    /// The platform's id of the study (Prolific's `STUDY_ID`).
+    pub study: Option<&'a str>,
+    /// The platform's id of this submission (Prolific's `SESSION_ID`).
+    pub session: Option<&'a str>,
 }
 
 /// Wrong resume codes a participant's external id may be given before resuming by code is
@@ -128,6 +140,10 @@ pub struct Participant {
     pub device: Option<String>,
     /// The screen joined from, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
     pub screen: Option<String>,
+    /// The recruiting platform's id of the study (Prolific's `STUDY_ID`), as the join gave it.
+    pub recruiter_study: Option<String>,
+    /// The recruiting platform's id of the submission (Prolific's `SESSION_ID`), as the join gave it.
+    pub recruiter_session: Option<String>,
 }
 
 fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
@@ -144,10 +160,12 @@ fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
         finished_ms: row.try_get("finished_ms")?,
         device: row.try_get("device")?,
         screen: row.try_get("screen")?,
+        recruiter_study: row.try_get("recruiter_study")?,
+        recruiter_session: row.try_get("recruiter_session")?,
     })
 }
 
-const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen";
+const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen, recruiter_study, recruiter_session";
 
 impl Store {
     /// Adds a participant with the next join number of the study.
@@ -172,6 +190,7 @@ impl Store {
             study,
             token_hash,
             external_id,
+            recruiter,
             join_key,
             resume_code,
             new_resume_code,
@@ -275,8 +294,8 @@ impl Store {
             held.iter().map(|r| r.try_get("condition_number")).collect::<Result<_, _>>()?;
         let condition_number = (0..).find(|n| !held.contains(n)).unwrap_or(0);
         let row = sqlx::query(&format!(
-            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code) \
-             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11 FROM participants WHERE study_id = $1 \
+            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code, recruiter_study, recruiter_session) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13 FROM participants WHERE study_id = $1 \
              RETURNING {PARTICIPANT_COLUMNS}"
         ))
         .bind(study)
@@ -290,6 +309,8 @@ impl Store {
         .bind(device)
         .bind(screen)
         .bind(new_resume_code)
+        .bind(recruiter.study)
+        .bind(recruiter.session)
         .fetch_one(&mut *tx)
         .await?;
         let participant = participant_from(&row)?;

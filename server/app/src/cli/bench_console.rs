@@ -160,6 +160,7 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
                 study,
                 token_hash: &hash_token(&new_token()),
                 external_id: Some(&external),
+                recruiter: Default::default(),
                 join_key: None,
                 resume_code: None,
                 new_resume_code: &new_token()[..12],

@@ -12,6 +12,7 @@ pub fn newcomer(study: i64, token_hash: &str) -> NewParticipant<'_> {
         study,
         token_hash,
         external_id: None,
+        recruiter: Default::default(),
         join_key: None,
         resume_code: None,
         new_resume_code: "ABCDE-FGHJK",
@@ -45,6 +46,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
             study,
             token_hash: "h1",
             external_id: Some("PROLIFIC-1"),
+            recruiter: attune_store::RecruiterIds { study: Some("STUDY-7"), session: Some("SESSION-1") },
             join_key: None,
             resume_code: None,
             new_resume_code: "ABCDE-FGHJK",
@@ -65,6 +67,11 @@ pub async fn reopening_keeps_the_data(url: &str) {
     let back = store.participant_by_token("h1").await.unwrap().unwrap();
     assert_eq!(back.external_id.as_deref(), Some("PROLIFIC-1"));
     assert_eq!((back.device.as_deref(), back.screen.as_deref()), (Some("phone"), Some("390x844@3")));
+    assert_eq!(
+        (back.recruiter_study.as_deref(), back.recruiter_session.as_deref()),
+        (Some("STUDY-7"), Some("SESSION-1")),
+        "the recruiter's ids of the submission"
+    );
     assert_eq!(store.answers(p.id).await.unwrap().len(), 1);
     assert_eq!(store.answer_counts(p.id).await.unwrap(), vec![("stove".to_string(), 1)]);
     assert_eq!(store.participant_by_number(study, p.number).await.unwrap(), Some(back.clone()));
@@ -132,6 +139,7 @@ pub async fn enrolment_resumes(store: Store) {
         async move {
             s.enrol(&NewParticipant {
                 external_id,
+                recruiter: Default::default(),
                 join_key,
                 resume_code,
                 new_resume_code: "QRSTW-XYZ23",
@@ -196,6 +204,7 @@ pub async fn enrolment_resumes(store: Store) {
                 let key = format!("ck{i}");
                 s.enrol(&NewParticipant {
                     external_id: Some("PROLIFIC-RACE"),
+                    recruiter: Default::default(),
                     join_key: Some(&key),
                     ..newcomer(study, &token)
                 })
@@ -217,6 +226,7 @@ pub async fn enrolment_resumes(store: Store) {
     // at its cap a study enrols no one new, and everyone enrolled still comes back
     let capped = |token: &'static str, id: &'static str, resume_code: Option<&'static str>| NewParticipant {
         external_id: Some(id),
+        recruiter: Default::default(),
         resume_code,
         max_participants: Some(5),
         ..newcomer(study, token)
@@ -326,6 +336,7 @@ pub async fn resume_code_reset(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let join = |token, code| NewParticipant {
         external_id: Some("PROLIFIC-9"),
+        recruiter: Default::default(),
         resume_code: code,
         new_resume_code: "AAAAA-BBBBB",
         ..newcomer(study, token)
