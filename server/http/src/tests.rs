@@ -1219,6 +1219,15 @@ async fn roles_bound_what_a_token_may_do_and_every_export_is_on_the_audit_log() 
     let (s, e) =
         call(&app, "POST", "/api/researcher/studies/demo/participants/9/resume-code", Some(&owner), None).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::NOT_FOUND, Some("not_found")), "{e}");
+    // a participant who finished has nothing to resume: refused, and nothing is written
+    let done = app.store.participant_by_number(app.studies["demo"].id, 0).await.unwrap().unwrap();
+    app.store.finish_participant(done.id).await.unwrap();
+    let lines = audit(app.clone()).await.len();
+    let (s, e) = call(&app, "POST", uri, Some(&owner), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("conflict")), "{e}");
+    assert_eq!(audit(app.clone()).await.len(), lines, "a refused reset is not on the audit log");
+    let after = app.store.participant_by_number(app.studies["demo"].id, 0).await.unwrap().unwrap();
+    assert_eq!(after.resume_code, done.resume_code, "the code stands");
 }
 
 #[tokio::test]
