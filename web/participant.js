@@ -22,6 +22,7 @@ const live = byId('status');
 const banner = byId('connection');
 const roundInfo = byId('round-info');
 const resumeLine = byId('resume-code');
+const timeLine = byId('time-left');
 export const studyTitle = byId('study-title');
 
 const params = new URLSearchParams(location.search);
@@ -207,6 +208,7 @@ export function render(step) {
     roundInfo.textContent = `Round ${step.round.number} of ${step.round.of}: ${step.round.feature_name}`;
   } else roundInfo.textContent = '';
   document.body.dataset.step = step.kind;
+  watchTime(step);
   resumeLine.hidden = !step.resume_code;
   resumeLine.textContent = step.resume_code
     ? `Your resume code is ${step.resume_code}. To continue on another device, open your study link there and enter it.`
@@ -218,6 +220,37 @@ export function render(step) {
   // The query screen loads its states first and focuses its own heading when drawn.
   if (!(drawn instanceof Promise)) main.querySelector('h1')?.focus();
   return undefined;
+}
+
+/** @type {ReturnType<typeof setInterval> | undefined} */
+let clock;
+
+/**
+ * For a study with a time limit: says how long is left once the warning time is reached, and
+ * when the time is up asks the server for the step (which ends the study) unless a query is on
+ * show, whose answer is still taken.
+ * @param {StepView} step
+ */
+function watchTime(step) {
+  clearInterval(clock);
+  timeLine.hidden = true;
+  if (step.time_left_ms === undefined || step.kind === 'done') return;
+  const deadline = Date.now() + step.time_left_ms;
+  const warnFrom = deadline - (step.warning_ms ?? 0);
+  /** @param {string} text */
+  const say = (text) => { if (timeLine.textContent !== text) timeLine.textContent = text; timeLine.hidden = false; };
+  const tick = () => {
+    const left = deadline - Date.now();
+    if (Date.now() < warnFrom) return;
+    if (left > 60_000) return say(`About ${Math.ceil(left / 60_000)} minutes left in this study.`);
+    if (left > 0) return say('Less than a minute left in this study.');
+    clearInterval(clock);
+    if (step.kind === 'query') return say('The time is up: give this answer, and the study ends.');
+    say('The time is up.');
+    return guard(loadStep);
+  };
+  tick();
+  clock = setInterval(tick, 1000);
 }
 
 /**

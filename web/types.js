@@ -65,6 +65,8 @@ export {};
  * @typedef {object} StepBase
  * @property {string} [at]
  * @property {string} [resume_code] what the participant enters on another device to continue there (not once finished)
+ * @property {number} [time_left_ms] before the study's time limit ends it, for a study with one
+ * @property {number} [warning_ms] how long before the limit to warn, with `time_left_ms`
  */
 
 /** @typedef {StepBase & { kind: 'consent', title: string, text: string }} ConsentStep */
@@ -85,7 +87,23 @@ export {};
  *   `position`: the model rated, from 0, in this participant's order; `models`: how many there are
  */
 /** @typedef {StepBase & { kind: 'ranking', round: RoundInfo, models: string[] }} RankingStep `models`: their labels, in order */
-/** @typedef {StepBase & { kind: 'done', message: string, completion_code: string }} DoneStep */
+/**
+ * How a participant's part in a study ended.
+ * @typedef {'completed' | 'declined' | 'screened_out' | 'timed_out' | 'failed_checks' | 'withdrawn'} Outcome
+ */
+
+/**
+ * An end page: for a participant's last step, or (`GET /api/studies/{slug}/screened-out`) for
+ * someone the study turns away before they join.
+ * @typedef {object} EndPage
+ * @property {Outcome} outcome
+ * @property {string} message what the page says
+ * @property {string | null} completion_code the code for the recruiting platform, if the protocol gives one
+ * @property {string | null} redirect where the page sends them back
+ * @property {number} auto_redirect_seconds before following `redirect` on its own; 0: a button only
+ */
+
+/** @typedef {StepBase & EndPage & { kind: 'done' }} DoneStep */
 
 /**
  * The step a participant is on (`GET /api/session/step`, and each answer's or completion's reply).
@@ -327,6 +345,9 @@ export {};
  * @property {ConditionNames | null} condition null if it could not be read
  * @property {number} joined_ms
  * @property {number | null} finished_ms
+ * @property {Outcome | null} outcome how their part ended, once it has
+ * @property {number | null} outcome_ms
+ * @property {boolean} pilot a researcher's pilot session
  * @property {string | null} device
  * @property {string | null} screen `WIDTHxHEIGHT@DENSITY`
  * @property {number} condition_number what the counterbalanced condition was assigned from

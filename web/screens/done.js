@@ -1,19 +1,53 @@
 // @ts-check
-// The end of the study: the completion code to copy to the recruiting platform.
+// The end of a participant's part, however it ended (completed, declined, timed out, withdrawn,
+// turned away before joining): what happened, the code to take back to the recruiting platform,
+// and the way back there, followed on its own after a few seconds when the protocol says so.
 
 import { h } from '../page.js';
-import { dropView, screen } from '../participant.js';
-/** @import { DoneStep } from '../types.js' */
+import { dropView, screen, whenLeaving } from '../participant.js';
+/** @import { DoneStep, EndPage, Outcome } from '../types.js' */
+
+/** @type {Record<Outcome, string>} */
+const TITLES = {
+  completed: 'Thank you!',
+  declined: 'You have chosen not to take part',
+  screened_out: 'This study cannot take you part',
+  timed_out: 'The time for this study is up',
+  failed_checks: 'The study has ended',
+  withdrawn: 'You have withdrawn from the study',
+};
 
 /** @param {DoneStep} step */
 export function done(step) {
   dropView();
-  const code = h('output', { class: 'completion-code', id: 'completion-code', 'aria-label': 'Completion code' }, step.completion_code);
+  endPage(step);
+}
+
+/**
+ * Draws an end page. `keepHere` leaves out the automatic redirect (a participant on the wrong
+ * device may want to copy the link first).
+ * @param {EndPage} page
+ * @param {{ title?: string, before?: HTMLElement[], keepHere?: boolean }} [options]
+ */
+export function endPage(page, options = {}) {
+  document.body.dataset.outcome = page.outcome;
+  const parts = [...(options.before ?? [h('p', { class: 'lead' }, page.message)])];
+  if (page.completion_code) parts.push(codeCard(page.completion_code));
+  if (page.redirect) parts.push(...backToRecruiter(page.redirect, options.keepHere ? 0 : page.auto_redirect_seconds));
+  else if (page.completion_code) parts.push(h('p', {}, 'Enter this code where the study asks for it (for example on Prolific). You can close this page now.'));
+  else parts.push(h('p', {}, 'You can close this page now.'));
+  const { heading } = screen(options.title ?? TITLES[page.outcome], ...parts);
+  heading.focus();
+}
+
+/** @param {string} completionCode */
+function codeCard(completionCode) {
+  const code = h('output', { class: 'completion-code', id: 'completion-code', 'aria-label': 'Completion code' }, completionCode);
   const copied = h('span', { class: 'hint', 'aria-live': 'polite' });
   const copy = h('button', { class: 'primary' }, 'Copy code');
   copy.addEventListener('click', async () => {
     try {
-      await navigator.clipboard.writeText(step.completion_code);
+      await navigator.clipboard.writeText(completionCode);
       copied.textContent = 'Copied to the clipboard.';
     } catch {
       const range = document.createRange();
@@ -23,8 +57,35 @@ export function done(step) {
       copied.textContent = 'Selected: press Ctrl+C (or ⌘C) to copy.';
     }
   });
-  screen('Thank you!',
-    h('p', { class: 'lead' }, step.message),
-    h('div', { class: 'card code-card' }, h('h2', {}, 'Your completion code'), code, h('div', { class: 'actions' }, copy, copied)),
-    h('p', {}, 'Enter this code where the study asks for it (for example on Prolific). You can close this page now.'));
+  return h('div', { class: 'card code-card' }, h('h2', {}, 'Your completion code'), code, h('div', { class: 'actions' }, copy, copied));
+}
+
+/**
+ * The link back to the recruiter and, with `seconds`, a countdown that follows it, which the
+ * participant can stop (no one is moved on before they can read the page).
+ * @param {string} redirect
+ * @param {number} seconds
+ */
+function backToRecruiter(redirect, seconds) {
+  let host = 'the study site';
+  try { host = new URL(redirect).host; } catch { /* the server checked it; keep the words */ }
+  const go = h('a', { class: 'button primary', id: 'back-to-recruiter', href: redirect }, `Continue to ${host}`);
+  if (!seconds) return [h('div', { class: 'actions' }, go)];
+  let left = seconds;
+  const note = h('p', { class: 'hint', id: 'redirect-note', 'aria-live': 'polite' }, `Taking you there in ${left} s.`);
+  const stay = h('button', { type: 'button', id: 'stay-here' }, 'Stay on this page');
+  const timer = setInterval(() => {
+    left -= 1;
+    if (left > 0) { note.textContent = `Taking you there in ${left} s.`; return; }
+    clearInterval(timer);
+    note.textContent = `Taking you to ${host}…`;
+    location.assign(redirect);
+  }, 1000);
+  stay.addEventListener('click', () => {
+    clearInterval(timer);
+    note.textContent = 'You stay here. Use the button when you are ready.';
+    stay.remove();
+  });
+  whenLeaving(() => clearInterval(timer));
+  return [h('div', { class: 'actions' }, go, stay), note];
 }

@@ -7,7 +7,8 @@ import { ApiError } from '../api.js';
 import { h, messageOf, storage } from '../page.js';
 import { deviceClass, DEVICE_NAMES } from '../device.js';
 import { api, externalId, keepSession, recruiterIds, loadStep, screen, sessionToken, slug, studyTitle, touchScreen } from '../participant.js';
-/** @import { Device, Joined, StudyInfo } from '../types.js' */
+import { endPage } from './done.js';
+/** @import { Device, EndPage, Joined, StudyInfo } from '../types.js' */
 
 /**
  * Joins the study unless this browser has a session of it already, then shows the step.
@@ -20,12 +21,11 @@ export async function start(resumeCode) {
     /** @type {Joined} */
     let joined;
     try {
-      // Which devices may join is checked before joining: a participant on another one is told
-      // so here, before consent, and the server never hears of them.
       /** @type {StudyInfo} */
       const info = await api('GET', `/api/studies/${encodeURIComponent(slug)}`);
       studyTitle.textContent = info.title;
-      if (!info.devices.includes(device)) return wrongDevice(device, info.devices_in_words);
+      // A device the study does not accept joins all the same: the server refuses it (403
+      // device_not_accepted, below), counts that someone was turned away, and keeps nothing else.
       const screenSize = { width: Math.round(window.screen.width), height: Math.round(window.screen.height), dpr: window.devicePixelRatio || 1 };
       const key = joinKey(slug);
       joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, {
@@ -41,7 +41,6 @@ export async function start(resumeCode) {
       // The id joined on another device: it takes that participant's resume code to go on here.
       if (code === 'resume_code_needed' || code === 'wrong_resume_code') return askResumeCode(code === 'wrong_resume_code' ? messageOf(e) : undefined);
       if (code === 'resume_locked' || code === 'already_finished') return cannotResume(code);
-      // The protocol changed between the two requests (a restart): ask again what it accepts.
       if (e instanceof ApiError && e.body?.error === 'device_not_accepted') {
         /** @type {StudyInfo} */
         const info = await api('GET', `/api/studies/${encodeURIComponent(slug)}`);
@@ -86,17 +85,37 @@ function noStudy(problem) {
 }
 
 /**
+ * The end page for someone the study turns away before they join: the protocol's code for it
+ * and the way back to the recruiter, filled in with the ids of this link.
+ * @returns {Promise<EndPage>}
+ */
+function screenedOut() {
+  const ids = new URLSearchParams();
+  if (externalId) ids.set('external_id', externalId);
+  if (recruiterIds.study_id) ids.set('study_id', recruiterIds.study_id);
+  if (recruiterIds.session_id) ids.set('session_id', recruiterIds.session_id);
+  const query = ids.size ? `?${ids}` : '';
+  return api('GET', `/api/studies/${encodeURIComponent(slug)}/screened-out${query}`);
+}
+
+/**
  * The page for a new participant of a study that takes no one else: nothing is stored.
  * @param {'study_full' | 'study_closed'} why
  */
-function enrolmentOver(why) {
+async function enrolmentOver(why) {
+  const page = await screenedOut();
   document.body.dataset.step = why === 'study_full' ? 'study-full' : 'study-closed';
-  const { heading } = screen(why === 'study_full' ? 'This study is full' : 'This study is closed',
-    h('p', { class: 'lead' }, why === 'study_full'
-      ? 'Thank you for your interest: the study already has all the participants it needs.'
-      : 'Thank you for your interest: the study is not taking new participants.'),
-    h('p', {}, 'You have not started the study, and nothing about you has been recorded. If you came from a recruiting platform, please return the study there.'));
-  heading.focus();
+  endPage(page, {
+    title: why === 'study_full' ? 'This study is full' : 'This study is closed',
+    before: [
+      h('p', { class: 'lead' }, why === 'study_full'
+        ? 'Thank you for your interest: the study already has all the participants it needs.'
+        : 'Thank you for your interest: the study is not taking new participants.'),
+      h('p', {}, page.redirect || page.completion_code
+        ? 'You have not started the study, and nothing about you has been recorded. Please take the code below back to the recruiting platform.'
+        : 'You have not started the study, and nothing about you has been recorded. If you came from a recruiting platform, please return the study there.'),
+    ],
+  });
 }
 
 /**
@@ -104,19 +123,27 @@ function enrolmentOver(why) {
  * @param {Device} device
  * @param {string} instead the devices it accepts, in words
  */
-function wrongDevice(device, instead) {
+async function wrongDevice(device, instead) {
+  const page = await screenedOut();
   const link = h('input', { id: 'study-link', readonly: true, value: location.href, 'aria-describedby': 'study-link-help' });
   const copied = h('span', { class: 'hint', 'aria-live': 'polite' });
   const copy = h('button', { onclick: async () => {
     try { await navigator.clipboard.writeText(location.href); copied.textContent = 'Copied.'; } catch { link.select(); copied.textContent = 'Selected: copy it with your device\'s copy command.'; }
   } }, 'Copy the link');
   document.body.dataset.step = 'wrong-device';
-  const { heading } = screen('Please use another device for this study',
-    h('p', { class: 'lead' }, `You opened this study on ${DEVICE_NAMES[device] ?? 'this device'}. The researchers set it up for ${instead}.`),
-    h('p', {}, `Please open the same link on ${instead}. You have not started the study, and nothing about you has been recorded.`),
-    h('div', { class: 'inline-form' }, h('label', { for: 'study-link' }, 'The study link'), link, copy, copied),
-    h('p', { class: 'hint', id: 'study-link-help' }, 'If you came from a recruiting platform, you can also open the study again from there on the other device.'));
-  heading.focus();
+  // No automatic redirect: they may want the link for the other device first.
+  endPage(page, {
+    title: 'Please use another device for this study',
+    keepHere: true,
+    before: [
+      h('p', { class: 'lead' }, `You opened this study on ${DEVICE_NAMES[device] ?? 'this device'}. The researchers set it up for ${instead}.`),
+      h('p', {}, `Please open the same link on ${instead}. You have not started the study, and nothing about you has been recorded.`),
+      h('div', { class: 'inline-form' }, h('label', { for: 'study-link' }, 'The study link'), link, copy, copied),
+      h('p', { class: 'hint', id: 'study-link-help' }, page.redirect || page.completion_code
+        ? 'If you cannot, please return to the recruiting platform with the code below.'
+        : 'If you came from a recruiting platform, you can also open the study again from there on the other device.'),
+    ],
+  });
 }
 
 /**
@@ -142,7 +169,7 @@ function askResumeCode(problem) {
  */
 function cannotResume(code) {
   const text = code === 'already_finished'
-    ? 'You have already finished this study. Your completion code was shown on the device you did it on; if you lost it, please write to the researcher.'
+    ? 'Your part in this study has ended. Its code was shown on the device you took part on; if you lost it, please write to the researcher.'
     : 'Too many wrong resume codes were entered for your id. Please go on on the device you started on, or write to the researcher.';
-  screen(code === 'already_finished' ? 'Study finished' : 'Cannot continue here', h('p', { class: 'lead' }, text));
+  screen(code === 'already_finished' ? 'Study ended' : 'Cannot continue here', h('p', { class: 'lead' }, text));
 }

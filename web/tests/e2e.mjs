@@ -815,6 +815,46 @@ async function answerRestByApi(token) {
   }
 }
 
+/** Stands in for the recruiting platform's site, which the end pages send participants back to. */
+async function recruiterSite(context) {
+  await context.route('https://recruiter.example/**', (route) => route.fulfill({ status: 200, contentType: 'text/html', body: '<!doctype html><title>recruiter</title><p>Back at the recruiter.</p>' }));
+}
+
+/** The end page shows `outcome`'s code and a button back to the recruiter at `redirect`. */
+async function endPageIs(page, outcome, code, redirect) {
+  await page.waitForFunction((o) => document.body.dataset.outcome === o, outcome, { timeout: WAIT });
+  const shown = (await page.locator('#completion-code').textContent({ timeout: WAIT }))?.trim();
+  check(shown === code, `the ${outcome} page shows the code ${code}: "${shown}"`);
+  const href = await page.locator('#back-to-recruiter').getAttribute('href');
+  check(href === redirect, `the ${outcome} page's button goes back to the recruiter: ${href}`);
+}
+
+/** "I do not agree": the study ends at consent with the declined code, and nothing is kept but that. */
+async function declinedConsent(browser) {
+  log('declined consent: the declined code, and back to the recruiter on its own');
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await recruiterSite(context);
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  const id = `e2e-declines-${started}`;
+  await page.goto(`${URL_}/join/paid?PROLIFIC_PID=${id}&STUDY_ID=st-${started}&SESSION_ID=se-${started}`);
+  await stepIs(page, 'consent');
+  await page.getByRole('button', { name: 'I do not agree' }).click();
+  await stepIs(page, 'done');
+  await endPageIs(page, 'declined', 'CDECLINE', `https://recruiter.example/complete?cc=CDECLINE&pid=${id}`);
+  check((await page.locator('main').textContent()).includes('Nothing about you was kept'), 'the page says what was kept');
+  await shot(page, '11-declined');
+  await audit(page, 'declined');
+  const list = await (await fetch(`${URL_}/api/researcher/studies/paid/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
+  const row = list.participants?.[0];
+  check(row?.outcome === 'declined' && row.external_id === null && row.device === null, `stored: the outcome only: ${JSON.stringify(row)}`);
+  await page.waitForURL(/^https:\/\/recruiter\.example\//, { timeout: WAIT });
+  check(page.url() === `https://recruiter.example/complete?cc=CDECLINE&pid=${id}`, `redirected with the code: ${page.url()}`);
+  check(errors.length === 0, `the declined page had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+}
+
 /** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
 /** A new participant on a study closed to new participants: told so, and nothing is stored. */
 async function closedStudy(browser) {
@@ -825,11 +865,16 @@ async function closedStudy(browser) {
   page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
   page.on('console', (m) => { if (/Content Security Policy/.test(m.text())) errors.push(`blocked by the CSP: ${m.text()}`); });
   const id = `e2e-closed-${started}`;
+  await recruiterSite(context);
   await page.goto(`${URL_}/join/shut?PROLIFIC_PID=${id}`);
   await stepIs(page, 'study-closed');
   const text = await page.locator('main').textContent();
   check(/closed/.test(await heading(page)) && text.includes('nothing about you has been recorded'), `the closed page says so: ${text}`);
+  await endPageIs(page, 'screened_out', 'CSCREEN', `https://recruiter.example/complete?cc=CSCREEN&pid=${id}`);
   await audit(page, 'closed study');
+  // the page goes back to the recruiter on its own
+  await page.waitForURL(/^https:\/\/recruiter\.example\//, { timeout: WAIT });
+  check(page.url() === `https://recruiter.example/complete?cc=CSCREEN&pid=${id}`, `redirected with the code: ${page.url()}`);
   const list = await (await fetch(`${URL_}/api/researcher/studies/shut/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
   check(Array.isArray(list.participants) && list.participants.length === 0, `nothing is stored for them: ${JSON.stringify(list).slice(0, 300)}`);
   check(errors.length === 0, `the closed page had errors:\n  ${errors.join('\n  ')}`);
@@ -839,6 +884,7 @@ async function closedStudy(browser) {
 async function wrongDevice(browser) {
   log('wrong device: a phone on the desktop-and-tablet study');
   const context = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true });
+  await recruiterSite(context);
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
@@ -851,11 +897,15 @@ async function wrongDevice(browser) {
   const text = await page.locator('main').textContent();
   check(/another device/.test(await heading(page)) && text.includes('on a phone') && text.includes('a desktop or laptop computer, or a tablet'),
     `the wrong-device page says why and what to use: ${text}`);
-  check(joins.length === 0, `the page never joined: ${joins}`);
+  check(joins.length === 1, `the page asked to join once, and was refused: ${joins}`);
+  await endPageIs(page, 'screened_out', 'CSCREEN', `https://recruiter.example/complete?cc=CSCREEN&pid=${id}`);
+  check(await page.locator('#redirect-note').count() === 0, 'no automatic redirect from the wrong-device page: they may want the link first');
   await shot(page, '00-wrong-device-phone');
   await audit(page, 'wrong device');
   const list = await (await fetch(`${URL_}/api/researcher/studies/desk/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
   check(JSON.stringify(list).indexOf(id) < 0, `nothing is stored for the phone: ${JSON.stringify(list).slice(0, 300)}`);
+  const turnedAway = list.screened_out?.find((c) => c.reason === 'device')?.joins;
+  check(turnedAway === 1, `the console counts the phone turned away: ${JSON.stringify(list.screened_out)}`);
   check(errors.length === 0, `the wrong-device page had errors:\n  ${errors.join('\n  ')}`);
   await context.close();
   // the same study on a tablet goes on to consent
@@ -878,6 +928,7 @@ try {
   await startDeadEnds(browser);
   await wrongDevice(browser);
   await closedStudy(browser);
+  await declinedConsent(browser);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);

@@ -55,10 +55,17 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
         1,
     );
     assert_ne!(desk, demo);
-    std::fs::write(studies.join("desk.toml"), desk).unwrap();
-    // and one closed to new participants (`shut`), whose join page must say so
+    // A paid study's codes and the way back to the recruiter (whose site the script stands in for).
+    let completion = "\n[completion]\nredirect = \"https://recruiter.example/complete?cc={code}&pid={external_id}\"\n\
+                      auto_redirect_seconds = 2\n[completion.codes]\ncompleted = \"generated\"\n\
+                      declined = \"CDECLINE\"\nscreened_out = \"CSCREEN\"\n";
+    std::fs::write(studies.join("desk.toml"), format!("{desk}{completion}")).unwrap();
+    // one closed to new participants (`shut`), whose join page must say so
     let shut = demo.replacen("slug = \"demo\"", "slug = \"shut\"\nopen = false", 1);
-    std::fs::write(studies.join("shut.toml"), shut).unwrap();
+    std::fs::write(studies.join("shut.toml"), format!("{shut}{completion}")).unwrap();
+    // and the demo as a paid study (`paid`), whose consent a participant declines
+    let paid = demo.replacen("slug = \"demo\"", "slug = \"paid\"", 1);
+    std::fs::write(studies.join("paid.toml"), format!("{paid}{completion}")).unwrap();
     let server = serve_studies(&db, &studies, &[]);
 
     let shots = if std::env::var_os("ATTUNE_UPDATE_SCREENSHOTS").is_some_and(|v| v == "1") {

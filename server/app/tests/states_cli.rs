@@ -124,6 +124,34 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
     assert_eq!(out.status.code(), Some(2));
     assert_eq!(err.trim_end().lines().count(), 1, "{err}");
     assert!(err.contains("bad.toml") && err.contains("rounds[0].queries") && err.contains("outside"), "{err}");
+
+    // A paid study's settings are printed as they are to be entered on the recruiting platform.
+    let paid = dir.join("paid.toml");
+    let demo = std::fs::read_to_string(studies.join("demo.toml")).unwrap();
+    let text = demo.replacen("seed = 7", "seed = 7\nmax_minutes = 45", 1)
+        + "\n[completion]\nredirect = \"https://app.prolific.com/submissions/complete?cc={code}\"\n\
+           [completion.codes]\ncompleted = \"C1A2B3C4\"\nscreened_out = \"CSCREEN\"\ntimed_out = \"generated\"\n";
+    std::fs::write(&paid, &text).unwrap();
+    let out = attune().args(["study", "check"]).arg(&paid).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let printed = String::from_utf8_lossy(&out.stdout);
+    for line in [
+        "time limit: 45 minutes",
+        "redirect: https://app.prolific.com/submissions/complete?cc={code}",
+        "auto redirect: after 5 s",
+        "completed: C1A2B3C4",
+        "declined: no code",
+        "screened_out: CSCREEN",
+        "timed_out: generated per participant",
+    ] {
+        assert!(printed.contains(line), "`{line}` in:\n{printed}");
+    }
+    // A generated code for those screened out is refused, naming the key.
+    std::fs::write(&paid, text.replace("screened_out = \"CSCREEN\"", "screened_out = \"generated\"")).unwrap();
+    let out = attune().args(["study", "check"]).arg(&paid).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("completion.codes.screened_out") && err.contains("fixed code"), "{err}");
 }
 
 #[test]

@@ -42,6 +42,10 @@ pub enum AppError {
     /// A join for a participant who has finished, from a browser that is not theirs (409).
     #[error("{0}")]
     AlreadyFinished(String),
+    /// The participant's part in the study has ended (completed, declined, timed out, ...):
+    /// nothing more is taken from them (409); `GET /api/session/step` shows their end page.
+    #[error("{0}")]
+    StudyEnded(String),
     /// A body that is not of the one content type the route takes (415).
     #[error("{0}")]
     UnsupportedMediaType(String),
@@ -88,6 +92,10 @@ impl From<attune_store::StoreError> for AppError {
         match e {
             attune_store::StoreError::Conflict(m) => AppError::Conflict(m),
             attune_store::StoreError::Busy(m) => AppError::Busy { message: m, retry_after_s: 1 },
+            attune_store::StoreError::Ended => AppError::StudyEnded(
+                "your part in this study has ended, so nothing more is recorded; GET /api/session/step shows the end page"
+                    .into(),
+            ),
             other => AppError::Internal(other.to_string()),
         }
     }
@@ -135,6 +143,8 @@ pub enum ErrorCode {
     ResumeLocked,
     /// The participant has finished the study.
     AlreadyFinished,
+    /// 409: the participant's part in the study has ended; nothing more is recorded for them.
+    StudyEnded,
     /// The request's body is not `application/json`.
     UnsupportedMediaType,
     /// 404: no such thing.
@@ -178,6 +188,7 @@ impl IntoResponse for AppError {
             AppError::WrongResumeCode(_) => (StatusCode::CONFLICT, ErrorCode::WrongResumeCode),
             AppError::ResumeLocked(_) => (StatusCode::FORBIDDEN, ErrorCode::ResumeLocked),
             AppError::AlreadyFinished(_) => (StatusCode::CONFLICT, ErrorCode::AlreadyFinished),
+            AppError::StudyEnded(_) => (StatusCode::CONFLICT, ErrorCode::StudyEnded),
             AppError::UnsupportedMediaType(_) => (StatusCode::UNSUPPORTED_MEDIA_TYPE, ErrorCode::UnsupportedMediaType),
             AppError::NotFound(_) => (StatusCode::NOT_FOUND, ErrorCode::NotFound),
             AppError::MethodNotAllowed(_) => (StatusCode::METHOD_NOT_ALLOWED, ErrorCode::MethodNotAllowed),

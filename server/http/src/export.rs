@@ -30,7 +30,10 @@ const PARTICIPANTS: &[(&str, &str)] = &[
         "the id given in the join link (e.g. a Prolific id), empty if none; in an analyst's export `ps-` and 16 hex digits, the study's keyed pseudonym of it (the same in every table and every export of the study)",
     ),
     ("condition", "JSON: the round order and, per round, the order the unlabeled models were shown in"),
-    ("completion_code", "the code shown on the finish page"),
+    (
+        "completion_code",
+        "the code their end page showed for their outcome ([completion.codes] of the protocol), empty if it gave none or they have not ended",
+    ),
     ("joined_ms", "join time, Unix milliseconds"),
     ("finished_ms", "time the finish page was first shown, Unix milliseconds, empty if not finished"),
     ("device", "the kind of device joined from (desktop, tablet, phone) as the page decided it, empty if not said"),
@@ -51,6 +54,12 @@ const PARTICIPANTS: &[(&str, &str)] = &[
         "session_id",
         "the recruiting platform's id of the submission (Prolific's SESSION_ID), empty if none; in an analyst's export its keyed pseudonym, as for external_id",
     ),
+    ("pilot", "true for a researcher's pilot session (in an export only when asked for with include_pilots)"),
+    (
+        "outcome",
+        "how their part ended: completed, declined, timed_out, failed_checks or withdrawn; empty while they are still taking part",
+    ),
+    ("outcome_ms", "when it ended, Unix milliseconds, empty while they are still taking part"),
 ];
 
 /// Active selection: the pair chosen for each of a participant's queries after the warm-up.
@@ -446,7 +455,7 @@ async fn participant_rows(
             json!(p.condition_number),
             external,
             stored_json(&p.condition),
-            json!(p.completion_code),
+            p.ending.as_ref().and_then(|e| e.code.clone()).map(Value::String).unwrap_or(Value::Null),
             json!(p.joined_ms),
             p.finished_ms.map(|f| json!(f)).unwrap_or(Value::Null),
             p.device.clone().map(Value::String).unwrap_or(Value::Null),
@@ -455,6 +464,9 @@ async fn participant_rows(
             if q.reasons.is_empty() { Value::Null } else { json!(q.reasons.join("; ")) },
             p.recruiter_study.clone().map(Value::String).unwrap_or(Value::Null),
             reader.external_id(study, p.recruiter_session.as_deref()).map(Value::String).unwrap_or(Value::Null),
+            json!(p.pilot),
+            p.ending.as_ref().map(|e| json!(e.outcome.name())).unwrap_or(Value::Null),
+            p.ending.as_ref().map(|e| json!(e.at_ms)).unwrap_or(Value::Null),
         ]],
         "quality" => q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)).collect(),
         "choices" => store

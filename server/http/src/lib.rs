@@ -41,6 +41,8 @@ pub mod web;
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_outcomes;
 
 use attune_learn::{InputSpace, StateScaling};
 use attune_sim::{SampledState, State, StateSet};

@@ -11,6 +11,7 @@ use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::devices::Device;
 use attune_study::flow::StepKind;
 use attune_study::flow::{Step, current_step, shown_models};
+use attune_study::outcome::{CompletionCode, Outcome, RedirectValues};
 use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire, RoundId};
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
@@ -31,6 +32,8 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(health))
         .routes(routes!(study_info))
         .routes(routes!(join))
+        .routes(routes!(screened_out))
+        .routes(routes!(decline))
         .routes(routes!(step))
         .routes(routes!(events))
         .routes(routes!(query))
@@ -260,6 +263,8 @@ async fn join(
     let devices = &study.protocol.devices;
     match join.device {
         Some(d) if !devices.accepts(d) => {
+            // Counted, and nothing else kept: the console shows how many were turned away.
+            app.store.record_screening(study.id, attune_store::Screening::Device).await?;
             return Err(AppError::DeviceNotAccepted(format!(
                 "this study cannot be done on a {d}; please open the link on {}",
                 devices.in_words()
@@ -299,15 +304,23 @@ async fn join(
             condition: "{}",
             completion_code: &code,
             idle_after_ms: study.protocol.idle_after.as_millis() as i64,
+            pilot: false,
         })
-        .await
-        .map_err(|e| match (e, study.protocol.enrolment) {
-            (StoreError::Full(_), Enrolment::Closed) => {
+        .await;
+    let enrolment = match enrolment {
+        Ok(e) => e,
+        Err(StoreError::Full(_)) => {
+            let closed = study.protocol.enrolment == Enrolment::Closed;
+            let why = if closed { attune_store::Screening::Closed } else { attune_store::Screening::Full };
+            app.store.record_screening(study.id, why).await?;
+            return Err(if closed {
                 AppError::StudyClosed("this study is closed to new participants".into())
-            }
-            (StoreError::Full(_), _) => AppError::StudyFull("this study has all the participants it needs".into()),
-            (other, _) => other.into(),
-        })?;
+            } else {
+                AppError::StudyFull("this study has all the participants it needs".into())
+            });
+        }
+        Err(other) => return Err(other.into()),
+    };
     let p = match enrolment {
         attune_store::Enrolment::New(p) => p,
         attune_store::Enrolment::Resumed(p) => {
@@ -338,7 +351,7 @@ async fn join(
         }
         attune_store::Enrolment::Finished => {
             return Err(AppError::AlreadyFinished(
-                "this id has finished the study; its completion code was shown on the device it was done on".into(),
+                "this id's part in the study has ended; its code was shown on the device it took part on".into(),
             ));
         }
     };
@@ -351,6 +364,96 @@ async fn join(
     app.store.set_condition(p.id, &names).await?;
     let joined = Joined { token, participant: p.number, study: slug, resumed: false, resume_code: p.resume_code };
     Ok((StatusCode::CREATED, Json(joined)))
+}
+
+/// 409 `study_ended` for a participant whose part has ended, or whose time has just run out
+/// (which ends it now): nothing more is taken from them.
+async fn ended_or_out_of_time(app: &AppState, s: &Session, step: &Step) -> Result<(), AppError> {
+    let ended = app.store.ending_of(s.participant.id).await?.is_some();
+    if ended || out_of_time(app, s, step).await? {
+        if !ended {
+            end_participation(app, s, Outcome::TimedOut).await?;
+        }
+        return Err(attune_store::StoreError::Ended.into());
+    }
+    Ok(())
+}
+
+/// Query of `GET /api/studies/{slug}/screened-out`: the ids the join link carried, for the
+/// redirect's placeholders.
+#[derive(Debug, Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct ScreenedOutQuery {
+    /// The participant's id from the join link (1-200 printable characters).
+    #[param(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    pub external_id: Option<String>,
+    /// The recruiting platform's study id (1-200 printable characters).
+    #[param(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    pub study_id: Option<String>,
+    /// The recruiting platform's submission id (1-200 printable characters).
+    #[param(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    pub session_id: Option<String>,
+}
+
+/// The end page for someone the study turns away before they join (a device it does not
+/// accept, a full or closed study): the protocol's `screened_out` code and the way back to the
+/// recruiter. It records nothing (the refused join counted them).
+#[utoipa::path(get, path = "/api/studies/{slug}/screened-out", tag = "participant",
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"), ScreenedOutQuery),
+    responses((status = OK, description = "The end page", body = EndPage)))]
+async fn screened_out(
+    State(app): State<AppState>,
+    Path(slug): Path<String>,
+    Query(q): Query<ScreenedOutQuery>,
+) -> Result<Json<EndPage>, AppError> {
+    let study = app.studies.get(slug.as_str()).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
+    for (field, id) in [("external_id", &q.external_id), ("study_id", &q.study_id), ("session_id", &q.session_id)] {
+        if let Some(x) = id
+            && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
+        {
+            return Err(AppError::BadRequest(format!("{field}: must be 1-200 printable characters")));
+        }
+    }
+    let code = match study.protocol.completion.code(Outcome::ScreenedOut) {
+        Some(CompletionCode::Fixed(c)) => Some(c.clone()),
+        // A protocol cannot say `generated` here (there is no record to keep it with).
+        _ => None,
+    };
+    let ids = RedirectValues {
+        code: None,
+        external_id: q.external_id.as_deref(),
+        study_id: q.study_id.as_deref(),
+        session_id: q.session_id.as_deref(),
+    };
+    Ok(Json(EndPage::of(&study.protocol, Outcome::ScreenedOut, code, ids)))
+}
+
+/// Decline consent ("I do not agree"): the participant's part ends with `declined`, and nothing
+/// is kept of them but that (their ids, device and screen are cleared). Only on the consent step;
+/// a repeat returns the same end page.
+#[utoipa::path(post, path = "/api/session/decline", tag = "participant", security(("session" = [])),
+    responses((status = OK, description = "Declined: the end page", body = CompletionAck)))]
+async fn decline(
+    State(app): State<AppState>,
+    ParticipantSession(s): ParticipantSession,
+) -> Result<Json<CompletionAck>, AppError> {
+    match app.store.ending_of(s.participant.id).await? {
+        Some(e) if e.outcome == Outcome::Declined => {
+            return Ok(Json(CompletionAck { acknowledged: true, repeat: true, step: end_view(&s, e) }));
+        }
+        Some(_) => return Err(attune_store::StoreError::Ended.into()),
+        None => {}
+    }
+    let progress = app.progress(&s).await?;
+    if current_step(&s.study.protocol, &s.condition, &progress) != Step::Consent {
+        return Err(AppError::Conflict(
+            "consent was given already: to stop taking part, withdraw (GET /api/session/step says where you are)"
+                .into(),
+        ));
+    }
+    let ending = end_participation(&app, &s, Outcome::Declined).await?;
+    Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: end_view(&s, ending) }))
 }
 
 /// Letters and digits no one misreads (no 0/O, 1/I/L, U/V).
@@ -513,13 +616,145 @@ pub enum StepScreen {
         /// The models as the participant saw them: "Relationship 1", ...
         models: Vec<String>,
     },
-    /// The end: the completion code for the recruiting platform.
+    /// The end of the participant's part, however it ended: the code for the recruiting
+    /// platform and the way back to it.
     Done {
-        /// The protocol's closing message.
+        /// How their part ended.
+        outcome: Outcome,
+        /// What the end page says: the protocol's closing message for those who completed, a
+        /// line on what happened (and what was kept) for the other outcomes.
         message: String,
-        /// The code to enter on the recruiting platform.
-        completion_code: String,
+        /// The code to enter on the recruiting platform, if the protocol gives this outcome one.
+        completion_code: Option<String>,
+        /// Where the page sends them back (the protocol's `[completion] redirect`, filled in).
+        redirect: Option<String>,
+        /// Seconds before the page follows `redirect` on its own; 0: a button only.
+        auto_redirect_seconds: u64,
     },
+}
+
+/// An end page, for a participant's last step or for someone screened out before joining.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct EndPage {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// What the page says.
+    pub message: String,
+    /// The code to enter on the recruiting platform, if the protocol gives this outcome one.
+    pub completion_code: Option<String>,
+    /// Where the page sends them back, filled in.
+    pub redirect: Option<String>,
+    /// Seconds before the page follows `redirect` on its own; 0: a button only.
+    pub auto_redirect_seconds: u64,
+}
+
+impl EndPage {
+    /// The end page of `outcome` with its `code`, the redirect filled in with `ids`.
+    fn of(
+        protocol: &attune_study::protocol::Protocol,
+        outcome: Outcome,
+        code: Option<String>,
+        ids: RedirectValues<'_>,
+    ) -> EndPage {
+        let settings = &protocol.completion;
+        let redirect = settings.redirect.as_ref().map(|r| r.fill(&RedirectValues { code: code.as_deref(), ..ids }));
+        let message = match outcome {
+            Outcome::Completed => protocol.completion_message.clone(),
+            Outcome::Declined => "You chose not to take part. Nothing about you was kept but that you declined.".into(),
+            Outcome::ScreenedOut => {
+                "This study cannot take you part now, and nothing about you has been recorded.".into()
+            }
+            Outcome::TimedOut => {
+                "The time for this study has run out. Thank you for your time: what you gave before is kept.".into()
+            }
+            Outcome::FailedChecks => {
+                "The study has ended because too many of its attention checks were not answered as they asked.".into()
+            }
+            Outcome::Withdrawn => {
+                "You have withdrawn from the study, and everything you gave in it has been erased.".into()
+            }
+        };
+        EndPage {
+            outcome,
+            message,
+            completion_code: code,
+            auto_redirect_seconds: if redirect.is_some() { settings.auto_redirect.as_secs() } else { 0 },
+            redirect,
+        }
+    }
+
+    fn screen(self) -> StepScreen {
+        let EndPage { outcome, message, completion_code, redirect, auto_redirect_seconds } = self;
+        StepScreen::Done { outcome, message, completion_code, redirect, auto_redirect_seconds }
+    }
+}
+
+/// The code a participant's end page shows for `outcome`: the protocol's fixed code, or one made
+/// for them (the code made when they joined, for those who complete).
+fn outcome_code(
+    protocol: &attune_study::protocol::Protocol,
+    outcome: Outcome,
+    p: &attune_store::Participant,
+) -> Option<String> {
+    match protocol.completion.code(outcome)? {
+        CompletionCode::Fixed(code) => Some(code.clone()),
+        CompletionCode::Generated if outcome == Outcome::Completed => Some(p.completion_code.clone()),
+        CompletionCode::Generated => Some(new_completion_code()),
+    }
+}
+
+/// A code made for one participant: ten letters and digits, unguessable.
+fn new_completion_code() -> String {
+    new_token().chars().filter(char::is_ascii_alphanumeric).take(10).collect::<String>().to_uppercase()
+}
+
+/// Ends the participant's part with `outcome` (the first ending stands: a second returns it) and
+/// forgets their cached session, so this process takes nothing more from them at once.
+pub(crate) async fn end_participation(
+    app: &AppState,
+    s: &Session,
+    outcome: Outcome,
+) -> Result<attune_store::Ending, AppError> {
+    let code = outcome_code(&s.study.protocol, outcome, &s.participant);
+    let ending = app.store.end_participant(s.participant.id, outcome, code.as_deref()).await?;
+    app.forget_sessions_of(s.participant.id);
+    Ok(ending)
+}
+
+/// The end page of a participant whose part has ended.
+fn end_view(s: &Session, ending: attune_store::Ending) -> StepView {
+    let p = &s.participant;
+    let ids = RedirectValues {
+        code: None,
+        external_id: p.external_id.as_deref(),
+        study_id: p.recruiter_study.as_deref(),
+        session_id: p.recruiter_session.as_deref(),
+    };
+    let page = EndPage::of(&s.study.protocol, ending.outcome, ending.code, ids);
+    StepView { screen: page.screen(), at: None, resume_code: None, time_left_ms: None, warning_ms: None }
+}
+
+/// The moment a participant's time runs out, if the study has a limit.
+fn deadline_ms(s: &Session) -> Option<i64> {
+    s.study.protocol.time_limit.map(|limit| s.participant.joined_ms + limit.as_millis() as i64)
+}
+
+/// Whether the participant is past their study's time limit and not in the middle of a query
+/// that was served in time (an answer begun is never cut: they finish it, then the study ends).
+async fn out_of_time(app: &AppState, s: &Session, step: &Step) -> Result<bool, AppError> {
+    let Some(deadline) = deadline_ms(s) else { return Ok(false) };
+    if now_ms() <= deadline {
+        return Ok(false);
+    }
+    if let Step::Query { round, index } = *step {
+        let id = &s.study.protocol.rounds[round].id;
+        if let Some(served) = app.store.served_at(s.participant.id, id, index as i64).await?
+            && served <= deadline
+        {
+            return Ok(false);
+        }
+    }
+    Ok(true)
 }
 
 /// The current step.
@@ -536,6 +771,13 @@ pub struct StepView {
     /// finished (no other device may resume them then).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub resume_code: Option<String>,
+    /// Time left before the study's time limit ends it (ms), for a study with a limit; the page
+    /// counts down from here.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub time_left_ms: Option<i64>,
+    /// How long before the limit the page warns (ms), with `time_left_ms`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub warning_ms: Option<i64>,
 }
 
 /// `{ "step": ... }`: the answer of `GET /api/session/step` and the data of each `step` event.
@@ -547,9 +789,24 @@ pub struct CurrentStep {
 
 /// The view a participant's browser renders for their current step.
 async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
+    // Read now, not from the session: it may have ended in another request or process.
+    if let Some(ending) = app.store.ending_of(s.participant.id).await? {
+        return Ok(end_view(s, ending));
+    }
     let progress = app.progress(s).await?;
     let protocol = &s.study.protocol;
     let step = current_step(protocol, &s.condition, &progress);
+    if out_of_time(app, s, &step).await? {
+        let ending = end_participation(app, s, Outcome::TimedOut).await?;
+        return Ok(end_view(s, ending));
+    }
+    if step == Step::Done {
+        let ending = end_participation(app, s, Outcome::Completed).await?;
+        return Ok(end_view(s, ending));
+    }
+    let deadline = deadline_ms(s);
+    let time_left_ms = deadline.map(|d| (d - now_ms()).max(0));
+    let warning_ms = protocol.time_limit.map(|l| attune_study::protocol::warning_before(l).as_millis() as i64);
     let round_info = |round: usize| {
         let r = &protocol.rounds[round];
         let position = s.condition.round_order.iter().position(|&x| x == round).unwrap_or(0);
@@ -557,7 +814,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
     };
     let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let at = StepKey::of(protocol, &step);
-    let resume_code = (step != Step::Done).then(|| s.participant.resume_code.clone());
+    let resume_code = Some(s.participant.resume_code.clone());
     let screen = match step {
         Step::Consent => StepScreen::Consent { title: protocol.title.clone(), text: protocol.consent.clone() },
         Step::Instructions { page } => StepScreen::Instructions {
@@ -607,17 +864,10 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
                 models: (1..=k).map(|i| format!("Relationship {i}")).collect(),
             }
         }
-        Step::Done => {
-            if s.participant.finished_ms.is_none() {
-                app.store.finish_participant(s.participant.id).await?;
-            }
-            StepScreen::Done {
-                message: protocol.completion_message.clone(),
-                completion_code: s.participant.completion_code.clone(),
-            }
-        }
+        // Ended above.
+        Step::Done => return Err(AppError::Internal("the end page was not shown".into())),
     };
-    Ok(StepView { screen, at, resume_code })
+    Ok(StepView { screen, at, resume_code, time_left_ms, warning_ms })
 }
 
 /// Query of `GET /api/session/step`.
@@ -787,7 +1037,9 @@ async fn query(
     ParticipantSession(s): ParticipantSession,
 ) -> Result<Json<QueryView>, AppError> {
     let progress = app.progress(&s).await?;
-    let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
+    let step = current_step(&s.study.protocol, &s.condition, &progress);
+    ended_or_out_of_time(&app, &s, &step).await?;
+    let Step::Query { round, index } = step else {
         return Err(AppError::Conflict(
             "the current step is not a query; GET /api/session/step says what it is".into(),
         ));
@@ -900,6 +1152,7 @@ async fn answer(
     }
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
+    ended_or_out_of_time(&app, &s, &current).await?;
     let already = a.index < progress.rounds[round].answered;
     if !already && current != (Step::Query { round, index: a.index }) {
         return Err(AppError::Conflict(format!("query {} of round `{}` is not the current query", a.index, r.id)));
@@ -971,6 +1224,7 @@ async fn complete(
     let protocol = &s.study.protocol;
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
+    ended_or_out_of_time(&app, &s, &current).await?;
     let current_key = StepKey::of(protocol, &current);
     if let Some(at) = &c.at
         && current_key.as_ref() != Some(at)

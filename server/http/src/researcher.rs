@@ -17,6 +17,7 @@ use attune_store::{AnswerRecord, AuditAction, AuditEntry, ParticipantTally};
 use attune_study::counterbalance::Condition;
 use attune_study::flow::StepSummary;
 use attune_study::flow::current_step;
+use attune_study::outcome::Outcome;
 use attune_study::protocol::ModelVariant;
 use attune_study::protocol::{RoundId, StudySlug};
 use attune_study::results::{Analysis, ParticipantSteps, analyze};
@@ -157,6 +158,28 @@ pub struct Participants {
     pub study: String,
     /// In the order they joined.
     pub participants: Vec<ParticipantOverview>,
+    /// How many participants ended each way (every outcome, zeros included; pilots apart).
+    pub outcomes: Vec<OutcomeCount>,
+    /// How many were turned away before joining, by reason (nothing else is kept of them).
+    pub screened_out: Vec<ScreeningCount>,
+}
+
+/// Participants who ended one way.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct OutcomeCount {
+    /// The outcome.
+    pub outcome: Outcome,
+    /// How many (pilots apart).
+    pub participants: usize,
+}
+
+/// People turned away before joining for one reason.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ScreeningCount {
+    /// `device` (not accepted), `full` or `closed`.
+    pub reason: String,
+    /// How many refused joins.
+    pub joins: i64,
 }
 
 /// A participant, their condition and progress.
@@ -173,6 +196,12 @@ pub struct ParticipantOverview {
     pub joined_ms: i64,
     /// When they finished.
     pub finished_ms: Option<i64>,
+    /// How their part ended, once it has.
+    pub outcome: Option<Outcome>,
+    /// When it ended (ms since the epoch).
+    pub outcome_ms: Option<i64>,
+    /// A researcher's pilot session: left out of every count, the analysis and the exports.
+    pub pilot: bool,
     /// The kind of device they joined from.
     pub device: Option<String>,
     /// Their screen, `WIDTHxHEIGHT@DENSITY`.
@@ -213,7 +242,7 @@ fn idle_since_ms(s: &crate::StudyRuntime) -> i64 {
 }
 
 fn is_idle(p: &attune_store::Participant, tally: &ParticipantTally, idle_since_ms: i64) -> bool {
-    p.finished_ms.is_none() && tally.last_active_ms <= idle_since_ms
+    p.finished_ms.is_none() && p.ending.is_none() && tally.last_active_ms <= idle_since_ms
 }
 
 /// Answers given in one round.
@@ -257,6 +286,9 @@ async fn participants(
             condition: serde_json::from_str(&p.condition).ok(),
             joined_ms: p.joined_ms,
             finished_ms: p.finished_ms,
+            outcome: p.ending.as_ref().map(|e| e.outcome),
+            outcome_ms: p.ending.as_ref().map(|e| e.at_ms),
+            pilot: p.pilot,
             idle: is_idle(&p, &tally, idle_since),
             last_active_ms: tally.last_active_ms,
             device: p.device,
@@ -268,7 +300,21 @@ async fn participants(
             quality: digest.quality.clone(),
         });
     }
-    Ok(Json(Participants { study: slug, participants: out }))
+    let outcomes = Outcome::ALL
+        .into_iter()
+        .map(|outcome| OutcomeCount {
+            outcome,
+            participants: out.iter().filter(|p| !p.pilot && p.outcome == Some(outcome)).count(),
+        })
+        .collect();
+    let screened_out = app
+        .store
+        .screenings(s.id)
+        .await?
+        .into_iter()
+        .map(|(why, joins)| ScreeningCount { reason: why.name().to_string(), joins })
+        .collect();
+    Ok(Json(Participants { study: slug, participants: out, outcomes, screened_out }))
 }
 
 async fn participant_answers(

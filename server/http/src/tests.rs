@@ -26,7 +26,7 @@ async fn state_training(name: &str, training: trainer::Training) -> (AppState, t
     (state, dir)
 }
 
-async fn call(
+pub(crate) async fn call(
     app: &AppState,
     method: &str,
     uri: &str,
@@ -48,7 +48,7 @@ async fn call(
 }
 
 /// Joins as a new participant with an external id of their own; returns the session token.
-async fn join(app: &AppState, slug: &str) -> String {
+pub(crate) async fn join(app: &AppState, slug: &str) -> String {
     static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(42);
     let id = format!("PROLIFIC-{}", NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
     let (status, v) =
@@ -59,7 +59,7 @@ async fn join(app: &AppState, slug: &str) -> String {
 
 /// Completes whatever the current step is, as a participant would (the shared walk, with its
 /// steady answers); returns the step's kind.
-async fn do_step(app: &AppState, token: &str) -> String {
+pub(crate) async fn do_step(app: &AppState, token: &str) -> String {
     use crate::participant::{CurrentStep, QueryView};
     use crate::walk::{Move, Steady, answer_body, next_move};
     use attune_sim::Answer;
@@ -418,7 +418,7 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     );
 }
 
-async fn get_text(app: &AppState, uri: &str, researcher: &str) -> String {
+pub(crate) async fn get_text(app: &AppState, uri: &str, researcher: &str) -> String {
     let req = Request::builder().uri(uri).header("authorization", format!("Bearer {researcher}")).body(Body::empty());
     let res = super::app(app.clone()).oneshot(req.unwrap()).await.unwrap();
     assert_eq!(res.status(), StatusCode::OK, "{uri}");
@@ -676,8 +676,14 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     let csv = get_text(&app, "/api/researcher/studies/desk/export/participants.csv", &researcher).await;
     // the device columns, then the quality flag and the recruiter's ids (none here; the
     // condition before them is quoted JSON with commas)
-    assert!(csv.lines().next().unwrap().ends_with(",device,screen,flagged,flag_reasons,study_id,session_id"), "{csv}");
-    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2,false,,,"), "{csv}");
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .ends_with(",device,screen,flagged,flag_reasons,study_id,session_id,pilot,outcome,outcome_ms"),
+        "{csv}"
+    );
+    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2,false,,,,false,,"), "{csv}");
     // a study that accepts every device does not ask
     let (all, _all_dir) = state("devices-all").await;
     let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;
@@ -1221,7 +1227,7 @@ async fn roles_bound_what_a_token_may_do_and_every_export_is_on_the_audit_log() 
     assert_eq!((s, e["error"].as_str()), (StatusCode::NOT_FOUND, Some("not_found")), "{e}");
     // a participant who finished has nothing to resume: refused, and nothing is written
     let done = app.store.participant_by_number(app.studies["demo"].id, 0).await.unwrap().unwrap();
-    app.store.finish_participant(done.id).await.unwrap();
+    app.store.end_participant(done.id, attune_study::outcome::Outcome::Completed, None).await.unwrap();
     let lines = audit(app.clone()).await.len();
     let (s, e) = call(&app, "POST", uri, Some(&owner), None).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("conflict")), "{e}");
@@ -1418,7 +1424,7 @@ async fn the_analysis_runs_the_papers_two_way_anova_on_the_composite_score_of_th
 }
 
 /// Walks a participant of `slug` until the current step is query `index` of round `round`.
-async fn walk_to_query(app: &AppState, token: &str, round: &str, index: u64) {
+pub(crate) async fn walk_to_query(app: &AppState, token: &str, round: &str, index: u64) {
     for _ in 0..1000 {
         let (_, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
         let step = &v["step"];

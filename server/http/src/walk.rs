@@ -35,10 +35,13 @@ pub enum Move {
     /// The models are training: ask for the step again (`wait_ms` makes the server hold the
     /// request until it changes).
     Wait,
-    /// The study is over; this is the code for the recruiting platform.
+    /// The participant's part is over, as `outcome`; this is the code for the recruiting
+    /// platform, if the protocol gives that outcome one.
     Done {
-        /// The completion code.
-        completion_code: String,
+        /// How it ended.
+        outcome: attune_study::outcome::Outcome,
+        /// The code.
+        completion_code: Option<String>,
     },
 }
 
@@ -66,7 +69,9 @@ pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
         StepScreen::Ranking { round, models } => {
             complete(StepKind::Ranking, None, Some(respondent.ranking(round, models.len())))
         }
-        StepScreen::Done { completion_code, .. } => Move::Done { completion_code: completion_code.clone() },
+        StepScreen::Done { outcome, completion_code, .. } => {
+            Move::Done { outcome: *outcome, completion_code: completion_code.clone() }
+        }
     }
 }
 

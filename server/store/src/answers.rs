@@ -285,7 +285,8 @@ impl Store {
         }
     }
 
-    async fn served_at(
+    /// When a query was first served to a participant, if it was.
+    pub async fn served_at(
         &self,
         participant: ParticipantId,
         round: &str,

@@ -16,7 +16,7 @@ pub enum StoreError {
     },
     /// The database could not be reached or a statement failed.
     #[error("database error: {0}")]
-    Database(#[from] sqlx::Error),
+    Database(sqlx::Error),
     /// Applying the migrations failed.
     #[error("migration failed: {0}")]
     Migration(#[from] sqlx::migrate::MigrateError),
@@ -37,4 +37,22 @@ pub enum StoreError {
     /// The study enrols no one else (its cap is reached, or it is closed).
     #[error("the study enrols no one else: {0}")]
     Full(String),
+    /// The participant's part in the study has ended (they completed, declined, withdrew, ...):
+    /// nothing more is stored for them. The database itself refuses (a trigger on every table
+    /// that holds a participant's data), so a write that read their session before they ended
+    /// cannot bring erased data back.
+    #[error("the participant's part in the study has ended; nothing more is stored for them")]
+    Ended,
+}
+
+/// What the end-of-participation triggers say when they refuse a write (see migration 0011).
+const ENDED_MARK: &str = "attune: the participant's part in the study has ended";
+
+impl From<sqlx::Error> for StoreError {
+    fn from(e: sqlx::Error) -> StoreError {
+        match &e {
+            sqlx::Error::Database(db) if db.message().contains(ENDED_MARK) => StoreError::Ended,
+            _ => StoreError::Database(e),
+        }
+    }
 }

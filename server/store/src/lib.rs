@@ -15,7 +15,7 @@
 //! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, recruiter: Default::default(), join_key: None, resume_code: None,
 //!                            new_resume_code: "ABCDE-FGHJK", max_participants: None, device: Some("desktop"),
 //!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE",
-//!                            idle_after_ms: 30 * 60 * 1000 };
+//!                            idle_after_ms: 30 * 60 * 1000, pilot: false };
 //! let p = store.create_participant(&new).await.unwrap();
 //! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: attune_sim::Answer::Equal,
 //!                     server_ms: 812, client_ms: Some(790), events: "[]".into() };
@@ -46,7 +46,9 @@ pub use crate::audit::{Actor, AuditAction, AuditEntry, UnknownAuditAction};
 pub use crate::choices::QueryChoice;
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
-pub use crate::participants::{Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds};
+pub use crate::participants::{
+    Ending, Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds, Screening,
+};
 pub use crate::tallies::{AnswerTime, ParticipantTally};
 pub use crate::tokens::{ExternalIds, NewResearcherToken, ResearcherToken, Role, UnknownRole};
 

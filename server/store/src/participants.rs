@@ -2,8 +2,13 @@
 //! records, and when each was last active.
 
 use crate::{Backend, Store, StoreError, now_ms};
+use attune_study::outcome::Outcome;
 use sqlx::Row;
 use sqlx::any::AnyRow;
+
+/// Participants who take one of the study's places: neither pilots nor those whose part ended
+/// without completing (declined, timed out, withdrawn, ...), whose places go to the next to join.
+const TAKES_A_PLACE: &str = "pilot = 0 AND (outcome IS NULL OR outcome = 'completed')";
 
 /// A participant to add: everything [`Store::create_participant`] stores but the join number.
 #[derive(Clone, Copy, Debug)]
@@ -39,6 +44,10 @@ pub struct NewParticipant<'a> {
     /// How long a participant may go without a request before their condition number is given
     /// to the next one to join (ms): those who finish stay balanced when others drop out.
     pub idle_after_ms: i64,
+    /// A researcher trying the study: they walk the real flow, but take no place under
+    /// `max_participants` and no condition number from the participants (pilots are given the
+    /// conditions in turn among themselves).
+    pub pilot: bool,
 }
 
 /// The recruiting platform's ids of a submission, besides the participant's own (`external_id`):
@@ -144,10 +153,62 @@ pub struct Participant {
     pub recruiter_study: Option<String>,
     /// The recruiting platform's id of the submission (Prolific's `SESSION_ID`), as the join gave it.
     pub recruiter_session: Option<String>,
+    /// A researcher trying the study, left out of every count, the analysis and the exports.
+    pub pilot: bool,
+    /// How their part ended, once it has.
+    pub ending: Option<Ending>,
 }
 
-fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
+/// How and when a participant's part in a study ended, and the code their end page gave.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Ending {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// When (Unix ms).
+    pub at_ms: i64,
+    /// The code shown for it, if the protocol gives the outcome one.
+    pub code: Option<String>,
+}
+
+/// Why someone was turned away before they joined.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Screening {
+    /// Their kind of device is not one the study accepts.
+    Device,
+    /// The study has all the participants it enrols.
+    Full,
+    /// The study is closed to new participants.
+    Closed,
+}
+
+impl Screening {
+    /// Every reason.
+    pub const ALL: [Screening; 3] = [Screening::Device, Screening::Full, Screening::Closed];
+
+    /// The store's and the API's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Screening::Device => "device",
+            Screening::Full => "full",
+            Screening::Closed => "closed",
+        }
+    }
+}
+
+fn ending_from(row: &AnyRow) -> Result<Option<Ending>, StoreError> {
+    let outcome: Option<String> = row.try_get("outcome")?;
+    let Some(outcome) = outcome else { return Ok(None) };
+    let outcome = outcome.parse::<Outcome>().map_err(|e| StoreError::Corrupt(e.to_string()))?;
+    let at_ms: Option<i64> = row.try_get("outcome_ms")?;
+    let at_ms = at_ms.ok_or_else(|| StoreError::Corrupt(format!("an outcome `{outcome}` without its time")))?;
+    Ok(Some(Ending { outcome, at_ms, code: row.try_get("outcome_code")? }))
+}
+
+fn participant_from(row: &AnyRow) -> Result<Participant, StoreError> {
+    let pilot: i64 = row.try_get("pilot")?;
     Ok(Participant {
+        pilot: pilot != 0,
+        ending: ending_from(row)?,
         id: row.try_get("id")?,
         study: row.try_get("study_id")?,
         number: row.try_get("number")?,
@@ -165,7 +226,7 @@ fn participant_from(row: &AnyRow) -> Result<Participant, sqlx::Error> {
     })
 }
 
-const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen, recruiter_study, recruiter_session";
+const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen, recruiter_study, recruiter_session, pilot, outcome, outcome_ms, outcome_code";
 
 impl Store {
     /// Adds a participant with the next join number of the study.
@@ -200,6 +261,7 @@ impl Store {
             condition,
             completion_code,
             idle_after_ms,
+            pilot,
         } = *new;
         let _gate = self.gate().await;
         // A join reads who holds which condition number and then inserts: the two must not
@@ -241,7 +303,7 @@ impl Store {
                 let participant = participant_from(&row)?;
                 let failures: i64 = row.try_get("resume_failures")?;
                 let outcome = match resume_code {
-                    _ if participant.finished_ms.is_some() => Enrolment::Finished,
+                    _ if participant.finished_ms.is_some() || participant.ending.is_some() => Enrolment::Finished,
                     _ if failures >= RESUME_TRIES => Enrolment::ResumeLocked,
                     None => Enrolment::ResumeCodeNeeded,
                     Some(code) if same_code(code, &participant.resume_code) => {
@@ -269,33 +331,45 @@ impl Store {
                 return Ok(outcome);
             }
         }
-        let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
+        let condition_number = if pilot {
+            // Pilots walk the conditions in turn among themselves and hold none of the participants'.
+            let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND pilot <> 0")
+                .bind(study)
+                .fetch_one(&mut *tx)
+                .await?;
+            row.try_get::<i64, _>("n")?
+        } else {
+            let row =
+                sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {TAKES_A_PLACE}"))
+                    .bind(study)
+                    .fetch_one(&mut *tx)
+                    .await?;
+            let enrolled: i64 = row.try_get("n")?;
+            if let Some(cap) = max_participants
+                && enrolled >= cap
+            {
+                return Err(StoreError::Full(format!("{enrolled} participants enrolled, at most {cap}")));
+            }
+            let since = now_ms() - idle_after_ms;
+            // A number is held by those who completed and by those still going who were active lately.
+            let held = sqlx::query(
+                "SELECT condition_number FROM participants p WHERE study_id = $1 AND pilot = 0 AND (outcome = 'completed' \
+                 OR (outcome IS NULL AND (joined_ms > $2 \
+                 OR EXISTS (SELECT 1 FROM answers a WHERE a.participant_id = p.id AND a.answered_ms > $2) \
+                 OR EXISTS (SELECT 1 FROM step_completions c WHERE c.participant_id = p.id AND c.completed_ms > $2) \
+                 OR EXISTS (SELECT 1 FROM queries_served q WHERE q.participant_id = p.id AND q.served_ms > $2))))",
+            )
             .bind(study)
-            .fetch_one(&mut *tx)
+            .bind(since)
+            .fetch_all(&mut *tx)
             .await?;
-        let enrolled: i64 = row.try_get("n")?;
-        if let Some(cap) = max_participants
-            && enrolled >= cap
-        {
-            return Err(StoreError::Full(format!("{enrolled} participants enrolled, at most {cap}")));
-        }
-        let since = now_ms() - idle_after_ms;
-        let held = sqlx::query(
-            "SELECT condition_number FROM participants p WHERE study_id = $1 AND (finished_ms IS NOT NULL OR joined_ms > $2 \
-             OR EXISTS (SELECT 1 FROM answers a WHERE a.participant_id = p.id AND a.answered_ms > $2) \
-             OR EXISTS (SELECT 1 FROM step_completions c WHERE c.participant_id = p.id AND c.completed_ms > $2) \
-             OR EXISTS (SELECT 1 FROM queries_served q WHERE q.participant_id = p.id AND q.served_ms > $2))",
-        )
-        .bind(study)
-        .bind(since)
-        .fetch_all(&mut *tx)
-        .await?;
-        let held: std::collections::HashSet<i64> =
-            held.iter().map(|r| r.try_get("condition_number")).collect::<Result<_, _>>()?;
-        let condition_number = (0..).find(|n| !held.contains(n)).unwrap_or(0);
+            let held: std::collections::HashSet<i64> =
+                held.iter().map(|r| r.try_get("condition_number")).collect::<Result<_, _>>()?;
+            (0..).find(|n| !held.contains(n)).unwrap_or(0)
+        };
         let row = sqlx::query(&format!(
-            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code, recruiter_study, recruiter_session) \
-             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13 FROM participants WHERE study_id = $1 \
+            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code, recruiter_study, recruiter_session, pilot) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14 FROM participants WHERE study_id = $1 \
              RETURNING {PARTICIPANT_COLUMNS}"
         ))
         .bind(study)
@@ -311,6 +385,7 @@ impl Store {
         .bind(new_resume_code)
         .bind(recruiter.study)
         .bind(recruiter.session)
+        .bind(i64::from(pilot))
         .fetch_one(&mut *tx)
         .await?;
         let participant = participant_from(&row)?;
@@ -338,15 +413,77 @@ impl Store {
         Ok(row.try_get("study_id")?)
     }
 
-    /// Marks a participant finished (the first time only).
-    pub async fn finish_participant(&self, participant: ParticipantId) -> Result<(), StoreError> {
+    /// Ends a participant's part in the study with `outcome` and the code their end page shows,
+    /// the first time only: the ending stored first is returned, whatever this call asked. From
+    /// then on the database refuses every write for them ([`StoreError::Ended`]).
+    ///
+    /// A participant who declines consent keeps nothing but the outcome: their ids, device and
+    /// screen are cleared with it (before consent nothing else was stored).
+    pub async fn end_participant(
+        &self,
+        participant: ParticipantId,
+        outcome: Outcome,
+        code: Option<&str>,
+    ) -> Result<Ending, StoreError> {
         let _gate = self.gate().await;
-        sqlx::query("UPDATE participants SET finished_ms = $1 WHERE id = $2 AND finished_ms IS NULL")
-            .bind(now_ms())
+        let now = now_ms();
+        let forget = if outcome == Outcome::Declined {
+            ", external_id = NULL, external_key = NULL, device = NULL, screen = NULL, recruiter_study = NULL, recruiter_session = NULL"
+        } else {
+            ""
+        };
+        sqlx::query(&format!(
+            "UPDATE participants SET outcome = $1, outcome_ms = $2, outcome_code = $3, \
+             finished_ms = CASE WHEN $1 = 'completed' THEN $2 ELSE finished_ms END{forget} \
+             WHERE id = $4 AND outcome IS NULL"
+        ))
+        .bind(outcome.name())
+        .bind(now)
+        .bind(code)
+        .bind(participant)
+        .execute(&self.pool)
+        .await?;
+        self.ending_of(participant)
+            .await?
+            .ok_or_else(|| StoreError::Conflict(format!("participant row {participant} does not exist")))
+    }
+
+    /// How a participant's part ended, read now (a session read a moment ago may predate it).
+    pub async fn ending_of(&self, participant: ParticipantId) -> Result<Option<Ending>, StoreError> {
+        let row = sqlx::query("SELECT outcome, outcome_ms, outcome_code FROM participants WHERE id = $1")
             .bind(participant)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.as_ref().map(ending_from).transpose()?.flatten())
+    }
+
+    /// Counts someone turned away before joining, keeping only why and when.
+    pub async fn record_screening(&self, study: i64, why: Screening) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
+        sqlx::query("INSERT INTO screenings (study_id, reason, at_ms) VALUES ($1, $2, $3)")
+            .bind(study)
+            .bind(why.name())
+            .bind(now_ms())
             .execute(&self.pool)
             .await?;
         Ok(())
+    }
+
+    /// How many were turned away before joining, by reason (every reason, zeros included).
+    pub async fn screenings(&self, study: i64) -> Result<Vec<(Screening, i64)>, StoreError> {
+        let rows = sqlx::query("SELECT reason, COUNT(*) AS n FROM screenings WHERE study_id = $1 GROUP BY reason")
+            .bind(study)
+            .fetch_all(&self.pool)
+            .await?;
+        let mut counts: Vec<(Screening, i64)> = Screening::ALL.iter().map(|&s| (s, 0)).collect();
+        for row in rows {
+            let reason: String = row.try_get("reason")?;
+            let n: i64 = row.try_get("n")?;
+            if let Some(c) = counts.iter_mut().find(|(s, _)| s.name() == reason) {
+                c.1 = n;
+            }
+        }
+        Ok(counts)
     }
 
     /// The participant holding a session token (by its hash).
@@ -355,16 +492,17 @@ impl Store {
             .bind(token_hash)
             .fetch_optional(&self.pool)
             .await?;
-        Ok(row.as_ref().map(participant_from).transpose()?)
+        row.as_ref().map(participant_from).transpose()
     }
 
-    /// How many participants a study has enrolled: one count, not a row each (the public study
-    /// page asks on every visit).
+    /// How many of a study's places are taken (pilots and those who ended without completing
+    /// take none): one count, not a row each (the public study page asks on every visit).
     pub async fn participant_count(&self, study: i64) -> Result<i64, StoreError> {
-        let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1")
-            .bind(study)
-            .fetch_one(&self.pool)
-            .await?;
+        let row =
+            sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {TAKES_A_PLACE}"))
+                .bind(study)
+                .fetch_one(&self.pool)
+                .await?;
         Ok(row.try_get("n")?)
     }
 
@@ -375,7 +513,7 @@ impl Store {
                 .bind(study)
                 .fetch_all(&self.pool)
                 .await?;
-        Ok(rows.iter().map(participant_from).collect::<Result<_, _>>()?)
+        rows.iter().map(participant_from).collect::<Result<_, _>>()
     }
 
     /// One participant of a study by join order (`number`), if there is one.
@@ -386,7 +524,7 @@ impl Store {
                 .bind(number)
                 .fetch_optional(&self.pool)
                 .await?;
-        Ok(row.as_ref().map(participant_from).transpose()?)
+        row.as_ref().map(participant_from).transpose()
     }
 
     /// Gives a participant who lost their resume code, or locked it with wrong tries, the code

@@ -32,6 +32,12 @@ async fn audit_log_is_append_only() {
 }
 
 #[tokio::test]
+async fn outcomes_end_a_participant_once() {
+    let (store, _dir) = fresh("outcomes").await;
+    common::outcomes_end_a_participant_once(store).await;
+}
+
+#[tokio::test]
 async fn console_tallies() {
     let (store, _dir) = fresh("tallies").await;
     common::console_tallies(store).await;

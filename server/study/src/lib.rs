@@ -22,6 +22,7 @@ pub mod analysis;
 pub mod counterbalance;
 pub mod devices;
 pub mod flow;
+pub mod outcome;
 pub mod protocol;
 pub mod quality;
 pub mod questionnaires;

@@ -508,6 +508,12 @@ pub struct Protocol {
     pub model_order: ModelOrder,
     /// When a participant's answers are flagged as untrustworthy (`[quality]`).
     pub quality: crate::quality::QualityRules,
+    /// The code for each way a participant's part ends, and where the end page sends them
+    /// (`[completion]`).
+    pub completion: crate::outcome::CompletionSettings,
+    /// How long a participant may take from joining (`[study] max_minutes`); past it the study
+    /// ends for them with [`crate::outcome::Outcome::TimedOut`].
+    pub time_limit: Option<std::time::Duration>,
     /// The TOML text it was loaded from (exported with the data).
     pub source: String,
 }
@@ -515,6 +521,18 @@ pub struct Protocol {
 /// How long a participant may be idle before their condition is given back, unless the protocol
 /// says: longer than anyone reads a page or thinks over a query, shorter than a study session.
 pub const DEFAULT_IDLE_AFTER: std::time::Duration = std::time::Duration::from_secs(30 * 60);
+
+/// The longest time limit a protocol may set (minutes): a day.
+pub const MAX_MINUTES: u32 = 24 * 60;
+
+/// The longest an end page may wait before it redirects on its own (seconds).
+pub const MAX_AUTO_REDIRECT_SECONDS: u32 = 600;
+
+/// How long before the time limit a participant is warned: five minutes, or a fifth of the limit
+/// when that is shorter (a ten-minute study warns at eight).
+pub fn warning_before(limit: std::time::Duration) -> std::time::Duration {
+    (limit / 5).min(std::time::Duration::from_secs(5 * 60))
+}
 
 /// Most queries a round may ask.
 pub const MAX_QUERIES: usize = 1000;
@@ -710,6 +728,39 @@ mod tests {
         let text = std::fs::read_to_string(studies().join("hri26.toml")).unwrap();
         assert!(text.contains(replace), "test fixture: {replace}");
         Protocol::parse("hri26.toml", &text.replacen(replace, by, 1))
+    }
+
+    #[test]
+    fn completion_settings_and_the_time_limit_are_read_and_checked() {
+        use crate::outcome::{CompletionCode, Outcome};
+        let plain = Protocol::load(&studies().join("hri26.toml")).unwrap();
+        assert_eq!(
+            plain.completion,
+            crate::outcome::CompletionSettings::default(),
+            "a generated code for completers only"
+        );
+        assert_eq!(plain.time_limit, None);
+        let tail = "\n[completion]\nredirect = \"https://app.prolific.com/submissions/complete?cc={code}\"\n[completion.codes]\nwithdrawn = \"CWITHDRW\"\n";
+        let text = std::fs::read_to_string(studies().join("hri26.toml")).unwrap();
+        let paid = Protocol::parse("paid.toml", &format!("{text}{tail}")).unwrap();
+        assert_eq!(paid.completion.code(Outcome::Completed), Some(&CompletionCode::Generated));
+        assert_eq!(paid.completion.code(Outcome::Withdrawn), Some(&CompletionCode::Fixed("CWITHDRW".into())));
+        assert_eq!(paid.completion.code(Outcome::Declined), None);
+        assert_eq!(paid.completion.auto_redirect, crate::outcome::DEFAULT_AUTO_REDIRECT);
+        let refused = |extra: &str| Protocol::parse("paid.toml", &format!("{text}{extra}")).unwrap_err();
+        let e = refused("\n[completion]\nauto_redirect_seconds = 3\n");
+        assert_eq!(e.key, "completion.auto_redirect_seconds", "{e}");
+        let e = refused("\n[completion]\nredirect = \"https://x.example/?cc={kode}\"\n");
+        assert!(e.key == "completion.redirect" && e.problem.contains("{kode}"), "{e}");
+        let e = refused("\n[completion.codes]\ndeclined = \"no spaces\"\n");
+        assert_eq!(e.key, "completion.codes.declined", "{e}");
+        let e = refused("\n[completion.codes]\nfinished = \"X\"\n");
+        assert!(e.problem.contains("finished"), "an unknown outcome is named: {e}");
+        let limited = with("seed = ", "max_minutes = 40\nseed = ").unwrap();
+        assert_eq!(limited.time_limit, Some(std::time::Duration::from_secs(40 * 60)));
+        assert_eq!(warning_before(std::time::Duration::from_secs(40 * 60)), std::time::Duration::from_secs(5 * 60));
+        assert_eq!(warning_before(std::time::Duration::from_secs(10 * 60)), std::time::Duration::from_secs(2 * 60));
+        assert_eq!(with("seed = ", "max_minutes = 0\nseed = ").unwrap_err().key, "study.max_minutes");
     }
 
     #[test]

@@ -170,6 +170,7 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
                 condition: &source.condition,
                 completion_code: &source.completion_code,
                 idle_after_ms: protocol.idle_after.as_millis() as i64,
+                pilot: false,
             })
             .await?;
         for (key, payload) in &steps {
@@ -193,7 +194,7 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
         if still_answering {
             unfinished.push(p.id);
         } else if source.finished_ms.is_some() {
-            store.finish_participant(p.id).await?;
+            store.end_participant(p.id, attune_study::outcome::Outcome::Completed, None).await?;
         }
         bar.inc(1);
     }

@@ -87,6 +87,15 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
                 r.reference_states
             );
         }
+        // What the researcher enters on the recruiting platform: a code per outcome, the return address.
+        println!(
+            "  time limit: {}",
+            p.time_limit.map_or("none".to_string(), |l| format!("{} minutes", l.as_secs() / 60))
+        );
+        println!("  completion:");
+        for line in p.completion.describe() {
+            println!("    {line}");
+        }
         for i in 0..a.participants {
             let c = Condition::assign(p, i);
             let rounds: Vec<String> = c

@@ -22,6 +22,7 @@ pub fn newcomer(study: i64, token_hash: &str) -> NewParticipant<'_> {
         condition: "{}",
         completion_code: "C",
         idle_after_ms: 1_800_000,
+        pilot: false,
     }
 }
 
@@ -56,6 +57,7 @@ pub async fn reopening_keeps_the_data(url: &str) {
             condition: "{}",
             completion_code: "C1",
             idle_after_ms: 1_800_000,
+            pilot: false,
         })
         .await
         .unwrap();
@@ -190,7 +192,7 @@ pub async fn enrolment_resumes(store: Store) {
     assert_eq!(store.participant_by_token("x").await.unwrap(), None);
     // a participant who finished is resumed by no other browser, code or not
     let Enrolment::New(done) = join(study, "t7", Some("P02"), Some("k7"), None).await else { panic!() };
-    store.finish_participant(done.id).await.unwrap();
+    store.end_participant(done.id, attune_study::outcome::Outcome::Completed, None).await.unwrap();
     assert_eq!(join(study, "y", Some("P02"), None, Some("QRSTW-XYZ23")).await, Enrolment::Finished);
     assert_eq!(join(study, "y", Some("P02"), None, None).await, Enrolment::Finished);
     assert_eq!(store.participant_by_token("t7").await.unwrap().map(|p| p.id), Some(done.id), "their token is kept");
@@ -426,7 +428,7 @@ pub async fn condition_numbers_given_back(store: Store) {
     let first = join("a", hour).await;
     let second = join("b", hour).await;
     assert_eq!((first.condition_number, second.condition_number), (0, 1));
-    store.finish_participant(first.id).await.unwrap();
+    store.end_participant(first.id, attune_study::outcome::Outcome::Completed, None).await.unwrap();
     // nobody was idle for an hour: the next number
     assert_eq!(join("c", hour).await.condition_number, 2);
     // with a threshold in the future every unfinished participant counts as idle: the first
@@ -533,7 +535,79 @@ pub async fn console_tallies(store: Store) {
     assert_eq!((times[1].server_ms, times[1].client_ms, times[1].round.as_str()), (901, Some(850), "stove"));
     assert_eq!(store.answer_times(study, first.id).await.unwrap().len(), 1);
     assert!(store.answer_times(study, second.id).await.unwrap().is_empty());
-    store.finish_participant(b.id).await.unwrap();
+    store.end_participant(b.id, attune_study::outcome::Outcome::Completed, None).await.unwrap();
     assert_eq!(store.participant_counts(study).await.unwrap(), (2, 1));
     assert_eq!(store.participant_counts(other).await.unwrap(), (1, 0));
+}
+
+/// A participant's part ends once, with the first outcome asked for; from then on the database
+/// refuses every write for them; one who declined keeps no ids; those who ended without
+/// completing and pilots take no place and hold no condition number; screenings are counted.
+pub async fn outcomes_end_a_participant_once(store: Store) {
+    use attune_store::Screening;
+    use attune_study::outcome::Outcome;
+    let study = store.ensure_study("paid", "Paid", 7, "p").await.unwrap();
+    let enrol = |token: &'static str, external_id: Option<&'static str>, pilot: bool| {
+        let store = store.clone();
+        async move {
+            let new = NewParticipant {
+                external_id,
+                device: Some("desktop"),
+                max_participants: Some(2),
+                pilot,
+                ..newcomer(study, token)
+            };
+            store.enrol(&new).await
+        }
+    };
+    let created = |e: Result<Enrolment, StoreError>| match e.unwrap() {
+        Enrolment::New(p) => p,
+        other => panic!("a new participant: {other:?}"),
+    };
+    let declines = created(enrol("t-a", Some("PID-A"), false).await);
+    let completes = created(enrol("t-b", Some("PID-B"), false).await);
+    assert!(matches!(enrol("t-c", Some("PID-C"), false).await, Err(StoreError::Full(_))), "two places");
+    // A pilot takes no place, and walks the conditions among the pilots.
+    let pilot = created(enrol("t-p", None, true).await);
+    assert!(pilot.pilot);
+    assert_eq!(pilot.condition_number, 0, "the first pilot's own turn, not the participants' next number");
+
+    let ending = store.end_participant(declines.id, Outcome::Declined, Some("CDECLINE")).await.unwrap();
+    assert_eq!((ending.outcome, ending.code.as_deref()), (Outcome::Declined, Some("CDECLINE")));
+    // The first ending stands.
+    let again = store.end_participant(declines.id, Outcome::Withdrawn, Some("X")).await.unwrap();
+    assert_eq!(again, ending);
+    let stored = store.participant_by_number(study, 0).await.unwrap().unwrap();
+    assert_eq!(stored.ending.as_ref(), Some(&ending));
+    assert_eq!((stored.external_id, stored.device), (None, None), "a participant who declined keeps no ids");
+    assert_eq!(stored.finished_ms, None, "declining is not finishing");
+    // Every table that holds a participant's data refuses them now.
+    let refused = store.record_answer(&answer(declines.id, 0, "state1"), &[]).await;
+    assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
+    let refused = store.mark_served(declines.id, "stove", 0, now_ms()).await;
+    assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
+    let consent = attune_study::step_key::StepKey::Consent;
+    let refused = store.complete_step(declines.id, &consent, &attune_study::step_payload::StepPayload::Seen {}).await;
+    assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
+    let refused = store.enqueue_job(declines.id, "stove", 5).await;
+    assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
+    assert!(store.answers(declines.id).await.unwrap().is_empty());
+    assert!(store.completed_steps(declines.id).await.unwrap().is_empty());
+
+    // Their place is free again, and so is their condition number.
+    let next = created(enrol("t-d", Some("PID-D"), false).await);
+    assert_eq!(next.condition_number, 0, "the declined participant's number goes to the next");
+    assert_eq!(store.participant_count(study).await.unwrap(), 2, "pilots and those who declined take no place");
+    // Completing sets the finish time too; the id then joins no more.
+    let done = store.end_participant(completes.id, Outcome::Completed, Some("C0MPLETE")).await.unwrap();
+    let stored = store.participant_by_number(study, 1).await.unwrap().unwrap();
+    assert_eq!(stored.finished_ms, Some(done.at_ms));
+    assert_eq!(stored.external_id.as_deref(), Some("PID-B"), "kept: the recruiter's submission is matched by it");
+    assert_eq!(enrol("t-b2", Some("PID-B"), false).await.unwrap(), Enrolment::Finished);
+
+    for why in [Screening::Device, Screening::Device, Screening::Full] {
+        store.record_screening(study, why).await.unwrap();
+    }
+    let counts = store.screenings(study).await.unwrap();
+    assert_eq!(counts, vec![(Screening::Device, 2), (Screening::Full, 1), (Screening::Closed, 0)]);
 }

@@ -4,10 +4,11 @@
 
 use super::{
     ActiveSelection, ActiveStrategy, DEFAULT_IDLE_AFTER, DEFAULT_INSPECTION_CONTEXTS, DEFAULT_REFERENCE_STATES,
-    DEFAULT_WARMUP, Enrolment, MAX_QUERIES, ModelOrder, PairSet, Protocol, Questionnaire, REFERENCE_STATES_RANGE,
-    Round, RoundId, StudySlug,
+    DEFAULT_WARMUP, Enrolment, MAX_AUTO_REDIRECT_SECONDS, MAX_MINUTES, MAX_QUERIES, ModelOrder, PairSet, Protocol,
+    Questionnaire, REFERENCE_STATES_RANGE, Round, RoundId, StudySlug,
 };
 use crate::devices::AcceptedDevices;
+use crate::outcome::{CompletionCode, CompletionSettings, DEFAULT_AUTO_REDIRECT, Outcome, RedirectTemplate};
 use crate::quality::QualityRules;
 use attune_sim::{BaseFeature, ContextElement, Environment, SceneObject};
 use serde::Deserialize;
@@ -44,6 +45,26 @@ struct RawProtocol {
     rounds: Vec<RawRound>,
     counterbalance: RawCounterbalance,
     quality: Option<RawQuality>,
+    completion: Option<RawCompletion>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCompletion {
+    redirect: Option<String>,
+    auto_redirect_seconds: Option<u32>,
+    codes: Option<RawCodes>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCodes {
+    completed: Option<String>,
+    declined: Option<String>,
+    screened_out: Option<String>,
+    timed_out: Option<String>,
+    failed_checks: Option<String>,
+    withdrawn: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -67,6 +88,7 @@ struct RawStudy {
     max_participants: Option<u32>,
     open: Option<bool>,
     idle_minutes: Option<u32>,
+    max_minutes: Option<u32>,
 }
 
 #[derive(Deserialize)]
@@ -142,8 +164,11 @@ pub(super) fn protocol(text: &str) -> Result<Protocol, Problem> {
         other => return Err(at("counterbalance.model_order", format!("unknown scheme `{other}` (expected paper)"))),
     };
     let quality = quality_rules(raw.quality.as_ref())?;
+    let completion = completion(raw.completion.as_ref())?;
     Ok(Protocol {
         quality,
+        completion,
+        time_limit: study.time_limit,
         slug: study.slug,
         title: raw.study.title,
         devices: study.devices,
@@ -167,6 +192,7 @@ struct Study {
     enrolment: Enrolment,
     idle_after: Duration,
     devices: AcceptedDevices,
+    time_limit: Option<Duration>,
 }
 
 fn study(raw: &RawStudy) -> Result<Study, Problem> {
@@ -189,7 +215,14 @@ fn study(raw: &RawStudy) -> Result<Study, Problem> {
         None => AcceptedDevices::all(),
         Some(names) => AcceptedDevices::parse(names).map_err(|p| at("study.devices", p))?,
     };
-    Ok(Study { slug, enrolment, idle_after, devices })
+    let time_limit = match raw.max_minutes {
+        None => None,
+        Some(m) if !(1..=MAX_MINUTES).contains(&m) => {
+            return Err(at("study.max_minutes", format!("must be 1-{MAX_MINUTES} (minutes a participant may take)")));
+        }
+        Some(m) => Some(Duration::from_secs(u64::from(m) * 60)),
+    };
+    Ok(Study { slug, enrolment, idle_after, devices, time_limit })
 }
 
 /// The worked example of `[instructions]`, after checking there is a page to show.
@@ -518,6 +551,52 @@ fn quality_rules(raw: Option<&RawQuality>) -> Result<QualityRules, Problem> {
     share("min_repeat_agreement", raw.min_repeat_agreement, &mut rules.min_repeat_agreement)?;
     share("min_held_out_fit", raw.min_held_out_fit, &mut rules.min_held_out_fit)?;
     Ok(rules)
+}
+
+/// `[completion]`: a code per outcome (a protocol that names none still gives those who complete
+/// a generated code, as before outcomes had codes) and the address to send participants back to.
+fn completion(raw: Option<&RawCompletion>) -> Result<CompletionSettings, Problem> {
+    let Some(raw) = raw else { return Ok(CompletionSettings::default()) };
+    let redirect =
+        raw.redirect.as_deref().map(RedirectTemplate::parse).transpose().map_err(|e| at("completion.redirect", e))?;
+    let auto_redirect = match (raw.auto_redirect_seconds, &redirect) {
+        (Some(_), None) => {
+            return Err(at("completion.auto_redirect_seconds", "needs `completion.redirect`, the address to go to"));
+        }
+        (Some(s), Some(_)) if s > MAX_AUTO_REDIRECT_SECONDS => {
+            return Err(at(
+                "completion.auto_redirect_seconds",
+                format!("at most {MAX_AUTO_REDIRECT_SECONDS} (0 shows the button only)"),
+            ));
+        }
+        (Some(s), Some(_)) => Duration::from_secs(u64::from(s)),
+        (None, Some(_)) => DEFAULT_AUTO_REDIRECT,
+        (None, None) => Duration::ZERO,
+    };
+    let mut codes = CompletionSettings::default().codes;
+    if let Some(c) = &raw.codes {
+        let given = [
+            (Outcome::Completed, &c.completed),
+            (Outcome::Declined, &c.declined),
+            (Outcome::ScreenedOut, &c.screened_out),
+            (Outcome::TimedOut, &c.timed_out),
+            (Outcome::FailedChecks, &c.failed_checks),
+            (Outcome::Withdrawn, &c.withdrawn),
+        ];
+        for (outcome, code) in given {
+            let Some(code) = code else { continue };
+            let key = format!("completion.codes.{outcome}");
+            let code = CompletionCode::parse(code).map_err(|e| at(&key, e))?;
+            if outcome == Outcome::ScreenedOut && code == CompletionCode::Generated {
+                return Err(at(
+                    key,
+                    "must be a fixed code: someone screened out never joins, so there is no record to keep a generated code with",
+                ));
+            }
+            codes.insert(outcome, code);
+        }
+    }
+    Ok(CompletionSettings { redirect, auto_redirect, codes })
 }
 
 fn context_names(elements: &[ContextElement]) -> String {

@@ -1,0 +1,236 @@
+//! Route tests of how a participant's part ends: the outcomes, their codes and the way back to
+//! the recruiter, the time limit.
+
+use super::*;
+use crate::tests::{call, do_step, get_text, walk_to_query};
+use attune_study::outcome::Outcome;
+use axum::http::StatusCode;
+use serde_json::{Value, json};
+
+/// The demo study under another slug with `extra` after its `[study]` keys, and `tail` at the
+/// end of the file (a `[completion]` section, say), on a fresh SQLite file with a trainer.
+async fn variant_state(slug: &str, extra: &str, tail: &str) -> (AppState, tempfile::TempDir) {
+    let dir = tempfile::Builder::new().prefix(&format!("attune-outcomes-{slug}-")).tempdir().expect("a scratch folder");
+    let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
+    let demo =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
+            .unwrap();
+    // An `extra` that sets the devices replaces the demo's own line.
+    let demo = if extra.starts_with("devices") {
+        demo.lines().filter(|l| !l.starts_with("devices")).collect::<Vec<_>>().join("\n")
+    } else {
+        demo
+    };
+    let text = format!("{}\n{tail}\n", demo.replacen("slug = \"demo\"", &format!("slug = \"{slug}\"\n{extra}"), 1));
+    let protocol = Protocol::parse(&format!("{slug}.toml"), &text).unwrap();
+    let state = AppState::new(store, vec![protocol]).await.unwrap();
+    let _ = trainer::spawn(state.clone(), trainer::Training::with_workers(2));
+    (state, dir)
+}
+
+const PROLIFIC: &str = r#"
+[completion]
+redirect = "https://app.prolific.com/submissions/complete?cc={code}&pid={external_id}&s={session_id}"
+auto_redirect_seconds = 4
+[completion.codes]
+completed = "C0MPLETE"
+declined = "CDECLINE"
+screened_out = "CSCREEN"
+timed_out = "generated"
+"#;
+
+async fn owner(app: &AppState) -> String {
+    let token = new_token();
+    app.store.add_researcher_token(&hash_token(&token), "test").await.unwrap();
+    token
+}
+
+async fn join_as(app: &AppState, slug: &str, body: Value) -> String {
+    let (s, v) = call(app, "POST", &format!("/api/studies/{slug}/join"), None, Some(body)).await;
+    assert_eq!(s, StatusCode::CREATED, "{v}");
+    v["token"].as_str().unwrap().to_string()
+}
+
+async fn step(app: &AppState, token: &str) -> Value {
+    let (s, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    v["step"].clone()
+}
+
+#[tokio::test]
+async fn each_outcome_ends_with_its_code_and_the_way_back_to_the_recruiter() {
+    let (app, _dir) = variant_state("paid", "devices = [\"desktop\", \"tablet\"]", PROLIFIC).await;
+    let study = app.studies["paid"].id;
+    let researcher = owner(&app).await;
+
+    // "I do not agree": the end page with the declined code, and nothing kept but the outcome.
+    let declines = join_as(
+        &app,
+        "paid",
+        json!({ "external_id": "PID-D", "study_id": "ST", "session_id": "SE-D", "device": "desktop",
+                "screen": { "width": 1440, "height": 900, "dpr": 2 } }),
+    )
+    .await;
+    assert_eq!(step(&app, &declines).await["kind"], "consent");
+    let (s, v) = call(&app, "POST", "/api/session/decline", Some(&declines), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let end = &v["step"];
+    assert_eq!((end["kind"].as_str(), end["outcome"].as_str()), (Some("done"), Some("declined")), "{end}");
+    assert_eq!(end["completion_code"], "CDECLINE");
+    assert!(
+        end["redirect"].as_str().unwrap().starts_with("https://app.prolific.com/submissions/complete?cc=CDECLINE&")
+    );
+    assert_eq!(end["auto_redirect_seconds"], 4);
+    let stored = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
+    let ending = stored.ending.clone().expect("an outcome is stored");
+    assert_eq!((ending.outcome, ending.code.as_deref()), (Outcome::Declined, Some("CDECLINE")));
+    assert_eq!(
+        (&stored.external_id, &stored.device, &stored.screen, &stored.recruiter_session),
+        (&None, &None, &None, &None),
+        "a participant who declined keeps nothing but the outcome"
+    );
+    assert!(app.store.completed_steps(stored.id).await.unwrap().is_empty());
+    // Declining again is the same end page; anything else is refused with study_ended.
+    let (s, again) = call(&app, "POST", "/api/session/decline", Some(&declines), None).await;
+    assert_eq!((s, again["repeat"].as_bool()), (StatusCode::OK, Some(true)), "{again}");
+    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&declines), Some(json!({ "kind": "consent" }))).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("study_ended")), "{e}");
+    assert!(app.store.completed_steps(stored.id).await.unwrap().is_empty(), "the consent was not stored");
+    assert_eq!(step(&app, &declines).await["outcome"], "declined", "a reload shows the same end");
+    // Their place and condition number go to the next to join.
+    assert_eq!(app.store.participant_count(study).await.unwrap(), 0);
+
+    // Completing: the fixed code, and the redirect filled with the participant's ids, encoded.
+    let completes = join_as(
+        &app,
+        "paid",
+        json!({ "external_id": "PID C&1", "study_id": "ST", "session_id": "SE-C", "device": "tablet" }),
+    )
+    .await;
+    let kinds: Vec<String> = {
+        let mut kinds = Vec::new();
+        while kinds.last().is_none_or(|k| k != "done") {
+            kinds.push(do_step(&app, &completes).await);
+            assert!(kinds.len() < 100);
+        }
+        kinds
+    };
+    assert_eq!(kinds.first().map(String::as_str), Some("consent"));
+    let end = step(&app, &completes).await;
+    assert_eq!((end["outcome"].as_str(), end["completion_code"].as_str()), (Some("completed"), Some("C0MPLETE")));
+    assert_eq!(
+        end["redirect"], "https://app.prolific.com/submissions/complete?cc=C0MPLETE&pid=PID%20C%261&s=SE-C",
+        "{end}"
+    );
+    assert!(end.get("resume_code").is_none(), "no other device may resume a participant who has ended");
+    let done = app.store.participant_by_number(study, 1).await.unwrap().unwrap();
+    assert!(done.finished_ms.is_some());
+    assert_eq!(done.ending.as_ref().map(|e| e.outcome), Some(Outcome::Completed));
+    // Their id cannot join again, on this device or another.
+    let (s, e) = call(
+        &app,
+        "POST",
+        "/api/studies/paid/join",
+        None,
+        Some(json!({ "external_id": "PID C&1", "device": "desktop" })),
+    )
+    .await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("already_finished")), "{e}");
+
+    // Screened out: a phone is refused and counted; its end page has the fixed code.
+    let (s, e) = call(&app, "POST", "/api/studies/paid/join", None, Some(json!({ "device": "phone" }))).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("device_not_accepted")), "{e}");
+    let (s, page) =
+        call(&app, "GET", "/api/studies/paid/screened-out?external_id=PID-S&session_id=SE-S", None, None).await;
+    assert_eq!(s, StatusCode::OK, "{page}");
+    assert_eq!((page["outcome"].as_str(), page["completion_code"].as_str()), (Some("screened_out"), Some("CSCREEN")));
+    assert_eq!(page["redirect"], "https://app.prolific.com/submissions/complete?cc=CSCREEN&pid=PID-S&s=SE-S");
+    let (s, e) = call(&app, "GET", "/api/studies/paid/screened-out?external_id=", None, None).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
+    assert_eq!(app.store.participants(study).await.unwrap().len(), 2, "no one was enrolled for them");
+
+    // The console counts each outcome and each reason for turning someone away.
+    let (s, v) = call(&app, "GET", "/api/researcher/studies/paid/participants", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let count = |outcome: &str| {
+        v["outcomes"].as_array().unwrap().iter().find(|c| c["outcome"] == outcome).unwrap()["participants"].clone()
+    };
+    assert_eq!((count("completed"), count("declined"), count("timed_out")), (json!(1), json!(1), json!(0)));
+    let device = v["screened_out"].as_array().unwrap().iter().find(|c| c["reason"] == "device").unwrap();
+    assert_eq!(device["joins"], 1);
+    assert_eq!(v["participants"][0]["outcome"], "declined");
+    assert_eq!(v["participants"][1]["outcome"], "completed");
+
+    // The export carries the outcome, its time and the code shown.
+    let rows: Vec<Value> = get_text(&app, "/api/researcher/studies/paid/export/participants.jsonl", &researcher)
+        .await
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows[0]["outcome"], "declined");
+    assert_eq!(rows[0]["completion_code"], "CDECLINE");
+    assert_eq!(rows[1]["outcome"], "completed");
+    assert_eq!(rows[1]["completion_code"], "C0MPLETE");
+    assert_eq!(rows[1]["outcome_ms"], json!(done.ending.as_ref().unwrap().at_ms));
+    assert_eq!(rows[1]["pilot"], false);
+}
+
+#[tokio::test]
+async fn declining_is_for_the_consent_page_only() {
+    let (app, _dir) = variant_state("later", "", PROLIFIC).await;
+    let token = join_as(&app, "later", json!({})).await;
+    do_step(&app, &token).await; // consent given
+    let (s, e) = call(&app, "POST", "/api/session/decline", Some(&token), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("conflict")), "{e}");
+    assert_eq!(step(&app, &token).await["kind"], "instructions", "nothing ended");
+}
+
+#[tokio::test]
+async fn the_time_limit_ends_the_study_but_never_cuts_an_answer_short() {
+    let (app, _dir) = variant_state("timed", "max_minutes = 1", PROLIFIC).await;
+    let study = app.studies["timed"].id;
+    let minute = 60_000;
+
+    // In time: the page is told how long is left and when to warn.
+    let answering = join_as(&app, "timed", json!({ "external_id": "PID-T1" })).await;
+    let first = step(&app, &answering).await;
+    let left = first["time_left_ms"].as_i64().unwrap();
+    assert!((minute - 5_000..=minute).contains(&left), "{first}");
+    assert_eq!(first["warning_ms"], 12_000, "a fifth of a one-minute limit");
+    walk_to_query(&app, &answering, "stove", 0).await;
+    let (s, q) = call(&app, "GET", "/api/session/query", Some(&answering), None).await;
+    assert_eq!(s, StatusCode::OK, "{q}");
+
+    // The limit passes while they look at the query: the query stays, and their answer is taken.
+    let p = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
+    attune_store::testing::shift_activity(&app.store, p.id, minute + 1_000).await.unwrap();
+    app.forget_sessions_of(p.id);
+    let still = step(&app, &answering).await;
+    assert_eq!((still["kind"].as_str(), still["time_left_ms"].as_i64()), (Some("query"), Some(0)), "{still}");
+    let body = json!({ "round": "stove", "index": 0, "answer": "state1", "client_ms": 900 });
+    let (s, ack) = call(&app, "POST", "/api/session/answer", Some(&answering), Some(body)).await;
+    assert_eq!(s, StatusCode::OK, "{ack}");
+    assert_eq!(app.store.answers(p.id).await.unwrap().len(), 1, "the answer begun in time is kept");
+    let end = &ack["step"];
+    assert_eq!((end["kind"].as_str(), end["outcome"].as_str()), (Some("done"), Some("timed_out")), "{end}");
+    let code = end["completion_code"].as_str().unwrap();
+    assert_eq!(code.len(), 10, "a generated code: {code}");
+    assert_ne!(code, p.completion_code, "not the code of those who complete");
+    // Nothing more is taken: not the next query, not another answer.
+    let (s, e) = call(&app, "GET", "/api/session/query", Some(&answering), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("study_ended")), "{e}");
+    assert_eq!(step(&app, &answering).await["completion_code"], code, "the same code on every reload");
+
+    // Past the limit between steps: the next request ends it, and the step is not stored.
+    let idle = join_as(&app, "timed", json!({ "external_id": "PID-T2" })).await;
+    let q = app.store.participant_by_number(study, 1).await.unwrap().unwrap();
+    attune_store::testing::shift_activity(&app.store, q.id, 2 * minute).await.unwrap();
+    app.forget_sessions_of(q.id);
+    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&idle), Some(json!({ "kind": "consent" }))).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("study_ended")), "{e}");
+    assert!(app.store.completed_steps(q.id).await.unwrap().is_empty());
+    let end = step(&app, &idle).await;
+    assert_eq!(end["outcome"], "timed_out", "{end}");
+    let ended = app.store.participant_by_number(study, 1).await.unwrap().unwrap();
+    assert_eq!(ended.external_id.as_deref(), Some("PID-T2"), "kept: the researcher matches the submission by it");
+}
