@@ -23,6 +23,33 @@ const banner = byId('connection');
 const roundInfo = byId('round-info');
 const resumeLine = byId('resume-code');
 const timeLine = byId('time-left');
+const withdrawButton = byId('withdraw');
+const withdrawDialog = /** @type {HTMLDialogElement} */ (byId('withdraw-dialog'));
+const withdrawError = byId('withdraw-error');
+
+// Withdrawing: asked once more in a dialog, because the erasure cannot be undone.
+withdrawButton.addEventListener('click', () => {
+  withdrawError.textContent = '';
+  withdrawDialog.showModal();
+  byId('withdraw-cancel').focus();
+});
+byId('withdraw-cancel').addEventListener('click', () => withdrawDialog.close());
+byId('withdraw-confirm').addEventListener('click', async () => {
+  const confirm = /** @type {HTMLButtonElement} */ (byId('withdraw-confirm'));
+  confirm.disabled = true;
+  try {
+    /** @type {CompletionAck} */
+    const r = await api('POST', '/api/session/withdraw', { confirm: true });
+    withdrawDialog.close();
+    render(r.step);
+  } catch (e) {
+    if (e instanceof ApiError && e.status === 409) { withdrawDialog.close(); return guard(loadStep); }
+    withdrawError.textContent = `This did not go through: ${messageOf(e)}. Please try again, or write to the researcher.`;
+  } finally {
+    confirm.disabled = false;
+  }
+  return undefined;
+});
 export const studyTitle = byId('study-title');
 
 const params = new URLSearchParams(location.search);
@@ -209,6 +236,9 @@ export function render(step) {
   } else roundInfo.textContent = '';
   document.body.dataset.step = step.kind;
   watchTime(step);
+  // Withdrawing is offered from consent on (before, "I do not agree" says it) until nothing is
+  // left to erase.
+  withdrawButton.hidden = step.kind === 'consent' || (step.kind === 'done' && (step.outcome === 'withdrawn' || step.outcome === 'declined'));
   resumeLine.hidden = !step.resume_code;
   resumeLine.textContent = step.resume_code
     ? `Your resume code is ${step.resume_code}. To continue on another device, open your study link there and enter it.`

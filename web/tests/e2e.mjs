@@ -855,6 +855,42 @@ async function declinedConsent(browser) {
   await context.close();
 }
 
+/** Withdrawing mid-study: asked to confirm, then everything is erased and the study ends. */
+async function withdrawal(browser) {
+  log('withdrawal: confirmed in a dialog, the data erased, the withdrawn code');
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await recruiterSite(context);
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  const id = `e2e-withdraws-${started}`;
+  await page.goto(`${URL_}/join/paid?PROLIFIC_PID=${id}`);
+  await stepIs(page, 'consent');
+  check(await page.locator('#withdraw').isHidden(), 'no withdraw button on the consent page ("I do not agree" is there)');
+  await page.getByLabel('I have read the information above and agree to take part.').check();
+  await page.getByRole('button', { name: 'Start the study' }).click();
+  await stepIs(page, 'instructions');
+  await page.getByRole('button', { name: 'Withdraw from the study' }).click();
+  check(await page.locator('#withdraw-dialog').isVisible(), 'withdrawing asks first');
+  await audit(page, 'withdraw dialog');
+  await shot(page, '12-withdraw-confirm');
+  await page.getByRole('button', { name: 'Keep taking part' }).click();
+  check(await page.locator('#withdraw-dialog').isHidden() && await currentStep(page) === 'instructions', 'keeping on changes nothing');
+  await page.getByRole('button', { name: 'Withdraw from the study' }).click();
+  await page.getByRole('button', { name: 'Withdraw and erase my data' }).click();
+  await stepIs(page, 'done');
+  await endPageIs(page, 'withdrawn', 'CWITHDRW', `https://recruiter.example/complete?cc=CWITHDRW&pid=${id}`);
+  check(await page.locator('#withdraw').isHidden(), 'nothing left to withdraw');
+  await page.getByRole('button', { name: 'Stay on this page' }).click();
+  await audit(page, 'withdrawn');
+  const list = await (await fetch(`${URL_}/api/researcher/studies/paid/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
+  const row = list.participants?.find((p) => p.outcome === 'withdrawn');
+  check(row && row.external_id === null && row.answered.every((r) => r.answered === 0) && JSON.stringify(list).indexOf(id) < 0,
+    `erased, a tombstone without the id: ${JSON.stringify(row)}`);
+  check(errors.length === 0, `the withdrawal had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+}
+
 /** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
 /** A new participant on a study closed to new participants: told so, and nothing is stored. */
 async function closedStudy(browser) {
@@ -929,6 +965,7 @@ try {
   await wrongDevice(browser);
   await closedStudy(browser);
   await declinedConsent(browser);
+  await withdrawal(browser);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);

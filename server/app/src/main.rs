@@ -21,6 +21,9 @@ enum Command {
     Serve(cli::serve::ServeArgs),
     /// Create a researcher token for the researcher API (printed once).
     ResearcherToken(cli::researcher::ResearcherTokenArgs),
+    /// A study's participants: erase one (withdrawal, or a request to delete their data).
+    #[command(subcommand)]
+    Participant(cli::participant::ParticipantCommand),
     /// Walk simulated participants through a study over HTTP (tests, load).
     Simulate(cli::simulate::SimulateArgs),
     /// Sample collision-free states of an environment and write them as CSV.
@@ -74,6 +77,7 @@ fn main() -> ExitCode {
         Command::Serve(args) => cli::serve::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
         Command::ResearcherToken(args) => cli::researcher::run(args),
+        Command::Participant(cmd) => cli::participant::run(cmd),
         Command::States(args) => cli::states::run(args),
         Command::Bench(cmd) => cli::bench::run(cmd),
         Command::SceneReport(args) => cli::report::run(args),

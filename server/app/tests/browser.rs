@@ -58,7 +58,7 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     // A paid study's codes and the way back to the recruiter (whose site the script stands in for).
     let completion = "\n[completion]\nredirect = \"https://recruiter.example/complete?cc={code}&pid={external_id}\"\n\
                       auto_redirect_seconds = 2\n[completion.codes]\ncompleted = \"generated\"\n\
-                      declined = \"CDECLINE\"\nscreened_out = \"CSCREEN\"\n";
+                      declined = \"CDECLINE\"\nscreened_out = \"CSCREEN\"\nwithdrawn = \"CWITHDRW\"\n";
     std::fs::write(studies.join("desk.toml"), format!("{desk}{completion}")).unwrap();
     // one closed to new participants (`shut`), whose join page must say so
     let shut = demo.replacen("slug = \"demo\"", "slug = \"shut\"\nopen = false", 1);

@@ -145,3 +145,58 @@ fn a_researcher_token_has_the_role_it_was_made_with() {
     let listed = String::from_utf8_lossy(&run(&["list"]).stdout).to_string();
     assert!(!listed.contains("bad"), "a refused token is not made: {listed}");
 }
+
+/// `attune participant erase` while the server runs: the participant's rows go, their id and
+/// written preference leave the database file and its log, their browser shows the withdrawn
+/// end page; erasing again, an unknown study or no one named is a one-line error, exit 2.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_participant_is_erased_from_the_command_line_while_the_server_runs() {
+    let scratch = common::temp_dir("operations", "erase");
+    let file = scratch.path().join("a.db");
+    let db = format!("sqlite://{}", file.display());
+    let server = common::serve(&db, &[("ATTUNE_RENDER_BACKENDS", "none")]);
+    let id = "PROLIFIC-ERASE-4b7d1c";
+    let joined = common::joined_at_first_query(&server.url, serde_json::json!({ "external_id": id })).await;
+    let client = reqwest::Client::new();
+    let found = |needle: &str| {
+        [file.clone(), file.with_extension("db-wal")].iter().any(|f| {
+            let bytes = std::fs::read(f).unwrap_or_default();
+            bytes.windows(needle.len()).any(|w| w == needle.as_bytes())
+        })
+    };
+    assert!(found(id), "the id is in the database before");
+    let out =
+        attune().args(["participant", "erase", "--db", &db, "--study", "demo", "--external-id", id]).output().unwrap();
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(said.starts_with("erased participant 0 of study `demo`:"), "{said}");
+    assert!(!found(id), "the id left the database file and its log");
+    let step: serde_json::Value = client
+        .get(format!("{}/api/session/step", server.url))
+        .bearer_auth(&joined.token)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(step["step"]["outcome"], "withdrawn", "{step}");
+    for (args, mention) in [
+        (vec!["--number", "0"], "erased already"),
+        (vec!["--number", "9"], "no participant 9"),
+        (vec!["--study", "nope", "--number", "0"], "no study `nope`"),
+        (vec![], "--number"),
+    ] {
+        let mut cmd = attune();
+        cmd.args(["participant", "erase", "--db", &db]);
+        if !args.contains(&"--study") {
+            cmd.args(["--study", "demo"]);
+        }
+        let out = cmd.args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(mention), "{args:?}: `{err}` names {mention}");
+    }
+    drop(server);
+}

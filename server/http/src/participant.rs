@@ -34,6 +34,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(join))
         .routes(routes!(screened_out))
         .routes(routes!(decline))
+        .routes(routes!(withdraw))
         .routes(routes!(step))
         .routes(routes!(events))
         .routes(routes!(query))
@@ -453,6 +454,52 @@ async fn decline(
         ));
     }
     let ending = end_participation(&app, &s, Outcome::Declined).await?;
+    Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: end_view(&s, ending) }))
+}
+
+/// Body of a withdrawal.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Withdrawal {
+    /// Must be true: the page asks the participant to confirm first, because the erasure cannot
+    /// be undone.
+    pub confirm: bool,
+}
+
+/// Withdraw from the study: everything the participant gave in it is erased (answers, steps and
+/// texts, jobs, models) and their part ends with `withdrawn`; a tombstone without any id stays
+/// (their number, condition and the outcome), on the audit log by number. From any step, the
+/// end page of those who completed or timed out included; a repeat returns the same end page.
+#[utoipa::path(post, path = "/api/session/withdraw", tag = "participant", security(("session" = [])),
+    request_body = Withdrawal,
+    responses((status = OK, description = "Withdrawn and erased: the end page", body = CompletionAck)))]
+async fn withdraw(
+    State(app): State<AppState>,
+    ParticipantSession(s): ParticipantSession,
+    Json(w): Json<Withdrawal>,
+) -> Result<Json<CompletionAck>, AppError> {
+    if !w.confirm {
+        return Err(AppError::BadRequest(
+            "confirm: must be true: withdrawing erases everything you gave in the study and cannot be undone".into(),
+        ));
+    }
+    match app.store.ending_of(s.participant.id).await? {
+        Some(e) if e.outcome == Outcome::Withdrawn => {
+            return Ok(Json(CompletionAck { acknowledged: true, repeat: true, step: end_view(&s, e) }));
+        }
+        // Nothing was kept of them: there is nothing to erase.
+        Some(e) if e.outcome == Outcome::Declined => return Err(attune_store::StoreError::Ended.into()),
+        _ => {}
+    }
+    let code = outcome_code(&s.study.protocol, Outcome::Withdrawn, &s.participant);
+    let by = attune_store::Actor::participant(s.participant.number);
+    app.store.erase_participant(s.study.protocol.slug.as_str(), &s.participant, code.as_deref(), &by).await?;
+    app.forget_sessions_of(s.participant.id);
+    let ending = app
+        .store
+        .ending_of(s.participant.id)
+        .await?
+        .ok_or_else(|| AppError::Internal("an erased participant has no ending".into()))?;
     Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: end_view(&s, ending) }))
 }
 

@@ -47,6 +47,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(balance))
         .routes(routes!(audit))
         .routes(routes!(new_resume_code))
+        .routes(routes!(erase))
 }
 
 /// The studies this server runs, and what the asking token may do in them.
@@ -618,6 +619,50 @@ async fn new_resume_code(
     let code = crate::participant::new_resume_code();
     app.store.reset_resume_code(&slug, &p, &code, &researcher.actor(&from)).await?;
     Ok(Json(NewResumeCode { study: slug, participant: number, resume_code: code }))
+}
+
+/// What an erasure did.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ErasedParticipant {
+    /// The study's slug.
+    pub study: String,
+    /// The participant's number, which their tombstone keeps.
+    pub participant: i64,
+    /// Rows deleted, over every table of their data.
+    pub rows: u64,
+    /// On SQLite, whether the write-ahead log was emptied at once (otherwise the erased rows'
+    /// old copies leave it at the next checkpoint).
+    pub log_emptied: bool,
+}
+
+/// Erases a participant on request (owners; on the audit log): every answer, step and text,
+/// serving time, query choice, job and model of theirs is deleted, their ids, device and screen
+/// cleared; a tombstone stays (number, condition, outcome `withdrawn`, time) so that counts and
+/// counterbalancing stay right. The participant's browser shows the withdrawn end page (without
+/// a code: they are not on the page). 409 for one erased already.
+#[utoipa::path(delete, path = "/api/researcher/studies/{slug}/participants/{number}", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"),
+           ("number" = i64, Path, description = "The participant's number", example = 0)),
+    responses((status = OK, description = "Erased", body = ErasedParticipant),
+        (status = CONFLICT, description = "The participant was erased already", body = crate::error::ErrorBody)))]
+async fn erase(
+    State(app): State<AppState>,
+    from: ClientAddress,
+    ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Own>,
+    Path((_, number)): Path<(String, i64)>,
+) -> Result<Json<ErasedParticipant>, AppError> {
+    let p = app
+        .store
+        .participant_by_number(s.id, number)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("study `{slug}` has no participant {number}")))?;
+    if p.ending.as_ref().is_some_and(|e| e.outcome == Outcome::Withdrawn) {
+        return Err(AppError::Conflict(format!("participant {number} was erased already")));
+    }
+    let erased = app.store.erase_participant(&slug, &p, None, &researcher.actor(&from)).await?;
+    app.forget_sessions_of(p.id);
+    Ok(Json(ErasedParticipant { study: slug, participant: number, rows: erased.rows, log_emptied: erased.log_emptied }))
 }
 
 /// The study's plots as SVG: response-times.svg, likert.svg (Likert items by model),

@@ -37,6 +37,7 @@ completed = "C0MPLETE"
 declined = "CDECLINE"
 screened_out = "CSCREEN"
 timed_out = "generated"
+withdrawn = "CWITHDRW"
 "#;
 
 async fn owner(app: &AppState) -> String {
@@ -233,4 +234,83 @@ async fn the_time_limit_ends_the_study_but_never_cuts_an_answer_short() {
     assert_eq!(end["outcome"], "timed_out", "{end}");
     let ended = app.store.participant_by_number(study, 1).await.unwrap().unwrap();
     assert_eq!(ended.external_id.as_deref(), Some("PID-T2"), "kept: the researcher matches the submission by it");
+}
+
+#[tokio::test]
+async fn withdrawing_erases_the_participant_and_leaves_a_tombstone() {
+    let (app, _dir) = variant_state("gdpr", "", PROLIFIC).await;
+    let study = app.studies["gdpr"].id;
+    let researcher = owner(&app).await;
+    let token = join_as(&app, "gdpr", json!({ "external_id": "PID-W", "session_id": "SE-W", "device": "phone" })).await;
+    walk_to_query(&app, &token, "stove", 3).await;
+    let p = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
+    assert_eq!(app.store.answers(p.id).await.unwrap().len(), 3);
+    let (s, e) = call(&app, "POST", "/api/session/withdraw", Some(&token), Some(json!({ "confirm": false }))).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
+    assert!(e["message"].as_str().unwrap().starts_with("confirm:"), "{e}");
+    assert_eq!(app.store.answers(p.id).await.unwrap().len(), 3, "nothing erased without the confirmation");
+
+    let (s, v) = call(&app, "POST", "/api/session/withdraw", Some(&token), Some(json!({ "confirm": true }))).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let end = &v["step"];
+    assert_eq!((end["outcome"].as_str(), end["completion_code"].as_str()), (Some("withdrawn"), Some("CWITHDRW")));
+    assert!(end["redirect"].as_str().unwrap().contains("cc=CWITHDRW"), "{end}");
+    // Everything of theirs is gone; the tombstone keeps number, condition and outcome.
+    assert!(app.store.answers(p.id).await.unwrap().is_empty());
+    assert!(app.store.completed_steps(p.id).await.unwrap().is_empty());
+    let tomb = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
+    assert_eq!((tomb.condition_number, tomb.condition.as_str()), (p.condition_number, p.condition.as_str()));
+    assert_eq!((&tomb.external_id, &tomb.device, &tomb.recruiter_session), (&None, &None, &None));
+    assert_eq!(tomb.ending.map(|e| e.outcome), Some(Outcome::Withdrawn));
+    // Nothing more is taken; a repeat is the same end page.
+    let (s, e) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("study_ended")), "{e}");
+    let (s, again) = call(&app, "POST", "/api/session/withdraw", Some(&token), Some(json!({ "confirm": true }))).await;
+    assert_eq!((s, again["repeat"].as_bool()), (StatusCode::OK, Some(true)), "{again}");
+    // The audit log names the number and who asked; the console counts the withdrawal.
+    let (_, log) = call(&app, "GET", "/api/researcher/studies/gdpr/audit", Some(&researcher), None).await;
+    let last = log["entries"].as_array().unwrap().last().unwrap().clone();
+    assert_eq!((last["action"].as_str(), last["who"].as_str()), (Some("participant_erased"), Some("participant 0")));
+    assert!(!last.to_string().contains("PID-W"), "{last}");
+    let (_, list) = call(&app, "GET", "/api/researcher/studies/gdpr/participants", Some(&researcher), None).await;
+    let withdrawn = list["outcomes"].as_array().unwrap().iter().find(|c| c["outcome"] == "withdrawn").unwrap();
+    assert_eq!(withdrawn["participants"], 1);
+    let answers = get_text(&app, "/api/researcher/studies/gdpr/export/answers.csv", &researcher).await;
+    assert_eq!(answers.lines().count(), 1, "the answers export has its header only: {answers}");
+}
+
+#[tokio::test]
+async fn an_owner_erases_a_participant_on_request_and_no_one_else_may() {
+    use attune_store::{Actor, NewResearcherToken, Role};
+    let (app, _dir) = variant_state("request", "", PROLIFIC).await;
+    let study = app.studies["request"].id;
+    let researcher = owner(&app).await;
+    let analyst = new_token();
+    let new = NewResearcherToken {
+        token_hash: &hash_token(&analyst),
+        label: "analyst",
+        study: None,
+        expires_ms: None,
+        role: Role::Analyst,
+        external_ids: false,
+    };
+    app.store.create_researcher_token(&new, &Actor::command_line("pi")).await.unwrap();
+    let token = join_as(&app, "request", json!({ "external_id": "PID-R" })).await;
+    while do_step(&app, &token).await != "done" {}
+    let uri = "/api/researcher/studies/request/participants/0";
+    let (s, e) = call(&app, "DELETE", uri, Some(&analyst), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("insufficient_role")), "{e}");
+    let (s, e) = call(&app, "DELETE", "/api/researcher/studies/request/participants/7", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::NOT_FOUND, "{e}");
+    let (s, v) = call(&app, "DELETE", uri, Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert!(v["rows"].as_u64().unwrap() > 10, "answers, steps, jobs and models: {v}");
+    let p = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
+    assert!(app.store.answers(p.id).await.unwrap().is_empty());
+    assert!(app.store.jobs(p.id).await.unwrap().is_empty());
+    let (s, e) = call(&app, "DELETE", uri, Some(&researcher), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("conflict")), "{e}");
+    // Their own browser now shows the withdrawn end page, without a code.
+    let end = step(&app, &token).await;
+    assert_eq!((end["outcome"].as_str(), end["completion_code"].as_null()), (Some("withdrawn"), Some(())), "{end}");
 }

@@ -24,6 +24,9 @@ pub enum AuditAction {
     StudyChanged,
     /// A participant who lost or locked their resume code was given a new one.
     ResumeCodeReset,
+    /// A participant's data was erased (they withdrew, or a researcher erased it on request);
+    /// the detail names their number, never an id.
+    ParticipantErased,
 }
 
 /// A name that is not an audit action.
@@ -33,13 +36,14 @@ pub struct UnknownAuditAction(pub String);
 
 impl AuditAction {
     /// Every action.
-    pub const ALL: [AuditAction; 6] = [
+    pub const ALL: [AuditAction; 7] = [
         AuditAction::Export,
         AuditAction::TokenCreated,
         AuditAction::TokenRevoked,
         AuditAction::StudyRegistered,
         AuditAction::StudyChanged,
         AuditAction::ResumeCodeReset,
+        AuditAction::ParticipantErased,
     ];
 
     /// Its name, as stored and exported.
@@ -51,6 +55,7 @@ impl AuditAction {
             AuditAction::StudyRegistered => "study_registered",
             AuditAction::StudyChanged => "study_changed",
             AuditAction::ResumeCodeReset => "resume_code_reset",
+            AuditAction::ParticipantErased => "participant_erased",
         }
     }
 }
@@ -82,6 +87,11 @@ impl Actor {
     /// attune's command line, run by the operating system's user `user`.
     pub fn command_line(user: &str) -> Actor {
         Actor { token_id: None, who: format!("command line ({user})"), address: None }
+    }
+
+    /// A participant acting on their own data (withdrawing), named by their number only.
+    pub fn participant(number: i64) -> Actor {
+        Actor { token_id: None, who: format!("participant {number}"), address: None }
     }
 
     /// The server itself (loading its protocols at start).

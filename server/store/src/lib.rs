@@ -29,6 +29,7 @@
 mod answers;
 mod audit;
 mod choices;
+mod erasure;
 mod error;
 mod jobs;
 mod participants;
@@ -44,6 +45,7 @@ pub mod testing;
 pub use crate::answers::{AnswerRecord, NewAnswer, WRITE_QUEUE};
 pub use crate::audit::{Actor, AuditAction, AuditEntry, UnknownAuditAction};
 pub use crate::choices::QueryChoice;
+pub use crate::erasure::{Erased, PARTICIPANT_TABLES};
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
 pub use crate::participants::{
@@ -166,8 +168,10 @@ impl Store {
                     .after_connect(|conn, _| {
                         Box::pin(async move {
                             conn.execute(
+                                // secure_delete: a deleted row's bytes are overwritten, not left in
+                                // free pages (an erased participant must leave the file).
                                 "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; \
-                                 PRAGMA foreign_keys = ON; PRAGMA busy_timeout = 10000;",
+                                 PRAGMA foreign_keys = ON; PRAGMA busy_timeout = 10000; PRAGMA secure_delete = ON;",
                             )
                             .await?;
                             Ok(())

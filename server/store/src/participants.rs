@@ -516,6 +516,18 @@ impl Store {
         rows.iter().map(participant_from).collect::<Result<_, _>>()
     }
 
+    /// The participant of a study whom an external id (a Prolific id) names, if any.
+    pub async fn participant_by_external_id(&self, study: i64, id: &str) -> Result<Option<Participant>, StoreError> {
+        let row = sqlx::query(&format!(
+            "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND external_key = $2"
+        ))
+        .bind(study)
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?;
+        row.as_ref().map(participant_from).transpose()
+    }
+
     /// One participant of a study by join order (`number`), if there is one.
     pub async fn participant_by_number(&self, study: i64, number: i64) -> Result<Option<Participant>, StoreError> {
         let row =

@@ -81,4 +81,10 @@ impl Store {
         let rows = sqlx::query("SELECT slug FROM studies ORDER BY slug").fetch_all(&self.pool).await?;
         Ok(rows.iter().map(|r| r.try_get("slug")).collect::<Result<_, _>>()?)
     }
+
+    /// The row id of the study `slug`, if this database holds it.
+    pub async fn study_id(&self, slug: &str) -> Result<Option<i64>, StoreError> {
+        let row = sqlx::query("SELECT id FROM studies WHERE slug = $1").bind(slug).fetch_optional(&self.pool).await?;
+        Ok(row.map(|r| r.try_get("id")).transpose()?)
+    }
 }

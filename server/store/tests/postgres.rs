@@ -27,4 +27,5 @@ async fn every_store_check_passes_on_postgresql() {
     common::condition_numbers_given_back(fresh(&pg, "slots").await).await;
     common::first_records_kept(fresh(&pg, "steps").await).await;
     common::outcomes_end_a_participant_once(fresh(&pg, "outcomes").await).await;
+    common::erasure_leaves_a_tombstone(fresh(&pg, "erasure").await).await;
 }

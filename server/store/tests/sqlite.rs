@@ -38,6 +38,47 @@ async fn outcomes_end_a_participant_once() {
 }
 
 #[tokio::test]
+async fn erasure_leaves_a_tombstone() {
+    let (store, _dir) = fresh("erasure").await;
+    common::erasure_leaves_a_tombstone(store).await;
+}
+
+/// The bytes of an erased participant leave the database file and its write-ahead log: their id
+/// and their written preference are found in the files before the erasure, and nowhere after.
+#[tokio::test]
+async fn an_erased_participants_bytes_leave_the_database_file_and_its_log() {
+    use attune_study::step_key::StepKey;
+    use attune_study::step_payload::StepPayload;
+    let (url, path, _dir) = url("erased-bytes");
+    let store = Store::open(&url).await.unwrap();
+    let study = store.ensure_study("paid", "Paid", 7, "p").await.unwrap();
+    let (id, words) = ("PROLIFIC-5f1e9c0a7b", "I want the utensil kept far from the hot stove, zq7x");
+    let new = attune_store::NewParticipant { external_id: Some(id), ..common::newcomer(study, "t-erase") };
+    let p = store.create_participant(&new).await.unwrap();
+    let other = store.create_participant(&common::newcomer(study, "t-other")).await.unwrap();
+    let round = attune_study::protocol::RoundId::parse("stove").unwrap();
+    store.complete_step(p.id, &StepKey::Preference { round }, &StepPayload::Text { text: words.into() }).await.unwrap();
+    for i in 0..40 {
+        // the participant rows are rewritten on every answer (their tallies): old copies must go too
+        store.record_answer(&common::answer(p.id, i, "state1"), &[]).await.unwrap();
+        store.record_answer(&common::answer(other.id, i, "state2"), &[]).await.unwrap();
+    }
+    let wal = path.with_extension("db-wal");
+    let found = |needle: &str| {
+        [&path, &wal].iter().any(|f| {
+            let bytes = std::fs::read(f).unwrap_or_default();
+            bytes.windows(needle.len()).any(|w| w == needle.as_bytes())
+        })
+    };
+    assert!(found(id) && found(words), "before the erasure the files hold the id and the text");
+    let erased = store.erase_participant("paid", &p, None, &attune_store::Actor::command_line("pi")).await.unwrap();
+    assert!(erased.log_emptied, "{erased:?}");
+    assert!(!found(id), "the external id is gone from {} and its log", path.display());
+    assert!(!found(words), "the written preference is gone from {} and its log", path.display());
+    assert_eq!(store.answers(other.id).await.unwrap().len(), 40, "the others' answers stay");
+}
+
+#[tokio::test]
 async fn console_tallies() {
     let (store, _dir) = fresh("tallies").await;
     common::console_tallies(store).await;

@@ -82,7 +82,7 @@ fn parse_role(s: &str) -> Result<Role, String> {
 }
 
 /// Who runs this command line, for the audit log: the operating system's user.
-fn command_line() -> Actor {
+pub(crate) fn command_line() -> Actor {
     let user = std::env::var("USER").or_else(|_| std::env::var("LOGNAME")).unwrap_or_else(|_| "unknown user".into());
     Actor::command_line(&user)
 }
@@ -114,7 +114,7 @@ fn sqlite_file(url: &str) -> Option<std::path::PathBuf> {
 }
 
 /// Opens the store, refusing a SQLite file that does not exist unless `create`.
-async fn open(url: &str, create: bool) -> anyhow::Result<Store> {
+pub(crate) async fn open(url: &str, create: bool) -> anyhow::Result<Store> {
     let db = super::serve::redacted(url);
     if let Some(file) = sqlite_file(url)
         && !create

@@ -26,7 +26,7 @@ pub fn newcomer(study: i64, token_hash: &str) -> NewParticipant<'_> {
     }
 }
 
-fn answer(participant: attune_store::ParticipantId, index: i64, answer: &str) -> NewAnswer {
+pub fn answer(participant: attune_store::ParticipantId, index: i64, answer: &str) -> NewAnswer {
     NewAnswer {
         participant,
         round: "stove".into(),
@@ -610,4 +610,72 @@ pub async fn outcomes_end_a_participant_once(store: Store) {
     }
     let counts = store.screenings(study).await.unwrap();
     assert_eq!(counts, vec![(Screening::Device, 2), (Screening::Full, 1), (Screening::Closed, 0)]);
+}
+
+/// Erasure deletes every row of a participant's data and leaves a tombstone (number, condition,
+/// outcome, time; no id), on the audit log by number; others' data is untouched, and nothing can
+/// be written for the erased participant afterwards.
+pub async fn erasure_leaves_a_tombstone(store: Store) {
+    use attune_study::outcome::Outcome;
+    use attune_study::step_key::StepKey;
+    use attune_study::step_payload::StepPayload;
+    let study = store.ensure_study("paid", "Paid", 7, "p").await.unwrap();
+    let enrol = |token: &'static str, id: &'static str| {
+        let store = store.clone();
+        async move {
+            let new = NewParticipant {
+                external_id: Some(id),
+                device: Some("phone"),
+                recruiter: attune_store::RecruiterIds { study: Some("ST"), session: Some("SE") },
+                condition: "{\"round_order\":[\"stove\"]}",
+                ..newcomer(study, token)
+            };
+            store.create_participant(&new).await.unwrap()
+        }
+    };
+    let gone = enrol("t-gone", "PID-GONE").await;
+    let stays = enrol("t-stays", "PID-STAYS").await;
+    for p in [&gone, &stays] {
+        store.complete_step(p.id, &StepKey::Consent, &StepPayload::Seen {}).await.unwrap();
+        let round = attune_study::protocol::RoundId::parse("stove").unwrap();
+        let text = StepPayload::Text { text: "far from the stove".into() };
+        store.complete_step(p.id, &StepKey::Preference { round }, &text).await.unwrap();
+        store.mark_served(p.id, "stove", 0, now_ms()).await.unwrap();
+        store.record_answer(&answer(p.id, 0, "state2"), &[5]).await.unwrap();
+        let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
+        store.finish_job(&job, "{}").await.unwrap();
+    }
+    let by = Actor::command_line("pi");
+    let erased = store.erase_participant("paid", &gone, Some("CWITHDRW"), &by).await.unwrap();
+    assert_eq!(erased.number, gone.number);
+    assert_eq!(erased.rows, 6, "two steps, a serving, an answer, a job and its model");
+    assert!(erased.log_emptied);
+    let tomb = store.participant_by_number(study, gone.number).await.unwrap().unwrap();
+    assert_eq!(
+        (tomb.number, tomb.condition_number, &tomb.condition),
+        (gone.number, gone.condition_number, &gone.condition)
+    );
+    let ending = tomb.ending.clone().unwrap();
+    assert_eq!((ending.outcome, ending.code.as_deref()), (Outcome::Withdrawn, Some("CWITHDRW")));
+    assert_eq!(
+        (&tomb.external_id, &tomb.device, &tomb.recruiter_study, &tomb.recruiter_session, tomb.resume_code.as_str()),
+        (&None, &None, &None, &None, ""),
+        "the tombstone keeps no id"
+    );
+    assert!(store.answers(gone.id).await.unwrap().is_empty());
+    assert!(store.completed_steps(gone.id).await.unwrap().is_empty());
+    assert!(store.jobs(gone.id).await.unwrap().is_empty());
+    assert_eq!(store.model(gone.id, "stove", 5).await.unwrap(), None);
+    assert!(matches!(store.record_answer(&answer(gone.id, 1, "state1"), &[]).await, Err(StoreError::Ended)));
+    // the other participant keeps everything
+    assert_eq!(store.answers(stays.id).await.unwrap().len(), 1);
+    assert_eq!(store.completed_steps(stays.id).await.unwrap().len(), 2);
+    assert!(store.model(stays.id, "stove", 5).await.unwrap().is_some());
+    // the id may join again, as someone new
+    let back = enrol("t-back", "PID-GONE").await;
+    assert_ne!(back.id, gone.id);
+    let last = store.audit_log("paid").await.unwrap().pop().unwrap();
+    assert_eq!(last.action, AuditAction::ParticipantErased);
+    assert_eq!(last.detail, format!("participant {}: erased, 6 rows (withdrawn)", gone.number));
+    assert!(!last.detail.contains("PID"), "the audit log names the number, never the id");
 }
