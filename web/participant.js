@@ -82,6 +82,13 @@ function storedSession() {
   } catch { /* a bare token */ }
   return { token: raw, external_id: undefined };
 }
+// A pilot session opened from the console arrives as `#pilot=TOKEN` (a fragment: never sent to a
+// server, never in a log): kept as this browser's session of the study, then taken off the address.
+const pilotToken = location.hash.match(/^#pilot=([A-Za-z0-9_-]+)$/)?.[1];
+if (slug && pilotToken) {
+  local.set(tokenKey, JSON.stringify({ token: pilotToken, external_id: null }));
+  history.replaceState(null, '', location.pathname + location.search);
+}
 // On a shared computer the next participant opens their own link: a different external id in the
 // URL than the stored session's means a new participant, who joins anew.
 /** @type {string | null} */

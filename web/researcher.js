@@ -18,8 +18,9 @@ import { closeModels } from './console/models.js';
 import { qualityCell, refreshParticipant, showParticipant } from './console/participant.js';
 import { loadPlots, revokePlots } from './console/plots.js';
 import { auditTable } from './console/audit.js';
+import { pilotsPanel } from './console/pilots.js';
 /**
- * @import { AuditEntry, Balance, JobView, ParticipantOverview, Role, RoundTimes, StudyOverview, TokenView } from './types.js'
+ * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, Role, RoundTimes, ScreeningCount, StudyOverview, TokenView } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -134,6 +135,7 @@ export async function guarded(fn) {
  * @property {HTMLElement} audit
  * @property {HTMLElement} study
  * @property {HTMLElement} participants
+ * @property {HTMLElement} summary the participants by outcome, those turned away, the pilots
  * @property {HTMLElement} jobs
  * @property {HTMLElement} balance
  * @property {HTMLElement} times
@@ -225,7 +227,7 @@ async function refreshStudy() {
   const slug = selected;
   if (slug === null) return;
   // Each view is asked for only by a token that may read it.
-  /** @type {[{ participants: ParticipantOverview[] }, { jobs: JobView[] }, { rounds: RoundTimes[] } | null, Balance, { entries: AuditEntry[] } | null]} */
+  /** @type {[{ participants: ParticipantOverview[], outcomes: OutcomeCount[], screened_out: ScreeningCount[] }, { jobs: JobView[] }, { rounds: RoundTimes[] } | null, Balance, { entries: AuditEntry[] } | null]} */
   const [p, j, rt, b, audit] = await Promise.all([
     api(`${studyPath(slug)}/participants`),
     api(`${studyPath(slug)}/jobs`),
@@ -235,15 +237,23 @@ async function refreshStudy() {
   ]);
   if (slug !== selected) return;
   if (audit) update(els.audit, JSON.stringify(audit.entries), () => auditTable(audit.entries));
+  const ended = p.outcomes.filter((o) => o.participants > 0).map((o) => `${o.participants} ${o.outcome.replace('_', ' ')}`);
+  const away = p.screened_out.reduce((n, c) => n + c.joins, 0);
+  const pilots = p.participants.filter((x) => x.pilot).length;
+  els.summary.textContent = [
+    `${p.participants.length - pilots} participants`, ...ended,
+    away ? `${away} turned away before joining (${p.screened_out.filter((c) => c.joins).map((c) => `${c.reason} ${c.joins}`).join(', ')})` : '',
+    pilots ? `${pilots} pilot${pilots === 1 ? '' : 's'}` : '',
+  ].filter(Boolean).join(' · ');
   update(els.participants, JSON.stringify(p.participants), () => table('participants',
     [['#', 'num'], ['External id'], ['Device'], ['Step'], ['Answered'], ['Answers'], ['Joined'], ['Finished']],
     p.participants.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
       h('td', { class: 'num' }, may('analyst')
         ? h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))
-        : String(x.number)),
+        : String(x.number), x.pilot ? h('span', { class: 'tag', title: 'A researcher\'s pilot session: counted nowhere' }, ' pilot') : ''),
       h('td', {}, x.external_id ?? '—'),
       h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
-      h('td', {}, fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
+      h('td', {}, x.outcome ? h('span', { class: `tag ${x.outcome === 'completed' ? 'done' : 'failed'}` }, x.outcome.replace('_', ' ')) : fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
         ...x.skipped_models.map((m) => h('div', { class: 'hint', title: m.error }, `skips ${m.round} ${m.model}: training failed`))),
       // <progress> draws its own fill: the page's policy allows no style attributes (a bar drawn
       // with `style` would show full whatever it says)
@@ -281,6 +291,7 @@ function selectStudy(slug) {
   revokePlots();
   els.detailNumber = undefined;
   els.participants = h('div', { class: 'scroll' });
+  els.summary = h('p', { class: 'summary', id: 'participants-summary' });
   els.jobs = scrollBox('scroll', 'Training jobs, scrollable');
   els.times = h('div');
   els.balance = scrollBox('scroll', 'Participants per condition, scrollable');
@@ -294,7 +305,7 @@ function selectStudy(slug) {
   els.study.replaceChildren(
     title,
     h('div', { class: 'columns' },
-      h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.participants),
+      h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.summary, els.participants),
       h('div', {},
         h('section', { class: 'panel', 'aria-labelledby': 'jobs-title' }, h('h2', { id: 'jobs-title' }, 'Training jobs'), els.jobs),
         reads ? h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times) : '',
@@ -302,6 +313,7 @@ function selectStudy(slug) {
     els.detail,
     els.models,
     reads ? exportsPanel(slug, may('owner')) : '',
+    may('owner') ? pilotsPanel(slug) : '',
     reads ? h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots) : '',
     reads ? h('section', { class: 'panel', id: 'analysis', 'aria-labelledby': 'analysis-title' }, h('h2', { id: 'analysis-title' }, 'Analysis'), els.analysis) : '',
     may('owner') ? h('section', { class: 'panel', id: 'audit', 'aria-labelledby': 'audit-title' }, h('h2', { id: 'audit-title' }, 'Audit log'),

@@ -338,6 +338,29 @@ export {};
  */
 
 /**
+ * `POST .../pilots`: a pilot session, opened for the researcher.
+ * @typedef {object} PilotSession
+ * @property {string} study
+ * @property {number} participant the pilot's number
+ * @property {string} token its session token
+ * @property {string} url the join page that opens it (the token after `#`)
+ */
+
+/**
+ * Participants who ended one way (`GET .../participants` `outcomes`).
+ * @typedef {object} OutcomeCount
+ * @property {Outcome} outcome
+ * @property {number} participants pilots apart
+ */
+
+/**
+ * People turned away before joining for one reason (`GET .../participants` `screened_out`).
+ * @typedef {object} ScreeningCount
+ * @property {string} reason `device`, `full` or `closed`
+ * @property {number} joins
+ */
+
+/**
  * A row of `GET .../participants` (`{study, participants}`).
  * @typedef {object} ParticipantOverview
  * @property {number} number

@@ -543,7 +543,7 @@ async function researcher(browser, streamNotes) {
   await page.getByRole('button', { name: 'demo', exact: true }).click({ timeout: WAIT });
   const row = page.locator('#participants tr', { hasText: externalId });
   await row.waitFor({ timeout: WAIT });
-  check((await row.textContent()).includes('Done'), `the console shows the participant finished: ${await row.textContent()}`);
+  check((await row.textContent()).includes('completed'), `the console shows the participant finished: ${await row.textContent()}`);
   // a round all answered and one not begun must not look alike (a participant of the start checks is at consent)
   const fullBar = row.locator('progress').first();
   const emptyBar = page.locator('#participants progress[value="0"]').first();
@@ -891,6 +891,37 @@ async function withdrawal(browser) {
   await context.close();
 }
 
+/** A pilot session opened for the researcher: the real flow in the browser, marked pilot, in no
+ *  export unless asked for. */
+async function pilotSession(browser) {
+  log('pilot: opened by the API, walked in the browser, left out of the export');
+  const auth = { Authorization: `Bearer ${RESEARCHER}` };
+  const opened = await fetch(`${URL_}/api/researcher/studies/paid/pilots`, { method: 'POST', headers: auth });
+  check(opened.status === 201, `a pilot session: ${opened.status} ${await opened.clone().text()}`);
+  const pilot = await opened.json();
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  await page.goto(`${URL_}${pilot.url}`);
+  await stepIs(page, 'consent');
+  check(!page.url().includes('#'), `the token leaves the address bar: ${page.url()}`);
+  await page.getByLabel('I have read the information above and agree to take part.').check();
+  await page.getByRole('button', { name: 'Start the study' }).click();
+  await stepIs(page, 'instructions');
+  await page.reload();
+  await stepIs(page, 'instructions'); // the pilot's session is this browser's
+  const list = await (await fetch(`${URL_}/api/researcher/studies/paid/participants`, { headers: auth })).json();
+  const row = list.participants.find((p) => p.number === pilot.participant);
+  check(row?.pilot === true && row.step.kind === 'instructions', `the console marks the pilot where it is: ${JSON.stringify(row)}`);
+  const csv = await (await fetch(`${URL_}/api/researcher/studies/paid/export/participants.csv`, { headers: auth })).text();
+  check(!csv.split('\n').some((l) => l.startsWith(`${pilot.participant},`)), `no pilot in the export: ${csv}`);
+  const all = await (await fetch(`${URL_}/api/researcher/studies/paid/export/participants.csv?include_pilots=true`, { headers: auth })).text();
+  check(all.split('\n').some((l) => l.startsWith(`${pilot.participant},`)), `the pilot when asked for: ${all}`);
+  check(errors.length === 0, `the pilot had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+}
+
 /** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
 /** A new participant on a study closed to new participants: told so, and nothing is stored. */
 async function closedStudy(browser) {
@@ -966,6 +997,7 @@ try {
   await closedStudy(browser);
   await declinedConsent(browser);
   await withdrawal(browser);
+  await pilotSession(browser);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);

@@ -438,3 +438,41 @@ async fn three_servers_on_one_postgresql_share_the_work_and_train_each_job_once(
     let processes: HashSet<&str> = trainers.iter().filter_map(|t| t.split('-').next()).collect();
     assert!(processes.len() >= 2, "the jobs were shared among the processes: {processes:?}");
 }
+
+/// `attune simulate --pilot` walks pilot sessions: they finish the study, the balance and the
+/// export know nothing of them, and they are erased in one action.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn simulated_pilots_finish_the_study_and_count_towards_nothing() {
+    let scratch = temp_dir("pilots");
+    let db = format!("sqlite://{}", scratch.path().join("attune.db").display());
+    let researcher = common::researcher_token(&db);
+    let server = serve(&db);
+    let out = simulate(&server.url, "demo", 2, &["--pilot", "--researcher-token", &researcher]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(summary.contains("participants 2 (finished 2)"), "{summary}");
+    let out = simulate(&server.url, "demo", 1, &["--pilot"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--pilot needs --researcher-token"), "{err}");
+    let client = reqwest::Client::new();
+    let get = |path: &str| client.get(format!("{}{path}", server.url)).bearer_auth(&researcher).send();
+    let list: serde_json::Value = get("/api/researcher/studies/demo/participants").await.unwrap().json().await.unwrap();
+    let rows = list["participants"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    assert!(rows.iter().all(|p| p["pilot"] == true && p["outcome"] == "completed"), "{list}");
+    let balance: serde_json::Value = get("/api/researcher/studies/demo/balance").await.unwrap().json().await.unwrap();
+    assert!(balance["conditions"].as_array().unwrap().is_empty(), "no condition is held by a pilot: {balance}");
+    let csv = get("/api/researcher/studies/demo/export/answers.csv").await.unwrap().text().await.unwrap();
+    assert_eq!(csv.lines().count(), 1, "no pilot's answers in the export: {csv}");
+    let erased: serde_json::Value = client
+        .delete(format!("{}/api/researcher/studies/demo/pilots", server.url))
+        .bearer_auth(&researcher)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(erased["erased"], 2, "{erased}");
+}

@@ -328,7 +328,13 @@ impl Outgoing {
 /// An export as a streamed response body: rows are read participant by participant and
 /// written as they are read, so the server's memory holds one participant's rows and a few
 /// chunks, whatever the study's size. A failure part-way cuts the body short (logged).
-pub fn stream(app: AppState, study: Arc<StudyRuntime>, reader: Researcher, export: Export) -> axum::body::Body {
+pub fn stream(
+    app: AppState,
+    study: Arc<StudyRuntime>,
+    reader: Researcher,
+    export: Export,
+    include_pilots: bool,
+) -> axum::body::Body {
     let (tx, mut rx) = mpsc::channel(CHUNKS_IN_FLIGHT);
     let spool = Spool::default();
     let slug = study.protocol.slug.to_string();
@@ -342,7 +348,7 @@ pub fn stream(app: AppState, study: Arc<StudyRuntime>, reader: Researcher, expor
     };
     let mut out = Outgoing { sink, spool, tx };
     tokio::spawn(async move {
-        match produce(&app, &study, &reader, export, &mut out).await {
+        match produce(&app, &study, &reader, export, include_pilots, &mut out).await {
             Ok(()) | Err(Stopped::ClientGone) => {}
             Err(Stopped::Failed(e)) => {
                 tracing::error!(study = %slug, ?export, error = %e, "export failed part-way; the download is cut short");
@@ -361,9 +367,12 @@ async fn produce(
     study: &Arc<StudyRuntime>,
     reader: &Researcher,
     export: Export,
+    include_pilots: bool,
     out: &mut Outgoing,
 ) -> Result<(), Stopped> {
-    let people = study.console.participants(app, study).await?;
+    // Pilots are the researchers' own tries: in an export only when asked for.
+    let mut people = study.console.participants(app, study).await?;
+    people.retain(|seen| include_pilots || !seen.participant.pilot);
     match export {
         Export::Table(name, _) => write_table(app, study, reader, name, &people, out).await?,
         Export::Bundle => {

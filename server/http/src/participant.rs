@@ -356,13 +356,7 @@ async fn join(
             ));
         }
     };
-    let condition = attune_study::counterbalance::Condition::assign(&study.protocol, p.condition_number as u32);
-    let names = ConditionNames {
-        round_order: condition.round_order.iter().map(|&r| study.protocol.rounds[r].id.clone()).collect(),
-        model_orders: condition.model_orders.clone(),
-    };
-    let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
-    app.store.set_condition(p.id, &names).await?;
+    set_condition_names(&app, &study.protocol, &p).await?;
     let joined = Joined { token, participant: p.number, study: slug, resumed: false, resume_code: p.resume_code };
     Ok((StatusCode::CREATED, Json(joined)))
 }
@@ -461,10 +455,38 @@ async fn decline(
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Withdrawal {
-    /// Must be true: the page asks the participant to confirm first, because the erasure cannot
-    /// be undone.
-    pub confirm: bool,
+    /// `true`, and nothing else: the page asks the participant to confirm first, because the
+    /// erasure cannot be undone.
+    pub confirm: Confirmed,
 }
+
+/// A confirmation: JSON `true` only (anything else is refused, naming why).
+#[derive(Clone, Copy, Debug)]
+pub struct Confirmed;
+
+impl<'de> Deserialize<'de> for Confirmed {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Confirmed, D::Error> {
+        match bool::deserialize(d)? {
+            true => Ok(Confirmed),
+            false => Err(serde::de::Error::custom(
+                "must be true: withdrawing erases everything you gave in the study and cannot be undone",
+            )),
+        }
+    }
+}
+
+impl utoipa::PartialSchema for Confirmed {
+    fn schema() -> utoipa::openapi::RefOr<utoipa::openapi::schema::Schema> {
+        use utoipa::openapi::schema::{ObjectBuilder, Type};
+        ObjectBuilder::new()
+            .schema_type(Type::Boolean)
+            .enum_values(Some([true]))
+            .description(Some("`true`: the participant confirmed"))
+            .into()
+    }
+}
+
+impl ToSchema for Confirmed {}
 
 /// Withdraw from the study: everything the participant gave in it is erased (answers, steps and
 /// texts, jobs, models) and their part ends with `withdrawn`; a tombstone without any id stays
@@ -478,11 +500,7 @@ async fn withdraw(
     ParticipantSession(s): ParticipantSession,
     Json(w): Json<Withdrawal>,
 ) -> Result<Json<CompletionAck>, AppError> {
-    if !w.confirm {
-        return Err(AppError::BadRequest(
-            "confirm: must be true: withdrawing erases everything you gave in the study and cannot be undone".into(),
-        ));
-    }
+    let Withdrawal { confirm: Confirmed } = w;
     match app.store.ending_of(s.participant.id).await? {
         Some(e) if e.outcome == Outcome::Withdrawn => {
             return Ok(Json(CompletionAck { acknowledged: true, repeat: true, step: end_view(&s, e) }));
@@ -501,6 +519,53 @@ async fn withdraw(
         .await?
         .ok_or_else(|| AppError::Internal("an erased participant has no ending".into()))?;
     Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: end_view(&s, ending) }))
+}
+
+/// Enrols a pilot of `study` (a researcher trying it): the real flow, no place and no condition
+/// number of the participants'. Its number and session token.
+pub(crate) async fn enrol_pilot(app: &AppState, study: &crate::StudyRuntime) -> Result<(i64, String), AppError> {
+    let token = new_token();
+    let enrolment = app
+        .store
+        .enrol(&NewParticipant {
+            study: study.id,
+            token_hash: &hash_token(&token),
+            external_id: None,
+            recruiter: attune_store::RecruiterIds::default(),
+            join_key: None,
+            resume_code: None,
+            new_resume_code: &new_resume_code(),
+            max_participants: None,
+            device: None,
+            screen: None,
+            condition: "{}",
+            completion_code: &new_completion_code(),
+            idle_after_ms: study.protocol.idle_after.as_millis() as i64,
+            pilot: true,
+        })
+        .await?;
+    let attune_store::Enrolment::New(p) = enrolment else {
+        return Err(AppError::Internal("a pilot's new token resumed someone".into()));
+    };
+    set_condition_names(app, &study.protocol, &p).await?;
+    Ok((p.number, token))
+}
+
+/// Stores the condition names of a participant just enrolled (their condition follows from the
+/// number enrolment gave them).
+async fn set_condition_names(
+    app: &AppState,
+    protocol: &attune_study::protocol::Protocol,
+    p: &attune_store::Participant,
+) -> Result<(), AppError> {
+    let condition = attune_study::counterbalance::Condition::assign(protocol, p.condition_number as u32);
+    let names = ConditionNames {
+        round_order: condition.round_order.iter().map(|&r| protocol.rounds[r].id.clone()).collect(),
+        model_orders: condition.model_orders.clone(),
+    };
+    let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
+    app.store.set_condition(p.id, &names).await?;
+    Ok(())
 }
 
 /// Letters and digits no one misreads (no 0/O, 1/I/L, U/V).

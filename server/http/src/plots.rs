@@ -24,7 +24,8 @@ fn drawn(svg: Result<String, attune_report::PlotError>) -> Result<String, AppErr
 /// A plot by name, as SVG text.
 pub async fn plot(app: &AppState, study: &Arc<StudyRuntime>, name: &str) -> Result<String, AppError> {
     let store = &app.store;
-    let people = store.participants(study.id).await?;
+    // Pilots are never plotted.
+    let people: Vec<_> = store.participants(study.id).await?.into_iter().filter(|p| !p.pilot).collect();
     let rounds: Vec<String> = study.protocol.rounds.iter().map(|r| r.id.to_string()).collect();
     match name {
         "response-times" => {

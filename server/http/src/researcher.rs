@@ -48,6 +48,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(audit))
         .routes(routes!(new_resume_code))
         .routes(routes!(erase))
+        .routes(routes!(open_pilot, erase_pilots))
 }
 
 /// The studies this server runs, and what the asking token may do in them.
@@ -501,13 +502,23 @@ async fn models(
     Ok(Json(Models { study: slug, participant: p.number, models }))
 }
 
+/// Query of an export.
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct ExportScope {
+    /// Include the researchers' pilot sessions (marked `pilot` in participants.csv); left out by
+    /// default.
+    pub include_pilots: Option<bool>,
+}
+
 /// Exports of every participant: `bundle.zip` (all tables, the protocol, a manifest with the
 /// data dictionary), or `TABLE.csv` / `TABLE.jsonl` for TABLE in participants, answers, steps,
 /// jobs, models.
 #[utoipa::path(get, path = "/api/researcher/studies/{slug}/export/{file}", tag = "researcher",
     security(("researcher" = [])),
     params(("slug" = String, Path, description = "The study's slug", example = "demo"),
-           ("file" = String, Path, description = "bundle.zip, or TABLE.csv / TABLE.jsonl", example = "answers.csv")),
+           ("file" = String, Path, description = "bundle.zip, or TABLE.csv / TABLE.jsonl", example = "answers.csv"), ExportScope),
     responses((status = OK, description = "The file, as an attachment",
         content((Vec<u8> = "application/zip"), (String = "text/csv"), (String = "application/x-ndjson")))))]
 async fn export(
@@ -515,7 +526,9 @@ async fn export(
     from: ClientAddress,
     ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Read>,
     Path((_, file)): Path<(String, String)>,
+    Query(scope): Query<ExportScope>,
 ) -> Result<impl IntoResponse, AppError> {
+    let include_pilots = scope.include_pilots.unwrap_or(false);
     let unknown = || {
         AppError::NotFound(format!(
             "no export `{file}`: ask for bundle.zip or TABLE.csv / TABLE.jsonl with TABLE one of {}",
@@ -537,7 +550,7 @@ async fn export(
         attune_store::ExternalIds::Pseudonymised => "pseudonymised external ids",
         attune_store::ExternalIds::Hidden => "no external ids",
     };
-    let detail = format!("{file} ({ids})");
+    let detail = format!("{file} ({ids}{})", if include_pilots { ", pilots included" } else { "" });
     app.store.audit(&researcher.actor(&from), Some(&slug), AuditAction::Export, &detail).await?;
     let (export, content_type, disposition) = match format {
         None => (export::Export::Bundle, "application/zip", format!("attachment; filename=\"{slug}-bundle.zip\"")),
@@ -550,7 +563,7 @@ async fn export(
             )
         }
     };
-    let body = export::stream(app.clone(), Arc::clone(&s), researcher, export);
+    let body = export::stream(app.clone(), Arc::clone(&s), researcher, export, include_pilots);
     Ok(([(header::CONTENT_TYPE, content_type.to_string()), (header::CONTENT_DISPOSITION, disposition)], body))
 }
 
@@ -665,6 +678,69 @@ async fn erase(
     Ok(Json(ErasedParticipant { study: slug, participant: number, rows: erased.rows, log_emptied: erased.log_emptied }))
 }
 
+/// A pilot session, opened for the researcher.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct PilotSession {
+    /// The study's slug.
+    pub study: String,
+    /// The pilot's participant number.
+    pub participant: i64,
+    /// Its session token (as a join gives one).
+    pub token: String,
+    /// The page that opens it: the study's join page with the token after `#` (a fragment,
+    /// which the browser never sends to any server or writes to a log).
+    pub url: String,
+}
+
+/// Opens a pilot session (owners): a participant marked `pilot` who walks the real flow but takes
+/// no condition number or place of the participants' (pilots are given the conditions in turn
+/// among themselves), and is left out of the balance, the analysis, the plots and the exports
+/// (unless `include_pilots`). Open `url` in a browser to take it.
+#[utoipa::path(post, path = "/api/researcher/studies/{slug}/pilots", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = CREATED, description = "The pilot session", body = PilotSession)))]
+async fn open_pilot(
+    State(app): State<AppState>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Own>,
+) -> Result<(axum::http::StatusCode, Json<PilotSession>), AppError> {
+    let p = crate::participant::enrol_pilot(&app, &s).await?;
+    let url = format!("/join/{slug}#pilot={}", p.1);
+    Ok((axum::http::StatusCode::CREATED, Json(PilotSession { study: slug, participant: p.0, token: p.1, url })))
+}
+
+/// Pilots erased.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ErasedPilots {
+    /// The study's slug.
+    pub study: String,
+    /// How many pilot sessions were erased.
+    pub erased: usize,
+}
+
+/// Erases every pilot session of a study in one action (owners; each on the audit log): their
+/// data goes as a participant's does when erased.
+#[utoipa::path(delete, path = "/api/researcher/studies/{slug}/pilots", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "Erased", body = ErasedPilots)))]
+async fn erase_pilots(
+    State(app): State<AppState>,
+    from: ClientAddress,
+    ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Own>,
+) -> Result<Json<ErasedPilots>, AppError> {
+    let mut erased = 0;
+    for p in app.store.participants(s.id).await? {
+        if !p.pilot || p.ending.as_ref().is_some_and(|e| e.outcome == Outcome::Withdrawn) {
+            continue;
+        }
+        app.store.erase_participant(&slug, &p, None, &researcher.actor(&from)).await?;
+        app.forget_sessions_of(p.id);
+        erased += 1;
+    }
+    Ok(Json(ErasedPilots { study: slug, erased }))
+}
+
 /// The study's plots as SVG: response-times.svg, likert.svg (Likert items by model),
 /// ranking.svg (mean rank by model).
 #[utoipa::path(get, path = "/api/researcher/studies/{slug}/plots/{file}", tag = "researcher",
@@ -713,7 +789,9 @@ pub(crate) async fn study_analysis(
     s: &Arc<crate::StudyRuntime>,
     without_flagged: bool,
 ) -> Result<Analysis, AppError> {
-    let people = s.console.participants(app, s).await?;
+    let mut people = s.console.participants(app, s).await?;
+    // Pilots are never analysed.
+    people.retain(|seen| !seen.participant.pilot);
     let flagged: Vec<i64> =
         people.iter().filter(|seen| seen.digest.quality.flagged).map(|seen| seen.participant.number).collect();
     let left_out = if without_flagged { flagged.clone() } else { Vec::new() };
@@ -779,7 +857,11 @@ async fn balance(
         })
         .collect();
     let mut conditions: std::collections::BTreeMap<i64, ConditionCount> = Default::default();
-    for p in app.store.participants(s.id).await? {
+    // Pilots hold no condition number of the participants'.
+    // Nor do those who ended without completing: theirs went to the next to join.
+    let holds =
+        |p: &attune_store::Participant| !p.pilot && p.ending.as_ref().is_none_or(|e| e.outcome == Outcome::Completed);
+    for p in app.store.participants(s.id).await?.into_iter().filter(holds) {
         let c = Condition::assign(protocol, p.condition_number as u32);
         // One who joined between the two queries has done nothing yet: active.
         let idle = tallies.get(&p.id).is_some_and(|t| is_idle(&p, t, idle_since));

@@ -246,8 +246,8 @@ async fn withdrawing_erases_the_participant_and_leaves_a_tombstone() {
     let p = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
     assert_eq!(app.store.answers(p.id).await.unwrap().len(), 3);
     let (s, e) = call(&app, "POST", "/api/session/withdraw", Some(&token), Some(json!({ "confirm": false }))).await;
-    assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
-    assert!(e["message"].as_str().unwrap().starts_with("confirm:"), "{e}");
+    assert_eq!((s, e["error"].as_str()), (StatusCode::UNPROCESSABLE_ENTITY, Some("invalid_body")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("must be true"), "{e}");
     assert_eq!(app.store.answers(p.id).await.unwrap().len(), 3, "nothing erased without the confirmation");
 
     let (s, v) = call(&app, "POST", "/api/session/withdraw", Some(&token), Some(json!({ "confirm": true }))).await;
@@ -313,4 +313,59 @@ async fn an_owner_erases_a_participant_on_request_and_no_one_else_may() {
     // Their own browser now shows the withdrawn end page, without a code.
     let end = step(&app, &token).await;
     assert_eq!((end["outcome"].as_str(), end["completion_code"].as_null()), (Some("withdrawn"), Some(())), "{end}");
+}
+
+#[tokio::test]
+async fn pilots_walk_the_real_flow_and_count_towards_nothing() {
+    let (app, _dir) = variant_state("piloted", "max_participants = 1", PROLIFIC).await;
+    let researcher = owner(&app).await;
+    let uri = "/api/researcher/studies/piloted/pilots";
+    let mut pilots = Vec::new();
+    for _ in 0..2 {
+        let (s, v) = call(&app, "POST", uri, Some(&researcher), None).await;
+        assert_eq!(s, StatusCode::CREATED, "{v}");
+        let token = v["token"].as_str().unwrap().to_string();
+        assert_eq!(v["url"], format!("/join/piloted#pilot={token}"));
+        pilots.push(token);
+    }
+    // Pilots walk the study to its end, with its codes.
+    for token in &pilots {
+        while do_step(&app, token).await != "done" {}
+    }
+    assert_eq!(step(&app, &pilots[0]).await["outcome"], "completed");
+    // A real participant takes the one place and the first condition number.
+    let real = join_as(&app, "piloted", json!({ "external_id": "PID-REAL" })).await;
+    while do_step(&app, &real).await != "done" {}
+    let (s, e) = call(&app, "POST", "/api/studies/piloted/join", None, Some(json!({ "external_id": "PID-2" }))).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("study_full")), "{e}");
+    let (_, list) = call(&app, "GET", "/api/researcher/studies/piloted/participants", Some(&researcher), None).await;
+    let rows = list["participants"].as_array().unwrap();
+    let flags: Vec<(bool, i64)> =
+        rows.iter().map(|p| (p["pilot"].as_bool().unwrap(), p["condition_number"].as_i64().unwrap())).collect();
+    assert_eq!(flags, [(true, 0), (true, 1), (false, 0)], "pilots take turns among themselves: {list}");
+    let completed = list["outcomes"].as_array().unwrap().iter().find(|c| c["outcome"] == "completed").unwrap();
+    assert_eq!(completed["participants"], 1, "pilots are not counted");
+    // Left out of the balance, the analysis and the exports, unless asked for.
+    let (_, balance) = call(&app, "GET", "/api/researcher/studies/piloted/balance", Some(&researcher), None).await;
+    let finished: i64 = balance["conditions"].as_array().unwrap().iter().map(|c| c["finished"].as_i64().unwrap()).sum();
+    assert_eq!(finished, 1, "{balance}");
+    let (_, analysis) = call(&app, "GET", "/api/researcher/studies/piloted/analysis", Some(&researcher), None).await;
+    assert_eq!(analysis["participants"], 1, "{}", &analysis.to_string()[..200.min(analysis.to_string().len())]);
+    let csv = get_text(&app, "/api/researcher/studies/piloted/export/participants.csv", &researcher).await;
+    assert_eq!(csv.lines().count(), 2, "the header and the real participant: {csv}");
+    let all =
+        get_text(&app, "/api/researcher/studies/piloted/export/participants.csv?include_pilots=true", &researcher)
+            .await;
+    assert_eq!(all.lines().count(), 4, "{all}");
+    assert_eq!(all.lines().filter(|l| l.contains(",true,completed,")).count(), 2, "marked pilot: {all}");
+    // Erased in one action, the real participant untouched.
+    let (s, v) = call(&app, "DELETE", uri, Some(&researcher), None).await;
+    assert_eq!((s, v["erased"].as_u64()), (StatusCode::OK, Some(2)), "{v}");
+    let study = app.studies["piloted"].id;
+    for n in 0..2 {
+        let p = app.store.participant_by_number(study, n).await.unwrap().unwrap();
+        assert!(app.store.answers(p.id).await.unwrap().is_empty());
+    }
+    let p = app.store.participant_by_number(study, 2).await.unwrap().unwrap();
+    assert_eq!(app.store.answers(p.id).await.unwrap().len(), 10);
 }

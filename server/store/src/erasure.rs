@@ -43,8 +43,11 @@ impl Store {
         code: Option<&str>,
         by: &Actor,
     ) -> Result<Erased, StoreError> {
+        // The gate is held through the checkpoint too: a transaction of this process that read and
+        // then wants to write while a checkpoint waits for readers would be refused at once
+        // (SQLite's SQLITE_BUSY, which it does not wait out, to avoid a deadlock).
+        let _gate = self.gate().await;
         let erased = {
-            let _gate = self.gate().await;
             let mut tx = self.pool.begin().await?;
             // First: the ending, which the triggers read (and on PostgreSQL the row lock that
             // makes a concurrent insert wait for this transaction and then be refused).

@@ -52,6 +52,19 @@ impl From<sqlx::Error> for StoreError {
     fn from(e: sqlx::Error) -> StoreError {
         match &e {
             sqlx::Error::Database(db) if db.message().contains(ENDED_MARK) => StoreError::Ended,
+            // SQLite's SQLITE_BUSY (and its extended codes, e.g. BUSY_SNAPSHOT; PostgreSQL's codes
+            // are five characters): another process
+            // held the write lock past the busy timeout, or a checkpoint was emptying the log
+            // when this transaction wanted to write. Nothing was stored; a retry succeeds.
+            sqlx::Error::Database(db)
+                if db
+                    .code()
+                    .filter(|c| c.len() < 5)
+                    .and_then(|c| c.parse::<i64>().ok())
+                    .is_some_and(|c| c & 0xff == 5) =>
+            {
+                StoreError::Busy("the database was busy; nothing was stored: try again in a moment".into())
+            }
             _ => StoreError::Database(e),
         }
     }

@@ -64,6 +64,11 @@ pub struct SimulateArgs {
     /// flag finds them is printed at the end (with `--researcher-token`).
     #[arg(long, default_value_t = 0.0, value_parser = parse_share)]
     pub inattentive: f64,
+    /// Walk pilot sessions, opened with `--researcher-token` (an owner's): marked `pilot`, they
+    /// take no condition number or place and stay out of the analysis and the exports, so a
+    /// researcher can try a study without touching its data.
+    #[arg(long)]
+    pub pilot: bool,
 }
 
 /// How a simulated participant rates the models it inspects.
@@ -250,6 +255,8 @@ struct Walker {
     max_answers: Option<u64>,
     think_ms: u64,
     ratings: Ratings,
+    /// The researcher token pilot sessions are opened with, for `--pilot`.
+    pilot_token: Option<String>,
 }
 
 /// How a simulated participant fills in the study's pages: at random, or rating the models by
@@ -307,10 +314,20 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
     // per round: the shown models' fits, looked up once
     let mut fits: HashMap<attune_study::protocol::RoundId, Vec<f64>> = HashMap::new();
     // A simulated participant sits at a desktop, which every shipped protocol accepts.
-    let join = json!({ "external_id": id, "device": "desktop" });
-    let joined: Joined =
-        call(&w.client, Method::POST, format!("{}/api/studies/{}/join", w.base, w.study), None, Some(join)).await?;
-    let token = joined.token;
+    let (token, number) = match &w.pilot_token {
+        Some(researcher) => {
+            let url = format!("{}/api/researcher/studies/{}/pilots", w.base, w.study);
+            let pilot: attune_http::researcher::PilotSession =
+                call(&w.client, Method::POST, url, Some(researcher), None).await?;
+            (pilot.token, pilot.participant)
+        }
+        None => {
+            let join = json!({ "external_id": id, "device": "desktop" });
+            let url = format!("{}/api/studies/{}/join", w.base, w.study);
+            let joined: Joined = call(&w.client, Method::POST, url, None, Some(join)).await?;
+            (joined.token, joined.participant)
+        }
+    };
     log_line(&w.ack_log, &format!("{id} {token} (join) -1 -\n"))?;
     let mut answered = 0u64;
     let mut answer_sent: Option<Instant> = None;
@@ -328,7 +345,7 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
         {
             let id = round.round.id.clone();
             if !fits.contains_key(&id) {
-                let f = round_fits(&w, joined.participant, round, researcher, &mut respondent.rng).await?;
+                let f = round_fits(&w, number, round, researcher, &mut respondent.rng).await?;
                 fits.insert(id.clone(), f);
             }
             respondent.fits = fits.get(&id).cloned();
@@ -433,6 +450,11 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         ("fit", None) => bail!("--ratings fit needs --researcher-token (to look up which model is shown where)"),
         _ => Ratings::Random,
     };
+    let pilot_token = match (args.pilot, &args.researcher_token) {
+        (true, Some(token)) => Some(token.clone()),
+        (true, None) => bail!("--pilot needs --researcher-token (an owner's: pilot sessions are opened with it)"),
+        (false, _) => None,
+    };
     let walker = Arc::new(Walker {
         client: client.clone(),
         base: base.clone(),
@@ -444,6 +466,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         max_answers: args.max_answers,
         think_ms: args.think_ms,
         ratings,
+        pilot_token,
     });
     let limit = Arc::new(tokio::sync::Semaphore::new(args.concurrency.unwrap_or(args.participants) as usize));
     let bar = super::progress_bar(args.participants, &format!("simulating {} participants", args.study));
