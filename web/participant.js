@@ -74,7 +74,8 @@ export const drafts = storage('sessionStorage');
  * @returns {{ token: string, external_id: string | null | undefined } | null}
  */
 function storedSession() {
-  const raw = slug ? local.get(tokenKey) : null;
+  // A session that has ended lives on in its own tab only (see `endSession`).
+  const raw = slug ? local.get(tokenKey) ?? drafts.get(tokenKey) : null;
   if (!raw) return null;
   try {
     const v = JSON.parse(raw);
@@ -109,6 +110,30 @@ export const sessionToken = () => token;
 export function keepSession(joined) {
   token = joined;
   local.set(tokenKey, JSON.stringify({ token, external_id: externalId }));
+}
+
+/**
+ * The participant's part has ended: their session leaves this computer's storage and stays in
+ * this tab only, so a reload of the end page shows it again, while a new tab, a new window or
+ * the next person on a lab computer starts anew and never sees it.
+ */
+export function endSession() {
+  const raw = local.get(tokenKey);
+  if (!raw) return;
+  drafts.set(tokenKey, raw);
+  local.remove(tokenKey);
+}
+
+/**
+ * Starts the next participant on this computer (a lab study): this tab's ended session is
+ * forgotten and the join page opened, with the id the researcher chose, if any.
+ * @param {string} id
+ */
+export function nextParticipant(id) {
+  drafts.remove(tokenKey);
+  local.remove(tokenKey);
+  const query = id ? `?external_id=${encodeURIComponent(id)}` : '';
+  location.assign(`/join/${encodeURIComponent(slug)}${query}`);
 }
 
 export const announce = announcer(live);
@@ -215,6 +240,7 @@ export function showError(e) {
 /** The server does not know this session any more: forget it, and offer a new one. */
 export function sessionLost() {
   local.remove(tokenKey);
+  drafts.remove(tokenKey);
   token = null;
   dropView();
   const { heading } = screen('Your session was not found',

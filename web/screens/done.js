@@ -4,7 +4,7 @@
 // and the way back there, followed on its own after a few seconds when the protocol says so.
 
 import { h } from '../page.js';
-import { dropView, screen, whenLeaving } from '../participant.js';
+import { dropView, endSession, nextParticipant, screen, whenLeaving } from '../participant.js';
 /** @import { DoneStep, EndPage, Outcome } from '../types.js' */
 
 /** @type {Record<Outcome, string>} */
@@ -20,14 +20,25 @@ const TITLES = {
 /** @param {DoneStep} step */
 export function done(step) {
   dropView();
-  endPage(step);
+  endSession();
+  endPage(step, { after: [nextOnThisComputer()] });
+}
+
+/** For a study run in the lab: the researcher starts the next participant here in one step. */
+function nextOnThisComputer() {
+  const input = h('input', { id: 'next-id', name: 'next-id', autocomplete: 'off', maxlength: 200 });
+  return h('details', { class: 'next-participant' },
+    h('summary', {}, 'For the researcher: the next participant on this computer'),
+    h('form', { class: 'inline-form', onsubmit: (/** @type {Event} */ e) => { e.preventDefault(); nextParticipant(input.value.trim()); } },
+      h('label', { for: 'next-id' }, 'Their id (optional, e.g. P07)'), input,
+      h('button', { class: 'primary', type: 'submit', id: 'next-participant' }, 'Start the next participant')));
 }
 
 /**
  * Draws an end page. `keepHere` leaves out the automatic redirect (a participant on the wrong
  * device may want to copy the link first).
  * @param {EndPage} page
- * @param {{ title?: string, before?: HTMLElement[], keepHere?: boolean }} [options]
+ * @param {{ title?: string, before?: HTMLElement[], after?: HTMLElement[], keepHere?: boolean }} [options]
  */
 export function endPage(page, options = {}) {
   document.body.dataset.outcome = page.outcome;
@@ -36,6 +47,7 @@ export function endPage(page, options = {}) {
   if (page.redirect) parts.push(...backToRecruiter(page.redirect, options.keepHere ? 0 : page.auto_redirect_seconds));
   else if (page.completion_code) parts.push(h('p', {}, 'Enter this code where the study asks for it (for example on Prolific). You can close this page now.'));
   else parts.push(h('p', {}, 'You can close this page now.'));
+  parts.push(...(options.after ?? []));
   const { heading } = screen(options.title ?? TITLES[page.outcome], ...parts);
   heading.focus();
 }

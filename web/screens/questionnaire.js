@@ -28,12 +28,13 @@ export function questionnaire(step) {
       const label = n === 5 ? AGREE_5[v - step.min] : String(v);
       tiles.push(h('label', { class: `tile${n > 7 ? ' narrow' : ''}` },
         h('input', { type: 'radio', name, value: v, 'aria-label': n === 5 ? `${v}: ${label}` : `${v}${v === step.min ? ` (${ends[0]})` : v === step.max ? ` (${ends[1]})` : ''}` }),
-        h('span', {}, n === 5 ? h('span', {}, h('b', {}, v), h('small', {}, label)) : String(v))));
+        // The number above its words: both are the tile's own lines, never run together.
+        n === 5 ? h('span', {}, h('b', {}, v), h('small', {}, label)) : h('span', {}, String(v))));
     }
     return h('fieldset', { class: 'item', id: `fs-${i}` },
       h('legend', {}, h('span', { class: 'item-number' }, `${i + 1}.`), ' ', text,
         step.questionnaire === 'nasa_tlx' && text.startsWith('Performance') ? h('span', { class: 'hint' }, ' (0 = perfect, 20 = failure)') : ''),
-      h('div', { class: 'scale' }, h('div', { class: 'tiles' }, ...tiles)),
+      h('div', { class: 'scale' }, h('div', { class: n > 7 ? 'tiles many' : 'tiles' }, ...tiles)),
       n > 7 ? h('div', { class: 'ends', 'aria-hidden': 'true' }, h('span', {}, `${step.min} = ${ends[0]}`), h('span', {}, `${step.max} = ${ends[1]}`)) : '');
   });
   const error = h('p', { class: 'error-text', role: 'alert' });

@@ -489,6 +489,7 @@ async function questionnaires(browser) {
     const title = await heading(page);
     const items = await page.locator('fieldset.item').count();
     seen.push([title, items]);
+    await phoneQuestionnaire(browser, token, items === 10 ? 'sus' : 'nasa-tlx');
     // Continue with an item unanswered names it and keeps the page.
     await page.getByRole('button', { name: 'Continue' }).click();
     check((await page.locator('[role="alert"]').textContent()).includes('Please answer item'), 'unanswered items are named');
@@ -506,6 +507,38 @@ async function questionnaires(browser) {
   const mine = steps.split('\n').filter(Boolean).map((l) => JSON.parse(l)).filter((r) => r.participant === number && r.step.startsWith('questionnaire:'));
   const stored = mine.map((r) => r.payload.values.length).sort((a, b) => a - b);
   check(JSON.stringify(stored) === '[6,10]', `steps.jsonl holds the SUS and NASA-TLX values, got ${JSON.stringify(mine)}`);
+  await context.close();
+}
+
+/** The same questionnaire on a 390x844 phone: the SUS tiles show their number above their words,
+ *  NASA-TLX's 21 points wrap into rows of equal tiles, and the top bar keeps the study's title. */
+async function phoneQuestionnaire(browser, token, which) {
+  const context = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true });
+  await context.addInitScript(([t]) => localStorage.setItem('attune.session.hri26', t), [token]);
+  const page = await context.newPage();
+  await page.goto(`${URL_}/join/hri26`);
+  await stepIs(page, 'questionnaire');
+  const layout = await page.evaluate(() => {
+    const box = (e) => e.getBoundingClientRect();
+    const first = document.querySelector('fieldset#fs-0');
+    const tiles = [...first.querySelectorAll('.tile > span')].map(box);
+    const number = first.querySelector('.tile b');
+    const words = first.querySelector('.tile small');
+    return {
+      widths: tiles.map((t) => t.width), rows: new Set(tiles.map((t) => Math.round(t.top))).size,
+      stacked: number && words ? box(words).top >= box(number).bottom - 1 : null,
+      title: box(document.getElementById('study-title')).width,
+      overflow: document.documentElement.scrollWidth > window.innerWidth,
+    };
+  });
+  check(layout.title > 100, `${which} on a phone: the top bar keeps the study's title (${layout.title.toFixed(0)} px wide)`);
+  check(!layout.overflow, `${which} on a phone: nothing wider than the screen`);
+  const spread = Math.max(...layout.widths) - Math.min(...layout.widths);
+  check(spread < 1, `${which} on a phone: every tile of a scale is as wide as the others (${layout.widths.map((w) => w.toFixed(1)).join(', ')})`);
+  if (which === 'sus') check(layout.stacked === true, 'SUS on a phone: each answer\'s number stands above its words');
+  else check(layout.rows === 3, `NASA-TLX on a phone: the 21 points in three rows of seven, got ${layout.rows} rows`);
+  await shot(page, `06${which === 'sus' ? 'e' : 'f'}-questionnaire-${which}-phone`);
+  await audit(page, `questionnaire ${which} on a phone`);
   await context.close();
 }
 
@@ -922,6 +955,42 @@ async function pilotSession(browser) {
   await context.close();
 }
 
+/** In the lab, one computer: a participant who has ended is not carried over to the next person;
+ *  the researcher starts the next one in one step; a reload mid-study still resumes. */
+async function labComputer(browser) {
+  log('lab: two participants in turn on one browser');
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await recruiterSite(context);
+  const page = await context.newPage();
+  await page.goto(`${URL_}/join/paid`);
+  await stepIs(page, 'consent');
+  await page.getByRole('button', { name: 'I do not agree' }).click();
+  await stepIs(page, 'done');
+  await page.getByRole('button', { name: 'Stay on this page' }).click();
+  await page.reload();
+  await stepIs(page, 'done'); // the end page in its own tab, on a reload
+  await page.getByRole('button', { name: 'Stay on this page' }).click();
+  // A new tab on the same computer, from the same bare link: someone who ended is never resumed.
+  const other = await context.newPage();
+  await other.goto(`${URL_}/join/paid`);
+  await stepIs(other, 'consent');
+  await other.close();
+  await page.locator('summary', { hasText: 'the next participant on this computer' }).click();
+  await page.getByLabel('Their id (optional, e.g. P07)').fill(`lab-P02-${started}`);
+  await page.getByRole('button', { name: 'Start the next participant' }).click();
+  await stepIs(page, 'consent');
+  check(new URL(page.url()).searchParams.get('external_id') === `lab-P02-${started}`, `the next participant's link carries their id: ${page.url()}`);
+  await page.getByLabel('I have read the information above and agree to take part.').check();
+  await page.getByRole('button', { name: 'Start the study' }).click();
+  await stepIs(page, 'instructions');
+  await page.reload();
+  await stepIs(page, 'instructions'); // mid-study, a reload resumes
+  const list = await (await fetch(`${URL_}/api/researcher/studies/paid/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
+  const next = list.participants.find((p) => p.external_id === `lab-P02-${started}`);
+  check(next && next.step.kind === 'instructions' && next.outcome === null, `the second participant is a participant of their own: ${JSON.stringify(next)}`);
+  await context.close();
+}
+
 /** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
 /** A new participant on a study closed to new participants: told so, and nothing is stored. */
 async function closedStudy(browser) {
@@ -998,6 +1067,7 @@ try {
   await declinedConsent(browser);
   await withdrawal(browser);
   await pilotSession(browser);
+  await labComputer(browser);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);
