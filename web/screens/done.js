@@ -11,7 +11,7 @@ import { dropView, endSession, nextParticipant, screen, whenLeaving } from '../p
 const TITLES = {
   completed: 'Thank you!',
   declined: 'You have chosen not to take part',
-  screened_out: 'This study cannot take you part',
+  screened_out: 'This study cannot include you',
   timed_out: 'The time for this study is up',
   failed_checks: 'The study has ended',
   withdrawn: 'You have withdrawn from the study',

@@ -16,7 +16,11 @@ import { endPage } from './done.js';
  */
 export async function start(resumeCode) {
   if (!slug) return noStudy();
-  if (!sessionToken()) {
+  if (sessionToken()) {
+    // A stored session resumes without joining: the title comes from the study's page (a
+    // failure leaves the bar without it, never the study stopped).
+    api('GET', `/api/studies/${encodeURIComponent(slug)}`).then((/** @type {StudyInfo} */ info) => { studyTitle.textContent = info.title; }, () => {});
+  } else {
     const device = deviceClass({ coarsePointer: touchScreen(), width: window.screen.width, height: window.screen.height });
     /** @type {Joined} */
     let joined;

@@ -527,7 +527,7 @@ async function phoneQuestionnaire(browser, token, which) {
     return {
       widths: tiles.map((t) => t.width), rows: new Set(tiles.map((t) => Math.round(t.top))).size,
       stacked: number && words ? box(words).top >= box(number).bottom - 1 : null,
-      title: box(document.getElementById('study-title')).width,
+      title: document.getElementById('study-title').textContent ? box(document.getElementById('study-title')).width : 0,
       overflow: document.documentElement.scrollWidth > window.innerWidth,
     };
   });

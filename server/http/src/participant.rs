@@ -774,7 +774,7 @@ impl EndPage {
             Outcome::Completed => protocol.completion_message.clone(),
             Outcome::Declined => "You chose not to take part. Nothing about you was kept but that you declined.".into(),
             Outcome::ScreenedOut => {
-                "This study cannot take you part now, and nothing about you has been recorded.".into()
+                "This study cannot include you at the moment, and nothing about you has been recorded.".into()
             }
             Outcome::TimedOut => {
                 "The time for this study has run out. Thank you for your time: what you gave before is kept.".into()
