@@ -7,9 +7,10 @@ use sqlx::Row;
 impl Store {
     /// The study's row id, inserting it if new. A study stored with another protocol takes the
     /// new one while no one has joined it (a protocol edited before the study starts, or
-    /// updated with attune); once someone has, it is a conflict: changing a protocol under
-    /// participants would make their data mean something else. Registering and replacing are
-    /// written to the audit log.
+    /// updated with attune); once a participant other than a pilot has, it is a conflict unless
+    /// only who may enrol changed ([`attune_study::protocol::same_study`]: closing or resizing a
+    /// study is fine): changing a protocol under participants would make their data mean
+    /// something else. Registering and replacing are written to the audit log.
     pub async fn ensure_study(&self, slug: &str, title: &str, seed: u64, protocol: &str) -> Result<i64, StoreError> {
         let _gate = self.gate().await;
         let mut tx = self.pool.begin().await?;
@@ -32,11 +33,12 @@ impl Store {
         let stored: String = row.try_get("protocol")?;
         let id: i64 = row.try_get("id")?;
         if stored != protocol {
-            let joined: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM participants WHERE study_id = $1")
+            // Pilots collected no data anyone analyses: they never hold a protocol in place.
+            let joined: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM participants WHERE study_id = $1 AND pilot = 0")
                 .bind(id)
                 .fetch_one(&mut *tx)
                 .await?;
-            if joined > 0 {
+            if joined > 0 && !attune_study::protocol::same_study(&stored, protocol) {
                 return Err(StoreError::Conflict(format!(
                     "study `{slug}` has {joined} participants under another version of its protocol: give the \
                      changed protocol a new slug, or serve the version they joined (protocol.toml in the study's \
@@ -50,7 +52,15 @@ impl Store {
                 .bind(id)
                 .execute(&mut *tx)
                 .await?;
-            let detail = format!("protocol replaced ({} bytes, was {} bytes)", protocol.len(), stored.len());
+            let detail = if joined > 0 {
+                format!(
+                    "protocol replaced with {joined} participants: only who may enrol changed ({} bytes, was {} bytes)",
+                    protocol.len(),
+                    stored.len()
+                )
+            } else {
+                format!("protocol replaced ({} bytes, was {} bytes)", protocol.len(), stored.len())
+            };
             append(&mut *tx, &Actor::server(), Some(slug), AuditAction::StudyChanged, &detail).await?;
         } else if inserted {
             let detail = format!("protocol registered ({} bytes, seed {seed})", protocol.len());

@@ -28,4 +28,5 @@ async fn every_store_check_passes_on_postgresql() {
     common::first_records_kept(fresh(&pg, "steps").await).await;
     common::outcomes_end_a_participant_once(fresh(&pg, "outcomes").await).await;
     common::erasure_leaves_a_tombstone(fresh(&pg, "erasure").await).await;
+    common::protocol_changes_under_participants(fresh(&pg, "protocol_changes").await).await;
 }

@@ -79,6 +79,12 @@ async fn an_erased_participants_bytes_leave_the_database_file_and_its_log() {
 }
 
 #[tokio::test]
+async fn protocol_changes_under_participants() {
+    let (store, _dir) = fresh("protocol-changes").await;
+    common::protocol_changes_under_participants(store).await;
+}
+
+#[tokio::test]
 async fn console_tallies() {
     let (store, _dir) = fresh("tallies").await;
     common::console_tallies(store).await;

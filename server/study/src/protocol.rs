@@ -522,6 +522,22 @@ pub struct Protocol {
 /// says: longer than anyone reads a page or thinks over a query, shorter than a study session.
 pub const DEFAULT_IDLE_AFTER: std::time::Duration = std::time::Duration::from_secs(30 * 60);
 
+/// Whether two protocol texts describe the same study for the data already collected under one of
+/// them: equal but for who may still enrol (`[study] open`, `max_participants`), comments and
+/// layout, none of which changes what a stored record means. A study that has participants may
+/// take such a change (closing it, say); any other waits for a new slug.
+pub fn same_study(a: &str, b: &str) -> bool {
+    fn without_enrolment(text: &str) -> Option<toml::Table> {
+        let mut table: toml::Table = text.parse().ok()?;
+        if let Some(toml::Value::Table(study)) = table.get_mut("study") {
+            study.remove("open");
+            study.remove("max_participants");
+        }
+        Some(table)
+    }
+    a == b || matches!((without_enrolment(a), without_enrolment(b)), (Some(x), Some(y)) if x == y)
+}
+
 /// The longest time limit a protocol may set (minutes): a day.
 pub const MAX_MINUTES: u32 = 24 * 60;
 
@@ -728,6 +744,17 @@ mod tests {
         let text = std::fs::read_to_string(studies().join("hri26.toml")).unwrap();
         assert!(text.contains(replace), "test fixture: {replace}");
         Protocol::parse("hri26.toml", &text.replacen(replace, by, 1))
+    }
+
+    #[test]
+    fn closing_or_resizing_a_study_keeps_it_the_same_study_and_nothing_else_does() {
+        let text = std::fs::read_to_string(studies().join("hri26.toml")).unwrap();
+        let closed = text.replacen("seed = ", "open = false\nmax_participants = 40\nseed = ", 1);
+        assert!(same_study(&text, &closed));
+        assert!(same_study(&text, &format!("# a note\n{text}")), "comments change nothing");
+        assert!(!same_study(&text, &text.replacen("queries = 50", "queries = 40", 1)));
+        assert!(!same_study(&text, &text.replacen("seed = ", "max_minutes = 30\nseed = ", 1)));
+        assert!(!same_study("not toml [", "not toml [".replace('[', "]").as_str()));
     }
 
     #[test]

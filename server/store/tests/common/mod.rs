@@ -679,3 +679,23 @@ pub async fn erasure_leaves_a_tombstone(store: Store) {
     assert_eq!(last.detail, format!("participant {}: erased, 6 rows (withdrawn)", gone.number));
     assert!(!last.detail.contains("PID"), "the audit log names the number, never the id");
 }
+
+/// A study with participants takes a protocol that changes only who may enrol (closing it), and
+/// refuses any other change; pilots alone never hold a protocol in place.
+pub async fn protocol_changes_under_participants(store: Store) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let fewer = text.replacen("queries = 10", "queries = 8", 1);
+    let closed = text.replacen("seed = 7", "seed = 7\nopen = false", 1);
+    let study = store.ensure_study("demo", "Demo", 7, &text).await.unwrap();
+    let pilot = NewParticipant { pilot: true, ..newcomer(study, "t-pilot") };
+    store.create_participant(&pilot).await.unwrap();
+    assert_eq!(store.ensure_study("demo", "Demo", 7, &fewer).await.unwrap(), study, "a pilot holds nothing in place");
+    store.ensure_study("demo", "Demo", 7, &text).await.unwrap();
+    store.create_participant(&newcomer(study, "t-real")).await.unwrap();
+    let refused = store.ensure_study("demo", "Demo", 7, &fewer).await;
+    assert!(matches!(refused, Err(StoreError::Conflict(_))), "{refused:?}");
+    assert_eq!(store.ensure_study("demo", "Demo", 7, &closed).await.unwrap(), study, "closing it is fine");
+    let last = store.audit_log("demo").await.unwrap().pop().unwrap();
+    assert!(last.detail.contains("only who may enrol changed"), "{}", last.detail);
+}
