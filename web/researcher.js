@@ -136,6 +136,7 @@ export async function guarded(fn) {
  * @property {HTMLElement} study
  * @property {HTMLElement} participants
  * @property {HTMLElement} summary the participants by outcome, those turned away, the pilots
+ * @property {HTMLElement} shownCount how many of them the filter shows
  * @property {HTMLElement} jobs
  * @property {HTMLElement} balance
  * @property {HTMLElement} times
@@ -245,27 +246,9 @@ async function refreshStudy() {
     away ? `${away} turned away before joining (${p.screened_out.filter((c) => c.joins).map((c) => `${c.reason} ${c.joins}`).join(', ')})` : '',
     pilots ? `${pilots} pilot${pilots === 1 ? '' : 's'}` : '',
   ].filter(Boolean).join(' · ');
-  update(els.participants, JSON.stringify(p.participants), () => table('participants',
-    [['#', 'num'], ['External id'], ['Device'], ['Step'], ['Answered'], ['Answers'], ['Joined'], ['Finished']],
-    p.participants.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
-      h('td', { class: 'num' }, may('analyst')
-        ? h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))
-        : String(x.number), x.pilot ? h('span', { class: 'tag', title: 'A researcher\'s pilot session: counted nowhere' }, ' pilot') : ''),
-      h('td', {}, x.external_id ?? '—'),
-      h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
-      h('td', {}, x.outcome ? h('span', { class: `tag ${x.outcome === 'completed' ? 'done' : 'failed'}` }, x.outcome.replace('_', ' ')) : fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
-        ...x.skipped_models.map((m) => h('div', { class: 'hint', title: m.error }, `skips ${m.round} ${m.model}: training failed`))),
-      // <progress> draws its own fill: the page's policy allows no style attributes (a bar drawn
-      // with `style` would show full whatever it says)
-      h('td', {}, ...x.answered.map((a) => h('div', {}, h('progress', { class: 'bar', value: String(a.answered), max: String(a.of), 'aria-label': `${a.round}: ${a.answered} of ${a.of} answered` }), `${a.round} ${a.answered}/${a.of}`))),
-      h('td', { class: 'quality' }, qualityCell(x.quality)),
-      h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),
-      h('td', { class: 'nowrap' }, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
-  update(els.jobs, JSON.stringify(j.jobs), () => (j.jobs.length ? table('jobs',
-    [['Participant', 'num'], ['Round'], ['Answers', 'num'], ['Status'], ['Attempts', 'num'], ['Last error']],
-    j.jobs.map((x) => h('tr', {}, h('td', { class: 'num' }, x.participant), h('td', {}, x.round), h('td', { class: 'num' }, x.n_answers),
-      h('td', {}, h('span', { class: `tag ${x.status}` }, x.status)), h('td', { class: 'num' }, x.attempts), h('td', {}, x.error ?? '—'))), 'Training jobs')
-    : h('p', { class: 'hint' }, 'No training jobs yet: they are queued when a participant finishes a round.')));
+  lastParticipants = p.participants;
+  drawParticipants();
+  update(els.jobs, JSON.stringify(j.jobs), () => jobsSummary(j.jobs));
   if (rt) update(els.times, JSON.stringify(rt.rounds), () => table('response-times',
     [['Round'], ['Answers', 'num'], ['Browser mean ms', 'num'], ['median', 'num'], ['p90', 'num'], ['Server mean ms', 'num'], ['median', 'num']],
     rt.rounds.map((r) => h('tr', {}, h('td', {}, r.round), h('td', { class: 'num' }, r.server_ms?.n ?? 0),
@@ -284,6 +267,87 @@ async function refreshStudy() {
   }
 }
 
+/** The participants last read, drawn through the console's filter, search and order. @type {ParticipantOverview[]} */
+let lastParticipants = [];
+/** The filter, search and order of the participants table. */
+const view = { status: 'all', search: '', order: 'joined' };
+
+/** Which participants a status filter keeps. @type {Record<string, (x: ParticipantOverview) => boolean>} */
+const STATUS = {
+  all: () => true,
+  active: (x) => !x.pilot && !x.outcome && !x.idle,
+  idle: (x) => !x.pilot && !x.outcome && x.idle,
+  completed: (x) => !x.pilot && x.outcome === 'completed',
+  ended: (x) => !x.pilot && !!x.outcome && x.outcome !== 'completed',
+  flagged: (x) => !x.pilot && x.quality.flagged,
+  pilots: (x) => x.pilot,
+};
+
+/** Draws the participants table: the status filter, the search by external id or number, the order. */
+function drawParticipants() {
+  const needle = view.search.trim().toLowerCase();
+  const keep = STATUS[view.status] ?? STATUS.all;
+  const shown = lastParticipants
+    .filter(keep)
+    .filter((x) => !needle || String(x.number) === needle || (x.external_id ?? '').toLowerCase().includes(needle));
+  if (view.order === 'active') shown.sort((a, b) => b.last_active_ms - a.last_active_ms);
+  els.shownCount.textContent = shown.length === lastParticipants.length ? '' : `Showing ${shown.length} of ${lastParticipants.length}.`;
+  update(els.participants, JSON.stringify([shown, view]), () => table('participants',
+    [['#', 'num'], ['External id'], ['Device'], ['Step'], ['Answered'], ['Answers'], ['Joined'], ['Finished']],
+    shown.map((x) => h('tr', { 'aria-selected': String(x.number === els.detailNumber) },
+      h('td', { class: 'num' }, may('analyst')
+        ? h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))
+        : String(x.number), x.pilot ? h('span', { class: 'tag', title: 'A researcher\'s pilot session: counted nowhere' }, ' pilot') : ''),
+      h('td', {}, x.external_id ?? '—'),
+      h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
+      h('td', {}, x.outcome ? h('span', { class: `tag ${x.outcome === 'completed' ? 'done' : 'failed'}` }, x.outcome.replace('_', ' ')) : fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
+        ...x.skipped_models.map((m) => h('div', { class: 'hint', title: m.error }, `skips ${m.round} ${m.model}: training failed`))),
+      // <progress> draws its own fill: the page's policy allows no style attributes (a bar drawn
+      // with `style` would show full whatever it says)
+      h('td', {}, ...x.answered.map((a) => h('div', {}, h('progress', { class: 'bar', value: String(a.answered), max: String(a.of), 'aria-label': `${a.round}: ${a.answered} of ${a.of} answered` }), `${a.round} ${a.answered}/${a.of}`))),
+      h('td', { class: 'quality' }, qualityCell(x.quality)),
+      h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),
+      h('td', { class: 'nowrap' }, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
+}
+
+/** The training jobs summarised by status, failures first: the failed, running and queued jobs
+ *  listed, the finished ones counted (all of them one click away).
+ * @param {JobView[]} jobs */
+function jobsSummary(jobs) {
+  if (!jobs.length) return h('p', { class: 'hint' }, 'No training jobs yet: they are queued when a participant finishes a round.');
+  const order = ['failed', 'running', 'queued', 'done'];
+  /** @param {string} st */
+  const count = (st) => jobs.filter((x) => x.status === st).length;
+  const line = h('p', { class: 'summary', id: 'jobs-summary' }, order.filter((st) => count(st)).map((st) => `${count(st)} ${st}`).join(' · '));
+  /** @param {JobView[]} list @param {string} id */
+  const rows = (list, id) => table(id,
+    [['Participant', 'num'], ['Round'], ['Answers', 'num'], ['Status'], ['Attempts', 'num'], ['Last error']],
+    list.map((x) => h('tr', {}, h('td', { class: 'num' }, x.participant), h('td', {}, x.round), h('td', { class: 'num' }, x.n_answers),
+      h('td', {}, h('span', { class: `tag ${x.status}` }, x.status)), h('td', { class: 'num' }, x.attempts), h('td', {}, x.error ?? '—'))), 'Training jobs');
+  const open = [...jobs].filter((x) => x.status !== 'done').sort((a, b) => order.indexOf(a.status) - order.indexOf(b.status));
+  const done = jobs.filter((x) => x.status === 'done');
+  return h('div', {}, line, open.length ? rows(open, 'jobs') : h('p', { class: 'hint' }, 'None failed, running or waiting.'),
+    done.length ? h('details', {}, h('summary', {}, `The ${done.length} finished jobs`), rows(done, 'jobs-done')) : '');
+}
+
+/** The filter, search and order controls above the participants table. */
+function participantControls() {
+  const status = h('select', { id: 'participant-status' },
+    ...[['all', 'Everyone'], ['active', 'Active'], ['idle', 'Idle'], ['completed', 'Completed'], ['ended', 'Ended otherwise'], ['flagged', 'Flagged'], ['pilots', 'Pilots']]
+      .map(([v, label]) => h('option', { value: v, selected: v === view.status }, label)));
+  status.addEventListener('change', () => { view.status = status.value; drawParticipants(); });
+  const search = h('input', { id: 'participant-search', type: 'search', autocomplete: 'off', value: view.search });
+  search.addEventListener('input', () => { view.search = search.value; drawParticipants(); });
+  const order = h('select', { id: 'participant-order' },
+    h('option', { value: 'joined', selected: view.order === 'joined' }, 'Join order'),
+    h('option', { value: 'active', selected: view.order === 'active' }, 'Last active first'));
+  order.addEventListener('change', () => { view.order = order.value; drawParticipants(); });
+  return h('div', { class: 'inline-form filters' },
+    h('label', { for: 'participant-status' }, 'Show'), status,
+    h('label', { for: 'participant-search' }, 'Find (external id or #)'), search,
+    h('label', { for: 'participant-order' }, 'Order'), order, els.shownCount);
+}
+
 /** @param {string} slug */
 function selectStudy(slug) {
   selected = slug;
@@ -292,7 +356,9 @@ function selectStudy(slug) {
   els.detailNumber = undefined;
   els.participants = h('div', { class: 'scroll' });
   els.summary = h('p', { class: 'summary', id: 'participants-summary' });
+  els.shownCount = h('span', { class: 'hint', 'aria-live': 'polite' });
   els.jobs = scrollBox('scroll', 'Training jobs, scrollable');
+  lastParticipants = [];
   els.times = h('div');
   els.balance = scrollBox('scroll', 'Participants per condition, scrollable');
   els.detail = h('section', { class: 'panel', id: 'participant-detail', 'aria-labelledby': 'detail-title', hidden: true });
@@ -305,7 +371,7 @@ function selectStudy(slug) {
   els.study.replaceChildren(
     title,
     h('div', { class: 'columns' },
-      h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.summary, els.participants),
+      h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.summary, participantControls(), els.participants),
       h('div', {},
         h('section', { class: 'panel', 'aria-labelledby': 'jobs-title' }, h('h2', { id: 'jobs-title' }, 'Training jobs'), els.jobs),
         reads ? h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times) : '',

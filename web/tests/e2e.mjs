@@ -582,6 +582,18 @@ async function researcher(browser, streamNotes) {
   const emptyBar = page.locator('#participants progress[value="0"]').first();
   check(await fullBar.getAttribute('value') === await fullBar.getAttribute('max'), 'the finished participant answered every query of the round');
   check(!(await fullBar.screenshot()).equals(await emptyBar.screenshot({ timeout: WAIT })), 'a 0-answered bar is drawn like a full one');
+  // the console's summary, search, filter and the jobs summarised, failures first
+  const summary = await page.locator('#participants-summary').textContent();
+  check(/\d+ participants/.test(summary) && summary.includes('completed'), `the participants summary: ${summary}`);
+  const jobsLine = await page.locator('#jobs-summary').textContent({ timeout: WAIT });
+  check(/\d+ done/.test(jobsLine), `the jobs summarised by status: ${jobsLine}`);
+  await page.getByLabel('Find (external id or #)').fill(externalId);
+  await page.waitForFunction(() => document.querySelectorAll('#participants tbody tr').length === 1, null, { timeout: WAIT });
+  await page.getByLabel('Show', { exact: true }).selectOption('pilots');
+  await page.waitForFunction(() => document.querySelectorAll('#participants tbody tr').length === 0, null, { timeout: WAIT });
+  await page.getByLabel('Show', { exact: true }).selectOption('all');
+  await page.getByLabel('Find (external id or #)').fill('');
+  await row.waitFor({ timeout: WAIT });
   await shot(page, '11-console');
   await audit(page, 'console (study list and participants)');
 
