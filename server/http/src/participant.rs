@@ -241,15 +241,7 @@ async fn join(
     // `{}` when there is nothing to say: the document asks for an object, and so does the server.
     let join: Join = serde_json::from_slice(&b)
         .map_err(|e| AppError::Rejected(StatusCode::UNPROCESSABLE_ENTITY, format!("the join's body: {e}")))?;
-    for (field, id) in
-        [("external_id", &join.external_id), ("study_id", &join.study_id), ("session_id", &join.session_id)]
-    {
-        if let Some(x) = id
-            && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
-        {
-            return Err(AppError::BadRequest(format!("{field}: must be 1-200 printable characters")));
-        }
-    }
+    recruiter_ids_are_printable(&join.external_id, &join.study_id, &join.session_id)?;
     if let Some(k) = &join.join_key
         && (k.is_empty() || k.len() > 100 || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
     {
@@ -403,13 +395,7 @@ async fn screened_out(
     Query(q): Query<ScreenedOutQuery>,
 ) -> Result<Json<EndPage>, AppError> {
     let study = app.studies.get(slug.as_str()).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
-    for (field, id) in [("external_id", &q.external_id), ("study_id", &q.study_id), ("session_id", &q.session_id)] {
-        if let Some(x) = id
-            && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
-        {
-            return Err(AppError::BadRequest(format!("{field}: must be 1-200 printable characters")));
-        }
-    }
+    recruiter_ids_are_printable(&q.external_id, &q.study_id, &q.session_id)?;
     let code = match study.protocol.completion.code(Outcome::ScreenedOut) {
         Some(CompletionCode::Fixed(c)) => Some(c.clone()),
         // A protocol cannot say `generated` here (there is no record to keep it with).
@@ -565,6 +551,23 @@ async fn set_condition_names(
     };
     let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
     app.store.set_condition(p.id, &names).await?;
+    Ok(())
+}
+
+/// The ids a join link carries (the participant's and the recruiter's study and submission ids),
+/// as a join and the screened-out page take them: 1-200 characters, none a control character.
+fn recruiter_ids_are_printable(
+    external_id: &Option<String>,
+    study_id: &Option<String>,
+    session_id: &Option<String>,
+) -> Result<(), AppError> {
+    for (field, id) in [("external_id", external_id), ("study_id", study_id), ("session_id", session_id)] {
+        if let Some(x) = id
+            && (x.is_empty() || x.len() > 200 || x.chars().any(char::is_control))
+        {
+            return Err(AppError::BadRequest(format!("{field}: must be 1-200 printable characters")));
+        }
+    }
     Ok(())
 }
 

@@ -328,6 +328,24 @@ async fn pilots_walk_the_real_flow_and_count_towards_nothing() {
         assert_eq!(v["url"], format!("/join/piloted#pilot={token}"));
         pilots.push(token);
     }
+    // Only an owner opens or erases pilots.
+    let analyst = new_token();
+    let new = attune_store::NewResearcherToken {
+        token_hash: &hash_token(&analyst),
+        label: "analyst",
+        study: None,
+        expires_ms: None,
+        role: attune_store::Role::Analyst,
+        external_ids: false,
+    };
+    app.store.create_researcher_token(&new, &attune_store::Actor::command_line("pi")).await.unwrap();
+    for method in ["POST", "DELETE"] {
+        let (s, e) = call(&app, method, uri, Some(&analyst), None).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("insufficient_role")), "{method}: {e}");
+        let (s, e) = call(&app, method, uri, None, None).await;
+        assert_eq!(s, StatusCode::UNAUTHORIZED, "{method} without a token: {e}");
+    }
+    assert_eq!(app.store.participants(app.studies["piloted"].id).await.unwrap().len(), 2, "no pilot opened by them");
     // Pilots walk the study to its end, with its codes.
     for token in &pilots {
         while do_step(&app, token).await != "done" {}
