@@ -91,7 +91,8 @@ function resumeCodeHelp(slug, number) {
 }
 
 /**
- * A participant's answer quality: flagged with its reasons, or the signs in brief.
+ * A participant's answer quality: flagged or ok, with the reasons and the signs in brief folded
+ * under it.
  * @param {ParticipantQuality} q
  */
 export function qualityCell(q) {
@@ -100,6 +101,11 @@ export function qualityCell(q) {
     q.rounds.map(f).reduce((a, t) => ({ hits: a.hits + t.hits, of: a.of + t.of }), { hits: 0, of: 0 });
   const [rep, fit, fast] = [sum((r) => r.repeats), sum((r) => r.held_out), sum((r) => r.fast)];
   const brief = `repeats ${share(rep)} · fit ${share(fit)} · fast ${share(fast)}`;
-  if (!q.flagged) return h('span', { class: 'hint', title: 'repeats agreeing · held-out answers their own model predicts · answers faster than the protocol allows' }, brief);
-  return h('div', {}, h('span', { class: 'tag failed' }, 'flagged'), ...q.reasons.map((r) => h('div', { class: 'hint' }, r)));
+  // One line per row, the signs and reasons one click away: a table of hundreds stays scannable.
+  const legend = 'repeats agreeing · held-out answers their own model predicts · answers faster than the protocol allows';
+  if (!q.flagged) {
+    return h('details', { class: 'quality-detail' }, h('summary', { class: 'hint' }, 'ok'), h('div', { class: 'hint', title: legend }, brief));
+  }
+  return h('details', { class: 'quality-detail' }, h('summary', {}, h('span', { class: 'tag failed' }, 'flagged')),
+    ...q.reasons.map((r) => h('div', { class: 'hint' }, r)), h('div', { class: 'hint', title: legend }, brief));
 }
