@@ -319,16 +319,20 @@ async fn participants(
     Ok(Json(Participants { study: slug, participants: out, outcomes, screened_out }))
 }
 
+/// The participant of a study with this number, or 404 naming the study and the number.
+async fn numbered(app: &AppState, s: &crate::StudyRuntime, number: i64) -> Result<attune_store::Participant, AppError> {
+    app.store
+        .participant_by_number(s.id, number)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("study `{}` has no participant {number}", s.protocol.slug)))
+}
+
 async fn participant_answers(
     app: &AppState,
     s: &crate::StudyRuntime,
     number: i64,
 ) -> Result<(attune_store::Participant, Vec<AnswerRecord>), AppError> {
-    let p = app
-        .store
-        .participant_by_number(s.id, number)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("study `{}` has no participant {number}", s.protocol.slug)))?;
+    let p = numbered(app, s, number).await?;
     let answers = app.store.answers(p.id).await?;
     Ok((p, answers))
 }
@@ -618,11 +622,7 @@ async fn new_resume_code(
     ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Own>,
     Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<NewResumeCode>, AppError> {
-    let p = app
-        .store
-        .participant_by_number(s.id, number)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("study `{slug}` has no participant {number}")))?;
+    let p = numbered(&app, &s, number).await?;
     if p.finished_ms.is_some() {
         return Err(AppError::Conflict(format!(
             "participant {number} has finished: there is nothing to resume, and their completion code is shown \
@@ -665,11 +665,7 @@ async fn erase(
     ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Own>,
     Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<ErasedParticipant>, AppError> {
-    let p = app
-        .store
-        .participant_by_number(s.id, number)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("study `{slug}` has no participant {number}")))?;
+    let p = numbered(&app, &s, number).await?;
     if p.ending.as_ref().is_some_and(|e| e.outcome == Outcome::Withdrawn) {
         return Err(AppError::Conflict(format!("participant {number} was erased already")));
     }
