@@ -8,10 +8,11 @@ import { start } from './screens/join.js';
 import { consent } from './screens/consent.js';
 import { instructions } from './screens/instructions.js';
 import { preference } from './screens/preference.js';
-import { queryScreen } from './screens/query.js';
+import { attentionCheck, queryScreen } from './screens/query.js';
+import { comprehension } from './screens/comprehension.js';
 import { questionnaire } from './screens/questionnaire.js';
 import { breakScreen } from './screens/break.js';
 import { likert, ranking } from './screens/inspect.js';
 import { done } from './screens/done.js';
 
-startPage({ consent, instructions, preference, query: queryScreen, questionnaire, break: breakScreen, likert, ranking, done }, start);
+startPage({ consent, instructions, comprehension, preference, query: queryScreen, attention_check: attentionCheck, questionnaire, break: breakScreen, likert, ranking, done }, start);

@@ -72,7 +72,8 @@ export const fmtStep = (s) => {
   const n = typeof s.index === 'number' ? s.index + 1 : '';
   /** @type {Record<string, string>} */
   const what = {
-    consent: 'Consent', instructions: `Instructions, page ${n}`, preference: 'Written preference', query: `Query ${n}`,
+    consent: 'Consent', instructions: `Instructions, page ${n}`, comprehension: `Comprehension quiz, try ${n}`,
+    attention_check: `Attention check ${n}`, preference: 'Written preference', query: `Query ${n}`,
     questionnaire: `Questionnaire ${s.questionnaire ?? ''}`, break: 'Break (models training)', likert: `Likert, model ${n}`,
     ranking: 'Ranking', done: 'Done',
   };

@@ -74,7 +74,28 @@ export {};
  * @typedef {StepBase & { kind: 'instructions', page: number, pages: number, text: string,
  *   example: WorkedExample | null }} InstructionsStep `page` from 0; the example only on the last page
  */
+/**
+ * A question of the comprehension quiz (which option is right is never sent).
+ * @typedef {object} QuizItem
+ * @property {string} question
+ * @property {string[]} options
+ */
+/**
+ * A try at the quiz, as the next try shows it.
+ * @typedef {object} QuizTry
+ * @property {number[]} chosen the option chosen per question, from 0
+ * @property {number[]} wrong the questions answered wrongly, from 0
+ */
+/**
+ * @typedef {StepBase & { kind: 'comprehension', attempt: number, tries: number, questions: QuizItem[],
+ *   last_try: QuizTry | null, instructions: string[] }} ComprehensionStep `attempt` from 0; the instructions to read again
+ */
 /** @typedef {StepBase & { kind: 'preference', round: RoundInfo, prompt: string }} PreferenceStep */
+/**
+ * @typedef {StepBase & { kind: 'attention_check', round: RoundInfo, check: number, answered: number, total: number,
+ *   prompt: string, environment: string, feature: string, context: string, states: [number[], number[]] }} AttentionCheckStep
+ *   the query screen with a question that says which answer to give; `states` are the last query's
+ */
 /** @typedef {StepBase & { kind: 'query', round: RoundInfo, index: number, total: number, prompt: string }} QueryStep */
 /**
  * @typedef {StepBase & { kind: 'questionnaire', round: RoundInfo, questionnaire: string,
@@ -107,8 +128,8 @@ export {};
 
 /**
  * The step a participant is on (`GET /api/session/step`, and each answer's or completion's reply).
- * @typedef {ConsentStep | InstructionsStep | PreferenceStep | QueryStep | QuestionnaireStep
- *   | BreakStep | LikertStep | RankingStep | DoneStep} StepView
+ * @typedef {ConsentStep | InstructionsStep | ComprehensionStep | PreferenceStep | QueryStep | AttentionCheckStep
+ *   | QuestionnaireStep | BreakStep | LikertStep | RankingStep | DoneStep} StepView
  */
 /** @typedef {StepView['kind']} StepKind */
 
@@ -178,11 +199,13 @@ export {};
 
 /**
  * `POST /api/session/steps`'s body: a step completed. `text` for the preference, `values` for a
- * questionnaire, a Likert page and the ranking (the rank of each model, in model order).
+ * questionnaire, a Likert page, the ranking (the rank of each model, in model order) and a try
+ * at the quiz (the option chosen per question), `answer` for an attention check.
  * @typedef {object} Completion
- * @property {'consent' | 'instructions' | 'preference' | 'questionnaire' | 'likert' | 'ranking'} kind
+ * @property {'consent' | 'instructions' | 'comprehension' | 'attention_check' | 'preference' | 'questionnaire' | 'likert' | 'ranking'} kind
  * @property {string} [text]
  * @property {number[]} [values]
+ * @property {Answer} [answer]
  * @property {string} [at]
  */
 
@@ -395,6 +418,7 @@ export {};
  * @property {boolean} flagged
  * @property {string[]} reasons in words, empty when not flagged
  * @property {{ round: string, repeats: Tally, held_out: Tally, fast: Tally }[]} rounds
+ * @property {Tally} attention attention checks answered as asked, of those answered
  */
 
 /**

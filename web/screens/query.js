@@ -8,21 +8,53 @@ import { describeState } from '../format.js';
 import {
   announce, api, guard, keyDown, presetButtons, render, screen, sharedView, touchScreen, viewListeners, whenLeaving,
 } from '../participant.js';
-/** @import { Answer, AnswerAck, AnswerBody, Camera, CameraPreset, InteractionEvent, QueryStep, QueryView } from '../types.js' */
+/** @import { Answer, AnswerAck, AnswerBody, AttentionCheckStep, Camera, CameraPreset, CompletionAck, InteractionEvent, QueryStep, QueryView } from '../types.js' */
 
 /** The answer each key gives. @type {Record<string, Answer>} */
 const ANSWER_KEYS = { a: 'state1', s: 'equal', d: 'state2' };
 
 /**
  * @param {QueryStep} step
- * @param {boolean} same whether the last step was a query too
  */
-export async function queryScreen(step, same) {
+export async function queryScreen(step) {
   // The step already says i of N; the query route gives the states and marks the query served.
   /** @type {QueryView | null} */
   const served = await api('GET', '/api/session/query').catch((e) => { guard(() => { throw e; }); return null; });
   if (!served) return undefined;
   const q = served;
+  return pairScreen(step, q, {
+    title: `Query ${q.index + 1} of ${q.total}`,
+    answered: q.index,
+    post: (answer, clientMs, events) => {
+      /** @type {AnswerBody} */
+      const body = { round: q.round, index: q.index, answer, client_ms: clientMs, events };
+      return api('POST', '/api/session/answer', body);
+    },
+  });
+}
+
+/**
+ * An attention check: the query screen again, the states of the query just answered, and a
+ * question that says which answer to give. It is answered like a query, but completed as a step
+ * (it is not a query: nothing is trained on it).
+ * @param {AttentionCheckStep} step
+ */
+export async function attentionCheck(step) {
+  const q = { index: step.answered, total: step.total, prompt: step.prompt, environment: step.environment, feature: step.feature, context: step.context, states: step.states };
+  return pairScreen(step, q, {
+    title: 'A question in between',
+    answered: step.answered,
+    post: (answer) => api('POST', '/api/session/steps', { kind: 'attention_check', answer, at: step.at }),
+  });
+}
+
+/**
+ * The screen of a pair of states and the three answers.
+ * @param {QueryStep | AttentionCheckStep} step
+ * @param {Pick<QueryView, 'index' | 'total' | 'prompt'> & Partial<QueryView>} q what is shown: the question and the states
+ * @param {{ title: string, answered: number, post: (answer: Answer, clientMs: number, events: InteractionEvent[]) => Promise<AnswerAck | CompletionAck> }} how
+ */
+async function pairScreen(step, q, how) {
   const v = sharedView();
   /** @type {InteractionEvent[]} */
   const events = [];
@@ -49,10 +81,10 @@ export async function queryScreen(step, same) {
   ];
   const answers = choices.map(([value, text, key, cls]) => h('button', { class: `answer ${cls}`, dataset: { answer: value }, onclick: () => submit(value, 'button') }, text, ' ', h('kbd', {}, key)));
   const hint = h('p', { class: 'hint', id: 'answer-hint', 'aria-live': 'polite' });
-  const progress = h('progress', { max: q.total, value: q.index, 'aria-labelledby': 'progress-label' });
-  const progressLabel = h('span', { id: 'progress-label', class: 'hint' }, `${q.index} of ${q.total} answered`);
+  const progress = h('progress', { max: q.total, value: how.answered, 'aria-labelledby': 'progress-label' });
+  const progressLabel = h('span', { id: 'progress-label', class: 'hint' }, `${how.answered} of ${q.total} answered`);
 
-  const { heading, section } = screen(`Query ${q.index + 1} of ${q.total}`);
+  const { heading, section } = screen(how.title);
   heading.id = 'query-count';
   heading.classList.add('query-count');
   section.classList.add('query-screen');
@@ -107,14 +139,11 @@ export async function queryScreen(step, same) {
     busy = true;
     refresh();
     log({ kind: 'answer', answer, via });
-    /** @type {AnswerBody} */
-    const body = { round: q.round, index: q.index, answer, client_ms: t(), events };
     // busy stays set once the answer is stored: this screen is being replaced, and a second
     // click in between must not post again.
     await guard(async () => {
       try {
-        /** @type {AnswerAck} */
-        const r = await api('POST', '/api/session/answer', body);
+        const r = await how.post(answer, t(), events);
         announce(`Answer saved.${r.step.kind === 'query' ? ` Query ${r.step.index + 1} of ${r.step.total}.` : ''}`);
         render(r.step);
       } catch (e) {

@@ -1003,6 +1003,146 @@ async function labComputer(browser) {
   await context.close();
 }
 
+/** Consent and the one instruction page of a demo-shaped study. */
+async function consentAndInstructions(page) {
+  await stepIs(page, 'consent');
+  await page.getByLabel('I have read the information above and agree to take part.').check();
+  await page.getByRole('button', { name: 'Start the study' }).click();
+  await stepIs(page, 'instructions');
+  await page.getByRole('button', { name: 'I understand, begin' }).click();
+}
+
+/** Answers the query on show in the browser: State 2 looked at, then `answer`. */
+async function answerInBrowser(page, answer) {
+  await page.getByRole('button', { name: /^Show State 2/ }).click();
+  await page.locator(`.answer[data-answer="${answer}"]`).click();
+}
+
+/** The session token this browser keeps for `slug`. */
+const sessionToken = (page, slug) => page.evaluate((k) => JSON.parse(localStorage.getItem(k) ?? '{}').token, `attune.session.${slug}`);
+
+/** The comprehension quiz and the attention checks (`checked`: checks after the 3rd and 6th
+ *  answers, the study ended after two failed): a wrong try at the quiz then a right one, a
+ *  passed and a failed check; then one participant who fails both checks and one who fails the
+ *  quiz twice, each sent back to the recruiter with their outcome's code. */
+async function checks(browser) {
+  log('checks: the quiz (wrong, then right), a passed and a failed attention check');
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await recruiterSite(context);
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  const id = `e2e-checks-${started}`;
+  await page.goto(`${URL_}/join/checked?PROLIFIC_PID=${id}`);
+  await consentAndInstructions(page);
+  await stepIs(page, 'comprehension');
+  await shot(page, '03a-comprehension');
+  await audit(page, 'comprehension quiz');
+  await page.getByRole('radio', { name: 'State 1', exact: true }).check();
+  await page.getByRole('radio', { name: 'No: I answer by my own preference' }).check();
+  await page.getByRole('button', { name: 'Check my answers' }).click();
+  await page.locator('.quiz.wrong').waitFor({ timeout: WAIT });
+  const lead = await page.locator('main .lead').textContent();
+  check(lead.includes('question 1 was not answered right') && lead.includes('This is your last try.'), `the second try says what was wrong: ${lead}`);
+  check(await page.locator('details.reread').getAttribute('open') !== null, 'the instructions are open to read again');
+  check(await page.getByRole('radio', { name: 'No: I answer by my own preference' }).isChecked(), 'a right answer stays chosen');
+  await shot(page, '03b-comprehension-second-try');
+  await audit(page, 'comprehension quiz (second try)');
+  await page.getByRole('radio', { name: 'States are equal' }).check();
+  await page.getByRole('button', { name: 'Check my answers' }).click();
+  await stepIs(page, 'preference');
+  await page.locator('#preference-text').fill('Far from a hot stove, anywhere near a cold one.');
+  await page.getByRole('button', { name: 'Continue' }).click();
+  for (let i = 1; i <= 3; i++) {
+    await queryShown(page, i);
+    await answerInBrowser(page, 'state1');
+  }
+  await stepIs(page, 'attention_check');
+  const prompt = (await page.locator('#query-prompt').textContent()).trim();
+  check(prompt.includes('choose “States are equal”'), `the check's question says what to answer: ${prompt}`);
+  check((await heading(page)) === 'A question in between', `a check is not numbered as a query: ${await heading(page)}`);
+  await stateDrawn(page, 1);
+  await shot(page, '04c-attention-check');
+  await audit(page, 'attention check');
+  await answerInBrowser(page, 'equal');
+  await queryShown(page, 4);
+  for (let i = 4; i <= 6; i++) {
+    await queryShown(page, i);
+    await answerInBrowser(page, 'state2');
+  }
+  await stepIs(page, 'attention_check');
+  await answerInBrowser(page, 'state2'); // the second check asks for State 1: failed, and the study goes on
+  await queryShown(page, 7);
+  const auth = { Authorization: `Bearer ${RESEARCHER}` };
+  const csv = await (await fetch(`${URL_}/api/researcher/studies/checked/export/checks.csv`, { headers: auth })).text();
+  for (const row of ['0,comprehension,,0,,"[1,1]","[0,1]",false', '0,comprehension,,1,,"[1,1]","[1,1]",true', '0,attention,stove,0,3,equal,equal,true', '0,attention,stove,1,6,state1,state2,false']) {
+    check(csv.split('\n').includes(row), `checks.csv has ${row}:\n${csv}`);
+  }
+  const list = await (await fetch(`${URL_}/api/researcher/studies/checked/participants`, { headers: auth })).json();
+  const first = list.participants.find((p) => p.external_id === id);
+  check(first?.quality.reasons.includes('failed 1 of 2 attention checks') && first.answered[0].answered === 6,
+    `one failed check is a quality reason, and the checks are not answers: ${JSON.stringify(first)}`);
+  check(errors.length === 0, `the checks had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+
+  log('checks: two failed attention checks end the study with their code');
+  const careless = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await recruiterSite(careless);
+  const second = await careless.newPage();
+  const other = `e2e-careless-${started}`;
+  await second.goto(`${URL_}/join/checked?PROLIFIC_PID=${other}`);
+  await consentAndInstructions(second);
+  await stepIs(second, 'comprehension');
+  await second.getByRole('radio', { name: 'States are equal' }).check();
+  await second.getByRole('radio', { name: 'No: I answer by my own preference' }).check();
+  await second.getByRole('button', { name: 'Check my answers' }).click();
+  await stepIs(second, 'preference');
+  await second.locator('#preference-text').fill('Whatever.');
+  await second.getByRole('button', { name: 'Continue' }).click();
+  await queryShown(second, 1);
+  // The queries and the first check by the API; the second check in the browser.
+  const token = await sessionToken(second, 'checked');
+  const headers = { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' };
+  for (let k = 0; k < 2; k++) {
+    await answerRestByApi(token);
+    const { step } = await (await fetch(`${URL_}/api/session/step`, { headers })).json();
+    check(step.kind === 'attention_check', `check ${k + 1} comes after its answers: ${step.kind}`);
+    if (k === 1) break;
+    const r = await fetch(`${URL_}/api/session/steps`, { method: 'POST', headers, body: JSON.stringify({ kind: 'attention_check', answer: 'state2', at: step.at }) });
+    check(r.ok, `a failed check is taken: ${r.status}`);
+  }
+  await second.reload();
+  await stepIs(second, 'attention_check');
+  await answerInBrowser(second, 'state2');
+  await stepIs(second, 'done');
+  await endPageIs(second, 'failed_checks', 'CFAILED', `https://recruiter.example/complete?cc=CFAILED&pid=${other}`);
+  await shot(second, '10b-failed-checks');
+  await audit(second, 'failed checks');
+  await second.waitForURL(/^https:\/\/recruiter\.example\//, { timeout: WAIT });
+  await careless.close();
+
+  log('checks: the quiz failed on both tries screens out, with its code');
+  const guessing = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await recruiterSite(guessing);
+  const third = await guessing.newPage();
+  const guesser = `e2e-guesser-${started}`;
+  await third.goto(`${URL_}/join/checked?PROLIFIC_PID=${guesser}`);
+  await consentAndInstructions(third);
+  for (let k = 0; k < 2; k++) {
+    await stepIs(third, 'comprehension');
+    await third.getByRole('radio', { name: 'State 2', exact: true }).check();
+    await third.getByRole('radio', { name: 'Yes', exact: true }).check();
+    await third.getByRole('button', { name: 'Check my answers' }).click();
+    if (k === 0) await third.locator('.quiz.wrong').first().waitFor({ timeout: WAIT });
+  }
+  await stepIs(third, 'done');
+  await endPageIs(third, 'screened_out', 'CSCREEN', `https://recruiter.example/complete?cc=CSCREEN&pid=${guesser}`);
+  check((await third.locator('main').textContent()).includes('questions on the instructions'), 'the page says why it ended');
+  await third.getByRole('button', { name: 'Stay on this page' }).click();
+  await audit(third, 'screened out by the quiz');
+  await guessing.close();
+}
+
 /** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
 /** A new participant on a study closed to new participants: told so, and nothing is stored. */
 async function closedStudy(browser) {
@@ -1080,6 +1220,7 @@ try {
   await withdrawal(browser);
   await pilotSession(browser);
   await labComputer(browser);
+  await checks(browser);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);

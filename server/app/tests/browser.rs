@@ -66,6 +66,21 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     // and the demo as a paid study (`paid`), whose consent a participant declines
     let paid = demo.replacen("slug = \"demo\"", "slug = \"paid\"", 1);
     std::fs::write(studies.join("paid.toml"), format!("{paid}{completion}")).unwrap();
+    // and with a comprehension quiz and two attention checks (`checked`), ended after two failed
+    let checked = demo.replacen("slug = \"demo\"", "slug = \"checked\"", 1).replacen(
+        "queries = 10",
+        "queries = 10\nattention_checks = [{ after = 3, answer = \"equal\" }, { after = 6, answer = \"state1\" }]",
+        1,
+    );
+    let checks = "\n[comprehension]\ntries = 2\n[[comprehension.questions]]\n\
+                  question = \"What do you answer when both states respect the feature equally well?\"\n\
+                  options = [\"State 1\", \"States are equal\", \"State 2\"]\nanswer = \"States are equal\"\n\
+                  [[comprehension.questions]]\nquestion = \"Is there a right answer to a query?\"\n\
+                  options = [\"Yes\", \"No: I answer by my own preference\"]\nanswer = \"No: I answer by my own preference\"\n\
+                  [attention]\nend_after_failures = 2\n";
+    let codes =
+        completion.replacen("withdrawn = \"CWITHDRW\"", "withdrawn = \"CWITHDRW\"\nfailed_checks = \"CFAILED\"", 1);
+    std::fs::write(studies.join("checked.toml"), format!("{checked}{checks}{codes}")).unwrap();
     let server = serve_studies(&db, &studies, &[]);
 
     let shots = if std::env::var_os("ATTUNE_UPDATE_SCREENSHOTS").is_some_and(|v| v == "1") {

@@ -128,9 +128,14 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
     // A paid study's settings are printed as they are to be entered on the recruiting platform.
     let paid = dir.join("paid.toml");
     let demo = std::fs::read_to_string(studies.join("demo.toml")).unwrap();
-    let text = demo.replacen("seed = 7", "seed = 7\nmax_minutes = 45", 1)
-        + "\n[completion]\nredirect = \"https://app.prolific.com/submissions/complete?cc={code}\"\n\
-           [completion.codes]\ncompleted = \"C1A2B3C4\"\nscreened_out = \"CSCREEN\"\ntimed_out = \"generated\"\n";
+    let text = demo.replacen("seed = 7", "seed = 7\nmax_minutes = 45", 1).replacen(
+        "queries = 10",
+        "queries = 10\nattention_checks = [{ after = 4, answer = \"state2\" }]",
+        1,
+    ) + "\n[completion]\nredirect = \"https://app.prolific.com/submissions/complete?cc={code}\"\n\
+           [completion.codes]\ncompleted = \"C1A2B3C4\"\nscreened_out = \"CSCREEN\"\ntimed_out = \"generated\"\n\
+           [comprehension]\n[[comprehension.questions]]\nquestion = \"q\"\noptions = [\"a\", \"b\"]\nanswer = \"a\"\n\
+           [attention]\nend_after_failures = 1\n";
     std::fs::write(&paid, &text).unwrap();
     let out = attune().args(["study", "check"]).arg(&paid).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -143,6 +148,8 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
         "declined: no code",
         "screened_out: CSCREEN",
         "timed_out: generated per participant",
+        "comprehension quiz: 1 questions, 2 tries (then screened_out)",
+        "attention checks: stove after 4 (state2); failed_checks after 1 failed",
     ] {
         assert!(printed.contains(line), "`{line}` in:\n{printed}");
     }

@@ -165,6 +165,6 @@ async fn digest(app: &AppState, s: &Arc<StudyRuntime>, p: &Participant) -> Resul
     let progress = app.progress(&session).await?;
     let jobs = app.store.jobs(p.id).await?;
     let steps = app.store.completed_steps(p.id).await?;
-    let quality = crate::quality::participant_quality(&app.store, s, p).await?;
+    let quality = crate::quality::participant_quality(&app.store, s, p, &steps).await?;
     Ok(Digest { progress, jobs, steps, quality })
 }

@@ -13,6 +13,8 @@ pub use attune_report::Format;
 use attune_report::{BundleWriter, RowEncoder};
 use attune_store::{Role, Store};
 use attune_study::protocol::QuerySlot;
+use attune_study::step_key::StepKey;
+use attune_study::step_payload::StepPayload;
 use axum::body::Bytes;
 use serde_json::{Value, json};
 use std::io::Write;
@@ -57,7 +59,7 @@ const PARTICIPANTS: &[(&str, &str)] = &[
     ("pilot", "true for a researcher's pilot session (in an export only when asked for with include_pilots)"),
     (
         "outcome",
-        "how their part ended: completed, declined, timed_out, failed_checks or withdrawn; empty while they are still taking part",
+        "how their part ended: completed, declined, screened_out (the comprehension quiz failed on every try), timed_out, failed_checks or withdrawn; empty while they are still taking part",
     ),
     ("outcome_ms", "when it ended, Unix milliseconds, empty while they are still taking part"),
 ];
@@ -117,11 +119,11 @@ const STEPS: &[(&str, &str)] = &[
     ("participant", "join order within the study"),
     (
         "step",
-        "consent, instructions:PAGE, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND",
+        "consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND",
     ),
     (
         "payload",
-        "JSON as submitted: {text} for preferences, {values} for questionnaires (SUS 1-5, NASA-TLX 0-20), {model, values} for Likert (1-7, S2 negatively worded, stored as given), {ranks} for rankings",
+        "JSON as submitted: {text} for preferences, {values} for questionnaires (SUS 1-5, NASA-TLX 0-20), {model, values} for Likert (1-7, S2 negatively worded, stored as given), {ranks} for rankings, {chosen, wrong} for a try at the quiz, {answer, expected} for an attention check (checks.csv has them as rows)",
     ),
 ];
 
@@ -183,6 +185,25 @@ const PAIRS: &[(&str, &str)] = &[
     ("q7", "Jaco joint 7 angle of the collision-free configuration shown, rad"),
 ];
 
+/// Every attention check and every try at the comprehension quiz, passed or failed: what a
+/// researcher approves or rejects a paid submission by.
+const CHECKS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    (
+        "check",
+        "attention (an instructed-response check among a round's queries) or comprehension (a try at the quiz after the instructions)",
+    ),
+    ("round", "round id of an attention check; empty for the quiz"),
+    ("index", "which of the round's attention_checks (0-based), or which try at the quiz (0-based)"),
+    ("after", "the round's answers given before the attention check; empty for the quiz"),
+    (
+        "expected",
+        "the answer the check's question asked for (state1, state2, equal), or the quiz's right options as a JSON list of 0-based indices, one per question",
+    ),
+    ("given", "the answer given, or the options chosen (a JSON list, one per question)"),
+    ("passed", "true if given is what was expected"),
+];
+
 /// The audit log, in an owner's exports only.
 const AUDIT: &[(&str, &str)] = &[
     ("id", "the line's number, in the order written"),
@@ -199,7 +220,7 @@ const AUDIT: &[(&str, &str)] = &[
 
 /// The names of the exportable tables (`audit` for owners only).
 pub const TABLES: &[&str] =
-    &["participants", "answers", "steps", "jobs", "models", "pairs", "quality", "choices", "audit"];
+    &["participants", "answers", "steps", "checks", "jobs", "models", "pairs", "quality", "choices", "audit"];
 
 /// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
 /// exported as the text itself rather than lost).
@@ -218,6 +239,7 @@ fn columns(table: &str) -> Option<&'static [(&'static str, &'static str)]> {
         "pairs" => PAIRS,
         "quality" => QUALITY,
         "choices" => CHOICES,
+        "checks" => CHECKS,
         "audit" => AUDIT,
         _ => return None,
     })
@@ -527,6 +549,9 @@ async fn participant_rows(
         "steps" => {
             seen.digest.steps.iter().map(|(step, payload)| vec![number.clone(), json!(step), json!(payload)]).collect()
         }
+        "checks" => {
+            seen.digest.steps.iter().filter_map(|(step, payload)| check_row(study, p.number, step, payload)).collect()
+        }
         "jobs" => seen
             .digest
             .jobs
@@ -550,6 +575,42 @@ async fn participant_rows(
             .collect(),
         other => return Err(AppError::Internal(format!("no table `{other}` per participant"))),
     })
+}
+
+/// A completed step's row of [`CHECKS`], if it is a check.
+fn check_row(study: &StudyRuntime, number: i64, step: &StepKey, payload: &StepPayload) -> Option<Vec<Value>> {
+    let protocol = &study.protocol;
+    let passed = json!(!payload.failed_check());
+    match (step, payload) {
+        (StepKey::AttentionCheck { round, check }, StepPayload::Check { answer, expected }) => {
+            let after = protocol.rounds.iter().find(|r| r.id == *round).and_then(|r| r.attention_checks.get(*check));
+            Some(vec![
+                json!(number),
+                json!("attention"),
+                json!(round),
+                json!(check),
+                after.map(|c| json!(c.after)).unwrap_or(Value::Null),
+                json!(expected),
+                json!(answer),
+                passed,
+            ])
+        }
+        (StepKey::Comprehension { attempt }, StepPayload::Quiz { chosen, .. }) => {
+            let right: Option<Vec<usize>> =
+                protocol.comprehension.as_ref().map(|q| q.questions.iter().map(|q| q.correct).collect());
+            Some(vec![
+                json!(number),
+                json!("comprehension"),
+                Value::Null,
+                json!(attempt),
+                Value::Null,
+                right.map(|r| json!(r)).unwrap_or(Value::Null),
+                json!(chosen),
+                passed,
+            ])
+        }
+        _ => None,
+    }
 }
 
 /// The rows of [`PAIRS`]: per round and query, state 1 then state 2.

@@ -42,6 +42,8 @@ pub mod web;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
+mod tests_checks;
+#[cfg(test)]
 mod tests_outcomes;
 
 use attune_learn::{InputSpace, StateScaling};
@@ -573,8 +575,18 @@ impl AppState {
         let steps = self.store.completed_steps(s.participant.id).await?;
         let answers = self.store.answer_counts(s.participant.id).await?;
         let jobs = self.store.jobs(s.participant.id).await?;
-        let keys: Vec<StepKey> = steps.into_iter().map(|(k, _)| k).collect();
         let mut p = Progress::new(protocol);
+        for (key, payload) in &steps {
+            match key {
+                StepKey::Comprehension { .. } => {
+                    p.quiz_tries += 1;
+                    p.quiz_passed |= !payload.failed_check();
+                }
+                StepKey::AttentionCheck { .. } => p.failed_checks += usize::from(payload.failed_check()),
+                _ => {}
+            }
+        }
+        let keys: Vec<StepKey> = steps.into_iter().map(|(k, _)| k).collect();
         p.consent = keys.contains(&StepKey::Consent);
         p.instruction_pages = keys.iter().filter(|k| matches!(k, StepKey::Instructions { .. })).count();
         for (i, r) in protocol.rounds.iter().enumerate() {
@@ -592,6 +604,7 @@ impl AppState {
             p.rounds[i] = RoundProgress {
                 preference: count(|k| matches!(k, StepKey::Preference { .. })) > 0,
                 answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
+                checks: count(|k| matches!(k, StepKey::AttentionCheck { .. })),
                 questionnaires: count(|k| matches!(k, StepKey::Questionnaire { .. })),
                 models_ready: of_round.iter().filter(ended).count() >= r.models_after.len(),
                 skipped,

@@ -353,14 +353,20 @@ async fn join(
     Ok((StatusCode::CREATED, Json(joined)))
 }
 
-/// 409 `study_ended` for a participant whose part has ended, or whose time has just run out
-/// (which ends it now): nothing more is taken from them.
+/// 409 `study_ended` for a participant whose part has ended, whose time has just run out, or
+/// whose failed checks end it (which ends it now): nothing more is taken from them.
 async fn ended_or_out_of_time(app: &AppState, s: &Session, step: &Step) -> Result<(), AppError> {
     let ended = app.store.ending_of(s.participant.id).await?.is_some();
-    if ended || out_of_time(app, s, step).await? {
-        if !ended {
-            end_participation(app, s, Outcome::TimedOut).await?;
-        }
+    if ended {
+        return Err(attune_store::StoreError::Ended.into());
+    }
+    let ends = match step {
+        Step::Stopped { outcome } => Some(*outcome),
+        _ if out_of_time(app, s, step).await? => Some(Outcome::TimedOut),
+        _ => None,
+    };
+    if let Some(outcome) = ends {
+        end_participation(app, s, outcome).await?;
         return Err(attune_store::StoreError::Ended.into());
     }
     Ok(())
@@ -634,6 +640,24 @@ pub struct RoundInfo {
     pub of: usize,
 }
 
+/// A question of the comprehension quiz as the page shows it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct QuizItem {
+    /// The question.
+    pub question: String,
+    /// The options, in order; the completion's `values` give the chosen one's index per question.
+    pub options: Vec<String>,
+}
+
+/// A try at the quiz as the next try's page shows it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct QuizTry {
+    /// The option chosen per question (0-based).
+    pub chosen: Vec<usize>,
+    /// The questions answered wrongly (0-based).
+    pub wrong: Vec<usize>,
+}
+
 /// The worked example on the last instruction page.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct WorkedExample {
@@ -667,12 +691,48 @@ pub enum StepScreen {
         /// The worked example, on the last page only.
         example: Option<WorkedExample>,
     },
+    /// The comprehension quiz after the instructions: every question on one page.
+    Comprehension {
+        /// This try (0-based).
+        attempt: usize,
+        /// Tries the quiz gives in all; after the last one failed the study ends.
+        tries: usize,
+        /// The questions with their options (which option is right is never sent).
+        questions: Vec<QuizItem>,
+        /// The last try's choices and which of them were wrong; none on the first try.
+        last_try: Option<QuizTry>,
+        /// The instruction pages, to read again before another try.
+        instructions: Vec<String>,
+    },
     /// The written preference before a round's queries.
     Preference {
         /// The round.
         round: RoundInfo,
         /// What to write about.
         prompt: String,
+    },
+    /// An attention check among a round's queries: the query screen, with a question that says
+    /// which answer to give. Completed with `answer`; never counted as a query.
+    AttentionCheck {
+        /// The round.
+        round: RoundInfo,
+        /// Which of the round's checks (0-based).
+        check: usize,
+        /// Queries of the round answered so far.
+        answered: usize,
+        /// Queries in the round.
+        total: usize,
+        /// The question: which answer to give.
+        prompt: String,
+        /// The environment.
+        environment: Environment,
+        /// The round's feature.
+        feature: BaseFeature,
+        /// The round's context element.
+        context: ContextElement,
+        /// The two states shown (the round's last answered query's), each in
+        /// `attune_sim::STATE_LAYOUT` order; the stream draws them as for a query.
+        states: Vec<Vec<f32>>,
     },
     /// A contextual feature query (its states come from `GET /api/session/query`).
     Query {
@@ -845,7 +905,14 @@ fn end_view(s: &Session, ending: attune_store::Ending) -> StepView {
         study_id: p.recruiter_study.as_deref(),
         session_id: p.recruiter_session.as_deref(),
     };
-    let page = EndPage::of(&s.study.protocol, ending.outcome, ending.code, ids);
+    let mut page = EndPage::of(&s.study.protocol, ending.outcome, ending.code, ids);
+    // Someone who joined is screened out only by the comprehension quiz, and what they gave is
+    // kept (unlike those turned away before joining).
+    if ending.outcome == Outcome::ScreenedOut {
+        page.message = "The answers to the questions on the instructions were not right within the tries the study \
+                        gives, so it ends here. Thank you for your time: please go back to the recruiter with the code."
+            .into();
+    }
     StepView { screen: page.screen(), at: None, resume_code: None, time_left_ms: None, warning_ms: None }
 }
 
@@ -902,6 +969,28 @@ pub struct CurrentStep {
     pub step: StepView,
 }
 
+/// The two states an attention check placed after `after` answers of round `round` shows: those
+/// of the round's last query answered before it, which the participant has already looked at (a
+/// check asks for attention to its question, not for a judgement of new states).
+async fn check_pair(
+    app: &AppState,
+    s: &Session,
+    round: usize,
+    after: usize,
+) -> Result<(attune_sim::State, attune_sim::State), AppError> {
+    let r = &s.study.protocol.rounds[round];
+    let choices = match r.selection {
+        Some(_) => app.store.choices(s.participant.id).await?,
+        None => Vec::new(),
+    };
+    let index = after.saturating_sub(1);
+    let (s1, s2) = s
+        .study
+        .pair_at(round, index, &choices)
+        .ok_or_else(|| AppError::Internal(format!("round `{}` has no query {index} to show with a check", r.id)))?;
+    Ok((s1.state, s2.state))
+}
+
 /// The view a participant's browser renders for their current step.
 async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
     // Read now, not from the session: it may have ended in another request or process.
@@ -915,8 +1004,13 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
         let ending = end_participation(app, s, Outcome::TimedOut).await?;
         return Ok(end_view(s, ending));
     }
-    if step == Step::Done {
-        let ending = end_participation(app, s, Outcome::Completed).await?;
+    let ends = match step {
+        Step::Done => Some(Outcome::Completed),
+        Step::Stopped { outcome } => Some(outcome),
+        _ => None,
+    };
+    if let Some(outcome) = ends {
+        let ending = end_participation(app, s, outcome).await?;
         return Ok(end_view(s, ending));
     }
     let deadline = deadline_ms(s);
@@ -979,8 +1073,52 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
                 models: (1..=k).map(|i| format!("Relationship {i}")).collect(),
             }
         }
+        Step::Comprehension { attempt } => {
+            let quiz = protocol
+                .comprehension
+                .as_ref()
+                .ok_or_else(|| AppError::Internal("a quiz step in a protocol without a quiz".into()))?;
+            let last_try = match attempt {
+                0 => None,
+                _ => app.store.completed_steps(s.participant.id).await?.into_iter().rev().find_map(
+                    |(k, payload)| match (k, payload) {
+                        (StepKey::Comprehension { .. }, StepPayload::Quiz { chosen, wrong }) => {
+                            Some(QuizTry { chosen, wrong })
+                        }
+                        _ => None,
+                    },
+                ),
+            };
+            StepScreen::Comprehension {
+                attempt,
+                tries: quiz.tries,
+                questions: quiz
+                    .questions
+                    .iter()
+                    .map(|q| QuizItem { question: q.question.clone(), options: q.options.clone() })
+                    .collect(),
+                last_try,
+                instructions: protocol.instruction_pages.clone(),
+            }
+        }
+        Step::AttentionCheck { round, check } => {
+            let r = &protocol.rounds[round];
+            let placed = &r.attention_checks[check];
+            let (s1, s2) = check_pair(app, s, round, placed.after).await?;
+            StepScreen::AttentionCheck {
+                round: round_info(round),
+                check,
+                answered: progress.rounds[round].answered,
+                total: r.asked(),
+                prompt: placed.prompt(),
+                environment: r.environment,
+                feature: r.feature,
+                context: r.context,
+                states: vec![s1.to_array().to_vec(), s2.to_array().to_vec()],
+            }
+        }
         // Ended above.
-        Step::Done => return Err(AppError::Internal("the end page was not shown".into())),
+        Step::Done | Step::Stopped { .. } => return Err(AppError::Internal("the end page was not shown".into())),
     };
     Ok(StepView { screen, at, resume_code, time_left_ms, warning_ms })
 }
@@ -1305,6 +1443,9 @@ pub struct Completion {
     /// Values (questionnaire items, Likert items, ranks in model order).
     #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_integer::optional_list")]
     pub values: Option<Vec<i64>>,
+    /// The answer to an attention check (`state1`, `state2`, `equal`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub answer: Option<Answer>,
     /// The step's `at` as `GET /api/session/step` gave it. With it, a repeat of a completion that
     /// was already stored (a retry after a lost response) is acknowledged again instead of being
     /// taken for the next step of the same kind (the next model's Likert page, say).
@@ -1327,8 +1468,8 @@ pub struct CompletionAck {
     pub step: StepView,
 }
 
-/// Complete the current step (consent, an instruction page, the written preference, a
-/// questionnaire, a Likert page, the ranking).
+/// Complete the current step (consent, an instruction page, a try at the comprehension quiz, an
+/// attention check, the written preference, a questionnaire, a Likert page, the ranking).
 #[utoipa::path(post, path = "/api/session/steps", tag = "participant", security(("session" = [])),
     request_body = Completion, responses((status = OK, description = "The completion is stored", body = CompletionAck)))]
 async fn complete(
@@ -1356,6 +1497,27 @@ async fn complete(
     let payload = match (&current, c.kind) {
         (Step::Consent, StepKind::Consent) | (Step::Instructions { .. }, StepKind::Instructions) => {
             StepPayload::Seen {}
+        }
+        (Step::Comprehension { .. }, StepKind::Comprehension) => {
+            let quiz = protocol
+                .comprehension
+                .as_ref()
+                .ok_or_else(|| AppError::Internal("a quiz step in a protocol without a quiz".into()))?;
+            let shape = || {
+                AppError::BadRequest(format!(
+                    "values: one option per question ({} questions), each an index into its options",
+                    quiz.questions.len()
+                ))
+            };
+            let chosen =
+                values()?.into_iter().map(usize::try_from).collect::<Result<Vec<_>, _>>().map_err(|_| shape())?;
+            let wrong = quiz.wrong(&chosen).ok_or_else(shape)?;
+            StepPayload::Quiz { chosen, wrong }
+        }
+        (Step::AttentionCheck { round, check }, StepKind::AttentionCheck) => {
+            let answer =
+                c.answer.ok_or_else(|| AppError::BadRequest("answer: required for an attention check".into()))?;
+            StepPayload::Check { answer, expected: protocol.rounds[*round].attention_checks[*check].answer }
         }
         (Step::Preference { .. }, StepKind::Preference) => {
             let text = c.text.clone().unwrap_or_default();

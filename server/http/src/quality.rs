@@ -6,13 +6,19 @@ use crate::error::AppError;
 use attune_learn::CalibratedFeature;
 use attune_store::{AnswerRecord, Participant, Store};
 use attune_study::protocol::QuerySlot;
-use attune_study::quality::{HeldOut, ParticipantQuality, RoundQuality, TimedAnswer, held_out_model, round_quality};
+use attune_study::quality::{
+    HeldOut, ParticipantQuality, RoundQuality, Tally, TimedAnswer, held_out_model, round_quality,
+};
+use attune_study::step_key::StepKey;
+use attune_study::step_payload::StepPayload;
 
-/// The quality of one participant's answers so far (rounds they have not started are left out).
+/// The quality of one participant's answers so far (rounds they have not started are left out),
+/// with the attention checks among the `steps` they completed.
 pub async fn participant_quality(
     store: &Store,
     study: &StudyRuntime,
     p: &Participant,
+    steps: &[(StepKey, StepPayload)],
 ) -> Result<ParticipantQuality, AppError> {
     let answers = store.answers(p.id).await?;
     let models = store.models(p.id).await?;
@@ -60,7 +66,10 @@ pub async fn participant_quality(
         }
         rounds.push(round_quality(r, &timed, &held_out, &study.protocol.quality));
     }
-    Ok(attune_study::quality::participant_quality(rounds, &study.protocol.quality))
+    let checks: Vec<&StepPayload> =
+        steps.iter().filter(|(k, _)| matches!(k, StepKey::AttentionCheck { .. })).map(|(_, payload)| payload).collect();
+    let attention = Tally { hits: checks.iter().filter(|c| !c.failed_check()).count(), of: checks.len() };
+    Ok(attune_study::quality::participant_quality(rounds, attention, &study.protocol.quality))
 }
 
 /// One round's quality as the export's `quality` table writes it.

@@ -827,8 +827,13 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
     match (viewer, &v.show) {
         (Viewer::Participant(s), Show::State { which }) => {
             let progress = app.progress(s).await.map_err(|e| e.public_message())?;
-            let Step::Query { round, index } = current_step(&s.study.protocol, &s.condition, &progress) else {
-                return Err("the current step is not a query".into());
+            // An attention check shows the pair of the query answered just before it.
+            let (round, index) = match current_step(&s.study.protocol, &s.condition, &progress) {
+                Step::Query { round, index } => (round, index),
+                Step::AttentionCheck { round, check } => {
+                    (round, s.study.protocol.rounds[round].attention_checks[check].after.saturating_sub(1))
+                }
+                _ => return Err("the current step is not a query".into()),
             };
             let choices = match s.study.protocol.rounds[round].selection {
                 Some(_) => app.store.choices(s.participant.id).await.map_err(|e| AppError::from(e).public_message())?,

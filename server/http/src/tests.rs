@@ -413,7 +413,10 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     let (s, e) = call(&app, "GET", "/api/researcher/studies/demo/export/secrets.csv", Some(&researcher), None).await;
     assert_eq!(s, StatusCode::NOT_FOUND);
     assert!(
-        e["message"].as_str().unwrap().contains("participants, answers, steps, jobs, models, pairs, quality, choices"),
+        e["message"]
+            .as_str()
+            .unwrap()
+            .contains("participants, answers, steps, checks, jobs, models, pairs, quality, choices"),
         "{e}"
     );
 }
@@ -508,7 +511,7 @@ async fn every_documented_route_exists_and_the_document_describes_it() {
     }
     // the response types are in the document: a step is one of its kinds
     let step = &doc["components"]["schemas"]["StepScreen"];
-    assert_eq!(step["oneOf"].as_array().map(Vec::len), Some(9), "{step}");
+    assert_eq!(step["oneOf"].as_array().map(Vec::len), Some(11), "{step}");
     // the render stream is a WebSocket: not offered as a plain GET, but its messages are described
     // and the route is served (a request without the upgrade is refused in JSON)
     assert!(!paths.contains_key("/api/stream"), "the WebSocket is not an operation");

@@ -6,7 +6,7 @@
 //! The walk decides; the caller moves: it sends the completion, or fetches the query and answers
 //! it (with its own simulated human), over whatever carries its requests.
 
-use crate::participant::{AnswerBody, Completion, QueryView, RoundInfo, StepScreen, StepView};
+use crate::participant::{AnswerBody, Completion, QueryView, QuizItem, QuizTry, RoundInfo, StepScreen, StepView};
 use attune_sim::Answer;
 use attune_study::flow::StepKind;
 use attune_study::protocol::Questionnaire;
@@ -22,6 +22,26 @@ pub trait Respondent {
     fn likert(&mut self, round: &RoundInfo, position: usize, items: usize, min: i64, max: i64) -> Vec<i64>;
     /// Ranks (1 = best) of the round's `models`, in the order shown.
     fn ranking(&mut self, round: &RoundInfo, models: usize) -> Vec<i64>;
+    /// The option chosen for each question of the comprehension quiz (0-based). By default as
+    /// a participant who guesses and learns from the page: the first option of each at first,
+    /// then the next option of each question the last try got wrong.
+    fn quiz(&mut self, questions: &[QuizItem], last_try: Option<&QuizTry>) -> Vec<i64> {
+        questions
+            .iter()
+            .enumerate()
+            .map(|(q, item)| {
+                let Some(last) = last_try else { return 0 };
+                let chose = last.chosen.get(q).copied().unwrap_or(0);
+                let next = if last.wrong.contains(&q) { chose + 1 } else { chose };
+                (next % item.options.len().max(1)) as i64
+            })
+            .collect()
+    }
+    /// The answer to an attention check. By default as an attentive participant: the one its
+    /// question asks for.
+    fn attention_check(&mut self, prompt: &str) -> Answer {
+        attune_study::checks::asked_in(prompt).unwrap_or(Answer::Equal)
+    }
 }
 
 /// What to do at a step.
@@ -48,9 +68,19 @@ pub enum Move {
 /// What a participant does at `step`.
 pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
     let complete = |kind: StepKind, text: Option<String>, values: Option<Vec<i64>>| {
-        Move::Complete(Completion { kind, text, values, at: step.at.clone() })
+        Move::Complete(Completion { kind, text, values, answer: None, at: step.at.clone() })
     };
     match &step.screen {
+        StepScreen::Comprehension { questions, last_try, .. } => {
+            complete(StepKind::Comprehension, None, Some(respondent.quiz(questions, last_try.as_ref())))
+        }
+        StepScreen::AttentionCheck { prompt, .. } => Move::Complete(Completion {
+            kind: StepKind::AttentionCheck,
+            text: None,
+            values: None,
+            answer: Some(respondent.attention_check(prompt)),
+            at: step.at.clone(),
+        }),
         StepScreen::Consent { .. } => complete(StepKind::Consent, None, None),
         StepScreen::Instructions { .. } => complete(StepKind::Instructions, None, None),
         StepScreen::Preference { round, .. } => {

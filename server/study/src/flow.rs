@@ -3,6 +3,7 @@
 //! were.
 
 use crate::counterbalance::Condition;
+use crate::outcome::Outcome;
 use crate::protocol::{ModelVariant, Protocol, Questionnaire};
 
 /// What the participant sees now.
@@ -15,6 +16,11 @@ pub enum Step {
         /// Page index.
         page: usize,
     },
+    /// Try `attempt` (0-based) at the comprehension quiz after the instructions.
+    Comprehension {
+        /// Tries made before this one.
+        attempt: usize,
+    },
     /// The written-preference prompt of a round.
     Preference {
         /// Protocol index of the round.
@@ -26,6 +32,14 @@ pub enum Step {
         round: usize,
         /// Query index.
         index: usize,
+    },
+    /// Attention check `check` (0-based, in the round's `attention_checks`) among a round's
+    /// queries.
+    AttentionCheck {
+        /// Protocol index of the round.
+        round: usize,
+        /// Which of the round's checks.
+        check: usize,
     },
     /// A questionnaire after a round's queries.
     Questionnaire {
@@ -56,6 +70,12 @@ pub enum Step {
     },
     /// The end, with the completion code.
     Done,
+    /// The end before the last step, because checks were failed: the comprehension quiz's last
+    /// try (`screened_out`) or the protocol's number of attention checks (`failed_checks`).
+    Stopped {
+        /// How the participant's part ends.
+        outcome: Outcome,
+    },
 }
 
 /// The kinds of step, as the API names them: the tag of every step screen, the `kind` of every
@@ -68,6 +88,10 @@ pub enum StepKind {
     Consent,
     /// A page of the instructions.
     Instructions,
+    /// A try at the comprehension quiz.
+    Comprehension,
+    /// An attention check among the queries.
+    AttentionCheck,
     /// The written preference.
     Preference,
     /// A contextual feature query (answered, not completed).
@@ -90,6 +114,8 @@ impl StepKind {
         match self {
             StepKind::Consent => "consent",
             StepKind::Instructions => "instructions",
+            StepKind::Comprehension => "comprehension",
+            StepKind::AttentionCheck => "attention_check",
             StepKind::Preference => "preference",
             StepKind::Query => "query",
             StepKind::Questionnaire => "questionnaire",
@@ -113,13 +139,15 @@ impl Step {
         match self {
             Step::Consent => StepKind::Consent,
             Step::Instructions { .. } => StepKind::Instructions,
+            Step::Comprehension { .. } => StepKind::Comprehension,
+            Step::AttentionCheck { .. } => StepKind::AttentionCheck,
             Step::Preference { .. } => StepKind::Preference,
             Step::Query { .. } => StepKind::Query,
             Step::Questionnaire { .. } => StepKind::Questionnaire,
             Step::Break { .. } => StepKind::Break,
             Step::Likert { .. } => StepKind::Likert,
             Step::Ranking { .. } => StepKind::Ranking,
-            Step::Done => StepKind::Done,
+            Step::Done | Step::Stopped { .. } => StepKind::Done,
         }
     }
 
@@ -129,8 +157,10 @@ impl Step {
     pub fn summary(&self, protocol: &Protocol) -> StepSummary {
         let round = |r: usize| Some(protocol.rounds[r].id.clone());
         let (round, index, questionnaire) = match self {
-            Step::Consent | Step::Done => (None, None, None),
+            Step::Consent | Step::Done | Step::Stopped { .. } => (None, None, None),
             Step::Instructions { page } => (None, Some(*page), None),
+            Step::Comprehension { attempt } => (None, Some(*attempt), None),
+            Step::AttentionCheck { round: r, check } => (round(*r), Some(*check), None),
             Step::Preference { round: r } | Step::Break { round: r } | Step::Ranking { round: r } => {
                 (round(*r), None, None)
             }
@@ -166,6 +196,8 @@ pub struct RoundProgress {
     pub preference: bool,
     /// Queries answered (answers are taken in order).
     pub answered: usize,
+    /// Attention checks answered, right or wrong (in the round's order).
+    pub checks: usize,
     /// Questionnaires submitted (in protocol order).
     pub questionnaires: usize,
     /// Whether every model of the round has been trained or has failed for good.
@@ -186,6 +218,12 @@ pub struct Progress {
     pub consent: bool,
     /// Instruction pages read.
     pub instruction_pages: usize,
+    /// Tries at the comprehension quiz.
+    pub quiz_tries: usize,
+    /// Whether a try passed the quiz.
+    pub quiz_passed: bool,
+    /// Attention checks failed, in every round.
+    pub failed_checks: usize,
     /// Per round, by protocol index.
     pub rounds: Vec<RoundProgress>,
 }
@@ -203,13 +241,18 @@ impl Progress {
         match *step {
             Step::Consent => self.consent = true,
             Step::Instructions { .. } => self.instruction_pages += 1,
+            Step::Comprehension { .. } => {
+                self.quiz_tries += 1;
+                self.quiz_passed = true;
+            }
+            Step::AttentionCheck { round, .. } => self.rounds[round].checks += 1,
             Step::Preference { round } => self.rounds[round].preference = true,
             Step::Query { round, .. } => self.rounds[round].answered += 1,
             Step::Questionnaire { round, .. } => self.rounds[round].questionnaires += 1,
             Step::Break { round } => self.rounds[round].models_ready = true,
             Step::Likert { round, .. } => self.rounds[round].likert += 1,
             Step::Ranking { round } => self.rounds[round].ranking = true,
-            Step::Done => return false,
+            Step::Done | Step::Stopped { .. } => return false,
         }
         true
     }
@@ -229,11 +272,27 @@ pub fn current_step(protocol: &Protocol, condition: &Condition, progress: &Progr
     if progress.instruction_pages < protocol.instruction_pages.len() {
         return Step::Instructions { page: progress.instruction_pages };
     }
+    if let Some(quiz) = &protocol.comprehension
+        && !progress.quiz_passed
+    {
+        if progress.quiz_tries >= quiz.tries {
+            return Step::Stopped { outcome: Outcome::ScreenedOut };
+        }
+        return Step::Comprehension { attempt: progress.quiz_tries };
+    }
+    if protocol.attention.end_after_failures.is_some_and(|n| progress.failed_checks >= n) {
+        return Step::Stopped { outcome: Outcome::FailedChecks };
+    }
     for &round in &condition.round_order {
         let r = &protocol.rounds[round];
         let p = progress.rounds.get(round).cloned().unwrap_or_default();
         if !p.preference {
             return Step::Preference { round };
+        }
+        if let Some(check) = r.attention_checks.get(p.checks)
+            && check.after <= p.answered
+        {
+            return Step::AttentionCheck { round, check: p.checks };
         }
         if p.answered < r.asked() {
             return Step::Query { round, index: p.answered };
@@ -350,5 +409,57 @@ mod tests {
         progress.rounds[0].likert = 0;
         progress.rounds[0].ranking = false;
         assert_eq!(current_step(&p, &c, &progress), Step::Preference { round: c.round_order[1] });
+    }
+
+    /// The demo protocol with a quiz of `tries` tries, checks after its 3rd and 7th answers and,
+    /// with `end_after`, an end after that many failed checks.
+    fn with_checks(end_after: Option<usize>) -> Protocol {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml");
+        let text = std::fs::read_to_string(path).unwrap().replacen(
+            "queries = 10",
+            "queries = 10\nattention_checks = [{ after = 3, answer = \"equal\" }, { after = 7, answer = \"state1\" }]",
+            1,
+        );
+        let quiz = "\n[comprehension]\n[[comprehension.questions]]\nquestion = \"q\"\noptions = [\"a\", \"b\"]\nanswer = \"b\"\n";
+        let end = end_after.map(|n| format!("[attention]\nend_after_failures = {n}\n")).unwrap_or_default();
+        Protocol::parse("checks.toml", &format!("{text}{quiz}{end}")).unwrap()
+    }
+
+    #[test]
+    fn the_quiz_follows_the_instructions_and_checks_sit_between_the_queries() {
+        let p = with_checks(None);
+        let steps = walk(&p, 0);
+        let after_instructions = steps.iter().position(|s| matches!(s, Step::Instructions { .. })).unwrap() + 1;
+        assert_eq!(steps[after_instructions], Step::Comprehension { attempt: 0 });
+        assert_eq!(steps[after_instructions + 1], Step::Preference { round: 0 });
+        let at = |s: &Step| steps.iter().position(|x| x == s).unwrap();
+        assert_eq!(at(&Step::AttentionCheck { round: 0, check: 0 }), at(&Step::Query { round: 0, index: 2 }) + 1);
+        assert_eq!(at(&Step::Query { round: 0, index: 3 }), at(&Step::AttentionCheck { round: 0, check: 0 }) + 1);
+        assert_eq!(at(&Step::AttentionCheck { round: 0, check: 1 }), at(&Step::Query { round: 0, index: 6 }) + 1);
+        // checks are not queries: the round still asks its ten
+        assert_eq!(steps.iter().filter(|s| matches!(s, Step::Query { .. })).count(), 10);
+        assert_eq!(steps.last(), Some(&Step::Done));
+    }
+
+    #[test]
+    fn failing_the_quiz_every_try_screens_out_and_failed_checks_end_only_when_the_protocol_says() {
+        let p = with_checks(Some(2));
+        let c = Condition::assign(&p, 0);
+        let mut progress = Progress::new(&p);
+        progress.consent = true;
+        progress.instruction_pages = p.instruction_pages.len();
+        progress.quiz_tries = 1;
+        assert_eq!(current_step(&p, &c, &progress), Step::Comprehension { attempt: 1 }, "a second try");
+        progress.quiz_tries = 2;
+        assert_eq!(current_step(&p, &c, &progress), Step::Stopped { outcome: Outcome::ScreenedOut });
+        progress.quiz_passed = true;
+        progress.rounds[0] = RoundProgress { preference: true, answered: 7, checks: 1, ..RoundProgress::default() };
+        progress.failed_checks = 1;
+        assert_eq!(current_step(&p, &c, &progress), Step::AttentionCheck { round: 0, check: 1 }, "one failure goes on");
+        progress.failed_checks = 2;
+        assert_eq!(current_step(&p, &c, &progress), Step::Stopped { outcome: Outcome::FailedChecks });
+        // without `end_after_failures`, failures are recorded and the study goes on
+        let lenient = with_checks(None);
+        assert_eq!(current_step(&lenient, &c, &progress), Step::AttentionCheck { round: 0, check: 1 });
     }
 }

@@ -19,6 +19,7 @@
 #![deny(missing_docs)]
 
 pub mod analysis;
+pub mod checks;
 pub mod counterbalance;
 pub mod devices;
 pub mod flow;

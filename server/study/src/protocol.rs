@@ -319,6 +319,9 @@ pub struct Round {
     /// paper's design, `selection = "uniform"`); otherwise actively, per participant, from the
     /// round's candidate states after a warm-up of its first pairs.
     pub selection: Option<ActiveSelection>,
+    /// Instructed-response checks placed among the round's queries (`attention_checks`), in
+    /// order of `after`; never trained on, never counted as queries.
+    pub attention_checks: Vec<crate::checks::AttentionCheck>,
 }
 
 /// A round's active query selection (`selection = "active"`, `strategy`, `warmup`).
@@ -514,6 +517,10 @@ pub struct Protocol {
     /// How long a participant may take from joining (`[study] max_minutes`); past it the study
     /// ends for them with [`crate::outcome::Outcome::TimedOut`].
     pub time_limit: Option<std::time::Duration>,
+    /// The comprehension quiz after the instructions (`[comprehension]`), if the study has one.
+    pub comprehension: Option<crate::checks::ComprehensionQuiz>,
+    /// What failed attention checks lead to (`[attention]`).
+    pub attention: crate::checks::AttentionRules,
     /// The TOML text it was loaded from (exported with the data).
     pub source: String,
 }
@@ -788,6 +795,45 @@ mod tests {
         assert_eq!(warning_before(std::time::Duration::from_secs(40 * 60)), std::time::Duration::from_secs(5 * 60));
         assert_eq!(warning_before(std::time::Duration::from_secs(10 * 60)), std::time::Duration::from_secs(2 * 60));
         assert_eq!(with("seed = ", "max_minutes = 0\nseed = ").unwrap_err().key, "study.max_minutes");
+    }
+
+    #[test]
+    fn checks_are_read_and_every_way_they_could_not_work_is_refused() {
+        use attune_sim::Answer;
+        let quiz = "\n[comprehension]\ntries = 3\n[[comprehension.questions]]\nquestion = \"What if both states respect it equally?\"\noptions = [\"State 1\", \"States are equal\"]\nanswer = \"States are equal\"\n[attention]\nend_after_failures = 2\n";
+        let checks = "queries = 50\nattention_checks = [{ after = 10, answer = \"equal\" }, { after = 40, answer = \"state2\" }]";
+        let text = std::fs::read_to_string(studies().join("hri26.toml")).unwrap().replacen("queries = 50", checks, 1);
+        let p = Protocol::parse("checks.toml", &format!("{text}{quiz}")).unwrap();
+        let round = &p.rounds[0];
+        assert_eq!(
+            round.attention_checks.iter().map(|c| (c.after, c.answer)).collect::<Vec<_>>(),
+            [(10, Answer::Equal), (40, Answer::State2)]
+        );
+        let q = p.comprehension.as_ref().unwrap();
+        assert_eq!((q.tries, q.questions.len(), q.questions[0].correct), (3, 1, 1));
+        assert_eq!(p.attention.end_after_failures, Some(2));
+        let plain = Protocol::load(&studies().join("hri26.toml")).unwrap();
+        assert_eq!((plain.comprehension, plain.attention.end_after_failures), (None, None), "no checks unless asked");
+
+        let refused = |from: &str, to: &str| {
+            let bad = format!("{text}{quiz}").replacen(from, to, 1);
+            Protocol::parse("checks.toml", &bad).unwrap_err()
+        };
+        let e = refused("after = 40", "after = 50");
+        assert_eq!(e.key, "rounds[0].attention_checks[1].after", "{e}");
+        assert!(e.problem.contains("between two of the round's 50 queries"), "{e}");
+        let e = refused("after = 40", "after = 10");
+        assert!(e.problem.contains("strictly increasing"), "{e}");
+        let e = refused("answer = \"state2\"", "answer = \"second\"");
+        assert_eq!(e.key, "rounds[0].attention_checks[1].answer", "{e}");
+        let e = refused("end_after_failures = 2", "end_after_failures = 3");
+        assert!(e.key == "attention.end_after_failures" && e.problem.contains("1..=2"), "{e}");
+        let e = refused("tries = 3", "tries = 1");
+        assert!(e.key == "comprehension.tries" && e.problem.contains("at least two"), "{e}");
+        let e = refused("answer = \"States are equal\"", "answer = \"Equal\"");
+        assert!(e.key == "comprehension.questions[0].answer" && e.problem.contains("`Equal`"), "{e}");
+        let e = refused("options = [\"State 1\", \"States are equal\"]", "options = [\"States are equal\"]");
+        assert_eq!(e.key, "comprehension.questions[0].options", "{e}");
     }
 
     #[test]

@@ -12,8 +12,9 @@
 //!   half the time;
 //! - **fast answers**: answers given faster than anyone can look at two states.
 //!
-//! One flag per participant comes from the three pooled over their rounds, with the reasons in
-//! words. Nothing is dropped: the analysis is reported with and without flagged participants.
+//! One flag per participant comes from the three pooled over their rounds, and from any failed
+//! attention check (the one sign a recruiter lets a researcher reject on, see
+//! [`crate::checks`]), with the reasons in words. Nothing is dropped: the analysis is reported with and without flagged participants.
 
 use crate::protocol::{QuerySlot, Round};
 use attune_sim::Answer;
@@ -115,6 +116,8 @@ pub struct ParticipantQuality {
     pub reasons: Vec<String>,
     /// Per round.
     pub rounds: Vec<RoundQuality>,
+    /// Attention checks answered as their question asked (`hits`) of those answered (`of`).
+    pub attention: Tally,
 }
 
 /// What `answer` to the swapped repeat matches `original`.
@@ -165,7 +168,7 @@ pub fn held_out_model(round: &Round) -> Option<usize> {
 
 /// The participant's flag from their rounds, pooled: each sign flags when pooled over the
 /// rounds it is below (fast: above) its rule, with enough answers to say.
-pub fn participant_quality(rounds: Vec<RoundQuality>, rules: &QualityRules) -> ParticipantQuality {
+pub fn participant_quality(rounds: Vec<RoundQuality>, attention: Tally, rules: &QualityRules) -> ParticipantQuality {
     let total = |f: fn(&RoundQuality) -> Tally| rounds.iter().map(f).fold(Tally::default(), Tally::add);
     let (repeats, held_out, fast) = (total(|r| r.repeats), total(|r| r.held_out), total(|r| r.fast));
     let pct = |x: f64| format!("{:.0}%", 100.0 * x);
@@ -198,7 +201,10 @@ pub fn participant_quality(rounds: Vec<RoundQuality>, rules: &QualityRules) -> P
             pct(rules.max_fast_share)
         ));
     }
-    ParticipantQuality { flagged: !reasons.is_empty(), reasons, rounds }
+    if attention.hits < attention.of {
+        reasons.push(format!("failed {} of {} attention checks", attention.of - attention.hits, attention.of));
+    }
+    ParticipantQuality { flagged: !reasons.is_empty(), reasons, rounds, attention }
 }
 
 #[cfg(test)]
@@ -274,11 +280,11 @@ mod tests {
         assert_eq!(q.held_out, Tally { hits: 2, of: 4 });
         assert_eq!(q.fast, Tally { hits: 3, of: 12 });
         // too few repeats and held-out answers to flag; 3 of 12 fast is 25%, not above 25%
-        let p = participant_quality(vec![q.clone()], &rules);
+        let p = participant_quality(vec![q.clone()], Tally::default(), &rules);
         assert!(!p.flagged, "{:?}", p.reasons);
         // two such rounds: 2 of 4 repeats agree (50% < 60%) and 6 of 24 answers are fast
         let strict = QualityRules { max_fast_share: 0.2, ..rules };
-        let p = participant_quality(vec![q.clone(), q.clone(), q], &strict);
+        let p = participant_quality(vec![q.clone(), q.clone(), q], Tally::default(), &strict);
         assert!(p.flagged);
         assert_eq!(
             p.reasons,
@@ -297,9 +303,19 @@ mod tests {
         let rules = QualityRules::default();
         let held: Vec<HeldOut> =
             (0..30).map(|i| HeldOut { answer: if i % 2 == 0 { State1 } else { State2 }, gap: 1.0 }).collect();
-        let p = participant_quality(vec![round_quality(&r, &[], &held, &rules)], &rules);
+        let p = participant_quality(vec![round_quality(&r, &[], &held, &rules)], Tally::default(), &rules);
         assert_eq!(p.reasons, vec!["later answers follow their own model 15 of 30 times (50%, below 65%)".to_string()]);
-        let p = participant_quality(vec![round_quality(&r, &[], &held[..19], &rules)], &rules);
+        let p = participant_quality(vec![round_quality(&r, &[], &held[..19], &rules)], Tally::default(), &rules);
         assert!(!p.flagged, "19 held-out answers are too few to say");
+    }
+
+    #[test]
+    fn one_failed_attention_check_flags_with_its_reason_and_passed_ones_do_not() {
+        let rules = QualityRules::default();
+        let passed = participant_quality(vec![], Tally { hits: 2, of: 2 }, &rules);
+        assert!(!passed.flagged, "{:?}", passed.reasons);
+        let failed = participant_quality(vec![], Tally { hits: 1, of: 2 }, &rules);
+        assert!(failed.flagged);
+        assert_eq!(failed.reasons, vec!["failed 1 of 2 attention checks".to_string()]);
     }
 }

@@ -18,6 +18,18 @@ pub enum StepKey {
         /// Page index (0-based).
         page: usize,
     },
+    /// `comprehension:TRY`.
+    Comprehension {
+        /// The try (0-based).
+        attempt: usize,
+    },
+    /// `attention:ROUND:CHECK`.
+    AttentionCheck {
+        /// The round's id.
+        round: RoundId,
+        /// Which of the round's checks (0-based).
+        check: usize,
+    },
     /// `preference:ROUND`.
     Preference {
         /// The round's id.
@@ -47,7 +59,7 @@ pub enum StepKey {
 /// A text that is not a step key.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "`{0}` is not a step key (consent, instructions:PAGE, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND)"
+    "`{0}` is not a step key (consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND)"
 )]
 pub struct StepKeyError(pub String);
 
@@ -59,13 +71,15 @@ impl StepKey {
         Some(match step {
             Step::Consent => StepKey::Consent,
             Step::Instructions { page } => StepKey::Instructions { page: *page },
+            Step::Comprehension { attempt } => StepKey::Comprehension { attempt: *attempt },
+            Step::AttentionCheck { round, check } => StepKey::AttentionCheck { round: id(*round), check: *check },
             Step::Preference { round } => StepKey::Preference { round: id(*round) },
             Step::Questionnaire { round, questionnaire } => {
                 StepKey::Questionnaire { round: id(*round), questionnaire: *questionnaire }
             }
             Step::Likert { round, position, .. } => StepKey::Likert { round: id(*round), position: *position },
             Step::Ranking { round } => StepKey::Ranking { round: id(*round) },
-            Step::Query { .. } | Step::Break { .. } | Step::Done => return None,
+            Step::Query { .. } | Step::Break { .. } | Step::Done | Step::Stopped { .. } => return None,
         })
     }
 
@@ -74,6 +88,8 @@ impl StepKey {
         match self {
             StepKey::Consent => StepKind::Consent,
             StepKey::Instructions { .. } => StepKind::Instructions,
+            StepKey::Comprehension { .. } => StepKind::Comprehension,
+            StepKey::AttentionCheck { .. } => StepKind::AttentionCheck,
             StepKey::Preference { .. } => StepKind::Preference,
             StepKey::Questionnaire { .. } => StepKind::Questionnaire,
             StepKey::Likert { .. } => StepKind::Likert,
@@ -84,8 +100,9 @@ impl StepKey {
     /// The round the step belongs to (`None` for consent and instructions).
     pub fn round(&self) -> Option<&RoundId> {
         match self {
-            StepKey::Consent | StepKey::Instructions { .. } => None,
-            StepKey::Preference { round }
+            StepKey::Consent | StepKey::Instructions { .. } | StepKey::Comprehension { .. } => None,
+            StepKey::AttentionCheck { round, .. }
+            | StepKey::Preference { round }
             | StepKey::Questionnaire { round, .. }
             | StepKey::Likert { round, .. }
             | StepKey::Ranking { round } => Some(round),
@@ -98,6 +115,8 @@ impl fmt::Display for StepKey {
         match self {
             StepKey::Consent => f.write_str("consent"),
             StepKey::Instructions { page } => write!(f, "instructions:{page}"),
+            StepKey::Comprehension { attempt } => write!(f, "comprehension:{attempt}"),
+            StepKey::AttentionCheck { round, check } => write!(f, "attention:{round}:{check}"),
             StepKey::Preference { round } => write!(f, "preference:{round}"),
             StepKey::Questionnaire { round, questionnaire } => {
                 write!(f, "questionnaire:{round}:{}", questionnaire.name())
@@ -129,10 +148,10 @@ impl utoipa::PartialSchema for StepKey {
         ObjectBuilder::new()
             .schema_type(Type::String)
             .description(Some(
-                "A completed step's key: consent, instructions:PAGE, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION or ranking:ROUND",
+                "A completed step's key: consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION or ranking:ROUND",
             ))
             .pattern(Some(
-                r"^(consent|instructions:[0-9]{1,9}|preference:[a-z0-9_-]{1,40}|questionnaire:[a-z0-9_-]{1,40}:(sus|nasa_tlx)|likert:[a-z0-9_-]{1,40}:[0-9]{1,9}|ranking:[a-z0-9_-]{1,40})$",
+                r"^(consent|instructions:[0-9]{1,9}|comprehension:[0-9]{1,9}|attention:[a-z0-9_-]{1,40}:[0-9]{1,9}|preference:[a-z0-9_-]{1,40}|questionnaire:[a-z0-9_-]{1,40}:(sus|nasa_tlx)|likert:[a-z0-9_-]{1,40}:[0-9]{1,9}|ranking:[a-z0-9_-]{1,40})$",
             ))
             .examples(["likert:stove:1"])
             .into()
@@ -151,6 +170,10 @@ impl FromStr for StepKey {
         match parts.as_slice() {
             ["consent"] => Ok(StepKey::Consent),
             ["instructions", page] => Ok(StepKey::Instructions { page: page.parse().map_err(|_| bad())? }),
+            ["comprehension", attempt] => Ok(StepKey::Comprehension { attempt: attempt.parse().map_err(|_| bad())? }),
+            ["attention", r, check] => {
+                Ok(StepKey::AttentionCheck { round: round(r)?, check: check.parse().map_err(|_| bad())? })
+            }
             ["preference", r] => Ok(StepKey::Preference { round: round(r)? }),
             ["questionnaire", r, name] => {
                 Ok(StepKey::Questionnaire { round: round(r)?, questionnaire: name.parse().map_err(|_| bad())? })
@@ -183,6 +206,8 @@ mod tests {
             StepKey::Questionnaire { round: id("human"), questionnaire: Questionnaire::NasaTlx },
             StepKey::Likert { round: id("stove"), position: 3 },
             StepKey::Ranking { round: id("stove-hot") },
+            StepKey::Comprehension { attempt: 1 },
+            StepKey::AttentionCheck { round: id("stove"), check: 0 },
         ];
         let texts: Vec<String> = keys.iter().map(ToString::to_string).collect();
         assert_eq!(
@@ -193,7 +218,9 @@ mod tests {
                 "preference:stove",
                 "questionnaire:human:nasa_tlx",
                 "likert:stove:3",
-                "ranking:stove-hot"
+                "ranking:stove-hot",
+                "comprehension:1",
+                "attention:stove:0"
             ]
         );
         for (k, t) in keys.iter().zip(&texts) {
@@ -210,6 +237,8 @@ mod tests {
             "break:stove",
             "likert:stove:1:2",
             "preference:Stove",
+            "comprehension:",
+            "attention:stove",
         ] {
             assert!(bad.parse::<StepKey>().unwrap_err().to_string().contains("is not a step key"), "{bad}");
         }

@@ -2,6 +2,7 @@
 //! and of its export, read back by the analysis from the database or from a bundle.
 
 use crate::protocol::ModelVariant;
+use attune_sim::Answer;
 use serde::{Deserialize, Serialize};
 
 /// What a completed step stores, as JSON in the steps table (and its export): one shape per
@@ -31,6 +32,21 @@ pub enum StepPayload {
         /// Each model's rank (1 = best), in the participant's model order.
         ranks: Vec<ModelRank>,
     },
+    /// An attention check: the answer given and the one its question asked for.
+    Check {
+        /// The answer given.
+        answer: Answer,
+        /// The answer the question asked for.
+        expected: Answer,
+    },
+    /// A try at the comprehension quiz: the option chosen for each question (0-based) and the
+    /// questions answered wrongly (none: passed).
+    Quiz {
+        /// The option chosen, per question.
+        chosen: Vec<usize>,
+        /// The questions answered wrongly (0-based), in order.
+        wrong: Vec<usize>,
+    },
     /// A page read (consent, an instruction page): nothing but that it was completed.
     Seen {},
 }
@@ -52,6 +68,15 @@ impl StepPayload {
             _ => &[],
         }
     }
+
+    /// Whether this is a check (attention or comprehension) that was failed.
+    pub fn failed_check(&self) -> bool {
+        match self {
+            StepPayload::Check { answer, expected } => answer != expected,
+            StepPayload::Quiz { wrong, .. } => !wrong.is_empty(),
+            _ => false,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -71,6 +96,11 @@ mod tests {
                 r#"{"ranks":[{"model":"base","rank":2}]}"#,
                 StepPayload::Ranks { ranks: vec![ModelRank { model: ModelVariant::BaseFeature, rank: 2 }] },
             ),
+            (
+                r#"{"answer":"state1","expected":"equal"}"#,
+                StepPayload::Check { answer: Answer::State1, expected: Answer::Equal },
+            ),
+            (r#"{"chosen":[0,2],"wrong":[1]}"#, StepPayload::Quiz { chosen: vec![0, 2], wrong: vec![1] }),
             ("{}", StepPayload::Seen {}),
         ];
         for (json, payload) in cases {

@@ -263,11 +263,19 @@ struct Walker {
 /// their fit (looked up before each Likert page and ranking, see [`round_fits`]).
 struct SimulatedRespondent {
     rng: ChaCha8Rng,
+    /// Answers every query and check at random (`--inattentive`).
+    inattentive: bool,
     /// The fits of the models of the round being inspected, in the order shown.
     fits: Option<Vec<f64>>,
 }
 
 impl Respondent for SimulatedRespondent {
+    fn attention_check(&mut self, prompt: &str) -> Answer {
+        match self.inattentive {
+            true => Answer::ALL[self.rng.random_range(0..3)],
+            false => attune_study::checks::asked_in(prompt).unwrap_or(Answer::Equal),
+        }
+    }
     fn preference(&mut self, _: &RoundInfo) -> String {
         "Keep your distance when it matters more; otherwise I do not mind.".into()
     }
@@ -310,7 +318,7 @@ impl Respondent for SimulatedRespondent {
 /// One simulated participant, from the join to the completion code (or to `--max-answers`).
 async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Result<()> {
     let id = external_id(seed, inattentive);
-    let mut respondent = SimulatedRespondent { rng: ChaCha8Rng::seed_from_u64(seed), fits: None };
+    let mut respondent = SimulatedRespondent { rng: ChaCha8Rng::seed_from_u64(seed), inattentive, fits: None };
     // per round: the shown models' fits, looked up once
     let mut fits: HashMap<attune_study::protocol::RoundId, Vec<f64>> = HashMap::new();
     // A simulated participant sits at a desktop, which every shipped protocol accepts.

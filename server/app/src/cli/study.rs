@@ -92,6 +92,27 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
             "  time limit: {}",
             p.time_limit.map_or("none".to_string(), |l| format!("{} minutes", l.as_secs() / 60))
         );
+        // The checks the recruiter's rules allow judging by: where they are and what failing does.
+        match &p.comprehension {
+            None => println!("  comprehension quiz: none"),
+            Some(q) => {
+                println!("  comprehension quiz: {} questions, {} tries (then screened_out)", q.questions.len(), q.tries)
+            }
+        }
+        let placed: Vec<String> = p
+            .rounds
+            .iter()
+            .flat_map(|r| {
+                r.attention_checks.iter().map(move |c| format!("{} after {} ({})", r.id, c.after, c.answer.name()))
+            })
+            .collect();
+        println!(
+            "  attention checks: {}; {}",
+            if placed.is_empty() { "none".to_string() } else { placed.join(", ") },
+            p.attention
+                .end_after_failures
+                .map_or("failures recorded only".to_string(), |n| format!("failed_checks after {n} failed"))
+        );
         println!("  completion:");
         for line in p.completion.describe() {
             println!("    {line}");

@@ -450,6 +450,20 @@ pub async fn first_records_kept(store: Store) {
     let again = StepPayload::Text { text: "again".into() };
     assert!(!store.complete_step(p.id, &StepKey::Consent, &again).await.unwrap());
     assert_eq!(store.completed_steps(p.id).await.unwrap(), vec![(StepKey::Consent, StepPayload::Seen {})]);
+    // Checks are steps: a try at the quiz and an attention check read back as they were stored.
+    let quiz = (StepKey::Comprehension { attempt: 0 }, StepPayload::Quiz { chosen: vec![0, 2], wrong: vec![1] });
+    let round = attune_study::protocol::RoundId::parse("stove").unwrap();
+    let check = (
+        StepKey::AttentionCheck { round, check: 0 },
+        StepPayload::Check { answer: attune_sim::Answer::State1, expected: attune_sim::Answer::Equal },
+    );
+    for (key, payload) in [&quiz, &check] {
+        assert!(store.complete_step(p.id, key, payload).await.unwrap());
+    }
+    let read = store.completed_steps(p.id).await.unwrap();
+    assert_eq!(read.len(), 3);
+    assert!(read.contains(&quiz) && read.contains(&check), "{read:?}");
+    assert_eq!(read.iter().filter(|(_, payload)| payload.failed_check()).count(), 2);
     assert_eq!(store.mark_served(p.id, "stove", 0, 1_000).await.unwrap(), 1_000);
     assert_eq!(
         store.mark_served(p.id, "stove", 0, 5_000).await.unwrap(),

@@ -7,6 +7,7 @@ use super::{
     DEFAULT_WARMUP, Enrolment, MAX_AUTO_REDIRECT_SECONDS, MAX_MINUTES, MAX_QUERIES, ModelOrder, PairSet, Protocol,
     Questionnaire, REFERENCE_STATES_RANGE, Round, RoundId, StudySlug,
 };
+use crate::checks::{AttentionCheck, AttentionRules, ComprehensionQuiz, MAX_QUIZ_TRIES, MIN_QUIZ_TRIES, QuizQuestion};
 use crate::devices::AcceptedDevices;
 use crate::outcome::{CompletionCode, CompletionSettings, DEFAULT_AUTO_REDIRECT, Outcome, RedirectTemplate};
 use crate::quality::QualityRules;
@@ -46,6 +47,36 @@ struct RawProtocol {
     counterbalance: RawCounterbalance,
     quality: Option<RawQuality>,
     completion: Option<RawCompletion>,
+    comprehension: Option<RawComprehension>,
+    attention: Option<RawAttention>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawComprehension {
+    tries: Option<usize>,
+    questions: Vec<RawQuizQuestion>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawQuizQuestion {
+    question: String,
+    options: Vec<String>,
+    answer: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAttention {
+    end_after_failures: Option<usize>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAttentionCheck {
+    after: usize,
+    answer: String,
 }
 
 #[derive(Deserialize)]
@@ -128,6 +159,7 @@ struct RawRound {
     selection: Option<String>,
     strategy: Option<String>,
     warmup: Option<usize>,
+    attention_checks: Option<Vec<RawAttentionCheck>>,
 }
 
 #[derive(Deserialize)]
@@ -165,9 +197,13 @@ pub(super) fn protocol(text: &str) -> Result<Protocol, Problem> {
     };
     let quality = quality_rules(raw.quality.as_ref())?;
     let completion = completion(raw.completion.as_ref())?;
+    let comprehension = raw.comprehension.as_ref().map(comprehension).transpose()?;
+    let attention = attention(raw.attention.as_ref(), &rounds)?;
     Ok(Protocol {
         quality,
         completion,
+        comprehension,
+        attention,
         time_limit: study.time_limit,
         slug: study.slug,
         title: raw.study.title,
@@ -295,7 +331,9 @@ fn round(
         ));
     }
     let selection = selection(here, r, &pairs)?;
+    let attention_checks = attention_checks(here, r, repeats)?;
     Ok(Round {
+        attention_checks,
         id,
         environment,
         feature,
@@ -501,6 +539,85 @@ fn selection(here: RoundAt, r: &RawRound, pairs: &PairSet) -> Result<Option<Acti
         }
         (other, _, _) => Err(here.at("selection", format!("`{other}` is neither `uniform` nor `active`"))),
     }
+}
+
+/// A round's `attention_checks`: each after a number of answers inside the round (never before
+/// the first query nor after the last), in increasing order, asking for an answer by its name.
+fn attention_checks(here: RoundAt, r: &RawRound, repeats: usize) -> Result<Vec<AttentionCheck>, Problem> {
+    let asked = r.queries + repeats;
+    let mut checks: Vec<AttentionCheck> = Vec::new();
+    for (k, c) in r.attention_checks.iter().flatten().enumerate() {
+        let key = format!("attention_checks[{k}]");
+        if c.after == 0 || c.after >= asked {
+            return Err(here.at(
+                &format!("{key}.after"),
+                format!(
+                    "{} is outside 1..={} (a check comes between two of the round's {asked} queries)",
+                    c.after,
+                    asked - 1
+                ),
+            ));
+        }
+        if checks.last().is_some_and(|l| l.after >= c.after) {
+            return Err(here.at(&format!("{key}.after"), "must be strictly increasing"));
+        }
+        let answer: attune_sim::Answer = c.answer.parse().map_err(|e| here.at(&format!("{key}.answer"), e))?;
+        checks.push(AttentionCheck { after: c.after, answer });
+    }
+    Ok(checks)
+}
+
+/// `[comprehension]`: at least one question, each with two or more distinct options one of
+/// which is its `answer`, and the tries the recruiter's rules ask for.
+fn comprehension(raw: &RawComprehension) -> Result<ComprehensionQuiz, Problem> {
+    let tries = raw.tries.unwrap_or(MIN_QUIZ_TRIES);
+    if !(MIN_QUIZ_TRIES..=MAX_QUIZ_TRIES).contains(&tries) {
+        return Err(at(
+            "comprehension.tries",
+            format!("{tries} is outside {MIN_QUIZ_TRIES}..={MAX_QUIZ_TRIES} (Prolific asks for at least two tries)"),
+        ));
+    }
+    if raw.questions.is_empty() {
+        return Err(at("comprehension.questions", "needs at least one question"));
+    }
+    let mut questions = Vec::new();
+    for (i, q) in raw.questions.iter().enumerate() {
+        let key = |k: &str| format!("comprehension.questions[{i}].{k}");
+        if q.question.trim().is_empty() {
+            return Err(at(key("question"), "must not be empty"));
+        }
+        if q.options.len() < 2 {
+            return Err(at(key("options"), "needs at least two options"));
+        }
+        for (j, o) in q.options.iter().enumerate() {
+            if o.trim().is_empty() {
+                return Err(at(key("options"), format!("option {} is empty", j + 1)));
+            }
+            if q.options[..j].contains(o) {
+                return Err(at(key("options"), format!("`{o}` is listed twice")));
+            }
+        }
+        let correct = q
+            .options
+            .iter()
+            .position(|o| *o == q.answer)
+            .ok_or_else(|| at(key("answer"), format!("`{}` is not one of the options", q.answer)))?;
+        questions.push(QuizQuestion { question: q.question.clone(), options: q.options.clone(), correct });
+    }
+    Ok(ComprehensionQuiz { questions, tries })
+}
+
+/// `[attention]`: a number of failures that some participant could reach.
+fn attention(raw: Option<&RawAttention>, rounds: &[Round]) -> Result<AttentionRules, Problem> {
+    let Some(n) = raw.and_then(|a| a.end_after_failures) else { return Ok(AttentionRules::default()) };
+    let placed: usize = rounds.iter().map(|r| r.attention_checks.len()).sum();
+    if n == 0 || n > placed {
+        return Err(at(
+            "attention.end_after_failures",
+            format!("{n} is outside 1..={placed} (the attention checks the rounds place)"),
+        ));
+    }
+    Ok(AttentionRules { end_after_failures: Some(n) })
 }
 
 /// `[counterbalance] round_orders`: each lists every round once, by id.
