@@ -298,13 +298,13 @@ function drawParticipants() {
       h('td', { class: 'num' }, may('analyst')
         ? h('button', { class: 'link-btn', dataset: { focusKey: `p-${x.number}` }, 'aria-label': `Participant ${x.number}: answers and models`, onclick: () => showParticipant(x.number) }, String(x.number))
         : String(x.number), x.pilot ? h('span', { class: 'tag', title: 'A researcher\'s pilot session: counted nowhere' }, ' pilot') : ''),
-      h('td', {}, x.external_id ?? '—'),
+      h('td', { class: 'ext', title: x.external_id ?? '' }, x.external_id ?? '—'),
       h('td', { title: x.screen ? `screen ${x.screen.replace('@', ' at ')}x` : '' }, x.device ?? '—'),
       h('td', {}, x.outcome ? h('span', { class: `tag ${x.outcome === 'completed' ? 'done' : 'failed'}` }, x.outcome.replace('_', ' ')) : fmtStep(x.step), x.idle ? h('span', { class: 'tag failed', title: 'No request for longer than the idle time: their condition went to the next participant' }, ' idle') : '',
         ...x.skipped_models.map((m) => h('div', { class: 'hint', title: m.error }, `skips ${m.round} ${m.model}: training failed`))),
       // <progress> draws its own fill: the page's policy allows no style attributes (a bar drawn
       // with `style` would show full whatever it says)
-      h('td', {}, ...x.answered.map((a) => h('div', {}, h('progress', { class: 'bar', value: String(a.answered), max: String(a.of), 'aria-label': `${a.round}: ${a.answered} of ${a.of} answered` }), `${a.round} ${a.answered}/${a.of}`))),
+      h('td', { class: 'nowrap' }, ...x.answered.map((a) => h('div', {}, h('progress', { class: 'bar', value: String(a.answered), max: String(a.of), 'aria-label': `${a.round}: ${a.answered} of ${a.of} answered` }), `${a.round} ${a.answered}/${a.of}`))),
       h('td', { class: 'quality' }, qualityCell(x.quality)),
       h('td', { class: 'nowrap' }, fmtTime(x.joined_ms)),
       h('td', { class: 'nowrap' }, x.finished_ms ? h('span', { class: 'tag done' }, fmtTime(x.finished_ms)) : '—'))), 'Participants'));
@@ -354,7 +354,7 @@ function selectStudy(slug) {
   closeModels();
   revokePlots();
   els.detailNumber = undefined;
-  els.participants = h('div', { class: 'scroll' });
+  els.participants = scrollBox('scroll tall rows', 'Participants, scrollable');
   els.summary = h('p', { class: 'summary', id: 'participants-summary' });
   els.shownCount = h('span', { class: 'hint', 'aria-live': 'polite' });
   els.jobs = scrollBox('scroll', 'Training jobs, scrollable');
@@ -368,14 +368,15 @@ function selectStudy(slug) {
   els.audit = scrollBox('scroll', 'Audit log, scrollable');
   const title = h('h2', { tabindex: '-1' }, `Study ${slug}`);
   const reads = may('analyst');
+  // The participants across the page (a few hundred rows, one line each, in their own scroll
+  // box), the jobs, times and balance in a row under them.
   els.study.replaceChildren(
     title,
-    h('div', { class: 'columns' },
-      h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.summary, participantControls(), els.participants),
-      h('div', {},
-        h('section', { class: 'panel', 'aria-labelledby': 'jobs-title' }, h('h2', { id: 'jobs-title' }, 'Training jobs'), els.jobs),
-        reads ? h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times) : '',
-        h('section', { class: 'panel', 'aria-labelledby': 'balance-title' }, h('h2', { id: 'balance-title' }, 'Balance of conditions'), els.balance))),
+    h('section', { class: 'panel', 'aria-labelledby': 'participants-title' }, h('h2', { id: 'participants-title' }, 'Participants'), els.summary, participantControls(), els.participants),
+    h('div', { class: 'columns three' },
+      h('section', { class: 'panel', 'aria-labelledby': 'jobs-title' }, h('h2', { id: 'jobs-title' }, 'Training jobs'), els.jobs),
+      reads ? h('section', { class: 'panel', 'aria-labelledby': 'times-title' }, h('h2', { id: 'times-title' }, 'Response times'), els.times) : '',
+      h('section', { class: 'panel', 'aria-labelledby': 'balance-title' }, h('h2', { id: 'balance-title' }, 'Balance of conditions'), els.balance)),
     els.detail,
     els.models,
     reads ? exportsPanel(slug, may('owner')) : '',

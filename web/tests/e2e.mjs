@@ -1143,6 +1143,53 @@ async function checks(browser) {
   await guessing.close();
 }
 
+/** The console at a crowd (`crowd`: 200 simulated participants and two pilots, walked before
+ *  this script): the summary by outcome, compact rows, the filters and the search keep it usable. */
+async function crowdConsole(browser) {
+  log('console: 200 simulated participants');
+  const auth = { Authorization: `Bearer ${RESEARCHER}` };
+  const t0 = Date.now();
+  const list = await (await fetch(`${URL_}/api/researcher/studies/crowd/participants`, { headers: auth })).json();
+  const listMs = Date.now() - t0;
+  const people = list.participants.filter((p) => !p.pilot);
+  check(people.length === 200 && list.participants.length === 202, `200 participants and 2 pilots: ${people.length}, ${list.participants.length}`);
+  const flagged = people.filter((p) => p.quality.flagged).length;
+  const failed = list.outcomes.find((o) => o.outcome === 'failed_checks')?.participants ?? 0;
+  const completed = list.outcomes.find((o) => o.outcome === 'completed')?.participants ?? 0;
+  check(flagged > 0 && failed > 0 && completed > 100, `a crowd of every kind: ${flagged} flagged, ${failed} failed_checks, ${completed} completed`);
+  const context = await browser.newContext({ viewport: { width: 1366, height: 900 } });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  await page.goto(`${URL_}/researcher`);
+  await page.getByLabel('Researcher token').fill(RESEARCHER);
+  await page.getByRole('button', { name: 'Sign in' }).click();
+  const opened = Date.now();
+  await page.getByRole('button', { name: 'crowd', exact: true }).click({ timeout: WAIT });
+  await page.waitForFunction(() => document.querySelectorAll('#participants tbody tr').length === 202, null, { timeout: WAIT });
+  const drawnMs = Date.now() - opened;
+  const summary = await page.locator('#participants-summary').textContent();
+  check(summary.startsWith('200 participants') && summary.includes(`${completed} completed`) && summary.includes(`${failed} failed checks`) && summary.includes('2 pilots'),
+    `the summary counts by outcome: ${summary}`);
+  const rowHeight = await page.locator('#participants tbody tr').nth(10).evaluate((tr) => tr.getBoundingClientRect().height);
+  check(rowHeight <= 48, `a participant is one compact row: ${rowHeight} px`);
+  await page.getByLabel('Show', { exact: true }).selectOption('flagged');
+  await page.waitForFunction((n) => document.querySelectorAll('#participants tbody tr').length === n, flagged, { timeout: WAIT });
+  await page.getByLabel('Show', { exact: true }).selectOption('all');
+  const someone = people.find((p) => p.outcome === 'failed_checks');
+  await page.getByLabel('Find (external id or #)').fill(someone.external_id);
+  await page.waitForFunction(() => document.querySelectorAll('#participants tbody tr').length === 1, null, { timeout: WAIT });
+  await page.getByLabel('Find (external id or #)').fill('');
+  await page.waitForFunction(() => document.querySelectorAll('#participants tbody tr').length === 202, null, { timeout: WAIT });
+  const jobsLine = await page.locator('#jobs-summary').textContent({ timeout: WAIT });
+  check(/\d+ done/.test(jobsLine), `the jobs summarised: ${jobsLine}`);
+  await shot(page, '11b-console-200-participants');
+  await audit(page, 'console (200 participants)');
+  log(`console: 202 rows drawn ${drawnMs} ms after opening the study; the participants route took ${listMs} ms; ${flagged} flagged, ${failed} failed_checks`);
+  check(errors.length === 0, `the crowd console had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+}
+
 /** A phone on a study for desktops and tablets: told before consent, and nothing stored. */
 /** A new participant on a study closed to new participants: told so, and nothing is stored. */
 async function closedStudy(browser) {
@@ -1221,6 +1268,7 @@ try {
   await pilotSession(browser);
   await labComputer(browser);
   await checks(browser);
+  await crowdConsole(browser);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);

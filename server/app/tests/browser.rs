@@ -81,7 +81,27 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     let codes =
         completion.replacen("withdrawn = \"CWITHDRW\"", "withdrawn = \"CWITHDRW\"\nfailed_checks = \"CFAILED\"", 1);
     std::fs::write(studies.join("checked.toml"), format!("{checked}{checks}{codes}")).unwrap();
+    // A crowd (`crowd`): the demo with two attention checks, walked by 200 simulated participants
+    // before the browser opens its console: most finish, a tenth answer at random (and fail
+    // checks), some stop mid-study; and two pilots.
+    let crowd = checked.replacen("slug = \"checked\"", "slug = \"crowd\"", 1);
+    std::fs::write(studies.join("crowd.toml"), format!("{crowd}\n[attention]\nend_after_failures = 2\n")).unwrap();
     let server = serve_studies(&db, &studies, &[]);
+    let simulated = Instant::now();
+    for (n, seed, extra) in [
+        ("170", "1", &["--inattentive", "0.1"][..]),
+        ("30", "2", &["--max-answers", "4"][..]),
+        ("2", "3", &["--pilot", "--researcher-token", researcher.as_str()][..]),
+    ] {
+        let out = common::attune()
+            .args(["simulate", "--url", &server.url, "--study", "crowd", "--participants", n, "--seed", seed])
+            .args(["--concurrency", "16"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "simulate {n}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    println!("202 simulated participants of `crowd` took {:.1} s", simulated.elapsed().as_secs_f64());
 
     let shots = if std::env::var_os("ATTUNE_UPDATE_SCREENSHOTS").is_some_and(|v| v == "1") {
         root.join("docs/ui")

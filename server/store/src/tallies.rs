@@ -68,13 +68,15 @@ impl Store {
             .map_err(StoreError::from)
     }
 
-    /// How many participants a study has, and how many of them finished.
+    /// How many participants a study has, and how many of them finished; pilots are not
+    /// participants (they are counted nowhere).
     pub async fn participant_counts(&self, study: i64) -> Result<(i64, i64), StoreError> {
-        let row =
-            sqlx::query("SELECT COUNT(*) AS n, COUNT(finished_ms) AS finished FROM participants WHERE study_id = $1")
-                .bind(study)
-                .fetch_one(&self.pool)
-                .await?;
+        let row = sqlx::query(
+            "SELECT COUNT(*) AS n, COUNT(finished_ms) AS finished FROM participants WHERE study_id = $1 AND pilot = 0",
+        )
+        .bind(study)
+        .fetch_one(&self.pool)
+        .await?;
         Ok((row.try_get("n")?, row.try_get("finished")?))
     }
 

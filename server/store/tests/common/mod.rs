@@ -552,6 +552,8 @@ pub async fn console_tallies(store: Store) {
     store.end_participant(b.id, attune_study::outcome::Outcome::Completed, None).await.unwrap();
     assert_eq!(store.participant_counts(study).await.unwrap(), (2, 1));
     assert_eq!(store.participant_counts(other).await.unwrap(), (1, 0));
+    store.create_participant(&NewParticipant { pilot: true, ..newcomer(other, "pilot") }).await.unwrap();
+    assert_eq!(store.participant_counts(other).await.unwrap(), (1, 0), "a pilot is no participant");
 }
 
 /// A participant's part ends once, with the first outcome asked for; from then on the database
