@@ -1143,6 +1143,47 @@ async function checks(browser) {
   await guessing.close();
 }
 
+/** A participant of `timed` (`max_minutes = 1`) who reaches the first query and stays on it: the
+ *  rest of the test runs while their minute passes (see `timeOutEnds`). */
+async function timeOutStarts(browser) {
+  log('time-out: a participant of the one-minute study reaches a query and stays');
+  const context = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  await recruiterSite(context);
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  const id = `e2e-timed-${started}`;
+  await page.goto(`${URL_}/join/timed?PROLIFIC_PID=${id}`);
+  await consentAndInstructions(page);
+  await stepIs(page, 'preference');
+  check(await page.locator('#time-left').isHidden(), 'no time line before the warning (a fifth of the minute before the end)');
+  await page.locator('#preference-text').fill('Far from a hot stove.');
+  await page.getByRole('button', { name: 'Continue' }).click();
+  await queryShown(page, 1);
+  return { context, page, id, errors };
+}
+
+/** The minute is up while the query is on show: the page says so and still takes the answer,
+ *  then the study ends with the timed_out code and the way back. */
+async function timeOutEnds({ context, page, id, errors }) {
+  log('time-out: the minute is up on a query; its answer is taken, then the study ends');
+  // The page counts down by itself; the limit is a minute from the join, long past by now.
+  await page.locator('#time-left', { hasText: 'The time is up: give this answer, and the study ends.' }).waitFor({ timeout: 90_000 });
+  check(await currentStep(page) === 'query', 'the query stays on show when the time runs out');
+  await shot(page, '06g-query-time-up');
+  await answerInBrowser(page, 'equal');
+  await stepIs(page, 'done');
+  await endPageIs(page, 'timed_out', 'CTIMEOUT', `https://recruiter.example/complete?cc=CTIMEOUT&pid=${id}`);
+  check((await page.locator('main').textContent()).includes('The time for this study has run out'), 'the page says the time ran out');
+  await page.getByRole('button', { name: 'Stay on this page' }).click();
+  await audit(page, 'timed out');
+  const list = await (await fetch(`${URL_}/api/researcher/studies/timed/participants`, { headers: { Authorization: `Bearer ${RESEARCHER}` } })).json();
+  const row = list.participants.find((p) => p.external_id === id);
+  check(row?.outcome === 'timed_out' && row.answered[0].answered === 1, `the answer given in time is kept, the outcome timed_out: ${JSON.stringify(row)}`);
+  check(errors.length === 0, `the time-out had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+}
+
 /** The console at a crowd (`crowd`: 200 simulated participants and two pilots, walked before
  *  this script): the summary by outcome, compact rows, the filters and the search keep it usable. */
 async function crowdConsole(browser) {
@@ -1256,6 +1297,7 @@ const browser = await chromium.launch({
   args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
 }).catch((e) => fail(`could not start ${CHROMIUM}: ${e.message}`));
 try {
+  const timed = await timeOutStarts(browser);
   const notes = {};
   const code = await participant(browser, notes);
   log(`participant finished with code ${code}`);
@@ -1269,6 +1311,7 @@ try {
   await labComputer(browser);
   await checks(browser);
   await crowdConsole(browser);
+  await timeOutEnds(timed);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);
   if (SHOTS) writeFileSync(join(SHOTS, 'screens.json'), `${JSON.stringify(screenFrames, null, 2)}\n`);

@@ -81,6 +81,12 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     let codes =
         completion.replacen("withdrawn = \"CWITHDRW\"", "withdrawn = \"CWITHDRW\"\nfailed_checks = \"CFAILED\"", 1);
     std::fs::write(studies.join("checked.toml"), format!("{checked}{checks}{codes}")).unwrap();
+    // A one-minute study (`timed`), whose participant's minute runs out while the rest of the
+    // test runs.
+    let timed = demo.replacen("slug = \"demo\"", "slug = \"timed\"\nmax_minutes = 1", 1);
+    let timed_codes =
+        completion.replacen("withdrawn = \"CWITHDRW\"", "withdrawn = \"CWITHDRW\"\ntimed_out = \"CTIMEOUT\"", 1);
+    std::fs::write(studies.join("timed.toml"), format!("{timed}{timed_codes}")).unwrap();
     // A crowd (`crowd`): the demo with two attention checks, walked by 200 simulated participants
     // before the browser opens its console: most finish, a tenth answer at random (and fail
     // checks), some stop mid-study; and two pilots.
