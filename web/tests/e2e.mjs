@@ -1018,6 +1018,33 @@ async function answerInBrowser(page, answer) {
   await page.locator(`.answer[data-answer="${answer}"]`).click();
 }
 
+/** Walks a participant to the end through the API (queries, checks as asked, the break, the
+ *  Likert pages, the ranking); returns the completion code. */
+async function finishByApi(token) {
+  const headers = { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' };
+  const post = async (path, body) => {
+    const r = await fetch(`${URL_}${path}`, { method: 'POST', headers, body: JSON.stringify(body) });
+    check(r.ok, `${path}: ${r.status} ${await r.text()}`);
+  };
+  for (let guard = 0; guard < 100; guard++) {
+    const { step } = await (await fetch(`${URL_}/api/session/step?wait_ms=20000`, { headers })).json();
+    if (step.kind === 'done') return step.completion_code;
+    if (step.kind === 'query') {
+      const q = await (await fetch(`${URL_}/api/session/query`, { headers })).json();
+      await post('/api/session/answer', { round: q.round, index: q.index, answer: 'state1', client_ms: 1500 });
+    } else if (step.kind === 'attention_check') {
+      await post('/api/session/steps', { kind: 'attention_check', answer: step.prompt.includes('“State 2”') ? 'state2' : step.prompt.includes('“State 1”') ? 'state1' : 'equal', at: step.at });
+    } else if (step.kind === 'likert') {
+      await post('/api/session/steps', { kind: 'likert', values: step.items.map(() => 4), at: step.at });
+    } else if (step.kind === 'ranking') {
+      await post('/api/session/steps', { kind: 'ranking', values: step.models.map((_, i) => i + 1), at: step.at });
+    } else if (step.kind !== 'break') {
+      throw new Error(`finishing by the API: an unexpected ${step.kind} step`);
+    }
+  }
+  throw new Error('finishing by the API: more than 100 steps');
+}
+
 /** The session token this browser keeps for `slug`. */
 const sessionToken = (page, slug) => page.evaluate((k) => JSON.parse(localStorage.getItem(k) ?? '{}').token, `attune.session.${slug}`);
 
@@ -1082,6 +1109,13 @@ async function checks(browser) {
   const first = list.participants.find((p) => p.external_id === id);
   check(first?.quality.reasons.includes('failed 1 of 2 attention checks') && first.answered[0].answered === 6,
     `one failed check is a quality reason, and the checks are not answers: ${JSON.stringify(first)}`);
+  // One failed check of two does not end the study: the rest by the API, and the completed end
+  // page (its generated code, the way back) in the browser.
+  const code = await finishByApi(await sessionToken(page, 'checked'));
+  await page.reload();
+  await stepIs(page, 'done');
+  await endPageIs(page, 'completed', code, `https://recruiter.example/complete?cc=${code}&pid=${id}`);
+  await page.waitForURL(/^https:\/\/recruiter\.example\//, { timeout: WAIT });
   check(errors.length === 0, `the checks had errors:\n  ${errors.join('\n  ')}`);
   await context.close();
 
@@ -1121,8 +1155,8 @@ async function checks(browser) {
   await second.waitForURL(/^https:\/\/recruiter\.example\//, { timeout: WAIT });
   await careless.close();
 
-  log('checks: the quiz failed on both tries screens out, with its code');
-  const guessing = await browser.newContext({ viewport: { width: 1366, height: 768 } });
+  log('checks: the quiz failed on both tries screens out, with its code (on a phone)');
+  const guessing = await browser.newContext({ viewport: { width: 390, height: 844 }, deviceScaleFactor: 3, isMobile: true, hasTouch: true });
   await recruiterSite(guessing);
   const third = await guessing.newPage();
   const guesser = `e2e-guesser-${started}`;
@@ -1133,7 +1167,13 @@ async function checks(browser) {
     await third.getByRole('radio', { name: 'State 2', exact: true }).check();
     await third.getByRole('radio', { name: 'Yes', exact: true }).check();
     await third.getByRole('button', { name: 'Check my answers' }).click();
-    if (k === 0) await third.locator('.quiz.wrong').first().waitFor({ timeout: WAIT });
+    if (k === 0) {
+      await third.locator('.quiz.wrong').first().waitFor({ timeout: WAIT });
+      const wide = await third.evaluate(() => document.scrollingElement.scrollWidth - window.innerWidth);
+      check(wide <= 0, `the quiz fits a 390 px phone: ${wide} px too wide`);
+      await shot(third, '03c-comprehension-phone');
+      await audit(third, 'comprehension quiz (phone)');
+    }
   }
   await stepIs(third, 'done');
   await endPageIs(third, 'screened_out', 'CSCREEN', `https://recruiter.example/complete?cc=CSCREEN&pid=${guesser}`);
