@@ -523,6 +523,15 @@ export {};
  * @property {Record<string, Sample>} ranking mean rank by model
  * @property {Record<string, Sample>} composite composite Likert score (S2 reversed) by model
  * @property {Record<string, Sample>} nasa_tlx_subscales NASA-TLX per subscale (0-20)
+ * @property {Friedman | null} ranking_friedman across the models, participants who ranked every one
+ */
+
+/**
+ * A Friedman test on ranks.
+ * @typedef {object} Friedman
+ * @property {number} chi2
+ * @property {number} df
+ * @property {number} p
  */
 
 /**
@@ -535,6 +544,7 @@ export {};
  * @property {number} p
  * @property {number} p_gg Greenhouse-Geisser corrected
  * @property {number} partial_eta_squared
+ * @property {number} generalized_eta_squared what the paper's printed values agree with
  * @property {number} gg_epsilon
  * @property {{ w: number, chi2: number, dof: number, p: number } | null} mauchly
  */
@@ -557,6 +567,9 @@ export {};
  * @property {string} notes
  * @property {RoundAnalysis[]} rounds
  * @property {Sample} sus_averaged each participant's SUS averaged over the rounds
+ * @property {{ raw: Sample, subscales: Record<string, Sample> }} nasa_tlx_mean each participant's NASA-TLX averaged over the rounds
+ * @property {{ round: string, n: number, mean_minutes: number | null, sd_minutes: number | null }[]} time_per_round minutes from a round's first query to its last answer
+ * @property {Friedman | null} ranking_friedman on each participant's mean rank per model over the experimental rounds
  * @property {{ subjects: number, effects: Effect[] } | null} two_way_anova
  * @property {PostHoc[]} posthoc
  * @property {number[]} flagged participants whose answers are flagged

@@ -76,13 +76,19 @@ function twoWay(a) {
     return h('p', { class: 'hint', id: 'analysis-two-way' }, 'Feature × query count (composite score): not enough data yet (every model of every experimental round rated by two or more participants).');
   }
   const effects = statTable('analysis-two-way', `Feature × query count on the composite score (${a.two_way_anova.subjects} participants)`,
-    [['Effect'], ['F', 'num'], ['p', 'num'], ['p (Greenhouse-Geisser)', 'num'], ['partial η²', 'num'], ['Mauchly p', 'num']],
+    [['Effect'], ['F', 'num'], ['p', 'num'], ['p (Greenhouse-Geisser)', 'num'], ['partial η²', 'num'], ['generalised η²', 'num'], ['Mauchly p', 'num']],
     a.two_way_anova.effects.map((e) => [e.effect, [`F(${e.df1}, ${e.df2}) = ${e.f.toFixed(2)}`, 'num'], [p(e.p), 'num'], [p(e.p_gg), 'num'],
-      [e.partial_eta_squared.toFixed(3), 'num'], [e.mauchly ? p(e.mauchly.p) : '—', 'num']]));
+      [e.partial_eta_squared.toFixed(3), 'num'], [e.generalized_eta_squared.toFixed(3), 'num'], [e.mauchly ? p(e.mauchly.p) : '—', 'num']]));
   const post = statTable('analysis-posthoc', 'Query counts compared (paired t-tests, Bonferroni-corrected)',
     [['Pair'], ['t', 'num'], ['p (Bonferroni)', 'num']],
     a.posthoc.map((x) => [`${modelLabel(x.a)} – ${modelLabel(x.b)}`, [x.t.toFixed(2), 'num'], [p(x.p_bonferroni), 'num']]));
-  return h('div', { class: 'analysis-pair' }, effects, post);
+  const fr = a.ranking_friedman;
+  const tlx = a.nasa_tlx_mean;
+  const summary = h('ul', { class: 'hint', id: 'analysis-summaries' },
+    fr ? h('li', {}, `Ranks over the experimental rounds (Friedman): χ²(${fr.df}) = ${fr.chi2.toFixed(2)}, p ${p(fr.p).startsWith('<') ? p(fr.p) : `= ${p(fr.p)}`}`) : '',
+    tlx.raw.n ? h('li', {}, `NASA-TLX averaged over the rounds: ${fmtMeanSd(tlx.raw)} (n = ${tlx.raw.n})`) : '',
+    ...a.time_per_round.filter((t) => t.n).map((t) => h('li', {}, `Round ${t.round}: ${(t.mean_minutes ?? 0).toFixed(1)} ± ${(t.sd_minutes ?? 0).toFixed(1)} minutes over its queries (n = ${t.n})`)));
+  return h('div', {}, h('div', { class: 'analysis-pair' }, effects, post), summary);
 }
 
 /** @type {boolean} */

@@ -116,6 +116,63 @@ fn the_query_savings_table_is_computed_from_results_csv() {
     assert!(page.contains(&quoted), "docs/results.md should say `{quoted}`");
 }
 
+#[test]
+fn the_beta_20_gaps_are_the_csvs_and_do_not_shrink() {
+    let root = common::repo();
+    // per M_REW: calibrated (frozen) minus the best fine-tuned baseline, in every (env, feature set)
+    let gaps = |path: &str| -> std::collections::BTreeMap<usize, Vec<f64>> {
+        let means = accuracy_means(&std::fs::read_to_string(root.join(path)).unwrap());
+        let cells: std::collections::BTreeSet<(String, String)> =
+            means.keys().map(|(e, fs, ..)| (e.clone(), fs.clone())).collect();
+        [5usize, 10, 50]
+            .into_iter()
+            .map(|m| {
+                let g = cells
+                    .iter()
+                    .map(|(env, fs)| {
+                        let ours = means[&(env.clone(), fs.clone(), "Calibrated Features".into(), "frozen".into(), m)];
+                        let best = means
+                            .iter()
+                            .filter(|((e, f, method, variant, at), _)| {
+                                e == env
+                                    && f == fs
+                                    && method != "Calibrated Features"
+                                    && variant == "fine-tuned"
+                                    && *at == m
+                            })
+                            .map(|(_, &v)| v)
+                            .fold(f64::MIN, f64::max);
+                        ours - best
+                    })
+                    .collect();
+                (m, g)
+            })
+            .collect()
+    };
+    let (perfect, noisy) = (gaps("docs/results/perfect/results.csv"), gaps("docs/results/beta20/results.csv"));
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let mut expected = Vec::new();
+    for (human, g) in [("perfect", &perfect), ("beta = 20", &noisy)] {
+        for (m, v) in g {
+            let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+            expected.push(vec![
+                "all".to_string(),
+                human.to_string(),
+                m.to_string(),
+                format!("{:+.3}", mean(v)),
+                format!("{lo:+.3}"),
+                format!("{hi:+.3}"),
+            ]);
+        }
+    }
+    assert_eq!(results_table("beta20-gaps"), expected);
+    // the words: above the best baseline in every cell; the mean gap the same at 5 (to 0.005) and
+    // larger at 10 and 50
+    assert!(noisy.values().flatten().all(|&g| g > 0.0), "calibrated features above the best baseline everywhere");
+    assert!((mean(&noisy[&5]) - mean(&perfect[&5])).abs() < 0.005);
+    assert!(mean(&noisy[&10]) > mean(&perfect[&10]) && mean(&noisy[&50]) > mean(&perfect[&50]));
+}
+
 /// Mean over seeds per (env, epsilon, representation, m), from a representation.csv.
 fn representation_means(path: &str) -> std::collections::BTreeMap<(String, String, String, usize), f64> {
     let text = std::fs::read_to_string(common::repo().join(path)).unwrap();
@@ -212,7 +269,7 @@ fn analysis_tables(a: &serde_json::Value) -> std::collections::BTreeMap<&'static
     let f = |v: &serde_json::Value, d: usize| v.as_f64().map_or("-".to_string(), |x| format!("{x:.d$}"));
     let mut out = std::collections::BTreeMap::new();
     let mut anova = String::from(
-        "| effect | df | F | p | p (Greenhouse-Geisser) | partial eta squared | Mauchly's W (p) |\n|---|---|---|---|---|---|---|\n",
+        "| effect | df | F | p | p (Greenhouse-Geisser) | partial eta squared | generalised eta squared | Mauchly's W (p) |\n|---|---|---|---|---|---|---|---|\n",
     );
     for e in a["two_way_anova"]["effects"].as_array().unwrap() {
         let mauchly = if e["mauchly"].is_null() {
@@ -221,17 +278,73 @@ fn analysis_tables(a: &serde_json::Value) -> std::collections::BTreeMap<&'static
             format!("{} ({})", f(&e["mauchly"]["w"], 3), f(&e["mauchly"]["p"], 3))
         };
         anova += &format!(
-            "| {} | {}, {} | {} | {} | {} | {} | {mauchly} |\n",
+            "| {} | {}, {} | {} | {} | {} | {} | {} | {mauchly} |\n",
             e["effect"].as_str().unwrap(),
             f(&e["df1"], 0),
             f(&e["df2"], 0),
             f(&e["f"], 2),
             f(&e["p"], 4),
             f(&e["p_gg"], 4),
-            f(&e["partial_eta_squared"], 3)
+            f(&e["partial_eta_squared"], 3),
+            f(&e["generalized_eta_squared"], 3)
         );
     }
     out.insert("anova", anova);
+    // The paper's F, its printed effect size, and the partial eta squared its F implies
+    // (F df1 / (F df1 + df2)), beside attune's two kinds.
+    let paper = [
+        ("feature", 0.09, 1.0, 11.0, "0.0005"),
+        ("query_count", 19.49, 3.0, 33.0, "0.427"),
+        ("feature:query_count", 1.33, 3.0, 33.0, "0.0333"),
+    ];
+    let mut sizes = String::from(
+        "| effect | paper: F | paper: printed eta squared | paper: partial eta squared from its F | attune: partial | attune: generalised |\n|---|---|---|---|---|---|\n",
+    );
+    for ((name, f_paper, df1, df2, printed), e) in paper.iter().zip(a["two_way_anova"]["effects"].as_array().unwrap()) {
+        assert_eq!(e["effect"], *name);
+        sizes += &format!(
+            "| {name} | F({df1}, {df2}) = {f_paper} | {printed} | {:.3} | {} | {} |\n",
+            f_paper * df1 / (f_paper * df1 + df2),
+            f(&e["partial_eta_squared"], 3),
+            f(&e["generalized_eta_squared"], 3)
+        );
+    }
+    out.insert("effect-sizes", sizes);
+    let m = &a["nasa_tlx_mean"];
+    let subscales = ["Mental demand", "Physical demand", "Temporal demand", "Performance", "Effort", "Frustration"];
+    let sample = |v: &serde_json::Value| format!("{} ({})", f(&v["mean"], 1), f(&v["sd"], 1));
+    out.insert(
+        "nasa-tlx-mean",
+        format!(
+            "| | raw NASA-TLX | mental | physical | temporal | performance | effort | frustration |\n|---|---|---|---|---|---|---|---|\n\
+             | attune (simulated, random) | {} | {} |\n\
+             | the paper | - | 8.0 (5.1) | 1.8 (1.9) | 9.6 (4.2) | 13.8 (3.3) | 8.0 (4.9) | 4.1 (3.6) |\n",
+            sample(&m["raw"]),
+            subscales.iter().map(|n| sample(&m["subscales"][*n])).collect::<Vec<_>>().join(" | ")
+        ),
+    );
+    let mut times = String::from("| round | participants | minutes, mean (SD) |\n|---|---|---|\n");
+    for r in a["time_per_round"].as_array().unwrap() {
+        times += &format!(
+            "| {} | {} | {} ({}) |\n",
+            r["round"].as_str().unwrap(),
+            r["n"],
+            f(&r["mean_minutes"], 3),
+            f(&r["sd_minutes"], 3)
+        );
+    }
+    out.insert("time-per-round", times);
+    let p = |v: &serde_json::Value| match v.as_f64() {
+        Some(x) if x < 1e-4 => "< 0.0001".to_string(),
+        _ => f(v, 4),
+    };
+    let test = |x: &serde_json::Value| format!("{} | {} | {}", f(&x["chi2"], 2), f(&x["df"], 0), p(&x["p"]));
+    let mut friedman = String::from("| ranks of | chi-squared | df | p |\n|---|---|---|---|\n");
+    for r in a["rounds"].as_array().unwrap() {
+        friedman += &format!("| {} | {} |\n", r["round"].as_str().unwrap(), test(&r["ranking_friedman"]));
+    }
+    friedman += &format!("| both experimental rounds (mean rank per model) | {} |\n", test(&a["ranking_friedman"]));
+    out.insert("friedman", friedman);
     let mut posthoc = String::from("| a | b | t | p | p (Bonferroni) |\n|---|---|---|---|---|\n");
     for t in a["posthoc"].as_array().unwrap() {
         posthoc += &format!(
@@ -322,10 +435,11 @@ fn the_simulated_study_analysis_is_its_bundles() {
     let q = &analysis["two_way_anova"]["effects"][1];
     let f = |v: &serde_json::Value| v.as_f64().unwrap();
     let effect = format!(
-        "F(3, 33) = {:.2}, Greenhouse-Geisser p = {:.4},\npartial eta squared {:.3}",
+        "F(3, 33) = {:.2}, Greenhouse-Geisser p = {:.4},\npartial eta squared {:.3}, generalised {:.3}",
         f(&q["f"]),
         f(&q["p_gg"]),
-        f(&q["partial_eta_squared"])
+        f(&q["partial_eta_squared"]),
+        f(&q["generalized_eta_squared"])
     );
     assert!(page.contains(&effect), "docs/analysis.md should say `{effect}`");
     let range = |base: bool| -> String {

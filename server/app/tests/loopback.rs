@@ -115,6 +115,12 @@ async fn check_hri26_end_to_end(db: &str) {
     assert_eq!(stove["nasa_tlx_subscales"]["Mental demand"]["n"], 2, "{stove}");
     assert_eq!(stove["nasa_tlx_subscales"].as_object().unwrap().len(), 6);
     assert_eq!(analysis["sus_averaged"]["n"], 2, "each participant's SUS over the two test rounds");
+    assert_eq!(analysis["nasa_tlx_mean"]["raw"]["n"], 2, "each participant's NASA-TLX over the two test rounds");
+    // both answered every round: a time per round from their answers (the bundle's must agree, below)
+    for r in analysis["time_per_round"].as_array().unwrap() {
+        assert!(r["n"] == 2 && r["mean_minutes"].as_f64().is_some_and(|m| m > 0.0), "{r}");
+    }
+    assert!(analysis["ranking_friedman"]["df"] == 3.0, "{}", analysis["ranking_friedman"]);
     assert_eq!(stove["models"], serde_json::json!(["base", "trained_25", "trained_50", "trained_100"]));
     for item in stove["likert"].as_array().unwrap() {
         assert_eq!(item["by_model"]["trained_100"]["n"], 2, "{item}");

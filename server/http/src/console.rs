@@ -30,6 +30,8 @@ pub struct Digest {
     pub steps: Vec<(StepKey, StepPayload)>,
     /// Their answers' quality.
     pub quality: ParticipantQuality,
+    /// When they answered each round's queries (the analysis's time per round).
+    pub spans: Vec<attune_study::results::RoundSpan>,
 }
 
 impl Digest {
@@ -165,6 +167,11 @@ async fn digest(app: &AppState, s: &Arc<StudyRuntime>, p: &Participant) -> Resul
     let progress = app.progress(&session).await?;
     let jobs = app.store.jobs(p.id).await?;
     let steps = app.store.completed_steps(p.id).await?;
-    let quality = crate::quality::participant_quality(&app.store, s, p, &steps).await?;
-    Ok(Digest { progress, jobs, steps, quality })
+    let answers = app.store.answers(p.id).await?;
+    let quality = crate::quality::participant_quality(&app.store, s, p, &answers, &steps).await?;
+    let spans = attune_study::results::RoundSpan::of_answers(
+        p.number,
+        answers.iter().map(|a| (a.round.as_str(), a.server_ms, a.answered_ms)),
+    );
+    Ok(Digest { progress, jobs, steps, quality, spans })
 }

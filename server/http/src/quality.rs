@@ -12,15 +12,15 @@ use attune_study::quality::{
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
 
-/// The quality of one participant's answers so far (rounds they have not started are left out),
-/// with the attention checks among the `steps` they completed.
+/// The quality of one participant's `answers` so far (rounds they have not started are left
+/// out), with the attention checks among the `steps` they completed.
 pub async fn participant_quality(
     store: &Store,
     study: &StudyRuntime,
     p: &Participant,
+    answers: &[AnswerRecord],
     steps: &[(StepKey, StepPayload)],
 ) -> Result<ParticipantQuality, AppError> {
-    let answers = store.answers(p.id).await?;
     let models = store.models(p.id).await?;
     let choices = store.choices(p.id).await?;
     let mut rounds = Vec::new();

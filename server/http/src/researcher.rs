@@ -792,10 +792,12 @@ pub(crate) async fn study_analysis(
         people.iter().filter(|seen| seen.digest.quality.flagged).map(|seen| seen.participant.number).collect();
     let left_out = if without_flagged { flagged.clone() } else { Vec::new() };
     let mut steps: Vec<ParticipantSteps> = Vec::new();
+    let mut spans = Vec::new();
     for seen in people.iter().filter(|seen| !left_out.contains(&seen.participant.number)) {
         steps.push((seen.participant.number, seen.digest.steps.iter().cloned().collect()));
+        spans.extend(seen.digest.spans.iter().cloned());
     }
-    let analysis = analyze(&s.protocol, people.len() - left_out.len(), &steps);
+    let analysis = analyze(&s.protocol, people.len() - left_out.len(), &steps, &spans);
     Ok(Analysis { flagged, left_out, ..analysis })
 }
 

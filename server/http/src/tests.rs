@@ -1356,14 +1356,21 @@ async fn a_session_may_keep_only_so_many_event_streams_open() {
 /// A study's analysis as JSON, its participants' steps gathered in number order or reversed.
 async fn analysis_in_order(app: &AppState, study: &StudyRuntime, reverse: bool) -> String {
     let mut steps = Vec::new();
+    let mut spans = Vec::new();
     for p in app.store.participants(study.id).await.unwrap() {
         let done = app.store.completed_steps(p.id).await.unwrap();
         steps.push((p.number, done.into_iter().collect()));
+        let answers = app.store.answers(p.id).await.unwrap();
+        spans.extend(attune_study::results::RoundSpan::of_answers(
+            p.number,
+            answers.iter().map(|a| (a.round.as_str(), a.server_ms, a.answered_ms)),
+        ));
     }
     if reverse {
         steps.reverse();
+        spans.reverse();
     }
-    serde_json::to_string(&attune_study::results::analyze(&study.protocol, steps.len(), &steps)).unwrap()
+    serde_json::to_string(&attune_study::results::analyze(&study.protocol, steps.len(), &steps, &spans)).unwrap()
 }
 
 #[tokio::test]

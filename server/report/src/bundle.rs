@@ -7,7 +7,7 @@
 
 use crate::tables::{Format, RowEncoder, Table};
 use attune_study::protocol::{Protocol, ProtocolError};
-use attune_study::results::ParticipantSteps;
+use attune_study::results::{ParticipantSteps, RoundSpan};
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
 use serde::{Deserialize, Serialize};
@@ -247,10 +247,12 @@ pub struct Bundle {
     /// `participants.csv`'s flagged participants, by number; `None` for a bundle exported before
     /// attune flagged answers (no `flagged` column).
     pub flagged: Option<Vec<i64>>,
+    /// `answers.csv`, as the spans of each participant's rounds (the analysis's time per round).
+    pub spans: Vec<RoundSpan>,
 }
 
 impl Bundle {
-    /// Reads a bundle's manifest, protocol, steps and flags.
+    /// Reads a bundle's manifest, protocol, steps, flags and answer spans.
     pub fn read<R: Read + Seek>(archive: R) -> Result<Bundle, BundleError> {
         let mut zip = zip::ZipArchive::new(archive).map_err(BundleError::NotZip)?;
         let protocol = Protocol::parse("protocol.toml", &text(&mut zip, "protocol.toml")?)?;
@@ -258,7 +260,13 @@ impl Bundle {
             serde_json::from_str(&text(&mut zip, "manifest.json")?).map_err(|e| invalid("manifest.json", e))?;
         let steps = steps(&text(&mut zip, "steps.csv")?)?;
         let flagged = flagged(&text(&mut zip, "participants.csv")?)?;
-        Ok(Bundle { manifest, protocol, steps, flagged })
+        // A bundle cut down to its steps (as a lab may share one) has no times: no spans then.
+        let spans = match text(&mut zip, "answers.csv") {
+            Ok(csv) => spans(&csv)?,
+            Err(BundleError::Missing(_)) => Vec::new(),
+            Err(e) => return Err(e),
+        };
+        Ok(Bundle { manifest, protocol, steps, flagged, spans })
     }
 }
 
@@ -314,6 +322,33 @@ fn steps(csv_text: &str) -> Result<Vec<ParticipantSteps>, BundleError> {
 }
 
 /// The numbers of the participants `participants.csv` flags; `None` without a `flagged` column.
+/// `answers.csv`'s times, as each participant's round spans.
+fn spans(csv_text: &str) -> Result<Vec<RoundSpan>, BundleError> {
+    let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
+    let header = reader.headers().map_err(|e| invalid("answers.csv", e))?.clone();
+    let column = |name: &str| {
+        header.iter().position(|h| h == name).ok_or_else(|| invalid("answers.csv", format!("no `{name}` column")))
+    };
+    let (number, round, server, answered) =
+        (column("participant")?, column("round")?, column("server_ms")?, column("answered_ms")?);
+    let mut rows: Vec<(i64, String, i64, i64)> = Vec::new();
+    for (line, record) in reader.records().enumerate() {
+        let at = format!("answers.csv line {}", line + 2);
+        let record = record.map_err(|e| invalid(&at, e))?;
+        let int = |i: usize| {
+            record[i].parse::<i64>().map_err(|_| invalid(&at, format!("`{}` is not a whole number", &record[i])))
+        };
+        rows.push((int(number)?, record[round].to_string(), int(server)?, int(answered)?));
+    }
+    let mut numbers: Vec<i64> = rows.iter().map(|r| r.0).collect();
+    numbers.sort_unstable();
+    numbers.dedup();
+    Ok(numbers
+        .into_iter()
+        .flat_map(|n| RoundSpan::of_answers(n, rows.iter().filter(|r| r.0 == n).map(|r| (r.1.as_str(), r.2, r.3))))
+        .collect())
+}
+
 fn flagged(csv_text: &str) -> Result<Option<Vec<i64>>, BundleError> {
     let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
     let header = reader.headers().map_err(|e| invalid("participants.csv", e))?.clone();

@@ -1,9 +1,9 @@
 //! The study's analysis, as in the paper's Section 5: SUS scores, raw NASA-TLX, the Likert items
 //! by model with a one-way repeated-measures ANOVA across models (participants as subjects), and
 //! mean ranks; and the paper's own analysis of the composite Likert score: a two-way
-//! repeated-measures ANOVA (feature x query count) with partial eta squared, Mauchly's test and
-//! the Greenhouse-Geisser correction, and Bonferroni-corrected paired post-hoc tests (checked
-//! against pingouin in `tests/rm_anova.rs`). Plain functions over plain numbers; the route gathers
+//! repeated-measures ANOVA (feature x query count) with partial and generalised eta squared,
+//! Mauchly's test and the Greenhouse-Geisser correction, Bonferroni-corrected paired post-hoc
+//! tests and a Friedman test on the rankings (checked against pingouin in `tests/rm_anova.rs`). Plain functions over plain numbers; the route gathers
 //! the stored answers.
 
 use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor, StudentsT};
@@ -109,6 +109,11 @@ pub struct Effect {
     pub p_gg: f64,
     /// SS_effect / (SS_effect + SS_error).
     pub partial_eta_squared: f64,
+    /// Generalised eta squared (Olejnik and Algina 2003, Bakeman 2005): SS_effect / (SS_effect +
+    /// SS_subjects + every error term's SS), pingouin's `ng2`. Unlike the partial, it does not
+    /// grow with the design's other factors, so it compares across designs; the paper's printed
+    /// values agree with it, not with the partial (docs/analysis.md).
+    pub generalized_eta_squared: f64,
     /// Greenhouse-Geisser epsilon (1 for an effect with one degree of freedom).
     pub gg_epsilon: f64,
     /// Mauchly's test of sphericity of the effect (`None` with one degree of freedom, where
@@ -273,6 +278,8 @@ pub fn two_way_rm_anova(y: &[Vec<Vec<f64>>], names: [&str; 3]) -> Option<TwoWayR
             }
         }
     }
+    let ss_subjects = af * bf * m_s.iter().map(|m| (m - g).powi(2)).sum::<f64>();
+    let ss_all_errors = ss[3] + ss[4] + ss[5];
     let (ca, cb) = (contrasts(a), contrasts(b));
     // Each subject's cell values averaged over B (for A), over A (for B), and all cells (A:B).
     let over_b: Vec<Vec<f64>> = (0..n).map(|s| (0..a).map(|i| m_as(s, i)).collect()).collect();
@@ -304,11 +311,67 @@ pub fn two_way_rm_anova(y: &[Vec<Vec<f64>>], names: [&str; 3]) -> Option<TwoWayR
             p: sf(df1, df2)?,
             p_gg: sf(df1 * gg_epsilon, df2 * gg_epsilon)?,
             partial_eta_squared: ss_effect / (ss_effect + ss_error),
+            generalized_eta_squared: ss_effect / (ss_effect + ss_subjects + ss_all_errors),
             gg_epsilon,
             mauchly,
         });
     }
     Some(TwoWayRmAnova { subjects: n, effects })
+}
+
+/// A Friedman test: do the conditions' ranks differ across subjects?
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Friedman {
+    /// The statistic (pingouin's `Q`), corrected for ties.
+    pub chi2: f64,
+    /// Degrees of freedom: conditions less one.
+    pub df: f64,
+    /// P(chi-squared with `df` >= `chi2`).
+    pub p: f64,
+}
+
+/// The Friedman test of `rows[s][k]`: subject `s`'s value (a rank, or anything ranked within
+/// the subject) of condition `k`, as pingouin's `friedman` computes it (ranks within each
+/// subject, ties given their mean rank, the statistic corrected for ties). `None` with fewer
+/// than 2 subjects or conditions, ragged rows, or every subject tied throughout.
+pub fn friedman(rows: &[Vec<f64>]) -> Option<Friedman> {
+    let n = rows.len();
+    let k = rows.first()?.len();
+    if n < 2 || k < 2 || rows.iter().any(|r| r.len() != k || r.iter().any(|v| !v.is_finite())) {
+        return None;
+    }
+    let mut rank_sums = vec![0.0f64; k];
+    let mut ties = 0.0f64;
+    for row in rows {
+        let mut order: Vec<usize> = (0..k).collect();
+        order.sort_by(|&a, &b| row[a].total_cmp(&row[b]));
+        let mut i = 0;
+        while i < k {
+            let mut j = i;
+            while j + 1 < k && row[order[j + 1]] == row[order[i]] {
+                j += 1;
+            }
+            // positions i..=j hold one value: each gets the mean of ranks i+1..=j+1
+            let mean_rank = (i + j) as f64 / 2.0 + 1.0;
+            for &c in &order[i..=j] {
+                rank_sums[c] += mean_rank;
+            }
+            let t = (j - i + 1) as f64;
+            ties += t * t * t - t;
+            i = j + 1;
+        }
+    }
+    let (nf, kf) = (n as f64, k as f64);
+    let q = 12.0 / (nf * kf * (kf + 1.0)) * rank_sums.iter().map(|r| r * r).sum::<f64>() - 3.0 * nf * (kf + 1.0);
+    let correction = 1.0 - ties / (nf * kf * (kf * kf - 1.0));
+    if correction <= 0.0 {
+        return None;
+    }
+    let chi2 = q / correction;
+    let df = kf - 1.0;
+    let p = ChiSquared::new(df).ok()?.sf(chi2);
+    Some(Friedman { chi2, df, p })
 }
 
 /// A paired t-test between two conditions, with its Bonferroni-corrected p value.

@@ -5,7 +5,9 @@
 //! exported bundle, so the two cannot disagree; participants are taken in number order whatever
 //! order they come in, so every sum adds the same numbers in the same order, to the last digit.
 
-use crate::analysis::{PostHoc, RmAnova, TwoWayRmAnova, likert_composite, rm_anova, sus_score, tlx_raw};
+use crate::analysis::{
+    Friedman, PostHoc, RmAnova, TwoWayRmAnova, friedman, likert_composite, rm_anova, sus_score, tlx_raw,
+};
 use crate::protocol::{ModelVariant, Protocol, Questionnaire, Round};
 use crate::questionnaires::{LIKERT_ITEMS, NASA_TLX_ITEMS};
 use crate::step_key::StepKey;
@@ -90,6 +92,77 @@ pub struct RoundAnalysis {
     pub composite: BTreeMap<ModelVariant, Sample>,
     /// NASA-TLX per subscale (0-20), by its name (`Mental demand`, ...).
     pub nasa_tlx_subscales: BTreeMap<String, Sample>,
+    /// A Friedman test across the round's models on the ranks of the participants who ranked
+    /// every one; null below two such participants.
+    pub ranking_friedman: Option<Friedman>,
+}
+
+/// When one participant answered one round's queries: from the stored answers, so the database
+/// and a bundle's answers.csv give the same span.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RoundSpan {
+    /// The participant's number.
+    pub participant: i64,
+    /// The round's id.
+    pub round: String,
+    /// Answers given in the round.
+    pub answers: usize,
+    /// When its first query was served (ms since the epoch): an answer's time less its server
+    /// response time, the earliest of the round's.
+    pub start_ms: i64,
+    /// When its last answer was stored.
+    pub end_ms: i64,
+}
+
+impl RoundSpan {
+    /// The spans of one participant's answers, given as (round, server_ms, answered_ms), by
+    /// round in the order first seen.
+    pub fn of_answers<'a>(participant: i64, answers: impl IntoIterator<Item = (&'a str, i64, i64)>) -> Vec<RoundSpan> {
+        let mut spans: Vec<RoundSpan> = Vec::new();
+        for (round, server_ms, answered_ms) in answers {
+            let served = answered_ms - server_ms.max(0);
+            match spans.iter_mut().find(|s| s.round == round) {
+                Some(s) => {
+                    s.answers += 1;
+                    s.start_ms = s.start_ms.min(served);
+                    s.end_ms = s.end_ms.max(answered_ms);
+                }
+                None => spans.push(RoundSpan {
+                    participant,
+                    round: round.to_string(),
+                    answers: 1,
+                    start_ms: served,
+                    end_ms: answered_ms,
+                }),
+            }
+        }
+        spans
+    }
+}
+
+/// How long participants took to answer a round's queries (the paper's "time per feature").
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoundTime {
+    /// The round's id.
+    pub round: crate::protocol::RoundId,
+    /// Participants who answered every query of the round.
+    pub n: usize,
+    /// Their mean minutes from the first query's serving to the last answer.
+    pub mean_minutes: Option<f64>,
+    /// The sample SD of those minutes.
+    pub sd_minutes: Option<f64>,
+}
+
+/// NASA-TLX as the paper reports it: each participant's scores averaged over the rounds they
+/// filled it in (it is asked once per round, after the queries, not per model), then summarised.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NasaTlxMean {
+    /// Raw NASA-TLX (0-100).
+    pub raw: Sample,
+    /// Per subscale (0-20), by its name.
+    pub subscales: BTreeMap<String, Sample>,
 }
 
 /// A running sum of SUS scores and their count.
@@ -117,6 +190,14 @@ pub struct Analysis {
     pub rounds: Vec<RoundAnalysis>,
     /// Each participant's SUS averaged over the rounds they scored (0-100).
     pub sus_averaged: Sample,
+    /// Each participant's NASA-TLX averaged over the rounds they filled it in.
+    pub nasa_tlx_mean: NasaTlxMean,
+    /// Per round, the minutes participants took over its queries (`spans` given to [`analyze`]).
+    pub time_per_round: Vec<RoundTime>,
+    /// The Friedman test on the ranks over the experimental rounds (each participant's mean rank
+    /// of each model over those rounds, participants who ranked every model in every one); null
+    /// where the two-way test has no experimental rounds or fewer than two such participants.
+    pub ranking_friedman: Option<Friedman>,
     /// The paper's test: the composite score over the experimental rounds (those that show the
     /// study's largest set of models, when there are two or more), feature (round) x query count
     /// (model), over the participants who rated every model of every such round; null otherwise.
@@ -136,13 +217,14 @@ pub type ParticipantSteps = (i64, HashMap<StepKey, StepPayload>);
 /// Per participant (by number): each model's composite Likert score in one round.
 type Composites = BTreeMap<i64, HashMap<ModelVariant, f64>>;
 
-const NOTES: &str = "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5); Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); posthoc: paired t-tests between query counts, Bonferroni-corrected";
+const NOTES: &str = "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5), nasa_tlx_mean: each participant's averaged over their rounds; time_per_round: minutes from the round's first query served to its last answer, participants who answered every query; Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); effect sizes partial (partial_eta_squared) and generalised (generalized_eta_squared, what the paper's printed values agree with); posthoc: paired t-tests between query counts, Bonferroni-corrected; ranking_friedman: Friedman test on the ranks";
 
-/// The analysis of a study from its participants' completed steps: what `GET .../analysis`
-/// answers and `attune analyze BUNDLE.zip` prints, from the database or from an exported bundle
-/// alone. `participants` is the count that joined (some may have completed nothing); the
-/// caller fills `flagged` and `left_out`.
-pub fn analyze(protocol: &Protocol, participants: usize, steps: &[ParticipantSteps]) -> Analysis {
+/// The analysis of a study from its participants' completed steps and the spans of their
+/// answers: what `GET .../analysis` answers and `attune analyze BUNDLE.zip` prints, from the
+/// database or from an exported bundle alone. `participants` is the count that joined (some may
+/// have completed nothing); spans of participants not in `steps` are left out; the caller fills
+/// `flagged` and `left_out`.
+pub fn analyze(protocol: &Protocol, participants: usize, steps: &[ParticipantSteps], spans: &[RoundSpan]) -> Analysis {
     let mut sorted: Vec<&ParticipantSteps> = steps.iter().collect();
     sorted.sort_by_key(|(number, _)| *number);
     let steps = &sorted[..];
@@ -155,18 +237,70 @@ pub fn analyze(protocol: &Protocol, participants: usize, steps: &[ParticipantSte
         rounds.push(round);
         composites.push(composite_of);
     }
-    let (two_way_anova, posthoc) = experimental_tests(protocol, steps, &composites);
+    let (two_way_anova, posthoc, ranking_friedman) = experimental_tests(protocol, steps, &composites);
     let sus_averaged: Vec<f64> = sus_of.values().map(|s| s.0 / f64::from(s.1)).collect();
+    let included: std::collections::HashSet<i64> = steps.iter().map(|(n, _)| *n).collect();
+    let time_per_round = protocol
+        .rounds
+        .iter()
+        .map(|r| {
+            let mut minutes: Vec<(i64, f64)> = spans
+                .iter()
+                .filter(|s| s.round == r.id.as_str() && s.answers >= r.asked() && included.contains(&s.participant))
+                .map(|s| (s.participant, (s.end_ms - s.start_ms) as f64 / 60_000.0))
+                .collect();
+            minutes.sort_by_key(|m| m.0);
+            let only: Vec<f64> = minutes.iter().map(|m| m.1).collect();
+            let sample = Sample::of(&only);
+            RoundTime { round: r.id.clone(), n: sample.n, mean_minutes: sample.mean, sd_minutes: sample.sd }
+        })
+        .collect();
     Analysis {
         study: protocol.slug.as_str().to_string(),
         participants,
         sus_averaged: Sample::of(&sus_averaged),
+        nasa_tlx_mean: nasa_tlx_mean(protocol, steps),
+        time_per_round,
+        ranking_friedman,
         notes: NOTES.into(),
         rounds,
         two_way_anova,
         posthoc,
         flagged: Vec::new(),
         left_out: Vec::new(),
+    }
+}
+
+/// Each participant's raw NASA-TLX and subscales averaged over the rounds they filled it in.
+fn nasa_tlx_mean(protocol: &Protocol, steps: &[&ParticipantSteps]) -> NasaTlxMean {
+    let mut raw = Vec::new();
+    let mut subscales: Vec<Vec<f64>> = vec![Vec::new(); NASA_TLX_ITEMS.len()];
+    for (_, map) in steps {
+        let filled: Vec<&[i64]> = protocol
+            .rounds
+            .iter()
+            .filter_map(|r| {
+                map.get(&StepKey::Questionnaire { round: r.id.clone(), questionnaire: Questionnaire::NasaTlx })
+            })
+            .map(StepPayload::values)
+            .filter(|v| tlx_raw(v).is_some())
+            .collect();
+        if filled.is_empty() {
+            continue;
+        }
+        let k = filled.len() as f64;
+        raw.push(filled.iter().filter_map(|v| tlx_raw(v)).sum::<f64>() / k);
+        for (i, sub) in subscales.iter_mut().enumerate() {
+            sub.push(filled.iter().map(|v| v[i] as f64).sum::<f64>() / k);
+        }
+    }
+    NasaTlxMean {
+        raw: Sample::of(&raw),
+        subscales: NASA_TLX_ITEMS
+            .iter()
+            .zip(&subscales)
+            .map(|(item, v)| (item.split(':').next().unwrap_or(item).to_string(), Sample::of(v)))
+            .collect(),
     }
 }
 
@@ -241,6 +375,15 @@ fn round_analysis(
         }
     }
     let ranking = models.iter().map(|m| (*m, Sample::of(ranks.get(m).map(Vec::as_slice).unwrap_or(&[])))).collect();
+    let complete_rankings: Vec<Vec<f64>> = steps
+        .iter()
+        .filter_map(|(_, map)| match map.get(&StepKey::Ranking { round: r.id.clone() }) {
+            Some(StepPayload::Ranks { ranks: given }) => {
+                models.iter().map(|m| given.iter().find(|e| e.model == *m).map(|e| e.rank as f64)).collect()
+            }
+            _ => None,
+        })
+        .collect();
     let round = RoundAnalysis {
         round: r.id.clone(),
         models,
@@ -250,6 +393,7 @@ fn round_analysis(
         ranking,
         composite,
         nasa_tlx_subscales,
+        ranking_friedman: friedman(&complete_rankings),
     };
     (round, composite_of)
 }
@@ -279,22 +423,23 @@ fn likert_items(models: &[ModelVariant], ratings: &[(i64, HashMap<ModelVariant, 
 
 /// The paper's test over the experimental rounds (those showing the largest set of models, the
 /// paper's two test features; its familiarization round shows one model fewer): the two-way
-/// ANOVA on the composite and the post-hoc tests between query counts.
+/// ANOVA on the composite, the post-hoc tests between query counts, and the Friedman test on
+/// each participant's ranks averaged over those rounds.
 fn experimental_tests(
     protocol: &Protocol,
     steps: &[&ParticipantSteps],
     composites: &[Composites],
-) -> (Option<TwoWayRmAnova>, Vec<PostHoc>) {
+) -> (Option<TwoWayRmAnova>, Vec<PostHoc>, Option<Friedman>) {
     let most = protocol.rounds.iter().map(|r| r.models().len()).max().unwrap_or(0);
     let experimental: Vec<usize> = (0..protocol.rounds.len())
         .filter(|&k| protocol.rounds[k].likert && protocol.rounds[k].models().len() == most)
         .collect();
     if experimental.len() < 2 || most < 2 {
-        return (None, Vec::new());
+        return (None, Vec::new(), None);
     }
     let models = protocol.rounds[experimental[0]].models();
     if !experimental.iter().all(|&k| protocol.rounds[k].models() == models) {
-        return (None, Vec::new());
+        return (None, Vec::new(), None);
     }
     let mut y = Vec::new();
     for (number, _) in steps {
@@ -313,7 +458,27 @@ fn experimental_tests(
         .collect();
     let names: Vec<String> = models.iter().map(ModelVariant::name).collect();
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    (two_way, crate::analysis::paired_posthoc(&by_count, &names))
+    let mean_ranks: Vec<Vec<f64>> = steps
+        .iter()
+        .filter_map(|(_, map)| {
+            let per_round: Option<Vec<Vec<f64>>> = experimental
+                .iter()
+                .map(|&k| match map.get(&StepKey::Ranking { round: protocol.rounds[k].id.clone() }) {
+                    Some(StepPayload::Ranks { ranks: given }) => {
+                        models.iter().map(|m| given.iter().find(|e| e.model == *m).map(|e| e.rank as f64)).collect()
+                    }
+                    _ => None,
+                })
+                .collect();
+            let per_round = per_round?;
+            Some(
+                (0..models.len())
+                    .map(|c| per_round.iter().map(|r| r[c]).sum::<f64>() / per_round.len() as f64)
+                    .collect(),
+            )
+        })
+        .collect();
+    (two_way, crate::analysis::paired_posthoc(&by_count, &names), friedman(&mean_ranks))
 }
 
 impl Scores {

@@ -1,8 +1,9 @@
-//! The two-way repeated-measures ANOVA, Mauchly's test, the Greenhouse-Geisser correction and the
-//! Bonferroni-corrected post-hoc tests against pingouin on the same data
+//! The two-way repeated-measures ANOVA (partial and generalised eta squared), Mauchly's test, the
+//! Greenhouse-Geisser correction, the Bonferroni-corrected post-hoc tests and the Friedman test on
+//! rankings against pingouin on the same data
 //! (`fixtures/rm_anova.json`, made by `fixtures/rm_anova.py`, which says how to rerun it).
 
-use attune_study::analysis::{paired_posthoc, two_way_rm_anova};
+use attune_study::analysis::{friedman, paired_posthoc, two_way_rm_anova};
 use serde_json::Value;
 
 fn close(a: f64, b: f64, what: &str) {
@@ -36,6 +37,7 @@ fn every_statistic_matches_pingouin() {
             (ours.p, "p"),
             (ours.p_gg, "p_gg"),
             (ours.partial_eta_squared, "partial_eta_squared"),
+            (ours.generalized_eta_squared, "generalized_eta_squared"),
             (ours.gg_epsilon, "gg_epsilon"),
         ] {
             close(value, theirs[key].as_f64().unwrap(), &format!("{} {key}", ours.effect));
@@ -69,4 +71,26 @@ fn every_statistic_matches_pingouin() {
         close(ours.p, theirs["p"].as_f64().unwrap(), &format!("{} - {} p", ours.a, ours.b));
         close(ours.p_bonferroni, theirs["p_bonferroni"].as_f64().unwrap(), &format!("{} - {} p_bonf", ours.a, ours.b));
     }
+    // the Friedman test on the rankings of the four models by the same subjects
+    let mut ranks = vec![vec![f64::NAN; counts.len()]; subjects];
+    for r in fx["ranks"].as_array().unwrap() {
+        let c = counts.iter().position(|x| x == r["model"].as_str().unwrap()).unwrap();
+        ranks[r["subject"].as_u64().unwrap() as usize][c] = r["rank"].as_f64().unwrap();
+    }
+    let fr = friedman(&ranks).unwrap();
+    let theirs = &fx["friedman"];
+    close(fr.chi2, theirs["chi2"].as_f64().unwrap(), "Friedman chi2");
+    close(fr.df, theirs["df"].as_f64().unwrap(), "Friedman df");
+    close(fr.p, theirs["p"].as_f64().unwrap(), "Friedman p");
+    // with ties: the composite scores rounded, ranked within each subject
+    let mut tied = vec![vec![f64::NAN; counts.len()]; subjects];
+    for r in fx["tied_scores"].as_array().unwrap() {
+        let c = counts.iter().position(|x| x == r["query_count"].as_str().unwrap()).unwrap();
+        tied[r["subject"].as_u64().unwrap() as usize][c] = r["score"].as_f64().unwrap();
+    }
+    assert!(tied.iter().any(|r| (1..r.len()).any(|j| r[..j].contains(&r[j]))), "the fixture has ties");
+    let fr = friedman(&tied).unwrap();
+    let theirs = &fx["friedman_tied"];
+    close(fr.chi2, theirs["chi2"].as_f64().unwrap(), "Friedman chi2 with ties");
+    close(fr.p, theirs["p"].as_f64().unwrap(), "Friedman p with ties");
 }

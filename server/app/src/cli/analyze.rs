@@ -28,7 +28,7 @@ pub struct AnalyzeArgs {
 
 pub fn run(a: AnalyzeArgs) -> anyhow::Result<()> {
     let file = std::fs::File::open(&a.bundle).with_context(|| format!("cannot open {}", a.bundle.display()))?;
-    let Bundle { manifest, protocol, mut steps, flagged } =
+    let Bundle { manifest, protocol, mut steps, flagged, spans } =
         Bundle::read(file).with_context(|| format!("{}", a.bundle.display()))?;
     let flagged = match flagged {
         Some(f) => f,
@@ -42,7 +42,7 @@ pub fn run(a: AnalyzeArgs) -> anyhow::Result<()> {
     };
     let left_out = if a.without_flagged { flagged.clone() } else { Vec::new() };
     steps.retain(|(n, _)| !left_out.contains(n));
-    let analysis = analyze(&protocol, manifest.participants - left_out.len(), &steps);
+    let analysis = analyze(&protocol, manifest.participants - left_out.len(), &steps, &spans);
     let analysis = Analysis { flagged, left_out, ..analysis };
     if let Some(path) = &a.figure {
         super::write_atomically(path, attune_report::figures::figure_6(&analysis)?.as_bytes())?;
