@@ -114,6 +114,75 @@ fn the_query_savings_table_is_computed_from_results_csv() {
     let median = (factors[5] + factors[6]) / 2.0;
     let quoted = format!("from {:.1}x to {:.1}x, with a median of {median:.1}x", factors[0], factors[11]);
     assert!(page.contains(&quoted), "docs/results.md should say `{quoted}`");
+    // where the savings are least: the Utensil single features, and all features at once
+    let factor = |env: &str, fs: &str| -> f64 {
+        let row = expected.iter().find(|r| r[0] == env && r[1] == fs).unwrap();
+        row[4].trim_end_matches('x').parse().unwrap()
+    };
+    let utensil: Vec<f64> = ["human", "point", "stove"].iter().map(|fs| factor("utensil", fs)).collect();
+    let (lo, hi) = utensil.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    let least = format!(
+        "least for the Utensil features ({lo:.1}x-{hi:.1}x) and for all three features at once in Weighted Block ({:.1}x) and Utensil ({:.1}x); Cup's all-feature cell is {:.1}x.",
+        factor("block", "all"),
+        factor("utensil", "all"),
+        factor("cup", "all")
+    );
+    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    assert!(flat.contains(&least), "docs/results.md should say `{least}`");
+    assert!(factor("cup", "all") > median, "Cup's all-feature cell is above the median, so it is not among the least");
+}
+
+/// Checks the accuracy table `name` of docs/results.md (ours frozen against the best fine-tuned
+/// baseline, per environment, feature set and M_REW 5, 10, 50) and the sentence after it
+/// against `csv`.
+fn accuracy_table_is(name: &str, csv: &str) {
+    let root = common::repo();
+    let means = accuracy_means(&std::fs::read_to_string(root.join(csv)).unwrap());
+    let label = |env: &str| match env {
+        "block" => "Weighted Block",
+        "cup" => "Cup",
+        "utensil" => "Utensil",
+        other => panic!("no label for {other}"),
+    };
+    let rows = results_table(name);
+    assert_eq!(rows.len(), 36, "3 environments x 4 feature sets x M_REW 5, 10, 50");
+    let mut wins = 0;
+    for row in &rows {
+        let (env, fs, m): (String, String, usize) = {
+            let env = ["block", "cup", "utensil"].into_iter().find(|e| label(e) == row[0]).unwrap().to_string();
+            (env, row[1].clone(), row[2].parse().unwrap())
+        };
+        let ours = means[&(env.clone(), fs.clone(), "Calibrated Features".into(), "frozen".into(), m)];
+        let (method, best) = means
+            .iter()
+            .filter(|((e, f, method, variant, at), _)| {
+                *e == env && *f == fs && method != "Calibrated Features" && variant == "fine-tuned" && *at == m
+            })
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|((_, _, method, ..), &v)| (method.clone(), v))
+            .unwrap();
+        let expected = vec![
+            row[0].clone(),
+            fs.clone(),
+            m.to_string(),
+            format!("{ours:.3}"),
+            format!("{best:.3} ({method})"),
+            format!("{:+.3}", ours - best),
+        ];
+        assert_eq!(row, &expected, "docs/results.md's {name} table, {env} {fs} at M_REW {m}");
+        wins += usize::from(m <= 10 && ours > best);
+    }
+    let page = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
+    let end = format!("<!-- /{name} -->");
+    let after = &page[page.find(&end).unwrap() + end.len()..];
+    let quoted = format!("Calibrated features beat the best baseline in {wins} of 24 cells at M_REW = 5 and 10.");
+    assert!(after.trim_start().starts_with(&quoted), "after the {name} table docs/results.md should say `{quoted}`");
+}
+
+#[test]
+fn the_headline_accuracy_tables_are_the_csvs() {
+    accuracy_table_is("headline", "docs/results/perfect/results.csv");
+    accuracy_table_is("beta20-accuracy", "docs/results/beta20/results.csv");
 }
 
 #[test]

@@ -32,6 +32,7 @@ mod ground_truth;
 mod human;
 mod ik;
 mod jaco;
+mod personal;
 mod sampling;
 mod scene;
 mod state;
@@ -48,6 +49,7 @@ pub use ground_truth::{GroundTruthFeature, bowl, gaussian, logistic, modified_lo
 pub use human::{Answer, GroundTruthReward, Rationality, SimulatedHuman, UnknownAnswer};
 pub use ik::{IkFailure, IkOptions, IkSolution, descend, random_configuration, solve_position};
 pub use jaco::{ArmPose, HAND_LENGTH, JOINT_LIMITS, JOINTS, Jaco, JointAngles};
+pub use personal::{PersonalTruth, Variant, population};
 pub use sampling::{
     Normalization, SHOULDER, SampledState, SamplingError, StateSampler, StateSet, TrainTestSplit, Workspace,
     visualisation_set,
