@@ -386,7 +386,7 @@ fn analysis_tables(a: &serde_json::Value) -> std::collections::BTreeMap<&'static
         "nasa-tlx-mean",
         format!(
             "| | raw NASA-TLX | mental | physical | temporal | performance | effort | frustration |\n|---|---|---|---|---|---|---|---|\n\
-             | attune (simulated, random) | {} | {} |\n\
+             | attune (simulated, modelled) | {} | {} |\n\
              | the paper | - | 8.0 (5.1) | 1.8 (1.9) | 9.6 (4.2) | 13.8 (3.3) | 8.0 (4.9) | 4.1 (3.6) |\n",
             sample(&m["raw"]),
             subscales.iter().map(|n| sample(&m["subscales"][*n])).collect::<Vec<_>>().join(" | ")

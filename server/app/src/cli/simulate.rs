@@ -64,6 +64,14 @@ pub struct SimulateArgs {
     /// flag finds them is printed at the end (with `--researcher-token`).
     #[arg(long, default_value_t = 0.0, value_parser = parse_share)]
     pub inattentive: f64,
+    /// Whose preference each participant answers by: `general` (the ground truth of Appendix C,
+    /// the same for everyone) or `personal`: per round, half of the participants hold the
+    /// general preference and the others one of the paper's Appendix D variants (a context below
+    /// which the feature does not matter, "on at all", a distance past which nothing changes),
+    /// seeded per participant; ratings (`--ratings fit`) then judge models by the participant's
+    /// own preference.
+    #[arg(long, default_value = "general", value_parser = ["general", "personal"])]
+    pub preferences: String,
     /// Walk pilot sessions, opened with `--researcher-token` (an owner's): marked `pilot`, they
     /// take no condition number or place and stay out of the analysis and the exports, so a
     /// researcher can try a study without touching its data.
@@ -76,9 +84,12 @@ pub struct SimulateArgs {
 enum Ratings {
     /// Uniformly at random: a load generator's ratings, and a null for the analysis.
     Random,
-    /// By fit: a model that orders random state pairs of the round as the participant's ground
-    /// truth does in a fraction `a` of them is rated `1 + 6 (2a - 1)` on average, with noise (SD
-    /// 0.75) per item, S2 reversed (it is negatively worded), and ranked by `a`.
+    /// By fit: within each of the round's inspection contexts, 1 less the mean absolute
+    /// difference between the model's values and the participant's own preference over the
+    /// environment's states; a model whose mean over the contexts is `a` is rated
+    /// `1 + 6 (2a - 1)` on average, with noise (SD 0.75) per item,
+    /// S2 reversed (it is negatively worded), and ranked by `a`. The questionnaires then follow a
+    /// model of the participant's experience ([`Experience`]).
     Fit { token: String },
 }
 
@@ -87,17 +98,6 @@ fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
     let u: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
     let v: f64 = rng.random();
     (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-}
-
-/// Pairs a simulated participant compares a model's values on.
-const FIT_PAIRS: usize = 1000;
-
-/// The fraction of `FIT_PAIRS` random pairs of `states` that `values` orders as `truth` does
-/// (pairs `truth` cannot order are left out).
-fn fit(values: &[f32], truth: &[f64], rng: &mut ChaCha8Rng) -> f64 {
-    let n = values.len().min(truth.len());
-    let pairs: Vec<(usize, usize)> = (0..FIT_PAIRS).map(|_| (rng.random_range(0..n), rng.random_range(0..n))).collect();
-    attune_learn::reward_accuracy(values, truth, &pairs).unwrap_or(0.5)
 }
 
 /// What a run measured.
@@ -109,6 +109,9 @@ struct Tally {
     /// the answer led to another query.
     next_query_ms: Vec<f64>,
     finished: usize,
+    /// Queries whose states were a near tie under the answering participant's preference, of
+    /// all answered by attentive participants.
+    hard: (usize, usize),
 }
 
 /// The ground-truth feature a simulated participant answers a round's queries with.
@@ -132,6 +135,7 @@ fn feature_index(env: Environment, feature: BaseFeature) -> anyhow::Result<usize
 /// the researcher API: which models are shown, and the trained ones themselves.
 async fn round_fits(
     w: &Walker,
+    seed: u64,
     number: i64,
     round: &RoundInfo,
     token: &str,
@@ -168,13 +172,21 @@ async fn round_fits(
     let env = round.round.environment;
     let index = feature_index(env, round.round.feature)?;
     let pref = w.prefs.get(&env).ok_or_else(|| anyhow!("no preference for {env}"))?;
-    let truth: Vec<f64> = pref.states.iter().map(|s| pref.normalization.ground_truth(s)[index]).collect();
-    let mut fits = Vec::new();
+    let truth = preference_of(w.personal, seed, env, index);
+    // A person judges a model in the contexts the page lets them pick, by how close its colours
+    // (values in [0, 1]) are to what they want there: 1 less the mean absolute difference from
+    // their own preference over the states shown, averaged over the contexts. Within one context
+    // most preferences are monotone in the base feature, so an ordering of pairs would find the
+    // base feature perfect; closeness sees what calibration changes, how much the feature
+    // matters in each context.
+    let element = env
+        .context_index(round.round.context)
+        .ok_or_else(|| anyhow!("{env} has no context {}", round.round.context.name()))?;
+    let contexts = if round.round.context_values.is_empty() { vec![0.5] } else { round.round.context_values.clone() };
+    let mut networks: Vec<Option<attune_learn::CalibratedFeature>> = Vec::new();
     for model in &shown {
-        let values: Vec<f32> = match model {
-            ModelVariant::BaseFeature => {
-                pref.states.iter().map(|s| pref.normalization.normalized(s)[index] as f32).collect()
-            }
+        networks.push(match model {
+            ModelVariant::BaseFeature => None,
             ModelVariant::Trained(n) => {
                 let stored = models
                     .models
@@ -182,11 +194,38 @@ async fn round_fits(
                     .find(|m| m.round == *round_id && m.n_answers == *n as i64)
                     .ok_or_else(|| anyhow!("no model {model} of round {round_id}"))?;
                 let json = serde_json::to_string(&stored.model).context("a model")?;
-                attune_learn::CalibratedFeature::from_json(&json).map_err(|e| anyhow!("{e}"))?.evaluate(&pref.states)
+                Some(attune_learn::CalibratedFeature::from_json(&json).map_err(|e| anyhow!("{e}"))?)
             }
-        };
-        fits.push(fit(&values, &truth, rng));
+        });
     }
+    let mut per_model: Vec<Vec<f64>> = vec![Vec::new(); shown.len()];
+    for &c in &contexts {
+        let states: Vec<State> = pref
+            .states
+            .iter()
+            .map(|s| {
+                let mut s = *s;
+                s.context[element] = c as f32;
+                s
+            })
+            .collect();
+        let truth_here: Vec<f64> =
+            states.iter().map(|s| personal_value(&truth, &pref.normalization, index, s)).collect();
+        for (k, network) in networks.iter().enumerate() {
+            let values: Vec<f32> = match network {
+                None => states.iter().map(|s| pref.normalization.normalized(s)[index] as f32).collect(),
+                Some(cf) => cf.evaluate(&states),
+            };
+            let off: f64 =
+                values.iter().zip(&truth_here).map(|(&v, &t)| (f64::from(v).clamp(0.0, 1.0) - t).abs()).sum();
+            per_model[k].push(1.0 - off / truth_here.len().max(1) as f64);
+        }
+    }
+    // a little noise in the judgement, as a person looking at a cloud of dots has
+    let fits = per_model
+        .iter()
+        .map(|a| (a.iter().sum::<f64>() / a.len().max(1) as f64 + 0.02 * standard_normal(rng)).clamp(0.0, 1.0))
+        .collect();
     Ok(fits)
 }
 
@@ -257,6 +296,33 @@ struct Walker {
     ratings: Ratings,
     /// The researcher token pilot sessions are opened with, for `--pilot`.
     pilot_token: Option<String>,
+    /// Whether participants hold personal preferences (`--preferences personal`).
+    personal: bool,
+}
+
+/// The share of participants holding the general preference of a feature with personal
+/// preferences: the paper's study found 6 of 12 (human) and 7 of 12 (stove).
+const GENERAL_SHARE: f64 = 0.5;
+
+/// Participant `seed`'s preference for feature `index` of `env`: the ground truth, or (with
+/// personal preferences) their own variant of it, drawn from the seed, the environment and the
+/// feature, so the same participant answers and rates by the same preference.
+fn preference_of(personal: bool, seed: u64, env: Environment, index: usize) -> attune_sim::PersonalTruth {
+    let feature = env.ground_truth()[index];
+    if !personal {
+        return attune_sim::PersonalTruth { feature, variant: attune_sim::Variant::General };
+    }
+    let env_code = Environment::ALL.iter().position(|&e| e == env).unwrap_or(0) as u64;
+    let draw = seed.wrapping_mul(1_000_003).wrapping_add(env_code * 8 + index as u64);
+    let variant = attune_sim::population(1, GENERAL_SHARE, 0.0, draw)[0];
+    attune_sim::PersonalTruth { feature, variant }
+}
+
+/// A state's value under a personal preference of feature `index`.
+fn personal_value(truth: &attune_sim::PersonalTruth, norm: &Normalization, index: usize, s: &State) -> f64 {
+    let phi = norm.normalized(s)[index];
+    let c = norm.env.context_index(truth.feature.context()).map(|k| f64::from(s.context[k])).unwrap_or(0.0);
+    truth.value(phi, c)
 }
 
 /// How a simulated participant fills in the study's pages: at random, or rating the models by
@@ -267,6 +333,63 @@ struct SimulatedRespondent {
     inattentive: bool,
     /// The fits of the models of the round being inspected, in the order shown.
     fits: Option<Vec<f64>>,
+    /// Questionnaires from a model of the participant's experience (`--ratings fit`) rather
+    /// than at random: see [`Experience`].
+    experience: Option<Experience>,
+}
+
+/// What a simulated participant's questionnaires say, as a stated model rather than noise: one
+/// disposition per person (`usability`, `workload`, standard normal, drawn from the seed) and
+/// what the round they just answered was like, the share of its queries that were near ties under
+/// their own preference (`hard`, see [`HARD_GAP`]; about 1% in the paper's study simulated).
+/// SUS sits around the paper's 71 (SD 18 across people) and moves 5 points the other way for each
+/// percent of near ties above or below 1%; each NASA-TLX subscale sits at the paper's mean for it,
+/// moves by its SD with the person's workload, and mental demand, effort and frustration move 1
+/// point with each percent of near ties above or below 1%. Items get normal noise (SD 0.5 of a
+/// point) and are rounded into range.
+#[derive(Clone, Copy, Debug)]
+struct Experience {
+    usability: f64,
+    workload: f64,
+    /// Hard queries and queries answered in the round under way (or last answered).
+    hard: (usize, usize),
+}
+
+/// The share of near ties a round of the paper's study has for a simulated participant
+/// (`scripts/simulated-study` prints it: 1.1% of 3,000 queries).
+const TYPICAL_HARD: f64 = 0.01;
+
+/// The paper's NASA-TLX per subscale, mean and SD over its 12 participants (Section 5).
+const PAPER_TLX: [(f64, f64); 6] = [(8.0, 5.1), (1.8, 1.9), (9.6, 4.2), (13.8, 3.3), (8.0, 4.9), (4.1, 3.6)];
+
+impl Experience {
+    fn hard_share(&self) -> f64 {
+        if self.hard.1 == 0 { 0.0 } else { self.hard.0 as f64 / self.hard.1 as f64 }
+    }
+
+    fn sus(&self, rng: &mut ChaCha8Rng) -> Vec<i64> {
+        let score = (71.0 + 18.0 * self.usability - 500.0 * (self.hard_share() - TYPICAL_HARD)).clamp(0.0, 100.0);
+        (0..10)
+            .map(|i| {
+                let agree = 1.0 + 4.0 * score / 100.0;
+                let v = if i % 2 == 0 { agree } else { 6.0 - agree };
+                (v + 0.5 * standard_normal(rng)).round().clamp(1.0, 5.0) as i64
+            })
+            .collect()
+    }
+
+    fn tlx(&self, rng: &mut ChaCha8Rng) -> Vec<i64> {
+        let harder = 100.0 * (self.hard_share() - TYPICAL_HARD);
+        PAPER_TLX
+            .iter()
+            .enumerate()
+            .map(|(i, &(mean, sd))| {
+                // mental demand, effort and frustration follow how hard the round was
+                let hard = if matches!(i, 0 | 4 | 5) { harder } else { 0.0 };
+                (mean + sd * self.workload + hard + 0.5 * standard_normal(rng)).round().clamp(0.0, 20.0) as i64
+            })
+            .collect()
+    }
 }
 
 impl Respondent for SimulatedRespondent {
@@ -279,7 +402,15 @@ impl Respondent for SimulatedRespondent {
     fn preference(&mut self, _: &RoundInfo) -> String {
         "Keep your distance when it matters more; otherwise I do not mind.".into()
     }
-    fn questionnaire(&mut self, _: Questionnaire, items: usize, min: i64, max: i64) -> Vec<i64> {
+    fn questionnaire(&mut self, questionnaire: Questionnaire, items: usize, min: i64, max: i64) -> Vec<i64> {
+        let modelled = match (self.experience, questionnaire) {
+            (Some(e), Questionnaire::Sus) => e.sus(&mut self.rng),
+            (Some(e), Questionnaire::NasaTlx) => e.tlx(&mut self.rng),
+            (None, _) => Vec::new(),
+        };
+        if modelled.len() == items && modelled.iter().all(|v| (min..=max).contains(v)) {
+            return modelled;
+        }
         (0..items).map(|_| self.rng.random_range(min..=max)).collect()
     }
     fn likert(&mut self, _: &RoundInfo, position: usize, items: usize, min: i64, max: i64) -> Vec<i64> {
@@ -318,7 +449,14 @@ impl Respondent for SimulatedRespondent {
 /// One simulated participant, from the join to the completion code (or to `--max-answers`).
 async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Result<()> {
     let id = external_id(seed, inattentive);
-    let mut respondent = SimulatedRespondent { rng: ChaCha8Rng::seed_from_u64(seed), inattentive, fits: None };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let experience = matches!(w.ratings, Ratings::Fit { .. }).then(|| Experience {
+        usability: standard_normal(&mut rng),
+        workload: standard_normal(&mut rng),
+        hard: (0, 0),
+    });
+    let mut respondent = SimulatedRespondent { rng, inattentive, fits: None, experience };
+    let mut answering: Option<attune_study::protocol::RoundId> = None;
     // per round: the shown models' fits, looked up once
     let mut fits: HashMap<attune_study::protocol::RoundId, Vec<f64>> = HashMap::new();
     // A simulated participant sits at a desktop, which every shipped protocol accepts.
@@ -353,7 +491,7 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
         {
             let id = round.round.id.clone();
             if !fits.contains_key(&id) {
-                let f = round_fits(&w, number, round, researcher, &mut respondent.rng).await?;
+                let f = round_fits(&w, seed, number, round, researcher, &mut respondent.rng).await?;
                 fits.insert(id.clone(), f);
             }
             respondent.fits = fits.get(&id).cloned();
@@ -374,7 +512,18 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
                     let ms = sent.elapsed().as_secs_f64() * 1e3;
                     w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.next_query_ms.push(ms);
                 }
-                let answer = answer_query(&w, &q, inattentive, &mut respondent.rng)?;
+                let (answer, hard) = answer_query(&w, seed, &q, inattentive, &mut respondent.rng)?;
+                if let Some(e) = respondent.experience.as_mut() {
+                    if answering.as_ref() != Some(&q.round) {
+                        e.hard = (0, 0);
+                        answering = Some(q.round.clone());
+                    }
+                    e.hard = (e.hard.0 + usize::from(hard), e.hard.1 + 1);
+                }
+                if !inattentive {
+                    let mut t = w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
+                    t.hard = (t.hard.0 + usize::from(hard), t.hard.1 + 1);
+                }
                 let body = answer_body(&q, answer, respondent.rng.random_range(800..4000));
                 if w.think_ms > 0 {
                     let ms = respondent.rng.random_range(w.think_ms / 2..=w.think_ms * 3 / 2);
@@ -405,10 +554,17 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
     }
 }
 
-/// A simulated participant's answer to a query: the simulated human's, or (inattentive) any.
-fn answer_query(w: &Walker, q: &QueryView, inattentive: bool, rng: &mut ChaCha8Rng) -> anyhow::Result<Answer> {
+/// A simulated participant's answer to a query (the simulated human's by their preference, or,
+/// inattentive, any) and whether it was hard for them (the two states within 0.1 of each other).
+fn answer_query(
+    w: &Walker,
+    seed: u64,
+    q: &QueryView,
+    inattentive: bool,
+    rng: &mut ChaCha8Rng,
+) -> anyhow::Result<(Answer, bool)> {
     if inattentive {
-        return Ok(Answer::ALL[rng.random_range(0..3)]);
+        return Ok((Answer::ALL[rng.random_range(0..3)], false));
     }
     let states: Vec<State> = q
         .states
@@ -423,8 +579,15 @@ fn answer_query(w: &Walker, q: &QueryView, inattentive: bool, rng: &mut ChaCha8R
     let index = feature_index(q.environment, q.feature)?;
     let norm =
         &w.prefs.get(&q.environment).ok_or_else(|| anyhow!("no preference for {}", q.environment))?.normalization;
-    Ok(w.human.answer_feature_query(norm, index, s1, s2, rng))
+    let truth = preference_of(w.personal, seed, q.environment, index);
+    let (v1, v2) = (personal_value(&truth, norm, index, s1), personal_value(&truth, norm, index, s2));
+    let gap = (v1 - v2).abs();
+    Ok((w.human.compare(v1, v2, rng), gap > SimulatedHuman::EPSILON && gap < HARD_GAP))
 }
+
+/// Two states closer than this under a participant's preference (but not equal) make a query
+/// hard for them: a near tie they must look closely to decide.
+const HARD_GAP: f64 = 0.05;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     attune_study::stats::quantile_sorted(sorted, p).unwrap_or(0.0)
@@ -475,6 +638,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         think_ms: args.think_ms,
         ratings,
         pilot_token,
+        personal: args.preferences == "personal",
     });
     let limit = Arc::new(tokio::sync::Semaphore::new(args.concurrency.unwrap_or(args.participants) as usize));
     let bar = super::progress_bar(args.participants, &format!("simulating {} participants", args.study));
@@ -523,6 +687,13 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
             next.last().copied().unwrap_or(0.0),
             next.len()
         );
+        if t.hard.1 > 0 {
+            println!(
+                "near ties (two states within {HARD_GAP} of each other, not equal) under the participants' preferences: {:.1}% of {} queries",
+                100.0 * t.hard.0 as f64 / t.hard.1 as f64,
+                t.hard.1
+            );
+        }
     }
     if let Some(e) = failures.first() {
         bail!("{} of {} participants failed; first: {e:#}", failures.len(), args.participants);
@@ -564,4 +735,39 @@ async fn detection(client: &reqwest::Client, base: &str, args: &SimulateArgs, to
         pct(attentive_flagged, attentive)
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod experience_tests {
+    use super::*;
+
+    #[test]
+    fn personal_preferences_are_seeded_and_about_half_general() {
+        let general = preference_of(false, 5, Environment::Utensil, 0);
+        assert_eq!(general.variant, attune_sim::Variant::General);
+        let people: Vec<attune_sim::Variant> =
+            (0..200).map(|seed| preference_of(true, seed, Environment::Utensil, 0).variant).collect();
+        let again: Vec<attune_sim::Variant> =
+            (0..200).map(|seed| preference_of(true, seed, Environment::Utensil, 0).variant).collect();
+        assert_eq!(people, again, "the same participant holds the same preference");
+        let shared = people.iter().filter(|v| **v == attune_sim::Variant::General).count();
+        assert!((70..=130).contains(&shared), "{shared} of 200 hold the general preference");
+    }
+
+    #[test]
+    fn a_harder_round_reads_as_less_usable_and_more_demanding() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let easy = Experience { usability: 0.0, workload: 0.0, hard: (0, 100) };
+        let hard = Experience { hard: (5, 100), ..easy };
+        let mean = |v: Vec<i64>| v.iter().sum::<i64>() as f64 / v.len() as f64;
+        let sus = |e: &Experience, rng: &mut ChaCha8Rng| {
+            (0..50).map(|_| attune_study::analysis::sus_score(&e.sus(rng)).unwrap()).sum::<f64>() / 50.0
+        };
+        assert!(sus(&easy, &mut rng) > sus(&hard, &mut rng) + 20.0);
+        let mental = |e: &Experience, rng: &mut ChaCha8Rng| mean((0..50).map(|_| e.tlx(rng)[0]).collect());
+        assert!(mental(&hard, &mut rng) > mental(&easy, &mut rng) + 4.0);
+        // at the paper's disposition and a typical round, SUS is about the paper's 71
+        let typical = Experience { hard: (1, 100), ..easy };
+        assert!((sus(&typical, &mut rng) - 71.0).abs() < 4.0);
+    }
 }
