@@ -179,6 +179,49 @@ fn accuracy_table_is(name: &str, csv: &str) {
     assert!(after.trim_start().starts_with(&quoted), "after the {name} table docs/results.md should say `{quoted}`");
 }
 
+/// Checks the induced-trajectory table `name` of docs/results.md (M_REW = 10, mean over seeds;
+/// ours frozen, the baselines fine-tuned) against `csv`.
+fn trajectory_table_is(name: &str, csv: &str) {
+    let text = std::fs::read_to_string(common::repo().join(csv)).unwrap();
+    let mut cells: std::collections::BTreeMap<(String, String, String), Vec<f64>> = Default::default();
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    for record in reader.records() {
+        let f = record.unwrap();
+        let ours = &f[3] == "Calibrated Features";
+        let variant_shown = if ours { "frozen" } else { "fine-tuned" };
+        if &f[7] == "trajectory_reward" && &f[6] == "10" && &f[4] == variant_shown {
+            cells
+                .entry((f[0].to_string(), f[2].to_string(), f[3].to_string()))
+                .or_default()
+                .push(f[8].parse().unwrap());
+        }
+    }
+    let methods =
+        ["Calibrated Features", "JointPref (10)", "JointPref (25)", "JointPref (50)", "SinglePref", "RandomInit"];
+    let env_of = |label: &str| match label {
+        "Weighted Block" => "block",
+        "Cup" => "cup",
+        "Utensil" => "utensil",
+        other => panic!("no environment {other}"),
+    };
+    let rows = results_table(name);
+    assert_eq!(rows.len(), 12, "3 environments x 4 feature sets");
+    for row in &rows {
+        let env = env_of(&row[0]);
+        for (k, method) in methods.iter().enumerate() {
+            let v = &cells[&(env.to_string(), row[1].clone(), method.to_string())];
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            assert_eq!(row[2 + k], format!("{mean:.3}"), "{name}: {} {} {method}", row[0], row[1]);
+        }
+    }
+}
+
+#[test]
+fn the_trajectory_tables_are_the_csvs() {
+    trajectory_table_is("trajectory", "docs/results/perfect/results.csv");
+    trajectory_table_is("beta20-trajectory", "docs/results/beta20/results.csv");
+}
+
 #[test]
 fn the_headline_accuracy_tables_are_the_csvs() {
     accuracy_table_is("headline", "docs/results/perfect/results.csv");
