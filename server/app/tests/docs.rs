@@ -217,6 +217,27 @@ fn trajectory_table_is(name: &str, csv: &str) {
 }
 
 #[test]
+fn freezing_is_better_for_calibrated_features_and_fine_tuning_for_the_baselines_as_said() {
+    let root = common::repo();
+    let page = std::fs::read_to_string(root.join("docs/results.md")).unwrap();
+    assert!(page.contains("freezing is better for calibrated features, fine-tuning\nfor the baselines"));
+    for csv in ["docs/results/perfect/results.csv", "docs/results/beta20/results.csv"] {
+        let means = accuracy_means(&std::fs::read_to_string(root.join(csv)).unwrap());
+        let (mut ours, mut theirs) = ((0, 0), (0, 0));
+        for ((env, fs, method, variant, m), &frozen) in &means {
+            if variant != "frozen" || *m == 0 {
+                continue;
+            }
+            let tuned = means[&(env.clone(), fs.clone(), method.clone(), "fine-tuned".to_string(), *m)];
+            let tally = if method == "Calibrated Features" { &mut ours } else { &mut theirs };
+            *tally = (tally.0 + usize::from(frozen > tuned), tally.1 + 1);
+        }
+        assert_eq!(ours.0, ours.1, "{csv}: frozen calibrated features beat fine-tuned ones in every cell");
+        assert!(theirs.0 * 10 <= theirs.1, "{csv}: frozen baselines win {} of {} cells", theirs.0, theirs.1);
+    }
+}
+
+#[test]
 fn the_trajectory_tables_are_the_csvs() {
     trajectory_table_is("trajectory", "docs/results/perfect/results.csv");
     trajectory_table_is("beta20-trajectory", "docs/results/beta20/results.csv");
@@ -589,6 +610,54 @@ fn table_in(page: &str, name: &str) -> Vec<Vec<String>> {
         .filter(|l| l.starts_with("| ") && !l.starts_with("| env") && !l.starts_with("| rationality"))
         .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
         .collect()
+}
+
+#[test]
+fn the_active_reward_table_and_its_range_are_rewards_csv() {
+    let csv = std::fs::read_to_string(common::repo().join("docs/results/active/rewards.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("rationality,env,feature,selection,queries,seed,m_rew,accuracy"));
+    // mean accuracy per (rationality, env, feature, selection, M_REW)
+    let mut cells: std::collections::BTreeMap<(String, String, String, String, String), Vec<f64>> = Default::default();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let key = (f[0].into(), f[1].into(), f[2].into(), f[3].into(), f[6].into());
+        cells.entry(key).or_default().push(f[7].parse().unwrap());
+    }
+    let mean = |r: &str, env: &str, feature: &str, selection: &str, m: &str| {
+        let v = &cells[&(r.to_string(), env.to_string(), feature.to_string(), selection.to_string(), m.to_string())];
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let rows = table_in("active.md", "rewards");
+    assert_eq!(rows.len(), 18, "9 features x M_REW 5 and 10");
+    for row in &rows {
+        let expected: Vec<String> = ["uniform", "disagreement", "information"]
+            .iter()
+            .map(|sel| format!("{:.3}", mean("perfect", &row[0], &row[1], sel, &row[2])))
+            .collect();
+        assert_eq!(&row[3..], &expected[..], "active.md rewards: {} {} at M_REW {}", row[0], row[1], row[2]);
+    }
+    // the sentence under it: active-50 minus uniform-100, over every feature, strategy and M_REW
+    let range = |r: &str| {
+        let keys: std::collections::BTreeSet<(String, String, String)> =
+            cells.keys().filter(|k| k.0 == r).map(|k| (k.1.clone(), k.2.clone(), k.4.clone())).collect();
+        let diffs: Vec<f64> = keys
+            .iter()
+            .flat_map(|(env, feature, m)| {
+                let uniform = mean(r, env, feature, "uniform", m);
+                ["disagreement", "information"].map(|sel| mean(r, env, feature, sel, m) - uniform)
+            })
+            .collect();
+        diffs.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)))
+    };
+    let ((lo, hi), (lo20, hi20)) = (range("perfect"), range("20"));
+    let quoted = format!(
+        "from {:.3} less to {hi:.3} more accurate than features learned from 100 uniform ones (beta 20: {:.3} less to {hi20:.3} more)",
+        -lo, -lo20
+    );
+    let page = std::fs::read_to_string(common::repo().join("docs/active.md")).unwrap();
+    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    assert!(flat.contains(&quoted), "docs/active.md should say `{quoted}`");
 }
 
 /// Mean test MSE per (rationality, env, feature, selection, M) of docs/results/active/curves.csv.
