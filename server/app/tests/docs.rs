@@ -46,7 +46,7 @@ fn the_m_rew_50_gaps_quoted_are_the_headline_tables() {
     let gaps: Vec<f64> = page[start..end]
         .lines()
         .filter(|l| l.starts_with("| ") && l.split('|').nth(3).is_some_and(|c| c.trim() == "50"))
-        .filter_map(|l| l.trim_end().trim_end_matches('|').rsplit('|').next()?.trim().parse().ok())
+        .filter_map(|l| l.split('|').nth(6)?.trim().parse().ok())
         .collect();
     assert_eq!(gaps.len(), 12, "3 environments x 4 feature sets at M_REW = 50");
     let (lo, hi) = gaps.iter().fold((f64::MAX, f64::MIN), |(a, b), &g| (a.min(g), b.max(g)));
@@ -137,7 +137,18 @@ fn the_query_savings_table_is_computed_from_results_csv() {
 /// against `csv`.
 fn accuracy_table_is(name: &str, csv: &str) {
     let root = common::repo();
-    let means = accuracy_means(&std::fs::read_to_string(root.join(csv)).unwrap());
+    let text = std::fs::read_to_string(root.join(csv)).unwrap();
+    let means = accuracy_means(&text);
+    // per seed, for the paired intervals of the gaps
+    let mut per_seed: std::collections::BTreeMap<(String, String, String, String, usize), Vec<(u64, f64)>> =
+        Default::default();
+    for record in csv::Reader::from_reader(text.as_bytes()).records() {
+        let f = record.unwrap();
+        if &f[7] == "reward_accuracy" {
+            let key = (f[0].to_string(), f[2].to_string(), f[3].to_string(), f[4].to_string(), f[6].parse().unwrap());
+            per_seed.entry(key).or_default().push((f[5].parse().unwrap(), f[8].parse().unwrap()));
+        }
+    }
     let label = |env: &str| match env {
         "block" => "Weighted Block",
         "cup" => "Cup",
@@ -147,6 +158,7 @@ fn accuracy_table_is(name: &str, csv: &str) {
     let rows = results_table(name);
     assert_eq!(rows.len(), 36, "3 environments x 4 feature sets x M_REW 5, 10, 50");
     let mut wins = 0;
+    let mut intervals_above_zero = true;
     for row in &rows {
         let (env, fs, m): (String, String, usize) = {
             let env = ["block", "cup", "utensil"].into_iter().find(|e| label(e) == row[0]).unwrap().to_string();
@@ -161,6 +173,17 @@ fn accuracy_table_is(name: &str, csv: &str) {
             .max_by(|a, b| a.1.total_cmp(b.1))
             .map(|((_, _, method, ..), &v)| (method.clone(), v))
             .unwrap();
+        let seeds = |method: &str, variant: &str| {
+            let mut v = per_seed[&(env.clone(), fs.clone(), method.to_string(), variant.to_string(), m)].clone();
+            v.sort_by_key(|(seed, _)| *seed);
+            v
+        };
+        let (a, b) = (seeds("Calibrated Features", "frozen"), seeds(&method, "fine-tuned"));
+        assert_eq!(a.iter().map(|x| x.0).collect::<Vec<_>>(), b.iter().map(|x| x.0).collect::<Vec<_>>());
+        assert_eq!(a.len(), 6, "6 seeds");
+        let diffs: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x.1 - y.1).collect();
+        let (_, lo, hi) = attune_study::stats::mean_ci95(&diffs).unwrap();
+        intervals_above_zero &= lo > 0.0;
         let expected = vec![
             row[0].clone(),
             fs.clone(),
@@ -168,6 +191,7 @@ fn accuracy_table_is(name: &str, csv: &str) {
             format!("{ours:.3}"),
             format!("{best:.3} ({method})"),
             format!("{:+.3}", ours - best),
+            format!("[{lo:+.3}, {hi:+.3}]"),
         ];
         assert_eq!(row, &expected, "docs/results.md's {name} table, {env} {fs} at M_REW {m}");
         wins += usize::from(m <= 10 && ours > best);
@@ -177,6 +201,11 @@ fn accuracy_table_is(name: &str, csv: &str) {
     let after = &page[page.find(&end).unwrap() + end.len()..];
     let quoted = format!("Calibrated features beat the best baseline in {wins} of 24 cells at M_REW = 5 and 10.");
     assert!(after.trim_start().starts_with(&quoted), "after the {name} table docs/results.md should say `{quoted}`");
+    let above = "Every gap's 95%\ninterval over the 6 seeds (paired by seed, Student's t with 5 degrees of freedom) lies above 0.";
+    assert!(
+        intervals_above_zero && after.trim_start()[quoted.len()..].trim_start().starts_with(above),
+        "{name}: {above}"
+    );
 }
 
 /// Checks the induced-trajectory table `name` of docs/results.md (M_REW = 10, mean over seeds;

@@ -38,6 +38,20 @@ pub fn mean_sd(values: &[f64]) -> Option<(f64, f64)> {
     Some((m, var.sqrt()))
 }
 
+/// The mean of `values` and its two-sided 95% interval under Student's t with n - 1 degrees of
+/// freedom: how the results tables state what a mean over seeds may be. `None` below two values.
+pub fn mean_ci95(values: &[f64]) -> Option<(f64, f64, f64)> {
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    if values.len() < 2 {
+        return None;
+    }
+    let (mean, sd) = mean_sd(values)?;
+    let n = values.len() as f64;
+    let t = StudentsT::new(0.0, 1.0, n - 1.0).ok()?.inverse_cdf(0.975);
+    let half = t * sd / n.sqrt();
+    Some((mean, mean - half, mean + half))
+}
+
 /// A summary of a sample, as the console shows response times.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -101,5 +115,17 @@ mod tests {
         assert_eq!((s.n, s.mean, s.median, s.min, s.max), (4, 5.0, 5.0, 2.0, 8.0));
         assert!((s.p90 - 7.4).abs() < 1e-12);
         assert_eq!(Summary::of(&[]), None);
+    }
+
+    #[test]
+    fn a_95_interval_uses_students_t() {
+        // n = 6, sd = 1: t(0.975, 5) = 2.5706 (tables), half-width 2.5706 / sqrt(6)
+        let v = [-1.0, 1.0, -1.0, 1.0, -1.0, 1.0];
+        let (m, lo, hi) = mean_ci95(&v).unwrap();
+        let sd = (6.0f64 / 5.0).sqrt();
+        assert!(m.abs() < 1e-12);
+        assert!((hi - 2.570_581_836 * sd / 6f64.sqrt()).abs() < 1e-6, "{hi}");
+        assert!((lo + hi).abs() < 1e-12);
+        assert_eq!(mean_ci95(&[1.0]), None);
     }
 }
