@@ -54,6 +54,9 @@ fn the_m_rew_50_gaps_quoted_are_the_headline_tables() {
     assert!(page.contains(&quoted), "docs/results.md should say `{quoted}`");
 }
 
+/// A cell of a results.csv: environment, feature set, method, variant, M_REW.
+type AccuracyCell = (String, String, String, String, usize);
+
 /// Mean over seeds of reward accuracy per (env, feature set, method, variant, M_REW), from a
 /// results.csv.
 fn accuracy_means(csv: &str) -> std::collections::BTreeMap<(String, String, String, String, usize), f64> {
@@ -140,8 +143,7 @@ fn accuracy_table_is(name: &str, csv: &str) {
     let text = std::fs::read_to_string(root.join(csv)).unwrap();
     let means = accuracy_means(&text);
     // per seed, for the paired intervals of the gaps
-    let mut per_seed: std::collections::BTreeMap<(String, String, String, String, usize), Vec<(u64, f64)>> =
-        Default::default();
+    let mut per_seed: std::collections::BTreeMap<AccuracyCell, Vec<(u64, f64)>> = Default::default();
     for record in csv::Reader::from_reader(text.as_bytes()).records() {
         let f = record.unwrap();
         if &f[7] == "reward_accuracy" {
