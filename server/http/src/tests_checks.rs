@@ -3,6 +3,7 @@
 
 use super::*;
 use crate::tests::{call, do_step, get_text};
+use crate::tests_outcomes::{join_as, owner, step};
 use attune_study::outcome::Outcome;
 use axum::http::StatusCode;
 use serde_json::{Value, json};
@@ -48,15 +49,7 @@ async fn checked_state() -> (AppState, tempfile::TempDir) {
 }
 
 async fn join(app: &AppState, id: &str) -> String {
-    let (s, v) = call(app, "POST", "/api/studies/checked/join", None, Some(json!({ "external_id": id }))).await;
-    assert_eq!(s, StatusCode::CREATED, "{v}");
-    v["token"].as_str().unwrap().to_string()
-}
-
-async fn step(app: &AppState, token: &str) -> Value {
-    let (s, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
-    assert_eq!(s, StatusCode::OK, "{v}");
-    v["step"].clone()
+    join_as(app, "checked", json!({ "external_id": id })).await
 }
 
 async fn post_step(app: &AppState, token: &str, body: Value) -> (StatusCode, Value) {
@@ -73,12 +66,6 @@ async fn walk_to(app: &AppState, token: &str, kind: &str) -> Value {
         do_step(app, token).await;
     }
     panic!("never reached a `{kind}` step");
-}
-
-async fn owner(app: &AppState) -> String {
-    let token = new_token();
-    app.store.add_researcher_token(&hash_token(&token), "test").await.unwrap();
-    token
 }
 
 #[tokio::test]

@@ -40,19 +40,19 @@ timed_out = "generated"
 withdrawn = "CWITHDRW"
 "#;
 
-async fn owner(app: &AppState) -> String {
+pub(crate) async fn owner(app: &AppState) -> String {
     let token = new_token();
     app.store.add_researcher_token(&hash_token(&token), "test").await.unwrap();
     token
 }
 
-async fn join_as(app: &AppState, slug: &str, body: Value) -> String {
+pub(crate) async fn join_as(app: &AppState, slug: &str, body: Value) -> String {
     let (s, v) = call(app, "POST", &format!("/api/studies/{slug}/join"), None, Some(body)).await;
     assert_eq!(s, StatusCode::CREATED, "{v}");
     v["token"].as_str().unwrap().to_string()
 }
 
-async fn step(app: &AppState, token: &str) -> Value {
+pub(crate) async fn step(app: &AppState, token: &str) -> Value {
     let (s, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
     assert_eq!(s, StatusCode::OK, "{v}");
     v["step"].clone()
