@@ -54,6 +54,16 @@ fn the_m_rew_50_gaps_quoted_are_the_headline_tables() {
     assert!(page.contains(&quoted), "docs/results.md should say `{quoted}`");
 }
 
+/// The results.csv name of an environment as docs/results.md's tables label it.
+fn env_of(label: &str) -> &'static str {
+    match label {
+        "Weighted Block" => "block",
+        "Cup" => "cup",
+        "Utensil" => "utensil",
+        other => panic!("no environment labelled {other}"),
+    }
+}
+
 /// A cell of a results.csv: environment, feature set, method, variant, M_REW.
 type AccuracyCell = (String, String, String, String, usize);
 
@@ -151,19 +161,13 @@ fn accuracy_table_is(name: &str, csv: &str) {
             per_seed.entry(key).or_default().push((f[5].parse().unwrap(), f[8].parse().unwrap()));
         }
     }
-    let label = |env: &str| match env {
-        "block" => "Weighted Block",
-        "cup" => "Cup",
-        "utensil" => "Utensil",
-        other => panic!("no label for {other}"),
-    };
     let rows = results_table(name);
     assert_eq!(rows.len(), 36, "3 environments x 4 feature sets x M_REW 5, 10, 50");
     let mut wins = 0;
     let mut intervals_above_zero = true;
     for row in &rows {
         let (env, fs, m): (String, String, usize) = {
-            let env = ["block", "cup", "utensil"].into_iter().find(|e| label(e) == row[0]).unwrap().to_string();
+            let env = env_of(&row[0]).to_string();
             (env, row[1].clone(), row[2].parse().unwrap())
         };
         let ours = means[&(env.clone(), fs.clone(), "Calibrated Features".into(), "frozen".into(), m)];
@@ -229,12 +233,6 @@ fn trajectory_table_is(name: &str, csv: &str) {
     }
     let methods =
         ["Calibrated Features", "JointPref (10)", "JointPref (25)", "JointPref (50)", "SinglePref", "RandomInit"];
-    let env_of = |label: &str| match label {
-        "Weighted Block" => "block",
-        "Cup" => "cup",
-        "Utensil" => "utensil",
-        other => panic!("no environment {other}"),
-    };
     let rows = results_table(name);
     assert_eq!(rows.len(), 12, "3 environments x 4 feature sets");
     for row in &rows {
