@@ -218,7 +218,7 @@ fn accuracy_table_is(name: &str, csv: &str) {
 /// ours frozen, the baselines fine-tuned) against `csv`.
 fn trajectory_table_is(name: &str, csv: &str) {
     let text = std::fs::read_to_string(common::repo().join(csv)).unwrap();
-    let mut cells: std::collections::BTreeMap<(String, String, String), Vec<f64>> = Default::default();
+    let mut cells: std::collections::BTreeMap<(String, String, String), Vec<(u64, f64)>> = Default::default();
     let mut reader = csv::Reader::from_reader(text.as_bytes());
     for record in reader.records() {
         let f = record.unwrap();
@@ -228,21 +228,43 @@ fn trajectory_table_is(name: &str, csv: &str) {
             cells
                 .entry((f[0].to_string(), f[2].to_string(), f[3].to_string()))
                 .or_default()
-                .push(f[8].parse().unwrap());
+                .push((f[5].parse::<u64>().unwrap(), f[8].parse::<f64>().unwrap()));
         }
+    }
+    for v in cells.values_mut() {
+        v.sort_by_key(|p| p.0);
     }
     let methods =
         ["Calibrated Features", "JointPref (10)", "JointPref (25)", "JointPref (50)", "SinglePref", "RandomInit"];
     let rows = results_table(name);
     assert_eq!(rows.len(), 12, "3 environments x 4 feature sets");
+    let mut above = 0;
     for row in &rows {
         let env = env_of(&row[0]);
+        let seeds = |method: &str| &cells[&(env.to_string(), row[1].clone(), method.to_string())];
+        let mean = |method: &str| seeds(method).iter().map(|p| p.1).sum::<f64>() / seeds(method).len() as f64;
         for (k, method) in methods.iter().enumerate() {
-            let v = &cells[&(env.to_string(), row[1].clone(), method.to_string())];
-            let mean = v.iter().sum::<f64>() / v.len() as f64;
-            assert_eq!(row[2 + k], format!("{mean:.3}"), "{name}: {} {} {method}", row[0], row[1]);
+            assert_eq!(row[2 + k], format!("{:.3}", mean(method)), "{name}: {} {} {method}", row[0], row[1]);
         }
+        // the gap over the best baseline by mean, paired by seed, with its 95% interval
+        let best = methods[1..].iter().max_by(|a, b| mean(a).total_cmp(&mean(b))).unwrap();
+        let gaps: Vec<f64> = seeds(methods[0])
+            .iter()
+            .zip(seeds(best))
+            .map(|(a, b)| {
+                assert_eq!(a.0, b.0, "paired by seed");
+                a.1 - b.1
+            })
+            .collect();
+        let (g, lo, hi) = attune_study::stats::mean_ci95(&gaps).unwrap();
+        assert_eq!(row[8], format!("{g:+.3} [{lo:+.3}, {hi:+.3}]"), "{name}: {} {} gap", row[0], row[1]);
+        above += usize::from(lo > 0.0);
     }
+    let page = std::fs::read_to_string(common::repo().join("docs/results.md")).unwrap();
+    let end = format!("<!-- /{name} -->");
+    let after = page[page.find(&end).unwrap() + end.len()..].trim_start();
+    let quoted = format!("The gap's 95% interval over seeds lies above 0 in {above} of 12 cells");
+    assert!(after.starts_with(&quoted), "after the {name} table docs/results.md should say `{quoted}`");
 }
 
 #[test]
@@ -636,7 +658,12 @@ fn table_in(page: &str, name: &str) -> Vec<Vec<String>> {
     let end = text[start..].find(&format!("<!-- /{name} -->")).unwrap_or_else(|| panic!("its end")) + start;
     text[start..end]
         .lines()
-        .filter(|l| l.starts_with("| ") && !l.starts_with("| env") && !l.starts_with("| rationality"))
+        .filter(|l| {
+            l.starts_with("| ")
+                && !l.starts_with("| env")
+                && !l.starts_with("| rationality")
+                && !l.starts_with("| scenario |")
+        })
         .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
         .collect()
 }
@@ -778,4 +805,364 @@ fn the_crate_graph_is_the_one_documented() {
         actual.insert(name, uses);
     }
     assert_eq!(documented, actual, "docs/architecture.md's crates table against server/*/Cargo.toml");
+}
+
+/// Robustness results by (scenario, env, arm, M_REW): (seed, accuracy) in seed order.
+type RobustnessCells = std::collections::BTreeMap<(String, String, String, usize), Vec<(u64, f64)>>;
+
+/// docs/results/robustness/results.csv by (scenario, env, arm, M_REW): (seed, accuracy) in seed
+/// order.
+fn robustness_cells() -> RobustnessCells {
+    let csv = std::fs::read_to_string(common::repo().join("docs/results/robustness/results.csv")).unwrap();
+    let mut cells = RobustnessCells::default();
+    assert!(csv.starts_with("scenario,env,arm,seed,m_rew,reward_accuracy\n"));
+    for record in csv::Reader::from_reader(csv.as_bytes()).records() {
+        let f = record.unwrap();
+        cells
+            .entry((f[0].to_string(), f[1].to_string(), f[2].to_string(), f[4].parse().unwrap()))
+            .or_default()
+            .push((f[3].parse().unwrap(), f[5].parse().unwrap()));
+    }
+    for v in cells.values_mut() {
+        v.sort_by_key(|p| p.0);
+    }
+    cells
+}
+
+fn is_baseline(arm: &str) -> bool {
+    arm.starts_with("JointPref (") || arm == "SinglePref" || arm == "RandomInit"
+}
+
+/// The best baseline (highest mean over seeds) of a robustness cell.
+fn robustness_best(cells: &RobustnessCells, s: &str, env: &str, m: usize) -> (String, f64) {
+    cells
+        .iter()
+        .filter(|((sc, e, arm, mm), _)| sc == s && e == env && *mm == m && is_baseline(arm))
+        .map(|((.., arm, _), v)| (arm.clone(), v.iter().map(|p| p.1).sum::<f64>() / v.len() as f64))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap()
+}
+
+fn ci_text(values: &[f64], signed: bool) -> String {
+    let (m, lo, hi) = attune_study::stats::mean_ci95(values).unwrap();
+    if signed { format!("{m:+.3} [{lo:+.3}, {hi:+.3}]") } else { format!("{m:.3} [{lo:.3}, {hi:.3}]") }
+}
+
+#[test]
+fn the_robustness_tables_are_results_csv() {
+    let cells = robustness_cells();
+    let seeds =
+        |s: &str, env: &str, arm: &str, m: usize| cells[&(s.to_string(), env.to_string(), arm.to_string(), m)].clone();
+    let vals = |v: Vec<(u64, f64)>| v.into_iter().map(|p| p.1).collect::<Vec<f64>>();
+    let gaps = table_in("robustness.md", "gaps");
+    assert!(!gaps.is_empty());
+    for row in &gaps {
+        let (s, env, m) = (row[0].as_str(), row[1].as_str(), row[2].parse::<usize>().unwrap());
+        let (best, _) = robustness_best(&cells, s, env, m);
+        let ours = seeds(s, env, "Calibrated Features", m);
+        let theirs = seeds(s, env, &best, m);
+        let gap: Vec<f64> = ours
+            .iter()
+            .zip(&theirs)
+            .map(|(a, b)| {
+                assert_eq!(a.0, b.0, "paired by seed");
+                a.1 - b.1
+            })
+            .collect();
+        let expected = vec![
+            row[0].clone(),
+            row[1].clone(),
+            row[2].clone(),
+            ci_text(&vals(ours), false),
+            best,
+            ci_text(&gap, true),
+            ci_text(&vals(seeds(s, env, "Base features", m)), false),
+            ci_text(&vals(seeds(s, env, "Ground-truth features", m)), false),
+        ];
+        assert_eq!(row, &expected, "docs/robustness.md's gaps row should read | {} |", expected.join(" | "));
+    }
+    let scenarios: std::collections::BTreeSet<&String> = cells.keys().map(|k| &k.0).collect();
+    assert_eq!(gaps.len(), scenarios.len() * 3 * 3, "every scenario x environment x M_REW 5, 10, 50");
+
+    let grid: std::collections::BTreeSet<usize> = cells.keys().filter(|k| k.0 == "paper").map(|k| k.3).collect();
+    let comparisons = table_in("robustness.md", "comparisons");
+    let arms: std::collections::BTreeSet<&String> = cells.keys().filter(|k| k.0 == "paper").map(|k| &k.2).collect();
+    assert_eq!(comparisons.len(), 3 * arms.len(), "every environment x arm");
+    for row in &comparisons {
+        let mut expected = vec![row[0].clone(), row[1].clone()];
+        expected.extend(grid.iter().map(|&m| {
+            match cells.get(&("paper".to_string(), row[0].clone(), row[1].clone(), m)) {
+                Some(v) => ci_text(&vals(v.clone()), false),
+                None => "-".to_string(),
+            }
+        }));
+        assert_eq!(row, &expected, "docs/robustness.md's comparisons row should read | {} |", expected.join(" | "));
+    }
+
+    let savings = table_in("robustness.md", "savings");
+    let top = *grid.iter().max().unwrap();
+    for env in ["block", "cup", "utensil"] {
+        let envelope: Vec<(usize, f64)> =
+            grid.iter().map(|&m| (m, robustness_best(&cells, "paper", env, m).1)).collect();
+        let rows: Vec<&Vec<String>> = savings.iter().filter(|r| r[0] == env).collect();
+        let budgets: Vec<usize> = grid.iter().copied().filter(|&m| 4 * m <= top).collect();
+        assert_eq!(rows.len(), budgets.len(), "{env}: a row per budget up to a quarter of {top}");
+        for (row, &m) in rows.iter().zip(&budgets) {
+            let v = vals(seeds("paper", env, "Calibrated Features", m));
+            let ours = v.iter().sum::<f64>() / v.len() as f64;
+            let (at, factor) = match attune_learn::queries_to_reach(&envelope, ours) {
+                Some(q) => (format!("{q:.1}"), format!("{:.1}x", q / m as f64)),
+                None => (format!("> {top}"), format!("> {:.1}x", top as f64 / m as f64)),
+            };
+            let expected = vec![env.to_string(), m.to_string(), format!("{ours:.3}"), at, factor];
+            assert_eq!(*row, &expected, "docs/robustness.md's savings row should read | {} |", expected.join(" | "));
+        }
+    }
+}
+
+#[test]
+fn the_robustness_runner_reproduces_the_main_sweeps_exp_2_in_its_paper_scenario() {
+    // The paper scenario draws every state, query and initialisation from the main runner's
+    // streams: where both measured, the numbers are the same to the last digit.
+    let cells = robustness_cells();
+    let text = std::fs::read_to_string(common::repo().join("docs/results/perfect/results.csv")).unwrap();
+    let mut compared = 0;
+    for record in csv::Reader::from_reader(text.as_bytes()).records() {
+        let f = record.unwrap();
+        let ours = &f[3] == "Calibrated Features";
+        if &f[2] != "all" || &f[7] != "reward_accuracy" || &f[4] != if ours { "frozen" } else { "fine-tuned" } {
+            continue;
+        }
+        let (m, seed): (usize, u64) = (f[6].parse().unwrap(), f[5].parse().unwrap());
+        let Some(v) = cells.get(&("paper".to_string(), f[0].to_string(), f[3].to_string(), m)) else { continue };
+        let Some(&(_, value)) = v.iter().find(|p| p.0 == seed) else { continue };
+        assert_eq!(value, f[8].parse::<f64>().unwrap(), "{} {} seed {seed} M_REW {m}", &f[0], &f[3]);
+        compared += 1;
+    }
+    // 3 environments x 6 seeds x 6 methods x M_REW 5, 10, 20, 50
+    assert_eq!(compared, 3 * 6 * 6 * 4);
+}
+
+/// The sentences docs/robustness.md states, computed from results.csv: each must be on the page.
+fn robustness_sentences(cells: &RobustnessCells) -> (Vec<Vec<String>>, Vec<String>) {
+    let mean = |s: &str, e: &str, a: &str, m: usize| {
+        let v = &cells[&(s.to_string(), e.to_string(), a.to_string(), m)];
+        v.iter().map(|p| p.1).sum::<f64>() / v.len() as f64
+    };
+    let gap_ci = |s: &str, e: &str, m: usize, seeds: u64| {
+        let (best, _) = robustness_best(cells, s, e, m);
+        let theirs = &cells[&(s.to_string(), e.to_string(), best, m)];
+        let gaps: Vec<f64> = cells[&(s.to_string(), e.to_string(), "Calibrated Features".to_string(), m)]
+            .iter()
+            .filter(|p| p.0 < seeds)
+            .map(|p| p.1 - theirs.iter().find(|t| t.0 == p.0).unwrap().1)
+            .collect();
+        attune_study::stats::mean_ci95(&gaps).unwrap()
+    };
+    let mut scenarios: Vec<String> = Vec::new();
+    for k in cells.keys() {
+        if !scenarios.contains(&k.0) {
+            scenarios.push(k.0.clone());
+        }
+    }
+    let order = ["paper", "product", "threshold", "misnamed", "missing", "interacting", "disagree-25", "disagree-50"];
+    scenarios.sort_by_key(|s| order.iter().position(|o| o == s));
+    let envs = ["block", "cup", "utensil"];
+    let (mut above, mut includes, mut below, mut includes_at_six) = (0, 0, 0, 0);
+    let mut table = Vec::new();
+    for s in &scenarios {
+        let mut n = 0;
+        let mut at = [0.0; 3];
+        let mut over_base = Vec::new();
+        for e in envs {
+            for (k, m) in [5, 10, 50].into_iter().enumerate() {
+                let (g, lo, hi) = gap_ci(s, e, m, u64::MAX);
+                at[k] += g / 3.0;
+                if lo > 0.0 {
+                    above += 1;
+                    n += 1;
+                } else if hi < 0.0 {
+                    below += 1;
+                } else {
+                    includes += 1;
+                }
+                includes_at_six += usize::from(gap_ci(s, e, m, 6).1 <= 0.0);
+                over_base.push(mean(s, e, "Calibrated Features", m) - mean(s, e, "Base features", m));
+            }
+        }
+        table.push(vec![
+            s.clone(),
+            n.to_string(),
+            format!("{:+.3}", at[0]),
+            format!("{:+.3}", at[1]),
+            format!("{:+.3}", at[2]),
+            format!("{:+.3}", over_base.iter().sum::<f64>() / over_base.len() as f64),
+        ]);
+    }
+    let total = above + includes + below;
+    let mut said = vec![
+        format!(
+            "The gap's 95% interval lies above 0 in {above} of {total} cells, includes 0 in {includes} and lies below 0 in {below}."
+        ),
+        format!("With the first six seeds alone, {includes_at_six} of the {total} intervals include 0."),
+    ];
+    let missing_below = envs
+        .iter()
+        .flat_map(|e| [5, 10, 50].map(|m| (e, m)))
+        .filter(|&(e, m)| mean("missing", e, "Calibrated Features", m) < mean("missing", e, "Base features", m))
+        .count();
+    said.push(format!("calibrated features fall below the base features in {missing_below} of 9 cells"));
+    let grid: Vec<usize> = {
+        let g: std::collections::BTreeSet<usize> = cells.keys().filter(|k| k.0 == "paper").map(|k| k.3).collect();
+        g.into_iter().collect()
+    };
+    let top = *grid.last().unwrap();
+    let paper = |a: &str, e: &str, m: usize| mean("paper", e, a, m);
+    let has = |a: &str, e: &str, m: usize| cells.contains_key(&("paper".to_string(), e.to_string(), a.to_string(), m));
+    let over = |a: &str, b: &str| -> Vec<f64> {
+        envs.iter()
+            .flat_map(|e| grid.iter().map(move |&m| (e, m)))
+            .filter(|&(e, m)| has(a, e, m) && has(b, e, m))
+            .map(|(e, m)| paper(a, e, m) - paper(b, e, m))
+            .collect()
+    };
+    let range = |v: &[f64]| v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    let count = |v: &[f64]| v.iter().filter(|&&x| x > 0.0).count();
+    let cells_n = 3 * grid.len();
+    let base = over("Calibrated Features", "Base features");
+    let (lo, hi) = range(&base);
+    said.push(format!(
+        "Calibrated features beat the base features in {} of {cells_n} cells, by {lo:+.3} to {hi:+.3}.",
+        count(&base)
+    ));
+    let oracle = over("Ground-truth features", "Calibrated Features");
+    let at_top = |a: &str, b: &str, signed: bool| {
+        envs.iter()
+            .map(|e| {
+                let d = paper(a, e, top) - paper(b, e, top);
+                if signed { format!("{d:+.3}") } else { format!("{d:.3}") }
+            })
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    said.push(format!(
+        "The ground-truth features beat calibrated features in {} of {cells_n} cells; at M_REW = {top} they are {} above them (Weighted Block, Cup, Utensil).",
+        count(&oracle),
+        at_top("Ground-truth features", "Calibrated Features", false)
+    ));
+    let tuned = over("Calibrated Features", "Calibrated Features, fine-tuned at 1e-3");
+    said.push(format!(
+        "Fine-tuned at 1e-3, calibrated features stay below the frozen ones in {} of {cells_n} cells; at M_REW = {top} by {}.",
+        count(&tuned),
+        at_top("Calibrated Features", "Calibrated Features, fine-tuned at 1e-3", true)
+    ));
+    let only = over("Reward only (3 M_REP + M_REW)", "Calibrated Features");
+    let (lo, hi) = range(&only);
+    said.push(format!(
+        "The reward-only learner beats calibrated features in {} of {} cells, by {lo:+.3} to {hi:+.3}.",
+        count(&only),
+        only.len()
+    ));
+    let list = |a: &str, m: usize| envs.iter().map(|e| format!("{:.3}", paper(a, e, m))).collect::<Vec<_>>().join(", ");
+    said.push(format!(
+        "at 50 answers per reward (30 and M_REW = 20) calibrated features reach {}, against {} for RandomInit with 50 reward queries",
+        list("Calibrated Features", 20),
+        list("RandomInit", 50)
+    ));
+    let mut factors = Vec::new();
+    let mut shape_holds = true;
+    for e in envs {
+        let envelope: Vec<(usize, f64)> = grid.iter().map(|&m| (m, robustness_best(cells, "paper", e, m).1)).collect();
+        let mut per_m = Vec::new();
+        for &m in grid.iter().filter(|&&m| 4 * m <= top) {
+            let q = attune_learn::queries_to_reach(&envelope, paper("Calibrated Features", e, m))
+                .expect("reached within the grid");
+            factors.push(q / m as f64);
+            per_m.push((m, q / m as f64));
+        }
+        let largest = per_m.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0;
+        let smallest = per_m.iter().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0;
+        shape_holds &= (largest == 5 || largest == 10) && smallest == 50;
+    }
+    if shape_holds {
+        said.push("In every environment the factor is largest at m = 5 or 10 and smallest at m = 50".into());
+    } else {
+        said.push("(the savings' shape sentence no longer holds: rewrite it)".into());
+    }
+    factors.sort_by(f64::total_cmp);
+    let n = factors.len();
+    let median = if n % 2 == 0 { (factors[n / 2 - 1] + factors[n / 2]) / 2.0 } else { factors[n / 2] };
+    said.push(format!(
+        "The savings run from {:.1}x to {:.1}x, with a median of {median:.1}x",
+        factors[0],
+        factors[n - 1]
+    ));
+    (table, said)
+}
+
+#[test]
+fn the_robustness_sentences_and_scenario_table_are_results_csv() {
+    let cells = robustness_cells();
+    let (table, said) = robustness_sentences(&cells);
+    let shown = table_in("robustness.md", "by-scenario");
+    let as_rows = |t: &[Vec<String>]| t.iter().map(|r| format!("| {} |", r.join(" | "))).collect::<Vec<_>>().join("\n");
+    assert_eq!(shown, table, "docs/robustness.md's by-scenario table should read:\n{}", as_rows(&table));
+    let page = std::fs::read_to_string(common::repo().join("docs/robustness.md")).unwrap();
+    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    let missing: Vec<&String> = said.iter().filter(|s| !flat.contains(s.as_str())).collect();
+    assert!(
+        missing.is_empty(),
+        "docs/robustness.md should say:\n{}",
+        missing.iter().map(|s| s.as_str()).collect::<Vec<_>>().join("\n")
+    );
+}
+
+#[test]
+fn the_learning_curve_prose_and_the_rationality_figures_are_computed() {
+    // The curves table is checked against curves.csv above; the sentences after it quote its
+    // 100- and 300-query columns, per feature or as a range over the environments.
+    let table = results_table("curves");
+    let at = |feature: &str, col: usize| -> Vec<f64> {
+        table.iter().filter(|r| r[1] == feature).map(|r| r[col].parse::<f64>().unwrap()).collect()
+    };
+    let span = |v: &[f64]| {
+        let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        if format!("{lo:.3}") == format!("{hi:.3}") { format!("{lo:.3}") } else { format!("{lo:.3}-{hi:.3}") }
+    };
+    let (m100, m300) = (5, 7);
+    let page = std::fs::read_to_string(common::repo().join("docs/results.md")).unwrap();
+    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    let said = [
+        format!(
+            "`stove` keeps falling from {} at 100 queries to {} at 300",
+            span(&at("stove", m100)),
+            span(&at("stove", m300))
+        ),
+        format!("`cup_angle` from {} to {}", span(&at("cup_angle", m100)), span(&at("cup_angle", m300))),
+        format!("the two `laptop` features from {} to {}", span(&at("laptop", m100)), span(&at("laptop", m300))),
+        format!(
+            "Utensil `human` (the feature the paper's Appendix C.2 names as slow) from {} to {}",
+            span(&at("human", m100)),
+            span(&at("human", m300))
+        ),
+        format!("Weighted Block `table` ({} to {})", span(&at("table", m100)), span(&at("table", m300))),
+        format!("Utensil `point` ({} to {})", span(&at("point", m100)), span(&at("point", m300))),
+    ];
+    for s in &said {
+        assert!(flat.contains(s.as_str()), "docs/results.md should say `{s}`");
+    }
+    // Bradley-Terry at beta = 20 (and 5): the chance of the right answer for a difference d.
+    let right = |beta: f64, d: f64| 100.0 / (1.0 + (-beta * d).exp());
+    let bt = format!(
+        "a difference of 0.05 in ground-truth value is answered correctly {:.0}% of the time, 0.1 {:.0}%, 0.2 {:.0}%",
+        right(20.0, 0.05),
+        right(20.0, 0.1),
+        right(20.0, 0.2)
+    );
+    assert!(flat.contains(&bt), "docs/results.md should say `{bt}`");
+    let five = format!(
+        "a beta of 5 would still answer a difference of 0.2 wrongly {:.0}% of the time",
+        100.0 - right(5.0, 0.2)
+    );
+    assert!(flat.contains(&five), "docs/results.md should say `{five}`");
 }

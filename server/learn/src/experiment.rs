@@ -280,7 +280,7 @@ impl FeatureSet {
             FeatureSet::All => "all".into(),
         }
     }
-    fn index(self) -> u64 {
+    pub(crate) fn index(self) -> u64 {
         match self {
             FeatureSet::Single(i) => i as u64,
             FeatureSet::All => 3,
@@ -754,31 +754,61 @@ pub(crate) fn pretrain(
     seed: u64,
     env: Environment,
 ) -> (Mlp, Option<(Mlp, Vec<GroundTruthReward>)>) {
-    let init = derive(seed, env, P_PRETRAIN_INIT, fs.index() * 100 + b.heads() as u64);
-    let heads = b.heads();
-    if heads == 0 {
-        return (baselines::trunk(init), None);
+    let queries = |reward: &GroundTruthReward, m: usize, head: u16, rng: &mut ChaCha8Rng| {
+        data.reward_queries(reward, m, false, head, &config.human, rng)
+    };
+    let pretraining = Pretraining { b, fs_index: fs.index(), flags, m_rep, epochs: config.pretrain_epochs, seed, env };
+    pretraining.run(&data.table.multitask_rows, queries)
+}
+
+/// What one baseline's pre-training is: which baseline, for which feature set, on how many
+/// queries, seeded how. The robustness experiments pre-train on other inputs and answers with
+/// the same draws, so that a scenario differs from the paper's only where it says.
+pub(crate) struct Pretraining {
+    pub(crate) b: Baseline,
+    pub(crate) fs_index: u64,
+    pub(crate) flags: [bool; 3],
+    pub(crate) m_rep: usize,
+    pub(crate) epochs: usize,
+    pub(crate) seed: u64,
+    pub(crate) env: Environment,
+}
+
+impl Pretraining {
+    /// Pre-trains over multi-task input `rows`; `queries(reward, m, head, rng)` answers `m`
+    /// reward queries for a training reward, tagged with its head.
+    pub(crate) fn run(
+        &self,
+        rows: &[f32],
+        mut queries: impl FnMut(&GroundTruthReward, usize, u16, &mut ChaCha8Rng) -> Vec<Pair>,
+    ) -> (Mlp, Option<(Mlp, Vec<GroundTruthReward>)>) {
+        let Pretraining { b, fs_index, flags, m_rep, epochs, seed, env } = *self;
+        let init = derive(seed, env, P_PRETRAIN_INIT, fs_index * 100 + b.heads() as u64);
+        let heads = b.heads();
+        if heads == 0 {
+            return (baselines::trunk(init), None);
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_PRETRAIN_QUERIES, fs_index * 100 + heads as u64));
+        let per_head = (m_rep / heads as usize).max(1);
+        let mut pairs = Vec::new();
+        let mut rewards = Vec::new();
+        for h in 0..heads {
+            let reward = if b == Baseline::SinglePref {
+                GroundTruthReward { env, weights: [1.0; 3], calibrated: flags, seed: 0 }
+            } else {
+                GroundTruthReward::sample(
+                    env,
+                    flags,
+                    derive(seed, env, P_TRAIN_REWARD, fs_index * 100 + h as u64) ^ rng.random::<u64>(),
+                )
+            };
+            pairs.extend(queries(&reward, per_head, h, &mut rng));
+            rewards.push(reward);
+        }
+        let cfg = TrainConfig { epochs, ..TrainConfig::MULTITASK_PRETRAINING };
+        let p = baselines::pretrain(rows, heads, &pairs, &cfg, init);
+        (p.trunk, Some((p.heads, rewards)))
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_PRETRAIN_QUERIES, fs.index() * 100 + heads as u64));
-    let per_head = (m_rep / heads as usize).max(1);
-    let mut pairs = Vec::new();
-    let mut rewards = Vec::new();
-    for h in 0..heads {
-        let reward = if b == Baseline::SinglePref {
-            GroundTruthReward { env, weights: [1.0; 3], calibrated: flags, seed: 0 }
-        } else {
-            GroundTruthReward::sample(
-                env,
-                flags,
-                derive(seed, env, P_TRAIN_REWARD, fs.index() * 100 + h as u64) ^ rng.random::<u64>(),
-            )
-        };
-        pairs.extend(data.reward_queries(&reward, per_head, false, h, &config.human, &mut rng));
-        rewards.push(reward);
-    }
-    let cfg = TrainConfig { epochs: config.pretrain_epochs, ..TrainConfig::MULTITASK_PRETRAINING };
-    let p = baselines::pretrain(&data.table.multitask_rows, heads, &pairs, &cfg, init);
-    (p.trunk, Some((p.heads, rewards)))
 }
 
 #[allow(clippy::too_many_arguments)]

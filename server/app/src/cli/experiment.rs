@@ -60,6 +60,12 @@ pub enum ExperimentCommand {
     /// and each baseline's training-reward accuracy against its queries, per equivalence
     /// threshold epsilon.
     Representation(super::representation::RepresentationArgs),
+    /// The method where it is not right by construction (rewards not linear in the calibrated
+    /// features, a misnamed, missing or interacting context, a human whose reward answers
+    /// disagree with their feature answers) and the comparisons the paper leaves out (base
+    /// features, ground-truth features, a budget-matched reward-only learner, fine-tuning at the
+    /// feature learning rate, M_REW up to 200), with 95% intervals over seeds.
+    Robustness(super::robustness::RobustnessArgs),
 }
 
 /// Arguments of `attune experiment merge`.
@@ -137,6 +143,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     match args.command {
         Some(ExperimentCommand::Merge(m)) => return merge(m),
         Some(ExperimentCommand::Representation(r)) => return super::representation::run(r),
+        Some(ExperimentCommand::Robustness(r)) => return super::robustness::run(r),
         None => {}
     }
     let out = args.out.clone().context("--out is required")?;

@@ -12,6 +12,7 @@ pub mod render;
 pub mod report;
 pub mod representation;
 pub mod researcher;
+pub mod robustness;
 pub mod selection;
 pub mod serve;
 pub mod simulate;
