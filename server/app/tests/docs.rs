@@ -32,8 +32,8 @@ fn the_learning_curve_table_agrees_with_curves_csv() {
     for row in &table {
         for (k, m) in [10, 25, 50, 100, 200, 300].into_iter().enumerate() {
             let v = &mse[&(row[0].clone(), row[1].clone(), m)];
-            let mean = v.iter().sum::<f64>() / v.len() as f64;
-            assert_eq!(row[2 + k], format!("{mean:.3}"), "{} {} at M = {m}", row[0], row[1]);
+            let (mean, lo, hi) = attune_study::stats::mean_ci95(v).unwrap();
+            assert_eq!(row[2 + k], format!("{mean:.3} [{lo:.3}, {hi:.3}]"), "{} {} at M = {m}", row[0], row[1]);
         }
     }
 }
@@ -1123,7 +1123,12 @@ fn the_learning_curve_prose_and_the_rationality_figures_are_computed() {
     // 100- and 300-query columns, per feature or as a range over the environments.
     let table = results_table("curves");
     let at = |feature: &str, col: usize| -> Vec<f64> {
-        table.iter().filter(|r| r[1] == feature).map(|r| r[col].parse::<f64>().unwrap()).collect()
+        // each cell is `mean [low, high]`: the prose quotes the mean
+        table
+            .iter()
+            .filter(|r| r[1] == feature)
+            .map(|r| r[col].split(' ').next().unwrap().parse::<f64>().unwrap())
+            .collect()
     };
     let span = |v: &[f64]| {
         let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));

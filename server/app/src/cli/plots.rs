@@ -1,7 +1,6 @@
 //! SVG figures of `attune experiment`, in the layout of the paper's Figures 2-4 and C.2.
 
-use crate::cli::experiment::cell;
-use attune_learn::experiment::{ExperimentConfig, ExperimentResults, FeatureSet, Metric, Variant};
+use attune_learn::experiment::{ExperimentConfig, ExperimentResults, FeatureSet, Method, Metric, Variant};
 use attune_report::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
 use attune_report::figures::drawing;
 use attune_sim::{Environment, visualisation_set};
@@ -18,6 +17,37 @@ pub fn write_all(r: &ExperimentResults, config: &ExperimentConfig, out: &Path) -
     curves(r, config, &out.join("calibrated_feature_curves.svg"))?;
     slices(r, &out.join("calibrated_feature_slices.svg"))?;
     Ok(())
+}
+
+/// The mean over seeds of one cell and its 95% interval (Student's t over seeds; the mean itself
+/// for a single seed), as every plot draws it.
+fn interval(
+    r: &ExperimentResults,
+    env: Environment,
+    fs: FeatureSet,
+    method: Method,
+    variant: Variant,
+    m: usize,
+    metric: Metric,
+) -> Option<(f64, f64, f64)> {
+    let v: Vec<f64> = r
+        .rows
+        .iter()
+        .filter(|x| {
+            x.env == env
+                && x.feature_set == fs
+                && x.method == method
+                && x.variant == variant
+                && x.m_rew == m
+                && x.metric == metric
+        })
+        .map(|x| x.value)
+        .collect();
+    match v.len() {
+        0 => None,
+        1 => Some((v[0], v[0], v[0])),
+        _ => attune_study::stats::mean_ci95(&v),
+    }
 }
 
 fn reward_accuracy(
@@ -55,12 +85,22 @@ fn reward_accuracy(
                 let variants =
                     if both_variants { vec![Variant::Frozen, Variant::FineTuned] } else { vec![m.reported_variant()] };
                 for v in variants {
-                    let pts: Vec<(f64, f64)> = config
+                    let with_ci: Vec<(f64, f64, f64, f64)> = config
                         .m_rew
                         .iter()
-                        .filter_map(|&mr| cell(r, *env, fs, m, v, mr, Metric::RewardAccuracy).map(|c| (mr as f64, c.0)))
+                        .filter_map(|&mr| {
+                            interval(r, *env, fs, m, v, mr, Metric::RewardAccuracy).map(|c| (mr as f64, c.0, c.1, c.2))
+                        })
                         .collect();
+                    let pts: Vec<(f64, f64)> = with_ci.iter().map(|p| (p.0, p.1)).collect();
                     let colour = COLOURS[k % COLOURS.len()];
+                    // the 95% interval over seeds as a band behind the line
+                    let band: Vec<(f64, f64)> = with_ci
+                        .iter()
+                        .map(|p| (p.0, p.3.min(1.0)))
+                        .chain(with_ci.iter().rev().map(|p| (p.0, p.2.max(0.4))))
+                        .collect();
+                    chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.12)))).map_err(drawing)?;
                     let style = if v == Variant::Frozen && both_variants {
                         colour.mix(0.45).stroke_width(2)
                     } else {
@@ -127,21 +167,25 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
         for (k, &m) in config.methods.iter().enumerate() {
             let label = m.label();
             let colour = COLOURS[k % COLOURS.len()];
-            let bars: Vec<Rectangle<(f64, f64)>> =
-                sets.iter()
-                    .enumerate()
-                    .filter_map(|(g, &fs)| {
-                        cell(r, *env, fs, m, m.reported_variant(), config.trajectory_m_rew, Metric::TrajectoryReward)
-                            .map(|c| {
-                                let x0 = g as f64 + 0.1 + k as f64 * w;
-                                Rectangle::new([(x0, 0.0), (x0 + w * 0.9, c.0)], colour.filled())
-                            })
-                    })
-                    .collect();
+            let at: Vec<(f64, (f64, f64, f64))> = sets
+                .iter()
+                .enumerate()
+                .filter_map(|(g, &fs)| {
+                    interval(r, *env, fs, m, m.reported_variant(), config.trajectory_m_rew, Metric::TrajectoryReward)
+                        .map(|c| (g as f64 + 0.1 + k as f64 * w, c))
+                })
+                .collect();
+            let bars = at.iter().map(|&(x0, c)| Rectangle::new([(x0, 0.0), (x0 + w * 0.9, c.0)], colour.filled()));
             let s = chart.draw_series(bars).map_err(drawing)?;
             if i == 0 {
                 s.label(label).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], colour.filled()));
             }
+            // the 95% interval over seeds as a whisker on each bar
+            let whiskers = at.iter().map(|&(x0, c)| {
+                let x = x0 + w * 0.45;
+                PathElement::new(vec![(x, c.1), (x, c.2)], BLACK.stroke_width(1))
+            });
+            chart.draw_series(whiskers).map_err(drawing)?;
         }
         if i == 0 {
             chart
@@ -182,6 +226,23 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
         for (k, &f) in env.features().iter().enumerate() {
             let pts: Vec<(f64, f64)> = config.curve_m.iter().map(|&m| (m as f64, mean(*env, f, m))).collect();
             let colour = COLOURS[k];
+            // the 95% interval over seeds as a band
+            let ci: Vec<(f64, f64, f64)> = config
+                .curve_m
+                .iter()
+                .filter_map(|&m| {
+                    let v: Vec<f64> = r
+                        .curves
+                        .iter()
+                        .filter(|c| c.env == *env && c.feature == f && c.m == m)
+                        .map(|c| c.mse)
+                        .collect();
+                    attune_study::stats::mean_ci95(&v).map(|c| (m as f64, c.1.max(0.0), c.2.min(top)))
+                })
+                .collect();
+            let band: Vec<(f64, f64)> =
+                ci.iter().map(|p| (p.0, p.2)).chain(ci.iter().rev().map(|p| (p.0, p.1))).collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15)))).map_err(drawing)?;
             chart
                 .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))
                 .map_err(drawing)?
