@@ -123,6 +123,22 @@ fn mean_sd(
     attune_study::stats::mean_sd(&v)
 }
 
+/// The mean over seeds of one curve point and its 95% interval (Student's t over seeds).
+fn mean_ci95(
+    points: &[RepresentationPoint],
+    env: Environment,
+    r: Representation,
+    epsilon: f64,
+    m: usize,
+) -> Option<(f64, f64, f64)> {
+    let v: Vec<f64> = points
+        .iter()
+        .filter(|p| p.env == env && p.representation == r && p.epsilon == epsilon && p.m == m)
+        .map(|p| p.value)
+        .collect();
+    attune_study::stats::mean_ci95(&v)
+}
+
 fn summary(points: &[RepresentationPoint], config: &RepresentationConfig, command: &str, took: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Representation-learning curves\n\n`{command}`: {took}.\n");
@@ -153,8 +169,8 @@ fn summary(points: &[RepresentationPoint], config: &RepresentationConfig, comman
 
 const COLOURS: [RGBColor; 4] = [RED, BLUE, GREEN, GREY];
 
-/// One row per environment, one panel per representation, one line per epsilon with the
-/// seeds' standard deviation as error bars.
+/// One row per environment, one panel per representation, one line per epsilon with the 95%
+/// interval over seeds as error bars.
 fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Path) -> anyhow::Result<()> {
     let columns = 3 + config.baselines.len();
     let rows = config.envs.len();
@@ -192,12 +208,12 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                 .map_err(drawing)?;
             for (k, &epsilon) in config.epsilons.iter().enumerate() {
                 let colour = COLOURS[k % COLOURS.len()];
-                let stats: Vec<(f64, f64, f64)> = config
+                let stats: Vec<(f64, f64, f64, f64)> = config
                     .m
                     .iter()
-                    .filter_map(|&m| mean_sd(points, env, r, epsilon, m).map(|(v, sd)| (m as f64, v, sd)))
+                    .filter_map(|&m| mean_ci95(points, env, r, epsilon, m).map(|(v, lo, hi)| (m as f64, v, lo, hi)))
                     .collect();
-                let line: Vec<(f64, f64)> = stats.iter().map(|&(m, v, _)| (m, v)).collect();
+                let line: Vec<(f64, f64)> = stats.iter().map(|&(m, v, _, _)| (m, v)).collect();
                 chart
                     .draw_series(LineSeries::new(line, colour.stroke_width(2)))
                     .map_err(drawing)?
@@ -207,7 +223,7 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                     .draw_series(
                         stats
                             .iter()
-                            .map(|&(m, v, sd)| ErrorBar::new_vertical(m, v - sd, v, v + sd, colour.stroke_width(1), 5)),
+                            .map(|&(m, v, lo, hi)| ErrorBar::new_vertical(m, lo, v, hi, colour.stroke_width(1), 5)),
                     )
                     .map_err(drawing)?;
             }
