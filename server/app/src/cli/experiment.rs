@@ -311,8 +311,8 @@ fn curves_csv(r: &ExperimentResults) -> String {
     )
 }
 
-/// Mean and standard error over seeds of one cell.
-pub fn cell(
+/// The values over seeds of one cell, in the rows' order.
+pub fn cell_values(
     r: &ExperimentResults,
     env: Environment,
     fs: FeatureSet,
@@ -320,9 +320,8 @@ pub fn cell(
     variant: Variant,
     m: usize,
     metric: Metric,
-) -> Option<(f64, f64)> {
-    let v: Vec<f64> = r
-        .rows
+) -> Vec<f64> {
+    r.rows
         .iter()
         .filter(|x| {
             x.env == env
@@ -333,7 +332,20 @@ pub fn cell(
                 && x.metric == metric
         })
         .map(|x| x.value)
-        .collect();
+        .collect()
+}
+
+/// Mean and standard error over seeds of one cell.
+pub fn cell(
+    r: &ExperimentResults,
+    env: Environment,
+    fs: FeatureSet,
+    method: Method,
+    variant: Variant,
+    m: usize,
+    metric: Metric,
+) -> Option<(f64, f64)> {
+    let v = cell_values(r, env, fs, method, variant, m, metric);
     let (mean, sd) = attune_study::stats::mean_sd(&v)?;
     Some((mean, sd / (v.len() as f64).sqrt()))
 }

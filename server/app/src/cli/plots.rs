@@ -30,19 +30,7 @@ fn interval(
     m: usize,
     metric: Metric,
 ) -> Option<(f64, f64, f64)> {
-    let v: Vec<f64> = r
-        .rows
-        .iter()
-        .filter(|x| {
-            x.env == env
-                && x.feature_set == fs
-                && x.method == method
-                && x.variant == variant
-                && x.m_rew == m
-                && x.metric == metric
-        })
-        .map(|x| x.value)
-        .collect();
+    let v = crate::cli::experiment::cell_values(r, env, fs, method, variant, m, metric);
     match v.len() {
         0 => None,
         1 => Some((v[0], v[0], v[0])),

@@ -107,6 +107,21 @@ fn representations(config: &RepresentationConfig, env: Environment) -> Vec<Repre
         .collect()
 }
 
+/// The values over seeds of one curve point.
+fn seed_values(
+    points: &[RepresentationPoint],
+    env: Environment,
+    r: Representation,
+    epsilon: f64,
+    m: usize,
+) -> Vec<f64> {
+    points
+        .iter()
+        .filter(|p| p.env == env && p.representation == r && p.epsilon == epsilon && p.m == m)
+        .map(|p| p.value)
+        .collect()
+}
+
 /// Mean and standard deviation over seeds of one curve point.
 fn mean_sd(
     points: &[RepresentationPoint],
@@ -115,12 +130,7 @@ fn mean_sd(
     epsilon: f64,
     m: usize,
 ) -> Option<(f64, f64)> {
-    let v: Vec<f64> = points
-        .iter()
-        .filter(|p| p.env == env && p.representation == r && p.epsilon == epsilon && p.m == m)
-        .map(|p| p.value)
-        .collect();
-    attune_study::stats::mean_sd(&v)
+    attune_study::stats::mean_sd(&seed_values(points, env, r, epsilon, m))
 }
 
 /// The mean over seeds of one curve point and its 95% interval (Student's t over seeds).
@@ -131,12 +141,7 @@ fn mean_ci95(
     epsilon: f64,
     m: usize,
 ) -> Option<(f64, f64, f64)> {
-    let v: Vec<f64> = points
-        .iter()
-        .filter(|p| p.env == env && p.representation == r && p.epsilon == epsilon && p.m == m)
-        .map(|p| p.value)
-        .collect();
-    attune_study::stats::mean_ci95(&v)
+    attune_study::stats::mean_ci95(&seed_values(points, env, r, epsilon, m))
 }
 
 fn summary(points: &[RepresentationPoint], config: &RepresentationConfig, command: &str, took: &str) -> String {
