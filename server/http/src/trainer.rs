@@ -111,16 +111,21 @@ impl Training {
 /// The running trainer: [`Trainer::stop`] lets its workers finish the job in hand and stop.
 pub struct Trainer {
     workers: Vec<tokio::task::JoinHandle<()>>,
-    stop: Arc<tokio::sync::watch::Sender<bool>>,
+    /// `Some(deadline)` once stopping: a job still in training then is given back.
+    stop: Arc<tokio::sync::watch::Sender<Option<tokio::time::Instant>>>,
 }
+
+/// How long a stopping worker takes at most to give its job back after the deadline.
+const RELEASE_GRACE: Duration = Duration::from_secs(2);
 
 impl Trainer {
     /// Stops claiming jobs and waits up to `within` for the jobs being trained; a job still in
-    /// hand after that is given back to the queue by its lease.
+    /// hand after that is given back to the queue at once, its try not counted, so another
+    /// process trains it now instead of after the lease and it is still tried once.
     pub async fn stop(self, within: Duration) {
-        self.stop.send_replace(true);
+        self.stop.send_replace(Some(tokio::time::Instant::now() + within));
         let all = futures_util::future::join_all(self.workers);
-        let _ = tokio::time::timeout(within, all).await;
+        let _ = tokio::time::timeout(within + RELEASE_GRACE, all).await;
     }
 }
 
@@ -144,16 +149,43 @@ async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Tr
     .map_err(|e| format!("training panicked: {e}"))?
 }
 
-/// Trains one claimed job, renewing its lease meanwhile, and stores the outcome.
-async fn run_one(app: &AppState, store: &Store, job: TrainingJob, worker: &str, training: &Training) {
+/// Trains one claimed job, renewing its lease meanwhile, and stores the outcome; gives the job
+/// back untrained when the trainer stops and its deadline passes first.
+async fn run_one(
+    app: &AppState,
+    store: &Store,
+    job: TrainingJob,
+    worker: &str,
+    training: &Training,
+    stopped: &mut tokio::sync::watch::Receiver<Option<tokio::time::Instant>>,
+) {
     let lease_ms = training.lease.as_millis() as i64;
     let trained = try_job(app, store, &job, training);
     tokio::pin!(trained);
     let mut heartbeat = tokio::time::interval(training.lease / 3);
     heartbeat.tick().await;
+    // Far enough to never fire until a stop sets the deadline.
+    let deadline = tokio::time::sleep(Duration::from_secs(365 * 24 * 3600));
+    tokio::pin!(deadline);
+    let mut watching = true;
     let outcome = loop {
         tokio::select! {
             outcome = &mut trained => break outcome,
+            changed = stopped.changed(), if watching => {
+                match (changed, *stopped.borrow()) {
+                    (Ok(()), Some(at)) => deadline.as_mut().reset(at),
+                    (Ok(()), None) => {}
+                    // The trainer's handle is gone without a stop: train on.
+                    (Err(_), _) => watching = false,
+                }
+            }
+            () = &mut deadline => {
+                tracing::info!(job = job.id, "stopping before the job was trained; giving it back");
+                if let Err(e) = store.release_job(&job, worker).await {
+                    tracing::warn!(job = job.id, error = %e, "giving a job back failed; its lease will");
+                }
+                return;
+            }
             _ = heartbeat.tick() => {
                 match store.renew_lease(&job, worker, lease_ms).await {
                     Ok(true) => {}
@@ -205,7 +237,7 @@ async fn run_one(app: &AppState, store: &Store, job: TrainingJob, worker: &str, 
 
 /// Starts the trainer's workers.
 pub fn spawn(app: AppState, training: Training) -> Trainer {
-    let stop = Arc::new(tokio::sync::watch::Sender::new(false));
+    let stop = Arc::new(tokio::sync::watch::Sender::new(None));
     let workers = (0..training.workers.max(1))
         .map(|w| {
             let app = app.clone();
@@ -221,14 +253,14 @@ pub fn spawn(app: AppState, training: Training) -> Trainer {
                 let store = app.store.clone();
                 let lease_ms = training.lease.as_millis() as i64;
                 loop {
-                    if *stopped.borrow() {
+                    if stopped.borrow().is_some() {
                         return;
                     }
                     // Register interest before looking, so a job queued in between still wakes us.
                     let notified = app.jobs_queued.notified();
                     let idle = match store.claim_job(&name, lease_ms).await {
                         Ok(Some(job)) => {
-                            run_one(&app, &store, job, &name, &training).await;
+                            run_one(&app, &store, job, &name, &training, &mut stopped).await;
                             continue;
                         }
                         // A retry this process queued is due after a backoff: look again by then.
