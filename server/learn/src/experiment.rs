@@ -505,22 +505,33 @@ struct Evaluation {
 impl Evaluation {
     fn new(config: &ExperimentConfig, data: &Dataset, env: Environment, seed: u64) -> Evaluation {
         let test_states = &data.split.test;
-        let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_EVAL_PAIRS, 0));
-        let pairs: Vec<(usize, usize)> =
-            (0..config.eval_pairs).map(|_| Dataset::draw_pair(test_states, &mut rng)).collect();
+        let (states, pairs) = evaluation_pairs(data, config.eval_pairs, seed, env);
         let trajectory_sets =
             trajectory_sets(&data.set, test_states, &config.trajectories, derive(seed, env, P_TRAJECTORIES, 0));
         let traj_states: Vec<attune_sim::State> =
             trajectory_sets.iter().flat_map(|s| s.trajectories.iter().flatten().copied()).collect();
         let trajectory_table = StateTable::new(&data.inputs, &traj_states);
-        let mut states: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
-        states.sort_unstable();
-        states.dedup();
-        let local = |s: usize| states.binary_search(&s).unwrap_or_default();
-        let pairs = pairs.iter().map(|&(a, b)| (local(a), local(b))).collect();
         let table = data.table.subset(&states);
         Evaluation { states, pairs, table, trajectory_sets, trajectory_table }
     }
+}
+
+/// The `n` seeded test-state pairs a job's rewards are scored on: the states they use (sorted,
+/// each once, so a model is evaluated there only) and the pairs numbered into those states.
+pub(crate) fn evaluation_pairs(
+    data: &Dataset,
+    n: usize,
+    seed: u64,
+    env: Environment,
+) -> (Vec<usize>, Vec<(usize, usize)>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_EVAL_PAIRS, 0));
+    let pairs: Vec<(usize, usize)> = (0..n).map(|_| Dataset::draw_pair(&data.split.test, &mut rng)).collect();
+    let mut states: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
+    states.sort_unstable();
+    states.dedup();
+    let local = |s: usize| states.binary_search(&s).unwrap_or_default();
+    let pairs = pairs.iter().map(|&(a, b)| (local(a), local(b))).collect();
+    (states, pairs)
 }
 
 /// The test rewards of one feature set and what they are worth at the evaluation states.

@@ -19,8 +19,8 @@ use crate::baselines::{self, Baseline};
 use crate::calibrated::CalibratedFeature;
 use crate::dataset::{Dataset, rows_of};
 use crate::experiment::{
-    ExperimentError, P_EVAL_PAIRS, P_FEATURE_INIT, P_FEATURE_QUERIES, P_REWARD_INIT, P_REWARD_QUERIES, P_TEST_REWARD,
-    Pretraining, derive,
+    ExperimentError, P_FEATURE_INIT, P_FEATURE_QUERIES, P_REWARD_INIT, P_REWARD_QUERIES, P_TEST_REWARD, Pretraining,
+    derive,
 };
 use crate::metrics::reward_accuracy;
 use crate::nn::Mlp;
@@ -469,14 +469,7 @@ impl<'a> World<'a> {
             }
         }
         let truth = data.set.states.iter().map(|s| scenario.ground_truth(data, &s.state)).collect();
-        let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_EVAL_PAIRS, 0));
-        let pairs: Vec<(usize, usize)> =
-            (0..config.eval_pairs).map(|_| Dataset::draw_pair(&data.split.test, &mut rng)).collect();
-        let mut eval_states: Vec<usize> = pairs.iter().flat_map(|&(a, b)| [a, b]).collect();
-        eval_states.sort_unstable();
-        eval_states.dedup();
-        let local = |s: usize| eval_states.binary_search(&s).unwrap_or_default();
-        let eval_pairs = pairs.iter().map(|&(a, b)| (local(a), local(b))).collect();
+        let (eval_states, eval_pairs) = crate::experiment::evaluation_pairs(data, config.eval_pairs, seed, env);
         World { config, data, env, seed, scenario, calibrated_rows, multitask_rows, truth, eval_states, eval_pairs }
     }
 
