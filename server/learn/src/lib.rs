@@ -43,7 +43,7 @@ pub use baselines::{Baseline, EMBEDDING, pretrain, trunk};
 pub use calibrated::{CalibratedFeature, HIDDEN, InputSpace, Provenance, StateScaling};
 pub use dataset::{Dataset, StateTable};
 pub use ftz::{FTZ_DAZ, enable_flush_to_zero, flush_to_zero_enabled};
-pub use metrics::{induced_trajectory_reward, mse, queries_to_reach, reward_accuracy};
+pub use metrics::{fitted_mse, induced_trajectory_reward, mse, queries_to_reach, reward_accuracy, spearman};
 pub use preference::{Pair, PairScorer, PreferenceLoss, TrainConfig, train};
 pub use reward::{
     CalibratedRepresentation, FineTunedCalibrated, linear_reward, reward_head, train_head_finetuned, train_head_frozen,
