@@ -35,6 +35,11 @@ fn strategy(s: ActiveStrategy) -> Strategy {
     match s {
         ActiveStrategy::Disagreement => Strategy::Disagreement,
         ActiveStrategy::Information => Strategy::Information,
+        ActiveStrategy::DeepBald => Strategy::DeepBald,
+        ActiveStrategy::Epig => Strategy::Epig,
+        ActiveStrategy::EpigDiverse => Strategy::EpigDiverse,
+        ActiveStrategy::EpigMixed => Strategy::EpigMixed,
+        ActiveStrategy::EpigContext => Strategy::EpigContext,
     }
 }
 

@@ -74,7 +74,10 @@ const CHOICES: &[(&str, &str)] = &[
         "state 1 as an index into the round's candidate states: pairs.csv query_index = first_state / 2, state = 1 + first_state % 2",
     ),
     ("second_state", "state 2, the same way"),
-    ("strategy", "what chose it: disagreement, information, or uniform for a fallback"),
+    (
+        "strategy",
+        "what chose it: the round's strategy (docs/active.md), or uniform for a fallback or a mixture's uniform share",
+    ),
     ("score", "its score under the strategy (empty for a uniform draw)"),
     ("fallback", "true if the strategy had not chosen when the query was served and a uniform draw stood in"),
     ("chosen_ms", "when it was stored, Unix milliseconds"),

@@ -343,17 +343,40 @@ pub enum ActiveStrategy {
     Disagreement,
     /// The pair whose answer tells the most about which member is right.
     Information,
+    /// The same, over a deep ensemble.
+    DeepBald,
+    /// The pair whose answer tells the most about the answers to pairs like the test's (EPIG).
+    Epig,
+    /// EPIG, batches spread by k-centre.
+    EpigDiverse,
+    /// EPIG, every other query uniform.
+    EpigMixed,
+    /// EPIG, half the candidates aimed at contexts (pose held, context changed, or the reverse).
+    EpigContext,
 }
 
 impl ActiveStrategy {
-    /// Both, in the order protocols list them.
-    pub const ALL: [ActiveStrategy; 2] = [ActiveStrategy::Disagreement, ActiveStrategy::Information];
+    /// Every one, in the order protocols list them.
+    pub const ALL: [ActiveStrategy; 7] = [
+        ActiveStrategy::Disagreement,
+        ActiveStrategy::Information,
+        ActiveStrategy::DeepBald,
+        ActiveStrategy::Epig,
+        ActiveStrategy::EpigDiverse,
+        ActiveStrategy::EpigMixed,
+        ActiveStrategy::EpigContext,
+    ];
 
     /// The name protocols and the exports use (the learning crate's strategy names).
     pub fn name(self) -> &'static str {
         match self {
             ActiveStrategy::Disagreement => "disagreement",
             ActiveStrategy::Information => "information",
+            ActiveStrategy::DeepBald => "deep_bald",
+            ActiveStrategy::Epig => "epig",
+            ActiveStrategy::EpigDiverse => "epig_diverse",
+            ActiveStrategy::EpigMixed => "epig_mixed",
+            ActiveStrategy::EpigContext => "epig_context",
         }
     }
 }
@@ -848,6 +871,13 @@ mod tests {
             assert_eq!(active.query_pairs(k).unwrap().len(), ACTIVE_POOL_PAIRS);
         }
         assert_eq!(active.query_pairs(0).unwrap().len(), 50);
+        // every strategy can be named
+        let text = std::fs::read_to_string(&path).unwrap();
+        for strategy in ActiveStrategy::ALL {
+            let named = text.replace("strategy = \"information\"", &format!("strategy = \"{}\"", strategy.name()));
+            let p = Protocol::parse("hri26-active.toml", &named).unwrap();
+            assert_eq!(p.rounds[1].selection.map(|s| s.strategy), Some(strategy));
+        }
     }
 
     #[test]
@@ -876,7 +906,13 @@ mod tests {
                 "likert = true",
                 "likert = true\nselection = \"active\"\nstrategy = \"uniform\"",
                 "rounds[0].strategy",
-                "needs `disagreement`",
+                "needs one of disagreement, information, deep_bald, epig",
+            ),
+            (
+                "likert = true",
+                "likert = true\nselection = \"active\"\nstrategy = \"bald\"",
+                "rounds[0].strategy",
+                "`bald` is not a selection strategy (disagreement, information, deep_bald",
             ),
             (
                 "likert = true",

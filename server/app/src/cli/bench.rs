@@ -28,6 +28,8 @@ pub enum BenchCommand {
     /// Latency of every view the researcher's console polls, and the server's memory while it
     /// exports the bundle, for a study of N participants copied from one simulated walk.
     Console(super::bench_console::BenchConsoleArgs),
+    /// Time to choose one query of an active round, per strategy, as the study runs it.
+    Choice(super::bench_choice::BenchChoiceArgs),
 }
 
 /// Arguments of `attune bench screens`.
@@ -141,6 +143,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::States(a) => states(a),
         BenchCommand::Calibrated(a) => super::bench_calibrated::run(a),
         BenchCommand::Console(a) => super::bench_console::run(a),
+        BenchCommand::Choice(a) => super::bench_choice::run(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
         BenchCommand::Connections(a) => super::bench_stream::connections(a),

@@ -38,8 +38,9 @@ pub struct ExperimentArgs {
     pub rationality: Vec<Rationality>,
     /// Instead of the paper's sweep, calibrated-feature learning curves under these query
     /// selection strategies (comma-separated; `uniform` is the baseline and must be among them):
-    /// `uniform`, `disagreement`, `information`. Writes curves.csv, rewards.csv, a plot per
-    /// rationality and summary.md.
+    /// `uniform`, `disagreement`, `information`, `deep_bald`, `epig`, `epig_diverse`,
+    /// `epig_mixed`, `epig_context`. Writes curves.csv, rewards.csv, two plots per rationality
+    /// (MSE and Spearman) and summary.md.
     #[arg(long, value_delimiter = ',')]
     pub selection: Option<Vec<attune_learn::selection::Strategy>>,
     /// Worker threads (default: every core).
@@ -149,6 +150,11 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let out = args.out.clone().context("--out is required")?;
     let threads = args.threads.map(|t| t as usize).unwrap_or_else(super::default_threads);
     if let Some(strategies) = args.selection {
+        if args.shard.is_some() {
+            anyhow::bail!(
+                "--shard: a selection sweep runs whole (all eight strategies, 6 seeds, in about 8 minutes on 2 cores)"
+            );
+        }
         return super::selection::run(super::selection::SelectionArgs {
             out: &out,
             strategies,

@@ -3,6 +3,7 @@
 pub mod analyze;
 pub mod bench;
 pub mod bench_calibrated;
+pub mod bench_choice;
 pub mod bench_console;
 pub mod bench_stream;
 pub mod experiment;

@@ -6,15 +6,18 @@
 //! answered by the simulated human as it goes; the curve's point at M is a calibrated feature
 //! trained with the paper's settings on the sequence's first M answers. The strategies choose in
 //! batches that grow with the answers (a fifth of them, at least 5) so that a sweep runs in
-//! minutes; the study chooses one query at a time. A uniform feature is normalised over the
-//! states it was asked about, as the study does today; an active one over the pool (see
-//! [`CalibratedFeature::normalize_over`]). Results do not depend on the number of threads.
+//! minutes; the study chooses one query at a time. Every arm's feature is normalised over the
+//! pool (see [`CalibratedFeature::normalize_over`]), so that arms differ only in their pairs: at
+//! the warm-up's M, where every arm has asked the same pairs, every arm's numbers are the same.
+//! Beside the MSE each point carries Spearman's rank correlation and the MSE after the best
+//! monotone map ([`crate::metrics::fitted_mse`]), which a rescaling that comparisons cannot
+//! identify does not move. Results do not depend on the number of threads.
 
 use super::{QueryPool, SelectionConfig, SelectionError, Strategy, choose};
 use crate::calibrated::{CalibratedFeature, InputSpace};
 use crate::dataset::Dataset;
 use crate::experiment::{P_EVAL_PAIRS, P_FEATURE_INIT, P_REWARD_INIT, P_REWARD_QUERIES, P_TEST_REWARD, derive};
-use crate::metrics::{mse, reward_accuracy};
+use crate::metrics::{fitted_mse, mse, reward_accuracy, spearman};
 use crate::preference::{Pair, TrainConfig};
 use crate::reward::{CalibratedRepresentation, train_linear_reward};
 use attune_sim::{BaseFeature, Environment, GroundTruthReward, Rationality, SamplingError, SimulatedHuman};
@@ -45,8 +48,8 @@ pub struct SelectionSweep {
     pub n_states: usize,
     /// Reward query budgets of the reward-accuracy comparison.
     pub m_rew: Vec<usize>,
-    /// Queries of the features in that comparison: (active, uniform).
-    pub reward_features: (usize, usize),
+    /// Query counts of the features in that comparison (every strategy at each).
+    pub reward_features: Vec<usize>,
     /// Test rewards per feature.
     pub test_rewards: usize,
     /// Test pairs for reward accuracy.
@@ -56,9 +59,9 @@ pub struct SelectionSweep {
 }
 
 impl SelectionSweep {
-    /// The sweep: every environment and feature, 6 seeds, perfect and Bradley-Terry
-    /// (beta 20) humans, M in 10..300, reward accuracy at M_REW 5 and 10 for 50 active against
-    /// 100 uniform queries.
+    /// The sweep docs/active.md reports: every environment and feature, 6 seeds, perfect and
+    /// Bradley-Terry (beta 20) humans, M from 10 to 100, reward accuracy at M_REW 5 and 10 for
+    /// features of 50 and 100 queries of every strategy.
     pub fn full(strategies: Vec<Strategy>, rationalities: Vec<Rationality>, threads: usize) -> SelectionSweep {
         SelectionSweep {
             envs: Environment::ALL.to_vec(),
@@ -66,10 +69,10 @@ impl SelectionSweep {
             rationalities,
             strategies,
             selection: SelectionConfig::new(Strategy::Disagreement),
-            m: vec![10, 25, 50, 100, 200, 300],
+            m: vec![10, 20, 30, 40, 50, 60, 80, 100],
             n_states: 10_000,
             m_rew: vec![5, 10],
-            reward_features: (50, 100),
+            reward_features: vec![50, 100],
             test_rewards: 10,
             eval_pairs: 1000,
             threads,
@@ -84,7 +87,7 @@ impl SelectionSweep {
             selection: SelectionConfig { candidates: 50, steps: 200, ..SelectionConfig::new(Strategy::Disagreement) },
             m: vec![10, 20],
             n_states: 400,
-            reward_features: (10, 20),
+            reward_features: vec![10, 20],
             test_rewards: 2,
             eval_pairs: 100,
             ..SelectionSweep::full(strategies, rationalities, threads)
@@ -139,6 +142,11 @@ pub struct SelectionCurvePoint {
     pub m: usize,
     /// Test MSE against the ground-truth calibrated feature.
     pub mse: f64,
+    /// Spearman's rank correlation with the ground truth over the test states (0 for a constant
+    /// feature, which orders nothing).
+    pub spearman: f64,
+    /// Test MSE after the best monotone map of the feature onto the ground truth.
+    pub fitted_mse: f64,
 }
 
 /// Reward accuracy of a linear reward over one calibrated feature (Exp. 1's single-feature
@@ -240,7 +248,7 @@ fn curve(
     let rows = &data.table.calibrated_rows[feature];
     let pool = QueryPool { rows, eligible: &data.split.train };
     let config = SelectionConfig { strategy, ..sweep.selection };
-    let max_m = sweep.m.iter().copied().chain([sweep.reward_features.0, sweep.reward_features.1]).max().unwrap_or(0);
+    let max_m = sweep.m.iter().chain(&sweep.reward_features).copied().max().unwrap_or(0);
     // The same selection seed for every strategy: their warm-ups ask the same pairs.
     let select_seed = derive(seed, env, P_SELECTION, feature as u64);
     let mut answer_rng =
@@ -276,15 +284,14 @@ fn curve(
             TrainConfig::CALIBRATED_FEATURE,
             derive(seed, env, P_FEATURE_INIT, feature as u64),
         );
-        if strategy != Strategy::Uniform {
-            cf.normalize_over(&pool_rows);
-        }
+        cf.normalize_over(&pool_rows);
         cf
     };
     let mut out = SelectionResults::default();
     let feature_name = env.features()[feature];
     for &m in &sweep.m {
         let cf = model(m);
+        let predicted = cf.evaluate_rows(&test_rows);
         out.curves.push(SelectionCurvePoint {
             rationality: label.clone(),
             env,
@@ -292,11 +299,33 @@ fn curve(
             selection: strategy,
             seed,
             m,
-            mse: mse(&cf.evaluate_rows(&test_rows), &truth),
+            mse: mse(&predicted, &truth),
+            spearman: spearman(&predicted, &truth).unwrap_or(0.0),
+            fitted_mse: fitted_mse(&predicted, &truth),
         });
     }
-    let queries = if strategy == Strategy::Uniform { sweep.reward_features.1 } else { sweep.reward_features.0 };
-    let cf = model(queries);
+    for &queries in &sweep.reward_features {
+        out.rewards.extend(rewards(sweep, data, &label, &human, seed, feature, strategy, queries, model(queries)));
+    }
+    Ok(out)
+}
+
+/// The reward accuracies of Exp. 1's single-feature rewards over one learned feature.
+#[allow(clippy::too_many_arguments)]
+fn rewards(
+    sweep: &SelectionSweep,
+    data: &Dataset,
+    label: &str,
+    human: &SimulatedHuman,
+    seed: u64,
+    feature: usize,
+    strategy: Strategy,
+    queries: usize,
+    cf: CalibratedFeature,
+) -> Vec<SelectionRewardPoint> {
+    let env = data.env();
+    let feature_name = env.features()[feature];
+    let mut out = Vec::new();
     let mut flags = [false; 3];
     flags[feature] = true;
     let mut features: [Option<CalibratedFeature>; 3] = [None, None, None];
@@ -311,7 +340,7 @@ fn curve(
         let reward = GroundTruthReward::sample(env, flags, derive(seed, env, P_TEST_REWARD, feature as u64 * 1000 + k));
         let truth: Vec<f64> = (0..data.table.len()).map(|i| data.table.reward_value(&reward, i)).collect();
         let mut rng = ChaCha8Rng::seed_from_u64(derive(seed, env, P_REWARD_QUERIES, feature as u64 * 1000 + k));
-        let reward_pairs = data.reward_queries(&reward, max_rew, true, 0, &human, &mut rng);
+        let reward_pairs = data.reward_queries(&reward, max_rew, true, 0, human, &mut rng);
         for (slot, &m_rew) in sums.iter_mut().zip(&sweep.m_rew) {
             let init = derive(seed, env, P_REWARD_INIT, feature as u64 * 1000 + k);
             let net = train_linear_reward(
@@ -328,8 +357,8 @@ fn curve(
     }
     for (&(sum, n), &m_rew) in sums.iter().zip(&sweep.m_rew) {
         if n > 0 {
-            out.rewards.push(SelectionRewardPoint {
-                rationality: label.clone(),
+            out.push(SelectionRewardPoint {
+                rationality: label.to_string(),
                 env,
                 feature: feature_name,
                 selection: strategy,
@@ -340,7 +369,7 @@ fn curve(
             });
         }
     }
-    Ok(out)
+    out
 }
 
 #[cfg(test)]
@@ -357,10 +386,40 @@ mod tests {
         // 2 humans x 3 features x 2 strategies x 2 query counts
         assert_eq!(one.curves.len(), 24);
         assert!(one.curves.iter().all(|p| p.mse.is_finite() && p.mse >= 0.0));
-        assert_eq!(one.rewards.len(), 24);
+        assert_eq!(one.rewards.len(), 48, "2 humans x 3 features x 2 strategies x 2 budgets x 2 M_REW");
+        // the field is level: at the warm-up's M (10) both arms asked the same pairs and their
+        // features are scaled alike, so every measure is the same
+        for p in one.curves.iter().filter(|p| p.m == 10 && p.selection == Strategy::Information) {
+            let u = one
+                .curves
+                .iter()
+                .find(|q| {
+                    q.m == 10
+                        && q.selection == Strategy::Uniform
+                        && q.feature == p.feature
+                        && q.rationality == p.rationality
+                })
+                .unwrap();
+            assert_eq!((p.mse, p.spearman, p.fitted_mse), (u.mse, u.spearman, u.fitted_mse));
+        }
+        assert!(one.curves.iter().all(|p| (-1.0..=1.0).contains(&p.spearman) && p.fitted_mse <= p.mse + 1e-12));
         let uniform = one.rewards.iter().find(|p| p.selection == Strategy::Uniform).unwrap();
         let active = one.rewards.iter().find(|p| p.selection == Strategy::Information).unwrap();
-        assert_eq!((uniform.queries, active.queries), (20, 10));
+        // every strategy at both feature budgets
+        for p in [uniform, active] {
+            let budgets: Vec<usize> = one
+                .rewards
+                .iter()
+                .filter(|q| {
+                    q.selection == p.selection
+                        && q.feature == p.feature
+                        && q.rationality == p.rationality
+                        && q.m_rew == p.m_rew
+                })
+                .map(|q| q.queries)
+                .collect();
+            assert_eq!(budgets, [10, 20]);
+        }
         assert!(one.rewards.iter().all(|p| (0.0..=1.0).contains(&p.accuracy)));
         // the Bradley-Terry human's points are labelled by its beta
         assert_eq!(one.curves.iter().filter(|p| p.rationality == "20").count(), 12);

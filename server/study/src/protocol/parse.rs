@@ -514,6 +514,11 @@ fn inspection_contexts(here: RoundAt, r: &RawRound, context: ContextElement) -> 
     Ok(out)
 }
 
+/// The active strategies' names, comma-separated.
+fn strategy_names() -> String {
+    ActiveStrategy::ALL.map(|k| k.name()).join(", ")
+}
+
 /// `selection`, `strategy` and `warmup`: `None` for a uniform round.
 fn selection(here: RoundAt, r: &RawRound, pairs: &PairSet) -> Result<Option<ActiveSelection>, Problem> {
     match (r.selection.as_deref().unwrap_or("uniform"), &r.strategy, r.warmup) {
@@ -521,9 +526,11 @@ fn selection(here: RoundAt, r: &RawRound, pairs: &PairSet) -> Result<Option<Acti
         ("uniform", _, _) => Err(here.at("selection", "`strategy` and `warmup` need `selection = \"active\"`")),
         ("active", strategy, warmup) => {
             let strategy = match strategy.as_deref().unwrap_or("information") {
-                "uniform" => return Err(here.at("strategy", "an active round needs `disagreement` or `information`")),
+                "uniform" => {
+                    return Err(here.at("strategy", format!("an active round needs one of {}", strategy_names())));
+                }
                 name => ActiveStrategy::ALL.into_iter().find(|k| k.name() == name).ok_or_else(|| {
-                    here.at("strategy", format!("`{name}` is not a selection strategy (disagreement, information)"))
+                    here.at("strategy", format!("`{name}` is not a selection strategy ({})", strategy_names()))
                 })?,
             };
             let warmup = warmup.unwrap_or(DEFAULT_WARMUP.min(r.queries));
