@@ -77,6 +77,12 @@ pub struct SimulateArgs {
     /// researcher can try a study without touching its data.
     #[arg(long)]
     pub pilot: bool,
+    /// With `--ratings fit`: write every inspected model's fit to its participant's own
+    /// preference (before the rating noise) to this CSV (`participant, round, model, group,
+    /// fit`; `participant` is the simulated participant's seed, the same person in every study
+    /// walked with the same `--seed`).
+    #[arg(long)]
+    pub fits: Option<std::path::PathBuf>,
 }
 
 /// How a simulated participant rates the models it inspects.
@@ -112,6 +118,24 @@ struct Tally {
     /// Queries whose states were a near tie under the answering participant's preference, of
     /// all answered by attentive participants.
     hard: (usize, usize),
+    /// With `--ratings fit`: every inspected model's fit to its participant's own preference,
+    /// before the rating noise.
+    fits: Vec<ModelFit>,
+}
+
+/// How well one shown model agrees with its participant's own preference across the round's
+/// contexts (see [`round_fits`]), as `--ratings fit` measured it before the rating noise.
+#[derive(Clone, Debug)]
+struct ModelFit {
+    /// The simulated participant's seed: the same person (and preference) in every study run
+    /// with the same `--seed`.
+    participant: u64,
+    round: String,
+    /// `base` or the answers the model was trained on.
+    model: String,
+    /// `shared` (the general preference) or `variant`.
+    group: &'static str,
+    fit: f64,
 }
 
 /// The ground-truth feature a simulated participant answers a round's queries with.
@@ -219,6 +243,18 @@ async fn round_fits(
             let off: f64 =
                 values.iter().zip(&truth_here).map(|(&v, &t)| (f64::from(v).clamp(0.0, 1.0) - t).abs()).sum();
             per_model[k].push(1.0 - off / truth_here.len().max(1) as f64);
+        }
+    }
+    {
+        let group = if truth.variant == attune_sim::Variant::General { "shared" } else { "variant" };
+        let mut t = w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?;
+        for (model, a) in shown.iter().zip(&per_model) {
+            let model = match model {
+                ModelVariant::BaseFeature => "base".to_string(),
+                ModelVariant::Trained(n) => n.to_string(),
+            };
+            let fit = a.iter().sum::<f64>() / a.len().max(1) as f64;
+            t.fits.push(ModelFit { participant: seed, round: round_id.to_string(), model, group, fit });
         }
     }
     // a little noise in the judgement, as a person looking at a cloud of dots has
@@ -687,6 +723,22 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
             next.last().copied().unwrap_or(0.0),
             next.len()
         );
+        print_fits(&t.fits);
+        if let Some(path) = &args.fits {
+            let csv = attune_report::csv_document(
+                &["participant", "round", "model", "group", "fit"],
+                t.fits.iter().map(|f| {
+                    vec![
+                        f.participant.to_string(),
+                        f.round.clone(),
+                        f.model.clone(),
+                        f.group.to_string(),
+                        f.fit.to_string(),
+                    ]
+                }),
+            );
+            std::fs::write(path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+        }
         if t.hard.1 > 0 {
             println!(
                 "near ties (two states within {HARD_GAP} of each other, not equal) under the participants' preferences: {:.1}% of {} queries",
@@ -702,6 +754,36 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         detection(&client, &base, &args, token).await?;
     }
     Ok(())
+}
+
+/// Prints, per round and model, the mean fit of the inspected models to their participants' own
+/// preferences, over everyone and per group.
+fn print_fits(fits: &[ModelFit]) {
+    let mut keys: Vec<(String, String)> = fits.iter().map(|f| (f.round.clone(), f.model.clone())).collect();
+    keys.sort_by(|a, b| {
+        a.0.cmp(&b.0).then(a.1.parse::<u32>().unwrap_or(u32::MAX).cmp(&b.1.parse().unwrap_or(u32::MAX)))
+    });
+    keys.dedup();
+    for (round, model) in keys {
+        let mean = |group: Option<&str>| {
+            let v: Vec<f64> = fits
+                .iter()
+                .filter(|f| f.round == round && f.model == model && group.is_none_or(|g| f.group == g))
+                .map(|f| f.fit)
+                .collect();
+            if v.is_empty() {
+                "-".to_string()
+            } else {
+                format!("{:.3} (n {})", v.iter().sum::<f64>() / v.len() as f64, v.len())
+            }
+        };
+        println!(
+            "fit to own preference: round {round}, model {model}: {}; shared {}; variant {}",
+            mean(None),
+            mean(Some("shared")),
+            mean(Some("variant"))
+        );
+    }
 }
 
 /// Prints how the answer-quality flag sorted this run's participants: the share of random
