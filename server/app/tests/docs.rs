@@ -668,105 +668,542 @@ fn table_in(page: &str, name: &str) -> Vec<Vec<String>> {
         .collect()
 }
 
+/// docs/results/active's CSVs, by cell: curves as (rationality, env, feature, selection, M) ->
+/// [(seed, MSE, Spearman)], rewards as (rationality, env, feature, selection, queries, M_REW) ->
+/// [(seed, accuracy)], both in seed order.
+struct ActiveResults {
+    /// (env, feature) in the order curves.csv lists them (the environments' own order).
+    features: Vec<(String, String)>,
+    curves: std::collections::BTreeMap<CurveCell, Vec<(u64, f64, f64)>>,
+    rewards: std::collections::BTreeMap<RewardCell, Vec<(u64, f64)>>,
+}
+
+/// (rationality, env, feature, selection, M).
+type CurveCell = (String, String, String, String, usize);
+/// (rationality, env, feature, selection, queries, M_REW).
+type RewardCell = (String, String, String, String, usize, usize);
+
+/// The query counts of the curves, the reference M and the reach limit (60 of 100).
+const ACTIVE_M: [usize; 8] = [10, 20, 30, 40, 50, 60, 80, 100];
+
+impl ActiveResults {
+    fn load() -> ActiveResults {
+        let dir = common::repo().join("docs/results/active");
+        let csv = std::fs::read_to_string(dir.join("curves.csv")).unwrap();
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some("rationality,env,feature,selection,seed,m,mse,spearman,fitted_mse"));
+        let mut curves: std::collections::BTreeMap<_, Vec<(u64, f64, f64)>> = Default::default();
+        let mut features: Vec<(String, String)> = Vec::new();
+        for line in lines {
+            let f: Vec<&str> = line.split(',').collect();
+            if !features.contains(&(f[1].to_string(), f[2].to_string())) {
+                features.push((f[1].to_string(), f[2].to_string()));
+            }
+            let key = (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[3].to_string(), f[5].parse().unwrap());
+            let (mse, spearman, fitted): (f64, f64, f64) =
+                (f[6].parse().unwrap(), f[7].parse().unwrap(), f[8].parse().unwrap());
+            assert!(fitted <= mse + 1e-12 && (-1.0..=1.0).contains(&spearman), "{line}");
+            curves.entry(key).or_default().push((f[4].parse().unwrap(), mse, spearman));
+        }
+        let csv = std::fs::read_to_string(dir.join("rewards.csv")).unwrap();
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some("rationality,env,feature,selection,queries,seed,m_rew,accuracy"));
+        let mut rewards: std::collections::BTreeMap<_, Vec<(u64, f64)>> = Default::default();
+        for line in lines {
+            let f: Vec<&str> = line.split(',').collect();
+            let key = (
+                f[0].to_string(),
+                f[1].to_string(),
+                f[2].to_string(),
+                f[3].to_string(),
+                f[4].parse().unwrap(),
+                f[6].parse().unwrap(),
+            );
+            rewards.entry(key).or_default().push((f[5].parse().unwrap(), f[7].parse().unwrap()));
+        }
+        for v in curves.values_mut() {
+            v.sort_by_key(|x| x.0);
+        }
+        for v in rewards.values_mut() {
+            v.sort_by_key(|x| x.0);
+        }
+        assert!(curves.values().all(|v| v.len() == 6), "6 seeds in every curve cell");
+        assert!(rewards.values().all(|v| v.len() == 6), "6 seeds in every reward cell");
+        ActiveResults { features, curves, rewards }
+    }
+
+    fn features(&self) -> Vec<(String, String)> {
+        self.features.clone()
+    }
+
+    fn strategies(&self) -> Vec<String> {
+        let order = ["disagreement", "information", "deep_bald", "epig", "epig_diverse", "epig_mixed", "epig_context"];
+        order.iter().filter(|s| self.curves.keys().any(|k| k.3 == **s)).map(|s| s.to_string()).collect()
+    }
+
+    /// One cell's values over seeds: MSE (`spearman` false) or Spearman.
+    fn values(&self, r: &str, e: &str, f: &str, s: &str, m: usize, spearman: bool) -> Vec<(u64, f64)> {
+        self.curves[&(r.into(), e.into(), f.into(), s.into(), m)]
+            .iter()
+            .map(|&(seed, mse, sp)| (seed, if spearman { sp } else { mse }))
+            .collect()
+    }
+
+    fn mean(&self, r: &str, e: &str, f: &str, s: &str, m: usize, spearman: bool) -> f64 {
+        let v = self.values(r, e, f, s, m, spearman);
+        v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64
+    }
+
+    /// Per-seed differences `s - uniform`.
+    fn paired(&self, r: &str, e: &str, f: &str, s: &str, m: usize, spearman: bool) -> Vec<f64> {
+        let u = self.values(r, e, f, "uniform", m, spearman);
+        let v = self.values(r, e, f, s, m, spearman);
+        assert!(u.iter().zip(&v).all(|(a, b)| a.0 == b.0), "the same seeds");
+        v.iter().zip(&u).map(|(a, b)| a.1 - b.1).collect()
+    }
+
+    /// Queries to reach uniform's 100-query mean, on the mean curve (as a rising quality).
+    fn reach(&self, r: &str, e: &str, f: &str, s: &str, spearman: bool) -> Option<f64> {
+        let sign = if spearman { 1.0 } else { -1.0 };
+        let target = sign * self.mean(r, e, f, "uniform", 100, spearman);
+        let curve: Vec<(usize, f64)> =
+            ACTIVE_M.iter().map(|&m| (m, sign * self.mean(r, e, f, s, m, spearman))).collect();
+        attune_learn::queries_to_reach(&curve, target)
+    }
+
+    fn reward(&self, r: &str, e: &str, f: &str, s: &str, q: usize, m_rew: usize) -> Vec<(u64, f64)> {
+        self.rewards[&(r.into(), e.into(), f.into(), s.into(), q, m_rew)].clone()
+    }
+
+    /// Per-seed reward accuracy of `s` at 50 queries less uniform's at `q`.
+    fn reward_paired(&self, r: &str, e: &str, f: &str, s: &str, q: usize, m_rew: usize) -> Vec<f64> {
+        let u = self.reward(r, e, f, "uniform", q, m_rew);
+        self.reward(r, e, f, s, 50, m_rew).iter().zip(&u).map(|(a, b)| a.1 - b.1).collect()
+    }
+}
+
+/// A table of docs/active.md without its header row (whose first cell names a column).
+fn active_table(name: &str) -> Vec<Vec<String>> {
+    table_in("active.md", name).into_iter().filter(|row| row[0] != "selection" && row[0] != "round").collect()
+}
+
+/// -1 worse than uniform beyond the 95% interval, 1 better, 0 within (`rising`: higher is better).
+fn active_verdict(d: &[f64], rising: bool) -> i32 {
+    let (_, lo, hi) = attune_study::stats::mean_ci95(d).unwrap();
+    let (lo, hi) = if rising { (lo, hi) } else { (-hi, -lo) };
+    if lo > 0.0 {
+        1
+    } else if hi < 0.0 {
+        -1
+    } else {
+        0
+    }
+}
+
+fn active_ci(d: &[f64], digits: usize) -> String {
+    let (m, lo, hi) = attune_study::stats::mean_ci95(d).unwrap();
+    format!("{m:+.digits$} [{lo:+.digits$}, {hi:+.digits$}]")
+}
+
+/// The best strategy as docs/active.md names it: `best = "NAME"` in its first code block line.
+fn active_best(page: &str) -> String {
+    page.split("Best strategy by the targets: `")
+        .nth(1)
+        .and_then(|t| t.split('`').next())
+        .expect("the best strategy")
+        .to_string()
+}
+
 #[test]
-fn the_active_reward_table_and_its_range_are_rewards_csv() {
-    let csv = std::fs::read_to_string(common::repo().join("docs/results/active/rewards.csv")).unwrap();
-    let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("rationality,env,feature,selection,queries,seed,m_rew,accuracy"));
-    // mean accuracy per (rationality, env, feature, selection, M_REW)
-    let mut cells: std::collections::BTreeMap<(String, String, String, String, String), Vec<f64>> = Default::default();
-    for line in lines {
-        let f: Vec<&str> = line.split(',').collect();
-        let key = (f[0].into(), f[1].into(), f[2].into(), f[3].into(), f[6].into());
-        cells.entry(key).or_default().push(f[7].parse().unwrap());
-    }
-    let mean = |r: &str, env: &str, feature: &str, selection: &str, m: &str| {
-        let v = &cells[&(r.to_string(), env.to_string(), feature.to_string(), selection.to_string(), m.to_string())];
-        v.iter().sum::<f64>() / v.len() as f64
-    };
-    let rows = table_in("active.md", "rewards");
-    assert_eq!(rows.len(), 18, "9 features x M_REW 5 and 10");
-    for row in &rows {
-        let expected: Vec<String> = ["uniform", "disagreement", "information"]
-            .iter()
-            .map(|sel| format!("{:.3}", mean("perfect", &row[0], &row[1], sel, &row[2])))
-            .collect();
-        assert_eq!(&row[3..], &expected[..], "active.md rewards: {} {} at M_REW {}", row[0], row[1], row[2]);
-    }
-    // the sentence under it: active-50 minus uniform-100, over every feature, strategy and M_REW
-    let range = |r: &str| {
-        let keys: std::collections::BTreeSet<(String, String, String)> =
-            cells.keys().filter(|k| k.0 == r).map(|k| (k.1.clone(), k.2.clone(), k.4.clone())).collect();
-        let diffs: Vec<f64> = keys
-            .iter()
-            .flat_map(|(env, feature, m)| {
-                let uniform = mean(r, env, feature, "uniform", m);
-                ["disagreement", "information"].map(|sel| mean(r, env, feature, sel, m) - uniform)
-            })
-            .collect();
-        diffs.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)))
-    };
-    let ((lo, hi), (lo20, hi20)) = (range("perfect"), range("20"));
-    let quoted = format!(
-        "from {:.3} less to {hi:.3} more accurate than features learned from 100 uniform ones (beta 20: {:.3} less to {hi20:.3} more)",
-        -lo, -lo20
-    );
+fn the_active_selection_tables_are_its_csvs() {
+    let res = ActiveResults::load();
     let page = std::fs::read_to_string(common::repo().join("docs/active.md")).unwrap();
-    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
-    assert!(flat.contains(&quoted), "docs/active.md should say `{quoted}`");
-}
-
-/// Mean test MSE per (rationality, env, feature, selection, M) of docs/results/active/curves.csv.
-fn active_means() -> std::collections::BTreeMap<(String, String, String, String, usize), f64> {
-    let csv = std::fs::read_to_string(common::repo().join("docs/results/active/curves.csv")).unwrap();
-    let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("rationality,env,feature,selection,seed,m,mse"));
-    let mut cells: std::collections::BTreeMap<_, Vec<f64>> = Default::default();
-    for line in lines {
-        let f: Vec<&str> = line.split(',').collect();
-        let key = (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[3].to_string(), f[5].parse().unwrap());
-        cells.entry(key).or_default().push(f[6].parse().unwrap());
-    }
-    assert!(cells.values().all(|v| v.len() == 6), "6 seeds in every cell");
-    cells.into_iter().map(|(k, v)| (k, v.iter().sum::<f64>() / v.len() as f64)).collect()
-}
-
-#[test]
-fn the_active_selection_tables_are_curves_csv() {
-    let means = active_means();
-    let mean = |r: &str, e: &str, f: &str, s: &str, m: usize| means[&(r.into(), e.into(), f.into(), s.into(), m)];
-    for rationality in ["perfect", "20"] {
-        let table = table_in("active.md", &format!("reach-{rationality}"));
-        assert_eq!(table.len(), 9, "every environment and feature");
-        for row in &table {
-            let target = mean(rationality, &row[0], &row[1], "uniform", 100);
-            assert_eq!(row[2], format!("{target:.4}"), "{row:?}");
-            for (k, strategy) in ["disagreement", "information"].into_iter().enumerate() {
-                let curve: Vec<(usize, f64)> = [10, 25, 50, 100, 200, 300]
-                    .into_iter()
-                    .map(|m| (m, -mean(rationality, &row[0], &row[1], strategy, m)))
+    let strategies = res.strategies();
+    let features = res.features();
+    assert_eq!((strategies.len(), features.len()), (7, 9));
+    let mut keys: Vec<((usize, usize, usize), String)> = Vec::new();
+    for r in ["perfect", "20"] {
+        // targets: reach within 60 on each measure, worse at some M, rewards as good / worse
+        let targets = active_table(&format!("targets-{r}"));
+        assert_eq!(targets.len(), strategies.len(), "{r}");
+        for (row, s) in targets.iter().zip(&strategies) {
+            assert_eq!(&row[0], s);
+            let within = |e: &str, f: &str, sp| res.reach(r, e, f, s, sp).is_some_and(|q| q <= 60.0);
+            let count = |p: &dyn Fn(&str, &str) -> bool| features.iter().filter(|(e, f)| p(e, f)).count();
+            let both = count(&|e, f| within(e, f, true) && within(e, f, false));
+            let worse = count(&|e, f| {
+                ACTIVE_M.iter().any(|&m| {
+                    active_verdict(&res.paired(r, e, f, s, m, false), false) == -1
+                        || active_verdict(&res.paired(r, e, f, s, m, true), true) == -1
+                })
+            });
+            let cells: Vec<(String, String)> =
+                features.iter().flat_map(|(e, f)| [5, 10].map(|m| (format!("{e}/{f}"), m.to_string()))).collect();
+            let reward_d: Vec<Vec<f64>> =
+                features.iter().flat_map(|(e, f)| [5, 10].map(|m| res.reward_paired(r, e, f, s, 100, m))).collect();
+            assert_eq!(cells.len(), reward_d.len());
+            let as_good = reward_d.iter().filter(|d| d.iter().sum::<f64>() >= 0.0).count();
+            let rewards_worse = reward_d.iter().filter(|d| active_verdict(d, true) == -1).count();
+            let expected = [
+                count(&|e, f| within(e, f, true)),
+                count(&|e, f| within(e, f, false)),
+                both,
+                worse,
+                as_good,
+                rewards_worse,
+            ]
+            .map(|n| n.to_string());
+            assert_eq!(&row[1..], &expected[..], "targets-{r}: {s}");
+            if keys.iter().all(|k| &k.1 != s) {
+                keys.push(((0, 0, 0), s.clone()));
+            }
+            let k = keys.iter_mut().find(|k| &k.1 == s).unwrap();
+            k.0 = (k.0.0 + both, k.0.1 + worse, k.0.2 + as_good);
+        }
+        // queries to reach uniform's 100-query Spearman / MSE
+        let reach = active_table(&format!("reach-{r}"));
+        assert_eq!(reach.len(), 9);
+        for (row, (e, f)) in reach.iter().zip(&features) {
+            assert_eq!((&row[0], &row[1]), (e, f));
+            let uniform = format!(
+                "{:.3} / {:.4}",
+                res.mean(r, e, f, "uniform", 100, true),
+                res.mean(r, e, f, "uniform", 100, false)
+            );
+            assert_eq!(row[2], uniform, "reach-{r} {e} {f}");
+            for (k, s) in strategies.iter().enumerate() {
+                let show = |q: Option<f64>| q.map_or(">100".to_string(), |q| format!("{q:.0}"));
+                let cell = format!("{} / {}", show(res.reach(r, e, f, s, true)), show(res.reach(r, e, f, s, false)));
+                assert_eq!(row[3 + k], cell, "reach-{r} {e} {f} {s}");
+            }
+        }
+        // better / worse beyond the interval at equal M
+        let equal = active_table(&format!("equal-{r}"));
+        assert_eq!(equal.len(), 2 * strategies.len());
+        for row in &equal {
+            let spearman = row[1] == "Spearman";
+            assert!(spearman || row[1] == "test MSE");
+            for (k, &m) in ACTIVE_M.iter().enumerate() {
+                let v: Vec<i32> = features
+                    .iter()
+                    .map(|(e, f)| active_verdict(&res.paired(r, e, f, &row[0], m, spearman), spearman))
                     .collect();
-                let reach = match attune_learn::queries_to_reach(&curve, -target) {
-                    Some(q) => format!("{q:.0}"),
-                    None => ">300".to_string(),
-                };
-                assert_eq!(row[3 + k], reach, "{rationality} {strategy} {row:?}");
+                let n = |x| v.iter().filter(|&&y| y == x).count();
+                assert_eq!(row[2 + k], format!("{} / {}", n(1), n(-1)), "equal-{r} {row:?} at M {m}");
             }
         }
     }
-    let better = table_in("active.md", "better");
-    assert_eq!(better.len(), 4);
-    let features: std::collections::BTreeSet<(String, String)> =
-        means.keys().map(|k| (k.1.clone(), k.2.clone())).collect();
-    for row in &better {
-        for (k, m) in [10, 25, 50, 100, 200, 300].into_iter().enumerate() {
-            let n = features
-                .iter()
-                .filter(|(e, f)| mean(&row[0], e, f, &row[1], m) < mean(&row[0], e, f, "uniform", m))
-                .count();
-            assert_eq!(row[2 + k], n.to_string(), "{row:?} at M = {m}");
+    // the best strategy: most features reaching both, then fewest worse, then most reward cells
+    let best = keys
+        .iter()
+        .filter(|k| k.0.0 > 0)
+        .rev()
+        .max_by_key(|k| (k.0.0, std::cmp::Reverse(k.0.1), k.0.2))
+        .map(|k| k.1.clone())
+        .unwrap_or_else(|| "uniform".into());
+    assert_eq!(active_best(&page), best, "docs/active.md's best strategy");
+    let protocol = std::fs::read_to_string(common::repo().join("studies/hri26-active.toml")).unwrap();
+    let named: Vec<&str> =
+        protocol.lines().filter_map(|l| l.strip_prefix("strategy = \"")).map(|l| l.trim_end_matches('"')).collect();
+    assert_eq!(
+        named,
+        [best.as_str(), best.as_str()],
+        "studies/hri26-active.toml runs the best strategy in both test rounds"
+    );
+    // the best strategy's paired differences at 50 and 100 queries, and its reward comparison
+    for r in ["perfect", "20"] {
+        let paired = active_table(&format!("paired-{r}"));
+        assert_eq!(paired.len(), 9);
+        for (row, (e, f)) in paired.iter().zip(&features) {
+            let expected: Vec<String> = [50, 100]
+                .into_iter()
+                .flat_map(|m| {
+                    [
+                        active_ci(&res.paired(r, e, f, &best, m, true), 3),
+                        active_ci(&res.paired(r, e, f, &best, m, false), 4),
+                    ]
+                })
+                .collect();
+            assert_eq!(&row[2..], &expected[..], "paired-{r} {e} {f}");
+        }
+        let rewards = active_table(&format!("reward-paired-{r}"));
+        assert_eq!(rewards.len(), 18);
+        for row in &rewards {
+            let (e, f, m): (&str, &str, usize) = (&row[0], &row[1], row[2].parse().unwrap());
+            let expected = [
+                active_ci(&res.reward_paired(r, e, f, &best, 50, m), 3),
+                active_ci(&res.reward_paired(r, e, f, &best, 100, m), 3),
+            ];
+            assert_eq!(&row[3..], &expected[..], "reward-paired-{r} {e} {f} {m}");
         }
     }
+    let rewards = active_table("rewards-perfect");
+    assert_eq!(rewards.len(), 18);
+    for row in &rewards {
+        let (e, f, m): (&str, &str, usize) = (&row[0], &row[1], row[2].parse().unwrap());
+        let mean = |s: &str, q| {
+            let v = res.reward("perfect", e, f, s, q, m);
+            format!("{:.3}", v.iter().map(|x| x.1).sum::<f64>() / v.len() as f64)
+        };
+        let mut expected = vec![mean("uniform", 50), mean("uniform", 100)];
+        expected.extend(strategies.iter().map(|s| mean(s, 50)));
+        assert_eq!(&row[3..], &expected[..], "rewards-perfect {e} {f} {m}");
+    }
+}
+
+/// Mean test MSE per (rationality, env, feature, selection, M) of the sweep before the field was
+/// levelled (docs/results/active/before-level/curves.csv), with the per-seed values.
+fn active_before() -> std::collections::BTreeMap<(String, String, String, String, usize), Vec<f64>> {
+    let csv = std::fs::read_to_string(common::repo().join("docs/results/active/before-level/curves.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("rationality,env,feature,selection,seed,m,mse"));
+    let mut cells: std::collections::BTreeMap<_, Vec<(u64, f64)>> = Default::default();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let key = (f[0].to_string(), f[1].to_string(), f[2].to_string(), f[3].to_string(), f[5].parse().unwrap());
+        cells.entry(key).or_default().push((f[4].parse().unwrap(), f[6].parse().unwrap()));
+    }
+    cells
+        .into_iter()
+        .map(|(k, mut v)| {
+            v.sort_by_key(|x| x.0);
+            (k, v.into_iter().map(|x| x.1).collect())
+        })
+        .collect()
+}
+
+#[test]
+fn the_active_sentences_are_its_csvs() {
+    let res = ActiveResults::load();
+    let before = active_before();
+    let page = std::fs::read_to_string(common::repo().join("docs/active.md")).unwrap();
+    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    let says = |quoted: String| assert!(flat.contains(&quoted), "docs/active.md should say `{quoted}`");
+    let features = res.features();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    // the old spread at M = 10, and none on the level field
+    let mut d: Vec<f64> = Vec::new();
+    for (k, v) in &before {
+        if k.3 != "uniform" && k.4 == 10 {
+            let u = &before[&(k.0.clone(), k.1.clone(), k.2.clone(), "uniform".to_string(), 10)];
+            d.extend(v.iter().zip(u).map(|(a, b)| a - b));
+        }
+    }
+    let (m, sd) = attune_study::stats::mean_sd(&d).unwrap();
+    assert!(m.is_finite());
+    let (lo, hi) = d.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    says(format!("an SD of {sd:.4} (from {lo:+.3} to {hi:+.3},"));
+    for (k, v) in &res.curves {
+        if k.4 == 10 {
+            assert_eq!(v, &res.curves[&(k.0.clone(), k.1.clone(), k.2.clone(), "uniform".to_string(), 10)], "{k:?}");
+        }
+    }
+    says("on the level field it is 0 in every cell".into());
+    // the scale in uniform Utensil point's error
+    let fitted = |m: usize| {
+        let csv = std::fs::read_to_string(common::repo().join("docs/results/active/curves.csv")).unwrap();
+        let v: Vec<f64> = csv
+            .lines()
+            .filter(|l| l.starts_with("perfect,utensil,point,uniform,") && l.split(',').nth(5) == Some(&m.to_string()))
+            .map(|l| l.split(',').nth(8).unwrap().parse().unwrap())
+            .collect();
+        mean(&v)
+    };
+    let (mse50, mse100) = (
+        res.mean("perfect", "utensil", "point", "uniform", 50, false),
+        res.mean("perfect", "utensil", "point", "uniform", 100, false),
+    );
+    says(format!(
+        "has MSE {mse50:.4} and {mse100:.4} at 50 and 100 queries, but after the best monotone map {:.4} and {:.4}: more than half",
+        fitted(50),
+        fitted(100)
+    ));
+    assert!(fitted(100) < 0.5 * mse100);
+    // `information` reaching uniform's 100-query MSE within 100, before and now
+    let reach_before = |r: &str| {
+        features
+            .iter()
+            .filter(|(e, f)| {
+                let key = |s: &str, m: usize| (r.to_string(), e.clone(), f.clone(), s.to_string(), m);
+                let curve: Vec<(usize, f64)> = [10, 25, 50, 100, 200, 300]
+                    .into_iter()
+                    .map(|m| (m, -mean(&before[&key("information", m)])))
+                    .collect();
+                attune_learn::queries_to_reach(&curve, -mean(&before[&key("uniform", 100)])).is_some_and(|q| q <= 100.0)
+            })
+            .count()
+    };
+    let reach_now = |r: &str| {
+        features.iter().filter(|(e, f)| res.reach(r, e, f, "information", false).is_some_and(|q| q <= 100.0)).count()
+    };
+    says(format!(
+        "within 100 queries on {} of 9 features with a perfect human and {} with beta 20; on the level field on {} and {}.",
+        reach_before("perfect"),
+        reach_before("20"),
+        reach_now("perfect"),
+        reach_now("20")
+    ));
+    // today's two strategies at equal queries
+    let verdicts = |r: &str, s: &str, m: usize, spearman: bool| -> Vec<i32> {
+        features.iter().map(|(e, f)| active_verdict(&res.paired(r, e, f, s, m, spearman), spearman)).collect()
+    };
+    let mut worst = 0;
+    let mut better = Vec::new();
+    for r in ["perfect", "20"] {
+        for s in ["disagreement", "information"] {
+            for m in ACTIVE_M {
+                for sp in [false, true] {
+                    worst = worst.max(verdicts(r, s, m, sp).iter().filter(|&&x| x == -1).count());
+                }
+                if m >= 50 {
+                    better.push(verdicts(r, s, m, true).iter().filter(|&&x| x == 1).count());
+                }
+            }
+        }
+    }
+    let worst = if worst == 1 { "1 feature".to_string() } else { format!("{worst} features") };
+    says(format!(
+        "beyond the 95% interval on more than {worst} at any M, and both are better on Spearman for {} to {} features at every M from 50 on",
+        better.iter().min().unwrap(),
+        better.iter().max().unwrap()
+    ));
+    // the sweep's time is the summary's
+    let summary = std::fs::read_to_string(common::repo().join("docs/results/active/summary.md")).unwrap();
+    let took = summary.split("` (").nth(1).and_then(|t| t.split(").").next()).unwrap();
+    says(format!("beta 20 humans; {took};"));
+    // the targets' sentences, from the targets tables
+    let targets = |r: &str| -> Vec<(String, Vec<usize>)> {
+        active_table(&format!("targets-{r}"))
+            .into_iter()
+            .map(|row| (row[0].clone(), row[1..].iter().map(|c| c.parse().unwrap()).collect()))
+            .collect()
+    };
+    let (tp, t20) = (targets("perfect"), targets("20"));
+    let most = |t: &[(String, Vec<usize>)]| t.iter().map(|x| x.1[2]).max().unwrap();
+    says(format!(
+        "at most {} of 9 features reach both within 60 queries with a perfect human, and {} with beta 20",
+        most(&tp),
+        most(&t20)
+    ));
+    let best = active_best(&page);
+    let of = |t: &[(String, Vec<usize>)], s: &str| t.iter().find(|x| x.0 == s).unwrap().1.clone();
+    let never: Vec<String> =
+        tp.iter().filter(|x| x.1[3] == 0 && of(&t20, &x.0)[3] == 0).map(|x| format!("`{}`", x.0)).collect();
+    let list = match never.split_last() {
+        Some((last, [])) => last.clone(),
+        Some((last, rest)) => format!("{} and {last}", rest.join(", ")),
+        None => panic!("the page says some strategy meets the second target"),
+    };
+    if never.contains(&format!("`{best}`")) {
+        says(format!("The second is met** by {list} (no feature worse"));
+    } else {
+        says(format!(
+            "The second is met** by {list} (no feature worse beyond the interval at any M, with either human), not by `{best}` ({} with a perfect human, {} with beta 20)",
+            of(&tp, &best)[3],
+            of(&t20, &best)[3]
+        ));
+    }
+    says(format!("in {} (perfect) and {} (beta 20) of 18 reward cells", of(&tp, &best)[4], of(&t20, &best)[4]));
+    let above_50 = |r: &str| {
+        features
+            .iter()
+            .flat_map(|(e, f)| [5, 10].map(|m| (e.clone(), f.clone(), m)))
+            .filter(|(e, f, m)| {
+                let a = res.reward(r, e, f, &best, 50, *m);
+                let b = res.reward(r, e, f, "uniform", 50, *m);
+                a.iter().zip(&b).map(|(x, y)| x.1 - y.1).sum::<f64>() > 0.0
+            })
+            .count()
+    };
+    says(format!("more accurate than over 50 uniform ones in {} and {} of 18", above_50("perfect"), above_50("20")));
+    // what 50 more uniform queries give a reward
+    let gains: Vec<f64> = features
+        .iter()
+        .flat_map(|(e, f)| [5, 10].map(|m| (e.clone(), f.clone(), m)))
+        .map(|(e, f, m)| {
+            let u = |q| mean(&res.reward("perfect", &e, &f, "uniform", q, m).iter().map(|x| x.1).collect::<Vec<_>>());
+            u(100) - u(50)
+        })
+        .collect();
+    let (lo, hi) = gains.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    says(format!("rises by {lo:.3} to {hi:.3} between 50 and 100 uniform queries"));
+}
+
+#[test]
+fn the_personal_preference_table_is_its_csvs() {
+    // (participant, round, model) -> (fit, group) of one study's walk
+    let load = |name: &str| -> std::collections::BTreeMap<(String, String, String), (f64, String)> {
+        let csv = std::fs::read_to_string(common::repo().join("docs/results/active/personal").join(name)).unwrap();
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some("participant,round,model,group,fit"));
+        lines
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                ((f[0].into(), f[1].into(), f[2].into()), (f[4].parse().unwrap(), f[3].into()))
+            })
+            .collect()
+    };
+    let (uniform, active) = (load("hri26.csv"), load("hri26-active.csv"));
+    let rows = active_table("personal");
+    assert_eq!(rows.len(), 6);
+    let mut sentence = Vec::new();
+    for row in &rows {
+        let (round, group) = (&row[0], &row[1]);
+        let people: Vec<String> = uniform
+            .iter()
+            .filter(|(k, v)| &k.1 == round && k.2 == "100" && (group == "all" || &v.1 == group))
+            .map(|(k, _)| k.0.clone())
+            .collect();
+        // the same people hold the same preference in both walks
+        for p in &people {
+            assert_eq!(
+                uniform[&(p.clone(), round.clone(), "100".into())].1,
+                active[&(p.clone(), round.clone(), "50".into())].1
+            );
+        }
+        let mean = |d: &std::collections::BTreeMap<(String, String, String), (f64, String)>, m: &str| {
+            format!(
+                "{:.3}",
+                people.iter().map(|p| d[&(p.clone(), round.clone(), m.to_string())].0).sum::<f64>()
+                    / people.len() as f64
+            )
+        };
+        let diffs: Vec<f64> = people
+            .iter()
+            .map(|p| {
+                active[&(p.clone(), round.clone(), "50".into())].0
+                    - uniform[&(p.clone(), round.clone(), "100".into())].0
+            })
+            .collect();
+        let expected = [
+            people.len().to_string(),
+            mean(&uniform, "50"),
+            mean(&uniform, "100"),
+            mean(&active, "50"),
+            mean(&active, "100"),
+            active_ci(&diffs, 3),
+        ];
+        assert_eq!(&row[2..], &expected[..], "personal: {round} {group}");
+        if group == "all" {
+            assert!(
+                diffs.iter().sum::<f64>() >= 0.0,
+                "{round}: 50 active answers fit at least as well as 100 uniform ones"
+            );
+            sentence.push(format!("{round}: {}", expected[5]));
+        }
+    }
+    let page = std::fs::read_to_string(common::repo().join("docs/active.md")).unwrap();
+    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    let quoted = format!("on average in both rounds ({})", sentence.join("; "));
+    assert!(flat.contains(&quoted), "docs/active.md should say `{quoted}`");
+    // the choice times it quotes are BENCHMARKS.md's
+    let bench = std::fs::read_to_string(common::repo().join("BENCHMARKS.md")).unwrap();
+    let quoted = flat
+        .split("(`attune bench choice`, [BENCHMARKS.md](../BENCHMARKS.md)): with `information`, ")
+        .nth(1)
+        .and_then(|t| t.split(" ms at the median").next())
+        .unwrap();
+    assert!(bench.contains(&format!("| information | {quoted} |")), "BENCHMARKS.md times information at {quoted} ms");
 }
 
 #[test]
