@@ -8,7 +8,9 @@ use attune_study::protocol::Protocol;
 use clap::Args;
 use std::path::PathBuf;
 
-/// Arguments of `attune serve`.
+/// Arguments of `attune serve`. Every one can also come from the environment (`ATTUNE_...`,
+/// `DATABASE_URL`), as a container or a systemd unit's environment file sets them; a flag given
+/// on the command line wins.
 #[derive(Debug, Args)]
 pub struct ServeArgs {
     /// Address to listen on.
@@ -18,54 +20,54 @@ pub struct ServeArgs {
     #[arg(long, env = "DATABASE_URL", default_value = "sqlite://attune.db")]
     pub db: String,
     /// Folder of study protocols.
-    #[arg(long, default_value = "studies")]
+    #[arg(long, env = "ATTUNE_STUDIES", default_value = "studies")]
     pub studies: PathBuf,
     /// Graphics backends to render with: vulkan, gl, or none (no render stream); default: the
     /// renderer's own preference.
     #[arg(long, env = "ATTUNE_RENDER_BACKENDS", value_parser = parse_backends)]
     pub render_backends: Option<Backends>,
     /// Training workers (default: every core).
-    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
+    #[arg(long, env = "ATTUNE_WORKERS", value_parser = clap::value_parser!(u64).range(1..=64))]
     pub workers: Option<u64>,
     /// Tries of a training job before it fails for good and the participant skips that model.
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=10))]
+    #[arg(long, env = "ATTUNE_TRAINING_TRIES", default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=10))]
     pub training_tries: u32,
     /// Wait before retrying a failed training job (ms); it doubles with each later try.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
+    #[arg(long, env = "ATTUNE_TRAINING_BACKOFF_MS", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=600_000))]
     pub training_backoff_ms: u64,
     /// Joins per client address per minute (0: no limit, for load tests).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, env = "ATTUNE_JOIN_LIMIT", default_value_t = 10)]
     pub join_limit: u32,
     /// Take the client address from the last X-Forwarded-For entry: set it behind a reverse
     /// proxy (else every participant shares the proxy's address), never without one.
-    #[arg(long)]
+    #[arg(long, env = "ATTUNE_TRUST_FORWARDED_FOR")]
     pub trust_forwarded_for: bool,
     /// Render streams, and event streams, each a session (or researcher token) may keep open.
-    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    #[arg(long, env = "ATTUNE_STREAMS_PER_TOKEN", default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub streams_per_token: u64,
     /// Render streams, and event streams, open in all.
-    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    #[arg(long, env = "ATTUNE_MAX_STREAMS", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     pub max_streams: u64,
     /// Seconds a render stream must have drawn nothing before, with every render place taken,
     /// it gives its place to a new stream (it takes one again at its next view).
-    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(0..=86_400))]
+    #[arg(long, env = "ATTUNE_STREAM_GIVE_WAY_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(0..=86_400))]
     pub stream_give_way_s: u64,
     /// Open connections in all; more are closed as they arrive.
-    #[arg(long, default_value_t = 4096, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    #[arg(long, env = "ATTUNE_MAX_CONNECTIONS", default_value_t = 4096, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_connections: u64,
     /// Open connections per client address (IPv6: per /64); more are closed as they arrive.
     /// 0: no cap (load tests from one machine). Off behind `--trust-forwarded-for`, where every
     /// connection is the proxy's (cap clients there: nginx's `limit_conn`).
-    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
+    #[arg(long, env = "ATTUNE_MAX_CONNECTIONS_PER_ADDRESS", default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub max_connections_per_address: u64,
     /// Seconds a client may take to send a request's headers.
-    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=600))]
+    #[arg(long, env = "ATTUNE_HEADER_TIMEOUT_S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=600))]
     pub header_timeout_s: u64,
     /// Seconds a request may take to be read and answered (streams excepted).
-    #[arg(long, default_value_t = 45, value_parser = clap::value_parser!(u64).range(35..=3600))]
+    #[arg(long, env = "ATTUNE_REQUEST_TIMEOUT_S", default_value_t = 45, value_parser = clap::value_parser!(u64).range(35..=3600))]
     pub request_timeout_s: u64,
     /// Minutes a render stream may go without a message before it is closed.
-    #[arg(long, default_value_t = 15, value_parser = clap::value_parser!(u64).range(1..=1440))]
+    #[arg(long, env = "ATTUNE_STREAM_IDLE_MINUTES", default_value_t = 15, value_parser = clap::value_parser!(u64).range(1..=1440))]
     pub stream_idle_minutes: u64,
     /// Log lines as text or as JSON objects (one a line, for a log collector); which lines is
     /// RUST_LOG's to say (default `info`; `tower_http=debug` adds one line per response).
