@@ -264,3 +264,44 @@ fn golden_images_of_each_environment_and_a_feature_in_two_contexts() {
     golden("utensil_stove_cold", &[&cloud[..], &["--context", "heat=0"]].concat());
     golden("utensil_stove_hot", &[&cloud[..], &["--context", "heat=1"]].concat());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_view_drawn_once_is_sent_again_from_the_frame_cache_and_a_changed_one_is_drawn() {
+    let scratch = temp_dir("frame-cache");
+    let frames = |cache_mb: &str| {
+        let db = format!("sqlite://{}", scratch.path().join(format!("cache-{cache_mb}.db")).display());
+        let server = common::serve(&db, &[("ATTUNE_FRAME_CACHE_MB", cache_mb)]);
+        async move {
+            let token = participant_at_first_query(&server.url).await;
+            let (mut ws, _) = connect(&server.url, &token).await;
+            let mut out = Vec::new();
+            // state 1, state 2, state 1 again at the front camera; then state 1 from elsewhere
+            for (seq, which, yaw) in [(1, 1, None), (2, 2, None), (3, 1, None), (4, 1, Some(30.0))] {
+                let mut v =
+                    json!({ "seq": seq, "show": { "kind": "state", "which": which }, "width": 320, "height": 180 });
+                match yaw {
+                    Some(y) => v["camera"] = json!({ "yaw": y, "pitch": 25.0, "distance": 2.2 }),
+                    None => v["preset"] = json!("front"),
+                }
+                out.push(view(&mut ws, v).await.unwrap());
+            }
+            drop(server);
+            out
+        }
+    };
+    let cached = frames("64").await;
+    assert!(cached[0].0.render_ms > 0.0 && cached[1].0.render_ms > 0.0, "the first two are drawn");
+    assert_eq!(cached[2].0.render_ms, 0.0, "state 1 at the front again: from the cache");
+    assert_eq!(cached[2].1, cached[0].1, "the same picture");
+    assert_ne!(cached[1].1, cached[0].1, "state 2 is another picture");
+    assert!(cached[3].0.render_ms > 0.0, "another camera is drawn");
+    assert_ne!(cached[3].1, cached[0].1);
+    // without the cache every view is drawn, and the same view gives the same picture
+    let drawn = frames("0").await;
+    assert!(
+        drawn.iter().all(|(m, _)| m.render_ms > 0.0),
+        "{:?}",
+        drawn.iter().map(|f| f.0.render_ms).collect::<Vec<_>>()
+    );
+    assert_eq!(drawn[2].1, drawn[0].1);
+}

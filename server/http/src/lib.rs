@@ -26,6 +26,7 @@ pub mod console;
 pub mod error;
 pub mod export;
 pub mod extract;
+pub mod frame_cache;
 mod json_integer;
 pub mod limits;
 pub mod openapi;
@@ -179,7 +180,13 @@ pub struct AppState {
     pub streams: Arc<limits::StreamSlots>,
     /// Next queries of active rounds being chosen in the background.
     pub choosing: active::Choosing,
+    /// Frames already drawn, for every viewer ([`frame_cache`]).
+    pub frames: Arc<frame_cache::FrameCache>,
 }
+
+/// The frame cache's bound unless `serve --frame-cache-mb` says: 256 MB, about 5,000 live frames
+/// of 50 KB.
+pub const FRAME_CACHE_BYTES: u64 = 256 << 20;
 
 /// How long a session read from the store is trusted before it is read again.
 pub const SESSION_TTL: std::time::Duration = std::time::Duration::from_secs(10);
@@ -209,7 +216,13 @@ impl AppState {
             joins: Arc::new(limits::JoinCounter::default()),
             streams: Arc::new(limits::StreamSlots::default()),
             choosing: active::Choosing::new(std::thread::available_parallelism().map_or(1, |n| n.get())),
+            frames: Arc::new(frame_cache::FrameCache::new(FRAME_CACHE_BYTES)),
         })
+    }
+
+    /// The same state, with a frame cache of at most `bytes`.
+    pub fn with_frame_cache(self, bytes: u64) -> AppState {
+        AppState { frames: Arc::new(frame_cache::FrameCache::new(bytes)), ..self }
     }
 
     /// The same state, with these limits.

@@ -29,6 +29,7 @@
 
 use crate::AppState;
 use crate::error::AppError;
+use crate::frame_cache::FrameContent;
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, CameraPreset, Frame, RenderError, Renderer};
 use attune_sim::visualisation_set;
@@ -654,8 +655,8 @@ async fn session(app: AppState, socket: WebSocket) {
         let reply = async {
             let size = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
             let next = view_camera(&latest, camera).map_err(Refusal::View)?;
-            let build = match frame_of(&app, &viewer, &latest).await {
-                Ok(build) => build,
+            let (build, content) = match frame_of(&app, &viewer, &latest).await {
+                Ok(found) => found,
                 Err(m) => {
                     slot = None;
                     return Err(Refusal::View(m));
@@ -667,7 +668,18 @@ async fn session(app: AppState, socket: WebSocket) {
                 let taken = app.streams.take(crate::limits::StreamKind::Render, &who, &app.limits);
                 slot = Some(taken.map_err(|e| Refusal::Full(e.public_message()))?);
             }
-            let frame = app.rendering.render(&who, build, next, size, latest.format).await.map_err(Refusal::View)?;
+            // A view drawn before, for anyone, is sent again without the render thread.
+            let key = content.view(&next, size, latest.format);
+            let frame = match app.frames.get(&key) {
+                Some(bytes) => (bytes, 0.0),
+                None => {
+                    let drawn =
+                        app.rendering.render(&who, build, next, size, latest.format).await.map_err(Refusal::View)?;
+                    let bytes = axum::body::Bytes::from(drawn.bytes);
+                    app.frames.insert(key, bytes.clone());
+                    (bytes, drawn.render_ms)
+                }
+            };
             if let Some(s) = &slot {
                 s.used();
             }
@@ -676,7 +688,7 @@ async fn session(app: AppState, socket: WebSocket) {
         }
         .await;
         let ok = match reply {
-            Ok((frame, (width, height))) => {
+            Ok(((bytes, render_ms), (width, height))) => {
                 idle_until = tokio::time::Instant::now() + idle;
                 let clamped = (i64::from(width), i64::from(height)) != (latest.width, latest.height);
                 let meta = ServerMessage::Frame(FrameMeta {
@@ -685,7 +697,7 @@ async fn session(app: AppState, socket: WebSocket) {
                     width,
                     height,
                     camera: CameraRequest { yaw: camera.yaw, pitch: camera.pitch, distance: camera.distance },
-                    render_ms: frame.render_ms,
+                    render_ms,
                     clamped,
                     requested: clamped.then_some(RequestedSize { width: latest.width, height: latest.height }),
                 });
@@ -694,7 +706,7 @@ async fn session(app: AppState, socket: WebSocket) {
                 match serde_json::to_string(&meta) {
                     Ok(text) => {
                         tx.feed(Message::Text(text.into())).await.is_ok()
-                            && tx.send(Message::Binary(frame.bytes.into())).await.is_ok()
+                            && tx.send(Message::Binary(bytes)).await.is_ok()
                     }
                     Err(_) => false,
                 }
@@ -822,8 +834,9 @@ async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
 type Build = Box<dyn FnOnce() -> Result<Frame, String> + Send>;
 
 /// What to draw for a view, checked against who asks: a participant sees only their own current
-/// query and their own models, in their order.
-async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Build, String> {
+/// query and their own models, in their order. With it, what the frame shows, for the frame
+/// cache.
+async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<(Build, FrameContent), String> {
     match (viewer, &v.show) {
         (Viewer::Participant(s), Show::State { which }) => {
             let progress = app.progress(s).await.map_err(|e| e.public_message())?;
@@ -847,7 +860,8 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
             };
             let r = &s.study.protocol.rounds[round];
             let (env, hidden) = (r.environment, r.hidden.clone());
-            Ok(Box::new(move || Ok(view::state_frame(env, &state, &hidden))))
+            let content = FrameContent::state(env, &state, &hidden);
+            Ok((Box::new(move || Ok(view::state_frame(env, &state, &hidden))), content))
         }
         (Viewer::Participant(s), Show::Model { position: Some(k), context, .. }) => {
             let progress = app.progress(s).await.map_err(|e| e.public_message())?;
@@ -893,22 +907,24 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Bu
     }
 }
 
-/// A point cloud of a round's model (`None`: the base feature) over the round's reference poses.
+/// A point cloud of a round's model (`None`: the base feature) over the round's reference poses,
+/// and what it shows.
 fn feature_build(
     study: &Arc<crate::StudyRuntime>,
     round: usize,
     model: Option<String>,
     context: usize,
-) -> Result<Build, String> {
+) -> Result<(Build, FrameContent), String> {
     let r = &study.protocol.rounds[round];
     // The protocol's inspection contexts (the paper's slider snapped to four of them).
     let values = &r.inspection_contexts;
     let value =
         *values.get(context).ok_or_else(|| format!("context: round `{}` has {} contexts", r.id, values.len()))?;
+    let content = FrameContent::feature(study.protocol.slug.as_str(), r.id.as_str(), model.as_deref(), value);
     let study = study.clone();
     // Short: the legend panel is as wide as its title, and the page names the model beside it.
     let title = r.feature.name().to_string();
-    Ok(Box::new(move || {
+    let build: Build = Box::new(move || {
         let r = &study.protocol.rounds[round];
         let reference = &study.references[round];
         let states = visualisation_set(r.environment, &reference.states, r.context, value)
@@ -920,7 +936,8 @@ fn feature_build(
             None => states.iter().map(|s| reference.normalization.normalized(s)[r.feature_index] as f32).collect(),
         };
         Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title, &r.hidden))
-    }))
+    });
+    Ok((build, content))
 }
 
 #[cfg(test)]
@@ -1019,14 +1036,18 @@ mod tests {
         let study = demo().await;
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let model = std::fs::read_to_string(root.join("docs/results/perfect/models/utensil_stove.json")).unwrap();
-        let cold = values(feature_build(&study, 0, Some(model.clone()), 0).unwrap());
-        let hot = values(feature_build(&study, 0, Some(model), 3).unwrap());
+        let (cold, cold_content) = feature_build(&study, 0, Some(model.clone()), 0).unwrap();
+        let (hot, hot_content) = feature_build(&study, 0, Some(model), 3).unwrap();
+        assert_ne!(cold_content, hot_content, "two contexts are two frames");
+        let (cold, hot) = (values(cold), values(hot));
         assert_eq!(cold.len(), attune_study::protocol::DEFAULT_REFERENCE_STATES);
         let changed = cold.iter().zip(&hot).filter(|(a, b)| (*a - *b).abs() > 0.05).count();
         assert!(changed > cold.len() / 10, "the stove feature depends on the heat: {changed} points changed");
         // the base feature is the plain stove distance: the same in every context
-        let base_cold = values(feature_build(&study, 0, None, 0).unwrap());
-        let base_hot = values(feature_build(&study, 0, None, 3).unwrap());
+        let (base_cold, base_content) = feature_build(&study, 0, None, 0).unwrap();
+        assert_ne!(base_content, cold_content, "the base feature is not the model");
+        let base_cold = values(base_cold);
+        let base_hot = values(feature_build(&study, 0, None, 3).unwrap().0);
         assert_eq!(base_cold, base_hot);
         assert!(feature_build(&study, 0, None, 4).is_err(), "models are shown in four of heat's 8 values");
     }

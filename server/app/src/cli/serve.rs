@@ -69,6 +69,10 @@ pub struct ServeArgs {
     /// Minutes a render stream may go without a message before it is closed.
     #[arg(long, env = "ATTUNE_STREAM_IDLE_MINUTES", default_value_t = 15, value_parser = clap::value_parser!(u64).range(1..=1440))]
     pub stream_idle_minutes: u64,
+    /// Megabytes of drawn frames kept for every viewer (least recently used out first); 0 draws
+    /// every view afresh.
+    #[arg(long, env = "ATTUNE_FRAME_CACHE_MB", default_value_t = attune_http::FRAME_CACHE_BYTES >> 20, value_parser = clap::value_parser!(u64).range(0..=65_536))]
+    pub frame_cache_mb: u64,
     /// Log lines as text or as JSON objects (one a line, for a log collector); which lines is
     /// RUST_LOG's to say (default `info`; `tower_http=debug` adds one line per response).
     #[arg(long, env = "ATTUNE_LOG_FORMAT", value_enum, default_value = "text")]
@@ -154,7 +158,11 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         request_timeout: std::time::Duration::from_secs(args.request_timeout_s),
         stream_idle_timeout: std::time::Duration::from_secs(args.stream_idle_minutes * 60),
     };
-    let state = AppState::new(store, protocols).await?.with_rendering(rendering).with_limits(limits);
+    let state = AppState::new(store, protocols)
+        .await?
+        .with_rendering(rendering)
+        .with_limits(limits)
+        .with_frame_cache(args.frame_cache_mb << 20);
     let training = trainer::Training {
         tries: args.training_tries,
         backoff: std::time::Duration::from_millis(args.training_backoff_ms),
@@ -178,6 +186,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     eprintln!("  researchers: http://{addr}/researcher (token from `attune researcher-token --db {db}`)");
     eprintln!("  every route: GET http://{addr}/api/openapi.json");
     let rendering = state.rendering.clone();
+    let frames = state.frames.clone();
     let stopping = state.clone();
     let signalled = async move {
         let which = signal.await;
@@ -195,6 +204,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
     // Jobs in hand finish (they take milliseconds); one that does not is taken back by its lease.
     trainer.stop(std::time::Duration::from_secs(1)).await;
     rendering.stop().await;
+    frames.log("at exit");
     eprintln!("stopped");
     Ok(())
 }
