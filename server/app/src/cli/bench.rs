@@ -30,6 +30,9 @@ pub enum BenchCommand {
     Console(super::bench_console::BenchConsoleArgs),
     /// Time to choose one query of an active round, per strategy, as the study runs it.
     Choice(super::bench_choice::BenchChoiceArgs),
+    /// A recruiting launch: N participants at once looking at and answering queries; frames a
+    /// second, camera-to-frame and answer latencies, the frame cache's hit rate.
+    Launch(super::bench_launch::BenchLaunchArgs),
 }
 
 /// Arguments of `attune bench screens`.
@@ -144,6 +147,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Calibrated(a) => super::bench_calibrated::run(a),
         BenchCommand::Console(a) => super::bench_console::run(a),
         BenchCommand::Choice(a) => super::bench_choice::run(a),
+        BenchCommand::Launch(a) => super::bench_launch::run(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
         BenchCommand::Connections(a) => super::bench_stream::connections(a),

@@ -33,26 +33,31 @@ pub fn connections(a: BenchConnectionsArgs) -> anyhow::Result<()> {
 }
 
 /// A server on loopback over a scratch SQLite file; its address and the folder to remove.
-async fn server(
+pub(crate) async fn server(
     studies: &std::path::Path,
     rendering: Rendering,
-) -> anyhow::Result<(std::net::SocketAddr, std::path::PathBuf)> {
+    frame_cache_bytes: u64,
+) -> anyhow::Result<(std::net::SocketAddr, std::path::PathBuf, AppState)> {
     let dir = std::env::temp_dir().join(format!("attune-bench-stream-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let store = Store::open(&format!("sqlite://{}", dir.join("bench.db").display())).await?;
     // The default limits, but joins unlimited: every bench client joins from 127.0.0.1.
     let limits =
         attune_http::limits::Limits { joins_per_minute: 0, max_connections_per_address: 0, ..Default::default() };
-    let state = AppState::new(store, Protocol::load_dir(studies)?).await?.with_rendering(rendering).with_limits(limits);
+    let state = AppState::new(store, Protocol::load_dir(studies)?)
+        .await?
+        .with_rendering(rendering)
+        .with_limits(limits)
+        .with_frame_cache(frame_cache_bytes);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
     let addr = listener.local_addr()?;
-    tokio::spawn(serve_on(listener, state, std::future::pending()));
-    Ok((addr, dir))
+    tokio::spawn(serve_on(listener, state.clone(), std::future::pending()));
+    Ok((addr, dir, state))
 }
 
 /// Joins the demo study and completes the steps before its first query (the shared walk); the
 /// session token.
-async fn participant_at_query(http: &reqwest::Client, base: &str) -> anyhow::Result<String> {
+pub(crate) async fn participant_at_query(http: &reqwest::Client, base: &str) -> anyhow::Result<String> {
     use attune_http::participant::{CurrentStep, Joined};
     use attune_http::walk::{Move, Steady, next_move};
     let joined: Joined =
@@ -72,7 +77,7 @@ async fn participant_at_query(http: &reqwest::Client, base: &str) -> anyhow::Res
 }
 
 /// Opens the render stream and authenticates: the socket, or the server's refusal.
-async fn open(addr: std::net::SocketAddr, token: &str) -> anyhow::Result<Result<Ws, ServerMessage>> {
+pub(crate) async fn open(addr: std::net::SocketAddr, token: &str) -> anyhow::Result<Result<Ws, ServerMessage>> {
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/stream")).await?;
     if let tokio_tungstenite::MaybeTlsStream::Plain(tcp) = ws.get_ref() {
         tcp.set_nodelay(true)?;
@@ -88,7 +93,7 @@ async fn open(addr: std::net::SocketAddr, token: &str) -> anyhow::Result<Result<
 }
 
 /// Sends a view and waits for its picture: the frame's metadata and its size in bytes.
-async fn frame(ws: &mut Ws, view: Value) -> anyhow::Result<(FrameMeta, usize)> {
+pub(crate) async fn frame(ws: &mut Ws, view: Value) -> anyhow::Result<(FrameMeta, usize)> {
     ws.send(Message::text(view.to_string())).await?;
     let mut meta = None;
     loop {
@@ -130,7 +135,7 @@ async fn camera_to_frame(
     Ok((latencies, render_ms, bytes / n.max(1) as usize))
 }
 
-fn q(v: &[f64], p: f64) -> f64 {
+pub(crate) fn q(v: &[f64], p: f64) -> f64 {
     attune_study::stats::quantile_sorted(v, p).unwrap_or(0.0)
 }
 
@@ -140,7 +145,8 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
         Rendering::Ready { adapter, .. } => adapter.clone(),
         Rendering::Unavailable(hint) => bail!("no renderer: {hint}"),
     };
-    let (addr, dir) = server(&a.studies, rendering.clone()).await?;
+    // No frame cache: its views repeat, and what it measures is drawing them.
+    let (addr, dir, _state) = server(&a.studies, rendering.clone(), 0).await?;
     let base = format!("http://{addr}");
     let http = reqwest::Client::new();
     let token = participant_at_query(&http, &base).await?;
@@ -241,7 +247,7 @@ async fn health(addr: std::net::SocketAddr) -> anyhow::Result<f64> {
 }
 
 async fn bench_connections(a: BenchConnectionsArgs) -> anyhow::Result<()> {
-    let (addr, dir) = server(&a.studies, Rendering::Unavailable("not needed".into())).await?;
+    let (addr, dir, _state) = server(&a.studies, Rendering::Unavailable("not needed".into()), 0).await?;
     let measure = |n: u64, bar: indicatif::ProgressBar| async move {
         let mut l = Vec::new();
         for _ in 0..n {
