@@ -37,6 +37,12 @@ pub struct Limits {
     /// When every render place is taken, one whose stream has drawn nothing for this long gives
     /// way to a new stream (the longest idle first).
     pub stream_give_way_after: Duration,
+    /// Frames waiting for the render thread from which live views are drawn smaller, before
+    /// anyone's wait grows (0: never).
+    pub overload_backlog: usize,
+    /// Each side of a live view drawn under overload, as a share of the size asked for (the
+    /// browser scales the picture up; the frame says it was scaled).
+    pub overload_scale: f64,
 }
 
 impl Default for Limits {
@@ -52,6 +58,8 @@ impl Default for Limits {
             request_timeout: Duration::from_secs(45),
             stream_idle_timeout: Duration::from_secs(15 * 60),
             stream_give_way_after: Duration::from_secs(60),
+            overload_backlog: 6,
+            overload_scale: 0.5,
         }
     }
 }

@@ -82,6 +82,11 @@ impl FairQueue {
         job.format == ImageFormat::Png || u64::from(job.size.0) * u64::from(job.size.1) > self.pixel_budget
     }
 
+    /// Frames waiting to be drawn.
+    fn backlog(&self) -> usize {
+        self.state.lock().map(|t| t.waiting.values().map(|q| q.len()).sum()).unwrap_or(0)
+    }
+
     /// Queues a frame behind the viewer's others; `Err` once the render thread has stopped.
     fn push(&self, viewer: &str, job: RenderJob) -> Result<(), RenderJob> {
         let Ok(mut t) = self.state.lock() else { return Err(job) };
@@ -219,6 +224,25 @@ impl FrameLimits {
     }
 }
 
+/// The size to draw a live view of `size` at while `backlog` frames wait: smaller by
+/// `limits.overload_scale` a side from `limits.overload_backlog` on, so that under a launch's
+/// load every viewer gets a picture on time rather than a sharp one late; never below
+/// [`MIN_SIDE`] on the shorter side. Snapshots (PNG) are drawn as asked.
+pub fn overload_size(
+    size: (u32, u32),
+    format: ImageFormat,
+    backlog: usize,
+    limits: &crate::limits::Limits,
+) -> (u32, u32) {
+    let over = limits.overload_backlog > 0 && backlog >= limits.overload_backlog;
+    if !over || format != ImageFormat::Jpeg || limits.overload_scale >= 1.0 {
+        return size;
+    }
+    let (w, h) = (f64::from(size.0), f64::from(size.1));
+    let scale = limits.overload_scale.max(f64::from(MIN_SIDE) / w.min(h)).min(1.0);
+    ((w * scale).floor().max(1.0) as u32, (h * scale).floor().max(1.0) as u32)
+}
+
 /// Whether this server can draw.
 #[derive(Clone)]
 pub enum Rendering {
@@ -323,6 +347,14 @@ impl Rendering {
                 Rendering::Ready { queue, adapter, limits, thread: Arc::new(std::sync::Mutex::new(Some(handle))) }
             }
             Err(e) => Rendering::Unavailable(format!("could not start the render thread: {e}")),
+        }
+    }
+
+    /// Frames waiting for the render thread (0 without one).
+    pub fn backlog(&self) -> usize {
+        match self {
+            Rendering::Ready { queue, .. } => queue.backlog(),
+            Rendering::Unavailable(_) => 0,
         }
     }
 
@@ -654,6 +686,7 @@ async fn session(app: AppState, socket: WebSocket) {
         // Checked before any work, and the camera is kept only once a frame was drawn with it.
         let reply = async {
             let size = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
+            let size = overload_size(size, latest.format, app.rendering.backlog(), &app.limits);
             let next = view_camera(&latest, camera).map_err(Refusal::View)?;
             let (build, content) = match frame_of(&app, &viewer, &latest).await {
                 Ok(found) => found,
@@ -1029,6 +1062,22 @@ mod tests {
         assert!(cpu.fit(100, 900).unwrap_err().contains("elongated"));
         assert!(cpu.fit(800, 100).is_ok(), "8:1 is still a picture");
         const { assert!(FrameLimits::SOFTWARE.pixel_budget < FrameLimits::GPU.pixel_budget) };
+    }
+
+    #[test]
+    fn under_overload_live_views_are_drawn_smaller_and_snapshots_as_asked() {
+        let limits = crate::limits::Limits::default();
+        let (backlog, scale) = (limits.overload_backlog, limits.overload_scale);
+        assert!(backlog > 0 && scale < 1.0, "on by default");
+        let jpeg = ImageFormat::Jpeg;
+        assert_eq!(overload_size((960, 540), jpeg, backlog - 1, &limits), (960, 540), "below the backlog: as asked");
+        assert_eq!(overload_size((960, 540), jpeg, backlog, &limits), (480, 270), "half a side from it on");
+        assert_eq!(overload_size((960, 540), ImageFormat::Png, 100, &limits), (960, 540), "a snapshot as asked");
+        // never below the smallest side the stream draws, and the aspect kept
+        let (w, h) = overload_size((400, 225), jpeg, 100, &limits);
+        assert!(h >= MIN_SIDE && (f64::from(w) / f64::from(h) - 400.0 / 225.0).abs() < 0.02, "{w} x {h}");
+        let off = crate::limits::Limits { overload_backlog: 0, ..limits };
+        assert_eq!(overload_size((960, 540), jpeg, 1000, &off), (960, 540), "0: never");
     }
 
     #[tokio::test]

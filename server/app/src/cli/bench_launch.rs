@@ -36,6 +36,9 @@ pub struct BenchLaunchArgs {
     /// The server's frame cache (MB; 0: every view drawn afresh, as before the cache).
     #[arg(long, default_value_t = attune_http::FRAME_CACHE_BYTES >> 20)]
     pub frame_cache_mb: u64,
+    /// The server's `--overload-backlog` (0: live views always drawn at the size asked).
+    #[arg(long, default_value_t = attune_http::limits::Limits::default().overload_backlog as u64)]
+    pub overload_backlog: u64,
     /// Folder of study protocols (the demo study is used).
     #[arg(long, default_value = "studies")]
     pub studies: std::path::PathBuf,
@@ -66,15 +69,16 @@ async fn bench(a: BenchLaunchArgs) -> anyhow::Result<()> {
         bail!("no renderer on this machine: {why}");
     }
     println!(
-        "{} queries a participant, {} s a query, arrivals within {} s, frame cache {} MB, seed {}",
-        a.queries, a.query_seconds, a.arrival_seconds, a.frame_cache_mb, a.seed
+        "{} queries a participant, {} s a query, arrivals within {} s, frame cache {} MB, overload backlog {}, seed {}",
+        a.queries, a.query_seconds, a.arrival_seconds, a.frame_cache_mb, a.overload_backlog, a.seed
     );
     println!(
         "| participants | frames served/s | camera-to-frame p50 | p95 | p99 | answer ack p50 | p99 | cache hits |"
     );
     println!("|---|---|---|---|---|---|---|---|");
     for &n in &a.participants {
-        let (addr, dir, state) = server(&a.studies, rendering.clone(), a.frame_cache_mb << 20).await?;
+        let (addr, dir, state) =
+            server(&a.studies, rendering.clone(), a.frame_cache_mb << 20, a.overload_backlog as usize).await?;
         let tally = Arc::new(Mutex::new(Tally::default()));
         let started = Instant::now();
         let mut tasks = Vec::new();

@@ -37,13 +37,18 @@ pub(crate) async fn server(
     studies: &std::path::Path,
     rendering: Rendering,
     frame_cache_bytes: u64,
+    overload_backlog: usize,
 ) -> anyhow::Result<(std::net::SocketAddr, std::path::PathBuf, AppState)> {
     let dir = std::env::temp_dir().join(format!("attune-bench-stream-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let store = Store::open(&format!("sqlite://{}", dir.join("bench.db").display())).await?;
     // The default limits, but joins unlimited: every bench client joins from 127.0.0.1.
-    let limits =
-        attune_http::limits::Limits { joins_per_minute: 0, max_connections_per_address: 0, ..Default::default() };
+    let limits = attune_http::limits::Limits {
+        joins_per_minute: 0,
+        max_connections_per_address: 0,
+        overload_backlog,
+        ..Default::default()
+    };
     let state = AppState::new(store, Protocol::load_dir(studies)?)
         .await?
         .with_rendering(rendering)
@@ -145,8 +150,9 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
         Rendering::Ready { adapter, .. } => adapter.clone(),
         Rendering::Unavailable(hint) => bail!("no renderer: {hint}"),
     };
-    // No frame cache: its views repeat, and what it measures is drawing them.
-    let (addr, dir, _state) = server(&a.studies, rendering.clone(), 0).await?;
+    // No frame cache and no smaller frames under load: its views repeat, and what it measures
+    // is drawing them as asked.
+    let (addr, dir, _state) = server(&a.studies, rendering.clone(), 0, 0).await?;
     let base = format!("http://{addr}");
     let http = reqwest::Client::new();
     let token = participant_at_query(&http, &base).await?;
@@ -247,7 +253,7 @@ async fn health(addr: std::net::SocketAddr) -> anyhow::Result<f64> {
 }
 
 async fn bench_connections(a: BenchConnectionsArgs) -> anyhow::Result<()> {
-    let (addr, dir, _state) = server(&a.studies, Rendering::Unavailable("not needed".into()), 0).await?;
+    let (addr, dir, _state) = server(&a.studies, Rendering::Unavailable("not needed".into()), 0, 0).await?;
     let measure = |n: u64, bar: indicatif::ProgressBar| async move {
         let mut l = Vec::new();
         for _ in 0..n {

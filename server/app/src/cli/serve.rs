@@ -69,6 +69,14 @@ pub struct ServeArgs {
     /// Minutes a render stream may go without a message before it is closed.
     #[arg(long, env = "ATTUNE_STREAM_IDLE_MINUTES", default_value_t = 15, value_parser = clap::value_parser!(u64).range(1..=1440))]
     pub stream_idle_minutes: u64,
+    /// Frames waiting for the render thread from which live views are drawn smaller (0: never),
+    /// so that under a launch's load every viewer gets a picture on time.
+    #[arg(long, env = "ATTUNE_OVERLOAD_BACKLOG", default_value_t = 6, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+    pub overload_backlog: u64,
+    /// Each side of a live view drawn under overload, as a share of the size asked for (0.25 to
+    /// 1; the browser scales the picture up).
+    #[arg(long, env = "ATTUNE_OVERLOAD_SCALE", default_value_t = 0.5, value_parser = parse_scale)]
+    pub overload_scale: f64,
     /// Megabytes of drawn frames kept for every viewer (least recently used out first); 0 draws
     /// every view afresh.
     #[arg(long, env = "ATTUNE_FRAME_CACHE_MB", default_value_t = attune_http::FRAME_CACHE_BYTES >> 20, value_parser = clap::value_parser!(u64).range(0..=65_536))]
@@ -77,6 +85,14 @@ pub struct ServeArgs {
     /// RUST_LOG's to say (default `info`; `tower_http=debug` adds one line per response).
     #[arg(long, env = "ATTUNE_LOG_FORMAT", value_enum, default_value = "text")]
     pub log_format: LogFormat,
+}
+
+fn parse_scale(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.25..=1.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} is outside 0.25..=1")),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 /// How `serve` writes its log.
@@ -152,6 +168,8 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         streams_per_token: args.streams_per_token as usize,
         max_streams: args.max_streams as usize,
         stream_give_way_after: std::time::Duration::from_secs(args.stream_give_way_s),
+        overload_backlog: args.overload_backlog as usize,
+        overload_scale: args.overload_scale,
         max_connections: args.max_connections as usize,
         max_connections_per_address: args.max_connections_per_address as usize,
         header_read_timeout: std::time::Duration::from_secs(args.header_timeout_s),
