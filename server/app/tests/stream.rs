@@ -270,7 +270,8 @@ async fn a_view_drawn_once_is_sent_again_from_the_frame_cache_and_a_changed_one_
     let scratch = temp_dir("frame-cache");
     let frames = |cache_mb: &str| {
         let db = format!("sqlite://{}", scratch.path().join(format!("cache-{cache_mb}.db")).display());
-        let server = common::serve(&db, &[("ATTUNE_FRAME_CACHE_MB", cache_mb)]);
+        // Nothing drawn ahead: which views are drawn is this test's to say.
+        let server = common::serve(&db, &[("ATTUNE_FRAME_CACHE_MB", cache_mb), ("ATTUNE_DRAW_AHEAD", "0")]);
         async move {
             let token = participant_at_first_query(&server.url).await;
             let (mut ws, _) = connect(&server.url, &token).await;
@@ -304,4 +305,72 @@ async fn a_view_drawn_once_is_sent_again_from_the_frame_cache_and_a_changed_one_
         drawn.iter().map(|f| f.0.render_ms).collect::<Vec<_>>()
     );
     assert_eq!(drawn[2].1, drawn[0].1);
+}
+
+/// The server's render load as the console reads it.
+async fn server_load(url: &str, researcher: &str) -> attune_http::researcher::ServerLoad {
+    let r = reqwest::Client::new()
+        .get(format!("{url}/api/researcher/server"))
+        .bearer_auth(researcher)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(r.status(), 200);
+    r.json().await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_other_state_and_the_next_querys_views_are_drawn_ahead_while_the_participant_looks() {
+    let scratch = temp_dir("draw-ahead");
+    let db = format!("sqlite://{}", scratch.path().join("a.db").display());
+    let server = common::serve(&db, &[]);
+    let researcher = common::researcher_token(&db);
+    let token = participant_at_first_query(&server.url).await;
+    let (mut ws, _) = connect(&server.url, &token).await;
+    let state = |seq: u64, which: u8| json!({ "seq": seq, "show": { "kind": "state", "which": which }, "preset": "front", "width": 320, "height": 180 });
+    let (first, _) = view(&mut ws, state(1, 1)).await.unwrap();
+    assert!(first.render_ms > 0.0, "state 1 is drawn for the participant");
+    // The participant looks at state 1 and asks for nothing: in the idle render time the server
+    // draws state 2 at this camera and the next query's two states at the front camera (the same
+    // camera here, so three frames).
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    let load = loop {
+        let load = server_load(&server.url, &researcher).await;
+        if load.render.drawn_ahead >= 3 || std::time::Instant::now() > deadline {
+            break load;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    };
+    assert_eq!(load.render.drawn_ahead, 3, "{load:?}");
+    assert_eq!(load.frame_cache.held_ahead, 3, "{load:?}");
+    assert_eq!(load.render.drawn, 1, "only state 1 was drawn for a viewer: {load:?}");
+    assert_eq!(load.render.backlog, 0);
+    assert_eq!(load.render_streams, 1);
+    // state 2 is then sent from the cache, as the other state would have been drawn
+    let (second, picture) = view(&mut ws, state(2, 2)).await.unwrap();
+    assert_eq!(second.render_ms, 0.0, "state 2 was drawn ahead: {second:?}");
+    assert_eq!(&picture[..2], &[0xFF, 0xD8], "a JPEG");
+    // answered, the next query's state 1 at the front camera is there too
+    let http = reqwest::Client::new();
+    let query: attune_http::participant::QueryView = http
+        .get(format!("{}/api/session/query", server.url))
+        .bearer_auth(&token)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let body = attune_http::walk::answer_body(&query, attune_sim::Answer::Equal, 2000);
+    let r =
+        http.post(format!("{}/api/session/answer", server.url)).bearer_auth(&token).json(&body).send().await.unwrap();
+    assert_eq!(r.status(), 200);
+    let (next, next_picture) = view(&mut ws, state(3, 1)).await.unwrap();
+    assert_eq!(next.render_ms, 0.0, "the next query's state 1 was drawn ahead: {next:?}");
+    assert_ne!(next_picture, picture, "another query, another picture");
+    let load = server_load(&server.url, &researcher).await;
+    assert_eq!(load.frame_cache.ahead_used, 2, "two of the three frames drawn ahead were asked for: {load:?}");
+    // a viewer who is not a researcher gets no load figures
+    let r = http.get(format!("{}/api/researcher/server", server.url)).bearer_auth(&token).send().await.unwrap();
+    assert_eq!(r.status(), 401);
 }

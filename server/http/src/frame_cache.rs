@@ -98,7 +98,7 @@ impl FrameContent {
 }
 
 /// What the cache holds and has done since the server started.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, utoipa::ToSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct FrameCacheStats {
     /// Frames held.
     pub frames: u64,
@@ -112,11 +112,17 @@ pub struct FrameCacheStats {
     pub misses: u64,
     /// Frames evicted to stay within the bound.
     pub evictions: u64,
+    /// Frames drawn ahead of anyone asking (the other state at the camera in use, the next
+    /// query's front views) and held.
+    pub held_ahead: u64,
+    /// Of those, frames a viewer then asked for (a hit on a frame drawn ahead, counted once).
+    pub ahead_used: u64,
 }
 
 #[derive(Default)]
 struct Held {
-    frames: HashMap<FrameKey, (Bytes, u64)>,
+    /// Each frame, when it was last used, and whether it was drawn ahead and not yet asked for.
+    frames: HashMap<FrameKey, (Bytes, u64, bool)>,
     /// Frames by last use, oldest first.
     by_use: BTreeMap<u64, FrameKey>,
     clock: u64,
@@ -142,41 +148,61 @@ impl FrameCache {
         let mut h = self.held.lock().unwrap_or_else(|p| p.into_inner());
         h.clock += 1;
         let now = h.clock;
-        let Some((bytes, used)) = h.frames.get_mut(key) else {
+        let Some((bytes, used, ahead)) = h.frames.get_mut(key) else {
             h.stats.misses += 1;
             return None;
         };
-        let (bytes, before) = (bytes.clone(), std::mem::replace(used, now));
+        let (bytes, before, first_use_ahead) =
+            (bytes.clone(), std::mem::replace(used, now), std::mem::replace(ahead, false));
         h.by_use.remove(&before);
         h.by_use.insert(now, *key);
         h.stats.hits += 1;
+        h.stats.ahead_used += u64::from(first_use_ahead);
         Some(bytes)
+    }
+
+    /// Whether `key`'s frame is held; neither a hit nor a miss, and its place in the order of
+    /// use is kept (asked by the render thread before it draws a frame ahead).
+    pub fn contains(&self, key: &FrameKey) -> bool {
+        self.held.lock().unwrap_or_else(|p| p.into_inner()).frames.contains_key(key)
+    }
+
+    /// Holds a frame drawn ahead of anyone asking for it, as [`FrameCache::insert`] does,
+    /// counted apart so that the console can say how many were then used.
+    pub fn insert_ahead(&self, key: FrameKey, bytes: Bytes) {
+        self.put(key, bytes, true);
     }
 
     /// Holds `bytes` as the frame for `key`, evicting the least recently used frames until it
     /// fits; a frame larger than the whole bound is not held.
     pub fn insert(&self, key: FrameKey, bytes: Bytes) {
+        self.put(key, bytes, false);
+    }
+
+    /// Holds the frame unless it is larger than the whole bound.
+    fn put(&self, key: FrameKey, bytes: Bytes, ahead: bool) {
         let mut h = self.held.lock().unwrap_or_else(|p| p.into_inner());
         let size = bytes.len() as u64;
         if size > h.stats.capacity_bytes {
             return;
         }
-        if let Some((old, used)) = h.frames.remove(&key) {
+        if let Some((old, used, _)) = h.frames.remove(&key) {
             h.by_use.remove(&used);
             h.stats.bytes -= old.len() as u64;
         }
         while h.stats.bytes + size > h.stats.capacity_bytes {
             let Some((_, oldest)) = h.by_use.pop_first() else { break };
-            if let Some((old, _)) = h.frames.remove(&oldest) {
+            if let Some((old, _, _)) = h.frames.remove(&oldest) {
                 h.stats.bytes -= old.len() as u64;
                 h.stats.evictions += 1;
             }
         }
         h.clock += 1;
         let now = h.clock;
-        h.frames.insert(key, (bytes, now));
+        h.frames.insert(key, (bytes, now, ahead));
         h.by_use.insert(now, key);
         h.stats.bytes += size;
+        h.stats.held_ahead += u64::from(ahead);
     }
 
     /// Writes what it holds and has done to the log, saying `when`.
@@ -191,6 +217,8 @@ impl FrameCache {
             misses = s.misses,
             hit_rate = s.hits as f64 / lookups as f64,
             evictions = s.evictions,
+            held_ahead = s.held_ahead,
+            ahead_used = s.ahead_used,
             "frame cache {when}"
         );
     }
@@ -309,6 +337,15 @@ mod tests {
             assert!(cache.stats().bytes <= 100);
         }
         assert!(cache.get(&key(199)).is_some(), "the newest is held");
+        // a frame drawn ahead: held like any other, counted once when it is first asked for;
+        // asking whether it is held is neither a hit nor a miss
+        let (hits, misses) = (cache.stats().hits, cache.stats().misses);
+        cache.insert_ahead(key(500), frame(5));
+        assert!(cache.contains(&key(500)) && !cache.contains(&key(501)));
+        assert_eq!((cache.stats().hits, cache.stats().misses), (hits, misses));
+        assert!(cache.get(&key(500)).is_some() && cache.get(&key(500)).is_some());
+        let s = cache.stats();
+        assert_eq!((s.held_ahead, s.ahead_used), (1, 1));
         // a zero bound caches nothing
         let off = FrameCache::new(0);
         off.insert(key(1), frame(1));

@@ -182,6 +182,8 @@ pub struct AppState {
     pub choosing: active::Choosing,
     /// Frames already drawn, for every viewer ([`frame_cache`]).
     pub frames: Arc<frame_cache::FrameCache>,
+    /// When this process began serving: the console's rates are counts over time since.
+    pub started: std::time::Instant,
 }
 
 /// The frame cache's bound unless `serve --frame-cache-mb` says: 256 MB, about 5,000 live frames
@@ -217,6 +219,7 @@ impl AppState {
             streams: Arc::new(limits::StreamSlots::default()),
             choosing: active::Choosing::new(std::thread::available_parallelism().map_or(1, |n| n.get())),
             frames: Arc::new(frame_cache::FrameCache::new(FRAME_CACHE_BYTES)),
+            started: std::time::Instant::now(),
         })
     }
 

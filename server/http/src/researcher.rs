@@ -49,6 +49,42 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(new_resume_code))
         .routes(routes!(erase))
         .routes(routes!(open_pilot, erase_pilots))
+        .routes(routes!(server_load))
+}
+
+/// What this server process is doing for everyone's views: the render thread's load, the frame
+/// cache, the open render streams. Counters run from the process's start; the console shows
+/// rates from the difference between two polls.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ServerLoad {
+    /// Milliseconds since this process began serving, when these figures were read.
+    pub uptime_ms: u64,
+    /// The render thread.
+    pub render: crate::stream::RenderLoad,
+    /// The frames drawn once and sent to every viewer of them.
+    pub frame_cache: crate::frame_cache::FrameCacheStats,
+    /// Render streams open now, and the most this server holds.
+    pub render_streams: usize,
+    /// The most render streams this server holds.
+    pub max_render_streams: usize,
+    /// From this many views waiting, live views are drawn smaller (0: never).
+    pub overload_backlog: usize,
+}
+
+/// The render load of this server process (the researcher's console shows it during a launch).
+/// Any researcher token may read it: it says how busy the server is, nothing of any study's
+/// participants, and costs two locks and a few counters.
+#[utoipa::path(get, path = "/api/researcher/server", tag = "researcher", security(("researcher" = [])),
+    responses((status = OK, description = "The render load, the frame cache and the open streams", body = ServerLoad)))]
+async fn server_load(State(app): State<AppState>, _researcher: Researcher) -> Json<ServerLoad> {
+    Json(ServerLoad {
+        uptime_ms: app.started.elapsed().as_millis() as u64,
+        render: app.rendering.load(),
+        frame_cache: app.frames.stats(),
+        render_streams: app.streams.open(crate::limits::StreamKind::Render),
+        max_render_streams: app.limits.max_streams,
+        overload_backlog: app.limits.overload_backlog,
+    })
 }
 
 /// The studies this server runs, and what the asking token may do in them.

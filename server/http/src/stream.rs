@@ -29,7 +29,7 @@
 
 use crate::AppState;
 use crate::error::AppError;
-use crate::frame_cache::FrameContent;
+use crate::frame_cache::{FrameCache, FrameContent, FrameKey};
 use attune_learn::CalibratedFeature;
 use attune_render::{Camera, CameraPreset, Frame, RenderError, Renderer};
 use attune_sim::visualisation_set;
@@ -52,11 +52,50 @@ pub const SNAPSHOT_EVERY: std::time::Duration = std::time::Duration::from_secs(1
 /// The frames waiting for the render thread, by viewer, taken in turns. Each socket has at most
 /// one frame waiting (it awaits the reply before it asks again) and sockets are counted per
 /// viewer and in all ([`crate::limits`]), so the queue is bounded by the stream limits.
+///
+/// Beside the viewers' turns, a lane of frames drawn ahead ([`FairQueue::push_ahead`]): views a
+/// participant is likely to ask for next, drawn into the frame cache only when no viewer has a
+/// frame waiting, so that idle render time is spent and nobody's wait grows by more than the one
+/// frame that may be in hand when a view arrives.
 pub struct FairQueue {
     state: std::sync::Mutex<Turns>,
     ready: std::sync::Condvar,
     /// Frames above this many pixels count as snapshots.
     pixel_budget: u64,
+    /// What the render thread has done, for the researcher's console.
+    load: RenderCounters,
+}
+
+/// What the render thread has done since the server started: read by the console, which shows
+/// rates from the difference between two polls.
+#[derive(Default)]
+struct RenderCounters {
+    drawn: std::sync::atomic::AtomicU64,
+    drawn_ahead: std::sync::atomic::AtomicU64,
+    busy_us: std::sync::atomic::AtomicU64,
+    ahead_dropped: std::sync::atomic::AtomicU64,
+}
+
+/// The render thread's load, as the researcher's console shows it (`GET /api/researcher/server`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RenderLoad {
+    /// Whether this server draws at all.
+    pub rendering: bool,
+    /// Views waiting for the render thread now (from `overload_backlog` of them on, live views
+    /// are drawn smaller).
+    pub backlog: u64,
+    /// Frames drawn ahead waiting for idle render time now.
+    pub ahead_waiting: u64,
+    /// Frames drawn for viewers since the server started.
+    pub drawn: u64,
+    /// Frames drawn ahead (into the frame cache) since the server started.
+    pub drawn_ahead: u64,
+    /// Frames to be drawn ahead that were dropped, older than the lane's bound, before any idle
+    /// time came.
+    pub ahead_dropped: u64,
+    /// Milliseconds the render thread spent drawing since the server started: its share of the
+    /// time between two polls is how busy it was.
+    pub busy_ms: u64,
 }
 
 #[derive(Default)]
@@ -70,12 +109,19 @@ struct Turns {
     /// line once that frame is done, behind any viewer that arrived meanwhile (re-queued at
     /// once, it would go again before them).
     in_hand: Option<String>,
+    /// Frames to draw ahead, oldest first, each into the frame cache under its key.
+    ahead: std::collections::VecDeque<(FrameKey, RenderJob)>,
     stopped: bool,
 }
 
 impl FairQueue {
     fn new(pixel_budget: u64) -> FairQueue {
-        FairQueue { state: Default::default(), ready: std::sync::Condvar::new(), pixel_budget }
+        FairQueue {
+            state: Default::default(),
+            ready: std::sync::Condvar::new(),
+            pixel_budget,
+            load: RenderCounters::default(),
+        }
     }
 
     fn is_snapshot(&self, job: &RenderJob) -> bool {
@@ -102,13 +148,56 @@ impl FairQueue {
         Ok(())
     }
 
+    /// Queues a frame to draw ahead, into the frame cache under `key`, when the render thread
+    /// has nothing else to do: at most `bound` wait (the oldest is dropped for a new one, being
+    /// the least likely still to be asked for), and a key already waiting is not queued twice.
+    /// False when it was not queued.
+    fn push_ahead(&self, key: FrameKey, job: RenderJob, bound: usize) -> bool {
+        let Ok(mut t) = self.state.lock() else { return false };
+        if t.stopped || bound == 0 || t.ahead.iter().any(|(k, _)| *k == key) {
+            return false;
+        }
+        while t.ahead.len() >= bound {
+            t.ahead.pop_front();
+            self.load.ahead_dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+        t.ahead.push_back((key, job));
+        self.ready.notify_one();
+        true
+    }
+
+    /// The render thread's load now.
+    fn load(&self) -> RenderLoad {
+        use std::sync::atomic::Ordering::Relaxed;
+        let (backlog, ahead_waiting) = self
+            .state
+            .lock()
+            .map(|t| (t.waiting.values().map(|q| q.len() as u64).sum(), t.ahead.len() as u64))
+            .unwrap_or_default();
+        RenderLoad {
+            rendering: true,
+            backlog,
+            ahead_waiting,
+            drawn: self.load.drawn.load(Relaxed),
+            drawn_ahead: self.load.drawn_ahead.load(Relaxed),
+            ahead_dropped: self.load.ahead_dropped.load(Relaxed),
+            busy_ms: self.load.busy_us.load(Relaxed) / 1000,
+        }
+    }
+
     /// The next frame to draw (blocking the render thread), `None` once stopped: the first
-    /// viewer in turn whose frame may be drawn now goes, then to the back of the line.
+    /// viewer in turn whose frame may be drawn now goes, then to the back of the line; a frame
+    /// ahead only when no viewer has one waiting (not even a snapshot held back by its pace).
     fn pop(&self) -> Option<RenderJob> {
         let mut t = self.state.lock().ok()?;
         loop {
             if t.stopped {
                 return None;
+            }
+            if t.waiting.is_empty()
+                && let Some((_, job)) = t.ahead.pop_front()
+            {
+                return Some(job);
             }
             if let Some(viewer) = t.in_hand.take()
                 && t.waiting.contains_key(&viewer)
@@ -155,6 +244,7 @@ impl FairQueue {
             // Their senders hear that the thread has stopped.
             t.waiting.clear();
             t.order.clear();
+            t.ahead.clear();
         }
         self.ready.notify_all();
     }
@@ -268,7 +358,15 @@ pub struct RenderJob {
     camera: Camera,
     size: (u32, u32),
     format: ImageFormat,
-    reply: oneshot::Sender<Result<RenderedFrame, String>>,
+    reply: Reply,
+}
+
+/// Where a drawn frame goes.
+enum Reply {
+    /// To the stream waiting for it.
+    Viewer(oneshot::Sender<Result<RenderedFrame, String>>),
+    /// Into the frame cache, drawn ahead of anyone asking.
+    Ahead(Arc<FrameCache>, FrameKey),
 }
 
 /// A drawn and encoded frame.
@@ -313,8 +411,11 @@ impl Rendering {
         let jobs = queue.clone();
         let spawned = std::thread::Builder::new().name("render".into()).spawn(move || {
             while let Some(job) = jobs.pop() {
-                if job.reply.is_closed() {
-                    continue; // the client left while the job waited
+                match &job.reply {
+                    Reply::Viewer(r) if r.is_closed() => continue, // the client left while the job waited
+                    // Asked for (and drawn) meanwhile by a viewer.
+                    Reply::Ahead(cache, key) if cache.contains(key) => continue,
+                    _ => {}
                 }
                 let start = std::time::Instant::now();
                 // A panic in one frame (say, a stored model whose weights do not fit its layers)
@@ -334,9 +435,23 @@ impl Rendering {
                     tracing::error!("a frame panicked while being built or drawn");
                     Err("this view could not be drawn; the problem was logged".into())
                 });
-                let rendered =
-                    result.map(|bytes| RenderedFrame { bytes, render_ms: start.elapsed().as_secs_f64() * 1e3 });
-                let _ = job.reply.send(rendered);
+                let took = start.elapsed();
+                jobs.load.busy_us.fetch_add(took.as_micros() as u64, std::sync::atomic::Ordering::Relaxed);
+                match job.reply {
+                    Reply::Viewer(reply) => {
+                        jobs.load.drawn.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        let rendered = result.map(|bytes| RenderedFrame { bytes, render_ms: took.as_secs_f64() * 1e3 });
+                        let _ = reply.send(rendered);
+                    }
+                    Reply::Ahead(cache, key) => {
+                        jobs.load.drawn_ahead.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        // A frame that could not be drawn is the viewer's to hear about, if it
+                        // is ever asked for.
+                        if let Ok(bytes) = result {
+                            cache.insert_ahead(key, axum::body::Bytes::from(bytes));
+                        }
+                    }
+                }
             }
             // Tearing the device down at exit races Mesa's own EGL clean-up (registered with
             // atexit) and can crash the exiting process; the OS reclaims everything anyway.
@@ -350,12 +465,38 @@ impl Rendering {
         }
     }
 
-    /// Frames waiting for the render thread (0 without one).
+    /// Frames waiting for the render thread (0 without one); frames drawn ahead do not count.
     pub fn backlog(&self) -> usize {
         match self {
             Rendering::Ready { queue, .. } => queue.backlog(),
             Rendering::Unavailable(_) => 0,
         }
+    }
+
+    /// The render thread's load ([`RenderLoad::rendering`] false without one).
+    pub fn load(&self) -> RenderLoad {
+        match self {
+            Rendering::Ready { queue, .. } => queue.load(),
+            Rendering::Unavailable(_) => RenderLoad::default(),
+        }
+    }
+
+    /// Draws `build` from `camera` at `size` in `format` into `cache` in idle render time,
+    /// unless the cache holds it already (see [`FairQueue::push_ahead`] for `bound`).
+    pub fn draw_ahead(
+        &self,
+        cache: &Arc<FrameCache>,
+        build: Build,
+        (camera, size, format): (Camera, (u32, u32), ImageFormat),
+        key: FrameKey,
+        bound: usize,
+    ) {
+        let Rendering::Ready { queue, .. } = self else { return };
+        if bound == 0 || cache.contains(&key) {
+            return;
+        }
+        let job = RenderJob { build, camera, size, format, reply: Reply::Ahead(cache.clone(), key) };
+        queue.push_ahead(key, job, bound);
     }
 
     /// Stops the render thread and waits for it (call before the process exits): frames asked
@@ -384,7 +525,7 @@ impl Rendering {
         };
         let (reply, answer) = oneshot::channel();
         queue
-            .push(viewer, RenderJob { build, camera, size, format, reply })
+            .push(viewer, RenderJob { build, camera, size, format, reply: Reply::Viewer(reply) })
             .map_err(|_| "the render thread has stopped".to_string())?;
         answer.await.map_err(|_| "the render thread has stopped".to_string())?
     }
@@ -569,6 +710,10 @@ pub struct FrameMeta {
     /// The size asked for, when it was not the size drawn.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub requested: Option<RequestedSize>,
+    /// True when the frame was drawn smaller because the render thread was overloaded: the same
+    /// view asked for later may be drawn sharper, so a browser should not keep this one for it.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub reduced: bool,
 }
 
 /// A view's size as the client asked for it.
@@ -638,6 +783,12 @@ async fn session(app: AppState, socket: WebSocket) {
     // Only a drawn frame keeps the stream open: views that are refused (nothing to show at this
     // step, a model that is not theirs) do not hold a place for ever.
     let mut idle_until = tokio::time::Instant::now() + idle;
+    // The views to draw ahead once the viewer settles (no new view for AHEAD_AFTER), with the
+    // size and format of the last frame: during a drag every frame has a camera of its own, and
+    // drawing the other state at each would spend the render thread on pictures nobody sees.
+    let mut ahead: Vec<Ahead> = Vec::new();
+    let mut ahead_of: (Camera, (u32, u32), ImageFormat) = (camera, (0, 0), ImageFormat::Jpeg);
+    let mut ahead_at = tokio::time::Instant::now();
     let mut recheck = tokio::time::interval(crate::participant::CREDENTIAL_RECHECK);
     recheck.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     recheck.tick().await;
@@ -666,6 +817,18 @@ async fn session(app: AppState, socket: WebSocket) {
                 }
                 continue;
             },
+            _ = tokio::time::sleep_until(ahead_at), if !ahead.is_empty() => {
+                let (at, size, format) = ahead_of;
+                for a in ahead.drain(..) {
+                    let camera = match a.camera {
+                        AheadCamera::InUse => at,
+                        AheadCamera::Front => CameraPreset::Front.camera(),
+                    };
+                    let key = a.content.view(&camera, size, format);
+                    app.rendering.draw_ahead(&app.frames, a.build, (camera, size, format), key, app.limits.draw_ahead);
+                }
+                continue;
+            },
             _ = app.stopping() => {
                 let message = "the server is restarting; reconnect";
                 let retry_ms = crate::participant::RECONNECT_AFTER.as_millis() as u64;
@@ -676,6 +839,8 @@ async fn session(app: AppState, socket: WebSocket) {
             }
         };
         let Some(mut latest) = next else { return };
+        // A new view: what was to be drawn ahead of the last one is for the viewer's next pause.
+        ahead.clear();
         while let Some(Some(message)) = rx.next().now_or_never() {
             match read(message, &mut tx).await {
                 Read::View(v) => latest = v,
@@ -685,10 +850,10 @@ async fn session(app: AppState, socket: WebSocket) {
         }
         // Checked before any work, and the camera is kept only once a frame was drawn with it.
         let reply = async {
-            let size = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
-            let size = overload_size(size, latest.format, app.rendering.backlog(), &app.limits);
+            let fitted = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
+            let size = overload_size(fitted, latest.format, app.rendering.backlog(), &app.limits);
             let next = view_camera(&latest, camera).map_err(Refusal::View)?;
-            let (build, content) = match frame_of(&app, &viewer, &latest).await {
+            let Framed { build, content, ahead: around } = match frame_of(&app, &viewer, &latest).await {
                 Ok(found) => found,
                 Err(m) => {
                     slot = None;
@@ -717,12 +882,15 @@ async fn session(app: AppState, socket: WebSocket) {
                 s.used();
             }
             camera = next;
-            Ok::<_, Refusal>((frame, size))
+            ahead = around;
+            ahead_of = (next, size, latest.format);
+            Ok::<_, Refusal>((frame, size, size != fitted))
         }
         .await;
         let ok = match reply {
-            Ok(((bytes, render_ms), (width, height))) => {
+            Ok(((bytes, render_ms), (width, height), reduced)) => {
                 idle_until = tokio::time::Instant::now() + idle;
+                ahead_at = tokio::time::Instant::now() + AHEAD_AFTER;
                 let clamped = (i64::from(width), i64::from(height)) != (latest.width, latest.height);
                 let meta = ServerMessage::Frame(FrameMeta {
                     seq: latest.seq,
@@ -733,6 +901,7 @@ async fn session(app: AppState, socket: WebSocket) {
                     render_ms,
                     clamped,
                     requested: clamped.then_some(RequestedSize { width: latest.width, height: latest.height }),
+                    reduced,
                 });
                 // Both messages in one write: a small write followed by another would wait on
                 // the client's delayed ACK (Nagle), adding ~40 ms to every frame.
@@ -866,18 +1035,66 @@ async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
 
 type Build = Box<dyn FnOnce() -> Result<Frame, String> + Send>;
 
+/// How long a viewer must ask for nothing new before the views it is likely to ask for next are
+/// drawn ahead: longer than the gap between two frames of a drag, shorter than the time it takes
+/// to read the question and press a key.
+pub const AHEAD_AFTER: std::time::Duration = std::time::Duration::from_millis(150);
+
+/// What a view draws, and what its viewer is likely to ask for next.
+struct Framed {
+    build: Build,
+    /// What the frame shows, for the frame cache.
+    content: FrameContent,
+    /// Views to draw ahead, in idle render time, once the viewer settles.
+    ahead: Vec<Ahead>,
+}
+
+/// A view to draw ahead at the size and format of the last frame.
+struct Ahead {
+    build: Build,
+    content: FrameContent,
+    camera: AheadCamera,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum AheadCamera {
+    /// The camera of the frame just drawn: the other state, toggled to next; the next query's
+    /// state 1, where this participant's browser starts it.
+    InUse,
+    /// The front camera, where a query starts for a participant who did not move it: in a
+    /// uniform round every participant's front views of query k are one picture.
+    Front,
+}
+
+impl Framed {
+    fn alone((build, content): (Build, FrameContent)) -> Framed {
+        Framed { build, content, ahead: Vec::new() }
+    }
+}
+
+/// A query state's frame: what it draws and shows.
+fn state_view(
+    env: attune_sim::Environment,
+    state: attune_sim::SampledState,
+    hidden: &[attune_sim::SceneObject],
+) -> (Build, FrameContent) {
+    let content = FrameContent::state(env, &state, hidden);
+    let hidden = hidden.to_vec();
+    (Box::new(move || Ok(view::state_frame(env, &state, &hidden))), content)
+}
+
 /// What to draw for a view, checked against who asks: a participant sees only their own current
 /// query and their own models, in their order. With it, what the frame shows, for the frame
-/// cache.
-async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<(Build, FrameContent), String> {
+/// cache, and what to draw ahead.
+async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Framed, String> {
     match (viewer, &v.show) {
         (Viewer::Participant(s), Show::State { which }) => {
             let progress = app.progress(s).await.map_err(|e| e.public_message())?;
             // An attention check shows the pair of the query answered just before it.
-            let (round, index) = match current_step(&s.study.protocol, &s.condition, &progress) {
-                Step::Query { round, index } => (round, index),
+            let (round, index, query) = match current_step(&s.study.protocol, &s.condition, &progress) {
+                Step::Query { round, index } => (round, index, true),
                 Step::AttentionCheck { round, check } => {
-                    (round, s.study.protocol.rounds[round].attention_checks[check].after.saturating_sub(1))
+                    (round, s.study.protocol.rounds[round].attention_checks[check].after.saturating_sub(1), false)
                 }
                 _ => return Err("the current step is not a query".into()),
             };
@@ -886,15 +1103,24 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<(B
                 None => Vec::new(),
             };
             let pair = s.study.pair_at(round, index, &choices).ok_or("the query is not served yet")?;
-            let state = match which {
-                1 => pair.0,
-                2 => pair.1,
+            let (state, other) = match which {
+                1 => (pair.0, pair.1),
+                2 => (pair.1, pair.0),
                 _ => return Err("which: must be 1 or 2".into()),
             };
             let r = &s.study.protocol.rounds[round];
-            let (env, hidden) = (r.environment, r.hidden.clone());
-            let content = FrameContent::state(env, &state, &hidden);
-            Ok((Box::new(move || Ok(view::state_frame(env, &state, &hidden))), content))
+            let (build, content) = state_view(r.environment, state, &r.hidden);
+            // Next: the other state at this camera; while this query is answered, the next one's
+            // (known already in a uniform round, or once an active round has chosen it).
+            let (b, c) = state_view(r.environment, other, &r.hidden);
+            let mut ahead = vec![Ahead { build: b, content: c, camera: AheadCamera::InUse }];
+            if let Some(next) = s.study.pair_at(round, index + 1, &choices).filter(|_| query) {
+                for (state, camera) in [(next.0, AheadCamera::InUse), (next.0, AheadCamera::Front), (next.1, AheadCamera::Front)] {
+                    let (build, content) = state_view(r.environment, state, &r.hidden);
+                    ahead.push(Ahead { build, content, camera });
+                }
+            }
+            Ok(Framed { build, content, ahead })
         }
         (Viewer::Participant(s), Show::Model { position: Some(k), context, .. }) => {
             let progress = app.progress(s).await.map_err(|e| e.public_message())?;
@@ -911,7 +1137,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<(B
                     Some(app.store.model(s.participant.id, r, *n as i64).await.map_err(|e| AppError::from(e).public_message())?.ok_or("the model is not trained yet")?)
                 }
             };
-            feature_build(&s.study, round, model, *context)
+            feature_build(&s.study, round, model, *context).map(Framed::alone)
         }
         (Viewer::Researcher(r), Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
@@ -927,13 +1153,13 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<(B
                 .ok_or_else(|| format!("participant: no participant {number}"))?;
             let model = app.store.model(p.id, round, *n).await.map_err(|e| AppError::from(e).public_message())?;
             let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
-            feature_build(&study, k, Some(model), *context)
+            feature_build(&study, k, Some(model), *context).map(Framed::alone)
         }
         (Viewer::Researcher(r), Show::Base { study: slug, round, context }) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
             let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
-            feature_build(&study, k, None, *context)
+            feature_build(&study, k, None, *context).map(Framed::alone)
         }
         (Viewer::Participant(_), _) => Err("show: a participant may view `state` or `model` with a position".into()),
         (Viewer::Researcher(_), _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context) or `base` (study, round, context)".into()),
@@ -991,7 +1217,67 @@ mod tests {
     fn job(width: u32, format: ImageFormat) -> (RenderJob, oneshot::Receiver<Result<RenderedFrame, String>>) {
         let (reply, rx) = oneshot::channel();
         let build: Build = Box::new(|| Err("not drawn in this test".into()));
+        let reply = Reply::Viewer(reply);
         (RenderJob { build, camera: CameraPreset::Front.camera(), size: (width, width / 2), format, reply }, rx)
+    }
+
+    /// A frame to draw ahead, into `cache`, told apart by its width; and its key.
+    fn ahead(width: u32, cache: &Arc<FrameCache>) -> (FrameKey, RenderJob) {
+        let camera = CameraPreset::Front.camera();
+        let key = FrameContent::feature("s", "r", None, f64::from(width)).view(&camera, (width, 8), ImageFormat::Jpeg);
+        let build: Build = Box::new(|| Err("not drawn in this test".into()));
+        let reply = Reply::Ahead(cache.clone(), key);
+        (key, RenderJob { build, camera, size: (width, 8), format: ImageFormat::Jpeg, reply })
+    }
+
+    #[test]
+    fn frames_drawn_ahead_wait_for_idle_render_time_and_never_go_before_a_waiting_viewer() {
+        let q = FairQueue::new(FrameLimits::SOFTWARE.pixel_budget);
+        let cache = Arc::new(FrameCache::new(1 << 20));
+        for w in [101, 102, 103] {
+            let (key, j) = ahead(w, &cache);
+            assert!(q.push_ahead(key, j, 8));
+        }
+        let (key, j) = ahead(101, &cache);
+        assert!(!q.push_ahead(key, j, 8), "a key already waiting is not queued twice");
+        assert_eq!(q.backlog(), 0, "frames ahead are not a backlog: they never make a view smaller");
+        // viewers arriving after the frames ahead were queued still go first, in their turns
+        let (a, _ra) = job(640, ImageFormat::Jpeg);
+        let (b, _rb) = job(320, ImageFormat::Jpeg);
+        q.push("alice", a).map_err(|_| ()).unwrap();
+        q.push("bob", b).map_err(|_| ()).unwrap();
+        assert_eq!(q.pop().unwrap().size.0, 640);
+        // one arrives while the first is drawn: it too goes before any frame ahead
+        let (c, _rc) = job(480, ImageFormat::Jpeg);
+        q.push("carol", c).map_err(|_| ()).unwrap();
+        assert_eq!(q.pop().unwrap().size.0, 320);
+        assert_eq!(q.pop().unwrap().size.0, 480);
+        // the render thread is idle: the frames ahead, oldest first
+        assert_eq!(q.pop().unwrap().size.0, 101);
+        // a snapshot held back by its viewer's pace is still a viewer waiting: nothing ahead
+        // goes before it, though it has to wait
+        let (p1, _) = job(1920, ImageFormat::Png);
+        let (p2, _) = job(1920, ImageFormat::Png);
+        q.push("dave", p1).map_err(|_| ()).unwrap();
+        q.push("dave", p2).map_err(|_| ()).unwrap();
+        assert_eq!(q.pop().unwrap().format, ImageFormat::Png);
+        let paced = q.pop().unwrap();
+        assert_eq!((paced.size.0, paced.format), (1920, ImageFormat::Png), "the paced snapshot, not a frame ahead");
+        assert_eq!(q.pop().unwrap().size.0, 102);
+        assert_eq!(q.pop().unwrap().size.0, 103);
+        // the lane is bounded: the oldest is dropped for a new one, and counted
+        for w in 200..210 {
+            let (key, j) = ahead(w, &cache);
+            q.push_ahead(key, j, 4);
+        }
+        let load = q.load();
+        assert_eq!((load.ahead_waiting, load.ahead_dropped), (4, 6));
+        assert_eq!(q.pop().unwrap().size.0, 206, "the newest four are kept");
+        // none when drawing ahead is off
+        let (key, j) = ahead(300, &cache);
+        assert!(!q.push_ahead(key, j, 0));
+        q.stop();
+        assert_eq!(q.load().ahead_waiting, 0, "stopping drops them");
     }
 
     #[test]

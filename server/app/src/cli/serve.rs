@@ -77,6 +77,10 @@ pub struct ServeArgs {
     /// 1; the browser scales the picture up).
     #[arg(long, env = "ATTUNE_OVERLOAD_SCALE", default_value_t = 0.5, value_parser = parse_scale)]
     pub overload_scale: f64,
+    /// Frames drawn ahead of a participant's asking (the other state at the camera in use, the
+    /// next query's first views) that may wait for idle render time; 0 draws nothing ahead.
+    #[arg(long, env = "ATTUNE_DRAW_AHEAD", default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=10_000))]
+    pub draw_ahead: u64,
     /// Megabytes of drawn frames kept for every viewer (least recently used out first); 0 draws
     /// every view afresh.
     #[arg(long, env = "ATTUNE_FRAME_CACHE_MB", default_value_t = attune_http::FRAME_CACHE_BYTES >> 20, value_parser = clap::value_parser!(u64).range(0..=65_536))]
@@ -170,6 +174,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         stream_give_way_after: std::time::Duration::from_secs(args.stream_give_way_s),
         overload_backlog: args.overload_backlog as usize,
         overload_scale: args.overload_scale,
+        draw_ahead: args.draw_ahead as usize,
         max_connections: args.max_connections as usize,
         max_connections_per_address: args.max_connections_per_address as usize,
         header_read_timeout: std::time::Duration::from_secs(args.header_timeout_s),
