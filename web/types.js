@@ -269,6 +269,7 @@ export {};
  * @property {number} render_ms
  * @property {true} [clamped] the size asked for was beyond the limits
  * @property {{ width: number, height: number }} [requested]
+ * @property {true} [reduced] drawn smaller because the server was overloaded (not worth keeping)
  */
 
 /** @typedef {{ type: 'error', seq?: number, message: string }} StreamError a view that could not be drawn */

@@ -29,6 +29,52 @@ export function frameSize(cssWidth, cssHeight, dpr, limits) {
   // Floor: never a pixel beyond the limits; 16 px is the server's smallest side.
   return [Math.max(16, Math.floor(w * scale)), Math.max(16, Math.floor(h * scale))];
 }
+/**
+ * The frames a view has shown, by everything its request said (what is shown, the camera or
+ * preset, the size), so that going back to a view it already showed (state 1 after state 2, at
+ * the same camera) shows the picture it has instead of asking the server again. Bounded, least
+ * recently used out first; a view forgets them all when what its show keys mean changes (a new
+ * query's states have the same keys as the last one's).
+ */
+export class FrameStore {
+  /** @param {number} [limit] frames kept at most */
+  constructor(limit = 24) {
+    this.limit = limit;
+    /** @type {Map<string, { blob: Blob, meta: FrameMessage }>} */
+    this.frames = new Map();
+  }
+
+  /**
+   * The key of a request: what it shows, from where (a preset or a camera) and at what size.
+   * @param {unknown} show @param {{ preset: string } | Camera} camera @param {number} width @param {number} height
+   */
+  static key(show, camera, width, height) {
+    const where = 'preset' in camera ? { preset: camera.preset } : { yaw: camera.yaw, pitch: camera.pitch, distance: camera.distance };
+    return JSON.stringify([show, where, width, height]);
+  }
+
+  /** The frame kept for `key`, now the most recently used. @param {string} key */
+  get(key) {
+    const f = this.frames.get(key);
+    if (f) { this.frames.delete(key); this.frames.set(key, f); }
+    return f;
+  }
+
+  /** Keeps a frame under `key`. @param {string} key @param {{ blob: Blob, meta: FrameMessage }} frame */
+  put(key, frame) {
+    this.frames.delete(key);
+    this.frames.set(key, frame);
+    for (const k of this.frames.keys()) {
+      if (this.frames.size <= this.limit) break;
+      this.frames.delete(k);
+    }
+  }
+
+  clear() { this.frames.clear(); }
+
+  get size() { return this.frames.size; }
+}
+
 // The stream's camera: yaw and pitch in degrees, distance in metres.
 /** @type {Camera} */
 const DEFAULT_CAMERA = { yaw: 0, pitch: 25, distance: 2.5 };
@@ -66,8 +112,10 @@ export class RenderView {
     this.show = null;
     this.seq = 0;
     this.minSeq = 0; // frames and errors answering an earlier message than this are dropped
-    /** @type {Map<number, string>} */
-    this.sentShow = new Map(); // seq -> key of what that message asked to show
+    this.shownSeq = 0; // frames answering an earlier message than this are kept, not shown: a newer picture is on screen
+    /** @type {Map<number, { show: string, request: string }>} */
+    this.sent = new Map(); // seq -> what that message asked to show, and its FrameStore key
+    this.kept = new FrameStore();
     /** @type {ViewStatus} */
     this.status = 'connecting';
     this.message = '';
@@ -135,7 +183,8 @@ export class RenderView {
    *  last one's. */
   reset() {
     this.minSeq = this.seq + 1;
-    this.sentShow.clear();
+    this.sent.clear();
+    this.kept.clear();
     this.img.removeAttribute('src');
     delete this.img.dataset.seq;
     delete this.img.dataset.show;
@@ -218,28 +267,19 @@ export class RenderView {
       this.attempt = 0; // the stream works
       if (meta.seq < this.minSeq) return; // a frame for what was shown before reset()
       const type = meta.format === 'png' ? 'image/png' : 'image/jpeg';
-      const url = URL.createObjectURL(new Blob([/** @type {Blob} */ (data)], { type }));
-      const old = this.url;
-      this.url = url;
-      this.img.src = url;
-      if (old) URL.revokeObjectURL(old);
-      if (this.status === 'live') this.msg.hidden = true; // a frame replaces an earlier error
-      // Adopt the camera only from the newest message's frame, so a late frame of an earlier
-      // drag position does not pull the camera back.
-      if (meta.seq === this.seq && meta.camera && !this.dragging) {
-        this.camera = { ...meta.camera };
-        this.preset = null;
+      const blob = new Blob([/** @type {Blob} */ (data)], { type });
+      const sent = this.sent.get(meta.seq);
+      for (const s of this.sent.keys()) if (s < meta.seq) this.sent.delete(s);
+      // Kept under the request and under the camera it was drawn from (a preset's request is
+      // followed by requests with the camera it gave). Not a frame drawn smaller under load:
+      // asked for again, it may come sharper.
+      if (sent && !meta.reduced) {
+        this.kept.put(sent.request, { blob, meta });
+        const [show, , w, h] = JSON.parse(sent.request);
+        this.kept.put(FrameStore.key(show, meta.camera, w, h), { blob, meta });
       }
-      const key = this.sentShow.get(meta.seq);
-      for (const s of this.sentShow.keys()) if (s < meta.seq) this.sentShow.delete(s);
-      if (key === JSON.stringify(this.show)) this.loading.hidden = true;
-      this.img.dataset.seq = String(meta.seq);
-      this.img.dataset.show = key ?? '';
-      // Say what this frame shows (not what was asked for last: a frame may still be on its way).
-      let alt = '';
-      try { alt = key ? this.describe(JSON.parse(key)) ?? '' : ''; } catch { alt = ''; }
-      this.img.alt = alt;
-      this.onFrame(meta, key);
+      if (meta.seq < this.shownSeq) return; // a kept frame of a newer view is on screen
+      this.#show(blob, meta, sent?.show, false);
       return;
     }
     /** @type {StreamMessage} */
@@ -270,6 +310,35 @@ export class RenderView {
     }
   }
 
+  /**
+   * Puts a frame on screen.
+   * @param {Blob} blob @param {FrameMessage} meta @param {string | undefined} key what it shows
+   * @param {boolean} kept whether it is a frame the view had, shown without asking the server
+   */
+  #show(blob, meta, key, kept) {
+    const url = URL.createObjectURL(blob);
+    const old = this.url;
+    this.url = url;
+    this.img.src = url;
+    if (old) URL.revokeObjectURL(old);
+    if (this.status === 'live') this.msg.hidden = true; // a frame replaces an earlier error
+    // Adopt the camera only from the newest message's frame, so a late frame of an earlier
+    // drag position does not pull the camera back.
+    if (meta.seq === this.seq && meta.camera && !this.dragging) {
+      this.camera = { ...meta.camera };
+      this.preset = null;
+    }
+    if (key === JSON.stringify(this.show)) this.loading.hidden = true;
+    this.img.dataset.seq = String(meta.seq);
+    this.img.dataset.show = key ?? '';
+    this.img.dataset.kept = String(kept);
+    // Say what this frame shows (not what was asked for last: a frame may still be on its way).
+    let alt = '';
+    try { alt = key ? this.describe(JSON.parse(key)) ?? '' : ''; } catch { alt = ''; }
+    this.img.alt = alt;
+    this.onFrame(meta, key);
+  }
+
   #schedule() {
     if (this.frameRequested) return;
     this.frameRequested = true;
@@ -283,12 +352,23 @@ export class RenderView {
     const [width, height] = frameSize(this.element.clientWidth, this.element.clientHeight, window.devicePixelRatio || 1, this.limits);
     this.element.dataset.frame = `${width}x${height}`;
     const seq = ++this.seq;
+    const show = JSON.stringify(this.show);
+    const request = FrameStore.key(this.show, this.preset ? { preset: this.preset } : this.camera, width, height);
+    this.element.dataset.camera = JSON.stringify(this.preset ? { preset: this.preset } : this.camera);
+    delete this.element.dataset.error;
+    const kept = this.kept.get(request);
+    if (kept) {
+      // Shown before at this camera and size: the picture the view has, and no request. Frames
+      // still on their way for earlier views are kept but not shown over it.
+      this.shownSeq = seq;
+      if (this.status === 'live') this.msg.hidden = true;
+      this.#show(kept.blob, { ...kept.meta, seq }, show, true);
+      return;
+    }
     /** @type {{ type: 'view', seq: number, show: S, width: number, height: number, format: 'jpeg', preset?: CameraPreset, camera?: Camera }} */
     const msg = { type: 'view', seq, show: this.show, width, height, format: 'jpeg' };
     if (this.preset) msg.preset = this.preset; else msg.camera = this.camera;
-    this.element.dataset.camera = JSON.stringify(this.preset ? { preset: this.preset } : this.camera);
-    this.sentShow.set(seq, JSON.stringify(this.show));
-    delete this.element.dataset.error;
+    this.sent.set(seq, { show, request });
     this.ws?.send(JSON.stringify(msg));
   }
 

@@ -131,7 +131,13 @@ async function participant(browser, streamNotes) {
   const page = await context.newPage();
   const errors = [];
   page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  /** The view messages the page sent on the render stream, to tell which frames it asked for. */
+  const viewsSent = [];
   page.on('websocket', (ws) => {
+    ws.on('framesent', (f) => {
+      if (typeof f.payload !== 'string') return;
+      try { const m = JSON.parse(f.payload); if (m.type === 'view') viewsSent.push(m); } catch { /* not JSON: not a view */ }
+    });
     ws.on('framereceived', (f) => { if (typeof f.payload === 'string' && !f.payload.includes('"frame"')) log(`stream says: ${f.payload.slice(0, 300)}`); });
     ws.on('close', () => log('stream socket closed'));
   });
@@ -233,8 +239,19 @@ async function participant(browser, streamNotes) {
         check((await badge.textContent()).includes('State 2'), `query ${i}: Space on the focused Show State 2 button keeps State 2`);
         await page.locator('main h1').focus();
       }
+      const sentBefore = viewsSent.length;
       await page.keyboard.press(' ');
       check((await badge.textContent()).includes('State 1'), `query ${i}: Space toggles back to State 1`);
+      if (await page.evaluate(() => document.querySelector('.view')?.dataset.status) === 'live') {
+        // State 1 at this camera was on screen before: the browser shows the frame it has and
+        // asks the server for nothing.
+        await stateDrawn(page, 1);
+        const img = await page.evaluate(() => ({ ...document.querySelector('.view img').dataset }));
+        check(img.kept === 'true', `query ${i}: back to State 1, the view shows the frame it kept (${JSON.stringify(img)})`);
+        const asked = viewsSent.slice(sentBefore).filter((m) => m.show?.kind === 'state' && m.show.which === 1);
+        check(asked.length === 0, `query ${i}: no request for the frame of State 1 the browser has, got ${JSON.stringify(asked)}`);
+        log(`participant: query ${i}, back to State 1 from the frame the browser kept, nothing asked of the server`);
+      }
       await page.waitForFunction(() => !document.querySelector('.answer[data-answer="equal"]').disabled, null, { timeout: WAIT });
       const key = { state1: 'a', state2: 'd', equal: 's' }[answer];
       if (i === 4) {

@@ -2,7 +2,7 @@
 // runs them before the Rust tests).
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { frameSize } from '../viewer.js';
+import { FrameStore, frameSize } from '../viewer.js';
 import { ApiError, backoff, sleep } from '../api.js';
 import { announcer, messageOf, storage } from '../page.js';
 import { deviceClass } from '../device.js';
@@ -33,6 +33,39 @@ test('the largest side and the smallest frame hold', () => {
   assert.deepEqual(frameSize(4096, 1024, 1, narrow), [2048, 512]);
   assert.deepEqual(frameSize(0, 0, 1, CPU), [16, 16], 'a view not laid out yet still asks for a frame the server draws');
   assert.deepEqual(frameSize(300, 200, 0, CPU), [300, 200], 'a missing density counts as 1');
+});
+
+test('a view keeps the frames it showed by what was asked for, the least recently used out first', () => {
+  const store = new FrameStore(3);
+  const s1 = { kind: 'state', which: 1 }, s2 = { kind: 'state', which: 2 };
+  const cam = { yaw: 0, pitch: 25, distance: 2.5 };
+  const frame = (n) => ({ blob: new Blob([String(n)]), meta: { type: 'frame', seq: n, format: 'jpeg', width: 8, height: 8, camera: cam, render_ms: 1 } });
+  const k1 = FrameStore.key(s1, cam, 320, 180);
+  store.put(k1, frame(1));
+  assert.equal(store.get(k1)?.meta.seq, 1, 'the same view again: the frame it has');
+  for (const other of [
+    FrameStore.key(s2, cam, 320, 180),
+    FrameStore.key(s1, { ...cam, yaw: 0.5 }, 320, 180),
+    FrameStore.key(s1, { preset: 'front' }, 320, 180),
+    FrameStore.key(s1, cam, 321, 180),
+    FrameStore.key(s1, cam, 320, 181),
+  ]) {
+    assert.notEqual(other, k1, 'a view that differs in what it shows, its camera or size is another frame');
+    assert.equal(store.get(other), undefined);
+  }
+  // a camera's extra fields (none are sent) do not change the key
+  assert.equal(FrameStore.key(s1, /** @type {any} */ ({ ...cam, fov: 40 }), 320, 180), k1);
+  // bounded: the least recently used goes
+  const k2 = FrameStore.key(s2, cam, 320, 180), k3 = FrameStore.key(s1, { preset: 'top' }, 320, 180), k4 = FrameStore.key(s2, { preset: 'top' }, 320, 180);
+  store.put(k2, frame(2));
+  store.put(k3, frame(3));
+  store.get(k1); // k1 now the most recent; k2 the least
+  store.put(k4, frame(4));
+  assert.equal(store.size, 3);
+  assert.equal(store.get(k2), undefined, 'the least recently used went');
+  assert.ok(store.get(k1) && store.get(k3) && store.get(k4));
+  store.clear();
+  assert.equal(store.size, 0, 'a new query forgets them all');
 });
 
 test('retries back off from half a second, doubling to eight', () => {
