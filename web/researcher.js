@@ -19,8 +19,9 @@ import { qualityCell, refreshParticipant, showParticipant } from './console/part
 import { loadPlots, revokePlots } from './console/plots.js';
 import { auditTable } from './console/audit.js';
 import { pilotsPanel } from './console/pilots.js';
+import { serverLoad } from './console/server.js';
 /**
- * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, Role, RoundTimes, ScreeningCount, StudyOverview, TokenView } from './types.js'
+ * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -132,6 +133,7 @@ export async function guarded(fn) {
  * @property {HTMLElement} studies
  * @property {HTMLElement} updated
  * @property {HTMLElement} who
+ * @property {HTMLElement} server the render load and the frame cache
  * @property {HTMLElement} audit
  * @property {HTMLElement} study
  * @property {HTMLElement} participants
@@ -163,9 +165,11 @@ function layout() {
   els.updated = h('span', { class: 'hint' });
   els.who = h('p', { class: 'hint', id: 'signed-in-as' });
   els.study = h('div');
+  els.server = h('div');
   main.replaceChildren(
     h('h1', { tabindex: '-1' }, 'Studies'),
     h('section', { class: 'panel', 'aria-label': 'Studies' }, els.who, els.studies, els.updated),
+    h('details', { class: 'panel', id: 'server' }, h('summary', {}, h('h2', { class: 'inline' }, 'Server load')), els.server),
     els.study);
 }
 
@@ -207,8 +211,9 @@ export const scrollBox = (cls, label, ...children) => h('div', { class: cls, tab
 export async function refresh() {
   stopRefresh();
   await guarded(async () => {
-    /** @type {{ token: TokenView, studies: StudyOverview[] }} */
-    const v = await api('/api/researcher/studies');
+    /** @type {[{ token: TokenView, studies: StudyOverview[] }, ServerLoad]} */
+    const [v, load] = await Promise.all([api('/api/researcher/studies'), api('/api/researcher/server')]);
+    els.server.replaceChildren(serverLoad(load));
     me = v.token;
     studies = v.studies;
     els.who.textContent = `Signed in with token ${me.id} “${me.label}”: ${ROLE_WORDS[me.role]}${me.external_ids === 'pseudonymised' ? ' External ids are shown as pseudonyms.' : ''}`;

@@ -280,6 +280,18 @@ export {};
 // ---- the researcher API ---------------------------------------------------------------------
 
 /**
+ * What the server process is doing for everyone's views (`GET /api/researcher/server`): counters
+ * since it started, and what waits now.
+ * @typedef {object} ServerLoad
+ * @property {number} uptime_ms
+ * @property {{ rendering: boolean, backlog: number, ahead_waiting: number, drawn: number, drawn_ahead: number, ahead_dropped: number, busy_ms: number }} render
+ * @property {{ frames: number, bytes: number, capacity_bytes: number, hits: number, misses: number, evictions: number, held_ahead: number, ahead_used: number }} frame_cache
+ * @property {number} render_streams
+ * @property {number} max_render_streams
+ * @property {number} overload_backlog
+ */
+
+/**
  * A round of a study's protocol, as the console lists it.
  * @typedef {object} RoundOverview
  * @property {string} id

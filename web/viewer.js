@@ -171,6 +171,13 @@ export class RenderView {
     this.#schedule();
   }
 
+  /** Makes the next view start from a camera preset without telling onCamera: not the
+   *  participant's move, the page's (a new query starts from the front).
+   *  @param {CameraPreset} name */
+  startAt(name) {
+    this.preset = name;
+  }
+
   /** Moves the camera without telling onCamera (used to keep two views in step). @param {Camera} camera */
   setCamera(camera) {
     this.camera = { ...camera };

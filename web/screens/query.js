@@ -179,6 +179,10 @@ async function pairScreen(step, q, how) {
   // Frames (and errors) of the previous query carry the same view key as this one's states:
   // only what is asked for from now on counts as seen.
   v.reset();
+  // Every query starts from the front camera, whatever the last one ended at: each participant's
+  // first look at a pair is the same view, and in a uniform round one picture for all of them
+  // (drawn once, and drawn ahead while the last query is answered).
+  v.startAt('front');
   select(1, 'start');
   heading.focus();
   return heading;

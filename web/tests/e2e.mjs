@@ -614,6 +614,23 @@ async function researcher(browser, streamNotes) {
   await shot(page, '11-console');
   await audit(page, 'console (study list and participants)');
 
+  log('researcher: the server load');
+  await page.locator('#server summary').click();
+  const load = page.locator('#server-load');
+  await load.waitFor({ timeout: WAIT });
+  if (streamNotes.participant === 'live' || streamNotes.participant === 'connecting') {
+    // the participant's views went through the frame cache: the panel says how many it saved
+    await page.waitForFunction(() => /Render thread busy\s*\d+%/.test(document.querySelector('#server-load')?.textContent ?? ''), null, { timeout: WAIT });
+    const text = await load.textContent();
+    check(/Cache hit rate\s*\d+% since the server started/.test(text), `the server panel gives the cache's hit rate: ${text}`);
+    check(/Frames drawn ahead\s*\d+ \(\d+ of them asked for/.test(text), `the server panel says how many frames were drawn ahead and used: ${text}`);
+    log(`researcher: the server panel says ${text}`);
+  }
+  await load.scrollIntoViewIfNeeded();
+  await shot(page, '11c-console-server-load');
+  await audit(page, 'console (server load)');
+  await page.locator('#server summary').click();
+
   log('researcher: export answers.csv');
   const [download] = await Promise.all([
     page.waitForEvent('download', { timeout: WAIT }),

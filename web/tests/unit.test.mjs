@@ -171,3 +171,21 @@ test('an announcement clears the live region first, so a repeated message is hea
   await sleep(60);
   assert.equal(region.textContent, 'Answer saved.');
 });
+
+test("the console's render rates are the difference between two polls of one server process", async () => {
+  const { loadRates } = await import('../console/server.js');
+  const poll = (ms, drawn, busy, hits, misses) => ({
+    uptime_ms: ms, render_streams: 1, max_render_streams: 1000, overload_backlog: 6,
+    render: { rendering: true, backlog: 0, ahead_waiting: 0, drawn, drawn_ahead: 0, ahead_dropped: 0, busy_ms: busy },
+    frame_cache: { frames: 0, bytes: 0, capacity_bytes: 1, hits, misses, evictions: 0, held_ahead: 0, ahead_used: 0 },
+  });
+  const r = loadRates(poll(14_000, 150, 3000, 300, 150), poll(10_000, 50, 1000, 100, 50));
+  assert.equal(r.seconds, 4);
+  assert.equal(r.drawn_per_s, 25);
+  assert.equal(r.busy, 0.5, 'two of the four seconds drawing');
+  assert.equal(r.served_per_s, 75);
+  assert.ok(Math.abs(r.hit_rate - 2 / 3) < 1e-12);
+  assert.equal(loadRates(poll(10_500, 60, 1000, 100, 50), poll(10_000, 50, 1000, 100, 50)), null, 'under a second apart: no rate');
+  assert.equal(loadRates(poll(4_000, 5, 100, 1, 1), poll(10_000, 50, 1000, 100, 50)), null, 'a restarted server: counters start again');
+  assert.equal(loadRates(poll(4_000, 5, 100, 1, 1), null), null, 'the first poll');
+});

@@ -43,6 +43,9 @@ pub struct Limits {
     /// Each side of a live view drawn under overload, as a share of the size asked for (the
     /// browser scales the picture up; the frame says it was scaled).
     pub overload_scale: f64,
+    /// The smallest share of a side a live view is drawn at under overload, however long the
+    /// queue (each further `overload_backlog` waiting scales by `overload_scale` again).
+    pub overload_min_scale: f64,
     /// Frames drawn ahead that may wait for idle render time (the other state at the camera in
     /// use, the next query's first views); the oldest is dropped for a new one (0: none drawn
     /// ahead).
@@ -64,6 +67,7 @@ impl Default for Limits {
             stream_give_way_after: Duration::from_secs(60),
             overload_backlog: 6,
             overload_scale: 0.5,
+            overload_min_scale: 0.25,
             draw_ahead: 64,
         }
     }

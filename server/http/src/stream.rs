@@ -315,8 +315,9 @@ impl FrameLimits {
 }
 
 /// The size to draw a live view of `size` at while `backlog` frames wait: smaller by
-/// `limits.overload_scale` a side from `limits.overload_backlog` on, so that under a launch's
-/// load every viewer gets a picture on time rather than a sharp one late; never below
+/// `limits.overload_scale` a side from `limits.overload_backlog` on, and by that again for each
+/// further `overload_backlog` waiting, down to `limits.overload_min_scale` a side, so that under
+/// a launch's load every viewer gets a picture on time rather than a sharp one late; never below
 /// [`MIN_SIDE`] on the shorter side. Snapshots (PNG) are drawn as asked.
 pub fn overload_size(
     size: (u32, u32),
@@ -329,7 +330,9 @@ pub fn overload_size(
         return size;
     }
     let (w, h) = (f64::from(size.0), f64::from(size.1));
-    let scale = limits.overload_scale.max(f64::from(MIN_SIDE) / w.min(h)).min(1.0);
+    let steps = (backlog / limits.overload_backlog).min(16) as i32;
+    let scale = limits.overload_scale.powi(steps).max(limits.overload_min_scale);
+    let scale = scale.max(f64::from(MIN_SIDE) / w.min(h)).min(1.0);
     ((w * scale).floor().max(1.0) as u32, (h * scale).floor().max(1.0) as u32)
 }
 
@@ -789,6 +792,7 @@ async fn session(app: AppState, socket: WebSocket) {
     let mut ahead: Vec<Ahead> = Vec::new();
     let mut ahead_of: (Camera, (u32, u32), ImageFormat) = (camera, (0, 0), ImageFormat::Jpeg);
     let mut ahead_at = tokio::time::Instant::now();
+    let mut looking = Looking::default();
     let mut recheck = tokio::time::interval(crate::participant::CREDENTIAL_RECHECK);
     recheck.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     recheck.tick().await;
@@ -821,7 +825,8 @@ async fn session(app: AppState, socket: WebSocket) {
                 let (at, size, format) = ahead_of;
                 for a in ahead.drain(..) {
                     let camera = match a.camera {
-                        AheadCamera::InUse => at,
+                        AheadCamera::InUse if looking.other_state_ahead(&at) => at,
+                        AheadCamera::InUse => continue,
                         AheadCamera::Front => CameraPreset::Front.camera(),
                     };
                     let key = a.content.view(&camera, size, format);
@@ -880,6 +885,9 @@ async fn session(app: AppState, socket: WebSocket) {
             };
             if let Some(s) = &slot {
                 s.used();
+            }
+            if let Show::State { which } = latest.show {
+                looking.saw(which, next);
             }
             camera = next;
             ahead = around;
@@ -1040,6 +1048,30 @@ type Build = Box<dyn FnOnce() -> Result<Frame, String> + Send>;
 /// to read the question and press a key.
 pub const AHEAD_AFTER: std::time::Duration = std::time::Duration::from_millis(150);
 
+/// How a participant looks at a query's states, for what to draw ahead of them: the other state
+/// is drawn ahead at a preset camera (shared by everyone who looks from there), and at a camera
+/// of the participant's own only once they were seen switching states at one. One who orbits and
+/// never switches there would leave every such frame unseen.
+#[derive(Debug, Default)]
+struct Looking {
+    last: Option<(u8, Camera)>,
+    compares_after_orbit: bool,
+}
+
+impl Looking {
+    /// A frame of state `which` was shown from `camera`.
+    fn saw(&mut self, which: u8, camera: Camera) {
+        let own = !CameraPreset::ALL.iter().any(|p| p.camera() == camera);
+        self.compares_after_orbit |= own && self.last.is_some_and(|(w, c)| w != which && c == camera);
+        self.last = Some((which, camera));
+    }
+
+    /// Whether the other state is worth drawing ahead at `camera`.
+    fn other_state_ahead(&self, camera: &Camera) -> bool {
+        self.compares_after_orbit || CameraPreset::ALL.iter().any(|p| p.camera() == *camera)
+    }
+}
+
 /// What a view draws, and what its viewer is likely to ask for next.
 struct Framed {
     build: Build,
@@ -1058,11 +1090,10 @@ struct Ahead {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum AheadCamera {
-    /// The camera of the frame just drawn: the other state, toggled to next; the next query's
-    /// state 1, where this participant's browser starts it.
+    /// The camera of the frame just drawn: for the other state, toggled to next.
     InUse,
-    /// The front camera, where a query starts for a participant who did not move it: in a
-    /// uniform round every participant's front views of query k are one picture.
+    /// The front camera, where every query starts (web/screens/query.js): in a uniform round
+    /// every participant's front views of query k are one picture.
     Front,
 }
 
@@ -1115,7 +1146,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Fr
             let (b, c) = state_view(r.environment, other, &r.hidden);
             let mut ahead = vec![Ahead { build: b, content: c, camera: AheadCamera::InUse }];
             if let Some(next) = s.study.pair_at(round, index + 1, &choices).filter(|_| query) {
-                for (state, camera) in [(next.0, AheadCamera::InUse), (next.0, AheadCamera::Front), (next.1, AheadCamera::Front)] {
+                for (state, camera) in [(next.0, AheadCamera::Front), (next.1, AheadCamera::Front)] {
                     let (build, content) = state_view(r.environment, state, &r.hidden);
                     ahead.push(Ahead { build, content, camera });
                 }
@@ -1228,6 +1259,28 @@ mod tests {
         let build: Build = Box::new(|| Err("not drawn in this test".into()));
         let reply = Reply::Ahead(cache.clone(), key);
         (key, RenderJob { build, camera, size: (width, 8), format: ImageFormat::Jpeg, reply })
+    }
+
+    #[test]
+    fn the_other_state_is_drawn_ahead_at_a_participants_own_camera_only_once_they_switch_at_one() {
+        let front = CameraPreset::Front.camera();
+        let orbit = |yaw: f32| Camera { yaw: front.yaw + yaw, ..front };
+        let mut l = Looking::default();
+        l.saw(1, front);
+        assert!(l.other_state_ahead(&front), "a preset: shared by everyone who looks from there");
+        l.saw(2, front);
+        l.saw(2, orbit(5.0));
+        l.saw(2, orbit(10.0));
+        assert!(!l.other_state_ahead(&orbit(10.0)), "orbiting alone says nothing of switching there");
+        assert!(l.other_state_ahead(&CameraPreset::Top.camera()));
+        // switching states at a preset is not it either
+        l.saw(1, front);
+        l.saw(2, front);
+        assert!(!l.other_state_ahead(&orbit(10.0)));
+        // switching at a camera of their own: from now on, wherever they orbit
+        l.saw(2, orbit(20.0));
+        l.saw(1, orbit(20.0));
+        assert!(l.other_state_ahead(&orbit(33.0)));
     }
 
     #[test]
@@ -1358,6 +1411,19 @@ mod tests {
         let jpeg = ImageFormat::Jpeg;
         assert_eq!(overload_size((960, 540), jpeg, backlog - 1, &limits), (960, 540), "below the backlog: as asked");
         assert_eq!(overload_size((960, 540), jpeg, backlog, &limits), (480, 270), "half a side from it on");
+        assert_eq!(overload_size((960, 540), jpeg, 2 * backlog - 1, &limits), (480, 270));
+        assert_eq!(overload_size((960, 540), jpeg, 2 * backlog, &limits), (240, 135), "and half again from twice it");
+        assert_eq!(
+            overload_size((960, 540), jpeg, 50 * backlog, &limits),
+            (240, 135),
+            "never below the smallest scale"
+        );
+        let gentle = crate::limits::Limits { overload_min_scale: 0.5, ..limits.clone() };
+        assert_eq!(
+            overload_size((960, 540), jpeg, 10 * backlog, &gentle),
+            (480, 270),
+            "the floor is the server's to set"
+        );
         assert_eq!(overload_size((960, 540), ImageFormat::Png, 100, &limits), (960, 540), "a snapshot as asked");
         // never below the smallest side the stream draws, and the aspect kept
         let (w, h) = overload_size((400, 225), jpeg, 100, &limits);

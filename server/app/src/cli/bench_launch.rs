@@ -3,10 +3,14 @@
 //! walks to their first query, opens the render stream and, for every query, looks at it as
 //! people do (state 1 and state 2 at the front camera, toggled back and forth, then a small
 //! orbit of their own: seven views a query, spread over the query's seconds) and answers it.
-//! Printed per N: frames served a second, camera-to-frame latency (p50, p95, p99), answer
-//! acknowledgement latency (p50, p99) and the frame cache's hit rate.
+//! Like the browser, a participant does not ask again for a view it was sent (state 1 and 2 at
+//! the front camera the second time), unless `--browser-keeps false`.
+//! Printed per N: views a second, camera-to-frame latency over all views (p50, p95, p99; a view
+//! the browser kept is on screen at once and counts as 0 ms), answer acknowledgement latency
+//! (p50, p99), the share of views the browser kept, the frame cache's hit rate, and the frames
+//! drawn ahead and how many were asked for.
 
-use crate::cli::bench_stream::{frame, open, participant_at_query, q, server};
+use crate::cli::bench_stream::{bench_limits, frame, open, participant_at_query, q, server};
 use anyhow::{Context, bail};
 use attune_http::participant::{AnswerAck, CurrentStep, QueryView};
 use attune_http::stream::Rendering;
@@ -39,6 +43,16 @@ pub struct BenchLaunchArgs {
     /// The server's `--overload-backlog` (0: live views always drawn at the size asked).
     #[arg(long, default_value_t = attune_http::limits::Limits::default().overload_backlog as u64)]
     pub overload_backlog: u64,
+    /// The server's `--overload-min-scale` (0.25 to 1).
+    #[arg(long, default_value_t = attune_http::limits::Limits::default().overload_min_scale)]
+    pub overload_min_scale: f64,
+    /// The server's `--draw-ahead` (0: nothing drawn ahead).
+    #[arg(long, default_value_t = attune_http::limits::Limits::default().draw_ahead as u64)]
+    pub draw_ahead: u64,
+    /// Whether a participant's browser shows the frames it was sent when it goes back to a view,
+    /// as web/viewer.js does (false: every view is asked for, as before it did).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub browser_keeps: bool,
     /// Folder of study protocols (the demo study is used).
     #[arg(long, default_value = "studies")]
     pub studies: std::path::PathBuf,
@@ -51,6 +65,9 @@ pub fn run(a: BenchLaunchArgs) -> anyhow::Result<()> {
     if !(a.query_seconds > 0.0 && a.arrival_seconds >= 0.0) {
         bail!("--query-seconds must be above 0 and --arrival-seconds at least 0");
     }
+    if !(0.25..=1.0).contains(&a.overload_min_scale) {
+        bail!("--overload-min-scale must be within 0.25..=1, got {}", a.overload_min_scale);
+    }
     let runtime = tokio::runtime::Runtime::new().context("starting the async runtime")?;
     runtime.block_on(bench(a))
 }
@@ -59,7 +76,8 @@ pub fn run(a: BenchLaunchArgs) -> anyhow::Result<()> {
 struct Tally {
     camera_to_frame_ms: Vec<f64>,
     ack_ms: Vec<f64>,
-    frames: u64,
+    /// Views shown from the frames the browser kept (no request).
+    kept: u64,
     failures: Vec<String>,
 }
 
@@ -69,16 +87,29 @@ async fn bench(a: BenchLaunchArgs) -> anyhow::Result<()> {
         bail!("no renderer on this machine: {why}");
     }
     println!(
-        "{} queries a participant, {} s a query, arrivals within {} s, frame cache {} MB, overload backlog {}, seed {}",
-        a.queries, a.query_seconds, a.arrival_seconds, a.frame_cache_mb, a.overload_backlog, a.seed
+        "{} queries a participant, {} s a query, arrivals within {} s, frame cache {} MB, overload backlog {} (down to {} a side), draw ahead {}, browser keeps frames {}, seed {}",
+        a.queries,
+        a.query_seconds,
+        a.arrival_seconds,
+        a.frame_cache_mb,
+        a.overload_backlog,
+        a.overload_min_scale,
+        a.draw_ahead,
+        a.browser_keeps,
+        a.seed
     );
     println!(
-        "| participants | frames served/s | camera-to-frame p50 | p95 | p99 | answer ack p50 | p99 | cache hits |"
+        "| participants | views/s | camera-to-frame p50 | p95 | p99 | answer ack p50 | p99 | kept by the browser | cache hits | drawn ahead (asked for) |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for &n in &a.participants {
-        let (addr, dir, state) =
-            server(&a.studies, rendering.clone(), a.frame_cache_mb << 20, a.overload_backlog as usize).await?;
+        let limits = attune_http::limits::Limits {
+            overload_backlog: a.overload_backlog as usize,
+            overload_min_scale: a.overload_min_scale,
+            draw_ahead: a.draw_ahead as usize,
+            ..bench_limits()
+        };
+        let (addr, dir, state) = server(&a.studies, rendering.clone(), a.frame_cache_mb << 20, limits).await?;
         let tally = Arc::new(Mutex::new(Tally::default()));
         let started = Instant::now();
         let mut tasks = Vec::new();
@@ -87,10 +118,10 @@ async fn bench(a: BenchLaunchArgs) -> anyhow::Result<()> {
             let arrive = Duration::from_secs_f64(rng.random_range(0.0..=a.arrival_seconds.max(1e-9)));
             let orbit: f64 = rng.random_range(4.0..12.0) * if rng.random::<bool>() { 1.0 } else { -1.0 };
             let tally = tally.clone();
-            let (queries, query_s) = (a.queries, a.query_seconds);
+            let (queries, query_s, keeps) = (a.queries, a.query_seconds, a.browser_keeps);
             tasks.push(tokio::spawn(async move {
                 tokio::time::sleep(arrive).await;
-                if let Err(e) = participant(addr, i, queries, query_s, orbit, &tally).await
+                if let Err(e) = participant(addr, i, queries, query_s, orbit, keeps, &tally).await
                     && let Ok(mut t) = tally.lock()
                 {
                     t.failures.push(format!("{e:#}"));
@@ -109,15 +140,19 @@ async fn bench(a: BenchLaunchArgs) -> anyhow::Result<()> {
         t.camera_to_frame_ms.sort_by(f64::total_cmp);
         t.ack_ms.sort_by(f64::total_cmp);
         let lookups = (stats.hits + stats.misses).max(1);
+        let load = state.rendering.load();
         println!(
-            "| {n} | {:.0} | {:.0} ms | {:.0} ms | {:.0} ms | {:.1} ms | {:.1} ms | {:.0}% |",
-            t.frames as f64 / elapsed,
+            "| {n} | {:.0} | {:.0} ms | {:.0} ms | {:.0} ms | {:.1} ms | {:.1} ms | {:.0}% | {:.0}% | {} ({}) |",
+            t.camera_to_frame_ms.len() as f64 / elapsed,
             q(&t.camera_to_frame_ms, 0.5),
             q(&t.camera_to_frame_ms, 0.95),
             q(&t.camera_to_frame_ms, 0.99),
             q(&t.ack_ms, 0.5),
             q(&t.ack_ms, 0.99),
+            100.0 * t.kept as f64 / t.camera_to_frame_ms.len().max(1) as f64,
             100.0 * stats.hits as f64 / lookups as f64,
+            load.drawn_ahead,
+            stats.ahead_used,
         );
         state.begin_stopping();
         let _ = std::fs::remove_dir_all(dir);
@@ -133,6 +168,7 @@ async fn participant(
     queries: u64,
     query_s: f64,
     orbit: f64,
+    browser_keeps: bool,
     tally: &Mutex<Tally>,
 ) -> anyhow::Result<()> {
     let http = reqwest::Client::new();
@@ -148,7 +184,16 @@ async fn participant(
     for _ in 0..queries {
         // state 1, state 2, back and forth at the front camera, then a small orbit of state 2
         let views = [(1, 0.0), (2, 0.0), (1, 0.0), (2, 0.0), (2, orbit / 3.0), (2, orbit * 2.0 / 3.0), (2, orbit)];
-        for (which, yaw) in views {
+        for (k, (which, yaw)) in views.into_iter().enumerate() {
+            // The third and fourth views go back to what the first two showed.
+            if browser_keeps && (k == 2 || k == 3) {
+                if let Ok(mut t) = tally.lock() {
+                    t.camera_to_frame_ms.push(0.0);
+                    t.kept += 1;
+                }
+                tokio::time::sleep(gap).await;
+                continue;
+            }
             let began = Instant::now();
             seq += 1;
             let view = json!({ "type": "view", "seq": seq, "show": { "kind": "state", "which": which },
@@ -158,7 +203,6 @@ async fn participant(
             let took = began.elapsed();
             if let Ok(mut t) = tally.lock() {
                 t.camera_to_frame_ms.push(took.as_secs_f64() * 1e3);
-                t.frames += 1;
             }
             tokio::time::sleep(gap.saturating_sub(took)).await;
         }

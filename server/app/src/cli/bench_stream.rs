@@ -37,18 +37,11 @@ pub(crate) async fn server(
     studies: &std::path::Path,
     rendering: Rendering,
     frame_cache_bytes: u64,
-    overload_backlog: usize,
+    limits: attune_http::limits::Limits,
 ) -> anyhow::Result<(std::net::SocketAddr, std::path::PathBuf, AppState)> {
     let dir = std::env::temp_dir().join(format!("attune-bench-stream-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let store = Store::open(&format!("sqlite://{}", dir.join("bench.db").display())).await?;
-    // The default limits, but joins unlimited: every bench client joins from 127.0.0.1.
-    let limits = attune_http::limits::Limits {
-        joins_per_minute: 0,
-        max_connections_per_address: 0,
-        overload_backlog,
-        ..Default::default()
-    };
     let state = AppState::new(store, Protocol::load_dir(studies)?)
         .await?
         .with_rendering(rendering)
@@ -58,6 +51,18 @@ pub(crate) async fn server(
     let addr = listener.local_addr()?;
     tokio::spawn(serve_on(listener, state.clone(), std::future::pending()));
     Ok((addr, dir, state))
+}
+
+/// The default limits, but joins and connections unlimited (every bench client comes from
+/// 127.0.0.1), and nothing scaled down or drawn ahead: a bench of the stream itself.
+pub(crate) fn bench_limits() -> attune_http::limits::Limits {
+    attune_http::limits::Limits {
+        joins_per_minute: 0,
+        max_connections_per_address: 0,
+        overload_backlog: 0,
+        draw_ahead: 0,
+        ..Default::default()
+    }
 }
 
 /// Joins the demo study and completes the steps before its first query (the shared walk); the
@@ -152,7 +157,7 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
     };
     // No frame cache and no smaller frames under load: its views repeat, and what it measures
     // is drawing them as asked.
-    let (addr, dir, _state) = server(&a.studies, rendering.clone(), 0, 0).await?;
+    let (addr, dir, _state) = server(&a.studies, rendering.clone(), 0, bench_limits()).await?;
     let base = format!("http://{addr}");
     let http = reqwest::Client::new();
     let token = participant_at_query(&http, &base).await?;
@@ -253,7 +258,8 @@ async fn health(addr: std::net::SocketAddr) -> anyhow::Result<f64> {
 }
 
 async fn bench_connections(a: BenchConnectionsArgs) -> anyhow::Result<()> {
-    let (addr, dir, _state) = server(&a.studies, Rendering::Unavailable("not needed".into()), 0, 0).await?;
+    let (addr, dir, _state) =
+        server(&a.studies, Rendering::Unavailable("not needed".into()), 0, bench_limits()).await?;
     let measure = |n: u64, bar: indicatif::ProgressBar| async move {
         let mut l = Vec::new();
         for _ in 0..n {

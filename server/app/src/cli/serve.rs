@@ -77,6 +77,11 @@ pub struct ServeArgs {
     /// 1; the browser scales the picture up).
     #[arg(long, env = "ATTUNE_OVERLOAD_SCALE", default_value_t = 0.5, value_parser = parse_scale)]
     pub overload_scale: f64,
+    /// The smallest share of a side a live view is drawn at under overload (0.25 to 1): each
+    /// further `--overload-backlog` frames waiting scale it by `--overload-scale` again, down to
+    /// this.
+    #[arg(long, env = "ATTUNE_OVERLOAD_MIN_SCALE", default_value_t = 0.25, value_parser = parse_scale)]
+    pub overload_min_scale: f64,
     /// Frames drawn ahead of a participant's asking (the other state at the camera in use, the
     /// next query's first views) that may wait for idle render time; 0 draws nothing ahead.
     #[arg(long, env = "ATTUNE_DRAW_AHEAD", default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=10_000))]
@@ -174,6 +179,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         stream_give_way_after: std::time::Duration::from_secs(args.stream_give_way_s),
         overload_backlog: args.overload_backlog as usize,
         overload_scale: args.overload_scale,
+        overload_min_scale: args.overload_min_scale,
         draw_ahead: args.draw_ahead as usize,
         max_connections: args.max_connections as usize,
         max_connections_per_address: args.max_connections_per_address as usize,
