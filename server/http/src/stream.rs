@@ -53,7 +53,7 @@ pub const SNAPSHOT_EVERY: std::time::Duration = std::time::Duration::from_secs(1
 /// one frame waiting (it awaits the reply before it asks again) and sockets are counted per
 /// viewer and in all ([`crate::limits`]), so the queue is bounded by the stream limits.
 ///
-/// Beside the viewers' turns, a lane of frames drawn ahead ([`FairQueue::push_ahead`]): views a
+/// Beside the viewers' turns, a lane of frames drawn ahead: views a
 /// participant is likely to ask for next, drawn into the frame cache only when no viewer has a
 /// frame waiting, so that idle render time is spent and nobody's wait grows by more than the one
 /// frame that may be in hand when a view arrives.
@@ -485,7 +485,8 @@ impl Rendering {
     }
 
     /// Draws `build` from `camera` at `size` in `format` into `cache` in idle render time,
-    /// unless the cache holds it already (see [`FairQueue::push_ahead`] for `bound`).
+    /// unless the cache holds it already. At most `bound` frames ahead wait (the oldest is
+    /// dropped for a new one), and they are drawn only when no viewer has a frame waiting.
     pub fn draw_ahead(
         &self,
         cache: &Arc<FrameCache>,
