@@ -111,6 +111,9 @@ impl Training {
 /// The running trainer: [`Trainer::stop`] lets its workers finish the job in hand and stop.
 pub struct Trainer {
     workers: Vec<tokio::task::JoinHandle<()>>,
+    /// Each worker's name, the holder named by its claims.
+    names: Vec<String>,
+    store: Store,
     /// `Some(deadline)` once stopping: a job still in training then is given back.
     stop: Arc<tokio::sync::watch::Sender<Option<tokio::time::Instant>>>,
 }
@@ -118,14 +121,47 @@ pub struct Trainer {
 /// How long a stopping worker takes at most to give its job back after the deadline.
 const RELEASE_GRACE: Duration = Duration::from_secs(2);
 
+/// How long the last give-back of a stopping trainer may take (one write per worker).
+const LAST_RELEASE: Duration = Duration::from_secs(10);
+
 impl Trainer {
     /// Stops claiming jobs and waits up to `within` for the jobs being trained; a job still in
     /// hand after that is given back to the queue at once, its try not counted, so another
     /// process trains it now instead of after the lease and it is still tried once.
-    pub async fn stop(self, within: Duration) {
+    ///
+    /// Workers that have not ended by then (a store slow under load, a claim that was in flight
+    /// when the stop came) are cancelled, and whatever job is still claimed in their names is
+    /// given back, so that a drained stop never leaves a job to wait out its lease.
+    pub async fn stop(mut self, within: Duration) {
         self.stop.send_replace(Some(tokio::time::Instant::now() + within));
-        let all = futures_util::future::join_all(self.workers);
-        let _ = tokio::time::timeout(within + RELEASE_GRACE, all).await;
+        let all = futures_util::future::join_all(self.workers.iter_mut());
+        if tokio::time::timeout(within + RELEASE_GRACE, all).await.is_ok() {
+            return;
+        }
+        for w in &self.workers {
+            w.abort();
+        }
+        for w in self.workers.iter_mut() {
+            let _ = w.await;
+        }
+        let store = self.store.clone();
+        let names = std::mem::take(&mut self.names);
+        let released = tokio::time::timeout(LAST_RELEASE, async move {
+            let mut n = 0;
+            for name in &names {
+                match store.release_jobs_of(name).await {
+                    Ok(k) => n += k,
+                    Err(e) => tracing::warn!(worker = %name, error = %e, "giving jobs back failed; their leases will"),
+                }
+            }
+            n
+        })
+        .await;
+        match released {
+            Ok(0) => {}
+            Ok(n) => tracing::info!(jobs = n, "workers that did not stop in time gave their jobs back"),
+            Err(_) => tracing::warn!("giving jobs back took too long; their leases will"),
+        }
     }
 }
 
@@ -238,16 +274,20 @@ async fn run_one(
 /// Starts the trainer's workers.
 pub fn spawn(app: AppState, training: Training) -> Trainer {
     let stop = Arc::new(tokio::sync::watch::Sender::new(None));
-    let workers = (0..training.workers.max(1))
-        .map(|w| {
+    // Unique across processes and restarts: a lease names its holder.
+    let names: Vec<String> = (0..training.workers.max(1))
+        .map(|w| format!("{}-{:08x}-{w}", std::process::id(), rand::random::<u32>()))
+        .collect();
+    let workers = names
+        .iter()
+        .cloned()
+        .map(|name| {
             let app = app.clone();
             let training = training.clone();
             // Each worker holds the sender too: dropping the `Trainer` handle (as tests do) must
             // not read as a stop.
             let stop = stop.clone();
             let mut stopped = stop.subscribe();
-            // Unique across processes and restarts: a lease names its holder.
-            let name = format!("{}-{:08x}-{w}", std::process::id(), rand::random::<u32>());
             tokio::spawn(async move {
                 let _keep = stop;
                 let store = app.store.clone();
@@ -278,5 +318,6 @@ pub fn spawn(app: AppState, training: Training) -> Trainer {
             })
         })
         .collect();
-    Trainer { workers, stop }
+    let store = app.store.clone();
+    Trainer { workers, names, store, stop }
 }

@@ -172,6 +172,21 @@ impl Store {
         Ok(())
     }
 
+    /// Gives back every job still running under `worker`'s claim, its try not counted: what a
+    /// stopping process does last for workers that did not end in time (a claim that committed
+    /// as the process stopped would otherwise wait out its lease and count a second try).
+    pub async fn release_jobs_of(&self, worker: &str) -> Result<u64, StoreError> {
+        let _gate = self.gate().await;
+        let r = sqlx::query(
+            "UPDATE training_jobs SET status = 'queued', claimed_by = NULL, lease_until_ms = NULL, \
+             attempts = attempts - 1 WHERE claimed_by = $1 AND status = 'running'",
+        )
+        .bind(worker)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected())
+    }
+
     /// Stores a job's model and marks the job done, in one transaction.
     pub async fn finish_job(&self, job: &TrainingJob, model: &str) -> Result<(), StoreError> {
         let _gate = self.gate().await;

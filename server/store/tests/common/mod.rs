@@ -402,6 +402,11 @@ pub async fn jobs_claimed_once(store: Store) {
     store.release_job(a, &holder(a)).await.unwrap();
     let job = store.claim_job("next", 60_000).await.unwrap().unwrap();
     assert_eq!((job.id, job.attempts), (a.id, 1));
+    // a stopping process's last give-back: whatever is still claimed in a worker's name
+    assert_eq!(store.release_jobs_of("next").await.unwrap(), 1);
+    assert_eq!(store.release_jobs_of("next").await.unwrap(), 0, "nothing is given back twice");
+    let job = store.claim_job("next", 60_000).await.unwrap().unwrap();
+    assert_eq!((job.id, job.attempts), (a.id, 1), "the try did not count");
     store.finish_job(&job, r#"{"model":1}"#).await.unwrap();
     assert_eq!(store.model(p.id, "human", job.n_answers).await.unwrap().as_deref(), Some(r#"{"model":1}"#));
     let jobs = store.jobs(p.id).await.unwrap();
