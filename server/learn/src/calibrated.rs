@@ -99,6 +99,10 @@ pub struct Provenance {
     pub config: TrainConfig,
     /// Mean minibatch loss of every epoch.
     pub loss_curve: Vec<f32>,
+    /// The version of the population prior whose network it started from
+    /// ([`crate::warm_start`]); `None`: from fresh weights.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub warm_start: Option<String>,
 }
 
 /// A learned calibrated feature phi^c_i(phi_i(s), s) in `[0, 1]`.
@@ -140,7 +144,23 @@ impl CalibratedFeature {
         config: TrainConfig,
         seed: u64,
     ) -> CalibratedFeature {
-        let (net, loss_curve) = crate::fused::train_net(Self::init_net(seed), rows, &pairs, &config, seed);
+        Self::train_from(Self::init_net(seed), inputs, feature, rows, pairs, dataset, config, seed)
+    }
+
+    /// Trains as [`CalibratedFeature::train`] does, starting from the weights of `init` (a
+    /// population prior's network: [`crate::warm_start`]) instead of fresh ones.
+    #[allow(clippy::too_many_arguments)]
+    pub fn train_from(
+        init: Mlp,
+        inputs: InputSpace,
+        feature: usize,
+        rows: &[f32],
+        pairs: Vec<Pair>,
+        dataset: String,
+        config: TrainConfig,
+        seed: u64,
+    ) -> CalibratedFeature {
+        let (net, loss_curve) = crate::fused::train_net(init, rows, &pairs, &config, seed);
         let w = InputSpace::CALIBRATED_WIDTH;
         let mut seen: Vec<u32> = pairs.iter().flat_map(|p| [p.first, p.second]).collect();
         seen.sort_unstable();
@@ -156,7 +176,7 @@ impl CalibratedFeature {
             net,
             inputs,
             logit_range,
-            provenance: Provenance { pairs, dataset, seed, config, loss_curve },
+            provenance: Provenance { pairs, dataset, seed, config, loss_curve, warm_start: None },
         }
     }
 

@@ -38,6 +38,7 @@ mod reward;
 pub mod robustness;
 mod scorers;
 pub mod selection;
+pub mod warm_start;
 
 pub use baselines::{Baseline, EMBEDDING, pretrain, trunk};
 pub use calibrated::{CalibratedFeature, HIDDEN, InputSpace, Provenance, StateScaling};
