@@ -373,4 +373,7 @@ async fn the_other_state_and_the_next_querys_views_are_drawn_ahead_while_the_par
     // a viewer who is not a researcher gets no load figures
     let r = http.get(format!("{}/api/researcher/server", server.url)).bearer_auth(&token).send().await.unwrap();
     assert_eq!(r.status(), 401);
+    // nor does anyone without a token
+    let r = http.get(format!("{}/api/researcher/server", server.url)).send().await.unwrap();
+    assert_eq!(r.status(), 401);
 }
