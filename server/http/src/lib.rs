@@ -38,6 +38,7 @@ pub mod researcher;
 pub mod stream;
 pub mod trainer;
 pub mod walk;
+pub mod warm_start;
 pub mod web;
 
 #[cfg(test)]
@@ -46,6 +47,8 @@ mod tests;
 mod tests_checks;
 #[cfg(test)]
 mod tests_outcomes;
+#[cfg(test)]
+mod tests_warm_start;
 
 use attune_learn::{InputSpace, StateScaling};
 use attune_sim::{SampledState, State, StateSet};
@@ -116,6 +119,19 @@ impl StudyRuntime {
         }
     }
 
+    /// Round `k`'s reference state set: where its models are shown, and what their inputs are
+    /// scaled over (seeded by the protocol, so that a bundle's protocol gives it back).
+    pub fn reference_set(protocol: &Protocol, k: usize) -> Result<StateSet, attune_sim::SamplingError> {
+        let r = &protocol.rounds[k];
+        StateSet::sample(r.environment, r.reference_states, protocol.seed ^ 0xfeed, 2, |_| {})
+    }
+
+    /// The scaling and normalisation of models over a reference set.
+    pub fn inputs_over(set: &StateSet) -> InputSpace {
+        let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
+        InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization }
+    }
+
     /// Registers the protocol in the store and prepares its pairs and reference sets (each
     /// sampled once however many rounds share it).
     pub async fn load(store: &Store, protocol: Protocol) -> Result<StudyRuntime, StartError> {
@@ -136,11 +152,9 @@ impl StudyRuntime {
                 .position(|e| (e.environment, e.reference_states) == (r.environment, r.reference_states));
             let set = match same {
                 Some(e) => references[e].clone(),
-                None => StateSet::sample(r.environment, r.reference_states, protocol.seed ^ 0xfeed, 2, |_| {})
-                    .map_err(sampling)?,
+                None => StudyRuntime::reference_set(&protocol, k).map_err(sampling)?,
             };
-            let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
-            inputs.push(InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization });
+            inputs.push(StudyRuntime::inputs_over(&set));
             references.push(set);
         }
         let pseudonyms = PseudonymKey::new(&store.pseudonym_key(id, &new_token()).await?);
@@ -612,12 +626,22 @@ impl AppState {
             let ended = |j: &&&attune_store::TrainingJob| {
                 matches!(j.status, attune_store::JobStatus::Done | attune_store::JobStatus::Failed)
             };
+            let warm = r.starts_warm(s.participant.earlier_completed);
+            let full = r;
+            let r = full.as_done(warm);
             let skipped = of_round
                 .iter()
                 .filter(|j| j.status == attune_store::JobStatus::Failed)
                 .map(|j| attune_study::protocol::ModelVariant::Trained(j.n_answers as usize))
+                .chain(
+                    full.models_after
+                        .iter()
+                        .filter(|n| !r.models_after.contains(n))
+                        .map(|&n| attune_study::protocol::ModelVariant::Trained(n)),
+                )
                 .collect();
             p.rounds[i] = RoundProgress {
+                warm,
                 preference: count(|k| matches!(k, StepKey::Preference { .. })) > 0,
                 answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
                 checks: count(|k| matches!(k, StepKey::AttentionCheck { .. })),

@@ -1043,7 +1043,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
         Step::Query { round, index } => StepScreen::Query {
             round: round_info(round),
             index,
-            total: protocol.rounds[round].asked(),
+            total: protocol.rounds[round].as_done(progress.rounds[round].warm).asked(),
             prompt: protocol.rounds[round].prompt(),
         },
         Step::Questionnaire { round, questionnaire } => {
@@ -1051,7 +1051,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
             StepScreen::Questionnaire { round: round_info(round), questionnaire, items: strings(list), min, max }
         }
         Step::Break { round } => {
-            let r = &protocol.rounds[round];
+            let r = protocol.rounds[round].as_done(progress.rounds[round].warm);
             let jobs = app.store.jobs(s.participant.id).await?;
             let done = jobs.iter().filter(|j| j.round == r.id && j.status == attune_store::JobStatus::Done).count();
             StepScreen::Break { round: round_info(round), models_ready: done, models_total: r.models_after.len() }
@@ -1109,7 +1109,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
                 round: round_info(round),
                 check,
                 answered: progress.rounds[round].answered,
-                total: r.asked(),
+                total: r.as_done(progress.rounds[round].warm).asked(),
                 prompt: placed.prompt(),
                 environment: r.environment,
                 feature: r.feature,
@@ -1297,7 +1297,8 @@ async fn query(
             "the current step is not a query; GET /api/session/step says what it is".into(),
         ));
     };
-    let r = &s.study.protocol.rounds[round];
+    let full = &s.study.protocol.rounds[round];
+    let r = &*full.as_done(progress.rounds[round].warm);
     let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
     // An active round's new query is chosen per participant: its pair, then the next one's
     // choice started while they look at this one.
@@ -1420,9 +1421,11 @@ async fn answer(
         client_ms: a.client_ms,
         events,
     };
-    // The round's last answer queues its training jobs in the same transaction.
+    // The round's last answer queues its training jobs in the same transaction (a warm-started
+    // participant's round may be shorter, with fewer models).
+    let done = r.as_done(progress.rounds[round].warm);
     let jobs: Vec<i64> =
-        if a.index + 1 == r.asked() { r.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
+        if a.index + 1 == done.asked() { done.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
     // Stored (and synced) before the acknowledgement; a repeat returns the first record.
     let ack = app.store.record_answer(&record, &jobs).await?;
     if !jobs.is_empty() {

@@ -50,6 +50,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(erase))
         .routes(routes!(open_pilot, erase_pilots))
         .routes(routes!(server_load))
+        .routes(routes!(warm_start))
 }
 
 /// What this server process is doing for everyone's views: the render thread's load, the frame
@@ -316,7 +317,7 @@ async fn participants(
             .rounds
             .iter()
             .zip(&digest.progress.rounds)
-            .map(|(r, rp)| RoundAnswered { round: r.id.clone(), answered: rp.answered, of: r.asked() })
+            .map(|(r, rp)| RoundAnswered { round: r.id.clone(), answered: rp.answered, of: r.as_done(rp.warm).asked() })
             .collect();
         out.push(ParticipantOverview {
             number: p.number,
@@ -540,6 +541,106 @@ async fn models(
         })
         .collect::<Result<Vec<_>, AppError>>()?;
     Ok(Json(Models { study: slug, participant: p.number, models }))
+}
+
+/// The population priors of a study's warm-started rounds and how far each warm-started
+/// participant's features moved from theirs.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct WarmStartView {
+    /// The study's slug.
+    pub study: String,
+    /// Every prior kept, newest first.
+    pub priors: Vec<PriorView>,
+    /// Every model trained from one, by participant, round and answers.
+    pub models: Vec<WarmModelView>,
+}
+
+/// One population prior: which answers made it.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct PriorView {
+    /// Its version (SHA-256 of the answers, dataset, seed and optimiser that made it).
+    pub version: String,
+    /// The round.
+    pub round: String,
+    /// How participants start from it (`pretrained`, `meta`, `outputs`).
+    pub kind: String,
+    /// The participant numbers whose answers it pools.
+    pub participants: Vec<String>,
+    /// Their answers in all.
+    pub answers: i64,
+    /// When it was trained (ms since the epoch).
+    pub created_ms: i64,
+}
+
+/// A warm-started model and how far it moved from its prior.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct WarmModelView {
+    /// The participant's number.
+    pub participant: i64,
+    /// The round.
+    pub round: String,
+    /// Answers of theirs it was trained on.
+    pub n_answers: i64,
+    /// The version of the prior it started from.
+    pub prior: String,
+    /// Mean absolute difference between its calibrated values and the prior's over the round's
+    /// reference states (0: the prior itself; `null` when that prior was erased since).
+    pub moved: Option<f64>,
+}
+
+/// The priors of the study's warm-started rounds and each warm-started model's distance from
+/// its prior: whether the crowd decided a participant's feature or their answers did.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/warm-start", tag = "researcher",
+    security(("researcher" = [])), params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    responses((status = OK, description = "Priors and warm-started models", body = WarmStartView)))]
+async fn warm_start(
+    State(app): State<AppState>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Read>,
+) -> Result<Json<WarmStartView>, AppError> {
+    let priors = app.store.priors(s.id).await?;
+    let mut loaded: std::collections::HashMap<String, Option<attune_learn::CalibratedFeature>> =
+        std::collections::HashMap::new();
+    let mut models = Vec::new();
+    for p in app.store.participants(s.id).await?.iter().filter(|p| !p.pilot) {
+        for (round, n_answers, json) in app.store.models(p.id).await? {
+            // Only the trainer writes models and priors; one that does not read back is corrupted.
+            let cf = attune_learn::CalibratedFeature::from_json(&json)
+                .map_err(|e| AppError::Internal(format!("participant {}: stored model: {e}", p.number)))?;
+            let Some(version) = cf.provenance.warm_start.clone() else { continue };
+            if !loaded.contains_key(&version) {
+                let prior = match app.store.prior(&version).await? {
+                    Some(json) => Some(
+                        serde_json::from_str::<attune_learn::warm_start::PopulationPrior>(&json)
+                            .map_err(|e| AppError::Internal(format!("stored prior {version}: {e}")))?
+                            .feature,
+                    ),
+                    None => None,
+                };
+                loaded.insert(version.clone(), prior);
+            }
+            let k = s.protocol.rounds.iter().position(|r| r.id == round);
+            let moved = match (loaded.get(&version).and_then(Option::as_ref), k) {
+                (Some(prior), Some(k)) => {
+                    let states: Vec<attune_sim::State> = s.references[k].states.iter().map(|x| x.state).collect();
+                    Some(crate::warm_start::moved(&cf, prior, &states))
+                }
+                _ => None,
+            };
+            models.push(WarmModelView { participant: p.number, round, n_answers, prior: version, moved });
+        }
+    }
+    let priors = priors
+        .into_iter()
+        .map(|r| PriorView {
+            version: r.version,
+            round: r.round,
+            kind: r.kind,
+            participants: r.participants,
+            answers: r.answers,
+            created_ms: r.created_ms,
+        })
+        .collect();
+    Ok(Json(WarmStartView { study: slug.to_string(), priors, models }))
 }
 
 /// Query of an export.

@@ -70,6 +70,48 @@ pub fn train_job(
     Ok(CalibratedFeature::train(inputs, r.feature_index, &rows, pairs, dataset, TrainConfig::CALIBRATED_FEATURE, seed))
 }
 
+/// Trains one job of a warm-started participant: their first `n_answers` answers, from the
+/// round's population prior over their crowd. With no crowd left (everyone who completed was
+/// flagged, or erased since), from fresh weights, as the model's provenance then says.
+async fn warm_job(
+    store: &Store,
+    study: &Arc<StudyRuntime>,
+    round: usize,
+    w: attune_study::protocol::WarmStart,
+    job: &TrainingJob,
+    answers: &[attune_store::AnswerRecord],
+    choices: &[attune_store::QueryChoice],
+) -> Result<String, String> {
+    let r = &study.protocol.rounds[round];
+    let n = job.n_answers as usize;
+    let (states, labels) = crate::warm_start::round_answers(study, round, answers, choices)
+        .ok_or_else(|| format!("round `{}`: a query's pair is not stored", r.id))?;
+    if labels.len() < n {
+        return Err(format!("round `{}` has {} of the {n} answers the job needs", r.id, labels.len()));
+    }
+    let crowd = crate::warm_start::crowd(store, study, round, job.participant).await?;
+    let seed = study.protocol.seed ^ (job.participant.get() as u64).wrapping_mul(0x9E37_79B9) ^ job.n_answers as u64;
+    if crowd.is_empty() {
+        let (study, job, answers, choices) = (study.clone(), job.clone(), answers.to_vec(), choices.to_vec());
+        return tokio::task::spawn_blocking(move || {
+            train_job(&study, &job, &answers, &choices).and_then(|m| m.to_json().map_err(|e| e.to_string()))
+        })
+        .await
+        .map_err(|e| format!("training panicked: {e}"))?;
+    }
+    let data = Arc::new(crate::warm_start::layout(study, round, &crowd, &states[..2 * n], &labels[..n]));
+    let prior =
+        crate::warm_start::prior(store, study, round, crate::warm_start::kind_of(w.prior), data.clone()).await?;
+    tokio::task::spawn_blocking(move || {
+        prior
+            .warm_start(&data.rows, data.own.clone(), TrainConfig::CALIBRATED_FEATURE, seed)
+            .to_json()
+            .map_err(|e| e.to_string())
+    })
+    .await
+    .map_err(|e| format!("training panicked: {e}"))?
+}
+
 /// How the trainer runs.
 #[derive(Clone, Debug)]
 pub struct Training {
@@ -177,6 +219,14 @@ async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Tr
     let study = app.studies.values().find(|s| s.id == id).cloned().ok_or("the participant's study is not loaded")?;
     let answers = store.answers(job.participant).await.map_err(|e| e.to_string())?;
     let choices = store.choices(job.participant).await.map_err(|e| e.to_string())?;
+    let round = study.protocol.rounds.iter().position(|r| r.id == job.round);
+    let person = store.participant_by_id(job.participant).await.map_err(|e| e.to_string())?;
+    if let (Some(round), Some(person)) = (round, person) {
+        let r = &study.protocol.rounds[round];
+        if let Some(w) = r.warm_start.filter(|_| r.starts_warm(person.earlier_completed)) {
+            return warm_job(store, &study, round, w, job, &answers, &choices).await;
+        }
+    }
     let job = job.clone();
     tokio::task::spawn_blocking(move || {
         train_job(&study, &job, &answers, &choices).and_then(|m| m.to_json().map_err(|e| e.to_string()))

@@ -7,11 +7,80 @@
 //! feature trained on the pooled answers of the participants given, never including the person
 //! it will start (leave-self-out), and versioned by a digest of exactly which answers made it, so
 //! that a model trained from it can say which prior it started from.
+//!
+//! Three ways of starting a person from the crowd are built, and [`experiment`] compares them
+//! ([`PriorKind`]): from the population feature's network (pre-training), from a network
+//! meta-learned so that a few of one person's answers adapt it (Reptile), or from the population
+//! network with the population's judgements of pairs as soft pseudo-answers beside the person's
+//! own (a prior over the network's outputs, which the person's answers outweigh as they add up).
+
+pub mod experiment;
 
 use crate::calibrated::{CalibratedFeature, InputSpace};
+use crate::nn::Mlp;
 use crate::preference::{Pair, TrainConfig};
+use rand::seq::SliceRandom;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
+
+/// How a person's feature starts from the crowd.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PriorKind {
+    /// Fine-tuned from the population feature's network on the person's answers alone.
+    Pretrained,
+    /// Fine-tuned from an initialisation meta-learned over the crowd (Reptile: adapt to one
+    /// earlier participant's answers, step toward the adapted weights, next participant): a
+    /// starting point from which a few answers go far, rather than the crowd's average.
+    Meta,
+    /// Fine-tuned from the population network on the person's answers plus pairs of
+    /// crowd-asked states labelled with the population feature's own probability of each order
+    /// (a prior over the network's outputs): the crowd speaks as [`OUTPUT_PRIOR_PAIRS`] soft
+    /// answers less one for each answer of the person's, so that it steadies the first few
+    /// answers (fine-tuned on five answers alone, a network forgets much of what it started
+    /// from) and yields to the person answer by answer.
+    Outputs,
+}
+
+impl PriorKind {
+    /// Every kind, in the order they are described.
+    pub const ALL: [PriorKind; 3] = [PriorKind::Pretrained, PriorKind::Meta, PriorKind::Outputs];
+
+    /// The name used in protocols and results.
+    pub fn name(self) -> &'static str {
+        match self {
+            PriorKind::Pretrained => "pretrained",
+            PriorKind::Meta => "meta",
+            PriorKind::Outputs => "outputs",
+        }
+    }
+
+    /// The kind named `name`.
+    pub fn from_name(name: &str) -> Option<PriorKind> {
+        PriorKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
+impl std::fmt::Display for PriorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Pseudo-answers the population speaks with in a [`PriorKind::Outputs`] warm start of a person
+/// who has not answered yet; each answer of theirs takes one away. Tried in exploratory runs of
+/// the warm-start sweep against fixed counts (30, 60, 100, 150), which held people with a
+/// variant preference back once they had answered many queries.
+pub const OUTPUT_PRIOR_PAIRS: usize = 100;
+
+/// Passes of meta-learning over the crowd ([`PriorKind::Meta`]).
+const META_PASSES: usize = 2;
+/// Epochs of each inner adaptation to one participant.
+const META_INNER_EPOCHS: usize = 100;
+/// The meta step at the first participant, decaying linearly to a tenth of it at the last.
+const META_STEP: f32 = 0.5;
 
 /// One earlier participant's labelled comparisons in a round, as rows of the round's dataset.
 #[derive(Clone, Debug, PartialEq)]
@@ -41,6 +110,11 @@ pub struct PriorProvenance {
 pub struct PopulationPrior {
     /// The feature trained on the pooled answers.
     pub feature: CalibratedFeature,
+    /// How persons start from it.
+    pub kind: PriorKind,
+    /// The network persons start from: the population feature's for [`PriorKind::Pretrained`]
+    /// and [`PriorKind::Outputs`], the meta-learned one for [`PriorKind::Meta`].
+    pub start: Mlp,
     /// Which answers.
     pub provenance: PriorProvenance,
 }
@@ -61,10 +135,12 @@ pub enum WarmStartError {
 
 impl PopulationPrior {
     /// Trains the population feature `feature` on the answers of every participant in
-    /// `contributions` but `leave_out`, over `rows` (the round's dataset, named `dataset`). The
-    /// order of `contributions` does not matter: they are pooled in participant order.
+    /// `contributions` but `leave_out`, over `rows` (the round's dataset, named `dataset`), and
+    /// the start of `kind`. The order of `contributions` does not matter: they are pooled in
+    /// participant order.
     #[allow(clippy::too_many_arguments)]
     pub fn train(
+        kind: PriorKind,
         inputs: InputSpace,
         feature: usize,
         rows: &[f32],
@@ -74,17 +150,9 @@ impl PopulationPrior {
         config: TrainConfig,
         seed: u64,
     ) -> Result<PopulationPrior, WarmStartError> {
-        let mut kept: Vec<&Contribution> =
-            contributions.iter().filter(|c| Some(c.participant.as_str()) != leave_out).collect();
-        kept.sort_by(|a, b| a.participant.cmp(&b.participant));
-        if let Some(w) = kept.windows(2).find(|w| w[0].participant == w[1].participant) {
-            return Err(WarmStartError::Duplicate(w[0].participant.clone()));
-        }
+        let kept = pooled(contributions, leave_out)?;
         let pairs: Vec<Pair> = kept.iter().flat_map(|c| c.pairs.iter().copied()).collect();
-        if pairs.is_empty() {
-            return Err(WarmStartError::NoContributions { left_out: leave_out.map(str::to_string) });
-        }
-        let version = version(&kept, &dataset, &config, seed);
+        let version = version(kind, &kept, &dataset, &config, seed);
         let provenance = PriorProvenance {
             participants: kept.iter().map(|c| c.participant.clone()).collect(),
             answers: pairs.len(),
@@ -92,12 +160,30 @@ impl PopulationPrior {
             version,
         };
         let feature = CalibratedFeature::train(inputs, feature, rows, pairs, dataset, config, seed);
-        Ok(PopulationPrior { feature, provenance })
+        let start = match kind {
+            PriorKind::Meta => meta_learn(&feature.net, rows, &kept, config, seed),
+            PriorKind::Pretrained | PriorKind::Outputs => feature.net.clone(),
+        };
+        Ok(PopulationPrior { feature, kind, start, provenance })
     }
 
-    /// A person's feature started from this prior's network and trained on their own `pairs`
-    /// (rows of the prior's dataset): with none, the prior itself. The model's provenance names
-    /// the prior's version.
+    /// The version [`PopulationPrior::train`] would give these arguments, without training:
+    /// to look a prior up before training it again.
+    pub fn version_of(
+        kind: PriorKind,
+        contributions: &[Contribution],
+        leave_out: Option<&str>,
+        dataset: &str,
+        config: TrainConfig,
+        seed: u64,
+    ) -> Result<String, WarmStartError> {
+        Ok(version(kind, &pooled(contributions, leave_out)?, dataset, &config, seed))
+    }
+
+    /// A person's feature started from this prior and trained on their own `pairs` (rows of
+    /// the prior's dataset), as its [`PriorKind`] says: with no answers, the population feature
+    /// itself (what the crowd knows is the best guess about someone who said nothing). The
+    /// model's provenance names the prior's version and keeps only the person's own answers.
     pub fn warm_start(&self, rows: &[f32], pairs: Vec<Pair>, config: TrainConfig, seed: u64) -> CalibratedFeature {
         let f = &self.feature;
         let mut person = if pairs.is_empty() {
@@ -112,28 +198,123 @@ impl PopulationPrior {
                 ..f.clone()
             }
         } else {
-            CalibratedFeature::train_from(
-                f.net.clone(),
+            let own = pairs.len();
+            let mut trained_on = pairs;
+            if self.kind == PriorKind::Outputs {
+                trained_on.extend(self.pseudo_answers(rows, own, seed));
+            }
+            let mut person = CalibratedFeature::train_from(
+                self.start.clone(),
                 f.inputs,
                 f.feature,
                 rows,
-                pairs,
+                trained_on,
                 f.provenance.dataset.clone(),
                 config,
                 seed,
-            )
+            );
+            person.provenance.pairs.truncate(own);
+            person
         };
         person.provenance.warm_start = Some(self.provenance.version.clone());
         person
     }
+
+    /// [`OUTPUT_PRIOR_PAIRS`] less `own` pairs of states the crowd was asked about, drawn from
+    /// `seed`, each labelled with the population feature's probability that the first is
+    /// preferred.
+    fn pseudo_answers(&self, rows: &[f32], own: usize, seed: u64) -> Vec<Pair> {
+        let mut states: Vec<u32> = self.feature.provenance.pairs.iter().flat_map(|p| [p.first, p.second]).collect();
+        states.sort_unstable();
+        states.dedup();
+        if states.len() < 2 {
+            return Vec::new();
+        }
+        let w = InputSpace::CALIBRATED_WIDTH;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x05ee_d0fc_40d5);
+        let pairs: Vec<(u32, u32)> = (0..OUTPUT_PRIOR_PAIRS.saturating_sub(own))
+            .map(|_| {
+                let a = rng.random_range(0..states.len());
+                let mut b = rng.random_range(0..states.len() - 1);
+                if b >= a {
+                    b += 1;
+                }
+                (states[a], states[b])
+            })
+            .collect();
+        let x: Vec<f32> = pairs
+            .iter()
+            .flat_map(|&(a, b)| [a, b])
+            .flat_map(|r| rows[r as usize * w..(r as usize + 1) * w].iter().copied())
+            .collect();
+        crate::ftz::enable_flush_to_zero();
+        let z = self.feature.net.predict(&x);
+        pairs
+            .iter()
+            .enumerate()
+            .map(|(i, &(first, second))| {
+                let p = 1.0 / (1.0 + (z[2 * i + 1] - z[2 * i]).exp());
+                // exactly 0.5 is an `equal` answer to the loss, weighted as one; a soft label is not
+                let label = if p == 0.5 { 0.5 + f32::EPSILON } else { p };
+                Pair { first, second, label, head: 0 }
+            })
+            .collect()
+    }
 }
 
-fn version(kept: &[&Contribution], dataset: &str, config: &TrainConfig, seed: u64) -> String {
+/// The contributions pooled, in participant order: all but `leave_out`'s, each participant once,
+/// with at least one answer among them.
+fn pooled<'a>(
+    contributions: &'a [Contribution],
+    leave_out: Option<&str>,
+) -> Result<Vec<&'a Contribution>, WarmStartError> {
+    let mut kept: Vec<&Contribution> =
+        contributions.iter().filter(|c| Some(c.participant.as_str()) != leave_out).collect();
+    kept.sort_by(|a, b| a.participant.cmp(&b.participant));
+    if let Some(w) = kept.windows(2).find(|w| w[0].participant == w[1].participant) {
+        return Err(WarmStartError::Duplicate(w[0].participant.clone()));
+    }
+    if kept.iter().all(|c| c.pairs.is_empty()) {
+        return Err(WarmStartError::NoContributions { left_out: leave_out.map(str::to_string) });
+    }
+    Ok(kept)
+}
+
+/// Reptile over the crowd: from the population network, adapt to each participant's answers in
+/// a seeded order for [`META_INNER_EPOCHS`] and move a shrinking step toward the adapted
+/// weights, [`META_PASSES`] times.
+fn meta_learn(population: &Mlp, rows: &[f32], kept: &[&Contribution], config: TrainConfig, seed: u64) -> Mlp {
+    let mut net = population.clone();
+    let inner = TrainConfig { epochs: META_INNER_EPOCHS, ..config };
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x3e7a_1ea2_0000);
+    let mut order: Vec<usize> = (0..kept.len()).collect();
+    let steps = (META_PASSES * kept.len()).max(1);
+    let mut t = 0;
+    for _ in 0..META_PASSES {
+        order.shuffle(&mut rng);
+        for &i in &order {
+            if kept[i].pairs.is_empty() {
+                t += 1;
+                continue;
+            }
+            let (adapted, _) = crate::fused::train_net(net.clone(), rows, &kept[i].pairs, &inner, rng.random());
+            let step = META_STEP * (1.0 - 0.9 * t as f32 / steps as f32);
+            for (p, q) in net.params.iter_mut().zip(&adapted.params) {
+                *p += step * (q - *p);
+            }
+            t += 1;
+        }
+    }
+    net
+}
+
+fn version(kind: PriorKind, kept: &[&Contribution], dataset: &str, config: &TrainConfig, seed: u64) -> String {
     let mut h = Sha256::new();
     let mut part = |bytes: &[u8]| {
         h.update((bytes.len() as u64).to_le_bytes());
         h.update(bytes);
     };
+    part(kind.name().as_bytes());
     part(dataset.as_bytes());
     part(&seed.to_le_bytes());
     part(format!("{config:?}").as_bytes());
@@ -170,7 +351,17 @@ mod tests {
     }
 
     fn prior(data: &Dataset, c: &[Contribution], leave_out: Option<&str>) -> Result<PopulationPrior, WarmStartError> {
-        PopulationPrior::train(data.inputs, 2, &data.table.calibrated_rows[2], c, leave_out, data.describe(), CONFIG, 7)
+        PopulationPrior::train(
+            PriorKind::Pretrained,
+            data.inputs,
+            2,
+            &data.table.calibrated_rows[2],
+            c,
+            leave_out,
+            data.describe(),
+            CONFIG,
+            7,
+        )
     }
 
     #[test]
@@ -206,6 +397,7 @@ mod tests {
         let b = prior(&data, &reversed, None).unwrap();
         assert_eq!(a, b, "bit for bit, and the same version");
         let other_seed = PopulationPrior::train(
+            PriorKind::Pretrained,
             data.inputs,
             2,
             &data.table.calibrated_rows[2],

@@ -270,6 +270,68 @@ impl Bundle {
     }
 }
 
+/// One row of a bundle's `answers.csv`, as warm start's leave-one-participant-out reads it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BundleAnswer {
+    /// The participant's number.
+    pub participant: i64,
+    /// The round's id.
+    pub round: String,
+    /// Position in the round's sequence.
+    pub query_index: usize,
+    /// Which of the round's shared pairs it asked (`None` for an active round's chosen pair).
+    pub pair_index: Option<usize>,
+    /// A repeat (a quality check, never trained on).
+    pub repeat: bool,
+    /// The answer.
+    pub answer: attune_sim::Answer,
+}
+
+impl Bundle {
+    /// A bundle's answers (`answers.csv`) and the participants `participants.csv` flags.
+    pub fn answers<R: Read + Seek>(archive: R) -> Result<(Vec<BundleAnswer>, Vec<i64>), BundleError> {
+        let mut zip = zip::ZipArchive::new(archive).map_err(BundleError::NotZip)?;
+        let flagged = flagged(&text(&mut zip, "participants.csv")?)?.unwrap_or_default();
+        let csv_text = text(&mut zip, "answers.csv")?;
+        let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
+        let header = reader.headers().map_err(|e| invalid("answers.csv", e))?.clone();
+        let column = |name: &str| {
+            header.iter().position(|h| h == name).ok_or_else(|| invalid("answers.csv", format!("no `{name}` column")))
+        };
+        let (number, round, index, pair, repeat, answer) = (
+            column("participant")?,
+            column("round")?,
+            column("query_index")?,
+            column("pair_index")?,
+            column("repeat")?,
+            column("answer")?,
+        );
+        let mut out = Vec::new();
+        for (line, record) in reader.records().enumerate() {
+            let at = format!("answers.csv line {}", line + 2);
+            let record = record.map_err(|e| invalid(&at, e))?;
+            let whole = |i: usize| {
+                record[i].parse::<i64>().map_err(|_| invalid(&at, format!("`{}` is not a whole number", &record[i])))
+            };
+            let answer = match &record[answer] {
+                "state1" => attune_sim::Answer::State1,
+                "state2" => attune_sim::Answer::State2,
+                "equal" => attune_sim::Answer::Equal,
+                other => return Err(invalid(&at, format!("`{other}` is not state1, state2 or equal"))),
+            };
+            out.push(BundleAnswer {
+                participant: whole(number)?,
+                round: record[round].to_string(),
+                query_index: whole(index)?.max(0) as usize,
+                pair_index: if record[pair].is_empty() { None } else { Some(whole(pair)?.max(0) as usize) },
+                repeat: &record[repeat] == "true",
+                answer,
+            });
+        }
+        Ok((out, flagged))
+    }
+}
+
 fn text<R: Read + Seek>(zip: &mut zip::ZipArchive<R>, name: &'static str) -> Result<String, BundleError> {
     text_within(zip, name, MAX_ENTRY_BYTES)
 }

@@ -11,6 +11,6 @@ pub mod bundle;
 pub mod figures;
 pub mod tables;
 
-pub use bundle::{Bundle, BundleError, BundleWriter, Manifest};
+pub use bundle::{Bundle, BundleAnswer, BundleError, BundleWriter, Manifest};
 pub use figures::PlotError;
 pub use tables::{Format, RowEncoder, Table, csv_document};

@@ -69,6 +69,15 @@ impl Store {
                     .await?
                     .rows_affected();
             }
+            // Every population prior that pools their answers goes too (the models others
+            // started from one keep only its version, which names no one).
+            let pooled = format!("%\"{}\"%", participant.number);
+            rows += sqlx::query("DELETE FROM population_priors WHERE study_id = $1 AND participants LIKE $2")
+                .bind(participant.study)
+                .bind(pooled)
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
             let detail = format!("participant {}: erased, {rows} rows ({})", participant.number, Outcome::Withdrawn);
             crate::audit::append(&mut *tx, by, Some(study_slug), AuditAction::ParticipantErased, &detail).await?;
             tx.commit().await?;

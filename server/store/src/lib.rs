@@ -33,6 +33,7 @@ mod erasure;
 mod error;
 mod jobs;
 mod participants;
+mod priors;
 mod studies;
 mod tallies;
 mod tokens;
@@ -51,6 +52,7 @@ pub use crate::jobs::{JobStatus, TrainingJob};
 pub use crate::participants::{
     Ending, Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds, Screening,
 };
+pub use crate::priors::PriorRecord;
 pub use crate::tallies::{AnswerTime, ParticipantTally};
 pub use crate::tokens::{ExternalIds, NewResearcherToken, ResearcherToken, Role, UnknownRole};
 

@@ -157,6 +157,10 @@ pub struct Participant {
     pub pilot: bool,
     /// How their part ended, once it has.
     pub ending: Option<Ending>,
+    /// How many participants (pilots left out) had completed the study when they joined: what
+    /// decides whether a round with a warm start starts them from the crowd. `None` for those
+    /// who joined before it was recorded.
+    pub earlier_completed: Option<i64>,
 }
 
 /// How and when a participant's part in a study ended, and the code their end page gave.
@@ -223,10 +227,11 @@ fn participant_from(row: &AnyRow) -> Result<Participant, StoreError> {
         screen: row.try_get("screen")?,
         recruiter_study: row.try_get("recruiter_study")?,
         recruiter_session: row.try_get("recruiter_session")?,
+        earlier_completed: row.try_get("earlier_completed")?,
     })
 }
 
-const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen, recruiter_study, recruiter_session, pilot, outcome, outcome_ms, outcome_code";
+const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen, recruiter_study, recruiter_session, pilot, outcome, outcome_ms, outcome_code, earlier_completed";
 
 impl Store {
     /// Adds a participant with the next join number of the study.
@@ -368,8 +373,10 @@ impl Store {
             (0..).find(|n| !held.contains(n)).unwrap_or(0)
         };
         let row = sqlx::query(&format!(
-            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code, recruiter_study, recruiter_session, pilot) \
-             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14 FROM participants WHERE study_id = $1 \
+            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code, recruiter_study, recruiter_session, pilot, earlier_completed) \
+             SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, \
+             (SELECT COUNT(*) FROM participants WHERE study_id = $1 AND pilot = 0 AND outcome = 'completed') \
+             FROM participants WHERE study_id = $1 \
              RETURNING {PARTICIPANT_COLUMNS}"
         ))
         .bind(study)
@@ -402,6 +409,15 @@ impl Store {
             .execute(&self.pool)
             .await?;
         Ok(())
+    }
+
+    /// A participant by their row id.
+    pub async fn participant_by_id(&self, participant: ParticipantId) -> Result<Option<Participant>, StoreError> {
+        let row = sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE id = $1"))
+            .bind(participant)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(participant_from).transpose()
     }
 
     /// The study row id of a participant.

@@ -202,13 +202,17 @@ pub struct RoundProgress {
     pub questionnaires: usize,
     /// Whether every model of the round has been trained or has failed for good.
     pub models_ready: bool,
-    /// Models whose training failed after its last try: the participant skips their inspection
-    /// (they are left out of the Likert pages and the ranking; the jobs export says why).
+    /// Models whose training failed after its last try, and those beyond a warm-started
+    /// participant's shorter round: the participant skips their inspection (they are left out
+    /// of the Likert pages and the ranking; the jobs export says why a training failed).
     pub skipped: Vec<ModelVariant>,
     /// Likert pages submitted (in the condition's model order).
     pub likert: usize,
     /// The ranking was submitted.
     pub ranking: bool,
+    /// Whether they start this round from the crowd ([`crate::protocol::Round::starts_warm`],
+    /// fixed when they joined): they do [`crate::protocol::Round::as_done`]'s round.
+    pub warm: bool,
 }
 
 /// What a participant has completed.
@@ -284,8 +288,8 @@ pub fn current_step(protocol: &Protocol, condition: &Condition, progress: &Progr
         return Step::Stopped { outcome: Outcome::FailedChecks };
     }
     for &round in &condition.round_order {
-        let r = &protocol.rounds[round];
         let p = progress.rounds.get(round).cloned().unwrap_or_default();
+        let r = protocol.rounds[round].as_done(p.warm);
         if !p.preference {
             return Step::Preference { round };
         }

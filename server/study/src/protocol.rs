@@ -322,6 +322,65 @@ pub struct Round {
     /// Instructed-response checks placed among the round's queries (`attention_checks`), in
     /// order of `after`; never trained on, never counted as queries.
     pub attention_checks: Vec<crate::checks::AttentionCheck>,
+    /// Whether participants who join after enough others completed the study start the round's
+    /// features from the crowd's (`warm_start = "population"`), and ask fewer queries then.
+    pub warm_start: Option<WarmStart>,
+}
+
+/// A round's warm start from earlier participants (`warm_start = "population"`).
+///
+/// Whether a participant starts from the crowd is decided once, from how many participants had
+/// completed the study (pilots left out) when they joined, so that their part's length is known
+/// from its first page and a reload never changes it. Their models are then trained from a
+/// population prior over the completed, unflagged earlier participants' answers to the round,
+/// never their own (`attune-http` trains it; the learning crate's `warm_start` module is the
+/// method).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WarmStart {
+    /// Participants who must have completed the study before one joins for them to start from
+    /// the crowd (`warm_start_minimum`, default [`WarmStart::DEFAULT_MINIMUM`]); below it they
+    /// start from nothing, as in a round without a warm start.
+    pub minimum: usize,
+    /// New queries asked of a participant who starts from the crowd
+    /// (`queries_after_warm_start`, one of the round's `models_after`, so that the last model they
+    /// see is one every participant sees); `None`: the round's queries.
+    pub queries: Option<usize>,
+    /// How their features start from the crowd (`warm_start_prior`).
+    pub prior: WarmStartPrior,
+}
+
+impl WarmStart {
+    /// `warm_start_minimum`'s default: below five earlier people a crowd is mostly noise.
+    pub const DEFAULT_MINIMUM: usize = 5;
+}
+
+/// How a warm-started participant's features start from the crowd: the three kinds the
+/// learning crate compares (docs/warm-start.md). The study only names the choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum WarmStartPrior {
+    /// From the population feature's network: the default, the kind that met the most of the
+    /// warm-start sweep's targets (docs/warm-start.md).
+    Pretrained,
+    /// From a meta-learned initialisation.
+    Meta,
+    /// From the population network, with its judgements as soft pseudo-answers that yield to
+    /// the participant's own: the lowest error on average, and no dip after the first answers,
+    /// but behind from scratch in a few cells of people who do not share the crowd's preference.
+    Outputs,
+}
+
+impl WarmStartPrior {
+    /// Every kind, in the order protocols list them.
+    pub const ALL: [WarmStartPrior; 3] = [WarmStartPrior::Pretrained, WarmStartPrior::Meta, WarmStartPrior::Outputs];
+
+    /// The protocol's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            WarmStartPrior::Pretrained => "pretrained",
+            WarmStartPrior::Meta => "meta",
+            WarmStartPrior::Outputs => "outputs",
+        }
+    }
 }
 
 /// A round's active query selection (`selection = "active"`, `strategy`, `warmup`).
@@ -431,6 +490,30 @@ pub fn spread_out(values: &[f64], count: usize) -> Vec<f64> {
 }
 
 impl Round {
+    /// The round as one participant does it: the round itself, or for a participant who starts
+    /// from the crowd (`warm`) in a round with `queries_after_warm_start`, the round cut to those
+    /// queries: its models after at most that many answers, its repeats at most half of them,
+    /// its attention checks among them.
+    /// Such a round has no repeats (the protocol refuses them together), so its query sequence
+    /// is the first `queries_after_warm_start` of the whole round's, position for position.
+    pub fn as_done(&self, warm: bool) -> std::borrow::Cow<'_, Round> {
+        let Some(k) = self.warm_start.filter(|_| warm).and_then(|w| w.queries) else {
+            return std::borrow::Cow::Borrowed(self);
+        };
+        std::borrow::Cow::Owned(Round {
+            queries: k,
+            models_after: self.models_after.iter().copied().filter(|&n| n <= k).collect(),
+            attention_checks: self.attention_checks.iter().filter(|c| c.after < k).cloned().collect(),
+            ..self.clone()
+        })
+    }
+
+    /// Whether a participant who had `earlier_completed` others complete the study before they
+    /// joined starts this round from the crowd.
+    pub fn starts_warm(&self, earlier_completed: Option<i64>) -> bool {
+        self.warm_start.is_some_and(|w| earlier_completed.is_some_and(|n| n >= w.minimum as i64))
+    }
+
     /// Queries asked in all: the new ones and the repeats.
     pub fn asked(&self) -> usize {
         self.queries + self.repeats
@@ -881,6 +964,28 @@ mod tests {
     }
 
     #[test]
+    fn a_warm_started_round_is_read_and_a_warm_participant_does_its_shorter_round() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml");
+        let text = std::fs::read_to_string(&path).unwrap().replacen(
+            "models_after = [25, 50, 100]",
+            "models_after = [25, 50, 100]\nwarm_start = \"population\"\nqueries_after_warm_start = 50\nattention_checks = [{ after = 10, answer = \"equal\" }, { after = 70, answer = \"state1\" }]",
+            1,
+        );
+        let p = Protocol::parse("hri26.toml", &text).unwrap();
+        let r = &p.rounds[1];
+        let w = WarmStart { minimum: WarmStart::DEFAULT_MINIMUM, queries: Some(50), prior: WarmStartPrior::Pretrained };
+        assert_eq!(r.warm_start, Some(w));
+        assert_eq!(p.rounds[0].warm_start, None, "only where the protocol says");
+        assert!(!r.starts_warm(None) && !r.starts_warm(Some(4)) && r.starts_warm(Some(5)));
+        assert!(!p.rounds[0].starts_warm(Some(100)));
+        let cold = r.as_done(false);
+        assert_eq!((cold.asked(), cold.models_after.len(), cold.attention_checks.len()), (100, 3, 2));
+        let warm = r.as_done(true);
+        assert_eq!((warm.asked(), &warm.models_after[..], warm.attention_checks.len()), (50, &[25, 50][..], 1));
+        assert_eq!(warm.slots()[..], r.slots()[..50], "position for position the whole round's first 50");
+    }
+
+    #[test]
     fn bad_protocols_name_the_file_the_key_and_the_problem() {
         let cases = [
             ("slug = \"hri26\"", "slug = \"HRI 26\"", "study.slug", "not a slug"),
@@ -919,6 +1024,48 @@ mod tests {
                 "likert = true\nselection = \"active\"\nwarmup = 1",
                 "rounds[0].warmup",
                 "outside 2..=50",
+            ),
+            (
+                "likert = true",
+                "likert = true\nwarm_start = \"crowd\"",
+                "rounds[0].warm_start",
+                "`crowd` is not a warm start",
+            ),
+            (
+                "likert = true",
+                "likert = true\nqueries_after_warm_start = 25",
+                "rounds[0].queries_after_warm_start",
+                "needs `warm_start = \"population\"`",
+            ),
+            (
+                "likert = true",
+                "likert = true\nwarm_start = \"population\"\nwarm_start_minimum = 0",
+                "rounds[0].warm_start_minimum",
+                "0 is outside 1..=10000",
+            ),
+            (
+                "likert = true",
+                "likert = true\nwarm_start = \"population\"\nqueries_after_warm_start = 50",
+                "rounds[0].queries_after_warm_start",
+                "50 is not fewer than the round's 50 queries",
+            ),
+            (
+                "likert = true",
+                "likert = true\nwarm_start = \"population\"\nqueries_after_warm_start = 20",
+                "rounds[0].queries_after_warm_start",
+                "20 is not one of models_after (25, 50)",
+            ),
+            (
+                "likert = true",
+                "likert = true\nwarm_start = \"population\"\nqueries_after_warm_start = 25\nrepeats = 2",
+                "rounds[0].queries_after_warm_start",
+                "cannot be used with `repeats`",
+            ),
+            (
+                "likert = true",
+                "likert = true\nwarm_start = \"population\"\nwarm_start_prior = \"maml\"",
+                "rounds[0].warm_start_prior",
+                "`maml` is not a kind of prior (pretrained, meta, outputs)",
             ),
             (
                 "[counterbalance]",

@@ -67,6 +67,11 @@ pub enum ExperimentCommand {
     /// features, ground-truth features, a budget-matched reward-only learner, fine-tuning at the
     /// feature learning rate, M_REW up to 200), with 95% intervals over seeds.
     Robustness(super::robustness::RobustnessArgs),
+    /// Warm start from the crowd: simulated populations (half sharing a general preference, the
+    /// rest variants), the personal-ground-truth MSE and rank correlation of features
+    /// warm-started from a population prior, from scratch and the population feature alone for
+    /// k personal queries; or, with `--bundle`, leave one participant out on a study's answers.
+    WarmStart(super::warm_start::WarmStartArgs),
 }
 
 /// Arguments of `attune experiment merge`.
@@ -145,6 +150,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         Some(ExperimentCommand::Merge(m)) => return merge(m),
         Some(ExperimentCommand::Representation(r)) => return super::representation::run(r),
         Some(ExperimentCommand::Robustness(r)) => return super::robustness::run(r),
+        Some(ExperimentCommand::WarmStart(w)) => return super::warm_start::run(w),
         None => {}
     }
     let out = args.out.clone().context("--out is required")?;

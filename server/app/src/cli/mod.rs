@@ -20,6 +20,8 @@ pub mod serve;
 pub mod simulate;
 pub mod states;
 pub mod study;
+pub mod warm_start;
+pub mod warm_start_bundle;
 
 use indicatif::{ProgressBar, ProgressStyle};
 

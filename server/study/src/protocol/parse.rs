@@ -5,7 +5,7 @@
 use super::{
     ActiveSelection, ActiveStrategy, DEFAULT_IDLE_AFTER, DEFAULT_INSPECTION_CONTEXTS, DEFAULT_REFERENCE_STATES,
     DEFAULT_WARMUP, Enrolment, MAX_AUTO_REDIRECT_SECONDS, MAX_MINUTES, MAX_QUERIES, ModelOrder, PairSet, Protocol,
-    Questionnaire, REFERENCE_STATES_RANGE, Round, RoundId, StudySlug,
+    Questionnaire, REFERENCE_STATES_RANGE, Round, RoundId, StudySlug, WarmStart, WarmStartPrior,
 };
 use crate::checks::{AttentionCheck, AttentionRules, ComprehensionQuiz, MAX_QUIZ_TRIES, MIN_QUIZ_TRIES, QuizQuestion};
 use crate::devices::AcceptedDevices;
@@ -160,6 +160,10 @@ struct RawRound {
     strategy: Option<String>,
     warmup: Option<usize>,
     attention_checks: Option<Vec<RawAttentionCheck>>,
+    warm_start: Option<String>,
+    warm_start_minimum: Option<usize>,
+    queries_after_warm_start: Option<usize>,
+    warm_start_prior: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -332,7 +336,9 @@ fn round(
     }
     let selection = selection(here, r, &pairs)?;
     let attention_checks = attention_checks(here, r, repeats)?;
+    let warm_start = warm_start(here, r)?;
     Ok(Round {
+        warm_start,
         attention_checks,
         id,
         environment,
@@ -545,6 +551,73 @@ fn selection(here: RoundAt, r: &RawRound, pairs: &PairSet) -> Result<Option<Acti
             Ok(Some(ActiveSelection { strategy, warmup }))
         }
         (other, _, _) => Err(here.at("selection", format!("`{other}` is neither `uniform` nor `active`"))),
+    }
+}
+
+/// The most earlier participants `warm_start_minimum` may ask for.
+const MAX_WARM_START_MINIMUM: usize = 10_000;
+
+/// A round's `warm_start`, `warm_start_minimum`, `queries_after_warm_start` and
+/// `warm_start_prior`.
+fn warm_start(here: RoundAt, r: &RawRound) -> Result<Option<WarmStart>, Problem> {
+    match r.warm_start.as_deref() {
+        None => {
+            let given = [
+                ("warm_start_minimum", r.warm_start_minimum.is_some()),
+                ("queries_after_warm_start", r.queries_after_warm_start.is_some()),
+                ("warm_start_prior", r.warm_start_prior.is_some()),
+            ];
+            match given.iter().find(|g| g.1) {
+                Some((key, _)) => Err(here.at(key, "needs `warm_start = \"population\"`")),
+                None => Ok(None),
+            }
+        }
+        Some("population") => {
+            let minimum = r.warm_start_minimum.unwrap_or(WarmStart::DEFAULT_MINIMUM);
+            if minimum == 0 || minimum > MAX_WARM_START_MINIMUM {
+                return Err(here.at(
+                    "warm_start_minimum",
+                    format!("{minimum} is outside 1..={MAX_WARM_START_MINIMUM} (earlier participants)"),
+                ));
+            }
+            if let Some(k) = r.queries_after_warm_start {
+                if k >= r.queries {
+                    return Err(here.at(
+                        "queries_after_warm_start",
+                        format!("{k} is not fewer than the round's {} queries", r.queries),
+                    ));
+                }
+                if r.repeats.unwrap_or(0) > 0 {
+                    return Err(here.at(
+                        "queries_after_warm_start",
+                        "cannot be used with `repeats`: repeats are placed over the whole round, which a warm-started participant does not reach",
+                    ));
+                }
+                if !r.models_after.contains(&k) {
+                    return Err(here.at(
+                        "queries_after_warm_start",
+                        format!(
+                            "{k} is not one of models_after ({}): the last model a warm-started participant sees must be one everyone sees",
+                            r.models_after.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")
+                        ),
+                    ));
+                }
+            }
+            let prior = match r.warm_start_prior.as_deref() {
+                None => WarmStartPrior::Pretrained,
+                Some(name) => WarmStartPrior::ALL.into_iter().find(|k| k.name() == name).ok_or_else(|| {
+                    here.at(
+                        "warm_start_prior",
+                        format!(
+                            "`{name}` is not a kind of prior ({})",
+                            WarmStartPrior::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")
+                        ),
+                    )
+                })?,
+            };
+            Ok(Some(WarmStart { minimum, queries: r.queries_after_warm_start, prior }))
+        }
+        Some(other) => Err(here.at("warm_start", format!("`{other}` is not a warm start (expected population)"))),
     }
 }
 

@@ -1,0 +1,82 @@
+//! Population priors: each trained once from earlier participants' answers to a round and kept
+//! under its version, so that every warm-started model can name the prior it started from and
+//! the researcher can see what the crowd taught (see migration 0012).
+
+use crate::{Store, StoreError, now_ms};
+use sqlx::Row;
+
+/// A stored prior, without the model itself.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct PriorRecord {
+    /// Its version (SHA-256, hex).
+    pub version: String,
+    /// The round.
+    pub round: String,
+    /// The kind of start (`pretrained`, `meta`, `outputs`).
+    pub kind: String,
+    /// The participant numbers whose answers it pools.
+    pub participants: Vec<String>,
+    /// Their answers in all.
+    pub answers: i64,
+    /// When it was trained.
+    pub created_ms: i64,
+}
+
+impl Store {
+    /// Keeps a prior under its version; one already kept stays (the same version is the same
+    /// prior, so two workers racing to train it store one).
+    pub async fn save_prior(&self, study: i64, record: &PriorRecord, prior_json: &str) -> Result<(), StoreError> {
+        let participants = serde_json::to_string(&record.participants)
+            .map_err(|e| StoreError::Corrupt(format!("a prior's participants: {e}")))?;
+        let _gate = self.gate().await;
+        sqlx::query(
+            "INSERT INTO population_priors (version, study_id, round, kind, participants, answers, prior, created_ms) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (version) DO NOTHING",
+        )
+        .bind(&record.version)
+        .bind(study)
+        .bind(&record.round)
+        .bind(&record.kind)
+        .bind(participants)
+        .bind(record.answers)
+        .bind(prior_json)
+        .bind(now_ms())
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// The prior of `version` (its JSON), if kept.
+    pub async fn prior(&self, version: &str) -> Result<Option<String>, StoreError> {
+        let row = sqlx::query("SELECT prior FROM population_priors WHERE version = $1")
+            .bind(version)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(row.map(|r| r.try_get("prior")).transpose()?)
+    }
+
+    /// Every prior kept for a study, newest first.
+    pub async fn priors(&self, study: i64) -> Result<Vec<PriorRecord>, StoreError> {
+        let rows = sqlx::query(
+            "SELECT version, round, kind, participants, answers, created_ms FROM population_priors \
+             WHERE study_id = $1 ORDER BY created_ms DESC, version",
+        )
+        .bind(study)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let participants: String = r.try_get("participants")?;
+                Ok(PriorRecord {
+                    version: r.try_get("version")?,
+                    round: r.try_get("round")?,
+                    kind: r.try_get("kind")?,
+                    participants: serde_json::from_str(&participants)
+                        .map_err(|e| StoreError::Corrupt(format!("a prior's participants: {e}")))?,
+                    answers: r.try_get("answers")?,
+                    created_ms: r.try_get("created_ms")?,
+                })
+            })
+            .collect()
+    }
+}
