@@ -1,14 +1,15 @@
 // @ts-check
-// The researcher console: studies and participants with live progress, a participant's answers
-// and models, training jobs, learned models as streamed point clouds beside the base feature,
-// the study's plots and analysis (SUS, NASA-TLX, Likert with ANOVA, mean ranks) and one-click
-// exports, each panel in its module under console/, as the participant's screens are under
-// screens/. Every call carries the researcher token as a bearer
-// header, which is why plots and exports are fetched and shown or saved from blobs rather than
-// linked. What the console shows follows the token's role: a viewer sees progress, jobs and
-// balance; an analyst also answers, models, plots, analysis and exports; an owner also the audit
-// log and a way to give a participant a new resume code. The token is kept for this tab only (sessionStorage) unless the researcher asks to be
-// remembered on this computer (localStorage): a participant may use the same lab laptop.
+// The researcher console: studies and participants with live progress, a participant's answers and
+// models, training jobs, learned models as streamed point clouds beside the base feature, the
+// study's plots and analysis (SUS, NASA-TLX, Likert with ANOVA, mean ranks), the priors its
+// warm-started rounds start from, and one-click exports, each panel in its module under console/,
+// as the participant's screens are under screens/. Every call carries the researcher token as a
+// bearer header, which is why plots and exports are fetched and shown or saved from blobs rather
+// than linked. What the console shows follows the token's role: a viewer sees progress, jobs and
+// balance; an analyst also answers, models, plots, analysis, warm start and exports; an owner also
+// the audit log and a way to give a participant a new resume code. The token is kept for this tab
+// only (sessionStorage) unless the researcher asks to be remembered on this computer
+// (localStorage): a participant may use the same lab laptop.
 
 import { request, ApiError } from './api.js';
 import { h, byId, storage, announcer, messageOf } from './page.js';
@@ -20,8 +21,9 @@ import { loadPlots, revokePlots } from './console/plots.js';
 import { auditTable } from './console/audit.js';
 import { pilotsPanel } from './console/pilots.js';
 import { serverLoad } from './console/server.js';
+import { warmStartPanel } from './console/warm-start.js';
 /**
- * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView } from './types.js'
+ * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView, WarmStartView } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -146,6 +148,8 @@ export async function guarded(fn) {
  * @property {HTMLElement} models
  * @property {HTMLElement} plots
  * @property {HTMLElement} analysis
+ * @property {HTMLElement} warm the warm-started rounds' priors and models
+ * @property {string | undefined} warmKey the training jobs the warm start was read after
  * @property {number | undefined} detailNumber
  * @property {{ round: string, n_answers: number }[] | null} models_
  * @property {string | undefined} modelsKey
@@ -264,11 +268,33 @@ async function refreshStudy() {
     table('balance', [['Condition', 'num'], ['Round order'], ['Finished', 'num'], ['Active', 'num'], ['Idle', 'num']],
       [...b.round_orders, ...b.conditions].map((c) => h('tr', {}, h('td', { class: 'num' }, c.condition_number ?? 'all'), h('td', {}, c.round_order.join(' → ')),
         h('td', { class: 'num' }, c.finished), h('td', { class: 'num' }, c.active), h('td', { class: 'num' }, c.idle))), 'Participants per condition')));
+  await refreshWarmStart(slug, JSON.stringify(j.jobs));
   if (els.detailNumber !== undefined) {
     // The models (with their weights) are fetched when a participant is opened and again only
     // when one of their training jobs finished since.
     const finished = JSON.stringify(j.jobs.filter((x) => x.participant === els.detailNumber && x.status === 'done').map((x) => [x.round, x.n_answers]));
     await refreshParticipant(finished !== els.modelsKey ? finished : undefined);
+  }
+}
+
+/**
+ * The warm start reads back every model of the study, so it is asked for when the study is
+ * opened and again only when a training job changed: only the trainer writes priors and models,
+ * and an erasure deletes the erased participant's jobs with the priors that pooled them. A
+ * refusal other than the token's stays in the panel, so the rest of the console still refreshes.
+ * @param {string} slug @param {string} jobsKey
+ */
+async function refreshWarmStart(slug, jobsKey) {
+  if (!may('analyst') || jobsKey === els.warmKey) return;
+  try {
+    /** @type {WarmStartView} */
+    const w = await api(`${studyPath(slug)}/warm-start`);
+    if (slug !== selected) return;
+    els.warmKey = jobsKey;
+    update(els.warm, JSON.stringify(w), () => warmStartPanel(w));
+  } catch (e) {
+    if (e instanceof ApiError && e.status === 401) throw e;
+    if (slug === selected) update(els.warm, `failed ${messageOf(e)}`, () => h('p', { class: 'error-text' }, `Could not read the warm start: ${messageOf(e)}`));
   }
 }
 
@@ -370,6 +396,8 @@ function selectStudy(slug) {
   els.models = h('section', { class: 'panel', id: 'model-view', 'aria-labelledby': 'model-title', hidden: true });
   els.plots = h('div', { class: 'plots' });
   els.analysis = h('div', { class: 'analysis', 'aria-busy': 'false' });
+  els.warm = h('div');
+  els.warmKey = undefined;
   els.audit = scrollBox('scroll', 'Audit log, scrollable');
   const title = h('h2', { tabindex: '-1' }, `Study ${slug}`);
   const reads = may('analyst');
@@ -388,6 +416,7 @@ function selectStudy(slug) {
     may('owner') ? pilotsPanel(slug) : '',
     reads ? h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots) : '',
     reads ? h('section', { class: 'panel', id: 'analysis', 'aria-labelledby': 'analysis-title' }, h('h2', { id: 'analysis-title' }, 'Analysis'), els.analysis) : '',
+    reads ? h('section', { class: 'panel', id: 'warm-start', 'aria-labelledby': 'warm-start-title' }, h('h2', { id: 'warm-start-title' }, 'Warm start'), els.warm) : '',
     may('owner') ? h('section', { class: 'panel', id: 'audit', 'aria-labelledby': 'audit-title' }, h('h2', { id: 'audit-title' }, 'Audit log'),
       h('p', { class: 'hint' }, 'Every export, token change, study change and resume-code reset, with who, when and from where. attune never changes or deletes a line.'), els.audit) : '');
   els.studies.dataset.key = '';

@@ -500,6 +500,36 @@ export {};
  * @property {unknown} model its weights
  */
 
+/**
+ * `GET .../warm-start`: the population priors of the study's warm-started rounds, newest first,
+ * and each model trained from one; both empty for a study that starts no round from the crowd.
+ * @typedef {object} WarmStartView
+ * @property {string} study
+ * @property {PriorView[]} priors
+ * @property {WarmModelView[]} models
+ */
+
+/**
+ * A population prior: which answers made it.
+ * @typedef {object} PriorView
+ * @property {string} version SHA-256 (hex) of the answers, dataset, seed and optimiser that made it
+ * @property {string} round
+ * @property {string} kind how participants start from it: `pretrained`, `meta`, `outputs`
+ * @property {string[]} participants the participant numbers whose answers it pools
+ * @property {number} answers their answers in all
+ * @property {number} created_ms when it was trained
+ */
+
+/**
+ * A warm-started model and how far it moved from its prior.
+ * @typedef {object} WarmModelView
+ * @property {number} participant
+ * @property {string} round
+ * @property {number} n_answers
+ * @property {string} prior the version of the prior it started from
+ * @property {number | null} moved mean absolute difference from the prior over the round's reference states (0: the prior itself); null when that prior was erased since
+ */
+
 /** @typedef {{ n: number, mean?: number, sd?: number }} Sample a sample's size, and its mean and SD when it has values */
 
 /**

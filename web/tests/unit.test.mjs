@@ -189,3 +189,34 @@ test("the console's render rates are the difference between two polls of one ser
   assert.equal(loadRates(poll(4_000, 5, 100, 1, 1), poll(10_000, 50, 1000, 100, 50)), null, 'a restarted server: counters start again');
   assert.equal(loadRates(poll(4_000, 5, 100, 1, 1), null), null, 'the first poll');
 });
+
+test("the console's warm start shows short versions, how far each model moved, and none", async () => {
+  const { warmStartRows, NO_WARM_START } = await import('../console/warm-start.js');
+  const { fmtTime } = await import('../format.js');
+  const a = 'ab12cd34ef56'.padEnd(64, '0'), b = '0123456789abcdef'.padEnd(64, 'f');
+  const rows = warmStartRows({
+    study: 'warm',
+    priors: [
+      { version: a, round: 'stove', kind: 'pretrained', participants: ['1', '2'], answers: 20, created_ms: 1798069584260 },
+      { version: b, round: 'cup', kind: 'meta', participants: [], answers: 0, created_ms: 1798069000000 },
+    ],
+    models: [
+      { participant: 3, round: 'stove', n_answers: 5, prior: a, moved: 0.2002 },
+      { participant: 3, round: 'stove', n_answers: 10, prior: a, moved: 0 },
+      { participant: 4, round: 'cup', n_answers: 5, prior: b, moved: null },
+    ],
+  });
+  assert.deepEqual(rows.priors[0], {
+    round: 'stove', kind: 'pretrained', version: 'ab12cd34ef56', full_version: a,
+    pooled: 2, participants: '1, 2', answers: 20, created: fmtTime(1798069584260),
+  });
+  assert.equal(rows.priors[1].version, '0123456789ab', 'the first 12 hex digits');
+  assert.deepEqual([rows.priors[1].pooled, rows.priors[1].participants], [0, '']);
+  assert.deepEqual(rows.priors.map((p) => p.round), ['stove', 'cup'], "the server's order, newest first");
+  assert.deepEqual(rows.models[0], { participant: 3, round: 'stove', answers: 5, prior: 'ab12cd34ef56', full_prior: a, moved: '0.200' });
+  assert.equal(rows.models[1].moved, '0.000', 'the prior itself');
+  assert.equal(rows.models[2].moved, 'prior erased');
+  assert.equal(rows.models[2].prior, '0123456789ab');
+  assert.deepEqual(warmStartRows({ study: 'demo', priors: [], models: [] }), { priors: [], models: [] });
+  assert.equal(NO_WARM_START, 'No round of this study starts from the crowd yet.');
+});
