@@ -25,11 +25,7 @@ fn points() -> Points {
         for r in reader.records() {
             let r = r.unwrap();
             let key = (r[0].into(), r[1].into(), r[2].into(), r[3].into(), r[4].into(), r[6].parse().unwrap());
-            out.entry(key).or_insert_with(Vec::new).push((
-                r[5].parse().unwrap(),
-                r[7].parse().unwrap(),
-                r[8].parse().unwrap(),
-            ));
+            out.entry(key).or_default().push((r[5].parse().unwrap(), r[7].parse().unwrap(), r[8].parse().unwrap()));
         }
     }
     for v in out.values_mut() {
@@ -137,7 +133,10 @@ fn the_warm_start_tables_are_its_csvs() {
             }
         }
         let all: Vec<f64> = p.iter().filter(|(k, _)| k.4 == kind).flat_map(|(_, v)| v.iter().map(|x| x.1)).collect();
-        assert_eq!(row[..], [kind.to_string(), reached.to_string(), never_worse.to_string(), format!("{:.4}", mean(&all))]);
+        assert_eq!(
+            row[..],
+            [kind.to_string(), reached.to_string(), never_worse.to_string(), format!("{:.4}", mean(&all))]
+        );
         standing.push((kind, reached + never_worse, mean(&all)));
     }
     // the best by the rule is the one curves.csv calls warm, and the page says so
@@ -185,7 +184,8 @@ fn the_warm_start_tables_are_its_csvs() {
             let shared = (r, env.as_str(), f.as_str(), "shared");
             let at = |m| mean(&values(&p, shared, "scratch", 100, m).iter().map(|x| x.1).collect::<Vec<_>>());
             let show = |q: Option<f64>| q.map_or(">100".to_string(), |q| format!("{q:.0}"));
-            let reaches = |method| format!("{} / {}", show(reach(&p, shared, method, 1)), show(reach(&p, shared, method, 0)));
+            let reaches =
+                |method| format!("{} / {}", show(reach(&p, shared, method, 1)), show(reach(&p, shared, method, 0)));
             let (worse, deepest) = worst(&p, (r, env, f, "variant"), "warm");
             let expected = [
                 env.clone(),
@@ -275,7 +275,12 @@ fn the_warm_start_sentences_are_its_csvs() {
     let (lo, hi) = needed.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
     assert!(text.contains(&format!("needs {lo:.0} to {hi:.0} queries")), "{lo} {hi}");
     let cup = |method: &str, k: usize| {
-        mean(&values(&p, ("perfect", "cup", "cup_angle", "shared"), method, k, 0).iter().map(|x| x.1).collect::<Vec<_>>())
+        mean(
+            &values(&p, ("perfect", "cup", "cup_angle", "shared"), method, k, 0)
+                .iter()
+                .map(|x| x.1)
+                .collect::<Vec<_>>(),
+        )
     };
     let said = format!(
         "population feature's MSE for them is {:.3} against from scratch's {:.3} at 100, perfect human",
@@ -328,7 +333,13 @@ fn the_bundle_table_is_its_csv() {
         let best = |k: usize| {
             ["pretrained", "meta", "outputs", "scratch"].iter().all(|m| {
                 let of = |method: &str| {
-                    mean(&rows.iter().filter(|x| &x.0 == round && x.1 == method && x.2 == k).map(|x| x.3).collect::<Vec<_>>())
+                    mean(
+                        &rows
+                            .iter()
+                            .filter(|x| &x.0 == round && x.1 == method && x.2 == k)
+                            .map(|x| x.3)
+                            .collect::<Vec<_>>(),
+                    )
                 };
                 of("population") >= of(m)
             })

@@ -81,3 +81,40 @@ fn shards_merged_give_the_files_of_one_run_and_a_missing_shard_is_refused() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("is not I/N"));
 }
+
+#[test]
+fn the_warm_start_sweep_writes_its_csvs_and_plots_and_a_bundle_that_is_none_is_refused_in_one_line() {
+    let scratch = common::temp_dir("experiment", "warm-start");
+    let out = scratch.path().join("ws");
+    let run =
+        attune().args(["experiment", "warm-start", "--smoke", "--threads", "2", "--out"]).arg(&out).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let curves = std::fs::read_to_string(out.join("curves.csv")).unwrap();
+    assert_eq!(curves.lines().next(), Some("rationality,env,feature,group,method,seed,k,mse,spearman"));
+    let methods: std::collections::BTreeSet<&str> =
+        curves.lines().skip(1).map(|l| l.split(',').nth(4).unwrap()).collect();
+    assert_eq!(methods.into_iter().collect::<Vec<_>>(), ["population", "scratch", "warm"]);
+    let kinds = std::fs::read_to_string(out.join("kinds.csv")).unwrap();
+    for kind in ["pretrained", "meta", "outputs"] {
+        assert!(kinds.contains(&format!(",{kind},")), "{kind}");
+    }
+    for name in ["mse-shared-perfect.svg", "spearman-variant-20.svg", "summary.md", "priors.csv"] {
+        assert!(out.join(name).exists(), "{name}");
+    }
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains("Best kind of prior by the targets: `"), "{summary}");
+
+    let not_a_bundle = scratch.path().join("answers.zip");
+    std::fs::write(&not_a_bundle, "participant,round\n").unwrap();
+    let refused = attune()
+        .args(["experiment", "warm-start", "--bundle"])
+        .arg(&not_a_bundle)
+        .arg("--out")
+        .arg(scratch.path().join("b"))
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("answers.zip") && stderr.contains("not a zip bundle"), "{stderr}");
+}

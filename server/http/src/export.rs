@@ -62,6 +62,26 @@ const PARTICIPANTS: &[(&str, &str)] = &[
         "how their part ended: completed, declined, screened_out (the comprehension quiz failed on every try), timed_out, failed_checks or withdrawn; empty while they are still taking part",
     ),
     ("outcome_ms", "when it ended, Unix milliseconds, empty while they are still taking part"),
+    (
+        "earlier_completed",
+        "how many participants (pilots not counted) had completed the study when they joined: a round with warm_start starts them from the crowd when it is at least the round's warm_start_minimum; empty for those who joined before attune recorded it",
+    ),
+];
+
+const PRIORS: &[(&str, &str)] = &[
+    (
+        "version",
+        "SHA-256 of exactly which participants' answers, dataset, seed and optimiser made the prior; a warm-started model's provenance.warm_start in models.csv names it",
+    ),
+    ("round", "round id"),
+    ("kind", "how participants start from it: pretrained, meta or outputs (the protocol's warm_start_prior)"),
+    ("participants", "JSON array of the participant numbers whose answers it pools (never the participant it starts)"),
+    ("answers", "their answers in all"),
+    ("created_ms", "when it was trained, Unix milliseconds"),
+    (
+        "prior",
+        "JSON: the population feature (its network and provenance, with every pooled answer as a pair of rows) and the network persons start from",
+    ),
 ];
 
 /// Active selection: the pair chosen for each of a participant's queries after the warm-up.
@@ -223,7 +243,7 @@ const AUDIT: &[(&str, &str)] = &[
 
 /// The names of the exportable tables (`audit` for owners only).
 pub const TABLES: &[&str] =
-    &["participants", "answers", "steps", "checks", "jobs", "models", "pairs", "quality", "choices", "audit"];
+    &["participants", "answers", "steps", "checks", "jobs", "models", "pairs", "quality", "choices", "priors", "audit"];
 
 /// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
 /// exported as the text itself rather than lost).
@@ -240,6 +260,7 @@ fn columns(table: &str) -> Option<&'static [(&'static str, &'static str)]> {
         "jobs" => JOBS,
         "models" => MODELS,
         "pairs" => PAIRS,
+        "priors" => PRIORS,
         "quality" => QUALITY,
         "choices" => CHOICES,
         "checks" => CHECKS,
@@ -442,6 +463,21 @@ async fn write_table(
                 out.send(false).await?;
             }
         }
+        "priors" => {
+            for r in store.priors(study.id).await.map_err(AppError::from)? {
+                let prior = store.prior(&r.version).await.map_err(AppError::from)?;
+                out.row(&[
+                    json!(r.version),
+                    json!(r.round),
+                    json!(r.kind),
+                    json!(r.participants),
+                    json!(r.answers),
+                    json!(r.created_ms),
+                    prior.as_deref().map(stored_json).unwrap_or(Value::Null),
+                ])?;
+                out.send(false).await?;
+            }
+        }
         "audit" => {
             if reader.role != Role::Owner {
                 return Err(Stopped::Failed("the audit log is for owners".into()));
@@ -501,6 +537,7 @@ async fn participant_rows(
             json!(p.pilot),
             p.ending.as_ref().map(|e| json!(e.outcome.name())).unwrap_or(Value::Null),
             p.ending.as_ref().map(|e| json!(e.at_ms)).unwrap_or(Value::Null),
+            p.earlier_completed.map(|n| json!(n)).unwrap_or(Value::Null),
         ]],
         "quality" => q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)).collect(),
         "choices" => store

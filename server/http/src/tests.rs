@@ -416,7 +416,7 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
         e["message"]
             .as_str()
             .unwrap()
-            .contains("participants, answers, steps, checks, jobs, models, pairs, quality, choices"),
+            .contains("participants, answers, steps, checks, jobs, models, pairs, quality, choices, priors"),
         "{e}"
     );
 }
@@ -680,13 +680,13 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
     // the device columns, then the quality flag and the recruiter's ids (none here; the
     // condition before them is quoted JSON with commas)
     assert!(
-        csv.lines()
-            .next()
-            .unwrap()
-            .ends_with(",device,screen,flagged,flag_reasons,study_id,session_id,pilot,outcome,outcome_ms"),
+        csv.lines().next().unwrap().ends_with(
+            ",device,screen,flagged,flag_reasons,study_id,session_id,pilot,outcome,outcome_ms,earlier_completed"
+        ),
         "{csv}"
     );
-    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2,false,,,,false,,"), "{csv}");
+    // the first to join: nobody had completed the study before them
+    assert!(csv.lines().nth(1).unwrap().ends_with(",tablet,820x1180@2,false,,,,false,,,0"), "{csv}");
     // a study that accepts every device does not ask
     let (all, _all_dir) = state("devices-all").await;
     let (s, info) = call(&all, "GET", "/api/studies/demo", None, None).await;

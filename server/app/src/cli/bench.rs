@@ -33,6 +33,9 @@ pub enum BenchCommand {
     /// A recruiting launch: N participants at once looking at and answering queries; frames a
     /// second, camera-to-frame and answer latencies, the frame cache's hit rate.
     Launch(super::bench_launch::BenchLaunchArgs),
+    /// Time to train a population prior of N earlier participants (each kind of start) and one
+    /// person's warm start from it, as a study's trainer does.
+    Prior(super::bench_prior::BenchPriorArgs),
 }
 
 /// Arguments of `attune bench screens`.
@@ -148,6 +151,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Console(a) => super::bench_console::run(a),
         BenchCommand::Choice(a) => super::bench_choice::run(a),
         BenchCommand::Launch(a) => super::bench_launch::run(a),
+        BenchCommand::Prior(a) => super::bench_prior::run(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
         BenchCommand::Connections(a) => super::bench_stream::connections(a),

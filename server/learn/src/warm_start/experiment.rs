@@ -348,8 +348,9 @@ fn cell(
     let max_k = sweep.k.iter().copied().max().unwrap_or(0);
     let mut arms: Vec<Arm> = sweep.kinds.iter().map(|&k| Arm::Warm(k)).collect();
     arms.extend([Arm::Scratch, Arm::Population]);
-    // (group, arm, k) -> sums of mse and spearman over the group's people
-    let mut sums: Vec<((Group, Arm, usize), (f64, f64, usize))> = Vec::new();
+    // (group, arm, k) -> sums of mse and spearman over the group's people, and how many
+    type Sums = (f64, f64, usize);
+    let mut sums: Vec<((Group, Arm, usize), Sums)> = Vec::new();
     let mut add = |key: (Group, Arm, usize), (m, s): (f64, f64)| match sums.iter_mut().find(|x| x.0 == key) {
         Some(x) => {
             x.1.0 += m;
