@@ -38,6 +38,12 @@ async fn outcomes_end_a_participant_once() {
 }
 
 #[tokio::test]
+async fn population_priors() {
+    let (store, _dir) = fresh("priors").await;
+    common::population_priors_kept_and_erased_with_who_they_pool(store).await;
+}
+
+#[tokio::test]
 async fn erasure_leaves_a_tombstone() {
     let (store, _dir) = fresh("erasure").await;
     common::erasure_leaves_a_tombstone(store).await;

@@ -720,3 +720,45 @@ pub async fn protocol_changes_under_participants(store: Store) {
     let last = store.audit_log("demo").await.unwrap().pop().unwrap();
     assert!(last.detail.contains("only who may enrol changed"), "{}", last.detail);
 }
+
+/// Who had completed when a participant joined is kept with them (pilots not counted); priors
+/// are kept once per version, listed without their models, and erased with anyone they pool.
+pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) {
+    use attune_study::outcome::Outcome;
+    let study = store.ensure_study("warm", "Warm", 7, "p").await.unwrap();
+    let first = store.create_participant(&newcomer(study, "t-0")).await.unwrap();
+    assert_eq!(first.earlier_completed, Some(0));
+    store.end_participant(first.id, Outcome::Completed, None).await.unwrap();
+    let pilot = store.create_participant(&NewParticipant { pilot: true, ..newcomer(study, "t-pilot") }).await.unwrap();
+    store.end_participant(pilot.id, Outcome::Completed, None).await.unwrap();
+    let declined = store.create_participant(&newcomer(study, "t-no")).await.unwrap();
+    store.end_participant(declined.id, Outcome::Declined, None).await.unwrap();
+    let later = store.create_participant(&newcomer(study, "t-1")).await.unwrap();
+    assert_eq!(later.earlier_completed, Some(1), "the pilot and one who declined do not count");
+    assert_eq!(store.participant_by_id(later.id).await.unwrap(), Some(later.clone()));
+
+    let record = |version: &str, participants: &[&str]| attune_store::PriorRecord {
+        version: version.into(),
+        round: "stove".into(),
+        kind: "pretrained".into(),
+        participants: participants.iter().map(|p| p.to_string()).collect(),
+        answers: 10 * participants.len() as i64,
+        created_ms: 0,
+    };
+    let with_first = record("v-with-first", &[&first.number.to_string(), "10"]);
+    store.save_prior(study, &with_first, "{\"first\":1}").await.unwrap();
+    store.save_prior(study, &with_first, "{\"first\":2}").await.unwrap();
+    assert_eq!(store.prior("v-with-first").await.unwrap().as_deref(), Some("{\"first\":1}"), "the first kept");
+    // "10" must not be taken for participant 1's number, nor "0" inside it
+    store.save_prior(study, &record("v-without", &["10", &later.number.to_string()]), "{}").await.unwrap();
+    let kept = store.priors(study).await.unwrap();
+    assert_eq!(kept.len(), 2);
+    let listed = kept.iter().find(|p| p.version == "v-with-first").unwrap();
+    assert_eq!((&listed.participants, listed.answers), (&with_first.participants, 20));
+    assert_eq!(store.prior("v-none").await.unwrap(), None);
+
+    store.erase_participant("warm", &first, None, &Actor::command_line("pi")).await.unwrap();
+    let left: Vec<String> = store.priors(study).await.unwrap().into_iter().map(|p| p.version).collect();
+    assert_eq!(left, ["v-without"], "the prior that pooled the erased participant's answers is gone");
+    assert_eq!(store.prior("v-with-first").await.unwrap(), None);
+}
