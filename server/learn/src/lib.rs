@@ -35,6 +35,7 @@ pub mod nn;
 mod preference;
 pub mod representation;
 mod reward;
+pub mod reward_round;
 pub mod robustness;
 mod scorers;
 pub mod selection;

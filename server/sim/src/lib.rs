@@ -56,4 +56,4 @@ pub use sampling::{
 };
 pub use scene::{Block, Capsule, FLOOR_Z, Scene, SceneObject, TABLE_TOP_Z};
 pub use state::{STATE_DIM, STATE_LAYOUT, State};
-pub use trajectory::{TrajectoryOptions, TrajectorySet, trajectory_sets};
+pub use trajectory::{TrajectoryOptions, TrajectorySet, trajectory_set_between, trajectory_sets};

@@ -71,14 +71,12 @@ fn path(start: &JointAngles, goal: &JointAngles, delta: &[f64; JOINTS], t: f64) 
 /// `set`, e.g. its test states), seeded. A set holds fewer than `per_set` trajectories only if
 /// 50 x `per_set` attempts did not find enough collision-free ones.
 pub fn trajectory_sets(set: &StateSet, pool: &[usize], opts: &TrajectoryOptions, seed: u64) -> Vec<TrajectorySet> {
-    let jaco = Jaco::new();
-    let scene = Scene::TABLETOP;
-    let world = CollisionWorld::new(&scene, set.env.held_object());
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut out = Vec::new();
     if pool.len() < 2 {
         return out;
     }
+    let motion = Motion::new(set);
     for _ in 0..opts.contexts {
         let context = [rng.random::<f64>() as f32, rng.random::<f64>() as f32];
         for _ in 0..opts.pairs_per_context {
@@ -87,38 +85,77 @@ pub fn trajectory_sets(set: &StateSet, pool: &[usize], opts: &TrajectoryOptions,
             while b == a {
                 b = pool[rng.random_range(0..pool.len())];
             }
-            let (qs, qg) = (set.states[a].joints, set.states[b].joints);
-            let template = set.states[a].state;
-            let mut trajectories = Vec::with_capacity(opts.per_set);
-            let mut attempts = 0;
-            while trajectories.len() < opts.per_set && attempts < 50 * opts.per_set {
-                attempts += 1;
-                let d = if attempts == 1 { 0.0 } else { rng.random_range(0.0..opts.max_detour_rad) };
-                let delta: [f64; JOINTS] = std::array::from_fn(|_| if d > 0.0 { rng.random_range(-d..d) } else { 0.0 });
-                let mut states = Vec::with_capacity(opts.waypoints);
-                let ok = (0..opts.waypoints).all(|k| {
-                    let t = k as f64 / (opts.waypoints.max(2) - 1) as f64;
-                    let pose = jaco.forward(&path(&qs, &qg, &delta, t));
-                    if !world.is_free(&pose) {
-                        return false;
-                    }
-                    let ee = pose.end_effector();
-                    states.push(State {
-                        ee_position: ee.origin.to_array().map(|v| v as f32),
-                        ee_rotation: crate::geometry::to_row_major(&ee.rotation).map(|v| v as f32),
-                        context,
-                        ..template
-                    });
-                    true
-                });
-                if ok {
-                    trajectories.push(states);
-                }
-            }
-            out.push(TrajectorySet { context, start: a, goal: b, trajectories });
+            out.push(motion.set(set, a, b, context, opts, &mut rng));
         }
     }
     out
+}
+
+/// One set between states `start` and `goal` of `set` in `context`, seeded: what a study shows
+/// a participant's robot choosing from in one inspection context (the trajectories differ only
+/// in their detours, so a learned reward's choice among them is its behaviour there).
+pub fn trajectory_set_between(
+    set: &StateSet,
+    start: usize,
+    goal: usize,
+    context: [f32; 2],
+    opts: &TrajectoryOptions,
+    seed: u64,
+) -> TrajectorySet {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    Motion::new(set).set(set, start, goal, context, opts, &mut rng)
+}
+
+/// The arm, the scene and its collision world, built once for many sets.
+struct Motion {
+    jaco: Jaco,
+    world: CollisionWorld,
+}
+
+impl Motion {
+    fn new(set: &StateSet) -> Motion {
+        Motion { jaco: Jaco::new(), world: CollisionWorld::new(&Scene::TABLETOP, set.env.held_object()) }
+    }
+
+    fn set(
+        &self,
+        set: &StateSet,
+        a: usize,
+        b: usize,
+        context: [f32; 2],
+        opts: &TrajectoryOptions,
+        rng: &mut ChaCha8Rng,
+    ) -> TrajectorySet {
+        let (qs, qg) = (set.states[a].joints, set.states[b].joints);
+        let template = set.states[a].state;
+        let mut trajectories = Vec::with_capacity(opts.per_set);
+        let mut attempts = 0;
+        while trajectories.len() < opts.per_set && attempts < 50 * opts.per_set {
+            attempts += 1;
+            let d = if attempts == 1 { 0.0 } else { rng.random_range(0.0..opts.max_detour_rad) };
+            let delta: [f64; JOINTS] = std::array::from_fn(|_| if d > 0.0 { rng.random_range(-d..d) } else { 0.0 });
+            let mut states = Vec::with_capacity(opts.waypoints);
+            let ok = (0..opts.waypoints).all(|k| {
+                let t = k as f64 / (opts.waypoints.max(2) - 1) as f64;
+                let pose = self.jaco.forward(&path(&qs, &qg, &delta, t));
+                if !self.world.is_free(&pose) {
+                    return false;
+                }
+                let ee = pose.end_effector();
+                states.push(State {
+                    ee_position: ee.origin.to_array().map(|v| v as f32),
+                    ee_rotation: crate::geometry::to_row_major(&ee.rotation).map(|v| v as f32),
+                    context,
+                    ..template
+                });
+                true
+            });
+            if ok {
+                trajectories.push(states);
+            }
+        }
+        TrajectorySet { context, start: a, goal: b, trajectories }
+    }
 }
 
 #[cfg(test)]
@@ -153,5 +190,20 @@ mod tests {
             let (lo, hi) = mid_heights.iter().fold((f32::MAX, f32::MIN), |(a, b), &h| (a.min(h), b.max(h)));
             assert!(hi - lo > 0.1, "the detours vary the path: mid heights {lo}..{hi}");
         }
+    }
+
+    #[test]
+    fn a_set_between_two_states_runs_between_them_in_the_context_given() {
+        let set = StateSet::sample(Environment::Utensil, 100, 3, 2, |_| {}).unwrap();
+        let opts = TrajectoryOptions { per_set: 12, waypoints: 6, ..TrajectoryOptions::default() };
+        let s = trajectory_set_between(&set, 4, 9, [0.5, 0.25], &opts, 11);
+        assert_eq!(s, trajectory_set_between(&set, 4, 9, [0.5, 0.25], &opts, 11), "seeded");
+        assert_eq!((s.start, s.goal, s.context, s.trajectories.len()), (4, 9, [0.5, 0.25], 12));
+        let goal = set.states[9].state.ee_position;
+        for t in &s.trajectories {
+            assert!(t.iter().all(|w| w.context == [0.5, 0.25]));
+            assert!((0..3).all(|k| (t[5].ee_position[k] - goal[k]).abs() < 1e-4));
+        }
+        assert_ne!(s.trajectories, trajectory_set_between(&set, 4, 9, [0.5, 0.25], &opts, 12).trajectories);
     }
 }

@@ -36,6 +36,10 @@ pub enum BenchCommand {
     /// Time to train a population prior of N earlier participants (each kind of start) and one
     /// person's warm start from it, as a study's trainer does.
     Prior(super::bench_prior::BenchPriorArgs),
+    /// What a reward round costs in the break: a participant's reward over their calibrated
+    /// features and over the base features, one context's trajectory set and its induced
+    /// trajectory.
+    Reward(super::bench_reward::BenchRewardArgs),
 }
 
 /// Arguments of `attune bench screens`.
@@ -152,6 +156,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Choice(a) => super::bench_choice::run(a),
         BenchCommand::Launch(a) => super::bench_launch::run(a),
         BenchCommand::Prior(a) => super::bench_prior::run(a),
+        BenchCommand::Reward(a) => super::bench_reward::run(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
         BenchCommand::Connections(a) => super::bench_stream::connections(a),

@@ -7,6 +7,7 @@ pub mod bench_choice;
 pub mod bench_console;
 pub mod bench_launch;
 pub mod bench_prior;
+pub mod bench_reward;
 pub mod bench_stream;
 pub mod experiment;
 pub mod participant;
