@@ -118,3 +118,19 @@ fn the_warm_start_sweep_writes_its_csvs_and_plots_and_a_bundle_that_is_none_is_r
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     assert!(stderr.contains("answers.zip") && stderr.contains("not a zip bundle"), "{stderr}");
 }
+
+#[test]
+fn the_reward_round_simulation_writes_each_participants_behaviour_and_the_comparison() {
+    let scratch = common::temp_dir("experiment", "reward-round");
+    let out = scratch.path().join("rr");
+    let run =
+        attune().args(["experiment", "reward-round", "--smoke", "--threads", "2", "--out"]).arg(&out).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let csv = std::fs::read_to_string(out.join("behaviour.csv")).unwrap();
+    assert_eq!(csv.lines().next(), Some("seed,participant,m_rew,heat,sharpness,basis,induced"));
+    // 2 participants x 2 budgets x 2 bases x 2 contexts
+    assert_eq!(csv.lines().count(), 17);
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains("| M_REW | calibrated | base | difference [95% interval] | wins | sign test p |"));
+    assert!(summary.contains("<!-- contexts: behaviour.csv -->"), "{summary}");
+}

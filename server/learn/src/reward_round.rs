@@ -6,6 +6,9 @@
 //! Everything here is plain data in and out, seeded, and independent of the server: the study
 //! gives the states the participant compared and their answers, and gets the weights, the
 //! waypoints and each trajectory's learned return back, to store, show and export.
+//! [`experiment`] simulates what such a round can show.
+
+pub mod experiment;
 
 use crate::calibrated::{CalibratedFeature, InputSpace};
 use crate::preference::{Pair, TrainConfig};

@@ -72,6 +72,10 @@ pub enum ExperimentCommand {
     /// warm-started from a population prior, from scratch and the population feature alone for
     /// k personal queries; or, with `--bundle`, leave one participant out on a study's answers.
     WarmStart(super::warm_start::WarmStartArgs),
+    /// What a study's reward round can show, simulated: the ground-truth reward of the behaviour
+    /// induced by a participant's reward over the calibrated features they taught, against one
+    /// over base features, per inspection context and reward budget.
+    RewardRound(super::reward_round::RewardRoundArgs),
 }
 
 /// Arguments of `attune experiment merge`.
@@ -151,6 +155,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         Some(ExperimentCommand::Representation(r)) => return super::representation::run(r),
         Some(ExperimentCommand::Robustness(r)) => return super::robustness::run(r),
         Some(ExperimentCommand::WarmStart(w)) => return super::warm_start::run(w),
+        Some(ExperimentCommand::RewardRound(r)) => return super::reward_round::run(r),
         None => {}
     }
     let out = args.out.clone().context("--out is required")?;

@@ -16,6 +16,7 @@ pub mod render;
 pub mod report;
 pub mod representation;
 pub mod researcher;
+pub mod reward_round;
 pub mod robustness;
 pub mod selection;
 pub mod serve;
