@@ -11,6 +11,9 @@ use std::fmt;
 use std::path::Path;
 
 mod parse;
+mod reward;
+
+pub use reward::{MAX_REWARD_CONTEXTS, REWARD_QUERIES, RewardComparison, RewardRound};
 
 /// A protocol that could not be loaded: which file, which key, and what is wrong.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
