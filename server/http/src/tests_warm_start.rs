@@ -114,6 +114,21 @@ async fn later_participants_start_from_a_crowd_they_are_not_in_and_answer_fewer_
     assert!(v["models"].as_array().unwrap().iter().all(|m| m["participant"] == 3), "cold models are not listed");
     let (s, _) = call(&app, "GET", "/api/researcher/studies/warm/warm-start", Some(&token), None).await;
     assert_eq!(s, StatusCode::UNAUTHORIZED, "a participant's token reads no one's prior");
+    let (s, _) = call(&app, "GET", "/api/researcher/studies/warm/warm-start", None, None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED, "nor does a stranger");
+    // who made a prior is an analyst's to read, not a viewer's (who watches progress only)
+    let viewer = crate::new_token();
+    let new = attune_store::NewResearcherToken {
+        token_hash: &crate::hash_token(&viewer),
+        label: "assistant",
+        study: None,
+        expires_ms: None,
+        role: attune_store::Role::Viewer,
+        external_ids: false,
+    };
+    app.store.create_researcher_token(&new, &attune_store::Actor::command_line("pi")).await.unwrap();
+    let (s, e) = call(&app, "GET", "/api/researcher/studies/warm/warm-start", Some(&viewer), None).await;
+    assert_eq!(s, StatusCode::FORBIDDEN, "{e}");
 
     // The same crowd gives the same prior: a fourth participant's model starts from that version.
     let token = join_as(&app, "warm", json!({ "external_id": "PID-4" })).await;
