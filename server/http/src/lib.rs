@@ -35,6 +35,7 @@ pub mod plots;
 pub mod pseudonym;
 pub mod quality;
 pub mod researcher;
+pub mod reward_round;
 pub mod stream;
 pub mod trainer;
 pub mod walk;
@@ -48,13 +49,15 @@ mod tests_checks;
 #[cfg(test)]
 mod tests_outcomes;
 #[cfg(test)]
+mod tests_reward;
+#[cfg(test)]
 mod tests_warm_start;
 
 use attune_learn::{InputSpace, StateScaling};
 use attune_sim::{SampledState, State, StateSet};
 use attune_store::{Participant, ParticipantId, Store};
 use attune_study::counterbalance::Condition;
-use attune_study::flow::{Progress, RoundProgress};
+use attune_study::flow::{Progress, RewardProgress, RoundProgress};
 use attune_study::protocol::{Protocol, QuerySlot, StudySlug};
 use attune_study::step_key::StepKey;
 use axum::Router;
@@ -81,6 +84,8 @@ pub struct StudyRuntime {
     /// Per round, the reference state set itself: its poses are where learned features are
     /// shown as point clouds.
     pub references: Vec<StateSet>,
+    /// Per reward round, its pairs and inspection contexts' trajectories.
+    pub rewards: Vec<reward_round::RewardRuntime>,
     /// The key of the study's pseudonyms of external ids (for analysts' views and exports).
     pub pseudonyms: PseudonymKey,
     /// What the console's views computed, kept until the rows they came from change.
@@ -157,8 +162,11 @@ impl StudyRuntime {
             inputs.push(StudyRuntime::inputs_over(&set));
             references.push(set);
         }
+        let rewards = (0..protocol.reward_rounds.len())
+            .map(|k| reward_round::RewardRuntime::build(&protocol, k, &references))
+            .collect();
         let pseudonyms = PseudonymKey::new(&store.pseudonym_key(id, &new_token()).await?);
-        Ok(StudyRuntime { protocol, id, pairs, inputs, references, pseudonyms, console: Default::default() })
+        Ok(StudyRuntime { protocol, id, pairs, inputs, references, rewards, pseudonyms, console: Default::default() })
     }
 }
 
@@ -650,6 +658,22 @@ impl AppState {
                 skipped,
                 likert: count(|k| matches!(k, StepKey::Likert { .. })),
                 ranking: count(|k| matches!(k, StepKey::Ranking { .. })) > 0,
+            };
+        }
+        for (i, r) in protocol.reward_rounds.iter().enumerate() {
+            let ended: Vec<&attune_store::TrainingJob> = jobs
+                .iter()
+                .filter(|j| j.round == r.id)
+                .filter(|j| matches!(j.status, attune_store::JobStatus::Done | attune_store::JobStatus::Failed))
+                .collect();
+            p.rewards[i] = RewardProgress {
+                answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
+                ready: !ended.is_empty(),
+                failed: !ended.is_empty() && ended.iter().all(|j| j.status == attune_store::JobStatus::Failed),
+                compared: keys
+                    .iter()
+                    .filter(|k| matches!(k, StepKey::Behaviour { round, .. } if *round == r.id))
+                    .count(),
             };
         }
         Ok(p)

@@ -15,7 +15,7 @@ use attune_study::outcome::{CompletionCode, Outcome, RedirectValues};
 use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire, RoundId};
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
-use attune_study::step_payload::{ModelRank, StepPayload};
+use attune_study::step_payload::{BehaviourChoice, ModelRank, RewardVariant, StepPayload};
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::IntoResponse;
@@ -38,6 +38,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(step))
         .routes(routes!(events))
         .routes(routes!(query))
+        .routes(routes!(reward_query))
         .routes(routes!(answer))
         .routes(routes!(complete))
 }
@@ -640,6 +641,45 @@ pub struct RoundInfo {
     pub of: usize,
 }
 
+/// How a reward round is described to the participant on each of its steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+pub struct RewardRoundInfo {
+    /// The round's id.
+    pub id: RoundId,
+    /// The environment.
+    pub environment: Environment,
+    /// The features the participant taught that the robot's reward reads, in their words.
+    pub taught: Vec<String>,
+    /// The same features by name, in the same order.
+    pub features: Vec<BaseFeature>,
+    /// Its position in the participant's order (1-based; reward rounds follow the feature rounds).
+    pub number: usize,
+    /// How many rounds the study has.
+    pub of: usize,
+}
+
+impl RewardRoundInfo {
+    fn of(protocol: &attune_study::protocol::Protocol, k: usize) -> RewardRoundInfo {
+        let r = &protocol.reward_rounds[k];
+        let rounds: Vec<&attune_study::protocol::Round> =
+            r.taught.iter().filter_map(|(_, id)| protocol.rounds.iter().find(|f| &f.id == id)).collect();
+        RewardRoundInfo {
+            id: r.id.clone(),
+            environment: r.environment,
+            taught: rounds.iter().map(|f| f.feature_name.clone()).collect(),
+            features: rounds.iter().map(|f| f.feature).collect(),
+            number: protocol.rounds.len() + k + 1,
+            of: protocol.rounds.len() + protocol.reward_rounds.len(),
+        }
+    }
+}
+
+/// The question of a behaviour comparison.
+pub const BEHAVIOUR_QUESTION: &str = "Which behaviour moved the way you wanted in this situation?";
+
+/// The Likert item of a behaviour comparison, one per behaviour (`{}`: its label).
+pub const BEHAVIOUR_ITEM: &str = "{} moved the way I wanted.";
+
 /// A question of the comprehension quiz as the page shows it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 pub struct QuizItem {
@@ -791,6 +831,56 @@ pub enum StepScreen {
         /// The models as the participant saw them: "Relationship 1", ...
         models: Vec<String>,
     },
+    /// A reward query (its states and context come from `GET /api/session/reward-query`).
+    RewardQuery {
+        /// The round.
+        round: RewardRoundInfo,
+        /// The query (0-based).
+        index: usize,
+        /// Queries in the round.
+        total: usize,
+        /// The question.
+        prompt: String,
+    },
+    /// Waiting while the reward round's rewards are learned and the robot's behaviours found.
+    RewardBreak {
+        /// The round.
+        round: RewardRoundInfo,
+    },
+    /// Watching the robot's two behaviours in one context, unlabelled ("Behaviour 1" and
+    /// "Behaviour 2", in the participant's counterbalanced order), and saying which moved as
+    /// wanted and how well each did. The frames come from the render stream (`show`:
+    /// `{"kind":"behaviour","which":1|2,"frame":F}`). Completed with `answer` (`state1`:
+    /// Behaviour 1, `state2`: Behaviour 2, `equal`) and `values` (the item for Behaviour 1, then
+    /// for Behaviour 2).
+    Behaviour {
+        /// The round.
+        round: RewardRoundInfo,
+        /// The context (0-based, in the round's order).
+        context: usize,
+        /// How many contexts the round compares in.
+        contexts: usize,
+        /// The context's value of each element.
+        context_values: Vec<crate::reward_round::ContextValue>,
+        /// Frames of each behaviour's animation.
+        frames: usize,
+        /// Frames a second to play them at.
+        frames_per_second: usize,
+        /// The behaviours' labels, in the order shown.
+        labels: Vec<String>,
+        /// Each shown behaviour's waypoints (in the order shown), each state in
+        /// `attune_sim::STATE_LAYOUT` order: the path the animation plays, for a page that draws
+        /// it as a trail and for simulated participants.
+        waypoints: Vec<Vec<Vec<f32>>>,
+        /// The question of the choice.
+        question: String,
+        /// The Likert item of each behaviour, in the order shown.
+        items: Vec<String>,
+        /// The lowest value of an item (1).
+        min: i64,
+        /// The highest (7).
+        max: i64,
+    },
     /// The end of the participant's part, however it ended: the code for the recruiting
     /// platform and the way back to it.
     Done {
@@ -928,13 +1018,16 @@ async fn out_of_time(app: &AppState, s: &Session, step: &Step) -> Result<bool, A
     if now_ms() <= deadline {
         return Ok(false);
     }
-    if let Step::Query { round, index } = *step {
-        let id = &s.study.protocol.rounds[round].id;
-        if let Some(served) = app.store.served_at(s.participant.id, id, index as i64).await?
-            && served <= deadline
-        {
-            return Ok(false);
-        }
+    let begun = match *step {
+        Step::Query { round, index } => Some((&s.study.protocol.rounds[round].id, index)),
+        Step::RewardQuery { round, index } => Some((&s.study.protocol.reward_rounds[round].id, index)),
+        _ => None,
+    };
+    if let Some((id, index)) = begun
+        && let Some(served) = app.store.served_at(s.participant.id, id, index as i64).await?
+        && served <= deadline
+    {
+        return Ok(false);
     }
     Ok(true)
 }
@@ -1019,7 +1112,11 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
     let round_info = |round: usize| {
         let r = &protocol.rounds[round];
         let position = s.condition.round_order.iter().position(|&x| x == round).unwrap_or(0);
-        RoundInfo { round: RoundDescription::of(r), number: position + 1, of: protocol.rounds.len() }
+        RoundInfo {
+            round: RoundDescription::of(r),
+            number: position + 1,
+            of: protocol.rounds.len() + protocol.reward_rounds.len(),
+        }
     };
     let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let at = StepKey::of(protocol, &step);
@@ -1115,6 +1212,46 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
                 feature: r.feature,
                 context: r.context,
                 states: vec![s1.to_array().to_vec(), s2.to_array().to_vec()],
+            }
+        }
+        Step::RewardQuery { round, index } => StepScreen::RewardQuery {
+            round: RewardRoundInfo::of(protocol, round),
+            index,
+            total: protocol.reward_rounds[round].queries,
+            prompt: protocol.reward_rounds[round].prompt.clone(),
+        },
+        Step::RewardBreak { round } => StepScreen::RewardBreak { round: RewardRoundInfo::of(protocol, round) },
+        Step::Behaviour { round, context } => {
+            let r = &protocol.reward_rounds[round];
+            let labels: Vec<String> = (1..=2).map(|i| format!("Behaviour {i}")).collect();
+            let rewards = crate::reward_round::rewards_of(app, s.participant.id, round, &s.study).await?;
+            let first = s.condition.shown_first(round, context);
+            let waypoints = [first, first.other()]
+                .into_iter()
+                .map(|v| {
+                    let pair = rewards.behaviours.get(context).ok_or_else(|| {
+                        AppError::Internal(format!("the rewards of round `{}` have no context {context}", r.id))
+                    })?;
+                    let t = match v {
+                        RewardVariant::Calibrated => &pair.calibrated,
+                        RewardVariant::Comparison => &pair.comparison,
+                    };
+                    Ok(t.waypoints.iter().map(|w| w.to_array().to_vec()).collect())
+                })
+                .collect::<Result<Vec<Vec<Vec<f32>>>, AppError>>()?;
+            StepScreen::Behaviour {
+                round: RewardRoundInfo::of(protocol, round),
+                context,
+                contexts: r.contexts.len(),
+                context_values: crate::reward_round::named(r, r.contexts[context]),
+                frames: attune_study::protocol::BEHAVIOUR_FRAMES,
+                frames_per_second: attune_study::protocol::BEHAVIOUR_FPS,
+                items: labels.iter().map(|l| BEHAVIOUR_ITEM.replace("{}", l)).collect(),
+                labels,
+                waypoints,
+                question: BEHAVIOUR_QUESTION.into(),
+                min: 1,
+                max: 7,
             }
         }
         // Ended above.
@@ -1331,6 +1468,61 @@ async fn query(
     }))
 }
 
+/// The current reward query.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct RewardQueryView {
+    /// The reward round's id.
+    pub round: RoundId,
+    /// The query (0-based).
+    pub index: usize,
+    /// Queries in the round.
+    pub total: usize,
+    /// The question.
+    pub prompt: String,
+    /// The environment.
+    pub environment: Environment,
+    /// The context both states are in, each element's value.
+    pub context_values: Vec<crate::reward_round::ContextValue>,
+    /// State 1 and state 2, each in `attune_sim::STATE_LAYOUT` order.
+    pub states: Vec<Vec<f32>>,
+    /// When the query was first served (ms since the epoch).
+    pub served_ms: i64,
+}
+
+/// The current reward query: two states in one context, which is preferred overall.
+#[utoipa::path(get, path = "/api/session/reward-query", tag = "participant", security(("session" = [])),
+    responses((status = OK, description = "The current reward query", body = RewardQueryView)))]
+async fn reward_query(
+    State(app): State<AppState>,
+    ParticipantSession(s): ParticipantSession,
+) -> Result<Json<RewardQueryView>, AppError> {
+    let progress = app.progress(&s).await?;
+    let step = current_step(&s.study.protocol, &s.condition, &progress);
+    ended_or_out_of_time(&app, &s, &step).await?;
+    let Step::RewardQuery { round, index } = step else {
+        return Err(AppError::Conflict(
+            "the current step is not a reward query; GET /api/session/step says what it is".into(),
+        ));
+    };
+    let r = &s.study.protocol.reward_rounds[round];
+    let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
+    let (s1, s2) = s.study.rewards[round]
+        .pairs
+        .get(index)
+        .ok_or_else(|| AppError::Internal(format!("reward round `{}` has no query {index}", r.id)))?;
+    let c = s1.state.context;
+    Ok(Json(RewardQueryView {
+        round: r.id.clone(),
+        index,
+        total: r.queries,
+        prompt: r.prompt.clone(),
+        environment: r.environment,
+        context_values: crate::reward_round::named(r, [f64::from(c[0]), f64::from(c[1])]),
+        states: vec![s1.state.to_array().to_vec(), s2.state.to_array().to_vec()],
+        served_ms: served,
+    }))
+}
+
 /// Body of an answer.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -1395,6 +1587,9 @@ async fn answer(
         ));
     }
     let protocol = &s.study.protocol;
+    if let Some(k) = crate::reward_round::reward_round(protocol, &a.round) {
+        return answer_reward(&app, &s, k, a, events).await;
+    }
     let round = protocol
         .rounds
         .iter()
@@ -1434,6 +1629,45 @@ async fn answer(
     Ok(Json(AnswerAck { acknowledged: true, answer: ack, step: step_view(&app, &s).await? }))
 }
 
+/// Stores the answer to query `a.index` of reward round `k`; its last answer queues the round's
+/// reward job in the same transaction.
+async fn answer_reward(
+    app: &AppState,
+    s: &Session,
+    k: usize,
+    a: AnswerBody,
+    events: String,
+) -> Result<Json<AnswerAck>, AppError> {
+    let r = &s.study.protocol.reward_rounds[k];
+    if a.index >= r.queries {
+        return Err(AppError::NotFound(format!("index: reward round `{}` has {} queries", r.id, r.queries)));
+    }
+    let progress = app.progress(s).await?;
+    let current = current_step(&s.study.protocol, &s.condition, &progress);
+    ended_or_out_of_time(app, s, &current).await?;
+    let already = a.index < progress.rewards[k].answered;
+    if !already && current != (Step::RewardQuery { round: k, index: a.index }) {
+        return Err(AppError::Conflict(format!("query {} of round `{}` is not the current query", a.index, r.id)));
+    }
+    let served = app.store.mark_served(s.participant.id, &r.id, a.index as i64, now_ms()).await?;
+    let record = NewAnswer {
+        participant: s.participant.id,
+        round: r.id.to_string(),
+        query_index: a.index as i64,
+        answer: a.answer,
+        server_ms: (now_ms() - served).max(0),
+        client_ms: a.client_ms,
+        events,
+    };
+    // One job learns both rewards, from every answer of the round.
+    let jobs: Vec<i64> = if a.index + 1 == r.queries { vec![r.queries as i64] } else { Vec::new() };
+    let ack = app.store.record_answer(&record, &jobs).await?;
+    if !jobs.is_empty() {
+        app.jobs_queued.notify_waiters();
+    }
+    Ok(Json(AnswerAck { acknowledged: true, answer: ack, step: step_view(app, s).await? }))
+}
+
 /// Body of a step completion.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -1446,7 +1680,8 @@ pub struct Completion {
     /// Values (questionnaire items, Likert items, ranks in model order).
     #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_integer::optional_list")]
     pub values: Option<Vec<i64>>,
-    /// The answer to an attention check (`state1`, `state2`, `equal`).
+    /// The answer to an attention check (`state1`, `state2`, `equal`), or the behaviour chosen
+    /// in a comparison (`state1`: Behaviour 1, `state2`: Behaviour 2, `equal`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub answer: Option<Answer>,
     /// The step's `at` as `GET /api/session/step` gave it. With it, a repeat of a completion that
@@ -1472,7 +1707,8 @@ pub struct CompletionAck {
 }
 
 /// Complete the current step (consent, an instruction page, a try at the comprehension quiz, an
-/// attention check, the written preference, a questionnaire, a Likert page, the ranking).
+/// attention check, the written preference, a questionnaire, a Likert page, the ranking, a
+/// behaviour comparison).
 #[utoipa::path(post, path = "/api/session/steps", tag = "participant", security(("session" = [])),
     request_body = Completion, responses((status = OK, description = "The completion is stored", body = CompletionAck)))]
 async fn complete(
@@ -1541,6 +1777,30 @@ async fn complete(
             let v = values()?;
             validate(&v, LIKERT_ITEMS.len(), 1, 7, "likert").map_err(AppError::BadRequest)?;
             StepPayload::Rating { model: *model, values: v }
+        }
+        (Step::Behaviour { round, context }, StepKind::Behaviour) => {
+            let chose = c.answer.ok_or_else(|| {
+                AppError::BadRequest(
+                    "answer: required for a behaviour comparison (state1: Behaviour 1, state2: Behaviour 2, equal)"
+                        .into(),
+                )
+            })?;
+            let v = values()?;
+            validate(&v, 2, 1, 7, "behaviour").map_err(AppError::BadRequest)?;
+            let first = s.condition.shown_first(*round, *context);
+            let shown = [first, first.other()];
+            let rating = |which: RewardVariant| if shown[0] == which { v[0] } else { v[1] };
+            let preferred = match chose {
+                Answer::State1 => BehaviourChoice::from(shown[0]),
+                Answer::State2 => BehaviourChoice::from(shown[1]),
+                Answer::Equal => BehaviourChoice::Equal,
+            };
+            StepPayload::Behaviour {
+                shown_first: first,
+                preferred,
+                calibrated_rating: rating(RewardVariant::Calibrated),
+                comparison_rating: rating(RewardVariant::Comparison),
+            }
         }
         (Step::Ranking { round }, StepKind::Ranking) => {
             let v = values()?;

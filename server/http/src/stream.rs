@@ -644,6 +644,25 @@ pub enum Show {
         /// Index into the round's inspection contexts (`context_values` of its step or overview).
         context: usize,
     },
+    /// A frame of a reward round's behaviour: for a participant, the behaviour shown `which`
+    /// (1 or 2) on their current comparison; for a researcher, a participant's behaviour by
+    /// round, context and reward.
+    Behaviour {
+        /// Participant view: 1 or 2, in the order shown.
+        which: Option<u8>,
+        /// Researcher view: the study.
+        study: Option<String>,
+        /// Researcher view: the participant's number.
+        participant: Option<i64>,
+        /// Researcher view: the reward round's id.
+        round: Option<RoundId>,
+        /// Researcher view: the inspection context (0-based).
+        context: Option<usize>,
+        /// Researcher view: which reward's behaviour.
+        reward: Option<attune_study::step_payload::RewardVariant>,
+        /// The frame (0-based, below the screen's `frames`).
+        frame: usize,
+    },
     /// The base feature of a round (researcher view).
     Base {
         /// The study.
@@ -857,7 +876,12 @@ async fn session(app: AppState, socket: WebSocket) {
         // Checked before any work, and the camera is kept only once a frame was drawn with it.
         let reply = async {
             let fitted = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
-            let size = overload_size(fitted, latest.format, app.rendering.backlog(), &app.limits);
+            // A behaviour's frames are loaded before they play, at one size, much of it drawn in
+            // the break: drawn smaller under load they would miss those and cost more.
+            let size = match latest.show {
+                Show::Behaviour { .. } => fitted,
+                _ => overload_size(fitted, latest.format, app.rendering.backlog(), &app.limits),
+            };
             let next = view_camera(&latest, camera).map_err(Refusal::View)?;
             let Framed { build, content, ahead: around } = match frame_of(&app, &viewer, &latest).await {
                 Ok(found) => found,
@@ -1125,6 +1149,7 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Fr
             // An attention check shows the pair of the query answered just before it.
             let (round, index, query) = match current_step(&s.study.protocol, &s.condition, &progress) {
                 Step::Query { round, index } => (round, index, true),
+                Step::RewardQuery { round, index } => return reward_state_view(s, round, index, *which),
                 Step::AttentionCheck { round, check } => {
                     (round, s.study.protocol.rounds[round].attention_checks[check].after.saturating_sub(1), false)
                 }
@@ -1187,14 +1212,103 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Fr
             let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
             feature_build(&study, k, Some(model), *context).map(Framed::alone)
         }
+        (Viewer::Participant(s), Show::Behaviour { which: Some(which), frame, study: None, participant: None, round: None, context: None, reward: None }) => {
+            let progress = app.progress(s).await.map_err(|e| e.public_message())?;
+            let Step::Behaviour { round, context } = current_step(&s.study.protocol, &s.condition, &progress) else {
+                return Err("behaviours are shown on a behaviour comparison".into());
+            };
+            let first = s.condition.shown_first(round, context);
+            let variant = match which {
+                1 => first,
+                2 => first.other(),
+                _ => return Err("which: must be 1 or 2".into()),
+            };
+            let rewards = crate::reward_round::rewards_of(app, s.participant.id, round, &s.study).await.map_err(|e| e.public_message())?;
+            behaviour_view(&s.study, round, &rewards, context, variant, *frame)
+        }
+        (Viewer::Researcher(r), Show::Behaviour { which: None, study: Some(slug), participant: Some(number), round: Some(round), context: Some(context), reward: Some(variant), frame }) => {
+            r.may_open(slug).map_err(|e| e.public_message())?;
+            // What a participant's answers taught the robot: an analyst's or owner's to see.
+            r.may::<crate::auth::Read>().map_err(|e| e.public_message())?;
+            let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
+            let k = crate::reward_round::reward_round(&study.protocol, round).ok_or_else(|| format!("round: no reward round `{round}`"))?;
+            let p = app
+                .store
+                .participant_by_number(study.id, *number)
+                .await
+                .map_err(|e| AppError::from(e).public_message())?
+                .ok_or_else(|| format!("participant: no participant {number}"))?;
+            let rewards = crate::reward_round::rewards_of(app, p.id, k, &study).await.map_err(|e| e.public_message())?;
+            behaviour_view(&study, k, &rewards, *context, *variant, *frame)
+        }
         (Viewer::Researcher(r), Show::Base { study: slug, round, context }) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
             let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
             let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
             feature_build(&study, k, None, *context).map(Framed::alone)
         }
-        (Viewer::Participant(_), _) => Err("show: a participant may view `state` or `model` with a position".into()),
-        (Viewer::Researcher(_), _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context) or `base` (study, round, context)".into()),
+        (Viewer::Participant(_), _) => Err("show: a participant may view `state`, `model` with a position or `behaviour` with which and frame".into()),
+        (Viewer::Researcher(_), _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context), `base` (study, round, context) or `behaviour` (study, participant, round, context, reward, frame)".into()),
+    }
+}
+
+/// State `which` of reward query `index` of reward round `round`, and the other ahead.
+fn reward_state_view(s: &crate::Session, round: usize, index: usize, which: u8) -> Result<Framed, String> {
+    let pair = s.study.rewards[round].pairs.get(index).ok_or("the query is not served yet")?;
+    let (state, other) = match which {
+        1 => (pair.0, pair.1),
+        2 => (pair.1, pair.0),
+        _ => return Err("which: must be 1 or 2".into()),
+    };
+    let env = s.study.protocol.reward_rounds[round].environment;
+    let (build, content) = state_view(env, state, &[]);
+    let (b, c) = state_view(env, other, &[]);
+    Ok(Framed { build, content, ahead: vec![Ahead { build: b, content: c, camera: AheadCamera::InUse }] })
+}
+
+/// Frame `frame` of a behaviour, with the next few frames drawn ahead at the same camera, so a
+/// playing animation finds its frames drawn.
+fn behaviour_view(
+    study: &Arc<crate::StudyRuntime>,
+    round: usize,
+    rewards: &attune_learn::reward_round::RoundRewards,
+    context: usize,
+    variant: attune_study::step_payload::RewardVariant,
+    frame: usize,
+) -> Result<Framed, String> {
+    let frames = crate::reward_round::behaviour_frames(study, round, rewards, context, variant)?;
+    let env = study.protocol.reward_rounds[round].environment;
+    let at = *frames.get(frame).ok_or_else(|| format!("frame: a behaviour has {} frames", frames.len()))?;
+    let (build, content) = state_view(env, at, &[]);
+    let ahead = frames
+        .iter()
+        .skip(frame + 1)
+        .take(BEHAVIOUR_AHEAD)
+        .map(|&f| {
+            let (build, content) = state_view(env, f, &[]);
+            Ahead { build, content, camera: AheadCamera::InUse }
+        })
+        .collect();
+    Ok(Framed { build, content, ahead })
+}
+
+/// Frames of a behaviour drawn ahead of the one asked for.
+pub const BEHAVIOUR_AHEAD: usize = 4;
+
+/// The size a comparison page loads a behaviour's frames at (the browser scales them to its
+/// view): one size for every screen, so the frames drawn in the break are the ones asked for.
+pub const BEHAVIOUR_SIZE: (u32, u32) = (960, 540);
+
+/// Queues `frames` (states of one environment, in order) to be drawn ahead from the front camera
+/// at [`BEHAVIOUR_SIZE`] in JPEG, the lane's bound widened to hold them all beside the usual
+/// frames drawn ahead.
+pub(crate) fn draw_behaviour_ahead(app: &AppState, env: attune_sim::Environment, frames: &[attune_sim::SampledState]) {
+    let camera = CameraPreset::Front.camera();
+    let bound = app.limits.draw_ahead + frames.len();
+    for &f in frames {
+        let (build, content) = state_view(env, f, &[]);
+        let key = content.view(&camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg);
+        app.rendering.draw_ahead(&app.frames, build, (camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg), key, bound);
     }
 }
 

@@ -78,11 +78,18 @@ pub(crate) async fn do_step(app: &AppState, token: &str) -> String {
             body.events = vec![json!({ "kind": "switch" })];
             call(app, "POST", "/api/session/answer", Some(token), Some(serde_json::to_value(body).unwrap())).await
         }
+        Move::AnswerReward => {
+            let (_, q) = call(app, "GET", "/api/session/reward-query", Some(token), None).await;
+            let q: crate::participant::RewardQueryView = serde_json::from_value(q).unwrap();
+            let answer = [Answer::State2, Answer::State1, Answer::Equal][q.index % 3];
+            let body = crate::walk::reward_answer_body(&q, answer, 900);
+            call(app, "POST", "/api/session/answer", Some(token), Some(serde_json::to_value(body).unwrap())).await
+        }
         Move::Wait => {
             // Wait for the trainer's signal, not a timer.
             let notified = app.jobs_done.notified();
             let (_, again) = call(app, "GET", "/api/session/step", Some(token), None).await;
-            if again["step"]["kind"] == "break" {
+            if again["step"]["kind"] == "break" || again["step"]["kind"] == "reward_break" {
                 tokio::time::timeout(std::time::Duration::from_secs(60), notified).await.expect("models trained");
             }
             return kind;
@@ -511,7 +518,7 @@ async fn every_documented_route_exists_and_the_document_describes_it() {
     }
     // the response types are in the document: a step is one of its kinds
     let step = &doc["components"]["schemas"]["StepScreen"];
-    assert_eq!(step["oneOf"].as_array().map(Vec::len), Some(11), "{step}");
+    assert_eq!(step["oneOf"].as_array().map(Vec::len), Some(14), "{step}");
     // the render stream is a WebSocket: not offered as a plain GET, but its messages are described
     // and the route is served (a request without the upgrade is refused in JSON)
     assert!(!paths.contains_key("/api/stream"), "the WebSocket is not an operation");

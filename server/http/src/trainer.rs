@@ -207,8 +207,24 @@ impl Trainer {
     }
 }
 
-/// Why one try of a job did not store a model.
-async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Training) -> Result<String, String> {
+/// What one try of a job made, to be stored by its kind.
+enum Trained {
+    /// A calibrated feature (JSON), for `models`.
+    Feature(String),
+    /// A reward round's rewards and behaviours (JSON), for `rewards`, with the study and the
+    /// round, whose animations are drawn ahead once stored.
+    Reward {
+        /// [`attune_learn::reward_round::RoundRewards`] as JSON.
+        outcome: String,
+        /// The study.
+        study: Arc<StudyRuntime>,
+        /// Index of the reward round.
+        round: usize,
+    },
+}
+
+/// One try of a job: what it made, or why it made nothing.
+async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Training) -> Result<Trained, String> {
     if job.attempts <= i64::from(training.injected_failures) {
         return Err(format!(
             "an injected fault (ATTUNE_INJECT_TRAINING_FAULT={}): try {} fails on purpose",
@@ -218,13 +234,17 @@ async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Tr
     let id = store.participants_study(job.participant).await.map_err(|e| e.to_string())?;
     let study = app.studies.values().find(|s| s.id == id).cloned().ok_or("the participant's study is not loaded")?;
     let answers = store.answers(job.participant).await.map_err(|e| e.to_string())?;
+    if let Some(k) = crate::reward_round::reward_round(&study.protocol, &job.round) {
+        let outcome = crate::reward_round::reward_job(store, &study, k, job, &answers).await?;
+        return Ok(Trained::Reward { outcome, study, round: k });
+    }
     let choices = store.choices(job.participant).await.map_err(|e| e.to_string())?;
     let round = study.protocol.rounds.iter().position(|r| r.id == job.round);
     let person = store.participant_by_id(job.participant).await.map_err(|e| e.to_string())?;
     if let (Some(round), Some(person)) = (round, person) {
         let r = &study.protocol.rounds[round];
         if let Some(w) = r.warm_start.filter(|_| r.starts_warm(person.earlier_completed)) {
-            return warm_job(store, &study, round, w, job, &answers, &choices).await;
+            return warm_job(store, &study, round, w, job, &answers, &choices).await.map(Trained::Feature);
         }
     }
     let job = job.clone();
@@ -233,6 +253,7 @@ async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Tr
     })
     .await
     .map_err(|e| format!("training panicked: {e}"))?
+    .map(Trained::Feature)
 }
 
 /// Trains one claimed job, renewing its lease meanwhile, and stores the outcome; gives the job
@@ -287,8 +308,16 @@ async fn run_one(
     };
     let (participant, round, n_answers) = (job.participant, &job.round, job.n_answers);
     match outcome {
-        Ok(model) => {
-            match store.finish_job(&job, &model).await {
+        Ok(made) => {
+            let stored = match &made {
+                Trained::Feature(model) => store.finish_job(&job, model).await,
+                Trained::Reward { outcome, .. } => store.finish_reward_job(&job, outcome).await,
+            };
+            // The break is the time to draw the participant's animations, before they ask.
+            if let (Ok(()), Trained::Reward { outcome, study, round }) = (&stored, &made) {
+                crate::reward_round::draw_behaviours_ahead(app, study, *round, outcome);
+            }
+            match stored {
                 Ok(()) => {
                     tracing::debug!(job = job.id, participant = participant.get(), %round, n_answers, "model stored")
                 }

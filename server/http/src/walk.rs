@@ -6,7 +6,10 @@
 //! The walk decides; the caller moves: it sends the completion, or fetches the query and answers
 //! it (with its own simulated human), over whatever carries its requests.
 
-use crate::participant::{AnswerBody, Completion, QueryView, QuizItem, QuizTry, RoundInfo, StepScreen, StepView};
+use crate::participant::{
+    AnswerBody, Completion, QueryView, QuizItem, QuizTry, RewardQueryView, RewardRoundInfo, RoundInfo, StepScreen,
+    StepView,
+};
 use attune_sim::Answer;
 use attune_study::flow::StepKind;
 use attune_study::protocol::Questionnaire;
@@ -22,6 +25,16 @@ pub trait Respondent {
     fn likert(&mut self, round: &RoundInfo, position: usize, items: usize, min: i64, max: i64) -> Vec<i64>;
     /// Ranks (1 = best) of the round's `models`, in the order shown.
     fn ranking(&mut self, round: &RoundInfo, models: usize) -> Vec<i64>;
+    /// The behaviour chosen in a reward round's comparison (`State1`: the first shown, `State2`:
+    /// the second, `Equal`) and the Likert value (in `min..=max`) of each, in the order shown.
+    /// `waypoints` are the shown behaviours' states, as the screen gives them.
+    fn behaviour(
+        &mut self,
+        round: &RewardRoundInfo,
+        waypoints: &[Vec<Vec<f32>>],
+        min: i64,
+        max: i64,
+    ) -> (Answer, Vec<i64>);
     /// The option chosen for each question of the comprehension quiz (0-based). By default as
     /// a participant who guesses and learns from the page: the first option of each at first,
     /// then the next option of each question the last try got wrong.
@@ -52,6 +65,9 @@ pub enum Move {
     /// Answer the current query: `GET /api/session/query`, then `POST /api/session/answer`
     /// (with [`answer_body`]).
     Answer,
+    /// Answer the current reward query: `GET /api/session/reward-query`, then
+    /// `POST /api/session/answer` (with [`reward_answer_body`]).
+    AnswerReward,
     /// The models are training: ask for the step again (`wait_ms` makes the server hold the
     /// request until it changes).
     Wait,
@@ -99,6 +115,18 @@ pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
         StepScreen::Ranking { round, models } => {
             complete(StepKind::Ranking, None, Some(respondent.ranking(round, models.len())))
         }
+        StepScreen::RewardQuery { .. } => Move::AnswerReward,
+        StepScreen::RewardBreak { .. } => Move::Wait,
+        StepScreen::Behaviour { round, waypoints, min, max, .. } => {
+            let (answer, values) = respondent.behaviour(round, waypoints, *min, *max);
+            Move::Complete(Completion {
+                kind: StepKind::Behaviour,
+                text: None,
+                values: Some(values),
+                answer: Some(answer),
+                at: step.at.clone(),
+            })
+        }
         StepScreen::Done { outcome, completion_code, .. } => {
             Move::Done { outcome: *outcome, completion_code: completion_code.clone() }
         }
@@ -116,8 +144,20 @@ pub fn answer_body(query: &QueryView, answer: Answer, client_ms: i64) -> AnswerB
     }
 }
 
+/// The answer to a reward query, as the browser sends it.
+pub fn reward_answer_body(query: &RewardQueryView, answer: Answer, client_ms: i64) -> AnswerBody {
+    AnswerBody {
+        round: query.round.clone(),
+        index: query.index,
+        answer,
+        client_ms: Some(client_ms),
+        events: Vec::new(),
+    }
+}
+
 /// A respondent whose answers are always the same: the lowest value of every questionnaire item,
-/// Likert ratings 5, 2, 6, 5, the models ranked last shown first. For tests, where a walk must
+/// Likert ratings 5, 2, 6, 5, the models ranked last shown first, the first behaviour shown
+/// chosen and rated 6 (the second 3). For tests, where a walk must
 /// be repeatable and its numbers known.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Steady;
@@ -134,5 +174,8 @@ impl Respondent for Steady {
     }
     fn ranking(&mut self, _: &RoundInfo, models: usize) -> Vec<i64> {
         (1..=models as i64).rev().collect()
+    }
+    fn behaviour(&mut self, _: &RewardRoundInfo, _: &[Vec<Vec<f32>>], min: i64, max: i64) -> (Answer, Vec<i64>) {
+        (Answer::State1, vec![6.clamp(min, max), 3.clamp(min, max)])
     }
 }

@@ -137,6 +137,45 @@ pub fn induced_trajectory(
     })
 }
 
+/// Which model a reward read for one feature.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FeatureSource {
+    /// The environment feature (index).
+    pub feature: usize,
+    /// The study round that taught it.
+    pub round: String,
+    /// The answers its model was trained on; `None`: no model of the round was stored (its
+    /// training failed), so the reward read the base feature there instead.
+    pub n_answers: Option<i64>,
+}
+
+/// The two behaviours in one inspection context.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContextBehaviours {
+    /// The context.
+    pub context: [f32; 2],
+    /// Under the calibrated reward.
+    pub calibrated: InducedTrajectory,
+    /// Under the comparison.
+    pub comparison: InducedTrajectory,
+}
+
+/// What one participant's reward round learned: both rewards, the models they read, and the
+/// behaviour of each in every inspection context. Stored as JSON per reward job and exported.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RoundRewards {
+    /// The reward over the participant's calibrated features.
+    pub calibrated: LearnedReward,
+    /// The features it read (taught ones; the others are base features).
+    pub calibrated_features: Vec<FeatureSource>,
+    /// The round's comparison.
+    pub comparison: LearnedReward,
+    /// The features the comparison read (empty: base features only).
+    pub comparison_features: Vec<FeatureSource>,
+    /// Per inspection context, in the round's order.
+    pub behaviours: Vec<ContextBehaviours>,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -11,7 +11,7 @@
 
 use crate::collision::CollisionWorld;
 use crate::jaco::{JOINT_LIMITS, JOINTS, Jaco, JointAngles};
-use crate::sampling::StateSet;
+use crate::sampling::{SampledState, StateSet};
 use crate::scene::Scene;
 use crate::state::State;
 use rand::{RngExt, SeedableRng};
@@ -50,6 +50,40 @@ pub struct TrajectorySet {
     pub goal: usize,
     /// The trajectories, each a sequence of states.
     pub trajectories: Vec<Vec<State>>,
+    /// Each trajectory's joint-space detour (rad per joint): with the start and goal it gives
+    /// the arm's configuration anywhere along the path, so a trajectory can be drawn as smoothly
+    /// as an animation needs, not only at its waypoints ([`TrajectorySet::frames`]).
+    pub detours: Vec<[f64; JOINTS]>,
+}
+
+impl TrajectorySet {
+    /// The arm along trajectory `which` at `frames` evenly spaced times, both ends included: each
+    /// a state (in the set's context) with the joint configuration that realises it, ready to be
+    /// drawn. `None` for a trajectory the set does not have, or fewer than two frames.
+    pub fn frames(&self, source: &StateSet, which: usize, frames: usize) -> Option<Vec<SampledState>> {
+        let delta = self.detours.get(which)?;
+        if frames < 2 {
+            return None;
+        }
+        let (start, goal) = (source.states.get(self.start)?, source.states.get(self.goal)?);
+        let jaco = Jaco::new();
+        Some(
+            (0..frames)
+                .map(|k| {
+                    let t = k as f64 / (frames - 1) as f64;
+                    let joints = path(&start.joints, &goal.joints, delta, t);
+                    let ee = jaco.forward(&joints).end_effector();
+                    let state = State {
+                        ee_position: ee.origin.to_array().map(|v| v as f32),
+                        ee_rotation: crate::geometry::to_row_major(&ee.rotation).map(|v| v as f32),
+                        context: self.context,
+                        ..start.state
+                    };
+                    SampledState { state, joints, ik_residual_m: 0.0, targets_drawn: 0, ik_starts: 0 }
+                })
+                .collect(),
+        )
+    }
 }
 
 fn path(start: &JointAngles, goal: &JointAngles, delta: &[f64; JOINTS], t: f64) -> JointAngles {
@@ -129,6 +163,7 @@ impl Motion {
         let (qs, qg) = (set.states[a].joints, set.states[b].joints);
         let template = set.states[a].state;
         let mut trajectories = Vec::with_capacity(opts.per_set);
+        let mut detours = Vec::with_capacity(opts.per_set);
         let mut attempts = 0;
         while trajectories.len() < opts.per_set && attempts < 50 * opts.per_set {
             attempts += 1;
@@ -152,9 +187,10 @@ impl Motion {
             });
             if ok {
                 trajectories.push(states);
+                detours.push(delta);
             }
         }
-        TrajectorySet { context, start: a, goal: b, trajectories }
+        TrajectorySet { context, start: a, goal: b, trajectories, detours }
     }
 }
 
@@ -205,5 +241,30 @@ mod tests {
             assert!((0..3).all(|k| (t[5].ee_position[k] - goal[k]).abs() < 1e-4));
         }
         assert_ne!(s.trajectories, trajectory_set_between(&set, 4, 9, [0.5, 0.25], &opts, 12).trajectories);
+    }
+
+    #[test]
+    fn frames_run_through_a_trajectorys_waypoints_at_any_rate() {
+        let set = StateSet::sample(Environment::Utensil, 100, 3, 2, |_| {}).unwrap();
+        let opts = TrajectoryOptions { per_set: 6, waypoints: 6, ..TrajectoryOptions::default() };
+        let s = trajectory_set_between(&set, 4, 9, [0.5, 0.25], &opts, 11);
+        assert_eq!(s.detours.len(), s.trajectories.len());
+        for which in 0..s.trajectories.len() {
+            // 5 frames between waypoints: every 5th frame is a waypoint, the frames between move on
+            let frames = s.frames(&set, which, 26).unwrap();
+            assert_eq!(frames.len(), 26);
+            for (k, w) in s.trajectories[which].iter().enumerate() {
+                let f = &frames[5 * k].state;
+                assert!(
+                    (0..3).all(|i| (f.ee_position[i] - w.ee_position[i]).abs() < 1e-4),
+                    "frame {} is waypoint {k}",
+                    5 * k
+                );
+                assert_eq!(f.context, [0.5, 0.25]);
+            }
+            assert_ne!(frames[1].joints, frames[0].joints);
+        }
+        assert_eq!(s.frames(&set, s.trajectories.len(), 10), None, "no such trajectory");
+        assert_eq!(s.frames(&set, 0, 1), None, "an animation has two frames or more");
     }
 }

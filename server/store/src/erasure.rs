@@ -12,10 +12,10 @@ use crate::{Actor, AuditAction, Backend, Store, StoreError, now_ms};
 use attune_study::outcome::Outcome;
 use sqlx::Row;
 
-/// The tables that hold a participant's data, in the order they are emptied (models refer to
-/// training jobs).
-pub const PARTICIPANT_TABLES: [&str; 6] =
-    ["models", "training_jobs", "answers", "step_completions", "queries_served", "query_choices"];
+/// The tables that hold a participant's data, in the order they are emptied (models and rewards
+/// refer to training jobs).
+pub const PARTICIPANT_TABLES: [&str; 7] =
+    ["models", "rewards", "training_jobs", "answers", "step_completions", "queries_served", "query_choices"];
 
 /// What an erasure did.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -34,6 +34,7 @@ mod error;
 mod jobs;
 mod participants;
 mod priors;
+mod rewards;
 mod studies;
 mod tallies;
 mod tokens;

@@ -29,5 +29,6 @@ async fn every_store_check_passes_on_postgresql() {
     common::outcomes_end_a_participant_once(fresh(&pg, "outcomes").await).await;
     common::erasure_leaves_a_tombstone(fresh(&pg, "erasure").await).await;
     common::population_priors_kept_and_erased_with_who_they_pool(fresh(&pg, "priors").await).await;
+    common::rewards_kept_beside_models_and_erased(fresh(&pg, "rewards").await).await;
     common::protocol_changes_under_participants(fresh(&pg, "protocol_changes").await).await;
 }

@@ -44,6 +44,12 @@ async fn population_priors() {
 }
 
 #[tokio::test]
+async fn rewards() {
+    let (store, _dir) = fresh("rewards").await;
+    common::rewards_kept_beside_models_and_erased(store).await;
+}
+
+#[tokio::test]
 async fn erasure_leaves_a_tombstone() {
     let (store, _dir) = fresh("erasure").await;
     common::erasure_leaves_a_tombstone(store).await;

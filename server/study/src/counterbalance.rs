@@ -68,6 +68,19 @@ impl Condition {
         }
         Condition { participant: p, round_order_index, round_order, model_orders }
     }
+
+    /// The reward whose behaviour this participant sees first in context `context` of reward
+    /// round `round`: alternated from context to context, and the other way round for the next
+    /// participant, so each context is seen calibrated-first by half of every two participants
+    /// and nobody can learn that "Behaviour 1" is always the same reward.
+    pub fn shown_first(&self, round: usize, context: usize) -> crate::step_payload::RewardVariant {
+        use crate::step_payload::RewardVariant;
+        if (self.participant as usize + round + context).is_multiple_of(2) {
+            RewardVariant::Calibrated
+        } else {
+            RewardVariant::Comparison
+        }
+    }
 }
 
 #[cfg(test)]
@@ -78,6 +91,19 @@ mod tests {
     fn hri26() -> Protocol {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml");
         Protocol::load(&path).unwrap()
+    }
+
+    #[test]
+    fn behaviours_are_shown_in_an_order_balanced_over_participants_and_alternated_over_contexts() {
+        use crate::step_payload::RewardVariant;
+        let p = hri26();
+        for context in 0..4 {
+            let first: Vec<RewardVariant> = (0..10).map(|n| Condition::assign(&p, n).shown_first(0, context)).collect();
+            let calibrated = first.iter().filter(|&&v| v == RewardVariant::Calibrated).count();
+            assert_eq!(calibrated, 5, "context {context}: half of the participants see calibrated first");
+        }
+        let one = Condition::assign(&p, 4);
+        assert_ne!(one.shown_first(0, 0), one.shown_first(0, 1), "alternated within a participant");
     }
 
     #[test]

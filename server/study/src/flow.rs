@@ -68,6 +68,28 @@ pub enum Step {
         /// Protocol index of the round.
         round: usize,
     },
+    /// Reward query `index` (0-based) of a reward round: which of two states is preferred
+    /// overall.
+    RewardQuery {
+        /// Index of the round in the protocol's reward rounds.
+        round: usize,
+        /// Query index.
+        index: usize,
+    },
+    /// A break while the reward round's rewards are learned and the robot's behaviour under
+    /// each is found.
+    RewardBreak {
+        /// Index of the round in the protocol's reward rounds.
+        round: usize,
+    },
+    /// Watch the robot's two behaviours in one of the reward round's inspection contexts (in
+    /// the condition's order, unlabelled) and say which moved as wanted and how well.
+    Behaviour {
+        /// Index of the round in the protocol's reward rounds.
+        round: usize,
+        /// Index into the round's inspection contexts.
+        context: usize,
+    },
     /// The end, with the completion code.
     Done,
     /// The end before the last step, because checks were failed: the comprehension quiz's last
@@ -104,6 +126,12 @@ pub enum StepKind {
     Likert,
     /// The ranking of a round's models.
     Ranking,
+    /// A reward query (answered, not completed).
+    RewardQuery,
+    /// The break while a reward round's rewards are learned (waited through).
+    RewardBreak,
+    /// The comparison of two behaviours in one context.
+    Behaviour,
     /// The end.
     Done,
 }
@@ -122,6 +150,9 @@ impl StepKind {
             StepKind::Break => "break",
             StepKind::Likert => "likert",
             StepKind::Ranking => "ranking",
+            StepKind::RewardQuery => "reward_query",
+            StepKind::RewardBreak => "reward_break",
+            StepKind::Behaviour => "behaviour",
             StepKind::Done => "done",
         }
     }
@@ -147,6 +178,9 @@ impl Step {
             Step::Break { .. } => StepKind::Break,
             Step::Likert { .. } => StepKind::Likert,
             Step::Ranking { .. } => StepKind::Ranking,
+            Step::RewardQuery { .. } => StepKind::RewardQuery,
+            Step::RewardBreak { .. } => StepKind::RewardBreak,
+            Step::Behaviour { .. } => StepKind::Behaviour,
             Step::Done | Step::Stopped { .. } => StepKind::Done,
         }
     }
@@ -156,6 +190,7 @@ impl Step {
     /// hidden behind its position).
     pub fn summary(&self, protocol: &Protocol) -> StepSummary {
         let round = |r: usize| Some(protocol.rounds[r].id.clone());
+        let reward = |r: usize| Some(protocol.reward_rounds[r].id.clone());
         let (round, index, questionnaire) = match self {
             Step::Consent | Step::Done | Step::Stopped { .. } => (None, None, None),
             Step::Instructions { page } => (None, Some(*page), None),
@@ -167,6 +202,9 @@ impl Step {
             Step::Query { round: r, index } => (round(*r), Some(*index), None),
             Step::Questionnaire { round: r, questionnaire } => (round(*r), None, Some(*questionnaire)),
             Step::Likert { round: r, position, .. } => (round(*r), Some(*position), None),
+            Step::RewardQuery { round: r, index } => (reward(*r), Some(*index), None),
+            Step::RewardBreak { round: r } => (reward(*r), None, None),
+            Step::Behaviour { round: r, context } => (reward(*r), Some(*context), None),
         };
         StepSummary { kind: self.kind(), round, index, questionnaire }
     }
@@ -215,6 +253,20 @@ pub struct RoundProgress {
     pub warm: bool,
 }
 
+/// What a participant has completed in one reward round.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RewardProgress {
+    /// Reward queries answered (taken in order).
+    pub answered: usize,
+    /// Whether the round's reward job has ended, trained or failed for good.
+    pub ready: bool,
+    /// Whether it failed for good: there are no behaviours to compare, and the participant
+    /// goes on (the jobs export says why).
+    pub failed: bool,
+    /// Behaviour comparisons submitted (in the round's context order).
+    pub compared: usize,
+}
+
 /// What a participant has completed.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Progress {
@@ -230,12 +282,18 @@ pub struct Progress {
     pub failed_checks: usize,
     /// Per round, by protocol index.
     pub rounds: Vec<RoundProgress>,
+    /// Per reward round, by index in the protocol's reward rounds.
+    pub rewards: Vec<RewardProgress>,
 }
 
 impl Progress {
     /// Nothing done yet, for a protocol.
     pub fn new(protocol: &Protocol) -> Progress {
-        Progress { rounds: vec![RoundProgress::default(); protocol.rounds.len()], ..Progress::default() }
+        Progress {
+            rounds: vec![RoundProgress::default(); protocol.rounds.len()],
+            rewards: vec![RewardProgress::default(); protocol.reward_rounds.len()],
+            ..Progress::default()
+        }
     }
 
     /// Records `step` as done, as a participant completing it would (a break counts as the
@@ -256,6 +314,9 @@ impl Progress {
             Step::Break { round } => self.rounds[round].models_ready = true,
             Step::Likert { round, .. } => self.rounds[round].likert += 1,
             Step::Ranking { round } => self.rounds[round].ranking = true,
+            Step::RewardQuery { round, .. } => self.rewards[round].answered += 1,
+            Step::RewardBreak { round } => self.rewards[round].ready = true,
+            Step::Behaviour { round, .. } => self.rewards[round].compared += 1,
             Step::Done | Step::Stopped { .. } => return false,
         }
         true
@@ -314,6 +375,18 @@ pub fn current_step(protocol: &Protocol, condition: &Condition, progress: &Progr
         // A ranking needs two models to rank.
         if r.ranking && !p.ranking && order.len() > 1 {
             return Step::Ranking { round };
+        }
+    }
+    for (round, r) in protocol.reward_rounds.iter().enumerate() {
+        let p = progress.rewards.get(round).cloned().unwrap_or_default();
+        if p.answered < r.queries {
+            return Step::RewardQuery { round, index: p.answered };
+        }
+        if !p.ready {
+            return Step::RewardBreak { round };
+        }
+        if !p.failed && p.compared < r.contexts.len() {
+            return Step::Behaviour { round, context: p.compared };
         }
     }
     Step::Done
@@ -413,6 +486,44 @@ mod tests {
         progress.rounds[0].likert = 0;
         progress.rounds[0].ranking = false;
         assert_eq!(current_step(&p, &c, &progress), Step::Preference { round: c.round_order[1] });
+    }
+
+    /// The paper's protocol followed by a reward round over its `human` and `stove` rounds.
+    fn with_reward() -> Protocol {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml");
+        let round = "\n[[rounds]]\nkind = \"reward\"\nid = \"reward\"\nenvironment = \"utensil\"\nfeatures_from = [\"human\", \"stove\"]\nbase_features = [\"point\"]\nqueries = 5\ninspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 1.0, sharpness = 0.0 }]\n";
+        Protocol::parse("reward.toml", &format!("{}{round}", std::fs::read_to_string(path).unwrap())).unwrap()
+    }
+
+    #[test]
+    fn a_reward_round_follows_every_feature_round_queries_then_break_then_a_comparison_per_context() {
+        let p = with_reward();
+        let steps = walk(&p, 3);
+        let ranking = steps.iter().rposition(|s| matches!(s, Step::Ranking { .. })).unwrap();
+        let rest: Vec<Step> = steps[ranking + 1..].to_vec();
+        let mut want: Vec<Step> = (0..5).map(|index| Step::RewardQuery { round: 0, index }).collect();
+        want.push(Step::RewardBreak { round: 0 });
+        want.extend([Step::Behaviour { round: 0, context: 0 }, Step::Behaviour { round: 0, context: 1 }, Step::Done]);
+        assert_eq!(rest, want);
+        assert_eq!(
+            Step::Behaviour { round: 0, context: 1 }.summary(&p),
+            StepSummary {
+                kind: StepKind::Behaviour,
+                round: Some(p.reward_rounds[0].id.clone()),
+                index: Some(1),
+                questionnaire: None
+            }
+        );
+        // a reward job that failed for good leaves nothing to compare: on to the end
+        let c = Condition::assign(&p, 3);
+        let mut progress = Progress::new(&p);
+        for s in &steps[..ranking + 1] {
+            progress.complete(s);
+        }
+        progress.rewards[0] = RewardProgress { answered: 5, ready: true, failed: true, compared: 0 };
+        assert_eq!(current_step(&p, &c, &progress), Step::Done);
+        progress.rewards[0].ready = false;
+        assert_eq!(current_step(&p, &c, &progress), Step::RewardBreak { round: 0 }, "waits for the job to end");
     }
 
     /// The demo protocol with a quiz of `tries` tries, checks after its 3rd and 7th answers and,

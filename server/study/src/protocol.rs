@@ -13,7 +13,10 @@ use std::path::Path;
 mod parse;
 mod reward;
 
-pub use reward::{MAX_REWARD_CONTEXTS, REWARD_QUERIES, RewardComparison, RewardRound};
+pub use reward::{
+    BEHAVIOUR_FPS, BEHAVIOUR_FRAMES, MAX_REWARD_CONTEXTS, REWARD_QUERIES, RewardComparison, RewardRound,
+    TRAJECTORIES_PER_CONTEXT,
+};
 
 /// A protocol that could not be loaded: which file, which key, and what is wrong.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
@@ -612,8 +615,10 @@ pub struct Protocol {
     pub instruction_pages: Vec<String>,
     /// The worked example: environment, feature and text.
     pub example: (Environment, BaseFeature, String),
-    /// The rounds, in protocol order.
+    /// The feature rounds, in protocol order.
     pub rounds: Vec<Round>,
+    /// The reward rounds, after every feature round, in file order.
+    pub reward_rounds: Vec<RewardRound>,
     /// The round orders participants are assigned to in turn (indices into `rounds`).
     pub round_orders: Vec<Vec<usize>>,
     /// How inspected models are ordered.

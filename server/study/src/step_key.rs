@@ -54,12 +54,19 @@ pub enum StepKey {
         /// The round's id.
         round: RoundId,
     },
+    /// `behaviour:ROUND:CONTEXT`: a reward round's comparison in one inspection context.
+    Behaviour {
+        /// The reward round's id.
+        round: RoundId,
+        /// Index into the round's inspection contexts.
+        context: usize,
+    },
 }
 
 /// A text that is not a step key.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "`{0}` is not a step key (consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND)"
+    "`{0}` is not a step key (consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND, behaviour:ROUND:CONTEXT)"
 )]
 pub struct StepKeyError(pub String);
 
@@ -79,7 +86,15 @@ impl StepKey {
             }
             Step::Likert { round, position, .. } => StepKey::Likert { round: id(*round), position: *position },
             Step::Ranking { round } => StepKey::Ranking { round: id(*round) },
-            Step::Query { .. } | Step::Break { .. } | Step::Done | Step::Stopped { .. } => return None,
+            Step::Behaviour { round, context } => {
+                StepKey::Behaviour { round: protocol.reward_rounds[*round].id.clone(), context: *context }
+            }
+            Step::Query { .. }
+            | Step::Break { .. }
+            | Step::RewardQuery { .. }
+            | Step::RewardBreak { .. }
+            | Step::Done
+            | Step::Stopped { .. } => return None,
         })
     }
 
@@ -94,6 +109,7 @@ impl StepKey {
             StepKey::Questionnaire { .. } => StepKind::Questionnaire,
             StepKey::Likert { .. } => StepKind::Likert,
             StepKey::Ranking { .. } => StepKind::Ranking,
+            StepKey::Behaviour { .. } => StepKind::Behaviour,
         }
     }
 
@@ -105,7 +121,8 @@ impl StepKey {
             | StepKey::Preference { round }
             | StepKey::Questionnaire { round, .. }
             | StepKey::Likert { round, .. }
-            | StepKey::Ranking { round } => Some(round),
+            | StepKey::Ranking { round }
+            | StepKey::Behaviour { round, .. } => Some(round),
         }
     }
 }
@@ -123,6 +140,7 @@ impl fmt::Display for StepKey {
             }
             StepKey::Likert { round, position } => write!(f, "likert:{round}:{position}"),
             StepKey::Ranking { round } => write!(f, "ranking:{round}"),
+            StepKey::Behaviour { round, context } => write!(f, "behaviour:{round}:{context}"),
         }
     }
 }
@@ -148,10 +166,10 @@ impl utoipa::PartialSchema for StepKey {
         ObjectBuilder::new()
             .schema_type(Type::String)
             .description(Some(
-                "A completed step's key: consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION or ranking:ROUND",
+                "A completed step's key: consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND or behaviour:ROUND:CONTEXT",
             ))
             .pattern(Some(
-                r"^(consent|instructions:[0-9]{1,9}|comprehension:[0-9]{1,9}|attention:[a-z0-9_-]{1,40}:[0-9]{1,9}|preference:[a-z0-9_-]{1,40}|questionnaire:[a-z0-9_-]{1,40}:(sus|nasa_tlx)|likert:[a-z0-9_-]{1,40}:[0-9]{1,9}|ranking:[a-z0-9_-]{1,40})$",
+                r"^(consent|instructions:[0-9]{1,9}|comprehension:[0-9]{1,9}|attention:[a-z0-9_-]{1,40}:[0-9]{1,9}|preference:[a-z0-9_-]{1,40}|questionnaire:[a-z0-9_-]{1,40}:(sus|nasa_tlx)|likert:[a-z0-9_-]{1,40}:[0-9]{1,9}|ranking:[a-z0-9_-]{1,40}|behaviour:[a-z0-9_-]{1,40}:[0-9]{1,9})$",
             ))
             .examples(["likert:stove:1"])
             .into()
@@ -182,6 +200,9 @@ impl FromStr for StepKey {
                 Ok(StepKey::Likert { round: round(r)?, position: position.parse().map_err(|_| bad())? })
             }
             ["ranking", r] => Ok(StepKey::Ranking { round: round(r)? }),
+            ["behaviour", r, context] => {
+                Ok(StepKey::Behaviour { round: round(r)?, context: context.parse().map_err(|_| bad())? })
+            }
             _ => Err(bad()),
         }
     }
@@ -208,6 +229,7 @@ mod tests {
             StepKey::Ranking { round: id("stove-hot") },
             StepKey::Comprehension { attempt: 1 },
             StepKey::AttentionCheck { round: id("stove"), check: 0 },
+            StepKey::Behaviour { round: id("reward"), context: 2 },
         ];
         let texts: Vec<String> = keys.iter().map(ToString::to_string).collect();
         assert_eq!(
@@ -220,7 +242,8 @@ mod tests {
                 "likert:stove:3",
                 "ranking:stove-hot",
                 "comprehension:1",
-                "attention:stove:0"
+                "attention:stove:0",
+                "behaviour:reward:2"
             ]
         );
         for (k, t) in keys.iter().zip(&texts) {
@@ -239,6 +262,8 @@ mod tests {
             "preference:Stove",
             "comprehension:",
             "attention:stove",
+            "behaviour:reward",
+            "behaviour:reward:x",
         ] {
             assert!(bad.parse::<StepKey>().unwrap_err().to_string().contains("is not a step key"), "{bad}");
         }

@@ -10,6 +10,18 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum StepPayload {
+    /// A reward round's comparison in one context: which behaviour was shown first, which moved
+    /// as the participant wanted, and how well each did (1-7).
+    Behaviour {
+        /// The reward whose behaviour was shown first (as "Behaviour 1").
+        shown_first: RewardVariant,
+        /// Which moved as the participant wanted.
+        preferred: BehaviourChoice,
+        /// How well the calibrated reward's behaviour moved as wanted (1-7).
+        calibrated_rating: i64,
+        /// How well the comparison's did (1-7).
+        comparison_rating: i64,
+    },
     /// A Likert page: the model rated (by name) and its item values.
     Rating {
         /// The model, e.g. `trained_25`.
@@ -51,6 +63,60 @@ pub enum StepPayload {
     Seen {},
 }
 
+/// The two rewards a reward round learns, whose behaviours it compares.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum RewardVariant {
+    /// The reward over the participant's calibrated features.
+    Calibrated,
+    /// The round's comparison: over the base features, or over earlier models.
+    Comparison,
+}
+
+impl RewardVariant {
+    /// Both, calibrated first.
+    pub const BOTH: [RewardVariant; 2] = [RewardVariant::Calibrated, RewardVariant::Comparison];
+
+    /// Its name in exports (`calibrated`, `comparison`).
+    pub fn name(self) -> &'static str {
+        match self {
+            RewardVariant::Calibrated => "calibrated",
+            RewardVariant::Comparison => "comparison",
+        }
+    }
+
+    /// The other one.
+    pub fn other(self) -> RewardVariant {
+        match self {
+            RewardVariant::Calibrated => RewardVariant::Comparison,
+            RewardVariant::Comparison => RewardVariant::Calibrated,
+        }
+    }
+}
+
+/// Which behaviour moved as the participant wanted.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum BehaviourChoice {
+    /// The calibrated reward's.
+    Calibrated,
+    /// The comparison's.
+    Comparison,
+    /// Neither more than the other.
+    Equal,
+}
+
+impl From<RewardVariant> for BehaviourChoice {
+    fn from(v: RewardVariant) -> BehaviourChoice {
+        match v {
+            RewardVariant::Calibrated => BehaviourChoice::Calibrated,
+            RewardVariant::Comparison => BehaviourChoice::Comparison,
+        }
+    }
+}
+
 /// One model's rank.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModelRank {
@@ -86,6 +152,15 @@ mod tests {
     #[test]
     fn each_kind_reads_back_as_itself_from_the_json_the_steps_table_holds() {
         let cases = [
+            (
+                r#"{"shown_first":"comparison","preferred":"calibrated","calibrated_rating":6,"comparison_rating":3}"#,
+                StepPayload::Behaviour {
+                    shown_first: RewardVariant::Comparison,
+                    preferred: BehaviourChoice::Calibrated,
+                    calibrated_rating: 6,
+                    comparison_rating: 3,
+                },
+            ),
             (
                 r#"{"model":"trained_25","values":[1,2,3,4]}"#,
                 StepPayload::Rating { model: ModelVariant::Trained(25), values: vec![1, 2, 3, 4] },

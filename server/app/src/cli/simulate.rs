@@ -3,9 +3,11 @@
 //! the load generator.
 
 use anyhow::{Context, anyhow, bail};
-use attune_http::participant::{AnswerAck, CompletionAck, CurrentStep, Joined, QueryView, RoundInfo, StepScreen};
+use attune_http::participant::{
+    AnswerAck, CompletionAck, CurrentStep, Joined, QueryView, RewardQueryView, RoundInfo, StepScreen,
+};
 use attune_http::researcher::{Models, Participants, Studies};
-use attune_http::walk::{Move, Respondent, answer_body, next_move};
+use attune_http::walk::{Move, Respondent, answer_body, next_move, reward_answer_body};
 use attune_sim::{Answer, BaseFeature, Environment, Normalization, Rationality, SimulatedHuman, State, StateSet};
 use attune_study::protocol::{ModelVariant, Questionnaire};
 use clap::Args;
@@ -361,6 +363,57 @@ fn personal_value(truth: &attune_sim::PersonalTruth, norm: &Normalization, index
     truth.value(phi, c)
 }
 
+/// A simulated participant's own reward over a reward round's environment, as
+/// `attune experiment reward-round` draws it: weights in [-1, 1] from their seed over their own
+/// preference of each feature the round's reward is over (their variant, with personal
+/// preferences) and the base value of the others.
+struct TrueReward {
+    weights: [f64; 3],
+    truths: Vec<(usize, attune_sim::PersonalTruth)>,
+    norm: Normalization,
+}
+
+impl TrueReward {
+    fn of(w: &Walker, seed: u64, env: Environment, taught: &[BaseFeature]) -> anyhow::Result<TrueReward> {
+        let norm = w.prefs.get(&env).ok_or_else(|| anyhow!("no preference for {env}"))?.normalization;
+        let truths = taught
+            .iter()
+            .map(|&f| {
+                let i = feature_index(env, f)?;
+                Ok((i, preference_of(w.personal, seed, env, i)))
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7e3a_12d5);
+        let weights = std::array::from_fn(|_| rng.random_range(-1.0..=1.0));
+        Ok(TrueReward { weights, truths, norm })
+    }
+
+    fn value(&self, s: &State) -> f64 {
+        let base = self.norm.normalized(s);
+        (0..3)
+            .map(|i| {
+                let v = match self.truths.iter().find(|t| t.0 == i) {
+                    Some((_, truth)) => personal_value(truth, &self.norm, i, s),
+                    None => base[i],
+                };
+                self.weights[i] * v
+            })
+            .sum()
+    }
+
+    /// The return of a path of states (STATE_LAYOUT arrays): the sum over its waypoints, as the
+    /// paper's induced-trajectory metric sums a trajectory's reward.
+    fn path_return(&self, path: &[Vec<f32>]) -> anyhow::Result<f64> {
+        path.iter().map(|v| Ok(self.value(&state_of(v)?))).sum()
+    }
+}
+
+fn state_of(v: &[f32]) -> anyhow::Result<State> {
+    let a: &[f32; attune_sim::STATE_DIM] =
+        v.try_into().map_err(|_| anyhow!("a state must have {} values", attune_sim::STATE_DIM))?;
+    Ok(State::from_array(a))
+}
+
 /// How a simulated participant fills in the study's pages: at random, or rating the models by
 /// their fit (looked up before each Likert page and ranking, see [`round_fits`]).
 struct SimulatedRespondent {
@@ -369,6 +422,8 @@ struct SimulatedRespondent {
     inattentive: bool,
     /// The fits of the models of the round being inspected, in the order shown.
     fits: Option<Vec<f64>>,
+    /// Their own reward in the reward round being done, and the human who compares by it.
+    reward: Option<(TrueReward, SimulatedHuman)>,
     /// Questionnaires from a model of the participant's experience (`--ratings fit`) rather
     /// than at random: see [`Experience`].
     experience: Option<Experience>,
@@ -461,6 +516,30 @@ impl Respondent for SimulatedRespondent {
                 .collect(),
         }
     }
+    fn behaviour(
+        &mut self,
+        _: &attune_http::participant::RewardRoundInfo,
+        waypoints: &[Vec<Vec<f32>>],
+        min: i64,
+        max: i64,
+    ) -> (Answer, Vec<i64>) {
+        let returns: Option<Vec<f64>> = match (&self.reward, self.inattentive) {
+            (Some((truth, _)), false) => waypoints.iter().map(|p| truth.path_return(p).ok()).collect(),
+            _ => None,
+        };
+        let (Some(r), Some((_, human))) = (returns.filter(|r| r.len() == 2), &self.reward) else {
+            let answer = Answer::ALL[self.rng.random_range(0..3)];
+            return (answer, (0..waypoints.len()).map(|_| self.rng.random_range(min..=max)).collect());
+        };
+        // Which moved as they wanted: their comparison of the two returns, as of two states; how
+        // well: 4 for a tie, up to 3 points either way by the gap relative to the returns' size.
+        let answer = human.compare(r[0], r[1], &mut self.rng);
+        let gap = (r[0] - r[1]) / (r[0].abs() + r[1].abs()).max(1e-9);
+        let mid = f64::from((min + max) as i32) / 2.0;
+        let half = f64::from((max - min) as i32) / 2.0;
+        let rate = |d: f64| (mid + half * d).round().clamp(min as f64, max as f64) as i64;
+        (answer, vec![rate(gap), rate(-gap)])
+    }
     fn ranking(&mut self, _: &RoundInfo, models: usize) -> Vec<i64> {
         match self.fits.as_ref().filter(|f| f.len() == models) {
             None => {
@@ -491,7 +570,8 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
         workload: standard_normal(&mut rng),
         hard: (0, 0),
     });
-    let mut respondent = SimulatedRespondent { rng, inattentive, fits: None, experience };
+    let mut respondent = SimulatedRespondent { rng, inattentive, fits: None, reward: None, experience };
+    let mut reward_of: Option<attune_study::protocol::RoundId> = None;
     let mut answering: Option<attune_study::protocol::RoundId> = None;
     // per round: the shown models' fits, looked up once
     let mut fits: HashMap<attune_study::protocol::RoundId, Vec<f64>> = HashMap::new();
@@ -532,7 +612,40 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
             }
             respondent.fits = fits.get(&id).cloned();
         }
+        if let StepScreen::RewardQuery { round, .. } | StepScreen::Behaviour { round, .. } = &step.screen
+            && reward_of.as_ref() != Some(&round.id)
+        {
+            respondent.reward = Some((TrueReward::of(&w, seed, round.environment, &round.features)?, w.human));
+            reward_of = Some(round.id.clone());
+        }
         match next_move(&step, &mut respondent) {
+            Move::AnswerReward => {
+                if w.max_answers.is_some_and(|m| answered >= m) {
+                    return Ok(());
+                }
+                let url = format!("{}/api/session/reward-query", w.base);
+                let q: RewardQueryView = call(&w.client, Method::GET, url, Some(&token), None).await?;
+                let answer = match (&respondent.reward, inattentive) {
+                    (Some((truth, human)), false) => {
+                        let [s1, s2] = q.states.as_slice() else {
+                            bail!("a query has two states, not {}", q.states.len())
+                        };
+                        human.compare(truth.value(&state_of(s1)?), truth.value(&state_of(s2)?), &mut respondent.rng)
+                    }
+                    _ => Answer::ALL[respondent.rng.random_range(0..3)],
+                };
+                let body = reward_answer_body(&q, answer, respondent.rng.random_range(800..4000));
+                let url = format!("{}/api/session/answer", w.base);
+                let body = serde_json::to_value(&body).context("an answer")?;
+                let ack: AnswerAck = call(&w.client, Method::POST, url, Some(&token), Some(body)).await?;
+                answered += 1;
+                let acked = &ack.answer;
+                log_line(
+                    &w.ack_log,
+                    &format!("{id} {token} {} {} {}\n", acked.round, acked.query_index, acked.answer.name()),
+                )?;
+                w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.answers += 1;
+            }
             Move::Complete(c) => {
                 let body = serde_json::to_value(&c).context("a completion")?;
                 let url = format!("{}/api/session/steps", w.base);

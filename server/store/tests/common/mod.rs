@@ -762,3 +762,23 @@ pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) 
     assert_eq!(left, ["v-without"], "the prior that pooled the erased participant's answers is gone");
     assert_eq!(store.prior("v-with-first").await.unwrap(), None);
 }
+
+/// A reward job's outcome is stored with the job done, read back per round, and erased with the
+/// participant; it never lands among the calibrated features in `models`.
+pub async fn rewards_kept_beside_models_and_erased(store: Store) {
+    let study = store.ensure_study("reward", "Reward", 7, "p").await.unwrap();
+    let p = store.create_participant(&newcomer(study, "t-0")).await.unwrap();
+    store.enqueue_job(p.id, "reward", 20).await.unwrap();
+    let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
+    assert_eq!((job.round.as_str(), job.n_answers), ("reward", 20));
+    store.finish_reward_job(&job, r#"{"weights":[1]}"#).await.unwrap();
+    store.finish_reward_job(&job, r#"{"weights":[2]}"#).await.unwrap();
+    assert_eq!(store.reward(p.id, "reward").await.unwrap().as_deref(), Some(r#"{"weights":[1]}"#), "the first kept");
+    assert_eq!(store.reward(p.id, "other").await.unwrap(), None);
+    assert_eq!(store.rewards(p.id).await.unwrap(), [("reward".to_string(), r#"{"weights":[1]}"#.to_string())]);
+    assert!(store.models(p.id).await.unwrap().is_empty(), "not a model");
+    let jobs = store.jobs(p.id).await.unwrap();
+    assert_eq!(jobs[0].status, JobStatus::Done);
+    store.erase_participant("reward", &p, None, &Actor::command_line("pi")).await.unwrap();
+    assert!(store.rewards(p.id).await.unwrap().is_empty());
+}

@@ -5,7 +5,7 @@
 use super::{
     ActiveSelection, ActiveStrategy, DEFAULT_IDLE_AFTER, DEFAULT_INSPECTION_CONTEXTS, DEFAULT_REFERENCE_STATES,
     DEFAULT_WARMUP, Enrolment, MAX_AUTO_REDIRECT_SECONDS, MAX_MINUTES, MAX_QUERIES, ModelOrder, PairSet, Protocol,
-    Questionnaire, REFERENCE_STATES_RANGE, Round, RoundId, StudySlug, WarmStart, WarmStartPrior,
+    Questionnaire, REFERENCE_STATES_RANGE, RewardRound, Round, RoundId, StudySlug, WarmStart, WarmStartPrior,
 };
 use crate::checks::{AttentionCheck, AttentionRules, ComprehensionQuiz, MAX_QUIZ_TRIES, MIN_QUIZ_TRIES, QuizQuestion};
 use crate::devices::AcceptedDevices;
@@ -43,7 +43,8 @@ struct RawProtocol {
     study: RawStudy,
     instructions: RawInstructions,
     features: BTreeMap<String, RawFeature>,
-    rounds: Vec<RawRound>,
+    /// Read by kind: a feature round ([`RawRound`]) or a reward round.
+    rounds: Vec<toml::Table>,
     counterbalance: RawCounterbalance,
     quality: Option<RawQuality>,
     completion: Option<RawCompletion>,
@@ -190,9 +191,44 @@ pub(super) fn protocol(text: &str) -> Result<Protocol, Problem> {
         return Err(at("rounds", "needs at least one round"));
     }
     let mut rounds = Vec::new();
-    for (i, r) in raw.rounds.iter().enumerate() {
-        let next = round(RoundAt(i), r, &raw.features, &rounds)?;
-        rounds.push(next);
+    let mut reward_rounds: Vec<RewardRound> = Vec::new();
+    for (i, mut table) in raw.rounds.into_iter().enumerate() {
+        let kind = match table.get("kind") {
+            None => "feature".to_string(),
+            Some(toml::Value::String(k)) => k.clone(),
+            Some(other) => {
+                return Err(at(format!("rounds[{i}].kind"), format!("must be a string, not {}", other.type_str())));
+            }
+        };
+        match kind.as_str() {
+            "feature" => {
+                if !reward_rounds.is_empty() {
+                    return Err(at(
+                        format!("rounds[{i}]"),
+                        "a feature round cannot follow a reward round: reward rounds come last, over the features taught before them",
+                    ));
+                }
+                table.remove("kind");
+                let r: RawRound = toml::Value::Table(table)
+                    .try_into()
+                    .map_err(|e: toml::de::Error| at(format!("rounds[{i}]"), e.message()))?;
+                let next = round(RoundAt(i), &r, &raw.features, &rounds)?;
+                rounds.push(next);
+            }
+            "reward" => {
+                let next = RewardRound::from_table(i, table, &rounds, &reward_rounds)?;
+                reward_rounds.push(next);
+            }
+            other => {
+                return Err(at(
+                    format!("rounds[{i}].kind"),
+                    format!("`{other}` is not a round kind (feature, reward)"),
+                ));
+            }
+        }
+    }
+    if rounds.is_empty() {
+        return Err(at("rounds", "needs at least one feature round"));
     }
     let round_orders = round_orders(&raw.counterbalance.round_orders, &rounds)?;
     let model_order = match raw.counterbalance.model_order.as_str() {
@@ -220,6 +256,7 @@ pub(super) fn protocol(text: &str) -> Result<Protocol, Problem> {
         instruction_pages: raw.instructions.pages,
         example,
         rounds,
+        reward_rounds,
         round_orders,
         model_order,
         source: text.to_string(),

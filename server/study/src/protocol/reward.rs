@@ -2,14 +2,29 @@
 //! one environment over the calibrated features they taught there, and the robot's behaviour
 //! under the learned reward to compare.
 //!
-//! This is the round's description and its checks against the protocol's feature rounds; the
-//! protocol file does not take the round yet (its flow, screens and jobs come with it), so the
-//! type is read on its own with [`RewardRound::parse`].
+//! This is the round's description and its checks against the protocol's feature rounds. A
+//! protocol lists its reward rounds after its feature rounds (`[[rounds]]` with `kind =
+//! "reward"`); every participant does them in file order once their feature rounds are done.
 
-use super::{ProtocolError, Round, RoundId};
-use attune_sim::{ContextElement, Environment};
+use super::parse::Problem;
+use super::{Round, RoundId};
+use attune_sim::{
+    ContextElement, Environment, SampledState, State, StateSet, TrajectoryOptions, TrajectorySet,
+    trajectory_set_between,
+};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
 use std::collections::BTreeMap;
+
+/// Frames of one behaviour's animation: 3 s at 12 frames a second.
+pub const BEHAVIOUR_FRAMES: usize = 36;
+
+/// Frames a second the browser plays a behaviour at.
+pub const BEHAVIOUR_FPS: usize = 12;
+
+/// Trajectories generated per inspection context, as the paper's metric generates them.
+pub const TRAJECTORIES_PER_CONTEXT: usize = 100;
 
 /// The paper's reward query budgets (M_REW): 5 to 50.
 pub const REWARD_QUERIES: std::ops::RangeInclusive<usize> = 5..=50;
@@ -76,20 +91,25 @@ impl RewardRound {
     /// The default question of a reward query.
     pub const DEFAULT_PROMPT: &str = "Which state do you prefer overall?";
 
-    /// Reads the `rounds[at]` table of `file` (its TOML text alone) as a reward round after the
-    /// feature rounds `earlier`.
-    pub fn parse(file: &str, at: usize, text: &str, earlier: &[Round]) -> Result<RewardRound, ProtocolError> {
-        let fail = |key: &str, problem: String| ProtocolError {
-            file: file.to_string(),
+    /// Reads the `rounds[at]` table of a protocol as a reward round after its feature rounds
+    /// `earlier` and reward rounds `rewards`.
+    pub(super) fn from_table(
+        at: usize,
+        table: toml::Table,
+        earlier: &[Round],
+        rewards: &[RewardRound],
+    ) -> Result<RewardRound, Problem> {
+        let fail = |key: &str, problem: String| Problem {
             key: format!("rounds[{at}]{}{key}", if key.is_empty() { "" } else { "." }),
             problem,
         };
-        let raw: RawRewardRound = toml::from_str(text).map_err(|e| fail("", e.message().to_string()))?;
+        let raw: RawRewardRound =
+            toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| fail("", e.message().to_string()))?;
         if raw.kind != "reward" {
             return Err(fail("kind", format!("`{}` is not a round kind here (expected reward)", raw.kind)));
         }
         let id = RoundId::parse(&raw.id).map_err(|e| fail("id", e.to_string()))?;
-        if earlier.iter().any(|r| r.id == id) {
+        if earlier.iter().any(|r| r.id == id) || rewards.iter().any(|r| r.id == id) {
             return Err(fail("id", format!("`{id}` is used by an earlier round")));
         }
         let environment: Environment = raw.environment.parse().map_err(|e| fail("environment", format!("{e}")))?;
@@ -112,6 +132,19 @@ impl RewardRound {
             if taught.iter().any(|t| t.0 == r.feature_index) {
                 return Err(fail("features_from", format!("two rounds teach `{}`", r.feature)));
             }
+            // One reward reads every feature over one state space: the rounds' models must scale
+            // their inputs alike.
+            if let Some(first) = taught.first().and_then(|(_, id)| earlier.iter().find(|e| &e.id == id))
+                && first.reference_states != r.reference_states
+            {
+                return Err(fail(
+                    "features_from",
+                    format!(
+                        "rounds `{}` and `{name}` have different reference_states ({} and {}); a reward reads its features over one",
+                        first.id, first.reference_states, r.reference_states
+                    ),
+                ));
+            }
             taught.push((r.feature_index, r.id.clone()));
         }
         if taught.is_empty() {
@@ -133,6 +166,17 @@ impl RewardRound {
                 return Err(fail("base_features", format!("`{name}` is named twice (taught or listed already)")));
             }
             base.push(k);
+        }
+        // The reward is linear in every feature of the environment (the paper's): each is read
+        // either as taught or as its base value, and the protocol says which.
+        if let Some(left) = (0..features.len()).find(|k| !base.contains(k) && taught.iter().all(|t| t.0 != *k)) {
+            return Err(fail(
+                "base_features",
+                format!(
+                    "`{}` is neither taught (features_from) nor listed: the reward reads every feature of the environment",
+                    features[left].name()
+                ),
+            ));
         }
         if !REWARD_QUERIES.contains(&raw.queries) {
             return Err(fail(
@@ -176,6 +220,65 @@ impl RewardRound {
     }
 }
 
+impl RewardRound {
+    /// The round's seed within a protocol seeded `seed`: from its id, so adding a round before
+    /// it never changes what it draws.
+    fn seed(&self, seed: u64) -> u64 {
+        let id = self
+            .id
+            .as_bytes()
+            .iter()
+            .fold(0xcbf2_9ce4_8422_2325_u64, |h, &b| (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3));
+        seed.wrapping_mul(1_000_003) ^ id ^ 0x7e3a_7d5e
+    }
+
+    /// The reward queries' pairs, the same for every participant: two different states of `set`
+    /// (the round's environment) per query, both in one context whose elements each take a
+    /// seeded discrete value, as the paper draws reward queries over its discretised contexts.
+    pub fn query_pairs(&self, seed: u64, set: &StateSet) -> Vec<(SampledState, SampledState)> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed(seed));
+        let elements = self.environment.context_elements();
+        let n = set.states.len();
+        (0..self.queries)
+            .map(|_| {
+                let context: [f32; 2] = std::array::from_fn(|k| {
+                    let values = elements[k].discrete_values();
+                    values[rng.random_range(0..values.len())] as f32
+                });
+                let a = rng.random_range(0..n);
+                let mut b = rng.random_range(0..n);
+                while b == a && n > 1 {
+                    b = rng.random_range(0..n);
+                }
+                let in_context = |s: &SampledState| SampledState { state: State { context, ..s.state }, ..*s };
+                (in_context(&set.states[a]), in_context(&set.states[b]))
+            })
+            .collect()
+    }
+
+    /// Per inspection context, the trajectories the robot chooses among there: one start and
+    /// goal for the whole round (the same task in every context, so the contexts alone tell the
+    /// behaviours apart), seeded, [`TRAJECTORIES_PER_CONTEXT`] trajectories of 10 waypoints.
+    pub fn inspection_sets(&self, seed: u64, set: &StateSet) -> Vec<TrajectorySet> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed(seed) ^ 0x1a5e);
+        let n = set.states.len();
+        let start = rng.random_range(0..n);
+        let mut goal = rng.random_range(0..n);
+        while goal == start && n > 1 {
+            goal = rng.random_range(0..n);
+        }
+        let opts = TrajectoryOptions { per_set: TRAJECTORIES_PER_CONTEXT, ..TrajectoryOptions::default() };
+        self.contexts
+            .iter()
+            .enumerate()
+            .map(|(k, c)| {
+                let context = [c[0] as f32, c[1] as f32];
+                trajectory_set_between(set, start, goal, context, &opts, self.seed(seed) ^ (k as u64 + 1))
+            })
+            .collect()
+    }
+}
+
 /// Each inspection context: a discrete value of each of the environment's context elements.
 fn contexts(env: Environment, given: &[BTreeMap<String, f64>]) -> Result<Vec<[f64; 2]>, String> {
     if given.is_empty() || given.len() > MAX_REWARD_CONTEXTS {
@@ -209,9 +312,16 @@ fn contexts(env: Environment, given: &[BTreeMap<String, f64>]) -> Result<Vec<[f6
 mod tests {
     use super::*;
     use crate::protocol::Protocol;
+    use attune_sim::StateSet;
 
-    fn hri26() -> Protocol {
-        Protocol::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml")).unwrap()
+    fn hri26() -> String {
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml"))
+            .unwrap()
+    }
+
+    /// The paper's protocol with `round` after its three feature rounds.
+    fn with(round: &str) -> Result<Protocol, crate::protocol::ProtocolError> {
+        Protocol::parse("hri26.toml", &format!("{}\n[[rounds]]\n{round}", hri26()))
     }
 
     const ROUND: &str = r#"
@@ -226,8 +336,9 @@ inspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 0.714, sharpnes
 
     #[test]
     fn a_reward_round_over_the_papers_utensil_rounds_is_read() {
-        let p = hri26();
-        let r = RewardRound::parse("hri26.toml", 3, ROUND, &p.rounds).unwrap();
+        let p = with(ROUND).unwrap();
+        assert_eq!((p.rounds.len(), p.reward_rounds.len()), (3, 1), "the feature rounds, then the reward round");
+        let r = &p.reward_rounds[0];
         assert_eq!(r.environment, Environment::Utensil);
         let stove = p.rounds.iter().find(|r| r.id.as_str() == "stove").unwrap();
         let human = p.rounds.iter().find(|r| r.id.as_str() == "human").unwrap();
@@ -239,17 +350,64 @@ inspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 0.714, sharpnes
             (20, RewardComparison::BaseFeatures, RewardRound::DEFAULT_PROMPT)
         );
         let other = ROUND.replace("queries = 20", "queries = 20\ncomparison = { models_after = 25 }");
-        assert_eq!(
-            RewardRound::parse("hri26.toml", 3, &other, &p.rounds).unwrap().comparison,
-            RewardComparison::ModelsAfter(25)
-        );
+        assert_eq!(with(&other).unwrap().reward_rounds[0].comparison, RewardComparison::ModelsAfter(25));
+        // two reward rounds, in file order
+        let second = ROUND.replace("id = \"reward\"", "id = \"again\"");
+        let p = with(&format!("{ROUND}\n[[rounds]]\n{second}")).unwrap();
+        assert_eq!(p.reward_rounds.iter().map(|r| r.id.as_str()).collect::<Vec<_>>(), ["reward", "again"]);
+    }
+
+    #[test]
+    fn the_rounds_queries_and_inspections_are_seeded_and_the_same_task_in_every_context() {
+        let p = with(ROUND).unwrap();
+        let r = &p.reward_rounds[0];
+        let set = StateSet::sample(Environment::Utensil, 300, 5, 2, |_| {}).unwrap();
+        let pairs = r.query_pairs(p.seed, &set);
+        assert_eq!(pairs.len(), 20);
+        assert_eq!(pairs, r.query_pairs(p.seed, &set), "seeded");
+        assert_ne!(pairs, r.query_pairs(p.seed + 1, &set));
+        let discrete = |k: usize, v: f32| {
+            Environment::Utensil.context_elements()[k].discrete_values().iter().any(|&d| (d as f32 - v).abs() < 1e-6)
+        };
+        for (a, b) in &pairs {
+            assert_eq!(a.state.context, b.state.context, "both states of a query in one context");
+            assert!(discrete(0, a.state.context[0]) && discrete(1, a.state.context[1]));
+            assert_ne!(a.state.ee_position, b.state.ee_position);
+        }
+        let contexts: std::collections::HashSet<[u32; 2]> =
+            pairs.iter().map(|(a, _)| a.state.context.map(f32::to_bits)).collect();
+        assert!(contexts.len() > 3, "queries asked in many contexts: {contexts:?}");
+        let sets = r.inspection_sets(p.seed, &set);
+        assert_eq!(sets.len(), r.contexts.len());
+        for (s, c) in sets.iter().zip(&r.contexts) {
+            assert_eq!((s.start, s.goal), (sets[0].start, sets[0].goal), "one task");
+            assert_eq!(s.context, [c[0] as f32, c[1] as f32]);
+            assert_eq!(s.trajectories.len(), TRAJECTORIES_PER_CONTEXT);
+        }
+        assert_eq!(sets, r.inspection_sets(p.seed, &set));
+    }
+
+    #[test]
+    fn reward_rounds_come_after_the_feature_rounds_and_keep_their_ids_apart() {
+        let text = hri26();
+        // over `human` alone, between it and the `stove` round
+        let last = text.rfind("[[rounds]]").unwrap();
+        let round =
+            ROUND.replace("[\"human\", \"stove\"]", "[\"human\"]").replace("[\"point\"]", "[\"point\", \"stove\"]");
+        let before = format!("{}[[rounds]]\n{round}\n{}", &text[..last], &text[last..]);
+        let e = Protocol::parse("hri26.toml", &before).unwrap_err();
+        assert_eq!(e.key, "rounds[3]", "{e}");
+        assert!(e.problem.contains("cannot follow a reward round"), "{e}");
+        let twice = with(&format!("{ROUND}\n[[rounds]]\n{ROUND}")).unwrap_err();
+        assert_eq!((twice.key.as_str(), twice.problem.contains("used by an earlier round")), ("rounds[4].id", true));
+        let kind = with(&ROUND.replace("kind = \"reward\"", "kind = \"features\"")).unwrap_err();
+        assert_eq!(kind.key, "rounds[3].kind", "{kind}");
+        assert!(kind.problem.contains("`features` is not a round kind (feature, reward)"), "{kind}");
     }
 
     #[test]
     fn bad_reward_rounds_name_the_key_and_the_problem() {
-        let p = hri26();
         let cases = [
-            ("kind = \"reward\"", "kind = \"feature\"", "rounds[3].kind", "`feature` is not a round kind"),
             ("id = \"reward\"", "id = \"stove\"", "rounds[3].id", "used by an earlier round"),
             (
                 "[\"human\", \"stove\"]",
@@ -261,6 +419,7 @@ inspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 0.714, sharpnes
             ("[\"human\", \"stove\"]", "[]", "rounds[3].features_from", "at least one"),
             ("[\"point\"]", "[\"stove\"]", "rounds[3].base_features", "named twice"),
             ("[\"point\"]", "[\"laptop\"]", "rounds[3].base_features", "not a feature of the utensil environment"),
+            ("[\"point\"]", "[]", "rounds[3].base_features", "`point` is neither taught"),
             ("queries = 20", "queries = 60", "rounds[3].queries", "60 is outside 5..=50"),
             (
                 "{ heat = 0.0, sharpness = 1.0 }",
@@ -303,7 +462,7 @@ inspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 0.714, sharpnes
         ];
         for (from, to, key, problem) in cases {
             assert!(ROUND.contains(from), "{from}");
-            let e = RewardRound::parse("hri26.toml", 3, &ROUND.replacen(from, to, 1), &p.rounds).unwrap_err();
+            let e = with(&ROUND.replacen(from, to, 1)).unwrap_err();
             assert_eq!(e.key, key, "{to}: {e}");
             assert!(e.problem.contains(problem), "{to}: {e}");
         }

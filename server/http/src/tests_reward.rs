@@ -1,0 +1,184 @@
+//! Route tests of a reward round: its queries, its job, the behaviour comparisons and what they
+//! store, and the refusals on the way.
+
+use super::*;
+use crate::tests::{call, do_step};
+use crate::tests_outcomes::{join_as, step};
+use attune_learn::reward_round::{RewardBasis, RoundRewards};
+use attune_study::step_payload::{BehaviourChoice, RewardVariant, StepPayload};
+use axum::http::StatusCode;
+use serde_json::{Value, json};
+
+/// The demo study as `reward`: its stove round, then a reward round over the stove feature it
+/// taught (human and point as base features), 5 queries, compared in two contexts.
+pub(crate) const REWARD_ROUND: &str = r#"
+[[rounds]]
+kind = "reward"
+id = "reward"
+environment = "utensil"
+features_from = ["stove"]
+base_features = ["human", "point"]
+queries = 5
+inspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 1.0, sharpness = 0.0 }]
+"#;
+
+async fn reward_state() -> (AppState, tempfile::TempDir) {
+    let dir = tempfile::Builder::new().prefix("attune-reward-").tempdir().expect("a scratch folder");
+    let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
+    let demo =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
+            .unwrap();
+    let text = demo.replacen("slug = \"demo\"", "slug = \"reward\"", 1);
+    // The reward round after the stove round, before the counterbalancing table.
+    let at = text.find("[counterbalance]").unwrap();
+    let text = format!("{}{REWARD_ROUND}\n{}", &text[..at], &text[at..]);
+    let protocol = Protocol::parse("reward.toml", &text).unwrap();
+    let state = AppState::new(store, vec![protocol]).await.unwrap();
+    let _ = trainer::spawn(state.clone(), trainer::Training::with_workers(2));
+    (state, dir)
+}
+
+/// Completes steps until the current one is of `kind`.
+async fn walk_to(app: &AppState, token: &str, kind: &str) -> Value {
+    for _ in 0..200 {
+        let now = step(app, token).await;
+        if now["kind"] == kind {
+            return now;
+        }
+        do_step(app, token).await;
+    }
+    panic!("never reached a `{kind}` step");
+}
+
+#[tokio::test]
+async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares_behaviours() {
+    let (app, _dir) = reward_state().await;
+    let token = join_as(&app, "reward", json!({ "external_id": "R-1" })).await;
+    let first = walk_to(&app, &token, "reward_query").await;
+    assert_eq!((first["index"].as_u64(), first["total"].as_u64()), (Some(0), Some(5)));
+    assert_eq!(first["round"]["number"], 2, "after the feature round");
+    assert_eq!(first["round"]["taught"], json!(["distance to the stove"]));
+    let (s, q) = call(&app, "GET", "/api/session/reward-query", Some(&token), None).await;
+    assert_eq!(s, StatusCode::OK, "{q}");
+    let states = q["states"].as_array().unwrap();
+    assert_eq!(states.len(), 2);
+    let context = |state: &Value| state.as_array().unwrap()[21..23].to_vec();
+    assert_eq!(context(&states[0]), context(&states[1]), "both states in one context");
+    assert_eq!(q["context_values"].as_array().unwrap().len(), 2);
+    assert_eq!(q["context_values"][0]["element"], "heat");
+    // a feature query's route is not this step's; an answer out of turn or past the round is refused
+    let (s, _) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
+    assert_eq!(s, StatusCode::CONFLICT);
+    let out_of_turn = json!({ "round": "reward", "index": 2, "answer": "state1" });
+    let (s, v) = call(&app, "POST", "/api/session/answer", Some(&token), Some(out_of_turn)).await;
+    assert_eq!(s, StatusCode::CONFLICT, "{v}");
+    let past = json!({ "round": "reward", "index": 5, "answer": "state1" });
+    let (s, v) = call(&app, "POST", "/api/session/answer", Some(&token), Some(past)).await;
+    assert_eq!(s, StatusCode::NOT_FOUND, "{v}");
+    assert!(v.to_string().contains("has 5 queries"), "{v}");
+
+    let comparison = walk_to(&app, &token, "behaviour").await;
+    let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
+    let jobs: Vec<_> = app.store.jobs(p.id).await.unwrap().into_iter().filter(|j| j.round == "reward").collect();
+    assert_eq!(jobs.len(), 1, "one job learns both rewards");
+    assert_eq!((jobs[0].n_answers, jobs[0].status), (5, attune_store::JobStatus::Done));
+    let rewards: RoundRewards =
+        serde_json::from_str(&app.store.reward(p.id, "reward").await.unwrap().unwrap()).unwrap();
+    assert_eq!((rewards.calibrated.basis, rewards.comparison.basis), (RewardBasis::Calibrated, RewardBasis::Base));
+    assert_eq!(rewards.calibrated_features.len(), 1);
+    assert_eq!(rewards.calibrated_features[0].n_answers, Some(10), "the stove round's last model");
+    assert!(rewards.comparison_features.is_empty());
+    assert_eq!(rewards.behaviours.len(), 2);
+    for b in &rewards.behaviours {
+        let best = b.calibrated.returns.iter().cloned().fold(f64::MIN, f64::max);
+        assert_eq!(b.calibrated.returns[b.calibrated.chosen], best, "the trajectory its reward ranks first");
+        assert_eq!(b.calibrated.returns.len(), attune_study::protocol::TRAJECTORIES_PER_CONTEXT);
+    }
+    assert!(app.store.models(p.id).await.unwrap().iter().all(|(round, _, _)| round == "stove"));
+
+    // The comparison: both behaviours' paths, unlabelled, in the participant's order.
+    assert_eq!((comparison["context"].as_u64(), comparison["contexts"].as_u64()), (Some(0), Some(2)));
+    assert_eq!(comparison["frames"].as_u64(), Some(attune_study::protocol::BEHAVIOUR_FRAMES as u64));
+    assert_eq!(comparison["labels"], json!(["Behaviour 1", "Behaviour 2"]));
+    assert_eq!(
+        comparison["context_values"],
+        json!([{ "element": "heat", "value": 0.0 }, { "element": "sharpness", "value": 1.0 }])
+    );
+    let condition = &app.studies["reward"];
+    let c = attune_study::counterbalance::Condition::assign(&condition.protocol, p.condition_number as u32);
+    let first = c.shown_first(0, 0);
+    let shown_first = match first {
+        RewardVariant::Calibrated => &rewards.behaviours[0].calibrated,
+        RewardVariant::Comparison => &rewards.behaviours[0].comparison,
+    };
+    let waypoints = comparison["waypoints"].as_array().unwrap();
+    assert_eq!(waypoints.len(), 2);
+    let first_path: Vec<Vec<f32>> = serde_json::from_value(waypoints[0].clone()).unwrap();
+    assert_eq!(first_path, shown_first.waypoints.iter().map(|w| w.to_array().to_vec()).collect::<Vec<_>>());
+    assert!(condition.protocol.reward_rounds[0].contexts.len() == 2);
+
+    let at = comparison["at"].clone();
+    assert_eq!(at, "behaviour:reward:0");
+    for (body, problem) in [
+        (json!({ "kind": "behaviour", "values": [6, 3], "at": at }), "answer: required"),
+        (json!({ "kind": "behaviour", "answer": "state1", "values": [6], "at": at }), "expected 2 values"),
+        (json!({ "kind": "behaviour", "answer": "state1", "values": [6, 8], "at": at }), "outside 1..=7"),
+    ] {
+        let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body)).await;
+        assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+        assert!(v.to_string().contains(problem), "{v}");
+    }
+    // Behaviour 2 chosen, rated 2 and 6 in the order shown
+    let body = json!({ "kind": "behaviour", "answer": "state2", "values": [2, 6], "at": at });
+    let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body.clone())).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    assert_eq!(v["step"]["kind"], "behaviour");
+    assert_eq!(v["step"]["context"], 1);
+    let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body)).await;
+    assert_eq!((s, v["repeat"].as_bool()), (StatusCode::OK, Some(true)), "a retry is acknowledged again: {v}");
+    let steps = app.store.completed_steps(p.id).await.unwrap();
+    let (_, payload) = steps.iter().find(|(k, _)| k.to_string() == "behaviour:reward:0").unwrap();
+    let want = StepPayload::Behaviour {
+        shown_first: first,
+        preferred: BehaviourChoice::from(first.other()),
+        calibrated_rating: if first == RewardVariant::Calibrated { 2 } else { 6 },
+        comparison_rating: if first == RewardVariant::Calibrated { 6 } else { 2 },
+    };
+    assert_eq!(payload, &want, "stored by reward, not by position");
+    // the second context, then the end
+    let last = walk_to(&app, &token, "done").await;
+    assert_eq!(last["outcome"], "completed");
+    let compared = app.store.completed_steps(p.id).await.unwrap();
+    assert_eq!(compared.iter().filter(|(k, _)| k.to_string().starts_with("behaviour:reward:")).count(), 2);
+}
+
+#[tokio::test]
+async fn a_reward_job_that_fails_for_good_skips_the_comparisons() {
+    let dir = tempfile::Builder::new().prefix("attune-reward-fail-").tempdir().expect("a scratch folder");
+    let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
+    let demo =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
+            .unwrap();
+    let text = demo.replacen("slug = \"demo\"", "slug = \"reward\"", 1);
+    let at = text.find("[counterbalance]").unwrap();
+    let protocol = Protocol::parse("reward.toml", &format!("{}{REWARD_ROUND}\n{}", &text[..at], &text[at..])).unwrap();
+    let app = AppState::new(store, vec![protocol]).await.unwrap();
+    // Every job fails every try, quickly: the feature models are skipped, then the reward job.
+    let training = trainer::Training {
+        tries: 1,
+        backoff: std::time::Duration::from_millis(1),
+        injected_failures: 5,
+        ..trainer::Training::with_workers(1)
+    };
+    let _ = trainer::spawn(app.clone(), training);
+    let token = join_as(&app, "reward", json!({ "external_id": "R-2" })).await;
+    let last = walk_to(&app, &token, "done").await;
+    assert_eq!(last["outcome"], "completed");
+    let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
+    let jobs = app.store.jobs(p.id).await.unwrap();
+    let reward = jobs.iter().find(|j| j.round == "reward").unwrap();
+    assert_eq!(reward.status, attune_store::JobStatus::Failed);
+    assert!(app.store.reward(p.id, "reward").await.unwrap().is_none());
+    let steps = app.store.completed_steps(p.id).await.unwrap();
+    assert!(steps.iter().all(|(k, _)| !k.to_string().starts_with("behaviour:")), "nothing to compare");
+}
