@@ -142,11 +142,11 @@ const STEPS: &[(&str, &str)] = &[
     ("participant", "join order within the study"),
     (
         "step",
-        "consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND",
+        "consent, instructions:PAGE, comprehension:TRY, attention:ROUND:CHECK, preference:ROUND, questionnaire:ROUND:NAME, likert:ROUND:POSITION, ranking:ROUND, behaviour:ROUND:CONTEXT",
     ),
     (
         "payload",
-        "JSON as submitted: {text} for preferences, {values} for questionnaires (SUS 1-5, NASA-TLX 0-20), {model, values} for Likert (1-7, S2 negatively worded, stored as given), {ranks} for rankings, {chosen, wrong} for a try at the quiz, {answer, expected} for an attention check (checks.csv has them as rows)",
+        "JSON as submitted: {text} for preferences, {values} for questionnaires (SUS 1-5, NASA-TLX 0-20), {model, values} for Likert (1-7, S2 negatively worded, stored as given), {ranks} for rankings, {chosen, wrong} for a try at the quiz, {answer, expected} for an attention check (checks.csv has them as rows), {shown_first, preferred, calibrated_rating, comparison_rating} for a behaviour comparison (comparisons.csv has them as rows)",
     ),
 ];
 
@@ -227,6 +227,65 @@ const CHECKS: &[(&str, &str)] = &[
     ("passed", "true if given is what was expected"),
 ];
 
+/// What each participant's reward round learned: one row per reward (the calibrated one and the
+/// round's comparison).
+const REWARDS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("round", "reward round id"),
+    (
+        "reward",
+        "calibrated (over the participant's calibrated features) or comparison (the round's: base features, or models_after N)",
+    ),
+    ("weights", "JSON object: the reward's weight on each feature of the environment, by feature name"),
+    ("bias", "the reward's bias (it orders nothing)"),
+    (
+        "reads",
+        "JSON list: per taught feature the round and answer count of the model it read ({feature, round, n_answers}; n_answers null: no model was stored, the base feature was read); empty for a base-feature reward",
+    ),
+    ("pairs", "reward answers it learned from (equal answers are left out)"),
+    ("seed", "the seed of its initial weights and minibatch order"),
+];
+
+/// The robot's behaviour under each reward in each inspection context.
+const BEHAVIOURS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("round", "reward round id"),
+    ("context", "0-based index of the round's inspection context"),
+    ("context_1", "the context's first element (heat), in [0, 1]"),
+    ("context_2", "the second (weight, fullness or sharpness), in [0, 1]"),
+    ("reward", "calibrated or comparison"),
+    (
+        "trajectory",
+        "which trajectory of the context's set (trajectories.csv) the reward ranks first: the behaviour played",
+    ),
+    ("learned_return", "that trajectory's return under the reward (sum over its waypoints)"),
+    ("returns", "JSON list: the learned return of every trajectory of the set, in the set's order"),
+];
+
+/// What each participant said of the two behaviours in each context.
+const COMPARISONS: &[(&str, &str)] = &[
+    ("participant", "join order within the study"),
+    ("round", "reward round id"),
+    ("context", "0-based index of the round's inspection context"),
+    (
+        "shown_first",
+        "calibrated or comparison: whose behaviour was shown as Behaviour 1 (counterbalanced by participant and context)",
+    ),
+    ("preferred", "calibrated, comparison or equal: which moved as the participant wanted"),
+    ("calibrated_rating", "1-7: how well the calibrated reward's behaviour moved as wanted"),
+    ("comparison_rating", "1-7: how well the comparison's did"),
+];
+
+/// Every trajectory the robot chose among, per reward round and context: the same for every
+/// participant (the round's seeded task), so a behaviour is named by its index here.
+const TRAJECTORIES: &[(&str, &str)] = &[
+    ("round", "reward round id"),
+    ("context", "0-based index of the round's inspection context"),
+    ("trajectory", "0-based index in the context's set (the first is the straight path)"),
+    ("waypoints", "JSON list of states, each the 23 values in the order pairs.csv gives them, start to goal"),
+    ("joints", "JSON list of the Jaco's 7 joint angles (rad) at each waypoint: the arm as it is drawn"),
+];
+
 /// The audit log, in an owner's exports only.
 const AUDIT: &[(&str, &str)] = &[
     ("id", "the line's number, in the order written"),
@@ -242,8 +301,23 @@ const AUDIT: &[(&str, &str)] = &[
 ];
 
 /// The names of the exportable tables (`audit` for owners only).
-pub const TABLES: &[&str] =
-    &["participants", "answers", "steps", "checks", "jobs", "models", "pairs", "quality", "choices", "priors", "audit"];
+pub const TABLES: &[&str] = &[
+    "participants",
+    "answers",
+    "steps",
+    "checks",
+    "jobs",
+    "models",
+    "pairs",
+    "quality",
+    "choices",
+    "priors",
+    "rewards",
+    "behaviours",
+    "comparisons",
+    "trajectories",
+    "audit",
+];
 
 /// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
 /// exported as the text itself rather than lost).
@@ -264,6 +338,10 @@ fn columns(table: &str) -> Option<&'static [(&'static str, &'static str)]> {
         "quality" => QUALITY,
         "choices" => CHOICES,
         "checks" => CHECKS,
+        "rewards" => REWARDS,
+        "behaviours" => BEHAVIOURS,
+        "comparisons" => COMPARISONS,
+        "trajectories" => TRAJECTORIES,
         "audit" => AUDIT,
         _ => return None,
     })
@@ -463,6 +541,12 @@ async fn write_table(
                 out.send(false).await?;
             }
         }
+        "trajectories" => {
+            for row in trajectories(study) {
+                out.row(&row)?;
+                out.send(false).await?;
+            }
+        }
         "priors" => {
             for r in store.priors(study.id).await.map_err(AppError::from)? {
                 let prior = store.prior(&r.version).await.map_err(AppError::from)?;
@@ -566,9 +650,12 @@ async fn participant_rows(
                 let round = study.protocol.rounds.iter().find(|r| r.id == a.round);
                 let slot = round.and_then(|r| r.slot(a.query_index as usize));
                 let shared = |j: usize| round.and_then(|r| r.selection).is_none_or(|sel| j < sel.warmup);
+                let reward = crate::reward_round::reward_round(&study.protocol, &a.round).is_some();
                 let (pair, repeat) = match slot {
                     Some(QuerySlot::New(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(false)),
                     Some(QuerySlot::Repeat(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(true)),
+                    // A reward query asks the round's pair of its own index.
+                    None if reward => (json!(a.query_index), json!(false)),
                     None => (Value::Null, Value::Null),
                 };
                 vec![
@@ -613,6 +700,43 @@ async fn participant_rows(
             .into_iter()
             .map(|(round, n, model)| vec![number.clone(), json!(round), json!(n), stored_json(&model)])
             .collect(),
+        "rewards" | "behaviours" => {
+            let mut rows = Vec::new();
+            for (round, json) in store.rewards(p.id).await? {
+                let Some(k) = crate::reward_round::reward_round(&study.protocol, &round) else { continue };
+                let learned: attune_learn::reward_round::RoundRewards = serde_json::from_str(&json)
+                    .map_err(|e| AppError::Internal(format!("participant {}: stored rewards: {e}", p.number)))?;
+                if name == "rewards" {
+                    rows.extend(reward_rows(study, k, p.number, &learned));
+                } else {
+                    rows.extend(behaviour_rows(study, k, p.number, &learned));
+                }
+            }
+            rows
+        }
+        "comparisons" => seen
+            .digest
+            .steps
+            .iter()
+            .filter_map(|(step, payload)| match (step, payload) {
+                (
+                    StepKey::Behaviour { round, context },
+                    StepPayload::Behaviour { shown_first, preferred, calibrated_rating, comparison_rating },
+                ) => Some((round, context, shown_first, preferred, calibrated_rating, comparison_rating)),
+                _ => None,
+            })
+            .map(|(round, context, first, preferred, calibrated, comparison)| {
+                vec![
+                    number.clone(),
+                    json!(round),
+                    json!(context),
+                    json!(first.name()),
+                    json!(preferred),
+                    json!(calibrated),
+                    json!(comparison),
+                ]
+            })
+            .collect(),
         other => return Err(AppError::Internal(format!("no table `{other}` per participant"))),
     })
 }
@@ -653,13 +777,106 @@ fn check_row(study: &StudyRuntime, number: i64, step: &StepKey, payload: &StepPa
     }
 }
 
-/// The rows of [`PAIRS`]: per round and query, state 1 then state 2.
+/// The rows of [`REWARDS`] of one participant's reward round `k`.
+fn reward_rows(
+    study: &StudyRuntime,
+    k: usize,
+    number: i64,
+    learned: &attune_learn::reward_round::RoundRewards,
+) -> Vec<Vec<Value>> {
+    let r = &study.protocol.reward_rounds[k];
+    let names = r.environment.features();
+    [
+        ("calibrated", &learned.calibrated, &learned.calibrated_features),
+        ("comparison", &learned.comparison, &learned.comparison_features),
+    ]
+    .into_iter()
+    .map(|(which, reward, reads)| {
+        let weights: serde_json::Map<String, Value> =
+            names.iter().zip(reward.weights).map(|(f, w)| (f.name().to_string(), json!(w))).collect();
+        let reads: Vec<Value> = reads
+            .iter()
+            .map(|s| {
+                json!({
+                    "feature": names.get(s.feature).map(|f| f.name()),
+                    "round": s.round,
+                    "n_answers": s.n_answers,
+                })
+            })
+            .collect();
+        vec![
+            json!(number),
+            json!(r.id),
+            json!(which),
+            Value::Object(weights),
+            json!(reward.bias),
+            json!(reads),
+            json!(reward.pairs.len()),
+            json!(reward.seed),
+        ]
+    })
+    .collect()
+}
+
+/// The rows of [`BEHAVIOURS`] of one participant's reward round `k`.
+fn behaviour_rows(
+    study: &StudyRuntime,
+    k: usize,
+    number: i64,
+    learned: &attune_learn::reward_round::RoundRewards,
+) -> Vec<Vec<Value>> {
+    let r = &study.protocol.reward_rounds[k];
+    let mut rows = Vec::new();
+    for (c, b) in learned.behaviours.iter().enumerate() {
+        for (which, t) in [("calibrated", &b.calibrated), ("comparison", &b.comparison)] {
+            rows.push(vec![
+                json!(number),
+                json!(r.id),
+                json!(c),
+                json!(b.context[0]),
+                json!(b.context[1]),
+                json!(which),
+                json!(t.chosen),
+                t.returns.get(t.chosen).map(|v| json!(v)).unwrap_or(Value::Null),
+                json!(t.returns),
+            ]);
+        }
+    }
+    rows
+}
+
+/// The rows of [`TRAJECTORIES`]: per reward round and context, every trajectory of its set.
+fn trajectories(study: &StudyRuntime) -> Vec<Vec<Value>> {
+    let mut rows = Vec::new();
+    for (r, rt) in study.protocol.reward_rounds.iter().zip(&study.rewards) {
+        for (c, set) in rt.inspections.iter().enumerate() {
+            for (i, t) in set.trajectories.iter().enumerate() {
+                let waypoints: Vec<Vec<f32>> = t.iter().map(|w| w.to_array().to_vec()).collect();
+                let joints: Vec<Vec<f64>> = set
+                    .frames(&study.references[rt.source], i, t.len())
+                    .map(|f| f.iter().map(|s| s.joints.0.to_vec()).collect())
+                    .unwrap_or_default();
+                rows.push(vec![json!(r.id), json!(c), json!(i), json!(waypoints), json!(joints)]);
+            }
+        }
+    }
+    rows
+}
+
+/// The rows of [`PAIRS`]: per round and query, state 1 then state 2; then each reward round's.
 fn pairs(study: &StudyRuntime) -> Vec<Vec<Value>> {
     let mut rows = Vec::new();
-    for (round, pairs) in study.protocol.rounds.iter().zip(&study.pairs) {
+    let feature = study.protocol.rounds.iter().map(|r| (&r.id, r.environment)).zip(study.pairs.iter());
+    let reward = study
+        .protocol
+        .reward_rounds
+        .iter()
+        .map(|r| (&r.id, r.environment))
+        .zip(study.rewards.iter().map(|rt| &rt.pairs));
+    for ((id, environment), pairs) in feature.chain(reward) {
         for (index, (first, second)) in pairs.iter().enumerate() {
             for (which, s) in [(1, first), (2, second)] {
-                let mut row = vec![json!(round.id), json!(index), json!(which), json!(round.environment.name())];
+                let mut row = vec![json!(id), json!(index), json!(which), json!(environment.name())];
                 row.extend(s.state.to_array().iter().map(|v| json!(v)));
                 row.extend(s.joints.0.iter().map(|q| json!(q)));
                 rows.push(row);

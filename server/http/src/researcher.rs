@@ -51,6 +51,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(open_pilot, erase_pilots))
         .routes(routes!(server_load))
         .routes(routes!(warm_start))
+        .routes(routes!(rewards))
 }
 
 /// What this server process is doing for everyone's views: the render thread's load, the frame
@@ -541,6 +542,21 @@ async fn models(
         })
         .collect::<Result<Vec<_>, AppError>>()?;
     Ok(Json(Models { study: slug, participant: p.number, models }))
+}
+
+/// A participant's reward rounds: what they taught the robot, how it moved, what they chose.
+#[utoipa::path(get, path = "/api/researcher/studies/{slug}/participants/{number}/rewards", tag = "researcher",
+    security(("researcher" = [])),
+    params(("slug" = String, Path, description = "The study's slug", example = "demo"),
+           ("number" = i64, Path, description = "The participant's number", example = 0)),
+    responses((status = OK, description = "The participant's reward rounds", body = crate::reward_round::ParticipantRewards)))]
+async fn rewards(
+    State(app): State<AppState>,
+    ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Read>,
+    Path((_, number)): Path<(String, i64)>,
+) -> Result<Json<crate::reward_round::ParticipantRewards>, AppError> {
+    let p = numbered(&app, &s, number).await?;
+    Ok(Json(crate::reward_round::participant_rewards(&app, &s, slug, &p).await?))
 }
 
 /// The population priors of a study's warm-started rounds and how far each warm-started

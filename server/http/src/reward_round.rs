@@ -215,3 +215,195 @@ pub fn draw_behaviours_ahead(app: &crate::AppState, study: &StudyRuntime, k: usi
     }
     crate::stream::draw_behaviour_ahead(app, env, &frames);
 }
+
+/// A participant's reward rounds as the console shows them
+/// (`GET /api/researcher/studies/{slug}/participants/{number}/rewards`).
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ParticipantRewards {
+    /// The study's slug.
+    pub study: String,
+    /// The participant's number.
+    pub participant: i64,
+    /// Each reward round of the protocol, in order.
+    pub rounds: Vec<RewardRoundView>,
+}
+
+/// One participant's reward round.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct RewardRoundView {
+    /// The round's id.
+    pub round: String,
+    /// Its environment.
+    pub environment: attune_sim::Environment,
+    /// The environment's features, in the order of the weights.
+    pub features: Vec<attune_sim::BaseFeature>,
+    /// Reward queries answered, of `queries`.
+    pub answered: usize,
+    /// Reward queries in the round.
+    pub queries: usize,
+    /// The reward job's status (`queued`, `running`, `done`, `failed`), none before the last answer.
+    pub job: Option<String>,
+    /// Why the job's last try failed, if it did.
+    pub error: Option<String>,
+    /// The calibrated reward, once learned.
+    pub calibrated: Option<RewardView>,
+    /// The comparison, once learned.
+    pub comparison: Option<RewardView>,
+    /// `base` or `models_after_N`: what the comparison is.
+    pub comparison_kind: String,
+    /// Per inspection context, the behaviours and the participant's choice.
+    pub contexts: Vec<ContextView>,
+    /// Frames of each behaviour's animation (stream `show`: `{"kind":"behaviour","study",
+    /// "participant","round","context","reward","frame"}`).
+    pub frames: usize,
+    /// Frames a second to play them at.
+    pub frames_per_second: usize,
+}
+
+/// One learned reward.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct RewardView {
+    /// One weight per feature of the environment.
+    pub weights: Vec<f32>,
+    /// Which model it read per taught feature (the others read base features).
+    pub reads: Vec<FeatureRead>,
+    /// Reward answers it learned from (ties are left out).
+    pub pairs: usize,
+}
+
+/// The model a reward read for one feature.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct FeatureRead {
+    /// The feature.
+    pub feature: attune_sim::BaseFeature,
+    /// The round that taught it.
+    pub round: String,
+    /// Answers its model was trained on; none: no model was stored, the base feature was read.
+    pub n_answers: Option<i64>,
+}
+
+/// One inspection context of a participant's reward round.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ContextView {
+    /// The context's value of each element.
+    pub context_values: Vec<ContextValue>,
+    /// The calibrated reward's behaviour, once learned.
+    pub calibrated: Option<BehaviourView>,
+    /// The comparison's.
+    pub comparison: Option<BehaviourView>,
+    /// What the participant said, once they compared the two here.
+    pub choice: Option<ChoiceView>,
+}
+
+/// One behaviour: which trajectory of the context's set its reward chose.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct BehaviourView {
+    /// The trajectory's index in the set.
+    pub chosen: usize,
+    /// Its learned return (the highest of the set's).
+    pub learned_return: f64,
+    /// Trajectories in the set.
+    pub of: usize,
+}
+
+/// A participant's comparison in one context.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+pub struct ChoiceView {
+    /// Whose behaviour was shown first.
+    pub shown_first: RewardVariant,
+    /// Which moved as they wanted.
+    pub preferred: attune_study::step_payload::BehaviourChoice,
+    /// How well the calibrated reward's behaviour did (1-7).
+    pub calibrated_rating: i64,
+    /// How well the comparison's did (1-7).
+    pub comparison_rating: i64,
+}
+
+/// Everything [`ParticipantRewards`] says of participant `p`.
+pub async fn participant_rewards(
+    app: &crate::AppState,
+    study: &StudyRuntime,
+    slug: String,
+    p: &attune_store::Participant,
+) -> Result<ParticipantRewards, crate::error::AppError> {
+    use attune_study::step_key::StepKey;
+    use attune_study::step_payload::StepPayload;
+    let counts = app.store.answer_counts(p.id).await?;
+    let jobs = app.store.jobs(p.id).await?;
+    let steps = app.store.completed_steps(p.id).await?;
+    let mut rounds = Vec::new();
+    for r in &study.protocol.reward_rounds {
+        let features = r.environment.features().to_vec();
+        let job = jobs.iter().rfind(|j| j.round == r.id.as_str());
+        let learned = match app.store.reward(p.id, &r.id).await? {
+            Some(json) => Some(serde_json::from_str::<RoundRewards>(&json).map_err(|e| {
+                crate::error::AppError::Internal(format!("participant {}: stored rewards unreadable: {e}", p.number))
+            })?),
+            None => None,
+        };
+        let view = |reward: &LearnedReward, sources: &[FeatureSource]| RewardView {
+            weights: reward.weights.to_vec(),
+            reads: sources
+                .iter()
+                .filter_map(|s| {
+                    Some(FeatureRead {
+                        feature: *features.get(s.feature)?,
+                        round: s.round.clone(),
+                        n_answers: s.n_answers,
+                    })
+                })
+                .collect(),
+            pairs: reward.pairs.len(),
+        };
+        let behaviour = |t: &attune_learn::reward_round::InducedTrajectory| BehaviourView {
+            chosen: t.chosen,
+            learned_return: t.returns.get(t.chosen).copied().unwrap_or(f64::NAN),
+            of: t.returns.len(),
+        };
+        let contexts = r
+            .contexts
+            .iter()
+            .enumerate()
+            .map(|(c, &value)| {
+                let pair = learned.as_ref().and_then(|l| l.behaviours.get(c));
+                let choice = steps.iter().find_map(|(key, payload)| match (key, payload) {
+                    (
+                        StepKey::Behaviour { round, context },
+                        StepPayload::Behaviour { shown_first, preferred, calibrated_rating, comparison_rating },
+                    ) if *round == r.id && *context == c => Some(ChoiceView {
+                        shown_first: *shown_first,
+                        preferred: *preferred,
+                        calibrated_rating: *calibrated_rating,
+                        comparison_rating: *comparison_rating,
+                    }),
+                    _ => None,
+                });
+                ContextView {
+                    context_values: named(r, value),
+                    calibrated: pair.map(|b| behaviour(&b.calibrated)),
+                    comparison: pair.map(|b| behaviour(&b.comparison)),
+                    choice,
+                }
+            })
+            .collect();
+        rounds.push(RewardRoundView {
+            round: r.id.to_string(),
+            environment: r.environment,
+            features: features.clone(),
+            answered: counts.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
+            queries: r.queries,
+            job: job.map(|j| j.status.name().to_string()),
+            error: job.and_then(|j| j.error.clone()),
+            calibrated: learned.as_ref().map(|l| view(&l.calibrated, &l.calibrated_features)),
+            comparison: learned.as_ref().map(|l| view(&l.comparison, &l.comparison_features)),
+            comparison_kind: match r.comparison {
+                RewardComparison::BaseFeatures => "base".into(),
+                RewardComparison::ModelsAfter(n) => format!("models_after_{n}"),
+            },
+            contexts,
+            frames: BEHAVIOUR_FRAMES,
+            frames_per_second: attune_study::protocol::BEHAVIOUR_FPS,
+        });
+    }
+    Ok(ParticipantRewards { study: slug, participant: p.number, rounds })
+}

@@ -150,6 +150,89 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
     assert_eq!(last["outcome"], "completed");
     let compared = app.store.completed_steps(p.id).await.unwrap();
     assert_eq!(compared.iter().filter(|(k, _)| k.to_string().starts_with("behaviour:reward:")).count(), 2);
+    researchers_see_and_export_it(&app, p.number, &rewards, first).await;
+}
+
+/// The console's view of a participant's reward round, who may read it, the bundle's tables and
+/// the analysis, after participant `number` compared in both contexts (choosing Behaviour 2 in
+/// the first, whose first-shown reward was `first`).
+async fn researchers_see_and_export_it(app: &AppState, number: i64, rewards: &RoundRewards, first: RewardVariant) {
+    use crate::tests_outcomes::owner;
+    let researcher = owner(app).await;
+    let uri = format!("/api/researcher/studies/reward/participants/{number}/rewards");
+    let (s, v) = call(app, "GET", &uri, Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    let round = &v["rounds"][0];
+    assert_eq!(
+        (round["round"].as_str(), round["answered"].as_u64(), round["job"].as_str()),
+        (Some("reward"), Some(5), Some("done"))
+    );
+    assert_eq!(round["features"], json!(["stove", "human", "point"]));
+    let weights: Vec<f32> = serde_json::from_value(round["calibrated"]["weights"].clone()).unwrap();
+    assert_eq!(weights, rewards.calibrated.weights.to_vec());
+    assert_eq!(round["calibrated"]["reads"], json!([{ "feature": "stove", "round": "stove", "n_answers": 10 }]));
+    assert_eq!(round["comparison_kind"], "base");
+    let c0 = &round["contexts"][0];
+    assert_eq!(c0["calibrated"]["chosen"].as_u64(), Some(rewards.behaviours[0].calibrated.chosen as u64));
+    assert_eq!(c0["choice"]["preferred"], first.other().name());
+    assert_eq!(c0["choice"]["shown_first"], first.name());
+    // a participant's token and no token are refused; a viewer watches progress, not this
+    let token = join_as(app, "reward", json!({ "external_id": "R-3" })).await;
+    assert_eq!(call(app, "GET", &uri, Some(&token), None).await.0, StatusCode::UNAUTHORIZED);
+    assert_eq!(call(app, "GET", &uri, None, None).await.0, StatusCode::UNAUTHORIZED);
+    let viewer = crate::new_token();
+    let new = attune_store::NewResearcherToken {
+        token_hash: &crate::hash_token(&viewer),
+        label: "assistant",
+        study: None,
+        expires_ms: None,
+        role: attune_store::Role::Viewer,
+        external_ids: false,
+    };
+    app.store.create_researcher_token(&new, &attune_store::Actor::command_line("pi")).await.unwrap();
+    assert_eq!(call(app, "GET", &uri, Some(&viewer), None).await.0, StatusCode::FORBIDDEN);
+    let (s, _) =
+        call(app, "GET", "/api/researcher/studies/reward/participants/99/rewards", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::NOT_FOUND);
+
+    // The exports: the reward queries' pairs and answers, both rewards, the behaviours, the
+    // choices and the trajectories they were chosen from.
+    let (h, rows) = table(app, &researcher, "pairs.csv").await;
+    let round_col = h.iter().position(|c| c == "round").unwrap();
+    assert_eq!(rows.iter().filter(|r| r[round_col] == "reward").count(), 10, "5 queries, 2 states each");
+    let (h, rows) = table(app, &researcher, "answers.csv").await;
+    let (rc, pc) = (h.iter().position(|c| c == "round").unwrap(), h.iter().position(|c| c == "pair_index").unwrap());
+    let reward_answers: Vec<&Vec<String>> = rows.iter().filter(|r| r[rc] == "reward").collect();
+    assert_eq!(reward_answers.len(), 5);
+    assert!(
+        reward_answers.iter().enumerate().all(|(i, r)| r[pc] == i.to_string()),
+        "a reward query asks the pair of its index"
+    );
+    let (h, rows) = table(app, &researcher, "rewards.csv").await;
+    assert_eq!(h, ["participant", "round", "reward", "weights", "bias", "reads", "pairs", "seed"]);
+    assert_eq!(rows.len(), 2);
+    let w: serde_json::Map<String, Value> = serde_json::from_str(&rows[0][3]).unwrap();
+    assert_eq!(w["stove"].as_f64().unwrap() as f32, rewards.calibrated.weights[0]);
+    let (h, rows) = table(app, &researcher, "behaviours.csv").await;
+    assert_eq!(h.len(), 9);
+    assert_eq!(rows.len(), 4, "two contexts, two rewards");
+    let returns: Vec<f64> = serde_json::from_str(&rows[0][8]).unwrap();
+    assert_eq!(returns.len(), attune_study::protocol::TRAJECTORIES_PER_CONTEXT);
+    let (_, rows) = table(app, &researcher, "comparisons.csv").await;
+    assert_eq!(rows.len(), 2);
+    assert_eq!((rows[0][3].as_str(), rows[0][4].as_str()), (first.name(), first.other().name()));
+    let (_, rows) = table(app, &researcher, "trajectories.csv").await;
+    assert_eq!(rows.len(), 2 * attune_study::protocol::TRAJECTORIES_PER_CONTEXT);
+    let waypoints: Vec<Vec<f32>> = serde_json::from_str(&rows[0][3]).unwrap();
+    let joints: Vec<Vec<f64>> = serde_json::from_str(&rows[0][4]).unwrap();
+    assert_eq!((waypoints.len(), waypoints[0].len(), joints.len(), joints[0].len()), (10, 23, 10, 7));
+
+    // The analysis counts the choices.
+    let (s, a) = call(app, "GET", "/api/researcher/studies/reward/analysis", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::OK, "{a}");
+    let r = &a["reward_rounds"][0];
+    assert_eq!(r["contexts"][0]["compared"], 1);
+    assert_eq!(r["overall"]["participants"], 1);
 }
 
 #[tokio::test]
@@ -181,4 +264,13 @@ async fn a_reward_job_that_fails_for_good_skips_the_comparisons() {
     assert!(app.store.reward(p.id, "reward").await.unwrap().is_none());
     let steps = app.store.completed_steps(p.id).await.unwrap();
     assert!(steps.iter().all(|(k, _)| !k.to_string().starts_with("behaviour:")), "nothing to compare");
+}
+
+/// An exported table as a header and rows of text.
+async fn table(app: &AppState, researcher: &str, name: &str) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = crate::tests::get_text(app, &format!("/api/researcher/studies/reward/export/{name}"), researcher).await;
+    let mut r = csv::Reader::from_reader(text.as_bytes());
+    let header: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    let rows: Vec<Vec<String>> = r.records().map(|x| x.unwrap().iter().map(String::from).collect()).collect();
+    (header, rows)
 }

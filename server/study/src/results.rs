@@ -209,6 +209,71 @@ pub struct Analysis {
     pub flagged: Vec<i64>,
     /// Participants left out of these numbers (`?without_flagged=true`: the flagged ones).
     pub left_out: Vec<i64>,
+    /// Per reward round (protocol order), which behaviour participants chose.
+    pub reward_rounds: Vec<RewardRoundAnalysis>,
+}
+
+/// One reward round's comparisons: in each context and over participants, how often the
+/// calibrated reward's behaviour was chosen over the comparison's, with exact sign tests.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RewardRoundAnalysis {
+    /// The round's id.
+    pub round: crate::protocol::RoundId,
+    /// What the calibrated reward was compared with: `base` or `models_after_N`.
+    pub comparison: String,
+    /// Per inspection context, in the round's order.
+    pub contexts: Vec<ContextChoices>,
+    /// Over participants: each one's choices over the contexts they compared in.
+    pub overall: OverallChoices,
+}
+
+/// The choices in one context: one per participant, so they are independent.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContextChoices {
+    /// The context's value of each element.
+    pub context: [f64; 2],
+    /// Participants who compared here.
+    pub compared: usize,
+    /// Of them, who chose the calibrated reward's behaviour.
+    pub calibrated: usize,
+    /// Who chose the comparison's.
+    pub comparison: usize,
+    /// Who said they moved equally well.
+    pub equal: usize,
+    /// Two-sided exact sign test of `calibrated` against `comparison` (ties left out).
+    pub sign_test_p: f64,
+    /// Ratings (1-7) of the calibrated reward's behaviour.
+    pub calibrated_rating: Sample,
+    /// Ratings of the comparison's.
+    pub comparison_rating: Sample,
+}
+
+/// The choices over a round's contexts, per participant: a participant's contexts are not
+/// independent of each other, so the overall test counts participants, not comparisons.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OverallChoices {
+    /// Participants who compared in at least one context.
+    pub participants: usize,
+    /// Of them, who chose the calibrated reward's behaviour in more contexts than the
+    /// comparison's.
+    pub more_calibrated: usize,
+    /// Who chose the comparison's in more.
+    pub more_comparison: usize,
+    /// Who chose each as often.
+    pub even: usize,
+    /// Two-sided exact sign test of `more_calibrated` against `more_comparison`.
+    pub sign_test_p: f64,
+    /// Every comparison pooled: the calibrated reward's behaviour chosen.
+    pub calibrated: usize,
+    /// The comparison's chosen.
+    pub comparison: usize,
+    /// Neither.
+    pub equal: usize,
+    /// Each participant's mean rating difference (calibrated minus comparison) over their contexts.
+    pub rating_difference: Sample,
 }
 
 /// One participant's completed steps: their number and each step's payload by key.
@@ -217,7 +282,7 @@ pub type ParticipantSteps = (i64, HashMap<StepKey, StepPayload>);
 /// Per participant (by number): each model's composite Likert score in one round.
 type Composites = BTreeMap<i64, HashMap<ModelVariant, f64>>;
 
-const NOTES: &str = "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5), nasa_tlx_mean: each participant's averaged over their rounds; time_per_round: minutes from the round's first query served to its last answer, participants who answered every query; Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); effect sizes partial (partial_eta_squared) and generalised (generalized_eta_squared, what the paper's printed values agree with); posthoc: paired t-tests between query counts, Bonferroni-corrected; ranking_friedman: Friedman test on the ranks";
+const NOTES: &str = "SUS 0-100; raw NASA-TLX 0-100 (mean subscale x 5), nasa_tlx_mean: each participant's averaged over their rounds; time_per_round: minutes from the round's first query served to its last answer, participants who answered every query; Likert 1-7 as given (S2 is negatively worded); one-way repeated-measures ANOVA across models per item, participants who rated every model, no sphericity correction; ranks 1 = best; composite = mean of the four items with S2 reversed (8 - v); two_way_anova: feature x query count on the composite over the experimental rounds, with Mauchly's test and Greenhouse-Geisser p (p_gg); effect sizes partial (partial_eta_squared) and generalised (generalized_eta_squared, what the paper's printed values agree with); posthoc: paired t-tests between query counts, Bonferroni-corrected; ranking_friedman: Friedman test on the ranks; reward_rounds: per context the behaviour each participant chose (calibrated, comparison or equal) with a two-sided exact sign test of calibrated against comparison, ties left out; overall: participants who chose calibrated in more of their contexts against those who chose the comparison in more, sign-tested (a participant's contexts are not independent, so comparisons are not pooled for the test)";
 
 /// The analysis of a study from its participants' completed steps and the spans of their
 /// answers: what `GET .../analysis` answers and `attune analyze BUNDLE.zip` prints, from the
@@ -268,6 +333,84 @@ pub fn analyze(protocol: &Protocol, participants: usize, steps: &[ParticipantSte
         posthoc,
         flagged: Vec::new(),
         left_out: Vec::new(),
+        reward_rounds: protocol.reward_rounds.iter().map(|r| reward_round(r, steps)).collect(),
+    }
+}
+
+/// The choices of a reward round's comparisons.
+fn reward_round(r: &crate::protocol::RewardRound, steps: &[&ParticipantSteps]) -> RewardRoundAnalysis {
+    use crate::step_payload::BehaviourChoice;
+    // per participant, per context: (choice, calibrated rating, comparison rating)
+    let of = |map: &HashMap<StepKey, StepPayload>, c: usize| match map
+        .get(&StepKey::Behaviour { round: r.id.clone(), context: c })
+    {
+        Some(StepPayload::Behaviour { preferred, calibrated_rating, comparison_rating, .. }) => {
+            Some((*preferred, *calibrated_rating as f64, *comparison_rating as f64))
+        }
+        _ => None,
+    };
+    let contexts = r
+        .contexts
+        .iter()
+        .enumerate()
+        .map(|(c, &context)| {
+            let given: Vec<(BehaviourChoice, f64, f64)> = steps.iter().filter_map(|(_, map)| of(map, c)).collect();
+            let count = |want: BehaviourChoice| given.iter().filter(|g| g.0 == want).count();
+            let (calibrated, comparison) = (count(BehaviourChoice::Calibrated), count(BehaviourChoice::Comparison));
+            ContextChoices {
+                context,
+                compared: given.len(),
+                calibrated,
+                comparison,
+                equal: count(BehaviourChoice::Equal),
+                sign_test_p: crate::stats::sign_test(calibrated, calibrated + comparison),
+                calibrated_rating: Sample::of(&given.iter().map(|g| g.1).collect::<Vec<_>>()),
+                comparison_rating: Sample::of(&given.iter().map(|g| g.2).collect::<Vec<_>>()),
+            }
+        })
+        .collect::<Vec<_>>();
+    let (mut more_calibrated, mut more_comparison, mut even, mut participants) = (0, 0, 0, 0);
+    let mut differences = Vec::new();
+    for (_, map) in steps {
+        let given: Vec<(BehaviourChoice, f64, f64)> = (0..r.contexts.len()).filter_map(|c| of(map, c)).collect();
+        if given.is_empty() {
+            continue;
+        }
+        participants += 1;
+        let net: i64 = given
+            .iter()
+            .map(|g| match g.0 {
+                BehaviourChoice::Calibrated => 1,
+                BehaviourChoice::Comparison => -1,
+                BehaviourChoice::Equal => 0,
+            })
+            .sum();
+        match net.signum() {
+            1 => more_calibrated += 1,
+            -1 => more_comparison += 1,
+            _ => even += 1,
+        }
+        differences.push(given.iter().map(|g| g.1 - g.2).sum::<f64>() / given.len() as f64);
+    }
+    let pooled = |f: fn(&ContextChoices) -> usize| contexts.iter().map(f).sum::<usize>();
+    RewardRoundAnalysis {
+        round: r.id.clone(),
+        comparison: match r.comparison {
+            crate::protocol::RewardComparison::BaseFeatures => "base".into(),
+            crate::protocol::RewardComparison::ModelsAfter(n) => format!("models_after_{n}"),
+        },
+        overall: OverallChoices {
+            participants,
+            more_calibrated,
+            more_comparison,
+            even,
+            sign_test_p: crate::stats::sign_test(more_calibrated, more_calibrated + more_comparison),
+            calibrated: pooled(|c| c.calibrated),
+            comparison: pooled(|c| c.comparison),
+            equal: pooled(|c| c.equal),
+            rating_difference: Sample::of(&differences),
+        },
+        contexts,
     }
 }
 
@@ -488,5 +631,68 @@ impl Scores {
             summary: Sample::of(&only),
             by_participant: v.iter().map(|&(participant, score)| ParticipantScore { participant, score }).collect(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::step_payload::{BehaviourChoice, RewardVariant};
+
+    /// The paper's protocol with a reward round compared in two contexts.
+    fn with_reward() -> Protocol {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml");
+        let round = "\n[[rounds]]\nkind = \"reward\"\nid = \"reward\"\nenvironment = \"utensil\"\nfeatures_from = [\"human\", \"stove\"]\nbase_features = [\"point\"]\nqueries = 5\ninspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 1.0, sharpness = 0.0 }]\n";
+        Protocol::parse("reward.toml", &format!("{}{round}", std::fs::read_to_string(path).unwrap())).unwrap()
+    }
+
+    fn chose(c: usize, preferred: BehaviourChoice, ratings: (i64, i64)) -> (StepKey, StepPayload) {
+        let round = crate::protocol::RoundId::parse("reward").unwrap();
+        let payload = StepPayload::Behaviour {
+            shown_first: RewardVariant::Calibrated,
+            preferred,
+            calibrated_rating: ratings.0,
+            comparison_rating: ratings.1,
+        };
+        (StepKey::Behaviour { round, context: c }, payload)
+    }
+
+    #[test]
+    fn reward_choices_are_counted_per_context_and_sign_tested_over_participants() {
+        use BehaviourChoice::{Calibrated, Comparison, Equal};
+        let p = with_reward();
+        // five participants: 0-2 prefer calibrated in both contexts, 3 splits, 4 compared once
+        let choices = [
+            vec![(Calibrated, (6, 3)), (Calibrated, (7, 2))],
+            vec![(Calibrated, (5, 4)), (Equal, (4, 4))],
+            vec![(Calibrated, (6, 2)), (Calibrated, (6, 3))],
+            vec![(Calibrated, (5, 3)), (Comparison, (2, 6))],
+            vec![(Comparison, (3, 5))],
+        ];
+        let steps: Vec<ParticipantSteps> = choices
+            .iter()
+            .enumerate()
+            .map(|(n, cs)| (n as i64, cs.iter().enumerate().map(|(c, &(choice, r))| chose(c, choice, r)).collect()))
+            .collect();
+        let a = analyze(&p, 5, &steps, &[]);
+        let r = &a.reward_rounds[0];
+        assert_eq!((r.round.as_str(), r.comparison.as_str()), ("reward", "base"));
+        let first = &r.contexts[0];
+        assert_eq!((first.compared, first.calibrated, first.comparison, first.equal), (5, 4, 1, 0));
+        // 4 of 5: P(X <= 1) = 6 / 32, doubled
+        assert!((first.sign_test_p - 12.0 / 32.0).abs() < 1e-12);
+        assert_eq!(first.calibrated_rating.mean, Some(5.0), "6, 5, 6, 5, 3");
+        let second = &r.contexts[1];
+        assert_eq!((second.compared, second.calibrated, second.comparison, second.equal), (4, 2, 1, 1));
+        let o = &r.overall;
+        assert_eq!((o.participants, o.more_calibrated, o.more_comparison, o.even), (5, 3, 1, 1));
+        assert!((o.sign_test_p - 2.0 * 5.0 / 16.0).abs() < 1e-12, "3 of 4 decided");
+        assert_eq!((o.calibrated, o.comparison, o.equal), (6, 2, 1));
+        // participant 1: (5-4 + 0)/2 = 0.5; 0: 4; 2: 3.5; 3: (2 - 4)/2 = -1; 4: -2
+        assert!((o.rating_difference.mean.unwrap() - (4.0 + 0.5 + 3.5 - 1.0 - 2.0) / 5.0).abs() < 1e-12);
+        // a protocol without reward rounds analyses none
+        let plain =
+            Protocol::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/hri26.toml")).unwrap();
+        assert!(analyze(&plain, 0, &[], &[]).reward_rounds.is_empty());
     }
 }

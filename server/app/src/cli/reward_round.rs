@@ -75,18 +75,7 @@ fn basis_name(b: RewardBasis) -> &'static str {
     }
 }
 
-/// Two-sided exact sign test: the chance of a split at least as uneven as `wins` of `n` when
-/// either side is as likely.
-pub fn sign_test(wins: usize, n: usize) -> f64 {
-    if n == 0 {
-        return 1.0;
-    }
-    let k = wins.min(n - wins);
-    // P(X <= k) for X ~ Binomial(n, 1/2), from the log of each term
-    let ln_choose = |n: usize, k: usize| -> f64 { (1..=k).map(|i| ((n - k + i) as f64 / i as f64).ln()).sum() };
-    let tail: f64 = (0..=k).map(|i| (ln_choose(n, i) - n as f64 * std::f64::consts::LN_2).exp()).sum();
-    (2.0 * tail).min(1.0)
-}
+use attune_study::stats::sign_test;
 
 /// Per (seed, participant) at one budget, the mean over `contexts` of each basis.
 fn per_participant(points: &[BehaviourPoint], m: usize, contexts: &[[f32; 2]]) -> Vec<(f64, f64)> {
@@ -162,19 +151,4 @@ pub fn summary(points: &[BehaviourPoint], sweep: &RewardRoundSweep, command: &st
     }
     let _ = writeln!(s, "<!-- /contexts -->");
     s
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_sign_test_is_the_binomial_tail_twice() {
-        // 9 of 12: P(X >= 9) = (220 + 66 + 12 + 1) / 4096 = 299 / 4096, doubled
-        assert!((sign_test(9, 12) - 598.0 / 4096.0).abs() < 1e-12);
-        assert!((sign_test(3, 12) - 598.0 / 4096.0).abs() < 1e-12, "either side");
-        assert_eq!(sign_test(6, 12), 1.0);
-        assert!((sign_test(12, 12) - 2.0 / 4096.0).abs() < 1e-15);
-        assert_eq!(sign_test(0, 0), 1.0);
-    }
 }
