@@ -1608,3 +1608,116 @@ fn the_learning_curve_prose_and_the_rationality_figures_are_computed() {
     );
     assert!(flat.contains(&five), "docs/results.md should say `{five}`");
 }
+
+/// The text of docs/analysis.md between `<!-- NAME: SOURCE -->` and `<!-- /NAME -->`.
+fn analysis_marked(page: &str, name: &str, source: &str) -> String {
+    let start = page.find(&format!("<!-- {name}: {source} -->\n")).unwrap_or_else(|| panic!("{name} start marker"));
+    let body = &page[start..];
+    let body = &body[body.find('\n').unwrap() + 1..];
+    let end = body.find(&format!("<!-- /{name} -->")).unwrap_or_else(|| panic!("{name} end marker"));
+    body[..end].to_string()
+}
+
+#[test]
+fn the_simulated_reward_round_is_its_files() {
+    use attune_study::stats::{mean_ci95, sign_test};
+    let root = common::repo();
+    let dir = root.join("docs/analysis/reward");
+    let scratch = tempfile::tempdir().unwrap();
+    let json = scratch.path().join("analysis.json");
+    let run = common::attune().arg("analyze").arg(dir.join("bundle.zip")).arg("--out").arg(&json).output().unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let committed = std::fs::read_to_string(dir.join("analysis.json")).unwrap();
+    assert_eq!(
+        std::fs::read_to_string(&json).unwrap(),
+        committed,
+        "docs/analysis/reward/analysis.json is the bundle's"
+    );
+    let page = std::fs::read_to_string(root.join("docs/analysis.md")).unwrap();
+
+    // behaviours.csv: per context and per participant, calibrated against base features
+    let mut r = csv::Reader::from_path(dir.join("behaviours.csv")).unwrap();
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 48, "12 participants x 4 contexts");
+    let f = |row: &csv::StringRecord, k: usize| row[k].parse::<f64>().unwrap();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let line = |label: String, pairs: &[(f64, f64)]| {
+        let diff: Vec<f64> = pairs.iter().map(|(c, b)| c - b).collect();
+        let (m, lo, hi) = mean_ci95(&diff).unwrap();
+        let wins = diff.iter().filter(|&&d| d > 0.0).count();
+        let decided = diff.iter().filter(|&&d| d != 0.0).count();
+        let cal: Vec<f64> = pairs.iter().map(|p| p.0).collect();
+        let base: Vec<f64> = pairs.iter().map(|p| p.1).collect();
+        (
+            format!(
+                "| {label} | {:.3} | {:.3} | {m:+.3} [{lo:+.3}, {hi:+.3}] | {wins} of {decided} |\n",
+                mean(&cal),
+                mean(&base)
+            ),
+            m,
+        )
+    };
+    let mut table = String::from(
+        "| context | heat | sharpness | calibrated | base features | difference [95% interval] | calibrated better |\n|---|---|---|---|---|---|---|\n",
+    );
+    let mut by_context = Vec::new();
+    for c in 0..4 {
+        let here: Vec<&csv::StringRecord> = rows.iter().filter(|r| r[3] == *c.to_string()).collect();
+        let pairs: Vec<(f64, f64)> = here.iter().map(|r| (f(r, 6), f(r, 7))).collect();
+        let (text, m) = line(format!("{c} | {:.3} | {:.3}", f(here[0], 4), f(here[0], 5)), &pairs);
+        table.push_str(&text);
+        by_context.push(m);
+    }
+    let people: Vec<(f64, f64)> = (0..12)
+        .map(|n| {
+            let of: Vec<&csv::StringRecord> = rows.iter().filter(|r| r[1] == *n.to_string()).collect();
+            (
+                mean(&of.iter().map(|r| f(r, 6)).collect::<Vec<_>>()),
+                mean(&of.iter().map(|r| f(r, 7)).collect::<Vec<_>>()),
+            )
+        })
+        .collect();
+    let (text, overall) = line("per participant | |".into(), &people);
+    table.push_str(&text);
+    assert_eq!(analysis_marked(&page, "reward-behaviours", "docs/analysis/reward/behaviours.csv"), table);
+    let flat = page.split_whitespace().collect::<Vec<_>>().join(" ");
+    for quoted in [
+        format!("ahead by {overall:+.3}, with an interval that includes 0"),
+        format!("the calibrated behaviour is better by {:+.3}", by_context[0]),
+    ] {
+        assert!(flat.contains(&quoted), "docs/analysis.md should say `{quoted}`");
+    }
+
+    // analysis.json: the choices
+    let a: serde_json::Value = serde_json::from_str(&committed).unwrap();
+    let round = &a["reward_rounds"][0];
+    let n = |v: &serde_json::Value| v.as_u64().unwrap();
+    let mut table = String::from(
+        "| context | compared | calibrated | base features | equal | sign test p |\n|---|---|---|---|---|---|\n",
+    );
+    for (c, ctx) in round["contexts"].as_array().unwrap().iter().enumerate() {
+        let (cal, cmp) = (n(&ctx["calibrated"]), n(&ctx["comparison"]));
+        assert!((ctx["sign_test_p"].as_f64().unwrap() - sign_test(cal as usize, (cal + cmp) as usize)).abs() < 1e-12);
+        table.push_str(&format!(
+            "| {c} (heat {:.3}, sharpness {:.3}) | {} | {cal} | {cmp} | {} | {:.4} |\n",
+            ctx["context"][0].as_f64().unwrap(),
+            ctx["context"][1].as_f64().unwrap(),
+            n(&ctx["compared"]),
+            n(&ctx["equal"]),
+            ctx["sign_test_p"].as_f64().unwrap()
+        ));
+    }
+    let o = &round["overall"];
+    table.push_str(&format!(
+        "| participants | {} | {} | {} | {} | {:.4} |\n",
+        n(&o["participants"]),
+        n(&o["more_calibrated"]),
+        n(&o["more_comparison"]),
+        n(&o["even"]),
+        o["sign_test_p"].as_f64().unwrap()
+    ));
+    assert_eq!(analysis_marked(&page, "reward-choices", "docs/analysis/reward/analysis.json"), table);
+    let rating =
+        format!("mean difference {:+.3}, calibrated minus base", o["rating_difference"]["mean"].as_f64().unwrap());
+    assert!(flat.contains(&rating), "docs/analysis.md should say `{rating}`");
+}

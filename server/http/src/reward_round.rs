@@ -213,7 +213,7 @@ pub fn draw_behaviours_ahead(app: &crate::AppState, study: &StudyRuntime, k: usi
             }
         }
     }
-    crate::stream::draw_behaviour_ahead(app, env, &frames);
+    crate::stream::draw_behaviour_ahead(app, env, hidden(study, k), &frames);
 }
 
 /// A participant's reward rounds as the console shows them
@@ -406,4 +406,11 @@ pub async fn participant_rewards(
         });
     }
     Ok(ParticipantRewards { study: slug, participant: p.number, rounds })
+}
+
+/// The scene objects a reward round's views leave out: its first taught round's (the paper's
+/// Utensil rounds hide the laptop, which none of their features concern), so the scene the
+/// participant judges overall is the one they taught in.
+pub fn hidden(study: &StudyRuntime, k: usize) -> &[attune_sim::SceneObject] {
+    study.protocol.rounds.get(study.rewards[k].source).map(|r| r.hidden.as_slice()).unwrap_or_default()
 }

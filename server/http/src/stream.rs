@@ -1261,8 +1261,9 @@ fn reward_state_view(s: &crate::Session, round: usize, index: usize, which: u8) 
         _ => return Err("which: must be 1 or 2".into()),
     };
     let env = s.study.protocol.reward_rounds[round].environment;
-    let (build, content) = state_view(env, state, &[]);
-    let (b, c) = state_view(env, other, &[]);
+    let hidden = crate::reward_round::hidden(&s.study, round);
+    let (build, content) = state_view(env, state, hidden);
+    let (b, c) = state_view(env, other, hidden);
     Ok(Framed { build, content, ahead: vec![Ahead { build: b, content: c, camera: AheadCamera::InUse }] })
 }
 
@@ -1278,14 +1279,15 @@ fn behaviour_view(
 ) -> Result<Framed, String> {
     let frames = crate::reward_round::behaviour_frames(study, round, rewards, context, variant)?;
     let env = study.protocol.reward_rounds[round].environment;
+    let hidden = crate::reward_round::hidden(study, round);
     let at = *frames.get(frame).ok_or_else(|| format!("frame: a behaviour has {} frames", frames.len()))?;
-    let (build, content) = state_view(env, at, &[]);
+    let (build, content) = state_view(env, at, hidden);
     let ahead = frames
         .iter()
         .skip(frame + 1)
         .take(BEHAVIOUR_AHEAD)
         .map(|&f| {
-            let (build, content) = state_view(env, f, &[]);
+            let (build, content) = state_view(env, f, hidden);
             Ahead { build, content, camera: AheadCamera::InUse }
         })
         .collect();
@@ -1302,11 +1304,16 @@ pub const BEHAVIOUR_SIZE: (u32, u32) = (960, 540);
 /// Queues `frames` (states of one environment, in order) to be drawn ahead from the front camera
 /// at [`BEHAVIOUR_SIZE`] in JPEG, the lane's bound widened to hold them all beside the usual
 /// frames drawn ahead.
-pub(crate) fn draw_behaviour_ahead(app: &AppState, env: attune_sim::Environment, frames: &[attune_sim::SampledState]) {
+pub(crate) fn draw_behaviour_ahead(
+    app: &AppState,
+    env: attune_sim::Environment,
+    hidden: &[attune_sim::SceneObject],
+    frames: &[attune_sim::SampledState],
+) {
     let camera = CameraPreset::Front.camera();
     let bound = app.limits.draw_ahead + frames.len();
     for &f in frames {
-        let (build, content) = state_view(env, f, &[]);
+        let (build, content) = state_view(env, f, hidden);
         let key = content.view(&camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg);
         app.rendering.draw_ahead(&app.frames, build, (camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg), key, bound);
     }

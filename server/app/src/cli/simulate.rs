@@ -85,6 +85,14 @@ pub struct SimulateArgs {
     /// walked with the same `--seed`).
     #[arg(long)]
     pub fits: Option<std::path::PathBuf>,
+    /// With a reward round: score every attentive participant's two behaviours by their own
+    /// reward (the ground-truth return of the trajectory each reward chose, min-max normalised
+    /// within the context's set, as the paper's induced-trajectory metric scores it), print the
+    /// comparison and write it to this CSV (`participant, number, round, context, context_1,
+    /// context_2, calibrated, comparison, preferred`). Needs `--researcher-token` (an analyst's
+    /// or owner's: the rewards and trajectories are looked up with it).
+    #[arg(long)]
+    pub behaviours: Option<std::path::PathBuf>,
 }
 
 /// How a simulated participant rates the models it inspects.
@@ -123,6 +131,8 @@ struct Tally {
     /// With `--ratings fit`: every inspected model's fit to its participant's own preference,
     /// before the rating noise.
     fits: Vec<ModelFit>,
+    /// Every participant who joined: seed, number, inattentive.
+    people: Vec<(u64, i64, bool)>,
 }
 
 /// How well one shown model agrees with its participant's own preference across the round's
@@ -591,6 +601,7 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
         }
     };
     log_line(&w.ack_log, &format!("{id} {token} (join) -1 -\n"))?;
+    w.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.people.push((seed, number, inattentive));
     let mut answered = 0u64;
     let mut answer_sent: Option<Instant> = None;
     loop {
@@ -866,7 +877,174 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
     if let Some(token) = &args.researcher_token {
         detection(&client, &base, &args, token).await?;
     }
+    if let Some(path) = &args.behaviours {
+        let Some(token) = &args.researcher_token else {
+            bail!("--behaviours needs --researcher-token (the rewards and trajectories are looked up with it)")
+        };
+        let people = walker.tally.lock().map_err(|_| anyhow!("tally lock poisoned"))?.people.clone();
+        let scores = behaviour_scores(&walker, token, &people).await?;
+        print_behaviours(&scores);
+        let csv = attune_report::csv_document(
+            &[
+                "participant",
+                "number",
+                "round",
+                "context",
+                "context_1",
+                "context_2",
+                "calibrated",
+                "comparison",
+                "preferred",
+            ],
+            scores.iter().map(|b| {
+                vec![
+                    b.participant.to_string(),
+                    b.number.to_string(),
+                    b.round.clone(),
+                    b.context.to_string(),
+                    b.values[0].to_string(),
+                    b.values[1].to_string(),
+                    b.calibrated.to_string(),
+                    b.comparison.to_string(),
+                    b.preferred.clone(),
+                ]
+            }),
+        );
+        super::write_atomically(path, csv.as_bytes())?;
+    }
     Ok(())
+}
+
+/// One participant's two behaviours in one context, scored by their own reward.
+#[derive(Clone, Debug)]
+struct BehaviourScore {
+    participant: u64,
+    number: i64,
+    round: String,
+    context: usize,
+    values: [f64; 2],
+    /// The calibrated reward's behaviour: its ground-truth return, min-max normalised in the set.
+    calibrated: f64,
+    /// The comparison's.
+    comparison: f64,
+    /// What the participant chose (`calibrated`, `comparison`, `equal`; empty if they did not).
+    preferred: String,
+}
+
+/// Scores every attentive participant's behaviours: the study's trajectories (one export), each
+/// participant's chosen trajectories and choices (the console's rewards route), and their own
+/// reward ([`TrueReward`], from their seed).
+async fn behaviour_scores(w: &Walker, token: &str, people: &[(u64, i64, bool)]) -> anyhow::Result<Vec<BehaviourScore>> {
+    let url = format!("{}/api/researcher/studies/{}/export/trajectories.jsonl", w.base, w.study);
+    let res = w.client.get(&url).bearer_auth(token).send().await.with_context(|| format!("requesting {url}"))?;
+    if !res.status().is_success() {
+        bail!("{url}: {}", res.status());
+    }
+    let text = res.text().await.with_context(|| format!("{url}: reading the answer"))?;
+    // (round, context) -> the set's trajectories, each a path of states
+    let mut sets: HashMap<(String, usize), Vec<Vec<Vec<f32>>>> = HashMap::new();
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let v: Value = serde_json::from_str(line).context("a line of trajectories.jsonl")?;
+        let round = v["round"].as_str().ok_or_else(|| anyhow!("trajectories.jsonl: a line without a round"))?;
+        let context = v["context"].as_u64().ok_or_else(|| anyhow!("trajectories.jsonl: a line without a context"))?;
+        let path: Vec<Vec<f32>> = serde_json::from_value(v["waypoints"].clone()).context("a trajectory's waypoints")?;
+        sets.entry((round.to_string(), context as usize)).or_default().push(path);
+    }
+    let mut out = Vec::new();
+    for &(seed, number, inattentive) in people {
+        if inattentive {
+            continue;
+        }
+        let url = format!("{}/api/researcher/studies/{}/participants/{number}/rewards", w.base, w.study);
+        let rewards: attune_http::reward_round::ParticipantRewards =
+            call(&w.client, Method::GET, url, Some(token), None).await?;
+        for r in &rewards.rounds {
+            let taught: Vec<BaseFeature> =
+                r.calibrated.iter().flat_map(|c| c.reads.iter().map(|f| f.feature)).collect();
+            let truth = TrueReward::of(w, seed, r.environment, &taught)?;
+            for (c, ctx) in r.contexts.iter().enumerate() {
+                let (Some(cal), Some(cmp)) = (&ctx.calibrated, &ctx.comparison) else { continue };
+                let set = sets
+                    .get(&(r.round.clone(), c))
+                    .ok_or_else(|| anyhow!("no trajectories of {} context {c}", r.round))?;
+                let returns: Vec<f64> = set.iter().map(|p| truth.path_return(p)).collect::<anyhow::Result<_>>()?;
+                let (lo, hi) = returns.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+                let score = |i: usize| if hi > lo { (returns[i] - lo) / (hi - lo) } else { 1.0 };
+                let values = [ctx.context_values[0].value, ctx.context_values.get(1).map_or(0.0, |v| v.value)];
+                let preferred = ctx.choice.as_ref().map(|ch| match ch.preferred {
+                    attune_study::step_payload::BehaviourChoice::Calibrated => "calibrated",
+                    attune_study::step_payload::BehaviourChoice::Comparison => "comparison",
+                    attune_study::step_payload::BehaviourChoice::Equal => "equal",
+                });
+                out.push(BehaviourScore {
+                    participant: seed,
+                    number,
+                    round: r.round.clone(),
+                    context: c,
+                    values,
+                    calibrated: score(cal.chosen),
+                    comparison: score(cmp.chosen),
+                    preferred: preferred.unwrap_or_default().to_string(),
+                });
+            }
+        }
+    }
+    out.sort_by_key(|b| (b.number, b.round.clone(), b.context));
+    Ok(out)
+}
+
+/// Prints, per context and over participants, the calibrated against the comparison behaviour.
+fn print_behaviours(scores: &[BehaviourScore]) {
+    let mut contexts: Vec<(String, usize, [f64; 2])> =
+        scores.iter().map(|b| (b.round.clone(), b.context, b.values)).collect();
+    contexts.dedup_by(|a, b| (a.0.as_str(), a.1) == (b.0.as_str(), b.1));
+    contexts.sort_by(|a, b| (a.0.as_str(), a.1).cmp(&(b.0.as_str(), b.1)));
+    contexts.dedup_by(|a, b| (a.0.as_str(), a.1) == (b.0.as_str(), b.1));
+    let line = |what: &str, d: &[(f64, f64)], chose: (usize, usize)| {
+        let diff: Vec<f64> = d.iter().map(|(c, b)| c - b).collect();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        let cal: Vec<f64> = d.iter().map(|x| x.0).collect();
+        let cmp: Vec<f64> = d.iter().map(|x| x.1).collect();
+        let wins = diff.iter().filter(|&&x| x > 0.0).count();
+        let decided = diff.iter().filter(|&&x| x != 0.0).count();
+        let interval = attune_study::stats::mean_ci95(&diff)
+            .map(|(m, lo, hi)| format!("{m:+.3} [{lo:+.3}, {hi:+.3}]"))
+            .unwrap_or_else(|| "-".into());
+        println!(
+            "  {what}: calibrated {:.3}, comparison {:.3}, difference {interval}, calibrated better for {wins} of {decided} (sign test p {:.3}); chosen: calibrated {} times, comparison {}",
+            mean(&cal),
+            mean(&cmp),
+            attune_study::stats::sign_test(wins, decided),
+            chose.0,
+            chose.1
+        );
+    };
+    let chose = |bs: &[&BehaviourScore]| {
+        (
+            bs.iter().filter(|b| b.preferred == "calibrated").count(),
+            bs.iter().filter(|b| b.preferred == "comparison").count(),
+        )
+    };
+    println!("behaviours by each participant's own reward (ground-truth return, normalised in the set):");
+    for (round, c, v) in &contexts {
+        let here: Vec<&BehaviourScore> = scores.iter().filter(|b| &b.round == round && b.context == *c).collect();
+        let d: Vec<(f64, f64)> = here.iter().map(|b| (b.calibrated, b.comparison)).collect();
+        line(&format!("{round} context {c} ({:.3}, {:.3})", v[0], v[1]), &d, chose(&here));
+    }
+    // per participant: the mean over their contexts
+    let mut numbers: Vec<i64> = scores.iter().map(|b| b.number).collect();
+    numbers.sort_unstable();
+    numbers.dedup();
+    let d: Vec<(f64, f64)> = numbers
+        .iter()
+        .map(|n| {
+            let of: Vec<&BehaviourScore> = scores.iter().filter(|b| b.number == *n).collect();
+            let k = of.len() as f64;
+            (of.iter().map(|b| b.calibrated).sum::<f64>() / k, of.iter().map(|b| b.comparison).sum::<f64>() / k)
+        })
+        .collect();
+    let all: Vec<&BehaviourScore> = scores.iter().collect();
+    line("per participant, over their contexts", &d, chose(&all));
 }
 
 /// Prints, per round and model, the mean fit of the inspected models to their participants' own

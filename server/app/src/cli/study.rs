@@ -59,7 +59,11 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
         }
     }
     for p in &protocols {
-        println!("{} ({}): {} rounds, seed {}", p.slug.as_str(), p.title, p.rounds.len(), p.seed);
+        let rewards = match p.reward_rounds.len() {
+            0 => String::new(),
+            n => format!(" and {n} reward round{}", if n == 1 { "" } else { "s" }),
+        };
+        println!("{} ({}): {} rounds{rewards}, seed {}", p.slug.as_str(), p.title, p.rounds.len(), p.seed);
         for (k, r) in p.rounds.iter().enumerate() {
             // Drawing the pairs proves the round's states can be sampled collision-free.
             let pairs = p.query_pairs(k)?;
@@ -86,6 +90,32 @@ fn check(a: CheckArgs) -> anyhow::Result<()> {
                 r.inspection_contexts.iter().map(|v| (v * 1000.0).round() / 1000.0).collect::<Vec<_>>(),
                 r.reference_states
             );
+        }
+        for r in &p.reward_rounds {
+            let names = r.environment.features();
+            let taught: Vec<String> =
+                r.taught.iter().map(|(f, id)| format!("{} (round {id})", names[*f].name())).collect();
+            let base: Vec<&str> = r.base.iter().map(|&f| names[f].name()).collect();
+            let comparison = match r.comparison {
+                attune_study::protocol::RewardComparison::BaseFeatures => "base features".to_string(),
+                attune_study::protocol::RewardComparison::ModelsAfter(n) => format!("the models after {n} answers"),
+            };
+            let elements = r.environment.context_elements();
+            let contexts: Vec<String> = r
+                .contexts
+                .iter()
+                .map(|c| format!("{} {:.3} {} {:.3}", elements[0].name(), c[0], elements[1].name(), c[1]))
+                .collect();
+            println!(
+                "  reward round {}: {}, {} reward queries over {}{}; compared with a reward over {comparison}",
+                r.id,
+                r.environment,
+                r.queries,
+                taught.join(", "),
+                if base.is_empty() { String::new() } else { format!(" and base {}", base.join(", ")) },
+            );
+            println!("    asks: {}", r.prompt);
+            println!("    behaviours compared at: {}", contexts.join("; "));
         }
         // What the researcher enters on the recruiting platform: a code per outcome, the return address.
         println!(
