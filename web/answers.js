@@ -2,6 +2,8 @@
 // What a participant's choices on a rating or ranking page come to, as the server stores them.
 // Pure, so node's unit tests check them.
 
+/** @import { Answer, Completion } from './types.js' */
+
 /**
  * The items left unanswered on a page of rating scales (their values NaN), from 0.
  * @param {number[]} values
@@ -14,3 +16,12 @@ export const unanswered = (values) => values.map((v, i) => (Number.isNaN(v) ? i 
  * @param {number[]} order
  */
 export const ranksOf = (order) => order.map((_, m) => order.indexOf(m) + 1);
+
+/**
+ * The completion of a behaviour comparison: the behaviour chosen (`state1`: Behaviour 1,
+ * `state2`: Behaviour 2, `equal`: both equally) and the rating of each, in the order shown.
+ * @param {Answer} answer
+ * @param {[number, number] | number[]} ratings
+ * @returns {Completion}
+ */
+export const behaviourCompletion = (answer, ratings) => ({ kind: 'behaviour', answer, values: [ratings[0], ratings[1]] });

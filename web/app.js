@@ -13,6 +13,10 @@ import { comprehension } from './screens/comprehension.js';
 import { questionnaire } from './screens/questionnaire.js';
 import { breakScreen } from './screens/break.js';
 import { likert, ranking } from './screens/inspect.js';
+import { behaviour, rewardBreak, rewardQuery } from './screens/reward.js';
 import { done } from './screens/done.js';
 
-startPage({ consent, instructions, comprehension, preference, query: queryScreen, attention_check: attentionCheck, questionnaire, break: breakScreen, likert, ranking, done }, start);
+startPage({
+  consent, instructions, comprehension, preference, query: queryScreen, attention_check: attentionCheck, questionnaire, break: breakScreen, likert, ranking,
+  reward_query: rewardQuery, reward_break: rewardBreak, behaviour, done,
+}, start);

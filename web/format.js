@@ -2,7 +2,7 @@
 // The pages' words for what the server sends: contexts, states, models, steps and statistics.
 // Pure functions (no page needed), so node's unit tests check them.
 
-/** @import { QueryView, RoundInfo, StepSummary, Sample, RmAnova } from './types.js' */
+/** @import { ContextValue, QueryView, RewardQueryView, RewardRoundInfo, RoundInfo, StepSummary, Sample, RmAnova } from './types.js' */
 
 /** The human names of the protocol's contexts. @type {Record<string, string>} */
 export const CONTEXT_LABELS = { heat: 'Stove heat', weight: 'Block weight', fullness: 'Cup fullness', sharpness: 'Utensil sharpness' };
@@ -14,6 +14,98 @@ export const CONTEXT_LABELS = { heat: 'Stove heat', weight: 'Block weight', full
  * @returns {string}
  */
 export const contextLabel = (round) => CONTEXT_LABELS[round?.context ?? ''] ?? (round?.context ? String(round.context).replace(/_/g, ' ') : 'Context');
+
+/**
+ * A context element's value in everyday words, from the lowest to the highest: what a
+ * participant who never saw the numbers understands. Five bands: exactly 0, low, middle, high
+ * and exactly 1 (the protocol's contexts are evenly spaced values with both ends included).
+ * @type {Record<string, [string, string, string, string, string]>}
+ */
+const CONTEXT_WORDS = {
+  heat: ['the stove is off', 'the stove is on low heat', 'the stove is on medium heat', 'the stove is hot', 'the stove is at full heat'],
+  sharpness: ['the utensil is blunt', 'the utensil is slightly sharp', 'the utensil is fairly sharp', 'the utensil is sharp', 'the utensil is very sharp'],
+  weight: ['the block is very light', 'the block is light', 'the block is of medium weight', 'the block is heavy', 'the block is very heavy'],
+  fullness: ['the cup is empty', 'the cup is a little full', 'the cup is half full', 'the cup is mostly full', 'the cup is full to the brim'],
+};
+
+/**
+ * Which of the five bands of CONTEXT_WORDS a value is in.
+ * @param {number} v in [0, 1]
+ */
+export const contextBand = (v) => (v <= 1e-6 ? 0 : v >= 1 - 1e-6 ? 4 : v < 0.35 ? 1 : v < 0.65 ? 2 : 3);
+
+/**
+ * A context in words, as the reward round's screens name it: "The stove is off; the utensil is
+ * very sharp." An element without words of its own is its name and value ("Room light 0.50").
+ * @param {ContextValue[]} values
+ */
+export function contextWords(values) {
+  const parts = values.map(({ element, value }) => CONTEXT_WORDS[element]?.[contextBand(value)]
+    ?? `${contextLabel({ context: element }).toLowerCase()} ${value.toFixed(2)}`);
+  if (!parts.length) return '';
+  const text = parts.join('; ');
+  return `${text[0].toUpperCase()}${text.slice(1)}.`;
+}
+
+/**
+ * A context by its numbers, for beside its words and for the console: "stove heat 0.00 ·
+ * utensil sharpness 1.00".
+ * @param {ContextValue[]} values
+ */
+export const contextNumbers = (values) => values.map(({ element, value }) => `${contextLabel({ context: element }).toLowerCase()} ${value.toFixed(2)}`).join(' · ');
+
+/**
+ * What a round is about, for the top bar: a feature round's feature, a reward round's "what you
+ * want overall".
+ * @param {RoundInfo | RewardRoundInfo} round
+ */
+export const roundTopic = (round) => ('feature_name' in round ? round.feature_name : 'what you want overall');
+
+/**
+ * The text alternative of a frame of one of a reward query's states: which state of which query,
+ * the scene and the context both states are in.
+ * @param {Pick<RewardQueryView, 'index' | 'total'> & Partial<RewardQueryView>} q
+ * @param {1 | 2} which
+ */
+export function describeRewardState(q, which) {
+  const context = q.context_values?.length ? ` ${contextWords(q.context_values)}` : '';
+  return `State ${which} of overall preference ${q.index + 1} of ${q.total}: the robot${q.environment ? ` in the ${q.environment} scene` : ''}.${context}`;
+}
+
+/**
+ * What the first reward query says is new: the participant has answered feature queries so far,
+ * and this round's question is another one.
+ * @param {string[]} taught the features they taught, in their words
+ */
+export function rewardNews(taught) {
+  const before = taught.length ? ` It builds on what you taught it in the earlier rounds (${taught.join(', ')}).` : '';
+  return `Now the robot learns what you want overall: pick the state you prefer, all things considered.${before}`;
+}
+
+/**
+ * What the hint under the comparison says, and whether answering is open: the behaviours must
+ * each have been watched to the end first, unless their pictures cannot be had.
+ * @param {{ watched: boolean[], ready: boolean[], labels: string[], gating: boolean, touch: boolean, busy?: boolean }} s
+ * @returns {{ open: boolean, hint: string }}
+ */
+export function behaviourHint({ watched, ready, labels, gating, touch, busy = false }) {
+  if (busy) return { open: false, hint: 'Saving your answer…' };
+  if (!gating) return { open: true, hint: 'The pictures of the robot\'s motion are not available, but you can still answer.' };
+  const next = watched.findIndex((w) => !w);
+  if (next < 0) return { open: true, hint: 'Which behaviour moved the way you wanted? Choose, rate both, then save.' };
+  if (!ready[next]) return { open: false, hint: `Loading ${labels[next]}… Watch both behaviours to the end, then answer.` };
+  const how = touch ? `tap Show ${labels[next]}, then Play` : `press ${next + 1} to show ${labels[next]}, then Space to play`;
+  return { open: false, hint: `Watch both behaviours to the end first: ${how}.` };
+}
+
+/** The base features in words, as the console names a reward's weights. @type {Record<string, string>} */
+export const FEATURE_LABELS = {
+  table: 'height above the table', laptop: 'distance to the laptop', human: 'distance to the person',
+  point: 'pointing at the person', cup_angle: 'cup upright', stove: 'distance to the stove',
+};
+
+/** A base feature in words, or its key. @param {string} f */
+export const featureLabel = (f) => FEATURE_LABELS[f] ?? f.replace(/_/g, ' ');
 
 /**
  * Where a context slider is, in words: "0.50 (lowest, 1 of 5)".
@@ -75,7 +167,8 @@ export const fmtStep = (s) => {
     consent: 'Consent', instructions: `Instructions, page ${n}`, comprehension: `Comprehension quiz, try ${n}`,
     attention_check: `Attention check ${n}`, preference: 'Written preference', query: `Query ${n}`,
     questionnaire: `Questionnaire ${s.questionnaire ?? ''}`, break: 'Break (models training)', likert: `Likert, model ${n}`,
-    ranking: 'Ranking', done: 'Done',
+    ranking: 'Ranking', reward_query: `Reward query ${n}`, reward_break: 'Break (reward learning)',
+    behaviour: `Behaviour comparison, context ${n}`, done: 'Done',
   };
   const words = what[s.kind] ?? s.kind;
   return s.round ? `${words} (${s.round})` : words;

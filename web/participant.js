@@ -3,14 +3,15 @@
 // /api/session/step); a screen renders the step it is given and posts what the participant did.
 // Here: the session (its token kept in localStorage per study, so a reload or a lost connection
 // resumes where the participant was), the screen on show and what it must undo when the next
-// replaces it, the streamed view the query and inspection screens share, and how a step is
-// completed. The screens are in screens/; app.js hands them to startPage (they import this
+// replaces it, the streamed view the query, inspection and behaviour screens share, and how a
+// step is completed. The screens are in screens/; app.js hands them to startPage (they import this
 // module, so it cannot import them).
 
 import { request, ApiError } from './api.js';
 import { h, byId, storage, announcer, cameraPresets, messageOf } from './page.js';
 import { unanswered } from './answers.js';
 import { RenderView } from './viewer.js';
+import { roundTopic } from './format.js';
 /**
  * @import { StepView, CurrentStep, CompletionAck, Completion, ParticipantShow, Camera, CameraPreset, FrameMessage } from './types.js'
  * @import { ViewStatus, CameraMove } from './viewer.js'
@@ -265,7 +266,7 @@ export function render(step) {
   const same = lastKind === step.kind;
   lastKind = step.kind;
   if ('round' in step && step.round) {
-    roundInfo.textContent = `Round ${step.round.number} of ${step.round.of}: ${step.round.feature_name}`;
+    roundInfo.textContent = `Round ${step.round.number} of ${step.round.of}: ${roundTopic(step.round)}`;
   } else roundInfo.textContent = '';
   document.body.dataset.step = step.kind;
   watchTime(step);
@@ -308,7 +309,7 @@ function watchTime(step) {
     if (left > 60_000) return say(`About ${Math.ceil(left / 60_000)} minutes left in this study.`);
     if (left > 0) return say('Less than a minute left in this study.');
     clearInterval(clock);
-    if (step.kind === 'query') return say('The time is up: give this answer, and the study ends.');
+    if (step.kind === 'query' || step.kind === 'reward_query') return say('The time is up: give this answer, and the study ends.');
     say('The time is up.');
     return guard(loadStep);
   };
@@ -399,7 +400,7 @@ export function keyDown(handler) {
   return () => document.removeEventListener('keydown', wrapped);
 }
 
-// ---- the streamed view, shared by the query and inspection screens --------------------------
+// ---- the streamed view, shared by the query, inspection and behaviour screens ---------------
 
 /** @type {RenderView<ParticipantShow> | null} */
 let view = null;
@@ -413,6 +414,10 @@ export const viewListeners = {
   camera: null,
   /** @type {((show: ParticipantShow) => string | null) | null} */
   describe: null,
+  /** Every change of the camera by the participant, while dragging too (the behaviour player
+   *  leaves its loaded frames for the live view as soon as the camera moves).
+   * @type {((camera: Camera) => void) | null} */
+  move: null,
 };
 
 /** The view, kept across screens so that the stream stays open between queries. */
@@ -425,6 +430,7 @@ export function sharedView() {
       onFrame: (m, key) => viewListeners.frame?.(m, key),
       onStatus: (s, msg) => viewListeners.status?.(s, msg),
       onCamera: (c, how) => viewListeners.camera?.(c, how),
+      onMove: (c) => viewListeners.move?.(c),
     });
   }
   return view;

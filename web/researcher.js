@@ -1,6 +1,6 @@
 // @ts-check
-// The researcher console: studies and participants with live progress, a participant's answers and
-// models, training jobs, learned models as streamed point clouds beside the base feature, the
+// The researcher console: studies and participants with live progress, a participant's answers,
+// models and reward rounds (their behaviours played as the participant saw them), training jobs, learned models as streamed point clouds beside the base feature, the
 // study's plots and analysis (SUS, NASA-TLX, Likert with ANOVA, mean ranks), the priors its
 // warm-started rounds start from, and one-click exports, each panel in its module under console/,
 // as the participant's screens are under screens/. Every call carries the researcher token as a
@@ -16,6 +16,7 @@ import { h, byId, storage, announcer, messageOf } from './page.js';
 import { fmtMs, fmtStep, fmtTime } from './format.js';
 import { exportsPanel } from './console/exports.js';
 import { closeModels } from './console/models.js';
+import { closeBehaviours } from './console/behaviours.js';
 import { qualityCell, refreshParticipant, showParticipant } from './console/participant.js';
 import { loadPlots, revokePlots } from './console/plots.js';
 import { auditTable } from './console/audit.js';
@@ -23,7 +24,7 @@ import { pilotsPanel } from './console/pilots.js';
 import { serverLoad } from './console/server.js';
 import { warmStartPanel } from './console/warm-start.js';
 /**
- * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView, WarmStartView } from './types.js'
+ * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, ParticipantRewards, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView, WarmStartView } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -105,6 +106,7 @@ signOut.addEventListener('click', () => {
   forgetToken();
   selected = null;
   closeModels();
+  closeBehaviours();
   signInForm();
 });
 
@@ -146,6 +148,7 @@ export async function guarded(fn) {
  * @property {HTMLElement} times
  * @property {HTMLElement} detail
  * @property {HTMLElement} models
+ * @property {HTMLElement} behaviours the behaviour view: a participant's two rewards' behaviours in one context
  * @property {HTMLElement} plots
  * @property {HTMLElement} analysis
  * @property {HTMLElement} warm the warm-started rounds' priors and models
@@ -153,6 +156,7 @@ export async function guarded(fn) {
  * @property {number | undefined} detailNumber
  * @property {{ round: string, n_answers: number }[] | null} models_
  * @property {string | undefined} modelsKey
+ * @property {ParticipantRewards | null} rewards_ the open participant's reward rounds as last read
  */
 // Empty until layout() and selectStudy() fill it, before anything reads it.
 export const els = /** @type {ConsoleParts} */ ({});
@@ -383,6 +387,7 @@ function participantControls() {
 function selectStudy(slug) {
   selected = slug;
   closeModels();
+  closeBehaviours();
   revokePlots();
   els.detailNumber = undefined;
   els.participants = scrollBox('scroll tall rows', 'Participants, scrollable');
@@ -394,6 +399,7 @@ function selectStudy(slug) {
   els.balance = scrollBox('scroll', 'Participants per condition, scrollable');
   els.detail = h('section', { class: 'panel', id: 'participant-detail', 'aria-labelledby': 'detail-title', hidden: true });
   els.models = h('section', { class: 'panel', id: 'model-view', 'aria-labelledby': 'model-title', hidden: true });
+  els.behaviours = h('section', { class: 'panel', id: 'behaviour-view', 'aria-labelledby': 'behaviour-title', hidden: true });
   els.plots = h('div', { class: 'plots' });
   els.analysis = h('div', { class: 'analysis', 'aria-busy': 'false' });
   els.warm = h('div');
@@ -412,6 +418,7 @@ function selectStudy(slug) {
       h('section', { class: 'panel', 'aria-labelledby': 'balance-title' }, h('h2', { id: 'balance-title' }, 'Balance of conditions'), els.balance)),
     els.detail,
     els.models,
+    els.behaviours,
     reads ? exportsPanel(slug, may('owner')) : '',
     may('owner') ? pilotsPanel(slug) : '',
     reads ? h('section', { class: 'panel', 'aria-labelledby': 'plots-title' }, h('h2', { id: 'plots-title' }, 'Plots'), els.plots) : '',

@@ -2,9 +2,9 @@
 // The JSON the pages read from the server and send to it, as JSDoc types for TypeScript's checker
 // (web/jsconfig.json, run by web/tests/typecheck.test.mjs). Nothing imports this file at run
 // time: modules name these types in `@import` comments. The fields are the server's, as
-// server/http/src/participant.rs, researcher.rs and stream.rs write them, and a type is named
-// after the server's struct where it has one; a field the server may leave out is optional here,
-// one it sends as null is `| null`. A route test (`web_types_name_the_fields_of_the_openapi_document`
+// server/http/src/participant.rs, researcher.rs, reward_round.rs and stream.rs write them, and a
+// type is named after the server's struct where it has one; a field the server may leave out is
+// optional here, one it sends as null is `| null`. A route test (`web_types_name_the_fields_of_the_openapi_document`
 // in server/http/src/tests.rs) holds every object type named after a schema of /api/openapi.json
 // to that schema's fields, and the stream's messages to the server's `ServerMessage`.
 
@@ -108,6 +108,39 @@ export {};
  *   `position`: the model rated, from 0, in this participant's order; `models`: how many there are
  */
 /** @typedef {StepBase & { kind: 'ranking', round: RoundInfo, models: string[] }} RankingStep `models`: their labels, in order */
+
+/**
+ * A reward round as its steps give it: after the feature rounds, the robot learns what the
+ * participant wants overall from the features they taught.
+ * @typedef {object} RewardRoundInfo
+ * @property {string} id the round's id
+ * @property {string} environment
+ * @property {string[]} taught the features the robot's reward reads that the participant taught, in their words ("distance to the stove")
+ * @property {string[]} features the same features by key ("stove"), in the same order
+ * @property {number} number its place in this participant's order of rounds, from 1 (after the feature rounds)
+ * @property {number} of how many rounds the study has
+ */
+
+/**
+ * One context element's value, named: which context a reward query or a behaviour is in.
+ * @typedef {object} ContextValue
+ * @property {string} element the element's key (`heat`, `sharpness`, ...)
+ * @property {number} value in [0, 1]
+ */
+
+/** @typedef {StepBase & { kind: 'reward_query', round: RewardRoundInfo, index: number, total: number, prompt: string }} RewardQueryStep its states come from `GET /api/session/reward-query` */
+/** @typedef {StepBase & { kind: 'reward_break', round: RewardRoundInfo }} RewardBreakStep while the reward is learned and the robot's behaviours found */
+/**
+ * A behaviour comparison: the robot's motion under two learned rewards in one context, shown
+ * unlabelled in the participant's counterbalanced order, the choice of the one that moved as
+ * wanted and a rating of each. Completed with `answer` (`state1`: Behaviour 1, `state2`:
+ * Behaviour 2, `equal`) and `values` (the rating of Behaviour 1, then of Behaviour 2).
+ * @typedef {StepBase & { kind: 'behaviour', round: RewardRoundInfo, context: number, contexts: number,
+ *   context_values: ContextValue[], frames: number, frames_per_second: number, labels: string[],
+ *   waypoints: number[][][], question: string, items: string[], min: number, max: number }} BehaviourStep
+ *   `context` from 0 of `contexts`; `frames` per behaviour, drawn by the stream's behaviour show;
+ *   `waypoints`, `labels` and `items` in the order shown
+ */
 /**
  * How a participant's part in a study ended.
  * @typedef {'completed' | 'declined' | 'screened_out' | 'timed_out' | 'failed_checks' | 'withdrawn'} Outcome
@@ -129,7 +162,8 @@ export {};
 /**
  * The step a participant is on (`GET /api/session/step`, and each answer's or completion's reply).
  * @typedef {ConsentStep | InstructionsStep | ComprehensionStep | PreferenceStep | QueryStep | AttentionCheckStep
- *   | QuestionnaireStep | BreakStep | LikertStep | RankingStep | DoneStep} StepView
+ *   | QuestionnaireStep | BreakStep | LikertStep | RankingStep | RewardQueryStep | RewardBreakStep | BehaviourStep
+ *   | DoneStep} StepView
  */
 /** @typedef {StepView['kind']} StepKind */
 
@@ -150,6 +184,20 @@ export {};
  * @property {string} feature
  * @property {string} context the context's key
  * @property {[number[], number[]]} states state 1 and state 2; each ends with its two context values (stove heat first)
+ * @property {number} served_ms when the query was first served
+ */
+
+/**
+ * `GET /api/session/reward-query`: the current reward query, marked served. Answered with `POST
+ * /api/session/answer` as a feature query is.
+ * @typedef {object} RewardQueryView
+ * @property {string} round the reward round's id
+ * @property {number} index the query, from 0
+ * @property {number} total how many queries the round has
+ * @property {string} prompt
+ * @property {string} environment
+ * @property {ContextValue[]} context_values the context both states are in
+ * @property {number[][]} states state 1 and state 2
  * @property {number} served_ms when the query was first served
  */
 
@@ -199,10 +247,12 @@ export {};
 
 /**
  * `POST /api/session/steps`'s body: a step completed. `text` for the preference, `values` for a
- * questionnaire, a Likert page, the ranking (the rank of each model, in model order) and a try
- * at the quiz (the option chosen per question), `answer` for an attention check.
+ * questionnaire, a Likert page, the ranking (the rank of each model, in model order), a try
+ * at the quiz (the option chosen per question) and a behaviour comparison (the rating of
+ * Behaviour 1, then of Behaviour 2), `answer` for an attention check and a behaviour comparison
+ * (`state1`: Behaviour 1, `state2`: Behaviour 2, `equal`).
  * @typedef {object} Completion
- * @property {'consent' | 'instructions' | 'comprehension' | 'attention_check' | 'preference' | 'questionnaire' | 'likert' | 'ranking'} kind
+ * @property {'consent' | 'instructions' | 'comprehension' | 'attention_check' | 'preference' | 'questionnaire' | 'likert' | 'ranking' | 'behaviour'} kind
  * @property {string} [text]
  * @property {number[]} [values]
  * @property {Answer} [answer]
@@ -236,8 +286,17 @@ export {};
  *   context: number }} LearnedShow a participant's learned model, for a researcher
  */
 /** @typedef {{ kind: 'base', study: string, round: string, context: number }} BaseShow a round's base feature, for a researcher */
-/** @typedef {StateShow | ModelShow} ParticipantShow */
-/** @typedef {LearnedShow | BaseShow} ResearcherShow */
+/**
+ * @typedef {{ kind: 'behaviour', which: 1 | 2, frame: number }} BehaviourShow frame `frame` (from 0) of the
+ *   behaviour shown as Behaviour `which` on the participant's current comparison
+ */
+/** @typedef {'calibrated' | 'comparison'} RewardVariant which of a reward round's two rewards */
+/**
+ * @typedef {{ kind: 'behaviour', study: string, participant: number, round: string, context: number,
+ *   reward: RewardVariant, frame: number }} RewardBehaviourShow a frame of a participant's behaviour, for a researcher
+ */
+/** @typedef {StateShow | ModelShow | BehaviourShow} ParticipantShow */
+/** @typedef {LearnedShow | BaseShow | RewardBehaviourShow} ResearcherShow */
 /** @typedef {ParticipantShow | ResearcherShow} Show what a view asks the stream to draw */
 
 /**
@@ -501,6 +560,75 @@ export {};
  */
 
 /**
+ * `GET .../participants/{number}/rewards`: a participant's reward rounds, every one of the
+ * protocol's (none for a study without reward rounds).
+ * @typedef {object} ParticipantRewards
+ * @property {string} study
+ * @property {number} participant
+ * @property {RewardRoundView[]} rounds in protocol order
+ */
+
+/**
+ * One participant's reward round.
+ * @typedef {object} RewardRoundView
+ * @property {string} round the round's id
+ * @property {string} environment
+ * @property {string[]} features the environment's features, in the order of the weights
+ * @property {number} answered reward queries answered, of `queries`
+ * @property {number} queries
+ * @property {string | null} job the reward job's status (`queued`, `running`, `done`, `failed`); null before the last answer
+ * @property {string | null} error why the job's last try failed, if it did
+ * @property {RewardView | null} calibrated the calibrated reward, once learned
+ * @property {RewardView | null} comparison the comparison, once learned
+ * @property {string} comparison_kind `base` or `models_after_N`
+ * @property {ContextView[]} contexts per inspection context
+ * @property {number} frames of each behaviour's animation (the stream's researcher behaviour show)
+ * @property {number} frames_per_second to play them at
+ */
+
+/**
+ * One learned reward.
+ * @typedef {object} RewardView
+ * @property {number[]} weights one per feature of the environment
+ * @property {FeatureRead[]} reads the model it read per taught feature (the others read base features)
+ * @property {number} pairs reward answers it learned from (ties left out)
+ */
+
+/**
+ * The model a reward read for one feature.
+ * @typedef {object} FeatureRead
+ * @property {string} feature
+ * @property {string} round the round that taught it
+ * @property {number | null} n_answers answers its model was trained on; null: no model was stored, the base feature was read
+ */
+
+/**
+ * One inspection context of a participant's reward round.
+ * @typedef {object} ContextView
+ * @property {ContextValue[]} context_values
+ * @property {BehaviourView | null} calibrated the calibrated reward's behaviour, once learned
+ * @property {BehaviourView | null} comparison the comparison's
+ * @property {ChoiceView | null} choice what the participant said, once they compared the two here
+ */
+
+/**
+ * One behaviour: which trajectory of the context's set its reward chose.
+ * @typedef {object} BehaviourView
+ * @property {number} chosen the trajectory's index in the set
+ * @property {number | null} learned_return its learned return (the highest of the set's); null for an empty set
+ * @property {number} of trajectories in the set
+ */
+
+/**
+ * A participant's comparison in one context.
+ * @typedef {object} ChoiceView
+ * @property {RewardVariant} shown_first whose behaviour was shown as Behaviour 1
+ * @property {'calibrated' | 'comparison' | 'equal'} preferred which moved as they wanted
+ * @property {number} calibrated_rating 1-7
+ * @property {number} comparison_rating 1-7
+ */
+
+/**
  * `GET .../warm-start`: the population priors of the study's warm-started rounds, newest first,
  * and each model trained from one; both empty for a study that starts no round from the crowd.
  * @typedef {object} WarmStartView
@@ -617,4 +745,41 @@ export {};
  * @property {PostHoc[]} posthoc
  * @property {number[]} flagged participants whose answers are flagged
  * @property {number[]} left_out participants left out of these numbers (`?without_flagged=true`)
+ * @property {RewardRoundAnalysis[]} reward_rounds per reward round (protocol order), which behaviour participants chose
+ */
+
+/**
+ * One reward round's comparisons in `GET .../analysis`.
+ * @typedef {object} RewardRoundAnalysis
+ * @property {string} round
+ * @property {string} comparison what the calibrated reward was compared with: `base` or `models_after_N`
+ * @property {ContextChoices[]} contexts per inspection context, in the round's order
+ * @property {OverallChoices} overall over participants
+ */
+
+/**
+ * The choices in one context: one per participant.
+ * @typedef {object} ContextChoices
+ * @property {[number, number]} context the context's value of each element
+ * @property {number} compared participants who compared here
+ * @property {number} calibrated who chose the calibrated reward's behaviour
+ * @property {number} comparison who chose the comparison's
+ * @property {number} equal who said they moved equally well
+ * @property {number} sign_test_p two-sided exact sign test of calibrated against comparison (ties left out)
+ * @property {Sample} calibrated_rating
+ * @property {Sample} comparison_rating
+ */
+
+/**
+ * The choices over a round's contexts, per participant.
+ * @typedef {object} OverallChoices
+ * @property {number} participants who compared in at least one context
+ * @property {number} more_calibrated who chose the calibrated reward's behaviour in more contexts
+ * @property {number} more_comparison who chose the comparison's in more
+ * @property {number} even who chose each as often
+ * @property {number} sign_test_p two-sided exact sign test of more_calibrated against more_comparison
+ * @property {number} calibrated every comparison pooled: the calibrated reward's behaviour chosen
+ * @property {number} comparison the comparison's chosen
+ * @property {number} equal neither
+ * @property {Sample} rating_difference each participant's mean rating difference (calibrated minus comparison)
  */

@@ -2,11 +2,24 @@
 // The streamed 3-D view: a WebSocket to /api/stream that sends the camera and what to show, and
 // receives JPEG frames rendered on the server; orbit controls (drag, wheel, pinch, arrow keys)
 // and camera presets. When the server has no renderer (or no stream route), the view says so and
-// the rest of the page keeps working.
+// the rest of the page keeps working. The same socket also loads single frames for a page to keep
+// (a behaviour's animation, played from memory): the stream draws only the latest of the views
+// waiting for it, so those requests go one at a time and only while the live view waits for none.
 
 import { backoff } from './api.js';
 import { h } from './page.js';
-/** @import { Camera, CameraPreset, FrameLimits, FrameMessage, Show, StreamMessage } from './types.js' */
+/** @import { Camera, CameraPreset, FrameLimits, FrameMessage, Show, StreamError, StreamMessage } from './types.js' */
+
+/** A frame asked for with fetchFrame could not be had: the stream is not available (or closed). */
+export class StreamUnavailableError extends Error {}
+
+/**
+ * Frames asked for with fetchFrame, in order; the first is sent once the socket is ready and the
+ * live view waits for no frame.
+ * @template S
+ * @typedef {{ show: S, preset: CameraPreset, width: number, height: number,
+ *   resolve: (frame: { blob: Blob, meta: FrameMessage }) => void, reject: (e: Error) => void }} FrameFetch
+ */
 
 /** @param {number} x @param {number} lo @param {number} hi */
 const clamp = (x, lo, hi) => Math.max(lo, Math.min(hi, x));
@@ -75,6 +88,10 @@ export class FrameStore {
   get size() { return this.frames.size; }
 }
 
+/** How long a frame asked for with fetchFrame may take before it is given up on (ms): a busy
+ *  server draws a frame in well under a second, a backlog of many in seconds. */
+const FETCH_PATIENCE_MS = 45_000;
+
 // The stream's camera: yaw and pitch in degrees, distance in metres.
 /** @type {Camera} */
 const DEFAULT_CAMERA = { yaw: 0, pitch: 25, distance: 2.5 };
@@ -141,6 +158,18 @@ export class RenderView {
     this.serverSaidUnavailable = false;
     this.refused = false;
     this.frameRequested = false;
+    /** @type {FrameFetch<S>[]} */
+    this.fetches = [];
+    /** @type {(FrameFetch<S> & { seq: number }) | null} the fetch sent, waiting for its frame */
+    this.fetching = null;
+    this.liveSent = 0; // the seq of the live view's last message
+    this.answered = 0; // the highest seq the stream answered, with a frame or an error
+    this.liveWaiting = false; // the live view had something to ask while a fetch was in flight
+    /** @type {Set<number>} fetches given up on: their frames, if they come, are nobody's */
+    this.abandoned = new Set();
+    /** @type {ReturnType<typeof setTimeout> | undefined} */
+    this.fetchTimer = undefined;
+    this.held = false; // a picture drawn elsewhere is over the view: ask for nothing until the camera moves
     this.dragging = false;
     this.moved = false;
 
@@ -160,6 +189,7 @@ export class RenderView {
   /** What to show: a SHOW object of the stream spec. @param {S} show */
   setShow(show) {
     this.show = show;
+    this.held = false;
     this.loading.hidden = false;
     this.#schedule();
   }
@@ -167,6 +197,7 @@ export class RenderView {
   /** Asks for a camera preset (front, side, top). @param {CameraPreset} name */
   setPreset(name) {
     this.preset = name;
+    this.held = false;
     this.onCamera({ preset: name }, 'preset');
     this.#schedule();
   }
@@ -182,13 +213,60 @@ export class RenderView {
   setCamera(camera) {
     this.camera = { ...camera };
     this.preset = null;
+    this.held = false;
     this.#schedule();
+  }
+
+  /**
+   * Says what is on show and from where without asking for it: the page shows a picture it has
+   * (a loaded frame of an animation) over the view. The view asks for nothing, not even when it
+   * is resized, until the camera moves (a drag, a key, a preset) or setShow is called; the move
+   * then starts from `camera` and asks for `show` from where it went.
+   * @param {S} show
+   * @param {Camera} [camera] the camera the page's picture was drawn from
+   */
+  hold(show, camera) {
+    this.show = show;
+    if (camera) { this.camera = { ...camera }; this.preset = null; }
+    this.held = true;
+  }
+
+  /**
+   * One frame for the page to keep (not shown in the view): `show` drawn at a preset and size,
+   * as JPEG. Frames asked for are sent one at a time, each once the last has arrived and the
+   * live view waits for no frame of its own, so that neither request makes the stream drop the
+   * other (it draws only the latest of the views waiting for it). A connection that drops sends
+   * the frame again once it is back. Rejects with a StreamUnavailableError when the stream is not
+   * available, with the server's message when the frame cannot be drawn, and when `signal` aborts
+   * before the frame was sent.
+   * @param {S} show
+   * @param {{ preset?: CameraPreset, width?: number, height?: number }} [where]
+   * @param {AbortSignal} [signal]
+   * @returns {Promise<{ blob: Blob, meta: FrameMessage }>}
+   */
+  fetchFrame(show, { preset = 'front', width = 960, height = 540 } = {}, signal) {
+    return new Promise((resolve, reject) => {
+      if (this.destroyed || this.status === 'unavailable') {
+        reject(new StreamUnavailableError(this.message || 'The 3-D view is not available.'));
+        return;
+      }
+      if (signal?.aborted) { reject(new Error('aborted')); return; }
+      /** @type {FrameFetch<S>} */
+      const entry = { show, preset, width, height, resolve, reject };
+      this.fetches.push(entry);
+      signal?.addEventListener('abort', () => {
+        const i = this.fetches.indexOf(entry);
+        if (i >= 0) { this.fetches.splice(i, 1); reject(new Error('aborted')); }
+      }, { once: true });
+      this.#pump();
+    });
   }
 
   /** Forgets what was shown: frames and errors answering messages sent before now are ignored
    *  and the picture is cleared. For a new query, whose states have the same view keys as the
    *  last one's. */
   reset() {
+    this.held = false;
     this.minSeq = this.seq + 1;
     this.sent.clear();
     this.kept.clear();
@@ -207,6 +285,7 @@ export class RenderView {
 
   destroy() {
     this.destroyed = true;
+    this.#dropFetches('the view is closed');
     this.resize.disconnect();
     clearTimeout(this.retryTimer);
     this.ws?.close();
@@ -222,7 +301,10 @@ export class RenderView {
       h('strong', {}, status === 'unavailable' ? 'The 3-D view is not available.' : 'Reconnecting the 3-D view…'),
       message ? h('span', {}, message) : '',
     );
-    if (status === 'unavailable') this.loading.hidden = true;
+    if (status === 'unavailable') {
+      this.loading.hidden = true;
+      this.#dropFetches(message || 'The 3-D view is not available.');
+    }
     this.element.dataset.status = status;
     this.onStatus(status, message);
   }
@@ -250,6 +332,14 @@ export class RenderView {
     ws.onmessage = (ev) => this.#receive(ev.data);
     ws.onclose = () => {
       if (this.destroyed || ws !== this.ws) return;
+      // A fetch in flight is sent again on the next socket; nothing sent on this one is answered.
+      if (this.fetching) {
+        const { seq: _, ...entry } = this.fetching;
+        this.fetches.unshift(entry);
+        this.#settleFetch();
+      }
+      this.abandoned.clear();
+      this.liveWaiting = false;
       if (this.status === 'unavailable' && (this.serverSaidUnavailable || this.refused)) return;
       // Never opened: the route is missing or refused us; say so at once (answering must not
       // wait) and keep trying now and then in case the server gains it. Opened before: the
@@ -272,21 +362,19 @@ export class RenderView {
       this.pendingMeta = null;
       if (!meta) return;
       this.attempt = 0; // the stream works
-      if (meta.seq < this.minSeq) return; // a frame for what was shown before reset()
+      this.answered = Math.max(this.answered, meta.seq);
       const type = meta.format === 'png' ? 'image/png' : 'image/jpeg';
       const blob = new Blob([/** @type {Blob} */ (data)], { type });
-      const sent = this.sent.get(meta.seq);
-      for (const s of this.sent.keys()) if (s < meta.seq) this.sent.delete(s);
-      // Kept under the request and under the camera it was drawn from (a preset's request is
-      // followed by requests with the camera it gave). Not a frame drawn smaller under load:
-      // asked for again, it may come sharper.
-      if (sent && !meta.reduced) {
-        this.kept.put(sent.request, { blob, meta });
-        const [show, , w, h] = JSON.parse(sent.request);
-        this.kept.put(FrameStore.key(show, meta.camera, w, h), { blob, meta });
+      const f = this.fetching;
+      if (f && meta.seq === f.seq) {
+        this.#settleFetch();
+        f.resolve({ blob, meta });
+        this.#afterFetch();
+        return;
       }
-      if (meta.seq < this.shownSeq) return; // a kept frame of a newer view is on screen
-      this.#show(blob, meta, sent?.show, false);
+      if (this.abandoned.delete(meta.seq)) { this.#pump(); return; }
+      this.#liveFrame(blob, meta);
+      this.#pump();
       return;
     }
     /** @type {StreamMessage} */
@@ -295,26 +383,108 @@ export class RenderView {
     if (m.type === 'frame') this.pendingMeta = m;
     else if (m.type === 'ready') {
       this.limits = m.limits;
+      this.answered = this.seq; // a new socket: nothing sent before is waited for
       this.#send();
+      this.#pump();
     } else if (m.type === 'unavailable') {
       this.serverSaidUnavailable = true;
       this.#setStatus('unavailable', m.message ?? '');
       this.ws?.close();
     } else if (m.type === 'error') {
-      if (typeof m.seq === 'number' && m.seq < this.minSeq) return;
-      if (/unknown token/.test(m.message ?? '')) {
-        // The session (or researcher token) is gone: reconnecting cannot help.
-        this.refused = true;
-        this.#setStatus('unavailable', m.message);
-        this.ws?.close();
+      if (typeof m.seq === 'number') this.answered = Math.max(this.answered, m.seq);
+      const f = this.fetching;
+      // An error without a seq answers a message the stream could not read: the fetch's, when
+      // one is in flight (the live view waits for none then).
+      if (f && (m.seq === f.seq || m.seq === undefined) && !/unknown token/.test(m.message ?? '')) {
+        this.#settleFetch();
+        f.reject(new Error(m.message ?? 'the frame could not be drawn'));
+        this.#afterFetch();
         return;
       }
-      this.msg.hidden = false;
-      this.msg.replaceChildren(h('strong', {}, 'The view could not be drawn.'), h('span', {}, m.message ?? ''));
-      this.loading.hidden = true;
-      this.element.dataset.error = m.message ?? 'error';
-      this.onStatus('error', m.message ?? '');
+      if (typeof m.seq === 'number' && this.abandoned.delete(m.seq)) { this.#pump(); return; }
+      this.#liveError(m);
+      this.#pump();
     }
+  }
+
+  /** A frame answering the live view: kept, and shown unless a newer picture is on screen.
+   *  @param {Blob} blob @param {FrameMessage} meta */
+  #liveFrame(blob, meta) {
+    if (meta.seq < this.minSeq) return; // a frame for what was shown before reset()
+    const sent = this.sent.get(meta.seq);
+    for (const s of this.sent.keys()) if (s < meta.seq) this.sent.delete(s);
+    // Kept under the request and under the camera it was drawn from (a preset's request is
+    // followed by requests with the camera it gave). Not a frame drawn smaller under load:
+    // asked for again, it may come sharper.
+    if (sent && !meta.reduced) {
+      this.kept.put(sent.request, { blob, meta });
+      const [show, , w, h] = JSON.parse(sent.request);
+      this.kept.put(FrameStore.key(show, meta.camera, w, h), { blob, meta });
+    }
+    if (meta.seq < this.shownSeq) return; // a kept frame of a newer view is on screen
+    this.#show(blob, meta, sent?.show, false);
+  }
+
+  /** An error answering the live view, or the stream's refusal of the token.
+   *  @param {StreamError} m */
+  #liveError(m) {
+    if (typeof m.seq === 'number' && m.seq < this.minSeq) return;
+    if (/unknown token/.test(m.message ?? '')) {
+      // The session (or researcher token) is gone: reconnecting cannot help.
+      this.refused = true;
+      this.#setStatus('unavailable', m.message);
+      this.ws?.close();
+      return;
+    }
+    this.msg.hidden = false;
+    this.msg.replaceChildren(h('strong', {}, 'The view could not be drawn.'), h('span', {}, m.message ?? ''));
+    this.loading.hidden = true;
+    this.element.dataset.error = m.message ?? 'error';
+    this.onStatus('error', m.message ?? '');
+  }
+
+  /** A fetch was answered: what the live view waited to ask goes first, then the next fetch. */
+  #afterFetch() {
+    if (this.liveWaiting) {
+      this.liveWaiting = false;
+      this.#send();
+    }
+    this.#pump();
+  }
+
+  /** Sends the next fetch, if the socket is ready, none is in flight and the live view waits for
+   *  no frame (the stream would drop one of the two). */
+  #pump() {
+    if (this.fetching || !this.limits || this.ws?.readyState !== WebSocket.OPEN) return;
+    if (this.liveSent > this.answered) return;
+    const next = this.fetches.shift();
+    if (!next) return;
+    const seq = ++this.seq;
+    this.fetching = { ...next, seq };
+    this.ws.send(JSON.stringify({ type: 'view', seq, show: next.show, width: next.width, height: next.height, format: 'jpeg', preset: next.preset }));
+    // A frame that never comes must not hold every later one (and the live view) back.
+    this.fetchTimer = setTimeout(() => {
+      const f = this.fetching;
+      if (!f || f.seq !== seq) return;
+      this.abandoned.add(seq);
+      this.#settleFetch();
+      f.reject(new Error(`no frame within ${FETCH_PATIENCE_MS / 1000} s`));
+      this.#afterFetch();
+    }, FETCH_PATIENCE_MS);
+  }
+
+  /** The fetch in flight is answered (or given up on). */
+  #settleFetch() {
+    clearTimeout(this.fetchTimer);
+    this.fetching = null;
+  }
+
+  /** Rejects every fetch, queued or in flight: the stream is gone. @param {string} message */
+  #dropFetches(message) {
+    const all = [...(this.fetching ? [this.fetching] : []), ...this.fetches];
+    this.#settleFetch();
+    this.fetches = [];
+    for (const f of all) f.reject(new StreamUnavailableError(message));
   }
 
   /**
@@ -354,8 +524,11 @@ export class RenderView {
 
   #send() {
     // A view that is not on the page (between screens) asks for nothing: the step it showed
-    // may be over, and its size is zero.
-    if (!this.show || !this.limits || !this.element.isConnected || this.ws?.readyState !== WebSocket.OPEN) return;
+    // may be over, and its size is zero. Nor does a view the page holds (a picture of its own is
+    // over it).
+    if (this.held || !this.show || !this.limits || !this.element.isConnected || this.ws?.readyState !== WebSocket.OPEN) return;
+    // A fetch in flight first: sent now, this view would make the stream drop it.
+    if (this.fetching) { this.liveWaiting = true; return; }
     const [width, height] = frameSize(this.element.clientWidth, this.element.clientHeight, window.devicePixelRatio || 1, this.limits);
     this.element.dataset.frame = `${width}x${height}`;
     const seq = ++this.seq;
@@ -376,6 +549,7 @@ export class RenderView {
     const msg = { type: 'view', seq, show: this.show, width, height, format: 'jpeg' };
     if (this.preset) msg.preset = this.preset; else msg.camera = this.camera;
     this.sent.set(seq, { show, request });
+    this.liveSent = seq;
     this.ws?.send(JSON.stringify(msg));
   }
 
@@ -387,6 +561,7 @@ export class RenderView {
    */
   #move(dyaw, dpitch, zoom, how) {
     this.preset = null;
+    this.held = false;
     this.camera = {
       yaw: this.camera.yaw + dyaw,
       pitch: clamp(this.camera.pitch + dpitch, -89, 89),

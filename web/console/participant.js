@@ -1,18 +1,23 @@
 // @ts-check
 // The open participant's panel: their answers, their learned models (each opens the model view),
-// for owners a new resume code, and, for the participants table, the brief of their answer quality.
+// their reward rounds (each context's behaviours open in the behaviour view), for owners a new
+// resume code, and, for the participants table, the brief of their answer quality.
 
+import { ApiError } from '../api.js';
 import { h, messageOf } from '../page.js';
 import { fmtMs, fmtTime } from '../format.js';
 import { api, els, guarded, may, refresh, scrollBox, selected, studyPath, table, update } from '../researcher.js';
 import { openModel } from './models.js';
-/** @import { NewResumeCode, ParticipantAnswers, ParticipantQuality, Tally } from '../types.js' */
+import { openBehaviours } from './behaviours.js';
+import { rewardsPanel, rewardsSettled } from './rewards.js';
+/** @import { NewResumeCode, ParticipantAnswers, ParticipantQuality, ParticipantRewards, Tally } from '../types.js' */
 
 /** @param {number} number */
 export async function showParticipant(number) {
   els.detailNumber = number;
   els.models_ = null;
   els.modelsKey = undefined;
+  els.rewards_ = null;
   els.detail.hidden = false;
   els.detail.dataset.key = '';
   els.detail.replaceChildren(h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}`), h('p', { class: 'hint' }, 'Loading…'));
@@ -29,18 +34,21 @@ export async function refreshParticipant(modelsKey) {
   const number = els.detailNumber;
   const slug = selected;
   if (number === undefined || slug === null) return;
-  /** @type {[ParticipantAnswers, { models: { round: string, n_answers: number }[] } | null]} */
-  const [a, m] = await Promise.all([
+  /** @type {[ParticipantAnswers, { models: { round: string, n_answers: number }[] } | null, ParticipantRewards | null]} */
+  const [a, m, r] = await Promise.all([
     api(`${studyPath(slug)}/participants/${number}/answers`),
     modelsKey !== undefined || !els.models_ ? api(`${studyPath(slug)}/participants/${number}/models`) : null,
+    !els.rewards_ || !rewardsSettled(els.rewards_) ? readRewards(slug, number) : null,
   ]);
   if (number !== els.detailNumber || slug !== selected) return;
   if (m) {
     els.models_ = m.models.map((x) => ({ round: x.round, n_answers: x.n_answers }));
     if (modelsKey) els.modelsKey = modelsKey;
   }
+  if (r) els.rewards_ = r;
   const models = els.models_ ?? [];
-  update(els.detail, JSON.stringify([number, a.answers, models]), () => h('div', {},
+  const rewards = els.rewards_;
+  update(els.detail, JSON.stringify([number, a.answers, models, rewards]), () => h('div', {},
     h('h2', { id: 'detail-title', tabindex: '-1' }, `Participant ${number}${a.external_id ? ` (${a.external_id})` : ''}`),
     h('div', { class: 'columns' },
       h('div', {}, h('h3', {}, `Answers (${a.answers.length})`),
@@ -53,7 +61,24 @@ export async function refreshParticipant(modelsKey) {
         models.length ? h('ul', {}, ...models.map((x) => h('li', {},
           h('button', { class: 'small', dataset: { focusKey: `m-${x.round}-${x.n_answers}` }, onclick: () => openModel(number, x.round, x.n_answers) }, `View model: ${x.round}, ${x.n_answers} answers`))))
           : h('p', { class: 'hint' }, 'No models yet.'))),
+    rewards ? rewardsPanel(rewards, (round, context) => openBehaviours(number, round, context)) : '',
     may('owner') ? resumeCodeHelp(slug, number) : ''));
+}
+
+/**
+ * A participant's reward rounds: read when their panel opens and again with each refresh until
+ * every comparison is made (a study without reward rounds answers none, and settles at once). A
+ * server without the route (an older one) counts as none.
+ * @param {string} slug @param {number} number
+ * @returns {Promise<ParticipantRewards>}
+ */
+async function readRewards(slug, number) {
+  try {
+    return await api(`${studyPath(slug)}/participants/${number}/rewards`);
+  } catch (e) {
+    if (e instanceof ApiError && e.status === 404 && !/participant/i.test(e.message)) return { study: slug, participant: number, rounds: [] };
+    throw e;
+  }
 }
 
 /** The last resume code given in this tab, and to whom. @type {{ number: number, code: string } | null} */

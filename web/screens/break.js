@@ -1,6 +1,7 @@
 // @ts-check
 // The break while the round's models train: how many are ready, live from the session's event
 // stream (or by long-polling where a proxy buffers it), moving on by itself once they all are.
+// The reward round's break (screens/reward.js) follows the step the same way.
 
 import { ApiError, backoff, readEvents, sleep } from '../api.js';
 import { h } from '../page.js';
@@ -34,16 +35,27 @@ export function breakScreen(step) {
     slow.textContent = 'Preparing the robot\'s models is taking much longer than expected. Please contact the researcher and tell them this page has been waiting; you can keep this page open, it will continue by itself if the models become ready.';
   }, BREAK_PATIENCE_MS);
   whenLeaving(() => { stop.abort(); clearTimeout(patience); });
-  /** @param {StepView} s */
-  const onStep = (s) => {
-    if (stop.signal.aborted) return;
+  followSteps((s) => {
     if (s.kind === 'break') update(s);
     else render(s);
-  };
+  }, stop.signal);
+}
+
+/**
+ * Follows the session's step while a break lasts: `onStep` hears every step the server says,
+ * live from the session's event stream or, where a proxy buffers it, by long-polling, until
+ * `signal` aborts (the page leaves the break). The feature round's break and the reward round's
+ * (screens/reward.js) wait on it.
+ * @param {(step: StepView) => void} onStep
+ * @param {AbortSignal} signal
+ */
+export function followSteps(onStep, signal) {
+  /** @param {StepView} s */
+  const hear = (s) => { if (!signal.aborted) onStep(s); };
   const reread = async () => {
     /** @type {CurrentStep} */
-    const v = await api('GET', '/api/session/step', undefined, stop.signal);
-    onStep(v.step);
+    const v = await api('GET', '/api/session/step', undefined, signal);
+    hear(v.step);
   };
   (async () => {
     // The event stream first. The server ends it after an error event and after the finish
@@ -51,32 +63,36 @@ export function breakScreen(step) {
     // again, after a pause that grows. If the stream cannot be had at all (a proxy that
     // buffers), long-poll.
     try {
-      for (let attempt = 0, failures = 0; !stop.signal.aborted;) {
+      for (let attempt = 0, failures = 0; !signal.aborted;) {
         const opened = performance.now();
         let events = 0;
         try {
           await readEvents('/api/session/events', sessionToken(), (name, data) => {
             events++;
-            if (name === 'step') onStep(/** @type {CurrentStep} */ (JSON.parse(data)).step);
-          }, stop.signal);
-          if (stop.signal.aborted) return;
+            if (name === 'step') hear(/** @type {CurrentStep} */ (JSON.parse(data)).step);
+          }, signal);
+          if (signal.aborted) return;
           await reread();
         } catch (e) {
-          if (stop.signal.aborted) return;
+          if (signal.aborted) return;
           if (e instanceof ApiError && e.status === 401) return sessionLost();
           if (!events && ++failures >= 2) break;
         }
-        if (stop.signal.aborted) return;
+        if (signal.aborted) return;
         if (events && performance.now() - opened > 30_000) attempt = 0; // it worked for a while
-        await sleep(backoff(attempt++), stop.signal);
+        await sleep(backoff(attempt++), signal);
       }
-      while (!stop.signal.aborted) {
+      while (!signal.aborted) {
+        const asked = performance.now();
         /** @type {CurrentStep} */
-        const v = await api('GET', '/api/session/step?wait_ms=20000', undefined, stop.signal);
-        onStep(v.step);
+        const v = await api('GET', '/api/session/step?wait_ms=20000', undefined, signal);
+        hear(v.step);
+        // A step the server does not wait on (it long-polls the feature round's break only)
+        // answers at once: ask again after a pause, not in a tight loop.
+        if (!signal.aborted && performance.now() - asked < 1000) await sleep(3000, signal);
       }
     } catch (e) {
-      if (stop.signal.aborted) return;
+      if (signal.aborted) return;
       guard(() => { throw e; });
     }
     return undefined;

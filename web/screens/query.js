@@ -1,14 +1,17 @@
 // @ts-check
 // The query screen: the two states of a query in the streamed view, one at a time, and the
 // answer (State 1, equal, State 2). What the participant did before answering is sent with the
-// answer.
+// answer. The reward round's queries (screens/reward.js) are this screen with their own question.
 
 import { h } from '../page.js';
 import { describeState } from '../format.js';
 import {
   announce, api, guard, keyDown, presetButtons, render, screen, sharedView, touchScreen, viewListeners, whenLeaving,
 } from '../participant.js';
-/** @import { Answer, AnswerAck, AnswerBody, AttentionCheckStep, Camera, CameraPreset, CompletionAck, InteractionEvent, QueryStep, QueryView } from '../types.js' */
+/**
+ * @import { Answer, AnswerAck, AnswerBody, AttentionCheckStep, Camera, CameraPreset, CompletionAck, InteractionEvent, QueryStep, QueryView } from '../types.js'
+ * @import { Child } from '../page.js'
+ */
 
 /** The answer each key gives. @type {Record<string, Answer>} */
 const ANSWER_KEYS = { a: 'state1', s: 'equal', d: 'state2' };
@@ -22,9 +25,10 @@ export async function queryScreen(step) {
   const served = await api('GET', '/api/session/query').catch((e) => { guard(() => { throw e; }); return null; });
   if (!served) return undefined;
   const q = served;
-  return pairScreen(step, q, {
+  return pairScreen(q, {
     title: `Query ${q.index + 1} of ${q.total}`,
     answered: q.index,
+    describe: (which) => describeState(q, step.round, which),
     post: (answer, clientMs, events) => {
       /** @type {AnswerBody} */
       const body = { round: q.round, index: q.index, answer, client_ms: clientMs, events };
@@ -41,20 +45,35 @@ export async function queryScreen(step) {
  */
 export async function attentionCheck(step) {
   const q = { index: step.answered, total: step.total, prompt: step.prompt, environment: step.environment, feature: step.feature, context: step.context, states: step.states };
-  return pairScreen(step, q, {
+  return pairScreen(q, {
     title: 'A question in between',
     answered: step.answered,
+    describe: (which) => describeState(q, step.round, which),
     post: (answer) => api('POST', '/api/session/steps', { kind: 'attention_check', answer, at: step.at }),
   });
 }
 
 /**
- * The screen of a pair of states and the three answers.
- * @param {QueryStep | AttentionCheckStep} step
- * @param {Pick<QueryView, 'index' | 'total' | 'prompt'> & Partial<QueryView>} q what is shown: the question and the states
- * @param {{ title: string, answered: number, post: (answer: Answer, clientMs: number, events: InteractionEvent[]) => Promise<AnswerAck | CompletionAck> }} how
+ * How a pair screen is drawn and answered: its title, the queries answered before it (for the
+ * progress bar), the text alternative of each state's frame, how the answer is posted, and,
+ * where they differ from a feature query's, the question the hint asks and what the question's
+ * card says besides the question.
+ * @typedef {object} PairScreen
+ * @property {string} title
+ * @property {number} answered
+ * @property {(which: 1 | 2) => string} describe
+ * @property {(answer: Answer, clientMs: number, events: InteractionEvent[]) => Promise<AnswerAck | CompletionAck>} post
+ * @property {string} [ask] the hint's question ("Which state respects the feature better?")
+ * @property {Child[]} [extra] under the question, in its card
  */
-async function pairScreen(step, q, how) {
+
+/**
+ * The screen of a pair of states and the three answers: the feature query's, the attention
+ * check's and the reward query's. The stream draws the step's states as `{kind: 'state'}`.
+ * @param {Pick<QueryView, 'index' | 'total' | 'prompt'>} q the question, and which query of how many
+ * @param {PairScreen} how
+ */
+export async function pairScreen(q, how) {
   const v = sharedView();
   /** @type {InteractionEvent[]} */
   const events = [];
@@ -93,7 +112,7 @@ async function pairScreen(step, q, how) {
   // screen, one column on a phone or a portrait tablet, with the answers right under the picture.
   section.append(h('div', { class: 'query-grid' },
       h('div', { class: 'progress-row' }, progressLabel, progress),
-      h('div', { class: 'card prompt' }, h('h2', {}, 'The question'), h('p', { id: 'query-prompt' }, q.prompt)),
+      h('div', { class: 'card prompt' }, h('h2', {}, 'The question'), h('p', { id: 'query-prompt' }, q.prompt), ...(how.extra ?? [])),
       viewBox,
       h('div', { class: 'toolbar states', role: 'group', 'aria-label': 'Which state to show' }, show1, show2, toggle),
       h('div', { class: 'answers', role: 'group', 'aria-label': 'Your answer', 'aria-describedby': 'answer-hint' }, ...answers),
@@ -122,7 +141,10 @@ async function pairScreen(step, q, how) {
     if (busy) hint.textContent = 'Saving your answer…';
     else if (!ok) hint.textContent = touchScreen() ? `Look at both states first: tap Show State ${next}.` : `Look at both states first: press ${next} (or the Show State ${next} button).`;
     else if (!v.available) hint.textContent = 'The picture is not available, but you can still answer.';
-    else hint.textContent = touchScreen() ? 'Which state respects the feature better? Tap your answer.' : 'Which state respects the feature better? Answer with A, S or D.';
+    else {
+      const ask = how.ask ?? 'Which state respects the feature better?';
+      hint.textContent = touchScreen() ? `${ask} Tap your answer.` : `${ask} Answer with A, S or D.`;
+    }
   }
   /** @param {1 | 2} n @param {string} via */
   function select(n, via) {
@@ -144,7 +166,8 @@ async function pairScreen(step, q, how) {
     await guard(async () => {
       try {
         const r = await how.post(answer, t(), events);
-        announce(`Answer saved.${r.step.kind === 'query' ? ` Query ${r.step.index + 1} of ${r.step.total}.` : ''}`);
+        const next = r.step.kind === 'query' || r.step.kind === 'reward_query' ? ` Query ${r.step.index + 1} of ${r.step.total}.` : '';
+        announce(`Answer saved.${next}`);
         render(r.step);
       } catch (e) {
         busy = false;
@@ -162,7 +185,7 @@ async function pairScreen(step, q, how) {
   viewListeners.camera = (c, how) => log(how === 'preset'
     ? { kind: 'preset', preset: /** @type {{ preset: CameraPreset }} */ (c).preset }
     : { kind: 'camera', how, .../** @type {Camera} */ (c) });
-  viewListeners.describe = (show) => show.kind === 'state' ? describeState(q, step.round, show.which) : null;
+  viewListeners.describe = (show) => show.kind === 'state' ? how.describe(show.which) : null;
   const patience = setTimeout(() => { waitedTooLong = true; refresh(); }, 10000);
   const unbind = keyDown((e) => {
     const k = e.key.toLowerCase();

@@ -1366,6 +1366,123 @@ async function wrongDevice(browser) {
   await tablet.close();
 }
 
+/** Walks a participant of `rewarded` through the API to its first reward query: the demo's
+ *  stove round (queries, break, Likert pages, ranking). */
+async function toRewardQueryByApi(token) {
+  const headers = { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' };
+  const post = async (path, body) => {
+    const r = await fetch(`${URL_}${path}`, { method: 'POST', headers, body: JSON.stringify(body) });
+    check(r.ok, `${path}: ${r.status} ${await r.text()}`);
+  };
+  for (let guard = 0; guard < 100; guard++) {
+    const { step } = await (await fetch(`${URL_}/api/session/step?wait_ms=20000`, { headers })).json();
+    if (step.kind === 'reward_query') return;
+    if (step.kind === 'preference') await post('/api/session/steps', { kind: 'preference', text: 'Keep away from the hot stove.', at: step.at });
+    else if (step.kind === 'query') {
+      const q = await (await fetch(`${URL_}/api/session/query`, { headers })).json();
+      await post('/api/session/answer', { round: q.round, index: q.index, answer: q.index % 2 ? 'state1' : 'state2', client_ms: 1500 });
+    } else if (step.kind === 'likert') await post('/api/session/steps', { kind: 'likert', values: step.items.map(() => 4), at: step.at });
+    else if (step.kind === 'ranking') await post('/api/session/steps', { kind: 'ranking', values: step.models.map((_, i) => i + 1), at: step.at });
+    else if (step.kind !== 'break') throw new Error(`walking to the reward round: an unexpected ${step.kind} step`);
+  }
+  throw new Error('walking to the reward round: more than 100 steps');
+}
+
+/** Plays the behaviour on show to its end (after its frames loaded) and waits for it to count
+ *  as watched. */
+async function watchToTheEnd(page, label) {
+  await page.getByRole('button', { name: new RegExp(`^Show ${label}`) }).click();
+  const play = page.getByRole('button', { name: new RegExp(`^(Play|Play again) ${label}$`) });
+  await play.waitFor({ timeout: 30_000 });
+  await page.waitForFunction(() => document.querySelector('.player-loading')?.hidden !== false
+    || !document.querySelector('.player-loading')?.offsetParent, null, { timeout: 60_000 }).catch(() => {});
+  await play.click();
+  await page.getByRole('button', { name: new RegExp(`^Show ${label} \\(watched to the end\\)`) }).waitFor({ timeout: 60_000 });
+}
+
+/** A reward round (`rewarded`: the demo's stove round, then 5 reward queries and a comparison of
+ *  two behaviours in each of two contexts) in the browser, on `screen`: the reward queries with
+ *  their context named, the break, then each comparison: both behaviours' frames loaded and
+ *  played to the end before the answers open, paused, scrubbed and orbited (the live view of
+ *  that frame), a choice and both ratings; what was stored is what the page said. */
+async function rewardRound(browser, screen) {
+  log(`reward round on ${screen.name}`);
+  const context = await browser.newContext({
+    viewport: { width: screen.width, height: screen.height }, deviceScaleFactor: screen.dpr,
+    isMobile: Boolean(screen.touch), hasTouch: Boolean(screen.touch),
+  });
+  const page = await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(`page error: ${e.message}`));
+  const id = `e2e-reward-${screen.name}-${started}`;
+  await page.goto(`${URL_}/join/rewarded?PROLIFIC_PID=${id}`);
+  await consentAndInstructions(page);
+  await toRewardQueryByApi(await sessionToken(page, 'rewarded'));
+  await page.reload();
+  await stepIs(page, 'reward_query');
+  const news = await page.locator('#reward-news').textContent({ timeout: WAIT });
+  check(/overall/.test(news) && news.includes('distance to the stove'), `the first reward query says what is new: ${news}`);
+  const where = await page.locator('#reward-context').textContent();
+  check(where.startsWith('In both states:'), `a reward query names its context: ${where}`);
+  await shot(page, `09b-reward-query-${screen.name}`);
+  await audit(page, `reward query (${screen.name})`);
+  for (let i = 0; i < 5; i++) {
+    await page.waitForFunction((n) => document.body.dataset.step === 'reward_query' && document.querySelector('main h1')?.textContent.startsWith(`Overall preference ${n} of`), i + 1, { timeout: WAIT });
+    await answerInBrowser(page, i % 2 ? 'state1' : 'state2');
+  }
+  // the break, until the rewards are learned (the page moves on by itself)
+  await page.waitForFunction(() => document.body.dataset.step === 'behaviour', null, { timeout: 60_000 });
+  const answersOpen = () => page.locator('#behaviour-save').isEnabled();
+  check(!(await answersOpen()), 'the answers wait until both behaviours were watched');
+  await watchToTheEnd(page, 'Behaviour 1');
+  check(!(await answersOpen()), 'one behaviour watched is not both');
+  await watchToTheEnd(page, 'Behaviour 2');
+  check(await answersOpen(), 'both watched: the answers open');
+  // scrub back, then orbit while paused: the live view of that frame at the new camera
+  const scrub = page.locator('#behaviour-scrub');
+  await scrub.fill('10');
+  const picture = page.locator('.player-frame');
+  const box = await picture.boundingBox();
+  if (!screen.touch) {
+    await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+    await page.mouse.down();
+    await page.mouse.move(box.x + box.width / 2 + 80, box.y + box.height / 2, { steps: 5 });
+    await page.mouse.up();
+    await page.waitForFunction(() => document.querySelector('.player-frame')?.dataset.live === 'true', null, { timeout: WAIT });
+  }
+  await shot(page, `09c-behaviour-${screen.name}`);
+  await audit(page, `behaviour comparison (${screen.name})`);
+  // Behaviour 2 chosen, rated 3 and 6
+  await page.locator('label[for="choice-state2"]').click();
+  await page.locator('#fs-0 input[value="3"]').check({ force: true });
+  await page.locator('#fs-1 input[value="6"]').check({ force: true });
+  await page.locator('#behaviour-save').click();
+  await page.waitForFunction(() => document.body.dataset.step === 'behaviour' && document.querySelector('#behaviour-save')?.disabled, null, { timeout: WAIT });
+  // the second context: watched, equal, rated 4 and 4
+  await watchToTheEnd(page, 'Behaviour 1');
+  await watchToTheEnd(page, 'Behaviour 2');
+  await page.locator('label[for="choice-equal"]').click();
+  await page.locator('#fs-0 input[value="4"]').check({ force: true });
+  await page.locator('#fs-1 input[value="4"]').check({ force: true });
+  await page.locator('#behaviour-save').click();
+  await stepIs(page, 'done');
+  // what was stored is what the page said, by reward (the console's route)
+  const auth = { Authorization: `Bearer ${RESEARCHER}` };
+  const list = await (await fetch(`${URL_}/api/researcher/studies/rewarded/participants`, { headers: auth })).json();
+  const me = list.participants.find((p) => p.external_id === id);
+  check(me, `the reward participant is listed: ${id}`);
+  const rewards = await (await fetch(`${URL_}/api/researcher/studies/rewarded/participants/${me.number}/rewards`, { headers: auth })).json();
+  const [first, second] = rewards.rounds[0].contexts.map((c) => c.choice);
+  check(first && second, `both comparisons stored: ${JSON.stringify(rewards.rounds[0].contexts)}`);
+  const second_shown = first.shown_first === 'calibrated' ? 'comparison' : 'calibrated';
+  check(first.preferred === second_shown, `Behaviour 2 is the reward shown second: ${JSON.stringify(first)}`);
+  const [r1, r2] = first.shown_first === 'calibrated' ? [first.calibrated_rating, first.comparison_rating] : [first.comparison_rating, first.calibrated_rating];
+  check(r1 === 3 && r2 === 6, `the ratings by position: ${JSON.stringify(first)}`);
+  check(second.preferred === 'equal' && second.calibrated_rating === 4, `the second comparison: ${JSON.stringify(second)}`);
+  check(errors.length === 0, `the reward round had errors:\n  ${errors.join('\n  ')}`);
+  await context.close();
+}
+
 const browser = await chromium.launch({
   executablePath: CHROMIUM,
   args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
@@ -1385,6 +1502,8 @@ try {
   await labComputer(browser);
   await checks(browser);
   await crowdConsole(browser);
+  await rewardRound(browser, SCREENS[0]);
+  await rewardRound(browser, SCREENS.find((s) => s.name.startsWith('phone-portrait')));
   await timeOutEnds(timed);
   await researcher(browser, notes);
   for (const screen of SCREENS) await screenWalk(browser, screen);

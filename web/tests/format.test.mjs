@@ -94,3 +94,52 @@ test('an ANOVA is reported in full, or not at all without one', () => {
   assert.equal(anovaText({ ...a, p: 0.00001, df_error: 17.5 }), 'F(2, 17.5) = 4.50, p < .001, partial η² = 0.33');
   assert.equal(anovaText(null), null);
 });
+
+test("a reward round's context is said in words, and by its numbers", async () => {
+  const { contextWords, contextNumbers, contextBand } = await import('../format.js');
+  const stove = [{ element: 'heat', value: 0 }, { element: 'sharpness', value: 1 }];
+  assert.equal(contextWords(stove), 'The stove is off; the utensil is very sharp.');
+  assert.equal(contextNumbers(stove), 'stove heat 0.00 · utensil sharpness 1.00');
+  assert.equal(contextWords([{ element: 'heat', value: 1 }, { element: 'fullness', value: 0 }]), 'The stove is at full heat; the cup is empty.');
+  assert.equal(contextWords([{ element: 'heat', value: 3 / 7 }, { element: 'weight', value: 13 / 15 }]), 'The stove is on medium heat; the block is heavy.');
+  // the discrete values of an element fall in its bands in order: both ends exactly, the rest between
+  assert.deepEqual([0, 1 / 3, 2 / 3, 1].map(contextBand), [0, 1, 3, 4], 'sharpness: blunt, slightly sharp, sharp, very sharp');
+  assert.deepEqual([0, 1, 2, 3, 4, 5, 6, 7].map((k) => contextBand(k / 7)), [0, 1, 1, 2, 2, 3, 3, 4]);
+  assert.equal(contextWords([{ element: 'room_light', value: 0.5 }]), 'Room light 0.50.', 'an element without words: its name and value');
+  assert.equal(contextWords([]), '');
+});
+
+test("a reward round's steps are named in the top bar and the console", async () => {
+  const { roundTopic, describeRewardState } = await import('../format.js');
+  assert.equal(roundTopic({ id: 'stove', number: 1, of: 3, environment: 'utensil', feature: 'stove', feature_name: 'distance to the stove', context: 'heat', context_values: [], varying: [] }), 'distance to the stove');
+  assert.equal(roundTopic({ id: 'overall', environment: 'utensil', taught: ['distance to the stove'], features: ['stove'], number: 3, of: 3 }), 'what you want overall');
+  assert.equal(fmtStep({ kind: 'reward_query', round: 'overall', index: 0 }), 'Reward query 1 (overall)');
+  assert.equal(fmtStep({ kind: 'reward_break', round: 'overall' }), 'Break (reward learning) (overall)');
+  assert.equal(fmtStep({ kind: 'behaviour', round: 'overall', index: 1 }), 'Behaviour comparison, context 2 (overall)');
+  const q = { index: 0, total: 10, environment: 'utensil', context_values: [{ element: 'heat', value: 0 }, { element: 'sharpness', value: 1 }] };
+  assert.equal(describeRewardState(q, 2), 'State 2 of overall preference 1 of 10: the robot in the utensil scene. The stove is off; the utensil is very sharp.');
+  assert.equal(describeRewardState({ index: 3, total: 5 }, 1), 'State 1 of overall preference 4 of 5: the robot.');
+});
+
+test('the first reward query says what is new, naming what the participant taught', async () => {
+  const { rewardNews } = await import('../format.js');
+  assert.equal(rewardNews(['distance to the stove', 'distance to the person']),
+    'Now the robot learns what you want overall: pick the state you prefer, all things considered. It builds on what you taught it in the earlier rounds (distance to the stove, distance to the person).');
+  assert.equal(rewardNews([]), 'Now the robot learns what you want overall: pick the state you prefer, all things considered.');
+});
+
+test('a comparison is answered once both behaviours were watched to the end, or when their pictures cannot be had', async () => {
+  const { behaviourHint } = await import('../format.js');
+  const labels = ['Behaviour 1', 'Behaviour 2'];
+  const base = { labels, gating: true, touch: false };
+  assert.deepEqual(behaviourHint({ ...base, watched: [false, false], ready: [false, false] }),
+    { open: false, hint: 'Loading Behaviour 1… Watch both behaviours to the end, then answer.' });
+  assert.deepEqual(behaviourHint({ ...base, watched: [false, false], ready: [true, false] }),
+    { open: false, hint: 'Watch both behaviours to the end first: press 1 to show Behaviour 1, then Space to play.' });
+  assert.deepEqual(behaviourHint({ ...base, watched: [true, false], ready: [true, true], touch: true }),
+    { open: false, hint: 'Watch both behaviours to the end first: tap Show Behaviour 2, then Play.' });
+  assert.equal(behaviourHint({ ...base, watched: [true, true], ready: [true, true] }).open, true);
+  assert.deepEqual(behaviourHint({ ...base, watched: [false, false], ready: [false, false], gating: false }),
+    { open: true, hint: 'The pictures of the robot\'s motion are not available, but you can still answer.' });
+  assert.deepEqual(behaviourHint({ ...base, watched: [true, true], ready: [true, true], busy: true }), { open: false, hint: 'Saving your answer…' });
+});

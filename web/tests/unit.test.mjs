@@ -220,3 +220,91 @@ test("the console's warm start shows short versions, how far each model moved, a
   assert.deepEqual(warmStartRows({ study: 'demo', priors: [], models: [] }), { priors: [], models: [] });
   assert.equal(NO_WARM_START, 'No round of this study starts from the crowd yet.');
 });
+
+test('a playing behaviour moves on a frame every 1/fps seconds and stops on its last frame, or loops', async () => {
+  const { frameAt } = await import('../player.js');
+  const how = { fps: 12, frames: 36 };
+  assert.equal(frameAt(0, how), 0);
+  assert.equal(frameAt(83, how), 0, 'just before the second frame');
+  assert.equal(frameAt(1000 / 12, how), 1, "a frame's exact start is that frame, not the last");
+  assert.equal(frameAt(1000, how), 12);
+  assert.equal(frameAt(2999, how), 35);
+  assert.equal(frameAt(60_000, how), 35, 'it stays on the last frame');
+  assert.equal(frameAt(-5, how), 0, 'a clock that went back shows the first frame');
+  assert.equal(frameAt(500, { ...how, from: 30 }), 35, 'from a paused frame: on from there, to the end');
+  assert.equal(frameAt(250, { ...how, from: 10 }), 13);
+  assert.equal(frameAt(3000, { ...how, loop: true }), 0, 'looping: the first frame again after the last');
+  assert.equal(frameAt(3500, { ...how, loop: true }), 6);
+  assert.equal(frameAt(1000, { ...how, from: 30, loop: true }), 6);
+  assert.equal(frameAt(1000, { fps: 12, frames: 0 }), 0);
+});
+
+test('the frames are loaded one at a time, the behaviour on show first, then the others in order', async () => {
+  const { nextToLoad, loadingText, frameText } = await import('../player.js');
+  // the requests a loader makes: what nextToLoad says, one after the other
+  const order = (frames, shownAt) => {
+    const loaded = [Array(frames).fill(false), Array(frames).fill(false)];
+    const asked = [];
+    for (let n = 0, next; (next = nextToLoad(loaded, shownAt(n))); n++) {
+      asked.push(next.join(':'));
+      loaded[next[0]][next[1]] = true;
+    }
+    return asked;
+  };
+  assert.deepEqual(order(3, () => 0), ['0:0', '0:1', '0:2', '1:0', '1:1', '1:2']);
+  assert.deepEqual(order(3, () => 1), ['1:0', '1:1', '1:2', '0:0', '0:1', '0:2'], 'Behaviour 2 on show: its frames first');
+  // the participant shows Behaviour 2 after two frames of Behaviour 1 loaded: it goes next
+  assert.deepEqual(order(3, (n) => (n < 2 ? 0 : 1)), ['0:0', '0:1', '1:0', '1:1', '1:2', '0:2']);
+  assert.equal(nextToLoad([[true], [true]], 0), null, 'all loaded: nothing more to ask');
+  assert.deepEqual(nextToLoad([[true, false], [false]], 5), [0, 1], 'a behaviour that is not there counts as none');
+  assert.equal(loadingText(12, 72), 'Loading the robot\'s motion… 12 of 72 frames');
+  assert.equal(loadingText(72, 72), 'The robot\'s motion is loaded.');
+  assert.equal(frameText(0, 36, 12), 'Frame 1 of 36 · 0.0 of 3.0 s');
+  assert.equal(frameText(35, 36, 12), 'Frame 36 of 36 · 2.9 of 3.0 s');
+});
+
+test("a behaviour comparison is completed with the behaviour chosen and each one's rating, in the order shown", async () => {
+  const { behaviourCompletion } = await import('../answers.js');
+  assert.deepEqual(behaviourCompletion('state1', [6, 3]), { kind: 'behaviour', answer: 'state1', values: [6, 3] });
+  assert.deepEqual(behaviourCompletion('equal', [4, 4]), { kind: 'behaviour', answer: 'equal', values: [4, 4] });
+  assert.deepEqual(behaviourCompletion('state2', [2, 7, 5]), { kind: 'behaviour', answer: 'state2', values: [2, 7] }, 'two ratings, never more');
+});
+
+test("the console shows a reward round's weights, behaviours and the participant's choices", async () => {
+  const { rewardRows, rewardsSettled, comparisonLabel, readsText, choiceCells } = await import('../console/rewards.js');
+  const context = (heat, choice) => ({
+    context_values: [{ element: 'heat', value: heat }, { element: 'sharpness', value: 1 }],
+    calibrated: { chosen: 12, learned_return: 0.8412, of: 100 }, comparison: { chosen: 40, learned_return: 0.5, of: 100 }, choice,
+  });
+  const round = {
+    round: 'overall', environment: 'utensil', features: ['stove', 'human', 'point'], answered: 10, queries: 10, job: 'done', error: null,
+    calibrated: { weights: [0.5, -0.25, 0.125], reads: [{ feature: 'stove', round: 'stove', n_answers: 25 }, { feature: 'human', round: 'human', n_answers: null }], pairs: 9 },
+    comparison: { weights: [0.3, 0.3, 0.4], reads: [], pairs: 9 },
+    comparison_kind: 'base',
+    contexts: [
+      context(0, { shown_first: 'comparison', preferred: 'calibrated', calibrated_rating: 6, comparison_rating: 3 }),
+      context(1, null),
+    ],
+    frames: 36, frames_per_second: 12,
+  };
+  const rows = rewardRows(round);
+  assert.equal(rows.status, '10 of 10 reward queries answered · job done');
+  assert.deepEqual(rows.weights[0], { feature: 'distance to the stove', calibrated: '0.500', comparison: '0.300' });
+  assert.equal(rows.weights[1].calibrated, '-0.250');
+  assert.equal(rows.contexts[0].words, 'The stove is off; the utensil is very sharp.');
+  assert.equal(rows.contexts[0].calibrated, '12 of 100 (return 0.84)');
+  assert.deepEqual([rows.contexts[0].shownFirst, rows.contexts[0].preferred, rows.contexts[0].calibratedRating, rows.contexts[0].comparisonRating],
+    ['comparison', 'calibrated (Behaviour 2)', '6', '3'], 'the calibrated reward was shown second: the participant preferred Behaviour 2');
+  assert.equal(rows.contexts[1].preferred, '—', 'not compared yet');
+  assert.equal(rows.contexts[1].learned, true);
+  assert.equal(choiceCells({ shown_first: 'calibrated', preferred: 'equal', calibrated_rating: 4, comparison_rating: 4 }).preferred, 'equal');
+  assert.equal(readsText(round.calibrated), 'distance to the stove: stove after 25 answers; distance to the person: base feature (no model)');
+  assert.equal(comparisonLabel('base'), 'Comparison (base features)');
+  assert.equal(comparisonLabel('models_after_5'), 'Comparison (models after 5 answers)');
+  const before = rewardRows({ ...round, job: null, answered: 3, calibrated: null, comparison: null, contexts: [{ ...context(0, null), calibrated: null, comparison: null }] });
+  assert.equal(before.status, '3 of 10 reward queries answered · no job yet');
+  assert.deepEqual([before.weights[0].calibrated, before.contexts[0].calibrated, before.contexts[0].learned], ['—', '—', false]);
+  assert.equal(rewardsSettled({ study: 's', participant: 1, rounds: [round] }), false, 'a comparison is still to come: read again');
+  assert.equal(rewardsSettled({ study: 's', participant: 1, rounds: [{ ...round, contexts: [round.contexts[0]] }] }), true);
+  assert.equal(rewardsSettled({ study: 's', participant: 1, rounds: [] }), true, 'a study without reward rounds: read once');
+});

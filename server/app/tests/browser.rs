@@ -92,6 +92,17 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     // checks), some stop mid-study; and two pilots.
     let crowd = checked.replacen("slug = \"checked\"", "slug = \"crowd\"", 1);
     std::fs::write(studies.join("crowd.toml"), format!("{crowd}\n[attention]\nend_after_failures = 2\n")).unwrap();
+    // The demo followed by a reward round (`rewarded`): 5 reward queries, two comparisons.
+    let at = demo.find("[counterbalance]").unwrap();
+    let rewarded = format!(
+        "{}[[rounds]]\nkind = \"reward\"\nid = \"reward\"\nenvironment = \"utensil\"\nfeatures_from = [\"stove\"]\n\
+         base_features = [\"human\", \"point\"]\nqueries = 5\n\
+         inspection_contexts = [{{ heat = 0.0, sharpness = 1.0 }}, {{ heat = 1.0, sharpness = 0.0 }}]\n\n{}",
+        &demo[..at],
+        &demo[at..]
+    )
+    .replacen("slug = \"demo\"", "slug = \"rewarded\"", 1);
+    std::fs::write(studies.join("rewarded.toml"), rewarded).unwrap();
     let server = serve_studies(&db, &studies, &[]);
     let simulated = Instant::now();
     for (n, seed, extra) in [

@@ -112,7 +112,13 @@ fn study_check_validates_the_shipped_protocols_and_names_a_bad_key() {
     let text = String::from_utf8_lossy(&ok.stdout);
     assert!(text.contains("hri26") && text.contains("demo"));
     assert!(text.contains("In which state is the distance to the person better respected?"));
-    assert_eq!(text.matches("participant ").count(), 36, "12 participants for each of the three studies");
+    assert_eq!(text.matches("participant ").count(), 48, "12 participants for each of the four studies");
+    // a reward round is described: what it reads, what it asks, where its behaviours are compared
+    assert!(
+        text.contains("reward round reward: utensil, 20 reward queries over human (round human), stove (round stove) and base point; compared with a reward over base features"),
+        "{text}"
+    );
+    assert!(text.contains("behaviours compared at: heat 0.000 sharpness 1.000; heat 1.000 sharpness 0.000"), "{text}");
 
     let scratch = temp_dir("protocol");
     let dir = scratch.path();

@@ -1265,8 +1265,9 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct StepQuery {
-    /// During a break, wait up to this long (ms, at most 30 s) for a model to finish before
-    /// answering, so that a client learns of progress without polling.
+    /// During a break (a feature round's or a reward round's), wait up to this long (ms, at most
+    /// 30 s) for a job to finish before answering, so that a client learns of progress without
+    /// polling.
     #[param(minimum = 0, maximum = 30_000)]
     pub wait_ms: Option<u64>,
 }
@@ -1292,7 +1293,8 @@ async fn step(
         // Subscribe before looking, so a model finished in between still wakes us.
         let notified = app.jobs_done.notified();
         let step = step_view(&app, &s).await?;
-        if !matches!(step.screen, StepScreen::Break { .. }) || tokio::time::Instant::now() >= deadline {
+        let waiting = matches!(step.screen, StepScreen::Break { .. } | StepScreen::RewardBreak { .. });
+        if !waiting || tokio::time::Instant::now() >= deadline {
             return Ok(Json(CurrentStep { step }));
         }
         tokio::select! {

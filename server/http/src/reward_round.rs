@@ -300,8 +300,8 @@ pub struct ContextView {
 pub struct BehaviourView {
     /// The trajectory's index in the set.
     pub chosen: usize,
-    /// Its learned return (the highest of the set's).
-    pub learned_return: f64,
+    /// Its learned return (the highest of the set's); none for an empty set.
+    pub learned_return: Option<f64>,
     /// Trajectories in the set.
     pub of: usize,
 }
@@ -357,7 +357,7 @@ pub async fn participant_rewards(
         };
         let behaviour = |t: &attune_learn::reward_round::InducedTrajectory| BehaviourView {
             chosen: t.chosen,
-            learned_return: t.returns.get(t.chosen).copied().unwrap_or(f64::NAN),
+            learned_return: t.returns.get(t.chosen).copied(),
             of: t.returns.len(),
         };
         let contexts = r

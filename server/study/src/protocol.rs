@@ -771,8 +771,13 @@ mod tests {
     fn the_shipped_protocols_load() {
         let all = Protocol::load_dir(&studies()).unwrap();
         let slugs: Vec<&str> = all.iter().map(|p| p.slug.as_str()).collect();
-        assert_eq!(slugs, vec!["demo", "hri26-active", "hri26"]);
-        let hri = &all[2];
+        assert_eq!(slugs, vec!["demo", "hri26-active", "hri26-reward", "hri26"]);
+        let hri = &all[3];
+        // the reward study is the paper's study, round for round, and then its reward round
+        let reward = &all[2];
+        assert_eq!(reward.rounds, hri.rounds);
+        assert_eq!((hri.reward_rounds.len(), reward.reward_rounds.len()), (0, 1));
+        assert_eq!(reward.reward_rounds[0].queries, 20);
         assert_eq!(hri.rounds.len(), 3);
         let fam = &hri.rounds[0];
         assert_eq!(

@@ -40,6 +40,9 @@ pub enum BenchCommand {
     /// features and over the base features, one context's trajectory set and its induced
     /// trajectory.
     Reward(super::bench_reward::BenchRewardArgs),
+    /// A reward round's animations: N participants loading both behaviours of a comparison at
+    /// once, with nothing drawn ahead and with the frames drawn in the break.
+    Playback(super::bench_playback::BenchPlaybackArgs),
 }
 
 /// Arguments of `attune bench screens`.
@@ -157,6 +160,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Launch(a) => super::bench_launch::run(a),
         BenchCommand::Prior(a) => super::bench_prior::run(a),
         BenchCommand::Reward(a) => super::bench_reward::run(a),
+        BenchCommand::Playback(a) => super::bench_playback::run(a),
         BenchCommand::Render(a) => render(a),
         BenchCommand::Stream(a) => super::bench_stream::run(a),
         BenchCommand::Connections(a) => super::bench_stream::connections(a),

@@ -6,6 +6,7 @@ pub mod bench_calibrated;
 pub mod bench_choice;
 pub mod bench_console;
 pub mod bench_launch;
+pub mod bench_playback;
 pub mod bench_prior;
 pub mod bench_reward;
 pub mod bench_stream;
