@@ -111,6 +111,11 @@ struct Turns {
     in_hand: Option<String>,
     /// Frames to draw ahead, oldest first, each into the frame cache under its key.
     ahead: std::collections::VecDeque<(FrameKey, RenderJob)>,
+    /// Reward rounds' behaviour frames to draw ahead, queued in participants' breaks: a lane of
+    /// its own, drawn after the views' lane (a participant answering now asks sooner than one in
+    /// a break), and bounded on its own, so a launch's breaks neither crowd out the queries'
+    /// frames ahead nor are dropped by them.
+    behaviours: std::collections::VecDeque<(FrameKey, RenderJob)>,
     stopped: bool,
 }
 
@@ -153,15 +158,34 @@ impl FairQueue {
     /// the least likely still to be asked for), and a key already waiting is not queued twice.
     /// False when it was not queued.
     fn push_ahead(&self, key: FrameKey, job: RenderJob, bound: usize) -> bool {
+        self.push_to(key, job, bound, |t| &mut t.ahead)
+    }
+
+    /// As [`FairQueue::push_ahead`], into the lane of behaviour frames.
+    fn push_behaviour(&self, key: FrameKey, job: RenderJob, bound: usize) -> bool {
+        self.push_to(key, job, bound, |t| &mut t.behaviours)
+    }
+
+    fn push_to(
+        &self,
+        key: FrameKey,
+        job: RenderJob,
+        bound: usize,
+        lane: impl Fn(&mut Turns) -> &mut std::collections::VecDeque<(FrameKey, RenderJob)>,
+    ) -> bool {
         let Ok(mut t) = self.state.lock() else { return false };
-        if t.stopped || bound == 0 || t.ahead.iter().any(|(k, _)| *k == key) {
+        if t.stopped || bound == 0 {
             return false;
         }
-        while t.ahead.len() >= bound {
-            t.ahead.pop_front();
+        let lane = lane(&mut t);
+        if lane.iter().any(|(k, _)| *k == key) {
+            return false;
+        }
+        while lane.len() >= bound {
+            lane.pop_front();
             self.load.ahead_dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         }
-        t.ahead.push_back((key, job));
+        lane.push_back((key, job));
         self.ready.notify_one();
         true
     }
@@ -172,7 +196,7 @@ impl FairQueue {
         let (backlog, ahead_waiting) = self
             .state
             .lock()
-            .map(|t| (t.waiting.values().map(|q| q.len() as u64).sum(), t.ahead.len() as u64))
+            .map(|t| (t.waiting.values().map(|q| q.len() as u64).sum(), (t.ahead.len() + t.behaviours.len()) as u64))
             .unwrap_or_default();
         RenderLoad {
             rendering: true,
@@ -195,7 +219,7 @@ impl FairQueue {
                 return None;
             }
             if t.waiting.is_empty()
-                && let Some((_, job)) = t.ahead.pop_front()
+                && let Some((_, job)) = t.ahead.pop_front().or_else(|| t.behaviours.pop_front())
             {
                 return Some(job);
             }
@@ -245,6 +269,7 @@ impl FairQueue {
             t.waiting.clear();
             t.order.clear();
             t.ahead.clear();
+            t.behaviours.clear();
         }
         self.ready.notify_all();
     }
@@ -501,6 +526,24 @@ impl Rendering {
         }
         let job = RenderJob { build, camera, size, format, reply: Reply::Ahead(cache.clone(), key) };
         queue.push_ahead(key, job, bound);
+    }
+
+    /// As [`Rendering::draw_ahead`], in the lane of reward rounds' behaviour frames (at most
+    /// `bound` of them wait).
+    pub fn draw_behaviour_ahead(
+        &self,
+        cache: &Arc<FrameCache>,
+        build: Build,
+        (camera, size, format): (Camera, (u32, u32), ImageFormat),
+        key: FrameKey,
+        bound: usize,
+    ) {
+        let Rendering::Ready { queue, .. } = self else { return };
+        if bound == 0 || cache.contains(&key) {
+            return;
+        }
+        let job = RenderJob { build, camera, size, format, reply: Reply::Ahead(cache.clone(), key) };
+        queue.push_behaviour(key, job, bound);
     }
 
     /// Stops the render thread and waits for it (call before the process exits): frames asked
@@ -1301,9 +1344,12 @@ pub const BEHAVIOUR_AHEAD: usize = 4;
 /// view): one size for every screen, so the frames drawn in the break are the ones asked for.
 pub const BEHAVIOUR_SIZE: (u32, u32) = (960, 540);
 
+/// Behaviour frames waiting to be drawn ahead at most: 20 participants' breaks of a round of
+/// 8 contexts (8 x 2 x 36 frames each); each waiting frame holds one state (a few hundred bytes).
+pub const BEHAVIOUR_LANE: usize = 20 * 8 * 2 * 36;
+
 /// Queues `frames` (states of one environment, in order) to be drawn ahead from the front camera
-/// at [`BEHAVIOUR_SIZE`] in JPEG, the lane's bound widened to hold them all beside the usual
-/// frames drawn ahead.
+/// at [`BEHAVIOUR_SIZE`] in JPEG, in the lane of behaviour frames.
 pub(crate) fn draw_behaviour_ahead(
     app: &AppState,
     env: attune_sim::Environment,
@@ -1311,11 +1357,11 @@ pub(crate) fn draw_behaviour_ahead(
     frames: &[attune_sim::SampledState],
 ) {
     let camera = CameraPreset::Front.camera();
-    let bound = app.limits.draw_ahead + frames.len();
     for &f in frames {
         let (build, content) = state_view(env, f, hidden);
         let key = content.view(&camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg);
-        app.rendering.draw_ahead(&app.frames, build, (camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg), key, bound);
+        let at = (camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg);
+        app.rendering.draw_behaviour_ahead(&app.frames, build, at, key, BEHAVIOUR_LANE);
     }
 }
 
@@ -1403,6 +1449,30 @@ mod tests {
         l.saw(2, orbit(20.0));
         l.saw(1, orbit(20.0));
         assert!(l.other_state_ahead(&orbit(33.0)));
+    }
+
+    #[test]
+    fn behaviour_frames_wait_in_a_lane_of_their_own_after_the_views_frames_ahead() {
+        let q = FairQueue::new(FrameLimits::SOFTWARE.pixel_budget);
+        let cache = Arc::new(FrameCache::new(1 << 20));
+        for w in 400..410 {
+            let (key, j) = ahead(w, &cache);
+            assert!(q.push_behaviour(key, j, 100));
+        }
+        // a launch's query frames ahead, in a lane bounded at 4, drop none of the behaviours'
+        for w in 500..510 {
+            let (key, j) = ahead(w, &cache);
+            q.push_ahead(key, j, 4);
+        }
+        let load = q.load();
+        assert_eq!((load.ahead_waiting, load.ahead_dropped), (14, 6));
+        // a viewer first, then the views' frames ahead, then the behaviours', oldest first
+        let (v, _rv) = job(640, ImageFormat::Jpeg);
+        q.push("alice", v).map_err(|_| ()).unwrap();
+        let order: Vec<u32> = (0..15).map(|_| q.pop().unwrap().size.0).collect();
+        let want: Vec<u32> = [640].into_iter().chain(506..510).chain(400..410).collect();
+        assert_eq!(order, want);
+        q.stop();
     }
 
     #[test]

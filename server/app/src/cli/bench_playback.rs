@@ -1,8 +1,9 @@
 //! `attune bench playback`: what a reward round's animations cost with N participants at once.
 //! A server on loopback (temporary SQLite, the renderer, the trainer) with the demo study
 //! followed by a reward round; N participants walk it over HTTP to their first behaviour
-//! comparison, then all load both behaviours' frames at once, as the page does: 960x540 JPEG
-//! from the front camera, one frame at a time per participant over their render stream.
+//! comparison (each answering at random, seeded, so that their rewards differ), then all load
+//! both behaviours' frames at once, as the page does: 960x540 JPEG from the front camera, one
+//! frame at a time per participant over their render stream.
 //!
 //! Run twice: with nothing drawn ahead (every frame drawn when asked), and with the frames drawn
 //! in the break (the server queues every behaviour frame when the participant's reward job is
@@ -132,10 +133,10 @@ async fn once(
     let http = reqwest::Client::new();
     let bar = super::progress_bar(participants, "participants walking to their comparison");
     let mut walks = Vec::new();
-    for _ in 0..participants {
+    for k in 0..participants {
         let (http, base, bar) = (http.clone(), base.clone(), bar.clone());
         walks.push(tokio::spawn(async move {
-            let t = to_behaviour(&http, &base).await;
+            let t = to_behaviour(&http, &base, k).await;
             bar.inc(1);
             t
         }));
@@ -179,8 +180,12 @@ async fn once(
     })
 }
 
-/// Joins the study and walks it (the shared walk, steady answers) to the first comparison.
-async fn to_behaviour(http: &reqwest::Client, base: &str) -> anyhow::Result<String> {
+/// Joins the study and walks it (the shared walk) to the first comparison, answering every query
+/// at random (seeded by `k`): participants who answer alike would learn the same rewards and
+/// share every frame, which people do not.
+async fn to_behaviour(http: &reqwest::Client, base: &str, k: u64) -> anyhow::Result<String> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(k);
     let joined: Joined =
         http.post(format!("{base}/api/studies/playback/join")).json(&json!({})).send().await?.json().await?;
     let token = joined.token;
@@ -202,7 +207,7 @@ async fn to_behaviour(http: &reqwest::Client, base: &str) -> anyhow::Result<Stri
             Move::Answer => {
                 let q: QueryView =
                     http.get(format!("{base}/api/session/query")).bearer_auth(&token).send().await?.json().await?;
-                let body = answer_body(&q, [Answer::State1, Answer::State2][q.index % 2], 1000);
+                let body = answer_body(&q, Answer::ALL[rng.random_range(0..3)], 1000);
                 http.post(format!("{base}/api/session/answer"))
                     .bearer_auth(&token)
                     .json(&body)
@@ -213,7 +218,7 @@ async fn to_behaviour(http: &reqwest::Client, base: &str) -> anyhow::Result<Stri
             Move::AnswerReward => {
                 let url = format!("{base}/api/session/reward-query");
                 let q: RewardQueryView = http.get(url).bearer_auth(&token).send().await?.json().await?;
-                let body = reward_answer_body(&q, [Answer::State2, Answer::State1][q.index % 2], 1000);
+                let body = reward_answer_body(&q, Answer::ALL[rng.random_range(0..3)], 1000);
                 http.post(format!("{base}/api/session/answer"))
                     .bearer_auth(&token)
                     .json(&body)

@@ -83,7 +83,8 @@ pub struct ServeArgs {
     #[arg(long, env = "ATTUNE_OVERLOAD_MIN_SCALE", default_value_t = 0.25, value_parser = parse_scale)]
     pub overload_min_scale: f64,
     /// Frames drawn ahead of a participant's asking (the other state at the camera in use, the
-    /// next query's first views) that may wait for idle render time; 0 draws nothing ahead.
+    /// next query's first views) that may wait for idle render time; 0 draws nothing ahead, not
+    /// even a reward round's behaviours in the break (whose frames wait in a lane of their own).
     #[arg(long, env = "ATTUNE_DRAW_AHEAD", default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=10_000))]
     pub draw_ahead: u64,
     /// Megabytes of drawn frames kept for every viewer (least recently used out first); 0 draws
