@@ -274,3 +274,27 @@ async fn table(app: &AppState, researcher: &str, name: &str) -> (Vec<String>, Ve
     let rows: Vec<Vec<String>> = r.records().map(|x| x.unwrap().iter().map(String::from).collect()).collect();
     (header, rows)
 }
+
+#[tokio::test]
+async fn a_comparison_over_earlier_models_reads_the_models_after_that_count() {
+    let dir = tempfile::Builder::new().prefix("attune-reward-models-").tempdir().expect("a scratch folder");
+    let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
+    let demo =
+        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
+            .unwrap();
+    let text = demo.replacen("slug = \"demo\"", "slug = \"reward\"", 1);
+    let at = text.find("[counterbalance]").unwrap();
+    let round = REWARD_ROUND.replace("queries = 5", "queries = 5\ncomparison = { models_after = 5 }");
+    let protocol = Protocol::parse("reward.toml", &format!("{}{round}\n{}", &text[..at], &text[at..])).unwrap();
+    let app = AppState::new(store, vec![protocol]).await.unwrap();
+    let _ = trainer::spawn(app.clone(), trainer::Training::with_workers(2));
+    let token = join_as(&app, "reward", json!({ "external_id": "R-4" })).await;
+    walk_to(&app, &token, "behaviour").await;
+    let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
+    let rewards: RoundRewards =
+        serde_json::from_str(&app.store.reward(p.id, "reward").await.unwrap().unwrap()).unwrap();
+    assert_eq!(rewards.comparison.basis, RewardBasis::Calibrated, "a reward over calibrated features too");
+    assert_eq!(rewards.calibrated_features[0].n_answers, Some(10), "the round's last model");
+    assert_eq!(rewards.comparison_features[0].n_answers, Some(5), "the model after 5 answers");
+    assert_eq!(rewards.calibrated.pairs, rewards.comparison.pairs, "from the same answers");
+}
