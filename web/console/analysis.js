@@ -1,13 +1,14 @@
 // @ts-check
 // The analysis panel: SUS, raw NASA-TLX, Likert items by model with repeated-measures ANOVA,
-// mean ranks, and the paper's feature x query count test, with or without flagged participants.
+// mean ranks, the paper's feature x query count test and each reward round's choices, with or
+// without flagged participants.
 
 import { h, messageOf } from '../page.js';
 import { ApiError } from '../api.js';
 import { anovaText, fmtMeanSd, modelLabel } from '../format.js';
 import { api, els, guarded, scrollBox, selected, studyPath } from '../researcher.js';
 /**
- * @import { Analysis, RoundAnalysis, RmAnova } from '../types.js'
+ * @import { Analysis, RewardRoundAnalysis, RoundAnalysis, RmAnova } from '../types.js'
  * @import { Child } from '../page.js'
  */
 
@@ -92,6 +93,25 @@ function twoWay(a) {
 }
 
 /** @type {boolean} */
+/**
+ * A reward round's choices: per context, who chose the calibrated reward's behaviour, the
+ * comparison's or neither, with the sign test; then over participants.
+ * @param {RewardRoundAnalysis} r @param {number} i
+ */
+function rewardRound(r, i) {
+  const p = (/** @type {number} */ v) => v.toFixed(4);
+  /** @type {[Child, ...(Child | [Child, string])[]][]} */
+  const rows = r.contexts.map((c, k) => [`context ${k + 1} (${c.context.map((v) => v.toFixed(2)).join(', ')})`,
+    String(c.compared), String(c.calibrated), String(c.comparison), String(c.equal), p(c.sign_test_p),
+    fmtMeanSd(c.calibrated_rating), fmtMeanSd(c.comparison_rating)]);
+  const o = r.overall;
+  rows.push(['participants (more contexts)', String(o.participants), String(o.more_calibrated), String(o.more_comparison), String(o.even), p(o.sign_test_p), '', '']);
+  return statTable(`analysis-reward-${i}`,
+    `Reward round ${r.round}: which behaviour participants chose, calibrated against ${r.comparison === 'base' ? 'base features' : r.comparison.replaceAll('_', ' ')} (exact two-sided sign test, ties left out)`,
+    [['where'], ['compared'], ['calibrated'], ['comparison'], ['equal'], ['sign test p'], ['rating, calibrated'], ['rating, comparison']],
+    rows);
+}
+
 let withoutFlagged = false;
 
 /** @param {string} slug */
@@ -114,6 +134,7 @@ export async function loadAnalysis(slug) {
       toggle,
       ...a.rounds.map(analysisRound),
       twoWay(a),
+      ...(a.reward_rounds ?? []).map(rewardRound),
       h('p', { class: 'hint', id: 'analysis-notes' }, h('b', {}, 'Notes: '), a.notes ?? ''));
   } catch (e) {
     if (slug !== selected || !els.analysis.isConnected) return;

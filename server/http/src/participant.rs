@@ -1608,27 +1608,40 @@ async fn answer(
     if !already && current != (Step::Query { round, index: a.index }) {
         return Err(AppError::Conflict(format!("query {} of round `{}` is not the current query", a.index, r.id)));
     }
-    let served = app.store.mark_served(s.participant.id, &r.id, a.index as i64, now_ms()).await?;
+    // The round's last answer queues its training jobs in the same transaction (a warm-started
+    // participant's round may be shorter, with fewer models).
+    let done = r.as_done(progress.rounds[round].warm);
+    let jobs: Vec<i64> =
+        if a.index + 1 == done.asked() { done.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
+    store_answer(&app, &s, &r.id, &a, events, &jobs).await
+}
+
+/// Stores answer `a` to query `a.index` of round `round` with its response time from the query's
+/// first serving, and queues `jobs` (answer counts to train at) in the same transaction; stored
+/// (and synced) before the acknowledgement, and a repeat returns the first record.
+async fn store_answer(
+    app: &AppState,
+    s: &Session,
+    round: &RoundId,
+    a: &AnswerBody,
+    events: String,
+    jobs: &[i64],
+) -> Result<Json<AnswerAck>, AppError> {
+    let served = app.store.mark_served(s.participant.id, round, a.index as i64, now_ms()).await?;
     let record = NewAnswer {
         participant: s.participant.id,
-        round: r.id.to_string(),
+        round: round.to_string(),
         query_index: a.index as i64,
         answer: a.answer,
         server_ms: (now_ms() - served).max(0),
         client_ms: a.client_ms,
         events,
     };
-    // The round's last answer queues its training jobs in the same transaction (a warm-started
-    // participant's round may be shorter, with fewer models).
-    let done = r.as_done(progress.rounds[round].warm);
-    let jobs: Vec<i64> =
-        if a.index + 1 == done.asked() { done.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
-    // Stored (and synced) before the acknowledgement; a repeat returns the first record.
-    let ack = app.store.record_answer(&record, &jobs).await?;
+    let ack = app.store.record_answer(&record, jobs).await?;
     if !jobs.is_empty() {
         app.jobs_queued.notify_waiters();
     }
-    Ok(Json(AnswerAck { acknowledged: true, answer: ack, step: step_view(&app, &s).await? }))
+    Ok(Json(AnswerAck { acknowledged: true, answer: ack, step: step_view(app, s).await? }))
 }
 
 /// Stores the answer to query `a.index` of reward round `k`; its last answer queues the round's
@@ -1651,23 +1664,9 @@ async fn answer_reward(
     if !already && current != (Step::RewardQuery { round: k, index: a.index }) {
         return Err(AppError::Conflict(format!("query {} of round `{}` is not the current query", a.index, r.id)));
     }
-    let served = app.store.mark_served(s.participant.id, &r.id, a.index as i64, now_ms()).await?;
-    let record = NewAnswer {
-        participant: s.participant.id,
-        round: r.id.to_string(),
-        query_index: a.index as i64,
-        answer: a.answer,
-        server_ms: (now_ms() - served).max(0),
-        client_ms: a.client_ms,
-        events,
-    };
     // One job learns both rewards, from every answer of the round.
     let jobs: Vec<i64> = if a.index + 1 == r.queries { vec![r.queries as i64] } else { Vec::new() };
-    let ack = app.store.record_answer(&record, &jobs).await?;
-    if !jobs.is_empty() {
-        app.jobs_queued.notify_waiters();
-    }
-    Ok(Json(AnswerAck { acknowledged: true, answer: ack, step: step_view(app, s).await? }))
+    store_answer(app, s, &r.id, &a, events, &jobs).await
 }
 
 /// Body of a step completion.

@@ -379,6 +379,15 @@ pub enum Rendering {
     Unavailable(String),
 }
 
+/// Which lane of frames drawn ahead a frame waits in.
+#[derive(Clone, Copy)]
+enum Lane {
+    /// Views a participant is likely to ask for next (the other state, the next query).
+    Views,
+    /// A reward round's behaviour frames, queued in the break.
+    Behaviours,
+}
+
 /// One frame to draw: the frame is built on the render thread too (evaluating a model on a few
 /// thousand states is CPU work that does not belong on the async executor).
 pub struct RenderJob {
@@ -520,12 +529,7 @@ impl Rendering {
         key: FrameKey,
         bound: usize,
     ) {
-        let Rendering::Ready { queue, .. } = self else { return };
-        if bound == 0 || cache.contains(&key) {
-            return;
-        }
-        let job = RenderJob { build, camera, size, format, reply: Reply::Ahead(cache.clone(), key) };
-        queue.push_ahead(key, job, bound);
+        self.queue_ahead(Lane::Views, cache, build, (camera, size, format), key, bound);
     }
 
     /// As [`Rendering::draw_ahead`], in the lane of reward rounds' behaviour frames (at most
@@ -538,12 +542,27 @@ impl Rendering {
         key: FrameKey,
         bound: usize,
     ) {
+        self.queue_ahead(Lane::Behaviours, cache, build, (camera, size, format), key, bound);
+    }
+
+    fn queue_ahead(
+        &self,
+        lane: Lane,
+        cache: &Arc<FrameCache>,
+        build: Build,
+        (camera, size, format): (Camera, (u32, u32), ImageFormat),
+        key: FrameKey,
+        bound: usize,
+    ) {
         let Rendering::Ready { queue, .. } = self else { return };
         if bound == 0 || cache.contains(&key) {
             return;
         }
         let job = RenderJob { build, camera, size, format, reply: Reply::Ahead(cache.clone(), key) };
-        queue.push_behaviour(key, job, bound);
+        match lane {
+            Lane::Views => queue.push_ahead(key, job, bound),
+            Lane::Behaviours => queue.push_behaviour(key, job, bound),
+        };
     }
 
     /// Stops the render thread and waits for it (call before the process exits): frames asked

@@ -23,6 +23,11 @@ inspection_contexts = [{ heat = 0.0, sharpness = 1.0 }, { heat = 1.0, sharpness 
 "#;
 
 async fn reward_state() -> (AppState, tempfile::TempDir) {
+    reward_state_with(REWARD_ROUND, trainer::Training::with_workers(2)).await
+}
+
+/// The demo study as `reward` with `round` after its stove round, trained by `training`.
+async fn reward_state_with(round: &str, training: trainer::Training) -> (AppState, tempfile::TempDir) {
     let dir = tempfile::Builder::new().prefix("attune-reward-").tempdir().expect("a scratch folder");
     let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
     let demo =
@@ -31,10 +36,10 @@ async fn reward_state() -> (AppState, tempfile::TempDir) {
     let text = demo.replacen("slug = \"demo\"", "slug = \"reward\"", 1);
     // The reward round after the stove round, before the counterbalancing table.
     let at = text.find("[counterbalance]").unwrap();
-    let text = format!("{}{REWARD_ROUND}\n{}", &text[..at], &text[at..]);
+    let text = format!("{}{round}\n{}", &text[..at], &text[at..]);
     let protocol = Protocol::parse("reward.toml", &text).unwrap();
     let state = AppState::new(store, vec![protocol]).await.unwrap();
-    let _ = trainer::spawn(state.clone(), trainer::Training::with_workers(2));
+    let _ = trainer::spawn(state.clone(), training);
     (state, dir)
 }
 
@@ -237,15 +242,6 @@ async fn researchers_see_and_export_it(app: &AppState, number: i64, rewards: &Ro
 
 #[tokio::test]
 async fn a_reward_job_that_fails_for_good_skips_the_comparisons() {
-    let dir = tempfile::Builder::new().prefix("attune-reward-fail-").tempdir().expect("a scratch folder");
-    let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
-    let demo =
-        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
-            .unwrap();
-    let text = demo.replacen("slug = \"demo\"", "slug = \"reward\"", 1);
-    let at = text.find("[counterbalance]").unwrap();
-    let protocol = Protocol::parse("reward.toml", &format!("{}{REWARD_ROUND}\n{}", &text[..at], &text[at..])).unwrap();
-    let app = AppState::new(store, vec![protocol]).await.unwrap();
     // Every job fails every try, quickly: the feature models are skipped, then the reward job.
     let training = trainer::Training {
         tries: 1,
@@ -253,7 +249,7 @@ async fn a_reward_job_that_fails_for_good_skips_the_comparisons() {
         injected_failures: 5,
         ..trainer::Training::with_workers(1)
     };
-    let _ = trainer::spawn(app.clone(), training);
+    let (app, _dir) = reward_state_with(REWARD_ROUND, training).await;
     let token = join_as(&app, "reward", json!({ "external_id": "R-2" })).await;
     let last = walk_to(&app, &token, "done").await;
     assert_eq!(last["outcome"], "completed");
@@ -277,17 +273,8 @@ async fn table(app: &AppState, researcher: &str, name: &str) -> (Vec<String>, Ve
 
 #[tokio::test]
 async fn a_comparison_over_earlier_models_reads_the_models_after_that_count() {
-    let dir = tempfile::Builder::new().prefix("attune-reward-models-").tempdir().expect("a scratch folder");
-    let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
-    let demo =
-        std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
-            .unwrap();
-    let text = demo.replacen("slug = \"demo\"", "slug = \"reward\"", 1);
-    let at = text.find("[counterbalance]").unwrap();
     let round = REWARD_ROUND.replace("queries = 5", "queries = 5\ncomparison = { models_after = 5 }");
-    let protocol = Protocol::parse("reward.toml", &format!("{}{round}\n{}", &text[..at], &text[at..])).unwrap();
-    let app = AppState::new(store, vec![protocol]).await.unwrap();
-    let _ = trainer::spawn(app.clone(), trainer::Training::with_workers(2));
+    let (app, _dir) = reward_state_with(&round, trainer::Training::with_workers(2)).await;
     let token = join_as(&app, "reward", json!({ "external_id": "R-4" })).await;
     walk_to(&app, &token, "behaviour").await;
     let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();

@@ -203,13 +203,7 @@ impl Store {
         .bind(now_ms())
         .execute(&mut *tx)
         .await?;
-        sqlx::query(
-            "UPDATE training_jobs SET status = 'done', finished_ms = $1, error = NULL, lease_until_ms = NULL WHERE id = $2",
-        )
-            .bind(now_ms())
-            .bind(job.id)
-            .execute(&mut *tx)
-            .await?;
+        mark_done(&mut tx, job).await?;
         tx.commit().await?;
         Ok(())
     }
@@ -270,4 +264,16 @@ impl Store {
         .await?;
         rows.iter().map(|r| Ok((r.try_get("round")?, r.try_get("n_answers")?, r.try_get("model")?))).collect()
     }
+}
+
+/// Marks `job` done within `tx`, the transaction that stores what it made.
+pub(crate) async fn mark_done(tx: &mut sqlx::Transaction<'_, sqlx::Any>, job: &TrainingJob) -> Result<(), StoreError> {
+    sqlx::query(
+        "UPDATE training_jobs SET status = 'done', finished_ms = $1, error = NULL, lease_until_ms = NULL WHERE id = $2",
+    )
+    .bind(now_ms())
+    .bind(job.id)
+    .execute(&mut **tx)
+    .await?;
+    Ok(())
 }

@@ -22,13 +22,7 @@ impl Store {
         .bind(now_ms())
         .execute(&mut *tx)
         .await?;
-        sqlx::query(
-            "UPDATE training_jobs SET status = 'done', finished_ms = $1, error = NULL, lease_until_ms = NULL WHERE id = $2",
-        )
-        .bind(now_ms())
-        .bind(job.id)
-        .execute(&mut *tx)
-        .await?;
+        crate::jobs::mark_done(&mut tx, job).await?;
         tx.commit().await?;
         Ok(())
     }
