@@ -66,6 +66,11 @@ export const loadingText = (done, total) => (done >= total ? 'The robot\'s motio
 export const frameText = (frame, frames, fps) => `Frame ${frame + 1} of ${frames} · ${(frame / fps).toFixed(1)} of ${(frames / fps).toFixed(1)} s`;
 
 /**
+ * What the participant did to a behaviour (`which` from 0), for the comparison's log.
+ * @typedef {{ kind: 'select' | 'play' | 'pause' | 'seek' | 'orbit' | 'end', which: number, frame: number }} PlayerAction
+ */
+
+/**
  * What the player tells its page: a behaviour's frames are all loaded, a behaviour was watched
  * from start to end, or the frames cannot be loaded now (the stream is unavailable, or the
  * server could not draw them; the player keeps trying).
@@ -88,11 +93,12 @@ export class BehaviourPlayer {
   /**
    * @param {{ view: RenderView<S>, labels: string[], frames: number, fps: number, id: string,
    *   showOf: (which: number, frame: number) => S, describe?: (which: number, frame: number) => string,
-   *   onEvent?: (e: PlayerEvent) => void, keyHints?: boolean }} options `labels`: one per behaviour,
-   *   in order; `id`: a prefix for the controls' ids; `showOf`: the stream's show of a frame of a
-   *   behaviour (both from 0); `keyHints`: the buttons show their keys
+   *   onEvent?: (e: PlayerEvent) => void, onAction?: (e: PlayerAction) => void, keyHints?: boolean }} options
+   *   `labels`: one per behaviour, in order; `id`: a prefix for the controls' ids; `showOf`: the
+   *   stream's show of a frame of a behaviour (both from 0); `onAction`: what the participant did,
+   *   for the comparison's log; `keyHints`: the buttons show their keys
    */
-  constructor({ view, labels, frames, fps, id, showOf, describe, onEvent, keyHints = false }) {
+  constructor({ view, labels, frames, fps, id, showOf, describe, onEvent, onAction, keyHints = false }) {
     this.view = view;
     this.labels = labels;
     this.frames = frames;
@@ -100,6 +106,7 @@ export class BehaviourPlayer {
     this.showOf = showOf;
     this.describe = describe ?? ((which, frame) => `${labels[which]}, frame ${frame + 1} of ${frames}`);
     this.onEvent = onEvent ?? (() => {});
+    this.onAction = onAction ?? (() => {});
     this.which = 0;
     this.frame = 0;
     this.playing = false;
@@ -161,6 +168,7 @@ export class BehaviourPlayer {
   select(b) {
     if (b < 0 || b >= this.labels.length) return;
     this.pause();
+    if (b !== this.which) this.onAction({ kind: 'select', which: b, frame: this.frame });
     this.which = b;
     this.#place();
     this.#refresh();
@@ -188,6 +196,7 @@ export class BehaviourPlayer {
 
   pause() {
     if (!this.playing) return;
+    this.onAction({ kind: 'pause', which: this.which, frame: this.frame });
     this.#halt();
     this.#place();
     this.#refresh();
@@ -197,6 +206,7 @@ export class BehaviourPlayer {
   seek(f) {
     this.pause();
     this.frame = Math.max(0, Math.min(this.frames - 1, Math.round(f)));
+    this.onAction({ kind: 'seek', which: this.which, frame: this.frame });
     this.#place();
     this.#refresh();
   }
@@ -207,6 +217,7 @@ export class BehaviourPlayer {
   /** A camera preset: the live view, paused, from the preset. @param {CameraPreset} p */
   preset(p) {
     this.pause();
+    this.onAction({ kind: 'orbit', which: this.which, frame: this.frame });
     this.live = true;
     this.view.setShow(this.showOf(this.which, this.frame));
     this.view.setPreset(p);
@@ -219,6 +230,7 @@ export class BehaviourPlayer {
     // Not pause(): the view already asks for the held frame from where its camera went, and
     // holding it again would put the camera back.
     this.#halt();
+    this.onAction({ kind: 'orbit', which: this.which, frame: this.frame });
     this.live = true;
     this.#refresh();
   }
@@ -258,6 +270,7 @@ export class BehaviourPlayer {
       return;
     }
     // The end: it stays on the last frame; played through from start to end, it counts as watched.
+    this.onAction({ kind: 'end', which: b, frame: f });
     this.playing = false;
     this.#place();
     if (!this.watched[b] && this.played[b].size >= this.frames) {

@@ -17,7 +17,7 @@ import {
 import { pairScreen } from './query.js';
 import { followSteps } from './break.js';
 /**
- * @import { Answer, AnswerBody, BehaviourStep, ParticipantShow, RewardBreakStep, RewardQueryStep, RewardQueryView } from '../types.js'
+ * @import { Answer, AnswerBody, BehaviourEvent, BehaviourStep, ParticipantShow, RewardBreakStep, RewardQueryStep, RewardQueryView } from '../types.js'
  * @import { PlayerEvent } from '../player.js'
  */
 
@@ -119,12 +119,17 @@ export function behaviour(step) {
   const context = contextWords(step.context_values);
   /** @param {number} which @param {number} frame */
   const describe = (which, frame) => `${step.labels[which]}, frame ${frame + 1} of ${step.frames}: the robot arm moving in the ${step.round.environment} scene. ${context}`;
+  // What the participant does here, sent with the comparison (as a query's events are).
+  const t0 = performance.now();
+  /** @type {BehaviourEvent[]} */
+  const events = [];
   /** @type {BehaviourPlayer<ParticipantShow>} */
   const player = new BehaviourPlayer({
     view: v, labels: step.labels, frames: step.frames, fps: step.frames_per_second, id: 'behaviour', keyHints: !touchScreen(),
     showOf: (which, frame) => ({ kind: 'behaviour', which: which === 0 ? 1 : 2, frame }),
     describe,
     onEvent: (e) => onPlayer(e),
+    onAction: (a) => { if (events.length < 1000) events.push({ kind: a.kind, which: a.which + 1, frame: a.frame, t_ms: Math.round(performance.now() - t0) }); },
   });
   const { field: choice, inputs: choiceInputs } = choiceField(step, !touchScreen());
   const ratings = ratingFields(step);
@@ -189,7 +194,7 @@ export function behaviour(step) {
     refresh();
     // Stored, the next step replaces this screen; refused, the error says why beside the button
     // and what was chosen stays.
-    await complete(go, step, behaviourCompletion(/** @type {Answer} */ (chosen.value), values));
+    await complete(go, step, behaviourCompletion(/** @type {Answer} */ (chosen.value), values, { clientMs: performance.now() - t0, events }));
     busy = false;
     if (section.isConnected) refresh();
   });

@@ -1479,6 +1479,13 @@ async function rewardRound(browser, screen) {
   const [r1, r2] = first.shown_first === 'calibrated' ? [first.calibrated_rating, first.comparison_rating] : [first.comparison_rating, first.calibrated_rating];
   check(r1 === 3 && r2 === 6, `the ratings by position: ${JSON.stringify(first)}`);
   check(second.preferred === 'equal' && second.calibrated_rating === 4, `the second comparison: ${JSON.stringify(second)}`);
+  // and what they did on it: both behaviours played to their end, the scrub (and, on the laptop, the orbit)
+  const rows = (await (await fetch(`${URL_}/api/researcher/studies/rewarded/export/comparisons.jsonl`, { headers: auth })).text())
+    .trim().split('\n').map((l) => JSON.parse(l)).filter((c) => c.participant === me.number);
+  const firstLog = rows.find((c) => c.context === 0);
+  const did = (kind, which) => firstLog.events.some((e) => e.kind === kind && (which === undefined || e.which === which));
+  check(rows.length === 2 && firstLog.client_ms > 0 && did('end', 1) && did('end', 2) && did('seek') && (screen.touch || did('orbit')),
+    `the comparison's log is stored with it: ${JSON.stringify(firstLog)}`);
   check(errors.length === 0, `the reward round had errors:\n  ${errors.join('\n  ')}`);
   await context.close();
 }

@@ -268,6 +268,9 @@ test("a behaviour comparison is completed with the behaviour chosen and each one
   assert.deepEqual(behaviourCompletion('state1', [6, 3]), { kind: 'behaviour', answer: 'state1', values: [6, 3] });
   assert.deepEqual(behaviourCompletion('equal', [4, 4]), { kind: 'behaviour', answer: 'equal', values: [4, 4] });
   assert.deepEqual(behaviourCompletion('state2', [2, 7, 5]), { kind: 'behaviour', answer: 'state2', values: [2, 7] }, 'two ratings, never more');
+  const events = [{ kind: 'play', which: 1, frame: 0, t_ms: 900 }];
+  assert.deepEqual(behaviourCompletion('state1', [5, 2], { clientMs: 12345.6, events }),
+    { kind: 'behaviour', answer: 'state1', values: [5, 2], client_ms: 12346, events }, 'with the time it took and the log');
 });
 
 test("the console shows a reward round's weights, behaviours and the participant's choices", async () => {

@@ -274,6 +274,11 @@ const COMPARISONS: &[(&str, &str)] = &[
     ("preferred", "calibrated, comparison or equal: which moved as the participant wanted"),
     ("calibrated_rating", "1-7: how well the calibrated reward's behaviour moved as wanted"),
     ("comparison_rating", "1-7: how well the comparison's did"),
+    ("client_ms", "time from the comparison drawn to its submission, as the browser measured it; empty if none"),
+    (
+        "events",
+        "JSON list of what the participant did, each {kind (select, play, pause, seek, orbit, end), which (1 or 2, as shown), frame, t_ms}",
+    ),
 ];
 
 /// Every trajectory the robot chose among, per reward round and context: the same for every
@@ -721,20 +726,26 @@ async fn participant_rows(
             .filter_map(|(step, payload)| match (step, payload) {
                 (
                     StepKey::Behaviour { round, context },
-                    StepPayload::Behaviour { shown_first, preferred, calibrated_rating, comparison_rating },
-                ) => Some((round, context, shown_first, preferred, calibrated_rating, comparison_rating)),
-                _ => None,
-            })
-            .map(|(round, context, first, preferred, calibrated, comparison)| {
-                vec![
+                    StepPayload::Behaviour {
+                        shown_first,
+                        preferred,
+                        calibrated_rating,
+                        comparison_rating,
+                        client_ms,
+                        events,
+                    },
+                ) => Some(vec![
                     number.clone(),
                     json!(round),
                     json!(context),
-                    json!(first.name()),
+                    json!(shown_first.name()),
                     json!(preferred),
-                    json!(calibrated),
-                    json!(comparison),
-                ]
+                    json!(calibrated_rating),
+                    json!(comparison_rating),
+                    client_ms.map(|ms| json!(ms)).unwrap_or(Value::Null),
+                    json!(events),
+                ]),
+                _ => None,
             })
             .collect(),
         other => return Err(AppError::Internal(format!("no table `{other}` per participant"))),

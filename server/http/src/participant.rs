@@ -15,7 +15,7 @@ use attune_study::outcome::{CompletionCode, Outcome, RedirectValues};
 use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire, RoundId};
 use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use attune_study::step_key::StepKey;
-use attune_study::step_payload::{BehaviourChoice, ModelRank, RewardVariant, StepPayload};
+use attune_study::step_payload::{BehaviourChoice, BehaviourEvent, ModelRank, RewardVariant, StepPayload};
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::IntoResponse;
@@ -1616,6 +1616,23 @@ async fn answer(
     store_answer(&app, &s, &r.id, &a, events, &jobs).await
 }
 
+/// Checks a behaviour comparison's log: at most [`MAX_EVENTS`] events, each of behaviour 1 or
+/// 2 at a frame of the animation, at a time within a day, as is `client_ms`.
+fn behaviour_events(events: &[BehaviourEvent], client_ms: Option<i64>) -> Result<(), String> {
+    let day = 0..=86_400_000;
+    if client_ms.is_some_and(|ms| !day.contains(&ms)) {
+        return Err("client_ms: must be between 0 and 86400000".into());
+    }
+    if events.len() > MAX_EVENTS {
+        return Err(format!("events: at most {MAX_EVENTS} events per comparison"));
+    }
+    let frames = attune_study::protocol::BEHAVIOUR_FRAMES;
+    match events.iter().position(|e| !(1..=2).contains(&e.which) || e.frame >= frames || !day.contains(&e.t_ms)) {
+        Some(i) => Err(format!("events[{i}]: `which` is 1 or 2, `frame` below {frames}, `t_ms` within a day")),
+        None => Ok(()),
+    }
+}
+
 /// Stores answer `a` to query `a.index` of round `round` with its response time from the query's
 /// first serving, and queues `jobs` (answer counts to train at) in the same transaction; stored
 /// (and synced) before the acknowledgement, and a repeat returns the first record.
@@ -1685,6 +1702,16 @@ pub struct Completion {
     /// in a comparison (`state1`: Behaviour 1, `state2`: Behaviour 2, `equal`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub answer: Option<Answer>,
+    /// A behaviour comparison's time from drawn to submitted, as the browser measured it (ms, at
+    /// most a day); only a behaviour comparison takes it.
+    #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_integer::optional")]
+    #[schema(minimum = 0, maximum = 86_400_000)]
+    pub client_ms: Option<i64>,
+    /// What the participant did on a behaviour comparison (at most [`MAX_EVENTS`]); only a
+    /// behaviour comparison takes them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(max_items = 2000)]
+    pub events: Option<Vec<BehaviourEvent>>,
     /// The step's `at` as `GET /api/session/step` gave it. With it, a repeat of a completion that
     /// was already stored (a retry after a lost response) is acknowledged again instead of being
     /// taken for the next step of the same kind (the next model's Likert page, say).
@@ -1717,6 +1744,11 @@ async fn complete(
     ParticipantSession(s): ParticipantSession,
     Json(c): Json<Completion>,
 ) -> Result<Json<CompletionAck>, AppError> {
+    if c.kind != StepKind::Behaviour && (c.client_ms.is_some() || c.events.is_some()) {
+        return Err(AppError::BadRequest(
+            "client_ms and events: only a behaviour comparison takes them (a query's come with its answer)".into(),
+        ));
+    }
     let protocol = &s.study.protocol;
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
@@ -1796,11 +1828,15 @@ async fn complete(
                 Answer::State2 => BehaviourChoice::from(shown[1]),
                 Answer::Equal => BehaviourChoice::Equal,
             };
+            let events = c.events.clone().unwrap_or_default();
+            behaviour_events(&events, c.client_ms).map_err(AppError::BadRequest)?;
             StepPayload::Behaviour {
                 shown_first: first,
                 preferred,
                 calibrated_rating: rating(RewardVariant::Calibrated),
                 comparison_rating: rating(RewardVariant::Comparison),
+                client_ms: c.client_ms,
+                events,
             }
         }
         (Step::Ranking { round }, StepKind::Ranking) => {

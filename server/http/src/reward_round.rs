@@ -369,7 +369,7 @@ pub async fn participant_rewards(
                 let choice = steps.iter().find_map(|(key, payload)| match (key, payload) {
                     (
                         StepKey::Behaviour { round, context },
-                        StepPayload::Behaviour { shown_first, preferred, calibrated_rating, comparison_rating },
+                        StepPayload::Behaviour { shown_first, preferred, calibrated_rating, comparison_rating, .. },
                     ) if *round == r.id && *context == c => Some(ChoiceView {
                         shown_first: *shown_first,
                         preferred: *preferred,

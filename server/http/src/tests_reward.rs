@@ -77,6 +77,10 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
     let out_of_turn = json!({ "round": "reward", "index": 2, "answer": "state1" });
     let (s, v) = call(&app, "POST", "/api/session/answer", Some(&token), Some(out_of_turn)).await;
     assert_eq!(s, StatusCode::CONFLICT, "{v}");
+    let logged = json!({ "kind": "consent", "events": [], "at": "consent" });
+    let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(logged)).await;
+    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+    assert!(v.to_string().contains("only a behaviour comparison takes them"), "{v}");
     let past = json!({ "round": "reward", "index": 5, "answer": "state1" });
     let (s, v) = call(&app, "POST", "/api/session/answer", Some(&token), Some(past)).await;
     assert_eq!(s, StatusCode::NOT_FOUND, "{v}");
@@ -133,8 +137,24 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
         assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
         assert!(v.to_string().contains(problem), "{v}");
     }
-    // Behaviour 2 chosen, rated 2 and 6 in the order shown
-    let body = json!({ "kind": "behaviour", "answer": "state2", "values": [2, 6], "at": at });
+    for (body, problem) in [
+        (
+            json!({ "kind": "behaviour", "answer": "state1", "values": [6, 3], "events": [{ "kind": "play", "which": 3, "frame": 0, "t_ms": 1 }], "at": at }),
+            "events[0]",
+        ),
+        (
+            json!({ "kind": "behaviour", "answer": "state1", "values": [6, 3], "events": [{ "kind": "play", "which": 1, "frame": 36, "t_ms": 1 }], "at": at }),
+            "frame` below 36",
+        ),
+        (json!({ "kind": "behaviour", "answer": "state1", "values": [6, 3], "client_ms": -5, "at": at }), "client_ms"),
+    ] {
+        let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body)).await;
+        assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
+        assert!(v.to_string().contains(problem), "{v}");
+    }
+    // Behaviour 2 chosen, rated 2 and 6 in the order shown, with what the page logged
+    let events = json!([{ "kind": "play", "which": 1, "frame": 0, "t_ms": 800 }, { "kind": "end", "which": 1, "frame": 35, "t_ms": 3800 }]);
+    let body = json!({ "kind": "behaviour", "answer": "state2", "values": [2, 6], "client_ms": 14000, "events": events, "at": at });
     let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body.clone())).await;
     assert_eq!(s, StatusCode::OK, "{v}");
     assert_eq!(v["step"]["kind"], "behaviour");
@@ -148,6 +168,21 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
         preferred: BehaviourChoice::from(first.other()),
         calibrated_rating: if first == RewardVariant::Calibrated { 2 } else { 6 },
         comparison_rating: if first == RewardVariant::Calibrated { 6 } else { 2 },
+        client_ms: Some(14_000),
+        events: vec![
+            attune_study::step_payload::BehaviourEvent {
+                kind: attune_study::step_payload::BehaviourAction::Play,
+                which: 1,
+                frame: 0,
+                t_ms: 800,
+            },
+            attune_study::step_payload::BehaviourEvent {
+                kind: attune_study::step_payload::BehaviourAction::End,
+                which: 1,
+                frame: 35,
+                t_ms: 3800,
+            },
+        ],
     };
     assert_eq!(payload, &want, "stored by reward, not by position");
     // the second context, then the end
@@ -223,8 +258,11 @@ async fn researchers_see_and_export_it(app: &AppState, number: i64, rewards: &Ro
     assert_eq!(rows.len(), 4, "two contexts, two rewards");
     let returns: Vec<f64> = serde_json::from_str(&rows[0][8]).unwrap();
     assert_eq!(returns.len(), attune_study::protocol::TRAJECTORIES_PER_CONTEXT);
-    let (_, rows) = table(app, &researcher, "comparisons.csv").await;
+    let (h, rows) = table(app, &researcher, "comparisons.csv").await;
     assert_eq!(rows.len(), 2);
+    assert_eq!((h[7].as_str(), rows[0][7].as_str()), ("client_ms", "14000"));
+    let logged: Vec<Value> = serde_json::from_str(&rows[0][8]).unwrap();
+    assert_eq!(logged.len(), 2);
     assert_eq!((rows[0][3].as_str(), rows[0][4].as_str()), (first.name(), first.other().name()));
     let (_, rows) = table(app, &researcher, "trajectories.csv").await;
     assert_eq!(rows.len(), 2 * attune_study::protocol::TRAJECTORIES_PER_CONTEXT);

@@ -84,7 +84,15 @@ pub enum Move {
 /// What a participant does at `step`.
 pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
     let complete = |kind: StepKind, text: Option<String>, values: Option<Vec<i64>>| {
-        Move::Complete(Completion { kind, text, values, answer: None, at: step.at.clone() })
+        Move::Complete(Completion {
+            kind,
+            text,
+            values,
+            answer: None,
+            client_ms: None,
+            events: None,
+            at: step.at.clone(),
+        })
     };
     match &step.screen {
         StepScreen::Comprehension { questions, last_try, .. } => {
@@ -95,6 +103,8 @@ pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
             text: None,
             values: None,
             answer: Some(respondent.attention_check(prompt)),
+            client_ms: None,
+            events: None,
             at: step.at.clone(),
         }),
         StepScreen::Consent { .. } => complete(StepKind::Consent, None, None),
@@ -124,6 +134,8 @@ pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
                 text: None,
                 values: Some(values),
                 answer: Some(answer),
+                client_ms: None,
+                events: None,
                 at: step.at.clone(),
             })
         }

@@ -653,6 +653,8 @@ mod tests {
             preferred,
             calibrated_rating: ratings.0,
             comparison_rating: ratings.1,
+            client_ms: None,
+            events: Vec::new(),
         };
         (StepKey::Behaviour { round, context: c }, payload)
     }

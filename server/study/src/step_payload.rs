@@ -21,6 +21,13 @@ pub enum StepPayload {
         calibrated_rating: i64,
         /// How well the comparison's did (1-7).
         comparison_rating: i64,
+        /// From the comparison drawn to its submission, as the browser measured it (ms).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        client_ms: Option<i64>,
+        /// What the participant did while comparing: which behaviour they showed, played,
+        /// paused, scrubbed to, orbited (in the page's order).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        events: Vec<BehaviourEvent>,
     },
     /// A Likert page: the model rated (by name) and its item values.
     Rating {
@@ -95,6 +102,40 @@ impl RewardVariant {
     }
 }
 
+/// One thing a participant did on a behaviour comparison, as the page logs it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(deny_unknown_fields)]
+pub struct BehaviourEvent {
+    /// What they did.
+    pub kind: BehaviourAction,
+    /// To which behaviour, as shown: 1 or 2.
+    pub which: u8,
+    /// At which frame (0-based).
+    pub frame: usize,
+    /// When, from the comparison drawn (ms).
+    pub t_ms: i64,
+}
+
+/// What a participant can do to a behaviour on a comparison.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum BehaviourAction {
+    /// Showed it (the tab or its key).
+    Select,
+    /// Started it playing.
+    Play,
+    /// Paused it.
+    Pause,
+    /// Went to a frame, paused (the scrub bar, a frame on or back).
+    Seek,
+    /// Turned the camera while paused (a drag, a key, a preset).
+    Orbit,
+    /// It played to its last frame.
+    End,
+}
+
 /// Which behaviour moved as the participant wanted.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
@@ -159,6 +200,19 @@ mod tests {
                     preferred: BehaviourChoice::Calibrated,
                     calibrated_rating: 6,
                     comparison_rating: 3,
+                    client_ms: None,
+                    events: Vec::new(),
+                },
+            ),
+            (
+                r#"{"shown_first":"calibrated","preferred":"equal","calibrated_rating":4,"comparison_rating":4,"client_ms":9000,"events":[{"kind":"play","which":1,"frame":0,"t_ms":1200}]}"#,
+                StepPayload::Behaviour {
+                    shown_first: RewardVariant::Calibrated,
+                    preferred: BehaviourChoice::Equal,
+                    calibrated_rating: 4,
+                    comparison_rating: 4,
+                    client_ms: Some(9000),
+                    events: vec![BehaviourEvent { kind: BehaviourAction::Play, which: 1, frame: 0, t_ms: 1200 }],
                 },
             ),
             (
