@@ -2,7 +2,7 @@
 // What a participant's choices on a rating or ranking page come to, as the server stores them.
 // Pure, so node's unit tests check them.
 
-/** @import { Answer, BehaviourEvent, Completion } from './types.js' */
+/** @import { Answer, BehaviourEventBody, Completion } from './types.js' */
 
 /**
  * The items left unanswered on a page of rating scales (their values NaN), from 0.
@@ -23,7 +23,7 @@ export const ranksOf = (order) => order.map((_, m) => order.indexOf(m) + 1);
  * the time it took and what the participant did, when the page logged them.
  * @param {Answer} answer
  * @param {[number, number] | number[]} ratings
- * @param {{ clientMs: number, events: BehaviourEvent[] }} [log]
+ * @param {{ clientMs: number, events: BehaviourEventBody[] }} [log]
  * @returns {Completion}
  */
 export const behaviourCompletion = (answer, ratings, log) => ({

@@ -257,13 +257,13 @@ export {};
  * @property {number[]} [values]
  * @property {Answer} [answer]
  * @property {number} [client_ms] a behaviour comparison's time from drawn to submitted
- * @property {BehaviourEvent[]} [events] what the participant did on a behaviour comparison
+ * @property {BehaviourEventBody[]} [events] what the participant did on a behaviour comparison
  * @property {string} [at]
  */
 
 /**
  * One thing a participant did on a behaviour comparison.
- * @typedef {object} BehaviourEvent
+ * @typedef {object} BehaviourEventBody
  * @property {'select' | 'play' | 'pause' | 'seek' | 'orbit' | 'end'} kind
  * @property {number} which 1 or 2, as shown
  * @property {number} frame 0-based

@@ -17,7 +17,7 @@ import {
 import { pairScreen } from './query.js';
 import { followSteps } from './break.js';
 /**
- * @import { Answer, AnswerBody, BehaviourEvent, BehaviourStep, ParticipantShow, RewardBreakStep, RewardQueryStep, RewardQueryView } from '../types.js'
+ * @import { Answer, AnswerBody, BehaviourEventBody, BehaviourStep, ParticipantShow, RewardBreakStep, RewardQueryStep, RewardQueryView } from '../types.js'
  * @import { PlayerEvent } from '../player.js'
  */
 
@@ -121,7 +121,7 @@ export function behaviour(step) {
   const describe = (which, frame) => `${step.labels[which]}, frame ${frame + 1} of ${step.frames}: the robot arm moving in the ${step.round.environment} scene. ${context}`;
   // What the participant does here, sent with the comparison (as a query's events are).
   const t0 = performance.now();
-  /** @type {BehaviourEvent[]} */
+  /** @type {BehaviourEventBody[]} */
   const events = [];
   /** @type {BehaviourPlayer<ParticipantShow>} */
   const player = new BehaviourPlayer({

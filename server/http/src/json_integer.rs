@@ -49,6 +49,11 @@ pub(crate) fn pixels<'de, D: Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
     Ok(v.clamp(0, i64::from(u32::MAX)) as u32)
 }
 
+/// An `i64`.
+pub(crate) fn whole<'de, D: Deserializer<'de>>(d: D) -> Result<i64, D::Error> {
+    Ok(Whole::deserialize(d)?.0)
+}
+
 /// An optional `i64` (use with `#[serde(default)]`: a missing field is `None`).
 pub(crate) fn optional<'de, D: Deserializer<'de>>(d: D) -> Result<Option<i64>, D::Error> {
     Ok(Option::<Whole>::deserialize(d)?.map(|Whole(v)| v))

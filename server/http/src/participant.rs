@@ -1616,9 +1616,9 @@ async fn answer(
     store_answer(&app, &s, &r.id, &a, events, &jobs).await
 }
 
-/// Checks a behaviour comparison's log: at most [`MAX_EVENTS`] events, each of behaviour 1 or
+/// A behaviour comparison's log, checked: at most [`MAX_EVENTS`] events, each of behaviour 1 or
 /// 2 at a frame of the animation, at a time within a day, as is `client_ms`.
-fn behaviour_events(events: &[BehaviourEvent], client_ms: Option<i64>) -> Result<(), String> {
+fn behaviour_events(events: &[BehaviourEventBody], client_ms: Option<i64>) -> Result<Vec<BehaviourEvent>, String> {
     let day = 0..=86_400_000;
     if client_ms.is_some_and(|ms| !day.contains(&ms)) {
         return Err("client_ms: must be between 0 and 86400000".into());
@@ -1627,10 +1627,16 @@ fn behaviour_events(events: &[BehaviourEvent], client_ms: Option<i64>) -> Result
         return Err(format!("events: at most {MAX_EVENTS} events per comparison"));
     }
     let frames = attune_study::protocol::BEHAVIOUR_FRAMES;
-    match events.iter().position(|e| !(1..=2).contains(&e.which) || e.frame >= frames || !day.contains(&e.t_ms)) {
-        Some(i) => Err(format!("events[{i}]: `which` is 1 or 2, `frame` below {frames}, `t_ms` within a day")),
-        None => Ok(()),
-    }
+    events
+        .iter()
+        .enumerate()
+        .map(|(i, e)| match u8::try_from(e.which) {
+            Ok(which @ 1..=2) if e.frame < frames && day.contains(&e.t_ms) => {
+                Ok(BehaviourEvent { kind: e.kind, which, frame: e.frame, t_ms: e.t_ms })
+            }
+            _ => Err(format!("events[{i}]: `which` is 1 or 2, `frame` below {frames}, `t_ms` within a day")),
+        })
+        .collect()
 }
 
 /// Stores answer `a` to query `a.index` of round `round` with its response time from the query's
@@ -1703,20 +1709,41 @@ pub struct Completion {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub answer: Option<Answer>,
     /// A behaviour comparison's time from drawn to submitted, as the browser measured it (ms, at
-    /// most a day); only a behaviour comparison takes it.
+    /// most a day); other steps leave it unused, as they do `text` and `answer`.
     #[serde(default, skip_serializing_if = "Option::is_none", deserialize_with = "crate::json_integer::optional")]
     #[schema(minimum = 0, maximum = 86_400_000)]
     pub client_ms: Option<i64>,
-    /// What the participant did on a behaviour comparison (at most [`MAX_EVENTS`]); only a
-    /// behaviour comparison takes them.
+    /// What the participant did on a behaviour comparison (at most [`MAX_EVENTS`]); other steps
+    /// leave them unused.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(max_items = 2000)]
-    pub events: Option<Vec<BehaviourEvent>>,
+    pub events: Option<Vec<BehaviourEventBody>>,
     /// The step's `at` as `GET /api/session/step` gave it. With it, a repeat of a completion that
     /// was already stored (a retry after a lost response) is acknowledged again instead of being
     /// taken for the next step of the same kind (the next model's Likert page, say).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub at: Option<StepKey>,
+}
+
+/// One thing a participant did on a behaviour comparison, as the page sends it (whole numbers
+/// as JSON Schema counts them, `2.0` too).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct BehaviourEventBody {
+    /// What they did.
+    pub kind: attune_study::step_payload::BehaviourAction,
+    /// To which behaviour, as shown: 1 or 2.
+    #[serde(deserialize_with = "crate::json_integer::index")]
+    #[schema(minimum = 1, maximum = 2)]
+    pub which: usize,
+    /// At which frame (0-based, below the screen's `frames`).
+    #[serde(deserialize_with = "crate::json_integer::index")]
+    #[schema(minimum = 0, maximum = 35)]
+    pub frame: usize,
+    /// When, from the comparison drawn (ms, within a day).
+    #[serde(deserialize_with = "crate::json_integer::whole")]
+    #[schema(minimum = 0, maximum = 86_400_000)]
+    pub t_ms: i64,
 }
 
 /// Longest written preference accepted (characters).
@@ -1744,11 +1771,6 @@ async fn complete(
     ParticipantSession(s): ParticipantSession,
     Json(c): Json<Completion>,
 ) -> Result<Json<CompletionAck>, AppError> {
-    if c.kind != StepKind::Behaviour && (c.client_ms.is_some() || c.events.is_some()) {
-        return Err(AppError::BadRequest(
-            "client_ms and events: only a behaviour comparison takes them (a query's come with its answer)".into(),
-        ));
-    }
     let protocol = &s.study.protocol;
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
@@ -1828,8 +1850,8 @@ async fn complete(
                 Answer::State2 => BehaviourChoice::from(shown[1]),
                 Answer::Equal => BehaviourChoice::Equal,
             };
-            let events = c.events.clone().unwrap_or_default();
-            behaviour_events(&events, c.client_ms).map_err(AppError::BadRequest)?;
+            let events =
+                behaviour_events(c.events.as_deref().unwrap_or_default(), c.client_ms).map_err(AppError::BadRequest)?;
             StepPayload::Behaviour {
                 shown_first: first,
                 preferred,

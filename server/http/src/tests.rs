@@ -519,6 +519,10 @@ async fn every_documented_route_exists_and_the_document_describes_it() {
     // the response types are in the document: a step is one of its kinds
     let step = &doc["components"]["schemas"]["StepScreen"];
     assert_eq!(step["oneOf"].as_array().map(Vec::len), Some(14), "{step}");
+    // a behaviour comparison's events are bounded in the document as the server checks them
+    let event = &doc["components"]["schemas"]["BehaviourEventBody"]["properties"];
+    assert_eq!(event["frame"]["maximum"], json!(attune_study::protocol::BEHAVIOUR_FRAMES - 1), "{event}");
+    assert_eq!((event["which"]["minimum"].as_u64(), event["which"]["maximum"].as_u64()), (Some(1), Some(2)));
     // the render stream is a WebSocket: not offered as a plain GET, but its messages are described
     // and the route is served (a request without the upgrade is refused in JSON)
     assert!(!paths.contains_key("/api/stream"), "the WebSocket is not an operation");

@@ -77,10 +77,6 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
     let out_of_turn = json!({ "round": "reward", "index": 2, "answer": "state1" });
     let (s, v) = call(&app, "POST", "/api/session/answer", Some(&token), Some(out_of_turn)).await;
     assert_eq!(s, StatusCode::CONFLICT, "{v}");
-    let logged = json!({ "kind": "consent", "events": [], "at": "consent" });
-    let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(logged)).await;
-    assert_eq!(s, StatusCode::BAD_REQUEST, "{v}");
-    assert!(v.to_string().contains("only a behaviour comparison takes them"), "{v}");
     let past = json!({ "round": "reward", "index": 5, "answer": "state1" });
     let (s, v) = call(&app, "POST", "/api/session/answer", Some(&token), Some(past)).await;
     assert_eq!(s, StatusCode::NOT_FOUND, "{v}");

@@ -102,18 +102,18 @@ impl RewardVariant {
     }
 }
 
-/// One thing a participant did on a behaviour comparison, as the page logs it.
+/// One thing a participant did on a behaviour comparison, as the page logged it and the server
+/// checked it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct BehaviourEvent {
     /// What they did.
     pub kind: BehaviourAction,
     /// To which behaviour, as shown: 1 or 2.
     pub which: u8,
-    /// At which frame (0-based).
+    /// At which frame (0-based, below [`crate::protocol::BEHAVIOUR_FRAMES`]).
     pub frame: usize,
-    /// When, from the comparison drawn (ms).
+    /// When, from the comparison drawn (ms, within a day).
     pub t_ms: i64,
 }
 
