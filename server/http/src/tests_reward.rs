@@ -71,6 +71,11 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
     assert_eq!(context(&states[0]), context(&states[1]), "both states in one context");
     assert_eq!(q["context_values"].as_array().unwrap().len(), 2);
     assert_eq!(q["context_values"][0]["element"], "heat");
+    // only a participant's session reads its reward query: no token, or a researcher's, is 401
+    assert_eq!(call(&app, "GET", "/api/session/reward-query", None, None).await.0, StatusCode::UNAUTHORIZED);
+    let researcher = crate::tests_outcomes::owner(&app).await;
+    let (s, _) = call(&app, "GET", "/api/session/reward-query", Some(&researcher), None).await;
+    assert_eq!(s, StatusCode::UNAUTHORIZED);
     // a feature query's route is not this step's; an answer out of turn or past the round is refused
     let (s, _) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
     assert_eq!(s, StatusCode::CONFLICT);
