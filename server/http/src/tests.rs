@@ -57,15 +57,33 @@ pub(crate) async fn join(app: &AppState, slug: &str) -> String {
     v["token"].as_str().unwrap().to_string()
 }
 
+/// The current step, as `GET /api/session/step` answers it (the whole response: the step is
+/// under `step`).
+pub(crate) async fn current(app: &AppState, token: &str) -> Value {
+    let (s, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+    v
+}
+
 /// Completes whatever the current step is, as a participant would (the shared walk, with its
-/// steady answers); returns the step's kind.
+/// steady answers); returns the kind of the step it acted on.
 pub(crate) async fn do_step(app: &AppState, token: &str) -> String {
+    let now = current(app, token).await;
+    act(app, token, &now).await
+}
+
+/// Completes `now`, the step the caller read (a [`current`] response), and returns its kind.
+///
+/// A walk that decides on one read must act on that read, never on a second one: the trainer
+/// ends a break between two reads, and a walk that read "break" and then completed what a second
+/// read found would do a step it never counted. At a break this waits for the trainer, or
+/// returns at once if the break has ended since `now`; it completes nothing.
+pub(crate) async fn act(app: &AppState, token: &str, now: &Value) -> String {
     use crate::participant::{CurrentStep, QueryView};
     use crate::walk::{Move, Steady, answer_body, next_move};
     use attune_sim::Answer;
-    let (_, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
-    let kind = v["step"]["kind"].as_str().unwrap().to_string();
-    let step: CurrentStep = serde_json::from_value(v).unwrap();
+    let kind = now["step"]["kind"].as_str().unwrap_or_else(|| panic!("a step: {now}")).to_string();
+    let step: CurrentStep = serde_json::from_value(now.clone()).unwrap();
     let done = match next_move(&step.step, &mut Steady) {
         Move::Complete(c) => {
             call(app, "POST", "/api/session/steps", Some(token), Some(serde_json::to_value(c).unwrap())).await
@@ -1447,12 +1465,12 @@ async fn the_analysis_runs_the_papers_two_way_anova_on_the_composite_score_of_th
 /// Walks a participant of `slug` until the current step is query `index` of round `round`.
 pub(crate) async fn walk_to_query(app: &AppState, token: &str, round: &str, index: u64) {
     for _ in 0..1000 {
-        let (_, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
-        let step = &v["step"];
+        let now = current(app, token).await;
+        let step = &now["step"];
         if step["kind"] == "query" && step["round"]["id"] == round && step["index"] == index {
             return;
         }
-        do_step(app, token).await;
+        act(app, token, &now).await;
     }
     panic!("never reached query {index} of {round}");
 }
@@ -1466,12 +1484,12 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     do_step(&app, &token).await;
     let mut round = String::new();
     for _ in 0..100 {
-        let (_, v) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
-        if v["step"]["kind"] == "query" {
-            round = v["step"]["round"]["id"].as_str().unwrap().to_string();
+        let now = current(&app, &token).await;
+        if now["step"]["kind"] == "query" {
+            round = now["step"]["round"]["id"].as_str().unwrap().to_string();
             break;
         }
-        do_step(&app, &token).await;
+        act(&app, &token, &now).await;
     }
     walk_to_query(&app, &token, &round, 12).await;
     let session = app.session_of_token(&token).await.unwrap();

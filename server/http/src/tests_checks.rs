@@ -2,7 +2,7 @@
 //! quiz after the instructions and the attention checks among a round's queries.
 
 use super::*;
-use crate::tests::{call, do_step, get_text};
+use crate::tests::{act, call, current, do_step, get_text};
 use crate::tests_outcomes::{join_as, owner, step};
 use attune_study::outcome::Outcome;
 use axum::http::StatusCode;
@@ -59,11 +59,11 @@ async fn post_step(app: &AppState, token: &str, body: Value) -> (StatusCode, Val
 /// Walks on (as the steady respondent) until the step is of `kind`.
 async fn walk_to(app: &AppState, token: &str, kind: &str) -> Value {
     for _ in 0..100 {
-        let now = step(app, token).await;
-        if now["kind"] == kind {
-            return now;
+        let now = current(app, token).await;
+        if now["step"]["kind"] == kind {
+            return now["step"].clone();
         }
-        do_step(app, token).await;
+        act(app, token, &now).await;
     }
     panic!("never reached a `{kind}` step");
 }

@@ -2,8 +2,8 @@
 //! store, and the refusals on the way.
 
 use super::*;
-use crate::tests::{call, do_step};
-use crate::tests_outcomes::{join_as, step};
+use crate::tests::{act, call, current};
+use crate::tests_outcomes::join_as;
 use attune_learn::reward_round::{RewardBasis, RoundRewards};
 use attune_study::step_payload::{BehaviourChoice, RewardVariant, StepPayload};
 use axum::http::StatusCode;
@@ -46,11 +46,11 @@ async fn reward_state_with(round: &str, training: trainer::Training) -> (AppStat
 /// Completes steps until the current one is of `kind`.
 async fn walk_to(app: &AppState, token: &str, kind: &str) -> Value {
     for _ in 0..200 {
-        let now = step(app, token).await;
-        if now["kind"] == kind {
-            return now;
+        let now = current(app, token).await;
+        if now["step"]["kind"] == kind {
+            return now["step"].clone();
         }
-        do_step(app, token).await;
+        act(app, token, &now).await;
     }
     panic!("never reached a `{kind}` step");
 }

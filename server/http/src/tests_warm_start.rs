@@ -2,8 +2,8 @@
 //! shorter round, the prior's provenance, the console's view and erasure.
 
 use super::*;
-use crate::tests::{call, do_step};
-use crate::tests_outcomes::{join_as, owner, step};
+use crate::tests::{act, call, current};
+use crate::tests_outcomes::{join_as, owner};
 use attune_learn::CalibratedFeature;
 use axum::http::StatusCode;
 use serde_json::{Value, json};
@@ -31,17 +31,18 @@ async fn warm_state() -> (AppState, tempfile::TempDir) {
 async fn walk_counting(app: &AppState, token: &str) -> (usize, usize, Option<u64>) {
     let (mut queries, mut likert, mut total) = (0, 0, None);
     for _ in 0..200 {
-        let now = step(app, token).await;
-        match now["kind"].as_str() {
+        // One read decides and is acted on: what is counted is what was done.
+        let now = current(app, token).await;
+        match now["step"]["kind"].as_str() {
             Some("done") => return (queries, likert, total),
             Some("query") => {
                 queries += 1;
-                total = now["total"].as_u64();
+                total = now["step"]["total"].as_u64();
             }
             Some("likert") => likert += 1,
             _ => {}
         }
-        do_step(app, token).await;
+        act(app, token, &now).await;
     }
     panic!("never reached the end");
 }
