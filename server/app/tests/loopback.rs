@@ -383,6 +383,8 @@ async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
 async fn three_servers_on_one_postgresql_share_the_work_and_train_each_job_once() {
     let pg = TestPostgres::get();
     let db = pg.fresh_database("three").await;
+    // Each job's story in the servers' logs, for a failure to tell.
+    let serve = |db: &str| common::serve(db, &[("RUST_LOG", "info,attune_http::trainer=debug")]);
     let a = serve(&db);
     let b = serve(&db);
     let mut c = serve(&db);
@@ -399,6 +401,7 @@ async fn three_servers_on_one_postgresql_share_the_work_and_train_each_job_once(
     // While they answer, the third process (training its share of the jobs) is restarted, and
     // a fourth that cannot bind its port comes and goes.
     let mut restarts = 0;
+    let mut stopped_logs = Vec::new();
     let store = Store::open(&db).await.unwrap();
     let started = std::time::Instant::now();
     while restarts < 3 && started.elapsed() < std::time::Duration::from_secs(120) {
@@ -411,6 +414,7 @@ async fn three_servers_on_one_postgresql_share_the_work_and_train_each_job_once(
             .output()
             .unwrap();
         assert!(!taken.status.success(), "the fourth cannot bind");
+        stopped_logs.push(format!("c, stopped {restarts}:\n{}", c.warnings()));
         c = serve(&db);
         restarts += 1;
     }
@@ -436,9 +440,14 @@ async fn three_servers_on_one_postgresql_share_the_work_and_train_each_job_once(
         assert_eq!(store.models(p.id).await.unwrap().len(), 2, "participant {}: a model per job", p.number);
     }
     assert_eq!(jobs.len(), 24);
+    let logs = || {
+        let live = [("a", &a), ("b", &b), ("c", &c)].map(|(name, s)| format!("{name}:\n{}", s.warnings()));
+        format!("{}\n{}", stopped_logs.join("\n"), live.join("\n"))
+    };
     assert!(
         jobs.iter().all(|j| j.status == attune_store::JobStatus::Done && j.attempts == 1),
-        "every job trained once, none by two processes: {jobs:?}"
+        "every job trained once, none by two processes: {jobs:?}\nthe servers' warnings:\n{}",
+        logs()
     );
     let trainers: HashSet<String> = jobs.iter().filter_map(|j| j.claimed_by.clone()).collect();
     let processes: HashSet<&str> = trainers.iter().filter_map(|t| t.split('-').next()).collect();

@@ -155,6 +155,8 @@ pub struct Trainer {
     workers: Vec<tokio::task::JoinHandle<()>>,
     /// Each worker's name, the holder named by its claims.
     names: Vec<String>,
+    /// One permit a worker, held by its claim while the claim is in flight (see [`claim`]).
+    claims: Arc<tokio::sync::Semaphore>,
     store: Store,
     /// `Some(deadline)` once stopping: a job still in training then is given back.
     stop: Arc<tokio::sync::watch::Sender<Option<tokio::time::Instant>>>,
@@ -173,7 +175,9 @@ impl Trainer {
     ///
     /// Workers that have not ended by then (a store slow under load, a claim that was in flight
     /// when the stop came) are cancelled, and whatever job is still claimed in their names is
-    /// given back, so that a drained stop never leaves a job to wait out its lease.
+    /// given back, so that a drained stop never leaves a job to wait out its lease. A claim in
+    /// flight is not cancelled with its worker: the database would still commit a statement
+    /// already sent, after the give-back. The give-back waits for such claims to end.
     pub async fn stop(mut self, within: Duration) {
         self.stop.send_replace(Some(tokio::time::Instant::now() + within));
         let all = futures_util::future::join_all(self.workers.iter_mut());
@@ -188,7 +192,10 @@ impl Trainer {
         }
         let store = self.store.clone();
         let names = std::mem::take(&mut self.names);
+        let claims = self.claims.clone();
         let released = tokio::time::timeout(LAST_RELEASE, async move {
+            // Every claim has ended (committed or not) once all their permits are back.
+            let _no_claim_in_flight = claims.acquire_many(names.len() as u32).await;
             let mut n = 0;
             for name in &names {
                 match store.release_jobs_of(name).await {
@@ -350,6 +357,27 @@ async fn run_one(
     }
 }
 
+/// Claims the next due job for `worker` in a task of its own, holding one of `claims`' permits
+/// until the claim has ended: cancelling the worker then leaves the claim to finish, and
+/// [`Trainer::stop`] knows when no claim of its workers can still commit.
+async fn claim(
+    store: &Store,
+    worker: &str,
+    lease_ms: i64,
+    claims: &Arc<tokio::sync::Semaphore>,
+) -> Result<Option<TrainingJob>, String> {
+    let permit = claims.clone().acquire_owned().await.map_err(|e| e.to_string())?;
+    let (store, worker) = (store.clone(), worker.to_string());
+    let claimed = tokio::spawn(async move {
+        let _in_flight = permit;
+        store.claim_job(&worker, lease_ms).await
+    });
+    match claimed.await {
+        Ok(claimed) => claimed.map_err(|e| e.to_string()),
+        Err(e) => Err(format!("the claim's task ended: {e}")),
+    }
+}
+
 /// Starts the trainer's workers.
 pub fn spawn(app: AppState, training: Training) -> Trainer {
     let stop = Arc::new(tokio::sync::watch::Sender::new(None));
@@ -357,6 +385,7 @@ pub fn spawn(app: AppState, training: Training) -> Trainer {
     let names: Vec<String> = (0..training.workers.max(1))
         .map(|w| format!("{}-{:08x}-{w}", std::process::id(), rand::random::<u32>()))
         .collect();
+    let claims = Arc::new(tokio::sync::Semaphore::new(names.len()));
     let workers = names
         .iter()
         .cloned()
@@ -367,6 +396,7 @@ pub fn spawn(app: AppState, training: Training) -> Trainer {
             // not read as a stop.
             let stop = stop.clone();
             let mut stopped = stop.subscribe();
+            let claims = claims.clone();
             tokio::spawn(async move {
                 let _keep = stop;
                 let store = app.store.clone();
@@ -377,7 +407,7 @@ pub fn spawn(app: AppState, training: Training) -> Trainer {
                     }
                     // Register interest before looking, so a job queued in between still wakes us.
                     let notified = app.jobs_queued.notified();
-                    let idle = match store.claim_job(&name, lease_ms).await {
+                    let idle = match claim(&store, &name, lease_ms, &claims).await {
                         Ok(Some(job)) => {
                             run_one(&app, &store, job, &name, &training, &mut stopped).await;
                             continue;
@@ -398,5 +428,67 @@ pub fn spawn(app: AppState, training: Training) -> Trainer {
         })
         .collect();
     let store = app.store.clone();
-    Trainer { workers, names, store, stop }
+    Trainer { workers, names, claims, store, stop }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use attune_store::{JobStatus, NewParticipant};
+
+    /// The give-back of a stop that had to cancel its workers relies on this: a claim cut off
+    /// with its worker still ends (here it commits, once the store lets writes through), and its
+    /// permit says when, so that nothing claimed in the worker's name is left to its lease.
+    #[tokio::test]
+    async fn a_claim_cut_off_with_its_worker_still_ends_and_is_then_given_back() {
+        let dir = tempfile::tempdir().expect("a scratch folder");
+        let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
+        let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+        let p = store
+            .create_participant(&NewParticipant {
+                study,
+                token_hash: "h",
+                external_id: None,
+                recruiter: Default::default(),
+                join_key: None,
+                resume_code: None,
+                new_resume_code: "ABCDE-FGHJK",
+                max_participants: None,
+                device: None,
+                screen: None,
+                condition: "{}",
+                completion_code: "C",
+                idle_after_ms: 1_800_000,
+                pilot: false,
+            })
+            .await
+            .unwrap();
+        store.enqueue_job(p.id, "stove", 5).await.unwrap();
+
+        // The store is slow: the claim waits for its write.
+        let held = attune_store::testing::hold_writes(&store).await;
+        let claims = Arc::new(tokio::sync::Semaphore::new(1));
+        let worker = tokio::spawn({
+            let (store, claims) = (store.clone(), claims.clone());
+            async move { claim(&store, "worker-0", 60_000, &claims).await }
+        });
+        while claims.available_permits() == 1 {
+            tokio::task::yield_now().await;
+        }
+        worker.abort();
+        assert!(worker.await.unwrap_err().is_cancelled());
+        assert_eq!(claims.available_permits(), 0, "the worker is gone, its claim is not");
+
+        drop(held);
+        let _ended = claims.acquire_many(1).await.unwrap();
+        let job = store.jobs(p.id).await.unwrap().remove(0);
+        assert_eq!(
+            (job.status, job.claimed_by.as_deref(), job.attempts),
+            (JobStatus::Running, Some("worker-0"), 1),
+            "it committed after its worker was cancelled"
+        );
+        assert_eq!(store.release_jobs_of("worker-0").await.unwrap(), 1, "and is given back");
+        let again = store.claim_job("worker-1", 60_000).await.unwrap().expect("the job is due at once");
+        assert_eq!((again.id, again.attempts), (job.id, 1), "its try not counted");
+    }
 }

@@ -224,17 +224,20 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         stopping.begin_stopping();
     };
     let deadline = state.clone();
-    tokio::select! {
-        served = serve_on(listener, state, signalled) => served.context("serving")?,
+    let served = tokio::select! {
+        served = serve_on(listener, state, signalled) => served.context("serving"),
         // Connections that outlive the drain (a client that ignores the hint) are cut.
         _ = async { deadline.stopping().await; tokio::time::sleep(DRAIN).await } => {
             eprintln!("connections still open after {} s; stopping anyway", DRAIN.as_secs());
+            Ok(())
         }
-    }
-    // Jobs in hand finish (they take milliseconds); one that does not is taken back by its lease.
+    };
+    // Jobs in hand finish (they take milliseconds); one that does not is given back, its try not
+    // counted. Also when serving failed: a job left claimed would wait out its lease.
     trainer.stop(std::time::Duration::from_secs(1)).await;
     rendering.stop().await;
     frames.log("at exit");
+    served?;
     eprintln!("stopped");
     Ok(())
 }

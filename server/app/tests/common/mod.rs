@@ -32,6 +32,16 @@ pub struct Server {
     pub url: String,
     /// What it printed before it said where it serves.
     pub stderr: Vec<String>,
+    /// Its warnings, errors and trainer lines since, kept so that a failing test can say what the
+    /// server saw.
+    pub warnings: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+}
+
+impl Server {
+    /// The warnings and errors it has logged so far, one a line.
+    pub fn warnings(&self) -> String {
+        self.warnings.lock().map(|w| w.join("\n")).unwrap_or_default()
+    }
 }
 
 impl Drop for Server {
@@ -74,9 +84,20 @@ pub fn serve_with(db: &str, studies: &Path, envs: &[(&str, &str)], args: &[&str]
             break rest.split_whitespace().next().unwrap().to_string();
         }
     };
-    // keep draining stderr so the server never blocks on a full pipe
-    std::thread::spawn(move || for _ in lines {});
-    Server { child, url, stderr }
+    // Keep draining stderr so the server never blocks on a full pipe; keep what went wrong.
+    let warnings = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let kept = warnings.clone();
+    std::thread::spawn(move || {
+        for line in lines.map_while(Result::ok) {
+            if (line.contains(" WARN ") || line.contains(" ERROR ") || line.contains("trainer"))
+                && let Ok(mut w) = kept.lock()
+                && w.len() < 1000
+            {
+                w.push(line);
+            }
+        }
+    });
+    Server { child, url, stderr, warnings }
 }
 
 /// A researcher token for the database at `db`.
