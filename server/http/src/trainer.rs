@@ -314,7 +314,7 @@ async fn run_one(
         }
     };
     let (participant, round, n_answers) = (job.participant, &job.round, job.n_answers);
-    match outcome {
+    let error = match outcome {
         Ok(made) => {
             let stored = match &made {
                 Trained::Feature(model) => store.finish_job(&job, model).await,
@@ -326,34 +326,36 @@ async fn run_one(
             }
             match stored {
                 Ok(()) => {
-                    tracing::debug!(job = job.id, participant = participant.get(), %round, n_answers, "model stored")
+                    tracing::debug!(job = job.id, participant = participant.get(), %round, n_answers, "model stored");
+                    app.jobs_done.notify_waiters();
+                    let _ = app.jobs_ended.send(participant);
+                    return;
                 }
-                Err(e) => tracing::error!(job = job.id, error = %e, "storing the model failed"),
-            }
-            app.jobs_done.notify_waiters();
-            let _ = app.jobs_ended.send(participant);
-        }
-        Err(error) => {
-            let retry = training.retry_at_ms(job.attempts, attune_store::now_ms());
-            match retry {
-                Some(_) => {
-                    tracing::warn!(job = job.id, participant = participant.get(), %round, n_answers, attempts = job.attempts, %error, "training failed; retrying")
-                }
-                None => {
-                    tracing::error!(job = job.id, participant = participant.get(), %round, n_answers, attempts = job.attempts, %error, "training failed for good; the participant skips this model")
-                }
-            }
-            if let Err(e) = store.fail_job(&job, &error, retry).await {
-                tracing::error!(job = job.id, error = %e, "recording a failed try failed");
-            }
-            // A job failed for good ends the participant's wait as a stored model does.
-            if retry.is_none() {
-                app.jobs_done.notify_waiters();
-                let _ = app.jobs_ended.send(participant);
-            } else {
-                app.jobs_queued.notify_one();
+                // What the try made is lost: a failed try, retried after its backoff, rather
+                // than a job left claimed until its lease runs out.
+                Err(e) => format!("storing what the try made failed: {e}"),
             }
         }
+        Err(error) => error,
+    };
+    let retry = training.retry_at_ms(job.attempts, attune_store::now_ms());
+    match retry {
+        Some(_) => {
+            tracing::warn!(job = job.id, participant = participant.get(), %round, n_answers, attempts = job.attempts, %error, "training failed; retrying")
+        }
+        None => {
+            tracing::error!(job = job.id, participant = participant.get(), %round, n_answers, attempts = job.attempts, %error, "training failed for good; the participant skips this model")
+        }
+    }
+    if let Err(e) = store.fail_job(&job, &error, retry).await {
+        tracing::error!(job = job.id, error = %e, "recording a failed try failed; its lease will give the job back");
+    }
+    // A job failed for good ends the participant's wait as a stored model does.
+    if retry.is_none() {
+        app.jobs_done.notify_waiters();
+        let _ = app.jobs_ended.send(participant);
+    } else {
+        app.jobs_queued.notify_one();
     }
 }
 

@@ -24,6 +24,7 @@ async fn every_store_check_passes_on_postgresql() {
     common::resume_code_reset(fresh(&pg, "resume_reset").await).await;
     common::console_tallies(fresh(&pg, "tallies").await).await;
     common::jobs_claimed_once(fresh(&pg, "jobs").await).await;
+    common::one_participants_writes_at_once(fresh(&pg, "one_participant").await).await;
     common::condition_numbers_given_back(fresh(&pg, "slots").await).await;
     common::first_records_kept(fresh(&pg, "steps").await).await;
     common::outcomes_end_a_participant_once(fresh(&pg, "outcomes").await).await;

@@ -134,6 +134,12 @@ async fn concurrent_joins_get_distinct_numbers() {
     common::concurrent_joins(store).await;
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_participants_rows_are_written_at_once_without_failing() {
+    let (store, _dir) = fresh("one-participant").await;
+    common::one_participants_writes_at_once(store).await;
+}
+
 #[tokio::test]
 async fn each_job_is_claimed_once_and_running_jobs_return_to_the_queue() {
     let (store, _dir) = fresh("jobs").await;

@@ -352,9 +352,64 @@ pub async fn resume_code_reset(store: Store) {
     store.reset_resume_code("demo", &p, "CCCCC-DDDDD", &owner).await.unwrap();
     assert!(matches!(store.enrol(&join("t3", Some("AAAAA-BBBBB"))).await.unwrap(), Enrolment::WrongResumeCode { .. }));
     assert!(matches!(store.enrol(&join("t4", Some("CCCCC-DDDDD"))).await.unwrap(), Enrolment::Resumed(_)));
+    // The right code gave back the try that t3's wrong one took: a mistyped code later in the
+    // study does not start from tries already spent.
+    let next = store.enrol(&join("t5", Some("WRONG-CODE1"))).await.unwrap();
+    assert!(
+        matches!(next, Enrolment::WrongResumeCode { tries_left } if tries_left == attune_store::RESUME_TRIES - 1),
+        "{next:?}"
+    );
     let last = store.audit_log("demo").await.unwrap().pop().unwrap();
     assert_eq!((last.action, last.detail.as_str()), (AuditAction::ResumeCodeReset, "participant 0: a new resume code"));
     assert_eq!(last.address.as_deref(), Some("198.51.100.7"));
+}
+
+/// One participant's rows written at once from many connections (two of their models stored by
+/// two workers, answers and served queries arriving together), as a busy server does: every write
+/// succeeds. On PostgreSQL each such write checks that the participant's part has not ended and
+/// then bumps their revision; with a shared lock for the check, two writes each waited for the
+/// other's (a deadlock, one write failed), and the job whose model was lost then waited out its
+/// lease and was tried twice.
+pub async fn one_participants_writes_at_once(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
+    const JOBS: i64 = 12;
+    for n in 1..=JOBS {
+        store.enqueue_job(p.id, "stove", n).await.unwrap();
+    }
+    let mut jobs = Vec::new();
+    while let Some(job) = store.claim_job(&format!("worker-{}", jobs.len()), 60_000).await.unwrap() {
+        jobs.push(job);
+    }
+    assert_eq!(jobs.len() as i64, JOBS);
+    for round in 0..3 {
+        let start = std::sync::Arc::new(tokio::sync::Barrier::new(2 * JOBS as usize));
+        let mut writes = Vec::new();
+        for (k, job) in jobs.iter().enumerate() {
+            let (s, go, job) = (store.clone(), start.clone(), job.clone());
+            writes.push(tokio::spawn(async move {
+                go.wait().await;
+                if round == 0 {
+                    s.finish_job(&job, r#"{"model":1}"#).await.map(|_| ())
+                } else {
+                    let index = round * 100 + k as i64;
+                    s.mark_served(job.participant, "stove", index, attune_store::now_ms()).await.map(|_| ())
+                }
+            }));
+            let (s, go) = (store.clone(), start.clone());
+            let a = answer(p.id, round * 100 + k as i64, "state1");
+            writes.push(tokio::spawn(async move {
+                go.wait().await;
+                s.record_answer(&a, &[]).await.map(|_| ())
+            }));
+        }
+        for w in writes {
+            w.await.unwrap().unwrap_or_else(|e| panic!("round {round}: a write failed: {e}"));
+        }
+    }
+    let done = store.jobs(p.id).await.unwrap();
+    assert!(done.iter().all(|j| j.status == JobStatus::Done && j.attempts == 1), "{done:?}");
+    assert_eq!(store.answers(p.id).await.unwrap().len() as i64, 3 * JOBS);
 }
 
 pub async fn jobs_claimed_once(store: Store) {
