@@ -300,7 +300,10 @@ const AUDIT: &[(&str, &str)] = &[
         "the researcher token used (`attune researcher-token list`), empty for the command line or the server",
     ),
     ("who", "the token's label, `command line (USER)`, or `server`"),
-    ("action", "export, token_created, token_revoked, study_registered, study_changed or resume_code_reset"),
+    (
+        "action",
+        "export, token_created, token_revoked, study_registered, study_changed, resume_code_reset, participant_erased or pilot_opened",
+    ),
     ("detail", "what it was done to: the file and the external ids in it, the token, the participant's number"),
     ("address", "the address the request came from, empty on the server's own machine"),
 ];

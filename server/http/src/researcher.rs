@@ -844,16 +844,21 @@ pub struct PilotSession {
 /// Opens a pilot session (owners): a participant marked `pilot` who walks the real flow but takes
 /// no condition number or place of the participants' (pilots are given the conditions in turn
 /// among themselves), and is left out of the balance, the analysis, the plots and the exports
-/// (unless `include_pilots`). Open `url` in a browser to take it.
+/// (unless `include_pilots`). Open `url` in a browser to take it. Each is on the audit log: it
+/// mints a session token.
 #[utoipa::path(post, path = "/api/researcher/studies/{slug}/pilots", tag = "researcher",
     security(("researcher" = [])),
     params(("slug" = String, Path, description = "The study's slug", example = "demo")),
     responses((status = CREATED, description = "The pilot session", body = PilotSession)))]
 async fn open_pilot(
     State(app): State<AppState>,
-    ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Own>,
+    from: ClientAddress,
+    ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Own>,
 ) -> Result<(axum::http::StatusCode, Json<PilotSession>), AppError> {
     let p = crate::participant::enrol_pilot(&app, &s).await?;
+    // Logged before the token is handed out: a session nobody logged is a session nobody got.
+    let detail = format!("pilot participant {}", p.0);
+    app.store.audit(&researcher.actor(&from), Some(&slug), AuditAction::PilotOpened, &detail).await?;
     let url = format!("/join/{slug}#pilot={}", p.1);
     Ok((axum::http::StatusCode::CREATED, Json(PilotSession { study: slug, participant: p.0, token: p.1, url })))
 }

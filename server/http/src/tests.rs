@@ -635,7 +635,18 @@ async fn the_pages_are_served_and_nothing_outside_their_folder() {
         let ct = res.headers()["content-type"].to_str().unwrap().to_string();
         assert!(ct.starts_with(kind), "{uri}: {ct}");
     }
-    for uri in ["/web/../Cargo.toml", "/web/%2e%2e/Cargo.toml", "/web/nothing.js"] {
+    for uri in [
+        "/web/../Cargo.toml",
+        "/web/%2e%2e/Cargo.toml",
+        "/web/nothing.js",
+        // the browser tests are in the folder, not on the site
+        "/web/tests/e2e.mjs",
+        "/web/tests/package.json",
+        "/web/tests/",
+        "/web/tests",
+        "/web/%74ests/e2e.mjs",
+        "/web//./tests/e2e.mjs",
+    ] {
         let req = Request::builder().uri(uri).body(Body::empty()).unwrap();
         let res = super::app(app.clone()).oneshot(req).await.unwrap();
         assert!(res.status().is_client_error(), "{uri}: {}", res.status());

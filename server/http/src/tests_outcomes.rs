@@ -328,6 +328,16 @@ async fn pilots_walk_the_real_flow_and_count_towards_nothing() {
         assert_eq!(v["url"], format!("/join/piloted#pilot={token}"));
         pilots.push(token);
     }
+    // Each opened session is on the audit log, with who opened it; the token is not.
+    let log = app.store.audit_log("piloted").await.unwrap();
+    let opened: Vec<&attune_store::AuditEntry> =
+        log.iter().filter(|e| e.action == attune_store::AuditAction::PilotOpened).collect();
+    assert_eq!(
+        opened.iter().map(|e| e.detail.as_str()).collect::<Vec<_>>(),
+        ["pilot participant 0", "pilot participant 1"]
+    );
+    assert!(opened.iter().all(|e| e.who == "test"), "{opened:?}");
+    assert!(log.iter().all(|e| pilots.iter().all(|t| !e.detail.contains(t.as_str()))), "{log:?}");
     // Only an owner opens or erases pilots.
     let analyst = new_token();
     let new = attune_store::NewResearcherToken {

@@ -19,7 +19,8 @@ pub fn web_dir() -> PathBuf {
     if built.is_dir() { built } else { PathBuf::from("web") }
 }
 
-/// The page routes.
+/// The page routes. `web/tests/` (the browser tests, their scripts and their npm packages) is in
+/// the folder but not served: it is for developers, and tells a visitor how the pages are tested.
 pub fn router() -> Router<AppState> {
     let dir = web_dir();
     let index = ServeFile::new(dir.join("index.html"));
@@ -27,5 +28,38 @@ pub fn router() -> Router<AppState> {
         .route_service("/", index.clone())
         .route_service("/join/{slug}", index)
         .route_service("/researcher", ServeFile::new(dir.join("researcher.html")))
-        .nest_service("/web", ServeDir::new(dir))
+        .nest_service("/web", tower::Layer::layer(&axum::middleware::from_fn(not_the_tests), ServeDir::new(dir)))
+}
+
+/// Refuses a path under `tests/`, as the file server would read it: percent-decoded, with empty
+/// and `.` segments dropped (`/web/%74ests/e2e.mjs` and `/web//./tests/e2e.mjs` are that file too).
+async fn not_the_tests(req: axum::extract::Request, next: axum::middleware::Next) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let path = percent_decoded(req.uri().path());
+    let first = path.split('/').find(|segment| !segment.is_empty() && *segment != ".");
+    if first == Some("tests") {
+        return (axum::http::StatusCode::NOT_FOUND, "no such page").into_response();
+    }
+    next.run(req).await
+}
+
+/// `%XX` sequences decoded, the rest kept; bytes that are not UTF-8 become U+FFFD.
+fn percent_decoded(path: &str) -> String {
+    let bytes = path.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let hex = |b: u8| (b as char).to_digit(16);
+        match (bytes[i], bytes.get(i + 1).copied().and_then(hex), bytes.get(i + 2).copied().and_then(hex)) {
+            (b'%', Some(hi), Some(lo)) => {
+                out.push((hi * 16 + lo) as u8);
+                i += 3;
+            }
+            (b, ..) => {
+                out.push(b);
+                i += 1;
+            }
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
 }

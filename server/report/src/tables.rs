@@ -53,8 +53,15 @@ impl Format {
 
 /// A text cell, defused where a spreadsheet would run it as a formula (an external id such as
 /// `=HYPERLINK(...)` typed into a join link); the csv writer quotes it as RFC 4180 says.
+///
+/// Spreadsheets skip leading spaces before they look for a formula, and some take the
+/// full-width signs (`＝＋－＠`, what an East Asian keyboard types) for the ASCII ones, so a cell
+/// that starts with any whitespace, or whose first other character is a sign of either width,
+/// is prefixed with `'` too.
 fn csv_text(s: &str) -> String {
-    if s.starts_with(['=', '+', '-', '@', '\t', '\r']) { format!("'{s}") } else { s.to_string() }
+    const SIGNS: [char; 8] = ['=', '+', '-', '@', '\u{FF1D}', '\u{FF0B}', '\u{FF0D}', '\u{FF20}'];
+    let leading_space = s.starts_with(char::is_whitespace);
+    if leading_space || s.trim_start().starts_with(SIGNS) { format!("'{s}") } else { s.to_string() }
 }
 
 fn csv_cell(v: &Value) -> String {
@@ -162,6 +169,22 @@ mod tests {
         };
         let csv = t.render(Format::Csv, "demo");
         assert_eq!(csv.lines().nth(1), Some(r#""'=HYPERLINK(""x"")",-3,"a, ""b""","{""k"":[1,2]}""#));
+        // Leading whitespace and full-width signs are defused too; a sign inside a cell is text.
+        for (cell, shown) in [
+            (" =1+1", "' =1+1"),
+            ("\t@SUM(A1)", "'\t@SUM(A1)"),
+            ("\u{00A0}+1", "'\u{00A0}+1"),
+            ("\u{FF1D}HYPERLINK(1)", "'\u{FF1D}HYPERLINK(1)"),
+            ("\u{FF0B}1", "'\u{FF0B}1"),
+            ("\u{FF0D}1", "'\u{FF0D}1"),
+            ("\u{FF20}A1", "'\u{FF20}A1"),
+            ("\r\n=1", "'\r\n=1"),
+            ("PID=1", "PID=1"),
+            ("a -b", "a -b"),
+            ("", ""),
+        ] {
+            assert_eq!(csv_text(cell), shown, "{cell:?}");
+        }
         let line: Value = serde_json::from_str(t.render(Format::JsonLines, "demo").trim()).unwrap();
         assert_eq!(line["a"], "=HYPERLINK(\"x\")", "JSON Lines keep the value as given");
         assert_eq!(line["d"]["k"][1], 2);

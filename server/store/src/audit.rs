@@ -27,6 +27,9 @@ pub enum AuditAction {
     /// A participant's data was erased (they withdrew, or a researcher erased it on request);
     /// the detail names their number, never an id.
     ParticipantErased,
+    /// A pilot session was opened (a session token minted for a researcher to walk the study);
+    /// the detail names the pilot's number.
+    PilotOpened,
 }
 
 /// A name that is not an audit action.
@@ -36,7 +39,7 @@ pub struct UnknownAuditAction(pub String);
 
 impl AuditAction {
     /// Every action.
-    pub const ALL: [AuditAction; 7] = [
+    pub const ALL: [AuditAction; 8] = [
         AuditAction::Export,
         AuditAction::TokenCreated,
         AuditAction::TokenRevoked,
@@ -44,6 +47,7 @@ impl AuditAction {
         AuditAction::StudyChanged,
         AuditAction::ResumeCodeReset,
         AuditAction::ParticipantErased,
+        AuditAction::PilotOpened,
     ];
 
     /// Its name, as stored and exported.
@@ -56,6 +60,7 @@ impl AuditAction {
             AuditAction::StudyChanged => "study_changed",
             AuditAction::ResumeCodeReset => "resume_code_reset",
             AuditAction::ParticipantErased => "participant_erased",
+            AuditAction::PilotOpened => "pilot_opened",
         }
     }
 }

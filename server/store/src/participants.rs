@@ -312,13 +312,16 @@ impl Store {
                     _ if failures >= RESUME_TRIES => Enrolment::ResumeLocked,
                     None => Enrolment::ResumeCodeNeeded,
                     Some(code) if same_code(code, &participant.resume_code) => {
-                        // The new device's key now names them too, so its retried join finds them.
-                        sqlx::query("UPDATE participants SET token_hash = $1, join_key = $2 WHERE id = $3")
-                            .bind(token_hash)
-                            .bind(join_key)
-                            .bind(participant.id)
-                            .execute(&mut *tx)
-                            .await?;
+                        // The new device's key now names them too, so its retried join finds them;
+                        // the right code gives back the tries wrong ones took.
+                        sqlx::query(
+                            "UPDATE participants SET token_hash = $1, join_key = $2, resume_failures = 0 WHERE id = $3",
+                        )
+                        .bind(token_hash)
+                        .bind(join_key)
+                        .bind(participant.id)
+                        .execute(&mut *tx)
+                        .await?;
                         Enrolment::Resumed(participant)
                     }
                     Some(_) => {
