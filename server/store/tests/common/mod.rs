@@ -321,7 +321,13 @@ pub async fn audit_log_is_append_only(store: Store) {
         (Some(4), "ra laptop", Some("203.0.113.9"))
     );
     assert!(log.windows(2).all(|w| w[0].id < w[1].id && w[0].at_ms <= w[1].at_ms));
-    for sql in ["UPDATE audit_log SET who = 'nobody'", "DELETE FROM audit_log", "DELETE FROM audit_log WHERE id = 1"] {
+    let mut emptying =
+        vec!["UPDATE audit_log SET who = 'nobody'", "DELETE FROM audit_log", "DELETE FROM audit_log WHERE id = 1"];
+    if store.backend() == attune_store::Backend::Postgres {
+        // TRUNCATE fires no row trigger; a statement trigger refuses it.
+        emptying.push("TRUNCATE audit_log");
+    }
+    for sql in emptying {
         let refused = attune_store::testing::execute_raw(&store, sql).await.expect_err(sql);
         assert!(refused.to_string().contains("append-only"), "{sql}: {refused}");
     }
