@@ -436,7 +436,7 @@ pub fn spawn(app: AppState, training: Training) -> Trainer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use attune_store::{JobStatus, NewParticipant};
+    use attune_store::JobStatus;
 
     /// The give-back of a stop that had to cancel its workers relies on this: a claim cut off
     /// with its worker still ends (here it commits, once the store lets writes through), and its
@@ -446,25 +446,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("a scratch folder");
         let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
         let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
-        let p = store
-            .create_participant(&NewParticipant {
-                study,
-                token_hash: "h",
-                external_id: None,
-                recruiter: Default::default(),
-                join_key: None,
-                resume_code: None,
-                new_resume_code: "ABCDE-FGHJK",
-                max_participants: None,
-                device: None,
-                screen: None,
-                condition: "{}",
-                completion_code: "C",
-                idle_after_ms: 1_800_000,
-                pilot: false,
-            })
-            .await
-            .unwrap();
+        let p = store.create_participant(&attune_store::testing::newcomer(study, "h")).await.unwrap();
         store.enqueue_job(p.id, "stove", 5).await.unwrap();
 
         // The store is slow: the claim waits for its write.

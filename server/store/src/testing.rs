@@ -140,3 +140,24 @@ pub async fn hold_writes(store: &crate::Store) -> Option<tokio::sync::OwnedMutex
 pub async fn execute_raw(store: &crate::Store, sql: &str) -> Result<u64, sqlx::Error> {
     sqlx::query(sql).execute(&store.pool).await.map(|r| r.rows_affected())
 }
+
+/// A participant to enrol with nothing but a token: no ids, no cap, the default idle time (the
+/// store's checks and the server's unit tests make their participants from it).
+pub fn newcomer(study: i64, token_hash: &str) -> crate::NewParticipant<'_> {
+    crate::NewParticipant {
+        study,
+        token_hash,
+        external_id: None,
+        recruiter: Default::default(),
+        join_key: None,
+        resume_code: None,
+        new_resume_code: "ABCDE-FGHJK",
+        max_participants: None,
+        device: None,
+        screen: None,
+        condition: "{}",
+        completion_code: "C",
+        idle_after_ms: 1_800_000,
+        pilot: false,
+    }
+}

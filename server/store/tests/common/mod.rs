@@ -6,25 +6,7 @@ use attune_store::{
 };
 use std::collections::HashSet;
 
-/// A participant to enrol with nothing but a token: no ids, no cap, the default idle time.
-pub fn newcomer(study: i64, token_hash: &str) -> NewParticipant<'_> {
-    NewParticipant {
-        study,
-        token_hash,
-        external_id: None,
-        recruiter: Default::default(),
-        join_key: None,
-        resume_code: None,
-        new_resume_code: "ABCDE-FGHJK",
-        max_participants: None,
-        device: None,
-        screen: None,
-        condition: "{}",
-        completion_code: "C",
-        idle_after_ms: 1_800_000,
-        pilot: false,
-    }
-}
+pub use attune_store::testing::newcomer;
 
 pub fn answer(participant: attune_store::ParticipantId, index: i64, answer: &str) -> NewAnswer {
     NewAnswer {
