@@ -53,9 +53,7 @@ pub(crate) async fn join_as(app: &AppState, slug: &str, body: Value) -> String {
 }
 
 pub(crate) async fn step(app: &AppState, token: &str) -> Value {
-    let (s, v) = call(app, "GET", "/api/session/step", Some(token), None).await;
-    assert_eq!(s, StatusCode::OK, "{v}");
-    v["step"].clone()
+    crate::tests::current(app, token).await["step"].clone()
 }
 
 #[tokio::test]

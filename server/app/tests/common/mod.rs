@@ -38,7 +38,7 @@ pub struct Server {
 }
 
 impl Server {
-    /// The warnings and errors it has logged so far, one a line.
+    /// The warnings, errors and trainer lines it has logged so far, one a line.
     pub fn warnings(&self) -> String {
         self.warnings.lock().map(|w| w.join("\n")).unwrap_or_default()
     }
