@@ -123,23 +123,17 @@ async fn one_participant_flooding_the_render_stream_gets_a_few_sockets_and_the_o
         assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
         sockets.push(ws);
     }
-    // a place is taken by drawing: the fourth socket opens, and its first view is refused
-    let (mut fourth, ready) = connect(&server.url, &flooder).await;
-    assert!(matches!(ready, Some(ServerMessage::Ready { .. })), "{ready:?}");
-    for ws in sockets.iter_mut() {
-        frame(ws, 100, 320, "jpeg").await;
-    }
-    let view = json!({ "type": "view", "seq": 7, "show": { "kind": "state", "which": 1 }, "width": 320, "height": 180, "format": "jpeg" });
-    fourth.send(Message::text(view.to_string())).await.unwrap();
-    let refused = match tokio::time::timeout(Duration::from_secs(10), fourth.next()).await.unwrap() {
-        Some(Ok(Message::Text(t))) => serde_json::from_str::<ServerMessage>(&t).unwrap(),
-        other => panic!("an error for the view: {other:?}"),
-    };
-    let ServerMessage::Error { message, seq: Some(7) } = &refused else { panic!("refused: {refused:?}") };
-    assert!(message.contains("render streams"), "{message}");
+    // a socket counts from the moment it authenticates, drawing or not: the fourth (the three
+    // have drawn nothing yet) is refused at once
+    let (mut fourth, refused) = connect(&server.url, &flooder).await;
+    let Some(ServerMessage::Error { message, seq: None }) = &refused else { panic!("refused: {refused:?}") };
+    assert!(message.contains("3 render streams"), "{message}");
     match tokio::time::timeout(Duration::from_secs(10), fourth.next()).await.unwrap() {
         Some(Ok(Message::Close(Some(f)))) => assert_eq!(u16::from(f.code), 1013, "try again later"),
         other => panic!("the refused socket is closed: {other:?}"),
+    }
+    for ws in sockets.iter_mut() {
+        frame(ws, 100, 320, "jpeg").await;
     }
     // the flood: every socket asks for full-HD PNGs without pause
     let flood = tokio::spawn(async move {

@@ -1,7 +1,8 @@
-//! What one client may take from the server: joins per address, streams per token and in all,
-//! how long a request may take to arrive and to be answered. Defaults a paid online study lives
-//! with (`attune serve --help` names the flags); each refusal is the JSON error every API failure
-//! has, with `Retry-After` where waiting helps.
+//! What one client may take from the server: joins per address, connections per address (but
+//! for trusted networks), streams per token and in all, how long a request may take to arrive and
+//! to be answered. Defaults a paid online study lives with, and a lab of thirty computers behind
+//! one address too (`attune serve --help` names the flags); each refusal is the JSON error every
+//! API failure has, with `Retry-After` where waiting helps.
 
 use crate::error::AppError;
 use std::collections::HashMap;
@@ -25,15 +26,26 @@ pub struct Limits {
     pub max_connections: usize,
     /// Open connections per client address (IPv6: per /64); more are closed as they arrive
     /// (`0`: no cap, for load tests, and off behind a trusted proxy, whose connections all come
-    /// from one address).
+    /// from one address). The default, [`CONNECTIONS_PER_ADDRESS`], lets a lab of thirty
+    /// computers behind one NAT in.
     pub max_connections_per_address: usize,
+    /// Networks that are many people behind one address (a campus, a lab with more computers
+    /// than the cap allows for): connections from them are held to `max_connections` only, not
+    /// to `max_connections_per_address` ([`Limits::connections_per_address_for`]).
+    pub trusted_networks: Vec<TrustedNetwork>,
     /// Longest a client may take to send a request's headers (slow-header clients are cut).
     pub header_read_timeout: Duration,
     /// Longest a request may take to be read and answered (streams once they are open, and the
     /// step's long poll up to its own 30 s, are not cut by it).
     pub request_timeout: Duration,
-    /// A render WebSocket with no message for this long is closed (the page reopens it).
+    /// A render WebSocket that has drawn a frame and none since for this long is closed (the page
+    /// reopens it).
     pub stream_idle_timeout: Duration,
+    /// A render WebSocket that has shown nothing for this long (no frame since it authenticated,
+    /// or since a view of it found nothing to draw) is closed: it holds a place under its
+    /// token's `streams_per_token` all the while, and a socket that never draws must not hold
+    /// it, and its connection, for `stream_idle_timeout`.
+    pub stream_show_within: Duration,
     /// When every render place is taken, one whose stream has drawn nothing for this long gives
     /// way to a new stream (the longest idle first).
     pub stream_give_way_after: Duration,
@@ -60,16 +72,177 @@ impl Default for Limits {
             streams_per_token: 4,
             max_streams: 1000,
             max_connections: 4096,
-            max_connections_per_address: 64,
+            max_connections_per_address: CONNECTIONS_PER_ADDRESS,
+            trusted_networks: Vec::new(),
             header_read_timeout: Duration::from_secs(10),
             request_timeout: Duration::from_secs(45),
             stream_idle_timeout: Duration::from_secs(15 * 60),
+            stream_show_within: Duration::from_secs(60),
             stream_give_way_after: Duration::from_secs(60),
             overload_backlog: 6,
             overload_scale: 0.5,
             overload_min_scale: 0.25,
             draw_ahead: 64,
         }
+    }
+}
+
+/// The default cap on open connections per client address: a lab of thirty computers behind one
+/// NAT, each a browser with its six HTTP/1.1 connections to a host (what browsers open at most),
+/// an event stream and a render socket, holds 30 x 8 = 240. One address still cannot hold more
+/// than a sixteenth of `max_connections` (4,096), and a campus behind one address names itself
+/// with `--trusted-network` instead ([`Limits::trusted_networks`]).
+pub const CONNECTIONS_PER_ADDRESS: usize = 256;
+
+impl Limits {
+    /// Whether `address` is in one of [`Limits::trusted_networks`].
+    pub fn is_trusted(&self, address: IpAddr) -> bool {
+        self.trusted_networks.iter().any(|n| n.contains(address))
+    }
+
+    /// The most connections the network of `peer` (a connection's own address, as the listener
+    /// sees it) may hold open; 0 for no cap. None behind a trusted proxy (every connection is the
+    /// proxy's: the proxy caps its clients, nginx with `limit_conn`), and none from a trusted
+    /// network: its one address is a whole campus, for which any number per address would be a
+    /// guess, and `max_connections` still bounds them all. Everyone else gets
+    /// `max_connections_per_address`.
+    pub fn connections_per_address_for(&self, peer: IpAddr) -> usize {
+        if self.trust_forwarded_for || self.is_trusted(peer) { 0 } else { self.max_connections_per_address }
+    }
+}
+
+/// A network given with `--trusted-network CIDR`: an address and how many of its leading bits
+/// name the network (`192.0.2.0/24`, `2001:db8::/48`; an address alone is itself, `/32` or
+/// `/128`). IPv4 clients seen through an IPv6 socket (`::ffff:192.0.2.7`) are in the IPv4
+/// networks that hold their IPv4 address.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TrustedNetwork {
+    base: IpAddr,
+    prefix: u8,
+}
+
+/// Why a `--trusted-network` value is not a network.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum NetworkError {
+    /// The part before the `/` is not an IPv4 or IPv6 address.
+    NotAnAddress(String),
+    /// The part after the `/` is not a number of bits.
+    NotAPrefix(String),
+    /// More bits than the address has.
+    PrefixTooLong {
+        /// The bits given.
+        prefix: u32,
+        /// The address's bits (32 or 128).
+        most: u8,
+    },
+    /// The address has bits set beyond the prefix, so it is not the network's first address:
+    /// a typo, or a host meant as its network.
+    HostBitsSet {
+        /// The network the prefix names.
+        network: TrustedNetwork,
+    },
+}
+
+impl std::fmt::Display for NetworkError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NetworkError::NotAnAddress(a) => write!(
+                f,
+                "`{a}` is not an IPv4 or IPv6 address (a network is ADDRESS/BITS, e.g. 192.0.2.0/24 or 2001:db8::/48)"
+            ),
+            NetworkError::NotAPrefix(p) => write!(f, "`{p}` is not a prefix length (the bits after the `/`)"),
+            NetworkError::PrefixTooLong { prefix, most } => {
+                write!(f, "/{prefix} is longer than the address's {most} bits")
+            }
+            NetworkError::HostBitsSet { network } => {
+                write!(f, "the address has bits set beyond its prefix; the network is {network}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for NetworkError {}
+
+/// The address's bits as a `u128` (an IPv4 address in the low 32), and how many it has.
+fn bits(address: IpAddr) -> (u128, u8) {
+    match address {
+        IpAddr::V4(v4) => (u128::from(u32::from(v4)), 32),
+        IpAddr::V6(v6) => (u128::from(v6), 128),
+    }
+}
+
+/// The mask of the leading `prefix` bits of a `width`-bit address, in its low `width` bits.
+fn network_mask(prefix: u8, width: u8) -> u128 {
+    let all = if width == 128 { u128::MAX } else { (1u128 << width) - 1 };
+    all & !all.checked_shr(u32::from(prefix)).unwrap_or(0)
+}
+
+/// An IPv4 client seen through an IPv6 socket is its IPv4 address.
+fn unmapped(address: IpAddr) -> IpAddr {
+    match address {
+        IpAddr::V6(v6) => v6.to_ipv4_mapped().map_or(address, IpAddr::V4),
+        IpAddr::V4(_) => address,
+    }
+}
+
+impl TrustedNetwork {
+    /// Whether `address` is in this network.
+    pub fn contains(&self, address: IpAddr) -> bool {
+        let address = unmapped(address);
+        if address.is_ipv4() != self.base.is_ipv4() {
+            return false;
+        }
+        let ((a, width), (b, _)) = (bits(address), bits(self.base));
+        let mask = network_mask(self.prefix, width);
+        a & mask == b & mask
+    }
+}
+
+impl std::str::FromStr for TrustedNetwork {
+    type Err = NetworkError;
+
+    /// Reads `ADDRESS/BITS` or a bare `ADDRESS`. An IPv4-mapped IPv6 network of at least 96
+    /// bits (`::ffff:192.0.2.0/120`) is read as the IPv4 network it maps, the one its clients
+    /// are matched against.
+    fn from_str(s: &str) -> Result<TrustedNetwork, NetworkError> {
+        let s = s.trim();
+        let (address, prefix) = match s.split_once('/') {
+            Some((a, p)) => (a, Some(p)),
+            None => (s, None),
+        };
+        let base: IpAddr = address.parse().map_err(|_| NetworkError::NotAnAddress(address.to_string()))?;
+        let most = bits(base).1;
+        let prefix = match prefix {
+            None => u32::from(most),
+            Some(p) if !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()) => {
+                p.parse::<u32>().map_err(|_| NetworkError::NotAPrefix(p.to_string()))?
+            }
+            Some(p) => return Err(NetworkError::NotAPrefix(p.to_string())),
+        };
+        if prefix > u32::from(most) {
+            return Err(NetworkError::PrefixTooLong { prefix, most });
+        }
+        let (base, prefix) = match base {
+            IpAddr::V6(v6) if prefix >= 96 && v6.to_ipv4_mapped().is_some() => (unmapped(base), prefix - 96),
+            _ => (base, prefix),
+        };
+        let prefix = prefix as u8; // at most 128, checked above
+        let (value, width) = bits(base);
+        let mask = network_mask(prefix, width);
+        if value & !mask != 0 {
+            let first = match base {
+                IpAddr::V4(_) => IpAddr::V4(std::net::Ipv4Addr::from((value & mask) as u32)),
+                IpAddr::V6(_) => IpAddr::V6(std::net::Ipv6Addr::from(value & mask)),
+            };
+            return Err(NetworkError::HostBitsSet { network: TrustedNetwork { base: first, prefix } });
+        }
+        Ok(TrustedNetwork { base, prefix })
+    }
+}
+
+impl std::fmt::Display for TrustedNetwork {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.base, self.prefix)
     }
 }
 
@@ -142,6 +315,12 @@ pub struct AddressSlot {
 }
 
 impl ConnectionsPerAddress {
+    /// A place for a new connection from `peer`, or `None` when its network has as many open
+    /// as `limits` allow it ([`Limits::connections_per_address_for`]: none for a trusted network).
+    pub fn admit(self: &Arc<Self>, peer: IpAddr, limits: &Limits) -> Option<AddressSlot> {
+        self.take(peer, limits.connections_per_address_for(peer))
+    }
+
     /// A place for a new connection from `address`, or `None` when its network has `max` open
     /// (`max` 0: no cap).
     pub fn take(self: &Arc<Self>, address: IpAddr, max: usize) -> Option<AddressSlot> {
@@ -169,6 +348,25 @@ impl Drop for AddressSlot {
     }
 }
 
+/// What an open connection holds: its place under `max_connections` and under its address's cap.
+/// Shared between the connection and what outlives it: hyper's connection ends when it is
+/// upgraded to a WebSocket, and the socket, which goes on over the same TCP connection, keeps
+/// both places until it closes (the server puts them in each request's extensions), so render
+/// sockets count under both caps like every other connection.
+#[derive(Clone)]
+pub struct ConnectionPlaces {
+    /// Held for their `Drop`, which gives the places back.
+    _held: Arc<(AddressSlot, tokio::sync::OwnedSemaphorePermit)>,
+}
+
+impl ConnectionPlaces {
+    /// The places of a connection just accepted: under its address's cap, and under
+    /// `max_connections` (a permit of the listener's semaphore).
+    pub fn new(address: AddressSlot, permit: tokio::sync::OwnedSemaphorePermit) -> ConnectionPlaces {
+        ConnectionPlaces { _held: Arc::new((address, permit)) }
+    }
+}
+
 /// Which stream a slot is for: each kind is counted apart.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum StreamKind {
@@ -192,6 +390,9 @@ impl StreamKind {
 struct Place {
     kind: StreamKind,
     token: String,
+    /// Whether it holds one of the server's places (`max_streams`) as well as its token's: an
+    /// event stream always, a render stream only while it has something to draw.
+    in_all: bool,
     /// When it last drew (or when it was taken).
     last_used: Instant,
 }
@@ -209,49 +410,53 @@ pub struct StreamSlots {
     open: Mutex<Places>,
 }
 
-/// A held stream slot; dropping it frees the slot. A render stream's slot can be given to
-/// another stream while it is idle ([`StreamSlots::take`]); [`StreamSlot::held`] says so.
+/// A held stream slot: a place under its token's `streams_per_token`, and while
+/// [`StreamSlot::held`] one of the server's `max_streams` too. Dropping it frees both. A render
+/// stream's server place can be given to another stream while it is idle ([`StreamSlots::take`]);
+/// its token's place stays its own.
 #[derive(Debug)]
 pub struct StreamSlot {
     slots: Arc<StreamSlots>,
     id: u64,
 }
 
-impl StreamSlots {
-    /// Takes a slot for a stream of `token` (by its hash), or says which limit it is over. When
-    /// every render place is taken, the render stream idle longest (at least
-    /// `limits.stream_give_way_after`) gives its place to this one instead of this one being
-    /// refused; it takes a place again when it next draws, if there is one.
-    pub fn take(self: &Arc<Self>, kind: StreamKind, token_hash: &str, limits: &Limits) -> Result<StreamSlot, AppError> {
-        let mut open = self.open.lock().map_err(|_| AppError::Internal("stream slots poisoned".into()))?;
-        let mine = open.by_id.values().filter(|p| p.kind == kind && p.token == token_hash).count();
-        if mine >= limits.streams_per_token {
-            return Err(AppError::TooManyRequests {
-                message: format!(
-                    "this session has {mine} {} open, its most; close one (another tab?) first",
-                    kind.name()
-                ),
-                retry_after_s: 5,
-            });
+/// The refusal of a stream beyond its token's `streams_per_token`.
+fn over_token(kind: StreamKind, mine: usize) -> AppError {
+    AppError::TooManyRequests {
+        message: format!("this session has {mine} {} open, its most; close one (another tab?) first", kind.name()),
+        retry_after_s: 5,
+    }
+}
+
+impl Places {
+    /// Gives the place `id` one of the server's places of its kind, or says that they are all
+    /// taken. When every render place is taken, the render stream idle longest (at least
+    /// `limits.stream_give_way_after`) gives its server place to this one; it keeps its token's.
+    fn claim(&mut self, id: u64, limits: &Limits) -> Result<(), AppError> {
+        let Some(kind) = self.by_id.get(&id).map(|p| p.kind) else {
+            return Err(AppError::Internal("a stream's place went missing".into()));
+        };
+        if self.by_id.get(&id).is_some_and(|p| p.in_all) {
+            return Ok(());
         }
-        let all = open.by_id.values().filter(|p| p.kind == kind).count();
+        let all = self.by_id.values().filter(|p| p.kind == kind && p.in_all).count();
         if all >= limits.max_streams {
             let now = Instant::now();
             let idlest = (kind == StreamKind::Render)
                 .then(|| {
-                    open.by_id
+                    self.by_id
                         .iter()
                         .filter(|(_, p)| {
-                            p.kind == kind && now.duration_since(p.last_used) >= limits.stream_give_way_after
+                            p.kind == kind
+                                && p.in_all
+                                && now.duration_since(p.last_used) >= limits.stream_give_way_after
                         })
                         .min_by_key(|(_, p)| p.last_used)
                         .map(|(&id, _)| id)
                 })
                 .flatten();
-            match idlest {
-                Some(id) => {
-                    open.by_id.remove(&id);
-                }
+            match idlest.and_then(|idlest| self.by_id.get_mut(&idlest)) {
+                Some(idlest) => idlest.in_all = false,
                 None => {
                     return Err(AppError::Busy {
                         message: format!("the server has {all} {} open, its most; try again shortly", kind.name()),
@@ -260,22 +465,84 @@ impl StreamSlots {
                 }
             }
         }
+        if let Some(p) = self.by_id.get_mut(&id) {
+            p.in_all = true;
+            p.last_used = Instant::now();
+        }
+        Ok(())
+    }
+}
+
+impl StreamSlots {
+    /// Takes a place for a stream of `token` (by its hash) under its token's count only, holding
+    /// none of the server's places yet, or says that the token has its most open. A render
+    /// socket is counted from the moment it authenticates, so one that never draws still takes
+    /// one of its viewer's few sockets; it takes a server place ([`StreamSlot::claim`]) when it
+    /// has something to draw.
+    pub fn admit(
+        self: &Arc<Self>,
+        kind: StreamKind,
+        token_hash: &str,
+        limits: &Limits,
+    ) -> Result<StreamSlot, AppError> {
+        let mut open = self.open.lock().map_err(|_| AppError::Internal("stream slots poisoned".into()))?;
+        let mine = open.by_id.values().filter(|p| p.kind == kind && p.token == token_hash).count();
+        if mine >= limits.streams_per_token {
+            return Err(over_token(kind, mine));
+        }
         let id = open.next;
         open.next += 1;
-        open.by_id.insert(id, Place { kind, token: token_hash.to_string(), last_used: Instant::now() });
+        let place = Place { kind, token: token_hash.to_string(), in_all: false, last_used: Instant::now() };
+        open.by_id.insert(id, place);
         Ok(StreamSlot { slots: self.clone(), id })
     }
 
-    /// Streams of `kind` open now.
+    /// Takes a slot for a stream of `token` (by its hash), under its token's count and among the
+    /// server's places at once, or says which limit it is over. When every render place is
+    /// taken, the render stream idle longest (at least `limits.stream_give_way_after`) gives its
+    /// place to this one instead of this one being refused; it takes a place again when it next
+    /// draws, if there is one.
+    pub fn take(self: &Arc<Self>, kind: StreamKind, token_hash: &str, limits: &Limits) -> Result<StreamSlot, AppError> {
+        let slot = self.admit(kind, token_hash, limits)?;
+        slot.claim(limits)?;
+        Ok(slot)
+    }
+
+    /// Streams of `kind` holding one of the server's places now.
     pub fn open(&self, kind: StreamKind) -> usize {
-        self.open.lock().map(|o| o.by_id.values().filter(|p| p.kind == kind).count()).unwrap_or(0)
+        self.open.lock().map(|o| o.by_id.values().filter(|p| p.kind == kind && p.in_all).count()).unwrap_or(0)
+    }
+
+    /// Streams of `kind` open now for `token_hash`, with a server place or without.
+    pub fn open_for(&self, kind: StreamKind, token_hash: &str) -> usize {
+        self.open
+            .lock()
+            .map(|o| o.by_id.values().filter(|p| p.kind == kind && p.token == token_hash).count())
+            .unwrap_or(0)
     }
 }
 
 impl StreamSlot {
-    /// Whether the place is still this stream's (not given to another while it was idle).
+    /// Whether the stream holds one of the server's places (not given to another while it was
+    /// idle, nor given back with [`StreamSlot::release`]).
     pub fn held(&self) -> bool {
-        self.slots.open.lock().is_ok_and(|o| o.by_id.contains_key(&self.id))
+        self.slots.open.lock().is_ok_and(|o| o.by_id.get(&self.id).is_some_and(|p| p.in_all))
+    }
+
+    /// Takes one of the server's places for this stream, unless it holds one already (see
+    /// [`StreamSlots::take`] for who gives way when all are taken).
+    pub fn claim(&self, limits: &Limits) -> Result<(), AppError> {
+        let mut open = self.slots.open.lock().map_err(|_| AppError::Internal("stream slots poisoned".into()))?;
+        open.claim(self.id, limits)
+    }
+
+    /// Gives back the server's place (the stream has nothing to draw), keeping its token's.
+    pub fn release(&self) {
+        if let Ok(mut o) = self.slots.open.lock()
+            && let Some(p) = o.by_id.get_mut(&self.id)
+        {
+            p.in_all = false;
+        }
     }
 
     /// Marks the place used now (a frame was drawn): the longer a place goes unused, the sooner
@@ -416,6 +683,133 @@ mod tests {
         let trusted = Limits { trust_forwarded_for: true, ..Limits::default() };
         assert_eq!(client_address(&headers, Some(peer), &trusted), "198.51.100.4".parse::<IpAddr>().unwrap());
         assert_eq!(client_address(&headers, Some(peer), &Limits::default()), peer);
+    }
+
+    #[test]
+    fn a_socket_counts_against_its_token_from_admission_and_holds_a_server_place_only_once_claimed() {
+        let slots = Arc::new(StreamSlots::default());
+        let limits = Limits { streams_per_token: 2, max_streams: 1, ..Limits::default() };
+        // two authenticated sockets that draw nothing: the token's two places, none of the server's
+        let waiting = slots.admit(StreamKind::Render, "t", &limits).unwrap();
+        let drawing = slots.admit(StreamKind::Render, "t", &limits).unwrap();
+        assert_eq!((slots.open_for(StreamKind::Render, "t"), slots.open(StreamKind::Render)), (2, 0));
+        match slots.admit(StreamKind::Render, "t", &limits) {
+            Err(AppError::TooManyRequests { message, .. }) => {
+                assert!(message.contains("2 render streams"), "{message}")
+            }
+            other => panic!("a third socket of the token: {other:?}"),
+        }
+        // drawing takes the server's one place; another token's socket is admitted all the same
+        drawing.claim(&limits).unwrap();
+        assert!(drawing.held() && !waiting.held());
+        let other = slots.admit(StreamKind::Render, "u", &limits).unwrap();
+        let patient = Limits { stream_give_way_after: Duration::from_secs(3600), ..limits.clone() };
+        assert!(matches!(other.claim(&patient), Err(AppError::Busy { .. })), "the one place is taken");
+        // nothing to draw: the server's place goes back, the token's stays
+        drawing.release();
+        assert_eq!((slots.open_for(StreamKind::Render, "t"), slots.open(StreamKind::Render)), (2, 0));
+        other.claim(&patient).unwrap();
+        assert!(slots.admit(StreamKind::Render, "t", &limits).is_err(), "released, still counted for its token");
+        drop(waiting);
+        let _again = slots.admit(StreamKind::Render, "t", &limits).unwrap();
+    }
+
+    #[test]
+    fn a_stream_that_gives_way_keeps_its_tokens_place() {
+        let slots = Arc::new(StreamSlots::default());
+        let limits =
+            Limits { streams_per_token: 1, max_streams: 1, stream_give_way_after: Duration::ZERO, ..Limits::default() };
+        let idle = slots.take(StreamKind::Render, "a", &limits).unwrap();
+        let newcomer = slots.take(StreamKind::Render, "b", &limits).unwrap();
+        assert!(!idle.held() && newcomer.held());
+        assert_eq!(slots.open_for(StreamKind::Render, "a"), 1, "still a's socket");
+        assert!(slots.admit(StreamKind::Render, "a", &limits).is_err(), "a's one socket is still open");
+        idle.claim(&limits).unwrap();
+        assert!(idle.held() && !newcomer.held(), "it takes a place again from the idlest");
+    }
+
+    fn network(s: &str) -> TrustedNetwork {
+        s.parse().unwrap_or_else(|e| panic!("{s}: {e}"))
+    }
+
+    fn ip(s: &str) -> IpAddr {
+        s.parse().unwrap()
+    }
+
+    #[test]
+    fn trusted_networks_are_read_from_cidr_and_hold_the_addresses_under_their_prefix() {
+        let lab = network("192.0.2.0/24");
+        assert!(lab.contains(ip("192.0.2.0")) && lab.contains(ip("192.0.2.255")));
+        assert!(!lab.contains(ip("192.0.3.1")) && !lab.contains(ip("2001:db8::1")));
+        assert!(lab.contains(ip("::ffff:192.0.2.9")), "an IPv4 client seen through an IPv6 socket");
+        let campus = network("2001:db8:40::/44");
+        assert!(campus.contains(ip("2001:db8:4f:ffff::1")) && !campus.contains(ip("2001:db8:50::1")));
+        assert!(!campus.contains(ip("192.0.2.1")));
+        // an address alone is itself; /0 is everyone
+        assert!(network("198.51.100.7").contains(ip("198.51.100.7")));
+        assert!(!network("198.51.100.7").contains(ip("198.51.100.8")));
+        assert!(
+            network("2001:db8::7").contains(ip("2001:db8::7")) && !network("2001:db8::7").contains(ip("2001:db8::8"))
+        );
+        assert!(network("0.0.0.0/0").contains(ip("203.0.113.1")) && network("::/0").contains(ip("2001:db8::1")));
+        assert!(network("10.0.0.0/31").contains(ip("10.0.0.1")) && !network("10.0.0.0/31").contains(ip("10.0.0.2")));
+        // a mapped IPv6 network is its IPv4 one; written back as CIDR
+        assert_eq!(network("::ffff:192.0.2.0/120"), lab);
+        assert_eq!(lab.to_string(), "192.0.2.0/24");
+        assert_eq!(network(" 2001:db8::/32 ").to_string(), "2001:db8::/32");
+    }
+
+    #[test]
+    fn what_is_not_a_network_is_refused_with_what_is_wrong() {
+        let refused = |s: &str| s.parse::<TrustedNetwork>().expect_err(s);
+        assert_eq!(refused("192.0.2/24"), NetworkError::NotAnAddress("192.0.2".into()));
+        assert_eq!(refused("lab"), NetworkError::NotAnAddress("lab".into()));
+        assert_eq!(refused("192.0.2.0/"), NetworkError::NotAPrefix("".into()));
+        assert_eq!(refused("192.0.2.0/+24"), NetworkError::NotAPrefix("+24".into()));
+        assert_eq!(refused("192.0.2.0/24/8"), NetworkError::NotAPrefix("24/8".into()));
+        assert_eq!(refused("192.0.2.0/33"), NetworkError::PrefixTooLong { prefix: 33, most: 32 });
+        assert_eq!(refused("2001:db8::/129"), NetworkError::PrefixTooLong { prefix: 129, most: 128 });
+        assert_eq!(
+            refused("10.0.0.0/99999999999").to_string(),
+            "`99999999999` is not a prefix length (the bits after the `/`)"
+        );
+        let host = refused("192.0.2.7/24");
+        assert_eq!(host, NetworkError::HostBitsSet { network: network("192.0.2.0/24") });
+        assert_eq!(host.to_string(), "the address has bits set beyond its prefix; the network is 192.0.2.0/24");
+        assert!(refused("2001:db8::1/64").to_string().ends_with("2001:db8::/64"));
+        assert!(refused("lab").to_string().contains("ADDRESS/BITS"));
+    }
+
+    #[test]
+    fn a_trusted_network_and_a_trusted_proxy_are_not_held_to_the_per_address_cap() {
+        let counts = Arc::new(ConnectionsPerAddress::default());
+        let limits = Limits {
+            max_connections_per_address: 2,
+            trusted_networks: vec![network("10.1.0.0/16"), network("2001:db8:1::/48")],
+            ..Limits::default()
+        };
+        let held: Vec<AddressSlot> = (0..2).map(|_| counts.admit(ip("192.0.2.1"), &limits).unwrap()).collect();
+        assert!(counts.admit(ip("192.0.2.1"), &limits).is_none(), "an address outside them is capped");
+        assert!((0..50).all(|_| counts.admit(ip("10.1.200.3"), &limits).map(std::mem::forget).is_some()));
+        assert!((0..50).all(|_| counts.admit(ip("2001:db8:1:2::9"), &limits).map(std::mem::forget).is_some()));
+        let _untrusted: Vec<AddressSlot> = (0..2).map(|_| counts.admit(ip("10.2.0.1"), &limits).unwrap()).collect();
+        assert!(counts.admit(ip("10.2.0.1"), &limits).is_none(), "10.2/16 is not trusted");
+        assert_eq!(limits.connections_per_address_for(ip("10.1.0.1")), 0);
+        assert_eq!(limits.connections_per_address_for(ip("::ffff:10.1.0.1")), 0);
+        assert_eq!(limits.connections_per_address_for(ip("10.2.0.1")), 2);
+        let proxied = Limits { trust_forwarded_for: true, ..limits };
+        assert_eq!(proxied.connections_per_address_for(ip("192.0.2.1")), 0, "the proxy's own connections");
+        drop(held);
+    }
+
+    #[test]
+    fn the_default_cap_lets_in_a_lab_of_thirty_computers_behind_one_address() {
+        let counts = Arc::new(ConnectionsPerAddress::default());
+        let limits = Limits::default();
+        // each a browser: six page connections, an event stream, a render socket
+        let lab: Vec<AddressSlot> = (0..30 * 8).map(|_| counts.admit(ip("198.51.100.1"), &limits).unwrap()).collect();
+        assert_eq!(lab.len(), 240);
+        assert!(limits.max_connections_per_address * 16 <= limits.max_connections, "one address, a sixteenth at most");
     }
 }
 

@@ -12,12 +12,17 @@
 //!   `{"kind":"base","study","round","context"}` for a researcher;
 //! - server, once the token is accepted: `{"type":"ready","limits":LIMITS,"frame_budget_ms"}`, the largest frame it
 //!   draws and the pixel budget of a live view on its adapter ([`FrameLimits`]); the client sizes
-//!   its views within them and lets the browser scale the picture;
+//!   its views within them and lets the browser scale the picture. A token that has its most
+//!   sockets open (`streams_per_token`) gets `{"type":"error"}` instead, and close code 1013;
 //! - server, per frame: `{"type":"frame","seq":N,"width","height",...}` (the size drawn; with
 //!   `"clamped":true` and `"requested":{"width","height"}` when a request beyond the limits was
 //!   scaled down to them) then one binary message with the image;
 //!   `{"type":"error","message"}` for a bad view, `{"type":"unavailable","message"}` when this
-//!   server has no graphics adapter (the message says what to install).
+//!   server has no graphics adapter (the message says what to install);
+//! - server, before it closes a socket: `{"type":"closing","message","retry_ms"}`; a socket that
+//!   has shown nothing for a minute (no frame since it authenticated, or since a view found
+//!   nothing to draw) is closed so (reason `nothing shown`), and one whose last frame is 15
+//!   minutes old (reason `idle`).
 //!
 //! Only the latest view is rendered: views that arrive while a frame is being drawn or sent
 //! replace each other, so a drag or a slow socket never builds a backlog. Frames are drawn on a
@@ -607,14 +612,17 @@ impl Rendering {
 /// describes it in its introduction and carries [`ServerMessage`] among its schemas.
 pub async fn stream(
     State(app): State<AppState>,
+    places: Option<axum::Extension<crate::limits::ConnectionPlaces>>,
     ws: Result<WebSocketUpgrade, axum::extract::ws::rejection::WebSocketUpgradeRejection>,
 ) -> Response {
     match ws {
         // A view message is a few hundred bytes: nothing larger is read, before authentication
-        // or after it.
-        Ok(ws) => {
-            ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).on_upgrade(move |socket| session(app, socket))
-        }
+        // or after it. The socket keeps its connection's places under the connection caps
+        // until it closes (the HTTP connection it came on ends at the upgrade).
+        Ok(ws) => ws.max_message_size(MAX_MESSAGE).max_frame_size(MAX_MESSAGE).on_upgrade(move |socket| async move {
+            session(app, socket).await;
+            drop(places);
+        }),
         // A plain request, or one a proxy stripped the upgrade from: said in JSON like every
         // other failure, with the status axum chose (400, 405 or 426).
         Err(e) => AppError::Rejected(e.status(), format!("the render stream is a WebSocket: {}", e.body_text()))
@@ -853,21 +861,30 @@ async fn session(app: AppState, socket: WebSocket) {
         Viewer::Participant(s) => format!("participant-{}", s.participant.id),
         Viewer::Researcher(r) => format!("researcher-{}", r.token_id),
     };
-    // A stream holds one of the limited places only while it has something to draw: one whose
-    // viewer has nothing to show (a participant at consent, a view that is refused) holds none,
-    // so sockets opened early, or by a crowd of fake participants, cannot crowd out the
-    // participants at a query.
-    let mut slot: Option<crate::limits::StreamSlot> = None;
+    // The socket counts under its viewer's few from the moment it authenticates, drawing or not,
+    // so that one which never asks for a drawable view is not free to open. It holds one of the
+    // server's limited places only while it has something to draw: one whose viewer has nothing
+    // to show (a participant at consent, a view that is refused) holds none, so sockets opened
+    // early, or by a crowd of fake participants, cannot crowd out the participants at a query;
+    // and it is closed once it has shown nothing for a minute.
+    let place = match app.streams.admit(crate::limits::StreamKind::Render, &who, &app.limits) {
+        Ok(place) => place,
+        Err(e) => {
+            let _ = send(&mut tx, &ServerMessage::error(e.public_message())).await;
+            let close = axum::extract::ws::CloseFrame { code: 1013, reason: "too many render streams".into() };
+            let _ = tx.send(Message::Close(Some(close))).await;
+            return;
+        }
+    };
     let Rendering::Ready { limits, .. } = &app.rendering else { return };
     let limits = *limits;
-    let idle = app.limits.stream_idle_timeout;
     if !send(&mut tx, &ServerMessage::Ready { limits, frame_budget_ms: FRAME_BUDGET_MS }).await {
         return;
     }
     let mut camera = CameraPreset::Front.camera();
-    // Only a drawn frame keeps the stream open: views that are refused (nothing to show at this
-    // step, a model that is not theirs) do not hold a place for ever.
-    let mut idle_until = tokio::time::Instant::now() + idle;
+    // Only a drawn frame keeps the stream open for long: views that are refused (nothing to show
+    // at this step, a model that is not theirs) do not hold a socket for ever.
+    let mut shown = Shown::Nothing { since: tokio::time::Instant::now() };
     // The views to draw ahead once the viewer settles (no new view for AHEAD_AFTER), with the
     // size and format of the last frame: during a drag every frame has a camera of its own, and
     // drawing the other state at each would spend the render thread on pictures nobody sees.
@@ -881,13 +898,13 @@ async fn session(app: AppState, socket: WebSocket) {
     loop {
         // Wait for a view; then take whatever else already arrived, keeping only the latest.
         // A stopping server says so and closes: the viewer reconnects after a moment.
+        let quiet = shown.closes(&app.limits);
         let next = tokio::select! {
-            v = tokio::time::timeout_at(idle_until, next_view(&mut rx, &mut tx)) => match v {
+            v = tokio::time::timeout_at(quiet.at, next_view(&mut rx, &mut tx)) => match v {
                 Ok(v) => v,
                 Err(_) => {
-                    let message = format!("no frame drawn in {} minutes; reopen to go on", idle.as_secs() / 60);
-                    let _ = send(&mut tx, &ServerMessage::Closing { message, retry_ms: None }).await;
-                    let close = axum::extract::ws::CloseFrame { code: 1000, reason: "idle".into() };
+                    let _ = send(&mut tx, &ServerMessage::Closing { message: quiet.message, retry_ms: None }).await;
+                    let close = axum::extract::ws::CloseFrame { code: 1000, reason: quiet.reason.into() };
                     let _ = tx.send(Message::Close(Some(close))).await;
                     return;
                 }
@@ -948,15 +965,14 @@ async fn session(app: AppState, socket: WebSocket) {
             let Framed { build, content, ahead: around } = match frame_of(&app, &viewer, &latest).await {
                 Ok(found) => found,
                 Err(m) => {
-                    slot = None;
+                    place.release();
+                    shown = shown.nothing_to_draw(tokio::time::Instant::now());
                     return Err(Refusal::View(m));
                 }
             };
             // None yet, or given to another stream while this one was idle: take one again.
-            if !slot.as_ref().is_some_and(crate::limits::StreamSlot::held) {
-                slot = None;
-                let taken = app.streams.take(crate::limits::StreamKind::Render, &who, &app.limits);
-                slot = Some(taken.map_err(|e| Refusal::Full(e.public_message()))?);
+            if !place.held() {
+                place.claim(&app.limits).map_err(|e| Refusal::Full(e.public_message()))?;
             }
             // A view drawn before, for anyone, is sent again without the render thread.
             let key = content.view(&next, size, latest.format);
@@ -970,9 +986,7 @@ async fn session(app: AppState, socket: WebSocket) {
                     (bytes, drawn.render_ms)
                 }
             };
-            if let Some(s) = &slot {
-                s.used();
-            }
+            place.used();
             if let Show::State { which } = latest.show {
                 looking.saw(which, next);
             }
@@ -984,7 +998,7 @@ async fn session(app: AppState, socket: WebSocket) {
         .await;
         let ok = match reply {
             Ok(((bytes, render_ms), (width, height), reduced)) => {
-                idle_until = tokio::time::Instant::now() + idle;
+                shown = Shown::Frame { at: tokio::time::Instant::now() };
                 ahead_at = tokio::time::Instant::now() + AHEAD_AFTER;
                 let clamped = (i64::from(width), i64::from(height)) != (latest.width, latest.height);
                 let meta = ServerMessage::Frame(FrameMeta {
@@ -1019,6 +1033,76 @@ async fn session(app: AppState, socket: WebSocket) {
         if !ok {
             return;
         }
+    }
+}
+
+/// What a render socket has shown, which decides how long it may wait for its next view: one that
+/// has drawn is left open for `stream_idle_timeout` (its picture is on the participant's screen,
+/// and the page keeps it across screens), one that has drawn nothing for only
+/// `stream_show_within`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Shown {
+    /// Nothing since `since`: it authenticated then, or a view of it found nothing to draw.
+    Nothing {
+        /// Since when.
+        since: tokio::time::Instant,
+    },
+    /// A frame, the last one at `at`.
+    Frame {
+        /// When it was sent.
+        at: tokio::time::Instant,
+    },
+}
+
+/// When a quiet socket is closed, and what it is told.
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct Quiet {
+    /// Closed at this instant unless a view comes first.
+    at: tokio::time::Instant,
+    /// The `closing` message's words.
+    message: String,
+    /// The close frame's reason.
+    reason: &'static str,
+}
+
+impl Shown {
+    /// A view found nothing to draw at `now`: nothing is shown since then, or since the socket
+    /// last showed nothing if it has not drawn since (refused views one after another do not
+    /// keep a socket open).
+    fn nothing_to_draw(self, now: tokio::time::Instant) -> Shown {
+        match self {
+            Shown::Nothing { since } => Shown::Nothing { since },
+            Shown::Frame { .. } => Shown::Nothing { since: now },
+        }
+    }
+
+    /// When a socket that shows this is closed if no view comes first.
+    fn closes(self, limits: &crate::limits::Limits) -> Quiet {
+        match self {
+            Shown::Nothing { since } => Quiet {
+                at: since + limits.stream_show_within,
+                message: format!(
+                    "nothing shown on this render stream in {}; it opens again when there is a view to draw",
+                    spoken(limits.stream_show_within)
+                ),
+                reason: "nothing shown",
+            },
+            Shown::Frame { at } => Quiet {
+                at: at + limits.stream_idle_timeout,
+                message: format!("no frame drawn in {}; reopen to go on", spoken(limits.stream_idle_timeout)),
+                reason: "idle",
+            },
+        }
+    }
+}
+
+/// A span of time as a message says it: `15 minutes`, `1 minute`, `90 s`, `250 ms`.
+fn spoken(d: std::time::Duration) -> String {
+    match d.as_secs() {
+        60 => "1 minute".into(),
+        s if s > 60 && s % 60 == 0 => format!("{} minutes", s / 60),
+        0 => format!("{} ms", d.as_millis()),
+        s => format!("{s} s"),
     }
 }
 
@@ -1446,6 +1530,35 @@ mod tests {
         let build: Build = Box::new(|| Err("not drawn in this test".into()));
         let reply = Reply::Ahead(cache.clone(), key);
         (key, RenderJob { build, camera, size: (width, 8), format: ImageFormat::Jpeg, reply })
+    }
+
+    #[test]
+    fn a_socket_that_has_shown_nothing_is_closed_after_a_minute_and_one_that_drew_after_its_idle_time() {
+        use std::time::Duration;
+        let limits = crate::limits::Limits::default();
+        let t0 = tokio::time::Instant::now();
+        // authenticated, nothing drawn yet
+        let fresh = Shown::Nothing { since: t0 };
+        let quiet = fresh.closes(&limits);
+        assert_eq!((quiet.at, quiet.reason), (t0 + Duration::from_secs(60), "nothing shown"));
+        assert!(quiet.message.starts_with("nothing shown on this render stream in 1 minute"), "{}", quiet.message);
+        // a view that finds nothing to draw does not start the minute again
+        assert_eq!(fresh.nothing_to_draw(t0 + Duration::from_secs(59)), fresh);
+        // a frame: open until the idle time after it
+        let drew = Shown::Frame { at: t0 + Duration::from_secs(10) };
+        let quiet = drew.closes(&limits);
+        assert_eq!((quiet.at, quiet.reason), (t0 + Duration::from_secs(10 + 15 * 60), "idle"));
+        assert_eq!(quiet.message, "no frame drawn in 15 minutes; reopen to go on");
+        // then nothing to draw: a minute from then, however many refused views follow
+        let refused = drew.nothing_to_draw(t0 + Duration::from_secs(20));
+        assert_eq!(refused, Shown::Nothing { since: t0 + Duration::from_secs(20) });
+        assert_eq!(refused.nothing_to_draw(t0 + Duration::from_secs(50)), refused);
+        assert_eq!(refused.closes(&limits).at, t0 + Duration::from_secs(80));
+        // the flag's value is what the message says
+        let short = crate::limits::Limits { stream_show_within: Duration::from_millis(300), ..limits };
+        assert!(fresh.closes(&short).message.contains("in 300 ms"));
+        assert_eq!(spoken(Duration::from_secs(90)), "90 s");
+        assert_eq!(spoken(Duration::from_secs(120)), "2 minutes");
     }
 
     #[test]

@@ -56,19 +56,31 @@ pub struct ServeArgs {
     #[arg(long, env = "ATTUNE_MAX_CONNECTIONS", default_value_t = 4096, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub max_connections: u64,
     /// Open connections per client address (IPv6: per /64); more are closed as they arrive.
+    /// The default lets in a lab of thirty computers behind one NAT (a browser holds up to 8).
     /// 0: no cap (load tests from one machine). Off behind `--trust-forwarded-for`, where every
     /// connection is the proxy's (cap clients there: nginx's `limit_conn`).
-    #[arg(long, env = "ATTUNE_MAX_CONNECTIONS_PER_ADDRESS", default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
+    #[arg(long, env = "ATTUNE_MAX_CONNECTIONS_PER_ADDRESS", default_value_t = attune_http::limits::CONNECTIONS_PER_ADDRESS as u64, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub max_connections_per_address: u64,
+    /// A network of many people behind one address (a campus, a large lab), as CIDR
+    /// (192.0.2.0/24, 2001:db8::/48); its addresses are not held to
+    /// --max-connections-per-address, only to --max-connections. Repeat it for several (in the
+    /// environment: comma-separated).
+    #[arg(long = "trusted-network", value_name = "CIDR", env = "ATTUNE_TRUSTED_NETWORKS", value_delimiter = ',')]
+    pub trusted_networks: Vec<attune_http::limits::TrustedNetwork>,
     /// Seconds a client may take to send a request's headers.
     #[arg(long, env = "ATTUNE_HEADER_TIMEOUT_S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=600))]
     pub header_timeout_s: u64,
     /// Seconds a request may take to be read and answered (streams excepted).
     #[arg(long, env = "ATTUNE_REQUEST_TIMEOUT_S", default_value_t = 45, value_parser = clap::value_parser!(u64).range(35..=3600))]
     pub request_timeout_s: u64,
-    /// Minutes a render stream may go without a message before it is closed.
+    /// Minutes a render stream may go without a drawn frame before it is closed.
     #[arg(long, env = "ATTUNE_STREAM_IDLE_MINUTES", default_value_t = 15, value_parser = clap::value_parser!(u64).range(1..=1440))]
     pub stream_idle_minutes: u64,
+    /// Seconds a render stream may show nothing (no frame since it authenticated, or since a view
+    /// found nothing to draw) before it is closed; it counts against --streams-per-token all the
+    /// while.
+    #[arg(long, env = "ATTUNE_STREAM_SHOW_WITHIN_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    pub stream_show_within_s: u64,
     /// Frames waiting for the render thread from which live views are drawn smaller (0: never),
     /// so that under a launch's load every viewer gets a picture on time.
     #[arg(long, env = "ATTUNE_OVERLOAD_BACKLOG", default_value_t = 6, value_parser = clap::value_parser!(u64).range(0..=10_000))]
@@ -184,10 +196,18 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         draw_ahead: args.draw_ahead as usize,
         max_connections: args.max_connections as usize,
         max_connections_per_address: args.max_connections_per_address as usize,
+        trusted_networks: args.trusted_networks.clone(),
         header_read_timeout: std::time::Duration::from_secs(args.header_timeout_s),
         request_timeout: std::time::Duration::from_secs(args.request_timeout_s),
         stream_idle_timeout: std::time::Duration::from_secs(args.stream_idle_minutes * 60),
+        stream_show_within: std::time::Duration::from_secs(args.stream_show_within_s),
     };
+    if !limits.trusted_networks.is_empty() {
+        let names: Vec<String> = limits.trusted_networks.iter().map(ToString::to_string).collect();
+        let proxied =
+            if limits.trust_forwarded_for { " (behind the proxy the cap is off for every connection)" } else { "" };
+        eprintln!("trusted networks, not held to the per-address connection cap{proxied}: {}", names.join(", "));
+    }
     let state = AppState::new(store, protocols)
         .await?
         .with_rendering(rendering)
