@@ -11,11 +11,13 @@ export class ApiError extends Error {
    * @param {number} status
    * @param {string} message
    * @param {ErrorBody | null} [body] the refusal's JSON, when it was JSON
+   * @param {number} [retryAfter] seconds the server asked to wait (`Retry-After`), if it did
    */
-  constructor(status, message, body) {
+  constructor(status, message, body, retryAfter) {
     super(message);
     this.status = status;
     this.body = body;
+    this.retryAfter = retryAfter;
   }
 }
 
@@ -77,7 +79,8 @@ export async function request(method, path, { token, body, raw = false, retries 
       let payload = null;
       const text = await res.text();
       try { payload = JSON.parse(text); } catch { /* not JSON: use the text */ }
-      throw new ApiError(res.status, payload?.message ?? (text || `HTTP ${res.status}`), payload);
+      const retryAfter = Number(res.headers.get('Retry-After')) || undefined;
+      throw new ApiError(res.status, payload?.message ?? (text || `HTTP ${res.status}`), payload, retryAfter);
     }
     if (raw) return res;
     return res.status === 204 ? null : res.json();

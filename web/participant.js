@@ -42,6 +42,10 @@ byId('withdraw-confirm').addEventListener('click', async () => {
     /** @type {CompletionAck} */
     const r = await api('POST', '/api/session/withdraw', { confirm: true });
     withdrawDialog.close();
+    // The erasure takes the session with it: this tab keeps the end page (with its code) to
+    // show it again on a reload, and the computer keeps nothing.
+    drafts.set(withdrawnKey, JSON.stringify(r.step));
+    local.remove(tokenKey);
     render(r.step);
   } catch (e) {
     if (e instanceof ApiError && e.status === 409) { withdrawDialog.close(); return guard(loadStep); }
@@ -65,6 +69,8 @@ export const recruiterIds = {
   session_id: params.get('session_id')?.trim() || params.get('SESSION_ID')?.trim() || undefined,
 };
 const tokenKey = `attune.session.${slug}`;
+/** Where this tab keeps the end page of a withdrawal (the erasure took the session). */
+const withdrawnKey = `attune.withdrawn.${slug}`;
 
 const local = storage('localStorage');
 /** Drafts of what a participant writes: kept in this tab only (not left on the computer). */
@@ -238,12 +244,31 @@ export function showError(e) {
   heading.focus();
 }
 
-/** The server does not know this session any more: forget it, and offer a new one. */
+/**
+ * Shows the end page of a withdrawal made in this tab, if there was one (a reload after it: the
+ * erasure took the session, so there is nothing to ask the server).
+ * @returns {boolean} whether there was one
+ */
+export function showWithdrawal() {
+  const withdrawn = drafts.get(withdrawnKey);
+  if (!withdrawn) return false;
+  try {
+    render(JSON.parse(withdrawn));
+    return true;
+  } catch {
+    drafts.remove(withdrawnKey);
+    return false;
+  }
+}
+
+/** The server does not know this session any more: forget it, and offer a new one (or show the
+ * end page of a withdrawal made in this tab, whose erasure took the session). */
 export function sessionLost() {
   local.remove(tokenKey);
   drafts.remove(tokenKey);
   token = null;
   dropView();
+  if (showWithdrawal()) return;
   const { heading } = screen('Your session was not found',
     h('p', {}, 'The server does not know this browser\'s session any more (it may have been reset).'),
     h('button', { class: 'primary', onclick: () => guard(start) }, 'Start a new session'));

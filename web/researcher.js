@@ -24,7 +24,7 @@ import { pilotsPanel } from './console/pilots.js';
 import { serverLoad } from './console/server.js';
 import { warmStartPanel } from './console/warm-start.js';
 /**
- * @import { AuditEntry, Balance, JobView, OutcomeCount, ParticipantOverview, ParticipantRewards, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView, WarmStartView } from './types.js'
+ * @import { AuditEntry, Balance, JoinBursts, JobView, OutcomeCount, ParticipantOverview, ParticipantRewards, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView, WarmStartView } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -241,7 +241,7 @@ async function refreshStudy() {
   const slug = selected;
   if (slug === null) return;
   // Each view is asked for only by a token that may read it.
-  /** @type {[{ participants: ParticipantOverview[], outcomes: OutcomeCount[], screened_out: ScreeningCount[] }, { jobs: JobView[] }, { rounds: RoundTimes[] } | null, Balance, { entries: AuditEntry[] } | null]} */
+  /** @type {[{ participants: ParticipantOverview[], outcomes: OutcomeCount[], screened_out: ScreeningCount[], joins: JoinBursts }, { jobs: JobView[] }, { rounds: RoundTimes[] } | null, Balance, { entries: AuditEntry[] } | null]} */
   const [p, j, rt, b, audit] = await Promise.all([
     api(`${studyPath(slug)}/participants`),
     api(`${studyPath(slug)}/jobs`),
@@ -258,6 +258,8 @@ async function refreshStudy() {
     `${p.participants.length - pilots} participants`, ...ended,
     away ? `${away} turned away before joining (${p.screened_out.filter((c) => c.joins).map((c) => `${c.reason} ${c.joins}`).join(', ')})` : '',
     pilots ? `${pilots} pilot${pilots === 1 ? '' : 's'}` : '',
+    `joins: ${p.joins.this_minute} this minute, busiest minute ${p.joins.busiest_minute} of ${p.joins.per_minute}`
+      + (p.joins.refused ? `, ${p.joins.refused} asked to wait` : ''),
   ].filter(Boolean).join(' · ');
   lastParticipants = p.participants;
   drawParticipants();

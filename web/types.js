@@ -460,6 +460,15 @@ export {};
  */
 
 /**
+ * A study's joins a minute on this server (`GET .../participants` `joins`).
+ * @typedef {object} JoinBursts
+ * @property {number} this_minute joins admitted in the current minute
+ * @property {number} busiest_minute the most one minute admitted since the server started
+ * @property {number} refused joins refused because the study's rate was reached
+ * @property {number} per_minute the study's rate (`[study] joins_per_minute`)
+ */
+
+/**
  * People turned away before joining for one reason (`GET .../participants` `screened_out`).
  * @typedef {object} ScreeningCount
  * @property {string} reason `device`, `full` or `closed`

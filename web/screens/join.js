@@ -3,19 +3,21 @@
 // participant may meet before consent, a link without a study and a device the study does not
 // accept.
 
-import { ApiError } from '../api.js';
+import { ApiError, sleep } from '../api.js';
 import { h, messageOf, storage } from '../page.js';
 import { deviceClass, DEVICE_NAMES } from '../device.js';
-import { api, externalId, keepSession, recruiterIds, loadStep, screen, sessionToken, slug, studyTitle, touchScreen } from '../participant.js';
+import { api, externalId, keepSession, recruiterIds, loadStep, screen, sessionToken, showWithdrawal, slug, studyTitle, touchScreen } from '../participant.js';
 import { endPage } from './done.js';
 /** @import { Device, EndPage, Joined, StudyInfo } from '../types.js' */
 
 /**
  * Joins the study unless this browser has a session of it already, then shows the step.
  * @param {string} [resumeCode] the participant's resume code, to continue here a study their id joined elsewhere
+ * @returns {Promise<void>}
  */
 export async function start(resumeCode) {
   if (!slug) return noStudy();
+  if (!sessionToken() && showWithdrawal()) return;
   if (sessionToken()) {
     // A stored session resumes without joining: the title comes from the study's page (a
     // failure leaves the bar without it, never the study stopped).
@@ -39,12 +41,17 @@ export async function start(resumeCode) {
       joinKeys.remove(`attune.join.${slug}`);
     } catch (e) {
       if (e instanceof ApiError && e.status === 404) return noStudy(`There is no study called “${slug}”.`);
-      // A new participant of a study that enrols no one else (those enrolled still come back).
+      // A study that takes no one new: one answer whether or not this id took part, with the
+      // way back in for those who did.
       const code = e instanceof ApiError ? e.body?.error : undefined;
-      if (code === 'study_full' || code === 'study_closed') return enrolmentOver(code);
+      if (code === 'study_full' || code === 'study_closed') return enrolmentOver(code, resumeCode ? messageOf(e) : undefined);
       // The id joined on another device: it takes that participant's resume code to go on here.
       if (code === 'resume_code_needed' || code === 'wrong_resume_code') return askResumeCode(code === 'wrong_resume_code' ? messageOf(e) : undefined);
-      if (code === 'resume_locked' || code === 'already_finished') return cannotResume(code);
+      if (code === 'already_finished') return cannotResume();
+      if (code === 'external_id_needed') return linkWithoutId(messageOf(e));
+      // Many joining at once (a launch): wait as the server asks, then join with the same key.
+      if (code === 'too_many_requests' && !resumeCode && e instanceof ApiError) return joiningSoon(e.retryAfter ?? 10);
+      if (code === 'too_many_requests') return askResumeCode(messageOf(e));
       if (e instanceof ApiError && e.body?.error === 'device_not_accepted') {
         /** @type {StudyInfo} */
         const info = await api('GET', `/api/studies/${encodeURIComponent(slug)}`);
@@ -71,7 +78,9 @@ export function joinKey(study) {
   const name = `attune.join.${study}`;
   let key = joinKeys.get(name);
   if (!key) {
-    key = globalThis.crypto.randomUUID();
+    // 32 random bytes as URL-safe base64 (43 characters): the server takes at least 128 bits.
+    const bytes = globalThis.crypto.getRandomValues(new Uint8Array(32));
+    key = btoa(String.fromCharCode(...bytes)).replace(/\+/g, '-').replace(/\//g, '_').replace(/=+$/, '');
     joinKeys.set(name, key);
   }
   return key;
@@ -94,21 +103,55 @@ function noStudy(problem) {
  * @returns {Promise<EndPage>}
  */
 function screenedOut() {
-  const ids = new URLSearchParams();
-  if (externalId) ids.set('external_id', externalId);
-  if (recruiterIds.study_id) ids.set('study_id', recruiterIds.study_id);
-  if (recruiterIds.session_id) ids.set('session_id', recruiterIds.session_id);
-  const query = ids.size ? `?${ids}` : '';
-  return api('GET', `/api/studies/${encodeURIComponent(slug)}/screened-out${query}`);
+  // In the body, not the address: no proxy's access log keeps the ids.
+  return api('POST', `/api/studies/${encodeURIComponent(slug)}/screened-out`, {
+    ...(externalId ? { external_id: externalId } : {}),
+    ...(recruiterIds.study_id ? { study_id: recruiterIds.study_id } : {}),
+    ...(recruiterIds.session_id ? { session_id: recruiterIds.session_id } : {}),
+  });
 }
 
 /**
- * The page for a new participant of a study that takes no one else: nothing is stored.
- * @param {'study_full' | 'study_closed'} why
+ * Many people are joining this study at once: the page waits as long as the server asked, then
+ * joins again (with the same join key, so no second participant is made).
+ * @param {number} seconds
+ * @returns {Promise<void>}
  */
-async function enrolmentOver(why) {
+async function joiningSoon(seconds) {
+  screen('Joining the study…', h('p', { class: 'lead', role: 'status' },
+    `Many people are joining this study right now. You will be let in automatically in about ${Math.ceil(seconds)} seconds: please keep this page open.`));
+  await sleep(Math.min(seconds, 60) * 1000);
+  return start();
+}
+
+/**
+ * The study link lacks the participant id the study needs (or it has another shape): nothing is
+ * stored, and the way back is the recruiter's page.
+ * @param {string} problem
+ */
+function linkWithoutId(problem) {
+  document.body.dataset.step = 'link-without-id';
+  const { heading } = screen('This study link is incomplete',
+    h('p', { class: 'lead' }, 'The link you opened does not say who you are on the recruiting platform, so your time here could not be paid.'),
+    h('p', {}, problem),
+    h('p', {}, 'Please go back to the study on the recruiting platform (for example Prolific) and open it from there. You have not started the study, and nothing about you has been recorded.'));
+  heading.focus();
+}
+
+/**
+ * The page for a join the study cannot take (it has all its participants, or is closed): the
+ * same for everyone, whether or not they took part before, with a field for those who did to
+ * continue with their resume code. Nothing is stored.
+ * @param {'study_full' | 'study_closed'} why
+ * @param {string} [problem] why the last resume code was refused
+ */
+async function enrolmentOver(why, problem) {
   const page = await screenedOut();
+  const input = h('input', { id: 'resume-code-input', name: 'resume_code', autocomplete: 'off', autocapitalize: 'characters', spellcheck: 'false', required: true, maxlength: 40 });
+  const go = h('button', { type: 'submit' }, 'Continue');
   document.body.dataset.step = why === 'study_full' ? 'study-full' : 'study-closed';
+  // The protocol's automatic redirect stands (the page offers to stay, for one who took part
+  // before and needs the time to enter their code).
   endPage(page, {
     title: why === 'study_full' ? 'This study is full' : 'This study is closed',
     before: [
@@ -118,6 +161,13 @@ async function enrolmentOver(why) {
       h('p', {}, page.redirect || page.completion_code
         ? 'You have not started the study, and nothing about you has been recorded. Please take the code below back to the recruiting platform.'
         : 'You have not started the study, and nothing about you has been recorded. If you came from a recruiting platform, please return the study there.'),
+    ],
+    after: [
+      h('h2', {}, 'Did you take part before?'),
+      h('p', {}, 'If you started this study on another device, enter the resume code shown at the bottom of its page there to continue here.'),
+      ...(problem ? [h('p', { class: 'error-text', role: 'alert' }, problem)] : []),
+      h('form', { class: 'inline-form', onsubmit: (/** @type {Event} */ e) => { e.preventDefault(); go.disabled = true; start(input.value.trim()); } },
+        h('label', { for: 'resume-code-input' }, 'Resume code'), input, go),
     ],
   });
 }
@@ -167,13 +217,8 @@ function askResumeCode(problem) {
       h('label', { for: 'resume-code-input' }, 'Resume code'), input, go));
 }
 
-/**
- * This id cannot be continued here: it has finished, or too many wrong resume codes were given.
- * @param {'resume_locked' | 'already_finished'} code
- */
-function cannotResume(code) {
-  const text = code === 'already_finished'
-    ? 'Your part in this study has ended. Its code was shown on the device you took part on; if you lost it, please write to the researcher.'
-    : 'Too many wrong resume codes were entered for your id. Please go on on the device you started on, or write to the researcher.';
-  screen(code === 'already_finished' ? 'Study ended' : 'Cannot continue here', h('p', { class: 'lead' }, text));
+/** This id's part in the study has ended (the join brought its resume code). */
+function cannotResume() {
+  screen('Study ended', h('p', { class: 'lead' },
+    'Your part in this study has ended. Its code was shown on the device you took part on; if you lost it, please write to the researcher.'));
 }

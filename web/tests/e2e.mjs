@@ -453,7 +453,7 @@ async function startDeadEnds(browser) {
   await elsewhere.getByRole('heading', { name: 'Continue on this device' }).waitFor({ timeout: WAIT });
   await elsewhere.getByLabel('Resume code').fill('WRONG-CODE1');
   await elsewhere.getByRole('button', { name: 'Continue here' }).click();
-  await elsewhere.getByRole('alert').filter({ hasText: 'not the resume code' }).waitFor({ timeout: WAIT });
+  await elsewhere.getByRole('alert').filter({ hasText: 'does not continue this id' }).waitFor({ timeout: WAIT });
   await elsewhere.getByLabel('Resume code').fill(resumeCode.toLowerCase());
   await elsewhere.getByRole('button', { name: 'Continue here' }).click();
   await stepIs(elsewhere, 'instructions');

@@ -90,7 +90,8 @@ fn a_participant_completes_the_demo_study_in_chromium_and_the_console_shows_it()
     // A crowd (`crowd`): the demo with two attention checks, walked by 200 simulated participants
     // before the browser opens its console: most finish, a tenth answer at random (and fail
     // checks), some stop mid-study; and two pilots.
-    let crowd = checked.replacen("slug = \"checked\"", "slug = \"crowd\"", 1);
+    // Two hundred join within seconds, more than a study takes a minute by default.
+    let crowd = checked.replacen("slug = \"checked\"", "slug = \"crowd\"\njoins_per_minute = 1000", 1);
     std::fs::write(studies.join("crowd.toml"), format!("{crowd}\n[attention]\nend_after_failures = 2\n")).unwrap();
     // The demo followed by a reward round (`rewarded`): 5 reward queries, two comparisons.
     let at = demo.find("[counterbalance]").unwrap();

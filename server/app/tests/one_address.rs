@@ -248,7 +248,6 @@ async fn answered(addr: std::net::SocketAddr, source: &str) -> (bool, tokio::net
 // to its requests as `ConnectionPlaces` (which an upgraded render socket keeps until it closes).
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs serve_on (server/http/src/lib.rs) to admit connections with ConnectionsPerAddress::admit"]
 async fn a_trusted_network_is_not_held_to_the_per_address_cap() {
     let scratch = common::temp_dir("one-address", "trusted");
     let studies = common::repo().join("studies");
@@ -274,7 +273,6 @@ async fn a_trusted_network_is_not_held_to_the_per_address_cap() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "needs serve_on (server/http/src/lib.rs) to hand each request its ConnectionPlaces"]
 async fn render_sockets_count_under_the_per_address_cap_until_they_close() {
     let scratch = common::temp_dir("one-address", "sockets-counted");
     let studies = common::repo().join("studies");

@@ -315,7 +315,12 @@ async fn connections_beyond_the_cap_per_address_are_closed_and_other_addresses_s
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sockets_of_participants_with_nothing_to_show_hold_no_place_and_the_one_at_a_query_gets_frames() {
     let scratch = common::temp_dir("open", "crowd");
-    let studies = common::repo().join("studies");
+    // the demo, taking the crowd's 300 joins in a minute (it takes 120 by default)
+    let studies = scratch.path().join("studies");
+    std::fs::create_dir_all(&studies).unwrap();
+    let demo = std::fs::read_to_string(common::repo().join("studies/demo.toml")).unwrap();
+    let demo = demo.replacen("slug = \"demo\"", "slug = \"demo\"\njoins_per_minute = 1000", 1);
+    std::fs::write(studies.join("demo.toml"), demo).unwrap();
     // the server's own limit of render places (1000), joins unlimited
     let server =
         common::serve_with(&db(&scratch), &studies, &[], &["--join-limit", "0", "--max-connections-per-address", "0"]);

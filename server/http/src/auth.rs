@@ -62,12 +62,17 @@ impl Researcher {
         )))
     }
 
-    /// An external id as this token may see it: as given, as the study's pseudonym, or not at all.
-    pub fn external_id(&self, study: &crate::StudyRuntime, id: Option<&str>) -> Option<String> {
+    /// An id of `kind` as this token may see it: as given, as the study's pseudonym, or not at all.
+    pub fn external_id(
+        &self,
+        study: &crate::StudyRuntime,
+        kind: crate::pseudonym::IdKind,
+        id: Option<&str>,
+    ) -> Option<String> {
         let id = id?;
         match self.external_ids {
             ExternalIds::Real => Some(id.to_string()),
-            ExternalIds::Pseudonymised => Some(study.pseudonyms.of(id)),
+            ExternalIds::Pseudonymised => Some(study.pseudonyms.of(kind, id)),
             ExternalIds::Hidden => None,
         }
     }

@@ -36,10 +36,10 @@ pub enum AppError {
     /// A join with a resume code that is not the participant's (409).
     #[error("{0}")]
     WrongResumeCode(String),
-    /// Too many wrong resume codes for the participant (403).
+    /// The join link lacks the id the protocol requires, or it has another shape (403).
     #[error("{0}")]
-    ResumeLocked(String),
-    /// A join for a participant who has finished, from a browser that is not theirs (409).
+    ExternalIdNeeded(String),
+    /// A join, with the participant's resume code, for a participant who has finished (409).
     #[error("{0}")]
     AlreadyFinished(String),
     /// The participant's part in the study has ended (completed, declined, timed out, ...):
@@ -137,10 +137,10 @@ pub enum ErrorCode {
     DeviceNotAccepted,
     /// The join's external id has joined before: it needs that participant's resume code.
     ResumeCodeNeeded,
-    /// The resume code given is not the participant's.
+    /// The resume code given does not resume anyone (wrong, locked, or an id that never took part).
     WrongResumeCode,
-    /// Resuming by code is locked for the participant (too many wrong codes).
-    ResumeLocked,
+    /// 403: the join link lacks the participant id the study requires, or it has another shape.
+    ExternalIdNeeded,
     /// The participant has finished the study.
     AlreadyFinished,
     /// 409: the participant's part in the study has ended; nothing more is recorded for them.
@@ -186,7 +186,7 @@ impl IntoResponse for AppError {
             AppError::DeviceNotAccepted(_) => (StatusCode::FORBIDDEN, ErrorCode::DeviceNotAccepted),
             AppError::ResumeCodeNeeded(_) => (StatusCode::CONFLICT, ErrorCode::ResumeCodeNeeded),
             AppError::WrongResumeCode(_) => (StatusCode::CONFLICT, ErrorCode::WrongResumeCode),
-            AppError::ResumeLocked(_) => (StatusCode::FORBIDDEN, ErrorCode::ResumeLocked),
+            AppError::ExternalIdNeeded(_) => (StatusCode::FORBIDDEN, ErrorCode::ExternalIdNeeded),
             AppError::AlreadyFinished(_) => (StatusCode::CONFLICT, ErrorCode::AlreadyFinished),
             AppError::StudyEnded(_) => (StatusCode::CONFLICT, ErrorCode::StudyEnded),
             AppError::UnsupportedMediaType(_) => (StatusCode::UNSUPPORTED_MEDIA_TYPE, ErrorCode::UnsupportedMediaType),

@@ -610,7 +610,10 @@ async fn participant_rows(
     let p = &seen.participant;
     let q = &seen.digest.quality;
     let number = json!(p.number);
-    let external = reader.external_id(study, p.external_id.as_deref()).map(Value::String).unwrap_or(Value::Null);
+    let external = reader
+        .external_id(study, crate::pseudonym::IdKind::Participant, p.external_id.as_deref())
+        .map(Value::String)
+        .unwrap_or(Value::Null);
     Ok(match name {
         "participants" => vec![vec![
             number,
@@ -625,7 +628,10 @@ async fn participant_rows(
             json!(q.flagged),
             if q.reasons.is_empty() { Value::Null } else { json!(q.reasons.join("; ")) },
             p.recruiter_study.clone().map(Value::String).unwrap_or(Value::Null),
-            reader.external_id(study, p.recruiter_session.as_deref()).map(Value::String).unwrap_or(Value::Null),
+            reader
+                .external_id(study, crate::pseudonym::IdKind::Submission, p.recruiter_session.as_deref())
+                .map(Value::String)
+                .unwrap_or(Value::Null),
             json!(p.pilot),
             p.ending.as_ref().map(|e| json!(e.outcome.name())).unwrap_or(Value::Null),
             p.ending.as_ref().map(|e| json!(e.at_ms)).unwrap_or(Value::Null),

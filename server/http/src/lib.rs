@@ -21,6 +21,7 @@
 #![deny(missing_docs)]
 
 pub mod active;
+pub mod admission;
 pub mod auth;
 pub mod console;
 pub mod error;
@@ -90,6 +91,8 @@ pub struct StudyRuntime {
     pub pseudonyms: PseudonymKey,
     /// What the console's views computed, kept until the rows they came from change.
     pub console: console::ConsoleCache,
+    /// The study's joins this minute, over every address (its protocol's `joins_per_minute`).
+    pub joins: admission::JoinRate,
 }
 
 /// Why a study (or the server's state) could not be prepared at start-up.
@@ -165,8 +168,21 @@ impl StudyRuntime {
         let rewards = (0..protocol.reward_rounds.len())
             .map(|k| reward_round::RewardRuntime::build(&protocol, k, &references))
             .collect();
-        let pseudonyms = PseudonymKey::new(&store.pseudonym_key(id, &new_token()).await?);
-        Ok(StudyRuntime { protocol, id, pairs, inputs, references, rewards, pseudonyms, console: Default::default() })
+        let pseudonyms = match store.lab_pseudonym_key(id) {
+            Some(key) => PseudonymKey::lab(&key),
+            None => PseudonymKey::new(&store.pseudonym_key(id, &new_token()).await?),
+        };
+        Ok(StudyRuntime {
+            protocol,
+            id,
+            pairs,
+            inputs,
+            references,
+            rewards,
+            pseudonyms,
+            console: Default::default(),
+            joins: Default::default(),
+        })
     }
 }
 
@@ -198,6 +214,8 @@ pub struct AppState {
     pub limits: Arc<limits::Limits>,
     /// Joins per client address in the current minute.
     pub joins: Arc<limits::JoinCounter>,
+    /// Wrong resume codes per client address this hour.
+    pub wrong_codes: Arc<admission::WrongResumeCodes>,
     /// Open streams per token.
     pub streams: Arc<limits::StreamSlots>,
     /// Next queries of active rounds being chosen in the background.
@@ -238,6 +256,7 @@ impl AppState {
             stopping: Arc::new(tokio::sync::watch::Sender::new(false)),
             limits: Arc::new(limits::Limits::default()),
             joins: Arc::new(limits::JoinCounter::default()),
+            wrong_codes: Arc::new(admission::WrongResumeCodes::default()),
             streams: Arc::new(limits::StreamSlots::default()),
             choosing: active::Choosing::new(std::thread::available_parallelism().map_or(1, |n| n.get())),
             frames: Arc::new(frame_cache::FrameCache::new(FRAME_CACHE_BYTES)),
@@ -481,14 +500,17 @@ pub async fn serve_on(
             tracing::warn!(%peer, max = limits.max_connections, "too many open connections; closing a new one");
             continue;
         };
-        let Some(address_slot) = per_address.take(peer.ip(), per_address_max) else {
+        let Some(address_slot) = per_address.admit(peer.ip(), &limits) else {
             tracing::warn!(%peer, max = per_address_max, "too many open connections from this address; closing a new one");
             continue;
         };
+        // Kept by the connection, and by a WebSocket it is upgraded to until that closes.
+        let places = limits::ConnectionPlaces::new(address_slot, permit);
         let _ = tcp.set_nodelay(true);
         let router = router.clone();
         let service = hyper::service::service_fn(move |mut req: hyper::Request<hyper::body::Incoming>| {
             req.extensions_mut().insert(axum::extract::ConnectInfo(peer));
+            req.extensions_mut().insert(places.clone());
             tower::ServiceExt::oneshot(router.clone(), req.map(axum::body::Body::new))
         });
         let connection = builder.serve_connection(TokioIo::new(tcp), service).with_upgrades();
@@ -502,8 +524,6 @@ pub async fn serve_on(
                     let _ = connection.await;
                 }
             }
-            drop(address_slot);
-            drop(permit);
         });
     }
     drop(listener);
@@ -578,8 +598,12 @@ impl AppState {
             .cloned()
             .ok_or_else(|| AppError::NotFound("the participant's study is not loaded on this server".into()))?;
         let condition = Condition::assign(&study.protocol, participant.condition_number as u32);
+        // Consent gives a participant their condition: a session read before it must not outlive
+        // it in a cache (of this process or another), so only the sessions of those who started
+        // or ended are kept.
+        let settled = participant.started_ms.is_some() || participant.ending.is_some();
         let session = Session { participant, study, condition };
-        if let Ok(mut cache) = self.sessions.lock() {
+        if settled && let Ok(mut cache) = self.sessions.lock() {
             if cache.len() >= SESSION_CACHE {
                 cache.clear();
             }

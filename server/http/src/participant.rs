@@ -73,10 +73,11 @@ pub struct Join {
     /// printable characters.
     #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
     pub session_id: Option<String>,
-    /// A key the page made for this join (1-100 letters, digits, `-` or `_`): a join repeated
-    /// with it (a retry after a lost response, a reload mid-join) returns the participant it
-    /// enrolled instead of enrolling another.
-    #[schema(min_length = 1, max_length = 100, pattern = r"^[A-Za-z0-9_-]+$")]
+    /// A key the page made for this join (32-100 letters, digits, `-` or `_`, at least 128
+    /// random bits): a join repeated with it and the same `external_id` (a retry after a lost
+    /// response, a reload mid-join) returns the participant it enrolled instead of enrolling
+    /// another, until they give consent. The server keeps only its keyed hash.
+    #[schema(min_length = 32, max_length = 100, pattern = r"^[A-Za-z0-9_-]+$")]
     pub join_key: Option<String>,
     /// The participant's resume code, to continue on this device a study that `external_id`
     /// joined on another (1-40 letters, digits, spaces or `-`; case and separators do not matter).
@@ -161,8 +162,8 @@ async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Re
         Enrolment::Closed => EnrolmentState::Closed,
         Enrolment::Open { max_participants: None } => EnrolmentState::Open,
         Enrolment::Open { max_participants: Some(cap) } => {
-            let enrolled = app.store.participant_count(study.id).await?;
-            if enrolled >= i64::from(cap) { EnrolmentState::Full } else { EnrolmentState::Open }
+            let held = app.store.places_held(study.id, study.protocol.idle_after.as_millis() as i64).await?;
+            if held >= i64::from(cap) { EnrolmentState::Full } else { EnrolmentState::Open }
         }
     };
     Ok(Json(StudyInfo {
@@ -173,6 +174,10 @@ async fn study_info(State(app): State<AppState>, Path(slug): Path<String>) -> Re
         enrolment,
     }))
 }
+
+/// The shortest join key taken: 32 characters, 128 bits in hex (the sparsest alphabet a page
+/// might use; the join page sends 43 characters of URL-safe base64, 256 bits).
+pub const MIN_JOIN_KEY: usize = 32;
 
 /// The answer of a join.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
@@ -201,14 +206,18 @@ pub struct ConditionNames {
     pub model_orders: Vec<Vec<ModelVariant>>,
 }
 
-/// Join a study, or resume: a join repeated with its `join_key` returns the participant it
-/// enrolled (200, a new token), and so does one whose `external_id` joined before when it brings
-/// that participant's `resume_code` (another device). An `external_id` alone never takes over a
-/// session: 409 `resume_code_needed` without the code, 409 `wrong_resume_code` with another
-/// (403 `resume_locked` after five), 409 `already_finished` for a participant who has finished
-/// (their completion code is never shown to another browser). 403 `device_not_accepted` for a
-/// device the study does not accept, 403 `study_full` / `study_closed` for a new participant of
-/// a study that enrols no one else.
+/// Join a study, or resume: a join repeated with its `join_key` (and the same `external_id`)
+/// returns the participant it enrolled (200, a new token) until they give consent, and so does
+/// one whose `external_id` joined before when it brings that participant's `resume_code`
+/// (another device). An `external_id` alone never takes over a session: 409
+/// `resume_code_needed` without the code; 409 `wrong_resume_code` for every code that does not
+/// resume (wrong, locked after five, or an id that never took part), with 429 after ten wrong
+/// codes an hour from one address; 409 `already_finished` only with the right code of a
+/// participant who has finished. A join takes no place: consent does. On a study that takes no
+/// one new, every join that does not resume gets 403 `study_full` / `study_closed`, whether or
+/// not its id took part. 403 `device_not_accepted` for a device the study does not accept, 403
+/// `external_id_needed` for a link without the id the protocol requires (or of another shape),
+/// 429 beyond the study's joins a minute.
 #[utoipa::path(post, path = "/api/studies/{slug}/join", tag = "participant",
     params(("slug" = String, Path, description = "The study's slug", example = "demo")),
     request_body(content = Join, content_type = "application/json", description = "What the page knows of the participant and their device (`{}` when nothing); only as `application/json`, which a page of another site cannot send without the server's leave"),
@@ -224,7 +233,10 @@ async fn join(
     let study =
         app.studies.get(slug.as_str()).cloned().ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     // Counted before anything is read or stored: a flood of joins costs a map lookup each.
-    app.joins.admit(address, app.limits.joins_per_minute)?;
+    // A trusted network (a lab, a campus) is many people behind one address: not held to it.
+    let per_address = if app.limits.is_trusted(address) { 0 } else { app.limits.joins_per_minute };
+    app.joins.admit(address, per_address)?;
+    study.joins.admit(study.protocol.joins_per_minute)?;
     // A form or a `text/plain` post from another site's page needs no leave from this server; a
     // JSON one does (a CORS preflight, which it never grants). So only JSON joins: no page of
     // another site enrols its visitors.
@@ -244,9 +256,18 @@ async fn join(
         .map_err(|e| AppError::Rejected(StatusCode::UNPROCESSABLE_ENTITY, format!("the join's body: {e}")))?;
     recruiter_ids_are_printable(&join.external_id, &join.study_id, &join.session_id)?;
     if let Some(k) = &join.join_key
-        && (k.is_empty() || k.len() > 100 || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+        && (!(MIN_JOIN_KEY..=100).contains(&k.len())
+            || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
     {
-        return Err(AppError::BadRequest("join_key: must be 1-100 letters, digits, `-` or `_`".into()));
+        return Err(AppError::BadRequest(format!(
+            "join_key: must be {MIN_JOIN_KEY}-100 letters, digits, `-` or `_` (at least 128 random bits)"
+        )));
+    }
+    // The recruiter's id, as the protocol asks it: before anything is stored.
+    study.protocol.external_id.check(join.external_id.as_deref()).map_err(AppError::ExternalIdNeeded)?;
+    if join.resume_code.is_some() {
+        // Before any lookup, so that the refusal is the same whichever id the join names.
+        app.wrong_codes.admit(address)?;
     }
     if let Some(c) = &join.resume_code
         && (c.is_empty() || c.len() > 40 || !c.chars().all(|c| c.is_ascii_alphanumeric() || c == ' ' || c == '-'))
@@ -274,8 +295,13 @@ async fn join(
     }
     let token = new_token();
     let code: String = new_token().chars().take(10).collect::<String>().to_uppercase();
-    let resume_code = new_resume_code();
     let screen = join.screen.map(|s| s.stored()).transpose()?;
+    let closed = study.protocol.enrolment == Enrolment::Closed;
+    let max_participants = match study.protocol.enrolment {
+        Enrolment::Open { max_participants } => max_participants.map(i64::from),
+        Enrolment::Closed => Some(0),
+    };
+    let idle_after_ms = study.protocol.idle_after.as_millis() as i64;
     let enrolment = app
         .store
         .enrol(&NewParticipant {
@@ -288,30 +314,51 @@ async fn join(
             },
             join_key: join.join_key.as_deref(),
             resume_code: join.resume_code.as_deref(),
-            new_resume_code: &resume_code,
-            max_participants: match study.protocol.enrolment {
-                Enrolment::Open { max_participants } => max_participants.map(i64::from),
-                Enrolment::Closed => Some(0),
-            },
+            max_participants,
             device: join.device.map(Device::name),
             screen: screen.as_deref(),
             condition: "{}",
             completion_code: &code,
-            idle_after_ms: study.protocol.idle_after.as_millis() as i64,
+            idle_after_ms,
             pilot: false,
         })
         .await;
+    // On a study that takes no one new, every join that does not resume gets one answer, whether
+    // or not its id took part: a list of ids tells a stranger nothing. The page offers the
+    // resume code field with it.
+    let enrolment_over = || -> AppError {
+        if closed {
+            AppError::StudyClosed(
+                "this study is closed to new participants; if you took part before, enter your resume code to go on"
+                    .into(),
+            )
+        } else {
+            AppError::StudyFull(
+                "this study has all the participants it needs; if you took part before, enter your resume code to go on"
+                    .into(),
+            )
+        }
+    };
+    // One answer for every code that does not resume, whoever the id is: a wrong code, a locked
+    // id, an id that never took part.
+    let wrong_code = || -> AppError {
+        app.wrong_codes.record(address);
+        AppError::WrongResumeCode(
+            "that code does not continue this id's study here. Check it and try again: after a few wrong codes, \
+             continuing on another device is locked (then go on on the device you started on, or write to the \
+             researcher)"
+                .into(),
+        )
+    };
     let enrolment = match enrolment {
         Ok(e) => e,
         Err(StoreError::Full(_)) => {
-            let closed = study.protocol.enrolment == Enrolment::Closed;
+            if join.resume_code.is_some() {
+                return Err(wrong_code());
+            }
             let why = if closed { attune_store::Screening::Closed } else { attune_store::Screening::Full };
             app.store.record_screening(study.id, why).await?;
-            return Err(if closed {
-                AppError::StudyClosed("this study is closed to new participants".into())
-            } else {
-                AppError::StudyFull("this study has all the participants it needs".into())
-            });
+            return Err(enrolment_over());
         }
         Err(other) => return Err(other.into()),
     };
@@ -325,23 +372,23 @@ async fn join(
             return Ok((StatusCode::OK, Json(joined)));
         }
         attune_store::Enrolment::ResumeCodeNeeded => {
+            let full = match max_participants {
+                Some(cap) => app.store.places_held(study.id, idle_after_ms).await? >= cap,
+                None => false,
+            };
+            if full {
+                let why = if closed { attune_store::Screening::Closed } else { attune_store::Screening::Full };
+                app.store.record_screening(study.id, why).await?;
+                return Err(enrolment_over());
+            }
             return Err(AppError::ResumeCodeNeeded(
                 "this id has joined the study before: to continue on this device, enter the resume code the study \
                  shows on the device you joined from (or go on there)"
                     .into(),
             ));
         }
-        attune_store::Enrolment::WrongResumeCode { tries_left } => {
-            return Err(AppError::WrongResumeCode(format!(
-                "that is not the resume code of this id: {tries_left} more {} before resuming on another device is locked",
-                if tries_left == 1 { "try" } else { "tries" }
-            )));
-        }
-        attune_store::Enrolment::ResumeLocked => {
-            return Err(AppError::ResumeLocked(
-                "too many wrong resume codes for this id: continue on the device you joined from, or write to the researcher"
-                    .into(),
-            ));
+        attune_store::Enrolment::WrongResumeCode { .. } | attune_store::Enrolment::ResumeLocked => {
+            return Err(wrong_code());
         }
         attune_store::Enrolment::Finished => {
             return Err(AppError::AlreadyFinished(
@@ -349,7 +396,6 @@ async fn join(
             ));
         }
     };
-    set_condition_names(&app, &study.protocol, &p).await?;
     let joined = Joined { token, participant: p.number, study: slug, resumed: false, resume_code: p.resume_code };
     Ok((StatusCode::CREATED, Json(joined)))
 }
@@ -373,33 +419,34 @@ async fn ended_or_out_of_time(app: &AppState, s: &Session, step: &Step) -> Resul
     Ok(())
 }
 
-/// Query of `GET /api/studies/{slug}/screened-out`: the ids the join link carried, for the
-/// redirect's placeholders.
-#[derive(Debug, Deserialize, IntoParams)]
+/// Body of `POST /api/studies/{slug}/screened-out`: the ids the join link carried, for the
+/// redirect's placeholders (in the body, not the address, so that no proxy's access log keeps
+/// them).
+#[derive(Debug, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
-#[into_params(parameter_in = Query)]
-pub struct ScreenedOutQuery {
+pub struct ScreenedOutIds {
     /// The participant's id from the join link (1-200 printable characters).
-    #[param(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
     pub external_id: Option<String>,
     /// The recruiting platform's study id (1-200 printable characters).
-    #[param(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
     pub study_id: Option<String>,
     /// The recruiting platform's submission id (1-200 printable characters).
-    #[param(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
+    #[schema(min_length = 1, max_length = 200, pattern = r"^[^\u0000-\u001f\u007f-\u009f]*$")]
     pub session_id: Option<String>,
 }
 
 /// The end page for someone the study turns away before they join (a device it does not
 /// accept, a full or closed study): the protocol's `screened_out` code and the way back to the
 /// recruiter. It records nothing (the refused join counted them).
-#[utoipa::path(get, path = "/api/studies/{slug}/screened-out", tag = "participant",
-    params(("slug" = String, Path, description = "The study's slug", example = "demo"), ScreenedOutQuery),
+#[utoipa::path(post, path = "/api/studies/{slug}/screened-out", tag = "participant",
+    params(("slug" = String, Path, description = "The study's slug", example = "demo")),
+    request_body = ScreenedOutIds,
     responses((status = OK, description = "The end page", body = EndPage)))]
 async fn screened_out(
     State(app): State<AppState>,
     Path(slug): Path<String>,
-    Query(q): Query<ScreenedOutQuery>,
+    Json(q): Json<ScreenedOutIds>,
 ) -> Result<Json<EndPage>, AppError> {
     let study = app.studies.get(slug.as_str()).ok_or_else(|| AppError::NotFound(format!("no study `{slug}`")))?;
     recruiter_ids_are_printable(&q.external_id, &q.study_id, &q.session_id)?;
@@ -504,13 +551,15 @@ async fn withdraw(
     }
     let code = outcome_code(&s.study.protocol, Outcome::Withdrawn, &s.participant);
     let by = attune_store::Actor::participant(s.participant.number);
-    app.store.erase_participant(s.study.protocol.slug.as_str(), &s.participant, code.as_deref(), &by).await?;
+    app.store.erase_participant(s.study.protocol.slug.as_str(), &s.participant, &by).await?;
     app.forget_sessions_of(s.participant.id);
     let ending = app
         .store
         .ending_of(s.participant.id)
         .await?
         .ok_or_else(|| AppError::Internal("an erased participant has no ending".into()))?;
+    // The tombstone keeps no code: this answer is the one place it is shown.
+    let ending = attune_store::Ending { code, ..ending };
     Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: end_view(&s, ending) }))
 }
 
@@ -527,7 +576,6 @@ pub(crate) async fn enrol_pilot(app: &AppState, study: &crate::StudyRuntime) -> 
             recruiter: attune_store::RecruiterIds::default(),
             join_key: None,
             resume_code: None,
-            new_resume_code: &new_resume_code(),
             max_participants: None,
             device: None,
             screen: None,
@@ -544,21 +592,27 @@ pub(crate) async fn enrol_pilot(app: &AppState, study: &crate::StudyRuntime) -> 
     Ok((p.number, token))
 }
 
-/// Stores the condition names of a participant just enrolled (their condition follows from the
+/// Stores the condition names of a pilot just enrolled (their condition follows from the
 /// number enrolment gave them).
 async fn set_condition_names(
     app: &AppState,
     protocol: &attune_study::protocol::Protocol,
     p: &attune_store::Participant,
 ) -> Result<(), AppError> {
-    let condition = attune_study::counterbalance::Condition::assign(protocol, p.condition_number as u32);
+    app.store.set_condition(p.id, &condition_names(protocol, p.condition_number)).await?;
+    Ok(())
+}
+
+/// The condition of condition number `number` as stored with a participant (JSON of
+/// [`ConditionNames`]).
+fn condition_names(protocol: &attune_study::protocol::Protocol, number: i64) -> String {
+    let condition = attune_study::counterbalance::Condition::assign(protocol, number as u32);
     let names = ConditionNames {
         round_order: condition.round_order.iter().map(|&r| protocol.rounds[r].id.clone()).collect(),
         model_orders: condition.model_orders.clone(),
     };
-    let names = serde_json::to_string(&names).map_err(|e| AppError::Internal(e.to_string()))?;
-    app.store.set_condition(p.id, &names).await?;
-    Ok(())
+    // Ids and names only: nothing in them fails to serialise.
+    serde_json::to_string(&names).unwrap_or_else(|_| "{}".to_string())
 }
 
 /// The ids a join link carries (the participant's and the recruiter's study and submission ids),
@@ -576,19 +630,6 @@ fn recruiter_ids_are_printable(
         }
     }
     Ok(())
-}
-
-/// Letters and digits no one misreads (no 0/O, 1/I/L, U/V).
-const RESUME_ALPHABET: &[u8] = b"ABCDEFGHJKMNPQRSTWXYZ23456789";
-
-/// A new resume code, `XXXXX-XXXXX`: ten symbols of [`RESUME_ALPHABET`] (48 bits), against five
-/// tries and the join limit per address.
-pub(crate) fn new_resume_code() -> String {
-    use rand::RngExt;
-    let mut rng = rand::rng();
-    let symbols: String =
-        (0..10).map(|_| char::from(RESUME_ALPHABET[rng.random_range(0..RESUME_ALPHABET.len())])).collect();
-    format!("{}-{}", &symbols[..5], &symbols[5..])
 }
 
 /// What a round is, as participants and researchers alike see it described: which feature of
@@ -1875,6 +1916,43 @@ async fn complete(
         }
     };
     let key = current_key.ok_or_else(|| AppError::Internal("a completed step without a key".into()))?;
+    if current == Step::Consent {
+        let s = start(&app, &s, &payload).await?;
+        return Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: step_view(&app, &s).await? }));
+    }
     app.store.complete_step(s.participant.id, &key, &payload).await?;
     Ok(Json(CompletionAck { acknowledged: true, repeat: false, step: step_view(&app, &s).await? }))
+}
+
+/// Consent given: the participant takes a place and their condition now (not at the join, so a
+/// crowd that joins and never consents keeps no one out), or is told the study filled since
+/// they joined (403 `study_full`, and nothing else changes). Returns their session as it is now.
+async fn start(app: &AppState, s: &Session, consent: &StepPayload) -> Result<Session, AppError> {
+    let protocol = &s.study.protocol;
+    let max_participants = match protocol.enrolment {
+        Enrolment::Open { max_participants } => max_participants.map(i64::from),
+        // Closed after they joined: those who joined may still start, as those who started go on.
+        Enrolment::Closed => None,
+    };
+    let idle_after_ms = protocol.idle_after.as_millis() as i64;
+    let condition = |number: i64| condition_names(protocol, number);
+    match app.store.start_participant(&s.participant, max_participants, idle_after_ms, consent, &condition).await? {
+        attune_store::Start::Full => {
+            app.store.record_screening(s.study.id, attune_store::Screening::Full).await?;
+            return Err(AppError::StudyFull(
+                "this study has filled while you read the consent page: thank you, nothing about you has been \
+                 recorded beyond your visit"
+                    .into(),
+            ));
+        }
+        attune_store::Start::Started { .. } | attune_store::Start::AlreadyStarted => {}
+    }
+    app.forget_sessions_of(s.participant.id);
+    let participant = app
+        .store
+        .participant_by_id(s.participant.id)
+        .await?
+        .ok_or_else(|| AppError::Internal("a participant who just started is gone".into()))?;
+    let condition = attune_study::counterbalance::Condition::assign(protocol, participant.condition_number as u32);
+    Ok(Session { participant, study: s.study.clone(), condition })
 }

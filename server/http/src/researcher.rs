@@ -202,6 +202,9 @@ pub struct Participants {
     pub outcomes: Vec<OutcomeCount>,
     /// How many were turned away before joining, by reason (nothing else is kept of them).
     pub screened_out: Vec<ScreeningCount>,
+    /// The study's joins a minute on this server since it started: bursts beyond the
+    /// protocol's `joins_per_minute` were refused (the join page retries by itself).
+    pub joins: crate::admission::JoinBursts,
 }
 
 /// Participants who ended one way.
@@ -322,7 +325,7 @@ async fn participants(
             .collect();
         out.push(ParticipantOverview {
             number: p.number,
-            external_id: researcher.external_id(&s, p.external_id.as_deref()),
+            external_id: researcher.external_id(&s, crate::pseudonym::IdKind::Participant, p.external_id.as_deref()),
             condition: serde_json::from_str(&p.condition).ok(),
             joined_ms: p.joined_ms,
             finished_ms: p.finished_ms,
@@ -354,7 +357,8 @@ async fn participants(
         .into_iter()
         .map(|(why, joins)| ScreeningCount { reason: why.name().to_string(), joins })
         .collect();
-    Ok(Json(Participants { study: slug, participants: out, outcomes, screened_out }))
+    let joins = s.joins.bursts(s.protocol.joins_per_minute);
+    Ok(Json(Participants { study: slug, participants: out, outcomes, screened_out, joins }))
 }
 
 /// The participant of a study with this number, or 404 naming the study and the number.
@@ -400,7 +404,7 @@ async fn answers(
     Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<ParticipantAnswers>, AppError> {
     let (p, answers) = participant_answers(&app, &s, number).await?;
-    let external_id = researcher.external_id(&s, p.external_id.as_deref());
+    let external_id = researcher.external_id(&s, crate::pseudonym::IdKind::Participant, p.external_id.as_deref());
     Ok(Json(ParticipantAnswers { study: slug, participant: p.number, external_id, answers }))
 }
 
@@ -782,8 +786,7 @@ async fn new_resume_code(
              only in the browser they used"
         )));
     }
-    let code = crate::participant::new_resume_code();
-    app.store.reset_resume_code(&slug, &p, &code, &researcher.actor(&from)).await?;
+    let code = app.store.reset_resume_code(&slug, &p, &researcher.actor(&from)).await?;
     Ok(Json(NewResumeCode { study: slug, participant: number, resume_code: code }))
 }
 
@@ -822,7 +825,7 @@ async fn erase(
     if p.ending.as_ref().is_some_and(|e| e.outcome == Outcome::Withdrawn) {
         return Err(AppError::Conflict(format!("participant {number} was erased already")));
     }
-    let erased = app.store.erase_participant(&slug, &p, None, &researcher.actor(&from)).await?;
+    let erased = app.store.erase_participant(&slug, &p, &researcher.actor(&from)).await?;
     app.forget_sessions_of(p.id);
     Ok(Json(ErasedParticipant { study: slug, participant: number, rows: erased.rows, log_emptied: erased.log_emptied }))
 }
@@ -888,7 +891,7 @@ async fn erase_pilots(
         if !p.pilot || p.ending.as_ref().is_some_and(|e| e.outcome == Outcome::Withdrawn) {
             continue;
         }
-        app.store.erase_participant(&slug, &p, None, &researcher.actor(&from)).await?;
+        app.store.erase_participant(&slug, &p, &researcher.actor(&from)).await?;
         app.forget_sessions_of(p.id);
         erased += 1;
     }

@@ -225,11 +225,13 @@ async fn the_condition_of_a_participant_who_went_idle_goes_to_the_next_one_and_t
     let first = join(&app, "demo").await;
     let second = join(&app, "demo").await;
     walk(&app, &first).await;
+    do_step(&app, &second).await; // consent: a condition number is taken at the start
     // the second went quiet an hour ago (the demo gives a condition back after 30 minutes)
     let p = app.store.participant_by_token(&hash_token(&second)).await.unwrap().unwrap();
     assert_eq!(p.condition_number, 1);
     attune_store::testing::shift_activity(&app.store, p.id, 3_600_000).await.unwrap();
     let third = join(&app, "demo").await;
+    do_step(&app, &third).await;
     let t = app.store.participant_by_token(&hash_token(&third)).await.unwrap().unwrap();
     assert_eq!((t.number, t.condition_number), (2, 1), "the third takes the condition the second gave back");
     let (s, v) = call(&app, "GET", "/api/researcher/studies/demo/balance", Some(&researcher), None).await;
@@ -737,11 +739,14 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
 #[tokio::test]
 async fn an_external_id_alone_takes_over_no_one_and_the_resume_code_moves_a_participant_to_another_device() {
     let (app, _dir) = state("enrolment").await;
+    let app = app.with_limits(limits::Limits { joins_per_minute: 100, ..limits::Limits::default() });
     let join = |body: Value| {
         let app = app.clone();
         async move { call(&app, "POST", "/api/studies/demo/join", None, Some(body)).await }
     };
-    let (s, first) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": "key-1" })).await;
+    // keys as the page makes them: 43 characters of URL-safe base64
+    let key = |n: char| std::iter::repeat_n(n, 43).collect::<String>();
+    let (s, first) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": key('1') })).await;
     assert_eq!((s, &first["resumed"]), (StatusCode::CREATED, &json!(false)), "{first}");
     let old = first["token"].as_str().unwrap().to_string();
     let code = first["resume_code"].as_str().unwrap().to_string();
@@ -755,17 +760,17 @@ async fn an_external_id_alone_takes_over_no_one_and_the_resume_code_moves_a_part
         assert_eq!(app.store.participants(app.studies["demo"].id).await.unwrap().len(), 1, "no one else enrolled");
     };
     // someone who knows the id, from another browser: refused, and nothing changed
-    let (s, e) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": "key-2" })).await;
+    let (s, e) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": key('2') })).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("resume_code_needed")), "{e}");
     assert!(e["message"].as_str().unwrap().contains("resume code"), "{e}");
     unchanged(app.clone(), old.clone()).await;
     let (s, e) = join(json!({ "external_id": "PROLIFIC-AGAIN", "resume_code": "AAAAA-AAAAA" })).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("wrong_resume_code")), "{e}");
-    assert!(e["message"].as_str().unwrap().contains("4 more tries"), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("after a few wrong codes"), "{e}");
     unchanged(app.clone(), old.clone()).await;
     // the participant on their new device, typing the code as people do: where they were
     let typed = code.to_lowercase().replace('-', " ");
-    let (s, again) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": "key-2", "resume_code": typed })).await;
+    let (s, again) = join(json!({ "external_id": "PROLIFIC-AGAIN", "join_key": key('2'), "resume_code": typed })).await;
     assert_eq!(s, StatusCode::OK, "{again}");
     assert_eq!((again["resumed"].as_bool(), &again["participant"]), (Some(true), &first["participant"]));
     let new = again["token"].as_str().unwrap();
@@ -774,40 +779,61 @@ async fn an_external_id_alone_takes_over_no_one_and_the_resume_code_moves_a_part
     let (s, _) = call(&app, "GET", "/api/session/step", Some(&old), None).await;
     assert_eq!(s, StatusCode::UNAUTHORIZED, "the old token stops working");
     // a join without an id, repeated with its key after a lost response: one participant
-    let (s1, a) = join(json!({ "join_key": "tab-7f3a" })).await;
-    let (s2, b) = join(json!({ "join_key": "tab-7f3a" })).await;
+    let (s1, a) = join(json!({ "join_key": key('7') })).await;
+    let (s2, b) = join(json!({ "join_key": key('7') })).await;
     assert_eq!((s1, s2), (StatusCode::CREATED, StatusCode::OK));
     assert_eq!(a["participant"], b["participant"]);
+    // the same key with an id it did not come with names no one: a new participant
+    let (s3, c) = join(json!({ "join_key": key('7'), "external_id": "PROLIFIC-OTHER" })).await;
+    assert_eq!(s3, StatusCode::CREATED, "{c}");
+    assert_ne!(c["participant"], a["participant"]);
     let people = app.store.participants(app.studies["demo"].id).await.unwrap();
-    assert_eq!(people.len(), 2, "two participants: PROLIFIC-AGAIN and the keyed join");
+    assert_eq!(people.len(), 3, "PROLIFIC-AGAIN, the keyed join, PROLIFIC-OTHER");
     // a code that is not one
     let (s, e) = join(json!({ "external_id": "P01", "resume_code": "a_b" })).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::BAD_REQUEST, Some("bad_request")), "{e}");
-    // a key that is not one
-    let (s, e) = join(json!({ "join_key": "a b" })).await;
-    assert_eq!((s, e["error"].as_str()), (StatusCode::BAD_REQUEST, Some("bad_request")), "{e}");
+    // a key that is not one, and one too short to be unguessable
+    for bad in [json!("a b"), json!("tab-7f3a"), json!(key('x')[..31])] {
+        let (s, e) = join(json!({ "join_key": bad })).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::BAD_REQUEST, Some("bad_request")), "{e}");
+        assert!(e["message"].as_str().unwrap().contains("32-100"), "{e}");
+    }
 }
 
 #[tokio::test]
 async fn wrong_resume_codes_lock_resuming_by_code_but_never_the_participants_own_browser() {
     let (app, _dir) = state("locked").await;
+    let app = app.with_limits(limits::Limits { joins_per_minute: 100, ..limits::Limits::default() });
     let join = |body: Value| {
         let app = app.clone();
         async move { call(&app, "POST", "/api/studies/demo/join", None, Some(body)).await }
     };
-    // five wrong codes lock resuming by code (the right one too); the session itself goes on
+    // five wrong codes lock resuming by code (the right one too); the session itself goes on.
+    // Every refusal reads the same, locked or not, and as for an id that never took part.
     let (_, p01) = join(json!({ "external_id": "P01" })).await;
-    for left in ["4 more tries", "3 more tries", "2 more tries", "1 more try"] {
-        let (s, e) = join(json!({ "external_id": "P01", "resume_code": "WRONG" })).await;
-        assert_eq!(s, StatusCode::CONFLICT, "{e}");
-        assert!(e["message"].as_str().unwrap().contains(left), "{left}: {e}");
-    }
-    for code in ["WRONG", p01["resume_code"].as_str().unwrap()] {
+    let (s, stranger) = join(json!({ "external_id": "NEVER-JOINED", "resume_code": "WRONG" })).await;
+    assert_eq!((s, stranger["error"].as_str()), (StatusCode::CONFLICT, Some("wrong_resume_code")), "{stranger}");
+    let participants = || async { app.store.participants(app.studies["demo"].id).await.unwrap() };
+    let before = participants().await;
+    assert_eq!(before.len(), 1, "the stranger's code made no one");
+    for code in ["WRONG", "WRONG", "WRONG", "WRONG", "WRONG", "WRONG", p01["resume_code"].as_str().unwrap()] {
         let (s, e) = join(json!({ "external_id": "P01", "resume_code": code })).await;
-        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("resume_locked")), "{e}");
+        assert_eq!((s, &e), (StatusCode::CONFLICT, &stranger), "{code}");
     }
+    assert_eq!(participants().await, before, "nothing changed");
     let (s, _) = call(&app, "GET", "/api/session/step", p01["token"].as_str(), None).await;
     assert_eq!(s, StatusCode::OK);
+    // the ninth and tenth wrong codes from this address are counted too; then every code from
+    // it is refused before any lookup, whichever id it names (the right one as well)
+    for id in ["A", "B"] {
+        assert_eq!(join(json!({ "external_id": id, "resume_code": "WRONG" })).await.0, StatusCode::CONFLICT);
+    }
+    for id in ["P01", "NEVER-JOINED"] {
+        let (s, e) = join(json!({ "external_id": id, "resume_code": p01["resume_code"] })).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::TOO_MANY_REQUESTS, Some("too_many_requests")), "{e}");
+    }
+    // a join without a code is not held to it
+    assert_eq!(join(json!({ "external_id": "P02" })).await.0, StatusCode::CREATED);
 }
 
 #[tokio::test]
@@ -929,12 +955,14 @@ async fn a_finished_participants_completion_code_is_never_shown_to_another_brows
     let (_, v) = call(&app, "GET", "/api/session/step", Some(token), None).await;
     let completion = v["step"]["completion_code"].as_str().unwrap().to_string();
     assert!(v["step"].get("resume_code").is_none(), "no resume code once finished: {v}");
-    for body in [
-        json!({ "external_id": "PROLIFIC-DONE" }),
-        json!({ "external_id": "PROLIFIC-DONE", "resume_code": joined["resume_code"] }),
+    // Without their code the id gets what every id that joined before gets; with it, that they
+    // have finished; never the completion code.
+    for (body, code) in [
+        (json!({ "external_id": "PROLIFIC-DONE" }), "resume_code_needed"),
+        (json!({ "external_id": "PROLIFIC-DONE", "resume_code": joined["resume_code"] }), "already_finished"),
     ] {
         let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(body)).await;
-        assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("already_finished")), "{e}");
+        assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some(code)), "{e}");
         assert!(!e.to_string().contains(&completion), "the completion code stays where it was shown: {e}");
     }
     let (s, v) = call(&app, "GET", "/api/session/step", Some(token), None).await;
@@ -1113,7 +1141,7 @@ async fn the_recruiters_study_and_session_ids_are_kept_with_the_participant_and_
     let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(bad)).await;
     assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
     assert!(e["message"].as_str().unwrap().starts_with("session_id:"), "{e}");
-    assert_eq!(app.store.participant_count(app.studies["demo"].id).await.unwrap(), 0, "no one enrolled");
+    assert!(app.store.participants(app.studies["demo"].id).await.unwrap().is_empty(), "no one enrolled");
     let good = json!({ "external_id": "PROLIFIC-R1", "study_id": "65ab12STUDY", "session_id": "77cdSESSION" });
     let (s, e) = call(&app, "POST", "/api/studies/demo/join", None, Some(good)).await;
     assert_eq!(s, StatusCode::CREATED, "{e}");
@@ -1303,23 +1331,48 @@ async fn a_full_or_closed_study_enrols_no_one_new_but_its_participants_come_back
         let app = app.clone();
         async move { call(&app, "GET", &format!("/api/studies/{slug}"), None, None).await.1["enrolment"].clone() }
     };
+    let consent = |token: Value| {
+        let app = app.clone();
+        async move {
+            let token = token.as_str().unwrap().to_string();
+            call(&app, "POST", "/api/session/steps", Some(&token), Some(json!({ "kind": "consent" }))).await
+        }
+    };
     assert_eq!(info("pair").await, "open");
     let (s, a) = join("pair", "A").await;
     assert_eq!(s, StatusCode::CREATED);
-    assert_eq!(join("pair", "B").await.0, StatusCode::CREATED);
+    let (s, b) = join("pair", "B").await;
+    assert_eq!(s, StatusCode::CREATED);
+    let (s, late) = join("pair", "L").await;
+    assert_eq!(s, StatusCode::CREATED, "joins take no place: {late}");
+    assert_eq!(info("pair").await, "open", "three joined, none started");
+    assert_eq!(consent(a["token"].clone()).await.0, StatusCode::OK);
+    assert_eq!(consent(b["token"].clone()).await.0, StatusCode::OK);
     assert_eq!(info("pair").await, "full");
-    let (s, e) = join("pair", "C").await;
+    // one who joined while places were free, and consents after they went: refused, not started
+    let (s, e) = consent(late["token"].clone()).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("study_full")), "{e}");
-    let (s, e) = join("pair", "A").await;
-    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("resume_code_needed")), "{e}");
-    let back = call(
-        &app,
-        "POST",
-        "/api/studies/pair/join",
-        None,
-        Some(json!({ "external_id": "A", "resume_code": a["resume_code"] })),
-    );
-    let (s, back) = back.await;
+    let late_row = app.store.participant_by_number(app.studies["pair"].id, late["participant"].as_i64().unwrap());
+    let late_row = late_row.await.unwrap().unwrap();
+    assert_eq!((late_row.started_ms, app.store.completed_steps(late_row.id).await.unwrap().len()), (None, 0));
+    // a full study answers every join that does not resume the same, whether the id took part
+    let (s, never) = join("pair", "C").await;
+    assert_eq!((s, never["error"].as_str()), (StatusCode::FORBIDDEN, Some("study_full")), "{never}");
+    let (s, took_part) = join("pair", "A").await;
+    assert_eq!((s, &took_part), (StatusCode::FORBIDDEN, &never), "an id that took part is told nothing more");
+    assert!(never["message"].as_str().unwrap().contains("resume code"), "the way back for those who did: {never}");
+    let with_code = |id: &'static str, code: Value| {
+        let app = app.clone();
+        async move {
+            let body = json!({ "external_id": id, "resume_code": code });
+            call(&app, "POST", "/api/studies/pair/join", None, Some(body)).await
+        }
+    };
+    let (s, unknown) = with_code("C", json!("HJKMN-PQRST")).await;
+    assert_eq!((s, unknown["error"].as_str()), (StatusCode::CONFLICT, Some("wrong_resume_code")), "{unknown}");
+    let (s, wrong) = with_code("A", json!("HJKMN-PQRST")).await;
+    assert_eq!((s, &wrong), (StatusCode::CONFLICT, &unknown), "a wrong code of a real id reads the same");
+    let (s, back) = with_code("A", a["resume_code"].clone()).await;
     assert_eq!(
         (s, back["resumed"].as_bool()),
         (StatusCode::OK, Some(true)),

@@ -184,7 +184,7 @@ async fn failing_every_try_screens_out_and_the_protocols_number_of_failed_checks
     assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("study_ended")), "no third try: {e}");
     let first = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
     assert_eq!(first.ending.map(|e| e.outcome), Some(Outcome::ScreenedOut));
-    assert_eq!(app.store.participant_count(study).await.unwrap(), 0, "their place goes to the next");
+    assert_eq!(app.store.places_held(study, 1_800_000).await.unwrap(), 0, "their place goes to the next");
 
     // Two failed attention checks: the study ends there with the failed_checks code.
     let careless = join(&app, "PID-CHECKS").await;

@@ -97,7 +97,7 @@ async fn each_outcome_ends_with_its_code_and_the_way_back_to_the_recruiter() {
     assert!(app.store.completed_steps(stored.id).await.unwrap().is_empty(), "the consent was not stored");
     assert_eq!(step(&app, &declines).await["outcome"], "declined", "a reload shows the same end");
     // Their place and condition number go to the next to join.
-    assert_eq!(app.store.participant_count(study).await.unwrap(), 0);
+    assert_eq!(app.store.places_held(study, 1_800_000).await.unwrap(), 0);
 
     // Completing: the fixed code, and the redirect filled with the participant's ids, encoded.
     let completes = join_as(
@@ -115,6 +115,7 @@ async fn each_outcome_ends_with_its_code_and_the_way_back_to_the_recruiter() {
         kinds
     };
     assert_eq!(kinds.first().map(String::as_str), Some("consent"));
+    let kinds_code = app.store.participant_by_number(study, 1).await.unwrap().unwrap().resume_code;
     let end = step(&app, &completes).await;
     assert_eq!((end["outcome"].as_str(), end["completion_code"].as_str()), (Some("completed"), Some("C0MPLETE")));
     assert_eq!(
@@ -134,18 +135,31 @@ async fn each_outcome_ends_with_its_code_and_the_way_back_to_the_recruiter() {
         Some(json!({ "external_id": "PID C&1", "device": "desktop" })),
     )
     .await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("resume_code_needed")), "{e}");
+    // Only with their resume code is it said that they finished (the code shown on every step).
+    let code = kinds_code.as_str();
+    let (s, e) = call(
+        &app,
+        "POST",
+        "/api/studies/paid/join",
+        None,
+        Some(json!({ "external_id": "PID C&1", "device": "desktop", "resume_code": code })),
+    )
+    .await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("already_finished")), "{e}");
 
     // Screened out: a phone is refused and counted; its end page has the fixed code.
     let (s, e) = call(&app, "POST", "/api/studies/paid/join", None, Some(json!({ "device": "phone" }))).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("device_not_accepted")), "{e}");
-    let (s, page) =
-        call(&app, "GET", "/api/studies/paid/screened-out?external_id=PID-S&session_id=SE-S", None, None).await;
+    let ids = json!({ "external_id": "PID-S", "session_id": "SE-S" });
+    let (s, page) = call(&app, "POST", "/api/studies/paid/screened-out", None, Some(ids)).await;
     assert_eq!(s, StatusCode::OK, "{page}");
     assert_eq!((page["outcome"].as_str(), page["completion_code"].as_str()), (Some("screened_out"), Some("CSCREEN")));
     assert_eq!(page["redirect"], "https://app.prolific.com/submissions/complete?cc=CSCREEN&pid=PID-S&s=SE-S");
-    let (s, e) = call(&app, "GET", "/api/studies/paid/screened-out?external_id=", None, None).await;
+    let (s, e) = call(&app, "POST", "/api/studies/paid/screened-out", None, Some(json!({ "external_id": "" }))).await;
     assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
+    let (s, e) = call(&app, "GET", "/api/studies/paid/screened-out?external_id=PID-S", None, None).await;
+    assert_eq!(s, StatusCode::METHOD_NOT_ALLOWED, "the ids never travel in the address: {e}");
     assert_eq!(app.store.participants(study).await.unwrap().len(), 2, "no one was enrolled for them");
 
     // The console counts each outcome and each reason for turning someone away.
@@ -259,12 +273,20 @@ async fn withdrawing_erases_the_participant_and_leaves_a_tombstone() {
     let tomb = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
     assert_eq!((tomb.condition_number, tomb.condition.as_str()), (p.condition_number, p.condition.as_str()));
     assert_eq!((&tomb.external_id, &tomb.device, &tomb.recruiter_session), (&None, &None, &None));
-    assert_eq!(tomb.ending.map(|e| e.outcome), Some(Outcome::Withdrawn));
-    // Nothing more is taken; a repeat is the same end page.
-    let (s, e) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
-    assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("study_ended")), "{e}");
-    let (s, again) = call(&app, "POST", "/api/session/withdraw", Some(&token), Some(json!({ "confirm": true }))).await;
-    assert_eq!((s, again["repeat"].as_bool()), (StatusCode::OK, Some(true)), "{again}");
+    assert_eq!(tomb.ending.clone().map(|e| e.outcome), Some(Outcome::Withdrawn));
+    let day = 86_400_000;
+    let ending = tomb.ending.clone().unwrap();
+    assert_eq!((ending.code, ending.at_ms % day, tomb.joined_ms), (None, 0, ending.at_ms), "the day, no code, no time");
+    // Nothing more is taken: the erasure took their session token with it (the page keeps the
+    // end page it was given).
+    for (method, uri, body) in [
+        ("GET", "/api/session/query", None),
+        ("GET", "/api/session/step", None),
+        ("POST", "/api/session/withdraw", Some(json!({ "confirm": true }))),
+    ] {
+        let (s, e) = call(&app, method, uri, Some(&token), body).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::UNAUTHORIZED, Some("unauthorized")), "{uri}: {e}");
+    }
     // The audit log names the number and who asked; the console counts the withdrawal.
     let (_, log) = call(&app, "GET", "/api/researcher/studies/gdpr/audit", Some(&researcher), None).await;
     let last = log["entries"].as_array().unwrap().last().unwrap().clone();
@@ -308,9 +330,9 @@ async fn an_owner_erases_a_participant_on_request_and_no_one_else_may() {
     assert!(app.store.jobs(p.id).await.unwrap().is_empty());
     let (s, e) = call(&app, "DELETE", uri, Some(&researcher), None).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("conflict")), "{e}");
-    // Their own browser now shows the withdrawn end page, without a code.
-    let end = step(&app, &token).await;
-    assert_eq!((end["outcome"].as_str(), end["completion_code"].as_null()), (Some("withdrawn"), Some(())), "{end}");
+    // Their token went with the rest: it opens nothing now, not even the tombstone.
+    let (s, e) = call(&app, "GET", "/api/session/step", Some(&token), None).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::UNAUTHORIZED, Some("unauthorized")), "{e}");
 }
 
 #[tokio::test]
@@ -394,4 +416,114 @@ async fn pilots_walk_the_real_flow_and_count_towards_nothing() {
     }
     let p = app.store.participant_by_number(study, 2).await.unwrap().unwrap();
     assert_eq!(app.store.answers(p.id).await.unwrap().len(), 10);
+}
+
+#[tokio::test]
+async fn a_link_without_the_recruiters_id_gets_a_clear_refusal_and_nothing_is_stored() {
+    let (app, _dir) = variant_state("needs-id", "external_id = \"prolific\"", PROLIFIC).await;
+    let study = app.studies["needs-id"].id;
+    for (body, says) in [
+        (json!({}), "has no participant id"),
+        (json!({ "external_id": "{{%PROLIFIC_PID%}}" }), "^[0-9a-f]{24}$"),
+        (json!({ "external_id": "5F0C8A1B2C3D4E5F6A7B8C9D" }), "shape"),
+    ] {
+        let (s, e) = call(&app, "POST", "/api/studies/needs-id/join", None, Some(body)).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::FORBIDDEN, Some("external_id_needed")), "{e}");
+        assert!(e["message"].as_str().unwrap().contains(says), "{says}: {e}");
+    }
+    assert!(app.store.participants(study).await.unwrap().is_empty(), "no one was stored");
+    let (s, v) = call(
+        &app,
+        "POST",
+        "/api/studies/needs-id/join",
+        None,
+        Some(json!({ "external_id": "5f0c8a1b2c3d4e5f6a7b8c9d" })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::CREATED, "Prolific's id joins: {v}");
+}
+
+#[tokio::test]
+async fn a_study_takes_its_joins_a_minute_and_the_console_shows_the_burst() {
+    let (app, _dir) = variant_state("burst", "joins_per_minute = 3", PROLIFIC).await;
+    let app = app.with_limits(crate::limits::Limits { joins_per_minute: 0, ..Default::default() });
+    let researcher = owner(&app).await;
+    for i in 0..3 {
+        join_as(&app, "burst", json!({ "external_id": format!("PID-{i}") })).await;
+    }
+    let (s, e) = call(&app, "POST", "/api/studies/burst/join", None, Some(json!({ "external_id": "PID-9" }))).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::TOO_MANY_REQUESTS, Some("too_many_requests")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("tries again by itself"), "{e}");
+    assert_eq!(app.store.participants(app.studies["burst"].id).await.unwrap().len(), 3, "the fourth waits");
+    let (_, list) = call(&app, "GET", "/api/researcher/studies/burst/participants", Some(&researcher), None).await;
+    assert_eq!(list["joins"], json!({ "this_minute": 3, "busiest_minute": 3, "refused": 1, "per_minute": 3 }));
+}
+
+#[tokio::test]
+async fn a_crowd_that_joins_and_never_consents_keeps_no_one_out() {
+    let (app, _dir) = variant_state("crowd", "max_participants = 2", PROLIFIC).await;
+    let app = app.with_limits(crate::limits::Limits { joins_per_minute: 0, ..Default::default() });
+    let study = app.studies["crowd"].id;
+    // forty joins that go no further (the route test's address is one; the real binary's test
+    // joins from many)
+    for i in 0..40 {
+        join_as(&app, "crowd", json!({ "external_id": format!("FAKE-{i}") })).await;
+    }
+    let (_, info) = call(&app, "GET", "/api/studies/crowd", None, None).await;
+    assert_eq!(info["enrolment"], "open", "{info}");
+    for id in ["REAL-1", "REAL-2"] {
+        let token = join_as(&app, "crowd", json!({ "external_id": id })).await;
+        assert_eq!(do_step(&app, &token).await, "consent");
+        assert_eq!(step(&app, &token).await["kind"], "instructions", "{id} started");
+    }
+    assert_eq!(app.store.places_held(study, 1_800_000).await.unwrap(), 2);
+    let (_, info) = call(&app, "GET", "/api/studies/crowd", None, None).await;
+    assert_eq!(info["enrolment"], "full");
+}
+
+#[tokio::test]
+async fn no_credential_column_of_a_live_database_opens_a_session() {
+    let (app, _dir) = variant_state("replay", "", PROLIFIC).await;
+    let researcher = owner(&app).await;
+    let key = "K".repeat(43);
+    let mut joined = Vec::new();
+    for id in ["PID-1", "PID-2"] {
+        let (s, v) = call(
+            &app,
+            "POST",
+            "/api/studies/replay/join",
+            None,
+            Some(json!({ "external_id": id, "join_key": key, "session_id": "SE" })),
+        )
+        .await;
+        assert_eq!(s, StatusCode::CREATED, "{v}");
+        joined.push(v);
+    }
+    do_step(&app, joined[1]["token"].as_str().unwrap()).await;
+    let mut values = attune_store::testing::text_values(&app.store, "participants").await;
+    values.extend(attune_store::testing::text_values(&app.store, "researcher_tokens").await);
+    for v in &values {
+        assert_ne!(v.as_str(), joined[0]["token"].as_str().unwrap(), "no token is stored as it is");
+    }
+    let app = app.with_limits(crate::limits::Limits { joins_per_minute: 0, ..Default::default() });
+    for value in &values {
+        let bearer = value.as_str();
+        let (s, _) = call(&app, "GET", "/api/session/step", Some(bearer), None).await;
+        assert_eq!(s, StatusCode::UNAUTHORIZED, "{value:?} as a session token");
+        let (s, _) = call(&app, "GET", "/api/researcher/studies", Some(bearer), None).await;
+        assert_eq!(s, StatusCode::UNAUTHORIZED, "{value:?} as a researcher token");
+        if value.len() >= 32
+            && value.len() <= 100
+            && value.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+        {
+            for id in ["PID-1", "PID-2"] {
+                let body = json!({ "external_id": id, "join_key": value });
+                let (s, v) = call(&app, "POST", "/api/studies/replay/join", None, Some(body)).await;
+                assert_ne!(s, StatusCode::OK, "{value:?} as {id}'s join key resumed them: {v}");
+            }
+        }
+    }
+    // resume codes are stored nowhere to be replayed; what is stored near them resumes no one
+    let (_, list) = call(&app, "GET", "/api/researcher/studies/replay/participants", Some(&researcher), None).await;
+    assert_eq!(list["participants"].as_array().unwrap().len(), 2, "no replay made anyone: {list}");
 }

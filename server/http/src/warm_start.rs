@@ -201,7 +201,11 @@ pub async fn prior(
         answers: trained.provenance.answers as i64,
         created_ms: attune_store::now_ms(),
     };
-    store.save_prior(study.id, &record, &json).await.map_err(|e| e.to_string())?;
+    // A prior whose crowd lost a member while it trained names them: it is neither kept nor
+    // used, and the job's retry pools the crowd as it is then.
+    if !store.save_prior(study.id, &record, &json).await.map_err(|e| e.to_string())? {
+        return Err(format!("a participant the prior {} pools was erased while it trained", record.version));
+    }
     Ok(trained)
 }
 

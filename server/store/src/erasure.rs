@@ -31,16 +31,16 @@ pub struct Erased {
 
 impl Store {
     /// Erases `participant` of study `study_slug`: their answers, steps and written texts,
-    /// serving times, query choices, training jobs and models are deleted, their ids, device,
-    /// screen and resume code cleared, and they end as [`Outcome::Withdrawn`] with `code` (a
-    /// participant who had ended otherwise is withdrawn now). One transaction with the audit
+    /// serving times, query choices, training jobs and models are deleted, and what is left of
+    /// them is a tombstone: their number, condition, [`Outcome::Withdrawn`] and the day (a
+    /// participant who had ended otherwise is withdrawn now). Their ids, device, screen, codes,
+    /// keys, token and exact times go: the code their end page showed is not kept either. One transaction with the audit
     /// log's line; from its first statement on, the database refuses new rows for them
     /// ([`StoreError::Ended`]), so nothing written concurrently survives it.
     pub async fn erase_participant(
         &self,
         study_slug: &str,
         participant: &Participant,
-        code: Option<&str>,
         by: &Actor,
     ) -> Result<Erased, StoreError> {
         // The gate is held through the checkpoint too: a transaction of this process that read and
@@ -51,13 +51,20 @@ impl Store {
             let mut tx = self.pool.begin().await?;
             // First: the ending, which the triggers read (and on PostgreSQL the row lock that
             // makes a concurrent insert wait for this transaction and then be refused).
+            // The tombstone keeps the number, condition, outcome and the day; codes, keys and
+            // exact times go (the token's column must stay unique and holds a value no token
+            // hashes to).
+            let day = now_ms() - now_ms().rem_euclid(86_400_000);
             sqlx::query(
-                "UPDATE participants SET outcome = 'withdrawn', outcome_ms = $1, outcome_code = $2, finished_ms = NULL, \
+                "UPDATE participants SET outcome = 'withdrawn', outcome_ms = $1, outcome_code = NULL, finished_ms = NULL, \
+                 joined_ms = $1, started_ms = NULL, last_active_ms = NULL, earlier_completed = NULL, \
+                 token_hash = $2, join_key = NULL, completion_code = '', \
                  external_id = NULL, external_key = NULL, device = NULL, screen = NULL, recruiter_study = NULL, \
-                 recruiter_session = NULL, resume_code = NULL, resume_failures = 0 WHERE id = $3",
+                 recruiter_session = NULL, resume_code = NULL, resume_nonce = NULL, legacy_resume_hash = NULL, \
+                 resume_failures = 0 WHERE id = $3",
             )
-            .bind(now_ms())
-            .bind(code)
+            .bind(day)
+            .bind(format!("erased-{}", participant.id))
             .bind(participant.id)
             .execute(&mut *tx)
             .await?;

@@ -13,7 +13,7 @@
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
 //! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, recruiter: Default::default(), join_key: None, resume_code: None,
-//!                            new_resume_code: "ABCDE-FGHJK", max_participants: None, device: Some("desktop"),
+//!                            max_participants: None, device: Some("desktop"),
 //!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE",
 //!                            idle_after_ms: 30 * 60 * 1000, pilot: false };
 //! let p = store.create_participant(&new).await.unwrap();
@@ -29,6 +29,7 @@
 mod answers;
 mod audit;
 mod choices;
+pub mod credentials;
 mod erasure;
 mod error;
 mod jobs;
@@ -47,11 +48,12 @@ pub mod testing;
 pub use crate::answers::{AnswerRecord, NewAnswer, WRITE_QUEUE};
 pub use crate::audit::{Actor, AuditAction, AuditEntry, UnknownAuditAction};
 pub use crate::choices::QueryChoice;
+pub use crate::credentials::{CredentialKey, KeyError};
 pub use crate::erasure::{Erased, PARTICIPANT_TABLES};
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
 pub use crate::participants::{
-    Ending, Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds, Screening,
+    Ending, Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds, Screening, Start,
 };
 pub use crate::priors::PriorRecord;
 pub use crate::tallies::{AnswerTime, ParticipantTally};
@@ -92,6 +94,13 @@ pub struct Store {
     /// SQLite only: answers and serving times go through one task that commits every write
     /// waiting in one transaction (group commit: one sync for many acknowledgements).
     batcher: Option<tokio::sync::mpsc::Sender<WriteOp>>,
+    /// What the credentials it stores are hashed and derived with (see [`credentials`]): never
+    /// in the database itself.
+    key: std::sync::Arc<CredentialKey>,
+    /// Whether the key is the lab's own, given to the server (a key file named, or the
+    /// environment), rather than one made beside the database or for this process: only then
+    /// are the studies' pseudonym keys derived from it.
+    lab_key: bool,
 }
 
 /// How long [`Store::open`] waits for a PostgreSQL server to answer: sqlx's own default (30 s,
@@ -200,7 +209,30 @@ impl Store {
             tokio::spawn(run_batcher(pool.clone(), gate.clone(), rx));
             tx
         });
-        Ok(Store { pool, backend, write_gate, batcher })
+        Ok(Store {
+            pool,
+            backend,
+            write_gate,
+            batcher,
+            key: std::sync::Arc::new(CredentialKey::ephemeral()),
+            lab_key: false,
+        })
+    }
+
+    /// This store with the server's credential key instead of the ephemeral one [`Store::open`]
+    /// gives (which suits tests and tools whose credentials need not outlive them); `lab_key`:
+    /// the key is the lab's own, and the studies' pseudonym keys are derived from it. Resume
+    /// codes stored as given before migration 0016 are hashed with it now, in one transaction.
+    pub async fn keyed(self, key: CredentialKey, lab_key: bool) -> Result<Store, StoreError> {
+        let store = Store { key: std::sync::Arc::new(key), lab_key, ..self };
+        store.seal_legacy_resume_codes().await?;
+        Ok(store)
+    }
+
+    /// The pseudonym key of study row `study` derived from the lab's own key, if the server was
+    /// given one (see [`Store::keyed`]); `None`: the study's key kept in the database is used.
+    pub fn lab_pseudonym_key(&self, study: i64) -> Option<String> {
+        self.lab_key.then(|| self.key.derive(credentials::Purpose::PseudonymKey, &study.to_string()))
     }
 
     /// Waits for the write gate (SQLite only).

@@ -1,14 +1,19 @@
 //! Participants: enrolment (new or resumed, with their condition number), the participant
 //! records, and when each was last active.
 
+use crate::credentials::{self, CredentialKey};
 use crate::{Backend, Store, StoreError, now_ms};
 use attune_study::outcome::Outcome;
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
-/// Participants who take one of the study's places: neither pilots nor those whose part ended
-/// without completing (declined, timed out, withdrawn, ...), whose places go to the next to join.
-const TAKES_A_PLACE: &str = "pilot = 0 AND (outcome IS NULL OR outcome = 'completed')";
+/// Participants who hold one of the study's places and its condition number, with `$2` the time
+/// before which a starter counts as idle: those who completed, and those who started (gave
+/// consent), have not ended and were active since. A join takes no place (a crowd that joins and
+/// never consents keeps no one out); a starter who goes idle gives theirs to the next to start.
+/// Pilots hold none (they take turns among themselves).
+const HOLDS_A_PLACE: &str = "pilot = 0 AND started_ms IS NOT NULL AND (outcome = 'completed' \
+     OR (outcome IS NULL AND (started_ms > $2 OR last_active_ms > $2)))";
 
 /// A participant to add: everything [`Store::create_participant`] stores but the join number.
 #[derive(Clone, Copy, Debug)]
@@ -23,15 +28,14 @@ pub struct NewParticipant<'a> {
     pub external_id: Option<&'a str>,
     /// The recruiting platform's ids of this submission (Prolific's STUDY_ID and SESSION_ID).
     pub recruiter: RecruiterIds<'a>,
-    /// A key the joining client made for this join: repeating the join with it (a retry after a
-    /// lost response) returns the participant it enrolled.
+    /// A key the joining client made for this join: repeating the join with it and the same
+    /// external id (a retry after a lost response) returns the participant it enrolled, until
+    /// they start. Stored as its keyed hash only.
     pub join_key: Option<&'a str>,
     /// The resume code the join gives, for continuing on another device.
     pub resume_code: Option<&'a str>,
-    /// The resume code a new participant gets (shown to them in the study).
-    pub new_resume_code: &'a str,
-    /// The most participants the study enrols (`Some(0)`: no one new); a join that would enrol
-    /// beyond it fails with [`StoreError::Full`], one that resumes still succeeds.
+    /// The most participants the study takes (`Some(0)`: no one new); a join while that many
+    /// hold places fails with [`StoreError::Full`], one that resumes still succeeds.
     pub max_participants: Option<i64>,
     /// The kind of device (desktop, tablet, phone), as the page reported it.
     pub device: Option<&'a str>,
@@ -41,8 +45,8 @@ pub struct NewParticipant<'a> {
     pub condition: &'a str,
     /// Shown when the participant finishes.
     pub completion_code: &'a str,
-    /// How long a participant may go without a request before their condition number is given
-    /// to the next one to join (ms): those who finish stay balanced when others drop out.
+    /// How long a starter may go without a request before their place and condition number go
+    /// to the next one to start (ms): those who finish stay balanced when others drop out.
     pub idle_after_ms: i64,
     /// A researcher trying the study: they walk the real flow, but take no place under
     /// `max_participants` and no condition number from the participants (pilots are given the
@@ -85,8 +89,9 @@ pub enum Enrolment {
     /// [`RESUME_TRIES`] wrong codes were given for this participant: they go on only in the
     /// browser they joined from.
     ResumeLocked,
-    /// The participant has finished. Their completion code was shown in the browser they used
-    /// and is never shown to another, code or not.
+    /// The participant has finished (told only to a join that brought their key or their
+    /// resume code). Their completion code was shown in the browser they used and is never shown
+    /// to another.
     Finished,
 }
 
@@ -130,12 +135,14 @@ pub struct Participant {
     pub study: i64,
     /// Join order within the study (0-based).
     pub number: i64,
-    /// What the counterbalancing is keyed on: the smallest number no participant who finished
-    /// or is still active holds, when they joined (see [`Store::enrol`]).
+    /// What the counterbalancing is keyed on: the smallest number no participant who completed
+    /// or is still active holds, when they started (see [`Store::start_participant`]); before
+    /// that, the number they would take if they started then.
     pub condition_number: i64,
     /// An id given in the join link (e.g. a Prolific id).
     pub external_id: Option<String>,
-    /// What the participant enters on another device to continue there.
+    /// What the participant enters on another device to continue there: derived from the
+    /// server's key, never stored (empty for a tombstone).
     pub resume_code: String,
     /// The assigned condition, as JSON.
     pub condition: String,
@@ -145,6 +152,8 @@ pub struct Participant {
     pub joined_ms: i64,
     /// When they finished.
     pub finished_ms: Option<i64>,
+    /// When they started (gave consent), and so took a place: `None` before.
+    pub started_ms: Option<i64>,
     /// The kind of device joined from (desktop, tablet, phone), as the page reported it.
     pub device: Option<String>,
     /// The screen joined from, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
@@ -208,9 +217,27 @@ fn ending_from(row: &AnyRow) -> Result<Option<Ending>, StoreError> {
     Ok(Some(Ending { outcome, at_ms, code: row.try_get("outcome_code")? }))
 }
 
-fn participant_from(row: &AnyRow) -> Result<Participant, StoreError> {
+/// What a start did (see [`Store::start_participant`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// The participant took a place and this condition number.
+    Started {
+        /// Their condition number.
+        condition_number: i64,
+    },
+    /// They had started before (a retried consent): nothing changed.
+    AlreadyStarted,
+    /// Every place is held: they did not start.
+    Full,
+}
+
+fn participant_from(key: &CredentialKey, row: &AnyRow) -> Result<Participant, StoreError> {
     let pilot: i64 = row.try_get("pilot")?;
+    let id: i64 = row.try_get("id")?;
+    let nonce: Option<String> = row.try_get("resume_nonce")?;
     Ok(Participant {
+        resume_code: nonce.map(|n| key.resume_code(id, &n)).unwrap_or_default(),
+        started_ms: row.try_get("started_ms")?,
         pilot: pilot != 0,
         ending: ending_from(row)?,
         id: row.try_get("id")?,
@@ -218,7 +245,6 @@ fn participant_from(row: &AnyRow) -> Result<Participant, StoreError> {
         number: row.try_get("number")?,
         condition_number: row.try_get("condition_number")?,
         external_id: row.try_get("external_id")?,
-        resume_code: row.try_get::<Option<String>, _>("resume_code")?.unwrap_or_default(),
         condition: row.try_get("condition_json")?,
         completion_code: row.try_get("completion_code")?,
         joined_ms: row.try_get("joined_ms")?,
@@ -231,7 +257,7 @@ fn participant_from(row: &AnyRow) -> Result<Participant, StoreError> {
     })
 }
 
-const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_code, condition_json, completion_code, joined_ms, finished_ms, device, screen, recruiter_study, recruiter_session, pilot, outcome, outcome_ms, outcome_code, earlier_completed";
+const PARTICIPANT_COLUMNS: &str = "id, study_id, number, condition_number, external_id, resume_nonce, condition_json, completion_code, joined_ms, finished_ms, started_ms, device, screen, recruiter_study, recruiter_session, pilot, outcome, outcome_ms, outcome_code, earlier_completed";
 
 impl Store {
     /// Adds a participant with the next join number of the study.
@@ -247,10 +273,9 @@ impl Store {
     /// `new.token_hash` (the old token stops working) and nothing else about them changes, their
     /// number and condition least of all. See [`Enrolment`] for the joins that change nothing.
     ///
-    /// A new participant's condition number is the smallest that no participant of the study
-    /// holds who finished or made a request in the last `idle_after_ms`: a participant who drops
-    /// out gives their condition to the next one to join, so the participants who finish fill
-    /// the counterbalancing scheme in order, as if no one had dropped out.
+    /// A join takes no place: the participant takes one when they start
+    /// ([`Store::start_participant`]). Until then their condition number is the one they would
+    /// take if they started now.
     pub async fn enrol(&self, new: &NewParticipant<'_>) -> Result<Enrolment, StoreError> {
         let NewParticipant {
             study,
@@ -259,7 +284,6 @@ impl Store {
             recruiter,
             join_key,
             resume_code,
-            new_resume_code,
             max_participants,
             device,
             screen,
@@ -268,6 +292,7 @@ impl Store {
             idle_after_ms,
             pilot,
         } = *new;
+        let join_key = join_key.map(|k| self.key.join_key(study, external_id, k));
         let _gate = self.gate().await;
         // A join reads who holds which condition number and then inserts: the two must not
         // interleave with another join of the study. SQLite serialises writers (and the gate
@@ -276,8 +301,9 @@ impl Store {
         if self.backend == Backend::Postgres {
             sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(study).execute(&mut *tx).await?;
         }
-        // A join's own key names the participant it made, so it wins over the external id.
-        if let Some(key) = join_key {
+        // A join's own key (with the external id it came with) names the participant it made, so
+        // it wins over the external id.
+        if let Some(key) = &join_key {
             let found = sqlx::query(&format!(
                 "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND join_key = $2"
             ))
@@ -286,7 +312,10 @@ impl Store {
             .fetch_optional(&mut *tx)
             .await?;
             if let Some(row) = found {
-                let participant = participant_from(&row)?;
+                let participant = participant_from(&self.key, &row)?;
+                if participant.finished_ms.is_some() || participant.ending.is_some() {
+                    return Ok(Enrolment::Finished);
+                }
                 sqlx::query("UPDATE participants SET token_hash = $1 WHERE id = $2")
                     .bind(token_hash)
                     .bind(participant.id)
@@ -298,31 +327,45 @@ impl Store {
         }
         if let Some(id) = external_id {
             let found = sqlx::query(&format!(
-                "SELECT {PARTICIPANT_COLUMNS}, resume_failures FROM participants WHERE study_id = $1 AND external_key = $2"
+                "SELECT {PARTICIPANT_COLUMNS}, resume_failures, legacy_resume_hash FROM participants \
+                 WHERE study_id = $1 AND external_key = $2"
             ))
             .bind(study)
             .bind(id)
             .fetch_optional(&mut *tx)
             .await?;
             if let Some(row) = found {
-                let participant = participant_from(&row)?;
+                let participant = participant_from(&self.key, &row)?;
                 let failures: i64 = row.try_get("resume_failures")?;
+                let legacy: Option<String> = row.try_get("legacy_resume_hash")?;
+                let right = |code: &str| {
+                    same_code(code, &participant.resume_code)
+                        || legacy.as_deref().is_some_and(|stored| {
+                            let hashed = self.key.legacy_resume_code(participant.id.0, &credentials::normalised(code));
+                            same_code(&hashed, stored)
+                        })
+                };
+                // Whether the id took part is told only to a join that brings their code: without
+                // one, a finished participant and one still going get the same answer.
                 let outcome = match resume_code {
-                    _ if participant.finished_ms.is_some() || participant.ending.is_some() => Enrolment::Finished,
                     _ if failures >= RESUME_TRIES => Enrolment::ResumeLocked,
                     None => Enrolment::ResumeCodeNeeded,
-                    Some(code) if same_code(code, &participant.resume_code) => {
-                        // The new device's key now names them too, so its retried join finds them;
-                        // the right code gives back the tries wrong ones took.
-                        sqlx::query(
-                            "UPDATE participants SET token_hash = $1, join_key = $2, resume_failures = 0 WHERE id = $3",
-                        )
-                        .bind(token_hash)
-                        .bind(join_key)
-                        .bind(participant.id)
-                        .execute(&mut *tx)
-                        .await?;
-                        Enrolment::Resumed(participant)
+                    Some(code) if right(code) => {
+                        if participant.finished_ms.is_some() || participant.ending.is_some() {
+                            Enrolment::Finished
+                        } else {
+                            // The new device's key now names them too, so its retried join finds
+                            // them; the right code gives back the tries wrong ones took.
+                            sqlx::query(
+                                "UPDATE participants SET token_hash = $1, join_key = $2, resume_failures = 0 WHERE id = $3",
+                            )
+                            .bind(token_hash)
+                            .bind(participant.started_ms.is_none().then_some(join_key.as_deref()).flatten())
+                            .bind(participant.id)
+                            .execute(&mut *tx)
+                            .await?;
+                            Enrolment::Resumed(participant)
+                        }
                     }
                     Some(_) => {
                         sqlx::query("UPDATE participants SET resume_failures = resume_failures + 1 WHERE id = $1")
@@ -339,6 +382,11 @@ impl Store {
                 return Ok(outcome);
             }
         }
+        // A join that brings a resume code asks to continue: for an id that never took part
+        // (or none) it is a code that resumes no one, never a new participant.
+        if resume_code.is_some() {
+            return Ok(Enrolment::WrongResumeCode { tries_left: RESUME_TRIES });
+        }
         let condition_number = if pilot {
             // Pilots walk the conditions in turn among themselves and hold none of the participants'.
             let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND pilot <> 0")
@@ -347,36 +395,17 @@ impl Store {
                 .await?;
             row.try_get::<i64, _>("n")?
         } else {
-            let row =
-                sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {TAKES_A_PLACE}"))
-                    .bind(study)
-                    .fetch_one(&mut *tx)
-                    .await?;
-            let enrolled: i64 = row.try_get("n")?;
+            let held = held_places(&mut tx, study, idle_after_ms, None).await?;
             if let Some(cap) = max_participants
-                && enrolled >= cap
+                && held.len() as i64 >= cap
             {
-                return Err(StoreError::Full(format!("{enrolled} participants enrolled, at most {cap}")));
+                return Err(StoreError::Full(format!("{} places held, at most {cap}", held.len())));
             }
-            let since = now_ms() - idle_after_ms;
-            // A number is held by those who completed and by those still going who were active lately.
-            let held = sqlx::query(
-                "SELECT condition_number FROM participants p WHERE study_id = $1 AND pilot = 0 AND (outcome = 'completed' \
-                 OR (outcome IS NULL AND (joined_ms > $2 \
-                 OR EXISTS (SELECT 1 FROM answers a WHERE a.participant_id = p.id AND a.answered_ms > $2) \
-                 OR EXISTS (SELECT 1 FROM step_completions c WHERE c.participant_id = p.id AND c.completed_ms > $2) \
-                 OR EXISTS (SELECT 1 FROM queries_served q WHERE q.participant_id = p.id AND q.served_ms > $2))))",
-            )
-            .bind(study)
-            .bind(since)
-            .fetch_all(&mut *tx)
-            .await?;
-            let held: std::collections::HashSet<i64> =
-                held.iter().map(|r| r.try_get("condition_number")).collect::<Result<_, _>>()?;
             (0..).find(|n| !held.contains(n)).unwrap_or(0)
         };
+        let nonce = credentials::random_hex(16);
         let row = sqlx::query(&format!(
-            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_code, recruiter_study, recruiter_session, pilot, earlier_completed) \
+            "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_nonce, recruiter_study, recruiter_session, pilot, earlier_completed) \
              SELECT $1, COALESCE(MAX(number) + 1, 0), $2, $3, $4, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, \
              (SELECT COUNT(*) FROM participants WHERE study_id = $1 AND pilot = 0 AND outcome = 'completed') \
              FROM participants WHERE study_id = $1 \
@@ -386,21 +415,127 @@ impl Store {
         .bind(condition_number)
         .bind(token_hash)
         .bind(external_id)
-        .bind(join_key)
+        .bind(join_key.as_deref())
         .bind(condition)
         .bind(completion_code)
         .bind(now_ms())
         .bind(device)
         .bind(screen)
-        .bind(new_resume_code)
+        .bind(&nonce)
         .bind(recruiter.study)
         .bind(recruiter.session)
         .bind(i64::from(pilot))
         .fetch_one(&mut *tx)
         .await?;
-        let participant = participant_from(&row)?;
+        let participant = participant_from(&self.key, &row)?;
         tx.commit().await?;
         Ok(Enrolment::New(participant))
+    }
+
+    /// Starts a participant (they gave consent, `consent` being what the step stores): they
+    /// take a place under `max_participants` and the smallest condition number that no one who
+    /// completed or is still active holds, their condition becomes `condition(number)` and
+    /// their join key is cleared (its job, finding them again for a retried join, ends once
+    /// their page has used the token it gave). One transaction, in turn with the study's joins,
+    /// so two starters never take the last place or the same number. Pilots keep the number
+    /// their join gave them and take no place.
+    pub async fn start_participant(
+        &self,
+        participant: &Participant,
+        max_participants: Option<i64>,
+        idle_after_ms: i64,
+        consent: &attune_study::step_payload::StepPayload,
+        condition: &(dyn Fn(i64) -> String + Sync),
+    ) -> Result<Start, StoreError> {
+        let consent = serde_json::to_string(consent).map_err(|e| StoreError::Unavailable(e.to_string()))?;
+        let _gate = self.gate().await;
+        let mut tx = self.pool.begin().await?;
+        if self.backend == Backend::Postgres {
+            sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(participant.study).execute(&mut *tx).await?;
+        }
+        let row = sqlx::query("SELECT started_ms, outcome FROM participants WHERE id = $1")
+            .bind(participant.id)
+            .fetch_one(&mut *tx)
+            .await?;
+        let started: Option<i64> = row.try_get("started_ms")?;
+        let outcome: Option<String> = row.try_get("outcome")?;
+        if started.is_some() {
+            return Ok(Start::AlreadyStarted);
+        }
+        if outcome.is_some() {
+            return Err(StoreError::Ended);
+        }
+        let condition_number = if participant.pilot {
+            participant.condition_number
+        } else {
+            let held = held_places(&mut tx, participant.study, idle_after_ms, Some(participant.id)).await?;
+            if let Some(cap) = max_participants
+                && held.len() as i64 >= cap
+            {
+                return Ok(Start::Full);
+            }
+            (0..).find(|n| !held.contains(n)).unwrap_or(0)
+        };
+        let now = now_ms();
+        sqlx::query(
+            "UPDATE participants SET started_ms = $1, condition_number = $2, condition_json = $3, join_key = NULL \
+             WHERE id = $4",
+        )
+        .bind(now)
+        .bind(condition_number)
+        .bind(condition(condition_number))
+        .bind(participant.id)
+        .execute(&mut *tx)
+        .await?;
+        sqlx::query(
+            "INSERT INTO step_completions (participant_id, step, payload, completed_ms) VALUES ($1, $2, $3, $4) \
+             ON CONFLICT (participant_id, step) DO NOTHING",
+        )
+        .bind(participant.id)
+        .bind(attune_study::step_key::StepKey::Consent.to_string())
+        .bind(consent)
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Start::Started { condition_number })
+    }
+
+    /// How many of a study's places are held now (see [`HOLDS_A_PLACE`]): one count, not a row
+    /// each (the public study page asks on every visit).
+    pub async fn places_held(&self, study: i64, idle_after_ms: i64) -> Result<i64, StoreError> {
+        let row =
+            sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {HOLDS_A_PLACE}"))
+                .bind(study)
+                .bind(now_ms() - idle_after_ms)
+                .fetch_one(&self.pool)
+                .await?;
+        Ok(row.try_get("n")?)
+    }
+
+    /// Hashes the resume codes stored as given before migration 0016 with this store's key, and
+    /// gives their participants a derived code too (shown from now on; the old one still works).
+    pub(crate) async fn seal_legacy_resume_codes(&self) -> Result<(), StoreError> {
+        let _gate = self.gate().await;
+        let mut tx = self.pool.begin().await?;
+        let rows = sqlx::query("SELECT id, resume_code FROM participants WHERE resume_code IS NOT NULL")
+            .fetch_all(&mut *tx)
+            .await?;
+        for row in rows {
+            let id: i64 = row.try_get("id")?;
+            let code: String = row.try_get("resume_code")?;
+            sqlx::query(
+                "UPDATE participants SET legacy_resume_hash = $1, resume_code = NULL, \
+                 resume_nonce = COALESCE(resume_nonce, $2) WHERE id = $3",
+            )
+            .bind(self.key.legacy_resume_code(id, &credentials::normalised(&code)))
+            .bind(credentials::random_hex(16))
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
     }
 
     /// Replaces a participant's condition (it depends on the join number, known after insert).
@@ -420,7 +555,7 @@ impl Store {
             .bind(participant)
             .fetch_optional(&self.pool)
             .await?;
-        row.as_ref().map(participant_from).transpose()
+        row.as_ref().map(|r| participant_from(&self.key, r)).transpose()
     }
 
     /// The study row id of a participant.
@@ -453,7 +588,7 @@ impl Store {
         };
         sqlx::query(&format!(
             "UPDATE participants SET outcome = $1, outcome_ms = $2, outcome_code = $3, \
-             finished_ms = CASE WHEN $1 = 'completed' THEN $2 ELSE finished_ms END{forget} \
+             finished_ms = CASE WHEN $1 = 'completed' THEN $2 ELSE finished_ms END, join_key = NULL{forget} \
              WHERE id = $4 AND outcome IS NULL"
         ))
         .bind(outcome.name())
@@ -511,18 +646,7 @@ impl Store {
             .bind(token_hash)
             .fetch_optional(&self.pool)
             .await?;
-        row.as_ref().map(participant_from).transpose()
-    }
-
-    /// How many of a study's places are taken (pilots and those who ended without completing
-    /// take none): one count, not a row each (the public study page asks on every visit).
-    pub async fn participant_count(&self, study: i64) -> Result<i64, StoreError> {
-        let row =
-            sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {TAKES_A_PLACE}"))
-                .bind(study)
-                .fetch_one(&self.pool)
-                .await?;
-        Ok(row.try_get("n")?)
+        row.as_ref().map(|r| participant_from(&self.key, r)).transpose()
     }
 
     /// Every participant of a study, in join order.
@@ -532,7 +656,7 @@ impl Store {
                 .bind(study)
                 .fetch_all(&self.pool)
                 .await?;
-        rows.iter().map(participant_from).collect::<Result<_, _>>()
+        rows.iter().map(|r| participant_from(&self.key, r)).collect::<Result<_, _>>()
     }
 
     /// The participant of a study whom an external id (a Prolific id) names, if any.
@@ -544,7 +668,7 @@ impl Store {
         .bind(id)
         .fetch_optional(&self.pool)
         .await?;
-        row.as_ref().map(participant_from).transpose()
+        row.as_ref().map(|r| participant_from(&self.key, r)).transpose()
     }
 
     /// One participant of a study by join order (`number`), if there is one.
@@ -555,30 +679,32 @@ impl Store {
                 .bind(number)
                 .fetch_optional(&self.pool)
                 .await?;
-        row.as_ref().map(participant_from).transpose()
+        row.as_ref().map(|r| participant_from(&self.key, r)).transpose()
     }
 
-    /// Gives a participant who lost their resume code, or locked it with wrong tries, the code
-    /// `code` and all their tries back, with the audit log's line (one transaction). The old code
-    /// stops working; the participant's own browser is not affected.
+    /// Gives a participant who lost their resume code, or locked it with wrong tries, a new code
+    /// and all their tries back, with the audit log's line (one transaction), and returns the
+    /// code. The old code stops working; the participant's own browser is not affected.
     pub async fn reset_resume_code(
         &self,
         study_slug: &str,
         participant: &Participant,
-        code: &str,
         by: &crate::Actor,
-    ) -> Result<(), StoreError> {
+    ) -> Result<String, StoreError> {
+        let nonce = credentials::random_hex(16);
         let _gate = self.gate().await;
         let mut tx = self.pool.begin().await?;
-        sqlx::query("UPDATE participants SET resume_code = $1, resume_failures = 0 WHERE id = $2")
-            .bind(code)
-            .bind(participant.id.0)
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            "UPDATE participants SET resume_nonce = $1, legacy_resume_hash = NULL, resume_failures = 0 WHERE id = $2",
+        )
+        .bind(&nonce)
+        .bind(participant.id.0)
+        .execute(&mut *tx)
+        .await?;
         let detail = format!("participant {}: a new resume code", participant.number);
         crate::audit::append(&mut *tx, by, Some(study_slug), crate::AuditAction::ResumeCodeReset, &detail).await?;
         tx.commit().await?;
-        Ok(())
+        Ok(self.key.resume_code(participant.id.0, &nonce))
     }
 }
 
@@ -594,4 +720,23 @@ fn same_code(given: &str, stored: &str) -> bool {
         return false;
     }
     a.iter().zip(&b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
+}
+
+/// The condition numbers of a study's held places (see [`HOLDS_A_PLACE`]), `except` one
+/// participant (the one starting).
+async fn held_places(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    study: i64,
+    idle_after_ms: i64,
+    except: Option<ParticipantId>,
+) -> Result<std::collections::HashSet<i64>, StoreError> {
+    let rows = sqlx::query(&format!(
+        "SELECT condition_number FROM participants WHERE study_id = $1 AND {HOLDS_A_PLACE} AND id <> $3"
+    ))
+    .bind(study)
+    .bind(now_ms() - idle_after_ms)
+    .bind(except.map_or(-1, |p| p.0))
+    .fetch_all(&mut **tx)
+    .await?;
+    rows.iter().map(|r| Ok(r.try_get("condition_number")?)).collect()
 }

@@ -24,11 +24,39 @@ pub struct PriorRecord {
 
 impl Store {
     /// Keeps a prior under its version; one already kept stays (the same version is the same
-    /// prior, so two workers racing to train it store one).
-    pub async fn save_prior(&self, study: i64, record: &PriorRecord, prior_json: &str) -> Result<(), StoreError> {
+    /// prior, so two workers racing to train it store one). Returns false, storing nothing, when
+    /// a participant it pools has been erased since it was trained: in one transaction that
+    /// holds their rows, so an erasure either comes first (and this refuses) or waits for it
+    /// (and deletes the prior with the rest).
+    pub async fn save_prior(&self, study: i64, record: &PriorRecord, prior_json: &str) -> Result<bool, StoreError> {
         let participants = serde_json::to_string(&record.participants)
             .map_err(|e| StoreError::Corrupt(format!("a prior's participants: {e}")))?;
+        let numbers: Vec<i64> = record
+            .participants
+            .iter()
+            .map(|n| n.parse::<i64>())
+            .collect::<Result<_, _>>()
+            .map_err(|e| StoreError::Corrupt(format!("a prior's participant number: {e}")))?;
         let _gate = self.gate().await;
+        let mut tx = self.pool.begin().await?;
+        let lock = if self.backend == crate::Backend::Postgres { " FOR SHARE" } else { "" };
+        let mut present = 0;
+        for number in &numbers {
+            let row =
+                sqlx::query(&format!("SELECT outcome FROM participants WHERE study_id = $1 AND number = $2{lock}"))
+                    .bind(study)
+                    .bind(number)
+                    .fetch_optional(&mut *tx)
+                    .await?;
+            let outcome: Option<String> = match row {
+                Some(r) => r.try_get("outcome")?,
+                None => continue,
+            };
+            present += usize::from(outcome.as_deref() != Some("withdrawn"));
+        }
+        if present != numbers.len() {
+            return Ok(false);
+        }
         sqlx::query(
             "INSERT INTO population_priors (version, study_id, round, kind, participants, answers, prior, created_ms) \
              VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (version) DO NOTHING",
@@ -41,9 +69,10 @@ impl Store {
         .bind(record.answers)
         .bind(prior_json)
         .bind(now_ms())
-        .execute(&self.pool)
+        .execute(&mut *tx)
         .await?;
-        Ok(())
+        tx.commit().await?;
+        Ok(true)
     }
 
     /// The prior of `version` (its JSON), if kept.

@@ -113,6 +113,7 @@ pub async fn shift_activity(
     for (table, column, key) in [
         ("participants", "joined_ms", "id"),
         ("participants", "last_active_ms", "id"),
+        ("participants", "started_ms", "id"),
         ("queries_served", "served_ms", "participant_id"),
         ("answers", "answered_ms", "participant_id"),
         ("step_completions", "completed_ms", "participant_id"),
@@ -151,7 +152,6 @@ pub fn newcomer(study: i64, token_hash: &str) -> crate::NewParticipant<'_> {
         recruiter: Default::default(),
         join_key: None,
         resume_code: None,
-        new_resume_code: "ABCDE-FGHJK",
         max_participants: None,
         device: None,
         screen: None,
@@ -160,4 +160,33 @@ pub fn newcomer(study: i64, token_hash: &str) -> crate::NewParticipant<'_> {
         idle_after_ms: 1_800_000,
         pilot: false,
     }
+}
+
+/// Starts `participant` as their consent would (no cap, the default idle time, an empty
+/// condition): what a store check does to give a participant a place.
+pub async fn start(store: &crate::Store, participant: &crate::Participant) -> crate::Start {
+    let consent = attune_study::step_payload::StepPayload::Seen {};
+    match store.start_participant(participant, None, 1_800_000, &consent, &|_| "{}".to_string()).await {
+        Ok(s) => s,
+        Err(e) => panic!("starting participant {}: {e}", participant.number),
+    }
+}
+
+/// Every text value of every row of `table`, columns that hold none left out: what a copy of the
+/// database gives away (the credential checks replay each).
+pub async fn text_values(store: &crate::Store, table: &str) -> Vec<String> {
+    use sqlx::{Column, Row};
+    let rows = match sqlx::query(&format!("SELECT * FROM {table}")).fetch_all(&store.pool).await {
+        Ok(rows) => rows,
+        Err(e) => panic!("reading {table}: {e}"),
+    };
+    let mut values = Vec::new();
+    for row in &rows {
+        for column in row.columns() {
+            if let Ok(Some(text)) = row.try_get::<Option<String>, _>(column.ordinal()) {
+                values.push(text);
+            }
+        }
+    }
+    values
 }

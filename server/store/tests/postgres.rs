@@ -32,4 +32,6 @@ async fn every_store_check_passes_on_postgresql() {
     common::population_priors_kept_and_erased_with_who_they_pool(fresh(&pg, "priors").await).await;
     common::rewards_kept_beside_models_and_erased(fresh(&pg, "rewards").await).await;
     common::protocol_changes_under_participants(fresh(&pg, "protocol_changes").await).await;
+    common::stored_credentials_open_nothing(fresh(&pg, "credentials").await).await;
+    common::legacy_resume_codes_are_sealed(fresh(&pg, "legacy").await).await;
 }

@@ -83,7 +83,7 @@ async fn an_erased_participants_bytes_leave_the_database_file_and_its_log() {
         })
     };
     assert!(found(id) && found(words), "before the erasure the files hold the id and the text");
-    let erased = store.erase_participant("paid", &p, None, &attune_store::Actor::command_line("pi")).await.unwrap();
+    let erased = store.erase_participant("paid", &p, &attune_store::Actor::command_line("pi")).await.unwrap();
     assert!(erased.log_emptied, "{erased:?}");
     assert!(!found(id), "the external id is gone from {} and its log", path.display());
     assert!(!found(words), "the written preference is gone from {} and its log", path.display());
@@ -234,4 +234,16 @@ async fn a_database_that_does_not_answer_is_reported_in_time_naming_where_and_no
     let typo = Store::open("postgress://lab:s3cret@db/attune").await.expect_err("no such scheme").to_string();
     assert!(typo.contains("`postgress://lab:***@db/attune`") && !typo.contains("s3cret"), "{typo}");
     drop(silent);
+}
+
+#[tokio::test]
+async fn stored_credentials_open_nothing() {
+    let (store, _dir) = fresh("credentials").await;
+    common::stored_credentials_open_nothing(store).await;
+}
+
+#[tokio::test]
+async fn legacy_resume_codes_are_sealed() {
+    let (store, _dir) = fresh("legacy").await;
+    common::legacy_resume_codes_are_sealed(store).await;
 }

@@ -589,6 +589,74 @@ pub enum Enrolment {
     Closed,
 }
 
+/// What a join link must carry as the participant's id at the recruiter (`[study] external_id`):
+/// a study paid through Prolific requires Prolific's id, so that no one joins without one and a
+/// link that lost it gets a clear page instead of a session nobody can be paid for.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ExternalIdRule {
+    /// Whether a join without an id is refused.
+    pub required: bool,
+    /// The shape an id must have, if any.
+    pub pattern: Option<IdPattern>,
+}
+
+/// A pattern a recruiter's ids match (a regular expression, matched against the whole id only
+/// where it says `^...$`).
+#[derive(Clone, Debug)]
+pub struct IdPattern {
+    source: String,
+    regex: regex::Regex,
+}
+
+impl PartialEq for IdPattern {
+    fn eq(&self, other: &IdPattern) -> bool {
+        self.source == other.source
+    }
+}
+
+impl IdPattern {
+    /// Prolific's participant ids: 24 lower-case hex digits.
+    pub const PROLIFIC: &str = "^[0-9a-f]{24}$";
+
+    /// A pattern from its text; the regex engine's message when it is none.
+    pub fn parse(source: &str) -> Result<IdPattern, String> {
+        let regex = regex::RegexBuilder::new(source).size_limit(1 << 20).build().map_err(|e| e.to_string())?;
+        Ok(IdPattern { source: source.to_string(), regex })
+    }
+
+    /// Whether `id` has the shape.
+    pub fn matches(&self, id: &str) -> bool {
+        self.regex.is_match(id)
+    }
+
+    /// The pattern as the protocol wrote it.
+    pub fn as_str(&self) -> &str {
+        &self.source
+    }
+}
+
+impl ExternalIdRule {
+    /// Whether a join's id is acceptable: `Err` says what is wrong with it, in words a
+    /// participant can take back to the recruiter.
+    pub fn check(&self, id: Option<&str>) -> Result<(), String> {
+        match (id, &self.pattern) {
+            (None, _) if self.required => Err("this study link has no participant id: please open the study from \
+                 the recruiting platform's page again, so that its link carries your id"
+                .into()),
+            (Some(id), Some(p)) if !p.matches(id) => Err(format!(
+                "the participant id in this link does not have the shape this study expects ({}): please open the \
+                 study from the recruiting platform's page again",
+                p.as_str()
+            )),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// Joins a study takes a minute over every address, unless its protocol says (`[study]
+/// joins_per_minute`): a platform's launch sends a few dozen at once, a crowd of scripts far more.
+pub const DEFAULT_JOINS_PER_MINUTE: u32 = 120;
+
 /// A validated study protocol.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Protocol {
@@ -607,10 +675,15 @@ pub struct Protocol {
     /// Who may still enrol (`[study] open`, `max_participants`); participants already enrolled
     /// always come back.
     pub enrolment: Enrolment,
-    /// How long a participant may make no request before their condition is given to the next
-    /// one to join (`[study] idle_minutes`, default 30): the participants who finish then stay
-    /// balanced across conditions when others drop out. One who comes back later keeps theirs.
+    /// How long a participant who started may make no request before their place and condition
+    /// go to the next one to start (`[study] idle_minutes`, default 30): the participants who
+    /// finish then stay balanced across conditions when others drop out. One who comes back
+    /// later keeps theirs (and goes on even when the study has filled meanwhile).
     pub idle_after: std::time::Duration,
+    /// The id a join link must carry (`[study] external_id`).
+    pub external_id: ExternalIdRule,
+    /// Joins a minute the study takes over every address (`[study] joins_per_minute`).
+    pub joins_per_minute: u32,
     /// Instruction pages.
     pub instruction_pages: Vec<String>,
     /// The worked example: environment, feature and text.
@@ -812,6 +885,31 @@ mod tests {
         let idle = with("devices = [", "idle_minutes = 45\ndevices = [").unwrap();
         assert_eq!(idle.idle_after, std::time::Duration::from_secs(45 * 60));
         assert_eq!(with("devices = [", "idle_minutes = 0\ndevices = [").unwrap_err().key, "study.idle_minutes");
+    }
+
+    #[test]
+    fn a_protocol_can_require_the_recruiters_id_and_limit_joins() {
+        let hri = std::fs::read_to_string(studies().join("hri26.toml")).unwrap();
+        let with =
+            |key: &str| Protocol::parse("x.toml", &hri.replacen("devices = [", &format!("{key}\ndevices = ["), 1));
+        let unsaid = with("").unwrap();
+        assert_eq!(
+            (unsaid.external_id.clone(), unsaid.joins_per_minute),
+            (ExternalIdRule::default(), DEFAULT_JOINS_PER_MINUTE)
+        );
+        assert!(unsaid.external_id.check(None).is_ok(), "no id needed unless the protocol says");
+        let prolific = with("external_id = \"prolific\"").unwrap().external_id;
+        assert!(prolific.check(Some("5f0c8a1b2c3d4e5f6a7b8c9d")).is_ok());
+        assert!(prolific.check(None).unwrap_err().contains("has no participant id"));
+        assert!(prolific.check(Some("{{%PROLIFIC_PID%}}")).unwrap_err().contains("^[0-9a-f]{24}$"));
+        let own = with("external_id = { required = true, pattern = \"^P[0-9]{2}$\" }").unwrap().external_id;
+        assert!(own.check(Some("P07")).is_ok() && own.check(Some("P007")).is_err() && own.check(None).is_err());
+        let optional = with("external_id = { pattern = \"^P[0-9]+$\" }").unwrap().external_id;
+        assert!(optional.check(None).is_ok() && optional.check(Some("Q1")).is_err());
+        assert_eq!(with("external_id = \"mturk\"").unwrap_err().key, "study.external_id");
+        assert_eq!(with("external_id = { pattern = \"^[\" }").unwrap_err().key, "study.external_id.pattern");
+        assert_eq!(with("joins_per_minute = 30").unwrap().joins_per_minute, 30);
+        assert_eq!(with("joins_per_minute = 0").unwrap_err().key, "study.joins_per_minute");
     }
 
     #[test]

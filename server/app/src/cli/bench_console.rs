@@ -163,7 +163,6 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
                 recruiter: Default::default(),
                 join_key: None,
                 resume_code: None,
-                new_resume_code: &new_token()[..12],
                 max_participants: None,
                 device: source.device.as_deref(),
                 screen: source.screen.as_deref(),

@@ -11,6 +11,7 @@ pub mod bench_prior;
 pub mod bench_reward;
 pub mod bench_stream;
 pub mod experiment;
+pub mod key;
 pub mod participant;
 pub mod plots;
 pub mod render;

@@ -59,7 +59,7 @@ async fn erase(a: EraseArgs) -> anyhow::Result<()> {
         anyhow::bail!("participant {} of study `{}` was erased already", p.number, a.study);
     }
     // The participant is not on the page to see a code: a researcher's erasure gives none.
-    let erased = store.erase_participant(&a.study, &p, None, &super::researcher::command_line()).await?;
+    let erased = store.erase_participant(&a.study, &p, &super::researcher::command_line()).await?;
     println!(
         "erased participant {} of study `{}`: {} rows deleted; kept: number, condition, outcome withdrawn and its time",
         erased.number, a.study, erased.rows

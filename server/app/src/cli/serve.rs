@@ -19,6 +19,13 @@ pub struct ServeArgs {
     /// Database URL: sqlite://FILE (created if missing) or postgres://...
     #[arg(long, env = "DATABASE_URL", default_value = "sqlite://attune.db")]
     pub db: String,
+    /// The server's key file (made if missing): join keys and resume codes are stored as keyed
+    /// hashes, so a copy of the database opens no session, and the studies' pseudonyms are
+    /// derived from it. Default: FILE.key beside a SQLite database; PostgreSQL needs it (the
+    /// same file on every server), or the key's text in ATTUNE_KEY. Keep it out of the
+    /// database's backups.
+    #[arg(long, env = "ATTUNE_KEY_FILE")]
+    pub key_file: Option<PathBuf>,
     /// Folder of study protocols.
     #[arg(long, env = "ATTUNE_STUDIES", default_value = "studies")]
     pub studies: PathBuf,
@@ -175,7 +182,9 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
         tokio::net::TcpListener::bind(args.addr).await.with_context(|| format!("cannot listen on {}", args.addr))?;
     let addr = listener.local_addr()?;
     let db = redacted(&args.db);
+    let (key, lab_key) = super::key::credential_key(args.key_file.as_deref(), &args.db)?;
     let store = Store::open(&args.db).await.with_context(|| format!("opening {db}"))?;
+    let store = store.keyed(key, lab_key).await.with_context(|| format!("sealing the resume codes of {db}"))?;
     let backends = args.render_backends.map(|b| b.0);
     let rendering = tokio::task::spawn_blocking(move || Rendering::start(backends)).await?;
     match &rendering {

@@ -74,6 +74,10 @@ pub fn serve_with(db: &str, studies: &Path, envs: &[(&str, &str)], args: &[&str]
         .env("ATTUNE_WEB_DIR", root.join("web"))
         .envs(envs.iter().copied())
         .stderr(Stdio::piped());
+    if db.starts_with("postgres") {
+        // Servers sharing a PostgreSQL database share its key (a SQLite file has one beside it).
+        cmd.env("ATTUNE_KEY", "the key of every attune test server of this database");
+    }
     let mut child = cmd.spawn().unwrap();
     let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
     let mut stderr = Vec::new();

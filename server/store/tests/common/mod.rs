@@ -32,7 +32,6 @@ pub async fn reopening_keeps_the_data(url: &str) {
             recruiter: attune_store::RecruiterIds { study: Some("STUDY-7"), session: Some("SESSION-1") },
             join_key: None,
             resume_code: None,
-            new_resume_code: "ABCDE-FGHJK",
             max_participants: None,
             device: Some("phone"),
             screen: Some("390x844@3"),
@@ -126,7 +125,6 @@ pub async fn enrolment_resumes(store: Store) {
                 recruiter: Default::default(),
                 join_key,
                 resume_code,
-                new_resume_code: "QRSTW-XYZ23",
                 ..newcomer(study, token)
             })
             .await
@@ -136,7 +134,10 @@ pub async fn enrolment_resumes(store: Store) {
     let Enrolment::New(first) = join(study, "t1", Some("PROLIFIC-7"), Some("k1"), None).await else {
         panic!("a new id enrols")
     };
-    assert_eq!(first.resume_code, "QRSTW-XYZ23", "stored with them");
+    let code: &'static str = Box::leak(first.resume_code.clone().into_boxed_str());
+    assert_eq!(code.len(), 11, "a code of their own: {code}");
+    assert_eq!(store.participant_by_id(first.id).await.unwrap().unwrap().resume_code, code, "the same on every read");
+    let spelt = Box::leak(code.to_lowercase().replace('-', " ").into_boxed_str());
     // the id alone: nothing changes, the session stays theirs
     assert_eq!(join(study, "t2", Some("PROLIFIC-7"), Some("k2"), None).await, Enrolment::ResumeCodeNeeded);
     assert_eq!(join(study, "t2", Some("PROLIFIC-7"), None, None).await, Enrolment::ResumeCodeNeeded);
@@ -147,7 +148,7 @@ pub async fn enrolment_resumes(store: Store) {
         join(study, "t2", Some("PROLIFIC-7"), Some("k2"), Some("AAAAA-AAAAA")).await,
         Enrolment::WrongResumeCode { tries_left: RESUME_TRIES - 1 }
     );
-    let Enrolment::Resumed(again) = join(study, "t2", Some("PROLIFIC-7"), Some("k2"), Some("qrstw xyz23")).await else {
+    let Enrolment::Resumed(again) = join(study, "t2", Some("PROLIFIC-7"), Some("k2"), Some(spelt)).await else {
         panic!("the id with its code resumes")
     };
     assert_eq!((again.id, again.number), (first.id, first.number));
@@ -157,26 +158,43 @@ pub async fn enrolment_resumes(store: Store) {
     assert!(
         matches!(join(study, "t2b", Some("PROLIFIC-7"), Some("k2"), None).await, Enrolment::Resumed(p) if p.id == first.id)
     );
+    // a join key is bound to the id it came with: with another id it names no one
+    assert!(
+        matches!(join(study, "t2c", Some("PROLIFIC-8"), Some("k2"), None).await, Enrolment::New(p) if p.id != first.id)
+    );
     // a retried join without an id: its key finds what it made
     let Enrolment::New(anon) = join(study, "t3", None, Some("k3"), None).await else { panic!("a keyed join enrols") };
     assert!(matches!(join(study, "t4", None, Some("k3"), None).await, Enrolment::Resumed(p) if p.id == anon.id));
+    // once they started, the key has done its job and is gone
+    attune_store::testing::start(&store, &anon).await;
+    assert!(matches!(join(study, "t4b", None, Some("k3"), None).await, Enrolment::New(p) if p.id != anon.id));
+    assert_eq!(store.participant_by_token("t4").await.unwrap().map(|p| p.id), Some(anon.id), "their session stays");
     // ids and keys are per study
     assert!(matches!(join(other, "t5", Some("PROLIFIC-7"), Some("k1"), None).await, Enrolment::New(_)));
     // wrong codes up to the limit lock resuming by code, even with the right one; the browser
     // that holds the session goes on
     let Enrolment::New(target) = join(study, "t6", Some("P01"), Some("k6"), None).await else { panic!() };
+    let target_code: &'static str = Box::leak(target.resume_code.clone().into_boxed_str());
     for tries_left in (1..RESUME_TRIES).rev() {
         assert_eq!(join(study, "x", Some("P01"), None, Some("WRONG")).await, Enrolment::WrongResumeCode { tries_left });
     }
     assert_eq!(join(study, "x", Some("P01"), None, Some("WRONG")).await, Enrolment::ResumeLocked);
-    assert_eq!(join(study, "x", Some("P01"), None, Some("QRSTW-XYZ23")).await, Enrolment::ResumeLocked);
+    assert_eq!(join(study, "x", Some("P01"), None, Some(target_code)).await, Enrolment::ResumeLocked);
     assert_eq!(store.participant_by_token("t6").await.unwrap().map(|p| p.id), Some(target.id));
     assert_eq!(store.participant_by_token("x").await.unwrap(), None);
-    // a participant who finished is resumed by no other browser, code or not
+    // a participant who finished is resumed by no other browser; that they finished is told
+    // only to a join with their code (without, the answer is the one every known id gets)
     let Enrolment::New(done) = join(study, "t7", Some("P02"), Some("k7"), None).await else { panic!() };
+    let done_code: &'static str = Box::leak(done.resume_code.clone().into_boxed_str());
+    attune_store::testing::start(&store, &done).await;
     store.end_participant(done.id, attune_study::outcome::Outcome::Completed, None).await.unwrap();
-    assert_eq!(join(study, "y", Some("P02"), None, Some("QRSTW-XYZ23")).await, Enrolment::Finished);
-    assert_eq!(join(study, "y", Some("P02"), None, None).await, Enrolment::Finished);
+    assert_eq!(join(study, "y", Some("P02"), None, Some(done_code)).await, Enrolment::Finished);
+    assert_eq!(join(study, "y", Some("P02"), None, None).await, Enrolment::ResumeCodeNeeded);
+    assert_eq!(
+        join(study, "y", Some("P02"), Some("k7"), None).await,
+        Enrolment::ResumeCodeNeeded,
+        "its key was cleared"
+    );
     assert_eq!(store.participant_by_token("t7").await.unwrap().map(|p| p.id), Some(done.id), "their token is kept");
     // concurrent joins with one new id: one participant, one number taken, the others told to
     // bring a code
@@ -203,10 +221,14 @@ pub async fn enrolment_resumes(store: Store) {
     }
     assert_eq!(outcomes.iter().filter(|e| matches!(e, Enrolment::New(_))).count(), 1, "one participant for one id");
     assert!(outcomes.iter().all(|e| matches!(e, Enrolment::New(_) | Enrolment::ResumeCodeNeeded)), "{outcomes:?}");
-    let enrolled = store.participants(study).await.unwrap().len();
-    assert_eq!(enrolled, 5, "PROLIFIC-7, the keyed join, P01, P02, PROLIFIC-RACE");
-    assert_eq!(store.participant_count(study).await.unwrap(), 5);
-    assert_eq!(store.participant_count(other).await.unwrap(), 1, "counted per study");
+    let all = store.participants(study).await.unwrap();
+    assert_eq!(all.len(), 7, "PROLIFIC-7, PROLIFIC-8, the two keyed joins, P01, P02, PROLIFIC-RACE");
+    assert_eq!(store.places_held(study, 1_800_000).await.unwrap(), 2, "a join takes no place: those who started do");
+    for p in all.iter().filter(|p| p.started_ms.is_none()).take(3) {
+        attune_store::testing::start(&store, p).await;
+    }
+    assert_eq!(store.places_held(study, 1_800_000).await.unwrap(), 5);
+    assert_eq!(store.places_held(other, 1_800_000).await.unwrap(), 0, "counted per study");
     // at its cap a study enrols no one new, and everyone enrolled still comes back
     let capped = |token: &'static str, id: &'static str, resume_code: Option<&'static str>| NewParticipant {
         external_id: Some(id),
@@ -216,11 +238,8 @@ pub async fn enrolment_resumes(store: Store) {
         ..newcomer(study, token)
     };
     assert!(matches!(store.enrol(&capped("t9", "PROLIFIC-NEW", None)).await, Err(StoreError::Full(_))));
-    assert!(matches!(
-        store.enrol(&capped("t10", "PROLIFIC-7", Some("QRSTW-XYZ23"))).await.unwrap(),
-        Enrolment::Resumed(_)
-    ));
-    assert_eq!(store.participants(study).await.unwrap().len(), 5);
+    assert!(matches!(store.enrol(&capped("t10", "PROLIFIC-7", Some(code))).await.unwrap(), Enrolment::Resumed(_)));
+    assert_eq!(store.participants(study).await.unwrap().len(), 7);
 }
 
 /// Researcher tokens keep their role, scope and expiry; revoking one is final; each change is on
@@ -328,18 +347,20 @@ pub async fn resume_code_reset(store: Store) {
         external_id: Some("PROLIFIC-9"),
         recruiter: Default::default(),
         resume_code: code,
-        new_resume_code: "AAAAA-BBBBB",
         ..newcomer(study, token)
     };
     let Enrolment::New(p) = store.enrol(&join("t1", None)).await.unwrap() else { panic!("a new participant") };
+    let old = p.resume_code.clone();
     for _ in 0..attune_store::RESUME_TRIES {
         store.enrol(&join("t2", Some("WRONG-CODE1"))).await.unwrap();
     }
-    assert!(matches!(store.enrol(&join("t2", Some("AAAAA-BBBBB"))).await.unwrap(), Enrolment::ResumeLocked));
+    assert!(matches!(store.enrol(&join("t2", Some(&old))).await.unwrap(), Enrolment::ResumeLocked));
     let owner = Actor::token(1, "pi", "198.51.100.7");
-    store.reset_resume_code("demo", &p, "CCCCC-DDDDD", &owner).await.unwrap();
-    assert!(matches!(store.enrol(&join("t3", Some("AAAAA-BBBBB"))).await.unwrap(), Enrolment::WrongResumeCode { .. }));
-    assert!(matches!(store.enrol(&join("t4", Some("CCCCC-DDDDD"))).await.unwrap(), Enrolment::Resumed(_)));
+    let new = store.reset_resume_code("demo", &p, &owner).await.unwrap();
+    assert_ne!(new, old);
+    assert_eq!(store.participant_by_id(p.id).await.unwrap().unwrap().resume_code, new, "shown from now on");
+    assert!(matches!(store.enrol(&join("t3", Some(&old))).await.unwrap(), Enrolment::WrongResumeCode { .. }));
+    assert!(matches!(store.enrol(&join("t4", Some(&new))).await.unwrap(), Enrolment::Resumed(_)));
     // The right code gave back the try that t3's wrong one took: a mistyped code later in the
     // study does not start from tries already spent.
     let next = store.enrol(&join("t5", Some("WRONG-CODE1"))).await.unwrap();
@@ -463,17 +484,32 @@ pub async fn jobs_claimed_once(store: Store) {
 /// who finished or are active keep theirs, and numbers are otherwise handed out in order.
 pub async fn condition_numbers_given_back(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    // A participant takes their number when they start (consent), not when they join.
     let join = |token: &'static str, idle_after_ms: i64| {
         let store = store.clone();
         async move {
-            match store.enrol(&NewParticipant { idle_after_ms, ..newcomer(study, token) }).await.unwrap() {
+            let p = match store.enrol(&NewParticipant { idle_after_ms, ..newcomer(study, token) }).await.unwrap() {
                 Enrolment::New(p) => p,
                 other => panic!("a join with a new token enrols: {other:?}"),
+            };
+            let consent = attune_study::step_payload::StepPayload::Seen {};
+            match store.start_participant(&p, None, idle_after_ms, &consent, &|n| format!("{{\"n\":{n}}}")).await {
+                Ok(attune_store::Start::Started { condition_number }) => {
+                    let now = store.participant_by_id(p.id).await.unwrap().unwrap();
+                    assert_eq!(now.condition_number, condition_number);
+                    assert_eq!(now.condition, format!("{{\"n\":{condition_number}}}"), "its condition with it");
+                    now
+                }
+                other => panic!("a start without a cap starts: {other:?}"),
             }
         }
     };
     let hour = 3_600_000;
     let first = join("a", hour).await;
+    // joins that never start hold nothing
+    for token in ["x1", "x2", "x3"] {
+        store.enrol(&NewParticipant { idle_after_ms: hour, ..newcomer(study, token) }).await.unwrap();
+    }
     let second = join("b", hour).await;
     assert_eq!((first.condition_number, second.condition_number), (0, 1));
     store.end_participant(first.id, attune_study::outcome::Outcome::Completed, None).await.unwrap();
@@ -482,11 +518,102 @@ pub async fn condition_numbers_given_back(store: Store) {
     // with a threshold in the future every unfinished participant counts as idle: the first
     // finished and keeps 0, so 1 (given back by the second) is the smallest free number
     let fourth = join("d", -hour).await;
-    assert_eq!((fourth.number, fourth.condition_number), (3, 1));
+    assert_eq!((fourth.number, fourth.condition_number), (6, 1));
     // activity counts: an answer from the second keeps them active within the hour
     store.record_answer(&answer(second.id, 0, "state1"), &[]).await.unwrap();
     let fifth = join("e", hour).await;
-    assert_eq!(fifth.condition_number, 3, "0..=2 are held (finished, answered, joined within the hour)");
+    assert_eq!(fifth.condition_number, 3, "0..=2 are held (finished, answered, started within the hour)");
+    assert_eq!(attune_store::testing::start(&store, &fifth).await, attune_store::Start::AlreadyStarted, "once");
+}
+
+/// Nothing the database holds opens a session: every text of every participant and token row,
+/// replayed as a session token's hash, a join key (with each participant's id) or a resume code,
+/// resumes no one; and neither does the plain value of what is stored hashed.
+pub async fn stored_credentials_open_nothing(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let key = "k".repeat(43);
+    let mut ids = Vec::new();
+    for (i, id) in ["PROLIFIC-1", "PROLIFIC-2", "PROLIFIC-3"].iter().enumerate() {
+        let token = format!("token-hash-{i}");
+        let p = store
+            .create_participant(&NewParticipant {
+                external_id: Some(id),
+                join_key: Some(&key),
+                recruiter: attune_store::RecruiterIds { study: Some("ST"), session: Some("SE") },
+                ..newcomer(study, &token)
+            })
+            .await
+            .unwrap();
+        ids.push((id.to_string(), p));
+    }
+    let started = &ids[1].1;
+    attune_store::testing::start(&store, started).await;
+    let values = attune_store::testing::text_values(&store, "participants").await;
+    assert!(!values.iter().any(|v| v.contains(&key)), "the join key is not stored as sent");
+    for (_, p) in &ids {
+        assert!(!values.contains(&p.resume_code), "no resume code is stored: {}", p.resume_code);
+    }
+    let before = store.participants(study).await.unwrap();
+    for (n, value) in values.iter().enumerate() {
+        for (id, p) in &ids {
+            let token = format!("replay-{n}-{}", p.number);
+            let join = NewParticipant { external_id: Some(id), ..newcomer(study, &token) };
+            for replay in
+                [NewParticipant { join_key: Some(value), ..join }, NewParticipant { resume_code: Some(value), ..join }]
+            {
+                let e = store.enrol(&replay).await.unwrap();
+                assert!(!matches!(e, Enrolment::Resumed(_) | Enrolment::Finished), "{value:?} opened {id}: {e:?}");
+            }
+        }
+        if let Some(p) = store.participant_by_token(value).await.unwrap() {
+            // Only a token hash is a token hash: the hashes the participants were made with.
+            assert!(value.starts_with("token-hash-"), "{value:?} found participant {}", p.number);
+        }
+    }
+    // what was refused changed nothing: nobody's token moved (wrong codes were counted, no more)
+    let after = store.participants(study).await.unwrap();
+    assert_eq!(before, after);
+    for (i, (_, p)) in ids.iter().enumerate() {
+        let holder = store.participant_by_token(&format!("token-hash-{i}")).await.unwrap().map(|q| q.id);
+        assert_eq!(holder, Some(p.id));
+    }
+    // the key itself, sent again with its id, finds the one who has not started
+    let retried = NewParticipant { external_id: Some("PROLIFIC-1"), join_key: Some(&key), ..newcomer(study, "t-r") };
+    assert!(matches!(store.enrol(&retried).await.unwrap(), Enrolment::Resumed(p) if p.id == ids[0].1.id));
+    let after_start =
+        NewParticipant { external_id: Some("PROLIFIC-2"), join_key: Some(&key), ..newcomer(study, "t-s") };
+    // (the replayed codes locked resuming by code for them: the key would have come first)
+    assert_eq!(store.enrol(&after_start).await.unwrap(), Enrolment::ResumeLocked, "cleared at the start");
+}
+
+/// Resume codes stored as given before migration 0016 are hashed when the store gets its key:
+/// the old code still resumes, the new one shown works too, and neither is stored.
+pub async fn legacy_resume_codes_are_sealed(store: Store) {
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let p = store
+        .create_participant(&NewParticipant { external_id: Some("OLD-1"), ..newcomer(study, "t-old") })
+        .await
+        .unwrap();
+    let sql = format!("UPDATE participants SET resume_code = 'HJKMN-PQRST', resume_nonce = NULL WHERE id = {}", p.id);
+    attune_store::testing::execute_raw(&store, &sql).await.unwrap();
+    let key = attune_store::CredentialKey::from_text("test", &"lab key ".repeat(5)).unwrap();
+    let store = store.keyed(key, false).await.unwrap();
+    let values = attune_store::testing::text_values(&store, "participants").await;
+    assert!(!values.iter().any(|v| v.contains("HJKMN")), "{values:?}");
+    let shown = store.participant_by_id(p.id).await.unwrap().unwrap().resume_code;
+    assert!(!shown.is_empty() && shown != "HJKMN-PQRST");
+    let join = |token: &'static str, code: &'static str| NewParticipant {
+        external_id: Some("OLD-1"),
+        resume_code: Some(code),
+        ..newcomer(study, token)
+    };
+    assert!(matches!(store.enrol(&join("t-a", "hjkmn pqrst")).await.unwrap(), Enrolment::Resumed(_)), "the old code");
+    let shown: &'static str = Box::leak(shown.into_boxed_str());
+    assert!(matches!(store.enrol(&join("t-b", shown)).await.unwrap(), Enrolment::Resumed(_)), "the one shown");
+    // a second start seals nothing twice
+    let again = store.keyed(attune_store::CredentialKey::from_text("test", &"lab key ".repeat(5)).unwrap(), false);
+    let again = again.await.unwrap();
+    assert!(matches!(again.enrol(&join("t-c", "HJKMN-PQRST")).await.unwrap(), Enrolment::Resumed(_)));
 }
 
 pub async fn first_records_kept(store: Store) {
@@ -630,7 +757,15 @@ pub async fn outcomes_end_a_participant_once(store: Store) {
     };
     let declines = created(enrol("t-a", Some("PID-A"), false).await);
     let completes = created(enrol("t-b", Some("PID-B"), false).await);
+    // Joins take no place; starting does.
+    let idles = created(enrol("t-w", Some("PID-W"), false).await);
+    attune_store::testing::start(&store, &completes).await;
+    attune_store::testing::start(&store, &idles).await;
     assert!(matches!(enrol("t-c", Some("PID-C"), false).await, Err(StoreError::Full(_))), "two places");
+    let consent = attune_study::step_payload::StepPayload::Seen {};
+    let full = store.start_participant(&declines, Some(2), 1_800_000, &consent, &|_| "{}".into()).await.unwrap();
+    assert_eq!(full, attune_store::Start::Full, "who joined before the places went cannot start");
+    assert!(store.completed_steps(declines.id).await.unwrap().is_empty(), "and their consent is not kept");
     // A pilot takes no place, and walks the conditions among the pilots.
     let pilot = created(enrol("t-p", None, true).await);
     assert!(pilot.pilot);
@@ -658,16 +793,18 @@ pub async fn outcomes_end_a_participant_once(store: Store) {
     assert!(store.answers(declines.id).await.unwrap().is_empty());
     assert!(store.completed_steps(declines.id).await.unwrap().is_empty());
 
-    // Their place is free again, and so is their condition number.
+    // One who started and timed out gives back their place and their condition number.
+    store.end_participant(idles.id, Outcome::TimedOut, None).await.unwrap();
     let next = created(enrol("t-d", Some("PID-D"), false).await);
-    assert_eq!(next.condition_number, 0, "the declined participant's number goes to the next");
-    assert_eq!(store.participant_count(study).await.unwrap(), 2, "pilots and those who declined take no place");
+    assert_eq!(next.condition_number, 1, "the number they would take");
+    assert_eq!(attune_store::testing::start(&store, &next).await, attune_store::Start::Started { condition_number: 1 });
+    assert_eq!(store.places_held(study, 1_800_000).await.unwrap(), 2, "pilots and those who ended take no place");
     // Completing sets the finish time too; the id then joins no more.
     let done = store.end_participant(completes.id, Outcome::Completed, Some("C0MPLETE")).await.unwrap();
     let stored = store.participant_by_number(study, 1).await.unwrap().unwrap();
     assert_eq!(stored.finished_ms, Some(done.at_ms));
     assert_eq!(stored.external_id.as_deref(), Some("PID-B"), "kept: the recruiter's submission is matched by it");
-    assert_eq!(enrol("t-b2", Some("PID-B"), false).await.unwrap(), Enrolment::Finished);
+    assert_eq!(enrol("t-b2", Some("PID-B"), false).await.unwrap(), Enrolment::ResumeCodeNeeded);
 
     for why in [Screening::Device, Screening::Device, Screening::Full] {
         store.record_screening(study, why).await.unwrap();
@@ -700,7 +837,7 @@ pub async fn erasure_leaves_a_tombstone(store: Store) {
     let gone = enrol("t-gone", "PID-GONE").await;
     let stays = enrol("t-stays", "PID-STAYS").await;
     for p in [&gone, &stays] {
-        store.complete_step(p.id, &StepKey::Consent, &StepPayload::Seen {}).await.unwrap();
+        attune_store::testing::start(&store, p).await;
         let round = attune_study::protocol::RoundId::parse("stove").unwrap();
         let text = StepPayload::Text { text: "far from the stove".into() };
         store.complete_step(p.id, &StepKey::Preference { round }, &text).await.unwrap();
@@ -709,8 +846,9 @@ pub async fn erasure_leaves_a_tombstone(store: Store) {
         let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
         store.finish_job(&job, "{}").await.unwrap();
     }
+    let gone = store.participant_by_id(gone.id).await.unwrap().unwrap();
     let by = Actor::command_line("pi");
-    let erased = store.erase_participant("paid", &gone, Some("CWITHDRW"), &by).await.unwrap();
+    let erased = store.erase_participant("paid", &gone, &by).await.unwrap();
     assert_eq!(erased.number, gone.number);
     assert_eq!(erased.rows, 6, "two steps, a serving, an answer, a job and its model");
     assert!(erased.log_emptied);
@@ -720,12 +858,21 @@ pub async fn erasure_leaves_a_tombstone(store: Store) {
         (gone.number, gone.condition_number, &gone.condition)
     );
     let ending = tomb.ending.clone().unwrap();
-    assert_eq!((ending.outcome, ending.code.as_deref()), (Outcome::Withdrawn, Some("CWITHDRW")));
+    assert_eq!((ending.outcome, ending.code.as_deref()), (Outcome::Withdrawn, None), "codes go");
     assert_eq!(
         (&tomb.external_id, &tomb.device, &tomb.recruiter_study, &tomb.recruiter_session, tomb.resume_code.as_str()),
         (&None, &None, &None, &None, ""),
         "the tombstone keeps no id"
     );
+    // and no time finer than the day, no key, no token, no code
+    let day = 86_400_000;
+    assert!(ending.at_ms % day == 0 && now_ms() - ending.at_ms < 2 * day, "the day: {}", ending.at_ms);
+    assert_eq!((tomb.joined_ms, tomb.started_ms, tomb.finished_ms), (ending.at_ms, None, None));
+    assert_eq!((tomb.completion_code.as_str(), tomb.earlier_completed), ("", None));
+    assert_eq!(store.participant_by_token("t-gone").await.unwrap(), None, "their token opens nothing");
+    let tally = store.tallies(study).await.unwrap();
+    let tomb_tally = tally.iter().find(|t| t.participant == gone.id).unwrap();
+    assert_eq!(tomb_tally.last_active_ms, ending.at_ms, "nor when they were last active, but for the day");
     assert!(store.answers(gone.id).await.unwrap().is_empty());
     assert!(store.completed_steps(gone.id).await.unwrap().is_empty());
     assert!(store.jobs(gone.id).await.unwrap().is_empty());
@@ -779,6 +926,10 @@ pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) 
     let later = store.create_participant(&newcomer(study, "t-1")).await.unwrap();
     assert_eq!(later.earlier_completed, Some(1), "the pilot and one who declined do not count");
     assert_eq!(store.participant_by_id(later.id).await.unwrap(), Some(later.clone()));
+    // participants up to number 10, so that "10" names someone
+    for n in 4..=10 {
+        store.create_participant(&newcomer(study, &format!("t-{n}"))).await.unwrap();
+    }
 
     let record = |version: &str, participants: &[&str]| attune_store::PriorRecord {
         version: version.into(),
@@ -789,8 +940,8 @@ pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) 
         created_ms: 0,
     };
     let with_first = record("v-with-first", &[&first.number.to_string(), "10"]);
-    store.save_prior(study, &with_first, "{\"first\":1}").await.unwrap();
-    store.save_prior(study, &with_first, "{\"first\":2}").await.unwrap();
+    assert!(store.save_prior(study, &with_first, "{\"first\":1}").await.unwrap());
+    assert!(store.save_prior(study, &with_first, "{\"first\":2}").await.unwrap());
     assert_eq!(store.prior("v-with-first").await.unwrap().as_deref(), Some("{\"first\":1}"), "the first kept");
     // "10" must not be taken for participant 1's number, nor "0" inside it
     store.save_prior(study, &record("v-without", &["10", &later.number.to_string()]), "{}").await.unwrap();
@@ -800,10 +951,15 @@ pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) 
     assert_eq!((&listed.participants, listed.answers), (&with_first.participants, 20));
     assert_eq!(store.prior("v-none").await.unwrap(), None);
 
-    store.erase_participant("warm", &first, None, &Actor::command_line("pi")).await.unwrap();
+    store.erase_participant("warm", &first, &Actor::command_line("pi")).await.unwrap();
     let left: Vec<String> = store.priors(study).await.unwrap().into_iter().map(|p| p.version).collect();
     assert_eq!(left, ["v-without"], "the prior that pooled the erased participant's answers is gone");
     assert_eq!(store.prior("v-with-first").await.unwrap(), None);
+    // a prior trained while a member of its crowd was erased is not stored after the erasure
+    let trained_before = record("v-late", &[&first.number.to_string(), "10"]);
+    assert!(!store.save_prior(study, &trained_before, "{}").await.unwrap(), "refused");
+    assert_eq!(store.prior("v-late").await.unwrap(), None);
+    assert!(!store.save_prior(study, &record("v-ghost", &["10", "99"]), "{}").await.unwrap(), "nor one of no one");
 }
 
 /// A reward job's outcome is stored with the job done, read back per round, and erased with the
@@ -822,6 +978,6 @@ pub async fn rewards_kept_beside_models_and_erased(store: Store) {
     assert!(store.models(p.id).await.unwrap().is_empty(), "not a model");
     let jobs = store.jobs(p.id).await.unwrap();
     assert_eq!(jobs[0].status, JobStatus::Done);
-    store.erase_participant("reward", &p, None, &Actor::command_line("pi")).await.unwrap();
+    store.erase_participant("reward", &p, &Actor::command_line("pi")).await.unwrap();
     assert!(store.rewards(p.id).await.unwrap().is_empty());
 }

@@ -3,9 +3,10 @@
 //! [`Protocol::parse`], so these work on text alone.
 
 use super::{
-    ActiveSelection, ActiveStrategy, DEFAULT_IDLE_AFTER, DEFAULT_INSPECTION_CONTEXTS, DEFAULT_REFERENCE_STATES,
-    DEFAULT_WARMUP, Enrolment, MAX_AUTO_REDIRECT_SECONDS, MAX_MINUTES, MAX_QUERIES, ModelOrder, PairSet, Protocol,
-    Questionnaire, REFERENCE_STATES_RANGE, RewardRound, Round, RoundId, StudySlug, WarmStart, WarmStartPrior,
+    ActiveSelection, ActiveStrategy, DEFAULT_IDLE_AFTER, DEFAULT_INSPECTION_CONTEXTS, DEFAULT_JOINS_PER_MINUTE,
+    DEFAULT_REFERENCE_STATES, DEFAULT_WARMUP, Enrolment, ExternalIdRule, IdPattern, MAX_AUTO_REDIRECT_SECONDS,
+    MAX_MINUTES, MAX_QUERIES, ModelOrder, PairSet, Protocol, Questionnaire, REFERENCE_STATES_RANGE, RewardRound, Round,
+    RoundId, StudySlug, WarmStart, WarmStartPrior,
 };
 use crate::checks::{AttentionCheck, AttentionRules, ComprehensionQuiz, MAX_QUIZ_TRIES, MIN_QUIZ_TRIES, QuizQuestion};
 use crate::devices::AcceptedDevices;
@@ -121,6 +122,23 @@ struct RawStudy {
     open: Option<bool>,
     idle_minutes: Option<u32>,
     max_minutes: Option<u32>,
+    external_id: Option<RawExternalId>,
+    joins_per_minute: Option<u32>,
+}
+
+/// `external_id = "prolific"`, or `external_id = { required = true, pattern = "^...$" }`.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawExternalId {
+    Named(String),
+    Rule(RawExternalIdRule),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawExternalIdRule {
+    required: Option<bool>,
+    pattern: Option<String>,
 }
 
 #[derive(Deserialize)]
@@ -250,6 +268,8 @@ pub(super) fn protocol(text: &str) -> Result<Protocol, Problem> {
         devices: study.devices,
         enrolment: study.enrolment,
         idle_after: study.idle_after,
+        external_id: study.external_id,
+        joins_per_minute: study.joins_per_minute,
         seed: raw.study.seed,
         consent: raw.study.consent.trim().to_string(),
         completion_message: raw.study.completion_message,
@@ -270,6 +290,8 @@ struct Study {
     idle_after: Duration,
     devices: AcceptedDevices,
     time_limit: Option<Duration>,
+    external_id: ExternalIdRule,
+    joins_per_minute: u32,
 }
 
 fn study(raw: &RawStudy) -> Result<Study, Problem> {
@@ -299,7 +321,36 @@ fn study(raw: &RawStudy) -> Result<Study, Problem> {
         }
         Some(m) => Some(Duration::from_secs(u64::from(m) * 60)),
     };
-    Ok(Study { slug, enrolment, idle_after, devices, time_limit })
+    let external_id = match &raw.external_id {
+        None => ExternalIdRule::default(),
+        Some(RawExternalId::Named(name)) if name == "prolific" => ExternalIdRule {
+            required: true,
+            pattern: Some(IdPattern::parse(IdPattern::PROLIFIC).map_err(|p| at("study.external_id", p))?),
+        },
+        Some(RawExternalId::Named(other)) => {
+            return Err(at(
+                "study.external_id",
+                format!(
+                    "`{other}` is no recruiter attune knows: write \"prolific\", or {{ required = true, pattern = \"^...$\" }}"
+                ),
+            ));
+        }
+        Some(RawExternalId::Rule(rule)) => ExternalIdRule {
+            required: rule.required.unwrap_or(false),
+            pattern: rule
+                .pattern
+                .as_deref()
+                .map(IdPattern::parse)
+                .transpose()
+                .map_err(|p| at("study.external_id.pattern", p))?,
+        },
+    };
+    let joins_per_minute = match raw.joins_per_minute {
+        None => DEFAULT_JOINS_PER_MINUTE,
+        Some(0) => return Err(at("study.joins_per_minute", "must be at least 1 (or `open = false`)")),
+        Some(n) => n,
+    };
+    Ok(Study { slug, enrolment, idle_after, devices, time_limit, external_id, joins_per_minute })
 }
 
 /// The worked example of `[instructions]`, after checking there is a page to show.

@@ -1,0 +1,169 @@
+//! Who may try to come in, and how often: wrong resume codes per client network, and each
+//! study's joins per minute.
+//!
+//! A resume code is limited per participant (five wrong codes lock it, in the store); that alone
+//! lets one client try a few codes against every id on a list. Counting wrong codes per client
+//! network too bounds what one client learns or guesses, whichever ids it names. A study's join
+//! rate bounds what a crowd of addresses costs it: every join beyond it in a minute is refused
+//! with when to try again (the join page retries by itself), and the console shows the bursts.
+
+use crate::error::AppError;
+use std::collections::HashMap;
+use std::net::IpAddr;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// Wrong resume codes one client network may give in an hour, over every id it names: more
+/// than a participant mistyping their own code needs, far fewer than guessing one takes
+/// (48-bit codes).
+pub const WRONG_CODES_PER_HOUR: u32 = 10;
+
+/// Client networks remembered before the oldest windows are dropped.
+const NETWORKS: usize = 100_000;
+
+/// Wrong resume codes per client network (IPv6: per /64), in hour-long windows.
+#[derive(Debug, Default)]
+pub struct WrongResumeCodes {
+    windows: Mutex<HashMap<IpAddr, (Instant, u32)>>,
+}
+
+impl WrongResumeCodes {
+    /// Refuses a join that brings a resume code from a network that gave
+    /// [`WRONG_CODES_PER_HOUR`] wrong ones this hour: before anything is looked up, so the
+    /// answer is the same whichever id it names.
+    pub fn admit(&self, address: IpAddr) -> Result<(), AppError> {
+        let network = crate::limits::client_network(address);
+        let hour = Duration::from_secs(3600);
+        let Ok(windows) = self.windows.lock() else { return Ok(()) };
+        match windows.get(&network) {
+            Some(&(start, count)) if start.elapsed() < hour && count >= WRONG_CODES_PER_HOUR => {
+                Err(AppError::TooManyRequests {
+                    message: format!(
+                        "more than {WRONG_CODES_PER_HOUR} wrong resume codes an hour from this {}: continue on the \
+                         device you started on, or write to the researcher",
+                        if network.is_ipv6() { "network (/64)" } else { "address" }
+                    ),
+                    retry_after_s: hour.saturating_sub(start.elapsed()).as_secs().max(1),
+                })
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Counts a wrong resume code given from `address`.
+    pub fn record(&self, address: IpAddr) {
+        let network = crate::limits::client_network(address);
+        let hour = Duration::from_secs(3600);
+        let Ok(mut windows) = self.windows.lock() else { return };
+        if windows.len() >= NETWORKS {
+            windows.retain(|_, (start, _)| start.elapsed() < hour);
+        }
+        let (start, count) = windows.entry(network).or_insert((Instant::now(), 0));
+        if start.elapsed() >= hour {
+            *start = Instant::now();
+            *count = 0;
+        }
+        *count += 1;
+    }
+}
+
+/// A study's joins this minute, and what the console shows of the bursts.
+#[derive(Debug, Default)]
+pub struct JoinRate {
+    state: Mutex<JoinRateState>,
+}
+
+#[derive(Debug, Default)]
+struct JoinRateState {
+    /// The current minute's start and its joins (admitted ones).
+    minute: Option<(Instant, u32)>,
+    /// The most joins any minute admitted since the server started.
+    busiest_minute: u32,
+    /// Joins refused for the rate since the server started.
+    refused: u64,
+}
+
+/// What the console shows of a study's joins in this server process.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct JoinBursts {
+    /// Joins admitted in the current minute.
+    pub this_minute: u32,
+    /// The most joins one minute admitted since the server started.
+    pub busiest_minute: u32,
+    /// Joins refused since the server started because the study's rate was reached.
+    pub refused: u64,
+    /// The study's rate: joins a minute, over every address.
+    pub per_minute: u32,
+}
+
+impl JoinRate {
+    /// Admits a join of a study that takes `per_minute` a minute, or refuses it with when to
+    /// try again.
+    pub fn admit(&self, per_minute: u32) -> Result<(), AppError> {
+        let minute = Duration::from_secs(60);
+        let Ok(mut s) = self.state.lock() else { return Ok(()) };
+        let now = Instant::now();
+        let (start, count) = match s.minute {
+            Some((start, count)) if now.duration_since(start) < minute => (start, count),
+            _ => (now, 0),
+        };
+        if count >= per_minute {
+            s.refused += 1;
+            s.minute = Some((start, count));
+            return Err(AppError::TooManyRequests {
+                message: format!(
+                    "this study takes {per_minute} joins a minute and has had them: the page tries again by itself"
+                ),
+                retry_after_s: minute.saturating_sub(now.duration_since(start)).as_secs().max(1),
+            });
+        }
+        s.minute = Some((start, count + 1));
+        s.busiest_minute = s.busiest_minute.max(count + 1);
+        Ok(())
+    }
+
+    /// The bursts so far, for the console.
+    pub fn bursts(&self, per_minute: u32) -> JoinBursts {
+        let Ok(s) = self.state.lock() else { return JoinBursts { per_minute, ..JoinBursts::default() } };
+        let this_minute = match s.minute {
+            Some((start, count)) if start.elapsed() < Duration::from_secs(60) => count,
+            _ => 0,
+        };
+        JoinBursts { this_minute, busiest_minute: s.busiest_minute, refused: s.refused, per_minute }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrong_codes_are_limited_per_network() {
+        let codes = WrongResumeCodes::default();
+        let a: IpAddr = "127.0.0.7".parse().unwrap();
+        for _ in 0..WRONG_CODES_PER_HOUR {
+            assert!(codes.admit(a).is_ok());
+            codes.record(a);
+        }
+        let refused = codes.admit(a).unwrap_err();
+        assert!(matches!(refused, AppError::TooManyRequests { retry_after_s, .. } if retry_after_s > 3000));
+        assert!(codes.admit("127.0.0.8".parse().unwrap()).is_ok(), "another address is its own");
+        let v6 = |s: &str| s.parse::<IpAddr>().unwrap();
+        for _ in 0..WRONG_CODES_PER_HOUR {
+            codes.record(v6("2001:db8::1"));
+        }
+        assert!(codes.admit(v6("2001:db8::ffff")).is_err(), "one /64 is one client");
+        assert!(codes.admit(v6("2001:db8:0:1::1")).is_ok());
+    }
+
+    #[test]
+    fn a_study_takes_its_rate_and_counts_the_rest() {
+        let rate = JoinRate::default();
+        for _ in 0..3 {
+            rate.admit(3).unwrap();
+        }
+        assert!(matches!(rate.admit(3), Err(AppError::TooManyRequests { .. })));
+        assert!(rate.admit(3).is_err());
+        assert_eq!(rate.bursts(3), JoinBursts { this_minute: 3, busiest_minute: 3, refused: 2, per_minute: 3 });
+    }
+}
