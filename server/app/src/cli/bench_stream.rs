@@ -42,7 +42,11 @@ pub(crate) async fn server(
     let dir = std::env::temp_dir().join(format!("attune-bench-stream-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let store = Store::open(&format!("sqlite://{}", dir.join("bench.db").display())).await?;
-    let state = AppState::new(store, Protocol::load_dir(studies)?)
+    // A bench of a launch measures the server under the whole burst: the study's own join rate
+    // would spread it over minutes.
+    let protocols =
+        Protocol::load_dir(studies)?.into_iter().map(|p| Protocol { joins_per_minute: u32::MAX, ..p }).collect();
+    let state = AppState::new(store, protocols)
         .await?
         .with_rendering(rendering)
         .with_limits(limits)

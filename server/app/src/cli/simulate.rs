@@ -313,6 +313,35 @@ async fn call<T: serde::de::DeserializeOwned>(
     serde_json::from_slice(&bytes).with_context(|| format!("{url}: an answer not as documented"))
 }
 
+/// A join that waits as the join page does when the study has had its joins this minute (429
+/// with `Retry-After`), up to five times: a simulated launch larger than the study's
+/// `joins_per_minute` is let in over the minutes that takes, as real participants would be.
+async fn join_as_the_page_does(client: &reqwest::Client, url: &str, join: &Value) -> anyhow::Result<Joined> {
+    for _ in 0..5 {
+        let res = client.post(url).json(join).send().await.with_context(|| format!("requesting {url}"))?;
+        if res.status() == reqwest::StatusCode::TOO_MANY_REQUESTS {
+            let wait = res
+                .headers()
+                .get(reqwest::header::RETRY_AFTER)
+                .and_then(|v| v.to_str().ok())
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(10)
+                .clamp(1, 60);
+            tokio::time::sleep(std::time::Duration::from_secs(wait)).await;
+            continue;
+        }
+        let status = res.status();
+        let bytes = res.bytes().await.with_context(|| format!("{url}: reading the answer"))?;
+        if !status.is_success() {
+            let message = serde_json::from_slice::<Value>(&bytes).ok();
+            let message = message.as_ref().and_then(|v| v["message"].as_str()).unwrap_or("no message");
+            bail!("{url}: {status}: {message}");
+        }
+        return serde_json::from_slice(&bytes).with_context(|| format!("{url}: an answer not as documented"));
+    }
+    bail!("{url}: still refused for the study's join rate after five waits")
+}
+
 fn parse_share(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {
         Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
@@ -596,7 +625,7 @@ async fn participant(w: Arc<Walker>, seed: u64, inattentive: bool) -> anyhow::Re
         None => {
             let join = json!({ "external_id": id, "device": "desktop" });
             let url = format!("{}/api/studies/{}/join", w.base, w.study);
-            let joined: Joined = call(&w.client, Method::POST, url, None, Some(join)).await?;
+            let joined = join_as_the_page_does(&w.client, &url, &join).await?;
             (joined.token, joined.participant)
         }
     };
