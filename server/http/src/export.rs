@@ -25,7 +25,7 @@ const PARTICIPANTS: &[(&str, &str)] = &[
     ("participant", "join order within the study, 0-based"),
     (
         "condition_number",
-        "what the counterbalanced condition was assigned from: the smallest number not held by a participant who finished or was active when they joined",
+        "what the counterbalanced condition was assigned from: the smallest number not held by a participant who completed or was active when they started (gave consent); empty for one who never started",
     ),
     (
         "external_id",
@@ -617,7 +617,8 @@ async fn participant_rows(
     Ok(match name {
         "participants" => vec![vec![
             number,
-            json!(p.condition_number),
+            // Consent gives the number: before it, a participant holds none.
+            p.started_ms.map(|_| json!(p.condition_number)).unwrap_or(Value::Null),
             external,
             stored_json(&p.condition),
             p.ending.as_ref().and_then(|e| e.code.clone()).map(Value::String).unwrap_or(Value::Null),

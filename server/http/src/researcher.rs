@@ -1016,10 +1016,12 @@ async fn balance(
         })
         .collect();
     let mut conditions: std::collections::BTreeMap<i64, ConditionCount> = Default::default();
-    // Pilots hold no condition number of the participants'.
-    // Nor do those who ended without completing: theirs went to the next to join.
-    let holds =
-        |p: &attune_store::Participant| !p.pilot && p.ending.as_ref().is_none_or(|e| e.outcome == Outcome::Completed);
+    // Pilots hold no condition number of the participants', nor do those who have not started
+    // (consent gives the number), nor those who ended without completing: theirs went to the
+    // next to start.
+    let holds = |p: &attune_store::Participant| {
+        !p.pilot && p.started_ms.is_some() && p.ending.as_ref().is_none_or(|e| e.outcome == Outcome::Completed)
+    };
     for p in app.store.participants(s.id).await?.into_iter().filter(holds) {
         let c = Condition::assign(protocol, p.condition_number as u32);
         // One who joined between the two queries has done nothing yet: active.
