@@ -19,6 +19,9 @@ struct Cli {
 enum Command {
     /// Run the study server (SQLite by default) with the protocols in studies/.
     Serve(cli::serve::ServeArgs),
+    /// Apply the database's migrations and exit, as its owner role; --grant ROLE gives the
+    /// server's own PostgreSQL role only what the server needs.
+    Migrate(cli::migrate::MigrateArgs),
     /// Create a researcher token for the researcher API (printed once).
     ResearcherToken(cli::researcher::ResearcherTokenArgs),
     /// A study's participants: erase one (withdrawal, or a request to delete their data).
@@ -75,6 +78,7 @@ fn main() -> ExitCode {
     };
     let result = match cli.command {
         Command::Serve(args) => cli::serve::run(args),
+        Command::Migrate(args) => cli::migrate::run(args),
         Command::Simulate(args) => cli::simulate::run(args),
         Command::ResearcherToken(args) => cli::researcher::run(args),
         Command::Participant(cmd) => cli::participant::run(cmd),

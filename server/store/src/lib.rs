@@ -33,6 +33,7 @@ pub mod credentials;
 mod erasure;
 mod error;
 mod jobs;
+mod migrate;
 mod participants;
 mod priors;
 mod rewards;
@@ -52,6 +53,7 @@ pub use crate::credentials::{CredentialKey, KeyError};
 pub use crate::erasure::{Erased, PARTICIPANT_TABLES};
 pub use crate::error::StoreError;
 pub use crate::jobs::{JobStatus, TrainingJob};
+pub use crate::migrate::{Granted, Migrated, MigrationNeedsOwner, SERVER_PRIVILEGES, SchemaMigration};
 pub use crate::participants::{
     Ending, Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds, Screening, Start,
 };
@@ -157,7 +159,25 @@ impl Store {
 
     /// [`Store::open`], giving up on a PostgreSQL server that has not answered within `timeout`
     /// (a wrong host, a firewall that drops packets) with [`StoreError::Connect`].
+    ///
+    /// On PostgreSQL the migrator runs only when a migration the binary knows is missing from
+    /// `_sqlx_migrations` (every one there, with its checksum: nothing to do), so a role that may
+    /// not create tables opens a database its owner migrated (`attune migrate`); where it must
+    /// run and that role may not, the error is a [`MigrationNeedsOwner`]. A database with a
+    /// migration the binary does not know, or one that differs, is refused as sqlx refuses it.
     pub async fn open_within(url: &str, timeout: std::time::Duration) -> Result<Store, StoreError> {
+        let (pool, backend) = Store::connect(url, timeout).await?;
+        match backend {
+            Backend::Sqlite => SQLITE_MIGRATIONS.run(&pool).await?,
+            Backend::Postgres => {
+                migrate::bring_up_to_date(&pool, backend).await?;
+            }
+        }
+        Ok(Store::on(pool, backend))
+    }
+
+    /// A pool for `url`, and its backend; nothing migrated yet.
+    async fn connect(url: &str, timeout: std::time::Duration) -> Result<(AnyPool, Backend), StoreError> {
         sqlx::any::install_default_drivers();
         let backend = if url.starts_with("sqlite:") {
             Backend::Sqlite
@@ -199,24 +219,25 @@ impl Store {
                 .await
                 .map_err(|e| StoreError::Connect { at: host_and_port(url), why: e.to_string() })?,
         };
-        match backend {
-            Backend::Sqlite => SQLITE_MIGRATIONS.run(&pool).await?,
-            Backend::Postgres => POSTGRES_MIGRATIONS.run(&pool).await?,
-        }
+        Ok((pool, backend))
+    }
+
+    /// The store on `pool`, its schema up to date (SQLite's writes queued through one task).
+    fn on(pool: AnyPool, backend: Backend) -> Store {
         let write_gate = (backend == Backend::Sqlite).then(|| std::sync::Arc::new(tokio::sync::Mutex::new(())));
         let batcher = write_gate.as_ref().map(|gate| {
             let (tx, rx) = tokio::sync::mpsc::channel(WRITE_QUEUE);
             tokio::spawn(run_batcher(pool.clone(), gate.clone(), rx));
             tx
         });
-        Ok(Store {
+        Store {
             pool,
             backend,
             write_gate,
             batcher,
             key: std::sync::Arc::new(CredentialKey::ephemeral()),
             lab_key: false,
-        })
+        }
     }
 
     /// This store with the server's credential key instead of the ephemeral one [`Store::open`]

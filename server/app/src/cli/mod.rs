@@ -12,6 +12,7 @@ pub mod bench_reward;
 pub mod bench_stream;
 pub mod experiment;
 pub mod key;
+pub mod migrate;
 pub mod participant;
 pub mod plots;
 pub mod render;
