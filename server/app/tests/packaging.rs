@@ -40,13 +40,18 @@ fn every_serve_setting_has_a_variable() {
     }
 }
 
+/// What compose.yaml takes from its .env file, not settings of `serve`: the owner role's password
+/// (the database's and `attune migrate`'s) and the server role's (`attune migrate --grant` makes
+/// the role with it; the servers' URLs carry it).
+const COMPOSE_PASSWORDS: [&str; 2] = ["ATTUNE_DB_PASSWORD", "ATTUNE_SERVER_DB_PASSWORD"];
+
 /// `ATTUNE_*` and `DATABASE_URL` assignments in `text` (`NAME=` or `NAME:`).
 fn assigned(text: &str) -> BTreeSet<String> {
     let mut out = BTreeSet::new();
     for word in text.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '=' || c == ':')) {
         let name = word.trim_start_matches('#').split(['=', ':']).next().unwrap_or("");
         let assigns = word.len() > name.len();
-        if assigns && (name.starts_with("ATTUNE_") || name == "DATABASE_URL") && name != "ATTUNE_DB_PASSWORD" {
+        if assigns && (name.starts_with("ATTUNE_") || name == "DATABASE_URL") && !COMPOSE_PASSWORDS.contains(&name) {
             out.insert(name.to_string());
         }
     }
