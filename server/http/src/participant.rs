@@ -8,14 +8,15 @@ use attune_sim::{Answer, BaseFeature, ContextElement, Environment};
 use attune_store::AnswerRecord;
 use attune_store::StoreError;
 use attune_store::{NewAnswer, NewParticipant, now_ms};
+use attune_study::completion::CompletionError;
 use attune_study::devices::Device;
 use attune_study::flow::StepKind;
 use attune_study::flow::{Step, current_step, shown_models};
 use attune_study::outcome::{CompletionCode, Outcome, RedirectValues};
 use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire, RoundId};
-use attune_study::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
+use attune_study::questionnaires::{LIKERT_ITEMS, items};
 use attune_study::step_key::StepKey;
-use attune_study::step_payload::{BehaviourChoice, BehaviourEvent, ModelRank, RewardVariant, StepPayload};
+use attune_study::step_payload::{BehaviourEvent, RewardVariant, StepPayload};
 use axum::extract::State;
 use axum::http::StatusCode;
 use axum::response::IntoResponse;
@@ -1766,6 +1767,49 @@ pub struct Completion {
     pub at: Option<StepKey>,
 }
 
+impl Completion {
+    /// The completion the body says, with the fields its kind takes (400 naming the one missing);
+    /// whether it fits the current step is [`attune_study::completion::complete`]'s to say.
+    fn parsed(&self) -> Result<attune_study::completion::Completion, AppError> {
+        use attune_study::completion::Completion as Given;
+        let values =
+            || self.values.clone().ok_or_else(|| AppError::BadRequest("values: required for this step".into()));
+        Ok(match self.kind {
+            StepKind::Consent => Given::Consent,
+            StepKind::Instructions => Given::Instructions,
+            StepKind::Comprehension => Given::Comprehension { values: values()? },
+            StepKind::AttentionCheck => Given::AttentionCheck {
+                answer: self
+                    .answer
+                    .ok_or_else(|| AppError::BadRequest("answer: required for an attention check".into()))?,
+            },
+            StepKind::Preference => Given::Preference { text: self.text.clone().unwrap_or_default() },
+            StepKind::Questionnaire => Given::Questionnaire { values: values()? },
+            StepKind::Likert => Given::Likert { values: values()? },
+            StepKind::Behaviour => Given::Behaviour {
+                answer: self.answer.ok_or_else(|| {
+                    AppError::BadRequest(
+                        "answer: required for a behaviour comparison (state1: Behaviour 1, state2: Behaviour 2, equal)"
+                            .into(),
+                    )
+                })?,
+                values: values()?,
+                client_ms: self.client_ms,
+                events: behaviour_events(self.events.as_deref().unwrap_or_default(), self.client_ms)
+                    .map_err(AppError::BadRequest)?,
+            },
+            StepKind::Ranking => Given::Ranking { values: values()? },
+            kind @ (StepKind::Query
+            | StepKind::Break
+            | StepKind::RewardQuery
+            | StepKind::RewardBreak
+            | StepKind::Done) => {
+                return Err(AppError::Conflict(CompletionError::NotCurrent(kind).to_string()));
+            }
+        })
+    }
+}
+
 /// One thing a participant did on a behaviour comparison, as the page sends it (whole numbers
 /// as JSON Schema counts them, `2.0` too).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
@@ -1788,7 +1832,7 @@ pub struct BehaviourEventBody {
 }
 
 /// Longest written preference accepted (characters).
-pub const MAX_TEXT: usize = 5000;
+pub use attune_study::completion::MAX_TEXT;
 
 /// The acknowledgement of a step completion.
 #[derive(Debug, Serialize, Deserialize, ToSchema)]
@@ -1828,93 +1872,15 @@ async fn complete(
             "at: `{at}` is not the current step; GET /api/session/step says what it is"
         )));
     }
-    let values = || c.values.clone().ok_or_else(|| AppError::BadRequest("values: required for this step".into()));
-    let payload = match (&current, c.kind) {
-        (Step::Consent, StepKind::Consent) | (Step::Instructions { .. }, StepKind::Instructions) => {
-            StepPayload::Seen {}
-        }
-        (Step::Comprehension { .. }, StepKind::Comprehension) => {
-            let quiz = protocol
-                .comprehension
-                .as_ref()
-                .ok_or_else(|| AppError::Internal("a quiz step in a protocol without a quiz".into()))?;
-            let shape = || {
-                AppError::BadRequest(format!(
-                    "values: one option per question ({} questions), each an index into its options",
-                    quiz.questions.len()
-                ))
-            };
-            let chosen =
-                values()?.into_iter().map(usize::try_from).collect::<Result<Vec<_>, _>>().map_err(|_| shape())?;
-            let wrong = quiz.wrong(&chosen).ok_or_else(shape)?;
-            StepPayload::Quiz { chosen, wrong }
-        }
-        (Step::AttentionCheck { round, check }, StepKind::AttentionCheck) => {
-            let answer =
-                c.answer.ok_or_else(|| AppError::BadRequest("answer: required for an attention check".into()))?;
-            StepPayload::Check { answer, expected: protocol.rounds[*round].attention_checks[*check].answer }
-        }
-        (Step::Preference { .. }, StepKind::Preference) => {
-            let text = c.text.clone().unwrap_or_default();
-            if text.trim().is_empty() || text.chars().count() > MAX_TEXT {
-                return Err(AppError::BadRequest(format!(
-                    "text: the written preference must have 1-{MAX_TEXT} characters"
-                )));
-            }
-            StepPayload::Text { text }
-        }
-        (Step::Questionnaire { questionnaire, .. }, StepKind::Questionnaire) => {
-            let v = values()?;
-            let (list, lo, hi) = items(*questionnaire);
-            validate(&v, list.len(), lo, hi, questionnaire.name()).map_err(AppError::BadRequest)?;
-            StepPayload::Values { values: v }
-        }
-        (Step::Likert { model, .. }, StepKind::Likert) => {
-            let v = values()?;
-            validate(&v, LIKERT_ITEMS.len(), 1, 7, "likert").map_err(AppError::BadRequest)?;
-            StepPayload::Rating { model: *model, values: v }
-        }
-        (Step::Behaviour { round, context }, StepKind::Behaviour) => {
-            let chose = c.answer.ok_or_else(|| {
-                AppError::BadRequest(
-                    "answer: required for a behaviour comparison (state1: Behaviour 1, state2: Behaviour 2, equal)"
-                        .into(),
-                )
-            })?;
-            let v = values()?;
-            validate(&v, 2, 1, 7, "behaviour").map_err(AppError::BadRequest)?;
-            let first = s.condition.shown_first(*round, *context);
-            let shown = [first, first.other()];
-            let rating = |which: RewardVariant| if shown[0] == which { v[0] } else { v[1] };
-            let preferred = match chose {
-                Answer::State1 => BehaviourChoice::from(shown[0]),
-                Answer::State2 => BehaviourChoice::from(shown[1]),
-                Answer::Equal => BehaviourChoice::Equal,
-            };
-            let events =
-                behaviour_events(c.events.as_deref().unwrap_or_default(), c.client_ms).map_err(AppError::BadRequest)?;
-            StepPayload::Behaviour {
-                shown_first: first,
-                preferred,
-                calibrated_rating: rating(RewardVariant::Calibrated),
-                comparison_rating: rating(RewardVariant::Comparison),
-                client_ms: c.client_ms,
-                events,
-            }
-        }
-        (Step::Ranking { round }, StepKind::Ranking) => {
-            let v = values()?;
-            let order = shown_models(&s.condition, *round, &progress.rounds[*round]);
-            validate_ranking(&v, order.len()).map_err(AppError::BadRequest)?;
-            let ranks = order.iter().zip(&v).map(|(m, &rank)| ModelRank { model: *m, rank }).collect();
-            StepPayload::Ranks { ranks }
-        }
-        (_, kind) => {
-            return Err(AppError::Conflict(format!(
-                "`{kind}` is not the current step; GET /api/session/step says what it is"
-            )));
-        }
-    };
+    if c.kind != current.kind() {
+        return Err(AppError::Conflict(CompletionError::NotCurrent(c.kind).to_string()));
+    }
+    let payload = attune_study::completion::complete(protocol, &s.condition, &progress, &current, c.parsed()?)
+        .map_err(|e| match e {
+            CompletionError::NotCurrent(_) => AppError::Conflict(e.to_string()),
+            CompletionError::Invalid(m) => AppError::BadRequest(m),
+            CompletionError::Inconsistent(m) => AppError::Internal(m),
+        })?;
     let key = current_key.ok_or_else(|| AppError::Internal("a completed step without a key".into()))?;
     if current == Step::Consent {
         let s = start(&app, &s, &payload).await?;

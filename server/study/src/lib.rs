@@ -20,6 +20,7 @@
 
 pub mod analysis;
 pub mod checks;
+pub mod completion;
 pub mod counterbalance;
 pub mod devices;
 pub mod flow;
