@@ -1634,28 +1634,19 @@ async fn answer(
     if let Some(k) = crate::reward_round::reward_round(protocol, &a.round) {
         return answer_reward(&app, &s, k, a, events).await;
     }
-    let round = protocol
-        .rounds
-        .iter()
-        .position(|r| r.id == a.round)
-        .ok_or_else(|| AppError::NotFound(format!("round: no round `{}`", a.round)))?;
-    let r = &protocol.rounds[round];
-    if a.index >= r.asked() {
-        return Err(AppError::NotFound(format!("index: round `{}` has {} queries", r.id, r.asked())));
-    }
+    use attune_study::completion::{AnswerError, answer_turn, answered_round};
+    let refused = |e: AnswerError| match e {
+        AnswerError::NoRound(_) | AnswerError::NoQuery { .. } => AppError::NotFound(e.to_string()),
+        AnswerError::NotCurrent { .. } => AppError::Conflict(e.to_string()),
+    };
+    // Checked before anything of the participant's is read.
+    let round = answered_round(protocol, &a.round, a.index).map_err(refused)?;
     let progress = app.progress(&s).await?;
     let current = current_step(protocol, &s.condition, &progress);
     ended_or_out_of_time(&app, &s, &current).await?;
-    let already = a.index < progress.rounds[round].answered;
-    if !already && current != (Step::Query { round, index: a.index }) {
-        return Err(AppError::Conflict(format!("query {} of round `{}` is not the current query", a.index, r.id)));
-    }
-    // The round's last answer queues its training jobs in the same transaction (a warm-started
-    // participant's round may be shorter, with fewer models).
-    let done = r.as_done(progress.rounds[round].warm);
-    let jobs: Vec<i64> =
-        if a.index + 1 == done.asked() { done.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
-    store_answer(&app, &s, &r.id, &a, events, &jobs).await
+    // The round's last answer queues its training jobs in the same transaction.
+    let turn = answer_turn(protocol, &progress, &current, round, a.index).map_err(refused)?;
+    store_answer(&app, &s, &protocol.rounds[round].id, &a, events, &turn.jobs).await
 }
 
 /// A behaviour comparison's log, checked: at most [`MAX_EVENTS`] events, each of behaviour 1 or

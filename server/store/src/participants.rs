@@ -501,8 +501,9 @@ impl Store {
         Ok(Start::Started { condition_number })
     }
 
-    /// How many of a study's places are held now (see [`HOLDS_A_PLACE`]): one count, not a row
-    /// each (the public study page asks on every visit).
+    /// How many of a study's places are held now: by those who completed, and by those who
+    /// started (gave consent), have not ended and made a request within `idle_after_ms`. One
+    /// count, not a row each (the public study page asks on every visit).
     pub async fn places_held(&self, study: i64, idle_after_ms: i64) -> Result<i64, StoreError> {
         let row =
             sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {HOLDS_A_PLACE}"))

@@ -5,7 +5,7 @@
 
 use crate::counterbalance::Condition;
 use crate::flow::{Progress, Step, StepKind, shown_models};
-use crate::protocol::Protocol;
+use crate::protocol::{Protocol, RoundId};
 use crate::questionnaires::{LIKERT_ITEMS, items, validate, validate_ranking};
 use crate::step_payload::{BehaviourChoice, BehaviourEvent, ModelRank, RewardVariant, StepPayload};
 use attune_sim::Answer;
@@ -172,6 +172,73 @@ pub fn complete(
     })
 }
 
+/// Why an answer to a feature query is not taken.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum AnswerError {
+    /// The protocol has no such round.
+    #[error("round: no round `{0}`")]
+    NoRound(String),
+    /// The round has no query at that index.
+    #[error("index: round `{round}` has {queries} queries")]
+    NoQuery {
+        /// The round's id.
+        round: String,
+        /// How many it asks.
+        queries: usize,
+    },
+    /// The query is neither the current one nor one answered before.
+    #[error("query {index} of round `{round}` is not the current query")]
+    NotCurrent {
+        /// The round's id.
+        round: String,
+        /// The query's index.
+        index: usize,
+    },
+}
+
+/// The feature round an answer names, and that the index is one of its queries: checked before
+/// anything is read for the participant.
+pub fn answered_round(protocol: &Protocol, round: &RoundId, index: usize) -> Result<usize, AnswerError> {
+    let k =
+        protocol.rounds.iter().position(|r| r.id == *round).ok_or_else(|| AnswerError::NoRound(round.to_string()))?;
+    let r = &protocol.rounds[k];
+    if index >= r.asked() {
+        return Err(AnswerError::NoQuery { round: r.id.to_string(), queries: r.asked() });
+    }
+    Ok(k)
+}
+
+/// What an answer to query `index` of feature round `round` does, for a participant with
+/// `progress` whose current step is `current`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AnswerTurn {
+    /// It repeats an answer given before (a retry): the stored record answers it.
+    pub repeat: bool,
+    /// The answer counts at which models are to be trained, queued with it: the round's last
+    /// answer queues them all (a warm-started participant's shorter round, fewer).
+    pub jobs: Vec<i64>,
+}
+
+/// Whether the answer is the participant's to give now (the current query, or one answered
+/// before: answers are taken in order), and what it queues.
+pub fn answer_turn(
+    protocol: &Protocol,
+    progress: &Progress,
+    current: &Step,
+    round: usize,
+    index: usize,
+) -> Result<AnswerTurn, AnswerError> {
+    let r = &protocol.rounds[round];
+    let repeat = index < progress.rounds[round].answered;
+    if !repeat && *current != (Step::Query { round, index }) {
+        return Err(AnswerError::NotCurrent { round: r.id.to_string(), index });
+    }
+    let done = r.as_done(progress.rounds[round].warm);
+    let jobs =
+        if index + 1 == done.asked() { done.models_after.iter().map(|&n| n as i64).collect() } else { Vec::new() };
+    Ok(AnswerTurn { repeat, jobs })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -280,6 +347,30 @@ mod tests {
         }
         let one = Completion::Behaviour { answer: Answer::Equal, values: vec![4], client_ms: None, events: vec![] };
         assert!(matches!(complete(&p, &c0(&p), &progress, &step, one), Err(CompletionError::Invalid(_))));
+    }
+
+    #[test]
+    fn answers_are_taken_in_order_and_the_last_queues_the_rounds_models() {
+        let p = hri();
+        let r = &p.rounds[0];
+        assert_eq!(answered_round(&p, &r.id, 0), Ok(0));
+        let nope = RoundId::parse("nope").unwrap();
+        assert_eq!(answered_round(&p, &nope, 0), Err(AnswerError::NoRound("nope".into())));
+        let past = answered_round(&p, &r.id, r.asked());
+        assert_eq!(past, Err(AnswerError::NoQuery { round: r.id.to_string(), queries: r.asked() }));
+        let mut progress = Progress::new(&p);
+        progress.rounds[0].answered = 3;
+        let at = Step::Query { round: 0, index: 3 };
+        assert_eq!(answer_turn(&p, &progress, &at, 0, 3), Ok(AnswerTurn { repeat: false, jobs: vec![] }));
+        assert_eq!(answer_turn(&p, &progress, &at, 0, 1), Ok(AnswerTurn { repeat: true, jobs: vec![] }), "a retry");
+        let ahead = answer_turn(&p, &progress, &at, 0, 4);
+        assert_eq!(ahead, Err(AnswerError::NotCurrent { round: r.id.to_string(), index: 4 }));
+        let last = r.asked() - 1;
+        progress.rounds[0].answered = last;
+        let at_last = Step::Query { round: 0, index: last };
+        let jobs: Vec<i64> = r.models_after.iter().map(|&n| n as i64).collect();
+        assert!(!jobs.is_empty());
+        assert_eq!(answer_turn(&p, &progress, &at_last, 0, last), Ok(AnswerTurn { repeat: false, jobs }));
     }
 
     fn c0(p: &Protocol) -> Condition {
