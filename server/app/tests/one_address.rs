@@ -283,8 +283,16 @@ async fn render_sockets_count_under_the_per_address_cap_until_they_close() {
         &["--join-limit", "0", "--max-connections-per-address", "3", "--streams-per-token", "3"],
     );
     let addr: std::net::SocketAddr = server.url.trim_start_matches("http://").parse().unwrap();
-    // three render sockets (each its own connection, upgraded) hold the address's three places
-    let token = common::join_demo(&server.url, json!({})).await.token;
+    // three render sockets (each its own connection, upgraded) hold the address's three places;
+    // the join comes from another address, so that its connection, closed a moment after its
+    // answer, holds none of 127.0.0.1's
+    let from_elsewhere = reqwest::Client::builder()
+        .local_address(std::net::IpAddr::V4(std::net::Ipv4Addr::new(127, 0, 0, 2)))
+        .build()
+        .unwrap();
+    let joined = from_elsewhere.post(format!("{}/api/studies/demo/join", server.url)).json(&json!({})).send();
+    let joined: attune_http::participant::Joined = joined.await.unwrap().json().await.unwrap();
+    let token = joined.token;
     let mut sockets = Vec::new();
     for _ in 0..3 {
         let (ws, ready) = connect(&server.url, &token).await;
