@@ -27,7 +27,7 @@
 # `key` volume at the first start; keep a copy apart from the database's backups:
 #   docker compose exec attune cat /var/lib/attune/attune.key
 # A researcher token (as attune_server, which may add tokens and audit lines):
-#   docker compose exec attune attune researcher-token --create --label "lab"
+#   docker compose exec attune attune researcher-token --create-db --label "lab"
 
 services:
   db:

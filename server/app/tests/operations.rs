@@ -70,12 +70,19 @@ fn a_researcher_token_for_a_database_that_does_not_exist_is_refused_unless_creat
     let out = attune().args(["researcher-token", "--db", &missing]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("does not exist") && stderr.contains("--create"), "{stderr}");
+    assert!(stderr.contains("does not exist") && stderr.contains("--create-db"), "{stderr}");
     assert!(out.stdout.is_empty(), "no token printed");
     assert!(!scratch.path().join("typo.db").exists());
-    let out = attune().args(["researcher-token", "--db", &missing, "--create"]).output().unwrap();
+    let out = attune().args(["researcher-token", "--db", &missing, "--create-db"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_eq!(String::from_utf8_lossy(&out.stdout).trim().len(), 64, "one token, printed once");
+    // the old spelling, which read as the `create` subcommand, still works and says so
+    let other = format!("sqlite://{}", scratch.path().join("other.db").display());
+    let out = attune().args(["researcher-token", "--db", &other, "--create"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim().len(), 64);
+    let note = String::from_utf8_lossy(&out.stderr);
+    assert!(note.contains("`--create` is now `--create-db`"), "{note}");
 }
 
 #[test]

@@ -65,7 +65,24 @@ pub struct CreateArgs {
     /// Create the SQLite database if it does not exist (without it, a mistyped path is an error
     /// rather than a new, empty database the server never reads).
     #[arg(long)]
-    pub create: bool,
+    pub create_db: bool,
+    /// The old spelling of `--create-db`, which read as the `create` subcommand: still taken,
+    /// with a note.
+    #[arg(long = "create", hide = true)]
+    pub create_old_spelling: bool,
+}
+
+impl CreateArgs {
+    /// Whether to create the database, saying so once when the old spelling asked for it.
+    fn create_db(&self) -> bool {
+        if self.create_old_spelling {
+            eprintln!(
+                "note: `--create` is now `--create-db` (it creates the SQLite database; `researcher-token create` makes \
+                 a token)"
+            );
+        }
+        self.create_db || self.create_old_spelling
+    }
 }
 
 /// Options of `revoke`.
@@ -120,7 +137,7 @@ pub(crate) async fn open(url: &str, create: bool) -> anyhow::Result<Store> {
         && !create
         && !file.exists()
     {
-        anyhow::bail!("{} does not exist (start `attune serve --db {db}` first, or add --create)", file.display());
+        anyhow::bail!("{} does not exist (start `attune serve --db {db}` first, or add --create-db)", file.display());
     }
     Store::open(url).await.with_context(|| format!("opening {db}"))
 }
@@ -143,7 +160,7 @@ async fn create(args: CreateArgs) -> anyhow::Result<()> {
             "--external-ids is for an analyst's token: an owner's always shows external ids, a viewer's never does"
         );
     }
-    let store = open(&args.db.db, args.create).await?;
+    let store = open(&args.db.db, args.create_db()).await?;
     if let Some(slug) = &args.study {
         let known = store.study_slugs().await?;
         if !known.contains(slug) {

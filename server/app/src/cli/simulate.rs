@@ -56,8 +56,8 @@ pub struct SimulateArgs {
     /// How the Likert ratings and rankings are made: `random` (uniform, the default), or `fit`:
     /// each inspected model is rated by how well it orders states as the participant's own
     /// ground truth does (needs `--researcher-token`, to look up which model is shown where).
-    #[arg(long, default_value = "random", value_parser = ["random", "fit"])]
-    pub ratings: String,
+    #[arg(long, value_enum, default_value_t = RatingsBy::Random)]
+    pub ratings: RatingsBy,
     /// A researcher token (for `--ratings fit`).
     #[arg(long, env = "ATTUNE_RESEARCHER_TOKEN")]
     pub researcher_token: Option<String>,
@@ -72,8 +72,8 @@ pub struct SimulateArgs {
     /// which the feature does not matter, "on at all", a distance past which nothing changes),
     /// seeded per participant; ratings (`--ratings fit`) then judge models by the participant's
     /// own preference.
-    #[arg(long, default_value = "general", value_parser = ["general", "personal"])]
-    pub preferences: String,
+    #[arg(long, value_enum, default_value_t = PreferencesBy::General)]
+    pub preferences: PreferencesBy,
     /// Walk pilot sessions, opened with `--researcher-token` (an owner's): marked `pilot`, they
     /// take no condition number or place and stay out of the analysis and the exports, so a
     /// researcher can try a study without touching its data.
@@ -340,6 +340,24 @@ async fn join_as_the_page_does(client: &reqwest::Client, url: &str, join: &Value
         return serde_json::from_slice(&bytes).with_context(|| format!("{url}: an answer not as documented"));
     }
     bail!("{url}: still refused for the study's join rate after five waits")
+}
+
+/// How a simulated participant rates and ranks the models they inspect (`--ratings`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RatingsBy {
+    /// Uniformly at random.
+    Random,
+    /// By how well each model orders states as the participant's own ground truth does.
+    Fit,
+}
+
+/// Whose preference a simulated participant answers by (`--preferences`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PreferencesBy {
+    /// The ground truth of Appendix C, the same for everyone.
+    General,
+    /// Per round, half hold the general preference, the others one of Appendix D's variants.
+    Personal,
 }
 
 fn parse_share(s: &str) -> Result<f64, String> {
@@ -805,10 +823,12 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         None => None,
     };
     let human = SimulatedHuman { rationality: args.rationality, epsilon: SimulatedHuman::EPSILON };
-    let ratings = match (args.ratings.as_str(), &args.researcher_token) {
-        ("fit", Some(token)) => Ratings::Fit { token: token.clone() },
-        ("fit", None) => bail!("--ratings fit needs --researcher-token (to look up which model is shown where)"),
-        _ => Ratings::Random,
+    let ratings = match (args.ratings, &args.researcher_token) {
+        (RatingsBy::Fit, Some(token)) => Ratings::Fit { token: token.clone() },
+        (RatingsBy::Fit, None) => {
+            bail!("--ratings fit needs --researcher-token (to look up which model is shown where)")
+        }
+        (RatingsBy::Random, _) => Ratings::Random,
     };
     let pilot_token = match (args.pilot, &args.researcher_token) {
         (true, Some(token)) => Some(token.clone()),
@@ -827,7 +847,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
         think_ms: args.think_ms,
         ratings,
         pilot_token,
-        personal: args.preferences == "personal",
+        personal: args.preferences == PreferencesBy::Personal,
     });
     let limit = Arc::new(tokio::sync::Semaphore::new(args.concurrency.unwrap_or(args.participants) as usize));
     let bar = super::progress_bar(args.participants, &format!("simulating {} participants", args.study));

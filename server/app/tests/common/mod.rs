@@ -106,7 +106,7 @@ pub fn serve_with(db: &str, studies: &Path, envs: &[(&str, &str)], args: &[&str]
 
 /// A researcher token for the database at `db`.
 pub fn researcher_token(db: &str) -> String {
-    let out = attune().args(["researcher-token", "--db", db, "--label", "test", "--create"]).output().unwrap();
+    let out = attune().args(["researcher-token", "--db", db, "--label", "test", "--create-db"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8(out.stdout).unwrap().trim().to_string()
 }
