@@ -303,6 +303,11 @@ async fn call<T: serde::de::DeserializeOwned>(
         req = req.json(&b);
     }
     let res = req.send().await.with_context(|| format!("requesting {url}"))?;
+    answer_of(res, &url).await
+}
+
+/// A response's JSON as `T`, or its refusal in one line (status and the server's message).
+async fn answer_of<T: serde::de::DeserializeOwned>(res: reqwest::Response, url: &str) -> anyhow::Result<T> {
     let status = res.status();
     let bytes = res.bytes().await.with_context(|| format!("{url}: reading the answer"))?;
     if !status.is_success() {
@@ -330,14 +335,7 @@ async fn join_as_the_page_does(client: &reqwest::Client, url: &str, join: &Value
             tokio::time::sleep(std::time::Duration::from_secs(wait)).await;
             continue;
         }
-        let status = res.status();
-        let bytes = res.bytes().await.with_context(|| format!("{url}: reading the answer"))?;
-        if !status.is_success() {
-            let message = serde_json::from_slice::<Value>(&bytes).ok();
-            let message = message.as_ref().and_then(|v| v["message"].as_str()).unwrap_or("no message");
-            bail!("{url}: {status}: {message}");
-        }
-        return serde_json::from_slice(&bytes).with_context(|| format!("{url}: an answer not as documented"));
+        return answer_of(res, url).await;
     }
     bail!("{url}: still refused for the study's join rate after five waits")
 }
