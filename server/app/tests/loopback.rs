@@ -384,7 +384,7 @@ async fn three_servers_on_one_postgresql_share_the_work_and_train_each_job_once(
     let pg = TestPostgres::get();
     let db = pg.fresh_database("three").await;
     // Each job's story in the servers' logs, for a failure to tell.
-    let serve = |db: &str| common::serve(db, &[("RUST_LOG", "info,attune_http::trainer=debug")]);
+    let serve = |db: &str| common::serve(db, &[("RUST_LOG", "info,attune_service::trainer=debug")]);
     let a = serve(&db);
     let b = serve(&db);
     let mut c = serve(&db);

@@ -46,7 +46,7 @@ async fn view(ws: &mut Ws, mut v: Value) -> Result<(FrameMeta, Vec<u8>), String>
 }
 
 /// The limits of a `ready` message.
-fn limits_of(ready: &Option<ServerMessage>) -> attune_http::stream::FrameLimits {
+fn limits_of(ready: &Option<ServerMessage>) -> attune_service::rendering::FrameLimits {
     match ready {
         Some(ServerMessage::Ready { limits, .. }) => *limits,
         other => panic!("ready, not {other:?}"),
@@ -100,7 +100,7 @@ async fn the_stream_answers_each_camera_change_with_a_new_frame() {
     )
     .await
     .unwrap();
-    assert_eq!(meta.format, attune_http::stream::ImageFormat::Png);
+    assert_eq!(meta.format, attune_service::rendering::ImageFormat::Png);
     assert_eq!(meta.camera.yaw, 60.0, "the camera is kept between views");
     let png = Image::read_png(&other).unwrap();
     assert_eq!((png.width, png.height), (320, 180));

@@ -66,7 +66,7 @@ impl Researcher {
     pub fn external_id(
         &self,
         study: &crate::StudyRuntime,
-        kind: crate::pseudonym::IdKind,
+        kind: attune_service::pseudonym::IdKind,
         id: Option<&str>,
     ) -> Option<String> {
         let id = id?;

@@ -101,6 +101,23 @@ impl From<attune_store::StoreError> for AppError {
     }
 }
 
+impl From<attune_service::ServiceError> for AppError {
+    fn from(e: attune_service::ServiceError) -> Self {
+        use attune_service::ServiceError;
+        match e {
+            ServiceError::Store(e) => e.into(),
+            ServiceError::NotReady(m) => AppError::Conflict(m),
+            ServiceError::Unreadable(m) | ServiceError::Failed(m) => AppError::Internal(m),
+        }
+    }
+}
+
+impl From<attune_service::joins::RateReached> for AppError {
+    fn from(e: attune_service::joins::RateReached) -> Self {
+        AppError::TooManyRequests { message: e.to_string(), retry_after_s: e.retry_after_s }
+    }
+}
+
 impl AppError {
     /// What the client is told: the problem, or for internal failures a generic line (the
     /// details are logged here). For messages that do not go through a response (the render

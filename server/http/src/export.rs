@@ -6,11 +6,11 @@
 //! same list the rows are written by and cannot drift from it.
 
 use crate::auth::Researcher;
-use crate::console::Seen;
 use crate::error::AppError;
 use crate::{AppState, StudyRuntime};
 pub use attune_report::Format;
 use attune_report::{BundleWriter, RowEncoder};
+use attune_service::console::Seen;
 use attune_store::{Role, Store};
 use attune_study::protocol::QuerySlot;
 use attune_study::step_key::StepKey;
@@ -410,6 +410,12 @@ impl From<AppError> for Stopped {
     }
 }
 
+impl From<attune_service::ServiceError> for Stopped {
+    fn from(e: attune_service::ServiceError) -> Stopped {
+        Stopped::Failed(e.to_string())
+    }
+}
+
 impl From<attune_report::BundleError> for Stopped {
     fn from(e: attune_report::BundleError) -> Stopped {
         Stopped::Failed(e.to_string())
@@ -611,7 +617,7 @@ async fn participant_rows(
     let q = &seen.digest.quality;
     let number = json!(p.number);
     let external = reader
-        .external_id(study, crate::pseudonym::IdKind::Participant, p.external_id.as_deref())
+        .external_id(study, attune_service::pseudonym::IdKind::Participant, p.external_id.as_deref())
         .map(Value::String)
         .unwrap_or(Value::Null);
     Ok(match name {
@@ -630,7 +636,7 @@ async fn participant_rows(
             if q.reasons.is_empty() { Value::Null } else { json!(q.reasons.join("; ")) },
             p.recruiter_study.clone().map(Value::String).unwrap_or(Value::Null),
             reader
-                .external_id(study, crate::pseudonym::IdKind::Submission, p.recruiter_session.as_deref())
+                .external_id(study, attune_service::pseudonym::IdKind::Submission, p.recruiter_session.as_deref())
                 .map(Value::String)
                 .unwrap_or(Value::Null),
             json!(p.pilot),
@@ -638,7 +644,7 @@ async fn participant_rows(
             p.ending.as_ref().map(|e| json!(e.at_ms)).unwrap_or(Value::Null),
             p.earlier_completed.map(|n| json!(n)).unwrap_or(Value::Null),
         ]],
-        "quality" => q.rounds.iter().map(|r| crate::quality::round_row(p.number, r)).collect(),
+        "quality" => q.rounds.iter().map(|r| attune_service::quality::round_row(p.number, r)).collect(),
         "choices" => store
             .choices(p.id)
             .await?
@@ -665,7 +671,7 @@ async fn participant_rows(
                 let round = study.protocol.rounds.iter().find(|r| r.id == a.round);
                 let slot = round.and_then(|r| r.slot(a.query_index as usize));
                 let shared = |j: usize| round.and_then(|r| r.selection).is_none_or(|sel| j < sel.warmup);
-                let reward = crate::reward_round::reward_round(&study.protocol, &a.round).is_some();
+                let reward = attune_service::reward_round::reward_round(&study.protocol, &a.round).is_some();
                 let (pair, repeat) = match slot {
                     Some(QuerySlot::New(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(false)),
                     Some(QuerySlot::Repeat(j)) => (if shared(j) { json!(j) } else { Value::Null }, json!(true)),
@@ -718,7 +724,7 @@ async fn participant_rows(
         "rewards" | "behaviours" => {
             let mut rows = Vec::new();
             for (round, json) in store.rewards(p.id).await? {
-                let Some(k) = crate::reward_round::reward_round(&study.protocol, &round) else { continue };
+                let Some(k) = attune_service::reward_round::reward_round(&study.protocol, &round) else { continue };
                 let learned: attune_learn::reward_round::RoundRewards = serde_json::from_str(&json)
                     .map_err(|e| AppError::Internal(format!("participant {}: stored rewards: {e}", p.number)))?;
                 if name == "rewards" {

@@ -20,27 +20,19 @@
 
 #![deny(missing_docs)]
 
-pub mod active;
 pub mod admission;
 pub mod auth;
-pub mod console;
 pub mod error;
 pub mod export;
 pub mod extract;
-pub mod frame_cache;
 mod json_integer;
 pub mod limits;
 pub mod openapi;
 pub mod participant;
 pub mod plots;
-pub mod pseudonym;
-pub mod quality;
 pub mod researcher;
-pub mod reward_round;
 pub mod stream;
-pub mod trainer;
 pub mod walk;
-pub mod warm_start;
 pub mod web;
 
 #[cfg(test)]
@@ -54,154 +46,24 @@ mod tests_reward;
 #[cfg(test)]
 mod tests_warm_start;
 
-use attune_learn::{InputSpace, StateScaling};
-use attune_sim::{SampledState, State, StateSet};
-use attune_store::{Participant, ParticipantId, Store};
+pub use attune_service::{Session, StartError, StudyRuntime, StudyService, new_token};
+
+use attune_store::ParticipantId;
 use attune_study::counterbalance::Condition;
-use attune_study::flow::{Progress, RewardProgress, RoundProgress};
-use attune_study::protocol::{Protocol, QuerySlot, StudySlug};
-use attune_study::step_key::StepKey;
 use axum::Router;
 use axum::http::HeaderMap;
 use error::AppError;
-use pseudonym::PseudonymKey;
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::sync::Arc;
-use tokio::sync::Notify;
 
-/// A loaded study: its protocol, row id, the state pairs of each round and the input space its
-/// models are trained in.
-pub struct StudyRuntime {
-    /// The protocol.
-    pub protocol: Protocol,
-    /// Row id in the store.
-    pub id: i64,
-    /// Per round, the query pairs (the same for every participant).
-    pub pairs: Vec<Vec<(SampledState, SampledState)>>,
-    /// Per round, the scaling and normalisation models use: over a reference state set of the
-    /// round's environment, seeded by the protocol.
-    pub inputs: Vec<InputSpace>,
-    /// Per round, the reference state set itself: its poses are where learned features are
-    /// shown as point clouds.
-    pub references: Vec<StateSet>,
-    /// Per reward round, its pairs and inspection contexts' trajectories.
-    pub rewards: Vec<reward_round::RewardRuntime>,
-    /// The key of the study's pseudonyms of external ids (for analysts' views and exports).
-    pub pseudonyms: PseudonymKey,
-    /// What the console's views computed, kept until the rows they came from change.
-    pub console: console::ConsoleCache,
-    /// The study's joins this minute, over every address (its protocol's `joins_per_minute`).
-    pub joins: admission::JoinRate,
-}
-
-/// Why a study (or the server's state) could not be prepared at start-up.
-#[derive(Debug, thiserror::Error)]
-pub enum StartError {
-    /// The store failed, or holds the study with another protocol.
-    #[error("{0}")]
-    Store(#[from] attune_store::StoreError),
-    /// A round's query pairs or reference states could not be sampled.
-    #[error("study `{study}`: {source}")]
-    Sampling {
-        /// The study's slug.
-        study: String,
-        /// What failed.
-        source: attune_sim::SamplingError,
-    },
-}
-
-impl StudyRuntime {
-    /// The two states asked at `position` of round `round`, for a participant with these
-    /// active-selection `choices`: the query's pair, sides swapped for a repeat; `None` past the
-    /// round's end or for a query not chosen yet.
-    pub fn pair_at(
-        &self,
-        round: usize,
-        position: usize,
-        choices: &[attune_store::QueryChoice],
-    ) -> Option<(SampledState, SampledState)> {
-        match self.protocol.rounds.get(round)?.slot(position)? {
-            QuerySlot::New(j) => active::new_query_pair(self, round, j, choices),
-            QuerySlot::Repeat(j) => active::new_query_pair(self, round, j, choices).map(|(a, b)| (b, a)),
-        }
-    }
-
-    /// Round `k`'s reference state set: where its models are shown, and what their inputs are
-    /// scaled over (seeded by the protocol, so that a bundle's protocol gives it back).
-    pub fn reference_set(protocol: &Protocol, k: usize) -> Result<StateSet, attune_sim::SamplingError> {
-        let r = &protocol.rounds[k];
-        StateSet::sample(r.environment, r.reference_states, protocol.seed ^ 0xfeed, 2, |_| {})
-    }
-
-    /// The scaling and normalisation of models over a reference set.
-    pub fn inputs_over(set: &StateSet) -> InputSpace {
-        let states: Vec<State> = set.states.iter().map(|s| s.state).collect();
-        InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization }
-    }
-
-    /// Registers the protocol in the store and prepares its pairs and reference sets (each
-    /// sampled once however many rounds share it).
-    pub async fn load(store: &Store, protocol: Protocol) -> Result<StudyRuntime, StartError> {
-        let id = store.ensure_study(protocol.slug.as_str(), &protocol.title, protocol.seed, &protocol.source).await?;
-        let mut pairs: Vec<Vec<(SampledState, SampledState)>> = Vec::new();
-        let mut inputs = Vec::new();
-        let mut references: Vec<StateSet> = Vec::new();
-        let sampling = |source| StartError::Sampling { study: protocol.slug.to_string(), source };
-        for (k, r) in protocol.rounds.iter().enumerate() {
-            let shared =
-                protocol.rounds[..k].iter().position(|e| r.pairs.shared.is_some() && e.pairs.shared == r.pairs.shared);
-            pairs.push(match shared {
-                Some(e) => pairs[e].clone(),
-                None => protocol.query_pairs(k).map_err(sampling)?,
-            });
-            let same = protocol.rounds[..k]
-                .iter()
-                .position(|e| (e.environment, e.reference_states) == (r.environment, r.reference_states));
-            let set = match same {
-                Some(e) => references[e].clone(),
-                None => StudyRuntime::reference_set(&protocol, k).map_err(sampling)?,
-            };
-            inputs.push(StudyRuntime::inputs_over(&set));
-            references.push(set);
-        }
-        let rewards = (0..protocol.reward_rounds.len())
-            .map(|k| reward_round::RewardRuntime::build(&protocol, k, &references))
-            .collect();
-        let pseudonyms = match store.lab_pseudonym_key(id) {
-            Some(key) => PseudonymKey::lab(&key),
-            None => PseudonymKey::new(&store.pseudonym_key(id, &new_token()).await?),
-        };
-        Ok(StudyRuntime {
-            protocol,
-            id,
-            pairs,
-            inputs,
-            references,
-            rewards,
-            pseudonyms,
-            console: Default::default(),
-            joins: Default::default(),
-        })
-    }
-}
-
-/// Everything a handler needs.
+/// Everything a handler needs: the study's services ([`StudyService`], reached through
+/// `Deref`, so that `app.store` and `app.studies` read as they did when they were fields here)
+/// and what only the HTTP server keeps: sessions, limits and per-address counters.
 #[derive(Clone)]
 pub struct AppState {
-    /// The database.
-    pub store: Store,
-    /// Loaded studies by slug.
-    pub studies: Arc<HashMap<StudySlug, Arc<StudyRuntime>>>,
-    /// Wakes the trainer when jobs are queued.
-    pub jobs_queued: Arc<Notify>,
-    /// Signalled whenever a model is stored (break screens and tests wait on it).
-    pub jobs_done: Arc<Notify>,
-    /// The participant (row id) of each job that ended (a model stored, or failed for good):
-    /// their event streams wake, no one else's.
-    pub jobs_ended: tokio::sync::broadcast::Sender<ParticipantId>,
-    /// The render thread, or why there is none.
-    pub rendering: stream::Rendering,
+    /// The store, the loaded studies, the trainer's signals, the render queue.
+    pub service: StudyService,
     /// Sessions by token hash, each with when it was read. A participant's study and condition
     /// never change, but a resumed join replaces their token: this process forgets the old one at
     /// once, and another process sharing the database within [`SESSION_TTL`]. `finished_ms` can
@@ -218,17 +80,17 @@ pub struct AppState {
     pub wrong_codes: Arc<admission::WrongResumeCodes>,
     /// Open streams per token.
     pub streams: Arc<limits::StreamSlots>,
-    /// Next queries of active rounds being chosen in the background.
-    pub choosing: active::Choosing,
-    /// Frames already drawn, for every viewer ([`frame_cache`]).
-    pub frames: Arc<frame_cache::FrameCache>,
     /// When this process began serving: the console's rates are counts over time since.
     pub started: std::time::Instant,
 }
 
-/// The frame cache's bound unless `serve --frame-cache-mb` says: 256 MB, about 5,000 live frames
-/// of 50 KB.
-pub const FRAME_CACHE_BYTES: u64 = 256 << 20;
+impl std::ops::Deref for AppState {
+    type Target = StudyService;
+
+    fn deref(&self) -> &StudyService {
+        &self.service
+    }
+}
 
 /// How long a session read from the store is trusted before it is read again.
 pub const SESSION_TTL: std::time::Duration = std::time::Duration::from_secs(10);
@@ -238,45 +100,43 @@ const SESSION_CACHE: usize = 50_000;
 
 impl AppState {
     /// Opens the store, loads every protocol and prepares the state (the trainer is started
-    /// separately with [`trainer::spawn`]).
-    pub async fn new(store: Store, protocols: Vec<Protocol>) -> Result<AppState, StartError> {
-        let mut studies = HashMap::new();
-        for p in protocols {
-            studies.insert(p.slug.clone(), Arc::new(StudyRuntime::load(&store, p).await?));
-        }
-        store.reclaim_abandoned_jobs().await?;
-        Ok(AppState {
-            store,
-            studies: Arc::new(studies),
-            jobs_queued: Arc::new(Notify::new()),
-            jobs_done: Arc::new(Notify::new()),
-            jobs_ended: tokio::sync::broadcast::Sender::new(1024),
-            rendering: stream::Rendering::Unavailable("rendering was not started on this server".into()),
+    /// separately with [`attune_service::trainer::spawn`]).
+    pub async fn new(
+        store: attune_store::Store,
+        protocols: Vec<attune_study::protocol::Protocol>,
+    ) -> Result<AppState, StartError> {
+        Ok(AppState::serving(StudyService::new(store, protocols).await?))
+    }
+
+    /// The HTTP server's state over these services, with the default limits.
+    pub fn serving(service: StudyService) -> AppState {
+        let limits = limits::Limits::default();
+        AppState {
+            service: StudyService { draw_ahead: limits.draw_ahead, ..service },
             sessions: Arc::new(std::sync::Mutex::new(HashMap::new())),
             stopping: Arc::new(tokio::sync::watch::Sender::new(false)),
-            limits: Arc::new(limits::Limits::default()),
+            limits: Arc::new(limits),
             joins: Arc::new(limits::JoinCounter::default()),
             wrong_codes: Arc::new(admission::WrongResumeCodes::default()),
             streams: Arc::new(limits::StreamSlots::default()),
-            choosing: active::Choosing::new(std::thread::available_parallelism().map_or(1, |n| n.get())),
-            frames: Arc::new(frame_cache::FrameCache::new(FRAME_CACHE_BYTES)),
             started: std::time::Instant::now(),
-        })
+        }
     }
 
     /// The same state, with a frame cache of at most `bytes`.
     pub fn with_frame_cache(self, bytes: u64) -> AppState {
-        AppState { frames: Arc::new(frame_cache::FrameCache::new(bytes)), ..self }
+        AppState { service: self.service.clone().with_frame_cache(bytes), ..self }
     }
 
-    /// The same state, with these limits.
+    /// The same state, with these limits (the render queue's frames ahead among them).
     pub fn with_limits(self, limits: limits::Limits) -> AppState {
-        AppState { limits: Arc::new(limits), ..self }
+        let service = StudyService { draw_ahead: limits.draw_ahead, ..self.service.clone() };
+        AppState { service, limits: Arc::new(limits), ..self }
     }
 
     /// The same state, drawing with `rendering`.
-    pub fn with_rendering(self, rendering: stream::Rendering) -> AppState {
-        AppState { rendering, ..self }
+    pub fn with_rendering(self, rendering: attune_service::rendering::Rendering) -> AppState {
+        AppState { service: self.service.clone().with_rendering(rendering), ..self }
     }
 }
 
@@ -541,13 +401,6 @@ pub fn hash_token(token: &str) -> String {
     Sha256::digest(token.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// A fresh random token (32 bytes from the OS-seeded generator, hex).
-pub fn new_token() -> String {
-    use rand::RngExt;
-    let mut rng = rand::rng();
-    (0..32).map(|_| format!("{:02x}", rng.random::<u8>())).collect()
-}
-
 /// The bearer token of a request.
 pub fn bearer(headers: &HeaderMap) -> Result<String, AppError> {
     let value = headers
@@ -558,17 +411,6 @@ pub fn bearer(headers: &HeaderMap) -> Result<String, AppError> {
         .map(|t| t.trim().to_string())
         .filter(|t| !t.is_empty())
         .ok_or_else(|| AppError::Unauthorized("the Authorization header must be `Bearer <session token>`".into()))
-}
-
-/// A participant's session: who they are, in which study, with which condition.
-#[derive(Clone)]
-pub struct Session {
-    /// The stored participant.
-    pub participant: Participant,
-    /// Their study.
-    pub study: Arc<StudyRuntime>,
-    /// Their condition.
-    pub condition: Condition,
 }
 
 impl AppState {
@@ -592,9 +434,7 @@ impl AppState {
             .await?
             .ok_or_else(|| AppError::Unauthorized("unknown session token".into()))?;
         let study = self
-            .studies
-            .values()
-            .find(|s| s.id == participant.study)
+            .study_of(participant.study)
             .cloned()
             .ok_or_else(|| AppError::NotFound("the participant's study is not loaded on this server".into()))?;
         let condition = Condition::assign(&study.protocol, participant.condition_number as u32);
@@ -629,77 +469,5 @@ impl AppState {
         if let Ok(mut cache) = self.sessions.lock() {
             cache.retain(|_, (s, _)| s.participant.id != participant);
         }
-    }
-
-    /// What the participant has completed, from the store.
-    pub async fn progress(&self, s: &Session) -> Result<Progress, AppError> {
-        let protocol = &s.study.protocol;
-        let steps = self.store.completed_steps(s.participant.id).await?;
-        let answers = self.store.answer_counts(s.participant.id).await?;
-        let jobs = self.store.jobs(s.participant.id).await?;
-        let mut p = Progress::new(protocol);
-        for (key, payload) in &steps {
-            match key {
-                StepKey::Comprehension { .. } => {
-                    p.quiz_tries += 1;
-                    p.quiz_passed |= !payload.failed_check();
-                }
-                StepKey::AttentionCheck { .. } => p.failed_checks += usize::from(payload.failed_check()),
-                _ => {}
-            }
-        }
-        let keys: Vec<StepKey> = steps.into_iter().map(|(k, _)| k).collect();
-        p.consent = keys.contains(&StepKey::Consent);
-        p.instruction_pages = keys.iter().filter(|k| matches!(k, StepKey::Instructions { .. })).count();
-        for (i, r) in protocol.rounds.iter().enumerate() {
-            let of_round = || keys.iter().filter(|k| k.round() == Some(&r.id));
-            let count = |f: fn(&StepKey) -> bool| of_round().filter(|k| f(k)).count();
-            let of_round: Vec<&attune_store::TrainingJob> = jobs.iter().filter(|j| j.round == r.id).collect();
-            let ended = |j: &&&attune_store::TrainingJob| {
-                matches!(j.status, attune_store::JobStatus::Done | attune_store::JobStatus::Failed)
-            };
-            let warm = r.starts_warm(s.participant.earlier_completed);
-            let full = r;
-            let r = full.as_done(warm);
-            let skipped = of_round
-                .iter()
-                .filter(|j| j.status == attune_store::JobStatus::Failed)
-                .map(|j| attune_study::protocol::ModelVariant::Trained(j.n_answers as usize))
-                .chain(
-                    full.models_after
-                        .iter()
-                        .filter(|n| !r.models_after.contains(n))
-                        .map(|&n| attune_study::protocol::ModelVariant::Trained(n)),
-                )
-                .collect();
-            p.rounds[i] = RoundProgress {
-                warm,
-                preference: count(|k| matches!(k, StepKey::Preference { .. })) > 0,
-                answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
-                checks: count(|k| matches!(k, StepKey::AttentionCheck { .. })),
-                questionnaires: count(|k| matches!(k, StepKey::Questionnaire { .. })),
-                models_ready: of_round.iter().filter(ended).count() >= r.models_after.len(),
-                skipped,
-                likert: count(|k| matches!(k, StepKey::Likert { .. })),
-                ranking: count(|k| matches!(k, StepKey::Ranking { .. })) > 0,
-            };
-        }
-        for (i, r) in protocol.reward_rounds.iter().enumerate() {
-            let ended: Vec<&attune_store::TrainingJob> = jobs
-                .iter()
-                .filter(|j| j.round == r.id)
-                .filter(|j| matches!(j.status, attune_store::JobStatus::Done | attune_store::JobStatus::Failed))
-                .collect();
-            p.rewards[i] = RewardProgress {
-                answered: answers.iter().find(|(round, _)| *round == r.id).map(|(_, n)| *n as usize).unwrap_or(0),
-                ready: !ended.is_empty(),
-                failed: !ended.is_empty() && ended.iter().all(|j| j.status == attune_store::JobStatus::Failed),
-                compared: keys
-                    .iter()
-                    .filter(|k| matches!(k, StepKey::Behaviour { round, .. } if *round == r.id))
-                    .count(),
-            };
-        }
-        Ok(p)
     }
 }

@@ -903,7 +903,7 @@ pub enum StepScreen {
         /// How many contexts the round compares in.
         contexts: usize,
         /// The context's value of each element.
-        context_values: Vec<crate::reward_round::ContextValue>,
+        context_values: Vec<attune_service::reward_round::ContextValue>,
         /// Frames of each behaviour's animation.
         frames: usize,
         /// Frames a second to play them at.
@@ -1266,7 +1266,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
         Step::Behaviour { round, context } => {
             let r = &protocol.reward_rounds[round];
             let labels: Vec<String> = (1..=2).map(|i| format!("Behaviour {i}")).collect();
-            let rewards = crate::reward_round::rewards_of(app, s.participant.id, round, &s.study).await?;
+            let rewards = attune_service::reward_round::rewards_of(app, s.participant.id, round, &s.study).await?;
             let first = s.condition.shown_first(round, context);
             let waypoints = [first, first.other()]
                 .into_iter()
@@ -1285,7 +1285,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
                 round: RewardRoundInfo::of(protocol, round),
                 context,
                 contexts: r.contexts.len(),
-                context_values: crate::reward_round::named(r, r.contexts[context]),
+                context_values: attune_service::reward_round::named(r, r.contexts[context]),
                 frames: attune_study::protocol::BEHAVIOUR_FRAMES,
                 frames_per_second: attune_study::protocol::BEHAVIOUR_FPS,
                 items: labels.iter().map(|l| BEHAVIOUR_ITEM.replace("{}", l)).collect(),
@@ -1488,7 +1488,7 @@ async fn query(
         _ => None,
     };
     let choices = match (r.selection, new) {
-        (Some(_), Some(j)) => crate::active::ensure_chosen(&app, &s, round, j).await?,
+        (Some(_), Some(j)) => attune_service::active::ensure_chosen(&app, &s, round, j).await?,
         (Some(_), None) => app.store.choices(s.participant.id).await?,
         (None, _) => Vec::new(),
     };
@@ -1497,7 +1497,7 @@ async fn query(
         .pair_at(round, index, &choices)
         .ok_or_else(|| AppError::Internal(format!("round `{}` has no query {index}", r.id)))?;
     if let Some(j) = new {
-        crate::active::choose_in_background(&app, &s, round, j + 1);
+        attune_service::active::choose_in_background(&app, &s, round, j + 1);
     }
     Ok(Json(QueryView {
         round: r.id.clone(),
@@ -1526,7 +1526,7 @@ pub struct RewardQueryView {
     /// The environment.
     pub environment: Environment,
     /// The context both states are in, each element's value.
-    pub context_values: Vec<crate::reward_round::ContextValue>,
+    pub context_values: Vec<attune_service::reward_round::ContextValue>,
     /// State 1 and state 2, each in `attune_sim::STATE_LAYOUT` order.
     pub states: Vec<Vec<f32>>,
     /// When the query was first served (ms since the epoch).
@@ -1561,7 +1561,7 @@ async fn reward_query(
         total: r.queries,
         prompt: r.prompt.clone(),
         environment: r.environment,
-        context_values: crate::reward_round::named(r, [f64::from(c[0]), f64::from(c[1])]),
+        context_values: attune_service::reward_round::named(r, [f64::from(c[0]), f64::from(c[1])]),
         states: vec![s1.state.to_array().to_vec(), s2.state.to_array().to_vec()],
         served_ms: served,
     }))
@@ -1631,7 +1631,7 @@ async fn answer(
         ));
     }
     let protocol = &s.study.protocol;
-    if let Some(k) = crate::reward_round::reward_round(protocol, &a.round) {
+    if let Some(k) = attune_service::reward_round::reward_round(protocol, &a.round) {
         return answer_reward(&app, &s, k, a, events).await;
     }
     use attune_study::completion::{AnswerError, answer_turn, answered_round};

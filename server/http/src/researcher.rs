@@ -5,12 +5,12 @@
 
 use crate::AppState;
 use crate::auth::{Own, Read, Researcher, ResearcherStudy};
-use crate::console::Seen;
 use crate::error::AppError;
 use crate::export::{self, Format};
 use crate::extract::{Json, Path, Query};
 use crate::limits::ClientAddress;
 use crate::participant::{ConditionNames, RoundDescription};
+use attune_service::console::Seen;
 use attune_sim::SceneObject;
 use attune_store::JobStatus;
 use attune_store::{AnswerRecord, AuditAction, AuditEntry, ParticipantTally};
@@ -62,9 +62,9 @@ pub struct ServerLoad {
     /// Milliseconds since this process began serving, when these figures were read.
     pub uptime_ms: u64,
     /// The render thread.
-    pub render: crate::stream::RenderLoad,
+    pub render: attune_service::rendering::RenderLoad,
     /// The frames drawn once and sent to every viewer of them.
-    pub frame_cache: crate::frame_cache::FrameCacheStats,
+    pub frame_cache: attune_service::frame_cache::FrameCacheStats,
     /// Render streams open now, and the most this server holds.
     pub render_streams: usize,
     /// The most render streams this server holds.
@@ -204,7 +204,7 @@ pub struct Participants {
     pub screened_out: Vec<ScreeningCount>,
     /// The study's joins a minute on this server since it started: bursts beyond the
     /// protocol's `joins_per_minute` were refused (the join page retries by itself).
-    pub joins: crate::admission::JoinBursts,
+    pub joins: attune_service::joins::JoinBursts,
 }
 
 /// Participants who ended one way.
@@ -325,7 +325,11 @@ async fn participants(
             .collect();
         out.push(ParticipantOverview {
             number: p.number,
-            external_id: researcher.external_id(&s, crate::pseudonym::IdKind::Participant, p.external_id.as_deref()),
+            external_id: researcher.external_id(
+                &s,
+                attune_service::pseudonym::IdKind::Participant,
+                p.external_id.as_deref(),
+            ),
             condition: serde_json::from_str(&p.condition).ok(),
             joined_ms: p.joined_ms,
             finished_ms: p.finished_ms,
@@ -404,7 +408,8 @@ async fn answers(
     Path((_, number)): Path<(String, i64)>,
 ) -> Result<Json<ParticipantAnswers>, AppError> {
     let (p, answers) = participant_answers(&app, &s, number).await?;
-    let external_id = researcher.external_id(&s, crate::pseudonym::IdKind::Participant, p.external_id.as_deref());
+    let external_id =
+        researcher.external_id(&s, attune_service::pseudonym::IdKind::Participant, p.external_id.as_deref());
     Ok(Json(ParticipantAnswers { study: slug, participant: p.number, external_id, answers }))
 }
 
@@ -553,14 +558,14 @@ async fn models(
     security(("researcher" = [])),
     params(("slug" = String, Path, description = "The study's slug", example = "demo"),
            ("number" = i64, Path, description = "The participant's number", example = 0)),
-    responses((status = OK, description = "The participant's reward rounds", body = crate::reward_round::ParticipantRewards)))]
+    responses((status = OK, description = "The participant's reward rounds", body = attune_service::reward_round::ParticipantRewards)))]
 async fn rewards(
     State(app): State<AppState>,
     ResearcherStudy { slug, study: s, .. }: ResearcherStudy<Read>,
     Path((_, number)): Path<(String, i64)>,
-) -> Result<Json<crate::reward_round::ParticipantRewards>, AppError> {
+) -> Result<Json<attune_service::reward_round::ParticipantRewards>, AppError> {
     let p = numbered(&app, &s, number).await?;
-    Ok(Json(crate::reward_round::participant_rewards(&app, &s, slug, &p).await?))
+    Ok(Json(attune_service::reward_round::participant_rewards(&app, &s, slug, &p).await?))
 }
 
 /// The population priors of a study's warm-started rounds and how far each warm-started
@@ -642,7 +647,7 @@ async fn warm_start(
             let moved = match (loaded.get(&version).and_then(Option::as_ref), k) {
                 (Some(prior), Some(k)) => {
                     let states: Vec<attune_sim::State> = s.references[k].states.iter().map(|x| x.state).collect();
-                    Some(crate::warm_start::moved(&cf, prior, &states))
+                    Some(attune_service::warm_start::moved(&cf, prior, &states))
                 }
                 _ => None,
             };

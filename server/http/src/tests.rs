@@ -2,6 +2,9 @@
 //! participant walking the demo study the way the browser does.
 
 use super::*;
+use attune_service::{active, trainer};
+use attune_store::Store;
+use attune_study::protocol::Protocol;
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
 use axum::body::Body;
@@ -22,7 +25,7 @@ async fn state_training(name: &str, training: trainer::Training) -> (AppState, t
     let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
     let state = AppState::new(store, Protocol::load_dir(&studies).unwrap()).await.unwrap();
     // The trainer runs until the runtime ends with the test.
-    let _ = trainer::spawn(state.clone(), training);
+    let _ = trainer::spawn(state.service.clone(), training);
     (state, dir)
 }
 
@@ -1564,7 +1567,7 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     assert!(mine.iter().all(|c| c.query >= 10), "{mine:?}");
     assert!(mine.iter().any(|c| c.query == 11 && (c.fallback || c.strategy == "information")), "{mine:?}");
     // Freeze the background choices: the one for query 13 starts when 12 is served and waits.
-    let frozen = app.choosing.slots.clone().acquire_many_owned(app.choosing.parallel()).await;
+    let frozen = app.choosing.hold_every_slot().await;
     let (status, q) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
     assert_eq!((status, q["index"].as_u64()), (StatusCode::OK, Some(12)));
     let (status, ack) = call(

@@ -4,7 +4,10 @@
 use super::*;
 use crate::tests::{act, call, current, do_step, get_text};
 use crate::tests_outcomes::{join_as, owner, step};
+use attune_service::trainer;
+use attune_store::Store;
 use attune_study::outcome::Outcome;
+use attune_study::protocol::Protocol;
 use axum::http::StatusCode;
 use serde_json::{Value, json};
 
@@ -44,7 +47,7 @@ async fn checked_state() -> (AppState, tempfile::TempDir) {
     );
     let protocol = Protocol::parse("checked.toml", &format!("{text}{QUIZ}")).unwrap();
     let state = AppState::new(store, vec![protocol]).await.unwrap();
-    let _ = trainer::spawn(state.clone(), trainer::Training::with_workers(2));
+    let _ = trainer::spawn(state.service.clone(), trainer::Training::with_workers(2));
     (state, dir)
 }
 

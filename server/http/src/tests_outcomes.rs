@@ -3,7 +3,10 @@
 
 use super::*;
 use crate::tests::{call, do_step, get_text, walk_to_query};
+use attune_service::trainer;
+use attune_store::Store;
 use attune_study::outcome::Outcome;
+use attune_study::protocol::Protocol;
 use axum::http::StatusCode;
 use serde_json::{Value, json};
 
@@ -24,7 +27,7 @@ async fn variant_state(slug: &str, extra: &str, tail: &str) -> (AppState, tempfi
     let text = format!("{}\n{tail}\n", demo.replacen("slug = \"demo\"", &format!("slug = \"{slug}\"\n{extra}"), 1));
     let protocol = Protocol::parse(&format!("{slug}.toml"), &text).unwrap();
     let state = AppState::new(store, vec![protocol]).await.unwrap();
-    let _ = trainer::spawn(state.clone(), trainer::Training::with_workers(2));
+    let _ = trainer::spawn(state.service.clone(), trainer::Training::with_workers(2));
     (state, dir)
 }
 

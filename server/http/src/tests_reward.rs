@@ -5,6 +5,9 @@ use super::*;
 use crate::tests::{act, call, current};
 use crate::tests_outcomes::join_as;
 use attune_learn::reward_round::{RewardBasis, RoundRewards};
+use attune_service::trainer;
+use attune_store::Store;
+use attune_study::protocol::Protocol;
 use attune_study::step_payload::{BehaviourChoice, RewardVariant, StepPayload};
 use axum::http::StatusCode;
 use serde_json::{Value, json};
@@ -39,7 +42,7 @@ async fn reward_state_with(round: &str, training: trainer::Training) -> (AppStat
     let text = format!("{}{round}\n{}", &text[..at], &text[at..]);
     let protocol = Protocol::parse("reward.toml", &text).unwrap();
     let state = AppState::new(store, vec![protocol]).await.unwrap();
-    let _ = trainer::spawn(state.clone(), training);
+    let _ = trainer::spawn(state.service.clone(), training);
     (state, dir)
 }
 

@@ -5,6 +5,9 @@ use super::*;
 use crate::tests::{act, call, current};
 use crate::tests_outcomes::{join_as, owner};
 use attune_learn::CalibratedFeature;
+use attune_service::trainer;
+use attune_store::Store;
+use attune_study::protocol::Protocol;
 use axum::http::StatusCode;
 use serde_json::{Value, json};
 
@@ -23,7 +26,7 @@ async fn warm_state() -> (AppState, tempfile::TempDir) {
     );
     let protocol = Protocol::parse("warm.toml", &text).unwrap();
     let state = AppState::new(store, vec![protocol]).await.unwrap();
-    let _ = trainer::spawn(state.clone(), trainer::Training::with_workers(2));
+    let _ = trainer::spawn(state.service.clone(), trainer::Training::with_workers(2));
     (state, dir)
 }
 

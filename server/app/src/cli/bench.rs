@@ -174,7 +174,7 @@ fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--from {}: not the browser test's screens.json: {e}", a.from.display()))?;
     let frame = heaviest_frame(8000)?;
     let renderer = attune_render::Renderer::new()?;
-    let limits = attune_http::stream::FrameLimits::for_adapter(renderer.is_software(), renderer.max_side());
+    let limits = attune_service::rendering::FrameLimits::for_adapter(renderer.is_software(), renderer.max_side());
     println!(
         "{} ({}), {} shapes and {} points, {} frames each; target: under {} ms",
         renderer.adapter_info(),
@@ -182,7 +182,7 @@ fn screens(a: BenchScreensArgs) -> anyhow::Result<()> {
         frame.shapes.len(),
         frame.points.as_ref().map_or(0, |p| p.positions.len()),
         a.frames,
-        attune_http::stream::FRAME_BUDGET_MS
+        attune_service::rendering::FRAME_BUDGET_MS
     );
     println!(
         "| screen | viewport | density | view (CSS px) | largest frame | Mpx | render + readback (ms) | JPEG q80 (ms) | frame median (ms) | frame p95 (ms) |"

@@ -1,5 +1,5 @@
 //! `attune bench choice`: how long choosing one query takes in a study, per active strategy, as
-//! `attune-http` runs it (its [`attune_http::active::study_config`], one choice at a time, the
+//! `attune-http` runs it (its [`attune_service::active::study_config`], one choice at a time, the
 //! pool the size of an active round's candidate states), at every answer count of a 100-query
 //! round after the warm-up.
 
@@ -67,7 +67,7 @@ pub fn run(args: BenchChoiceArgs) -> anyhow::Result<()> {
     println!("| strategy | p50 ms | p95 ms | max ms |");
     println!("|---|---|---|---|");
     for &strategy in &args.strategies {
-        let config = attune_http::active::study_config(strategy, 2);
+        let config = attune_service::active::study_config(strategy, 2);
         let mut ms: Vec<f64> = threads.install(|| {
             // Query j is chosen from the answers before j - 1, with j - 1 pending, as the study does.
             (11..args.queries as usize)

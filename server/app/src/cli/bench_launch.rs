@@ -13,8 +13,8 @@
 use crate::cli::bench_stream::{bench_limits, frame, open, participant_at_query, q, server};
 use anyhow::{Context, bail};
 use attune_http::participant::{AnswerAck, CurrentStep, QueryView};
-use attune_http::stream::Rendering;
 use attune_http::walk::{Move, Steady, answer_body, next_move};
+use attune_service::rendering::Rendering;
 use clap::Args;
 use rand::{RngExt, SeedableRng};
 use serde_json::json;
@@ -38,7 +38,7 @@ pub struct BenchLaunchArgs {
     #[arg(long, default_value_t = 5.0)]
     pub arrival_seconds: f64,
     /// The server's frame cache (MB; 0: every view drawn afresh, as before the cache).
-    #[arg(long, default_value_t = attune_http::FRAME_CACHE_BYTES >> 20)]
+    #[arg(long, default_value_t = attune_service::FRAME_CACHE_BYTES >> 20)]
     pub frame_cache_mb: u64,
     /// The server's `--overload-backlog` (0: live views always drawn at the size asked).
     #[arg(long, default_value_t = attune_http::limits::Limits::default().overload_backlog as u64)]

@@ -15,8 +15,8 @@
 use crate::cli::bench_stream::{bench_limits, frame, open, q, server};
 use anyhow::{Context, bail};
 use attune_http::participant::{CurrentStep, Joined, QueryView, RewardQueryView, StepScreen};
-use attune_http::stream::Rendering;
 use attune_http::walk::{Move, Steady, answer_body, next_move, reward_answer_body};
+use attune_service::rendering::Rendering;
 use attune_sim::Answer;
 use clap::Args;
 use serde_json::json;
@@ -128,7 +128,8 @@ async fn once(
     ahead: bool,
 ) -> anyhow::Result<Loaded> {
     let (addr, dir, state) = server(studies, rendering, 512 * 1024 * 1024, limits).await?;
-    let _trainer = attune_http::trainer::spawn(state.clone(), attune_http::trainer::Training::with_workers(2));
+    let _trainer =
+        attune_service::trainer::spawn(state.service.clone(), attune_service::trainer::Training::with_workers(2));
     let base = format!("http://{addr}");
     let http = reqwest::Client::new();
     let bar = super::progress_bar(participants, "participants walking to their comparison");

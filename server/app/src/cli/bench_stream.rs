@@ -9,9 +9,9 @@
 
 use crate::cli::bench::{BenchConnectionsArgs, BenchStreamArgs};
 use anyhow::{Context, bail};
-use attune_http::stream::Rendering;
 use attune_http::stream::{FrameMeta, ServerMessage};
 use attune_http::{AppState, serve_on};
+use attune_service::rendering::Rendering;
 use attune_store::Store;
 use attune_study::protocol::Protocol;
 use futures_util::{SinkExt, StreamExt};

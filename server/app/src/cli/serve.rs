@@ -1,8 +1,9 @@
 //! `attune serve`: the study server.
 
 use anyhow::Context;
-use attune_http::stream::Rendering;
-use attune_http::{AppState, serve_on, trainer};
+use attune_http::{AppState, serve_on};
+use attune_service::rendering::Rendering;
+use attune_service::trainer;
 use attune_store::Store;
 use attune_study::protocol::Protocol;
 use clap::Args;
@@ -108,7 +109,7 @@ pub struct ServeArgs {
     pub draw_ahead: u64,
     /// Megabytes of drawn frames kept for every viewer (least recently used out first); 0 draws
     /// every view afresh.
-    #[arg(long, env = "ATTUNE_FRAME_CACHE_MB", default_value_t = attune_http::FRAME_CACHE_BYTES >> 20, value_parser = clap::value_parser!(u64).range(0..=65_536))]
+    #[arg(long, env = "ATTUNE_FRAME_CACHE_MB", default_value_t = attune_service::FRAME_CACHE_BYTES >> 20, value_parser = clap::value_parser!(u64).range(0..=65_536))]
     pub frame_cache_mb: u64,
     /// Log lines as text or as JSON objects (one a line, for a log collector); which lines is
     /// RUST_LOG's to say (default `info`; `tower_http=debug` adds one line per response).
@@ -234,7 +235,7 @@ async fn serve(args: ServeArgs) -> anyhow::Result<()> {
             training.injected_failures, training.injected_failures
         );
     }
-    let trainer = trainer::spawn(state.clone(), training);
+    let trainer = trainer::spawn(state.service.clone(), training);
     let mut slugs: Vec<&attune_study::protocol::StudySlug> = state.studies.keys().collect();
     slugs.sort();
     let signal = stop_signal()?;

@@ -1003,7 +1003,7 @@ async fn behaviour_scores(w: &Walker, token: &str, people: &[(u64, i64, bool)]) 
             continue;
         }
         let url = format!("{}/api/researcher/studies/{}/participants/{number}/rewards", w.base, w.study);
-        let rewards: attune_http::reward_round::ParticipantRewards =
+        let rewards: attune_service::reward_round::ParticipantRewards =
             call(&w.client, Method::GET, url, Some(token), None).await?;
         for r in &rewards.rounds {
             let taught: Vec<BaseFeature> =

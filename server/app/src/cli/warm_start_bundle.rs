@@ -128,9 +128,9 @@ fn leave_one_out(
             continue;
         }
         let pairs = protocol.query_pairs(k).with_context(|| format!("round `{}`'s pairs", r.id))?;
-        let set = attune_http::StudyRuntime::reference_set(protocol, k)
+        let set = attune_service::StudyRuntime::reference_set(protocol, k)
             .with_context(|| format!("round `{}`'s reference states", r.id))?;
-        let inputs = attune_http::StudyRuntime::inputs_over(&set);
+        let inputs = attune_service::StudyRuntime::inputs_over(&set);
         let states: Vec<State> = pairs.iter().flat_map(|(a, b)| [a.state, b.state]).collect();
         let rows = inputs.calibrated_rows(r.feature_index, &states);
         rounds.push((k, inputs, rows, people.iter().map(|p| (*p).clone()).collect::<Vec<_>>()));

@@ -1,8 +1,8 @@
 //! A participant's answer quality from the store: their answers, and the held-out fit under
 //! the model trained on their own earlier answers (see [`attune_study::quality`]).
 
+use crate::ServiceError;
 use crate::StudyRuntime;
-use crate::error::AppError;
 use attune_learn::CalibratedFeature;
 use attune_store::{AnswerRecord, Participant, Store};
 use attune_study::protocol::QuerySlot;
@@ -20,7 +20,7 @@ pub async fn participant_quality(
     p: &Participant,
     answers: &[AnswerRecord],
     steps: &[(StepKey, StepPayload)],
-) -> Result<ParticipantQuality, AppError> {
+) -> Result<ParticipantQuality, ServiceError> {
     let models = store.models(p.id).await?;
     let choices = store.choices(p.id).await?;
     let mut rounds = Vec::new();
@@ -44,8 +44,9 @@ pub async fn participant_quality(
         let mut held_out = Vec::new();
         if let Some((n, json)) = model {
             // Only this server stores models; one that does not read back is a corrupted record.
-            let cf = CalibratedFeature::from_json(json)
-                .map_err(|e| AppError::Internal(format!("participant {}: stored model {} {n}: {e}", p.number, r.id)))?;
+            let cf = CalibratedFeature::from_json(json).map_err(|e| {
+                ServiceError::Unreadable(format!("participant {}: stored model {} {n}: {e}", p.number, r.id))
+            })?;
             let later: Vec<(attune_sim::Answer, attune_sim::State, attune_sim::State)> = mine
                 .iter()
                 .filter_map(|a| match r.slot(a.query_index as usize) {

@@ -7,8 +7,7 @@
 //! the work for whoever changed since the last poll, rather than every participant's answers,
 //! models and quality (see BENCHMARKS.md, `attune bench console`).
 
-use crate::error::AppError;
-use crate::{AppState, Session, StudyRuntime};
+use crate::{ServiceError, Session, StudyRuntime, StudyService};
 use attune_store::{JobStatus, Participant, ParticipantId, ParticipantTally, TrainingJob};
 use attune_study::flow::Progress;
 use attune_study::protocol::ModelVariant;
@@ -80,7 +79,7 @@ pub struct ConsoleCache {
 impl ConsoleCache {
     /// Every participant of the study with their digest, in join order: recomputed for those
     /// whose rows (or participant row) changed since the last call, kept for the rest.
-    pub async fn participants(&self, app: &AppState, s: &Arc<StudyRuntime>) -> Result<Vec<Seen>, AppError> {
+    pub async fn participants(&self, app: &StudyService, s: &Arc<StudyRuntime>) -> Result<Vec<Seen>, ServiceError> {
         // Tallies first: a digest computed after them is at least as new as the tally it is
         // kept with, so a change after this point shows as a different tally next time.
         let tallies: HashMap<ParticipantId, ParticipantTally> =
@@ -119,7 +118,7 @@ impl ConsoleCache {
     /// every answer so far. The answers stored since the last call are read and added, and the
     /// summaries recomputed, only when there are any; everything is read again only when
     /// answers went away (a participant erased).
-    pub async fn response_times(&self, app: &AppState, s: &StudyRuntime) -> Result<RoundSummaries, AppError> {
+    pub async fn response_times(&self, app: &StudyService, s: &StudyRuntime) -> Result<RoundSummaries, ServiceError> {
         let tallies = app.store.tallies(s.id).await?;
         let answers: i64 = tallies.iter().map(|t| t.answers).sum();
         let (after, counted) = {
@@ -161,7 +160,7 @@ impl ConsoleCache {
 }
 
 /// A participant's digest from their rows.
-async fn digest(app: &AppState, s: &Arc<StudyRuntime>, p: &Participant) -> Result<Digest, AppError> {
+async fn digest(app: &StudyService, s: &Arc<StudyRuntime>, p: &Participant) -> Result<Digest, ServiceError> {
     let condition = attune_study::counterbalance::Condition::assign(&s.protocol, p.condition_number as u32);
     let session = Session { participant: p.clone(), study: Arc::clone(s), condition };
     let progress = app.progress(&session).await?;

@@ -18,7 +18,6 @@ use attune_study::protocol::{BEHAVIOUR_FRAMES, Protocol, RewardComparison, Rewar
 use attune_study::step_payload::RewardVariant;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
-use utoipa::ToSchema;
 
 /// What the server keeps of one reward round, prepared at load.
 #[derive(Clone, Debug)]
@@ -53,7 +52,8 @@ fn source_round(protocol: &Protocol, r: &RewardRound) -> usize {
 
 /// One context element's value, named: how the screens and the console say which context a
 /// query or a behaviour is in.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ContextValue {
     /// The element (`heat`, `sharpness`, ...).
     pub element: ContextElement,
@@ -179,28 +179,27 @@ pub fn behaviour_frames(
 
 /// What a participant's reward round `k` learned, read from the store.
 pub async fn rewards_of(
-    app: &crate::AppState,
+    app: &crate::StudyService,
     participant: attune_store::ParticipantId,
     k: usize,
     study: &StudyRuntime,
-) -> Result<RoundRewards, crate::error::AppError> {
-    use crate::error::AppError;
+) -> Result<RoundRewards, crate::ServiceError> {
     let id = &study.protocol.reward_rounds[k].id;
     let json = app
         .store
         .reward(participant, id)
         .await?
-        .ok_or_else(|| AppError::Conflict(format!("the rewards of round `{id}` are not learned yet")))?;
+        .ok_or_else(|| crate::ServiceError::NotReady(format!("the rewards of round `{id}` are not learned yet")))?;
     serde_json::from_str(&json)
-        .map_err(|e| AppError::Internal(format!("stored rewards of round `{id}` unreadable: {e}")))
+        .map_err(|e| crate::ServiceError::Unreadable(format!("stored rewards of round `{id}` unreadable: {e}")))
 }
 
 /// Queues every frame of a participant's behaviours (each context, both rewards) to be drawn
 /// ahead into the frame cache, at the camera and size the comparison page first asks for
-/// ([`crate::stream::BEHAVIOUR_SIZE`], the front camera), in idle render time. The lane of frames
+/// ([`crate::frames::BEHAVIOUR_SIZE`], the front camera), in idle render time. The lane of frames
 /// drawn ahead is bounded; frames dropped from it are drawn when asked for.
-pub fn draw_behaviours_ahead(app: &crate::AppState, study: &StudyRuntime, k: usize, outcome: &str) {
-    if app.limits.draw_ahead == 0 {
+pub fn draw_behaviours_ahead(app: &crate::StudyService, study: &StudyRuntime, k: usize, outcome: &str) {
+    if app.draw_ahead == 0 {
         return;
     }
     let Ok(rewards) = serde_json::from_str::<RoundRewards>(outcome) else { return };
@@ -213,12 +212,13 @@ pub fn draw_behaviours_ahead(app: &crate::AppState, study: &StudyRuntime, k: usi
             }
         }
     }
-    crate::stream::draw_behaviour_ahead(app, env, hidden(study, k), &frames);
+    crate::frames::draw_behaviour_ahead(app, env, hidden(study, k), &frames);
 }
 
 /// A participant's reward rounds as the console shows them
 /// (`GET /api/researcher/studies/{slug}/participants/{number}/rewards`).
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ParticipantRewards {
     /// The study's slug.
     pub study: String,
@@ -229,7 +229,8 @@ pub struct ParticipantRewards {
 }
 
 /// One participant's reward round.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RewardRoundView {
     /// The round's id.
     pub round: String,
@@ -261,7 +262,8 @@ pub struct RewardRoundView {
 }
 
 /// One learned reward.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct RewardView {
     /// One weight per feature of the environment.
     pub weights: Vec<f32>,
@@ -272,7 +274,8 @@ pub struct RewardView {
 }
 
 /// The model a reward read for one feature.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FeatureRead {
     /// The feature.
     pub feature: attune_sim::BaseFeature,
@@ -283,7 +286,8 @@ pub struct FeatureRead {
 }
 
 /// One inspection context of a participant's reward round.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ContextView {
     /// The context's value of each element.
     pub context_values: Vec<ContextValue>,
@@ -296,7 +300,8 @@ pub struct ContextView {
 }
 
 /// One behaviour: which trajectory of the context's set its reward chose.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct BehaviourView {
     /// The trajectory's index in the set.
     pub chosen: usize,
@@ -307,7 +312,8 @@ pub struct BehaviourView {
 }
 
 /// A participant's comparison in one context.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[derive(Debug, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct ChoiceView {
     /// Whose behaviour was shown first.
     pub shown_first: RewardVariant,
@@ -321,11 +327,11 @@ pub struct ChoiceView {
 
 /// Everything [`ParticipantRewards`] says of participant `p`.
 pub async fn participant_rewards(
-    app: &crate::AppState,
+    app: &crate::StudyService,
     study: &StudyRuntime,
     slug: String,
     p: &attune_store::Participant,
-) -> Result<ParticipantRewards, crate::error::AppError> {
+) -> Result<ParticipantRewards, crate::ServiceError> {
     use attune_study::step_key::StepKey;
     use attune_study::step_payload::StepPayload;
     let counts = app.store.answer_counts(p.id).await?;
@@ -337,7 +343,7 @@ pub async fn participant_rewards(
         let job = jobs.iter().rfind(|j| j.round == r.id.as_str());
         let learned = match app.store.reward(p.id, &r.id).await? {
             Some(json) => Some(serde_json::from_str::<RoundRewards>(&json).map_err(|e| {
-                crate::error::AppError::Internal(format!("participant {}: stored rewards unreadable: {e}", p.number))
+                crate::ServiceError::Unreadable(format!("participant {}: stored rewards unreadable: {e}", p.number))
             })?),
             None => None,
         };

@@ -9,8 +9,7 @@
 //! at most [`FALLBACK_AFTER`] and then serves a uniform draw in its place, stored with
 //! `fallback = true`. The first pair stored for a query is the one shown and trained on.
 
-use crate::error::AppError;
-use crate::{AppState, Session, StudyRuntime};
+use crate::{ServiceError, Session, StudyRuntime, StudyService};
 use attune_learn::Pair;
 use attune_learn::selection::{QueryPool, SelectionConfig, Strategy, choose_after};
 use attune_sim::SampledState;
@@ -51,7 +50,7 @@ type ChoiceKey = (ParticipantId, usize, usize);
 pub struct Choosing {
     running: Arc<Mutex<HashMap<ChoiceKey, tokio::sync::watch::Receiver<bool>>>>,
     /// At most one choice per core at once: more would only slow each one down.
-    pub(crate) slots: Arc<tokio::sync::Semaphore>,
+    slots: Arc<tokio::sync::Semaphore>,
     parallel: u32,
 }
 
@@ -59,6 +58,12 @@ impl Choosing {
     /// How many choices may run at once.
     pub fn parallel(&self) -> u32 {
         self.parallel
+    }
+
+    /// Takes every slot until the permit is dropped: choices started meanwhile wait (for tests
+    /// and drills of a participant who outpaces the background choice).
+    pub async fn hold_every_slot(&self) -> Option<tokio::sync::OwnedSemaphorePermit> {
+        self.slots.clone().acquire_many_owned(self.parallel).await.ok()
     }
 
     /// A registry allowing `parallel` choices at once.
@@ -155,7 +160,7 @@ pub fn choose_for(
 
 /// Starts choosing new query `j` of an active round in the background, unless it is chosen,
 /// being chosen, in the warm-up or past the round's end.
-pub fn choose_in_background(app: &AppState, s: &Session, round: usize, j: usize) {
+pub fn choose_in_background(app: &StudyService, s: &Session, round: usize, j: usize) {
     let r = &s.study.protocol.rounds[round];
     let Some(sel) = r.selection else { return };
     if j < sel.warmup || j >= r.queries {
@@ -201,7 +206,12 @@ pub fn choose_in_background(app: &AppState, s: &Session, round: usize, j: usize)
 
 /// The participant's choices, with new query `j` of an active round chosen: the stored choice,
 /// the one being made (waited for up to [`FALLBACK_AFTER`]), or a uniform draw in its place.
-pub async fn ensure_chosen(app: &AppState, s: &Session, round: usize, j: usize) -> Result<Vec<QueryChoice>, AppError> {
+pub async fn ensure_chosen(
+    app: &StudyService,
+    s: &Session,
+    round: usize,
+    j: usize,
+) -> Result<Vec<QueryChoice>, ServiceError> {
     let choices = app.store.choices(s.participant.id).await?;
     if new_query_states(&s.study, round, j, &choices).is_some() {
         return Ok(choices);
@@ -216,7 +226,7 @@ pub async fn ensure_chosen(app: &AppState, s: &Session, round: usize, j: usize) 
     }
     let answers = app.store.answers(s.participant.id).await?;
     let fallback = choose_for(&s.study, round, s.participant.id, j, &answers, &choices, true)
-        .map_err(|e| AppError::Internal(format!("choosing query {j} of round {round}: {e}")))?;
+        .map_err(|e| ServiceError::Failed(format!("choosing query {j} of round {round}: {e}")))?;
     app.store.record_choice(s.participant.id, &fallback).await?;
     Ok(app.store.choices(s.participant.id).await?)
 }

@@ -9,9 +9,9 @@
 //! backend) are the process's and the same for every frame it caches. The cache is bounded in
 //! bytes and evicts the least recently used frame first.
 
-use crate::stream::ImageFormat;
+use crate::rendering::ImageFormat;
 use attune_render::Camera;
-use axum::body::Bytes;
+use bytes::Bytes;
 use sha2::{Digest, Sha256};
 use std::collections::{BTreeMap, HashMap};
 
@@ -98,7 +98,8 @@ impl FrameContent {
 }
 
 /// What the cache holds and has done since the server started.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct FrameCacheStats {
     /// Frames held.
     pub frames: u64,

@@ -9,7 +9,7 @@
 //! model. Workers sleep on a notification when the queue is empty, with a slow poll for jobs
 //! that other processes queue.
 
-use crate::{AppState, StudyRuntime};
+use crate::{StudyRuntime, StudyService};
 use attune_learn::{CalibratedFeature, Pair, TrainConfig};
 use attune_store::{Store, TrainingJob};
 use attune_study::protocol::QuerySlot;
@@ -231,7 +231,7 @@ enum Trained {
 }
 
 /// One try of a job: what it made, or why it made nothing.
-async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Training) -> Result<Trained, String> {
+async fn try_job(app: &StudyService, store: &Store, job: &TrainingJob, training: &Training) -> Result<Trained, String> {
     if job.attempts <= i64::from(training.injected_failures) {
         return Err(format!(
             "an injected fault (ATTUNE_INJECT_TRAINING_FAULT={}): try {} fails on purpose",
@@ -266,7 +266,7 @@ async fn try_job(app: &AppState, store: &Store, job: &TrainingJob, training: &Tr
 /// Trains one claimed job, renewing its lease meanwhile, and stores the outcome; gives the job
 /// back untrained when the trainer stops and its deadline passes first.
 async fn run_one(
-    app: &AppState,
+    app: &StudyService,
     store: &Store,
     job: TrainingJob,
     worker: &str,
@@ -381,7 +381,7 @@ async fn claim(
 }
 
 /// Starts the trainer's workers.
-pub fn spawn(app: AppState, training: Training) -> Trainer {
+pub fn spawn(app: StudyService, training: Training) -> Trainer {
     let stop = Arc::new(tokio::sync::watch::Sender::new(None));
     // Unique across processes and restarts: a lease names its holder.
     let names: Vec<String> = (0..training.workers.max(1))

@@ -1,0 +1,204 @@
+//! The frames the render stream and the break screens draw: a query's state, a behaviour's
+//! frames, a round's model or base feature over its reference poses; each with what it shows
+//! (its [`FrameContent`], the frame cache's key) and what its viewer is likely to ask for next.
+
+use crate::frame_cache::FrameContent;
+use crate::rendering::{Build, ImageFormat};
+use crate::{Session, StudyRuntime, StudyService};
+use attune_learn::CalibratedFeature;
+use attune_render::CameraPreset;
+use attune_sim::visualisation_set;
+use attune_view as view;
+use std::sync::Arc;
+
+/// What a view draws, and what its viewer is likely to ask for next.
+pub struct Framed {
+    /// Builds the frame, on the render thread.
+    pub build: Build,
+    /// What the frame shows, for the frame cache.
+    pub content: FrameContent,
+    /// Views to draw ahead, in idle render time, once the viewer settles.
+    pub ahead: Vec<Ahead>,
+}
+
+/// A view to draw ahead at the size and format of the last frame.
+pub struct Ahead {
+    /// Builds the frame, on the render thread.
+    pub build: Build,
+    /// What the frame shows, for the frame cache.
+    pub content: FrameContent,
+    /// The camera it is drawn from.
+    pub camera: AheadCamera,
+}
+
+/// Where a frame drawn ahead is looked at from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AheadCamera {
+    /// The camera of the frame just drawn: for the other state, toggled to next.
+    InUse,
+    /// The front camera, where every query starts (web/screens/query.js): in a uniform round
+    /// every participant's front views of query k are one picture.
+    Front,
+}
+
+impl Framed {
+    /// A frame with nothing to draw ahead of it.
+    pub fn alone((build, content): (Build, FrameContent)) -> Framed {
+        Framed { build, content, ahead: Vec::new() }
+    }
+}
+
+/// A query state's frame: what it draws and shows.
+pub fn state_view(
+    env: attune_sim::Environment,
+    state: attune_sim::SampledState,
+    hidden: &[attune_sim::SceneObject],
+) -> (Build, FrameContent) {
+    let content = FrameContent::state(env, &state, hidden);
+    let hidden = hidden.to_vec();
+    (Box::new(move || Ok(view::state_frame(env, &state, &hidden))), content)
+}
+
+/// State `which` of reward query `index` of reward round `round`, and the other ahead.
+pub fn reward_state_view(s: &Session, round: usize, index: usize, which: u8) -> Result<Framed, String> {
+    let pair = s.study.rewards[round].pairs.get(index).ok_or("the query is not served yet")?;
+    let (state, other) = match which {
+        1 => (pair.0, pair.1),
+        2 => (pair.1, pair.0),
+        _ => return Err("which: must be 1 or 2".into()),
+    };
+    let env = s.study.protocol.reward_rounds[round].environment;
+    let hidden = crate::reward_round::hidden(&s.study, round);
+    let (build, content) = state_view(env, state, hidden);
+    let (b, c) = state_view(env, other, hidden);
+    Ok(Framed { build, content, ahead: vec![Ahead { build: b, content: c, camera: AheadCamera::InUse }] })
+}
+
+/// Frame `frame` of a behaviour, with the next few frames drawn ahead at the same camera, so a
+/// playing animation finds its frames drawn.
+pub fn behaviour_view(
+    study: &Arc<StudyRuntime>,
+    round: usize,
+    rewards: &attune_learn::reward_round::RoundRewards,
+    context: usize,
+    variant: attune_study::step_payload::RewardVariant,
+    frame: usize,
+) -> Result<Framed, String> {
+    let frames = crate::reward_round::behaviour_frames(study, round, rewards, context, variant)?;
+    let env = study.protocol.reward_rounds[round].environment;
+    let hidden = crate::reward_round::hidden(study, round);
+    let at = *frames.get(frame).ok_or_else(|| format!("frame: a behaviour has {} frames", frames.len()))?;
+    let (build, content) = state_view(env, at, hidden);
+    let ahead = frames
+        .iter()
+        .skip(frame + 1)
+        .take(BEHAVIOUR_AHEAD)
+        .map(|&f| {
+            let (build, content) = state_view(env, f, hidden);
+            Ahead { build, content, camera: AheadCamera::InUse }
+        })
+        .collect();
+    Ok(Framed { build, content, ahead })
+}
+
+/// Frames of a behaviour drawn ahead of the one asked for.
+pub const BEHAVIOUR_AHEAD: usize = 4;
+
+/// The size a comparison page loads a behaviour's frames at (the browser scales them to its
+/// view): one size for every screen, so the frames drawn in the break are the ones asked for.
+pub const BEHAVIOUR_SIZE: (u32, u32) = (960, 540);
+
+/// Behaviour frames waiting to be drawn ahead at most: 20 participants' breaks of a round of
+/// 8 contexts (8 x 2 x 36 frames each); each waiting frame holds one state (a few hundred bytes).
+pub const BEHAVIOUR_LANE: usize = 20 * 8 * 2 * 36;
+
+/// Queues `frames` (states of one environment, in order) to be drawn ahead from the front camera
+/// at [`BEHAVIOUR_SIZE`] in JPEG, in the lane of behaviour frames.
+pub fn draw_behaviour_ahead(
+    app: &StudyService,
+    env: attune_sim::Environment,
+    hidden: &[attune_sim::SceneObject],
+    frames: &[attune_sim::SampledState],
+) {
+    let camera = CameraPreset::Front.camera();
+    for &f in frames {
+        let (build, content) = state_view(env, f, hidden);
+        let key = content.view(&camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg);
+        let at = (camera, BEHAVIOUR_SIZE, ImageFormat::Jpeg);
+        app.rendering.draw_behaviour_ahead(&app.frames, build, at, key, BEHAVIOUR_LANE);
+    }
+}
+
+/// A point cloud of a round's model (`None`: the base feature) over the round's reference poses,
+/// and what it shows.
+pub fn feature_build(
+    study: &Arc<StudyRuntime>,
+    round: usize,
+    model: Option<String>,
+    context: usize,
+) -> Result<(Build, FrameContent), String> {
+    let r = &study.protocol.rounds[round];
+    // The protocol's inspection contexts (the paper's slider snapped to four of them).
+    let values = &r.inspection_contexts;
+    let value =
+        *values.get(context).ok_or_else(|| format!("context: round `{}` has {} contexts", r.id, values.len()))?;
+    let content = FrameContent::feature(study.protocol.slug.as_str(), r.id.as_str(), model.as_deref(), value);
+    let study = study.clone();
+    // Short: the legend panel is as wide as its title, and the page names the model beside it.
+    let title = r.feature.name().to_string();
+    let build: Build = Box::new(move || {
+        let r = &study.protocol.rounds[round];
+        let reference = &study.references[round];
+        let states = visualisation_set(r.environment, &reference.states, r.context, value)
+            .ok_or_else(|| format!("`{}` is not a context of the {} environment", r.context, r.environment))?;
+        let shown = match model {
+            Some(json) => CalibratedFeature::from_json(&json)
+                .map_err(|e| format!("stored model unreadable: {e}"))?
+                .evaluate(&states),
+            None => states.iter().map(|s| reference.normalization.normalized(s)[r.feature_index] as f32).collect(),
+        };
+        Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title, &r.hidden))
+    });
+    Ok((build, content))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use attune_study::protocol::Protocol;
+
+    async fn demo() -> Arc<StudyRuntime> {
+        // The runtime keeps what it needs in memory; the store is not used after loading.
+        let dir = tempfile::tempdir().expect("a scratch folder");
+        let store =
+            attune_store::Store::open(&format!("sqlite://{}", dir.path().join("s.db").display())).await.unwrap();
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let protocol = Protocol::load(&root.join("studies/demo.toml")).unwrap();
+        Arc::new(StudyRuntime::load(&store, protocol).await.unwrap())
+    }
+
+    fn values(build: Build) -> Vec<f32> {
+        build().unwrap().points.unwrap().values
+    }
+
+    #[tokio::test]
+    async fn a_learned_models_points_follow_the_context_and_the_base_features_do_not() {
+        let study = demo().await;
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let model = std::fs::read_to_string(root.join("docs/results/perfect/models/utensil_stove.json")).unwrap();
+        let (cold, cold_content) = feature_build(&study, 0, Some(model.clone()), 0).unwrap();
+        let (hot, hot_content) = feature_build(&study, 0, Some(model), 3).unwrap();
+        assert_ne!(cold_content, hot_content, "two contexts are two frames");
+        let (cold, hot) = (values(cold), values(hot));
+        assert_eq!(cold.len(), attune_study::protocol::DEFAULT_REFERENCE_STATES);
+        let changed = cold.iter().zip(&hot).filter(|(a, b)| (*a - *b).abs() > 0.05).count();
+        assert!(changed > cold.len() / 10, "the stove feature depends on the heat: {changed} points changed");
+        // the base feature is the plain stove distance: the same in every context
+        let (base_cold, base_content) = feature_build(&study, 0, None, 0).unwrap();
+        assert_ne!(base_content, cold_content, "the base feature is not the model");
+        let base_cold = values(base_cold);
+        let base_hot = values(feature_build(&study, 0, None, 3).unwrap().0);
+        assert_eq!(base_cold, base_hot);
+        assert!(feature_build(&study, 0, None, 4).is_err(), "models are shown in four of heat's 8 values");
+    }
+}
