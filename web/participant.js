@@ -13,7 +13,7 @@ import { unanswered } from './answers.js';
 import { RenderView } from './viewer.js';
 import { roundTopic } from './format.js';
 /**
- * @import { StepView, CurrentStep, CompletionAck, Completion, ParticipantShow, Camera, CameraPreset, FrameMessage } from './types.js'
+ * @import { StepView, CurrentStep, CompletionAck, Completion, ParticipantShow, Camera, CameraPreset, FrameMessage, Withdrawal } from './types.js'
  * @import { ViewStatus, CameraMove } from './viewer.js'
  * @import { Child } from './page.js'
  */
@@ -39,8 +39,10 @@ byId('withdraw-confirm').addEventListener('click', async () => {
   const confirm = /** @type {HTMLButtonElement} */ (byId('withdraw-confirm'));
   confirm.disabled = true;
   try {
+    /** @type {Withdrawal} */
+    const body = { confirm: true };
     /** @type {CompletionAck} */
-    const r = await api('POST', '/api/session/withdraw', { confirm: true });
+    const r = await api('POST', '/api/session/withdraw', body);
     withdrawDialog.close();
     // The erasure takes the session with it: this tab keeps the end page (with its code) to
     // show it again on a reload, and the computer keeps nothing.
@@ -323,7 +325,7 @@ let clock;
 function watchTime(step) {
   clearInterval(clock);
   timeLine.hidden = true;
-  if (step.time_left_ms === undefined || step.kind === 'done') return;
+  if (step.time_left_ms == null || step.kind === 'done') return;
   const deadline = Date.now() + step.time_left_ms;
   const warnFrom = deadline - (step.warning_ms ?? 0);
   /** @param {string} text */
@@ -367,7 +369,9 @@ export async function complete(button, step, body, onDone) {
   /** @type {CompletionAck} */
   let r;
   try {
-    r = await api('POST', '/api/session/steps', step.at ? { ...body, at: step.at } : body);
+    /** @type {Completion} */
+    const sent = step.at ? { ...body, at: step.at } : body;
+    r = await api('POST', '/api/session/steps', sent);
   } catch (e) {
     button.disabled = false;
     button.removeAttribute('aria-busy');

@@ -24,7 +24,7 @@ import { pilotsPanel } from './console/pilots.js';
 import { serverLoad } from './console/server.js';
 import { warmStartPanel } from './console/warm-start.js';
 /**
- * @import { AuditEntry, Balance, JoinBursts, JobView, OutcomeCount, ParticipantOverview, ParticipantRewards, Role, RoundTimes, ScreeningCount, ServerLoad, StudyOverview, TokenView, WarmStartView } from './types.js'
+ * @import { AuditLog, Balance, Jobs, JobView, ModelView, ParticipantOverview, Participants, ParticipantRewards, ResponseTimes, Role, ServerLoad, Studies, StudyOverview, TokenView, WarmStartView } from './types.js'
  * @import { Child } from './page.js'
  */
 
@@ -154,7 +154,7 @@ export async function guarded(fn) {
  * @property {HTMLElement} warm the warm-started rounds' priors and models
  * @property {string | undefined} warmKey the training jobs the warm start was read after
  * @property {number | undefined} detailNumber
- * @property {{ round: string, n_answers: number }[] | null} models_
+ * @property {Pick<ModelView, 'round' | 'n_answers'>[] | null} models_
  * @property {string | undefined} modelsKey
  * @property {ParticipantRewards | null} rewards_ the open participant's reward rounds as last read
  */
@@ -219,7 +219,7 @@ export const scrollBox = (cls, label, ...children) => h('div', { class: cls, tab
 export async function refresh() {
   stopRefresh();
   await guarded(async () => {
-    /** @type {[{ token: TokenView, studies: StudyOverview[] }, ServerLoad]} */
+    /** @type {[Studies, ServerLoad]} */
     const [v, load] = await Promise.all([api('/api/researcher/studies'), api('/api/researcher/server')]);
     els.server.replaceChildren(serverLoad(load));
     me = v.token;
@@ -241,7 +241,7 @@ async function refreshStudy() {
   const slug = selected;
   if (slug === null) return;
   // Each view is asked for only by a token that may read it.
-  /** @type {[{ participants: ParticipantOverview[], outcomes: OutcomeCount[], screened_out: ScreeningCount[], joins: JoinBursts }, { jobs: JobView[] }, { rounds: RoundTimes[] } | null, Balance, { entries: AuditEntry[] } | null]} */
+  /** @type {[Participants, Jobs, ResponseTimes | null, Balance, AuditLog | null]} */
   const [p, j, rt, b, audit] = await Promise.all([
     api(`${studyPath(slug)}/participants`),
     api(`${studyPath(slug)}/jobs`),

@@ -8,7 +8,7 @@
 
 import { backoff } from './api.js';
 import { h } from './page.js';
-/** @import { Camera, CameraPreset, FrameLimits, FrameMessage, Show, StreamError, StreamMessage } from './types.js' */
+/** @import { Camera, CameraPreset, FrameLimits, FrameMessage, Show, StreamError, StreamMessage, ViewMessage } from './types.js' */
 
 /** A frame asked for with fetchFrame could not be had: the stream is not available (or closed). */
 export class StreamUnavailableError extends Error {}
@@ -395,7 +395,7 @@ export class RenderView {
       const f = this.fetching;
       // An error without a seq answers a message the stream could not read: the fetch's, when
       // one is in flight (the live view waits for none then).
-      if (f && (m.seq === f.seq || m.seq === undefined) && !/unknown token/.test(m.message ?? '')) {
+      if (f && (m.seq === f.seq || m.seq == null) && !/unknown token/.test(m.message ?? '')) {
         this.#settleFetch();
         f.reject(new Error(m.message ?? 'the frame could not be drawn'));
         this.#afterFetch();
@@ -461,7 +461,9 @@ export class RenderView {
     if (!next) return;
     const seq = ++this.seq;
     this.fetching = { ...next, seq };
-    this.ws.send(JSON.stringify({ type: 'view', seq, show: next.show, width: next.width, height: next.height, format: 'jpeg', preset: next.preset }));
+    /** @type {ViewMessage<S>} */
+    const msg = { type: 'view', seq, show: next.show, width: next.width, height: next.height, format: 'jpeg', preset: next.preset };
+    this.ws.send(JSON.stringify(msg));
     // A frame that never comes must not hold every later one (and the live view) back.
     this.fetchTimer = setTimeout(() => {
       const f = this.fetching;
@@ -545,7 +547,7 @@ export class RenderView {
       this.#show(kept.blob, { ...kept.meta, seq }, show, true);
       return;
     }
-    /** @type {{ type: 'view', seq: number, show: S, width: number, height: number, format: 'jpeg', preset?: CameraPreset, camera?: Camera }} */
+    /** @type {ViewMessage<S>} */
     const msg = { type: 'view', seq, show: this.show, width, height, format: 'jpeg' };
     if (this.preset) msg.preset = this.preset; else msg.camera = this.camera;
     this.sent.set(seq, { show, request });

@@ -28,7 +28,7 @@ function statTable(id, caption, head, rows) {
       ...cells.map((c) => (Array.isArray(c) ? h('td', { class: c[1] }, c[0]) : h('td', {}, c)))))));
 }
 
-/** @param {RmAnova | null} a */
+/** @param {RmAnova | null | undefined} a */
 function anovaCell(a) {
   const text = anovaText(a);
   if (!a || text === null) return h('td', { class: 'hint nowrap' }, 'not enough data');

@@ -10,7 +10,7 @@ import { api, els, guarded, may, refresh, scrollBox, selected, studyPath, table,
 import { openModel } from './models.js';
 import { openBehaviours } from './behaviours.js';
 import { rewardsPanel, rewardsSettled } from './rewards.js';
-/** @import { NewResumeCode, ParticipantAnswers, ParticipantQuality, ParticipantRewards, Tally } from '../types.js' */
+/** @import { Models, NewResumeCode, ParticipantAnswers, ParticipantQuality, ParticipantRewards, Tally } from '../types.js' */
 
 /** @param {number} number */
 export async function showParticipant(number) {
@@ -34,7 +34,7 @@ export async function refreshParticipant(modelsKey) {
   const number = els.detailNumber;
   const slug = selected;
   if (number === undefined || slug === null) return;
-  /** @type {[ParticipantAnswers, { models: { round: string, n_answers: number }[] } | null, ParticipantRewards | null]} */
+  /** @type {[ParticipantAnswers, Models | null, ParticipantRewards | null]} */
   const [a, m, r] = await Promise.all([
     api(`${studyPath(slug)}/participants/${number}/answers`),
     modelsKey !== undefined || !els.models_ ? api(`${studyPath(slug)}/participants/${number}/models`) : null,

@@ -4,7 +4,7 @@
 
 import { h } from '../page.js';
 import { api, studyPath } from '../researcher.js';
-/** @import { PilotSession } from '../types.js' */
+/** @import { ErasedPilots, PilotSession } from '../types.js' */
 
 /** @param {string} slug */
 export function pilotsPanel(slug) {
@@ -29,7 +29,7 @@ export function pilotsPanel(slug) {
     if (!window.confirm('Erase every pilot session of this study? Their answers, steps and models are deleted.')) return;
     erase.disabled = true;
     try {
-      /** @type {{ erased: number }} */
+      /** @type {ErasedPilots} */
       const r = await api(`${studyPath(slug)}/pilots`, { method: 'DELETE', retries: 0 });
       said.textContent = `${r.erased} pilot session${r.erased === 1 ? '' : 's'} erased.`;
     } catch (e) {

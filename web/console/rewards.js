@@ -35,13 +35,13 @@ export const rewardLabels = (round) => ['Calibrated reward', comparisonLabel(rou
  * @param {RewardView | null} r
  */
 export const readsText = (r) => (r?.reads.length
-  ? r.reads.map((x) => `${featureLabel(x.feature)}: ${x.n_answers === null ? 'base feature (no model)' : `${x.round} after ${x.n_answers} answers`}`).join('; ')
+  ? r.reads.map((x) => `${featureLabel(x.feature)}: ${x.n_answers == null ? 'base feature (no model)' : `${x.round} after ${x.n_answers} answers`}`).join('; ')
   : '');
 
 /**
  * What a participant said in one context, in the console's words: which reward's behaviour was
  * Behaviour 1, which they preferred (and as which behaviour they saw it), each reward's rating.
- * @param {ChoiceView | null} c
+ * @param {ChoiceView | null | undefined} c
  */
 export function choiceCells(c) {
   if (!c) return { shownFirst: '—', preferred: '—', calibratedRating: '—', comparisonRating: '—' };
@@ -99,7 +99,7 @@ export const rewardsSettled = (v) => v.rounds.every((r) => r.contexts.every((c) 
  */
 function weightsTable(r, rows) {
   const [cal, comp] = rewardLabels(r);
-  const read = (/** @type {string} */ label, /** @type {RewardView | null} */ w) => (w
+  const read = (/** @type {string} */ label, /** @type {RewardView | null | undefined} */ w) => (w
     ? `${label} reads ${readsText(w) || 'base features only'}; learned from ${w.pairs} answers (ties left out). ` : '');
   return [
     h('table', { class: 'stat-table' },

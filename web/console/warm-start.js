@@ -53,7 +53,7 @@ export function warmStartRows(view) {
       participant: m.participant, round: m.round, answers: m.n_answers, prior: shortVersion(m.prior), full_prior: m.prior,
       // an erasure deletes the priors that pooled the erased participant's answers: the models
       // trained from one keep its version, with nothing left to measure against
-      moved: m.moved === null ? 'prior erased' : m.moved.toFixed(3),
+      moved: m.moved == null ? 'prior erased' : m.moved.toFixed(3),
     })),
   };
 }

@@ -8,7 +8,7 @@ import { h, messageOf, storage } from '../page.js';
 import { deviceClass, DEVICE_NAMES } from '../device.js';
 import { api, externalId, keepSession, recruiterIds, loadStep, screen, sessionToken, showWithdrawal, slug, studyTitle, touchScreen } from '../participant.js';
 import { endPage } from './done.js';
-/** @import { Device, EndPage, Joined, StudyInfo } from '../types.js' */
+/** @import { Device, EndPage, Join, Joined, ScreenedOutIds, StudyInfo } from '../types.js' */
 
 /**
  * Joins the study unless this browser has a session of it already, then shows the step.
@@ -34,10 +34,12 @@ export async function start(resumeCode) {
       // device_not_accepted, below), counts that someone was turned away, and keeps nothing else.
       const screenSize = { width: Math.round(window.screen.width), height: Math.round(window.screen.height), dpr: window.devicePixelRatio || 1 };
       const key = joinKey(slug);
-      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, {
+      /** @type {Join} */
+      const body = {
         ...(externalId ? { external_id: externalId } : {}), ...(resumeCode ? { resume_code: resumeCode } : {}), join_key: key, device, screen: screenSize,
         ...(recruiterIds.study_id ? { study_id: recruiterIds.study_id } : {}), ...(recruiterIds.session_id ? { session_id: recruiterIds.session_id } : {}),
-      });
+      };
+      joined = await api('POST', `/api/studies/${encodeURIComponent(slug)}/join`, body);
       joinKeys.remove(`attune.join.${slug}`);
     } catch (e) {
       if (e instanceof ApiError && e.status === 404) return noStudy(`There is no study called “${slug}”.`);
@@ -104,11 +106,13 @@ function noStudy(problem) {
  */
 function screenedOut() {
   // In the body, not the address: no proxy's access log keeps the ids.
-  return api('POST', `/api/studies/${encodeURIComponent(slug)}/screened-out`, {
+  /** @type {ScreenedOutIds} */
+  const ids = {
     ...(externalId ? { external_id: externalId } : {}),
     ...(recruiterIds.study_id ? { study_id: recruiterIds.study_id } : {}),
     ...(recruiterIds.session_id ? { session_id: recruiterIds.session_id } : {}),
-  });
+  };
+  return api('POST', `/api/studies/${encodeURIComponent(slug)}/screened-out`, ids);
 }
 
 /**

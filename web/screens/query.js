@@ -9,7 +9,7 @@ import {
   announce, api, guard, keyDown, presetButtons, render, screen, sharedView, touchScreen, viewListeners, whenLeaving,
 } from '../participant.js';
 /**
- * @import { Answer, AnswerAck, AnswerBody, AttentionCheckStep, Camera, CameraPreset, CompletionAck, InteractionEvent, QueryStep, QueryView } from '../types.js'
+ * @import { Answer, AnswerAck, AnswerBody, AttentionCheckStep, Camera, CameraPreset, Completion, CompletionAck, InteractionEvent, QueryStep, QueryView } from '../types.js'
  * @import { Child } from '../page.js'
  */
 
@@ -49,7 +49,11 @@ export async function attentionCheck(step) {
     title: 'A question in between',
     answered: step.answered,
     describe: (which) => describeState(q, step.round, which),
-    post: (answer) => api('POST', '/api/session/steps', { kind: 'attention_check', answer, at: step.at }),
+    post: (answer) => {
+      /** @type {Completion} */
+      const body = { kind: 'attention_check', answer, at: step.at };
+      return api('POST', '/api/session/steps', body);
+    },
   });
 }
 
