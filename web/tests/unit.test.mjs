@@ -217,6 +217,8 @@ test("the console's warm start shows short versions, how far each model moved, a
   assert.equal(rows.models[1].moved, '0.000', 'the prior itself');
   assert.equal(rows.models[2].moved, 'prior erased');
   assert.equal(rows.models[2].prior, '0123456789ab');
+  // the document makes `moved` optional as well as nullable: left out, it says the same
+  assert.equal(warmStartRows({ study: 'warm', priors: [], models: [{ participant: 4, round: 'cup', n_answers: 5, prior: b }] }).models[0].moved, 'prior erased');
   assert.deepEqual(warmStartRows({ study: 'demo', priors: [], models: [] }), { priors: [], models: [] });
   assert.equal(NO_WARM_START, 'No round of this study starts from the crowd yet.');
 });
@@ -302,6 +304,8 @@ test("the console shows a reward round's weights, behaviours and the participant
   assert.equal(rows.contexts[1].learned, true);
   assert.equal(choiceCells({ shown_first: 'calibrated', preferred: 'equal', calibrated_rating: 4, comparison_rating: 4 }).preferred, 'equal');
   assert.equal(readsText(round.calibrated), 'distance to the stove: stove after 25 answers; distance to the person: base feature (no model)');
+  // the document makes `n_answers` optional as well as nullable: left out, it says the same
+  assert.equal(readsText({ weights: [1], reads: [{ feature: 'human', round: 'human' }], pairs: 1 }), 'distance to the person: base feature (no model)');
   assert.equal(comparisonLabel('base'), 'Comparison (base features)');
   assert.equal(comparisonLabel('models_after_5'), 'Comparison (models after 5 answers)');
   const before = rewardRows({ ...round, job: null, answered: 3, calibrated: null, comparison: null, contexts: [{ ...context(0, null), calibrated: null, comparison: null }] });
