@@ -9,11 +9,15 @@
 // balance; an analyst also answers, models, plots, analysis, warm start and exports; an owner also
 // the audit log and a way to give a participant a new resume code. The token is kept for this tab
 // only (sessionStorage) unless the researcher asks to be remembered on this computer
-// (localStorage): a participant may use the same lab laptop.
+// (localStorage): a participant may use the same lab laptop. The state the panels share is in
+// console/state.js, and what they build with in console/shell.js: this module imports the panels,
+// and nothing under console/ imports it.
 
-import { request, ApiError } from './api.js';
+import { ApiError } from './api.js';
 import { h, byId, storage, announcer, messageOf } from './page.js';
 import { fmtMs, fmtStep, fmtTime } from './format.js';
+import { els, state } from './console/state.js';
+import { api, connect, guarded, may, scrollBox, studyPath, table, update } from './console/shell.js';
 import { exportsPanel } from './console/exports.js';
 import { closeModels } from './console/models.js';
 import { closeBehaviours } from './console/behaviours.js';
@@ -24,13 +28,11 @@ import { pilotsPanel } from './console/pilots.js';
 import { serverLoad } from './console/server.js';
 import { warmStartPanel } from './console/warm-start.js';
 /**
- * @import { AuditLog, Balance, Jobs, JobView, ModelView, ParticipantOverview, Participants, ParticipantRewards, ResponseTimes, Role, ServerLoad, Studies, StudyOverview, TokenView, WarmStartView } from './types.js'
- * @import { Child } from './page.js'
+ * @import { AuditLog, Balance, Jobs, JobView, ParticipantOverview, Participants, ResponseTimes, ServerLoad, Studies, WarmStartView } from './types.js'
  */
 
 const main = byId('app');
 const live = byId('status');
-const banner = byId('connection');
 const signOut = byId('sign-out');
 const TOKEN_KEY = 'attune.researcher';
 const REFRESH_MS = 4000;
@@ -40,38 +42,14 @@ const computerStore = storage('localStorage');
 function forgetToken() {
   tabStore.remove(TOKEN_KEY);
   computerStore.remove(TOKEN_KEY);
-  token = null;
+  state.token = null;
 }
 
-/** @type {string | null} */
-export let token = tabStore.get(TOKEN_KEY) ?? computerStore.get(TOKEN_KEY);
-/** @type {string | null} */
-export let selected = null; // slug
-/** @type {StudyOverview[]} */
-export let studies = [];
-/** The token signed in with, as the server describes it. @type {TokenView | null} */
-export let me = null;
-const RANK = { viewer: 0, analyst: 1, owner: 2 };
-/** Whether the token's role is `role` or above. @param {Role} role */
-export const may = (role) => me !== null && RANK[me.role] >= RANK[role];
+state.token = tabStore.get(TOKEN_KEY) ?? computerStore.get(TOKEN_KEY);
 /** @type {ReturnType<typeof setTimeout> | null} */
 let refreshTimer = null;
-/** A study's path prefix, its slug escaped. @param {string} slug */
-export const studyPath = (slug) => `/api/researcher/studies/${encodeURIComponent(slug)}`;
 
 const announce = announcer(live);
-/**
- * A request with the researcher's token; retried a few times while the server does not answer
- * (the banner says so).
- * @param {string} path
- * @param {{ method?: string, retries?: number, raw?: boolean }} [opts]
- * @returns {Promise<any>} the reply's JSON (the caller names its type), or the Response when `raw`
- */
-export const api = (path, opts = {}) => request(opts.method ?? 'GET', path, {
-  token, retries: opts.retries ?? 3, raw: opts.raw,
-  onRetry: (_, delay) => { banner.hidden = false; banner.textContent = `The server is not answering; trying again in ${Math.ceil(delay / 1000)} s…`; },
-  onRecovered: () => { banner.hidden = true; },
-});
 /** @param {string} [problem] */
 function signInForm(problem) {
   stopRefresh();
@@ -84,15 +62,15 @@ function signInForm(problem) {
     h('p', { id: 'token-help' }, 'Paste a researcher token. Create one on the server with ', h('code', {}, 'attune researcher-token --db …'), '. It is kept in this tab until you sign out or close it.'),
     h('form', { class: 'inline-form', onsubmit: async (e) => {
       e.preventDefault();
-      token = input.value.trim();
+      state.token = input.value.trim();
       try {
         await api('/api/researcher/studies', { retries: 0 });
         forgetToken();
-        token = input.value.trim();
-        (remember.checked ? computerStore : tabStore).set(TOKEN_KEY, token);
+        state.token = input.value.trim();
+        (remember.checked ? computerStore : tabStore).set(TOKEN_KEY, state.token);
         start();
       } catch (err) {
-        token = null;
+        state.token = null;
         error.textContent = err instanceof ApiError && err.status === 401 ? 'That is not a researcher token.' : `Could not sign in: ${messageOf(err)}`;
         input.focus();
       }
@@ -104,7 +82,7 @@ function signInForm(problem) {
 
 signOut.addEventListener('click', () => {
   forgetToken();
-  selected = null;
+  state.selected = null;
   closeModels();
   closeBehaviours();
   signInForm();
@@ -112,54 +90,8 @@ signOut.addEventListener('click', () => {
 
 function stopRefresh() { clearTimeout(refreshTimer ?? undefined); refreshTimer = null; }
 
-/**
- * Runs `fn`; a refused token (401) signs out, and then the result is undefined.
- * @template T
- * @param {() => Promise<T>} fn
- * @returns {Promise<T | undefined>}
- */
-export async function guarded(fn) {
-  try {
-    return await fn();
-  } catch (e) {
-    if (e instanceof ApiError && e.status === 401) { forgetToken(); signInForm('The token was refused; sign in again.'); return undefined; }
-    throw e;
-  }
-}
-
 // ---- layout -----------------------------------------------------------------------------------
 
-/**
- * The console's parts that refresh redraws: `layout` makes the first three, `selectStudy` the
- * rest of them; `detailNumber` is the participant open, `models_` their models as last read
- * and `modelsKey` the finished training jobs they were read after.
- * @typedef {object} ConsoleParts
- * @property {HTMLElement} studies
- * @property {HTMLElement} updated
- * @property {HTMLElement} who
- * @property {HTMLElement} server the render load and the frame cache
- * @property {HTMLElement} audit
- * @property {HTMLElement} study
- * @property {HTMLElement} participants
- * @property {HTMLElement} summary the participants by outcome, those turned away, the pilots
- * @property {HTMLElement} shownCount how many of them the filter shows
- * @property {HTMLElement} jobs
- * @property {HTMLElement} balance
- * @property {HTMLElement} times
- * @property {HTMLElement} detail
- * @property {HTMLElement} models
- * @property {HTMLElement} behaviours the behaviour view: a participant's two rewards' behaviours in one context
- * @property {HTMLElement} plots
- * @property {HTMLElement} analysis
- * @property {HTMLElement} warm the warm-started rounds' priors and models
- * @property {string | undefined} warmKey the training jobs the warm start was read after
- * @property {number | undefined} detailNumber
- * @property {Pick<ModelView, 'round' | 'n_answers'>[] | null} models_
- * @property {string | undefined} modelsKey
- * @property {ParticipantRewards | null} rewards_ the open participant's reward rounds as last read
- */
-// Empty until layout() and selectStudy() fill it, before anything reads it.
-export const els = /** @type {ConsoleParts} */ ({});
 /** What each role may do, in the console's words. */
 const ROLE_WORDS = {
   viewer: 'a viewer, who sees progress, training jobs and the balance of conditions.',
@@ -181,64 +113,32 @@ function layout() {
     els.study);
 }
 
-/**
- * @param {string} id
- * @param {[string, string?][]} head the columns' titles, and classes
- * @param {HTMLTableRowElement[]} rows
- * @param {string} [caption]
- */
-export function table(id, head, rows, caption) {
-  return h('table', { id },
-    caption ? h('caption', { class: 'visually-hidden' }, caption) : '',
-    h('thead', {}, h('tr', {}, ...head.map(([t, cls]) => h('th', { scope: 'col', class: cls ?? '' }, t)))),
-    h('tbody', {}, ...rows));
-}
-
-/**
- * Replaces a container's content only when it changed, keeping the focus on the same control.
- * @param {HTMLElement} container
- * @param {string} key what the content is drawn from
- * @param {() => Node} build
- */
-export function update(container, key, build) {
-  if (container.dataset.key === key) return;
-  container.dataset.key = key;
-  const focusKey = /** @type {HTMLElement | null | undefined} */ (document.activeElement?.closest?.('[data-focus-key]'))?.dataset.focusKey;
-  container.replaceChildren(build());
-  if (focusKey) /** @type {HTMLElement | null} */ (container.querySelector(`[data-focus-key="${CSS.escape(focusKey)}"]`))?.focus();
-}
-
-/** A box that scrolls when its table is long and that holds no button: focusable (tab stop), so
- *  that a keyboard user can scroll it with the arrow keys, and named by `label`, so that the focus
- *  says what it is. (The studies and participants boxes need neither: each row has a button.)
- * @param {string} cls @param {string} label @param {...Child} children */
-export const scrollBox = (cls, label, ...children) => h('div', { class: cls, tabindex: '0', role: 'region', 'aria-label': label }, ...children);
-
 // ---- studies, participants, jobs: refreshed every few seconds ---------------------------------
 
-export async function refresh() {
+async function refresh() {
   stopRefresh();
   await guarded(async () => {
     /** @type {[Studies, ServerLoad]} */
     const [v, load] = await Promise.all([api('/api/researcher/studies'), api('/api/researcher/server')]);
     els.server.replaceChildren(serverLoad(load));
-    me = v.token;
-    studies = v.studies;
+    const me = v.token;
+    state.me = me;
+    state.studies = v.studies;
     els.who.textContent = `Signed in with token ${me.id} “${me.label}”: ${ROLE_WORDS[me.role]}${me.external_ids === 'pseudonymised' ? ' External ids are shown as pseudonyms.' : ''}`;
-    update(els.studies, JSON.stringify(studies), () => table('studies',
+    update(els.studies, JSON.stringify(state.studies), () => table('studies',
       [['Study'], ['Title'], ['Participants', 'num'], ['Finished', 'num'], ['Rounds']],
-      studies.map((s) => h('tr', { 'aria-selected': String(s.slug === selected) },
-        h('td', {}, h('button', { class: 'link-btn', dataset: { focusKey: `study-${s.slug}` }, 'aria-pressed': String(s.slug === selected), onclick: () => selectStudy(s.slug) }, s.slug)),
+      state.studies.map((s) => h('tr', { 'aria-selected': String(s.slug === state.selected) },
+        h('td', {}, h('button', { class: 'link-btn', dataset: { focusKey: `study-${s.slug}` }, 'aria-pressed': String(s.slug === state.selected), onclick: () => selectStudy(s.slug) }, s.slug)),
         h('td', {}, s.title), h('td', { class: 'num' }, s.participants), h('td', { class: 'num' }, s.finished),
         h('td', {}, s.rounds.map((r) => `${r.id} (${r.queries})`).join(', ')))), 'Studies'));
-    if (selected) await refreshStudy();
+    if (state.selected) await refreshStudy();
     els.updated.textContent = `Updated ${new Date().toLocaleTimeString()}; refreshes every ${REFRESH_MS / 1000} s.`;
   }).catch((e) => { els.updated.textContent = `Could not refresh: ${e.message}`; });
-  if (token) refreshTimer = setTimeout(refresh, REFRESH_MS);
+  if (state.token) refreshTimer = setTimeout(refresh, REFRESH_MS);
 }
 
 async function refreshStudy() {
-  const slug = selected;
+  const slug = state.selected;
   if (slug === null) return;
   // Each view is asked for only by a token that may read it.
   /** @type {[Participants, Jobs, ResponseTimes | null, Balance, AuditLog | null]} */
@@ -249,7 +149,7 @@ async function refreshStudy() {
     api(`${studyPath(slug)}/balance`),
     may('owner') ? api(`${studyPath(slug)}/audit`) : null,
   ]);
-  if (slug !== selected) return;
+  if (slug !== state.selected) return;
   if (audit) update(els.audit, JSON.stringify(audit.entries), () => auditTable(audit.entries));
   const ended = p.outcomes.filter((o) => o.participants > 0).map((o) => `${o.participants} ${o.outcome.replace('_', ' ')}`);
   const away = p.screened_out.reduce((n, c) => n + c.joins, 0);
@@ -295,12 +195,12 @@ async function refreshWarmStart(slug, jobsKey) {
   try {
     /** @type {WarmStartView} */
     const w = await api(`${studyPath(slug)}/warm-start`);
-    if (slug !== selected) return;
+    if (slug !== state.selected) return;
     els.warmKey = jobsKey;
     update(els.warm, JSON.stringify(w), () => warmStartPanel(w));
   } catch (e) {
     if (e instanceof ApiError && e.status === 401) throw e;
-    if (slug === selected) update(els.warm, `failed ${messageOf(e)}`, () => h('p', { class: 'error-text' }, `Could not read the warm start: ${messageOf(e)}`));
+    if (slug === state.selected) update(els.warm, `failed ${messageOf(e)}`, () => h('p', { class: 'error-text' }, `Could not read the warm start: ${messageOf(e)}`));
   }
 }
 
@@ -387,7 +287,7 @@ function participantControls() {
 
 /** @param {string} slug */
 function selectStudy(slug) {
-  selected = slug;
+  state.selected = slug;
   closeModels();
   closeBehaviours();
   revokePlots();
@@ -435,11 +335,16 @@ function selectStudy(slug) {
 }
 
 function start() {
-  if (!token) return signInForm();
+  if (!state.token) return signInForm();
   layout();
   main.querySelector('h1')?.focus();
   refresh();
   announce('Signed in.');
 }
 
+// The panels refresh the console and sign out a refused token through console/shell.js.
+connect({
+  refresh,
+  signIn: (problem) => { forgetToken(); signInForm(problem); },
+});
 start();

@@ -6,7 +6,8 @@
 import { h, messageOf } from '../page.js';
 import { ApiError } from '../api.js';
 import { anovaText, fmtMeanSd, modelLabel } from '../format.js';
-import { api, els, guarded, scrollBox, selected, studyPath } from '../researcher.js';
+import { els, state } from './state.js';
+import { api, guarded, scrollBox, studyPath } from './shell.js';
 /**
  * @import { Analysis, RewardRoundAnalysis, RoundAnalysis, RmAnova } from '../types.js'
  * @import { Child } from '../page.js'
@@ -122,7 +123,7 @@ export async function loadAnalysis(slug) {
     const query = withoutFlagged ? '?without_flagged=true' : '';
     /** @type {Analysis | undefined} */
     const a = await guarded(() => api(`${studyPath(slug)}/analysis${query}`, { retries: 1 }));
-    if (!a || slug !== selected || !els.analysis.isConnected) return;
+    if (!a || slug !== state.selected || !els.analysis.isConnected) return;
     const toggle = h('label', { class: 'hint' },
       h('input', { type: 'checkbox', id: 'analysis-without-flagged', checked: withoutFlagged, onchange: (/** @type {Event} */ e) => {
         withoutFlagged = /** @type {HTMLInputElement} */ (e.target).checked;
@@ -137,7 +138,7 @@ export async function loadAnalysis(slug) {
       ...(a.reward_rounds ?? []).map(rewardRound),
       h('p', { class: 'hint', id: 'analysis-notes' }, h('b', {}, 'Notes: '), a.notes ?? ''));
   } catch (e) {
-    if (slug !== selected || !els.analysis.isConnected) return;
+    if (slug !== state.selected || !els.analysis.isConnected) return;
     const msg = e instanceof ApiError && e.status === 404
       ? 'Not available: this server has no analysis yet (it answered 404).' : `Could not load the analysis: ${messageOf(e)}`;
     els.analysis.replaceChildren(h('p', { class: 'hint' }, msg));

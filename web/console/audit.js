@@ -4,7 +4,7 @@
 
 import { h } from '../page.js';
 import { fmtTime } from '../format.js';
-import { table } from '../researcher.js';
+import { table } from './shell.js';
 /** @import { AuditEntry } from '../types.js' */
 
 /** @param {AuditEntry[]} entries oldest first, as the server sends them */

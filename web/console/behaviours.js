@@ -7,7 +7,7 @@ import { h, cameraPresets } from '../page.js';
 import { contextNumbers, contextWords } from '../format.js';
 import { BehaviourPlayer } from '../player.js';
 import { RenderView } from '../viewer.js';
-import { els, selected, token } from '../researcher.js';
+import { els, state } from './state.js';
 import { REWARDS, rewardLabels } from './rewards.js';
 /** @import { RewardBehaviourShow, RewardRoundView } from '../types.js' */
 
@@ -28,7 +28,7 @@ export function closeBehaviours() {
  */
 export function openBehaviours(participant, round, context) {
   closeBehaviours();
-  const slug = selected;
+  const slug = state.selected;
   if (slug === null) return;
   const labels = rewardLabels(round);
   const c = round.contexts[context];
@@ -39,7 +39,7 @@ export function openBehaviours(participant, round, context) {
   let player = null;
   /** @type {RenderView<RewardBehaviourShow>} */
   const view = new RenderView({
-    token, label: `Behaviours of participant ${participant}, ${round.round}, context ${context + 1}`,
+    token: state.token, label: `Behaviours of participant ${participant}, ${round.round}, context ${context + 1}`,
     describe: (show) => describe(REWARDS.indexOf(show.reward), show.frame),
     onFrame: (_, key) => player?.viewFrame(key),
     onMove: () => player?.viewMoved(),

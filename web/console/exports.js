@@ -3,7 +3,8 @@
 // token and saved as downloads. Each export is written to the study's audit log.
 
 import { h, messageOf } from '../page.js';
-import { api, guarded, me, studyPath } from '../researcher.js';
+import { state } from './state.js';
+import { api, guarded, studyPath } from './shell.js';
 
 const TABLES = ['participants', 'answers', 'steps', 'jobs', 'models', 'pairs', 'quality', 'choices'];
 
@@ -15,7 +16,7 @@ export function exportsPanel(slug, owner) {
   return h('section', { class: 'panel', 'aria-labelledby': 'exports-title' },
     h('h2', { id: 'exports-title' }, 'Exports'),
     h('p', {}, 'Every participant of the study. The bundle holds every table, the protocol and a manifest with a data dictionary. Each export is written to the audit log.'),
-    me?.external_ids === 'pseudonymised' ? h('p', { class: 'hint' }, 'Your token exports external ids as pseudonyms: the same in every table and every export of this study.') : '',
+    state.me?.external_ids === 'pseudonymised' ? h('p', { class: 'hint' }, 'Your token exports external ids as pseudonyms: the same in every table and every export of this study.') : '',
     h('div', { class: 'exports' }, button('bundle.zip'), ...[...TABLES, ...(owner ? ['audit'] : [])].flatMap((t) => [button(`${t}.csv`), button(`${t}.jsonl`)])),
     status);
 }

@@ -5,7 +5,7 @@
 import { h, cameraPresets } from '../page.js';
 import { contextLabel, contextPosition } from '../format.js';
 import { RenderView } from '../viewer.js';
-import { els, selected, studies, token } from '../researcher.js';
+import { els, state } from './state.js';
 /** @import { LearnedShow, BaseShow } from '../types.js' */
 
 /** @type {(RenderView<LearnedShow> | RenderView<BaseShow>)[]} */
@@ -25,9 +25,9 @@ export function closeModels() {
  */
 export function openModel(participant, round, nAnswers) {
   closeModels();
-  const slug = selected;
+  const slug = state.selected;
   if (slug === null) return;
-  const study = studies.find((s) => s.slug === slug);
+  const study = state.studies.find((s) => s.slug === slug);
   const r = study?.rounds.find((x) => x.id === round);
   const values = r?.context_values?.length ? r.context_values : [0];
   const contextName = contextLabel(r);
@@ -37,12 +37,12 @@ export function openModel(participant, round, nAnswers) {
   const colours = 'yellow (1) where the relationship is respected well, purple (0) where poorly';
   /** @type {RenderView<LearnedShow>} */
   const learned = new RenderView({
-    token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers`,
+    token: state.token, label: `Learned model, participant ${participant}, ${round}, ${nAnswers} answers`,
     describe: (show) => `Learned calibrated feature of participant ${participant}, ${round} after ${show.n_answers} answers, at ${at(show)}: point cloud coloured ${colours}.`,
   });
   /** @type {RenderView<BaseShow>} */
   const base = new RenderView({
-    token, label: `Base feature, ${round}`,
+    token: state.token, label: `Base feature, ${round}`,
     describe: (show) => `Base feature of ${round}, at ${at(show)}: point cloud coloured ${colours}.`,
   });
   modelViews = [learned, base];

@@ -6,7 +6,8 @@
 import { ApiError } from '../api.js';
 import { h, messageOf } from '../page.js';
 import { fmtMs, fmtTime } from '../format.js';
-import { api, els, guarded, may, refresh, scrollBox, selected, studyPath, table, update } from '../researcher.js';
+import { els, state } from './state.js';
+import { api, guarded, may, refresh, scrollBox, studyPath, table, update } from './shell.js';
 import { openModel } from './models.js';
 import { openBehaviours } from './behaviours.js';
 import { rewardsPanel, rewardsSettled } from './rewards.js';
@@ -32,7 +33,7 @@ export async function showParticipant(number) {
  * @param {string | null | undefined} modelsKey */
 export async function refreshParticipant(modelsKey) {
   const number = els.detailNumber;
-  const slug = selected;
+  const slug = state.selected;
   if (number === undefined || slug === null) return;
   /** @type {[ParticipantAnswers, Models | null, ParticipantRewards | null]} */
   const [a, m, r] = await Promise.all([
@@ -40,7 +41,7 @@ export async function refreshParticipant(modelsKey) {
     modelsKey !== undefined || !els.models_ ? api(`${studyPath(slug)}/participants/${number}/models`) : null,
     !els.rewards_ || !rewardsSettled(els.rewards_) ? readRewards(slug, number) : null,
   ]);
-  if (number !== els.detailNumber || slug !== selected) return;
+  if (number !== els.detailNumber || slug !== state.selected) return;
   if (m) {
     els.models_ = m.models.map((x) => ({ round: x.round, n_answers: x.n_answers }));
     if (modelsKey) els.modelsKey = modelsKey;

@@ -3,7 +3,7 @@
 // and left out of every count, the analysis and the exports; and erases every pilot in one action.
 
 import { h } from '../page.js';
-import { api, studyPath } from '../researcher.js';
+import { api, studyPath } from './shell.js';
 /** @import { ErasedPilots, PilotSession } from '../types.js' */
 
 /** @param {string} slug */

@@ -4,7 +4,8 @@
 
 import { h, messageOf } from '../page.js';
 import { ApiError } from '../api.js';
-import { api, els, selected, studyPath } from '../researcher.js';
+import { els, state } from './state.js';
+import { api, studyPath } from './shell.js';
 import { loadAnalysis } from './analysis.js';
 
 /** @type {[string, string][]} */
@@ -32,7 +33,7 @@ export async function loadPlots(slug) {
       try {
         const res = await api(`${studyPath(slug)}/plots/${name}.svg`, { raw: true, retries: 1 });
         const blob = await res.blob();
-        if (slug !== selected || !fig.isConnected) return; // reloaded or another study meanwhile
+        if (slug !== state.selected || !fig.isConnected) return; // reloaded or another study meanwhile
         const url = URL.createObjectURL(new Blob([blob], { type: 'image/svg+xml' }));
         plotUrls.push(url);
         const img = h('img', { src: url, alt: `${title} of study ${slug}` });

@@ -6,6 +6,7 @@
 
 import { h } from '../page.js';
 import { fmtTime } from '../format.js';
+import { scrollBox, table } from './shell.js';
 /** @import { WarmStartView } from '../types.js' */
 
 /**
@@ -59,20 +60,13 @@ export function warmStartRows(view) {
 }
 
 /**
- * A table in a scroll box that holds no button, so the box itself is the keyboard's tab stop (as
- * researcher.js's `table` in its `scrollBox`, which this module cannot import).
+ * A table in a scroll box that holds no button, so the box itself is the keyboard's tab stop.
  * @param {string} id
  * @param {string} caption
  * @param {[string, string?][]} head the columns' titles, and classes
  * @param {HTMLTableRowElement[]} rows
  */
-function boxedTable(id, caption, head, rows) {
-  return h('div', { class: 'scroll', tabindex: '0', role: 'region', 'aria-label': `${caption}, scrollable` },
-    h('table', { id },
-      h('caption', { class: 'visually-hidden' }, caption),
-      h('thead', {}, h('tr', {}, ...head.map(([t, cls]) => h('th', { scope: 'col', class: cls ?? '' }, t)))),
-      h('tbody', {}, ...rows)));
-}
+const boxedTable = (id, caption, head, rows) => scrollBox('scroll', `${caption}, scrollable`, table(id, head, rows, caption));
 
 /**
  * The panel's content: the priors and the warm-started models, or one line when there are none.
