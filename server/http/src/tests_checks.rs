@@ -161,6 +161,9 @@ async fn the_quiz_gives_its_tries_and_checks_are_recorded_but_never_trained_on_n
     assert!(csv.contains("0,comprehension,,1,,\"[1,1]\",\"[1,1]\",true"), "{csv}");
     assert!(csv.contains("0,attention,stove,0,3,equal,equal,true"), "{csv}");
     assert!(csv.contains("0,attention,stove,1,6,state1,state2,false"), "{csv}");
+    let back: Vec<attune_report::rows::CheckRow> = attune_report::rows::read_csv(&csv).unwrap();
+    assert_eq!(back.iter().filter(|c| c.passed).count(), 2, "{back:?}");
+    assert_eq!(back[0].given, attune_report::rows::CheckAnswer::Options(vec![0, 1]), "{back:?}");
     let (_, list) = call(&app, "GET", "/api/researcher/studies/checked/participants", Some(&researcher), None).await;
     let quality = &list["participants"][0]["quality"];
     assert_eq!(quality["attention"], json!({ "hits": 1, "of": 2 }), "{quality}");

@@ -273,6 +273,20 @@ async fn researchers_see_and_export_it(app: &AppState, number: i64, rewards: &Ro
     let waypoints: Vec<Vec<f32>> = serde_json::from_str(&rows[0][3]).unwrap();
     let joints: Vec<Vec<f64>> = serde_json::from_str(&rows[0][4]).unwrap();
     assert_eq!((waypoints.len(), waypoints[0].len(), joints.len(), joints[0].len()), (10, 23, 10, 7));
+    // Each table reads back into its row type, as an analyst's bundle is read.
+    use attune_report::rows::{BehaviourRow, ComparisonRow, RewardRow, TrajectoryRow, read_csv, read_jsonl};
+
+    let rewards_back: Vec<RewardRow> = read_csv(&export_text(app, &researcher, "rewards.csv").await).unwrap();
+    assert_eq!(rewards_back[0].weights["stove"], rewards.calibrated.weights[0]);
+    assert_eq!(read_jsonl::<RewardRow>(&export_text(app, &researcher, "rewards.jsonl").await).unwrap(), rewards_back);
+    let behaviours_back: Vec<BehaviourRow> = read_csv(&export_text(app, &researcher, "behaviours.csv").await).unwrap();
+    assert_eq!(behaviours_back.len(), 4);
+    let comparisons_back: Vec<ComparisonRow> =
+        read_csv(&export_text(app, &researcher, "comparisons.csv").await).unwrap();
+    assert_eq!((comparisons_back[0].client_ms, comparisons_back[0].events.len()), (Some(14000), 2));
+    let trajectories_back: Vec<TrajectoryRow> =
+        read_csv(&export_text(app, &researcher, "trajectories.csv").await).unwrap();
+    assert_eq!(trajectories_back[0].joints.len(), 10);
 
     // The analysis counts the choices.
     let (s, a) = call(app, "GET", "/api/researcher/studies/reward/analysis", Some(&researcher), None).await;
@@ -305,6 +319,10 @@ async fn a_reward_job_that_fails_for_good_skips_the_comparisons() {
 }
 
 /// An exported table as a header and rows of text.
+async fn export_text(app: &AppState, researcher: &str, name: &str) -> String {
+    crate::tests::get_text(app, &format!("/api/researcher/studies/reward/export/{name}"), researcher).await
+}
+
 async fn table(app: &AppState, researcher: &str, name: &str) -> (Vec<String>, Vec<Vec<String>>) {
     let text = crate::tests::get_text(app, &format!("/api/researcher/studies/reward/export/{name}"), researcher).await;
     let mut r = csv::Reader::from_reader(text.as_bytes());

@@ -5,6 +5,7 @@
 //! The server writes it and the CLI reads it through these two functions and one manifest type,
 //! so a column or a field cannot be renamed on one side only.
 
+use crate::rows::{AnswerRow, Row, StepRow};
 use crate::tables::{Format, RowEncoder, Table};
 use attune_study::protocol::{Protocol, ProtocolError};
 use attune_study::results::{ParticipantSteps, RoundSpan};
@@ -82,6 +83,9 @@ pub enum BundleError {
     /// `protocol.toml` is not a valid protocol.
     #[error(transparent)]
     Protocol(#[from] ProtocolError),
+    /// A row whose cells are not its table's columns: refused before it is written.
+    #[error(transparent)]
+    Row(#[from] crate::rows::RowError),
     /// A file inflates to more than [`MAX_ENTRY_BYTES`]: no study's export is that large, and
     /// reading it whole would take as much memory again.
     #[error("{file} inflates to more than {} MiB, more than any study's export; not read", MAX_ENTRY_BYTES >> 20)]
@@ -178,12 +182,17 @@ impl<W: Write> BundleWriter<W> {
         Ok(())
     }
 
+    /// One typed row of the table started last.
+    pub fn typed<R: crate::rows::Row>(&mut self, row: &R) -> Result<(), BundleError> {
+        self.row(&crate::rows::cells(row)?)
+    }
+
     /// One row of the table started last.
     pub fn row(&mut self, row: &[Value]) -> Result<(), BundleError> {
         let Some((file, encoder, rows)) = self.current.as_mut() else {
             return Err(Self::io("the archive", "a row before any table"));
         };
-        encoder.row(row, &mut self.buffer);
+        encoder.row(row, &mut self.buffer)?;
         *rows += 1;
         let written = self.zip.write_all(&self.buffer);
         self.buffer.clear();
@@ -222,7 +231,7 @@ impl<W: Write> BundleWriter<W> {
 /// `protocol.toml` and `manifest.json` (what [`BundleWriter`] writes, for tables in memory).
 pub fn write(protocol: &Protocol, tables: &[Table], exported_ms: i64) -> Result<Vec<u8>, BundleError> {
     let mut bundle = BundleWriter::new(Vec::new(), protocol.slug.as_str());
-    let mut write = |t: &Table, format: Format| {
+    let mut write = |t: &Table, format: Format| -> Result<(), BundleError> {
         bundle.table(t.name, t.columns, format)?;
         t.rows.iter().try_for_each(|row| bundle.row(row))
     };
@@ -292,42 +301,19 @@ impl Bundle {
     pub fn answers<R: Read + Seek>(archive: R) -> Result<(Vec<BundleAnswer>, Vec<i64>), BundleError> {
         let mut zip = zip::ZipArchive::new(archive).map_err(BundleError::NotZip)?;
         let flagged = flagged(&text(&mut zip, "participants.csv")?)?.unwrap_or_default();
-        let csv_text = text(&mut zip, "answers.csv")?;
-        let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
-        let header = reader.headers().map_err(|e| invalid("answers.csv", e))?.clone();
-        let column = |name: &str| {
-            header.iter().position(|h| h == name).ok_or_else(|| invalid("answers.csv", format!("no `{name}` column")))
-        };
-        let (number, round, index, pair, repeat, answer) = (
-            column("participant")?,
-            column("round")?,
-            column("query_index")?,
-            column("pair_index")?,
-            column("repeat")?,
-            column("answer")?,
-        );
-        let mut out = Vec::new();
-        for (line, record) in reader.records().enumerate() {
-            let at = format!("answers.csv line {}", line + 2);
-            let record = record.map_err(|e| invalid(&at, e))?;
-            let whole = |i: usize| {
-                record[i].parse::<i64>().map_err(|_| invalid(&at, format!("`{}` is not a whole number", &record[i])))
-            };
-            let answer = match &record[answer] {
-                "state1" => attune_sim::Answer::State1,
-                "state2" => attune_sim::Answer::State2,
-                "equal" => attune_sim::Answer::Equal,
-                other => return Err(invalid(&at, format!("`{other}` is not state1, state2 or equal"))),
-            };
-            out.push(BundleAnswer {
-                participant: whole(number)?,
-                round: record[round].to_string(),
-                query_index: whole(index)?.max(0) as usize,
-                pair_index: if record[pair].is_empty() { None } else { Some(whole(pair)?.max(0) as usize) },
-                repeat: &record[repeat] == "true",
-                answer,
-            });
-        }
+        let rows: Vec<AnswerRow> =
+            crate::rows::read_csv(&text(&mut zip, "answers.csv")?).map_err(|e| invalid(e.at, e.problem))?;
+        let out = rows
+            .into_iter()
+            .map(|r| BundleAnswer {
+                participant: r.participant,
+                round: r.round,
+                query_index: r.query_index.max(0) as usize,
+                pair_index: r.pair_index.map(|i| i.max(0) as usize),
+                repeat: r.repeat == Some(true),
+                answer: r.answer,
+            })
+            .collect();
         Ok((out, flagged))
     }
 }
@@ -362,22 +348,18 @@ fn steps(csv_text: &str) -> Result<Vec<ParticipantSteps>, BundleError> {
     let mut reader = csv::Reader::from_reader(csv_text.as_bytes());
     let header: Vec<String> =
         reader.headers().map_err(|e| invalid("steps.csv", e))?.iter().map(str::to_string).collect();
-    if header != ["participant", "step", "payload"] {
-        return Err(invalid("steps.csv", format!("columns {header:?}, expected participant, step, payload")));
+    let columns: Vec<&str> = StepRow::COLUMNS.iter().map(|(c, _)| *c).collect();
+    if header != columns {
+        return Err(invalid("steps.csv", format!("columns {header:?}, expected {}", columns.join(", "))));
     }
+    let rows: Vec<StepRow> = crate::rows::read_csv(csv_text).map_err(|e| invalid(e.at, e.problem))?;
     let mut by_participant: Vec<(i64, HashMap<StepKey, StepPayload>)> = Vec::new();
-    for (line, record) in reader.records().enumerate() {
-        let at = format!("steps.csv line {}", line + 2);
-        let record = record.map_err(|e| invalid(&at, e))?;
-        let number: i64 = record[0].parse().map_err(|_| invalid(&at, format!("participant `{}`", &record[0])))?;
-        let key: StepKey = record[1].parse().map_err(|e| invalid(&at, e))?;
-        let payload: StepPayload =
-            serde_json::from_str(&record[2]).map_err(|e| invalid(&at, format!("payload of `{}`: {e}", &record[1])))?;
-        match by_participant.iter_mut().find(|(n, _)| *n == number) {
+    for StepRow { participant, step, payload } in rows {
+        match by_participant.iter_mut().find(|(n, _)| *n == participant) {
             Some((_, map)) => {
-                map.insert(key, payload);
+                map.insert(step, payload);
             }
-            None => by_participant.push((number, HashMap::from([(key, payload)]))),
+            None => by_participant.push((participant, HashMap::from([(step, payload)]))),
         }
     }
     Ok(by_participant)

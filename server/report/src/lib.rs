@@ -9,8 +9,10 @@
 
 pub mod bundle;
 pub mod figures;
+pub mod rows;
 pub mod tables;
 
 pub use bundle::{Bundle, BundleAnswer, BundleError, BundleWriter, Manifest};
 pub use figures::PlotError;
+pub use rows::{Row, RowError, cells};
 pub use tables::{Format, RowEncoder, Table, csv_document};

@@ -3,7 +3,8 @@
 //! Every CSV file attune writes goes through [`csv_document`]: the exports, `attune states`,
 //! `attune experiment`, the representation and selection sweeps.
 
-use serde_json::{Map, Value, json};
+use crate::rows::{Row, RowError, cells};
+use serde_json::{Map, Value};
 
 /// One exported table: its columns (name, meaning) and rows of cells in column order.
 pub struct Table {
@@ -73,18 +74,21 @@ fn csv_cell(v: &Value) -> String {
 }
 
 /// Rows of cells as a CSV document, header first, quoted as RFC 4180 says, `\n` line ends: every
-/// CSV file attune writes (exports, `attune states`, `attune experiment`) goes through here.
-pub fn csv_document<S: AsRef<str>>(header: &[S], rows: impl Iterator<Item = Vec<String>>) -> String {
-    // Flexible: records are checked against the columns by the tests, so the only failure left
-    // would be writing to memory, which cannot fail.
-    let mut w =
-        csv::WriterBuilder::new().flexible(true).terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
-    w.write_record(header.iter().map(AsRef::as_ref)).expect("writing CSV to memory");
-    for r in rows {
-        w.write_record(&r).expect("writing CSV to memory");
+/// CSV file attune writes (exports, `attune states`, `attune experiment`) goes through here. A row
+/// whose width is not the header's is refused, naming it, rather than written misaligned.
+pub fn csv_document<S: AsRef<str>>(header: &[S], rows: impl Iterator<Item = Vec<String>>) -> Result<String, RowError> {
+    let mut w = csv::WriterBuilder::new().terminator(csv::Terminator::Any(b'\n')).from_writer(Vec::new());
+    let what = || header.iter().map(AsRef::as_ref).collect::<Vec<&str>>().join(",");
+    let failed = |problem: String| RowError { table: format!("the CSV document of columns {}", what()), problem };
+    w.write_record(header.iter().map(AsRef::as_ref)).map_err(|e| failed(e.to_string()))?;
+    for (i, r) in rows.enumerate() {
+        if r.len() != header.len() {
+            return Err(failed(format!("row {} has {} cells for {} columns", i + 1, r.len(), header.len())));
+        }
+        w.write_record(&r).map_err(|e| failed(e.to_string()))?;
     }
-    let bytes = w.into_inner().expect("writing CSV to memory");
-    String::from_utf8(bytes).expect("CSV of UTF-8 cells is UTF-8")
+    let bytes = w.into_inner().map_err(|e| failed(e.to_string()))?;
+    String::from_utf8(bytes).map_err(|e| failed(e.to_string()))
 }
 
 /// A table's document written a row at a time: the header, then each row's bytes, appended to
@@ -100,11 +104,11 @@ impl RowEncoder {
     /// An encoder for a table of these columns in `format`, with the study's slug on every JSON
     /// line (CSV files are per study).
     pub fn new(format: Format, columns: &'static [(&'static str, &'static str)], slug: &str) -> RowEncoder {
-        // Flexible: records are checked against the columns by the tests. A row's writer lives
-        // for that row (the csv writer gives its output up only when dropped), with a small
-        // buffer of its own.
+        // A row's writer lives for that row (the csv writer gives its output up only when
+        // dropped), with a small buffer of its own; so it cannot tell a row's width from the
+        // header's, and `row` checks it.
         let mut csv = csv::WriterBuilder::new();
-        csv.flexible(true).terminator(csv::Terminator::Any(b'\n')).buffer_capacity(1024);
+        csv.terminator(csv::Terminator::Any(b'\n')).buffer_capacity(1024);
         RowEncoder { format, columns, slug: slug.to_string(), csv }
     }
 
@@ -116,16 +120,26 @@ impl RowEncoder {
         }
     }
 
+    /// One typed row, appended to `out` (see [`RowEncoder::row`]).
+    pub fn typed<R: Row>(&mut self, row: &R, out: &mut Vec<u8>) -> Result<(), RowError> {
+        self.row(&cells(row)?, out)
+    }
+
     /// One row, appended to `out`: `Null` is an empty cell; objects and arrays are JSON in CSV,
-    /// nested in JSON Lines.
-    pub fn row(&mut self, row: &[Value], out: &mut Vec<u8>) {
+    /// nested in JSON Lines. A row of another width than the columns is refused.
+    pub fn row(&mut self, row: &[Value], out: &mut Vec<u8>) -> Result<(), RowError> {
+        if row.len() != self.columns.len() {
+            let table = self.columns.iter().map(|(c, _)| *c).collect::<Vec<_>>().join(",");
+            let problem = format!("{} cells for {} columns", row.len(), self.columns.len());
+            return Err(RowError { table: format!("columns {table}"), problem });
+        }
         match self.format {
             Format::Csv => {
                 self.csv_record(row.iter().map(csv_cell), out);
             }
             Format::JsonLines => {
                 let mut line = Map::new();
-                line.insert("study".into(), json!(self.slug));
+                line.insert("study".into(), Value::String(self.slug.clone()));
                 for ((c, _), v) in self.columns.iter().zip(row) {
                     line.insert((*c).into(), v.clone());
                 }
@@ -133,6 +147,7 @@ impl RowEncoder {
                 out.push(b'\n');
             }
         }
+        Ok(())
     }
 
     fn csv_record<I: IntoIterator<Item = T>, T: AsRef<[u8]>>(&self, record: I, out: &mut Vec<u8>) {
@@ -145,20 +160,21 @@ impl RowEncoder {
 
 impl Table {
     /// The table in a format, with the study's slug on every JSON line (CSV files are per study).
-    pub fn render(&self, format: Format, slug: &str) -> String {
+    pub fn render(&self, format: Format, slug: &str) -> Result<String, RowError> {
         let mut out = Vec::new();
         let mut encoder = RowEncoder::new(format, self.columns, slug);
         encoder.header(&mut out);
         for row in &self.rows {
-            encoder.row(row, &mut out);
+            encoder.row(row, &mut out)?;
         }
-        String::from_utf8(out).expect("a document of UTF-8 cells is UTF-8")
+        Ok(String::from_utf8(out).expect("a document of UTF-8 cells is UTF-8"))
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use serde_json::json;
 
     #[test]
     fn csv_quotes_and_defuses_formulas_but_keeps_numbers_and_json_lines_as_given() {
@@ -167,7 +183,7 @@ mod tests {
             columns: &[("a", ""), ("b", ""), ("c", ""), ("d", "")],
             rows: vec![vec![json!("=HYPERLINK(\"x\")"), json!(-3), json!("a, \"b\""), json!({ "k": [1, 2] })]],
         };
-        let csv = t.render(Format::Csv, "demo");
+        let csv = t.render(Format::Csv, "demo").unwrap();
         assert_eq!(csv.lines().nth(1), Some(r#""'=HYPERLINK(""x"")",-3,"a, ""b""","{""k"":[1,2]}""#));
         // Leading whitespace and full-width signs are defused too; a sign inside a cell is text.
         for (cell, shown) in [
@@ -185,7 +201,7 @@ mod tests {
         ] {
             assert_eq!(csv_text(cell), shown, "{cell:?}");
         }
-        let line: Value = serde_json::from_str(t.render(Format::JsonLines, "demo").trim()).unwrap();
+        let line: Value = serde_json::from_str(t.render(Format::JsonLines, "demo").unwrap().trim()).unwrap();
         assert_eq!(line["a"], "=HYPERLINK(\"x\")", "JSON Lines keep the value as given");
         assert_eq!(line["d"]["k"][1], 2);
         assert_eq!(line["study"], "demo");

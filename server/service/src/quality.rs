@@ -6,9 +6,7 @@ use crate::StudyRuntime;
 use attune_learn::CalibratedFeature;
 use attune_store::{AnswerRecord, Participant, Store};
 use attune_study::protocol::QuerySlot;
-use attune_study::quality::{
-    HeldOut, ParticipantQuality, RoundQuality, Tally, TimedAnswer, held_out_model, round_quality,
-};
+use attune_study::quality::{HeldOut, ParticipantQuality, Tally, TimedAnswer, held_out_model, round_quality};
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
 
@@ -71,19 +69,4 @@ pub async fn participant_quality(
         steps.iter().filter(|(k, _)| matches!(k, StepKey::AttentionCheck { .. })).map(|(_, payload)| payload).collect();
     let attention = Tally { hits: checks.iter().filter(|c| !c.failed_check()).count(), of: checks.len() };
     Ok(attune_study::quality::participant_quality(rounds, attention, &study.protocol.quality))
-}
-
-/// One round's quality as the export's `quality` table writes it.
-pub fn round_row(number: i64, q: &RoundQuality) -> Vec<serde_json::Value> {
-    use serde_json::json;
-    vec![
-        json!(number),
-        json!(q.round),
-        json!(q.repeats.of),
-        json!(q.repeats.hits),
-        json!(q.held_out.of),
-        json!(q.held_out.hits),
-        json!(q.fast.of),
-        json!(q.fast.hits),
-    ]
 }

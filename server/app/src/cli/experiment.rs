@@ -282,8 +282,8 @@ fn write_outputs(
     took: &str,
 ) -> anyhow::Result<()> {
     let out = args.out;
-    super::write_atomically(&out.join("results.csv"), results_csv(results).as_bytes())?;
-    super::write_atomically(&out.join("curves.csv"), curves_csv(results).as_bytes())?;
+    super::write_atomically(&out.join("results.csv"), results_csv(results)?.as_bytes())?;
+    super::write_atomically(&out.join("curves.csv"), curves_csv(results)?.as_bytes())?;
     crate::cli::plots::write_all(results, config, out)?;
     // The seed-0 calibrated features, as loadable models with their provenance.
     let models = out.join("models");
@@ -299,7 +299,7 @@ fn write_outputs(
     Ok(())
 }
 
-fn results_csv(r: &ExperimentResults) -> String {
+fn results_csv(r: &ExperimentResults) -> Result<String, attune_report::RowError> {
     let header = ["env", "experiment", "feature_set", "method", "variant", "seed", "m_rew", "metric", "value"];
     csv_document(
         &header,
@@ -319,7 +319,7 @@ fn results_csv(r: &ExperimentResults) -> String {
     )
 }
 
-fn curves_csv(r: &ExperimentResults) -> String {
+fn curves_csv(r: &ExperimentResults) -> Result<String, attune_report::RowError> {
     csv_document(
         &["env", "feature", "seed", "m", "mse"],
         r.curves.iter().map(|c| {

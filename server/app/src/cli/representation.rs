@@ -78,7 +78,7 @@ pub fn run(args: RepresentationArgs) -> anyhow::Result<()> {
             ]
         }),
     );
-    super::write_atomically(&args.out.join("representation.csv"), csv.as_bytes())?;
+    super::write_atomically(&args.out.join("representation.csv"), csv?.as_bytes())?;
     plot(&points, &config, &args.out.join("representation.svg"))?;
     let command = format!(
         "attune experiment representation --out {} --envs {} --epsilons {} --seeds {} --rationality {}{}",

@@ -56,7 +56,7 @@ pub fn run(args: RewardRoundArgs) -> anyhow::Result<()> {
             ]
         }),
     );
-    super::write_atomically(&args.out.join("behaviour.csv"), csv.as_bytes())?;
+    super::write_atomically(&args.out.join("behaviour.csv"), csv?.as_bytes())?;
     let command = format!(
         "attune experiment reward-round --seeds {} --out {}{}",
         sweep.seeds.len(),

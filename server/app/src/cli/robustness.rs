@@ -55,7 +55,7 @@ pub fn run(args: RobustnessArgs) -> anyhow::Result<()> {
     let rows = robustness::run(&config, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let took = format!("{:.0} s on {threads} threads", start.elapsed().as_secs_f64());
-    super::write_atomically(&args.out.join("results.csv"), results_csv(&rows).as_bytes())?;
+    super::write_atomically(&args.out.join("results.csv"), results_csv(&rows)?.as_bytes())?;
     let cells = Cells::new(&rows);
     gaps_plot(&cells, &config, &args.out.join("robustness.svg"))?;
     comparisons_plot(&cells, &config, &args.out.join("comparisons.svg"))?;
@@ -66,7 +66,7 @@ pub fn run(args: RobustnessArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn results_csv(rows: &[RobustnessRow]) -> String {
+fn results_csv(rows: &[RobustnessRow]) -> Result<String, attune_report::RowError> {
     csv_document(
         &["scenario", "env", "arm", "seed", "m_rew", "reward_accuracy"],
         rows.iter().map(|r| {

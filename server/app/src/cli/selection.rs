@@ -62,7 +62,7 @@ pub fn run(args: SelectionArgs) -> anyhow::Result<()> {
             ]
         }),
     );
-    super::write_atomically(&args.out.join("curves.csv"), curves.as_bytes())?;
+    super::write_atomically(&args.out.join("curves.csv"), curves?.as_bytes())?;
     let rewards = csv_document(
         &["rationality", "env", "feature", "selection", "queries", "seed", "m_rew", "accuracy"],
         results.rewards.iter().map(|p| {
@@ -78,7 +78,7 @@ pub fn run(args: SelectionArgs) -> anyhow::Result<()> {
             ]
         }),
     );
-    super::write_atomically(&args.out.join("rewards.csv"), rewards.as_bytes())?;
+    super::write_atomically(&args.out.join("rewards.csv"), rewards?.as_bytes())?;
     for &r in &sweep.rationalities {
         let label = experiment::rationality_label(r);
         plot(&results, &sweep, &label, Measure::Mse, &args.out.join(format!("curves-{label}.svg")))?;

@@ -908,7 +908,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
                     ]
                 }),
             );
-            std::fs::write(path, csv).with_context(|| format!("cannot write {}", path.display()))?;
+            std::fs::write(path, csv?).with_context(|| format!("cannot write {}", path.display()))?;
         }
         if t.hard.1 > 0 {
             println!(
@@ -957,7 +957,7 @@ async fn simulate(args: SimulateArgs) -> anyhow::Result<()> {
                 ]
             }),
         );
-        super::write_atomically(path, csv.as_bytes())?;
+        super::write_atomically(path, csv?.as_bytes())?;
     }
     Ok(())
 }

@@ -78,7 +78,7 @@ pub fn row(set: &StateSet, s: &SampledState) -> Vec<String> {
 }
 
 /// The whole CSV document.
-pub fn csv(set: &StateSet) -> String {
+pub fn csv(set: &StateSet) -> Result<String, attune_report::RowError> {
     attune_report::csv_document(&header(set.env), set.states.iter().map(|s| row(set, s)))
 }
 
@@ -126,7 +126,7 @@ pub fn run(args: StatesArgs) -> anyhow::Result<()> {
     let set = StateSet::sample(args.env, n, args.seed, threads, |done| bar.set_position(done as u64))
         .with_context(|| format!("sampling {} states of {}", n, args.env))?;
     bar.finish_and_clear();
-    super::write_atomically(&args.out, csv(&set).as_bytes())?;
+    super::write_atomically(&args.out, csv(&set)?.as_bytes())?;
     let mut manifest_path = args.out.clone().into_os_string();
     manifest_path.push(".json");
     let manifest_path = PathBuf::from(manifest_path);

@@ -95,12 +95,12 @@ pub fn run(args: WarmStartArgs) -> anyhow::Result<()> {
             other => Some(row(p, other.name())),
         }),
     );
-    super::write_atomically(&args.out.join("curves.csv"), curves.as_bytes())?;
+    super::write_atomically(&args.out.join("curves.csv"), curves?.as_bytes())?;
     let kinds = csv_document(
         &HEAD,
         results.points.iter().filter(|p| matches!(p.arm, Arm::Warm(_))).map(|p| row(p, p.arm.name())),
     );
-    super::write_atomically(&args.out.join("kinds.csv"), kinds.as_bytes())?;
+    super::write_atomically(&args.out.join("kinds.csv"), kinds?.as_bytes())?;
     let priors = csv_document(
         &["kind", "crowd", "answers", "seconds"],
         results.prior_seconds.iter().map(|(kind, s)| {
@@ -112,7 +112,7 @@ pub fn run(args: WarmStartArgs) -> anyhow::Result<()> {
             ]
         }),
     );
-    super::write_atomically(&args.out.join("priors.csv"), priors.as_bytes())?;
+    super::write_atomically(&args.out.join("priors.csv"), priors?.as_bytes())?;
     let mut plots = 0;
     for &r in &sweep.rationalities {
         let label = rationality_label(r);

@@ -75,7 +75,7 @@ pub fn run(bundle: &Path, out: &Path, k: &[usize], threads: usize) -> anyhow::Re
             ]
         }),
     );
-    super::write_atomically(&out.join("bundle-agreement.csv"), csv.as_bytes())?;
+    super::write_atomically(&out.join("bundle-agreement.csv"), csv?.as_bytes())?;
     let command = format!(
         "attune experiment warm-start --bundle {} --k {} --out {}",
         bundle.display(),
