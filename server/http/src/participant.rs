@@ -11,10 +11,10 @@ use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::completion::CompletionError;
 use attune_study::devices::Device;
 use attune_study::flow::StepKind;
-use attune_study::flow::{Step, current_step, shown_models};
+use attune_study::flow::{Progress, Step, current_step};
 use attune_study::outcome::{CompletionCode, Outcome, RedirectValues};
-use attune_study::protocol::{Enrolment, ModelVariant, Questionnaire, RoundId};
-use attune_study::questionnaires::{LIKERT_ITEMS, items};
+use attune_study::protocol::{Enrolment, ModelVariant, RoundId};
+use attune_study::screen::{self, EndPage, QuizTry, StepScreen, Stored};
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::{BehaviourEvent, RewardVariant, StepPayload};
 use axum::extract::State;
@@ -633,371 +633,6 @@ fn recruiter_ids_are_printable(
     Ok(())
 }
 
-/// What a round is, as participants and researchers alike see it described: which feature of
-/// which environment it teaches, the context that feature adapts to, and where its models are
-/// shown. Built in one place ([`RoundDescription::of`]) for the step screens and the console.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct RoundDescription {
-    /// The round's id.
-    pub id: RoundId,
-    /// The environment, e.g. `utensil`.
-    pub environment: Environment,
-    /// The feature taught, e.g. `stove`.
-    pub feature: BaseFeature,
-    /// The feature in the participant's words, e.g. "stove distance".
-    pub feature_name: String,
-    /// The context element the feature adapts to.
-    pub context: ContextElement,
-    /// The values of the context element the round's models can be shown in (the protocol's
-    /// inspection contexts; by default four of its discrete values, spread out), in [0, 1].
-    pub context_values: Vec<f64>,
-    /// The context elements that vary in the round's queries, in state order (each state's
-    /// context values are the last two of its 23).
-    pub varying: Vec<ContextElement>,
-}
-
-impl RoundDescription {
-    /// The description of a protocol's round.
-    pub fn of(r: &attune_study::protocol::Round) -> RoundDescription {
-        RoundDescription {
-            id: r.id.clone(),
-            environment: r.environment,
-            feature: r.feature,
-            feature_name: r.feature_name.clone(),
-            context: r.context,
-            context_values: r.inspection_contexts.clone(),
-            varying: r.pairs.vary.clone(),
-        }
-    }
-}
-
-/// How a round is described to the participant on each of its steps.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct RoundInfo {
-    /// What the round is.
-    #[serde(flatten)]
-    pub round: RoundDescription,
-    /// Its position in the participant's order (1-based).
-    pub number: usize,
-    /// How many rounds the study has.
-    pub of: usize,
-}
-
-/// How a reward round is described to the participant on each of its steps.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct RewardRoundInfo {
-    /// The round's id.
-    pub id: RoundId,
-    /// The environment.
-    pub environment: Environment,
-    /// The features the participant taught that the robot's reward reads, in their words.
-    pub taught: Vec<String>,
-    /// The same features by name, in the same order.
-    pub features: Vec<BaseFeature>,
-    /// Its position in the participant's order (1-based; reward rounds follow the feature rounds).
-    pub number: usize,
-    /// How many rounds the study has.
-    pub of: usize,
-}
-
-impl RewardRoundInfo {
-    fn of(protocol: &attune_study::protocol::Protocol, k: usize) -> RewardRoundInfo {
-        let r = &protocol.reward_rounds[k];
-        let rounds: Vec<&attune_study::protocol::Round> =
-            r.taught.iter().filter_map(|(_, id)| protocol.rounds.iter().find(|f| &f.id == id)).collect();
-        RewardRoundInfo {
-            id: r.id.clone(),
-            environment: r.environment,
-            taught: rounds.iter().map(|f| f.feature_name.clone()).collect(),
-            features: rounds.iter().map(|f| f.feature).collect(),
-            number: protocol.rounds.len() + k + 1,
-            of: protocol.rounds.len() + protocol.reward_rounds.len(),
-        }
-    }
-}
-
-/// The question of a behaviour comparison.
-pub const BEHAVIOUR_QUESTION: &str = "Which behaviour moved the way you wanted in this situation?";
-
-/// The Likert item of a behaviour comparison, one per behaviour (`{}`: its label).
-pub const BEHAVIOUR_ITEM: &str = "{} moved the way I wanted.";
-
-/// A question of the comprehension quiz as the page shows it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct QuizItem {
-    /// The question.
-    pub question: String,
-    /// The options, in order; the completion's `values` give the chosen one's index per question.
-    pub options: Vec<String>,
-}
-
-/// A try at the quiz as the next try's page shows it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct QuizTry {
-    /// The option chosen per question (0-based).
-    pub chosen: Vec<usize>,
-    /// The questions answered wrongly (0-based).
-    pub wrong: Vec<usize>,
-}
-
-/// The worked example on the last instruction page.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct WorkedExample {
-    /// Its environment.
-    pub environment: Environment,
-    /// Its feature.
-    pub feature: BaseFeature,
-    /// What it teaches, in words.
-    pub text: String,
-}
-
-/// What the participant's browser shows for the current step: one variant per kind of step.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum StepScreen {
-    /// Consent to take part.
-    Consent {
-        /// The study's title.
-        title: String,
-        /// The consent text.
-        text: String,
-    },
-    /// A page of the instructions.
-    Instructions {
-        /// The page (0-based).
-        page: usize,
-        /// How many pages there are.
-        pages: usize,
-        /// The page's text.
-        text: String,
-        /// The worked example, on the last page only.
-        example: Option<WorkedExample>,
-    },
-    /// The comprehension quiz after the instructions: every question on one page.
-    Comprehension {
-        /// This try (0-based).
-        attempt: usize,
-        /// Tries the quiz gives in all; after the last one failed the study ends.
-        tries: usize,
-        /// The questions with their options (which option is right is never sent).
-        questions: Vec<QuizItem>,
-        /// The last try's choices and which of them were wrong; none on the first try.
-        last_try: Option<QuizTry>,
-        /// The instruction pages, to read again before another try.
-        instructions: Vec<String>,
-    },
-    /// The written preference before a round's queries.
-    Preference {
-        /// The round.
-        round: RoundInfo,
-        /// What to write about.
-        prompt: String,
-    },
-    /// An attention check among a round's queries: the query screen, with a question that says
-    /// which answer to give. Completed with `answer`; never counted as a query.
-    AttentionCheck {
-        /// The round.
-        round: RoundInfo,
-        /// Which of the round's checks (0-based).
-        check: usize,
-        /// Queries of the round answered so far.
-        answered: usize,
-        /// Queries in the round.
-        total: usize,
-        /// The question: which answer to give.
-        prompt: String,
-        /// The environment.
-        environment: Environment,
-        /// The round's feature.
-        feature: BaseFeature,
-        /// The round's context element.
-        context: ContextElement,
-        /// The two states shown (the round's last answered query's), each in
-        /// `attune_sim::STATE_LAYOUT` order; the stream draws them as for a query.
-        states: Vec<Vec<f32>>,
-    },
-    /// A contextual feature query (its states come from `GET /api/session/query`).
-    Query {
-        /// The round.
-        round: RoundInfo,
-        /// The query (0-based).
-        index: usize,
-        /// Queries in the round.
-        total: usize,
-        /// The question.
-        prompt: String,
-    },
-    /// A questionnaire after a round's queries.
-    Questionnaire {
-        /// The round.
-        round: RoundInfo,
-        /// Which questionnaire.
-        questionnaire: Questionnaire,
-        /// The items, in order.
-        items: Vec<String>,
-        /// The lowest value of an item.
-        min: i64,
-        /// The highest.
-        max: i64,
-    },
-    /// Waiting while the round's models train.
-    Break {
-        /// The round.
-        round: RoundInfo,
-        /// Models trained so far.
-        models_ready: usize,
-        /// Models to train.
-        models_total: usize,
-    },
-    /// Rating one learned model, shown unlabelled.
-    Likert {
-        /// The round.
-        round: RoundInfo,
-        /// The model's position in the participant's order (0-based).
-        position: usize,
-        /// "Relationship N", the only name the participant sees.
-        model_label: String,
-        /// How many models the round shows.
-        models: usize,
-        /// The Likert items.
-        items: Vec<String>,
-        /// The lowest value of an item (1).
-        min: i64,
-        /// The highest (7).
-        max: i64,
-    },
-    /// Ranking the round's models.
-    Ranking {
-        /// The round.
-        round: RoundInfo,
-        /// The models as the participant saw them: "Relationship 1", ...
-        models: Vec<String>,
-    },
-    /// A reward query (its states and context come from `GET /api/session/reward-query`).
-    RewardQuery {
-        /// The round.
-        round: RewardRoundInfo,
-        /// The query (0-based).
-        index: usize,
-        /// Queries in the round.
-        total: usize,
-        /// The question.
-        prompt: String,
-    },
-    /// Waiting while the reward round's rewards are learned and the robot's behaviours found.
-    RewardBreak {
-        /// The round.
-        round: RewardRoundInfo,
-    },
-    /// Watching the robot's two behaviours in one context, unlabelled ("Behaviour 1" and
-    /// "Behaviour 2", in the participant's counterbalanced order), and saying which moved as
-    /// wanted and how well each did. The frames come from the render stream (`show`:
-    /// `{"kind":"behaviour","which":1|2,"frame":F}`). Completed with `answer` (`state1`:
-    /// Behaviour 1, `state2`: Behaviour 2, `equal`) and `values` (the item for Behaviour 1, then
-    /// for Behaviour 2).
-    Behaviour {
-        /// The round.
-        round: RewardRoundInfo,
-        /// The context (0-based, in the round's order).
-        context: usize,
-        /// How many contexts the round compares in.
-        contexts: usize,
-        /// The context's value of each element.
-        context_values: Vec<attune_service::reward_round::ContextValue>,
-        /// Frames of each behaviour's animation.
-        frames: usize,
-        /// Frames a second to play them at.
-        frames_per_second: usize,
-        /// The behaviours' labels, in the order shown.
-        labels: Vec<String>,
-        /// Each shown behaviour's waypoints (in the order shown), each state in
-        /// `attune_sim::STATE_LAYOUT` order: the path the animation plays, for a page that draws
-        /// it as a trail and for simulated participants.
-        waypoints: Vec<Vec<Vec<f32>>>,
-        /// The question of the choice.
-        question: String,
-        /// The Likert item of each behaviour, in the order shown.
-        items: Vec<String>,
-        /// The lowest value of an item (1).
-        min: i64,
-        /// The highest (7).
-        max: i64,
-    },
-    /// The end of the participant's part, however it ended: the code for the recruiting
-    /// platform and the way back to it.
-    Done {
-        /// How their part ended.
-        outcome: Outcome,
-        /// What the end page says: the protocol's closing message for those who completed, a
-        /// line on what happened (and what was kept) for the other outcomes.
-        message: String,
-        /// The code to enter on the recruiting platform, if the protocol gives this outcome one.
-        completion_code: Option<String>,
-        /// Where the page sends them back (the protocol's `[completion] redirect`, filled in).
-        redirect: Option<String>,
-        /// Seconds before the page follows `redirect` on its own; 0: a button only.
-        auto_redirect_seconds: u64,
-    },
-}
-
-/// An end page, for a participant's last step or for someone screened out before joining.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, ToSchema)]
-pub struct EndPage {
-    /// How it ended.
-    pub outcome: Outcome,
-    /// What the page says.
-    pub message: String,
-    /// The code to enter on the recruiting platform, if the protocol gives this outcome one.
-    pub completion_code: Option<String>,
-    /// Where the page sends them back, filled in.
-    pub redirect: Option<String>,
-    /// Seconds before the page follows `redirect` on its own; 0: a button only.
-    pub auto_redirect_seconds: u64,
-}
-
-impl EndPage {
-    /// The end page of `outcome` with its `code`, the redirect filled in with `ids`.
-    fn of(
-        protocol: &attune_study::protocol::Protocol,
-        outcome: Outcome,
-        code: Option<String>,
-        ids: RedirectValues<'_>,
-    ) -> EndPage {
-        let settings = &protocol.completion;
-        let redirect = settings.redirect.as_ref().map(|r| r.fill(&RedirectValues { code: code.as_deref(), ..ids }));
-        let message = match outcome {
-            Outcome::Completed => protocol.completion_message.clone(),
-            Outcome::Declined => "You chose not to take part. Nothing about you was kept but that you declined.".into(),
-            Outcome::ScreenedOut => {
-                "This study cannot include you at the moment, and nothing about you has been recorded.".into()
-            }
-            Outcome::TimedOut => {
-                "The time for this study has run out. Thank you for your time: what you gave before is kept.".into()
-            }
-            Outcome::FailedChecks => {
-                "The study has ended because too many of its attention checks were not answered as they asked.".into()
-            }
-            Outcome::Withdrawn => {
-                "You have withdrawn from the study, and everything you gave in it has been erased.".into()
-            }
-        };
-        EndPage {
-            outcome,
-            message,
-            completion_code: code,
-            auto_redirect_seconds: if redirect.is_some() { settings.auto_redirect.as_secs() } else { 0 },
-            redirect,
-        }
-    }
-
-    fn screen(self) -> StepScreen {
-        let EndPage { outcome, message, completion_code, redirect, auto_redirect_seconds } = self;
-        StepScreen::Done { outcome, message, completion_code, redirect, auto_redirect_seconds }
-    }
-}
-
-/// The code a participant's end page shows for `outcome`: the protocol's fixed code, or one made
-/// for them (the code made when they joined, for those who complete).
 fn outcome_code(
     protocol: &attune_study::protocol::Protocol,
     outcome: Outcome,
@@ -1148,158 +783,59 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
         let ending = end_participation(app, s, outcome).await?;
         return Ok(end_view(s, ending));
     }
-    let deadline = deadline_ms(s);
-    let time_left_ms = deadline.map(|d| (d - now_ms()).max(0));
+    let stored = stored_for(app, s, &progress, &step).await?;
+    let screen = screen::screen(protocol, &s.condition, &progress, &step, stored)
+        .map_err(|e| AppError::Internal(format!("the screen of {step:?}: {e}")))?;
+    let time_left_ms = deadline_ms(s).map(|d| (d - now_ms()).max(0));
     let warning_ms = protocol.time_limit.map(|l| attune_study::protocol::warning_before(l).as_millis() as i64);
-    let round_info = |round: usize| {
-        let r = &protocol.rounds[round];
-        let position = s.condition.round_order.iter().position(|&x| x == round).unwrap_or(0);
-        RoundInfo {
-            round: RoundDescription::of(r),
-            number: position + 1,
-            of: protocol.rounds.len() + protocol.reward_rounds.len(),
-        }
-    };
-    let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
     let at = StepKey::of(protocol, &step);
-    let resume_code = Some(s.participant.resume_code.clone());
-    let screen = match step {
-        Step::Consent => StepScreen::Consent { title: protocol.title.clone(), text: protocol.consent.clone() },
-        Step::Instructions { page } => StepScreen::Instructions {
-            page,
-            pages: protocol.instruction_pages.len(),
-            text: protocol.instruction_pages[page].clone(),
-            example: (page + 1 == protocol.instruction_pages.len()).then(|| WorkedExample {
-                environment: protocol.example.0,
-                feature: protocol.example.1,
-                text: protocol.example.2.clone(),
-            }),
-        },
-        Step::Preference { round } => StepScreen::Preference {
-            round: round_info(round),
-            prompt: protocol.rounds[round].preference_prompt.clone(),
-        },
-        Step::Query { round, index } => StepScreen::Query {
-            round: round_info(round),
-            index,
-            total: protocol.rounds[round].as_done(progress.rounds[round].warm).asked(),
-            prompt: protocol.rounds[round].prompt(),
-        },
-        Step::Questionnaire { round, questionnaire } => {
-            let (list, min, max) = items(questionnaire);
-            StepScreen::Questionnaire { round: round_info(round), questionnaire, items: strings(list), min, max }
-        }
+    Ok(StepView { screen, at, resume_code: Some(s.participant.resume_code.clone()), time_left_ms, warning_ms })
+}
+
+/// What the store knows that the screen of `step` shows ([`screen::Stored`]).
+async fn stored_for(app: &AppState, s: &Session, progress: &Progress, step: &Step) -> Result<Stored, AppError> {
+    let protocol = &s.study.protocol;
+    let mut stored = Stored::default();
+    match *step {
         Step::Break { round } => {
             let r = protocol.rounds[round].as_done(progress.rounds[round].warm);
             let jobs = app.store.jobs(s.participant.id).await?;
-            let done = jobs.iter().filter(|j| j.round == r.id && j.status == attune_store::JobStatus::Done).count();
-            StepScreen::Break { round: round_info(round), models_ready: done, models_total: r.models_after.len() }
+            stored.models_ready =
+                jobs.iter().filter(|j| j.round == r.id && j.status == attune_store::JobStatus::Done).count();
         }
-        Step::Likert { round, position, .. } => StepScreen::Likert {
-            round: round_info(round),
-            position,
-            // Models are shown unlabeled: "Relationship 1..k" in the participant's order.
-            model_label: format!("Relationship {}", position + 1),
-            models: shown_models(&s.condition, round, &progress.rounds[round]).len(),
-            items: strings(&LIKERT_ITEMS),
-            min: 1,
-            max: 7,
-        },
-        Step::Ranking { round } => {
-            let k = shown_models(&s.condition, round, &progress.rounds[round]).len();
-            StepScreen::Ranking {
-                round: round_info(round),
-                models: (1..=k).map(|i| format!("Relationship {i}")).collect(),
-            }
-        }
-        Step::Comprehension { attempt } => {
-            let quiz = protocol
-                .comprehension
-                .as_ref()
-                .ok_or_else(|| AppError::Internal("a quiz step in a protocol without a quiz".into()))?;
-            let last_try = match attempt {
-                0 => None,
-                _ => app.store.completed_steps(s.participant.id).await?.into_iter().rev().find_map(
-                    |(k, payload)| match (k, payload) {
-                        (StepKey::Comprehension { .. }, StepPayload::Quiz { chosen, wrong }) => {
-                            Some(QuizTry { chosen, wrong })
-                        }
-                        _ => None,
-                    },
-                ),
-            };
-            StepScreen::Comprehension {
-                attempt,
-                tries: quiz.tries,
-                questions: quiz
-                    .questions
-                    .iter()
-                    .map(|q| QuizItem { question: q.question.clone(), options: q.options.clone() })
-                    .collect(),
-                last_try,
-                instructions: protocol.instruction_pages.clone(),
-            }
+        Step::Comprehension { attempt } if attempt > 0 => {
+            let steps = app.store.completed_steps(s.participant.id).await?;
+            stored.last_try = steps.into_iter().rev().find_map(|(k, payload)| match (k, payload) {
+                (StepKey::Comprehension { .. }, StepPayload::Quiz { chosen, wrong }) => Some(QuizTry { chosen, wrong }),
+                _ => None,
+            });
         }
         Step::AttentionCheck { round, check } => {
-            let r = &protocol.rounds[round];
-            let placed = &r.attention_checks[check];
-            let (s1, s2) = check_pair(app, s, round, placed.after).await?;
-            StepScreen::AttentionCheck {
-                round: round_info(round),
-                check,
-                answered: progress.rounds[round].answered,
-                total: r.as_done(progress.rounds[round].warm).asked(),
-                prompt: placed.prompt(),
-                environment: r.environment,
-                feature: r.feature,
-                context: r.context,
-                states: vec![s1.to_array().to_vec(), s2.to_array().to_vec()],
-            }
+            let after = protocol.rounds[round].attention_checks[check].after;
+            let (s1, s2) = check_pair(app, s, round, after).await?;
+            stored.check_states = Some([s1.to_array().to_vec(), s2.to_array().to_vec()]);
         }
-        Step::RewardQuery { round, index } => StepScreen::RewardQuery {
-            round: RewardRoundInfo::of(protocol, round),
-            index,
-            total: protocol.reward_rounds[round].queries,
-            prompt: protocol.reward_rounds[round].prompt.clone(),
-        },
-        Step::RewardBreak { round } => StepScreen::RewardBreak { round: RewardRoundInfo::of(protocol, round) },
         Step::Behaviour { round, context } => {
-            let r = &protocol.reward_rounds[round];
-            let labels: Vec<String> = (1..=2).map(|i| format!("Behaviour {i}")).collect();
             let rewards = attune_service::reward_round::rewards_of(app, s.participant.id, round, &s.study).await?;
+            let pair = rewards.behaviours.get(context).ok_or_else(|| {
+                AppError::Internal(format!(
+                    "the rewards of round `{}` have no context {context}",
+                    protocol.reward_rounds[round].id
+                ))
+            })?;
             let first = s.condition.shown_first(round, context);
-            let waypoints = [first, first.other()]
-                .into_iter()
-                .map(|v| {
-                    let pair = rewards.behaviours.get(context).ok_or_else(|| {
-                        AppError::Internal(format!("the rewards of round `{}` have no context {context}", r.id))
-                    })?;
-                    let t = match v {
-                        RewardVariant::Calibrated => &pair.calibrated,
-                        RewardVariant::Comparison => &pair.comparison,
-                    };
-                    Ok(t.waypoints.iter().map(|w| w.to_array().to_vec()).collect())
-                })
-                .collect::<Result<Vec<Vec<Vec<f32>>>, AppError>>()?;
-            StepScreen::Behaviour {
-                round: RewardRoundInfo::of(protocol, round),
-                context,
-                contexts: r.contexts.len(),
-                context_values: attune_service::reward_round::named(r, r.contexts[context]),
-                frames: attune_study::protocol::BEHAVIOUR_FRAMES,
-                frames_per_second: attune_study::protocol::BEHAVIOUR_FPS,
-                items: labels.iter().map(|l| BEHAVIOUR_ITEM.replace("{}", l)).collect(),
-                labels,
-                waypoints,
-                question: BEHAVIOUR_QUESTION.into(),
-                min: 1,
-                max: 7,
-            }
+            let waypoints = |v: RewardVariant| {
+                let t = match v {
+                    RewardVariant::Calibrated => &pair.calibrated,
+                    RewardVariant::Comparison => &pair.comparison,
+                };
+                t.waypoints.iter().map(|w| w.to_array().to_vec()).collect()
+            };
+            stored.behaviours = Some([waypoints(first), waypoints(first.other())]);
         }
-        // Ended above.
-        Step::Done | Step::Stopped { .. } => return Err(AppError::Internal("the end page was not shown".into())),
-    };
-    Ok(StepView { screen, at, resume_code, time_left_ms, warning_ms })
+        _ => {}
+    }
+    Ok(stored)
 }
 
 /// Query of `GET /api/session/step`.

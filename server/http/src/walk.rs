@@ -6,13 +6,11 @@
 //! The walk decides; the caller moves: it sends the completion, or fetches the query and answers
 //! it (with its own simulated human), over whatever carries its requests.
 
-use crate::participant::{
-    AnswerBody, Completion, QueryView, QuizItem, QuizTry, RewardQueryView, RewardRoundInfo, RoundInfo, StepScreen,
-    StepView,
-};
+use crate::participant::{AnswerBody, Completion, QueryView, RewardQueryView, StepView};
 use attune_sim::Answer;
 use attune_study::flow::StepKind;
 use attune_study::protocol::Questionnaire;
+use attune_study::screen::{QuizItem, QuizTry, RewardRoundInfo, RoundInfo, StepScreen};
 
 /// How a walking participant fills in what a step asks for. Queries are not here: answering one
 /// needs its states, which the caller fetches ([`Move::Answer`]).

@@ -12,7 +12,7 @@ use attune_learn::CalibratedFeature;
 use attune_learn::reward_round::{
     ContextBehaviours, FeatureSource, LearnedReward, RewardBasis, RoundRewards, induced_trajectory,
 };
-use attune_sim::{Answer, ContextElement, SampledState, State, StateSet, TrajectorySet};
+use attune_sim::{Answer, SampledState, State, StateSet, TrajectorySet};
 use attune_store::{AnswerRecord, Store, TrainingJob};
 use attune_study::protocol::{BEHAVIOUR_FRAMES, Protocol, RewardComparison, RewardRound};
 use attune_study::step_payload::RewardVariant;
@@ -50,21 +50,7 @@ fn source_round(protocol: &Protocol, r: &RewardRound) -> usize {
     r.taught.first().and_then(|(_, id)| protocol.rounds.iter().position(|f| &f.id == id)).unwrap_or_default()
 }
 
-/// One context element's value, named: how the screens and the console say which context a
-/// query or a behaviour is in.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-pub struct ContextValue {
-    /// The element (`heat`, `sharpness`, ...).
-    pub element: ContextElement,
-    /// Its value, in [0, 1].
-    pub value: f64,
-}
-
-/// The named values of a reward round's context `c` (one per element of its environment).
-pub fn named(r: &RewardRound, c: [f64; 2]) -> Vec<ContextValue> {
-    r.environment.context_elements().iter().zip(c).map(|(&element, value)| ContextValue { element, value }).collect()
-}
+pub use attune_study::screen::{ContextValue, named};
 
 /// The features one reward reads: per taught feature the participant's model of that round
 /// (`n_answers`: the model after that many answers; `None`: their largest), or the base feature

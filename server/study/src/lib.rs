@@ -29,6 +29,7 @@ pub mod protocol;
 pub mod quality;
 pub mod questionnaires;
 pub mod results;
+pub mod screen;
 pub mod stats;
 pub mod step_key;
 pub mod step_payload;

@@ -14,10 +14,11 @@
 
 use crate::cli::bench_stream::{bench_limits, frame, open, q, server};
 use anyhow::{Context, bail};
-use attune_http::participant::{CurrentStep, Joined, QueryView, RewardQueryView, StepScreen};
+use attune_http::participant::{CurrentStep, Joined, QueryView, RewardQueryView};
 use attune_http::walk::{Move, Steady, answer_body, next_move, reward_answer_body};
 use attune_service::rendering::Rendering;
 use attune_sim::Answer;
+use attune_study::screen::StepScreen;
 use clap::Args;
 use serde_json::json;
 use std::time::{Duration, Instant};

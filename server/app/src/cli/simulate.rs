@@ -3,13 +3,12 @@
 //! the load generator.
 
 use anyhow::{Context, anyhow, bail};
-use attune_http::participant::{
-    AnswerAck, CompletionAck, CurrentStep, Joined, QueryView, RewardQueryView, RoundInfo, StepScreen,
-};
+use attune_http::participant::{AnswerAck, CompletionAck, CurrentStep, Joined, QueryView, RewardQueryView};
 use attune_http::researcher::{Models, Participants, Studies};
 use attune_http::walk::{Move, Respondent, answer_body, next_move, reward_answer_body};
 use attune_sim::{Answer, BaseFeature, Environment, Normalization, Rationality, SimulatedHuman, State, StateSet};
 use attune_study::protocol::{ModelVariant, Questionnaire};
+use attune_study::screen::{RoundInfo, StepScreen};
 use clap::Args;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -573,7 +572,7 @@ impl Respondent for SimulatedRespondent {
     }
     fn behaviour(
         &mut self,
-        _: &attune_http::participant::RewardRoundInfo,
+        _: &attune_study::screen::RewardRoundInfo,
         waypoints: &[Vec<Vec<f32>>],
         min: i64,
         max: i64,
