@@ -69,12 +69,7 @@ impl Researcher {
         kind: attune_service::pseudonym::IdKind,
         id: Option<&str>,
     ) -> Option<String> {
-        let id = id?;
-        match self.external_ids {
-            ExternalIds::Real => Some(id.to_string()),
-            ExternalIds::Pseudonymised => Some(study.pseudonyms.of(kind, id)),
-            ExternalIds::Hidden => None,
-        }
+        attune_service::export::shown_id(study, self.external_ids, kind, id)
     }
 
     /// Who this is, for the audit log, from the request's address.

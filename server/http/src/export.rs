@@ -9,30 +9,17 @@ use crate::auth::Researcher;
 use crate::error::AppError;
 use crate::{AppState, StudyRuntime};
 pub use attune_report::Format;
-use attune_report::rows::{
-    AnswerRow, AuditRow, BehaviourRow, CheckAnswer, CheckKind, CheckRow, ChoiceRow, ComparisonRow, FeatureRead, JobRow,
-    ModelRow, PairRow, ParticipantRow, PriorRow, QualityRow, RewardRow, Row, StepRow, TrajectoryRow, columns,
-};
+use attune_report::rows::{Row, columns};
 use attune_report::{BundleWriter, RowEncoder};
 use attune_service::console::Seen;
-use attune_service::pseudonym::IdKind;
-use attune_store::{Role, Store};
-use attune_study::protocol::QuerySlot;
-use attune_study::step_key::StepKey;
-use attune_study::step_payload::StepPayload;
+use attune_service::export;
+use attune_store::Role;
 use axum::body::Bytes;
-use serde_json::Value;
 use std::io::Write;
 use std::sync::{Arc, Mutex, PoisonError};
 use tokio::sync::mpsc;
 
 pub use attune_report::rows::TABLES;
-
-/// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
-/// exported as the text itself rather than lost).
-fn stored_json(text: &str) -> Value {
-    serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
-}
 
 /// What to export: the bundle, or one table in one format.
 #[derive(Clone, Copy, Debug)]
@@ -234,370 +221,34 @@ async fn write_table(
 ) -> Result<(), Stopped> {
     let store = &app.store;
     match name {
-        "pairs" => {
-            for row in pairs(study) {
-                out.row(&row)?;
-                out.send(false).await?;
-            }
-        }
-        "trajectories" => {
-            for row in trajectories(study) {
-                out.row(&row)?;
-                out.send(false).await?;
-            }
-        }
-        "priors" => {
-            for r in store.priors(study.id).await.map_err(AppError::from)? {
-                let prior = store.prior(&r.version).await.map_err(AppError::from)?;
-                out.row(&PriorRow {
-                    version: r.version,
-                    round: r.round,
-                    kind: r.kind,
-                    participants: r.participants,
-                    answers: r.answers,
-                    created_ms: r.created_ms,
-                    prior: prior.as_deref().map(stored_json),
-                })?;
-                out.send(false).await?;
-            }
-        }
-        "audit" => {
-            if reader.role != Role::Owner {
-                return Err(Stopped::Failed("the audit log is for owners".into()));
-            }
-            for e in store.audit_log(study.protocol.slug.as_str()).await.map_err(AppError::from)? {
-                out.row(&AuditRow {
-                    id: e.id,
-                    at_ms: e.at_ms,
-                    token_id: e.token_id,
-                    who: e.who,
-                    action: e.action.name().to_string(),
-                    detail: e.detail,
-                    address: e.address,
-                })?;
-                out.send(false).await?;
-            }
-        }
+        "pairs" => write_all(out, export::pairs(study)).await,
+        "trajectories" => write_all(out, export::trajectories(study)).await,
+        "priors" => write_all(out, export::priors(store, study).await?).await,
+        "audit" if reader.role != Role::Owner => Err(Stopped::Failed("the audit log is for owners".into())),
+        "audit" => write_all(out, export::audit(store, study).await?).await,
         _ => {
             for seen in people {
-                participant_rows(store, study, reader, name, seen, out).await?;
+                export::participant_rows(store, study, reader.external_ids, name, seen, out).await?;
                 out.send(false).await?;
             }
+            Ok(())
         }
+    }
+}
+
+/// Rows of a study-wide table, sent on as they gather.
+async fn write_all<R: Row>(out: &mut Outgoing, rows: Vec<R>) -> Result<(), Stopped> {
+    for row in rows {
+        out.row(&row)?;
+        out.send(false).await?;
     }
     Ok(())
 }
 
-/// One participant's rows of a table (one of the per-participant ones), written to `out`.
-async fn participant_rows(
-    store: &Store,
-    study: &StudyRuntime,
-    reader: &Researcher,
-    name: &str,
-    seen: &Seen,
-    out: &mut Outgoing,
-) -> Result<(), Stopped> {
-    let p = &seen.participant;
-    let q = &seen.digest.quality;
-    let number = p.number;
-    let external = reader.external_id(study, IdKind::Participant, p.external_id.as_deref());
-    match name {
-        "participants" => out.row(&ParticipantRow {
-            participant: number,
-            // Consent gives the number: before it, a participant holds none.
-            condition_number: p.started_ms.map(|_| p.condition_number),
-            external_id: external,
-            condition: stored_json(&p.condition),
-            completion_code: p.ending.as_ref().and_then(|e| e.code.clone()),
-            joined_ms: p.joined_ms,
-            finished_ms: p.finished_ms,
-            device: p.device.clone(),
-            screen: p.screen.clone(),
-            flagged: q.flagged,
-            flag_reasons: (!q.reasons.is_empty()).then(|| q.reasons.join("; ")),
-            study_id: p.recruiter_study.clone(),
-            session_id: reader.external_id(study, IdKind::Submission, p.recruiter_session.as_deref()),
-            pilot: p.pilot,
-            outcome: p.ending.as_ref().map(|e| e.outcome.name().to_string()),
-            outcome_ms: p.ending.as_ref().map(|e| e.at_ms),
-            earlier_completed: p.earlier_completed,
-        })?,
-        "quality" => {
-            for r in &q.rounds {
-                out.row(&QualityRow {
-                    participant: number,
-                    round: r.round.clone(),
-                    repeats: r.repeats.of,
-                    repeats_agreed: r.repeats.hits,
-                    held_out: r.held_out.of,
-                    held_out_agreed: r.held_out.hits,
-                    answers: r.fast.of,
-                    fast: r.fast.hits,
-                })?;
-            }
-        }
-        "choices" => {
-            for c in store.choices(p.id).await.map_err(AppError::from)? {
-                out.row(&ChoiceRow {
-                    participant: number,
-                    round: c.round,
-                    query: c.query,
-                    first_state: c.states.0,
-                    second_state: c.states.1,
-                    strategy: c.strategy,
-                    score: c.score,
-                    fallback: c.fallback,
-                    chosen_ms: c.chosen_ms,
-                })?;
-            }
-        }
-        "answers" => {
-            for (a, events) in store.answers_with_events(p.id).await.map_err(AppError::from)? {
-                let (pair_index, repeat) = answer_pair(study, &a);
-                out.row(&AnswerRow {
-                    participant: number,
-                    external_id: external.clone(),
-                    round: a.round,
-                    query_index: a.query_index,
-                    pair_index,
-                    repeat,
-                    answer: a.answer,
-                    server_ms: a.server_ms,
-                    client_ms: a.client_ms,
-                    answered_ms: a.answered_ms,
-                    events: stored_json(&events),
-                })?;
-            }
-        }
-        "steps" => {
-            for (step, payload) in &seen.digest.steps {
-                out.row(&StepRow { participant: number, step: step.clone(), payload: payload.clone() })?;
-            }
-        }
-        "checks" => {
-            for (step, payload) in &seen.digest.steps {
-                if let Some(row) = check_row(study, number, step, payload) {
-                    out.row(&row)?;
-                }
-            }
-        }
-        "jobs" => {
-            for j in &seen.digest.jobs {
-                out.row(&JobRow {
-                    participant: number,
-                    round: j.round.clone(),
-                    n_answers: j.n_answers,
-                    status: j.status.name().to_string(),
-                    attempts: j.attempts,
-                    error: j.error.clone(),
-                })?;
-            }
-        }
-        "models" => {
-            for (round, n_answers, model) in store.models(p.id).await.map_err(AppError::from)? {
-                out.row(&ModelRow { participant: number, round, n_answers, model: stored_json(&model) })?;
-            }
-        }
-        "rewards" | "behaviours" => {
-            for (round, json) in store.rewards(p.id).await.map_err(AppError::from)? {
-                let Some(k) = attune_service::reward_round::reward_round(&study.protocol, &round) else { continue };
-                let learned: attune_learn::reward_round::RoundRewards = serde_json::from_str(&json)
-                    .map_err(|e| Stopped::Failed(format!("participant {number}: stored rewards: {e}")))?;
-                if name == "rewards" {
-                    for row in reward_rows(study, k, number, &learned) {
-                        out.row(&row)?;
-                    }
-                } else {
-                    for row in behaviour_rows(study, k, number, &learned) {
-                        out.row(&row)?;
-                    }
-                }
-            }
-        }
-        "comparisons" => {
-            for (step, payload) in &seen.digest.steps {
-                if let Some(row) = comparison_row(number, step, payload) {
-                    out.row(&row)?;
-                }
-            }
-        }
-        other => return Err(Stopped::Failed(format!("no table `{other}` per participant"))),
-    }
-    Ok(())
-}
+impl export::RowSink for Outgoing {
+    type Error = Stopped;
 
-/// Which of the round's shared pairs an answer asked (`None` for an active round's chosen pair),
-/// and whether it was a repeat (`None` for an answer of no round in the protocol).
-fn answer_pair(study: &StudyRuntime, a: &attune_store::AnswerRecord) -> (Option<i64>, Option<bool>) {
-    let round = study.protocol.rounds.iter().find(|r| r.id == a.round);
-    let slot = round.and_then(|r| r.slot(a.query_index as usize));
-    let shared = |j: usize| round.and_then(|r| r.selection).is_none_or(|sel| j < sel.warmup);
-    let reward = attune_service::reward_round::reward_round(&study.protocol, &a.round).is_some();
-    match slot {
-        Some(QuerySlot::New(j)) => (shared(j).then_some(j as i64), Some(false)),
-        Some(QuerySlot::Repeat(j)) => (shared(j).then_some(j as i64), Some(true)),
-        // A reward query asks the round's pair of its own index.
-        None if reward => (Some(a.query_index), Some(false)),
-        None => (None, None),
+    fn row<R: Row>(&mut self, row: &R) -> Result<(), Stopped> {
+        Outgoing::row(self, row)
     }
-}
-
-/// A completed step's row of `checks`, if it is a check.
-fn check_row(study: &StudyRuntime, number: i64, step: &StepKey, payload: &StepPayload) -> Option<CheckRow> {
-    let protocol = &study.protocol;
-    let passed = !payload.failed_check();
-    match (step, payload) {
-        (StepKey::AttentionCheck { round, check }, StepPayload::Check { answer, expected }) => {
-            let after = protocol.rounds.iter().find(|r| r.id == *round).and_then(|r| r.attention_checks.get(*check));
-            Some(CheckRow {
-                participant: number,
-                check: CheckKind::Attention,
-                round: Some(round.to_string()),
-                index: *check,
-                after: after.map(|c| c.after),
-                expected: Some(CheckAnswer::Answer(*expected)),
-                given: CheckAnswer::Answer(*answer),
-                passed,
-            })
-        }
-        (StepKey::Comprehension { attempt }, StepPayload::Quiz { chosen, .. }) => {
-            let right = protocol.comprehension.as_ref().map(|q| q.questions.iter().map(|q| q.correct).collect());
-            Some(CheckRow {
-                participant: number,
-                check: CheckKind::Comprehension,
-                round: None,
-                index: *attempt,
-                after: None,
-                expected: right.map(CheckAnswer::Options),
-                given: CheckAnswer::Options(chosen.clone()),
-                passed,
-            })
-        }
-        _ => None,
-    }
-}
-
-/// A completed step's row of `comparisons`, if it compared a reward round's behaviours.
-fn comparison_row(number: i64, step: &StepKey, payload: &StepPayload) -> Option<ComparisonRow> {
-    match (step, payload) {
-        (
-            StepKey::Behaviour { round, context },
-            StepPayload::Behaviour { shown_first, preferred, calibrated_rating, comparison_rating, client_ms, events },
-        ) => Some(ComparisonRow {
-            participant: number,
-            round: round.clone(),
-            context: *context,
-            shown_first: shown_first.name().to_string(),
-            preferred: *preferred,
-            calibrated_rating: *calibrated_rating,
-            comparison_rating: *comparison_rating,
-            client_ms: *client_ms,
-            events: events.clone(),
-        }),
-        _ => None,
-    }
-}
-
-/// The `rewards` rows of one participant's reward round `k`: the calibrated reward and the
-/// round's comparison.
-fn reward_rows(
-    study: &StudyRuntime,
-    k: usize,
-    number: i64,
-    learned: &attune_learn::reward_round::RoundRewards,
-) -> Vec<RewardRow> {
-    let r = &study.protocol.reward_rounds[k];
-    let names = r.environment.features();
-    [
-        ("calibrated", &learned.calibrated, &learned.calibrated_features),
-        ("comparison", &learned.comparison, &learned.comparison_features),
-    ]
-    .into_iter()
-    .map(|(which, reward, reads)| RewardRow {
-        participant: number,
-        round: r.id.to_string(),
-        reward: which.to_string(),
-        weights: names.iter().zip(reward.weights).map(|(f, w)| (f.name().to_string(), w)).collect(),
-        bias: reward.bias,
-        reads: reads
-            .iter()
-            .map(|s| FeatureRead {
-                feature: names.get(s.feature).map(|f| f.name().to_string()),
-                round: s.round.clone(),
-                n_answers: s.n_answers,
-            })
-            .collect(),
-        pairs: reward.pairs.len(),
-        seed: reward.seed,
-    })
-    .collect()
-}
-
-/// The `behaviours` rows of one participant's reward round `k`.
-fn behaviour_rows(
-    study: &StudyRuntime,
-    k: usize,
-    number: i64,
-    learned: &attune_learn::reward_round::RoundRewards,
-) -> Vec<BehaviourRow> {
-    let r = &study.protocol.reward_rounds[k];
-    let mut rows = Vec::new();
-    for (c, b) in learned.behaviours.iter().enumerate() {
-        for (which, t) in [("calibrated", &b.calibrated), ("comparison", &b.comparison)] {
-            rows.push(BehaviourRow {
-                participant: number,
-                round: r.id.to_string(),
-                context: c,
-                context_1: b.context[0],
-                context_2: b.context[1],
-                reward: which.to_string(),
-                trajectory: t.chosen,
-                learned_return: t.returns.get(t.chosen).copied(),
-                returns: t.returns.clone(),
-            });
-        }
-    }
-    rows
-}
-
-/// The `trajectories` rows: per reward round and context, every trajectory of its set.
-fn trajectories(study: &StudyRuntime) -> Vec<TrajectoryRow> {
-    let mut rows = Vec::new();
-    for (r, rt) in study.protocol.reward_rounds.iter().zip(&study.rewards) {
-        for (c, set) in rt.inspections.iter().enumerate() {
-            for (i, t) in set.trajectories.iter().enumerate() {
-                rows.push(TrajectoryRow {
-                    round: r.id.to_string(),
-                    context: c,
-                    trajectory: i,
-                    waypoints: t.iter().map(|w| w.to_array().to_vec()).collect(),
-                    joints: set
-                        .frames(&study.references[rt.source], i, t.len())
-                        .map(|f| f.iter().map(|s| s.joints.0.to_vec()).collect())
-                        .unwrap_or_default(),
-                });
-            }
-        }
-    }
-    rows
-}
-
-/// The `pairs` rows: per round and query, state 1 then state 2; then each reward round's.
-fn pairs(study: &StudyRuntime) -> Vec<PairRow> {
-    let mut rows = Vec::new();
-    let feature = study.protocol.rounds.iter().map(|r| (&r.id, r.environment)).zip(study.pairs.iter());
-    let reward = study
-        .protocol
-        .reward_rounds
-        .iter()
-        .map(|r| (&r.id, r.environment))
-        .zip(study.rewards.iter().map(|rt| &rt.pairs));
-    for ((id, environment), pairs) in feature.chain(reward) {
-        for (index, (first, second)) in pairs.iter().enumerate() {
-            for (which, s) in [(1, first), (2, second)] {
-                rows.push(PairRow::new(id, index, which, environment.name(), s.state.to_array(), s.joints.0));
-            }
-        }
-    }
-    rows
 }

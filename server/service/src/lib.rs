@@ -12,6 +12,7 @@
 
 pub mod active;
 pub mod console;
+pub mod export;
 pub mod frame_cache;
 pub mod frames;
 pub mod joins;
