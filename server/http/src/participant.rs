@@ -4,9 +4,9 @@ use crate::auth::ParticipantSession;
 use crate::error::AppError;
 use crate::extract::{Json, Path, Query};
 use crate::{AppState, Session, hash_token, new_token};
+use attune_service::enrolment::{self, Enrolled, JoinRefused};
 use attune_sim::{Answer, BaseFeature, ContextElement, Environment};
 use attune_store::AnswerRecord;
-use attune_store::StoreError;
 use attune_store::{NewAnswer, NewParticipant, now_ms};
 use attune_study::completion::CompletionError;
 use attune_study::devices::Device;
@@ -277,128 +277,51 @@ async fn join(
     }
     // Checked before anything is stored: a refused device leaves no participant behind.
     let devices = &study.protocol.devices;
-    match join.device {
-        Some(d) if !devices.accepts(d) => {
-            // Counted, and nothing else kept: the console shows how many were turned away.
-            app.store.record_screening(study.id, attune_store::Screening::Device).await?;
-            return Err(AppError::DeviceNotAccepted(format!(
-                "this study cannot be done on a {d}; please open the link on {}",
-                devices.in_words()
-            )));
-        }
-        None if !devices.accepts_all() => {
-            return Err(AppError::BadRequest(format!(
-                "device: this study accepts only {}; say which device joins (desktop, tablet or phone)",
-                devices.devices().iter().map(|d| d.name()).collect::<Vec<_>>().join(", ")
-            )));
-        }
-        _ => {}
+    if join.device.is_none() && !devices.accepts_all() {
+        return Err(AppError::BadRequest(format!(
+            "device: this study accepts only {}; say which device joins (desktop, tablet or phone)",
+            devices.devices().iter().map(|d| d.name()).collect::<Vec<_>>().join(", ")
+        )));
     }
+    enrolment::admit_device(&app.store, &study, join.device).await.map_err(|e| refused(&app, address, e))?;
     let token = new_token();
-    let code: String = new_token().chars().take(10).collect::<String>().to_uppercase();
     let screen = join.screen.map(|s| s.stored()).transpose()?;
-    let closed = study.protocol.enrolment == Enrolment::Closed;
-    let max_participants = match study.protocol.enrolment {
-        Enrolment::Open { max_participants } => max_participants.map(i64::from),
-        Enrolment::Closed => Some(0),
+    let request = enrolment::JoinRequest {
+        external_id: join.external_id.as_deref(),
+        recruiter: attune_store::RecruiterIds { study: join.study_id.as_deref(), session: join.session_id.as_deref() },
+        join_key: join.join_key.as_deref(),
+        resume_code: join.resume_code.as_deref(),
+        device: join.device,
+        screen: screen.as_deref(),
     };
-    let idle_after_ms = study.protocol.idle_after.as_millis() as i64;
-    let enrolment = app
-        .store
-        .enrol(&NewParticipant {
-            study: study.id,
-            token_hash: &hash_token(&token),
-            external_id: join.external_id.as_deref(),
-            recruiter: attune_store::RecruiterIds {
-                study: join.study_id.as_deref(),
-                session: join.session_id.as_deref(),
-            },
-            join_key: join.join_key.as_deref(),
-            resume_code: join.resume_code.as_deref(),
-            max_participants,
-            device: join.device.map(Device::name),
-            screen: screen.as_deref(),
-            condition: "{}",
-            completion_code: &code,
-            idle_after_ms,
-            pilot: false,
-        })
-        .await;
-    // On a study that takes no one new, every join that does not resume gets one answer, whether
-    // or not its id took part: a list of ids tells a stranger nothing. The page offers the
-    // resume code field with it.
-    let enrolment_over = || -> AppError {
-        if closed {
-            AppError::StudyClosed(
-                "this study is closed to new participants; if you took part before, enter your resume code to go on"
-                    .into(),
-            )
-        } else {
-            AppError::StudyFull(
-                "this study has all the participants it needs; if you took part before, enter your resume code to go on"
-                    .into(),
-            )
-        }
-    };
-    // One answer for every code that does not resume, whoever the id is: a wrong code, a locked
-    // id, an id that never took part.
-    let wrong_code = || -> AppError {
-        app.wrong_codes.record(address);
-        AppError::WrongResumeCode(
-            "that code does not continue this id's study here. Check it and try again: after a few wrong codes, \
-             continuing on another device is locked (then go on on the device you started on, or write to the \
-             researcher)"
-                .into(),
-        )
-    };
-    let enrolment = match enrolment {
-        Ok(e) => e,
-        Err(StoreError::Full(_)) => {
-            if join.resume_code.is_some() {
-                return Err(wrong_code());
-            }
-            let why = if closed { attune_store::Screening::Closed } else { attune_store::Screening::Full };
-            app.store.record_screening(study.id, why).await?;
-            return Err(enrolment_over());
-        }
-        Err(other) => return Err(other.into()),
-    };
-    let p = match enrolment {
-        attune_store::Enrolment::New(p) => p,
-        attune_store::Enrolment::Resumed(p) => {
+    let enrolled = enrolment::enrol(&app.store, &study, &request, &hash_token(&token)).await;
+    let (p, resumed) = match enrolled.map_err(|e| refused(&app, address, e))? {
+        Enrolled::New(p) => (p, false),
+        Enrolled::Resumed(p) => {
             // The old token must stop working here at once, not when its cache entry ages out.
             app.forget_sessions_of(p.id);
-            let joined =
-                Joined { token, participant: p.number, study: slug, resumed: true, resume_code: p.resume_code };
-            return Ok((StatusCode::OK, Json(joined)));
-        }
-        attune_store::Enrolment::ResumeCodeNeeded => {
-            let full = match max_participants {
-                Some(cap) => app.store.places_held(study.id, idle_after_ms).await? >= cap,
-                None => false,
-            };
-            if full {
-                let why = if closed { attune_store::Screening::Closed } else { attune_store::Screening::Full };
-                app.store.record_screening(study.id, why).await?;
-                return Err(enrolment_over());
-            }
-            return Err(AppError::ResumeCodeNeeded(
-                "this id has joined the study before: to continue on this device, enter the resume code the study \
-                 shows on the device you joined from (or go on there)"
-                    .into(),
-            ));
-        }
-        attune_store::Enrolment::WrongResumeCode { .. } | attune_store::Enrolment::ResumeLocked => {
-            return Err(wrong_code());
-        }
-        attune_store::Enrolment::Finished => {
-            return Err(AppError::AlreadyFinished(
-                "this id's part in the study has ended; its code was shown on the device it took part on".into(),
-            ));
+            (p, true)
         }
     };
-    let joined = Joined { token, participant: p.number, study: slug, resumed: false, resume_code: p.resume_code };
-    Ok((StatusCode::CREATED, Json(joined)))
+    let status = if resumed { StatusCode::OK } else { StatusCode::CREATED };
+    Ok((status, Json(Joined { token, participant: p.number, study: slug, resumed, resume_code: p.resume_code })))
+}
+
+/// A refused join as its answer; a wrong code counts against the address's tries.
+fn refused(app: &AppState, address: std::net::IpAddr, e: JoinRefused) -> AppError {
+    let message = e.to_string();
+    match e {
+        JoinRefused::Closed => AppError::StudyClosed(message),
+        JoinRefused::Full => AppError::StudyFull(message),
+        JoinRefused::Device { .. } => AppError::DeviceNotAccepted(message),
+        JoinRefused::WrongResumeCode => {
+            app.wrong_codes.record(address);
+            AppError::WrongResumeCode(message)
+        }
+        JoinRefused::ResumeCodeNeeded => AppError::ResumeCodeNeeded(message),
+        JoinRefused::AlreadyFinished => AppError::AlreadyFinished(message),
+        JoinRefused::Store(e) => e.into(),
+    }
 }
 
 /// 409 `study_ended` for a participant whose part has ended, whose time has just run out, or
