@@ -141,7 +141,7 @@ export {};
 
 // ---- on the wire, not in the document: written by hand ---------------------------------------
 // The server reads these (server/http/src/stream.rs: `ClientMessage`, `ViewRequest`, `Show`;
-// participant.rs: `AnswerBody::events`) but gives the document no schema of them. When it does,
+// participant/answer.rs: `AnswerBody::events`) but gives the document no schema of them. When it does,
 // each becomes an alias like those above.
 
 /** @typedef {'front' | 'side' | 'top'} CameraPreset a named camera of a view (`ViewRequest::preset`) */

@@ -53,7 +53,6 @@ use attune_study::counterbalance::Condition;
 use axum::Router;
 use axum::http::HeaderMap;
 use error::AppError;
-use sha2::{Digest, Sha256};
 use std::collections::HashMap;
 use std::sync::Arc;
 
@@ -396,10 +395,7 @@ pub async fn serve_on(
 /// Largest request body accepted (bytes).
 pub const MAX_BODY: usize = 256 * 1024;
 
-/// SHA-256 of a token, hex: tokens are stored hashed, so a leaked database opens no session.
-pub fn hash_token(token: &str) -> String {
-    Sha256::digest(token.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
-}
+pub use attune_service::enrolment::token_hash as hash_token;
 
 /// The bearer token of a request.
 pub fn bearer(headers: &HeaderMap) -> Result<String, AppError> {

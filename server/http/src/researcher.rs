@@ -9,8 +9,8 @@ use crate::error::AppError;
 use crate::export::{self, Format};
 use crate::extract::{Json, Path, Query};
 use crate::limits::ClientAddress;
-use crate::participant::ConditionNames;
 use attune_service::console::Seen;
+use attune_service::enrolment::ConditionNames;
 use attune_sim::SceneObject;
 use attune_store::JobStatus;
 use attune_store::{AnswerRecord, AuditAction, AuditEntry, ParticipantTally};
@@ -864,7 +864,7 @@ async fn open_pilot(
     from: ClientAddress,
     ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy<Own>,
 ) -> Result<(axum::http::StatusCode, Json<PilotSession>), AppError> {
-    let p = crate::participant::enrol_pilot(&app, &s).await?;
+    let p = attune_service::enrolment::enrol_pilot(&app.store, &s).await?;
     // Logged before the token is handed out: a session nobody logged is a session nobody got.
     let detail = format!("pilot participant {}", p.0);
     app.store.audit(&researcher.actor(&from), Some(&slug), AuditAction::PilotOpened, &detail).await?;

@@ -35,12 +35,9 @@
 use crate::AppState;
 use crate::error::AppError;
 use attune_render::{Camera, CameraPreset};
-use attune_service::frames::{
-    Ahead, AheadCamera, Framed, behaviour_view, feature_build, reward_state_view, state_view,
-};
+use attune_service::frames::{Ahead, AheadCamera, Framed};
 use attune_service::rendering::{FRAME_BUDGET_MS, FrameLimits, ImageFormat, MIN_SIDE};
-use attune_study::flow::{Step, current_step};
-use attune_study::protocol::{ModelVariant, RoundId};
+use attune_study::protocol::RoundId;
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::response::{IntoResponse, Response};
@@ -713,113 +710,54 @@ impl Looking {
 /// query and their own models, in their order. With it, what the frame shows, for the frame
 /// cache, and what to draw ahead.
 async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Framed, String> {
-    match (viewer, &v.show) {
-        (Viewer::Participant(s), Show::State { which }) => {
-            let progress = app.progress(s).await.map_err(|e| AppError::from(e).public_message())?;
-            // An attention check shows the pair of the query answered just before it.
-            let (round, index, query) = match current_step(&s.study.protocol, &s.condition, &progress) {
-                Step::Query { round, index } => (round, index, true),
-                Step::RewardQuery { round, index } => return reward_state_view(s, round, index, *which),
-                Step::AttentionCheck { round, check } => {
-                    (round, s.study.protocol.rounds[round].attention_checks[check].after.saturating_sub(1), false)
-                }
-                _ => return Err("the current step is not a query".into()),
-            };
-            let choices = match s.study.protocol.rounds[round].selection {
-                Some(_) => app.store.choices(s.participant.id).await.map_err(|e| AppError::from(e).public_message())?,
-                None => Vec::new(),
-            };
-            let pair = s.study.pair_at(round, index, &choices).ok_or("the query is not served yet")?;
-            let (state, other) = match which {
-                1 => (pair.0, pair.1),
-                2 => (pair.1, pair.0),
-                _ => return Err("which: must be 1 or 2".into()),
-            };
-            let r = &s.study.protocol.rounds[round];
-            let (build, content) = state_view(r.environment, state, &r.hidden);
-            // Next: the other state at this camera; while this query is answered, the next one's
-            // (known already in a uniform round, or once an active round has chosen it).
-            let (b, c) = state_view(r.environment, other, &r.hidden);
-            let mut ahead = vec![Ahead { build: b, content: c, camera: AheadCamera::InUse }];
-            if let Some(next) = s.study.pair_at(round, index + 1, &choices).filter(|_| query) {
-                for (state, camera) in [(next.0, AheadCamera::Front), (next.1, AheadCamera::Front)] {
-                    let (build, content) = state_view(r.environment, state, &r.hidden);
-                    ahead.push(Ahead { build, content, camera });
-                }
-            }
-            Ok(Framed { build, content, ahead })
-        }
+    use attune_service::frames as f;
+    let study_of = |slug: &str| app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"));
+    let framed = match (viewer, &v.show) {
+        (Viewer::Participant(s), Show::State { which }) => f::query_state(app, s, *which).await,
         (Viewer::Participant(s), Show::Model { position: Some(k), context, .. }) => {
-            let progress = app.progress(s).await.map_err(|e| AppError::from(e).public_message())?;
-            let round = match current_step(&s.study.protocol, &s.condition, &progress) {
-                Step::Likert { round, .. } | Step::Ranking { round } => round,
-                _ => return Err("models are shown once a round's models are ready".into()),
-            };
-            let order = attune_study::flow::shown_models(&s.condition, round, &progress.rounds[round]);
-            let variant = order.get(*k).ok_or_else(|| format!("position: this round has {} models", order.len()))?;
-            let model = match variant {
-                ModelVariant::BaseFeature => None,
-                ModelVariant::Trained(n) => {
-                    let r = &s.study.protocol.rounds[round].id;
-                    Some(app.store.model(s.participant.id, r, *n as i64).await.map_err(|e| AppError::from(e).public_message())?.ok_or("the model is not trained yet")?)
-                }
-            };
-            feature_build(&s.study, round, model, *context).map(Framed::alone)
+            f::participant_model(app, s, *k, *context).await
         }
-        (Viewer::Researcher(r), Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. }) => {
+        (
+            Viewer::Participant(s),
+            Show::Behaviour { which: Some(which), frame, study: None, participant: None, round: None, context: None, reward: None },
+        ) => f::participant_behaviour(app, s, *which, *frame).await,
+        (
+            Viewer::Researcher(r),
+            Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. },
+        ) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
             // A participant's model is what their answers taught: an analyst's or owner's to see.
             r.may::<crate::auth::Read>().map_err(|e| e.public_message())?;
-            let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
-            let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
-            let p = app
-                .store
-                .participant_by_number(study.id, *number)
-                .await
-                .map_err(|e| AppError::from(e).public_message())?
-                .ok_or_else(|| format!("participant: no participant {number}"))?;
-            let model = app.store.model(p.id, round, *n).await.map_err(|e| AppError::from(e).public_message())?;
-            let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
-            feature_build(&study, k, Some(model), *context).map(Framed::alone)
+            f::researcher_model(app, &study_of(slug)?, *number, round, *n, *context).await
         }
-        (Viewer::Participant(s), Show::Behaviour { which: Some(which), frame, study: None, participant: None, round: None, context: None, reward: None }) => {
-            let progress = app.progress(s).await.map_err(|e| AppError::from(e).public_message())?;
-            let Step::Behaviour { round, context } = current_step(&s.study.protocol, &s.condition, &progress) else {
-                return Err("behaviours are shown on a behaviour comparison".into());
-            };
-            let first = s.condition.shown_first(round, context);
-            let variant = match which {
-                1 => first,
-                2 => first.other(),
-                _ => return Err("which: must be 1 or 2".into()),
-            };
-            let rewards = attune_service::reward_round::rewards_of(app, s.participant.id, round, &s.study).await.map_err(|e| AppError::from(e).public_message())?;
-            behaviour_view(&s.study, round, &rewards, context, variant, *frame)
-        }
-        (Viewer::Researcher(r), Show::Behaviour { which: None, study: Some(slug), participant: Some(number), round: Some(round), context: Some(context), reward: Some(variant), frame }) => {
+        (
+            Viewer::Researcher(r),
+            Show::Behaviour {
+                which: None,
+                study: Some(slug),
+                participant: Some(number),
+                round: Some(round),
+                context: Some(context),
+                reward: Some(variant),
+                frame,
+            },
+        ) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
             // What a participant's answers taught the robot: an analyst's or owner's to see.
             r.may::<crate::auth::Read>().map_err(|e| e.public_message())?;
-            let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
-            let k = attune_service::reward_round::reward_round(&study.protocol, round).ok_or_else(|| format!("round: no reward round `{round}`"))?;
-            let p = app
-                .store
-                .participant_by_number(study.id, *number)
-                .await
-                .map_err(|e| AppError::from(e).public_message())?
-                .ok_or_else(|| format!("participant: no participant {number}"))?;
-            let rewards = attune_service::reward_round::rewards_of(app, p.id, k, &study).await.map_err(|e| AppError::from(e).public_message())?;
-            behaviour_view(&study, k, &rewards, *context, *variant, *frame)
+            f::researcher_behaviour(app, &study_of(slug)?, *number, round, (*context, *variant, *frame)).await
         }
         (Viewer::Researcher(r), Show::Base { study: slug, round, context }) => {
             r.may_open(slug).map_err(|e| e.public_message())?;
-            let study = app.studies.get(slug.as_str()).cloned().ok_or_else(|| format!("study: no study `{slug}`"))?;
-            let k = study.protocol.rounds.iter().position(|r| &r.id == round).ok_or_else(|| format!("round: no round `{round}`"))?;
-            feature_build(&study, k, None, *context).map(Framed::alone)
+            f::base(&study_of(slug)?, round, *context)
         }
-        (Viewer::Participant(_), _) => Err("show: a participant may view `state`, `model` with a position or `behaviour` with which and frame".into()),
-        (Viewer::Researcher(_), _) => Err("show: a researcher views `model` (study, participant, round, n_answers, context), `base` (study, round, context) or `behaviour` (study, participant, round, context, reward, frame)".into()),
-    }
+        (Viewer::Participant(_), _) => return Err("show: a participant may view `state`, `model` with a position or `behaviour` with which and frame".into()),
+        (Viewer::Researcher(_), _) => return Err("show: a researcher views `model` (study, participant, round, n_answers, context), `base` (study, round, context) or `behaviour` (study, participant, round, context, reward, frame)".into()),
+    };
+    framed.map_err(|e| match e {
+        f::FrameError::Refused(m) => m,
+        f::FrameError::Service(e) => AppError::from(e).public_message(),
+    })
 }
 
 #[cfg(test)]

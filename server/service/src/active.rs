@@ -230,3 +230,25 @@ pub async fn ensure_chosen(
     app.store.record_choice(s.participant.id, &fallback).await?;
     Ok(app.store.choices(s.participant.id).await?)
 }
+
+/// The two states an attention check placed after `after` answers of round `round` shows: those
+/// of the round's last query answered before it, which the participant has already looked at (a
+/// check asks for attention to its question, not for a judgement of new states).
+pub async fn check_pair(
+    store: &attune_store::Store,
+    s: &Session,
+    round: usize,
+    after: usize,
+) -> Result<(attune_sim::State, attune_sim::State), ServiceError> {
+    let r = &s.study.protocol.rounds[round];
+    let choices = match r.selection {
+        Some(_) => store.choices(s.participant.id).await?,
+        None => Vec::new(),
+    };
+    let index = after.saturating_sub(1);
+    let (s1, s2) = s
+        .study
+        .pair_at(round, index, &choices)
+        .ok_or_else(|| ServiceError::Failed(format!("round `{}` has no query {index} to show with a check", r.id)))?;
+    Ok((s1.state, s2.state))
+}

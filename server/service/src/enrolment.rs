@@ -6,10 +6,11 @@
 //! and the rates; this decides against the protocol and the store, and records why a join was
 //! turned away (the console counts those, nothing else is kept of them).
 
-use crate::StudyRuntime;
+use crate::{ServiceError, StudyRuntime};
 use attune_store::{Participant, RecruiterIds, Screening, Store, StoreError};
 use attune_study::devices::Device;
 use attune_study::protocol::Enrolment;
+use attune_study::protocol::{ModelVariant, RoundId};
 
 /// A join, as the study takes it.
 #[derive(Clone, Copy, Debug)]
@@ -149,4 +150,72 @@ pub async fn enrol(
         }
         attune_store::Enrolment::Finished => Err(JoinRefused::AlreadyFinished),
     }
+}
+
+/// A participant's condition as stored with them and shown to researchers: round ids and model
+/// names in the participant's order.
+#[derive(Debug, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ConditionNames {
+    /// Round ids in the order the participant does them.
+    pub round_order: Vec<RoundId>,
+    /// Per round (in protocol order), the models in the order they are shown.
+    pub model_orders: Vec<Vec<ModelVariant>>,
+}
+
+/// Enrols a pilot of `study` (a researcher trying it): the real flow, no place and no condition
+/// number of the participants'. Its number and session token.
+pub async fn enrol_pilot(store: &Store, study: &StudyRuntime) -> Result<(i64, String), ServiceError> {
+    let token = crate::new_token();
+    let enrolment = store
+        .enrol(&attune_store::NewParticipant {
+            study: study.id,
+            token_hash: &token_hash(&token),
+            external_id: None,
+            recruiter: attune_store::RecruiterIds::default(),
+            join_key: None,
+            resume_code: None,
+            max_participants: None,
+            device: None,
+            screen: None,
+            condition: "{}",
+            completion_code: &crate::ending::new_completion_code(),
+            idle_after_ms: study.protocol.idle_after.as_millis() as i64,
+            pilot: true,
+        })
+        .await?;
+    let attune_store::Enrolment::New(p) = enrolment else {
+        return Err(ServiceError::Failed("a pilot's new token resumed someone".into()));
+    };
+    set_condition_names(store, &study.protocol, &p).await?;
+    Ok((p.number, token))
+}
+
+/// Stores the condition names of a pilot just enrolled (their condition follows from the
+/// number enrolment gave them).
+pub async fn set_condition_names(
+    store: &Store,
+    protocol: &attune_study::protocol::Protocol,
+    p: &attune_store::Participant,
+) -> Result<(), StoreError> {
+    store.set_condition(p.id, &condition_names(protocol, p.condition_number)).await?;
+    Ok(())
+}
+
+/// The condition of condition number `number` as stored with a participant (JSON of
+/// [`ConditionNames`]).
+pub fn condition_names(protocol: &attune_study::protocol::Protocol, number: i64) -> String {
+    let condition = attune_study::counterbalance::Condition::assign(protocol, number as u32);
+    let names = ConditionNames {
+        round_order: condition.round_order.iter().map(|&r| protocol.rounds[r].id.clone()).collect(),
+        model_orders: condition.model_orders.clone(),
+    };
+    // Ids and names only: nothing in them fails to serialise.
+    serde_json::to_string(&names).unwrap_or_else(|_| "{}".to_string())
+}
+
+/// The hash a session token is stored as (SHA-256, hex): a leaked database opens no session.
+pub fn token_hash(token: &str) -> String {
+    use sha2::Digest;
+    sha2::Sha256::digest(token.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
 }

@@ -4,10 +4,13 @@
 
 use crate::frame_cache::FrameContent;
 use crate::rendering::{Build, ImageFormat};
-use crate::{Session, StudyRuntime, StudyService};
+use crate::{ServiceError, Session, StudyRuntime, StudyService};
 use attune_learn::CalibratedFeature;
 use attune_render::CameraPreset;
 use attune_sim::visualisation_set;
+use attune_study::flow::{Step, current_step};
+use attune_study::protocol::{ModelVariant, RoundId};
+use attune_study::step_payload::RewardVariant;
 use attune_view as view;
 use std::sync::Arc;
 
@@ -160,6 +163,175 @@ pub fn feature_build(
         Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title, &r.hidden))
     });
     Ok((build, content))
+}
+
+/// Why a view has no frame: the viewer asked for something it may not see or that is not there
+/// (said to it as is), or a service failed.
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    /// Refused, in words for the viewer.
+    #[error("{0}")]
+    Refused(String),
+    /// The store or a stored record failed.
+    #[error(transparent)]
+    Service(#[from] ServiceError),
+}
+
+impl From<String> for FrameError {
+    fn from(m: String) -> FrameError {
+        FrameError::Refused(m)
+    }
+}
+
+impl From<&str> for FrameError {
+    fn from(m: &str) -> FrameError {
+        FrameError::Refused(m.to_string())
+    }
+}
+
+/// State `which` (1 or 2) of the participant's current query (or of the query an attention
+/// check repeats, or of their reward query), with the other state and the next query's drawn
+/// ahead.
+pub async fn query_state(app: &StudyService, s: &Session, which: u8) -> Result<Framed, FrameError> {
+    let progress = app.progress(s).await?;
+    // An attention check shows the pair of the query answered just before it.
+    let (round, index, query) = match current_step(&s.study.protocol, &s.condition, &progress) {
+        Step::Query { round, index } => (round, index, true),
+        Step::RewardQuery { round, index } => return Ok(reward_state_view(s, round, index, which)?),
+        Step::AttentionCheck { round, check } => {
+            (round, s.study.protocol.rounds[round].attention_checks[check].after.saturating_sub(1), false)
+        }
+        _ => return Err("the current step is not a query".into()),
+    };
+    let choices = match s.study.protocol.rounds[round].selection {
+        Some(_) => app.store.choices(s.participant.id).await.map_err(ServiceError::from)?,
+        None => Vec::new(),
+    };
+    let pair = s.study.pair_at(round, index, &choices).ok_or("the query is not served yet")?;
+    let (state, other) = match which {
+        1 => (pair.0, pair.1),
+        2 => (pair.1, pair.0),
+        _ => return Err("which: must be 1 or 2".into()),
+    };
+    let r = &s.study.protocol.rounds[round];
+    let (build, content) = state_view(r.environment, state, &r.hidden);
+    // Next: the other state at this camera; while this query is answered, the next one's (known
+    // already in a uniform round, or once an active round has chosen it).
+    let (b, c) = state_view(r.environment, other, &r.hidden);
+    let mut ahead = vec![Ahead { build: b, content: c, camera: AheadCamera::InUse }];
+    if let Some(next) = s.study.pair_at(round, index + 1, &choices).filter(|_| query) {
+        for (state, camera) in [(next.0, AheadCamera::Front), (next.1, AheadCamera::Front)] {
+            let (build, content) = state_view(r.environment, state, &r.hidden);
+            ahead.push(Ahead { build, content, camera });
+        }
+    }
+    Ok(Framed { build, content, ahead })
+}
+
+/// The model at position `k` of the participant's current round's order, in inspection context
+/// `context`.
+pub async fn participant_model(
+    app: &StudyService,
+    s: &Session,
+    k: usize,
+    context: usize,
+) -> Result<Framed, FrameError> {
+    let progress = app.progress(s).await?;
+    let round = match current_step(&s.study.protocol, &s.condition, &progress) {
+        Step::Likert { round, .. } | Step::Ranking { round } => round,
+        _ => return Err("models are shown once a round's models are ready".into()),
+    };
+    let order = attune_study::flow::shown_models(&s.condition, round, &progress.rounds[round]);
+    let variant = order.get(k).ok_or_else(|| format!("position: this round has {} models", order.len()))?;
+    let model = match variant {
+        ModelVariant::BaseFeature => None,
+        ModelVariant::Trained(n) => {
+            let r = &s.study.protocol.rounds[round].id;
+            let stored = app.store.model(s.participant.id, r, *n as i64).await.map_err(ServiceError::from)?;
+            Some(stored.ok_or("the model is not trained yet")?)
+        }
+    };
+    Ok(feature_build(&s.study, round, model, context).map(Framed::alone)?)
+}
+
+/// Frame `frame` of behaviour `which` (1 or 2, in the order shown) of the participant's current
+/// comparison.
+pub async fn participant_behaviour(
+    app: &StudyService,
+    s: &Session,
+    which: u8,
+    frame: usize,
+) -> Result<Framed, FrameError> {
+    let progress = app.progress(s).await?;
+    let Step::Behaviour { round, context } = current_step(&s.study.protocol, &s.condition, &progress) else {
+        return Err("behaviours are shown on a behaviour comparison".into());
+    };
+    let first = s.condition.shown_first(round, context);
+    let variant = match which {
+        1 => first,
+        2 => first.other(),
+        _ => return Err("which: must be 1 or 2".into()),
+    };
+    let rewards = crate::reward_round::rewards_of(app, s.participant.id, round, &s.study).await?;
+    Ok(behaviour_view(&s.study, round, &rewards, context, variant, frame)?)
+}
+
+/// A participant's model (by number, round and answers) in inspection context `context`, for a
+/// researcher who may see it.
+pub async fn researcher_model(
+    app: &StudyService,
+    study: &Arc<StudyRuntime>,
+    number: i64,
+    round: &RoundId,
+    n: i64,
+    context: usize,
+) -> Result<Framed, FrameError> {
+    let k = study
+        .protocol
+        .rounds
+        .iter()
+        .position(|r| &r.id == round)
+        .ok_or_else(|| format!("round: no round `{round}`"))?;
+    let p = participant(app, study, number).await?;
+    let model = app.store.model(p.id, round, n).await.map_err(ServiceError::from)?;
+    let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
+    Ok(feature_build(study, k, Some(model), context).map(Framed::alone)?)
+}
+
+/// Frame `frame` of a participant's behaviour under one reward in one context of a reward
+/// round, for a researcher who may see it.
+pub async fn researcher_behaviour(
+    app: &StudyService,
+    study: &Arc<StudyRuntime>,
+    number: i64,
+    round: &RoundId,
+    (context, variant, frame): (usize, RewardVariant, usize),
+) -> Result<Framed, FrameError> {
+    let k = crate::reward_round::reward_round(&study.protocol, round)
+        .ok_or_else(|| format!("round: no reward round `{round}`"))?;
+    let p = participant(app, study, number).await?;
+    let rewards = crate::reward_round::rewards_of(app, p.id, k, study).await?;
+    Ok(behaviour_view(study, k, &rewards, context, variant, frame)?)
+}
+
+/// A round's base feature in inspection context `context`.
+pub fn base(study: &Arc<StudyRuntime>, round: &RoundId, context: usize) -> Result<Framed, FrameError> {
+    let k = study
+        .protocol
+        .rounds
+        .iter()
+        .position(|r| &r.id == round)
+        .ok_or_else(|| format!("round: no round `{round}`"))?;
+    Ok(feature_build(study, k, None, context).map(Framed::alone)?)
+}
+
+async fn participant(
+    app: &StudyService,
+    study: &StudyRuntime,
+    number: i64,
+) -> Result<attune_store::Participant, FrameError> {
+    let p = app.store.participant_by_number(study.id, number).await.map_err(ServiceError::from)?;
+    Ok(p.ok_or_else(|| format!("participant: no participant {number}"))?)
 }
 
 #[cfg(test)]

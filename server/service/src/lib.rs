@@ -12,6 +12,7 @@
 
 pub mod active;
 pub mod console;
+pub mod ending;
 pub mod enrolment;
 pub mod export;
 pub mod frame_cache;
