@@ -298,26 +298,56 @@ async fn send(tx: &mut futures_util::stream::SplitSink<WebSocket, Message>, m: &
     }
 }
 
-async fn session(app: AppState, socket: WebSocket) {
-    let (mut tx, mut rx) = socket.split();
-    if let attune_service::rendering::Rendering::Unavailable(hint) = &app.rendering {
-        let _ = send(&mut tx, &ServerMessage::Unavailable { message: hint.clone() }).await;
-        let _ = tx.close().await;
-        return;
-    }
+type Sender = futures_util::stream::SplitSink<WebSocket, Message>;
+
+/// Says why, then closes the socket with `code` and `reason`.
+async fn close(tx: &mut Sender, message: ServerMessage, code: u16, reason: &str) {
+    let _ = send(tx, &message).await;
+    let close = axum::extract::ws::CloseFrame { code, reason: reason.to_string().into() };
+    let _ = tx.send(Message::Close(Some(close))).await;
+}
+
+/// What one socket keeps between views.
+struct Watching {
+    /// The camera of the last frame drawn (a view's camera is kept only once drawn).
+    camera: Camera,
+    /// Only a drawn frame keeps the stream open for long: views that are refused (nothing to
+    /// show at this step, a model that is not theirs) do not hold a socket for ever.
+    shown: Shown,
+    /// The views to draw ahead once the viewer settles (no new view for [`AHEAD_AFTER`]), with
+    /// the size and format of the last frame: during a drag every frame has a camera of its
+    /// own, and drawing the other state at each would spend the render thread on pictures
+    /// nobody sees.
+    ahead: Vec<Ahead>,
+    ahead_of: (Camera, (u32, u32), ImageFormat),
+    ahead_at: tokio::time::Instant,
+    looking: Looking,
+}
+
+/// One frame drawn (or found drawn) for a view: its bytes, time on the render thread, the size
+/// drawn, and whether it was drawn smaller for the load.
+type Drawn = ((axum::body::Bytes, f64), (u32, u32), bool);
+
+/// The viewer a socket's first message authenticates, within [`AUTH_WITHIN`], and the place it
+/// takes among its viewer's streams; `None` once the socket was told why not.
+async fn opening(
+    app: &AppState,
+    tx: &mut Sender,
+    rx: &mut futures_util::stream::SplitStream<WebSocket>,
+) -> Option<(Viewer, String, String, crate::limits::StreamSlot)> {
     // The first message must authenticate, and soon: a socket that never does would hold its
     // task forever.
-    let (viewer, token) = match tokio::time::timeout(AUTH_WITHIN, first_auth(&app, &mut rx)).await {
+    let (viewer, token) = match tokio::time::timeout(AUTH_WITHIN, first_auth(app, rx)).await {
         Ok(Ok(v)) => v,
         Ok(Err(Some(m))) => {
-            let _ = send(&mut tx, &ServerMessage::error(m)).await;
-            return;
+            let _ = send(tx, &ServerMessage::error(m)).await;
+            return None;
         }
-        Ok(Err(None)) => return,
+        Ok(Err(None)) => return None,
         Err(_) => {
             let m = format!("no auth message within {} s", AUTH_WITHIN.as_secs());
-            let _ = send(&mut tx, &ServerMessage::error(m)).await;
-            return;
+            let _ = send(tx, &ServerMessage::error(m)).await;
+            return None;
         }
     };
     // Counted per participant (or researcher token): one who opens many tabs or sockets gets a
@@ -332,45 +362,49 @@ async fn session(app: AppState, socket: WebSocket) {
     // to show (a participant at consent, a view that is refused) holds none, so sockets opened
     // early, or by a crowd of fake participants, cannot crowd out the participants at a query;
     // and it is closed once it has shown nothing for a minute.
-    let place = match app.streams.admit(crate::limits::StreamKind::Render, &who, &app.limits) {
-        Ok(place) => place,
+    match app.streams.admit(crate::limits::StreamKind::Render, &who, &app.limits) {
+        Ok(place) => Some((viewer, token, who, place)),
         Err(e) => {
-            let _ = send(&mut tx, &ServerMessage::error(e.public_message())).await;
-            let close = axum::extract::ws::CloseFrame { code: 1013, reason: "too many render streams".into() };
-            let _ = tx.send(Message::Close(Some(close))).await;
-            return;
+            close(tx, ServerMessage::error(e.public_message()), 1013, "too many render streams").await;
+            None
         }
-    };
+    }
+}
+
+async fn session(app: AppState, socket: WebSocket) {
+    let (mut tx, mut rx) = socket.split();
+    if let attune_service::rendering::Rendering::Unavailable(hint) = &app.rendering {
+        let _ = send(&mut tx, &ServerMessage::Unavailable { message: hint.clone() }).await;
+        let _ = tx.close().await;
+        return;
+    }
+    let Some((viewer, token, who, place)) = opening(&app, &mut tx, &mut rx).await else { return };
     let attune_service::rendering::Rendering::Ready { limits, .. } = &app.rendering else { return };
     let limits = *limits;
     if !send(&mut tx, &ServerMessage::Ready { limits, frame_budget_ms: FRAME_BUDGET_MS }).await {
         return;
     }
-    let mut camera = CameraPreset::Front.camera();
-    // Only a drawn frame keeps the stream open for long: views that are refused (nothing to show
-    // at this step, a model that is not theirs) do not hold a socket for ever.
-    let mut shown = Shown::Nothing { since: tokio::time::Instant::now() };
-    // The views to draw ahead once the viewer settles (no new view for AHEAD_AFTER), with the
-    // size and format of the last frame: during a drag every frame has a camera of its own, and
-    // drawing the other state at each would spend the render thread on pictures nobody sees.
-    let mut ahead: Vec<Ahead> = Vec::new();
-    let mut ahead_of: (Camera, (u32, u32), ImageFormat) = (camera, (0, 0), ImageFormat::Jpeg);
-    let mut ahead_at = tokio::time::Instant::now();
-    let mut looking = Looking::default();
+    let camera = CameraPreset::Front.camera();
+    let mut w = Watching {
+        camera,
+        shown: Shown::Nothing { since: tokio::time::Instant::now() },
+        ahead: Vec::new(),
+        ahead_of: (camera, (0, 0), ImageFormat::Jpeg),
+        ahead_at: tokio::time::Instant::now(),
+        looking: Looking::default(),
+    };
     let mut recheck = tokio::time::interval(crate::participant::CREDENTIAL_RECHECK);
     recheck.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     recheck.tick().await;
     loop {
         // Wait for a view; then take whatever else already arrived, keeping only the latest.
         // A stopping server says so and closes: the viewer reconnects after a moment.
-        let quiet = shown.closes(&app.limits);
+        let quiet = w.shown.closes(&app.limits);
         let next = tokio::select! {
             v = tokio::time::timeout_at(quiet.at, next_view(&mut rx, &mut tx)) => match v {
                 Ok(v) => v,
                 Err(_) => {
-                    let _ = send(&mut tx, &ServerMessage::Closing { message: quiet.message, retry_ms: None }).await;
-                    let close = axum::extract::ws::CloseFrame { code: 1000, reason: quiet.reason.into() };
-                    let _ = tx.send(Message::Close(Some(close))).await;
+                    close(&mut tx, ServerMessage::Closing { message: quiet.message, retry_ms: None }, 1000, quiet.reason).await;
                     return;
                 }
             },
@@ -378,38 +412,25 @@ async fn session(app: AppState, socket: WebSocket) {
             // resumed join, loses its stream within one recheck.
             _ = recheck.tick() => {
                 if let Err(why) = still_holds(&app, &token, &viewer).await {
-                    let _ = send(&mut tx, &ServerMessage::Closing { message: why, retry_ms: None }).await;
-                    let close = axum::extract::ws::CloseFrame { code: 1008, reason: "credentials ended".into() };
-                    let _ = tx.send(Message::Close(Some(close))).await;
+                    close(&mut tx, ServerMessage::Closing { message: why, retry_ms: None }, 1008, "credentials ended").await;
                     return;
                 }
                 continue;
             },
-            _ = tokio::time::sleep_until(ahead_at), if !ahead.is_empty() => {
-                let (at, size, format) = ahead_of;
-                for a in ahead.drain(..) {
-                    let camera = match a.camera {
-                        AheadCamera::InUse if looking.other_state_ahead(&at) => at,
-                        AheadCamera::InUse => continue,
-                        AheadCamera::Front => CameraPreset::Front.camera(),
-                    };
-                    let key = a.content.view(&camera, size, format);
-                    app.rendering.draw_ahead(&app.frames, a.build, (camera, size, format), key, app.limits.draw_ahead);
-                }
+            _ = tokio::time::sleep_until(w.ahead_at), if !w.ahead.is_empty() => {
+                draw_ahead(&app, &mut w);
                 continue;
             },
             _ = app.stopping() => {
                 let message = "the server is restarting; reconnect";
-                let retry_ms = crate::participant::RECONNECT_AFTER.as_millis() as u64;
-                let _ = send(&mut tx, &ServerMessage::Closing { message: message.into(), retry_ms: Some(retry_ms) }).await;
-                let close = axum::extract::ws::CloseFrame { code: 1012, reason: message.into() };
-                let _ = tx.send(Message::Close(Some(close))).await;
+                let retry_ms = Some(crate::participant::RECONNECT_AFTER.as_millis() as u64);
+                close(&mut tx, ServerMessage::Closing { message: message.into(), retry_ms }, 1012, message).await;
                 return;
             }
         };
         let Some(mut latest) = next else { return };
         // A new view: what was to be drawn ahead of the last one is for the viewer's next pause.
-        ahead.clear();
+        w.ahead.clear();
         while let Some(Some(message)) = rx.next().now_or_never() {
             match read(message, &mut tx).await {
                 Read::View(v) => latest = v,
@@ -417,87 +438,108 @@ async fn session(app: AppState, socket: WebSocket) {
                 Read::Closed => return,
             }
         }
-        // Checked before any work, and the camera is kept only once a frame was drawn with it.
-        let reply = async {
-            let fitted = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
-            // A behaviour's frames are loaded before they play, at one size, much of it drawn in
-            // the break: drawn smaller under load they would miss those and cost more.
-            let size = match latest.show {
-                Show::Behaviour { .. } => fitted,
-                _ => overload_size(fitted, latest.format, app.rendering.backlog(), &app.limits),
-            };
-            let next = view_camera(&latest, camera).map_err(Refusal::View)?;
-            let Framed { build, content, ahead: around } = match frame_of(&app, &viewer, &latest).await {
-                Ok(found) => found,
-                Err(m) => {
-                    place.release();
-                    shown = shown.nothing_to_draw(tokio::time::Instant::now());
-                    return Err(Refusal::View(m));
-                }
-            };
-            // None yet, or given to another stream while this one was idle: take one again.
-            if !place.held() {
-                place.claim(&app.limits).map_err(|e| Refusal::Full(e.public_message()))?;
-            }
-            // A view drawn before, for anyone, is sent again without the render thread.
-            let key = content.view(&next, size, latest.format);
-            let frame = match app.frames.get(&key) {
-                Some(bytes) => (bytes, 0.0),
-                None => {
-                    let drawn =
-                        app.rendering.render(&who, build, next, size, latest.format).await.map_err(Refusal::View)?;
-                    let bytes = axum::body::Bytes::from(drawn.bytes);
-                    app.frames.insert(key, bytes.clone());
-                    (bytes, drawn.render_ms)
-                }
-            };
-            place.used();
-            if let Show::State { which } = latest.show {
-                looking.saw(which, next);
-            }
-            camera = next;
-            ahead = around;
-            ahead_of = (next, size, latest.format);
-            Ok::<_, Refusal>((frame, size, size != fitted))
-        }
-        .await;
-        let ok = match reply {
-            Ok(((bytes, render_ms), (width, height), reduced)) => {
-                shown = Shown::Frame { at: tokio::time::Instant::now() };
-                ahead_at = tokio::time::Instant::now() + AHEAD_AFTER;
-                let clamped = (i64::from(width), i64::from(height)) != (latest.width, latest.height);
-                let meta = ServerMessage::Frame(FrameMeta {
-                    seq: latest.seq,
-                    format: latest.format,
-                    width,
-                    height,
-                    camera: CameraRequest { yaw: camera.yaw, pitch: camera.pitch, distance: camera.distance },
-                    render_ms,
-                    clamped,
-                    requested: clamped.then_some(RequestedSize { width: latest.width, height: latest.height }),
-                    reduced,
-                });
-                // Both messages in one write: a small write followed by another would wait on
-                // the client's delayed ACK (Nagle), adding ~40 ms to every frame.
-                match serde_json::to_string(&meta) {
-                    Ok(text) => {
-                        tx.feed(Message::Text(text.into())).await.is_ok()
-                            && tx.send(Message::Binary(bytes)).await.is_ok()
-                    }
-                    Err(_) => false,
-                }
-            }
+        let ok = match draw(&app, (&viewer, &who, &place), limits, &mut w, &latest).await {
+            Ok(drawn) => send_frame(&mut tx, &mut w, &latest, drawn).await,
             Err(Refusal::View(m)) => send(&mut tx, &ServerMessage::Error { seq: Some(latest.seq), message: m }).await,
             Err(Refusal::Full(m)) => {
-                let _ = send(&mut tx, &ServerMessage::Error { seq: Some(latest.seq), message: m }).await;
-                let close = axum::extract::ws::CloseFrame { code: 1013, reason: "too many render streams".into() };
-                let _ = tx.send(Message::Close(Some(close))).await;
+                let refused = ServerMessage::Error { seq: Some(latest.seq), message: m };
+                close(&mut tx, refused, 1013, "too many render streams").await;
                 return;
             }
         };
         if !ok {
             return;
         }
+    }
+}
+
+/// Queues what the viewer's last view would have them ask for next, now that they settled.
+fn draw_ahead(app: &AppState, w: &mut Watching) {
+    let (at, size, format) = w.ahead_of;
+    for a in w.ahead.drain(..) {
+        let camera = match a.camera {
+            AheadCamera::InUse if w.looking.other_state_ahead(&at) => at,
+            AheadCamera::InUse => continue,
+            AheadCamera::Front => CameraPreset::Front.camera(),
+        };
+        let key = a.content.view(&camera, size, format);
+        app.rendering.draw_ahead(&app.frames, a.build, (camera, size, format), key, app.limits.draw_ahead);
+    }
+}
+
+/// Draws `latest` for the viewer (or finds it drawn), checked before any work; the camera is
+/// kept only once a frame was drawn with it.
+async fn draw(
+    app: &AppState,
+    (viewer, who, place): (&Viewer, &str, &crate::limits::StreamSlot),
+    limits: FrameLimits,
+    w: &mut Watching,
+    latest: &ViewRequest,
+) -> Result<Drawn, Refusal> {
+    let fitted = limits.fit(latest.width, latest.height).map_err(Refusal::View)?;
+    // A behaviour's frames are loaded before they play, at one size, much of it drawn in the
+    // break: drawn smaller under load they would miss those and cost more.
+    let size = match latest.show {
+        Show::Behaviour { .. } => fitted,
+        _ => overload_size(fitted, latest.format, app.rendering.backlog(), &app.limits),
+    };
+    let next = view_camera(latest, w.camera).map_err(Refusal::View)?;
+    let Framed { build, content, ahead: around } = match frame_of(app, viewer, latest).await {
+        Ok(found) => found,
+        Err(m) => {
+            place.release();
+            w.shown = w.shown.nothing_to_draw(tokio::time::Instant::now());
+            return Err(Refusal::View(m));
+        }
+    };
+    // None yet, or given to another stream while this one was idle: take one again.
+    if !place.held() {
+        place.claim(&app.limits).map_err(|e| Refusal::Full(e.public_message()))?;
+    }
+    // A view drawn before, for anyone, is sent again without the render thread.
+    let key = content.view(&next, size, latest.format);
+    let frame = match app.frames.get(&key) {
+        Some(bytes) => (bytes, 0.0),
+        None => {
+            let drawn = app.rendering.render(who, build, next, size, latest.format).await.map_err(Refusal::View)?;
+            let bytes = axum::body::Bytes::from(drawn.bytes);
+            app.frames.insert(key, bytes.clone());
+            (bytes, drawn.render_ms)
+        }
+    };
+    place.used();
+    if let Show::State { which } = latest.show {
+        w.looking.saw(which, next);
+    }
+    w.camera = next;
+    w.ahead = around;
+    w.ahead_of = (next, size, latest.format);
+    Ok((frame, size, size != fitted))
+}
+
+/// Sends a drawn frame: its `frame` message, then the picture; false once the socket is gone.
+async fn send_frame(tx: &mut Sender, w: &mut Watching, latest: &ViewRequest, drawn: Drawn) -> bool {
+    let ((bytes, render_ms), (width, height), reduced) = drawn;
+    w.shown = Shown::Frame { at: tokio::time::Instant::now() };
+    w.ahead_at = tokio::time::Instant::now() + AHEAD_AFTER;
+    let clamped = (i64::from(width), i64::from(height)) != (latest.width, latest.height);
+    let camera = w.camera;
+    let meta = ServerMessage::Frame(FrameMeta {
+        seq: latest.seq,
+        format: latest.format,
+        width,
+        height,
+        camera: CameraRequest { yaw: camera.yaw, pitch: camera.pitch, distance: camera.distance },
+        render_ms,
+        clamped,
+        requested: clamped.then_some(RequestedSize { width: latest.width, height: latest.height }),
+        reduced,
+    });
+    // Both messages in one write: a small write followed by another would wait on the client's
+    // delayed ACK (Nagle), adding ~40 ms to every frame.
+    match serde_json::to_string(&meta) {
+        Ok(text) => tx.feed(Message::Text(text.into())).await.is_ok() && tx.send(Message::Binary(bytes)).await.is_ok(),
+        Err(_) => false,
     }
 }
 

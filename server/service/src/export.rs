@@ -91,26 +91,7 @@ pub async fn participant_rows<S: RowSink>(
     let number = p.number;
     let external = shown_id(study, ids, IdKind::Participant, p.external_id.as_deref());
     match name {
-        "participants" => out.row(&ParticipantRow {
-            participant: number,
-            // Consent gives the number: before it, a participant holds none.
-            condition_number: p.started_ms.map(|_| p.condition_number),
-            external_id: external,
-            condition: stored_json(&p.condition),
-            completion_code: p.ending.as_ref().and_then(|e| e.code.clone()),
-            joined_ms: p.joined_ms,
-            finished_ms: p.finished_ms,
-            device: p.device.clone(),
-            screen: p.screen.clone(),
-            flagged: q.flagged,
-            flag_reasons: (!q.reasons.is_empty()).then(|| q.reasons.join("; ")),
-            study_id: p.recruiter_study.clone(),
-            session_id: shown_id(study, ids, IdKind::Submission, p.recruiter_session.as_deref()),
-            pilot: p.pilot,
-            outcome: p.ending.as_ref().map(|e| e.outcome.name().to_string()),
-            outcome_ms: p.ending.as_ref().map(|e| e.at_ms),
-            earlier_completed: p.earlier_completed,
-        })?,
+        "participants" => out.row(&participant_row(study, ids, seen))?,
         "quality" => {
             for r in &q.rounds {
                 out.row(&QualityRow {
@@ -187,22 +168,7 @@ pub async fn participant_rows<S: RowSink>(
                 out.row(&ModelRow { participant: number, round, n_answers, model: stored_json(&model) })?;
             }
         }
-        "rewards" | "behaviours" => {
-            for (round, json) in store.rewards(p.id).await.map_err(ServiceError::from)? {
-                let Some(k) = crate::reward_round::reward_round(&study.protocol, &round) else { continue };
-                let learned: attune_learn::reward_round::RoundRewards = serde_json::from_str(&json)
-                    .map_err(|e| ServiceError::Unreadable(format!("participant {number}: stored rewards: {e}")))?;
-                if name == "rewards" {
-                    for row in reward_rows(study, k, number, &learned) {
-                        out.row(&row)?;
-                    }
-                } else {
-                    for row in behaviour_rows(study, k, number, &learned) {
-                        out.row(&row)?;
-                    }
-                }
-            }
-        }
+        "rewards" | "behaviours" => reward_tables(store, study, name, number, p.id, out).await?,
         "comparisons" => {
             for (step, payload) in &seen.digest.steps {
                 if let Some(row) = comparison_row(number, step, payload) {
@@ -211,6 +177,58 @@ pub async fn participant_rows<S: RowSink>(
             }
         }
         other => return Err(ServiceError::Failed(format!("no table `{other}` per participant")).into()),
+    }
+    Ok(())
+}
+
+/// A participant's row of `participants`, with external ids as `ids` says.
+fn participant_row(study: &StudyRuntime, ids: ExternalIds, seen: &Seen) -> ParticipantRow {
+    let p = &seen.participant;
+    let q = &seen.digest.quality;
+    ParticipantRow {
+        participant: p.number,
+        // Consent gives the number: before it, a participant holds none.
+        condition_number: p.started_ms.map(|_| p.condition_number),
+        external_id: shown_id(study, ids, IdKind::Participant, p.external_id.as_deref()),
+        condition: stored_json(&p.condition),
+        completion_code: p.ending.as_ref().and_then(|e| e.code.clone()),
+        joined_ms: p.joined_ms,
+        finished_ms: p.finished_ms,
+        device: p.device.clone(),
+        screen: p.screen.clone(),
+        flagged: q.flagged,
+        flag_reasons: (!q.reasons.is_empty()).then(|| q.reasons.join("; ")),
+        study_id: p.recruiter_study.clone(),
+        session_id: shown_id(study, ids, IdKind::Submission, p.recruiter_session.as_deref()),
+        pilot: p.pilot,
+        outcome: p.ending.as_ref().map(|e| e.outcome.name().to_string()),
+        outcome_ms: p.ending.as_ref().map(|e| e.at_ms),
+        earlier_completed: p.earlier_completed,
+    }
+}
+
+/// One participant's rows of `rewards` or `behaviours` (`name`), over their reward rounds.
+async fn reward_tables<S: RowSink>(
+    store: &Store,
+    study: &StudyRuntime,
+    name: &str,
+    number: i64,
+    id: attune_store::ParticipantId,
+    out: &mut S,
+) -> Result<(), S::Error> {
+    for (round, json) in store.rewards(id).await.map_err(ServiceError::from)? {
+        let Some(k) = crate::reward_round::reward_round(&study.protocol, &round) else { continue };
+        let learned: attune_learn::reward_round::RoundRewards = serde_json::from_str(&json)
+            .map_err(|e| ServiceError::Unreadable(format!("participant {number}: stored rewards: {e}")))?;
+        if name == "rewards" {
+            for row in reward_rows(study, k, number, &learned) {
+                out.row(&row)?;
+            }
+        } else {
+            for row in behaviour_rows(study, k, number, &learned) {
+                out.row(&row)?;
+            }
+        }
     }
     Ok(())
 }

@@ -525,6 +525,16 @@ pub fn screen(
                 states: vec![s1, s2],
             }
         }
+        Step::RewardQuery { .. } | Step::RewardBreak { .. } | Step::Behaviour { .. } => {
+            return reward_screen(protocol, step, stored);
+        }
+        Step::Done | Step::Stopped { .. } => return Err(ScreenError::Ended),
+    })
+}
+
+/// The screen of a reward round's step.
+fn reward_screen(protocol: &crate::protocol::Protocol, step: &Step, stored: Stored) -> Result<StepScreen, ScreenError> {
+    Ok(match *step {
         Step::RewardQuery { round, index } => StepScreen::RewardQuery {
             round: RewardRoundInfo::of(protocol, round),
             index,
@@ -551,7 +561,7 @@ pub fn screen(
                 max: 7,
             }
         }
-        Step::Done | Step::Stopped { .. } => return Err(ScreenError::Ended),
+        _ => return Err(ScreenError::Missing("reward round step")),
     })
 }
 
