@@ -123,20 +123,7 @@ pub async fn participant_rows<S: RowSink>(
         }
         "answers" => {
             for (a, events) in store.answers_with_events(p.id).await.map_err(ServiceError::from)? {
-                let (pair_index, repeat) = answer_pair(study, &a);
-                out.row(&AnswerRow {
-                    participant: number,
-                    external_id: external.clone(),
-                    round: a.round,
-                    query_index: a.query_index,
-                    pair_index,
-                    repeat,
-                    answer: a.answer,
-                    server_ms: a.server_ms,
-                    client_ms: a.client_ms,
-                    answered_ms: a.answered_ms,
-                    events: stored_json(&events),
-                })?;
+                out.row(&answer_row(study, number, external.clone(), a, &events))?;
             }
         }
         "steps" => {
@@ -231,6 +218,30 @@ async fn reward_tables<S: RowSink>(
         }
     }
     Ok(())
+}
+
+/// An answer's row of `answers`.
+fn answer_row(
+    study: &StudyRuntime,
+    number: i64,
+    external_id: Option<String>,
+    a: attune_store::AnswerRecord,
+    events: &str,
+) -> AnswerRow {
+    let (pair_index, repeat) = answer_pair(study, &a);
+    AnswerRow {
+        participant: number,
+        external_id,
+        round: a.round,
+        query_index: a.query_index,
+        pair_index,
+        repeat,
+        answer: a.answer,
+        server_ms: a.server_ms,
+        client_ms: a.client_ms,
+        answered_ms: a.answered_ms,
+        events: stored_json(events),
+    }
 }
 
 /// Which of the round's shared pairs an answer asked (`None` for an active round's chosen pair),
