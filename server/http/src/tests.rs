@@ -1558,14 +1558,19 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
         }
         act(&app, &token, &now).await;
     }
-    walk_to_query(&app, &token, &round, 12).await;
+    walk_to_query(&app, &token, &round, 11).await;
     let session = app.session_of_token(&token).await.unwrap();
     let k = session.study.protocol.rounds.iter().position(|r| r.id == round).unwrap();
+    // Query 11's choice began when query 10 was served; it is let finish before 11 is served, so
+    // that what is stored is the choice and not a stand-in for one still being made.
+    app.choosing.settled(session.participant.id, k, 11).await;
+    walk_to_query(&app, &token, &round, 12).await;
     let choices = app.store.choices(session.participant.id).await.unwrap();
     // queries 10 and 11 were chosen (10 from 9 answers, 11 from 10), none during the warm-up
     let mine: Vec<&attune_store::QueryChoice> = choices.iter().filter(|c| c.round == round).collect();
     assert!(mine.iter().all(|c| c.query >= 10), "{mine:?}");
-    assert!(mine.iter().any(|c| c.query == 11 && (c.fallback || c.strategy == "information")), "{mine:?}");
+    let eleven = mine.iter().find(|c| c.query == 11).expect("query 11 was chosen");
+    assert!(!eleven.fallback && eleven.strategy == "information" && eleven.score.is_some(), "{eleven:?}");
     // Freeze the background choices: the one for query 13 starts when 12 is served and waits.
     let frozen = app.choosing.hold_every_slot().await;
     let (status, q) = call(&app, "GET", "/api/session/query", Some(&token), None).await;

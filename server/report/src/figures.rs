@@ -58,6 +58,36 @@ pub fn drawing<E: std::fmt::Debug>(e: E) -> PlotError {
     PlotError(format!("{e:?}"))
 }
 
+/// How a figure's legend is boxed: a white background of `opacity` over the lines (so that they
+/// show through a little) with a black border, labels in sans-serif of `font` px (`None`: the
+/// plotting library's default size).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Legend {
+    /// The background's opacity.
+    pub opacity: f64,
+    /// The labels' size (px).
+    pub font: Option<u32>,
+}
+
+impl Legend {
+    /// The legend most figures draw.
+    pub const BOXED: Legend = Legend { opacity: 0.85, font: Some(11) };
+}
+
+/// Draws `chart`'s series labels at `position` in the `style` of every figure's legend.
+pub fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    style: Legend,
+) -> Result<(), PlotError> {
+    let mut labels = chart.configure_series_labels();
+    labels.position(position).background_style(WHITE.mix(style.opacity)).border_style(BLACK);
+    if let Some(px) = style.font {
+        labels.label_font(("sans-serif", px));
+    }
+    labels.draw().map_err(drawing)
+}
+
 /// `response-times.svg`: per round (`times`: round -> query index -> seconds), the median at
 /// each query index over `people` participants.
 pub fn response_times(
@@ -182,14 +212,7 @@ pub fn bars(
                 chart.draw_series(whiskers).map_err(drawing)?;
             }
             if !models.is_empty() {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::UpperRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 11))
-                    .draw()
-                    .map_err(drawing)?;
+                legend(&mut chart, SeriesLabelPosition::UpperRight, Legend::BOXED)?;
             }
         }
         root.present().map_err(drawing)?;
@@ -286,14 +309,11 @@ pub fn figure_6(analysis: &Analysis) -> Result<String, PlotError> {
                     .map_err(drawing)?;
             }
             if !rounds.is_empty() {
-                chart
-                    .configure_series_labels()
-                    .position(if k == 0 { SeriesLabelPosition::LowerRight } else { SeriesLabelPosition::UpperRight })
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 11))
-                    .draw()
-                    .map_err(drawing)?;
+                legend(
+                    &mut chart,
+                    if k == 0 { SeriesLabelPosition::LowerRight } else { SeriesLabelPosition::UpperRight },
+                    Legend::BOXED,
+                )?;
             }
         }
         root.present().map_err(drawing)?;

@@ -9,6 +9,7 @@
 
 pub mod bundle;
 pub mod figures;
+pub mod paired;
 pub mod rows;
 pub mod tables;
 

@@ -66,6 +66,16 @@ impl Choosing {
         self.slots.clone().acquire_many_owned(self.parallel).await.ok()
     }
 
+    /// Resolves once the choice of query `j` of round `round` for `participant` that is being
+    /// made has ended (at once when none is): for tests and drills that must know a choice was
+    /// made, not stood in for.
+    pub async fn settled(&self, participant: ParticipantId, round: usize, j: usize) {
+        let waiting = self.running.lock().ok().and_then(|r| r.get(&(participant, round, j)).cloned());
+        if let Some(mut rx) = waiting {
+            let _ = rx.wait_for(|&done| done).await;
+        }
+    }
+
     /// A registry allowing `parallel` choices at once.
     pub fn new(parallel: usize) -> Choosing {
         let parallel = parallel.clamp(1, 256);

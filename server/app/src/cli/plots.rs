@@ -2,7 +2,7 @@
 
 use attune_learn::experiment::{ExperimentConfig, ExperimentResults, FeatureSet, Method, Metric, Variant};
 use attune_report::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
-use attune_report::figures::drawing;
+use attune_report::figures::{Legend, drawing, legend};
 use attune_sim::{Environment, visualisation_set};
 use plotters::prelude::*;
 use std::path::Path;
@@ -103,14 +103,7 @@ fn reward_accuracy(
                 }
             }
             if row == 0 && col == 0 {
-                chart
-                    .configure_series_labels()
-                    .position(SeriesLabelPosition::LowerRight)
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 11))
-                    .draw()
-                    .map_err(drawing)?;
+                legend(&mut chart, SeriesLabelPosition::LowerRight, Legend::BOXED)?;
             }
         }
     }
@@ -176,14 +169,7 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
             chart.draw_series(whiskers).map_err(drawing)?;
         }
         if i == 0 {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 11))
-                .draw()
-                .map_err(drawing)?;
+            legend(&mut chart, SeriesLabelPosition::LowerLeft, Legend::BOXED)?;
         }
     }
     root.present().map_err(drawing)?;
@@ -238,13 +224,7 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
             chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(drawing)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(drawing)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight, Legend { opacity: 0.85, font: None })?;
     }
     root.present().map_err(drawing)?;
     Ok(())
@@ -300,14 +280,7 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
                 let line: Vec<(f64, f64)> = (0..=100).map(|k| k as f64 / 100.0).map(|p| (p, gt.value(p, c))).collect();
                 chart.draw_series(LineSeries::new(line, colour.stroke_width(2))).map_err(drawing)?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 11))
-                .draw()
-                .map_err(drawing)?;
+            legend(&mut chart, SeriesLabelPosition::LowerRight, Legend::BOXED)?;
         }
     }
     root.present().map_err(drawing)?;

@@ -5,7 +5,7 @@ use anyhow::Context;
 use attune_learn::representation::{self, Representation, RepresentationConfig, RepresentationPoint};
 use attune_report::csv_document;
 use attune_report::figures::colour::{BLUE, GREEN, GREY, RED};
-use attune_report::figures::drawing;
+use attune_report::figures::{Legend, drawing, legend};
 use attune_sim::{Environment, Rationality};
 use clap::Args;
 use plotters::prelude::*;
@@ -238,14 +238,7 @@ fn plot(points: &[RepresentationPoint], config: &RepresentationConfig, path: &Pa
                     Representation::CalibratedFeature(_) => SeriesLabelPosition::UpperRight,
                     Representation::Baseline(_) => SeriesLabelPosition::LowerRight,
                 };
-                chart
-                    .configure_series_labels()
-                    .position(corner)
-                    .label_font(("sans-serif", 10))
-                    .background_style(WHITE.mix(0.85))
-                    .border_style(BLACK)
-                    .draw()
-                    .map_err(drawing)?;
+                legend(&mut chart, corner, Legend { opacity: 0.85, font: Some(10) })?;
             }
         }
     }

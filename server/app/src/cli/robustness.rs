@@ -6,7 +6,7 @@ use attune_learn::robustness::{self, Arm, RobustnessConfig, RobustnessRow, Scena
 use attune_report::csv_document;
 use attune_report::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
 
-use attune_report::figures::drawing;
+use attune_report::figures::{Legend, drawing, legend};
 use attune_sim::{Environment, Rationality, SimulatedHuman};
 use attune_study::stats::mean_ci95;
 use clap::Args;
@@ -372,14 +372,7 @@ fn comparisons_plot(cells: &Cells, config: &RobustnessConfig, path: &Path) -> an
             }
         }
         if c == 0 {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 11))
-                .draw()
-                .map_err(drawing)?;
+            legend(&mut chart, SeriesLabelPosition::LowerRight, Legend::BOXED)?;
         }
     }
     root.present().map_err(drawing)?;

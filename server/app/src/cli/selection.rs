@@ -11,7 +11,8 @@ use attune_learn::selection::Strategy;
 use attune_learn::selection::experiment::{self, SelectionCurvePoint, SelectionResults, SelectionSweep};
 use attune_report::csv_document;
 use attune_report::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
-use attune_report::figures::drawing;
+use attune_report::figures::{Legend, drawing, legend};
+use attune_report::paired::{Measure, by_seed, mean, paired};
 use attune_sim::{BaseFeature, Environment, Rationality};
 use attune_study::stats::mean_ci95;
 use plotters::prelude::*;
@@ -101,36 +102,6 @@ pub fn run(args: SelectionArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// What a curve point is judged by.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Measure {
-    /// Test MSE against the ground truth (lower is better).
-    Mse,
-    /// Spearman's rank correlation with it (higher is better): the scale-free measure.
-    Spearman,
-}
-
-impl Measure {
-    fn of(self, p: &SelectionCurvePoint) -> f64 {
-        match self {
-            Measure::Mse => p.mse,
-            Measure::Spearman => p.spearman,
-        }
-    }
-
-    /// `x` as a quality that rises as the measure gets better.
-    fn rising(self, x: f64) -> f64 {
-        if self == Measure::Spearman { x } else { -x }
-    }
-
-    fn label(self) -> &'static str {
-        match self {
-            Measure::Mse => "test MSE",
-            Measure::Spearman => "Spearman",
-        }
-    }
-}
-
 /// One cell's values over seeds, in seed order.
 fn seed_values(
     points: &[SelectionCurvePoint],
@@ -141,23 +112,17 @@ fn seed_values(
     m: usize,
     measure: Measure,
 ) -> Vec<(u64, f64)> {
-    let mut v: Vec<(u64, f64)> = points
+    let v = points
         .iter()
         .filter(|p| {
             p.rationality == rationality && p.env == env && p.feature == feature && p.selection == s && p.m == m
         })
-        .map(|p| (p.seed, measure.of(p)))
-        .collect();
-    v.sort_by_key(|x| x.0);
-    v
-}
-
-fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        .map(|p| (p.seed, measure.pick(p.mse, p.spearman)));
+    by_seed(v)
 }
 
 /// The per-seed differences `s - uniform` at one M (seeds both have).
-fn paired(
+fn paired_with_uniform(
     points: &[SelectionCurvePoint],
     rationality: &str,
     env: Environment,
@@ -167,9 +132,9 @@ fn paired(
     measure: Measure,
 ) -> Vec<f64> {
     let base = seed_values(points, rationality, env, feature, Strategy::Uniform, m, measure);
-    seed_values(points, rationality, env, feature, s, m, measure)
+    paired(&seed_values(points, rationality, env, feature, s, m, measure), &base)
         .into_iter()
-        .filter_map(|(seed, v)| base.iter().find(|b| b.0 == seed).map(|b| v - b.1))
+        .map(|(v, b)| v - b)
         .collect()
 }
 
@@ -315,7 +280,8 @@ pub fn standing(results: &SelectionResults, sweep: &SelectionSweep, rationality:
         out.reach_both += (sp && ms) as usize;
         let worse = sweep.m.iter().any(|&m| {
             [Measure::Mse, Measure::Spearman].into_iter().any(|measure| {
-                verdict(&paired(&results.curves, rationality, env, feature, s, m, measure), measure) == Verdict::Worse
+                verdict(&paired_with_uniform(&results.curves, rationality, env, feature, s, m, measure), measure)
+                    == Verdict::Worse
             })
         });
         out.worse += worse as usize;
@@ -452,7 +418,9 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
                     .map(|&m| {
                         let v: Vec<Verdict> = features(sweep)
                             .into_iter()
-                            .map(|(e, f)| verdict(&paired(&results.curves, &label, e, f, k, m, measure), measure))
+                            .map(|(e, f)| {
+                                verdict(&paired_with_uniform(&results.curves, &label, e, f, k, m, measure), measure)
+                            })
                             .collect();
                         let n = |x: Verdict| v.iter().filter(|&&y| y == x).count();
                         format!("{} / {}", n(Verdict::Better), n(Verdict::Worse))
@@ -483,8 +451,8 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
                     let _ = write!(
                         row,
                         " {} | {} |",
-                        ci(&paired(&results.curves, &label, env, feature, best, m, Measure::Spearman), 3),
-                        ci(&paired(&results.curves, &label, env, feature, best, m, Measure::Mse), 4)
+                        ci(&paired_with_uniform(&results.curves, &label, env, feature, best, m, Measure::Spearman), 3),
+                        ci(&paired_with_uniform(&results.curves, &label, env, feature, best, m, Measure::Mse), 4)
                     );
                 }
                 let _ = writeln!(s, "{row}");
@@ -565,7 +533,7 @@ fn plot(
                 .curves
                 .iter()
                 .filter(|p| p.rationality == rationality && p.env == env && p.feature == feature)
-                .map(|p| measure.of(p))
+                .map(|p| measure.pick(p.mse, p.spearman))
                 .collect();
             let (bottom, top) = match measure {
                 Measure::Spearman => (values.iter().copied().fold(1.0, f64::min).max(-1.0), 1.0),
@@ -615,18 +583,15 @@ fn plot(
                     .map_err(drawing)?;
             }
             if col == 0 {
-                chart
-                    .configure_series_labels()
-                    .position(if measure == Measure::Spearman {
+                legend(
+                    &mut chart,
+                    if measure == Measure::Spearman {
                         SeriesLabelPosition::LowerRight
                     } else {
                         SeriesLabelPosition::UpperRight
-                    })
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 10))
-                    .draw()
-                    .map_err(drawing)?;
+                    },
+                    Legend { opacity: 0.8, font: Some(10) },
+                )?;
             }
         }
     }

@@ -12,7 +12,8 @@ use attune_learn::warm_start::PriorKind;
 use attune_learn::warm_start::experiment::{self, Arm, Group, WarmStartPoint, WarmStartResults, WarmStartSweep};
 use attune_report::csv_document;
 use attune_report::figures::colour::{BLUE, GREEN, GREY};
-use attune_report::figures::drawing;
+use attune_report::figures::{Legend, drawing, legend};
+use attune_report::paired::{Measure, by_seed, mean, paired};
 use attune_sim::{BaseFeature, Environment, Rationality};
 use attune_study::stats::mean_ci95;
 use clap::Args;
@@ -140,43 +141,6 @@ pub fn run(args: WarmStartArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// What a point is judged by.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Measure {
-    /// Test MSE against the person's ground truth (lower is better).
-    Mse,
-    /// Spearman's rank correlation with it (higher is better).
-    Spearman,
-}
-
-impl Measure {
-    fn of(self, p: &WarmStartPoint) -> f64 {
-        match self {
-            Measure::Mse => p.mse,
-            Measure::Spearman => p.spearman,
-        }
-    }
-
-    /// `x` as a quality that rises as the measure gets better.
-    fn rising(self, x: f64) -> f64 {
-        if self == Measure::Spearman { x } else { -x }
-    }
-
-    fn label(self) -> &'static str {
-        match self {
-            Measure::Mse => "test MSE",
-            Measure::Spearman => "Spearman",
-        }
-    }
-
-    fn file(self) -> &'static str {
-        match self {
-            Measure::Mse => "mse",
-            Measure::Spearman => "spearman",
-        }
-    }
-}
-
 /// A cell's values over seeds, in seed order.
 fn seed_values(
     points: &[WarmStartPoint],
@@ -185,7 +149,7 @@ fn seed_values(
     k: usize,
     measure: Measure,
 ) -> Vec<(u64, f64)> {
-    let mut v: Vec<(u64, f64)> = points
+    let v = points
         .iter()
         .filter(|p| {
             p.rationality == rationality
@@ -195,14 +159,8 @@ fn seed_values(
                 && p.arm == arm
                 && p.k == k
         })
-        .map(|p| (p.seed, measure.of(p)))
-        .collect();
-    v.sort_by_key(|x| x.0);
-    v
-}
-
-fn mean(v: &[f64]) -> Option<f64> {
-    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        .map(|p| (p.seed, measure.pick(p.mse, p.spearman)));
+    by_seed(v)
 }
 
 fn mean_of(v: &[(u64, f64)]) -> Option<f64> {
@@ -214,9 +172,9 @@ type Cell<'a> = (&'a str, Environment, BaseFeature, Group);
 /// Per-seed differences `arm - scratch` at one k, as a quality (positive: `arm` is better).
 fn paired_gain(points: &[WarmStartPoint], cell: Cell, arm: Arm, k: usize, measure: Measure) -> Vec<f64> {
     let base = seed_values(points, cell, Arm::Scratch, k, measure);
-    seed_values(points, cell, arm, k, measure)
+    paired(&seed_values(points, cell, arm, k, measure), &base)
         .into_iter()
-        .filter_map(|(seed, v)| base.iter().find(|b| b.0 == seed).map(|b| measure.rising(v) - measure.rising(b.1)))
+        .map(|(v, b)| measure.rising(v) - measure.rising(b))
         .collect()
 }
 
@@ -404,7 +362,7 @@ pub fn summary(
                             let v: Vec<f64> = points
                                 .iter()
                                 .filter(|p| p.rationality == label && p.group == group && p.arm == arm && p.k == k)
-                                .map(|p| measure.of(p))
+                                .map(|p| measure.pick(p.mse, p.spearman))
                                 .collect();
                             mean(&v).map_or("-".into(), |x| format!("{x:.3}"))
                         })
@@ -481,7 +439,7 @@ fn plot(
                 .points
                 .iter()
                 .filter(|p| p.rationality == rationality && p.env == env && p.feature == feature && p.group == group)
-                .map(|p| measure.of(p))
+                .map(|p| measure.pick(p.mse, p.spearman))
                 .collect();
             let (bottom, top) = match measure {
                 Measure::Spearman => (values.iter().copied().fold(1.0, f64::min).max(-1.0), 1.0),
@@ -531,18 +489,15 @@ fn plot(
                     .map_err(drawing)?;
             }
             if col == 0 {
-                chart
-                    .configure_series_labels()
-                    .position(if measure == Measure::Spearman {
+                legend(
+                    &mut chart,
+                    if measure == Measure::Spearman {
                         SeriesLabelPosition::LowerRight
                     } else {
                         SeriesLabelPosition::UpperRight
-                    })
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(BLACK)
-                    .label_font(("sans-serif", 10))
-                    .draw()
-                    .map_err(drawing)?;
+                    },
+                    Legend { opacity: 0.8, font: Some(10) },
+                )?;
             }
         }
     }
