@@ -27,15 +27,15 @@
 //! Only the latest view is rendered: views that arrive while a frame is being drawn or sent
 //! replace each other, so a drag or a slow socket never builds a backlog. Frames are drawn on a
 //! dedicated render thread that takes them in turns by viewer (a participant or a researcher
-//! token), not by socket ([`FairQueue`]): one viewer with many sockets waits its turn like any
+//! token), not by socket ([`attune_service::rendering::FairQueue`]): one viewer with many sockets waits its turn like any
 //! other, and its large frames (snapshots: PNG, or beyond the live pixel budget) are drawn at
-//! most one per [`SNAPSHOT_EVERY`], so a flood of full-HD pictures cannot take the render thread
+//! most one per [`attune_service::rendering::SNAPSHOT_EVERY`], so a flood of full-HD pictures cannot take the render thread
 //! from the participants orbiting their views. Handlers only await.
 
 use crate::AppState;
 use crate::error::AppError;
 use attune_render::{Camera, CameraPreset};
-use attune_service::frames::{Ahead, AheadCamera, Framed};
+use attune_service::frames::{AHEAD_AFTER, Ahead, AheadCamera, Framed, Looking};
 use attune_service::rendering::{FRAME_BUDGET_MS, FrameLimits, ImageFormat, MIN_SIDE};
 use attune_study::protocol::RoundId;
 use axum::extract::State;
@@ -719,35 +719,6 @@ async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
     }
 }
 
-/// How long a viewer must ask for nothing new before the views it is likely to ask for next are
-/// drawn ahead: longer than the gap between two frames of a drag, shorter than the time it takes
-/// to read the question and press a key.
-pub const AHEAD_AFTER: std::time::Duration = std::time::Duration::from_millis(150);
-
-/// How a participant looks at a query's states, for what to draw ahead of them: the other state
-/// is drawn ahead at a preset camera (shared by everyone who looks from there), and at a camera
-/// of the participant's own only once they were seen switching states at one. One who orbits and
-/// never switches there would leave every such frame unseen.
-#[derive(Debug, Default)]
-struct Looking {
-    last: Option<(u8, Camera)>,
-    compares_after_orbit: bool,
-}
-
-impl Looking {
-    /// A frame of state `which` was shown from `camera`.
-    fn saw(&mut self, which: u8, camera: Camera) {
-        let own = !CameraPreset::ALL.iter().any(|p| p.camera() == camera);
-        self.compares_after_orbit |= own && self.last.is_some_and(|(w, c)| w != which && c == camera);
-        self.last = Some((which, camera));
-    }
-
-    /// Whether the other state is worth drawing ahead at `camera`.
-    fn other_state_ahead(&self, camera: &Camera) -> bool {
-        self.compares_after_orbit || CameraPreset::ALL.iter().any(|p| p.camera() == *camera)
-    }
-}
-
 /// What to draw for a view, checked against who asks: a participant sees only their own current
 /// query and their own models, in their order. With it, what the frame shows, for the frame
 /// cache, and what to draw ahead.
@@ -833,28 +804,6 @@ mod tests {
         assert!(fresh.closes(&short).message.contains("in 300 ms"));
         assert_eq!(spoken(Duration::from_secs(90)), "90 s");
         assert_eq!(spoken(Duration::from_secs(120)), "2 minutes");
-    }
-
-    #[test]
-    fn the_other_state_is_drawn_ahead_at_a_participants_own_camera_only_once_they_switch_at_one() {
-        let front = CameraPreset::Front.camera();
-        let orbit = |yaw: f32| Camera { yaw: front.yaw + yaw, ..front };
-        let mut l = Looking::default();
-        l.saw(1, front);
-        assert!(l.other_state_ahead(&front), "a preset: shared by everyone who looks from there");
-        l.saw(2, front);
-        l.saw(2, orbit(5.0));
-        l.saw(2, orbit(10.0));
-        assert!(!l.other_state_ahead(&orbit(10.0)), "orbiting alone says nothing of switching there");
-        assert!(l.other_state_ahead(&CameraPreset::Top.camera()));
-        // switching states at a preset is not it either
-        l.saw(1, front);
-        l.saw(2, front);
-        assert!(!l.other_state_ahead(&orbit(10.0)));
-        // switching at a camera of their own: from now on, wherever they orbit
-        l.saw(2, orbit(20.0));
-        l.saw(1, orbit(20.0));
-        assert!(l.other_state_ahead(&orbit(33.0)));
     }
 
     #[test]

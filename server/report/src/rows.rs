@@ -112,7 +112,7 @@ pub struct ReadError {
 /// Reads a CSV document of `R` rows (header first; columns by name).
 pub fn read_csv<R: Row>(text: &str) -> Result<Vec<R>, ReadError> {
     let mut reader = csv::Reader::from_reader(text.as_bytes());
-    let header = reader.headers().map(|h| h.clone()).unwrap_or_default();
+    let header = reader.headers().cloned().unwrap_or_default();
     let mut rows = Vec::new();
     for (i, row) in reader.deserialize().enumerate() {
         let at = format!("{}.csv line {}", R::TABLE, i + 2);

@@ -6,7 +6,7 @@ use crate::frame_cache::FrameContent;
 use crate::rendering::{Build, ImageFormat};
 use crate::{ServiceError, Session, StudyRuntime, StudyService};
 use attune_learn::CalibratedFeature;
-use attune_render::CameraPreset;
+use attune_render::{Camera, CameraPreset};
 use attune_sim::visualisation_set;
 use attune_study::flow::{Step, current_step};
 use attune_study::protocol::{ModelVariant, RoundId};
@@ -163,6 +163,35 @@ pub fn feature_build(
         Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title, &r.hidden))
     });
     Ok((build, content))
+}
+
+/// How long a viewer must ask for nothing new before the views it is likely to ask for next are
+/// drawn ahead: longer than the gap between two frames of a drag, shorter than the time it takes
+/// to read the question and press a key.
+pub const AHEAD_AFTER: std::time::Duration = std::time::Duration::from_millis(150);
+
+/// How a participant looks at a query's states, for what to draw ahead of them: the other state
+/// is drawn ahead at a preset camera (shared by everyone who looks from there), and at a camera
+/// of the participant's own only once they were seen switching states at one. One who orbits and
+/// never switches there would leave every such frame unseen.
+#[derive(Debug, Default)]
+pub struct Looking {
+    last: Option<(u8, Camera)>,
+    compares_after_orbit: bool,
+}
+
+impl Looking {
+    /// A frame of state `which` was shown from `camera`.
+    pub fn saw(&mut self, which: u8, camera: Camera) {
+        let own = !CameraPreset::ALL.iter().any(|p| p.camera() == camera);
+        self.compares_after_orbit |= own && self.last.is_some_and(|(w, c)| w != which && c == camera);
+        self.last = Some((which, camera));
+    }
+
+    /// Whether the other state is worth drawing ahead at `camera`.
+    pub fn other_state_ahead(&self, camera: &Camera) -> bool {
+        self.compares_after_orbit || CameraPreset::ALL.iter().any(|p| p.camera() == *camera)
+    }
 }
 
 /// Why a view has no frame: the viewer asked for something it may not see or that is not there
@@ -337,6 +366,29 @@ async fn participant(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_other_state_is_drawn_ahead_at_a_participants_own_camera_only_once_they_switch_at_one() {
+        let front = CameraPreset::Front.camera();
+        let orbit = |yaw: f32| Camera { yaw: front.yaw + yaw, ..front };
+        let mut l = Looking::default();
+        l.saw(1, front);
+        assert!(l.other_state_ahead(&front), "a preset: shared by everyone who looks from there");
+        l.saw(2, front);
+        l.saw(2, orbit(5.0));
+        l.saw(2, orbit(10.0));
+        assert!(!l.other_state_ahead(&orbit(10.0)), "orbiting alone says nothing of switching there");
+        assert!(l.other_state_ahead(&CameraPreset::Top.camera()));
+        // switching states at a preset is not it either
+        l.saw(1, front);
+        l.saw(2, front);
+        assert!(!l.other_state_ahead(&orbit(10.0)));
+        // switching at a camera of their own: from now on, wherever they orbit
+        l.saw(2, orbit(20.0));
+        l.saw(1, orbit(20.0));
+        assert!(l.other_state_ahead(&orbit(33.0)));
+    }
+
     use attune_study::protocol::Protocol;
 
     async fn demo() -> Arc<StudyRuntime> {

@@ -399,9 +399,6 @@ impl EndPage {
     }
 }
 
-/// The code a participant's end page shows for `outcome`: the protocol's fixed code, or one made
-/// for them (the code made when they joined, for those who complete).
-
 /// What the store knows that a step's screen shows: gathered by the caller for the step at
 /// hand (the rest is left at its default).
 #[derive(Clone, Debug, Default, PartialEq)]
