@@ -95,6 +95,12 @@ impl Default for Limits {
 pub const CONNECTIONS_PER_ADDRESS: usize = 256;
 
 impl Limits {
+    /// How live views are drawn smaller under load ([`attune_service::rendering::Overload`]).
+    pub fn overload(&self) -> attune_service::rendering::Overload {
+        let (backlog, scale, min_scale) = (self.overload_backlog, self.overload_scale, self.overload_min_scale);
+        attune_service::rendering::Overload { backlog, scale, min_scale }
+    }
+
     /// Whether `address` is in one of [`Limits::trusted_networks`].
     pub fn is_trusted(&self, address: IpAddr) -> bool {
         self.trusted_networks.iter().any(|n| n.contains(address))

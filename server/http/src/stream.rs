@@ -36,7 +36,7 @@ use crate::AppState;
 use crate::error::AppError;
 use attune_render::{Camera, CameraPreset};
 use attune_service::frames::{AHEAD_AFTER, Ahead, AheadCamera, Framed, Looking};
-use attune_service::rendering::{FRAME_BUDGET_MS, FrameLimits, ImageFormat, MIN_SIDE};
+use attune_service::rendering::{FRAME_BUDGET_MS, FrameLimits, ImageFormat};
 use attune_study::protocol::RoundId;
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
@@ -44,28 +44,6 @@ use axum::response::{IntoResponse, Response};
 use futures_util::{FutureExt, SinkExt, StreamExt};
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
-
-/// The size to draw a live view of `size` at while `backlog` frames wait: smaller by
-/// `limits.overload_scale` a side from `limits.overload_backlog` on, and by that again for each
-/// further `overload_backlog` waiting, down to `limits.overload_min_scale` a side, so that under
-/// a launch's load every viewer gets a picture on time rather than a sharp one late; never below
-/// [`MIN_SIDE`] on the shorter side. Snapshots (PNG) are drawn as asked.
-pub fn overload_size(
-    size: (u32, u32),
-    format: ImageFormat,
-    backlog: usize,
-    limits: &crate::limits::Limits,
-) -> (u32, u32) {
-    let over = limits.overload_backlog > 0 && backlog >= limits.overload_backlog;
-    if !over || format != ImageFormat::Jpeg || limits.overload_scale >= 1.0 {
-        return size;
-    }
-    let (w, h) = (f64::from(size.0), f64::from(size.1));
-    let steps = (backlog / limits.overload_backlog).min(16) as i32;
-    let scale = limits.overload_scale.powi(steps).max(limits.overload_min_scale);
-    let scale = scale.max(f64::from(MIN_SIDE) / w.min(h)).min(1.0);
-    ((w * scale).floor().max(1.0) as u32, (h * scale).floor().max(1.0) as u32)
-}
 
 /// The render stream, a WebSocket. The first message is `{type: auth, token}` (a session or
 /// researcher token), answered by a [`ServerMessage`]: `ready` with the frame limits (or an
@@ -412,7 +390,8 @@ async fn session(app: AppState, socket: WebSocket) {
             // resumed join, loses its stream within one recheck.
             _ = recheck.tick() => {
                 if let Err(why) = still_holds(&app, &token, &viewer).await {
-                    close(&mut tx, ServerMessage::Closing { message: why, retry_ms: None }, 1008, "credentials ended").await;
+                    let message = why.public_message();
+                    close(&mut tx, ServerMessage::Closing { message, retry_ms: None }, 1008, "credentials ended").await;
                     return;
                 }
                 continue;
@@ -481,15 +460,15 @@ async fn draw(
     // break: drawn smaller under load they would miss those and cost more.
     let size = match latest.show {
         Show::Behaviour { .. } => fitted,
-        _ => overload_size(fitted, latest.format, app.rendering.backlog(), &app.limits),
+        _ => app.limits.overload().size(fitted, latest.format, app.rendering.backlog()),
     };
-    let next = view_camera(latest, w.camera).map_err(Refusal::View)?;
+    let next = view_camera(latest, w.camera).map_err(|e| Refusal::View(e.public_message()))?;
     let Framed { build, content, ahead: around } = match frame_of(app, viewer, latest).await {
         Ok(found) => found,
-        Err(m) => {
+        Err(refused) => {
             place.release();
             w.shown = w.shown.nothing_to_draw(tokio::time::Instant::now());
-            return Err(Refusal::View(m));
+            return Err(refused);
         }
     };
     // None yet, or given to another stream while this one was idle: take one again.
@@ -622,9 +601,11 @@ enum Refusal {
 }
 
 /// The camera a view asks for (a preset, or orbit values kept in range).
-fn view_camera(v: &ViewRequest, current: Camera) -> Result<Camera, String> {
+fn view_camera(v: &ViewRequest, current: Camera) -> Result<Camera, AppError> {
     match (&v.preset, v.camera) {
-        (Some(p), _) => p.parse::<CameraPreset>().map(Camera::from).map_err(|e| format!("preset: {e}")),
+        (Some(p), _) => {
+            p.parse::<CameraPreset>().map(Camera::from).map_err(|e| AppError::BadRequest(format!("preset: {e}")))
+        }
         (None, Some(c)) => Ok(Camera { yaw: c.yaw, pitch: c.pitch, distance: c.distance, ..current }.clamped()),
         (None, None) => Ok(current),
     }
@@ -674,14 +655,18 @@ pub const MAX_MESSAGE: usize = 8 * 1024;
 pub const AUTH_WITHIN: std::time::Duration = std::time::Duration::from_secs(10);
 
 /// Whether the token a stream authenticated with still names its viewer: `Err` says why not.
-async fn still_holds(app: &AppState, token: &str, viewer: &Viewer) -> Result<(), String> {
+async fn still_holds(app: &AppState, token: &str, viewer: &Viewer) -> Result<(), AppError> {
     match (authenticate(app, token).await, viewer) {
         (Ok(Viewer::Participant(now)), Viewer::Participant(then)) if now.participant.id == then.participant.id => {
             Ok(())
         }
         (Ok(Viewer::Researcher(now)), Viewer::Researcher(then)) if now.token_id == then.token_id => Ok(()),
-        (_, Viewer::Participant(_)) => Err("this session goes on elsewhere; it ended here".into()),
-        (_, Viewer::Researcher(_)) => Err("this researcher token was revoked or has expired".into()),
+        (_, Viewer::Participant(_)) => {
+            Err(AppError::Unauthorized("this session goes on elsewhere; it ended here".into()))
+        }
+        (_, Viewer::Researcher(_)) => {
+            Err(AppError::Unauthorized("this researcher token was revoked or has expired".into()))
+        }
     }
 }
 
@@ -695,7 +680,7 @@ async fn first_auth(
             Some(Ok(Message::Text(t))) => {
                 return match serde_json::from_str::<ClientMessage>(&t) {
                     Ok(ClientMessage::Auth { token }) => {
-                        authenticate(app, &token).await.map(|v| (v, token)).map_err(Some)
+                        authenticate(app, &token).await.map(|v| (v, token)).map_err(|e| Some(e.public_message()))
                     }
                     _ => Err(Some("the first message must be {\"type\":\"auth\",\"token\":...}".into())),
                 };
@@ -706,25 +691,26 @@ async fn first_auth(
     }
 }
 
-async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, String> {
+async fn authenticate(app: &AppState, token: &str) -> Result<Viewer, AppError> {
     if let Ok(s) = app.session_of_token(token).await {
         return Ok(Viewer::Participant(Box::new(s)));
     }
     match crate::auth::researcher_of(app, token).await {
         Ok(r) => Ok(Viewer::Researcher(r)),
         Err(AppError::Unauthorized(why)) if why.starts_with("not a researcher token") => {
-            Err("unknown token: neither a participant's session nor a researcher token".into())
+            Err(AppError::Unauthorized("unknown token: neither a participant's session nor a researcher token".into()))
         }
-        Err(e) => Err(e.public_message()),
+        Err(e) => Err(e),
     }
 }
 
 /// What to draw for a view, checked against who asks: a participant sees only their own current
 /// query and their own models, in their order. With it, what the frame shows, for the frame
 /// cache, and what to draw ahead.
-async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Framed, String> {
+async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Framed, Refusal> {
     use attune_service::frames as f;
-    let study_of = |slug: &str| app.studies.get(slug).cloned().ok_or_else(|| format!("study: no study `{slug}`"));
+    let study_of =
+        |slug: &str| app.studies.get(slug).cloned().ok_or_else(|| Refusal::View(format!("study: no study `{slug}`")));
     let framed = match (viewer, &v.show) {
         (Viewer::Participant(s), Show::State { which }) => f::query_state(app, s, *which).await,
         (Viewer::Participant(s), Show::Model { position: Some(k), context, .. }) => {
@@ -738,9 +724,9 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Fr
             Viewer::Researcher(r),
             Show::Model { study: Some(slug), participant: Some(number), round: Some(round), n_answers: Some(n), context, .. },
         ) => {
-            r.may_open(slug).map_err(|e| e.public_message())?;
+            r.may_open(slug).map_err(|e| Refusal::View(e.public_message()))?;
             // A participant's model is what their answers taught: an analyst's or owner's to see.
-            r.may::<crate::auth::Read>().map_err(|e| e.public_message())?;
+            r.may::<crate::auth::Read>().map_err(|e| Refusal::View(e.public_message()))?;
             f::researcher_model(app, &study_of(slug)?, *number, round, *n, *context).await
         }
         (
@@ -755,27 +741,37 @@ async fn frame_of(app: &AppState, viewer: &Viewer, v: &ViewRequest) -> Result<Fr
                 frame,
             },
         ) => {
-            r.may_open(slug).map_err(|e| e.public_message())?;
+            r.may_open(slug).map_err(|e| Refusal::View(e.public_message()))?;
             // What a participant's answers taught the robot: an analyst's or owner's to see.
-            r.may::<crate::auth::Read>().map_err(|e| e.public_message())?;
+            r.may::<crate::auth::Read>().map_err(|e| Refusal::View(e.public_message()))?;
             f::researcher_behaviour(app, &study_of(slug)?, *number, round, (*context, *variant, *frame)).await
         }
         (Viewer::Researcher(r), Show::Base { study: slug, round, context }) => {
-            r.may_open(slug).map_err(|e| e.public_message())?;
+            r.may_open(slug).map_err(|e| Refusal::View(e.public_message()))?;
             f::base(&study_of(slug)?, round, *context)
         }
-        (Viewer::Participant(_), _) => return Err("show: a participant may view `state`, `model` with a position or `behaviour` with which and frame".into()),
-        (Viewer::Researcher(_), _) => return Err("show: a researcher views `model` (study, participant, round, n_answers, context), `base` (study, round, context) or `behaviour` (study, participant, round, context, reward, frame)".into()),
+        (Viewer::Participant(_), _) => return Err(Refusal::View("show: a participant may view `state`, `model` with a position or `behaviour` with which and frame".into())),
+        (Viewer::Researcher(_), _) => return Err(Refusal::View("show: a researcher views `model` (study, participant, round, n_answers, context), `base` (study, round, context) or `behaviour` (study, participant, round, context, reward, frame)".into())),
     };
     framed.map_err(|e| match e {
-        f::FrameError::Refused(m) => m,
-        f::FrameError::Service(e) => AppError::from(e).public_message(),
+        f::FrameError::Refused(m) => Refusal::View(m),
+        f::FrameError::Service(e) => Refusal::View(AppError::from(e).public_message()),
     })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use attune_service::rendering::MIN_SIDE;
+
+    fn overload_size(
+        size: (u32, u32),
+        format: ImageFormat,
+        backlog: usize,
+        limits: &crate::limits::Limits,
+    ) -> (u32, u32) {
+        limits.overload().size(size, format, backlog)
+    }
 
     #[test]
     fn a_socket_that_has_shown_nothing_is_closed_after_a_minute_and_one_that_drew_after_its_idle_time() {

@@ -309,6 +309,36 @@ impl FrameLimits {
     }
 }
 
+/// How live views are drawn smaller while frames wait: by `scale` a side from `backlog` frames
+/// waiting on, and by that again for each further `backlog`, down to `min_scale` a side (a
+/// `backlog` of 0: never).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Overload {
+    /// Frames waiting from which views are drawn smaller.
+    pub backlog: usize,
+    /// The share of a side kept at each step.
+    pub scale: f64,
+    /// The smallest share of a side, however long the queue.
+    pub min_scale: f64,
+}
+
+impl Overload {
+    /// The size to draw a live view of `size` at while `backlog` frames wait, so that under a
+    /// launch's load every viewer gets a picture on time rather than a sharp one late; never
+    /// below [`MIN_SIDE`] on the shorter side. Snapshots (PNG) are drawn as asked.
+    pub fn size(&self, size: (u32, u32), format: ImageFormat, backlog: usize) -> (u32, u32) {
+        let over = self.backlog > 0 && backlog >= self.backlog;
+        if !over || format != ImageFormat::Jpeg || self.scale >= 1.0 {
+            return size;
+        }
+        let (w, h) = (f64::from(size.0), f64::from(size.1));
+        let steps = (backlog / self.backlog).min(16) as i32;
+        let scale = self.scale.powi(steps).max(self.min_scale);
+        let scale = scale.max(f64::from(MIN_SIDE) / w.min(h)).min(1.0);
+        ((w * scale).floor().max(1.0) as u32, (h * scale).floor().max(1.0) as u32)
+    }
+}
+
 /// Whether this server can draw.
 #[derive(Clone)]
 pub enum Rendering {

@@ -219,13 +219,13 @@ pub(super) async fn answer(
 pub(super) fn behaviour_events(
     events: &[BehaviourEventBody],
     client_ms: Option<i64>,
-) -> Result<Vec<BehaviourEvent>, String> {
+) -> Result<Vec<BehaviourEvent>, AppError> {
     let day = 0..=86_400_000;
     if client_ms.is_some_and(|ms| !day.contains(&ms)) {
-        return Err("client_ms: must be between 0 and 86400000".into());
+        return Err(AppError::BadRequest("client_ms: must be between 0 and 86400000".into()));
     }
     if events.len() > MAX_EVENTS {
-        return Err(format!("events: at most {MAX_EVENTS} events per comparison"));
+        return Err(AppError::BadRequest(format!("events: at most {MAX_EVENTS} events per comparison")));
     }
     let frames = attune_study::protocol::BEHAVIOUR_FRAMES;
     events
@@ -235,7 +235,9 @@ pub(super) fn behaviour_events(
             Ok(which @ 1..=2) if e.frame < frames && day.contains(&e.t_ms) => {
                 Ok(BehaviourEvent { kind: e.kind, which, frame: e.frame, t_ms: e.t_ms })
             }
-            _ => Err(format!("events[{i}]: `which` is 1 or 2, `frame` below {frames}, `t_ms` within a day")),
+            _ => Err(AppError::BadRequest(format!(
+                "events[{i}]: `which` is 1 or 2, `frame` below {frames}, `t_ms` within a day"
+            ))),
         })
         .collect()
 }

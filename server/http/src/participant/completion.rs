@@ -64,8 +64,7 @@ impl Completion {
                 })?,
                 values: values()?,
                 client_ms: self.client_ms,
-                events: behaviour_events(self.events.as_deref().unwrap_or_default(), self.client_ms)
-                    .map_err(AppError::BadRequest)?,
+                events: behaviour_events(self.events.as_deref().unwrap_or_default(), self.client_ms)?,
             },
             StepKind::Ranking => Given::Ranking { values: values()? },
             kind @ (StepKind::Query
