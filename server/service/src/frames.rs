@@ -315,12 +315,7 @@ pub async fn researcher_model(
     n: i64,
     context: usize,
 ) -> Result<Framed, FrameError> {
-    let k = study
-        .protocol
-        .rounds
-        .iter()
-        .position(|r| &r.id == round)
-        .ok_or_else(|| format!("round: no round `{round}`"))?;
+    let k = feature_round(study, round)?;
     let p = participant(app, study, number).await?;
     let model = app.store.model(p.id, round, n).await.map_err(ServiceError::from)?;
     let model = model.ok_or_else(|| format!("no model of participant {number}, round `{round}`, {n} answers"))?;
@@ -345,12 +340,7 @@ pub async fn researcher_behaviour(
 
 /// A round's base feature in inspection context `context`.
 pub fn base(study: &Arc<StudyRuntime>, round: &RoundId, context: usize) -> Result<Framed, FrameError> {
-    let k = study
-        .protocol
-        .rounds
-        .iter()
-        .position(|r| &r.id == round)
-        .ok_or_else(|| format!("round: no round `{round}`"))?;
+    let k = feature_round(study, round)?;
     Ok(feature_build(study, k, None, context).map(Framed::alone)?)
 }
 
@@ -361,6 +351,12 @@ async fn participant(
 ) -> Result<attune_store::Participant, FrameError> {
     let p = app.store.participant_by_number(study.id, number).await.map_err(ServiceError::from)?;
     Ok(p.ok_or_else(|| format!("participant: no participant {number}"))?)
+}
+
+/// The index of the feature round `round`, or the viewer's error.
+fn feature_round(study: &StudyRuntime, round: &RoundId) -> Result<usize, FrameError> {
+    let k = study.protocol.rounds.iter().position(|r| &r.id == round);
+    Ok(k.ok_or_else(|| format!("round: no round `{round}`"))?)
 }
 
 #[cfg(test)]
