@@ -175,8 +175,7 @@ async fn check_hri26_end_to_end(db: &str) {
         assert_eq!(jobs.len(), 8, "models after 25, 50; 25, 50, 100; 25, 50, 100");
         assert!(jobs.iter().all(|j| j.status == attune_store::JobStatus::Done), "{jobs:?}");
         for (round, n) in [("familiarization", 50), ("human", 100), ("stove", 25)] {
-            let model = store.model(p.id, round, n).await.unwrap().expect("model stored");
-            let cf = attune_learn::CalibratedFeature::from_json(&model).unwrap();
+            let cf = store.model(p.id, &round.parse().unwrap(), n).await.unwrap().expect("model stored");
             assert_eq!(cf.provenance.pairs.len(), n as usize);
         }
         let steps = store.completed_steps(p.id).await.unwrap();
@@ -328,7 +327,7 @@ async fn acknowledged_answers_survive_sigkill_and_jobs_finish_after_restart() {
         for a in store.answers(p.id).await.unwrap() {
             stored.push((
                 p.external_id.clone().unwrap_or_default(),
-                a.round.clone(),
+                a.round.to_string(),
                 a.query_index,
                 a.answer.name().to_string(),
             ));

@@ -33,7 +33,12 @@ pub async fn plot(app: &AppState, study: &Arc<StudyRuntime>, name: &str) -> Resu
             let mut times: BTreeMap<String, BTreeMap<i64, Vec<f64>>> = BTreeMap::new();
             for p in &people {
                 for a in store.answers(p.id).await? {
-                    times.entry(a.round).or_default().entry(a.query_index).or_default().push(a.server_ms as f64 / 1e3);
+                    times
+                        .entry(a.round.to_string())
+                        .or_default()
+                        .entry(a.query_index)
+                        .or_default()
+                        .push(a.server_ms as f64 / 1e3);
                 }
             }
             drawn(figures::response_times(&rounds, &times, people.len()))

@@ -27,7 +27,6 @@ use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
 use serde::{Deserialize, Serialize};
-use serde_json::Value;
 use std::sync::Arc;
 use utoipa::ToSchema;
 use utoipa_axum::router::OpenApiRouter;
@@ -234,7 +233,7 @@ pub struct ParticipantOverview {
     /// The recruiting platform's id, if the join link carried one: for an analyst its keyed
     /// pseudonym (unless their token shows ids), for a viewer null.
     pub external_id: Option<String>,
-    /// Their counterbalanced condition (null if it could not be read).
+    /// Their counterbalanced condition (null before they have one).
     pub condition: Option<ConditionNames>,
     /// When they joined (ms since the epoch).
     pub joined_ms: i64,
@@ -247,7 +246,7 @@ pub struct ParticipantOverview {
     /// A researcher's pilot session: left out of every count, the analysis and the exports.
     pub pilot: bool,
     /// The kind of device they joined from.
-    pub device: Option<String>,
+    pub device: Option<attune_study::devices::Device>,
     /// Their screen, `WIDTHxHEIGHT@DENSITY`.
     pub screen: Option<String>,
     /// The number their counterbalanced condition comes from (see `GET .../balance`).
@@ -331,7 +330,7 @@ async fn participants(
                 attune_service::pseudonym::IdKind::Participant,
                 p.external_id.as_deref(),
             ),
-            condition: serde_json::from_str(&p.condition).ok(),
+            condition: p.condition.clone(),
             joined_ms: p.joined_ms,
             finished_ms: p.finished_ms,
             outcome: p.ending.as_ref().map(|e| e.outcome),
@@ -494,7 +493,7 @@ async fn jobs(
     for Seen { participant, digest, .. } in s.console.participants(&app, &s).await? {
         out.extend(digest.jobs.iter().map(|j| JobView {
             participant: participant.number,
-            round: j.round.clone(),
+            round: j.round.to_string(),
             n_answers: j.n_answers,
             status: j.status,
             attempts: j.attempts,
@@ -524,7 +523,7 @@ pub struct ModelView {
     pub n_answers: i64,
     /// The model as attune-learn serialises it (network weights, scaling, normalisation).
     #[schema(value_type = Object)]
-    pub model: Value,
+    pub model: attune_learn::CalibratedFeature,
 }
 
 /// A participant's learned calibrated features (round, n_answers, the model as JSON).
@@ -544,13 +543,8 @@ async fn models(
         .models(p.id)
         .await?
         .into_iter()
-        .map(|(round, n_answers, model)| {
-            // Only the trainer writes models; one that does not read back is a corrupted record.
-            let model = serde_json::from_str(&model)
-                .map_err(|e| AppError::Internal(format!("participant {}: stored model: {e}", p.number)))?;
-            Ok(ModelView { round, n_answers, model })
-        })
-        .collect::<Result<Vec<_>, AppError>>()?;
+        .map(|(round, n_answers, model)| ModelView { round: round.to_string(), n_answers, model })
+        .collect();
     Ok(Json(Models { study: slug, participant: p.number, models }))
 }
 
@@ -628,20 +622,10 @@ async fn warm_start(
         std::collections::HashMap::new();
     let mut models = Vec::new();
     for p in app.store.participants(s.id).await?.iter().filter(|p| !p.pilot) {
-        for (round, n_answers, json) in app.store.models(p.id).await? {
-            // Only the trainer writes models and priors; one that does not read back is corrupted.
-            let cf = attune_learn::CalibratedFeature::from_json(&json)
-                .map_err(|e| AppError::Internal(format!("participant {}: stored model: {e}", p.number)))?;
+        for (round, n_answers, cf) in app.store.models(p.id).await? {
             let Some(version) = cf.provenance.warm_start.clone() else { continue };
             if !loaded.contains_key(&version) {
-                let prior = match app.store.prior(&version).await? {
-                    Some(json) => Some(
-                        serde_json::from_str::<attune_learn::warm_start::PopulationPrior>(&json)
-                            .map_err(|e| AppError::Internal(format!("stored prior {version}: {e}")))?
-                            .feature,
-                    ),
-                    None => None,
-                };
+                let prior = app.store.prior(&version).await?.map(|p| p.feature);
                 loaded.insert(version.clone(), prior);
             }
             let k = s.protocol.rounds.iter().position(|r| r.id == round);
@@ -652,15 +636,21 @@ async fn warm_start(
                 }
                 _ => None,
             };
-            models.push(WarmModelView { participant: p.number, round, n_answers, prior: version, moved });
+            models.push(WarmModelView {
+                participant: p.number,
+                round: round.to_string(),
+                n_answers,
+                prior: version,
+                moved,
+            });
         }
     }
     let priors = priors
         .into_iter()
         .map(|r| PriorView {
             version: r.version,
-            round: r.round,
-            kind: r.kind,
+            round: r.round.to_string(),
+            kind: r.kind.name().to_string(),
             participants: r.participants,
             answers: r.answers,
             created_ms: r.created_ms,

@@ -148,8 +148,7 @@ async fn a_participant_completes_the_demo_study_and_gets_a_completion_code() {
     let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
     assert!(p.finished_ms.is_some());
     assert!(p.external_id.as_deref().is_some_and(|x| x.starts_with("PROLIFIC-")), "{:?}", p.external_id);
-    let model = app.store.model(p.id, "stove", 10).await.unwrap().unwrap();
-    let cf = attune_learn::CalibratedFeature::from_json(&model).unwrap();
+    let cf = app.store.model(p.id, &"stove".parse().unwrap(), 10).await.unwrap().unwrap();
     assert_eq!(cf.provenance.pairs.len(), 10);
     assert_eq!(app.store.answers(p.id).await.unwrap().len(), 10);
     // and served to the researcher
@@ -1570,7 +1569,10 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     let mine: Vec<&attune_store::QueryChoice> = choices.iter().filter(|c| c.round == round).collect();
     assert!(mine.iter().all(|c| c.query >= 10), "{mine:?}");
     let eleven = mine.iter().find(|c| c.query == 11).expect("query 11 was chosen");
-    assert!(!eleven.fallback && eleven.strategy == "information" && eleven.score.is_some(), "{eleven:?}");
+    assert!(
+        !eleven.fallback && eleven.strategy == attune_learn::selection::Strategy::Information && eleven.score.is_some(),
+        "{eleven:?}"
+    );
     // Freeze the background choices: the one for query 13 starts when 12 is served and waits.
     let frozen = app.choosing.hold_every_slot().await;
     let (status, q) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
@@ -1591,7 +1593,12 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
         choices.into_iter().find(|c| c.round == round && c.query == 13).expect("query 13's pair is stored")
     };
     let fallback = stored(app.store.choices(session.participant.id).await.unwrap());
-    assert!(fallback.fallback && fallback.strategy == "uniform" && fallback.score.is_none(), "{fallback:?}");
+    assert!(
+        fallback.fallback
+            && fallback.strategy == attune_learn::selection::Strategy::Uniform
+            && fallback.score.is_none(),
+        "{fallback:?}"
+    );
     let shown = session.study.pair_at(k, 13, &app.store.choices(session.participant.id).await.unwrap()).unwrap();
     let served: Vec<f32> = q13["states"][0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
     assert_eq!(served, shown.0.state.to_array().to_vec(), "the stored pair is the pair shown");
@@ -1615,5 +1622,5 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     let a = active::choose_for(&session.study, k, session.participant.id, 15, &answers, &choices, false).unwrap();
     let b = active::choose_for(&session.study, k, session.participant.id, 15, &answers, &choices, false).unwrap();
     assert_eq!((a.states, a.score, &a.strategy), (b.states, b.score, &b.strategy));
-    assert_eq!(a.strategy, "information");
+    assert_eq!(a.strategy, attune_learn::selection::Strategy::Information);
 }

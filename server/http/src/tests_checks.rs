@@ -147,7 +147,7 @@ async fn the_quiz_gives_its_tries_and_checks_are_recorded_but_never_trained_on_n
 
     // Checks are neither answers nor training data: the round's ten answers, models on them.
     let p = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
-    assert_eq!(app.store.answer_counts(p.id).await.unwrap(), vec![("stove".to_string(), 10)]);
+    assert_eq!(app.store.answer_counts(p.id).await.unwrap(), vec![("stove".parse().unwrap(), 10)]);
     let jobs = app.store.jobs(p.id).await.unwrap();
     assert_eq!(jobs.iter().map(|j| j.n_answers).collect::<Vec<_>>(), vec![5, 10]);
 
@@ -209,7 +209,7 @@ async fn failing_every_try_screens_out_and_the_protocols_number_of_failed_checks
     let second = app.store.participant_by_number(study, 1).await.unwrap().unwrap();
     let ending = second.ending.expect("ended");
     assert_eq!((ending.outcome, ending.code.as_deref()), (Outcome::FailedChecks, Some("CFAILED")));
-    assert_eq!(app.store.answer_counts(second.id).await.unwrap(), vec![("stove".to_string(), 6)], "answers kept");
+    assert_eq!(app.store.answer_counts(second.id).await.unwrap(), vec![("stove".parse().unwrap(), 6)], "answers kept");
     let researcher = owner(&app).await;
     let csv = get_text(&app, "/api/researcher/studies/checked/export/participants.csv", &researcher).await;
     assert!(

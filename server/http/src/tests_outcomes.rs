@@ -274,7 +274,7 @@ async fn withdrawing_erases_the_participant_and_leaves_a_tombstone() {
     assert!(app.store.answers(p.id).await.unwrap().is_empty());
     assert!(app.store.completed_steps(p.id).await.unwrap().is_empty());
     let tomb = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
-    assert_eq!((tomb.condition_number, tomb.condition.as_str()), (p.condition_number, p.condition.as_str()));
+    assert_eq!((tomb.condition_number, &tomb.condition), (p.condition_number, &p.condition));
     assert_eq!((&tomb.external_id, &tomb.device, &tomb.recruiter_session), (&None, &None, &None));
     assert_eq!(tomb.ending.clone().map(|e| e.outcome), Some(Outcome::Withdrawn));
     let day = 86_400_000;

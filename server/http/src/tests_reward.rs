@@ -95,8 +95,7 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
     let jobs: Vec<_> = app.store.jobs(p.id).await.unwrap().into_iter().filter(|j| j.round == "reward").collect();
     assert_eq!(jobs.len(), 1, "one job learns both rewards");
     assert_eq!((jobs[0].n_answers, jobs[0].status), (5, attune_store::JobStatus::Done));
-    let rewards: RoundRewards =
-        serde_json::from_str(&app.store.reward(p.id, "reward").await.unwrap().unwrap()).unwrap();
+    let rewards: RoundRewards = app.store.reward(p.id, &"reward".parse().unwrap()).await.unwrap().unwrap();
     assert_eq!((rewards.calibrated.basis, rewards.comparison.basis), (RewardBasis::Calibrated, RewardBasis::Base));
     assert_eq!(rewards.calibrated_features.len(), 1);
     assert_eq!(rewards.calibrated_features[0].n_answers, Some(10), "the stove round's last model");
@@ -313,7 +312,7 @@ async fn a_reward_job_that_fails_for_good_skips_the_comparisons() {
     let jobs = app.store.jobs(p.id).await.unwrap();
     let reward = jobs.iter().find(|j| j.round == "reward").unwrap();
     assert_eq!(reward.status, attune_store::JobStatus::Failed);
-    assert!(app.store.reward(p.id, "reward").await.unwrap().is_none());
+    assert!(app.store.reward(p.id, &"reward".parse().unwrap()).await.unwrap().is_none());
     let steps = app.store.completed_steps(p.id).await.unwrap();
     assert!(steps.iter().all(|(k, _)| !k.to_string().starts_with("behaviour:")), "nothing to compare");
 }
@@ -338,8 +337,7 @@ async fn a_comparison_over_earlier_models_reads_the_models_after_that_count() {
     let token = join_as(&app, "reward", json!({ "external_id": "R-4" })).await;
     walk_to(&app, &token, "behaviour").await;
     let p = app.store.participant_by_token(&hash_token(&token)).await.unwrap().unwrap();
-    let rewards: RoundRewards =
-        serde_json::from_str(&app.store.reward(p.id, "reward").await.unwrap().unwrap()).unwrap();
+    let rewards: RoundRewards = app.store.reward(p.id, &"reward".parse().unwrap()).await.unwrap().unwrap();
     assert_eq!(rewards.comparison.basis, RewardBasis::Calibrated, "a reward over calibrated features too");
     assert_eq!(rewards.calibrated_features[0].n_answers, Some(10), "the round's last model");
     assert_eq!(rewards.comparison_features[0].n_answers, Some(5), "the model after 5 answers");

@@ -50,16 +50,10 @@ async fn walk_counting(app: &AppState, token: &str) -> (usize, usize, Option<u64
     panic!("never reached the end");
 }
 
-async fn models_of(app: &AppState, study: i64, number: i64) -> Vec<(i64, CalibratedFeature)> {
+async fn models_of(app: &AppState, study: attune_store::StudyId, number: i64) -> Vec<(i64, CalibratedFeature)> {
     let p = app.store.participant_by_number(study, number).await.unwrap().unwrap();
-    let mut out: Vec<(i64, CalibratedFeature)> = app
-        .store
-        .models(p.id)
-        .await
-        .unwrap()
-        .into_iter()
-        .map(|(_, n, json)| (n, CalibratedFeature::from_json(&json).unwrap()))
-        .collect();
+    let mut out: Vec<(i64, CalibratedFeature)> =
+        app.store.models(p.id).await.unwrap().into_iter().map(|(_, n, model)| (n, model)).collect();
     out.sort_by_key(|m| m.0);
     out
 }
@@ -104,7 +98,7 @@ async fn later_participants_start_from_a_crowd_they_are_not_in_and_answer_fewer_
     let priors = app.store.priors(study).await.unwrap();
     let prior = priors.iter().find(|p| p.version == version).expect("the prior is kept under its version");
     assert_eq!(prior.participants, ["1", "2"], "the crowd: who completed, not the pilot, not themselves");
-    assert_eq!((prior.answers, prior.kind.as_str(), prior.round.as_str()), (20, "pretrained", "stove"));
+    assert_eq!((prior.answers, prior.kind.name(), prior.round.as_str()), (20, "pretrained", "stove"));
 
     // The console: the prior and how far the participant's feature moved from it.
     let (s, v) = call(&app, "GET", "/api/researcher/studies/warm/warm-start", Some(&researcher), None).await;

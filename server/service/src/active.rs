@@ -158,10 +158,10 @@ pub fn choose_for(
     let chosen = choose_after(&pool, &answered, &pending, &config, 1, seed).map_err(|e| e.to_string())?;
     let c = chosen.first().ok_or_else(|| format!("round `{}`: no candidate pair left to ask", r.id))?;
     Ok(QueryChoice {
-        round: r.id.to_string(),
+        round: r.id.clone(),
         query: j as i64,
         states: (i64::from(c.first), i64::from(c.second)),
-        strategy: c.strategy.name().to_string(),
+        strategy: c.strategy,
         score: c.score,
         fallback,
         chosen_ms: attune_store::now_ms(),

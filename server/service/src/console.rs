@@ -144,7 +144,7 @@ impl ConsoleCache {
             if a.id <= times.last_answer {
                 continue;
             }
-            let (server, client) = times.rounds.entry(a.round).or_default();
+            let (server, client) = times.rounds.entry(a.round.to_string()).or_default();
             server.push(a.server_ms as f64);
             client.extend(a.client_ms.map(|c| c as f64));
             times.last_answer = a.id;

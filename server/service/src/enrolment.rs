@@ -10,7 +10,6 @@ use crate::{ServiceError, StudyRuntime};
 use attune_store::{Participant, RecruiterIds, Screening, Store, StoreError};
 use attune_study::devices::Device;
 use attune_study::protocol::Enrolment;
-use attune_study::protocol::{ModelVariant, RoundId};
 
 /// A join, as the study takes it.
 #[derive(Clone, Copy, Debug)]
@@ -114,9 +113,8 @@ pub async fn enrol(
             join_key: join.join_key,
             resume_code: join.resume_code,
             max_participants,
-            device: join.device.map(Device::name),
+            device: join.device,
             screen: join.screen,
-            condition: "{}",
             completion_code: &code,
             idle_after_ms,
             pilot: false,
@@ -152,16 +150,7 @@ pub async fn enrol(
     }
 }
 
-/// A participant's condition as stored with them and shown to researchers: round ids and model
-/// names in the participant's order.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-pub struct ConditionNames {
-    /// Round ids in the order the participant does them.
-    pub round_order: Vec<RoundId>,
-    /// Per round (in protocol order), the models in the order they are shown.
-    pub model_orders: Vec<Vec<ModelVariant>>,
-}
+pub use attune_study::counterbalance::ConditionNames;
 
 /// Enrols a pilot of `study` (a researcher trying it): the real flow, no place and no condition
 /// number of the participants'. Its number and session token.
@@ -178,7 +167,6 @@ pub async fn enrol_pilot(store: &Store, study: &StudyRuntime) -> Result<(i64, St
             max_participants: None,
             device: None,
             screen: None,
-            condition: "{}",
             completion_code: &crate::ending::new_completion_code(),
             idle_after_ms: study.protocol.idle_after.as_millis() as i64,
             pilot: true,
@@ -202,16 +190,9 @@ pub async fn set_condition_names(
     Ok(())
 }
 
-/// The condition of condition number `number` as stored with a participant (JSON of
-/// [`ConditionNames`]).
-pub fn condition_names(protocol: &attune_study::protocol::Protocol, number: i64) -> String {
-    let condition = attune_study::counterbalance::Condition::assign(protocol, number as u32);
-    let names = ConditionNames {
-        round_order: condition.round_order.iter().map(|&r| protocol.rounds[r].id.clone()).collect(),
-        model_orders: condition.model_orders.clone(),
-    };
-    // Ids and names only: nothing in them fails to serialise.
-    serde_json::to_string(&names).unwrap_or_else(|_| "{}".to_string())
+/// The condition of condition number `number`, as stored with a participant.
+pub fn condition_names(protocol: &attune_study::protocol::Protocol, number: i64) -> ConditionNames {
+    ConditionNames::of(protocol, &attune_study::counterbalance::Condition::assign(protocol, number as u32))
 }
 
 /// The hash a session token is stored as (SHA-256, hex): a leaked database opens no session.

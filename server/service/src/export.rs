@@ -41,12 +41,12 @@ pub async fn priors(store: &Store, study: &StudyRuntime) -> Result<Vec<PriorRow>
         let prior = store.prior(&r.version).await?;
         rows.push(PriorRow {
             version: r.version,
-            round: r.round,
-            kind: r.kind,
+            round: r.round.to_string(),
+            kind: r.kind.name().to_string(),
             participants: r.participants,
             answers: r.answers,
             created_ms: r.created_ms,
-            prior: prior.as_deref().map(stored_json),
+            prior: prior.as_ref().map(json_value).transpose()?,
         });
     }
     Ok(rows)
@@ -76,6 +76,15 @@ fn stored_json(text: &str) -> Value {
     serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
 }
 
+/// A learned thing as the JSON cell it is exported as: through its text, as it is stored, so
+/// that an `f32` is written as the shortest decimal that reads back as it (a `Value` made
+/// directly would widen it to an `f64` and write its 17 digits).
+fn json_value<T: serde::Serialize>(value: &T) -> Result<Value, ServiceError> {
+    serde_json::to_string(value)
+        .and_then(|text| serde_json::from_str(&text))
+        .map_err(|e| ServiceError::Failed(format!("a stored record as JSON: {e}")))
+}
+
 /// One participant's rows of a table (one of the per-participant ones), written to `out`, with
 /// external ids as `ids` says a reader may see them.
 pub async fn participant_rows<S: RowSink>(
@@ -91,7 +100,7 @@ pub async fn participant_rows<S: RowSink>(
     let number = p.number;
     let external = shown_id(study, ids, IdKind::Participant, p.external_id.as_deref());
     match name {
-        "participants" => out.row(&participant_row(study, ids, seen))?,
+        "participants" => out.row(&participant_row(study, ids, seen)?)?,
         "quality" => {
             for r in &q.rounds {
                 out.row(&QualityRow {
@@ -110,11 +119,11 @@ pub async fn participant_rows<S: RowSink>(
             for c in store.choices(p.id).await.map_err(ServiceError::from)? {
                 out.row(&ChoiceRow {
                     participant: number,
-                    round: c.round,
+                    round: c.round.to_string(),
                     query: c.query,
                     first_state: c.states.0,
                     second_state: c.states.1,
-                    strategy: c.strategy,
+                    strategy: c.strategy.name().to_string(),
                     score: c.score,
                     fallback: c.fallback,
                     chosen_ms: c.chosen_ms,
@@ -142,7 +151,7 @@ pub async fn participant_rows<S: RowSink>(
             for j in &seen.digest.jobs {
                 out.row(&JobRow {
                     participant: number,
-                    round: j.round.clone(),
+                    round: j.round.to_string(),
                     n_answers: j.n_answers,
                     status: j.status.name().to_string(),
                     attempts: j.attempts,
@@ -152,7 +161,8 @@ pub async fn participant_rows<S: RowSink>(
         }
         "models" => {
             for (round, n_answers, model) in store.models(p.id).await.map_err(ServiceError::from)? {
-                out.row(&ModelRow { participant: number, round, n_answers, model: stored_json(&model) })?;
+                let model = json_value(&model)?;
+                out.row(&ModelRow { participant: number, round: round.to_string(), n_answers, model })?;
             }
         }
         "rewards" | "behaviours" => reward_tables(store, study, name, number, p.id, out).await?,
@@ -169,19 +179,23 @@ pub async fn participant_rows<S: RowSink>(
 }
 
 /// A participant's row of `participants`, with external ids as `ids` says.
-fn participant_row(study: &StudyRuntime, ids: ExternalIds, seen: &Seen) -> ParticipantRow {
+fn participant_row(study: &StudyRuntime, ids: ExternalIds, seen: &Seen) -> Result<ParticipantRow, ServiceError> {
     let p = &seen.participant;
     let q = &seen.digest.quality;
-    ParticipantRow {
+    Ok(ParticipantRow {
         participant: p.number,
         // Consent gives the number: before it, a participant holds none.
         condition_number: p.started_ms.map(|_| p.condition_number),
         external_id: shown_id(study, ids, IdKind::Participant, p.external_id.as_deref()),
-        condition: stored_json(&p.condition),
+        // Before a condition is given, the empty object the store held for one.
+        condition: match &p.condition {
+            Some(names) => json_value(names)?,
+            None => Value::Object(serde_json::Map::new()),
+        },
         completion_code: p.ending.as_ref().and_then(|e| e.code.clone()),
         joined_ms: p.joined_ms,
         finished_ms: p.finished_ms,
-        device: p.device.clone(),
+        device: p.device.map(|d| d.name().to_string()),
         screen: p.screen.clone(),
         flagged: q.flagged,
         flag_reasons: (!q.reasons.is_empty()).then(|| q.reasons.join("; ")),
@@ -191,7 +205,7 @@ fn participant_row(study: &StudyRuntime, ids: ExternalIds, seen: &Seen) -> Parti
         outcome: p.ending.as_ref().map(|e| e.outcome.name().to_string()),
         outcome_ms: p.ending.as_ref().map(|e| e.at_ms),
         earlier_completed: p.earlier_completed,
-    }
+    })
 }
 
 /// One participant's rows of `rewards` or `behaviours` (`name`), over their reward rounds.
@@ -203,10 +217,8 @@ async fn reward_tables<S: RowSink>(
     id: attune_store::ParticipantId,
     out: &mut S,
 ) -> Result<(), S::Error> {
-    for (round, json) in store.rewards(id).await.map_err(ServiceError::from)? {
+    for (round, learned) in store.rewards(id).await.map_err(ServiceError::from)? {
         let Some(k) = crate::reward_round::reward_round(&study.protocol, &round) else { continue };
-        let learned: attune_learn::reward_round::RoundRewards = serde_json::from_str(&json)
-            .map_err(|e| ServiceError::Unreadable(format!("participant {number}: stored rewards: {e}")))?;
         if name == "rewards" {
             for row in reward_rows(study, k, number, &learned) {
                 out.row(&row)?;
@@ -232,7 +244,7 @@ fn answer_row(
     AnswerRow {
         participant: number,
         external_id,
-        round: a.round,
+        round: a.round.to_string(),
         query_index: a.query_index,
         pair_index,
         repeat,

@@ -137,7 +137,7 @@ pub fn draw_behaviour_ahead(
 pub fn feature_build(
     study: &Arc<StudyRuntime>,
     round: usize,
-    model: Option<String>,
+    model: Option<CalibratedFeature>,
     context: usize,
 ) -> Result<(Build, FrameContent), String> {
     let r = &study.protocol.rounds[round];
@@ -145,7 +145,11 @@ pub fn feature_build(
     let values = &r.inspection_contexts;
     let value =
         *values.get(context).ok_or_else(|| format!("context: round `{}` has {} contexts", r.id, values.len()))?;
-    let content = FrameContent::feature(study.protocol.slug.as_str(), r.id.as_str(), model.as_deref(), value);
+    // Frames are keyed by what they show: the model's whole text, so that two participants'
+    // equal models share frames.
+    let text =
+        model.as_ref().map(CalibratedFeature::to_json).transpose().map_err(|e| format!("a model as JSON: {e}"))?;
+    let content = FrameContent::feature(study.protocol.slug.as_str(), r.id.as_str(), text.as_deref(), value);
     let study = study.clone();
     // Short: the legend panel is as wide as its title, and the page names the model beside it.
     let title = r.feature.name().to_string();
@@ -155,9 +159,7 @@ pub fn feature_build(
         let states = visualisation_set(r.environment, &reference.states, r.context, value)
             .ok_or_else(|| format!("`{}` is not a context of the {} environment", r.context, r.environment))?;
         let shown = match model {
-            Some(json) => CalibratedFeature::from_json(&json)
-                .map_err(|e| format!("stored model unreadable: {e}"))?
-                .evaluate(&states),
+            Some(model) => model.evaluate(&states),
             None => states.iter().map(|s| reference.normalization.normalized(s)[r.feature_index] as f32).collect(),
         };
         Ok(view::feature_frame(r.environment, &states, &shown, (r.context, value as f32), &title, &r.hidden))
@@ -406,6 +408,7 @@ mod tests {
         let study = demo().await;
         let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let model = std::fs::read_to_string(root.join("docs/results/perfect/models/utensil_stove.json")).unwrap();
+        let model = attune_learn::CalibratedFeature::from_json(&model).unwrap();
         let (cold, cold_content) = feature_build(&study, 0, Some(model.clone()), 0).unwrap();
         let (hot, hot_content) = feature_build(&study, 0, Some(model), 3).unwrap();
         assert_ne!(cold_content, hot_content, "two contexts are two frames");

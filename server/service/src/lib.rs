@@ -133,7 +133,7 @@ impl StudyService {
     }
 
     /// The loaded study of a store row id.
-    pub fn study_of(&self, id: i64) -> Option<&Arc<StudyRuntime>> {
+    pub fn study_of(&self, id: attune_store::StudyId) -> Option<&Arc<StudyRuntime>> {
         self.studies.values().find(|s| s.id == id)
     }
 

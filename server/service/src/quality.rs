@@ -3,7 +3,6 @@
 
 use crate::ServiceError;
 use crate::StudyRuntime;
-use attune_learn::CalibratedFeature;
 use attune_store::{AnswerRecord, Participant, Store};
 use attune_study::protocol::QuerySlot;
 use attune_study::quality::{HeldOut, ParticipantQuality, Tally, TimedAnswer, held_out_model, round_quality};
@@ -36,15 +35,11 @@ pub async fn participant_quality(
             })
             .collect();
         let model = held_out_model(r).and_then(|n| {
-            let (_, _, json) = models.iter().find(|(round, m, _)| round == &r.id && *m == n as i64)?;
-            Some((n, json))
+            let (_, _, model) = models.iter().find(|(round, m, _)| round == &r.id && *m == n as i64)?;
+            Some((n, model))
         });
         let mut held_out = Vec::new();
-        if let Some((n, json)) = model {
-            // Only this server stores models; one that does not read back is a corrupted record.
-            let cf = CalibratedFeature::from_json(json).map_err(|e| {
-                ServiceError::Unreadable(format!("participant {}: stored model {} {n}: {e}", p.number, r.id))
-            })?;
+        if let Some((n, cf)) = model {
             let later: Vec<(attune_sim::Answer, attune_sim::State, attune_sim::State)> = mine
                 .iter()
                 .filter_map(|a| match r.slot(a.query_index as usize) {

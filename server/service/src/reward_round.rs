@@ -57,7 +57,7 @@ pub use attune_study::screen::{ContextValue, named};
 /// where no such model is stored.
 fn features_of(
     r: &RewardRound,
-    models: &[(String, i64, String)],
+    models: &[(attune_study::protocol::RoundId, i64, CalibratedFeature)],
     n_answers: Option<usize>,
 ) -> Result<([Option<CalibratedFeature>; 3], Vec<FeatureSource>), String> {
     let mut features: [Option<CalibratedFeature>; 3] = [None, None, None];
@@ -65,13 +65,11 @@ fn features_of(
     for (feature, id) in &r.taught {
         let model = models
             .iter()
-            .filter(|(round, n, _)| round == id.as_str() && n_answers.is_none_or(|want| *n == want as i64))
+            .filter(|(round, n, _)| round == id && n_answers.is_none_or(|want| *n == want as i64))
             .max_by_key(|(_, n, _)| *n);
-        if let Some((_, _, json)) = model {
-            let f =
-                CalibratedFeature::from_json(json).map_err(|e| format!("round `{id}`'s model is unreadable: {e}"))?;
+        if let Some((_, _, f)) = model {
             if let Some(slot) = features.get_mut(*feature) {
-                *slot = Some(f);
+                *slot = Some(f.clone());
             }
         }
         sources.push(FeatureSource { feature: *feature, round: id.to_string(), n_answers: model.map(|m| m.1) });
@@ -81,14 +79,14 @@ fn features_of(
 
 /// Trains the reward job of reward round `k`: the participant's calibrated reward and the round's
 /// comparison from their reward answers, and each one's induced trajectory in every inspection
-/// context. Returns the [`RoundRewards`] as JSON, for the `rewards` table.
+/// context: the [`RoundRewards`], for the `rewards` table.
 pub async fn reward_job(
     store: &Store,
     study: &Arc<StudyRuntime>,
     k: usize,
     job: &TrainingJob,
     answers: &[AnswerRecord],
-) -> Result<String, String> {
+) -> Result<RoundRewards, String> {
     let r = &study.protocol.reward_rounds[k];
     let mut given: Vec<(usize, Answer)> =
         answers.iter().filter(|a| a.round == r.id.as_str()).map(|a| (a.query_index as usize, a.answer)).collect();
@@ -127,8 +125,7 @@ pub async fn reward_job(
                 })
             })
             .collect::<Result<Vec<_>, String>>()?;
-        let outcome = RoundRewards { calibrated, calibrated_features, comparison, comparison_features, behaviours };
-        serde_json::to_string(&outcome).map_err(|e| e.to_string())
+        Ok(RoundRewards { calibrated, calibrated_features, comparison, comparison_features, behaviours })
     })
     .await
     .map_err(|e| format!("reward training panicked: {e}"))?
@@ -171,29 +168,25 @@ pub async fn rewards_of(
     study: &StudyRuntime,
 ) -> Result<RoundRewards, crate::ServiceError> {
     let id = &study.protocol.reward_rounds[k].id;
-    let json = app
-        .store
+    app.store
         .reward(participant, id)
         .await?
-        .ok_or_else(|| crate::ServiceError::NotReady(format!("the rewards of round `{id}` are not learned yet")))?;
-    serde_json::from_str(&json)
-        .map_err(|e| crate::ServiceError::Unreadable(format!("stored rewards of round `{id}` unreadable: {e}")))
+        .ok_or_else(|| crate::ServiceError::NotReady(format!("the rewards of round `{id}` are not learned yet")))
 }
 
 /// Queues every frame of a participant's behaviours (each context, both rewards) to be drawn
 /// ahead into the frame cache, at the camera and size the comparison page first asks for
 /// ([`crate::frames::BEHAVIOUR_SIZE`], the front camera), in idle render time. The lane of frames
 /// drawn ahead is bounded; frames dropped from it are drawn when asked for.
-pub fn draw_behaviours_ahead(app: &crate::StudyService, study: &StudyRuntime, k: usize, outcome: &str) {
+pub fn draw_behaviours_ahead(app: &crate::StudyService, study: &StudyRuntime, k: usize, rewards: &RoundRewards) {
     if app.draw_ahead == 0 {
         return;
     }
-    let Ok(rewards) = serde_json::from_str::<RoundRewards>(outcome) else { return };
     let env = study.protocol.reward_rounds[k].environment;
     let mut frames = Vec::new();
     for context in 0..rewards.behaviours.len() {
         for variant in RewardVariant::BOTH {
-            if let Ok(f) = behaviour_frames(study, k, &rewards, context, variant) {
+            if let Ok(f) = behaviour_frames(study, k, rewards, context, variant) {
                 frames.extend(f);
             }
         }
@@ -327,12 +320,7 @@ pub async fn participant_rewards(
     for r in &study.protocol.reward_rounds {
         let features = r.environment.features().to_vec();
         let job = jobs.iter().rfind(|j| j.round == r.id.as_str());
-        let learned = match app.store.reward(p.id, &r.id).await? {
-            Some(json) => Some(serde_json::from_str::<RoundRewards>(&json).map_err(|e| {
-                crate::ServiceError::Unreadable(format!("participant {}: stored rewards unreadable: {e}", p.number))
-            })?),
-            None => None,
-        };
+        let learned = app.store.reward(p.id, &r.id).await?;
         let view = |reward: &LearnedReward, sources: &[FeatureSource]| RewardView {
             weights: reward.weights.to_vec(),
             reads: sources

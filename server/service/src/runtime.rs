@@ -14,7 +14,7 @@ pub struct StudyRuntime {
     /// The protocol.
     pub protocol: Protocol,
     /// Row id in the store.
-    pub id: i64,
+    pub id: attune_store::StudyId,
     /// Per round, the query pairs (the same for every participant).
     pub pairs: Vec<Vec<(SampledState, SampledState)>>,
     /// Per round, the scaling and normalisation models use: over a reference state set of the

@@ -81,7 +81,7 @@ async fn warm_job(
     job: &TrainingJob,
     answers: &[attune_store::AnswerRecord],
     choices: &[attune_store::QueryChoice],
-) -> Result<String, String> {
+) -> Result<CalibratedFeature, String> {
     let r = &study.protocol.rounds[round];
     let n = job.n_answers as usize;
     let (states, labels) = crate::warm_start::round_answers(study, round, answers, choices)
@@ -93,23 +93,18 @@ async fn warm_job(
     let seed = study.protocol.seed ^ (job.participant.get() as u64).wrapping_mul(0x9E37_79B9) ^ job.n_answers as u64;
     if crowd.is_empty() {
         let (study, job, answers, choices) = (study.clone(), job.clone(), answers.to_vec(), choices.to_vec());
-        return tokio::task::spawn_blocking(move || {
-            train_job(&study, &job, &answers, &choices).and_then(|m| m.to_json().map_err(|e| e.to_string()))
-        })
-        .await
-        .map_err(|e| format!("training panicked: {e}"))?;
+        return tokio::task::spawn_blocking(move || train_job(&study, &job, &answers, &choices))
+            .await
+            .map_err(|e| format!("training panicked: {e}"))?;
     }
     let data = Arc::new(crate::warm_start::layout(study, round, &crowd, &states[..2 * n], &labels[..n]));
     let prior =
         crate::warm_start::prior(store, study, round, crate::warm_start::kind_of(w.prior), data.clone()).await?;
     tokio::task::spawn_blocking(move || {
-        prior
-            .warm_start(&data.rows, data.own.clone(), TrainConfig::CALIBRATED_FEATURE, seed)
-            .to_json()
-            .map_err(|e| e.to_string())
+        prior.warm_start(&data.rows, data.own.clone(), TrainConfig::CALIBRATED_FEATURE, seed)
     })
     .await
-    .map_err(|e| format!("training panicked: {e}"))?
+    .map_err(|e| format!("training panicked: {e}"))
 }
 
 /// How the trainer runs.
@@ -216,13 +211,13 @@ impl Trainer {
 
 /// What one try of a job made, to be stored by its kind.
 enum Trained {
-    /// A calibrated feature (JSON), for `models`.
-    Feature(String),
-    /// A reward round's rewards and behaviours (JSON), for `rewards`, with the study and the
-    /// round, whose animations are drawn ahead once stored.
+    /// A calibrated feature, for `models`.
+    Feature(CalibratedFeature),
+    /// A reward round's rewards and behaviours, for `rewards`, with the study and the round,
+    /// whose animations are drawn ahead once stored.
     Reward {
-        /// [`attune_learn::reward_round::RoundRewards`] as JSON.
-        outcome: String,
+        /// What the round learned.
+        outcome: attune_learn::reward_round::RoundRewards,
         /// The study.
         study: Arc<StudyRuntime>,
         /// Index of the reward round.
@@ -255,12 +250,10 @@ async fn try_job(app: &StudyService, store: &Store, job: &TrainingJob, training:
         }
     }
     let job = job.clone();
-    tokio::task::spawn_blocking(move || {
-        train_job(&study, &job, &answers, &choices).and_then(|m| m.to_json().map_err(|e| e.to_string()))
-    })
-    .await
-    .map_err(|e| format!("training panicked: {e}"))?
-    .map(Trained::Feature)
+    tokio::task::spawn_blocking(move || train_job(&study, &job, &answers, &choices))
+        .await
+        .map_err(|e| format!("training panicked: {e}"))?
+        .map(Trained::Feature)
 }
 
 /// Trains one claimed job, renewing its lease meanwhile, and stores the outcome; gives the job
@@ -447,7 +440,7 @@ mod tests {
         let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
         let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
         let p = store.create_participant(&attune_store::testing::newcomer(study, "h")).await.unwrap();
-        store.enqueue_job(p.id, "stove", 5).await.unwrap();
+        store.enqueue_job(p.id, &"stove".parse().unwrap(), 5).await.unwrap();
 
         // The store is slow: the claim waits for its write.
         let held = attune_store::testing::hold_writes(&store).await;

@@ -167,9 +167,8 @@ pub async fn prior(
     let seed = prior_seed(study, round);
     let version = PopulationPrior::version_of(kind, &data.contributions, None, &data.dataset, config, seed)
         .map_err(|e| e.to_string())?;
-    if let Some(json) = store.prior(&version).await.map_err(|e| e.to_string())? {
-        // Only this server stores priors; one that does not read back is a corrupted record.
-        return serde_json::from_str(&json).map_err(|e| format!("stored prior {version}: {e}"));
+    if let Some(kept) = store.prior(&version).await.map_err(|e| e.to_string())? {
+        return Ok(kept);
     }
     let inputs = study.inputs[round];
     let feature = study.protocol.rounds[round].feature_index;
@@ -192,18 +191,17 @@ pub async fn prior(
         .map_err(|e| format!("training the prior panicked: {e}"))?
         .map_err(|e| e.to_string())?
     };
-    let json = serde_json::to_string(&trained).map_err(|e| e.to_string())?;
     let record = PriorRecord {
         version: trained.provenance.version.clone(),
-        round: study.protocol.rounds[round].id.to_string(),
-        kind: kind.name().to_string(),
+        round: study.protocol.rounds[round].id.clone(),
+        kind,
         participants: trained.provenance.participants.clone(),
         answers: trained.provenance.answers as i64,
         created_ms: attune_store::now_ms(),
     };
     // A prior whose crowd lost a member while it trained names them: it is neither kept nor
     // used, and the job's retry pools the crowd as it is then.
-    if !store.save_prior(study.id, &record, &json).await.map_err(|e| e.to_string())? {
+    if !store.save_prior(study.id, &record, &trained).await.map_err(|e| e.to_string())? {
         return Err(format!("a participant the prior {} pools was erased while it trained", record.version));
     }
     Ok(trained)

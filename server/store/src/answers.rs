@@ -4,6 +4,7 @@
 use crate::participants::ParticipantId;
 use crate::{Store, StoreError, now_ms};
 use attune_sim::Answer;
+use attune_study::protocol::RoundId;
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
 use sqlx::any::AnyRow;
@@ -15,7 +16,7 @@ pub struct NewAnswer {
     /// Participant row id.
     pub participant: ParticipantId,
     /// Round id.
-    pub round: String,
+    pub round: RoundId,
     /// Query index within the round.
     pub query_index: i64,
     /// Which state the participant chose.
@@ -35,7 +36,7 @@ pub struct AnswerRecord {
     /// Row id.
     pub id: i64,
     /// Round id.
-    pub round: String,
+    pub round: RoundId,
     /// Query index.
     pub query_index: i64,
     /// The answer.
@@ -51,7 +52,7 @@ pub struct AnswerRecord {
 fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
     Ok(AnswerRecord {
         id: row.try_get("id")?,
-        round: row.try_get("round")?,
+        round: crate::round_of(row, "round")?,
         query_index: row.try_get("query_index")?,
         answer: {
             let text: String = row.try_get("answer")?;
@@ -70,7 +71,7 @@ const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_
 /// A query's first serving, to record.
 pub(crate) struct Served {
     participant: ParticipantId,
-    round: String,
+    round: RoundId,
     query_index: i64,
     at_ms: i64,
 }
@@ -91,7 +92,7 @@ async fn served_in(tx: &mut Tx, op: &Served) -> Result<i64, StoreError> {
          ON CONFLICT (participant_id, round, query_index) DO NOTHING",
     )
     .bind(op.participant)
-    .bind(&op.round)
+    .bind(op.round.as_str())
     .bind(op.query_index)
     .bind(op.at_ms)
     .execute(&mut **tx)
@@ -100,7 +101,7 @@ async fn served_in(tx: &mut Tx, op: &Served) -> Result<i64, StoreError> {
         "SELECT served_ms FROM queries_served WHERE participant_id = $1 AND round = $2 AND query_index = $3",
     )
     .bind(op.participant)
-    .bind(&op.round)
+    .bind(op.round.as_str())
     .bind(op.query_index)
     .fetch_one(&mut **tx)
     .await?;
@@ -114,7 +115,7 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
          RETURNING {ANSWER_COLUMNS}"
     ))
     .bind(a.participant)
-    .bind(&a.round)
+    .bind(a.round.as_str())
     .bind(a.query_index)
     .bind(a.answer.name())
     .bind(a.server_ms)
@@ -130,7 +131,7 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
                 "SELECT {ANSWER_COLUMNS} FROM answers WHERE participant_id = $1 AND round = $2 AND query_index = $3"
             ))
             .bind(a.participant)
-            .bind(&a.round)
+            .bind(a.round.as_str())
             .bind(a.query_index)
             .fetch_one(&mut **tx)
             .await?;
@@ -152,7 +153,7 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
              ON CONFLICT (participant_id, round, n_answers) DO NOTHING",
         )
         .bind(a.participant)
-        .bind(&a.round)
+        .bind(a.round.as_str())
         .bind(n)
         .bind(now_ms())
         .execute(&mut **tx)
@@ -261,7 +262,7 @@ impl Store {
     pub async fn mark_served(
         &self,
         participant: ParticipantId,
-        round: &str,
+        round: &RoundId,
         query_index: i64,
         at_ms: i64,
     ) -> Result<i64, StoreError> {
@@ -269,7 +270,7 @@ impl Store {
         if let Some(t) = self.served_at(participant, round, query_index).await? {
             return Ok(t);
         }
-        let op = Served { participant, round: round.to_string(), query_index, at_ms };
+        let op = Served { participant, round: round.clone(), query_index, at_ms };
         match &self.batcher {
             Some(tx) => {
                 let (reply, rx) = tokio::sync::oneshot::channel();
@@ -289,14 +290,14 @@ impl Store {
     pub async fn served_at(
         &self,
         participant: ParticipantId,
-        round: &str,
+        round: &RoundId,
         query_index: i64,
     ) -> Result<Option<i64>, StoreError> {
         let row = sqlx::query(
             "SELECT served_ms FROM queries_served WHERE participant_id = $1 AND round = $2 AND query_index = $3",
         )
         .bind(participant)
-        .bind(round)
+        .bind(round.as_str())
         .bind(query_index)
         .fetch_optional(&self.pool)
         .await?;
@@ -355,14 +356,14 @@ impl Store {
 
     /// How many answers a participant has given in each round (what deciding the step needs,
     /// without reading the answers and their interaction events).
-    pub async fn answer_counts(&self, participant: ParticipantId) -> Result<Vec<(String, i64)>, StoreError> {
+    pub async fn answer_counts(&self, participant: ParticipantId) -> Result<Vec<(RoundId, i64)>, StoreError> {
         let rows = sqlx::query(
             "SELECT round, COUNT(*) AS n FROM answers WHERE participant_id = $1 GROUP BY round ORDER BY round",
         )
         .bind(participant)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(|r| Ok((r.try_get("round")?, r.try_get("n")?))).collect()
+        rows.iter().map(|r| Ok((crate::round_of(r, "round")?, r.try_get("n")?))).collect()
     }
 
     /// Records that a participant completed a step (consent, a page, a questionnaire) with its

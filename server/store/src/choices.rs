@@ -2,19 +2,21 @@
 
 use crate::participants::ParticipantId;
 use crate::{Store, StoreError};
+use attune_learn::selection::Strategy;
+use attune_study::protocol::RoundId;
 use sqlx::Row;
 
 /// A pair chosen for a participant's query by active selection (see migration 0006).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct QueryChoice {
     /// Round id.
-    pub round: String,
+    pub round: RoundId,
     /// The new query it is for (0-based among the round's new queries).
     pub query: i64,
     /// State 1 and state 2, as indices into the round's candidate states.
     pub states: (i64, i64),
-    /// The strategy that chose it (`uniform` for a fallback).
-    pub strategy: String,
+    /// The strategy that chose it (uniform for a fallback).
+    pub strategy: Strategy,
     /// Its score under the strategy (none for a uniform draw).
     pub score: Option<f64>,
     /// Whether a uniform draw stood in because the strategy had not chosen in time.
@@ -39,11 +41,11 @@ impl Store {
                  VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) ON CONFLICT (participant_id, round, query) DO NOTHING",
             )
             .bind(participant)
-            .bind(&choice.round)
+            .bind(choice.round.as_str())
             .bind(choice.query)
             .bind(choice.states.0)
             .bind(choice.states.1)
-            .bind(&choice.strategy)
+            .bind(choice.strategy.name())
             .bind(choice.score)
             .bind(i64::from(choice.fallback))
             .bind(choice.chosen_ms)
@@ -69,10 +71,10 @@ impl Store {
         rows.iter()
             .map(|r| {
                 Ok(QueryChoice {
-                    round: r.try_get("round")?,
+                    round: crate::round_of(r, "round")?,
                     query: r.try_get("query")?,
                     states: (r.try_get("first_state")?, r.try_get("second_state")?),
-                    strategy: r.try_get("strategy")?,
+                    strategy: crate::parsed(r, "strategy")?,
                     score: r.try_get("score")?,
                     fallback: r.try_get::<i64, _>("fallback")? != 0,
                     chosen_ms: r.try_get("chosen_ms")?,

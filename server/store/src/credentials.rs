@@ -13,6 +13,7 @@
 //! --key-file`. Every input is prefixed with its kind, so that no value made for one purpose can
 //! stand in for another's.
 
+use crate::participants::StudyId;
 use hmac::{Hmac, Mac};
 use sha2::Sha256;
 
@@ -134,10 +135,10 @@ impl CredentialKey {
     }
 
     /// The stored form of a join key sent for `study` with `external_id`.
-    pub fn join_key(&self, study: i64, external_id: Option<&str>, key: &str) -> String {
+    pub fn join_key(&self, study: StudyId, external_id: Option<&str>, key: &str) -> String {
         // "no id" and "the empty id" differ: the first part says which it is.
         let id = external_id.map(|s| [b"1", s.as_bytes()].concat()).unwrap_or_else(|| b"0".to_vec());
-        hex(&self.mac(Purpose::JoinKey, &[&study.to_be_bytes(), &id, key.as_bytes()]))
+        hex(&self.mac(Purpose::JoinKey, &[&study.get().to_be_bytes(), &id, key.as_bytes()]))
     }
 
     /// The resume code of participant row `participant` with `nonce`: `XXXXX-XXXXX`, ten symbols
@@ -193,12 +194,19 @@ mod tests {
     fn join_keys_are_bound_to_their_study_and_id() {
         let key = CredentialKey::from_text("test", &"k".repeat(32)).unwrap();
         let k = "a".repeat(43);
-        let stored = key.join_key(1, Some("P1"), &k);
-        assert_eq!(stored, key.join_key(1, Some("P1"), &k), "the same join finds its participant");
-        assert_ne!(stored, key.join_key(1, Some("P2"), &k), "another id");
-        assert_ne!(stored, key.join_key(2, Some("P1"), &k), "another study");
-        assert_ne!(key.join_key(1, None, &k), key.join_key(1, Some(""), &k), "no id is not the empty id");
-        assert_ne!(stored, CredentialKey::from_text("test", &"x".repeat(32)).unwrap().join_key(1, Some("P1"), &k));
+        let stored = key.join_key(crate::StudyId(1), Some("P1"), &k);
+        assert_eq!(stored, key.join_key(crate::StudyId(1), Some("P1"), &k), "the same join finds its participant");
+        assert_ne!(stored, key.join_key(crate::StudyId(1), Some("P2"), &k), "another id");
+        assert_ne!(stored, key.join_key(crate::StudyId(2), Some("P1"), &k), "another study");
+        assert_ne!(
+            key.join_key(crate::StudyId(1), None, &k),
+            key.join_key(crate::StudyId(1), Some(""), &k),
+            "no id is not the empty id"
+        );
+        assert_ne!(
+            stored,
+            CredentialKey::from_text("test", &"x".repeat(32)).unwrap().join_key(crate::StudyId(1), Some("P1"), &k)
+        );
         assert!(!stored.contains(&k) && stored.len() == 64);
     }
 

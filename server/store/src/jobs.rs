@@ -2,6 +2,8 @@
 
 use crate::participants::ParticipantId;
 use crate::{Backend, Store, StoreError, now_ms};
+use attune_learn::CalibratedFeature;
+use attune_study::protocol::RoundId;
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
@@ -13,7 +15,7 @@ pub struct TrainingJob {
     /// Participant row id.
     pub participant: ParticipantId,
     /// Round id.
-    pub round: String,
+    pub round: RoundId,
     /// Train on the round's first `n_answers` answers.
     pub n_answers: i64,
     /// Where it stands.
@@ -73,7 +75,7 @@ fn job_from(row: &AnyRow) -> Result<TrainingJob, sqlx::Error> {
     Ok(TrainingJob {
         id: row.try_get("id")?,
         participant: row.try_get("participant_id")?,
-        round: row.try_get("round")?,
+        round: crate::round_of(row, "round")?,
         n_answers: row.try_get("n_answers")?,
         status: status.parse().map_err(|e: UnknownJobStatus| sqlx::Error::Decode(Box::new(e)))?,
         attempts: row.try_get("attempts")?,
@@ -86,14 +88,19 @@ const JOB_COLUMNS: &str = "id, participant_id, round, n_answers, status, attempt
 
 impl Store {
     /// Queues a training job (once per participant, round and answer count).
-    pub async fn enqueue_job(&self, participant: ParticipantId, round: &str, n_answers: i64) -> Result<(), StoreError> {
+    pub async fn enqueue_job(
+        &self,
+        participant: ParticipantId,
+        round: &RoundId,
+        n_answers: i64,
+    ) -> Result<(), StoreError> {
         let _gate = self.gate().await;
         sqlx::query(
             "INSERT INTO training_jobs (participant_id, round, n_answers, status, created_ms) VALUES ($1, $2, $3, 'queued', $4) \
              ON CONFLICT (participant_id, round, n_answers) DO NOTHING",
         )
         .bind(participant)
-        .bind(round)
+        .bind(round.as_str())
         .bind(n_answers)
         .bind(now_ms())
         .execute(&self.pool)
@@ -188,7 +195,8 @@ impl Store {
     }
 
     /// Stores a job's model and marks the job done, in one transaction.
-    pub async fn finish_job(&self, job: &TrainingJob, model: &str) -> Result<(), StoreError> {
+    pub async fn finish_job(&self, job: &TrainingJob, model: &CalibratedFeature) -> Result<(), StoreError> {
+        let model = crate::json_text(model, "a model")?;
         let _gate = self.gate().await;
         let mut tx = self.pool.begin().await?;
         sqlx::query(
@@ -197,9 +205,9 @@ impl Store {
         )
         .bind(job.id)
         .bind(job.participant)
-        .bind(&job.round)
+        .bind(job.round.as_str())
         .bind(job.n_answers)
-        .bind(model)
+        .bind(&model)
         .bind(now_ms())
         .execute(&mut *tx)
         .await?;
@@ -238,31 +246,48 @@ impl Store {
         Ok(rows.iter().map(job_from).collect::<Result<_, _>>()?)
     }
 
-    /// A stored model's JSON, by participant, round and answer count.
+    /// A stored model, by participant, round and answer count.
     pub async fn model(
         &self,
         participant: ParticipantId,
-        round: &str,
+        round: &RoundId,
         n_answers: i64,
-    ) -> Result<Option<String>, StoreError> {
+    ) -> Result<Option<CalibratedFeature>, StoreError> {
         let row = sqlx::query("SELECT model FROM models WHERE participant_id = $1 AND round = $2 AND n_answers = $3")
             .bind(participant)
-            .bind(round)
+            .bind(round.as_str())
             .bind(n_answers)
             .fetch_optional(&self.pool)
             .await?;
-        Ok(row.map(|r| r.try_get("model")).transpose()?)
+        let Some(row) = row else { return Ok(None) };
+        let text: String = row.try_get("model")?;
+        let what =
+            format_args!("participant row {participant}: the model of round `{round}` after {n_answers} answers");
+        crate::json_of(&text, what).map(Some)
     }
 
-    /// A participant's models: round, answer count and the model JSON.
-    pub async fn models(&self, participant: ParticipantId) -> Result<Vec<(String, i64, String)>, StoreError> {
+    /// A participant's models: round, answer count and the model.
+    pub async fn models(
+        &self,
+        participant: ParticipantId,
+    ) -> Result<Vec<(RoundId, i64, CalibratedFeature)>, StoreError> {
         let rows = sqlx::query(
             "SELECT round, n_answers, model FROM models WHERE participant_id = $1 ORDER BY round, n_answers",
         )
         .bind(participant)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(|r| Ok((r.try_get("round")?, r.try_get("n_answers")?, r.try_get("model")?))).collect()
+        rows.iter()
+            .map(|r| {
+                let round = crate::round_of(r, "round")?;
+                let n_answers: i64 = r.try_get("n_answers")?;
+                let text: String = r.try_get("model")?;
+                let what = format_args!(
+                    "participant row {participant}: the model of round `{round}` after {n_answers} answers"
+                );
+                Ok((round.clone(), n_answers, crate::json_of(&text, what)?))
+            })
+            .collect()
     }
 }
 

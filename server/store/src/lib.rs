@@ -56,6 +56,7 @@ pub use crate::jobs::{JobStatus, TrainingJob};
 pub use crate::migrate::{Granted, Migrated, MigrationNeedsOwner, SERVER_PRIVILEGES, SchemaMigration};
 pub use crate::participants::{
     Ending, Enrolment, NewParticipant, Participant, ParticipantId, RESUME_TRIES, RecruiterIds, Screening, Start,
+    StudyId,
 };
 pub use crate::priors::PriorRecord;
 pub use crate::tallies::{AnswerTime, ParticipantTally};
@@ -82,6 +83,40 @@ pub enum Backend {
 /// Milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
+}
+
+/// Text column `column` read back as what it names (a round id, a strategy, a device) through
+/// its `FromStr`. The store writes only parsed values, so one that does not parse is a row
+/// something else wrote.
+pub(crate) fn parsed<T>(row: &sqlx::any::AnyRow, column: &str) -> Result<T, sqlx::Error>
+where
+    T: std::str::FromStr,
+    T::Err: std::error::Error + Send + Sync + 'static,
+{
+    use sqlx::Row;
+    let text: String = row.try_get(column)?;
+    text.parse().map_err(|e| sqlx::Error::ColumnDecode { index: column.into(), source: Box::new(e) })
+}
+
+/// A round id read back from `column` (see [`parsed`]).
+pub(crate) fn round_of(row: &sqlx::any::AnyRow, column: &str) -> Result<attune_study::protocol::RoundId, sqlx::Error> {
+    parsed(row, column)
+}
+
+/// A JSON column (a model, a reward, a prior) read back as its type; `what` names the record in
+/// the error. Only this store writes them, from the same types, so one that does not read back
+/// is corrupt.
+pub(crate) fn json_of<T: serde::de::DeserializeOwned>(
+    text: &str,
+    what: impl std::fmt::Display,
+) -> Result<T, StoreError> {
+    serde_json::from_str(text).map_err(|e| StoreError::Corrupt(format!("{what}: {e}")))
+}
+
+/// A value as the JSON it is kept as. The types kept this way serialise plain data, so this
+/// fails only on a bug (a map with non-text keys).
+pub(crate) fn json_text<T: serde::Serialize>(value: &T, what: &str) -> Result<String, StoreError> {
+    serde_json::to_string(value).map_err(|e| StoreError::Unavailable(format!("{what} as JSON: {e}")))
 }
 
 /// The database.
@@ -252,7 +287,7 @@ impl Store {
 
     /// The pseudonym key of study row `study` derived from the lab's own key, if the server was
     /// given one (see [`Store::keyed`]); `None`: the study's key kept in the database is used.
-    pub fn lab_pseudonym_key(&self, study: i64) -> Option<String> {
+    pub fn lab_pseudonym_key(&self, study: StudyId) -> Option<String> {
         self.lab_key.then(|| self.key.derive(credentials::Purpose::PseudonymKey, &study.to_string()))
     }
 

@@ -3,6 +3,8 @@
 
 use crate::credentials::{self, CredentialKey};
 use crate::{Backend, Store, StoreError, now_ms};
+use attune_study::counterbalance::ConditionNames;
+use attune_study::devices::Device;
 use attune_study::outcome::Outcome;
 use sqlx::Row;
 use sqlx::any::AnyRow;
@@ -19,7 +21,7 @@ const HOLDS_A_PLACE: &str = "pilot = 0 AND started_ms IS NOT NULL AND (outcome =
 #[derive(Clone, Copy, Debug)]
 pub struct NewParticipant<'a> {
     /// The study's row id.
-    pub study: i64,
+    pub study: StudyId,
     /// The session token's hash (the token itself is never stored).
     pub token_hash: &'a str,
     /// An id given in the join link (e.g. a Prolific id); unique within the study. Joining again
@@ -37,12 +39,10 @@ pub struct NewParticipant<'a> {
     /// The most participants the study takes (`Some(0)`: no one new); a join while that many
     /// hold places fails with [`StoreError::Full`], one that resumes still succeeds.
     pub max_participants: Option<i64>,
-    /// The kind of device (desktop, tablet, phone), as the page reported it.
-    pub device: Option<&'a str>,
+    /// The kind of device, as the page reported it.
+    pub device: Option<Device>,
     /// The screen, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
     pub screen: Option<&'a str>,
-    /// The assigned condition, as JSON.
-    pub condition: &'a str,
     /// Shown when the participant finishes.
     pub completion_code: &'a str,
     /// How long a starter may go without a request before their place and condition number go
@@ -119,6 +119,27 @@ impl std::fmt::Display for ParticipantId {
     }
 }
 
+/// A study's row id: the store's key for a study, which participants, priors and screenings
+/// refer to. Not its slug (which people read); the type keeps it from being taken for a
+/// participant's row id or number.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, sqlx::Type)]
+#[sqlx(transparent)]
+pub struct StudyId(pub(crate) i64);
+
+/// The bare row id, for messages ("study 3 has no pseudonym key").
+impl std::fmt::Display for StudyId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+impl StudyId {
+    /// The row id as a number, for PostgreSQL's advisory locks and logs.
+    pub fn get(self) -> i64 {
+        self.0
+    }
+}
+
 impl ParticipantId {
     /// The row id as a number: for seeds drawn per participant (which must not change) and logs.
     pub fn get(self) -> i64 {
@@ -132,7 +153,7 @@ pub struct Participant {
     /// Row id.
     pub id: ParticipantId,
     /// The study's row id.
-    pub study: i64,
+    pub study: StudyId,
     /// Join order within the study (0-based).
     pub number: i64,
     /// What the counterbalancing is keyed on: the smallest number no participant who completed
@@ -144,8 +165,9 @@ pub struct Participant {
     /// What the participant enters on another device to continue there: derived from the
     /// server's key, never stored (empty for a tombstone).
     pub resume_code: String,
-    /// The assigned condition, as JSON.
-    pub condition: String,
+    /// The assigned condition, once they have one: pilots are given theirs when they join,
+    /// participants when they start ([`Store::start_participant`]).
+    pub condition: Option<ConditionNames>,
     /// Shown when the participant finishes.
     pub completion_code: String,
     /// When they joined.
@@ -154,8 +176,8 @@ pub struct Participant {
     pub finished_ms: Option<i64>,
     /// When they started (gave consent), and so took a place: `None` before.
     pub started_ms: Option<i64>,
-    /// The kind of device joined from (desktop, tablet, phone), as the page reported it.
-    pub device: Option<String>,
+    /// The kind of device joined from, as the page reported it.
+    pub device: Option<Device>,
     /// The screen joined from, `WIDTHxHEIGHT@DENSITY` in CSS pixels, as the page reported it.
     pub screen: Option<String>,
     /// The recruiting platform's id of the study (Prolific's `STUDY_ID`), as the join gave it.
@@ -231,6 +253,9 @@ pub enum Start {
     Full,
 }
 
+/// What `condition_json` holds before a participant has a condition.
+const NO_CONDITION: &str = "{}";
+
 fn participant_from(key: &CredentialKey, row: &AnyRow) -> Result<Participant, StoreError> {
     let pilot: i64 = row.try_get("pilot")?;
     let id: i64 = row.try_get("id")?;
@@ -245,11 +270,22 @@ fn participant_from(key: &CredentialKey, row: &AnyRow) -> Result<Participant, St
         number: row.try_get("number")?,
         condition_number: row.try_get("condition_number")?,
         external_id: row.try_get("external_id")?,
-        condition: row.try_get("condition_json")?,
+        condition: {
+            let text: String = row.try_get("condition_json")?;
+            // `{}`: enrolled, not yet given a condition.
+            if text == NO_CONDITION {
+                None
+            } else {
+                Some(crate::json_of(&text, format_args!("participant row {id}: their condition"))?)
+            }
+        },
         completion_code: row.try_get("completion_code")?,
         joined_ms: row.try_get("joined_ms")?,
         finished_ms: row.try_get("finished_ms")?,
-        device: row.try_get("device")?,
+        device: {
+            let device: Option<String> = row.try_get("device")?;
+            device.map(|d| d.parse::<Device>()).transpose().map_err(|e| StoreError::Corrupt(e.to_string()))?
+        },
         screen: row.try_get("screen")?,
         recruiter_study: row.try_get("recruiter_study")?,
         recruiter_session: row.try_get("recruiter_session")?,
@@ -287,7 +323,6 @@ impl Store {
             max_participants,
             device,
             screen,
-            condition,
             completion_code,
             idle_after_ms,
             pilot,
@@ -416,10 +451,10 @@ impl Store {
         .bind(token_hash)
         .bind(external_id)
         .bind(join_key.as_deref())
-        .bind(condition)
+        .bind(NO_CONDITION)
         .bind(completion_code)
         .bind(now_ms())
-        .bind(device)
+        .bind(device.map(Device::name))
         .bind(screen)
         .bind(&nonce)
         .bind(recruiter.study)
@@ -445,7 +480,7 @@ impl Store {
         max_participants: Option<i64>,
         idle_after_ms: i64,
         consent: &attune_study::step_payload::StepPayload,
-        condition: &(dyn Fn(i64) -> String + Sync),
+        condition: &(dyn Fn(i64) -> ConditionNames + Sync),
     ) -> Result<Start, StoreError> {
         let consent = serde_json::to_string(consent).map_err(|e| StoreError::Unavailable(e.to_string()))?;
         let _gate = self.gate().await;
@@ -477,13 +512,14 @@ impl Store {
             (0..).find(|n| !held.contains(n)).unwrap_or(0)
         };
         let now = now_ms();
+        let names = crate::json_text(&condition(condition_number), "a condition")?;
         sqlx::query(
             "UPDATE participants SET started_ms = $1, condition_number = $2, condition_json = $3, join_key = NULL \
              WHERE id = $4",
         )
         .bind(now)
         .bind(condition_number)
-        .bind(condition(condition_number))
+        .bind(&names)
         .bind(participant.id)
         .execute(&mut *tx)
         .await?;
@@ -504,7 +540,7 @@ impl Store {
     /// How many of a study's places are held now: by those who completed, and by those who
     /// started (gave consent), have not ended and made a request within `idle_after_ms`. One
     /// count, not a row each (the public study page asks on every visit).
-    pub async fn places_held(&self, study: i64, idle_after_ms: i64) -> Result<i64, StoreError> {
+    pub async fn places_held(&self, study: StudyId, idle_after_ms: i64) -> Result<i64, StoreError> {
         let row =
             sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {HOLDS_A_PLACE}"))
                 .bind(study)
@@ -540,10 +576,15 @@ impl Store {
     }
 
     /// Replaces a participant's condition (it depends on the join number, known after insert).
-    pub async fn set_condition(&self, participant: ParticipantId, condition: &str) -> Result<(), StoreError> {
+    pub async fn set_condition(
+        &self,
+        participant: ParticipantId,
+        condition: &ConditionNames,
+    ) -> Result<(), StoreError> {
+        let names = crate::json_text(condition, "a condition")?;
         let _gate = self.gate().await;
         sqlx::query("UPDATE participants SET condition_json = $1 WHERE id = $2")
-            .bind(condition)
+            .bind(&names)
             .bind(participant)
             .execute(&self.pool)
             .await?;
@@ -560,7 +601,7 @@ impl Store {
     }
 
     /// The study row id of a participant.
-    pub async fn participants_study(&self, participant: ParticipantId) -> Result<i64, StoreError> {
+    pub async fn participants_study(&self, participant: ParticipantId) -> Result<StudyId, StoreError> {
         let row = sqlx::query("SELECT study_id FROM participants WHERE id = $1")
             .bind(participant)
             .fetch_one(&self.pool)
@@ -613,7 +654,7 @@ impl Store {
     }
 
     /// Counts someone turned away before joining, keeping only why and when.
-    pub async fn record_screening(&self, study: i64, why: Screening) -> Result<(), StoreError> {
+    pub async fn record_screening(&self, study: StudyId, why: Screening) -> Result<(), StoreError> {
         let _gate = self.gate().await;
         sqlx::query("INSERT INTO screenings (study_id, reason, at_ms) VALUES ($1, $2, $3)")
             .bind(study)
@@ -625,7 +666,7 @@ impl Store {
     }
 
     /// How many were turned away before joining, by reason (every reason, zeros included).
-    pub async fn screenings(&self, study: i64) -> Result<Vec<(Screening, i64)>, StoreError> {
+    pub async fn screenings(&self, study: StudyId) -> Result<Vec<(Screening, i64)>, StoreError> {
         let rows = sqlx::query("SELECT reason, COUNT(*) AS n FROM screenings WHERE study_id = $1 GROUP BY reason")
             .bind(study)
             .fetch_all(&self.pool)
@@ -651,7 +692,7 @@ impl Store {
     }
 
     /// Every participant of a study, in join order.
-    pub async fn participants(&self, study: i64) -> Result<Vec<Participant>, StoreError> {
+    pub async fn participants(&self, study: StudyId) -> Result<Vec<Participant>, StoreError> {
         let rows =
             sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 ORDER BY number"))
                 .bind(study)
@@ -661,7 +702,11 @@ impl Store {
     }
 
     /// The participant of a study whom an external id (a Prolific id) names, if any.
-    pub async fn participant_by_external_id(&self, study: i64, id: &str) -> Result<Option<Participant>, StoreError> {
+    pub async fn participant_by_external_id(
+        &self,
+        study: StudyId,
+        id: &str,
+    ) -> Result<Option<Participant>, StoreError> {
         let row = sqlx::query(&format!(
             "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND external_key = $2"
         ))
@@ -673,7 +718,7 @@ impl Store {
     }
 
     /// One participant of a study by join order (`number`), if there is one.
-    pub async fn participant_by_number(&self, study: i64, number: i64) -> Result<Option<Participant>, StoreError> {
+    pub async fn participant_by_number(&self, study: StudyId, number: i64) -> Result<Option<Participant>, StoreError> {
         let row =
             sqlx::query(&format!("SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND number = $2"))
                 .bind(study)
@@ -727,7 +772,7 @@ fn same_code(given: &str, stored: &str) -> bool {
 /// participant (the one starting).
 async fn held_places(
     tx: &mut sqlx::Transaction<'_, sqlx::Any>,
-    study: i64,
+    study: StudyId,
     idle_after_ms: i64,
     except: Option<ParticipantId>,
 ) -> Result<std::collections::HashSet<i64>, StoreError> {

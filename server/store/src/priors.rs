@@ -2,7 +2,10 @@
 //! under its version, so that every warm-started model can name the prior it started from and
 //! the researcher can see what the crowd taught (see migration 0012).
 
+use crate::participants::StudyId;
 use crate::{Store, StoreError, now_ms};
+use attune_learn::warm_start::{PopulationPrior, PriorKind};
+use attune_study::protocol::RoundId;
 use sqlx::Row;
 
 /// A stored prior, without the model itself.
@@ -11,9 +14,9 @@ pub struct PriorRecord {
     /// Its version (SHA-256, hex).
     pub version: String,
     /// The round.
-    pub round: String,
-    /// The kind of start (`pretrained`, `meta`, `outputs`).
-    pub kind: String,
+    pub round: RoundId,
+    /// The kind of start.
+    pub kind: PriorKind,
     /// The participant numbers whose answers it pools.
     pub participants: Vec<String>,
     /// Their answers in all.
@@ -28,7 +31,13 @@ impl Store {
     /// a participant it pools has been erased since it was trained: in one transaction that
     /// holds their rows, so an erasure either comes first (and this refuses) or waits for it
     /// (and deletes the prior with the rest).
-    pub async fn save_prior(&self, study: i64, record: &PriorRecord, prior_json: &str) -> Result<bool, StoreError> {
+    pub async fn save_prior(
+        &self,
+        study: StudyId,
+        record: &PriorRecord,
+        prior: &PopulationPrior,
+    ) -> Result<bool, StoreError> {
+        let prior_json = crate::json_text(prior, "a prior")?;
         let participants = serde_json::to_string(&record.participants)
             .map_err(|e| StoreError::Corrupt(format!("a prior's participants: {e}")))?;
         let numbers: Vec<i64> = record
@@ -63,11 +72,11 @@ impl Store {
         )
         .bind(&record.version)
         .bind(study)
-        .bind(&record.round)
-        .bind(&record.kind)
+        .bind(record.round.as_str())
+        .bind(record.kind.name())
         .bind(participants)
         .bind(record.answers)
-        .bind(prior_json)
+        .bind(&prior_json)
         .bind(now_ms())
         .execute(&mut *tx)
         .await?;
@@ -75,17 +84,19 @@ impl Store {
         Ok(true)
     }
 
-    /// The prior of `version` (its JSON), if kept.
-    pub async fn prior(&self, version: &str) -> Result<Option<String>, StoreError> {
+    /// The prior of `version`, if kept.
+    pub async fn prior(&self, version: &str) -> Result<Option<PopulationPrior>, StoreError> {
         let row = sqlx::query("SELECT prior FROM population_priors WHERE version = $1")
             .bind(version)
             .fetch_optional(&self.pool)
             .await?;
-        Ok(row.map(|r| r.try_get("prior")).transpose()?)
+        let Some(row) = row else { return Ok(None) };
+        let text: String = row.try_get("prior")?;
+        crate::json_of(&text, format_args!("prior {version}")).map(Some)
     }
 
     /// Every prior kept for a study, newest first.
-    pub async fn priors(&self, study: i64) -> Result<Vec<PriorRecord>, StoreError> {
+    pub async fn priors(&self, study: StudyId) -> Result<Vec<PriorRecord>, StoreError> {
         let rows = sqlx::query(
             "SELECT version, round, kind, participants, answers, created_ms FROM population_priors \
              WHERE study_id = $1 ORDER BY created_ms DESC, version",
@@ -98,8 +109,12 @@ impl Store {
                 let participants: String = r.try_get("participants")?;
                 Ok(PriorRecord {
                     version: r.try_get("version")?,
-                    round: r.try_get("round")?,
-                    kind: r.try_get("kind")?,
+                    round: crate::round_of(r, "round")?,
+                    kind: {
+                        let kind: String = r.try_get("kind")?;
+                        PriorKind::from_name(&kind)
+                            .ok_or_else(|| StoreError::Corrupt(format!("`{kind}` is not a kind of prior")))?
+                    },
                     participants: serde_json::from_str(&participants)
                         .map_err(|e| StoreError::Corrupt(format!("a prior's participants: {e}")))?,
                     answers: r.try_get("answers")?,

@@ -4,11 +4,14 @@
 
 use crate::jobs::TrainingJob;
 use crate::{ParticipantId, Store, StoreError, now_ms};
+use attune_learn::reward_round::RoundRewards;
+use attune_study::protocol::RoundId;
 use sqlx::Row;
 
 impl Store {
-    /// Stores a reward job's outcome (JSON) and marks the job done, in one transaction.
-    pub async fn finish_reward_job(&self, job: &TrainingJob, outcome: &str) -> Result<(), StoreError> {
+    /// Stores a reward job's outcome and marks the job done, in one transaction.
+    pub async fn finish_reward_job(&self, job: &TrainingJob, outcome: &RoundRewards) -> Result<(), StoreError> {
+        let outcome = crate::json_text(outcome, "a reward round's outcome")?;
         let _gate = self.gate().await;
         let mut tx = self.pool.begin().await?;
         sqlx::query(
@@ -17,8 +20,8 @@ impl Store {
         )
         .bind(job.id)
         .bind(job.participant)
-        .bind(&job.round)
-        .bind(outcome)
+        .bind(job.round.as_str())
+        .bind(&outcome)
         .bind(now_ms())
         .execute(&mut *tx)
         .await?;
@@ -27,23 +30,36 @@ impl Store {
         Ok(())
     }
 
-    /// The outcome (JSON) of a participant's reward round, once its job is done.
-    pub async fn reward(&self, participant: ParticipantId, round: &str) -> Result<Option<String>, StoreError> {
+    /// The outcome of a participant's reward round, once its job is done.
+    pub async fn reward(
+        &self,
+        participant: ParticipantId,
+        round: &RoundId,
+    ) -> Result<Option<RoundRewards>, StoreError> {
         let row =
             sqlx::query("SELECT outcome FROM rewards WHERE participant_id = $1 AND round = $2 ORDER BY job_id LIMIT 1")
                 .bind(participant)
-                .bind(round)
+                .bind(round.as_str())
                 .fetch_optional(&self.pool)
                 .await?;
-        Ok(row.map(|r| r.try_get("outcome")).transpose()?)
+        let Some(row) = row else { return Ok(None) };
+        let text: String = row.try_get("outcome")?;
+        crate::json_of(&text, format_args!("participant row {participant}: the rewards of round `{round}`")).map(Some)
     }
 
-    /// Every reward round outcome of a participant: round and JSON, by round.
-    pub async fn rewards(&self, participant: ParticipantId) -> Result<Vec<(String, String)>, StoreError> {
+    /// Every reward round outcome of a participant, by round.
+    pub async fn rewards(&self, participant: ParticipantId) -> Result<Vec<(RoundId, RoundRewards)>, StoreError> {
         let rows = sqlx::query("SELECT round, outcome FROM rewards WHERE participant_id = $1 ORDER BY round, job_id")
             .bind(participant)
             .fetch_all(&self.pool)
             .await?;
-        rows.iter().map(|r| Ok((r.try_get("round")?, r.try_get("outcome")?))).collect()
+        rows.iter()
+            .map(|r| {
+                let round = crate::round_of(r, "round")?;
+                let text: String = r.try_get("outcome")?;
+                let what = format_args!("participant row {participant}: the rewards of round `{round}`");
+                Ok((round.clone(), crate::json_of(&text, what)?))
+            })
+            .collect()
     }
 }

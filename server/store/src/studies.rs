@@ -1,6 +1,7 @@
 //! Studies: the rows every participant belongs to, keyed by slug, with their protocol.
 
 use crate::audit::{Actor, AuditAction, append};
+use crate::participants::StudyId;
 use crate::{Store, StoreError, now_ms};
 use sqlx::Row;
 
@@ -11,7 +12,13 @@ impl Store {
     /// only who may enrol changed ([`attune_study::protocol::same_study`]: closing or resizing a
     /// study is fine): changing a protocol under participants would make their data mean
     /// something else. Registering and replacing are written to the audit log.
-    pub async fn ensure_study(&self, slug: &str, title: &str, seed: u64, protocol: &str) -> Result<i64, StoreError> {
+    pub async fn ensure_study(
+        &self,
+        slug: &str,
+        title: &str,
+        seed: u64,
+        protocol: &str,
+    ) -> Result<StudyId, StoreError> {
         let _gate = self.gate().await;
         let mut tx = self.pool.begin().await?;
         let inserted = sqlx::query(
@@ -31,7 +38,7 @@ impl Store {
         let row =
             sqlx::query("SELECT id, protocol FROM studies WHERE slug = $1").bind(slug).fetch_one(&mut *tx).await?;
         let stored: String = row.try_get("protocol")?;
-        let id: i64 = row.try_get("id")?;
+        let id: StudyId = row.try_get("id")?;
         if stored != protocol {
             // Pilots collected no data anyone analyses: they never hold a protocol in place.
             let joined: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM participants WHERE study_id = $1 AND pilot = 0")
@@ -72,7 +79,7 @@ impl Store {
 
     /// The key of the study's pseudonyms: the one stored, or `fresh` (stored now) when it has
     /// none yet. Made once per study, so an external id has one pseudonym in every export.
-    pub async fn pseudonym_key(&self, study: i64, fresh: &str) -> Result<String, StoreError> {
+    pub async fn pseudonym_key(&self, study: StudyId, fresh: &str) -> Result<String, StoreError> {
         let _gate = self.gate().await;
         sqlx::query("UPDATE studies SET pseudonym_key = $1 WHERE id = $2 AND pseudonym_key IS NULL")
             .bind(fresh)
@@ -93,7 +100,7 @@ impl Store {
     }
 
     /// The row id of the study `slug`, if this database holds it.
-    pub async fn study_id(&self, slug: &str) -> Result<Option<i64>, StoreError> {
+    pub async fn study_id(&self, slug: &str) -> Result<Option<StudyId>, StoreError> {
         let row = sqlx::query("SELECT id FROM studies WHERE slug = $1").bind(slug).fetch_optional(&self.pool).await?;
         Ok(row.map(|r| r.try_get("id")).transpose()?)
     }

@@ -4,7 +4,9 @@
 //! looked without reading anyone's rows; and a study's response times, the new ones only.
 
 use crate::participants::ParticipantId;
+use crate::participants::StudyId;
 use crate::{Store, StoreError};
+use attune_study::protocol::RoundId;
 use sqlx::Row;
 
 /// Where a participant's rows stand: a revision that every change to them moves (an answer,
@@ -37,7 +39,7 @@ pub struct AnswerTime {
     /// The answer's row id (answers are numbered in the order stored).
     pub id: i64,
     /// The round's id.
-    pub round: String,
+    pub round: RoundId,
     /// Measured by the server, ms.
     pub server_ms: i64,
     /// Measured by the browser, ms.
@@ -47,7 +49,7 @@ pub struct AnswerTime {
 impl Store {
     /// Every participant's tally of a study, in join order: one read of the participants' rows,
     /// whatever the study's size.
-    pub async fn tallies(&self, study: i64) -> Result<Vec<ParticipantTally>, StoreError> {
+    pub async fn tallies(&self, study: StudyId) -> Result<Vec<ParticipantTally>, StoreError> {
         let rows = sqlx::query(
             "SELECT id, revision, answer_count, COALESCE(last_active_ms, joined_ms) AS last_active_ms \
              FROM participants WHERE study_id = $1 ORDER BY number",
@@ -70,7 +72,7 @@ impl Store {
 
     /// How many participants a study has, and how many of them finished; pilots are not
     /// participants (they are counted nowhere).
-    pub async fn participant_counts(&self, study: i64) -> Result<(i64, i64), StoreError> {
+    pub async fn participant_counts(&self, study: StudyId) -> Result<(i64, i64), StoreError> {
         let row = sqlx::query(
             "SELECT COUNT(*) AS n, COUNT(finished_ms) AS finished FROM participants WHERE study_id = $1 AND pilot = 0",
         )
@@ -82,7 +84,7 @@ impl Store {
 
     /// The response times of a study's answers stored after answer row `after` (0: all), in the
     /// order stored: what the console's statistics add to what they had.
-    pub async fn answer_times(&self, study: i64, after: i64) -> Result<Vec<AnswerTime>, StoreError> {
+    pub async fn answer_times(&self, study: StudyId, after: i64) -> Result<Vec<AnswerTime>, StoreError> {
         let rows = sqlx::query(
             "SELECT a.id, a.round, a.server_ms, a.client_ms FROM answers a \
              WHERE a.id > $2 AND a.participant_id IN (SELECT p.id FROM participants p WHERE p.study_id = $1) \
@@ -96,7 +98,7 @@ impl Store {
             .map(|r| {
                 Ok(AnswerTime {
                     id: r.try_get("id")?,
-                    round: r.try_get("round")?,
+                    round: crate::round_of(r, "round")?,
                     server_ms: r.try_get("server_ms")?,
                     client_ms: r.try_get("client_ms")?,
                 })

@@ -7,6 +7,8 @@
 //! without the database it claims to test.
 
 use crate::participants::ParticipantId;
+use crate::participants::StudyId;
+use attune_study::counterbalance::ConditionNames;
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -144,7 +146,7 @@ pub async fn execute_raw(store: &crate::Store, sql: &str) -> Result<u64, sqlx::E
 
 /// A participant to enrol with nothing but a token: no ids, no cap, the default idle time (the
 /// store's checks and the server's unit tests make their participants from it).
-pub fn newcomer(study: i64, token_hash: &str) -> crate::NewParticipant<'_> {
+pub fn newcomer(study: StudyId, token_hash: &str) -> crate::NewParticipant<'_> {
     crate::NewParticipant {
         study,
         token_hash,
@@ -155,7 +157,6 @@ pub fn newcomer(study: i64, token_hash: &str) -> crate::NewParticipant<'_> {
         max_participants: None,
         device: None,
         screen: None,
-        condition: "{}",
         completion_code: "C",
         idle_after_ms: 1_800_000,
         pilot: false,
@@ -166,7 +167,13 @@ pub fn newcomer(study: i64, token_hash: &str) -> crate::NewParticipant<'_> {
 /// condition): what a store check does to give a participant a place.
 pub async fn start(store: &crate::Store, participant: &crate::Participant) -> crate::Start {
     let consent = attune_study::step_payload::StepPayload::Seen {};
-    match store.start_participant(participant, None, 1_800_000, &consent, &|_| "{}".to_string()).await {
+    match store
+        .start_participant(participant, None, 1_800_000, &consent, &|_| ConditionNames {
+            round_order: Vec::new(),
+            model_orders: Vec::new(),
+        })
+        .await
+    {
         Ok(s) => s,
         Err(e) => panic!("starting participant {}: {e}", participant.number),
     }
@@ -189,4 +196,40 @@ pub async fn text_values(store: &crate::Store, table: &str) -> Vec<String> {
         }
     }
     values
+}
+
+/// A small calibrated feature of the Weighted Block's `table` feature, trained in a few
+/// milliseconds on `seed`: something real for the store to keep and give back.
+pub fn model(seed: u64) -> attune_learn::CalibratedFeature {
+    use attune_learn::{CalibratedFeature, Dataset, Pair, TrainConfig};
+    let data = Dataset::new(attune_sim::Environment::Block, 12, seed, 1).expect("12 block states");
+    let pairs = (0..5).map(|i| Pair { first: i, second: i + 6, label: 1.0, head: 0 }).collect();
+    let config = TrainConfig { epochs: 3, ..TrainConfig::CALIBRATED_FEATURE };
+    CalibratedFeature::train(data.inputs, 2, &data.table.calibrated_rows[2], pairs, data.describe(), config, seed)
+}
+
+/// A population prior around [`model`]`(seed)`, versioned `test-SEED`.
+pub fn prior(seed: u64) -> attune_learn::warm_start::PopulationPrior {
+    use attune_learn::warm_start::{PopulationPrior, PriorKind, PriorProvenance};
+    let feature = model(seed);
+    let provenance =
+        PriorProvenance { participants: Vec::new(), answers: 0, left_out: None, version: format!("test-{seed}") };
+    PopulationPrior { start: feature.net.clone(), feature, kind: PriorKind::Pretrained, provenance }
+}
+
+/// A reward round's outcome: a reward over the base features from two answers on `seed`'s
+/// states, as both rewards, with no behaviours.
+pub fn rewards(seed: u64) -> attune_learn::reward_round::RoundRewards {
+    use attune_learn::reward_round::{LearnedReward, RewardBasis, RoundRewards};
+    let data = attune_learn::Dataset::new(attune_sim::Environment::Block, 12, seed, 1).expect("12 block states");
+    let states: Vec<attune_sim::State> = (0..12).map(|i| *data.state(i)).collect();
+    let answers = [(0, 6, attune_sim::Answer::State1), (1, 7, attune_sim::Answer::State2)];
+    let reward = LearnedReward::train(RewardBasis::Base, &[None, None, None], &data.inputs, &states, &answers, seed);
+    RoundRewards {
+        calibrated: reward.clone(),
+        calibrated_features: Vec::new(),
+        comparison: reward,
+        comparison_features: Vec::new(),
+        behaviours: Vec::new(),
+    }
 }

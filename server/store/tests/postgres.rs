@@ -186,7 +186,7 @@ async fn the_server_role_does_the_servers_work_and_nothing_more() {
     let study = server.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let p = server.create_participant(&common::newcomer(study, "h1")).await.unwrap();
     attune_store::testing::start(&server, &p).await;
-    let last = attune_store::NewAnswer { round: "human".into(), ..common::answer(p.id, 0, "state1") };
+    let last = attune_store::NewAnswer { round: common::round_id("human"), ..common::answer(p.id, 0, "state1") };
     server.record_answer(&last, &[1]).await.unwrap();
     server
         .audit(&attune_store::Actor::server(), Some("demo"), attune_store::AuditAction::Export, "answers.csv")
@@ -202,7 +202,7 @@ async fn the_server_role_does_the_servers_work_and_nothing_more() {
     };
     server.create_researcher_token(&token, &attune_store::Actor::command_line("ra")).await.unwrap();
     let job = server.claim_job("worker", 60_000).await.unwrap().expect("the round's job");
-    server.finish_job(&job, r#"{"model":1}"#).await.unwrap();
+    server.finish_job(&job, &attune_store::testing::model(1)).await.unwrap();
     let erased = server.erase_participant("demo", &p, &attune_store::Actor::command_line("ra")).await.unwrap();
     assert!(erased.rows > 0);
     let log = server.audit_log("demo").await.unwrap();

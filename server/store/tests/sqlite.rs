@@ -171,7 +171,7 @@ async fn a_full_write_queue_refuses_writes_at_once_and_stores_nothing_of_them() 
             let store = store.clone();
             let a = attune_store::NewAnswer {
                 participant: p.id,
-                round: "stove".into(),
+                round: common::round_id("stove"),
                 query_index: i,
                 answer: attune_sim::Answer::Equal,
                 server_ms: 1,

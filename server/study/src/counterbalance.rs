@@ -11,7 +11,7 @@
 //! `(2 s + k) mod 12`: unique within a round-order condition for up to six participants, reused
 //! across the two conditions. Other model counts rotate a cyclic Latin square.
 
-use crate::protocol::{ModelVariant, Protocol};
+use crate::protocol::{ModelVariant, Protocol, RoundId};
 
 /// A participant's assigned condition.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -24,6 +24,27 @@ pub struct Condition {
     pub round_order: Vec<usize>,
     /// For each round (protocol index), the models in the order they are shown.
     pub model_orders: Vec<Vec<ModelVariant>>,
+}
+
+/// A participant's condition as stored with them and shown to researchers: round ids and model
+/// names in the participant's order, so that the record reads without the protocol's indices.
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+pub struct ConditionNames {
+    /// Round ids in the order the participant does them.
+    pub round_order: Vec<RoundId>,
+    /// Per round (in protocol order), the models in the order they are shown.
+    pub model_orders: Vec<Vec<ModelVariant>>,
+}
+
+impl ConditionNames {
+    /// The names of `condition` under `protocol`.
+    pub fn of(protocol: &Protocol, condition: &Condition) -> ConditionNames {
+        ConditionNames {
+            round_order: condition.round_order.iter().map(|&r| protocol.rounds[r].id.clone()).collect(),
+            model_orders: condition.model_orders.clone(),
+        }
+    }
 }
 
 /// The three 4x4 Williams squares: each row is an order of model indices 0..4.

@@ -164,14 +164,16 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
                 join_key: None,
                 resume_code: None,
                 max_participants: None,
-                device: source.device.as_deref(),
+                device: source.device,
                 screen: source.screen.as_deref(),
-                condition: &source.condition,
                 completion_code: &source.completion_code,
                 idle_after_ms: protocol.idle_after.as_millis() as i64,
                 pilot: false,
             })
             .await?;
+        if let Some(condition) = &source.condition {
+            store.set_condition(p.id, condition).await?;
+        }
         for (key, payload) in &steps {
             store.complete_step(p.id, key, payload).await?;
         }
@@ -183,12 +185,11 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
             store.enqueue_job(p.id, &j.round, j.n_answers).await?;
             let claimed =
                 store.claim_job("bench", 60_000).await?.ok_or_else(|| anyhow!("the copied job was not queued"))?;
-            let model = models
-                .iter()
-                .find(|(round, m, _)| *round == j.round && *m == j.n_answers)
-                .map(|(_, _, m)| m.as_str())
-                .unwrap_or("{}");
-            store.finish_job(&claimed, model).await?;
+            // A job that stored no model (it failed) is copied as failed.
+            match models.iter().find(|(round, m, _)| *round == j.round && *m == j.n_answers) {
+                Some((_, _, model)) => store.finish_job(&claimed, model).await?,
+                None => store.fail_job(&claimed, j.error.as_deref().unwrap_or("not trained"), None).await?,
+            }
         }
         if still_answering {
             unfinished.push(p.id);

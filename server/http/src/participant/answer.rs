@@ -256,7 +256,7 @@ pub(super) async fn store_answer(
     let served = app.store.mark_served(s.participant.id, round, a.index as i64, now_ms()).await?;
     let record = NewAnswer {
         participant: s.participant.id,
-        round: round.to_string(),
+        round: round.clone(),
         query_index: a.index as i64,
         answer: a.answer,
         server_ms: (now_ms() - served).max(0),

@@ -7,11 +7,26 @@ use attune_store::{
 use std::collections::HashSet;
 
 pub use attune_store::testing::newcomer;
+use attune_study::devices::Device;
+use attune_study::protocol::RoundId;
+
+/// A condition of its own for each condition number.
+pub fn condition(n: i64) -> attune_study::counterbalance::ConditionNames {
+    attune_study::counterbalance::ConditionNames {
+        round_order: vec![round_id(&format!("round-{n}"))],
+        model_orders: Vec::new(),
+    }
+}
+
+/// A round id the tests name.
+pub fn round_id(id: &str) -> RoundId {
+    id.parse().expect("a round id")
+}
 
 pub fn answer(participant: attune_store::ParticipantId, index: i64, answer: &str) -> NewAnswer {
     NewAnswer {
         participant,
-        round: "stove".into(),
+        round: round_id("stove"),
         query_index: index,
         answer: answer.parse().expect("an answer name"),
         server_ms: 900 + index,
@@ -33,9 +48,8 @@ pub async fn reopening_keeps_the_data(url: &str) {
             join_key: None,
             resume_code: None,
             max_participants: None,
-            device: Some("phone"),
+            device: Some(Device::Phone),
             screen: Some("390x844@3"),
-            condition: "{}",
             completion_code: "C1",
             idle_after_ms: 1_800_000,
             pilot: false,
@@ -49,14 +63,14 @@ pub async fn reopening_keeps_the_data(url: &str) {
     assert_eq!(store.ensure_study("demo", "Demo", 7, "protocol v1").await.unwrap(), study);
     let back = store.participant_by_token("h1").await.unwrap().unwrap();
     assert_eq!(back.external_id.as_deref(), Some("PROLIFIC-1"));
-    assert_eq!((back.device.as_deref(), back.screen.as_deref()), (Some("phone"), Some("390x844@3")));
+    assert_eq!((back.device, back.screen.as_deref()), (Some(Device::Phone), Some("390x844@3")));
     assert_eq!(
         (back.recruiter_study.as_deref(), back.recruiter_session.as_deref()),
         (Some("STUDY-7"), Some("SESSION-1")),
         "the recruiter's ids of the submission"
     );
     assert_eq!(store.answers(p.id).await.unwrap().len(), 1);
-    assert_eq!(store.answer_counts(p.id).await.unwrap(), vec![("stove".to_string(), 1)]);
+    assert_eq!(store.answer_counts(p.id).await.unwrap(), vec![(round_id("stove"), 1)]);
     assert_eq!(store.participant_by_number(study, p.number).await.unwrap(), Some(back.clone()));
     assert_eq!(store.participant_by_number(study, p.number + 1).await.unwrap(), None);
     // a changed protocol under the same slug is refused once someone has joined...
@@ -113,7 +127,7 @@ pub async fn concurrent_joins(store: Store) {
 pub async fn enrolment_resumes(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let other = store.ensure_study("other", "Other", 7, "q").await.unwrap();
-    let join = |study: i64,
+    let join = |study: attune_store::StudyId,
                 token: &'static str,
                 external_id: Option<&'static str>,
                 join_key: Option<&'static str>,
@@ -384,8 +398,9 @@ pub async fn one_participants_writes_at_once(store: Store) {
     let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
     const JOBS: i64 = 12;
     for n in 1..=JOBS {
-        store.enqueue_job(p.id, "stove", n).await.unwrap();
+        store.enqueue_job(p.id, &round_id("stove"), n).await.unwrap();
     }
+    let model = attune_store::testing::model(1);
     let mut jobs = Vec::new();
     while let Some(job) = store.claim_job(&format!("worker-{}", jobs.len()), 60_000).await.unwrap() {
         jobs.push(job);
@@ -395,14 +410,14 @@ pub async fn one_participants_writes_at_once(store: Store) {
         let start = std::sync::Arc::new(tokio::sync::Barrier::new(2 * JOBS as usize));
         let mut writes = Vec::new();
         for (k, job) in jobs.iter().enumerate() {
-            let (s, go, job) = (store.clone(), start.clone(), job.clone());
+            let (s, go, job, model) = (store.clone(), start.clone(), job.clone(), model.clone());
             writes.push(tokio::spawn(async move {
                 go.wait().await;
                 if round == 0 {
-                    s.finish_job(&job, r#"{"model":1}"#).await.map(|_| ())
+                    s.finish_job(&job, &model).await.map(|_| ())
                 } else {
                     let index = round * 100 + k as i64;
-                    s.mark_served(job.participant, "stove", index, attune_store::now_ms()).await.map(|_| ())
+                    s.mark_served(job.participant, &round_id("stove"), index, attune_store::now_ms()).await.map(|_| ())
                 }
             }));
             let (s, go) = (store.clone(), start.clone());
@@ -425,10 +440,10 @@ pub async fn jobs_claimed_once(store: Store) {
     let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
     let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
     // the last answer of a round queues its jobs in the same transaction, once
-    let last = NewAnswer { round: "human".into(), ..answer(p.id, 99, "equal") };
+    let last = NewAnswer { round: round_id("human"), ..answer(p.id, 99, "equal") };
     store.record_answer(&last, &[25, 50, 100]).await.unwrap();
     store.record_answer(&last, &[25, 50, 100]).await.unwrap();
-    store.enqueue_job(p.id, "human", 50).await.unwrap(); // and explicit queueing is idempotent too
+    store.enqueue_job(p.id, &round_id("human"), 50).await.unwrap(); // and explicit queueing is idempotent too
     assert_eq!(store.jobs(p.id).await.unwrap().len(), 3);
     let mut claims = Vec::new();
     for w in 0..6 {
@@ -471,8 +486,13 @@ pub async fn jobs_claimed_once(store: Store) {
     assert_eq!(store.release_jobs_of("next").await.unwrap(), 0, "nothing is given back twice");
     let job = store.claim_job("next", 60_000).await.unwrap().unwrap();
     assert_eq!((job.id, job.attempts), (a.id, 1), "the try did not count");
-    store.finish_job(&job, r#"{"model":1}"#).await.unwrap();
-    assert_eq!(store.model(p.id, "human", job.n_answers).await.unwrap().as_deref(), Some(r#"{"model":1}"#));
+    let model = attune_store::testing::model(2);
+    store.finish_job(&job, &model).await.unwrap();
+    assert_eq!(
+        store.model(p.id, &round_id("human"), job.n_answers).await.unwrap(),
+        Some(model),
+        "the model kept, as given"
+    );
     let jobs = store.jobs(p.id).await.unwrap();
     let status = |id| jobs.iter().find(|j| j.id == id).map(|j| (j.status, j.error.clone())).unwrap();
     assert_eq!(status(a.id), (JobStatus::Done, None));
@@ -493,11 +513,11 @@ pub async fn condition_numbers_given_back(store: Store) {
                 other => panic!("a join with a new token enrols: {other:?}"),
             };
             let consent = attune_study::step_payload::StepPayload::Seen {};
-            match store.start_participant(&p, None, idle_after_ms, &consent, &|n| format!("{{\"n\":{n}}}")).await {
+            match store.start_participant(&p, None, idle_after_ms, &consent, &condition).await {
                 Ok(attune_store::Start::Started { condition_number }) => {
                     let now = store.participant_by_id(p.id).await.unwrap().unwrap();
                     assert_eq!(now.condition_number, condition_number);
-                    assert_eq!(now.condition, format!("{{\"n\":{condition_number}}}"), "its condition with it");
+                    assert_eq!(now.condition, Some(condition(condition_number)), "its condition with it");
                     now
                 }
                 other => panic!("a start without a cap starts: {other:?}"),
@@ -639,9 +659,9 @@ pub async fn first_records_kept(store: Store) {
     assert_eq!(read.len(), 3);
     assert!(read.contains(&quiz) && read.contains(&check), "{read:?}");
     assert_eq!(read.iter().filter(|(_, payload)| payload.failed_check()).count(), 2);
-    assert_eq!(store.mark_served(p.id, "stove", 0, 1_000).await.unwrap(), 1_000);
+    assert_eq!(store.mark_served(p.id, &round_id("stove"), 0, 1_000).await.unwrap(), 1_000);
     assert_eq!(
-        store.mark_served(p.id, "stove", 0, 5_000).await.unwrap(),
+        store.mark_served(p.id, &round_id("stove"), 0, 5_000).await.unwrap(),
         1_000,
         "a reload keeps the first serving time"
     );
@@ -688,18 +708,18 @@ pub async fn console_tallies(store: Store) {
     moved(tally(store.clone()).await, "a step");
     let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
     moved(tally(store.clone()).await, "a job claimed");
-    store.finish_job(&job, "{}").await.unwrap();
+    store.finish_job(&job, &attune_store::testing::model(3)).await.unwrap();
     moved(tally(store.clone()).await, "a job done with its model");
-    store.enqueue_job(a.id, "stove", 50).await.unwrap();
+    store.enqueue_job(a.id, &round_id("stove"), 50).await.unwrap();
     moved(tally(store.clone()).await, "a job queued");
     let failing = store.claim_job("w", 60_000).await.unwrap().unwrap();
     store.fail_job(&failing, "boom", None).await.unwrap();
     moved(tally(store.clone()).await, "a job failed");
     let choice = attune_store::QueryChoice {
-        round: "stove".into(),
+        round: round_id("stove"),
         query: 20,
         states: (4, 9),
-        strategy: "uniform".into(),
+        strategy: attune_learn::selection::Strategy::Uniform,
         score: None,
         fallback: false,
         chosen_ms: now_ms(),
@@ -708,12 +728,12 @@ pub async fn console_tallies(store: Store) {
     moved(tally(store.clone()).await, "a query choice");
     // nothing written: the same rows; a lease renewed or a query served: the same rows too
     assert!(tally(store.clone()).await.same_rows(&last));
-    store.enqueue_job(a.id, "stove", 100).await.unwrap();
+    store.enqueue_job(a.id, &round_id("stove"), 100).await.unwrap();
     let held = store.claim_job("w", 60_000).await.unwrap().unwrap();
     let now = tally(store.clone()).await;
     store.renew_lease(&held, "w", 60_000).await.unwrap();
     assert!(tally(store.clone()).await.same_rows(&now), "a renewed lease changes nothing shown");
-    store.mark_served(a.id, "stove", 2, now_ms() + 5).await.unwrap();
+    store.mark_served(a.id, &round_id("stove"), 2, now_ms() + 5).await.unwrap();
     let served = tally(store.clone()).await;
     assert!(served.same_rows(&now), "serving is activity, not data");
     assert!(served.last_active_ms > now.last_active_ms, "served after everything else");
@@ -743,7 +763,7 @@ pub async fn outcomes_end_a_participant_once(store: Store) {
         async move {
             let new = NewParticipant {
                 external_id,
-                device: Some("desktop"),
+                device: Some(Device::Desktop),
                 max_participants: Some(2),
                 pilot,
                 ..newcomer(study, token)
@@ -763,7 +783,7 @@ pub async fn outcomes_end_a_participant_once(store: Store) {
     attune_store::testing::start(&store, &idles).await;
     assert!(matches!(enrol("t-c", Some("PID-C"), false).await, Err(StoreError::Full(_))), "two places");
     let consent = attune_study::step_payload::StepPayload::Seen {};
-    let full = store.start_participant(&declines, Some(2), 1_800_000, &consent, &|_| "{}".into()).await.unwrap();
+    let full = store.start_participant(&declines, Some(2), 1_800_000, &consent, &condition).await.unwrap();
     assert_eq!(full, attune_store::Start::Full, "who joined before the places went cannot start");
     assert!(store.completed_steps(declines.id).await.unwrap().is_empty(), "and their consent is not kept");
     // A pilot takes no place, and walks the conditions among the pilots.
@@ -783,12 +803,12 @@ pub async fn outcomes_end_a_participant_once(store: Store) {
     // Every table that holds a participant's data refuses them now.
     let refused = store.record_answer(&answer(declines.id, 0, "state1"), &[]).await;
     assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
-    let refused = store.mark_served(declines.id, "stove", 0, now_ms()).await;
+    let refused = store.mark_served(declines.id, &round_id("stove"), 0, now_ms()).await;
     assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
     let consent = attune_study::step_key::StepKey::Consent;
     let refused = store.complete_step(declines.id, &consent, &attune_study::step_payload::StepPayload::Seen {}).await;
     assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
-    let refused = store.enqueue_job(declines.id, "stove", 5).await;
+    let refused = store.enqueue_job(declines.id, &round_id("stove"), 5).await;
     assert!(matches!(refused, Err(StoreError::Ended)), "{refused:?}");
     assert!(store.answers(declines.id).await.unwrap().is_empty());
     assert!(store.completed_steps(declines.id).await.unwrap().is_empty());
@@ -826,9 +846,8 @@ pub async fn erasure_leaves_a_tombstone(store: Store) {
         async move {
             let new = NewParticipant {
                 external_id: Some(id),
-                device: Some("phone"),
+                device: Some(Device::Phone),
                 recruiter: attune_store::RecruiterIds { study: Some("ST"), session: Some("SE") },
-                condition: "{\"round_order\":[\"stove\"]}",
                 ..newcomer(study, token)
             };
             store.create_participant(&new).await.unwrap()
@@ -841,10 +860,10 @@ pub async fn erasure_leaves_a_tombstone(store: Store) {
         let round = attune_study::protocol::RoundId::parse("stove").unwrap();
         let text = StepPayload::Text { text: "far from the stove".into() };
         store.complete_step(p.id, &StepKey::Preference { round }, &text).await.unwrap();
-        store.mark_served(p.id, "stove", 0, now_ms()).await.unwrap();
+        store.mark_served(p.id, &round_id("stove"), 0, now_ms()).await.unwrap();
         store.record_answer(&answer(p.id, 0, "state2"), &[5]).await.unwrap();
         let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
-        store.finish_job(&job, "{}").await.unwrap();
+        store.finish_job(&job, &attune_store::testing::model(3)).await.unwrap();
     }
     let gone = store.participant_by_id(gone.id).await.unwrap().unwrap();
     let by = Actor::command_line("pi");
@@ -876,12 +895,12 @@ pub async fn erasure_leaves_a_tombstone(store: Store) {
     assert!(store.answers(gone.id).await.unwrap().is_empty());
     assert!(store.completed_steps(gone.id).await.unwrap().is_empty());
     assert!(store.jobs(gone.id).await.unwrap().is_empty());
-    assert_eq!(store.model(gone.id, "stove", 5).await.unwrap(), None);
+    assert_eq!(store.model(gone.id, &round_id("stove"), 5).await.unwrap(), None);
     assert!(matches!(store.record_answer(&answer(gone.id, 1, "state1"), &[]).await, Err(StoreError::Ended)));
     // the other participant keeps everything
     assert_eq!(store.answers(stays.id).await.unwrap().len(), 1);
     assert_eq!(store.completed_steps(stays.id).await.unwrap().len(), 2);
-    assert!(store.model(stays.id, "stove", 5).await.unwrap().is_some());
+    assert!(store.model(stays.id, &round_id("stove"), 5).await.unwrap().is_some());
     // the id may join again, as someone new
     let back = enrol("t-back", "PID-GONE").await;
     assert_ne!(back.id, gone.id);
@@ -933,18 +952,19 @@ pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) 
 
     let record = |version: &str, participants: &[&str]| attune_store::PriorRecord {
         version: version.into(),
-        round: "stove".into(),
-        kind: "pretrained".into(),
+        round: round_id("stove"),
+        kind: attune_learn::warm_start::PriorKind::Pretrained,
         participants: participants.iter().map(|p| p.to_string()).collect(),
         answers: 10 * participants.len() as i64,
         created_ms: 0,
     };
     let with_first = record("v-with-first", &[&first.number.to_string(), "10"]);
-    assert!(store.save_prior(study, &with_first, "{\"first\":1}").await.unwrap());
-    assert!(store.save_prior(study, &with_first, "{\"first\":2}").await.unwrap());
-    assert_eq!(store.prior("v-with-first").await.unwrap().as_deref(), Some("{\"first\":1}"), "the first kept");
+    let (one, two) = (attune_store::testing::prior(1), attune_store::testing::prior(2));
+    assert!(store.save_prior(study, &with_first, &one).await.unwrap());
+    assert!(store.save_prior(study, &with_first, &two).await.unwrap());
+    assert_eq!(store.prior("v-with-first").await.unwrap(), Some(one.clone()), "the first kept");
     // "10" must not be taken for participant 1's number, nor "0" inside it
-    store.save_prior(study, &record("v-without", &["10", &later.number.to_string()]), "{}").await.unwrap();
+    store.save_prior(study, &record("v-without", &["10", &later.number.to_string()]), &one).await.unwrap();
     let kept = store.priors(study).await.unwrap();
     assert_eq!(kept.len(), 2);
     let listed = kept.iter().find(|p| p.version == "v-with-first").unwrap();
@@ -957,9 +977,9 @@ pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) 
     assert_eq!(store.prior("v-with-first").await.unwrap(), None);
     // a prior trained while a member of its crowd was erased is not stored after the erasure
     let trained_before = record("v-late", &[&first.number.to_string(), "10"]);
-    assert!(!store.save_prior(study, &trained_before, "{}").await.unwrap(), "refused");
+    assert!(!store.save_prior(study, &trained_before, &one).await.unwrap(), "refused");
     assert_eq!(store.prior("v-late").await.unwrap(), None);
-    assert!(!store.save_prior(study, &record("v-ghost", &["10", "99"]), "{}").await.unwrap(), "nor one of no one");
+    assert!(!store.save_prior(study, &record("v-ghost", &["10", "99"]), &one).await.unwrap(), "nor one of no one");
 }
 
 /// A reward job's outcome is stored with the job done, read back per round, and erased with the
@@ -967,14 +987,16 @@ pub async fn population_priors_kept_and_erased_with_who_they_pool(store: Store) 
 pub async fn rewards_kept_beside_models_and_erased(store: Store) {
     let study = store.ensure_study("reward", "Reward", 7, "p").await.unwrap();
     let p = store.create_participant(&newcomer(study, "t-0")).await.unwrap();
-    store.enqueue_job(p.id, "reward", 20).await.unwrap();
+    store.enqueue_job(p.id, &round_id("reward"), 20).await.unwrap();
     let job = store.claim_job("w", 60_000).await.unwrap().unwrap();
     assert_eq!((job.round.as_str(), job.n_answers), ("reward", 20));
-    store.finish_reward_job(&job, r#"{"weights":[1]}"#).await.unwrap();
-    store.finish_reward_job(&job, r#"{"weights":[2]}"#).await.unwrap();
-    assert_eq!(store.reward(p.id, "reward").await.unwrap().as_deref(), Some(r#"{"weights":[1]}"#), "the first kept");
-    assert_eq!(store.reward(p.id, "other").await.unwrap(), None);
-    assert_eq!(store.rewards(p.id).await.unwrap(), [("reward".to_string(), r#"{"weights":[1]}"#.to_string())]);
+    let (first, second) = (attune_store::testing::rewards(1), attune_store::testing::rewards(2));
+    assert_ne!(first, second);
+    store.finish_reward_job(&job, &first).await.unwrap();
+    store.finish_reward_job(&job, &second).await.unwrap();
+    assert_eq!(store.reward(p.id, &round_id("reward")).await.unwrap(), Some(first.clone()), "the first kept");
+    assert_eq!(store.reward(p.id, &round_id("other")).await.unwrap(), None);
+    assert_eq!(store.rewards(p.id).await.unwrap(), [(round_id("reward"), first)]);
     assert!(store.models(p.id).await.unwrap().is_empty(), "not a model");
     let jobs = store.jobs(p.id).await.unwrap();
     assert_eq!(jobs[0].status, JobStatus::Done);
