@@ -15,6 +15,7 @@ use crate::metrics::{induced_trajectory_reward, mse, reward_accuracy};
 use crate::nn::Mlp;
 use crate::preference::{Pair, TrainConfig, train};
 use crate::reward::{self, CalibratedRepresentation, FineTunedCalibrated};
+use crate::sweep::{Sweep, within};
 use attune_sim::{
     BaseFeature, Environment, GroundTruthReward, SamplingError, SimulatedHuman, TrajectoryOptions, TrajectorySet,
     trajectory_sets,
@@ -371,8 +372,8 @@ pub enum ExperimentError {
     #[error(transparent)]
     Sampling(#[from] SamplingError),
     /// The worker threads could not be started.
-    #[error("could not start the experiment's worker threads: {0}")]
-    Threads(#[from] rayon::ThreadPoolBuildError),
+    #[error(transparent)]
+    Threads(#[from] crate::sweep::PoolError),
 }
 
 /// The jobs of a run, in the order their results are put together: every environment, and within
@@ -401,16 +402,9 @@ pub fn run_jobs(
     jobs: &[(Environment, u64)],
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<ExperimentResults>, ExperimentError> {
-    use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.threads.clamp(1, jobs.len().max(1)))
-        .thread_name(|i| format!("attune-experiment-{i}"))
-        // Subnormal floats slow the training kernels down many times over; no result needs them.
-        .start_handler(|_| crate::ftz::enable_flush_to_zero())
-        .build()?;
-    let done: Vec<Result<ExperimentResults, SamplingError>> =
-        pool.install(|| jobs.par_iter().map(|&(env, seed)| run_job(config, env, seed, progress)).collect());
-    Ok(done.into_iter().collect::<Result<_, _>>()?)
+    let sweep = Sweep::new("experiment", config.threads.clamp(1, jobs.len().max(1)))?;
+    // a job reports its own progress, one unit per feature set (see `progress_units`)
+    Ok(sweep.try_run(jobs, |&(env, seed)| run_job(config, env, seed, progress), &|| {})?)
 }
 
 impl ExperimentResults {
@@ -465,14 +459,7 @@ fn run_job(
         out.features.extend(features.iter().cloned());
     }
     let feature_sets = [FeatureSet::Single(0), FeatureSet::Single(1), FeatureSet::Single(2), FeatureSet::All];
-    let per_set: Vec<Vec<ResultRow>> = feature_sets
-        .par_iter()
-        .map(|&fs| {
-            let rows = job.feature_set_rows(fs, &features);
-            progress();
-            rows
-        })
-        .collect();
+    let per_set: Vec<Vec<ResultRow>> = within(&feature_sets, |&fs| job.feature_set_rows(fs, &features), progress);
     out.rows.extend(per_set.into_iter().flatten());
     Ok(out)
 }

@@ -39,6 +39,7 @@ pub mod reward_round;
 pub mod robustness;
 mod scorers;
 pub mod selection;
+pub mod sweep;
 pub mod warm_start;
 
 pub use baselines::{Baseline, EMBEDDING, pretrain, trunk};

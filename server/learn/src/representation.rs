@@ -18,7 +18,8 @@ use crate::experiment::{
 };
 use crate::metrics::{mse, reward_accuracy};
 use crate::preference::TrainConfig;
-use attune_sim::{BaseFeature, Environment, Rationality, SamplingError, SimulatedHuman};
+use crate::sweep::Sweep;
+use attune_sim::{BaseFeature, Environment, Rationality, SimulatedHuman};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -162,29 +163,21 @@ pub fn run(
     config: &RepresentationConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<RepresentationPoint>, ExperimentError> {
-    use rayon::prelude::*;
     let jobs = jobs(config);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.threads.clamp(1, jobs.len().max(1)))
-        .thread_name(|i| format!("attune-representation-{i}"))
-        .start_handler(|_| crate::ftz::enable_flush_to_zero())
-        .build()?;
+    let sweep = Sweep::new("representation", config.threads.clamp(1, jobs.len().max(1)))?;
     let keys: Vec<(Environment, u64)> =
         config.envs.iter().flat_map(|&e| config.seeds.iter().map(move |&s| (e, s))).collect();
     // One state set per (environment, seed), shared by its epsilons.
-    let data: Vec<Result<Dataset, SamplingError>> =
-        pool.install(|| keys.par_iter().map(|&(env, seed)| Dataset::new(env, config.n_states, seed, 1)).collect());
-    let data: Vec<Dataset> = data.into_iter().collect::<Result<_, _>>()?;
-    let points: Vec<Vec<RepresentationPoint>> = pool.install(|| {
-        jobs.par_iter()
-            .map(|&(env, seed, epsilon)| {
-                let k = keys.iter().position(|&key| key == (env, seed)).unwrap_or(0);
-                let out = run_job(config, &data[k], env, seed, epsilon);
-                progress();
-                out
-            })
-            .collect()
-    });
+    let data: Vec<Dataset> =
+        sweep.try_run(&keys, |&(env, seed)| Dataset::new(env, config.n_states, seed, 1), &|| {})?;
+    let points = sweep.run(
+        &jobs,
+        |&(env, seed, epsilon)| {
+            let k = keys.iter().position(|&key| key == (env, seed)).unwrap_or(0);
+            run_job(config, &data[k], env, seed, epsilon)
+        },
+        progress,
+    );
     Ok(points.into_iter().flatten().collect())
 }
 

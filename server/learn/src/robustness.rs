@@ -26,6 +26,7 @@ use crate::metrics::reward_accuracy;
 use crate::nn::Mlp;
 use crate::preference::{Pair, TrainConfig, train};
 use crate::reward::{self, CalibratedRepresentation, FineTunedCalibrated};
+use crate::sweep::{Sweep, within};
 use attune_sim::{Answer, Environment, GroundTruthReward, SimulatedHuman, State};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -402,36 +403,21 @@ pub fn progress_units(config: &RobustnessConfig) -> usize {
 /// Runs every scenario for every (environment, seed) on `config.threads` workers; the rows come
 /// in (environment, seed, scenario) order and are the same on any number of threads.
 pub fn run(config: &RobustnessConfig, progress: &(dyn Fn() + Sync)) -> Result<Vec<RobustnessRow>, ExperimentError> {
-    use rayon::prelude::*;
     let jobs: Vec<(Environment, u64)> =
         config.envs.iter().flat_map(|&e| config.seeds.iter().map(move |&s| (e, s))).collect();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(config.threads.max(1))
-        .thread_name(|i| format!("attune-robustness-{i}"))
-        .start_handler(|_| crate::ftz::enable_flush_to_zero())
-        .build()?;
-    let done: Vec<Result<Vec<RobustnessRow>, attune_sim::SamplingError>> = pool.install(|| {
-        jobs.par_iter()
-            .map(|&(env, seed)| {
-                let data = Dataset::new(env, config.n_states, seed, 1)?;
-                let per_scenario: Vec<Vec<RobustnessRow>> = config
-                    .scenarios
-                    .par_iter()
-                    .map(|&scenario| {
-                        let rows = World::new(config, &data, seed, scenario).rows();
-                        progress();
-                        rows
-                    })
-                    .collect();
-                Ok(per_scenario.into_iter().flatten().collect())
-            })
-            .collect()
-    });
-    let mut rows = Vec::new();
-    for r in done {
-        rows.extend(r?);
-    }
-    Ok(rows)
+    let sweep = Sweep::new("robustness", config.threads)?;
+    // A job's state set is sampled in the job (and dropped with it); its scenarios, the units
+    // of progress, are stolen by the pool's workers like the jobs.
+    let done = sweep.try_run(
+        &jobs,
+        |&(env, seed)| {
+            let data = Dataset::new(env, config.n_states, seed, 1)?;
+            let scenarios = within(&config.scenarios, |&s| World::new(config, &data, seed, s).rows(), progress);
+            Ok::<_, attune_sim::SamplingError>(scenarios.into_iter().flatten().collect::<Vec<_>>())
+        },
+        &|| {},
+    )?;
+    Ok(done.into_iter().flatten().collect())
 }
 
 /// One scenario on one (environment, seed): what the models see, what the human answers by.

@@ -15,6 +15,7 @@ use crate::calibrated::CalibratedFeature;
 use crate::dataset::Dataset;
 use crate::metrics::induced_trajectory_reward;
 use crate::preference::{Pair, TrainConfig};
+use crate::sweep::Sweep;
 use crate::warm_start::experiment::personal_values;
 use attune_sim::{
     Answer, Environment, PersonalTruth, Rationality, SamplingError, SimulatedHuman, State, TrajectoryOptions,
@@ -111,7 +112,7 @@ pub enum RewardRoundSweepError {
     Sampling(#[from] SamplingError),
     /// The worker pool could not start.
     #[error("cannot start the worker threads: {0}")]
-    Threads(#[from] rayon::ThreadPoolBuildError),
+    Threads(#[from] crate::sweep::PoolError),
 }
 
 /// Runs the sweep; `progress` is called once per (seed, participant).
@@ -119,29 +120,13 @@ pub fn run(
     sweep: &RewardRoundSweep,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<BehaviourPoint>, RewardRoundSweepError> {
-    use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(sweep.threads.max(1))
-        .start_handler(|_| crate::ftz::enable_flush_to_zero())
-        .build()?;
-    pool.install(|| {
-        let data: Vec<Dataset> = sweep
-            .seeds
-            .par_iter()
-            .map(|&seed| Dataset::new(Environment::Utensil, sweep.n_states, seed, 1))
-            .collect::<Result<_, _>>()?;
-        let tasks: Vec<(usize, usize)> =
-            (0..data.len()).flat_map(|d| (0..sweep.participants).map(move |p| (d, p))).collect();
-        let parts: Vec<Vec<BehaviourPoint>> = tasks
-            .par_iter()
-            .map(|&(d, p)| {
-                let out = participant(sweep, &data[d], sweep.seeds[d], p);
-                progress();
-                out
-            })
-            .collect();
-        Ok(parts.into_iter().flatten().collect())
-    })
+    let pool = Sweep::new("reward-round", sweep.threads)?;
+    let data: Vec<Dataset> =
+        pool.try_run(&sweep.seeds, |&seed| Dataset::new(Environment::Utensil, sweep.n_states, seed, 1), &|| {})?;
+    let tasks: Vec<(usize, usize)> =
+        (0..data.len()).flat_map(|d| (0..sweep.participants).map(move |p| (d, p))).collect();
+    let parts = pool.run(&tasks, |&(d, p)| participant(sweep, &data[d], sweep.seeds[d], p), progress);
+    Ok(parts.into_iter().flatten().collect())
 }
 
 /// The participants the sweep units of progress count.

@@ -20,6 +20,7 @@ use crate::experiment::{P_EVAL_PAIRS, P_FEATURE_INIT, P_REWARD_INIT, P_REWARD_QU
 use crate::metrics::{fitted_mse, mse, reward_accuracy, spearman};
 use crate::preference::{Pair, TrainConfig};
 use crate::reward::{CalibratedRepresentation, train_linear_reward};
+use crate::sweep::Sweep;
 use attune_sim::{BaseFeature, Environment, GroundTruthReward, Rationality, SamplingError, SimulatedHuman};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -191,45 +192,28 @@ pub enum SelectionSweepError {
     Selection(#[from] SelectionError),
     /// The worker pool could not start.
     #[error("cannot start the worker threads: {0}")]
-    Threads(#[from] rayon::ThreadPoolBuildError),
+    Threads(#[from] crate::sweep::PoolError),
 }
 
 /// Runs the sweep; `progress` is called once per [`SelectionSweep::progress_units`].
 pub fn run(sweep: &SelectionSweep, progress: &(dyn Fn() + Sync)) -> Result<SelectionResults, SelectionSweepError> {
-    use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(sweep.threads.max(1))
-        .thread_name(|i| format!("attune-selection-{i}"))
-        .start_handler(|_| crate::ftz::enable_flush_to_zero())
-        .build()?;
-    pool.install(|| {
-        let sets: Vec<(usize, u64)> =
-            (0..sweep.envs.len()).flat_map(|e| sweep.seeds.iter().map(move |&s| (e, s))).collect();
-        let data: Vec<Dataset> = sets
-            .par_iter()
-            .map(|&(e, seed)| {
-                let d = Dataset::new(sweep.envs[e], sweep.n_states, seed, 1);
-                progress();
-                d
-            })
-            .collect::<Result<_, _>>()?;
-        let dataset = |e: usize, seed: u64| &data[sets.iter().position(|&k| k == (e, seed)).unwrap_or(0)];
-        let parts: Vec<SelectionResults> = sweep
-            .tasks()
-            .par_iter()
-            .map(|&(r, e, seed, feature, strategy)| {
-                let out = curve(sweep, dataset(e, seed), r, seed, feature, strategy);
-                progress();
-                out
-            })
-            .collect::<Result<_, _>>()?;
-        let mut all = SelectionResults::default();
-        for p in parts {
-            all.curves.extend(p.curves);
-            all.rewards.extend(p.rewards);
-        }
-        Ok(all)
-    })
+    let pool = Sweep::new("selection", sweep.threads)?;
+    let sets: Vec<(usize, u64)> =
+        (0..sweep.envs.len()).flat_map(|e| sweep.seeds.iter().map(move |&s| (e, s))).collect();
+    let data: Vec<Dataset> =
+        pool.try_run(&sets, |&(e, seed)| Dataset::new(sweep.envs[e], sweep.n_states, seed, 1), progress)?;
+    let dataset = |e: usize, seed: u64| &data[sets.iter().position(|&k| k == (e, seed)).unwrap_or(0)];
+    let parts = pool.try_run(
+        &sweep.tasks(),
+        |&(r, e, seed, feature, strategy)| curve(sweep, dataset(e, seed), r, seed, feature, strategy),
+        progress,
+    )?;
+    let mut all = SelectionResults::default();
+    for p in parts {
+        all.curves.extend(p.curves);
+        all.rewards.extend(p.rewards);
+    }
+    Ok(all)
 }
 
 /// One strategy's sequence for one feature, its curve and its reward accuracies.

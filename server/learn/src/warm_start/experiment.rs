@@ -20,6 +20,7 @@ use crate::experiment::{P_FEATURE_INIT, derive};
 use crate::metrics::{mse, spearman};
 use crate::preference::{Pair, TrainConfig};
 use crate::selection::experiment::rationality_label;
+use crate::sweep::Sweep;
 use attune_sim::{
     BaseFeature, Environment, PersonalTruth, Rationality, SamplingError, SimulatedHuman, Variant, population,
 };
@@ -210,45 +211,28 @@ pub enum WarmStartSweepError {
     Prior(#[from] super::WarmStartError),
     /// The worker pool could not start.
     #[error("cannot start the worker threads: {0}")]
-    Threads(#[from] rayon::ThreadPoolBuildError),
+    Threads(#[from] crate::sweep::PoolError),
 }
 
 /// Runs the sweep; `progress` is called once per [`WarmStartSweep::progress_units`].
 pub fn run(sweep: &WarmStartSweep, progress: &(dyn Fn() + Sync)) -> Result<WarmStartResults, WarmStartSweepError> {
-    use rayon::prelude::*;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(sweep.threads.max(1))
-        .thread_name(|i| format!("attune-warm-start-{i}"))
-        .start_handler(|_| crate::ftz::enable_flush_to_zero())
-        .build()?;
-    pool.install(|| {
-        let sets: Vec<(usize, u64)> =
-            (0..sweep.envs.len()).flat_map(|e| sweep.seeds.iter().map(move |&s| (e, s))).collect();
-        let data: Vec<Dataset> = sets
-            .par_iter()
-            .map(|&(e, seed)| {
-                let d = Dataset::new(sweep.envs[e], sweep.n_states, seed, 1);
-                progress();
-                d
-            })
-            .collect::<Result<_, _>>()?;
-        let dataset = |e: usize, seed: u64| &data[sets.iter().position(|&k| k == (e, seed)).unwrap_or(0)];
-        let parts: Vec<WarmStartResults> = sweep
-            .tasks()
-            .par_iter()
-            .map(|&(r, e, seed, feature)| {
-                let out = cell(sweep, dataset(e, seed), r, seed, feature);
-                progress();
-                out
-            })
-            .collect::<Result<_, _>>()?;
-        let mut all = WarmStartResults::default();
-        for p in parts {
-            all.points.extend(p.points);
-            all.prior_seconds.extend(p.prior_seconds);
-        }
-        Ok(all)
-    })
+    let pool = Sweep::new("warm-start", sweep.threads)?;
+    let sets: Vec<(usize, u64)> =
+        (0..sweep.envs.len()).flat_map(|e| sweep.seeds.iter().map(move |&s| (e, s))).collect();
+    let data: Vec<Dataset> =
+        pool.try_run(&sets, |&(e, seed)| Dataset::new(sweep.envs[e], sweep.n_states, seed, 1), progress)?;
+    let dataset = |e: usize, seed: u64| &data[sets.iter().position(|&k| k == (e, seed)).unwrap_or(0)];
+    let parts = pool.try_run(
+        &sweep.tasks(),
+        |&(r, e, seed, feature)| cell(sweep, dataset(e, seed), r, seed, feature),
+        progress,
+    )?;
+    let mut all = WarmStartResults::default();
+    for p in parts {
+        all.points.extend(p.points);
+        all.prior_seconds.extend(p.prior_seconds);
+    }
+    Ok(all)
 }
 
 /// Each state's value under a person's preference for feature `feature` of the dataset.
