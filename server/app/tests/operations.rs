@@ -92,18 +92,24 @@ fn researcher_tokens_are_created_for_one_study_listed_and_revoked() {
     // a server registers the shipped studies in the database
     drop(common::serve(&db, &[("ATTUNE_RENDER_BACKENDS", "none")]));
     let run = |args: &[&str]| attune().arg("researcher-token").args(args).args(["--db", &db]).output().unwrap();
-    let out = run(&["create", "--study", "demo", "--expires", "30d", "--label", "assistant"]);
+    let out = run(&["issue", "--study", "demo", "--expires", "30d", "--label", "assistant"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let token = String::from_utf8_lossy(&out.stdout).trim().to_string();
     assert_eq!(token.len(), 64);
-    let out = run(&["create", "--study", "nope"]);
+    // the subcommand's old name, `create`, still issues one and names the new one
+    let out = run(&["create", "--label", "old-spelling"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(String::from_utf8_lossy(&out.stdout).trim().len(), 64);
+    let note = String::from_utf8_lossy(&out.stderr);
+    assert!(note.contains("`researcher-token create` is now `researcher-token issue`"), "{note}");
+    let out = run(&["issue", "--study", "nope"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("no study `nope`"),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let out = run(&["create", "--expires", "soon"]);
+    let out = run(&["issue", "--expires", "soon"]);
     assert_eq!(out.status.code(), Some(2), "a bad duration is a usage error");
     let listed = String::from_utf8_lossy(&run(&["list"]).stdout).to_string();
     let line = listed.lines().find(|l| l.contains("assistant")).unwrap_or_else(|| panic!("{listed}"));
@@ -127,7 +133,7 @@ fn a_researcher_token_has_the_role_it_was_made_with() {
         ("payer", &["--role", "analyst", "--external-ids"][..]),
         ("principal", &[][..]),
     ] {
-        let out = run(&[&["create", "--label", label][..], extra].concat());
+        let out = run(&[&["issue", "--label", label][..], extra].concat());
         assert!(out.status.success(), "{label}: {}", String::from_utf8_lossy(&out.stderr));
     }
     let listed = String::from_utf8_lossy(&run(&["list"]).stdout).to_string();
@@ -144,7 +150,7 @@ fn a_researcher_token_has_the_role_it_was_made_with() {
         &["--role", "owner", "--external-ids"][..],
         &["--role", "viewer", "--external-ids"][..],
     ] {
-        let out = run(&[&["create", "--label", "bad"][..], bad].concat());
+        let out = run(&[&["issue", "--label", "bad"][..], bad].concat());
         assert_eq!(out.status.code(), Some(2), "{bad:?}");
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(stderr.contains("role") || stderr.contains("external-ids"), "{bad:?}: {stderr}");

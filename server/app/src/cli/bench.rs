@@ -113,8 +113,35 @@ pub struct BenchStreamArgs {
     #[arg(long, default_value_t = 1920)]
     pub flood_width: u32,
     /// Encoding of the flood's frames.
-    #[arg(long, default_value = "png", value_parser = ["png", "jpeg"])]
-    pub flood_format: String,
+    #[arg(long, value_enum, default_value_t = FloodFormat::Png)]
+    pub flood_format: FloodFormat,
+}
+
+/// The encoding of the flood's frames (`--flood-format`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FloodFormat {
+    /// Lossless, the larger frames.
+    Png,
+    /// Lossy, as the live view streams.
+    Jpeg,
+}
+
+impl FloodFormat {
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            FloodFormat::Png => "png",
+            FloodFormat::Jpeg => "jpeg",
+        }
+    }
+
+    /// The stream's own name of the encoding.
+    pub fn image_format(self) -> attune_service::rendering::ImageFormat {
+        match self {
+            FloodFormat::Png => attune_service::rendering::ImageFormat::Png,
+            FloodFormat::Jpeg => attune_service::rendering::ImageFormat::Jpeg,
+        }
+    }
 }
 
 /// Arguments of `attune bench connections`.

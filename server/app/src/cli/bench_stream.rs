@@ -194,10 +194,10 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
         }
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let drawn = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-        let (width, format) = (a.flood_width, a.flood_format.clone());
+        let (width, format) = (a.flood_width, a.flood_format.image_format());
         let mut floods = Vec::new();
         for (k, mut ws) in accepted.into_iter().enumerate() {
-            let (stop, drawn, format) = (stop.clone(), drawn.clone(), format.clone());
+            let (stop, drawn) = (stop.clone(), drawn.clone());
             floods.push(tokio::spawn(async move {
                 let mut seq = 0u64;
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
@@ -231,7 +231,7 @@ async fn bench(a: BenchStreamArgs) -> anyhow::Result<()> {
                 a.flood_sockets as usize - refused,
                 a.flood_width,
                 a.flood_width * 9 / 16,
-                a.flood_format.to_uppercase()
+                a.flood_format.name().to_uppercase()
             ),
             &flooded,
             &render_flooded,

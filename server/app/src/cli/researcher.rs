@@ -1,4 +1,4 @@
-//! `attune researcher-token`: create researcher tokens (printed once, stored hashed), list them,
+//! `attune researcher-token`: issue researcher tokens (printed once, stored hashed), list them,
 //! revoke them. A token has a role (owner, analyst, viewer), may be scoped to one study and may
 //! expire. Making and revoking are written to the audit log as this machine's user.
 
@@ -7,23 +7,29 @@ use attune_http::{hash_token, new_token};
 use attune_store::{Actor, NewResearcherToken, ResearcherToken, Role, Store, now_ms};
 use clap::{Args, Subcommand};
 
-/// Arguments of `attune researcher-token`: a subcommand, or (for `create`, the default) its
+/// Arguments of `attune researcher-token`: a subcommand, or (for `issue`, the default) its
 /// options directly.
 #[derive(Debug, Args)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct ResearcherTokenArgs {
-    /// What to do (default: create).
+    /// What to do (default: issue).
     #[command(subcommand)]
     pub command: Option<TokenCommand>,
-    /// `create`'s options, when no subcommand is named.
+    /// `issue`'s options, when no subcommand is named.
     #[command(flatten)]
     pub create: CreateArgs,
 }
 
 /// The subcommands.
+///
+/// Making a token is `issue`, not `create`: `create` read as the `--create-db` flag's old
+/// spelling `--create`, which makes the database, not a token. The old name is still taken.
 #[derive(Debug, Subcommand)]
 pub enum TokenCommand {
-    /// Create a token and print it (once).
+    /// Issue a token and print it (once).
+    Issue(CreateArgs),
+    /// The old name of `issue`: still taken, with a note.
+    #[command(hide = true)]
     Create(CreateArgs),
     /// List the tokens: id, label, study, created, expires, state. Never the tokens themselves.
     List(DbArgs),
@@ -39,7 +45,7 @@ pub struct DbArgs {
     pub db: String,
 }
 
-/// Options of `create`.
+/// Options of `issue`.
 #[derive(Debug, Args)]
 pub struct CreateArgs {
     #[command(flatten)]
@@ -77,7 +83,7 @@ impl CreateArgs {
     fn create_db(&self) -> bool {
         if self.create_old_spelling {
             eprintln!(
-                "note: `--create` is now `--create-db` (it creates the SQLite database; `researcher-token create` makes \
+                "note: `--create` is now `--create-db` (it creates the SQLite database; `researcher-token issue` makes \
                  a token)"
             );
         }
@@ -147,7 +153,11 @@ pub fn run(args: ResearcherTokenArgs) -> anyhow::Result<()> {
     runtime.block_on(async {
         match args.command {
             None => create(args.create).await,
-            Some(TokenCommand::Create(a)) => create(a).await,
+            Some(TokenCommand::Issue(a)) => create(a).await,
+            Some(TokenCommand::Create(a)) => {
+                eprintln!("note: `researcher-token create` is now `researcher-token issue`");
+                create(a).await
+            }
             Some(TokenCommand::List(a)) => list(a).await,
             Some(TokenCommand::Revoke(a)) => revoke(a).await,
         }
