@@ -16,6 +16,7 @@
 use attune_study::protocol::ModelVariant;
 use attune_study::results::{Analysis, RoundAnalysis};
 use attune_study::stats::{mean_sd, median};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::collections::BTreeMap;
 
@@ -58,6 +59,57 @@ pub fn drawing<E: std::fmt::Debug>(e: E) -> PlotError {
     PlotError(format!("{e:?}"))
 }
 
+/// A figure's canvas: an SVG file at `path` of `size` px, on white. Every figure attune writes
+/// to a file starts here, so they share their background.
+pub fn canvas(path: &std::path::Path, size: (u32, u32)) -> Result<DrawingArea<SVGBackend<'_>, Shift>, PlotError> {
+    let root = SVGBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(drawing)?;
+    Ok(root)
+}
+
+/// [`canvas`] drawn into `svg` rather than a file (the console's plots, served as text).
+pub fn canvas_in(svg: &mut String, size: (u32, u32)) -> Result<DrawingArea<SVGBackend<'_>, Shift>, PlotError> {
+    let root = SVGBackend::with_string(svg, size).into_drawing_area();
+    root.fill(&WHITE).map_err(drawing)?;
+    Ok(root)
+}
+
+/// How a chart sits in its pane: the size of its caption and the space around the plot.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Frame {
+    /// The caption's size (px, sans-serif).
+    pub caption_px: u32,
+    /// The margin on every side (px).
+    pub margin: u32,
+    /// Height of the x axis's labels (px).
+    pub x_labels: u32,
+    /// Width of the y axis's labels (px).
+    pub y_labels: u32,
+}
+
+impl Frame {
+    /// A panel of a grid of small charts (one per environment and feature).
+    pub const SMALL: Frame = Frame { caption_px: 13, margin: 6, x_labels: 24, y_labels: 44 };
+    /// A panel of a row of charts (one per environment).
+    pub const PANEL: Frame = Frame { caption_px: 15, margin: 8, x_labels: 26, y_labels: 38 };
+}
+
+/// A chart on `area` captioned `caption` and framed by `frame`: the one place a chart of attune's
+/// figures is set up, before its axes are chosen (`build_cartesian_2d`).
+pub fn chart_on<'a, 'b, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: impl AsRef<str>,
+    frame: Frame,
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut builder = ChartBuilder::on(area);
+    builder
+        .caption(caption, ("sans-serif", frame.caption_px))
+        .margin(frame.margin)
+        .x_label_area_size(frame.x_labels)
+        .y_label_area_size(frame.y_labels);
+    builder
+}
+
 /// How a figure's legend is boxed: a white background of `opacity` over the lines (so that they
 /// show through a little) with a black border, labels in sans-serif of `font` px (`None`: the
 /// plotting library's default size).
@@ -72,6 +124,8 @@ pub struct Legend {
 impl Legend {
     /// The legend most figures draw.
     pub const BOXED: Legend = Legend { opacity: 0.85, font: Some(11) };
+    /// [`Legend::BOXED`] with the plotting library's own label size.
+    pub const PLAIN: Legend = Legend { opacity: 0.85, font: None };
 }
 
 /// Draws `chart`'s series labels at `position` in the `style` of every figure's legend.
@@ -97,8 +151,7 @@ pub fn response_times(
 ) -> Result<String, PlotError> {
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(drawing)?;
+        let root = canvas_in(&mut svg, (900, 420))?;
         let max_i = times.values().flat_map(|m| m.keys()).max().copied().unwrap_or(10).max(1) as f64;
         let medians: Vec<(usize, Vec<(f64, f64)>)> = rounds
             .iter()
@@ -112,11 +165,8 @@ pub fn response_times(
             })
             .collect();
         let max_t = medians.iter().flat_map(|(_, p)| p.iter().map(|p| p.1)).fold(1.0f64, f64::max) * 1.1;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(format!("Response time by query (median over {people} participants)"), ("sans-serif", 18))
-            .margin(10)
-            .x_label_area_size(36)
-            .y_label_area_size(50)
+        let frame = Frame { caption_px: 18, margin: 10, x_labels: 36, y_labels: 50 };
+        let mut chart = chart_on(&root, format!("Response time by query (median over {people} participants)"), frame)
             .build_cartesian_2d(0.5..max_i + 1.5, 0.0..max_t)
             .map_err(drawing)?;
         chart
@@ -134,12 +184,7 @@ pub fn response_times(
                 .label(rounds[k].clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], colour.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(drawing)?;
+        legend(&mut chart, SeriesLabelPosition::MiddleRight, Legend::PLAIN)?;
         root.present().map_err(drawing)?;
     }
     Ok(svg)
@@ -157,19 +202,15 @@ pub fn bars(
 ) -> Result<String, PlotError> {
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (360 * rounds.len().max(1) as u32, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(drawing)?;
+        let root = canvas_in(&mut svg, (360 * rounds.len().max(1) as u32, 420))?;
         let panels = root.split_evenly((1, rounds.len().max(1)));
         for (panel, round) in panels.iter().zip(rounds) {
             // in the protocol's order: the base feature, then by answers trained on
             let models: Vec<(&ModelVariant, &Vec<Vec<f64>>)> =
                 data.get(round).map(|m| m.iter().collect()).unwrap_or_default();
             let n_models = models.len().max(1) as f64;
-            let mut chart = ChartBuilder::on(panel)
-                .caption(format!("{round} ({people} participants)"), ("sans-serif", 16))
-                .margin(8)
-                .x_label_area_size(30)
-                .y_label_area_size(40)
+            let frame = Frame { caption_px: 16, margin: 8, x_labels: 30, y_labels: 40 };
+            let mut chart = chart_on(panel, format!("{round} ({people} participants)"), frame)
                 .build_cartesian_2d(0.0..items.len() as f64, range.0..range.1)
                 .map_err(drawing)?;
             let labels = items.to_vec();
@@ -221,7 +262,7 @@ pub fn bars(
 }
 
 /// A panel of a figure.
-type Panel<'a> = DrawingArea<SVGBackend<'a>, plotters::coord::Shift>;
+type Panel<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
 /// The paper's Figure 6 from an analysis: for the experimental rounds (those showing the
 /// study's largest set of models), the composite Likert score (left, 1-7, S2 reversed) and the
@@ -240,8 +281,7 @@ pub fn figure_6(analysis: &Analysis) -> Result<String, PlotError> {
     };
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (960, 420)).into_drawing_area();
-        root.fill(&WHITE).map_err(drawing)?;
+        let root = canvas_in(&mut svg, (960, 420))?;
         let (left, right) = root.split_horizontally(480);
         let panels: [(&Panel, &str, (f64, f64)); 2] = [
             (&left, "composite Likert score (1-7)", (1.0, 7.0)),
@@ -249,16 +289,11 @@ pub fn figure_6(analysis: &Analysis) -> Result<String, PlotError> {
         ];
         for (k, (panel, y_desc, range)) in panels.into_iter().enumerate() {
             let n = models.len().max(1);
-            let mut chart = ChartBuilder::on(panel)
-                .caption(
-                    format!("{} ({} participants)", if k == 0 { "Likert" } else { "Ranking" }, analysis.participants),
-                    ("sans-serif", 16),
-                )
-                .margin(10)
-                .x_label_area_size(36)
-                .y_label_area_size(44)
-                .build_cartesian_2d(0.0..n as f64, range.0..range.1)
-                .map_err(drawing)?;
+            let caption =
+                format!("{} ({} participants)", if k == 0 { "Likert" } else { "Ranking" }, analysis.participants);
+            let frame = Frame { caption_px: 16, margin: 10, x_labels: 36, y_labels: 44 };
+            let mut chart =
+                chart_on(panel, caption, frame).build_cartesian_2d(0.0..n as f64, range.0..range.1).map_err(drawing)?;
             let labels: Vec<String> = models.iter().map(&count).collect();
             chart
                 .configure_mesh()

@@ -11,6 +11,8 @@ pub mod bundle;
 pub mod figures;
 pub mod paired;
 pub mod rows;
+pub mod scene;
+pub mod sweeps;
 pub mod tables;
 
 pub use bundle::{Bundle, BundleAnswer, BundleError, BundleWriter, Manifest};

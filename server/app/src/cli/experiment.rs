@@ -1,11 +1,10 @@
 //! `attune experiment`: the paper's simulated experiments, with results, plots and a summary.
 
 use anyhow::Context;
-use attune_learn::experiment::{self, ExperimentConfig, ExperimentResults, FeatureSet, Method, Metric, Variant};
-use attune_report::csv_document;
+use attune_learn::experiment::{self, ExperimentConfig, ExperimentResults};
+use attune_report::sweeps::experiment as report;
 use attune_sim::{Environment, Rationality, SimulatedHuman};
 use clap::Args;
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -282,9 +281,9 @@ fn write_outputs(
     took: &str,
 ) -> anyhow::Result<()> {
     let out = args.out;
-    super::write_atomically(&out.join("results.csv"), results_csv(results)?.as_bytes())?;
-    super::write_atomically(&out.join("curves.csv"), curves_csv(results)?.as_bytes())?;
-    crate::cli::plots::write_all(results, config, out)?;
+    super::write_atomically(&out.join("results.csv"), report::results_csv(results)?.as_bytes())?;
+    super::write_atomically(&out.join("curves.csv"), report::curves_csv(results)?.as_bytes())?;
+    report::write_figures(results, config, out)?;
     // The seed-0 calibrated features, as loadable models with their provenance.
     let models = out.join("models");
     std::fs::create_dir_all(&models).with_context(|| format!("cannot create {}", models.display()))?;
@@ -292,200 +291,9 @@ fn write_outputs(
         let name = format!("{}_{}.json", cf.env.name(), cf.env.features()[cf.feature].name());
         super::write_atomically(&models.join(name), cf.to_json().context("serialising a model")?.as_bytes())?;
     }
-    let summary = summary(results, config, args, took);
+    let summary = report::summary(results, config, (args.out, args.seeds, &rationality_name(args.rationality)), took);
     super::write_atomically(&out.join("summary.md"), summary.as_bytes())?;
     println!("{summary}");
     eprintln!("wrote results.csv, curves.csv, plots and summary.md to {} ({took})", out.display());
     Ok(())
-}
-
-fn results_csv(r: &ExperimentResults) -> Result<String, attune_report::RowError> {
-    let header = ["env", "experiment", "feature_set", "method", "variant", "seed", "m_rew", "metric", "value"];
-    csv_document(
-        &header,
-        r.rows.iter().map(|row| {
-            vec![
-                row.env.to_string(),
-                row.experiment.to_string(),
-                row.feature_set.name(row.env),
-                row.method.to_string(),
-                row.variant.to_string(),
-                row.seed.to_string(),
-                row.m_rew.to_string(),
-                row.metric.to_string(),
-                row.value.to_string(),
-            ]
-        }),
-    )
-}
-
-fn curves_csv(r: &ExperimentResults) -> Result<String, attune_report::RowError> {
-    csv_document(
-        &["env", "feature", "seed", "m", "mse"],
-        r.curves.iter().map(|c| {
-            vec![c.env.to_string(), c.feature.to_string(), c.seed.to_string(), c.m.to_string(), c.mse.to_string()]
-        }),
-    )
-}
-
-/// The values over seeds of one cell, in the rows' order.
-pub fn cell_values(
-    r: &ExperimentResults,
-    env: Environment,
-    fs: FeatureSet,
-    method: Method,
-    variant: Variant,
-    m: usize,
-    metric: Metric,
-) -> Vec<f64> {
-    r.rows
-        .iter()
-        .filter(|x| {
-            x.env == env
-                && x.feature_set == fs
-                && x.method == method
-                && x.variant == variant
-                && x.m_rew == m
-                && x.metric == metric
-        })
-        .map(|x| x.value)
-        .collect()
-}
-
-/// Mean and standard error over seeds of one cell.
-pub fn cell(
-    r: &ExperimentResults,
-    env: Environment,
-    fs: FeatureSet,
-    method: Method,
-    variant: Variant,
-    m: usize,
-    metric: Metric,
-) -> Option<(f64, f64)> {
-    let v = cell_values(r, env, fs, method, variant, m, metric);
-    let (mean, sd) = attune_study::stats::mean_sd(&v)?;
-    Some((mean, sd / (v.len() as f64).sqrt()))
-}
-
-/// The query-savings table: per cell, the reward queries calibrated features (frozen) need to
-/// reach the accuracy the best baseline (fine-tuned) has at the largest budget, interpolated
-/// linearly over the budgets measured, and the largest budget over that.
-fn savings(s: &mut String, r: &ExperimentResults, config: &ExperimentConfig) {
-    let Some(&top) = config.m_rew.iter().max() else { return };
-    let methods = &config.methods;
-    let _ = writeln!(
-        s,
-        "Query savings: the reward queries Calibrated Features need to reach the best baseline's accuracy at \
-         M_REW = {top} (interpolated between the budgets measured), and {top} over that:\n"
-    );
-    let _ = writeln!(s, "| env | feature set | best baseline at {top} | Calibrated Features reach it at | savings |");
-    let _ = writeln!(s, "|---|---|---|---|---|");
-    for &env in &config.envs {
-        for fs in FeatureSet::EVERY {
-            let best = methods[1..]
-                .iter()
-                .filter_map(|&b| {
-                    cell(r, env, fs, b, b.reported_variant(), top, Metric::RewardAccuracy).map(|c| (b, c.0))
-                })
-                .max_by(|a, b| a.1.total_cmp(&b.1));
-            let curve: Vec<(usize, f64)> = config
-                .m_rew
-                .iter()
-                .filter_map(|&m| {
-                    cell(r, env, fs, methods[0], Variant::Frozen, m, Metric::RewardAccuracy).map(|c| (m, c.0))
-                })
-                .collect();
-            let Some((baseline, target)) = best else { continue };
-            let (at, factor) = match attune_learn::queries_to_reach(&curve, target) {
-                Some(m) if m > 0.0 => (format!("{m:.1}"), format!("{:.1}x", top as f64 / m)),
-                Some(_) => ("0".into(), "-".into()),
-                None => (format!("not within {top}"), "< 1x".to_string()),
-            };
-            let _ = writeln!(s, "| {} | {} | {target:.3} ({baseline}) | {at} | {factor} |", env.title(), fs.name(env));
-        }
-    }
-    let _ = writeln!(s);
-}
-
-fn summary(r: &ExperimentResults, config: &ExperimentConfig, args: &SummaryArgs, took: &str) -> String {
-    let mut s = String::new();
-    let _ = writeln!(s, "# Simulated experiments: summary\n");
-    let _ = writeln!(
-        s,
-        "`attune experiment --out {} --seeds {} --rationality {}`: {} environments x {} seeds, M_REW {:?}, {} test rewards, {} test pairs; {took}.\n",
-        args.out.display(),
-        args.seeds,
-        rationality_name(args.rationality),
-        config.envs.len(),
-        config.seeds.len(),
-        config.m_rew,
-        config.test_rewards,
-        config.eval_pairs,
-    );
-    let methods = &config.methods;
-    let labels: Vec<String> = methods.iter().map(|m| m.label()).collect();
-    let _ = writeln!(
-        s,
-        "Reward accuracy (mean over seeds; ours frozen, baselines fine-tuned), and the gap to the best baseline:\n"
-    );
-    let _ = writeln!(s, "| env | feature set | M_REW | Calibrated Features | best baseline | gap |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|");
-    let mut wins = 0;
-    let mut cells = 0;
-    for &env in &config.envs {
-        for fs in FeatureSet::EVERY {
-            for m in [5usize, 10, 50] {
-                let ours = cell(r, env, fs, methods[0], Variant::Frozen, m, Metric::RewardAccuracy);
-                let best = methods[1..]
-                    .iter()
-                    .filter_map(|&b| {
-                        cell(r, env, fs, b, b.reported_variant(), m, Metric::RewardAccuracy).map(|c| (b, c.0))
-                    })
-                    .max_by(|a, b| a.1.total_cmp(&b.1));
-                if let (Some((o, _)), Some((name, b))) = (ours, best) {
-                    if m != 50 {
-                        cells += 1;
-                        if o > b {
-                            wins += 1;
-                        }
-                    }
-                    let _ = writeln!(
-                        s,
-                        "| {} | {} | {} | {:.3} | {:.3} ({}) | {:+.3} |",
-                        env.title(),
-                        fs.name(env),
-                        m,
-                        o,
-                        b,
-                        name,
-                        o - b
-                    );
-                }
-            }
-        }
-    }
-    let _ =
-        writeln!(s, "\nCalibrated features beat the best baseline in {wins} of {cells} cells at M_REW = 5 and 10.\n");
-    savings(&mut s, r, config);
-    let _ = writeln!(
-        s,
-        "Induced-trajectory reward at M_REW = {} (normalised within each set, 1 = best trajectory):\n",
-        config.trajectory_m_rew
-    );
-    let _ = writeln!(s, "| env | feature set | {} |", labels.join(" | "));
-    let _ = writeln!(s, "|---|---|{}", "---|".repeat(methods.len()));
-    for &env in &config.envs {
-        for fs in FeatureSet::EVERY {
-            let vals: Vec<String> = methods
-                .iter()
-                .map(|&m| {
-                    cell(r, env, fs, m, m.reported_variant(), config.trajectory_m_rew, Metric::TrajectoryReward)
-                        .map(|c| format!("{:.3}", c.0))
-                        .unwrap_or_else(|| "-".into())
-                })
-                .collect();
-            let _ = writeln!(s, "| {} | {} | {} |", env.title(), fs.name(env), vals.join(" | "));
-        }
-    }
-    s
 }

@@ -14,7 +14,6 @@ pub mod experiment;
 pub mod key;
 pub mod migrate;
 pub mod participant;
-pub mod plots;
 pub mod render;
 pub mod report;
 pub mod representation;

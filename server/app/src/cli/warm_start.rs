@@ -6,20 +6,13 @@
 //! comparison on a study's answers, leave one participant out (see [`super::warm_start_bundle`]).
 
 use anyhow::Context;
-use attune_learn::queries_to_reach;
 use attune_learn::selection::experiment::rationality_label;
-use attune_learn::warm_start::PriorKind;
-use attune_learn::warm_start::experiment::{self, Arm, Group, WarmStartPoint, WarmStartResults, WarmStartSweep};
-use attune_report::csv_document;
-use attune_report::figures::colour::{BLUE, GREEN, GREY};
-use attune_report::figures::{Legend, drawing, legend};
-use attune_report::paired::{Measure, by_seed, mean, paired};
-use attune_sim::{BaseFeature, Environment, Rationality};
-use attune_study::stats::mean_ci95;
+use attune_learn::warm_start::experiment::{self, Group, WarmStartSweep};
+use attune_report::paired::Measure;
+use attune_report::sweeps::warm_start as report;
+use attune_sim::Rationality;
 use clap::Args;
-use plotters::prelude::*;
-use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Arguments of `attune experiment warm-start`.
 #[derive(Debug, Args)]
@@ -48,12 +41,6 @@ pub struct WarmStartArgs {
     pub k: Vec<usize>,
 }
 
-/// The personal query count within which the shared group is to reach from-scratch quality at
-/// [`REFERENCE_K`].
-pub const REACH_WITHIN: f64 = 30.0;
-/// The from-scratch query count whose quality is the target.
-pub const REFERENCE_K: usize = 100;
-
 pub fn run(args: WarmStartArgs) -> anyhow::Result<()> {
     let threads = args.threads.map(|t| t as usize).unwrap_or_else(super::default_threads);
     if let Some(bundle) = &args.bundle {
@@ -73,54 +60,17 @@ pub fn run(args: WarmStartArgs) -> anyhow::Result<()> {
     let results = experiment::run(&sweep, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let took = format!("{:.0} s on {threads} threads", start.elapsed().as_secs_f64());
-    let best = best_kind(&results.points, &sweep);
-    let row = |p: &WarmStartPoint, method: &str| {
-        vec![
-            p.rationality.clone(),
-            p.env.name().to_string(),
-            p.feature.name().to_string(),
-            p.group.name().to_string(),
-            method.to_string(),
-            p.seed.to_string(),
-            p.k.to_string(),
-            p.mse.to_string(),
-            p.spearman.to_string(),
-        ]
-    };
-    const HEAD: [&str; 9] = ["rationality", "env", "feature", "group", "method", "seed", "k", "mse", "spearman"];
-    let curves = csv_document(
-        &HEAD,
-        results.points.iter().filter_map(|p| match p.arm {
-            Arm::Warm(kind) if kind == best => Some(row(p, "warm")),
-            Arm::Warm(_) => None,
-            other => Some(row(p, other.name())),
-        }),
-    );
-    super::write_atomically(&args.out.join("curves.csv"), curves?.as_bytes())?;
-    let kinds = csv_document(
-        &HEAD,
-        results.points.iter().filter(|p| matches!(p.arm, Arm::Warm(_))).map(|p| row(p, p.arm.name())),
-    );
-    super::write_atomically(&args.out.join("kinds.csv"), kinds?.as_bytes())?;
-    let priors = csv_document(
-        &["kind", "crowd", "answers", "seconds"],
-        results.prior_seconds.iter().map(|(kind, s)| {
-            vec![
-                kind.name().to_string(),
-                sweep.crowd.to_string(),
-                (sweep.crowd * sweep.crowd_answers).to_string(),
-                format!("{s:.4}"),
-            ]
-        }),
-    );
-    super::write_atomically(&args.out.join("priors.csv"), priors?.as_bytes())?;
+    let best = report::best_kind(&results.points, &sweep);
+    super::write_atomically(&args.out.join("curves.csv"), report::curves_csv(&results, best)?.as_bytes())?;
+    super::write_atomically(&args.out.join("kinds.csv"), report::kinds_csv(&results)?.as_bytes())?;
+    super::write_atomically(&args.out.join("priors.csv"), report::priors_csv(&results, &sweep)?.as_bytes())?;
     let mut plots = 0;
     for &r in &sweep.rationalities {
         let label = rationality_label(r);
         for group in [Group::Shared, Group::Variant] {
             for measure in [Measure::Mse, Measure::Spearman] {
                 let path = args.out.join(format!("{}-{}-{label}.svg", measure.file(), group.name()));
-                plot(&results, &sweep, best, &label, group, measure, &path)?;
+                report::plot(&results, &sweep, best, &label, group, measure, &path)?;
                 plots += 1;
             }
         }
@@ -132,375 +82,11 @@ pub fn run(args: WarmStartArgs) -> anyhow::Result<()> {
         args.out.display(),
         if args.smoke { " --smoke" } else { "" }
     );
-    let text = summary(&results, &sweep, best, &command, &took);
+    let text = report::summary(&results, &sweep, best, &command, &took);
     super::write_atomically(&args.out.join("summary.md"), text.as_bytes())?;
     eprintln!(
         "wrote curves.csv, kinds.csv, priors.csv, {plots} plots and summary.md to {} ({took})",
         args.out.display()
     );
-    Ok(())
-}
-
-/// A cell's values over seeds, in seed order.
-fn seed_values(
-    points: &[WarmStartPoint],
-    (rationality, env, feature, group): (&str, Environment, BaseFeature, Group),
-    arm: Arm,
-    k: usize,
-    measure: Measure,
-) -> Vec<(u64, f64)> {
-    let v = points
-        .iter()
-        .filter(|p| {
-            p.rationality == rationality
-                && p.env == env
-                && p.feature == feature
-                && p.group == group
-                && p.arm == arm
-                && p.k == k
-        })
-        .map(|p| (p.seed, measure.pick(p.mse, p.spearman)));
-    by_seed(v)
-}
-
-fn mean_of(v: &[(u64, f64)]) -> Option<f64> {
-    mean(&v.iter().map(|x| x.1).collect::<Vec<_>>())
-}
-
-type Cell<'a> = (&'a str, Environment, BaseFeature, Group);
-
-/// Per-seed differences `arm - scratch` at one k, as a quality (positive: `arm` is better).
-fn paired_gain(points: &[WarmStartPoint], cell: Cell, arm: Arm, k: usize, measure: Measure) -> Vec<f64> {
-    let base = seed_values(points, cell, Arm::Scratch, k, measure);
-    paired(&seed_values(points, cell, arm, k, measure), &base)
-        .into_iter()
-        .map(|(v, b)| measure.rising(v) - measure.rising(b))
-        .collect()
-}
-
-/// The personal queries `arm` needs, on its mean curve, to reach from scratch's mean at
-/// [`REFERENCE_K`] (or the largest k).
-fn reach(points: &[WarmStartPoint], sweep: &WarmStartSweep, cell: Cell, arm: Arm, measure: Measure) -> Option<f64> {
-    let target = mean_of(&seed_values(points, cell, Arm::Scratch, reference_k(sweep), measure))?;
-    let curve: Vec<(usize, f64)> = sweep
-        .k
-        .iter()
-        .filter_map(|&k| mean_of(&seed_values(points, cell, arm, k, measure)).map(|x| (k, measure.rising(x))))
-        .collect();
-    queries_to_reach(&curve, measure.rising(target))
-}
-
-fn reference_k(sweep: &WarmStartSweep) -> usize {
-    REFERENCE_K.min(sweep.k.iter().copied().max().unwrap_or(REFERENCE_K))
-}
-
-fn reach_limit(sweep: &WarmStartSweep) -> f64 {
-    REACH_WITHIN * reference_k(sweep) as f64 / REFERENCE_K as f64
-}
-
-/// Whether `arm` is worse than from scratch beyond the 95% interval of the per-seed paired
-/// difference at some k, on either measure; with the k and measure of its largest mean deficit.
-fn worst(
-    points: &[WarmStartPoint],
-    sweep: &WarmStartSweep,
-    cell: Cell,
-    arm: Arm,
-) -> (bool, Option<(usize, Measure, f64)>) {
-    let mut worse = false;
-    let mut deepest: Option<(usize, Measure, f64)> = None;
-    for &k in &sweep.k {
-        for measure in [Measure::Mse, Measure::Spearman] {
-            let d = paired_gain(points, cell, arm, k, measure);
-            if let Some((m, _, hi)) = mean_ci95(&d) {
-                worse |= hi < 0.0;
-                if m < 0.0 && deepest.is_none_or(|x| m < x.2) && measure == Measure::Mse {
-                    deepest = Some((k, measure, m));
-                }
-            }
-        }
-    }
-    (worse, deepest)
-}
-
-fn features(sweep: &WarmStartSweep) -> Vec<(Environment, BaseFeature)> {
-    sweep.envs.iter().flat_map(|&e| e.features().into_iter().map(move |f| (e, f))).collect()
-}
-
-/// One kind's standing against the targets over every rationality: shared features reaching
-/// scratch's quality on both measures within [`REACH_WITHIN`] queries, variant features never
-/// worse than scratch, and its mean MSE over every point.
-#[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct Standing {
-    /// Shared-group features (x rationality) reaching from-scratch-at-100 MSE and Spearman within 30.
-    pub reach: usize,
-    /// Variant-group features (x rationality) never worse than from scratch.
-    pub never_worse: usize,
-    /// Mean MSE over every point of the kind.
-    pub mse: f64,
-}
-
-pub fn standing(points: &[WarmStartPoint], sweep: &WarmStartSweep, arm: Arm) -> Standing {
-    let limit = reach_limit(sweep);
-    let mut out = Standing::default();
-    for &r in &sweep.rationalities {
-        let label = rationality_label(r);
-        for (env, feature) in features(sweep) {
-            let shared = (label.as_str(), env, feature, Group::Shared);
-            let within = |m| reach(points, sweep, shared, arm, m).is_some_and(|q| q <= limit);
-            out.reach += (within(Measure::Mse) && within(Measure::Spearman)) as usize;
-            out.never_worse += !worst(points, sweep, (label.as_str(), env, feature, Group::Variant), arm).0 as usize;
-        }
-    }
-    let mse: Vec<f64> = points.iter().filter(|p| p.arm == arm).map(|p| p.mse).collect();
-    out.mse = mean(&mse).unwrap_or(f64::INFINITY);
-    out
-}
-
-/// The kind that meets the targets best: the most targets met (reach and never worse
-/// together), then the lowest mean MSE; the first listed wins a tie.
-pub fn best_kind(points: &[WarmStartPoint], sweep: &WarmStartSweep) -> PriorKind {
-    let mut best: Option<(PriorKind, Standing)> = None;
-    for &kind in &sweep.kinds {
-        let s = standing(points, sweep, Arm::Warm(kind));
-        let better = match &best {
-            None => true,
-            Some((_, b)) => (s.reach + s.never_worse, -s.mse) > (b.reach + b.never_worse, -b.mse),
-        };
-        if better {
-            best = Some((kind, s));
-        }
-    }
-    best.map_or(PriorKind::Pretrained, |b| b.0)
-}
-
-fn ci(d: &[f64], digits: usize) -> String {
-    match mean_ci95(d) {
-        Some((m, lo, hi)) => format!("{m:+.digits$} [{lo:+.digits$}, {hi:+.digits$}]"),
-        None => "-".to_string(),
-    }
-}
-
-/// The summary: the kinds against the targets and the best, then per rationality the targets
-/// per feature and the curves' means over every feature.
-pub fn summary(
-    results: &WarmStartResults,
-    sweep: &WarmStartSweep,
-    best: PriorKind,
-    command: &str,
-    took: &str,
-) -> String {
-    let points = &results.points;
-    let mut s = String::new();
-    let reference = reference_k(sweep);
-    let limit = reach_limit(sweep);
-    let n = features(sweep).len() * sweep.rationalities.len();
-    let _ = writeln!(s, "# Warm start from the crowd\n\n`{command}` ({took}).\n");
-    let _ = writeln!(s, "Best kind of prior by the targets: `{best}`.\n");
-    let _ = writeln!(
-        s,
-        "<!-- kinds: docs/results/warm-start/kinds.csv, curves.csv -->\n| prior | shared: reach scratch-at-{reference} within {limit:.0} (of {n}) | variant: never worse than scratch (of {n}) | mean MSE |\n|---|---|---|---|"
-    );
-    for &kind in &sweep.kinds {
-        let t = standing(points, sweep, Arm::Warm(kind));
-        let _ = writeln!(s, "| {kind} | {} | {} | {:.4} |", t.reach, t.never_worse, t.mse);
-    }
-    let _ = writeln!(s, "<!-- /kinds -->\n");
-    let warm = Arm::Warm(best);
-    for &r in &sweep.rationalities {
-        let label = rationality_label(r);
-        let _ = writeln!(s, "## Targets ({label})\n");
-        let _ = writeln!(
-            s,
-            "Shared: from scratch's mean at k = {reference}, and the personal queries the warm start (`{best}`) and the population feature alone need to reach it (Spearman / MSE; `>` past the curve). Variant: the warm start's largest mean MSE deficit against from scratch at equal k (none: never behind on average), and whether it is worse beyond the 95% interval at some k on either measure.\n"
-        );
-        let _ = writeln!(
-            s,
-            "<!-- targets-{label}: docs/results/warm-start/curves.csv -->\n| env | feature | scratch at {reference}: Spearman / MSE | warm reaches | population reaches | variant: largest MSE deficit | variant worse |\n|---|---|---|---|---|---|---|"
-        );
-        let max_k = sweep.k.iter().copied().max().unwrap_or(0);
-        for (env, feature) in features(sweep) {
-            let shared = (label.as_str(), env, feature, Group::Shared);
-            let variant = (label.as_str(), env, feature, Group::Variant);
-            let at = |m| mean_of(&seed_values(points, shared, Arm::Scratch, reference, m));
-            let (Some(sp), Some(ms)) = (at(Measure::Spearman), at(Measure::Mse)) else { continue };
-            let show = |q: Option<f64>| q.map_or(format!(">{max_k}"), |q| format!("{q:.0}"));
-            let reaches = |arm| {
-                format!(
-                    "{} / {}",
-                    show(reach(points, sweep, shared, arm, Measure::Spearman)),
-                    show(reach(points, sweep, shared, arm, Measure::Mse))
-                )
-            };
-            let (worse, deepest) = worst(points, sweep, variant, warm);
-            let deficit = deepest.map_or("none".to_string(), |(k, _, m)| format!("{:.4} at k {k}", -m));
-            let _ = writeln!(
-                s,
-                "| {} | {} | {sp:.3} / {ms:.4} | {} | {} | {deficit} | {} |",
-                env.name(),
-                feature.name(),
-                reaches(warm),
-                reaches(Arm::Population),
-                if worse { "yes" } else { "no" }
-            );
-        }
-        let _ = writeln!(s, "<!-- /targets-{label} -->\n");
-        let _ = writeln!(s, "## Mean over every feature and seed ({label})\n");
-        let ks: Vec<String> = sweep.k.iter().map(|k| format!("k {k}")).collect();
-        let _ = writeln!(
-            s,
-            "<!-- means-{label}: docs/results/warm-start/curves.csv -->\n| group | method | measure | {} |\n|---|---|---|{}",
-            ks.join(" | "),
-            "---|".repeat(sweep.k.len())
-        );
-        for group in [Group::Shared, Group::Variant] {
-            for (arm, name) in [(warm, "warm"), (Arm::Scratch, "scratch"), (Arm::Population, "population")] {
-                for measure in [Measure::Mse, Measure::Spearman] {
-                    let cells: Vec<String> = sweep
-                        .k
-                        .iter()
-                        .map(|&k| {
-                            let v: Vec<f64> = points
-                                .iter()
-                                .filter(|p| p.rationality == label && p.group == group && p.arm == arm && p.k == k)
-                                .map(|p| measure.pick(p.mse, p.spearman))
-                                .collect();
-                            mean(&v).map_or("-".into(), |x| format!("{x:.3}"))
-                        })
-                        .collect();
-                    let _ = writeln!(s, "| {} | {name} | {} | {} |", group.name(), measure.label(), cells.join(" | "));
-                }
-            }
-        }
-        let _ = writeln!(s, "<!-- /means-{label} -->\n");
-        let _ = writeln!(
-            s,
-            "### Warm less scratch, as a gain in MSE (positive: warm is better), mean over seeds [95% interval] ({label})\n"
-        );
-        let shown: Vec<usize> = [5, 30, reference].into_iter().filter(|k| sweep.k.contains(k)).collect();
-        let head: Vec<String> = shown.iter().map(|k| format!("k {k}")).collect();
-        let _ = writeln!(
-            s,
-            "<!-- gain-{label}: docs/results/warm-start/curves.csv -->\n| env | feature | group | {} |\n|---|---|---|{}",
-            head.join(" | "),
-            "---|".repeat(shown.len())
-        );
-        for (env, feature) in features(sweep) {
-            for group in [Group::Shared, Group::Variant] {
-                let cell = (label.as_str(), env, feature, group);
-                let cells: Vec<String> =
-                    shown.iter().map(|&k| ci(&paired_gain(points, cell, warm, k, Measure::Mse), 4)).collect();
-                let _ =
-                    writeln!(s, "| {} | {} | {} | {} |", env.name(), feature.name(), group.name(), cells.join(" | "));
-            }
-        }
-        let _ = writeln!(s, "<!-- /gain-{label} -->\n");
-    }
-    let times: Vec<String> = sweep
-        .kinds
-        .iter()
-        .map(|&kind| {
-            let v: Vec<f64> = results.prior_seconds.iter().filter(|x| x.0 == kind).map(|x| x.1).collect();
-            format!("{kind} {:.2} s", mean(&v).unwrap_or(0.0))
-        })
-        .collect();
-    let _ = writeln!(
-        s,
-        "Training one prior ({} participants x {} answers), mean over cells while the sweep ran on {} threads: {}.",
-        sweep.crowd,
-        sweep.crowd_answers,
-        sweep.threads,
-        times.join(", ")
-    );
-    s
-}
-
-/// One row per environment, one panel per feature; the warm start, from scratch and the
-/// population feature, with the 95% interval of each mean over seeds as error bars.
-fn plot(
-    results: &WarmStartResults,
-    sweep: &WarmStartSweep,
-    best: PriorKind,
-    rationality: &str,
-    group: Group,
-    measure: Measure,
-    path: &Path,
-) -> anyhow::Result<()> {
-    let rows = sweep.envs.len();
-    let root = SVGBackend::new(path, (3 * 280, 250 * rows as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(drawing)?;
-    let cells = root.split_evenly((rows, 3));
-    let max_k = sweep.k.iter().copied().max().unwrap_or(100) as f64;
-    let arms =
-        [(Arm::Warm(best), "warm", BLUE), (Arm::Scratch, "scratch", GREY), (Arm::Population, "population", GREEN)];
-    for (row, &env) in sweep.envs.iter().enumerate() {
-        for (col, feature) in env.features().into_iter().enumerate() {
-            let cell = (rationality, env, feature, group);
-            let values: Vec<f64> = results
-                .points
-                .iter()
-                .filter(|p| p.rationality == rationality && p.env == env && p.feature == feature && p.group == group)
-                .map(|p| measure.pick(p.mse, p.spearman))
-                .collect();
-            let (bottom, top) = match measure {
-                Measure::Spearman => (values.iter().copied().fold(1.0, f64::min).max(-1.0), 1.0),
-                Measure::Mse => (0.0, values.iter().copied().fold(0.02, f64::max) * 1.05),
-            };
-            let mut chart = ChartBuilder::on(&cells[row * 3 + col])
-                .caption(
-                    format!("{}: {} ({}, {rationality})", env.title(), feature.name(), group.name()),
-                    ("sans-serif", 13),
-                )
-                .margin(6)
-                .x_label_area_size(24)
-                .y_label_area_size(44)
-                .build_cartesian_2d(-2.0..max_k * 1.03, bottom..top)
-                .map_err(drawing)?;
-            chart
-                .configure_mesh()
-                .x_desc("personal queries")
-                .y_desc(measure.label())
-                .x_label_formatter(&|x| format!("{x:.0}"))
-                .label_style(("sans-serif", 10))
-                .draw()
-                .map_err(drawing)?;
-            for (arm, name, colour) in arms {
-                let stats: Vec<(f64, f64, f64, f64)> = sweep
-                    .k
-                    .iter()
-                    .filter_map(|&k| {
-                        let v: Vec<f64> =
-                            seed_values(&results.points, cell, arm, k, measure).iter().map(|x| x.1).collect();
-                        let (m, lo, hi) = mean_ci95(&v).or_else(|| mean(&v).map(|x| (x, x, x)))?;
-                        Some((k as f64, m, lo, hi))
-                    })
-                    .collect();
-                let line: Vec<(f64, f64)> = stats.iter().map(|&(k, v, _, _)| (k, v)).collect();
-                chart
-                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-                    .map_err(drawing)?
-                    .label(name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
-                chart
-                    .draw_series(
-                        stats
-                            .iter()
-                            .map(|&(k, v, lo, hi)| ErrorBar::new_vertical(k, lo, v, hi, colour.stroke_width(1), 5)),
-                    )
-                    .map_err(drawing)?;
-            }
-            if col == 0 {
-                legend(
-                    &mut chart,
-                    if measure == Measure::Spearman {
-                        SeriesLabelPosition::LowerRight
-                    } else {
-                        SeriesLabelPosition::UpperRight
-                    },
-                    Legend { opacity: 0.8, font: Some(10) },
-                )?;
-            }
-        }
-    }
-    root.present().map_err(drawing)?;
     Ok(())
 }

@@ -1,16 +1,22 @@
-//! SVG figures of `attune experiment`, in the layout of the paper's Figures 2-4 and C.2.
+//! The documents of the paper's sweep (`attune experiment`, Exp. 1 and 2): `results.csv`,
+//! `curves.csv`, the figures (reward accuracy, frozen against fine-tuned, induced trajectory
+//! reward, the calibrated features' learning curves and slices) and `summary.md`.
 
+use super::FigureError;
+use crate::csv_document;
+use crate::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
+use crate::figures::{Frame, Legend, PlotError, canvas, chart_on, drawing, legend};
 use attune_learn::experiment::{ExperimentConfig, ExperimentResults, FeatureSet, Method, Metric, Variant};
-use attune_report::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
-use attune_report::figures::{Legend, drawing, legend};
 use attune_sim::{Environment, visualisation_set};
 use plotters::prelude::*;
+use std::fmt::Write as _;
 use std::path::Path;
 
 const COLOURS: [RGBColor; 6] = [RED, BLUE, GREEN, PURPLE, ORANGE, GREY];
 
 /// Writes every figure into `out`.
-pub fn write_all(r: &ExperimentResults, config: &ExperimentConfig, out: &Path) -> anyhow::Result<()> {
+/// Every figure of the sweep, into the folder `out`.
+pub fn write_figures(r: &ExperimentResults, config: &ExperimentConfig, out: &Path) -> Result<(), FigureError> {
     reward_accuracy(r, config, &out.join("reward_accuracy.svg"), false)?;
     reward_accuracy(r, config, &out.join("frozen_vs_finetuned.svg"), true)?;
     trajectories(r, config, &out.join("trajectory_reward.svg"))?;
@@ -30,7 +36,7 @@ fn interval(
     m: usize,
     metric: Metric,
 ) -> Option<(f64, f64, f64)> {
-    let v = crate::cli::experiment::cell_values(r, env, fs, method, variant, m, metric);
+    let v = cell_values(r, env, fs, method, variant, m, metric);
     match v.len() {
         0 => None,
         1 => Some((v[0], v[0], v[0])),
@@ -43,9 +49,8 @@ fn reward_accuracy(
     config: &ExperimentConfig,
     path: &Path,
     both_variants: bool,
-) -> anyhow::Result<()> {
-    let root = SVGBackend::new(path, (1600, 1150)).into_drawing_area();
-    root.fill(&WHITE).map_err(drawing)?;
+) -> Result<(), PlotError> {
+    let root = canvas(path, (1600, 1150))?;
     let cells = root.split_evenly((config.envs.len(), 4));
     let max_m = *config.m_rew.iter().max().unwrap_or(&50) as f64;
     for (row, env) in config.envs.iter().enumerate() {
@@ -54,13 +59,10 @@ fn reward_accuracy(
                 FeatureSet::All => format!("{}: all calibrated (Exp. 2)", env.title()),
                 FeatureSet::Single(_) => format!("{}: {} (Exp. 1)", env.title(), fs.name(*env)),
             };
-            let mut chart = ChartBuilder::on(&cells[row * 4 + col])
-                .caption(title, ("sans-serif", 16))
-                .margin(6)
-                .x_label_area_size(26)
-                .y_label_area_size(38)
-                .build_cartesian_2d(0.0..max_m, 0.4..1.0)
-                .map_err(drawing)?;
+            let mut chart =
+                chart_on(&cells[row * 4 + col], title, Frame { caption_px: 16, margin: 6, x_labels: 26, y_labels: 38 })
+                    .build_cartesian_2d(0.0..max_m, 0.4..1.0)
+                    .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .x_desc("M_REW")
@@ -111,23 +113,19 @@ fn reward_accuracy(
     Ok(())
 }
 
-fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyhow::Result<()> {
-    let root = SVGBackend::new(path, (1500, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(drawing)?;
+fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> Result<(), PlotError> {
+    let root = canvas(path, (1500, 420))?;
     let cells = root.split_evenly((1, config.envs.len()));
     let n_methods = config.methods.len();
     for (i, env) in config.envs.iter().enumerate() {
         let sets = FeatureSet::EVERY;
-        let mut chart = ChartBuilder::on(&cells[i])
-            .caption(
-                format!("{}: induced trajectory reward (M_REW = {})", env.title(), config.trajectory_m_rew),
-                ("sans-serif", 15),
-            )
-            .margin(8)
-            .x_label_area_size(26)
-            .y_label_area_size(38)
-            .build_cartesian_2d(0.0..sets.len() as f64, 0.0..1.35)
-            .map_err(drawing)?;
+        let mut chart = chart_on(
+            &cells[i],
+            format!("{}: induced trajectory reward (M_REW = {})", env.title(), config.trajectory_m_rew),
+            Frame::PANEL,
+        )
+        .build_cartesian_2d(0.0..sets.len() as f64, 0.0..1.35)
+        .map_err(drawing)?;
         let labels: Vec<String> = sets.iter().map(|fs| fs.name(*env)).collect();
         chart
             .configure_mesh()
@@ -176,9 +174,8 @@ fn trajectories(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -
     Ok(())
 }
 
-fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyhow::Result<()> {
-    let root = SVGBackend::new(path, (1500, 420)).into_drawing_area();
-    root.fill(&WHITE).map_err(drawing)?;
+fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> Result<(), PlotError> {
+    let root = canvas(path, (1500, 420))?;
     let cells = root.split_evenly((1, config.envs.len()));
     let max_m = *config.curve_m.iter().max().unwrap_or(&300) as f64;
     // Mean over seeds (0 where there is none).
@@ -189,13 +186,13 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
     };
     let top = r.curves.iter().map(|c| mean(c.env, c.feature, c.m)).fold(0.05, f64::max) * 1.1;
     for (i, env) in config.envs.iter().enumerate() {
-        let mut chart = ChartBuilder::on(&cells[i])
-            .caption(format!("{}: calibrated feature MSE", env.title()), ("sans-serif", 15))
-            .margin(8)
-            .x_label_area_size(26)
-            .y_label_area_size(44)
-            .build_cartesian_2d(0.0..max_m, 0.0..top)
-            .map_err(drawing)?;
+        let mut chart = chart_on(
+            &cells[i],
+            format!("{}: calibrated feature MSE", env.title()),
+            Frame { caption_px: 15, margin: 8, x_labels: 26, y_labels: 44 },
+        )
+        .build_cartesian_2d(0.0..max_m, 0.0..top)
+        .map_err(drawing)?;
         chart.configure_mesh().x_desc("contextual feature queries").y_desc("test MSE").draw().map_err(drawing)?;
         for (k, &f) in env.features().iter().enumerate() {
             let pts: Vec<(f64, f64)> = config.curve_m.iter().map(|&m| (m as f64, mean(*env, f, m))).collect();
@@ -232,11 +229,10 @@ fn curves(r: &ExperimentResults, config: &ExperimentConfig, path: &Path) -> anyh
 
 /// Figure 2 as slices: learned calibrated value against the base feature at the lowest and the
 /// highest discrete value of the feature's context element, with the ground truth.
-fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
+fn slices(r: &ExperimentResults, path: &Path) -> Result<(), FigureError> {
     let envs: Vec<Environment> =
         Environment::ALL.into_iter().filter(|e| r.features.iter().any(|f| f.env == *e)).collect();
-    let root = SVGBackend::new(path, (1500, 380 * envs.len().max(1) as u32)).into_drawing_area();
-    root.fill(&WHITE).map_err(drawing)?;
+    let root = canvas(path, (1500, 380 * envs.len().max(1) as u32))?;
     let cells = root.split_evenly((envs.len().max(1), 3));
     for (row, env) in envs.iter().enumerate() {
         let poses = attune_sim::StateSet::sample(*env, 1500, 999, 1, |_| {})?;
@@ -248,16 +244,13 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
             // special case; models trained on continuous contexts see its limit, so the
             // second-lowest value is the informative low end.
             let (lo, hi) = (values[1], values[values.len() - 1]);
-            let mut chart = ChartBuilder::on(&cells[row * 3 + cf.feature])
-                .caption(
-                    format!("{}: {} by {} (seed 0, M = 100)", env.title(), gt.name(), element.name()),
-                    ("sans-serif", 15),
-                )
-                .margin(8)
-                .x_label_area_size(26)
-                .y_label_area_size(38)
-                .build_cartesian_2d(0.0..1.0, -0.1..1.1)
-                .map_err(drawing)?;
+            let mut chart = chart_on(
+                &cells[row * 3 + cf.feature],
+                format!("{}: {} by {} (seed 0, M = 100)", env.title(), gt.name(), element.name()),
+                Frame::PANEL,
+            )
+            .build_cartesian_2d(0.0..1.0, -0.1..1.1)
+            .map_err(drawing)?;
             chart
                 .configure_mesh()
                 .x_desc(format!("normalised {}", gt.name()))
@@ -285,4 +278,199 @@ fn slices(r: &ExperimentResults, path: &Path) -> anyhow::Result<()> {
     }
     root.present().map_err(drawing)?;
     Ok(())
+}
+
+/// `results.csv`: every result row of the sweep.
+pub fn results_csv(r: &ExperimentResults) -> Result<String, crate::RowError> {
+    let header = ["env", "experiment", "feature_set", "method", "variant", "seed", "m_rew", "metric", "value"];
+    csv_document(
+        &header,
+        r.rows.iter().map(|row| {
+            vec![
+                row.env.to_string(),
+                row.experiment.to_string(),
+                row.feature_set.name(row.env),
+                row.method.to_string(),
+                row.variant.to_string(),
+                row.seed.to_string(),
+                row.m_rew.to_string(),
+                row.metric.to_string(),
+                row.value.to_string(),
+            ]
+        }),
+    )
+}
+
+/// `curves.csv`: the calibrated features' learning curves.
+pub fn curves_csv(r: &ExperimentResults) -> Result<String, crate::RowError> {
+    csv_document(
+        &["env", "feature", "seed", "m", "mse"],
+        r.curves.iter().map(|c| {
+            vec![c.env.to_string(), c.feature.to_string(), c.seed.to_string(), c.m.to_string(), c.mse.to_string()]
+        }),
+    )
+}
+
+/// The values over seeds of one cell, in the rows' order.
+pub fn cell_values(
+    r: &ExperimentResults,
+    env: Environment,
+    fs: FeatureSet,
+    method: Method,
+    variant: Variant,
+    m: usize,
+    metric: Metric,
+) -> Vec<f64> {
+    r.rows
+        .iter()
+        .filter(|x| {
+            x.env == env
+                && x.feature_set == fs
+                && x.method == method
+                && x.variant == variant
+                && x.m_rew == m
+                && x.metric == metric
+        })
+        .map(|x| x.value)
+        .collect()
+}
+
+/// Mean and standard error over seeds of one cell.
+pub fn cell(
+    r: &ExperimentResults,
+    env: Environment,
+    fs: FeatureSet,
+    method: Method,
+    variant: Variant,
+    m: usize,
+    metric: Metric,
+) -> Option<(f64, f64)> {
+    let v = cell_values(r, env, fs, method, variant, m, metric);
+    let (mean, sd) = attune_study::stats::mean_sd(&v)?;
+    Some((mean, sd / (v.len() as f64).sqrt()))
+}
+
+/// The query-savings table: per cell, the reward queries calibrated features (frozen) need to
+/// reach the accuracy the best baseline (fine-tuned) has at the largest budget, interpolated
+/// linearly over the budgets measured, and the largest budget over that.
+fn savings(s: &mut String, r: &ExperimentResults, config: &ExperimentConfig) {
+    let Some(&top) = config.m_rew.iter().max() else { return };
+    let methods = &config.methods;
+    let _ = writeln!(
+        s,
+        "Query savings: the reward queries Calibrated Features need to reach the best baseline's accuracy at \
+         M_REW = {top} (interpolated between the budgets measured), and {top} over that:\n"
+    );
+    let _ = writeln!(s, "| env | feature set | best baseline at {top} | Calibrated Features reach it at | savings |");
+    let _ = writeln!(s, "|---|---|---|---|---|");
+    for &env in &config.envs {
+        for fs in FeatureSet::EVERY {
+            let best = methods[1..]
+                .iter()
+                .filter_map(|&b| {
+                    cell(r, env, fs, b, b.reported_variant(), top, Metric::RewardAccuracy).map(|c| (b, c.0))
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let curve: Vec<(usize, f64)> = config
+                .m_rew
+                .iter()
+                .filter_map(|&m| {
+                    cell(r, env, fs, methods[0], Variant::Frozen, m, Metric::RewardAccuracy).map(|c| (m, c.0))
+                })
+                .collect();
+            let Some((baseline, target)) = best else { continue };
+            let (at, factor) = match attune_learn::queries_to_reach(&curve, target) {
+                Some(m) if m > 0.0 => (format!("{m:.1}"), format!("{:.1}x", top as f64 / m)),
+                Some(_) => ("0".into(), "-".into()),
+                None => (format!("not within {top}"), "< 1x".to_string()),
+            };
+            let _ = writeln!(s, "| {} | {} | {target:.3} ({baseline}) | {at} | {factor} |", env.title(), fs.name(env));
+        }
+    }
+    let _ = writeln!(s);
+}
+
+/// `summary.md`, for the command run with `(out, seeds, rationality)`.
+pub fn summary(r: &ExperimentResults, config: &ExperimentConfig, command: (&Path, u64, &str), took: &str) -> String {
+    let (out, seeds, rationality) = command;
+    let mut s = String::new();
+    let _ = writeln!(s, "# Simulated experiments: summary\n");
+    let _ = writeln!(
+        s,
+        "`attune experiment --out {} --seeds {} --rationality {}`: {} environments x {} seeds, M_REW {:?}, {} test rewards, {} test pairs; {took}.\n",
+        out.display(),
+        seeds,
+        rationality,
+        config.envs.len(),
+        config.seeds.len(),
+        config.m_rew,
+        config.test_rewards,
+        config.eval_pairs,
+    );
+    let methods = &config.methods;
+    let labels: Vec<String> = methods.iter().map(|m| m.label()).collect();
+    let _ = writeln!(
+        s,
+        "Reward accuracy (mean over seeds; ours frozen, baselines fine-tuned), and the gap to the best baseline:\n"
+    );
+    let _ = writeln!(s, "| env | feature set | M_REW | Calibrated Features | best baseline | gap |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|");
+    let mut wins = 0;
+    let mut cells = 0;
+    for &env in &config.envs {
+        for fs in FeatureSet::EVERY {
+            for m in [5usize, 10, 50] {
+                let ours = cell(r, env, fs, methods[0], Variant::Frozen, m, Metric::RewardAccuracy);
+                let best = methods[1..]
+                    .iter()
+                    .filter_map(|&b| {
+                        cell(r, env, fs, b, b.reported_variant(), m, Metric::RewardAccuracy).map(|c| (b, c.0))
+                    })
+                    .max_by(|a, b| a.1.total_cmp(&b.1));
+                if let (Some((o, _)), Some((name, b))) = (ours, best) {
+                    if m != 50 {
+                        cells += 1;
+                        if o > b {
+                            wins += 1;
+                        }
+                    }
+                    let _ = writeln!(
+                        s,
+                        "| {} | {} | {} | {:.3} | {:.3} ({}) | {:+.3} |",
+                        env.title(),
+                        fs.name(env),
+                        m,
+                        o,
+                        b,
+                        name,
+                        o - b
+                    );
+                }
+            }
+        }
+    }
+    let _ =
+        writeln!(s, "\nCalibrated features beat the best baseline in {wins} of {cells} cells at M_REW = 5 and 10.\n");
+    savings(&mut s, r, config);
+    let _ = writeln!(
+        s,
+        "Induced-trajectory reward at M_REW = {} (normalised within each set, 1 = best trajectory):\n",
+        config.trajectory_m_rew
+    );
+    let _ = writeln!(s, "| env | feature set | {} |", labels.join(" | "));
+    let _ = writeln!(s, "|---|---|{}", "---|".repeat(methods.len()));
+    for &env in &config.envs {
+        for fs in FeatureSet::EVERY {
+            let vals: Vec<String> = methods
+                .iter()
+                .map(|&m| {
+                    cell(r, env, fs, m, m.reported_variant(), config.trajectory_m_rew, Metric::TrajectoryReward)
+                        .map(|c| format!("{:.3}", c.0))
+                        .unwrap_or_else(|| "-".into())
+                })
+                .collect();
+            let _ = writeln!(s, "| {} | {} | {} |", env.title(), fs.name(env), vals.join(" | "));
+        }
+    }
+    s
 }
