@@ -159,7 +159,7 @@ pub async fn researcher_of(app: &AppState, token: &str) -> Result<Researcher, Ap
             "not a researcher token (create one with `attune researcher-token`)".into(),
         ));
     };
-    if let Some(why) = t.refusal_at(attune_store::now_ms()) {
+    if let Some(why) = t.refusal_at(app.store.now_ms()) {
         return Err(AppError::Unauthorized(format!("{why} (`attune researcher-token list` shows the tokens)")));
     }
     Ok(Researcher { token_id: t.id, external_ids: t.sees_external_ids(), role: t.role, label: t.label, study: t.study })

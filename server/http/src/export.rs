@@ -203,7 +203,7 @@ async fn produce(
             else {
                 return Err(Stopped::Failed("the bundle's writer went missing".into()));
             };
-            bundle.finish(&study.protocol, attune_store::now_ms())?;
+            bundle.finish(&study.protocol, app.store.now_ms())?;
         }
     }
     out.send(true).await

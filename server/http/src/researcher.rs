@@ -280,8 +280,8 @@ pub struct SkippedModel {
 
 /// Whether a participant is idle by the rule the store's enrolment gives conditions back by:
 /// unfinished and quiet for longer than the protocol's idle time.
-fn idle_since_ms(s: &crate::StudyRuntime) -> i64 {
-    attune_store::now_ms() - s.protocol.idle_after.as_millis() as i64
+fn idle_since_ms(app: &AppState, s: &crate::StudyRuntime) -> i64 {
+    app.store.now_ms() - s.protocol.idle_after.as_millis() as i64
 }
 
 fn is_idle(p: &attune_store::Participant, tally: &ParticipantTally, idle_since_ms: i64) -> bool {
@@ -307,7 +307,7 @@ async fn participants(
     State(app): State<AppState>,
     ResearcherStudy { slug, study: s, researcher, .. }: ResearcherStudy,
 ) -> Result<Json<Participants>, AppError> {
-    let idle_since = idle_since_ms(&s);
+    let idle_since = idle_since_ms(&app, &s);
     let mut out = Vec::new();
     for Seen { participant: p, tally, digest } in s.console.participants(&app, &s).await? {
         let condition = Condition::assign(&s.protocol, p.condition_number as u32);
@@ -997,7 +997,7 @@ async fn balance(
     ResearcherStudy { slug, study: s, .. }: ResearcherStudy,
 ) -> Result<Json<Balance>, AppError> {
     let protocol = &s.protocol;
-    let idle_since = idle_since_ms(&s);
+    let idle_since = idle_since_ms(&app, &s);
     let tallies: std::collections::HashMap<attune_store::ParticipantId, ParticipantTally> =
         app.store.tallies(s.id).await?.into_iter().map(|t| (t.participant, t)).collect();
     let order_names =

@@ -2,7 +2,7 @@
 //! their time has run out.
 
 use crate::{ServiceError, Session};
-use attune_store::{Ending, Participant, Store, now_ms};
+use attune_store::{Ending, Participant, Store};
 use attune_study::flow::Step;
 use attune_study::outcome::{CompletionCode, Outcome, RedirectValues};
 use attune_study::protocol::Protocol;
@@ -58,7 +58,7 @@ pub fn deadline_ms(s: &Session) -> Option<i64> {
 /// that was served in time (an answer begun is never cut: they finish it, then the study ends).
 pub async fn out_of_time(store: &Store, s: &Session, step: &Step) -> Result<bool, ServiceError> {
     let Some(deadline) = deadline_ms(s) else { return Ok(false) };
-    if now_ms() <= deadline {
+    if store.now_ms() <= deadline {
         return Ok(false);
     }
     let begun = match *step {

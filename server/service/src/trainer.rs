@@ -331,7 +331,7 @@ async fn run_one(
         }
         Err(error) => error,
     };
-    let retry = training.retry_at_ms(job.attempts, attune_store::now_ms());
+    let retry = training.retry_at_ms(job.attempts, store.now_ms());
     match retry {
         Some(_) => {
             tracing::warn!(job = job.id, participant = participant.get(), %round, n_answers, attempts = job.attempts, %error, "training failed; retrying")

@@ -197,7 +197,7 @@ pub async fn prior(
         kind,
         participants: trained.provenance.participants.clone(),
         answers: trained.provenance.answers as i64,
-        created_ms: attune_store::now_ms(),
+        created_ms: store.now_ms(),
     };
     // A prior whose crowd lost a member while it trained names them: it is neither kept nor
     // used, and the job's retry pools the crowd as it is then.

@@ -2,7 +2,7 @@
 //! and serving times go through the write batcher (group commit).
 
 use crate::participants::ParticipantId;
-use crate::{Store, StoreError, now_ms};
+use crate::{Store, StoreError};
 use attune_sim::Answer;
 use attune_study::protocol::RoundId;
 use attune_study::step_key::StepKey;
@@ -80,7 +80,8 @@ pub(crate) type Reply<T> = tokio::sync::oneshot::Sender<Result<T, StoreError>>;
 
 /// A write the SQLite batcher commits together with the others waiting.
 pub(crate) enum WriteOp {
-    Answer(NewAnswer, Vec<i64>, Reply<AnswerRecord>),
+    /// An answer, its jobs and when it was given (by the store's clock, when it was queued).
+    Answer(NewAnswer, Vec<i64>, i64, Reply<AnswerRecord>),
     Served(Served, Reply<i64>),
 }
 
@@ -108,7 +109,7 @@ async fn served_in(tx: &mut Tx, op: &Served) -> Result<i64, StoreError> {
     Ok(row.try_get("served_ms")?)
 }
 
-async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRecord, StoreError> {
+async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64], at_ms: i64) -> Result<AnswerRecord, StoreError> {
     let inserted = sqlx::query(&format!(
         "INSERT INTO answers (participant_id, round, query_index, answer, server_ms, client_ms, events, answered_ms) \
          VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (participant_id, round, query_index) DO NOTHING \
@@ -121,7 +122,7 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
     .bind(a.server_ms)
     .bind(a.client_ms)
     .bind(&a.events)
-    .bind(now_ms())
+    .bind(at_ms)
     .fetch_optional(&mut **tx)
     .await?;
     let record = match inserted {
@@ -155,7 +156,7 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64]) -> Result<AnswerRec
         .bind(a.participant)
         .bind(a.round.as_str())
         .bind(n)
-        .bind(now_ms())
+        .bind(at_ms)
         .execute(&mut **tx)
         .await?;
     }
@@ -198,8 +199,8 @@ pub(crate) async fn run_batcher(
         let mut done: Vec<Done> = Vec::with_capacity(ops.len());
         for op in ops {
             match &op {
-                WriteOp::Answer(a, jobs, _) => {
-                    let r = answer_in(&mut tx, a, jobs).await.map(Some);
+                WriteOp::Answer(a, jobs, at_ms, _) => {
+                    let r = answer_in(&mut tx, a, jobs, *at_ms).await.map(Some);
                     done.push((op, r, None));
                 }
                 WriteOp::Served(s, _) => {
@@ -218,7 +219,7 @@ pub(crate) async fn run_batcher(
         }
         for (op, result, served) in done {
             match op {
-                WriteOp::Answer(_, _, reply) => {
+                WriteOp::Answer(_, _, _, reply) => {
                     let _ = reply
                         .send(result.and_then(|r| r.ok_or_else(|| StoreError::Unavailable("no answer record".into()))));
                 }
@@ -246,7 +247,7 @@ fn fail_all(ops: Vec<WriteOp>, error: &str) {
     for op in ops {
         let e = StoreError::Unavailable(format!("the batch failed to commit: {error}"));
         match op {
-            WriteOp::Answer(_, _, reply) => {
+            WriteOp::Answer(_, _, _, reply) => {
                 let _ = reply.send(Err(e));
             }
             WriteOp::Served(_, reply) => {
@@ -313,12 +314,12 @@ impl Store {
         match &self.batcher {
             Some(tx) => {
                 let (reply, rx) = tokio::sync::oneshot::channel();
-                queue(tx, WriteOp::Answer(a.clone(), jobs.to_vec(), reply))?;
+                queue(tx, WriteOp::Answer(a.clone(), jobs.to_vec(), self.now_ms(), reply))?;
                 rx.await.map_err(|_| StoreError::Unavailable("the store is shutting down".into()))?
             }
             None => {
                 let mut tx = self.pool.begin().await?;
-                let r = answer_in(&mut tx, a, jobs).await?;
+                let r = answer_in(&mut tx, a, jobs, self.now_ms()).await?;
                 tx.commit().await?;
                 Ok(r)
             }
@@ -383,7 +384,7 @@ impl Store {
         .bind(participant)
         .bind(step.to_string())
         .bind(payload)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .execute(&self.pool)
         .await?;
         Ok(r.rows_affected() == 1)

@@ -3,7 +3,7 @@
 //! ethics board can ask "who took the data with the Prolific ids, and when" and get an answer
 //! nobody could have tidied up.
 
-use crate::{Store, StoreError, now_ms};
+use crate::{Store, StoreError};
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
@@ -149,6 +149,7 @@ fn audit_entry_from(row: &AnyRow) -> Result<AuditEntry, sqlx::Error> {
 /// together or not at all.
 pub(crate) async fn append<'c, E>(
     on: E,
+    at_ms: i64,
     by: &Actor,
     study: Option<&str>,
     action: AuditAction,
@@ -161,7 +162,7 @@ where
         "INSERT INTO audit_log (at_ms, study_slug, token_id, who, action, detail, address) \
          VALUES ($1, $2, $3, $4, $5, $6, $7)",
     )
-    .bind(now_ms())
+    .bind(at_ms)
     .bind(study)
     .bind(by.token_id)
     .bind(&by.who)
@@ -183,7 +184,7 @@ impl Store {
         detail: &str,
     ) -> Result<(), StoreError> {
         let _gate = self.gate().await;
-        Ok(append(&self.pool, by, study, action, detail).await?)
+        Ok(append(&self.pool, self.now_ms(), by, study, action, detail).await?)
     }
 
     /// The audit log of the study `slug`, oldest first: its own lines and those of every-study

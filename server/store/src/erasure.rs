@@ -8,7 +8,7 @@
 //! with zeros) and an erasure ends with a checkpoint that empties the log.
 
 use crate::participants::Participant;
-use crate::{Actor, AuditAction, Backend, Store, StoreError, now_ms};
+use crate::{Actor, AuditAction, Backend, Store, StoreError};
 use attune_study::outcome::Outcome;
 use sqlx::Row;
 
@@ -54,7 +54,7 @@ impl Store {
             // The tombstone keeps the number, condition, outcome and the day; codes, keys and
             // exact times go (the token's column must stay unique and holds a value no token
             // hashes to).
-            let day = now_ms() - now_ms().rem_euclid(86_400_000);
+            let day = self.now_ms() - self.now_ms().rem_euclid(86_400_000);
             sqlx::query(
                 "UPDATE participants SET outcome = 'withdrawn', outcome_ms = $1, outcome_code = NULL, finished_ms = NULL, \
                  joined_ms = $1, started_ms = NULL, last_active_ms = NULL, earlier_completed = NULL, \
@@ -86,7 +86,15 @@ impl Store {
                 .await?
                 .rows_affected();
             let detail = format!("participant {}: erased, {rows} rows ({})", participant.number, Outcome::Withdrawn);
-            crate::audit::append(&mut *tx, by, Some(study_slug), AuditAction::ParticipantErased, &detail).await?;
+            crate::audit::append(
+                &mut *tx,
+                self.now_ms(),
+                by,
+                Some(study_slug),
+                AuditAction::ParticipantErased,
+                &detail,
+            )
+            .await?;
             tx.commit().await?;
             Erased { number: participant.number, rows, log_emptied: true }
         };

@@ -1,7 +1,7 @@
 //! Training jobs (queued, claimed under a lease, retried, done or failed) and the models they store.
 
 use crate::participants::ParticipantId;
-use crate::{Backend, Store, StoreError, now_ms};
+use crate::{Backend, Store, StoreError};
 use attune_learn::CalibratedFeature;
 use attune_study::protocol::RoundId;
 use sqlx::Row;
@@ -102,7 +102,7 @@ impl Store {
         .bind(participant)
         .bind(round.as_str())
         .bind(n_answers)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .execute(&self.pool)
         .await?;
         Ok(())
@@ -128,7 +128,7 @@ impl Store {
             "UPDATE training_jobs SET status = 'running', claimed_by = $1, claimed_ms = $2, lease_until_ms = $3, \
              attempts = attempts + 1 WHERE id = ({pick}) AND ({due}) RETURNING {JOB_COLUMNS}"
         );
-        let now = now_ms();
+        let now = self.now_ms();
         let row = sqlx::query(&sql).bind(worker).bind(now).bind(now + lease_ms).fetch_optional(&self.pool).await?;
         Ok(row.as_ref().map(job_from).transpose()?)
     }
@@ -156,7 +156,7 @@ impl Store {
         let r = sqlx::query(
             "UPDATE training_jobs SET lease_until_ms = $1 WHERE id = $2 AND claimed_by = $3 AND status = 'running'",
         )
-        .bind(now_ms() + lease_ms)
+        .bind(self.now_ms() + lease_ms)
         .bind(job.id)
         .bind(worker)
         .execute(&self.pool)
@@ -208,10 +208,10 @@ impl Store {
         .bind(job.round.as_str())
         .bind(job.n_answers)
         .bind(&model)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .execute(&mut *tx)
         .await?;
-        mark_done(&mut tx, job).await?;
+        mark_done(&mut tx, job, self.now_ms()).await?;
         tx.commit().await?;
         Ok(())
     }
@@ -230,7 +230,7 @@ impl Store {
                 "UPDATE training_jobs SET status = 'failed', finished_ms = $1, lease_until_ms = NULL, error = $2 \
                  WHERE id = $3 AND status = 'running'",
             )
-            .bind(now_ms()),
+            .bind(self.now_ms()),
         };
         q.bind(error).bind(job.id).execute(&self.pool).await?;
         Ok(())
@@ -292,11 +292,15 @@ impl Store {
 }
 
 /// Marks `job` done within `tx`, the transaction that stores what it made.
-pub(crate) async fn mark_done(tx: &mut sqlx::Transaction<'_, sqlx::Any>, job: &TrainingJob) -> Result<(), StoreError> {
+pub(crate) async fn mark_done(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    job: &TrainingJob,
+    at_ms: i64,
+) -> Result<(), StoreError> {
     sqlx::query(
         "UPDATE training_jobs SET status = 'done', finished_ms = $1, error = NULL, lease_until_ms = NULL WHERE id = $2",
     )
-    .bind(now_ms())
+    .bind(at_ms)
     .bind(job.id)
     .execute(&mut **tx)
     .await?;

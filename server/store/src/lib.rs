@@ -80,9 +80,47 @@ pub enum Backend {
     Postgres,
 }
 
-/// Milliseconds since the Unix epoch.
+/// Milliseconds since the Unix epoch, by the system's clock.
 pub fn now_ms() -> i64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_millis() as i64).unwrap_or(0)
+}
+
+/// What time it is for a store and everything that compares times with what it stamps (idleness,
+/// time limits, leases, retries, token expiry): the system's clock, or a clock a test sets and
+/// moves, so that half an hour of idleness takes no half hour and no rewriting of rows.
+#[derive(Clone, Debug, Default)]
+pub struct Clock(Option<std::sync::Arc<std::sync::atomic::AtomicI64>>);
+
+impl Clock {
+    /// The system's clock ([`now_ms`]).
+    pub fn system() -> Clock {
+        Clock(None)
+    }
+
+    /// A clock that reads `start_ms` until it is moved ([`Clock::advance`]).
+    pub fn manual(start_ms: i64) -> Clock {
+        Clock(Some(std::sync::Arc::new(std::sync::atomic::AtomicI64::new(start_ms))))
+    }
+
+    /// Milliseconds since the Unix epoch, by this clock.
+    pub fn now_ms(&self) -> i64 {
+        match &self.0 {
+            None => now_ms(),
+            Some(t) => t.load(std::sync::atomic::Ordering::SeqCst),
+        }
+    }
+
+    /// Moves a manual clock `by_ms` on (every copy of it reads the new time); the system's
+    /// clock is not moved, and says so by returning false.
+    pub fn advance(&self, by_ms: i64) -> bool {
+        match &self.0 {
+            None => false,
+            Some(t) => {
+                t.fetch_add(by_ms, std::sync::atomic::Ordering::SeqCst);
+                true
+            }
+        }
+    }
 }
 
 /// Text column `column` read back as what it names (a round id, a strategy, a device) through
@@ -138,6 +176,8 @@ pub struct Store {
     /// environment), rather than one made beside the database or for this process: only then
     /// are the studies' pseudonym keys derived from it.
     lab_key: bool,
+    /// What time it is for this store ([`Store::with_clock`]).
+    clock: Clock,
 }
 
 /// How long [`Store::open`] waits for a PostgreSQL server to answer: sqlx's own default (30 s,
@@ -272,7 +312,23 @@ impl Store {
             batcher,
             key: std::sync::Arc::new(CredentialKey::ephemeral()),
             lab_key: false,
+            clock: Clock::system(),
         }
+    }
+
+    /// This store, stamping and comparing times by `clock` rather than the system's.
+    pub fn with_clock(self, clock: Clock) -> Store {
+        Store { clock, ..self }
+    }
+
+    /// The store's clock, for whatever compares times with what it stamps.
+    pub fn clock(&self) -> &Clock {
+        &self.clock
+    }
+
+    /// Milliseconds since the Unix epoch, by the store's clock.
+    pub fn now_ms(&self) -> i64 {
+        self.clock.now_ms()
     }
 
     /// This store with the server's credential key instead of the ephemeral one [`Store::open`]

@@ -2,7 +2,7 @@
 //! records, and when each was last active.
 
 use crate::credentials::{self, CredentialKey};
-use crate::{Backend, Store, StoreError, now_ms};
+use crate::{Backend, Store, StoreError};
 use attune_study::counterbalance::ConditionNames;
 use attune_study::devices::Device;
 use attune_study::outcome::Outcome;
@@ -430,7 +430,7 @@ impl Store {
                 .await?;
             row.try_get::<i64, _>("n")?
         } else {
-            let held = held_places(&mut tx, study, idle_after_ms, None).await?;
+            let held = held_places(&mut tx, study, idle_after_ms, None, self.now_ms()).await?;
             if let Some(cap) = max_participants
                 && held.len() as i64 >= cap
             {
@@ -453,7 +453,7 @@ impl Store {
         .bind(join_key.as_deref())
         .bind(NO_CONDITION)
         .bind(completion_code)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .bind(device.map(Device::name))
         .bind(screen)
         .bind(&nonce)
@@ -503,7 +503,8 @@ impl Store {
         let condition_number = if participant.pilot {
             participant.condition_number
         } else {
-            let held = held_places(&mut tx, participant.study, idle_after_ms, Some(participant.id)).await?;
+            let held =
+                held_places(&mut tx, participant.study, idle_after_ms, Some(participant.id), self.now_ms()).await?;
             if let Some(cap) = max_participants
                 && held.len() as i64 >= cap
             {
@@ -511,7 +512,7 @@ impl Store {
             }
             (0..).find(|n| !held.contains(n)).unwrap_or(0)
         };
-        let now = now_ms();
+        let now = self.now_ms();
         let names = crate::json_text(&condition(condition_number), "a condition")?;
         sqlx::query(
             "UPDATE participants SET started_ms = $1, condition_number = $2, condition_json = $3, join_key = NULL \
@@ -544,7 +545,7 @@ impl Store {
         let row =
             sqlx::query(&format!("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND {HOLDS_A_PLACE}"))
                 .bind(study)
-                .bind(now_ms() - idle_after_ms)
+                .bind(self.now_ms() - idle_after_ms)
                 .fetch_one(&self.pool)
                 .await?;
         Ok(row.try_get("n")?)
@@ -622,7 +623,7 @@ impl Store {
         code: Option<&str>,
     ) -> Result<Ending, StoreError> {
         let _gate = self.gate().await;
-        let now = now_ms();
+        let now = self.now_ms();
         let forget = if outcome == Outcome::Declined {
             ", external_id = NULL, external_key = NULL, device = NULL, screen = NULL, recruiter_study = NULL, recruiter_session = NULL"
         } else {
@@ -659,7 +660,7 @@ impl Store {
         sqlx::query("INSERT INTO screenings (study_id, reason, at_ms) VALUES ($1, $2, $3)")
             .bind(study)
             .bind(why.name())
-            .bind(now_ms())
+            .bind(self.now_ms())
             .execute(&self.pool)
             .await?;
         Ok(())
@@ -748,7 +749,15 @@ impl Store {
         .execute(&mut *tx)
         .await?;
         let detail = format!("participant {}: a new resume code", participant.number);
-        crate::audit::append(&mut *tx, by, Some(study_slug), crate::AuditAction::ResumeCodeReset, &detail).await?;
+        crate::audit::append(
+            &mut *tx,
+            self.now_ms(),
+            by,
+            Some(study_slug),
+            crate::AuditAction::ResumeCodeReset,
+            &detail,
+        )
+        .await?;
         tx.commit().await?;
         Ok(self.key.resume_code(participant.id.0, &nonce))
     }
@@ -775,12 +784,13 @@ async fn held_places(
     study: StudyId,
     idle_after_ms: i64,
     except: Option<ParticipantId>,
+    now_ms: i64,
 ) -> Result<std::collections::HashSet<i64>, StoreError> {
     let rows = sqlx::query(&format!(
         "SELECT condition_number FROM participants WHERE study_id = $1 AND {HOLDS_A_PLACE} AND id <> $3"
     ))
     .bind(study)
-    .bind(now_ms() - idle_after_ms)
+    .bind(now_ms - idle_after_ms)
     .bind(except.map_or(-1, |p| p.0))
     .fetch_all(&mut **tx)
     .await?;

@@ -3,7 +3,7 @@
 //! the researcher can see what the crowd taught (see migration 0012).
 
 use crate::participants::StudyId;
-use crate::{Store, StoreError, now_ms};
+use crate::{Store, StoreError};
 use attune_learn::warm_start::{PopulationPrior, PriorKind};
 use attune_study::protocol::RoundId;
 use sqlx::Row;
@@ -77,7 +77,7 @@ impl Store {
         .bind(participants)
         .bind(record.answers)
         .bind(&prior_json)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;

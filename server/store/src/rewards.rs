@@ -3,7 +3,7 @@
 //! models keeps reading one kind of thing.
 
 use crate::jobs::TrainingJob;
-use crate::{ParticipantId, Store, StoreError, now_ms};
+use crate::{ParticipantId, Store, StoreError};
 use attune_learn::reward_round::RoundRewards;
 use attune_study::protocol::RoundId;
 use sqlx::Row;
@@ -22,10 +22,10 @@ impl Store {
         .bind(job.participant)
         .bind(job.round.as_str())
         .bind(&outcome)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .execute(&mut *tx)
         .await?;
-        crate::jobs::mark_done(&mut tx, job).await?;
+        crate::jobs::mark_done(&mut tx, job, self.now_ms()).await?;
         tx.commit().await?;
         Ok(())
     }

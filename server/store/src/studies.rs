@@ -2,7 +2,7 @@
 
 use crate::audit::{Actor, AuditAction, append};
 use crate::participants::StudyId;
-use crate::{Store, StoreError, now_ms};
+use crate::{Store, StoreError};
 use sqlx::Row;
 
 impl Store {
@@ -30,7 +30,7 @@ impl Store {
         // Seeds are u64; stored as the same 64 bits in a signed column.
         .bind(seed as i64)
         .bind(protocol)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .execute(&mut *tx)
         .await?
         .rows_affected()
@@ -68,10 +68,11 @@ impl Store {
             } else {
                 format!("protocol replaced ({} bytes, was {} bytes)", protocol.len(), stored.len())
             };
-            append(&mut *tx, &Actor::server(), Some(slug), AuditAction::StudyChanged, &detail).await?;
+            append(&mut *tx, self.now_ms(), &Actor::server(), Some(slug), AuditAction::StudyChanged, &detail).await?;
         } else if inserted {
             let detail = format!("protocol registered ({} bytes, seed {seed})", protocol.len());
-            append(&mut *tx, &Actor::server(), Some(slug), AuditAction::StudyRegistered, &detail).await?;
+            append(&mut *tx, self.now_ms(), &Actor::server(), Some(slug), AuditAction::StudyRegistered, &detail)
+                .await?;
         }
         tx.commit().await?;
         Ok(id)

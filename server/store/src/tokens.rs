@@ -2,7 +2,7 @@
 //! and revocation.
 
 use crate::audit::{Actor, AuditAction, append};
-use crate::{Store, StoreError, now_ms};
+use crate::{Store, StoreError};
 use sqlx::Row;
 use sqlx::any::AnyRow;
 
@@ -190,7 +190,7 @@ impl Store {
         ))
         .bind(new.token_hash)
         .bind(new.label)
-        .bind(now_ms())
+        .bind(self.now_ms())
         .bind(new.study)
         .bind(new.expires_ms)
         .bind(new.role.name())
@@ -198,7 +198,8 @@ impl Store {
         .fetch_one(&mut *tx)
         .await?;
         let token = researcher_token_from(&row)?;
-        append(&mut *tx, by, token.study.as_deref(), AuditAction::TokenCreated, &token.described()).await?;
+        append(&mut *tx, self.now_ms(), by, token.study.as_deref(), AuditAction::TokenCreated, &token.described())
+            .await?;
         tx.commit().await?;
         Ok(token)
     }
@@ -230,13 +231,14 @@ impl Store {
             "UPDATE researcher_tokens SET revoked_ms = $1 WHERE id = $2 AND revoked_ms IS NULL \
              RETURNING {RESEARCHER_TOKEN_COLUMNS}"
         ))
-        .bind(now_ms())
+        .bind(self.now_ms())
         .bind(id)
         .fetch_optional(&mut *tx)
         .await?;
         let Some(row) = row else { return Ok(false) };
         let token = researcher_token_from(&row)?;
-        append(&mut *tx, by, token.study.as_deref(), AuditAction::TokenRevoked, &token.described()).await?;
+        append(&mut *tx, self.now_ms(), by, token.study.as_deref(), AuditAction::TokenRevoked, &token.described())
+            .await?;
         tx.commit().await?;
         Ok(true)
     }

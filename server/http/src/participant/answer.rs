@@ -45,7 +45,7 @@ pub(super) async fn query(
     };
     let full = &s.study.protocol.rounds[round];
     let r = &*full.as_done(progress.rounds[round].warm);
-    let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
+    let served = app.store.mark_served(s.participant.id, &r.id, index as i64, app.store.now_ms()).await?;
     // An active round's new query is chosen per participant: its pair, then the next one's
     // choice started while they look at this one.
     let new = match r.slot(index) {
@@ -114,7 +114,7 @@ pub(super) async fn reward_query(
         ));
     };
     let r = &s.study.protocol.reward_rounds[round];
-    let served = app.store.mark_served(s.participant.id, &r.id, index as i64, now_ms()).await?;
+    let served = app.store.mark_served(s.participant.id, &r.id, index as i64, app.store.now_ms()).await?;
     let (s1, s2) = s.study.rewards[round]
         .pairs
         .get(index)
@@ -253,13 +253,13 @@ pub(super) async fn store_answer(
     events: String,
     jobs: &[i64],
 ) -> Result<Json<AnswerAck>, AppError> {
-    let served = app.store.mark_served(s.participant.id, round, a.index as i64, now_ms()).await?;
+    let served = app.store.mark_served(s.participant.id, round, a.index as i64, app.store.now_ms()).await?;
     let record = NewAnswer {
         participant: s.participant.id,
         round: round.clone(),
         query_index: a.index as i64,
         answer: a.answer,
-        server_ms: (now_ms() - served).max(0),
+        server_ms: (app.store.now_ms() - served).max(0),
         client_ms: a.client_ms,
         events,
     };

@@ -16,7 +16,7 @@ use attune_service::ending;
 use attune_service::enrolment::{self, Enrolled, JoinRefused};
 use attune_sim::{Answer, BaseFeature, ContextElement, Environment};
 use attune_store::AnswerRecord;
-use attune_store::{NewAnswer, now_ms};
+use attune_store::NewAnswer;
 use attune_study::completion::CompletionError;
 use attune_study::devices::Device;
 use attune_study::flow::StepKind;
@@ -221,7 +221,7 @@ async fn step_view(app: &AppState, s: &Session) -> Result<StepView, AppError> {
     let stored = stored_for(app, s, &progress, &step).await?;
     let screen = screen::screen(protocol, &s.condition, &progress, &step, stored)
         .map_err(|e| AppError::Internal(format!("the screen of {step:?}: {e}")))?;
-    let time_left_ms = ending::deadline_ms(s).map(|d| (d - now_ms()).max(0));
+    let time_left_ms = ending::deadline_ms(s).map(|d| (d - app.store.now_ms()).max(0));
     let warning_ms = protocol.time_limit.map(|l| attune_study::protocol::warning_before(l).as_millis() as i64);
     let at = StepKey::of(protocol, &step);
     Ok(StepView { screen, at, resume_code: Some(s.participant.resume_code.clone()), time_left_ms, warning_ms })
