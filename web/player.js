@@ -12,7 +12,7 @@ import { backoff, sleep } from './api.js';
 import { h } from './page.js';
 import { StreamUnavailableError } from './viewer.js';
 /**
- * @import { Camera, CameraPreset, Show } from './types.js'
+ * @import { BehaviourAction, Camera, CameraPreset, Show } from './types.js'
  * @import { RenderView } from './viewer.js'
  */
 
@@ -67,7 +67,7 @@ export const frameText = (frame, frames, fps) => `Frame ${frame + 1} of ${frames
 
 /**
  * What the participant did to a behaviour (`which` from 0), for the comparison's log.
- * @typedef {{ kind: 'select' | 'play' | 'pause' | 'seek' | 'orbit' | 'end', which: number, frame: number }} PlayerAction
+ * @typedef {{ kind: BehaviourAction, which: number, frame: number }} PlayerAction
  */
 
 /**

@@ -15,10 +15,10 @@
 // does not say whether the server leaves it out or sends null (it does either, field by field),
 // so a module tests such a field with `== null`.
 //
-// The few types written by hand, at the end, are on the wire but not in the document: what the
-// page sends on the render stream, a WebSocket, which the document describes only as prose, and
-// the interaction events an answer carries, which it describes as "objects" (the server stores
-// them as given).
+// The render stream is a WebSocket, no operation of the document, but its messages both ways are
+// among the document's schemas (`ClientMessage`, `ServerMessage`), so they are aliases too. One
+// type is written by hand, at the end: the interaction events an answer carries, which the
+// document describes as "objects" because the server stores them as the page gives them.
 
 export {};
 
@@ -65,8 +65,9 @@ export {};
 /** @typedef {Schemas['AnswerBody']} AnswerBody `POST /api/session/answer`'s body */
 /** @typedef {Schemas['AnswerAck']} AnswerAck its reply */
 /** @typedef {Schemas['AnswerRecord']} AnswerRecord */
-/** @typedef {Schemas['Completion']} Completion `POST /api/session/steps`'s body */
+/** @typedef {Schemas['Completion']} Completion `POST /api/session/steps`'s body: one of a kind per step kind, told apart by `kind` */
 /** @typedef {Schemas['BehaviourEventBody']} BehaviourEventBody */
+/** @typedef {Schemas['BehaviourAction']} BehaviourAction what a participant did to a behaviour: its `kind` */
 /** @typedef {Schemas['CompletionAck']} CompletionAck its reply, and `POST /api/session/decline`'s and `withdraw`'s */
 /** @typedef {Schemas['Withdrawal']} Withdrawal `POST /api/session/withdraw`'s body */
 /** @typedef {Schemas['ErrorBody']} ErrorBody a refusal's body (with a 4xx or 5xx) */
@@ -139,38 +140,55 @@ export {};
 /** @typedef {Schemas['ContextChoices']} ContextChoices */
 /** @typedef {Schemas['OverallChoices']} OverallChoices */
 
-// ---- on the wire, not in the document: written by hand ---------------------------------------
-// The server reads these (server/http/src/stream.rs: `ClientMessage`, `ViewRequest`, `Show`;
-// participant/answer.rs: `AnswerBody::events`) but gives the document no schema of them. When it does,
-// each becomes an alias like those above.
+// ---- the render stream: what the page sends --------------------------------------------------
+// One `Show` schema serves both viewers, its fields for the other one optional; the server takes
+// from a participant only their own query's states, models and behaviours (by position), and from
+// a researcher any participant's (by study, participant and round). The aliases below pick each
+// viewer's fields out of the generated variant, with those made required: no field is written here.
 
-/** @typedef {'front' | 'side' | 'top'} CameraPreset a named camera of a view (`ViewRequest::preset`) */
+/**
+ * `T` with the fields `K` present and not null.
+ * @template T
+ * @template {keyof T} K
+ * @typedef {Omit<T, K> & { [P in K]-?: NonNullable<T[P]> }} Given
+ */
 
-/** @typedef {{ kind: 'state', which: 1 | 2 }} StateShow a state of the participant's current query */
-/** @typedef {{ kind: 'model', position: number, context: number }} ModelShow the participant's k-th model of the round, in a context (its index) */
+/** @typedef {Schemas['ClientMessage']} ClientMessage */
+/** @typedef {Schemas['AuthMessage']} AuthMessage the first message, with a session or researcher token */
+/** @typedef {Schemas['CameraPreset']} CameraPreset a named camera of a view */
+/** @typedef {Schemas['Show']} Show what a view asks the stream to draw */
+/** @typedef {Extract<Show, { kind: 'state' }>} StateShow a state (1 or 2) of the participant's current query */
+/** @typedef {Extract<Show, { kind: 'model' }>} AnyModelShow */
+/** @typedef {Extract<Show, { kind: 'behaviour' }>} AnyBehaviourShow */
+/** @typedef {Pick<Given<AnyModelShow, 'position'>, 'kind' | 'position' | 'context'>} ModelShow the participant's k-th model of the round, in a context (its index) */
 /**
- * @typedef {{ kind: 'model', study: string, participant: number, round: string, n_answers: number,
- *   context: number }} LearnedShow a participant's learned model, for a researcher
+ * @typedef {Pick<Given<AnyModelShow, 'study' | 'participant' | 'round' | 'n_answers'>,
+ *   'kind' | 'study' | 'participant' | 'round' | 'n_answers' | 'context'>} LearnedShow a participant's learned model, for a researcher
  */
-/** @typedef {{ kind: 'base', study: string, round: string, context: number }} BaseShow a round's base feature, for a researcher */
+/** @typedef {Extract<Show, { kind: 'base' }>} BaseShow a round's base feature, for a researcher */
 /**
- * @typedef {{ kind: 'behaviour', which: 1 | 2, frame: number }} BehaviourShow frame `frame` (from 0) of the
- *   behaviour shown as Behaviour `which` on the participant's current comparison
+ * @typedef {Pick<Given<AnyBehaviourShow, 'which'>, 'kind' | 'which' | 'frame'>} BehaviourShow frame `frame` (from 0)
+ *   of the behaviour shown as Behaviour `which` on the participant's current comparison
  */
 /**
- * @typedef {{ kind: 'behaviour', study: string, participant: number, round: string, context: number,
- *   reward: RewardVariant, frame: number }} RewardBehaviourShow a frame of a participant's behaviour, for a researcher
+ * @typedef {Pick<Given<AnyBehaviourShow, 'study' | 'participant' | 'round' | 'context' | 'reward'>,
+ *   'kind' | 'study' | 'participant' | 'round' | 'context' | 'reward' | 'frame'>} RewardBehaviourShow a frame of a
+ *   participant's behaviour, for a researcher
  */
 /** @typedef {StateShow | ModelShow | BehaviourShow} ParticipantShow */
 /** @typedef {LearnedShow | BaseShow | RewardBehaviourShow} ResearcherShow */
-/** @typedef {ParticipantShow | ResearcherShow} Show what a view asks the stream to draw */
 
 /**
- * A view asked for: `seq` comes back in its frame; `preset` overrides `camera`.
+ * A view asked for: `seq` comes back in its frame; `preset` overrides `camera`. `S` narrows what
+ * it shows to one viewer's.
  * @template {Show} [S=Show]
- * @typedef {{ type: 'view', seq: number, show: S, width: number, height: number, format: ImageFormat,
- *   preset?: CameraPreset, camera?: Camera }} ViewMessage
+ * @typedef {Omit<Schemas['ViewMessage'], 'show'> & { show: S }} ViewMessage
  */
+
+// ---- on the wire, not in the document: written by hand ---------------------------------------
+// The server stores an answer's events as the page gives them (participant/answer.rs:
+// `AnswerBody::events` is JSON values), so the document has no schema of them; when it types
+// them, this becomes an alias like those above.
 
 /**
  * What the participant did on the query screen before answering, sent with the answer (at

@@ -692,6 +692,17 @@ export interface components {
              */
             server_ms: number;
         };
+        /** @description The answer to an attention check. */
+        AttentionCheckCompletion: {
+            /** @description `state1`, `state2` or `equal`. */
+            answer: components["schemas"]["Answer"];
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "attention_check";
+        };
         /**
          * @description What was done. Each is one kind of act an ethics board asks about.
          * @enum {string}
@@ -732,6 +743,16 @@ export interface components {
             /** @description The study's slug. */
             study: string;
         };
+        /** @description The first message: a session or researcher token (browsers cannot set headers on a WebSocket, and a token in the URL would end up in logs). */
+        AuthMessage: {
+            /** @description The token. */
+            token: string;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "auth";
+        };
         /** @description How a study's participants spread over its counterbalanced conditions. */
         Balance: {
             /**
@@ -764,6 +785,26 @@ export interface components {
          * @enum {string}
          */
         BehaviourChoice: "calibrated" | "comparison" | "equal";
+        /** @description A behaviour comparison: which behaviour, as shown, the two ratings, and what the page logged. */
+        BehaviourCompletion: {
+            /** @description The behaviour chosen: `state1`: Behaviour 1, `state2`: Behaviour 2, `equal`. */
+            answer: components["schemas"]["Answer"];
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * Format: int64
+             * @description The time from drawn to submitted, as the browser measured it (ms, at most a day).
+             */
+            client_ms?: number | null;
+            /** @description What the participant did while comparing (at most [`MAX_EVENTS`]). */
+            events?: components["schemas"]["BehaviourEventBody"][] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "behaviour";
+            /** @description The two ratings (1-7), in the order shown. */
+            values: number[];
+        };
         /**
          * @description One thing a participant did on a behaviour comparison, as the page sends it (whole numbers
          *     as JSON Schema counts them, `2.0` too).
@@ -793,6 +834,11 @@ export interface components {
             /** @description Trajectories in the set. */
             of: number;
         };
+        /**
+         * @description A named camera: over the robot's shoulder (`front`), from the side, from above.
+         * @enum {string}
+         */
+        CameraPreset: "front" | "side" | "top";
         /** @description A camera from the client (degrees, metres). */
         CameraRequest: {
             /**
@@ -828,28 +874,10 @@ export interface components {
             /** @description Whose behaviour was shown first. */
             shown_first: components["schemas"]["RewardVariant"];
         };
-        /** @description Body of a step completion. */
-        Completion: {
-            answer?: components["schemas"]["Answer"] | null;
-            at?: components["schemas"]["StepKey"] | null;
-            /**
-             * Format: int64
-             * @description A behaviour comparison's time from drawn to submitted, as the browser measured it (ms, at
-             *     most a day); other steps leave it unused, as they do `text` and `answer`.
-             */
-            client_ms?: number | null;
-            /**
-             * @description What the participant did on a behaviour comparison (at most [`MAX_EVENTS`]); other steps
-             *     leave them unused.
-             */
-            events?: components["schemas"]["BehaviourEventBody"][] | null;
-            /** @description The step's kind, as `GET /api/session/step` gave it. */
-            kind: components["schemas"]["StepKind"];
-            /** @description Free text (the written preference). */
-            text?: string | null;
-            /** @description Values (questionnaire items, Likert items, ranks in model order). */
-            values?: number[] | null;
-        };
+        /** @description What the client sends on the render stream: JSON text messages told apart by `type`, an `auth` first and then a `view` whenever what it wants to see changes. */
+        ClientMessage: components["schemas"]["AuthMessage"] | components["schemas"]["ViewMessage"];
+        /** @description Body of a step completion: the step's `kind` and the fields that kind takes; `at`, the step's key as `GET /api/session/step` gave it, on every kind. */
+        Completion: components["schemas"]["ConsentCompletion"] | components["schemas"]["InstructionsCompletion"] | components["schemas"]["ComprehensionCompletion"] | components["schemas"]["AttentionCheckCompletion"] | components["schemas"]["PreferenceCompletion"] | components["schemas"]["QuestionnaireCompletion"] | components["schemas"]["LikertCompletion"] | components["schemas"]["BehaviourCompletion"] | components["schemas"]["RankingCompletion"];
         /** @description The acknowledgement of a step completion. */
         CompletionAck: {
             /** @description Always true: the completion is stored. */
@@ -858,6 +886,20 @@ export interface components {
             repeat?: boolean;
             /** @description The step after it. */
             step: components["schemas"]["StepView"];
+        };
+        /**
+         * @description The completion of a page of values: the options chosen in a quiz, a questionnaire's or a Likert
+         *     page's items, the ranks of a round's models.
+         */
+        ComprehensionCompletion: {
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "comprehension";
+            /** @description The values, in the order the page shows them. */
+            values: number[];
         };
         /** @description Participants of one condition (or round order), by where they stand. */
         ConditionCount: {
@@ -890,6 +932,18 @@ export interface components {
          * @enum {boolean}
          */
         Confirmed: true;
+        /**
+         * @description The completion of a step that takes nothing but having been seen (consent, an instruction
+         *     page).
+         */
+        ConsentCompletion: {
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "consent";
+        };
         /** @description The choices in one context: one per participant, so they are independent. */
         ContextChoices: {
             /** @description Of them, who chose the calibrated reward's behaviour. */
@@ -1219,6 +1273,18 @@ export interface components {
          */
         ImageFormat: "jpeg" | "png";
         /**
+         * @description The completion of a step that takes nothing but having been seen (consent, an instruction
+         *     page).
+         */
+        InstructionsCompletion: {
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "instructions";
+        };
+        /**
          * @description Where a training job stands; stored as its [`JobStatus::name`].
          * @enum {string}
          */
@@ -1332,6 +1398,20 @@ export interface components {
             study: string;
             /** @description The session token: `Authorization: Bearer <token>` on every participant route. */
             token: string;
+        };
+        /**
+         * @description The completion of a page of values: the options chosen in a quiz, a questionnaire's or a Likert
+         *     page's items, the ranks of a round's models.
+         */
+        LikertCompletion: {
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "likert";
+            /** @description The values, in the order the page shows them. */
+            values: number[];
         };
         /** @description One Likert item across a round's models. */
         LikertItem: {
@@ -1636,6 +1716,17 @@ export interface components {
              */
             t: number;
         };
+        /** @description The written preference. */
+        PreferenceCompletion: {
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "preference";
+            /** @description What they wrote (1 to [`MAX_TEXT`] characters, not all spaces). */
+            text: string;
+        };
         /** @description One population prior: which answers made it. */
         PriorView: {
             /**
@@ -1687,6 +1778,20 @@ export interface components {
          * @enum {string}
          */
         Questionnaire: "sus" | "nasa_tlx";
+        /**
+         * @description The completion of a page of values: the options chosen in a quiz, a questionnaire's or a Likert
+         *     page's items, the ranks of a round's models.
+         */
+        QuestionnaireCompletion: {
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "questionnaire";
+            /** @description The values, in the order the page shows them. */
+            values: number[];
+        };
         /** @description A question of the comprehension quiz as the page shows it. */
         QuizItem: {
             /** @description The options, in order; the completion's `values` give the chosen one's index per question. */
@@ -1700,6 +1805,20 @@ export interface components {
             chosen: number[];
             /** @description The questions answered wrongly (0-based). */
             wrong: number[];
+        };
+        /**
+         * @description The completion of a page of values: the options chosen in a quiz, a questionnaire's or a Likert
+         *     page's items, the ranks of a round's models.
+         */
+        RankingCompletion: {
+            at?: components["schemas"]["StepKey"] | null;
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            kind: "ranking";
+            /** @description The values, in the order the page shows them. */
+            values: number[];
         };
         /** @description The render thread's load, as the researcher's console shows it (`GET /api/researcher/server`). */
         RenderLoad: {
@@ -2153,6 +2272,66 @@ export interface components {
             /** @enum {string} */
             type: "closing";
         };
+        /** @description What a view shows. */
+        Show: {
+            /** @enum {string} */
+            kind: "state";
+            /**
+             * Format: int32
+             * @description 1 or 2.
+             */
+            which: number;
+        } | {
+            /** @description Index into the round's inspection contexts (`context_values` of its step or overview). */
+            context: number;
+            /** @enum {string} */
+            kind: "model";
+            /**
+             * Format: int64
+             * @description Researcher view: trained on this many answers.
+             */
+            n_answers?: number | null;
+            /**
+             * Format: int64
+             * @description Researcher view: the participant's number.
+             */
+            participant?: number | null;
+            /** @description Participant view: 0-based position in the current round's model order. */
+            position?: number | null;
+            round?: components["schemas"]["RoundId"] | null;
+            /** @description Researcher view: the study. */
+            study?: string | null;
+        } | {
+            /** @description Researcher view: the inspection context (0-based). */
+            context?: number | null;
+            /** @description The frame (0-based, below the screen's `frames`). */
+            frame: number;
+            /** @enum {string} */
+            kind: "behaviour";
+            /**
+             * Format: int64
+             * @description Researcher view: the participant's number.
+             */
+            participant?: number | null;
+            reward?: components["schemas"]["RewardVariant"] | null;
+            round?: components["schemas"]["RoundId"] | null;
+            /** @description Researcher view: the study. */
+            study?: string | null;
+            /**
+             * Format: int32
+             * @description Participant view: 1 or 2, in the order shown.
+             */
+            which?: number | null;
+        } | {
+            /** @description Index into the round's inspection contexts (`context_values` of its step or overview). */
+            context: number;
+            /** @enum {string} */
+            kind: "base";
+            /** @description The round id. */
+            round: components["schemas"]["RoundId"];
+            /** @description The study. */
+            study: string;
+        };
         /** @description A model a participant does not inspect: its training failed for good. */
         SkippedModel: {
             /** @description Why training failed, as the last try said. */
@@ -2505,6 +2684,36 @@ export interface components {
             effects: components["schemas"]["Effect"][];
             /** @description Subjects with a value in every cell (the others are left out). */
             subjects: number;
+        };
+        /** @description What the client wants to see. */
+        ViewMessage: {
+            camera?: components["schemas"]["CameraRequest"] | null;
+            /** @description Encoding. */
+            format?: components["schemas"]["ImageFormat"];
+            /**
+             * Format: int64
+             * @description Image height (px).
+             */
+            height?: number;
+            /** @description A named camera (overrides `camera`). */
+            preset?: components["schemas"]["CameraPreset"] | null;
+            /**
+             * Format: int64
+             * @description Echoed in the frame, so the client can tell which view a frame answers.
+             */
+            seq?: number;
+            /** @description What to draw. */
+            show: components["schemas"]["Show"];
+            /**
+             * @description discriminator enum property added by openapi-typescript
+             * @enum {string}
+             */
+            type: "view";
+            /**
+             * Format: int64
+             * @description Image width (px); signed so that a negative one is refused by name, not as a type error.
+             */
+            width?: number;
         };
         /** @description A warm-started model and how far it moved from its prior. */
         WarmModelView: {

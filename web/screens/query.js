@@ -189,7 +189,7 @@ export async function pairScreen(q, how) {
   viewListeners.camera = (c, how) => log(how === 'preset'
     ? { kind: 'preset', preset: /** @type {{ preset: CameraPreset }} */ (c).preset }
     : { kind: 'camera', how, .../** @type {Camera} */ (c) });
-  viewListeners.describe = (show) => show.kind === 'state' ? how.describe(show.which) : null;
+  viewListeners.describe = (show) => show.kind === 'state' ? how.describe(show.which === 2 ? 2 : 1) : null;
   const patience = setTimeout(() => { waitedTooLong = true; refresh(); }, 10000);
   const unbind = keyDown((e) => {
     const k = e.key.toLowerCase();

@@ -59,9 +59,9 @@ pub(crate) fn optional<'de, D: Deserializer<'de>>(d: D) -> Result<Option<i64>, D
     Ok(Option::<Whole>::deserialize(d)?.map(|Whole(v)| v))
 }
 
-/// An optional list of `i64` (use with `#[serde(default)]`).
-pub(crate) fn optional_list<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Vec<i64>>, D::Error> {
-    Ok(Option::<Vec<Whole>>::deserialize(d)?.map(|v| v.into_iter().map(|Whole(x)| x).collect()))
+/// A list of `i64`.
+pub(crate) fn list<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<i64>, D::Error> {
+    Ok(Vec::<Whole>::deserialize(d)?.into_iter().map(|Whole(x)| x).collect())
 }
 
 #[cfg(test)]
@@ -74,8 +74,8 @@ mod tests {
         index: usize,
         #[serde(default, deserialize_with = "optional")]
         ms: Option<i64>,
-        #[serde(default, deserialize_with = "optional_list")]
-        values: Option<Vec<i64>>,
+        #[serde(default, deserialize_with = "list")]
+        values: Vec<i64>,
         #[serde(deserialize_with = "pixels")]
         side: u32,
     }
@@ -91,16 +91,13 @@ mod tests {
             r#"{"index": 3.0, "ms": 850.0, "values": [1.0, 7], "side": 1852.0}"#,
         ];
         for text in both {
-            assert_eq!(
-                read(text).unwrap(),
-                Body { index: 3, ms: Some(850), values: Some(vec![1, 7]), side: 1852 },
-                "{text}"
-            );
+            assert_eq!(read(text).unwrap(), Body { index: 3, ms: Some(850), values: vec![1, 7], side: 1852 }, "{text}");
         }
         let absent = read(r#"{"index": 0, "side": 1}"#).unwrap();
-        assert_eq!((absent.ms, absent.values), (None, None));
-        let null = read(r#"{"index": 0, "ms": null, "values": null, "side": 1}"#).unwrap();
-        assert_eq!((null.ms, null.values), (None, None));
+        assert_eq!((absent.ms, absent.values), (None, vec![]));
+        let null = read(r#"{"index": 0, "ms": null, "side": 1}"#).unwrap();
+        assert_eq!(null.ms, None);
+        assert!(read(r#"{"index": 0, "values": null, "side": 1}"#).unwrap_err().contains("expected a sequence"));
         assert!(read(r#"{"index": 2.5, "side": 1}"#).unwrap_err().contains("2.5 is not a whole number"));
         assert!(read(r#"{"index": -1, "side": 1}"#).unwrap_err().contains("-1 is negative"));
         assert!(

@@ -9,12 +9,13 @@
 
 use crate::error::{ErrorBody, ErrorCode};
 use crate::extract::Json;
-use crate::stream::ServerMessage;
+use crate::stream::{ServerMessage, Show, ViewRequest};
 use serde_json::Value;
 use std::sync::OnceLock;
 use utoipa::PartialSchema;
 use utoipa::openapi::content::ContentBuilder;
 use utoipa::openapi::response::ResponseBuilder;
+use utoipa::openapi::schema::{Discriminator, ObjectBuilder, OneOfBuilder, Schema, Type};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::openapi::{ComponentsBuilder, InfoBuilder, OpenApi, OpenApiBuilder, Ref, RefOr};
 
@@ -40,8 +41,9 @@ pub fn base() -> OpenApi {
                     "The study server's API: participants join and answer contextual feature queries; researchers watch, inspect and export.\n\n",
                     "The render stream, `GET /api/stream`, is a WebSocket and so not an operation here: the client sends ",
                     "`{\"type\": \"auth\", \"token\": ...}` with a session or researcher token, then views ",
-                    "(`{\"type\": \"view\", \"seq\", \"camera\" or \"preset\", \"show\", \"width\", \"height\", \"format\"}`); ",
-                    "the server answers with the `ServerMessage` schema below, each `frame` followed by its image as a binary message."
+                    "(`{\"type\": \"view\", \"seq\", \"camera\" or \"preset\", \"show\", \"width\", \"height\", \"format\"}`), ",
+                    "the `ClientMessage` schema below; the server answers with the `ServerMessage` schema, each `frame` followed ",
+                    "by its image as a binary message."
                 )))
                 .build(),
         )
@@ -49,12 +51,75 @@ pub fn base() -> OpenApi {
         .build()
 }
 
-/// The render stream's server messages and the schemas they refer to, for the components.
-fn stream_messages() -> Vec<(String, RefOr<utoipa::openapi::schema::Schema>)> {
+/// The render stream's messages, both ways, and the schemas they refer to, for the components: a
+/// WebSocket's messages are no operation's, so nothing else puts them in the document, and the
+/// browser's types of them are generated from it like all the others.
+fn stream_messages() -> Vec<(String, RefOr<Schema>)> {
     use utoipa::ToSchema;
     let mut schemas = vec![(ServerMessage::name().into_owned(), ServerMessage::schema())];
     ServerMessage::schemas(&mut schemas);
+    let messages = [("auth", "AuthMessage"), ("view", "ViewMessage")];
+    let mapping = messages.map(|(tag, name)| (tag, format!("#/components/schemas/{name}")));
+    let client = OneOfBuilder::new()
+        .description(Some(
+            "What the client sends on the render stream: JSON text messages told apart by `type`, an `auth` \
+             first and then a `view` whenever what it wants to see changes.",
+        ))
+        .discriminator(Some(Discriminator::with_mapping("type", mapping)))
+        .item(Ref::from_schema_name("AuthMessage"))
+        .item(Ref::from_schema_name("ViewMessage"));
+    let auth = ObjectBuilder::new()
+        .description(Some(
+            "The first message: a session or researcher token (browsers cannot set headers on a WebSocket, and a \
+             token in the URL would end up in logs).",
+        ))
+        .property("token", ObjectBuilder::new().schema_type(Type::String).description(Some("The token.")))
+        .required("token");
+    schemas.extend([
+        ("ClientMessage".to_string(), RefOr::T(Schema::OneOf(client.build()))),
+        ("AuthMessage".to_string(), tagged(RefOr::T(Schema::Object(auth.build())), "type", "auth")),
+        ("ViewMessage".to_string(), tagged(ViewRequest::schema(), "type", "view")),
+        (Show::name().into_owned(), Show::schema()),
+        ("CameraPreset".to_string(), camera_preset()),
+    ]);
+    ViewRequest::schemas(&mut schemas);
     schemas
+}
+
+/// `fields`, an object's schema, with the property `tag` fixed to `value` and required: one
+/// variant of an internally tagged enum whose fields are a struct of their own. (utoipa writes such
+/// a variant as `allOf` the struct's schema and the tag's, which no value satisfies when the struct
+/// takes no unknown fields: the tag is one to it.)
+pub(crate) fn tagged(fields: RefOr<Schema>, tag: &str, value: &str) -> RefOr<Schema> {
+    match fields {
+        RefOr::T(Schema::Object(mut object)) => {
+            let fixed = ObjectBuilder::new().schema_type(Type::String).enum_values(Some([value]));
+            object.properties.insert(tag.to_string(), fixed.into());
+            object.required.insert(0, tag.to_string());
+            RefOr::T(Schema::Object(object))
+        }
+        // Not an object: nothing to add the tag to (no caller passes one).
+        other => other,
+    }
+}
+
+/// The names of the cameras a view may ask for by name, as the render crate has them.
+fn camera_preset() -> RefOr<Schema> {
+    let names = attune_render::CameraPreset::ALL.map(|p| p.name());
+    let preset = ObjectBuilder::new()
+        .schema_type(Type::String)
+        .enum_values(Some(names))
+        .description(Some("A named camera: over the robot's shoulder (`front`), from the side, from above."));
+    RefOr::T(Schema::Object(preset.build()))
+}
+
+/// A view's `preset`: a [`camera_preset`] name, or null (none).
+pub(crate) fn camera_preset_or_null() -> RefOr<Schema> {
+    let one_of = OneOfBuilder::new()
+        .description(Some("A named camera (overrides `camera`)."))
+        .item(Ref::from_schema_name("CameraPreset"))
+        .item(ObjectBuilder::new().schema_type(Type::Null));
+    RefOr::T(Schema::OneOf(one_of.build()))
 }
 
 /// Adds the failure responses every operation has: a 4XX and a 5XX with the JSON error body.

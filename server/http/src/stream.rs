@@ -79,15 +79,23 @@ enum Viewer {
     Researcher(crate::auth::Researcher),
 }
 
+/// What the client sends on the render stream: JSON text messages told apart by `type`. In the
+/// OpenAPI document as the `ClientMessage` schema, with one schema per message
+/// ([`crate::openapi`] writes them: a WebSocket's messages are no operation's).
 #[derive(Deserialize)]
 #[serde(tag = "type", rename_all = "lowercase")]
-enum ClientMessage {
-    Auth { token: String },
+pub(crate) enum ClientMessage {
+    /// The first message: a session or researcher token.
+    Auth {
+        /// The token.
+        token: String,
+    },
+    /// A view to draw, answered by a frame or an error.
     View(ViewRequest),
 }
 
 /// What the client wants to see.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ViewRequest {
     /// Echoed in the frame, so the client can tell which view a frame answers.
@@ -95,7 +103,8 @@ pub struct ViewRequest {
     pub seq: u64,
     /// Orbit angles and distance.
     pub camera: Option<CameraRequest>,
-    /// A named camera (overrides `camera`).
+    /// A named camera (overrides `camera`); a name that is none is refused by name, with the view.
+    #[schema(schema_with = crate::openapi::camera_preset_or_null)]
     pub preset: Option<String>,
     /// What to draw.
     pub show: Show,
@@ -133,12 +142,13 @@ pub struct CameraRequest {
 }
 
 /// What a view shows.
-#[derive(Clone, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize, ToSchema)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Show {
     /// State 1 or 2 of the participant's current query.
     State {
         /// 1 or 2.
+        #[schema(minimum = 1, maximum = 2)]
         which: u8,
     },
     /// A learned model (participant: by position in their order; researcher: by participant,
@@ -162,6 +172,7 @@ pub enum Show {
     /// round, context and reward.
     Behaviour {
         /// Participant view: 1 or 2, in the order shown.
+        #[schema(minimum = 1, maximum = 2)]
         which: Option<u8>,
         /// Researcher view: the study.
         study: Option<String>,

@@ -373,8 +373,9 @@ async fn bad_requests_get_json_errors_that_name_the_problem() {
     .await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
     assert!(e["message"].as_str().unwrap().contains("answer"), "{e}");
-    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(json!({ "kind": "ranking" }))).await;
-    assert_eq!(s, StatusCode::CONFLICT, "{e}");
+    let ranking = json!({ "kind": "ranking", "values": [1, 2, 3] });
+    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(ranking)).await;
+    assert_eq!(s, StatusCode::CONFLICT, "a completion of a step that is not the current one: {e}");
     let (s, e) = call(
         &app,
         "POST",
@@ -622,6 +623,36 @@ async fn a_retried_completion_is_acknowledged_again_not_taken_for_the_next_step(
         assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{body}: {e}");
         assert!(e["message"].as_str().unwrap().contains(says), "{body}: {e}");
     }
+}
+
+#[tokio::test]
+async fn a_malformed_completion_is_refused_naming_its_kind_field_and_problem() {
+    let (app, _dir) = state("malformed").await;
+    let token = join(&app, "demo").await;
+    for (body, says) in [
+        (json!({ "kind": "nap" }), "kind: unknown variant `nap`, expected one of `consent`"),
+        (json!({ "kind": "query" }), "kind: unknown variant `query`"),
+        (json!({ "kind": 3 }), "kind: invalid type: integer `3`, expected a string"),
+        (json!({ "values": [1] }), "missing field `kind`"),
+        (json!({ "kind": "questionnaire" }), "kind `questionnaire`: missing field `values`"),
+        (json!({ "kind": "attention_check", "at": "consent" }), "kind `attention_check`: missing field `answer`"),
+        (json!({ "kind": "likert", "values": "4" }), "kind `likert`: values: invalid type: string \"4\""),
+        (json!({ "kind": "likert", "values": [4, 4, "x"] }), "kind `likert`: values[2]: invalid type: string \"x\""),
+        (json!({ "kind": "likert", "values": [4, 4.5] }), "kind `likert`: values[1]: 4.5 is not a whole number"),
+        (json!({ "kind": "preference", "text": 7 }), "kind `preference`: text: invalid type: integer `7`"),
+        (json!({ "kind": "consent", "text": "yes" }), "kind `consent`: text: unknown field `text`, expected `at`"),
+        (
+            json!({ "kind": "behaviour", "answer": "state1", "values": [6, 3], "events": [{ "kind": "play", "which": 1 }] }),
+            "kind `behaviour`: events[0]: missing field `frame`",
+        ),
+    ] {
+        let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body.clone())).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::UNPROCESSABLE_ENTITY, Some("invalid_body")), "{body}: {e}");
+        assert!(e["message"].as_str().unwrap().contains(says), "{body}: {e}");
+    }
+    // nothing was taken: consent is still the step, and a well-formed one completes it
+    let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(json!({ "kind": "consent" }))).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
 }
 
 #[tokio::test]

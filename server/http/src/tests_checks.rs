@@ -93,12 +93,15 @@ async fn the_quiz_gives_its_tries_and_checks_are_recorded_but_never_trained_on_n
         (json!([1]), "one answer for two questions"),
         (json!([1, 2]), "no third option"),
         (json!([-1, 1]), "a negative option"),
-        (Value::Null, "no answers"),
     ] {
         let (s, e) = post_step(&app, &token, json!({ "kind": "comprehension", "values": values })).await;
         assert_eq!(s, StatusCode::BAD_REQUEST, "{why}: {e}");
         assert!(e["message"].as_str().unwrap().starts_with("values:"), "{why}: {e}");
     }
+    // no answers is no quiz try at all: the body is malformed
+    let (s, e) = post_step(&app, &token, json!({ "kind": "comprehension", "values": Value::Null })).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "no answers: {e}");
+    assert!(e["message"].as_str().unwrap().contains("kind `comprehension`: values: invalid type: null"), "{e}");
     // A wrong first try: the second shows what was chosen and which answers were wrong.
     let (s, v) =
         post_step(&app, &token, json!({ "kind": "comprehension", "values": [0, 1], "at": "comprehension:0" })).await;
@@ -130,8 +133,8 @@ async fn the_quiz_gives_its_tries_and_checks_are_recorded_but_never_trained_on_n
     let (s, e) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
     assert_eq!(s, StatusCode::CONFLICT, "a check is not a query: {e}");
     let (s, e) = post_step(&app, &token, json!({ "kind": "attention_check" })).await;
-    assert_eq!(s, StatusCode::BAD_REQUEST, "{e}");
-    assert!(e["message"].as_str().unwrap().starts_with("answer:"), "{e}");
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+    assert!(e["message"].as_str().unwrap().contains("kind `attention_check`: missing field `answer`"), "{e}");
     let (s, v) =
         post_step(&app, &token, json!({ "kind": "attention_check", "answer": "equal", "at": "attention:stove:0" }))
             .await;

@@ -132,8 +132,17 @@ async fn a_participant_answers_reward_queries_waits_for_the_rewards_and_compares
 
     let at = comparison["at"].clone();
     assert_eq!(at, "behaviour:reward:0");
+    let (s, v) = call(
+        &app,
+        "POST",
+        "/api/session/steps",
+        Some(&token),
+        Some(json!({ "kind": "behaviour", "values": [6, 3], "at": at })),
+    )
+    .await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{v}");
+    assert!(v.to_string().contains("kind `behaviour`: missing field `answer`"), "{v}");
     for (body, problem) in [
-        (json!({ "kind": "behaviour", "values": [6, 3], "at": at }), "answer: required"),
         (json!({ "kind": "behaviour", "answer": "state1", "values": [6], "at": at }), "expected 2 values"),
         (json!({ "kind": "behaviour", "answer": "state1", "values": [6, 8], "at": at }), "outside 1..=7"),
     ] {

@@ -8,7 +8,6 @@
 
 use crate::participant::{AnswerBody, Completion, QueryView, RewardQueryView, StepView};
 use attune_sim::Answer;
-use attune_study::flow::StepKind;
 use attune_study::protocol::Questionnaire;
 use attune_study::screen::{QuizItem, QuizTry, RewardRoundInfo, RoundInfo, StepScreen};
 
@@ -81,61 +80,39 @@ pub enum Move {
 
 /// What a participant does at `step`.
 pub fn next_move(step: &StepView, respondent: &mut impl Respondent) -> Move {
-    let complete = |kind: StepKind, text: Option<String>, values: Option<Vec<i64>>| {
-        Move::Complete(Completion {
-            kind,
-            text,
-            values,
-            answer: None,
-            client_ms: None,
-            events: None,
-            at: step.at.clone(),
-        })
-    };
+    use crate::participant::{Checked, Compared, Seen, Values, Written};
+    let at = step.at.clone();
+    let values = |values: Vec<i64>| Values { values, at: at.clone() };
     match &step.screen {
         StepScreen::Comprehension { questions, last_try, .. } => {
-            complete(StepKind::Comprehension, None, Some(respondent.quiz(questions, last_try.as_ref())))
+            Move::Complete(Completion::Comprehension(values(respondent.quiz(questions, last_try.as_ref()))))
         }
-        StepScreen::AttentionCheck { prompt, .. } => Move::Complete(Completion {
-            kind: StepKind::AttentionCheck,
-            text: None,
-            values: None,
-            answer: Some(respondent.attention_check(prompt)),
-            client_ms: None,
-            events: None,
-            at: step.at.clone(),
-        }),
-        StepScreen::Consent { .. } => complete(StepKind::Consent, None, None),
-        StepScreen::Instructions { .. } => complete(StepKind::Instructions, None, None),
+        StepScreen::AttentionCheck { prompt, .. } => {
+            Move::Complete(Completion::AttentionCheck(Checked { answer: respondent.attention_check(prompt), at }))
+        }
+        StepScreen::Consent { .. } => Move::Complete(Completion::Consent(Seen { at })),
+        StepScreen::Instructions { .. } => Move::Complete(Completion::Instructions(Seen { at })),
         StepScreen::Preference { round, .. } => {
-            complete(StepKind::Preference, Some(respondent.preference(round)), None)
+            Move::Complete(Completion::Preference(Written { text: respondent.preference(round), at }))
         }
         StepScreen::Query { .. } => Move::Answer,
         StepScreen::Questionnaire { questionnaire, items, min, max, .. } => {
-            let values = respondent.questionnaire(*questionnaire, items.len(), *min, *max);
-            complete(StepKind::Questionnaire, None, Some(values))
+            let v = respondent.questionnaire(*questionnaire, items.len(), *min, *max);
+            Move::Complete(Completion::Questionnaire(values(v)))
         }
         StepScreen::Break { .. } => Move::Wait,
         StepScreen::Likert { round, position, items, min, max, .. } => {
-            let values = respondent.likert(round, *position, items.len(), *min, *max);
-            complete(StepKind::Likert, None, Some(values))
+            let v = respondent.likert(round, *position, items.len(), *min, *max);
+            Move::Complete(Completion::Likert(values(v)))
         }
         StepScreen::Ranking { round, models } => {
-            complete(StepKind::Ranking, None, Some(respondent.ranking(round, models.len())))
+            Move::Complete(Completion::Ranking(values(respondent.ranking(round, models.len()))))
         }
         StepScreen::RewardQuery { .. } => Move::AnswerReward,
         StepScreen::RewardBreak { .. } => Move::Wait,
         StepScreen::Behaviour { round, waypoints, min, max, .. } => {
             let (answer, values) = respondent.behaviour(round, waypoints, *min, *max);
-            Move::Complete(Completion {
-                kind: StepKind::Behaviour,
-                text: None,
-                values: Some(values),
-                answer: Some(answer),
-                client_ms: None,
-                events: None,
-                at: step.at.clone(),
-            })
+            Move::Complete(Completion::Behaviour(Compared { answer, values, client_ms: None, events: None, at }))
         }
         StepScreen::Done { outcome, completion_code, .. } => {
             Move::Done { outcome: *outcome, completion_code: completion_code.clone() }
