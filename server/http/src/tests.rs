@@ -2,7 +2,8 @@
 //! participant walking the demo study the way the browser does.
 
 use super::*;
-use attune_service::{active, trainer};
+use attune_service::runtime::PreparedStudy;
+use attune_service::{StudyRuntime, active, trainer};
 use attune_store::Store;
 use attune_study::protocol::Protocol;
 use attune_study::step_key::StepKey;
@@ -22,11 +23,47 @@ async fn state(name: &str) -> (AppState, tempfile::TempDir) {
 async fn state_training(name: &str, training: trainer::Training) -> (AppState, tempfile::TempDir) {
     let dir = tempfile::Builder::new().prefix(&format!("attune-routes-{name}-")).tempdir().expect("a scratch folder");
     let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
-    let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
-    let state = AppState::new(store, Protocol::load_dir(&studies).unwrap()).await.unwrap();
+    let state = AppState::serving(serving(store, studies()).await);
     // The trainer runs until the runtime ends with the test.
     let _ = trainer::spawn(state.service.clone(), training);
     (state, dir)
+}
+
+/// Every study in `studies/`, prepared once for all the route tests: what they sample is a
+/// function of their protocols, so each test registers the same preparation in its own store
+/// instead of sampling thousands of reference states per study again.
+fn studies() -> &'static [PreparedStudy] {
+    static STUDIES: std::sync::LazyLock<Vec<PreparedStudy>> = std::sync::LazyLock::new(|| {
+        let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+        Protocol::load_dir(&studies).unwrap().into_iter().map(prepared).collect()
+    });
+    &STUDIES
+}
+
+/// `protocol` prepared, once per protocol text for the whole test binary: the variants of the
+/// demo study that several tests share (the reward round's, the checks') are sampled once too.
+pub(crate) fn prepared(protocol: Protocol) -> PreparedStudy {
+    static PREPARED: std::sync::LazyLock<std::sync::Mutex<std::collections::HashMap<String, PreparedStudy>>> =
+        std::sync::LazyLock::new(Default::default);
+    let key = protocol.source.clone();
+    if let Some(p) = PREPARED.lock().unwrap().get(&key) {
+        return p.clone();
+    }
+    // Prepared outside the lock: two tests that need two studies do not wait for each other.
+    let p = PreparedStudy::prepare(protocol).unwrap();
+    PREPARED.lock().unwrap().entry(key).or_insert(p).clone()
+}
+
+/// The study services over `store` with these prepared studies registered in it, in their order,
+/// as [`attune_service::StudyService::new`] registers the protocols it loads.
+pub(crate) async fn serving(store: Store, prepared: &[PreparedStudy]) -> attune_service::StudyService {
+    let mut studies = std::collections::HashMap::new();
+    for p in prepared {
+        let study = StudyRuntime::register(&store, p.clone()).await.unwrap();
+        studies.insert(study.protocol.slug.clone(), std::sync::Arc::new(study));
+    }
+    let service = attune_service::StudyService::new(store, Vec::new()).await.unwrap();
+    attune_service::StudyService { studies: std::sync::Arc::new(studies), ..service }
 }
 
 pub(crate) async fn call(
@@ -700,7 +737,7 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
             .replacen("slug = \"demo\"", "slug = \"desk\"", 1)
             .replacen("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = [\"desktop\", \"tablet\"]", 1);
     let protocol = Protocol::parse("desk.toml", &demo).unwrap();
-    let app = AppState::new(store.clone(), vec![protocol]).await.unwrap();
+    let app = AppState::serving(serving(store.clone(), &[prepared(protocol)]).await);
 
     // the join page learns what the study accepts before anyone joins
     let (s, info) = call(&app, "GET", "/api/studies/desk", None, None).await;
@@ -1352,9 +1389,10 @@ async fn a_full_or_closed_study_enrols_no_one_new_but_its_participants_come_back
         let text = demo.replacen("slug = \"demo\"", &format!("slug = \"{slug}\"\n{line}"), 1);
         Protocol::parse(&format!("{slug}.toml"), &text).unwrap()
     };
-    let app = AppState::new(store, vec![variant("pair", "max_participants = 2"), variant("shut", "open = false")])
-        .await
-        .unwrap();
+    let app = AppState::serving(
+        serving(store, &[prepared(variant("pair", "max_participants = 2")), prepared(variant("shut", "open = false"))])
+            .await,
+    );
     let join = |slug: &'static str, id: &'static str| {
         let app = app.clone();
         async move {

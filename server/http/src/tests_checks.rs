@@ -46,7 +46,7 @@ async fn checked_state() -> (AppState, tempfile::TempDir) {
         1,
     );
     let protocol = Protocol::parse("checked.toml", &format!("{text}{QUIZ}")).unwrap();
-    let state = AppState::new(store, vec![protocol]).await.unwrap();
+    let state = AppState::serving(crate::tests::serving(store, &[crate::tests::prepared(protocol)]).await);
     let _ = trainer::spawn(state.service.clone(), trainer::Training::with_workers(2));
     (state, dir)
 }

@@ -26,7 +26,7 @@ async fn variant_state(slug: &str, extra: &str, tail: &str) -> (AppState, tempfi
     };
     let text = format!("{}\n{tail}\n", demo.replacen("slug = \"demo\"", &format!("slug = \"{slug}\"\n{extra}"), 1));
     let protocol = Protocol::parse(&format!("{slug}.toml"), &text).unwrap();
-    let state = AppState::new(store, vec![protocol]).await.unwrap();
+    let state = AppState::serving(crate::tests::serving(store, &[crate::tests::prepared(protocol)]).await);
     let _ = trainer::spawn(state.service.clone(), trainer::Training::with_workers(2));
     (state, dir)
 }

@@ -41,7 +41,7 @@ async fn reward_state_with(round: &str, training: trainer::Training) -> (AppStat
     let at = text.find("[counterbalance]").unwrap();
     let text = format!("{}{round}\n{}", &text[..at], &text[at..]);
     let protocol = Protocol::parse("reward.toml", &text).unwrap();
-    let state = AppState::new(store, vec![protocol]).await.unwrap();
+    let state = AppState::serving(crate::tests::serving(store, &[crate::tests::prepared(protocol)]).await);
     let _ = trainer::spawn(state.service.clone(), training);
     (state, dir)
 }

@@ -25,7 +25,7 @@ async fn warm_state() -> (AppState, tempfile::TempDir) {
         1,
     );
     let protocol = Protocol::parse("warm.toml", &text).unwrap();
-    let state = AppState::new(store, vec![protocol]).await.unwrap();
+    let state = AppState::serving(crate::tests::serving(store, &[crate::tests::prepared(protocol)]).await);
     let _ = trainer::spawn(state.service.clone(), trainer::Training::with_workers(2));
     (state, dir)
 }

@@ -78,10 +78,58 @@ impl StudyRuntime {
         InputSpace { scaling: StateScaling::over(&states), normalization: set.normalization }
     }
 
-    /// Registers the protocol in the store and prepares its pairs and reference sets (each
-    /// sampled once however many rounds share it).
+    /// Prepares the protocol ([`PreparedStudy::prepare`]) and registers it in the store
+    /// ([`StudyRuntime::register`]).
     pub async fn load(store: &Store, protocol: Protocol) -> Result<StudyRuntime, StartError> {
+        StudyRuntime::register(store, PreparedStudy::prepare(protocol)?).await
+    }
+
+    /// Registers a prepared study in the store: its row (or, for a study the store holds, a check
+    /// that it is the same protocol) and its pseudonym key. Nothing is sampled here.
+    pub async fn register(store: &Store, prepared: PreparedStudy) -> Result<StudyRuntime, StartError> {
+        let PreparedStudy { protocol, pairs, inputs, references, rewards } = prepared;
         let id = store.ensure_study(protocol.slug.as_str(), &protocol.title, protocol.seed, &protocol.source).await?;
+        let pseudonyms = match store.lab_pseudonym_key(id) {
+            Some(key) => PseudonymKey::lab(&key),
+            None => PseudonymKey::new(&store.pseudonym_key(id, &crate::new_token()).await?),
+        };
+        Ok(StudyRuntime {
+            protocol,
+            id,
+            pairs,
+            inputs,
+            references,
+            rewards,
+            pseudonyms,
+            console: Default::default(),
+            joins: Default::default(),
+        })
+    }
+}
+
+/// What a study's protocol alone gives the server, before any store: every round's query pairs,
+/// reference set and input space, and the reward rounds' trajectories. All of it is sampled from
+/// the protocol's seed, so it is the same each time it is prepared: what takes a study's start-up
+/// its time (thousands of collision-free states per environment) can be done once and registered
+/// with as many stores as there are (the route tests share one preparation of `studies/`).
+#[derive(Clone, Debug)]
+pub struct PreparedStudy {
+    /// The protocol.
+    pub protocol: Protocol,
+    /// Per round, the query pairs (the same for every participant).
+    pub pairs: Vec<Vec<(SampledState, SampledState)>>,
+    /// Per round, the scaling and normalisation models use.
+    pub inputs: Vec<InputSpace>,
+    /// Per round, the reference state set.
+    pub references: Vec<StateSet>,
+    /// Per reward round, its pairs and inspection contexts' trajectories.
+    pub rewards: Vec<crate::reward_round::RewardRuntime>,
+}
+
+impl PreparedStudy {
+    /// Samples the protocol's pairs and reference sets (each once however many rounds share it)
+    /// and builds its reward rounds.
+    pub fn prepare(protocol: Protocol) -> Result<PreparedStudy, StartError> {
         let mut pairs: Vec<Vec<(SampledState, SampledState)>> = Vec::new();
         let mut inputs = Vec::new();
         let mut references: Vec<StateSet> = Vec::new();
@@ -106,20 +154,6 @@ impl StudyRuntime {
         let rewards = (0..protocol.reward_rounds.len())
             .map(|k| crate::reward_round::RewardRuntime::build(&protocol, k, &references))
             .collect();
-        let pseudonyms = match store.lab_pseudonym_key(id) {
-            Some(key) => PseudonymKey::lab(&key),
-            None => PseudonymKey::new(&store.pseudonym_key(id, &crate::new_token()).await?),
-        };
-        Ok(StudyRuntime {
-            protocol,
-            id,
-            pairs,
-            inputs,
-            references,
-            rewards,
-            pseudonyms,
-            console: Default::default(),
-            joins: Default::default(),
-        })
+        Ok(PreparedStudy { protocol, pairs, inputs, references, rewards })
     }
 }
