@@ -1614,6 +1614,10 @@ pub(crate) async fn walk_to_query(app: &AppState, token: &str, round: &str, inde
 #[tokio::test]
 async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for_it() {
     let (app, _dir) = state("active").await;
+    // A query is served with what is stored, at once: whether that is the choice or a stand-in is
+    // the test's to say (by letting the choice settle, or holding every slot), not a timer's.
+    let choosing = active::Choosing::new(2).with_fallback_after(std::time::Duration::ZERO);
+    let app = AppState { service: attune_service::StudyService { choosing, ..app.service.clone() }, ..app };
     let token = join(&app, "hri26-active").await;
     // The human or the stove round comes second; find which and walk past its warm-up.
     walk_to_query(&app, &token, "familiarization", 49).await;
@@ -1653,7 +1657,7 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     )
     .await;
     assert_eq!(status, StatusCode::OK, "the answer is acknowledged while the next choice waits: {ack}");
-    // Serving query 13 waits a moment for its choice, then a uniform draw stands in.
+    // Serving query 13 finds its choice held up: a uniform draw stands in.
     let (status, q13) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
     assert_eq!((status, q13["index"].as_u64()), (StatusCode::OK, Some(13)));
     let stored = |choices: Vec<attune_store::QueryChoice>| {
@@ -1664,8 +1668,9 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     let shown = session.study.pair_at(k, 13, &app.store.choices(session.participant.id).await.unwrap()).unwrap();
     let served: Vec<f32> = q13["states"][0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
     assert_eq!(served, shown.0.state.to_array().to_vec(), "the stored pair is the pair shown");
-    // Let the frozen choice finish: the pair shown stays the pair stored.
+    // Let the frozen choice finish and store what it chose: the pair shown stays the pair stored.
     drop(frozen);
+    app.choosing.settled(session.participant.id, k, 13).await;
     let (status, _) = call(
         &app,
         "POST",

@@ -52,6 +52,8 @@ pub struct Choosing {
     /// At most one choice per core at once: more would only slow each one down.
     slots: Arc<tokio::sync::Semaphore>,
     parallel: u32,
+    /// How long serving a query waits for its choice ([`FALLBACK_AFTER`] unless set).
+    fallback_after: Duration,
 }
 
 impl Choosing {
@@ -76,14 +78,24 @@ impl Choosing {
         }
     }
 
-    /// A registry allowing `parallel` choices at once.
+    /// A registry allowing `parallel` choices at once, whose queries wait [`FALLBACK_AFTER`] for
+    /// their choice.
     pub fn new(parallel: usize) -> Choosing {
         let parallel = parallel.clamp(1, 256);
         Choosing {
             running: Arc::default(),
             slots: Arc::new(tokio::sync::Semaphore::new(parallel)),
             parallel: parallel as u32,
+            fallback_after: FALLBACK_AFTER,
         }
+    }
+
+    /// The same registry, with serving a query waiting `wait` for its choice before a uniform
+    /// draw stands in. `Duration::ZERO` serves what is stored at once: with
+    /// [`Choosing::hold_every_slot`] and [`Choosing::settled`], a test says which of the two a
+    /// query gets, instead of racing a timer.
+    pub fn with_fallback_after(self, wait: Duration) -> Choosing {
+        Choosing { fallback_after: wait, ..self }
     }
 }
 
@@ -215,7 +227,8 @@ pub fn choose_in_background(app: &StudyService, s: &Session, round: usize, j: us
 }
 
 /// The participant's choices, with new query `j` of an active round chosen: the stored choice,
-/// the one being made (waited for up to [`FALLBACK_AFTER`]), or a uniform draw in its place.
+/// the one being made (waited for up to [`FALLBACK_AFTER`], or what the registry was given with
+/// [`Choosing::with_fallback_after`]), or a uniform draw in its place.
 pub async fn ensure_chosen(
     app: &StudyService,
     s: &Session,
@@ -228,7 +241,7 @@ pub async fn ensure_chosen(
     }
     let waiting = app.choosing.running.lock().ok().and_then(|r| r.get(&(s.participant.id, round, j)).cloned());
     if let Some(mut rx) = waiting {
-        let _ = tokio::time::timeout(FALLBACK_AFTER, rx.wait_for(|&done| done)).await;
+        let _ = tokio::time::timeout(app.choosing.fallback_after, rx.wait_for(|&done| done)).await;
         let choices = app.store.choices(s.participant.id).await?;
         if new_query_states(&s.study, round, j, &choices).is_some() {
             return Ok(choices);
