@@ -2,7 +2,8 @@
 //! participant walking the demo study the way the browser does.
 
 use super::*;
-use attune_service::{active, trainer};
+use attune_service::runtime::PreparedStudy;
+use attune_service::{StudyRuntime, active, trainer};
 use attune_store::Store;
 use attune_study::protocol::Protocol;
 use attune_study::step_key::StepKey;
@@ -22,11 +23,47 @@ async fn state(name: &str) -> (AppState, tempfile::TempDir) {
 async fn state_training(name: &str, training: trainer::Training) -> (AppState, tempfile::TempDir) {
     let dir = tempfile::Builder::new().prefix(&format!("attune-routes-{name}-")).tempdir().expect("a scratch folder");
     let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
-    let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
-    let state = AppState::new(store, Protocol::load_dir(&studies).unwrap()).await.unwrap();
+    let state = AppState::serving(serving(store, studies()).await);
     // The trainer runs until the runtime ends with the test.
     let _ = trainer::spawn(state.service.clone(), training);
     (state, dir)
+}
+
+/// Every study in `studies/`, prepared once for all the route tests: what they sample is a
+/// function of their protocols, so each test registers the same preparation in its own store
+/// instead of sampling thousands of reference states per study again.
+fn studies() -> &'static [PreparedStudy] {
+    static STUDIES: std::sync::LazyLock<Vec<PreparedStudy>> = std::sync::LazyLock::new(|| {
+        let studies = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+        Protocol::load_dir(&studies).unwrap().into_iter().map(prepared).collect()
+    });
+    &STUDIES
+}
+
+/// `protocol` prepared, once per protocol text for the whole test binary: the variants of the
+/// demo study that several tests share (the reward round's, the checks') are sampled once too.
+pub(crate) fn prepared(protocol: Protocol) -> PreparedStudy {
+    static PREPARED: std::sync::LazyLock<std::sync::Mutex<std::collections::HashMap<String, PreparedStudy>>> =
+        std::sync::LazyLock::new(Default::default);
+    let key = protocol.source.clone();
+    if let Some(p) = PREPARED.lock().unwrap().get(&key) {
+        return p.clone();
+    }
+    // Prepared outside the lock: two tests that need two studies do not wait for each other.
+    let p = PreparedStudy::prepare(protocol).unwrap();
+    PREPARED.lock().unwrap().entry(key).or_insert(p).clone()
+}
+
+/// The study services over `store` with these prepared studies registered in it, in their order,
+/// as [`attune_service::StudyService::new`] registers the protocols it loads.
+pub(crate) async fn serving(store: Store, prepared: &[PreparedStudy]) -> attune_service::StudyService {
+    let mut studies = std::collections::HashMap::new();
+    for p in prepared {
+        let study = StudyRuntime::register(&store, p.clone()).await.unwrap();
+        studies.insert(study.protocol.slug.clone(), std::sync::Arc::new(study));
+    }
+    let service = attune_service::StudyService::new(store, Vec::new()).await.unwrap();
+    attune_service::StudyService { studies: std::sync::Arc::new(studies), ..service }
 }
 
 pub(crate) async fn call(
@@ -372,8 +409,9 @@ async fn bad_requests_get_json_errors_that_name_the_problem() {
     .await;
     assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY);
     assert!(e["message"].as_str().unwrap().contains("answer"), "{e}");
-    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(json!({ "kind": "ranking" }))).await;
-    assert_eq!(s, StatusCode::CONFLICT, "{e}");
+    let ranking = json!({ "kind": "ranking", "values": [1, 2, 3] });
+    let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(ranking)).await;
+    assert_eq!(s, StatusCode::CONFLICT, "a completion of a step that is not the current one: {e}");
     let (s, e) = call(
         &app,
         "POST",
@@ -624,6 +662,36 @@ async fn a_retried_completion_is_acknowledged_again_not_taken_for_the_next_step(
 }
 
 #[tokio::test]
+async fn a_malformed_completion_is_refused_naming_its_kind_field_and_problem() {
+    let (app, _dir) = state("malformed").await;
+    let token = join(&app, "demo").await;
+    for (body, says) in [
+        (json!({ "kind": "nap" }), "kind: unknown variant `nap`, expected one of `consent`"),
+        (json!({ "kind": "query" }), "kind: unknown variant `query`"),
+        (json!({ "kind": 3 }), "kind: invalid type: integer `3`, expected a string"),
+        (json!({ "values": [1] }), "missing field `kind`"),
+        (json!({ "kind": "questionnaire" }), "kind `questionnaire`: missing field `values`"),
+        (json!({ "kind": "attention_check", "at": "consent" }), "kind `attention_check`: missing field `answer`"),
+        (json!({ "kind": "likert", "values": "4" }), "kind `likert`: values: invalid type: string \"4\""),
+        (json!({ "kind": "likert", "values": [4, 4, "x"] }), "kind `likert`: values[2]: invalid type: string \"x\""),
+        (json!({ "kind": "likert", "values": [4, 4.5] }), "kind `likert`: values[1]: 4.5 is not a whole number"),
+        (json!({ "kind": "preference", "text": 7 }), "kind `preference`: text: invalid type: integer `7`"),
+        (json!({ "kind": "consent", "text": "yes" }), "kind `consent`: text: unknown field `text`, expected `at`"),
+        (
+            json!({ "kind": "behaviour", "answer": "state1", "values": [6, 3], "events": [{ "kind": "play", "which": 1 }] }),
+            "kind `behaviour`: events[0]: missing field `frame`",
+        ),
+    ] {
+        let (s, e) = call(&app, "POST", "/api/session/steps", Some(&token), Some(body.clone())).await;
+        assert_eq!((s, e["error"].as_str()), (StatusCode::UNPROCESSABLE_ENTITY, Some("invalid_body")), "{body}: {e}");
+        assert!(e["message"].as_str().unwrap().contains(says), "{body}: {e}");
+    }
+    // nothing was taken: consent is still the step, and a well-formed one completes it
+    let (s, v) = call(&app, "POST", "/api/session/steps", Some(&token), Some(json!({ "kind": "consent" }))).await;
+    assert_eq!(s, StatusCode::OK, "{v}");
+}
+
+#[tokio::test]
 async fn the_pages_are_served_and_nothing_outside_their_folder() {
     let (app, _dir) = state("pages").await;
     for (uri, kind) in [
@@ -668,7 +736,7 @@ async fn a_study_for_desktops_refuses_a_phone_before_anything_is_stored() {
             .replacen("slug = \"demo\"", "slug = \"desk\"", 1)
             .replacen("devices = [\"desktop\", \"tablet\", \"phone\"]", "devices = [\"desktop\", \"tablet\"]", 1);
     let protocol = Protocol::parse("desk.toml", &demo).unwrap();
-    let app = AppState::new(store.clone(), vec![protocol]).await.unwrap();
+    let app = AppState::serving(serving(store.clone(), &[prepared(protocol)]).await);
 
     // the join page learns what the study accepts before anyone joins
     let (s, info) = call(&app, "GET", "/api/studies/desk", None, None).await;
@@ -1320,9 +1388,10 @@ async fn a_full_or_closed_study_enrols_no_one_new_but_its_participants_come_back
         let text = demo.replacen("slug = \"demo\"", &format!("slug = \"{slug}\"\n{line}"), 1);
         Protocol::parse(&format!("{slug}.toml"), &text).unwrap()
     };
-    let app = AppState::new(store, vec![variant("pair", "max_participants = 2"), variant("shut", "open = false")])
-        .await
-        .unwrap();
+    let app = AppState::serving(
+        serving(store, &[prepared(variant("pair", "max_participants = 2")), prepared(variant("shut", "open = false"))])
+            .await,
+    );
     let join = |slug: &'static str, id: &'static str| {
         let app = app.clone();
         async move {
@@ -1544,6 +1613,10 @@ pub(crate) async fn walk_to_query(app: &AppState, token: &str, round: &str, inde
 #[tokio::test]
 async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for_it() {
     let (app, _dir) = state("active").await;
+    // A query is served with what is stored, at once: whether that is the choice or a stand-in is
+    // the test's to say (by letting the choice settle, or holding every slot), not a timer's.
+    let choosing = active::Choosing::new(2).with_fallback_after(std::time::Duration::ZERO);
+    let app = AppState { service: attune_service::StudyService { choosing, ..app.service.clone() }, ..app };
     let token = join(&app, "hri26-active").await;
     // The human or the stove round comes second; find which and walk past its warm-up.
     walk_to_query(&app, &token, "familiarization", 49).await;
@@ -1586,7 +1659,7 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     )
     .await;
     assert_eq!(status, StatusCode::OK, "the answer is acknowledged while the next choice waits: {ack}");
-    // Serving query 13 waits a moment for its choice, then a uniform draw stands in.
+    // Serving query 13 finds its choice held up: a uniform draw stands in.
     let (status, q13) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
     assert_eq!((status, q13["index"].as_u64()), (StatusCode::OK, Some(13)));
     let stored = |choices: Vec<attune_store::QueryChoice>| {
@@ -1602,8 +1675,9 @@ async fn an_active_round_chooses_in_the_background_and_an_answer_never_waits_for
     let shown = session.study.pair_at(k, 13, &app.store.choices(session.participant.id).await.unwrap()).unwrap();
     let served: Vec<f32> = q13["states"][0].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32).collect();
     assert_eq!(served, shown.0.state.to_array().to_vec(), "the stored pair is the pair shown");
-    // Let the frozen choice finish: the pair shown stays the pair stored.
+    // Let the frozen choice finish and store what it chose: the pair shown stays the pair stored.
     drop(frozen);
+    app.choosing.settled(session.participant.id, k, 13).await;
     let (status, _) = call(
         &app,
         "POST",
