@@ -21,8 +21,24 @@ async fn state(name: &str) -> (AppState, tempfile::TempDir) {
 
 /// The same, with a trainer of its own settings.
 async fn state_training(name: &str, training: trainer::Training) -> (AppState, tempfile::TempDir) {
+    state_on(name, training, attune_store::Clock::system()).await
+}
+
+/// The same, on a manual clock that starts at the system's time: a test moves it to pass time.
+async fn state_clocked(name: &str) -> (AppState, tempfile::TempDir, attune_store::Clock) {
+    let clock = attune_store::Clock::manual(attune_store::now_ms());
+    let (state, dir) = state_on(name, trainer::Training::with_workers(2), clock.clone()).await;
+    (state, dir, clock)
+}
+
+async fn state_on(
+    name: &str,
+    training: trainer::Training,
+    clock: attune_store::Clock,
+) -> (AppState, tempfile::TempDir) {
     let dir = tempfile::Builder::new().prefix(&format!("attune-routes-{name}-")).tempdir().expect("a scratch folder");
     let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
+    let store = store.with_clock(clock);
     let state = AppState::serving(serving(store, studies()).await);
     // The trainer runs until the runtime ends with the test.
     let _ = trainer::spawn(state.service.clone(), training);
@@ -258,7 +274,7 @@ async fn a_failed_training_try_is_retried_and_after_the_last_the_participant_ski
 
 #[tokio::test]
 async fn the_condition_of_a_participant_who_went_idle_goes_to_the_next_one_and_the_balance_shows_it() {
-    let (app, _dir) = state("balance").await;
+    let (app, _dir, clock) = state_clocked("balance").await;
     let researcher = new_token();
     app.store.add_researcher_token(&hash_token(&researcher), "test").await.unwrap();
     let first = join(&app, "demo").await;
@@ -268,7 +284,7 @@ async fn the_condition_of_a_participant_who_went_idle_goes_to_the_next_one_and_t
     // the second went quiet an hour ago (the demo gives a condition back after 30 minutes)
     let p = app.store.participant_by_token(&hash_token(&second)).await.unwrap().unwrap();
     assert_eq!(p.condition_number, 1);
-    attune_store::testing::shift_activity(&app.store, p.id, 3_600_000).await.unwrap();
+    assert!(clock.advance(3_600_000));
     let third = join(&app, "demo").await;
     do_step(&app, &third).await;
     let t = app.store.participant_by_token(&hash_token(&third)).await.unwrap().unwrap();

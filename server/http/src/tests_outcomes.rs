@@ -13,8 +13,19 @@ use serde_json::{Value, json};
 /// The demo study under another slug with `extra` after its `[study]` keys, and `tail` at the
 /// end of the file (a `[completion]` section, say), on a fresh SQLite file with a trainer.
 async fn variant_state(slug: &str, extra: &str, tail: &str) -> (AppState, tempfile::TempDir) {
+    variant_state_on(slug, extra, tail, attune_store::Clock::system()).await
+}
+
+/// The same, on `clock`.
+async fn variant_state_on(
+    slug: &str,
+    extra: &str,
+    tail: &str,
+    clock: attune_store::Clock,
+) -> (AppState, tempfile::TempDir) {
     let dir = tempfile::Builder::new().prefix(&format!("attune-outcomes-{slug}-")).tempdir().expect("a scratch folder");
     let store = Store::open(&format!("sqlite://{}", dir.path().join("attune.db").display())).await.unwrap();
+    let store = store.with_clock(clock);
     let demo =
         std::fs::read_to_string(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies/demo.toml"))
             .unwrap();
@@ -203,7 +214,9 @@ async fn declining_is_for_the_consent_page_only() {
 
 #[tokio::test]
 async fn the_time_limit_ends_the_study_but_never_cuts_an_answer_short() {
-    let (app, _dir) = variant_state("timed", "max_minutes = 1", PROLIFIC).await;
+    // On a clock of the test's own, moved on where time passes.
+    let clock = attune_store::Clock::manual(attune_store::now_ms());
+    let (app, _dir) = variant_state_on("timed", "max_minutes = 1", PROLIFIC, clock.clone()).await;
     let study = app.studies["timed"].id;
     let minute = 60_000;
 
@@ -219,8 +232,7 @@ async fn the_time_limit_ends_the_study_but_never_cuts_an_answer_short() {
 
     // The limit passes while they look at the query: the query stays, and their answer is taken.
     let p = app.store.participant_by_number(study, 0).await.unwrap().unwrap();
-    attune_store::testing::shift_activity(&app.store, p.id, minute + 1_000).await.unwrap();
-    app.forget_sessions_of(p.id);
+    assert!(clock.advance(minute + 1_000));
     let still = step(&app, &answering).await;
     assert_eq!((still["kind"].as_str(), still["time_left_ms"].as_i64()), (Some("query"), Some(0)), "{still}");
     let body = json!({ "round": "stove", "index": 0, "answer": "state1", "client_ms": 900 });
@@ -240,8 +252,7 @@ async fn the_time_limit_ends_the_study_but_never_cuts_an_answer_short() {
     // Past the limit between steps: the next request ends it, and the step is not stored.
     let idle = join_as(&app, "timed", json!({ "external_id": "PID-T2" })).await;
     let q = app.store.participant_by_number(study, 1).await.unwrap().unwrap();
-    attune_store::testing::shift_activity(&app.store, q.id, 2 * minute).await.unwrap();
-    app.forget_sessions_of(q.id);
+    assert!(clock.advance(2 * minute));
     let (s, e) = call(&app, "POST", "/api/session/steps", Some(&idle), Some(json!({ "kind": "consent" }))).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::CONFLICT, Some("study_ended")), "{e}");
     assert!(app.store.completed_steps(q.id).await.unwrap().is_empty());

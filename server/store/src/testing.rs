@@ -104,31 +104,6 @@ fn start_cluster() -> (PathBuf, String) {
     (dir, format!("postgres://postgres@127.0.0.1:{port}/postgres"))
 }
 
-/// Moves everything a participant did `by_ms` into the past (their join, the queries they were
-/// served, their answers and steps), as if they had gone quiet that long ago: for tests of what
-/// idleness does, which cannot wait half an hour.
-pub async fn shift_activity(
-    store: &crate::Store,
-    participant: ParticipantId,
-    by_ms: i64,
-) -> Result<(), crate::StoreError> {
-    for (table, column, key) in [
-        ("participants", "joined_ms", "id"),
-        ("participants", "last_active_ms", "id"),
-        ("participants", "started_ms", "id"),
-        ("queries_served", "served_ms", "participant_id"),
-        ("answers", "answered_ms", "participant_id"),
-        ("step_completions", "completed_ms", "participant_id"),
-    ] {
-        sqlx::query(&format!("UPDATE {table} SET {column} = {column} - $1 WHERE {key} = $2"))
-            .bind(by_ms)
-            .bind(participant)
-            .execute(&store.pool)
-            .await?;
-    }
-    Ok(())
-}
-
 /// Holds SQLite's write gate until the guard is dropped, so writes pile up in the write queue as
 /// they would behind a slow disk: for tests of the queue's backpressure. `None` on PostgreSQL.
 pub async fn hold_writes(store: &crate::Store) -> Option<tokio::sync::OwnedMutexGuard<()>> {

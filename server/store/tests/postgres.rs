@@ -34,6 +34,7 @@ async fn every_store_check_passes_on_postgresql() {
     common::protocol_changes_under_participants(fresh(&pg, "protocol_changes").await).await;
     common::stored_credentials_open_nothing(fresh(&pg, "credentials").await).await;
     common::legacy_resume_codes_are_sealed(fresh(&pg, "legacy").await).await;
+    common::the_stores_clock_decides_its_times(fresh(&pg, "clock").await).await;
 }
 
 /// `url` (a database of the test server) as `user` with `password`: the test server may trust

@@ -20,6 +20,12 @@ async fn fresh(name: &str) -> (Store, tempfile::TempDir) {
 }
 
 #[tokio::test]
+async fn the_stores_clock_decides_its_times() {
+    let (store, _dir) = fresh("clock").await;
+    common::the_stores_clock_decides_its_times(store).await;
+}
+
+#[tokio::test]
 async fn researcher_tokens() {
     let (store, _dir) = fresh("tokens").await;
     common::researcher_tokens(store).await;

@@ -1003,3 +1003,27 @@ pub async fn rewards_kept_beside_models_and_erased(store: Store) {
     store.erase_participant("reward", &p, &Actor::command_line("pi")).await.unwrap();
     assert!(store.rewards(p.id).await.unwrap().is_empty());
 }
+
+/// A store on a manual clock stamps what it keeps by that clock, and what it decides by time
+/// (who still holds a place, which job may run again) moves with it, not with the system's.
+pub async fn the_stores_clock_decides_its_times(store: Store) {
+    let clock = attune_store::Clock::manual(1_000_000);
+    let store = store.with_clock(clock.clone());
+    let study = store.ensure_study("demo", "Demo", 7, "p").await.unwrap();
+    let p = store.create_participant(&newcomer(study, "h")).await.unwrap();
+    assert_eq!(p.joined_ms, 1_000_000);
+    attune_store::testing::start(&store, &p).await;
+    let ack = store.record_answer(&answer(p.id, 0, "state1"), &[5]).await.unwrap();
+    assert_eq!(ack.answered_ms, 1_000_000, "stamped by the store's clock, through the write queue too");
+    let minute = 60_000;
+    assert_eq!(store.places_held(study, 30 * minute).await.unwrap(), 1, "active: holds a place");
+    assert!(clock.advance(31 * minute));
+    assert_eq!(store.places_held(study, 30 * minute).await.unwrap(), 0, "idle past the limit: gives it back");
+    // A failed try waits for its retry time on this clock.
+    let job = store.claim_job("w", minute).await.unwrap().expect("the answer queued a job");
+    store.fail_job(&job, "first try", Some(store.now_ms() + minute)).await.unwrap();
+    assert!(store.claim_job("w", minute).await.unwrap().is_none(), "not before its retry time");
+    assert!(clock.advance(minute));
+    assert!(store.claim_job("w", minute).await.unwrap().is_some(), "at its retry time, by the clock");
+    assert!(!attune_store::Clock::system().advance(1), "the system's clock is not moved");
+}
