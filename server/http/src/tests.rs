@@ -73,13 +73,7 @@ pub(crate) fn prepared(protocol: Protocol) -> PreparedStudy {
 /// The study services over `store` with these prepared studies registered in it, in their order,
 /// as [`attune_service::StudyService::new`] registers the protocols it loads.
 pub(crate) async fn serving(store: Store, prepared: &[PreparedStudy]) -> attune_service::StudyService {
-    let mut studies = std::collections::HashMap::new();
-    for p in prepared {
-        let study = StudyRuntime::register(&store, p.clone()).await.unwrap();
-        studies.insert(study.protocol.slug.clone(), std::sync::Arc::new(study));
-    }
-    let service = attune_service::StudyService::new(store, Vec::new()).await.unwrap();
-    attune_service::StudyService { studies: std::sync::Arc::new(studies), ..service }
+    attune_service::StudyService::from_prepared(store, prepared.to_vec()).await.unwrap()
 }
 
 pub(crate) async fn call(

@@ -104,9 +104,21 @@ impl StudyService {
         store: Store,
         protocols: Vec<attune_study::protocol::Protocol>,
     ) -> Result<StudyService, StartError> {
+        let prepared = protocols.into_iter().map(runtime::PreparedStudy::prepare).collect::<Result<Vec<_>, _>>()?;
+        StudyService::from_prepared(store, prepared).await
+    }
+
+    /// The same, from studies already prepared ([`runtime::PreparedStudy::prepare`]): what is
+    /// sampled from a protocol is the same for every store, so a process that opens many stores
+    /// (the route tests) samples it once.
+    pub async fn from_prepared(
+        store: Store,
+        prepared: Vec<runtime::PreparedStudy>,
+    ) -> Result<StudyService, StartError> {
         let mut studies = HashMap::new();
-        for p in protocols {
-            studies.insert(p.slug.clone(), Arc::new(StudyRuntime::load(&store, p).await?));
+        for p in prepared {
+            let study = StudyRuntime::register(&store, p).await?;
+            studies.insert(study.protocol.slug.clone(), Arc::new(study));
         }
         store.reclaim_abandoned_jobs().await?;
         Ok(StudyService {

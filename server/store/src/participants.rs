@@ -313,131 +313,165 @@ impl Store {
     /// ([`Store::start_participant`]). Until then their condition number is the one they would
     /// take if they started now.
     pub async fn enrol(&self, new: &NewParticipant<'_>) -> Result<Enrolment, StoreError> {
-        let NewParticipant {
-            study,
-            token_hash,
-            external_id,
-            recruiter,
-            join_key,
-            resume_code,
-            max_participants,
-            device,
-            screen,
-            completion_code,
-            idle_after_ms,
-            pilot,
-        } = *new;
-        let join_key = join_key.map(|k| self.key.join_key(study, external_id, k));
+        let join_key = new.join_key.map(|k| self.key.join_key(new.study, new.external_id, k));
         let _gate = self.gate().await;
         // A join reads who holds which condition number and then inserts: the two must not
         // interleave with another join of the study. SQLite serialises writers (and the gate
         // above serialises this process); PostgreSQL takes a transaction-scoped lock on the study.
         let mut tx = self.pool.begin().await?;
         if self.backend == Backend::Postgres {
-            sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(study).execute(&mut *tx).await?;
+            sqlx::query("SELECT pg_advisory_xact_lock($1)").bind(new.study).execute(&mut *tx).await?;
         }
         // A join's own key (with the external id it came with) names the participant it made, so
         // it wins over the external id.
-        if let Some(key) = &join_key {
-            let found = sqlx::query(&format!(
-                "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND join_key = $2"
-            ))
-            .bind(study)
-            .bind(key)
-            .fetch_optional(&mut *tx)
-            .await?;
-            if let Some(row) = found {
-                let participant = participant_from(&self.key, &row)?;
-                if participant.finished_ms.is_some() || participant.ending.is_some() {
-                    return Ok(Enrolment::Finished);
-                }
-                sqlx::query("UPDATE participants SET token_hash = $1 WHERE id = $2")
-                    .bind(token_hash)
-                    .bind(participant.id)
-                    .execute(&mut *tx)
-                    .await?;
-                tx.commit().await?;
-                return Ok(Enrolment::Resumed(participant));
-            }
-        }
-        if let Some(id) = external_id {
-            let found = sqlx::query(&format!(
-                "SELECT {PARTICIPANT_COLUMNS}, resume_failures, legacy_resume_hash FROM participants \
-                 WHERE study_id = $1 AND external_key = $2"
-            ))
-            .bind(study)
-            .bind(id)
-            .fetch_optional(&mut *tx)
-            .await?;
-            if let Some(row) = found {
-                let participant = participant_from(&self.key, &row)?;
-                let failures: i64 = row.try_get("resume_failures")?;
-                let legacy: Option<String> = row.try_get("legacy_resume_hash")?;
-                let right = |code: &str| {
-                    same_code(code, &participant.resume_code)
-                        || legacy.as_deref().is_some_and(|stored| {
-                            let hashed = self.key.legacy_resume_code(participant.id.0, &credentials::normalised(code));
-                            same_code(&hashed, stored)
-                        })
-                };
-                // Whether the id took part is told only to a join that brings their code: without
-                // one, a finished participant and one still going get the same answer.
-                let outcome = match resume_code {
-                    _ if failures >= RESUME_TRIES => Enrolment::ResumeLocked,
-                    None => Enrolment::ResumeCodeNeeded,
-                    Some(code) if right(code) => {
-                        if participant.finished_ms.is_some() || participant.ending.is_some() {
-                            Enrolment::Finished
-                        } else {
-                            // The new device's key now names them too, so its retried join finds
-                            // them; the right code gives back the tries wrong ones took.
-                            sqlx::query(
-                                "UPDATE participants SET token_hash = $1, join_key = $2, resume_failures = 0 WHERE id = $3",
-                            )
-                            .bind(token_hash)
-                            .bind(participant.started_ms.is_none().then_some(join_key.as_deref()).flatten())
-                            .bind(participant.id)
-                            .execute(&mut *tx)
-                            .await?;
-                            Enrolment::Resumed(participant)
-                        }
-                    }
-                    Some(_) => {
-                        sqlx::query("UPDATE participants SET resume_failures = resume_failures + 1 WHERE id = $1")
-                            .bind(participant.id)
-                            .execute(&mut *tx)
-                            .await?;
-                        match RESUME_TRIES - failures - 1 {
-                            0 => Enrolment::ResumeLocked,
-                            tries_left => Enrolment::WrongResumeCode { tries_left },
-                        }
-                    }
-                };
-                tx.commit().await?;
-                return Ok(outcome);
-            }
+        let resumed = match &join_key {
+            Some(key) => self.resume_by_join_key(&mut tx, new, key).await?,
+            None => None,
+        };
+        let resumed = match (resumed, new.external_id) {
+            (None, Some(id)) => self.resume_by_external_id(&mut tx, new, id, join_key.as_deref()).await?,
+            (resumed, _) => resumed,
+        };
+        if let Some(enrolment) = resumed {
+            // Finished: nothing was written, and the commit has nothing to keep.
+            tx.commit().await?;
+            return Ok(enrolment);
         }
         // A join that brings a resume code asks to continue: for an id that never took part
         // (or none) it is a code that resumes no one, never a new participant.
-        if resume_code.is_some() {
+        if new.resume_code.is_some() {
             return Ok(Enrolment::WrongResumeCode { tries_left: RESUME_TRIES });
         }
-        let condition_number = if pilot {
-            // Pilots walk the conditions in turn among themselves and hold none of the participants'.
-            let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND pilot <> 0")
-                .bind(study)
-                .fetch_one(&mut *tx)
-                .await?;
-            row.try_get::<i64, _>("n")?
-        } else {
-            let held = held_places(&mut tx, study, idle_after_ms, None, self.now_ms()).await?;
-            if let Some(cap) = max_participants
-                && held.len() as i64 >= cap
-            {
-                return Err(StoreError::Full(format!("{} places held, at most {cap}", held.len())));
-            }
-            (0..).find(|n| !held.contains(n)).unwrap_or(0)
+        let condition_number = self.condition_number_for(&mut tx, new).await?;
+        let participant = self.insert_participant(&mut tx, new, join_key.as_deref(), condition_number).await?;
+        tx.commit().await?;
+        Ok(Enrolment::New(participant))
+    }
+
+    /// The participant a retried join's key (`key`, keyed) made, now the session of the join's
+    /// token; `Finished` if they have finished; `None`: the key names no one.
+    async fn resume_by_join_key(
+        &self,
+        tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+        new: &NewParticipant<'_>,
+        key: &str,
+    ) -> Result<Option<Enrolment>, StoreError> {
+        let found = sqlx::query(&format!(
+            "SELECT {PARTICIPANT_COLUMNS} FROM participants WHERE study_id = $1 AND join_key = $2"
+        ))
+        .bind(new.study)
+        .bind(key)
+        .fetch_optional(&mut **tx)
+        .await?;
+        let Some(row) = found else { return Ok(None) };
+        let participant = participant_from(&self.key, &row)?;
+        if participant.finished_ms.is_some() || participant.ending.is_some() {
+            return Ok(Some(Enrolment::Finished));
+        }
+        sqlx::query("UPDATE participants SET token_hash = $1 WHERE id = $2")
+            .bind(new.token_hash)
+            .bind(participant.id)
+            .execute(&mut **tx)
+            .await?;
+        Ok(Some(Enrolment::Resumed(participant)))
+    }
+
+    /// What a join with external id `id` does to the participant it names, by the resume code
+    /// the join brings (see [`Enrolment`]); `None`: the id names no one.
+    async fn resume_by_external_id(
+        &self,
+        tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+        new: &NewParticipant<'_>,
+        id: &str,
+        join_key: Option<&str>,
+    ) -> Result<Option<Enrolment>, StoreError> {
+        let found = sqlx::query(&format!(
+            "SELECT {PARTICIPANT_COLUMNS}, resume_failures, legacy_resume_hash FROM participants \
+             WHERE study_id = $1 AND external_key = $2"
+        ))
+        .bind(new.study)
+        .bind(id)
+        .fetch_optional(&mut **tx)
+        .await?;
+        let Some(row) = found else { return Ok(None) };
+        let participant = participant_from(&self.key, &row)?;
+        let failures: i64 = row.try_get("resume_failures")?;
+        let legacy: Option<String> = row.try_get("legacy_resume_hash")?;
+        let right = |code: &str| {
+            same_code(code, &participant.resume_code)
+                || legacy.as_deref().is_some_and(|stored| {
+                    let hashed = self.key.legacy_resume_code(participant.id.0, &credentials::normalised(code));
+                    same_code(&hashed, stored)
+                })
         };
+        // Whether the id took part is told only to a join that brings their code: without
+        // one, a finished participant and one still going get the same answer.
+        let outcome = match new.resume_code {
+            _ if failures >= RESUME_TRIES => Enrolment::ResumeLocked,
+            None => Enrolment::ResumeCodeNeeded,
+            Some(code) if right(code) => {
+                if participant.finished_ms.is_some() || participant.ending.is_some() {
+                    Enrolment::Finished
+                } else {
+                    // The new device's key now names them too, so its retried join finds
+                    // them; the right code gives back the tries wrong ones took.
+                    sqlx::query(
+                        "UPDATE participants SET token_hash = $1, join_key = $2, resume_failures = 0 WHERE id = $3",
+                    )
+                    .bind(new.token_hash)
+                    .bind(participant.started_ms.is_none().then_some(join_key).flatten())
+                    .bind(participant.id)
+                    .execute(&mut **tx)
+                    .await?;
+                    Enrolment::Resumed(participant)
+                }
+            }
+            Some(_) => {
+                sqlx::query("UPDATE participants SET resume_failures = resume_failures + 1 WHERE id = $1")
+                    .bind(participant.id)
+                    .execute(&mut **tx)
+                    .await?;
+                match RESUME_TRIES - failures - 1 {
+                    0 => Enrolment::ResumeLocked,
+                    tries_left => Enrolment::WrongResumeCode { tries_left },
+                }
+            }
+        };
+        Ok(Some(outcome))
+    }
+
+    /// The condition number a new participant would take: pilots theirs in turn among
+    /// themselves, participants the smallest no one holds ([`StoreError::Full`] when every
+    /// place is held).
+    async fn condition_number_for(
+        &self,
+        tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+        new: &NewParticipant<'_>,
+    ) -> Result<i64, StoreError> {
+        if new.pilot {
+            let row = sqlx::query("SELECT COUNT(*) AS n FROM participants WHERE study_id = $1 AND pilot <> 0")
+                .bind(new.study)
+                .fetch_one(&mut **tx)
+                .await?;
+            return Ok(row.try_get::<i64, _>("n")?);
+        }
+        let held = held_places(tx, new.study, new.idle_after_ms, None, self.now_ms()).await?;
+        if let Some(cap) = new.max_participants
+            && held.len() as i64 >= cap
+        {
+            return Err(StoreError::Full(format!("{} places held, at most {cap}", held.len())));
+        }
+        Ok((0..).find(|n| !held.contains(n)).unwrap_or(0))
+    }
+
+    /// Inserts a new participant with the next join number.
+    async fn insert_participant(
+        &self,
+        tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+        new: &NewParticipant<'_>,
+        join_key: Option<&str>,
+        condition_number: i64,
+    ) -> Result<Participant, StoreError> {
         let nonce = credentials::random_hex(16);
         let row = sqlx::query(&format!(
             "INSERT INTO participants (study_id, number, condition_number, token_hash, external_id, external_key, join_key, condition_json, completion_code, joined_ms, device, screen, resume_nonce, recruiter_study, recruiter_session, pilot, earlier_completed) \
@@ -446,25 +480,23 @@ impl Store {
              FROM participants WHERE study_id = $1 \
              RETURNING {PARTICIPANT_COLUMNS}"
         ))
-        .bind(study)
+        .bind(new.study)
         .bind(condition_number)
-        .bind(token_hash)
-        .bind(external_id)
-        .bind(join_key.as_deref())
+        .bind(new.token_hash)
+        .bind(new.external_id)
+        .bind(join_key)
         .bind(NO_CONDITION)
-        .bind(completion_code)
+        .bind(new.completion_code)
         .bind(self.now_ms())
-        .bind(device.map(Device::name))
-        .bind(screen)
+        .bind(new.device.map(Device::name))
+        .bind(new.screen)
         .bind(&nonce)
-        .bind(recruiter.study)
-        .bind(recruiter.session)
-        .bind(i64::from(pilot))
-        .fetch_one(&mut *tx)
+        .bind(new.recruiter.study)
+        .bind(new.recruiter.session)
+        .bind(i64::from(new.pilot))
+        .fetch_one(&mut **tx)
         .await?;
-        let participant = participant_from(&self.key, &row)?;
-        tx.commit().await?;
-        Ok(Enrolment::New(participant))
+        participant_from(&self.key, &row)
     }
 
     /// Starts a participant (they gave consent, `consent` being what the step stores): they

@@ -6,7 +6,6 @@
 //! stops it on drop. With neither it panics and says what to install: a test never passes
 //! without the database it claims to test.
 
-use crate::participants::ParticipantId;
 use crate::participants::StudyId;
 use attune_study::counterbalance::ConditionNames;
 use std::path::PathBuf;
