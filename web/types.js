@@ -16,9 +16,9 @@
 // so a module tests such a field with `== null`.
 //
 // The render stream is a WebSocket, no operation of the document, but its messages both ways are
-// among the document's schemas (`ClientMessage`, `ServerMessage`), so they are aliases too. One
-// type is written by hand, at the end: the interaction events an answer carries, which the
-// document describes as "objects" because the server stores them as the page gives them.
+// among the document's schemas (`ClientMessage`, `ServerMessage`), so they are aliases too, as
+// are the interaction events an answer carries (`InteractionEvent`). No wire type is written by
+// hand.
 
 export {};
 
@@ -62,6 +62,7 @@ export {};
 /** @typedef {Schemas['QueryView']} QueryView `GET /api/session/query` */
 /** @typedef {Schemas['RewardQueryView']} RewardQueryView `GET /api/session/reward-query` */
 /** @typedef {Schemas['Answer']} Answer */
+/** @typedef {Schemas['Via']} Via how a state was shown or an answer given */
 /** @typedef {Schemas['AnswerBody']} AnswerBody `POST /api/session/answer`'s body */
 /** @typedef {Schemas['AnswerAck']} AnswerAck its reply */
 /** @typedef {Schemas['AnswerRecord']} AnswerRecord */
@@ -185,18 +186,8 @@ export {};
  * @typedef {Omit<Schemas['ViewMessage'], 'show'> & { show: S }} ViewMessage
  */
 
-// ---- on the wire, not in the document: written by hand ---------------------------------------
-// The server stores an answer's events as the page gives them (participant/answer.rs:
-// `AnswerBody::events` is JSON values), so the document has no schema of them; when it types
-// them, this becomes an alias like those above.
-
 /**
  * What the participant did on the query screen before answering, sent with the answer (at
  * most 1000); `t_ms` counts from the query screen being drawn.
- * @typedef {({ kind: 'show', which: 1 | 2, via: string }
- *   | { kind: 'seen', which: 1 | 2 }
- *   | { kind: 'answer', answer: Answer, via: string }
- *   | { kind: 'stream', status: string }
- *   | { kind: 'preset', preset: CameraPreset }
- *   | ({ kind: 'camera', how: string } & Camera)) & { t_ms?: number }} InteractionEvent
+ * @typedef {Schemas['InteractionEvent']} InteractionEvent
  */

@@ -651,10 +651,10 @@ export interface components {
              */
             client_ms?: number | null;
             /**
-             * @description Interaction events (state switches, camera moves), stored as given; at most
+             * @description What the participant did on the query screen (states shown, the view turned); at most
              *     [`MAX_EVENTS`] of them and [`MAX_EVENT_BYTES`] as JSON (413 beyond).
              */
-            events?: Record<string, unknown>[];
+            events?: components["schemas"]["InteractionEvent"][];
             /** @description Its index. */
             index: number;
             /** @description The round id of the query answered. */
@@ -685,7 +685,7 @@ export interface components {
              */
             query_index: number;
             /** @description Round id. */
-            round: string;
+            round: components["schemas"]["RoundId"];
             /**
              * Format: int64
              * @description Server-measured response time (ms).
@@ -835,6 +835,11 @@ export interface components {
             of: number;
         };
         /**
+         * @description How the view was moved by hand.
+         * @enum {string}
+         */
+        CameraMove: "drag" | "wheel" | "key";
+        /**
          * @description A named camera: over the robot's shoulder (`front`), from the side, from above.
          * @enum {string}
          */
@@ -919,7 +924,7 @@ export interface components {
         };
         /**
          * @description A participant's condition as stored with them and shown to researchers: round ids and model
-         *     names in the participant's order.
+         *     names in the participant's order, so that the record reads without the protocol's indices.
          */
         ConditionNames: {
             /** @description Per round (in protocol order), the models in the order they are shown. */
@@ -1284,6 +1289,93 @@ export interface components {
              */
             kind: "instructions";
         };
+        /** @description One thing done on a query screen. `t_ms` counts from the screen being drawn. */
+        InteractionEvent: {
+            /** @enum {string} */
+            kind: "show";
+            /**
+             * Format: int64
+             * @description When (ms from the screen being drawn).
+             */
+            t_ms?: number | null;
+            /** @description How it was asked for. */
+            via: components["schemas"]["Via"];
+            /**
+             * Format: int32
+             * @description Which: 1 or 2.
+             */
+            which: number;
+        } | {
+            /** @enum {string} */
+            kind: "seen";
+            /**
+             * Format: int64
+             * @description When.
+             */
+            t_ms?: number | null;
+            /**
+             * Format: int32
+             * @description Which: 1 or 2.
+             */
+            which: number;
+        } | {
+            /** @description The answer. */
+            answer: components["schemas"]["Answer"];
+            /** @enum {string} */
+            kind: "answer";
+            /**
+             * Format: int64
+             * @description When.
+             */
+            t_ms?: number | null;
+            /** @description How it was given. */
+            via: components["schemas"]["Via"];
+        } | {
+            /** @enum {string} */
+            kind: "stream";
+            /** @description To what. */
+            status: components["schemas"]["StreamStatus"];
+            /**
+             * Format: int64
+             * @description When.
+             */
+            t_ms?: number | null;
+        } | {
+            /** @enum {string} */
+            kind: "preset";
+            /** @description Which. */
+            preset: components["schemas"]["ViewPreset"];
+            /**
+             * Format: int64
+             * @description When.
+             */
+            t_ms?: number | null;
+        } | {
+            /**
+             * Format: double
+             * @description Metres from the target.
+             */
+            distance: number;
+            /** @description How. */
+            how: components["schemas"]["CameraMove"];
+            /** @enum {string} */
+            kind: "camera";
+            /**
+             * Format: double
+             * @description Degrees above the horizontal.
+             */
+            pitch: number;
+            /**
+             * Format: int64
+             * @description When.
+             */
+            t_ms?: number | null;
+            /**
+             * Format: double
+             * @description Degrees about world z.
+             */
+            yaw: number;
+        };
         /**
          * @description Where a training job stands; stored as its [`JobStatus::name`].
          * @enum {string}
@@ -1570,8 +1662,7 @@ export interface components {
              * @description The number their counterbalanced condition comes from (see `GET .../balance`).
              */
             condition_number: number;
-            /** @description The kind of device they joined from. */
-            device?: string | null;
+            device?: components["schemas"]["Device"] | null;
             /**
              * @description The recruiting platform's id, if the join link carried one: for an analyst its keyed
              *     pseudonym (unless their token shows ids), for a viewer null.
@@ -2584,6 +2675,11 @@ export interface components {
              */
             warning_ms?: number | null;
         };
+        /**
+         * @description The render stream's state, as the page shows it.
+         * @enum {string}
+         */
+        StreamStatus: "connecting" | "live" | "reconnecting" | "unavailable" | "error";
         /** @description The studies this server runs, and what the asking token may do in them. */
         Studies: {
             /** @description By slug. */
@@ -2685,6 +2781,11 @@ export interface components {
             /** @description Subjects with a value in every cell (the others are left out). */
             subjects: number;
         };
+        /**
+         * @description How a state was shown or an answer given.
+         * @enum {string}
+         */
+        Via: "button" | "toggle-button" | "key" | "start";
         /** @description What the client wants to see. */
         ViewMessage: {
             camera?: components["schemas"]["CameraRequest"] | null;
@@ -2715,6 +2816,11 @@ export interface components {
              */
             width?: number;
         };
+        /**
+         * @description A named camera of a view.
+         * @enum {string}
+         */
+        ViewPreset: "front" | "side" | "top";
         /** @description A warm-started model and how far it moved from its prior. */
         WarmModelView: {
             /**

@@ -9,7 +9,7 @@ import {
   announce, api, guard, keyDown, presetButtons, render, screen, sharedView, touchScreen, viewListeners, whenLeaving,
 } from '../participant.js';
 /**
- * @import { Answer, AnswerAck, AnswerBody, AttentionCheckStep, Camera, CameraPreset, Completion, CompletionAck, InteractionEvent, QueryStep, QueryView } from '../types.js'
+ * @import { Answer, AnswerAck, AnswerBody, AttentionCheckStep, Camera, CameraPreset, Completion, CompletionAck, InteractionEvent, QueryStep, QueryView, Via } from '../types.js'
  * @import { Child } from '../page.js'
  */
 
@@ -150,7 +150,7 @@ export async function pairScreen(q, how) {
       hint.textContent = touchScreen() ? `${ask} Tap your answer.` : `${ask} Answer with A, S or D.`;
     }
   }
-  /** @param {1 | 2} n @param {string} via */
+  /** @param {1 | 2} n @param {Via} via */
   function select(n, via) {
     if (n !== which) log({ kind: 'show', which: n, via });
     which = n;
@@ -158,7 +158,7 @@ export async function pairScreen(q, how) {
     v.setShow({ kind: 'state', which: n });
     refresh();
   }
-  /** @param {Answer} answer @param {string} via */
+  /** @param {Answer} answer @param {Via} via */
   async function submit(answer, via) {
     if (busy) return;
     if (!canAnswer()) { refresh(); announce(hint.textContent ?? ''); return; }

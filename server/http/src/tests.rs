@@ -143,7 +143,11 @@ pub(crate) async fn act(app: &AppState, token: &str, now: &Value) -> String {
             let q: QueryView = serde_json::from_value(q).unwrap();
             let answer = [Answer::State1, Answer::State2, Answer::Equal][q.index % 3];
             let mut body = answer_body(&q, answer, 1200);
-            body.events = vec![json!({ "kind": "switch" })];
+            body.events = vec![attune_study::interaction::InteractionEvent::Show {
+                which: 2,
+                via: attune_study::interaction::Via::Key,
+                t_ms: Some(640),
+            }];
             call(app, "POST", "/api/session/answer", Some(token), Some(serde_json::to_value(body).unwrap())).await
         }
         Move::AnswerReward => {
@@ -478,7 +482,11 @@ async fn researcher_routes_refuse_without_the_token_and_serve_with_it() {
     );
     assert_eq!(rows.len(), 1 + 1 + 2, "one answer of the first participant, two of the second");
     assert!(rows.iter().any(|r| r.starts_with("1,PROLIFIC-")), "{rows:?}");
-    assert!(rows[1].ends_with(r#""[{""kind"":""switch""}]""#), "events exported as JSON: {}", rows[1]);
+    assert!(
+        rows[1].ends_with(r#""[{""kind"":""show"",""t_ms"":640,""via"":""key"",""which"":2}]""#),
+        "events exported as JSON: {}",
+        rows[1]
+    );
     // every table as JSON Lines, every participant in it
     let steps = get_text(&app, "/api/researcher/studies/demo/export/steps.jsonl", &researcher).await;
     let lines: Vec<Value> = steps.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
@@ -1001,9 +1009,24 @@ async fn an_answers_events_are_capped_in_bytes_and_a_refused_answer_stores_nothi
     walk_to_query(&app, &token, "stove", 0).await;
     let (_, q) = call(&app, "GET", "/api/session/query", Some(&token), None).await;
     let round = q["round"].clone();
-    // within the count (2,000) but 1,000 events of 200 bytes each: over 128 KiB
-    let note = "x".repeat(200);
-    let heavy: Vec<Value> = (0..1000).map(|i| json!({ "kind": "camera", "note": note, "t_ms": i })).collect();
+    // what the page does not log is refused, naming what is wrong
+    let odd = json!([{ "kind": "camera", "how": "drag", "yaw": 1.0, "pitch": 2.0, "distance": 2.0, "note": "x" }]);
+    let body = json!({ "round": round, "index": 0, "answer": "state1", "client_ms": 900, "events": odd });
+    let (s, e) = call(&app, "POST", "/api/session/answer", Some(&token), Some(body)).await;
+    assert_eq!((s, e["error"].as_str()), (StatusCode::UNPROCESSABLE_ENTITY, Some("invalid_body")), "{e}");
+    assert!(e["message"].as_str().unwrap().contains("unknown field `note`"), "{e}");
+    let odd = json!([{ "kind": "switch", "t_ms": 3 }]);
+    let body = json!({ "round": round, "index": 0, "answer": "state1", "client_ms": 900, "events": odd });
+    let (s, e) = call(&app, "POST", "/api/session/answer", Some(&token), Some(body)).await;
+    assert_eq!(s, StatusCode::UNPROCESSABLE_ENTITY, "{e}");
+    assert!(e["message"].as_str().unwrap().contains("unknown variant `switch`"), "{e}");
+    // within the count (2,000) but 1,500 camera moves of a browser's full doubles: over 128 KiB
+    let heavy: Vec<Value> = (0..1500)
+        .map(|i| {
+            let x = 1.0 / 3.0 + f64::from(i);
+            json!({ "kind": "camera", "how": "drag", "yaw": x, "pitch": x / 7.0, "distance": x / 11.0, "t_ms": 100_000 + i })
+        })
+        .collect();
     let body = json!({ "round": round, "index": 0, "answer": "state1", "client_ms": 900, "events": heavy });
     let (s, e) = call(&app, "POST", "/api/session/answer", Some(&token), Some(body)).await;
     assert_eq!((s, e["error"].as_str()), (StatusCode::PAYLOAD_TOO_LARGE, Some("invalid_body")), "{e}");

@@ -70,12 +70,6 @@ pub async fn audit(store: &Store, study: &StudyRuntime) -> Result<Vec<AuditRow>,
         .collect())
 }
 
-/// A JSON text stored by the server, parsed back for export (stored text that is not JSON is
-/// exported as the text itself rather than lost).
-fn stored_json(text: &str) -> Value {
-    serde_json::from_str(text).unwrap_or_else(|_| Value::String(text.to_string()))
-}
-
 /// A learned thing as the JSON cell it is exported as: through its text, as it is stored, so
 /// that an `f32` is written as the shortest decimal that reads back as it (a `Value` made
 /// directly would widen it to an `f64` and write its 17 digits).
@@ -238,7 +232,7 @@ fn answer_row(
     number: i64,
     external_id: Option<String>,
     a: attune_store::AnswerRecord,
-    events: &str,
+    events: &Value,
 ) -> AnswerRow {
     let (pair_index, repeat) = answer_pair(study, &a);
     AnswerRow {
@@ -252,7 +246,7 @@ fn answer_row(
         server_ms: a.server_ms,
         client_ms: a.client_ms,
         answered_ms: a.answered_ms,
-        events: stored_json(events),
+        events: events.clone(),
     }
 }
 

@@ -4,6 +4,7 @@
 use crate::participants::ParticipantId;
 use crate::{Store, StoreError};
 use attune_sim::Answer;
+use attune_study::interaction::InteractionEvent;
 use attune_study::protocol::RoundId;
 use attune_study::step_key::StepKey;
 use attune_study::step_payload::StepPayload;
@@ -11,7 +12,7 @@ use sqlx::any::AnyRow;
 use sqlx::{AnyPool, Row};
 
 /// An answer to submit.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct NewAnswer {
     /// Participant row id.
     pub participant: ParticipantId,
@@ -25,8 +26,8 @@ pub struct NewAnswer {
     pub server_ms: i64,
     /// Response time the browser reported (ms).
     pub client_ms: Option<i64>,
-    /// Interaction events as JSON (state switches, camera moves).
-    pub events: String,
+    /// What the participant did on the query screen before answering.
+    pub events: Vec<InteractionEvent>,
 }
 
 /// A stored answer: the acknowledgement returned to the participant.
@@ -67,6 +68,13 @@ fn answer_from(row: &AnyRow) -> Result<AnswerRecord, sqlx::Error> {
 /// An answer's columns but its interaction events: the events (up to 128 KiB an answer) are read
 /// by the export alone ([`Store::answers_with_events`]), never by the views that poll.
 const ANSWER_COLUMNS: &str = "id, round, query_index, answer, server_ms, client_ms, answered_ms";
+
+/// An answer's events as stored, for the export: as the page that sent them logged them, which
+/// for answers stored by an earlier page may be events this server no longer takes (so they are
+/// read as JSON, not as [`InteractionEvent`]s); text that is not JSON is given as the text.
+fn events_of(text: &str) -> serde_json::Value {
+    serde_json::from_str(text).unwrap_or_else(|_| serde_json::Value::String(text.to_string()))
+}
 
 /// A query's first serving, to record.
 pub(crate) struct Served {
@@ -110,6 +118,7 @@ async fn served_in(tx: &mut Tx, op: &Served) -> Result<i64, StoreError> {
 }
 
 async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64], at_ms: i64) -> Result<AnswerRecord, StoreError> {
+    let events = crate::json_text(&a.events, "an answer's events")?;
     let inserted = sqlx::query(&format!(
         "INSERT INTO answers (participant_id, round, query_index, answer, server_ms, client_ms, events, answered_ms) \
          VALUES ($1, $2, $3, $4, $5, $6, $7, $8) ON CONFLICT (participant_id, round, query_index) DO NOTHING \
@@ -121,7 +130,7 @@ async fn answer_in(tx: &mut Tx, a: &NewAnswer, jobs: &[i64], at_ms: i64) -> Resu
     .bind(a.answer.name())
     .bind(a.server_ms)
     .bind(a.client_ms)
-    .bind(&a.events)
+    .bind(&events)
     .bind(at_ms)
     .fetch_optional(&mut **tx)
     .await?;
@@ -342,7 +351,7 @@ impl Store {
     pub async fn answers_with_events(
         &self,
         participant: ParticipantId,
-    ) -> Result<Vec<(AnswerRecord, String)>, StoreError> {
+    ) -> Result<Vec<(AnswerRecord, serde_json::Value)>, StoreError> {
         let rows = sqlx::query(&format!(
             "SELECT {ANSWER_COLUMNS}, events FROM answers WHERE participant_id = $1 ORDER BY round, query_index"
         ))
@@ -351,7 +360,7 @@ impl Store {
         .await?;
         Ok(rows
             .iter()
-            .map(|r| Ok((answer_from(r)?, r.try_get::<String, _>("events")?)))
+            .map(|r| Ok((answer_from(r)?, events_of(&r.try_get::<String, _>("events")?))))
             .collect::<Result<_, sqlx::Error>>()?)
     }
 

@@ -18,7 +18,7 @@
 //!                            idle_after_ms: 30 * 60 * 1000, pilot: false };
 //! let p = store.create_participant(&new).await.unwrap();
 //! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: attune_sim::Answer::Equal,
-//!                     server_ms: 812, client_ms: Some(790), events: "[]".into() };
+//!                     server_ms: 812, client_ms: Some(790), events: Vec::new() };
 //! let first = store.record_answer(&a, &[]).await.unwrap();
 //! let again = store.record_answer(&a, &[]).await.unwrap();
 //! assert_eq!(first, again); // recorded once, the same acknowledgement

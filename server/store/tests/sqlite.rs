@@ -182,7 +182,7 @@ async fn a_full_write_queue_refuses_writes_at_once_and_stores_nothing_of_them() 
                 answer: attune_sim::Answer::Equal,
                 server_ms: 1,
                 client_ms: None,
-                events: "[]".into(),
+                events: Vec::new(),
             };
             tokio::spawn(async move { store.record_answer(&a, &[]).await })
         })

@@ -24,6 +24,7 @@ pub mod completion;
 pub mod counterbalance;
 pub mod devices;
 pub mod flow;
+pub mod interaction;
 pub mod outcome;
 pub mod protocol;
 pub mod quality;

@@ -306,8 +306,9 @@ async fn bench(a: &BenchConsoleArgs, dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The source participant's answer, given by participant `p`.
-fn copy(p: attune_store::ParticipantId, r: &attune_store::AnswerRecord, events: &str) -> NewAnswer {
+/// The source participant's answer, given by participant `p` (its events as the walk logged
+/// them; the bench's own walk logs only what the server takes).
+fn copy(p: attune_store::ParticipantId, r: &attune_store::AnswerRecord, events: &serde_json::Value) -> NewAnswer {
     NewAnswer {
         participant: p,
         round: r.round.clone(),
@@ -315,6 +316,6 @@ fn copy(p: attune_store::ParticipantId, r: &attune_store::AnswerRecord, events: 
         answer: r.answer,
         server_ms: r.server_ms,
         client_ms: r.client_ms,
-        events: events.to_string(),
+        events: serde_json::from_value(events.clone()).unwrap_or_default(),
     }
 }

@@ -147,11 +147,11 @@ pub struct AnswerBody {
     #[schema(minimum = 0, maximum = 86_400_000)]
     #[serde(default, deserialize_with = "crate::json_integer::optional")]
     pub client_ms: Option<i64>,
-    /// Interaction events (state switches, camera moves), stored as given; at most
+    /// What the participant did on the query screen (states shown, the view turned); at most
     /// [`MAX_EVENTS`] of them and [`MAX_EVENT_BYTES`] as JSON (413 beyond).
     #[serde(default)]
-    #[schema(value_type = Vec<Object>, max_items = 2000)]
-    pub events: Vec<Value>,
+    #[schema(max_items = 2000)]
+    pub events: Vec<attune_study::interaction::InteractionEvent>,
 }
 
 /// Most interaction events stored with one answer.
@@ -188,16 +188,16 @@ pub(super) async fn answer(
     if a.client_ms.is_some_and(|ms| !(0..=86_400_000).contains(&ms)) {
         return Err(AppError::BadRequest("client_ms: must be between 0 and 86400000".into()));
     }
-    let events = serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?;
-    if events.len() > MAX_EVENT_BYTES {
+    let bytes = serde_json::to_string(&a.events).map_err(|e| AppError::Internal(e.to_string()))?.len();
+    if bytes > MAX_EVENT_BYTES {
         return Err(AppError::Rejected(
             StatusCode::PAYLOAD_TOO_LARGE,
-            format!("events: {} bytes as JSON, at most {MAX_EVENT_BYTES} per answer", events.len()),
+            format!("events: {bytes} bytes as JSON, at most {MAX_EVENT_BYTES} per answer"),
         ));
     }
     let protocol = &s.study.protocol;
     if let Some(k) = attune_service::reward_round::reward_round(protocol, &a.round) {
-        return answer_reward(&app, &s, k, a, events).await;
+        return answer_reward(&app, &s, k, a).await;
     }
     use attune_study::completion::{AnswerError, answer_turn, answered_round};
     let refused = |e: AnswerError| match e {
@@ -211,7 +211,7 @@ pub(super) async fn answer(
     ended_or_out_of_time(&app, &s, &current).await?;
     // The round's last answer queues its training jobs in the same transaction.
     let turn = answer_turn(protocol, &progress, &current, round, a.index).map_err(refused)?;
-    store_answer(&app, &s, &protocol.rounds[round].id, &a, events, &turn.jobs).await
+    store_answer(&app, &s, &protocol.rounds[round].id, &a, &turn.jobs).await
 }
 
 /// A behaviour comparison's log, checked: at most [`MAX_EVENTS`] events, each of behaviour 1 or
@@ -250,7 +250,6 @@ pub(super) async fn store_answer(
     s: &Session,
     round: &RoundId,
     a: &AnswerBody,
-    events: String,
     jobs: &[i64],
 ) -> Result<Json<AnswerAck>, AppError> {
     let served = app.store.mark_served(s.participant.id, round, a.index as i64, app.store.now_ms()).await?;
@@ -261,7 +260,7 @@ pub(super) async fn store_answer(
         answer: a.answer,
         server_ms: (app.store.now_ms() - served).max(0),
         client_ms: a.client_ms,
-        events,
+        events: a.events.clone(),
     };
     let ack = app.store.record_answer(&record, jobs).await?;
     if !jobs.is_empty() {
@@ -277,7 +276,6 @@ pub(super) async fn answer_reward(
     s: &Session,
     k: usize,
     a: AnswerBody,
-    events: String,
 ) -> Result<Json<AnswerAck>, AppError> {
     let r = &s.study.protocol.reward_rounds[k];
     if a.index >= r.queries {
@@ -292,5 +290,5 @@ pub(super) async fn answer_reward(
     }
     // One job learns both rewards, from every answer of the round.
     let jobs: Vec<i64> = if a.index + 1 == r.queries { vec![r.queries as i64] } else { Vec::new() };
-    store_answer(app, s, &r.id, &a, events, &jobs).await
+    store_answer(app, s, &r.id, &a, &jobs).await
 }

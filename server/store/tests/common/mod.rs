@@ -31,7 +31,7 @@ pub fn answer(participant: attune_store::ParticipantId, index: i64, answer: &str
         answer: answer.parse().expect("an answer name"),
         server_ms: 900 + index,
         client_ms: Some(850),
-        events: r#"[{"kind":"switch","at_ms":120}]"#.into(),
+        events: vec![attune_study::interaction::InteractionEvent::Seen { which: 1, t_ms: Some(120) }],
     }
 }
 
@@ -95,7 +95,7 @@ pub async fn idempotent_answers(store: Store) {
     assert_eq!(store.answers(p.id).await.unwrap(), vec![first.clone()]);
     // the events are the export's to read, as submitted
     let with_events = store.answers_with_events(p.id).await.unwrap();
-    assert_eq!(with_events, vec![(first.clone(), r#"[{"kind":"switch","at_ms":120}]"#.to_string())]);
+    assert_eq!(with_events, vec![(first.clone(), serde_json::json!([{ "kind": "seen", "which": 1, "t_ms": 120 }]))]);
     let other = store.record_answer(&answer(p.id, 3, "state2"), &[]).await;
     assert!(matches!(other, Err(StoreError::Conflict(m)) if m.contains("already answered `equal`")));
     assert_eq!(first.server_ms, 903);
