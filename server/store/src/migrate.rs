@@ -323,18 +323,7 @@ impl Store {
         if self.backend != Backend::Postgres {
             return Err(refused("database roles are PostgreSQL's: an SQLite file has none".into()));
         }
-        if role.is_empty() || role.len() > 63 || role.contains('\0') {
-            return Err(refused(format!("`{role}` is not a PostgreSQL role name")));
-        }
-        if let Some(p) = password
-            && (p.is_empty() || !p.bytes().all(|b| b.is_ascii_graphic()))
-        {
-            return Err(refused(
-                "the server role's password must be printable ASCII, without spaces (e.g. `openssl rand -hex 24`)"
-                    .into(),
-            ));
-        }
-        let r = ident(role);
+        check_role_and_password(role, password)?;
         let mut tx = self.pool.begin().await?;
         let here = sqlx::query("SELECT current_user::TEXT, current_database()::TEXT, current_schema()::TEXT")
             .fetch_one(&mut *tx)
@@ -345,97 +334,149 @@ impl Store {
                 "`{role}` is the role that runs the migrations: give the server a role of its own"
             )));
         }
-        let found =
-            sqlx::query("SELECT CASE WHEN rolsuper THEN 1::BIGINT ELSE 0::BIGINT END FROM pg_roles WHERE rolname = $1")
-                .bind(role)
-                .fetch_optional(&mut *tx)
-                .await?;
-        let exists = match found {
-            Some(row) if row.try_get::<i64, _>(0)? == 1 => {
-                return Err(refused(format!(
-                    "role `{role}` is a superuser: it could drop the audit log's triggers; give the server a role of its own"
-                )));
-            }
-            Some(_) => true,
-            None => false,
+        let exists = role_may_serve(&mut tx, role, &me, password.is_some()).await?;
+        let (created, password_set) = match password {
+            Some(p) => set_password(&mut tx, role, p, exists).await?,
+            None => (false, false),
         };
-        if exists {
-            let owns: Vec<String> = sqlx::query(
-                "SELECT 'table ' || c.relname FROM pg_class c WHERE c.relnamespace = \
-                   (SELECT oid FROM pg_namespace WHERE nspname = current_schema()) \
-                   AND c.relkind IN ('r', 'p', 'v', 'm', 'S') AND pg_has_role(CAST($1 AS name), c.relowner, 'USAGE') \
-                 UNION ALL SELECT 'function ' || p.proname FROM pg_proc p WHERE p.pronamespace = \
-                   (SELECT oid FROM pg_namespace WHERE nspname = current_schema()) \
-                   AND pg_has_role(CAST($1 AS name), p.proowner, 'USAGE') \
-                 UNION ALL SELECT 'schema ' || n.nspname FROM pg_namespace n WHERE n.nspname = current_schema() \
-                   AND pg_has_role(CAST($1 AS name), n.nspowner, 'USAGE') \
-                 UNION ALL SELECT 'database ' || d.datname FROM pg_database d WHERE d.datname = current_database() \
-                   AND pg_has_role(CAST($1 AS name), d.datdba, 'USAGE') \
-                 ORDER BY 1",
-            )
-            .bind(role)
-            .fetch_all(&mut *tx)
-            .await?
-            .iter()
-            .map(|row| row.try_get::<String, _>(0))
-            .collect::<Result<_, _>>()?;
-            if !owns.is_empty() {
-                return Err(refused(format!(
-                    "role `{role}` owns (or has the rights of the owner of) {}: it could drop the audit log's triggers; \
-                     make `{me}` the owner (ALTER ... OWNER TO), or give the server another role",
-                    owns.join(", ")
-                )));
-            }
-        } else if password.is_none() {
-            return Err(refused(format!(
-                "there is no role `{role}`: create it (CREATE ROLE {role} LOGIN PASSWORD '...'), or give its password \
-                 to `attune migrate` in ATTUNE_SERVER_DB_PASSWORD"
-            )));
-        }
-        let (mut created, mut password_set) = (false, false);
-        if let Some(p) = password {
-            let salt: [u8; 16] = rand::random();
-            let verifier = scram_verifier(p, &salt);
-            if exists {
-                sqlx::query(&format!("ALTER ROLE {r} WITH LOGIN PASSWORD '{verifier}'")).execute(&mut *tx).await?;
-                password_set = true;
-            } else {
-                sqlx::query(&format!("CREATE ROLE {r} LOGIN PASSWORD '{verifier}'")).execute(&mut *tx).await?;
-                created = true;
-            }
-        }
-        let (db, s) = (ident(&database), ident(&schema));
-        let mut grants = Vec::new();
-        let connect: i64 = sqlx::query(
-            "SELECT CASE WHEN has_database_privilege(CAST($1 AS name), current_database(), 'CONNECT') \
-             THEN 1::BIGINT ELSE 0::BIGINT END",
-        )
-        .bind(role)
-        .fetch_one(&mut *tx)
-        .await?
-        .try_get(0)?;
-        if connect == 0 {
-            sqlx::query(&format!("GRANT CONNECT ON DATABASE {db} TO {r}")).execute(&mut *tx).await?;
-        }
-        grants.push(format!("CONNECT on database {database}"));
-        for sql in [
-            format!("REVOKE ALL ON SCHEMA {s} FROM {r}"),
-            format!("GRANT USAGE ON SCHEMA {s} TO {r}"),
-            format!("REVOKE ALL ON ALL TABLES IN SCHEMA {s} FROM {r}"),
-            format!("REVOKE ALL ON ALL SEQUENCES IN SCHEMA {s} FROM {r}"),
-        ] {
-            sqlx::query(&sql).execute(&mut *tx).await?;
-        }
-        grants.push(format!("USAGE on schema {schema}"));
-        for (table, privileges) in SERVER_PRIVILEGES {
-            sqlx::query(&format!("GRANT {privileges} ON TABLE {s}.{} TO {r}", ident(table))).execute(&mut *tx).await?;
-            grants.push(format!("{privileges} on {table}"));
-        }
+        let mut grants = grant_server_rights(&mut tx, role, &database, &schema).await?;
         let warnings = extra_rights(&mut tx, role, &schema).await?;
         tx.commit().await?;
         grants.dedup();
         Ok(Granted { created, password_set, grants, warnings })
     }
+}
+
+/// A role name PostgreSQL takes, and a password the server can be given on a command line.
+fn check_role_and_password(role: &str, password: Option<&str>) -> Result<(), StoreError> {
+    if role.is_empty() || role.len() > 63 || role.contains('\0') {
+        return Err(refused(format!("`{role}` is not a PostgreSQL role name")));
+    }
+    if let Some(p) = password
+        && (p.is_empty() || !p.bytes().all(|b| b.is_ascii_graphic()))
+    {
+        return Err(refused(
+            "the server role's password must be printable ASCII, without spaces (e.g. `openssl rand -hex 24`)".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Whether `role` exists, once it is known that it may be the server's: not a superuser, and no
+/// owner of the database, the schema, a table or a function (either could drop the audit log's
+/// triggers); a missing role needs a password to be made with.
+async fn role_may_serve(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    role: &str,
+    me: &str,
+    with_password: bool,
+) -> Result<bool, StoreError> {
+    let found =
+        sqlx::query("SELECT CASE WHEN rolsuper THEN 1::BIGINT ELSE 0::BIGINT END FROM pg_roles WHERE rolname = $1")
+            .bind(role)
+            .fetch_optional(&mut **tx)
+            .await?;
+    let exists = match found {
+        Some(row) if row.try_get::<i64, _>(0)? == 1 => {
+            return Err(refused(format!(
+                "role `{role}` is a superuser: it could drop the audit log's triggers; give the server a role of its own"
+            )));
+        }
+        Some(_) => true,
+        None => false,
+    };
+    if exists {
+        let owns: Vec<String> = sqlx::query(
+            "SELECT 'table ' || c.relname FROM pg_class c WHERE c.relnamespace = \
+               (SELECT oid FROM pg_namespace WHERE nspname = current_schema()) \
+               AND c.relkind IN ('r', 'p', 'v', 'm', 'S') AND pg_has_role(CAST($1 AS name), c.relowner, 'USAGE') \
+             UNION ALL SELECT 'function ' || p.proname FROM pg_proc p WHERE p.pronamespace = \
+               (SELECT oid FROM pg_namespace WHERE nspname = current_schema()) \
+               AND pg_has_role(CAST($1 AS name), p.proowner, 'USAGE') \
+             UNION ALL SELECT 'schema ' || n.nspname FROM pg_namespace n WHERE n.nspname = current_schema() \
+               AND pg_has_role(CAST($1 AS name), n.nspowner, 'USAGE') \
+             UNION ALL SELECT 'database ' || d.datname FROM pg_database d WHERE d.datname = current_database() \
+               AND pg_has_role(CAST($1 AS name), d.datdba, 'USAGE') \
+             ORDER BY 1",
+        )
+        .bind(role)
+        .fetch_all(&mut **tx)
+        .await?
+        .iter()
+        .map(|row| row.try_get::<String, _>(0))
+        .collect::<Result<_, _>>()?;
+        if !owns.is_empty() {
+            return Err(refused(format!(
+                "role `{role}` owns (or has the rights of the owner of) {}: it could drop the audit log's triggers; \
+                 make `{me}` the owner (ALTER ... OWNER TO), or give the server another role",
+                owns.join(", ")
+            )));
+        }
+    } else if !with_password {
+        return Err(refused(format!(
+            "there is no role `{role}`: create it (CREATE ROLE {role} LOGIN PASSWORD '...'), or give its password \
+             to `attune migrate` in ATTUNE_SERVER_DB_PASSWORD"
+        )));
+    }
+    Ok(exists)
+}
+
+/// Sets `role`'s password (making the role, LOGIN, if it does not exist), sent as a SCRAM
+/// verifier: whether it was made, and whether an existing one's password was set.
+async fn set_password(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    role: &str,
+    password: &str,
+    exists: bool,
+) -> Result<(bool, bool), StoreError> {
+    let r = ident(role);
+    let verifier = scram_verifier(password, &rand::random::<[u8; 16]>());
+    if exists {
+        sqlx::query(&format!("ALTER ROLE {r} WITH LOGIN PASSWORD '{verifier}'")).execute(&mut **tx).await?;
+        Ok((false, true))
+    } else {
+        sqlx::query(&format!("CREATE ROLE {r} LOGIN PASSWORD '{verifier}'")).execute(&mut **tx).await?;
+        Ok((true, false))
+    }
+}
+
+/// Gives `role` the server's rights and no others: CONNECT, USAGE on the schema, and
+/// [`SERVER_PRIVILEGES`] on its tables. What it granted, in words.
+async fn grant_server_rights(
+    tx: &mut sqlx::Transaction<'_, sqlx::Any>,
+    role: &str,
+    database: &str,
+    schema: &str,
+) -> Result<Vec<String>, StoreError> {
+    let r = ident(role);
+    let (db, s) = (ident(database), ident(schema));
+    let mut grants = Vec::new();
+    let connect: i64 = sqlx::query(
+        "SELECT CASE WHEN has_database_privilege(CAST($1 AS name), current_database(), 'CONNECT') \
+         THEN 1::BIGINT ELSE 0::BIGINT END",
+    )
+    .bind(role)
+    .fetch_one(&mut **tx)
+    .await?
+    .try_get(0)?;
+    if connect == 0 {
+        sqlx::query(&format!("GRANT CONNECT ON DATABASE {db} TO {r}")).execute(&mut **tx).await?;
+    }
+    grants.push(format!("CONNECT on database {database}"));
+    for sql in [
+        format!("REVOKE ALL ON SCHEMA {s} FROM {r}"),
+        format!("GRANT USAGE ON SCHEMA {s} TO {r}"),
+        format!("REVOKE ALL ON ALL TABLES IN SCHEMA {s} FROM {r}"),
+        format!("REVOKE ALL ON ALL SEQUENCES IN SCHEMA {s} FROM {r}"),
+    ] {
+        sqlx::query(&sql).execute(&mut **tx).await?;
+    }
+    grants.push(format!("USAGE on schema {schema}"));
+    for (table, privileges) in SERVER_PRIVILEGES {
+        sqlx::query(&format!("GRANT {privileges} ON TABLE {s}.{} TO {r}", ident(table))).execute(&mut **tx).await?;
+        grants.push(format!("{privileges} on {table}"));
+    }
+    Ok(grants)
 }
 
 /// What `role` may still do beyond [`SERVER_PRIVILEGES`] once they are granted.

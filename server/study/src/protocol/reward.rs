@@ -113,71 +113,8 @@ impl RewardRound {
             return Err(fail("id", format!("`{id}` is used by an earlier round")));
         }
         let environment: Environment = raw.environment.parse().map_err(|e| fail("environment", format!("{e}")))?;
-        let features = environment.features();
-        let mut taught: Vec<(usize, RoundId)> = Vec::new();
-        for name in &raw.features_from {
-            let r = earlier
-                .iter()
-                .find(|r| r.id.as_str() == name)
-                .ok_or_else(|| fail("features_from", format!("`{name}` is not an earlier feature round")))?;
-            if r.environment != environment {
-                return Err(fail(
-                    "features_from",
-                    format!(
-                        "round `{name}` teaches in the {} environment, this round is in {environment}",
-                        r.environment
-                    ),
-                ));
-            }
-            if taught.iter().any(|t| t.0 == r.feature_index) {
-                return Err(fail("features_from", format!("two rounds teach `{}`", r.feature)));
-            }
-            // One reward reads every feature over one state space: the rounds' models must scale
-            // their inputs alike.
-            if let Some(first) = taught.first().and_then(|(_, id)| earlier.iter().find(|e| &e.id == id))
-                && first.reference_states != r.reference_states
-            {
-                return Err(fail(
-                    "features_from",
-                    format!(
-                        "rounds `{}` and `{name}` have different reference_states ({} and {}); a reward reads its features over one",
-                        first.id, first.reference_states, r.reference_states
-                    ),
-                ));
-            }
-            taught.push((r.feature_index, r.id.clone()));
-        }
-        if taught.is_empty() {
-            return Err(fail(
-                "features_from",
-                "needs at least one feature round: the reward is over what was taught".into(),
-            ));
-        }
-        let mut base = Vec::new();
-        for name in &raw.base_features {
-            let k = features.iter().position(|f| f.name() == name).ok_or_else(|| {
-                let have: Vec<&str> = features.iter().map(|f| f.name()).collect();
-                fail(
-                    "base_features",
-                    format!("`{name}` is not a feature of the {environment} environment ({})", have.join(", ")),
-                )
-            })?;
-            if taught.iter().any(|t| t.0 == k) || base.contains(&k) {
-                return Err(fail("base_features", format!("`{name}` is named twice (taught or listed already)")));
-            }
-            base.push(k);
-        }
-        // The reward is linear in every feature of the environment (the paper's): each is read
-        // either as taught or as its base value, and the protocol says which.
-        if let Some(left) = (0..features.len()).find(|k| !base.contains(k) && taught.iter().all(|t| t.0 != *k)) {
-            return Err(fail(
-                "base_features",
-                format!(
-                    "`{}` is neither taught (features_from) nor listed: the reward reads every feature of the environment",
-                    features[left].name()
-                ),
-            ));
-        }
+        let taught = taught_features(&raw.features_from, environment, earlier).map_err(|p| fail("features_from", p))?;
+        let base = base_features(&raw.base_features, environment, &taught).map_err(|p| fail("base_features", p))?;
         if !REWARD_QUERIES.contains(&raw.queries) {
             return Err(fail(
                 "queries",
@@ -190,33 +127,105 @@ impl RewardRound {
             ));
         }
         let contexts = contexts(environment, &raw.inspection_contexts).map_err(|p| fail("inspection_contexts", p))?;
-        let comparison = match raw.comparison {
-            None => RewardComparison::BaseFeatures,
-            Some(RawComparison::Named(n)) if n == "base" => RewardComparison::BaseFeatures,
-            Some(RawComparison::Named(n)) => {
-                return Err(fail(
-                    "comparison",
-                    format!("`{n}` is not a comparison (`base` or {{ models_after = N }})"),
-                ));
-            }
-            Some(RawComparison::ModelsAfter { models_after }) => {
-                let missing = taught.iter().find(|(_, id)| {
-                    earlier.iter().find(|r| &r.id == id).is_none_or(|r| !r.models_after.contains(&models_after))
-                });
-                if let Some((_, id)) = missing {
-                    return Err(fail(
-                        "comparison",
-                        format!("round `{id}` trains no model after {models_after} answers"),
-                    ));
-                }
-                RewardComparison::ModelsAfter(models_after)
-            }
-        };
+        let comparison = comparison(raw.comparison, &taught, earlier).map_err(|p| fail("comparison", p))?;
         let prompt = raw.prompt.unwrap_or_else(|| Self::DEFAULT_PROMPT.to_string());
         if prompt.trim().is_empty() {
             return Err(fail("prompt", "must not be empty".into()));
         }
         Ok(RewardRound { id, environment, taught, base, queries: raw.queries, contexts, comparison, prompt })
+    }
+}
+
+/// The features a reward round's `features_from` names: per earlier feature round, the feature
+/// it teaches and the round; all in `environment`, each feature once, over one reference state
+/// set, at least one.
+fn taught_features(
+    names: &[String],
+    environment: Environment,
+    earlier: &[Round],
+) -> Result<Vec<(usize, RoundId)>, String> {
+    let mut taught: Vec<(usize, RoundId)> = Vec::new();
+    for name in names {
+        let r = earlier
+            .iter()
+            .find(|r| r.id.as_str() == name)
+            .ok_or_else(|| format!("`{name}` is not an earlier feature round"))?;
+        if r.environment != environment {
+            return Err(format!(
+                "round `{name}` teaches in the {} environment, this round is in {environment}",
+                r.environment
+            ));
+        }
+        if taught.iter().any(|t| t.0 == r.feature_index) {
+            return Err(format!("two rounds teach `{}`", r.feature));
+        }
+        // One reward reads every feature over one state space: the rounds' models must scale
+        // their inputs alike.
+        if let Some(first) = taught.first().and_then(|(_, id)| earlier.iter().find(|e| &e.id == id))
+            && first.reference_states != r.reference_states
+        {
+            return Err(format!(
+                "rounds `{}` and `{name}` have different reference_states ({} and {}); a reward reads its features over one",
+                first.id, first.reference_states, r.reference_states
+            ));
+        }
+        taught.push((r.feature_index, r.id.clone()));
+    }
+    if taught.is_empty() {
+        return Err("needs at least one feature round: the reward is over what was taught".into());
+    }
+    Ok(taught)
+}
+
+/// The features a reward round reads at their base value (`base_features`): the environment's,
+/// none taught or named twice. The reward is linear in every feature of the environment (the
+/// paper's): each is read either as taught or as its base value, and the protocol says which.
+fn base_features(
+    names: &[String],
+    environment: Environment,
+    taught: &[(usize, RoundId)],
+) -> Result<Vec<usize>, String> {
+    let features = environment.features();
+    let mut base = Vec::new();
+    for name in names {
+        let k = features.iter().position(|f| f.name() == name).ok_or_else(|| {
+            let have: Vec<&str> = features.iter().map(|f| f.name()).collect();
+            format!("`{name}` is not a feature of the {environment} environment ({})", have.join(", "))
+        })?;
+        if taught.iter().any(|t| t.0 == k) || base.contains(&k) {
+            return Err(format!("`{name}` is named twice (taught or listed already)"));
+        }
+        base.push(k);
+    }
+    if let Some(left) = (0..features.len()).find(|k| !base.contains(k) && taught.iter().all(|t| t.0 != *k)) {
+        return Err(format!(
+            "`{}` is neither taught (features_from) nor listed: the reward reads every feature of the environment",
+            features[left].name()
+        ));
+    }
+    Ok(base)
+}
+
+/// What a reward round's reward is compared with (`comparison`): base features by default, or
+/// the taught rounds' models after a number of answers each of them trains.
+fn comparison(
+    raw: Option<RawComparison>,
+    taught: &[(usize, RoundId)],
+    earlier: &[Round],
+) -> Result<RewardComparison, String> {
+    match raw {
+        None => Ok(RewardComparison::BaseFeatures),
+        Some(RawComparison::Named(n)) if n == "base" => Ok(RewardComparison::BaseFeatures),
+        Some(RawComparison::Named(n)) => Err(format!("`{n}` is not a comparison (`base` or {{ models_after = N }})")),
+        Some(RawComparison::ModelsAfter { models_after }) => {
+            let missing = taught.iter().find(|(_, id)| {
+                earlier.iter().find(|r| &r.id == id).is_none_or(|r| !r.models_after.contains(&models_after))
+            });
+            match missing {
+                Some((_, id)) => Err(format!("round `{id}` trains no model after {models_after} answers")),
+                None => Ok(RewardComparison::ModelsAfter(models_after)),
+            }
+        }
     }
 }
 
