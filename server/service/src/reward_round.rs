@@ -8,6 +8,7 @@
 //! the job learned in `rewards` ([`attune_learn::reward_round::RoundRewards`] as JSON).
 
 use crate::StudyRuntime;
+use crate::trainer::JobError;
 use attune_learn::CalibratedFeature;
 use attune_learn::reward_round::{
     ContextBehaviours, FeatureSource, LearnedReward, RewardBasis, RoundRewards, induced_trajectory,
@@ -59,7 +60,7 @@ fn features_of(
     r: &RewardRound,
     models: &[(attune_study::protocol::RoundId, i64, CalibratedFeature)],
     n_answers: Option<usize>,
-) -> Result<([Option<CalibratedFeature>; 3], Vec<FeatureSource>), String> {
+) -> Result<([Option<CalibratedFeature>; 3], Vec<FeatureSource>), JobError> {
     let mut features: [Option<CalibratedFeature>; 3] = [None, None, None];
     let mut sources = Vec::new();
     for (feature, id) in &r.taught {
@@ -86,16 +87,21 @@ pub async fn reward_job(
     k: usize,
     job: &TrainingJob,
     answers: &[AnswerRecord],
-) -> Result<RoundRewards, String> {
+) -> Result<RoundRewards, JobError> {
     let r = &study.protocol.reward_rounds[k];
     let mut given: Vec<(usize, Answer)> =
         answers.iter().filter(|a| a.round == r.id.as_str()).map(|a| (a.query_index as usize, a.answer)).collect();
     given.sort_by_key(|g| g.0);
     given.retain(|g| g.0 < r.queries);
     if given.len() < r.queries {
-        return Err(format!("reward round `{}` has {} of its {} answers", r.id, given.len(), r.queries));
+        return Err(JobError::Data(format!(
+            "reward round `{}` has {} of its {} answers",
+            r.id,
+            given.len(),
+            r.queries
+        )));
     }
-    let models = store.models(job.participant).await.map_err(|e| e.to_string())?;
+    let models = store.models(job.participant).await?;
     let (features, calibrated_features) = features_of(r, &models, None)?;
     let (comparison_basis, compared, comparison_features) = match r.comparison {
         RewardComparison::BaseFeatures => (RewardBasis::Base, [None, None, None], Vec::new()),
@@ -117,18 +123,23 @@ pub async fn reward_job(
             .inspections
             .iter()
             .map(|set| {
-                let none = || format!("an inspection context has no trajectories to choose from ({:?})", set.context);
+                let none = || {
+                    JobError::Data(format!(
+                        "an inspection context has no trajectories to choose from ({:?})",
+                        set.context
+                    ))
+                };
                 Ok(ContextBehaviours {
                     context: set.context,
                     calibrated: induced_trajectory(&calibrated, &features, inputs, set).ok_or_else(none)?,
                     comparison: induced_trajectory(&comparison, &compared, inputs, set).ok_or_else(none)?,
                 })
             })
-            .collect::<Result<Vec<_>, String>>()?;
+            .collect::<Result<Vec<_>, JobError>>()?;
         Ok(RoundRewards { calibrated, calibrated_features, comparison, comparison_features, behaviours })
     })
     .await
-    .map_err(|e| format!("reward training panicked: {e}"))?
+    .map_err(crate::trainer::JobError::panicked("reward training"))?
 }
 
 /// The index of the reward round with this id, if the protocol has one.

@@ -27,13 +27,13 @@ pub fn train_job(
     job: &TrainingJob,
     answers: &[attune_store::AnswerRecord],
     choices: &[attune_store::QueryChoice],
-) -> Result<CalibratedFeature, String> {
+) -> Result<CalibratedFeature, JobError> {
     let round = study
         .protocol
         .rounds
         .iter()
         .position(|r| r.id == job.round)
-        .ok_or_else(|| format!("unknown round `{}`", job.round))?;
+        .ok_or_else(|| JobError::Data(format!("unknown round `{}`", job.round)))?;
     let r = &study.protocol.rounds[round];
     let n = job.n_answers as usize;
     // The first n new queries' answers; repeats are quality checks, not training data.
@@ -46,13 +46,13 @@ pub fn train_job(
         answers.iter().filter(|a| a.round == r.id).filter_map(|a| Some((new_query(a)?, a))).collect();
     chosen.sort_by_key(|&(j, _)| j);
     if chosen.len() < n {
-        return Err(format!("round `{}` has {} of the {n} answers the job needs", r.id, chosen.len()));
+        return Err(JobError::Data(format!("round `{}` has {} of the {n} answers the job needs", r.id, chosen.len())));
     }
     // Rows: state 1 and state 2 of each query, in query order.
     let mut states: Vec<attune_sim::State> = Vec::with_capacity(2 * n);
     for j in 0..n {
         let (a, b) = crate::active::new_query_pair(study, round, j, choices)
-            .ok_or_else(|| format!("round `{}`: no pair stored for query {j}", r.id))?;
+            .ok_or_else(|| JobError::Data(format!("round `{}`: no pair stored for query {j}", r.id)))?;
         states.extend([a.state, b.state]);
     }
     let inputs = study.inputs[round];
@@ -81,13 +81,13 @@ async fn warm_job(
     job: &TrainingJob,
     answers: &[attune_store::AnswerRecord],
     choices: &[attune_store::QueryChoice],
-) -> Result<CalibratedFeature, String> {
+) -> Result<CalibratedFeature, JobError> {
     let r = &study.protocol.rounds[round];
     let n = job.n_answers as usize;
     let (states, labels) = crate::warm_start::round_answers(study, round, answers, choices)
-        .ok_or_else(|| format!("round `{}`: a query's pair is not stored", r.id))?;
+        .ok_or_else(|| JobError::Data(format!("round `{}`: a query's pair is not stored", r.id)))?;
     if labels.len() < n {
-        return Err(format!("round `{}` has {} of the {n} answers the job needs", r.id, labels.len()));
+        return Err(JobError::Data(format!("round `{}` has {} of the {n} answers the job needs", r.id, labels.len())));
     }
     let crowd = crate::warm_start::crowd(store, study, round, job.participant).await?;
     let seed = study.protocol.seed ^ (job.participant.get() as u64).wrapping_mul(0x9E37_79B9) ^ job.n_answers as u64;
@@ -95,7 +95,7 @@ async fn warm_job(
         let (study, job, answers, choices) = (study.clone(), job.clone(), answers.to_vec(), choices.to_vec());
         return tokio::task::spawn_blocking(move || train_job(&study, &job, &answers, &choices))
             .await
-            .map_err(|e| format!("training panicked: {e}"))?;
+            .map_err(JobError::panicked("training"))?;
     }
     let data = Arc::new(crate::warm_start::layout(study, round, &crowd, &states[..2 * n], &labels[..n]));
     let prior =
@@ -104,7 +104,7 @@ async fn warm_job(
         prior.warm_start(&data.rows, data.own.clone(), TrainConfig::CALIBRATED_FEATURE, seed)
     })
     .await
-    .map_err(|e| format!("training panicked: {e}"))
+    .map_err(JobError::panicked("training"))
 }
 
 /// How the trainer runs.
@@ -209,6 +209,45 @@ impl Trainer {
     }
 }
 
+/// Why one try of a training job made nothing. Its words are what the job keeps as its error,
+/// which the console and the `jobs` export show.
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    /// The store failed.
+    #[error(transparent)]
+    Store(#[from] attune_store::StoreError),
+    /// What the job trains on is not all there: its study, round, answers or pairs.
+    #[error("{0}")]
+    Data(String),
+    /// A population prior could not be trained or named.
+    #[error(transparent)]
+    Prior(#[from] attune_learn::warm_start::WarmStartError),
+    /// The training task panicked (`what` was being trained).
+    #[error("{what} panicked: {why}")]
+    Panicked {
+        /// What: "training", "training the prior", "reward training".
+        what: &'static str,
+        /// The panic, as the task's join error gives it.
+        why: String,
+    },
+    /// A failure the server was told to make (`ATTUNE_INJECT_TRAINING_FAULT`), for tests of
+    /// retries.
+    #[error("an injected fault (ATTUNE_INJECT_TRAINING_FAULT={limit}): try {attempt} fails on purpose")]
+    Injected {
+        /// The first this many tries fail.
+        limit: u32,
+        /// This try.
+        attempt: i64,
+    },
+}
+
+impl JobError {
+    /// A training task that ended in a panic.
+    pub(crate) fn panicked(what: &'static str) -> impl FnOnce(tokio::task::JoinError) -> JobError {
+        move |e| JobError::Panicked { what, why: e.to_string() }
+    }
+}
+
 /// What one try of a job made, to be stored by its kind.
 enum Trained {
     /// A calibrated feature, for `models`.
@@ -226,23 +265,30 @@ enum Trained {
 }
 
 /// One try of a job: what it made, or why it made nothing.
-async fn try_job(app: &StudyService, store: &Store, job: &TrainingJob, training: &Training) -> Result<Trained, String> {
+async fn try_job(
+    app: &StudyService,
+    store: &Store,
+    job: &TrainingJob,
+    training: &Training,
+) -> Result<Trained, JobError> {
     if job.attempts <= i64::from(training.injected_failures) {
-        return Err(format!(
-            "an injected fault (ATTUNE_INJECT_TRAINING_FAULT={}): try {} fails on purpose",
-            training.injected_failures, job.attempts
-        ));
+        return Err(JobError::Injected { limit: training.injected_failures, attempt: job.attempts });
     }
-    let id = store.participants_study(job.participant).await.map_err(|e| e.to_string())?;
-    let study = app.studies.values().find(|s| s.id == id).cloned().ok_or("the participant's study is not loaded")?;
-    let answers = store.answers(job.participant).await.map_err(|e| e.to_string())?;
+    let id = store.participants_study(job.participant).await?;
+    let study = app
+        .studies
+        .values()
+        .find(|s| s.id == id)
+        .cloned()
+        .ok_or_else(|| JobError::Data("the participant's study is not loaded".into()))?;
+    let answers = store.answers(job.participant).await?;
     if let Some(k) = crate::reward_round::reward_round(&study.protocol, &job.round) {
         let outcome = crate::reward_round::reward_job(store, &study, k, job, &answers).await?;
         return Ok(Trained::Reward { outcome, study, round: k });
     }
-    let choices = store.choices(job.participant).await.map_err(|e| e.to_string())?;
+    let choices = store.choices(job.participant).await?;
     let round = study.protocol.rounds.iter().position(|r| r.id == job.round);
-    let person = store.participant_by_id(job.participant).await.map_err(|e| e.to_string())?;
+    let person = store.participant_by_id(job.participant).await?;
     if let (Some(round), Some(person)) = (round, person) {
         let r = &study.protocol.rounds[round];
         if let Some(w) = r.warm_start.filter(|_| r.starts_warm(person.earlier_completed)) {
@@ -252,7 +298,7 @@ async fn try_job(app: &StudyService, store: &Store, job: &TrainingJob, training:
     let job = job.clone();
     tokio::task::spawn_blocking(move || train_job(&study, &job, &answers, &choices))
         .await
-        .map_err(|e| format!("training panicked: {e}"))?
+        .map_err(JobError::panicked("training"))?
         .map(Trained::Feature)
 }
 
@@ -329,7 +375,7 @@ async fn run_one(
                 Err(e) => format!("storing what the try made failed: {e}"),
             }
         }
-        Err(error) => error,
+        Err(error) => error.to_string(),
     };
     let retry = training.retry_at_ms(job.attempts, store.now_ms());
     match retry {

@@ -9,6 +9,7 @@
 //! says which answers made it.
 
 use crate::StudyRuntime;
+use crate::trainer::JobError;
 use attune_learn::warm_start::{Contribution, PopulationPrior, PriorKind};
 use attune_learn::{InputSpace, Pair, TrainConfig};
 use attune_store::{AnswerRecord, Participant, ParticipantId, PriorRecord, Store};
@@ -70,19 +71,19 @@ pub async fn crowd(
     study: &StudyRuntime,
     round: usize,
     me: ParticipantId,
-) -> Result<Vec<CrowdMember>, String> {
-    let everyone = store.participants(study.id).await.map_err(|e| e.to_string())?;
+) -> Result<Vec<CrowdMember>, JobError> {
+    let everyone = store.participants(study.id).await?;
     let mut out = Vec::new();
     for p in everyone.iter().filter(|p| is_earlier(p, me)) {
-        let answers = store.answers(p.id).await.map_err(|e| e.to_string())?;
-        let steps = store.completed_steps(p.id).await.map_err(|e| e.to_string())?;
+        let answers = store.answers(p.id).await?;
+        let steps = store.completed_steps(p.id).await?;
         let quality = crate::quality::participant_quality(store, study, p, &answers, &steps)
             .await
-            .map_err(|e| format!("participant {}: {e:?}", p.number))?;
+            .map_err(|e| JobError::Data(format!("participant {}: {e:?}", p.number)))?;
         if quality.flagged {
             continue;
         }
-        let choices = store.choices(p.id).await.map_err(|e| e.to_string())?;
+        let choices = store.choices(p.id).await?;
         let Some((states, labels)) = round_answers(study, round, &answers, &choices) else { continue };
         if !labels.is_empty() {
             out.push(CrowdMember { number: p.number, states, labels });
@@ -162,12 +163,11 @@ pub async fn prior(
     round: usize,
     kind: PriorKind,
     data: std::sync::Arc<WarmStartData>,
-) -> Result<PopulationPrior, String> {
+) -> Result<PopulationPrior, JobError> {
     let config = TrainConfig::CALIBRATED_FEATURE;
     let seed = prior_seed(study, round);
-    let version = PopulationPrior::version_of(kind, &data.contributions, None, &data.dataset, config, seed)
-        .map_err(|e| e.to_string())?;
-    if let Some(kept) = store.prior(&version).await.map_err(|e| e.to_string())? {
+    let version = PopulationPrior::version_of(kind, &data.contributions, None, &data.dataset, config, seed)?;
+    if let Some(kept) = store.prior(&version).await? {
         return Ok(kept);
     }
     let inputs = study.inputs[round];
@@ -188,8 +188,7 @@ pub async fn prior(
             )
         })
         .await
-        .map_err(|e| format!("training the prior panicked: {e}"))?
-        .map_err(|e| e.to_string())?
+        .map_err(JobError::panicked("training the prior"))??
     };
     let record = PriorRecord {
         version: trained.provenance.version.clone(),
@@ -201,8 +200,11 @@ pub async fn prior(
     };
     // A prior whose crowd lost a member while it trained names them: it is neither kept nor
     // used, and the job's retry pools the crowd as it is then.
-    if !store.save_prior(study.id, &record, &trained).await.map_err(|e| e.to_string())? {
-        return Err(format!("a participant the prior {} pools was erased while it trained", record.version));
+    if !store.save_prior(study.id, &record, &trained).await? {
+        return Err(JobError::Data(format!(
+            "a participant the prior {} pools was erased while it trained",
+            record.version
+        )));
     }
     Ok(trained)
 }
