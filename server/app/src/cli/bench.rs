@@ -127,14 +127,6 @@ pub enum FloodFormat {
 }
 
 impl FloodFormat {
-    /// Its name on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            FloodFormat::Png => "png",
-            FloodFormat::Jpeg => "jpeg",
-        }
-    }
-
     /// The stream's own name of the encoding.
     pub fn image_format(self) -> attune_service::rendering::ImageFormat {
         match self {
