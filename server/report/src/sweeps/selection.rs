@@ -302,6 +302,41 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
     let _ = writeln!(s, "Best strategy by the targets: `{best}`.\n");
     for &r in &sweep.rationalities {
         let label = attune_learn::selection::experiment::rationality_label(r);
+        let part = Summary { results, sweep, label: &label, active: &active, reference, limit, few, many, max_m, best };
+        part.targets(&mut s);
+        part.reach(&mut s);
+        part.equal_queries(&mut s);
+        part.paired(&mut s);
+        part.rewards(&mut s);
+        part.reward_paired(&mut s);
+    }
+    s
+}
+
+/// What every part of the summary for one human's rationality reads.
+#[derive(Clone, Copy)]
+struct Summary<'a> {
+    results: &'a SelectionResults,
+    sweep: &'a SelectionSweep,
+    /// The rationality's label.
+    label: &'a str,
+    /// The strategies other than uniform.
+    active: &'a [Strategy],
+    /// The M whose uniform quality the others must reach.
+    reference: usize,
+    /// The queries within which they must reach it.
+    limit: f64,
+    /// The reward comparison's budgets: `few` active queries against `many` uniform ones.
+    few: usize,
+    many: usize,
+    max_m: usize,
+    best: Strategy,
+}
+
+impl Summary<'_> {
+    /// The strategies' standing against the targets.
+    fn targets(&self, s: &mut String) {
+        let Summary { results, sweep, label, active, reference, limit, few, many, .. } = *self;
         let _ = writeln!(s, "## Targets ({label})\n");
         let _ = writeln!(
             s,
@@ -315,7 +350,7 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             s,
             "<!-- targets-{label}: docs/results/active/curves.csv, rewards.csv -->\n| selection | reach Spearman | reach MSE | reach both | worse | rewards as good | rewards worse |\n|---|---|---|---|---|---|---|"
         );
-        for &k in &active {
+        for &k in active {
             let t = standing(results, sweep, &label, k);
             let _ = writeln!(
                 s,
@@ -324,6 +359,11 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             );
         }
         let _ = writeln!(s, "<!-- /targets-{label} -->\n");
+    }
+
+    /// The queries each strategy needs to reach uniform's Spearman and MSE.
+    fn reach(&self, s: &mut String) {
+        let Summary { results, sweep, label, active, reference, max_m, .. } = *self;
         let _ = writeln!(s, "## Queries to reach uniform's {reference}-query Spearman / MSE ({label})\n");
         let head: Vec<String> = active.iter().map(|k| k.to_string()).collect();
         let _ = writeln!(
@@ -356,6 +396,11 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             let _ = writeln!(s, "| {} | {} | {sp:.3} / {ms:.4} | {} |", env.name(), feature.name(), cells.join(" | "));
         }
         let _ = writeln!(s, "<!-- /reach-{label} -->\n");
+    }
+
+    /// Per strategy and M, the features better and worse than uniform at equal queries.
+    fn equal_queries(&self, s: &mut String) {
+        let Summary { results, sweep, label, active, .. } = *self;
         let _ = writeln!(
             s,
             "## At equal queries ({label})\n\nFeatures (of {}) better / worse than uniform beyond the 95% interval of the per-seed paired difference:\n",
@@ -368,7 +413,7 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             ms.join(" | "),
             "---|".repeat(sweep.m.len())
         );
-        for &k in &active {
+        for &k in active {
             for measure in [Measure::Spearman, Measure::Mse] {
                 let cells: Vec<String> = sweep
                     .m
@@ -388,6 +433,11 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             }
         }
         let _ = writeln!(s, "<!-- /equal-{label} -->\n");
+    }
+
+    /// The best strategy's paired differences from uniform at equal queries.
+    fn paired(&self, s: &mut String) {
+        let Summary { results, sweep, label, reference, best, .. } = *self;
         if best != Strategy::Uniform {
             let _ = writeln!(
                 s,
@@ -417,6 +467,11 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             }
             let _ = writeln!(s, "<!-- /paired-{label} -->\n");
         }
+    }
+
+    /// The reward accuracy per feature, M_REW and strategy.
+    fn rewards(&self, s: &mut String) {
+        let Summary { results, sweep, label, active, few, many, .. } = *self;
         let _ = writeln!(s, "## Reward accuracy ({label})\n");
         let mut head = vec![format!("uniform {few}"), format!("uniform {many}")];
         head.extend(active.iter().map(|k| format!("{k} {few}")));
@@ -439,6 +494,11 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             }
         }
         let _ = writeln!(s, "<!-- /rewards-{label} -->\n");
+    }
+
+    /// The best strategy's reward accuracy less uniform's, paired.
+    fn reward_paired(&self, s: &mut String) {
+        let Summary { results, sweep, label, few, many, best, .. } = *self;
         if best != Strategy::Uniform {
             let _ = writeln!(
                 s,
@@ -465,7 +525,6 @@ pub fn summary(results: &SelectionResults, sweep: &SelectionSweep, command: &str
             let _ = writeln!(s, "<!-- /reward-paired-{label} -->\n");
         }
     }
-    s
 }
 
 /// Uniform in grey, then the active strategies.

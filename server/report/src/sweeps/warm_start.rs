@@ -225,10 +225,23 @@ pub fn summary(
     let points = &results.points;
     let mut s = String::new();
     let reference = reference_k(sweep);
-    let limit = reach_limit(sweep);
-    let n = features(sweep).len() * sweep.rationalities.len();
     let _ = writeln!(s, "# Warm start from the crowd\n\n`{command}` ({took}).\n");
     let _ = writeln!(s, "Best kind of prior by the targets: `{best}`.\n");
+    kinds_table(&mut s, points, sweep, reference);
+    for &r in &sweep.rationalities {
+        let label = rationality_label(r);
+        targets_table(&mut s, points, sweep, &label, best, reference);
+        means_table(&mut s, points, sweep, &label, Arm::Warm(best));
+        gain_table(&mut s, points, sweep, &label, Arm::Warm(best), reference);
+    }
+    prior_times(&mut s, results, sweep);
+    s
+}
+
+/// Every kind of prior against the targets.
+fn kinds_table(s: &mut String, points: &[WarmStartPoint], sweep: &WarmStartSweep, reference: usize) {
+    let limit = reach_limit(sweep);
+    let n = features(sweep).len() * sweep.rationalities.len();
     let _ = writeln!(
         s,
         "<!-- kinds: docs/results/warm-start/kinds.csv, curves.csv -->\n| prior | shared: reach scratch-at-{reference} within {limit:.0} (of {n}) | variant: never worse than scratch (of {n}) | mean MSE |\n|---|---|---|---|"
@@ -238,96 +251,123 @@ pub fn summary(
         let _ = writeln!(s, "| {kind} | {} | {} | {:.4} |", t.reach, t.never_worse, t.mse);
     }
     let _ = writeln!(s, "<!-- /kinds -->\n");
+}
+
+/// Per feature: the queries the warm start and the population feature need to reach from
+/// scratch's quality (shared), and the warm start's largest deficit (variant).
+fn targets_table(
+    s: &mut String,
+    points: &[WarmStartPoint],
+    sweep: &WarmStartSweep,
+    label: &str,
+    best: PriorKind,
+    reference: usize,
+) {
     let warm = Arm::Warm(best);
-    for &r in &sweep.rationalities {
-        let label = rationality_label(r);
-        let _ = writeln!(s, "## Targets ({label})\n");
+    let _ = writeln!(s, "## Targets ({label})\n");
+    let _ = writeln!(
+        s,
+        "Shared: from scratch's mean at k = {reference}, and the personal queries the warm start (`{best}`) and the population feature alone need to reach it (Spearman / MSE; `>` past the curve). Variant: the warm start's largest mean MSE deficit against from scratch at equal k (none: never behind on average), and whether it is worse beyond the 95% interval at some k on either measure.\n"
+    );
+    let _ = writeln!(
+        s,
+        "<!-- targets-{label}: docs/results/warm-start/curves.csv -->\n| env | feature | scratch at {reference}: Spearman / MSE | warm reaches | population reaches | variant: largest MSE deficit | variant worse |\n|---|---|---|---|---|---|---|"
+    );
+    let max_k = sweep.k.iter().copied().max().unwrap_or(0);
+    for (env, feature) in features(sweep) {
+        let shared = (label, env, feature, Group::Shared);
+        let variant = (label, env, feature, Group::Variant);
+        let at = |m| mean_of(&seed_values(points, shared, Arm::Scratch, reference, m));
+        let (Some(sp), Some(ms)) = (at(Measure::Spearman), at(Measure::Mse)) else { continue };
+        let show = |q: Option<f64>| q.map_or(format!(">{max_k}"), |q| format!("{q:.0}"));
+        let reaches = |arm| {
+            format!(
+                "{} / {}",
+                show(reach(points, sweep, shared, arm, Measure::Spearman)),
+                show(reach(points, sweep, shared, arm, Measure::Mse))
+            )
+        };
+        let (worse, deepest) = worst(points, sweep, variant, warm);
+        let deficit = deepest.map_or("none".to_string(), |(k, _, m)| format!("{:.4} at k {k}", -m));
         let _ = writeln!(
             s,
-            "Shared: from scratch's mean at k = {reference}, and the personal queries the warm start (`{best}`) and the population feature alone need to reach it (Spearman / MSE; `>` past the curve). Variant: the warm start's largest mean MSE deficit against from scratch at equal k (none: never behind on average), and whether it is worse beyond the 95% interval at some k on either measure.\n"
+            "| {} | {} | {sp:.3} / {ms:.4} | {} | {} | {deficit} | {} |",
+            env.name(),
+            feature.name(),
+            reaches(warm),
+            reaches(Arm::Population),
+            if worse { "yes" } else { "no" }
         );
-        let _ = writeln!(
-            s,
-            "<!-- targets-{label}: docs/results/warm-start/curves.csv -->\n| env | feature | scratch at {reference}: Spearman / MSE | warm reaches | population reaches | variant: largest MSE deficit | variant worse |\n|---|---|---|---|---|---|---|"
-        );
-        let max_k = sweep.k.iter().copied().max().unwrap_or(0);
-        for (env, feature) in features(sweep) {
-            let shared = (label.as_str(), env, feature, Group::Shared);
-            let variant = (label.as_str(), env, feature, Group::Variant);
-            let at = |m| mean_of(&seed_values(points, shared, Arm::Scratch, reference, m));
-            let (Some(sp), Some(ms)) = (at(Measure::Spearman), at(Measure::Mse)) else { continue };
-            let show = |q: Option<f64>| q.map_or(format!(">{max_k}"), |q| format!("{q:.0}"));
-            let reaches = |arm| {
-                format!(
-                    "{} / {}",
-                    show(reach(points, sweep, shared, arm, Measure::Spearman)),
-                    show(reach(points, sweep, shared, arm, Measure::Mse))
-                )
-            };
-            let (worse, deepest) = worst(points, sweep, variant, warm);
-            let deficit = deepest.map_or("none".to_string(), |(k, _, m)| format!("{:.4} at k {k}", -m));
-            let _ = writeln!(
-                s,
-                "| {} | {} | {sp:.3} / {ms:.4} | {} | {} | {deficit} | {} |",
-                env.name(),
-                feature.name(),
-                reaches(warm),
-                reaches(Arm::Population),
-                if worse { "yes" } else { "no" }
-            );
-        }
-        let _ = writeln!(s, "<!-- /targets-{label} -->\n");
-        let _ = writeln!(s, "## Mean over every feature and seed ({label})\n");
-        let ks: Vec<String> = sweep.k.iter().map(|k| format!("k {k}")).collect();
-        let _ = writeln!(
-            s,
-            "<!-- means-{label}: docs/results/warm-start/curves.csv -->\n| group | method | measure | {} |\n|---|---|---|{}",
-            ks.join(" | "),
-            "---|".repeat(sweep.k.len())
-        );
-        for group in [Group::Shared, Group::Variant] {
-            for (arm, name) in [(warm, "warm"), (Arm::Scratch, "scratch"), (Arm::Population, "population")] {
-                for measure in [Measure::Mse, Measure::Spearman] {
-                    let cells: Vec<String> = sweep
-                        .k
-                        .iter()
-                        .map(|&k| {
-                            let v: Vec<f64> = points
-                                .iter()
-                                .filter(|p| p.rationality == label && p.group == group && p.arm == arm && p.k == k)
-                                .map(|p| measure.pick(p.mse, p.spearman))
-                                .collect();
-                            mean(&v).map_or("-".into(), |x| format!("{x:.3}"))
-                        })
-                        .collect();
-                    let _ = writeln!(s, "| {} | {name} | {} | {} |", group.name(), measure.label(), cells.join(" | "));
-                }
-            }
-        }
-        let _ = writeln!(s, "<!-- /means-{label} -->\n");
-        let _ = writeln!(
-            s,
-            "### Warm less scratch, as a gain in MSE (positive: warm is better), mean over seeds [95% interval] ({label})\n"
-        );
-        let shown: Vec<usize> = [5, 30, reference].into_iter().filter(|k| sweep.k.contains(k)).collect();
-        let head: Vec<String> = shown.iter().map(|k| format!("k {k}")).collect();
-        let _ = writeln!(
-            s,
-            "<!-- gain-{label}: docs/results/warm-start/curves.csv -->\n| env | feature | group | {} |\n|---|---|---|{}",
-            head.join(" | "),
-            "---|".repeat(shown.len())
-        );
-        for (env, feature) in features(sweep) {
-            for group in [Group::Shared, Group::Variant] {
-                let cell = (label.as_str(), env, feature, group);
-                let cells: Vec<String> =
-                    shown.iter().map(|&k| ci(&paired_gain(points, cell, warm, k, Measure::Mse), 4)).collect();
-                let _ =
-                    writeln!(s, "| {} | {} | {} | {} |", env.name(), feature.name(), group.name(), cells.join(" | "));
-            }
-        }
-        let _ = writeln!(s, "<!-- /gain-{label} -->\n");
     }
+    let _ = writeln!(s, "<!-- /targets-{label} -->\n");
+}
+
+/// The curves' means over every feature and seed, per group, arm and measure.
+fn means_table(s: &mut String, points: &[WarmStartPoint], sweep: &WarmStartSweep, label: &str, warm: Arm) {
+    let _ = writeln!(s, "## Mean over every feature and seed ({label})\n");
+    let ks: Vec<String> = sweep.k.iter().map(|k| format!("k {k}")).collect();
+    let _ = writeln!(
+        s,
+        "<!-- means-{label}: docs/results/warm-start/curves.csv -->\n| group | method | measure | {} |\n|---|---|---|{}",
+        ks.join(" | "),
+        "---|".repeat(sweep.k.len())
+    );
+    for group in [Group::Shared, Group::Variant] {
+        for (arm, name) in [(warm, "warm"), (Arm::Scratch, "scratch"), (Arm::Population, "population")] {
+            for measure in [Measure::Mse, Measure::Spearman] {
+                let cells: Vec<String> = sweep
+                    .k
+                    .iter()
+                    .map(|&k| {
+                        let v: Vec<f64> = points
+                            .iter()
+                            .filter(|p| p.rationality == label && p.group == group && p.arm == arm && p.k == k)
+                            .map(|p| measure.pick(p.mse, p.spearman))
+                            .collect();
+                        mean(&v).map_or("-".into(), |x| format!("{x:.3}"))
+                    })
+                    .collect();
+                let _ = writeln!(s, "| {} | {name} | {} | {} |", group.name(), measure.label(), cells.join(" | "));
+            }
+        }
+    }
+    let _ = writeln!(s, "<!-- /means-{label} -->\n");
+}
+
+/// The warm start's paired gain in MSE over from scratch, per feature and group.
+fn gain_table(
+    s: &mut String,
+    points: &[WarmStartPoint],
+    sweep: &WarmStartSweep,
+    label: &str,
+    warm: Arm,
+    reference: usize,
+) {
+    let _ = writeln!(
+        s,
+        "### Warm less scratch, as a gain in MSE (positive: warm is better), mean over seeds [95% interval] ({label})\n"
+    );
+    let shown: Vec<usize> = [5, 30, reference].into_iter().filter(|k| sweep.k.contains(k)).collect();
+    let head: Vec<String> = shown.iter().map(|k| format!("k {k}")).collect();
+    let _ = writeln!(
+        s,
+        "<!-- gain-{label}: docs/results/warm-start/curves.csv -->\n| env | feature | group | {} |\n|---|---|---|{}",
+        head.join(" | "),
+        "---|".repeat(shown.len())
+    );
+    for (env, feature) in features(sweep) {
+        for group in [Group::Shared, Group::Variant] {
+            let cell = (label, env, feature, group);
+            let cells: Vec<String> =
+                shown.iter().map(|&k| ci(&paired_gain(points, cell, warm, k, Measure::Mse), 4)).collect();
+            let _ = writeln!(s, "| {} | {} | {} | {} |", env.name(), feature.name(), group.name(), cells.join(" | "));
+        }
+    }
+    let _ = writeln!(s, "<!-- /gain-{label} -->\n");
+}
+
+/// The mean time to train one prior of each kind.
+fn prior_times(s: &mut String, results: &WarmStartResults, sweep: &WarmStartSweep) {
     let times: Vec<String> = sweep
         .kinds
         .iter()
@@ -344,7 +384,6 @@ pub fn summary(
         sweep.threads,
         times.join(", ")
     );
-    s
 }
 
 /// One row per environment, one panel per feature; the warm start, from scratch and the
