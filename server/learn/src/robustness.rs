@@ -537,20 +537,31 @@ impl<'a> World<'a> {
             .0
     }
 
-    /// Every arm's rows.
-    fn rows(&self) -> Vec<RobustnessRow> {
-        let config = self.config;
+    /// What every arm's reward is trained on (every state) and evaluated at (the eval states).
+    fn inputs(&self) -> Inputs {
         let features: [CalibratedFeature; 3] = std::array::from_fn(|i| self.calibrated_feature(i));
         let representation = CalibratedRepresentation { features: features.map(Some) };
         let base = &self.data.table.base;
         let calibrated_all = representation.rows(&self.calibrated_rows, base);
-        let base_all: Vec<f32> = base.iter().flatten().map(|&v| v as f32).collect();
-        let truth_all: Vec<f32> = self.truth.iter().flatten().map(|&v| v as f32).collect();
         let eval = &self.eval_states;
-        let eval_calibrated: [Vec<f32>; 3] =
-            std::array::from_fn(|i| rows_of(&self.calibrated_rows[i], crate::InputSpace::CALIBRATED_WIDTH, eval));
-        let eval_base: Vec<[f64; 3]> = eval.iter().map(|&i| base[i]).collect();
-        let eval_multitask = rows_of(&self.multitask_rows, crate::InputSpace::MULTITASK_WIDTH, eval);
+        Inputs {
+            calibrated_all,
+            base_all: base.iter().flatten().map(|&v| v as f32).collect(),
+            truth_all: self.truth.iter().flatten().map(|&v| v as f32).collect(),
+            eval_calibrated: std::array::from_fn(|i| {
+                rows_of(&self.calibrated_rows[i], crate::InputSpace::CALIBRATED_WIDTH, eval)
+            }),
+            eval_base: eval.iter().map(|&i| base[i]).collect(),
+            eval_multitask: rows_of(&self.multitask_rows, crate::InputSpace::MULTITASK_WIDTH, eval),
+            representation,
+        }
+    }
+
+    /// Every arm's rows.
+    fn rows(&self) -> Vec<RobustnessRow> {
+        let config = self.config;
+        let inputs = self.inputs();
+        let eval = &self.eval_states;
         let rewards: Vec<GroundTruthReward> = (0..config.test_rewards)
             .map(|k| {
                 GroundTruthReward::sample(
@@ -584,47 +595,7 @@ impl<'a> World<'a> {
                 let init = derive(self.seed, self.env, P_REWARD_INIT, ALL * 1000 + k as u64);
                 for (mi, &m) in grid.iter().enumerate() {
                     let pairs = &queries[..(m + extra).min(queries.len())];
-                    let predicted = match arm {
-                        Arm::Calibrated | Arm::BaseFeatures | Arm::GroundTruthFeatures => {
-                            let all = match arm {
-                                Arm::Calibrated => &calibrated_all,
-                                Arm::BaseFeatures => &base_all,
-                                _ => &truth_all,
-                            };
-                            let net = reward::train_linear_reward(all, pairs, &TrainConfig::CALIBRATED_REWARD, init);
-                            net.predict(&rows_of(all, 3, eval))
-                        }
-                        Arm::CalibratedFineTuned => {
-                            let cfg = TrainConfig {
-                                lr: TrainConfig::CALIBRATED_FEATURE.lr,
-                                ..TrainConfig::CALIBRATED_REWARD
-                            };
-                            let mut scorer =
-                                FineTunedCalibrated::new(&representation, &self.calibrated_rows, base, &cfg, init);
-                            train(&mut scorer, pairs, &cfg, init);
-                            let tuned = CalibratedRepresentation { features: scorer.features.clone() };
-                            scorer.reward.predict(&tuned.rows(&eval_calibrated, &eval_base))
-                        }
-                        Arm::Baseline(_) | Arm::RewardOnly => {
-                            let cfg = if trunk.is_none() {
-                                TrainConfig::RANDOM_INIT_REWARD
-                            } else {
-                                TrainConfig::MULTITASK_REWARD
-                            };
-                            let start = match &trunk {
-                                Some(t) => t.clone(),
-                                None => baselines::trunk(derive(
-                                    self.seed,
-                                    self.env,
-                                    crate::experiment::P_PRETRAIN_INIT,
-                                    ALL * 100,
-                                )),
-                            };
-                            let (t, head) =
-                                reward::train_head_finetuned(&start, &self.multitask_rows, pairs, &cfg, init);
-                            head.predict(&t.predict(&eval_multitask))
-                        }
-                    };
+                    let predicted = self.predict(arm, &inputs, trunk.as_ref(), pairs, init);
                     if let Some(a) = reward_accuracy(&predicted, &truth_eval[k], &self.eval_pairs) {
                         sums[mi].0 += a;
                         sums[mi].1 += 1;
@@ -646,6 +617,54 @@ impl<'a> World<'a> {
         }
         out
     }
+
+    /// One arm's reward learned from `pairs`, its values at the eval states.
+    fn predict(&self, arm: Arm, inputs: &Inputs, trunk: Option<&Mlp>, pairs: &[Pair], init: u64) -> Vec<f32> {
+        match arm {
+            Arm::Calibrated | Arm::BaseFeatures | Arm::GroundTruthFeatures => {
+                let all = match arm {
+                    Arm::Calibrated => &inputs.calibrated_all,
+                    Arm::BaseFeatures => &inputs.base_all,
+                    _ => &inputs.truth_all,
+                };
+                let net = reward::train_linear_reward(all, pairs, &TrainConfig::CALIBRATED_REWARD, init);
+                net.predict(&rows_of(all, 3, &self.eval_states))
+            }
+            Arm::CalibratedFineTuned => {
+                let cfg = TrainConfig { lr: TrainConfig::CALIBRATED_FEATURE.lr, ..TrainConfig::CALIBRATED_REWARD };
+                let base = &self.data.table.base;
+                let mut scorer =
+                    FineTunedCalibrated::new(&inputs.representation, &self.calibrated_rows, base, &cfg, init);
+                train(&mut scorer, pairs, &cfg, init);
+                let tuned = CalibratedRepresentation { features: scorer.features.clone() };
+                scorer.reward.predict(&tuned.rows(&inputs.eval_calibrated, &inputs.eval_base))
+            }
+            Arm::Baseline(_) | Arm::RewardOnly => {
+                let cfg = if trunk.is_none() { TrainConfig::RANDOM_INIT_REWARD } else { TrainConfig::MULTITASK_REWARD };
+                let start = match trunk {
+                    Some(t) => t.clone(),
+                    None => {
+                        baselines::trunk(derive(self.seed, self.env, crate::experiment::P_PRETRAIN_INIT, ALL * 100))
+                    }
+                };
+                let (t, head) = reward::train_head_finetuned(&start, &self.multitask_rows, pairs, &cfg, init);
+                head.predict(&t.predict(&inputs.eval_multitask))
+            }
+        }
+    }
+}
+
+/// What every arm's reward is trained on and evaluated at, built once for a world.
+struct Inputs {
+    /// The calibrated features of every state, as a reward's inputs.
+    representation: CalibratedRepresentation,
+    calibrated_all: Vec<f32>,
+    base_all: Vec<f32>,
+    truth_all: Vec<f32>,
+    /// At the eval states: each calibrated feature's rows, the base features, the multitask rows.
+    eval_calibrated: [Vec<f32>; 3],
+    eval_base: Vec<[f64; 3]>,
+    eval_multitask: Vec<f32>,
 }
 
 #[cfg(test)]

@@ -67,6 +67,47 @@ fn instance(stride: usize, attributes: &[wgpu::VertexAttribute]) -> wgpu::Vertex
     wgpu::VertexBufferLayout { array_stride: stride as u64, step_mode: wgpu::VertexStepMode::Instance, attributes }
 }
 
+/// One pipeline as `spec` says, drawing into `samples`-sample targets.
+fn pipeline(device: &wgpu::Device, spec: Spec, samples: u32) -> wgpu::RenderPipeline {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(spec.label),
+        source: wgpu::ShaderSource::Wgsl(spec.shader.into()),
+    });
+    let (write, compare) = match spec.opaque {
+        true => (true, wgpu::CompareFunction::Less),
+        false => (false, wgpu::CompareFunction::LessEqual),
+    };
+    // Overlays leave alpha alone.
+    let write_mask = if spec.blend.is_some() { wgpu::ColorWrites::COLOR } else { wgpu::ColorWrites::ALL };
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(spec.label),
+        layout: Some(spec.layout),
+        vertex: wgpu::VertexState {
+            module: &module,
+            entry_point: Some("vs_main"),
+            compilation_options: Default::default(),
+            buffers: spec.buffers,
+        },
+        primitive: wgpu::PrimitiveState { cull_mode: spec.cull, ..Default::default() },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(write),
+            depth_compare: Some(compare),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false },
+        fragment: Some(wgpu::FragmentState {
+            module: &module,
+            entry_point: Some("fs_main"),
+            compilation_options: Default::default(),
+            targets: &[Some(wgpu::ColorTargetState { format: COLOR_FORMAT, blend: spec.blend, write_mask })],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
 impl Pipelines {
     pub(crate) fn new(
         device: &wgpu::Device,
@@ -84,45 +125,7 @@ impl Pipelines {
             bind_group_layouts: &[Some(globals), Some(cloud)],
             immediate_size: 0,
         });
-        let build = |spec: Spec| {
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(spec.label),
-                source: wgpu::ShaderSource::Wgsl(spec.shader.into()),
-            });
-            let (write, compare) = match spec.opaque {
-                true => (true, wgpu::CompareFunction::Less),
-                false => (false, wgpu::CompareFunction::LessEqual),
-            };
-            // Overlays leave alpha alone.
-            let write_mask = if spec.blend.is_some() { wgpu::ColorWrites::COLOR } else { wgpu::ColorWrites::ALL };
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(spec.label),
-                layout: Some(spec.layout),
-                vertex: wgpu::VertexState {
-                    module: &module,
-                    entry_point: Some("vs_main"),
-                    compilation_options: Default::default(),
-                    buffers: spec.buffers,
-                },
-                primitive: wgpu::PrimitiveState { cull_mode: spec.cull, ..Default::default() },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(write),
-                    depth_compare: Some(compare),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: wgpu::MultisampleState { count: samples, mask: !0, alpha_to_coverage_enabled: false },
-                fragment: Some(wgpu::FragmentState {
-                    module: &module,
-                    entry_point: Some("fs_main"),
-                    compilation_options: Default::default(),
-                    targets: &[Some(wgpu::ColorTargetState { format: COLOR_FORMAT, blend: spec.blend, write_mask })],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
+        let build = |spec: Spec| pipeline(device, spec, samples);
         let mesh_vertex = wgpu::VertexBufferLayout {
             array_stride: 24,
             step_mode: wgpu::VertexStepMode::Vertex,

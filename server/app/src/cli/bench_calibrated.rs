@@ -256,89 +256,20 @@ struct PytorchRun {
 
 /// Trains seed 0's network on the same batches in PyTorch; compares times, losses and test MSE.
 fn against_pytorch(work: &Workload, a: &BenchCalibratedArgs) -> anyhow::Result<()> {
-    use attune_learn::fused::BatchOrder;
     let seed = 0;
     let init = CalibratedFeature::init_net(seed);
-    let m = work.pairs.len();
-    let mut order = BatchOrder::new(m, seed);
-    let orders: Vec<Vec<usize>> = (0..work.config.epochs).map(|_| order.shuffle().to_vec()).collect();
-    let input = serde_json::json!({
-        "config": {
-            "lr": work.config.lr,
-            "weight_decay": work.config.weight_decay,
-            "batch": work.config.batch,
-            "equal_weight": work.config.loss.equal_weight,
-            "logit_reg": work.config.loss.logit_reg,
-        },
-        "layers": init.layers.iter().map(|l| [l.inputs, l.outputs]).collect::<Vec<_>>(),
-        "init": init.params,
-        "width": attune_learn::InputSpace::CALIBRATED_WIDTH,
-        "rows": work.rows(),
-        "pairs": work.pairs.iter().map(|p| (p.first, p.second, p.label)).collect::<Vec<_>>(),
-        "orders": orders,
-    });
     let path = std::env::temp_dir().join(format!("attune-pytorch-{}.json", std::process::id()));
+    let input = pytorch_input(work, &init, seed);
     std::fs::write(&path, serde_json::to_vec(&input)?).with_context(|| format!("writing {}", path.display()))?;
-    // attune and PyTorch take turns, one training each, so a slow moment of the machine falls
-    // on both (PyTorch's import and loading are outside its timing).
-    let (mut attune_times, mut torch_times) = (Vec::new(), Vec::new());
-    let mut run = None;
-    let mut after_pytorch = Vec::new();
-    for _ in 0..a.repeat {
-        // Two trainings a turn: the first right after PyTorch's process ran, the second not.
-        for times in [&mut after_pytorch, &mut attune_times] {
-            let t = Instant::now();
-            let trained = std::thread::scope(|s| {
-                s.spawn(|| train_net(init.clone(), work.rows(), &work.pairs, &work.config, seed)).join()
-            });
-            times.push(t.elapsed().as_secs_f64());
-            std::hint::black_box(trained.map_err(|_| anyhow!("the training thread panicked"))?);
-        }
-        let result = run_pytorch(a, &path);
-        let result = match result {
-            Ok(r) => r,
-            Err(e) => {
-                let _ = std::fs::remove_file(&path);
-                return Err(e);
-            }
-        };
-        torch_times.extend_from_slice(&result.times_s);
-        run = Some(result);
-    }
+    let turns = take_turns(work, a, &init, seed, &path);
     let _ = std::fs::remove_file(&path);
+    let Turns { mut attune_times, mut torch_times, mut after_pytorch, run } = turns?;
     let mut run = run.ok_or_else(|| anyhow!("no PyTorch run"))?;
     if run.params.len() != init.len() {
         bail!("the PyTorch script returned {} parameters, the network has {}", run.params.len(), init.len());
     }
-
-    // Both networks evaluated by attune, normalised over the training states as a study does.
-    let (net, curve) = train_net(init.clone(), work.rows(), &work.pairs, &work.config, seed);
-    let model = CalibratedFeature::train(
-        work.data.inputs,
-        2,
-        work.rows(),
-        work.pairs.clone(),
-        String::new(),
-        work.config,
-        seed,
-    );
-    let torch_model =
-        CalibratedFeature { net: Mlp { params: std::mem::take(&mut run.params), ..net.clone() }, ..model.clone() };
-    let w = attune_learn::InputSpace::CALIBRATED_WIDTH;
-    let mut seen: Vec<u32> = work.pairs.iter().flat_map(|p| [p.first, p.second]).collect();
-    seen.sort_unstable();
-    seen.dedup();
-    let seen_rows: Vec<f32> =
-        seen.iter().flat_map(|&r| work.rows()[r as usize * w..(r as usize + 1) * w].to_vec()).collect();
+    let (curve, attune_mse, torch_mse) = test_mse(work, &init, seed, std::mem::take(&mut run.params));
     let test = &work.data.split.test;
-    let test_rows: Vec<f32> = test.iter().flat_map(|&i| work.rows()[i * w..(i + 1) * w].to_vec()).collect();
-    let mse = |mut cf: CalibratedFeature| {
-        cf.normalize_over(&seen_rows);
-        let v = cf.evaluate_rows(&test_rows);
-        test.iter().zip(&v).map(|(&i, &p)| (p as f64 - work.data.table.ground_truth[i][2]).powi(2)).sum::<f64>()
-            / v.len().max(1) as f64
-    };
-    let (attune_mse, torch_mse) = (mse(model), mse(torch_model));
     let (t_med, t_min) = summary(&mut torch_times);
     let fused = summary(&mut attune_times);
     println!(
@@ -373,6 +304,96 @@ fn against_pytorch(work: &Workload, a: &BenchCalibratedArgs) -> anyhow::Result<(
         first.1 * 1e3
     );
     Ok(())
+}
+
+/// What the PyTorch script trains on: the configuration, the initial weights, the rows, the
+/// pairs and every epoch's batch order, as attune's own training draws them.
+fn pytorch_input(work: &Workload, init: &Mlp, seed: u64) -> serde_json::Value {
+    use attune_learn::fused::BatchOrder;
+    let mut order = BatchOrder::new(work.pairs.len(), seed);
+    let orders: Vec<Vec<usize>> = (0..work.config.epochs).map(|_| order.shuffle().to_vec()).collect();
+    serde_json::json!({
+        "config": {
+            "lr": work.config.lr,
+            "weight_decay": work.config.weight_decay,
+            "batch": work.config.batch,
+            "equal_weight": work.config.loss.equal_weight,
+            "logit_reg": work.config.loss.logit_reg,
+        },
+        "layers": init.layers.iter().map(|l| [l.inputs, l.outputs]).collect::<Vec<_>>(),
+        "init": init.params,
+        "width": attune_learn::InputSpace::CALIBRATED_WIDTH,
+        "rows": work.rows(),
+        "pairs": work.pairs.iter().map(|p| (p.first, p.second, p.label)).collect::<Vec<_>>(),
+        "orders": orders,
+    })
+}
+
+/// The trainings' times, taking turns, and PyTorch's last run.
+struct Turns {
+    attune_times: Vec<f64>,
+    torch_times: Vec<f64>,
+    /// attune's first training after each PyTorch run.
+    after_pytorch: Vec<f64>,
+    run: Option<PytorchRun>,
+}
+
+/// attune and PyTorch take turns, one training each, so a slow moment of the machine falls on
+/// both (PyTorch's import and loading are outside its timing).
+fn take_turns(
+    work: &Workload,
+    a: &BenchCalibratedArgs,
+    init: &Mlp,
+    seed: u64,
+    path: &std::path::Path,
+) -> anyhow::Result<Turns> {
+    let mut turns = Turns { attune_times: Vec::new(), torch_times: Vec::new(), after_pytorch: Vec::new(), run: None };
+    for _ in 0..a.repeat {
+        // Two trainings a turn: the first right after PyTorch's process ran, the second not.
+        for times in [&mut turns.after_pytorch, &mut turns.attune_times] {
+            let t = Instant::now();
+            let trained = std::thread::scope(|s| {
+                s.spawn(|| train_net(init.clone(), work.rows(), &work.pairs, &work.config, seed)).join()
+            });
+            times.push(t.elapsed().as_secs_f64());
+            std::hint::black_box(trained.map_err(|_| anyhow!("the training thread panicked"))?);
+        }
+        let result = run_pytorch(a, path)?;
+        turns.torch_times.extend_from_slice(&result.times_s);
+        turns.run = Some(result);
+    }
+    Ok(turns)
+}
+
+/// attune's training curve, and both networks' test MSE, evaluated by attune and normalised over
+/// the training states as a study does.
+fn test_mse(work: &Workload, init: &Mlp, seed: u64, torch_params: Vec<f32>) -> (Vec<f32>, f64, f64) {
+    let (net, curve) = train_net(init.clone(), work.rows(), &work.pairs, &work.config, seed);
+    let model = CalibratedFeature::train(
+        work.data.inputs,
+        2,
+        work.rows(),
+        work.pairs.clone(),
+        String::new(),
+        work.config,
+        seed,
+    );
+    let torch_model = CalibratedFeature { net: Mlp { params: torch_params, ..net.clone() }, ..model.clone() };
+    let w = attune_learn::InputSpace::CALIBRATED_WIDTH;
+    let mut seen: Vec<u32> = work.pairs.iter().flat_map(|p| [p.first, p.second]).collect();
+    seen.sort_unstable();
+    seen.dedup();
+    let seen_rows: Vec<f32> =
+        seen.iter().flat_map(|&r| work.rows()[r as usize * w..(r as usize + 1) * w].to_vec()).collect();
+    let test = &work.data.split.test;
+    let test_rows: Vec<f32> = test.iter().flat_map(|&i| work.rows()[i * w..(i + 1) * w].to_vec()).collect();
+    let mse = |mut cf: CalibratedFeature| {
+        cf.normalize_over(&seen_rows);
+        let v = cf.evaluate_rows(&test_rows);
+        test.iter().zip(&v).map(|(&i, &p)| (p as f64 - work.data.table.ground_truth[i][2]).powi(2)).sum::<f64>()
+            / v.len().max(1) as f64
+    };
+    (curve, mse(model), mse(torch_model))
 }
 
 /// Networks per second: one network alone (one thread), then K members through

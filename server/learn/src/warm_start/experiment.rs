@@ -280,27 +280,58 @@ fn cell(
 ) -> Result<WarmStartResults, WarmStartSweepError> {
     let env = data.env();
     let rationality = sweep.rationalities[r];
-    let label = rationality_label(rationality);
     let human = SimulatedHuman { rationality, epsilon: SimulatedHuman::EPSILON };
-    let truth_of = |variant| PersonalTruth { feature: env.ground_truth()[feature], variant };
-    let rows = &data.table.calibrated_rows[feature];
-    let f = feature as u64;
     // the answer streams depend on the rationality: a Bradley-Terry crowd draws its own noise
-    let stream = r as u64 * 1_000_000 + f * 10_000;
-    let crowd: Vec<Contribution> =
-        population(sweep.crowd, sweep.general_share, sweep.reversed_share, derive(seed, env, P_CROWD, f))
-            .into_iter()
-            .enumerate()
-            .map(|(j, variant)| {
-                let values = personal_values(data, &truth_of(variant), feature);
-                let seed = derive(seed, env, P_CROWD_ANSWERS, stream + j as u64);
-                Contribution {
-                    participant: format!("crowd-{j:03}"),
-                    pairs: answers(data, &values, sweep.crowd_answers, &human, seed),
-                }
-            })
-            .collect();
+    let stream = r as u64 * 1_000_000 + feature as u64 * 10_000;
+    let crowd = crowd(sweep, data, &human, seed, feature, stream);
     let mut out = WarmStartResults::default();
+    let priors = train_priors(sweep, data, feature, &crowd, derive(seed, env, P_PRIOR, stream), &mut out)?;
+    let sums = people_sums(sweep, data, &human, &priors, seed, feature, stream);
+    out.points = points(sweep, &rationality_label(rationality), env, feature, seed, &sums);
+    Ok(out)
+}
+
+/// A person's preference of `feature`: the ground truth's feature held as `variant`.
+fn truth_of(data: &Dataset, feature: usize, variant: Variant) -> PersonalTruth {
+    PersonalTruth { feature: data.env().ground_truth()[feature], variant }
+}
+
+/// The crowd of earlier participants: each one's preference drawn from the population, and their
+/// answers by it.
+fn crowd(
+    sweep: &WarmStartSweep,
+    data: &Dataset,
+    human: &SimulatedHuman,
+    seed: u64,
+    feature: usize,
+    stream: u64,
+) -> Vec<Contribution> {
+    let env = data.env();
+    let f = feature as u64;
+    population(sweep.crowd, sweep.general_share, sweep.reversed_share, derive(seed, env, P_CROWD, f))
+        .into_iter()
+        .enumerate()
+        .map(|(j, variant)| {
+            let values = personal_values(data, &truth_of(data, feature, variant), feature);
+            let seed = derive(seed, env, P_CROWD_ANSWERS, stream + j as u64);
+            Contribution {
+                participant: format!("crowd-{j:03}"),
+                pairs: answers(data, &values, sweep.crowd_answers, human, seed),
+            }
+        })
+        .collect()
+}
+
+/// One prior of each kind from the crowd, each one's training time noted in `out`.
+fn train_priors(
+    sweep: &WarmStartSweep,
+    data: &Dataset,
+    feature: usize,
+    crowd: &[Contribution],
+    prior_seed: u64,
+    out: &mut WarmStartResults,
+) -> Result<Vec<PopulationPrior>, WarmStartSweepError> {
+    let rows = &data.table.calibrated_rows[feature];
     let mut priors = Vec::new();
     for &kind in &sweep.kinds {
         let start = std::time::Instant::now();
@@ -309,15 +340,34 @@ fn cell(
             data.inputs,
             feature,
             rows,
-            &crowd,
+            crowd,
             None,
             data.describe(),
             sweep.config,
-            derive(seed, env, P_PRIOR, stream),
+            prior_seed,
         )?;
         out.prior_seconds.push((kind, start.elapsed().as_secs_f64()));
         priors.push(prior);
     }
+    Ok(priors)
+}
+
+/// (group, arm, k) -> sums of mse and spearman over the group's people, and how many.
+type Sums = Vec<((Group, Arm, usize), (f64, f64, usize))>;
+
+/// Every new person's curves (warm from each prior, from scratch, the population feature alone)
+/// at each k, summed per group.
+fn people_sums(
+    sweep: &WarmStartSweep,
+    data: &Dataset,
+    human: &SimulatedHuman,
+    priors: &[PopulationPrior],
+    seed: u64,
+    feature: usize,
+    stream: u64,
+) -> Sums {
+    let env = data.env();
+    let rows = &data.table.calibrated_rows[feature];
     let width = InputSpace::CALIBRATED_WIDTH;
     let gather = |states: &[usize]| -> Vec<f32> {
         states.iter().flat_map(|&s| rows[s * width..(s + 1) * width].iter().copied()).collect()
@@ -330,11 +380,7 @@ fn cell(
         (mse(&predicted, truth), spearman(&predicted, truth).unwrap_or(0.0))
     };
     let max_k = sweep.k.iter().copied().max().unwrap_or(0);
-    let mut arms: Vec<Arm> = sweep.kinds.iter().map(|&k| Arm::Warm(k)).collect();
-    arms.extend([Arm::Scratch, Arm::Population]);
-    // (group, arm, k) -> sums of mse and spearman over the group's people, and how many
-    type Sums = (f64, f64, usize);
-    let mut sums: Vec<((Group, Arm, usize), Sums)> = Vec::new();
+    let mut sums: Sums = Vec::new();
     let mut add = |key: (Group, Arm, usize), (m, s): (f64, f64)| match sums.iter_mut().find(|x| x.0 == key) {
         Some(x) => {
             x.1.0 += m;
@@ -345,9 +391,9 @@ fn cell(
     };
     let population_score = |truth: &[f64]| score(priors[0].feature.clone(), truth);
     for (i, (group, variant)) in people(sweep.shared, derive(seed, env, P_PERSON, stream)).into_iter().enumerate() {
-        let values = personal_values(data, &truth_of(variant), feature);
+        let values = personal_values(data, &truth_of(data, feature, variant), feature);
         let truth: Vec<f64> = data.split.test.iter().map(|&s| values[s]).collect();
-        let own = answers(data, &values, max_k, &human, derive(seed, env, P_PERSON_ANSWERS, stream + i as u64));
+        let own = answers(data, &values, max_k, human, derive(seed, env, P_PERSON_ANSWERS, stream + i as u64));
         let init = derive(seed, env, P_FEATURE_INIT, stream + i as u64);
         let alone = population_score(&truth);
         for &k in &sweep.k {
@@ -362,13 +408,28 @@ fn cell(
             add((group, Arm::Population, k), alone);
         }
     }
+    sums
+}
+
+/// The cell's curves: the mean over each group's people per arm and k.
+fn points(
+    sweep: &WarmStartSweep,
+    label: &str,
+    env: Environment,
+    feature: usize,
+    seed: u64,
+    sums: &Sums,
+) -> Vec<WarmStartPoint> {
+    let mut arms: Vec<Arm> = sweep.kinds.iter().map(|&k| Arm::Warm(k)).collect();
+    arms.extend([Arm::Scratch, Arm::Population]);
     let feature_name = env.features()[feature];
+    let mut out = Vec::new();
     for group in [Group::Shared, Group::Variant] {
         for &arm in &arms {
             for &k in &sweep.k {
                 if let Some((_, (m, s, n))) = sums.iter().find(|x| x.0 == (group, arm, k)) {
-                    out.points.push(WarmStartPoint {
-                        rationality: label.clone(),
+                    out.push(WarmStartPoint {
+                        rationality: label.to_string(),
                         env,
                         feature: feature_name,
                         group,
@@ -382,7 +443,7 @@ fn cell(
             }
         }
     }
-    Ok(out)
+    out
 }
 
 #[cfg(test)]
