@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use reqwest::Method;
 
 /// How well one shown model agrees with its participant's own preference across the round's
-/// contexts (see [`round_fits`]), as `--ratings fit` measured it before the rating noise.
+/// inspection contexts, as `--ratings fit` measured it before the rating noise.
 #[derive(Clone, Debug)]
 pub struct ModelFit {
     /// The simulated participant's seed: the same person (and preference) in every study run

@@ -351,7 +351,7 @@ impl Summary<'_> {
             "<!-- targets-{label}: docs/results/active/curves.csv, rewards.csv -->\n| selection | reach Spearman | reach MSE | reach both | worse | rewards as good | rewards worse |\n|---|---|---|---|---|---|---|"
         );
         for &k in active {
-            let t = standing(results, sweep, &label, k);
+            let t = standing(results, sweep, label, k);
             let _ = writeln!(
                 s,
                 "| {k} | {} | {} | {} | {} | {} | {} |",
@@ -375,7 +375,7 @@ impl Summary<'_> {
         for (env, feature) in features(sweep) {
             let at = |measure| {
                 mean(
-                    &seed_values(&results.curves, &label, env, feature, Strategy::Uniform, reference, measure)
+                    &seed_values(&results.curves, label, env, feature, Strategy::Uniform, reference, measure)
                         .iter()
                         .map(|x| x.1)
                         .collect::<Vec<_>>(),
@@ -388,8 +388,8 @@ impl Summary<'_> {
                 .map(|&k| {
                     format!(
                         "{} / {}",
-                        show(reach(results, sweep, &label, env, feature, k, Measure::Spearman)),
-                        show(reach(results, sweep, &label, env, feature, k, Measure::Mse))
+                        show(reach(results, sweep, label, env, feature, k, Measure::Spearman)),
+                        show(reach(results, sweep, label, env, feature, k, Measure::Mse))
                     )
                 })
                 .collect();
@@ -422,7 +422,7 @@ impl Summary<'_> {
                         let v: Vec<Verdict> = features(sweep)
                             .into_iter()
                             .map(|(e, f)| {
-                                verdict(&paired_with_uniform(&results.curves, &label, e, f, k, m, measure), measure)
+                                verdict(&paired_with_uniform(&results.curves, label, e, f, k, m, measure), measure)
                             })
                             .collect();
                         let n = |x: Verdict| v.iter().filter(|&&y| y == x).count();
@@ -459,8 +459,8 @@ impl Summary<'_> {
                     let _ = write!(
                         row,
                         " {} | {} |",
-                        ci(&paired_with_uniform(&results.curves, &label, env, feature, best, m, Measure::Spearman), 3),
-                        ci(&paired_with_uniform(&results.curves, &label, env, feature, best, m, Measure::Mse), 4)
+                        ci(&paired_with_uniform(&results.curves, label, env, feature, best, m, Measure::Spearman), 3),
+                        ci(&paired_with_uniform(&results.curves, label, env, feature, best, m, Measure::Mse), 4)
                     );
                 }
                 let _ = writeln!(s, "{row}");
@@ -485,7 +485,7 @@ impl Summary<'_> {
             for &m_rew in &sweep.m_rew {
                 let cell = |k: Strategy, q: usize| {
                     let v: Vec<f64> =
-                        reward_values(results, &label, env, feature, k, q, m_rew).iter().map(|x| x.1).collect();
+                        reward_values(results, label, env, feature, k, q, m_rew).iter().map(|x| x.1).collect();
                     mean(&v).map_or("-".to_string(), |x| format!("{x:.3}"))
                 };
                 let mut cells = vec![cell(Strategy::Uniform, few), cell(Strategy::Uniform, many)];
@@ -510,8 +510,8 @@ impl Summary<'_> {
             );
             for (env, feature) in features(sweep) {
                 for &m_rew in &sweep.m_rew {
-                    let a = reward_paired(results, &label, env, feature, (best, few), (Strategy::Uniform, few), m_rew);
-                    let b = reward_paired(results, &label, env, feature, (best, few), (Strategy::Uniform, many), m_rew);
+                    let a = reward_paired(results, label, env, feature, (best, few), (Strategy::Uniform, few), m_rew);
+                    let b = reward_paired(results, label, env, feature, (best, few), (Strategy::Uniform, many), m_rew);
                     let _ = writeln!(
                         s,
                         "| {} | {} | {m_rew} | {} | {} |",
