@@ -68,10 +68,8 @@ fn features_of(
             .iter()
             .filter(|(round, n, _)| round == id && n_answers.is_none_or(|want| *n == want as i64))
             .max_by_key(|(_, n, _)| *n);
-        if let Some((_, _, f)) = model {
-            if let Some(slot) = features.get_mut(*feature) {
-                *slot = Some(f.clone());
-            }
+        if let (Some((_, _, f)), Some(slot)) = (model, features.get_mut(*feature)) {
+            *slot = Some(f.clone());
         }
         sources.push(FeatureSource { feature: *feature, round: id.to_string(), n_answers: model.map(|m| m.1) });
     }

@@ -255,8 +255,8 @@ enum Trained {
     /// A reward round's rewards and behaviours, for `rewards`, with the study and the round,
     /// whose animations are drawn ahead once stored.
     Reward {
-        /// What the round learned.
-        outcome: attune_learn::reward_round::RoundRewards,
+        /// What the round learned (boxed: it is many times a feature's size).
+        outcome: Box<attune_learn::reward_round::RoundRewards>,
         /// The study.
         study: Arc<StudyRuntime>,
         /// Index of the reward round.
@@ -284,7 +284,7 @@ async fn try_job(
     let answers = store.answers(job.participant).await?;
     if let Some(k) = crate::reward_round::reward_round(&study.protocol, &job.round) {
         let outcome = crate::reward_round::reward_job(store, &study, k, job, &answers).await?;
-        return Ok(Trained::Reward { outcome, study, round: k });
+        return Ok(Trained::Reward { outcome: Box::new(outcome), study, round: k });
     }
     let choices = store.choices(job.participant).await?;
     let round = study.protocol.rounds.iter().position(|r| r.id == job.round);
