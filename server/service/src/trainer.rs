@@ -250,8 +250,9 @@ impl JobError {
 
 /// What one try of a job made, to be stored by its kind.
 enum Trained {
-    /// A calibrated feature, for `models`.
-    Feature(CalibratedFeature),
+    /// A calibrated feature, for `models` (boxed, as the rewards are: a try's outcome is
+    /// moved between tasks, and either is hundreds of bytes).
+    Feature(Box<CalibratedFeature>),
     /// A reward round's rewards and behaviours, for `rewards`, with the study and the round,
     /// whose animations are drawn ahead once stored.
     Reward {
@@ -292,14 +293,16 @@ async fn try_job(
     if let (Some(round), Some(person)) = (round, person) {
         let r = &study.protocol.rounds[round];
         if let Some(w) = r.warm_start.filter(|_| r.starts_warm(person.earlier_completed)) {
-            return warm_job(store, &study, round, w, job, &answers, &choices).await.map(Trained::Feature);
+            return warm_job(store, &study, round, w, job, &answers, &choices)
+                .await
+                .map(|m| Trained::Feature(Box::new(m)));
         }
     }
     let job = job.clone();
     tokio::task::spawn_blocking(move || train_job(&study, &job, &answers, &choices))
         .await
         .map_err(JobError::panicked("training"))?
-        .map(Trained::Feature)
+        .map(|m| Trained::Feature(Box::new(m)))
 }
 
 /// Trains one claimed job, renewing its lease meanwhile, and stores the outcome; gives the job
