@@ -142,6 +142,47 @@ pub fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
     labels.draw().map_err(drawing)
 }
 
+/// A sweep's curve on `chart`: a line through the means of `stats` (x, mean, lower, upper), a
+/// bar of the interval at each point, and `name` in the legend: how every sweep figure (the
+/// selection strategies, the warm-start arms) draws a series against queries.
+pub fn curve_with_intervals<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<
+        'a,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    name: &str,
+    colour: RGBColor,
+    stats: &[(f64, f64, f64, f64)],
+) -> Result<(), PlotError> {
+    let line: Vec<(f64, f64)> = stats.iter().map(|&(x, v, _, _)| (x, v)).collect();
+    chart
+        .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+        .map_err(drawing)?
+        .label(name)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
+    chart
+        .draw_series(
+            stats.iter().map(|&(x, v, lo, hi)| ErrorBar::new_vertical(x, lo, v, hi, colour.stroke_width(1), 5)),
+        )
+        .map_err(drawing)?;
+    Ok(())
+}
+
+/// The legend of a sweep figure's first column, placed where a measure's curves are not: low
+/// on the right for a rank correlation (its curves rise to 1), high on the right for an error.
+pub fn sweep_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    measure: crate::paired::Measure,
+) -> Result<(), PlotError> {
+    let position = if measure == crate::paired::Measure::Spearman {
+        SeriesLabelPosition::LowerRight
+    } else {
+        SeriesLabelPosition::UpperRight
+    };
+    legend(chart, position, Legend { opacity: 0.8, font: Some(10) })
+}
+
 /// `response-times.svg`: per round (`times`: round -> query index -> seconds), the median at
 /// each query index over `people` participants.
 pub fn response_times(

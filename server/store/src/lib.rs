@@ -13,11 +13,11 @@
 //! let store = Store::open("sqlite::memory:").await.unwrap();
 //! let study = store.ensure_study("demo", "Demo", 7, "[study]").await.unwrap();
 //! let new = NewParticipant { study, token_hash: "token-hash", external_id: None, recruiter: Default::default(), join_key: None, resume_code: None,
-//!                            max_participants: None, device: Some("desktop"),
-//!                            screen: Some("1440x900@2"), condition: "{}", completion_code: "CODE",
+//!                            max_participants: None, device: Some(attune_study::devices::Device::Desktop),
+//!                            screen: Some("1440x900@2"), completion_code: "CODE",
 //!                            idle_after_ms: 30 * 60 * 1000, pilot: false };
 //! let p = store.create_participant(&new).await.unwrap();
-//! let a = NewAnswer { participant: p.id, round: "stove".into(), query_index: 0, answer: attune_sim::Answer::Equal,
+//! let a = NewAnswer { participant: p.id, round: "stove".parse().unwrap(), query_index: 0, answer: attune_sim::Answer::Equal,
 //!                     server_ms: 812, client_ms: Some(790), events: Vec::new() };
 //! let first = store.record_answer(&a, &[]).await.unwrap();
 //! let again = store.record_answer(&a, &[]).await.unwrap();

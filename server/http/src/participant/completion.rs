@@ -178,24 +178,24 @@ impl Completion {
 
     /// The completion a body's fields say, or what is wrong with them in words that name the kind
     /// and the field.
-    fn read(mut body: serde_json::Map<String, Value>) -> Result<Completion, String> {
-        let kind = body.remove("kind").ok_or("missing field `kind`")?;
-        let kind = String::deserialize(kind).map_err(|e| format!("kind: {e}"))?;
+    fn read<E: serde::de::Error>(mut body: serde_json::Map<String, Value>) -> Result<Completion, E> {
+        let kind = body.remove("kind").ok_or_else(|| E::missing_field("kind"))?;
+        let kind = String::deserialize(kind).map_err(|e| E::custom(format!("kind: {e}")))?;
         let Some(&(kind, _)) = COMPLETED.iter().find(|(k, _)| k.name() == kind) else {
             let kinds: Vec<String> = COMPLETED.iter().map(|(k, _)| format!("`{k}`")).collect();
-            return Err(format!(
+            return Err(E::custom(format!(
                 "kind: unknown variant `{kind}`, expected one of {} (a query is answered with POST \
                  /api/session/answer, a break waited through)",
                 kinds.join(", ")
-            ));
+            )));
         };
-        fn fields<T: serde::de::DeserializeOwned>(
+        fn fields<T: serde::de::DeserializeOwned, E: serde::de::Error>(
             kind: StepKind,
             body: serde_json::Map<String, Value>,
-        ) -> Result<T, String> {
+        ) -> Result<T, E> {
             serde_path_to_error::deserialize(Value::Object(body)).map_err(|e| match e.path().iter().next() {
-                None => format!("kind `{kind}`: {}", e.inner()),
-                Some(_) => format!("kind `{kind}`: {}: {}", e.path(), e.inner()),
+                None => E::custom(format!("kind `{kind}`: {}", e.inner())),
+                Some(_) => E::custom(format!("kind `{kind}`: {}: {}", e.path(), e.inner())),
             })
         }
         Ok(match kind {
@@ -214,7 +214,7 @@ impl Completion {
             | StepKind::RewardBreak
             | StepKind::Done) => {
                 // COMPLETED lists none of these; kept apart so that a new kind must be placed.
-                return Err(format!("kind `{other}`: not a step that is completed"));
+                return Err(E::custom(format!("kind `{other}`: not a step that is completed")));
             }
         })
     }
@@ -238,7 +238,7 @@ impl Completion {
 impl<'de> Deserialize<'de> for Completion {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Completion, D::Error> {
         let body = serde_json::Map::<String, Value>::deserialize(d)?;
-        Completion::read(body).map_err(serde::de::Error::custom)
+        Completion::read(body)
     }
 }
 

@@ -8,7 +8,7 @@
 
 use crate::csv_document;
 use crate::figures::colour::{BLUE, GREEN, GREY, ORANGE, PURPLE, RED};
-use crate::figures::{Frame, Legend, PlotError, canvas, chart_on, drawing, legend};
+use crate::figures::{Frame, PlotError, canvas, chart_on, curve_with_intervals, drawing, sweep_legend};
 use crate::paired::{Measure, by_seed, mean, paired};
 use attune_learn::queries_to_reach;
 use attune_learn::selection::Strategy;
@@ -584,30 +584,10 @@ pub fn plot(
                         Some((m as f64, mean, lo, hi))
                     })
                     .collect();
-                let line: Vec<(f64, f64)> = stats.iter().map(|&(m, v, _, _)| (m, v)).collect();
-                chart
-                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-                    .map_err(drawing)?
-                    .label(strategy.name())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
-                chart
-                    .draw_series(
-                        stats
-                            .iter()
-                            .map(|&(m, v, lo, hi)| ErrorBar::new_vertical(m, lo, v, hi, colour.stroke_width(1), 5)),
-                    )
-                    .map_err(drawing)?;
+                curve_with_intervals(&mut chart, strategy.name(), colour, &stats)?;
             }
             if col == 0 {
-                legend(
-                    &mut chart,
-                    if measure == Measure::Spearman {
-                        SeriesLabelPosition::LowerRight
-                    } else {
-                        SeriesLabelPosition::UpperRight
-                    },
-                    Legend { opacity: 0.8, font: Some(10) },
-                )?;
+                sweep_legend(&mut chart, measure)?;
             }
         }
     }

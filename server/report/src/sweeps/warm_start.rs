@@ -5,7 +5,7 @@
 
 use crate::csv_document;
 use crate::figures::colour::{BLUE, GREEN, GREY};
-use crate::figures::{Frame, Legend, PlotError, canvas, chart_on, drawing, legend};
+use crate::figures::{Frame, PlotError, canvas, chart_on, curve_with_intervals, drawing, sweep_legend};
 use crate::paired::{Measure, by_seed, mean, paired};
 use attune_learn::queries_to_reach;
 use attune_learn::selection::experiment::rationality_label;
@@ -13,7 +13,6 @@ use attune_learn::warm_start::PriorKind;
 use attune_learn::warm_start::experiment::{Arm, Group, WarmStartPoint, WarmStartResults, WarmStartSweep};
 use attune_sim::{BaseFeature, Environment};
 use attune_study::stats::mean_ci95;
-use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -443,30 +442,10 @@ pub fn plot(
                         Some((k as f64, m, lo, hi))
                     })
                     .collect();
-                let line: Vec<(f64, f64)> = stats.iter().map(|&(k, v, _, _)| (k, v)).collect();
-                chart
-                    .draw_series(LineSeries::new(line, colour.stroke_width(2)))
-                    .map_err(drawing)?
-                    .label(name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2)));
-                chart
-                    .draw_series(
-                        stats
-                            .iter()
-                            .map(|&(k, v, lo, hi)| ErrorBar::new_vertical(k, lo, v, hi, colour.stroke_width(1), 5)),
-                    )
-                    .map_err(drawing)?;
+                curve_with_intervals(&mut chart, name, colour, &stats)?;
             }
             if col == 0 {
-                legend(
-                    &mut chart,
-                    if measure == Measure::Spearman {
-                        SeriesLabelPosition::LowerRight
-                    } else {
-                        SeriesLabelPosition::UpperRight
-                    },
-                    Legend { opacity: 0.8, font: Some(10) },
-                )?;
+                sweep_legend(&mut chart, measure)?;
             }
         }
     }
